@@ -1,0 +1,145 @@
+"""Euler-Lagrange agent models (eq:euler_lagrange_general_agent), free of ROS.
+
+An agent obeys ``M(q) ddq + C(q, dq) dq + g(q) + zeta(t) = tau``. The controller never sees
+any of these terms: only the simulated plant of each agent does, which is why they live
+apart from :mod:`el_agent.controller`.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Protocol, Sequence
+
+import numpy as np
+
+GRAVITY = 9.81
+"""Gravitational acceleration [m/s^2] of SCENARIO.md."""
+
+
+class ModelError(ValueError):
+    """An arm's parameters cannot describe a physical arm."""
+
+
+class EulerLagrangeModel(Protocol):
+    """What a plant must provide; arrays have shape (p,) or (p, p)."""
+
+    dof: int
+
+    def mass_matrix(self, q: np.ndarray) -> np.ndarray:
+        """Inertia matrix M(q) [kg m^2], shape (p, p), symmetric positive definite (P1)."""
+
+    def coriolis(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
+        """Coriolis and centrifugal matrix C(q, dq) [kg m^2/s], shape (p, p), with dM/dt - 2C skew (P3)."""
+
+    def gravity(self, q: np.ndarray) -> np.ndarray:
+        """Potential forces g(q) [N m], shape (p,)."""
+
+    def acceleration(self, q1: float, q2: float, dq1: float, dq2: float,
+                     u1: float, u2: float) -> tuple[float, float]:
+        """ddq [rad/s^2] under generalised force u = tau - zeta [N m]."""
+
+
+@dataclass(frozen=True)
+class TwoLinkArm:
+    """Planar two-link arm of Spong, Hutchinson and Vidyasagar (2006), pp. 259-262.
+
+    Parameters are Table I's columns: link masses ``m1, m2`` [kg], link lengths ``l1, l2`` [m],
+    distances to the centres of mass ``lc1, lc2`` [m], link inertias ``I1, I2`` [kg m^2].
+    ``l2`` does not enter the dynamics (only the tip position), but it is part of the arm.
+    """
+
+    m1: float
+    m2: float
+    l1: float
+    l2: float
+    lc1: float
+    lc2: float
+    I1: float
+    I2: float
+    g: float = GRAVITY
+    dof: int = 2
+
+    def __post_init__(self) -> None:
+        for name in ("m1", "m2", "l1", "l2", "lc1", "lc2", "I1", "I2"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ModelError(f"arm parameter {name} must be a positive finite number, got {value!r}")
+        if not math.isfinite(self.g) or self.g < 0:
+            raise ModelError(f"gravity must be finite and non-negative, got {self.g!r}")
+        # Constant groups of M, C and g, computed once: the step loop is the hot path.
+        object.__setattr__(self, "_a", self.m1 * self.lc1 ** 2 + self.m2 * (self.l1 ** 2 + self.lc2 ** 2)
+                           + self.I1 + self.I2)
+        object.__setattr__(self, "_b", self.m2 * self.l1 * self.lc2)
+        object.__setattr__(self, "_d", self.m2 * self.lc2 ** 2 + self.I2)
+        object.__setattr__(self, "_g1", (self.m1 * self.lc1 + self.m2 * self.l1) * self.g)
+        object.__setattr__(self, "_g2", self.m2 * self.lc2 * self.g)
+
+    @classmethod
+    def from_mapping(cls, params: dict, g: float = GRAVITY) -> "TwoLinkArm":
+        """Build from a mapping with Table I's keys (``m1 ... I2``)."""
+        return cls(**{k: float(params[k]) for k in ("m1", "m2", "l1", "l2", "lc1", "lc2", "I1", "I2")}, g=g)
+
+    def mass_matrix(self, q: Sequence[float]) -> np.ndarray:
+        """M(q) [kg m^2], shape (2, 2)."""
+        c2 = math.cos(q[1])
+        m12 = self._d + self._b * c2
+        return np.array([[self._a + 2.0 * self._b * c2, m12], [m12, self._d]])
+
+    def coriolis(self, q: Sequence[float], dq: Sequence[float]) -> np.ndarray:
+        """C(q, dq) [kg m^2/s], shape (2, 2): ``[[h dq2, h (dq1 + dq2)], [-h dq1, 0]]``, h = -m2 l1 lc2 sin q2."""
+        h = -self._b * math.sin(q[1])
+        return np.array([[h * dq[1], h * (dq[0] + dq[1])], [-h * dq[0], 0.0]])
+
+    def gravity(self, q: Sequence[float]) -> np.ndarray:
+        """g(q) [N m], shape (2,)."""
+        c12 = math.cos(q[0] + q[1])
+        return np.array([self._g1 * math.cos(q[0]) + self._g2 * c12, self._g2 * c12])
+
+    def energy(self, q: Sequence[float], dq: Sequence[float]) -> float:
+        """Kinetic plus potential energy [J], potential zero at q = 0 (links horizontal)."""
+        dq_arr = np.asarray(dq, dtype=float)
+        kinetic = 0.5 * dq_arr @ self.mass_matrix(q) @ dq_arr
+        potential = self._g1 * math.sin(q[0]) + self._g2 * math.sin(q[0] + q[1])
+        return float(kinetic + potential)
+
+    def acceleration(self, q1: float, q2: float, dq1: float, dq2: float,
+                     u1: float, u2: float) -> tuple[float, float]:
+        """ddq [rad/s^2] from ``M ddq = u - C dq - g``, u = tau - zeta [N m], in plain floats.
+
+        Scalar arithmetic, not numpy: on 2-vectors numpy's per-call overhead is ten times the work.
+        """
+        c2 = math.cos(q2)
+        h = -self._b * math.sin(q2)
+        c12 = math.cos(q1 + q2)
+        m11 = self._a + 2.0 * self._b * c2
+        m12 = self._d + self._b * c2
+        m22 = self._d
+        r1 = u1 - h * (dq2 * dq1 + (dq1 + dq2) * dq2) - (self._g1 * math.cos(q1) + self._g2 * c12)
+        r2 = u2 + h * dq1 * dq1 - self._g2 * c12
+        det = m11 * m22 - m12 * m12
+        return (m22 * r1 - m12 * r2) / det, (m11 * r2 - m12 * r1) / det
+
+    def inertia_eigen_bounds(self, samples: int = 3601) -> tuple[float, float]:
+        """Smallest and largest eigenvalue of M(q) over q [kg m^2] (P2).
+
+        M depends on q2 only, through cos q2; the extremes are searched on a uniform grid of
+        ``samples`` points of q2 in [0, pi] (cos is monotone there and covers its whole range),
+        with both ends included so that cos q2 = +-1 are exact.
+        """
+        lo, hi = math.inf, -math.inf
+        for q2 in np.linspace(0.0, math.pi, samples):
+            eig = np.linalg.eigvalsh(self.mass_matrix((0.0, q2)))
+            lo, hi = min(lo, eig[0]), max(hi, eig[-1])
+        return float(lo), float(hi)
+
+    def coriolis_bound(self) -> float:
+        """k_C of P4 for this arm: sup ||C(q, dq)||_2 / ||dq||_2 [kg m^2].
+
+        ``C = h [[dq2, dq1 + dq2], [-dq1, 0]]`` with |h| <= m2 l1 lc2; the matrix's 2-norm is at
+        most its Frobenius norm ``|h| sqrt(dq2^2 + (dq1 + dq2)^2 + dq1^2) <= |h| sqrt(3) ||dq||``.
+        """
+        return self._b * math.sqrt(3.0)
+
+    def gravity_bound(self) -> float:
+        """k_g of P4 for this arm: sup ||g(q)||_2 [N m], bounded by the norm of the coefficient sums."""
+        return math.hypot(self._g1 + self._g2, self._g2)

@@ -1,0 +1,140 @@
+"""One follower agent as a deterministic step function, free of ROS and of any clock.
+
+The caller hands in the sample index k and what the agent's in-neighbours sent at t_k; the core
+never reads a clock, so the in-process reference run and the ROS 2 node (lockstep or real time)
+run exactly this code. Sampling semantics (SCENARIO.md, Time): at t_k = k h the agent samples
+and sends its own state and estimate; neighbour data received for t_k is held until t_(k+1);
+the arm is integrated in physics steps dt = h / substeps, its torque recomputed at each from
+the fresh own state and the held neighbour data.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+from el_agent.controller import ConsensusInput, ControllerGains, control_torque, reduce_consensus
+from el_agent.dynamics import EulerLagrangeModel
+from el_agent.observer import EstimateSample, ObserverGains, observer_step
+from el_agent.plant import SinusoidalDisturbance, semi_implicit_euler_step
+
+
+@dataclass(frozen=True)
+class AgentSample:
+    """What agent ``agent_id`` sends at t_k = k h.
+
+    q [rad], dq [rad/s], shape (p,); ``effort`` [N m] is the mean torque applied over
+    [t_(k-1), t_k) (zero at k = 0): the impulse delivered over the period divided by h, which is
+    what a torque sensor behind a one-period filter reads. r_hat [rad], v_hat [rad/s] are the
+    agent's leader estimate at t_k.
+    """
+
+    agent_id: int
+    k: int
+    q: tuple[float, ...]
+    dq: tuple[float, ...]
+    effort: tuple[float, ...]
+    r_hat: tuple[float, ...]
+    v_hat: tuple[float, ...]
+
+    @property
+    def estimate(self) -> EstimateSample:
+        return EstimateSample(self.r_hat, self.v_hat)
+
+
+@dataclass(frozen=True)
+class HeldInputs:
+    """Neighbour data held over [t_k, t_(k+1)).
+
+    ``consensus``: the G_A neighbours reduced (see :class:`ConsensusInput`);
+    ``estimates``: (b_ij, estimate_j) for the G_B neighbours, the leader's true state as j = 0.
+    """
+
+    consensus: ConsensusInput
+    estimates: tuple[tuple[float, EstimateSample], ...]
+
+
+class FollowerCore:
+    """Agent i's own arm, observer and controller.
+
+    Parameters
+    ----------
+    agent_id : int
+        i >= 1.
+    model : EulerLagrangeModel
+        The plant this process simulates. Only the plant step reads it, never the controller.
+    disturbance : SinusoidalDisturbance
+        zeta_i(t) [N m].
+    q0, dq0 : sequence of float
+        Initial q [rad] and dq [rad/s], shape (p,).
+    r_hat0, v_hat0 : sequence of float
+        Initial leader estimate [rad], [rad/s], shape (p,).
+    controller, observer : gains
+    period : float
+        Communication and observer period h [s].
+    substeps : int
+        Physics steps per period (dt = h / substeps).
+    """
+
+    def __init__(self, agent_id: int, model: EulerLagrangeModel, disturbance: SinusoidalDisturbance,
+                 q0: Sequence[float], dq0: Sequence[float], r_hat0: Sequence[float],
+                 v_hat0: Sequence[float], controller: ControllerGains, observer: ObserverGains,
+                 period: float, substeps: int) -> None:
+        self.agent_id = agent_id
+        self._model = model
+        self._disturbance = disturbance
+        self._controller = controller
+        self._observer = observer
+        self._period = period
+        self._substeps = substeps
+        self._dt = period / substeps
+        self.k = 0
+        self.q = tuple(float(x) for x in q0)
+        self.dq = tuple(float(x) for x in dq0)
+        self.r_hat = tuple(float(x) for x in r_hat0)
+        self.v_hat = tuple(float(x) for x in v_hat0)
+        self.effort = (0.0,) * len(self.q)
+
+    def sample(self) -> AgentSample:
+        """The agent's sample at the current t_k."""
+        return AgentSample(self.agent_id, self.k, self.q, self.dq, self.effort, self.r_hat, self.v_hat)
+
+    def step(self, held: HeldInputs) -> AgentSample:
+        """Advance from t_k to t_(k+1) on the held inputs; returns the new sample."""
+        t_k = self.k * self._period
+        r_hat, v_hat = self.r_hat, self.v_hat
+        next_r, next_v = observer_step(r_hat, v_hat, held.estimates, self._observer, self._period)
+        q, dq = self.q, self.dq
+        impulse = [0.0] * len(q)
+        dt = self._dt
+        for s in range(self._substeps):
+            tau = control_torque(q, dq, r_hat, v_hat, held.consensus, self._controller)
+            zeta = self._disturbance(t_k + s * dt)
+            q, dq = semi_implicit_euler_step(self._model, q, dq, tau, zeta, dt)
+            for j in range(len(tau)):
+                impulse[j] += tau[j]
+        self.q, self.dq = q, dq
+        self.r_hat, self.v_hat = next_r, next_v
+        self.effort = tuple(x / self._substeps for x in impulse)
+        self.k += 1
+        return self.sample()
+
+
+def leader_sample(k: int, q0: Sequence[float], dq0: Sequence[float]) -> AgentSample:
+    """The leader as node 0: its true q0, dq0 are also its 'estimate' (r_hat_0, v_hat_0)."""
+    q, dq = tuple(q0), tuple(dq0)
+    return AgentSample(0, k, q, dq, (0.0,) * len(q), q, dq)
+
+
+def gather_held_inputs(agent_id: int, sensing_edges, estimate_edges, samples, mu: float,
+                       dof: int = 2) -> HeldInputs:
+    """Held inputs of ``agent_id`` from the edges in force and the step's samples.
+
+    ``sensing_edges`` / ``estimate_edges`` are the edges (source, target, weight) of G_A and G_B
+    at t_k; ``samples`` maps sender id (0 = leader) to its :class:`AgentSample` at t_k. Only
+    edges into ``agent_id`` are used; an edge whose sender has no sample raises KeyError, so a
+    missing message can never pass silently for an absent edge.
+    """
+    sensing = [(e.weight, samples[e.source].q, samples[e.source].dq)
+               for e in sensing_edges if e.target == agent_id]
+    estimates = tuple((e.weight, samples[e.source].estimate) for e in estimate_edges if e.target == agent_id)
+    return HeldInputs(reduce_consensus(sensing, mu, dof), estimates)

@@ -1,0 +1,56 @@
+"""One agent's simulated plant: its arm, its disturbance and the fixed-step integrator."""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Sequence
+
+from el_agent.dynamics import EulerLagrangeModel
+
+
+@dataclass(frozen=True)
+class SinusoidalDisturbance:
+    """zeta(t)_k = amplitude_k sin(frequency_k t + phase_k) [N m], one entry per joint.
+
+    The paper's zeta_i(t) = [sin(0.1 i t), cos(0.1 i t)] is ``amplitude=(1, 1)``,
+    ``frequency=(0.1 i, 0.1 i)`` [rad/s], ``phase=(0, pi/2)`` [rad].
+    """
+
+    amplitude: tuple[float, ...]
+    frequency: tuple[float, ...]
+    phase: tuple[float, ...]
+
+    @classmethod
+    def paper(cls, agent_index: int) -> "SinusoidalDisturbance":
+        w = 0.1 * agent_index
+        return cls((1.0, 1.0), (w, w), (0.0, math.pi / 2.0))
+
+    @classmethod
+    def none(cls, dof: int = 2) -> "SinusoidalDisturbance":
+        return cls((0.0,) * dof, (0.0,) * dof, (0.0,) * dof)
+
+    def __call__(self, t: float) -> tuple[float, ...]:
+        """zeta(t) [N m] at time t [s]."""
+        return tuple(a * math.sin(w * t + p) for a, w, p in zip(self.amplitude, self.frequency, self.phase))
+
+    def bound(self) -> float:
+        """sup_t ||zeta(t)||_2 [N m] (k_zeta of P5 for this agent)."""
+        return math.sqrt(sum(a * a for a in self.amplitude))
+
+
+def semi_implicit_euler_step(model: EulerLagrangeModel, q: Sequence[float], dq: Sequence[float],
+                             tau: Sequence[float], zeta: Sequence[float], dt: float
+                             ) -> tuple[tuple[float, float], tuple[float, float]]:
+    """Advance a two-DOF arm by one physics step dt [s] with torque tau and disturbance zeta held.
+
+    Scheme: semi-implicit (symplectic) Euler, ``dq+ = dq + dt ddq(q, dq)``, ``q+ = q + dt dq+``.
+    Why this one: the control torque is discontinuous (the sign term) and is recomputed once per
+    physics step from the fresh state, so a higher-order scheme buys no order of accuracy across
+    the switching surface, while costing 4 force evaluations; the symplectic update keeps the
+    energy of the free arm bounded instead of drifting (tests/test_dynamics.py checks it), and one
+    evaluation per step is what lets 0.1 ms steps run at more than real time in plain Python.
+    """
+    a1, a2 = model.acceleration(q[0], q[1], dq[0], dq[1], tau[0] - zeta[0], tau[1] - zeta[1])
+    v1 = dq[0] + dt * a1
+    v2 = dq[1] + dt * a2
+    return (q[0] + dt * v1, q[1] + dt * v2), (v1, v2)

@@ -1,0 +1,1 @@
+"""Metrics, claims, figures and reports from a run or its recording."""

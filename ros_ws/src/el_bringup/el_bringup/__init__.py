@@ -1,0 +1,1 @@
+"""Scenario files, the in-process reference run, the launcher and the command line."""

@@ -1,0 +1,167 @@
+"""scripts/el: the project's command line (``scripts/el help``)."""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(os.environ.get("EL_ROOT", Path(__file__).resolve().parents[4]))
+PAPER_SCENARIOS = ("paper", "paper_mu4", "paper_eps")
+
+
+def _scenario_path(arg: str) -> Path:
+    p = Path(arg)
+    if not p.exists() and (ROOT / "scenarios" / f"{arg}.yaml").exists():
+        return ROOT / "scenarios" / f"{arg}.yaml"
+    return p
+
+
+def _load(arg: str, duration: float | None = None):
+    from el_bringup.scenario import load_scenario
+    sc = load_scenario(_scenario_path(arg))
+    return sc.with_duration(duration) if duration else sc
+
+
+def baseline_summary(scenario, run_dir: Path, mode: str):
+    """The mu = 1.5 run's summary for claims 4 and 5: a sibling run directory, else a reference run."""
+    if scenario.baseline is None:
+        return None
+    from el_bringup.scenario import load_scenario
+    base_path = Path(scenario.source).parent / scenario.baseline
+    base = load_scenario(base_path)
+    if abs(base.duration_s - scenario.duration_s) > 1e-9:
+        base = base.with_duration(scenario.duration_s)
+    sibling = run_dir.parent / base.name / "metrics.json"
+    if sibling.exists():
+        doc = json.loads(sibling.read_text())
+        if abs(doc.get("duration_s", -1) - scenario.duration_s) < 1e-9 and "summary" in doc:
+            return doc["summary"]
+    from el_analysis.metrics import summary
+    from el_bringup.reference import run_reference
+    print(f"  (computing the baseline {base.name} with the reference run for claims 4/5)", file=sys.stderr)
+    return dict(summary(run_reference(base), base), mu=base.controller.mu)
+
+
+def write_metrics(doc: dict, out: Path) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "metrics.json").write_text(json.dumps(doc, indent=2, allow_nan=True) + "\n")
+
+
+def print_claims(doc: dict, expect=()) -> None:
+    for c in doc["claims"]:
+        mark = "PASS" if c["pass"] else "FAIL"
+        star = "*" if c["id"] in expect else " "
+        print(f"   {star}claim {c['id']}: {mark}  measured {c['measured']:.4g}  {c['text']}")
+
+
+def cmd_reference(args) -> int:
+    from el_analysis.metrics import metrics
+    from el_bringup.reference import run_reference
+    sc = _load(args.scenario, args.duration)
+    out = Path(args.out or ROOT / "runs" / "reference" / sc.name)
+    t0 = time.perf_counter()
+    traj = run_reference(sc)
+    wall = time.perf_counter() - t0
+    doc = metrics(traj, sc, "reference", baseline_summary(sc, out, "reference"))
+    doc["wall_time_s"] = wall
+    doc["real_time_factor"] = sc.duration_s / wall
+    write_metrics(doc, out)
+    traj.save(out / "samples.npz")
+    shutil.copy(sc.source, out / "scenario.yaml")
+    print(f"{sc.name}: reference run of {sc.duration_s:g} s in {wall:.1f} s -> {out}/metrics.json")
+    print_claims(doc, sc.expect_claims)
+    return 0
+
+
+def cmd_check(args) -> int:
+    import numpy as np
+    from el_topology.graphs import lyapunov_gamma, lyapunov_x
+    sc = _load(args.scenario)
+    print(f"{sc.source}: OK: scenario {sc.name!r}, {len(sc.agents)} agents, {sc.duration_s:g} s, "
+          f"h = {sc.period_s * 1e3:g} ms, physics {sc.physics_step_s * 1e3:g} ms ({sc.substeps} per period)")
+    c = sc.controller
+    print(f"  controller mu={c.mu:g} eta={c.eta:g} beta={c.beta:g} "
+          f"{'sign (eq:claw_track_sign)' if c.epsilon is None else f'continuous epsilon={c.epsilon:g}'}; "
+          f"observer omega1={sc.observer.omega1:g} omega2={sc.observer.omega2:g}")
+    for j, g in enumerate(sc.topology.sensing, 1):
+        l22 = g.l22()
+        x = lyapunov_x(l22, lyapunov_gamma(l22))
+        print(f"  G_A,{j}: {len(g.edges)} edges, spanning tree from the leader, "
+              f"lambda_min(Gamma L22 + L22^T Gamma) = {float(np.linalg.eigvalsh(x)[0]):.4g}")
+    return 0
+
+
+def cmd_test(args) -> int:
+    env = dict(os.environ)
+    cmd = [sys.executable, "-m", "pytest", str(ROOT / "tests"), "-p", "no:cacheprovider", *args.pytest_args]
+    rc = subprocess.call(cmd, cwd=ROOT, env=env)
+    if rc == 5:
+        print("scripts/el test: pytest collected no tests", file=sys.stderr)
+        return 1
+    return rc
+
+
+def cmd_demo(args) -> int:
+    from el_bringup import demo
+    return demo.main(args)
+
+
+def cmd_bench(args) -> int:
+    from el_bringup import bench
+    return bench.main(args)
+
+
+def cmd_run(args) -> int:
+    from el_bringup import launcher
+    return launcher.main(args)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="scripts/el", description="EL leader-tracking network on ROS 2.")
+    sub = p.add_subparsers(dest="command", required=True)
+    s = sub.add_parser("reference", help="run a scenario in one process (the reference run)")
+    s.add_argument("scenario")
+    s.add_argument("--out")
+    s.add_argument("--duration", type=float)
+    s.set_defaults(func=cmd_reference)
+    s = sub.add_parser("check", help="check a scenario file and print what it describes")
+    s.add_argument("scenario")
+    s.set_defaults(func=cmd_check)
+    s = sub.add_parser("test", help="run the test suite")
+    s.add_argument("pytest_args", nargs=argparse.REMAINDER)
+    s.set_defaults(func=cmd_test)
+    s = sub.add_parser("demo", help="run the three paper scenarios and print their claims")
+    s.add_argument("--out", default=None)
+    s.add_argument("--duration", type=float)
+    s.add_argument("--mode", choices=("lockstep", "realtime", "reference"), default="lockstep")
+    s.set_defaults(func=cmd_demo)
+    s = sub.add_parser("bench", help="benchmarks: reference | lockstep | all")
+    s.add_argument("what", nargs="?", default="all")
+    s.add_argument("--duration", type=float)
+    s.set_defaults(func=cmd_bench)
+    s = sub.add_parser("run", help="run a scenario as a distributed ROS 2 system")
+    from el_bringup.launcher import add_run_arguments
+    add_run_arguments(s)
+    s.set_defaults(func=cmd_run)
+    return p
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    from el_bringup.scenario import ScenarioError
+    try:
+        return args.func(args)
+    except ScenarioError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,430 @@
+"""Scenario files: one YAML file holds a whole experiment, checked before anything runs.
+
+See scenarios/paper.yaml for the format; README.md documents every field. Every error names
+the file, the field (as a dotted path) and the reason, and is a :class:`ScenarioError`.
+"""
+from __future__ import annotations
+
+import math
+import random
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any, Optional
+
+import yaml
+
+from el_agent.controller import ControllerGains
+from el_agent.dynamics import GRAVITY, ModelError, TwoLinkArm
+from el_agent.observer import ObserverGains
+from el_agent.plant import SinusoidalDisturbance
+from el_leader.trajectories import Sinusoid, SumOfSinusoids, constant_pose, paper_trajectory
+from el_topology.graphs import (NS_PER_S, Digraph, Edge, Outage, TopologyError, TopologySchedule)
+
+
+class ScenarioError(ValueError):
+    """A scenario file is malformed; the message names the file, the field and the reason."""
+
+    def __init__(self, source: str, field: str, reason: str) -> None:
+        super().__init__(f"{source}: {field}: {reason}")
+        self.source, self.field, self.reason = source, field, reason
+
+
+@dataclass(frozen=True)
+class AgentSpec:
+    """One follower: id i >= 1, its arm, initial state [rad], [rad/s], initial estimate, disturbance."""
+
+    agent_id: int
+    arm: TwoLinkArm
+    q0: tuple[float, float]
+    dq0: tuple[float, float]
+    r_hat0: tuple[float, float]
+    v_hat0: tuple[float, float]
+    disturbance: SinusoidalDisturbance
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A whole experiment. Times in integer nanoseconds where exactness matters."""
+
+    name: str
+    source: str
+    duration_ns: int
+    period_ns: int
+    substeps: int
+    controller: ControllerGains
+    observer: ObserverGains
+    leader: SumOfSinusoids
+    leader_spec: dict
+    agents: tuple[AgentSpec, ...]
+    topology: TopologySchedule
+    expect_claims: tuple[int, ...]
+    baseline: Optional[str]
+    raw: dict
+
+    @property
+    def period_s(self) -> float:
+        return self.period_ns / NS_PER_S
+
+    @property
+    def physics_step_s(self) -> float:
+        return self.period_s / self.substeps
+
+    @property
+    def duration_s(self) -> float:
+        return self.duration_ns / NS_PER_S
+
+    @property
+    def n_steps(self) -> int:
+        """Number of communication periods in the run."""
+        return self.duration_ns // self.period_ns
+
+    @property
+    def agent_ids(self) -> tuple[int, ...]:
+        return tuple(a.agent_id for a in self.agents)
+
+    def agent(self, agent_id: int) -> AgentSpec:
+        for a in self.agents:
+            if a.agent_id == agent_id:
+                return a
+        raise KeyError(agent_id)
+
+    def with_duration(self, duration_s: float) -> "Scenario":
+        """The same experiment cut to (or extended to) ``duration_s`` [s]."""
+        ns = _seconds_to_ns(duration_s, self.source, "duration_s")
+        if ns <= 0 or ns % self.period_ns:
+            raise ScenarioError(self.source, "duration_s", f"{duration_s} s is not a positive multiple of the period")
+        raw = dict(self.raw, duration_s=duration_s)
+        return replace(self, duration_ns=ns, raw=raw)
+
+
+TOP_KEYS = {"name", "description", "duration_s", "communication_period_s", "physics_step_s", "gravity",
+            "controller", "observer", "leader", "agents", "generate", "graphs", "switching", "outages",
+            "expect_claims", "baseline"}
+AGENT_KEYS = {"id", "arm", "q0", "dq0", "r_hat0", "v_hat0", "disturbance"}
+ARM_KEYS = {"m1", "m2", "l1", "l2", "lc1", "lc2", "I1", "I2"}
+
+
+class _Checker:
+    """Typed reads from the parsed YAML, each naming its field on failure."""
+
+    def __init__(self, source: str) -> None:
+        self.source = source
+
+    def fail(self, field: str, reason: str) -> ScenarioError:
+        return ScenarioError(self.source, field, reason)
+
+    def mapping(self, value: Any, field: str, allowed: set[str], required: set[str] = frozenset()) -> dict:
+        if not isinstance(value, dict):
+            raise self.fail(field, f"must be a mapping, got {type(value).__name__}")
+        unknown = sorted(set(map(str, value)) - allowed)
+        if unknown:
+            raise self.fail(f"{field}.{unknown[0]}" if field else unknown[0],
+                            f"unknown key (allowed: {', '.join(sorted(allowed))})")
+        missing = sorted(required - set(value))
+        if missing:
+            raise self.fail(f"{field}.{missing[0]}" if field else missing[0], "required key is missing")
+        return value
+
+    def number(self, value: Any, field: str, positive: bool = False, nonneg: bool = False) -> float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise self.fail(field, f"must be a number, got {value!r}")
+        x = float(value)
+        if not math.isfinite(x):
+            raise self.fail(field, f"must be finite, got {value!r}")
+        if positive and x <= 0:
+            raise self.fail(field, f"must be positive, got {value!r}")
+        if nonneg and x < 0:
+            raise self.fail(field, f"must not be negative, got {value!r}")
+        return x
+
+    def vector(self, value: Any, field: str, length: int) -> tuple[float, ...]:
+        if not isinstance(value, (list, tuple)):
+            raise self.fail(field, f"must be a list of {length} numbers, got {value!r}")
+        if len(value) != length:
+            raise self.fail(field, f"must have {length} entries (one per joint), got {len(value)}")
+        return tuple(self.number(v, f"{field}[{k}]") for k, v in enumerate(value))
+
+    def integer(self, value: Any, field: str, minimum: int | None = None) -> int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise self.fail(field, f"must be an integer, got {value!r}")
+        if minimum is not None and value < minimum:
+            raise self.fail(field, f"must be at least {minimum}, got {value}")
+        return value
+
+
+def _seconds_to_ns(seconds: float, source: str, field: str) -> int:
+    ns = round(seconds * NS_PER_S)
+    if abs(ns - seconds * NS_PER_S) > 1e-3:
+        raise ScenarioError(source, field, f"{seconds} s is not a whole number of nanoseconds")
+    return ns
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and check a scenario file; raises :class:`ScenarioError` naming file and field."""
+    path = Path(path)
+    source = str(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise ScenarioError(source, "(file)", f"cannot be read: {exc.strerror or exc}") from exc
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise ScenarioError(source, "(file)", f"is not valid YAML: {exc}") from exc
+    return parse_scenario(data, source, default_name=path.stem)
+
+
+def parse_scenario(data: Any, source: str = "<scenario>", default_name: str = "scenario") -> Scenario:
+    """Check a parsed scenario mapping and build the :class:`Scenario`."""
+    c = _Checker(source)
+    data = c.mapping(data, "", TOP_KEYS, {"duration_s", "communication_period_s", "physics_step_s",
+                                           "controller", "observer", "leader"})
+    name = str(data.get("name", default_name))
+    duration = c.number(data["duration_s"], "duration_s", positive=True)
+    period = c.number(data["communication_period_s"], "communication_period_s", positive=True)
+    physics = c.number(data["physics_step_s"], "physics_step_s", positive=True)
+    gravity = c.number(data.get("gravity", GRAVITY), "gravity", nonneg=True)
+    period_ns = _seconds_to_ns(period, source, "communication_period_s")
+    physics_ns = _seconds_to_ns(physics, source, "physics_step_s")
+    duration_ns = _seconds_to_ns(duration, source, "duration_s")
+    if period_ns % physics_ns:
+        raise c.fail("physics_step_s", f"{physics} s does not divide the communication period {period} s")
+    if duration_ns % period_ns:
+        raise c.fail("duration_s", f"{duration} s is not a whole number of communication periods ({period} s)")
+
+    ctl = c.mapping(data["controller"], "controller", {"mu", "eta", "beta", "epsilon"}, {"mu", "eta", "beta"})
+    eps = ctl.get("epsilon")
+    controller = ControllerGains(
+        mu=c.number(ctl["mu"], "controller.mu", positive=True),
+        eta=c.number(ctl["eta"], "controller.eta", positive=True),
+        beta=c.number(ctl["beta"], "controller.beta", positive=True),
+        epsilon=None if eps is None else c.number(eps, "controller.epsilon", positive=True))
+    obs = c.mapping(data["observer"], "observer", {"omega1", "omega2"}, {"omega1", "omega2"})
+    observer = ObserverGains(c.number(obs["omega1"], "observer.omega1", positive=True),
+                             c.number(obs["omega2"], "observer.omega2", positive=True))
+    leader_spec = data["leader"]
+    leader = _parse_leader(c, leader_spec)
+
+    if "generate" in data:
+        if "agents" in data or "graphs" in data:
+            raise c.fail("generate", "a scenario either generates its agents and graphs or lists them, not both")
+        agents, sensing, estimate, weight = _generate(c, data["generate"], gravity)
+    else:
+        if "agents" not in data:
+            raise c.fail("agents", "required key is missing (or use 'generate')")
+        agents = _parse_agents(c, data["agents"], gravity)
+        sensing, estimate = _parse_graphs(c, data.get("graphs"), len(agents), {a.agent_id for a in agents})
+
+    topology = _parse_switching(c, data, sensing, estimate, duration_ns)
+    expect = tuple(c.integer(x, f"expect_claims[{k}]", 1) for k, x in enumerate(data.get("expect_claims", [1, 2, 3])))
+    for k, x in enumerate(expect):
+        if x > 5:
+            raise c.fail(f"expect_claims[{k}]", f"claims are numbered 1..5, got {x}")
+    baseline = data.get("baseline")
+    if baseline is not None and not isinstance(baseline, str):
+        raise c.fail("baseline", f"must be a scenario file name, got {baseline!r}")
+    if any(x in (4, 5) for x in expect) and baseline is None:
+        raise c.fail("baseline", "claims 4 and 5 compare with a mu = 1.5 run: name its scenario file here")
+    return Scenario(name=name, source=source, duration_ns=duration_ns, period_ns=period_ns,
+                    substeps=period_ns // physics_ns, controller=controller, observer=observer,
+                    leader=leader, leader_spec=leader_spec, agents=tuple(agents), topology=topology,
+                    expect_claims=expect, baseline=baseline, raw=data)
+
+
+def _parse_leader(c: _Checker, spec: Any) -> SumOfSinusoids:
+    spec = c.mapping(spec, "leader", {"type", "q", "offset", "components"}, {"type"})
+    kind = spec["type"]
+    if kind == "paper":
+        c.mapping(spec, "leader", {"type"})
+        return paper_trajectory()
+    if kind == "constant":
+        c.mapping(spec, "leader", {"type", "q"}, {"q"})
+        return constant_pose(c.vector(spec["q"], "leader.q", 2))
+    if kind == "sinusoids":
+        c.mapping(spec, "leader", {"type", "offset", "components"}, {"components"})
+        offset = c.vector(spec.get("offset", [0.0, 0.0]), "leader.offset", 2)
+        comps = spec["components"]
+        if not isinstance(comps, list) or len(comps) != 2:
+            raise c.fail("leader.components", "must be a list of 2 lists (one per joint) of sinusoids")
+        joints = []
+        for k, joint in enumerate(comps):
+            if not isinstance(joint, list):
+                raise c.fail(f"leader.components[{k}]", "must be a list of {amplitude, frequency, phase}")
+            sins = []
+            for s, item in enumerate(joint):
+                f = f"leader.components[{k}][{s}]"
+                item = c.mapping(item, f, {"amplitude", "frequency", "phase"}, {"amplitude", "frequency"})
+                sins.append(Sinusoid(c.number(item["amplitude"], f + ".amplitude"),
+                                     c.number(item["frequency"], f + ".frequency", nonneg=True),
+                                     c.number(item.get("phase", 0.0), f + ".phase")))
+            joints.append(tuple(sins))
+        return SumOfSinusoids(offset, tuple(joints))
+    raise c.fail("leader.type", f"unknown trajectory {kind!r} (paper, constant, sinusoids)")
+
+
+def _parse_disturbance(c: _Checker, spec: Any, field: str, agent_id: int) -> SinusoidalDisturbance:
+    if spec is None or spec == "none":
+        return SinusoidalDisturbance.none()
+    if spec == "paper":
+        return SinusoidalDisturbance.paper(agent_id)
+    spec = c.mapping(spec, field, {"amplitude", "frequency", "phase"}, {"amplitude", "frequency"})
+    return SinusoidalDisturbance(c.vector(spec["amplitude"], field + ".amplitude", 2),
+                                 c.vector(spec["frequency"], field + ".frequency", 2),
+                                 c.vector(spec.get("phase", [0.0, 0.0]), field + ".phase", 2))
+
+
+def _parse_agents(c: _Checker, items: Any, gravity: float) -> list[AgentSpec]:
+    if not isinstance(items, list) or not items:
+        raise c.fail("agents", "must be a non-empty list of agents")
+    agents, ids = [], set()
+    for k, item in enumerate(items):
+        f = f"agents[{k}]"
+        item = c.mapping(item, f, AGENT_KEYS, {"id", "arm", "q0", "dq0"})
+        aid = c.integer(item["id"], f + ".id", 1)
+        if aid in ids:
+            raise c.fail(f + ".id", f"agent id {aid} is used twice")
+        ids.add(aid)
+        arm_spec = c.mapping(item["arm"], f + ".arm", ARM_KEYS, ARM_KEYS)
+        params = {key: c.number(arm_spec[key], f"{f}.arm.{key}", positive=True) for key in ARM_KEYS}
+        try:
+            arm = TwoLinkArm(**params, g=gravity)
+        except ModelError as exc:
+            raise c.fail(f + ".arm", str(exc)) from exc
+        agents.append(AgentSpec(
+            agent_id=aid, arm=arm, q0=c.vector(item["q0"], f + ".q0", 2), dq0=c.vector(item["dq0"], f + ".dq0", 2),
+            r_hat0=c.vector(item.get("r_hat0", [0.0, 0.0]), f + ".r_hat0", 2),
+            v_hat0=c.vector(item.get("v_hat0", [0.0, 0.0]), f + ".v_hat0", 2),
+            disturbance=_parse_disturbance(c, item.get("disturbance", "paper"), f + ".disturbance", aid)))
+    if sorted(ids) != list(range(1, len(ids) + 1)):
+        raise c.fail("agents", f"agent ids must be 1..{len(ids)}, got {sorted(ids)}")
+    return agents
+
+
+def _parse_edge_list(c: _Checker, edges: Any, field: str, weight: float, n: int, ids: set[int]) -> Digraph:
+    if not isinstance(edges, list):
+        raise c.fail(field, "must be a list of edges [from, to] or [from, to, weight]")
+    out = []
+    for k, e in enumerate(edges):
+        ef = f"{field}[{k}]"
+        if not isinstance(e, list) or len(e) not in (2, 3):
+            raise c.fail(ef, f"an edge is [from, to] or [from, to, weight], got {e!r}")
+        j = c.integer(e[0], ef + "[0]", 0)
+        i = c.integer(e[1], ef + "[1]", 0)
+        for node, pos in ((j, 0), (i, 1)):
+            if node != 0 and node not in ids:
+                raise c.fail(f"{ef}[{pos}]", f"agent {node} is not one of the scenario's agents {sorted(ids)}")
+        if i == 0:
+            raise c.fail(ef, f"edge {j}->0 enters the leader; no edge may enter node 0")
+        w = c.number(e[2], ef + "[2]", positive=True) if len(e) == 3 else weight
+        out.append(Edge(j, i, w))
+    try:
+        return Digraph(n, tuple(out))
+    except TopologyError as exc:
+        raise c.fail(field, str(exc)) from exc
+
+
+def _parse_graphs(c: _Checker, spec: Any, n: int, ids: set[int]) -> tuple[tuple[Digraph, ...], tuple[Digraph, ...]]:
+    if spec is None:
+        raise c.fail("graphs", "required key is missing")
+    spec = c.mapping(spec, "graphs", {"weight", "sensing", "estimate"}, {"sensing", "estimate"})
+    weight = c.number(spec.get("weight", 1.0), "graphs.weight", positive=True)
+    families = []
+    for family in ("sensing", "estimate"):
+        items = spec[family]
+        if not isinstance(items, list) or not items:
+            raise c.fail(f"graphs.{family}", "must be a non-empty list of graphs (each a list of edges)")
+        families.append(tuple(_parse_edge_list(c, g, f"graphs.{family}[{k}]", weight, n, ids)
+                              for k, g in enumerate(items)))
+    sensing, estimate = families
+    if len(sensing) != len(estimate):
+        raise c.fail("graphs.estimate", f"has {len(estimate)} graphs but graphs.sensing has {len(sensing)}; "
+                     "G_B,j switches with G_A,j")
+    for k, g in enumerate(sensing):
+        if not g.has_leader_spanning_tree():
+            raise c.fail(f"graphs.sensing[{k}]", "G_A,%d has no directed spanning tree rooted at the leader" % (k + 1))
+        for e in g.edges:
+            if e.source == 0:
+                est = estimate[k]
+                if not any(x.source == 0 and x.target == e.target for x in est.edges):
+                    raise c.fail(f"graphs.estimate[{k}]", f"agent {e.target} senses the leader in G_A,{k + 1} "
+                                 "so it must read the leader's state in G_B too (b_i0 > 0 wherever a_i0 > 0)")
+    return sensing, estimate
+
+
+def _parse_switching(c: _Checker, data: dict, sensing, estimate, duration_ns: int) -> TopologySchedule:
+    sw = c.mapping(data.get("switching", {"period_s": 1.0}), "switching", {"period_s", "order", "start_s"},
+                   {"period_s"})
+    period_ns = _seconds_to_ns(c.number(sw["period_s"], "switching.period_s", positive=True), c.source,
+                               "switching.period_s")
+    order = sw.get("order", list(range(1, len(sensing) + 1)))
+    if not isinstance(order, list) or not order:
+        raise c.fail("switching.order", "must be a non-empty list of graph indices")
+    for k, j in enumerate(order):
+        c.integer(j, f"switching.order[{k}]", 1)
+        if j > len(sensing):
+            raise c.fail(f"switching.order[{k}]", f"graph {j} does not exist (there are {len(sensing)})")
+    start_ns = _seconds_to_ns(c.number(sw.get("start_s", 0.0), "switching.start_s", nonneg=True), c.source,
+                              "switching.start_s")
+    outages = []
+    items = data.get("outages", [])
+    if not isinstance(items, list):
+        raise c.fail("outages", "must be a list of {graph, start_s, end_s}")
+    for k, o in enumerate(items):
+        f = f"outages[{k}]"
+        o = c.mapping(o, f, {"graph", "start_s", "end_s"}, {"graph", "start_s", "end_s"})
+        if o["graph"] not in ("sensing", "estimate"):
+            raise c.fail(f + ".graph", f"must be 'sensing' (G_A) or 'estimate' (G_B), got {o['graph']!r}")
+        s = c.number(o["start_s"], f + ".start_s", nonneg=True)
+        e = c.number(o["end_s"], f + ".end_s", nonneg=True)
+        if e <= s:
+            raise c.fail(f + ".end_s", f"must be after start_s ({s}), got {e}")
+        outages.append(Outage(o["graph"], _seconds_to_ns(s, c.source, f + ".start_s"),
+                              _seconds_to_ns(e, c.source, f + ".end_s")))
+    return TopologySchedule(tuple(sensing), tuple(estimate), period_ns, tuple(order), start_ns, tuple(outages))
+
+
+def _random_tree_graph(rng: random.Random, n: int, weight: float, extra: int) -> Digraph:
+    """A digraph whose edges contain a spanning tree rooted at 0, plus ``extra`` random edges."""
+    order = list(range(1, n + 1))
+    rng.shuffle(order)
+    placed = [0]
+    edges = {}
+    for node in order:
+        parent = rng.choice(placed)
+        edges[(parent, node)] = weight
+        placed.append(node)
+    for _ in range(extra):
+        j, i = rng.randint(1, n), rng.randint(1, n)
+        if j != i:
+            edges[(j, i)] = weight
+    return Digraph(n, tuple(Edge(j, i, w) for (j, i), w in sorted(edges.items())))
+
+
+def _generate(c: _Checker, spec: Any, gravity: float):
+    spec = c.mapping(spec, "generate", {"agents", "seed", "graphs", "weight", "extra_edges"}, {"agents", "seed"})
+    n = c.integer(spec["agents"], "generate.agents", 1)
+    seed = c.integer(spec["seed"], "generate.seed")
+    m = c.integer(spec.get("graphs", 3), "generate.graphs", 1)
+    weight = c.number(spec.get("weight", 5.0), "generate.weight", positive=True)
+    extra = c.integer(spec.get("extra_edges", max(1, n // 5)), "generate.extra_edges", 0)
+    rng = random.Random(seed)
+    agents = []
+    for i in range(1, n + 1):
+        # Ranges span Table I's rows, so generated arms are as stiff as the paper's.
+        params = dict(m1=rng.uniform(0.2, 1.0), m2=rng.uniform(0.4, 0.6), l1=rng.uniform(0.4, 0.8),
+                      l2=rng.uniform(0.1, 0.8), I1=rng.uniform(0.1, 0.45), I2=rng.uniform(0.05, 0.5))
+        params["lc1"] = params["l1"] * rng.uniform(0.4, 0.6)
+        params["lc2"] = params["l2"] * rng.uniform(0.4, 0.6)
+        agents.append(AgentSpec(i, TwoLinkArm(**params, g=gravity),
+                                (rng.uniform(-2, 2), rng.uniform(-2, 2)), (rng.uniform(-1, 1), rng.uniform(-1, 1)),
+                                (0.0, 0.0), (0.0, 0.0), SinusoidalDisturbance.paper(i)))
+    sensing, estimate = [], []
+    for _ in range(m):
+        g_a = _random_tree_graph(rng, n, weight, extra)
+        g_b = _random_tree_graph(rng, n, weight, extra)
+        # b_i0 > 0 wherever a_i0 > 0, as the paper requires.
+        lead = {e.target for e in g_a.edges if e.source == 0} - {e.target for e in g_b.edges if e.source == 0}
+        g_b = Digraph(n, g_b.edges + tuple(Edge(0, i, weight) for i in sorted(lead)))
+        sensing.append(g_a)
+        estimate.append(g_b)
+    return agents, tuple(sensing), tuple(estimate), weight

@@ -1,0 +1,1 @@
+"""The leader: reference trajectories and the node that publishes them."""

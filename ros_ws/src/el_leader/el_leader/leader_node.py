@@ -1,0 +1,133 @@
+"""The leader's ROS 2 node: publishes q0, dq0, ddq0 at every sample time.
+
+In lockstep mode it also paces simulated time: it publishes sample k (and /clock t_k) only when
+every agent has published its sample k - LOCKSTEP_WINDOW, so no node runs ahead without bound
+and a slow node slows the run instead of being overrun.
+"""
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+
+from el_leader.trajectories import Sinusoid, SumOfSinusoids
+from el_msgs_shim import conventions as cv
+from el_msgs_shim.params import ThrottledWarning, declare
+from el_msgs_shim.runtime import spin_node
+
+
+def trajectory_from_parameters(offset, amplitudes, frequencies, phases, joints) -> SumOfSinusoids:
+    """Rebuild the trajectory from flat parameter arrays: ``joints[s]`` says which joint sinusoid s moves."""
+    comps = [[] for _ in offset]
+    for a, w, p, j in zip(amplitudes, frequencies, phases, joints):
+        comps[int(j)].append(Sinusoid(a, w, p))
+    return SumOfSinusoids(tuple(offset), tuple(tuple(c) for c in comps))
+
+
+class LeaderNode(Node):
+    def __init__(self) -> None:
+        super().__init__("leader")
+        d = lambda *a, **k: declare(self, *a, **k)  # noqa: E731
+        self.mode = d("mode", "lockstep", "lockstep (paces simulated time) or realtime (wall clock)")
+        period_s = d("communication_period_s", 1e-3, "Sample period h [s]", 1e-6, 10.0)
+        self.duration_s = d("duration_s", 40.0, "Run length [s]", 0.0, 1e6)
+        d("scenario", "", "Scenario file the launcher built these parameters from (information only)")
+        offset = d("trajectory.offset", [0.0, 0.0], "Constant part of q0 per joint [rad]")
+        amps = d("trajectory.amplitude", [0.0], "Sinusoid amplitudes [rad]")
+        freqs = d("trajectory.frequency", [0.0], "Sinusoid frequencies [rad/s]")
+        phases = d("trajectory.phase", [0.0], "Sinusoid phases [rad]")
+        joints = d("trajectory.joint", [0], "Joint index (0-based) of each sinusoid")
+        self.agent_ids = list(d("agent_ids", [1], "Followers whose progress paces lockstep"))
+        self.expected_subscribers = d("expected_subscribers", 0, "Subscribers the leader topic must have before start",
+                                      0, 100000)
+        self.window = d("window", cv.LOCKSTEP_WINDOW, "Lockstep: steps the leader may run ahead of the slowest agent",
+                        1, 10000)
+        self.start_wall_ns = d("start_wall_ns", 0, "Realtime: wall-clock epoch [ns] of t = 0")
+        self.report_path = d("report_path", "", "File to write the final counts to (JSON)")
+        self.trajectory = trajectory_from_parameters(offset, amps, freqs, phases, joints)
+        self.period_ns = round(period_s * 1e9)
+        self.period_s = period_s
+        self.steps = round(self.duration_s * 1e9) // self.period_ns
+        self.pub = self.create_publisher(JointState, cv.LEADER_TOPIC, cv.SAMPLE_QOS)
+        self.clock_pub = self.create_publisher(Clock, cv.CLOCK_TOPIC, cv.CLOCK_QOS) if self.mode == "lockstep" else None
+        self.published = {cv.LEADER_TOPIC: 0, cv.CLOCK_TOPIC: 0}
+        self.warn = ThrottledWarning(self.get_logger(), time.monotonic_ns)
+        self.agent_progress = {i: -1 for i in self.agent_ids}
+        self.next_k = 0
+        self.finished = False
+        self.exit_code = 0
+        self.started = False
+        if self.mode == "lockstep":
+            self.subs = [self.create_subscription(JointState, cv.state_topic(i),
+                                                  lambda m, i=i: self.on_agent(i, m), cv.SAMPLE_QOS)
+                         for i in self.agent_ids]
+        self.start_timer = self.create_timer(0.01, self.try_start)
+
+    def try_start(self) -> None:
+        if self.pub.get_subscription_count() < self.expected_subscribers:
+            return
+        if self.mode == "lockstep" and any(s.get_publisher_count() == 0 for s in self.subs):
+            return
+        self.started = True
+        self.start_timer.cancel()
+        if self.mode == "realtime":
+            self.create_timer(self.period_s, self.realtime_tick)
+        else:
+            self.pace()
+
+    def publish(self, k: int) -> None:
+        t = k * self.period_s
+        t_ns = k * self.period_ns
+        tr = self.trajectory
+        self.pub.publish(cv.encode_joint(0, t_ns, tr.position(t), tr.velocity(t), tr.acceleration(t)))
+        self.published[cv.LEADER_TOPIC] += 1
+        if self.clock_pub is not None:
+            self.clock_pub.publish(cv.encode_clock(t_ns))
+            self.published[cv.CLOCK_TOPIC] += 1
+
+    def on_agent(self, agent_id: int, msg: JointState) -> None:
+        try:
+            k = cv.step_of(cv.decode_joint(msg, agent_id, True).stamp_ns, self.period_ns)
+        except cv.MessageError as exc:
+            self.warn("malformed", f"dropped a message on {cv.state_topic(agent_id)}: {exc}")
+            return
+        if k > self.agent_progress[agent_id]:
+            self.agent_progress[agent_id] = k
+        self.pace()
+
+    def pace(self) -> None:
+        if not self.started:
+            return
+        slowest = min(self.agent_progress.values())
+        while self.next_k <= self.steps and self.next_k <= slowest + self.window:
+            self.publish(self.next_k)
+            self.next_k += 1
+        if slowest >= self.steps:
+            self.finished = True
+
+    def realtime_tick(self) -> None:
+        k = (time.time_ns() - self.start_wall_ns) // self.period_ns
+        if k > self.steps:
+            self.finished = True
+            return
+        if k >= self.next_k:
+            self.publish(k)
+            self.next_k = k + 1
+
+    def on_shutdown(self) -> None:
+        doc = {"node": "leader", "published": self.published}
+        print("published " + json.dumps(doc), flush=True)
+        if self.report_path:
+            Path(self.report_path).write_text(json.dumps(doc) + "\n")
+
+
+def main(args=None) -> None:
+    raise SystemExit(spin_node(LeaderNode, args))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,199 @@
+"""Topic names, QoS profiles and validated encode/decode of every message of the EL network.
+
+Every type is a standard one from common_interfaces, so that ``ros2 topic echo`` and rosbag2 on
+any Jazzy install read them:
+
+- agent state ``/el/agent_<i>/state``: sensor_msgs/JointState, position = q [rad],
+  velocity = dq [rad/s], effort = mean torque over the last period [N m];
+- agent estimate ``/el/agent_<i>/estimate``: sensor_msgs/JointState, position = r_hat [rad],
+  velocity = v_hat [rad/s], effort empty;
+- leader ``/el/leader/state``: sensor_msgs/JointState, position = q0, velocity = dq0,
+  effort = ddq0 [rad/s^2];
+- topology ``/el/topology``: diagnostic_msgs/DiagnosticArray, stamp = the time from which it
+  holds; status 'G_A' and 'G_B' list the edges 'j->i' with their weight, status 'schedule'
+  says sigma and until when the topology holds (``valid_until_ns``, -1 for ever);
+- ``/clock``: rosgraph_msgs/Clock in lockstep mode.
+
+The header stamp of a state or estimate is its sample time t_k; frame_id names the sender.
+Decoding validates lengths, finiteness, sender and stamp and raises :class:`MessageError`, so a
+malformed message never reaches an agent's state.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Iterable, Sequence
+
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+
+NS_PER_S = 1_000_000_000
+JOINT_NAMES = ("joint1", "joint2")
+LEADER_FRAME = "leader"
+TOPOLOGY_TOPIC = "/el/topology"
+LEADER_TOPIC = "/el/leader/state"
+CLOCK_TOPIC = "/clock"
+
+# Samples: reliable and deep enough that the lockstep run-ahead (LOCKSTEP_WINDOW steps) never
+# overwrites a sample before every subscriber has taken it.
+LOCKSTEP_WINDOW = 20
+SAMPLE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200, reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.VOLATILE)
+# Topology: a late joiner (ros2 topic echo, a recorder) still learns the graphs in force.
+TOPOLOGY_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
+CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.VOLATILE)
+
+
+class MessageError(ValueError):
+    """A received message is malformed; it must be dropped."""
+
+
+def agent_frame(agent_id: int) -> str:
+    return f"agent_{agent_id}"
+
+
+def state_topic(agent_id: int) -> str:
+    """Agent i's sampled state; agent 0 is the leader."""
+    return LEADER_TOPIC if agent_id == 0 else f"/el/agent_{agent_id}/state"
+
+
+def estimate_topic(agent_id: int) -> str:
+    """Agent i's leader estimate; the leader's 'estimate' is its state."""
+    return LEADER_TOPIC if agent_id == 0 else f"/el/agent_{agent_id}/estimate"
+
+
+def ns_to_time(t_ns: int) -> Time:
+    return Time(sec=t_ns // NS_PER_S, nanosec=t_ns % NS_PER_S)
+
+
+def time_to_ns(stamp: Time) -> int:
+    return stamp.sec * NS_PER_S + stamp.nanosec
+
+
+def _finite(values: Sequence[float], what: str, length: int) -> tuple[float, ...]:
+    if len(values) != length:
+        raise MessageError(f"{what} has {len(values)} entries, expected {length}")
+    out = tuple(float(v) for v in values)
+    if not all(math.isfinite(v) for v in out):
+        raise MessageError(f"{what} has a NaN or infinite entry: {out}")
+    return out
+
+
+@dataclass(frozen=True)
+class JointSample:
+    """A decoded JointState: sender id (0 = leader), stamp [ns], and up to three 2-vectors."""
+
+    sender: int
+    stamp_ns: int
+    position: tuple[float, ...]
+    velocity: tuple[float, ...]
+    effort: tuple[float, ...]
+
+
+def encode_joint(sender: int, t_ns: int, position: Sequence[float], velocity: Sequence[float],
+                 effort: Sequence[float] = ()) -> JointState:
+    msg = JointState()
+    msg.header.stamp = ns_to_time(t_ns)
+    msg.header.frame_id = LEADER_FRAME if sender == 0 else agent_frame(sender)
+    msg.name = list(JOINT_NAMES)
+    msg.position = [float(x) for x in position]
+    msg.velocity = [float(x) for x in velocity]
+    msg.effort = [float(x) for x in effort]
+    return msg
+
+
+def decode_joint(msg: JointState, expected_sender: int, with_effort: bool) -> JointSample:
+    """Validate and decode; raises :class:`MessageError` naming what is wrong."""
+    expected_frame = LEADER_FRAME if expected_sender == 0 else agent_frame(expected_sender)
+    if msg.header.frame_id != expected_frame:
+        raise MessageError(f"sender {msg.header.frame_id!r} on a topic of {expected_frame!r}")
+    if list(msg.name) != list(JOINT_NAMES):
+        raise MessageError(f"joint names {list(msg.name)} are not {list(JOINT_NAMES)}")
+    dof = len(JOINT_NAMES)
+    pos = _finite(msg.position, "position", dof)
+    vel = _finite(msg.velocity, "velocity", dof)
+    eff = _finite(msg.effort, "effort", dof) if with_effort else _finite(msg.effort, "effort", 0)
+    return JointSample(expected_sender, time_to_ns(msg.header.stamp), pos, vel, eff)
+
+
+def step_of(stamp_ns: int, period_ns: int) -> int:
+    """The sample index k of a stamp t_k = k h; raises if the stamp is not on the grid."""
+    if stamp_ns < 0 or stamp_ns % period_ns:
+        raise MessageError(f"stamp {stamp_ns} ns is not a multiple of the period {period_ns} ns")
+    return stamp_ns // period_ns
+
+
+def encode_clock(t_ns: int) -> Clock:
+    return Clock(clock=ns_to_time(t_ns))
+
+
+@dataclass(frozen=True)
+class TopologyUpdate:
+    """Edges (source, target, weight) of G_A and G_B holding on [from_ns, until_ns) (until -1: for ever)."""
+
+    from_ns: int
+    until_ns: int
+    sigma: int
+    sensing: tuple[tuple[int, int, float], ...]
+    estimate: tuple[tuple[int, int, float], ...]
+    sensing_outage: bool = False
+    estimate_outage: bool = False
+
+
+def _edge_values(edges: Iterable[tuple[int, int, float]]) -> list[KeyValue]:
+    return [KeyValue(key=f"{j}->{i}", value=repr(float(w))) for j, i, w in edges]
+
+
+def encode_topology(update: TopologyUpdate) -> DiagnosticArray:
+    msg = DiagnosticArray()
+    msg.header.stamp = ns_to_time(update.from_ns)
+    msg.header.frame_id = "el_topology"
+    ok = DiagnosticStatus.OK
+    msg.status = [
+        DiagnosticStatus(level=ok, name="G_A", hardware_id="sensing",
+                         message="outage" if update.sensing_outage else f"G_A,{update.sigma}",
+                         values=_edge_values(update.sensing)),
+        DiagnosticStatus(level=ok, name="G_B", hardware_id="estimate",
+                         message="outage" if update.estimate_outage else f"G_B,{update.sigma}",
+                         values=_edge_values(update.estimate)),
+        DiagnosticStatus(level=ok, name="schedule", hardware_id="el_topology", message=f"sigma={update.sigma}",
+                         values=[KeyValue(key="sigma", value=str(update.sigma)),
+                                 KeyValue(key="valid_until_ns", value=str(update.until_ns))]),
+    ]
+    return msg
+
+
+def _parse_edges(status: DiagnosticStatus, n_max: int) -> tuple[tuple[int, int, float], ...]:
+    edges = []
+    for kv in status.values:
+        try:
+            j_txt, i_txt = kv.key.split("->")
+            j, i, w = int(j_txt), int(i_txt), float(kv.value)
+        except ValueError as exc:
+            raise MessageError(f"{status.name}: edge {kv.key!r}={kv.value!r} is not 'j->i'=weight") from exc
+        if not (0 <= j <= n_max and 1 <= i <= n_max and j != i):
+            raise MessageError(f"{status.name}: edge {kv.key} names an unknown agent or enters the leader")
+        if not (math.isfinite(w) and w > 0):
+            raise MessageError(f"{status.name}: edge {kv.key} has weight {kv.value}")
+        edges.append((j, i, w))
+    return tuple(edges)
+
+
+def decode_topology(msg: DiagnosticArray, n_followers: int) -> TopologyUpdate:
+    by_name = {s.name: s for s in msg.status}
+    for name in ("G_A", "G_B", "schedule"):
+        if name not in by_name:
+            raise MessageError(f"topology message has no status {name!r}")
+    sched = {kv.key: kv.value for kv in by_name["schedule"].values}
+    try:
+        sigma, until = int(sched["sigma"]), int(sched["valid_until_ns"])
+    except (KeyError, ValueError) as exc:
+        raise MessageError(f"topology schedule {sched} lacks sigma or valid_until_ns") from exc
+    return TopologyUpdate(time_to_ns(msg.header.stamp), until, sigma,
+                          _parse_edges(by_name["G_A"], n_followers), _parse_edges(by_name["G_B"], n_followers),
+                          by_name["G_A"].message == "outage", by_name["G_B"].message == "outage")

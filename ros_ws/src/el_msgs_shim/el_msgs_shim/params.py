@@ -1,0 +1,43 @@
+"""Typed ROS parameter declaration with descriptors, shared by every node."""
+from __future__ import annotations
+
+from typing import Any, Optional
+
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+
+
+def declare(node, name: str, default: Any, description: str, low: Optional[float] = None,
+            high: Optional[float] = None) -> Any:
+    """Declare ``name`` with a typed default, a description and an optional range; return its value."""
+    desc = ParameterDescriptor(description=description)
+    if low is not None or high is not None:
+        if isinstance(default, bool):
+            pass
+        elif isinstance(default, int):
+            desc.integer_range = [IntegerRange(from_value=int(low if low is not None else -2 ** 62),
+                                               to_value=int(high if high is not None else 2 ** 62), step=0)]
+        elif isinstance(default, float):
+            desc.floating_point_range = [FloatingPointRange(from_value=float(low if low is not None else -1e300),
+                                                            to_value=float(high if high is not None else 1e300),
+                                                            step=0.0)]
+    return node.declare_parameter(name, default, desc).value
+
+
+class ThrottledWarning:
+    """At most one warning per ``period_s`` per kind, with a count of what was suppressed."""
+
+    def __init__(self, logger, clock_ns, period_s: float = 2.0) -> None:
+        self._logger, self._clock_ns, self._period_ns = logger, clock_ns, int(period_s * 1e9)
+        self._last: dict[str, int] = {}
+        self._suppressed: dict[str, int] = {}
+        self.total = 0
+
+    def __call__(self, kind: str, text: str) -> None:
+        self.total += 1
+        now = self._clock_ns()
+        if now - self._last.get(kind, -self._period_ns) >= self._period_ns:
+            extra = self._suppressed.pop(kind, 0)
+            self._logger.warning(text + (f" ({extra} more of this kind suppressed)" if extra else ""))
+            self._last[kind] = now
+        else:
+            self._suppressed[kind] = self._suppressed.get(kind, 0) + 1

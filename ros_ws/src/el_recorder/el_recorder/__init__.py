@@ -1,0 +1,1 @@
+"""Records every message of a run to an MCAP bag in rosbag2 layout."""

@@ -1,0 +1,1 @@
+"""Sensing and estimate graphs, switching, outages, and the topology manager node."""

@@ -1,0 +1,183 @@
+"""Sensing graphs G_A,j, estimate graphs G_B,j, the switching signal and outages, free of ROS.
+
+Node 0 is the leader, nodes 1..n the followers. An edge (j, i, w) means agent i receives from
+agent j with weight w > 0 (a_ij or b_ij = w). Times are integer nanoseconds, so that sigma(t)
+and the outage windows are exact at their edges whatever the sample period.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Iterable, Sequence
+
+import networkx as nx
+import numpy as np
+
+NS_PER_S = 1_000_000_000
+
+
+class TopologyError(ValueError):
+    """A graph or a switching description violates what the paper assumes."""
+
+
+@dataclass(frozen=True)
+class Edge:
+    """j -> i with weight [-]: agent ``target`` receives from agent ``source``."""
+
+    source: int
+    target: int
+    weight: float
+
+
+@dataclass(frozen=True)
+class Digraph:
+    """A weighted digraph on the leader 0 and followers 1..n."""
+
+    n_followers: int
+    edges: tuple[Edge, ...]
+
+    def __post_init__(self) -> None:
+        seen = set()
+        for e in self.edges:
+            for node in (e.source, e.target):
+                if not 0 <= node <= self.n_followers:
+                    raise TopologyError(f"edge {e.source}->{e.target}: agent {node} is not in 0..{self.n_followers}")
+            if e.source == e.target:
+                raise TopologyError(f"edge {e.source}->{e.target} is a self-loop")
+            if e.target == 0:
+                raise TopologyError(f"edge {e.source}->0 enters the leader; no edge may enter node 0")
+            if not (np.isfinite(e.weight) and e.weight > 0):
+                raise TopologyError(f"edge {e.source}->{e.target} has weight {e.weight!r}; weights must be positive")
+            if (e.source, e.target) in seen:
+                raise TopologyError(f"edge {e.source}->{e.target} is listed twice")
+            seen.add((e.source, e.target))
+
+    def in_edges(self, agent: int) -> tuple[Edge, ...]:
+        return tuple(e for e in self.edges if e.target == agent)
+
+    def to_networkx(self) -> nx.DiGraph:
+        g = nx.DiGraph()
+        g.add_nodes_from(range(self.n_followers + 1))
+        g.add_weighted_edges_from((e.source, e.target, e.weight) for e in self.edges)
+        return g
+
+    def has_leader_spanning_tree(self) -> bool:
+        """True if every follower is reachable from the leader (a directed spanning tree rooted at 0)."""
+        reach = nx.descendants(self.to_networkx(), 0)
+        return len(reach) == self.n_followers
+
+    def adjacency(self) -> np.ndarray:
+        """A with a_ij = weight of j -> i, shape (n+1, n+1)."""
+        a = np.zeros((self.n_followers + 1, self.n_followers + 1))
+        for e in self.edges:
+            a[e.target, e.source] = e.weight
+        return a
+
+    def laplacian(self) -> np.ndarray:
+        """L = diag(A 1) - A, shape (n+1, n+1); its first row is zero (no edge enters node 0)."""
+        a = self.adjacency()
+        return np.diag(a.sum(axis=1)) - a
+
+    def l22(self) -> np.ndarray:
+        """The follower block L_22 of eq:laplacian_partition, shape (n, n)."""
+        return self.laplacian()[1:, 1:]
+
+
+def lyapunov_gamma(l22: np.ndarray) -> np.ndarray:
+    """Diagonal Gamma > 0 with Gamma L22 + L22^T Gamma > 0 (Lemma cor:dst_laplacian_pd), as a vector.
+
+    For a graph with a spanning tree rooted at the leader L22 is a nonsingular M-matrix, so
+    x = L22^-1 1 > 0 and y = L22^-T 1 > 0, and Gamma = diag(y_i / x_i) makes the symmetric part
+    positive definite (Qu's construction). Scaled so that max gamma_i = 1, as the paper assumes.
+    """
+    ones = np.ones(l22.shape[0])
+    try:
+        x = np.linalg.solve(l22, ones)
+        y = np.linalg.solve(l22.T, ones)
+    except np.linalg.LinAlgError as exc:
+        raise TopologyError("L22 is singular: the graph has no spanning tree rooted at the leader") from exc
+    if np.any(x <= 0) or np.any(y <= 0):
+        raise TopologyError("L22 is not a nonsingular M-matrix: no spanning tree rooted at the leader")
+    gamma = y / x
+    return gamma / gamma.max()
+
+
+def lyapunov_x(l22: np.ndarray, gamma: np.ndarray | None = None) -> np.ndarray:
+    """X = Gamma L22 + L22^T Gamma, shape (n, n) (the paper's X before the Kronecker with I_p)."""
+    g = np.diag(lyapunov_gamma(l22) if gamma is None else gamma)
+    return g @ l22 + l22.T @ g
+
+
+@dataclass(frozen=True)
+class Outage:
+    """All edges of one graph family ('sensing' or 'estimate') vanish on [start, end) [ns]."""
+
+    family: str
+    start_ns: int
+    end_ns: int
+
+    def covers(self, t_ns: int) -> bool:
+        return self.start_ns <= t_ns < self.end_ns
+
+
+EMPTY: tuple[Edge, ...] = ()
+
+
+@dataclass(frozen=True)
+class TopologySchedule:
+    """G_A(t) = G_A,sigma(t) and G_B(t) = G_B,sigma(t), less the outages.
+
+    sigma(t) = order[floor((t - start) / period) mod len(order)] for t >= start, order[0] before.
+    Graph indices in ``order`` are 1-based, like the paper's j.
+    """
+
+    sensing: tuple[Digraph, ...]
+    estimate: tuple[Digraph, ...]
+    period_ns: int
+    order: tuple[int, ...]
+    start_ns: int = 0
+    outages: tuple[Outage, ...] = field(default_factory=tuple)
+
+    def sigma(self, t_ns: int) -> int:
+        """The graph index j in force at t [ns], 1-based."""
+        if t_ns < self.start_ns:
+            return self.order[0]
+        return self.order[((t_ns - self.start_ns) // self.period_ns) % len(self.order)]
+
+    def in_outage(self, family: str, t_ns: int) -> bool:
+        return any(o.family == family and o.covers(t_ns) for o in self.outages)
+
+    def sensing_edges(self, t_ns: int) -> tuple[Edge, ...]:
+        if self.in_outage("sensing", t_ns):
+            return EMPTY
+        return self.sensing[self.sigma(t_ns) - 1].edges
+
+    def estimate_edges(self, t_ns: int) -> tuple[Edge, ...]:
+        if self.in_outage("estimate", t_ns):
+            return EMPTY
+        return self.estimate[self.sigma(t_ns) - 1].edges
+
+    def change_times(self, end_ns: int) -> list[int]:
+        """Every instant in [0, end] [ns] at which the set of edges may change, sorted, 0 included."""
+        times = {0}
+        t = self.start_ns
+        while t <= end_ns:
+            if t >= 0:
+                times.add(t)
+            t += self.period_ns
+        for o in self.outages:
+            times.update(x for x in (o.start_ns, o.end_ns) if 0 <= x <= end_ns)
+        return sorted(times)
+
+    def possible_in_neighbours(self, family: str, agent: int) -> tuple[int, ...]:
+        """Every j that is an in-neighbour of ``agent`` in some graph of the family, sorted."""
+        graphs = self.sensing if family == "sensing" else self.estimate
+        return tuple(sorted({e.source for g in graphs for e in g.edges if e.target == agent}))
+
+
+def edges_from_pairs(pairs: Iterable[Sequence[float]], default_weight: float, n_followers: int) -> Digraph:
+    """Build a :class:`Digraph` from [j, i] or [j, i, w] lists."""
+    edges = []
+    for p in pairs:
+        w = float(p[2]) if len(p) == 3 else float(default_weight)
+        edges.append(Edge(int(p[0]), int(p[1]), w))
+    return Digraph(n_followers, tuple(edges))

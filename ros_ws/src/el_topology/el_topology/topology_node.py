@@ -1,0 +1,122 @@
+"""The topology manager's ROS 2 node: decides which G_A and G_B edges exist and publishes each
+change on /el/topology with the time from which, and until which, it holds.
+
+Lockstep: it follows /clock and keeps the next change published before simulated time reaches
+it. Realtime: it switches on the wall clock.
+"""
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+
+from el_msgs_shim import conventions as cv
+from el_msgs_shim.params import declare
+from el_msgs_shim.runtime import spin_node
+from el_topology.graphs import NS_PER_S, Digraph, Edge, Outage, TopologySchedule
+
+
+def format_graph(g: Digraph) -> str:
+    """'0->1:5.0 1->2:5.0': one graph as one string parameter."""
+    return " ".join(f"{e.source}->{e.target}:{e.weight!r}" for e in g.edges)
+
+
+def parse_graph(text: str, n: int) -> Digraph:
+    edges = []
+    for item in text.split():
+        pair, w = item.split(":")
+        j, i = pair.split("->")
+        edges.append(Edge(int(j), int(i), float(w)))
+    return Digraph(n, tuple(edges))
+
+
+def schedule_updates(schedule: TopologySchedule, end_ns: int) -> list[cv.TopologyUpdate]:
+    """Every topology change of [0, end] as an update holding until the next one."""
+    times = schedule.change_times(end_ns)
+    out = []
+    for a, b in zip(times, times[1:] + [-1]):
+        sens = tuple((e.source, e.target, e.weight) for e in schedule.sensing_edges(a))
+        est = tuple((e.source, e.target, e.weight) for e in schedule.estimate_edges(a))
+        out.append(cv.TopologyUpdate(a, b, schedule.sigma(a), sens, est,
+                                     schedule.in_outage("sensing", a), schedule.in_outage("estimate", a)))
+    return out
+
+
+class TopologyNode(Node):
+    def __init__(self) -> None:
+        super().__init__("topology_manager")
+        d = lambda *a, **k: declare(self, *a, **k)  # noqa: E731
+        self.mode = d("mode", "lockstep", "lockstep (follows /clock) or realtime (wall clock)")
+        d("scenario", "", "Scenario file the launcher built these parameters from (information only)")
+        n = d("n_followers", 5, "Number of followers", 1, 100000)
+        sensing = d("sensing_graphs", ["0->1:1.0"], "G_A,j as 'j->i:weight ...', one string per graph")
+        estimate = d("estimate_graphs", ["0->1:1.0"], "G_B,j as 'j->i:weight ...', one string per graph")
+        period = d("switch_period_s", 1.0, "Switching period of sigma(t) [s]", 1e-9, 1e9)
+        order = d("switch_order", [1], "sigma's cycle of graph indices (1-based)")
+        start = d("switch_start_s", 0.0, "Time of the first switch [s]", 0.0, 1e9)
+        outages = d("outages", [""], "'estimate|sensing start_s end_s' per outage")
+        self.duration_s = d("duration_s", 40.0, "Run length [s]", 0.0, 1e6)
+        self.start_wall_ns = d("start_wall_ns", 0, "Realtime: wall-clock epoch [ns] of t = 0")
+        self.expected_subscribers = d("expected_subscribers", 0, "Subscribers /el/topology must have first", 0, 100000)
+        self.report_path = d("report_path", "", "File to write the final counts to (JSON)")
+        outs = []
+        for text in outages:
+            if text.strip():
+                fam, a, b = text.split()
+                outs.append(Outage(fam, round(float(a) * NS_PER_S), round(float(b) * NS_PER_S)))
+        self.schedule = TopologySchedule(tuple(parse_graph(g, n) for g in sensing),
+                                         tuple(parse_graph(g, n) for g in estimate), round(period * NS_PER_S),
+                                         tuple(order), round(start * NS_PER_S), tuple(outs))
+        self.end_ns = round(self.duration_s * NS_PER_S)
+        self.updates = schedule_updates(self.schedule, self.end_ns)
+        self.next_update = 0
+        self.pub = self.create_publisher(DiagnosticArray, cv.TOPOLOGY_TOPIC, cv.TOPOLOGY_QOS)
+        self.published = {cv.TOPOLOGY_TOPIC: 0}
+        self.finished = False
+        self.exit_code = 0
+        if self.mode == "lockstep":
+            self.create_subscription(Clock, cv.CLOCK_TOPIC, self.on_clock, cv.CLOCK_QOS)
+        self.start_timer = self.create_timer(0.01, self.try_start)
+
+    def try_start(self) -> None:
+        if self.pub.get_subscription_count() < self.expected_subscribers:
+            return
+        self.start_timer.cancel()
+        self.publish_until(0)
+        if self.mode == "realtime":
+            self.create_timer(0.001, lambda: self.publish_until((time.time_ns() - self.start_wall_ns)))
+
+    def publish_until(self, t_ns: int) -> None:
+        """Publish every update that starts at or before t, and the one after it (one change ahead)."""
+        lookahead = 1 if self.mode == "lockstep" else 0
+        while self.next_update < len(self.updates):
+            nxt = self.updates[self.next_update]
+            prev_from = self.updates[self.next_update - 1].from_ns if self.next_update else -1
+            if nxt.from_ns > t_ns and not (lookahead and prev_from <= t_ns):
+                break
+            self.pub.publish(cv.encode_topology(nxt))
+            self.published[cv.TOPOLOGY_TOPIC] += 1
+            self.next_update += 1
+        if t_ns >= self.end_ns:
+            self.finished = True
+
+    def on_clock(self, msg: Clock) -> None:
+        self.publish_until(cv.time_to_ns(msg.clock))
+
+    def on_shutdown(self) -> None:
+        doc = {"node": "topology_manager", "published": self.published}
+        print("published " + json.dumps(doc), flush=True)
+        if self.report_path:
+            Path(self.report_path).write_text(json.dumps(doc) + "\n")
+
+
+def main(args=None) -> None:
+    raise SystemExit(spin_node(TopologyNode, args))
+
+
+if __name__ == "__main__":
+    main()
