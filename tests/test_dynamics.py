@@ -1,0 +1,62 @@
+"""Tier 1: the arm model's structural properties and the integrator."""
+import math
+
+import numpy as np
+import pytest
+
+from el_agent.dynamics import TwoLinkArm
+from el_agent.plant import SinusoidalDisturbance, semi_implicit_euler_step
+from el_bringup.scenario import load_scenario
+
+ARMS = [a.arm for a in load_scenario(__import__("conftest").SCENARIOS / "paper.yaml").agents]
+
+
+@pytest.mark.parametrize("arm", ARMS, ids=[f"agent{i + 1}" for i in range(len(ARMS))])
+def test_mass_matrix_symmetric_positive_definite(arm):
+    rng = np.random.default_rng(1)
+    for q in rng.uniform(-math.pi, math.pi, size=(500, 2)):
+        m = arm.mass_matrix(q)
+        assert np.array_equal(m, m.T)
+        assert np.linalg.eigvalsh(m)[0] > 0
+
+
+@pytest.mark.parametrize("arm", ARMS, ids=[f"agent{i + 1}" for i in range(len(ARMS))])
+def test_mdot_minus_2c_is_skew(arm):
+    """Property P3, with dM/dt from a central difference along the motion (independent of C)."""
+    rng = np.random.default_rng(2)
+    h = 1e-6
+    for _ in range(300):
+        q = rng.uniform(-math.pi, math.pi, 2)
+        dq = rng.uniform(-5, 5, 2)
+        mdot = (arm.mass_matrix(q + h * dq) - arm.mass_matrix(q - h * dq)) / (2 * h)
+        n = mdot - 2 * arm.coriolis(q, dq)
+        assert np.allclose(n, -n.T, atol=1e-6)
+
+
+def test_acceleration_matches_matrix_form():
+    arm = ARMS[3]
+    rng = np.random.default_rng(3)
+    for _ in range(100):
+        q, dq, u = rng.normal(size=2), rng.normal(size=2), rng.normal(size=2)
+        expected = np.linalg.solve(arm.mass_matrix(q), u - arm.coriolis(q, dq) @ dq - arm.gravity(q))
+        assert np.allclose(arm.acceleration(*q, *dq, *u), expected, rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("arm", ARMS[:2] + ARMS[3:4])
+def test_free_arm_without_gravity_keeps_its_energy(arm):
+    """Unforced, undisturbed, g = 0: energy stays within 0.1 % over 10 s of 0.1 ms steps."""
+    free = TwoLinkArm(arm.m1, arm.m2, arm.l1, arm.l2, arm.lc1, arm.lc2, arm.I1, arm.I2, g=0.0)
+    q, dq = (0.3, -0.7), (1.5, -2.0)
+    e0 = free.energy(q, dq)
+    zero = SinusoidalDisturbance.none()(0.0)
+    worst = 0.0
+    for _ in range(100_000):
+        q, dq = semi_implicit_euler_step(free, q, dq, (0.0, 0.0), zero, 1e-4)
+        worst = max(worst, abs(free.energy(q, dq) - e0))
+    assert worst < 1e-3 * e0
+
+
+def test_paper_disturbance():
+    z = SinusoidalDisturbance.paper(3)
+    t = 2.7
+    assert z(t) == pytest.approx((math.sin(0.3 * t), math.cos(0.3 * t)), abs=1e-15)

@@ -1,0 +1,88 @@
+"""Tier 1 and 2: message conventions round trip and validate; the lockstep inbox."""
+import math
+
+import pytest
+from rclpy.serialization import deserialize_message, serialize_message
+from sensor_msgs.msg import JointState
+from diagnostic_msgs.msg import DiagnosticArray
+
+from el_agent.inbox import Inbox, RejectedSample, Topology
+from el_msgs_shim import conventions as cv
+from el_topology.graphs import Edge
+
+
+def test_joint_round_trip_through_cdr():
+    msg = cv.encode_joint(3, 1_234_000_000, (0.1, -0.2), (1.5, 2.5), (3.0, -4.0))
+    back = deserialize_message(serialize_message(msg), JointState)
+    s = cv.decode_joint(back, 3, with_effort=True)
+    assert (s.sender, s.stamp_ns, s.position, s.velocity, s.effort) == (3, 1_234_000_000, (0.1, -0.2),
+                                                                       (1.5, 2.5), (3.0, -4.0))
+    assert cv.step_of(s.stamp_ns, 1_000_000) == 1234
+
+
+@pytest.mark.parametrize("mutate,needle", [
+    (lambda m: setattr(m, "position", [0.1]), "position has 1 entries"),
+    (lambda m: setattr(m, "velocity", [math.nan, 0.0]), "NaN or infinite"),
+    (lambda m: setattr(m, "effort", [math.inf, 0.0]), "NaN or infinite"),
+    (lambda m: setattr(m.header, "frame_id", "agent_9"), "sender"),
+    (lambda m: setattr(m, "name", ["a", "b"]), "joint names"),
+])
+def test_malformed_joint_rejected(mutate, needle):
+    msg = cv.encode_joint(2, 0, (0.0, 0.0), (0.0, 0.0), (0.0, 0.0))
+    mutate(msg)
+    with pytest.raises(cv.MessageError, match=needle):
+        cv.decode_joint(msg, 2, with_effort=True)
+
+
+def test_off_grid_stamp_rejected():
+    with pytest.raises(cv.MessageError):
+        cv.step_of(1_500_000, 1_000_000)
+
+
+def test_topology_round_trip():
+    up = cv.TopologyUpdate(10_000_000_000, 11_000_000_000, 2, ((0, 2, 5.0), (2, 1, 5.0)), (), False, True)
+    back = cv.decode_topology(deserialize_message(serialize_message(cv.encode_topology(up)), DiagnosticArray), 5)
+    assert back == up
+
+
+def _inbox():
+    box = Inbox(agent_id=2, period_ns=1_000_000, horizon=10)
+    # A cycle 1 <-> 2 in G_A and an empty G_B.
+    box.add_topology(Topology(0, -1, (Edge(1, 2, 5.0), Edge(2, 1, 5.0)), ()))
+    return box
+
+
+def test_inbox_waits_for_leader_and_in_neighbours_only():
+    box = _inbox()
+    assert box.ready() is None
+    box.add_leader(0, (0.0, 0.0), (0.0, 0.0))
+    assert box.ready() is None            # agent 1's state of step 0 is missing
+    box.add_estimate(1, 0, (1.0, 1.0), (0.0, 0.0))
+    assert box.ready() is None            # an estimate is not a state
+    box.add_state(1, 0, (0.5, 0.5), (0.0, 0.0))
+    topo, samples = box.ready()
+    assert samples[1].q == (0.5, 0.5)
+    box.advance()
+    assert box.next_step == 1 and box.ready() is None
+
+
+def test_inbox_rejects_repeats_and_far_future():
+    box = _inbox()
+    box.add_state(1, 0, (0.0, 0.0), (0.0, 0.0))
+    with pytest.raises(RejectedSample):
+        box.add_state(1, 0, (9.0, 9.0), (0.0, 0.0))
+    with pytest.raises(RejectedSample):
+        box.add_state(3, 50, (0.0, 0.0), (0.0, 0.0))
+
+
+def test_inbox_agent_without_in_neighbours_follows_leader_pace():
+    box = Inbox(agent_id=2, period_ns=1_000_000, horizon=10)
+    box.add_topology(Topology(0, 2_000_000, (), ()))
+    for k in range(3):
+        box.add_leader(k, (0.0, 0.0), (0.0, 0.0))
+    assert box.ready() is not None
+    box.advance()
+    box.advance()
+    assert box.ready() is None            # the topology for t = 2 ms has not come yet
+    box.add_topology(Topology(2_000_000, -1, (), ()))
+    assert box.ready() is not None
