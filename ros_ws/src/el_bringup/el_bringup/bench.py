@@ -1,0 +1,69 @@
+"""scripts/el bench [reference|lockstep|all]: speed, as ratios against a baseline measured in
+the same invocation (never in a timed test)."""
+from __future__ import annotations
+
+import tempfile
+import time
+from pathlib import Path
+
+
+def _plant_only_baseline(sc) -> float:
+    """Seconds for the bare arm steps of the run (no controller, observer or network): the floor."""
+    from el_agent.plant import semi_implicit_euler_step
+    arm = sc.agents[0].arm
+    q, dq = (0.0, 0.0), (0.0, 0.0)
+    steps = sc.n_steps * sc.substeps
+    dt = sc.physics_step_s
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        q, dq = semi_implicit_euler_step(arm, q, dq, (0.0, 0.0), (0.0, 0.0), dt)
+    return (time.perf_counter() - t0) * len(sc.agents)
+
+
+def bench_reference(duration=None) -> float:
+    from el_bringup.reference import run_reference
+    from el_bringup.cli import _load
+    sc = _load("paper", duration)
+    floor = _plant_only_baseline(sc)
+    t0 = time.perf_counter()
+    run_reference(sc)
+    wall = time.perf_counter() - t0
+    print(f"reference  paper {sc.duration_s:g} s, {len(sc.agents)} agents, {sc.substeps} physics steps/period: "
+          f"{wall:.2f} s wall (target < 30 s), real-time factor {sc.duration_s / wall:.2f}, "
+          f"{wall / floor:.2f} x the bare plant steps ({floor:.2f} s)")
+    return wall
+
+
+def bench_lockstep(duration=None) -> None:
+    from el_bringup.cli import _load
+    from el_bringup.launcher import run
+    from el_bringup.reference import run_reference
+    from el_bringup.scenario import parse_scenario
+    cut = duration or 3.0
+    base = _load("paper")
+    cases = [("paper (5 agents)", base.with_duration(cut))]
+    for n in (10, 20):
+        raw = {k: v for k, v in base.raw.items() if k not in ("agents", "graphs", "name")}
+        raw.update(name=f"generated{n}", generate={"agents": n, "seed": 1}, duration_s=cut)
+        raw.pop("expect_claims", None)
+        cases.append((f"generated ({n} agents)", parse_scenario(raw, f"<generated {n}>")))
+    for label, sc in cases:
+        t0 = time.perf_counter()
+        run_reference(sc)
+        ref = time.perf_counter() - t0
+        with tempfile.TemporaryDirectory() as tmp:
+            res = run(sc, Path(tmp), "lockstep", quiet=True, record=False)
+        edges = sum(len(g.edges) for g in sc.topology.sensing + sc.topology.estimate) / len(sc.topology.sensing)
+        print(f"lockstep   {label}: {sc.duration_s:g} s simulated in {res['wall_s']:.1f} s wall -> real-time factor "
+              f"{sc.duration_s / res['wall_s']:.3f}; reference run {ref:.2f} s (lockstep / reference = "
+              f"{res['wall_s'] / ref:.1f}); {edges:.0f} edges per graph pair, "
+              f"{res['wall_s'] / sc.n_steps / edges * 1e6:.0f} us wall per step per edge")
+
+
+def main(args) -> int:
+    what = args.what
+    if what in ("reference", "all"):
+        bench_reference(args.duration)
+    if what in ("lockstep", "all"):
+        bench_lockstep(args.duration)
+    return 0

@@ -1,0 +1,27 @@
+"""Run in its own process on a run's domain: what ros2cli would show (topics, types, QoS, rates)."""
+import json
+import sys
+import time
+
+import rclpy
+from rclpy.qos import qos_profile_sensor_data
+
+rclpy.init()
+node = rclpy.create_node("graph_probe")
+want = set(sys.argv[1].split(","))
+deadline = time.monotonic() + 30
+seen = {}
+while time.monotonic() < deadline:
+    rclpy.spin_once(node, timeout_sec=0.1)
+    seen = dict(node.get_topic_names_and_types())
+    if want <= set(seen) and all(node.count_publishers(t) > 0 for t in want):
+        break
+out = {}
+for topic in sorted(want & set(seen)):
+    infos = node.get_publishers_info_by_topic(topic)
+    out[topic] = {"types": seen[topic], "publishers": [i.node_name for i in infos],
+                  "qos": [{"reliability": i.qos_profile.reliability.name, "durability": i.qos_profile.durability.name,
+                           "history": i.qos_profile.history.name, "depth": i.qos_profile.depth} for i in infos]}
+print(json.dumps(out))
+node.destroy_node()
+rclpy.try_shutdown()

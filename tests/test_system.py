@@ -1,0 +1,182 @@
+"""Tier 3: the distributed system as real processes on real DDS, each test on its own domain."""
+import json
+import re
+import signal
+import subprocess
+import time
+
+import numpy as np
+import pytest
+import yaml
+
+from el_bringup.launcher import DomainLease, collect_trajectories
+from el_bringup.reference import run_reference
+from el_bringup.scenario import load_scenario
+from conftest import SCENARIOS
+from sysutil import ROOT, el, el_popen, node_processes, probe_env, python
+
+CUT = 3.0
+
+
+@pytest.fixture(scope="module")
+def reference_cut():
+    sc = load_scenario(SCENARIOS / "paper.yaml").with_duration(CUT)
+    return sc, run_reference(sc)
+
+
+@pytest.fixture(scope="module")
+def lockstep_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("lockstep") / "run"
+    res = el("run", SCENARIOS / "paper.yaml", "--duration", CUT, "--out", out)
+    assert res.returncode == 0, res.stdout + res.stderr
+    return out
+
+
+def _compare(a, b):
+    return {n: float(np.max(np.abs(getattr(a, n) - getattr(b, n)))) for n in ("q", "dq", "effort", "r_hat", "v_hat")}
+
+
+def test_lockstep_equals_reference(lockstep_run, reference_cut):
+    sc, ref = reference_cut
+    got = collect_trajectories(sc, lockstep_run)
+    for name in ("q", "dq", "r_hat", "v_hat", "effort"):
+        assert not np.isnan(getattr(got, name)).any(), f"{name}: a step is missing"
+    diffs = _compare(got, ref)
+    assert max(diffs.values()) <= 1e-9, diffs
+    doc = json.loads((lockstep_run / "metrics.json").read_text())
+    assert doc["mode"] == "lockstep" and len(doc["per_second"]["err_q_max"]) == 3
+
+
+def test_two_lockstep_runs_identical(lockstep_run, tmp_path, reference_cut):
+    res = el("run", SCENARIOS / "paper.yaml", "--duration", CUT, "--out", tmp_path / "again")
+    assert res.returncode == 0, res.stdout + res.stderr
+    sc, _ = reference_cut
+    diffs = _compare(collect_trajectories(sc, lockstep_run), collect_trajectories(sc, tmp_path / "again"))
+    assert max(diffs.values()) == 0.0, diffs
+
+
+def readme_topic_table():
+    rows = {}
+    for line in (ROOT / "README.md").read_text().splitlines():
+        m = re.match(r"\|\s*`([^`]+)`\s*\|\s*`([^`]+)`\s*\|([^|]*)\|([^|]*)\|([^|]*)\|", line)
+        if m and m.group(1).startswith("/"):
+            rows[m.group(1).replace("<i>", "{i}")] = {"type": m.group(2), "publisher": m.group(3).strip(),
+                                                       "qos": m.group(5).strip()}
+    return rows
+
+
+def test_topics_types_and_qos_match_readme(tmp_path):
+    table = readme_topic_table()
+    assert len(table) >= 5
+    expected = {}
+    for name, row in table.items():
+        if "{i}" in name:
+            for i in range(1, 6):
+                expected[name.format(i=i)] = row
+        else:
+            expected[name] = row
+    lease = DomainLease()
+    domain = lease.domain_id
+    lease.release()
+    run = el_popen("run", SCENARIOS / "paper.yaml", "--duration", 2.0, "--out", tmp_path / "run", "--domain-id",
+                   domain)
+    try:
+        probe = subprocess.run([python(), str(ROOT / "tests" / "probe_graph.py"), ",".join(sorted(expected))],
+                               capture_output=True, text=True, timeout=60, env=probe_env(domain))
+        seen = json.loads(probe.stdout.strip().splitlines()[-1])
+    finally:
+        run.wait(timeout=120)
+    assert set(seen) == set(expected), probe.stderr
+    for topic, row in expected.items():
+        info = seen[topic]
+        assert info["types"] == [row["type"]], topic
+        assert any(row["publisher"].replace("<i>", topic.split("_")[-1].split("/")[0]) in p or row["publisher"] in p
+                   for p in info["publishers"]), (topic, info["publishers"])
+        want = row["qos"].lower()
+        for q in info["qos"]:
+            assert q["reliability"].lower() in want and q["durability"].lower() in want, (topic, q, want)
+
+
+def test_killed_agent_is_reported_and_nothing_is_left(tmp_path):
+    out = tmp_path / "run"
+    run = el_popen("run", SCENARIOS / "paper.yaml", "--duration", 20, "--out", out)
+    try:
+        deadline = time.monotonic() + 60
+        victim = None
+        while time.monotonic() < deadline and victim is None:
+            for line in node_processes(out):
+                if "agent_3.yaml" in line and (out / "samples" / "agent_3.progress").exists():
+                    victim = int(line.split()[0])
+            time.sleep(0.2)
+        assert victim, "agent_3 never started"
+        time.sleep(1.0)
+        subprocess.run(["kill", "-9", str(victim)])
+        text, _ = run.communicate(timeout=60)
+    finally:
+        if run.poll() is None:
+            run.kill()
+    assert run.returncode != 0
+    assert "agent_3" in text and "died" in text
+    assert node_processes(out) == []
+
+
+def test_sigint_ends_run_cleanly(tmp_path):
+    out = tmp_path / "run"
+    run = el_popen("run", SCENARIOS / "paper.yaml", "--duration", 20, "--out", out)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and not (out / "samples" / "agent_1.progress").exists():
+        time.sleep(0.2)
+    time.sleep(1.0)
+    run.send_signal(signal.SIGINT)
+    text, _ = run.communicate(timeout=60)
+    assert run.returncode == 130, text
+    assert "interrupted" in text
+    assert node_processes(out) == []
+    # Each agent saved what it had sent before it stopped.
+    assert (out / "samples" / "agent_1.npz").exists()
+
+
+def test_bad_scenario_refused_before_any_process(tmp_path):
+    data = yaml.safe_load((SCENARIOS / "paper.yaml").read_text())
+    data["controller"]["eta"] = -16
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(yaml.safe_dump(data))
+    res = el("run", bad, "--out", tmp_path / "run", timeout=60)
+    assert res.returncode == 2
+    assert "controller.eta" in res.stderr and "must be positive" in res.stderr
+    assert not (tmp_path / "run").exists()
+
+
+def test_malformed_messages_dropped_and_results_unchanged(tmp_path, reference_cut):
+    lease = DomainLease()
+    domain = lease.domain_id
+    lease.release()
+    out = tmp_path / "run"
+    run = el_popen("run", SCENARIOS / "paper.yaml", "--duration", CUT, "--out", out, "--domain-id", domain)
+    env = probe_env(domain)
+    env["PYTHONPATH"] = ":".join(str(p) for p in sorted((ROOT / "ros_ws" / "src").iterdir()))
+    inject = subprocess.run([python(), str(ROOT / "tests" / "inject_malformed.py"), "8"], capture_output=True,
+                            text=True, timeout=60, env=env)
+    text, _ = run.communicate(timeout=120)
+    assert run.returncode == 0, text
+    assert int(inject.stdout.strip()) > 0, inject.stderr
+    sc, ref = reference_cut
+    diffs = _compare(collect_trajectories(sc, out), ref)
+    assert max(diffs.values()) <= 1e-9, diffs
+    dropped = sum(json.loads((out / "reports" / f"agent_{i}.json").read_text())["dropped"] for i in range(1, 6))
+    assert dropped > 0
+    assert "dropped a message" in (out / "logs" / "agent_2.log").read_text() + \
+        (out / "logs" / "agent_3.log").read_text() + (out / "logs" / "agent_1.log").read_text()
+
+
+def test_realtime_reaches_rate_at_200_hz(tmp_path):
+    data = yaml.safe_load((SCENARIOS / "paper.yaml").read_text())
+    data.update(name="paper_200hz", communication_period_s=0.005, duration_s=3.0)
+    sc_path = tmp_path / "paper_200hz.yaml"
+    sc_path.write_text(yaml.safe_dump(data))
+    out = tmp_path / "run"
+    res = el("run", sc_path, "--mode", "realtime", "--out", out, timeout=120)
+    assert res.returncode == 0, res.stdout + res.stderr
+    for i in range(1, 6):
+        rep = json.loads((out / "reports" / f"agent_{i}.json").read_text())["realtime"]
+        assert rep["achieved_rate_hz"] >= 0.9 * 200.0, (i, rep)
