@@ -14,7 +14,8 @@ seen = {}
 while time.monotonic() < deadline:
     rclpy.spin_once(node, timeout_sec=0.1)
     seen = dict(node.get_topic_names_and_types())
-    if want <= set(seen) and all(node.count_publishers(t) > 0 for t in want):
+    if want <= set(seen) and all(node.count_publishers(t) > 0 for t in want) and not any(
+            i.node_name.startswith("_NODE_NAME_UNKNOWN") for t in want for i in node.get_publishers_info_by_topic(t)):
         break
 out = {}
 for topic in sorted(want & set(seen)):

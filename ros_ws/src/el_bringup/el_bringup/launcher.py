@@ -119,7 +119,7 @@ def node_specs(sc: Scenario, mode: str, out: Path, start_wall_ns: int, record: b
                "disturbance.phase": list(a.disturbance.phase)},
             n_followers=len(ids), sensing_sources=sens or [0], estimate_sources=est or [0],
             # The state topic is also read by the leader (pace); both topics by the recorder.
-            expected_state_subscribers=state_listeners + 1 + extra,
+            expected_state_subscribers=state_listeners + (1 if mode == "lockstep" else 0) + extra,
             expected_estimate_subscribers=estimate_listeners + extra,
             report_path=str(out / "reports" / f"agent_{i}.json"),
             samples_path=str(out / "samples" / f"agent_{i}.npz"))))
@@ -130,6 +130,13 @@ def write_params(spec: NodeSpec, out: Path) -> Path:
     path = out / "params" / f"{spec.name}.yaml"
     path.write_text(yaml.safe_dump({spec.name: {"ros__parameters": spec.params}}, sort_keys=True))
     return path
+
+
+def _die_with_parent() -> None:
+    """In the child: get SIGTERM if the launcher dies, even by SIGKILL, so no node is left behind."""
+    import ctypes
+    PR_SET_PDEATHSIG = 1
+    ctypes.CDLL("libc.so.6", use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
 
 
 class Launcher:
@@ -149,7 +156,7 @@ class Launcher:
                "--params-file", str(params)]
         # Own session: a terminal's Ctrl-C reaches the launcher only, which then stops the children in order.
         self.children[spec.name] = subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT, env=self.env,
-                                                    start_new_session=True)
+                                                    start_new_session=True, preexec_fn=_die_with_parent)
         fh.close()
 
     def tail(self, name: str, lines: int = 15) -> str:
