@@ -23,6 +23,15 @@ from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import JointState
 
 
+class FreshParts:
+    """A neighbour's latest state and estimate parts that are fresh enough to use (realtime)."""
+
+    __slots__ = ("q", "dq", "r_hat", "v_hat")
+
+    def __init__(self) -> None:
+        self.q = self.dq = self.r_hat = self.v_hat = None
+
+
 def topology_from_update(update: cv.TopologyUpdate) -> Topology:
     return Topology(update.from_ns, update.until_ns, tuple(Edge(*e) for e in update.sensing),
                     tuple(Edge(*e) for e in update.estimate))
@@ -250,16 +259,12 @@ class AgentNode(Node):
     def _fresh_samples(self, t_ns: int) -> dict:
         limit = self.stale_periods * self.period_ns
         out: dict = {}
-
-        class P:
-            q = dq = r_hat = v_hat = None
-
         for j, s in self.latest_state.items():
             if abs(t_ns - s.stamp_ns) <= limit:
-                out.setdefault(j, P()).q, out[j].dq = s.position, s.velocity
+                out.setdefault(j, FreshParts()).q, out[j].dq = s.position, s.velocity
         for j, s in self.latest_estimate.items():
             if abs(t_ns - s.stamp_ns) <= limit:
-                p = out.setdefault(j, P())
+                p = out.setdefault(j, FreshParts())
                 p.r_hat, p.v_hat = s.position, s.velocity
         return out
 
