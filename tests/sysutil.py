@@ -19,9 +19,23 @@ def el_popen(*args, **kw) -> subprocess.Popen:
 
 
 def node_processes(run_dir: Path) -> list[str]:
-    """Processes still alive whose command line names this run's params files."""
-    out = subprocess.run(["ps", "-eo", "pid=,args="], capture_output=True, text=True).stdout
-    return [line for line in out.splitlines() if str(run_dir / "params") in line]
+    """Processes still alive whose command line names this run's params files, as "pid cmdline".
+
+    Read from /proc rather than ps, whose output is cut to the terminal width when piped."""
+    marker = str(run_dir / "params")
+    found = []
+    for proc in Path("/proc").iterdir():
+        if not proc.name.isdigit():
+            continue
+        try:
+            cmdline = (proc / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+            state = next((ln for ln in (proc / "status").read_text().splitlines() if ln.startswith("State:")), "")
+        except OSError:
+            continue
+        # A zombie has exited; it only waits for its parent to reap it.
+        if marker in cmdline and "zombie" not in state:
+            found.append(f"{proc.name} {cmdline}")
+    return found
 
 
 def probe_env(domain_id: int) -> dict:

@@ -101,8 +101,6 @@ def test_topics_types_and_qos_match_readme(tmp_path):
             assert q["reliability"].lower() in want and q["durability"].lower() in want, (topic, q, want)
 
 
-@pytest.mark.xfail(strict=False, reason="known gap (issue 3 open): the test does not yet find the agent's pid "
-                   "while the run goes on; the launcher's death report itself is untested")
 def test_killed_agent_is_reported_and_nothing_is_left(tmp_path):
     out = tmp_path / "run"
     run = el_popen("run", SCENARIOS / "paper.yaml", "--duration", 20, "--out", out)
