@@ -173,8 +173,6 @@ def test_malformed_messages_dropped_and_results_unchanged(tmp_path, reference_cu
         (out / "logs" / "agent_3.log").read_text() + (out / "logs" / "agent_1.log").read_text()
 
 
-@pytest.mark.xfail(strict=False, reason="known gap (issue 3 open): realtime agents reach about 80 Hz of 200 Hz "
-                   "on 2 cores; per-message Python overhead limits them")
 def test_realtime_reaches_rate_at_200_hz(tmp_path):
     data = yaml.safe_load((SCENARIOS / "paper.yaml").read_text())
     data.update(name="paper_200hz", communication_period_s=0.005, duration_s=3.0)
@@ -186,3 +184,7 @@ def test_realtime_reaches_rate_at_200_hz(tmp_path):
     for i in range(1, 6):
         rep = json.loads((out / "reports" / f"agent_{i}.json").read_text())["realtime"]
         assert rep["achieved_rate_hz"] >= 0.9 * 200.0, (i, rep)
+        # Every agent ran from the common t = 0 (the start barrier), none joined late.
+        assert rep["ticks"] >= 0.9 * 600, (i, rep)
+    doc = json.loads((out / "metrics.json").read_text())
+    assert doc["mode"] == "realtime" and all(c["pass"] is None for c in doc["claims"])

@@ -21,6 +21,7 @@ from el_msgs_shim.runtime import spin_node
 from el_topology.graphs import Edge
 from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Header
 
 
 class FreshParts:
@@ -75,7 +76,8 @@ class AgentNode(Node):
                                                0, 100000)
         self.stale_periods = d("stale_periods", 5, "Realtime: data older than this many periods is a missing edge",
                                1, 100000)
-        self.start_wall_ns = d("start_wall_ns", 0, "Realtime: wall-clock epoch [ns] of t = 0")
+        self.start_wall_ns = d("start_wall_ns", 0, "Realtime: wall-clock epoch [ns] of t = 0; 0 = take it from "
+                               "/el/start")
         self.report_path = d("report_path", "", "File to write the final counts and timing to (JSON)")
         self.samples_path = d("samples_path", "", "File to write every sample this agent sent to (.npz); "
                               "its .progress sibling holds the simulated time reached")
@@ -111,6 +113,9 @@ class AgentNode(Node):
                     JointState, cv.estimate_topic(j), lambda m, j=j: self.on_estimate(j, m), cv.SAMPLE_QOS))
         self.subs.append(self.create_subscription(DiagnosticArray, cv.TOPOLOGY_TOPIC, self.on_topology,
                                                   cv.TOPOLOGY_QOS))
+        if self.mode == "realtime":
+            self.subs.append(self.create_subscription(Header, cv.START_TOPIC, self.on_start, cv.START_QOS))
+        self.tick_timer = None
         # Realtime bookkeeping: the latest decoded sample per sender, with its stamp.
         self.latest_state: dict[int, cv.JointSample] = {}
         self.latest_estimate: dict[int, cv.JointSample] = {}
@@ -133,11 +138,26 @@ class AgentNode(Node):
             return
         self.started = True
         self.start_timer.cancel()
+        # Sample 0 tells the leader (the realtime start barrier) that this agent is matched.
+        self.publish(self.core.sample())
         if self.mode == "realtime":
-            self.create_timer(self.period_ns / 1e9, self.realtime_tick)
+            self.start_ticking()
         else:
-            self.publish(self.core.sample())
             self.lockstep_advance()
+
+    def on_start(self, msg: Header) -> None:
+        try:
+            epoch = cv.decode_start(msg)
+        except cv.MessageError as exc:
+            self.drop("malformed", f"on {cv.START_TOPIC}: {exc}")
+            return
+        if self.start_wall_ns <= 0:
+            self.start_wall_ns = epoch
+            self.start_ticking()
+
+    def start_ticking(self) -> None:
+        if self.started and self.start_wall_ns > 0 and self.tick_timer is None:
+            self.tick_timer = self.create_timer(self.period_ns / 1e9, self.realtime_tick)
 
     def publish(self, s: AgentSample) -> None:
         t_ns = s.k * self.period_ns
@@ -236,13 +256,14 @@ class AgentNode(Node):
     # -- realtime: a wall-clock timer; the latest data of each neighbour, if fresh enough --
     def realtime_tick(self) -> None:
         now = time.time_ns()
+        if now < self.start_wall_ns:
+            return
         target = min((now - self.start_wall_ns) // self.period_ns, self.steps)
-        if self.core.k == 0 and not self.tick_wall_ns:
-            self.publish(self.core.sample())
         self.tick_wall_ns.append(now)
         while self.core.k < target:
             t_ns = self.core.k * self.period_ns
-            self.lateness_ns.append(now - (self.start_wall_ns + t_ns))
+            # Step k can run from t_{k+1} on, once sample k of every neighbour can exist.
+            self.lateness_ns.append(now - (self.start_wall_ns + t_ns + self.period_ns))
             topo = next((t for t in reversed(self.latest_topology) if t.from_ns <= t_ns), None)
             samples = self._fresh_samples(t_ns)
             sensing = tuple(e for e in (topo.sensing if topo else ()) if e.source in samples and

@@ -138,8 +138,14 @@ def claims(traj, scenario, baseline: Optional[dict] = None) -> list[dict]:
             ok = ok and residual > baseline["err_q_tail_rms"]
         out.append({"id": 5, "text": "With the continuous controller (epsilon = 0.5): practical tracking, "
                     "a small residual error.", "measured": residual, "detail": detail, "pass": bool(ok)})
+    # A claim whose time window the run does not reach is not judged: pass is None, not False.
+    end = scenario.duration_s
+    outage = outage_window(scenario) or (CLAIM1_TIME_S, 2 * CLAIM1_TIME_S)
+    needs = {1: outage[0], 2: outage[1], 3: outage[1] + CLAIM3_WINDOW_S, 4: outage[1], 5: outage[1]}
     for c in out:
-        c["pass"] = bool(c["pass"])
+        covered = end >= needs[c["id"]] - 1e-9
+        c["covered"] = covered
+        c["pass"] = bool(c["pass"]) if covered else None
         c["measured"] = float(c["measured"])
     return out
 

@@ -54,7 +54,7 @@ def write_metrics(doc: dict, out: Path) -> None:
 
 def print_claims(doc: dict, expect=()) -> None:
     for c in doc["claims"]:
-        mark = "PASS" if c["pass"] else "FAIL"
+        mark = {True: "PASS", False: "FAIL", None: "n/a (run ends before the claim's window)"}[c["pass"]]
         star = "*" if c["id"] in expect else " "
         print(f"   {star}claim {c['id']}: {mark}  measured {c['measured']:.4g}  {c['text']}")
 

@@ -118,8 +118,9 @@ def node_specs(sc: Scenario, mode: str, out: Path, start_wall_ns: int, record: b
                "disturbance.frequency": list(a.disturbance.frequency),
                "disturbance.phase": list(a.disturbance.phase)},
             n_followers=len(ids), sensing_sources=sens or [0], estimate_sources=est or [0],
-            # The state topic is also read by the leader (pace); both topics by the recorder.
-            expected_state_subscribers=state_listeners + (1 if mode == "lockstep" else 0) + extra,
+            # The state topic is also read by the leader (lockstep pace, realtime start barrier);
+            # both topics by the recorder.
+            expected_state_subscribers=state_listeners + 1 + extra,
             expected_estimate_subscribers=estimate_listeners + extra,
             report_path=str(out / "reports" / f"agent_{i}.json"),
             samples_path=str(out / "samples" / f"agent_{i}.npz"))))
@@ -212,8 +213,8 @@ def run(sc: Scenario, out: Path, mode: str = "lockstep", domain_id: Optional[int
         (out / sub).mkdir(parents=True, exist_ok=True)
     lease = DomainLease(domain_id)
     say = (lambda *a: None) if quiet else (lambda *a: print(*a, flush=True))
-    start_wall_ns = time.time_ns() + 3_000_000_000  # realtime t = 0: leaves time for discovery
-    specs = node_specs(sc, mode, out, start_wall_ns, record)
+    # Realtime t = 0 is chosen by the leader once every agent is matched (announced on /el/start).
+    specs = node_specs(sc, mode, out, 0, record)
     if nodes:
         unknown = set(nodes) - {s.name for s in specs}
         if unknown:

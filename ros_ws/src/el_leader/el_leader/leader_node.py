@@ -3,6 +3,11 @@
 In lockstep mode it also paces simulated time: it publishes sample k (and /clock t_k) only when
 every agent has published its sample k - LOCKSTEP_WINDOW, so no node runs ahead without bound
 and a slow node slows the run instead of being overrun.
+
+In realtime mode it is the start barrier: an agent publishes its sample 0 once all its
+publishers and subscriptions are matched; when the leader has sample 0 of every agent it
+publishes on /el/start the wall-clock epoch of t = 0 (now + ``start_margin_s``), so that no agent
+starts late because discovery was slow.
 """
 from __future__ import annotations
 
@@ -13,6 +18,7 @@ from pathlib import Path
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Header
 
 from el_leader.trajectories import Sinusoid, SumOfSinusoids
 from el_msgs_shim import conventions as cv
@@ -46,7 +52,9 @@ class LeaderNode(Node):
                                       0, 100000)
         self.window = d("window", cv.LOCKSTEP_WINDOW, "Lockstep: steps the leader may run ahead of the slowest agent",
                         1, 10000)
-        self.start_wall_ns = d("start_wall_ns", 0, "Realtime: wall-clock epoch [ns] of t = 0")
+        self.start_wall_ns = d("start_wall_ns", 0, "Realtime: wall-clock epoch [ns] of t = 0; 0 = choose it once "
+                               "every agent is matched and announce it on /el/start")
+        self.start_margin_s = d("start_margin_s", 0.5, "Realtime: delay from the barrier to t = 0 [s]", 0.0, 60.0)
         self.report_path = d("report_path", "", "File to write the final counts to (JSON)")
         self.trajectory = trajectory_from_parameters(offset, amps, freqs, phases, joints)
         self.period_ns = round(period_s * 1e9)
@@ -54,24 +62,38 @@ class LeaderNode(Node):
         self.steps = round(self.duration_s * 1e9) // self.period_ns
         self.pub = self.create_publisher(JointState, cv.LEADER_TOPIC, cv.SAMPLE_QOS)
         self.clock_pub = self.create_publisher(Clock, cv.CLOCK_TOPIC, cv.CLOCK_QOS) if self.mode == "lockstep" else None
-        self.published = {cv.LEADER_TOPIC: 0, cv.CLOCK_TOPIC: 0}
+        self.start_pub = self.create_publisher(Header, cv.START_TOPIC, cv.START_QOS) if self.mode == "realtime" else None
+        self.published = {cv.LEADER_TOPIC: 0, cv.CLOCK_TOPIC: 0} if self.mode == "lockstep" else \
+            {cv.LEADER_TOPIC: 0, cv.START_TOPIC: 0}
         self.warn = ThrottledWarning(self.get_logger(), time.monotonic_ns)
         self.agent_progress = {i: -1 for i in self.agent_ids}
         self.next_k = 0
         self.finished = False
         self.exit_code = 0
         self.started = False
-        if self.mode == "lockstep":
-            self.subs = [self.create_subscription(JointState, cv.state_topic(i),
-                                                  lambda m, i=i: self.on_agent(i, m), cv.SAMPLE_QOS)
-                         for i in self.agent_ids]
+        # Lockstep: every sample paces; realtime: sample 0 of each agent is the start barrier.
+        self.subs = [self.create_subscription(JointState, cv.state_topic(i),
+                                              lambda m, i=i: self.on_agent(i, m), cv.SAMPLE_QOS)
+                     for i in self.agent_ids]
         self.start_timer = self.create_timer(0.01, self.try_start)
 
     def try_start(self) -> None:
         if self.pub.get_subscription_count() < self.expected_subscribers:
             return
-        if self.mode == "lockstep" and any(s.get_publisher_count() == 0 for s in self.subs):
+        if any(s.get_publisher_count() == 0 for s in self.subs):
             return
+        if self.mode == "realtime":
+            if min(self.agent_progress.values()) < 0:
+                return
+            if self.start_wall_ns <= 0:
+                self.start_wall_ns = time.time_ns() + round(self.start_margin_s * 1e9)
+            self.start_pub.publish(cv.encode_start(self.start_wall_ns))
+            self.published[cv.START_TOPIC] += 1
+            self.get_logger().info(f"realtime start: t = 0 at wall clock {self.start_wall_ns} ns")
+            # The agents' samples are not needed any more; reading them would only cost CPU.
+            for sub in self.subs:
+                self.destroy_subscription(sub)
+            self.subs = []
         self.started = True
         self.start_timer.cancel()
         if self.mode == "realtime":
@@ -100,7 +122,7 @@ class LeaderNode(Node):
         self.pace()
 
     def pace(self) -> None:
-        if not self.started:
+        if not self.started or self.mode != "lockstep":
             return
         slowest = min(self.agent_progress.values())
         while self.next_k <= self.steps and self.next_k <= slowest + self.window:

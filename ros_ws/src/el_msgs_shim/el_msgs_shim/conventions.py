@@ -12,7 +12,9 @@ any Jazzy install read them:
 - topology ``/el/topology``: diagnostic_msgs/DiagnosticArray, stamp = the time from which it
   holds; status 'G_A' and 'G_B' list the edges 'j->i' with their weight, status 'schedule'
   says sigma and until when the topology holds (``valid_until_ns``, -1 for ever);
-- ``/clock``: rosgraph_msgs/Clock in lockstep mode.
+- ``/clock``: rosgraph_msgs/Clock in lockstep mode;
+- realtime start ``/el/start``: std_msgs/Header whose stamp is the wall-clock epoch of t = 0,
+  published once by the leader when every agent is matched (the realtime start barrier).
 
 The header stamp of a state or estimate is its sample time t_k; frame_id names the sender.
 Decoding validates lengths, finiteness, sender and stamp and raises :class:`MessageError`, so a
@@ -29,6 +31,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Header
 
 NS_PER_S = 1_000_000_000
 JOINT_NAMES = ("joint1", "joint2")
@@ -36,6 +39,8 @@ LEADER_FRAME = "leader"
 TOPOLOGY_TOPIC = "/el/topology"
 LEADER_TOPIC = "/el/leader/state"
 CLOCK_TOPIC = "/clock"
+START_TOPIC = "/el/start"
+START_FRAME = "wall_clock_epoch"
 
 # Samples: reliable and deep enough that the lockstep run-ahead (LOCKSTEP_WINDOW steps) never
 # overwrites a sample before every subscriber has taken it.
@@ -45,6 +50,9 @@ SAMPLE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200, reliability=
 # Topology: a late joiner (ros2 topic echo, a recorder) still learns the graphs in force.
 TOPOLOGY_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
                           durability=DurabilityPolicy.TRANSIENT_LOCAL)
+# The realtime start: a node that matches late still learns t = 0.
+START_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
 CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.VOLATILE)
 
@@ -130,6 +138,20 @@ def step_of(stamp_ns: int, period_ns: int) -> int:
 
 def encode_clock(t_ns: int) -> Clock:
     return Clock(clock=ns_to_time(t_ns))
+
+
+def encode_start(epoch_ns: int) -> Header:
+    """The realtime start: wall-clock time [ns since the Unix epoch] of simulated t = 0."""
+    return Header(stamp=ns_to_time(epoch_ns), frame_id=START_FRAME)
+
+
+def decode_start(msg: Header) -> int:
+    if msg.frame_id != START_FRAME:
+        raise MessageError(f"start message frame_id {msg.frame_id!r} is not {START_FRAME!r}")
+    epoch = time_to_ns(msg.stamp)
+    if epoch <= 0:
+        raise MessageError(f"start message has epoch {epoch} ns")
+    return epoch
 
 
 @dataclass(frozen=True)

@@ -2,7 +2,8 @@
 change on /el/topology with the time from which, and until which, it holds.
 
 Lockstep: it follows /clock and keeps the next change published before simulated time reaches
-it. Realtime: it switches on the wall clock.
+it. Realtime: it switches on the wall clock, from the epoch the leader announces on /el/start,
+with a one-shot timer set for each next change.
 """
 from __future__ import annotations
 
@@ -13,6 +14,7 @@ from pathlib import Path
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
+from std_msgs.msg import Header
 
 from el_msgs_shim import conventions as cv
 from el_msgs_shim.params import declare
@@ -60,7 +62,8 @@ class TopologyNode(Node):
         start = d("switch_start_s", 0.0, "Time of the first switch [s]", 0.0, 1e9)
         outages = d("outages", [""], "'estimate|sensing start_s end_s' per outage")
         self.duration_s = d("duration_s", 40.0, "Run length [s]", 0.0, 1e6)
-        self.start_wall_ns = d("start_wall_ns", 0, "Realtime: wall-clock epoch [ns] of t = 0")
+        self.start_wall_ns = d("start_wall_ns", 0, "Realtime: wall-clock epoch [ns] of t = 0; 0 = take it from "
+                               "/el/start")
         self.expected_subscribers = d("expected_subscribers", 0, "Subscribers /el/topology must have first", 0, 100000)
         self.report_path = d("report_path", "", "File to write the final counts to (JSON)")
         outs = []
@@ -78,17 +81,45 @@ class TopologyNode(Node):
         self.published = {cv.TOPOLOGY_TOPIC: 0}
         self.finished = False
         self.exit_code = 0
+        self.switch_timer = None
         if self.mode == "lockstep":
             self.create_subscription(Clock, cv.CLOCK_TOPIC, self.on_clock, cv.CLOCK_QOS)
+        else:
+            self.create_subscription(Header, cv.START_TOPIC, self.on_start, cv.START_QOS)
+        self.matched = False
         self.start_timer = self.create_timer(0.01, self.try_start)
 
     def try_start(self) -> None:
         if self.pub.get_subscription_count() < self.expected_subscribers:
             return
         self.start_timer.cancel()
+        self.matched = True
         self.publish_until(0)
-        if self.mode == "realtime":
-            self.create_timer(0.001, lambda: self.publish_until((time.time_ns() - self.start_wall_ns)))
+        if self.mode == "realtime" and self.start_wall_ns > 0:
+            self.switch_on_wall_clock()
+
+    def on_start(self, msg: Header) -> None:
+        try:
+            epoch = cv.decode_start(msg)
+        except cv.MessageError as exc:
+            self.get_logger().warning(f"dropped a message on {cv.START_TOPIC}: {exc}")
+            return
+        if self.start_wall_ns <= 0:
+            self.start_wall_ns = epoch
+            if self.matched:
+                self.switch_on_wall_clock()
+
+    def switch_on_wall_clock(self) -> None:
+        """Publish what is due now, then sleep (a one-shot timer) until the next change or the end."""
+        if self.switch_timer is not None:
+            self.destroy_timer(self.switch_timer)
+            self.switch_timer = None
+        t_ns = time.time_ns() - self.start_wall_ns
+        self.publish_until(t_ns)
+        if self.finished:
+            return
+        due = self.updates[self.next_update].from_ns if self.next_update < len(self.updates) else self.end_ns
+        self.switch_timer = self.create_timer(max(due - t_ns, 100_000) / 1e9, self.switch_on_wall_clock)
 
     def publish_until(self, t_ns: int) -> None:
         """Publish every update that starts at or before t, and the one after it (one change ahead)."""
