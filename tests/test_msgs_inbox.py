@@ -34,6 +34,43 @@ def test_malformed_joint_rejected(mutate, needle):
         cv.decode_joint(msg, 2, with_effort=True)
 
 
+@pytest.mark.parametrize("sender,effort", [(0, (9.0, -9.0)), (3, (3.0, -4.0)), (12, ())])
+def test_hand_packed_bytes_equal_what_rclpy_reads_and_writes(sender, effort):
+    """The fast codec agrees with rclpy's serializer both ways (the nodes publish its bytes)."""
+    packed = cv.encode_joint_bytes(sender, 7_000_123_456, (0.1, -0.2), (1.5, 2.5), effort)
+    via_rclpy = deserialize_message(packed, JointState)
+    assert via_rclpy == cv.encode_joint(sender, 7_000_123_456, (0.1, -0.2), (1.5, 2.5), effort)
+    # rclpy's own bytes (whose padding is not zeroed) go through the general parser.
+    for buf in (packed, serialize_message(via_rclpy)):
+        s = cv.decode_joint_bytes(buf, sender, with_effort=bool(effort))
+        assert (s.stamp_ns, s.position, s.velocity, s.effort) == (7_000_123_456, (0.1, -0.2), (1.5, 2.5), effort)
+
+
+def _serialized(mutate):
+    msg = cv.encode_joint(2, 0, (0.0, 0.0), (0.0, 0.0), (0.0, 0.0))
+    mutate(msg)
+    return serialize_message(msg)
+
+
+@pytest.mark.parametrize("buf,needle", [
+    (_serialized(lambda m: setattr(m, "position", [0.1])), "position has 1 entries"),
+    (_serialized(lambda m: setattr(m, "velocity", [math.nan, 0.0])), "NaN or infinite"),
+    (cv.encode_joint_bytes(2, 0, (0.0, math.inf), (0.0, 0.0), (0.0, 0.0)), "NaN or infinite"),
+    (_serialized(lambda m: setattr(m.header, "frame_id", "agent_9")), "sender"),
+    (_serialized(lambda m: setattr(m, "name", ["a", "b"])), "joint names"),
+    (cv.encode_joint_bytes(2, 0, (0.0, 0.0), (0.0, 0.0), (0.0, 0.0))[:-5], "end inside effort"),
+    (cv.encode_joint_bytes(2, 0, (0.0, 0.0), (0.0, 0.0), (0.0, 0.0)) + bytes(16), "after the last field"),
+    (b"\x00\x00\x00\x00" + cv.encode_joint_bytes(2, 0, (0.0, 0.0), (0.0, 0.0), (0.0, 0.0))[4:], "encapsulation"),
+    (b"\x00\x01", "too short"),
+    # frame_id's length field claims 2^32 - 1 bytes
+    (cv.encode_joint_bytes(2, 0, (0.0, 0.0), (0.0, 0.0), (0.0, 0.0))[:12] + b"\xff\xff\xff\xff" + bytes(80),
+     "end inside header.frame_id"),
+])
+def test_malformed_bytes_rejected(buf, needle):
+    with pytest.raises(cv.MessageError, match=needle):
+        cv.decode_joint_bytes(buf, 2, with_effort=True)
+
+
 def test_off_grid_stamp_rejected():
     with pytest.raises(cv.MessageError):
         cv.step_of(1_500_000, 1_000_000)

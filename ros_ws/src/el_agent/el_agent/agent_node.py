@@ -17,7 +17,7 @@ from el_agent.observer import ObserverGains
 from el_agent.plant import SinusoidalDisturbance
 from el_msgs_shim import conventions as cv
 from el_msgs_shim.params import ThrottledWarning, declare
-from el_msgs_shim.runtime import spin_node
+from el_msgs_shim.runtime import Finishable, spin_node
 from el_topology.graphs import Edge
 from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import JointState
@@ -38,7 +38,7 @@ def topology_from_update(update: cv.TopologyUpdate) -> Topology:
                     tuple(Edge(*e) for e in update.estimate))
 
 
-class AgentNode(Node):
+class AgentNode(Finishable, Node):
     """Agent i: simulates its arm, runs its observer and controller, talks only over topics."""
 
     def __init__(self) -> None:
@@ -92,6 +92,7 @@ class AgentNode(Node):
         self.inbox = Inbox(self.agent_id, self.period_ns, horizon=4 * cv.LOCKSTEP_WINDOW)
         self.warn = ThrottledWarning(self.get_logger(), time.monotonic_ns)
         self.finished = False
+        self.finish_deadline_ns = None
         self.exit_code = 0
         self.published = {cv.state_topic(self.agent_id): 0, cv.estimate_topic(self.agent_id): 0}
         self.dropped = 0
@@ -103,14 +104,16 @@ class AgentNode(Node):
         sources = sorted(set(self.sensing_sources) | set(self.estimate_sources) | {0})
         for j in sources:
             if j == 0:
-                self.subs.append(self.create_subscription(JointState, cv.LEADER_TOPIC, self.on_leader, cv.SAMPLE_QOS))
+                self.subs.append(self.create_subscription(JointState, cv.LEADER_TOPIC, self.on_leader, cv.SAMPLE_QOS,
+                                                          raw=True))
                 continue
             if j in self.sensing_sources:
                 self.subs.append(self.create_subscription(
-                    JointState, cv.state_topic(j), lambda m, j=j: self.on_state(j, m), cv.SAMPLE_QOS))
+                    JointState, cv.state_topic(j), lambda m, j=j: self.on_state(j, m), cv.SAMPLE_QOS, raw=True))
             if j in self.estimate_sources:
                 self.subs.append(self.create_subscription(
-                    JointState, cv.estimate_topic(j), lambda m, j=j: self.on_estimate(j, m), cv.SAMPLE_QOS))
+                    JointState, cv.estimate_topic(j), lambda m, j=j: self.on_estimate(j, m), cv.SAMPLE_QOS,
+                    raw=True))
         self.subs.append(self.create_subscription(DiagnosticArray, cv.TOPOLOGY_TOPIC, self.on_topology,
                                                   cv.TOPOLOGY_QOS))
         if self.mode == "realtime":
@@ -161,8 +164,9 @@ class AgentNode(Node):
 
     def publish(self, s: AgentSample) -> None:
         t_ns = s.k * self.period_ns
-        self.state_pub.publish(cv.encode_joint(self.agent_id, t_ns, s.q, s.dq, s.effort))
-        self.estimate_pub.publish(cv.encode_joint(self.agent_id, t_ns, s.r_hat, s.v_hat))
+        # Serialized by el_msgs_shim.cdr: building JointState objects was a measured part of each step.
+        self.state_pub.publish(cv.encode_joint_bytes(self.agent_id, t_ns, s.q, s.dq, s.effort))
+        self.estimate_pub.publish(cv.encode_joint_bytes(self.agent_id, t_ns, s.r_hat, s.v_hat))
         self.published[cv.state_topic(self.agent_id)] += 1
         self.published[cv.estimate_topic(self.agent_id)] += 1
         self.sent.append(s)
@@ -175,16 +179,16 @@ class AgentNode(Node):
         self.warn(kind, f"dropped a message: {text}")
 
     # -- message callbacks: decode and validate, then hand to the inbox --
-    def _decode(self, msg: JointState, sender: int, with_effort: bool, topic: str):
+    def _decode(self, msg: bytes, sender: int, with_effort: bool, topic: str):
         try:
-            sample = cv.decode_joint(msg, sender, with_effort)
+            sample = cv.decode_joint_bytes(msg, sender, with_effort)
             k = cv.step_of(sample.stamp_ns, self.period_ns)
         except cv.MessageError as exc:
             self.drop("malformed", f"on {topic}: {exc}")
             return None, None
         return sample, k
 
-    def on_leader(self, msg: JointState) -> None:
+    def on_leader(self, msg: bytes) -> None:
         sample, k = self._decode(msg, 0, True, cv.LEADER_TOPIC)
         if sample is None:
             return
@@ -198,7 +202,7 @@ class AgentNode(Node):
             return
         self.lockstep_advance()
 
-    def on_state(self, sender: int, msg: JointState) -> None:
+    def on_state(self, sender: int, msg: bytes) -> None:
         sample, k = self._decode(msg, sender, True, cv.state_topic(sender))
         if sample is None:
             return
@@ -212,7 +216,7 @@ class AgentNode(Node):
             return
         self.lockstep_advance()
 
-    def on_estimate(self, sender: int, msg: JointState) -> None:
+    def on_estimate(self, sender: int, msg: bytes) -> None:
         sample, k = self._decode(msg, sender, False, cv.estimate_topic(sender))
         if sample is None:
             return
@@ -290,12 +294,20 @@ class AgentNode(Node):
         return out
 
     def finish(self) -> None:
-        if self.finished:
+        """Stop once every subscriber has acknowledged the last samples (at most 2 s).
+
+        Polled from a timer instead of one blocking wait: the executor keeps serving, and the
+        node leaves as soon as the acknowledgements are in (a blocking wait was measured to
+        sit out its whole timeout at the end of every lockstep run)."""
+        if self.finished or self.finish_deadline_ns is not None:
             return
-        # Reliable delivery of the last samples before the node goes away.
-        for pub in (self.state_pub, self.estimate_pub):
-            pub.wait_for_all_acked(Duration(seconds=2.0))
-        self.finished = True
+        self.finish_deadline_ns = time.monotonic_ns() + 2_000_000_000
+        self.create_timer(0.005, self._finish_when_acked)
+
+    def _finish_when_acked(self) -> None:
+        acked = all(pub.wait_for_all_acked(Duration(seconds=0)) for pub in (self.state_pub, self.estimate_pub))
+        if acked or time.monotonic_ns() > self.finish_deadline_ns:
+            self.finished = True
 
     def report(self) -> dict:
         doc = {"node": f"agent_{self.agent_id}", "published": self.published, "dropped": self.dropped,

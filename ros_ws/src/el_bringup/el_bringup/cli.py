@@ -98,7 +98,10 @@ def cmd_check(args) -> int:
 
 def cmd_test(args) -> int:
     env = dict(os.environ)
-    cmd = [sys.executable, "-m", "pytest", str(ROOT / "tests"), "-p", "no:cacheprovider", *args.pytest_args]
+    # Paths among the arguments narrow the run (scripts/el test tests/test_dynamics.py); none: every test.
+    picked = any(not a.startswith("-") and Path(a.split("::")[0]).exists() for a in args.pytest_args)
+    cmd = [sys.executable, "-m", "pytest", *([] if picked else [str(ROOT / "tests")]), "-p", "no:cacheprovider",
+           *args.pytest_args]
     rc = subprocess.call(cmd, cwd=ROOT, env=env)
     if rc == 5:
         print("scripts/el test: pytest collected no tests", file=sys.stderr)

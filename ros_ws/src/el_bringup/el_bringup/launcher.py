@@ -24,6 +24,7 @@ import yaml
 from el_bringup.scenario import Scenario, load_scenario
 
 DOMAIN_LOCK_DIR = Path("/tmp/el-ros-domains")
+FASTDDS_PROFILE = Path(__file__).resolve().parents[1] / "config" / "fastdds.xml"
 SAFE_DOMAINS = range(1, 102)
 
 
@@ -61,6 +62,9 @@ def ros_env(domain_id: int, network: bool = False) -> dict:
     if not network:
         env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     env.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
+    # A 50 ms heartbeat instead of 3 s, so that a node's wait for its last acknowledgements
+    # ends in tens of ms (config/fastdds.xml says why); a user's own profile file wins.
+    env.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(FASTDDS_PROFILE))
     env["PYTHONUNBUFFERED"] = "1"
     return env
 

@@ -23,7 +23,7 @@ from std_msgs.msg import Header
 from el_leader.trajectories import Sinusoid, SumOfSinusoids
 from el_msgs_shim import conventions as cv
 from el_msgs_shim.params import ThrottledWarning, declare
-from el_msgs_shim.runtime import spin_node
+from el_msgs_shim.runtime import Finishable, spin_node
 
 
 def trajectory_from_parameters(offset, amplitudes, frequencies, phases, joints) -> SumOfSinusoids:
@@ -34,7 +34,7 @@ def trajectory_from_parameters(offset, amplitudes, frequencies, phases, joints) 
     return SumOfSinusoids(tuple(offset), tuple(tuple(c) for c in comps))
 
 
-class LeaderNode(Node):
+class LeaderNode(Finishable, Node):
     def __init__(self) -> None:
         super().__init__("leader")
         d = lambda *a, **k: declare(self, *a, **k)  # noqa: E731
@@ -73,7 +73,7 @@ class LeaderNode(Node):
         self.started = False
         # Lockstep: every sample paces; realtime: sample 0 of each agent is the start barrier.
         self.subs = [self.create_subscription(JointState, cv.state_topic(i),
-                                              lambda m, i=i: self.on_agent(i, m), cv.SAMPLE_QOS)
+                                              lambda m, i=i: self.on_agent(i, m), cv.SAMPLE_QOS, raw=True)
                      for i in self.agent_ids]
         self.start_timer = self.create_timer(0.01, self.try_start)
 
@@ -105,15 +105,15 @@ class LeaderNode(Node):
         t = k * self.period_s
         t_ns = k * self.period_ns
         tr = self.trajectory
-        self.pub.publish(cv.encode_joint(0, t_ns, tr.position(t), tr.velocity(t), tr.acceleration(t)))
+        self.pub.publish(cv.encode_joint_bytes(0, t_ns, tr.position(t), tr.velocity(t), tr.acceleration(t)))
         self.published[cv.LEADER_TOPIC] += 1
         if self.clock_pub is not None:
             self.clock_pub.publish(cv.encode_clock(t_ns))
             self.published[cv.CLOCK_TOPIC] += 1
 
-    def on_agent(self, agent_id: int, msg: JointState) -> None:
+    def on_agent(self, agent_id: int, msg: bytes) -> None:
         try:
-            k = cv.step_of(cv.decode_joint(msg, agent_id, True).stamp_ns, self.period_ns)
+            k = cv.step_of(cv.decode_joint_bytes(msg, agent_id, True).stamp_ns, self.period_ns)
         except cv.MessageError as exc:
             self.warn("malformed", f"dropped a message on {cv.state_topic(agent_id)}: {exc}")
             return

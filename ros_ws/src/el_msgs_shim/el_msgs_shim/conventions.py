@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Iterable, Sequence
+from typing import Iterable, NamedTuple, Sequence
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -32,6 +32,9 @@ from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityP
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
+
+from el_msgs_shim.cdr import JointStateLayout, pack_joint_state, unpack_joint_state
+from el_msgs_shim.errors import MessageError  # noqa: F401  (callers catch cv.MessageError)
 
 NS_PER_S = 1_000_000_000
 JOINT_NAMES = ("joint1", "joint2")
@@ -57,8 +60,6 @@ CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=Re
                        durability=DurabilityPolicy.VOLATILE)
 
 
-class MessageError(ValueError):
-    """A received message is malformed; it must be dropped."""
 
 
 def agent_frame(agent_id: int) -> str:
@@ -86,15 +87,16 @@ def time_to_ns(stamp: Time) -> int:
 def _finite(values: Sequence[float], what: str, length: int) -> tuple[float, ...]:
     if len(values) != length:
         raise MessageError(f"{what} has {len(values)} entries, expected {length}")
-    out = tuple(float(v) for v in values)
-    if not all(math.isfinite(v) for v in out):
+    out = tuple(map(float, values))
+    if not all(map(math.isfinite, out)):
         raise MessageError(f"{what} has a NaN or infinite entry: {out}")
     return out
 
 
-@dataclass(frozen=True)
-class JointSample:
-    """A decoded JointState: sender id (0 = leader), stamp [ns], and up to three 2-vectors."""
+class JointSample(NamedTuple):
+    """A decoded JointState: sender id (0 = leader), stamp [ns], and up to three 2-vectors.
+
+    A NamedTuple, not a frozen dataclass: one is built per received message."""
 
     sender: int
     stamp_ns: int
@@ -115,18 +117,67 @@ def encode_joint(sender: int, t_ns: int, position: Sequence[float], velocity: Se
     return msg
 
 
+_LAYOUTS: dict[tuple[int, bool], JointStateLayout] = {}
+
+
+def _layout(sender: int, with_effort: bool) -> JointStateLayout:
+    layout = _LAYOUTS.get((sender, with_effort))
+    if layout is None:
+        dof = len(JOINT_NAMES)
+        layout = _LAYOUTS[(sender, with_effort)] = JointStateLayout(
+            LEADER_FRAME if sender == 0 else agent_frame(sender), JOINT_NAMES, (dof, dof, dof if with_effort else 0))
+    return layout
+
+
+def encode_joint_bytes(sender: int, t_ns: int, position: Sequence[float], velocity: Sequence[float],
+                       effort: Sequence[float] = ()) -> bytes:
+    """The same message as :func:`encode_joint`, serialized (CDR) for ``Publisher.publish``."""
+    sec, nanosec = divmod(t_ns, NS_PER_S)
+    dof = len(JOINT_NAMES)
+    if len(position) == dof and len(velocity) == dof and len(effort) in (0, dof):
+        return _layout(sender, len(effort) > 0).pack(sec, nanosec, position, velocity, effort)
+    return pack_joint_state(sec, nanosec, LEADER_FRAME if sender == 0 else agent_frame(sender),
+                            JOINT_NAMES, [float(x) for x in position], [float(x) for x in velocity],
+                            [float(x) for x in effort])
+
+
+def _validated(frame_id: str, names, stamp_ns: int, position, velocity, effort, expected_sender: int,
+               with_effort: bool) -> JointSample:
+    expected_frame = LEADER_FRAME if expected_sender == 0 else agent_frame(expected_sender)
+    if frame_id != expected_frame:
+        raise MessageError(f"sender {frame_id!r} on a topic of {expected_frame!r}")
+    if tuple(names) != JOINT_NAMES:
+        raise MessageError(f"joint names {list(names)} are not {list(JOINT_NAMES)}")
+    dof = len(JOINT_NAMES)
+    pos = _finite(position, "position", dof)
+    vel = _finite(velocity, "velocity", dof)
+    eff = _finite(effort, "effort", dof) if with_effort else _finite(effort, "effort", 0)
+    return JointSample(expected_sender, stamp_ns, pos, vel, eff)
+
+
 def decode_joint(msg: JointState, expected_sender: int, with_effort: bool) -> JointSample:
     """Validate and decode; raises :class:`MessageError` naming what is wrong."""
-    expected_frame = LEADER_FRAME if expected_sender == 0 else agent_frame(expected_sender)
-    if msg.header.frame_id != expected_frame:
-        raise MessageError(f"sender {msg.header.frame_id!r} on a topic of {expected_frame!r}")
-    if list(msg.name) != list(JOINT_NAMES):
-        raise MessageError(f"joint names {list(msg.name)} are not {list(JOINT_NAMES)}")
-    dof = len(JOINT_NAMES)
-    pos = _finite(msg.position, "position", dof)
-    vel = _finite(msg.velocity, "velocity", dof)
-    eff = _finite(msg.effort, "effort", dof) if with_effort else _finite(msg.effort, "effort", 0)
-    return JointSample(expected_sender, time_to_ns(msg.header.stamp), pos, vel, eff)
+    return _validated(msg.header.frame_id, msg.name, time_to_ns(msg.header.stamp), msg.position, msg.velocity,
+                      msg.effort, expected_sender, with_effort)
+
+
+def decode_joint_bytes(buf: bytes, expected_sender: int, with_effort: bool) -> JointSample:
+    """:func:`decode_joint` of a serialized JointState (a raw subscription's bytes)."""
+    layout = _layout(expected_sender, with_effort)
+    fast = layout.unpack(buf)
+    if fast is not None:
+        # Sender, names and lengths are the layout's own: only time and finiteness are left.
+        sec, nanosec, pos, vel, eff = fast
+        if sec < 0 or nanosec >= NS_PER_S:
+            raise MessageError(f"stamp {sec} s {nanosec} ns is not a valid time")
+        if not (all(map(math.isfinite, pos)) and all(map(math.isfinite, vel)) and all(map(math.isfinite, eff))):
+            raise MessageError(f"a NaN or infinite value: position {pos}, velocity {vel}, effort {eff}")
+        return JointSample(expected_sender, sec * NS_PER_S + nanosec, pos, vel, eff)
+    else:
+        sec, nanosec, frame_id, names, pos, vel, eff = unpack_joint_state(buf)
+    if sec < 0 or nanosec >= NS_PER_S:
+        raise MessageError(f"stamp {sec} s {nanosec} ns is not a valid time")
+    return _validated(frame_id, names, sec * NS_PER_S + nanosec, pos, vel, eff, expected_sender, with_effort)
 
 
 def step_of(stamp_ns: int, period_ns: int) -> int:

@@ -1,10 +1,32 @@
 """The Jazzy main form shared by every node: build, spin on the events executor, shut down."""
 from __future__ import annotations
 
-import sys
-
 import rclpy
 from rclpy.executors import ExternalShutdownException
+from rclpy.task import Future
+
+
+class Finishable:
+    """Mixin for a node: ``self.finished = True`` ends :func:`spin_node`'s spin.
+
+    Backed by a Future so that the executor waits in C++ for it, instead of a Python loop
+    calling ``spin_once`` for every event (measured: that loop was a visible share of a step).
+    """
+
+    @property
+    def finished(self) -> bool:
+        return self.finish_future().done()
+
+    @finished.setter
+    def finished(self, value: bool) -> None:
+        if value and not self.finish_future().done():
+            self.finish_future().set_result(True)
+
+    def finish_future(self) -> Future:
+        fut = self.__dict__.get("_finish_future")
+        if fut is None:
+            fut = self.__dict__["_finish_future"] = Future()
+        return fut
 
 
 def spin_node(factory, args=None) -> int:
@@ -18,8 +40,11 @@ def spin_node(factory, args=None) -> int:
         from rclpy.experimental import EventsExecutor
         executor = EventsExecutor()
         executor.add_node(node)
-        while rclpy.ok() and not node.finished:
-            executor.spin_once(timeout_sec=0.2)
+        done = node.finish_future()
+        # With no timeout the events executor of rclpy 7.1.6 busy-waits (measured: 100 % CPU per
+        # node); with one it sleeps in its event queue.
+        while rclpy.ok() and not done.done():
+            executor.spin_until_future_complete(done, timeout_sec=1.0)
         return node.exit_code
     except (KeyboardInterrupt, ExternalShutdownException):
         return 0

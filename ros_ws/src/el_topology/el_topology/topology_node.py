@@ -18,7 +18,7 @@ from std_msgs.msg import Header
 
 from el_msgs_shim import conventions as cv
 from el_msgs_shim.params import declare
-from el_msgs_shim.runtime import spin_node
+from el_msgs_shim.runtime import Finishable, spin_node
 from el_topology.graphs import NS_PER_S, Digraph, Edge, Outage, TopologySchedule
 
 
@@ -48,7 +48,7 @@ def schedule_updates(schedule: TopologySchedule, end_ns: int) -> list[cv.Topolog
     return out
 
 
-class TopologyNode(Node):
+class TopologyNode(Finishable, Node):
     def __init__(self) -> None:
         super().__init__("topology_manager")
         d = lambda *a, **k: declare(self, *a, **k)  # noqa: E731

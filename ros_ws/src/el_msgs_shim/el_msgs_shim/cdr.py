@@ -1,0 +1,207 @@
+"""sensor_msgs/JointState as serialized CDR bytes, without building Python message objects.
+
+Why: in a lockstep run every step costs about a dozen publishes and thirty deliveries, and
+rclpy's conversion of a JointState between Python objects and C structs (about 8 us to build and
+17 us to take one, measured on the project machine) was a fixed part of each. Agents and the
+leader therefore publish the bytes this module packs and take raw bytes from their
+subscriptions. The layout is the OMG XCDR1 little-endian encoding that rmw_fastrtps writes (the
+4-byte encapsulation header 00 01 00 00, then every primitive aligned to its size counted from
+the end of that header); tests check it against ``rclpy.serialization`` both ways.
+
+Decoding validates the whole buffer: a truncated or oversized buffer, a string without its
+terminating NUL, a count that runs past the end, or a big-endian payload raise
+:class:`MessageError` with what is wrong; nothing half-decoded is returned.
+"""
+from __future__ import annotations
+
+import struct
+from typing import Sequence
+
+from el_msgs_shim.errors import MessageError
+
+_CDR_LE = b"\x00\x01\x00\x00"
+_U32 = struct.Struct("<I")
+_STAMP = struct.Struct("<iI")
+MAX_ARRAY = 1 << 16  # far beyond any arm; bounds the work a hostile count can ask for
+
+
+def _pad(n: int, align: int) -> int:
+    return (-n) % align
+
+
+def _pack_string(out: bytearray, text: str) -> None:
+    data = text.encode("utf-8") + b"\x00"
+    out += b"\x00" * _pad(len(out) - 4, 4)
+    out += _U32.pack(len(data))
+    out += data
+
+
+def _pack_doubles(out: bytearray, values: Sequence[float]) -> None:
+    out += b"\x00" * _pad(len(out) - 4, 4)
+    out += _U32.pack(len(values))
+    if values:
+        out += b"\x00" * _pad(len(out) - 4, 8)
+        out += struct.pack(f"<{len(values)}d", *values)
+
+
+def pack_joint_state(sec: int, nanosec: int, frame_id: str, names: Sequence[str], position: Sequence[float],
+                     velocity: Sequence[float], effort: Sequence[float]) -> bytes:
+    """Serialized sensor_msgs/JointState (CDR little-endian, with encapsulation header)."""
+    out = bytearray(_CDR_LE)
+    out += _STAMP.pack(sec, nanosec)
+    _pack_string(out, frame_id)
+    out += b"\x00" * _pad(len(out) - 4, 4)
+    out += _U32.pack(len(names))
+    for name in names:
+        _pack_string(out, name)
+    for values in (position, velocity, effort):
+        _pack_doubles(out, values)
+    return bytes(out)
+
+
+class _Reader:
+    __slots__ = ("buf", "pos")
+
+    def __init__(self, buf: bytes) -> None:
+        self.buf, self.pos = buf, 4
+
+    def _need(self, n: int, what: str) -> None:
+        if self.pos + n > len(self.buf):
+            raise MessageError(f"JointState bytes end inside {what} (offset {self.pos}, {len(self.buf)} bytes)")
+
+    def align(self, a: int) -> None:
+        self.pos += _pad(self.pos - 4, a)
+
+    def u32(self, what: str) -> int:
+        self.align(4)
+        self._need(4, what)
+        (v,) = _U32.unpack_from(self.buf, self.pos)
+        self.pos += 4
+        return v
+
+    def string(self, what: str) -> str:
+        n = self.u32(what)
+        if n == 0:
+            raise MessageError(f"{what}: a CDR string has length 0 (no NUL)")
+        self._need(n, what)
+        raw = self.buf[self.pos:self.pos + n]
+        self.pos += n
+        if raw[-1] != 0:
+            raise MessageError(f"{what}: string is not NUL-terminated")
+        try:
+            return raw[:-1].decode("utf-8")
+        except UnicodeDecodeError as exc:
+            raise MessageError(f"{what}: not UTF-8") from exc
+
+    def doubles(self, what: str) -> tuple[float, ...]:
+        n = self.u32(what)
+        if n > MAX_ARRAY:
+            raise MessageError(f"{what}: {n} entries")
+        if n == 0:
+            return ()
+        self.align(8)
+        self._need(8 * n, what)
+        vals = struct.unpack_from(f"<{n}d", self.buf, self.pos)
+        self.pos += 8 * n
+        return vals
+
+
+class JointStateLayout:
+    """The exact bytes of a JointState of one sender and shape, for a fast path on receive.
+
+    Everything but the stamp and the values is fixed for a given sender (frame_id, joint names,
+    array lengths), so a buffer of the expected length whose fixed bytes match is read with one
+    ``struct`` call. Any other buffer (another publisher's padding bytes, another shape, a
+    malformed one) goes through :func:`unpack_joint_state`, which validates it field by field.
+    """
+
+    def __init__(self, frame_id: str, names: Sequence[str], lengths: tuple[int, int, int]) -> None:
+        marker = 0.5  # a value that cannot occur in the template's fixed bytes
+        template = pack_joint_state(0, 0, frame_id, names, *([marker] * n for n in lengths))
+        self.size = len(template)
+        self.frame_id, self.names = frame_id, tuple(names)
+        self.lengths = lengths
+        # Fixed bytes: the template between the stamp and the first double (header, names,
+        # first count) and the counts between arrays; doubles are unpacked at known offsets.
+        offsets = []
+        pos = 4 + 8
+        r = _Reader(template)
+        r.pos = pos
+        r.string("frame_id")
+        for _ in range(r.u32("name")):
+            r.string("name")
+        for n in lengths:
+            r.u32("count")
+            if n:
+                r.align(8)
+                offsets.append((r.pos, n))
+                r.pos += 8 * n
+        self.fixed = []
+        start = 12
+        for off, n in offsets:
+            self.fixed.append((start, template[start:off]))
+            start = off + 8 * n
+        self.fixed.append((start, template[start:]))
+        self.value_offsets = offsets
+        fmt = "<4siI"
+        for (_, chunk), (_, n) in zip(self.fixed, offsets):
+            fmt += f"{len(chunk)}s{n}d"
+        fmt += f"{len(self.fixed[-1][1])}s"
+        self._whole = struct.Struct(fmt)
+        assert self._whole.size == self.size
+
+    def pack(self, sec: int, nanosec: int, position: Sequence[float], velocity: Sequence[float],
+             effort: Sequence[float]) -> bytes:
+        """The same bytes as :func:`pack_joint_state` for this layout, in one ``struct`` call."""
+        args = [_CDR_LE, sec, nanosec]
+        arrays = [a for a, n in zip((position, velocity, effort), self.lengths) if n]
+        for (_, chunk), values, (_, n) in zip(self.fixed, arrays, self.value_offsets):
+            if len(values) != n:
+                raise ValueError(f"layout wants {n} values, got {len(values)}")
+            args.append(chunk)
+            args.extend(values)
+        args.append(self.fixed[-1][1])
+        return self._whole.pack(*args)
+
+    def unpack(self, buf: bytes):
+        """(sec, nanosec, position, velocity, effort), or None if ``buf`` is not in this layout."""
+        if len(buf) != self.size or buf[:4] != _CDR_LE:
+            return None
+        for start, chunk in self.fixed:
+            if buf[start:start + len(chunk)] != chunk:
+                return None
+        sec, nanosec = _STAMP.unpack_from(buf, 4)
+        arrays = []
+        it = iter(self.value_offsets)
+        for n in self.lengths:
+            if n == 0:
+                arrays.append(())
+            else:
+                off, _ = next(it)
+                arrays.append(struct.unpack_from(f"<{n}d", buf, off))
+        return sec, nanosec, arrays[0], arrays[1], arrays[2]
+
+
+def unpack_joint_state(buf: bytes) -> tuple[int, int, str, tuple[str, ...], tuple[float, ...], tuple[float, ...],
+                                              tuple[float, ...]]:
+    """(sec, nanosec, frame_id, names, position, velocity, effort) of a serialized JointState."""
+    if len(buf) < 8:
+        raise MessageError(f"JointState bytes too short ({len(buf)} bytes)")
+    if buf[:2] != _CDR_LE[:2]:
+        raise MessageError(f"unsupported CDR encapsulation {bytes(buf[:2]).hex()} (expected 0001, little-endian)")
+    r = _Reader(buf)
+    r._need(8, "header.stamp")
+    sec, nanosec = _STAMP.unpack_from(buf, 4)
+    r.pos = 12
+    frame_id = r.string("header.frame_id")
+    count = r.u32("name")
+    if count > MAX_ARRAY:
+        raise MessageError(f"name: {count} entries")
+    names = tuple(r.string("name") for _ in range(count))
+    position = r.doubles("position")
+    velocity = r.doubles("velocity")
+    effort = r.doubles("effort")
+    # Fast DDS pads a payload's end up to 8-byte alignment (measured); anything more is not this type.
+    if len(buf) - r.pos >= 8:
+        raise MessageError(f"JointState bytes have {len(buf) - r.pos} bytes after the last field")
+    return sec, nanosec, frame_id, names, position, velocity, effort
