@@ -19,3 +19,14 @@ def root() -> Path:
 @pytest.fixture(scope="session")
 def paper_path() -> Path:
     return SCENARIOS / "paper.yaml"
+
+
+@pytest.fixture(scope="session")
+def lockstep_run(tmp_path_factory):
+    """One recorded 3 s lockstep run of paper.yaml through the launcher, shared by the system tests."""
+    from sysutil import el
+    out = tmp_path_factory.mktemp("lockstep") / "run"
+    res = el("run", SCENARIOS / "paper.yaml", "--duration", 3.0, "--out", out)
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert "lost messages" not in res.stderr, res.stderr
+    return out

@@ -24,14 +24,6 @@ def reference_cut():
     return sc, run_reference(sc)
 
 
-@pytest.fixture(scope="module")
-def lockstep_run(tmp_path_factory):
-    out = tmp_path_factory.mktemp("lockstep") / "run"
-    res = el("run", SCENARIOS / "paper.yaml", "--duration", CUT, "--out", out)
-    assert res.returncode == 0, res.stdout + res.stderr
-    return out
-
-
 def _compare(a, b):
     return {n: float(np.max(np.abs(getattr(a, n) - getattr(b, n)))) for n in ("q", "dq", "effort", "r_hat", "v_hat")}
 

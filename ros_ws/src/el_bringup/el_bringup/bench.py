@@ -54,10 +54,12 @@ def bench_lockstep(duration=None) -> None:
         with tempfile.TemporaryDirectory() as tmp:
             res = run(sc, Path(tmp), "lockstep", quiet=True, record=False)
         edges = sum(len(g.edges) for g in sc.topology.sensing + sc.topology.estimate) / len(sc.topology.sensing)
+        steady = res.get("steady_real_time_factor", float("nan"))
+        per_step = 1.0 / steady * sc.period_s
         print(f"lockstep   {label}: {sc.duration_s:g} s simulated in {res['wall_s']:.1f} s wall -> real-time factor "
-              f"{sc.duration_s / res['wall_s']:.3f}; reference run {ref:.2f} s (lockstep / reference = "
-              f"{res['wall_s'] / ref:.1f}); {edges:.0f} edges per graph pair, "
-              f"{res['wall_s'] / sc.n_steps / edges * 1e6:.0f} us wall per step per edge")
+              f"{sc.duration_s / res['wall_s']:.3f} (after a {res.get('startup_s', float('nan')):.1f} s start-up: "
+              f"{steady:.3f}); reference run {ref:.2f} s (lockstep / reference = {res['wall_s'] / ref:.1f}); "
+              f"{edges:.0f} edges per graph pair, {per_step / edges * 1e6:.0f} us wall per step per edge")
 
 
 def main(args) -> int:

@@ -114,6 +114,25 @@ def cmd_demo(args) -> int:
     return demo.main(args)
 
 
+def cmd_recover(args) -> int:
+    from el_recorder.bag import recover
+    run_dir = Path(args.run_dir)
+    src = next(iter(sorted((run_dir / "bag").glob("*_0.mcap"))), None) if (run_dir / "bag").is_dir() else None
+    if src is None:
+        print(f"error: no bag file {run_dir}/bag/*_0.mcap", file=sys.stderr)
+        return 2
+    dst = run_dir / "bag_recovered"
+    if dst.exists():
+        print(f"error: {dst} exists already", file=sys.stderr)
+        return 2
+    res = recover(src, dst)
+    print(f"recovered {res['messages']} messages from {src} into {dst}"
+          + (f"; the file ends with damage: {res['problem']}" if res["problem"] else ""))
+    for topic, n in sorted(res["per_topic"].items()):
+        print(f"  {topic}: {n}")
+    return 0
+
+
 def cmd_bench(args) -> int:
     from el_bringup import bench
     return bench.main(args)
@@ -147,6 +166,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("what", nargs="?", default="all")
     s.add_argument("--duration", type=float)
     s.set_defaults(func=cmd_bench)
+    s = sub.add_parser("recover", help="rebuild a complete bag from a killed recorder's file")
+    s.add_argument("run_dir")
+    s.set_defaults(func=cmd_recover)
     s = sub.add_parser("run", help="run a scenario as a distributed ROS 2 system")
     from el_bringup.launcher import add_run_arguments
     add_run_arguments(s)

@@ -84,6 +84,11 @@ def node_specs(sc: Scenario, mode: str, out: Path, start_wall_ns: int, record: b
     common = {"mode": mode, "scenario": str(Path(sc.source).resolve()), "duration_s": sc.duration_s,
               "start_wall_ns": start_wall_ns}
     specs = []
+    if record:
+        # First, so that its subscriptions exist when the others look for their subscribers.
+        specs.append(NodeSpec("recorder", "el_recorder.recorder_node", dict(
+            mode=mode, scenario=common["scenario"], bag_dir=str(out / "bag"), agent_ids=list(ids),
+            communication_period_s=sc.period_s, report_path=str(out / "reports" / "recorder.json"))))
     tr = sc.leader
     amps, freqs, phases, joints = [], [], [], []
     for j, comps in enumerate(tr.components):
@@ -93,6 +98,7 @@ def node_specs(sc: Scenario, mode: str, out: Path, start_wall_ns: int, record: b
         common, communication_period_s=sc.period_s, agent_ids=list(ids),
         # Every agent listens to the leader: in lockstep its samples pace every step.
         expected_subscribers=len(ids) + extra,
+        expected_clock_subscribers=1 + extra, wait_for_recorder=record and mode == "lockstep",
         **{"trajectory.offset": list(tr.offset), "trajectory.amplitude": amps or [0.0],
            "trajectory.frequency": freqs or [0.0], "trajectory.phase": phases or [0.0],
            "trajectory.joint": joints or [0]},
@@ -177,8 +183,8 @@ class Launcher:
                 return name
         return None
 
-    def all_done(self) -> bool:
-        return all(p.poll() is not None for p in self.children.values())
+    def all_done(self, but=()) -> bool:
+        return all(p.poll() is not None for n, p in self.children.items() if n not in but)
 
     def stop(self, names=None, timeouts=(5.0, 3.0)) -> None:
         """SIGINT, then SIGTERM, then SIGKILL, each after its timeout; waits for every child."""
@@ -215,6 +221,8 @@ def run(sc: Scenario, out: Path, mode: str = "lockstep", domain_id: Optional[int
     """Run the scenario as separate processes; returns a summary. Raises LaunchError on failure."""
     for sub in ("logs", "params", "reports", "samples"):
         (out / sub).mkdir(parents=True, exist_ok=True)
+    if record:
+        _check_writable(out / "bag")
     lease = DomainLease(domain_id)
     say = (lambda *a: None) if quiet else (lambda *a: print(*a, flush=True))
     # Realtime t = 0 is chosen by the leader once every agent is matched (announced on /el/start).
@@ -241,8 +249,9 @@ def run(sc: Scenario, out: Path, mode: str = "lockstep", domain_id: Optional[int
         for spec in specs:
             launcher.start(spec)
         last_progress, last_change, last_print = None, time.monotonic(), 0.0
+        first_moving = None  # (wall, simulated) when simulated time first moved: start-up is over
         tty = sys.stdout.isatty()
-        while not launcher.all_done():
+        while not launcher.all_done(but=("recorder",)):
             if interrupted:
                 say("interrupted: stopping every node")
                 launcher.stop()
@@ -256,6 +265,8 @@ def run(sc: Scenario, out: Path, mode: str = "lockstep", domain_id: Optional[int
             progress = _progress(out, sc)
             if progress != last_progress:
                 last_progress, last_change = progress, time.monotonic()
+                if first_moving is None and progress:
+                    first_moving = (time.monotonic() - t0, progress)
                 wall = time.monotonic() - t0
                 # On a terminal one line that updates; in a log a line every 5 s.
                 if progress is not None and not quiet and (tty or wall - last_print >= 5.0):
@@ -267,18 +278,57 @@ def run(sc: Scenario, out: Path, mode: str = "lockstep", domain_id: Optional[int
                 raise LaunchError(f"no progress for {stall_timeout:g} s; node logs are in {out / 'logs'}")
             time.sleep(0.1)
         wall = time.monotonic() - t0
+        if "recorder" in launcher.children:
+            # It stops by itself once every publisher is gone and its queue is written.
+            deadline = time.monotonic() + 15.0
+            while time.monotonic() < deadline and launcher.children["recorder"].poll() is None and not interrupted:
+                time.sleep(0.05)
         if not quiet and tty:
             print()
         bad = launcher.failed()
         if bad:
             raise LaunchError(f"node {bad} exited with code {launcher.children[bad].returncode}; last lines:\n"
                               f"{launcher.tail(bad)}")
-        return {"interrupted": False, "wall_s": wall, "domain_id": lease.domain_id}
+        res = {"interrupted": False, "wall_s": wall, "domain_id": lease.domain_id}
+        if first_moving is not None and wall > first_moving[0]:
+            res["startup_s"] = first_moving[0]
+            res["steady_real_time_factor"] = (sc.duration_s - first_moving[1]) / (wall - first_moving[0])
+        return res
     finally:
         launcher.stop()
         signal.signal(signal.SIGINT, old)
         signal.signal(signal.SIGTERM, old_term)
         lease.release()
+
+
+def _check_writable(bag_dir: Path) -> None:
+    """Refuse to start a recorded run whose bag cannot be written (before any node starts)."""
+    import shutil
+    try:
+        if (bag_dir / "metadata.yaml").exists():
+            raise LaunchError(f"{bag_dir} already holds a bag; choose another --out or remove it")
+        bag_dir.mkdir(parents=True, exist_ok=True)
+        probe = bag_dir / ".write-test"
+        probe.write_bytes(b"x")
+        probe.unlink()
+    except OSError as exc:
+        raise LaunchError(f"cannot write the bag to {bag_dir}: {exc}") from exc
+    free = shutil.disk_usage(bag_dir).free
+    if free < 50 * 1024 * 1024:
+        raise LaunchError(f"only {free // 1024} KiB free for the bag in {bag_dir}")
+
+
+def message_shortfall(out: Path) -> dict:
+    """Per topic: (published by the nodes, recorded in the bag), where the bag has fewer."""
+    published: dict[str, int] = {}
+    for path in sorted((out / "reports").glob("*.json")):
+        if path.stem == "recorder":
+            continue
+        doc = json.loads(path.read_text())
+        for topic, n in doc.get("published", {}).items():
+            published[topic] = published.get(topic, 0) + n
+    recorded = json.loads((out / "reports" / "recorder.json").read_text())["recorded"]
+    return {t: (n, recorded.get(t, 0)) for t, n in sorted(published.items()) if n and recorded.get(t, 0) < n}
 
 
 def _progress(out: Path, sc: Scenario) -> Optional[float]:
@@ -320,12 +370,17 @@ def main(args) -> int:
     out = Path(args.out or ROOT / "runs" / f"{sc.name}-{args.mode}")
     try:
         res = run(sc, out, args.mode, args.domain_id, args.nodes.split(",") if args.nodes else None,
-                  args.network, record=not args.no_record and _recorder_available(), stall_timeout=args.stall_timeout)
+                  args.network, record=not args.no_record, stall_timeout=args.stall_timeout)
     except LaunchError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
     if res["interrupted"]:
         return 130
+    lost = {}
+    if (out / "reports" / "recorder.json").exists() and not args.nodes:
+        lost = message_shortfall(out)
+        for topic, (sent, kept) in lost.items():
+            print(f"error: the bag lost messages on {topic}: {sent} published, {kept} recorded", file=sys.stderr)
     if args.nodes:
         return 0
     traj = collect_trajectories(sc, out)
@@ -337,7 +392,7 @@ def main(args) -> int:
     print(f"{sc.name}: {args.mode} run done in {res['wall_s']:.1f} s (real-time factor "
           f"{doc['real_time_factor']:.2f}) -> {out}/metrics.json")
     print_claims(doc, sc.expect_claims)
-    return 0
+    return 1 if lost else 0
 
 
 def _realtime_reports(sc: Scenario, out: Path) -> dict:
@@ -349,10 +404,3 @@ def _realtime_reports(sc: Scenario, out: Path) -> dict:
             pass
     return rep
 
-
-def _recorder_available() -> bool:
-    try:
-        import el_recorder.recorder_node  # noqa: F401
-    except ImportError:
-        return False
-    return True

@@ -54,6 +54,10 @@ class LeaderNode(Finishable, Node):
                         1, 10000)
         self.start_wall_ns = d("start_wall_ns", 0, "Realtime: wall-clock epoch [ns] of t = 0; 0 = choose it once "
                                "every agent is matched and announce it on /el/start")
+        self.wait_for_recorder = d("wait_for_recorder", False, "Lockstep: pace on the recorder's progress too, "
+                                   "so that nothing is published faster than it is written")
+        self.expected_clock_subscribers = d("expected_clock_subscribers", 0,
+                                            "Lockstep: subscribers /clock must have before start", 0, 100000)
         self.start_margin_s = d("start_margin_s", 0.5, "Realtime: delay from the barrier to t = 0 [s]", 0.0, 60.0)
         self.report_path = d("report_path", "", "File to write the final counts to (JSON)")
         self.trajectory = trajectory_from_parameters(offset, amps, freqs, phases, joints)
@@ -75,12 +79,19 @@ class LeaderNode(Finishable, Node):
         self.subs = [self.create_subscription(JointState, cv.state_topic(i),
                                               lambda m, i=i: self.on_agent(i, m), cv.SAMPLE_QOS, raw=True)
                      for i in self.agent_ids]
+        self.recorder_k = None
+        if self.mode == "lockstep" and self.wait_for_recorder:
+            self.recorder_k = -1
+            self.subs.append(self.create_subscription(Header, cv.RECORDER_PROGRESS_TOPIC, self.on_recorder,
+                                                      cv.RECORDER_PROGRESS_QOS))
         self.start_timer = self.create_timer(0.01, self.try_start)
 
     def try_start(self) -> None:
         if self.pub.get_subscription_count() < self.expected_subscribers:
             return
         if any(s.get_publisher_count() == 0 for s in self.subs):
+            return
+        if self.clock_pub is not None and self.clock_pub.get_subscription_count() < self.expected_clock_subscribers:
             return
         if self.mode == "realtime":
             if min(self.agent_progress.values()) < 0:
@@ -121,14 +132,23 @@ class LeaderNode(Finishable, Node):
             self.agent_progress[agent_id] = k
         self.pace()
 
+    def on_recorder(self, msg: Header) -> None:
+        k = cv.time_to_ns(msg.stamp) // self.period_ns
+        if k > self.recorder_k:
+            self.recorder_k = k
+            self.pace()
+
     def pace(self) -> None:
         if not self.started or self.mode != "lockstep":
             return
         slowest = min(self.agent_progress.values())
+        if self.recorder_k is not None:
+            # The recorder reports every few steps; it may lag by that much more than an agent.
+            slowest = min(slowest, self.recorder_k + cv.RECORDER_PROGRESS_EVERY)
         while self.next_k <= self.steps and self.next_k <= slowest + self.window:
             self.publish(self.next_k)
             self.next_k += 1
-        if slowest >= self.steps:
+        if min(self.agent_progress.values()) >= self.steps:
             self.finished = True
 
     def realtime_tick(self) -> None:

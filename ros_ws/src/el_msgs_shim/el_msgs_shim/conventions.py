@@ -43,11 +43,13 @@ TOPOLOGY_TOPIC = "/el/topology"
 LEADER_TOPIC = "/el/leader/state"
 CLOCK_TOPIC = "/clock"
 START_TOPIC = "/el/start"
+RECORDER_PROGRESS_TOPIC = "/el/recorder/progress"
 START_FRAME = "wall_clock_epoch"
 
 # Samples: reliable and deep enough that the lockstep run-ahead (LOCKSTEP_WINDOW steps) never
 # overwrites a sample before every subscriber has taken it.
 LOCKSTEP_WINDOW = 20
+RECORDER_PROGRESS_EVERY = 5  # steps between the recorder's progress reports
 SAMPLE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200, reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.VOLATILE)
 # Topology: a late joiner (ros2 topic echo, a recorder) still learns the graphs in force.
@@ -56,6 +58,9 @@ TOPOLOGY_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability
 # The realtime start: a node that matches late still learns t = 0.
 START_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
+# Lockstep: the sample time up to which the recorder has every agent's samples (std_msgs/Header).
+RECORDER_PROGRESS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                                   durability=DurabilityPolicy.VOLATILE)
 CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.VOLATILE)
 

@@ -1,0 +1,181 @@
+"""The recorder's ROS 2 node: discovers topics as they appear, subscribes to each with its
+publishers' QoS, and hands the raw CDR bytes to :class:`el_recorder.bag.BagWriter`.
+
+Nothing is decoded on the way, except the stamps of the agents' samples in lockstep mode: the
+recorder publishes on ``/el/recorder/progress`` the sample time up to which every agent's state
+and estimate are in the bag, and the leader paces on it as on the agents, so that a slow disk
+slows the run instead of losing messages.
+
+The recorder ends by itself when every topic it records (but /rosout) has lost all its
+publishers, i.e. the run is over, after a grace period in which it takes what is still queued.
+"""
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Header
+
+from el_msgs_shim import conventions as cv
+from el_msgs_shim.params import declare
+from el_msgs_shim.runtime import Finishable, spin_node
+from el_recorder.bag import BagError, BagWriter, leading_stamp_ns, qos_dict
+
+RECORDER_PROGRESS_TOPIC = cv.RECORDER_PROGRESS_TOPIC
+
+
+def _policy_name(policy) -> str:
+    return policy.name.lower() if hasattr(policy, "name") else str(policy).lower()
+
+
+class RecorderNode(Finishable, Node):
+    def __init__(self) -> None:
+        super().__init__("recorder")
+        d = lambda *a, **k: declare(self, *a, **k)  # noqa: E731
+        self.mode = d("mode", "lockstep", "lockstep (report progress for pacing) or realtime")
+        d("scenario", "", "Scenario file of the run (information only)")
+        self.bag_dir = d("bag_dir", "bag", "Bag directory to write (rosbag2 layout)")
+        self.agent_ids = list(d("agent_ids", [1], "Agents whose samples the progress report covers"))
+        period_s = d("communication_period_s", 1e-3, "Sample period h [s]", 1e-6, 10.0)
+        self.report_every = d("progress_every_steps", cv.RECORDER_PROGRESS_EVERY, "Lockstep: publish progress every this many steps",
+                              1, 100000)
+        discovery_s = d("discovery_period_s", 0.05, "How often to look for new topics [s]", 1e-3, 10.0)
+        flush_s = d("flush_period_s", 0.5, "Close and write the open chunk at least this often [s]", 0.01, 60.0)
+        self.idle_grace_s = d("end_grace_s", 0.5, "Once every publisher is gone, wait this long, then stop [s]",
+                              0.0, 60.0)
+        self.compression = d("compression", "zstd", "Chunk compression: zstd or none")
+        self.report_path = d("report_path", "", "File to write the per-topic counts to (JSON)")
+        self.period_ns = round(period_s * 1e9)
+        self.finished = False
+        self.exit_code = 0
+        try:
+            self.bag = BagWriter(Path(self.bag_dir), round(flush_s * 1e9), self.compression)
+        except BagError as exc:
+            raise SystemExit(f"recorder: {exc}")
+        self.subscriptions_by_topic: dict = {}
+        self.last_k = {cv.state_topic(i): -1 for i in self.agent_ids}
+        self.last_k.update({cv.estimate_topic(i): -1 for i in self.agent_ids})
+        self.reported_k = -1
+        self.progress_pub = self.create_publisher(Header, RECORDER_PROGRESS_TOPIC, cv.RECORDER_PROGRESS_QOS)
+        self.published = {RECORDER_PROGRESS_TOPIC: 0}
+        self.seen_publishers = False
+        self.alone_since = None
+        self.create_timer(discovery_s, self.discover)
+        self.create_timer(min(flush_s, 0.1), self.flush_if_due)
+
+    # -- discovery --
+    def discover(self) -> None:
+        own = {RECORDER_PROGRESS_TOPIC}
+        any_publisher = False
+        for topic, types in self.get_topic_names_and_types():
+            if topic in own:
+                continue
+            infos = [i for i in self.get_publishers_info_by_topic(topic) if i.node_name != self.get_name()]
+            if topic != "/rosout" and infos:
+                any_publisher = True
+            if topic in self.subscriptions_by_topic or not infos or len(types) != 1:
+                continue
+            self.subscribe(topic, types[0], infos)
+        if any_publisher:
+            self.seen_publishers, self.alone_since = True, None
+        elif self.seen_publishers:
+            now = time.monotonic()
+            self.alone_since = self.alone_since or now
+            if now - self.alone_since >= self.idle_grace_s:
+                self.get_logger().info("every publisher is gone: closing the bag")
+                self.finished = True
+
+    def subscribe(self, topic: str, type_name: str, infos) -> None:
+        try:
+            msg_type = _import_type(type_name)
+        except (ImportError, AttributeError, ValueError) as exc:
+            self.get_logger().warning(f"not recording {topic}: type {type_name} is not installed here ({exc})")
+            return
+        reliable = all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE for i in infos)
+        latched = all(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos)
+        depth = max([1000] + [i.qos_profile.depth for i in infos])
+        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
+                         reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+        offered = [qos_dict(_policy_name(i.qos_profile.reliability), _policy_name(i.qos_profile.durability),
+                            _policy_name(i.qos_profile.history), i.qos_profile.depth,
+                            i.qos_profile.deadline.nanoseconds, i.qos_profile.lifespan.nanoseconds,
+                            _policy_name(i.qos_profile.liveliness),
+                            i.qos_profile.liveliness_lease_duration.nanoseconds) for i in infos]
+        try:
+            self.bag.add_topic(topic, type_name, offered)
+        except BagError as exc:
+            self.fail(str(exc))
+            return
+        track = topic in self.last_k
+        self.subscriptions_by_topic[topic] = self.create_subscription(
+            msg_type, topic, lambda data, topic=topic, track=track: self.on_message(topic, data, track), qos,
+            raw=True)
+        self.get_logger().info(f"recording {topic} [{type_name}]")
+
+    # -- messages --
+    def on_message(self, topic: str, data: bytes, track: bool) -> None:
+        if self.bag.closed:
+            return
+        try:
+            self.bag.write(topic, data, time.time_ns())
+        except BagError as exc:
+            self.fail(str(exc))
+            return
+        if track and self.mode == "lockstep":
+            stamp = leading_stamp_ns(data)
+            if stamp is not None and stamp % self.period_ns == 0:
+                k = stamp // self.period_ns
+                if k > self.last_k[topic]:
+                    self.last_k[topic] = k
+                    self.report_progress()
+
+    def report_progress(self) -> None:
+        k = min(self.last_k.values())
+        if k >= self.reported_k + self.report_every or (k > self.reported_k and k % self.report_every == 0):
+            self.reported_k = k
+            self.progress_pub.publish(Header(stamp=cv.ns_to_time(k * self.period_ns), frame_id="recorder"))
+            self.published[RECORDER_PROGRESS_TOPIC] += 1
+
+    def flush_if_due(self) -> None:
+        if self.bag.closed:
+            return
+        try:
+            self.bag.flush_if_due(time.time_ns())
+        except BagError as exc:
+            self.fail(str(exc))
+
+    def fail(self, text: str) -> None:
+        self.get_logger().error(f"recorder: {text}; stopping the run")
+        self.exit_code = 1
+        self.finished = True
+
+    def on_shutdown(self) -> None:
+        try:
+            self.bag.close()
+        except BagError as exc:
+            print(f"recorder: closing the bag failed: {exc}", flush=True)
+            self.exit_code = 1
+        counts = {name: t.count for name, t in self.bag.topics.items()}
+        doc = {"node": "recorder", "published": self.published, "recorded": counts,
+               "bag": str(self.bag.path), "exit_code": self.exit_code}
+        print("recorded " + json.dumps(doc), flush=True)
+        if self.report_path:
+            Path(self.report_path).write_text(json.dumps(doc) + "\n")
+
+
+def _import_type(type_name: str):
+    pkg, sub, name = type_name.split("/")
+    module = __import__(f"{pkg}.{sub}", fromlist=[name])
+    return getattr(module, name)
+
+
+def main(args=None) -> None:
+    raise SystemExit(spin_node(RecorderNode, args))
+
+
+if __name__ == "__main__":
+    main()

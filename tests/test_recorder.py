@@ -1,0 +1,234 @@
+"""The recorder: bag files against independent readers, schema texts against the .msg files,
+counts against what the nodes published, and what survives SIGKILL and SIGINT."""
+import json
+import signal
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+
+from el_recorder.bag import BagWriter, qos_dict
+from el_recorder.definitions import full_definition
+from conftest import SCENARIOS
+from sysutil import el, el_popen, node_processes
+
+SHARE = Path(sys.prefix) / "share"
+RECORDED_TYPES = ["sensor_msgs/msg/JointState", "diagnostic_msgs/msg/DiagnosticArray", "rosgraph_msgs/msg/Clock",
+                  "rcl_interfaces/msg/Log", "rcl_interfaces/msg/ParameterEvent", "std_msgs/msg/Header"]
+
+
+def expected_definition(type_name: str) -> str:
+    """rosbag2's layout rebuilt from the installed .msg files, field by field (not by regex)."""
+    primitives = {"bool", "byte", "char", "float32", "float64", "int8", "uint8", "int16", "uint16", "int32",
+                  "uint32", "int64", "uint64", "string"}
+    written = set()
+
+    def deps(text, pkg):
+        names = set()
+        for line in text.splitlines():
+            line = line.strip()
+            if not line or line.startswith("#"):
+                continue
+            t = line.split()[0].split("[")[0]
+            if t.startswith("string<=") or t in primitives or "=" in t:
+                continue
+            if t.split("<=")[0] in primitives:
+                continue
+            names.add(t if "/" in t else f"{pkg}/{t}")
+        return sorted(names)
+
+    def text_of(name):
+        parts = name.split("/")
+        pkg, typ = parts[0], parts[-1]
+        return (SHARE / pkg / "msg" / f"{typ}.msg").read_text()
+
+    def walk(name):
+        text = text_of(name)
+        out = text
+        for d in deps(text, name.split("/")[0]):
+            if d not in written:
+                written.add(d)
+                out += "\n" + "=" * 80 + "\nMSG: " + d + "\n" + walk(d)
+        return out
+    return walk(type_name)
+
+
+@pytest.mark.parametrize("type_name", RECORDED_TYPES)
+def test_schema_text_is_what_rosbag2_stores(type_name):
+    assert full_definition(type_name) == expected_definition(type_name)
+
+
+def test_joint_state_schema_lists_header_and_time():
+    text = full_definition("sensor_msgs/msg/JointState")
+    assert text.startswith((SHARE / "sensor_msgs" / "msg" / "JointState.msg").read_text())
+    assert [ln for ln in text.splitlines() if ln.startswith("MSG: ")] == ["MSG: std_msgs/Header",
+                                                                          "MSG: builtin_interfaces/Time"]
+
+
+def test_bag_writer_round_trip_with_both_readers(tmp_path):
+    """A bag written here with a known message reads back the same through mcap-ros2 and rosbags."""
+    from rclpy.serialization import serialize_message
+    from rosbags.rosbag2 import Reader
+    from rosbags.typesys import Stores, get_typestore
+    from el_msgs_shim import conventions as cv
+    bag = BagWriter(tmp_path / "bag")
+    bag.add_topic("/el/agent_1/state", "sensor_msgs/msg/JointState", [qos_dict("reliable", "volatile")])
+    for k in range(50):
+        bag.write("/el/agent_1/state", cv.encode_joint_bytes(1, k * 1_000_000, (k, -k), (0.5, 0.25), (1.0, 2.0)),
+                  1_700_000_000_000_000_000 + k * 10)
+    bag.write("/el/agent_1/state", serialize_message(cv.encode_joint(1, 50_000_000, (50, -50), (0.5, 0.25),
+                                                                     (1.0, 2.0))), 1_700_000_000_000_000_500)
+    bag.close()
+    with open(bag.path, "rb") as fh:
+        decoded = [(m.publish_time, list(d.position)) for _, _, m, d in
+                   make_reader(fh, decoder_factories=[DecoderFactory()]).iter_decoded_messages()]
+    assert decoded == [(k * 1_000_000, [float(k), float(-k)]) for k in range(51)]
+    store = get_typestore(Stores.ROS2_JAZZY)
+    with Reader(tmp_path / "bag") as reader:
+        assert reader.message_count == 51
+        got = [store.deserialize_cdr(raw, c.msgtype).position.tolist() for c, _, raw in reader.messages()]
+        assert reader.connections[0].ext.offered_qos_profiles[0].reliability.name.lower() == "reliable"
+    assert got[-1] == [50.0, -50.0] and len(got) == 51
+    meta = yaml.safe_load((tmp_path / "bag" / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert meta["version"] == 9 and meta["storage_identifier"] == "mcap" and meta["message_count"] == 51
+    assert meta["relative_file_paths"] == ["bag_0.mcap"]
+    assert meta["duration"]["nanoseconds"] == 500
+
+
+def test_unwritable_bag_directory_is_refused_before_start(tmp_path):
+    blocked = tmp_path / "run"
+    blocked.mkdir()
+    (blocked / "bag").write_text("a file where the bag directory should be")
+    res = el("run", SCENARIOS / "paper.yaml", "--duration", 1.0, "--out", blocked, timeout=60)
+    assert res.returncode == 1
+    assert "cannot write the bag" in res.stderr and str(blocked / "bag") in res.stderr
+    assert not (blocked / "logs" / "agent_1.log").exists()
+
+
+# -- whole system --
+
+def _bag_messages(run_dir: Path):
+    with open(run_dir / "bag" / "bag_0.mcap", "rb") as fh:
+        reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+        summary = reader.get_summary()
+        msgs = [(c.topic, m, d) for _, c, m, d in reader.iter_decoded_messages()]
+    return summary, msgs
+
+
+def test_bag_counts_equal_what_nodes_published(lockstep_run):
+    published = {}
+    for path in (lockstep_run / "reports").glob("*.json"):
+        if path.stem != "recorder":
+            for topic, n in json.loads(path.read_text())["published"].items():
+                published[topic] = published.get(topic, 0) + n
+    summary, msgs = _bag_messages(lockstep_run)
+    in_bag = {}
+    for topic, _, _ in msgs:
+        in_bag[topic] = in_bag.get(topic, 0) + 1
+    steps = 3001
+    assert published["/el/agent_3/state"] == steps
+    for topic, n in published.items():
+        if n:
+            assert in_bag.get(topic) == n, (topic, n, in_bag.get(topic))
+    meta = yaml.safe_load((lockstep_run / "bag" / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert meta["message_count"] == len(msgs) == summary.statistics.message_count
+    assert {t["topic_metadata"]["name"]: t["message_count"] for t in meta["topics_with_message_count"]} == in_bag
+    assert "/rosout" in in_bag and "/clock" in in_bag
+
+
+def test_bag_values_equal_what_agents_sent(lockstep_run):
+    """mcap-ros2's decoder and rosbags both read every message; the states are the agents' own record."""
+    from rosbags.rosbag2 import Reader
+    from rosbags.typesys import Stores, get_typestore
+    _, msgs = _bag_messages(lockstep_run)
+    for i in range(1, 6):
+        with np.load(lockstep_run / "samples" / f"agent_{i}.npz") as sent:
+            states = [(m.publish_time, d) for t, m, d in msgs if t == f"/el/agent_{i}/state"]
+            assert [p for p, _ in states] == [k * 1_000_000 for k in sent["k"]]
+            assert np.array_equal(np.array([d.position for _, d in states]), sent["q"])
+            assert np.array_equal(np.array([d.effort for _, d in states]), sent["effort"])
+            est = [d for t, _, d in msgs if t == f"/el/agent_{i}/estimate"]
+            assert np.array_equal(np.array([d.velocity for d in est]), sent["v_hat"])
+    store = get_typestore(Stores.ROS2_JAZZY)
+    n = 0
+    with Reader(lockstep_run / "bag") as reader:
+        for conn, _, raw in reader.messages():
+            msg = store.deserialize_cdr(raw, conn.msgtype)
+            n += 1
+            if conn.topic == "/el/agent_2/estimate" and (msg.header.stamp.sec, msg.header.stamp.nanosec) == (0, 5_000_000):
+                with np.load(lockstep_run / "samples" / "agent_2.npz") as sent:
+                    assert msg.position.tolist() == sent["r_hat"][5].tolist()
+    assert n == len(msgs)
+
+
+def test_schemas_in_bag_are_full_definitions(lockstep_run):
+    summary, _ = _bag_messages(lockstep_run)
+    for schema in summary.schemas.values():
+        assert schema.encoding == "ros2msg"
+        assert schema.data.decode() == expected_definition(schema.name), schema.name
+    for ch in summary.channels.values():
+        assert ch.message_encoding == "cdr"
+        profiles = yaml.safe_load(ch.metadata["offered_qos_profiles"])
+        assert profiles and all({"reliability", "durability", "deadline"} <= set(p) for p in profiles)
+        assert ch.metadata["topic_type_hash"].startswith("RIHS01_")
+
+
+def _wait_recording(out: Path, pid_name: str, timeout=60):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        log = out / "logs" / "recorder.log"
+        if log.exists() and "recording /el/agent_5/state" in log.read_text() and \
+                (out / "samples" / "agent_1.progress").exists():
+            for line in node_processes(out):
+                if f"{pid_name}.yaml" in line:
+                    return int(line.split()[0])
+        time.sleep(0.05)
+    raise AssertionError("the recorder never started recording")
+
+
+def test_recorder_killed_leaves_recoverable_file(tmp_path):
+    out = tmp_path / "run"
+    run = el_popen("run", SCENARIOS / "paper.yaml", "--duration", 30, "--out", out)
+    try:
+        pid = _wait_recording(out, "recorder")
+        time.sleep(2.0)
+        import os
+        os.kill(pid, signal.SIGKILL)
+        text, _ = run.communicate(timeout=60)
+    finally:
+        if run.poll() is None:
+            run.kill()
+    assert run.returncode != 0 and "recorder" in text
+    assert node_processes(out) == []
+    with open(out / "bag" / "bag_0.mcap", "rb") as fh:
+        with pytest.raises(Exception):
+            make_reader(fh).get_summary()  # unfinished: no summary, no footer
+    res = el("recover", out, timeout=120)
+    assert res.returncode == 0, res.stderr
+    with open(out / "bag_recovered" / "bag_recovered_0.mcap", "rb") as fh:
+        reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+        times = [m.log_time for _, _, m, _ in reader.iter_decoded_messages(topics=["/el/agent_1/state"])]
+    assert times, res.stdout
+    assert (max(times) - min(times)) / 1e9 >= 1.0, res.stdout
+
+
+def test_sigint_leaves_finalized_indexed_bag(tmp_path):
+    from rosbags.rosbag2 import Reader
+    out = tmp_path / "run"
+    run = el_popen("run", SCENARIOS / "paper.yaml", "--duration", 30, "--out", out)
+    _wait_recording(out, "recorder")
+    time.sleep(1.5)
+    run.send_signal(signal.SIGINT)
+    text, _ = run.communicate(timeout=60)
+    assert run.returncode == 130, text
+    assert node_processes(out) == []
+    with open(out / "bag" / "bag_0.mcap", "rb") as fh:
+        summary = make_reader(fh).get_summary()
+    assert summary is not None and summary.chunk_indexes and summary.statistics.message_count > 0
+    with Reader(out / "bag") as reader:
+        assert reader.message_count == summary.statistics.message_count
