@@ -53,7 +53,7 @@ def readme_topic_table():
         m = re.match(r"\|\s*`([^`]+)`\s*\|\s*`([^`]+)`\s*\|([^|]*)\|([^|]*)\|([^|]*)\|", line)
         if m and m.group(1).startswith("/"):
             rows[m.group(1).replace("<i>", "{i}")] = {"type": m.group(2), "publisher": m.group(3).strip(),
-                                                       "qos": m.group(5).strip()}
+                                                       "rate": m.group(4).strip(), "qos": m.group(5).strip()}
     return rows
 
 
@@ -62,6 +62,8 @@ def test_topics_types_and_qos_match_readme(tmp_path):
     assert len(table) >= 5
     expected = {}
     for name, row in table.items():
+        if "realtime only" in row["rate"]:
+            continue  # this run is lockstep
         if "{i}" in name:
             for i in range(1, 6):
                 expected[name.format(i=i)] = row
@@ -70,7 +72,8 @@ def test_topics_types_and_qos_match_readme(tmp_path):
     lease = DomainLease()
     domain = lease.domain_id
     lease.release()
-    run = el_popen("run", SCENARIOS / "paper.yaml", "--duration", 2.0, "--out", tmp_path / "run", "--domain-id",
+    # Long enough that the probe, started after it, still finds every node publishing.
+    run = el_popen("run", SCENARIOS / "paper.yaml", "--duration", 8.0, "--out", tmp_path / "run", "--domain-id",
                    domain)
     try:
         probe = subprocess.run([python(), str(ROOT / "tests" / "probe_graph.py"), ",".join(sorted(expected))],
