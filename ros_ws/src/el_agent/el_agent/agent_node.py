@@ -6,7 +6,6 @@ import json
 import time
 from pathlib import Path
 
-from rclpy.duration import Duration
 from rclpy.node import Node
 
 from el_agent.controller import ControllerGains
@@ -92,7 +91,6 @@ class AgentNode(Finishable, Node):
         self.inbox = Inbox(self.agent_id, self.period_ns, horizon=4 * cv.LOCKSTEP_WINDOW)
         self.warn = ThrottledWarning(self.get_logger(), time.monotonic_ns)
         self.finished = False
-        self.finish_deadline_ns = None
         self.exit_code = 0
         self.published = {cv.state_topic(self.agent_id): 0, cv.estimate_topic(self.agent_id): 0}
         self.dropped = 0
@@ -294,20 +292,7 @@ class AgentNode(Finishable, Node):
         return out
 
     def finish(self) -> None:
-        """Stop once every subscriber has acknowledged the last samples (at most 2 s).
-
-        Polled from a timer instead of one blocking wait: the executor keeps serving, and the
-        node leaves as soon as the acknowledgements are in (a blocking wait was measured to
-        sit out its whole timeout at the end of every lockstep run)."""
-        if self.finished or self.finish_deadline_ns is not None:
-            return
-        self.finish_deadline_ns = time.monotonic_ns() + 2_000_000_000
-        self.create_timer(0.005, self._finish_when_acked)
-
-    def _finish_when_acked(self) -> None:
-        acked = all(pub.wait_for_all_acked(Duration(seconds=0)) for pub in (self.state_pub, self.estimate_pub))
-        if acked or time.monotonic_ns() > self.finish_deadline_ns:
-            self.finished = True
+        self.finish_after_acks((self.state_pub, self.estimate_pub))
 
     def report(self) -> dict:
         doc = {"node": f"agent_{self.agent_id}", "published": self.published, "dropped": self.dropped,

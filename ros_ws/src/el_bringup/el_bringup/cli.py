@@ -114,6 +114,28 @@ def cmd_demo(args) -> int:
     return demo.main(args)
 
 
+def cmd_analyze(args) -> int:
+    from el_analysis.recording import AnalysisError
+    from el_analysis.report import analyse, compare
+    t0 = time.perf_counter()
+    try:
+        doc = analyse(Path(args.run_dir), args.scenario)
+        print(f"{args.run_dir}: {doc['scenario']} ({doc['mode']}) analysed in {time.perf_counter() - t0:.1f} s "
+              f"-> {Path(args.run_dir) / 'report' / 'report.html'}")
+        print_claims(doc)
+        for p in doc["problems"]:
+            print(f"   problem: {p}")
+        if args.other:
+            cmp = compare(Path(args.run_dir), Path(args.other))
+            worst = max(max(v.values()) for v in cmp["max_abs_difference"].values())
+            print(f"compared with {args.other}: largest difference of any agent's series {worst:.3g} -> "
+                  f"{Path(args.run_dir) / 'report' / ('compare-' + Path(args.other).name + '.md')}")
+    except AnalysisError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
 def cmd_recover(args) -> int:
     from el_recorder.bag import recover
     run_dir = Path(args.run_dir)
@@ -166,6 +188,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("what", nargs="?", default="all")
     s.add_argument("--duration", type=float)
     s.set_defaults(func=cmd_bench)
+    s = sub.add_parser("analyze", help="metrics, figures and a report from a run's bag (RUN_DIR/report/)")
+    s.add_argument("run_dir")
+    s.add_argument("other", nargs="?", help="a second run to compare with")
+    s.add_argument("--scenario", help="refuse a bag recorded from another scenario (by name)")
+    s.set_defaults(func=cmd_analyze)
     s = sub.add_parser("recover", help="rebuild a complete bag from a killed recorder's file")
     s.add_argument("run_dir")
     s.set_defaults(func=cmd_recover)

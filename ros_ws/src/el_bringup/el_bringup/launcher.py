@@ -87,7 +87,8 @@ def node_specs(sc: Scenario, mode: str, out: Path, start_wall_ns: int, record: b
     if record:
         # First, so that its subscriptions exist when the others look for their subscribers.
         specs.append(NodeSpec("recorder", "el_recorder.recorder_node", dict(
-            mode=mode, scenario=common["scenario"], bag_dir=str(out / "bag"), agent_ids=list(ids),
+            mode=mode, scenario=common["scenario"], duration_s=sc.duration_s, bag_dir=str(out / "bag"),
+            agent_ids=list(ids),
             communication_period_s=sc.period_s, report_path=str(out / "reports" / "recorder.json"))))
     tr = sc.leader
     amps, freqs, phases, joints = [], [], [], []

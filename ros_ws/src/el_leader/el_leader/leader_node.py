@@ -149,12 +149,12 @@ class LeaderNode(Finishable, Node):
             self.publish(self.next_k)
             self.next_k += 1
         if min(self.agent_progress.values()) >= self.steps:
-            self.finished = True
+            self.finish_after_acks([p for p in (self.pub, self.clock_pub) if p is not None])
 
     def realtime_tick(self) -> None:
         k = (time.time_ns() - self.start_wall_ns) // self.period_ns
         if k > self.steps:
-            self.finished = True
+            self.finish_after_acks([p for p in (self.pub, self.start_pub) if p is not None])
             return
         if k >= self.next_k:
             self.publish(k)

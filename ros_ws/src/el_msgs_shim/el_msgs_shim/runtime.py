@@ -22,6 +22,22 @@ class Finishable:
         if value and not self.finish_future().done():
             self.finish_future().set_result(True)
 
+    def finish_after_acks(self, publishers, timeout_s: float = 2.0) -> None:
+        """Finish once every subscriber (the recorder too) has acknowledged everything these
+        publishers sent, or after ``timeout_s``: a writer that leaves early takes its unacknowledged
+        samples with it. Polled from a timer, so the executor keeps serving meanwhile."""
+        if self.finished or self.__dict__.get("_ack_deadline") is not None:
+            return
+        import time
+        from rclpy.duration import Duration
+        self.__dict__["_ack_deadline"] = time.monotonic() + timeout_s
+        zero = Duration(seconds=0)
+
+        def poll():
+            if all(p.wait_for_all_acked(zero) for p in publishers) or time.monotonic() > self._ack_deadline:
+                self.finished = True
+        self.create_timer(0.005, poll)
+
     def finish_future(self) -> Future:
         fut = self.__dict__.get("_finish_future")
         if fut is None:

@@ -101,6 +101,11 @@ class BagWriter:
         except OSError as exc:
             raise BagError(f"writing {self.path} failed: {exc}") from exc
 
+    def add_metadata(self, name: str, data: dict) -> None:
+        """A named MCAP metadata record (string keys and values), e.g. the run's scenario."""
+        self._guard(lambda: self._writer.add_metadata(name, {str(k): str(v) for k, v in data.items()}))
+        self._guard(self._stream.flush)
+
     def add_topic(self, name: str, type_name: str, offered_qos: list) -> None:
         """Register a topic (once); ``offered_qos`` is a list of :func:`qos_dict` profiles."""
         if name in self.topics:

@@ -36,7 +36,8 @@ class RecorderNode(Finishable, Node):
         super().__init__("recorder")
         d = lambda *a, **k: declare(self, *a, **k)  # noqa: E731
         self.mode = d("mode", "lockstep", "lockstep (report progress for pacing) or realtime")
-        d("scenario", "", "Scenario file of the run (information only)")
+        scenario = d("scenario", "", "Scenario file of the run; its text goes into the bag (metadata 'el_scenario')")
+        duration_s = d("duration_s", 0.0, "Run length [s] (the scenario's, or the --duration cut)", 0.0, 1e6)
         self.bag_dir = d("bag_dir", "bag", "Bag directory to write (rosbag2 layout)")
         self.agent_ids = list(d("agent_ids", [1], "Agents whose samples the progress report covers"))
         period_s = d("communication_period_s", 1e-3, "Sample period h [s]", 1e-6, 10.0)
@@ -55,6 +56,14 @@ class RecorderNode(Finishable, Node):
             self.bag = BagWriter(Path(self.bag_dir), round(flush_s * 1e9), self.compression)
         except BagError as exc:
             raise SystemExit(f"recorder: {exc}")
+        if scenario:
+            # The analysis reads only the bag: it carries the scenario it was run from.
+            try:
+                text = Path(scenario).read_text()
+            except OSError as exc:
+                raise SystemExit(f"recorder: cannot read the scenario {scenario}: {exc}")
+            self.bag.add_metadata("el_scenario", {"path": scenario, "yaml": text, "duration_s": repr(duration_s),
+                                                  "mode": self.mode, "period_ns": str(self.period_ns)})
         self.subscriptions_by_topic: dict = {}
         self.last_k = {cv.state_topic(i): -1 for i in self.agent_ids}
         self.last_k.update({cv.estimate_topic(i): -1 for i in self.agent_ids})

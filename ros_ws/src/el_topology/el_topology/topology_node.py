@@ -133,7 +133,7 @@ class TopologyNode(Finishable, Node):
             self.published[cv.TOPOLOGY_TOPIC] += 1
             self.next_update += 1
         if t_ns >= self.end_ns:
-            self.finished = True
+            self.finish_after_acks([self.pub])
 
     def on_clock(self, msg: Clock) -> None:
         self.publish_until(cv.time_to_ns(msg.clock))

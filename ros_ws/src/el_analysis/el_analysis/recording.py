@@ -1,0 +1,204 @@
+"""A run's recording read back from its bag alone (no rclpy, no node logs).
+
+Messages are decoded by mcap-ros2-support's decoder, independent of the project's own codec;
+every series is indexed by its header stamp (k = stamp / h), so a missing or repeated sample
+shows up as a gap or a duplicate in :attr:`Recording.problems` instead of shifting the series.
+"""
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+import yaml
+
+STATE = re.compile(r"^/el/agent_(\d+)/(state|estimate)$")
+
+
+class AnalysisError(ValueError):
+    """The run directory or its bag cannot be analysed; says which file and why."""
+
+
+@dataclass
+class TopologyRecord:
+    """One /el/topology update: edges (source, target, weight) in force on [from_s, until_s)."""
+
+    from_s: float
+    until_s: float
+    sigma: int
+    sensing: tuple
+    estimate: tuple
+    sensing_outage: bool
+    estimate_outage: bool
+
+
+@dataclass
+class Recording:
+    run_dir: Path
+    scenario: object
+    mode: str
+    traj: object
+    topology: list = field(default_factory=list)
+    counts: dict = field(default_factory=dict)
+    problems: list = field(default_factory=list)
+    truncated: Optional[str] = None
+    first_sample_log_ns: Optional[int] = None
+    last_sample_log_ns: Optional[int] = None
+
+    @property
+    def wall_s(self) -> Optional[float]:
+        if self.first_sample_log_ns is None:
+            return None
+        return (self.last_sample_log_ns - self.first_sample_log_ns) / 1e9
+
+    @property
+    def real_time_factor(self) -> Optional[float]:
+        w = self.wall_s
+        return self.scenario.duration_s / w if w else None
+
+
+def _bag_file(run_dir: Path) -> Path:
+    bag = run_dir / "bag"
+    files = sorted(bag.glob("*.mcap")) if bag.is_dir() else []
+    if not files:
+        raise AnalysisError(f"{run_dir}: no bag (expected {bag}/*.mcap, written by the recorder)")
+    return files[0]
+
+
+def _read_all(path: Path):
+    """(schemas, channels, messages, metadata records, problem): everything readable, in file order."""
+    from mcap.records import Channel, Message, Metadata, Schema
+    from mcap.stream_reader import StreamReader
+    schemas, channels, messages, metadata = {}, {}, [], {}
+    problem = None
+    with open(path, "rb") as fh:
+        try:
+            for rec in StreamReader(fh, validate_crcs=True).records:
+                if isinstance(rec, Schema):
+                    schemas[rec.id] = rec
+                elif isinstance(rec, Channel):
+                    channels[rec.id] = rec
+                elif isinstance(rec, Message):
+                    messages.append(rec)
+                elif isinstance(rec, Metadata):
+                    metadata[rec.name] = rec.metadata
+        except Exception as exc:  # noqa: BLE001 - the readable part is analysed, the rest reported
+            problem = f"{path.name} ends early or is damaged after {len(messages)} messages ({type(exc).__name__}: {exc})"
+    return schemas, channels, messages, metadata, problem
+
+
+def read_recording(run_dir: Path, expect_scenario: Optional[str] = None) -> Recording:
+    """Rebuild every agent's and the leader's series, the topology and the counts from the bag."""
+    from mcap_ros2.decoder import DecoderFactory
+
+    from el_bringup.reference import Trajectories
+    from el_bringup.scenario import ScenarioError, parse_scenario
+
+    run_dir = Path(run_dir)
+    path = _bag_file(run_dir)
+    schemas, channels, messages, metadata, problem = _read_all(path)
+    info = metadata.get("el_scenario")
+    if info is None:
+        raise AnalysisError(f"{path}: the bag has no 'el_scenario' metadata record (not recorded by this project, "
+                            "or cut before its start)")
+    try:
+        sc = parse_scenario(yaml.safe_load(info["yaml"]), info.get("path", str(path)))
+        duration = float(info.get("duration_s", sc.duration_s))
+        if duration and abs(duration - sc.duration_s) > 1e-12:
+            sc = sc.with_duration(duration)
+    except (ScenarioError, yaml.YAMLError, ValueError) as exc:
+        raise AnalysisError(f"{path}: the scenario stored in the bag does not load: {exc}") from exc
+    if expect_scenario is not None and expect_scenario != sc.name:
+        raise AnalysisError(f"{path}: the bag was recorded from scenario {sc.name!r}, not {expect_scenario!r}")
+
+    period_ns = round(sc.period_s * 1e9)
+    steps = sc.n_steps + 1
+    col = {a.agent_id: c for c, a in enumerate(sc.agents)}
+    traj = Trajectories.allocate(steps, len(sc.agents))
+    traj.t[:] = np.arange(steps) * sc.period_s
+    seen = {}
+    rec = Recording(run_dir, sc, info.get("mode", "?"), traj, truncated=problem)
+    decoders = {}
+    factory = DecoderFactory()
+    for m in messages:
+        ch = channels.get(m.channel_id)
+        if ch is None:
+            continue
+        rec.counts[ch.topic] = rec.counts.get(ch.topic, 0) + 1
+        target = STATE.match(ch.topic)
+        if not (target or ch.topic in ("/el/leader/state", "/el/topology")):
+            continue
+        schema = schemas.get(ch.schema_id)
+        dec = decoders.get(ch.schema_id)
+        if dec is None:
+            dec = decoders[ch.schema_id] = factory.decoder_for(ch.message_encoding, schema)
+        msg = dec(m.data)
+        if ch.topic == "/el/topology":
+            rec.topology.append(_topology(msg))
+            continue
+        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        if stamp % period_ns:
+            rec.problems.append(f"{ch.topic}: stamp {stamp} ns is off the sample grid")
+            continue
+        k = stamp // period_ns
+        if k >= steps:
+            continue
+        key = (ch.topic, k)
+        if key in seen:
+            rec.problems.append(f"{ch.topic}: duplicate sample at t = {k * sc.period_s:g} s")
+            continue
+        seen[key] = True
+        if ch.topic == "/el/leader/state":
+            traj.q0[k], traj.dq0[k] = msg.position, msg.velocity
+            continue
+        i = int(target.group(1))
+        if i not in col:
+            rec.problems.append(f"{ch.topic}: agent {i} is not in the scenario")
+            continue
+        if target.group(2) == "state":
+            traj.q[k, col[i]], traj.dq[k, col[i]], traj.effort[k, col[i]] = msg.position, msg.velocity, msg.effort
+            rec.first_sample_log_ns = min(rec.first_sample_log_ns or m.log_time, m.log_time)
+            rec.last_sample_log_ns = max(rec.last_sample_log_ns or m.log_time, m.log_time)
+        else:
+            traj.r_hat[k, col[i]], traj.v_hat[k, col[i]] = msg.position, msg.velocity
+    rec.problems.extend(_gaps(traj, sc))
+    if problem:
+        rec.problems.append(problem)
+    return rec
+
+
+def _gaps(traj, sc) -> list[str]:
+    out = []
+    series = [("/el/leader/state", traj.q0[:, 0])]
+    for c, a in enumerate(sc.agents):
+        series += [(f"/el/agent_{a.agent_id}/state", traj.q[:, c, 0]),
+                   (f"/el/agent_{a.agent_id}/estimate", traj.r_hat[:, c, 0])]
+    for topic, values in series:
+        missing = np.nonzero(np.isnan(values))[0]
+        if missing.size:
+            # Runs of consecutive missing steps, reported as time intervals.
+            breaks = np.nonzero(np.diff(missing) > 1)[0]
+            starts = np.r_[missing[0], missing[breaks + 1]]
+            ends = np.r_[missing[breaks], missing[-1]]
+            spans = ", ".join(f"[{s * sc.period_s:g}, {e * sc.period_s:g}] s" for s, e in list(zip(starts, ends))[:5])
+            more = f" and {len(starts) - 5} more" if len(starts) > 5 else ""
+            out.append(f"{topic}: {missing.size} samples missing: {spans}{more}")
+    return out
+
+
+def _topology(msg) -> TopologyRecord:
+    by = {s.name: s for s in msg.status}
+
+    def edges(name):
+        out = []
+        for kv in by[name].values:
+            j, i = kv.key.split("->")
+            out.append((int(j), int(i), float(kv.value)))
+        return tuple(out)
+    sched = {kv.key: kv.value for kv in by["schedule"].values}
+    until = int(sched["valid_until_ns"])
+    return TopologyRecord(msg.header.stamp.sec + msg.header.stamp.nanosec / 1e9,
+                          until / 1e9 if until >= 0 else float("inf"), int(sched["sigma"]), edges("G_A"),
+                          edges("G_B"), by["G_A"].message == "outage", by["G_B"].message == "outage")

@@ -1,0 +1,257 @@
+"""``scripts/el analyze RUN_DIR [OTHER]``: metrics, figures and a report from a run's bag.
+
+Writes RUN_DIR/report/: metrics.json (the format of README 'metrics.json' plus ``per_agent``,
+``messages``, ``problems``), one PNG per figure, report.md and a self-contained report.html.
+"""
+from __future__ import annotations
+
+import base64
+import html
+import json
+import math
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+
+from el_analysis.metrics import CLAIM3_WINDOW_S, metrics, outage_window, summary
+from el_analysis.recording import AnalysisError, Recording, read_recording
+
+SETTLE_THRESHOLD_RAD = 0.05      # an agent has "reached" the leader when ||q_i - q0|| stays below this
+OBSERVER_THRESHOLD = 1e-3        # r_hat, v_hat "reach" the leader when ||r_hat-q0|| + ||v_hat-dq0|| stays below
+
+
+def _stays_below(t, err, threshold, until=None) -> float:
+    """First time after which err < threshold up to ``until`` (inf if never)."""
+    mask = t < until if until is not None else np.ones_like(t, bool)
+    t, err = t[mask], err[mask]
+    above = np.nonzero(~(err < threshold))[0]
+    if above.size == 0:
+        return float(t[0]) if t.size else math.inf
+    return float(t[above[-1] + 1]) if above[-1] + 1 < t.size else math.inf
+
+
+def per_agent(rec: Recording) -> dict:
+    """Settling, outage, tail, observer, effort and chattering measures of every agent."""
+    sc, tr = rec.scenario, rec.traj
+    valid = tr.t < sc.duration_s - 1e-9
+    t = tr.t[valid]
+    outage = outage_window(sc)
+    out = {}
+    for c, a in enumerate(sc.agents):
+        e_q = np.linalg.norm(tr.q[valid, c] - tr.q0[valid], axis=1)
+        e_obs = (np.linalg.norm(tr.r_hat[valid, c] - tr.q0[valid], axis=1)
+                 + np.linalg.norm(tr.v_hat[valid, c] - tr.dq0[valid], axis=1))
+        tail = t >= sc.duration_s - CLAIM3_WINDOW_S
+        tau = tr.effort[valid, c]
+        # effort k is the torque applied over [t_{k-1}, t_k): sample 0 carries none
+        tau = tau[1:] if tau.shape[0] > 1 else tau
+        signs = np.sign(tau)
+        changes = np.sum((signs[1:] * signs[:-1]) < 0, axis=0)
+        span = max(t[-1] - t[0], 1e-12) if t.size else 1.0
+        doc = {
+            "settle_time_s": _stays_below(t, e_q, SETTLE_THRESHOLD_RAD, outage[0] if outage else None),
+            "outage_max_err_q": (float(np.nanmax(e_q[(t >= outage[0]) & (t < outage[1])]))
+                                 if outage and ((t >= outage[0]) & (t < outage[1])).any() else None),
+            "tail_rms_err_q": float(np.sqrt(np.nanmean(e_q[tail] ** 2))) if tail.any() else None,
+            "observer_convergence_s": _stays_below(t, e_obs, OBSERVER_THRESHOLD, outage[0] if outage else None),
+            "rms_torque": [float(x) for x in np.sqrt(np.nanmean(tau ** 2, axis=0))],
+            "chattering_per_s": [float(x) for x in changes / span],
+        }
+        out[f"agent_{a.agent_id}"] = doc
+    return out
+
+
+def _baseline(rec: Recording) -> Optional[dict]:
+    """The summary of the mu = 1.5 run in the same parent directory, for claims 4 and 5."""
+    sc = rec.scenario
+    if sc.baseline is None:
+        return None
+    from el_bringup.scenario import load_scenario
+    try:
+        base_name = load_scenario(Path(sc.source).parent / sc.baseline).name
+    except Exception:  # noqa: BLE001 - the name is then the file's stem
+        base_name = Path(sc.baseline).stem
+    for sibling in sorted(rec.run_dir.parent.iterdir()):
+        if sibling == rec.run_dir or not (sibling / "bag").is_dir():
+            continue
+        try:
+            other = read_recording(sibling)
+        except AnalysisError:
+            continue
+        if other.scenario.name == base_name and abs(other.scenario.duration_s - sc.duration_s) < 1e-9:
+            return dict(summary(other.traj, other.scenario), mu=other.scenario.controller.mu,
+                        run_dir=str(sibling))
+    return None
+
+
+def analyse(run_dir: Path, expect_scenario: Optional[str] = None, figures: bool = True) -> dict:
+    """Read the bag of ``run_dir``, write ``run_dir/report/`` and return the metrics document."""
+    rec = read_recording(Path(run_dir), expect_scenario)
+    base = _baseline(rec)
+    doc = metrics(rec.traj, rec.scenario, rec.mode, base)
+    doc["per_agent"] = per_agent(rec)
+    doc["messages"] = dict(sorted(rec.counts.items()))
+    doc["problems"] = rec.problems
+    doc["truncated"] = rec.truncated
+    doc["baseline_run"] = base.get("run_dir") if base else None
+    doc["wall_time_s"] = rec.wall_s
+    doc["real_time_factor"] = rec.real_time_factor
+    doc["settle_threshold_rad"] = SETTLE_THRESHOLD_RAD
+    doc["observer_threshold"] = OBSERVER_THRESHOLD
+    out = Path(run_dir) / "report"
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "metrics.json").write_text(json.dumps(doc, indent=2, allow_nan=True) + "\n")
+    if figures:
+        from el_analysis.figures import draw_all
+        figs = draw_all(rec, out, baseline_run=Path(base["run_dir"]) if base else None)
+        write_report(rec, doc, figs, out)
+    return doc
+
+
+def _fmt(x) -> str:
+    if x is None:
+        return "-"
+    if isinstance(x, bool):
+        return "yes" if x else "no"
+    if isinstance(x, float):
+        return "inf" if math.isinf(x) else f"{x:.4g}"
+    if isinstance(x, list):
+        return ", ".join(_fmt(v) for v in x)
+    return str(x)
+
+
+def _markdown(rec: Recording, doc: dict, figs: list) -> str:
+    sc = rec.scenario
+    lines = [f"# Run report: {sc.name} ({rec.mode})", "",
+             f"Run directory `{rec.run_dir}`; read from its bag only.", "",
+             "## Scenario", "",
+             f"{len(sc.agents)} followers, {sc.duration_s:g} s, communication period h = {sc.period_s * 1e3:g} ms, "
+             f"{sc.substeps} physics steps per period; controller mu = {sc.controller.mu:g}, eta = "
+             f"{sc.controller.eta:g}, beta = {sc.controller.beta:g}"
+             + (f", continuous law epsilon = {sc.controller.epsilon:g}" if sc.controller.epsilon else ", sign law")
+             + f"; observer omega1 = {sc.observer.omega1:g}, omega2 = {sc.observer.omega2:g}.", ""]
+    ow = outage_window(sc)
+    if ow:
+        lines += [f"G_B outage: [{ow[0]:g}, {ow[1]:g}) s.", ""]
+    rtf = doc.get("real_time_factor")
+    lines += [f"Real-time factor (simulated s per wall s, from the bag's receive times): {_fmt(rtf)}.", ""]
+    lines += ["## The paper's claims", "", "| claim | measured | result |", "|---|---|---|"]
+    for c in doc["claims"]:
+        res = {True: "pass", False: "FAIL", None: "not covered by this run"}[c["pass"]]
+        lines.append(f"| {c['id']}. {c['text']} | {_fmt(c['measured'])} | {res} |")
+    if sc.baseline and doc.get("baseline_run") is None:
+        lines += ["", f"Claims 4 and 5 need the run of {sc.baseline} in the same parent directory; none was found."]
+    lines += ["", "## Figures", ""]
+    for name, title in figs:
+        lines += [f"### {title}", "", f"![{title}]({name})", ""]
+    lines += ["## Per agent", "",
+              f"Settle time: when ||q_i - q0|| stays below {SETTLE_THRESHOLD_RAD} rad (before the outage); observer "
+              f"convergence: when ||r_hat - q0|| + ||v_hat - dq0|| stays below {OBSERVER_THRESHOLD} (before the "
+              "outage); tail RMS over the last 5 s; chattering: sign changes of each torque component per second.", "",
+              "| agent | settle [s] | outage max err [rad] | tail RMS err [rad] | observer conv. [s] | RMS torque [N m] "
+              "| chattering [1/s] |", "|---|---|---|---|---|---|---|"]
+    for name, a in doc["per_agent"].items():
+        lines.append(f"| {name} | {_fmt(a['settle_time_s'])} | {_fmt(a['outage_max_err_q'])} | "
+                     f"{_fmt(a['tail_rms_err_q'])} | {_fmt(a['observer_convergence_s'])} | {_fmt(a['rms_torque'])} | "
+                     f"{_fmt(a['chattering_per_s'])} |")
+    lines += ["", "## Messages per topic", "", "| topic | messages |", "|---|---|"]
+    lines += [f"| `{t}` | {n} |" for t, n in doc["messages"].items()]
+    lines += ["", "## Problems found in the recording", ""]
+    lines += [f"- {p}" for p in doc["problems"]] or ["none: no gap, no duplicate, the file is complete."]
+    return "\n".join(lines) + "\n"
+
+
+def write_report(rec: Recording, doc: dict, figs: list, out: Path) -> None:
+    md = _markdown(rec, doc, figs)
+    (out / "report.md").write_text(md)
+    (out / "report.html").write_text(_html(md, out))
+
+
+def _html(md: str, out: Path) -> str:
+    """A small Markdown-to-HTML for the report's own constructs, with every image embedded."""
+    body, table = [], []
+
+    def flush_table():
+        if not table:
+            return
+        rows = [r for r in table if not set(r.replace("|", "").strip()) <= set("-")]
+        body.append("<table>")
+        for n, row in enumerate(rows):
+            cells = [c.strip() for c in row.strip().strip("|").split("|")]
+            tag = "th" if n == 0 else "td"
+            body.append("<tr>" + "".join(f"<{tag}>{_inline(c)}</{tag}>" for c in cells) + "</tr>")
+        body.append("</table>")
+        table.clear()
+
+    in_list = False
+    for line in md.splitlines():
+        if line.startswith("|"):
+            table.append(line)
+            continue
+        flush_table()
+        if line.startswith("- "):
+            if not in_list:
+                body.append("<ul>")
+                in_list = True
+            body.append(f"<li>{_inline(line[2:])}</li>")
+            continue
+        if in_list:
+            body.append("</ul>")
+            in_list = False
+        if line.startswith("!["):
+            alt, src = line[2:].split("](")
+            data = base64.b64encode((out / src.rstrip(")")).read_bytes()).decode()
+            body.append(f'<img alt="{html.escape(alt)}" src="data:image/png;base64,{data}">')
+        elif line.startswith("#"):
+            level = len(line) - len(line.lstrip("#"))
+            body.append(f"<h{level}>{_inline(line[level:].strip())}</h{level}>")
+        elif line.strip():
+            body.append(f"<p>{_inline(line)}</p>")
+    flush_table()
+    if in_list:
+        body.append("</ul>")
+    style = ("body{font-family:sans-serif;max-width:1100px;margin:2em auto;padding:0 1em}"
+             "table{border-collapse:collapse;margin:1em 0}td,th{border:1px solid #bbb;padding:3px 8px}"
+             "img{max-width:100%}code{background:#eee}")
+    return (f"<!DOCTYPE html>\n<html><head><meta charset=\"utf-8\"><title>EL run report</title>"
+            f"<style>{style}</style></head><body>\n" + "\n".join(body) + "\n</body></html>\n")
+
+
+def _inline(text: str) -> str:
+    parts = text.split("`")
+    return "".join(f"<code>{html.escape(p)}</code>" if n % 2 else html.escape(p) for n, p in enumerate(parts))
+
+
+def compare(a_dir: Path, b_dir: Path) -> dict:
+    """Largest difference of every agent's series between two runs of the same scenario, and both metrics."""
+    a, b = read_recording(Path(a_dir)), read_recording(Path(b_dir))
+    if a.scenario.name != b.scenario.name:
+        raise AnalysisError(f"{a_dir} ran {a.scenario.name!r} and {b_dir} ran {b.scenario.name!r}: not comparable")
+    steps = min(a.traj.t.size, b.traj.t.size)
+    diffs = {}
+    for c, ag in enumerate(a.scenario.agents):
+        diffs[f"agent_{ag.agent_id}"] = {
+            name: float(np.nanmax(np.abs(getattr(a.traj, name)[:steps, c] - getattr(b.traj, name)[:steps, c])))
+            for name in ("q", "dq", "r_hat", "v_hat")}
+    ma = metrics(a.traj, a.scenario, a.mode)
+    mb = metrics(b.traj, b.scenario, b.mode)
+    doc = {"a": str(a_dir), "b": str(b_dir), "max_abs_difference": diffs,
+           "claims": [{"id": x["id"], "a": x["measured"], "b": y["measured"], "a_pass": x["pass"], "b_pass": y["pass"]}
+                      for x, y in zip(ma["claims"], mb["claims"])],
+           "summary": {k: {"a": ma["summary"][k], "b": mb["summary"].get(k)} for k in ma["summary"]},
+           "real_time_factor": {"a": a.real_time_factor, "b": b.real_time_factor}}
+    out = Path(a_dir) / "report"
+    out.mkdir(parents=True, exist_ok=True)
+    lines = [f"# {a_dir} ({a.mode}) against {b_dir} ({b.mode})", "", "## Largest difference per agent", "",
+             "| agent | q [rad] | dq [rad/s] | r_hat [rad] | v_hat [rad/s] |", "|---|---|---|---|---|"]
+    lines += [f"| {n} | " + " | ".join(_fmt(v[k]) for k in ("q", "dq", "r_hat", "v_hat")) + " |"
+              for n, v in diffs.items()]
+    lines += ["", "## Claims", "", "| claim | A | B |", "|---|---|---|"]
+    lines += [f"| {c['id']} | {_fmt(c['a'])} ({_fmt(c['a_pass'])}) | {_fmt(c['b'])} ({_fmt(c['b_pass'])}) |"
+              for c in doc["claims"]]
+    lines += ["", "## Summary", "", "| measure | A | B |", "|---|---|---|"]
+    lines += [f"| {k} | {_fmt(v['a'])} | {_fmt(v['b'])} |" for k, v in doc["summary"].items()]
+    (out / f"compare-{Path(b_dir).name}.md").write_text("\n".join(lines) + "\n")
+    (out / f"compare-{Path(b_dir).name}.json").write_text(json.dumps(doc, indent=2, allow_nan=True) + "\n")
+    return doc
