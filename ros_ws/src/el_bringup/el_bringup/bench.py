@@ -62,10 +62,67 @@ def bench_lockstep(duration=None) -> None:
               f"{edges:.0f} edges per graph pair, {per_step / edges * 1e6:.0f} us wall per step per edge")
 
 
+def _write_reference_bag(sc, traj, bag_dir: Path, compression: str = "zstd") -> int:
+    """The messages a recorder would write for this run (states, estimates, leader, clock), from the
+    reference run's series; returns the message count."""
+    from el_msgs_shim import conventions as cv
+    from el_recorder.bag import BagWriter, qos_dict
+    bag = BagWriter(bag_dir, compression=compression)
+    bag.add_metadata("el_scenario", {"path": sc.source, "yaml": Path(sc.source).read_text(),
+                                     "duration_s": repr(sc.duration_s), "mode": "bench"})
+    qos = [qos_dict("reliable", "volatile")]
+    ids = [a.agent_id for a in sc.agents]
+    bag.add_topic("/el/leader/state", "sensor_msgs/msg/JointState", qos)
+    for i in ids:
+        bag.add_topic(cv.state_topic(i), "sensor_msgs/msg/JointState", qos)
+        bag.add_topic(cv.estimate_topic(i), "sensor_msgs/msg/JointState", qos)
+    base = time.time_ns()
+    for k in range(traj.t.size):
+        t_ns = k * round(sc.period_s * 1e9)
+        log = base + t_ns
+        bag.write("/el/leader/state", cv.encode_joint_bytes(0, t_ns, traj.q0[k], traj.dq0[k], (0.0, 0.0)), log)
+        for c, i in enumerate(ids):
+            bag.write(cv.state_topic(i), cv.encode_joint_bytes(i, t_ns, traj.q[k, c], traj.dq[k, c],
+                                                               traj.effort[k, c]), log)
+            bag.write(cv.estimate_topic(i), cv.encode_joint_bytes(i, t_ns, traj.r_hat[k, c], traj.v_hat[k, c]), log)
+        bag.flush_if_due(log)
+    bag.close()
+    return bag.message_count
+
+
+def bench_recording(duration=None) -> None:
+    """Bag writer throughput, bag bytes per simulated second, and the analysis of a 40 s bag."""
+    from el_analysis.report import analyse
+    from el_bringup.cli import _load
+    from el_bringup.reference import run_reference
+    sc = _load("paper", duration)
+    t0 = time.perf_counter()
+    traj = run_reference(sc)
+    ref = time.perf_counter() - t0
+    with tempfile.TemporaryDirectory() as tmp:
+        sizes = {}
+        for comp in ("zstd", "none"):
+            t0 = time.perf_counter()
+            n = _write_reference_bag(sc, traj, Path(tmp) / comp / "bag", comp)
+            wall = time.perf_counter() - t0
+            sizes[comp] = (Path(tmp) / comp / "bag" / "bag_0.mcap").stat().st_size
+            print(f"recorder   bag writer ({comp}): {n} messages in {wall:.2f} s = {n / wall:,.0f} messages/s "
+                  f"(the paper run publishes {n / sc.duration_s:,.0f} per simulated second); "
+                  f"{sizes[comp] / sc.duration_s / 1024:.0f} KiB per simulated second")
+        print(f"recorder   zstd bag / uncompressed = {sizes['zstd'] / sizes['none']:.2f}")
+        t0 = time.perf_counter()
+        analyse(Path(tmp) / "zstd")
+        wall = time.perf_counter() - t0
+        print(f"analysis   {sc.duration_s:g} s paper bag: {wall:.1f} s (target < 15 s), "
+              f"{wall / ref:.2f} x the reference run that made the data ({ref:.1f} s)")
+
+
 def main(args) -> int:
     what = args.what
     if what in ("reference", "all"):
         bench_reference(args.duration)
+    if what in ("recording", "all"):
+        bench_recording(args.duration)
     if what in ("lockstep", "all"):
         bench_lockstep(args.duration)
     return 0

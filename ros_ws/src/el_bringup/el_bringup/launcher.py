@@ -206,7 +206,7 @@ class Launcher:
 
 def add_run_arguments(p) -> None:
     p.add_argument("scenario")
-    p.add_argument("--out", help="run directory (default runs/<scenario>-<mode>)")
+    p.add_argument("--out", help="run directory (default runs/<scenario>-<mode>-<date>-<time>, new for every run)")
     p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
     p.add_argument("--duration", type=float, help="cut the scenario to S seconds")
     p.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID (default: a free one)")
@@ -368,7 +368,8 @@ def main(args) -> int:
     sc = load_scenario(_scenario_path(args.scenario))
     if args.duration:
         sc = sc.with_duration(args.duration)
-    out = Path(args.out or ROOT / "runs" / f"{sc.name}-{args.mode}")
+    # The default directory is new for every run, so that no recording is ever overwritten.
+    out = Path(args.out or ROOT / "runs" / f"{sc.name}-{args.mode}-{time.strftime('%Y%m%d-%H%M%S')}")
     try:
         res = run(sc, out, args.mode, args.domain_id, args.nodes.split(",") if args.nodes else None,
                   args.network, record=not args.no_record, stall_timeout=args.stall_timeout)
