@@ -274,6 +274,14 @@ def run(sc: Scenario, out: Path, mode: str = "lockstep", domain_id: Optional[int
                     last_print = wall
                     print(f"{chr(13) if tty else ''}  t = {progress:7.3f} s of {sc.duration_s:g} "
                           f"(wall {wall:6.1f} s)", end="" if tty else "\n", flush=True)
+            elif progress is not None and progress >= sc.duration_s - 1e-9 and \
+                    time.monotonic() - last_change > 15.0:
+                # Every agent has finished; a node that does not exit is stopped, and named.
+                stuck = [n for n, p in launcher.children.items() if p.poll() is None and n != "recorder"]
+                print(f"warning: the run is complete but {stuck} did not exit within 15 s; stopping them",
+                      file=sys.stderr)
+                launcher.stop(stuck)
+                break
             elif time.monotonic() - last_change > stall_timeout:
                 launcher.stop()
                 raise LaunchError(f"no progress for {stall_timeout:g} s; node logs are in {out / 'logs'}")

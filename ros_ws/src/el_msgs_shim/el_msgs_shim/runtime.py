@@ -48,7 +48,7 @@ class Finishable:
 def spin_node(factory, args=None) -> int:
     """Run the node ``factory()`` until it finishes, Ctrl-C or external shutdown; returns an exit code."""
     rclpy.init(args=args)
-    node = None
+    node = executor = None
     try:
         node = factory()
         # The events executor (C++ event queue) makes about three times the steps/s of the
@@ -67,5 +67,10 @@ def spin_node(factory, args=None) -> int:
     finally:
         if node is not None:
             node.on_shutdown()
+            if executor is not None:
+                # Detach the node from the executor before it is destroyed, so no timer or
+                # subscription of a destroyed node is left registered in the event queue.
+                executor.remove_node(node)
+                executor.shutdown()
             node.destroy_node()
         rclpy.try_shutdown()
