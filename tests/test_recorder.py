@@ -137,7 +137,9 @@ def test_bag_counts_equal_what_nodes_published(lockstep_run):
             assert in_bag.get(topic) == n, (topic, n, in_bag.get(topic))
     meta = yaml.safe_load((lockstep_run / "bag" / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     assert meta["message_count"] == len(msgs) == summary.statistics.message_count
-    assert {t["topic_metadata"]["name"]: t["message_count"] for t in meta["topics_with_message_count"]} == in_bag
+    # A topic discovered but silent (e.g. /parameter_events) is listed with 0 messages, as rosbag2 does.
+    listed = {t["topic_metadata"]["name"]: t["message_count"] for t in meta["topics_with_message_count"]}
+    assert {t: n for t, n in listed.items() if n} == in_bag
     assert "/rosout" in in_bag and "/clock" in in_bag
 
 
