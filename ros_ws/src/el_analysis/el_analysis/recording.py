@@ -67,28 +67,6 @@ def _bag_file(run_dir: Path) -> Path:
     return files[0]
 
 
-def _read_all(path: Path):
-    """(schemas, channels, messages, metadata records, problem): everything readable, in file order."""
-    from mcap.records import Channel, Message, Metadata, Schema
-    from mcap.stream_reader import StreamReader
-    schemas, channels, messages, metadata = {}, {}, [], {}
-    problem = None
-    with open(path, "rb") as fh:
-        try:
-            for rec in StreamReader(fh, validate_crcs=True).records:
-                if isinstance(rec, Schema):
-                    schemas[rec.id] = rec
-                elif isinstance(rec, Channel):
-                    channels[rec.id] = rec
-                elif isinstance(rec, Message):
-                    messages.append(rec)
-                elif isinstance(rec, Metadata):
-                    metadata[rec.name] = rec.metadata
-        except Exception as exc:  # noqa: BLE001 - the readable part is analysed, the rest reported
-            problem = f"{path.name} ends early or is damaged after {len(messages)} messages ({type(exc).__name__}: {exc})"
-    return schemas, channels, messages, metadata, problem
-
-
 def read_recording(run_dir: Path, expect_scenario: Optional[str] = None) -> Recording:
     """Rebuild every agent's and the leader's series, the topology and the counts from the bag."""
     from mcap_ros2.decoder import DecoderFactory
@@ -98,7 +76,8 @@ def read_recording(run_dir: Path, expect_scenario: Optional[str] = None) -> Reco
 
     run_dir = Path(run_dir)
     path = _bag_file(run_dir)
-    schemas, channels, messages, metadata, problem = _read_all(path)
+    from el_recorder.bag import read_readable
+    schemas, channels, messages, metadata, problem = read_readable(path)
     info = metadata.get("el_scenario")
     if info is None:
         raise AnalysisError(f"{path}: the bag has no 'el_scenario' metadata record (not recorded by this project, "

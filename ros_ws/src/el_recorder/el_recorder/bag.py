@@ -188,30 +188,38 @@ class BagWriter:
         self._guard(lambda: tmp.replace(self.directory / "metadata.yaml"))
 
 
+def read_readable(path: Path):
+    """Every record an MCAP reader gets out of ``path`` in file order, even an unfinished file:
+    ``(schemas, channels, messages, metadata by name, problem)``, where ``problem`` says where
+    and why reading stopped early (None for a complete file)."""
+    from mcap.records import Channel, Message, Metadata, Schema
+    from mcap.stream_reader import StreamReader
+    schemas, channels, messages, metadata = {}, {}, [], {}
+    problem = None
+    with open(path, "rb") as fh:
+        try:
+            for rec in StreamReader(fh, validate_crcs=True).records:
+                if isinstance(rec, Schema):
+                    schemas[rec.id] = rec
+                elif isinstance(rec, Channel):
+                    channels[rec.id] = rec
+                elif isinstance(rec, Message):
+                    messages.append(rec)
+                elif isinstance(rec, Metadata):
+                    metadata[rec.name] = rec.metadata
+        except Exception as exc:  # noqa: BLE001 - any damage ends the readable part; say which
+            problem = (f"{Path(path).name} ends early or is damaged after {len(messages)} messages "
+                       f"({type(exc).__name__}: {exc})")
+    return schemas, channels, messages, metadata, problem
+
+
 def recover(src: Path, dst_dir: Path) -> dict:
     """Rebuild a complete bag in ``dst_dir`` from what can be read of an unfinished MCAP ``src``
     (a recorder killed with SIGKILL): every complete chunk's schemas, channels and messages.
 
     Returns ``{"messages": n, "per_topic": {...}, "problem": text or None}``.
     """
-    from mcap.records import Channel, Message, Schema
-    from mcap.stream_reader import StreamReader
-
-    schemas: dict[int, Schema] = {}
-    channels: dict[int, Channel] = {}
-    messages: list[Message] = []
-    problem = None
-    with open(src, "rb") as fh:
-        try:
-            for record in StreamReader(fh, validate_crcs=True).records:
-                if isinstance(record, Schema):
-                    schemas[record.id] = record
-                elif isinstance(record, Channel):
-                    channels[record.id] = record
-                elif isinstance(record, Message):
-                    messages.append(record)
-        except Exception as exc:  # noqa: BLE001 - any damage ends the readable part; say which
-            problem = f"{type(exc).__name__}: {exc}"
+    schemas, channels, messages, _, problem = read_readable(src)
     out = BagWriter(Path(dst_dir), name=Path(src).stem.rsplit("_", 1)[0] + "_recovered")
     for ch in channels.values():
         schema = schemas.get(ch.schema_id)
