@@ -186,3 +186,17 @@ def test_truncated_bag_analyses_what_is_readable(lockstep_run, tmp_path):
     assert any("samples missing" in p for p in rec.problems)
     got = np.nonzero(~np.isnan(rec.traj.q[:, 0, 0]))[0]
     assert got.size > 300 and got[0] == 0
+
+
+def test_gain_run_finds_its_baseline_sibling(tmp_path):
+    """paper_mu4 names paper.yaml as baseline: a sibling run of it is found and drawn against."""
+    from el_bringup.bench import _write_reference_bag
+    for name in ("paper", "paper_mu4", "paper_eps"):
+        sc = load_scenario(SCENARIOS / f"{name}.yaml").with_duration(1.0)
+        _write_reference_bag(sc, run_reference(sc), tmp_path / name / "bag")
+    doc = analyse(tmp_path / "paper_mu4")
+    assert doc["baseline_run"] == str(tmp_path / "paper")
+    assert doc["summary"]["mu"] == 4.0
+    assert (tmp_path / "paper_mu4" / "report" / "against_baseline.png").read_bytes().startswith(PNG_MAGIC)
+    # Nothing to compare a baseline run itself with.
+    assert analyse(tmp_path / "paper", figures=False)["baseline_run"] is None

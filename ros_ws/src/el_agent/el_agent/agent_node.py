@@ -92,7 +92,7 @@ class AgentNode(Finishable, Node):
         self.warn = ThrottledWarning(self.get_logger(), time.monotonic_ns)
         self.finished = False
         self.exit_code = 0
-        self.published = {cv.state_topic(self.agent_id): 0, cv.estimate_topic(self.agent_id): 0}
+        self.published_samples = 0  # per topic: the state and the estimate topic each carry every sample
         self.dropped = 0
         self.started = False
 
@@ -165,8 +165,7 @@ class AgentNode(Finishable, Node):
         # Serialized by el_msgs_shim.cdr: building JointState objects was a measured part of each step.
         self.state_pub.publish(cv.encode_joint_bytes(self.agent_id, t_ns, s.q, s.dq, s.effort))
         self.estimate_pub.publish(cv.encode_joint_bytes(self.agent_id, t_ns, s.r_hat, s.v_hat))
-        self.published[cv.state_topic(self.agent_id)] += 1
-        self.published[cv.estimate_topic(self.agent_id)] += 1
+        self.published_samples += 1
         self.sent.append(s)
 
     def write_progress(self) -> None:
@@ -177,17 +176,18 @@ class AgentNode(Finishable, Node):
         self.warn(kind, f"dropped a message: {text}")
 
     # -- message callbacks: decode and validate, then hand to the inbox --
-    def _decode(self, msg: bytes, sender: int, with_effort: bool, topic: str):
+    def _decode(self, msg: bytes, sender: int, with_effort: bool, topic_of):
         try:
             sample = cv.decode_joint_bytes(msg, sender, with_effort)
             k = cv.step_of(sample.stamp_ns, self.period_ns)
         except cv.MessageError as exc:
-            self.drop("malformed", f"on {topic}: {exc}")
+            # The topic name is only formatted for the warning: this is run for every message.
+            self.drop("malformed", f"on {topic_of(sender)}: {exc}")
             return None, None
         return sample, k
 
     def on_leader(self, msg: bytes) -> None:
-        sample, k = self._decode(msg, 0, True, cv.LEADER_TOPIC)
+        sample, k = self._decode(msg, 0, True, cv.state_topic)
         if sample is None:
             return
         if self.mode == "realtime":
@@ -201,7 +201,7 @@ class AgentNode(Finishable, Node):
         self.lockstep_advance()
 
     def on_state(self, sender: int, msg: bytes) -> None:
-        sample, k = self._decode(msg, sender, True, cv.state_topic(sender))
+        sample, k = self._decode(msg, sender, True, cv.state_topic)
         if sample is None:
             return
         if self.mode == "realtime":
@@ -215,7 +215,7 @@ class AgentNode(Finishable, Node):
         self.lockstep_advance()
 
     def on_estimate(self, sender: int, msg: bytes) -> None:
-        sample, k = self._decode(msg, sender, False, cv.estimate_topic(sender))
+        sample, k = self._decode(msg, sender, False, cv.estimate_topic)
         if sample is None:
             return
         if self.mode == "realtime":
@@ -277,6 +277,8 @@ class AgentNode(Finishable, Node):
             self.core.step(gather_held_inputs(self.agent_id, sensing, estimate, full, self.mu))
             self.publish(self.core.sample())
         if self.core.k >= self.steps:
+            # No more ticks: the ones after the last step would count in the achieved rate.
+            self.tick_timer.cancel()
             self.finish()
 
     def _fresh_samples(self, t_ns: int) -> dict:
@@ -295,7 +297,9 @@ class AgentNode(Finishable, Node):
         self.finish_after_acks((self.state_pub, self.estimate_pub))
 
     def report(self) -> dict:
-        doc = {"node": f"agent_{self.agent_id}", "published": self.published, "dropped": self.dropped,
+        published = {cv.state_topic(self.agent_id): self.published_samples,
+                     cv.estimate_topic(self.agent_id): self.published_samples}
+        doc = {"node": f"agent_{self.agent_id}", "published": published, "dropped": self.dropped,
                "steps": self.core.k}
         if self.mode == "realtime" and len(self.tick_wall_ns) > 1:
             span = (self.tick_wall_ns[-1] - self.tick_wall_ns[0]) / 1e9

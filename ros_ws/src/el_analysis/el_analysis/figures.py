@@ -3,8 +3,6 @@ asks. Agent i has the same colour in every figure; the leader is black; the G_B 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Optional
-
 import matplotlib
 
 matplotlib.use("Agg")
@@ -135,7 +133,7 @@ def tail_zoom_figure(rec, out: Path) -> str:
     return _save(fig, out, "tail_zoom.png")
 
 
-def draw_all(rec, out: Path, baseline_run: Optional[Path] = None) -> list[tuple[str, str]]:
+def draw_all(rec, out: Path, baseline=None) -> list[tuple[str, str]]:
     """Every figure that applies to this run, as (file name, title)."""
     figs = [(_joint_figure(rec, out, "positions.png", "q", "q0", "rad", "q"),
              "Joint positions q(1), q(2) of every agent and the leader"),
@@ -144,11 +142,9 @@ def draw_all(rec, out: Path, baseline_run: Optional[Path] = None) -> list[tuple[
             (errors_figure(rec, out), "Tracking errors ||q_i - q0|| (log scale)"),
             (observers_figure(rec, out), "Observer errors of r_hat and v_hat (log scale)"),
             (switching_figure(rec, out), "Switching signal sigma(t) and the G_B outage")]
-    if baseline_run is not None:
-        from el_analysis.recording import read_recording
-        base = read_recording(baseline_run)
-        figs.append((baseline_figure(rec, base, out), f"This run against {base.scenario.name} (mu = "
-                     f"{base.scenario.controller.mu:g})"))
+    if baseline is not None:
+        figs.append((baseline_figure(rec, baseline, out), f"This run against {baseline.scenario.name} (mu = "
+                     f"{baseline.scenario.controller.mu:g})"))
     if rec.scenario.controller.epsilon:
         figs.append((tail_zoom_figure(rec, out), "Continuous controller: the last 2 s magnified"))
     return figs

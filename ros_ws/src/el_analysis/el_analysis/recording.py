@@ -67,6 +67,26 @@ def _bag_file(run_dir: Path) -> Path:
     return files[0]
 
 
+def recorded_scenario_name(run_dir: Path) -> Optional[str]:
+    """The name of the scenario a bag was recorded from, reading only up to its 'el_scenario'
+    record (written at the start of the file), or None if there is no such bag."""
+    from mcap.records import Metadata
+    from mcap.stream_reader import StreamReader
+    try:
+        path = _bag_file(Path(run_dir))
+    except AnalysisError:
+        return None
+    with open(path, "rb") as fh:
+        try:
+            for rec in StreamReader(fh).records:
+                if isinstance(rec, Metadata) and rec.name == "el_scenario":
+                    data = yaml.safe_load(rec.metadata["yaml"])
+                    return str(data.get("name") or Path(rec.metadata.get("path", path)).stem)
+        except Exception:  # noqa: BLE001 - a damaged file has no name to offer
+            return None
+    return None
+
+
 def read_recording(run_dir: Path, expect_scenario: Optional[str] = None) -> Recording:
     """Rebuild every agent's and the leader's series, the topology and the counts from the bag."""
     from mcap_ros2.decoder import DecoderFactory
@@ -83,7 +103,8 @@ def read_recording(run_dir: Path, expect_scenario: Optional[str] = None) -> Reco
         raise AnalysisError(f"{path}: the bag has no 'el_scenario' metadata record (not recorded by this project, "
                             "or cut before its start)")
     try:
-        sc = parse_scenario(yaml.safe_load(info["yaml"]), info.get("path", str(path)))
+        source = info.get("path", str(path))
+        sc = parse_scenario(yaml.safe_load(info["yaml"]), source, default_name=Path(source).stem)
         duration = float(info.get("duration_s", sc.duration_s))
         if duration and abs(duration - sc.duration_s) > 1e-12:
             sc = sc.with_duration(duration)

@@ -15,7 +15,7 @@ from typing import Optional
 import numpy as np
 
 from el_analysis.metrics import CLAIM3_WINDOW_S, metrics, outage_window, summary
-from el_analysis.recording import AnalysisError, Recording, read_recording
+from el_analysis.recording import AnalysisError, Recording, read_recording, recorded_scenario_name
 
 SETTLE_THRESHOLD_RAD = 0.05      # an agent has "reached" the leader when ||q_i - q0|| stays below this
 OBSERVER_THRESHOLD = 1e-3        # r_hat, v_hat "reach" the leader when ||r_hat-q0|| + ||v_hat-dq0|| stays below
@@ -62,8 +62,8 @@ def per_agent(rec: Recording) -> dict:
     return out
 
 
-def _baseline(rec: Recording) -> Optional[dict]:
-    """The summary of the mu = 1.5 run in the same parent directory, for claims 4 and 5."""
+def _baseline(rec: Recording) -> Optional[Recording]:
+    """The recording of the mu = 1.5 run in the same parent directory, for claims 4 and 5."""
     sc = rec.scenario
     if sc.baseline is None:
         return None
@@ -73,28 +73,30 @@ def _baseline(rec: Recording) -> Optional[dict]:
     except Exception:  # noqa: BLE001 - the name is then the file's stem
         base_name = Path(sc.baseline).stem
     for sibling in sorted(rec.run_dir.parent.iterdir()):
-        if sibling == rec.run_dir or not (sibling / "bag").is_dir():
+        # Only the sibling whose bag names the baseline scenario is read in full.
+        if sibling == rec.run_dir or recorded_scenario_name(sibling) != base_name:
             continue
         try:
             other = read_recording(sibling)
         except AnalysisError:
             continue
-        if other.scenario.name == base_name and abs(other.scenario.duration_s - sc.duration_s) < 1e-9:
-            return dict(summary(other.traj, other.scenario), mu=other.scenario.controller.mu,
-                        run_dir=str(sibling))
+        if abs(other.scenario.duration_s - sc.duration_s) < 1e-9:
+            return other
     return None
 
 
 def analyse(run_dir: Path, expect_scenario: Optional[str] = None, figures: bool = True) -> dict:
     """Read the bag of ``run_dir``, write ``run_dir/report/`` and return the metrics document."""
     rec = read_recording(Path(run_dir), expect_scenario)
-    base = _baseline(rec)
+    base_rec = _baseline(rec)
+    base = (dict(summary(base_rec.traj, base_rec.scenario), mu=base_rec.scenario.controller.mu)
+            if base_rec else None)
     doc = metrics(rec.traj, rec.scenario, rec.mode, base)
     doc["per_agent"] = per_agent(rec)
     doc["messages"] = dict(sorted(rec.counts.items()))
     doc["problems"] = rec.problems
     doc["truncated"] = rec.truncated
-    doc["baseline_run"] = base.get("run_dir") if base else None
+    doc["baseline_run"] = str(base_rec.run_dir) if base_rec else None
     doc["wall_time_s"] = rec.wall_s
     doc["real_time_factor"] = rec.real_time_factor
     doc["settle_threshold_rad"] = SETTLE_THRESHOLD_RAD
@@ -104,7 +106,7 @@ def analyse(run_dir: Path, expect_scenario: Optional[str] = None, figures: bool 
     (out / "metrics.json").write_text(json.dumps(doc, indent=2, allow_nan=True) + "\n")
     if figures:
         from el_analysis.figures import draw_all
-        figs = draw_all(rec, out, baseline_run=Path(base["run_dir"]) if base else None)
+        figs = draw_all(rec, out, baseline=base_rec)
         write_report(rec, doc, figs, out)
     return doc
 

@@ -278,9 +278,10 @@ def run(sc: Scenario, out: Path, mode: str = "lockstep", domain_id: Optional[int
                     time.monotonic() - last_change > 15.0:
                 # Every agent has finished; a node that does not exit is stopped, and named.
                 stuck = [n for n, p in launcher.children.items() if p.poll() is None and n != "recorder"]
-                print(f"warning: the run is complete but {stuck} did not exit within 15 s; stopping them",
-                      file=sys.stderr)
-                launcher.stop(stuck)
+                if stuck:
+                    print(f"warning: the run is complete but {stuck} did not exit within 15 s; stopping them",
+                          file=sys.stderr)
+                    launcher.stop(stuck)
                 break
             elif time.monotonic() - last_change > stall_timeout:
                 launcher.stop()

@@ -141,14 +141,15 @@ class LeaderNode(Finishable, Node):
     def pace(self) -> None:
         if not self.started or self.mode != "lockstep":
             return
-        slowest = min(self.agent_progress.values())
+        agents_reached = min(self.agent_progress.values())
+        slowest = agents_reached
         if self.recorder_k is not None:
             # The recorder reports every few steps; it may lag by that much more than an agent.
             slowest = min(slowest, self.recorder_k + cv.RECORDER_PROGRESS_EVERY)
         while self.next_k <= self.steps and self.next_k <= slowest + self.window:
             self.publish(self.next_k)
             self.next_k += 1
-        if min(self.agent_progress.values()) >= self.steps:
+        if agents_reached >= self.steps:
             self.finish_after_acks([p for p in (self.pub, self.clock_pub) if p is not None])
 
     def realtime_tick(self) -> None:

@@ -116,70 +116,65 @@ class JointStateLayout:
     """
 
     def __init__(self, frame_id: str, names: Sequence[str], lengths: tuple[int, int, int]) -> None:
-        marker = 0.5  # a value that cannot occur in the template's fixed bytes
-        template = pack_joint_state(0, 0, frame_id, names, *([marker] * n for n in lengths))
+        template = pack_joint_state(0, 0, frame_id, names, *([0.0] * n for n in lengths))
         self.size = len(template)
         self.frame_id, self.names = frame_id, tuple(names)
         self.lengths = lengths
-        # Fixed bytes: the template between the stamp and the first double (header, names,
-        # first count) and the counts between arrays; doubles are unpacked at known offsets.
-        offsets = []
-        pos = 4 + 8
+        # Where the doubles of each non-empty array start: everything in between is fixed.
         r = _Reader(template)
-        r.pos = pos
+        r.pos = 12
         r.string("frame_id")
         for _ in range(r.u32("name")):
             r.string("name")
+        value_offsets = []
         for n in lengths:
             r.u32("count")
             if n:
                 r.align(8)
-                offsets.append((r.pos, n))
+                value_offsets.append((r.pos, n))
                 r.pos += 8 * n
-        self.fixed = []
-        start = 12
-        for off, n in offsets:
-            self.fixed.append((start, template[start:off]))
+        # The whole message as one struct: encapsulation, stamp, then fixed bytes and doubles.
+        fmt, start, self.fixed = "<4siI", 12, []
+        for off, n in value_offsets:
+            self.fixed.append(template[start:off])
+            fmt += f"{off - start}s{n}d"
             start = off + 8 * n
-        self.fixed.append((start, template[start:]))
-        self.value_offsets = offsets
-        fmt = "<4siI"
-        for (_, chunk), (_, n) in zip(self.fixed, offsets):
-            fmt += f"{len(chunk)}s{n}d"
-        fmt += f"{len(self.fixed[-1][1])}s"
+        self.fixed.append(template[start:])
+        fmt += f"{self.size - start}s"
         self._whole = struct.Struct(fmt)
-        assert self._whole.size == self.size
+        # Positions in the unpacked tuple: the fixed chunks, and each array's slice (or none).
+        self._chunk_at, self._array_at, i = [], [], 3
+        for n in lengths:
+            if n:
+                self._chunk_at.append(i)
+                self._array_at.append((i + 1, i + 1 + n))
+                i += 1 + n
+            else:
+                self._array_at.append(None)
+        self._chunk_at.append(i)
 
     def pack(self, sec: int, nanosec: int, position: Sequence[float], velocity: Sequence[float],
              effort: Sequence[float]) -> bytes:
         """The same bytes as :func:`pack_joint_state` for this layout, in one ``struct`` call."""
         args = [_CDR_LE, sec, nanosec]
         arrays = [a for a, n in zip((position, velocity, effort), self.lengths) if n]
-        for (_, chunk), values, (_, n) in zip(self.fixed, arrays, self.value_offsets):
+        for chunk, values, n in zip(self.fixed, arrays, [n for n in self.lengths if n]):
             if len(values) != n:
                 raise ValueError(f"layout wants {n} values, got {len(values)}")
             args.append(chunk)
             args.extend(values)
-        args.append(self.fixed[-1][1])
+        args.append(self.fixed[-1])
         return self._whole.pack(*args)
 
     def unpack(self, buf: bytes):
         """(sec, nanosec, position, velocity, effort), or None if ``buf`` is not in this layout."""
-        if len(buf) != self.size or buf[:4] != _CDR_LE:
+        if len(buf) != self.size:
             return None
-        for start, chunk in self.fixed:
-            if buf[start:start + len(chunk)] != chunk:
-                return None
-        sec, nanosec = _STAMP.unpack_from(buf, 4)
-        arrays = []
-        it = iter(self.value_offsets)
-        for n in self.lengths:
-            if n == 0:
-                arrays.append(())
-            else:
-                off, _ = next(it)
-                arrays.append(struct.unpack_from(f"<{n}d", buf, off))
-        return sec, nanosec, arrays[0], arrays[1], arrays[2]
+        parts = self._whole.unpack(buf)
+        if parts[0] != _CDR_LE or any(parts[i] != chunk for i, chunk in zip(self._chunk_at, self.fixed)):
+            return None
+        position, velocity, effort = (parts[span[0]:span[1]] if span else () for span in self._array_at)
+        return parts[1], parts[2], position, velocity, effort
 
 
 def unpack_joint_state(buf: bytes) -> tuple[int, int, str, tuple[str, ...], tuple[float, ...], tuple[float, ...],

@@ -1,7 +1,10 @@
 """The Jazzy main form shared by every node: build, spin on the events executor, shut down."""
 from __future__ import annotations
 
+import time
+
 import rclpy
+from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException
 from rclpy.task import Future
 
@@ -26,22 +29,20 @@ class Finishable:
         """Finish once every subscriber (the recorder too) has acknowledged everything these
         publishers sent, or after ``timeout_s``: a writer that leaves early takes its unacknowledged
         samples with it. Polled from a timer, so the executor keeps serving meanwhile."""
-        if self.finished or self.__dict__.get("_ack_deadline") is not None:
+        if self.finished or getattr(self, "_ack_deadline", None) is not None:
             return
-        import time
-        from rclpy.duration import Duration
-        self.__dict__["_ack_deadline"] = time.monotonic() + timeout_s
+        self._ack_deadline = deadline = time.monotonic() + timeout_s
         zero = Duration(seconds=0)
 
         def poll():
-            if all(p.wait_for_all_acked(zero) for p in publishers) or time.monotonic() > self._ack_deadline:
+            if all(p.wait_for_all_acked(zero) for p in publishers) or time.monotonic() > deadline:
                 self.finished = True
         self.create_timer(0.005, poll)
 
     def finish_future(self) -> Future:
-        fut = self.__dict__.get("_finish_future")
+        fut = getattr(self, "_finish_future", None)
         if fut is None:
-            fut = self.__dict__["_finish_future"] = Future()
+            fut = self._finish_future = Future()
         return fut
 
 

@@ -65,6 +65,7 @@ class _Topic:
     channel_id: int
     qos: list
     type_hash: str
+    stamped: bool
     count: int = 0
 
 
@@ -119,19 +120,23 @@ class BagWriter:
         meta = {"offered_qos_profiles": yaml.safe_dump(offered_qos, sort_keys=False).rstrip("\n"),
                 "topic_type_hash": thash}
         cid = self._guard(lambda: self._writer.register_channel(name, "cdr", self._schemas[type_name], meta))
-        self.topics[name] = _Topic(name, type_name, cid, offered_qos, thash)
+        self.topics[name] = _Topic(name, type_name, cid, offered_qos, thash, type_name in STAMPED_TYPES)
 
-    def write(self, topic: str, data: bytes, log_time_ns: int) -> None:
-        """Append one serialized message received at ``log_time_ns`` (wall clock)."""
+    def write(self, topic: str, data: bytes, log_time_ns: int) -> Optional[int]:
+        """Append one serialized message received at ``log_time_ns`` (wall clock); returns the
+        header stamp it was written with as publish_time [ns], None for a type without one."""
         t = self.topics[topic]
-        publish = leading_stamp_ns(data) if t.type in STAMPED_TYPES else None
-        self._guard(lambda: self._writer.add_message(t.channel_id, log_time_ns, bytes(data),
+        publish = leading_stamp_ns(data) if t.stamped else None
+        self._guard(lambda: self._writer.add_message(t.channel_id, log_time_ns, data,
                                                      publish if publish is not None else log_time_ns, t.count))
         t.count += 1
         if self._first_ns is None:
-            self._first_ns = self._last_flush_ns = log_time_ns
-        self._first_ns = min(self._first_ns, log_time_ns)
-        self._last_ns = max(self._last_ns or log_time_ns, log_time_ns)
+            self._first_ns = self._last_ns = self._last_flush_ns = log_time_ns
+        elif log_time_ns < self._first_ns:
+            self._first_ns = log_time_ns
+        elif log_time_ns > self._last_ns:
+            self._last_ns = log_time_ns
+        return publish
 
     def flush_if_due(self, now_ns: int) -> bool:
         """Close the open chunk and hand it to the OS if the last flush is older than the period."""

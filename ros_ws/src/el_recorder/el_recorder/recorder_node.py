@@ -22,7 +22,7 @@ from std_msgs.msg import Header
 from el_msgs_shim import conventions as cv
 from el_msgs_shim.params import declare
 from el_msgs_shim.runtime import Finishable, spin_node
-from el_recorder.bag import BagError, BagWriter, leading_stamp_ns, qos_dict
+from el_recorder.bag import BagError, BagWriter, qos_dict
 
 RECORDER_PROGRESS_TOPIC = cv.RECORDER_PROGRESS_TOPIC
 
@@ -41,8 +41,8 @@ class RecorderNode(Finishable, Node):
         self.bag_dir = d("bag_dir", "bag", "Bag directory to write (rosbag2 layout)")
         self.agent_ids = list(d("agent_ids", [1], "Agents whose samples the progress report covers"))
         period_s = d("communication_period_s", 1e-3, "Sample period h [s]", 1e-6, 10.0)
-        self.report_every = d("progress_every_steps", cv.RECORDER_PROGRESS_EVERY, "Lockstep: publish progress every this many steps",
-                              1, 100000)
+        self.report_every = d("progress_every_steps", cv.RECORDER_PROGRESS_EVERY,
+                              "Lockstep: publish progress every this many steps", 1, 100000)
         discovery_s = d("discovery_period_s", 0.05, "How often to look for new topics [s]", 1e-3, 10.0)
         flush_s = d("flush_period_s", 0.5, "Close and write the open chunk at least this often [s]", 0.01, 60.0)
         self.idle_grace_s = d("end_grace_s", 0.5, "Once every publisher is gone, wait this long, then stop [s]",
@@ -77,17 +77,17 @@ class RecorderNode(Finishable, Node):
 
     # -- discovery --
     def discover(self) -> None:
-        own = {RECORDER_PROGRESS_TOPIC}
-        any_publisher = False
         for topic, types in self.get_topic_names_and_types():
-            if topic in own:
+            if topic == RECORDER_PROGRESS_TOPIC or topic in self.subscriptions_by_topic or len(types) != 1:
                 continue
+            # The publishers' QoS is asked for only once, for a topic not recorded yet.
             infos = [i for i in self.get_publishers_info_by_topic(topic) if i.node_name != self.get_name()]
-            if topic != "/rosout" and infos:
-                any_publisher = True
-            if topic in self.subscriptions_by_topic or not infos or len(types) != 1:
-                continue
-            self.subscribe(topic, types[0], infos)
+            if infos:
+                self.subscribe(topic, types[0], infos)
+        # Every node has a /rosout and /parameter_events publisher, this one too: they say nothing
+        # about whether the run is still going.
+        any_publisher = any(sub.get_publisher_count() > 0 for topic, sub in self.subscriptions_by_topic.items()
+                            if topic not in ("/rosout", "/parameter_events"))
         if any_publisher:
             self.seen_publishers, self.alone_since = True, None
         elif self.seen_publishers:
@@ -130,12 +130,11 @@ class RecorderNode(Finishable, Node):
         if self.bag.closed:
             return
         try:
-            self.bag.write(topic, data, time.time_ns())
+            stamp = self.bag.write(topic, data, time.time_ns())
         except BagError as exc:
             self.fail(str(exc))
             return
         if track and self.mode == "lockstep":
-            stamp = leading_stamp_ns(data)
             if stamp is not None and stamp % self.period_ns == 0:
                 k = stamp // self.period_ns
                 if k > self.last_k[topic]:
