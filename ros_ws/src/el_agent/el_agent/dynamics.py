@@ -120,11 +120,14 @@ class TwoLinkArm:
         return (m22 * r1 - m12 * r2) / det, (m11 * r2 - m12 * r1) / det
 
     def inertia_eigen_bounds(self, samples: int = 3601) -> tuple[float, float]:
-        """Smallest and largest eigenvalue of M(q) over q [kg m^2] (P2).
+        """k_m, k_M of P2 for this arm: smallest and largest eigenvalue of M(q) over q [kg m^2].
 
-        M depends on q2 only, through cos q2; the extremes are searched on a uniform grid of
-        ``samples`` points of q2 in [0, pi] (cos is monotone there and covers its whole range),
-        with both ends included so that cos q2 = +-1 are exact.
+        The search: M depends on q2 only, and affinely on c = cos q2, M = A + c B. The smallest
+        eigenvalue of an affine symmetric family is concave in c (a minimum of linear functions,
+        Rayleigh), the largest is convex, so over c in [-1, 1] both extremes sit at c = +-1, that
+        is q2 = 0 or pi. The grid of ``samples`` points of q2 in [0, pi] (cos covers its whole
+        range there) includes both ends, so its extremes are exact, not approximations; the inner
+        points are kept as a check of that argument (tests/test_dynamics.py compares them).
         """
         lo, hi = math.inf, -math.inf
         for q2 in np.linspace(0.0, math.pi, samples):
@@ -132,14 +135,27 @@ class TwoLinkArm:
             lo, hi = min(lo, eig[0]), max(hi, eig[-1])
         return float(lo), float(hi)
 
-    def coriolis_bound(self) -> float:
-        """k_C of P4 for this arm: sup ||C(q, dq)||_2 / ||dq||_2 [kg m^2].
+    def coriolis_bound(self, samples: int = 3601) -> float:
+        """k_C of P4 for this arm: an upper bound of sup ||C(q, dq)||_2 / ||dq||_2 [kg m^2].
 
-        ``C = h [[dq2, dq1 + dq2], [-dq1, 0]]`` with |h| <= m2 l1 lc2; the matrix's 2-norm is at
-        most its Frobenius norm ``|h| sqrt(dq2^2 + (dq1 + dq2)^2 + dq1^2) <= |h| sqrt(3) ||dq||``.
+        ``C = h K(dq)`` with ``K(u) = [[u2, u1 + u2], [-u1, 0]]`` linear in u and |h| <= m2 l1 lc2
+        (sin q2 = +-1 reaches it). So k_C = m2 l1 lc2 max over unit u of ||K(u)||_2, searched on
+        ``samples`` directions theta in [0, pi] (K(-u) = -K(u)). The grid's maximum is made a
+        certified bound by adding the largest change between grid points: theta -> ||K(u(theta))||
+        is Lipschitz with constant ||K||_F / ||u|| <= sqrt(3), hence + sqrt(3) dtheta / 2.
         """
-        return self._b * math.sqrt(3.0)
+        thetas = np.linspace(0.0, math.pi, samples)
+        best = 0.0
+        for th in thetas:
+            u1, u2 = math.cos(th), math.sin(th)
+            best = max(best, float(np.linalg.norm(np.array([[u2, u1 + u2], [-u1, 0.0]]), 2)))
+        step = math.pi / (samples - 1)
+        return self._b * (best + math.sqrt(3.0) * step / 2.0)
 
     def gravity_bound(self) -> float:
-        """k_g of P4 for this arm: sup ||g(q)||_2 [N m], bounded by the norm of the coefficient sums."""
+        """k_g of P4 for this arm: sup ||g(q)||_2 [N m].
+
+        ||g||^2 = (G1 cos q1 + G2 cos(q1 + q2))^2 + (G2 cos(q1 + q2))^2 <= (G1 + G2)^2 + G2^2 with
+        G1 = (m1 lc1 + m2 l1) g and G2 = m2 lc2 g, and q = 0 attains it: the bound is the supremum.
+        """
         return math.hypot(self._g1 + self._g2, self._g2)

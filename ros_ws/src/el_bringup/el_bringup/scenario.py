@@ -99,7 +99,7 @@ class Scenario:
 
 TOP_KEYS = {"name", "description", "duration_s", "communication_period_s", "physics_step_s", "gravity",
             "controller", "observer", "leader", "agents", "generate", "graphs", "switching", "outages",
-            "expect_claims", "baseline"}
+            "expect_claims", "baseline", "theory"}
 AGENT_KEYS = {"id", "arm", "q0", "dq0", "r_hat0", "v_hat0", "disturbance"}
 ARM_KEYS = {"m1", "m2", "l1", "l2", "lc1", "lc2", "I1", "I2"}
 
@@ -220,6 +220,7 @@ def parse_scenario(data: Any, source: str = "<scenario>", default_name: str = "s
     for k, x in enumerate(expect):
         if x > 5:
             raise c.fail(f"expect_claims[{k}]", f"claims are numbered 1..5, got {x}")
+    _check_theory(c, data.get("theory"))
     baseline = data.get("baseline")
     if baseline is not None and not isinstance(baseline, str):
         raise c.fail("baseline", f"must be a scenario file name, got {baseline!r}")
@@ -229,6 +230,20 @@ def parse_scenario(data: Any, source: str = "<scenario>", default_name: str = "s
                     substeps=period_ns // physics_ns, controller=controller, observer=observer,
                     leader=leader, leader_spec=leader_spec, agents=tuple(agents), topology=topology,
                     expect_claims=expect, baseline=baseline, raw=data)
+
+
+THEORY_KEYS = {"k_a", "k_b", "delta_fraction", "margin", "inner_fraction"}
+
+
+def _check_theory(c: _Checker, spec: Any) -> None:
+    """The optional ``theory`` block: inputs of ``scripts/el gains`` that no run uses."""
+    if spec is None:
+        return
+    spec = c.mapping(spec, "theory", THEORY_KEYS)
+    for key, value in spec.items():
+        x = c.number(value, f"theory.{key}", positive=True)
+        if key in ("delta_fraction", "inner_fraction") and x >= 1:
+            raise c.fail(f"theory.{key}", f"must be below 1, got {value!r}")
 
 
 def _parse_leader(c: _Checker, spec: Any) -> SumOfSinusoids:
