@@ -60,3 +60,31 @@ def test_paper_disturbance():
     z = SinusoidalDisturbance.paper(3)
     t = 2.7
     assert z(t) == pytest.approx((math.sin(0.3 * t), math.cos(0.3 * t)), abs=1e-15)
+
+
+@pytest.mark.parametrize("arm", ARMS, ids=[f"agent{i + 1}" for i in range(len(ARMS))])
+def test_inertia_bounds_enclose_every_pose_and_are_attained(arm):
+    """P2: k_m <= eig M(q) <= k_M for any q, with equality at q2 = 0 or pi (the search's argument)."""
+    k_m, k_M = arm.inertia_eigen_bounds()
+    rng = np.random.default_rng(7)
+    eig = np.array([np.linalg.eigvalsh(arm.mass_matrix(q)) for q in rng.uniform(-10, 10, size=(2000, 2))])
+    assert eig[:, 0].min() >= k_m - 1e-12 and eig[:, 1].max() <= k_M + 1e-12
+    ends = [np.linalg.eigvalsh(arm.mass_matrix((0.3, q2))) for q2 in (0.0, math.pi)]
+    assert k_m == pytest.approx(min(e[0] for e in ends), rel=1e-12)
+    assert k_M == pytest.approx(max(e[1] for e in ends), rel=1e-12)
+
+
+@pytest.mark.parametrize("arm", ARMS, ids=[f"agent{i + 1}" for i in range(len(ARMS))])
+def test_coriolis_and_gravity_bounds_hold_and_are_tight(arm):
+    """P4: ||C(q, dq)|| <= k_C ||dq|| and ||g(q)|| <= k_g everywhere, and neither bound is loose."""
+    k_c, k_g = arm.coriolis_bound(), arm.gravity_bound()
+    rng = np.random.default_rng(8)
+    ratios, grav = [], []
+    for _ in range(3000):
+        q = rng.uniform(-math.pi, math.pi, 2)
+        dq = rng.normal(size=2)
+        ratios.append(np.linalg.norm(arm.coriolis(q, dq), 2) / np.linalg.norm(dq))
+        grav.append(np.linalg.norm(arm.gravity(q)))
+    assert max(ratios) <= k_c and max(grav) <= k_g + 1e-12
+    assert max(ratios) > 0.97 * k_c          # random directions come within 3 % of the bound
+    assert np.linalg.norm(arm.gravity((0.0, 0.0))) == pytest.approx(k_g, rel=1e-12)

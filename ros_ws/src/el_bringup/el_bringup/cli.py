@@ -96,6 +96,54 @@ def cmd_check(args) -> int:
     return 0
 
 
+def _strict_json(x):
+    if isinstance(x, float):
+        return x if x == x and abs(x) != float("inf") else None
+    if isinstance(x, dict):
+        return {k: _strict_json(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_strict_json(v) for v in x]
+    return x
+
+
+def cmd_gains(args) -> int:
+    from el_bringup import gains as gt
+    from el_topology.gain_design import GainDesignError, design, graph_quantities
+    sc = _load(args.scenario)
+    try:
+        an, source = gt.analyse_scenario(sc)
+        doc = {"scenario": sc.name, "source": sc.source, "bounds_source": source, **an.as_dict()}
+        designed = None
+        if args.design:
+            b, _ = gt.scenario_bounds(sc)
+            graphs = [graph_quantities(j, g.l22()) for j, g in enumerate(sc.topology.sensing, 1)
+                      if j in sc.topology.order]
+            gains = design(b, graphs, gt.options_from(sc), sc.observer.omega2)
+            src = Path(sc.source)
+            out = Path(args.out) if args.out else src.with_name(f"{src.stem}_designed.yaml")
+            gt.write_designed(sc, gains, out, force=args.force)
+            designed, dsource = gt.analyse_scenario(sc, gains)
+            doc["designed"] = {"path": str(out), "physics_step_s": gt.physics_step_for(sc, gains),
+                               **designed.as_dict()}
+    except GainDesignError as exc:
+        print(f"error: {sc.source}: {exc}", file=sys.stderr)
+        return 2
+    if args.json:
+        # Strict JSON for jq and friends: an infinite bound (no dwell time exists) becomes null.
+        print(json.dumps(_strict_json(doc), indent=2, allow_nan=False))
+        return 0
+    print(gt.format_table(sc, an, source))
+    if designed is not None:
+        g = designed.gains
+        print(f"\ndesigned by Remark rem:gain_design: mu = {g.mu:g}, eta = {g.eta:g}, beta = {g.beta:g}, "
+              f"omega2 = {g.omega2:g}, physics step {doc['designed']['physics_step_s']:g} s -> {doc['designed']['path']}")
+        for c in designed.conditions:
+            if not c.holds:
+                print(f"  still not met with designed gains: {c.text} [{c.label}] {c.note}")
+        print(f"  run it: scripts/el run {doc['designed']['path']}   or   scripts/el reference {doc['designed']['path']}")
+    return 0
+
+
 def cmd_test(args) -> int:
     env = dict(os.environ)
     # Paths among the arguments narrow the run (scripts/el test tests/test_dynamics.py); none: every test.
@@ -176,6 +224,15 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("check", help="check a scenario file and print what it describes")
     s.add_argument("scenario")
     s.set_defaults(func=cmd_check)
+    s = sub.add_parser("gains", help="the paper's gain and dwell-time conditions for a scenario; --design writes "
+                       "a copy with designed gains")
+    s.add_argument("scenario")
+    s.add_argument("--json", action="store_true", help="print every number as JSON instead of the table")
+    s.add_argument("--design", action="store_true", help="design mu, eta, beta (Remark rem:gain_design) and write "
+                   "a scenario copy")
+    s.add_argument("--out", help="where --design writes (default: SCENARIO_designed.yaml next to SCENARIO)")
+    s.add_argument("--force", action="store_true", help="let --design overwrite an existing file")
+    s.set_defaults(func=cmd_gains)
     s = sub.add_parser("test", help="run the test suite")
     s.add_argument("pytest_args", nargs=argparse.REMAINDER)
     s.set_defaults(func=cmd_test)

@@ -38,6 +38,11 @@ Where this module departs from the paper's text, and why
    discriminant f^2 - 4 b_1 (a_1 x^2 - e x) < 0 needs b_1,x > f^2 / (4 (a_1 s^2 - e s)),
    s = X - vartheta (a_1 x^2 - e x grows on that interval, so s is the worst point). These
    corrected forms are used.
+   The Corollary claims h > 0 on all of V = {x > 0, y in [Y - varepsilon, Y]}, but its Lemma
+   part (g > 0) holds for x <= X only, and for x well beyond X the term -c x y^2 wins (the
+   designed paper gains give p < 0 near x = 100 X, y = Y). The proof uses h only on
+   S = R without {x > X} u {y > Y}, where the construction is valid; the positivity this
+   module reports is on U and on V cut at x <= X.
 4. k_a, k_b. Assumption assm:IC bounds ||q_i(0)||, but Section subsec:IC_bound uses
    ||q~(0)|| <= k_a, ||dq~(0)|| <= k_b for the errors to the leader. The caller passes bounds
    of the errors (``el_bringup.gains`` takes sqrt(n) max_i ||q_i(0) - q_0(0)||, the
