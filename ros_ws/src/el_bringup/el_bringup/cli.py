@@ -79,8 +79,7 @@ def cmd_reference(args) -> int:
 
 
 def cmd_check(args) -> int:
-    import numpy as np
-    from el_topology.graphs import lyapunov_gamma, lyapunov_x
+    from el_topology.gain_design import graph_quantities
     sc = _load(args.scenario)
     print(f"{sc.source}: OK: scenario {sc.name!r}, {len(sc.agents)} agents, {sc.duration_s:g} s, "
           f"h = {sc.period_s * 1e3:g} ms, physics {sc.physics_step_s * 1e3:g} ms ({sc.substeps} per period)")
@@ -89,10 +88,10 @@ def cmd_check(args) -> int:
           f"{'sign (eq:claw_track_sign)' if c.epsilon is None else f'continuous epsilon={c.epsilon:g}'}; "
           f"observer omega1={sc.observer.omega1:g} omega2={sc.observer.omega2:g}")
     for j, g in enumerate(sc.topology.sensing, 1):
-        l22 = g.l22()
-        x = lyapunov_x(l22, lyapunov_gamma(l22))
+        gq = graph_quantities(j, g.l22())
         print(f"  G_A,{j}: {len(g.edges)} edges, spanning tree from the leader, "
-              f"lambda_min(Gamma L22 + L22^T Gamma) = {float(np.linalg.eigvalsh(x)[0]):.4g}")
+              f"lambda_min(Gamma L22 + L22^T Gamma) = {gq.lambda_min:.4g} (Gamma of scripts/el gains)")
+    print("  gain conditions of the paper: scripts/el gains " + args.scenario)
     return 0
 
 
