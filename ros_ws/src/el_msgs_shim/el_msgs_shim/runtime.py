@@ -1,11 +1,13 @@
 """The Jazzy main form shared by every node: build, spin on the events executor, shut down."""
 from __future__ import annotations
 
+import signal
 import time
 
 import rclpy
 from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException
+from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 
 
@@ -46,12 +48,40 @@ class Finishable:
         return fut
 
 
+def _stop_on_signals(node, poll_s: float = 0.05) -> None:
+    """SIGINT and SIGTERM finish ``node`` between two callbacks instead of raising in one.
+
+    rclpy's own handler ends in KeyboardInterrupt, raised wherever the main thread is: inside a
+    callback it can cut a step or a bag write in two (measured: a SIGINTed recorder's
+    metadata.yaml counted one message fewer than its MCAP file, because the interrupt landed
+    between writing a message and counting it). Here the handler only sets a flag, and a timer
+    finishes the node from the executor, after whatever callback was running. Not a guard
+    condition (rclpy 7.1.6's events executor refuses them) and not the finish Future itself
+    (its lock is not reentrant, and the handler may run while that lock is held).
+    """
+    requested = []
+
+    def handler(signum, frame):
+        requested.append(signum)
+
+    def poll():
+        if requested:
+            node.finished = True
+
+    node.create_timer(poll_s, poll)
+    signal.signal(signal.SIGINT, handler)
+    signal.signal(signal.SIGTERM, handler)
+
+
 def spin_node(factory, args=None) -> int:
     """Run the node ``factory()`` until it finishes, Ctrl-C or external shutdown; returns an exit code."""
-    rclpy.init(args=args)
+    # The node installs its own SIGINT/SIGTERM handling once it exists (_stop_on_signals); until
+    # then Python's default applies (KeyboardInterrupt, nothing to lose yet).
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node = executor = None
     try:
         node = factory()
+        _stop_on_signals(node)
         # The events executor (C++ event queue) makes about three times the steps/s of the
         # default executor in lockstep (measured, README 'Speed').
         from rclpy.experimental import EventsExecutor
