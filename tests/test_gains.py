@@ -128,6 +128,9 @@ def test_hand_case_conditions_report_what_holds_and_what_does_not():
     rows = {c.key: c for c in weak.conditions}
     assert not rows["beta"].holds and not rows["mu4"].holds and not rows["omega2"].holds
     assert not weak.all_hold
+    # eta below the proof's eta > 1 is a failing row, not an error
+    low = {c.key: c for c in analyse(HAND_BOUNDS, [HAND_GRAPH], Gains(3.0, 0.5, 5.0, 1.0), OPTS).conditions}
+    assert not low["eta"].holds and low["beta"].holds
 
 
 # --- the paper's graphs, through the command line ---------------------------------------------------------------
@@ -215,7 +218,7 @@ def test_designed_gains_satisfy_every_condition_they_were_designed_for(generated
     graphs = [graph_quantities(j, g.l22()) for j, g in enumerate(sc.topology.sensing, 1)]
     gains = design(b, graphs, options_from(sc), sc.observer.omega2)
     an, _ = analyse_scenario(sc, gains)
-    designed_for = {"beta", "mu4", "mu3", "rho", "sigma", "phi", "vdot_a", "p_pd", "omega2"}
+    designed_for = {"eta", "beta", "mu4", "mu3", "rho", "sigma", "phi", "vdot_a", "p_pd", "omega2"}
     assert all(c.holds for c in an.conditions if c.key in designed_for), \
         [c.as_dict() for c in an.conditions if c.key in designed_for and not c.holds]
     rng = np.random.default_rng(5)

@@ -473,9 +473,12 @@ def analyse(b: NetworkBounds, graphs: Sequence[GraphQuantities], gains: Gains, o
         raise GainDesignError("no sensing graph given")
     conds: list[Condition] = []
     per_graph: list[dict] = []
+    # The proof assumes eta > 1 (below eq:claw_track_sign); X, Y computed at eta = 1 bound every
+    # larger eta (X is non-increasing in eta), so a smaller eta is reported, not refused.
+    conds.append(Condition("eta", "eq:claw_track_sign", "eta > 1 (assumed throughout the proof)", 1.0, gains.eta))
     for g in graphs:
         j = g.index
-        ib = initial_bounds(b, g, gains.eta, opts)
+        ib = initial_bounds(b, g, max(gains.eta, 1.0), opts)
         th = mu_thresholds(b, g, ib.delta)
         terms = corollary_terms(b, g, gains, ib)
         b_req, a1 = corollary_required_b(terms)
