@@ -12,7 +12,7 @@ from el_bringup.reference import run_reference
 from el_bringup.scenario import ScenarioError, load_scenario, parse_scenario
 from el_analysis.metrics import claims
 from el_topology.gain_design import (DesignOptions, Gains, GraphQuantities, NetworkBounds, analyse, beta_bound,
-                                     corollary_required_b, corollary_terms, design, graph_quantities,
+                                     corollary_required_b, corollary_terms,
                                      initial_bounds, lyapunov_constants, mu_thresholds, optimised_gamma, phi,
                                      vdot_a_bound)
 from el_topology.graphs import lyapunov_gamma
@@ -213,11 +213,11 @@ def test_designed_gains_satisfy_every_condition_they_were_designed_for(generated
         sc = parse_scenario(raw, "generated8")
     else:
         sc = load_scenario(paper_path)
-    from el_bringup.gains import options_from, scenario_bounds
-    b, _ = scenario_bounds(sc)
-    graphs = [graph_quantities(j, g.l22()) for j, g in enumerate(sc.topology.sensing, 1)]
-    gains = design(b, graphs, options_from(sc), sc.observer.omega2)
-    an, _ = analyse_scenario(sc, gains)
+    from el_bringup.gains import design_gains, scenario_theory
+    theory = scenario_theory(sc)
+    b, graphs = theory.bounds, theory.graphs
+    gains = design_gains(sc, theory)
+    an, _ = analyse_scenario(sc, gains, theory)
     designed_for = {"eta", "beta", "mu4", "mu3", "rho", "sigma", "phi", "vdot_a", "p_pd", "omega2"}
     assert all(c.holds for c in an.conditions if c.key in designed_for), \
         [c.as_dict() for c in an.conditions if c.key in designed_for and not c.holds]

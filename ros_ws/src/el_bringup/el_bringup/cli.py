@@ -107,23 +107,20 @@ def _strict_json(x):
 
 def cmd_gains(args) -> int:
     from el_bringup import gains as gt
-    from el_topology.gain_design import GainDesignError, design, graph_quantities
+    from el_topology.gain_design import GainDesignError
     sc = _load(args.scenario)
     try:
-        an, source = gt.analyse_scenario(sc)
+        theory = gt.scenario_theory(sc)
+        an, source = gt.analyse_scenario(sc, theory=theory)
         doc = {"scenario": sc.name, "source": sc.source, "bounds_source": source, **an.as_dict()}
         designed = None
         if args.design:
-            b, _ = gt.scenario_bounds(sc)
-            graphs = [graph_quantities(j, g.l22()) for j, g in enumerate(sc.topology.sensing, 1)
-                      if j in sc.topology.order]
-            gains = design(b, graphs, gt.options_from(sc), sc.observer.omega2)
+            gains = gt.design_gains(sc, theory)
             src = Path(sc.source)
             out = Path(args.out) if args.out else src.with_name(f"{src.stem}_designed.yaml")
-            gt.write_designed(sc, gains, out, force=args.force)
-            designed, dsource = gt.analyse_scenario(sc, gains)
-            doc["designed"] = {"path": str(out), "physics_step_s": gt.physics_step_for(sc, gains),
-                               **designed.as_dict()}
+            raw = gt.write_designed(sc, gains, out, force=args.force)
+            designed, _ = gt.analyse_scenario(sc, gains, theory)
+            doc["designed"] = {"path": str(out), "physics_step_s": raw["physics_step_s"], **designed.as_dict()}
     except GainDesignError as exc:
         print(f"error: {sc.source}: {exc}", file=sys.stderr)
         return 2

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Optional
 
@@ -15,8 +16,8 @@ import numpy as np
 import yaml
 
 from el_bringup.scenario import Scenario, ScenarioError
-from el_topology.gain_design import (Analysis, DesignOptions, Gains, NetworkBounds, analyse, design,
-                                     graph_quantities)
+from el_topology.gain_design import (Analysis, DesignOptions, Gains, GraphQuantities, NetworkBounds, analyse,
+                                     design, graph_quantities)
 from el_topology.graphs import NS_PER_S
 
 
@@ -68,22 +69,45 @@ def _estimate_connectivity(sc: Scenario) -> tuple[bool, str]:
     return not problems, "; ".join(problems)
 
 
-def analyse_scenario(sc: Scenario, gains: Optional[Gains] = None) -> tuple[Analysis, dict]:
-    """The full check of a scenario's gains (or of ``gains``)."""
+@dataclass(frozen=True)
+class ScenarioTheory:
+    """What the inequalities need of a scenario, gains aside: computed once per command."""
+
+    bounds: NetworkBounds
+    source: dict
+    graphs: tuple[GraphQuantities, ...]
+    options: DesignOptions
+
+
+def scenario_theory(sc: Scenario) -> ScenarioTheory:
+    """Bounds, the G_A,j that sigma(t) visits with their Gamma and X, and the designer's options."""
     b, source = scenario_bounds(sc)
-    graphs = [graph_quantities(j, g.l22()) for j, g in enumerate(sc.topology.sensing, 1)
-              if j in sc.topology.order]
+    graphs = tuple(graph_quantities(j, g.l22()) for j, g in enumerate(sc.topology.sensing, 1)
+                   if j in sc.topology.order)
+    return ScenarioTheory(b, source, graphs, options_from(sc))
+
+
+def design_gains(sc: Scenario, theory: Optional[ScenarioTheory] = None) -> Gains:
+    """Remark rem:gain_design for the scenario (its omega2 kept if it satisfies the observer)."""
+    th = theory or scenario_theory(sc)
+    return design(th.bounds, th.graphs, th.options, sc.observer.omega2)
+
+
+def analyse_scenario(sc: Scenario, gains: Optional[Gains] = None,
+                     theory: Optional[ScenarioTheory] = None) -> tuple[Analysis, dict]:
+    """The full check of a scenario's gains (or of ``gains``)."""
+    th = theory or scenario_theory(sc)
     c = sc.controller
     gains = gains or Gains(c.mu, c.eta, c.beta, sc.observer.omega2)
     spanning, why = _estimate_connectivity(sc)
     sensing_outage = [o for o in sc.topology.outages if o.family == "sensing"]
-    an = analyse(b, graphs, gains, options_from(sc), sc.topology.period_ns / NS_PER_S, spanning, why)
+    an = analyse(th.bounds, th.graphs, gains, th.options, sc.topology.period_ns / NS_PER_S, spanning, why)
     if sensing_outage:
         an.notes.append("the scenario has a G_A outage: G_A(t) then has no spanning tree and no theorem applies")
     if c.epsilon is not None:
         an.notes.append(f"continuous controller (epsilon = {c.epsilon:g}): the same gains give practical tracking "
                         "into the ball Omega (eq:claw_track_sig), not exact tracking")
-    return an, source
+    return an, th.source
 
 
 def format_table(sc: Scenario, an: Analysis, source: dict) -> str:
@@ -147,10 +171,12 @@ def damping_time_constant(sc: Scenario, gains: Gains) -> float:
     return worst
 
 
-def physics_step_for(sc: Scenario, gains: Gains) -> float:
+def physics_step_for(sc: Scenario, gains: Gains, time_constant_s: Optional[float] = None) -> float:
     """The scenario's physics step [s] if it resolves the designed damping as finely as the
-    reference experiment does, else the largest divisor of the period (whole ns) that does."""
-    limit = STEP_PER_DAMPING_TIME * damping_time_constant(sc, gains)
+    reference experiment does, else the largest divisor of the period (whole ns) that does.
+    ``time_constant_s``: :func:`damping_time_constant`, if the caller has it already."""
+    tau = damping_time_constant(sc, gains) if time_constant_s is None else time_constant_s
+    limit = STEP_PER_DAMPING_TIME * tau
     if sc.physics_step_s <= limit:
         return sc.physics_step_s
     for substeps in range(sc.substeps + 1, 1_000_001):
@@ -159,15 +185,16 @@ def physics_step_for(sc: Scenario, gains: Gains) -> float:
     raise ScenarioError(sc.source, "physics_step_s", f"no step of whole nanoseconds resolves {limit:.3g} s")
 
 
-def designed_scenario(sc: Scenario, gains: Gains) -> dict:
-    """The scenario's mapping with the designed mu, eta, beta, omega2 (everything else kept)."""
+def designed_scenario(sc: Scenario, gains: Gains, physics_step_s: float) -> dict:
+    """The scenario's mapping with the designed mu, eta, beta, omega2 and physics step (everything
+    else kept)."""
     raw = json.loads(json.dumps(sc.raw))  # a deep copy of plain YAML data
     raw["name"] = f"{sc.name}_designed"
     raw["description"] = (f"{sc.raw.get('description', sc.name)} Gains designed by scripts/el gains --design "
                           "(Remark rem:gain_design).")
     raw["controller"] = dict(raw["controller"], mu=gains.mu, eta=gains.eta, beta=gains.beta)
     raw["observer"] = dict(raw["observer"], omega2=gains.omega2)
-    raw["physics_step_s"] = physics_step_for(sc, gains)
+    raw["physics_step_s"] = physics_step_s
     # Claims 4 and 5 compare mu = 4 or epsilon runs with the hand-tuned baseline; a designed copy
     # is compared by the user, so only the tracking claims are expected of it.
     raw["expect_claims"] = [c for c in raw.get("expect_claims", [1, 2, 3]) if c in (1, 2, 3)] or [1, 3]
@@ -175,15 +202,17 @@ def designed_scenario(sc: Scenario, gains: Gains) -> dict:
     return raw
 
 
-def write_designed(sc: Scenario, gains: Gains, out: Path, force: bool = False) -> Path:
+def write_designed(sc: Scenario, gains: Gains, out: Path, force: bool = False) -> dict:
+    """Write the designed copy to ``out``; returns its mapping."""
     if out.exists() and not force:
         raise ScenarioError(str(out), "(file)", "exists already; pass --force to overwrite it")
-    raw = designed_scenario(sc, gains)
+    tau = damping_time_constant(sc, gains)
+    raw = designed_scenario(sc, gains, physics_step_for(sc, gains, tau))
     header = (f"# {raw['name']}: {sc.source} with gains designed by `scripts/el gains --design`:\n"
               f"# mu = {gains.mu:g}, eta = {gains.eta:g}, beta = {gains.beta:g}, omega2 = {gains.omega2:g} "
               f"(hand-tuned: mu = {sc.controller.mu:g}, eta = {sc.controller.eta:g}, beta = {sc.controller.beta:g}).\n"
               f"# physics_step_s = {raw['physics_step_s']:g} s: at most {STEP_PER_DAMPING_TIME:g} of the fastest "
-              f"damping time constant ({damping_time_constant(sc, gains):.3g} s), as in the reference experiment.\n")
+              f"damping time constant ({tau:.3g} s), as in the reference experiment.\n")
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(header + yaml.safe_dump(raw, sort_keys=False, default_flow_style=None, width=120))
-    return out
+    return raw
