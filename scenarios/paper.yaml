@@ -1,14 +1,14 @@
-# The reference experiment of ../shared/SCENARIO.md (paper Section VI), exactly.
+# The reference experiment of docs/experiment.md (Section VI of arXiv:1802.00906), exactly.
 name: paper
 description: Five two-link arms track the paper's leader on switching G_A, G_B; G_B is empty for t in [10, 20).
 duration_s: 40.0
 communication_period_s: 0.001    # h: sample, send, observer step
-physics_step_s: 0.0001           # 0.1 ms: the closed loop is stiff (SCENARIO.md, Time)
+physics_step_s: 0.0001           # 0.1 ms: the closed loop is stiff (docs/experiment.md, "Time")
 gravity: 9.81
-controller: {mu: 1.5, eta: 16.0, beta: 25.0, epsilon: null}   # eq:claw_track_sign
+controller: {mu: 1.5, eta: 16.0, beta: 25.0, epsilon: null}   # eq. (15), eq:claw_track_sign
 observer: {omega1: 1.0, omega2: 5.0}
 leader: {type: paper}
-agents:   # Table I (tab:agent_param); disturbance zeta_i = [sin(0.1 i t), cos(0.1 i t)]
+agents:   # Table I of the paper (tab:agent_param); disturbance zeta_i = [sin(0.1 i t), cos(0.1 i t)]
   - {id: 1, arm: {m1: 0.5, m2: 0.4, l1: 0.4, l2: 0.3, lc1: 0.2, lc2: 0.15, I1: 0.1, I2: 0.05}, q0: [0.1, 0.9], dq0: [-0.5, -0.6], disturbance: paper}
   - {id: 2, arm: {m1: 0.2, m2: 0.4, l1: 0.6, l2: 0.1, lc1: 0.35, lc2: 0.08, I1: 0.15, I2: 0.08}, q0: [-0.4, 0.9], dq0: [0.1, -1.4], disturbance: paper}
   - {id: 3, arm: {m1: 0.5, m2: 0.4, l1: 0.4, l2: 0.3, lc1: 0.2, lc2: 0.15, I1: 0.1, I2: 0.05}, q0: [0.9, -1.2], dq0: [0.3, 0.6], disturbance: paper}

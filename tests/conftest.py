@@ -1,4 +1,3 @@
-import os
 import sys
 from pathlib import Path
 
@@ -9,6 +8,18 @@ for pkg in sorted((ROOT / "ros_ws" / "src").iterdir()):
     if str(pkg) not in sys.path:
         sys.path.insert(0, str(pkg))
 SCENARIOS = ROOT / "scenarios"
+# The specification, beside a clone in the developers' workspace only: tests may read it where it
+# exists, none may need it.
+SHARED = ROOT.parent / "shared"
+
+from sysutil import el  # noqa: E402  (needs the package paths above)
+
+
+def pytest_collection_modifyitems(config, items):
+    # A test on the shared lockstep run starts processes, whatever its module says.
+    for item in items:
+        if "lockstep_run" in getattr(item, "fixturenames", ()) and item.get_closest_marker("system") is None:
+            item.add_marker(pytest.mark.system)
 
 
 @pytest.fixture(scope="session")
@@ -24,7 +35,6 @@ def paper_path() -> Path:
 @pytest.fixture(scope="session")
 def lockstep_run(tmp_path_factory):
     """One recorded 3 s lockstep run of paper.yaml through the launcher, shared by the system tests."""
-    from sysutil import el
     out = tmp_path_factory.mktemp("lockstep") / "run"
     res = el("run", SCENARIOS / "paper.yaml", "--duration", 3.0, "--out", out)
     assert res.returncode == 0, res.stdout + res.stderr

@@ -12,11 +12,12 @@ import numpy as np
 import pytest
 import yaml
 
-from el_analysis.metrics import metrics
+from el_experiment.metrics import metrics
 from el_analysis.recording import AnalysisError, read_recording
 from el_analysis.report import analyse, compare
-from el_bringup.reference import run_reference
-from el_bringup.scenario import load_scenario
+from el_bringup.bench import write_reference_bag
+from el_experiment.reference import run_reference
+from el_experiment.scenario import load_scenario
 from el_recorder.bag import BagWriter, qos_dict
 from conftest import SCENARIOS
 
@@ -190,10 +191,9 @@ def test_truncated_bag_analyses_what_is_readable(lockstep_run, tmp_path):
 
 def test_gain_run_finds_its_baseline_sibling(tmp_path):
     """paper_mu4 names paper.yaml as baseline: a sibling run of it is found and drawn against."""
-    from el_bringup.bench import _write_reference_bag
     for name in ("paper", "paper_mu4", "paper_eps"):
         sc = load_scenario(SCENARIOS / f"{name}.yaml").with_duration(1.0)
-        _write_reference_bag(sc, run_reference(sc), tmp_path / name / "bag")
+        write_reference_bag(sc, run_reference(sc), tmp_path / name / "bag")
     doc = analyse(tmp_path / "paper_mu4")
     assert doc["baseline_run"] == str(tmp_path / "paper")
     assert doc["summary"]["mu"] == 4.0

@@ -6,7 +6,7 @@ import pytest
 
 from el_agent.dynamics import TwoLinkArm
 from el_agent.plant import SinusoidalDisturbance, semi_implicit_euler_step
-from el_bringup.scenario import load_scenario
+from el_experiment.scenario import load_scenario
 
 ARMS = [a.arm for a in load_scenario(__import__("conftest").SCENARIOS / "paper.yaml").agents]
 

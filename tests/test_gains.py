@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 import yaml
 
-from el_bringup.gains import analyse_scenario, damping_time_constant, physics_step_for
-from el_bringup.reference import run_reference
-from el_bringup.scenario import ScenarioError, load_scenario, parse_scenario
-from el_analysis.metrics import claims
-from el_topology.gain_design import (DesignOptions, Gains, GraphQuantities, NetworkBounds, analyse, beta_bound,
+from el_experiment.gains import analyse_scenario, damping_time_constant, physics_step_for
+from el_experiment.reference import run_reference
+from el_experiment.scenario import ScenarioError, load_scenario, parse_scenario
+from el_experiment.metrics import claims
+from el_experiment.gain_design import (DesignOptions, Gains, GraphQuantities, NetworkBounds, analyse, beta_bound,
                                      corollary_required_b, corollary_terms,
                                      initial_bounds, lyapunov_constants, mu_thresholds, optimised_gamma, phi,
                                      vdot_a_bound)
@@ -151,6 +151,7 @@ def _laplacian_block(edges, n, weight):
     return lap[1:, 1:]
 
 
+@pytest.mark.cli
 def test_paper_graphs_gamma_gives_positive_definite_x_and_lambda_min_is_numpys(paper_json, paper_path):
     raw = yaml.safe_load(paper_path.read_text())
     for g, edges in zip(paper_json["graphs"], raw["graphs"]["sensing"]):
@@ -170,6 +171,7 @@ def test_paper_graphs_gamma_gives_positive_definite_x_and_lambda_min_is_numpys(p
         assert qu_eig > 0 and gamma.min() * eig[0] >= qu.min() * qu_eig * (1 - 1e-9)
 
 
+@pytest.mark.cli
 def test_paper_hand_tuned_gains_are_reported_against_the_bounds(paper_json, paper_path):
     rows = {(c["key"], c["graph"]): c for c in paper_json["conditions"]}
     beta = rows[("beta", 1)]
@@ -213,7 +215,7 @@ def test_designed_gains_satisfy_every_condition_they_were_designed_for(generated
         sc = parse_scenario(raw, "generated8")
     else:
         sc = load_scenario(paper_path)
-    from el_bringup.gains import design_gains, scenario_theory
+    from el_experiment.gains import design_gains, scenario_theory
     theory = scenario_theory(sc)
     b, graphs = theory.bounds, theory.graphs
     gains = design_gains(sc, theory)
@@ -268,6 +270,7 @@ def test_optimised_gamma_is_feasible_on_random_graphs():
         assert np.linalg.eigvalsh(x)[0] > 0
 
 
+@pytest.mark.cli
 def test_design_writes_a_runnable_copy_and_refuses_to_overwrite(tmp_path, paper_path):
     out = tmp_path / "paper_designed.yaml"
     res = el("gains", paper_path, "--design", "--out", out, timeout=120)
@@ -301,6 +304,8 @@ def test_theory_block_overrides_k_a_k_b_and_is_checked(paper_path):
         parse_scenario(raw, "theory.yaml")
 
 
+@pytest.mark.cli
+@pytest.mark.slow
 def test_designed_scenario_tracks_the_leader_in_the_reference_run(tmp_path, paper_path):
     """Claims 1 and 3 with the gains the theory gives, over the whole 40 s experiment (the observers
     need until about t = 33 s to re-converge after G_B returns at 20 s)."""

@@ -100,6 +100,7 @@ def test_bag_writer_round_trip_with_both_readers(tmp_path):
     assert meta["duration"]["nanoseconds"] == 500
 
 
+@pytest.mark.cli
 def test_unwritable_bag_directory_is_refused_before_start(tmp_path):
     blocked = tmp_path / "run"
     blocked.mkdir()
@@ -184,8 +185,10 @@ def _wait_recording(out: Path, pid_name: str, timeout=60):
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         log = out / "logs" / "recorder.log"
-        if log.exists() and "recording /el/agent_5/state" in log.read_text() and \
-                (out / "samples" / "agent_1.progress").exists():
+        progress = out / "samples" / "agent_1.progress"
+        # Recording, and simulated time moving (start-up is over).
+        if log.exists() and "recording /el/agent_5/state" in log.read_text() and progress.exists() and \
+                float(progress.read_text() or 0) > 0.05:
             for line in node_processes(out):
                 if f"{pid_name}.yaml" in line:
                     return int(line.split()[0])
@@ -193,6 +196,8 @@ def _wait_recording(out: Path, pid_name: str, timeout=60):
     raise AssertionError("the recorder never started recording")
 
 
+@pytest.mark.system
+@pytest.mark.slow
 def test_recorder_killed_leaves_recoverable_file(tmp_path):
     out = tmp_path / "run"
     run = el_popen("run", SCENARIOS / "paper.yaml", "--duration", 30, "--out", out)
@@ -219,6 +224,8 @@ def test_recorder_killed_leaves_recoverable_file(tmp_path):
     assert (max(times) - min(times)) / 1e9 >= 1.0, res.stdout
 
 
+@pytest.mark.system
+@pytest.mark.slow
 def test_sigint_leaves_finalized_indexed_bag(tmp_path):
     from rosbags.rosbag2 import Reader
     out = tmp_path / "run"

@@ -1,12 +1,14 @@
-"""The reference runs of the three paper scenarios reproduce the paper's claims (SCENARIO.md)."""
+"""The reference runs of the three paper scenarios reproduce the paper's claims (docs/experiment.md)."""
 import json
 
 import pytest
 
-from el_analysis.metrics import metrics, summary
-from el_bringup.reference import run_reference
-from el_bringup.scenario import load_scenario
+from el_experiment.metrics import metrics, summary
+from el_experiment.reference import run_reference
+from el_experiment.scenario import load_scenario
 from conftest import SCENARIOS
+
+pytestmark = [pytest.mark.slow]
 
 
 @pytest.fixture(scope="module")

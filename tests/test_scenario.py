@@ -5,7 +5,7 @@ import math
 import pytest
 import yaml
 
-from el_bringup.scenario import ScenarioError, load_scenario, parse_scenario
+from el_experiment.scenario import ScenarioError, load_scenario, parse_scenario
 from conftest import SCENARIOS
 
 PAPER = yaml.safe_load((SCENARIOS / "paper.yaml").read_text())

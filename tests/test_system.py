@@ -9,11 +9,14 @@ import numpy as np
 import pytest
 import yaml
 
-from el_bringup.launcher import DomainLease, collect_trajectories
-from el_bringup.reference import run_reference
-from el_bringup.scenario import load_scenario
+from el_bringup.launcher import collect_trajectories
+from el_bringup.processes import DomainLease
+from el_experiment.reference import run_reference
+from el_experiment.scenario import load_scenario
 from conftest import SCENARIOS
 from sysutil import ROOT, el, el_popen, node_processes, probe_env, python
+
+pytestmark = [pytest.mark.system]
 
 CUT = 3.0
 

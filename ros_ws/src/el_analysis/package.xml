@@ -3,12 +3,17 @@
 <package format="3">
   <name>el_analysis</name>
   <version>0.1.0</version>
-  <description>Metrics, claims, figures and reports from a run or its recording.</description>
+  <description>Replay analysis: a run's bag to metrics, figures and a report (no rclpy).</description>
   <maintainer email="dev@el-network.local">EL developers</maintainer>
   <license>Apache-2.0</license>
 
-  <exec_depend>el_bringup</exec_depend>
+  <exec_depend>el_experiment</exec_depend>
+  <exec_depend>el_recorder</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-mcap</exec_depend>
+  <exec_depend>python3-mcap-ros2-support</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

@@ -3,15 +3,20 @@
 <package format="3">
   <name>el_bringup</name>
   <version>0.1.0</version>
-  <description>Scenario files, the in-process reference run, the launcher and the command line.</description>
+  <description>The launcher (a library), the command line el, the demo and the benchmarks; the scenario files and the Fast DDS profile.</description>
   <maintainer email="dev@el-network.local">EL developers</maintainer>
   <license>Apache-2.0</license>
 
+  <exec_depend>ament_index_python</exec_depend>
   <exec_depend>el_agent</exec_depend>
+  <exec_depend>el_analysis</exec_depend>
+  <exec_depend>el_experiment</exec_depend>
   <exec_depend>el_leader</exec_depend>
-  <exec_depend>el_topology</exec_depend>
   <exec_depend>el_msgs_shim</exec_depend>
+  <exec_depend>el_recorder</exec_depend>
+  <exec_depend>el_topology</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

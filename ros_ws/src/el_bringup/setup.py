@@ -1,3 +1,5 @@
+from glob import glob
+
 from setuptools import find_packages, setup
 
 package_name = 'el_bringup'
@@ -10,16 +12,19 @@ setup(
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
         ('share/' + package_name + '/config', ['config/fastdds.xml']),
+        # The project's scenario files, so that an installed 'el run paper' finds them.
+        ('share/' + package_name + '/scenarios', sorted(glob('../../../scenarios/*.yaml'))),
     ],
     install_requires=['setuptools'],
     zip_safe=True,
     maintainer='EL developers',
     maintainer_email='dev@el-network.local',
-    description='Scenario files, the in-process reference run, the launcher and the command line.',
+    description='The launcher (a library), the command line el, the demo and the benchmarks; the scenario '
+                'files and the Fast DDS profile.',
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            
+            'el = el_bringup.cli:main',
         ],
     },
 )

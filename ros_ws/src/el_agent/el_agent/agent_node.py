@@ -6,11 +6,13 @@ import json
 import time
 from pathlib import Path
 
+import numpy as np
 from rclpy.node import Node
 
 from el_agent.controller import ControllerGains
 from el_agent.dynamics import TwoLinkArm
-from el_agent.follower import AgentSample, FollowerCore, gather_held_inputs
+from el_agent.drivers import LockstepDriver, RealtimeDriver, StepDriver
+from el_agent.follower import AgentSample, FollowerCore
 from el_agent.inbox import Inbox, RejectedSample, Topology
 from el_agent.observer import ObserverGains
 from el_agent.plant import SinusoidalDisturbance
@@ -21,15 +23,6 @@ from el_topology.graphs import Edge
 from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
-
-
-class FreshParts:
-    """A neighbour's latest state and estimate parts that are fresh enough to use (realtime)."""
-
-    __slots__ = ("q", "dq", "r_hat", "v_hat")
-
-    def __init__(self) -> None:
-        self.q = self.dq = self.r_hat = self.v_hat = None
 
 
 def topology_from_update(update: cv.TopologyUpdate) -> Topology:
@@ -83,12 +76,18 @@ class AgentNode(Finishable, Node):
 
         self.period_ns = round(period_s * 1e9)
         self.steps = round(self.duration_s * 1e9) // self.period_ns
-        self.core = FollowerCore(self.agent_id, TwoLinkArm(**arm, g=gravity),
-                                 SinusoidalDisturbance(tuple(amp), tuple(freq), tuple(phase)),
-                                 q0, dq0, r0, v0, ControllerGains(mu, eta, beta, eps if eps > 0 else None),
-                                 ObserverGains(omega1, omega2), period_s, substeps)
-        self.mu = mu
-        self.inbox = Inbox(self.agent_id, self.period_ns, horizon=4 * cv.LOCKSTEP_WINDOW)
+        core = FollowerCore(self.agent_id, TwoLinkArm(**arm, g=gravity),
+                            SinusoidalDisturbance(tuple(amp), tuple(freq), tuple(phase)),
+                            q0, dq0, r0, v0, ControllerGains(mu, eta, beta, eps if eps > 0 else None),
+                            ObserverGains(omega1, omega2), period_s, substeps)
+        self.core = core
+        # Chosen once: nothing below asks which mode runs.
+        if self.mode == "realtime":
+            self.driver: StepDriver = RealtimeDriver(core, self.steps, mu, self.publish, self.finish, self.period_ns,
+                                                     self.stale_periods, self.start_wall_ns)
+        else:
+            self.driver = LockstepDriver(core, self.steps, mu, self.publish, self.finish,
+                                         Inbox(self.agent_id, self.period_ns, horizon=4 * cv.LOCKSTEP_WINDOW))
         self.warn = ThrottledWarning(self.get_logger(), time.monotonic_ns)
         self.finished = False
         self.exit_code = 0
@@ -114,15 +113,9 @@ class AgentNode(Finishable, Node):
                     raw=True))
         self.subs.append(self.create_subscription(DiagnosticArray, cv.TOPOLOGY_TOPIC, self.on_topology,
                                                   cv.TOPOLOGY_QOS))
-        if self.mode == "realtime":
-            self.subs.append(self.create_subscription(Header, cv.START_TOPIC, self.on_start, cv.START_QOS))
         self.tick_timer = None
-        # Realtime bookkeeping: the latest decoded sample per sender, with its stamp.
-        self.latest_state: dict[int, cv.JointSample] = {}
-        self.latest_estimate: dict[int, cv.JointSample] = {}
-        self.latest_topology: list[Topology] = []
-        self.lateness_ns: list[int] = []
-        self.tick_wall_ns: list[int] = []
+        if self.driver.tick_period_ns is not None:
+            self.subs.append(self.create_subscription(Header, cv.START_TOPIC, self.on_start, cv.START_QOS))
         self.sent: list[AgentSample] = []
         self.start_timer = self.create_timer(0.01, self.try_start)
         if self.samples_path:
@@ -141,10 +134,8 @@ class AgentNode(Finishable, Node):
         self.start_timer.cancel()
         # Sample 0 tells the leader (the realtime start barrier) that this agent is matched.
         self.publish(self.core.sample())
-        if self.mode == "realtime":
-            self.start_ticking()
-        else:
-            self.lockstep_advance()
+        self.driver.begin()
+        self.start_ticking()
 
     def on_start(self, msg: Header) -> None:
         try:
@@ -152,13 +143,17 @@ class AgentNode(Finishable, Node):
         except cv.MessageError as exc:
             self.drop("malformed", f"on {cv.START_TOPIC}: {exc}")
             return
-        if self.start_wall_ns <= 0:
-            self.start_wall_ns = epoch
-            self.start_ticking()
+        self.driver.set_epoch(epoch)
+        self.start_ticking()
 
     def start_ticking(self) -> None:
-        if self.started and self.start_wall_ns > 0 and self.tick_timer is None:
-            self.tick_timer = self.create_timer(self.period_ns / 1e9, self.realtime_tick)
+        if self.tick_timer is None and self.driver.ready_to_tick():
+            self.tick_timer = self.create_timer(self.driver.tick_period_ns / 1e9, self.tick)
+
+    def tick(self) -> None:
+        # No more ticks after the last step: they would count in the achieved rate.
+        if self.driver.tick(time.time_ns()):
+            self.tick_timer.cancel()
 
     def publish(self, s: AgentSample) -> None:
         t_ns = s.k * self.period_ns
@@ -175,7 +170,7 @@ class AgentNode(Finishable, Node):
         self.dropped += 1
         self.warn(kind, f"dropped a message: {text}")
 
-    # -- message callbacks: decode and validate, then hand to the inbox --
+    # -- message callbacks: decode and validate, then hand to the driver --
     def _decode(self, msg: bytes, sender: int, with_effort: bool, topic_of):
         try:
             sample = cv.decode_joint_bytes(msg, sender, with_effort)
@@ -188,45 +183,24 @@ class AgentNode(Finishable, Node):
 
     def on_leader(self, msg: bytes) -> None:
         sample, k = self._decode(msg, 0, True, cv.state_topic)
-        if sample is None:
-            return
-        if self.mode == "realtime":
-            self.latest_state[0] = self.latest_estimate[0] = sample
-            return
-        try:
-            self.inbox.add_leader(k, sample.position, sample.velocity)
-        except RejectedSample as exc:
-            self.drop("rejected", str(exc))
-            return
-        self.lockstep_advance()
+        if sample is not None:
+            self._hand(self.driver.on_leader, k, sample.position, sample.velocity)
 
     def on_state(self, sender: int, msg: bytes) -> None:
         sample, k = self._decode(msg, sender, True, cv.state_topic)
-        if sample is None:
-            return
-        if self.mode == "realtime":
-            self.latest_state[sender] = sample
-            return
-        try:
-            self.inbox.add_state(sender, k, sample.position, sample.velocity)
-        except RejectedSample as exc:
-            self.drop("rejected", str(exc))
-            return
-        self.lockstep_advance()
+        if sample is not None:
+            self._hand(self.driver.on_state, sender, k, sample.position, sample.velocity)
 
     def on_estimate(self, sender: int, msg: bytes) -> None:
         sample, k = self._decode(msg, sender, False, cv.estimate_topic)
-        if sample is None:
-            return
-        if self.mode == "realtime":
-            self.latest_estimate[sender] = sample
-            return
+        if sample is not None:
+            self._hand(self.driver.on_estimate, sender, k, sample.position, sample.velocity)
+
+    def _hand(self, hook, *args) -> None:
         try:
-            self.inbox.add_estimate(sender, k, sample.position, sample.velocity)
+            hook(*args)
         except RejectedSample as exc:
             self.drop("rejected", str(exc))
-            return
-        self.lockstep_advance()
 
     def on_topology(self, msg: DiagnosticArray) -> None:
         try:
@@ -234,64 +208,7 @@ class AgentNode(Finishable, Node):
         except cv.MessageError as exc:
             self.drop("malformed", f"on {cv.TOPOLOGY_TOPIC}: {exc}")
             return
-        if self.mode == "realtime":
-            self.latest_topology = sorted([t for t in self.latest_topology if t.from_ns != topo.from_ns] + [topo],
-                                          key=lambda t: t.from_ns)[-4:]
-            return
-        self.inbox.add_topology(topo)
-        self.lockstep_advance()
-
-    # -- lockstep: run every step whose inputs are complete --
-    def lockstep_advance(self) -> None:
-        if not self.started:
-            return
-        while self.core.k < self.steps:
-            ready = self.inbox.ready()
-            if ready is None:
-                return
-            topo, samples = ready
-            self.core.step(gather_held_inputs(self.agent_id, topo.sensing, topo.estimate, samples, self.mu))
-            self.inbox.advance()
-            self.publish(self.core.sample())
-        self.finish()
-
-    # -- realtime: a wall-clock timer; the latest data of each neighbour, if fresh enough --
-    def realtime_tick(self) -> None:
-        now = time.time_ns()
-        if now < self.start_wall_ns:
-            return
-        target = min((now - self.start_wall_ns) // self.period_ns, self.steps)
-        self.tick_wall_ns.append(now)
-        while self.core.k < target:
-            t_ns = self.core.k * self.period_ns
-            # Step k can run from t_{k+1} on, once sample k of every neighbour can exist.
-            self.lateness_ns.append(now - (self.start_wall_ns + t_ns + self.period_ns))
-            topo = next((t for t in reversed(self.latest_topology) if t.from_ns <= t_ns), None)
-            samples = self._fresh_samples(t_ns)
-            sensing = tuple(e for e in (topo.sensing if topo else ()) if e.source in samples and
-                            samples[e.source].q is not None)
-            estimate = tuple(e for e in (topo.estimate if topo else ()) if e.source in samples and
-                             samples[e.source].r_hat is not None)
-            full = {j: AgentSample(j, self.core.k, s.q or (0.0, 0.0), s.dq or (0.0, 0.0), (0.0, 0.0),
-                                   s.r_hat or (0.0, 0.0), s.v_hat or (0.0, 0.0)) for j, s in samples.items()}
-            self.core.step(gather_held_inputs(self.agent_id, sensing, estimate, full, self.mu))
-            self.publish(self.core.sample())
-        if self.core.k >= self.steps:
-            # No more ticks: the ones after the last step would count in the achieved rate.
-            self.tick_timer.cancel()
-            self.finish()
-
-    def _fresh_samples(self, t_ns: int) -> dict:
-        limit = self.stale_periods * self.period_ns
-        out: dict = {}
-        for j, s in self.latest_state.items():
-            if abs(t_ns - s.stamp_ns) <= limit:
-                out.setdefault(j, FreshParts()).q, out[j].dq = s.position, s.velocity
-        for j, s in self.latest_estimate.items():
-            if abs(t_ns - s.stamp_ns) <= limit:
-                p = out.setdefault(j, FreshParts())
-                p.r_hat, p.v_hat = s.position, s.velocity
-        return out
+        self._hand(self.driver.on_topology, topo)
 
     def finish(self) -> None:
         self.finish_after_acks((self.state_pub, self.estimate_pub))
@@ -299,21 +216,11 @@ class AgentNode(Finishable, Node):
     def report(self) -> dict:
         published = {cv.state_topic(self.agent_id): self.published_samples,
                      cv.estimate_topic(self.agent_id): self.published_samples}
-        doc = {"node": f"agent_{self.agent_id}", "published": published, "dropped": self.dropped,
-               "steps": self.core.k}
-        if self.mode == "realtime" and len(self.tick_wall_ns) > 1:
-            span = (self.tick_wall_ns[-1] - self.tick_wall_ns[0]) / 1e9
-            lat = sorted(self.lateness_ns)
-            # Ticks that ran, per wall second: a step caught up inside a late tick does not count.
-            doc["realtime"] = {"achieved_rate_hz": (len(self.tick_wall_ns) - 1) / max(span, 1e-9),
-                               "asked_rate_hz": 1e9 / self.period_ns, "ticks": len(self.tick_wall_ns),
-                               "lateness_p50_ms": lat[len(lat) // 2] / 1e6 if lat else None,
-                               "lateness_p99_ms": lat[int(len(lat) * 0.99)] / 1e6 if lat else None}
-        return doc
+        return {"node": f"agent_{self.agent_id}", "published": published, "dropped": self.dropped,
+                "steps": self.core.k, **self.driver.report()}
 
     def on_shutdown(self) -> None:
         if self.samples_path:
-            import numpy as np
             np.savez(self.samples_path, k=np.array([s.k for s in self.sent], dtype=np.int64),
                      **{name: np.array([getattr(s, name) for s in self.sent]).reshape(-1, 2)
                         for name in ("q", "dq", "effort", "r_hat", "v_hat")})

@@ -13,7 +13,7 @@ from typing import Protocol, Sequence
 import numpy as np
 
 GRAVITY = 9.81
-"""Gravitational acceleration [m/s^2] of SCENARIO.md."""
+"""Gravitational acceleration [m/s^2] of the reference experiment (docs/experiment.md)."""
 
 
 class ModelError(ValueError):

@@ -2,7 +2,7 @@
 
 The caller hands in the sample index k and what the agent's in-neighbours sent at t_k; the core
 never reads a clock, so the in-process reference run and the ROS 2 node (lockstep or real time)
-run exactly this code. Sampling semantics (SCENARIO.md, Time): at t_k = k h the agent samples
+run exactly this code. Sampling semantics (docs/experiment.md, "Time"): at t_k = k h the agent samples
 and sends its own state and estimate; neighbour data received for t_k is held until t_(k+1);
 the arm is integrated in physics steps dt = h / substeps, its torque recomputed at each from
 the fresh own state and the held neighbour data.

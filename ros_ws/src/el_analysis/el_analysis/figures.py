@@ -9,7 +9,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from el_analysis.metrics import outage_window, stacked_errors  # noqa: E402
+from el_experiment.metrics import outage_window, stacked_errors  # noqa: E402
 
 DPI = 110
 

@@ -13,6 +13,13 @@ from typing import Optional
 
 import numpy as np
 import yaml
+from mcap.records import Metadata
+from mcap.stream_reader import StreamReader
+from mcap_ros2.decoder import DecoderFactory
+
+from el_experiment.samples import Trajectories
+from el_experiment.scenario import ScenarioError, parse_scenario
+from el_recorder.bag import read_readable
 
 STATE = re.compile(r"^/el/agent_(\d+)/(state|estimate)$")
 
@@ -70,8 +77,6 @@ def _bag_file(run_dir: Path) -> Path:
 def recorded_scenario_name(run_dir: Path) -> Optional[str]:
     """The name of the scenario a bag was recorded from, reading only up to its 'el_scenario'
     record (written at the start of the file), or None if there is no such bag."""
-    from mcap.records import Metadata
-    from mcap.stream_reader import StreamReader
     try:
         path = _bag_file(Path(run_dir))
     except AnalysisError:
@@ -89,14 +94,8 @@ def recorded_scenario_name(run_dir: Path) -> Optional[str]:
 
 def read_recording(run_dir: Path, expect_scenario: Optional[str] = None) -> Recording:
     """Rebuild every agent's and the leader's series, the topology and the counts from the bag."""
-    from mcap_ros2.decoder import DecoderFactory
-
-    from el_bringup.reference import Trajectories
-    from el_bringup.scenario import ScenarioError, parse_scenario
-
     run_dir = Path(run_dir)
     path = _bag_file(run_dir)
-    from el_recorder.bag import read_readable
     schemas, channels, messages, metadata, problem = read_readable(path)
     info = metadata.get("el_scenario")
     if info is None:

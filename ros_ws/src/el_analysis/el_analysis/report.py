@@ -14,8 +14,9 @@ from typing import Optional
 
 import numpy as np
 
-from el_analysis.metrics import CLAIM3_WINDOW_S, metrics, outage_window, summary
 from el_analysis.recording import AnalysisError, Recording, read_recording, recorded_scenario_name
+from el_experiment.metrics import CLAIM3_WINDOW_S, metrics, outage_window, summary
+from el_experiment.scenario import load_scenario
 
 SETTLE_THRESHOLD_RAD = 0.05      # an agent has "reached" the leader when ||q_i - q0|| stays below this
 OBSERVER_THRESHOLD = 1e-3        # r_hat, v_hat "reach" the leader when ||r_hat-q0|| + ||v_hat-dq0|| stays below
@@ -67,7 +68,6 @@ def _baseline(rec: Recording) -> Optional[Recording]:
     sc = rec.scenario
     if sc.baseline is None:
         return None
-    from el_bringup.scenario import load_scenario
     try:
         base_name = load_scenario(Path(sc.source).parent / sc.baseline).name
     except Exception:  # noqa: BLE001 - the name is then the file's stem
@@ -105,6 +105,7 @@ def analyse(run_dir: Path, expect_scenario: Optional[str] = None, figures: bool 
     out.mkdir(parents=True, exist_ok=True)
     (out / "metrics.json").write_text(json.dumps(doc, indent=2, allow_nan=True) + "\n")
     if figures:
+        # matplotlib costs about a second to import: only a run that draws pays for it.
         from el_analysis.figures import draw_all
         figs = draw_all(rec, out, baseline=base_rec)
         write_report(rec, doc, figs, out)

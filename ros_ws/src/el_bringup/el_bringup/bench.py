@@ -5,11 +5,27 @@ from __future__ import annotations
 import tempfile
 import time
 from pathlib import Path
+from typing import Optional
+
+from el_agent.plant import semi_implicit_euler_step
+from el_analysis.report import analyse
+from el_bringup.launcher import RunOptions, launch
+from el_bringup.project import locate
+from el_experiment.reference import run_reference
+from el_experiment.scenario import Scenario, load_scenario, parse_scenario
+from el_msgs_shim import conventions as cv
+from el_recorder.bag import BagWriter, qos_dict
+
+BENCHMARKS = ("reference", "recording", "lockstep", "all")
+
+
+def _paper(duration: Optional[float] = None) -> Scenario:
+    sc = load_scenario(locate().scenarios / "paper.yaml")
+    return sc.with_duration(duration) if duration else sc
 
 
 def _plant_only_baseline(sc) -> float:
     """Seconds for the bare arm steps of the run (no controller, observer or network): the floor."""
-    from el_agent.plant import semi_implicit_euler_step
     arm = sc.agents[0].arm
     q, dq = (0.0, 0.0), (0.0, 0.0)
     steps = sc.n_steps * sc.substeps
@@ -21,9 +37,7 @@ def _plant_only_baseline(sc) -> float:
 
 
 def bench_reference(duration=None) -> float:
-    from el_bringup.reference import run_reference
-    from el_bringup.cli import _load
-    sc = _load("paper", duration)
+    sc = _paper(duration)
     floor = _plant_only_baseline(sc)
     t0 = time.perf_counter()
     run_reference(sc)
@@ -35,12 +49,8 @@ def bench_reference(duration=None) -> float:
 
 
 def bench_lockstep(duration=None) -> None:
-    from el_bringup.cli import _load
-    from el_bringup.launcher import run
-    from el_bringup.reference import run_reference
-    from el_bringup.scenario import parse_scenario
     cut = duration or 3.0
-    base = _load("paper")
+    base = _paper()
     cases = [("paper (5 agents)", base.with_duration(cut))]
     for n in (10, 20):
         raw = {k: v for k, v in base.raw.items() if k not in ("agents", "graphs", "name")}
@@ -52,21 +62,19 @@ def bench_lockstep(duration=None) -> None:
         run_reference(sc)
         ref = time.perf_counter() - t0
         with tempfile.TemporaryDirectory() as tmp:
-            res = run(sc, Path(tmp), "lockstep", quiet=True, record=False)
+            res = launch(sc, Path(tmp), RunOptions(record=False, quiet=True))
         edges = sum(len(g.edges) for g in sc.topology.sensing + sc.topology.estimate) / len(sc.topology.sensing)
-        steady = res.get("steady_real_time_factor", float("nan"))
+        steady = res.steady_real_time_factor or float("nan")
         per_step = 1.0 / steady * sc.period_s
-        print(f"lockstep   {label}: {sc.duration_s:g} s simulated in {res['wall_s']:.1f} s wall -> real-time factor "
-              f"{sc.duration_s / res['wall_s']:.3f} (after a {res.get('startup_s', float('nan')):.1f} s start-up: "
-              f"{steady:.3f}); reference run {ref:.2f} s (lockstep / reference = {res['wall_s'] / ref:.1f}); "
+        print(f"lockstep   {label}: {sc.duration_s:g} s simulated in {res.wall_s:.1f} s wall -> real-time factor "
+              f"{sc.duration_s / res.wall_s:.3f} (after a {res.startup_s or float('nan'):.1f} s start-up: "
+              f"{steady:.3f}); reference run {ref:.2f} s (lockstep / reference = {res.wall_s / ref:.1f}); "
               f"{edges:.0f} edges per graph pair, {per_step / edges * 1e6:.0f} us wall per step per edge")
 
 
-def _write_reference_bag(sc, traj, bag_dir: Path, compression: str = "zstd") -> int:
+def write_reference_bag(sc, traj, bag_dir: Path, compression: str = "zstd") -> int:
     """The messages a recorder would write for this run (states, estimates, leader, clock), from the
     reference run's series; returns the message count."""
-    from el_msgs_shim import conventions as cv
-    from el_recorder.bag import BagWriter, qos_dict
     bag = BagWriter(bag_dir, compression=compression)
     bag.add_metadata("el_scenario", {"path": sc.source, "yaml": Path(sc.source).read_text(),
                                      "duration_s": repr(sc.duration_s), "mode": "bench"})
@@ -92,10 +100,7 @@ def _write_reference_bag(sc, traj, bag_dir: Path, compression: str = "zstd") -> 
 
 def bench_recording(duration=None) -> None:
     """Bag writer throughput, bag bytes per simulated second, and the analysis of a 40 s bag."""
-    from el_analysis.report import analyse
-    from el_bringup.cli import _load
-    from el_bringup.reference import run_reference
-    sc = _load("paper", duration)
+    sc = _paper(duration)
     t0 = time.perf_counter()
     traj = run_reference(sc)
     ref = time.perf_counter() - t0
@@ -103,7 +108,7 @@ def bench_recording(duration=None) -> None:
         sizes = {}
         for comp in ("zstd", "none"):
             t0 = time.perf_counter()
-            n = _write_reference_bag(sc, traj, Path(tmp) / comp / "bag", comp)
+            n = write_reference_bag(sc, traj, Path(tmp) / comp / "bag", comp)
             wall = time.perf_counter() - t0
             sizes[comp] = (Path(tmp) / comp / "bag" / "bag_0.mcap").stat().st_size
             print(f"recorder   bag writer ({comp}): {n} messages in {wall:.2f} s = {n / wall:,.0f} messages/s "
@@ -117,12 +122,12 @@ def bench_recording(duration=None) -> None:
               f"{wall / ref:.2f} x the reference run that made the data ({ref:.1f} s)")
 
 
-def main(args) -> int:
-    what = args.what
+def bench(what: str = "all", duration: Optional[float] = None) -> int:
+    """Run the benchmark ``what`` (one of BENCHMARKS); prints its ratios, returns an exit code."""
     if what in ("reference", "all"):
-        bench_reference(args.duration)
+        bench_reference(duration)
     if what in ("recording", "all"):
-        bench_recording(args.duration)
+        bench_recording(duration)
     if what in ("lockstep", "all"):
-        bench_lockstep(args.duration)
+        bench_lockstep(duration)
     return 0

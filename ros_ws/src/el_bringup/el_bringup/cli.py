@@ -1,86 +1,48 @@
-"""scripts/el: the project's command line (``scripts/el help``)."""
+"""``el`` / ``scripts/el``: the project's command line (``el help``).
+
+The only module that parses arguments: every command turns its arguments into typed calls of
+the libraries below it (launcher, demo, bench, el_experiment, el_analysis, el_recorder).
+"""
 from __future__ import annotations
 
 import argparse
 import json
 import os
-import shutil
 import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Optional, Sequence
 
-ROOT = Path(os.environ.get("EL_ROOT", Path(__file__).resolve().parents[4]))
-PAPER_SCENARIOS = ("paper", "paper_mu4", "paper_eps")
+from el_analysis.recording import AnalysisError
+from el_analysis.report import analyse, compare
+from el_bringup import bench, demo
+from el_bringup.console import print_claims, print_run
+from el_bringup.launcher import MODES, LaunchError, RunOptions, run
+from el_bringup.project import Project, ProjectNotFound, locate
+from el_experiment import gains as gt
+from el_experiment.gain_design import GainDesignError, graph_quantities
+from el_experiment.reference import reference_run
+from el_experiment.scenario import Scenario, ScenarioError, load_scenario
+from el_recorder.bag import recover
 
 
-def _scenario_path(arg: str) -> Path:
-    p = Path(arg)
-    if not p.exists() and (ROOT / "scenarios" / f"{arg}.yaml").exists():
-        return ROOT / "scenarios" / f"{arg}.yaml"
-    return p
-
-
-def _load(arg: str, duration: float | None = None):
-    from el_bringup.scenario import load_scenario
-    sc = load_scenario(_scenario_path(arg))
+def _load(project: Project, arg: str, duration: Optional[float] = None) -> Scenario:
+    sc = load_scenario(project.scenario_path(arg))
     return sc.with_duration(duration) if duration else sc
 
 
-def baseline_summary(scenario, run_dir: Path, mode: str):
-    """The mu = 1.5 run's summary for claims 4 and 5: a sibling run directory, else a reference run."""
-    if scenario.baseline is None:
-        return None
-    from el_bringup.scenario import load_scenario
-    base_path = Path(scenario.source).parent / scenario.baseline
-    base = load_scenario(base_path)
-    if abs(base.duration_s - scenario.duration_s) > 1e-9:
-        base = base.with_duration(scenario.duration_s)
-    sibling = run_dir.parent / base.name / "metrics.json"
-    if sibling.exists():
-        doc = json.loads(sibling.read_text())
-        if abs(doc.get("duration_s", -1) - scenario.duration_s) < 1e-9 and "summary" in doc:
-            return doc["summary"]
-    from el_analysis.metrics import summary
-    from el_bringup.reference import run_reference
-    print(f"  (computing the baseline {base.name} with the reference run for claims 4/5)", file=sys.stderr)
-    return dict(summary(run_reference(base), base), mu=base.controller.mu)
-
-
-def write_metrics(doc: dict, out: Path) -> None:
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "metrics.json").write_text(json.dumps(doc, indent=2, allow_nan=True) + "\n")
-
-
-def print_claims(doc: dict, expect=()) -> None:
-    for c in doc["claims"]:
-        mark = {True: "PASS", False: "FAIL", None: "n/a (run ends before the claim's window)"}[c["pass"]]
-        star = "*" if c["id"] in expect else " "
-        print(f"   {star}claim {c['id']}: {mark}  measured {c['measured']:.4g}  {c['text']}")
-
-
-def cmd_reference(args) -> int:
-    from el_analysis.metrics import metrics
-    from el_bringup.reference import run_reference
-    sc = _load(args.scenario, args.duration)
-    out = Path(args.out or ROOT / "runs" / "reference" / sc.name)
-    t0 = time.perf_counter()
-    traj = run_reference(sc)
-    wall = time.perf_counter() - t0
-    doc = metrics(traj, sc, "reference", baseline_summary(sc, out, "reference"))
-    doc["wall_time_s"] = wall
-    doc["real_time_factor"] = sc.duration_s / wall
-    write_metrics(doc, out)
-    traj.save(out / "samples.npz")
-    shutil.copy(sc.source, out / "scenario.yaml")
-    print(f"{sc.name}: reference run of {sc.duration_s:g} s in {wall:.1f} s -> {out}/metrics.json")
+def cmd_reference(project: Project, args) -> int:
+    sc = _load(project, args.scenario, args.duration)
+    out = Path(args.out or project.runs / "reference" / sc.name)
+    doc = reference_run(sc, out, note=lambda text: print(f"  ({text})", file=sys.stderr))
+    print(f"{sc.name}: reference run of {sc.duration_s:g} s in {doc['wall_time_s']:.1f} s -> {out}/metrics.json")
     print_claims(doc, sc.expect_claims)
     return 0
 
 
-def cmd_check(args) -> int:
-    from el_topology.gain_design import graph_quantities
-    sc = _load(args.scenario)
+def cmd_check(project: Project, args) -> int:
+    sc = _load(project, args.scenario)
     print(f"{sc.source}: OK: scenario {sc.name!r}, {len(sc.agents)} agents, {sc.duration_s:g} s, "
           f"h = {sc.period_s * 1e3:g} ms, physics {sc.physics_step_s * 1e3:g} ms ({sc.substeps} per period)")
     c = sc.controller
@@ -105,10 +67,8 @@ def _strict_json(x):
     return x
 
 
-def cmd_gains(args) -> int:
-    from el_bringup import gains as gt
-    from el_topology.gain_design import GainDesignError
-    sc = _load(args.scenario)
+def cmd_gains(project: Project, args) -> int:
+    sc = _load(project, args.scenario)
     try:
         theory = gt.scenario_theory(sc)
         an, source = gt.analyse_scenario(sc, theory=theory)
@@ -140,27 +100,34 @@ def cmd_gains(args) -> int:
     return 0
 
 
-def cmd_test(args) -> int:
-    env = dict(os.environ)
-    # Paths among the arguments narrow the run (scripts/el test tests/test_dynamics.py); none: every test.
-    picked = any(not a.startswith("-") and Path(a.split("::")[0]).exists() for a in args.pytest_args)
-    cmd = [sys.executable, "-m", "pytest", *([] if picked else [str(ROOT / "tests")]), "-p", "no:cacheprovider",
-           *args.pytest_args]
-    rc = subprocess.call(cmd, cwd=ROOT, env=env)
+QUICK_MARKERS = "not system and not slow"
+
+
+def cmd_test(project: Project, pytest_args: Sequence[str]) -> int:
+    """pytest over tests/ (or over the paths among ``pytest_args``); ``--quick``: the pure tier only."""
+    if project.source_tree is None:
+        print("el test: the tests are in a clone of the project (set EL_ROOT or run inside one)", file=sys.stderr)
+        return 2
+    args = list(pytest_args)
+    quick = "--quick" in args
+    args = [a for a in args if a != "--quick"]
+    root = project.source_tree
+    picked = any(not a.startswith("-") and Path(a.split("::")[0]).exists() for a in args)
+    cmd = [sys.executable, "-m", "pytest", *([] if picked else [str(root / "tests")]), "-p", "no:cacheprovider",
+           *(["-m", QUICK_MARKERS] if quick else []), *args]
+    env = dict(os.environ, EL_ROOT=str(root))
+    rc = subprocess.call(cmd, cwd=root, env=env)
     if rc == 5:
         print("scripts/el test: pytest collected no tests", file=sys.stderr)
         return 1
     return rc
 
 
-def cmd_demo(args) -> int:
-    from el_bringup import demo
-    return demo.main(args)
+def cmd_demo(project: Project, args) -> int:
+    return demo.demo(args.mode, args.duration, Path(args.out) if args.out else None)
 
 
-def cmd_analyze(args) -> int:
-    from el_analysis.recording import AnalysisError
-    from el_analysis.report import analyse, compare
+def cmd_analyze(project: Project, args) -> int:
     t0 = time.perf_counter()
     try:
         doc = analyse(Path(args.run_dir), args.scenario)
@@ -180,8 +147,7 @@ def cmd_analyze(args) -> int:
     return 0
 
 
-def cmd_recover(args) -> int:
-    from el_recorder.bag import recover
+def cmd_recover(project: Project, args) -> int:
     run_dir = Path(args.run_dir)
     src = next(iter(sorted((run_dir / "bag").glob("*_0.mcap"))), None) if (run_dir / "bag").is_dir() else None
     if src is None:
@@ -199,18 +165,26 @@ def cmd_recover(args) -> int:
     return 0
 
 
-def cmd_bench(args) -> int:
-    from el_bringup import bench
-    return bench.main(args)
+def cmd_bench(project: Project, args) -> int:
+    return bench.bench(args.what, args.duration)
 
 
-def cmd_run(args) -> int:
-    from el_bringup import launcher
-    return launcher.main(args)
+def cmd_run(project: Project, args) -> int:
+    sc = _load(project, args.scenario, args.duration)
+    options = RunOptions(mode=args.mode, domain_id=args.domain_id,
+                         nodes=tuple(args.nodes.split(",")) if args.nodes else None, network=args.network,
+                         record=not args.no_record, stall_timeout_s=args.stall_timeout)
+    try:
+        result = run(sc, Path(args.out) if args.out else None, options)
+    except LaunchError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+    print_run(sc, result)
+    return result.exit_code
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="scripts/el", description="EL leader-tracking network on ROS 2.")
+    p = argparse.ArgumentParser(prog="el", description="EL leader-tracking network on ROS 2.")
     sub = p.add_subparsers(dest="command", required=True)
     s = sub.add_parser("reference", help="run a scenario in one process (the reference run)")
     s.add_argument("scenario")
@@ -229,16 +203,14 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", help="where --design writes (default: SCENARIO_designed.yaml next to SCENARIO)")
     s.add_argument("--force", action="store_true", help="let --design overwrite an existing file")
     s.set_defaults(func=cmd_gains)
-    s = sub.add_parser("test", help="run the test suite")
-    s.add_argument("pytest_args", nargs=argparse.REMAINDER)
-    s.set_defaults(func=cmd_test)
+    sub.add_parser("test", help="run the test suite (--quick: the pure tier; other arguments go to pytest)")
     s = sub.add_parser("demo", help="run the three paper scenarios and print their claims")
     s.add_argument("--out", default=None)
     s.add_argument("--duration", type=float)
-    s.add_argument("--mode", choices=("lockstep", "realtime", "reference"), default="lockstep")
+    s.add_argument("--mode", choices=(*MODES, "reference"), default="lockstep")
     s.set_defaults(func=cmd_demo)
-    s = sub.add_parser("bench", help="benchmarks: reference | recording | lockstep | all")
-    s.add_argument("what", nargs="?", default="all", choices=("reference", "recording", "lockstep", "all"))
+    s = sub.add_parser("bench", help="benchmarks: " + " | ".join(bench.BENCHMARKS))
+    s.add_argument("what", nargs="?", default="all", choices=bench.BENCHMARKS)
     s.add_argument("--duration", type=float)
     s.set_defaults(func=cmd_bench)
     s = sub.add_parser("analyze", help="metrics, figures and a report from a run's bag (RUN_DIR/report/)")
@@ -250,22 +222,29 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("run_dir")
     s.set_defaults(func=cmd_recover)
     s = sub.add_parser("run", help="run a scenario as a distributed ROS 2 system")
-    from el_bringup.launcher import add_run_arguments
-    add_run_arguments(s)
+    s.add_argument("scenario")
+    s.add_argument("--out", help="run directory (default runs/<scenario>-<mode>-<date>-<time>, new for every run)")
+    s.add_argument("--mode", choices=MODES, default="lockstep")
+    s.add_argument("--duration", type=float, help="cut the scenario to S seconds")
+    s.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID (default: a free one)")
+    s.add_argument("--nodes", help="comma-separated node names to start here (default: all)")
+    s.add_argument("--network", action="store_true", help="let DDS discover beyond localhost")
+    s.add_argument("--no-record", action="store_true", help="do not start the recorder")
+    s.add_argument("--stall-timeout", type=float, default=60.0, help="fail if no progress for this long [s]")
     s.set_defaults(func=cmd_run)
     return p
 
 
-def main(argv=None) -> int:
+def main(argv: Optional[Sequence[str]] = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    if argv[:1] == ["test"]:
-        # Everything after 'test' goes to pytest untouched (-x, -k EXPR, ...).
-        return cmd_test(argparse.Namespace(pytest_args=argv[1:]))
-    args = build_parser().parse_args(argv)
-    from el_bringup.scenario import ScenarioError
     try:
-        return args.func(args)
-    except ScenarioError as exc:
+        project = locate()
+        if argv[:1] == ["test"]:
+            # Everything after 'test' goes to pytest untouched (-x, -k EXPR, ...).
+            return cmd_test(project, argv[1:])
+        args = build_parser().parse_args(argv)
+        return args.func(project, args)
+    except (ScenarioError, ProjectNotFound) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

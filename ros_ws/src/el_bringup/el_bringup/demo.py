@@ -1,29 +1,54 @@
-"""scripts/el demo: the three paper scenarios through the launcher (or the reference run)."""
+"""scripts/el demo: the three paper scenarios through the launcher (or the reference run), then
+the analysis of each recording."""
 from __future__ import annotations
 
-import argparse
+import sys
+import time
 from pathlib import Path
+from typing import Optional
+
+from el_analysis.recording import AnalysisError
+from el_analysis.report import analyse
+from el_bringup.console import print_claims, print_run
+from el_bringup.launcher import LaunchError, RunOptions, run
+from el_bringup.project import PAPER_SCENARIOS, locate
+from el_experiment.reference import reference_run
+from el_experiment.scenario import load_scenario
+
+# The claims each paper scenario exists for (the others are printed, not starred).
+DEMO_CLAIMS = {"paper": (1, 2, 3), "paper_mu4": (4,), "paper_eps": (5,)}
 
 
-def main(args) -> int:
-    from el_bringup.cli import ROOT, PAPER_SCENARIOS, cmd_reference
-    from el_bringup import launcher
-    import time
+def _note(text: str) -> None:
+    print(f"  ({text})", file=sys.stderr)
+
+
+def demo(mode: str = "lockstep", duration_s: Optional[float] = None, out: Optional[Path] = None) -> int:
+    """Run paper, paper_mu4 and paper_eps in ``mode`` (``reference``, ``lockstep``, ``realtime``)
+    into ``out`` (default: a new runs/demo-<time>/), analyse the recordings; returns an exit code."""
+    project = locate()
     # A fresh directory per demo: an earlier recording is never overwritten.
-    out = Path(args.out or ROOT / "runs" / f"demo-{time.strftime('%Y%m%d-%H%M%S')}")
+    out = Path(out) if out is not None else project.runs / f"demo-{time.strftime('%Y%m%d-%H%M%S')}"
     rc = 0
     for name in PAPER_SCENARIOS:
-        scenario = str(ROOT / "scenarios" / f"{name}.yaml")
-        if args.mode == "reference":
-            rc |= cmd_reference(argparse.Namespace(scenario=scenario, out=str(out / name), duration=args.duration))
+        sc = load_scenario(project.scenarios / f"{name}.yaml")
+        if duration_s:
+            sc = sc.with_duration(duration_s)
+        if mode == "reference":
+            doc = reference_run(sc, out / name, note=_note)
+            print(f"{sc.name}: reference run of {sc.duration_s:g} s in {doc['wall_time_s']:.1f} s -> "
+                  f"{out / name}/metrics.json")
+            print_claims(doc, sc.expect_claims)
         else:
-            rc |= launcher.main(argparse.Namespace(
-                scenario=scenario, out=str(out / name), mode=args.mode, duration=args.duration, domain_id=None,
-                nodes=None, network=False, no_record=False, stall_timeout=60.0))
-    if args.mode != "reference":
-        from el_analysis.recording import AnalysisError
-        from el_analysis.report import analyse
-        from el_bringup.cli import print_claims
+            try:
+                result = run(sc, out / name, RunOptions(mode=mode))
+            except LaunchError as exc:
+                print(f"error: {exc}", file=sys.stderr)
+                rc |= 1
+                continue
+            print_run(sc, result)
+            rc |= result.exit_code
+    if mode != "reference":
         for name in PAPER_SCENARIOS:
             try:
                 doc = analyse(out / name)
@@ -32,6 +57,6 @@ def main(args) -> int:
                 rc |= 1
                 continue
             print(f"{name}: analysed from its bag -> {out / name / 'report' / 'report.html'}")
-            print_claims(doc, {"paper": (1, 2, 3), "paper_mu4": (4,), "paper_eps": (5,)}[name])
+            print_claims(doc, DEMO_CLAIMS[name])
     print(f"demo: runs are in {out}/; each run's report is RUN/report/report.html")
     return rc

@@ -7,6 +7,7 @@ import time
 import rclpy
 from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException
+from rclpy.experimental import EventsExecutor
 from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 
@@ -84,7 +85,6 @@ def spin_node(factory, args=None) -> int:
         _stop_on_signals(node)
         # The events executor (C++ event queue) makes about three times the steps/s of the
         # default executor in lockstep (measured, README 'Speed').
-        from rclpy.experimental import EventsExecutor
         executor = EventsExecutor()
         executor.add_node(node)
         done = node.finish_future()

@@ -19,6 +19,8 @@ from pathlib import Path
 from typing import Optional
 
 import yaml
+from mcap.records import Channel, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
 from el_recorder.definitions import full_definition, type_hash
@@ -197,8 +199,6 @@ def read_readable(path: Path):
     """Every record an MCAP reader gets out of ``path`` in file order, even an unfinished file:
     ``(schemas, channels, messages, metadata by name, problem)``, where ``problem`` says where
     and why reading stopped early (None for a complete file)."""
-    from mcap.records import Channel, Message, Metadata, Schema
-    from mcap.stream_reader import StreamReader
     schemas, channels, messages, metadata = {}, {}, [], {}
     problem = None
     with open(path, "rb") as fh:

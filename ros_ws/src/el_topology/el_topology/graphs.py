@@ -181,3 +181,21 @@ def edges_from_pairs(pairs: Iterable[Sequence[float]], default_weight: float, n_
         w = float(p[2]) if len(p) == 3 else float(default_weight)
         edges.append(Edge(int(p[0]), int(p[1]), w))
     return Digraph(n_followers, tuple(edges))
+
+
+def format_graph(g: Digraph) -> str:
+    """'0->1:5.0 1->2:5.0': one graph as one string (the topology manager's parameter format)."""
+    return " ".join(f"{e.source}->{e.target}:{e.weight!r}" for e in g.edges)
+
+
+def parse_graph(text: str, n: int) -> Digraph:
+    """The inverse of :func:`format_graph`; raises :class:`TopologyError` naming the bad item."""
+    edges = []
+    for item in text.split():
+        try:
+            pair, w = item.split(":")
+            j, i = pair.split("->")
+            edges.append(Edge(int(j), int(i), float(w)))
+        except ValueError as exc:
+            raise TopologyError(f"graph item {item!r} is not 'j->i:weight'") from exc
+    return Digraph(n, tuple(edges))

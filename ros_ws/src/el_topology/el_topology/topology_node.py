@@ -19,21 +19,7 @@ from std_msgs.msg import Header
 from el_msgs_shim import conventions as cv
 from el_msgs_shim.params import declare
 from el_msgs_shim.runtime import Finishable, spin_node
-from el_topology.graphs import NS_PER_S, Digraph, Edge, Outage, TopologySchedule
-
-
-def format_graph(g: Digraph) -> str:
-    """'0->1:5.0 1->2:5.0': one graph as one string parameter."""
-    return " ".join(f"{e.source}->{e.target}:{e.weight!r}" for e in g.edges)
-
-
-def parse_graph(text: str, n: int) -> Digraph:
-    edges = []
-    for item in text.split():
-        pair, w = item.split(":")
-        j, i = pair.split("->")
-        edges.append(Edge(int(j), int(i), float(w)))
-    return Digraph(n, tuple(edges))
+from el_topology.graphs import NS_PER_S, Outage, TopologySchedule, parse_graph
 
 
 def schedule_updates(schedule: TopologySchedule, end_ns: int) -> list[cv.TopologyUpdate]:

@@ -3,37 +3,37 @@
 Everything here is a pure function of a few scalar bounds of the agents and the leader
 (:class:`NetworkBounds`) and of the follower blocks L_22 of the sensing graphs G_A,j. The
 scenario-to-bounds step (arms, disturbances, leader trajectory, initial conditions) lives in
-``el_bringup.gains``; this module knows no arm and no file.
+``el_experiment.gains``; this module knows no arm and no file.
 
-What is computed, in the paper's order (Remark rem:gain_design):
+What is computed, in the paper's order (Remark 3 (rem:gain_design)):
 
-* per graph G_A,j: Gamma (Lemma cor:dst_laplacian_pd, normalised to max gamma_i = 1),
+* per graph G_A,j: Gamma (Lemma 4 (cor:dst_laplacian_pd), normalised to max gamma_i = 1),
   X = Gamma L_22 + L_22^T Gamma, lambda_min(X), lambda_max(X), gamma_min;
-* beta of eq:cond_beta, beta > (k_C k_p^2 + xi) / gamma_min, xi = k_g + k_zeta + k_M k_q;
-* mu_1* .. mu_4* (Section subsec:IC_bound, eq:cond_V_PD);
-* the initial-condition bounds X_1, Y_1, X, Y of Section subsec:IC_bound;
-* phi(mu, eta) > 0 and eq:cond_mu_VdotA_ND (g of eq:Vdot_A positive definite for
-  ||q~|| <= X, Lemma lem:bounded_pd_function);
-* p of eq:Vdot_bound_T1 positive definite on the region R of Corollary
-  cor:bounded_pd_function_2;
+* beta of eq. (36) eq:cond_beta, beta > (k_C k_p^2 + xi) / gamma_min, xi = k_g + k_zeta + k_M k_q;
+* mu_1* .. mu_4* (Section III-B (subsec:IC_bound), eq. (24) eq:cond_V_PD);
+* the initial-condition bounds X_1, Y_1, X, Y of Section III-B (subsec:IC_bound);
+* phi(mu, eta) > 0 and eq. (33) eq:cond_mu_VdotA_ND (g of eq. (31a) eq:Vdot_A positive definite for
+  ||q~|| <= X, Lemma 3 (lem:bounded_pd_function));
+* p of eq. (37) eq:Vdot_bound_T1 positive definite on the region R of
+  Corollary 1 (cor:bounded_pd_function_2);
 * per graph the constants c_j = lambda_min(N_mu), d_j = lambda_max(L_mu), a_3,j and
   Lambda_j = a_3,j / d_j, then kappa and the smallest dwell time log(kappa) / Lambda of
-  Theorem thm:switch_stable;
-* the observer condition omega_2 > k_q / n of Theorem thm:dist_observer_cao.
+  Theorem 3 (thm:switch_stable);
+* the observer condition omega_2 > k_q / n of Theorem 1 (thm:dist_observer_cao).
 
 Every strict inequality ``gain > bound`` is designed as ``gain = (1 + margin) bound``.
 
 Where this module departs from the paper's text, and why
 --------------------------------------------------------
 1. Stacked bounds. P4 and P5 bound each agent (||g_i|| < k_g, ||zeta_i|| <= k_zeta) but the
-   proof uses them on the stacked vectors (x^T Gamma_p Delta <= xi ||x||, below eq:Vdot_combined).
+   proof uses them on the stacked vectors (x^T Gamma_p Delta <= xi ||x||, below eq. (29) eq:Vdot_combined).
    So k_g and k_zeta here bound the stacked ||g|| and ||zeta||: sqrt(sum_i k_g,i^2) and
-   sqrt(sum_i k_zeta,i^2). k_p, k_q are stacked already in Assumption assm:leader_traj.
-2. The l1-norm. eq:Vdot_B_tP uses ||x||_1 <= sqrt(n) ||x||_2, but x has n p entries, so the
-   constant is sqrt(n p); e = sqrt(n p) beta + k_C k_p^2 + xi (and eq:Vdot_bound_T1's
+   sqrt(sum_i k_zeta,i^2). k_p, k_q are stacked already in Assumption 1 (assm:leader_traj).
+2. The l1-norm. eq. (34) eq:Vdot_B_tP uses ||x||_1 <= sqrt(n) ||x||_2, but x has n p entries, so the
+   constant is sqrt(n p); e = sqrt(n p) beta + k_C k_p^2 + xi (and eq. (37) eq:Vdot_bound_T1's
    factor gamma_min in front of beta is dropped: beta ||Gamma_p x||_1 <= beta ||x||_1 as
    max gamma_i = 1, which is the value Part 3.2 itself states for e).
-3. Corollary cor:bounded_pd_function_2 as written asks a_1 > e / X and b_1,x > f / (4 (...)).
+3. Corollary 1 (cor:bounded_pd_function_2) as written asks a_1 > e / X and b_1,x > f / (4 (...)).
    For a_1 x^2 - e x > 0 on x in [X - vartheta, X] one needs a_1 > e / (X - vartheta), and the
    discriminant f^2 - 4 b_1 (a_1 x^2 - e x) < 0 needs b_1,x > f^2 / (4 (a_1 s^2 - e s)),
    s = X - vartheta (a_1 x^2 - e x grows on that interval, so s is the worst point). These
@@ -43,28 +43,28 @@ Where this module departs from the paper's text, and why
    designed paper gains give p < 0 near x = 100 X, y = Y). The proof uses h only on
    S = R without {x > X} u {y > Y}, where the construction is valid; the positivity this
    module reports is on U and on V cut at x <= X.
-4. k_a, k_b. Assumption assm:IC bounds ||q_i(0)||, but Section subsec:IC_bound uses
+4. k_a, k_b. Assumption assm:IC bounds ||q_i(0)||, but Section III-B (subsec:IC_bound) uses
    ||q~(0)|| <= k_a, ||dq~(0)|| <= k_b for the errors to the leader. The caller passes bounds
-   of the errors (``el_bringup.gains`` takes sqrt(n) max_i ||q_i(0) - q_0(0)||, the
+   of the errors (``el_experiment.gains`` takes sqrt(n) max_i ||q_i(0) - q_0(0)||, the
    Assumption's per-agent form applied to the errors, unless the scenario gives k_a, k_b).
-5. Theorem thm:switch_stable says 0 < kappa < 1; with kappa = max_j d_j / min_j c_j >= 1 it is
+5. Theorem 3 (thm:switch_stable) says 0 < kappa < 1; with kappa = max_j d_j / min_j c_j >= 1 it is
    kappa >= 1 (Liberzon's statement), and the dwell time log(kappa) / Lambda is >= 0.
 
 The Y_cal computation (left out of the paper: "Similarly, Y is obtained using eq:W_bound_y")
 -----------------------------------------------------------------------------------------
 Write, for the 2 x 2 pattern [[B I, C I], [C I, D I]] of L_mu, H_mu, N_mu, the two Schur
-complements of Lemma lem:W_bound: F = B - C^2 / D (bounds ||q~||) and G = D - C^2 / B
+complements of Lemma 2 (lem:W_bound): F = B - C^2 / D (bounds ||q~||) and G = D - C^2 / B
 (bounds ||dq~||). For N_mu = 1/2 [[eta lambda_min(X) / 2, mu^-1 g_m], [mu^-1 g_m, g_m]],
 g_m = gamma_min (k_m - delta):
 
     F_N(mu) = eta lambda_min(X) / 4 - g_m / (2 mu^2)             (= rho_2(mu) of the paper)
     G_N(mu) = g_m / 2 - g_m^2 / (mu^2 eta lambda_min(X))          (=: sigma_2(mu))
 
-For mu > mu_4*, L_mu > H_mu > N_mu (below eq:cond_V_PD; H - N and L - H are positive
+For mu > mu_4*, L_mu > H_mu > N_mu (below eq. (24) eq:cond_V_PD; H - N and L - H are positive
 definite by their Schur complements once mu^2 > 2 k_M / (eta lambda_min(X)), which mu_4*
 gives with eta >= 1). So for any state, V = [q~; dq~]^T H_mu [q~; dq~] >= W_N, and
 eq:W_bound_y applied to N_mu gives ||dq~||^2 <= V / sigma_2(mu) <= V / sigma_2(mu_3*)
-(sigma_2 grows with mu). This is the parallel of eq:initial_X1 and eq:contradict_T2_maximal
+(sigma_2 grows with mu). This is the parallel of eq. (21) eq:initial_X1 and eq:contradict_T2_maximal
 with rho_2 replaced by sigma_2:
 
     Y_1 = sqrt(V_bar* / sigma_2(mu_3*)),   Y = sqrt(V_hat* / sigma_2(mu_3*)).
@@ -82,12 +82,12 @@ This module therefore computes X and Y at the eta being checked (or designed), n
 
 The decay rate a_3 (Part 4, "one can find a scalar a_3 > 0")
 -------------------------------------------------------------
-After T_1, eq:Vdot_tQ_exp and eq:cond_beta give dV/dt <= -mu^-1 g(x, y), x = ||q~||,
+After T_1, eq:Vdot_tQ_exp and eq. (36) eq:cond_beta give dV/dt <= -mu^-1 g(x, y), x = ||q~||,
 y = ||dq~||, and on D (x <= X) g(x, y) >= a x^2 + (phi - k_C X) y^2 - d x y with
 a = eta lambda_min(X) / 2, d = 2 k_C k_p. This is the quadratic form of
 Q = [[a, -d/2], [-d/2, phi - k_C X]], whose smallest eigenvalue is its minimum over unit
 (x, y) >= 0 (the off-diagonal is negative, so the eigenvector is of one sign). Hence
-a_3 = lambda_min(Q) / mu, positive exactly when eq:cond_mu_VdotA_ND holds.
+a_3 = lambda_min(Q) / mu, positive exactly when eq. (33) eq:cond_mu_VdotA_ND holds.
 """
 from __future__ import annotations
 

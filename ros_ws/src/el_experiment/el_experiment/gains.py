@@ -1,6 +1,6 @@
 """scripts/el gains: the paper's gain conditions for a scenario, and gains designed by them.
 
-The mathematics is :mod:`el_topology.gain_design`; this module turns a scenario into its bounds
+The mathematics is :mod:`el_experiment.gain_design`; this module turns a scenario into its bounds
 (arms, disturbances, leader trajectory, initial conditions), prints the table or JSON, and writes
 the designed scenario copy.
 """
@@ -15,8 +15,8 @@ from typing import Optional
 import numpy as np
 import yaml
 
-from el_bringup.scenario import Scenario, ScenarioError
-from el_topology.gain_design import (Analysis, DesignOptions, Gains, GraphQuantities, NetworkBounds, analyse,
+from el_experiment.scenario import Scenario, ScenarioError
+from el_experiment.gain_design import (Analysis, DesignOptions, Gains, GraphQuantities, NetworkBounds, analyse,
                                      design, graph_quantities)
 from el_topology.graphs import NS_PER_S
 
@@ -152,7 +152,7 @@ def format_table(sc: Scenario, an: Analysis, source: dict) -> str:
 
 
 STEP_PER_DAMPING_TIME = 0.75
-"""Physics step / fastest damping time constant of the reference experiment (SCENARIO.md, Time):
+"""Physics step / fastest damping time constant of the reference experiment (docs/experiment.md, "Time"):
 eta mu sum_j a_ij = 240 N m s/rad on k_m = 0.032 kg m^2 is 0.135 ms, stepped at 0.1 ms."""
 
 

@@ -1,11 +1,13 @@
-"""metrics.json: per-second error maxima and the five claims of SCENARIO.md, from sampled series.
+"""metrics.json: per-second error maxima and the five claims of the reference experiment, from sampled series.
 
 Pure numpy; the reference run, the ROS 2 runs and the bag analysis all end here, so a metric is
 computed one way whatever produced the samples.
 """
 from __future__ import annotations
 
+import json
 import math
+from pathlib import Path
 from typing import Optional
 
 import numpy as np
@@ -100,7 +102,7 @@ def summary(traj, scenario) -> dict:
 
 
 def claims(traj, scenario, baseline: Optional[dict] = None) -> list[dict]:
-    """The claims of SCENARIO.md measured on this run; 4 and 5 need the mu = 1.5 run's summary."""
+    """The claims of the reference experiment (docs/experiment.md) measured on this run; 4 and 5 need the mu = 1.5 run's summary."""
     s = summary(traj, scenario)
     out = [
         {"id": 1, "text": "By t = 10 every follower has almost reached the leader.",
@@ -158,3 +160,10 @@ def metrics(traj, scenario, mode: str, baseline: Optional[dict] = None) -> dict:
     return {"scenario": scenario.name, "mode": mode, "duration_s": scenario.duration_s,
             "per_second": per_second, "claims": claims(traj, scenario, baseline),
             "summary": dict(s, mu=scenario.controller.mu)}
+
+
+def write_metrics(doc: dict, out: Path) -> None:
+    """Write ``doc`` as ``out``/metrics.json (``out`` is created)."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "metrics.json").write_text(json.dumps(doc, indent=2, allow_nan=True) + "\n")

@@ -1,0 +1,210 @@
+"""How an agent's steps are driven: in lockstep by the arrival of step-k data, in realtime by
+the wall clock. Free of ROS: the node hands a driver decoded samples and a clock, and the
+driver hands back the samples to publish (``emit``) and says when the run is over (``done``).
+
+Both drivers run the same :class:`~el_agent.follower.FollowerCore` step; only what counts as a
+step's inputs, and when a step runs, differ. The node picks one at start and never asks which.
+"""
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from typing import Callable, Optional
+
+from el_agent.follower import AgentSample, FollowerCore, gather_held_inputs
+from el_agent.inbox import Inbox, Topology
+
+Emit = Callable[[AgentSample], None]
+Done = Callable[[], None]
+ZERO = (0.0, 0.0)
+
+
+class StepDriver(ABC):
+    """The interface between an agent node and its step loop.
+
+    ``on_*`` take validated samples (sender id, step k, two 2-vectors); lockstep may raise
+    :class:`~el_agent.inbox.RejectedSample`, which the node counts as a drop.
+    """
+
+    #: Wall-clock tick period [ns] the node must call :meth:`tick` with, None for no ticks.
+    tick_period_ns: Optional[int] = None
+
+    def __init__(self, core: FollowerCore, steps: int, mu: float, emit: Emit, done: Done) -> None:
+        self.core, self.steps, self.mu, self.emit, self.done = core, steps, mu, emit, done
+        self.started = False
+
+    def begin(self) -> None:
+        """Sample 0 is out and every endpoint is matched: steps may run from now on."""
+        self.started = True
+
+    @abstractmethod
+    def on_leader(self, k: int, q0: tuple, dq0: tuple) -> None: ...
+
+    @abstractmethod
+    def on_state(self, sender: int, k: int, q: tuple, dq: tuple) -> None: ...
+
+    @abstractmethod
+    def on_estimate(self, sender: int, k: int, r_hat: tuple, v_hat: tuple) -> None: ...
+
+    @abstractmethod
+    def on_topology(self, topo: Topology) -> None: ...
+
+    def set_epoch(self, epoch_ns: int) -> None:
+        """Realtime only: the wall-clock time [ns] of t = 0."""
+
+    def ready_to_tick(self) -> bool:
+        return False
+
+    def tick(self, now_ns: int) -> bool:
+        """Realtime only: run every step due at ``now_ns``; True once the last step ran."""
+        return True
+
+    def report(self) -> dict:
+        """Extra fields of the node's report (timing)."""
+        return {}
+
+
+class LockstepDriver(StepDriver):
+    """Step k runs as soon as the inbox holds every input of step k (see :mod:`el_agent.inbox`)."""
+
+    def __init__(self, core: FollowerCore, steps: int, mu: float, emit: Emit, done: Done, inbox: Inbox) -> None:
+        super().__init__(core, steps, mu, emit, done)
+        self.inbox = inbox
+
+    def begin(self) -> None:
+        super().begin()
+        self.advance()
+
+    def on_leader(self, k, q0, dq0) -> None:
+        self.inbox.add_leader(k, q0, dq0)
+        self.advance()
+
+    def on_state(self, sender, k, q, dq) -> None:
+        self.inbox.add_state(sender, k, q, dq)
+        self.advance()
+
+    def on_estimate(self, sender, k, r_hat, v_hat) -> None:
+        self.inbox.add_estimate(sender, k, r_hat, v_hat)
+        self.advance()
+
+    def on_topology(self, topo: Topology) -> None:
+        self.inbox.add_topology(topo)
+        self.advance()
+
+    def advance(self) -> None:
+        """Run every step whose inputs are complete; ``done`` after the last."""
+        if not self.started:
+            return
+        core = self.core
+        while core.k < self.steps:
+            ready = self.inbox.ready()
+            if ready is None:
+                return
+            topo, samples = ready
+            core.step(gather_held_inputs(core.agent_id, topo.sensing, topo.estimate, samples, self.mu))
+            self.inbox.advance()
+            self.emit(core.sample())
+        self.done()
+
+
+class _Latest:
+    """A neighbour's latest state and estimate, with the step each was sampled at."""
+
+    __slots__ = ("state_k", "q", "dq", "estimate_k", "r_hat", "v_hat")
+
+    def __init__(self) -> None:
+        self.state_k = self.estimate_k = None
+        self.q = self.dq = self.r_hat = self.v_hat = None
+
+
+class RealtimeDriver(StepDriver):
+    """Step k runs at the first tick after t_(k+1) on the wall clock, from t = 0 at the epoch.
+
+    It uses the latest sample of each neighbour; one older than ``stale_periods`` periods counts
+    as a missing edge (the step runs as if the edge were not in force). Records, per tick, the
+    wall time and the lateness of each step after t_(k+1), for the report.
+    """
+
+    def __init__(self, core: FollowerCore, steps: int, mu: float, emit: Emit, done: Done, period_ns: int,
+                 stale_periods: int, epoch_ns: int = 0) -> None:
+        super().__init__(core, steps, mu, emit, done)
+        self.tick_period_ns = period_ns
+        self.period_ns, self.stale_ns, self.epoch_ns = period_ns, stale_periods * period_ns, epoch_ns
+        self.latest: dict[int, _Latest] = {}
+        self.topologies: list[Topology] = []
+        self.lateness_ns: list[int] = []
+        self.tick_wall_ns: list[int] = []
+
+    def _slot(self, sender: int) -> _Latest:
+        slot = self.latest.get(sender)
+        if slot is None:
+            slot = self.latest[sender] = _Latest()
+        return slot
+
+    def on_leader(self, k, q0, dq0) -> None:
+        s = self._slot(0)
+        s.state_k = s.estimate_k = k
+        s.q, s.dq, s.r_hat, s.v_hat = q0, dq0, q0, dq0
+
+    def on_state(self, sender, k, q, dq) -> None:
+        s = self._slot(sender)
+        s.state_k, s.q, s.dq = k, q, dq
+
+    def on_estimate(self, sender, k, r_hat, v_hat) -> None:
+        s = self._slot(sender)
+        s.estimate_k, s.r_hat, s.v_hat = k, r_hat, v_hat
+
+    def on_topology(self, topo: Topology) -> None:
+        kept = [t for t in self.topologies if t.from_ns != topo.from_ns] + [topo]
+        self.topologies = sorted(kept, key=lambda t: t.from_ns)[-4:]
+
+    def set_epoch(self, epoch_ns: int) -> None:
+        if self.epoch_ns <= 0:
+            self.epoch_ns = epoch_ns
+
+    def ready_to_tick(self) -> bool:
+        return self.started and self.epoch_ns > 0
+
+    def _fresh(self, t_ns: int) -> dict[int, AgentSample]:
+        """Every neighbour's parts sampled within ``stale_periods`` of t, as samples of step k."""
+        out = {}
+        k = self.core.k
+        for j, s in self.latest.items():
+            state_ok = s.state_k is not None and abs(t_ns - s.state_k * self.period_ns) <= self.stale_ns
+            est_ok = s.estimate_k is not None and abs(t_ns - s.estimate_k * self.period_ns) <= self.stale_ns
+            if state_ok or est_ok:
+                out[j] = (AgentSample(j, k, s.q if state_ok else ZERO, s.dq if state_ok else ZERO, ZERO,
+                                      s.r_hat if est_ok else ZERO, s.v_hat if est_ok else ZERO), state_ok, est_ok)
+        return out
+
+    def tick(self, now_ns: int) -> bool:
+        if now_ns < self.epoch_ns:
+            return False
+        core = self.core
+        target = min((now_ns - self.epoch_ns) // self.period_ns, self.steps)
+        self.tick_wall_ns.append(now_ns)
+        while core.k < target:
+            t_ns = core.k * self.period_ns
+            # Step k can run from t_{k+1} on, once sample k of every neighbour can exist.
+            self.lateness_ns.append(now_ns - (self.epoch_ns + t_ns + self.period_ns))
+            topo = next((t for t in reversed(self.topologies) if t.from_ns <= t_ns), None)
+            fresh = self._fresh(t_ns)
+            sensing = tuple(e for e in (topo.sensing if topo else ()) if e.source in fresh and fresh[e.source][1])
+            estimate = tuple(e for e in (topo.estimate if topo else ()) if e.source in fresh and fresh[e.source][2])
+            samples = {j: f[0] for j, f in fresh.items()}
+            core.step(gather_held_inputs(core.agent_id, sensing, estimate, samples, self.mu))
+            self.emit(core.sample())
+        if core.k >= self.steps:
+            self.done()
+            return True
+        return False
+
+    def report(self) -> dict:
+        if len(self.tick_wall_ns) < 2:
+            return {}
+        span = (self.tick_wall_ns[-1] - self.tick_wall_ns[0]) / 1e9
+        lat = sorted(self.lateness_ns)
+        # Ticks that ran, per wall second: a step caught up inside a late tick does not count.
+        return {"realtime": {"achieved_rate_hz": (len(self.tick_wall_ns) - 1) / max(span, 1e-9),
+                             "asked_rate_hz": 1e9 / self.period_ns, "ticks": len(self.tick_wall_ns),
+                             "lateness_p50_ms": lat[len(lat) // 2] / 1e6 if lat else None,
+                             "lateness_p99_ms": lat[int(len(lat) * 0.99)] / 1e6 if lat else None}}

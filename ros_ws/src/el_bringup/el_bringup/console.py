@@ -1,0 +1,28 @@
+"""What the commands print: claims, a finished run, an analysed bag. No argument parsing here."""
+from __future__ import annotations
+
+import sys
+from typing import Iterable
+
+from el_bringup.launcher import RunResult
+
+
+def print_claims(doc: dict, expect: Iterable[int] = ()) -> None:
+    """One line per claim of a metrics document; a star marks the claims the scenario expects."""
+    expect = set(expect)
+    for c in doc["claims"]:
+        mark = {True: "PASS", False: "FAIL", None: "n/a (run ends before the claim's window)"}[c["pass"]]
+        star = "*" if c["id"] in expect else " "
+        print(f"   {star}claim {c['id']}: {mark}  measured {c['measured']:.4g}  {c['text']}")
+
+
+def print_run(sc, result: RunResult) -> None:
+    """The end of a distributed run: lost messages, wall time, real-time factor, claims."""
+    for topic, (sent, kept) in result.lost.items():
+        print(f"error: the bag lost messages on {topic}: {sent} published, {kept} recorded", file=sys.stderr)
+    doc = result.metrics
+    if doc is None:
+        return
+    print(f"{sc.name}: {doc['mode']} run done in {result.launch.wall_s:.1f} s (real-time factor "
+          f"{doc['real_time_factor']:.2f}) -> {result.out}/metrics.json")
+    print_claims(doc, sc.expect_claims)

@@ -1,0 +1,81 @@
+"""Which nodes a run has and the parameters of each, derived from the scenario (no ROS here)."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from el_experiment.scenario import Scenario
+from el_topology.graphs import format_graph
+
+RECORDER = "recorder"
+
+
+@dataclass(frozen=True)
+class NodeSpec:
+    """One node process: its name, the Python module it runs, and its ROS parameters."""
+
+    name: str
+    module: str
+    params: dict
+
+
+def node_specs(sc: Scenario, mode: str, out: Path, record: bool) -> list[NodeSpec]:
+    """Every node of the run with its parameters, the recorder first when ``record``."""
+    topo = sc.topology
+    ids = sc.agent_ids
+    extra = 1 if record else 0
+    # Realtime t = 0 is chosen by the leader once every agent is matched (announced on /el/start).
+    common = {"mode": mode, "scenario": str(Path(sc.source).resolve()), "duration_s": sc.duration_s,
+              "start_wall_ns": 0}
+    specs = []
+    if record:
+        # First, so that its subscriptions exist when the others look for their subscribers.
+        specs.append(NodeSpec(RECORDER, "el_recorder.recorder_node", dict(
+            mode=mode, scenario=common["scenario"], duration_s=sc.duration_s, bag_dir=str(out / "bag"),
+            agent_ids=list(ids),
+            communication_period_s=sc.period_s, report_path=str(out / "reports" / "recorder.json"))))
+    tr = sc.leader
+    amps, freqs, phases, joints = [], [], [], []
+    for j, comps in enumerate(tr.components):
+        for c in comps:
+            amps.append(c.amplitude), freqs.append(c.frequency), phases.append(c.phase), joints.append(j)
+    specs.append(NodeSpec("leader", "el_leader.leader_node", dict(
+        common, communication_period_s=sc.period_s, agent_ids=list(ids),
+        # Every agent listens to the leader: in lockstep its samples pace every step.
+        expected_subscribers=len(ids) + extra,
+        expected_clock_subscribers=1 + extra, wait_for_recorder=record and mode == "lockstep",
+        **{"trajectory.offset": list(tr.offset), "trajectory.amplitude": amps or [0.0],
+           "trajectory.frequency": freqs or [0.0], "trajectory.phase": phases or [0.0],
+           "trajectory.joint": joints or [0]},
+        report_path=str(out / "reports" / "leader.json"))))
+    specs.append(NodeSpec("topology_manager", "el_topology.topology_node", dict(
+        common, n_followers=len(ids), sensing_graphs=[format_graph(g) for g in topo.sensing],
+        estimate_graphs=[format_graph(g) for g in topo.estimate], switch_period_s=topo.period_ns / 1e9,
+        switch_order=list(topo.order), switch_start_s=topo.start_ns / 1e9,
+        outages=[f"{o.family} {o.start_ns / 1e9!r} {o.end_ns / 1e9!r}" for o in topo.outages] or [""],
+        expected_subscribers=len(ids) + extra, report_path=str(out / "reports" / "topology_manager.json"))))
+    for a in sc.agents:
+        i = a.agent_id
+        sens = list(topo.possible_in_neighbours("sensing", i))
+        est = list(topo.possible_in_neighbours("estimate", i))
+        state_listeners = sum(1 for k in ids if i in topo.possible_in_neighbours("sensing", k))
+        estimate_listeners = sum(1 for k in ids if i in topo.possible_in_neighbours("estimate", k))
+        arm = a.arm
+        c = sc.controller
+        specs.append(NodeSpec(f"agent_{i}", "el_agent.agent_node", dict(
+            common, agent_id=i, communication_period_s=sc.period_s, substeps=sc.substeps,
+            mu=c.mu, eta=c.eta, beta=c.beta, epsilon=c.epsilon or 0.0,
+            omega1=sc.observer.omega1, omega2=sc.observer.omega2,
+            **{f"arm.{k}": float(getattr(arm, k)) for k in ("m1", "m2", "l1", "l2", "lc1", "lc2", "I1", "I2")},
+            gravity=arm.g, q0=list(a.q0), dq0=list(a.dq0), r_hat0=list(a.r_hat0), v_hat0=list(a.v_hat0),
+            **{"disturbance.amplitude": list(a.disturbance.amplitude),
+               "disturbance.frequency": list(a.disturbance.frequency),
+               "disturbance.phase": list(a.disturbance.phase)},
+            n_followers=len(ids), sensing_sources=sens or [0], estimate_sources=est or [0],
+            # The state topic is also read by the leader (lockstep pace, realtime start barrier);
+            # both topics by the recorder.
+            expected_state_subscribers=state_listeners + 1 + extra,
+            expected_estimate_subscribers=estimate_listeners + extra,
+            report_path=str(out / "reports" / f"agent_{i}.json"),
+            samples_path=str(out / "samples" / f"agent_{i}.npz"))))
+    return specs

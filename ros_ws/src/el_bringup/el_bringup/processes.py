@@ -1,0 +1,136 @@
+"""Node processes: a private ROS domain, the environment each node gets, start, watch, stop.
+
+Knows nothing of scenarios: :mod:`el_bringup.launcher` decides what runs, this module runs it.
+"""
+from __future__ import annotations
+
+import ctypes
+import fcntl
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Iterable, Optional
+
+import yaml
+
+from el_bringup.nodes import NodeSpec
+
+DOMAIN_LOCK_DIR = Path("/tmp/el-ros-domains")
+SAFE_DOMAINS = range(1, 102)
+PR_SET_PDEATHSIG = 1
+
+
+class LaunchError(RuntimeError):
+    """The run could not be started or a node failed."""
+
+
+class DomainLease:
+    """Holds an exclusive lock on a ROS_DOMAIN_ID for this process's lifetime, so concurrent runs
+    and tests never share a domain. ``domain_id=None`` picks a free one at random."""
+
+    def __init__(self, domain_id: Optional[int] = None) -> None:
+        DOMAIN_LOCK_DIR.mkdir(parents=True, exist_ok=True)
+        candidates = [domain_id] if domain_id is not None else random.sample(list(SAFE_DOMAINS), len(SAFE_DOMAINS))
+        for d in candidates:
+            fh = open(DOMAIN_LOCK_DIR / f"{d}.lock", "w")
+            try:
+                fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError:
+                fh.close()
+                continue
+            self.domain_id, self._fh = d, fh
+            return
+        raise LaunchError(f"no free ROS_DOMAIN_ID among {candidates[:5]}... (locks in {DOMAIN_LOCK_DIR})")
+
+    def release(self) -> None:
+        if self._fh:
+            self._fh.close()
+            self._fh = None
+
+
+def ros_env(domain_id: int, fastdds_profile: Path, network: bool = False) -> dict:
+    """The environment of every node: its domain, discovery range and Fast DDS profile."""
+    env = dict(os.environ)
+    env["ROS_DOMAIN_ID"] = str(domain_id)
+    if not network:
+        env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
+    # A 50 ms heartbeat instead of 3 s, so that a node's wait for its last acknowledgements
+    # ends in tens of ms (config/fastdds.xml says why); a user's own profile file wins.
+    env.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(fastdds_profile))
+    env["PYTHONUNBUFFERED"] = "1"
+    return env
+
+
+def write_params(spec: NodeSpec, out: Path) -> Path:
+    """DIR/params/<node>.yaml in the ROS 2 params-file format (re-runnable by hand)."""
+    path = out / "params" / f"{spec.name}.yaml"
+    path.write_text(yaml.safe_dump({spec.name: {"ros__parameters": spec.params}}, sort_keys=True))
+    return path
+
+
+def _die_with_parent() -> None:
+    """In the child: get SIGTERM if the launcher dies, even by SIGKILL, so no node is left behind."""
+    ctypes.CDLL("libc.so.6", use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+
+
+class NodeProcesses:
+    """Starts the node processes of one run, watches them, and stops every one of them."""
+
+    def __init__(self, out: Path, env: dict) -> None:
+        self.out, self.env = out, env
+        self.children: dict[str, subprocess.Popen] = {}
+        self.logs: dict[str, Path] = {}
+
+    def start(self, spec: NodeSpec) -> None:
+        params = write_params(spec, self.out)
+        log = self.out / "logs" / f"{spec.name}.log"
+        self.logs[spec.name] = log
+        with open(log, "w") as fh:
+            cmd = [sys.executable, "-m", spec.module, "--ros-args", "-r", f"__node:={spec.name}",
+                   "--params-file", str(params)]
+            # Own session: a terminal's Ctrl-C reaches the launcher only, which then stops the children in order.
+            self.children[spec.name] = subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT, env=self.env,
+                                                        start_new_session=True, preexec_fn=_die_with_parent)
+
+    def tail(self, name: str, lines: int = 15) -> str:
+        try:
+            return "\n".join(self.logs[name].read_text(errors="replace").splitlines()[-lines:])
+        except OSError:
+            return "(no log)"
+
+    def failed(self) -> Optional[str]:
+        """The first node that exited with a non-zero code, if any."""
+        for name, p in self.children.items():
+            rc = p.poll()
+            if rc is not None and rc != 0:
+                return name
+        return None
+
+    def all_done(self, but: Iterable[str] = ()) -> bool:
+        but = set(but)
+        return all(p.poll() is not None for n, p in self.children.items() if n not in but)
+
+    def running(self, but: Iterable[str] = ()) -> list[str]:
+        but = set(but)
+        return [n for n, p in self.children.items() if p.poll() is None and n not in but]
+
+    def stop(self, names: Optional[Iterable[str]] = None, timeouts: tuple[float, float] = (5.0, 3.0)) -> None:
+        """SIGINT, then SIGTERM, then SIGKILL, each after its timeout; waits for every child."""
+        targets = [self.children[n] for n in (names or self.children)]
+        for sig, timeout in ((signal.SIGINT, timeouts[0]), (signal.SIGTERM, timeouts[1]), (signal.SIGKILL, 5.0)):
+            alive = [p for p in targets if p.poll() is None]
+            if not alive:
+                return
+            for p in alive:
+                try:
+                    p.send_signal(sig)
+                except ProcessLookupError:
+                    pass
+            deadline = time.monotonic() + timeout
+            while time.monotonic() < deadline and any(p.poll() is None for p in alive):
+                time.sleep(0.05)

@@ -1,0 +1,84 @@
+"""The reference run: the whole network in one process, with the same functions and the same
+sampling semantics as the distributed system (see :mod:`el_agent.follower`)."""
+from __future__ import annotations
+
+import json
+import shutil
+import time
+from pathlib import Path
+from typing import Callable, Optional
+
+from el_agent.follower import FollowerCore, gather_held_inputs, leader_sample
+from el_experiment.metrics import metrics, summary, write_metrics
+from el_experiment.samples import Trajectories
+from el_experiment.scenario import Scenario, load_scenario
+
+
+def make_follower(scenario: Scenario, agent_id: int) -> FollowerCore:
+    """The :class:`FollowerCore` of one agent of the scenario, in its initial state."""
+    spec = scenario.agent(agent_id)
+    return FollowerCore(agent_id, spec.arm, spec.disturbance, spec.q0, spec.dq0, spec.r_hat0, spec.v_hat0,
+                        scenario.controller, scenario.observer, scenario.period_s, scenario.substeps)
+
+
+def run_reference(scenario: Scenario, progress: Optional[Callable[[int, int], None]] = None) -> Trajectories:
+    """Run the scenario in one process; returns samples k = 0..K (t_K = duration)."""
+    ids = scenario.agent_ids
+    cores = [make_follower(scenario, aid) for aid in ids]
+    steps = scenario.n_steps
+    traj = Trajectories.allocate(steps + 1, len(ids))
+    topo, leader, h, mu = scenario.topology, scenario.leader, scenario.period_s, scenario.controller.mu
+    for k in range(steps + 1):
+        t = k * h
+        samples = {core.agent_id: core.sample() for core in cores}
+        samples[0] = leader_sample(k, leader.position(t), leader.velocity(t))
+        traj.store(k, t, samples, ids)
+        if k == steps:
+            break
+        t_ns = k * scenario.period_ns
+        sensing, estimate = topo.sensing_edges(t_ns), topo.estimate_edges(t_ns)
+        for core in cores:
+            core.step(gather_held_inputs(core.agent_id, sensing, estimate, samples, mu))
+        if progress is not None and k % 1000 == 0:
+            progress(k, steps)
+    return traj
+
+
+def baseline_summary(scenario: Scenario, run_dir: Path, note: Optional[Callable[[str], None]] = None) -> Optional[dict]:
+    """The summary of the scenario's ``baseline`` run (the mu = 1.5 run) for claims 4 and 5.
+
+    Taken from a sibling run directory ``run_dir.parent / <baseline name>`` when its metrics.json
+    covers the same duration; otherwise computed with the reference run (``note`` is told so).
+    None when the scenario names no baseline.
+    """
+    if scenario.baseline is None:
+        return None
+    base = load_scenario(Path(scenario.source).parent / scenario.baseline)
+    if abs(base.duration_s - scenario.duration_s) > 1e-9:
+        base = base.with_duration(scenario.duration_s)
+    sibling = Path(run_dir).parent / base.name / "metrics.json"
+    if sibling.exists():
+        doc = json.loads(sibling.read_text())
+        if abs(doc.get("duration_s", -1) - scenario.duration_s) < 1e-9 and "summary" in doc:
+            return doc["summary"]
+    if note is not None:
+        note(f"computing the baseline {base.name} with the reference run for claims 4/5")
+    return dict(summary(run_reference(base), base), mu=base.controller.mu)
+
+
+def reference_run(scenario: Scenario, out: Path, note: Optional[Callable[[str], None]] = None) -> dict:
+    """Run the scenario in one process and write ``out``/metrics.json, samples.npz and scenario.yaml.
+
+    Returns the metrics document (README "metrics.json") with its wall time and real-time factor.
+    """
+    out = Path(out)
+    t0 = time.perf_counter()
+    traj = run_reference(scenario)
+    wall = time.perf_counter() - t0
+    doc = metrics(traj, scenario, "reference", baseline_summary(scenario, out, note))
+    doc["wall_time_s"] = wall
+    doc["real_time_factor"] = scenario.duration_s / wall
+    write_metrics(doc, out)
+    traj.save(out / "samples.npz")
+    shutil.copy(scenario.source, out / "scenario.yaml")
+    return doc

@@ -1,0 +1,165 @@
+"""The layers of README "Architecture", read from the code: package.xml files declare exactly what
+each package's modules import, no import circle between modules or packages, the ROS-free
+layers import no rclpy (directly or through another module), and nothing depends on el_bringup."""
+import ast
+import sys
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import networkx as nx
+import pytest
+
+from conftest import ROOT
+
+SRC = ROOT / "ros_ws" / "src"
+PACKAGES = sorted(p.name for p in SRC.iterdir() if (p / "package.xml").exists())
+
+# Python modules that are ROS packages themselves keep their name; the others are rosdep keys.
+ROS_MODULES = {"rclpy", "ament_index_python", "sensor_msgs", "std_msgs", "diagnostic_msgs", "rosgraph_msgs",
+               "builtin_interfaces", "rcl_interfaces"}
+PYTHON_KEYS = {"numpy": "python3-numpy", "yaml": "python3-yaml", "networkx": "python3-networkx",
+               "matplotlib": "python3-matplotlib", "mcap": "python3-mcap", "mcap_ros2": "python3-mcap-ros2-support",
+               "zstandard": "python3-zstandard", "pytest": "python3-pytest"}
+ROS_FREE = ("el_experiment", "el_analysis")
+ROS_FREE_MODULES = ("el_agent.dynamics", "el_agent.plant", "el_agent.observer", "el_agent.controller",
+                    "el_agent.follower", "el_agent.inbox", "el_agent.drivers", "el_leader.trajectories",
+                    "el_topology.graphs")
+
+
+def _modules(package: str) -> dict[str, Path]:
+    """Dotted module name -> file, for the package's Python package (setup.py excluded)."""
+    base = SRC / package
+    out = {}
+    for path in sorted((base / package).rglob("*.py")):
+        rel = path.relative_to(base).with_suffix("")
+        parts = rel.parts[:-1] if rel.name == "__init__" else rel.parts
+        out[".".join(parts)] = path
+    return out
+
+
+ALL_MODULES = {name: path for pkg in PACKAGES for name, path in _modules(pkg).items()}
+
+
+def _imports(path: Path) -> set[str]:
+    """Every module an import statement of the file names (at any depth, relative ones resolved)."""
+    tree = ast.parse(path.read_text(), str(path))
+    found = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            found.update(a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                raise AssertionError(f"{path}: relative import; the project uses absolute imports")
+            found.add(node.module)
+            # 'from el_msgs_shim import conventions' imports the module el_msgs_shim.conventions.
+            found.update(f"{node.module}.{a.name}" for a in node.names if f"{node.module}.{a.name}" in ALL_MODULES)
+    return found
+
+
+def _launched(path: Path) -> set[str]:
+    """Project modules the file names in a string: the launcher runs them as ``python -m``."""
+    tree = ast.parse(path.read_text(), str(path))
+    return {n.value for n in ast.walk(tree) if isinstance(n, ast.Constant) and isinstance(n.value, str)
+            and "." in n.value and n.value in ALL_MODULES}
+
+
+def _top(name: str) -> str:
+    return name.split(".")[0]
+
+
+def _dependency_key(module: str) -> str | None:
+    top = _top(module)
+    if top in sys.stdlib_module_names or top == "__future__":
+        return None
+    if top in PACKAGES or top in ROS_MODULES:
+        return top
+    if top in PYTHON_KEYS:
+        return PYTHON_KEYS[top]
+    raise AssertionError(f"import of {module!r}: no package key known for it (add it to the table in this test)")
+
+
+def _declared(package: str) -> tuple[set[str], set[str]]:
+    root = ET.parse(SRC / package / "package.xml").getroot()
+    run = {e.text.strip() for tag in ("exec_depend", "depend") for e in root.iter(tag)}
+    test = {e.text.strip() for e in root.iter("test_depend")}
+    return run, test
+
+
+@pytest.mark.parametrize("package", PACKAGES)
+def test_package_xml_declares_exactly_what_the_code_imports(package):
+    imported = set()
+    for path in _modules(package).values():
+        used = _imports(path) | _launched(path)
+        imported.update(k for k in map(_dependency_key, used) if k and k != package)
+    run, test = _declared(package)
+    assert sorted(run - imported) == [], f"{package}/package.xml declares exec_depend it does not import"
+    assert sorted(imported - run) == [], f"{package} imports packages its package.xml does not declare"
+    assert test == {"python3-pytest"}
+
+
+def _module_graph() -> nx.DiGraph:
+    g = nx.DiGraph()
+    for name, path in ALL_MODULES.items():
+        g.add_node(name)
+        for imp in _imports(path):
+            if imp in ALL_MODULES and imp != name:
+                g.add_edge(name, imp)
+    return g
+
+
+def test_no_import_circle_between_modules():
+    cycles = list(nx.simple_cycles(_module_graph()))
+    assert cycles == []
+
+
+def test_no_dependency_circle_between_packages_and_nothing_depends_on_el_bringup():
+    g = nx.DiGraph()
+    for pkg in PACKAGES:
+        g.add_node(pkg)
+        run, _ = _declared(pkg)
+        g.add_edges_from((pkg, d) for d in run if d in PACKAGES)
+    assert list(nx.simple_cycles(g)) == []
+    assert list(g.predecessors("el_bringup")) == []
+    # The layers of the README: el_experiment under el_analysis and el_bringup.
+    assert "el_experiment" in g.successors("el_analysis") and "el_experiment" in g.successors("el_bringup")
+    assert not ({"el_bringup", "el_analysis", "el_recorder"} & set(nx.descendants(g, "el_experiment")))
+
+
+def _reaches_ros(module: str, g: nx.DiGraph) -> list[str]:
+    """External ROS modules imported by ``module`` or by any project module it imports."""
+    reach = {module} | nx.descendants(g, module)
+    out = []
+    for name in sorted(reach):
+        out += [f"{name} imports {imp}" for imp in sorted(_imports(ALL_MODULES[name]))
+                if _top(imp) in ROS_MODULES]
+    return out
+
+
+@pytest.mark.parametrize("module", [m for m in ALL_MODULES if _top(m) in ROS_FREE] + list(ROS_FREE_MODULES))
+def test_ros_free_layers_import_no_ros(module):
+    assert _reaches_ros(module, _module_graph()) == []
+
+
+def test_imports_are_at_the_top_of_modules():
+    """Imports inside functions hid the old import circle; the one kept is named and says why."""
+    allowed = {("el_analysis.report", "el_analysis.figures")}
+    nested = []
+    for name, path in ALL_MODULES.items():
+        tree = ast.parse(path.read_text())
+        for node in ast.walk(tree):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                for inner in ast.walk(node):
+                    if isinstance(inner, (ast.Import, ast.ImportFrom)):
+                        mod = inner.module if isinstance(inner, ast.ImportFrom) else inner.names[0].name
+                        if (name, mod) not in allowed:
+                            nested.append(f"{name}: import of {mod} inside {node.name}()")
+    assert nested == []
+
+
+def test_tests_import_no_private_name():
+    private = []
+    for path in sorted((ROOT / "tests").glob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom) and node.module and _top(node.module) in PACKAGES:
+                private += [f"{path.name}: {node.module}.{a.name}" for a in node.names if a.name.startswith("_")]
+    assert private == []

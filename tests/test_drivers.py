@@ -1,0 +1,79 @@
+"""The agent's step drivers, without ROS: lockstep runs the reference run's steps from the same
+messages in any arrival order; realtime steps on a handed clock and treats stale data as a
+missing edge."""
+from dataclasses import replace
+
+import numpy as np
+
+from el_agent.drivers import LockstepDriver, RealtimeDriver
+from el_agent.follower import AgentSample, gather_held_inputs
+from el_agent.inbox import Inbox, Topology
+from el_experiment.reference import make_follower, run_reference
+from el_experiment.scenario import load_scenario
+from el_topology.graphs import Edge
+from conftest import SCENARIOS
+
+MS = 1_000_000
+
+
+def _cut(seconds=0.05):
+    return load_scenario(SCENARIOS / "paper.yaml").with_duration(seconds)
+
+
+def test_lockstep_driver_fed_the_reference_samples_reproduces_the_reference_run():
+    """Agent 3 alone, fed its neighbours' samples from the reference run newest-first within each
+    step, emits exactly the reference run's samples of agent 3."""
+    sc = _cut()
+    ref = run_reference(sc)
+    col = sc.agent_ids.index(3)
+    emitted, done = [], []
+    drv = LockstepDriver(make_follower(sc, 3), sc.n_steps, sc.controller.mu, emitted.append,
+                         lambda: done.append(True), Inbox(3, sc.period_ns, horizon=80))
+    drv.on_topology(Topology(0, -1, tuple(sc.topology.sensing_edges(0)), tuple(sc.topology.estimate_edges(0))))
+    drv.begin()
+    for k in range(sc.n_steps):
+        for c, i in reversed(list(enumerate(sc.agent_ids))):
+            if i != 3:
+                drv.on_estimate(i, k, tuple(ref.r_hat[k, c]), tuple(ref.v_hat[k, c]))
+                drv.on_state(i, k, tuple(ref.q[k, c]), tuple(ref.dq[k, c]))
+        assert len(emitted) == k          # step k waits for the leader
+        drv.on_leader(k, tuple(ref.q0[k]), tuple(ref.dq0[k]))
+        assert len(emitted) == k + 1
+    assert done == [True]
+    got = np.array([s.q for s in emitted])
+    assert np.array_equal(got, ref.q[1:, col])
+    assert np.array_equal(np.array([s.v_hat for s in emitted]), ref.v_hat[1:, col])
+
+
+def test_realtime_driver_steps_on_its_clock_and_drops_stale_neighbours():
+    sc = _cut()
+    epoch = 10_000 * MS
+    emitted = []
+    drv = RealtimeDriver(make_follower(sc, 2), sc.n_steps, sc.controller.mu, emitted.append, lambda: None,
+                         sc.period_ns, stale_periods=5)
+    assert drv.tick_period_ns == sc.period_ns and not drv.ready_to_tick()
+    drv.begin()
+    drv.set_epoch(epoch)
+    assert drv.ready_to_tick()
+    drv.on_topology(Topology(0, -1, (Edge(1, 2, 5.0),), (Edge(1, 2, 5.0),)))
+    drv.on_state(1, 0, (1.0, 1.0), (0.0, 0.0))
+    drv.on_estimate(1, 0, (0.5, 0.5), (0.0, 0.0))
+    assert drv.tick(epoch - 1) is False and emitted == []      # before t = 0
+    drv.tick(epoch + 3 * MS + 10)                              # steps 0, 1, 2 are due
+    assert [s.k for s in emitted] == [1, 2, 3]
+    assert drv.report() == {}                                  # one tick: no rate yet
+    drv.tick(epoch + 12 * MS)                                  # steps 3 .. 11
+    assert drv.tick_wall_ns[-1] == epoch + 12 * MS and emitted[-1].k == 12
+    # The same core stepped by hand: agent 1's sample 0 is held while it is at most 5 periods
+    # old (t_k <= 5 ms), after that the step runs as if the edge were not in force.
+    core = make_follower(sc, 2)
+    edge = (Edge(1, 2, 5.0),)
+    held = {1: AgentSample(1, 0, (1.0, 1.0), (0.0, 0.0), (0.0, 0.0), (0.5, 0.5), (0.0, 0.0))}
+    for k in range(12):
+        fresh = k <= 5
+        core.step(gather_held_inputs(2, edge if fresh else (), edge if fresh else (),
+                                     {1: replace(held[1], k=k)} if fresh else {}, sc.controller.mu))
+        assert core.sample() == emitted[k], k
+    rep = drv.report()["realtime"]
+    assert rep["ticks"] == 2 and rep["asked_rate_hz"] == 1000.0 and rep["lateness_p50_ms"] >= 0
+    assert drv.tick(epoch + 10_000 * MS) is True and emitted[-1].k == sc.n_steps
