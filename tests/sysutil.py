@@ -46,3 +46,33 @@ def probe_env(domain_id: int) -> dict:
 
 def python() -> str:
     return sys.executable
+
+
+def udp_bindings(pid: int) -> list[str]:
+    """Local "address:port" of every UDP socket the process holds, from /proc/<pid>/fd and
+    /proc/net/udp{,6} (IPv4 addresses are little-endian hex there)."""
+    inodes = set()
+    for fd in Path(f"/proc/{pid}/fd").iterdir():
+        try:
+            target = os.readlink(fd)
+        except OSError:
+            continue
+        if target.startswith("socket:["):
+            inodes.add(target[8:-1])
+    out = []
+    for table, v6 in (("/proc/net/udp", False), ("/proc/net/udp6", True)):
+        try:
+            lines = Path(table).read_text().splitlines()[1:]
+        except OSError:
+            continue
+        for line in lines:
+            cols = line.split()
+            if cols[9] not in inodes:
+                continue
+            addr, port = cols[1].split(":")
+            if v6:
+                host = "[" + addr + "]"
+            else:
+                host = ".".join(str(int(addr[i:i + 2], 16)) for i in (6, 4, 2, 0))
+            out.append(f"{host}:{int(port, 16)}")
+    return out

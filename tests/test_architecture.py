@@ -20,7 +20,7 @@ ROS_MODULES = {"rclpy", "ament_index_python", "sensor_msgs", "std_msgs", "diagno
 PYTHON_KEYS = {"numpy": "python3-numpy", "yaml": "python3-yaml", "networkx": "python3-networkx",
                "matplotlib": "python3-matplotlib", "mcap": "python3-mcap", "mcap_ros2": "python3-mcap-ros2-support",
                "zstandard": "python3-zstandard", "pytest": "python3-pytest"}
-ROS_FREE = ("el_experiment", "el_analysis")
+ROS_FREE = ("el_experiment", "el_analysis", "el_params")
 ROS_FREE_MODULES = ("el_agent.dynamics", "el_agent.plant", "el_agent.observer", "el_agent.controller",
                     "el_agent.follower", "el_agent.inbox", "el_agent.drivers", "el_leader.trajectories",
                     "el_topology.graphs")

@@ -76,4 +76,6 @@ def test_realtime_driver_steps_on_its_clock_and_drops_stale_neighbours():
         assert core.sample() == emitted[k], k
     rep = drv.report()["realtime"]
     assert rep["ticks"] == 2 and rep["asked_rate_hz"] == 1000.0 and rep["lateness_p50_ms"] >= 0
+    # More than a period after t_(k+1): steps 0, 1 (run at 3 ms) and 3 .. 9 (run at 12 ms).
+    assert rep["late_steps_fraction"] == 9 / 12
     assert drv.tick(epoch + 10_000 * MS) is True and emitted[-1].k == sc.n_steps

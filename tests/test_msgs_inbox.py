@@ -6,7 +6,7 @@ from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
 from diagnostic_msgs.msg import DiagnosticArray
 
-from el_agent.inbox import Inbox, RejectedSample, Topology
+from el_agent.inbox import ConflictingSample, Inbox, RejectedSample, Topology
 from el_msgs_shim import conventions as cv
 from el_topology.graphs import Edge
 
@@ -123,3 +123,23 @@ def test_inbox_agent_without_in_neighbours_follows_leader_pace():
     assert box.ready() is None            # the topology for t = 2 ms has not come yet
     box.add_topology(Topology(2_000_000, -1, (), ()))
     assert box.ready() is not None
+
+
+def test_inbox_checks_before_it_remembers():
+    """A stray sample stamped far ahead or out of its sender's order is refused and changes
+    nothing: the genuine samples after it are still taken (it used to block them for good)."""
+    box = _inbox()
+    box.add_leader(0, (0.0, 0.0), (0.0, 0.0))
+    for stray in (1_000_000, 5, 1):
+        with pytest.raises(RejectedSample):
+            box.add_state(1, stray, (9.0, 9.0), (0.0, 0.0))
+    box.add_state(1, 0, (0.5, 0.5), (0.0, 0.0))
+    assert box.ready()[1][1].q == (0.5, 0.5)
+    # A second, different sample of a step held: another writer on the topic, and it is named.
+    with pytest.raises(ConflictingSample):
+        box.add_state(1, 0, (0.7, 0.7), (0.0, 0.0))
+    assert box.conflicts == 1 and box.ready()[1][1].q == (0.5, 0.5)
+    box.advance()
+    box.add_state(1, 1, (0.6, 0.6), (0.0, 0.0))
+    box.add_leader(1, (0.0, 0.0), (0.0, 0.0))
+    assert box.ready()[1][1].q == (0.6, 0.6)

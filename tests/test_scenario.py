@@ -30,8 +30,9 @@ CASES = [
     ("unknown top key", setitem(["durations"], 3.0), "durations", "unknown key"),
     ("unknown agent key", setitem(["agents", 0, "mass"], 1.0), "agents[0].mass", "unknown key"),
     ("wrong q0 length", setitem(["agents", 1, "q0"], [0.1, 0.2, 0.3]), "agents[1].q0", "must have 2 entries"),
-    ("non-positive gain", setitem(["controller", "beta"], 0.0), "controller.beta", "must be positive"),
-    ("negative period", setitem(["communication_period_s"], -0.001), "communication_period_s", "must be positive"),
+    ("non-positive gain", setitem(["controller", "beta"], 0.0), "controller.beta", "must be in (0, 10000] N m"),
+    ("negative period", setitem(["communication_period_s"], -0.001), "communication_period_s",
+     "must be in [1e-05, 1] s"),
     ("physics does not divide", setitem(["physics_step_s"], 0.0003), "physics_step_s", "does not divide"),
     ("NaN", setitem(["agents", 2, "dq0"], [float("nan"), 0.0]), "agents[2].dq0[0]", "must be finite"),
     ("infinite", setitem(["controller", "mu"], float("inf")), "controller.mu", "must be finite"),
@@ -40,7 +41,19 @@ CASES = [
     ("edge into leader", setitem(["graphs", "estimate", 0, 0], [1, 0]), "graphs.estimate[0][0]", "enters the leader"),
     ("unknown agent in graph", setitem(["graphs", "sensing", 0, 4], [4, 9]), "graphs.sensing[0][4][1]",
      "not one of the scenario's agents"),
-    ("non-positive arm parameter", setitem(["agents", 0, "arm", "m1"], -0.5), "agents[0].arm.m1", "must be positive"),
+    ("non-positive arm parameter", setitem(["agents", 0, "arm", "m1"], -0.5), "agents[0].arm.m1", "must be in (0, 1000]"),
+    ("gain the nodes refuse", setitem(["controller", "mu"], 2e6), "controller.mu", "must be in (0, 10000] s"),
+    ("period the nodes refuse", setitem(["communication_period_s"], 5e-7), "communication_period_s",
+     "must be in [1e-05, 1] s"),
+    ("huge initial velocity", setitem(["agents", 0, "dq0"], [1e200, 0.0]), "agents[0].dq0[0]",
+     "must be in [-1000, 1000] rad/s"),
+    ("unsafe name", setitem(["name"], "../../../x"), "name", "it names the run directory"),
+    ("too many generated agents", lambda d: (d.pop("agents"), d.pop("graphs"), d.update(generate={"agents": 100000,
+                                                                                                   "seed": 1})),
+     "generate.agents", "at most 256"),
+    ("run too long to keep", setitem(["duration_s"], 1.0e7), "duration_s", "holds at most 10000000"),
+    ("switching faster than sampling", setitem(["switching", "period_s"], 0.0005), "switching.period_s",
+     "shorter than the communication period"),
     ("unknown leader", setitem(["leader"], {"type": "spiral"}), "leader.type", "unknown trajectory"),
 ]
 
@@ -63,7 +76,8 @@ def test_messages_differ_between_kinds():
             parse_scenario(mutated(change), "x.yaml")
         except ScenarioError as exc:
             reasons.add(exc.reason.split(",")[0][:40])
-    assert len(reasons) >= len(CASES) - 3
+    # Ranges share their wording ("must be in [a, b] unit"); the kinds of mistake differ.
+    assert len(reasons) >= len(CASES) - 6
 
 
 def test_paper_scenarios_load_exactly():

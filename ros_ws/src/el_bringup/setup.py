@@ -11,7 +11,7 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
-        ('share/' + package_name + '/config', ['config/fastdds.xml']),
+        ('share/' + package_name + '/config', ['config/fastdds.xml', 'config/fastdds_network.xml']),
         # The project's scenario files, so that an installed 'el run paper' finds them.
         ('share/' + package_name + '/scenarios', sorted(glob('../../../scenarios/*.yaml'))),
     ],

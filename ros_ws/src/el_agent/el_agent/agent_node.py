@@ -2,9 +2,11 @@
 one deterministic step, arrays to messages. All mathematics is in the ROS-free modules."""
 from __future__ import annotations
 
+import errno
 import json
 import time
 from pathlib import Path
+from typing import Optional
 
 import numpy as np
 from rclpy.node import Node
@@ -13,16 +15,32 @@ from el_agent.controller import ControllerGains
 from el_agent.dynamics import TwoLinkArm
 from el_agent.drivers import LockstepDriver, RealtimeDriver, StepDriver
 from el_agent.follower import AgentSample, FollowerCore
-from el_agent.inbox import Inbox, RejectedSample, Topology
+from el_agent.inbox import ConflictingSample, Inbox, RejectedSample, Topology
 from el_agent.observer import ObserverGains
 from el_agent.plant import SinusoidalDisturbance
 from el_msgs_shim import conventions as cv
-from el_msgs_shim.params import ThrottledWarning, declare
+from el_msgs_shim.params import ThrottledWarning, declare, declare_ranged
+from el_params import MAX_SUBSTEPS, RANGES
 from el_msgs_shim.runtime import Finishable, spin_node
-from el_topology.graphs import Edge
+from el_topology.graphs import Edge, schedule_from_parameters, segments
 from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
+
+
+def topology_mismatch(update: cv.TopologyUpdate, expected: dict) -> Optional[str]:
+    """Why ``update`` is not the scenario's segment starting at its time (None if it is)."""
+    seg = expected.get(update.from_ns)
+    if seg is None:
+        return f"no change of the scenario's schedule at t = {update.from_ns / 1e9:g} s"
+    want = (seg.until_ns, seg.sigma, {(e.source, e.target, e.weight) for e in seg.sensing},
+            {(e.source, e.target, e.weight) for e in seg.estimate}, seg.sensing_outage, seg.estimate_outage)
+    got = (update.until_ns, update.sigma, set(update.sensing), set(update.estimate), update.sensing_outage,
+           update.estimate_outage)
+    if got != want:
+        names = ("valid_until_ns", "sigma", "G_A edges", "G_B edges", "G_A outage", "G_B outage")
+        return "; ".join(f"{n} {g!r} instead of {w!r}" for n, g, w in zip(names, got, want) if g != w)[:300]
+    return None
 
 
 def topology_from_update(update: cv.TopologyUpdate) -> Topology:
@@ -39,33 +57,41 @@ class AgentNode(Finishable, Node):
         self.agent_id = d("agent_id", 1, "This follower's id i (>= 1)", 1, 100000)
         d("scenario", "", "Scenario file the launcher built these parameters from (information only)")
         self.mode = d("mode", "lockstep", "lockstep (deterministic, paced by the leader) or realtime (wall clock)")
-        period_s = d("communication_period_s", 1e-3, "Sample, send and observer period h [s]", 1e-6, 10.0)
-        substeps = d("substeps", 10, "Physics steps per period (physics step = h / substeps)", 1, 100000)
-        self.duration_s = d("duration_s", 40.0, "Run length [s]", 0.0, 1e6)
-        mu = d("mu", 1.5, "Controller gain mu [s]", 0.0, 1e6)
-        eta = d("eta", 16.0, "Controller gain eta", 0.0, 1e6)
-        beta = d("beta", 25.0, "Controller gain beta [N m]", 0.0, 1e6)
-        eps = d("epsilon", 0.0, "Continuous-law epsilon; 0 selects the sign law eq:claw_track_sign", 0.0, 1e6)
-        omega1 = d("omega1", 1.0, "Observer gain omega1 [rad/s]", 0.0, 1e6)
-        omega2 = d("omega2", 5.0, "Observer gain omega2 [rad/s^2]", 0.0, 1e6)
-        arm = {k: d(f"arm.{k}", 0.1, f"Arm parameter {k} (Table I units)", 0.0, 1e6)
-               for k in ("m1", "m2", "l1", "l2", "lc1", "lc2", "I1", "I2")}
-        gravity = d("gravity", 9.81, "Gravitational acceleration [m/s^2]", 0.0, 1e3)
-        q0 = d("q0", [0.0, 0.0], "Initial joint angles [rad]")
-        dq0 = d("dq0", [0.0, 0.0], "Initial joint velocities [rad/s]")
-        r0 = d("r_hat0", [0.0, 0.0], "Initial leader position estimate [rad]")
-        v0 = d("v_hat0", [0.0, 0.0], "Initial leader velocity estimate [rad/s]")
-        amp = d("disturbance.amplitude", [0.0, 0.0], "Disturbance amplitude per joint [N m]")
-        freq = d("disturbance.frequency", [0.0, 0.0], "Disturbance frequency per joint [rad/s]")
-        phase = d("disturbance.phase", [0.0, 0.0], "Disturbance phase per joint [rad]")
+        r = lambda *a, **k: declare_ranged(self, *a, **k)  # noqa: E731
+        period_s = r("communication_period_s", 1e-3)
+        substeps = d("substeps", 10, "Physics steps per period (physics step = h / substeps)", 1, MAX_SUBSTEPS)
+        self.duration_s = r("duration_s", 40.0)
+        mu, eta, beta = r("mu", 1.5), r("eta", 16.0), r("beta", 25.0)
+        eps = d("epsilon", 0.0, "Continuous-law epsilon; 0 selects the sign law eq. (15) eq:claw_track_sign",
+                0.0, RANGES["epsilon"].high)
+        omega1, omega2 = r("omega1", 1.0), r("omega2", 5.0)
+        arm = {k: r(f"arm.{k}", 0.1, "arm") for k in ("m1", "m2", "l1", "l2", "lc1", "lc2", "I1", "I2")}
+        gravity = r("gravity", 9.81)
+        q0, dq0 = r("q0", [0.0, 0.0], length=2), r("dq0", [0.0, 0.0], length=2)
+        r0, v0 = r("r_hat0", [0.0, 0.0], length=2), r("v_hat0", [0.0, 0.0], length=2)
+        amp = r("disturbance.amplitude", [0.0, 0.0], length=2)
+        freq = r("disturbance.frequency", [0.0, 0.0], length=2)
+        phase = r("disturbance.phase", [0.0, 0.0], length=2)
         self.n_followers = d("n_followers", 5, "Number of followers in the network", 1, 100000)
         self.sensing_sources = list(d("sensing_sources", [0], "Every possible G_A in-neighbour (0 = leader)"))
         self.estimate_sources = list(d("estimate_sources", [0], "Every possible G_B in-neighbour (0 = leader)"))
+        # The scenario's schedule, to check every topology update against (same parameters as the
+        # topology manager's): an update that is not the scenario's is dropped and reported.
+        schedule = schedule_from_parameters(
+            self.n_followers, d("sensing_graphs", ["0->1:1.0"], "G_A,j as 'j->i:weight ...', one string per graph"),
+            d("estimate_graphs", ["0->1:1.0"], "G_B,j as 'j->i:weight ...', one string per graph"),
+            declare_ranged(self, "switch_period_s", 1.0, "switching.period_s"),
+            d("switch_order", [1], "sigma's cycle of graph indices (1-based)"),
+            declare_ranged(self, "switch_start_s", 0.0, "switching.start_s"),
+            d("outages", [""], "'estimate|sensing start_s end_s' per outage"))
+        self.expected_topology = {g.from_ns: g for g in segments(schedule, round(self.duration_s * 1e9))}
         self.expected_state_subscribers = d("expected_state_subscribers", 0,
                                             "Subscribers the state topic must have before the agent starts", 0, 100000)
         self.expected_estimate_subscribers = d("expected_estimate_subscribers", 0,
                                                "Subscribers the estimate topic must have before the agent starts",
                                                0, 100000)
+        window = d("window", cv.LOCKSTEP_WINDOW, "Lockstep: steps the leader may run ahead of the slowest agent "
+                   "(a sample further ahead than this plus 2 is refused)", 1, 10000)
         self.stale_periods = d("stale_periods", 5, "Realtime: data older than this many periods is a missing edge",
                                1, 100000)
         self.start_wall_ns = d("start_wall_ns", 0, "Realtime: wall-clock epoch [ns] of t = 0; 0 = take it from "
@@ -87,12 +113,14 @@ class AgentNode(Finishable, Node):
                                                      self.stale_periods, self.start_wall_ns)
         else:
             self.driver = LockstepDriver(core, self.steps, mu, self.publish, self.finish,
-                                         Inbox(self.agent_id, self.period_ns, horizon=4 * cv.LOCKSTEP_WINDOW))
+                                         Inbox(self.agent_id, self.period_ns, horizon=window + 2))
         self.warn = ThrottledWarning(self.get_logger(), time.monotonic_ns)
         self.finished = False
         self.exit_code = 0
         self.published_samples = 0  # per topic: the state and the estimate topic each carry every sample
         self.dropped = 0
+        self.conflicts = 0          # two different samples for one step and sender: a second writer
+        self.forged_topologies = 0  # updates on /el/topology that are not the scenario's
         self.started = False
 
         self.state_pub = self.create_publisher(JointState, cv.state_topic(self.agent_id), cv.SAMPLE_QOS)
@@ -101,18 +129,19 @@ class AgentNode(Finishable, Node):
         sources = sorted(set(self.sensing_sources) | set(self.estimate_sources) | {0})
         for j in sources:
             if j == 0:
-                self.subs.append(self.create_subscription(JointState, cv.LEADER_TOPIC, self.on_leader, cv.SAMPLE_QOS,
+                self.subs.append(self.create_subscription(JointState, cv.LEADER_TOPIC, self.on_leader, cv.SAMPLE_READER_QOS,
                                                           raw=True))
                 continue
             if j in self.sensing_sources:
                 self.subs.append(self.create_subscription(
-                    JointState, cv.state_topic(j), lambda m, j=j: self.on_state(j, m), cv.SAMPLE_QOS, raw=True))
+                    JointState, cv.state_topic(j), lambda m, j=j: self.on_state(j, m), cv.SAMPLE_READER_QOS,
+                    raw=True))
             if j in self.estimate_sources:
                 self.subs.append(self.create_subscription(
-                    JointState, cv.estimate_topic(j), lambda m, j=j: self.on_estimate(j, m), cv.SAMPLE_QOS,
+                    JointState, cv.estimate_topic(j), lambda m, j=j: self.on_estimate(j, m), cv.SAMPLE_READER_QOS,
                     raw=True))
         self.subs.append(self.create_subscription(DiagnosticArray, cv.TOPOLOGY_TOPIC, self.on_topology,
-                                                  cv.TOPOLOGY_QOS))
+                                                  cv.TOPOLOGY_READER_QOS))
         self.tick_timer = None
         if self.driver.tick_period_ns is not None:
             self.subs.append(self.create_subscription(Header, cv.START_TOPIC, self.on_start, cv.START_QOS))
@@ -164,7 +193,22 @@ class AgentNode(Finishable, Node):
         self.sent.append(s)
 
     def write_progress(self) -> None:
-        self.progress_path.write_text(repr(self.core.k * self.period_ns / 1e9))
+        # Written whole and renamed, so that the launcher's watchdog never reads half a number.
+        tmp = self.progress_path.with_suffix(".progress.tmp")
+        try:
+            tmp.write_text(repr(self.core.k * self.period_ns / 1e9))
+            tmp.replace(self.progress_path)
+        except OSError as exc:
+            self.fail_on_disk(exc, self.progress_path)
+
+    def fail_on_disk(self, exc: OSError, path: Path) -> None:
+        """A file of the run cannot be written (a full disk): one line, then stop."""
+        if self.exit_code == 0:
+            what = "is full" if exc.errno == errno.ENOSPC else f"cannot be written ({exc.strerror or exc})"
+            print(f"error: agent_{self.agent_id}: the disk of {path.parent} {what}: stopping at step "
+                  f"{self.core.k}; the samples sent so far are in the bag", flush=True)
+        self.exit_code = 1
+        self.finished = True
 
     def drop(self, kind: str, text: str) -> None:
         self.dropped += 1
@@ -199,37 +243,55 @@ class AgentNode(Finishable, Node):
     def _hand(self, hook, *args) -> None:
         try:
             hook(*args)
+        except ConflictingSample as exc:
+            self.conflicts += 1
+            self.drop("conflict", str(exc))
         except RejectedSample as exc:
             self.drop("rejected", str(exc))
 
     def on_topology(self, msg: DiagnosticArray) -> None:
         try:
-            topo = topology_from_update(cv.decode_topology(msg, self.n_followers))
+            update = cv.decode_topology(msg, self.n_followers)
         except cv.MessageError as exc:
             self.drop("malformed", f"on {cv.TOPOLOGY_TOPIC}: {exc}")
             return
-        self._hand(self.driver.on_topology, topo)
+        why = topology_mismatch(update, self.expected_topology)
+        if why is not None:
+            self.forged_topologies += 1
+            self.drop("forged", f"on {cv.TOPOLOGY_TOPIC}: not the scenario's topology: {why}")
+            return
+        self._hand(self.driver.on_topology, topology_from_update(update))
+
+    def stop_publishers(self) -> list:
+        return [self.state_pub, self.estimate_pub]
 
     def finish(self) -> None:
-        self.finish_after_acks((self.state_pub, self.estimate_pub))
+        self.finish_after_acks(self.stop_publishers())
 
     def report(self) -> dict:
         published = {cv.state_topic(self.agent_id): self.published_samples,
                      cv.estimate_topic(self.agent_id): self.published_samples}
         return {"node": f"agent_{self.agent_id}", "published": published, "dropped": self.dropped,
+                "conflicting_samples": self.conflicts, "forged_topologies": self.forged_topologies,
                 "steps": self.core.k, **self.driver.report()}
 
     def on_shutdown(self) -> None:
-        if self.samples_path:
-            np.savez(self.samples_path, k=np.array([s.k for s in self.sent], dtype=np.int64),
-                     **{name: np.array([getattr(s, name) for s in self.sent]).reshape(-1, 2)
-                        for name in ("q", "dq", "effort", "r_hat", "v_hat")})
-            self.write_progress()
+        try:
+            if self.samples_path:
+                np.savez(self.samples_path, k=np.array([s.k for s in self.sent], dtype=np.int64),
+                         **{name: np.array([getattr(s, name) for s in self.sent]).reshape(-1, 2)
+                            for name in ("q", "dq", "effort", "r_hat", "v_hat")})
+                self.write_progress()
+        except OSError as exc:
+            self.fail_on_disk(exc, Path(self.samples_path))
         doc = self.report()
         # The context may already be shut down (SIGINT): print, do not log to /rosout.
         print("published " + json.dumps(doc), flush=True)
         if self.report_path:
-            Path(self.report_path).write_text(json.dumps(doc) + "\n")
+            try:
+                Path(self.report_path).write_text(json.dumps(doc) + "\n")
+            except OSError as exc:
+                self.fail_on_disk(exc, Path(self.report_path))
 
 
 def main(args=None) -> None:

@@ -207,4 +207,7 @@ class RealtimeDriver(StepDriver):
         return {"realtime": {"achieved_rate_hz": (len(self.tick_wall_ns) - 1) / max(span, 1e-9),
                              "asked_rate_hz": 1e9 / self.period_ns, "ticks": len(self.tick_wall_ns),
                              "lateness_p50_ms": lat[len(lat) // 2] / 1e6 if lat else None,
-                             "lateness_p99_ms": lat[int(len(lat) * 0.99)] / 1e6 if lat else None}}
+                             "lateness_p99_ms": lat[int(len(lat) * 0.99)] / 1e6 if lat else None,
+                             # A step that ran more than a period after t_(k+1): its sample left late.
+                             "late_steps_fraction": (sum(1 for x in lat if x > self.period_ns) / len(lat)
+                                                     if lat else 0.0)}}

@@ -30,7 +30,11 @@ class Topology:
 
 
 class RejectedSample(ValueError):
-    """A sample that must not be used: duplicate, from a past step, or too far ahead."""
+    """A sample that must not be used: a repeat of one already held, or outside the window."""
+
+
+class ConflictingSample(RejectedSample):
+    """A second, different sample for a step already held: two writers on one topic."""
 
 
 @dataclass
@@ -43,43 +47,74 @@ class _Parts:
 
 @dataclass
 class Inbox:
-    """Samples by step for one agent; ``horizon`` bounds how far ahead a sample may be [steps]."""
+    """Samples by step for one agent.
+
+    ``horizon`` [steps] bounds how far ahead of ``next_step`` a sample may be: in lockstep no
+    genuine sample is more than LOCKSTEP_WINDOW + 1 steps ahead (the leader runs at most a window
+    ahead of the slowest agent, a neighbour at most one step ahead of the leader), so the
+    launcher's horizon is that plus one. Each sender's samples arrive as k = 0, 1, 2, ... (one
+    reliable, ordered stream per topic), so a sample is accepted only as the next one of its
+    sender's stream and within the horizon. It is checked before anything is remembered of it: a
+    rejected sample changes nothing that is accepted next (a stray sample stamped ahead used to
+    block every later genuine one of its sender). A second, different sample for a step already
+    held is a :class:`ConflictingSample` (another writer on the topic). Memory is bounded by the
+    horizon.
+    """
 
     agent_id: int
     period_ns: int
     horizon: int
     next_step: int = 0
+    conflicts: int = 0
     _parts: dict = field(default_factory=dict)       # k -> {sender: _Parts}
     _topologies: list = field(default_factory=list)  # sorted by from_ns
-    _newest: dict = field(default_factory=dict)      # (sender, kind) -> newest step received
+    _expected: dict = field(default_factory=dict)    # (sender, kind) -> the step its next sample has
 
     def _slot(self, k: int, sender: int, kind: str) -> Optional[_Parts]:
         """The slot for a sample, None for one that is simply no longer needed."""
-        newest = self._newest.get((sender, kind), -1)
-        if k <= newest:
-            raise RejectedSample(f"{kind} of step {k} from {sender} repeats or precedes step {newest} already received")
-        self._newest[(sender, kind)] = k
+        if k > self.next_step + self.horizon:
+            raise RejectedSample(f"{kind} of step {k} from {sender} is more than {self.horizon} steps ahead of "
+                                 f"step {self.next_step}")
+        expected = self._expected.get((sender, kind), 0)
+        if k > expected:
+            raise RejectedSample(f"{kind} of step {k} from {sender} skips its steps {expected} .. {k - 1}")
+        if k < expected:
+            held = self._parts.get(k, {}).get(sender)
+            if held is None:
+                raise RejectedSample(f"{kind} of step {k} from {sender} repeats one already received")
+            return held   # _fill tells a repeat from a conflicting second writer
+        self._expected[(sender, kind)] = k + 1
         if k < self.next_step:
             # A neighbour whose edge was not in force when that step ran: in order, just unused.
             return None
-        if k > self.next_step + self.horizon:
-            raise RejectedSample(f"sample of step {k} from {sender} is more than {self.horizon} steps ahead")
         return self._parts.setdefault(k, {}).setdefault(sender, _Parts())
+
+    def _fill(self, slot: _Parts, first: str, second: str, a: tuple, b: tuple, k: int, sender: int, kind: str) -> None:
+        held = getattr(slot, first)
+        if held is not None:
+            if (held, getattr(slot, second)) != (a, b):
+                self.conflicts += 1
+                raise ConflictingSample(f"a second, different {kind} of step {k} from {sender}: another writer "
+                                        f"publishes on its topic (the first one received is kept)")
+            raise RejectedSample(f"{kind} of step {k} from {sender} repeats one already received")
+        setattr(slot, first, a)
+        setattr(slot, second, b)
 
     def add_state(self, sender: int, k: int, q: tuple, dq: tuple) -> None:
         slot = self._slot(k, sender, "state")
         if slot is not None:
-            slot.q, slot.dq = q, dq
+            self._fill(slot, "q", "dq", q, dq, k, sender, "state")
 
     def add_estimate(self, sender: int, k: int, r_hat: tuple, v_hat: tuple) -> None:
         slot = self._slot(k, sender, "estimate")
         if slot is not None:
-            slot.r_hat, slot.v_hat = r_hat, v_hat
+            self._fill(slot, "r_hat", "v_hat", r_hat, v_hat, k, sender, "estimate")
 
     def add_leader(self, k: int, q0: tuple, dq0: tuple) -> None:
         slot = self._slot(k, 0, "leader")
         if slot is not None:
-            slot.q, slot.dq, slot.r_hat, slot.v_hat = q0, dq0, q0, dq0
+            self._fill(slot, "q", "dq", q0, dq0, k, 0, "leader sample")
+            slot.r_hat, slot.v_hat = q0, dq0
 
     def add_topology(self, topo: Topology) -> None:
         self._topologies = [t for t in self._topologies if t.from_ns != topo.from_ns] + [topo]

@@ -85,6 +85,24 @@ def _baseline(rec: Recording) -> Optional[Recording]:
     return None
 
 
+def published_not_recorded(run_dir: Path, counts: dict) -> list[str]:
+    """Where the nodes' own reports (DIR/reports/*.json) say they published more than the bag
+    holds: after a SIGKILL of the launcher nobody else compared them."""
+    published: dict[str, int] = {}
+    for path in sorted((Path(run_dir) / "reports").glob("*.json")):
+        if path.stem == "recorder":
+            continue
+        try:
+            doc = json.loads(path.read_text())
+        except (OSError, ValueError):
+            continue
+        for topic, n in doc.get("published", {}).items():
+            if isinstance(n, int):
+                published[topic] = published.get(topic, 0) + n
+    return [f"{topic}: the nodes published {n} messages, the bag holds {counts.get(topic, 0)}"
+            for topic, n in sorted(published.items()) if counts.get(topic, 0) < n]
+
+
 def analyse(run_dir: Path, expect_scenario: Optional[str] = None, figures: bool = True) -> dict:
     """Read the bag of ``run_dir``, write ``run_dir/report/`` and return the metrics document."""
     rec = read_recording(Path(run_dir), expect_scenario)
@@ -94,7 +112,7 @@ def analyse(run_dir: Path, expect_scenario: Optional[str] = None, figures: bool 
     doc = metrics(rec.traj, rec.scenario, rec.mode, base)
     doc["per_agent"] = per_agent(rec)
     doc["messages"] = dict(sorted(rec.counts.items()))
-    doc["problems"] = rec.problems
+    doc["problems"] = rec.problems + published_not_recorded(run_dir, rec.counts)
     doc["truncated"] = rec.truncated
     doc["baseline_run"] = str(base_rec.run_dir) if base_rec else None
     doc["wall_time_s"] = rec.wall_s

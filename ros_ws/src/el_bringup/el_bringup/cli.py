@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import subprocess
 import sys
@@ -19,17 +20,40 @@ from el_analysis.report import analyse, compare
 from el_bringup import bench, demo
 from el_bringup.console import print_claims, print_run
 from el_bringup.launcher import MODES, LaunchError, RunOptions, run
+from el_bringup.processes import MAX_DOMAIN_ID
 from el_bringup.project import Project, ProjectNotFound, locate
 from el_experiment import gains as gt
 from el_experiment.gain_design import GainDesignError, graph_quantities
 from el_experiment.reference import reference_run
 from el_experiment.scenario import Scenario, ScenarioError, load_scenario
-from el_recorder.bag import recover
+from el_recorder.bag import BagError, recover
 
 
 def _load(project: Project, arg: str, duration: Optional[float] = None) -> Scenario:
     sc = load_scenario(project.scenario_path(arg))
-    return sc.with_duration(duration) if duration else sc
+    return sc.with_duration(duration) if duration is not None else sc
+
+
+def _duration(text: str) -> float:
+    """--duration: a positive, finite number of seconds (the scenario then checks the grid)."""
+    try:
+        x = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number of seconds") from None
+    if not (math.isfinite(x) and x > 0):
+        raise argparse.ArgumentTypeError(f"must be a positive, finite number of seconds, got {text!r}")
+    return x
+
+
+def _domain_id(text: str) -> int:
+    """--domain-id: a ROS_DOMAIN_ID this project may use (0..101)."""
+    try:
+        x = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if not 0 <= x <= MAX_DOMAIN_ID:
+        raise argparse.ArgumentTypeError(f"must be in 0..{MAX_DOMAIN_ID}, got {x}")
+    return x
 
 
 def cmd_reference(project: Project, args) -> int:
@@ -157,7 +181,11 @@ def cmd_recover(project: Project, args) -> int:
     if dst.exists():
         print(f"error: {dst} exists already", file=sys.stderr)
         return 2
-    res = recover(src, dst)
+    try:
+        res = recover(src, dst)
+    except BagError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     print(f"recovered {res['messages']} messages from {src} into {dst}"
           + (f"; the file ends with damage: {res['problem']}" if res["problem"] else ""))
     for topic, n in sorted(res["per_topic"].items()):
@@ -183,13 +211,20 @@ def cmd_run(project: Project, args) -> int:
     return result.exit_code
 
 
+class _Parser(argparse.ArgumentParser):
+    """Bad arguments get one line, naming the argument (not the whole usage)."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see '{self.prog} --help')\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="el", description="EL leader-tracking network on ROS 2.")
-    sub = p.add_subparsers(dest="command", required=True)
+    p = _Parser(prog="el", description="EL leader-tracking network on ROS 2.")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
     s = sub.add_parser("reference", help="run a scenario in one process (the reference run)")
     s.add_argument("scenario")
     s.add_argument("--out")
-    s.add_argument("--duration", type=float)
+    s.add_argument("--duration", type=_duration)
     s.set_defaults(func=cmd_reference)
     s = sub.add_parser("check", help="check a scenario file and print what it describes")
     s.add_argument("scenario")
@@ -206,12 +241,12 @@ def build_parser() -> argparse.ArgumentParser:
     sub.add_parser("test", help="run the test suite (--quick: the pure tier; other arguments go to pytest)")
     s = sub.add_parser("demo", help="run the three paper scenarios and print their claims")
     s.add_argument("--out", default=None)
-    s.add_argument("--duration", type=float)
+    s.add_argument("--duration", type=_duration)
     s.add_argument("--mode", choices=(*MODES, "reference"), default="lockstep")
     s.set_defaults(func=cmd_demo)
     s = sub.add_parser("bench", help="benchmarks: " + " | ".join(bench.BENCHMARKS))
     s.add_argument("what", nargs="?", default="all", choices=bench.BENCHMARKS)
-    s.add_argument("--duration", type=float)
+    s.add_argument("--duration", type=_duration)
     s.set_defaults(func=cmd_bench)
     s = sub.add_parser("analyze", help="metrics, figures and a report from a run's bag (RUN_DIR/report/)")
     s.add_argument("run_dir")
@@ -225,8 +260,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("scenario")
     s.add_argument("--out", help="run directory (default runs/<scenario>-<mode>-<date>-<time>, new for every run)")
     s.add_argument("--mode", choices=MODES, default="lockstep")
-    s.add_argument("--duration", type=float, help="cut the scenario to S seconds")
-    s.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID (default: a free one)")
+    s.add_argument("--duration", type=_duration, help="cut the scenario to S seconds")
+    s.add_argument("--domain-id", type=_domain_id, help="ROS_DOMAIN_ID 0..101 (default: a free one)")
     s.add_argument("--nodes", help="comma-separated node names to start here (default: all)")
     s.add_argument("--network", action="store_true", help="let DDS discover beyond localhost")
     s.add_argument("--no-record", action="store_true", help="do not start the recorder")
@@ -239,6 +274,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     try:
         project = locate()
+        if argv in ([], ["help"]):
+            build_parser().print_help()
+            return 0
         if argv[:1] == ["test"]:
             # Everything after 'test' goes to pytest untouched (-x, -k EXPR, ...).
             return cmd_test(project, argv[1:])

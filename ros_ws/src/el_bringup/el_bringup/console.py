@@ -20,6 +20,11 @@ def print_run(sc, result: RunResult) -> None:
     """The end of a distributed run: lost messages, wall time, real-time factor, claims."""
     for topic, (sent, kept) in result.lost.items():
         print(f"error: the bag lost messages on {topic}: {sent} published, {kept} recorded", file=sys.stderr)
+    if result.launch.interrupted:
+        print(f"{sc.name}: interrupted; the bag in {result.out / 'bag'} is complete up to the stop"
+              + ("" if result.lost else " (every published message is in it)"), file=sys.stderr)
+    for line in result.rate_problems:
+        print(f"warning: the run did not hold its realtime rate: {line}", file=sys.stderr)
     doc = result.metrics
     if doc is None:
         return

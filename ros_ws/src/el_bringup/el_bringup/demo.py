@@ -32,7 +32,7 @@ def demo(mode: str = "lockstep", duration_s: Optional[float] = None, out: Option
     rc = 0
     for name in PAPER_SCENARIOS:
         sc = load_scenario(project.scenarios / f"{name}.yaml")
-        if duration_s:
+        if duration_s is not None:
             sc = sc.with_duration(duration_s)
         if mode == "reference":
             doc = reference_run(sc, out / name, note=_note)

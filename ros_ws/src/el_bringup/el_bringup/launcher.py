@@ -9,6 +9,7 @@ by hand.
 from __future__ import annotations
 
 import json
+import math
 import shutil
 import signal
 import sys
@@ -47,7 +48,8 @@ class RunOptions:
     nodes
         Names of the nodes to start here (the others run elsewhere); None starts all.
     network
-        Let DDS discover beyond this host.
+        Let DDS reach beyond this host (config/fastdds_network.xml); by default every socket
+        of every node is bound to loopback (config/fastdds.xml).
     record
         Start the recorder (the bag in DIR/bag).
     stall_timeout_s
@@ -91,6 +93,7 @@ class RunResult:
     launch: LaunchSummary
     metrics: Optional[dict] = None
     lost: dict = field(default_factory=dict)
+    rate_problems: list = field(default_factory=list)
 
     @property
     def exit_code(self) -> int:
@@ -122,14 +125,18 @@ def _check_writable(bag_dir: Path) -> None:
 
 
 def _progress(out: Path, sc: Scenario) -> Optional[float]:
-    """Simulated time reached by the slowest agent, from the agents' progress files."""
+    """Simulated time reached by the slowest agent, from the agents' progress files (written
+    whole and renamed by each agent); None while one of them has none."""
     ts = []
     for a in sc.agents:
         p = out / "samples" / f"agent_{a.agent_id}.progress"
         try:
-            ts.append(float(p.read_text() or "nan"))
+            t = float(p.read_text())
         except (OSError, ValueError):
             return None
+        if not math.isfinite(t):
+            return None
+        ts.append(t)
     return min(ts) if ts else None
 
 
@@ -151,10 +158,10 @@ def launch(sc: Scenario, out: Path, options: RunOptions = RunOptions()) -> Launc
             raise LaunchError(f"--nodes: unknown node(s) {sorted(unknown)}; this run has "
                               f"{[s.name for s in specs]}")
         specs = [s for s in specs if s.name in options.nodes]
-    profile = options.fastdds_profile or locate().fastdds_profile
+    profile = options.fastdds_profile or locate().fastdds_profile(options.network)
     lease = DomainLease(options.domain_id)
     say: Callable[..., None] = (lambda *a: None) if options.quiet else (lambda *a: print(*a, flush=True))
-    procs = NodeProcesses(out, ros_env(lease.domain_id, profile, options.network))
+    procs = NodeProcesses(out, ros_env(lease.domain_id, profile))
     say(f"{sc.name}: {options.mode} run of {sc.duration_s:g} s on ROS_DOMAIN_ID={lease.domain_id} "
         f"({len(specs)} nodes) -> {out}")
     interrupted = False
@@ -174,16 +181,20 @@ def launch(sc: Scenario, out: Path, options: RunOptions = RunOptions()) -> Launc
         tty = sys.stdout.isatty() and not options.quiet
         while not procs.all_done(but=(RECORDER,)):
             if interrupted:
-                say("interrupted: stopping every node")
-                procs.stop()
-                return LaunchSummary(True, lease.domain_id)
+                say("interrupted: stopping every node (each sends its last samples first)")
+                # The recorder keeps recording until the others have left (at most its grace).
+                procs.stop(timeouts=(8.0, 3.0))
+                return LaunchSummary(True, lease.domain_id, time.monotonic() - t0)
             bad = procs.failed()
             if bad:
                 rc = procs.children[bad].returncode
                 procs.stop()
-                raise LaunchError(f"node {bad} died (exit code {rc}); last lines of {procs.logs[bad]}:\n"
-                                  f"{procs.tail(bad)}")
+                reason = procs.error_line(bad)
+                raise LaunchError(f"node {bad} died (exit code {rc})" + (f": {reason[7:]}" if reason else "")
+                                  + f"; last lines of {procs.logs[bad]}:\n{procs.tail(bad)}")
             progress = _progress(out, sc)
+            if progress is None:
+                progress = last_progress  # not every agent has written yet: no news, not a change
             if progress != last_progress:
                 last_progress, last_change = progress, time.monotonic()
                 if first_moving is None and progress:
@@ -217,8 +228,9 @@ def launch(sc: Scenario, out: Path, options: RunOptions = RunOptions()) -> Launc
             print()
         bad = procs.failed()
         if bad:
-            raise LaunchError(f"node {bad} exited with code {procs.children[bad].returncode}; last lines:\n"
-                              f"{procs.tail(bad)}")
+            reason = procs.error_line(bad)
+            raise LaunchError(f"node {bad} exited with code {procs.children[bad].returncode}"
+                              + (f": {reason[7:]}" if reason else "") + f"; last lines:\n{procs.tail(bad)}")
         res = LaunchSummary(False, lease.domain_id, wall)
         if first_moving is not None and wall > first_moving[0]:
             res.startup_s = first_moving[0]
@@ -270,6 +282,26 @@ def _realtime_reports(sc: Scenario, out: Path) -> dict:
     return rep
 
 
+RATE_HELD_FRACTION = 0.95   # realtime: a node held its rate when it ran this share of the asked ticks...
+LATE_STEPS_FRACTION = 0.05  # ...and at most this share of its steps ran more than a period late
+
+
+def realtime_rate_problems(reports: dict) -> list[str]:
+    """One line per agent that did not hold its realtime rate, with the rate it achieved."""
+    out = []
+    for name, rep in sorted(reports.items()):
+        rt = rep.get("realtime")
+        if not rt:
+            out.append(f"{name}: no realtime timing reported")
+            continue
+        late = rt.get("late_steps_fraction", 0.0)
+        if rt["achieved_rate_hz"] < RATE_HELD_FRACTION * rt["asked_rate_hz"] or late > LATE_STEPS_FRACTION:
+            out.append(f"{name}: {rt['achieved_rate_hz']:.0f} Hz of {rt['asked_rate_hz']:.0f} Hz asked, "
+                       f"{100 * late:.0f} % of steps more than a period late (p99 lateness "
+                       f"{rt['lateness_p99_ms']:.1f} ms)")
+    return out
+
+
 def run(sc: Scenario, out: Optional[Path] = None, options: RunOptions = RunOptions()) -> RunResult:
     """Run the scenario as a distributed system and measure it.
 
@@ -280,11 +312,9 @@ def run(sc: Scenario, out: Optional[Path] = None, options: RunOptions = RunOptio
     out = Path(out) if out is not None else default_run_dir(sc, options.mode)
     summary = launch(sc, out, options)
     result = RunResult(out, summary)
-    if summary.interrupted:
-        return result
     if (out / "reports" / f"{RECORDER}.json").exists() and not options.nodes:
         result.lost = message_shortfall(out)
-    if options.nodes:
+    if summary.interrupted or options.nodes:
         return result
     traj = collect_trajectories(sc, out)
     note = None if options.quiet else (lambda text: print(f"  ({text})", file=sys.stderr))
@@ -292,6 +322,10 @@ def run(sc: Scenario, out: Optional[Path] = None, options: RunOptions = RunOptio
     doc["wall_time_s"] = summary.wall_s
     doc["real_time_factor"] = sc.duration_s / summary.wall_s
     doc["realtime"] = _realtime_reports(sc, out) if options.mode == "realtime" else None
+    if doc["realtime"] is not None:
+        result.rate_problems = realtime_rate_problems(doc["realtime"])
+        doc["realtime_rate_held"] = not result.rate_problems
+        doc["realtime_rate_problems"] = result.rate_problems
     write_metrics(doc, out)
     result.metrics = doc
     return result

@@ -1,10 +1,11 @@
-"""Which nodes a run has and the parameters of each, derived from the scenario (no ROS here)."""
+"""Which nodes a run has and the parameters of each, derived from the scenario."""
 from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
 
 from el_experiment.scenario import Scenario
+from el_msgs_shim.conventions import LOCKSTEP_WINDOW
 from el_topology.graphs import format_graph
 
 RECORDER = "recorder"
@@ -43,16 +44,18 @@ def node_specs(sc: Scenario, mode: str, out: Path, record: bool) -> list[NodeSpe
         common, communication_period_s=sc.period_s, agent_ids=list(ids),
         # Every agent listens to the leader: in lockstep its samples pace every step.
         expected_subscribers=len(ids) + extra,
-        expected_clock_subscribers=1 + extra, wait_for_recorder=record and mode == "lockstep",
+        expected_clock_subscribers=1 + extra, wait_for_recorder=record and mode == "lockstep", window=LOCKSTEP_WINDOW,
         **{"trajectory.offset": list(tr.offset), "trajectory.amplitude": amps or [0.0],
            "trajectory.frequency": freqs or [0.0], "trajectory.phase": phases or [0.0],
            "trajectory.joint": joints or [0]},
         report_path=str(out / "reports" / "leader.json"))))
+    # The topology manager announces this schedule; every agent checks each announcement against it.
+    schedule = dict(sensing_graphs=[format_graph(g) for g in topo.sensing],
+                    estimate_graphs=[format_graph(g) for g in topo.estimate], switch_period_s=topo.period_ns / 1e9,
+                    switch_order=list(topo.order), switch_start_s=topo.start_ns / 1e9,
+                    outages=[f"{o.family} {o.start_ns / 1e9!r} {o.end_ns / 1e9!r}" for o in topo.outages] or [""])
     specs.append(NodeSpec("topology_manager", "el_topology.topology_node", dict(
-        common, n_followers=len(ids), sensing_graphs=[format_graph(g) for g in topo.sensing],
-        estimate_graphs=[format_graph(g) for g in topo.estimate], switch_period_s=topo.period_ns / 1e9,
-        switch_order=list(topo.order), switch_start_s=topo.start_ns / 1e9,
-        outages=[f"{o.family} {o.start_ns / 1e9!r} {o.end_ns / 1e9!r}" for o in topo.outages] or [""],
+        common, n_followers=len(ids), **schedule,
         expected_subscribers=len(ids) + extra, report_path=str(out / "reports" / "topology_manager.json"))))
     for a in sc.agents:
         i = a.agent_id
@@ -71,7 +74,8 @@ def node_specs(sc: Scenario, mode: str, out: Path, record: bool) -> list[NodeSpe
             **{"disturbance.amplitude": list(a.disturbance.amplitude),
                "disturbance.frequency": list(a.disturbance.frequency),
                "disturbance.phase": list(a.disturbance.phase)},
-            n_followers=len(ids), sensing_sources=sens or [0], estimate_sources=est or [0],
+            n_followers=len(ids), sensing_sources=sens or [0], estimate_sources=est or [0], **schedule,
+            window=LOCKSTEP_WINDOW,
             # The state topic is also read by the leader (lockstep pace, realtime start barrier);
             # both topics by the recorder.
             expected_state_subscribers=state_listeners + 1 + extra,

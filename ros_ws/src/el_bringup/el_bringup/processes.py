@@ -20,7 +20,9 @@ import yaml
 from el_bringup.nodes import NodeSpec
 
 DOMAIN_LOCK_DIR = Path("/tmp/el-ros-domains")
-SAFE_DOMAINS = range(1, 102)
+MAX_DOMAIN_ID = 101
+# Domain 0 is every ROS 2 install's default: a run never picks it by itself.
+SAFE_DOMAINS = range(1, MAX_DOMAIN_ID + 1)
 PR_SET_PDEATHSIG = 1
 
 
@@ -33,6 +35,8 @@ class DomainLease:
     and tests never share a domain. ``domain_id=None`` picks a free one at random."""
 
     def __init__(self, domain_id: Optional[int] = None) -> None:
+        if domain_id is not None and not 0 <= domain_id <= MAX_DOMAIN_ID:
+            raise LaunchError(f"ROS_DOMAIN_ID must be in 0..{MAX_DOMAIN_ID}, got {domain_id}")
         DOMAIN_LOCK_DIR.mkdir(parents=True, exist_ok=True)
         candidates = [domain_id] if domain_id is not None else random.sample(list(SAFE_DOMAINS), len(SAFE_DOMAINS))
         for d in candidates:
@@ -52,15 +56,18 @@ class DomainLease:
             self._fh = None
 
 
-def ros_env(domain_id: int, fastdds_profile: Path, network: bool = False) -> dict:
-    """The environment of every node: its domain, discovery range and Fast DDS profile."""
+def ros_env(domain_id: int, fastdds_profile: Path) -> dict:
+    """The environment of every node: its domain and its Fast DDS profile.
+
+    The profile decides what the nodes reach (config/fastdds.xml: loopback and shared memory
+    only; fastdds_network.xml: every interface). The discovery range stays at its default,
+    SUBNET: LOCALHOST would make the rmw open sockets on every interface again (measured). A
+    user's own FASTRTPS_DEFAULT_PROFILES_FILE wins.
+    """
     env = dict(os.environ)
     env["ROS_DOMAIN_ID"] = str(domain_id)
-    if not network:
-        env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env.pop("ROS_AUTOMATIC_DISCOVERY_RANGE", None)
     env.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
-    # A 50 ms heartbeat instead of 3 s, so that a node's wait for its last acknowledgements
-    # ends in tens of ms (config/fastdds.xml says why); a user's own profile file wins.
     env.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(fastdds_profile))
     env["PYTHONUNBUFFERED"] = "1"
     return env
@@ -102,6 +109,14 @@ class NodeProcesses:
             return "\n".join(self.logs[name].read_text(errors="replace").splitlines()[-lines:])
         except OSError:
             return "(no log)"
+
+    def error_line(self, name: str) -> Optional[str]:
+        """The first line of the node's log that states an error ("error: ..."), if any."""
+        try:
+            text = self.logs[name].read_text(errors="replace")
+        except OSError:
+            return None
+        return next((ln for ln in text.splitlines() if ln.startswith("error: ")), None)
 
     def failed(self) -> Optional[str]:
         """The first node that exited with a non-zero code, if any."""

@@ -68,9 +68,9 @@ class Project:
             return self.scenarios / f"{name_or_path}.yaml"
         return p
 
-    @property
-    def fastdds_profile(self) -> Path:
-        return self.config / "fastdds.xml"
+    def fastdds_profile(self, network: bool = False) -> Path:
+        """Loopback only (the default), or every interface with ``network``."""
+        return self.config / ("fastdds_network.xml" if network else "fastdds.xml")
 
 
 class ProjectNotFound(RuntimeError):

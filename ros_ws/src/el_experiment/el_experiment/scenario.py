@@ -7,11 +7,14 @@ from __future__ import annotations
 
 import math
 import random
+import re
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Optional
 
 import yaml
+
+from el_params import MAX_AGENTS, MAX_SAMPLES, MAX_SCENARIO_BYTES, MAX_SUBSTEPS, RANGES
 
 from el_agent.controller import ControllerGains
 from el_agent.dynamics import GRAVITY, ModelError, TwoLinkArm
@@ -90,9 +93,13 @@ class Scenario:
 
     def with_duration(self, duration_s: float) -> "Scenario":
         """The same experiment cut to (or extended to) ``duration_s`` [s]."""
+        why = RANGES["duration_s"].reason(duration_s)
+        if why is not None:
+            raise ScenarioError(self.source, "duration_s", why)
         ns = _seconds_to_ns(duration_s, self.source, "duration_s")
         if ns <= 0 or ns % self.period_ns:
             raise ScenarioError(self.source, "duration_s", f"{duration_s} s is not a positive multiple of the period")
+        _check_samples(self.source, ns // self.period_ns, len(self.agents))
         raw = dict(self.raw, duration_s=duration_s)
         return replace(self, duration_ns=ns, raw=raw)
 
@@ -137,6 +144,17 @@ class _Checker:
             raise self.fail(field, f"must not be negative, got {value!r}")
         return x
 
+    def ranged(self, value: Any, field: str, key: str) -> float:
+        """A number within the shared range ``el_params.RANGES[key]``."""
+        x = self.number(value, field)
+        why = RANGES[key].reason(x)
+        if why is not None:
+            raise self.fail(field, why)
+        return x
+
+    def ranged_vector(self, value: Any, field: str, key: str, length: int = 2) -> tuple[float, ...]:
+        return tuple(self.ranged(v, f"{field}[{k}]", key) for k, v in enumerate(self.vector(value, field, length)))
+
     def vector(self, value: Any, field: str, length: int) -> tuple[float, ...]:
         if not isinstance(value, (list, tuple)):
             raise self.fail(field, f"must be a list of {length} numbers, got {value!r}")
@@ -159,19 +177,85 @@ def _seconds_to_ns(seconds: float, source: str, field: str) -> int:
     return ns
 
 
-def load_scenario(path: str | Path) -> Scenario:
+class _ScenarioYamlLoader(yaml.CSafeLoader if yaml.__with_libyaml__ else yaml.SafeLoader):
+    """PyYAML's safe loader with YAML 1.2 numbers: 1e-4 and 1.0e9 are floats (YAML 1.1 wants a
+    dot and a signed exponent, so users' ordinary numbers came back as strings)."""
+
+
+_ScenarioYamlLoader.yaml_implicit_resolvers = {
+    key: [(tag, rx) for tag, rx in resolvers if tag != "tag:yaml.org,2002:float"]
+    for key, resolvers in yaml.SafeLoader.yaml_implicit_resolvers.items()}
+_ScenarioYamlLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"""^(?:[-+]?(?:\.[0-9]+|[0-9]+(?:\.[0-9]*)?)(?:[eE][-+]?[0-9]+)?
+                |[-+]?\.(?:inf|Inf|INF)|\.(?:nan|NaN|NAN))$""", re.X),
+    list("-+0123456789."))
+# Integers keep their resolver; a plain 12 must stay an int, so the float pattern is tried after it.
+MAX_YAML_DEPTH = 32
+
+
+def _yaml_one_line(exc: yaml.YAMLError) -> str:
+    mark = getattr(exc, "problem_mark", None)
+    where = f" (line {mark.line + 1}, column {mark.column + 1})" if mark is not None else ""
+    return f"{getattr(exc, 'problem', None) or exc}{where}".replace("\n", " ")
+
+
+def parse_scenario_text(text: str, source: str, default_name: str = "scenario") -> "Scenario":
+    """Parse a scenario's YAML text with bounded cost, then check it (:func:`parse_scenario`).
+
+    Refused before any object is built: text over MAX_SCENARIO_BYTES, an alias (a YAML alias
+    can repeat a subtree exponentially: 2 kB took 5.5 GB), nesting deeper than MAX_YAML_DEPTH.
+    """
+    if len(text) > MAX_SCENARIO_BYTES:
+        raise ScenarioError(source, "(file)", f"is {len(text)} characters long; a scenario is at most "
+                            f"{MAX_SCENARIO_BYTES}")
+    if "\0" in text:
+        raise ScenarioError(source, "(file)", "contains a NUL character: not a text file")
+    try:
+        depth = 0
+        for event in yaml.parse(text, Loader=_ScenarioYamlLoader):
+            if isinstance(event, yaml.AliasEvent):
+                raise ScenarioError(source, "(file)", f"uses the YAML alias *{event.anchor}; scenarios allow no "
+                                    "anchors or aliases")
+            if isinstance(event, (yaml.SequenceStartEvent, yaml.MappingStartEvent)):
+                depth += 1
+                if depth > MAX_YAML_DEPTH:
+                    raise ScenarioError(source, "(file)", f"nests deeper than {MAX_YAML_DEPTH} levels")
+            elif isinstance(event, (yaml.SequenceEndEvent, yaml.MappingEndEvent)):
+                depth -= 1
+        data = yaml.load(text, Loader=_ScenarioYamlLoader)
+    except yaml.YAMLError as exc:
+        raise ScenarioError(source, "(file)", f"is not valid YAML: {_yaml_one_line(exc)}") from None
+    return parse_scenario(data, source, default_name=default_name)
+
+
+def load_scenario(path: str | Path) -> "Scenario":
     """Read and check a scenario file; raises :class:`ScenarioError` naming file and field."""
     path = Path(path)
     source = str(path)
     try:
-        text = path.read_text()
+        with open(path, "rb") as fh:
+            raw = fh.read(MAX_SCENARIO_BYTES + 1)
     except OSError as exc:
-        raise ScenarioError(source, "(file)", f"cannot be read: {exc.strerror or exc}") from exc
+        raise ScenarioError(source, "(file)", f"cannot be read: {exc.strerror or exc}") from None
+    if len(raw) > MAX_SCENARIO_BYTES:
+        raise ScenarioError(source, "(file)", f"is larger than {MAX_SCENARIO_BYTES} bytes; a scenario is a short "
+                            "text file")
     try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise ScenarioError(source, "(file)", f"is not valid YAML: {exc}") from exc
-    return parse_scenario(data, source, default_name=path.stem)
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(source, "(file)", f"is not UTF-8 text (byte {exc.start} is 0x{raw[exc.start]:02x})") \
+            from None
+    return parse_scenario_text(text, source, default_name=path.stem)
+
+
+NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
+
+
+def _check_samples(source: str, steps: int, agents: int) -> None:
+    if steps * agents > MAX_SAMPLES:
+        raise ScenarioError(source, "duration_s", f"{steps} steps of {agents} agents are {steps * agents} samples; "
+                            f"a run keeps every sample in memory and holds at most {MAX_SAMPLES}")
 
 
 def parse_scenario(data: Any, source: str = "<scenario>", default_name: str = "scenario") -> Scenario:
@@ -179,29 +263,34 @@ def parse_scenario(data: Any, source: str = "<scenario>", default_name: str = "s
     c = _Checker(source)
     data = c.mapping(data, "", TOP_KEYS, {"duration_s", "communication_period_s", "physics_step_s",
                                            "controller", "observer", "leader"})
-    name = str(data.get("name", default_name))
-    duration = c.number(data["duration_s"], "duration_s", positive=True)
-    period = c.number(data["communication_period_s"], "communication_period_s", positive=True)
-    physics = c.number(data["physics_step_s"], "physics_step_s", positive=True)
-    gravity = c.number(data.get("gravity", GRAVITY), "gravity", nonneg=True)
+    name = data.get("name", default_name)
+    if not isinstance(name, str) or not NAME.match(name) or ".." in name:
+        raise c.fail("name", f"must be 1-64 letters, digits, '_', '-' or '.' (it names the run directory), got "
+                     f"{name!r}")
+    duration = c.ranged(data["duration_s"], "duration_s", "duration_s")
+    period = c.ranged(data["communication_period_s"], "communication_period_s", "communication_period_s")
+    physics = c.ranged(data["physics_step_s"], "physics_step_s", "physics_step_s")
+    gravity = c.ranged(data.get("gravity", GRAVITY), "gravity", "gravity")
     period_ns = _seconds_to_ns(period, source, "communication_period_s")
     physics_ns = _seconds_to_ns(physics, source, "physics_step_s")
     duration_ns = _seconds_to_ns(duration, source, "duration_s")
     if period_ns % physics_ns:
         raise c.fail("physics_step_s", f"{physics} s does not divide the communication period {period} s")
+    if period_ns // physics_ns > MAX_SUBSTEPS:
+        raise c.fail("physics_step_s", f"{physics} s is more than {MAX_SUBSTEPS} physics steps per period")
     if duration_ns % period_ns:
         raise c.fail("duration_s", f"{duration} s is not a whole number of communication periods ({period} s)")
 
     ctl = c.mapping(data["controller"], "controller", {"mu", "eta", "beta", "epsilon"}, {"mu", "eta", "beta"})
     eps = ctl.get("epsilon")
     controller = ControllerGains(
-        mu=c.number(ctl["mu"], "controller.mu", positive=True),
-        eta=c.number(ctl["eta"], "controller.eta", positive=True),
-        beta=c.number(ctl["beta"], "controller.beta", positive=True),
-        epsilon=None if eps is None else c.number(eps, "controller.epsilon", positive=True))
+        mu=c.ranged(ctl["mu"], "controller.mu", "mu"),
+        eta=c.ranged(ctl["eta"], "controller.eta", "eta"),
+        beta=c.ranged(ctl["beta"], "controller.beta", "beta"),
+        epsilon=None if eps is None else c.ranged(eps, "controller.epsilon", "epsilon"))
     obs = c.mapping(data["observer"], "observer", {"omega1", "omega2"}, {"omega1", "omega2"})
-    observer = ObserverGains(c.number(obs["omega1"], "observer.omega1", positive=True),
-                             c.number(obs["omega2"], "observer.omega2", positive=True))
+    observer = ObserverGains(c.ranged(obs["omega1"], "observer.omega1", "omega1"),
+                             c.ranged(obs["omega2"], "observer.omega2", "omega2"))
     leader_spec = data["leader"]
     leader = _parse_leader(c, leader_spec)
 
@@ -215,7 +304,8 @@ def parse_scenario(data: Any, source: str = "<scenario>", default_name: str = "s
         agents = _parse_agents(c, data["agents"], gravity)
         sensing, estimate = _parse_graphs(c, data.get("graphs"), len(agents), {a.agent_id for a in agents})
 
-    topology = _parse_switching(c, data, sensing, estimate, duration_ns)
+    _check_samples(source, duration_ns // period_ns, len(agents))
+    topology = _parse_switching(c, data, sensing, estimate, duration_ns, period_ns)
     expect = tuple(c.integer(x, f"expect_claims[{k}]", 1) for k, x in enumerate(data.get("expect_claims", [1, 2, 3])))
     for k, x in enumerate(expect):
         if x > 5:
@@ -254,10 +344,10 @@ def _parse_leader(c: _Checker, spec: Any) -> SumOfSinusoids:
         return paper_trajectory()
     if kind == "constant":
         c.mapping(spec, "leader", {"type", "q"}, {"q"})
-        return constant_pose(c.vector(spec["q"], "leader.q", 2))
+        return constant_pose(c.ranged_vector(spec["q"], "leader.q", "leader.offset"))
     if kind == "sinusoids":
         c.mapping(spec, "leader", {"type", "offset", "components"}, {"components"})
-        offset = c.vector(spec.get("offset", [0.0, 0.0]), "leader.offset", 2)
+        offset = c.ranged_vector(spec.get("offset", [0.0, 0.0]), "leader.offset", "leader.offset")
         comps = spec["components"]
         if not isinstance(comps, list) or len(comps) != 2:
             raise c.fail("leader.components", "must be a list of 2 lists (one per joint) of sinusoids")
@@ -269,9 +359,9 @@ def _parse_leader(c: _Checker, spec: Any) -> SumOfSinusoids:
             for s, item in enumerate(joint):
                 f = f"leader.components[{k}][{s}]"
                 item = c.mapping(item, f, {"amplitude", "frequency", "phase"}, {"amplitude", "frequency"})
-                sins.append(Sinusoid(c.number(item["amplitude"], f + ".amplitude"),
-                                     c.number(item["frequency"], f + ".frequency", nonneg=True),
-                                     c.number(item.get("phase", 0.0), f + ".phase")))
+                sins.append(Sinusoid(c.ranged(item["amplitude"], f + ".amplitude", "leader.amplitude"),
+                                     c.ranged(item["frequency"], f + ".frequency", "leader.frequency"),
+                                     c.ranged(item.get("phase", 0.0), f + ".phase", "leader.phase")))
             joints.append(tuple(sins))
         return SumOfSinusoids(offset, tuple(joints))
     raise c.fail("leader.type", f"unknown trajectory {kind!r} (paper, constant, sinusoids)")
@@ -283,14 +373,16 @@ def _parse_disturbance(c: _Checker, spec: Any, field: str, agent_id: int) -> Sin
     if spec == "paper":
         return SinusoidalDisturbance.paper(agent_id)
     spec = c.mapping(spec, field, {"amplitude", "frequency", "phase"}, {"amplitude", "frequency"})
-    return SinusoidalDisturbance(c.vector(spec["amplitude"], field + ".amplitude", 2),
-                                 c.vector(spec["frequency"], field + ".frequency", 2),
-                                 c.vector(spec.get("phase", [0.0, 0.0]), field + ".phase", 2))
+    return SinusoidalDisturbance(c.ranged_vector(spec["amplitude"], field + ".amplitude", "disturbance.amplitude"),
+                                 c.ranged_vector(spec["frequency"], field + ".frequency", "disturbance.frequency"),
+                                 c.ranged_vector(spec.get("phase", [0.0, 0.0]), field + ".phase", "disturbance.phase"))
 
 
 def _parse_agents(c: _Checker, items: Any, gravity: float) -> list[AgentSpec]:
     if not isinstance(items, list) or not items:
         raise c.fail("agents", "must be a non-empty list of agents")
+    if len(items) > MAX_AGENTS:
+        raise c.fail("agents", f"has {len(items)} agents; at most {MAX_AGENTS} (one OS process each)")
     agents, ids = [], set()
     for k, item in enumerate(items):
         f = f"agents[{k}]"
@@ -300,15 +392,16 @@ def _parse_agents(c: _Checker, items: Any, gravity: float) -> list[AgentSpec]:
             raise c.fail(f + ".id", f"agent id {aid} is used twice")
         ids.add(aid)
         arm_spec = c.mapping(item["arm"], f + ".arm", ARM_KEYS, ARM_KEYS)
-        params = {key: c.number(arm_spec[key], f"{f}.arm.{key}", positive=True) for key in ARM_KEYS}
+        params = {key: c.ranged(arm_spec[key], f"{f}.arm.{key}", "arm") for key in ARM_KEYS}
         try:
             arm = TwoLinkArm(**params, g=gravity)
         except ModelError as exc:
             raise c.fail(f + ".arm", str(exc)) from exc
         agents.append(AgentSpec(
-            agent_id=aid, arm=arm, q0=c.vector(item["q0"], f + ".q0", 2), dq0=c.vector(item["dq0"], f + ".dq0", 2),
-            r_hat0=c.vector(item.get("r_hat0", [0.0, 0.0]), f + ".r_hat0", 2),
-            v_hat0=c.vector(item.get("v_hat0", [0.0, 0.0]), f + ".v_hat0", 2),
+            agent_id=aid, arm=arm, q0=c.ranged_vector(item["q0"], f + ".q0", "q0"),
+            dq0=c.ranged_vector(item["dq0"], f + ".dq0", "dq0"),
+            r_hat0=c.ranged_vector(item.get("r_hat0", [0.0, 0.0]), f + ".r_hat0", "r_hat0"),
+            v_hat0=c.ranged_vector(item.get("v_hat0", [0.0, 0.0]), f + ".v_hat0", "v_hat0"),
             disturbance=_parse_disturbance(c, item.get("disturbance", "paper"), f + ".disturbance", aid)))
     if sorted(ids) != list(range(1, len(ids) + 1)):
         raise c.fail("agents", f"agent ids must be 1..{len(ids)}, got {sorted(ids)}")
@@ -330,7 +423,7 @@ def _parse_edge_list(c: _Checker, edges: Any, field: str, weight: float, n: int,
                 raise c.fail(f"{ef}[{pos}]", f"agent {node} is not one of the scenario's agents {sorted(ids)}")
         if i == 0:
             raise c.fail(ef, f"edge {j}->0 enters the leader; no edge may enter node 0")
-        w = c.number(e[2], ef + "[2]", positive=True) if len(e) == 3 else weight
+        w = c.ranged(e[2], ef + "[2]", "edge_weight") if len(e) == 3 else weight
         out.append(Edge(j, i, w))
     try:
         return Digraph(n, tuple(out))
@@ -342,7 +435,7 @@ def _parse_graphs(c: _Checker, spec: Any, n: int, ids: set[int]) -> tuple[tuple[
     if spec is None:
         raise c.fail("graphs", "required key is missing")
     spec = c.mapping(spec, "graphs", {"weight", "sensing", "estimate"}, {"sensing", "estimate"})
-    weight = c.number(spec.get("weight", 1.0), "graphs.weight", positive=True)
+    weight = c.ranged(spec.get("weight", 1.0), "graphs.weight", "edge_weight")
     families = []
     for family in ("sensing", "estimate"):
         items = spec[family]
@@ -366,11 +459,15 @@ def _parse_graphs(c: _Checker, spec: Any, n: int, ids: set[int]) -> tuple[tuple[
     return sensing, estimate
 
 
-def _parse_switching(c: _Checker, data: dict, sensing, estimate, duration_ns: int) -> TopologySchedule:
+def _parse_switching(c: _Checker, data: dict, sensing, estimate, duration_ns: int,
+                     data_period_ns: int) -> TopologySchedule:
     sw = c.mapping(data.get("switching", {"period_s": 1.0}), "switching", {"period_s", "order", "start_s"},
                    {"period_s"})
-    period_ns = _seconds_to_ns(c.number(sw["period_s"], "switching.period_s", positive=True), c.source,
+    period_ns = _seconds_to_ns(c.ranged(sw["period_s"], "switching.period_s", "switching.period_s"), c.source,
                                "switching.period_s")
+    if period_ns < data_period_ns:
+        raise c.fail("switching.period_s", f"{period_ns / NS_PER_S:g} s is shorter than the communication period "
+                     f"{data_period_ns / NS_PER_S:g} s: agents see the topology only at the sample times")
     order = sw.get("order", list(range(1, len(sensing) + 1)))
     if not isinstance(order, list) or not order:
         raise c.fail("switching.order", "must be a non-empty list of graph indices")
@@ -378,7 +475,7 @@ def _parse_switching(c: _Checker, data: dict, sensing, estimate, duration_ns: in
         c.integer(j, f"switching.order[{k}]", 1)
         if j > len(sensing):
             raise c.fail(f"switching.order[{k}]", f"graph {j} does not exist (there are {len(sensing)})")
-    start_ns = _seconds_to_ns(c.number(sw.get("start_s", 0.0), "switching.start_s", nonneg=True), c.source,
+    start_ns = _seconds_to_ns(c.ranged(sw.get("start_s", 0.0), "switching.start_s", "switching.start_s"), c.source,
                               "switching.start_s")
     outages = []
     items = data.get("outages", [])
@@ -389,8 +486,8 @@ def _parse_switching(c: _Checker, data: dict, sensing, estimate, duration_ns: in
         o = c.mapping(o, f, {"graph", "start_s", "end_s"}, {"graph", "start_s", "end_s"})
         if o["graph"] not in ("sensing", "estimate"):
             raise c.fail(f + ".graph", f"must be 'sensing' (G_A) or 'estimate' (G_B), got {o['graph']!r}")
-        s = c.number(o["start_s"], f + ".start_s", nonneg=True)
-        e = c.number(o["end_s"], f + ".end_s", nonneg=True)
+        s = c.ranged(o["start_s"], f + ".start_s", "outage_time_s")
+        e = c.ranged(o["end_s"], f + ".end_s", "outage_time_s")
         if e <= s:
             raise c.fail(f + ".end_s", f"must be after start_s ({s}), got {e}")
         outages.append(Outage(o["graph"], _seconds_to_ns(s, c.source, f + ".start_s"),
@@ -418,10 +515,17 @@ def _random_tree_graph(rng: random.Random, n: int, weight: float, extra: int) ->
 def _generate(c: _Checker, spec: Any, gravity: float):
     spec = c.mapping(spec, "generate", {"agents", "seed", "graphs", "weight", "extra_edges"}, {"agents", "seed"})
     n = c.integer(spec["agents"], "generate.agents", 1)
+    if n > MAX_AGENTS:
+        raise c.fail("generate.agents", f"{n} agents; at most {MAX_AGENTS} (one OS process each)")
     seed = c.integer(spec["seed"], "generate.seed")
     m = c.integer(spec.get("graphs", 3), "generate.graphs", 1)
-    weight = c.number(spec.get("weight", 5.0), "generate.weight", positive=True)
+    weight = c.ranged(spec.get("weight", 5.0), "generate.weight", "edge_weight")
     extra = c.integer(spec.get("extra_edges", max(1, n // 5)), "generate.extra_edges", 0)
+    m_max, extra_max = 64, n * n
+    if m > m_max:
+        raise c.fail("generate.graphs", f"{m} graphs; at most {m_max}")
+    if extra > extra_max:
+        raise c.fail("generate.extra_edges", f"{extra} extra edges; at most n^2 = {extra_max}")
     rng = random.Random(seed)
     agents = []
     for i in range(1, n + 1):

@@ -22,7 +22,7 @@ from std_msgs.msg import Header
 
 from el_leader.trajectories import Sinusoid, SumOfSinusoids
 from el_msgs_shim import conventions as cv
-from el_msgs_shim.params import ThrottledWarning, declare
+from el_msgs_shim.params import ThrottledWarning, declare, declare_ranged
 from el_msgs_shim.runtime import Finishable, spin_node
 
 
@@ -39,8 +39,8 @@ class LeaderNode(Finishable, Node):
         super().__init__("leader")
         d = lambda *a, **k: declare(self, *a, **k)  # noqa: E731
         self.mode = d("mode", "lockstep", "lockstep (paces simulated time) or realtime (wall clock)")
-        period_s = d("communication_period_s", 1e-3, "Sample period h [s]", 1e-6, 10.0)
-        self.duration_s = d("duration_s", 40.0, "Run length [s]", 0.0, 1e6)
+        period_s = declare_ranged(self, "communication_period_s", 1e-3)
+        self.duration_s = declare_ranged(self, "duration_s", 40.0)
         d("scenario", "", "Scenario file the launcher built these parameters from (information only)")
         offset = d("trajectory.offset", [0.0, 0.0], "Constant part of q0 per joint [rad]")
         amps = d("trajectory.amplitude", [0.0], "Sinusoid amplitudes [rad]")
@@ -77,7 +77,7 @@ class LeaderNode(Finishable, Node):
         self.started = False
         # Lockstep: every sample paces; realtime: sample 0 of each agent is the start barrier.
         self.subs = [self.create_subscription(JointState, cv.state_topic(i),
-                                              lambda m, i=i: self.on_agent(i, m), cv.SAMPLE_QOS, raw=True)
+                                              lambda m, i=i: self.on_agent(i, m), cv.SAMPLE_READER_QOS, raw=True)
                      for i in self.agent_ids]
         self.recorder_k = None
         if self.mode == "lockstep" and self.wait_for_recorder:
@@ -128,7 +128,9 @@ class LeaderNode(Finishable, Node):
         except cv.MessageError as exc:
             self.warn("malformed", f"dropped a message on {cv.state_topic(agent_id)}: {exc}")
             return
-        if k > self.agent_progress[agent_id]:
+        # An agent publishes k = 0, 1, 2, ... in order: only the next one is progress, so a stray
+        # sample stamped ahead cannot make the leader run past what the agents will accept.
+        if k == self.agent_progress[agent_id] + 1:
             self.agent_progress[agent_id] = k
         self.pace()
 
@@ -160,6 +162,9 @@ class LeaderNode(Finishable, Node):
         if k >= self.next_k:
             self.publish(k)
             self.next_k = k + 1
+
+    def stop_publishers(self) -> list:
+        return [p for p in (self.pub, self.clock_pub, self.start_pub) if p is not None]
 
     def on_shutdown(self) -> None:
         doc = {"node": "leader", "published": self.published}

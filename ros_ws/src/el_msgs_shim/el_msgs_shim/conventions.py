@@ -49,12 +49,24 @@ START_FRAME = "wall_clock_epoch"
 # Samples: reliable and deep enough that the lockstep run-ahead (LOCKSTEP_WINDOW steps) never
 # overwrites a sample before every subscriber has taken it.
 LOCKSTEP_WINDOW = 20
+# No genuine lockstep sample is further ahead of a receiver's next step than this (el_agent.inbox).
+LOCKSTEP_HORIZON = LOCKSTEP_WINDOW + 2
 RECORDER_PROGRESS_EVERY = 5  # steps between the recorder's progress reports
 SAMPLE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200, reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.VOLATILE)
-# Topology: a late joiner (ros2 topic echo, a recorder) still learns the graphs in force.
-TOPOLOGY_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
-                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
+# Readers of samples keep all: a flood from a stranger on a sample topic then holds its writer
+# back (reliable flow control) instead of pushing genuine samples out of the queue (measured:
+# 5000 junk samples in 1 s deadlocked a run whose readers kept the last 200).
+SAMPLE_READER_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
+                               durability=DurabilityPolicy.VOLATILE)
+# Topology: a late joiner (ros2 topic echo, a recorder) still learns the graphs in force, and the
+# history holds every update that can be outstanding within the lockstep window (a switch at
+# every period announces up to LOCKSTEP_HORIZON + 1 updates ahead of the slowest agent; the
+# old depth of 10 lost updates and deadlocked such a scenario).
+TOPOLOGY_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=4 * LOCKSTEP_WINDOW + 20,
+                          reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+TOPOLOGY_READER_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
+                                 durability=DurabilityPolicy.TRANSIENT_LOCAL)
 # The realtime start: a node that matches late still learns t = 0.
 START_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.TRANSIENT_LOCAL)

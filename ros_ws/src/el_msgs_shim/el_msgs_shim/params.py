@@ -1,9 +1,16 @@
 """Typed ROS parameter declaration with descriptors, shared by every node."""
 from __future__ import annotations
 
+import sys
 from typing import Any, Optional
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+
+from el_params import RANGES
+
+
+class ParameterRangeError(ValueError):
+    """A node parameter outside the range of el_params (the scenario loader's rule)."""
 
 
 def declare(node, name: str, default: Any, description: str, low: Optional[float] = None,
@@ -21,6 +28,32 @@ def declare(node, name: str, default: Any, description: str, low: Optional[float
                                                             to_value=float(high if high is not None else 1e300),
                                                             step=0.0)]
     return node.declare_parameter(name, default, desc).value
+
+
+def declare_ranged(node, name: str, default: Any, key: Optional[str] = None, length: Optional[int] = None) -> Any:
+    """Declare ``name`` with the description, unit and range of ``el_params.RANGES[key or name]``.
+
+    Scalars carry the range in their descriptor (``ros2 param describe`` shows it, ``ros2 param
+    set`` outside it is refused); arrays are checked entry by entry here, with ``length``
+    entries, and a bad one raises :class:`ParameterRangeError` naming the parameter.
+    """
+    rng = RANGES[key or name]
+    desc = ParameterDescriptor(description=f"{rng.text} [{rng.unit}]" if rng.unit else rng.text)
+    if isinstance(default, float):
+        # ROS ranges are closed: an open lower bound 0 becomes the smallest positive float.
+        low = sys.float_info.min if rng.low_open and rng.low == 0.0 else rng.low
+        desc.floating_point_range = [FloatingPointRange(from_value=float(low), to_value=float(rng.high), step=0.0)]
+    value = node.declare_parameter(name, default, desc).value
+    if isinstance(value, (list, tuple)) or hasattr(value, "__len__"):
+        values = list(value)
+        if length is not None and len(values) != length:
+            raise ParameterRangeError(f"parameter {name}: must have {length} entries, got {len(values)}")
+        why = rng.vector_reason(values)
+    else:
+        why = rng.reason(value)
+    if why is not None:
+        raise ParameterRangeError(f"parameter {name}: {why}")
+    return value
 
 
 class ThrottledWarning:

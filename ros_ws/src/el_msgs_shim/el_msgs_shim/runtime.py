@@ -6,6 +6,7 @@ import time
 
 import rclpy
 from rclpy.duration import Duration
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
 from rclpy.signals import SignalHandlerOptions
@@ -42,6 +43,21 @@ class Finishable:
                 self.finished = True
         self.create_timer(0.005, poll)
 
+    def stop_publishers(self) -> list:
+        """The publishers whose last samples must reach their subscribers before the node leaves
+        on SIGINT/SIGTERM (the recorder above all); nodes override it."""
+        return []
+
+    def on_stop_request(self) -> None:
+        """SIGINT or SIGTERM: finish as at the end of a run, after the acknowledgements (a node
+        that left at once took its last samples with it: measured, 10 leader and clock messages
+        missing from the bag after a SIGINT of the launcher)."""
+        publishers = self.stop_publishers()
+        if publishers:
+            self.finish_after_acks(publishers)
+        else:
+            self.finished = True
+
     def finish_future(self) -> Future:
         fut = getattr(self, "_finish_future", None)
         if fut is None:
@@ -61,13 +77,17 @@ def _stop_on_signals(node, poll_s: float = 0.05) -> None:
     (its lock is not reentrant, and the handler may run while that lock is held).
     """
     requested = []
+    handled = []
 
     def handler(signum, frame):
         requested.append(signum)
 
     def poll():
-        if requested:
-            node.finished = True
+        if len(requested) > 1:
+            node.finished = True   # a second signal: leave now
+        elif requested and not handled:
+            handled.append(True)
+            node.on_stop_request()
 
     node.create_timer(poll_s, poll)
     signal.signal(signal.SIGINT, handler)
@@ -81,7 +101,12 @@ def spin_node(factory, args=None) -> int:
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node = executor = None
     try:
-        node = factory()
+        try:
+            node = factory()
+        except (ValueError, ParameterException) as exc:
+            # A parameter outside its range: one line, not a traceback (the launcher shows the log).
+            print(f"error: {exc}", flush=True)
+            return 2
         _stop_on_signals(node)
         # The events executor (C++ event queue) makes about three times the steps/s of the
         # default executor in lockstep (measured, README 'Speed').
@@ -92,9 +117,8 @@ def spin_node(factory, args=None) -> int:
         # node); with one it sleeps in its event queue.
         while rclpy.ok() and not done.done():
             executor.spin_until_future_complete(done, timeout_sec=1.0)
-        return node.exit_code
     except (KeyboardInterrupt, ExternalShutdownException):
-        return 0
+        pass
     finally:
         if node is not None:
             node.on_shutdown()
@@ -105,3 +129,5 @@ def spin_node(factory, args=None) -> int:
                 executor.shutdown()
             node.destroy_node()
         rclpy.try_shutdown()
+    # After on_shutdown: writing the node's last files can fail too (a full disk).
+    return node.exit_code

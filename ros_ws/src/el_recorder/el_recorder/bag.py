@@ -13,6 +13,8 @@ Layout of ``DIR/``:
 """
 from __future__ import annotations
 
+import errno
+import shutil
 import struct
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -102,6 +104,10 @@ class BagWriter:
         try:
             return action()
         except OSError as exc:
+            if exc.errno == errno.ENOSPC:
+                raise BagError(f"the disk of {self.directory} is full: {self.path} keeps the "
+                               f"{self.message_count} messages written before, up to the last complete chunk; "
+                               f"'scripts/el recover' rebuilds a bag of them once there is room") from exc
             raise BagError(f"writing {self.path} failed: {exc}") from exc
 
     def add_metadata(self, name: str, data: dict) -> None:
@@ -222,20 +228,36 @@ def recover(src: Path, dst_dir: Path) -> dict:
     """Rebuild a complete bag in ``dst_dir`` from what can be read of an unfinished MCAP ``src``
     (a recorder killed with SIGKILL): every complete chunk's schemas, channels and messages.
 
-    Returns ``{"messages": n, "per_topic": {...}, "problem": text or None}``.
+    Refuses (:class:`BagError`) when the disk of ``dst_dir`` has less room than ``src`` takes;
+    writes into ``dst_dir``.partial and renames it at the end, so that a failure leaves nothing
+    that blocks a retry. Returns ``{"messages": n, "per_topic": {...}, "problem": text or None}``.
     """
+    src, dst_dir = Path(src), Path(dst_dir)
+    need = 2 * src.stat().st_size + 1024 * 1024
+    free = shutil.disk_usage(dst_dir.parent).free
+    if free < need:
+        raise BagError(f"the disk of {dst_dir.parent} has {free // 1024} KiB free; recovering {src} needs about "
+                       f"{need // 1024} KiB: make room and run it again")
+    partial = dst_dir.with_name(dst_dir.name + ".partial")
+    shutil.rmtree(partial, ignore_errors=True)
     schemas, channels, messages, _, problem = read_readable(src)
-    out = BagWriter(Path(dst_dir), name=Path(src).stem.rsplit("_", 1)[0] + "_recovered")
-    for ch in channels.values():
-        schema = schemas.get(ch.schema_id)
-        if schema is None:
-            continue
-        qos = yaml.safe_load(ch.metadata.get("offered_qos_profiles", "[]")) or []
-        out.add_topic(ch.topic, schema.name, qos)
-    for m in sorted(messages, key=lambda m: m.log_time):
-        ch = channels.get(m.channel_id)
-        if ch is not None and ch.topic in out.topics:
-            out.write(ch.topic, m.data, m.log_time)
-    out.close()
+    name = src.stem.rsplit("_", 1)[0] + "_recovered"
+    try:
+        out = BagWriter(partial, name=name)
+        for ch in channels.values():
+            schema = schemas.get(ch.schema_id)
+            if schema is None:
+                continue
+            qos = yaml.safe_load(ch.metadata.get("offered_qos_profiles", "[]")) or []
+            out.add_topic(ch.topic, schema.name, qos)
+        for m in sorted(messages, key=lambda m: m.log_time):
+            ch = channels.get(m.channel_id)
+            if ch is not None and ch.topic in out.topics:
+                out.write(ch.topic, m.data, m.log_time)
+        out.close()
+        partial.replace(dst_dir)
+    except OSError:
+        shutil.rmtree(partial, ignore_errors=True)
+        raise
     return {"messages": out.message_count, "per_topic": {t.name: t.count for t in out.topics.values()},
             "problem": problem}

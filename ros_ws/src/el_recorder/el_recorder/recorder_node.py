@@ -72,6 +72,8 @@ class RecorderNode(Finishable, Node):
         self.published = {RECORDER_PROGRESS_TOPIC: 0}
         self.seen_publishers = False
         self.alone_since = None
+        self.stop_deadline = None
+        self.last_rx = 0.0
         self.create_timer(discovery_s, self.discover)
         self.create_timer(min(flush_s, 0.1), self.flush_if_due)
 
@@ -93,9 +95,15 @@ class RecorderNode(Finishable, Node):
         elif self.seen_publishers:
             now = time.monotonic()
             self.alone_since = self.alone_since or now
-            if now - self.alone_since >= self.idle_grace_s:
+            # Messages the writers left behind in the readers' queues are still being taken (a
+            # backlog after a flood): close only once none has come for the grace period.
+            if now - max(self.alone_since, self.last_rx) >= self.idle_grace_s:
                 self.get_logger().info("every publisher is gone: closing the bag")
                 self.finished = True
+        if self.stop_deadline is not None and time.monotonic() > self.stop_deadline:
+            self.get_logger().info(f"asked to stop and publishers still there after {STOP_GRACE_S:g} s: "
+                                   "closing the bag")
+            self.finished = True
 
     def subscribe(self, topic: str, type_name: str, infos) -> None:
         try:
@@ -106,7 +114,9 @@ class RecorderNode(Finishable, Node):
         reliable = all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE for i in infos)
         latched = all(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos)
         depth = max([1000] + [i.qos_profile.depth for i in infos])
-        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
+        # Reliable topics are read with KEEP_ALL: a flood from a stranger then holds writers back
+        # (reliable flow control) instead of pushing genuine samples out of the reader's queue.
+        qos = QoSProfile(history=HistoryPolicy.KEEP_ALL if reliable else HistoryPolicy.KEEP_LAST, depth=depth,
                          reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
         offered = [qos_dict(_policy_name(i.qos_profile.reliability), _policy_name(i.qos_profile.durability),
@@ -129,6 +139,7 @@ class RecorderNode(Finishable, Node):
     def on_message(self, topic: str, data: bytes, track: bool) -> None:
         if self.bag.closed:
             return
+        self.last_rx = time.monotonic()
         try:
             stamp = self.bag.write(topic, data, time.time_ns())
         except BagError as exc:
@@ -137,7 +148,9 @@ class RecorderNode(Finishable, Node):
         if track and self.mode == "lockstep":
             if stamp is not None and stamp % self.period_ns == 0:
                 k = stamp // self.period_ns
-                if k > self.last_k[topic]:
+                # Each sample topic carries k = 0, 1, 2, ... in order: only the next one counts,
+                # so a stray sample stamped ahead cannot claim progress the bag does not have.
+                if k == self.last_k[topic] + 1:
                     self.last_k[topic] = k
                     self.report_progress()
 
@@ -156,8 +169,16 @@ class RecorderNode(Finishable, Node):
         except BagError as exc:
             self.fail(str(exc))
 
+    def on_stop_request(self) -> None:
+        """SIGINT/SIGTERM: keep recording until every publisher has left (they flush their last
+        samples first), at most STOP_GRACE_S, then close the bag."""
+        self.stop_deadline = time.monotonic() + STOP_GRACE_S
+
     def fail(self, text: str) -> None:
-        self.get_logger().error(f"recorder: {text}; stopping the run")
+        if self.exit_code == 0:
+            # One line the launcher shows as the reason the run stopped.
+            print(f"error: recorder: {text}", flush=True)
+            self.get_logger().error(f"recorder: {text}; stopping the run")
         self.exit_code = 1
         self.finished = True
 
@@ -165,14 +186,22 @@ class RecorderNode(Finishable, Node):
         try:
             self.bag.close()
         except BagError as exc:
-            print(f"recorder: closing the bag failed: {exc}", flush=True)
+            if self.exit_code == 0:
+                print(f"error: recorder: closing the bag failed: {exc}", flush=True)
             self.exit_code = 1
         counts = {name: t.count for name, t in self.bag.topics.items()}
         doc = {"node": "recorder", "published": self.published, "recorded": counts,
                "bag": str(self.bag.path), "exit_code": self.exit_code}
         print("recorded " + json.dumps(doc), flush=True)
         if self.report_path:
-            Path(self.report_path).write_text(json.dumps(doc) + "\n")
+            try:
+                Path(self.report_path).write_text(json.dumps(doc) + "\n")
+            except OSError as exc:
+                # The counts are in this log line above; the bag keeps what was written.
+                print(f"error: recorder: cannot write {self.report_path}: {exc.strerror or exc}", flush=True)
+
+
+STOP_GRACE_S = 4.0
 
 
 def _import_type(type_name: str):

@@ -199,3 +199,40 @@ def parse_graph(text: str, n: int) -> Digraph:
         except ValueError as exc:
             raise TopologyError(f"graph item {item!r} is not 'j->i:weight'") from exc
     return Digraph(n, tuple(edges))
+
+
+@dataclass(frozen=True)
+class Segment:
+    """The edges in force on [from_ns, until_ns) (until_ns = -1: to the end of the run)."""
+
+    from_ns: int
+    until_ns: int
+    sigma: int
+    sensing: tuple[Edge, ...]
+    estimate: tuple[Edge, ...]
+    sensing_outage: bool
+    estimate_outage: bool
+
+
+def segments(schedule: TopologySchedule, end_ns: int) -> list[Segment]:
+    """Every topology change of [0, end] [ns] as a segment holding until the next change."""
+    times = schedule.change_times(end_ns)
+    return [Segment(a, b, schedule.sigma(a), schedule.sensing_edges(a), schedule.estimate_edges(a),
+                    schedule.in_outage("sensing", a), schedule.in_outage("estimate", a))
+            for a, b in zip(times, times[1:] + [-1])]
+
+
+def schedule_from_parameters(n: int, sensing: Sequence[str], estimate: Sequence[str], period_s: float,
+                             order: Sequence[int], start_s: float, outages: Sequence[str]) -> TopologySchedule:
+    """The schedule from the topology manager's parameters (graphs as :func:`format_graph` text,
+    outages as 'family start_s end_s'); raises :class:`TopologyError` naming what is wrong."""
+    outs = []
+    for text in outages:
+        if text.strip():
+            try:
+                fam, a, b = text.split()
+                outs.append(Outage(fam, round(float(a) * NS_PER_S), round(float(b) * NS_PER_S)))
+            except ValueError as exc:
+                raise TopologyError(f"outage {text!r} is not 'estimate|sensing start_s end_s'") from exc
+    return TopologySchedule(tuple(parse_graph(g, n) for g in sensing), tuple(parse_graph(g, n) for g in estimate),
+                            round(period_s * NS_PER_S), tuple(order), round(start_s * NS_PER_S), tuple(outs))

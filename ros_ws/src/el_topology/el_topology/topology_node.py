@@ -17,21 +17,16 @@ from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Header
 
 from el_msgs_shim import conventions as cv
-from el_msgs_shim.params import declare
+from el_msgs_shim.params import declare, declare_ranged
 from el_msgs_shim.runtime import Finishable, spin_node
-from el_topology.graphs import NS_PER_S, Outage, TopologySchedule, parse_graph
+from el_topology.graphs import NS_PER_S, TopologySchedule, schedule_from_parameters, segments
 
 
 def schedule_updates(schedule: TopologySchedule, end_ns: int) -> list[cv.TopologyUpdate]:
-    """Every topology change of [0, end] as an update holding until the next one."""
-    times = schedule.change_times(end_ns)
-    out = []
-    for a, b in zip(times, times[1:] + [-1]):
-        sens = tuple((e.source, e.target, e.weight) for e in schedule.sensing_edges(a))
-        est = tuple((e.source, e.target, e.weight) for e in schedule.estimate_edges(a))
-        out.append(cv.TopologyUpdate(a, b, schedule.sigma(a), sens, est,
-                                     schedule.in_outage("sensing", a), schedule.in_outage("estimate", a)))
-    return out
+    """Every topology change of [0, end] as the update message that announces it."""
+    return [cv.TopologyUpdate(g.from_ns, g.until_ns, g.sigma, tuple((e.source, e.target, e.weight) for e in g.sensing),
+                              tuple((e.source, e.target, e.weight) for e in g.estimate), g.sensing_outage,
+                              g.estimate_outage) for g in segments(schedule, end_ns)]
 
 
 class TopologyNode(Finishable, Node):
@@ -43,23 +38,16 @@ class TopologyNode(Finishable, Node):
         n = d("n_followers", 5, "Number of followers", 1, 100000)
         sensing = d("sensing_graphs", ["0->1:1.0"], "G_A,j as 'j->i:weight ...', one string per graph")
         estimate = d("estimate_graphs", ["0->1:1.0"], "G_B,j as 'j->i:weight ...', one string per graph")
-        period = d("switch_period_s", 1.0, "Switching period of sigma(t) [s]", 1e-9, 1e9)
+        period = declare_ranged(self, "switch_period_s", 1.0, "switching.period_s")
         order = d("switch_order", [1], "sigma's cycle of graph indices (1-based)")
-        start = d("switch_start_s", 0.0, "Time of the first switch [s]", 0.0, 1e9)
+        start = declare_ranged(self, "switch_start_s", 0.0, "switching.start_s")
         outages = d("outages", [""], "'estimate|sensing start_s end_s' per outage")
-        self.duration_s = d("duration_s", 40.0, "Run length [s]", 0.0, 1e6)
+        self.duration_s = declare_ranged(self, "duration_s", 40.0)
         self.start_wall_ns = d("start_wall_ns", 0, "Realtime: wall-clock epoch [ns] of t = 0; 0 = take it from "
                                "/el/start")
         self.expected_subscribers = d("expected_subscribers", 0, "Subscribers /el/topology must have first", 0, 100000)
         self.report_path = d("report_path", "", "File to write the final counts to (JSON)")
-        outs = []
-        for text in outages:
-            if text.strip():
-                fam, a, b = text.split()
-                outs.append(Outage(fam, round(float(a) * NS_PER_S), round(float(b) * NS_PER_S)))
-        self.schedule = TopologySchedule(tuple(parse_graph(g, n) for g in sensing),
-                                         tuple(parse_graph(g, n) for g in estimate), round(period * NS_PER_S),
-                                         tuple(order), round(start * NS_PER_S), tuple(outs))
+        self.schedule = schedule_from_parameters(n, sensing, estimate, period, order, start, outages)
         self.end_ns = round(self.duration_s * NS_PER_S)
         self.updates = schedule_updates(self.schedule, self.end_ns)
         self.next_update = 0
@@ -123,6 +111,9 @@ class TopologyNode(Finishable, Node):
 
     def on_clock(self, msg: Clock) -> None:
         self.publish_until(cv.time_to_ns(msg.clock))
+
+    def stop_publishers(self) -> list:
+        return [self.pub]
 
     def on_shutdown(self) -> None:
         doc = {"node": "topology_manager", "published": self.published}

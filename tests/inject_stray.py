@@ -1,0 +1,70 @@
+"""A stranger on the run's domain: well-formed but stray messages, as an adversarial user sends them.
+
+    inject_stray.py KIND [KIND ...]     KIND: future | ahead | flood | topology
+
+future: one JointState on /el/agent_2/state stamped t = 1e6 s (on the sample grid);
+ahead: one stamped 30 steps ahead of agent_2's latest sample;
+flood: 5000 junk samples on /el/agent_2/state within about 1 s (NaN values and stale stamps);
+topology: a forged /el/topology update: every agent hears only the leader for t in [2, 3) s.
+Each is sent once agent_2 is past t = 0.3 s. Prints what it sent as JSON.
+"""
+import json
+import math
+import sys
+import time
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from sensor_msgs.msg import JointState
+
+from el_msgs_shim import conventions as cv
+
+NS = 1_000_000_000
+PERIOD_NS = 1_000_000
+
+rclpy.init()
+node = rclpy.create_node("stranger")
+state_pub = node.create_publisher(JointState, cv.state_topic(2), cv.SAMPLE_QOS)
+topo_pub = node.create_publisher(DiagnosticArray, cv.TOPOLOGY_TOPIC, cv.TOPOLOGY_QOS)
+latest = [-1]
+
+
+def on_state(buf: bytes) -> None:
+    try:
+        latest[0] = max(latest[0], cv.decode_joint_bytes(buf, 2, True).stamp_ns // PERIOD_NS)
+    except cv.MessageError:
+        pass  # this script's own junk comes back to it
+
+
+node.create_subscription(JointState, cv.state_topic(2), on_state, cv.SAMPLE_READER_QOS, raw=True)
+deadline = time.monotonic() + 60
+while latest[0] < 300 and time.monotonic() < deadline:
+    rclpy.spin_once(node, timeout_sec=0.05)
+sent = {}
+for kind in sys.argv[1:]:
+    if kind == "future":
+        state_pub.publish(cv.encode_joint(2, 1_000_000 * NS, (0.3, 0.3), (0.0, 0.0), (0.0, 0.0)))
+        sent[kind] = 1
+    elif kind == "ahead":
+        state_pub.publish(cv.encode_joint(2, (latest[0] + 30) * PERIOD_NS, (0.3, 0.3), (0.0, 0.0), (0.0, 0.0)))
+        sent[kind] = 1
+    elif kind == "flood":
+        t0 = time.monotonic()
+        for n in range(5000):
+            stamp = 0 if n % 2 else latest[0] * PERIOD_NS
+            q = (math.nan, 0.0) if n % 2 == 0 else (0.1, 0.2)
+            state_pub.publish(cv.encode_joint(2, stamp, q, (0.0, 0.0), (0.0, 0.0)))
+        sent[kind] = 5000
+        sent["flood_s"] = time.monotonic() - t0
+    elif kind == "topology":
+        only_leader = tuple((0, i, 5.0) for i in range(1, 6))
+        topo_pub.publish(cv.encode_topology(cv.TopologyUpdate(2 * NS, 3 * NS, 3, only_leader, only_leader)))
+        sent[kind] = 1
+    rclpy.spin_once(node, timeout_sec=0.2)
+sent["agent_2_step_seen"] = latest[0]
+# Stay until the messages are acknowledged (a reliable writer that leaves early takes them along).
+for pub in (state_pub, topo_pub):
+    pub.wait_for_all_acked(rclpy.duration.Duration(seconds=5))
+print(json.dumps(sent), flush=True)
+node.destroy_node()
+rclpy.try_shutdown()

@@ -1,0 +1,343 @@
+"""Issue 14's adversarial cases, each as a user would meet it: stray and forged traffic during a
+run, legal fast switching, bad files and arguments, a stalled node, a full disk, an interrupted
+launcher, a realtime run that cannot hold its rate, and the sockets of a single-host run."""
+import json
+import os
+import resource
+import shutil
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+
+from el_analysis.report import published_not_recorded
+from el_bringup.bench import write_reference_bag
+from el_bringup.launcher import collect_trajectories
+from el_bringup.processes import DomainLease
+from el_experiment.reference import run_reference
+from el_experiment.scenario import load_scenario
+from conftest import SCENARIOS
+from sysutil import ROOT, el, el_popen, node_processes, probe_env, python, udp_bindings
+
+PAPER = yaml.safe_load((SCENARIOS / "paper.yaml").read_text())
+
+
+def _free_domain() -> int:
+    lease = DomainLease()
+    domain = lease.domain_id
+    lease.release()
+    return domain
+
+
+def _max_diff(a, b) -> float:
+    return max(float(np.max(np.abs(getattr(a, n) - getattr(b, n)))) for n in ("q", "dq", "effort", "r_hat", "v_hat"))
+
+
+def _reports(out: Path) -> dict:
+    return {p.stem: json.loads(p.read_text()) for p in (out / "reports").glob("agent_*.json")}
+
+
+# -- bad files and arguments: one line, fast, small --
+
+def _bad_files(tmp: Path) -> dict[str, Path]:
+    files = {}
+
+    def put(name, text=None, data=None):
+        path = tmp / f"{name}.yaml"
+        if data is not None:
+            path.write_bytes(data)
+        else:
+            path.write_text(text)
+        files[name] = path
+
+    rows = [f"l{k}: &l{k} [" + ", ".join([f"*l{k - 1}"] * 9) + "]" for k in range(1, 10)]
+    put("alias bomb", 'l0: &l0 ["lol", "lol", "lol", "lol", "lol", "lol", "lol", "lol", "lol"]\n' + "\n".join(rows))
+    put("deep nesting", "[" * 50000 + "]" * 50000)
+    put("binary", data=bytes(range(256)) * 8)
+    generated = {k: v for k, v in PAPER.items() if k not in ("agents", "graphs")}
+    put("100000 generated agents", yaml.safe_dump(dict(generated, generate={"agents": 100000, "seed": 1})))
+    big_mu = dict(PAPER, controller=dict(PAPER["controller"], mu=2e6))
+    put("mu the nodes refuse", yaml.safe_dump(big_mu))
+    tiny_h = dict(PAPER, communication_period_s=5e-7, physics_step_s=5e-8)
+    put("period the nodes refuse", yaml.safe_dump(tiny_h))
+    agents = [dict(a) for a in PAPER["agents"]]
+    agents[0]["dq0"] = [1e200, 0.0]
+    put("dq0 1e200", yaml.safe_dump(dict(PAPER, agents=agents)))
+    put("escaping name", yaml.safe_dump(dict(PAPER, name="../../../x")))
+    return files
+
+
+EXPECTED = {"alias bomb": "alias", "deep nesting": "nest", "binary": "not UTF-8 text",
+            "100000 generated agents": "at most 256", "mu the nodes refuse": "controller.mu: must be in (0, 10000]",
+            "period the nodes refuse": "communication_period_s: must be in [1e-05, 1] s",
+            "dq0 1e200": "agents[0].dq0[0]: must be in [-1000, 1000] rad/s",
+            "escaping name": "name: must be 1-64 letters"}
+
+
+@pytest.mark.cli
+def test_each_bad_file_gets_one_line_within_2_s_and_200_mb(tmp_path):
+    for name, path in _bad_files(tmp_path).items():
+        t0 = time.monotonic()
+        proc = subprocess.Popen([str(ROOT / "scripts" / "el"), "check", str(path)], stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE, text=True)
+        _, status, usage = os.wait4(proc.pid, 0)
+        wall = time.monotonic() - t0
+        err = proc.stderr.read()
+        lines = err.strip().splitlines()
+        assert os.waitstatus_to_exitcode(status) == 2, (name, err)
+        assert len(lines) == 1 and lines[0].startswith(f"error: {path}: "), (name, err)
+        assert EXPECTED[name] in lines[0], (name, lines[0])
+        assert wall < 2.0, (name, wall)
+        assert usage.ru_maxrss < 200 * 1024, (name, usage.ru_maxrss)  # KiB
+
+
+@pytest.mark.cli
+def test_yaml_12_numbers_are_numbers_and_bad_arguments_one_line(tmp_path):
+    text = (SCENARIOS / "paper.yaml").read_text().replace("physics_step_s: 0.0001 ", "physics_step_s: 1e-4 ")
+    text = text.replace("duration_s: 40.0", "duration_s: 4.0e1")
+    assert "1e-4" in text and "4.0e1" in text
+    (tmp_path / "p.yaml").write_text(text)
+    res = el("check", tmp_path / "p.yaml")
+    assert res.returncode == 0 and "40 s, h = 1 ms, physics 0.1 ms" in res.stdout, res.stderr
+    for args, needle in ((("--duration", "nan"), "--duration: must be a positive, finite"),
+                         (("--duration", "0"), "--duration: must be a positive, finite"),
+                         (("--domain-id", "300"), "--domain-id: must be in 0..101")):
+        res = el("run", "paper", *args, "--out", tmp_path / "never")
+        assert res.returncode == 2 and len(res.stderr.strip().splitlines()) == 1 and needle in res.stderr, res.stderr
+        assert not (tmp_path / "never").exists()
+
+
+# -- stray and forged traffic: dropped, reported, and the run equals the reference --
+
+def _inject_run(tmp_path, kinds, duration=5.0):
+    domain = _free_domain()
+    out = tmp_path / "run"
+    run = el_popen("run", SCENARIOS / "paper.yaml", "--duration", duration, "--out", out, "--domain-id", domain)
+    env = probe_env(domain)
+    env["PYTHONPATH"] = ":".join(str(p) for p in sorted((ROOT / "ros_ws" / "src").iterdir()))
+    inject = subprocess.run([python(), str(ROOT / "tests" / "inject_stray.py"), *kinds], capture_output=True,
+                            text=True, timeout=120, env=env)
+    text, _ = run.communicate(timeout=240)
+    assert inject.returncode == 0, inject.stderr
+    sent = json.loads(inject.stdout.strip().splitlines()[-1])
+    return out, run.returncode, text, sent
+
+
+@pytest.fixture(scope="module")
+def reference_5s():
+    sc = load_scenario(SCENARIOS / "paper.yaml").with_duration(5.0)
+    return sc, run_reference(sc)
+
+
+@pytest.mark.system
+@pytest.mark.slow
+def test_future_ahead_and_forged_topology_change_nothing(tmp_path, reference_5s):
+    out, rc, text, sent = _inject_run(tmp_path, ["future", "ahead", "topology"])
+    assert rc == 0, text
+    assert sent["future"] == sent["ahead"] == sent["topology"] == 1 and sent["agent_2_step_seen"] >= 300
+    sc, ref = reference_5s
+    assert _max_diff(collect_trajectories(sc, out), ref) == 0.0
+    reports = _reports(out)
+    # Every agent refused the forged topology; agent 2's out-neighbours refused the stray samples.
+    assert all(r["forged_topologies"] == 1 for r in reports.values()), reports
+    assert sum(r["dropped"] for r in reports.values()) >= 5 + 2
+    logs = "".join((out / "logs" / f"agent_{i}.log").read_text() for i in range(1, 6))
+    assert "not the scenario's topology" in logs and "steps ahead" in logs
+    assert "lost messages" not in text
+
+
+@pytest.mark.system
+@pytest.mark.slow
+def test_flood_of_junk_changes_nothing_and_the_bag_keeps_it(tmp_path, reference_5s):
+    out, rc, text, sent = _inject_run(tmp_path, ["flood"])
+    assert rc == 0, text
+    assert sent["flood"] == 5000
+    sc, ref = reference_5s
+    assert _max_diff(collect_trajectories(sc, out), ref) == 0.0
+    assert sum(r["dropped"] for r in _reports(out).values()) > 1000
+    # Every genuine sample of agent 2 is in the bag, beside whatever of the stranger's arrived
+    # (its own KEEP_LAST writer overwrites what the readers have not acknowledged yet).
+    with np.load(out / "samples" / "agent_2.npz") as sent_by_agent:
+        genuine = {(int(k) * 1_000_000, tuple(q)) for k, q in zip(sent_by_agent["k"], sent_by_agent["q"])}
+    with open(out / "bag" / "bag_0.mcap", "rb") as fh:
+        reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+        in_bag = {(m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec, tuple(m.position))
+                  for _, _, _, m in reader.iter_decoded_messages(topics=["/el/agent_2/state"])}
+    assert len(genuine) == 5001 and genuine <= in_bag
+
+
+@pytest.mark.system
+def test_switching_every_period_runs_and_equals_the_reference(tmp_path):
+    for period in (0.001, 0.0015):
+        path = tmp_path / f"fast{period}.yaml"
+        data = dict(PAPER, name="fast", switching={"period_s": period, "order": [1, 2, 3], "start_s": 0.0},
+                    outages=[{"graph": "estimate", "start_s": 0.2, "end_s": 0.3}])
+        path.write_text(yaml.safe_dump(data))
+        sc = load_scenario(path).with_duration(0.6)
+        out = tmp_path / f"run{period}"
+        res = el("run", path, "--duration", 0.6, "--out", out, "--stall-timeout", 20, timeout=120)
+        assert res.returncode == 0, res.stdout + res.stderr
+        assert _max_diff(collect_trajectories(sc, out), run_reference(sc)) == 0.0
+
+
+# -- the watchdog, the launcher's own faults, a full disk --
+
+@pytest.mark.system
+def test_stall_watchdog_fires_at_its_timeout(tmp_path):
+    out = tmp_path / "run"
+    run = el_popen("run", SCENARIOS / "paper.yaml", "--duration", 20, "--out", out, "--stall-timeout", 4,
+                   "--no-record")
+    victim = None
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and victim is None:
+            p = out / "samples" / "agent_3.progress"
+            if p.exists() and float(p.read_text() or 0) > 0.05:
+                victim = next(int(ln.split()[0]) for ln in node_processes(out) if "agent_3.yaml" in ln)
+            time.sleep(0.1)
+        assert victim
+        os.kill(victim, signal.SIGSTOP)
+        t0 = time.monotonic()
+        text, _ = run.communicate(timeout=60)
+        waited = time.monotonic() - t0
+    finally:
+        if victim:
+            try:
+                os.kill(victim, signal.SIGCONT)
+            except ProcessLookupError:
+                pass
+        if run.poll() is None:
+            run.kill()
+    assert run.returncode == 1 and "no progress for 4 s" in text
+    assert 4.0 <= waited < 4.0 + 15.0, waited
+    assert node_processes(out) == []
+
+
+@pytest.mark.system
+def test_sigint_of_the_launcher_loses_no_message(tmp_path):
+    out = tmp_path / "run"
+    run = el_popen("run", SCENARIOS / "paper.yaml", "--duration", 30, "--out", out)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        p = out / "samples" / "agent_1.progress"
+        if p.exists() and float(p.read_text() or 0) > 0.3:
+            break
+        time.sleep(0.1)
+    run.send_signal(signal.SIGINT)
+    text, _ = run.communicate(timeout=60)
+    assert run.returncode == 130, text
+    assert "lost messages" not in text and "every published message is in it" in text
+    recorded = json.loads((out / "reports" / "recorder.json").read_text())["recorded"]
+    for path in (out / "reports").glob("*.json"):
+        for topic, n in json.loads(path.read_text()).get("published", {}).items():
+            if path.stem != "recorder" and n:
+                assert recorded.get(topic) == n, (topic, n, recorded.get(topic))
+
+
+def test_analysis_names_what_the_nodes_published_but_the_bag_lacks(tmp_path):
+    """After a SIGKILL of the launcher nobody compared the counts: the analysis does."""
+    sc = load_scenario(SCENARIOS / "paper.yaml").with_duration(0.2)
+    write_reference_bag(sc, run_reference(sc), tmp_path / "bag")
+    (tmp_path / "reports").mkdir()
+    (tmp_path / "reports" / "leader.json").write_text(json.dumps({"published": {"/el/leader/state": 250}}))
+    (tmp_path / "reports" / "agent_1.json").write_text(json.dumps({"published": {"/el/agent_1/state": 201}}))
+    counts = {"/el/leader/state": 201, "/el/agent_1/state": 201}
+    assert published_not_recorded(tmp_path, counts) == [
+        "/el/leader/state: the nodes published 250 messages, the bag holds 201"]
+
+
+@pytest.fixture
+def small_disk(tmp_path):
+    """A 64 MiB tmpfs of this test's own (root only), unmounted afterwards."""
+    mnt = tmp_path / "disk"
+    mnt.mkdir()
+    res = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=64m", "tmpfs", str(mnt)], capture_output=True,
+                         text=True)
+    if res.returncode != 0:
+        pytest.skip(f"cannot mount a small tmpfs here: {res.stderr.strip()}")
+    try:
+        yield mnt
+    finally:
+        subprocess.run(["umount", "-l", str(mnt)], capture_output=True)
+
+
+@pytest.mark.system
+@pytest.mark.slow
+def test_full_disk_is_one_clear_line_and_recover_refuses_then_retries(small_disk):
+    out = small_disk / "run"
+    run = el_popen("run", SCENARIOS / "paper.yaml", "--duration", 30, "--out", out)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        p = out / "samples" / "agent_1.progress"
+        if p.exists() and float(p.read_text() or 0) > 1.0:
+            break
+        time.sleep(0.1)
+    filler = small_disk / "filler"
+    with open(filler, "wb") as fh:
+        try:
+            while True:
+                fh.write(b"\0" * (1 << 20))
+                fh.flush()
+        except OSError:
+            pass
+    text, _ = run.communicate(timeout=120)
+    assert run.returncode == 1
+    lines = [ln for ln in text.splitlines() if ln.startswith("error:")]
+    # Whichever node met the full disk first says so, naming the disk; the bag keeps what it wrote.
+    assert lines and f"the disk of {out}" in lines[0] and " is full" in lines[0], text
+    assert "Traceback" not in text
+    assert node_processes(out) == []
+    res = el("recover", out)
+    assert res.returncode == 2 and "make room and run it again" in res.stderr, res.stderr
+    assert not (out / "bag_recovered").exists() and not (out / "bag_recovered.partial").exists()
+    filler.unlink()
+    res = el("recover", out)
+    assert res.returncode == 0, res.stderr
+    n = int(res.stdout.split()[1])
+    assert n > 1000 and (out / "bag_recovered" / "metadata.yaml").exists()
+
+
+# -- realtime that cannot hold its rate; sockets of a single-host run --
+
+@pytest.mark.system
+def test_realtime_run_that_cannot_hold_1_khz_says_so(tmp_path):
+    out = tmp_path / "run"
+    res = el("run", SCENARIOS / "paper.yaml", "--mode", "realtime", "--duration", 2, "--out", out, "--no-record",
+             timeout=120)
+    doc = json.loads((out / "metrics.json").read_text())
+    rates = {k: v["realtime"]["achieved_rate_hz"] for k, v in doc["realtime"].items()}
+    lagging = [k for k, v in doc["realtime"].items()
+               if v["realtime"]["achieved_rate_hz"] < 950 or v["realtime"]["late_steps_fraction"] > 0.05]
+    assert doc["realtime_rate_held"] == (not lagging), rates
+    for name in lagging:
+        assert f"warning: the run did not hold its realtime rate: {name}: " in res.stderr, res.stderr
+        assert any(p.startswith(f"{name}: ") and "Hz asked" in p for p in doc["realtime_rate_problems"])
+
+
+@pytest.mark.system
+def test_every_socket_of_a_single_host_run_is_bound_to_loopback(tmp_path):
+    out = tmp_path / "run"
+    run = el_popen("run", SCENARIOS / "paper.yaml", "--duration", 30, "--out", out)
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            p = out / "samples" / "agent_1.progress"
+            if p.exists() and float(p.read_text() or 0) > 0.2:
+                break
+            time.sleep(0.1)
+        bindings = {ln.split()[-1]: udp_bindings(int(ln.split()[0])) for ln in node_processes(out)}
+    finally:
+        run.send_signal(signal.SIGINT)
+        run.communicate(timeout=60)
+    assert len(bindings) == 8
+    every = [b for bs in bindings.values() for b in bs]
+    assert every, bindings
+    # Unicast sockets on 127.0.0.1; the discovery multicast group is joined on loopback only.
+    assert all(b.startswith("127.0.0.1:") or b.startswith("239.255.0.1:") for b in every), bindings
+    assert any(b.startswith("127.0.0.1:") for b in every)
