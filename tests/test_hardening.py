@@ -74,7 +74,7 @@ def _bad_files(tmp: Path) -> dict[str, Path]:
 
 
 EXPECTED = {"alias bomb": "alias", "deep nesting": "nest", "binary": "not UTF-8 text",
-            "100000 generated agents": "at most 256", "mu the nodes refuse": "controller.mu: must be in (0, 10000]",
+            "100000 generated agents": "at most 200", "mu the nodes refuse": "controller.mu: must be in (0, 10000]",
             "period the nodes refuse": "communication_period_s: must be in [1e-05, 1] s",
             "dq0 1e200": "agents[0].dq0[0]: must be in [-1000, 1000] rad/s",
             "escaping name": "name: must be 1-64 letters"}
@@ -341,3 +341,29 @@ def test_every_socket_of_a_single_host_run_is_bound_to_loopback(tmp_path):
     # Unicast sockets on 127.0.0.1; the discovery multicast group is joined on loopback only.
     assert all(b.startswith("127.0.0.1:") or b.startswith("239.255.0.1:") for b in every), bindings
     assert any(b.startswith("127.0.0.1:") for b in every)
+
+
+@pytest.mark.system
+def test_sigkill_of_the_launcher_leaves_a_complete_bag_that_analyze_checks(tmp_path):
+    out = tmp_path / "run"
+    run = el_popen("run", SCENARIOS / "paper.yaml", "--duration", 30, "--out", out)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        p = out / "samples" / "agent_1.progress"
+        if p.exists() and float(p.read_text() or 0) > 0.3:
+            break
+        time.sleep(0.1)
+    launcher = next(int(ln.split()[0]) for ln in subprocess.run(
+        ["pgrep", "-a", "-f", f"el_bringup.cli run .* --out {out}"], capture_output=True, text=True).stdout.splitlines())
+    os.kill(launcher, signal.SIGKILL)
+    run.communicate(timeout=30)
+    deadline = time.monotonic() + 30
+    while node_processes(out) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert node_processes(out) == []
+    assert (out / "bag" / "metadata.yaml").exists()
+    res = el("analyze", out)
+    assert res.returncode == 0, res.stderr
+    doc = json.loads((out / "report" / "metrics.json").read_text())
+    # The run was cut, so samples after the kill are missing; nothing published was lost.
+    assert not [p for p in doc["problems"] if "the nodes published" in p], doc["problems"]

@@ -50,7 +50,7 @@ CASES = [
     ("unsafe name", setitem(["name"], "../../../x"), "name", "it names the run directory"),
     ("too many generated agents", lambda d: (d.pop("agents"), d.pop("graphs"), d.update(generate={"agents": 100000,
                                                                                                    "seed": 1})),
-     "generate.agents", "at most 256"),
+     "generate.agents", "at most 200"),
     ("run too long to keep", setitem(["duration_s"], 1.0e7), "duration_s", "holds at most 10000000"),
     ("switching faster than sampling", setitem(["switching", "period_s"], 0.0005), "switching.period_s",
      "shorter than the communication period"),

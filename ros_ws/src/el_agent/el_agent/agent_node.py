@@ -185,6 +185,8 @@ class AgentNode(Finishable, Node):
             self.tick_timer.cancel()
 
     def publish(self, s: AgentSample) -> None:
+        if self.stopping:
+            return  # asked to finish: a sample sent now could leave unacknowledged
         t_ns = s.k * self.period_ns
         # Serialized by el_msgs_shim.cdr: building JointState objects was a measured part of each step.
         self.state_pub.publish(cv.encode_joint_bytes(self.agent_id, t_ns, s.q, s.dq, s.effort))

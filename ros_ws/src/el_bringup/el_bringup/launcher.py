@@ -140,6 +140,22 @@ def _progress(out: Path, sc: Scenario) -> Optional[float]:
     return min(ts) if ts else None
 
 
+FULL_DISK_BYTES = 1024 * 1024
+
+
+def _full_disk(out: Path) -> Optional[str]:
+    """"error: ..." naming a full disk under the run directory (the node's own log, on that disk,
+    may not have room for its last words), or None."""
+    try:
+        free = shutil.disk_usage(out).free
+    except OSError:
+        return None
+    if free >= FULL_DISK_BYTES:
+        return None
+    return (f"error: the disk of {out} is full ({free // 1024} KiB free): the bag keeps what was written up to its "
+            f"last complete chunk; 'scripts/el recover {out}' rebuilds a bag of it once there is room")
+
+
 def launch(sc: Scenario, out: Path, options: RunOptions = RunOptions()) -> LaunchSummary:
     """Start the scenario's nodes as separate processes and wait until they finish.
 
@@ -183,13 +199,13 @@ def launch(sc: Scenario, out: Path, options: RunOptions = RunOptions()) -> Launc
             if interrupted:
                 say("interrupted: stopping every node (each sends its last samples first)")
                 # The recorder keeps recording until the others have left (at most its grace).
-                procs.stop(timeouts=(8.0, 3.0))
+                procs.stop(timeouts=(12.0, 3.0))
                 return LaunchSummary(True, lease.domain_id, time.monotonic() - t0)
             bad = procs.failed()
             if bad:
                 rc = procs.children[bad].returncode
                 procs.stop()
-                reason = procs.error_line(bad)
+                reason = procs.error_line(bad) or _full_disk(out)
                 raise LaunchError(f"node {bad} died (exit code {rc})" + (f": {reason[7:]}" if reason else "")
                                   + f"; last lines of {procs.logs[bad]}:\n{procs.tail(bad)}")
             progress = _progress(out, sc)
@@ -228,7 +244,7 @@ def launch(sc: Scenario, out: Path, options: RunOptions = RunOptions()) -> Launc
             print()
         bad = procs.failed()
         if bad:
-            reason = procs.error_line(bad)
+            reason = procs.error_line(bad) or _full_disk(out)
             raise LaunchError(f"node {bad} exited with code {procs.children[bad].returncode}"
                               + (f": {reason[7:]}" if reason else "") + f"; last lines:\n{procs.tail(bad)}")
         res = LaunchSummary(False, lease.domain_id, wall)

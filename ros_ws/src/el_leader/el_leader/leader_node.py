@@ -113,6 +113,8 @@ class LeaderNode(Finishable, Node):
             self.pace()
 
     def publish(self, k: int) -> None:
+        if self.stopping:
+            return  # asked to finish: a sample sent now could leave unacknowledged
         t = k * self.period_s
         t_ns = k * self.period_ns
         tr = self.trajectory

@@ -14,7 +14,8 @@ from rclpy.task import Future
 
 
 class Finishable:
-    """Mixin for a node: ``self.finished = True`` ends :func:`spin_node`'s spin.
+    """Mixin for a node: ``self.finished = True`` ends :func:`spin_node`'s spin; ``stopping``
+    is set once SIGINT/SIGTERM asked the node to finish (it then publishes nothing new).
 
     Backed by a Future so that the executor waits in C++ for it, instead of a Python loop
     calling ``spin_once`` for every event (measured: that loop was a visible share of a step).
@@ -29,7 +30,7 @@ class Finishable:
         if value and not self.finish_future().done():
             self.finish_future().set_result(True)
 
-    def finish_after_acks(self, publishers, timeout_s: float = 2.0) -> None:
+    def finish_after_acks(self, publishers, timeout_s: float = 5.0) -> None:
         """Finish once every subscriber (the recorder too) has acknowledged everything these
         publishers sent, or after ``timeout_s``: a writer that leaves early takes its unacknowledged
         samples with it. Polled from a timer, so the executor keeps serving meanwhile."""
@@ -43,6 +44,8 @@ class Finishable:
                 self.finished = True
         self.create_timer(0.005, poll)
 
+    stopping = False
+
     def stop_publishers(self) -> list:
         """The publishers whose last samples must reach their subscribers before the node leaves
         on SIGINT/SIGTERM (the recorder above all); nodes override it."""
@@ -52,6 +55,8 @@ class Finishable:
         """SIGINT or SIGTERM: finish as at the end of a run, after the acknowledgements (a node
         that left at once took its last samples with it: measured, 10 leader and clock messages
         missing from the bag after a SIGINT of the launcher)."""
+        # From now on nothing new is published: what was is then all acknowledged before leaving.
+        self.stopping = True
         publishers = self.stop_publishers()
         if publishers:
             self.finish_after_acks(publishers)
@@ -83,9 +88,10 @@ def _stop_on_signals(node, poll_s: float = 0.05) -> None:
         requested.append(signum)
 
     def poll():
-        if len(requested) > 1:
-            node.finished = True   # a second signal: leave now
-        elif requested and not handled:
+        # Repeated signals mean nothing more: a parent-death SIGTERM comes once per exiting
+        # thread of the launcher (measured: two for some nodes after a SIGKILL of the launcher),
+        # and the launcher itself escalates to SIGKILL when a node does not leave.
+        if requested and not handled:
             handled.append(True)
             node.on_stop_request()
 

@@ -14,8 +14,9 @@ Free of ROS and of numpy. Bounds are inclusive unless ``low_open``. Why each bou
   sampled series every run keeps in memory (5 arrays of 2 floats per sample, plus the agents'
   own records) stay below about 1 GB;
 - agents: at most MAX_AGENTS. Each follower is its own OS process with rclpy and Fast DDS, about
-  60 MB resident (measured with paper.yaml), so 256 agents take about 15 GB of the 24 GB machine
-  the project is built on; the dense n x n matrices of the gain analysis are then 0.5 MB.
+  86 MB resident (measured with paper.yaml, shared libraries counted), so 200 agents take at most
+  about 17 GB of the 24 GB machine
+  the project is built on; the dense n x n matrices of the gain analysis are then 0.3 MB.
 """
 from __future__ import annotations
 
@@ -23,7 +24,7 @@ import math
 from dataclasses import dataclass
 from typing import Iterable, Optional
 
-MAX_AGENTS = 256
+MAX_AGENTS = 200
 MAX_SAMPLES = 10_000_000
 MAX_SUBSTEPS = 10_000
 MAX_SCENARIO_BYTES = 1_000_000

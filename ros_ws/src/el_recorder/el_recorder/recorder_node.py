@@ -98,11 +98,11 @@ class RecorderNode(Finishable, Node):
             # Messages the writers left behind in the readers' queues are still being taken (a
             # backlog after a flood): close only once none has come for the grace period.
             if now - max(self.alone_since, self.last_rx) >= self.idle_grace_s:
-                self.get_logger().info("every publisher is gone: closing the bag")
+                print(f"recorder: every publisher is gone: closing the bag", flush=True)
                 self.finished = True
         if self.stop_deadline is not None and time.monotonic() > self.stop_deadline:
-            self.get_logger().info(f"asked to stop and publishers still there after {STOP_GRACE_S:g} s: "
-                                   "closing the bag")
+            print(f"recorder: asked to stop and publishers still there after {STOP_GRACE_S:g} s: closing the bag",
+                  flush=True)
             self.finished = True
 
     def subscribe(self, topic: str, type_name: str, infos) -> None:
@@ -173,6 +173,7 @@ class RecorderNode(Finishable, Node):
         """SIGINT/SIGTERM: keep recording until every publisher has left (they flush their last
         samples first), at most STOP_GRACE_S, then close the bag."""
         self.stop_deadline = time.monotonic() + STOP_GRACE_S
+        print("recorder: asked to stop: recording until every publisher has left", flush=True)
 
     def fail(self, text: str) -> None:
         if self.exit_code == 0:
@@ -201,7 +202,8 @@ class RecorderNode(Finishable, Node):
                 print(f"error: recorder: cannot write {self.report_path}: {exc.strerror or exc}", flush=True)
 
 
-STOP_GRACE_S = 4.0
+# Longer than a node's wait for its acknowledgements (Finishable.finish_after_acks, 5 s).
+STOP_GRACE_S = 8.0
 
 
 def _import_type(type_name: str):

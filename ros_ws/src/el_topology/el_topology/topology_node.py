@@ -103,6 +103,8 @@ class TopologyNode(Finishable, Node):
             prev_from = self.updates[self.next_update - 1].from_ns if self.next_update else -1
             if nxt.from_ns > t_ns and not (lookahead and prev_from <= t_ns):
                 break
+            if self.stopping:
+                break  # asked to finish: an update sent now could leave unacknowledged
             self.pub.publish(cv.encode_topology(nxt))
             self.published[cv.TOPOLOGY_TOPIC] += 1
             self.next_update += 1
