@@ -18,7 +18,7 @@ from mcap_ros2.decoder import DecoderFactory
 
 from el_analysis.report import published_not_recorded
 from el_bringup.bench import write_reference_bag
-from el_bringup.launcher import collect_trajectories
+from el_bringup.launcher import collect_trajectories, stray_traffic
 from el_bringup.processes import DomainLease
 from el_experiment.reference import run_reference
 from el_experiment.scenario import load_scenario
@@ -150,6 +150,7 @@ def test_future_ahead_and_forged_topology_change_nothing(tmp_path, reference_5s)
     logs = "".join((out / "logs" / f"agent_{i}.log").read_text() for i in range(1, 6))
     assert "not the scenario's topology" in logs and "steps ahead" in logs
     assert "lost messages" not in text
+    assert "note: agent_1 refused" in text and "topology updates that are not the scenario's" in text
 
 
 @pytest.mark.system
@@ -238,6 +239,15 @@ def test_sigint_of_the_launcher_loses_no_message(tmp_path):
         for topic, n in json.loads(path.read_text()).get("published", {}).items():
             if path.stem != "recorder" and n:
                 assert recorded.get(topic) == n, (topic, n, recorded.get(topic))
+
+
+def test_a_second_writer_is_an_error_of_the_run_and_refused_messages_a_note():
+    conflicts, refused = stray_traffic({"agent_1": {"conflicting_samples": 2, "dropped": 3, "forged_topologies": 1},
+                                        "agent_2": {"conflicting_samples": 0, "dropped": 0}})
+    assert conflicts == ["agent_1 received 2 conflicting samples: a second writer published on one of its input "
+                         "topics, and the first sample received was used"]
+    assert refused == ["agent_1 refused 3 messages, 1 of them topology updates that are not the scenario's"]
+    assert stray_traffic({"agent_1": {"dropped": 0}}) == ([], [])
 
 
 def test_analysis_names_what_the_nodes_published_but_the_bag_lacks(tmp_path):

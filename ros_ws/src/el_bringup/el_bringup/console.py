@@ -23,6 +23,10 @@ def print_run(sc, result: RunResult) -> None:
     if result.launch.interrupted:
         print(f"{sc.name}: interrupted; the bag in {result.out / 'bag'} is complete up to the stop"
               + ("" if result.lost else " (every published message is in it)"), file=sys.stderr)
+    for line in result.conflicts:
+        print(f"error: {line}; this run may differ from a clean one", file=sys.stderr)
+    for line in result.refused:
+        print(f"note: {line} (see its log); none reached its state", file=sys.stderr)
     for line in result.rate_problems:
         print(f"warning: the run did not hold its realtime rate: {line}", file=sys.stderr)
     doc = result.metrics

@@ -94,13 +94,15 @@ class RunResult:
     metrics: Optional[dict] = None
     lost: dict = field(default_factory=dict)
     rate_problems: list = field(default_factory=list)
+    conflicts: list = field(default_factory=list)
+    refused: list = field(default_factory=list)
 
     @property
     def exit_code(self) -> int:
         """0 done, 1 messages lost, 130 interrupted (as a shell reports SIGINT)."""
         if self.launch.interrupted:
             return 130
-        return 1 if self.lost else 0
+        return 1 if self.lost or self.conflicts else 0
 
 
 def default_run_dir(sc: Scenario, mode: str) -> Path:
@@ -288,7 +290,7 @@ def collect_trajectories(sc: Scenario, out: Path) -> Trajectories:
     return traj
 
 
-def _realtime_reports(sc: Scenario, out: Path) -> dict:
+def _agent_reports(sc: Scenario, out: Path) -> dict:
     rep = {}
     for a in sc.agents:
         try:
@@ -318,6 +320,22 @@ def realtime_rate_problems(reports: dict) -> list[str]:
     return out
 
 
+def stray_traffic(reports: dict) -> tuple[list[str], list[str]]:
+    """From the agents' reports: (conflicts, refused). A conflict is a second, different sample
+    for a step already taken, so another writer published on that topic and the run may differ
+    from a clean one; refused messages (malformed, out of order, forged topology) changed nothing."""
+    conflicts, refused = [], []
+    for name, rep in sorted(reports.items()):
+        if rep.get("conflicting_samples"):
+            conflicts.append(f"{name} received {rep['conflicting_samples']} conflicting samples: a second writer "
+                             f"published on one of its input topics, and the first sample received was used")
+        if rep.get("dropped"):
+            forged = rep.get("forged_topologies", 0)
+            refused.append(f"{name} refused {rep['dropped']} messages" + (f", {forged} of them topology updates that "
+                                                                          "are not the scenario's" if forged else ""))
+    return conflicts, refused
+
+
 def run(sc: Scenario, out: Optional[Path] = None, options: RunOptions = RunOptions()) -> RunResult:
     """Run the scenario as a distributed system and measure it.
 
@@ -337,7 +355,10 @@ def run(sc: Scenario, out: Optional[Path] = None, options: RunOptions = RunOptio
     doc = metrics(traj, sc, options.mode, baseline_summary(sc, out, note))
     doc["wall_time_s"] = summary.wall_s
     doc["real_time_factor"] = sc.duration_s / summary.wall_s
-    doc["realtime"] = _realtime_reports(sc, out) if options.mode == "realtime" else None
+    reports = _agent_reports(sc, out)
+    result.conflicts, result.refused = stray_traffic(reports)
+    doc["stray_traffic"] = {"conflicts": result.conflicts, "refused": result.refused}
+    doc["realtime"] = reports if options.mode == "realtime" else None
     if doc["realtime"] is not None:
         result.rate_problems = realtime_rate_problems(doc["realtime"])
         doc["realtime_rate_held"] = not result.rate_problems
