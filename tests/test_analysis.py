@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import yaml
 
-from el_experiment.metrics import metrics
+from el_experiment.metrics import metrics, observer_tolerances
 from el_analysis.recording import AnalysisError, read_recording
 from el_analysis.report import analyse, compare
 from el_bringup.bench import write_reference_bag
@@ -25,8 +25,10 @@ PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
 
 def _close(a, b):
-    if isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b):
-        return True
+    if isinstance(a, list) and isinstance(b, list):
+        return len(a) == len(b) and all(_close(x, y) for x, y in zip(a, b))
+    if isinstance(a, float) and isinstance(b, float) and (math.isnan(a) or math.isinf(a)):
+        return (math.isnan(a) and math.isnan(b)) or a == b
     return abs(a - b) <= 1e-9
 
 
@@ -60,7 +62,7 @@ def _synthetic_bag(run_dir: Path, duration: float = 2.0):
         bag.add_topic(f"/el/agent_{i}/state", "sensor_msgs/msg/JointState", qos)
         bag.add_topic(f"/el/agent_{i}/estimate", "sensor_msgs/msg/JointState", qos)
     c = {i: 0.02 * i for i in ids}
-    d, amp = 0.01, 3.0
+    d, amp = 0.1, 3.0
     h = sc.period_s
     for k in range(sc.n_steps + 1):
         t = k * h
@@ -81,14 +83,17 @@ def test_synthetic_bag_gives_hand_computed_metrics(tmp_path):
     sc, c, d, amp = _synthetic_bag(tmp_path / "run")
     doc = analyse(tmp_path / "run", figures=False)
     stacked0 = math.sqrt(sum(v ** 2 for v in c.values()))
+    tol_r, _ = observer_tolerances(sc)
     # the maximum over [k, k+1) of stacked * e^{-t} is at t = k
     assert doc["per_second"]["err_q_max"] == pytest.approx([stacked0, stacked0 * math.exp(-1)], rel=1e-12)
     assert doc["real_time_factor"] == pytest.approx(0.5, rel=1e-3)
-    for i, ci in c.items():
+    for col, (i, ci) in enumerate(c.items()):
         a = doc["per_agent"][f"agent_{i}"]
         settle = math.log(ci / 0.05) if ci > 0.05 else 0.0
         assert a["settle_time_s"] == pytest.approx(settle, abs=1.1e-3), i
-        assert a["observer_convergence_s"] == pytest.approx(math.log(d / 1e-3) / 2, abs=1.1e-3)
+        # ||r_hat - q0|| = d e^{-2t} falls to the agent's tolerance at ln(d / tol) / 2
+        assert a["observer_tol_r"] == pytest.approx(tol_r[col])
+        assert a["observer_convergence_s"] == pytest.approx(math.log(d / tol_r[col]) / 2, abs=1.1e-3)
         assert a["rms_torque"] == pytest.approx([amp, amp])
         # 2000 torque samples after sample 0, the sign flips every 100 steps: 19 flips in 1.999 s
         assert a["chattering_per_s"] == pytest.approx([19 / 1.999] * 2, rel=1e-6)

@@ -46,3 +46,59 @@ def test_eps_claim_5(paper_run):
     sc = load_scenario(SCENARIOS / "paper_eps.yaml")
     doc = metrics(run_reference(sc), sc, "reference", paper_run[2])
     assert claim(doc, 5)["pass"], claim(doc, 5)
+
+
+# -- the claims discriminate: each ablation fails the claims that must catch it --
+
+VARIANTS = SCENARIOS / "variants"
+
+
+@pytest.fixture(scope="module")
+def ablations(paper_run):
+    out = {}
+    for name in ("beta0", "eta0", "blind_observer"):
+        sc = load_scenario(VARIANTS / f"paper_{name}.yaml")
+        traj = run_reference(sc)
+        out[name] = (sc, traj, metrics(traj, sc, "reference"))
+    return out
+
+
+def test_no_robust_term_fails_claims_1_and_3(ablations):
+    doc = ablations["beta0"][2]
+    assert claim(doc, 1)["pass"] is False and claim(doc, 3)["pass"] is False
+    assert claim(doc, 1)["measured"] > 2 * 0.02      # ten times the paper run's 0.0084
+    assert not any(c["claimed"] for c in doc["claims"])
+
+
+def test_no_consensus_term_fails_claim_2(ablations):
+    doc = ablations["eta0"][2]
+    assert claim(doc, 2)["pass"] is False
+    assert claim(doc, 2)["measured"] > 2 * claim(doc, 2)["detail"]["threshold"]
+
+
+def test_observer_deaf_to_g_b_fails_claims_1_and_3_through_its_estimates(ablations):
+    doc = ablations["blind_observer"][2]
+    c3 = claim(doc, 3)
+    assert claim(doc, 1)["pass"] is False and c3["pass"] is False
+    assert c3["detail"]["err_rhat_tail_max"] > c3["detail"]["observer_tol_r"]
+    assert c3["detail"]["err_vhat_tail_max"] > c3["detail"]["observer_tol_v"]
+
+
+def test_claim_4_rejects_the_no_robust_term_run_as_if_it_were_the_mu_4_run(ablations, paper_run):
+    """beta = 0 also has a smaller ball and a small ||dq~|| / ||q~||; it does not converge later."""
+    sc, traj, _ = ablations["beta0"]
+    as_mu4 = sc.__class__(**{**sc.__dict__, "controller": sc.controller.__class__(4.0, 16.0, 0.0, None)})
+    c4 = claim(metrics(traj, as_mu4, "reference", paper_run[2]), 4)
+    assert c4["detail"]["outage_ball_ratio"] < 0.95            # the ball part alone would pass it
+    assert c4["detail"]["settle_q_s"] < 1.5 * c4["detail"]["baseline_settle_q_s"]
+    assert c4["pass"] is False
+
+
+def test_paper_run_observers_reconverge_within_their_tolerance(paper_run):
+    sc, traj, _ = paper_run
+    c3 = claim(metrics(traj, sc, "reference"), 3)
+    times = c3["detail"]["observer_reconvergence_s"]
+    # After 10 s blind, r_hat is several rad off and closes at omega1 = 1 rad/s: about 8 s, before
+    # the claim's last-5-s window.
+    assert len(times) == 5 and all(1.0 < t < 15.0 for t in times), times
+    assert c3["detail"]["err_vhat_tail_max"] <= c3["detail"]["observer_tol_v"]

@@ -30,7 +30,7 @@ CASES = [
     ("unknown top key", setitem(["durations"], 3.0), "durations", "unknown key"),
     ("unknown agent key", setitem(["agents", 0, "mass"], 1.0), "agents[0].mass", "unknown key"),
     ("wrong q0 length", setitem(["agents", 1, "q0"], [0.1, 0.2, 0.3]), "agents[1].q0", "must have 2 entries"),
-    ("non-positive gain", setitem(["controller", "beta"], 0.0), "controller.beta", "must be in (0, 10000] N m"),
+    ("negative gain", setitem(["controller", "beta"], -1.0), "controller.beta", "must be in [0, 10000] N m"),
     ("negative period", setitem(["communication_period_s"], -0.001), "communication_period_s",
      "must be in [1e-05, 1] s"),
     ("physics does not divide", setitem(["physics_step_s"], 0.0003), "physics_step_s", "does not divide"),

@@ -145,7 +145,7 @@ def test_bad_scenario_refused_before_any_process(tmp_path):
     bad.write_text(yaml.safe_dump(data))
     res = el("run", bad, "--out", tmp_path / "run", timeout=60)
     assert res.returncode == 2
-    assert "controller.eta: must be in (0, 10000], got -16" in res.stderr
+    assert "controller.eta: must be in [0, 10000], got -16" in res.stderr
     assert not (tmp_path / "run").exists()
 
 

@@ -26,10 +26,14 @@ class ControllerGains:
     epsilon: Optional[float] = None
 
     def __post_init__(self) -> None:
-        for name in ("mu", "eta", "beta"):
+        if not (math.isfinite(self.mu) and self.mu > 0):
+            raise GainError(f"controller gain mu must be positive and finite, got {self.mu!r}")
+        # eta = 0 or beta = 0 is not the paper's controller; allowed for the ablation variants
+        # that show what each term does (scenarios/variants/).
+        for name in ("eta", "beta"):
             v = getattr(self, name)
-            if not (math.isfinite(v) and v > 0):
-                raise GainError(f"controller gain {name} must be positive and finite, got {v!r}")
+            if not (math.isfinite(v) and v >= 0):
+                raise GainError(f"controller gain {name} must be non-negative and finite, got {v!r}")
         if self.epsilon is not None and not (math.isfinite(self.epsilon) and self.epsilon > 0):
             raise GainError(f"controller epsilon must be positive and finite or none, got {self.epsilon!r}")
 

@@ -15,11 +15,11 @@ from typing import Optional
 import numpy as np
 
 from el_analysis.recording import AnalysisError, Recording, read_recording, recorded_scenario_name
-from el_experiment.metrics import CLAIM3_WINDOW_S, metrics, outage_window, summary
+from el_experiment.metrics import (CLAIM3_WINDOW_S, dumps, metrics, observer_converged_since, observer_tolerances,
+                                   outage_window, summary)
 from el_experiment.scenario import load_scenario
 
 SETTLE_THRESHOLD_RAD = 0.05      # an agent has "reached" the leader when ||q_i - q0|| stays below this
-OBSERVER_THRESHOLD = 1e-3        # r_hat, v_hat "reach" the leader when ||r_hat-q0|| + ||v_hat-dq0|| stays below
 
 
 def _stays_below(t, err, threshold, until=None) -> float:
@@ -38,11 +38,12 @@ def per_agent(rec: Recording) -> dict:
     valid = tr.t < sc.duration_s - 1e-9
     t = tr.t[valid]
     outage = outage_window(sc)
+    tol_r, tol_v = observer_tolerances(sc)
     out = {}
     for c, a in enumerate(sc.agents):
         e_q = np.linalg.norm(tr.q[valid, c] - tr.q0[valid], axis=1)
-        e_obs = (np.linalg.norm(tr.r_hat[valid, c] - tr.q0[valid], axis=1)
-                 + np.linalg.norm(tr.v_hat[valid, c] - tr.dq0[valid], axis=1))
+        e_r = np.linalg.norm(tr.r_hat[valid, c] - tr.q0[valid], axis=1)
+        e_v = np.linalg.norm(tr.v_hat[valid, c] - tr.dq0[valid], axis=1)
         tail = t >= sc.duration_s - CLAIM3_WINDOW_S
         tau = tr.effort[valid, c]
         # effort k is the torque applied over [t_{k-1}, t_k): sample 0 carries none
@@ -55,7 +56,11 @@ def per_agent(rec: Recording) -> dict:
             "outage_max_err_q": (float(np.nanmax(e_q[(t >= outage[0]) & (t < outage[1])]))
                                  if outage and ((t >= outage[0]) & (t < outage[1])).any() else None),
             "tail_rms_err_q": float(np.sqrt(np.nanmean(e_q[tail] ** 2))) if tail.any() else None,
-            "observer_convergence_s": _stays_below(t, e_obs, OBSERVER_THRESHOLD, outage[0] if outage else None),
+            "observer_tol_r": float(tol_r[c]), "observer_tol_v": float(tol_v[c]),
+            "observer_convergence_s": observer_converged_since(t, e_r, e_v, tol_r[c], tol_v[c],
+                                                               until=outage[0] if outage else None),
+            "observer_reconvergence_s": (observer_converged_since(t, e_r, e_v, tol_r[c], tol_v[c], start=outage[1])
+                                         - outage[1]) if outage and t.size and t[-1] >= outage[1] else None,
             "rms_torque": [float(x) for x in np.sqrt(np.nanmean(tau ** 2, axis=0))],
             "chattering_per_s": [float(x) for x in changes / span],
         }
@@ -118,10 +123,10 @@ def analyse(run_dir: Path, expect_scenario: Optional[str] = None, figures: bool 
     doc["wall_time_s"] = rec.wall_s
     doc["real_time_factor"] = rec.real_time_factor
     doc["settle_threshold_rad"] = SETTLE_THRESHOLD_RAD
-    doc["observer_threshold"] = OBSERVER_THRESHOLD
+    doc["observer_tolerance"] = "2 (d a0 + omega2) h for v_hat, 2 (d v0 + omega1) h for r_hat (README 'Analysis')"
     out = Path(run_dir) / "report"
     out.mkdir(parents=True, exist_ok=True)
-    (out / "metrics.json").write_text(json.dumps(doc, indent=2, allow_nan=True) + "\n")
+    (out / "metrics.json").write_text(dumps(doc))
     if figures:
         # matplotlib costs about a second to import: only a run that draws pays for it.
         from el_analysis.figures import draw_all
@@ -160,6 +165,8 @@ def _markdown(rec: Recording, doc: dict, figs: list) -> str:
     lines += ["## The paper's claims", "", "| claim | measured | result |", "|---|---|---|"]
     for c in doc["claims"]:
         res = {True: "pass", False: "FAIL", None: "not covered by this run"}[c["pass"]]
+        if not c.get("claimed", True) and c["pass"] is not None:
+            res = f"not claimed for this scenario ({'holds' if c['pass'] else 'does not hold'})"
         lines.append(f"| {c['id']}. {c['text']} | {_fmt(c['measured'])} | {res} |")
     if sc.baseline and doc.get("baseline_run") is None:
         lines += ["", f"Claims 4 and 5 need the run of {sc.baseline} in the same parent directory; none was found."]
@@ -168,14 +175,26 @@ def _markdown(rec: Recording, doc: dict, figs: list) -> str:
         lines += [f"### {title}", "", f"![{title}]({name})", ""]
     lines += ["## Per agent", "",
               f"Settle time: when ||q_i - q0|| stays below {SETTLE_THRESHOLD_RAD} rad (before the outage); observer "
-              f"convergence: when ||r_hat - q0|| + ||v_hat - dq0|| stays below {OBSERVER_THRESHOLD} (before the "
-              "outage); tail RMS over the last 5 s; chattering: sign changes of each torque component per second.", "",
-              "| agent | settle [s] | outage max err [rad] | tail RMS err [rad] | observer conv. [s] | RMS torque [N m] "
-              "| chattering [1/s] |", "|---|---|---|---|---|---|---|"]
+              "convergence: when ||r_hat - q0|| <= tol_r and ||v_hat - dq0|| <= tol_v hold from then on (before the "
+              "outage), re-convergence: the same after the outage, counted from its end; tol_v = 2 (d a0 + omega2) h, "
+              "tol_r = 2 (d v0 + omega1) h with d the agent's largest number of G_B hops from the leader, v0, a0 the "
+              "largest ||dq0||, ||ddq0||; tail RMS over the last 5 s; chattering: sign changes of each torque "
+              "component per second.", "",
+              "| agent | settle [s] | outage max err [rad] | tail RMS err [rad] | observer conv. [s] | "
+              "observer re-conv. after the outage [s] | tol_r [rad] / tol_v [rad/s] | RMS torque [N m] "
+              "| chattering [1/s] |", "|---|---|---|---|---|---|---|---|---|"]
+    never = []
     for name, a in doc["per_agent"].items():
         lines.append(f"| {name} | {_fmt(a['settle_time_s'])} | {_fmt(a['outage_max_err_q'])} | "
-                     f"{_fmt(a['tail_rms_err_q'])} | {_fmt(a['observer_convergence_s'])} | {_fmt(a['rms_torque'])} | "
-                     f"{_fmt(a['chattering_per_s'])} |")
+                     f"{_fmt(a['tail_rms_err_q'])} | {_fmt(a['observer_convergence_s'])} | "
+                     f"{_fmt(a['observer_reconvergence_s'])} | {_fmt(a['observer_tol_r'])} / "
+                     f"{_fmt(a['observer_tol_v'])} | {_fmt(a['rms_torque'])} | {_fmt(a['chattering_per_s'])} |")
+        if any(isinstance(a[k], float) and math.isinf(a[k])
+               for k in ("observer_convergence_s", "observer_reconvergence_s")):
+            never.append(name)
+    if never:
+        lines += ["", f"The observers of {', '.join(never)} never stay within their tolerance (inf above): they do "
+                  "not converge in this run."]
     lines += ["", "## Messages per topic", "", "| topic | messages |", "|---|---|"]
     lines += [f"| `{t}` | {n} |" for t, n in doc["messages"].items()]
     lines += ["", "## Problems found in the recording", ""]
@@ -274,5 +293,5 @@ def compare(a_dir: Path, b_dir: Path) -> dict:
     lines += ["", "## Summary", "", "| measure | A | B |", "|---|---|---|"]
     lines += [f"| {k} | {_fmt(v['a'])} | {_fmt(v['b'])} |" for k, v in doc["summary"].items()]
     (out / f"compare-{Path(b_dir).name}.md").write_text("\n".join(lines) + "\n")
-    (out / f"compare-{Path(b_dir).name}.json").write_text(json.dumps(doc, indent=2, allow_nan=True) + "\n")
+    (out / f"compare-{Path(b_dir).name}.json").write_text(dumps(doc))
     return doc

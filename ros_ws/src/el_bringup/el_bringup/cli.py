@@ -61,7 +61,7 @@ def cmd_reference(project: Project, args) -> int:
     out = Path(args.out or project.runs / "reference" / sc.name)
     doc = reference_run(sc, out, note=lambda text: print(f"  ({text})", file=sys.stderr))
     print(f"{sc.name}: reference run of {sc.duration_s:g} s in {doc['wall_time_s']:.1f} s -> {out}/metrics.json")
-    print_claims(doc, sc.expect_claims)
+    print_claims(doc)
     return 0
 
 
@@ -287,6 +287,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         return 2
     except KeyboardInterrupt:
         return 130
+    except BrokenPipeError:
+        # Output piped into head and the like: the reader has all it wanted.
+        sys.stderr.close()
+        return 0
 
 
 if __name__ == "__main__":

@@ -2,18 +2,24 @@
 from __future__ import annotations
 
 import sys
-from typing import Iterable
-
 from el_bringup.launcher import RunResult
 
 
-def print_claims(doc: dict, expect: Iterable[int] = ()) -> None:
-    """One line per claim of a metrics document; a star marks the claims the scenario expects."""
-    expect = set(expect)
+def print_claims(doc: dict) -> None:
+    """One line per claim of a metrics document, starred where the scenario claims it. FAIL means
+    a claim the scenario expects failed; the others say "not claimed for this scenario"."""
     for c in doc["claims"]:
-        mark = {True: "PASS", False: "FAIL", None: "n/a (run ends before the claim's window)"}[c["pass"]]
-        star = "*" if c["id"] in expect else " "
-        print(f"   {star}claim {c['id']}: {mark}  measured {c['measured']:.4g}  {c['text']}")
+        claimed = c.get("claimed", True)
+        if c["pass"] is None:
+            mark = "n/a (run ends before the claim's window)"
+        elif claimed:
+            mark = "PASS" if c["pass"] else "FAIL"
+        else:
+            mark = f"not claimed for this scenario ({'holds' if c['pass'] else 'does not hold'})"
+        star = "*" if claimed else " "
+        measured = c["measured"]
+        shown = "-" if measured is None else f"{measured:.4g}"
+        print(f"   {star}claim {c['id']}: {mark}  measured {shown}  {c['text']}")
 
 
 def print_run(sc, result: RunResult) -> None:
@@ -34,4 +40,4 @@ def print_run(sc, result: RunResult) -> None:
         return
     print(f"{sc.name}: {doc['mode']} run done in {result.launch.wall_s:.1f} s (real-time factor "
           f"{doc['real_time_factor']:.2f}) -> {result.out}/metrics.json")
-    print_claims(doc, sc.expect_claims)
+    print_claims(doc)

@@ -15,8 +15,6 @@ from el_bringup.project import PAPER_SCENARIOS, locate
 from el_experiment.reference import reference_run
 from el_experiment.scenario import load_scenario
 
-# The claims each paper scenario exists for (the others are printed, not starred).
-DEMO_CLAIMS = {"paper": (1, 2, 3), "paper_mu4": (4,), "paper_eps": (5,)}
 
 
 def _note(text: str) -> None:
@@ -38,7 +36,7 @@ def demo(mode: str = "lockstep", duration_s: Optional[float] = None, out: Option
             doc = reference_run(sc, out / name, note=_note)
             print(f"{sc.name}: reference run of {sc.duration_s:g} s in {doc['wall_time_s']:.1f} s -> "
                   f"{out / name}/metrics.json")
-            print_claims(doc, sc.expect_claims)
+            print_claims(doc)
         else:
             try:
                 result = run(sc, out / name, RunOptions(mode=mode))
@@ -57,6 +55,6 @@ def demo(mode: str = "lockstep", duration_s: Optional[float] = None, out: Option
                 rc |= 1
                 continue
             print(f"{name}: analysed from its bag -> {out / name / 'report' / 'report.html'}")
-            print_claims(doc, DEMO_CLAIMS[name])
+            print_claims(doc)
     print(f"demo: runs are in {out}/; each run's report is RUN/report/report.html")
     return rc

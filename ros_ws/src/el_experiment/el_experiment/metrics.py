@@ -10,17 +10,71 @@ import math
 from pathlib import Path
 from typing import Optional
 
+import networkx as nx
 import numpy as np
 
-# Claim thresholds (README.md, "Claims"): stated once, used by every run and report.
+# Claim thresholds (README.md, "Claims"): stated once, used by every run and report. Each is set
+# so that the paper's controller passes with a margin and an ablated one fails (README says which
+# variant each claim catches; tests/test_reference_claims.py runs them).
 CLAIM1_TIME_S = 10.0
 CLAIM1_FRACTION = 0.02        # err_q over [9, 10) below 2 % of err_q(0)
-CLAIM2_BALL_FACTOR = 1.0      # err_q over [10, 20) stays below err_q(0)
+CLAIM2_BALL_FACTOR = 0.9      # err_q over [10, 20) stays below 90 % of err_q(0)
 CLAIM3_WINDOW_S = 5.0
 CLAIM3_FRACTION = 0.02        # err_q over the last 5 s below 2 % of err_q(0), as before the outage
-CLAIM3_OBSERVER_TOL = 0.02    # err_rhat over the last 5 s [rad]
+OBSERVER_TOL_FACTOR = 2.0     # observer tolerance: this times the sampled observer's own band
 CLAIM4_SETTLE_FRACTION = 0.2  # convergence time: error stays below 20 % of its initial value
+CLAIM4_BALL_RATIO = 0.95      # mu = 4: outage ball at most 95 % of the mu = 1.5 run's
+CLAIM4_SLOWER = 1.5           # mu = 4: settles at least 1.5 times later than the mu = 1.5 run
+CLAIM4_VELOCITY_FIRST = 0.5   # mu = 4: median ||dq~|| / ||q~|| at most half the mu = 1.5 run's
 CLAIM5_FRACTION = 0.05        # RMS err_q over the last 5 s below 5 % of err_q(0), and above the sign law's
+
+
+def estimate_depths(scenario) -> list[int]:
+    """Per agent (scenario order): the largest number of G_B hops from the leader over the
+    estimate graphs G_B,j (n where the agent cannot be reached in some G_B,j)."""
+    n = len(scenario.agents)
+    depths = []
+    for a in scenario.agents:
+        d = 0
+        for g in scenario.topology.estimate:
+            graph = nx.DiGraph([(e.source, e.target) for e in g.edges])
+            try:
+                d = max(d, nx.shortest_path_length(graph, 0, a.agent_id))
+            except (nx.NetworkXNoPath, nx.NodeNotFound):
+                d = n
+        depths.append(d)
+    return depths
+
+
+def observer_tolerances(scenario) -> tuple[np.ndarray, np.ndarray]:
+    """Per agent, how close the sampled observer of eq. (14) comes to the leader once converged:
+    (tol_r [rad], tol_v [rad/s]), shape (n,) each.
+
+    An agent d G_B hops from the leader sees the leader's state d periods late, and its own sign
+    terms move r_hat by omega1 h and v_hat by omega2 h per step, so its converged error is about
+    ``(d a0 + omega2) h`` for v_hat and ``(d v0 + omega1) h`` for r_hat, with v0, a0 the largest
+    ||dq0||, ||ddq0|| of the run (measured on paper.yaml: 0.0130-0.0236 rad/s against
+    0.0162-0.0236 from the formula). The tolerance is OBSERVER_TOL_FACTOR times that.
+    """
+    v0, a0 = scenario.leader.bounds(1, scenario.duration_s, step=0.01)
+    h = scenario.period_s
+    d = np.asarray(estimate_depths(scenario), dtype=float)
+    o = scenario.observer
+    return (OBSERVER_TOL_FACTOR * (d * v0 + o.omega1) * h, OBSERVER_TOL_FACTOR * (d * a0 + o.omega2) * h)
+
+
+def observer_converged_since(t: np.ndarray, e_r: np.ndarray, e_v: np.ndarray, tol_r: float, tol_v: float,
+                             start: float = 0.0, until: Optional[float] = None) -> float:
+    """First time >= start after which ||r_hat - q0|| <= tol_r and ||v_hat - dq0|| <= tol_v hold
+    up to ``until`` (the end when None); inf if they never hold from some time on."""
+    sel = (t >= start - 1e-9) & ((t < until - 1e-9) if until is not None else True)
+    t, ok = t[sel], (e_r[sel] <= tol_r) & (e_v[sel] <= tol_v)
+    if t.size == 0:
+        return math.nan
+    bad = np.nonzero(~ok)[0]
+    if bad.size == 0:
+        return float(t[0])
+    return float(t[bad[-1] + 1]) if bad[-1] + 1 < t.size else math.inf
 
 
 def stacked_errors(traj) -> dict[str, np.ndarray]:
@@ -89,6 +143,18 @@ def summary(traj, scenario) -> dict:
     out["err_q_tail_max"] = _max(tail)
     out["err_q_tail_rms"] = float(np.sqrt(np.mean(tail ** 2))) if tail.size else float("nan")
     out["err_rhat_tail_max"] = _max((_window(t, errs["err_rhat"], end - CLAIM3_WINDOW_S, end)))
+    out["err_vhat_tail_max"] = _max((_window(t, errs["err_vhat"], end - CLAIM3_WINDOW_S, end)))
+    tol_r, tol_v = observer_tolerances(scenario)
+    # The stacked tolerance of the stacked error: sqrt(sum_i tol_i^2).
+    out["observer_tol_r"], out["observer_tol_v"] = float(np.linalg.norm(tol_r)), float(np.linalg.norm(tol_v))
+    valid = traj.t < scenario.duration_s - 1e-9
+    reconv = []
+    for c in range(len(scenario.agents)):
+        e_r = np.linalg.norm(traj.r_hat[valid, c] - traj.q0[valid], axis=1)
+        e_v = np.linalg.norm(traj.v_hat[valid, c] - traj.dq0[valid], axis=1)
+        reconv.append(observer_converged_since(traj.t[valid], e_r, e_v, tol_r[c], tol_v[c], start=outage[1])
+                      - outage[1])
+    out["observer_reconvergence_s"] = reconv
     before = t < outage[0]
     transient = (t >= 1.0) & before
     # How far velocities lag positions in synchrony: median of ||dq~|| / ||q~|| while converging.
@@ -102,7 +168,9 @@ def summary(traj, scenario) -> dict:
 
 
 def claims(traj, scenario, baseline: Optional[dict] = None) -> list[dict]:
-    """The claims of the reference experiment (docs/experiment.md) measured on this run; 4 and 5 need the mu = 1.5 run's summary."""
+    """The claims of the reference experiment (docs/experiment.md) measured on this run; 4 and 5
+    need the mu = 1.5 run's summary. ``claimed`` says whether the scenario expects the claim;
+    ``pass`` is the measurement's verdict either way."""
     s = summary(traj, scenario)
     out = [
         {"id": 1, "text": "By t = 10 every follower has almost reached the leader.",
@@ -110,27 +178,34 @@ def claims(traj, scenario, baseline: Optional[dict] = None) -> list[dict]:
          "pass": s["err_q_before_outage"] < CLAIM1_FRACTION * s["err_q_initial"]},
         {"id": 2, "text": "While G_B is empty the followers stay in a bounded ball around the leader.",
          "measured": s["err_q_outage_max"],
+         "detail": {"threshold": CLAIM2_BALL_FACTOR * s["err_q_initial"]},
          "pass": bool(np.isfinite(s["err_q_outage_max"])
                       and s["err_q_outage_max"] < CLAIM2_BALL_FACTOR * s["err_q_initial"])},
         {"id": 3, "text": "Once G_B returns, the observers re-converge in finite time and tracking is exact again.",
          "measured": s["err_q_tail_max"] / s["err_q_initial"],
-         "detail": {"err_q_tail_max": s["err_q_tail_max"], "err_rhat_tail_max": s["err_rhat_tail_max"]},
+         "detail": {"err_q_tail_max": s["err_q_tail_max"], "err_rhat_tail_max": s["err_rhat_tail_max"],
+                    "err_vhat_tail_max": s["err_vhat_tail_max"], "observer_tol_r": s["observer_tol_r"],
+                    "observer_tol_v": s["observer_tol_v"],
+                    "observer_reconvergence_s": s["observer_reconvergence_s"]},
          "pass": s["err_q_tail_max"] < CLAIM3_FRACTION * s["err_q_initial"]
-         and s["err_rhat_tail_max"] < CLAIM3_OBSERVER_TOL},
+         and s["err_rhat_tail_max"] <= s["observer_tol_r"] and s["err_vhat_tail_max"] <= s["observer_tol_v"]
+         and all(math.isfinite(x) for x in s["observer_reconvergence_s"])},
     ]
     if baseline is not None and scenario.controller.epsilon is None and scenario.controller.mu != baseline["mu"]:
         ratio = s["err_q_outage_max"] / baseline["err_q_outage_max"]
         vel_first = s["dq_to_q_error_ratio"]
         base_vel_first = baseline["dq_to_q_error_ratio"]
-        slower = s["settle_q_s"] > baseline["settle_q_s"]
+        slower = s["settle_q_s"] >= CLAIM4_SLOWER * baseline["settle_q_s"]
         out.append({"id": 4, "text": "With mu = 4: velocities synchronise fast relative to positions, overall "
                     "convergence is slower, and the ball during the outage is smaller.",
                     "measured": ratio,
                     "detail": {"outage_ball_ratio": ratio, "settle_q_s": s["settle_q_s"],
                                "baseline_settle_q_s": baseline["settle_q_s"],
+                               "settle_dq_s": s["settle_dq_s"], "baseline_settle_dq_s": baseline.get("settle_dq_s"),
                                "dq_to_q_error_ratio": vel_first,
                                "baseline_dq_to_q_error_ratio": base_vel_first},
-                    "pass": bool(ratio < 1.0 and slower and vel_first < base_vel_first)})
+                    "pass": bool(ratio <= CLAIM4_BALL_RATIO and slower
+                                 and vel_first <= CLAIM4_VELOCITY_FIRST * base_vel_first)})
     if scenario.controller.epsilon is not None:
         residual = s["err_q_tail_rms"]
         detail = {"tail_rms_err_q": residual}
@@ -147,6 +222,7 @@ def claims(traj, scenario, baseline: Optional[dict] = None) -> list[dict]:
     for c in out:
         covered = end >= needs[c["id"]] - 1e-9
         c["covered"] = covered
+        c["claimed"] = c["id"] in scenario.expect_claims
         c["pass"] = bool(c["pass"]) if covered else None
         c["measured"] = float(c["measured"])
     return out
@@ -162,8 +238,48 @@ def metrics(traj, scenario, mode: str, baseline: Optional[dict] = None) -> dict:
             "summary": dict(s, mu=scenario.controller.mu)}
 
 
+def strict_json(x, reasons: Optional[dict] = None, key: str = ""):
+    """``x`` with every NaN or infinite float replaced by null, for readers that refuse the
+    Infinity token (jq, JavaScript, most JSON libraries). In a mapping, ``<key>_null`` beside a
+    nulled ``<key>`` says why: "infinite" (never settles, never converges) or "undefined" (the run
+    does not reach the window)."""
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    if isinstance(x, dict):
+        out = {}
+        for k, v in x.items():
+            out[k] = strict_json(v)
+            if isinstance(v, float) and not math.isfinite(v):
+                out[f"{k}_null"] = "infinite" if math.isinf(v) else "undefined"
+            elif isinstance(v, (list, tuple)) and any(isinstance(e, float) and not math.isfinite(e) for e in v):
+                out[f"{k}_null"] = "entries that are null are infinite (never reached) or undefined"
+        return out
+    if isinstance(x, (list, tuple)):
+        return [strict_json(v) for v in x]
+    return x
+
+
+def from_strict(doc: dict) -> dict:
+    """The inverse of :func:`strict_json` for one flat mapping: null with its ``_null`` reason
+    back to inf or NaN."""
+    out = {}
+    for k, v in doc.items():
+        if k.endswith("_null") and k[:-5] in doc:
+            continue
+        reason = doc.get(f"{k}_null")
+        if v is None and reason is not None:
+            v = math.inf if reason == "infinite" else math.nan
+        out[k] = v
+    return out
+
+
+def dumps(doc: dict) -> str:
+    """``doc`` as strict JSON (:func:`strict_json`), indented."""
+    return json.dumps(strict_json(doc), indent=2, allow_nan=False) + "\n"
+
+
 def write_metrics(doc: dict, out: Path) -> None:
-    """Write ``doc`` as ``out``/metrics.json (``out`` is created)."""
+    """Write ``doc`` as ``out``/metrics.json, strict JSON (``out`` is created)."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    (out / "metrics.json").write_text(json.dumps(doc, indent=2, allow_nan=True) + "\n")
+    (out / "metrics.json").write_text(dumps(doc))

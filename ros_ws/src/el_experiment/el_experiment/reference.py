@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import Callable, Optional
 
 from el_agent.follower import FollowerCore, gather_held_inputs, leader_sample
-from el_experiment.metrics import metrics, summary, write_metrics
+from el_experiment.metrics import from_strict, metrics, summary, write_metrics
 from el_experiment.samples import Trajectories
 from el_experiment.scenario import Scenario, load_scenario
 
@@ -60,7 +60,7 @@ def baseline_summary(scenario: Scenario, run_dir: Path, note: Optional[Callable[
     if sibling.exists():
         doc = json.loads(sibling.read_text())
         if abs(doc.get("duration_s", -1) - scenario.duration_s) < 1e-9 and "summary" in doc:
-            return doc["summary"]
+            return from_strict(doc["summary"])
     if note is not None:
         note(f"computing the baseline {base.name} with the reference run for claims 4/5")
     return dict(summary(run_reference(base), base), mu=base.controller.mu)

@@ -69,11 +69,13 @@ RANGES: dict[str, Range] = {
     "duration_s": _pos(1e7, "s", "Run length"),
     "gravity": Range(0.0, 100.0, "m/s^2", "Gravitational acceleration"),
     "mu": _pos(1e4, "s", "Controller gain mu"),
-    "eta": _pos(1e4, "", "Controller gain eta"),
-    "beta": _pos(1e4, "N m", "Controller gain beta"),
+    # eta, beta, omega1, omega2 may be 0: not the paper's algorithm, but the ablation variants
+    # (no consensus term, no robust term, an observer deaf to G_B) that the claims must reject.
+    "eta": Range(0.0, 1e4, "", "Controller gain eta"),
+    "beta": Range(0.0, 1e4, "N m", "Controller gain beta"),
     "epsilon": _pos(1e4, "", "Continuous-law epsilon"),
-    "omega1": _pos(1e4, "rad/s", "Observer gain omega1"),
-    "omega2": _pos(1e4, "rad/s^2", "Observer gain omega2"),
+    "omega1": Range(0.0, 1e4, "rad/s", "Observer gain omega1"),
+    "omega2": Range(0.0, 1e4, "rad/s^2", "Observer gain omega2"),
     "arm": _pos(1e3, "kg, m, kg m^2", "Arm parameter (Table I units)"),
     "q0": Range(-1e3, 1e3, "rad", "Initial joint angles"),
     "dq0": Range(-1e3, 1e3, "rad/s", "Initial joint velocities"),
