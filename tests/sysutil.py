@@ -2,6 +2,7 @@
 import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -36,6 +37,24 @@ def node_processes(run_dir: Path) -> list[str]:
         if marker in cmdline and "zombie" not in state:
             found.append(f"{proc.name} {cmdline}")
     return found
+
+
+def wait_for_simulated_time(run_dir: Path, t: float, timeout: float = 60.0) -> None:
+    """Until the slowest agent's progress file says simulated time passed ``t`` [s]: start-up is
+    over and the run is moving."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        times = []
+        for p in (run_dir / "samples").glob("agent_*.progress"):
+            try:
+                times.append(float(p.read_text()))
+            except (OSError, ValueError):
+                times = []
+                break
+        if times and min(times) > t:
+            return
+        time.sleep(0.1)
+    raise AssertionError(f"{run_dir}: simulated time did not pass {t} s within {timeout:g} s")
 
 
 def probe_env(domain_id: int) -> dict:

@@ -203,5 +203,9 @@ def test_gain_run_finds_its_baseline_sibling(tmp_path):
     assert doc["baseline_run"] == str(tmp_path / "paper")
     assert doc["summary"]["mu"] == 4.0
     assert (tmp_path / "paper_mu4" / "report" / "against_baseline.png").read_bytes().startswith(PNG_MAGIC)
+    side = tmp_path / "paper_mu4" / "report" / "claims_side_by_side.png"
+    assert side.read_bytes().startswith(PNG_MAGIC)
+    html = (tmp_path / "paper_mu4" / "report" / "report.html").read_text()
+    assert "what claims 4 and 5 measure" in html
     # Nothing to compare a baseline run itself with.
     assert analyse(tmp_path / "paper", figures=False)["baseline_run"] is None

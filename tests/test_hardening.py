@@ -23,7 +23,7 @@ from el_bringup.processes import DomainLease
 from el_experiment.reference import run_reference
 from el_experiment.scenario import load_scenario
 from conftest import SCENARIOS
-from sysutil import ROOT, el, el_popen, node_processes, probe_env, python, udp_bindings
+from sysutil import ROOT, el, el_popen, node_processes, probe_env, python, udp_bindings, wait_for_simulated_time
 
 PAPER = yaml.safe_load((SCENARIOS / "paper.yaml").read_text())
 
@@ -196,13 +196,8 @@ def test_stall_watchdog_fires_at_its_timeout(tmp_path):
                    "--no-record")
     victim = None
     try:
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline and victim is None:
-            p = out / "samples" / "agent_3.progress"
-            if p.exists() and float(p.read_text() or 0) > 0.05:
-                victim = next(int(ln.split()[0]) for ln in node_processes(out) if "agent_3.yaml" in ln)
-            time.sleep(0.1)
-        assert victim
+        wait_for_simulated_time(out, 0.05)
+        victim = next(int(ln.split()[0]) for ln in node_processes(out) if "agent_3.yaml" in ln)
         os.kill(victim, signal.SIGSTOP)
         t0 = time.monotonic()
         text, _ = run.communicate(timeout=60)
@@ -224,12 +219,7 @@ def test_stall_watchdog_fires_at_its_timeout(tmp_path):
 def test_sigint_of_the_launcher_loses_no_message(tmp_path):
     out = tmp_path / "run"
     run = el_popen("run", SCENARIOS / "paper.yaml", "--duration", 30, "--out", out)
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline:
-        p = out / "samples" / "agent_1.progress"
-        if p.exists() and float(p.read_text() or 0) > 0.3:
-            break
-        time.sleep(0.1)
+    wait_for_simulated_time(out, 0.3)
     run.send_signal(signal.SIGINT)
     text, _ = run.communicate(timeout=60)
     assert run.returncode == 130, text
@@ -282,12 +272,7 @@ def small_disk(tmp_path):
 def test_full_disk_is_one_clear_line_and_recover_refuses_then_retries(small_disk):
     out = small_disk / "run"
     run = el_popen("run", SCENARIOS / "paper.yaml", "--duration", 30, "--out", out)
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline:
-        p = out / "samples" / "agent_1.progress"
-        if p.exists() and float(p.read_text() or 0) > 1.0:
-            break
-        time.sleep(0.1)
+    wait_for_simulated_time(out, 1.0)
     filler = small_disk / "filler"
     with open(filler, "wb") as fh:
         try:
@@ -335,12 +320,7 @@ def test_every_socket_of_a_single_host_run_is_bound_to_loopback(tmp_path):
     out = tmp_path / "run"
     run = el_popen("run", SCENARIOS / "paper.yaml", "--duration", 30, "--out", out)
     try:
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline:
-            p = out / "samples" / "agent_1.progress"
-            if p.exists() and float(p.read_text() or 0) > 0.2:
-                break
-            time.sleep(0.1)
+        wait_for_simulated_time(out, 0.2)
         bindings = {ln.split()[-1]: udp_bindings(int(ln.split()[0])) for ln in node_processes(out)}
     finally:
         run.send_signal(signal.SIGINT)
@@ -357,12 +337,7 @@ def test_every_socket_of_a_single_host_run_is_bound_to_loopback(tmp_path):
 def test_sigkill_of_the_launcher_leaves_a_complete_bag_that_analyze_checks(tmp_path):
     out = tmp_path / "run"
     run = el_popen("run", SCENARIOS / "paper.yaml", "--duration", 30, "--out", out)
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline:
-        p = out / "samples" / "agent_1.progress"
-        if p.exists() and float(p.read_text() or 0) > 0.3:
-            break
-        time.sleep(0.1)
+    wait_for_simulated_time(out, 0.3)
     launcher = next(int(ln.split()[0]) for ln in subprocess.run(
         ["pgrep", "-a", "-f", f"el_bringup.cli run .* --out {out}"], capture_output=True, text=True).stdout.splitlines())
     os.kill(launcher, signal.SIGKILL)

@@ -3,6 +3,7 @@ import math
 
 import pytest
 from rclpy.serialization import deserialize_message, serialize_message
+from visualization_msgs.msg import MarkerArray
 from sensor_msgs.msg import JointState
 from diagnostic_msgs.msg import DiagnosticArray
 
@@ -143,3 +144,15 @@ def test_inbox_checks_before_it_remembers():
     box.add_state(1, 1, (0.6, 0.6), (0.0, 0.0))
     box.add_leader(1, (0.0, 0.0), (0.0, 0.0))
     assert box.ready()[1][1].q == (0.6, 0.6)
+
+
+@pytest.mark.parametrize("with_ghost", [True, False])
+def test_patched_arm_marker_bytes_are_the_message_rclpy_reads(with_ghost):
+    """The agent patches one serialized MarkerArray in place; rclpy must read back exactly the
+    MarkerArray encode_arm_markers builds, for any time and pose."""
+    markers = cv.ArmMarkers(4)
+    for t_ns, q in ((0, 0.0), (1_999_000_000, 1.25), (40_000_000_000, -2.5)):
+        own = [(q, 0.0), (q + 0.25, -q), (1.0, q * q)]
+        lead = [(-q, 1.0), (0.5, q), (q, 2.0)] if with_ghost else []
+        got = deserialize_message(markers.update(t_ns, own, lead), MarkerArray)
+        assert got == cv.encode_arm_markers(4, t_ns, own, lead)

@@ -1,12 +1,15 @@
 """The reference runs of the three paper scenarios reproduce the paper's claims (docs/experiment.md)."""
 import json
 
+import numpy as np
 import pytest
 
 from el_experiment.metrics import metrics, summary
 from el_experiment.reference import run_reference
 from el_experiment.scenario import load_scenario
+from el_experiment.floor_study import run_bypassed
 from conftest import SCENARIOS
+from sysutil import el
 
 pytestmark = [pytest.mark.slow]
 
@@ -102,3 +105,24 @@ def test_paper_run_observers_reconverge_within_their_tolerance(paper_run):
     # the claim's last-5-s window.
     assert len(times) == 5 and all(1.0 < t < 15.0 for t in times), times
     assert c3["detail"]["err_vhat_tail_max"] <= c3["detail"]["observer_tol_v"]
+
+
+def test_observer_bypass_of_the_floor_study_holds_the_exact_leader_state():
+    sc = load_scenario(SCENARIOS / "paper.yaml").with_duration(0.05)
+    traj = run_bypassed(sc)
+    assert np.array_equal(traj.r_hat, np.broadcast_to(traj.q0[:, None, :], traj.r_hat.shape))
+    assert np.array_equal(traj.v_hat, np.broadcast_to(traj.dq0[:, None, :], traj.v_hat.shape))
+    # ... and only the estimate: the arms move as the controller drives them.
+    assert not np.array_equal(traj.q[1:], traj.q[:-1])
+
+
+@pytest.mark.cli
+def test_floor_study_writes_its_table_and_figure(tmp_path):
+    res = el("study", "floor", "paper", "--duration", "0.2", "--out", tmp_path, timeout=300)
+    assert res.returncode == 0, res.stderr
+    doc = json.loads((tmp_path / "floor.json").read_text())
+    rows = doc["rows"]
+    assert len(rows) == 9 and {r["physics_step_s"] for r in rows} == {1e-4, 5e-5, 2.5e-5}
+    assert all(r["rms_err_q"] > 0 for r in rows)
+    assert (tmp_path / "floor.csv").read_text().count("\n") == 10
+    assert (tmp_path / "floor.png").read_bytes().startswith(b"\x89PNG")

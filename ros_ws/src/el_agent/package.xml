@@ -12,6 +12,7 @@
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>std_msgs</exec_depend>
+  <exec_depend>visualization_msgs</exec_depend>
   <exec_depend>el_msgs_shim</exec_depend>
   <exec_depend>el_topology</exec_depend>
   <exec_depend>python3-numpy</exec_depend>

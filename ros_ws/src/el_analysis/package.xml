@@ -7,6 +7,7 @@
   <maintainer email="dev@el-network.local">EL developers</maintainer>
   <license>Apache-2.0</license>
 
+  <exec_depend>el_agent</exec_depend>
   <exec_depend>el_experiment</exec_depend>
   <exec_depend>el_recorder</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>

@@ -11,6 +11,7 @@
   <exec_depend>el_agent</exec_depend>
   <exec_depend>el_leader</exec_depend>
   <exec_depend>el_topology</exec_depend>
+  <exec_depend>python3-networkx</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
 

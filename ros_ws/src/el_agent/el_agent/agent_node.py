@@ -12,7 +12,7 @@ import numpy as np
 from rclpy.node import Node
 
 from el_agent.controller import ControllerGains
-from el_agent.dynamics import TwoLinkArm
+from el_agent.dynamics import TwoLinkArm, arm_points
 from el_agent.drivers import LockstepDriver, RealtimeDriver, StepDriver
 from el_agent.follower import AgentSample, FollowerCore
 from el_agent.inbox import ConflictingSample, Inbox, RejectedSample, Topology
@@ -26,6 +26,7 @@ from el_topology.graphs import Edge, schedule_from_parameters, segments
 from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
+from visualization_msgs.msg import MarkerArray
 
 
 def topology_mismatch(update: cv.TopologyUpdate, expected: dict) -> Optional[str]:
@@ -90,6 +91,12 @@ class AgentNode(Finishable, Node):
         self.expected_estimate_subscribers = d("expected_estimate_subscribers", 0,
                                                "Subscribers the estimate topic must have before the agent starts",
                                                0, 100000)
+        self.arm_rate = d("arm_markers_per_s", cv.ARM_MARKERS_PER_S, "MarkerArray of the arm per simulated second on "
+                          f"{cv.arm_topic(0).replace('_0', '_<i>')} (0: none)", 0.0, 1e4)
+        self.arm_base = (d("arm_base_x", 0.0, "x of the arm's base in the world frame [m] (agents side by side)",
+                           -1e6, 1e6), 0.0)
+        self.expected_arm_subscribers = d("expected_arm_subscribers", 0,
+                                          "Subscribers the arm topic must have before the agent starts", 0, 100000)
         window = d("window", cv.LOCKSTEP_WINDOW, "Lockstep: steps the leader may run ahead of the slowest agent "
                    "(a sample further ahead than this plus 2 is refused)", 1, 10000)
         self.stale_periods = d("stale_periods", 5, "Realtime: data older than this many periods is a missing edge",
@@ -107,6 +114,13 @@ class AgentNode(Finishable, Node):
                             q0, dq0, r0, v0, ControllerGains(mu, eta, beta, eps if eps > 0 else None),
                             ObserverGains(omega1, omega2), period_s, substeps)
         self.core = core
+        # The same link lengths the plant has, for drawing only (the core keeps its model private).
+        self.arm = TwoLinkArm(**arm, g=gravity)
+        # Markers every arm_every samples; the leader's pose of those samples, as received.
+        self.arm_every = max(1, round(1.0 / (self.arm_rate * period_s))) if self.arm_rate > 0 else 0
+        self.leader_q: dict[int, tuple] = {}
+        self.arm_pending: dict[int, tuple] = {}
+        self.arm_markers = cv.ArmMarkers(self.agent_id)
         # Chosen once: nothing below asks which mode runs.
         if self.mode == "realtime":
             self.driver: StepDriver = RealtimeDriver(core, self.steps, mu, self.publish, self.finish, self.period_ns,
@@ -125,6 +139,9 @@ class AgentNode(Finishable, Node):
 
         self.state_pub = self.create_publisher(JointState, cv.state_topic(self.agent_id), cv.SAMPLE_QOS)
         self.estimate_pub = self.create_publisher(JointState, cv.estimate_topic(self.agent_id), cv.SAMPLE_QOS)
+        self.arm_pub = (self.create_publisher(MarkerArray, cv.arm_topic(self.agent_id), cv.SAMPLE_QOS)
+                        if self.arm_every else None)
+        self.published_arms = 0
         self.subs = []
         sources = sorted(set(self.sensing_sources) | set(self.estimate_sources) | {0})
         for j in sources:
@@ -157,6 +174,8 @@ class AgentNode(Finishable, Node):
             return
         if (self.state_pub.get_subscription_count() < self.expected_state_subscribers
                 or self.estimate_pub.get_subscription_count() < self.expected_estimate_subscribers
+                or (self.arm_pub is not None
+                    and self.arm_pub.get_subscription_count() < self.expected_arm_subscribers)
                 or any(s.get_publisher_count() == 0 for s in self.subs if s.topic_name != cv.TOPOLOGY_TOPIC)):
             return
         self.started = True
@@ -193,6 +212,23 @@ class AgentNode(Finishable, Node):
         self.estimate_pub.publish(cv.encode_joint_bytes(self.agent_id, t_ns, s.r_hat, s.v_hat))
         self.published_samples += 1
         self.sent.append(s)
+        if self.arm_every and s.k % self.arm_every == 0:
+            # The leader's sample k may come after this agent's: then the marker waits for it.
+            self.arm_pending[s.k] = s.q
+            self.publish_arms()
+
+    def publish_arms(self) -> None:
+        """Markers of every pending sample whose leader pose is in, in order; one that waited
+        longer than a few marker periods (realtime, the leader's sample lost) goes without ghost."""
+        for k in sorted(self.arm_pending):
+            ghost = self.leader_q.pop(k, None)
+            if ghost is None and len(self.arm_pending) <= 4:
+                return
+            q = self.arm_pending.pop(k)
+            self.arm_pub.publish(self.arm_markers.update(
+                k * self.period_ns, arm_points(self.arm, q, self.arm_base),
+                arm_points(self.arm, ghost, self.arm_base) if ghost is not None else []))
+            self.published_arms += 1
 
     def write_progress(self) -> None:
         # Written whole and renamed, so that the launcher's watchdog never reads half a number.
@@ -230,6 +266,11 @@ class AgentNode(Finishable, Node):
     def on_leader(self, msg: bytes) -> None:
         sample, k = self._decode(msg, 0, True, cv.state_topic)
         if sample is not None:
+            if self.arm_every and k % self.arm_every == 0 and len(self.leader_q) < 64 and \
+                    (k in self.arm_pending or k >= self.core.k):
+                # Only for drawing the ghost; bounded, and forgotten once drawn.
+                self.leader_q[k] = sample.position
+                self.publish_arms()
             self._hand(self.driver.on_leader, k, sample.position, sample.velocity)
 
     def on_state(self, sender: int, msg: bytes) -> None:
@@ -265,7 +306,7 @@ class AgentNode(Finishable, Node):
         self._hand(self.driver.on_topology, topology_from_update(update))
 
     def stop_publishers(self) -> list:
-        return [self.state_pub, self.estimate_pub]
+        return [p for p in (self.state_pub, self.estimate_pub, self.arm_pub) if p is not None]
 
     def finish(self) -> None:
         self.finish_after_acks(self.stop_publishers())
@@ -273,6 +314,8 @@ class AgentNode(Finishable, Node):
     def report(self) -> dict:
         published = {cv.state_topic(self.agent_id): self.published_samples,
                      cv.estimate_topic(self.agent_id): self.published_samples}
+        if self.arm_pub is not None:
+            published[cv.arm_topic(self.agent_id)] = self.published_arms
         return {"node": f"agent_{self.agent_id}", "published": published, "dropped": self.dropped,
                 "conflicting_samples": self.conflicts, "forged_topologies": self.forged_topologies,
                 "steps": self.core.k, **self.driver.report()}

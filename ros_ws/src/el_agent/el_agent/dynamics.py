@@ -159,3 +159,11 @@ class TwoLinkArm:
         G1 = (m1 lc1 + m2 l1) g and G2 = m2 lc2 g, and q = 0 attains it: the bound is the supremum.
         """
         return math.hypot(self._g1 + self._g2, self._g2)
+
+
+def arm_points(arm: TwoLinkArm, q: Sequence[float], base: tuple[float, float] = (0.0, 0.0)) -> list[tuple[float, float]]:
+    """The planar arm as a polyline [m]: base, elbow, tip for joint angles q [rad] (q1 from the
+    x axis, q2 relative to link 1; gravity along -y, as in the dynamics above)."""
+    x0, y0 = base
+    x1, y1 = x0 + arm.l1 * math.cos(q[0]), y0 + arm.l1 * math.sin(q[0])
+    return [(x0, y0), (x1, y1), (x1 + arm.l2 * math.cos(q[0] + q[1]), y1 + arm.l2 * math.sin(q[0] + q[1]))]

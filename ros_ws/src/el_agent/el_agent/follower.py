@@ -98,6 +98,12 @@ class FollowerCore:
         """The agent's sample at the current t_k."""
         return AgentSample(self.agent_id, self.k, self.q, self.dq, self.effort, self.r_hat, self.v_hat)
 
+    def set_estimate(self, r_hat: Sequence[float], v_hat: Sequence[float]) -> None:
+        """Overwrite the leader estimate [rad], [rad/s]: the observer bypass of the floor study
+        (el_experiment.floor_study), never used by a run."""
+        self.r_hat = tuple(float(x) for x in r_hat)
+        self.v_hat = tuple(float(x) for x in v_hat)
+
     def step(self, held: HeldInputs) -> AgentSample:
         """Advance from t_k to t_(k+1) on the held inputs; returns the new sample."""
         t_k = self.k * self._period

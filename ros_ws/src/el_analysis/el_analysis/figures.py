@@ -2,14 +2,20 @@
 asks. Agent i has the same colour in every figure; the leader is black; the G_B outage is shaded."""
 from __future__ import annotations
 
+import shutil
 from pathlib import Path
+
 import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.animation import FFMpegWriter, FuncAnimation, PillowWriter  # noqa: E402
 
-from el_experiment.metrics import outage_window, stacked_errors  # noqa: E402
+from el_agent.dynamics import arm_points  # noqa: E402
+
+from el_experiment.metrics import (CLAIM3_WINDOW_S, CLAIM4_SETTLE_FRACTION, outage_window,  # noqa: E402
+                                   stacked_errors, summary)
 
 DPI = 110
 
@@ -117,6 +123,40 @@ def baseline_figure(rec, base, out: Path) -> str:
     return _save(fig, out, "against_baseline.png")
 
 
+def claims_side_by_side_figure(rec, base, out: Path) -> str:
+    """This run and its baseline side by side, stacked err_q with the quantities claims 4 and 5
+    measure drawn on it: the outage ball (the largest error in the outage), the settling time
+    (error below 20 % of its initial value from then on), the tail RMS of the last 5 s."""
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.5), sharey=True)
+    for ax, r, colour in ((axes[0], rec, "tab:blue"), (axes[1], base, "tab:gray")):
+        sc = r.scenario
+        valid = r.traj.t < sc.duration_s - 1e-9
+        t, err = r.traj.t[valid], stacked_errors(r.traj)["err_q"][valid]
+        s = summary(r.traj, sc)
+        _shade(ax, sc)
+        ax.semilogy(t, err + 1e-12, color=colour, lw=1.0, label="stacked ||q - q0||")
+        ow = outage_window(sc)
+        if ow and np.isfinite(s["err_q_outage_max"]):
+            ax.hlines(s["err_q_outage_max"], ow[0], ow[1], colors="tab:red", lw=1.5,
+                      label=f"outage ball {s['err_q_outage_max']:.3g} rad")
+        ax.axhline(CLAIM4_SETTLE_FRACTION * s["err_q_initial"], color="k", lw=0.6, ls=":",
+                   label=f"{CLAIM4_SETTLE_FRACTION:.0%} of err_q(0)")
+        if np.isfinite(s["settle_q_s"]):
+            ax.axvline(s["settle_q_s"], color="tab:green", lw=1.2, ls="--", label=f"settled at {s['settle_q_s']:.2f} s")
+        # The tail is drawn only where it means what claim 5 says: after the outage and its recovery.
+        if np.isfinite(s["err_q_tail_rms"]) and sc.duration_s >= (ow[1] if ow else 0.0) + CLAIM3_WINDOW_S:
+            ax.hlines(s["err_q_tail_rms"], sc.duration_s - CLAIM3_WINDOW_S, sc.duration_s, colors="tab:purple",
+                      lw=1.5, label=f"tail RMS {s['err_q_tail_rms']:.3g} rad")
+        ax.set_xlim(0.0, sc.duration_s)
+        ax.set_title(f"{sc.name}: mu = {sc.controller.mu:g}"
+                     + (f", epsilon = {sc.controller.epsilon:g}" if sc.controller.epsilon else ""))
+        ax.set_xlabel("t [s]")
+        ax.grid(alpha=0.3, which="both")
+        ax.legend(fontsize=7, loc="upper right")
+    axes[0].set_ylabel("stacked error [rad]")
+    return _save(fig, out, "claims_side_by_side.png")
+
+
 def tail_zoom_figure(rec, out: Path) -> str:
     sc, tr = rec.scenario, rec.traj
     fig, axes = plt.subplots(2, 1, figsize=(9, 5.5), sharex=True)
@@ -133,6 +173,60 @@ def tail_zoom_figure(rec, out: Path) -> str:
     return _save(fig, out, "tail_zoom.png")
 
 
+MAX_FRAMES = 120
+FRAME_EVERY_S = 0.25
+
+
+def arms_animation(rec, out: Path) -> list[str]:
+    """The arms moving, side by side (agent i in its colour, the leader's pose with agent i's
+    links as a grey ghost), beside the stacked tracking error with a cursor: arms.gif (Pillow),
+    and arms.mp4 too where ffmpeg exists. Returns the file names written."""
+    sc, tr = rec.scenario, rec.traj
+    valid = np.nonzero(~np.isnan(tr.q[:, :, 0]).any(axis=1))[0]
+    stride = max(int(round(FRAME_EVERY_S / sc.period_s)), int(np.ceil(valid.size / MAX_FRAMES)), 1)
+    frames = valid[::stride]
+    spacing = 2.2 * max(a.arm.l1 + a.arm.l2 for a in sc.agents)
+    err = stacked_errors(tr)["err_q"]
+    fig, (ax_arm, ax_err) = plt.subplots(1, 2, figsize=(10, 3.6), gridspec_kw={"width_ratios": [2.2, 1]})
+    reach = max(a.arm.l1 + a.arm.l2 for a in sc.agents)
+    ax_arm.set_xlim(-reach * 1.1, spacing * (len(sc.agents) - 1) + reach * 1.1)
+    ax_arm.set_ylim(-reach * 1.1, reach * 1.1)
+    ax_arm.set_aspect("equal")
+    ax_arm.set_xticks([spacing * c for c in range(len(sc.agents))], [f"agent {a.agent_id}" for a in sc.agents])
+    ax_arm.set_yticks([])
+    ghosts = [ax_arm.plot([], [], color="0.6", lw=1.5, ls="--")[0] for _ in sc.agents]
+    arms = [ax_arm.plot([], [], color=agent_colour(c), lw=3, marker="o", ms=3)[0] for c in range(len(sc.agents))]
+    title = ax_arm.set_title("")
+    ok = ~np.isnan(err)
+    ax_err.semilogy(tr.t[ok], err[ok] + 1e-12, color="k", lw=0.8)
+    _shade(ax_err, sc)
+    ax_err.set_xlim(0.0, sc.duration_s)
+    ax_err.set_xlabel("t [s]")
+    ax_err.set_title("stacked ||q - q0|| [rad]")
+    cursor = ax_err.axvline(0.0, color="tab:red", lw=1.0)
+    fig.tight_layout()
+
+    def draw(k):
+        for c, a in enumerate(sc.agents):
+            base = (c * spacing, 0.0)
+            pts = np.array(arm_points(a.arm, tr.q[k, c], base))
+            arms[c].set_data(pts[:, 0], pts[:, 1])
+            g = np.array(arm_points(a.arm, tr.q0[k], base)) if not np.isnan(tr.q0[k]).any() else np.empty((0, 2))
+            ghosts[c].set_data(g[:, 0] if g.size else [], g[:, 1] if g.size else [])
+        title.set_text(f"t = {tr.t[k]:5.2f} s (grey: the leader's pose)")
+        cursor.set_xdata([tr.t[k], tr.t[k]])
+        return arms + ghosts + [title, cursor]
+
+    anim = FuncAnimation(fig, draw, frames=frames, blit=False)
+    written = ["arms.gif"]
+    anim.save(out / "arms.gif", writer=PillowWriter(fps=10), dpi=80)
+    if shutil.which("ffmpeg"):
+        anim.save(out / "arms.mp4", writer=FFMpegWriter(fps=10), dpi=80)
+        written.append("arms.mp4")
+    plt.close(fig)
+    return written
+
+
 def draw_all(rec, out: Path, baseline=None) -> list[tuple[str, str]]:
     """Every figure that applies to this run, as (file name, title)."""
     figs = [(_joint_figure(rec, out, "positions.png", "q", "q0", "rad", "q"),
@@ -145,6 +239,27 @@ def draw_all(rec, out: Path, baseline=None) -> list[tuple[str, str]]:
     if baseline is not None:
         figs.append((baseline_figure(rec, baseline, out), f"This run against {baseline.scenario.name} (mu = "
                      f"{baseline.scenario.controller.mu:g})"))
+        figs.append((claims_side_by_side_figure(rec, baseline, out),
+                     f"Side by side with {baseline.scenario.name}: what claims 4 and 5 measure (outage ball, "
+                     "settling time, tail RMS)"))
     if rec.scenario.controller.epsilon:
         figs.append((tail_zoom_figure(rec, out), "Continuous controller: the last 2 s magnified"))
+    figs.append((arms_animation(rec, out)[0], "The arms moving, and the tracking error (animation)"))
     return figs
+
+
+def floor_figure(rows, path: Path) -> None:
+    """The floor study's figure: RMS stacked err_q over the last 5 s against the physics step,
+    one line per variant (log-log)."""
+    fig, ax = plt.subplots(figsize=(6.5, 4.2))
+    for variant in dict.fromkeys(r.variant for r in rows):
+        sel = [r for r in rows if r.variant == variant]
+        ax.loglog([r.physics_step_s * 1e3 for r in sel], [r.rms_err_q for r in sel], "o-", label=variant)
+    ax.set_xlabel("physics step [ms]")
+    ax.set_ylabel("RMS stacked ||q - q0||, last 5 s [rad]")
+    ax.set_title("Where the tracking floor comes from")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

@@ -242,7 +242,8 @@ def _html(md: str, out: Path) -> str:
         if line.startswith("!["):
             alt, src = line[2:].split("](")
             data = base64.b64encode((out / src.rstrip(")")).read_bytes()).decode()
-            body.append(f'<img alt="{html.escape(alt)}" src="data:image/png;base64,{data}">')
+            mime = "image/gif" if src.rstrip(")").endswith(".gif") else "image/png"
+            body.append(f'<img alt="{html.escape(alt)}" src="data:{mime};base64,{data}">')
         elif line.startswith("#"):
             level = len(line) - len(line.lstrip("#"))
             body.append(f"<h{level}>{_inline(line[level:].strip())}</h{level}>")
@@ -255,7 +256,20 @@ def _html(md: str, out: Path) -> str:
              "table{border-collapse:collapse;margin:1em 0}td,th{border:1px solid #bbb;padding:3px 8px}"
              "img{max-width:100%}code{background:#eee}")
     return (f"<!DOCTYPE html>\n<html><head><meta charset=\"utf-8\"><title>EL run report</title>"
-            f"<style>{style}</style></head><body>\n" + "\n".join(body) + "\n</body></html>\n")
+            f"<style>{style}</style></head><body>\n" + "\n".join(body) + "\n" + RENDER_CHECK + "</body></html>\n")
+
+
+# Once the page has loaded, it says how many of its images the browser could decode (in the
+# title and on <body>), so a headless browser's dump of the DOM shows a broken figure.
+RENDER_CHECK = """<script>
+window.addEventListener("load", function () {
+  var imgs = document.images, ok = 0;
+  for (var i = 0; i < imgs.length; i++) { if (imgs[i].complete && imgs[i].naturalWidth > 0) { ok++; } }
+  document.body.setAttribute("data-images-rendered", ok + "/" + imgs.length);
+  document.title = "EL run report: " + ok + " of " + imgs.length + " images rendered";
+});
+</script>
+"""
 
 
 def _inline(text: str) -> str:

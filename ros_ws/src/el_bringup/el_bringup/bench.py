@@ -16,7 +16,7 @@ from el_experiment.scenario import Scenario, load_scenario, parse_scenario
 from el_msgs_shim import conventions as cv
 from el_recorder.bag import BagWriter, qos_dict
 
-BENCHMARKS = ("reference", "recording", "lockstep", "all")
+BENCHMARKS = ("reference", "recording", "lockstep", "markers", "all")
 
 
 def _paper(duration: Optional[float] = None) -> Scenario:
@@ -122,6 +122,21 @@ def bench_recording(duration=None) -> None:
               f"{wall / ref:.2f} x the reference run that made the data ({ref:.1f} s)")
 
 
+def bench_markers(duration=None, rounds: int = 2) -> None:
+    """The arms' MarkerArrays (30 per simulated second per agent): real-time factor of recorded
+    lockstep paper runs with and without them, alternated so that drift hits both alike."""
+    sc = _paper(duration or 3.0)
+    rates = {True: [], False: []}
+    for _ in range(rounds):
+        for markers in (True, False):
+            with tempfile.TemporaryDirectory() as tmp:
+                res = launch(sc, Path(tmp), RunOptions(quiet=True, arm_markers_per_s=30.0 if markers else 0.0))
+            rates[markers].append(res.steady_real_time_factor or float("nan"))
+    on, off = (sum(rates[m]) / len(rates[m]) for m in (True, False))
+    print(f"markers    paper lockstep, recorded, {sc.duration_s:g} s, {rounds} runs each: steady real-time factor "
+          f"{on:.3f} with the arms' markers, {off:.3f} without: ratio {on / off:.3f} (target >= 0.95)")
+
+
 def bench(what: str = "all", duration: Optional[float] = None) -> int:
     """Run the benchmark ``what`` (one of BENCHMARKS); prints its ratios, returns an exit code."""
     if what in ("reference", "all"):
@@ -130,4 +145,6 @@ def bench(what: str = "all", duration: Optional[float] = None) -> int:
         bench_recording(duration)
     if what in ("lockstep", "all"):
         bench_lockstep(duration)
+    if what in ("markers", "all"):
+        bench_markers(duration)
     return 0

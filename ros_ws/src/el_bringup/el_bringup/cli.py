@@ -6,15 +6,18 @@ the libraries below it (launcher, demo, bench, el_experiment, el_analysis, el_re
 from __future__ import annotations
 
 import argparse
+import csv
 import json
 import math
 import os
 import subprocess
 import sys
 import time
+from dataclasses import asdict
 from pathlib import Path
 from typing import Optional, Sequence
 
+from el_analysis.figures import floor_figure
 from el_analysis.recording import AnalysisError
 from el_analysis.report import analyse, compare
 from el_bringup import bench, demo
@@ -23,6 +26,7 @@ from el_bringup.launcher import MODES, LaunchError, RunOptions, run
 from el_bringup.processes import MAX_DOMAIN_ID
 from el_bringup.project import Project, ProjectNotFound, locate
 from el_experiment import gains as gt
+from el_experiment.floor_study import floor_study
 from el_experiment.gain_design import GainDesignError, graph_quantities
 from el_experiment.reference import reference_run
 from el_experiment.scenario import Scenario, ScenarioError, load_scenario
@@ -193,6 +197,27 @@ def cmd_recover(project: Project, args) -> int:
     return 0
 
 
+def cmd_study(project: Project, args) -> int:
+    """scripts/el study floor: the tracking floor's cause, measured (el_experiment.floor_study)."""
+    sc = _load(project, args.scenario, args.duration)
+    out = Path(args.out or project.runs / f"study-floor-{sc.name}-{time.strftime('%Y%m%d-%H%M%S')}")
+    out.mkdir(parents=True, exist_ok=True)
+    print(f"floor study of {sc.name}, {sc.duration_s:g} s runs, error over the last 5 s -> {out}")
+    rows = floor_study(sc, progress=lambda r: print(f"  {r.variant:40s} physics {r.physics_step_s * 1e3:6.3f} ms: "
+                                                     f"RMS {r.rms_err_q:.4f} rad, max {r.max_err_q:.4f} rad "
+                                                     f"({r.wall_s:.1f} s)", flush=True))
+    with open(out / "floor.csv", "w", newline="") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(["variant", "physics_step_s", "rms_err_q_rad", "max_err_q_rad", "wall_s"])
+        writer.writerows([r.variant, r.physics_step_s, r.rms_err_q, r.max_err_q, r.wall_s] for r in rows)
+    (out / "floor.json").write_text(json.dumps({"scenario": sc.name, "duration_s": sc.duration_s,
+                                                "window_s": [max(0.0, sc.duration_s - 5.0), sc.duration_s],
+                                                "rows": [asdict(r) for r in rows]}, indent=2) + "\n")
+    floor_figure(rows, out / "floor.png")
+    print(f"  -> {out / 'floor.csv'}, floor.json, floor.png")
+    return 0
+
+
 def cmd_bench(project: Project, args) -> int:
     return bench.bench(args.what, args.duration)
 
@@ -248,6 +273,12 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("what", nargs="?", default="all", choices=bench.BENCHMARKS)
     s.add_argument("--duration", type=_duration)
     s.set_defaults(func=cmd_bench)
+    s = sub.add_parser("study", help="studies: floor (where the tracking floor comes from)")
+    s.add_argument("what", choices=("floor",))
+    s.add_argument("scenario", nargs="?", default="paper")
+    s.add_argument("--duration", type=_duration, help="cut each run to S seconds (default: the scenario's)")
+    s.add_argument("--out", help="directory for floor.csv, floor.json, floor.png")
+    s.set_defaults(func=cmd_study)
     s = sub.add_parser("analyze", help="metrics, figures and a report from a run's bag (RUN_DIR/report/)")
     s.add_argument("run_dir")
     s.add_argument("other", nargs="?", help="a second run to compare with")

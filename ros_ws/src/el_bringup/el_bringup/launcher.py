@@ -21,6 +21,7 @@ from typing import Callable, Optional
 import numpy as np
 
 from el_bringup.nodes import RECORDER, node_specs
+from el_msgs_shim.conventions import ARM_MARKERS_PER_S
 from el_bringup.processes import DomainLease, LaunchError, NodeProcesses, ros_env
 from el_bringup.project import locate
 from el_experiment.metrics import metrics, write_metrics
@@ -58,6 +59,8 @@ class RunOptions:
         Print nothing while running.
     fastdds_profile
         Fast DDS XML profile of the nodes; None: the project's ``config/fastdds.xml``.
+    arm_markers_per_s
+        MarkerArrays of each arm per simulated second (0: none).
     """
 
     mode: str = "lockstep"
@@ -68,6 +71,7 @@ class RunOptions:
     stall_timeout_s: float = 60.0
     quiet: bool = False
     fastdds_profile: Optional[Path] = None
+    arm_markers_per_s: float = ARM_MARKERS_PER_S
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -169,7 +173,7 @@ def launch(sc: Scenario, out: Path, options: RunOptions = RunOptions()) -> Launc
         (out / sub).mkdir(parents=True, exist_ok=True)
     if options.record:
         _check_writable(out / "bag")
-    specs = node_specs(sc, options.mode, out, options.record)
+    specs = node_specs(sc, options.mode, out, options.record, options.arm_markers_per_s)
     if options.nodes:
         unknown = set(options.nodes) - {s.name for s in specs}
         if unknown:

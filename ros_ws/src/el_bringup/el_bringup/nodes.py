@@ -5,7 +5,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from el_experiment.scenario import Scenario
-from el_msgs_shim.conventions import LOCKSTEP_WINDOW
+from el_msgs_shim.conventions import ARM_MARKERS_PER_S, LOCKSTEP_WINDOW
 from el_topology.graphs import format_graph
 
 RECORDER = "recorder"
@@ -20,7 +20,8 @@ class NodeSpec:
     params: dict
 
 
-def node_specs(sc: Scenario, mode: str, out: Path, record: bool) -> list[NodeSpec]:
+def node_specs(sc: Scenario, mode: str, out: Path, record: bool,
+               arm_markers_per_s: float = ARM_MARKERS_PER_S) -> list[NodeSpec]:
     """Every node of the run with its parameters, the recorder first when ``record``."""
     topo = sc.topology
     ids = sc.agent_ids
@@ -57,7 +58,9 @@ def node_specs(sc: Scenario, mode: str, out: Path, record: bool) -> list[NodeSpe
     specs.append(NodeSpec("topology_manager", "el_topology.topology_node", dict(
         common, n_followers=len(ids), **schedule,
         expected_subscribers=len(ids) + extra, report_path=str(out / "reports" / "topology_manager.json"))))
-    for a in sc.agents:
+    # Arms side by side in the world frame, each in a cell twice its neighbours' largest reach.
+    spacing = 2.2 * max(a.arm.l1 + a.arm.l2 for a in sc.agents)
+    for col, a in enumerate(sc.agents):
         i = a.agent_id
         sens = list(topo.possible_in_neighbours("sensing", i))
         est = list(topo.possible_in_neighbours("estimate", i))
@@ -75,7 +78,8 @@ def node_specs(sc: Scenario, mode: str, out: Path, record: bool) -> list[NodeSpe
                "disturbance.frequency": list(a.disturbance.frequency),
                "disturbance.phase": list(a.disturbance.phase)},
             n_followers=len(ids), sensing_sources=sens or [0], estimate_sources=est or [0], **schedule,
-            window=LOCKSTEP_WINDOW,
+            window=LOCKSTEP_WINDOW, arm_base_x=col * spacing, expected_arm_subscribers=extra,
+            arm_markers_per_s=float(arm_markers_per_s),
             # The state topic is also read by the leader (lockstep pace, realtime start barrier);
             # both topics by the recorder.
             expected_state_subscribers=state_listeners + 1 + extra,

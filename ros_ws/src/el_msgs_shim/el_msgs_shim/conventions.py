@@ -14,7 +14,10 @@ any Jazzy install read them:
   says sigma and until when the topology holds (``valid_until_ns``, -1 for ever);
 - ``/clock``: rosgraph_msgs/Clock in lockstep mode;
 - realtime start ``/el/start``: std_msgs/Header whose stamp is the wall-clock epoch of t = 0,
-  published once by the leader when every agent is matched (the realtime start barrier).
+  published once by the leader when every agent is matched (the realtime start barrier);
+- agent arm ``/el/agent_<i>/arm``: visualization_msgs/MarkerArray, the agent's two links and,
+  as a grey ghost, the leader's pose drawn with the same links, in frame ``world``, about 30
+  per simulated second (for Foxglove or RViz; nothing reads it back).
 
 The header stamp of a state or estimate is its sample time t_k; frame_id names the sender.
 Decoding validates lengths, finiteness, sender and stamp and raises :class:`MessageError`, so a
@@ -23,15 +26,19 @@ malformed message never reaches an agent's state.
 from __future__ import annotations
 
 import math
+import struct
 from dataclasses import dataclass
 from typing import Iterable, NamedTuple, Sequence
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import Point
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
+from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Header
+from std_msgs.msg import ColorRGBA, Header
+from visualization_msgs.msg import Marker, MarkerArray
 
 from el_msgs_shim.cdr import JointStateLayout, pack_joint_state, unpack_joint_state
 from el_msgs_shim.errors import MessageError  # noqa: F401  (callers catch cv.MessageError)
@@ -77,6 +84,78 @@ CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=Re
                        durability=DurabilityPolicy.VOLATILE)
 
 
+
+
+ARM_FRAME = "world"
+ARM_MARKERS_PER_S = 30.0  # simulated seconds: smooth in a viewer, a few % more messages
+
+
+def arm_topic(agent_id: int) -> str:
+    return f"/el/agent_{agent_id}/arm"
+
+
+def _line(ns: str, marker_id: int, points, rgba, width: float, t_ns: int) -> Marker:
+    m = Marker()
+    m.header.stamp = ns_to_time(t_ns)
+    m.header.frame_id = ARM_FRAME
+    m.ns, m.id, m.type, m.action = ns, marker_id, Marker.LINE_STRIP, Marker.ADD
+    m.pose.orientation.w = 1.0
+    m.scale.x = width
+    m.color = ColorRGBA(r=rgba[0], g=rgba[1], b=rgba[2], a=rgba[3])
+    m.points = [Point(x=float(x), y=float(y), z=0.0) for x, y in points]
+    return m
+
+
+def encode_arm_markers(agent_id: int, t_ns: int, own_points, leader_points) -> MarkerArray:
+    """Agent i's arm (blue) and the leader's pose with agent i's links (grey ghost) at t_k."""
+    return MarkerArray(markers=[_line("leader_ghost", agent_id, leader_points, (0.5, 0.5, 0.5, 0.5), 0.015625, t_ns),
+                                _line("arm", agent_id, own_points, (0.125, 0.46875, 0.71875, 1.0), 0.03125, t_ns)])
+
+
+class ArmMarkers:
+    """:func:`encode_arm_markers` as CDR bytes, serialized once and then patched in place (the
+    stamps and the point coordinates sit at fixed offsets, found once from sentinel values):
+    building and converting a MarkerArray of Python message objects per sample cost a measured
+    7-9 % of a recorded lockstep run's speed."""
+
+    _SENTINEL_SEC = 1_234_567
+    _SENTINEL_NSEC = 7_654_321
+
+    def __init__(self, agent_id: int) -> None:
+        self._with_ghost = self._template(agent_id, ghost=True)
+        self._without_ghost = self._template(agent_id, ghost=False)
+
+    def _template(self, agent_id: int, ghost: bool):
+        own = [(1000.0 + 2 * n, 1001.0 + 2 * n) for n in range(3)]
+        lead = [(2000.0 + 2 * n, 2001.0 + 2 * n) for n in range(3)] if ghost else []
+        buf = bytearray(serialize_message(encode_arm_markers(
+            agent_id, self._SENTINEL_SEC * NS_PER_S + self._SENTINEL_NSEC, own, lead)))
+        stamps = self._find(buf, struct.pack("<iI", self._SENTINEL_SEC, self._SENTINEL_NSEC), 2)
+        coords = [self._find(buf, struct.pack("<d", v), 1)[0] for xy in lead + own for v in xy]
+        return buf, stamps, coords
+
+    @staticmethod
+    def _find(buf: bytearray, needle: bytes, count: int) -> list[int]:
+        found, start = [], 0
+        while True:
+            i = buf.find(needle, start)
+            if i < 0:
+                break
+            found.append(i)
+            start = i + 1
+        if len(found) != count:
+            raise AssertionError(f"MarkerArray layout: {needle!r} found {len(found)} times, expected {count}")
+        return found
+
+    def update(self, t_ns: int, own_points, leader_points) -> bytes:
+        buf, stamps, coords = self._with_ghost if leader_points else self._without_ghost
+        sec, nsec = divmod(t_ns, NS_PER_S)
+        for off in stamps:
+            struct.pack_into("<iI", buf, off, sec, nsec)
+        values = [v for xy in list(leader_points) + list(own_points) for v in xy]
+        for off, v in zip(coords, values):
+            struct.pack_into("<d", buf, off, float(v))
+        return bytes(buf)
 
 
 def agent_frame(agent_id: int) -> str:
