@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from PIL import Image
 
 from el_experiment.metrics import metrics, observer_tolerances
 from el_analysis.recording import AnalysisError, read_recording
@@ -139,7 +140,11 @@ def test_figures_and_report(lockstep_run, tmp_path):
     assert len(names) >= 5
     for _, name in names:
         data = (out / name).read_bytes()
-        assert data.startswith(PNG_MAGIC) and len(data) > 10_000, name
+        magic = b"GIF89a" if name.endswith(".gif") else PNG_MAGIC
+        assert data.startswith(magic) and len(data) > 10_000, name
+    # The animation: one frame per 0.25 s of the 3 s run, the arms drawn.
+    with Image.open(out / "arms.gif") as gif:
+        assert gif.n_frames == 13 and gif.size[0] > 600
 
     class Parse(HTMLParser):
         def __init__(self):
@@ -158,12 +163,12 @@ def test_figures_and_report(lockstep_run, tmp_path):
                 self._h = False
     p = Parse()
     p.feed((out / "report.html").read_text())
-    import matplotlib.image as mpimg
     assert len(p.images) == len(names)
     for img in p.images:
-        assert img["src"].startswith("data:image/png;base64,")
-        pixels = mpimg.imread(io.BytesIO(base64.b64decode(img["src"].split(",", 1)[1])), format="png")
-        assert pixels.shape[0] > 200 and pixels.shape[1] > 400
+        kind = "gif" if img["src"].startswith("data:image/gif;base64,") else "png"
+        assert img["src"].startswith(f"data:image/{kind};base64,")
+        with Image.open(io.BytesIO(base64.b64decode(img["src"].split(",", 1)[1]))) as pixels:
+            assert pixels.format.lower() == kind and pixels.size[1] > 200 and pixels.size[0] > 400
     for title, _ in names:
         assert title in p.headings
     for heading in ("The paper's claims", "Per agent", "Messages per topic"):
