@@ -173,7 +173,7 @@ def tail_zoom_figure(rec, out: Path) -> str:
     return _save(fig, out, "tail_zoom.png")
 
 
-MAX_FRAMES = 120
+MAX_FRAMES = 60  # about 80 ms of drawing and GIF quantizing each: the animation costs ~5-10 s of an analysis
 FRAME_EVERY_S = 0.25
 
 
@@ -198,7 +198,13 @@ def arms_animation(rec, out: Path) -> list[str]:
     arms = [ax_arm.plot([], [], color=agent_colour(c), lw=3, marker="o", ms=3)[0] for c in range(len(sc.agents))]
     title = ax_arm.set_title("")
     ok = ~np.isnan(err)
-    ax_err.semilogy(tr.t[ok], err[ok] + 1e-12, color="k", lw=0.8)
+    # Redrawn in every frame: at most ~2000 points (the largest of each bucket, so peaks stay).
+    t_ok, e_ok = tr.t[ok], err[ok]
+    bucket = max(1, t_ok.size // 2000)
+    cut = t_ok.size // bucket * bucket
+    if bucket > 1 and cut:
+        t_ok, e_ok = t_ok[:cut:bucket], e_ok[:cut].reshape(-1, bucket).max(axis=1)
+    ax_err.semilogy(t_ok, e_ok + 1e-12, color="k", lw=0.8)
     _shade(ax_err, sc)
     ax_err.set_xlim(0.0, sc.duration_s)
     ax_err.set_xlabel("t [s]")
