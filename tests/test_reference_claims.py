@@ -1,5 +1,6 @@
 """The reference runs of the three paper scenarios reproduce the paper's claims (docs/experiment.md)."""
 import json
+from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 import pytest
@@ -56,14 +57,18 @@ def test_eps_claim_5(paper_run):
 VARIANTS = SCENARIOS / "variants"
 
 
+def _reference_of(path):
+    sc = load_scenario(path)
+    return sc, run_reference(sc)
+
+
 @pytest.fixture(scope="module")
 def ablations(paper_run):
-    out = {}
-    for name in ("beta0", "eta0", "blind_observer"):
-        sc = load_scenario(VARIANTS / f"paper_{name}.yaml")
-        traj = run_reference(sc)
-        out[name] = (sc, traj, metrics(traj, sc, "reference"))
-    return out
+    # Three independent 40 s runs: two at a time, one per core.
+    names = ("beta0", "eta0", "blind_observer")
+    with ProcessPoolExecutor(max_workers=2) as pool:
+        runs = list(pool.map(_reference_of, [VARIANTS / f"paper_{n}.yaml" for n in names]))
+    return {n: (sc, traj, metrics(traj, sc, "reference")) for n, (sc, traj) in zip(names, runs)}
 
 
 def test_no_robust_term_fails_claims_1_and_3(ablations):
