@@ -128,7 +128,7 @@ def cmd_gains(project: Project, args) -> int:
     return 0
 
 
-QUICK_MARKERS = "not system and not slow"
+QUICK_MARKERS = "not cli and not system and not slow"
 
 
 def cmd_test(project: Project, pytest_args: Sequence[str]) -> int:
