@@ -109,13 +109,13 @@ class AgentNode(Finishable, Node):
 
         self.period_ns = round(period_s * 1e9)
         self.steps = round(self.duration_s * 1e9) // self.period_ns
-        core = FollowerCore(self.agent_id, TwoLinkArm(**arm, g=gravity),
+        # One model for the plant and for drawing the arm's markers.
+        self.arm = TwoLinkArm(**arm, g=gravity)
+        core = FollowerCore(self.agent_id, self.arm,
                             SinusoidalDisturbance(tuple(amp), tuple(freq), tuple(phase)),
                             q0, dq0, r0, v0, ControllerGains(mu, eta, beta, eps if eps > 0 else None),
                             ObserverGains(omega1, omega2), period_s, substeps)
         self.core = core
-        # The same link lengths the plant has, for drawing only (the core keeps its model private).
-        self.arm = TwoLinkArm(**arm, g=gravity)
         # Markers every arm_every samples; the leader's pose of those samples, as received.
         self.arm_every = max(1, round(1.0 / (self.arm_rate * period_s))) if self.arm_rate > 0 else 0
         self.leader_q: dict[int, tuple] = {}

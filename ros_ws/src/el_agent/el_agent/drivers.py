@@ -164,8 +164,9 @@ class RealtimeDriver(StepDriver):
     def ready_to_tick(self) -> bool:
         return self.started and self.epoch_ns > 0
 
-    def _fresh(self, t_ns: int) -> dict[int, AgentSample]:
-        """Every neighbour's parts sampled within ``stale_periods`` of t, as samples of step k."""
+    def _fresh(self, t_ns: int) -> dict[int, tuple[AgentSample, bool, bool]]:
+        """Every neighbour with a part sampled within ``stale_periods`` of t: its sample as of
+        step k, and whether its state and its estimate are fresh."""
         out = {}
         k = self.core.k
         for j, s in self.latest.items():

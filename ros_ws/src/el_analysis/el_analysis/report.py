@@ -90,9 +90,9 @@ def _baseline(rec: Recording) -> Optional[Recording]:
     return None
 
 
-def published_not_recorded(run_dir: Path, counts: dict) -> list[str]:
-    """Where the nodes' own reports (DIR/reports/*.json) say they published more than the bag
-    holds: after a SIGKILL of the launcher nobody else compared them."""
+def published_by_nodes(run_dir: Path) -> dict[str, int]:
+    """Messages per topic the nodes say they published (DIR/reports/*.json, the recorder's own
+    aside); a report that cannot be read counts nothing."""
     published: dict[str, int] = {}
     for path in sorted((Path(run_dir) / "reports").glob("*.json")):
         if path.stem == "recorder":
@@ -104,8 +104,14 @@ def published_not_recorded(run_dir: Path, counts: dict) -> list[str]:
         for topic, n in doc.get("published", {}).items():
             if isinstance(n, int):
                 published[topic] = published.get(topic, 0) + n
+    return published
+
+
+def published_not_recorded(run_dir: Path, counts: dict) -> list[str]:
+    """Where the nodes' own reports say they published more than the bag holds: after a SIGKILL
+    of the launcher nobody else compared them."""
     return [f"{topic}: the nodes published {n} messages, the bag holds {counts.get(topic, 0)}"
-            for topic, n in sorted(published.items()) if counts.get(topic, 0) < n]
+            for topic, n in sorted(published_by_nodes(run_dir).items()) if counts.get(topic, 0) < n]
 
 
 def analyse(run_dir: Path, expect_scenario: Optional[str] = None, figures: bool = True) -> dict:

@@ -20,14 +20,15 @@ from typing import Callable, Optional
 
 import numpy as np
 
+from el_analysis.report import published_by_nodes
 from el_bringup.nodes import RECORDER, node_specs
-from el_msgs_shim.conventions import ARM_MARKERS_PER_S
 from el_bringup.processes import DomainLease, LaunchError, NodeProcesses, ros_env
 from el_bringup.project import locate
 from el_experiment.metrics import metrics, write_metrics
 from el_experiment.reference import baseline_summary
 from el_experiment.samples import Trajectories
 from el_experiment.scenario import Scenario
+from el_msgs_shim.conventions import ARM_MARKERS_PER_S
 
 MODES = ("lockstep", "realtime")
 COMPLETE_EXIT_GRACE_S = 15.0  # a node still running this long after the last step is stopped, and named
@@ -267,13 +268,7 @@ def launch(sc: Scenario, out: Path, options: RunOptions = RunOptions()) -> Launc
 
 def message_shortfall(out: Path) -> dict[str, tuple[int, int]]:
     """Per topic: (published by the nodes, recorded in the bag), where the bag has fewer."""
-    published: dict[str, int] = {}
-    for path in sorted((out / "reports").glob("*.json")):
-        if path.stem == RECORDER:
-            continue
-        doc = json.loads(path.read_text())
-        for topic, n in doc.get("published", {}).items():
-            published[topic] = published.get(topic, 0) + n
+    published = published_by_nodes(out)
     recorded = json.loads((out / "reports" / f"{RECORDER}.json").read_text())["recorded"]
     return {t: (n, recorded.get(t, 0)) for t, n in sorted(published.items()) if n and recorded.get(t, 0) < n}
 

@@ -41,10 +41,8 @@ def installed_share() -> Optional[Path]:
     """``share/el_bringup`` of an installed workspace on AMENT_PREFIX_PATH, or None."""
     try:
         return Path(get_package_share_directory(PACKAGE, print_warning=False))
-    except (PackageNotFoundError, ValueError, LookupError, OSError):
-        # ament_index raises a plain exception when AMENT_PREFIX_PATH is unset.
-        return None
-    except Exception:  # noqa: BLE001 - EnvironmentError subclasses differ between ament versions
+    except (PackageNotFoundError, OSError):
+        # OSError (EnvironmentError): AMENT_PREFIX_PATH is not set at all.
         return None
 
 

@@ -167,11 +167,12 @@ def summary(traj, scenario) -> dict:
     return out
 
 
-def claims(traj, scenario, baseline: Optional[dict] = None) -> list[dict]:
+def claims(traj, scenario, baseline: Optional[dict] = None, s: Optional[dict] = None) -> list[dict]:
     """The claims of the reference experiment (docs/experiment.md) measured on this run; 4 and 5
     need the mu = 1.5 run's summary. ``claimed`` says whether the scenario expects the claim;
-    ``pass`` is the measurement's verdict either way."""
-    s = summary(traj, scenario)
+    ``pass`` is the measurement's verdict either way. ``s``: this run's :func:`summary`, when
+    the caller has it already."""
+    s = summary(traj, scenario) if s is None else s
     out = [
         {"id": 1, "text": "By t = 10 every follower has almost reached the leader.",
          "measured": s["err_q_before_outage"] / s["err_q_initial"],
@@ -234,11 +235,11 @@ def metrics(traj, scenario, mode: str, baseline: Optional[dict] = None) -> dict:
     per_second = {f"{k}_max": per_second_max(traj.t, v, scenario.duration_s) for k, v in errs.items()}
     s = summary(traj, scenario)
     return {"scenario": scenario.name, "mode": mode, "duration_s": scenario.duration_s,
-            "per_second": per_second, "claims": claims(traj, scenario, baseline),
+            "per_second": per_second, "claims": claims(traj, scenario, baseline, s),
             "summary": dict(s, mu=scenario.controller.mu)}
 
 
-def strict_json(x, reasons: Optional[dict] = None, key: str = ""):
+def strict_json(x):
     """``x`` with every NaN or infinite float replaced by null, for readers that refuse the
     Infinity token (jq, JavaScript, most JSON libraries). In a mapping, ``<key>_null`` beside a
     nulled ``<key>`` says why: "infinite" (never settles, never converges) or "undefined" (the run

@@ -135,5 +135,6 @@ def spin_node(factory, args=None) -> int:
                 executor.shutdown()
             node.destroy_node()
         rclpy.try_shutdown()
-    # After on_shutdown: writing the node's last files can fail too (a full disk).
-    return node.exit_code
+    # After on_shutdown: writing the node's last files can fail too (a full disk). A Ctrl-C
+    # before the node existed leaves nothing to report.
+    return node.exit_code if node is not None else 0

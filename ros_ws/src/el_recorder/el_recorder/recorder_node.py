@@ -25,6 +25,8 @@ from el_msgs_shim.runtime import Finishable, spin_node
 from el_recorder.bag import BagError, BagWriter, qos_dict
 
 RECORDER_PROGRESS_TOPIC = cv.RECORDER_PROGRESS_TOPIC
+# Longer than a node's wait for its acknowledgements (Finishable.finish_after_acks, 5 s).
+STOP_GRACE_S = 8.0
 
 
 def _policy_name(policy) -> str:
@@ -98,7 +100,7 @@ class RecorderNode(Finishable, Node):
             # Messages the writers left behind in the readers' queues are still being taken (a
             # backlog after a flood): close only once none has come for the grace period.
             if now - max(self.alone_since, self.last_rx) >= self.idle_grace_s:
-                print(f"recorder: every publisher is gone: closing the bag", flush=True)
+                print("recorder: every publisher is gone: closing the bag", flush=True)
                 self.finished = True
         if self.stop_deadline is not None and time.monotonic() > self.stop_deadline:
             print(f"recorder: asked to stop and publishers still there after {STOP_GRACE_S:g} s: closing the bag",
@@ -201,9 +203,6 @@ class RecorderNode(Finishable, Node):
                 # The counts are in this log line above; the bag keeps what was written.
                 print(f"error: recorder: cannot write {self.report_path}: {exc.strerror or exc}", flush=True)
 
-
-# Longer than a node's wait for its acknowledgements (Finishable.finish_after_acks, 5 s).
-STOP_GRACE_S = 8.0
 
 
 def _import_type(type_name: str):
