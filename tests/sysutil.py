@@ -95,3 +95,58 @@ def udp_bindings(pid: int) -> list[str]:
                 host = ".".join(str(int(addr[i:i + 2], 16)) for i in (6, 4, 2, 0))
             out.append(f"{host}:{int(port, 16)}")
     return out
+
+
+class RtpsSniffer:
+    """Counts, on every interface of the namespace the test runs in (the machine's own), the
+    UDP packets that carry RTPS on the ports of one ROS domain (7400 + 250 * domain + 0..249).
+
+    An AF_PACKET socket sees every packet in and out of every interface of its namespace, loopback
+    included; a thread reads it until :meth:`stop`."""
+
+    def __init__(self, domain_id: int) -> None:
+        import socket
+        import threading
+        self.low = 7400 + 250 * domain_id
+        self.count = 0
+        self._sock = socket.socket(socket.AF_PACKET, socket.SOCK_RAW, socket.htons(0x0003))
+        self._sock.settimeout(0.2)
+        self._stop = False
+        self._thread = threading.Thread(target=self._read, daemon=True)
+        self._thread.start()
+
+    def _read(self) -> None:
+        import socket
+        import struct
+        while not self._stop:
+            try:
+                frame = self._sock.recv(65535)
+            except socket.timeout:
+                continue
+            # Ethernet (loopback too) 14 bytes, then IPv4 with protocol 17 (UDP).
+            if len(frame) < 42 or frame[12:14] != b"\x08\x00" or frame[23] != 17:
+                continue
+            ihl = (frame[14] & 0x0F) * 4
+            udp = 14 + ihl
+            sport, dport = struct.unpack_from("!HH", frame, udp)
+            if frame[udp + 8:udp + 12] == b"RTPS" and (self.low <= dport < self.low + 250 or
+                                                       self.low <= sport < self.low + 250):
+                self.count += 1
+
+    def stop(self) -> int:
+        self._stop = True
+        self._thread.join()
+        self._sock.close()
+        return self.count
+
+
+def project_namespaces() -> list[str]:
+    """The project's network namespaces on the machine (ip netns list)."""
+    out = subprocess.run(["ip", "netns", "list"], capture_output=True, text=True).stdout
+    return [ln.split()[0] for ln in out.splitlines() if ln.startswith("el-d")]
+
+
+def own_links() -> list[str]:
+    """Interfaces of the machine's own namespace."""
+    out = subprocess.run(["ip", "-o", "link"], capture_output=True, text=True).stdout
+    return [ln.split(":")[1].strip().split("@")[0] for ln in out.splitlines()]

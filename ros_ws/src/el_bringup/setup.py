@@ -11,9 +11,11 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
-        ('share/' + package_name + '/config', ['config/fastdds.xml', 'config/fastdds_network.xml']),
+        ('share/' + package_name + '/config', ['config/fastdds.xml', 'config/fastdds_network.xml',
+                                                   'config/fastdds_hosts.xml']),
         # The project's scenario files, so that an installed 'el run paper' finds them.
         ('share/' + package_name + '/scenarios', sorted(glob('../../../scenarios/*.yaml'))),
+        ('share/' + package_name + '/deployments', sorted(glob('../../../deployments/*.yaml'))),
     ],
     install_requires=['setuptools'],
     zip_safe=True,

@@ -133,6 +133,9 @@ class RealtimeDriver(StepDriver):
         self.topologies: list[Topology] = []
         self.lateness_ns: list[int] = []
         self.tick_wall_ns: list[int] = []
+        # Steps in which an edge in force had no fresh sample, in all and per edge ("sensing 2->3").
+        self.missing_data_steps = 0
+        self.missing_by_edge: dict[str, int] = {}
 
     def _slot(self, sender: int) -> _Latest:
         slot = self.latest.get(sender)
@@ -191,6 +194,8 @@ class RealtimeDriver(StepDriver):
             fresh = self._fresh(t_ns)
             sensing = tuple(e for e in (topo.sensing if topo else ()) if e.source in fresh and fresh[e.source][1])
             estimate = tuple(e for e in (topo.estimate if topo else ()) if e.source in fresh and fresh[e.source][2])
+            if topo is not None and (len(sensing) < len(topo.sensing) or len(estimate) < len(topo.estimate)):
+                self._count_missing(topo, sensing, estimate)
             samples = {j: f[0] for j, f in fresh.items()}
             core.step(gather_held_inputs(core.agent_id, sensing, estimate, samples, self.mu))
             self.emit(core.sample())
@@ -198,6 +203,14 @@ class RealtimeDriver(StepDriver):
             self.done()
             return True
         return False
+
+    def _count_missing(self, topo: Topology, sensing: tuple, estimate: tuple) -> None:
+        self.missing_data_steps += 1
+        for family, in_force, used in (("sensing", topo.sensing, sensing), ("estimate", topo.estimate, estimate)):
+            for e in in_force:
+                if e not in used:
+                    key = f"{family} {e.source}->{e.target}"
+                    self.missing_by_edge[key] = self.missing_by_edge.get(key, 0) + 1
 
     def report(self) -> dict:
         if len(self.tick_wall_ns) < 2:
@@ -211,4 +224,7 @@ class RealtimeDriver(StepDriver):
                              "lateness_p99_ms": lat[int(len(lat) * 0.99)] / 1e6 if lat else None,
                              # A step that ran more than a period after t_(k+1): its sample left late.
                              "late_steps_fraction": (sum(1 for x in lat if x > self.period_ns) / len(lat)
-                                                     if lat else 0.0)}}
+                                                     if lat else 0.0),
+                             # An edge in force without a sample younger than the staleness bound.
+                             "missing_data_steps": self.missing_data_steps,
+                             "missing_data_by_edge": dict(sorted(self.missing_by_edge.items()))}}

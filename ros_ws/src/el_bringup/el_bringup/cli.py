@@ -23,9 +23,11 @@ from el_analysis.report import analyse, compare
 from el_bringup import bench, demo
 from el_bringup.console import print_claims, print_run
 from el_bringup.launcher import MODES, LaunchError, RunOptions, run
+from el_bringup.nodes import node_names
 from el_bringup.processes import MAX_DOMAIN_ID
 from el_bringup.project import Project, ProjectNotFound, locate
 from el_experiment import gains as gt
+from el_experiment.deployment import MAX_HOSTS, Deployment, DeploymentError, load_deployment, spread
 from el_experiment.floor_study import floor_study
 from el_experiment.gain_design import GainDesignError, graph_quantities
 from el_experiment.reference import reference_run
@@ -47,6 +49,16 @@ def _duration(text: str) -> float:
     if not (math.isfinite(x) and x > 0):
         raise argparse.ArgumentTypeError(f"must be a positive, finite number of seconds, got {text!r}")
     return x
+
+
+def _host_count(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number of hosts") from None
+    if not 1 <= n <= MAX_HOSTS - 1:
+        raise argparse.ArgumentTypeError(f"must be in 1..{MAX_HOSTS - 1}, got {n}")
+    return n
 
 
 def _domain_id(text: str) -> int:
@@ -222,11 +234,26 @@ def cmd_bench(project: Project, args) -> int:
     return bench.bench(args.what, args.duration)
 
 
+def load_run_deployment(project: Project, sc: Scenario, deploy: Optional[str], hosts: Optional[int],
+                        record: bool) -> Optional[Deployment]:
+    """The deployment of ``--deploy FILE`` or ``--hosts N`` (raises DeploymentError), or None."""
+    nodes, agents = node_names(sc, record)
+    if deploy:
+        return load_deployment(project.deployment_path(deploy), nodes, agents, sc.duration_s)
+    if hosts:
+        return spread(hosts, nodes, agents)
+    return None
+
+
 def cmd_run(project: Project, args) -> int:
     sc = _load(project, args.scenario, args.duration)
+    if args.deploy and args.hosts:
+        print("error: --deploy and --hosts: give one of them", file=sys.stderr)
+        return 2
+    dep = load_run_deployment(project, sc, args.deploy, args.hosts, not args.no_record)
     options = RunOptions(mode=args.mode, domain_id=args.domain_id,
                          nodes=tuple(args.nodes.split(",")) if args.nodes else None, network=args.network,
-                         record=not args.no_record, stall_timeout_s=args.stall_timeout)
+                         record=not args.no_record, stall_timeout_s=args.stall_timeout, deployment=dep)
     try:
         result = run(sc, Path(args.out) if args.out else None, options)
     except LaunchError as exc:
@@ -297,6 +324,10 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--network", action="store_true", help="let DDS discover beyond localhost")
     s.add_argument("--no-record", action="store_true", help="do not start the recorder")
     s.add_argument("--stall-timeout", type=float, default=60.0, help="fail if no progress for this long [s]")
+    s.add_argument("--deploy", metavar="FILE", help="place the nodes on hosts (network namespaces) as the deployment "
+                   "file says (a path, or a name from deployments/)")
+    s.add_argument("--hosts", type=_host_count, metavar="N", help="the agents spread over N hosts, the other nodes "
+                   "on one more (network namespaces, no impairment)")
     s.set_defaults(func=cmd_run)
     return p
 
@@ -313,7 +344,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             return cmd_test(project, argv[1:])
         args = build_parser().parse_args(argv)
         return args.func(project, args)
-    except (ScenarioError, ProjectNotFound) as exc:
+    except (ScenarioError, DeploymentError, ProjectNotFound) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

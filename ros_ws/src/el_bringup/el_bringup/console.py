@@ -22,6 +22,22 @@ def print_claims(doc: dict) -> None:
         print(f"   {star}claim {c['id']}: {mark}  measured {shown}  {c['text']}")
 
 
+def print_network(doc: dict) -> None:
+    """Per host of a deployed run: RTPS packets sent and received on its link, and what the
+    impairments and partitions dropped."""
+    print(f"  network {doc['deployment']} ({doc['subnet']}, {doc['discovery']} discovery):")
+    for name, h in doc["hosts"].items():
+        imp = h["impairment"]
+        shown = ", ".join(f"{k} {v:g}" for k, v in imp.items() if v) or "no impairment"
+        d = h["dropped"]
+        print(f"    {name:<12} RTPS sent {h['rtps'].get('sent_packets', 0):>8}  received "
+              f"{h['rtps'].get('received_packets', 0):>8}  link tx/rx {h['link'].get('tx_packets', 0)}/"
+              f"{h['link'].get('rx_packets', 0)} pkts  lost {d.get('lost_out', 0)}+{d.get('lost_in', 0)}  "
+              f"cut {d.get('cut_out', 0)}+{d.get('cut_in', 0)}  ({shown})")
+    if not doc["links_carried_rtps"]:
+        print("    warning: a host's link carried no RTPS traffic one way", file=sys.stderr)
+
+
 def print_run(sc, result: RunResult) -> None:
     """The end of a distributed run: lost messages, wall time, real-time factor, claims."""
     for topic, (sent, kept) in result.lost.items():
@@ -35,6 +51,12 @@ def print_run(sc, result: RunResult) -> None:
         print(f"note: {line} (see its log); none reached its state", file=sys.stderr)
     for line in result.rate_problems:
         print(f"warning: the run did not hold its realtime rate: {line}", file=sys.stderr)
+    for node, t in result.launch.killed.items():
+        print(f"error: {node} died: killed by the deployment at t = {t:.3f} s; the other nodes went on"
+              + ("" if result.metrics else " (no metrics: its own record is gone; the bag holds what it published)"),
+              file=sys.stderr)
+    if result.launch.network is not None:
+        print_network(result.launch.network)
     doc = result.metrics
     if doc is None:
         return

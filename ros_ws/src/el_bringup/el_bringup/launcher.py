@@ -16,14 +16,16 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Optional
+from typing import Callable, Iterable, Optional
 
 import numpy as np
 
 from el_analysis.report import published_by_nodes
-from el_bringup.nodes import RECORDER, node_specs
+from el_bringup.hosts import HostNetwork, HostsUnavailable, remove_leftovers, unavailable_reason
+from el_bringup.nodes import RECORDER, NodeSpec, node_specs
 from el_bringup.processes import DomainLease, LaunchError, NodeProcesses, ros_env
 from el_bringup.project import locate
+from el_experiment.deployment import Deployment, Event
 from el_experiment.metrics import metrics, write_metrics
 from el_experiment.reference import baseline_summary
 from el_experiment.samples import Trajectories
@@ -34,7 +36,7 @@ MODES = ("lockstep", "realtime")
 COMPLETE_EXIT_GRACE_S = 15.0  # a node still running this long after the last step is stopped, and named
 MIN_FREE_BAG_BYTES = 50 * 1024 * 1024
 
-__all__ = ["LaunchError", "MODES", "RunOptions", "RunResult", "launch", "run", "default_run_dir"]
+__all__ = ["HostsUnavailable", "LaunchError", "MODES", "RunOptions", "RunResult", "launch", "run", "default_run_dir"]
 
 
 @dataclass(frozen=True)
@@ -62,6 +64,9 @@ class RunOptions:
         Fast DDS XML profile of the nodes; None: the project's ``config/fastdds.xml``.
     arm_markers_per_s
         MarkerArrays of each arm per simulated second (0: none).
+    deployment
+        Hosts (network namespaces), links, discovery and events (:mod:`el_experiment.deployment`);
+        None: every node on this host, talking over loopback and shared memory.
     """
 
     mode: str = "lockstep"
@@ -73,6 +78,7 @@ class RunOptions:
     quiet: bool = False
     fastdds_profile: Optional[Path] = None
     arm_markers_per_s: float = ARM_MARKERS_PER_S
+    deployment: Optional[Deployment] = None
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -88,6 +94,8 @@ class LaunchSummary:
     wall_s: float = float("nan")
     startup_s: Optional[float] = None
     steady_real_time_factor: Optional[float] = None
+    killed: dict = field(default_factory=dict)
+    network: Optional[dict] = None
 
 
 @dataclass
@@ -104,10 +112,13 @@ class RunResult:
 
     @property
     def exit_code(self) -> int:
-        """0 done, 1 messages lost, 130 interrupted (as a shell reports SIGINT)."""
+        """0 done, 1 messages lost, 3 a node was killed by the deployment, 130 interrupted (as a
+        shell reports SIGINT)."""
         if self.launch.interrupted:
             return 130
-        return 1 if self.lost or self.conflicts else 0
+        if self.lost or self.conflicts:
+            return 1
+        return 3 if self.launch.killed else 0
 
 
 def default_run_dir(sc: Scenario, mode: str) -> Path:
@@ -131,11 +142,13 @@ def _check_writable(bag_dir: Path) -> None:
         raise LaunchError(f"only {free // 1024} KiB free for the bag in {bag_dir}")
 
 
-def _progress(out: Path, sc: Scenario) -> Optional[float]:
-    """Simulated time reached by the slowest agent, from the agents' progress files (written
-    whole and renamed by each agent); None while one of them has none."""
+def _progress(out: Path, sc: Scenario, but: Iterable[str] = ()) -> Optional[float]:
+    """Simulated time reached by the slowest agent (not counting ``but``), from the agents'
+    progress files (written whole and renamed by each agent); None while one of them has none."""
     ts = []
     for a in sc.agents:
+        if f"agent_{a.agent_id}" in but:
+            continue
         p = out / "samples" / f"agent_{a.agent_id}.progress"
         try:
             t = float(p.read_text())
@@ -163,11 +176,108 @@ def _full_disk(out: Path) -> Optional[str]:
             f"last complete chunk; 'scripts/el recover {out}' rebuilds a bag of it once there is room")
 
 
+class _Timeline:
+    """What happened when: simulated time against wall time, and every event of the run, kept in
+    DIR/timeline.json and, one line per event as it happens, DIR/events.jsonl."""
+
+    def __init__(self, out: Path, t0: float) -> None:
+        self.out, self.t0 = out, t0
+        self.progress: list[tuple[float, float]] = []
+        self.events: list[dict] = []
+        (out / "events.jsonl").write_text("")
+
+    def moved(self, sim_s: float) -> None:
+        self.progress.append((round(time.monotonic() - self.t0, 3), sim_s))
+
+    def event(self, kind: str, target: str, sim_s: Optional[float], **extra) -> dict:
+        e = {"wall_s": round(time.monotonic() - self.t0, 3), "t_s": sim_s, "kind": kind, "target": target, **extra}
+        self.events.append(e)
+        with open(self.out / "events.jsonl", "a") as fh:
+            fh.write(json.dumps(e) + "\n")
+        return e
+
+    def write(self) -> None:
+        (self.out / "timeline.json").write_text(json.dumps(
+            {"progress": self.progress, "events": self.events,
+             "wall_per_simulated_s": wall_per_simulated_second(self.progress)}, indent=1))
+
+
+def wall_per_simulated_second(progress: list[tuple[float, float]], bin_s: float = 0.25) -> list[list[float]]:
+    """[[t_s, wall seconds per simulated second], ...] over bins of ``bin_s`` simulated seconds,
+    from the launcher's (wall, simulated) trace; a pause (a partition in lockstep) is a peak."""
+    rows = []
+    if len(progress) < 2:
+        return rows
+    edge, w_prev, t_prev = bin_s, progress[0][0], progress[0][1]
+    for w, t in progress[1:]:
+        while t >= edge - 1e-12 and t > t_prev:
+            # The wall time at which simulated time crossed the bin's edge, interpolated.
+            w_edge = w_prev + (w - w_prev) * (edge - t_prev) / (t - t_prev)
+            rows.append([round(edge - bin_s / 2, 6), round((w_edge - (rows[-1][2] if rows else progress[0][0]))
+                                                           / bin_s, 4), w_edge])
+            edge += bin_s
+        w_prev, t_prev = w, t
+    return [[r[0], r[1]] for r in rows]
+
+
+class _Events:
+    """The deployment's timed events, fired by the launcher as simulated time reaches them."""
+
+    def __init__(self, events: tuple[Event, ...], net: HostNetwork, procs: NodeProcesses, timeline: _Timeline,
+                 say: Callable[..., None]) -> None:
+        self.pending = list(events)
+        self.net, self.procs, self.timeline, self.say = net, procs, timeline, say
+        self.partitions: dict[str, float] = {}   # host -> wall time (monotonic) the partition ends
+        self.killed: dict[str, float] = {}
+
+    def poll(self, sim_s: Optional[float]) -> bool:
+        """Fire what is due; True when something ended (the stall watchdog then starts afresh)."""
+        changed = False
+        while self.pending and sim_s is not None and sim_s >= self.pending[0].at_s - 1e-9:
+            ev = self.pending.pop(0)
+            if ev.kind == "partition":
+                self.net.partition(ev.target, True)
+                self.partitions[ev.target] = time.monotonic() + ev.for_s
+                self.timeline.event("partition", ev.target, sim_s, for_s=ev.for_s, at_s=ev.at_s)
+                self.say(f"  event: host {ev.target} cut off for {ev.for_s:g} s (wall) at t = {sim_s:.3f} s")
+            elif ev.kind == "kill":
+                self.procs.kill(ev.target)
+                self.killed[ev.target] = sim_s
+                self.timeline.event("kill", ev.target, sim_s, at_s=ev.at_s)
+                self.say(f"  event: {ev.target} killed (SIGKILL) at t = {sim_s:.3f} s")
+        for host, end in list(self.partitions.items()):
+            if time.monotonic() >= end:
+                self.net.partition(host, False)
+                del self.partitions[host]
+                self.timeline.event("reconnect", host, sim_s)
+                self.say(f"  event: host {host} reconnected at t = {sim_s:.3f} s")
+                changed = True
+        return changed
+
+    @property
+    def partitioned(self) -> bool:
+        return bool(self.partitions)
+
+
+def _start_nodes(procs: NodeProcesses, specs: list[NodeSpec], net: Optional[HostNetwork]) -> None:
+    for spec in specs:
+        env = None
+        if spec.name == RECORDER and "ROS_DISCOVERY_SERVER" in procs.env:
+            # A discovery server tells a client only of the topics it uses itself; the recorder
+            # finds its topics by scanning the graph, so it must see all of it, as a super client
+            # (what ros2cli and rosbag2 need with a discovery server too).
+            env = dict(procs.env, ROS_SUPER_CLIENT="TRUE")
+        procs.start(spec, prefix=net.command_prefix(spec.name) if net else (), env=env)
+
+
 def launch(sc: Scenario, out: Path, options: RunOptions = RunOptions()) -> LaunchSummary:
     """Start the scenario's nodes as separate processes and wait until they finish.
 
-    Raises :class:`LaunchError` when the run cannot start, a node dies, or simulated time stalls.
-    SIGINT and SIGTERM of this process stop every node and return with ``interrupted``.
+    With a deployment, first makes its hosts (:class:`el_bringup.hosts.HostNetwork`), starts each
+    node on its host, fires its events, writes DIR/network.json (per-link counters) and removes
+    every namespace at the end, whatever happened. Raises :class:`LaunchError` when the run cannot
+    start, a node dies (other than by an event), or simulated time stalls; SIGINT and SIGTERM of
+    this process stop every node and return with ``interrupted``.
     """
     out = Path(out)
     for sub in ("logs", "params", "reports", "samples"):
@@ -175,18 +285,27 @@ def launch(sc: Scenario, out: Path, options: RunOptions = RunOptions()) -> Launc
     if options.record:
         _check_writable(out / "bag")
     specs = node_specs(sc, options.mode, out, options.record, options.arm_markers_per_s)
+    dep = options.deployment
     if options.nodes:
+        if dep is not None:
+            raise LaunchError("--nodes cannot go with a deployment: the deployment places every node")
         unknown = set(options.nodes) - {s.name for s in specs}
         if unknown:
             raise LaunchError(f"--nodes: unknown node(s) {sorted(unknown)}; this run has "
                               f"{[s.name for s in specs]}")
         specs = [s for s in specs if s.name in options.nodes]
-    profile = options.fastdds_profile or locate().fastdds_profile(options.network)
+    if dep is not None:
+        why = unavailable_reason()
+        if why:
+            raise HostsUnavailable(why)
+    profile = options.fastdds_profile or locate().fastdds_profile(options.network, hosts=dep is not None)
     lease = DomainLease(options.domain_id)
     say: Callable[..., None] = (lambda *a: None) if options.quiet else (lambda *a: print(*a, flush=True))
-    procs = NodeProcesses(out, ros_env(lease.domain_id, profile))
+    env = ros_env(lease.domain_id, profile)
+    procs = NodeProcesses(out, env)
+    where = f" on {len(dep.hosts)} hosts ({dep.name})" if dep else ""
     say(f"{sc.name}: {options.mode} run of {sc.duration_s:g} s on ROS_DOMAIN_ID={lease.domain_id} "
-        f"({len(specs)} nodes) -> {out}")
+        f"({len(specs)} nodes{where}) -> {out}")
     interrupted = False
 
     def on_signal(signum, frame):
@@ -196,9 +315,26 @@ def launch(sc: Scenario, out: Path, options: RunOptions = RunOptions()) -> Launc
     old_int = signal.signal(signal.SIGINT, on_signal)
     old_term = signal.signal(signal.SIGTERM, on_signal)
     t0 = time.monotonic()
+    timeline = _Timeline(out, t0)
+    net: Optional[HostNetwork] = None
+    events: Optional[_Events] = None
     try:
-        for spec in specs:
-            procs.start(spec)
+        if dep is not None:
+            gone = remove_leftovers(lease.domain_id)
+            if gone:
+                say(f"  removed {len(gone)} network namespaces of runs that are gone: {', '.join(gone)}")
+            net = HostNetwork(dep, lease.domain_id, out / "logs")
+            net.create()
+            server = net.discovery_server()
+            if server:
+                env["ROS_DISCOVERY_SERVER"] = server
+                net.start_discovery_server()
+            say(f"  hosts on {net.subnet}: " + "; ".join(
+                f"{h.name} {net.address(h.name)} ({', '.join(h.nodes)})" for h in dep.hosts)
+                + (f"; discovery server {server}" if server else "; multicast discovery"))
+            events = _Events(dep.events, net, procs, timeline, say)
+        _start_nodes(procs, specs, net)
+        killed = events.killed if events else {}
         last_progress, last_change, last_print = None, time.monotonic(), 0.0
         first_moving = None  # (wall, simulated) when simulated time first moved: start-up is over
         tty = sys.stdout.isatty() and not options.quiet
@@ -207,19 +343,22 @@ def launch(sc: Scenario, out: Path, options: RunOptions = RunOptions()) -> Launc
                 say("interrupted: stopping every node (each sends its last samples first)")
                 # The recorder keeps recording until the others have left (at most its grace).
                 procs.stop(timeouts=(12.0, 3.0))
-                return LaunchSummary(True, lease.domain_id, time.monotonic() - t0)
-            bad = procs.failed()
+                return LaunchSummary(True, lease.domain_id, time.monotonic() - t0, killed=dict(killed))
+            bad = procs.failed(but=killed)
             if bad:
                 rc = procs.children[bad].returncode
                 procs.stop()
                 reason = procs.error_line(bad) or _full_disk(out)
                 raise LaunchError(f"node {bad} died (exit code {rc})" + (f": {reason[7:]}" if reason else "")
                                   + f"; last lines of {procs.logs[bad]}:\n{procs.tail(bad)}")
-            progress = _progress(out, sc)
+            progress = _progress(out, sc, but=killed)
             if progress is None:
                 progress = last_progress  # not every agent has written yet: no news, not a change
+            if events is not None and events.poll(progress):
+                last_change = time.monotonic()
             if progress != last_progress:
                 last_progress, last_change = progress, time.monotonic()
+                timeline.moved(progress)
                 if first_moving is None and progress:
                     first_moving = (time.monotonic() - t0, progress)
                 wall = time.monotonic() - t0
@@ -237,9 +376,13 @@ def launch(sc: Scenario, out: Path, options: RunOptions = RunOptions()) -> Launc
                           f"{COMPLETE_EXIT_GRACE_S:g} s; stopping them", file=sys.stderr)
                     procs.stop(stuck)
                 break
+            elif events is not None and events.partitioned:
+                last_change = time.monotonic()  # a partition's pause is asked for, not a stall
             elif time.monotonic() - last_change > options.stall_timeout_s:
                 procs.stop()
-                raise LaunchError(f"no progress for {options.stall_timeout_s:g} s; node logs are in {out / 'logs'}")
+                waits = f" (killed by the deployment: {', '.join(killed)})" if killed else ""
+                raise LaunchError(f"no progress for {options.stall_timeout_s:g} s{waits}; node logs are in "
+                                  f"{out / 'logs'}")
             time.sleep(0.1)
         wall = time.monotonic() - t0
         if RECORDER in procs.children:
@@ -249,21 +392,40 @@ def launch(sc: Scenario, out: Path, options: RunOptions = RunOptions()) -> Launc
                 time.sleep(0.05)
         if tty:
             print()
-        bad = procs.failed()
+        bad = procs.failed(but=killed)
         if bad:
             reason = procs.error_line(bad) or _full_disk(out)
             raise LaunchError(f"node {bad} exited with code {procs.children[bad].returncode}"
                               + (f": {reason[7:]}" if reason else "") + f"; last lines:\n{procs.tail(bad)}")
-        res = LaunchSummary(False, lease.domain_id, wall)
+        res = LaunchSummary(False, lease.domain_id, wall, killed=dict(killed))
         if first_moving is not None and wall > first_moving[0]:
             res.startup_s = first_moving[0]
             res.steady_real_time_factor = (sc.duration_s - first_moving[1]) / (wall - first_moving[0])
+        if net is not None:
+            procs.stop()
+            net.stop_stages()
+            res.network = _write_network(out, dep, net, timeline)
         return res
     finally:
         procs.stop()
+        timeline.write()
+        if net is not None:
+            net.destroy()
         signal.signal(signal.SIGINT, old_int)
         signal.signal(signal.SIGTERM, old_term)
         lease.release()
+
+
+def _write_network(out: Path, dep: Deployment, net: HostNetwork, timeline: _Timeline) -> dict:
+    """DIR/network.json: the deployment, each host's link counters, the events."""
+    doc = {"deployment": dep.name, "source": dep.source, "subnet": net.subnet, "discovery": dep.discovery,
+           "discovery_server": net.discovery_server(), "hosts": net.counters(),
+           "nodes": {n: h.name for h in dep.hosts for n in h.nodes}, "events": timeline.events,
+           "links_carried_rtps": None}
+    doc["links_carried_rtps"] = all(h["rtps"].get("sent_packets", 0) > 0 and h["rtps"].get("received_packets", 0) > 0
+                                    for h in doc["hosts"].values())
+    (out / "network.json").write_text(json.dumps(doc, indent=1))
+    return doc
 
 
 def message_shortfall(out: Path) -> dict[str, tuple[int, int]]:
@@ -348,6 +510,9 @@ def run(sc: Scenario, out: Optional[Path] = None, options: RunOptions = RunOptio
     if (out / "reports" / f"{RECORDER}.json").exists() and not options.nodes:
         result.lost = message_shortfall(out)
     if summary.interrupted or options.nodes:
+        return result
+    if any(n.startswith("agent_") for n in summary.killed):
+        # A killed agent left no record of its own; the bag holds what it published.
         return result
     traj = collect_trajectories(sc, out)
     note = None if options.quiet else (lambda text: print(f"  ({text})", file=sys.stderr))

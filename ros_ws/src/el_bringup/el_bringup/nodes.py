@@ -20,6 +20,12 @@ class NodeSpec:
     params: dict
 
 
+def node_names(sc: Scenario, record: bool) -> tuple[list[str], list[str]]:
+    """(every node of a run, its agents): what a deployment must place."""
+    agents = [f"agent_{i}" for i in sc.agent_ids]
+    return ([RECORDER] if record else []) + ["leader", "topology_manager"] + agents, agents
+
+
 def node_specs(sc: Scenario, mode: str, out: Path, record: bool,
                arm_markers_per_s: float = ARM_MARKERS_PER_S) -> list[NodeSpec]:
     """Every node of the run with its parameters, the recorder first when ``record``."""

@@ -13,7 +13,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
-from typing import Iterable, Optional
+from typing import Iterable, Optional, Sequence
 
 import yaml
 
@@ -80,7 +80,7 @@ def write_params(spec: NodeSpec, out: Path) -> Path:
     return path
 
 
-def _die_with_parent() -> None:
+def die_with_parent() -> None:
     """In the child: get SIGTERM if the launcher dies, even by SIGKILL, so no node is left behind."""
     ctypes.CDLL("libc.so.6", use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
 
@@ -93,16 +93,18 @@ class NodeProcesses:
         self.children: dict[str, subprocess.Popen] = {}
         self.logs: dict[str, Path] = {}
 
-    def start(self, spec: NodeSpec) -> None:
+    def start(self, spec: NodeSpec, prefix: Sequence[str] = (), env: Optional[dict] = None) -> None:
+        """Start the node; ``prefix`` runs it elsewhere (``ip netns exec HOST``), ``env``
+        replaces the run's environment for this node."""
         params = write_params(spec, self.out)
         log = self.out / "logs" / f"{spec.name}.log"
         self.logs[spec.name] = log
         with open(log, "w") as fh:
-            cmd = [sys.executable, "-m", spec.module, "--ros-args", "-r", f"__node:={spec.name}",
+            cmd = [*prefix, sys.executable, "-m", spec.module, "--ros-args", "-r", f"__node:={spec.name}",
                    "--params-file", str(params)]
             # Own session: a terminal's Ctrl-C reaches the launcher only, which then stops the children in order.
-            self.children[spec.name] = subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT, env=self.env,
-                                                        start_new_session=True, preexec_fn=_die_with_parent)
+            self.children[spec.name] = subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT, env=env or self.env,
+                                                        start_new_session=True, preexec_fn=die_with_parent)
 
     def tail(self, name: str, lines: int = 15) -> str:
         try:
@@ -118,9 +120,12 @@ class NodeProcesses:
             return None
         return next((ln for ln in text.splitlines() if ln.startswith("error: ")), None)
 
-    def failed(self) -> Optional[str]:
-        """The first node that exited with a non-zero code, if any."""
+    def failed(self, but: Iterable[str] = ()) -> Optional[str]:
+        """The first node that exited with a non-zero code, if any (not counting ``but``)."""
+        but = set(but)
         for name, p in self.children.items():
+            if name in but:
+                continue
             rc = p.poll()
             if rc is not None and rc != 0:
                 return name
@@ -133,6 +138,13 @@ class NodeProcesses:
     def running(self, but: Iterable[str] = ()) -> list[str]:
         but = set(but)
         return [n for n, p in self.children.items() if p.poll() is None and n not in but]
+
+    def kill(self, name: str) -> None:
+        """SIGKILL one node (a fault injected on purpose)."""
+        p = self.children[name]
+        if p.poll() is None:
+            p.kill()
+            p.wait()
 
     def stop(self, names: Optional[Iterable[str]] = None, timeouts: tuple[float, float] = (5.0, 3.0)) -> None:
         """SIGINT, then SIGTERM, then SIGKILL, each after its timeout; waits for every child."""

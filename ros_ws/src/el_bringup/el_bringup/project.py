@@ -50,11 +50,12 @@ def installed_share() -> Optional[Path]:
 class Project:
     """The directories a command reads and writes.
 
-    ``scenarios``: the scenario files; ``config``: the Fast DDS profile; ``runs``: where run
+    ``scenarios``: the scenario files; ``deployments``: the deployment files; ``config``: the Fast DDS profile; ``runs``: where run
     directories are made by default (the source tree's ``runs/``, else ``./runs``).
     """
 
     scenarios: Path
+    deployments: Path
     config: Path
     runs: Path
     source_tree: Optional[Path]
@@ -66,8 +67,18 @@ class Project:
             return self.scenarios / f"{name_or_path}.yaml"
         return p
 
-    def fastdds_profile(self, network: bool = False) -> Path:
-        """Loopback only (the default), or every interface with ``network``."""
+    def deployment_path(self, name_or_path: str) -> Path:
+        """A deployment given as a path, or by name (``lossy``) from the deployment folder."""
+        p = Path(name_or_path)
+        if not p.exists() and (self.deployments / f"{name_or_path}.yaml").exists():
+            return self.deployments / f"{name_or_path}.yaml"
+        return p
+
+    def fastdds_profile(self, network: bool = False, hosts: bool = False) -> Path:
+        """Loopback only (the default), every interface with ``network``, or UDP only (no shared
+        memory, which would bypass the hosts' links) for a deployment on network namespaces."""
+        if hosts:
+            return self.config / "fastdds_hosts.xml"
         return self.config / ("fastdds_network.xml" if network else "fastdds.xml")
 
 
@@ -80,9 +91,9 @@ def locate(start: Optional[Path] = None) -> Project:
     that, the installed workspace; raises :class:`ProjectNotFound` naming both places looked at."""
     root = find_source_tree(start)
     if root is not None:
-        return Project(root / "scenarios", root / "ros_ws" / "src" / PACKAGE / "config", root / "runs", root)
+        return Project(root / "scenarios", root / "deployments", root / "ros_ws" / "src" / PACKAGE / "config", root / "runs", root)
     share = installed_share()
     if share is not None:
-        return Project(share / "scenarios", share / "config", Path.cwd() / "runs", None)
+        return Project(share / "scenarios", share / "deployments", share / "config", Path.cwd() / "runs", None)
     raise ProjectNotFound("no EL project here: set EL_ROOT to a clone, run from inside one, or source an "
                           "installed workspace (install/setup.bash) so that el_bringup is on AMENT_PREFIX_PATH")

@@ -12,8 +12,6 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Optional
 
-import yaml
-
 from el_params import MAX_AGENTS, MAX_SAMPLES, MAX_SCENARIO_BYTES, MAX_SUBSTEPS, RANGES
 
 from el_agent.controller import ControllerGains
@@ -22,6 +20,8 @@ from el_agent.observer import ObserverGains
 from el_agent.plant import SinusoidalDisturbance
 from el_leader.trajectories import Sinusoid, SumOfSinusoids, constant_pose, paper_trajectory
 from el_topology.graphs import (NS_PER_S, Digraph, Edge, Outage, TopologyError, TopologySchedule)
+
+from el_experiment.yamlfile import parse_yaml, read_text
 
 
 class ScenarioError(ValueError):
@@ -177,76 +177,18 @@ def _seconds_to_ns(seconds: float, source: str, field: str) -> int:
     return ns
 
 
-class _ScenarioYamlLoader(yaml.CSafeLoader if yaml.__with_libyaml__ else yaml.SafeLoader):
-    """PyYAML's safe loader with YAML 1.2 numbers: 1e-4 and 1.0e9 are floats (YAML 1.1 wants a
-    dot and a signed exponent, so users' ordinary numbers came back as strings)."""
-
-
-_ScenarioYamlLoader.yaml_implicit_resolvers = {
-    key: [(tag, rx) for tag, rx in resolvers if tag != "tag:yaml.org,2002:float"]
-    for key, resolvers in yaml.SafeLoader.yaml_implicit_resolvers.items()}
-_ScenarioYamlLoader.add_implicit_resolver(
-    "tag:yaml.org,2002:float",
-    re.compile(r"""^(?:[-+]?(?:\.[0-9]+|[0-9]+(?:\.[0-9]*)?)(?:[eE][-+]?[0-9]+)?
-                |[-+]?\.(?:inf|Inf|INF)|\.(?:nan|NaN|NAN))$""", re.X),
-    list("-+0123456789."))
-# Integers keep their resolver; a plain 12 must stay an int, so the float pattern is tried after it.
-MAX_YAML_DEPTH = 32
-
-
-def _yaml_one_line(exc: yaml.YAMLError) -> str:
-    mark = getattr(exc, "problem_mark", None)
-    where = f" (line {mark.line + 1}, column {mark.column + 1})" if mark is not None else ""
-    return f"{getattr(exc, 'problem', None) or exc}{where}".replace("\n", " ")
-
-
 def parse_scenario_text(text: str, source: str, default_name: str = "scenario") -> "Scenario":
-    """Parse a scenario's YAML text with bounded cost, then check it (:func:`parse_scenario`).
-
-    Refused before any object is built: text over MAX_SCENARIO_BYTES, an alias (a YAML alias
-    can repeat a subtree exponentially: 2 kB took 5.5 GB), nesting deeper than MAX_YAML_DEPTH.
-    """
-    if len(text) > MAX_SCENARIO_BYTES:
-        raise ScenarioError(source, "(file)", f"is {len(text)} characters long; a scenario is at most "
-                            f"{MAX_SCENARIO_BYTES}")
-    if "\0" in text:
-        raise ScenarioError(source, "(file)", "contains a NUL character: not a text file")
-    try:
-        depth = 0
-        for event in yaml.parse(text, Loader=_ScenarioYamlLoader):
-            if isinstance(event, yaml.AliasEvent):
-                raise ScenarioError(source, "(file)", f"uses the YAML alias *{event.anchor}; scenarios allow no "
-                                    "anchors or aliases")
-            if isinstance(event, (yaml.SequenceStartEvent, yaml.MappingStartEvent)):
-                depth += 1
-                if depth > MAX_YAML_DEPTH:
-                    raise ScenarioError(source, "(file)", f"nests deeper than {MAX_YAML_DEPTH} levels")
-            elif isinstance(event, (yaml.SequenceEndEvent, yaml.MappingEndEvent)):
-                depth -= 1
-        data = yaml.load(text, Loader=_ScenarioYamlLoader)
-    except yaml.YAMLError as exc:
-        raise ScenarioError(source, "(file)", f"is not valid YAML: {_yaml_one_line(exc)}") from None
+    """Parse a scenario's YAML text with bounded cost (:func:`el_experiment.yamlfile.parse_yaml`),
+    then check it (:func:`parse_scenario`)."""
+    data = parse_yaml(text, MAX_SCENARIO_BYTES, lambda reason: ScenarioError(source, "(file)", reason))
     return parse_scenario(data, source, default_name=default_name)
 
 
 def load_scenario(path: str | Path) -> "Scenario":
     """Read and check a scenario file; raises :class:`ScenarioError` naming file and field."""
     path = Path(path)
-    source = str(path)
-    try:
-        with open(path, "rb") as fh:
-            raw = fh.read(MAX_SCENARIO_BYTES + 1)
-    except OSError as exc:
-        raise ScenarioError(source, "(file)", f"cannot be read: {exc.strerror or exc}") from None
-    if len(raw) > MAX_SCENARIO_BYTES:
-        raise ScenarioError(source, "(file)", f"is larger than {MAX_SCENARIO_BYTES} bytes; a scenario is a short "
-                            "text file")
-    try:
-        text = raw.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise ScenarioError(source, "(file)", f"is not UTF-8 text (byte {exc.start} is 0x{raw[exc.start]:02x})") \
-            from None
-    return parse_scenario_text(text, source, default_name=path.stem)
+    text = read_text(path, MAX_SCENARIO_BYTES, lambda reason: ScenarioError(str(path), "(file)", reason))
+    return parse_scenario_text(text, str(path), default_name=path.stem)
 
 
 NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
