@@ -55,7 +55,8 @@ def test_realtime_driver_steps_on_its_clock_and_drops_stale_neighbours():
     drv.begin()
     drv.set_epoch(epoch)
     assert drv.ready_to_tick()
-    drv.on_topology(Topology(0, -1, (Edge(1, 2, 5.0),), (Edge(1, 2, 5.0),)))
+    # Edges of other agents are in force too; only agent 2's in-edges count as missing data.
+    drv.on_topology(Topology(0, -1, (Edge(1, 2, 5.0), Edge(3, 4, 5.0)), (Edge(1, 2, 5.0),)))
     drv.on_state(1, 0, (1.0, 1.0), (0.0, 0.0))
     drv.on_estimate(1, 0, (0.5, 0.5), (0.0, 0.0))
     assert drv.tick(epoch - 1) is False and emitted == []      # before t = 0
@@ -78,4 +79,7 @@ def test_realtime_driver_steps_on_its_clock_and_drops_stale_neighbours():
     assert rep["ticks"] == 2 and rep["asked_rate_hz"] == 1000.0 and rep["lateness_p50_ms"] >= 0
     # More than a period after t_(k+1): steps 0, 1 (run at 3 ms) and 3 .. 9 (run at 12 ms).
     assert rep["late_steps_fraction"] == 9 / 12
+    # Steps 6 .. 11 had agent 1's edges in force but its sample was stale: missing data.
+    assert rep["missing_data_steps"] == 6
+    assert rep["missing_data_by_edge"] == {"estimate 1->2": 6, "sensing 1->2": 6}
     assert drv.tick(epoch + 10_000 * MS) is True and emitted[-1].k == sc.n_steps

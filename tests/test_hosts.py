@@ -281,12 +281,15 @@ def test_discovery_server_and_two_deployed_runs_at_once(tmp_path):
 @pytest.mark.system
 def test_namespaces_of_a_sigkilled_launcher_are_removed_by_the_next_run(tmp_path):
     out = tmp_path / "killed"
-    p = el_popen("run", "paper", "--duration", 5, "--hosts", 2, "--out", out)
+    lease = _lease()
+    domain = lease.domain_id
+    lease.release()
+    p = el_popen("run", "paper", "--duration", 5, "--hosts", 2, "--out", out, "--domain-id", domain)
     wait_for_simulated_time(out, 0.05, timeout=60)
     # scripts/el execs the launcher: this pid is the launcher itself.
     p.send_signal(signal.SIGKILL)
     p.wait()
-    left = project_namespaces()
+    left = [n for n in project_namespaces() if n.startswith(f"el-d{domain}-")]
     assert len(left) == 4, left      # bridge, control and two agent hosts, until someone cleans up
     res = el("run", "paper", "--duration", 0.2, "--hosts", 1, "--out", tmp_path / "next", timeout=120)
     assert res.returncode == 0, res.stdout + res.stderr

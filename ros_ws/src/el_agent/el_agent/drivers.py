@@ -194,7 +194,7 @@ class RealtimeDriver(StepDriver):
             fresh = self._fresh(t_ns)
             sensing = tuple(e for e in (topo.sensing if topo else ()) if e.source in fresh and fresh[e.source][1])
             estimate = tuple(e for e in (topo.estimate if topo else ()) if e.source in fresh and fresh[e.source][2])
-            if topo is not None and (len(sensing) < len(topo.sensing) or len(estimate) < len(topo.estimate)):
+            if topo is not None:
                 self._count_missing(topo, sensing, estimate)
             samples = {j: f[0] for j, f in fresh.items()}
             core.step(gather_held_inputs(core.agent_id, sensing, estimate, samples, self.mu))
@@ -205,12 +205,16 @@ class RealtimeDriver(StepDriver):
         return False
 
     def _count_missing(self, topo: Topology, sensing: tuple, estimate: tuple) -> None:
-        self.missing_data_steps += 1
-        for family, in_force, used in (("sensing", topo.sensing, sensing), ("estimate", topo.estimate, estimate)):
-            for e in in_force:
-                if e not in used:
-                    key = f"{family} {e.source}->{e.target}"
-                    self.missing_by_edge[key] = self.missing_by_edge.get(key, 0) + 1
+        """Count this agent's in-edges in force whose source had no fresh sample for the step."""
+        me = self.core.agent_id
+        missing = [(family, e) for family, in_force, used in (("sensing", topo.sensing, sensing),
+                                                              ("estimate", topo.estimate, estimate))
+                   for e in in_force if e.target == me and e not in used]
+        if missing:
+            self.missing_data_steps += 1
+        for family, e in missing:
+            key = f"{family} {e.source}->{e.target}"
+            self.missing_by_edge[key] = self.missing_by_edge.get(key, 0) + 1
 
     def report(self) -> dict:
         if len(self.tick_wall_ns) < 2:

@@ -6,6 +6,7 @@ shows up as a gap or a duplicate in :attr:`Recording.problems` instead of shifti
 """
 from __future__ import annotations
 
+import json
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -53,6 +54,10 @@ class Recording:
     truncated: Optional[str] = None
     first_sample_log_ns: Optional[int] = None
     last_sample_log_ns: Optional[int] = None
+    # What the launcher did to the run (DIR/events.jsonl) and, for a deployed run, each host's
+    # link counters (DIR/network.json); empty / None where the run has none.
+    events: list = field(default_factory=list)
+    network: Optional[dict] = None
 
     @property
     def wall_s(self) -> Optional[float]:
@@ -64,6 +69,51 @@ class Recording:
     def real_time_factor(self) -> Optional[float]:
         w = self.wall_s
         return self.scenario.duration_s / w if w else None
+
+
+MAX_EVENTS_BYTES = 10 * 1024 * 1024
+
+
+def run_events(run_dir: Path) -> list[dict]:
+    """The events of DIR/events.jsonl (partitions, reconnections, kills), in order; lines that are
+    not events are skipped (the file is the launcher's, a reader must not fail on a torn line)."""
+    path = Path(run_dir) / "events.jsonl"
+    try:
+        with open(path, "rb") as fh:
+            text = fh.read(MAX_EVENTS_BYTES).decode("utf-8", errors="replace")
+    except OSError:
+        return []
+    events = []
+    for line in text.splitlines():
+        try:
+            e = json.loads(line)
+        except ValueError:
+            continue
+        if isinstance(e, dict) and isinstance(e.get("kind"), str) and isinstance(e.get("t_s"), (int, float)):
+            events.append(e)
+    return events
+
+
+def event_spans(events: list[dict], end_s: float) -> list[tuple[str, str, float, float]]:
+    """(kind, target, from t, to t) in simulated seconds: a partition to its reconnection (the same
+    instant in lockstep, where simulated time waits), a kill to the end of the run."""
+    spans = []
+    for k, e in enumerate(events):
+        if e["kind"] == "partition":
+            end = next((f["t_s"] for f in events[k + 1:] if f["kind"] == "reconnect" and f["target"] == e["target"]),
+                       end_s)
+            spans.append(("partition", e["target"], float(e["t_s"]), float(end)))
+        elif e["kind"] == "kill":
+            spans.append(("kill", e["target"], float(e["t_s"]), end_s))
+    return spans
+
+
+def _json_file(path: Path) -> Optional[dict]:
+    try:
+        doc = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    return doc if isinstance(doc, dict) else None
 
 
 def _bag_file(run_dir: Path) -> Path:
@@ -118,7 +168,8 @@ def read_recording(run_dir: Path, expect_scenario: Optional[str] = None) -> Reco
     traj = Trajectories.allocate(steps, len(sc.agents))
     traj.t[:] = np.arange(steps) * sc.period_s
     seen = {}
-    rec = Recording(run_dir, sc, info.get("mode", "?"), traj, truncated=problem)
+    rec = Recording(run_dir, sc, info.get("mode", "?"), traj, truncated=problem, events=run_events(run_dir),
+                    network=_json_file(run_dir / "network.json"))
     decoders = {}
     factory = DecoderFactory()
     for m in messages:

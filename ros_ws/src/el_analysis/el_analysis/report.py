@@ -125,6 +125,8 @@ def analyse(run_dir: Path, expect_scenario: Optional[str] = None, figures: bool 
     doc["messages"] = dict(sorted(rec.counts.items()))
     doc["problems"] = rec.problems + published_not_recorded(run_dir, rec.counts)
     doc["truncated"] = rec.truncated
+    doc["events"] = rec.events
+    doc["network"] = rec.network
     doc["baseline_run"] = str(base_rec.run_dir) if base_rec else None
     doc["wall_time_s"] = rec.wall_s
     doc["real_time_factor"] = rec.real_time_factor
@@ -201,11 +203,43 @@ def _markdown(rec: Recording, doc: dict, figs: list) -> str:
     if never:
         lines += ["", f"The observers of {', '.join(never)} never stay within their tolerance (inf above): they do "
                   "not converge in this run."]
+    if rec.events:
+        lines += ["", "## Events", "",
+                  "What the launcher did to the run (DIR/events.jsonl; shaded in the figures). t: simulated time "
+                  "when it happened; wall: seconds since launch. In lockstep simulated time stands still while a "
+                  "host is cut off.", "", "| t [s] | wall [s] | event | target |", "|---|---|---|---|"]
+        lines += [f"| {_fmt(float(e['t_s']))} | {_fmt(float(e.get('wall_s', float('nan'))))} | {e['kind']}"
+                  + (f" for {e['for_s']:g} s (wall)" if e.get("for_s") else "") + f" | {e.get('target', '')} |"
+                  for e in rec.events]
+    if rec.network:
+        lines += network_section(rec.network)
     lines += ["", "## Messages per topic", "", "| topic | messages |", "|---|---|"]
     lines += [f"| `{t}` | {n} |" for t, n in doc["messages"].items()]
     lines += ["", "## Problems found in the recording", ""]
     lines += [f"- {p}" for p in doc["problems"]] or ["none: no gap, no duplicate, the file is complete."]
     return "\n".join(lines) + "\n"
+
+
+def network_section(net: dict) -> list[str]:
+    """Markdown lines: each host's link, what crossed it, and what the impairments dropped."""
+    lines = ["", "## Hosts and links", "",
+             f"Deployment `{net.get('deployment')}` on {net.get('subnet')}, {net.get('discovery')} discovery"
+             + (f" (server {net['discovery_server']})" if net.get("discovery_server") else "") + ". Counters of "
+             "each host's link to the bridge (the veth's own), RTPS packets counted by nftables on that link, and "
+             "packets dropped there by random loss and by partitions (out + in).", "",
+             "| host | nodes | impairment | RTPS sent / received | link packets tx / rx | link bytes tx / rx | "
+             "lost | cut |", "|---|---|---|---|---|---|---|---|"]
+    nodes = net.get("nodes", {})
+    for name, h in net.get("hosts", {}).items():
+        imp = ", ".join(f"{k} {v:g}" for k, v in h.get("impairment", {}).items() if v) or "none"
+        rt, ln, d = h.get("rtps", {}), h.get("link", {}), h.get("dropped", {})
+        lines.append(f"| {name} | {', '.join(n for n, host in nodes.items() if host == name)} | {imp} | "
+                     f"{rt.get('sent_packets', 0)} / {rt.get('received_packets', 0)} | {ln.get('tx_packets', 0)} / "
+                     f"{ln.get('rx_packets', 0)} | {ln.get('tx_bytes', 0)} / {ln.get('rx_bytes', 0)} | "
+                     f"{d.get('lost_out', 0)} + {d.get('lost_in', 0)} | {d.get('cut_out', 0)} + {d.get('cut_in', 0)} |")
+    verdict = ("every host sent and received RTPS on its own link" if net.get("links_carried_rtps")
+               else "a host's link carried no RTPS traffic one way: its nodes did not talk over it")
+    return lines + ["", f"Verdict: {verdict}."]
 
 
 def write_report(rec: Recording, doc: dict, figs: list, out: Path) -> None:

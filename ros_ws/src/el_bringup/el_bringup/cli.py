@@ -23,6 +23,8 @@ from el_analysis.report import analyse, compare
 from el_bringup import bench, demo
 from el_bringup.console import print_claims, print_run
 from el_bringup.launcher import MODES, LaunchError, RunOptions, run
+from el_bringup.hosts import unavailable_reason
+from el_bringup.netsweep import netsweep
 from el_bringup.nodes import node_names
 from el_bringup.processes import MAX_DOMAIN_ID
 from el_bringup.project import Project, ProjectNotFound, locate
@@ -230,6 +232,31 @@ def cmd_study(project: Project, args) -> int:
     return 0
 
 
+def _numbers(text: str) -> list[float]:
+    try:
+        xs = [float(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a comma-separated list of numbers") from None
+    if not xs or not all(math.isfinite(x) and x >= 0 for x in xs):
+        raise argparse.ArgumentTypeError(f"must be non-negative finite numbers, got {text!r}")
+    return xs
+
+
+def cmd_netsweep(project: Project, args) -> int:
+    sc = _load(project, args.scenario, args.duration)
+    if any(x > 100 for x in args.loss):
+        print(f"error: --loss: a loss is at most 100 %, got {max(args.loss):g}", file=sys.stderr)
+        return 2
+    why = unavailable_reason()
+    if why:
+        print(f"error: netsweep: {why}", file=sys.stderr)
+        return 2
+    out = Path(args.out) if args.out else project.runs / f"netsweep-{sc.name}-{time.strftime('%Y%m%d-%H%M%S')}"
+    rows = netsweep(sc, args.delay_ms, args.loss, out)
+    print(f"-> {out}/netsweep.csv, netsweep.json, netsweep.png")
+    return 1 if any(r["error"] for r in rows) else 0
+
+
 def cmd_bench(project: Project, args) -> int:
     return bench.bench(args.what, args.duration)
 
@@ -329,6 +356,16 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--hosts", type=_host_count, metavar="N", help="the agents spread over N hosts, the other nodes "
                    "on one more (network namespaces, no impairment)")
     s.set_defaults(func=cmd_run)
+    s = sub.add_parser("netsweep", help="realtime runs over a grid of link delay and loss, every agent on its own "
+                       "host, against the single-host run (table and figures)")
+    s.add_argument("scenario", nargs="?", default="paper_200hz")
+    s.add_argument("--delay-ms", type=_numbers, default=[0.0, 2.0, 5.0, 10.0, 20.0], help="delays per link [ms], "
+                   "comma-separated (default 0,2,5,10,20)")
+    s.add_argument("--loss", type=_numbers, default=[0.0, 1.0, 5.0, 10.0, 20.0], help="losses per link [%%], "
+                   "comma-separated (default 0,1,5,10,20)")
+    s.add_argument("--duration", type=_duration, help="cut each run to S seconds (default: the scenario's)")
+    s.add_argument("--out", help="directory for the runs and netsweep.csv/.json/.png")
+    s.set_defaults(func=cmd_netsweep)
     return p
 
 
