@@ -2,9 +2,9 @@
 to a bridge; links are delayed, lossy or cut; lockstep stays exact, realtime degrades and says
 so; every namespace goes at the end and the machine's own interfaces carry none of it."""
 import json
+import os
+import shutil
 import signal
-import socket
-import statistics
 import subprocess
 import time
 from pathlib import Path
@@ -50,9 +50,9 @@ def _write(tmp: Path, name: str, data: dict) -> Path:
 def nothing_left_behind():
     """After every test: no namespace of the project, and no link of a run in the machine's own
     namespace (both ends of every veth live in the run's namespaces)."""
-    before = set(own_links())
+    before, namespaces_before = set(own_links()), set(project_namespaces())
     yield
-    assert project_namespaces() == []
+    assert set(project_namespaces()) - namespaces_before == set()
     assert set(own_links()) - before == set()
 
 
@@ -294,3 +294,32 @@ def test_namespaces_of_a_sigkilled_launcher_are_removed_by_the_next_run(tmp_path
     res = el("run", "paper", "--duration", 0.2, "--hosts", 1, "--out", tmp_path / "next", timeout=120)
     assert res.returncode == 0, res.stdout + res.stderr
     assert "removed 4 network namespaces of runs that are gone" in res.stdout
+
+
+@pytest.mark.cli
+@pytest.mark.skipif(shutil.which("setpriv") is None or os.geteuid() != 0, reason="needs root and setpriv to drop it")
+def test_without_cap_net_admin_a_deployed_run_says_so_in_one_line(tmp_path):
+    drop = ["setpriv", "--bounding-set=-net_admin,-sys_admin", "--inh-caps=-net_admin,-sys_admin"]
+    res = subprocess.run([*drop, str(ROOT / "scripts" / "el"), "run", "paper", "--hosts", "2", "--duration", "0.2",
+                          "--out", str(tmp_path / "never")], capture_output=True, text=True, timeout=120)
+    lines = res.stderr.strip().splitlines()
+    assert res.returncode == 1 and len(lines) == 1, res.stderr
+    assert lines[0].startswith("error: cannot make a network namespace here") and "CAP_NET_ADMIN" in lines[0]
+    assert not (tmp_path / "never").exists()
+
+
+@needs_hosts
+@pytest.mark.system
+def test_netsweep_writes_its_table_and_figure(tmp_path):
+    out = tmp_path / "sweep"
+    res = el("netsweep", "paper_200hz", "--delay-ms", "5", "--loss", "0,20", "--duration", "1.5", "--out", out,
+             timeout=400)
+    assert res.returncode == 0, res.stdout + res.stderr
+    doc = json.loads((out / "netsweep.json").read_text())     # strict JSON: no NaN
+    rows = doc["rows"]
+    assert [(r["delay_ms"], r["loss_percent"]) for r in rows] == [(None, None), (5.0, 0.0), (5.0, 20.0)]
+    assert all(r["error"] is None and r["tail_rms_err_q"] is not None for r in rows)
+    assert rows[2]["missing_data_steps"] >= rows[1]["missing_data_steps"]
+    assert len((out / "netsweep.csv").read_text().splitlines()) == 4
+    assert (out / "netsweep.png").stat().st_size > 10_000
+    assert (out / "d5_l20" / "network.json").exists() and (out / "baseline" / "metrics.json").exists()

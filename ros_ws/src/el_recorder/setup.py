@@ -18,7 +18,8 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'recorder = el_recorder.recorder_node:main'
+            'recorder = el_recorder.recorder_node:main',
+            'events = el_recorder.events_node:main',
         ],
     },
 )

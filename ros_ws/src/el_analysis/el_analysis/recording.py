@@ -23,6 +23,7 @@ from el_experiment.scenario import ScenarioError, parse_scenario
 from el_recorder.bag import read_readable
 
 STATE = re.compile(r"^/el/agent_(\d+)/(state|estimate)$")
+EVENTS_TOPIC = "/el/events"  # el_msgs_shim.conventions.EVENTS_TOPIC (that module needs rclpy)
 
 
 class AnalysisError(ValueError):
@@ -108,6 +109,23 @@ def event_spans(events: list[dict], end_s: float) -> list[tuple[str, str, float,
     return spans
 
 
+def _event(msg) -> list[dict]:
+    """The launcher's event of a recorded /el/events message (see el_msgs_shim.conventions.encode_event)."""
+    out = []
+    for st in msg.status:
+        e = {kv.key: kv.value for kv in st.values}
+        try:
+            e["t_s"] = float(e["t_s"]) if e.get("t_s") not in (None, "None") else None
+            for key in ("wall_s", "for_s", "at_s"):
+                if key in e:
+                    e[key] = float(e[key])
+        except ValueError:
+            continue
+        if isinstance(e.get("kind"), str) and e.get("t_s") is not None:
+            out.append(e)
+    return out
+
+
 def _json_file(path: Path) -> Optional[dict]:
     try:
         doc = json.loads(path.read_text())
@@ -172,13 +190,14 @@ def read_recording(run_dir: Path, expect_scenario: Optional[str] = None) -> Reco
                     network=_json_file(run_dir / "network.json"))
     decoders = {}
     factory = DecoderFactory()
+    bag_events: list[dict] = []
     for m in messages:
         ch = channels.get(m.channel_id)
         if ch is None:
             continue
         rec.counts[ch.topic] = rec.counts.get(ch.topic, 0) + 1
         target = STATE.match(ch.topic)
-        if not (target or ch.topic in ("/el/leader/state", "/el/topology")):
+        if not (target or ch.topic in ("/el/leader/state", "/el/topology", EVENTS_TOPIC)):
             continue
         schema = schemas.get(ch.schema_id)
         dec = decoders.get(ch.schema_id)
@@ -187,6 +206,9 @@ def read_recording(run_dir: Path, expect_scenario: Optional[str] = None) -> Reco
         msg = dec(m.data)
         if ch.topic == "/el/topology":
             rec.topology.append(_topology(msg))
+            continue
+        if ch.topic == EVENTS_TOPIC:
+            bag_events.extend(_event(msg))
             continue
         stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
         if stamp % period_ns:
@@ -216,6 +238,9 @@ def read_recording(run_dir: Path, expect_scenario: Optional[str] = None) -> Reco
     rec.problems.extend(_gaps(traj, sc))
     if problem:
         rec.problems.append(problem)
+    if bag_events:
+        # The bag's own record of the events wins; events.jsonl serves runs recorded without it.
+        rec.events = bag_events
     return rec
 
 

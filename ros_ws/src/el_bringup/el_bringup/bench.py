@@ -9,14 +9,17 @@ from typing import Optional
 
 from el_agent.plant import semi_implicit_euler_step
 from el_analysis.report import analyse
+from el_bringup.hosts import unavailable_reason
 from el_bringup.launcher import RunOptions, launch
+from el_bringup.nodes import node_names
 from el_bringup.project import locate
+from el_experiment.deployment import spread
 from el_experiment.reference import run_reference
 from el_experiment.scenario import Scenario, load_scenario, parse_scenario
 from el_msgs_shim import conventions as cv
 from el_recorder.bag import BagWriter, qos_dict
 
-BENCHMARKS = ("reference", "recording", "lockstep", "markers", "all")
+BENCHMARKS = ("reference", "recording", "lockstep", "markers", "deploy", "all")
 
 
 def _paper(duration: Optional[float] = None) -> Scenario:
@@ -137,6 +140,31 @@ def bench_markers(duration=None, rounds: int = 2) -> None:
           f"{on:.3f} with the arms' markers, {off:.3f} without: ratio {on / off:.3f} (target >= 0.95)")
 
 
+def bench_deploy(duration=None, rounds: int = 2) -> int:
+    """Recorded lockstep paper runs on one host (loopback and shared memory) and on 6 hosts (the
+    control host and one per agent, UDP over veths, no impairment), alternated: steady real-time
+    factor, its ratio, and start-up (launch to t > 0) of each."""
+    why = unavailable_reason()
+    if why:
+        print(f"deploy     skipped: {why}")
+        return 0
+    sc = _paper(duration or 3.0)
+    nodes, agents = node_names(sc, record=True)
+    six = spread(len(agents), nodes, agents)
+    got = {"one host": [], "6 hosts": []}
+    for _ in range(rounds):
+        for label, dep in (("one host", None), ("6 hosts", six)):
+            with tempfile.TemporaryDirectory() as tmp:
+                res = launch(sc, Path(tmp), RunOptions(quiet=True, deployment=dep))
+            got[label].append((res.steady_real_time_factor or float("nan"), res.startup_s or float("nan")))
+    mean = {k: (sum(r for r, _ in v) / len(v), sum(s for _, s in v) / len(v)) for k, v in got.items()}
+    (r1, s1), (r6, s6) = mean["one host"], mean["6 hosts"]
+    print(f"deploy     paper lockstep, recorded, {sc.duration_s:g} s, {rounds} runs each: steady real-time factor "
+          f"{r1:.3f} on one host, {r6:.3f} on 6 hosts: ratio {r6 / r1:.2f} (target >= 0.5); start-up "
+          f"{s1:.1f} s on one host, {s6:.1f} s on 6 hosts")
+    return 0
+
+
 def bench(what: str = "all", duration: Optional[float] = None) -> int:
     """Run the benchmark ``what`` (one of BENCHMARKS); prints its ratios, returns an exit code."""
     if what in ("reference", "all"):
@@ -147,4 +175,6 @@ def bench(what: str = "all", duration: Optional[float] = None) -> int:
         bench_lockstep(duration)
     if what in ("markers", "all"):
         bench_markers(duration)
+    if what in ("deploy", "all"):
+        bench_deploy(duration)
     return 0

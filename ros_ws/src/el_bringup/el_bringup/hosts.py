@@ -310,8 +310,16 @@ table inet el {{
     # -- using -----------------------------------------------------------------------------------
 
     def command_prefix(self, node: str) -> list[str]:
-        """What runs a command on the host of ``node``."""
-        return ["ip", "netns", "exec", self.hosts[self.deployment.host_of(node).name].ns]
+        """What runs a command on the host of ``node`` (a node the deployment does not place,
+        the launcher's event publisher, on the recorder's host, else the first)."""
+        try:
+            host = self.deployment.host_of(node)
+        except KeyError:
+            try:
+                host = self.deployment.host_of("recorder")
+            except KeyError:
+                host = self.deployment.hosts[0]
+        return ["ip", "netns", "exec", self.hosts[host.name].ns]
 
     def address(self, host: str) -> str:
         return self.hosts[host].address

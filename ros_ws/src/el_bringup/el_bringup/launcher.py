@@ -22,7 +22,7 @@ import numpy as np
 
 from el_analysis.report import published_by_nodes
 from el_bringup.hosts import HostNetwork, HostsUnavailable, remove_leftovers, unavailable_reason
-from el_bringup.nodes import RECORDER, NodeSpec, node_specs
+from el_bringup.nodes import EVENTS, RECORDER, NodeSpec, events_spec, node_specs
 from el_bringup.processes import DomainLease, LaunchError, NodeProcesses, ros_env
 from el_bringup.project import locate
 from el_experiment.deployment import Deployment, Event
@@ -280,12 +280,16 @@ def launch(sc: Scenario, out: Path, options: RunOptions = RunOptions()) -> Launc
     this process stop every node and return with ``interrupted``.
     """
     out = Path(out)
+    dep = options.deployment
+    if dep is not None:
+        why = unavailable_reason()
+        if why:
+            raise HostsUnavailable(why)
     for sub in ("logs", "params", "reports", "samples"):
         (out / sub).mkdir(parents=True, exist_ok=True)
     if options.record:
         _check_writable(out / "bag")
     specs = node_specs(sc, options.mode, out, options.record, options.arm_markers_per_s)
-    dep = options.deployment
     if options.nodes:
         if dep is not None:
             raise LaunchError("--nodes cannot go with a deployment: the deployment places every node")
@@ -294,10 +298,6 @@ def launch(sc: Scenario, out: Path, options: RunOptions = RunOptions()) -> Launc
             raise LaunchError(f"--nodes: unknown node(s) {sorted(unknown)}; this run has "
                               f"{[s.name for s in specs]}")
         specs = [s for s in specs if s.name in options.nodes]
-    if dep is not None:
-        why = unavailable_reason()
-        if why:
-            raise HostsUnavailable(why)
     profile = options.fastdds_profile or locate().fastdds_profile(options.network, hosts=dep is not None)
     lease = DomainLease(options.domain_id)
     say: Callable[..., None] = (lambda *a: None) if options.quiet else (lambda *a: print(*a, flush=True))
@@ -333,12 +333,14 @@ def launch(sc: Scenario, out: Path, options: RunOptions = RunOptions()) -> Launc
                 f"{h.name} {net.address(h.name)} ({', '.join(h.nodes)})" for h in dep.hosts)
                 + (f"; discovery server {server}" if server else "; multicast discovery"))
             events = _Events(dep.events, net, procs, timeline, say)
+            # On the recorder's host (the first when there is none), beside the launcher's log.
+            specs = specs + [events_spec(out)]
         _start_nodes(procs, specs, net)
         killed = events.killed if events else {}
         last_progress, last_change, last_print = None, time.monotonic(), 0.0
         first_moving = None  # (wall, simulated) when simulated time first moved: start-up is over
         tty = sys.stdout.isatty() and not options.quiet
-        while not procs.all_done(but=(RECORDER,)):
+        while not procs.all_done(but=(RECORDER, EVENTS)):
             if interrupted:
                 say("interrupted: stopping every node (each sends its last samples first)")
                 # The recorder keeps recording until the others have left (at most its grace).
@@ -370,7 +372,7 @@ def launch(sc: Scenario, out: Path, options: RunOptions = RunOptions()) -> Launc
             elif progress is not None and progress >= sc.duration_s - 1e-9 and \
                     time.monotonic() - last_change > COMPLETE_EXIT_GRACE_S:
                 # Every agent has finished; a node that does not exit is stopped, and named.
-                stuck = procs.running(but=(RECORDER,))
+                stuck = procs.running(but=(RECORDER, EVENTS))
                 if stuck:
                     print(f"warning: the run is complete but {stuck} did not exit within "
                           f"{COMPLETE_EXIT_GRACE_S:g} s; stopping them", file=sys.stderr)
@@ -385,6 +387,8 @@ def launch(sc: Scenario, out: Path, options: RunOptions = RunOptions()) -> Launc
                                   f"{out / 'logs'}")
             time.sleep(0.1)
         wall = time.monotonic() - t0
+        if EVENTS in procs.children:
+            procs.stop([EVENTS])  # after it has published every event and the recorder acknowledged them
         if RECORDER in procs.children:
             # It stops by itself once every publisher is gone and its queue is written.
             deadline = time.monotonic() + COMPLETE_EXIT_GRACE_S

@@ -9,6 +9,7 @@ from el_msgs_shim.conventions import ARM_MARKERS_PER_S, LOCKSTEP_WINDOW
 from el_topology.graphs import format_graph
 
 RECORDER = "recorder"
+EVENTS = "events"
 
 
 @dataclass(frozen=True)
@@ -24,6 +25,12 @@ def node_names(sc: Scenario, record: bool) -> tuple[list[str], list[str]]:
     """(every node of a run, its agents): what a deployment must place."""
     agents = [f"agent_{i}" for i in sc.agent_ids]
     return ([RECORDER] if record else []) + ["leader", "topology_manager"] + agents, agents
+
+
+def events_spec(out: Path) -> NodeSpec:
+    """The node that publishes DIR/events.jsonl on /el/events (deployed runs)."""
+    return NodeSpec(EVENTS, "el_recorder.events_node", dict(events_path=str(out / "events.jsonl"),
+                                                            report_path=str(out / "reports" / f"{EVENTS}.json")))
 
 
 def node_specs(sc: Scenario, mode: str, out: Path, record: bool,

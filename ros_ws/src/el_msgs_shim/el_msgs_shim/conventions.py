@@ -80,6 +80,10 @@ START_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=Rel
 # Lockstep: the sample time up to which the recorder has every agent's samples (std_msgs/Header).
 RECORDER_PROGRESS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
                                    durability=DurabilityPolicy.VOLATILE)
+# The launcher's events (partitions, kills) of a deployed run: a late joiner learns all of them.
+EVENTS_TOPIC = "/el/events"
+EVENTS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
 # As deep as the samples: the leader runs up to a window ahead of the recorder, and a keep-last-10
 # writer overwrote a /clock message the recorder had not acknowledged yet (measured under a flood).
 CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200, reliability=ReliabilityPolicy.RELIABLE,
@@ -336,6 +340,25 @@ def encode_topology(update: TopologyUpdate) -> DiagnosticArray:
                          values=[KeyValue(key="sigma", value=str(update.sigma)),
                                  KeyValue(key="valid_until_ns", value=str(update.until_ns))]),
     ]
+    return msg
+
+
+EVENT_LEVELS = {"partition": DiagnosticStatus.WARN, "reconnect": DiagnosticStatus.OK, "kill": DiagnosticStatus.ERROR}
+
+
+def encode_event(event: dict) -> DiagnosticArray:
+    """One launcher event (a line of DIR/events.jsonl) as a DiagnosticArray: status name
+    ``el/<kind>``, hardware_id the host or node it hit, every field a KeyValue; the header stamp
+    is the simulated time it happened at."""
+    msg = DiagnosticArray()
+    t = event.get("t_s")
+    msg.header.stamp = ns_to_time(round(float(t) * 1e9) if isinstance(t, (int, float)) and t >= 0 else 0)
+    msg.header.frame_id = "el_events"
+    kind = str(event.get("kind", "?"))
+    target = str(event.get("target", ""))
+    msg.status = [DiagnosticStatus(level=EVENT_LEVELS.get(kind, DiagnosticStatus.OK), name=f"el/{kind}",
+                                   hardware_id=target, message=f"{kind} {target}".strip(),
+                                   values=[KeyValue(key=str(k), value=str(v)) for k, v in event.items()])]
     return msg
 
 

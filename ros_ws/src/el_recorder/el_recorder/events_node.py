@@ -1,0 +1,74 @@
+"""The run's events on a topic: the launcher writes each partition, reconnection and kill of a
+deployed run to DIR/events.jsonl as it happens; this node publishes every new line on
+``/el/events`` (diagnostic_msgs/DiagnosticArray, reliable, transient local), so that the recorder
+records it beside the samples and ``ros2 topic echo /el/events`` shows it live.
+
+It runs on the deployment's first host; it reads the file as the launcher appends to it and
+leaves when asked to stop, once the recorder has acknowledged every event.
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.node import Node
+
+from el_msgs_shim import conventions as cv
+from el_msgs_shim.params import declare
+from el_msgs_shim.runtime import Finishable, spin_node
+
+MAX_LINE_BYTES = 64 * 1024
+
+
+class EventsNode(Finishable, Node):
+    def __init__(self) -> None:
+        super().__init__("events")
+        d = lambda *a, **k: declare(self, *a, **k)  # noqa: E731
+        self.path = Path(d("events_path", "events.jsonl", "The launcher's event log to publish (JSON lines)"))
+        self.report_path = d("report_path", "", "File to write the count of published events to (JSON)")
+        poll_s = d("poll_period_s", 0.05, "How often to look for new events [s]", 1e-3, 10.0)
+        self.pub = self.create_publisher(DiagnosticArray, cv.EVENTS_TOPIC, cv.EVENTS_QOS)
+        self.published = {cv.EVENTS_TOPIC: 0}
+        self.offset = 0
+        self.exit_code = 0
+        self.finished = False
+        self.create_timer(poll_s, self.poll)
+
+    def poll(self) -> None:
+        try:
+            with open(self.path, "rb") as fh:
+                fh.seek(self.offset)
+                chunk = fh.read(MAX_LINE_BYTES * 16)
+        except OSError:
+            return
+        # Only whole lines: the launcher may be in the middle of one.
+        end = chunk.rfind(b"\n") + 1
+        for line in chunk[:end].splitlines():
+            try:
+                event = json.loads(line)
+            except ValueError:
+                self.get_logger().warning(f"{self.path}: a line that is not JSON was skipped")
+                continue
+            if isinstance(event, dict):
+                self.pub.publish(cv.encode_event(event))
+                self.published[cv.EVENTS_TOPIC] += 1
+        self.offset += end
+
+    def stop_publishers(self) -> list:
+        self.poll()
+        return [self.pub]
+
+    def on_shutdown(self) -> None:
+        doc = {"node": "events", "published": self.published}
+        print("published " + json.dumps(doc), flush=True)
+        if self.report_path:
+            Path(self.report_path).write_text(json.dumps(doc) + "\n")
+
+
+def main(args=None) -> None:
+    raise SystemExit(spin_node(EventsNode, args))
+
+
+if __name__ == "__main__":
+    main()
