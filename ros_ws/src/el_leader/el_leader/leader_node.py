@@ -96,6 +96,11 @@ class LeaderNode(Finishable, Node):
         if self.mode == "realtime":
             if min(self.agent_progress.values()) < 0:
                 return
+            # Matched from this side too: an agent that knows of /el/start before the leader knows
+            # of its reader would wait for the repair of a lost discovery message (seen over a
+            # link losing 20 %: the agent never started).
+            if self.start_pub.get_subscription_count() < len(self.agent_progress):
+                return
             if self.start_wall_ns <= 0:
                 self.start_wall_ns = time.time_ns() + round(self.start_margin_s * 1e9)
             self.start_pub.publish(cv.encode_start(self.start_wall_ns))
