@@ -1,5 +1,5 @@
 """The gain tool (scripts/el gains): the paper's inequalities on hand-computed cases, on the paper's
-graphs, designed gains checked independently, and a reference run of the designed scenario."""
+graphs, designed gains checked independently (the designed scenario's reference run: test_reference_claims.py)."""
 import json
 import math
 
@@ -8,9 +8,7 @@ import pytest
 import yaml
 
 from el_experiment.gains import analyse_scenario, damping_time_constant, physics_step_for
-from el_experiment.reference import run_reference
 from el_experiment.scenario import ScenarioError, load_scenario, parse_scenario
-from el_experiment.metrics import claims
 from el_experiment.gain_design import (DesignOptions, Gains, GraphQuantities, NetworkBounds, analyse, beta_bound,
                                      corollary_required_b, corollary_terms,
                                      initial_bounds, lyapunov_constants, mu_thresholds, optimised_gamma, phi,
@@ -304,14 +302,4 @@ def test_theory_block_overrides_k_a_k_b_and_is_checked(paper_path):
         parse_scenario(raw, "theory.yaml")
 
 
-@pytest.mark.cli
-@pytest.mark.slow
-def test_designed_scenario_tracks_the_leader_in_the_reference_run(tmp_path, paper_path):
-    """Claims 1 and 3 with the gains the theory gives, over the whole 40 s experiment (the observers
-    need until about t = 33 s to re-converge after G_B returns at 20 s)."""
-    out = tmp_path / "designed.yaml"
-    assert el("gains", paper_path, "--design", "--out", out, timeout=120).returncode == 0
-    sc = load_scenario(out)
-    result = {c["id"]: c for c in claims(run_reference(sc), sc)}
-    assert result[1]["pass"], result[1]
-    assert result[3]["pass"], result[3]
+# The designed gains' 40 s reference run is checked in test_reference_claims.py, beside the others.

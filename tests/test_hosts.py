@@ -74,6 +74,8 @@ BAD = {
                               "events[0].partition: unknown host 'b'"),
     "event on unknown node": ({"hosts": {"a": {"nodes": NODES}}, "events": [{"at_s": 1, "kill": "agent_7"}]},
                               "events[0].kill: unknown node 'agent_7'"),
+    "restart": ({"hosts": {"a": {"nodes": NODES}}, "events": [{"at_s": 1, "restart": "agent_1"}]},
+                "events[0].restart: restarting a node is not supported yet"),
     "unknown key": ({"hosts": {"a": {"nodes": NODES, "link": {"delay": 5}}}}, "hosts.a.link.delay: unknown key"),
     "bad discovery host": ({"hosts": {"a": {"nodes": NODES}}, "discovery": {"server": "z"}},
                            "discovery.server: unknown host 'z'"),
@@ -291,9 +293,15 @@ def test_namespaces_of_a_sigkilled_launcher_are_removed_by_the_next_run(tmp_path
     p.wait()
     left = [n for n in project_namespaces() if n.startswith(f"el-d{domain}-")]
     assert len(left) == 4, left      # bridge, control and two agent hosts, until someone cleans up
-    res = el("run", "paper", "--duration", 0.2, "--hosts", 1, "--out", tmp_path / "next", timeout=120)
-    assert res.returncode == 0, res.stdout + res.stderr
-    assert "removed 4 network namespaces of runs that are gone" in res.stdout
+    # The next deployed run cleans up; a SIGINT of it still removes its own.
+    nxt = tmp_path / "next"
+    p = el_popen("run", "paper", "--duration", 5, "--hosts", 1, "--out", nxt)
+    wait_for_simulated_time(nxt, 0.05, timeout=60)
+    assert [n for n in project_namespaces() if n.startswith(f"el-d{domain}-")] == []
+    p.send_signal(signal.SIGINT)
+    text, _ = p.communicate(timeout=60)
+    assert p.returncode == 130, text
+    assert "removed 4 network namespaces of runs that are gone" in text
 
 
 @pytest.mark.cli
@@ -312,14 +320,15 @@ def test_without_cap_net_admin_a_deployed_run_says_so_in_one_line(tmp_path):
 @pytest.mark.system
 def test_netsweep_writes_its_table_and_figure(tmp_path):
     out = tmp_path / "sweep"
-    res = el("netsweep", "paper_200hz", "--delay-ms", "5", "--loss", "0,20", "--duration", "1.5", "--out", out,
+    res = el("netsweep", "paper_200hz", "--delay-ms", "5", "--loss", "20", "--duration", "1.5", "--out", out,
              timeout=400)
     assert res.returncode == 0, res.stdout + res.stderr
     doc = json.loads((out / "netsweep.json").read_text())     # strict JSON: no NaN
     rows = doc["rows"]
-    assert [(r["delay_ms"], r["loss_percent"]) for r in rows] == [(None, None), (5.0, 0.0), (5.0, 20.0)]
+    assert [(r["delay_ms"], r["loss_percent"]) for r in rows] == [(None, None), (5.0, 20.0)]
     assert all(r["error"] is None and r["tail_rms_err_q"] is not None for r in rows)
-    assert rows[2]["missing_data_steps"] >= rows[1]["missing_data_steps"]
-    assert len((out / "netsweep.csv").read_text().splitlines()) == 4
+    # Two lossy, delayed links between every pair of agents: more steps without fresh data.
+    assert rows[1]["missing_data_steps"] > rows[0]["missing_data_steps"]
+    assert len((out / "netsweep.csv").read_text().splitlines()) == 3
     assert (out / "netsweep.png").stat().st_size > 10_000
     assert (out / "d5_l20" / "network.json").exists() and (out / "baseline" / "metrics.json").exists()

@@ -5,7 +5,7 @@ from concurrent.futures import ProcessPoolExecutor
 import numpy as np
 import pytest
 
-from el_experiment.metrics import metrics, summary
+from el_experiment.metrics import claims, metrics, summary
 from el_experiment.reference import run_reference
 from el_experiment.scenario import load_scenario
 from el_experiment.floor_study import run_bypassed
@@ -15,10 +15,31 @@ from sysutil import el
 pytestmark = [pytest.mark.slow]
 
 
+VARIANTS = SCENARIOS / "variants"
+
+
+def _reference_of(path):
+    sc = load_scenario(path)
+    return sc, run_reference(sc)
+
+
 @pytest.fixture(scope="module")
-def paper_run():
-    sc = load_scenario(SCENARIOS / "paper.yaml")
-    traj = run_reference(sc)
+def runs(tmp_path_factory):
+    """Every 40 s reference run this module checks, two at a time (one per core), longest first:
+    the gains the theory designs, the three ablations, the paper's three scenarios."""
+    designed = tmp_path_factory.mktemp("designed") / "designed.yaml"
+    res = el("gains", SCENARIOS / "paper.yaml", "--design", "--out", designed, timeout=120)
+    assert res.returncode == 0, res.stderr
+    paths = {"designed": designed, **{n: VARIANTS / f"paper_{n}.yaml" for n in ("beta0", "eta0", "blind_observer")},
+             "mu4": SCENARIOS / "paper_mu4.yaml", "eps": SCENARIOS / "paper_eps.yaml", "paper": SCENARIOS / "paper.yaml"}
+    with ProcessPoolExecutor(max_workers=2) as pool:
+        futures = {n: pool.submit(_reference_of, p) for n, p in paths.items()}
+        return {n: f.result() for n, f in futures.items()}
+
+
+@pytest.fixture(scope="module")
+def paper_run(runs):
+    sc, traj = runs["paper"]
     return sc, traj, dict(summary(traj, sc), mu=sc.controller.mu)
 
 
@@ -40,35 +61,33 @@ def test_paper_claims_1_to_3(paper_run):
     json.dumps(doc)
 
 
-def test_mu4_claim_4(paper_run):
-    sc = load_scenario(SCENARIOS / "paper_mu4.yaml")
-    doc = metrics(run_reference(sc), sc, "reference", paper_run[2])
+def test_mu4_claim_4(runs, paper_run):
+    sc, traj = runs["mu4"]
+    doc = metrics(traj, sc, "reference", paper_run[2])
     assert claim(doc, 4)["pass"], claim(doc, 4)
 
 
-def test_eps_claim_5(paper_run):
-    sc = load_scenario(SCENARIOS / "paper_eps.yaml")
-    doc = metrics(run_reference(sc), sc, "reference", paper_run[2])
+def test_eps_claim_5(runs, paper_run):
+    sc, traj = runs["eps"]
+    doc = metrics(traj, sc, "reference", paper_run[2])
     assert claim(doc, 5)["pass"], claim(doc, 5)
+
+
+def test_designed_scenario_tracks_the_leader_in_the_reference_run(runs):
+    """Claims 1 and 3 with the gains the theory gives (scripts/el gains --design), over the whole
+    40 s experiment (the observers need until about t = 33 s to re-converge after G_B returns at 20 s)."""
+    sc, traj = runs["designed"]
+    assert sc.controller.mu != 1.5 or sc.controller.beta != 25.0      # the design changed the gains
+    result = {c["id"]: c for c in claims(traj, sc)}
+    assert result[1]["pass"], result[1]
+    assert result[3]["pass"], result[3]
 
 
 # -- the claims discriminate: each ablation fails the claims that must catch it --
 
-VARIANTS = SCENARIOS / "variants"
-
-
-def _reference_of(path):
-    sc = load_scenario(path)
-    return sc, run_reference(sc)
-
-
 @pytest.fixture(scope="module")
-def ablations(paper_run):
-    # Three independent 40 s runs: two at a time, one per core.
-    names = ("beta0", "eta0", "blind_observer")
-    with ProcessPoolExecutor(max_workers=2) as pool:
-        runs = list(pool.map(_reference_of, [VARIANTS / f"paper_{n}.yaml" for n in names]))
-    return {n: (sc, traj, metrics(traj, sc, "reference")) for n, (sc, traj) in zip(names, runs)}
+def ablations(runs):
+    return {n: (*runs[n], metrics(runs[n][1], runs[n][0], "reference")) for n in ("beta0", "eta0", "blind_observer")}
 
 
 def test_no_robust_term_fails_claims_1_and_3(ablations):

@@ -28,6 +28,16 @@
                 <nanosec>100000000</nanosec>
               </period>
             </initialAnnouncements>
+            <!-- A node that died is forgotten after 5 s instead of the default 20 (its
+                 subscribers, the recorder above all, wait that long for its writers to go);
+                 ten announcements per lease, so even a link losing 20 % each way keeps it. -->
+            <leaseDuration>
+              <sec>5</sec>
+            </leaseDuration>
+            <leaseAnnouncement>
+              <sec>0</sec>
+              <nanosec>500000000</nanosec>
+            </leaseAnnouncement>
           </discovery_config>
         </builtin>
       </rtps>

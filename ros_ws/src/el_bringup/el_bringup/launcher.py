@@ -184,7 +184,7 @@ class _Timeline:
         self.out, self.t0 = out, t0
         self.progress: list[tuple[float, float]] = []
         self.events: list[dict] = []
-        (out / "events.jsonl").write_text("")
+        self._append("")
 
     def moved(self, sim_s: float) -> None:
         self.progress.append((round(time.monotonic() - self.t0, 3), sim_s))
@@ -192,14 +192,24 @@ class _Timeline:
     def event(self, kind: str, target: str, sim_s: Optional[float], **extra) -> dict:
         e = {"wall_s": round(time.monotonic() - self.t0, 3), "t_s": sim_s, "kind": kind, "target": target, **extra}
         self.events.append(e)
-        with open(self.out / "events.jsonl", "a") as fh:
-            fh.write(json.dumps(e) + "\n")
+        self._append(json.dumps(e) + "\n")
         return e
 
+    def _append(self, text: str) -> None:
+        # On a full disk the run's own error says so; the timeline must not hide it behind another.
+        try:
+            with open(self.out / "events.jsonl", "a") as fh:
+                fh.write(text)
+        except OSError:
+            pass
+
     def write(self) -> None:
-        (self.out / "timeline.json").write_text(json.dumps(
-            {"progress": self.progress, "events": self.events,
-             "wall_per_simulated_s": wall_per_simulated_second(self.progress)}, indent=1))
+        try:
+            (self.out / "timeline.json").write_text(json.dumps(
+                {"progress": self.progress, "events": self.events,
+                 "wall_per_simulated_s": wall_per_simulated_second(self.progress)}))
+        except OSError:
+            pass
 
 
 def wall_per_simulated_second(progress: list[tuple[float, float]], bin_s: float = 0.25) -> list[list[float]]:

@@ -241,6 +241,9 @@ def parse_deployment(data: Any, source: str, nodes: Iterable[str], agent_nodes: 
         raise _fail(source, "events", f"must be a list, got {type(raw_events).__name__}")
     for k, ev in enumerate(raw_events):
         where = f"events[{k}]"
+        if isinstance(ev, dict) and "restart" in ev:
+            raise _fail(source, f"{where}.restart", "restarting a node is not supported yet: a restarted node cannot "
+                        "resume where it was (README 'Several hosts'); use kill, or partition its host")
         ev = _mapping(source, ev, where, EVENT_KEYS)
         if "at_s" not in ev:
             raise _fail(source, f"{where}.at_s", "required key is missing")
