@@ -83,3 +83,30 @@ def test_realtime_driver_steps_on_its_clock_and_drops_stale_neighbours():
     assert rep["missing_data_steps"] == 6
     assert rep["missing_data_by_edge"] == {"estimate 1->2": 6, "sensing 1->2": 6}
     assert drv.tick(epoch + 10_000 * MS) is True and emitted[-1].k == sc.n_steps
+
+
+def test_realtime_driver_uses_no_edge_once_the_last_topology_ran_out():
+    """The topology manager gone: its last update holds until valid_until, then no edge is known
+    to be in force and none is used (the observer dead-reckons, the controller follows it)."""
+    sc = _cut()
+    epoch = 10_000 * MS
+    emitted = []
+    drv = RealtimeDriver(make_follower(sc, 2), sc.n_steps, sc.controller.mu, emitted.append, lambda: None,
+                         sc.period_ns, stale_periods=1000)
+    drv.begin()
+    drv.set_epoch(epoch)
+    drv.on_topology(Topology(0, 5 * MS, (Edge(1, 2, 5.0),), (Edge(1, 2, 5.0),)))
+    for k in range(12):
+        drv.on_state(1, k, (1.0, 1.0), (0.0, 0.0))
+        drv.on_estimate(1, k, (0.5, 0.5), (0.0, 0.0))
+    drv.tick(epoch + 12 * MS)
+    core = make_follower(sc, 2)
+    edge = (Edge(1, 2, 5.0),)
+    for k in range(12):
+        held = AgentSample(1, k, (1.0, 1.0), (0.0, 0.0), (0.0, 0.0), (0.5, 0.5), (0.0, 0.0))
+        used = edge if k < 5 else ()
+        core.step(gather_held_inputs(2, used, used, {1: held}, sc.controller.mu))
+        assert core.sample() == emitted[k], k
+    drv.tick(epoch + 13 * MS)
+    rep = drv.report()["realtime"]
+    assert rep["steps_without_topology"] == 8 and rep["missing_data_steps"] == 0

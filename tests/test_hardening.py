@@ -135,10 +135,17 @@ def reference_5s():
     return sc, run_reference(sc)
 
 
+@pytest.fixture(scope="module")
+def stray_run(tmp_path_factory):
+    """One 5 s lockstep run with every kind of stray traffic at once: a sample from the far future,
+    one too far ahead, a forged topology, and a flood of 5000 junk samples."""
+    return _inject_run(tmp_path_factory.mktemp("stray"), ["future", "ahead", "topology", "flood"])
+
+
 @pytest.mark.system
 @pytest.mark.slow
-def test_future_ahead_and_forged_topology_change_nothing(tmp_path, reference_5s):
-    out, rc, text, sent = _inject_run(tmp_path, ["future", "ahead", "topology"])
+def test_future_ahead_and_forged_topology_change_nothing(stray_run, reference_5s):
+    out, rc, text, sent = stray_run
     assert rc == 0, text
     assert sent["future"] == sent["ahead"] == sent["topology"] == 1 and sent["agent_2_step_seen"] >= 300
     sc, ref = reference_5s
@@ -155,8 +162,8 @@ def test_future_ahead_and_forged_topology_change_nothing(tmp_path, reference_5s)
 
 @pytest.mark.system
 @pytest.mark.slow
-def test_flood_of_junk_changes_nothing_and_the_bag_keeps_it(tmp_path, reference_5s):
-    out, rc, text, sent = _inject_run(tmp_path, ["flood"])
+def test_flood_of_junk_changes_nothing_and_the_bag_keeps_it(stray_run, reference_5s):
+    out, rc, text, sent = stray_run
     assert rc == 0, text
     assert sent["flood"] == 5000
     sc, ref = reference_5s

@@ -65,8 +65,8 @@ def test_topics_types_and_qos_match_readme(tmp_path):
     assert len(table) >= 5
     expected = {}
     for name, row in table.items():
-        if "realtime only" in row["rate"]:
-            continue  # this run is lockstep
+        if "realtime only" in row["rate"] or "deployed runs" in row["publisher"]:
+            continue  # this run is lockstep, on one host
         if "{i}" in name:
             for i in range(1, 6):
                 expected[name.format(i=i)] = row

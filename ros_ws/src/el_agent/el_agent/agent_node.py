@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Optional
 
 import numpy as np
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 
 from el_agent.controller import ControllerGains
@@ -27,6 +28,23 @@ from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
 from visualization_msgs.msg import MarkerArray
+
+
+LIVE_GAINS = ("mu", "eta", "beta", "epsilon", "omega1", "omega2")
+
+
+def live_gains_reason(values: dict) -> Optional[str]:
+    """Why these gains cannot be used (the loader's ranges; epsilon 0 means the sign law), or None."""
+    for name in LIVE_GAINS:
+        x = values[name]
+        if isinstance(x, bool) or not isinstance(x, (int, float)):
+            return f"{name} must be a number, got {x!r}"
+        if name == "epsilon" and x == 0:
+            continue
+        why = RANGES[name].reason(float(x))
+        if why is not None:
+            return f"{name}: {why}"
+    return None
 
 
 def topology_mismatch(update: cv.TopologyUpdate, expected: dict) -> Optional[str]:
@@ -62,10 +80,11 @@ class AgentNode(Finishable, Node):
         period_s = r("communication_period_s", 1e-3)
         substeps = d("substeps", 10, "Physics steps per period (physics step = h / substeps)", 1, MAX_SUBSTEPS)
         self.duration_s = r("duration_s", 40.0)
-        mu, eta, beta = r("mu", 1.5), r("eta", 16.0), r("beta", 25.0)
+        # The gains are live: `ros2 param set` changes them from the next step on (on_set_parameters).
+        mu, eta, beta = r("mu", 1.5, live=True), r("eta", 16.0, live=True), r("beta", 25.0, live=True)
         eps = d("epsilon", 0.0, "Continuous-law epsilon; 0 selects the sign law eq. (15) eq:claw_track_sign",
-                0.0, RANGES["epsilon"].high)
-        omega1, omega2 = r("omega1", 1.0), r("omega2", 5.0)
+                0.0, RANGES["epsilon"].high, live=True)
+        omega1, omega2 = r("omega1", 1.0, live=True), r("omega2", 5.0, live=True)
         arm = {k: r(f"arm.{k}", 0.1, "arm") for k in ("m1", "m2", "l1", "l2", "lc1", "lc2", "I1", "I2")}
         gravity = r("gravity", 9.81)
         q0, dq0 = r("q0", [0.0, 0.0], length=2), r("dq0", [0.0, 0.0], length=2)
@@ -137,6 +156,9 @@ class AgentNode(Finishable, Node):
         self.forged_topologies = 0  # updates on /el/topology that are not the scenario's
         self.started = False
 
+        self.gains_pub = self.create_publisher(DiagnosticArray, cv.gains_topic(self.agent_id), cv.GAINS_QOS)
+        self.gain_changes: list[dict] = []
+        self.add_on_set_parameters_callback(self.on_set_parameters)
         self.state_pub = self.create_publisher(JointState, cv.state_topic(self.agent_id), cv.SAMPLE_QOS)
         self.estimate_pub = self.create_publisher(JointState, cv.estimate_topic(self.agent_id), cv.SAMPLE_QOS)
         self.arm_pub = (self.create_publisher(MarkerArray, cv.arm_topic(self.agent_id), cv.SAMPLE_QOS)
@@ -306,19 +328,45 @@ class AgentNode(Finishable, Node):
         self._hand(self.driver.on_topology, topology_from_update(update))
 
     def stop_publishers(self) -> list:
-        return [p for p in (self.state_pub, self.estimate_pub, self.arm_pub) if p is not None]
+        return [p for p in (self.state_pub, self.estimate_pub, self.arm_pub, self.gains_pub) if p is not None]
 
     def finish(self) -> None:
         self.finish_after_acks(self.stop_publishers())
 
+    # -- live gains --
+    def on_set_parameters(self, params) -> SetParametersResult:
+        """A live change of the gains, checked by the scenario loader's rules: all of them or none
+        (the range of each, and the controller's and observer's own checks); from the next step on."""
+        values = {n: self.get_parameter(n).value for n in LIVE_GAINS}
+        for p in params:
+            if p.name not in LIVE_GAINS:
+                return SetParametersResult(successful=False, reason=f"{p.name} cannot change while the agent runs")
+            values[p.name] = p.value
+        why = live_gains_reason(values)
+        if why is None and (self.stopping or self.core.k >= self.steps):
+            why = "the run is over: no step is left to use new gains"
+        if why is not None:
+            self.get_logger().warning(f"refused: {why}")
+            return SetParametersResult(successful=False, reason=why)
+        controller = ControllerGains(values["mu"], values["eta"], values["beta"], values["epsilon"] or None)
+        k = self.driver.set_gains(controller, ObserverGains(values["omega1"], values["omega2"]))
+        change = {"k": k, "t_s": k * self.period_ns / 1e9, **values, "changed": [p.name for p in params]}
+        self.gain_changes.append(change)
+        self.gains_pub.publish(cv.encode_gains(self.agent_id, k * self.period_ns, change))
+        self.get_logger().info(f"gains from step {k} (t = {change['t_s']:g} s) on: "
+                               + ", ".join(f"{p.name} = {p.value!r}" for p in params))
+        return SetParametersResult(successful=True)
+
     def report(self) -> dict:
         published = {cv.state_topic(self.agent_id): self.published_samples,
                      cv.estimate_topic(self.agent_id): self.published_samples}
+        if self.gain_changes:
+            published[cv.gains_topic(self.agent_id)] = len(self.gain_changes)
         if self.arm_pub is not None:
             published[cv.arm_topic(self.agent_id)] = self.published_arms
         return {"node": f"agent_{self.agent_id}", "published": published, "dropped": self.dropped,
                 "conflicting_samples": self.conflicts, "forged_topologies": self.forged_topologies,
-                "steps": self.core.k, **self.driver.report()}
+                "steps": self.core.k, "gain_changes": self.gain_changes, **self.driver.report()}
 
     def on_shutdown(self) -> None:
         try:

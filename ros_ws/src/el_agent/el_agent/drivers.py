@@ -10,8 +10,10 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 from typing import Callable, Optional
 
+from el_agent.controller import ControllerGains
 from el_agent.follower import AgentSample, FollowerCore, gather_held_inputs
 from el_agent.inbox import Inbox, Topology
+from el_agent.observer import ObserverGains
 
 Emit = Callable[[AgentSample], None]
 Done = Callable[[], None]
@@ -47,6 +49,13 @@ class StepDriver(ABC):
 
     @abstractmethod
     def on_topology(self, topo: Topology) -> None: ...
+
+    def set_gains(self, controller: ControllerGains, observer: ObserverGains) -> int:
+        """Live gains, used from the next step the agent runs; returns that step k (sample k + 1
+        is the first they shape)."""
+        self.core.set_gains(controller, observer)
+        self.mu = controller.mu
+        return self.core.k
 
     def set_epoch(self, epoch_ns: int) -> None:
         """Realtime only: the wall-clock time [ns] of t = 0."""
@@ -136,6 +145,7 @@ class RealtimeDriver(StepDriver):
         # Steps in which an edge in force had no fresh sample, in all and per edge ("sensing 2->3").
         self.missing_data_steps = 0
         self.missing_by_edge: dict[str, int] = {}
+        self.steps_without_topology = 0   # the last topology's valid_until had passed
 
     def _slot(self, sender: int) -> _Latest:
         slot = self.latest.get(sender)
@@ -191,6 +201,11 @@ class RealtimeDriver(StepDriver):
             # Step k can run from t_{k+1} on, once sample k of every neighbour can exist.
             self.lateness_ns.append(now_ns - (self.epoch_ns + t_ns + self.period_ns))
             topo = next((t for t in reversed(self.topologies) if t.from_ns <= t_ns), None)
+            if topo is not None and not topo.covers(t_ns):
+                # The last announced topology has run out and no newer one came (the topology
+                # manager is gone): no edge is known to be in force, so none is used.
+                self.steps_without_topology += 1
+                topo = None
             fresh = self._fresh(t_ns)
             sensing = tuple(e for e in (topo.sensing if topo else ()) if e.source in fresh and fresh[e.source][1])
             estimate = tuple(e for e in (topo.estimate if topo else ()) if e.source in fresh and fresh[e.source][2])
@@ -231,4 +246,5 @@ class RealtimeDriver(StepDriver):
                                                      if lat else 0.0),
                              # An edge in force without a sample younger than the staleness bound.
                              "missing_data_steps": self.missing_data_steps,
+                             "steps_without_topology": self.steps_without_topology,
                              "missing_data_by_edge": dict(sorted(self.missing_by_edge.items()))}}

@@ -98,6 +98,14 @@ class FollowerCore:
         """The agent's sample at the current t_k."""
         return AgentSample(self.agent_id, self.k, self.q, self.dq, self.effort, self.r_hat, self.v_hat)
 
+    @property
+    def gains(self) -> tuple[ControllerGains, ObserverGains]:
+        return self._controller, self._observer
+
+    def set_gains(self, controller: ControllerGains, observer: ObserverGains) -> None:
+        """New controller and observer gains, used from the next :meth:`step` on (a live change)."""
+        self._controller, self._observer = controller, observer
+
     def set_estimate(self, r_hat: Sequence[float], v_hat: Sequence[float]) -> None:
         """Overwrite the leader estimate [rad], [rad/s]: the observer bypass of the floor study
         (el_experiment.floor_study), never used by a run."""

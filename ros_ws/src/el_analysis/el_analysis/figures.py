@@ -25,9 +25,10 @@ def agent_colour(index: int):
     return plt.get_cmap("tab10")(index % 10)
 
 
-def _shade(ax, sc, events=()) -> None:
-    """The scheduled G_B outage, and what the launcher did: partitions (hatched; a line in lockstep,
-    where simulated time stood still while the host was cut off) and kills (a red line)."""
+def _shade(ax, sc, events=(), gain_changes=()) -> None:
+    """The scheduled G_B outage, what the launcher did: partitions (hatched; a line in lockstep,
+    where simulated time stood still while the host was cut off) and kills (a red line), and the
+    agents' live gain changes (a dash-dotted line in the agent's colour)."""
     ow = outage_window(sc)
     if ow:
         ax.axvspan(ow[0], min(ow[1], sc.duration_s), color="0.85", zorder=0, label="G_B outage")
@@ -40,6 +41,11 @@ def _shade(ax, sc, events=()) -> None:
                 ax.axvline(t0, color="tab:purple", ls="--", lw=1, label=f"{target} partitioned (run paused)")
         else:
             ax.axvline(t0, color="tab:red", ls=":", lw=1.5, label=f"{target} killed")
+    ids = [a.agent_id for a in sc.agents]
+    for c in gain_changes:
+        what = ", ".join(f"{n} = {c[n]:g}" for n in c["changed"] if n in c)
+        ax.axvline(c["t_s"], color=agent_colour(ids.index(c["agent"]) if c["agent"] in ids else 0), ls="-.", lw=1.2,
+                   label=f"agent {c['agent']}: {what}")
 
 
 def _save(fig, out: Path, name: str) -> str:
@@ -53,7 +59,7 @@ def _joint_figure(rec, out: Path, name: str, attr: str, lead_attr: str, unit: st
     sc, tr = rec.scenario, rec.traj
     fig, axes = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
     for j, ax in enumerate(axes):
-        _shade(ax, sc, rec.events)
+        _shade(ax, sc, rec.events, rec.gain_changes)
         for c, a in enumerate(sc.agents):
             ax.plot(tr.t, getattr(tr, attr)[:, c, j], color=agent_colour(c), lw=0.9, label=f"agent {a.agent_id}")
         ax.plot(tr.t, getattr(tr, lead_attr)[:, j], color="k", lw=1.4, ls="--", label="leader")
@@ -67,7 +73,7 @@ def _joint_figure(rec, out: Path, name: str, attr: str, lead_attr: str, unit: st
 def errors_figure(rec, out: Path) -> str:
     sc, tr = rec.scenario, rec.traj
     fig, ax = plt.subplots(figsize=(9, 4.5))
-    _shade(ax, sc, rec.events)
+    _shade(ax, sc, rec.events, rec.gain_changes)
     for c, a in enumerate(sc.agents):
         ax.semilogy(tr.t, np.linalg.norm(tr.q[:, c] - tr.q0, axis=1) + 1e-12, color=agent_colour(c), lw=0.9,
                     label=f"agent {a.agent_id}")
@@ -84,7 +90,7 @@ def observers_figure(rec, out: Path) -> str:
     fig, axes = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
     for ax, (attr, lead, label) in zip(axes, (("r_hat", "q0", "||r_hat_i - q0|| [rad]"),
                                               ("v_hat", "dq0", "||v_hat_i - dq0|| [rad/s]"))):
-        _shade(ax, sc, rec.events)
+        _shade(ax, sc, rec.events, rec.gain_changes)
         for c, a in enumerate(sc.agents):
             ax.semilogy(tr.t, np.linalg.norm(getattr(tr, attr)[:, c] - getattr(tr, lead), axis=1) + 1e-12,
                         color=agent_colour(c), lw=0.9, label=f"agent {a.agent_id}")
@@ -121,7 +127,7 @@ def switching_figure(rec, out: Path) -> str:
 
 def baseline_figure(rec, base, out: Path) -> str:
     fig, ax = plt.subplots(figsize=(9, 4.5))
-    _shade(ax, rec.scenario, rec.events)
+    _shade(ax, rec.scenario, rec.events, rec.gain_changes)
     for r, colour in ((base, "tab:gray"), (rec, "tab:blue")):
         ax.semilogy(r.traj.t, stacked_errors(r.traj)["err_q"] + 1e-12, color=colour, lw=1.1,
                     label=f"{r.scenario.name}: mu = {r.scenario.controller.mu:g}"
@@ -145,7 +151,7 @@ def claims_side_by_side_figure(rec, base, out: Path) -> str:
         valid = r.traj.t < sc.duration_s - 1e-9
         t, err = r.traj.t[valid], stacked_errors(r.traj)["err_q"][valid]
         s = summary(r.traj, sc)
-        _shade(ax, sc, rec.events)
+        _shade(ax, sc, rec.events, rec.gain_changes)
         ax.semilogy(t, err + 1e-12, color=colour, lw=1.0, label="stacked ||q - q0||")
         ow = outage_window(sc)
         if ow and np.isfinite(s["err_q_outage_max"]):
@@ -217,7 +223,7 @@ def arms_animation(rec, out: Path) -> list[str]:
     if bucket > 1 and cut:
         t_ok, e_ok = t_ok[:cut:bucket], e_ok[:cut].reshape(-1, bucket).max(axis=1)
     ax_err.semilogy(t_ok, e_ok + 1e-12, color="k", lw=0.8)
-    _shade(ax_err, sc, rec.events)
+    _shade(ax_err, sc, rec.events, rec.gain_changes)
     ax_err.set_xlim(0.0, sc.duration_s)
     ax_err.set_xlabel("t [s]")
     ax_err.set_title("stacked ||q - q0|| [rad]")
@@ -290,11 +296,16 @@ def netsweep_figure(rows: list[dict], path: Path, scenario: str) -> None:
     panels = (("tail_rms_err_q", "tail RMS ||q - q0|| [rad]"), ("outage_max_err_q", "outage ball [rad]"),
               ("observer_reconvergence_s", "slowest observer re-convergence [s]"),
               ("claims_held", "claims that hold"))
-    fig, axes = plt.subplots(2, 2, figsize=(10, 7))
+    fig, axes = plt.subplots(2, 2, figsize=(10, 7), sharex=True)
     losses = sorted({r["loss_percent"] for r in grid})
-    for ax, (key, label) in zip(axes.flat, panels):
+    for n, (ax, (key, label)) in enumerate(zip(axes.flat, panels)):
+        if n < 2:
+            ax.set_yscale("log")   # from a few hundredths of a rad to instability
+        if key == "observer_reconvergence_s":
+            label += " (missing: never)"
         for n, loss in enumerate(losses):
-            pts = sorted((r["delay_ms"], r[key]) for r in grid if r["loss_percent"] == loss and r[key] is not None)
+            pts = sorted((r["delay_ms"], r[key]) for r in grid if r["loss_percent"] == loss and r[key] is not None
+                         and np.isfinite(r[key]))
             if pts:
                 ax.plot([p[0] for p in pts], [p[1] for p in pts], "o-", color=agent_colour(n), label=f"loss {loss:g} %")
         if base.get(key) is not None and np.isfinite(base[key]):

@@ -24,6 +24,7 @@ from el_recorder.bag import read_readable
 
 STATE = re.compile(r"^/el/agent_(\d+)/(state|estimate)$")
 EVENTS_TOPIC = "/el/events"  # el_msgs_shim.conventions.EVENTS_TOPIC (that module needs rclpy)
+GAINS = re.compile(r"^/el/agent_(\d+)/gains$")
 
 
 class AnalysisError(ValueError):
@@ -59,6 +60,8 @@ class Recording:
     # link counters (DIR/network.json); empty / None where the run has none.
     events: list = field(default_factory=list)
     network: Optional[dict] = None
+    # Live gain changes the agents published on /el/agent_<i>/gains: agent, k, t_s, the gains, what changed.
+    gain_changes: list = field(default_factory=list)
 
     @property
     def wall_s(self) -> Optional[float]:
@@ -123,6 +126,22 @@ def _event(msg) -> list[dict]:
             continue
         if isinstance(e.get("kind"), str) and e.get("t_s") is not None:
             out.append(e)
+    return out
+
+
+def _gain_change(agent_id: int, msg) -> list[dict]:
+    """An agent's live gain change (el_msgs_shim.conventions.encode_gains) as a dict."""
+    out = []
+    for st in msg.status:
+        kv = {v.key: v.value for v in st.values}
+        try:
+            change = {"agent": agent_id, "k": int(kv["k"]), "t_s": float(kv["t_s"]),
+                      "changed": kv.get("changed", "").split()}
+            for name in ("mu", "eta", "beta", "epsilon", "omega1", "omega2"):
+                change[name] = float(kv[name])
+        except (KeyError, ValueError):
+            continue
+        out.append(change)
     return out
 
 
@@ -197,7 +216,8 @@ def read_recording(run_dir: Path, expect_scenario: Optional[str] = None) -> Reco
             continue
         rec.counts[ch.topic] = rec.counts.get(ch.topic, 0) + 1
         target = STATE.match(ch.topic)
-        if not (target or ch.topic in ("/el/leader/state", "/el/topology", EVENTS_TOPIC)):
+        gains = GAINS.match(ch.topic)
+        if not (target or gains or ch.topic in ("/el/leader/state", "/el/topology", EVENTS_TOPIC)):
             continue
         schema = schemas.get(ch.schema_id)
         dec = decoders.get(ch.schema_id)
@@ -209,6 +229,9 @@ def read_recording(run_dir: Path, expect_scenario: Optional[str] = None) -> Reco
             continue
         if ch.topic == EVENTS_TOPIC:
             bag_events.extend(_event(msg))
+            continue
+        if gains:
+            rec.gain_changes.extend(_gain_change(int(gains.group(1)), msg))
             continue
         stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
         if stamp % period_ns:
@@ -238,6 +261,7 @@ def read_recording(run_dir: Path, expect_scenario: Optional[str] = None) -> Reco
     rec.problems.extend(_gaps(traj, sc))
     if problem:
         rec.problems.append(problem)
+    rec.gain_changes.sort(key=lambda c: (c["t_s"], c["agent"]))
     if bag_events:
         # The bag's own record of the events wins; events.jsonl serves runs recorded without it.
         rec.events = bag_events

@@ -126,6 +126,7 @@ def analyse(run_dir: Path, expect_scenario: Optional[str] = None, figures: bool 
     doc["problems"] = rec.problems + published_not_recorded(run_dir, rec.counts)
     doc["truncated"] = rec.truncated
     doc["events"] = rec.events
+    doc["gain_changes"] = rec.gain_changes
     doc["network"] = rec.network
     doc["baseline_run"] = str(base_rec.run_dir) if base_rec else None
     doc["wall_time_s"] = rec.wall_s
@@ -213,6 +214,15 @@ def _markdown(rec: Recording, doc: dict, figs: list) -> str:
                   for e in rec.events]
     if rec.network:
         lines += network_section(rec.network)
+    if rec.gain_changes:
+        lines += ["", "## Live gain changes", "",
+                  "Set while the run went (`ros2 param set` or `scripts/el ctl`); each holds from step k on (sample "
+                  "k + 1 is the first it shapes), as the agent recorded it on /el/agent_<i>/gains; marked in the "
+                  "figures.", "", "| agent | from t [s] | step k | changed | mu | eta | beta | epsilon | omega1 | "
+                  "omega2 |", "|---|---|---|---|---|---|---|---|---|---|"]
+        lines += [f"| agent_{c['agent']} | {_fmt(c['t_s'])} | {c['k']} | {', '.join(c['changed'])} | {_fmt(c['mu'])} | "
+                  f"{_fmt(c['eta'])} | {_fmt(c['beta'])} | {_fmt(c['epsilon'])} | {_fmt(c['omega1'])} | "
+                  f"{_fmt(c['omega2'])} |" for c in rec.gain_changes]
     lines += ["", "## Messages per topic", "", "| topic | messages |", "|---|---|"]
     lines += [f"| `{t}` | {n} |" for t, n in doc["messages"].items()]
     lines += ["", "## Problems found in the recording", ""]

@@ -23,6 +23,7 @@ from el_analysis.report import analyse, compare
 from el_bringup import bench, demo
 from el_bringup.console import print_claims, print_run
 from el_bringup.launcher import MODES, LaunchError, RunOptions, run
+from el_bringup.ctl import CtlError, ctl_command, run_info
 from el_bringup.hosts import unavailable_reason
 from el_bringup.netsweep import netsweep
 from el_bringup.nodes import node_names
@@ -257,6 +258,16 @@ def cmd_netsweep(project: Project, args) -> int:
     return 1 if any(r["error"] for r in rows) else 0
 
 
+def cmd_ctl(project: Project, args) -> int:
+    try:
+        cmd, env = ctl_command(run_info(Path(args.run_dir)))
+    except CtlError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    # Its own process: a DDS participant in the run's domain (and host), not in this one.
+    return subprocess.run([*cmd, args.verb, args.node, *args.rest], env=env).returncode
+
+
 def cmd_bench(project: Project, args) -> int:
     return bench.bench(args.what, args.duration)
 
@@ -356,6 +367,14 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--hosts", type=_host_count, metavar="N", help="the agents spread over N hosts, the other nodes "
                    "on one more (network namespaces, no impairment)")
     s.set_defaults(func=cmd_run)
+    s = sub.add_parser("ctl", help="live control of a running run: 'param get|set|list|describe NODE ...' (what "
+                       "ros2 param does, for a user without ros2cli)")
+    s.add_argument("run_dir")
+    s.add_argument("what", choices=("param",))
+    s.add_argument("verb", choices=("get", "set", "list", "describe"))
+    s.add_argument("node")
+    s.add_argument("rest", nargs="*", help="NAME for get and describe, NAME VALUE for set")
+    s.set_defaults(func=cmd_ctl)
     s = sub.add_parser("netsweep", help="realtime runs over a grid of link delay and loss, every agent on its own "
                        "host, against the single-host run (table and figures)")
     s.add_argument("scenario", nargs="?", default="paper_200hz")

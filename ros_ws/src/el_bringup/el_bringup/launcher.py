@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import shutil
 import signal
 import sys
@@ -269,6 +270,31 @@ class _Events:
         return bool(self.partitions)
 
 
+WAIT_REPORT_S = 5.0  # simulated time standing still this long: say what the run waits for
+
+
+def _waiting_for(out: Path, sc: Scenario, procs: NodeProcesses, killed) -> str:
+    """What a run whose simulated time stands still waits for: the nodes that are gone, and the
+    agents that are furthest behind (the others wait for their samples)."""
+    gone = [n for n in procs.children if procs.children[n].poll() is not None]
+    times = {}
+    for a in sc.agents:
+        try:
+            times[f"agent_{a.agent_id}"] = float((out / "samples" / f"agent_{a.agent_id}.progress").read_text())
+        except (OSError, ValueError):
+            times[f"agent_{a.agent_id}"] = None
+    known = [t for n, t in times.items() if t is not None and n not in gone]
+    slowest = [n for n, t in times.items() if n not in gone and (t is None or (known and t <= min(known) + 1e-12))]
+    parts = []
+    if gone:
+        parts.append("gone: " + ", ".join(n + (" (killed by the deployment)" if n in killed else "") for n in gone))
+    if slowest and known:
+        parts.append(f"furthest behind at t = {min(known):.3f} s: {', '.join(slowest)}")
+    elif not known:
+        parts.append("no agent has started yet (discovery or the start barrier)")
+    return "; ".join(parts) or "every node is alive and level"
+
+
 def _start_nodes(procs: NodeProcesses, specs: list[NodeSpec], net: Optional[HostNetwork]) -> None:
     for spec in specs:
         env = None
@@ -326,6 +352,9 @@ def launch(sc: Scenario, out: Path, options: RunOptions = RunOptions()) -> Launc
     old_term = signal.signal(signal.SIGTERM, on_signal)
     t0 = time.monotonic()
     timeline = _Timeline(out, t0)
+    # What `scripts/el ctl DIR ...` needs to reach the run's nodes.
+    info = {"domain_id": lease.domain_id, "fastdds_profile": str(profile), "namespace": None,
+            "discovery_server": None, "mode": options.mode, "scenario": sc.name, "launcher_pid": os.getpid()}
     net: Optional[HostNetwork] = None
     events: Optional[_Events] = None
     try:
@@ -343,11 +372,14 @@ def launch(sc: Scenario, out: Path, options: RunOptions = RunOptions()) -> Launc
                 f"{h.name} {net.address(h.name)} ({', '.join(h.nodes)})" for h in dep.hosts)
                 + (f"; discovery server {server}" if server else "; multicast discovery"))
             events = _Events(dep.events, net, procs, timeline, say)
+            info["namespace"] = net.command_prefix(EVENTS)[-1]
+            info["discovery_server"] = server
             # On the recorder's host (the first when there is none), beside the launcher's log.
             specs = specs + [events_spec(out)]
+        (out / "run.json").write_text(json.dumps(info, indent=1) + "\n")
         _start_nodes(procs, specs, net)
         killed = events.killed if events else {}
-        last_progress, last_change, last_print = None, time.monotonic(), 0.0
+        last_progress, last_change, last_print, said_waiting = None, time.monotonic(), 0.0, False
         first_moving = None  # (wall, simulated) when simulated time first moved: start-up is over
         tty = sys.stdout.isatty() and not options.quiet
         while not procs.all_done(but=(RECORDER, EVENTS)):
@@ -369,7 +401,7 @@ def launch(sc: Scenario, out: Path, options: RunOptions = RunOptions()) -> Launc
             if events is not None and events.poll(progress):
                 last_change = time.monotonic()
             if progress != last_progress:
-                last_progress, last_change = progress, time.monotonic()
+                last_progress, last_change, said_waiting = progress, time.monotonic(), False
                 timeline.moved(progress)
                 if first_moving is None and progress:
                     first_moving = (time.monotonic() - t0, progress)
@@ -392,9 +424,12 @@ def launch(sc: Scenario, out: Path, options: RunOptions = RunOptions()) -> Launc
                 last_change = time.monotonic()  # a partition's pause is asked for, not a stall
             elif time.monotonic() - last_change > options.stall_timeout_s:
                 procs.stop()
-                waits = f" (killed by the deployment: {', '.join(killed)})" if killed else ""
-                raise LaunchError(f"no progress for {options.stall_timeout_s:g} s{waits}; node logs are in "
-                                  f"{out / 'logs'}")
+                raise LaunchError(f"no progress for {options.stall_timeout_s:g} s; {_waiting_for(out, sc, procs, killed)}; "
+                                  f"node logs are in {out / 'logs'}")
+            elif time.monotonic() - last_change > WAIT_REPORT_S and not said_waiting:
+                said_waiting = True
+                print(f"warning: simulated time has not moved for {WAIT_REPORT_S:g} s: "
+                      f"{_waiting_for(out, sc, procs, killed)}", file=sys.stderr, flush=True)
             time.sleep(0.1)
         wall = time.monotonic() - t0
         if EVENTS in procs.children:

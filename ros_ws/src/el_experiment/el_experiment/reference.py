@@ -5,10 +5,13 @@ from __future__ import annotations
 import json
 import shutil
 import time
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Optional
+from typing import Callable, Optional, Sequence
 
+from el_agent.controller import ControllerGains
 from el_agent.follower import FollowerCore, gather_held_inputs, leader_sample
+from el_agent.observer import ObserverGains
 from el_experiment.metrics import from_strict, metrics, summary, write_metrics
 from el_experiment.samples import Trajectories
 from el_experiment.scenario import Scenario, load_scenario
@@ -21,13 +24,32 @@ def make_follower(scenario: Scenario, agent_id: int) -> FollowerCore:
                         scenario.controller, scenario.observer, scenario.period_s, scenario.substeps)
 
 
-def run_reference(scenario: Scenario, progress: Optional[Callable[[int, int], None]] = None) -> Trajectories:
-    """Run the scenario in one process; returns samples k = 0..K (t_K = duration)."""
+@dataclass(frozen=True)
+class GainChange:
+    """Agent ``agent_id`` uses these gains from step ``k`` on (its sample k + 1 is the first they
+    shape): a live parameter change as an agent node records it."""
+
+    agent_id: int
+    k: int
+    controller: ControllerGains
+    observer: ObserverGains
+
+
+def run_reference(scenario: Scenario, progress: Optional[Callable[[int, int], None]] = None,
+                  gain_changes: Sequence[GainChange] = ()) -> Trajectories:
+    """Run the scenario in one process; returns samples k = 0..K (t_K = duration).
+
+    ``gain_changes`` replays live gain changes at the steps the agents recorded them."""
     ids = scenario.agent_ids
     cores = [make_follower(scenario, aid) for aid in ids]
+    due: dict[int, list[GainChange]] = {}
+    for g in gain_changes:
+        if g.agent_id not in ids:
+            raise ValueError(f"gain change for agent {g.agent_id}, which is not in the scenario")
+        due.setdefault(g.k, []).append(g)
     steps = scenario.n_steps
     traj = Trajectories.allocate(steps + 1, len(ids))
-    topo, leader, h, mu = scenario.topology, scenario.leader, scenario.period_s, scenario.controller.mu
+    topo, leader, h = scenario.topology, scenario.leader, scenario.period_s
     for k in range(steps + 1):
         t = k * h
         samples = {core.agent_id: core.sample() for core in cores}
@@ -37,8 +59,10 @@ def run_reference(scenario: Scenario, progress: Optional[Callable[[int, int], No
             break
         t_ns = k * scenario.period_ns
         sensing, estimate = topo.sensing_edges(t_ns), topo.estimate_edges(t_ns)
+        for g in due.get(k, ()):
+            cores[ids.index(g.agent_id)].set_gains(g.controller, g.observer)
         for core in cores:
-            core.step(gather_held_inputs(core.agent_id, sensing, estimate, samples, mu))
+            core.step(gather_held_inputs(core.agent_id, sensing, estimate, samples, core.gains[0].mu))
         if progress is not None and k % 1000 == 0:
             progress(k, steps)
     return traj

@@ -84,6 +84,10 @@ RECORDER_PROGRESS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, re
 EVENTS_TOPIC = "/el/events"
 EVENTS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+# An agent's live gain changes, each with the step from which it holds: a late joiner (a recorder
+# started later, `ros2 topic echo`) learns every one.
+GAINS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
 # As deep as the samples: the leader runs up to a window ahead of the recorder, and a keep-last-10
 # writer overwrote a /clock message the recorder had not acknowledged yet (measured under a flood).
 CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200, reliability=ReliabilityPolicy.RELIABLE,
@@ -176,6 +180,26 @@ def state_topic(agent_id: int) -> str:
 def estimate_topic(agent_id: int) -> str:
     """Agent i's leader estimate; the leader's 'estimate' is its state."""
     return LEADER_TOPIC if agent_id == 0 else f"/el/agent_{agent_id}/estimate"
+
+
+def gains_topic(agent_id: int) -> str:
+    """/el/agent_<i>/gains: every live change of the agent's gains, stamped with t_k of the first
+    step that used it."""
+    return f"/el/agent_{agent_id}/gains"
+
+
+def encode_gains(agent_id: int, t_ns: int, values: dict) -> DiagnosticArray:
+    """A live gain change as a DiagnosticArray: one status ``el/gains`` naming the agent, every
+    field (k, t_s, mu, eta, beta, epsilon, omega1, omega2, changed) a KeyValue."""
+    msg = DiagnosticArray()
+    msg.header.stamp = ns_to_time(t_ns)
+    msg.header.frame_id = agent_frame(agent_id)
+    msg.status = [DiagnosticStatus(level=DiagnosticStatus.OK, name="el/gains", hardware_id=f"agent_{agent_id}",
+                                   message=", ".join(f"{n} = {values[n]!r}" for n in values.get("changed", ())),
+                                   values=[KeyValue(key=str(k), value=(" ".join(v) if isinstance(v, (list, tuple))
+                                                                       else repr(v)))
+                                           for k, v in values.items()])]
+    return msg
 
 
 def ns_to_time(t_ns: int) -> Time:

@@ -1,4 +1,8 @@
-"""Typed ROS parameter declaration with descriptors, shared by every node."""
+"""Typed ROS parameter declaration with descriptors, shared by every node.
+
+Every parameter is read-only (``ros2 param set`` fails with "Trying to set a read-only
+parameter") unless declared ``live``: a node declares live only what it applies while it runs.
+"""
 from __future__ import annotations
 
 import sys
@@ -14,9 +18,10 @@ class ParameterRangeError(ValueError):
 
 
 def declare(node, name: str, default: Any, description: str, low: Optional[float] = None,
-            high: Optional[float] = None) -> Any:
-    """Declare ``name`` with a typed default, a description and an optional range; return its value."""
-    desc = ParameterDescriptor(description=description)
+            high: Optional[float] = None, live: bool = False) -> Any:
+    """Declare ``name`` with a typed default, a description and an optional range; return its value.
+    Read-only unless ``live``."""
+    desc = ParameterDescriptor(description=description, read_only=not live)
     if low is not None or high is not None:
         if isinstance(default, bool):
             pass
@@ -30,15 +35,17 @@ def declare(node, name: str, default: Any, description: str, low: Optional[float
     return node.declare_parameter(name, default, desc).value
 
 
-def declare_ranged(node, name: str, default: Any, key: Optional[str] = None, length: Optional[int] = None) -> Any:
+def declare_ranged(node, name: str, default: Any, key: Optional[str] = None, length: Optional[int] = None,
+                   live: bool = False) -> Any:
     """Declare ``name`` with the description, unit and range of ``el_params.RANGES[key or name]``.
 
     Scalars carry the range in their descriptor (``ros2 param describe`` shows it, ``ros2 param
     set`` outside it is refused); arrays are checked entry by entry here, with ``length``
-    entries, and a bad one raises :class:`ParameterRangeError` naming the parameter.
+    entries, and a bad one raises :class:`ParameterRangeError` naming the parameter. Read-only
+    unless ``live``.
     """
     rng = RANGES[key or name]
-    desc = ParameterDescriptor(description=f"{rng.text} [{rng.unit}]" if rng.unit else rng.text)
+    desc = ParameterDescriptor(description=f"{rng.text} [{rng.unit}]" if rng.unit else rng.text, read_only=not live)
     if isinstance(default, float):
         # ROS ranges are closed: an open lower bound 0 becomes the smallest positive float.
         low = sys.float_info.min if rng.low_open and rng.low == 0.0 else rng.low

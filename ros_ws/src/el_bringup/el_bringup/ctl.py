@@ -1,0 +1,194 @@
+"""``scripts/el ctl RUN_DIR param ...``: the ``ros2 param`` verbs for a running run, for users
+without ros2cli. Talks to the nodes through their standard parameter services
+(rcl_interfaces/srv/GetParameters, SetParameters, ListParameters, DescribeParameters), exactly as
+``ros2 param`` does.
+
+Run by the command line as its own process, in the run's domain, with the run's Fast DDS profile
+and, for a deployed run, inside a host's network namespace (:func:`ctl_command` builds that
+command from DIR/run.json); it prints one line per answer and exits 0, or 1 with ``error: ...``.
+"""
+from __future__ import annotations
+
+import json
+import os
+import sys
+from pathlib import Path
+from typing import Any, Optional
+
+import rclpy
+import yaml
+from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+from rcl_interfaces.srv import DescribeParameters, GetParameters, ListParameters, SetParameters
+
+SERVICE_WAIT_S = 10.0
+CALL_WAIT_S = 10.0
+TYPE_NAMES = {ParameterType.PARAMETER_BOOL: "bool", ParameterType.PARAMETER_INTEGER: "integer",
+              ParameterType.PARAMETER_DOUBLE: "double", ParameterType.PARAMETER_STRING: "string",
+              ParameterType.PARAMETER_BYTE_ARRAY: "byte array", ParameterType.PARAMETER_BOOL_ARRAY: "bool array",
+              ParameterType.PARAMETER_INTEGER_ARRAY: "integer array",
+              ParameterType.PARAMETER_DOUBLE_ARRAY: "double array",
+              ParameterType.PARAMETER_STRING_ARRAY: "string array"}
+
+
+class CtlError(RuntimeError):
+    """A request that could not be made or was refused; the message is one line."""
+
+
+def run_info(run_dir: Path) -> dict:
+    """DIR/run.json, written by the launcher: the run's domain, Fast DDS profile, and where to reach it."""
+    try:
+        info = json.loads((Path(run_dir) / "run.json").read_text())
+    except (OSError, ValueError) as exc:
+        raise CtlError(f"{run_dir}: not a run directory of a running or finished run (no readable run.json: "
+                       f"{getattr(exc, 'strerror', None) or exc})") from None
+    if not isinstance(info, dict) or not isinstance(info.get("domain_id"), int):
+        raise CtlError(f"{run_dir}/run.json: no domain_id in it")
+    return info
+
+
+def ctl_command(info: dict) -> tuple[list[str], dict]:
+    """The command prefix and the environment that reach the run's nodes."""
+    env = dict(os.environ)
+    env["ROS_DOMAIN_ID"] = str(info["domain_id"])
+    env.pop("ROS_AUTOMATIC_DISCOVERY_RANGE", None)
+    if info.get("fastdds_profile"):
+        env["FASTRTPS_DEFAULT_PROFILES_FILE"] = info["fastdds_profile"]
+    if info.get("discovery_server"):
+        env["ROS_DISCOVERY_SERVER"] = info["discovery_server"]
+        env["ROS_SUPER_CLIENT"] = "TRUE"
+    prefix = ["ip", "netns", "exec", info["namespace"]] if info.get("namespace") else []
+    return [*prefix, sys.executable, "-m", "el_bringup.ctl"], env
+
+
+def _value(pv: ParameterValue) -> Any:
+    t = pv.type
+    return {ParameterType.PARAMETER_BOOL: pv.bool_value, ParameterType.PARAMETER_INTEGER: pv.integer_value,
+            ParameterType.PARAMETER_DOUBLE: pv.double_value, ParameterType.PARAMETER_STRING: pv.string_value,
+            ParameterType.PARAMETER_BOOL_ARRAY: list(pv.bool_array_value),
+            ParameterType.PARAMETER_INTEGER_ARRAY: list(pv.integer_array_value),
+            ParameterType.PARAMETER_DOUBLE_ARRAY: list(pv.double_array_value),
+            ParameterType.PARAMETER_STRING_ARRAY: list(pv.string_array_value)}.get(t)
+
+
+def coerce(text: str, type_: int, name: str) -> ParameterValue:
+    """``text`` as a value of the parameter's declared type (as ``ros2 param set`` reads YAML, but
+    an integer given for a double parameter is taken as that double: ``mu 4`` means 4.0)."""
+    try:
+        v = yaml.safe_load(text)
+    except yaml.YAMLError:
+        v = text
+    if isinstance(v, str):
+        try:
+            v = float(v)      # YAML 1.1 reads 1e9 as a string; a number is meant
+        except ValueError:
+            pass
+    pv = ParameterValue(type=type_)
+    try:
+        if type_ == ParameterType.PARAMETER_DOUBLE and isinstance(v, (int, float)) and not isinstance(v, bool):
+            pv.double_value = float(v)
+        elif type_ == ParameterType.PARAMETER_INTEGER and isinstance(v, int) and not isinstance(v, bool):
+            pv.integer_value = v
+        elif type_ == ParameterType.PARAMETER_BOOL and isinstance(v, bool):
+            pv.bool_value = v
+        elif type_ == ParameterType.PARAMETER_STRING:
+            pv.string_value = text
+        elif type_ == ParameterType.PARAMETER_DOUBLE_ARRAY and isinstance(v, list):
+            pv.double_array_value = [float(x) for x in v]
+        elif type_ == ParameterType.PARAMETER_INTEGER_ARRAY and isinstance(v, list):
+            pv.integer_array_value = [int(x) for x in v]
+        elif type_ == ParameterType.PARAMETER_STRING_ARRAY and isinstance(v, list):
+            pv.string_array_value = [str(x) for x in v]
+        else:
+            raise ValueError
+    except (ValueError, TypeError):
+        raise CtlError(f"{name} is a {TYPE_NAMES.get(type_, 'parameter')}; {text!r} is not one") from None
+    return pv
+
+
+class Ctl:
+    """One short-lived client node in the run's domain."""
+
+    def __init__(self) -> None:
+        rclpy.init()
+        self.node = rclpy.create_node("el_ctl")
+
+    def close(self) -> None:
+        self.node.destroy_node()
+        rclpy.try_shutdown()
+
+    def call(self, target: str, srv, service: str, request):
+        name = f"/{target.lstrip('/')}/{service}"
+        client = self.node.create_client(srv, name)
+        if not client.wait_for_service(timeout_sec=SERVICE_WAIT_S):
+            raise CtlError(f"no node {target} answers on {name} within {SERVICE_WAIT_S:g} s (is the run still going?)")
+        future = client.call_async(request)
+        rclpy.spin_until_future_complete(self.node, future, timeout_sec=CALL_WAIT_S)
+        if future.result() is None:
+            raise CtlError(f"{name}: no answer within {CALL_WAIT_S:g} s")
+        return future.result()
+
+    def get(self, target: str, name: str) -> tuple[int, Any]:
+        res = self.call(target, GetParameters, "get_parameters", GetParameters.Request(names=[name]))
+        if not res.values or res.values[0].type == ParameterType.PARAMETER_NOT_SET:
+            raise CtlError(f"{target} has no parameter {name}")
+        return res.values[0].type, _value(res.values[0])
+
+    def set(self, target: str, name: str, text: str) -> Any:
+        type_, _ = self.get(target, name)
+        pv = coerce(text, type_, name)
+        res = self.call(target, SetParameters, "set_parameters",
+                        SetParameters.Request(parameters=[Parameter(name=name, value=pv)]))
+        r = res.results[0]
+        if not r.successful:
+            raise CtlError(f"{target} refused {name} = {text}: {r.reason}")
+        return _value(pv)
+
+    def list(self, target: str) -> list[str]:
+        res = self.call(target, ListParameters, "list_parameters", ListParameters.Request())
+        return sorted(res.result.names)
+
+    def describe(self, target: str, name: str) -> dict:
+        res = self.call(target, DescribeParameters, "describe_parameters", DescribeParameters.Request(names=[name]))
+        d = res.descriptors[0]
+        out = {"name": name, "type": TYPE_NAMES.get(d.type, "not set"), "description": d.description,
+               "read_only": d.read_only}
+        if d.floating_point_range:
+            out["range"] = [d.floating_point_range[0].from_value, d.floating_point_range[0].to_value]
+        if d.integer_range:
+            out["range"] = [d.integer_range[0].from_value, d.integer_range[0].to_value]
+        return out
+
+
+def main(argv: Optional[list[str]] = None) -> int:
+    """``python -m el_bringup.ctl VERB NODE [NAME [VALUE]]`` with VERB get, set, list, describe."""
+    args = list(sys.argv[1:] if argv is None else argv)
+    if not args or args[0] not in ("get", "set", "list", "describe") or len(args) < 2:
+        print("error: el_bringup.ctl: VERB NODE [NAME [VALUE]] with VERB get, set, list or describe", file=sys.stderr)
+        return 2
+    verb, target, rest = args[0], args[1], args[2:]
+    need = {"get": 1, "set": 2, "list": 0, "describe": 1}[verb]
+    if len(rest) != need:
+        print(f"error: param {verb} takes {need} argument(s) after the node, got {len(rest)}", file=sys.stderr)
+        return 2
+    ctl = Ctl()
+    try:
+        if verb == "get":
+            type_, value = ctl.get(target, rest[0])
+            print(f"{target} {rest[0]} = {value!r} ({TYPE_NAMES.get(type_, '?')})")
+        elif verb == "set":
+            value = ctl.set(target, rest[0], rest[1])
+            print(f"{target} {rest[0]} = {value!r}: set")
+        elif verb == "list":
+            print("\n".join(ctl.list(target)))
+        else:
+            print(json.dumps(ctl.describe(target, rest[0])))
+    except CtlError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+    finally:
+        ctl.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,78 @@
+"""Issue 12, live control: the agents' gains change while the run goes, from a recorded step on;
+every other parameter refuses to change; a bad value is refused with its reason."""
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from el_agent.controller import ControllerGains
+from el_agent.observer import ObserverGains
+from el_bringup.launcher import collect_trajectories
+from el_experiment.reference import GainChange, run_reference
+from el_experiment.scenario import load_scenario
+from conftest import ROOT, SCENARIOS
+from sysutil import el, el_popen, python, wait_for_simulated_time
+
+PAPER = load_scenario(SCENARIOS / "paper.yaml")
+
+
+def test_a_replayed_gain_change_alters_the_reference_from_its_step_on():
+    sc = PAPER.with_duration(0.2)
+    plain = run_reference(sc)
+    k = 100
+    change = GainChange(3, k, ControllerGains(4.0, 16.0, 25.0, None), ObserverGains(1.0, 5.0))
+    changed = run_reference(sc, gain_changes=[change])
+    col = sc.agent_ids.index(3)
+    assert np.array_equal(changed.q[:k + 1], plain.q[:k + 1])          # up to sample k: as before
+    assert not np.array_equal(changed.q[k + 1:, col], plain.q[k + 1:, col])
+    with pytest.raises(ValueError, match="agent 9"):
+        run_reference(sc, gain_changes=[GainChange(9, 1, change.controller, change.observer)])
+
+
+@pytest.mark.system
+def test_live_mu_holds_from_a_recorded_step_and_bad_sets_are_refused(tmp_path):
+    out = tmp_path / "run"
+    run = el_popen("run", "paper", "--duration", 8, "--out", out)
+    try:
+        wait_for_simulated_time(out, 1.0, timeout=120)
+        # The command a user without ros2cli has (an integer for a double parameter is taken as it)...
+        ok = el("ctl", out, "param", "set", "agent_3", "mu", "4", timeout=60)
+        # ... and the same services straight from rclpy, several requests in one process.
+        info = json.loads((out / "run.json").read_text())
+        env = dict(os.environ, ROS_DOMAIN_ID=str(info["domain_id"]), FASTRTPS_DEFAULT_PROFILES_FILE=info["fastdds_profile"],
+                   PYTHONPATH=os.pathsep.join(sys.path))
+        probe = subprocess.run([python(), str(ROOT / "tests" / "ctl_probe.py"), "agent_3", "mu=-1", "eta=1e9",
+                                "arm.m1=0.7", "mu"], capture_output=True, text=True, timeout=120, env=env)
+    finally:
+        text, _ = run.communicate(timeout=300)
+    assert run.returncode == 0, text
+    assert ok.returncode == 0 and "agent_3 mu = 4.0: set" in ok.stdout, ok.stdout + ok.stderr
+    negative, huge, read_only, got = json.loads(probe.stdout.strip().splitlines()[-1])
+    assert not negative["ok"] and "refused mu = -1" in negative["error"] and "out of range" in negative["error"]
+    assert not huge["ok"] and "eta" in huge["error"] and "out of range" in huge["error"]
+    assert not read_only["ok"] and "read-only" in read_only["error"], read_only
+    assert got == {"get": "mu", "ok": True, "value": 4.0}
+
+    changes = json.loads((out / "reports" / "agent_3.json").read_text())["gain_changes"]
+    assert len(changes) == 1 and changes[0]["mu"] == 4.0 and changes[0]["changed"] == ["mu"]
+    k = changes[0]["k"]
+    assert 1000 <= k < 8000
+    sc = PAPER.with_duration(8.0)
+    traj = collect_trajectories(sc, out)
+    replay = run_reference(sc, gain_changes=[GainChange(3, k, ControllerGains(4.0, 16.0, 25.0, None),
+                                                        ObserverGains(1.0, 5.0))])
+    assert np.array_equal(traj.q, replay.q) and np.array_equal(traj.v_hat, replay.v_hat)
+    plain = run_reference(sc)
+    col = sc.agent_ids.index(3)
+    assert np.array_equal(traj.q[:k + 1], plain.q[:k + 1])
+    assert not np.array_equal(traj.q[k + 1:, col], plain.q[k + 1:, col])
+
+    res = el("analyze", out, timeout=300)
+    assert res.returncode == 0, res.stderr
+    report = (out / "report" / "report.md").read_text()
+    assert "## Live gain changes" in report and f"| agent_3 | {k * sc.period_s:.4g} | {k} | mu | 4 |" in report
+    doc = json.loads((out / "report" / "metrics.json").read_text())
+    assert doc["gain_changes"][0]["k"] == k
