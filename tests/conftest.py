@@ -12,7 +12,12 @@ SCENARIOS = ROOT / "scenarios"
 # exists, none may need it.
 SHARED = ROOT.parent / "shared"
 
-from sysutil import el  # noqa: E402  (needs the package paths above)
+import json  # noqa: E402
+import os  # noqa: E402
+import subprocess  # noqa: E402
+from types import SimpleNamespace  # noqa: E402
+
+from sysutil import el, el_popen, lockstep_topics, probe_env, python, wait_for_simulated_time  # noqa: E402
 
 
 def pytest_collection_modifyitems(config, items):
@@ -40,3 +45,32 @@ def lockstep_run(tmp_path_factory):
     assert res.returncode == 0, res.stdout + res.stderr
     assert "lost messages" not in res.stderr, res.stderr
     return out
+
+
+@pytest.fixture(scope="session")
+def live_run(tmp_path_factory):
+    """One recorded 8 s lockstep run of paper.yaml, looked at and driven while it goes, as a user
+    would from another terminal: what ros2cli would show of its graph (tests/probe_graph.py), a
+    gain change through `scripts/el ctl`, then refused and accepted requests straight from rclpy's
+    parameter services (tests/ctl_probe.py). Shared by the topic table test and the live-gains test."""
+    from el_bringup.processes import DomainLease
+    lease = DomainLease()
+    domain = lease.domain_id
+    lease.release()
+    out = tmp_path_factory.mktemp("live") / "run"
+    expected = lockstep_topics()
+    run = el_popen("run", SCENARIOS / "paper.yaml", "--duration", 8.0, "--out", out, "--domain-id", domain)
+    try:
+        wait_for_simulated_time(out, 0.2, timeout=120)
+        graph = subprocess.run([python(), str(ROOT / "tests" / "probe_graph.py"), ",".join(sorted(expected))],
+                               capture_output=True, text=True, timeout=60, env=probe_env(domain))
+        ok = el("ctl", out, "param", "set", "agent_3", "mu", "4", timeout=60)
+        info = json.loads((out / "run.json").read_text())
+        env = dict(os.environ, ROS_DOMAIN_ID=str(info["domain_id"]),
+                   FASTRTPS_DEFAULT_PROFILES_FILE=info["fastdds_profile"], PYTHONPATH=os.pathsep.join(sys.path))
+        probe = subprocess.run([python(), str(ROOT / "tests" / "ctl_probe.py"), "agent_3", "mu=-1", "eta=1e9",
+                                "arm.m1=0.7", "mu"], capture_output=True, text=True, timeout=120, env=env)
+    finally:
+        text, _ = run.communicate(timeout=300)
+    return SimpleNamespace(out=out, returncode=run.returncode, text=text, expected=expected, graph=graph, ok=ok,
+                           probe=probe)

@@ -1,5 +1,6 @@
 """Helpers for whole-system tests: real processes on a private ROS domain."""
 import os
+import re
 import subprocess
 import sys
 import time
@@ -150,3 +151,25 @@ def own_links() -> list[str]:
     """Interfaces of the machine's own namespace."""
     out = subprocess.run(["ip", "-o", "link"], capture_output=True, text=True).stdout
     return [ln.split(":")[1].strip().split("@")[0] for ln in out.splitlines()]
+
+
+def readme_topic_table() -> dict:
+    """README's topic table: topic (with {i} for <i>) -> type, publisher, rate, qos."""
+    rows = {}
+    for line in (ROOT / "README.md").read_text().splitlines():
+        m = re.match(r"\|\s*`([^`]+)`\s*\|\s*`([^`]+)`\s*\|([^|]*)\|([^|]*)\|([^|]*)\|", line)
+        if m and m.group(1).startswith("/"):
+            rows[m.group(1).replace("<i>", "{i}")] = {"type": m.group(2), "publisher": m.group(3).strip(),
+                                                       "rate": m.group(4).strip(), "qos": m.group(5).strip()}
+    return rows
+
+
+def lockstep_topics(agents: int = 5) -> dict:
+    """The README's topics a single-host lockstep run has (not the realtime-only, not the deployed-only)."""
+    expected = {}
+    for name, row in readme_topic_table().items():
+        if "realtime only" in row["rate"] or "deployed runs" in row["publisher"]:
+            continue
+        for i in (range(1, agents + 1) if "{i}" in name else (None,)):
+            expected[name.format(i=i) if i else name] = row
+    return expected

@@ -1,9 +1,6 @@
 """Issue 12, live control: the agents' gains change while the run goes, from a recorded step on;
 every other parameter refuses to change; a bad value is refused with its reason."""
 import json
-import os
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -13,8 +10,8 @@ from el_agent.observer import ObserverGains
 from el_bringup.launcher import collect_trajectories
 from el_experiment.reference import GainChange, run_reference
 from el_experiment.scenario import load_scenario
-from conftest import ROOT, SCENARIOS
-from sysutil import el, el_popen, python, wait_for_simulated_time
+from conftest import SCENARIOS
+from sysutil import el
 
 PAPER = load_scenario(SCENARIOS / "paper.yaml")
 
@@ -33,24 +30,13 @@ def test_a_replayed_gain_change_alters_the_reference_from_its_step_on():
 
 
 @pytest.mark.system
-def test_live_mu_holds_from_a_recorded_step_and_bad_sets_are_refused(tmp_path):
-    out = tmp_path / "run"
-    run = el_popen("run", "paper", "--duration", 8, "--out", out)
-    try:
-        wait_for_simulated_time(out, 1.0, timeout=120)
-        # The command a user without ros2cli has (an integer for a double parameter is taken as it)...
-        ok = el("ctl", out, "param", "set", "agent_3", "mu", "4", timeout=60)
-        # ... and the same services straight from rclpy, several requests in one process.
-        info = json.loads((out / "run.json").read_text())
-        env = dict(os.environ, ROS_DOMAIN_ID=str(info["domain_id"]), FASTRTPS_DEFAULT_PROFILES_FILE=info["fastdds_profile"],
-                   PYTHONPATH=os.pathsep.join(sys.path))
-        probe = subprocess.run([python(), str(ROOT / "tests" / "ctl_probe.py"), "agent_3", "mu=-1", "eta=1e9",
-                                "arm.m1=0.7", "mu"], capture_output=True, text=True, timeout=120, env=env)
-    finally:
-        text, _ = run.communicate(timeout=300)
-    assert run.returncode == 0, text
+def test_live_mu_holds_from_a_recorded_step_and_bad_sets_are_refused(live_run):
+    out, ok = live_run.out, live_run.ok
+    assert live_run.returncode == 0, live_run.text
+    # The command a user without ros2cli has (an integer for a double parameter is taken as it)...
     assert ok.returncode == 0 and "agent_3 mu = 4.0: set" in ok.stdout, ok.stdout + ok.stderr
-    negative, huge, read_only, got = json.loads(probe.stdout.strip().splitlines()[-1])
+    # ... and the same services straight from rclpy, several requests in one process.
+    negative, huge, read_only, got = json.loads(live_run.probe.stdout.strip().splitlines()[-1])
     assert not negative["ok"] and "refused mu = -1" in negative["error"] and "out of range" in negative["error"]
     assert not huge["ok"] and "eta" in huge["error"] and "out of range" in huge["error"]
     assert not read_only["ok"] and "read-only" in read_only["error"], read_only

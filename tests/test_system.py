@@ -14,7 +14,7 @@ from el_bringup.processes import DomainLease
 from el_experiment.reference import run_reference
 from el_experiment.scenario import load_scenario
 from conftest import SCENARIOS
-from sysutil import ROOT, el, el_popen, node_processes, probe_env, python
+from sysutil import ROOT, el, el_popen, node_processes, probe_env, python, readme_topic_table
 
 pytestmark = [pytest.mark.system]
 
@@ -50,40 +50,13 @@ def test_two_lockstep_runs_identical(lockstep_run, tmp_path, reference_cut):
     assert max(diffs.values()) == 0.0, diffs
 
 
-def readme_topic_table():
-    rows = {}
-    for line in (ROOT / "README.md").read_text().splitlines():
-        m = re.match(r"\|\s*`([^`]+)`\s*\|\s*`([^`]+)`\s*\|([^|]*)\|([^|]*)\|([^|]*)\|", line)
-        if m and m.group(1).startswith("/"):
-            rows[m.group(1).replace("<i>", "{i}")] = {"type": m.group(2), "publisher": m.group(3).strip(),
-                                                       "rate": m.group(4).strip(), "qos": m.group(5).strip()}
-    return rows
-
-
-def test_topics_types_and_qos_match_readme(tmp_path):
+def test_topics_types_and_qos_match_readme(live_run):
     table = readme_topic_table()
     assert len(table) >= 5
-    expected = {}
-    for name, row in table.items():
-        if "realtime only" in row["rate"] or "deployed runs" in row["publisher"]:
-            continue  # this run is lockstep, on one host
-        if "{i}" in name:
-            for i in range(1, 6):
-                expected[name.format(i=i)] = row
-        else:
-            expected[name] = row
-    lease = DomainLease()
-    domain = lease.domain_id
-    lease.release()
-    # Long enough that the probe, started after it, still finds every node publishing.
-    run = el_popen("run", SCENARIOS / "paper.yaml", "--duration", 8.0, "--out", tmp_path / "run", "--domain-id",
-                   domain)
-    try:
-        probe = subprocess.run([python(), str(ROOT / "tests" / "probe_graph.py"), ",".join(sorted(expected))],
-                               capture_output=True, text=True, timeout=60, env=probe_env(domain))
-        seen = json.loads(probe.stdout.strip().splitlines()[-1])
-    finally:
-        run.wait(timeout=120)
+    expected = live_run.expected
+    assert live_run.graph.returncode == 0, live_run.graph.stderr
+    seen = json.loads(live_run.graph.stdout.strip().splitlines()[-1])
+    probe = live_run.graph
     assert set(seen) == set(expected), probe.stderr
     for topic, row in expected.items():
         info = seen[topic]
