@@ -6,7 +6,7 @@ from dataclasses import replace
 import numpy as np
 
 from el_agent.drivers import LockstepDriver, RealtimeDriver
-from el_agent.follower import AgentSample, gather_held_inputs
+from el_agent.follower import AgentSample, SkeletonCore, gather_held_inputs
 from el_agent.inbox import Inbox, Topology
 from el_experiment.reference import make_follower, run_reference
 from el_experiment.scenario import load_scenario
@@ -110,3 +110,18 @@ def test_realtime_driver_uses_no_edge_once_the_last_topology_ran_out():
     drv.tick(epoch + 13 * MS)
     rep = drv.report()["realtime"]
     assert rep["steps_without_topology"] == 8 and rep["missing_data_steps"] == 0
+
+
+def test_skeleton_core_sends_the_same_sample_one_step_on():
+    """bench limit's agent: the message pattern of the real one (same fields, same sizes), no
+    mathematics: its state never moves."""
+    sc = _cut()
+    spec = sc.agent(2)
+    core = SkeletonCore(2, spec.arm, spec.disturbance, spec.q0, spec.dq0, spec.r_hat0, spec.v_hat0,
+                        sc.controller, sc.observer, sc.period_s, sc.substeps)
+    first = core.sample()
+    later = [core.step(None) for _ in range(3)]
+    assert [s.k for s in later] == [1, 2, 3]
+    assert all((s.q, s.dq, s.r_hat, s.v_hat, s.effort) == (first.q, first.dq, first.r_hat, first.v_hat, first.effort)
+               for s in later)
+    assert make_follower(sc, 2).step(gather_held_inputs(2, (), (), {}, sc.controller.mu)).q != first.q

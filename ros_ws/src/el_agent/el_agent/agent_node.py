@@ -15,14 +15,14 @@ from rclpy.node import Node
 from el_agent.controller import ControllerGains
 from el_agent.dynamics import TwoLinkArm, arm_points
 from el_agent.drivers import LockstepDriver, RealtimeDriver, StepDriver
-from el_agent.follower import AgentSample, FollowerCore
+from el_agent.follower import AgentSample, FollowerCore, SkeletonCore
 from el_agent.inbox import ConflictingSample, Inbox, RejectedSample, Topology
 from el_agent.observer import ObserverGains
 from el_agent.plant import SinusoidalDisturbance
 from el_msgs_shim import conventions as cv
 from el_msgs_shim.params import ThrottledWarning, declare, declare_ranged
 from el_params import MAX_SUBSTEPS, RANGES
-from el_msgs_shim.runtime import Finishable, spin_node
+from el_msgs_shim.runtime import Finishable, process_usage, spin_node
 from el_topology.graphs import Edge, schedule_from_parameters, segments
 from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import JointState
@@ -130,7 +130,9 @@ class AgentNode(Finishable, Node):
         self.steps = round(self.duration_s * 1e9) // self.period_ns
         # One model for the plant and for drawing the arm's markers.
         self.arm = TwoLinkArm(**arm, g=gravity)
-        core = FollowerCore(self.agent_id, self.arm,
+        skeleton = d("skeleton", False, "Benchmark only: compute nothing, resend the same sample each step "
+                     "(the middleware's limit for the project's message pattern)")
+        core = (SkeletonCore if skeleton else FollowerCore)(self.agent_id, self.arm,
                             SinusoidalDisturbance(tuple(amp), tuple(freq), tuple(phase)),
                             q0, dq0, r0, v0, ControllerGains(mu, eta, beta, eps if eps > 0 else None),
                             ObserverGains(omega1, omega2), period_s, substeps)
@@ -366,7 +368,8 @@ class AgentNode(Finishable, Node):
             published[cv.arm_topic(self.agent_id)] = self.published_arms
         return {"node": f"agent_{self.agent_id}", "published": published, "dropped": self.dropped,
                 "conflicting_samples": self.conflicts, "forged_topologies": self.forged_topologies,
-                "steps": self.core.k, "gain_changes": self.gain_changes, **self.driver.report()}
+                "steps": self.core.k, "gain_changes": self.gain_changes, "usage": process_usage(),
+                **self.driver.report()}
 
     def on_shutdown(self) -> None:
         try:

@@ -133,6 +133,17 @@ class FollowerCore:
         return self.sample()
 
 
+class SkeletonCore(FollowerCore):
+    """The agent without its mathematics, for measuring the middleware's own limit: a step
+    advances k and sends the same sample again (same payload sizes), computing nothing. The node
+    around it, its topics, QoS, inputs and pacing are those of the real agent (``skeleton``
+    parameter; ``scripts/el bench limit``)."""
+
+    def step(self, held: HeldInputs) -> AgentSample:
+        self.k += 1
+        return self.sample()
+
+
 def leader_sample(k: int, q0: Sequence[float], dq0: Sequence[float]) -> AgentSample:
     """The leader as node 0: its true q0, dq0 are also its 'estimate' (r_hat_0, v_hat_0)."""
     q, dq = tuple(q0), tuple(dq0)

@@ -2,16 +2,20 @@
 the same invocation (never in a timed test)."""
 from __future__ import annotations
 
+import json
+import shutil
 import tempfile
 import time
 from pathlib import Path
 from typing import Optional
 
+import yaml
+
 from el_agent.plant import semi_implicit_euler_step
 from el_analysis.report import analyse
 from el_bringup.hosts import unavailable_reason
-from el_bringup.launcher import RunOptions, launch
-from el_bringup.nodes import node_names
+from el_bringup.launcher import LaunchError, RunOptions, launch
+from el_bringup.nodes import node_names, node_specs
 from el_bringup.project import locate
 from el_experiment.deployment import spread
 from el_experiment.reference import run_reference
@@ -19,7 +23,7 @@ from el_experiment.scenario import Scenario, load_scenario, parse_scenario
 from el_msgs_shim import conventions as cv
 from el_recorder.bag import BagWriter, qos_dict
 
-BENCHMARKS = ("reference", "recording", "lockstep", "markers", "deploy", "all")
+BENCHMARKS = ("reference", "recording", "lockstep", "limit", "markers", "deploy", "all")
 
 
 def _paper(duration: Optional[float] = None) -> Scenario:
@@ -73,6 +77,86 @@ def bench_lockstep(duration=None) -> None:
               f"{sc.duration_s / res.wall_s:.3f} (after a {res.startup_s or float('nan'):.1f} s start-up: "
               f"{steady:.3f}); reference run {ref:.2f} s (lockstep / reference = {res.wall_s / ref:.1f}); "
               f"{edges:.0f} edges per graph pair, {per_step / edges * 1e6:.0f} us wall per step per edge")
+
+
+def _generated(base: Scenario, n: int, duration: float, folder: Path) -> Scenario:
+    """paper.yaml with ``generate: {agents: n, seed: 1}``, written to ``folder`` (the recorder
+    stores the scenario's file in the bag)."""
+    if n == len(base.agents):
+        return base.with_duration(duration)
+    raw = {k: v for k, v in base.raw.items() if k not in ("agents", "graphs", "name")}
+    raw.update(name=f"generated{n}", generate={"agents": n, "seed": 1}, duration_s=duration)
+    raw.pop("expect_claims", None)
+    path = folder / f"generated{n}.yaml"
+    path.write_text(yaml.safe_dump(raw, sort_keys=False))
+    return load_scenario(path)
+
+
+def _usage(out: Path) -> dict:
+    """Per node of a finished run: its report's published counts, CPU time and peak memory."""
+    docs = {}
+    for p in (out / "reports").glob("*.json"):
+        try:
+            docs[p.stem] = json.loads(p.read_text())
+        except (OSError, ValueError):
+            pass
+    return docs
+
+
+def deliveries_per_step(sc: Scenario) -> int:
+    """Messages delivered per lockstep step: each agent's state and estimate to their subscribers
+    (neighbours that may read them, the leader, the recorder), the leader's sample and /clock."""
+    per = 0
+    for spec in node_specs(sc, "lockstep", Path("."), True):
+        p = spec.params
+        if spec.name.startswith("agent_"):
+            per += p["expected_state_subscribers"] + p["expected_estimate_subscribers"]
+        elif spec.name == "leader":
+            per += p["expected_subscribers"] + p["expected_clock_subscribers"]
+    return per
+
+
+def bench_limit(duration=None, sizes=(5, 10, 20)) -> None:
+    """The project against its own skeleton: the same processes, topics, QoS, payloads, edges and
+    pacing, recorded, with agents that compute nothing (SkeletonCore). Efficiency = project
+    steps/s over skeleton steps/s; per run: messages published per step, CPU per agent process per
+    step, peak memory per agent process, start-up (launch to t > 0)."""
+    cut = duration or 2.0
+    base = _paper()
+    print(f"limit      lockstep, recorded, {cut:g} s per run; skeleton = the same run with agents that compute "
+          "nothing")
+    folder = Path(tempfile.mkdtemp(prefix="el-limit-"))
+    for n in sizes:
+        sc = _generated(base, n, cut, folder)
+        row = {}
+        for label, skeleton in (("skeleton", True), ("project", False)):
+            with tempfile.TemporaryDirectory() as tmp:
+                try:
+                    res = launch(sc, Path(tmp), RunOptions(quiet=True, skeleton=skeleton, stall_timeout_s=60))
+                except LaunchError as exc:
+                    row[label] = None
+                    print(f"limit      {n} agents, {label}: failed: {str(exc).splitlines()[0]}")
+                    continue
+                docs = _usage(Path(tmp))
+            steps = sc.n_steps
+            agents = [d for name, d in docs.items() if name.startswith("agent_")]
+            published = sum(v for name, d in docs.items() if name != "recorder"
+                            for v in d.get("published", {}).values())
+            row[label] = dict(
+                steps_per_s=(res.steady_real_time_factor or float("nan")) / sc.period_s,
+                msgs_per_step=published / steps,
+                cpu_us_per_step=1e6 * sum(d["usage"]["cpu_s"] for d in agents) / len(agents) / steps,
+                rss_mb=max(d["usage"]["max_rss_mb"] for d in agents), startup_s=res.startup_s or float("nan"),
+                recorder_cpu_us_per_step=1e6 * docs.get("recorder", {}).get("usage", {}).get("cpu_s", 0.0) / steps)
+        sk, pr = row.get("skeleton"), row.get("project")
+        if sk and pr:
+            print(f"limit      {n:>3} agents: skeleton {sk['steps_per_s']:7.1f} steps/s, project {pr['steps_per_s']:7.1f}"
+                  f" steps/s: efficiency {pr['steps_per_s'] / sk['steps_per_s']:.2f} (target >= 0.8); "
+                  f"{pr['msgs_per_step']:.1f} published and {deliveries_per_step(sc)} delivered per step; CPU per agent process "
+                  f"{sk['cpu_us_per_step']:.0f} us/step skeleton, {pr['cpu_us_per_step']:.0f} us/step project; recorder "
+                  f"{pr['recorder_cpu_us_per_step']:.0f} us/step; peak memory per agent {pr['rss_mb']:.0f} MB; "
+                  f"start-up {sk['startup_s']:.1f} s / {pr['startup_s']:.1f} s")
+    shutil.rmtree(folder, ignore_errors=True)
 
 
 def write_reference_bag(sc, traj, bag_dir: Path, compression: str = "zstd") -> int:
@@ -173,6 +257,8 @@ def bench(what: str = "all", duration: Optional[float] = None) -> int:
         bench_recording(duration)
     if what in ("lockstep", "all"):
         bench_lockstep(duration)
+    if what in ("limit", "all"):
+        bench_limit(duration)
     if what in ("markers", "all"):
         bench_markers(duration)
     if what in ("deploy", "all"):

@@ -68,6 +68,9 @@ class RunOptions:
     deployment
         Hosts (network namespaces), links, discovery and events (:mod:`el_experiment.deployment`);
         None: every node on this host, talking over loopback and shared memory.
+    skeleton
+        Benchmark only: the agents compute nothing (el_agent.follower.SkeletonCore); every
+        message, topic, QoS and the pacing stay the project's.
     """
 
     mode: str = "lockstep"
@@ -80,6 +83,7 @@ class RunOptions:
     fastdds_profile: Optional[Path] = None
     arm_markers_per_s: float = ARM_MARKERS_PER_S
     deployment: Optional[Deployment] = None
+    skeleton: bool = False
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -325,7 +329,7 @@ def launch(sc: Scenario, out: Path, options: RunOptions = RunOptions()) -> Launc
         (out / sub).mkdir(parents=True, exist_ok=True)
     if options.record:
         _check_writable(out / "bag")
-    specs = node_specs(sc, options.mode, out, options.record, options.arm_markers_per_s)
+    specs = node_specs(sc, options.mode, out, options.record, options.arm_markers_per_s, options.skeleton)
     if options.nodes:
         if dep is not None:
             raise LaunchError("--nodes cannot go with a deployment: the deployment places every node")
@@ -426,7 +430,7 @@ def launch(sc: Scenario, out: Path, options: RunOptions = RunOptions()) -> Launc
                 procs.stop()
                 raise LaunchError(f"no progress for {options.stall_timeout_s:g} s; {_waiting_for(out, sc, procs, killed)}; "
                                   f"node logs are in {out / 'logs'}")
-            elif time.monotonic() - last_change > WAIT_REPORT_S and not said_waiting:
+            elif time.monotonic() - last_change > WAIT_REPORT_S and not said_waiting and not options.quiet:
                 said_waiting = True
                 print(f"warning: simulated time has not moved for {WAIT_REPORT_S:g} s: "
                       f"{_waiting_for(out, sc, procs, killed)}", file=sys.stderr, flush=True)

@@ -34,7 +34,7 @@ def events_spec(out: Path) -> NodeSpec:
 
 
 def node_specs(sc: Scenario, mode: str, out: Path, record: bool,
-               arm_markers_per_s: float = ARM_MARKERS_PER_S) -> list[NodeSpec]:
+               arm_markers_per_s: float = ARM_MARKERS_PER_S, skeleton: bool = False) -> list[NodeSpec]:
     """Every node of the run with its parameters, the recorder first when ``record``."""
     topo = sc.topology
     ids = sc.agent_ids
@@ -92,7 +92,7 @@ def node_specs(sc: Scenario, mode: str, out: Path, record: bool,
                "disturbance.phase": list(a.disturbance.phase)},
             n_followers=len(ids), sensing_sources=sens or [0], estimate_sources=est or [0], **schedule,
             window=LOCKSTEP_WINDOW, arm_base_x=col * spacing, expected_arm_subscribers=extra,
-            arm_markers_per_s=float(arm_markers_per_s),
+            arm_markers_per_s=float(arm_markers_per_s), skeleton=skeleton,
             # The state topic is also read by the leader (lockstep pace, realtime start barrier);
             # both topics by the recorder.
             expected_state_subscribers=state_listeners + 1 + extra,

@@ -23,7 +23,7 @@ from std_msgs.msg import Header
 from el_leader.trajectories import Sinusoid, SumOfSinusoids
 from el_msgs_shim import conventions as cv
 from el_msgs_shim.params import ThrottledWarning, declare, declare_ranged
-from el_msgs_shim.runtime import Finishable, spin_node
+from el_msgs_shim.runtime import Finishable, process_usage, spin_node
 
 
 def trajectory_from_parameters(offset, amplitudes, frequencies, phases, joints) -> SumOfSinusoids:
@@ -174,7 +174,7 @@ class LeaderNode(Finishable, Node):
         return [p for p in (self.pub, self.clock_pub, self.start_pub) if p is not None]
 
     def on_shutdown(self) -> None:
-        doc = {"node": "leader", "published": self.published}
+        doc = {"node": "leader", "published": self.published, "usage": process_usage()}
         print("published " + json.dumps(doc), flush=True)
         if self.report_path:
             Path(self.report_path).write_text(json.dumps(doc) + "\n")

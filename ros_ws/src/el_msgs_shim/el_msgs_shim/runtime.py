@@ -1,6 +1,7 @@
 """The Jazzy main form shared by every node: build, spin on the events executor, shut down."""
 from __future__ import annotations
 
+import resource
 import signal
 import time
 
@@ -68,6 +69,12 @@ class Finishable:
         if fut is None:
             fut = self._finish_future = Future()
         return fut
+
+
+def process_usage() -> dict:
+    """This process's CPU time [s] (user + system) and peak resident memory [MB], for its report."""
+    ru = resource.getrusage(resource.RUSAGE_SELF)
+    return {"cpu_s": round(ru.ru_utime + ru.ru_stime, 3), "max_rss_mb": round(ru.ru_maxrss / 1024, 1)}
 
 
 def _stop_on_signals(node, poll_s: float = 0.05) -> None:

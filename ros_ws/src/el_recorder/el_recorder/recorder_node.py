@@ -21,7 +21,7 @@ from std_msgs.msg import Header
 
 from el_msgs_shim import conventions as cv
 from el_msgs_shim.params import declare
-from el_msgs_shim.runtime import Finishable, spin_node
+from el_msgs_shim.runtime import Finishable, process_usage, spin_node
 from el_recorder.bag import BagError, BagWriter, qos_dict
 
 RECORDER_PROGRESS_TOPIC = cv.RECORDER_PROGRESS_TOPIC
@@ -193,7 +193,7 @@ class RecorderNode(Finishable, Node):
                 print(f"error: recorder: closing the bag failed: {exc}", flush=True)
             self.exit_code = 1
         counts = {name: t.count for name, t in self.bag.topics.items()}
-        doc = {"node": "recorder", "published": self.published, "recorded": counts,
+        doc = {"node": "recorder", "published": self.published, "recorded": counts, "usage": process_usage(),
                "bag": str(self.bag.path), "exit_code": self.exit_code}
         print("recorded " + json.dumps(doc), flush=True)
         if self.report_path:

@@ -18,7 +18,7 @@ from std_msgs.msg import Header
 
 from el_msgs_shim import conventions as cv
 from el_msgs_shim.params import declare, declare_ranged
-from el_msgs_shim.runtime import Finishable, spin_node
+from el_msgs_shim.runtime import Finishable, process_usage, spin_node
 from el_topology.graphs import NS_PER_S, TopologySchedule, schedule_from_parameters, segments
 
 
@@ -118,7 +118,7 @@ class TopologyNode(Finishable, Node):
         return [self.pub]
 
     def on_shutdown(self) -> None:
-        doc = {"node": "topology_manager", "published": self.published}
+        doc = {"node": "topology_manager", "published": self.published, "usage": process_usage()}
         print("published " + json.dumps(doc), flush=True)
         if self.report_path:
             Path(self.report_path).write_text(json.dumps(doc) + "\n")
