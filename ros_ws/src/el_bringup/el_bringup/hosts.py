@@ -287,21 +287,10 @@ table inet el {{
             raise LaunchError(f"the discovery server on {host} exited: {log.read_text().strip()[-300:]}")
 
     def destroy(self) -> None:
-        """Stop the delay stages and remove every namespace this run made (their links go with them)."""
-        for st in self.hosts.values():
-            if st.stage is not None and st.stage.poll() is None:
-                st.stage.send_signal(signal.SIGTERM)
-                try:
-                    st.stage.wait(5)
-                except subprocess.TimeoutExpired:
-                    st.stage.kill()
-                    st.stage.wait()
-        if self._server is not None and self._server.poll() is None:
-            self._server.terminate()
-            try:
-                self._server.wait(5)
-            except subprocess.TimeoutExpired:
-                self._server.kill()
+        """Stop the delay stages and the discovery server, and remove every namespace this run made
+        (their links go with them)."""
+        self.stop_stages()
+        _end(self._server)
         for ns in reversed(self._made):
             _kill_inside(ns)
             _run(["ip", "netns", "del", ns], check=False)
@@ -377,12 +366,19 @@ table inet el {{
     def stop_stages(self) -> None:
         """Stop the delay stages (each releases what it holds and writes its counters)."""
         for st in self.hosts.values():
-            if st.stage is not None and st.stage.poll() is None:
-                st.stage.send_signal(signal.SIGTERM)
-                try:
-                    st.stage.wait(5)
-                except subprocess.TimeoutExpired:
-                    st.stage.kill()
+            _end(st.stage)
+
+
+def _end(proc: Optional[subprocess.Popen]) -> None:
+    """SIGTERM a helper process of the run, SIGKILL it after 5 s, and reap it."""
+    if proc is None or proc.poll() is not None:
+        return
+    proc.send_signal(signal.SIGTERM)
+    try:
+        proc.wait(5)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
 
 
 def _with_own_package(env) -> dict:

@@ -13,7 +13,7 @@ simulated time stands still while the partition holds, so its length could not b
 from __future__ import annotations
 
 import re
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterable, Optional
 
@@ -104,7 +104,6 @@ class Deployment:
     server_host: Optional[str] = None
     events: tuple[Event, ...] = ()
     seed: int = 0
-    extra: dict = field(default_factory=dict, compare=False)
 
     def host_of(self, node: str) -> Host:
         for h in self.hosts:
