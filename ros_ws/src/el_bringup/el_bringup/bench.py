@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 import shutil
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -23,7 +25,7 @@ from el_experiment.scenario import Scenario, load_scenario, parse_scenario
 from el_msgs_shim import conventions as cv
 from el_recorder.bag import BagWriter, qos_dict
 
-BENCHMARKS = ("reference", "recording", "lockstep", "limit", "markers", "deploy", "all")
+BENCHMARKS = ("reference", "recording", "lockstep", "limit", "markers", "deploy", "profile", "all")
 
 
 def _paper(duration: Optional[float] = None) -> Scenario:
@@ -249,7 +251,63 @@ def bench_deploy(duration=None, rounds: int = 2) -> int:
     return 0
 
 
-def bench(what: str = "all", duration: Optional[float] = None) -> int:
+def _node_pid(run_dir: Path, node: str) -> Optional[int]:
+    """The pid of the run's node ``node`` (its command line names DIR/params/<node>.yaml)."""
+    marker = str(run_dir / "params" / f"{node}.yaml").encode()
+    for proc in Path("/proc").iterdir():
+        if proc.name.isdigit():
+            try:
+                if marker in (proc / "cmdline").read_bytes():
+                    return int(proc.name)
+            except OSError:
+                continue
+    return None
+
+
+def bench_profile(node: str, duration: Optional[float] = None, out: Optional[Path] = None) -> int:
+    """A flame graph of one node of a recorded lockstep paper run, sampled by py-spy (without
+    pausing it) for the run's steady part; written to runs/profile-<node>-<time>.svg."""
+    sc = _paper(duration or 5.0)
+    valid = {"recorder", "leader", "topology_manager", *(f"agent_{i}" for i in sc.agent_ids)}
+    if node not in valid:
+        print(f"error: bench profile: unknown node {node!r} (one of {', '.join(sorted(valid))})", file=sys.stderr)
+        return 2
+    spy = Path(sys.executable).parent / "py-spy"
+    if not spy.exists():
+        print("error: bench profile: py-spy is not installed in this environment (requirements.txt has it)",
+              file=sys.stderr)
+        return 2
+    out = out or locate().runs / f"profile-{node}-{time.strftime('%Y%m%d-%H%M%S')}.svg"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory() as tmp:
+        run_dir = Path(tmp) / "run"
+        run = subprocess.Popen([sys.executable, "-m", "el_bringup.cli", "run", sc.source, "--duration",
+                                repr(sc.duration_s), "--out", str(run_dir)], stdout=subprocess.DEVNULL,
+                               stderr=subprocess.PIPE, text=True)
+        pid, deadline = None, time.monotonic() + 60
+        while time.monotonic() < deadline and run.poll() is None:
+            pid = pid or _node_pid(run_dir, node)
+            if pid and (run_dir / "samples" / "agent_1.progress").exists():
+                break
+            time.sleep(0.1)
+        if pid is None or run.poll() is not None:
+            run.kill()
+            print(f"error: bench profile: {node} did not start (the run: {run.communicate()[1].strip()[-300:]})",
+                  file=sys.stderr)
+            return 1
+        # Sample until the node exits: the whole run after start-up.
+        spied = subprocess.run([str(spy), "record", "--pid", str(pid), "--nonblocking", "--rate", "200",
+                                "--format", "flamegraph", "--output", str(out)], capture_output=True, text=True)
+        run.wait()
+    if spied.returncode != 0 or not out.exists():
+        print(f"error: bench profile: py-spy failed: {(spied.stderr or spied.stdout).strip()[-300:]}", file=sys.stderr)
+        return 1
+    print(f"profile    {node} of a recorded lockstep paper run of {sc.duration_s:g} s, sampled at 200 Hz by py-spy "
+          f"-> {out}")
+    return 0
+
+
+def bench(what: str = "all", duration: Optional[float] = None, node: str = "agent_3") -> int:
     """Run the benchmark ``what`` (one of BENCHMARKS); prints its ratios, returns an exit code."""
     if what in ("reference", "all"):
         bench_reference(duration)
@@ -263,4 +321,6 @@ def bench(what: str = "all", duration: Optional[float] = None) -> int:
         bench_markers(duration)
     if what in ("deploy", "all"):
         bench_deploy(duration)
+    if what == "profile":
+        return bench_profile(node, duration)
     return 0

@@ -269,7 +269,7 @@ def cmd_ctl(project: Project, args) -> int:
 
 
 def cmd_bench(project: Project, args) -> int:
-    return bench.bench(args.what, args.duration)
+    return bench.bench(args.what, args.duration, args.node)
 
 
 def load_run_deployment(project: Project, sc: Scenario, deploy: Optional[str], hosts: Optional[int],
@@ -336,6 +336,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(func=cmd_demo)
     s = sub.add_parser("bench", help="benchmarks: " + " | ".join(bench.BENCHMARKS))
     s.add_argument("what", nargs="?", default="all", choices=bench.BENCHMARKS)
+    s.add_argument("node", nargs="?", default="agent_3", help="profile: the node to sample (default agent_3)")
     s.add_argument("--duration", type=_duration)
     s.set_defaults(func=cmd_bench)
     s = sub.add_parser("study", help="studies: floor (where the tracking floor comes from)")
