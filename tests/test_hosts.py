@@ -205,6 +205,16 @@ def test_lockstep_over_lossy_links_and_a_partition_equals_the_reference(tmp_path
     assert paused and max(paused) > 1.0 / 0.25 * 0.8, timeline["wall_per_simulated_s"]
     assert "host3" in res.stdout and "lost" in res.stdout
     assert leaked == 0, f"{leaked} RTPS packets of the run's domain on the machine's own interfaces"
+    # The analysis reads the events from the bag (/el/events), tables them and the hosts' links,
+    # and draws the pace of the run.
+    ana = el("analyze", out, timeout=300)
+    assert ana.returncode == 0, ana.stderr
+    report = (out / "report" / "report.md").read_text()
+    assert "## Events" in report and "| partition for 1 s (wall) | host3 |" in report and "| reconnect |" in report
+    assert "## Hosts and links" in report and "every host sent and received RTPS on its own link" in report
+    assert (out / "report" / "pace.png").stat().st_size > 10_000
+    doc = json.loads((out / "report" / "metrics.json").read_text())
+    assert [e["kind"] for e in doc["events"]] == ["partition", "reconnect"]
 
 
 @needs_hosts

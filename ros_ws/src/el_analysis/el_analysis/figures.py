@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import shutil
 from pathlib import Path
+from typing import Optional
 
 import matplotlib
 
@@ -30,7 +31,8 @@ def _shade(ax, sc, events=(), gain_changes=()) -> None:
     where simulated time stood still while the host was cut off) and kills (a red line), and the
     agents' live gain changes (a dash-dotted line in the agent's colour)."""
     ow = outage_window(sc)
-    if ow:
+    if ow and ow[0] < sc.duration_s:
+        # A run cut before the outage has none to shade (an inverted span would cover its end).
         ax.axvspan(ow[0], min(ow[1], sc.duration_s), color="0.85", zorder=0, label="G_B outage")
     for kind, target, t0, t1 in event_spans(list(events), sc.duration_s):
         if kind == "partition":
@@ -251,6 +253,26 @@ def arms_animation(rec, out: Path) -> list[str]:
     return written
 
 
+def pace_figure(rec, out: Path) -> Optional[str]:
+    """Wall seconds per simulated second over the run (the launcher's DIR/timeline.json, in bins of
+    0.25 simulated s): the cost of the network; in lockstep a partition is a peak (time stood still)."""
+    rows = (rec.timeline or {}).get("wall_per_simulated_s") or []
+    rows = [r for r in rows if isinstance(r, list) and len(r) == 2 and all(isinstance(x, (int, float)) for x in r)]
+    if len(rows) < 2:
+        return None
+    fig, ax = plt.subplots(figsize=(10, 3.2))
+    ax.step([r[0] for r in rows], [r[1] for r in rows], where="mid", color="k", lw=1)
+    _shade(ax, rec.scenario, rec.events, rec.gain_changes)
+    ax.axhline(1.0, color="0.5", ls=":", lw=1, label="real time")
+    ax.set_yscale("log")
+    ax.set_xlim(0, rec.scenario.duration_s)
+    ax.set_xlabel("t [s] (simulated)")
+    ax.set_ylabel("wall s per simulated s")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=8, loc="upper right")
+    return _save(fig, out, "pace.png")
+
+
 def draw_all(rec, out: Path, baseline=None) -> list[tuple[str, str]]:
     """Every figure that applies to this run, as (file name, title)."""
     figs = [(_joint_figure(rec, out, "positions.png", "q", "q0", "rad", "q"),
@@ -268,6 +290,9 @@ def draw_all(rec, out: Path, baseline=None) -> list[tuple[str, str]]:
                      "settling time, tail RMS)"))
     if rec.scenario.controller.epsilon:
         figs.append((tail_zoom_figure(rec, out), "Continuous controller: the last 2 s magnified"))
+    pace = pace_figure(rec, out)
+    if pace:
+        figs.append((pace, "Wall time per simulated second (a lockstep partition is a peak)"))
     figs.append((arms_animation(rec, out)[0], "The arms moving, and the tracking error (animation)"))
     return figs
 

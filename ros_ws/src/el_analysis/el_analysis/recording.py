@@ -62,6 +62,8 @@ class Recording:
     network: Optional[dict] = None
     # Live gain changes the agents published on /el/agent_<i>/gains: agent, k, t_s, the gains, what changed.
     gain_changes: list = field(default_factory=list)
+    # The launcher's DIR/timeline.json: simulated against wall time (None for a run without it).
+    timeline: Optional[dict] = None
 
     @property
     def wall_s(self) -> Optional[float]:
@@ -206,7 +208,7 @@ def read_recording(run_dir: Path, expect_scenario: Optional[str] = None) -> Reco
     traj.t[:] = np.arange(steps) * sc.period_s
     seen = {}
     rec = Recording(run_dir, sc, info.get("mode", "?"), traj, truncated=problem, events=run_events(run_dir),
-                    network=_json_file(run_dir / "network.json"))
+                    network=_json_file(run_dir / "network.json"), timeline=_json_file(run_dir / "timeline.json"))
     decoders = {}
     factory = DecoderFactory()
     bag_events: list[dict] = []
