@@ -17,6 +17,8 @@ import os  # noqa: E402
 import subprocess  # noqa: E402
 from types import SimpleNamespace  # noqa: E402
 
+from el_bringup.ctl import ctl_command  # noqa: E402
+from el_bringup.processes import DomainLease  # noqa: E402
 from sysutil import el, el_popen, lockstep_topics, probe_env, python, wait_for_simulated_time  # noqa: E402
 
 
@@ -53,7 +55,6 @@ def live_run(tmp_path_factory):
     would from another terminal: what ros2cli would show of its graph (tests/probe_graph.py), a
     gain change through `scripts/el ctl`, then refused and accepted requests straight from rclpy's
     parameter services (tests/ctl_probe.py). Shared by the topic table test and the live-gains test."""
-    from el_bringup.processes import DomainLease
     lease = DomainLease()
     domain = lease.domain_id
     lease.release()
@@ -65,9 +66,8 @@ def live_run(tmp_path_factory):
         graph = subprocess.run([python(), str(ROOT / "tests" / "probe_graph.py"), ",".join(sorted(expected))],
                                capture_output=True, text=True, timeout=60, env=probe_env(domain))
         ok = el("ctl", out, "param", "set", "agent_3", "mu", "4", timeout=60)
-        info = json.loads((out / "run.json").read_text())
-        env = dict(os.environ, ROS_DOMAIN_ID=str(info["domain_id"]),
-                   FASTRTPS_DEFAULT_PROFILES_FILE=info["fastdds_profile"], PYTHONPATH=os.pathsep.join(sys.path))
+        _, env = ctl_command(json.loads((out / "run.json").read_text()))
+        env["PYTHONPATH"] = os.pathsep.join(sys.path)
         probe = subprocess.run([python(), str(ROOT / "tests" / "ctl_probe.py"), "agent_3", "mu=-1", "eta=1e9",
                                 "arm.m1=0.7", "mu"], capture_output=True, text=True, timeout=120, env=env)
     finally:

@@ -10,7 +10,6 @@ command from DIR/run.json); it prints one line per answer and exits 0, or 1 with
 from __future__ import annotations
 
 import json
-import os
 import sys
 from pathlib import Path
 from typing import Any, Optional
@@ -19,6 +18,8 @@ import rclpy
 import yaml
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import DescribeParameters, GetParameters, ListParameters, SetParameters
+
+from el_bringup.processes import ros_env
 
 SERVICE_WAIT_S = 10.0
 CALL_WAIT_S = 10.0
@@ -48,11 +49,9 @@ def run_info(run_dir: Path) -> dict:
 
 def ctl_command(info: dict) -> tuple[list[str], dict]:
     """The command prefix and the environment that reach the run's nodes."""
-    env = dict(os.environ)
-    env["ROS_DOMAIN_ID"] = str(info["domain_id"])
-    env.pop("ROS_AUTOMATIC_DISCOVERY_RANGE", None)
-    if info.get("fastdds_profile"):
-        env["FASTRTPS_DEFAULT_PROFILES_FILE"] = info["fastdds_profile"]
+    # The nodes' own environment (processes.ros_env), with the profile they used.
+    env = ros_env(info["domain_id"], Path(info["fastdds_profile"]))
+    env["FASTRTPS_DEFAULT_PROFILES_FILE"] = info["fastdds_profile"]
     if info.get("discovery_server"):
         env["ROS_DISCOVERY_SERVER"] = info["discovery_server"]
         env["ROS_SUPER_CLIENT"] = "TRUE"

@@ -205,7 +205,9 @@ class HostNetwork:
         lose, then count what reached the host's nodes. Delay (NFQUEUE, priority 0) comes last.
         """
         loss = round(st.host.link.loss_percent * 100)  # in 1/10000
-        lose = f'numgen random mod 10000 < {loss} counter name "lost_{{d}}" drop' if loss else ""
+
+        def lose(iface: str, direction: str) -> str:
+            return f'{iface} "eth0" numgen random mod 10000 < {loss} counter name "lost_{direction}" drop' if loss else ""
         rules = f"""
 table inet el {{
   counter rtps_sent {{}}
@@ -223,14 +225,14 @@ table inet el {{
   }}
   chain lose_out {{
     type filter hook output priority -20; policy accept;
-    {('oifname "eth0" ' + lose.format(d="out")) if lose else ""}
+    {lose("oifname", "out")}
   }}
   chain cut_in_chain {{
     type filter hook input priority -30; policy accept;
   }}
   chain lose_in {{
     type filter hook input priority -20; policy accept;
-    {('iifname "eth0" ' + lose.format(d="in")) if lose else ""}
+    {lose("iifname", "in")}
   }}
   chain count_in {{
     type filter hook input priority -10; policy accept;

@@ -147,22 +147,25 @@ def _check_writable(bag_dir: Path) -> None:
         raise LaunchError(f"only {free // 1024} KiB free for the bag in {bag_dir}")
 
 
-def _progress(out: Path, sc: Scenario, but: Iterable[str] = ()) -> Optional[float]:
-    """Simulated time reached by the slowest agent (not counting ``but``), from the agents'
-    progress files (written whole and renamed by each agent); None while one of them has none."""
-    ts = []
+def _agent_times(out: Path, sc: Scenario) -> dict[str, Optional[float]]:
+    """Simulated time each agent has reached, from its progress file (written whole and renamed
+    by the agent); None for an agent that has written none (yet)."""
+    times = {}
     for a in sc.agents:
-        if f"agent_{a.agent_id}" in but:
-            continue
-        p = out / "samples" / f"agent_{a.agent_id}.progress"
+        name = f"agent_{a.agent_id}"
         try:
-            t = float(p.read_text())
+            t = float((out / "samples" / f"{name}.progress").read_text())
         except (OSError, ValueError):
-            return None
-        if not math.isfinite(t):
-            return None
-        ts.append(t)
-    return min(ts) if ts else None
+            t = None
+        times[name] = t if t is not None and math.isfinite(t) else None
+    return times
+
+
+def _progress(out: Path, sc: Scenario, but: Iterable[str] = ()) -> Optional[float]:
+    """Simulated time reached by the slowest agent (not counting ``but``); None while one of them
+    has no progress file."""
+    ts = [t for name, t in _agent_times(out, sc).items() if name not in but]
+    return None if None in ts or not ts else min(ts)
 
 
 FULL_DISK_BYTES = 1024 * 1024
@@ -218,21 +221,24 @@ class _Timeline:
 
 
 def wall_per_simulated_second(progress: list[tuple[float, float]], bin_s: float = 0.25) -> list[list[float]]:
-    """[[t_s, wall seconds per simulated second], ...] over bins of ``bin_s`` simulated seconds,
-    from the launcher's (wall, simulated) trace; a pause (a partition in lockstep) is a peak."""
-    rows = []
+    """[[t_s, wall seconds per simulated second], ...] over whole bins of ``bin_s`` simulated
+    seconds (t_s the bin's middle), from the launcher's (wall, simulated) trace, the wall time at
+    each bin edge interpolated between the trace's points; a pause (a partition in lockstep) is a
+    peak."""
+    rows: list[list[float]] = []
     if len(progress) < 2:
         return rows
-    edge, w_prev, t_prev = bin_s, progress[0][0], progress[0][1]
+    w_prev, t_prev = progress[0]
+    edge = (math.floor(t_prev / bin_s + 1e-9) + 1) * bin_s   # the first edge after the trace starts
+    w_edge_prev = None
     for w, t in progress[1:]:
-        while t >= edge - 1e-12 and t > t_prev:
-            # The wall time at which simulated time crossed the bin's edge, interpolated.
+        while t_prev < edge <= t + 1e-12:
             w_edge = w_prev + (w - w_prev) * (edge - t_prev) / (t - t_prev)
-            rows.append([round(edge - bin_s / 2, 6), round((w_edge - (rows[-1][2] if rows else progress[0][0]))
-                                                           / bin_s, 4), w_edge])
-            edge += bin_s
+            if w_edge_prev is not None:
+                rows.append([round(edge - bin_s / 2, 6), round((w_edge - w_edge_prev) / bin_s, 4)])
+            w_edge_prev, edge = w_edge, edge + bin_s
         w_prev, t_prev = w, t
-    return [[r[0], r[1]] for r in rows]
+    return rows
 
 
 class _Events:
@@ -281,12 +287,7 @@ def _waiting_for(out: Path, sc: Scenario, procs: NodeProcesses, killed) -> str:
     """What a run whose simulated time stands still waits for: the nodes that are gone, and the
     agents that are furthest behind (the others wait for their samples)."""
     gone = [n for n in procs.children if procs.children[n].poll() is not None]
-    times = {}
-    for a in sc.agents:
-        try:
-            times[f"agent_{a.agent_id}"] = float((out / "samples" / f"agent_{a.agent_id}.progress").read_text())
-        except (OSError, ValueError):
-            times[f"agent_{a.agent_id}"] = None
+    times = _agent_times(out, sc)
     known = [t for n, t in times.items() if t is not None and n not in gone]
     slowest = [n for n, t in times.items() if n not in gone and (t is None or (known and t <= min(known) + 1e-12))]
     parts = []
@@ -357,7 +358,7 @@ def launch(sc: Scenario, out: Path, options: RunOptions = RunOptions()) -> Launc
     t0 = time.monotonic()
     timeline = _Timeline(out, t0)
     # What `scripts/el ctl DIR ...` needs to reach the run's nodes.
-    info = {"domain_id": lease.domain_id, "fastdds_profile": str(profile), "namespace": None,
+    info = {"domain_id": lease.domain_id, "fastdds_profile": env["FASTRTPS_DEFAULT_PROFILES_FILE"], "namespace": None,
             "discovery_server": None, "mode": options.mode, "scenario": sc.name, "launcher_pid": os.getpid()}
     net: Optional[HostNetwork] = None
     events: Optional[_Events] = None
