@@ -74,7 +74,7 @@ BAD = {
     "event on unknown node": ({"hosts": {"a": {"nodes": NODES}}, "events": [{"at_s": 1, "kill": "agent_7"}]},
                               "events[0].kill: unknown node 'agent_7'"),
     "restart": ({"hosts": {"a": {"nodes": NODES}}, "events": [{"at_s": 1, "restart": "agent_1"}]},
-                "events[0].restart: restarting a node is not supported yet"),
+                "events[0].restart: there is no restart event"),
     "unknown key": ({"hosts": {"a": {"nodes": NODES, "link": {"delay": 5}}}}, "hosts.a.link.delay: unknown key"),
     "bad discovery host": ({"hosts": {"a": {"nodes": NODES}}, "discovery": {"server": "z"}},
                            "discovery.server: unknown host 'z'"),

@@ -10,6 +10,7 @@ from typing import Optional
 
 import numpy as np
 from rcl_interfaces.msg import SetParametersResult
+from rclpy.parameter import Parameter
 from rclpy.node import Node
 
 from el_agent.controller import ControllerGains
@@ -17,6 +18,7 @@ from el_agent.dynamics import TwoLinkArm, arm_points
 from el_agent.drivers import LockstepDriver, RealtimeDriver, StepDriver
 from el_agent.follower import AgentSample, FollowerCore, SkeletonCore
 from el_agent.inbox import ConflictingSample, Inbox, RejectedSample, Topology
+from el_agent.journal import JournalError, SampleJournal
 from el_agent.observer import ObserverGains
 from el_agent.plant import SinusoidalDisturbance
 from el_msgs_shim import conventions as cv
@@ -137,6 +139,24 @@ class AgentNode(Finishable, Node):
                             q0, dq0, r0, v0, ControllerGains(mu, eta, beta, eps if eps > 0 else None),
                             ObserverGains(omega1, omega2), period_s, substeps)
         self.core = core
+        # A journal left by an earlier process of this agent: a restart resumes from its last sample.
+        try:
+            self.journal = (SampleJournal(Path(self.samples_path).with_suffix(".journal"), self.agent_id)
+                            if self.samples_path else None)
+        except (OSError, JournalError) as exc:
+            raise SystemExit(f"error: agent_{self.agent_id}: cannot use its journal: {exc}")
+        resume = self.journal.resume_point() if self.journal else None
+        if resume is not None:
+            core.resume(resume)
+            if self.journal.past_gain_changes:
+                last = self.journal.past_gain_changes[-1]
+                core.set_gains(ControllerGains(last["mu"], last["eta"], last["beta"], last["epsilon"] or None),
+                               ObserverGains(last["omega1"], last["omega2"]))
+                mu = last["mu"]
+                self.set_parameters([Parameter(n, value=last[n]) for n in LIVE_GAINS])
+            self.get_logger().info(f"resuming from its sample {resume.k} (t = {resume.k * period_s:g} s), "
+                                   f"journal {self.journal.path}")
+        self.resumed_from = resume.k if resume is not None else None
         # Markers every arm_every samples; the leader's pose of those samples, as received.
         self.arm_every = max(1, round(1.0 / (self.arm_rate * period_s))) if self.arm_rate > 0 else 0
         self.leader_q: dict[int, tuple] = {}
@@ -145,27 +165,41 @@ class AgentNode(Finishable, Node):
         # Chosen once: nothing below asks which mode runs.
         if self.mode == "realtime":
             self.driver: StepDriver = RealtimeDriver(core, self.steps, mu, self.publish, self.finish, self.period_ns,
-                                                     self.stale_periods, self.start_wall_ns)
+                                                     self.stale_periods, self.start_wall_ns,
+                                                     rejoin=resume is not None)
         else:
             self.driver = LockstepDriver(core, self.steps, mu, self.publish, self.finish,
-                                         Inbox(self.agent_id, self.period_ns, horizon=window + 2))
+                                         Inbox(self.agent_id, self.period_ns, horizon=window + 2, next_step=core.k,
+                                               resumed=resume is not None))
         self.warn = ThrottledWarning(self.get_logger(), time.monotonic_ns)
         self.finished = False
         self.exit_code = 0
-        self.published_samples = 0  # per topic: the state and the estimate topic each carry every sample
+        # Per topic: the state and the estimate topic each carry every sample; a restarted agent
+        # counts what it sent before too (it sends its resume point again).
+        self.published_samples = len(self.journal.past) - 1 if resume is not None else 0
         self.dropped = 0
         self.conflicts = 0          # two different samples for one step and sender: a second writer
         self.forged_topologies = 0  # updates on /el/topology that are not the scenario's
         self.started = False
 
         self.gains_pub = self.create_publisher(DiagnosticArray, cv.gains_topic(self.agent_id), cv.GAINS_QOS)
-        self.gain_changes: list[dict] = []
+        self.gain_changes: list[dict] = list(self.journal.past_gain_changes) if self.journal else []
+        for change in self.gain_changes:
+            # Again on the new writer's history, for late joiners; the recorder drops repeats.
+            self.gains_pub.publish(cv.encode_gains(self.agent_id, change["k"] * self.period_ns, change))
         self.add_on_set_parameters_callback(self.on_set_parameters)
         self.state_pub = self.create_publisher(JointState, cv.state_topic(self.agent_id), cv.SAMPLE_QOS)
         self.estimate_pub = self.create_publisher(JointState, cv.estimate_topic(self.agent_id), cv.SAMPLE_QOS)
         self.arm_pub = (self.create_publisher(MarkerArray, cv.arm_topic(self.agent_id), cv.SAMPLE_QOS)
                         if self.arm_every else None)
         self.published_arms = 0
+        if resume is not None and self.arm_every:
+            # Markers of the last few marker periods may still have been waiting for the leader's
+            # pose: drawn again (the leader's history has it); the recorder drops repeats.
+            redo = [k for k in range(0, resume.k, self.arm_every) if k >= resume.k - 4 * self.arm_every]
+            self.published_arms = len(range(0, resume.k, self.arm_every)) - len(redo)
+            past = {p.k: p for p in self.journal.past}
+            self.arm_pending = {k: past[k].q for k in redo if k in past}
         self.subs = []
         sources = sorted(set(self.sensing_sources) | set(self.estimate_sources) | {0})
         for j in sources:
@@ -186,7 +220,7 @@ class AgentNode(Finishable, Node):
         self.tick_timer = None
         if self.driver.tick_period_ns is not None:
             self.subs.append(self.create_subscription(Header, cv.START_TOPIC, self.on_start, cv.START_QOS))
-        self.sent: list[AgentSample] = []
+        self.sent: list[AgentSample] = self.journal.past[:-1] if resume is not None else []
         self.start_timer = self.create_timer(0.01, self.try_start)
         if self.samples_path:
             self.progress_path = Path(self.samples_path).with_suffix(".progress")
@@ -231,6 +265,11 @@ class AgentNode(Finishable, Node):
         if self.stopping:
             return  # asked to finish: a sample sent now could leave unacknowledged
         t_ns = s.k * self.period_ns
+        if self.journal is not None:
+            try:
+                self.journal.append(s)
+            except OSError as exc:
+                self.fail_on_disk(exc, self.journal.path)
         # Serialized by el_msgs_shim.cdr: building JointState objects was a measured part of each step.
         self.state_pub.publish(cv.encode_joint_bytes(self.agent_id, t_ns, s.q, s.dq, s.effort))
         self.estimate_pub.publish(cv.encode_joint_bytes(self.agent_id, t_ns, s.r_hat, s.v_hat))
@@ -354,6 +393,11 @@ class AgentNode(Finishable, Node):
         k = self.driver.set_gains(controller, ObserverGains(values["omega1"], values["omega2"]))
         change = {"k": k, "t_s": k * self.period_ns / 1e9, **values, "changed": [p.name for p in params]}
         self.gain_changes.append(change)
+        if self.journal is not None:
+            try:
+                self.journal.append_gain_change(change)
+            except OSError as exc:
+                self.fail_on_disk(exc, self.journal.gains_path)
         self.gains_pub.publish(cv.encode_gains(self.agent_id, k * self.period_ns, change))
         self.get_logger().info(f"gains from step {k} (t = {change['t_s']:g} s) on: "
                                + ", ".join(f"{p.name} = {p.value!r}" for p in params))
@@ -369,6 +413,7 @@ class AgentNode(Finishable, Node):
         return {"node": f"agent_{self.agent_id}", "published": published, "dropped": self.dropped,
                 "conflicting_samples": self.conflicts, "forged_topologies": self.forged_topologies,
                 "steps": self.core.k, "gain_changes": self.gain_changes, "usage": process_usage(),
+                "resumed_from_step": self.resumed_from,
                 **self.driver.report()}
 
     def on_shutdown(self) -> None:

@@ -8,6 +8,7 @@ step's inputs, and when a step runs, differ. The node picks one at start and nev
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from dataclasses import replace
 from typing import Callable, Optional
 
 from el_agent.controller import ControllerGains
@@ -131,10 +132,15 @@ class RealtimeDriver(StepDriver):
     It uses the latest sample of each neighbour; one older than ``stale_periods`` periods counts
     as a missing edge (the step runs as if the edge were not in force). Records, per tick, the
     wall time and the lateness of each step after t_(k+1), for the report.
+
+    ``rejoin``: the core resumed from an earlier sample of a process that died; the first tick
+    puts it at the current step without running the steps in between: the simulated arm stood
+    still, held at its last sample's q and dq, while its process was away (the time the wall
+    clock went on without it), and its leader estimate is the one it had then.
     """
 
     def __init__(self, core: FollowerCore, steps: int, mu: float, emit: Emit, done: Done, period_ns: int,
-                 stale_periods: int, epoch_ns: int = 0) -> None:
+                 stale_periods: int, epoch_ns: int = 0, rejoin: bool = False) -> None:
         super().__init__(core, steps, mu, emit, done)
         self.tick_period_ns = period_ns
         self.period_ns, self.stale_ns, self.epoch_ns = period_ns, stale_periods * period_ns, epoch_ns
@@ -146,6 +152,8 @@ class RealtimeDriver(StepDriver):
         self.missing_data_steps = 0
         self.missing_by_edge: dict[str, int] = {}
         self.steps_without_topology = 0   # the last topology's valid_until had passed
+        self.rejoin = rejoin
+        self.skipped_steps = 0            # steps that passed while the process was away (rejoin)
 
     def _slot(self, sender: int) -> _Latest:
         slot = self.latest.get(sender)
@@ -196,6 +204,11 @@ class RealtimeDriver(StepDriver):
         core = self.core
         target = min((now_ns - self.epoch_ns) // self.period_ns, self.steps)
         self.tick_wall_ns.append(now_ns)
+        if self.rejoin:
+            self.rejoin = False
+            if target - 1 > core.k:
+                self.skipped_steps = target - 1 - core.k
+                core.resume(replace(core.sample(), k=target - 1))
         while core.k < target:
             t_ns = core.k * self.period_ns
             # Step k can run from t_{k+1} on, once sample k of every neighbour can exist.
@@ -247,4 +260,5 @@ class RealtimeDriver(StepDriver):
                              # An edge in force without a sample younger than the staleness bound.
                              "missing_data_steps": self.missing_data_steps,
                              "steps_without_topology": self.steps_without_topology,
+                             "skipped_steps": self.skipped_steps,
                              "missing_data_by_edge": dict(sorted(self.missing_by_edge.items()))}}

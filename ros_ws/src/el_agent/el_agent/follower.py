@@ -106,6 +106,13 @@ class FollowerCore:
         """New controller and observer gains, used from the next :meth:`step` on (a live change)."""
         self._controller, self._observer = controller, observer
 
+    def resume(self, s: AgentSample) -> None:
+        """Continue from an earlier sample of this agent (a restarted process): t_k, the arm's
+        q, dq, the effort sent with it and the leader estimate are all the state there is."""
+        self.k = s.k
+        self.q, self.dq, self.effort = tuple(s.q), tuple(s.dq), tuple(s.effort)
+        self.r_hat, self.v_hat = tuple(s.r_hat), tuple(s.v_hat)
+
     def set_estimate(self, r_hat: Sequence[float], v_hat: Sequence[float]) -> None:
         """Overwrite the leader estimate [rad], [rad/s]: the observer bypass of the floor study
         (el_experiment.floor_study), never used by a run."""

@@ -56,64 +56,78 @@ class Inbox:
     reliable, ordered stream per topic), so a sample is accepted only as the next one of its
     sender's stream and within the horizon. It is checked before anything is remembered of it: a
     rejected sample changes nothing that is accepted next (a stray sample stamped ahead used to
-    block every later genuine one of its sender). A second, different sample for a step already
-    held is a :class:`ConflictingSample` (another writer on the topic). Memory is bounded by the
-    horizon.
+    block every later genuine one of its sender). A second, different sample for a step accepted
+    within the horizon is a :class:`ConflictingSample` (another writer on the topic); the same
+    sample again is ignored, for a sender that restarted sends its last samples once more. Memory
+    is bounded by the horizon.
+
+    ``resumed``: the agent restarted at ``next_step`` and its senders' streams are already under
+    way: the first sample of each fixes where that stream stands; it must not be ahead of
+    ``next_step`` (the senders' histories reach back further than that), so that nothing a stray
+    writer sends first can make the inbox skip a genuine step.
     """
 
     agent_id: int
     period_ns: int
     horizon: int
     next_step: int = 0
+    resumed: bool = False
     conflicts: int = 0
     _parts: dict = field(default_factory=dict)       # k -> {sender: _Parts}
     _topologies: list = field(default_factory=list)  # sorted by from_ns
     _expected: dict = field(default_factory=dict)    # (sender, kind) -> the step its next sample has
+    _recent: dict = field(default_factory=dict)      # (sender, kind) -> {k: values} of the last horizon steps
 
-    def _slot(self, k: int, sender: int, kind: str) -> Optional[_Parts]:
-        """The slot for a sample, None for one that is simply no longer needed."""
+    def _slot(self, k: int, sender: int, kind: str, values: tuple) -> Optional[_Parts]:
+        """The slot for a sample, None for one that is simply no longer needed (or a repeat)."""
         if k > self.next_step + self.horizon:
             raise RejectedSample(f"{kind} of step {k} from {sender} is more than {self.horizon} steps ahead of "
                                  f"step {self.next_step}")
-        expected = self._expected.get((sender, kind), 0)
+        key = (sender, kind)
+        expected = self._expected.get(key)
+        if expected is None:
+            if self.resumed and k > self.next_step:
+                raise RejectedSample(f"{kind} of step {k} from {sender} is ahead of step {self.next_step}, where "
+                                     f"this agent resumed: its stream must begin at or before it")
+            expected = k if self.resumed else 0
         if k > expected:
             raise RejectedSample(f"{kind} of step {k} from {sender} skips its steps {expected} .. {k - 1}")
+        recent = self._recent.setdefault(key, {})
         if k < expected:
-            held = self._parts.get(k, {}).get(sender)
+            held = recent.get(k)
             if held is None:
                 raise RejectedSample(f"{kind} of step {k} from {sender} repeats one already received")
-            return held   # _fill tells a repeat from a conflicting second writer
-        self._expected[(sender, kind)] = k + 1
+            if held != values:
+                self.conflicts += 1
+                raise ConflictingSample(f"a second, different {kind} of step {k} from {sender}: another writer "
+                                        f"publishes on its topic (the first one received is kept)")
+            return None   # the same sample again: a sender that restarted
+        self._expected[key] = k + 1
+        recent[k] = values
+        recent.pop(k - self.horizon, None)
         if k < self.next_step:
             # A neighbour whose edge was not in force when that step ran: in order, just unused.
             return None
         return self._parts.setdefault(k, {}).setdefault(sender, _Parts())
 
-    def _fill(self, slot: _Parts, first: str, second: str, a: tuple, b: tuple, k: int, sender: int, kind: str) -> None:
-        held = getattr(slot, first)
-        if held is not None:
-            if (held, getattr(slot, second)) != (a, b):
-                self.conflicts += 1
-                raise ConflictingSample(f"a second, different {kind} of step {k} from {sender}: another writer "
-                                        f"publishes on its topic (the first one received is kept)")
-            raise RejectedSample(f"{kind} of step {k} from {sender} repeats one already received")
+    def _fill(self, slot: _Parts, first: str, second: str, a: tuple, b: tuple) -> None:
         setattr(slot, first, a)
         setattr(slot, second, b)
 
     def add_state(self, sender: int, k: int, q: tuple, dq: tuple) -> None:
-        slot = self._slot(k, sender, "state")
+        slot = self._slot(k, sender, "state", (q, dq))
         if slot is not None:
-            self._fill(slot, "q", "dq", q, dq, k, sender, "state")
+            self._fill(slot, "q", "dq", q, dq)
 
     def add_estimate(self, sender: int, k: int, r_hat: tuple, v_hat: tuple) -> None:
-        slot = self._slot(k, sender, "estimate")
+        slot = self._slot(k, sender, "estimate", (r_hat, v_hat))
         if slot is not None:
-            self._fill(slot, "r_hat", "v_hat", r_hat, v_hat, k, sender, "estimate")
+            self._fill(slot, "r_hat", "v_hat", r_hat, v_hat)
 
     def add_leader(self, k: int, q0: tuple, dq0: tuple) -> None:
-        slot = self._slot(k, 0, "leader")
+        slot = self._slot(k, 0, "leader sample", (q0, dq0))
         if slot is not None:
-            self._fill(slot, "q", "dq", q0, dq0, k, 0, "leader sample")
+            self._fill(slot, "q", "dq", q0, dq0)
             slot.r_hat, slot.v_hat = q0, dq0
 
     def add_topology(self, topo: Topology) -> None:

@@ -155,12 +155,48 @@ def _json_file(path: Path) -> Optional[dict]:
     return doc if isinstance(doc, dict) else None
 
 
-def _bag_file(run_dir: Path) -> Path:
+def _bag_files(run_dir: Path) -> list[Path]:
+    """The bag's files in order: as metadata.yaml lists them (a recorder that restarted split
+    the bag), else by their number."""
     bag = run_dir / "bag"
-    files = sorted(bag.glob("*.mcap")) if bag.is_dir() else []
+    files = list(bag.glob("*.mcap")) if bag.is_dir() else []
     if not files:
         raise AnalysisError(f"{run_dir}: no bag (expected {bag}/*.mcap, written by the recorder)")
-    return files[0]
+    listed = _bag_metadata(run_dir).get("relative_file_paths") or []
+    if isinstance(listed, list) and listed and all((bag / str(n)).is_file() for n in listed):
+        return [bag / str(n) for n in listed]
+    number = lambda p: int(m.group(1)) if (m := re.search(r"_(\d+)\.mcap$", p.name)) else 0  # noqa: E731
+    return sorted(files, key=lambda p: (number(p), p.name))
+
+
+def _bag_metadata(run_dir: Path) -> dict:
+    try:
+        doc = yaml.safe_load((run_dir / "bag" / "metadata.yaml").read_text())
+        info = doc.get("rosbag2_bagfile_information") if isinstance(doc, dict) else None
+    except (OSError, yaml.YAMLError):
+        return {}
+    return info if isinstance(info, dict) else {}
+
+
+def _bag_file(run_dir: Path) -> Path:
+    return _bag_files(run_dir)[0]
+
+
+def recording_gaps(run_dir: Path) -> list[str]:
+    """The intervals a split bag says nothing was recorded in (its recorder restarted)."""
+    raw = (_bag_metadata(run_dir).get("custom_data") or {}).get("el.gaps")
+    try:
+        gaps = json.loads(raw) if raw else []
+    except ValueError:
+        return [f"{run_dir / 'bag' / 'metadata.yaml'}: custom_data el.gaps is not JSON"]
+    out = []
+    for g in gaps if isinstance(gaps, list) else []:
+        if isinstance(g, dict):
+            secs = g.get("seconds")
+            span = f"{secs:.3f} s (wall)" if isinstance(secs, (int, float)) else "an unknown time"
+            out.append(f"the recorder restarted: nothing was recorded for {span} between {g.get('after')} and "
+                       f"{g.get('before')}")
+    return out
 
 
 def recorded_scenario_name(run_dir: Path) -> Optional[str]:
@@ -184,8 +220,17 @@ def recorded_scenario_name(run_dir: Path) -> Optional[str]:
 def read_recording(run_dir: Path, expect_scenario: Optional[str] = None) -> Recording:
     """Rebuild every agent's and the leader's series, the topology and the counts from the bag."""
     run_dir = Path(run_dir)
-    path = _bag_file(run_dir)
+    files = _bag_files(run_dir)
+    path = files[0]
     schemas, channels, messages, metadata, problem = read_readable(path)
+    parts = [(channels, schemas, messages)]
+    problems = [problem] if problem else []
+    for later in files[1:]:
+        s2, c2, m2, _, p2 = read_readable(later)
+        parts.append((c2, s2, m2))
+        if p2:
+            problems.append(p2)
+    problem = "; ".join(problems) or None
     info = metadata.get("el_scenario")
     if info is None:
         raise AnalysisError(f"{path}: the bag has no 'el_scenario' metadata record (not recorded by this project, "
@@ -209,57 +254,64 @@ def read_recording(run_dir: Path, expect_scenario: Optional[str] = None) -> Reco
     seen = {}
     rec = Recording(run_dir, sc, info.get("mode", "?"), traj, truncated=problem, events=run_events(run_dir),
                     network=_json_file(run_dir / "network.json"), timeline=_json_file(run_dir / "timeline.json"))
-    decoders = {}
     factory = DecoderFactory()
     bag_events: list[dict] = []
-    for m in messages:
-        ch = channels.get(m.channel_id)
-        if ch is None:
-            continue
-        rec.counts[ch.topic] = rec.counts.get(ch.topic, 0) + 1
-        target = STATE.match(ch.topic)
-        gains = GAINS.match(ch.topic)
-        if not (target or gains or ch.topic in ("/el/leader/state", "/el/topology", EVENTS_TOPIC)):
-            continue
-        schema = schemas.get(ch.schema_id)
-        dec = decoders.get(ch.schema_id)
-        if dec is None:
-            dec = decoders[ch.schema_id] = factory.decoder_for(ch.message_encoding, schema)
-        msg = dec(m.data)
-        if ch.topic == "/el/topology":
-            rec.topology.append(_topology(msg))
-            continue
-        if ch.topic == EVENTS_TOPIC:
-            bag_events.extend(_event(msg))
-            continue
-        if gains:
-            rec.gain_changes.extend(_gain_change(int(gains.group(1)), msg))
-            continue
-        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-        if stamp % period_ns:
-            rec.problems.append(f"{ch.topic}: stamp {stamp} ns is off the sample grid")
-            continue
-        k = stamp // period_ns
-        if k >= steps:
-            continue
-        key = (ch.topic, k)
-        if key in seen:
-            rec.problems.append(f"{ch.topic}: duplicate sample at t = {k * sc.period_s:g} s")
-            continue
-        seen[key] = True
-        if ch.topic == "/el/leader/state":
-            traj.q0[k], traj.dq0[k] = msg.position, msg.velocity
-            continue
-        i = int(target.group(1))
-        if i not in col:
-            rec.problems.append(f"{ch.topic}: agent {i} is not in the scenario")
-            continue
-        if target.group(2) == "state":
-            traj.q[k, col[i]], traj.dq[k, col[i]], traj.effort[k, col[i]] = msg.position, msg.velocity, msg.effort
-            rec.first_sample_log_ns = min(rec.first_sample_log_ns or m.log_time, m.log_time)
-            rec.last_sample_log_ns = max(rec.last_sample_log_ns or m.log_time, m.log_time)
-        else:
-            traj.r_hat[k, col[i]], traj.v_hat[k, col[i]] = msg.position, msg.velocity
+    topology_seen = set()
+    for channels, schemas, messages in parts:
+        decoders = {}
+        for m in messages:
+            ch = channels.get(m.channel_id)
+            if ch is None:
+                continue
+            rec.counts[ch.topic] = rec.counts.get(ch.topic, 0) + 1
+            target = STATE.match(ch.topic)
+            gains = GAINS.match(ch.topic)
+            if not (target or gains or ch.topic in ("/el/leader/state", "/el/topology", EVENTS_TOPIC)):
+                continue
+            schema = schemas.get(ch.schema_id)
+            dec = decoders.get(ch.schema_id)
+            if dec is None:
+                dec = decoders[ch.schema_id] = factory.decoder_for(ch.message_encoding, schema)
+            msg = dec(m.data)
+            if ch.topic == "/el/topology":
+                topo = _topology(msg)
+                # A topology manager that restarted announces the schedule again: once is enough.
+                if repr(topo) not in topology_seen:
+                    topology_seen.add(repr(topo))
+                    rec.topology.append(topo)
+                continue
+            if ch.topic == EVENTS_TOPIC:
+                bag_events.extend(_event(msg))
+                continue
+            if gains:
+                rec.gain_changes.extend(_gain_change(int(gains.group(1)), msg))
+                continue
+            stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+            if stamp % period_ns:
+                rec.problems.append(f"{ch.topic}: stamp {stamp} ns is off the sample grid")
+                continue
+            k = stamp // period_ns
+            if k >= steps:
+                continue
+            key = (ch.topic, k)
+            if key in seen:
+                rec.problems.append(f"{ch.topic}: duplicate sample at t = {k * sc.period_s:g} s")
+                continue
+            seen[key] = True
+            if ch.topic == "/el/leader/state":
+                traj.q0[k], traj.dq0[k] = msg.position, msg.velocity
+                continue
+            i = int(target.group(1))
+            if i not in col:
+                rec.problems.append(f"{ch.topic}: agent {i} is not in the scenario")
+                continue
+            if target.group(2) == "state":
+                traj.q[k, col[i]], traj.dq[k, col[i]], traj.effort[k, col[i]] = msg.position, msg.velocity, msg.effort
+                rec.first_sample_log_ns = min(rec.first_sample_log_ns or m.log_time, m.log_time)
+                rec.last_sample_log_ns = max(rec.last_sample_log_ns or m.log_time, m.log_time)
+            else:
+                traj.r_hat[k, col[i]], traj.v_hat[k, col[i]] = msg.position, msg.velocity
+    rec.problems.extend(recording_gaps(run_dir))
     rec.problems.extend(_gaps(traj, sc))
     if problem:
         rec.problems.append(problem)

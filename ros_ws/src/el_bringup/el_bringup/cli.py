@@ -283,6 +283,21 @@ def load_run_deployment(project: Project, sc: Scenario, deploy: Optional[str], h
     return None
 
 
+def _respawn_nodes(sc, value: Optional[str], record: bool) -> tuple[str, ...]:
+    """``--respawn`` (every node) or ``--respawn NODE,NODE``, checked against the run's nodes."""
+    if value is None:
+        return ()
+    if value == "all":
+        return ("all",)
+    names = tuple(n for n in value.split(",") if n)
+    known = node_names(sc, record)[0]
+    unknown = [n for n in names if n not in known]
+    if unknown:
+        raise SystemExit(f"el run: error: --respawn: {', '.join(unknown)} is not a node of this run "
+                         f"({', '.join(known)})")
+    return names
+
+
 def cmd_run(project: Project, args) -> int:
     sc = _load(project, args.scenario, args.duration)
     if args.deploy and args.hosts:
@@ -291,7 +306,8 @@ def cmd_run(project: Project, args) -> int:
     dep = load_run_deployment(project, sc, args.deploy, args.hosts, not args.no_record)
     options = RunOptions(mode=args.mode, domain_id=args.domain_id,
                          nodes=tuple(args.nodes.split(",")) if args.nodes else None, network=args.network,
-                         record=not args.no_record, stall_timeout_s=args.stall_timeout, deployment=dep)
+                         record=not args.no_record, stall_timeout_s=args.stall_timeout, deployment=dep,
+                         respawn=_respawn_nodes(sc, args.respawn, not args.no_record))
     try:
         result = run(sc, Path(args.out) if args.out else None, options)
     except LaunchError as exc:
@@ -367,6 +383,9 @@ def build_parser() -> argparse.ArgumentParser:
                    "file says (a path, or a name from deployments/)")
     s.add_argument("--hosts", type=_host_count, metavar="N", help="the agents spread over N hosts, the other nodes "
                    "on one more (network namespaces, no impairment)")
+    s.add_argument("--respawn", nargs="?", const="all", metavar="NODES",
+                   help="start a node that dies again (at most 3 times, with a back-off); it resumes where it was. "
+                   "Alone: every node; or a comma-separated list")
     s.set_defaults(func=cmd_run)
     s = sub.add_parser("ctl", help="live control of a running run: 'param get|set|list|describe NODE ...' (what "
                        "ros2 param does, for a user without ros2cli)")

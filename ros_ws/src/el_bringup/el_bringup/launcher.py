@@ -71,6 +71,11 @@ class RunOptions:
     skeleton
         Benchmark only: the agents compute nothing (el_agent.follower.SkeletonCore); every
         message, topic, QoS and the pacing stay the project's.
+    respawn
+        Nodes to start again when they die (``("all",)`` for every node), up to
+        RESPAWN_TRIES times each with a doubling back-off; a restarted node resumes where it was
+        (its journal in DIR/samples, its neighbours' histories). A deployment's own ``respawn``
+        is added to these.
     """
 
     mode: str = "lockstep"
@@ -84,6 +89,7 @@ class RunOptions:
     arm_markers_per_s: float = ARM_MARKERS_PER_S
     deployment: Optional[Deployment] = None
     skeleton: bool = False
+    respawn: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -101,6 +107,8 @@ class LaunchSummary:
     steady_real_time_factor: Optional[float] = None
     killed: dict = field(default_factory=dict)
     network: Optional[dict] = None
+    restarts: dict = field(default_factory=dict)   # node -> how often it was started again
+    died: dict = field(default_factory=dict)       # node -> simulated time it died for good (realtime)
 
 
 @dataclass
@@ -117,13 +125,14 @@ class RunResult:
 
     @property
     def exit_code(self) -> int:
-        """0 done, 1 messages lost, 3 a node was killed by the deployment, 130 interrupted (as a
-        shell reports SIGINT)."""
+        """0 done, 1 messages lost, 3 a node was killed (by the deployment, or died in a realtime
+        run that went on without it) and not started again, 130 interrupted (as a shell reports
+        SIGINT)."""
         if self.launch.interrupted:
             return 130
         if self.lost or self.conflicts:
             return 1
-        return 3 if self.launch.killed else 0
+        return 3 if self.launch.killed or self.launch.died else 0
 
 
 def default_run_dir(sc: Scenario, mode: str) -> Path:
@@ -280,6 +289,65 @@ class _Events:
         return bool(self.partitions)
 
 
+RESPAWN_TRIES = 3        # restarts per node, at most
+RESPAWN_BACKOFF_S = 0.5  # before the first restart; doubled before each next one
+
+
+def _death(rc: Optional[int]) -> str:
+    if rc is not None and rc < 0:
+        try:
+            return f"killed by {signal.Signals(-rc).name}"
+        except ValueError:
+            return f"killed by signal {-rc}"
+    return f"exit code {rc}"
+
+
+class _Respawner:
+    """Starts the nodes that may be restarted again when they die, with a back-off."""
+
+    def __init__(self, names: set[str], specs: dict[str, NodeSpec], procs: NodeProcesses,
+                 net: Optional[HostNetwork], timeline: _Timeline, say: Callable[..., None], info: dict,
+                 out: Path) -> None:
+        self.names, self.specs, self.procs, self.net = names, specs, procs, net
+        self.timeline, self.say, self.info, self.out = timeline, say, info, out
+        self.restarts: dict[str, int] = {}
+        self.due: dict[str, float] = {}   # node -> monotonic time of its restart
+
+    def handles(self, name: str) -> bool:
+        return name in self.names and self.restarts.get(name, 0) < RESPAWN_TRIES
+
+    def died(self, name: str, sim_s: Optional[float]) -> None:
+        n = self.restarts.get(name, 0) + 1
+        self.restarts[name] = n
+        delay = RESPAWN_BACKOFF_S * 2 ** (n - 1)
+        self.due[name] = time.monotonic() + delay
+        rc = self.procs.children[name].returncode
+        at = f" at t = {sim_s:.3f} s" if sim_s is not None else ""
+        self.say(f"  restart: {name} died ({_death(rc)}){at}; starting it again in {delay:g} s "
+                 f"(restart {n} of at most {RESPAWN_TRIES})")
+        self.timeline.event("died", name, sim_s, exit_code=rc)
+
+    def poll(self, sim_s: Optional[float]) -> None:
+        for name, when in list(self.due.items()):
+            if time.monotonic() >= when:
+                del self.due[name]
+                _start_nodes(self.procs, [self.specs[name]], self.net, restart=True)
+                self.timeline.event("restart", name, sim_s, restart=self.restarts[name])
+                self.say(f"  restart: {name} started again (pid {self.procs.children[name].pid})")
+                _write_run_info(self.out, self.info, self.procs)
+
+    @property
+    def pending(self) -> set[str]:
+        return set(self.due)
+
+
+def _write_run_info(out: Path, info: dict, procs: NodeProcesses) -> None:
+    info["pids"] = {n: p.pid for n, p in procs.children.items()}
+    tmp = out / "run.json.tmp"
+    tmp.write_text(json.dumps(info, indent=1) + "\n")
+    tmp.replace(out / "run.json")
+
+
 WAIT_REPORT_S = 5.0  # simulated time standing still this long: say what the run waits for
 
 
@@ -300,7 +368,8 @@ def _waiting_for(out: Path, sc: Scenario, procs: NodeProcesses, killed) -> str:
     return "; ".join(parts) or "every node is alive and level"
 
 
-def _start_nodes(procs: NodeProcesses, specs: list[NodeSpec], net: Optional[HostNetwork]) -> None:
+def _start_nodes(procs: NodeProcesses, specs: list[NodeSpec], net: Optional[HostNetwork],
+                 restart: bool = False) -> None:
     for spec in specs:
         env = None
         if spec.name == RECORDER and "ROS_DISCOVERY_SERVER" in procs.env:
@@ -308,7 +377,7 @@ def _start_nodes(procs: NodeProcesses, specs: list[NodeSpec], net: Optional[Host
             # finds its topics by scanning the graph, so it must see all of it, as a super client
             # (what ros2cli and rosbag2 need with a discovery server too).
             env = dict(procs.env, ROS_SUPER_CLIENT="TRUE")
-        procs.start(spec, prefix=net.command_prefix(spec.name) if net else (), env=env)
+        procs.start(spec, prefix=net.command_prefix(spec.name) if net else (), env=env, append_log=restart)
 
 
 def launch(sc: Scenario, out: Path, options: RunOptions = RunOptions()) -> LaunchSummary:
@@ -381,26 +450,48 @@ def launch(sc: Scenario, out: Path, options: RunOptions = RunOptions()) -> Launc
             info["discovery_server"] = server
             # On the recorder's host (the first when there is none), beside the launcher's log.
             specs = specs + [events_spec(out)]
-        (out / "run.json").write_text(json.dumps(info, indent=1) + "\n")
+        for journal in (out / "samples").glob("*.journal"):
+            journal.unlink()   # of an earlier run into this directory: nothing to resume from
         _start_nodes(procs, specs, net)
+        _write_run_info(out, info, procs)
         killed = events.killed if events else {}
+        respawn = set(options.respawn) | set(dep.respawn if dep is not None else ())
+        if "all" in respawn:
+            respawn = {s.name for s in specs} - {EVENTS}
+        respawner = _Respawner(respawn, {s.name: s for s in specs}, procs, net, timeline, say, info, out)
+        died: dict[str, Optional[float]] = {}
         last_progress, last_change, last_print, said_waiting = None, time.monotonic(), 0.0, False
         first_moving = None  # (wall, simulated) when simulated time first moved: start-up is over
         tty = sys.stdout.isatty() and not options.quiet
-        while not procs.all_done(but=(RECORDER, EVENTS)):
+        while not procs.all_done(but=(RECORDER, EVENTS)) or respawner.pending - {RECORDER}:
             if interrupted:
                 say("interrupted: stopping every node (each sends its last samples first)")
                 # The recorder keeps recording until the others have left (at most its grace).
                 procs.stop(timeouts=(12.0, 3.0))
                 return LaunchSummary(True, lease.domain_id, time.monotonic() - t0, killed=dict(killed))
-            bad = procs.failed(but=killed)
-            if bad:
+            respawner.poll(last_progress)
+            for name in list(killed):
+                if procs.children[name].poll() is not None and respawner.handles(name) \
+                        and name not in respawner.pending:
+                    del killed[name]   # killed by the deployment, and to be started again
+                    respawner.died(name, last_progress)
+            bad = procs.failed(but=set(killed) | respawner.pending | set(died))
+            if bad and respawner.handles(bad):
+                respawner.died(bad, last_progress)
+            elif bad and options.mode == "realtime" and bad not in (RECORDER, EVENTS):
+                # Real time goes on without it: the others run on and report its edges missing.
+                died[bad] = last_progress
+                print(f"warning: {bad} died ({_death(procs.children[bad].returncode)}) at t = "
+                      f"{last_progress if last_progress is not None else float('nan'):.3f} s; the run goes on "
+                      f"without it", file=sys.stderr, flush=True)
+                timeline.event("died", bad, last_progress, exit_code=procs.children[bad].returncode)
+            elif bad:
                 rc = procs.children[bad].returncode
                 procs.stop()
                 reason = procs.error_line(bad) or _full_disk(out)
-                raise LaunchError(f"node {bad} died (exit code {rc})" + (f": {reason[7:]}" if reason else "")
+                raise LaunchError(f"node {bad} died ({_death(rc)})" + (f": {reason[7:]}" if reason else "")
                                   + f"; last lines of {procs.logs[bad]}:\n{procs.tail(bad)}")
-            progress = _progress(out, sc, but=killed)
+            progress = _progress(out, sc, but=set(killed) | set(died))
             if progress is None:
                 progress = last_progress  # not every agent has written yet: no news, not a change
             if events is not None and events.poll(progress):
@@ -425,13 +516,14 @@ def launch(sc: Scenario, out: Path, options: RunOptions = RunOptions()) -> Launc
                           f"{COMPLETE_EXIT_GRACE_S:g} s; stopping them", file=sys.stderr)
                     procs.stop(stuck)
                 break
-            elif events is not None and events.partitioned:
+            elif (events is not None and events.partitioned) or respawner.pending:
                 last_change = time.monotonic()  # a partition's pause is asked for, not a stall
             elif time.monotonic() - last_change > options.stall_timeout_s:
                 procs.stop()
                 raise LaunchError(f"no progress for {options.stall_timeout_s:g} s; {_waiting_for(out, sc, procs, killed)}; "
                                   f"node logs are in {out / 'logs'}")
-            elif time.monotonic() - last_change > WAIT_REPORT_S and not said_waiting and not options.quiet:
+            elif time.monotonic() - last_change > WAIT_REPORT_S and not said_waiting and not options.quiet \
+                    and not (progress is not None and progress >= sc.duration_s - 1e-9):
                 said_waiting = True
                 print(f"warning: simulated time has not moved for {WAIT_REPORT_S:g} s: "
                       f"{_waiting_for(out, sc, procs, killed)}", file=sys.stderr, flush=True)
@@ -446,12 +538,13 @@ def launch(sc: Scenario, out: Path, options: RunOptions = RunOptions()) -> Launc
                 time.sleep(0.05)
         if tty:
             print()
-        bad = procs.failed(but=killed)
+        bad = procs.failed(but=set(killed) | set(died))
         if bad:
             reason = procs.error_line(bad) or _full_disk(out)
             raise LaunchError(f"node {bad} exited with code {procs.children[bad].returncode}"
                               + (f": {reason[7:]}" if reason else "") + f"; last lines:\n{procs.tail(bad)}")
-        res = LaunchSummary(False, lease.domain_id, wall, killed=dict(killed))
+        res = LaunchSummary(False, lease.domain_id, wall, killed=dict(killed), restarts=dict(respawner.restarts),
+                            died=dict(died))
         if first_moving is not None and wall > first_moving[0]:
             res.startup_s = first_moving[0]
             res.steady_real_time_factor = (sc.duration_s - first_moving[1]) / (wall - first_moving[0])
@@ -565,8 +658,11 @@ def run(sc: Scenario, out: Optional[Path] = None, options: RunOptions = RunOptio
         result.lost = message_shortfall(out)
     if summary.interrupted or options.nodes:
         return result
-    if any(n.startswith("agent_") for n in summary.killed):
+    if any(n.startswith("agent_") for n in [*summary.killed, *summary.died]):
         # A killed agent left no record of its own; the bag holds what it published.
+        if summary.died and not options.quiet:
+            print(f"error: {', '.join(summary.died)} died during the run and was not started again (--respawn "
+                  f"would): no metrics; the bag holds what it published", file=sys.stderr)
         return result
     traj = collect_trajectories(sc, out)
     note = None if options.quiet else (lambda text: print(f"  ({text})", file=sys.stderr))

@@ -62,7 +62,7 @@ def node_specs(sc: Scenario, mode: str, out: Path, record: bool,
         **{"trajectory.offset": list(tr.offset), "trajectory.amplitude": amps or [0.0],
            "trajectory.frequency": freqs or [0.0], "trajectory.phase": phases or [0.0],
            "trajectory.joint": joints or [0]},
-        report_path=str(out / "reports" / "leader.json"))))
+        report_path=str(out / "reports" / "leader.json"), journal_path=str(out / "samples" / "leader.journal"))))
     # The topology manager announces this schedule; every agent checks each announcement against it.
     schedule = dict(sensing_graphs=[format_graph(g) for g in topo.sensing],
                     estimate_graphs=[format_graph(g) for g in topo.estimate], switch_period_s=topo.period_ns / 1e9,

@@ -93,13 +93,18 @@ class NodeProcesses:
         self.children: dict[str, subprocess.Popen] = {}
         self.logs: dict[str, Path] = {}
 
-    def start(self, spec: NodeSpec, prefix: Sequence[str] = (), env: Optional[dict] = None) -> None:
+    def start(self, spec: NodeSpec, prefix: Sequence[str] = (), env: Optional[dict] = None,
+              append_log: bool = False) -> None:
         """Start the node; ``prefix`` runs it elsewhere (``ip netns exec HOST``), ``env``
-        replaces the run's environment for this node."""
+        replaces the run's environment for this node; ``append_log``: a restart, whose log
+        goes on after the earlier process's."""
         params = write_params(spec, self.out)
         log = self.out / "logs" / f"{spec.name}.log"
         self.logs[spec.name] = log
-        with open(log, "w") as fh:
+        with open(log, "a" if append_log else "w") as fh:
+            if append_log:
+                fh.write(f"--- started again by the launcher at {time.strftime('%H:%M:%S')} ---\n")
+                fh.flush()
             cmd = [*prefix, sys.executable, "-m", spec.module, "--ros-args", "-r", f"__node:={spec.name}",
                    "--params-file", str(params)]
             # Own session: a terminal's Ctrl-C reaches the launcher only, which then stops the children in order.

@@ -26,7 +26,7 @@ MAX_PARTITION_S = 600.0
 DISCOVERY_MODES = ("multicast", "server")
 EVENT_KINDS = ("partition", "kill")
 HOST_NAME = re.compile(r"^[a-z][a-z0-9_]{0,15}$")
-TOP_KEYS = {"name", "description", "hosts", "agent_hosts", "discovery", "events", "seed"}
+TOP_KEYS = {"name", "description", "hosts", "agent_hosts", "discovery", "events", "seed", "respawn"}
 HOST_KEYS = {"nodes", "link"}
 LINK_KEYS = {"delay_ms", "jitter_ms", "loss_percent", "rate_mbit"}
 AGENT_HOSTS_KEYS = {"count", "link"}
@@ -104,6 +104,7 @@ class Deployment:
     server_host: Optional[str] = None
     events: tuple[Event, ...] = ()
     seed: int = 0
+    respawn: tuple[str, ...] = ()   # nodes the launcher starts again when they die; ("all",) for all
 
     def host_of(self, node: str) -> Host:
         for h in self.hosts:
@@ -241,8 +242,8 @@ def parse_deployment(data: Any, source: str, nodes: Iterable[str], agent_nodes: 
     for k, ev in enumerate(raw_events):
         where = f"events[{k}]"
         if isinstance(ev, dict) and "restart" in ev:
-            raise _fail(source, f"{where}.restart", "restarting a node is not supported yet: a restarted node cannot "
-                        "resume where it was (README 'Several hosts'); use kill, or partition its host")
+            raise _fail(source, f"{where}.restart", "there is no restart event: kill the node and list it under "
+                        "respawn (the launcher starts it again and it resumes)")
         ev = _mapping(source, ev, where, EVENT_KEYS)
         if "at_s" not in ev:
             raise _fail(source, f"{where}.at_s", "required key is missing")
@@ -269,13 +270,21 @@ def parse_deployment(data: Any, source: str, nodes: Iterable[str], agent_nodes: 
     seed = d.get("seed", 0)
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise _fail(source, "seed", f"must be a non-negative integer, got {seed!r}")
+    respawn = d.get("respawn", [])
+    if respawn == "all":
+        respawn = ["all"]
+    if not isinstance(respawn, list) or not all(isinstance(n, str) for n in respawn):
+        raise _fail(source, "respawn", f"must be 'all' or a list of node names, got {respawn!r}")
+    for n in respawn:
+        if n != "all" and n not in nodes:
+            raise _fail(source, "respawn", f"{n!r} is not a node of this run ({', '.join(nodes)})")
     name = d.get("name", default_name)
     if not isinstance(name, str) or not re.match(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$", name):
         raise _fail(source, "name", f"must be a short name of letters, digits, '_', '.', '-', got {name!r}")
     return Deployment(name=name, source=source,
                       hosts=tuple(Host(h, tuple(ns), links[h]) for h, ns in hosts.items()),
                       discovery=discovery, server_host=server_host,
-                      events=tuple(sorted(events, key=lambda e: e.at_s)), seed=seed)
+                      events=tuple(sorted(events, key=lambda e: e.at_s)), seed=seed, respawn=tuple(respawn))
 
 
 def load_deployment(path: str | Path, nodes: Iterable[str], agent_nodes: Iterable[str],

@@ -12,6 +12,8 @@ starts late because discovery was slow.
 from __future__ import annotations
 
 import json
+import os
+import struct
 import time
 from pathlib import Path
 
@@ -32,6 +34,22 @@ def trajectory_from_parameters(offset, amplitudes, frequencies, phases, joints) 
     for a, w, p, j in zip(amplitudes, frequencies, phases, joints):
         comps[int(j)].append(Sinusoid(a, w, p))
     return SumOfSinusoids(tuple(offset), tuple(tuple(c) for c in comps))
+
+
+class _LastStep:
+    """One int64 in a file, rewritten in place before each sample goes out (the page cache
+    keeps it when the process dies); ``last`` is what an earlier process left, None if none."""
+
+    def __init__(self, path: Path) -> None:
+        try:
+            data = path.read_bytes()
+        except FileNotFoundError:
+            data = b""
+        self.last = struct.unpack("<q", data[:8])[0] if len(data) >= 8 else None
+        self._fd = os.open(path, os.O_WRONLY | os.O_CREAT, 0o644)
+
+    def write(self, k: int) -> None:
+        os.pwrite(self._fd, struct.pack("<q", k), 0)
 
 
 class LeaderNode(Finishable, Node):
@@ -60,6 +78,8 @@ class LeaderNode(Finishable, Node):
                                             "Lockstep: subscribers /clock must have before start", 0, 100000)
         self.start_margin_s = d("start_margin_s", 0.5, "Realtime: delay from the barrier to t = 0 [s]", 0.0, 60.0)
         self.report_path = d("report_path", "", "File to write the final counts to (JSON)")
+        journal = d("journal_path", "", "Lockstep: file holding the last sample index sent; a leader started "
+                    "again finds it there and resumes")
         self.trajectory = trajectory_from_parameters(offset, amps, freqs, phases, joints)
         self.period_ns = round(period_s * 1e9)
         self.period_s = period_s
@@ -72,6 +92,16 @@ class LeaderNode(Finishable, Node):
         self.warn = ThrottledWarning(self.get_logger(), time.monotonic_ns)
         self.agent_progress = {i: -1 for i in self.agent_ids}
         self.next_k = 0
+        self.journal = _LastStep(Path(journal)) if journal and self.mode == "lockstep" else None
+        # A leader started again resumes a window before its last sample: it never ran more
+        # than a window ahead of the slowest agent, so that is where the slowest one can be; the
+        # agents ahead take the samples they already have as repeats (the recorder drops them).
+        # Their progress comes from their writers' histories, each stream taken from where it is.
+        self.resumed_from = self.journal.last if self.journal is not None else None
+        if self.resumed_from is not None:
+            self.next_k = max(0, self.resumed_from - self.window)
+            self.published = {t: self.next_k for t in self.published}
+            self.get_logger().info(f"resuming at sample {self.next_k}: its last sample sent was {self.resumed_from}")
         self.finished = False
         self.exit_code = 0
         self.started = False
@@ -123,6 +153,8 @@ class LeaderNode(Finishable, Node):
         t = k * self.period_s
         t_ns = k * self.period_ns
         tr = self.trajectory
+        if self.journal is not None:
+            self.journal.write(k)
         self.pub.publish(cv.encode_joint_bytes(0, t_ns, tr.position(t), tr.velocity(t), tr.acceleration(t)))
         self.published[cv.LEADER_TOPIC] += 1
         if self.clock_pub is not None:
@@ -137,7 +169,8 @@ class LeaderNode(Finishable, Node):
             return
         # An agent publishes k = 0, 1, 2, ... in order: only the next one is progress, so a stray
         # sample stamped ahead cannot make the leader run past what the agents will accept.
-        if k == self.agent_progress[agent_id] + 1:
+        last = self.agent_progress[agent_id]
+        if k == last + 1 or (last < 0 and self.resumed_from is not None and 0 <= k <= self.resumed_from + 1):
             self.agent_progress[agent_id] = k
         self.pace()
 
@@ -174,7 +207,8 @@ class LeaderNode(Finishable, Node):
         return [p for p in (self.pub, self.clock_pub, self.start_pub) if p is not None]
 
     def on_shutdown(self) -> None:
-        doc = {"node": "leader", "published": self.published, "usage": process_usage()}
+        doc = {"node": "leader", "published": self.published, "usage": process_usage(),
+               "resumed_from_step": self.resumed_from}
         print("published " + json.dumps(doc), flush=True)
         if self.report_path:
             Path(self.report_path).write_text(json.dumps(doc) + "\n")

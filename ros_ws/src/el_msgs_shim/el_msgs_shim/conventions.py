@@ -54,18 +54,20 @@ RECORDER_PROGRESS_TOPIC = "/el/recorder/progress"
 START_FRAME = "wall_clock_epoch"
 
 # Samples: reliable and deep enough that the lockstep run-ahead (LOCKSTEP_WINDOW steps) never
-# overwrites a sample before every subscriber has taken it.
+# overwrites a sample before every subscriber has taken it; transient local, so that a node that
+# restarts (the launcher's --respawn) or a subscription made late gets the samples it missed:
+# the history holds more than the window, the furthest a live writer can be ahead of it.
 LOCKSTEP_WINDOW = 20
 # No genuine lockstep sample is further ahead of a receiver's next step than this (el_agent.inbox).
 LOCKSTEP_HORIZON = LOCKSTEP_WINDOW + 2
 RECORDER_PROGRESS_EVERY = 5  # steps between the recorder's progress reports
 SAMPLE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200, reliability=ReliabilityPolicy.RELIABLE,
-                        durability=DurabilityPolicy.VOLATILE)
+                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
 # Readers of samples keep all: a flood from a stranger on a sample topic then holds its writer
 # back (reliable flow control) instead of pushing genuine samples out of the queue (measured:
 # 5000 junk samples in 1 s deadlocked a run whose readers kept the last 200).
 SAMPLE_READER_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
-                               durability=DurabilityPolicy.VOLATILE)
+                               durability=DurabilityPolicy.TRANSIENT_LOCAL)
 # Topology: a late joiner (ros2 topic echo, a recorder) still learns the graphs in force, and the
 # history holds every update that can be outstanding within the lockstep window (a switch at
 # every period announces up to LOCKSTEP_HORIZON + 1 updates ahead of the slowest agent; the
@@ -78,8 +80,9 @@ TOPOLOGY_READER_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=Rel
 START_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
 # Lockstep: the sample time up to which the recorder has every agent's samples (std_msgs/Header).
-RECORDER_PROGRESS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
-                                   durability=DurabilityPolicy.VOLATILE)
+# Transient local: a leader that restarts learns where the recorder is without waiting for news.
+RECORDER_PROGRESS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                                   durability=DurabilityPolicy.TRANSIENT_LOCAL)
 # The launcher's events (partitions, kills) of a deployed run: a late joiner learns all of them.
 EVENTS_TOPIC = "/el/events"
 EVENTS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE,
@@ -90,8 +93,10 @@ GAINS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=
                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
 # As deep as the samples: the leader runs up to a window ahead of the recorder, and a keep-last-10
 # writer overwrote a /clock message the recorder had not acknowledged yet (measured under a flood).
+# Transient local: a topology manager that restarts while the agents wait for its next change
+# learns the time from the history (no new /clock comes until it announces).
 CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200, reliability=ReliabilityPolicy.RELIABLE,
-                       durability=DurabilityPolicy.VOLATILE)
+                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 

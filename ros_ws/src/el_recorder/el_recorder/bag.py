@@ -10,10 +10,20 @@ Layout of ``DIR/``:
   open chunk; on :meth:`BagWriter.close` the summary, the index and a ``rosbag2`` metadata
   record (``serialized_metadata``, ``ROS_DISTRO``) as rosbag2's MCAP plugin writes them;
 - ``metadata.yaml``: ``rosbag2_bagfile_information`` as ``ros2 bag info`` reads it.
+
+A recorder started again in the same directory (``continue_split``) first completes every file
+an earlier recorder left unfinished (a SIGKILL leaves no summary: it is rewritten in place from
+its complete chunks, its metadata records kept), then writes the next file, ``<name>_1.mcap``
+and so on, like a split bag of rosbag2; metadata.yaml lists every file and states, in
+``custom_data["el.gaps"]`` (JSON), the wall-time interval between one file's last message and the
+next one's first, in which nothing was recorded.
 """
 from __future__ import annotations
 
+import collections
 import errno
+import json
+import re
 import shutil
 import struct
 from dataclasses import dataclass, field
@@ -74,20 +84,76 @@ class _Topic:
 
 
 @dataclass
+class _Part:
+    """A file of the bag written by an earlier recorder."""
+
+    name: str
+    first_ns: Optional[int]
+    last_ns: Optional[int]
+    topics: dict          # topic -> _Topic (count of this file)
+    repaired: Optional[str] = None   # why it had to be completed, if it had to
+
+    @property
+    def message_count(self) -> int:
+        return sum(t.count for t in self.topics.values())
+
+
+class RecentMessages:
+    """Whether a message is one of the last ``depth`` of its topic, byte for byte: a node that
+    restarts sends its last messages once more, and a recorder that restarts gets its writers'
+    histories; neither is a new message. Bounded memory: ``depth`` messages per topic."""
+
+    def __init__(self, depth: int = 256) -> None:
+        self.depth = depth
+        self._by_topic: dict[str, tuple[set, collections.deque]] = {}
+
+    def seen(self, topic: str, data: bytes) -> bool:
+        """True for a repeat; otherwise remembers ``data`` and returns False."""
+        entry = self._by_topic.get(topic)
+        if entry is None:
+            entry = self._by_topic[topic] = (set(), collections.deque())
+        held, order = entry
+        data = bytes(data)
+        if data in held:
+            return True
+        held.add(data)
+        order.append(data)
+        if len(order) > self.depth:
+            held.discard(order.popleft())
+        return False
+
+
+def _part_files(directory: Path, name: str) -> list[Path]:
+    pattern = re.compile(rf"{re.escape(name)}_(\d+)\.mcap")
+    found = [(int(m.group(1)), p) for p in directory.glob(f"{name}_*.mcap") if (m := pattern.fullmatch(p.name))]
+    return [p for _, p in sorted(found)]
+
+
+@dataclass
 class BagWriter:
-    """Writes one bag directory; :meth:`close` makes it complete (summary, index, metadata.yaml)."""
+    """Writes one bag directory; :meth:`close` makes it complete (summary, index, metadata.yaml).
+
+    ``continue_split``: the directory may hold the files of an earlier recorder of this run;
+    complete them and write the next file (see the module's text). ``recent`` (with
+    ``continue_split``) is filled with the last messages of each topic found there.
+    """
 
     directory: Path
     flush_period_ns: int = 500_000_000
     compression: str = "zstd"
     name: str = "bag"
     topics: dict = field(default_factory=dict)
+    continue_split: bool = False
+    recent: Optional[RecentMessages] = None
 
     def __post_init__(self) -> None:
         self.directory = Path(self.directory)
+        self.parts: list[_Part] = []
         try:
             self.directory.mkdir(parents=True, exist_ok=True)
-            self.path = self.directory / f"{self.name}_0.mcap"
+            if self.continue_split:
+                self.parts = [self._complete(p) for p in _part_files(self.directory, self.name)]
+            self.path = self.directory / f"{self.name}_{len(self.parts)}.mcap"
             self._stream = open(self.path, "wb")
         except OSError as exc:
             raise BagError(f"cannot create the bag in {self.directory}: {exc}") from exc
@@ -99,6 +165,59 @@ class BagWriter:
         self._last_flush_ns: Optional[int] = None
         self.closed = False
         self._guard(lambda: self._writer.start(profile="ros2", library="el_recorder"))
+
+    def _complete(self, path: Path) -> _Part:
+        """An earlier file of this bag: its counts and last messages; rewritten complete in
+        place if its recorder died before finishing it."""
+        schemas, channels, messages, metadata, problem = read_readable(path)
+        topics = {}
+        for ch in channels.values():
+            schema = schemas.get(ch.schema_id)
+            if schema is not None:
+                qos = yaml.safe_load(ch.metadata.get("offered_qos_profiles", "[]")) or []
+                topics[ch.id] = _Topic(ch.topic, schema.name, ch.id, qos, ch.metadata.get("topic_type_hash", ""),
+                                       schema.name in STAMPED_TYPES)
+        for m in messages:
+            if m.channel_id in topics:
+                topics[m.channel_id].count += 1
+        if self.recent is not None:
+            # The last messages of each topic, in order: what the writers' histories send again.
+            tail: dict[int, list] = {}
+            for m in reversed(messages):
+                kept = tail.setdefault(m.channel_id, [])
+                if len(kept) < self.recent.depth:
+                    kept.append(m.data)
+            for cid, kept in tail.items():
+                if cid in topics:
+                    for data in reversed(kept):
+                        self.recent.seen(topics[cid].name, data)
+        repaired = None
+        if "rosbag2" not in metadata:
+            repaired = problem or f"{path.name} has no summary (its recorder did not close it)"
+            tmp = self.directory / f".{path.stem}.repair"
+            shutil.rmtree(tmp, ignore_errors=True)
+            out = BagWriter(tmp, compression=self.compression, name=self.name)
+            for name, data in metadata.items():
+                out.add_metadata(name, data)
+            for t in topics.values():
+                out.add_topic(t.name, t.type, t.qos)
+            for m in messages:
+                if m.channel_id in topics:
+                    out.write(topics[m.channel_id].name, m.data, m.log_time)
+            out.close()
+            (tmp / f"{self.name}_0.mcap").replace(path)
+            shutil.rmtree(tmp, ignore_errors=True)
+        times = [m.log_time for m in messages]
+        return _Part(path.name, min(times) if times else None, max(times) if times else None,
+                     {t.name: t for t in topics.values()}, repaired)
+
+    def recorded(self) -> dict[str, int]:
+        """Messages per topic in the whole bag, the earlier files' included."""
+        counts: dict[str, int] = {}
+        for topics in [p.topics for p in self.parts] + [self.topics]:
+            for t in topics.values():
+                counts[t.name] = counts.get(t.name, 0) + t.count
+        return counts
 
     def _guard(self, action):
         try:
@@ -119,6 +238,12 @@ class BagWriter:
         """Register a topic (once); ``offered_qos`` is a list of :func:`qos_dict` profiles."""
         if name in self.topics:
             return
+        for part in self.parts:
+            if name in part.topics:
+                # As the earlier file has it: one topic, one description, in every file of the bag
+                # (a reader of the whole bag, such as rosbags, matches the files' channels by it).
+                offered_qos = part.topics[name].qos
+                break
         if type_name not in self._schemas:
             text = full_definition(type_name)
             # Schema names are 'pkg/msg/Type', as rosbag2 writes them.
@@ -163,26 +288,39 @@ class BagWriter:
 
     def metadata(self) -> dict:
         """``rosbag2_bagfile_information`` of what has been written so far."""
-        start = self._first_ns or 0
-        duration = (self._last_ns - self._first_ns) if self._first_ns is not None else 0
-        rel = self.path.name
+        files = [(p.name, p.first_ns, p.last_ns, p.message_count) for p in self.parts]
+        files.append((self.path.name, self._first_ns, self._last_ns, self.message_count))
+        firsts = [f[1] for f in files if f[1] is not None]
+        lasts = [f[2] for f in files if f[2] is not None]
+        start = min(firsts) if firsts else 0
+        duration = (max(lasts) - start) if firsts else 0
+        merged: dict[str, _Topic] = {}
+        for topics in [p.topics for p in self.parts] + [self.topics]:
+            for t in topics.values():
+                m = merged.setdefault(t.name, _Topic(t.name, t.type, 0, t.qos, t.type_hash, t.stamped))
+                m.count += t.count
+        gaps = [{"after": a[0], "before": b[0], "from_ns": a[2], "to_ns": b[1],
+                 "seconds": (b[1] - a[2]) / 1e9 if a[2] is not None and b[1] is not None else None}
+                for a, b in zip(files, files[1:])]
+        custom = {"el.gaps": json.dumps(gaps)} if gaps else {}
         return {
             "version": ROSBAG2_VERSION,
             "storage_identifier": "mcap",
             "duration": {"nanoseconds": duration},
             "starting_time": {"nanoseconds_since_epoch": start},
-            "message_count": self.message_count,
+            "message_count": sum(f[3] for f in files),
             "topics_with_message_count": [
                 {"topic_metadata": {"name": t.name, "type": t.type, "serialization_format": "cdr",
                                     "offered_qos_profiles": t.qos, "type_description_hash": t.type_hash},
                  "message_count": t.count}
-                for t in self.topics.values()],
+                for t in merged.values()],
             "compression_format": "",
             "compression_mode": "",
-            "relative_file_paths": [rel],
-            "files": [{"path": rel, "starting_time": {"nanoseconds_since_epoch": start},
-                       "duration": {"nanoseconds": duration}, "message_count": self.message_count}],
-            "custom_data": {},
+            "relative_file_paths": [f[0] for f in files],
+            "files": [{"path": f[0], "starting_time": {"nanoseconds_since_epoch": f[1] or 0},
+                       "duration": {"nanoseconds": (f[2] - f[1]) if f[1] is not None else 0}, "message_count": f[3]}
+                      for f in files],
+            "custom_data": custom,
             "ros_distro": ROS_DISTRO,
         }
 

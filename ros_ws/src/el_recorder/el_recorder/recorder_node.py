@@ -6,6 +6,11 @@ recorder publishes on ``/el/recorder/progress`` the sample time up to which ever
 and estimate are in the bag, and the leader paces on it as on the agents, so that a slow disk
 slows the run instead of losing messages.
 
+A recorder started again in the bag directory of a run (the launcher's --respawn) completes the
+file its predecessor left and writes the next one (a split bag, the gap stated in metadata.yaml);
+messages it gets twice (its writers' histories, a node that restarted and sent its last samples
+again) are recorded once.
+
 The recorder ends by itself when every topic it records (but /rosout) has lost all its
 publishers, i.e. the run is over, after a grace period in which it takes what is still queued.
 """
@@ -22,9 +27,13 @@ from std_msgs.msg import Header
 from el_msgs_shim import conventions as cv
 from el_msgs_shim.params import declare
 from el_msgs_shim.runtime import Finishable, process_usage, spin_node
-from el_recorder.bag import BagError, BagWriter, qos_dict
+from el_recorder.bag import BagError, BagWriter, RecentMessages, qos_dict
 
 RECORDER_PROGRESS_TOPIC = cv.RECORDER_PROGRESS_TOPIC
+# Lockstep: the open chunk is written at least every this many steps of progress. Writers keep
+# SAMPLE_QOS.depth samples and the leader runs at most a window (plus the progress cadence) ahead
+# of the recorder, so everything not yet written is in the writers' histories.
+FLUSH_EVERY_STEPS = cv.SAMPLE_QOS.depth - cv.LOCKSTEP_HORIZON - 2 * cv.RECORDER_PROGRESS_EVERY
 # Longer than a node's wait for its acknowledgements (Finishable.finish_after_acks, 5 s).
 STOP_GRACE_S = 8.0
 
@@ -54,11 +63,18 @@ class RecorderNode(Finishable, Node):
         self.period_ns = round(period_s * 1e9)
         self.finished = False
         self.exit_code = 0
+        self.recent = RecentMessages()
+        self.repeats = 0
         try:
-            self.bag = BagWriter(Path(self.bag_dir), round(flush_s * 1e9), self.compression)
-        except BagError as exc:
-            raise SystemExit(f"recorder: {exc}")
-        if scenario:
+            self.bag = BagWriter(Path(self.bag_dir), round(flush_s * 1e9), self.compression, continue_split=True,
+                                 recent=self.recent)
+        except (BagError, OSError) as exc:
+            raise SystemExit(f"error: recorder: {exc}")
+        self.resumed = bool(self.bag.parts)
+        for part in self.bag.parts:
+            print(f"recorder: continuing the bag after {part.name}" +
+                  (f" (completed it: {part.repaired})" if part.repaired else ""), flush=True)
+        if scenario and not self.resumed:
             # The analysis reads only the bag: it carries the scenario it was run from.
             try:
                 text = Path(scenario).read_text()
@@ -70,6 +86,7 @@ class RecorderNode(Finishable, Node):
         self.last_k = {cv.state_topic(i): -1 for i in self.agent_ids}
         self.last_k.update({cv.estimate_topic(i): -1 for i in self.agent_ids})
         self.reported_k = -1
+        self.flushed_k = -1
         self.progress_pub = self.create_publisher(Header, RECORDER_PROGRESS_TOPIC, cv.RECORDER_PROGRESS_QOS)
         self.published = {RECORDER_PROGRESS_TOPIC: 0}
         self.seen_publishers = False
@@ -142,6 +159,9 @@ class RecorderNode(Finishable, Node):
         if self.bag.closed:
             return
         self.last_rx = time.monotonic()
+        if self.recent.seen(topic, data):
+            self.repeats += 1
+            return
         try:
             stamp = self.bag.write(topic, data, time.time_ns())
         except BagError as exc:
@@ -152,12 +172,23 @@ class RecorderNode(Finishable, Node):
                 k = stamp // self.period_ns
                 # Each sample topic carries k = 0, 1, 2, ... in order: only the next one counts,
                 # so a stray sample stamped ahead cannot claim progress the bag does not have.
-                if k == self.last_k[topic] + 1:
+                last = self.last_k[topic]
+                # Started again: each stream is taken from where its writer's history begins.
+                if k == last + 1 or (last < 0 and self.resumed):
                     self.last_k[topic] = k
                     self.report_progress()
 
     def report_progress(self) -> None:
         k = min(self.last_k.values())
+        if k >= self.flushed_k + FLUSH_EVERY_STEPS:
+            # What is not written yet is still in every writer's history: a recorder that dies
+            # now and is started again gets all of it back (a lockstep run waits for it).
+            self.flushed_k = k
+            try:
+                self.bag.flush(time.time_ns())
+            except BagError as exc:
+                self.fail(str(exc))
+                return
         if k >= self.reported_k + self.report_every or (k > self.reported_k and k % self.report_every == 0):
             self.reported_k = k
             self.progress_pub.publish(Header(stamp=cv.ns_to_time(k * self.period_ns), frame_id="recorder"))
@@ -192,9 +223,9 @@ class RecorderNode(Finishable, Node):
             if self.exit_code == 0:
                 print(f"error: recorder: closing the bag failed: {exc}", flush=True)
             self.exit_code = 1
-        counts = {name: t.count for name, t in self.bag.topics.items()}
-        doc = {"node": "recorder", "published": self.published, "recorded": counts, "usage": process_usage(),
-               "bag": str(self.bag.path), "exit_code": self.exit_code}
+        doc = {"node": "recorder", "published": self.published, "recorded": self.bag.recorded(),
+               "repeats_not_recorded": self.repeats, "usage": process_usage(), "bag": str(self.bag.path),
+               "files": [p.name for p in self.bag.parts] + [self.bag.path.name], "exit_code": self.exit_code}
         print("recorded " + json.dumps(doc), flush=True)
         if self.report_path:
             try:

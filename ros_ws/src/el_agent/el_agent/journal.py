@@ -1,0 +1,86 @@
+"""An agent's journal: every sample it publishes, appended to a file before it is sent, so that
+an agent that dies (SIGKILL, a crash) and is started again resumes from its last sample. Free
+of ROS.
+
+Why a file and not the agent's own topics: a transient-local history lives in its writer and
+dies with the process, and the DDS of these wheels has no persistence service. The file is
+written with one ``write`` per sample (88 bytes: k, then q, dq, effort, r_hat, v_hat as float64),
+which the page cache keeps across the death of the process; a record cut short by the death is
+dropped on reading. Live gain changes go to a sibling ``.gains.jsonl``, one JSON object a line.
+"""
+from __future__ import annotations
+
+import json
+import os
+import struct
+from pathlib import Path
+from typing import Optional
+
+from el_agent.follower import AgentSample
+
+_RECORD = struct.Struct("<q10d")
+
+
+class JournalError(ValueError):
+    """A journal that cannot be the agent's own past (not contiguous from step 0, another agent's)."""
+
+
+class SampleJournal:
+    """Append-only samples of agent ``agent_id`` at ``path``; :attr:`past` holds those a
+    previous run of the process left (empty for a first start)."""
+
+    def __init__(self, path: Path, agent_id: int) -> None:
+        self.path = Path(path)
+        self.gains_path = self.path.with_suffix(".gains.jsonl")
+        self.agent_id = agent_id
+        self.past: list[AgentSample] = self._read()
+        self.past_gain_changes: list[dict] = self._read_gains()
+        # The agent sends its resume point once more (it may not have gone out): it is appended
+        # again then. A record cut by the death of the process goes too.
+        self._fd = os.open(self.path, os.O_WRONLY | os.O_CREAT, 0o644)
+        os.ftruncate(self._fd, max(len(self.past) - 1, 0) * _RECORD.size)
+        os.lseek(self._fd, 0, os.SEEK_END)
+
+    def _read(self) -> list[AgentSample]:
+        try:
+            data = self.path.read_bytes()
+        except FileNotFoundError:
+            return []
+        out = []
+        for n in range(len(data) // _RECORD.size):
+            k, *x = _RECORD.unpack_from(data, n * _RECORD.size)
+            # Lockstep journals hold k = 0, 1, 2, ...; a realtime agent that rejoined skips steps.
+            if k < 0 or (out and k <= out[-1].k) or (not out and k != 0):
+                raise JournalError(f"{self.path}: record {n} is step {k}: not this agent's journal of one run")
+            out.append(AgentSample(self.agent_id, k, tuple(x[0:2]), tuple(x[2:4]), tuple(x[4:6]), tuple(x[6:8]),
+                                   tuple(x[8:10])))
+        return out
+
+    def _read_gains(self) -> list[dict]:
+        try:
+            lines = self.gains_path.read_text().splitlines()
+        except FileNotFoundError:
+            return []
+        out = []
+        for line in lines:
+            try:
+                out.append(json.loads(line))
+            except ValueError:
+                break   # the last line, cut by the death of the process
+        return out
+
+    def append(self, s: AgentSample) -> None:
+        os.write(self._fd, _RECORD.pack(s.k, *s.q, *s.dq, *s.effort, *s.r_hat, *s.v_hat))
+
+    def append_gain_change(self, change: dict) -> None:
+        with open(self.gains_path, "a") as fh:
+            fh.write(json.dumps(change) + "\n")
+
+    def resume_point(self) -> Optional[AgentSample]:
+        """The last sample written before, None for a first start."""
+        return self.past[-1] if self.past else None
+
+    def close(self) -> None:
+        if self._fd >= 0:
+            os.close(self._fd)
+            self._fd = -1
