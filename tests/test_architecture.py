@@ -15,7 +15,7 @@ SRC = ROOT / "ros_ws" / "src"
 PACKAGES = sorted(p.name for p in SRC.iterdir() if (p / "package.xml").exists())
 
 # Python modules that are ROS packages themselves keep their name; the others are rosdep keys.
-ROS_MODULES = {"rclpy", "ament_index_python", "sensor_msgs", "std_msgs", "diagnostic_msgs", "rosgraph_msgs",
+ROS_MODULES = {"rclpy", "ament_index_python", "sensor_msgs", "std_msgs", "std_srvs", "diagnostic_msgs", "rosgraph_msgs",
                "visualization_msgs", "geometry_msgs",
                "builtin_interfaces", "rcl_interfaces"}
 PYTHON_KEYS = {"numpy": "python3-numpy", "yaml": "python3-yaml", "networkx": "python3-networkx",

@@ -3,8 +3,11 @@ one deterministic step, arrays to messages. All mathematics is in the ROS-free m
 from __future__ import annotations
 
 import errno
+import hmac
 import json
+import os
 import time
+from dataclasses import replace
 from pathlib import Path
 from typing import Optional
 
@@ -49,18 +52,31 @@ def live_gains_reason(values: dict) -> Optional[str]:
     return None
 
 
-def topology_mismatch(update: cv.TopologyUpdate, expected: dict) -> Optional[str]:
-    """Why ``update`` is not the scenario's segment starting at its time (None if it is)."""
+def topology_mismatch(update: cv.TopologyUpdate, expected: dict, key: Optional[str] = None) -> Optional[str]:
+    """Why ``update`` is not from the run's own topology manager (None if it is).
+
+    With the run's key: its authentication must hold (the manager's operator changes pass, a
+    stranger's update does not). Without one (nodes started by hand): it must be the scenario's
+    segment starting at its time, announced up to at most that segment's end."""
+    if key is not None:
+        if update.auth and hmac.compare_digest(update.auth, cv.topology_auth(replace(update, auth=""), key)):
+            return None
+        return "its authentication does not hold (not sent by this run's topology manager)"
     seg = expected.get(update.from_ns)
     if seg is None:
         return f"no change of the scenario's schedule at t = {update.from_ns / 1e9:g} s"
-    want = (seg.until_ns, seg.sigma, {(e.source, e.target, e.weight) for e in seg.sensing},
+    want = (update.origin == "schedule", seg.sigma, {(e.source, e.target, e.weight) for e in seg.sensing},
             {(e.source, e.target, e.weight) for e in seg.estimate}, seg.sensing_outage, seg.estimate_outage)
-    got = (update.until_ns, update.sigma, set(update.sensing), set(update.estimate), update.sensing_outage,
+    got = (True, update.sigma, set(update.sensing), set(update.estimate), update.sensing_outage,
            update.estimate_outage)
     if got != want:
-        names = ("valid_until_ns", "sigma", "G_A edges", "G_B edges", "G_A outage", "G_B outage")
+        names = ("origin", "sigma", "G_A edges", "G_B edges", "G_A outage", "G_B outage")
         return "; ".join(f"{n} {g!r} instead of {w!r}" for n, g, w in zip(names, got, want) if g != w)[:300]
+    # Announced a horizon at a time: until may come before the segment's end, never after it.
+    if seg.until_ns >= 0 and not update.from_ns < update.until_ns <= seg.until_ns:
+        return f"valid_until_ns {update.until_ns} is outside ({update.from_ns}, {seg.until_ns}]"
+    if seg.until_ns < 0 and not (update.until_ns < 0 or update.until_ns > update.from_ns):
+        return f"valid_until_ns {update.until_ns} is not after {update.from_ns}"
     return None
 
 
@@ -107,6 +123,7 @@ class AgentNode(Finishable, Node):
             declare_ranged(self, "switch_start_s", 0.0, "switching.start_s"),
             d("outages", [""], "'estimate|sensing start_s end_s' per outage"))
         self.expected_topology = {g.from_ns: g for g in segments(schedule, round(self.duration_s * 1e9))}
+        self.run_key = os.environ.get(cv.RUN_KEY_ENV) or None
         self.expected_state_subscribers = d("expected_state_subscribers", 0,
                                             "Subscribers the state topic must have before the agent starts", 0, 100000)
         self.expected_estimate_subscribers = d("expected_estimate_subscribers", 0,
@@ -361,7 +378,7 @@ class AgentNode(Finishable, Node):
         except cv.MessageError as exc:
             self.drop("malformed", f"on {cv.TOPOLOGY_TOPIC}: {exc}")
             return
-        why = topology_mismatch(update, self.expected_topology)
+        why = topology_mismatch(update, self.expected_topology, self.run_key)
         if why is not None:
             self.forged_topologies += 1
             self.drop("forged", f"on {cv.TOPOLOGY_TOPIC}: not the scenario's topology: {why}")

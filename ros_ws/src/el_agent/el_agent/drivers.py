@@ -13,7 +13,7 @@ from typing import Callable, Optional
 
 from el_agent.controller import ControllerGains
 from el_agent.follower import AgentSample, FollowerCore, gather_held_inputs
-from el_agent.inbox import Inbox, Topology
+from el_agent.inbox import Inbox, Topology, merge_topology
 from el_agent.observer import ObserverGains
 
 Emit = Callable[[AgentSample], None]
@@ -175,8 +175,7 @@ class RealtimeDriver(StepDriver):
         s.estimate_k, s.r_hat, s.v_hat = k, r_hat, v_hat
 
     def on_topology(self, topo: Topology) -> None:
-        kept = [t for t in self.topologies if t.from_ns != topo.from_ns] + [topo]
-        self.topologies = sorted(kept, key=lambda t: t.from_ns)[-4:]
+        self.topologies = merge_topology(self.topologies, topo)[-4:]
 
     def set_epoch(self, epoch_ns: int) -> None:
         if self.epoch_ns <= 0:

@@ -29,6 +29,21 @@ class Topology:
         return self.from_ns <= t_ns and (self.until_ns < 0 or t_ns < self.until_ns)
 
 
+def _reaches(t: Topology) -> float:
+    return float("inf") if t.until_ns < 0 else t.until_ns
+
+
+def merge_topology(held: list, topo: Topology) -> list:
+    """``held`` (sorted by from_ns) with ``topo`` added: one topology per from_ns, the one that
+    reaches further (the manager announces a segment a horizon at a time, and a repeat of an
+    earlier announcement never takes back what a later one gave)."""
+    same = next((t for t in held if t.from_ns == topo.from_ns), None)
+    if same is not None and _reaches(same) >= _reaches(topo) and (same.sensing, same.estimate) == \
+            (topo.sensing, topo.estimate):
+        return held
+    return sorted([t for t in held if t.from_ns != topo.from_ns] + [topo], key=lambda t: t.from_ns)
+
+
 class RejectedSample(ValueError):
     """A sample that must not be used: a repeat of one already held, or outside the window."""
 
@@ -131,8 +146,7 @@ class Inbox:
             slot.r_hat, slot.v_hat = q0, dq0
 
     def add_topology(self, topo: Topology) -> None:
-        self._topologies = [t for t in self._topologies if t.from_ns != topo.from_ns] + [topo]
-        self._topologies.sort(key=lambda t: t.from_ns)
+        self._topologies = merge_topology(self._topologies, topo)
 
     def topology_at(self, t_ns: int) -> Optional[Topology]:
         for topo in reversed(self._topologies):

@@ -15,7 +15,7 @@ from matplotlib.animation import FFMpegWriter, FuncAnimation, PillowWriter  # no
 
 from el_agent.dynamics import arm_points  # noqa: E402
 
-from el_analysis.recording import event_spans  # noqa: E402
+from el_analysis.recording import event_spans, outage_spans, topology_segments  # noqa: E402
 from el_experiment.metrics import (CLAIM3_WINDOW_S, CLAIM4_SETTLE_FRACTION, outage_window,  # noqa: E402
                                    stacked_errors, summary)
 
@@ -26,14 +26,22 @@ def agent_colour(index: int):
     return plt.get_cmap("tab10")(index % 10)
 
 
-def _shade(ax, sc, events=(), gain_changes=()) -> None:
-    """The scheduled G_B outage, what the launcher did: partitions (hatched; a line in lockstep,
-    where simulated time stood still while the host was cut off) and kills (a red line), and the
-    agents' live gain changes (a dash-dotted line in the agent's colour)."""
-    ow = outage_window(sc)
-    if ow and ow[0] < sc.duration_s:
-        # A run cut before the outage has none to shade (an inverted span would cover its end).
-        ax.axvspan(ow[0], min(ow[1], sc.duration_s), color="0.85", zorder=0, label="G_B outage")
+def _shade(ax, sc, events=(), gain_changes=(), outages=None) -> None:
+    """The G_B and G_A outages (as /el/topology announced them, ``outages``: the scheduled ones and
+    an operator's alike; without a record, the scenario's G_B outage), what the launcher did:
+    partitions (hatched; a line in lockstep, where simulated time stood still while the host was
+    cut off) and kills (a red line), and the agents' live gain changes (a dash-dotted line in the
+    agent's colour)."""
+    if outages is None:
+        ow = outage_window(sc)
+        outages = [("estimate", ow[0], ow[1], "schedule")] if ow else []
+    for family, t0, t1, origin in outages:
+        if t0 < sc.duration_s:
+            # A run cut before the outage has none to shade (an inverted span would cover its end).
+            name = ("G_B" if family == "estimate" else "G_A") + " outage" + (" (operator)" if origin == "operator"
+                                                                             else "")
+            ax.axvspan(t0, min(t1, sc.duration_s), color="0.85" if family == "estimate" else "#f3dcc4", zorder=0,
+                       label=name)
     for kind, target, t0, t1 in event_spans(list(events), sc.duration_s):
         if kind == "partition":
             if t1 - t0 > sc.period_s:
@@ -50,6 +58,13 @@ def _shade(ax, sc, events=(), gain_changes=()) -> None:
                    label=f"agent {c['agent']}: {what}")
 
 
+def _outages(rec) -> Optional[list]:
+    """Every outage of the bag's topology record, None for a bag without one."""
+    if not rec.topology:
+        return None
+    return [(f, *span) for f in ("estimate", "sensing") for span in outage_spans(rec, f)]
+
+
 def _save(fig, out: Path, name: str) -> str:
     fig.tight_layout()
     fig.savefig(out / name, dpi=DPI)
@@ -61,7 +76,7 @@ def _joint_figure(rec, out: Path, name: str, attr: str, lead_attr: str, unit: st
     sc, tr = rec.scenario, rec.traj
     fig, axes = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
     for j, ax in enumerate(axes):
-        _shade(ax, sc, rec.events, rec.gain_changes)
+        _shade(ax, sc, rec.events, rec.gain_changes, _outages(rec))
         for c, a in enumerate(sc.agents):
             ax.plot(tr.t, getattr(tr, attr)[:, c, j], color=agent_colour(c), lw=0.9, label=f"agent {a.agent_id}")
         ax.plot(tr.t, getattr(tr, lead_attr)[:, j], color="k", lw=1.4, ls="--", label="leader")
@@ -75,7 +90,7 @@ def _joint_figure(rec, out: Path, name: str, attr: str, lead_attr: str, unit: st
 def errors_figure(rec, out: Path) -> str:
     sc, tr = rec.scenario, rec.traj
     fig, ax = plt.subplots(figsize=(9, 4.5))
-    _shade(ax, sc, rec.events, rec.gain_changes)
+    _shade(ax, sc, rec.events, rec.gain_changes, _outages(rec))
     for c, a in enumerate(sc.agents):
         ax.semilogy(tr.t, np.linalg.norm(tr.q[:, c] - tr.q0, axis=1) + 1e-12, color=agent_colour(c), lw=0.9,
                     label=f"agent {a.agent_id}")
@@ -92,7 +107,7 @@ def observers_figure(rec, out: Path) -> str:
     fig, axes = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
     for ax, (attr, lead, label) in zip(axes, (("r_hat", "q0", "||r_hat_i - q0|| [rad]"),
                                               ("v_hat", "dq0", "||v_hat_i - dq0|| [rad/s]"))):
-        _shade(ax, sc, rec.events, rec.gain_changes)
+        _shade(ax, sc, rec.events, rec.gain_changes, _outages(rec))
         for c, a in enumerate(sc.agents):
             ax.semilogy(tr.t, np.linalg.norm(getattr(tr, attr)[:, c] - getattr(tr, lead), axis=1) + 1e-12,
                         color=agent_colour(c), lw=0.9, label=f"agent {a.agent_id}")
@@ -107,7 +122,7 @@ def switching_figure(rec, out: Path) -> str:
     sc = rec.scenario
     fig, ax = plt.subplots(figsize=(9, 2.8))
     xs, ys = [], []
-    for u in rec.topology:
+    for u in topology_segments(rec.topology):
         end = min(u.until_s, sc.duration_s)
         xs += [u.from_s, end]
         ys += [u.sigma, u.sigma]
@@ -129,7 +144,7 @@ def switching_figure(rec, out: Path) -> str:
 
 def baseline_figure(rec, base, out: Path) -> str:
     fig, ax = plt.subplots(figsize=(9, 4.5))
-    _shade(ax, rec.scenario, rec.events, rec.gain_changes)
+    _shade(ax, rec.scenario, rec.events, rec.gain_changes, _outages(rec))
     for r, colour in ((base, "tab:gray"), (rec, "tab:blue")):
         ax.semilogy(r.traj.t, stacked_errors(r.traj)["err_q"] + 1e-12, color=colour, lw=1.1,
                     label=f"{r.scenario.name}: mu = {r.scenario.controller.mu:g}"
@@ -153,7 +168,7 @@ def claims_side_by_side_figure(rec, base, out: Path) -> str:
         valid = r.traj.t < sc.duration_s - 1e-9
         t, err = r.traj.t[valid], stacked_errors(r.traj)["err_q"][valid]
         s = summary(r.traj, sc)
-        _shade(ax, sc, rec.events, rec.gain_changes)
+        _shade(ax, sc, rec.events, rec.gain_changes, _outages(rec))
         ax.semilogy(t, err + 1e-12, color=colour, lw=1.0, label="stacked ||q - q0||")
         ow = outage_window(sc)
         if ow and np.isfinite(s["err_q_outage_max"]):
@@ -225,7 +240,7 @@ def arms_animation(rec, out: Path) -> list[str]:
     if bucket > 1 and cut:
         t_ok, e_ok = t_ok[:cut:bucket], e_ok[:cut].reshape(-1, bucket).max(axis=1)
     ax_err.semilogy(t_ok, e_ok + 1e-12, color="k", lw=0.8)
-    _shade(ax_err, sc, rec.events, rec.gain_changes)
+    _shade(ax_err, sc, rec.events, rec.gain_changes, _outages(rec))
     ax_err.set_xlim(0.0, sc.duration_s)
     ax_err.set_xlabel("t [s]")
     ax_err.set_title("stacked ||q - q0|| [rad]")
@@ -262,7 +277,7 @@ def pace_figure(rec, out: Path) -> Optional[str]:
         return None
     fig, ax = plt.subplots(figsize=(10, 3.2))
     ax.step([r[0] for r in rows], [r[1] for r in rows], where="mid", color="k", lw=1)
-    _shade(ax, rec.scenario, rec.events, rec.gain_changes)
+    _shade(ax, rec.scenario, rec.events, rec.gain_changes, _outages(rec))
     ax.axhline(1.0, color="0.5", ls=":", lw=1, label="real time")
     ax.set_yscale("log")
     ax.set_xlim(0, rec.scenario.duration_s)

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import json
 import re
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Optional
 
@@ -42,6 +42,35 @@ class TopologyRecord:
     estimate: tuple
     sensing_outage: bool
     estimate_outage: bool
+    origin: str = "schedule"
+
+
+def topology_segments(updates: list) -> list:
+    """The edges in force, one record per interval: the manager announces a segment a horizon at
+    a time (several updates with one from_s, the last reaching furthest) and an update may be cut
+    short by the next one (an operator's request)."""
+    by_from: dict = {}
+    for u in updates:
+        held = by_from.get(u.from_s)
+        if held is None or u.until_s > held.until_s:
+            by_from[u.from_s] = u
+    ordered = [by_from[f] for f in sorted(by_from)]
+    return [replace(u, until_s=min(u.until_s, nxt.from_s)) for u, nxt in zip(ordered, ordered[1:])] + ordered[-1:]
+
+
+def outage_spans(rec, family: str = "estimate") -> list:
+    """(from_s, until_s, origin) of every outage of G_B (or G_A) the bag's /el/topology shows,
+    touching spans of one origin joined."""
+    spans: list = []
+    for u in topology_segments(rec.topology):
+        if not (u.estimate_outage if family == "estimate" else u.sensing_outage):
+            continue
+        end = min(u.until_s, rec.scenario.duration_s)
+        if spans and abs(spans[-1][1] - u.from_s) < 1e-12 and spans[-1][2] == u.origin:
+            spans[-1] = (spans[-1][0], end, u.origin)
+        else:
+            spans.append((u.from_s, end, u.origin))
+    return spans
 
 
 @dataclass
@@ -354,4 +383,5 @@ def _topology(msg) -> TopologyRecord:
     until = int(sched["valid_until_ns"])
     return TopologyRecord(msg.header.stamp.sec + msg.header.stamp.nanosec / 1e9,
                           until / 1e9 if until >= 0 else float("inf"), int(sched["sigma"]), edges("G_A"),
-                          edges("G_B"), by["G_A"].message == "outage", by["G_B"].message == "outage")
+                          edges("G_B"), by["G_A"].message == "outage", by["G_B"].message == "outage",
+                          sched.get("origin", "schedule"))

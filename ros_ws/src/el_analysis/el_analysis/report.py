@@ -14,7 +14,8 @@ from typing import Optional
 
 import numpy as np
 
-from el_analysis.recording import AnalysisError, Recording, read_recording, recorded_scenario_name
+from el_analysis.recording import (AnalysisError, Recording, read_recording, recorded_scenario_name,
+                                   topology_segments)
 from el_experiment.metrics import (CLAIM3_WINDOW_S, dumps, metrics, observer_converged_since, observer_tolerances,
                                    outage_window, summary)
 from el_experiment.scenario import load_scenario
@@ -127,6 +128,9 @@ def analyse(run_dir: Path, expect_scenario: Optional[str] = None, figures: bool 
     doc["truncated"] = rec.truncated
     doc["events"] = rec.events
     doc["gain_changes"] = rec.gain_changes
+    doc["operator_topology"] = [dict(from_s=u.from_s, until_s=u.until_s, sigma=u.sigma, sensing_outage=u.sensing_outage,
+                                     estimate_outage=u.estimate_outage)
+                                for u in topology_segments(rec.topology) if u.origin == "operator"]
     doc["network"] = rec.network
     doc["baseline_run"] = str(base_rec.run_dir) if base_rec else None
     doc["wall_time_s"] = rec.wall_s
@@ -223,6 +227,15 @@ def _markdown(rec: Recording, doc: dict, figs: list) -> str:
         lines += [f"| agent_{c['agent']} | {_fmt(c['t_s'])} | {c['k']} | {', '.join(c['changed'])} | {_fmt(c['mu'])} | "
                   f"{_fmt(c['eta'])} | {_fmt(c['beta'])} | {_fmt(c['epsilon'])} | {_fmt(c['omega1'])} | "
                   f"{_fmt(c['omega2'])} |" for c in rec.gain_changes]
+    if doc.get("operator_topology"):
+        lines += ["", "## Operator's topology changes", "",
+                  "Asked of the topology manager while the run went (its services, `scripts/el ctl RUN topology "
+                  "...`); announced on /el/topology with origin `operator` from the first step not announced yet, "
+                  "and shaded in the figures like the schedule's outages. `scripts/el run ... --replay-requests "
+                  "RUN_DIR` repeats them.", "", "| from t [s] | until t [s] | sigma | G_A | G_B |", "|---|---|---|---|---|"]
+        lines += [f"| {_fmt(u['from_s'])} | {_fmt(min(u['until_s'], rec.scenario.duration_s))} | {u['sigma']} | "
+                  f"{'outage' if u['sensing_outage'] else 'G_A,' + str(u['sigma'])} | "
+                  f"{'outage' if u['estimate_outage'] else 'G_B,' + str(u['sigma'])} |" for u in doc["operator_topology"]]
     lines += ["", "## Messages per topic", "", "| topic | messages |", "|---|---|"]
     lines += [f"| `{t}` | {n} |" for t, n in doc["messages"].items()]
     lines += ["", "## Problems found in the recording", ""]

@@ -22,7 +22,7 @@ from el_analysis.recording import AnalysisError
 from el_analysis.report import analyse, compare
 from el_bringup import bench, demo
 from el_bringup.console import print_claims, print_run
-from el_bringup.launcher import MODES, LaunchError, RunOptions, run
+from el_bringup.launcher import MODES, LaunchError, RunOptions, recorded_requests, run
 from el_bringup.ctl import CtlError, ctl_command, run_info
 from el_bringup.hosts import unavailable_reason
 from el_bringup.netsweep import netsweep
@@ -264,8 +264,12 @@ def cmd_ctl(project: Project, args) -> int:
     except CtlError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    words = list(args.words)
+    if args.what == "param" and (not words or words[0] not in ("get", "set", "list", "describe")):
+        print("error: ctl param: expected get|set|list|describe NODE [NAME [VALUE]]", file=sys.stderr)
+        return 2
     # Its own process: a DDS participant in the run's domain (and host), not in this one.
-    return subprocess.run([*cmd, args.verb, args.node, *args.rest], env=env).returncode
+    return subprocess.run([*cmd, *(["topology"] if args.what == "topology" else []), *words], env=env).returncode
 
 
 def cmd_bench(project: Project, args) -> int:
@@ -304,11 +308,13 @@ def cmd_run(project: Project, args) -> int:
         print("error: --deploy and --hosts: give one of them", file=sys.stderr)
         return 2
     dep = load_run_deployment(project, sc, args.deploy, args.hosts, not args.no_record)
-    options = RunOptions(mode=args.mode, domain_id=args.domain_id,
-                         nodes=tuple(args.nodes.split(",")) if args.nodes else None, network=args.network,
-                         record=not args.no_record, stall_timeout_s=args.stall_timeout, deployment=dep,
-                         respawn=_respawn_nodes(sc, args.respawn, not args.no_record))
     try:
+        requests = recorded_requests(Path(args.replay_requests)) if args.replay_requests else ()
+        options = RunOptions(mode=args.mode, domain_id=args.domain_id,
+                             nodes=tuple(args.nodes.split(",")) if args.nodes else None, network=args.network,
+                             record=not args.no_record, stall_timeout_s=args.stall_timeout, deployment=dep,
+                             respawn=_respawn_nodes(sc, args.respawn, not args.no_record),
+                             topology_requests=requests)
         result = run(sc, Path(args.out) if args.out else None, options)
     except LaunchError as exc:
         print(f"error: {exc}", file=sys.stderr)
@@ -386,14 +392,16 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--respawn", nargs="?", const="all", metavar="NODES",
                    help="start a node that dies again (at most 3 times, with a back-off); it resumes where it was. "
                    "Alone: every node; or a comma-separated list")
+    s.add_argument("--replay-requests", metavar="RUN_DIR", help="the operator's topology requests of an earlier "
+                   "run, at the steps they took effect there (a lockstep run then repeats it exactly)")
     s.set_defaults(func=cmd_run)
     s = sub.add_parser("ctl", help="live control of a running run: 'param get|set|list|describe NODE ...' (what "
-                       "ros2 param does, for a user without ros2cli)")
+                       "ros2 param does, for a user without ros2cli); 'topology outage sensing|estimate on|off', "
+                       "'topology hold on|off', 'topology switch J' (the topology manager's services)")
     s.add_argument("run_dir")
-    s.add_argument("what", choices=("param",))
-    s.add_argument("verb", choices=("get", "set", "list", "describe"))
-    s.add_argument("node")
-    s.add_argument("rest", nargs="*", help="NAME for get and describe, NAME VALUE for set")
+    s.add_argument("what", choices=("param", "topology"))
+    s.add_argument("words", nargs="+", help="param: VERB NODE [NAME [VALUE]]; topology: outage F on|off, hold "
+                   "on|off, switch J")
     s.set_defaults(func=cmd_ctl)
     s = sub.add_parser("netsweep", help="realtime runs over a grid of link delay and loss, every agent on its own "
                        "host, against the single-host run (table and figures)")

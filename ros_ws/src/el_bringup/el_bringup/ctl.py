@@ -1,7 +1,9 @@
 """``scripts/el ctl RUN_DIR param ...``: the ``ros2 param`` verbs for a running run, for users
 without ros2cli. Talks to the nodes through their standard parameter services
 (rcl_interfaces/srv/GetParameters, SetParameters, ListParameters, DescribeParameters), exactly as
-``ros2 param`` does.
+``ros2 param`` does. ``scripts/el ctl RUN_DIR topology ...`` calls the topology manager's
+services (std_srvs), as ``ros2 service call`` does: ``outage sensing|estimate on|off``,
+``hold on|off``, ``switch J``.
 
 Run by the command line as its own process, in the run's domain, with the run's Fast DDS profile
 and, for a deployed run, inside a host's network namespace (:func:`ctl_command` builds that
@@ -18,11 +20,12 @@ import rclpy
 import yaml
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import DescribeParameters, GetParameters, ListParameters, SetParameters
+from std_srvs.srv import SetBool, Trigger
 
 from el_bringup.processes import ros_env
 
-SERVICE_WAIT_S = 10.0
-CALL_WAIT_S = 10.0
+SERVICE_WAIT_S = 30.0  # a run keeps both cores busy: discovery of a new participant takes seconds
+CALL_WAIT_S = 30.0
 TYPE_NAMES = {ParameterType.PARAMETER_BOOL: "bool", ParameterType.PARAMETER_INTEGER: "integer",
               ParameterType.PARAMETER_DOUBLE: "double", ParameterType.PARAMETER_STRING: "string",
               ParameterType.PARAMETER_BYTE_ARRAY: "byte array", ParameterType.PARAMETER_BOOL_ARRAY: "bool array",
@@ -116,10 +119,13 @@ class Ctl:
         rclpy.try_shutdown()
 
     def call(self, target: str, srv, service: str, request):
+        """The answer of ``target``'s service; with ``request`` None, only wait for the service."""
         name = f"/{target.lstrip('/')}/{service}"
         client = self.node.create_client(srv, name)
         if not client.wait_for_service(timeout_sec=SERVICE_WAIT_S):
             raise CtlError(f"no node {target} answers on {name} within {SERVICE_WAIT_S:g} s (is the run still going?)")
+        if request is None:
+            return None
         future = client.call_async(request)
         rclpy.spin_until_future_complete(self.node, future, timeout_sec=CALL_WAIT_S)
         if future.result() is None:
@@ -158,9 +164,62 @@ class Ctl:
         return out
 
 
+TOPOLOGY_MANAGER = "topology_manager"
+TOPOLOGY_USAGE = "topology outage sensing|estimate on|off, topology hold on|off or topology switch J"
+
+
+def topology_request(words: list[str]) -> tuple[type, str, object]:
+    """(service type, service name, request) of ``outage F on|off``, ``hold on|off``, ``switch J``."""
+    on = {"on": True, "off": False}
+    if len(words) == 3 and words[0] == "outage" and words[1] in ("sensing", "estimate") and words[2] in on:
+        return SetBool, f"outage_{words[1]}", SetBool.Request(data=on[words[2]])
+    if len(words) == 2 and words[0] == "hold" and words[1] in on:
+        return SetBool, "hold", SetBool.Request(data=on[words[1]])
+    if len(words) == 2 and words[0] == "switch" and words[1].isdigit():
+        return Trigger, f"switch_to_{int(words[1])}", Trigger.Request()
+    raise CtlError(f"{' '.join(words)!r}: expected {TOPOLOGY_USAGE}")
+
+
+def topology_call(ctl: "Ctl", words: list[str]) -> str:
+    """Carry out one topology request; returns the manager's answer, raises :class:`CtlError`
+    with its reason when it refuses."""
+    srv, service, request = topology_request(words)
+    if srv is Trigger:
+        # A graph the scenario does not have has no service: say so, not "no answer".
+        ctl.call(TOPOLOGY_MANAGER, SetBool, "hold", None)
+        offered = sorted(n for n, _ in ctl.node.get_service_names_and_types()
+                         if n.startswith(f"/{TOPOLOGY_MANAGER}/switch_to_"))
+        if f"/{TOPOLOGY_MANAGER}/{service}" not in offered:
+            raise CtlError(f"{TOPOLOGY_MANAGER} refused switch {words[1]}: graph {words[1]} does not exist (it offers "
+                           f"{', '.join(n.rsplit('/', 1)[1] for n in offered)})")
+    res = ctl.call(TOPOLOGY_MANAGER, srv, service, request)
+    if not res.success:
+        raise CtlError(f"{TOPOLOGY_MANAGER} {res.message}")
+    return res.message
+
+
+def topology(words: list[str]) -> int:
+    try:
+        topology_request(words)
+    except CtlError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    ctl = Ctl()
+    try:
+        print(f"{TOPOLOGY_MANAGER}: {topology_call(ctl, words)}")
+    except CtlError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+    finally:
+        ctl.close()
+    return 0
+
+
 def main(argv: Optional[list[str]] = None) -> int:
     """``python -m el_bringup.ctl VERB NODE [NAME [VALUE]]`` with VERB get, set, list, describe."""
     args = list(sys.argv[1:] if argv is None else argv)
+    if args and args[0] == "topology":
+        return topology(args[1:])
     if not args or args[0] not in ("get", "set", "list", "describe") or len(args) < 2:
         print("error: el_bringup.ctl: VERB NODE [NAME [VALUE]] with VERB get, set, list or describe", file=sys.stderr)
         return 2

@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import secrets
 import shutil
 import signal
 import sys
@@ -31,7 +32,7 @@ from el_experiment.metrics import metrics, write_metrics
 from el_experiment.reference import baseline_summary
 from el_experiment.samples import Trajectories
 from el_experiment.scenario import Scenario
-from el_msgs_shim.conventions import ARM_MARKERS_PER_S
+from el_msgs_shim.conventions import ARM_MARKERS_PER_S, RUN_KEY_ENV
 
 MODES = ("lockstep", "realtime")
 COMPLETE_EXIT_GRACE_S = 15.0  # a node still running this long after the last step is stopped, and named
@@ -76,6 +77,9 @@ class RunOptions:
         RESPAWN_TRIES times each with a doubling back-off; a restarted node resumes where it was
         (its journal in DIR/samples, its neighbours' histories). A deployment's own ``respawn``
         is added to these.
+    topology_requests
+        Operator requests for the topology manager to replay, as an earlier run recorded them
+        (``requests`` in its DIR/reports/topology_manager.json, :func:`recorded_requests`).
     """
 
     mode: str = "lockstep"
@@ -90,6 +94,7 @@ class RunOptions:
     deployment: Optional[Deployment] = None
     skeleton: bool = False
     respawn: tuple[str, ...] = ()
+    topology_requests: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -399,7 +404,8 @@ def launch(sc: Scenario, out: Path, options: RunOptions = RunOptions()) -> Launc
         (out / sub).mkdir(parents=True, exist_ok=True)
     if options.record:
         _check_writable(out / "bag")
-    specs = node_specs(sc, options.mode, out, options.record, options.arm_markers_per_s, options.skeleton)
+    specs = node_specs(sc, options.mode, out, options.record, options.arm_markers_per_s, options.skeleton,
+                       options.topology_requests)
     if options.nodes:
         if dep is not None:
             raise LaunchError("--nodes cannot go with a deployment: the deployment places every node")
@@ -412,6 +418,9 @@ def launch(sc: Scenario, out: Path, options: RunOptions = RunOptions()) -> Launc
     lease = DomainLease(options.domain_id)
     say: Callable[..., None] = (lambda *a: None) if options.quiet else (lambda *a: print(*a, flush=True))
     env = ros_env(lease.domain_id, profile)
+    # Authenticates the topology manager's updates to the agents (never written to disk: a
+    # stranger on the domain cannot learn it).
+    env[RUN_KEY_ENV] = secrets.token_hex(16)
     procs = NodeProcesses(out, env)
     where = f" on {len(dep.hosts)} hosts ({dep.name})" if dep else ""
     say(f"{sc.name}: {options.mode} run of {sc.duration_s:g} s on ROS_DOMAIN_ID={lease.domain_id} "
@@ -561,6 +570,16 @@ def launch(sc: Scenario, out: Path, options: RunOptions = RunOptions()) -> Launc
         signal.signal(signal.SIGINT, old_int)
         signal.signal(signal.SIGTERM, old_term)
         lease.release()
+
+
+def recorded_requests(run_dir: Path) -> tuple[str, ...]:
+    """The operator requests an earlier run's topology manager took, to replay them."""
+    path = Path(run_dir) / "reports" / "topology_manager.json"
+    try:
+        doc = json.loads(path.read_text())
+        return tuple(str(r["request"]) for r in doc.get("requests", []))
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise LaunchError(f"{path}: cannot read the requests of that run ({exc})") from exc
 
 
 def _write_network(out: Path, dep: Deployment, net: HostNetwork, timeline: _Timeline) -> dict:

@@ -34,7 +34,8 @@ def events_spec(out: Path) -> NodeSpec:
 
 
 def node_specs(sc: Scenario, mode: str, out: Path, record: bool,
-               arm_markers_per_s: float = ARM_MARKERS_PER_S, skeleton: bool = False) -> list[NodeSpec]:
+               arm_markers_per_s: float = ARM_MARKERS_PER_S, skeleton: bool = False,
+               topology_requests: tuple[str, ...] = ()) -> list[NodeSpec]:
     """Every node of the run with its parameters, the recorder first when ``record``."""
     topo = sc.topology
     ids = sc.agent_ids
@@ -69,7 +70,8 @@ def node_specs(sc: Scenario, mode: str, out: Path, record: bool,
                     switch_order=list(topo.order), switch_start_s=topo.start_ns / 1e9,
                     outages=[f"{o.family} {o.start_ns / 1e9!r} {o.end_ns / 1e9!r}" for o in topo.outages] or [""])
     specs.append(NodeSpec("topology_manager", "el_topology.topology_node", dict(
-        common, n_followers=len(ids), **schedule,
+        common, n_followers=len(ids), **schedule, communication_period_s=sc.period_s, window=LOCKSTEP_WINDOW,
+        requests=list(topology_requests) or [""], journal_path=str(out / "samples" / "topology_manager.journal"),
         expected_subscribers=len(ids) + extra, report_path=str(out / "reports" / "topology_manager.json"))))
     # Arms side by side in the world frame, each in a cell twice its neighbours' largest reach.
     spacing = 2.2 * max(a.arm.l1 + a.arm.l2 for a in sc.agents)

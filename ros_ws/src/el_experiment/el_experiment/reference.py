@@ -15,6 +15,7 @@ from el_agent.observer import ObserverGains
 from el_experiment.metrics import from_strict, metrics, summary, write_metrics
 from el_experiment.samples import Trajectories
 from el_experiment.scenario import Scenario, load_scenario
+from el_topology.announcer import OperatedSchedule, Request
 
 
 def make_follower(scenario: Scenario, agent_id: int) -> FollowerCore:
@@ -36,10 +37,12 @@ class GainChange:
 
 
 def run_reference(scenario: Scenario, progress: Optional[Callable[[int, int], None]] = None,
-                  gain_changes: Sequence[GainChange] = ()) -> Trajectories:
+                  gain_changes: Sequence[GainChange] = (), topology_requests: Sequence[Request] = ()) -> Trajectories:
     """Run the scenario in one process; returns samples k = 0..K (t_K = duration).
 
-    ``gain_changes`` replays live gain changes at the steps the agents recorded them."""
+    ``gain_changes`` replays live gain changes at the steps the agents recorded them;
+    ``topology_requests`` the operator's requests to the topology manager at the times they
+    took effect (:func:`el_topology.announcer.parse_request` of its report's ``requests``)."""
     ids = scenario.agent_ids
     cores = [make_follower(scenario, aid) for aid in ids]
     due: dict[int, list[GainChange]] = {}
@@ -49,7 +52,8 @@ def run_reference(scenario: Scenario, progress: Optional[Callable[[int, int], No
         due.setdefault(g.k, []).append(g)
     steps = scenario.n_steps
     traj = Trajectories.allocate(steps + 1, len(ids))
-    topo, leader, h = scenario.topology, scenario.leader, scenario.period_s
+    topo = OperatedSchedule(scenario.topology, topology_requests) if topology_requests else scenario.topology
+    leader, h = scenario.leader, scenario.period_s
     for k in range(steps + 1):
         t = k * h
         samples = {core.agent_id: core.sample() for core in cores}

@@ -25,6 +25,8 @@ malformed message never reaches an agent's state.
 """
 from __future__ import annotations
 
+import hashlib
+import hmac
 import math
 import struct
 from dataclasses import dataclass
@@ -347,6 +349,25 @@ class TopologyUpdate:
     estimate: tuple[tuple[int, int, float], ...]
     sensing_outage: bool = False
     estimate_outage: bool = False
+    origin: str = "schedule"   # "operator" where a request of the manager's services shapes it
+    auth: str = ""             # topology_auth of the other fields with the run's key ("" without one)
+
+    def canonical(self) -> bytes:
+        """Every field but ``auth``, as the text the authentication covers."""
+        edges = lambda es: " ".join(f"{j}->{i}:{float(w)!r}" for j, i, w in es)  # noqa: E731
+        return (f"{self.from_ns}|{self.until_ns}|{self.sigma}|{edges(self.sensing)}|{edges(self.estimate)}|"
+                f"{int(self.sensing_outage)}{int(self.estimate_outage)}|{self.origin}").encode()
+
+
+# The environment variable through which the launcher hands the run's key to the topology
+# manager and the agents: an update authenticated with it comes from the run's own manager, so
+# the agents take the changes an operator asked for, and nothing a stranger publishes.
+RUN_KEY_ENV = "EL_RUN_KEY"
+
+
+def topology_auth(update: TopologyUpdate, key: str) -> str:
+    """HMAC-SHA256 of the update's fields with the run's key, hex."""
+    return hmac.new(key.encode(), update.canonical(), hashlib.sha256).hexdigest()
 
 
 def _edge_values(edges: Iterable[tuple[int, int, float]]) -> list[KeyValue]:
@@ -367,7 +388,9 @@ def encode_topology(update: TopologyUpdate) -> DiagnosticArray:
                          values=_edge_values(update.estimate)),
         DiagnosticStatus(level=ok, name="schedule", hardware_id="el_topology", message=f"sigma={update.sigma}",
                          values=[KeyValue(key="sigma", value=str(update.sigma)),
-                                 KeyValue(key="valid_until_ns", value=str(update.until_ns))]),
+                                 KeyValue(key="valid_until_ns", value=str(update.until_ns)),
+                                 KeyValue(key="origin", value=update.origin),
+                                 KeyValue(key="auth", value=update.auth)]),
     ]
     return msg
 
@@ -417,6 +440,10 @@ def decode_topology(msg: DiagnosticArray, n_followers: int) -> TopologyUpdate:
         sigma, until = int(sched["sigma"]), int(sched["valid_until_ns"])
     except (KeyError, ValueError) as exc:
         raise MessageError(f"topology schedule {sched} lacks sigma or valid_until_ns") from exc
+    origin = sched.get("origin", "schedule")
+    if origin not in ("schedule", "operator"):
+        raise MessageError(f"topology origin {origin[:40]!r} is neither 'schedule' nor 'operator'")
     return TopologyUpdate(time_to_ns(msg.header.stamp), until, sigma,
                           _parse_edges(by_name["G_A"], n_followers), _parse_edges(by_name["G_B"], n_followers),
-                          by_name["G_A"].message == "outage", by_name["G_B"].message == "outage")
+                          by_name["G_A"].message == "outage", by_name["G_B"].message == "outage", origin,
+                          sched.get("auth", "")[:128])

@@ -1,32 +1,75 @@
 """The topology manager's ROS 2 node: decides which G_A and G_B edges exist and publishes each
-change on /el/topology with the time from which, and until which, it holds.
+change on /el/topology with the time from which, and until which, it holds; offers services to
+change them while the run goes (an operator's requests, :mod:`el_topology.announcer`).
 
-Lockstep: it follows /clock and keeps the next change published before simulated time reaches
-it. Realtime: it switches on the wall clock, from the epoch the leader announces on /el/start,
-with a one-shot timer set for each next change.
+Lockstep: it follows /clock and keeps the edges announced a horizon ahead of simulated time; a
+request takes effect at the first step not announced yet. Realtime: it switches on the wall
+clock, from the epoch the leader announces on /el/start, with a one-shot timer set for each next
+change; a request takes effect at the next step.
+
+Services (std_srvs): ``~/outage_sensing`` and ``~/outage_estimate`` (SetBool: true starts an
+outage of G_A or G_B, false ends the one in force), ``~/hold`` (SetBool: true holds the graph in
+force, false follows the schedule again) and ``~/switch_to_<j>`` (Trigger: graph j from now on,
+held). A refused request answers success = false with the reason. Every update is authenticated
+with the run's key (conventions.RUN_KEY_ENV) when the launcher gives one, so that the agents
+take the operator's changes and nobody else's.
 """
 from __future__ import annotations
 
 import json
+import os
 import time
 from pathlib import Path
+from typing import Optional
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Header
+from std_srvs.srv import SetBool, Trigger
 
 from el_msgs_shim import conventions as cv
 from el_msgs_shim.params import declare, declare_ranged
 from el_msgs_shim.runtime import Finishable, process_usage, spin_node
-from el_topology.graphs import NS_PER_S, TopologySchedule, schedule_from_parameters, segments
+from el_topology.announcer import Announcer, Request, RequestRefused, parse_request
+from el_topology.graphs import NS_PER_S, Segment, TopologyError, schedule_from_parameters
+
+HORIZON_WINDOWS = 4   # lockstep: edges announced this many lockstep windows ahead of /clock
 
 
-def schedule_updates(schedule: TopologySchedule, end_ns: int) -> list[cv.TopologyUpdate]:
-    """Every topology change of [0, end] as the update message that announces it."""
-    return [cv.TopologyUpdate(g.from_ns, g.until_ns, g.sigma, tuple((e.source, e.target, e.weight) for e in g.sensing),
-                              tuple((e.source, e.target, e.weight) for e in g.estimate), g.sensing_outage,
-                              g.estimate_outage) for g in segments(schedule, end_ns)]
+def segment_update(seg: Segment, origin: str, key: Optional[str]) -> cv.TopologyUpdate:
+    """The update message of a segment, authenticated with ``key`` when there is one."""
+    u = cv.TopologyUpdate(seg.from_ns, seg.until_ns, seg.sigma, tuple((e.source, e.target, e.weight) for e in seg.sensing),
+                          tuple((e.source, e.target, e.weight) for e in seg.estimate), seg.sensing_outage,
+                          seg.estimate_outage, origin)
+    return cv.TopologyUpdate(**{**u.__dict__, "auth": cv.topology_auth(u, key)}) if key else u
+
+
+class _RequestJournal:
+    """The requests taken and the horizon announced, one JSON line each, so that a manager
+    started again (the launcher's --respawn) announces the same run."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self.requests: list[Request] = []
+        self.promised_ns = 0
+        try:
+            lines = path.read_text().splitlines()
+        except FileNotFoundError:
+            lines = []
+        for line in lines:
+            try:
+                doc = json.loads(line)
+            except ValueError:
+                break   # cut by the death of the process
+            if "request" in doc:
+                self.requests.append(parse_request(doc["request"]))
+            self.promised_ns = max(self.promised_ns, int(doc.get("promised_ns", 0)))
+        self.resumed = bool(lines)
+
+    def write(self, doc: dict) -> None:
+        with open(self.path, "a") as fh:
+            fh.write(json.dumps(doc) + "\n")
 
 
 class TopologyNode(Finishable, Node):
@@ -43,14 +86,37 @@ class TopologyNode(Finishable, Node):
         start = declare_ranged(self, "switch_start_s", 0.0, "switching.start_s")
         outages = d("outages", [""], "'estimate|sensing start_s end_s' per outage")
         self.duration_s = declare_ranged(self, "duration_s", 40.0)
+        step_s = declare_ranged(self, "communication_period_s", 1e-3)
+        window = d("window", cv.LOCKSTEP_WINDOW, "Lockstep: steps the leader may run ahead of the slowest agent", 1,
+                   10000)
+        replay = d("requests", [""], "Operator requests to replay, 't_s outage sensing|estimate on|off', "
+                   "'t_s hold on|off' or 't_s switch J' (the effect times an earlier run recorded)")
         self.start_wall_ns = d("start_wall_ns", 0, "Realtime: wall-clock epoch [ns] of t = 0; 0 = take it from "
                                "/el/start")
         self.expected_subscribers = d("expected_subscribers", 0, "Subscribers /el/topology must have first", 0, 100000)
         self.report_path = d("report_path", "", "File to write the final counts to (JSON)")
-        self.schedule = schedule_from_parameters(n, sensing, estimate, period, order, start, outages)
+        journal = d("journal_path", "", "File of the requests taken and the horizon announced; a manager started "
+                    "again reads it and announces the same run")
+        self.key = os.environ.get(cv.RUN_KEY_ENV) or None
+        self.step_ns = round(step_s * NS_PER_S)
         self.end_ns = round(self.duration_s * NS_PER_S)
-        self.updates = schedule_updates(self.schedule, self.end_ns)
-        self.next_update = 0
+        try:
+            schedule = schedule_from_parameters(n, sensing, estimate, period, order, start, outages)
+            requests = [parse_request(t) for t in replay if t.strip()]
+        except (TopologyError, RequestRefused) as exc:
+            raise SystemExit(f"error: topology_manager: {exc}")
+        self.journal = _RequestJournal(Path(journal)) if journal else None
+        promised = 0
+        if self.journal is not None and self.journal.resumed:
+            requests = sorted(set(requests) | set(self.journal.requests), key=lambda r: r.at_ns)
+            promised = self.journal.promised_ns
+            self.get_logger().info(f"resuming: {len(self.journal.requests)} requests taken before, edges announced "
+                                   f"up to t = {promised / NS_PER_S:g} s")
+        horizon = HORIZON_WINDOWS * window * self.step_ns if self.mode == "lockstep" else None
+        self.announcer = Announcer(schedule, self.end_ns, self.step_ns, horizon, requests, promised)
+        self.taken: list[dict] = [self._request_doc(r, "replayed") for r in requests]
+        self.refused: list[dict] = []
+        self.t_seen = 0
         self.pub = self.create_publisher(DiagnosticArray, cv.TOPOLOGY_TOPIC, cv.TOPOLOGY_QOS)
         self.published = {cv.TOPOLOGY_TOPIC: 0}
         self.finished = False
@@ -60,15 +126,25 @@ class TopologyNode(Finishable, Node):
             self.create_subscription(Clock, cv.CLOCK_TOPIC, self.on_clock, cv.CLOCK_QOS)
         else:
             self.create_subscription(Header, cv.START_TOPIC, self.on_start, cv.START_QOS)
+        for family in ("sensing", "estimate"):
+            self.create_service(SetBool, f"~/outage_{family}",
+                                lambda req, res, f=family: self.on_request(res, "outage", family=f, on=req.data))
+        self.create_service(SetBool, "~/hold", lambda req, res: self.on_request(res, "hold", on=req.data))
+        for j in range(1, len(schedule.sensing) + 1):
+            self.create_service(Trigger, f"~/switch_to_{j}", lambda req, res, j=j: self.on_request(res, "switch", graph=j))
         self.matched = False
         self.start_timer = self.create_timer(0.01, self.try_start)
+
+    def _request_doc(self, r: Request, how: str) -> dict:
+        return {"t_s": r.at_ns / NS_PER_S, "k": r.at_ns // self.step_ns, "request": r.text(), "what": r.describe(),
+                "how": how}
 
     def try_start(self) -> None:
         if self.pub.get_subscription_count() < self.expected_subscribers:
             return
         self.start_timer.cancel()
         self.matched = True
-        self.publish_until(0)
+        self.publish_until(self.t_seen)
         if self.mode == "realtime" and self.start_wall_ns > 0:
             self.switch_on_wall_clock()
 
@@ -83,42 +159,84 @@ class TopologyNode(Finishable, Node):
             if self.matched:
                 self.switch_on_wall_clock()
 
+    def now_ns(self) -> int:
+        """The latest time this manager knows: /clock in lockstep, the wall clock in realtime."""
+        if self.mode == "realtime":
+            return time.time_ns() - self.start_wall_ns if self.start_wall_ns > 0 else 0
+        return self.t_seen
+
     def switch_on_wall_clock(self) -> None:
         """Publish what is due now, then sleep (a one-shot timer) until the next change or the end."""
         if self.switch_timer is not None:
             self.destroy_timer(self.switch_timer)
             self.switch_timer = None
-        t_ns = time.time_ns() - self.start_wall_ns
+        t_ns = self.now_ns()
         self.publish_until(t_ns)
         if self.finished:
             return
-        due = self.updates[self.next_update].from_ns if self.next_update < len(self.updates) else self.end_ns
+        due = self.announcer.next_due_ns(t_ns)
+        due = self.end_ns if due is None else due
         self.switch_timer = self.create_timer(max(due - t_ns, 100_000) / 1e9, self.switch_on_wall_clock)
 
     def publish_until(self, t_ns: int) -> None:
-        """Publish every update that starts at or before t, and the one after it (one change ahead)."""
-        lookahead = 1 if self.mode == "lockstep" else 0
-        while self.next_update < len(self.updates):
-            nxt = self.updates[self.next_update]
-            prev_from = self.updates[self.next_update - 1].from_ns if self.next_update else -1
-            if nxt.from_ns > t_ns and not (lookahead and prev_from <= t_ns):
-                break
-            if self.stopping:
-                break  # asked to finish: an update sent now could leave unacknowledged
-            self.pub.publish(cv.encode_topology(nxt))
+        """Publish what the announcer says is due with time ``t_ns`` seen."""
+        if self.stopping:
+            return  # asked to finish: an update sent now could leave unacknowledged
+        before = self.announcer.promised_ns
+        segs = self.announcer.announce(t_ns)
+        if self.journal is not None and self.announcer.promised_ns != before:
+            # Written before it goes out: a manager started again never announces less.
+            self.journal.write({"promised_ns": self.announcer.promised_ns})
+        for seg in segs:
+            origin = "operator" if self.announcer.operated(seg.from_ns) else "schedule"
+            self.pub.publish(cv.encode_topology(segment_update(seg, origin, self.key)))
             self.published[cv.TOPOLOGY_TOPIC] += 1
-            self.next_update += 1
         if t_ns >= self.end_ns:
             self.finish_after_acks([self.pub])
 
     def on_clock(self, msg: Clock) -> None:
-        self.publish_until(cv.time_to_ns(msg.clock))
+        t = cv.time_to_ns(msg.clock)
+        if t > self.t_seen:
+            self.t_seen = t
+        if self.matched:
+            self.publish_until(self.t_seen)
+
+    def on_request(self, response, kind: str, family: Optional[str] = None, on: Optional[bool] = None,
+                   graph: Optional[int] = None):
+        """A service request: carried out from the step the announcer gives, or refused with the reason."""
+        what = kind + (f" {family}" if family else "") + (f" {'on' if on else 'off'}" if on is not None else "") + \
+            (f" {graph}" if graph is not None else "")
+        try:
+            if not self.key:
+                raise RequestRefused(f"this manager has no run key ({cv.RUN_KEY_ENV}): the agents could not tell "
+                                     f"its changes from a stranger's (start it with the launcher)")
+            if not self.matched or self.stopping:
+                raise RequestRefused("the run has not started yet" if not self.matched else "the run is over")
+            r = self.announcer.request(kind, self.now_ns(), family=family, on=on, graph=graph)
+        except RequestRefused as exc:
+            self.refused.append({"request": what, "reason": str(exc), "t_s": self.now_ns() / NS_PER_S})
+            self.get_logger().warning(f"refused {what}: {exc}")
+            response.success, response.message = False, f"refused: {exc}"
+            return response
+        if self.journal is not None:
+            self.journal.write({"request": r.text()})
+        doc = self._request_doc(r, "service")
+        self.taken.append(doc)
+        text = f"{r.describe()} at t = {r.at_ns / NS_PER_S:g} s (step {doc['k']})"
+        self.get_logger().info(text)
+        response.success, response.message = True, text
+        if self.mode == "realtime":
+            self.switch_on_wall_clock()
+        else:
+            self.publish_until(self.t_seen)
+        return response
 
     def stop_publishers(self) -> list:
         return [self.pub]
 
     def on_shutdown(self) -> None:
-        doc = {"node": "topology_manager", "published": self.published, "usage": process_usage()}
+        doc = {"node": "topology_manager", "published": self.published, "requests": self.taken,
+               "refused_requests": self.refused, "usage": process_usage()}
         print("published " + json.dumps(doc), flush=True)
         if self.report_path:
             Path(self.report_path).write_text(json.dumps(doc) + "\n")

@@ -1,0 +1,103 @@
+"""Issue 12, live topology control: an operator starts and ends a G_B outage through the
+topology manager's services while a lockstep run goes; the change is announced, recorded and
+shaded like a scheduled one, and the same requests give the same run again."""
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from el_analysis.recording import outage_spans, read_recording
+from el_bringup.ctl import ctl_command
+from el_bringup.launcher import collect_trajectories
+from el_experiment.reference import run_reference
+from el_experiment.scenario import load_scenario
+from el_topology.announcer import Announcer, RequestRefused, parse_request
+from conftest import SCENARIOS
+from sysutil import ROOT, el, el_popen, python, wait_for_simulated_time
+
+PAPER = load_scenario(SCENARIOS / "paper.yaml")
+DURATION = 8.0
+
+
+def test_a_request_takes_effect_at_the_first_step_not_announced_and_bad_ones_are_refused():
+    a = Announcer(PAPER.topology, 3_000_000_000, 1_000_000, 80_000_000)
+    assert [(s.from_ns, s.until_ns) for s in a.announce(0)] == [(0, 80_000_000)]
+    assert a.announce(30_000_000) == []                        # half the horizon left: nothing yet
+    assert [(s.from_ns, s.until_ns) for s in a.announce(40_000_000)] == [(0, 120_000_000)]
+    r = a.request("outage", 41_000_000, family="estimate", on=True)
+    assert r.at_ns == 120_000_000 and parse_request(r.text()) == r
+    seg = a.announce(80_000_000)
+    assert [(s.from_ns, s.until_ns, s.estimate_outage, s.estimate) for s in seg] == [(120_000_000, 160_000_000, True, ())]
+    for kind, kw, why in (("outage", dict(family="estimate", on=True), "in an outage already"),
+                          ("outage", dict(family="sensing", on=False), "no outage of G_A"),
+                          ("switch", dict(graph=7), "graph 7 does not exist"),
+                          ("hold", dict(on=False), "no graph is held")):
+        with pytest.raises(RequestRefused, match=why):
+            a.request(kind, 80_000_000, **kw)
+    # The replayed schedule is the one announced: the reference run uses the same edges.
+    assert a.plan.estimate_edges(130_000_000) == () and a.plan.estimate_edges(110_000_000)
+
+
+def _ctl(out, *words):
+    return el("ctl", out, "topology", *words, timeout=60)
+
+
+@pytest.mark.system
+def test_an_outage_started_and_ended_by_service_is_announced_recorded_shaded_and_repeatable(tmp_path):
+    out = tmp_path / "run"
+    run = el_popen("run", SCENARIOS / "paper.yaml", "--duration", DURATION, "--out", out)
+    try:
+        wait_for_simulated_time(out, 1.0, timeout=120)
+        start = _ctl(out, "outage", "estimate", "on")
+        # A new DDS participant takes seconds to find the manager on a busy machine: the outage
+        # starts where the answer says; the next requests come from one process (tests/topology_probe.py).
+        t_said = float(start.stdout.split("at t = ")[1].split()[0]) if "at t = " in start.stdout else 1.0
+        _, env = ctl_command(json.loads((out / "run.json").read_text()))
+        env["PYTHONPATH"] = os.pathsep.join(sys.path)
+        probe = subprocess.run([python(), str(ROOT / "tests" / "topology_probe.py"), str(out),
+                                f"{t_said + 0.5}:outage,estimate,off", f"{t_said + 0.5}:switch,9",
+                                f"{t_said + 0.5}:outage,sensing,off"], capture_output=True, text=True, timeout=200,
+                               env=env)
+    finally:
+        text, _ = run.communicate(timeout=300)
+    assert run.returncode == 0, text
+    assert start.returncode == 0 and "G_B outage starts at t = " in start.stdout, start.stdout + start.stderr
+    end, refused, no_outage = json.loads(probe.stdout.strip().splitlines()[-1])
+    assert end["ok"] and "G_B outage ends at t = " in end["answer"], end
+    assert not refused["ok"] and "graph 9 does not exist" in refused["error"], refused
+    assert not no_outage["ok"] and "no outage of G_A is in force" in no_outage["error"], no_outage
+    requests = json.loads((out / "reports" / "topology_manager.json").read_text())["requests"]
+    assert [r["what"] for r in requests] == ["G_B outage starts", "G_B outage ends"]
+    t_on, t_off = requests[0]["t_s"], requests[1]["t_s"]
+    assert 1.0 < t_on < t_on + 0.5 < t_off < DURATION
+
+    # The run is the reference run with the same requests at the same steps, bit for bit, and
+    # not the plain one.
+    sc = PAPER.with_duration(DURATION)
+    got = collect_trajectories(sc, out)
+    replay = run_reference(sc, topology_requests=[parse_request(r["request"]) for r in requests])
+    assert np.array_equal(got.q, replay.q) and np.array_equal(got.v_hat, replay.v_hat)
+    assert not np.array_equal(got.v_hat, run_reference(sc).v_hat)
+
+    # Announced and recorded: the bag's topology has the operator's outage, the figures shade it.
+    rec = read_recording(out)
+    assert outage_spans(rec) == [(pytest.approx(t_on), pytest.approx(t_off), "operator")]
+    res = el("analyze", out, timeout=300)
+    assert res.returncode == 0, res.stdout + res.stderr
+    report = (out / "report" / "report.md").read_text()
+    section = report.split("## Operator's topology changes")[1].split("\n## ")[0]
+    rows = [r.split(" | ") for r in section.splitlines() if r.startswith("| ") and r[2].isdigit()]
+    assert rows[0][0] == f"| {t_on:.4g}" and rows[-1][1] == f"{t_off:.4g}", section
+    assert all(r[4] == "outage |" for r in rows), section
+    doc = json.loads((out / "report" / "metrics.json").read_text())
+    assert [(u["from_s"], u["estimate_outage"]) for u in doc["operator_topology"]][0] == (pytest.approx(t_on), True)
+
+    # The same requests at the same times: the same run again.
+    again = el("run", SCENARIOS / "paper.yaml", "--duration", DURATION, "--out", tmp_path / "again",
+               "--replay-requests", out, timeout=300)
+    assert again.returncode == 0, again.stdout + again.stderr
+    second = collect_trajectories(sc, tmp_path / "again")
+    assert np.array_equal(second.q, got.q) and np.array_equal(second.v_hat, got.v_hat)
