@@ -23,7 +23,7 @@ from el_analysis.report import analyse, compare
 from el_bringup import bench, demo
 from el_bringup.console import print_claims, print_run
 from el_bringup.launcher import MODES, LaunchError, RunOptions, recorded_requests, run
-from el_bringup.ctl import CtlError, ctl_command, run_info
+from el_bringup.runinfo import CtlError, ctl_command, run_info
 from el_bringup.hosts import unavailable_reason
 from el_bringup.netsweep import netsweep
 from el_bringup.nodes import node_names

@@ -22,7 +22,7 @@ from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import DescribeParameters, GetParameters, ListParameters, SetParameters
 from std_srvs.srv import SetBool, Trigger
 
-from el_bringup.processes import ros_env
+from el_bringup.runinfo import CtlError, ctl_command, run_info  # noqa: F401  (the command line's and tests' names)
 
 SERVICE_WAIT_S = 30.0  # a run keeps both cores busy: discovery of a new participant takes seconds
 CALL_WAIT_S = 30.0
@@ -32,34 +32,6 @@ TYPE_NAMES = {ParameterType.PARAMETER_BOOL: "bool", ParameterType.PARAMETER_INTE
               ParameterType.PARAMETER_INTEGER_ARRAY: "integer array",
               ParameterType.PARAMETER_DOUBLE_ARRAY: "double array",
               ParameterType.PARAMETER_STRING_ARRAY: "string array"}
-
-
-class CtlError(RuntimeError):
-    """A request that could not be made or was refused; the message is one line."""
-
-
-def run_info(run_dir: Path) -> dict:
-    """DIR/run.json, written by the launcher: the run's domain, Fast DDS profile, and where to reach it."""
-    try:
-        info = json.loads((Path(run_dir) / "run.json").read_text())
-    except (OSError, ValueError) as exc:
-        raise CtlError(f"{run_dir}: not a run directory of a running or finished run (no readable run.json: "
-                       f"{getattr(exc, 'strerror', None) or exc})") from None
-    if not isinstance(info, dict) or not isinstance(info.get("domain_id"), int):
-        raise CtlError(f"{run_dir}/run.json: no domain_id in it")
-    return info
-
-
-def ctl_command(info: dict) -> tuple[list[str], dict]:
-    """The command prefix and the environment that reach the run's nodes."""
-    # The nodes' own environment (processes.ros_env), with the profile they used.
-    env = ros_env(info["domain_id"], Path(info["fastdds_profile"]))
-    env["FASTRTPS_DEFAULT_PROFILES_FILE"] = info["fastdds_profile"]
-    if info.get("discovery_server"):
-        env["ROS_DISCOVERY_SERVER"] = info["discovery_server"]
-        env["ROS_SUPER_CLIENT"] = "TRUE"
-    prefix = ["ip", "netns", "exec", info["namespace"]] if info.get("namespace") else []
-    return [*prefix, sys.executable, "-m", "el_bringup.ctl"], env
 
 
 def _value(pv: ParameterValue) -> Any:
