@@ -112,7 +112,11 @@ def test_realtime_an_agent_killed_without_respawn_the_others_finish_and_report_i
     assert "error: agent_3 died during the run and was not started again" in text, text
     # Its out-neighbours finished every step and saw its edges go missing.
     sc = load_scenario(SCENARIOS / "paper_200hz.yaml")
-    listeners = [i for i in sc.agent_ids if 3 in sc.topology.possible_in_neighbours("sensing", i)]
+    # The agents with an edge from agent_3 in force after it died (the kill came at t >= 1 s).
+    topo = sc.topology
+    listeners = {e.target for k in range(round(1.2 / sc.period_s), round(DURATION / sc.period_s))
+                 for e in topo.sensing_edges(k * sc.period_ns) + topo.estimate_edges(k * sc.period_ns)
+                 if e.source == 3}
     assert listeners
     for i in sc.agent_ids:
         if i == 3:

@@ -219,18 +219,20 @@ class AgentNode(Finishable, Node):
             self.arm_pending = {k: past[k].q for k in redo if k in past}
         self.subs = []
         sources = sorted(set(self.sensing_sources) | set(self.estimate_sources) | {0})
+        # Restarted: what the neighbours sent while this agent was away is in their histories.
+        reader_qos = cv.SAMPLE_LATE_READER_QOS if resume is not None else cv.SAMPLE_READER_QOS
         for j in sources:
             if j == 0:
-                self.subs.append(self.create_subscription(JointState, cv.LEADER_TOPIC, self.on_leader, cv.SAMPLE_READER_QOS,
+                self.subs.append(self.create_subscription(JointState, cv.LEADER_TOPIC, self.on_leader, reader_qos,
                                                           raw=True))
                 continue
             if j in self.sensing_sources:
                 self.subs.append(self.create_subscription(
-                    JointState, cv.state_topic(j), lambda m, j=j: self.on_state(j, m), cv.SAMPLE_READER_QOS,
+                    JointState, cv.state_topic(j), lambda m, j=j: self.on_state(j, m), reader_qos,
                     raw=True))
             if j in self.estimate_sources:
                 self.subs.append(self.create_subscription(
-                    JointState, cv.estimate_topic(j), lambda m, j=j: self.on_estimate(j, m), cv.SAMPLE_READER_QOS,
+                    JointState, cv.estimate_topic(j), lambda m, j=j: self.on_estimate(j, m), reader_qos,
                     raw=True))
         self.subs.append(self.create_subscription(DiagnosticArray, cv.TOPOLOGY_TOPIC, self.on_topology,
                                                   cv.TOPOLOGY_READER_QOS))

@@ -283,10 +283,11 @@ def read_recording(run_dir: Path, expect_scenario: Optional[str] = None) -> Reco
     seen = {}
     rec = Recording(run_dir, sc, info.get("mode", "?"), traj, truncated=problem, events=run_events(run_dir),
                     network=_json_file(run_dir / "network.json"), timeline=_json_file(run_dir / "timeline.json"))
-    factory = DecoderFactory()
     bag_events: list[dict] = []
     topology_seen = set()
     for channels, schemas, messages in parts:
+        # One factory per file: it caches decoders by schema id, and each file numbers its own.
+        factory = DecoderFactory()
         decoders = {}
         for m in messages:
             ch = channels.get(m.channel_id)

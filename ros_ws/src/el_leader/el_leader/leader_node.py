@@ -107,7 +107,9 @@ class LeaderNode(Finishable, Node):
         self.started = False
         # Lockstep: every sample paces; realtime: sample 0 of each agent is the start barrier.
         self.subs = [self.create_subscription(JointState, cv.state_topic(i),
-                                              lambda m, i=i: self.on_agent(i, m), cv.SAMPLE_READER_QOS, raw=True)
+                                              lambda m, i=i: self.on_agent(i, m),
+                                              cv.SAMPLE_LATE_READER_QOS if self.resumed_from is not None
+                                              else cv.SAMPLE_READER_QOS, raw=True)
                      for i in self.agent_ids]
         self.recorder_k = None
         if self.mode == "lockstep" and self.wait_for_recorder:

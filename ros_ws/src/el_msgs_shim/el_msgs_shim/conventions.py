@@ -69,7 +69,13 @@ SAMPLE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200, reliability=
 # back (reliable flow control) instead of pushing genuine samples out of the queue (measured:
 # 5000 junk samples in 1 s deadlocked a run whose readers kept the last 200).
 SAMPLE_READER_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
-                               durability=DurabilityPolicy.TRANSIENT_LOCAL)
+                               durability=DurabilityPolicy.VOLATILE)
+# The readers of a node that restarted: they get the writers' histories. Only such a node asks for
+# them: transient-local readers everywhere cost 5 % of a lockstep run's speed (steady real-time
+# factor 0.324 against 0.342 with volatile readers and 0.337 with these writers and volatile
+# readers, medians of 3 alternated 6 s runs of paper.yaml).
+SAMPLE_LATE_READER_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
+                                    durability=DurabilityPolicy.TRANSIENT_LOCAL)
 # Topology: a late joiner (ros2 topic echo, a recorder) still learns the graphs in force, and the
 # history holds every update that can be outstanding within the lockstep window (a switch at
 # every period announces up to LOCKSTEP_HORIZON + 1 updates ahead of the slowest agent; the
@@ -96,9 +102,13 @@ GAINS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=
 # As deep as the samples: the leader runs up to a window ahead of the recorder, and a keep-last-10
 # writer overwrote a /clock message the recorder had not acknowledged yet (measured under a flood).
 # Transient local: a topology manager that restarts while the agents wait for its next change
-# learns the time from the history (no new /clock comes until it announces).
+# learns the time from the history (no new /clock comes until it announces), with a reader of
+# CLOCK_LATE_READER_QOS; the others read it as it comes.
 CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200, reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
+CLOCK_READER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200, reliability=ReliabilityPolicy.RELIABLE,
+                              durability=DurabilityPolicy.VOLATILE)
+CLOCK_LATE_READER_QOS = CLOCK_QOS
 
 
 

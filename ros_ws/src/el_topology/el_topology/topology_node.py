@@ -123,7 +123,11 @@ class TopologyNode(Finishable, Node):
         self.exit_code = 0
         self.switch_timer = None
         if self.mode == "lockstep":
-            self.create_subscription(Clock, cv.CLOCK_TOPIC, self.on_clock, cv.CLOCK_QOS)
+            # Started again: the agents may be waiting for this manager, so no new /clock comes;
+            # the time is in the clock's history.
+            resumed = self.journal is not None and self.journal.resumed
+            self.create_subscription(Clock, cv.CLOCK_TOPIC, self.on_clock,
+                                     cv.CLOCK_LATE_READER_QOS if resumed else cv.CLOCK_READER_QOS)
         else:
             self.create_subscription(Header, cv.START_TOPIC, self.on_start, cv.START_QOS)
         for family in ("sensing", "estimate"):
