@@ -80,21 +80,28 @@ EXPECTED = {"alias bomb": "alias", "deep nesting": "nest", "binary": "not UTF-8 
             "escaping name": "name: must be 1-64 letters"}
 
 
+# Runs a command and prints its exit code, wall time and peak memory. Measured from a small
+# process: a child forked from pytest itself starts with pytest's memory high-water mark (Linux
+# keeps it across exec), so wait4 on it reports pytest's size, not the command's.
+_MEASURE = ("import json, resource, subprocess, sys, time\n"
+            "t0 = time.monotonic()\n"
+            "p = subprocess.run(sys.argv[1:], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)\n"
+            "print(json.dumps([p.returncode, time.monotonic() - t0, "
+            "resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss, p.stderr]))\n")
+
+
 @pytest.mark.cli
 def test_each_bad_file_gets_one_line_within_2_s_and_200_mb(tmp_path):
     for name, path in _bad_files(tmp_path).items():
-        t0 = time.monotonic()
-        proc = subprocess.Popen([str(ROOT / "scripts" / "el"), "check", str(path)], stdout=subprocess.PIPE,
-                                stderr=subprocess.PIPE, text=True)
-        _, status, usage = os.wait4(proc.pid, 0)
-        wall = time.monotonic() - t0
-        err = proc.stderr.read()
+        res = subprocess.run([python(), "-c", _MEASURE, str(ROOT / "scripts" / "el"), "check", str(path)],
+                             capture_output=True, text=True, timeout=60)
+        code, wall, maxrss, err = json.loads(res.stdout)
         lines = err.strip().splitlines()
-        assert os.waitstatus_to_exitcode(status) == 2, (name, err)
+        assert code == 2, (name, err)
         assert len(lines) == 1 and lines[0].startswith(f"error: {path}: "), (name, err)
         assert EXPECTED[name] in lines[0], (name, lines[0])
         assert wall < 2.0, (name, wall)
-        assert usage.ru_maxrss < 200 * 1024, (name, usage.ru_maxrss)  # KiB
+        assert maxrss < 200 * 1024, (name, maxrss)  # KiB
 
 
 @pytest.mark.cli

@@ -76,6 +76,8 @@ BAD = {
     "restart": ({"hosts": {"a": {"nodes": NODES}}, "events": [{"at_s": 1, "restart": "agent_1"}]},
                 "events[0].restart: there is no restart event"),
     "unknown key": ({"hosts": {"a": {"nodes": NODES, "link": {"delay": 5}}}}, "hosts.a.link.delay: unknown key"),
+    "respawn of an unknown node": ({"hosts": {"a": {"nodes": NODES}}, "respawn": ["agent_8"]},
+                                   "respawn: 'agent_8' is not a node of this run"),
     "bad discovery host": ({"hosts": {"a": {"nodes": NODES}}, "discovery": {"server": "z"}},
                            "discovery.server: unknown host 'z'"),
 }
@@ -171,11 +173,13 @@ def _reports(out: Path) -> dict:
 @pytest.mark.slow
 def test_lockstep_over_lossy_links_and_a_partition_equals_the_reference(tmp_path):
     """deployments/lossy.yaml (5 +- 2 ms, 5 % loss on every agent's link) plus a 1 s partition of
-    agent 3's host in the middle: the run pauses, resumes, and every sample of every agent equals
+    agent 3's host in the middle and agent 2 killed and started again on its host (respawn): the
+    run pauses, resumes, and every sample of every agent equals
     the in-process reference bit for bit; the bag holds every message; the traffic went over the
     links and none of it over the machine's own interfaces."""
     data = yaml.safe_load((DEPLOYMENTS / "lossy.yaml").read_text())
-    data["events"] = [{"at_s": 1.5, "partition": "host3", "for_s": 1.0}]
+    data["events"] = [{"at_s": 1.5, "partition": "host3", "for_s": 1.0}, {"at_s": 2.2, "kill": "agent_2"}]
+    data["respawn"] = ["agent_2"]   # killed by the deployment, started again on its host, resumed
     path = _write(tmp_path, "lossy_partition", data)
     lease = _lease()
     domain = lease.domain_id
@@ -197,7 +201,10 @@ def test_lockstep_over_lossy_links_and_a_partition_equals_the_reference(tmp_path
             assert 0.02 < h["dropped"]["lost_out"] / h["rtps"]["sent_packets"] < 0.09, (name, h)
     assert net["hosts"]["host3"]["dropped"]["cut_out"] + net["hosts"]["host3"]["dropped"]["cut_in"] > 0
     events = [json.loads(ln) for ln in (out / "events.jsonl").read_text().splitlines()]
-    assert [(e["kind"], e["target"]) for e in events] == [("partition", "host3"), ("reconnect", "host3")]
+    assert [(e["kind"], e["target"]) for e in events] == [("partition", "host3"), ("reconnect", "host3"),
+                                                          ("kill", "agent_2"), ("died", "agent_2"),
+                                                          ("restart", "agent_2")]
+    assert "restart: agent_2 started again" in res.stdout
     assert events[1]["wall_s"] - events[0]["wall_s"] >= 1.0
     # Simulated time stood still while the partition held: the pause is in the timeline.
     timeline = json.loads((out / "timeline.json").read_text())
@@ -214,7 +221,7 @@ def test_lockstep_over_lossy_links_and_a_partition_equals_the_reference(tmp_path
     assert "## Hosts and links" in report and "every host sent and received RTPS on its own link" in report
     assert (out / "report" / "pace.png").stat().st_size > 10_000
     doc = json.loads((out / "report" / "metrics.json").read_text())
-    assert [e["kind"] for e in doc["events"]] == ["partition", "reconnect"]
+    assert [e["kind"] for e in doc["events"]] == ["partition", "reconnect", "kill", "died", "restart"]
 
 
 @needs_hosts

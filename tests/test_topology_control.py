@@ -5,6 +5,7 @@ import json
 import os
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -19,7 +20,7 @@ from conftest import SCENARIOS
 from sysutil import ROOT, el, el_popen, python, wait_for_simulated_time
 
 PAPER = load_scenario(SCENARIOS / "paper.yaml")
-DURATION = 8.0
+DURATION = 4.0
 
 
 def test_a_request_takes_effect_at_the_first_step_not_announced_and_bad_ones_are_refused():
@@ -50,29 +51,34 @@ def test_an_outage_started_and_ended_by_service_is_announced_recorded_shaded_and
     out = tmp_path / "run"
     run = el_popen("run", SCENARIOS / "paper.yaml", "--duration", DURATION, "--out", out)
     try:
-        wait_for_simulated_time(out, 1.0, timeout=120)
-        start = _ctl(out, "outage", "estimate", "on")
-        # A new DDS participant takes seconds to find the manager on a busy machine: the outage
-        # starts where the answer says; the next requests come from one process (tests/topology_probe.py).
-        t_said = float(start.stdout.split("at t = ")[1].split()[0]) if "at t = " in start.stdout else 1.0
+        deadline = time.monotonic() + 60
+        while not (out / "run.json").exists() and time.monotonic() < deadline:
+            time.sleep(0.1)
+        # From one process (tests/topology_probe.py), made while the run starts: a new DDS
+        # participant takes seconds to find the manager on a busy machine, and each request
+        # must come at its simulated time.
         _, env = ctl_command(json.loads((out / "run.json").read_text()))
         env["PYTHONPATH"] = os.pathsep.join(sys.path)
-        probe = subprocess.run([python(), str(ROOT / "tests" / "topology_probe.py"), str(out),
-                                f"{t_said + 0.5}:outage,estimate,off", f"{t_said + 0.5}:switch,9",
-                                f"{t_said + 0.5}:outage,sensing,off"], capture_output=True, text=True, timeout=200,
-                               env=env)
+        probe = subprocess.Popen([python(), str(ROOT / "tests" / "topology_probe.py"), str(out), "0.5:outage,estimate,on",
+                                  "+0.6:outage,estimate,off", "+0.1:outage,sensing,off",
+                                  "+0.1:switch,9"], stdout=subprocess.PIPE,
+                                 stderr=subprocess.PIPE, text=True, env=env)
+        probe_out, probe_err = probe.communicate(timeout=200)
     finally:
         text, _ = run.communicate(timeout=300)
     assert run.returncode == 0, text
-    assert start.returncode == 0 and "G_B outage starts at t = " in start.stdout, start.stdout + start.stderr
-    end, refused, no_outage = json.loads(probe.stdout.strip().splitlines()[-1])
+    start, end, no_outage, refused = json.loads(probe_out.strip().splitlines()[-1])
+    assert not refused["ok"] and "graph 9 does not exist (it offers switch_to_1, switch_to_2, switch_to_3)" \
+        in refused["error"], refused
+    usage = _ctl(out, "switch", "two")   # refused before any DDS participant is made
+    assert usage.returncode == 2 and "expected topology outage sensing|estimate on|off" in usage.stderr, usage.stderr
+    assert start["ok"] and "G_B outage starts at t = " in start["answer"], start
     assert end["ok"] and "G_B outage ends at t = " in end["answer"], end
-    assert not refused["ok"] and "graph 9 does not exist" in refused["error"], refused
     assert not no_outage["ok"] and "no outage of G_A is in force" in no_outage["error"], no_outage
     requests = json.loads((out / "reports" / "topology_manager.json").read_text())["requests"]
     assert [r["what"] for r in requests] == ["G_B outage starts", "G_B outage ends"]
     t_on, t_off = requests[0]["t_s"], requests[1]["t_s"]
-    assert 1.0 < t_on < t_on + 0.5 < t_off < DURATION
+    assert 0.5 < t_on and t_on + 0.6 < t_off < DURATION
 
     # The run is the reference run with the same requests at the same steps, bit for bit, and
     # not the plain one.

@@ -1,12 +1,15 @@
 """Topology requests to a running run from one process, each once simulated time has passed its
-time (read from the agents' progress files): `RUN_DIR T:WORDS ...`, e.g. `3.5:outage,estimate,off`;
-prints one JSON line of what each request answered. Run in the run's domain and profile."""
+time (read from the agents' progress files): `RUN_DIR T:WORDS ...`, e.g. `3.5:outage,estimate,off`,
+or `+0.6:...` for 0.6 s after the time the previous request took effect; prints one JSON line of
+what each request answered. Finds the manager's services first. Run in the run's domain and profile."""
 import json
 import sys
 import time
 from pathlib import Path
 
-from el_bringup.ctl import Ctl, CtlError, topology_call
+from std_srvs.srv import SetBool
+
+from el_bringup.ctl import TOPOLOGY_MANAGER, Ctl, CtlError, topology_call
 
 
 def simulated_time(run_dir: Path) -> float:
@@ -19,13 +22,19 @@ def simulated_time(run_dir: Path) -> float:
 run_dir = Path(sys.argv[1])
 ctl = Ctl()
 answers = []
+last_effect = 0.0
 try:
+    for service in ("hold", "outage_sensing", "outage_estimate"):
+        ctl.call(TOPOLOGY_MANAGER, SetBool, service, None)
     for arg in sys.argv[2:]:
         at, words = arg.split(":", 1)
-        while simulated_time(run_dir) < float(at):
-            time.sleep(0.05)
+        due = last_effect + float(at[1:]) if at.startswith("+") else float(at)
+        while simulated_time(run_dir) < due:
+            time.sleep(0.02)
         try:
-            answers.append({"request": words, "ok": True, "answer": topology_call(ctl, words.split(","))})
+            answer = topology_call(ctl, words.split(","))
+            last_effect = float(answer.split("at t = ")[1].split()[0])
+            answers.append({"request": words, "ok": True, "answer": answer})
         except CtlError as exc:
             answers.append({"request": words, "ok": False, "error": str(exc)})
 finally:

@@ -69,6 +69,15 @@ def control_torque(q: Sequence[float], dq: Sequence[float], r_hat: Sequence[floa
     """tau_i [N m], shape (p,), of eq:claw_track_sign (epsilon None) or eq:claw_track_sig."""
     mu, eta, beta = gains.mu, gains.eta, gains.beta
     p = len(q)
+    if p == 2 and gains.epsilon is None:
+        # The two-joint arm with the sign law, unrolled: called at every physics step (the same
+        # operations in the same order as below, so the same bits).
+        s0 = (q[0] - r_hat[0]) + mu * (dq[0] - v_hat[0])
+        s1 = (q[1] - r_hat[1]) + mu * (dq[1] - v_hat[1])
+        w = consensus.weight_sum
+        target = consensus.weighted_target
+        return (-eta * (w * (q[0] + mu * dq[0]) - target[0]) - beta * (1.0 if s0 > 0.0 else (-1.0 if s0 < 0.0 else 0.0)),
+                -eta * (w * (q[1] + mu * dq[1]) - target[1]) - beta * (1.0 if s1 > 0.0 else (-1.0 if s1 < 0.0 else 0.0)))
     sliding = [(q[k] - r_hat[k]) + mu * (dq[k] - v_hat[k]) for k in range(p)]
     if gains.epsilon is None:
         robust = [1.0 if s > 0.0 else (-1.0 if s < 0.0 else 0.0) for s in sliding]

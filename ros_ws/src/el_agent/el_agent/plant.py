@@ -31,7 +31,11 @@ class SinusoidalDisturbance:
 
     def __call__(self, t: float) -> tuple[float, ...]:
         """zeta(t) [N m] at time t [s]."""
-        return tuple(a * math.sin(w * t + p) for a, w, p in zip(self.amplitude, self.frequency, self.phase))
+        a, w, p = self.amplitude, self.frequency, self.phase
+        if len(a) == 2:
+            # The two-joint arm, unrolled: called at every physics step (the same operations).
+            return (a[0] * math.sin(w[0] * t + p[0]), a[1] * math.sin(w[1] * t + p[1]))
+        return tuple(ak * math.sin(wk * t + pk) for ak, wk, pk in zip(a, w, p))
 
     def bound(self) -> float:
         """sup_t ||zeta(t)||_2 [N m] (k_zeta of P5 for this agent)."""

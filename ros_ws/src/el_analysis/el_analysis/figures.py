@@ -50,7 +50,9 @@ def _shade(ax, sc, events=(), gain_changes=(), outages=None) -> None:
             else:
                 ax.axvline(t0, color="tab:purple", ls="--", lw=1, label=f"{target} partitioned (run paused)")
         else:
-            ax.axvline(t0, color="tab:red", ls=":", lw=1.5, label=f"{target} killed")
+            ax.axvline(t0, color="tab:red", ls=":", lw=1.5, label=f"{target} {'killed' if kind == 'kill' else 'died'}")
+            if t1 < sc.duration_s:
+                ax.axvline(t1, color="tab:green", ls=":", lw=1.5, label=f"{target} started again")
     ids = [a.agent_id for a in sc.agents]
     for c in gain_changes:
         what = ", ".join(f"{n} = {c[n]:g}" for n in c["changed"] if n in c)

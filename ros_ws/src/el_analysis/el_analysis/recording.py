@@ -131,15 +131,22 @@ def run_events(run_dir: Path) -> list[dict]:
 
 def event_spans(events: list[dict], end_s: float) -> list[tuple[str, str, float, float]]:
     """(kind, target, from t, to t) in simulated seconds: a partition to its reconnection (the same
-    instant in lockstep, where simulated time waits), a kill to the end of the run."""
+    instant in lockstep, where simulated time waits), a kill (by the deployment) or a death (any
+    other) to the node's restart, or to the end of the run. Events before simulated time began
+    (no t_s) have no place on a time axis."""
+    events = [e for e in events if isinstance(e.get("t_s"), (int, float))]
     spans = []
     for k, e in enumerate(events):
+        later = [f for f in events[k + 1:] if f.get("target") == e.get("target")]
         if e["kind"] == "partition":
-            end = next((f["t_s"] for f in events[k + 1:] if f["kind"] == "reconnect" and f["target"] == e["target"]),
-                       end_s)
+            end = next((f["t_s"] for f in later if f["kind"] == "reconnect"), end_s)
             spans.append(("partition", e["target"], float(e["t_s"]), float(end)))
-        elif e["kind"] == "kill":
-            spans.append(("kill", e["target"], float(e["t_s"]), end_s))
+        elif e["kind"] in ("kill", "died"):
+            before = [f for f in events[:k] if f.get("target") == e.get("target")]
+            if e["kind"] == "died" and before and before[-1]["kind"] == "kill":
+                continue   # the launcher's note of the kill just before it
+            end = next((f["t_s"] for f in later if f["kind"] == "restart"), None)
+            spans.append((e["kind"], e["target"], float(e["t_s"]), float(end) if end is not None else end_s))
     return spans
 
 

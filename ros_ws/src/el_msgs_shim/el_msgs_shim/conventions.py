@@ -405,7 +405,8 @@ def encode_topology(update: TopologyUpdate) -> DiagnosticArray:
     return msg
 
 
-EVENT_LEVELS = {"partition": DiagnosticStatus.WARN, "reconnect": DiagnosticStatus.OK, "kill": DiagnosticStatus.ERROR}
+EVENT_LEVELS = {"partition": DiagnosticStatus.WARN, "reconnect": DiagnosticStatus.OK, "kill": DiagnosticStatus.ERROR,
+                "died": DiagnosticStatus.ERROR, "restart": DiagnosticStatus.WARN}
 
 
 def encode_event(event: dict) -> DiagnosticArray:
