@@ -101,9 +101,9 @@ def test_every_node_killed_in_turn_and_started_again_resumes_bit_for_bit(tmp_pat
 @pytest.mark.system
 def test_realtime_an_agent_killed_without_respawn_the_others_finish_and_report_its_edges_missing(tmp_path):
     out = tmp_path / "run"
-    run = el_popen("run", SCENARIOS / "paper_200hz.yaml", "--duration", DURATION, "--out", out, "--mode", "realtime")
+    run = el_popen("run", SCENARIOS / "paper_200hz.yaml", "--duration", 2.0, "--out", out, "--mode", "realtime")
     try:
-        wait_for_simulated_time(out, 1.0, timeout=120)
+        wait_for_simulated_time(out, 0.5, timeout=120)
         os.kill(json.loads((out / "run.json").read_text())["pids"]["agent_3"], signal.SIGKILL)
     finally:
         text, _ = run.communicate(timeout=300)
@@ -112,9 +112,9 @@ def test_realtime_an_agent_killed_without_respawn_the_others_finish_and_report_i
     assert "error: agent_3 died during the run and was not started again" in text, text
     # Its out-neighbours finished every step and saw its edges go missing.
     sc = load_scenario(SCENARIOS / "paper_200hz.yaml")
-    # The agents with an edge from agent_3 in force after it died (the kill came at t >= 1 s).
+    # The agents with an edge from agent_3 in force after it died (the kill came at t >= 0.5 s).
     topo = sc.topology
-    listeners = {e.target for k in range(round(1.2 / sc.period_s), round(DURATION / sc.period_s))
+    listeners = {e.target for k in range(round(0.8 / sc.period_s), round(2.0 / sc.period_s))
                  for e in topo.sensing_edges(k * sc.period_ns) + topo.estimate_edges(k * sc.period_ns)
                  if e.source == 3}
     assert listeners
@@ -122,7 +122,7 @@ def test_realtime_an_agent_killed_without_respawn_the_others_finish_and_report_i
         if i == 3:
             continue
         rep = json.loads((out / "reports" / f"agent_{i}.json").read_text())
-        assert rep["steps"] == round(DURATION / sc.period_s), rep
+        assert rep["steps"] == round(2.0 / sc.period_s), rep
         if i in listeners:
             missing = rep["realtime"]["missing_data_by_edge"]
             assert any(k.endswith(f" 3->{i}") for k in missing), missing

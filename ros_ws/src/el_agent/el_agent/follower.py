@@ -15,7 +15,7 @@ from typing import Sequence
 from el_agent.controller import ConsensusInput, ControllerGains, control_torque, reduce_consensus
 from el_agent.dynamics import EulerLagrangeModel
 from el_agent.observer import EstimateSample, ObserverGains, observer_step
-from el_agent.plant import SinusoidalDisturbance, semi_implicit_euler_step
+from el_agent.plant import SinusoidalDisturbance
 
 
 @dataclass(frozen=True)
@@ -125,17 +125,24 @@ class FollowerCore:
         r_hat, v_hat = self.r_hat, self.v_hat
         next_r, next_v = observer_step(r_hat, v_hat, held.estimates, self._observer, self._period)
         q, dq = self.q, self.dq
-        impulse = [0.0] * len(q)
+        impulse0 = impulse1 = 0.0
         dt = self._dt
+        consensus, controller, disturbance = held.consensus, self._controller, self._disturbance
+        acceleration = self._model.acceleration
         for s in range(self._substeps):
-            tau = control_torque(q, dq, r_hat, v_hat, held.consensus, self._controller)
-            zeta = self._disturbance(t_k + s * dt)
-            q, dq = semi_implicit_euler_step(self._model, q, dq, tau, zeta, dt)
-            for j in range(len(tau)):
-                impulse[j] += tau[j]
+            tau = control_torque(q, dq, r_hat, v_hat, consensus, controller)
+            zeta = disturbance(t_k + s * dt)
+            # plant.semi_implicit_euler_step, inlined (the same operations): this loop is the
+            # whole cost of a step.
+            a1, a2 = acceleration(q[0], q[1], dq[0], dq[1], tau[0] - zeta[0], tau[1] - zeta[1])
+            v1 = dq[0] + dt * a1
+            v2 = dq[1] + dt * a2
+            q, dq = (q[0] + dt * v1, q[1] + dt * v2), (v1, v2)
+            impulse0 += tau[0]
+            impulse1 += tau[1]
         self.q, self.dq = q, dq
         self.r_hat, self.v_hat = next_r, next_v
-        self.effort = tuple(x / self._substeps for x in impulse)
+        self.effort = (impulse0 / self._substeps, impulse1 / self._substeps)
         self.k += 1
         return self.sample()
 

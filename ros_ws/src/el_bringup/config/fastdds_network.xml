@@ -30,6 +30,17 @@
                 <nanosec>100000000</nanosec>
               </period>
             </initialAnnouncements>
+            <!-- A node that died is forgotten after 3 s instead of the default 20: until then its
+                 writers are still there for the recorder (which closes once every writer is
+                 gone) and its readers for the writers waiting for their last acknowledgements;
+                 a realtime run that lost an agent waited about 20 s at its end. -->
+            <leaseDuration>
+              <sec>3</sec>
+            </leaseDuration>
+            <leaseAnnouncement>
+              <sec>0</sec>
+              <nanosec>500000000</nanosec>
+            </leaseAnnouncement>
           </discovery_config>
         </builtin>
       </rtps>
