@@ -103,7 +103,7 @@ def test_an_outage_started_and_ended_by_service_is_announced_recorded_shaded_and
 
     # The same requests at the same times: the same run again.
     again = el("run", SCENARIOS / "paper.yaml", "--duration", DURATION, "--out", tmp_path / "again",
-               "--replay-requests", out, timeout=300)
+               "--replay-requests", out, "--no-record", timeout=300)
     assert again.returncode == 0, again.stdout + again.stderr
     second = collect_trajectories(sc, tmp_path / "again")
     assert np.array_equal(second.q, got.q) and np.array_equal(second.v_hat, got.v_hat)
