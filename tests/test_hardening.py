@@ -3,8 +3,6 @@ run, legal fast switching, bad files and arguments, a stalled node, a full disk,
 launcher, a realtime run that cannot hold its rate, and the sockets of a single-host run."""
 import json
 import os
-import resource
-import shutil
 import signal
 import subprocess
 import time
@@ -319,6 +317,7 @@ def test_realtime_run_that_cannot_hold_1_khz_says_so(tmp_path):
     out = tmp_path / "run"
     res = el("run", SCENARIOS / "paper.yaml", "--mode", "realtime", "--duration", 2, "--out", out, "--no-record",
              timeout=120)
+    assert (out / "metrics.json").exists(), res.stdout + res.stderr
     doc = json.loads((out / "metrics.json").read_text())
     rates = {k: v["realtime"]["achieved_rate_hz"] for k, v in doc["realtime"].items()}
     lagging = [k for k, v in doc["realtime"].items()

@@ -17,7 +17,7 @@ from el_experiment.reference import run_reference
 from el_experiment.scenario import load_scenario
 from el_topology.announcer import Announcer, RequestRefused, parse_request
 from conftest import SCENARIOS
-from sysutil import ROOT, el, el_popen, python, wait_for_simulated_time
+from sysutil import ROOT, el, el_popen, python
 
 PAPER = load_scenario(SCENARIOS / "paper.yaml")
 DURATION = 4.0

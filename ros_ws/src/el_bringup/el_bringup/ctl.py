@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import json
 import sys
-from pathlib import Path
 from typing import Any, Optional
 
 import rclpy
@@ -176,9 +175,14 @@ def topology(words: list[str]) -> int:
     except CtlError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    return _with_ctl(lambda ctl: print(f"{TOPOLOGY_MANAGER}: {topology_call(ctl, words)}"))
+
+
+def _with_ctl(action) -> int:
+    """Run ``action(ctl)`` with one client node: 0, or 1 and the error's line."""
     ctl = Ctl()
     try:
-        print(f"{TOPOLOGY_MANAGER}: {topology_call(ctl, words)}")
+        action(ctl)
     except CtlError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
@@ -200,8 +204,7 @@ def main(argv: Optional[list[str]] = None) -> int:
     if len(rest) != need:
         print(f"error: param {verb} takes {need} argument(s) after the node, got {len(rest)}", file=sys.stderr)
         return 2
-    ctl = Ctl()
-    try:
+    def param(ctl: Ctl) -> None:
         if verb == "get":
             type_, value = ctl.get(target, rest[0])
             print(f"{target} {rest[0]} = {value!r} ({TYPE_NAMES.get(type_, '?')})")
@@ -212,12 +215,7 @@ def main(argv: Optional[list[str]] = None) -> int:
             print("\n".join(ctl.list(target)))
         else:
             print(json.dumps(ctl.describe(target, rest[0])))
-    except CtlError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 1
-    finally:
-        ctl.close()
-    return 0
+    return _with_ctl(param)
 
 
 if __name__ == "__main__":
