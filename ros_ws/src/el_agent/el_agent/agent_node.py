@@ -137,6 +137,7 @@ class AgentNode(Finishable, Node):
                                           "Subscribers the arm topic must have before the agent starts", 0, 100000)
         window = d("window", cv.LOCKSTEP_WINDOW, "Lockstep: steps the leader may run ahead of the slowest agent "
                    "(a sample further ahead than this plus 2 is refused)", 1, 10000)
+        self.resend = window + 1   # samples a restarted agent sends again (a receiver's horizon)
         self.stale_periods = d("stale_periods", 5, "Realtime: data older than this many periods is a missing edge",
                                1, 100000)
         self.start_wall_ns = d("start_wall_ns", 0, "Realtime: wall-clock epoch [ns] of t = 0; 0 = take it from "
@@ -257,6 +258,14 @@ class AgentNode(Finishable, Node):
             return
         self.started = True
         self.start_timer.cancel()
+        if self.resumed_from is not None:
+            # The samples before the resume point may have died in the old writer's queue before
+            # a neighbour had them (seen over a lossy link): the new writer sends the last window
+            # of them again; receivers take the ones they had as repeats, the recorder keeps one.
+            for s in self.journal.past[-(self.resend + 1):-1]:
+                t_ns = s.k * self.period_ns
+                self.state_pub.publish(cv.encode_joint_bytes(self.agent_id, t_ns, s.q, s.dq, s.effort))
+                self.estimate_pub.publish(cv.encode_joint_bytes(self.agent_id, t_ns, s.r_hat, s.v_hat))
         # Sample 0 tells the leader (the realtime start barrier) that this agent is matched.
         self.publish(self.core.sample())
         self.driver.begin()
