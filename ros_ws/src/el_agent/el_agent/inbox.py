@@ -125,25 +125,20 @@ class Inbox:
             return None
         return self._parts.setdefault(k, {}).setdefault(sender, _Parts())
 
-    def _fill(self, slot: _Parts, first: str, second: str, a: tuple, b: tuple) -> None:
-        setattr(slot, first, a)
-        setattr(slot, second, b)
-
     def add_state(self, sender: int, k: int, q: tuple, dq: tuple) -> None:
         slot = self._slot(k, sender, "state", (q, dq))
         if slot is not None:
-            self._fill(slot, "q", "dq", q, dq)
+            slot.q, slot.dq = q, dq
 
     def add_estimate(self, sender: int, k: int, r_hat: tuple, v_hat: tuple) -> None:
         slot = self._slot(k, sender, "estimate", (r_hat, v_hat))
         if slot is not None:
-            self._fill(slot, "r_hat", "v_hat", r_hat, v_hat)
+            slot.r_hat, slot.v_hat = r_hat, v_hat
 
     def add_leader(self, k: int, q0: tuple, dq0: tuple) -> None:
         slot = self._slot(k, 0, "leader sample", (q0, dq0))
         if slot is not None:
-            self._fill(slot, "q", "dq", q0, dq0)
-            slot.r_hat, slot.v_hat = q0, dq0
+            slot.q, slot.dq, slot.r_hat, slot.v_hat = q0, dq0, q0, dq0
 
     def add_topology(self, topo: Topology) -> None:
         self._topologies = merge_topology(self._topologies, topo)

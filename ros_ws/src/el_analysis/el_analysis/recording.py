@@ -291,7 +291,6 @@ def read_recording(run_dir: Path, expect_scenario: Optional[str] = None) -> Reco
     rec = Recording(run_dir, sc, info.get("mode", "?"), traj, truncated=problem, events=run_events(run_dir),
                     network=_json_file(run_dir / "network.json"), timeline=_json_file(run_dir / "timeline.json"))
     bag_events: list[dict] = []
-    topology_seen = set()
     for channels, schemas, messages in parts:
         # One factory per file: it caches decoders by schema id, and each file numbers its own.
         factory = DecoderFactory()
@@ -311,11 +310,9 @@ def read_recording(run_dir: Path, expect_scenario: Optional[str] = None) -> Reco
                 dec = decoders[ch.schema_id] = factory.decoder_for(ch.message_encoding, schema)
             msg = dec(m.data)
             if ch.topic == "/el/topology":
-                topo = _topology(msg)
-                # A topology manager that restarted announces the schedule again: once is enough.
-                if repr(topo) not in topology_seen:
-                    topology_seen.add(repr(topo))
-                    rec.topology.append(topo)
+                # Every update as recorded; topology_segments makes one record per interval of
+                # them (a restarted manager's repeats and the horizon's extensions included).
+                rec.topology.append(_topology(msg))
                 continue
             if ch.topic == EVENTS_TOPIC:
                 bag_events.extend(_event(msg))
