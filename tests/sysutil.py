@@ -55,7 +55,10 @@ def wait_for_simulated_time(run_dir: Path, t: float, timeout: float = 60.0) -> N
         if times and min(times) > t:
             return
         time.sleep(0.1)
-    raise AssertionError(f"{run_dir}: simulated time did not pass {t} s within {timeout:g} s")
+    # What each node said last: a stall is then diagnosed from the test's output alone.
+    tails = "".join(f"\n--- {log.name}:\n" + "\n".join(log.read_text(errors="replace").splitlines()[-4:])
+                    for log in sorted((run_dir / "logs").glob("*.log")))
+    raise AssertionError(f"{run_dir}: simulated time did not pass {t} s within {timeout:g} s{tails}")
 
 
 def probe_env(domain_id: int) -> dict:

@@ -7,7 +7,7 @@ from visualization_msgs.msg import MarkerArray
 from sensor_msgs.msg import JointState
 from diagnostic_msgs.msg import DiagnosticArray
 
-from el_agent.inbox import ConflictingSample, Inbox, RejectedSample, Topology
+from el_agent.inbox import ConflictingSample, Inbox, RejectedSample, Topology, next_change_ns, streams_needed
 from el_msgs_shim import conventions as cv
 from el_topology.graphs import Edge
 
@@ -156,3 +156,40 @@ def test_patched_arm_marker_bytes_are_the_message_rclpy_reads(with_ghost):
         lead = [(-q, 1.0), (0.5, q), (q, 2.0)] if with_ghost else []
         got = deserialize_message(markers.update(t_ns, own, lead), MarkerArray)
         assert got == cv.encode_arm_markers(4, t_ns, own, lead)
+
+
+def test_a_joined_stream_passes_over_the_history_and_begins_at_the_agents_step():
+    """A subscription made late (a new in-neighbour, a restart) first gets the writer's history:
+    the samples of steps already run are passed over, the stream begins at next_step, and a
+    stray writer's sample of an old step cannot fix it (a fixed stream would refuse the genuine
+    ones after it for skipping steps, and the run would wait for ever)."""
+    box = Inbox(agent_id=2, period_ns=1_000_000, horizon=10, next_step=50)
+    box.add_topology(Topology(0, -1, (Edge(1, 2, 5.0),), ()))
+    box.add_state(1, 0, (9.0, 9.0), (0.0, 0.0))          # a stray writer's old sample: passed over
+    with pytest.raises(RejectedSample):
+        box.add_state(1, 55, (9.0, 9.0), (0.0, 0.0))     # ahead of step 50: refused, fixes nothing
+    for k in range(30, 53):                              # the genuine writer's history, then new ones
+        box.add_state(1, k, (k / 100, 0.0), (0.0, 0.0))
+    box.add_leader(50, (0.0, 0.0), (0.0, 0.0))
+    assert box.ready()[1][1].q == (0.5, 0.0)
+    with pytest.raises(RejectedSample):
+        box.add_state(1, 54, (0.0, 0.0), (0.0, 0.0))     # from now on in order only
+    # Joined again (the edge went and came back): the new subscription's history is taken the same way.
+    box.join(1, "state")
+    for k in range(40, 52):
+        box.add_state(1, k, (k / 100, 0.0), (0.0, 0.0))
+    assert box.ready()[1][1].q == (0.5, 0.0) and box.conflicts == 0
+
+
+def test_subscriptions_follow_the_held_topologies_make_before_break():
+    ms = 1_000_000
+    now = Topology(0, 100 * ms, (Edge(0, 2, 5.0), Edge(1, 2, 5.0)), (Edge(3, 2, 5.0), Edge(2, 4, 5.0)))
+    coming = Topology(100 * ms, 180 * ms, (Edge(4, 2, 5.0),), ())
+    assert streams_needed([now], 2, 10 * ms) == {("state", 1), ("estimate", 3)}
+    # The coming graph's neighbours are subscribed as soon as it is announced, the old ones kept
+    # until their last step ran.
+    assert streams_needed([now, coming], 2, 99 * ms) == {("state", 1), ("estimate", 3), ("state", 4)}
+    assert streams_needed([now, coming], 2, 100 * ms) == {("state", 4)}
+    assert next_change_ns([now, coming], 10 * ms) == 100 * ms and next_change_ns([now, coming], 100 * ms) == 180 * ms
+    # The last topology held is kept past its announced end: its extension may be on its way.
+    assert streams_needed([now, coming], 2, 200 * ms) == {("state", 4)}

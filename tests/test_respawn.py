@@ -9,7 +9,11 @@ import numpy as np
 import pytest
 import yaml
 
+import xml.etree.ElementTree as ET
+
 from el_bringup.launcher import collect_trajectories
+from el_bringup.processes import FASTDDS_NS, profile_without_shared_memory
+from el_bringup.project import locate
 from el_experiment.reference import run_reference
 from el_experiment.scenario import load_scenario
 from conftest import SCENARIOS
@@ -22,6 +26,24 @@ DURATION = 3.0
 def _bag_counts(out):
     meta = yaml.safe_load((out / "bag" / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     return meta, {t["topic_metadata"]["name"]: t["message_count"] for t in meta["topics_with_message_count"]}
+
+
+@pytest.mark.parametrize("name", ["fastdds.xml", "fastdds_network.xml", "fastdds_hosts.xml"])
+def test_a_restarted_node_gets_the_runs_profile_without_shared_memory(tmp_path, name):
+    """Its shared-memory port would be the dead process's (Fast DDS clears it as a zombie while
+    the peers still write into it): the restarted node talks UDP only, on the same interfaces."""
+    q = lambda tag: f"{{{FASTDDS_NS}}}{tag}"  # noqa: E731
+    src = locate().config / name
+    got = profile_without_shared_memory(src, tmp_path / "restarted.xml")
+    before, after = ET.parse(src), ET.parse(got)   # both well-formed XML for any reader
+    kinds = {d.findtext(q("transport_id")): d.findtext(q("type")) for d in after.iter(q("transport_descriptor"))}
+    used = [t.text for ts in after.iter(q("userTransports")) for t in ts]
+    assert used and all(kinds[t] == "UDPv4" for t in used), used
+    assert [t.text for ts in before.iter(q("userTransports")) for t in ts if kinds.get(t.text) == "UDPv4"] == used
+    # The loopback allowlist (or its absence) is the run's own.
+    allow = lambda tree: sorted(a.text for a in tree.iter(q("address")))  # noqa: E731
+    assert allow(after) == allow(before)
+    assert after.findtext(f".//{q('useBuiltinTransports')}") == "false"
 
 
 @pytest.mark.system

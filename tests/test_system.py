@@ -159,3 +159,43 @@ def test_realtime_reaches_rate_at_200_hz(tmp_path):
         assert rep["ticks"] >= 0.9 * 600, (i, rep)
     doc = json.loads((out / "metrics.json").read_text())
     assert doc["mode"] == "realtime" and all(c["pass"] is None for c in doc["claims"])
+
+
+@pytest.mark.system
+def test_subscriptions_follow_the_switching_topology(tmp_path):
+    """Issue 15: an agent subscribes to a neighbour only while an edge from it is in force or
+    announced, so `ros2 topic info -v /el/agent_2/state` shows its readers change with G_A; the
+    run still equals the reference and the bag holds every sample."""
+    sc = load_scenario(SCENARIOS / "paper.yaml").with_duration(3.9)
+    out = tmp_path / "run"
+    run = el_popen("run", SCENARIOS / "paper.yaml", "--duration", 3.9, "--out", out)
+    try:
+        deadline = time.monotonic() + 60
+        while not (out / "run.json").exists() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        domain = json.loads((out / "run.json").read_text())["domain_id"]
+        probe = subprocess.run([python(), str(ROOT / "tests" / "subscription_probe.py"), str(out), "/el/agent_2/state",
+                                "3.8", ",".join(["recorder", "leader", "topology_manager"] +
+                                                [f"agent_{i}" for i in sc.agent_ids])], capture_output=True, text=True, timeout=180, env=probe_env(domain))
+    finally:
+        text, _ = run.communicate(timeout=300)
+    assert run.returncode == 0, text
+    seen = json.loads(probe.stdout)
+    changes = [(t, names) for n, (t, names) in enumerate(seen) if n == 0 or names != seen[n - 1][1]]
+    # Mid-graph (away from the switches, where make-before-break holds both sets; after the
+    # probe's own discovery, which takes a while): agent_2's state is read by the leader, the
+    # recorder and exactly the agents G_A,sigma gives an edge from agent 2.
+    for a in (1.2, 2.2, 3.2):
+        graph = sc.topology.sigma(round(a * 1e9)) - 1
+        b = a + 0.6
+        want = {f"agent_{e.target}" for e in sc.topology.sensing[graph].edges if e.source == 2}
+        mid = [set(names) for t, names in seen if a < t < b]
+        assert mid, (graph, seen[:5])
+        for names in mid:
+            assert {n for n in names if n.startswith("agent_")} == want and {"leader", "recorder"} <= names, \
+                (graph + 1, changes)
+    got, ref = collect_trajectories(sc, out), run_reference(sc)
+    assert not any(_compare(got, ref).values()), _compare(got, ref)
+    meta = yaml.safe_load((out / "bag" / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    counts = {t["topic_metadata"]["name"]: t["message_count"] for t in meta["topics_with_message_count"]}
+    assert all(counts[f"/el/agent_{i}/{kind}"] == sc.n_steps + 1 for i in sc.agent_ids for kind in ("state", "estimate"))

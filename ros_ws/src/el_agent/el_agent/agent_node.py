@@ -20,7 +20,7 @@ from el_agent.controller import ControllerGains
 from el_agent.dynamics import TwoLinkArm, arm_points
 from el_agent.drivers import LockstepDriver, RealtimeDriver, StepDriver
 from el_agent.follower import AgentSample, FollowerCore, SkeletonCore
-from el_agent.inbox import ConflictingSample, Inbox, RejectedSample, Topology
+from el_agent.inbox import ConflictingSample, Inbox, RejectedSample, Topology, next_change_ns, streams_needed
 from el_agent.journal import JournalError, SampleJournal
 from el_agent.observer import ObserverGains
 from el_agent.plant import SinusoidalDisturbance
@@ -111,8 +111,6 @@ class AgentNode(Finishable, Node):
         freq = r("disturbance.frequency", [0.0, 0.0], length=2)
         phase = r("disturbance.phase", [0.0, 0.0], length=2)
         self.n_followers = d("n_followers", 5, "Number of followers in the network", 1, 100000)
-        self.sensing_sources = list(d("sensing_sources", [0], "Every possible G_A in-neighbour (0 = leader)"))
-        self.estimate_sources = list(d("estimate_sources", [0], "Every possible G_B in-neighbour (0 = leader)"))
         # The scenario's schedule, to check every topology update against (same parameters as the
         # topology manager's): an update that is not the scenario's is dropped and reported.
         schedule = schedule_from_parameters(
@@ -187,8 +185,7 @@ class AgentNode(Finishable, Node):
                                                      rejoin=resume is not None)
         else:
             self.driver = LockstepDriver(core, self.steps, mu, self.publish, self.finish,
-                                         Inbox(self.agent_id, self.period_ns, horizon=window + 2, next_step=core.k,
-                                               resumed=resume is not None))
+                                         Inbox(self.agent_id, self.period_ns, horizon=window + 2, next_step=core.k))
         self.warn = ThrottledWarning(self.get_logger(), time.monotonic_ns)
         self.finished = False
         self.exit_code = 0
@@ -218,23 +215,16 @@ class AgentNode(Finishable, Node):
             self.published_arms = len(range(0, resume.k, self.arm_every)) - len(redo)
             past = {p.k: p for p in self.journal.past}
             self.arm_pending = {k: past[k].q for k in redo if k in past}
-        self.subs = []
-        sources = sorted(set(self.sensing_sources) | set(self.estimate_sources) | {0})
-        # Restarted: what the neighbours sent while this agent was away is in their histories.
-        reader_qos = cv.SAMPLE_LATE_READER_QOS if resume is not None else cv.SAMPLE_READER_QOS
-        for j in sources:
-            if j == 0:
-                self.subs.append(self.create_subscription(JointState, cv.LEADER_TOPIC, self.on_leader, reader_qos,
-                                                          raw=True))
-                continue
-            if j in self.sensing_sources:
-                self.subs.append(self.create_subscription(
-                    JointState, cv.state_topic(j), lambda m, j=j: self.on_state(j, m), reader_qos,
-                    raw=True))
-            if j in self.estimate_sources:
-                self.subs.append(self.create_subscription(
-                    JointState, cv.estimate_topic(j), lambda m, j=j: self.on_estimate(j, m), reader_qos,
-                    raw=True))
+        # The leader's samples pace every step: always read. A neighbour's stream is read only
+        # while an edge from it is in force or announced (follow_topology); those readers are
+        # transient local, so one matched late still gets every sample it needs from the
+        # writer's history (deeper than the lockstep window).
+        self.subs = [self.create_subscription(
+            JointState, cv.LEADER_TOPIC, self.on_leader,
+            cv.SAMPLE_LATE_READER_QOS if resume is not None else cv.SAMPLE_READER_QOS, raw=True)]
+        self.neighbour_subs: dict[tuple[str, int], object] = {}
+        self.recheck_ns: Optional[int] = None   # the next time a held topology begins or ends
+        self.topology_seen = False
         self.subs.append(self.create_subscription(DiagnosticArray, cv.TOPOLOGY_TOPIC, self.on_topology,
                                                   cv.TOPOLOGY_READER_QOS))
         self.tick_timer = None
@@ -248,13 +238,14 @@ class AgentNode(Finishable, Node):
 
     # -- start: publish sample 0 only once every subscriber is matched, so nothing is lost --
     def try_start(self) -> None:
-        if self.started:
-            return
+        if self.started or not self.topology_seen:
+            return   # the first topology says which neighbours to subscribe to
         if (self.state_pub.get_subscription_count() < self.expected_state_subscribers
                 or self.estimate_pub.get_subscription_count() < self.expected_estimate_subscribers
                 or (self.arm_pub is not None
                     and self.arm_pub.get_subscription_count() < self.expected_arm_subscribers)
-                or any(s.get_publisher_count() == 0 for s in self.subs if s.topic_name != cv.TOPOLOGY_TOPIC)):
+                or any(s.get_publisher_count() == 0 for s in self.subs if s.topic_name != cv.TOPOLOGY_TOPIC)
+                or any(s.get_publisher_count() == 0 for s in self.neighbour_subs.values())):
             return
         self.started = True
         self.start_timer.cancel()
@@ -303,6 +294,8 @@ class AgentNode(Finishable, Node):
         self.estimate_pub.publish(cv.encode_joint_bytes(self.agent_id, t_ns, s.r_hat, s.v_hat))
         self.published_samples += 1
         self.sent.append(s)
+        if self.recheck_ns is not None and t_ns >= self.recheck_ns:
+            self.follow_topology()
         if self.arm_every and s.k % self.arm_every == 0:
             # The leader's sample k may come after this agent's: then the marker waits for it.
             self.arm_pending[s.k] = s.q
@@ -395,6 +388,26 @@ class AgentNode(Finishable, Node):
             self.drop("forged", f"on {cv.TOPOLOGY_TOPIC}: not the scenario's topology: {why}")
             return
         self._hand(self.driver.on_topology, topology_from_update(update))
+        self.topology_seen = True
+        self.follow_topology()
+
+    def follow_topology(self) -> None:
+        """Subscribe to the neighbours of the topologies held from the next step on, and to no
+        other: make before break (el_agent.inbox.streams_needed)."""
+        t_ns = self.core.k * self.period_ns
+        held = self.driver.topologies()
+        wanted = streams_needed(held, self.agent_id, t_ns)
+        for kind, j in sorted(wanted - self.neighbour_subs.keys()):
+            self.driver.join(j, kind)
+            if kind == "state":
+                topic, callback = cv.state_topic(j), (lambda m, j=j: self.on_state(j, m))
+            else:
+                topic, callback = cv.estimate_topic(j), (lambda m, j=j: self.on_estimate(j, m))
+            self.neighbour_subs[(kind, j)] = self.create_subscription(JointState, topic, callback,
+                                                                      cv.SAMPLE_LATE_READER_QOS, raw=True)
+        for key in self.neighbour_subs.keys() - wanted:
+            self.destroy_subscription(self.neighbour_subs.pop(key))
+        self.recheck_ns = next_change_ns(held, t_ns)
 
     def stop_publishers(self) -> list:
         return [p for p in (self.state_pub, self.estimate_pub, self.arm_pub, self.gains_pub) if p is not None]

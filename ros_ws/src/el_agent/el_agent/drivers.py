@@ -61,6 +61,13 @@ class StepDriver(ABC):
     def set_epoch(self, epoch_ns: int) -> None:
         """Realtime only: the wall-clock time [ns] of t = 0."""
 
+    @abstractmethod
+    def topologies(self) -> list[Topology]:
+        """The topologies held, sorted by from_ns: what the node's subscriptions follow."""
+
+    def join(self, sender: int, kind: str) -> None:
+        """A new subscription to ``sender``'s ``kind`` stream ("state" or "estimate")."""
+
     def ready_to_tick(self) -> bool:
         return False
 
@@ -99,6 +106,12 @@ class LockstepDriver(StepDriver):
     def on_topology(self, topo: Topology) -> None:
         self.inbox.add_topology(topo)
         self.advance()
+
+    def topologies(self) -> list[Topology]:
+        return self.inbox.topologies
+
+    def join(self, sender: int, kind: str) -> None:
+        self.inbox.join(sender, kind)
 
     def advance(self) -> None:
         """Run every step whose inputs are complete; ``done`` after the last."""
@@ -145,7 +158,7 @@ class RealtimeDriver(StepDriver):
         self.tick_period_ns = period_ns
         self.period_ns, self.stale_ns, self.epoch_ns = period_ns, stale_periods * period_ns, epoch_ns
         self.latest: dict[int, _Latest] = {}
-        self.topologies: list[Topology] = []
+        self.held: list[Topology] = []
         self.lateness_ns: list[int] = []
         self.tick_wall_ns: list[int] = []
         # Steps in which an edge in force had no fresh sample, in all and per edge ("sensing 2->3").
@@ -175,7 +188,10 @@ class RealtimeDriver(StepDriver):
         s.estimate_k, s.r_hat, s.v_hat = k, r_hat, v_hat
 
     def on_topology(self, topo: Topology) -> None:
-        self.topologies = merge_topology(self.topologies, topo)[-4:]
+        self.held = merge_topology(self.held, topo)[-4:]
+
+    def topologies(self) -> list[Topology]:
+        return self.held
 
     def set_epoch(self, epoch_ns: int) -> None:
         if self.epoch_ns <= 0:
@@ -212,7 +228,7 @@ class RealtimeDriver(StepDriver):
             t_ns = core.k * self.period_ns
             # Step k can run from t_{k+1} on, once sample k of every neighbour can exist.
             self.lateness_ns.append(now_ns - (self.epoch_ns + t_ns + self.period_ns))
-            topo = next((t for t in reversed(self.topologies) if t.from_ns <= t_ns), None)
+            topo = next((t for t in reversed(self.held) if t.from_ns <= t_ns), None)
             if topo is not None and not topo.covers(t_ns):
                 # The last announced topology has run out and no newer one came (the topology
                 # manager is gone): no edge is known to be in force, so none is used.

@@ -44,6 +44,26 @@ def merge_topology(held: list, topo: Topology) -> list:
     return sorted([t for t in held if t.from_ns != topo.from_ns] + [topo], key=lambda t: t.from_ns)
 
 
+def streams_needed(topologies: list, agent_id: int, t_ns: int) -> set[tuple[str, int]]:
+    """The neighbour streams ("state" or "estimate", sender) agent ``agent_id`` needs from time
+    ``t_ns`` on: its in-edges in every held topology that reaches past ``t_ns``, the leader's
+    (always read) left out. The coming topology's are among them as soon as it is announced, so
+    a subscription is made before its edge is in force and ends after its last step."""
+    out = set()
+    for n, topo in enumerate(topologies):
+        if 0 <= topo.until_ns <= t_ns and n < len(topologies) - 1:
+            continue   # over; the last one held is kept (its extension may still be on its way)
+        out.update(("state", e.source) for e in topo.sensing if e.target == agent_id and e.source != 0)
+        out.update(("estimate", e.source) for e in topo.estimate if e.target == agent_id and e.source != 0)
+    return out
+
+
+def next_change_ns(topologies: list, t_ns: int) -> Optional[int]:
+    """The first time after ``t_ns`` at which a held topology begins or ends (None: none)."""
+    times = [x for topo in topologies for x in (topo.from_ns, topo.until_ns) if x > t_ns]
+    return min(times) if times else None
+
+
 class RejectedSample(ValueError):
     """A sample that must not be used: a repeat of one already held, or outside the window."""
 
@@ -67,30 +87,32 @@ class Inbox:
     ``horizon`` [steps] bounds how far ahead of ``next_step`` a sample may be: in lockstep no
     genuine sample is more than LOCKSTEP_WINDOW + 1 steps ahead (the leader runs at most a window
     ahead of the slowest agent, a neighbour at most one step ahead of the leader), so the
-    launcher's horizon is that plus one. Each sender's samples arrive as k = 0, 1, 2, ... (one
-    reliable, ordered stream per topic), so a sample is accepted only as the next one of its
-    sender's stream and within the horizon. It is checked before anything is remembered of it: a
-    rejected sample changes nothing that is accepted next (a stray sample stamped ahead used to
-    block every later genuine one of its sender). A second, different sample for a step accepted
-    within the horizon is a :class:`ConflictingSample` (another writer on the topic); the same
-    sample again is ignored, for a sender that restarted sends its last samples once more. Memory
-    is bounded by the horizon.
+    launcher's horizon is that plus one.
 
-    ``resumed``: the agent restarted at ``next_step`` and its senders' streams are already under
-    way: the first sample of each fixes where that stream stands; it must not be ahead of
-    ``next_step`` (the senders' histories reach back further than that), so that nothing a stray
-    writer sends first can make the inbox skip a genuine step.
+    Streams. Each sender's samples of one kind come as one reliable, ordered stream per
+    subscription, so after its first sample a stream is taken only in order (k, k + 1, ...) and
+    within the horizon. A stream is *joined* when the agent subscribes (at its start, when the
+    topology brings a new in-neighbour, when it resumed after a restart): the writer's history
+    then delivers its recent samples first, from at or before ``next_step`` (the history is deeper
+    than the lockstep window). Samples of steps this agent has run are not needed and are passed
+    over; the stream begins with the sample of ``next_step``; one further ahead is refused and
+    fixes nothing, so that nothing a stray writer sends first can make the inbox skip a genuine
+    step. Every sample is checked before anything is remembered of it: a rejected sample changes
+    nothing that is accepted next (a stray sample stamped ahead used to block every later genuine
+    one of its sender). A second, different sample for a step accepted within the horizon is a
+    :class:`ConflictingSample` (another writer on the topic); the same sample again is ignored,
+    for a sender that restarted sends its last samples once more. Memory is bounded by the horizon.
     """
 
     agent_id: int
     period_ns: int
     horizon: int
     next_step: int = 0
-    resumed: bool = False
     conflicts: int = 0
     _parts: dict = field(default_factory=dict)       # k -> {sender: _Parts}
     _topologies: list = field(default_factory=list)  # sorted by from_ns
-    _expected: dict = field(default_factory=dict)    # (sender, kind) -> the step its next sample has
+    _expected: dict = field(default_factory=dict)    # (sender, kind) -> the step its next sample has;
+    #                                                   absent: joined, its first sample not in yet
     _recent: dict = field(default_factory=dict)      # (sender, kind) -> {k: values} of the last horizon steps
 
     def _slot(self, k: int, sender: int, kind: str, values: tuple) -> Optional[_Parts]:
@@ -101,10 +123,12 @@ class Inbox:
         key = (sender, kind)
         expected = self._expected.get(key)
         if expected is None:
-            if self.resumed and k > self.next_step:
-                raise RejectedSample(f"{kind} of step {k} from {sender} is ahead of step {self.next_step}, where "
-                                     f"this agent resumed: its stream must begin at or before it")
-            expected = k if self.resumed else 0
+            if k < self.next_step:
+                return None   # history from before this agent's step: not needed
+            if k > self.next_step:
+                raise RejectedSample(f"{kind} of step {k} from {sender} is ahead of step {self.next_step}: a stream "
+                                     f"joined there begins with its sample of that step")
+            expected = k
         if k > expected:
             raise RejectedSample(f"{kind} of step {k} from {sender} skips its steps {expected} .. {k - 1}")
         recent = self._recent.setdefault(key, {})
@@ -125,6 +149,12 @@ class Inbox:
             return None
         return self._parts.setdefault(k, {}).setdefault(sender, _Parts())
 
+    def join(self, sender: int, kind: str) -> None:
+        """A new subscription to ``sender``'s stream of ``kind`` ("state" or "estimate"): its
+        first sample is taken as described in the class notes."""
+        self._expected.pop((sender, kind), None)
+        self._recent.pop((sender, kind), None)
+
     def add_state(self, sender: int, k: int, q: tuple, dq: tuple) -> None:
         slot = self._slot(k, sender, "state", (q, dq))
         if slot is not None:
@@ -142,6 +172,11 @@ class Inbox:
 
     def add_topology(self, topo: Topology) -> None:
         self._topologies = merge_topology(self._topologies, topo)
+
+    @property
+    def topologies(self) -> list:
+        """The topologies held (sorted by from_ns): the one in force and those announced after it."""
+        return self._topologies
 
     def topology_at(self, t_ns: int) -> Optional[Topology]:
         for topo in reversed(self._topologies):

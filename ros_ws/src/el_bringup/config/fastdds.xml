@@ -6,7 +6,7 @@
      nothing reaches the run from another host (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST alone
      still binds UDP sockets to 0.0.0.0 and to the outside address: measured). The discovery
      range is left at SUBNET on purpose: with LOCALHOST the rmw adds its own sockets again.
-     `el run --network` uses fastdds_network.xml instead (the same without the allowlist).
+     `el run` with its network option uses fastdds_network.xml instead (the same without the allowlist).
 
      The reliable writers' heartbeat is 50 ms instead of Fast DDS's 3 s: readers acknowledge on
      heartbeats, so with the default a node that waits for its last samples to be acknowledged

@@ -1,5 +1,5 @@
 <?xml version="1.0" encoding="UTF-8"?>
-<!-- Fast DDS profile of a deployed run (`el run --deploy` / `--hosts`): UDPv4 only. The hosts are
+<!-- Fast DDS profile of a deployed run (`el run` with a deployment or a host count): UDPv4 only. The hosts are
      network namespaces of one machine and share /dev/shm, so the shared-memory transport would
      carry their traffic past the links the run impairs: it is off, and so are the builtin
      transports (which would bring it back). Each namespace has only lo and its own link, so

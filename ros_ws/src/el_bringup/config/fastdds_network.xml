@@ -1,5 +1,5 @@
 <?xml version="1.0" encoding="UTF-8"?>
-<!-- Fast DDS profile of `el run --network`: like fastdds.xml (shared memory, UDPv4, the 50 ms
+<!-- Fast DDS profile of `el run` with its network option: like fastdds.xml (shared memory, UDPv4, the 50 ms
      heartbeat) but UDP on every interface, so that nodes on other hosts discover the run. Only
      for a network you trust: anyone on it can then read and publish the run's topics. -->
 <dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">

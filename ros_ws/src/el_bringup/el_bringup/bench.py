@@ -24,6 +24,7 @@ from el_experiment.reference import run_reference
 from el_experiment.scenario import Scenario, load_scenario, parse_scenario
 from el_msgs_shim import conventions as cv
 from el_recorder.bag import BagWriter, qos_dict
+from el_topology.graphs import segments
 
 BENCHMARKS = ("reference", "recording", "lockstep", "limit", "markers", "deploy", "profile", "all")
 
@@ -105,17 +106,26 @@ def _usage(out: Path) -> dict:
     return docs
 
 
-def deliveries_per_step(sc: Scenario) -> int:
-    """Messages delivered per lockstep step: each agent's state and estimate to their subscribers
-    (neighbours that may read them, the leader, the recorder), the leader's sample and /clock."""
-    per = 0
+def deliveries_per_step(sc: Scenario) -> float:
+    """Messages delivered per lockstep step, on average over the run: each agent's state and
+    estimate to the readers of every sample (the leader reads the states, the recorder both) and
+    to the neighbours with an edge in force (their subscriptions follow the topology), the
+    leader's sample to every agent and the recorder, /clock to the topology manager and the
+    recorder. The history a new subscription receives once per switch is left out."""
+    fixed = 0
     for spec in node_specs(sc, "lockstep", Path("."), True):
         p = spec.params
         if spec.name.startswith("agent_"):
-            per += p["expected_state_subscribers"] + p["expected_estimate_subscribers"]
+            fixed += p["expected_state_subscribers"] + p["expected_estimate_subscribers"]
         elif spec.name == "leader":
-            per += p["expected_subscribers"] + p["expected_clock_subscribers"]
-    return per
+            fixed += p["expected_subscribers"] + p["expected_clock_subscribers"]
+    end_ns = sc.n_steps * sc.period_ns
+    edges = 0.0
+    for seg in segments(sc.topology, end_ns):
+        until = end_ns if seg.until_ns < 0 else min(seg.until_ns, end_ns)
+        n = sum(1 for e in seg.sensing + seg.estimate if e.source != 0)
+        edges += n * (until - seg.from_ns) / end_ns
+    return fixed + edges
 
 
 def bench_limit(duration=None, sizes=(5, 10, 20)) -> None:
@@ -154,7 +164,7 @@ def bench_limit(duration=None, sizes=(5, 10, 20)) -> None:
         if sk and pr:
             print(f"limit      {n:>3} agents: skeleton {sk['steps_per_s']:7.1f} steps/s, project {pr['steps_per_s']:7.1f}"
                   f" steps/s: efficiency {pr['steps_per_s'] / sk['steps_per_s']:.2f} (target >= 0.8); "
-                  f"{pr['msgs_per_step']:.1f} published and {deliveries_per_step(sc)} delivered per step; CPU per agent process "
+                  f"{pr['msgs_per_step']:.1f} published and {deliveries_per_step(sc):.1f} delivered per step; CPU per agent process "
                   f"{sk['cpu_us_per_step']:.0f} us/step skeleton, {pr['cpu_us_per_step']:.0f} us/step project; recorder "
                   f"{pr['recorder_cpu_us_per_step']:.0f} us/step; peak memory per agent {pr['rss_mb']:.0f} MB; "
                   f"start-up {sk['startup_s']:.1f} s / {pr['startup_s']:.1f} s")

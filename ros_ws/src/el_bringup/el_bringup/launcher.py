@@ -25,7 +25,7 @@ import numpy as np
 from el_analysis.report import published_by_nodes
 from el_bringup.hosts import HostNetwork, HostsUnavailable, remove_leftovers, unavailable_reason
 from el_bringup.nodes import EVENTS, RECORDER, NodeSpec, events_spec, node_specs
-from el_bringup.processes import DomainLease, LaunchError, NodeProcesses, ros_env
+from el_bringup.processes import DomainLease, LaunchError, NodeProcesses, profile_without_shared_memory, ros_env
 from el_bringup.project import locate
 from el_experiment.deployment import Deployment, Event
 from el_experiment.metrics import metrics, write_metrics
@@ -376,12 +376,15 @@ def _waiting_for(out: Path, sc: Scenario, procs: NodeProcesses, killed) -> str:
 def _start_nodes(procs: NodeProcesses, specs: list[NodeSpec], net: Optional[HostNetwork],
                  restart: bool = False) -> None:
     for spec in specs:
-        env = None
+        env = dict(procs.env)
         if spec.name == RECORDER and "ROS_DISCOVERY_SERVER" in procs.env:
             # A discovery server tells a client only of the topics it uses itself; the recorder
             # finds its topics by scanning the graph, so it must see all of it, as a super client
             # (what ros2cli and rosbag2 need with a discovery server too).
-            env = dict(procs.env, ROS_SUPER_CLIENT="TRUE")
+            env["ROS_SUPER_CLIENT"] = "TRUE"
+        if restart:
+            env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(profile_without_shared_memory(
+                Path(env["FASTRTPS_DEFAULT_PROFILES_FILE"]), procs.out / "params" / "fastdds_restarted.xml"))
         procs.start(spec, prefix=net.command_prefix(spec.name) if net else (), env=env, append_log=restart)
 
 

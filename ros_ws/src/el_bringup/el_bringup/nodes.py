@@ -77,10 +77,6 @@ def node_specs(sc: Scenario, mode: str, out: Path, record: bool,
     spacing = 2.2 * max(a.arm.l1 + a.arm.l2 for a in sc.agents)
     for col, a in enumerate(sc.agents):
         i = a.agent_id
-        sens = list(topo.possible_in_neighbours("sensing", i))
-        est = list(topo.possible_in_neighbours("estimate", i))
-        state_listeners = sum(1 for k in ids if i in topo.possible_in_neighbours("sensing", k))
-        estimate_listeners = sum(1 for k in ids if i in topo.possible_in_neighbours("estimate", k))
         arm = a.arm
         c = sc.controller
         specs.append(NodeSpec(f"agent_{i}", "el_agent.agent_node", dict(
@@ -92,13 +88,14 @@ def node_specs(sc: Scenario, mode: str, out: Path, record: bool,
             **{"disturbance.amplitude": list(a.disturbance.amplitude),
                "disturbance.frequency": list(a.disturbance.frequency),
                "disturbance.phase": list(a.disturbance.phase)},
-            n_followers=len(ids), sensing_sources=sens or [0], estimate_sources=est or [0], **schedule,
+            n_followers=len(ids), **schedule,
             window=LOCKSTEP_WINDOW, arm_base_x=col * spacing, expected_arm_subscribers=extra,
             arm_markers_per_s=float(arm_markers_per_s), skeleton=skeleton,
-            # The state topic is also read by the leader (lockstep pace, realtime start barrier);
-            # both topics by the recorder.
-            expected_state_subscribers=state_listeners + 1 + extra,
-            expected_estimate_subscribers=estimate_listeners + extra,
+            # Before sample 0: the readers that read every sample (the leader, for the lockstep
+            # pace and the realtime start barrier; the recorder). The neighbours subscribe as the
+            # topology says and get what they missed from the writer's history.
+            expected_state_subscribers=1 + extra,
+            expected_estimate_subscribers=extra,
             report_path=str(out / "reports" / f"agent_{i}.json"),
             samples_path=str(out / "samples" / f"agent_{i}.npz"))))
     return specs

@@ -12,6 +12,7 @@ import signal
 import subprocess
 import sys
 import time
+import xml.etree.ElementTree as ET
 from pathlib import Path
 from typing import Iterable, Optional, Sequence
 
@@ -71,6 +72,36 @@ def ros_env(domain_id: int, fastdds_profile: Path) -> dict:
     env.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(fastdds_profile))
     env["PYTHONUNBUFFERED"] = "1"
     return env
+
+
+FASTDDS_NS = "http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"
+
+
+def profile_without_shared_memory(profile: Path, dest: Path) -> Path:
+    """``profile`` with its shared-memory transports taken out of every participant, written
+    to ``dest``; ``profile`` itself when it has none.
+
+    For a node started again after it died: Fast DDS gives the new process the shared-memory
+    port of the dead one, clears it as a zombie, and the nodes that had it open go on writing into
+    the cleared segment, so the new node never hears them (eProsima/Fast-DDS#5053, #4728; seen
+    here as a restarted leader that waited for ever for the agents' samples). Over UDP loopback
+    the new node announces no shared-memory locator and every peer reaches it by UDP.
+    """
+    ET.register_namespace("", FASTDDS_NS)
+    tree = ET.parse(profile)
+    q = lambda tag: f"{{{FASTDDS_NS}}}{tag}"  # noqa: E731
+    shm = {d.findtext(q("transport_id")) for d in tree.iter(q("transport_descriptor"))
+           if (d.findtext(q("type")) or "").strip() == "SHM"}
+    changed = False
+    for transports in tree.iter(q("userTransports")):
+        for tid in list(transports):
+            if tid.text in shm:
+                transports.remove(tid)
+                changed = True
+    if not changed:
+        return profile
+    tree.write(dest, encoding="UTF-8", xml_declaration=True)
+    return dest
 
 
 def write_params(spec: NodeSpec, out: Path) -> Path:

@@ -28,6 +28,9 @@ from el_msgs_shim.params import ThrottledWarning, declare, declare_ranged
 from el_msgs_shim.runtime import Finishable, process_usage, spin_node
 
 
+STALL_REPORT_S = 5.0  # a lockstep leader that has not moved for this long [s] says why, every as long
+
+
 def trajectory_from_parameters(offset, amplitudes, frequencies, phases, joints) -> SumOfSinusoids:
     """Rebuild the trajectory from flat parameter arrays: ``joints[s]`` says which joint sinusoid s moves."""
     comps = [[] for _ in offset]
@@ -117,6 +120,11 @@ class LeaderNode(Finishable, Node):
             self.subs.append(self.create_subscription(Header, cv.RECORDER_PROGRESS_TOPIC, self.on_recorder,
                                                       cv.RECORDER_PROGRESS_QOS))
         self.start_timer = self.create_timer(0.01, self.try_start)
+        # A lockstep run that stops moving says in the leader's log what it waits for: without
+        # it a stalled run (a lost message, a node that never matched) is a silent hang.
+        self._last_move_ns = time.monotonic_ns()
+        self._moved_k = self.next_k
+        self._stall_timer = self.create_timer(STALL_REPORT_S, self.report_stall) if self.mode == "lockstep" else None
 
     def try_start(self) -> None:
         if self.pub.get_subscription_count() < self.expected_subscribers:
@@ -195,6 +203,29 @@ class LeaderNode(Finishable, Node):
             self.next_k += 1
         if agents_reached >= self.steps:
             self.finish_after_acks([p for p in (self.pub, self.clock_pub) if p is not None])
+
+    def waiting_for(self) -> str:
+        """What the leader needs before it can send its next sample, in words."""
+        if not self.started:
+            parts = [f"{self.pub.get_subscription_count()} of {self.expected_subscribers} subscribers of "
+                     f"{cv.LEADER_TOPIC}"]
+            if self.clock_pub is not None:
+                parts.append(f"{self.clock_pub.get_subscription_count()} of {self.expected_clock_subscribers} "
+                             f"subscribers of {cv.CLOCK_TOPIC}")
+            parts += [f"no publisher of {s.topic_name}" for s in self.subs if s.get_publisher_count() == 0]
+            return "the start: " + ", ".join(parts)
+        behind = {f"agent_{i}": k for i, k in self.agent_progress.items() if k + self.window < self.next_k}
+        if self.recorder_k is not None and self.recorder_k + cv.RECORDER_PROGRESS_EVERY + self.window < self.next_k:
+            behind["recorder"] = self.recorder_k
+        return f"sample {self.next_k} waits for " + ", ".join(f"{n} (at sample {k})" for n, k in behind.items())
+
+    def report_stall(self) -> None:
+        now = time.monotonic_ns()
+        if self.next_k != self._moved_k or self.next_k > self.steps:
+            self._moved_k, self._last_move_ns = self.next_k, now
+            return
+        if now - self._last_move_ns >= STALL_REPORT_S * 1e9:
+            self.get_logger().warning(f"no progress for {(now - self._last_move_ns) / 1e9:.0f} s: {self.waiting_for()}")
 
     def realtime_tick(self) -> None:
         k = (time.time_ns() - self.start_wall_ns) // self.period_ns
