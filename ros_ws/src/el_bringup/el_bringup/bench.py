@@ -26,7 +26,8 @@ from el_msgs_shim import conventions as cv
 from el_recorder.bag import BagWriter, qos_dict
 from el_topology.graphs import segments
 
-BENCHMARKS = ("reference", "recording", "lockstep", "limit", "markers", "deploy", "profile", "all")
+BENCHMARKS = ("reference", "recording", "lockstep", "limit", "markers", "deploy", "profile", "realtime", "scale",
+              "all")
 
 
 def _paper(duration: Optional[float] = None) -> Scenario:
@@ -261,6 +262,102 @@ def bench_deploy(duration=None, rounds: int = 2) -> int:
     return 0
 
 
+REALTIME_RATES_HZ = (200, 250, 400, 500, 1000)   # periods on the 0.1 ms physics grid
+TICKS_HELD = 0.99   # a rate holds when every agent ran this share of its ticks...
+# ...and its p99 lateness (step run after t_(k+1)) stayed under one period
+
+
+def realtime_row(rate_hz: float, reports: dict) -> dict:
+    """Of one realtime run's agent reports: the worst agent's share of the ticks asked and p99
+    lateness [ms], and whether the rate held (every agent >= TICKS_HELD of its ticks, p99 under
+    one period)."""
+    period_ms = 1e3 / rate_hz
+    rts = [r.get("realtime") or {} for r in reports.values()]
+    if not rts or not all(rts):
+        return {"rate_hz": rate_hz, "ticks": 0.0, "p99_ms": float("inf"), "held": False}
+    ticks = min(rt["achieved_rate_hz"] / rt["asked_rate_hz"] for rt in rts)
+    p99 = max(rt["lateness_p99_ms"] for rt in rts)
+    return {"rate_hz": rate_hz, "ticks": ticks, "p99_ms": p99, "held": ticks >= TICKS_HELD and p99 < period_ms}
+
+
+def bench_realtime(duration=None, rates=REALTIME_RATES_HZ) -> int:
+    """Realtime runs of the 5 paper agents (recorded) at rising communication rates: the
+    highest rate at which every agent runs at least 99 % of its ticks with p99 lateness under
+    one period. The 200 Hz run is the baseline of the ratios."""
+    cut = duration or 5.0
+    base = _paper()
+    folder = Path(tempfile.mkdtemp(prefix="el-realtime-"))
+    rows = []
+    for rate in rates:
+        raw = dict(base.raw, name=f"paper_{rate}hz", communication_period_s=1.0 / rate, duration_s=cut)
+        raw.pop("expect_claims", None)
+        path = folder / f"paper_{rate}hz.yaml"
+        path.write_text(yaml.safe_dump(raw, sort_keys=False))
+        sc = load_scenario(path)
+        with tempfile.TemporaryDirectory() as tmp:
+            try:
+                launch(sc, Path(tmp), RunOptions(mode="realtime", quiet=True))
+            except LaunchError as exc:
+                print(f"realtime   {rate:>5} Hz: failed: {str(exc).splitlines()[0]}")
+                continue
+            reports = {n: d for n, d in _usage(Path(tmp)).items() if n.startswith("agent_")}
+        row = realtime_row(rate, reports)
+        rows.append(row)
+        first = rows[0]
+        print(f"realtime   {rate:>5} Hz: worst agent ran {100 * row['ticks']:.1f} % of its ticks, p99 lateness "
+              f"{row['p99_ms']:.2f} ms (period {1e3 / rate:.2f} ms): {'held' if row['held'] else 'not held'}; "
+              f"ticks {row['ticks'] / first['ticks']:.3f} x the {first['rate_hz']} Hz run's")
+    shutil.rmtree(folder, ignore_errors=True)
+    held = [r["rate_hz"] for r in rows if r["held"]]
+    print(f"realtime   highest rate held (>= {100 * TICKS_HELD:g} % of ticks, p99 lateness < one period): "
+          f"{max(held) if held else 'none'} Hz (target 500 Hz)")
+    return 0
+
+
+SCALE_SIZES = (5, 20, 50)
+
+
+def bench_scale(duration=None, sizes=SCALE_SIZES) -> int:
+    """Recorded lockstep runs of generated scenarios of each size, then the analysis of each
+    bag: start-up, steady real-time factor, wall per step per edge, total peak memory of the
+    nodes, bag size and analysis time; ratios against the smallest size."""
+    cut = duration or 10.0
+    base = _paper()
+    folder = Path(tempfile.mkdtemp(prefix="el-scale-"))
+    first = None
+    for n in sizes:
+        sc = _generated(base, n, cut, folder)
+        out = folder / f"run{n}"
+        try:
+            res = launch(sc, out, RunOptions(quiet=True, stall_timeout_s=120))
+        except LaunchError as exc:
+            print(f"scale      {n:>3} agents: failed: {str(exc).splitlines()[0]}")
+            continue
+        docs = _usage(out)
+        memory_mb = sum(d.get("usage", {}).get("max_rss_mb", 0.0) for d in docs.values())
+        bag_mb = sum(f.stat().st_size for f in (out / "bag").glob("*.mcap")) / 2 ** 20
+        t0 = time.perf_counter()
+        try:
+            analyse(out)
+            analysis = time.perf_counter() - t0
+        except (ValueError, OSError) as exc:  # reported; the next size still runs
+            print(f"scale      {n:>3} agents: analysis failed: {exc}")
+            analysis = float("nan")
+        steady = res.steady_real_time_factor or float("nan")
+        edges = deliveries_per_step(sc)
+        row = dict(steady=steady, startup=res.startup_s or float("nan"), memory=memory_mb, analysis=analysis,
+                   per_delivery_us=1e6 * sc.period_s / steady / edges)
+        first = first or row
+        print(f"scale      {n:>3} agents, {cut:g} s: start-up {row['startup']:.1f} s, real-time factor "
+              f"{sc.duration_s / res.wall_s:.3f} ({steady:.3f} steady), {edges:.0f} deliveries per step, "
+              f"{row['per_delivery_us']:.0f} us wall per delivery ({row['per_delivery_us'] / first['per_delivery_us']:.2f} "
+              f"x the {sizes[0]}-agent run's), nodes' peak memory {memory_mb / 1024:.2f} GiB in all, bag "
+              f"{bag_mb:.1f} MiB, analysis {analysis:.1f} s")
+        shutil.rmtree(out, ignore_errors=True)
+    shutil.rmtree(folder, ignore_errors=True)
+    return 0
+
+
 def _node_pid(run_dir: Path, node: str) -> Optional[int]:
     """The pid of the run's node ``node`` (its command line names DIR/params/<node>.yaml)."""
     marker = str(run_dir / "params" / f"{node}.yaml").encode()
@@ -331,6 +428,10 @@ def bench(what: str = "all", duration: Optional[float] = None, node: str = "agen
         bench_markers(duration)
     if what in ("deploy", "all"):
         bench_deploy(duration)
+    if what in ("realtime", "all"):
+        bench_realtime(duration)
+    if what in ("scale", "all"):
+        bench_scale(duration)
     if what == "profile":
         return bench_profile(node, duration)
     return 0

@@ -9,7 +9,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Iterable, Sequence
 
-import networkx as nx
 import numpy as np
 
 NS_PER_S = 1_000_000_000
@@ -54,16 +53,21 @@ class Digraph:
     def in_edges(self, agent: int) -> tuple[Edge, ...]:
         return tuple(e for e in self.edges if e.target == agent)
 
-    def to_networkx(self) -> nx.DiGraph:
-        g = nx.DiGraph()
-        g.add_nodes_from(range(self.n_followers + 1))
-        g.add_weighted_edges_from((e.source, e.target, e.weight) for e in self.edges)
-        return g
+    def reachable_from_leader(self) -> set[int]:
+        """The followers a directed path from the leader reaches (breadth first; networkx is
+        not imported here: it was a third of every node's start-up, 0.36 s of about 1 s)."""
+        out: dict[int, list[int]] = {}
+        for e in self.edges:
+            out.setdefault(e.source, []).append(e.target)
+        seen, frontier = set(), [0]
+        while frontier:
+            frontier = [j for i in frontier for j in out.get(i, ()) if j not in seen]
+            seen.update(frontier)
+        return seen
 
     def has_leader_spanning_tree(self) -> bool:
         """True if every follower is reachable from the leader (a directed spanning tree rooted at 0)."""
-        reach = nx.descendants(self.to_networkx(), 0)
-        return len(reach) == self.n_followers
+        return len(self.reachable_from_leader()) == self.n_followers
 
     def adjacency(self) -> np.ndarray:
         """A with a_ij = weight of j -> i, shape (n+1, n+1)."""
