@@ -168,33 +168,36 @@ def test_subscriptions_follow_the_switching_topology(tmp_path):
     run still equals the reference and the bag holds every sample."""
     sc = load_scenario(SCENARIOS / "paper.yaml").with_duration(4.2)
     out = tmp_path / "run"
-    run = el_popen("run", SCENARIOS / "paper.yaml", "--duration", 4.2, "--out", out)
+    lease = DomainLease()
+    domain = lease.domain_id
+    lease.release()
+    # The probe joins the domain first, so that its own discovery is over when the run moves.
+    nodes = ",".join(["recorder", "leader", "topology_manager"] + [f"agent_{i}" for i in sc.agent_ids])
+    probe = subprocess.Popen([python(), str(ROOT / "tests" / "subscription_probe.py"), str(out), "/el/agent_2/state",
+                              "3.8", nodes], stdout=subprocess.PIPE, text=True, env=probe_env(domain))
+    run = el_popen("run", SCENARIOS / "paper.yaml", "--duration", 4.2, "--out", out, "--domain-id", domain)
     try:
-        deadline = time.monotonic() + 60
-        while not (out / "run.json").exists() and time.monotonic() < deadline:
-            time.sleep(0.05)
-        domain = json.loads((out / "run.json").read_text())["domain_id"]
-        probe = subprocess.run([python(), str(ROOT / "tests" / "subscription_probe.py"), str(out), "/el/agent_2/state",
-                                "3.8", ",".join(["recorder", "leader", "topology_manager"] +
-                                                [f"agent_{i}" for i in sc.agent_ids])], capture_output=True, text=True, timeout=180, env=probe_env(domain))
-    finally:
         text, _ = run.communicate(timeout=300)
+    finally:
+        probe_out, _ = probe.communicate(timeout=120)
     assert run.returncode == 0, text
-    seen = json.loads(probe.stdout)
+    seen = json.loads(probe_out)
     changes = [(t, names) for n, (t, names) in enumerate(seen) if n == 0 or names != seen[n - 1][1]]
-    # Mid-graph (away from the switches, where make-before-break holds both sets; after the
-    # probe's own discovery, which takes a while): agent_2's state is read by the leader, the
-    # recorder and exactly the agents G_A,sigma gives an edge from agent 2 (the leader too, until
-    # it leaves once the agents have its last sample).
-    for a in (1.2, 2.2, 3.2):
+    # Mid-graph (away from the switches, where make-before-break holds both sets): agent_2's
+    # state is read by the recorder and exactly the agents G_A,sigma gives an edge from agent 2
+    # (the leader of a recorded lockstep run paces on the recorder's progress and reads none).
+    # The slowest agent's progress file (what the probe reads) lags the others by up to a window
+    # and a quarter second of wall time; the coming graph's readers appear 40 to 80 steps before
+    # the switch: mid-graph is 0.25 .. 0.7 s into each second.
+    for a in (1.25, 2.25, 3.25):
         graph = sc.topology.sigma(round(a * 1e9)) - 1
-        b = a + 0.6
+        b = a + 0.45
         want = {f"agent_{e.target}" for e in sc.topology.sensing[graph].edges if e.source == 2}
         mid = [set(names) for t, names in seen if a < t < b]
         assert mid, (graph, seen[:5])
         for names in mid:
             assert {n for n in names if n.startswith("agent_")} == want and "recorder" in names, \
-                (graph + 1, changes)
+                (graph + 1, [c for c in changes if a - 0.3 < c[0] < b + 0.1])
     got, ref = collect_trajectories(sc, out), run_reference(sc)
     assert not any(_compare(got, ref).values()), _compare(got, ref)
     meta = yaml.safe_load((out / "bag" / "metadata.yaml").read_text())["rosbag2_bagfile_information"]

@@ -134,8 +134,11 @@ class AgentNode(Finishable, Node):
         self.expected_arm_subscribers = d("expected_arm_subscribers", 0,
                                           "Subscribers the arm topic must have before the agent starts", 0, 100000)
         window = d("window", cv.LOCKSTEP_WINDOW, "Lockstep: steps the leader may run ahead of the slowest agent "
-                   "(a sample further ahead than this plus 2 is refused)", 1, 10000)
-        self.resend = window + 1   # samples a restarted agent sends again (a receiver's horizon)
+                   "(a sample further ahead than this, the recorder's progress cadence and 2 is refused)", 1, 10000)
+        # The furthest a genuine sample can be ahead of this agent's step (el_agent.inbox), and
+        # so the samples a restarted agent sends again (a neighbour may be that far behind).
+        self.horizon = window + cv.RECORDER_PROGRESS_EVERY + 2
+        self.resend = self.horizon - 1
         self.stale_periods = d("stale_periods", 5, "Realtime: data older than this many periods is a missing edge",
                                1, 100000)
         self.start_wall_ns = d("start_wall_ns", 0, "Realtime: wall-clock epoch [ns] of t = 0; 0 = take it from "
@@ -185,7 +188,7 @@ class AgentNode(Finishable, Node):
                                                      rejoin=resume is not None)
         else:
             self.driver = LockstepDriver(core, self.steps, mu, self.publish, self.finish,
-                                         Inbox(self.agent_id, self.period_ns, horizon=window + 2, next_step=core.k))
+                                         Inbox(self.agent_id, self.period_ns, self.horizon, next_step=core.k))
         self.warn = ThrottledWarning(self.get_logger(), time.monotonic_ns)
         self.finished = False
         self.exit_code = 0
@@ -235,6 +238,10 @@ class AgentNode(Finishable, Node):
         if self.samples_path:
             self.progress_path = Path(self.samples_path).with_suffix(".progress")
             self.create_timer(0.25, self.write_progress)
+        # A step that does not come for 5 s: the log says what it waits for (a stalled run is
+        # otherwise a silent hang).
+        self._stall = (self.core.k, time.monotonic())
+        self.create_timer(5.0, self.report_stall)
 
     # -- start: publish sample 0 only once every subscriber is matched, so nothing is lost --
     def try_start(self) -> None:
@@ -322,6 +329,17 @@ class AgentNode(Finishable, Node):
             tmp.replace(self.progress_path)
         except OSError as exc:
             self.fail_on_disk(exc, self.progress_path)
+
+    def report_stall(self) -> None:
+        k, since = self._stall
+        if self.core.k != k:
+            self._stall = (self.core.k, time.monotonic())
+            return
+        why = self.driver.waiting_for()
+        if why is not None and time.monotonic() - since >= 5.0:
+            subs = ", ".join(f"{kind} {j} ({s.get_publisher_count()} writers)"
+                             for (kind, j), s in sorted(self.neighbour_subs.items()))
+            self.get_logger().warning(f"no step for {time.monotonic() - since:.0f} s: {why}; subscribed to {subs}")
 
     def fail_on_disk(self, exc: OSError, path: Path) -> None:
         """A file of the run cannot be written (a full disk): one line, then stop."""

@@ -68,6 +68,10 @@ class StepDriver(ABC):
     def join(self, sender: int, kind: str) -> None:
         """A new subscription to ``sender``'s ``kind`` stream ("state" or "estimate")."""
 
+    def waiting_for(self) -> Optional[str]:
+        """Lockstep: what the next step lacks, in words; None when nothing is awaited."""
+        return None
+
     def ready_to_tick(self) -> bool:
         return False
 
@@ -112,6 +116,9 @@ class LockstepDriver(StepDriver):
 
     def join(self, sender: int, kind: str) -> None:
         self.inbox.join(sender, kind)
+
+    def waiting_for(self) -> Optional[str]:
+        return self.inbox.waiting_for() if self.started and self.core.k < self.steps else None
 
     def advance(self) -> None:
         """Run every step whose inputs are complete; ``done`` after the last."""

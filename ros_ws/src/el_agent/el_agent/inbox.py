@@ -85,9 +85,10 @@ class Inbox:
     """Samples by step for one agent.
 
     ``horizon`` [steps] bounds how far ahead of ``next_step`` a sample may be: in lockstep no
-    genuine sample is more than LOCKSTEP_WINDOW + 1 steps ahead (the leader runs at most a window
-    ahead of the slowest agent, a neighbour at most one step ahead of the leader), so the
-    launcher's horizon is that plus one.
+    genuine sample is more than W + P + 1 steps ahead (the leader runs at most a window W ahead of
+    the slowest agent's progress as it knows it, which in a recorded run is the recorder's report,
+    sent every P = RECORDER_PROGRESS_EVERY steps; a neighbour at most one step ahead of the
+    leader), so the agent's horizon is that plus one.
 
     Streams. Each sender's samples of one kind come as one reliable, ordered stream per
     subscription, so after its first sample a stream is taken only in order (k, k + 1, ...) and
@@ -183,6 +184,22 @@ class Inbox:
             if topo.from_ns <= t_ns:
                 return topo if topo.covers(t_ns) else None
         return None
+
+    def waiting_for(self) -> str:
+        """What step ``next_step`` still lacks, in words (for a stalled run's log)."""
+        k = self.next_step
+        parts = self._parts.get(k, {})
+        topo = self.topology_at(k * self.period_ns)
+        missing = [] if 0 in parts else ["the leader's sample"]
+        if topo is None:
+            missing.append("a topology update covering its time")
+        else:
+            missing += [f"the state of {e.source}" for e in topo.sensing
+                        if e.target == self.agent_id and (parts.get(e.source) is None or parts[e.source].q is None)]
+            missing += [f"the estimate of {e.source}" for e in topo.estimate
+                        if e.target == self.agent_id and (parts.get(e.source) is None or parts[e.source].r_hat is None)]
+        streams = ", ".join(f"{kind} {sender}: next {n}" for (sender, kind), n in sorted(self._expected.items()))
+        return f"step {k} waits for {', '.join(missing) or 'nothing'} (streams {streams or 'none'})"
 
     def ready(self) -> Optional[tuple[Topology, dict]]:
         """(topology, samples by sender) if step ``next_step`` may run, else None."""

@@ -92,9 +92,9 @@ def node_specs(sc: Scenario, mode: str, out: Path, record: bool,
             window=LOCKSTEP_WINDOW, arm_base_x=col * spacing, expected_arm_subscribers=extra,
             arm_markers_per_s=float(arm_markers_per_s), skeleton=skeleton,
             # Before sample 0: the readers that read every sample (the leader, for the lockstep
-            # pace and the realtime start barrier; the recorder). The neighbours subscribe as the
-            # topology says and get what they missed from the writer's history.
-            expected_state_subscribers=1 + extra,
+            # pace of an unrecorded run and the realtime start barrier; the recorder). The
+            # neighbours subscribe as the topology says and get what they missed from the history.
+            expected_state_subscribers=(0 if record and mode == "lockstep" else 1) + extra,
             expected_estimate_subscribers=extra,
             report_path=str(out / "reports" / f"agent_{i}.json"),
             samples_path=str(out / "samples" / f"agent_{i}.npz"))))

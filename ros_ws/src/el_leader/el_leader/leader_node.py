@@ -75,8 +75,9 @@ class LeaderNode(Finishable, Node):
                         1, 10000)
         self.start_wall_ns = d("start_wall_ns", 0, "Realtime: wall-clock epoch [ns] of t = 0; 0 = choose it once "
                                "every agent is matched and announce it on /el/start")
-        self.wait_for_recorder = d("wait_for_recorder", False, "Lockstep: pace on the recorder's progress too, "
-                                   "so that nothing is published faster than it is written")
+        self.wait_for_recorder = d("wait_for_recorder", False, "Lockstep: pace on the recorder's progress (which "
+                                   "covers every agent's samples) instead of the agents', so that nothing is "
+                                   "published faster than it is written")
         self.expected_clock_subscribers = d("expected_clock_subscribers", 0,
                                             "Lockstep: subscribers /clock must have before start", 0, 100000)
         self.start_margin_s = d("start_margin_s", 0.5, "Realtime: delay from the barrier to t = 0 [s]", 0.0, 60.0)
@@ -96,29 +97,35 @@ class LeaderNode(Finishable, Node):
         self.agent_progress = {i: -1 for i in self.agent_ids}
         self.next_k = 0
         self.journal = _LastStep(Path(journal)) if journal and self.mode == "lockstep" else None
-        # A leader started again resumes a window before its last sample: it never ran more
-        # than a window ahead of the slowest agent, so that is where the slowest one can be; the
-        # agents ahead take the samples they already have as repeats (the recorder drops them).
-        # Their progress comes from their writers' histories, each stream taken from where it is.
+        # A leader started again resumes a window (and the recorder's progress cadence) before
+        # its last sample: it never ran further ahead of the slowest agent, so that is where the
+        # slowest one can be; the agents ahead take the samples they already have as repeats
+        # (the recorder drops them). Progress comes from the writers' histories, each stream
+        # taken from where it is.
         self.resumed_from = self.journal.last if self.journal is not None else None
         if self.resumed_from is not None:
-            self.next_k = max(0, self.resumed_from - self.window)
+            self.next_k = max(0, self.resumed_from - self.window - cv.RECORDER_PROGRESS_EVERY)
             self.published = {t: self.next_k for t in self.published}
             self.get_logger().info(f"resuming at sample {self.next_k}: its last sample sent was {self.resumed_from}")
         self.finished = False
         self.exit_code = 0
         self.started = False
-        # Lockstep: every sample paces; realtime: sample 0 of each agent is the start barrier.
-        self.subs = [self.create_subscription(JointState, cv.state_topic(i),
-                                              lambda m, i=i: self.on_agent(i, m),
-                                              cv.SAMPLE_LATE_READER_QOS if self.resumed_from is not None
-                                              else cv.SAMPLE_READER_QOS, raw=True)
-                     for i in self.agent_ids]
+        # Lockstep: the agents' progress paces; realtime: sample 0 of each agent is the start
+        # barrier. A recorded lockstep run paces on the recorder's progress alone: it has every
+        # agent's samples up to the step it reports, so reading the agents' samples as well
+        # would only cost a delivery per agent and step.
         self.recorder_k = None
+        self.subs = []
         if self.mode == "lockstep" and self.wait_for_recorder:
             self.recorder_k = -1
             self.subs.append(self.create_subscription(Header, cv.RECORDER_PROGRESS_TOPIC, self.on_recorder,
                                                       cv.RECORDER_PROGRESS_QOS))
+        else:
+            self.subs = [self.create_subscription(JointState, cv.state_topic(i),
+                                                  lambda m, i=i: self.on_agent(i, m),
+                                                  cv.SAMPLE_LATE_READER_QOS if self.resumed_from is not None
+                                                  else cv.SAMPLE_READER_QOS, raw=True)
+                         for i in self.agent_ids]
         self.start_timer = self.create_timer(0.01, self.try_start)
         # A lockstep run that stops moving says in the leader's log what it waits for: without
         # it a stalled run (a lost message, a node that never matched) is a silent hang.
@@ -193,11 +200,12 @@ class LeaderNode(Finishable, Node):
     def pace(self) -> None:
         if not self.started or self.mode != "lockstep":
             return
-        agents_reached = min(self.agent_progress.values())
-        slowest = agents_reached
         if self.recorder_k is not None:
             # The recorder reports every few steps; it may lag by that much more than an agent.
-            slowest = min(slowest, self.recorder_k + cv.RECORDER_PROGRESS_EVERY)
+            agents_reached = self.recorder_k
+            slowest = self.recorder_k + cv.RECORDER_PROGRESS_EVERY
+        else:
+            agents_reached = slowest = min(self.agent_progress.values())
         while self.next_k <= self.steps and self.next_k <= slowest + self.window:
             self.publish(self.next_k)
             self.next_k += 1
@@ -214,9 +222,10 @@ class LeaderNode(Finishable, Node):
                              f"subscribers of {cv.CLOCK_TOPIC}")
             parts += [f"no publisher of {s.topic_name}" for s in self.subs if s.get_publisher_count() == 0]
             return "the start: " + ", ".join(parts)
-        behind = {f"agent_{i}": k for i, k in self.agent_progress.items() if k + self.window < self.next_k}
-        if self.recorder_k is not None and self.recorder_k + cv.RECORDER_PROGRESS_EVERY + self.window < self.next_k:
-            behind["recorder"] = self.recorder_k
+        if self.recorder_k is not None:
+            behind = {"recorder": self.recorder_k}
+        else:
+            behind = {f"agent_{i}": k for i, k in self.agent_progress.items() if k + self.window < self.next_k}
         return f"sample {self.next_k} waits for " + ", ".join(f"{n} (at sample {k})" for n, k in behind.items())
 
     def report_stall(self) -> None:

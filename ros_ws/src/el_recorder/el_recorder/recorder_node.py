@@ -61,6 +61,7 @@ class RecorderNode(Finishable, Node):
         self.compression = d("compression", "zstd", "Chunk compression: zstd or none")
         self.report_path = d("report_path", "", "File to write the per-topic counts to (JSON)")
         self.period_ns = round(period_s * 1e9)
+        self.last_step = round(duration_s * 1e9) // self.period_ns if duration_s > 0 else None
         self.finished = False
         self.exit_code = 0
         self.recent = RecentMessages()
@@ -189,7 +190,9 @@ class RecorderNode(Finishable, Node):
             except BagError as exc:
                 self.fail(str(exc))
                 return
-        if k >= self.reported_k + self.report_every or (k > self.reported_k and k % self.report_every == 0):
+        # The last step too: the leader of a recorded lockstep run paces on this alone.
+        if k >= self.reported_k + self.report_every or (k > self.reported_k and (
+                k % self.report_every == 0 or k == self.last_step)):
             self.reported_k = k
             self.progress_pub.publish(Header(stamp=cv.ns_to_time(k * self.period_ns), frame_id="recorder"))
             self.published[RECORDER_PROGRESS_TOPIC] += 1
