@@ -36,6 +36,8 @@ from visualization_msgs.msg import MarkerArray
 
 
 LIVE_GAINS = ("mu", "eta", "beta", "epsilon", "omega1", "omega2")
+RESUBSCRIBE_AFTER_S = 3.0   # lockstep: a step waiting this long subscribes again to what it lacks [s]
+STALL_REPORT_S = 5.0        # ... and says what it waits for this often [s]
 
 
 def live_gains_reason(values: dict) -> Optional[str]:
@@ -222,9 +224,10 @@ class AgentNode(Finishable, Node):
         # while an edge from it is in force or announced (follow_topology); those readers are
         # transient local, so one matched late still gets every sample it needs from the
         # writer's history (deeper than the lockstep window).
-        self.subs = [self.create_subscription(
+        self.leader_sub = self.create_subscription(
             JointState, cv.LEADER_TOPIC, self.on_leader,
-            cv.SAMPLE_LATE_READER_QOS if resume is not None else cv.SAMPLE_READER_QOS, raw=True)]
+            cv.SAMPLE_LATE_READER_QOS if resume is not None else cv.SAMPLE_READER_QOS, raw=True)
+        self.subs = [self.leader_sub]
         self.neighbour_subs: dict[tuple[str, int], object] = {}
         self.recheck_ns: Optional[int] = None   # the next time a held topology begins or ends
         self.topology_seen = False
@@ -238,10 +241,12 @@ class AgentNode(Finishable, Node):
         if self.samples_path:
             self.progress_path = Path(self.samples_path).with_suffix(".progress")
             self.create_timer(0.25, self.write_progress)
-        # A step that does not come for 5 s: the log says what it waits for (a stalled run is
+        # A step that does not come: after RESUBSCRIBE_AFTER_S the streams it waits for are
+        # subscribed to again, every 5 s the log says what it waits for (a stalled run is
         # otherwise a silent hang).
         self._stall = (self.core.k, time.monotonic())
-        self.create_timer(5.0, self.report_stall)
+        self._stall_done = {"resubscribed": 0.0, "reported": 0.0}
+        self.create_timer(1.0, self.check_stall)
 
     # -- start: publish sample 0 only once every subscriber is matched, so nothing is lost --
     def try_start(self) -> None:
@@ -330,16 +335,23 @@ class AgentNode(Finishable, Node):
         except OSError as exc:
             self.fail_on_disk(exc, self.progress_path)
 
-    def report_stall(self) -> None:
+    def check_stall(self) -> None:
         k, since = self._stall
+        now = time.monotonic()
         if self.core.k != k:
-            self._stall = (self.core.k, time.monotonic())
+            self._stall = (self.core.k, now)
+            self._stall_done = {"resubscribed": 0.0, "reported": 0.0}
             return
+        waited = now - since
+        if waited - self._stall_done["resubscribed"] >= RESUBSCRIBE_AFTER_S:
+            self._stall_done["resubscribed"] = waited
+            self.resubscribe(self.driver.missing())
         why = self.driver.waiting_for()
-        if why is not None and time.monotonic() - since >= 5.0:
+        if why is not None and waited - self._stall_done["reported"] >= STALL_REPORT_S:
+            self._stall_done["reported"] = waited
             subs = ", ".join(f"{kind} {j} ({s.get_publisher_count()} writers)"
                              for (kind, j), s in sorted(self.neighbour_subs.items()))
-            self.get_logger().warning(f"no step for {time.monotonic() - since:.0f} s: {why}; subscribed to {subs}")
+            self.get_logger().warning(f"no step for {waited:.0f} s: {why}; subscribed to {subs}")
 
     def fail_on_disk(self, exc: OSError, path: Path) -> None:
         """A file of the run cannot be written (a full disk): one line, then stop."""
@@ -416,16 +428,40 @@ class AgentNode(Finishable, Node):
         held = self.driver.topologies()
         wanted = streams_needed(held, self.agent_id, t_ns)
         for kind, j in sorted(wanted - self.neighbour_subs.keys()):
-            self.driver.join(j, kind)
-            if kind == "state":
-                topic, callback = cv.state_topic(j), (lambda m, j=j: self.on_state(j, m))
-            else:
-                topic, callback = cv.estimate_topic(j), (lambda m, j=j: self.on_estimate(j, m))
-            self.neighbour_subs[(kind, j)] = self.create_subscription(JointState, topic, callback,
-                                                                      cv.SAMPLE_LATE_READER_QOS, raw=True)
+            self.subscribe(kind, j)
         for key in self.neighbour_subs.keys() - wanted:
             self.destroy_subscription(self.neighbour_subs.pop(key))
         self.recheck_ns = next_change_ns(held, t_ns)
+
+    def subscribe(self, kind: str, j: int) -> None:
+        """A (new) transient-local subscription to neighbour j's ``kind`` stream, joined afresh."""
+        self.driver.join(j, kind)
+        if kind == "state":
+            topic, callback = cv.state_topic(j), (lambda m, j=j: self.on_state(j, m))
+        else:
+            topic, callback = cv.estimate_topic(j), (lambda m, j=j: self.on_estimate(j, m))
+        self.neighbour_subs[(kind, j)] = self.create_subscription(JointState, topic, callback,
+                                                                  cv.SAMPLE_LATE_READER_QOS, raw=True)
+
+    def resubscribe(self, missing: list) -> None:
+        """Subscribe again to the streams a stalled step waits for: the writer's history then
+        delivers again whatever the old subscription never handed over. A lockstep sample of a
+        restarted node was once lost this way around the time a dead node's lease ran out (its
+        writer had sent it; no repair came), and the run waited for ever."""
+        for kind, j in missing:
+            if kind == "leader":
+                self.destroy_subscription(self.leader_sub)
+                self.driver.join(0, "leader sample")
+                self.leader_sub = self.create_subscription(JointState, cv.LEADER_TOPIC, self.on_leader,
+                                                           cv.SAMPLE_LATE_READER_QOS, raw=True)
+                self.subs[0] = self.leader_sub
+            elif (kind, j) in self.neighbour_subs:
+                self.destroy_subscription(self.neighbour_subs.pop((kind, j)))
+                self.subscribe(kind, j)
+            else:
+                continue
+            self.get_logger().warning(f"step {self.core.k}: no {kind} sample from {j} for "
+                                      f"{RESUBSCRIBE_AFTER_S:g} s: subscribed to it again")
 
     def stop_publishers(self) -> list:
         return [p for p in (self.state_pub, self.estimate_pub, self.arm_pub, self.gains_pub) if p is not None]

@@ -72,6 +72,10 @@ class StepDriver(ABC):
         """Lockstep: what the next step lacks, in words; None when nothing is awaited."""
         return None
 
+    def missing(self) -> list[tuple[str, int]]:
+        """Lockstep: the streams whose sample of the next step is not in (Inbox.missing)."""
+        return []
+
     def ready_to_tick(self) -> bool:
         return False
 
@@ -119,6 +123,9 @@ class LockstepDriver(StepDriver):
 
     def waiting_for(self) -> Optional[str]:
         return self.inbox.waiting_for() if self.started and self.core.k < self.steps else None
+
+    def missing(self) -> list[tuple[str, int]]:
+        return self.inbox.missing() if self.started and self.core.k < self.steps else []
 
     def advance(self) -> None:
         """Run every step whose inputs are complete; ``done`` after the last."""

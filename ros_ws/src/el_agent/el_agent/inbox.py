@@ -151,8 +151,8 @@ class Inbox:
         return self._parts.setdefault(k, {}).setdefault(sender, _Parts())
 
     def join(self, sender: int, kind: str) -> None:
-        """A new subscription to ``sender``'s stream of ``kind`` ("state" or "estimate"): its
-        first sample is taken as described in the class notes."""
+        """A new subscription to ``sender``'s stream of ``kind`` ("state", "estimate" or, for
+        the leader, "leader sample"): its first sample is taken as described in the class notes."""
         self._expected.pop((sender, kind), None)
         self._recent.pop((sender, kind), None)
 
@@ -185,19 +185,27 @@ class Inbox:
                 return topo if topo.covers(t_ns) else None
         return None
 
-    def waiting_for(self) -> str:
-        """What step ``next_step`` still lacks, in words (for a stalled run's log)."""
+    def missing(self) -> list[tuple[str, int]]:
+        """The streams ("leader", 0), ("state", j), ("estimate", j) whose sample of ``next_step``
+        is not in yet, and ("topology", 0) if no update covers its time."""
         k = self.next_step
         parts = self._parts.get(k, {})
         topo = self.topology_at(k * self.period_ns)
-        missing = [] if 0 in parts else ["the leader's sample"]
+        out = [] if 0 in parts else [("leader", 0)]
         if topo is None:
-            missing.append("a topology update covering its time")
-        else:
-            missing += [f"the state of {e.source}" for e in topo.sensing
-                        if e.target == self.agent_id and (parts.get(e.source) is None or parts[e.source].q is None)]
-            missing += [f"the estimate of {e.source}" for e in topo.estimate
-                        if e.target == self.agent_id and (parts.get(e.source) is None or parts[e.source].r_hat is None)]
+            return out + [("topology", 0)]
+        out += [("state", e.source) for e in topo.sensing
+                if e.target == self.agent_id and e.source != 0 and (parts.get(e.source) is None or parts[e.source].q is None)]
+        out += [("estimate", e.source) for e in topo.estimate
+                if e.target == self.agent_id and e.source != 0 and (parts.get(e.source) is None
+                                                                    or parts[e.source].r_hat is None)]
+        return out
+
+    def waiting_for(self) -> str:
+        """What step ``next_step`` still lacks, in words (for a stalled run's log)."""
+        k = self.next_step
+        names = {"leader": "the leader's sample", "topology": "a topology update covering its time"}
+        missing = [names.get(kind) or f"the {kind} of {j}" for kind, j in self.missing()]
         streams = ", ".join(f"{kind} {sender}: next {n}" for (sender, kind), n in sorted(self._expected.items()))
         return f"step {k} waits for {', '.join(missing) or 'nothing'} (streams {streams or 'none'})"
 

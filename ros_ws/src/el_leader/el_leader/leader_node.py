@@ -29,6 +29,7 @@ from el_msgs_shim.runtime import Finishable, process_usage, spin_node
 
 
 STALL_REPORT_S = 5.0  # a lockstep leader that has not moved for this long [s] says why, every as long
+RESUBSCRIBE_AFTER_S = 3.0  # ... and after this long reads the recorder's progress afresh
 
 
 def trajectory_from_parameters(offset, amplitudes, frequencies, phases, joints) -> SumOfSinusoids:
@@ -131,7 +132,8 @@ class LeaderNode(Finishable, Node):
         # it a stalled run (a lost message, a node that never matched) is a silent hang.
         self._last_move_ns = time.monotonic_ns()
         self._moved_k = self.next_k
-        self._stall_timer = self.create_timer(STALL_REPORT_S, self.report_stall) if self.mode == "lockstep" else None
+        self._reported_s = self._resubscribed_s = 0.0
+        self._stall_timer = self.create_timer(1.0, self.report_stall) if self.mode == "lockstep" else None
 
     def try_start(self) -> None:
         if self.pub.get_subscription_count() < self.expected_subscribers:
@@ -232,9 +234,19 @@ class LeaderNode(Finishable, Node):
         now = time.monotonic_ns()
         if self.next_k != self._moved_k or self.next_k > self.steps:
             self._moved_k, self._last_move_ns = self.next_k, now
+            self._reported_s = self._resubscribed_s = 0.0
             return
-        if now - self._last_move_ns >= STALL_REPORT_S * 1e9:
-            self.get_logger().warning(f"no progress for {(now - self._last_move_ns) / 1e9:.0f} s: {self.waiting_for()}")
+        waited = (now - self._last_move_ns) / 1e9
+        if self.started and self.recorder_k is not None and waited - self._resubscribed_s >= RESUBSCRIBE_AFTER_S:
+            # As the agents do (el_agent.agent_node.resubscribe): the recorder's last report
+            # comes again from its writer's history, if the old subscription never handed it over.
+            self._resubscribed_s = waited
+            self.destroy_subscription(self.subs.pop(0))
+            self.subs.insert(0, self.create_subscription(Header, cv.RECORDER_PROGRESS_TOPIC, self.on_recorder,
+                                                         cv.RECORDER_PROGRESS_QOS))
+        if waited - self._reported_s >= STALL_REPORT_S:
+            self._reported_s = waited
+            self.get_logger().warning(f"no progress for {waited:.0f} s: {self.waiting_for()}")
 
     def realtime_tick(self) -> None:
         k = (time.time_ns() - self.start_wall_ns) // self.period_ns
