@@ -1,8 +1,11 @@
 """The Jazzy main form shared by every node: build, spin on the events executor, shut down."""
 from __future__ import annotations
 
+import os
 import resource
 import signal
+import sys
+import threading
 import time
 
 import rclpy
@@ -107,6 +110,22 @@ def _stop_on_signals(node, poll_s: float = 0.05) -> None:
     signal.signal(signal.SIGTERM, handler)
 
 
+TEARDOWN_S = 10.0  # once a node's files are written, its DDS teardown may take this long [s]
+
+
+def _bound_teardown(exit_code: int) -> None:
+    """Leave with ``exit_code`` if destroying the node and the context takes longer than
+    TEARDOWN_S: everything the node had to write is written by now, and a teardown that hung
+    (seen in a 50-agent run: 3 agents still in it after 15 s, then killed by the launcher, which
+    made the run an error) must not turn a finished run into a failed one."""
+    def leave():
+        print(f"teardown did not finish within {TEARDOWN_S:g} s: leaving without it", file=sys.stderr, flush=True)
+        os._exit(exit_code)
+    timer = threading.Timer(TEARDOWN_S, leave)
+    timer.daemon = True
+    timer.start()
+
+
 def spin_node(factory, args=None) -> int:
     """Run the node ``factory()`` until it finishes, Ctrl-C or external shutdown; returns an exit code."""
     # The node installs its own SIGINT/SIGTERM handling once it exists (_stop_on_signals); until
@@ -135,6 +154,7 @@ def spin_node(factory, args=None) -> int:
     finally:
         if node is not None:
             node.on_shutdown()
+            _bound_teardown(node.exit_code)
             if executor is not None:
                 # Detach the node from the executor before it is destroyed, so no timer or
                 # subscription of a destroyed node is left registered in the event queue.
