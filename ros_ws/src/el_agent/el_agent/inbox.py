@@ -136,6 +136,10 @@ class Inbox:
         if k < expected:
             held = recent.get(k)
             if held is None:
+                if k < self.next_step:
+                    # A step already run, older than the ring: not needed (the rest of an old
+                    # subscription's queue after a new one joined the stream, for one).
+                    return None
                 raise RejectedSample(f"{kind} of step {k} from {sender} repeats one already received")
             if held != values:
                 self.conflicts += 1

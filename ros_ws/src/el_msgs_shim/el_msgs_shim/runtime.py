@@ -7,6 +7,7 @@ import signal
 import sys
 import threading
 import time
+from pathlib import Path
 
 import rclpy
 from rclpy.duration import Duration
@@ -74,10 +75,23 @@ class Finishable:
         return fut
 
 
+def _peak_rss_kb() -> float:
+    """Peak resident memory of this process [kB]: VmHWM belongs to the address space made at
+    exec, while getrusage's ru_maxrss carries over the parent's peak across fork and exec (a node
+    started by a launcher that had analysed a bag reported the launcher's 190 MB, not its 89)."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return float(line.split()[1])
+    except (OSError, ValueError, IndexError):
+        pass
+    return float(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+
+
 def process_usage() -> dict:
     """This process's CPU time [s] (user + system) and peak resident memory [MB], for its report."""
     ru = resource.getrusage(resource.RUSAGE_SELF)
-    return {"cpu_s": round(ru.ru_utime + ru.ru_stime, 3), "max_rss_mb": round(ru.ru_maxrss / 1024, 1)}
+    return {"cpu_s": round(ru.ru_utime + ru.ru_stime, 3), "max_rss_mb": round(_peak_rss_kb() / 1024, 1)}
 
 
 def _stop_on_signals(node, poll_s: float = 0.05) -> None:
