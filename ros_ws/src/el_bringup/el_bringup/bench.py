@@ -329,7 +329,8 @@ def bench_scale(duration=None, sizes=SCALE_SIZES) -> int:
         sc = _generated(base, n, cut, folder)
         out = folder / f"run{n}"
         try:
-            res = launch(sc, out, RunOptions(quiet=True, stall_timeout_s=120))
+            # 50 agents take about a minute to discover each other on 2 cores.
+            res = launch(sc, out, RunOptions(quiet=True, stall_timeout_s=300))
         except LaunchError as exc:
             print(f"scale      {n:>3} agents: failed: {str(exc).splitlines()[0]}")
             continue
