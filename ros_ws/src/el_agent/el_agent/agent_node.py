@@ -123,6 +123,10 @@ class AgentNode(Finishable, Node):
             declare_ranged(self, "switch_start_s", 0.0, "switching.start_s"),
             d("outages", [""], "'estimate|sensing start_s end_s' per outage"))
         self.expected_topology = {g.from_ns: g for g in segments(schedule, round(self.duration_s * 1e9))}
+        # Every neighbour stream any graph of the scenario can bring (realtime reads them all).
+        self.possible_streams = {(kind, e.source) for kind, graphs in (("state", schedule.sensing),
+                                                                      ("estimate", schedule.estimate))
+                                 for g in graphs for e in g.edges if e.target == self.agent_id and e.source != 0}
         self.run_key = os.environ.get(cv.RUN_KEY_ENV) or None
         self.expected_state_subscribers = d("expected_state_subscribers", 0,
                                             "Subscribers the state topic must have before the agent starts", 0, 100000)
@@ -424,6 +428,13 @@ class AgentNode(Finishable, Node):
     def follow_topology(self) -> None:
         """Subscribe to the neighbours of the topologies held from the next step on, and to no
         other: make before break (el_agent.inbox.streams_needed)."""
+        if self.mode == "realtime":
+            # Every possible in-neighbour, once: a subscription made during a realtime run takes
+            # its writer's history in one burst, which made the ticks late (measured, 200 Hz:
+            # p99 lateness 8-32 ms against 4 ms, and edges missing data at each switch).
+            for kind, j in sorted(self.possible_streams - self.neighbour_subs.keys()):
+                self.subscribe(kind, j)
+            return
         t_ns = self.core.k * self.period_ns
         held = self.driver.topologies()
         wanted = streams_needed(held, self.agent_id, t_ns)
@@ -440,8 +451,11 @@ class AgentNode(Finishable, Node):
             topic, callback = cv.state_topic(j), (lambda m, j=j: self.on_state(j, m))
         else:
             topic, callback = cv.estimate_topic(j), (lambda m, j=j: self.on_estimate(j, m))
-        self.neighbour_subs[(kind, j)] = self.create_subscription(JointState, topic, callback,
-                                                                  cv.SAMPLE_LATE_READER_QOS, raw=True)
+        # Lockstep: transient local, so a subscription matched late gets what it missed. Realtime
+        # (subscribed before t = 0): volatile, as the old samples are stale anyway.
+        qos = cv.SAMPLE_LATE_READER_QOS if self.mode == "lockstep" or self.resumed_from is not None \
+            else cv.SAMPLE_READER_QOS
+        self.neighbour_subs[(kind, j)] = self.create_subscription(JointState, topic, callback, qos, raw=True)
 
     def resubscribe(self, missing: list) -> None:
         """Subscribe again to the streams a stalled step waits for: the writer's history then

@@ -77,6 +77,10 @@ def node_specs(sc: Scenario, mode: str, out: Path, record: bool,
     spacing = 2.2 * max(a.arm.l1 + a.arm.l2 for a in sc.agents)
     for col, a in enumerate(sc.agents):
         i = a.agent_id
+        # Realtime: every possible in-neighbour reads the agent from before t = 0 (lockstep:
+        # the neighbours follow the topology and are not waited for).
+        listeners = {kind: (sum(1 for k in ids if i in topo.possible_in_neighbours(kind, k)) if mode == "realtime"
+                            else 0) for kind in ("sensing", "estimate")}
         arm = a.arm
         c = sc.controller
         specs.append(NodeSpec(f"agent_{i}", "el_agent.agent_node", dict(
@@ -92,10 +96,11 @@ def node_specs(sc: Scenario, mode: str, out: Path, record: bool,
             window=LOCKSTEP_WINDOW, arm_base_x=col * spacing, expected_arm_subscribers=extra,
             arm_markers_per_s=float(arm_markers_per_s), skeleton=skeleton,
             # Before sample 0: the readers that read every sample (the leader, for the lockstep
-            # pace of an unrecorded run and the realtime start barrier; the recorder). The
-            # neighbours subscribe as the topology says and get what they missed from the history.
-            expected_state_subscribers=(0 if record and mode == "lockstep" else 1) + extra,
-            expected_estimate_subscribers=extra,
+            # pace of an unrecorded run and the realtime start barrier; the recorder), and in
+            # realtime the neighbours. Lockstep neighbours subscribe as the topology says and get
+            # what they missed from the history.
+            expected_state_subscribers=listeners["sensing"] + (0 if record and mode == "lockstep" else 1) + extra,
+            expected_estimate_subscribers=listeners["estimate"] + extra,
             report_path=str(out / "reports" / f"agent_{i}.json"),
             samples_path=str(out / "samples" / f"agent_{i}.npz"))))
     return specs
