@@ -467,6 +467,7 @@ def launch(sc: Scenario, out: Path, options: RunOptions = RunOptions()) -> Launc
         _start_nodes(procs, specs, net)
         _write_run_info(out, info, procs)
         killed = events.killed if events else {}
+        torn_down: set[str] = set()   # stopped after the run, its report written (hung in DDS teardown)
         respawn = set(options.respawn) | set(dep.respawn if dep is not None else ())
         if "all" in respawn:
             respawn = {s.name for s in specs} - {EVENTS}
@@ -527,6 +528,9 @@ def launch(sc: Scenario, out: Path, options: RunOptions = RunOptions()) -> Launc
                     print(f"warning: the run is complete but {stuck} did not exit within "
                           f"{COMPLETE_EXIT_GRACE_S:g} s; stopping them", file=sys.stderr)
                     procs.stop(stuck)
+                    # One that wrote its report had done its work and hung in its DDS teardown
+                    # (seen with 50 agents): stopping it costs nothing recorded.
+                    torn_down = {n for n in stuck if (out / "reports" / f"{n}.json").exists()}
                 break
             elif (events is not None and events.partitioned) or respawner.pending:
                 last_change = time.monotonic()  # a partition's pause is asked for, not a stall
@@ -550,7 +554,7 @@ def launch(sc: Scenario, out: Path, options: RunOptions = RunOptions()) -> Launc
                 time.sleep(0.05)
         if tty:
             print()
-        bad = procs.failed(but=set(killed) | set(died))
+        bad = procs.failed(but=set(killed) | set(died) | torn_down)
         if bad:
             reason = procs.error_line(bad) or _full_disk(out)
             raise LaunchError(f"node {bad} exited with code {procs.children[bad].returncode}"

@@ -124,7 +124,7 @@ def _stop_on_signals(node, poll_s: float = 0.05) -> None:
     signal.signal(signal.SIGTERM, handler)
 
 
-TEARDOWN_S = 10.0  # once a node's files are written, its DDS teardown may take this long [s]
+TEARDOWN_S = 4.0  # once a node's files are written, its DDS teardown may take this long [s]
 
 
 def _bound_teardown(exit_code: int) -> None:
