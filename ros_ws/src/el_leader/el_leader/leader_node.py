@@ -122,10 +122,12 @@ class LeaderNode(Finishable, Node):
             self.subs.append(self.create_subscription(Header, cv.RECORDER_PROGRESS_TOPIC, self.on_recorder,
                                                       cv.RECORDER_PROGRESS_QOS))
         else:
+            # Transient local: an agent starts once its writer has the subscribers it counts,
+            # and a neighbour's reader can be one of them before this one matched (seen: the
+            # leader never had an agent's first samples and waited for ever); the history has them.
             self.subs = [self.create_subscription(JointState, cv.state_topic(i),
                                                   lambda m, i=i: self.on_agent(i, m),
-                                                  cv.SAMPLE_LATE_READER_QOS if self.resumed_from is not None
-                                                  else cv.SAMPLE_READER_QOS, raw=True)
+                                                  cv.SAMPLE_LATE_READER_QOS, raw=True)
                          for i in self.agent_ids]
         self.start_timer = self.create_timer(0.01, self.try_start)
         # A lockstep run that stops moving says in the leader's log what it waits for: without
