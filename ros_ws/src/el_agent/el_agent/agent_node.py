@@ -36,8 +36,6 @@ from visualization_msgs.msg import MarkerArray
 
 
 LIVE_GAINS = ("mu", "eta", "beta", "epsilon", "omega1", "omega2")
-RESUBSCRIBE_AFTER_S = 3.0   # lockstep: a step waiting this long subscribes again to what it lacks [s]
-STALL_REPORT_S = 5.0        # ... and says what it waits for this often [s]
 
 
 def live_gains_reason(values: dict) -> Optional[str]:
@@ -245,7 +243,7 @@ class AgentNode(Finishable, Node):
         if self.samples_path:
             self.progress_path = Path(self.samples_path).with_suffix(".progress")
             self.create_timer(0.25, self.write_progress)
-        # A step that does not come: after RESUBSCRIBE_AFTER_S the streams it waits for are
+        # A step that does not come: after cv.RESUBSCRIBE_AFTER_S the streams it waits for are
         # subscribed to again, every 5 s the log says what it waits for (a stalled run is
         # otherwise a silent hang).
         self._stall = (self.core.k, time.monotonic())
@@ -347,11 +345,11 @@ class AgentNode(Finishable, Node):
             self._stall_done = {"resubscribed": 0.0, "reported": 0.0}
             return
         waited = now - since
-        if waited - self._stall_done["resubscribed"] >= RESUBSCRIBE_AFTER_S:
+        if waited - self._stall_done["resubscribed"] >= cv.RESUBSCRIBE_AFTER_S:
             self._stall_done["resubscribed"] = waited
             self.resubscribe(self.driver.missing())
         why = self.driver.waiting_for()
-        if why is not None and waited - self._stall_done["reported"] >= STALL_REPORT_S:
+        if why is not None and waited - self._stall_done["reported"] >= cv.STALL_REPORT_S:
             self._stall_done["reported"] = waited
             subs = ", ".join(f"{kind} {j} ({s.get_publisher_count()} writers)"
                              for (kind, j), s in sorted(self.neighbour_subs.items()))
@@ -475,7 +473,7 @@ class AgentNode(Finishable, Node):
             else:
                 continue
             self.get_logger().warning(f"step {self.core.k}: no {kind} sample from {j} for "
-                                      f"{RESUBSCRIBE_AFTER_S:g} s: subscribed to it again")
+                                      f"{cv.RESUBSCRIBE_AFTER_S:g} s: subscribed to it again")
 
     def stop_publishers(self) -> list:
         return [p for p in (self.state_pub, self.estimate_pub, self.arm_pub, self.gains_pub) if p is not None]

@@ -28,8 +28,6 @@ from el_msgs_shim.params import ThrottledWarning, declare, declare_ranged
 from el_msgs_shim.runtime import Finishable, process_usage, spin_node
 
 
-STALL_REPORT_S = 5.0  # a lockstep leader that has not moved for this long [s] says why, every as long
-RESUBSCRIBE_AFTER_S = 3.0  # ... and after this long reads the recorder's progress afresh
 
 
 def trajectory_from_parameters(offset, amplitudes, frequencies, phases, joints) -> SumOfSinusoids:
@@ -239,14 +237,14 @@ class LeaderNode(Finishable, Node):
             self._reported_s = self._resubscribed_s = 0.0
             return
         waited = (now - self._last_move_ns) / 1e9
-        if self.started and self.recorder_k is not None and waited - self._resubscribed_s >= RESUBSCRIBE_AFTER_S:
+        if self.started and self.recorder_k is not None and waited - self._resubscribed_s >= cv.RESUBSCRIBE_AFTER_S:
             # As the agents do (el_agent.agent_node.resubscribe): the recorder's last report
             # comes again from its writer's history, if the old subscription never handed it over.
             self._resubscribed_s = waited
             self.destroy_subscription(self.subs.pop(0))
             self.subs.insert(0, self.create_subscription(Header, cv.RECORDER_PROGRESS_TOPIC, self.on_recorder,
                                                          cv.RECORDER_PROGRESS_QOS))
-        if waited - self._reported_s >= STALL_REPORT_S:
+        if waited - self._reported_s >= cv.STALL_REPORT_S:
             self._reported_s = waited
             self.get_logger().warning(f"no progress for {waited:.0f} s: {self.waiting_for()}")
 

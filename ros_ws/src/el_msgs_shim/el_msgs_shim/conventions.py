@@ -63,6 +63,11 @@ LOCKSTEP_WINDOW = 20
 # No genuine lockstep sample is further ahead of a receiver's next step than this (el_agent.inbox).
 LOCKSTEP_HORIZON = LOCKSTEP_WINDOW + 2
 RECORDER_PROGRESS_EVERY = 5  # steps between the recorder's progress reports
+# Lockstep, a node whose next step (the leader: its next sample) has not come for this long [s]
+# subscribes again to the streams it waits for (their writers' histories deliver what the old
+# subscription never handed over), and says in its log what it waits for every STALL_REPORT_S.
+RESUBSCRIBE_AFTER_S = 3.0
+STALL_REPORT_S = 5.0
 SAMPLE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200, reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
 # Readers of samples keep all: a flood from a stranger on a sample topic then holds its writer
