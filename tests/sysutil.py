@@ -1,4 +1,5 @@
 """Helpers for whole-system tests: real processes on a private ROS domain."""
+import json
 import os
 import re
 import subprocess
@@ -38,6 +39,16 @@ def node_processes(run_dir: Path) -> list[str]:
         if marker in cmdline and "zombie" not in state:
             found.append(f"{proc.name} {cmdline}")
     return found
+
+
+def node_pid(run_dir: Path, name: str):
+    """The pid of the run's node ``name`` from DIR/run.json (the launcher writes it once the node
+    started), or None. Nodes forked by the fork server share its command line, so /proc cannot
+    tell them apart."""
+    try:
+        return json.loads((Path(run_dir) / "run.json").read_text())["pids"].get(name)
+    except (OSError, ValueError, KeyError):
+        return None
 
 
 def wait_for_simulated_time(run_dir: Path, t: float, timeout: float = 60.0) -> None:

@@ -21,7 +21,7 @@ from el_bringup.processes import DomainLease
 from el_experiment.reference import run_reference
 from el_experiment.scenario import load_scenario
 from conftest import SCENARIOS
-from sysutil import ROOT, el, el_popen, node_processes, probe_env, python, udp_bindings, wait_for_simulated_time
+from sysutil import ROOT, el, el_popen, node_pid, node_processes, probe_env, python, udp_bindings, wait_for_simulated_time
 
 PAPER = yaml.safe_load((SCENARIOS / "paper.yaml").read_text())
 
@@ -209,7 +209,7 @@ def test_stall_watchdog_fires_at_its_timeout(tmp_path):
     victim = None
     try:
         wait_for_simulated_time(out, 0.05)
-        victim = next(int(ln.split()[0]) for ln in node_processes(out) if "agent_3.yaml" in ln)
+        victim = node_pid(out, "agent_3")
         os.kill(victim, signal.SIGSTOP)
         t0 = time.monotonic()
         text, _ = run.communicate(timeout=60)
@@ -334,7 +334,8 @@ def test_every_socket_of_a_single_host_run_is_bound_to_loopback(tmp_path):
     run = el_popen("run", SCENARIOS / "paper.yaml", "--duration", 30, "--out", out)
     try:
         wait_for_simulated_time(out, 0.2)
-        bindings = {ln.split()[-1]: udp_bindings(int(ln.split()[0])) for ln in node_processes(out)}
+        pids = json.loads((out / "run.json").read_text())["pids"]
+        bindings = {name: udp_bindings(pid) for name, pid in pids.items()}
     finally:
         run.send_signal(signal.SIGINT)
         run.communicate(timeout=60)

@@ -15,7 +15,7 @@ from mcap_ros2.decoder import DecoderFactory
 from el_recorder.bag import BagWriter, qos_dict
 from el_recorder.definitions import full_definition
 from conftest import SCENARIOS
-from sysutil import el, el_popen, node_processes
+from sysutil import el, el_popen, node_pid, node_processes
 
 SHARE = Path(sys.prefix) / "share"
 RECORDED_TYPES = ["sensor_msgs/msg/JointState", "diagnostic_msgs/msg/DiagnosticArray", "rosgraph_msgs/msg/Clock",
@@ -189,9 +189,9 @@ def _wait_recording(out: Path, pid_name: str, timeout=60):
         # Recording, and simulated time moving (start-up is over).
         if log.exists() and "recording /el/agent_5/state" in log.read_text() and progress.exists() and \
                 float(progress.read_text() or 0) > 0.05:
-            for line in node_processes(out):
-                if f"{pid_name}.yaml" in line:
-                    return int(line.split()[0])
+            pid = node_pid(out, pid_name)
+            if pid:
+                return pid
         time.sleep(0.05)
     raise AssertionError("the recorder never started recording")
 

@@ -14,7 +14,7 @@ from el_bringup.processes import DomainLease
 from el_experiment.reference import run_reference
 from el_experiment.scenario import load_scenario
 from conftest import SCENARIOS
-from sysutil import ROOT, el, el_popen, node_processes, probe_env, python, readme_topic_table
+from sysutil import ROOT, el, el_popen, node_pid, node_processes, probe_env, python, readme_topic_table
 
 pytestmark = [pytest.mark.system]
 
@@ -79,9 +79,8 @@ def test_killed_agent_is_reported_and_nothing_is_left(tmp_path):
         deadline = time.monotonic() + 60
         victim = None
         while time.monotonic() < deadline and victim is None:
-            for line in node_processes(out):
-                if "agent_3.yaml" in line and (out / "samples" / "agent_3.progress").exists():
-                    victim = int(line.split()[0])
+            if (out / "samples" / "agent_3.progress").exists():
+                victim = node_pid(out, "agent_3")
             time.sleep(0.2)
         assert victim, "agent_3 never started"
         time.sleep(1.0)

@@ -3,11 +3,14 @@ the same invocation (never in a timed test)."""
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import subprocess
 import sys
 import tempfile
 import time
+import xml.etree.ElementTree as ET
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Optional
 
@@ -18,6 +21,7 @@ from el_analysis.report import analyse
 from el_bringup.hosts import unavailable_reason
 from el_bringup.launcher import LaunchError, RunOptions, launch
 from el_bringup.nodes import node_names, node_specs
+from el_bringup.processes import FASTDDS_NS, profile_without_shared_memory
 from el_bringup.project import locate
 from el_experiment.deployment import spread
 from el_experiment.reference import run_reference
@@ -27,7 +31,7 @@ from el_recorder.bag import BagWriter, qos_dict
 from el_topology.graphs import segments
 
 BENCHMARKS = ("reference", "recording", "lockstep", "limit", "markers", "deploy", "profile", "realtime", "scale",
-              "all")
+              "startup", "transport", "all")
 
 
 def _paper(duration: Optional[float] = None) -> Scenario:
@@ -359,17 +363,106 @@ def bench_scale(duration=None, sizes=SCALE_SIZES) -> int:
     return 0
 
 
-def _node_pid(run_dir: Path, node: str) -> Optional[int]:
-    """The pid of the run's node ``node`` (its command line names DIR/params/<node>.yaml)."""
-    marker = str(run_dir / "params" / f"{node}.yaml").encode()
-    for proc in Path("/proc").iterdir():
-        if proc.name.isdigit():
+STARTUP_SIZES = (5, 20)
+
+
+def bench_startup(duration=None, sizes=STARTUP_SIZES) -> int:
+    """Start-up (launch to t > 0) of recorded lockstep runs, each node with its own interpreter
+    against nodes forked from the fork server, per size; also the nodes' CPU time up to the end of
+    the (short) run, which is mostly start-up."""
+    cut = duration or 0.5
+    base = _paper()
+    folder = Path(tempfile.mkdtemp(prefix="el-startup-"))
+    for n in sizes:
+        sc = _generated(base, n, cut, folder)
+        row = {}
+        for label, fork in (("exec", False), ("fork", True)):
+            with tempfile.TemporaryDirectory() as tmp:
+                try:
+                    res = launch(sc, Path(tmp), RunOptions(quiet=True, forkserver=fork, stall_timeout_s=120))
+                except LaunchError as exc:
+                    print(f"startup    {n:>3} agents, {label}: failed: {str(exc).splitlines()[0]}")
+                    continue
+                cpu = sum(d.get("usage", {}).get("cpu_s", 0.0) for d in _usage(Path(tmp)).values())
+                row[label] = (res.startup_s or float("nan"), cpu)
+        if len(row) == 2:
+            (se, ce), (sf, cf) = row["exec"], row["fork"]
+            print(f"startup    {n:>3} agents ({n + 3} nodes): own interpreter each {se:.2f} s, forked {sf:.2f} s: "
+                  f"{sf / se:.2f} x (target < 5 s at 20 agents); nodes' CPU for a {cut:g} s run {ce:.1f} s against "
+                  f"{cf:.1f} s")
+    shutil.rmtree(folder, ignore_errors=True)
+    return 0
+
+
+def _profile_variant(dest: Path, shm: dict) -> Path:
+    """config/fastdds.xml with the shared-memory transport's settings ``shm`` (Fast DDS's
+    ``segment_size``, ``port_queue_capacity``, ...) written to ``dest``."""
+    ET.register_namespace("", FASTDDS_NS)
+    tree = ET.parse(locate().fastdds_profile())
+    q = lambda tag: f"{{{FASTDDS_NS}}}{tag}"  # noqa: E731
+    for d in tree.iter(q("transport_descriptor")):
+        if (d.findtext(q("type")) or "").strip() == "SHM":
+            for key, value in shm.items():
+                ET.SubElement(d, q(key)).text = str(value)
+    tree.write(dest, encoding="UTF-8", xml_declaration=True)
+    return dest
+
+
+@contextmanager
+def _environment(extra: dict):
+    """os.environ with ``extra`` for the nodes a launch starts (ros_env copies it), then as before."""
+    old = {k: os.environ.get(k) for k in extra}
+    os.environ.update(extra)
+    try:
+        yield
+    finally:
+        for k, v in old.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
+def bench_transport(duration=None) -> int:
+    """The recorded lockstep paper run under Fast DDS transport settings, each against the
+    project's own (shared memory + UDP loopback, synchronous publication) run in the same
+    invocation, before and after the others: steady steps per second and their ratio."""
+    cut = duration or 3.0
+    sc = _paper(cut)
+    folder = Path(tempfile.mkdtemp(prefix="el-transport-"))
+    variants = [
+        ("project (SHM + UDP loopback)", None, {}),
+        ("UDP loopback only", profile_without_shared_memory(locate().fastdds_profile(), folder / "udp.xml"), {}),
+        ("SHM segment 2 MiB, port queue 2048",
+         _profile_variant(folder / "shm_large.xml", {"segment_size": 2 * 2 ** 20, "port_queue_capacity": 2048}), {}),
+        ("SHM segment 128 KiB", _profile_variant(folder / "shm_small.xml", {"segment_size": 128 * 1024}), {}),
+        ("asynchronous publication", None, {"RMW_FASTRTPS_PUBLICATION_MODE": "ASYNCHRONOUS"}),
+        ("project again", None, {}),
+    ]
+    base = None
+    print(f"transport  recorded lockstep paper run of {cut:g} s, steady steps/s against the project's settings")
+    for label, profile, env in variants:
+        with tempfile.TemporaryDirectory() as tmp, _environment(env):
             try:
-                if marker in (proc / "cmdline").read_bytes():
-                    return int(proc.name)
-            except OSError:
+                res = launch(sc, Path(tmp), RunOptions(quiet=True, fastdds_profile=profile, stall_timeout_s=60))
+            except LaunchError as exc:
+                print(f"transport  {label}: failed: {str(exc).splitlines()[0]}")
                 continue
-    return None
+        rate = (res.steady_real_time_factor or float("nan")) / sc.period_s
+        base = base or rate
+        print(f"transport  {label:<36} {rate:7.1f} steps/s  {rate / base:5.2f} x  (RTF {rate * sc.period_s:.3f})")
+    shutil.rmtree(folder, ignore_errors=True)
+    return 0
+
+
+def _node_pid(run_dir: Path, node: str) -> Optional[int]:
+    """The pid of the run's node ``node``, from DIR/run.json (nodes forked by the fork server
+    share its command line, so /proc/PID/cmdline cannot tell them apart)."""
+    try:
+        pid = json.loads((run_dir / "run.json").read_text())["pids"].get(node)
+    except (OSError, ValueError, KeyError):
+        return None
+    return int(pid) if pid else None
 
 
 def bench_profile(node: str, duration: Optional[float] = None, out: Optional[Path] = None) -> int:
@@ -433,6 +526,10 @@ def bench(what: str = "all", duration: Optional[float] = None, node: str = "agen
         bench_realtime(duration)
     if what in ("scale", "all"):
         bench_scale(duration)
+    if what in ("startup", "all"):
+        bench_startup(duration)
+    if what in ("transport", "all"):
+        bench_transport(duration)
     if what == "profile":
         return bench_profile(node, duration)
     return 0

@@ -314,7 +314,7 @@ def cmd_run(project: Project, args) -> int:
                              nodes=tuple(args.nodes.split(",")) if args.nodes else None, network=args.network,
                              record=not args.no_record, stall_timeout_s=args.stall_timeout, deployment=dep,
                              respawn=_respawn_nodes(sc, args.respawn, not args.no_record),
-                             topology_requests=requests)
+                             topology_requests=requests, forkserver=not args.exec_nodes)
         result = run(sc, Path(args.out) if args.out else None, options)
     except LaunchError as exc:
         print(f"error: {exc}", file=sys.stderr)
@@ -392,6 +392,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--respawn", nargs="?", const="all", metavar="NODES",
                    help="start a node that dies again (at most 3 times, with a back-off); it resumes where it was. "
                    "Alone: every node; or a comma-separated list")
+    s.add_argument("--exec-nodes", action="store_true", help="start each node with its own Python interpreter "
+                   "instead of forking it from the fork server (slower start-up; what a launch file does)")
     s.add_argument("--replay-requests", metavar="RUN_DIR", help="the operator's topology requests of an earlier "
                    "run, at the steps they took effect there (a lockstep run then repeats it exactly)")
     s.set_defaults(func=cmd_run)

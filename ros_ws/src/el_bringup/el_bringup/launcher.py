@@ -25,7 +25,8 @@ import numpy as np
 from el_analysis.report import published_by_nodes
 from el_bringup.hosts import HostNetwork, HostsUnavailable, remove_leftovers, unavailable_reason
 from el_bringup.nodes import EVENTS, RECORDER, NodeSpec, events_spec, node_specs
-from el_bringup.processes import DomainLease, LaunchError, NodeProcesses, profile_without_shared_memory, ros_env
+from el_bringup.processes import (DomainLease, LaunchError, NodeProcesses, profile_without_shared_memory,
+                                  remove_dead_shared_memory, ros_env)
 from el_bringup.project import locate
 from el_experiment.deployment import Deployment, Event
 from el_experiment.metrics import metrics, write_metrics
@@ -77,6 +78,10 @@ class RunOptions:
         RESPAWN_TRIES times each with a doubling back-off; a restarted node resumes where it was
         (its journal in DIR/samples, its neighbours' histories). A deployment's own ``respawn``
         is added to these.
+    forkserver
+        Fork the nodes on this host from one process that imported their modules once
+        (:mod:`el_bringup.forkserver`); False starts each with its own interpreter, as a node
+        on a deployment's host and a restarted node always are.
     topology_requests
         Operator requests for the topology manager to replay, as an earlier run recorded them
         (``requests`` in its DIR/reports/topology_manager.json, :func:`recorded_requests`).
@@ -95,6 +100,7 @@ class RunOptions:
     skeleton: bool = False
     respawn: tuple[str, ...] = ()
     topology_requests: tuple[str, ...] = ()
+    forkserver: bool = True
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -424,10 +430,14 @@ def launch(sc: Scenario, out: Path, options: RunOptions = RunOptions()) -> Launc
     # Authenticates the topology manager's updates to the agents (never written to disk: a
     # stranger on the domain cannot learn it).
     env[RUN_KEY_ENV] = secrets.token_hex(16)
-    procs = NodeProcesses(out, env)
+    procs = NodeProcesses(out, env, forkserver=options.forkserver and dep is None,
+                          modules=sorted({s.module for s in specs}))
     where = f" on {len(dep.hosts)} hosts ({dep.name})" if dep else ""
     say(f"{sc.name}: {options.mode} run of {sc.duration_s:g} s on ROS_DOMAIN_ID={lease.domain_id} "
         f"({len(specs)} nodes{where}) -> {out}")
+    dead, freed = remove_dead_shared_memory()
+    if dead:
+        say(f"  removed {dead} shared-memory segments of Fast DDS processes that are gone ({freed / 2 ** 20:.0f} MiB)")
     interrupted = False
 
     def on_signal(signum, frame):
@@ -570,7 +580,7 @@ def launch(sc: Scenario, out: Path, options: RunOptions = RunOptions()) -> Launc
             res.network = _write_network(out, dep, net, timeline)
         return res
     finally:
-        procs.stop()
+        procs.close()
         timeline.write()
         if net is not None:
             net.destroy()

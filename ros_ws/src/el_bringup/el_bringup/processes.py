@@ -6,8 +6,10 @@ from __future__ import annotations
 
 import ctypes
 import fcntl
+import json
 import os
 import random
+import re
 import signal
 import subprocess
 import sys
@@ -25,6 +27,8 @@ MAX_DOMAIN_ID = 101
 # Domain 0 is every ROS 2 install's default: a run never picks it by itself.
 SAFE_DOMAINS = range(1, MAX_DOMAIN_ID + 1)
 PR_SET_PDEATHSIG = 1
+PR_SET_CHILD_SUBREAPER = 36
+FORKSERVER_READY_S = 60.0   # its imports take about 0.5 s alone; 50 agents' start-up shares the CPU
 
 
 class LaunchError(RuntimeError):
@@ -104,6 +108,47 @@ def profile_without_shared_memory(profile: Path, dest: Path) -> Path:
     return dest
 
 
+SHARED_MEMORY_DIR = Path("/dev/shm")
+_SEGMENT = re.compile(r"fastrtps_[0-9a-f]{16}")
+DEAD_SEGMENT_AGE_S = 60.0
+
+
+def remove_dead_shared_memory(shm_dir: Path = SHARED_MEMORY_DIR,
+                              min_age_s: float = DEAD_SEGMENT_AGE_S) -> tuple[int, int]:
+    """Remove the shared-memory segments of Fast DDS participants whose process is gone;
+    returns (segments removed, bytes freed).
+
+    Each participant's segment ``fastrtps_<id>`` has a lock file ``fastrtps_<id>_el`` that its
+    process holds (flock) for as long as it lives; a SIGKILLed process leaves both behind, and
+    nothing removes them (Fast DDS's ``fastdds shm clean``, which would, is not in the wheels).
+    A segment counts as dead when its lock can be taken and both files are older than
+    ``min_age_s`` (a participant being created may not hold its lock yet).
+    """
+    removed = freed = 0
+    now = time.time()
+    try:
+        locks = [p for p in shm_dir.iterdir() if p.name.endswith("_el") and _SEGMENT.fullmatch(p.name[:-3])]
+    except OSError:
+        return 0, 0
+    for lock in locks:
+        segment = lock.with_name(lock.name[:-3])
+        try:
+            if now - lock.stat().st_mtime < min_age_s or (segment.exists() and now - segment.stat().st_mtime < min_age_s):
+                continue
+            with open(lock, "rb") as fh:
+                try:
+                    fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                except OSError:
+                    continue   # held: its process is alive
+                size = segment.stat().st_size if segment.exists() else 0
+                segment.unlink(missing_ok=True)
+                lock.unlink(missing_ok=True)
+        except OSError:
+            continue
+        removed, freed = removed + 1, freed + size
+    return removed, freed
+
+
 def write_params(spec: NodeSpec, out: Path) -> Path:
     """DIR/params/<node>.yaml in the ROS 2 params-file format (re-runnable by hand)."""
     path = out / "params" / f"{spec.name}.yaml"
@@ -116,28 +161,117 @@ def die_with_parent() -> None:
     ctypes.CDLL("libc.so.6", use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
 
 
-class NodeProcesses:
-    """Starts the node processes of one run, watches them, and stops every one of them."""
+class ForkedNode:
+    """A node forked by the fork server and re-parented to this process: the part of
+    :class:`subprocess.Popen` the launcher uses (pid, poll, wait, send_signal, kill, returncode)."""
 
-    def __init__(self, out: Path, env: dict) -> None:
+    def __init__(self, pid: int) -> None:
+        self.pid = pid
+        self.returncode: Optional[int] = None
+
+    def poll(self) -> Optional[int]:
+        if self.returncode is None:
+            try:
+                pid, status = os.waitpid(self.pid, os.WNOHANG)
+            except ChildProcessError:
+                # Not (or no longer) ours to wait for: gone, its code unknown.
+                self.returncode = 255
+                return self.returncode
+            if pid == self.pid:
+                self.returncode = os.waitstatus_to_exitcode(status)
+        return self.returncode
+
+    def wait(self, timeout: Optional[float] = None) -> int:
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while self.poll() is None:
+            if deadline is not None and time.monotonic() > deadline:
+                raise subprocess.TimeoutExpired(f"pid {self.pid}", timeout)
+            time.sleep(0.01)
+        return self.returncode
+
+    def send_signal(self, sig: int) -> None:
+        if self.poll() is None:
+            os.kill(self.pid, sig)
+
+    def kill(self) -> None:
+        self.send_signal(signal.SIGKILL)
+
+
+class ForkServer:
+    """The run's :mod:`el_bringup.forkserver`: started once, forks each node on request."""
+
+    def __init__(self, out: Path, env: dict, modules: Sequence[str]) -> None:
+        # The nodes it forks become children of this process once their middle process exits.
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(PR_SET_CHILD_SUBREAPER, 1)
+        self.log = out / "logs" / "forkserver.log"
+        env = dict(env, OPENBLAS_NUM_THREADS=env.get("OPENBLAS_NUM_THREADS", "1"))
+        with open(self.log, "w") as err:
+            self.proc = subprocess.Popen([sys.executable, "-m", "el_bringup.forkserver", str(out / "params"), *modules],
+                                         stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=err, env=env, text=True,
+                                         start_new_session=True, preexec_fn=die_with_parent)
+        self._ready = False
+
+    def _reply(self) -> dict:
+        line = self.proc.stdout.readline()
+        if not line:
+            self.proc.wait()
+            tail = self.log.read_text(errors="replace").strip().splitlines()[-5:]
+            raise LaunchError(f"the fork server exited ({self.proc.returncode}) before it started the nodes; "
+                              f"{self.log}: " + (" | ".join(tail) or "(empty)"))
+        return json.loads(line)
+
+    def spawn(self, spec: NodeSpec, argv: list[str], env: dict, log: Path) -> ForkedNode:
+        if not self._ready:
+            self._ready = bool(self._reply().get("ready"))
+        self.proc.stdin.write(json.dumps({"name": spec.name, "module": spec.module, "argv": argv, "env": env,
+                                          "log": str(log), "parent": os.getpid()}) + "\n")
+        self.proc.stdin.flush()
+        reply = self._reply()
+        if "pid" not in reply:
+            raise LaunchError(f"the fork server could not start {spec.name}: {reply.get('error')}")
+        return ForkedNode(int(reply["pid"]))
+
+    def close(self) -> None:
+        if self.proc.poll() is None:
+            try:
+                self.proc.stdin.close()
+                self.proc.wait(timeout=5.0)
+            except (OSError, subprocess.TimeoutExpired):
+                self.proc.kill()
+                self.proc.wait()
+
+
+class NodeProcesses:
+    """Starts the node processes of one run, watches them, and stops every one of them.
+
+    With ``forkserver`` (the default for nodes on this host), nodes are forked from a
+    :class:`ForkServer` that imported their modules once, instead of each starting Python and
+    importing them itself (``bench startup`` measures both)."""
+
+    def __init__(self, out: Path, env: dict, forkserver: bool = False, modules: Sequence[str] = ()) -> None:
         self.out, self.env = out, env
-        self.children: dict[str, subprocess.Popen] = {}
+        self.children: dict[str, subprocess.Popen | ForkedNode] = {}
         self.logs: dict[str, Path] = {}
+        self.server: Optional[ForkServer] = ForkServer(out, env, modules) if forkserver else None
 
     def start(self, spec: NodeSpec, prefix: Sequence[str] = (), env: Optional[dict] = None,
               append_log: bool = False) -> None:
         """Start the node; ``prefix`` runs it elsewhere (``ip netns exec HOST``), ``env``
         replaces the run's environment for this node; ``append_log``: a restart, whose log
-        goes on after the earlier process's."""
+        goes on after the earlier process's. A node with a prefix, and a restarted one, is
+        started with a fresh interpreter, the others by the fork server if there is one."""
         params = write_params(spec, self.out)
         log = self.out / "logs" / f"{spec.name}.log"
         self.logs[spec.name] = log
+        argv = ["--ros-args", "-r", f"__node:={spec.name}", "--params-file", str(params)]
         with open(log, "a" if append_log else "w") as fh:
             if append_log:
                 fh.write(f"--- started again by the launcher at {time.strftime('%H:%M:%S')} ---\n")
                 fh.flush()
-            cmd = [*prefix, sys.executable, "-m", spec.module, "--ros-args", "-r", f"__node:={spec.name}",
-                   "--params-file", str(params)]
+            if self.server is not None and not prefix and not append_log:
+                self.children[spec.name] = self.server.spawn(spec, argv, env or self.env, log)
+                return
+            cmd = [*prefix, sys.executable, "-m", spec.module, *argv]
             # Own session: a terminal's Ctrl-C reaches the launcher only, which then stops the children in order.
             self.children[spec.name] = subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT, env=env or self.env,
                                                         start_new_session=True, preexec_fn=die_with_parent)
@@ -197,3 +331,9 @@ class NodeProcesses:
             deadline = time.monotonic() + timeout
             while time.monotonic() < deadline and any(p.poll() is None for p in alive):
                 time.sleep(0.05)
+
+    def close(self) -> None:
+        """Stop every node, then the fork server."""
+        self.stop()
+        if self.server is not None:
+            self.server.close()

@@ -1,0 +1,17 @@
+"""A stand-in node for the fork server's tests: writes what it sees of its process as one JSON
+line, then exits as ``sys.argv`` asks (``exit N``, ``raise``, or ``sleep S``)."""
+import json
+import os
+import sys
+import time
+
+
+def main() -> None:
+    print(json.dumps({"pid": os.getpid(), "ppid": os.getppid(), "sid": os.getsid(0), "argv": sys.argv,
+                      "comm": open("/proc/self/comm").read().strip(), "env": dict(os.environ)}))
+    what = sys.argv[1:]
+    if what[:1] == ["sleep"]:
+        time.sleep(float(what[1]))
+    if what[:1] == ["raise"]:
+        raise RuntimeError("the probe's own error")
+    raise SystemExit(int(what[1]) if what[:1] == ["exit"] else 0)

@@ -1,0 +1,119 @@
+"""The fork server (el_bringup.forkserver): a node forked from it is a process as ``python -m``
+would make it: the launcher's child, its own session, its own environment, its log, its exit code,
+and it dies with the launcher. And the removal of dead participants' shared memory."""
+import fcntl
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from el_bringup.nodes import NodeSpec
+from el_bringup.processes import ForkServer, LaunchError, remove_dead_shared_memory
+from sysutil import ROOT, node_processes
+
+TESTS = Path(__file__).resolve().parent
+
+
+def _server(tmp_path: Path, modules=("forked_probe",)) -> ForkServer:
+    (tmp_path / "logs").mkdir(exist_ok=True)
+    (tmp_path / "params").mkdir(exist_ok=True)
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(TESTS), *sys.path]))
+    return ForkServer(tmp_path, env, list(modules))
+
+
+def _spawn(server: ForkServer, tmp_path: Path, name: str, argv: list[str], env: dict):
+    log = tmp_path / "logs" / f"{name}.log"
+    log.write_text("")
+    return server.spawn(NodeSpec(name, "forked_probe", {}), argv, env, log), log
+
+
+def test_a_forked_node_is_our_child_with_its_own_session_environment_log_and_exit_code(tmp_path):
+    server = _server(tmp_path)
+    try:
+        node, log = _spawn(server, tmp_path, "agent_with_a_long_name", ["exit", "3"], {"EL_PROBE": "yes"})
+        assert node.wait(timeout=20) == 3
+        seen = json.loads(log.read_text().splitlines()[0])
+        assert seen["ppid"] == os.getpid() and seen["pid"] == node.pid
+        assert seen["sid"] == node.pid                      # its own session: a Ctrl-C reaches the launcher only
+        assert seen["comm"] == "agent_with_a_lo"            # what ps shows (15 characters)
+        assert seen["env"] == {"EL_PROBE": "yes"}           # exactly the environment it was given
+        assert seen["argv"] == ["forked_probe", "exit", "3"]
+        # An uncaught error: its traceback in its log and exit code 1, like a fresh interpreter's.
+        node, log = _spawn(server, tmp_path, "failing", ["raise"], {})
+        assert node.wait(timeout=20) == 1
+        assert "RuntimeError: the probe's own error" in log.read_text()
+    finally:
+        server.close()
+    assert server.proc.returncode == 0
+
+
+def test_a_module_the_server_cannot_import_is_one_clear_error(tmp_path):
+    server = _server(tmp_path, modules=("no_such_module_here",))
+    try:
+        with pytest.raises(LaunchError, match="fork server exited .*No module named 'no_such_module_here'"):
+            _spawn(server, tmp_path, "n", [], {})
+    finally:
+        server.close()
+
+
+def test_forked_nodes_and_the_server_die_with_a_sigkilled_launcher(tmp_path):
+    """The launcher here is a small process of its own that starts the server and one sleeping
+    node, then is SIGKILLed: the node (its child by re-parenting) and the server both go."""
+    code = f"""
+import os, sys, time
+sys.path[:0] = {[str(TESTS), *sys.path]!r}
+from pathlib import Path
+from test_forkserver import _server, _spawn
+tmp = Path({str(tmp_path)!r})
+server = _server(tmp)
+node, log = _spawn(server, tmp, "sleeper", ["sleep", "60"], {{}})
+print(node.pid, server.proc.pid, flush=True)
+time.sleep(60)
+"""
+    launcher = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True, cwd=ROOT)
+    node_pid, server_pid = map(int, launcher.stdout.readline().split())
+    assert len(node_processes(tmp_path)) == 2   # the server and the node name the run's params folder
+    launcher.send_signal(signal.SIGKILL)
+    launcher.wait()
+    deadline = time.monotonic() + 10
+    while node_processes(tmp_path) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert node_processes(tmp_path) == []
+    for pid in (node_pid, server_pid):
+        assert not _alive(pid)
+
+
+def _alive(pid: int) -> bool:
+    """Running, not a zombie (an orphan may be re-parented to this test process, a subreaper
+    once a fork server ran in it, and wait here to be reaped)."""
+    try:
+        status = Path(f"/proc/{pid}/status").read_text()
+    except OSError:
+        return False
+    return "zombie" not in status.split("State:")[1].splitlines()[0]
+
+
+def test_only_the_shared_memory_of_dead_participants_is_removed(tmp_path):
+    """A segment whose lock file nobody holds and which is old is a dead process's; a held lock
+    or a new file is a live participant's (or one being created) and stays."""
+    old = time.time() - 3600
+    for name, size in (("fastrtps_00000000000000aa", 4096), ("fastrtps_00000000000000bb", 10),
+                       ("fastrtps_00000000000000cc", 10)):
+        (tmp_path / name).write_bytes(b"\0" * size)
+        (tmp_path / f"{name}_el").write_bytes(b"")
+    (tmp_path / "fastrtps_port7411").write_bytes(b"")    # a port: not a participant's segment
+    (tmp_path / "unrelated_el").write_bytes(b"")
+    for p in tmp_path.iterdir():
+        if "cc" not in p.name:
+            os.utime(p, (old, old))
+    with open(tmp_path / "fastrtps_00000000000000bb_el", "rb") as held:
+        fcntl.flock(held, fcntl.LOCK_EX)
+        assert remove_dead_shared_memory(tmp_path, min_age_s=60) == (1, 4096)
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        "fastrtps_00000000000000bb", "fastrtps_00000000000000bb_el", "fastrtps_00000000000000cc",
+        "fastrtps_00000000000000cc_el", "fastrtps_port7411", "unrelated_el"]
