@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from el_bringup.nodes import NodeSpec
-from el_bringup.processes import ForkServer, LaunchError, remove_dead_shared_memory
+from el_bringup.processes import ForkServer, LaunchError, remove_stale_shared_memory
 from sysutil import ROOT, node_processes
 
 TESTS = Path(__file__).resolve().parent
@@ -98,22 +98,26 @@ def _alive(pid: int) -> bool:
     return "zombie" not in status.split("State:")[1].splitlines()[0]
 
 
-def test_only_the_shared_memory_of_dead_participants_is_removed(tmp_path):
-    """A segment whose lock file nobody holds and which is old is a dead process's; a held lock
-    or a new file is a live participant's (or one being created) and stays."""
+def test_only_what_dead_fast_dds_processes_left_in_shared_memory_is_removed(tmp_path):
+    """Ports of the run's own domain and old segments whose lock nobody holds and which no live
+    process has open go; another domain's ports, a held lock, a file open in a process, a new
+    segment and anything else stay."""
     old = time.time() - 3600
-    for name, size in (("fastrtps_00000000000000aa", 4096), ("fastrtps_00000000000000bb", 10),
-                       ("fastrtps_00000000000000cc", 10)):
+    domain = 7   # ports 9150..9399
+    files = {"fastrtps_port9160": 100, "sem.fastrtps_port9160_mutex": 32, "fastrtps_port9160_el": 0,
+             "fastrtps_port9400": 100,                                      # domain 8
+             "fastrtps_port9162": 100,                                      # open below: in use
+             "fastrtps_00000000000000aa": 4096, "fastrtps_00000000000000aa_el": 0,   # dead
+             "fastrtps_00000000000000bb": 10, "fastrtps_00000000000000bb_el": 0,     # lock held
+             "fastrtps_00000000000000cc": 10, "fastrtps_00000000000000cc_el": 0,     # new
+             "unrelated_el": 0}
+    for name, size in files.items():
         (tmp_path / name).write_bytes(b"\0" * size)
-        (tmp_path / f"{name}_el").write_bytes(b"")
-    (tmp_path / "fastrtps_port7411").write_bytes(b"")    # a port: not a participant's segment
-    (tmp_path / "unrelated_el").write_bytes(b"")
-    for p in tmp_path.iterdir():
-        if "cc" not in p.name:
-            os.utime(p, (old, old))
-    with open(tmp_path / "fastrtps_00000000000000bb_el", "rb") as held:
+        if "cc" not in name:
+            os.utime(tmp_path / name, (old, old))
+    with open(tmp_path / "fastrtps_00000000000000bb_el", "rb") as held, open(tmp_path / "fastrtps_port9162", "rb"):
         fcntl.flock(held, fcntl.LOCK_EX)
-        assert remove_dead_shared_memory(tmp_path, min_age_s=60) == (1, 4096)
-    assert sorted(p.name for p in tmp_path.iterdir()) == [
-        "fastrtps_00000000000000bb", "fastrtps_00000000000000bb_el", "fastrtps_00000000000000cc",
-        "fastrtps_00000000000000cc_el", "fastrtps_port7411", "unrelated_el"]
+        assert remove_stale_shared_memory(domain, tmp_path, min_age_s=60) == (5, 100 + 32 + 4096)
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(
+        set(files) - {"fastrtps_port9160", "sem.fastrtps_port9160_mutex", "fastrtps_port9160_el",
+                      "fastrtps_00000000000000aa", "fastrtps_00000000000000aa_el"})

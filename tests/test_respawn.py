@@ -16,6 +16,7 @@ from el_bringup.processes import FASTDDS_NS, profile_without_shared_memory
 from el_bringup.project import locate
 from el_experiment.reference import run_reference
 from el_experiment.scenario import load_scenario
+from el_msgs_shim.conventions import CLOCK_EVERY_STEPS
 from conftest import SCENARIOS
 from sysutil import el, el_popen, wait_for_simulated_time
 
@@ -96,7 +97,8 @@ def test_every_node_killed_in_turn_and_started_again_resumes_bit_for_bit(tmp_pat
     steps = round(DURATION / sc.period_s) + 1
     for i in sc.agent_ids:
         assert counts[f"/el/agent_{i}/state"] == counts[f"/el/agent_{i}/estimate"] == steps
-    assert counts["/el/leader/state"] == steps and counts["/clock"] == steps
+    # /clock at every CLOCK_EVERY_STEPS-th step and at the last one.
+    assert counts["/el/leader/state"] == steps and counts["/clock"] == len(set(range(0, steps, CLOCK_EVERY_STEPS)) | {steps - 1})
     # Both files complete (the second recorder completed the first); each reader reads both.
     n_mcap, stamps = 0, {}
     for name in meta["relative_file_paths"]:

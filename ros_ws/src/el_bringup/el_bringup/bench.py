@@ -115,7 +115,7 @@ def deliveries_per_step(sc: Scenario) -> float:
     """Messages delivered per lockstep step, on average over the run: each agent's state and
     estimate to the readers of every sample (the leader reads the states, the recorder both) and
     to the neighbours with an edge in force (their subscriptions follow the topology), the
-    leader's sample to every agent and the recorder, /clock to the topology manager and the
+    leader's sample to every agent and the recorder, /clock (every few steps) to the topology manager and the
     recorder. The history a new subscription receives once per switch is left out."""
     fixed = 0
     for spec in node_specs(sc, "lockstep", Path("."), True):
@@ -123,7 +123,7 @@ def deliveries_per_step(sc: Scenario) -> float:
         if spec.name.startswith("agent_"):
             fixed += p["expected_state_subscribers"] + p["expected_estimate_subscribers"]
         elif spec.name == "leader":
-            fixed += p["expected_subscribers"] + p["expected_clock_subscribers"]
+            fixed += p["expected_subscribers"] + p["expected_clock_subscribers"] / p["clock_every_steps"]
     end_ns = sc.n_steps * sc.period_ns
     edges = 0.0
     for seg in segments(sc.topology, end_ns):

@@ -26,7 +26,7 @@ from el_analysis.report import published_by_nodes
 from el_bringup.hosts import HostNetwork, HostsUnavailable, remove_leftovers, unavailable_reason
 from el_bringup.nodes import EVENTS, RECORDER, NodeSpec, events_spec, node_specs
 from el_bringup.processes import (DomainLease, LaunchError, NodeProcesses, profile_without_shared_memory,
-                                  remove_dead_shared_memory, ros_env)
+                                  remove_stale_shared_memory, ros_env)
 from el_bringup.project import locate
 from el_experiment.deployment import Deployment, Event
 from el_experiment.metrics import metrics, write_metrics
@@ -435,9 +435,9 @@ def launch(sc: Scenario, out: Path, options: RunOptions = RunOptions()) -> Launc
     where = f" on {len(dep.hosts)} hosts ({dep.name})" if dep else ""
     say(f"{sc.name}: {options.mode} run of {sc.duration_s:g} s on ROS_DOMAIN_ID={lease.domain_id} "
         f"({len(specs)} nodes{where}) -> {out}")
-    dead, freed = remove_dead_shared_memory()
+    dead, freed = remove_stale_shared_memory(lease.domain_id)
     if dead:
-        say(f"  removed {dead} shared-memory segments of Fast DDS processes that are gone ({freed / 2 ** 20:.0f} MiB)")
+        say(f"  removed {dead} shared-memory files of Fast DDS processes that are gone ({freed / 2 ** 20:.0f} MiB)")
     interrupted = False
 
     def on_signal(signum, frame):
@@ -545,8 +545,9 @@ def launch(sc: Scenario, out: Path, options: RunOptions = RunOptions()) -> Launc
             elif (events is not None and events.partitioned) or respawner.pending:
                 last_change = time.monotonic()  # a partition's pause is asked for, not a stall
             elif time.monotonic() - last_change > options.stall_timeout_s:
+                waiting = _waiting_for(out, sc, procs, killed)   # before the stop makes every node "gone"
                 procs.stop()
-                raise LaunchError(f"no progress for {options.stall_timeout_s:g} s; {_waiting_for(out, sc, procs, killed)}; "
+                raise LaunchError(f"no progress for {options.stall_timeout_s:g} s; {waiting}; "
                                   f"node logs are in {out / 'logs'}")
             elif time.monotonic() - last_change > WAIT_REPORT_S and not said_waiting and not options.quiet \
                     and not (progress is not None and progress >= sc.duration_s - 1e-9):

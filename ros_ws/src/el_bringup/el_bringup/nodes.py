@@ -5,7 +5,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from el_experiment.scenario import Scenario
-from el_msgs_shim.conventions import ARM_MARKERS_PER_S, LOCKSTEP_WINDOW
+from el_msgs_shim.conventions import ARM_MARKERS_PER_S, CLOCK_EVERY_STEPS, LOCKSTEP_WINDOW
 from el_topology.graphs import format_graph
 
 RECORDER = "recorder"
@@ -60,6 +60,7 @@ def node_specs(sc: Scenario, mode: str, out: Path, record: bool,
         # Every agent listens to the leader: in lockstep its samples pace every step.
         expected_subscribers=len(ids) + extra,
         expected_clock_subscribers=1 + extra, wait_for_recorder=record and mode == "lockstep", window=LOCKSTEP_WINDOW,
+        clock_every_steps=CLOCK_EVERY_STEPS,
         **{"trajectory.offset": list(tr.offset), "trajectory.amplitude": amps or [0.0],
            "trajectory.frequency": freqs or [0.0], "trajectory.phase": phases or [0.0],
            "trajectory.joint": joints or [0]},

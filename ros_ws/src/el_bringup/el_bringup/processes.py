@@ -109,44 +109,93 @@ def profile_without_shared_memory(profile: Path, dest: Path) -> Path:
 
 
 SHARED_MEMORY_DIR = Path("/dev/shm")
-_SEGMENT = re.compile(r"fastrtps_[0-9a-f]{16}")
+_SEGMENT = re.compile(r"fastrtps_[0-9a-f]{16}(_el)?")
+_PORT = re.compile(r"(?:sem\.)?fastrtps_port(\d+)(?:_el|_mutex)?")
 DEAD_SEGMENT_AGE_S = 60.0
+# RTPS's port numbers (the shared-memory transport names its ports by them): PB + DG * domain.
+PORT_BASE, DOMAIN_GAIN = 7400, 250
 
 
-def remove_dead_shared_memory(shm_dir: Path = SHARED_MEMORY_DIR,
-                              min_age_s: float = DEAD_SEGMENT_AGE_S) -> tuple[int, int]:
-    """Remove the shared-memory segments of Fast DDS participants whose process is gone;
-    returns (segments removed, bytes freed).
+def _in_use(shm_dir: Path) -> set[str]:
+    """Names of the files in ``shm_dir`` that a live process has mapped or open."""
+    prefix = str(shm_dir).rstrip("/") + "/"
+    names: set[str] = set()
+    for proc in Path("/proc").iterdir():
+        if not proc.name.isdigit():
+            continue
+        try:
+            for line in (proc / "maps").read_text().splitlines():
+                at = line.find(prefix)
+                if at >= 0:
+                    names.add(line[at + len(prefix):].split(" ")[0])
+            for fd in (proc / "fd").iterdir():
+                target = os.readlink(fd)
+                if target.startswith(prefix):
+                    names.add(target[len(prefix):].split(" ")[0])
+        except OSError:
+            continue   # gone meanwhile, or not ours to read
+    return names
 
-    Each participant's segment ``fastrtps_<id>`` has a lock file ``fastrtps_<id>_el`` that its
-    process holds (flock) for as long as it lives; a SIGKILLed process leaves both behind, and
-    nothing removes them (Fast DDS's ``fastdds shm clean``, which would, is not in the wheels).
-    A segment counts as dead when its lock can be taken and both files are older than
-    ``min_age_s`` (a participant being created may not hold its lock yet).
+
+def remove_stale_shared_memory(domain_id: int, shm_dir: Path = SHARED_MEMORY_DIR,
+                               min_age_s: float = DEAD_SEGMENT_AGE_S) -> tuple[int, int]:
+    """Remove what dead Fast DDS processes left in shared memory; returns (files removed,
+    bytes freed). For the launcher of a run on ``domain_id``, before its nodes start.
+
+    A process that is SIGKILLed, or leaves without its DDS teardown, leaves its segment
+    (``fastrtps_<id>``, ``fastrtps_<id>_el``) and its listening ports (``fastrtps_port<N>``,
+    ``sem.fastrtps_port<N>_mutex``, ``fastrtps_port<N>_el``) behind, and nothing removes them
+    (``fastdds shm clean`` would; it is not in the wheels). Measured here: with 800 such ports
+    left by earlier runs, 20-agent runs stopped starting (one agent's readers were never
+    discovered by the others) on every try, on this and on the previous commit, and started
+    again in 4-9 s once they were gone. Removed: the ports of ``domain_id`` (the caller holds that
+    domain's lease, so no run of ours is using them) and segments older than ``min_age_s``
+    (a participant being created may not have locked its segment yet), in both cases only if no
+    live process has the file mapped or open, and a segment only if its lock is free.
     """
-    removed = freed = 0
-    now = time.time()
     try:
-        locks = [p for p in shm_dir.iterdir() if p.name.endswith("_el") and _SEGMENT.fullmatch(p.name[:-3])]
+        entries = list(shm_dir.iterdir())
     except OSError:
         return 0, 0
-    for lock in locks:
-        segment = lock.with_name(lock.name[:-3])
+    used = _in_use(shm_dir)
+    lo, hi = PORT_BASE + DOMAIN_GAIN * domain_id, PORT_BASE + DOMAIN_GAIN * (domain_id + 1)
+    now = time.time()
+    removed = freed = 0
+    for path in entries:
+        name = path.name
+        port = _PORT.fullmatch(name)
+        if port:
+            stale = lo <= int(port.group(1)) < hi and name not in used
+        elif _SEGMENT.fullmatch(name):
+            stale = name not in used and _lock_free(path.with_name(name.removesuffix("_el") + "_el"))
+            try:
+                stale = stale and now - path.stat().st_mtime >= min_age_s
+            except OSError:
+                stale = False
+        else:
+            continue
+        if not stale:
+            continue
         try:
-            if now - lock.stat().st_mtime < min_age_s or (segment.exists() and now - segment.stat().st_mtime < min_age_s):
-                continue
-            with open(lock, "rb") as fh:
-                try:
-                    fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
-                except OSError:
-                    continue   # held: its process is alive
-                size = segment.stat().st_size if segment.exists() else 0
-                segment.unlink(missing_ok=True)
-                lock.unlink(missing_ok=True)
+            size = path.stat().st_size
+            path.unlink()
         except OSError:
             continue
         removed, freed = removed + 1, freed + size
     return removed, freed
+
+
+def _lock_free(lock: Path) -> bool:
+    """True when no process holds the flock a live participant keeps on its segment's lock file
+    (or there is no such file)."""
+    try:
+        with open(lock, "rb") as fh:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            return True
+    except FileNotFoundError:
+        return True
+    except OSError:
+        return False
 
 
 def write_params(spec: NodeSpec, out: Path) -> Path:

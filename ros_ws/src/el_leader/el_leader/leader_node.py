@@ -79,6 +79,8 @@ class LeaderNode(Finishable, Node):
                                    "published faster than it is written")
         self.expected_clock_subscribers = d("expected_clock_subscribers", 0,
                                             "Lockstep: subscribers /clock must have before start", 0, 100000)
+        self.clock_every = d("clock_every_steps", cv.CLOCK_EVERY_STEPS, "Lockstep: /clock at every this many "
+                             "steps and at the last one", 1, 100000)
         self.start_margin_s = d("start_margin_s", 0.5, "Realtime: delay from the barrier to t = 0 [s]", 0.0, 60.0)
         self.report_path = d("report_path", "", "File to write the final counts to (JSON)")
         journal = d("journal_path", "", "Lockstep: file holding the last sample index sent; a leader started "
@@ -176,7 +178,7 @@ class LeaderNode(Finishable, Node):
             self.journal.write(k)
         self.pub.publish(cv.encode_joint_bytes(0, t_ns, tr.position(t), tr.velocity(t), tr.acceleration(t)))
         self.published[cv.LEADER_TOPIC] += 1
-        if self.clock_pub is not None:
+        if self.clock_pub is not None and (k % self.clock_every == 0 or k == self.steps):
             self.clock_pub.publish(cv.encode_clock(t_ns))
             self.published[cv.CLOCK_TOPIC] += 1
 

@@ -63,6 +63,10 @@ LOCKSTEP_WINDOW = 20
 # No genuine lockstep sample is further ahead of a receiver's next step than this (el_agent.inbox).
 LOCKSTEP_HORIZON = LOCKSTEP_WINDOW + 2
 RECORDER_PROGRESS_EVERY = 5  # steps between the recorder's progress reports
+# Lockstep: the leader publishes /clock at every CLOCK_EVERY_STEPS-th step (and the last), not at
+# every step: its readers (the topology manager, the recorder, a user's use_sim_time node) need
+# simulated time, not each step of it, and each /clock costs a delivery to each of them.
+CLOCK_EVERY_STEPS = 10
 # Lockstep, a node whose next step (the leader: its next sample) has not come for this long [s]
 # subscribes again to the streams it waits for (their writers' histories deliver what the old
 # subscription never handed over), and says in its log what it waits for every STALL_REPORT_S.
