@@ -1,5 +1,5 @@
 """A stand-in node for the fork server's tests: writes what it sees of its process as one JSON
-line, then exits as ``sys.argv`` asks (``exit N``, ``raise``, or ``sleep S``)."""
+line, then exits as ``sys.argv`` asks (``exit N``, ``raise``, ``unwritable`` or ``sleep S``)."""
 import json
 import os
 import sys
@@ -14,4 +14,9 @@ def main() -> None:
         time.sleep(float(what[1]))
     if what[:1] == ["raise"]:
         raise RuntimeError("the probe's own error")
+    if what[:1] == ["unwritable"]:
+        # As a node whose log is on a full disk: even its traceback cannot be written.
+        os.close(1)
+        os.close(2)
+        raise RuntimeError("no room to say so")
     raise SystemExit(int(what[1]) if what[:1] == ["exit"] else 0)

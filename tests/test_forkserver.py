@@ -47,6 +47,9 @@ def test_a_forked_node_is_our_child_with_its_own_session_environment_log_and_exi
         node, log = _spawn(server, tmp_path, "failing", ["raise"], {})
         assert node.wait(timeout=20) == 1
         assert "RuntimeError: the probe's own error" in log.read_text()
+        # An error it cannot even print (its log on a full disk) still leaves with code 1.
+        node, log = _spawn(server, tmp_path, "mute", ["unwritable"], {})
+        assert node.wait(timeout=20) == 1
     finally:
         server.close()
     assert server.proc.returncode == 0

@@ -11,7 +11,7 @@ import yaml
 
 import xml.etree.ElementTree as ET
 
-from el_bringup.launcher import collect_trajectories
+from el_bringup.launcher import SHARED_MEMORY_MAX_NODES, RunOptions, collect_trajectories, fastdds_profile_for
 from el_bringup.processes import FASTDDS_NS, profile_without_shared_memory
 from el_bringup.project import locate
 from el_experiment.reference import run_reference
@@ -45,6 +45,20 @@ def test_a_restarted_node_gets_the_runs_profile_without_shared_memory(tmp_path, 
     allow = lambda tree: sorted(a.text for a in tree.iter(q("address")))  # noqa: E731
     assert allow(after) == allow(before)
     assert after.findtext(f".//{q('useBuiltinTransports')}") == "false"
+
+
+def test_a_run_of_more_than_32_nodes_talks_udp_loopback_only_unless_given_a_profile(tmp_path):
+    """Over shared memory 53 nodes lost samples for good (README 'Speed'); 23 keep it."""
+    q = lambda tag: f"{{{FASTDDS_NS}}}{tag}"  # noqa: E731
+    own = locate().fastdds_profile()
+    assert fastdds_profile_for(RunOptions(), SHARED_MEMORY_MAX_NODES, tmp_path) == (own, False)
+    assert fastdds_profile_for(RunOptions(fastdds_profile=own), 53, tmp_path) == (own, False)
+    big, udp = fastdds_profile_for(RunOptions(), 53, tmp_path)
+    assert udp and big == tmp_path / "fastdds_udp.xml"
+    tree = ET.parse(big)
+    kinds = {d.findtext(q("transport_id")): d.findtext(q("type")) for d in tree.iter(q("transport_descriptor"))}
+    assert {kinds[t.text] for ts in tree.iter(q("userTransports")) for t in ts} == {"UDPv4"}
+    assert sorted(a.text for a in tree.iter(q("address"))) == ["127.0.0.1"]   # still loopback only
 
 
 @pytest.mark.system

@@ -41,6 +41,7 @@ PR_SET_NAME = 15
 PR_SET_PDEATHSIG = 1
 REPARENT_TIMEOUT_S = 5.0
 EXIT_NOT_ADOPTED = 70   # the node was never re-parented to the launcher (it died meanwhile)
+EXIT_SETUP_FAILED = 71  # its log, environment or session could not be set up
 
 _libc = ctypes.CDLL("libc.so.6", use_errno=True)
 
@@ -52,11 +53,15 @@ def _stream(fd: int) -> io.TextIOWrapper:
 
 
 def _exit_code(exc: SystemExit) -> int:
+    """The exit code ``python -m`` gives for ``exc``; a message is printed (exit code 1)."""
     if exc.code is None:
         return 0
     if isinstance(exc.code, int):
         return exc.code
-    print(exc.code, file=sys.stderr)
+    try:
+        print(exc.code, file=sys.stderr)
+    except OSError:
+        pass
     return 1
 
 
@@ -88,18 +93,21 @@ def _become_node(req: dict) -> None:
     # What ps, top and /proc/PID/comm show (the command line is the server's).
     _libc.prctl(PR_SET_NAME, ctypes.c_char_p(str(req["name"]).encode()[:15]))
     sys.argv = [req["module"], *req["argv"]]
-    code = 0
+    code = 1   # until main() says otherwise: whatever happens below, the node leaves with a code
     try:
-        importlib.import_module(req["module"]).main()
-    except SystemExit as exc:
-        code = _exit_code(exc)
-    except BaseException:  # noqa: BLE001 - a node's uncaught error: its traceback, exit code 1
-        traceback.print_exc()
-        code = 1
-    try:
+        try:
+            importlib.import_module(req["module"]).main()
+            code = 0
+        except SystemExit as exc:
+            code = _exit_code(exc)
+        except BaseException:  # noqa: BLE001 - a node's uncaught error: its traceback, exit code 1
+            code = 1
+            traceback.print_exc()
         atexit._run_exitfuncs()
         sys.stdout.flush()
         sys.stderr.flush()
+    except BaseException:  # noqa: BLE001 - e.g. a full disk under the log: the code stands
+        pass
     finally:
         os._exit(code)
 
@@ -113,8 +121,11 @@ def _spawn(req: dict) -> int:
             os.close(r)
             pid = os.fork()
             if pid == 0:
-                os.close(w)
-                _become_node(req)
+                try:
+                    os.close(w)
+                    _become_node(req)   # leaves by os._exit with the node's code
+                finally:
+                    os._exit(EXIT_SETUP_FAILED)
             os.write(w, str(pid).encode())
         finally:
             os._exit(0)

@@ -359,6 +359,13 @@ def _write_run_info(out: Path, info: dict, procs: NodeProcesses) -> None:
     tmp.replace(out / "run.json")
 
 
+# Above this many nodes on one host the nodes talk over UDP loopback only. Measured: 50-agent
+# runs (53 nodes) over shared memory stalled twice when an agent subscribed to a new neighbour
+# at a switch (the writer matched, no sample ever came, through any number of new subscriptions)
+# and with larger segments and port queues never finished discovery; over UDP loopback the same
+# 10 s run completes. 23 nodes (20 agents) run over shared memory, 15 % faster than over UDP.
+SHARED_MEMORY_MAX_NODES = 32
+
 WAIT_REPORT_S = 5.0  # simulated time standing still this long: say what the run waits for
 
 
@@ -377,6 +384,16 @@ def _waiting_for(out: Path, sc: Scenario, procs: NodeProcesses, killed) -> str:
     elif not known:
         parts.append("no agent has started yet (discovery or the start barrier)")
     return "; ".join(parts) or "every node is alive and level"
+
+
+def fastdds_profile_for(options: RunOptions, n_nodes: int, params_dir: Path) -> tuple[Path, bool]:
+    """The Fast DDS profile of a run's nodes, and whether it is the project's own made UDP-only
+    because the run has more than SHARED_MEMORY_MAX_NODES nodes on this host."""
+    dep = options.deployment
+    profile = options.fastdds_profile or locate().fastdds_profile(options.network, hosts=dep is not None)
+    if options.fastdds_profile is None and dep is None and n_nodes > SHARED_MEMORY_MAX_NODES:
+        return profile_without_shared_memory(profile, params_dir / "fastdds_udp.xml"), True
+    return profile, False
 
 
 def _start_nodes(procs: NodeProcesses, specs: list[NodeSpec], net: Optional[HostNetwork],
@@ -423,7 +440,7 @@ def launch(sc: Scenario, out: Path, options: RunOptions = RunOptions()) -> Launc
             raise LaunchError(f"--nodes: unknown node(s) {sorted(unknown)}; this run has "
                               f"{[s.name for s in specs]}")
         specs = [s for s in specs if s.name in options.nodes]
-    profile = options.fastdds_profile or locate().fastdds_profile(options.network, hosts=dep is not None)
+    profile, over_udp = fastdds_profile_for(options, len(specs), out / "params")
     lease = DomainLease(options.domain_id)
     say: Callable[..., None] = (lambda *a: None) if options.quiet else (lambda *a: print(*a, flush=True))
     env = ros_env(lease.domain_id, profile)
@@ -435,6 +452,9 @@ def launch(sc: Scenario, out: Path, options: RunOptions = RunOptions()) -> Launc
     where = f" on {len(dep.hosts)} hosts ({dep.name})" if dep else ""
     say(f"{sc.name}: {options.mode} run of {sc.duration_s:g} s on ROS_DOMAIN_ID={lease.domain_id} "
         f"({len(specs)} nodes{where}) -> {out}")
+    if over_udp and env["FASTRTPS_DEFAULT_PROFILES_FILE"] == str(profile):
+        say(f"  {len(specs)} nodes: UDP loopback only, no shared memory (more than {SHARED_MEMORY_MAX_NODES} nodes "
+            f"lose samples over it on this machine; README 'Speed')")
     dead, freed = remove_stale_shared_memory(lease.domain_id)
     if dead:
         say(f"  removed {dead} shared-memory files of Fast DDS processes that are gone ({freed / 2 ** 20:.0f} MiB)")
