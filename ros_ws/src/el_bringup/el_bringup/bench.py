@@ -133,6 +133,21 @@ def deliveries_per_step(sc: Scenario) -> float:
     return fixed + edges
 
 
+def _variant_runs(tag: str, sc: Scenario, variants, env: Optional[dict] = None) -> dict:
+    """Run ``sc`` once per (label, RunOptions) of ``variants``, each in a directory of its own:
+    label -> (its LaunchSummary, its nodes' reports); a failed run is printed and left out."""
+    done = {}
+    for label, options in variants:
+        with tempfile.TemporaryDirectory() as tmp, _environment(env or {}):
+            try:
+                res = launch(sc, Path(tmp), options)
+            except LaunchError as exc:
+                print(f"{tag:<10} {len(sc.agents)} agents, {label}: failed: {str(exc).splitlines()[0]}")
+                continue
+            done[label] = (res, _usage(Path(tmp)))
+    return done
+
+
 def bench_limit(duration=None, sizes=(5, 10, 20)) -> None:
     """The project against its own skeleton: the same processes, topics, QoS, payloads, edges and
     pacing, recorded, with agents that compute nothing (SkeletonCore). Efficiency = project
@@ -146,15 +161,9 @@ def bench_limit(duration=None, sizes=(5, 10, 20)) -> None:
     for n in sizes:
         sc = _generated(base, n, cut, folder)
         row = {}
-        for label, skeleton in (("skeleton", True), ("project", False)):
-            with tempfile.TemporaryDirectory() as tmp:
-                try:
-                    res = launch(sc, Path(tmp), RunOptions(quiet=True, skeleton=skeleton, stall_timeout_s=60))
-                except LaunchError as exc:
-                    row[label] = None
-                    print(f"limit      {n} agents, {label}: failed: {str(exc).splitlines()[0]}")
-                    continue
-                docs = _usage(Path(tmp))
+        runs = _variant_runs("limit", sc, [(label, RunOptions(quiet=True, skeleton=skeleton, stall_timeout_s=60))
+                                           for label, skeleton in (("skeleton", True), ("project", False))])
+        for label, (res, docs) in runs.items():
             steps = sc.n_steps
             agents = [d for name, d in docs.items() if name.startswith("agent_")]
             published = sum(v for name, d in docs.items() if name != "recorder"
@@ -375,16 +384,10 @@ def bench_startup(duration=None, sizes=STARTUP_SIZES) -> int:
     folder = Path(tempfile.mkdtemp(prefix="el-startup-"))
     for n in sizes:
         sc = _generated(base, n, cut, folder)
-        row = {}
-        for label, fork in (("exec", False), ("fork", True)):
-            with tempfile.TemporaryDirectory() as tmp:
-                try:
-                    res = launch(sc, Path(tmp), RunOptions(quiet=True, forkserver=fork, stall_timeout_s=120))
-                except LaunchError as exc:
-                    print(f"startup    {n:>3} agents, {label}: failed: {str(exc).splitlines()[0]}")
-                    continue
-                cpu = sum(d.get("usage", {}).get("cpu_s", 0.0) for d in _usage(Path(tmp)).values())
-                row[label] = (res.startup_s or float("nan"), cpu)
+        runs = _variant_runs("startup", sc, [(label, RunOptions(quiet=True, forkserver=fork, stall_timeout_s=120))
+                                             for label, fork in (("exec", False), ("fork", True))])
+        row = {label: (res.startup_s or float("nan"), sum(d.get("usage", {}).get("cpu_s", 0.0) for d in docs.values()))
+               for label, (res, docs) in runs.items()}
         if len(row) == 2:
             (se, ce), (sf, cf) = row["exec"], row["fork"]
             print(f"startup    {n:>3} agents ({n + 3} nodes): own interpreter each {se:.2f} s, forked {sf:.2f} s: "
@@ -442,13 +445,11 @@ def bench_transport(duration=None) -> int:
     base = None
     print(f"transport  recorded lockstep paper run of {cut:g} s, steady steps/s against the project's settings")
     for label, profile, env in variants:
-        with tempfile.TemporaryDirectory() as tmp, _environment(env):
-            try:
-                res = launch(sc, Path(tmp), RunOptions(quiet=True, fastdds_profile=profile, stall_timeout_s=60))
-            except LaunchError as exc:
-                print(f"transport  {label}: failed: {str(exc).splitlines()[0]}")
-                continue
-        rate = (res.steady_real_time_factor or float("nan")) / sc.period_s
+        runs = _variant_runs("transport", sc, [(label, RunOptions(quiet=True, fastdds_profile=profile,
+                                                                  stall_timeout_s=60))], env)
+        if label not in runs:
+            continue
+        rate = (runs[label][0].steady_real_time_factor or float("nan")) / sc.period_s
         base = base or rate
         print(f"transport  {label:<36} {rate:7.1f} steps/s  {rate / base:5.2f} x  (RTF {rate * sc.period_s:.3f})")
     shutil.rmtree(folder, ignore_errors=True)

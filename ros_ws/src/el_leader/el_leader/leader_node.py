@@ -107,6 +107,8 @@ class LeaderNode(Finishable, Node):
         if self.resumed_from is not None:
             self.next_k = max(0, self.resumed_from - self.window - cv.RECORDER_PROGRESS_EVERY)
             self.published = {t: self.next_k for t in self.published}
+            if cv.CLOCK_TOPIC in self.published:   # /clock went out at k = 0, every, 2 every, ... < next_k
+                self.published[cv.CLOCK_TOPIC] = -(-self.next_k // self.clock_every)
             self.get_logger().info(f"resuming at sample {self.next_k}: its last sample sent was {self.resumed_from}")
         self.finished = False
         self.exit_code = 0
