@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import atexit
 import ctypes
+import gc
 import importlib
 import io
 import json
@@ -145,6 +146,10 @@ def serve(modules: list[str]) -> None:
     t0 = time.perf_counter()
     for m in modules:
         importlib.import_module(m)
+    # The imported objects move to the collector's permanent generation: a node's collections
+    # then never walk (and so never copy-on-write) the pages it shares with the server.
+    gc.collect()
+    gc.freeze()
     out = sys.stdout
     out.write(json.dumps({"ready": True, "import_s": round(time.perf_counter() - t0, 3)}) + "\n")
     out.flush()
