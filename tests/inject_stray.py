@@ -6,7 +6,8 @@ future: one JointState on /el/agent_2/state stamped t = 1e6 s (on the sample gri
 ahead: one stamped 30 steps ahead of agent_2's latest sample;
 flood: 5000 junk samples on /el/agent_2/state within about 1 s (NaN values and stale stamps);
 topology: a forged /el/topology update: every agent hears only the leader for t in [2, 3) s.
-Each is sent once agent_2 is past t = 0.3 s. Prints what it sent as JSON.
+Each is sent once agent_2 is past t = 0.3 s and this script's writers reach every reader of their
+topics. Prints what it sent as JSON.
 """
 import json
 import math
@@ -39,6 +40,15 @@ def on_state(buf: bytes) -> None:
 node.create_subscription(JointState, cv.state_topic(2), on_state, cv.SAMPLE_READER_QOS, raw=True)
 deadline = time.monotonic() + 60
 while latest[0] < 300 and time.monotonic() < deadline:
+    rclpy.spin_once(node, timeout_sec=0.05)
+# Then until this writer reaches every reader of the topic (the recorder, agent_2's out-neighbours
+# in force, this script's own): a stray sample that goes out before a neighbour's reader matched
+# could leave this writer's history (the flood follows) before that reader got it, and nobody
+# would refuse it (seen once in a full suite under load).
+deadline = time.monotonic() + 10
+while time.monotonic() < deadline and not (
+        state_pub.get_subscription_count() >= max(3, node.count_subscribers(cv.state_topic(2)))
+        and topo_pub.get_subscription_count() >= node.count_subscribers(cv.TOPOLOGY_TOPIC) >= 6):
     rclpy.spin_once(node, timeout_sec=0.05)
 sent = {}
 for kind in sys.argv[1:]:

@@ -10,11 +10,13 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from el_bringup.nodes import NodeSpec
 from el_bringup.processes import ForkServer, LaunchError, remove_stale_shared_memory
-from sysutil import ROOT, node_processes
+from conftest import SCENARIOS
+from sysutil import ROOT, el, el_popen, node_processes, wait_for_simulated_time
 
 TESTS = Path(__file__).resolve().parent
 
@@ -124,3 +126,29 @@ def test_only_what_dead_fast_dds_processes_left_in_shared_memory_is_removed(tmp_
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted(
         set(files) - {"fastrtps_port9160", "sem.fastrtps_port9160_mutex", "fastrtps_port9160_el",
                       "fastrtps_00000000000000aa", "fastrtps_00000000000000aa_el"})
+
+
+@pytest.mark.system
+def test_forked_nodes_are_the_launchers_named_children_and_run_as_exec_started_ones_do(tmp_path):
+    """A lockstep run with forked nodes: each node's pid in DIR/run.json is a child of the
+    launcher, named in /proc/PID/comm; the same run with --exec-nodes gives every agent's
+    samples bit for bit."""
+    forked, execd = tmp_path / "forked", tmp_path / "exec"
+    run = el_popen("run", SCENARIOS / "paper.yaml", "--duration", 1.0, "--no-record", "--out", forked)
+    try:
+        wait_for_simulated_time(forked, 0.1)
+        info = json.loads((forked / "run.json").read_text())
+        for name, pid in info["pids"].items():
+            stat = Path(f"/proc/{pid}/stat").read_text()
+            assert int(stat.rsplit(")", 1)[1].split()[1]) == info["launcher_pid"], name
+            assert Path(f"/proc/{pid}/comm").read_text().strip() == name[:15]
+    finally:
+        text, _ = run.communicate(timeout=120)
+    assert run.returncode == 0, text
+    res = el("run", SCENARIOS / "paper.yaml", "--duration", 1.0, "--no-record", "--exec-nodes", "--out", execd)
+    assert res.returncode == 0, res.stdout + res.stderr
+    for i in range(1, 6):
+        with np.load(forked / "samples" / f"agent_{i}.npz") as a, np.load(execd / "samples" / f"agent_{i}.npz") as b:
+            assert sorted(a.files) == sorted(b.files)
+            for key in a.files:
+                assert np.array_equal(a[key], b[key]), (i, key)
