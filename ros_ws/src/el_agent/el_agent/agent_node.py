@@ -141,7 +141,7 @@ class AgentNode(Finishable, Node):
                    "(a sample further ahead than this, the recorder's progress cadence and 2 is refused)", 1, 10000)
         # The furthest a genuine sample can be ahead of this agent's step (el_agent.inbox), and
         # so the samples a restarted agent sends again (a neighbour may be that far behind).
-        self.horizon = window + cv.RECORDER_PROGRESS_EVERY + 2
+        self.horizon = cv.lockstep_horizon(window)
         self.resend = self.horizon - 1
         self.stale_periods = d("stale_periods", 5, "Realtime: data older than this many periods is a missing edge",
                                1, 100000)

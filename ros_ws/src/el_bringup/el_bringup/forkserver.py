@@ -40,11 +40,23 @@ import traceback
 
 PR_SET_NAME = 15
 PR_SET_PDEATHSIG = 1
+PR_SET_CHILD_SUBREAPER = 36
 REPARENT_TIMEOUT_S = 5.0
 EXIT_NOT_ADOPTED = 70   # the node was never re-parented to the launcher (it died meanwhile)
 EXIT_SETUP_FAILED = 71  # its log, environment or session could not be set up
 
 _libc = ctypes.CDLL("libc.so.6", use_errno=True)
+
+
+def die_with_parent() -> None:
+    """Get SIGTERM when the parent dies, even by SIGKILL, so no node is left behind."""
+    _libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+
+
+def become_child_subreaper() -> None:
+    """Orphaned descendants of this process become its children (the forked nodes, once their
+    middle process has exited), so it can wait for them and read their exit codes."""
+    _libc.prctl(PR_SET_CHILD_SUBREAPER, 1)
 
 
 def _stream(fd: int) -> io.TextIOWrapper:
@@ -75,7 +87,7 @@ def _become_node(req: dict) -> None:
         if time.monotonic() > deadline:
             os._exit(EXIT_NOT_ADOPTED)
         time.sleep(0.0005)
-    _libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+    die_with_parent()
     if os.getppid() != parent:   # the launcher died between the check and the prctl
         os._exit(EXIT_NOT_ADOPTED)
     log = os.open(req["log"], os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
@@ -141,7 +153,7 @@ def _spawn(req: dict) -> int:
 
 def serve(modules: list[str]) -> None:
     """Import ``modules``, say ready, then fork one node per request until stdin closes."""
-    _libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+    die_with_parent()
     signal.signal(signal.SIGINT, signal.SIG_IGN)   # the launcher stops the nodes, not a Ctrl-C
     t0 = time.perf_counter()
     for m in modules:

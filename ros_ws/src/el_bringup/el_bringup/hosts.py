@@ -36,7 +36,8 @@ from pathlib import Path
 from typing import Optional
 
 from el_experiment.deployment import Deployment, Host
-from el_bringup.processes import DOMAIN_LOCK_DIR, LaunchError, die_with_parent
+from el_bringup.forkserver import die_with_parent
+from el_bringup.processes import DOMAIN_LOCK_DIR, LaunchError
 
 PREFIX = "el-d"
 NAMESPACE = re.compile(r"^el-d(\d+)-(-bridge|[a-z][a-z0-9_]*)$")

@@ -4,12 +4,12 @@ Knows nothing of scenarios: :mod:`el_bringup.launcher` decides what runs, this m
 """
 from __future__ import annotations
 
-import ctypes
 import fcntl
 import json
 import os
 import random
 import re
+import select
 import signal
 import subprocess
 import sys
@@ -20,15 +20,15 @@ from typing import Iterable, Optional, Sequence
 
 import yaml
 
+from el_bringup.forkserver import become_child_subreaper, die_with_parent
 from el_bringup.nodes import NodeSpec
 
 DOMAIN_LOCK_DIR = Path("/tmp/el-ros-domains")
 MAX_DOMAIN_ID = 101
 # Domain 0 is every ROS 2 install's default: a run never picks it by itself.
 SAFE_DOMAINS = range(1, MAX_DOMAIN_ID + 1)
-PR_SET_PDEATHSIG = 1
-PR_SET_CHILD_SUBREAPER = 36
-FORKSERVER_READY_S = 60.0   # its imports take about 0.5 s alone; 50 agents' start-up shares the CPU
+# The fork server's imports take about 0.5 s alone; with 50 agents' start-up they share the CPU.
+FORKSERVER_REPLY_S = 60.0
 
 
 class LaunchError(RuntimeError):
@@ -205,11 +205,6 @@ def write_params(spec: NodeSpec, out: Path) -> Path:
     return path
 
 
-def die_with_parent() -> None:
-    """In the child: get SIGTERM if the launcher dies, even by SIGKILL, so no node is left behind."""
-    ctypes.CDLL("libc.so.6", use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
-
-
 class ForkedNode:
     """A node forked by the fork server and re-parented to this process: the part of
     :class:`subprocess.Popen` the launcher uses (pid, poll, wait, send_signal, kill, returncode)."""
@@ -250,8 +245,7 @@ class ForkServer:
     """The run's :mod:`el_bringup.forkserver`: started once, forks each node on request."""
 
     def __init__(self, out: Path, env: dict, modules: Sequence[str]) -> None:
-        # The nodes it forks become children of this process once their middle process exits.
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(PR_SET_CHILD_SUBREAPER, 1)
+        become_child_subreaper()
         self.log = out / "logs" / "forkserver.log"
         env = dict(env, OPENBLAS_NUM_THREADS=env.get("OPENBLAS_NUM_THREADS", "1"))
         with open(self.log, "w") as err:
@@ -261,6 +255,12 @@ class ForkServer:
         self._ready = False
 
     def _reply(self) -> dict:
+        # One line per request and nothing in between, so the pipe's buffer is empty here.
+        ready, _, _ = select.select([self.proc.stdout], [], [], FORKSERVER_REPLY_S)
+        if not ready:
+            self.proc.kill()
+            self.proc.wait()
+            raise LaunchError(f"the fork server did not answer within {FORKSERVER_REPLY_S:g} s; {self.log}")
         line = self.proc.stdout.readline()
         if not line:
             self.proc.wait()

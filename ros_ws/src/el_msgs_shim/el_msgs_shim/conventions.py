@@ -60,9 +60,18 @@ START_FRAME = "wall_clock_epoch"
 # restarts (the launcher's --respawn) or a subscription made late gets the samples it missed:
 # the history holds more than the window, the furthest a live writer can be ahead of it.
 LOCKSTEP_WINDOW = 20
-# No genuine lockstep sample is further ahead of a receiver's next step than this (el_agent.inbox).
-LOCKSTEP_HORIZON = LOCKSTEP_WINDOW + 2
 RECORDER_PROGRESS_EVERY = 5  # steps between the recorder's progress reports
+
+
+def lockstep_horizon(window: int = LOCKSTEP_WINDOW) -> int:
+    """The furthest a genuine lockstep sample can be ahead of a receiver's next step [steps]
+    (el_agent.inbox): the leader runs at most ``window`` ahead of the slowest progress it knows,
+    which in a recorded run is the recorder's report, sent every RECORDER_PROGRESS_EVERY steps;
+    a neighbour is at most one step ahead of the leader; plus one."""
+    return window + RECORDER_PROGRESS_EVERY + 2
+
+
+LOCKSTEP_HORIZON = lockstep_horizon()
 # Lockstep: the leader publishes /clock at every CLOCK_EVERY_STEPS-th step (and the last), not at
 # every step: its readers (the topology manager, the recorder, a user's use_sim_time node) need
 # simulated time, not each step of it, and each /clock costs a delivery to each of them.

@@ -31,9 +31,10 @@ from el_recorder.bag import BagError, BagWriter, RecentMessages, qos_dict
 
 RECORDER_PROGRESS_TOPIC = cv.RECORDER_PROGRESS_TOPIC
 # Lockstep: the open chunk is written at least every this many steps of progress. Writers keep
-# SAMPLE_QOS.depth samples and the leader runs at most a window (plus the progress cadence) ahead
-# of the recorder, so everything not yet written is in the writers' histories.
-FLUSH_EVERY_STEPS = cv.SAMPLE_QOS.depth - cv.LOCKSTEP_HORIZON - 2 * cv.RECORDER_PROGRESS_EVERY
+# SAMPLE_QOS.depth samples and are at most a horizon (which counts one progress cadence) ahead of
+# the recorder's last report, which may lag by one more cadence, so everything not yet written
+# is in the writers' histories.
+FLUSH_EVERY_STEPS = cv.SAMPLE_QOS.depth - cv.LOCKSTEP_HORIZON - cv.RECORDER_PROGRESS_EVERY
 # Longer than a node's wait for its acknowledgements (Finishable.finish_after_acks, 5 s).
 STOP_GRACE_S = 8.0
 
