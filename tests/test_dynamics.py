@@ -4,7 +4,9 @@ import math
 import numpy as np
 import pytest
 
+from el_agent.controller import ConsensusInput, ControllerGains, control_torque
 from el_agent.dynamics import TwoLinkArm
+from el_agent.follower import fused_applies, generic_substeps, two_link_sign_substeps
 from el_agent.plant import SinusoidalDisturbance, semi_implicit_euler_step
 from el_experiment.scenario import load_scenario
 
@@ -88,3 +90,35 @@ def test_coriolis_and_gravity_bounds_hold_and_are_tight(arm):
     assert max(ratios) <= k_c and max(grav) <= k_g + 1e-12
     assert max(ratios) > 0.97 * k_c          # random directions come within 3 % of the bound
     assert np.linalg.norm(arm.gravity((0.0, 0.0))) == pytest.approx(k_g, rel=1e-12)
+
+
+def _composed_substeps(arm, dist, q, dq, r_hat, v_hat, consensus, gains, t_k, dt, substeps):
+    """One period from the separate functions: control law, disturbance, integrator step."""
+    impulse = [0.0, 0.0]
+    for s in range(substeps):
+        tau = control_torque(q, dq, r_hat, v_hat, consensus, gains)
+        q, dq = semi_implicit_euler_step(arm, q, dq, tau, dist(t_k + s * dt), dt)
+        impulse = [impulse[0] + tau[0], impulse[1] + tau[1]]
+    return q, dq, impulse[0], impulse[1]
+
+
+@pytest.mark.parametrize("arm", ARMS, ids=[f"agent{i + 1}" for i in range(len(ARMS))])
+def test_fused_period_is_the_composed_functions_bit_for_bit(arm):
+    """The agent's fused physics loop (the paper's arm under the sign law) gives exactly the bits
+    of control_torque, the disturbance and semi_implicit_euler_step composed, also on the sign
+    law's switching surface (s = 0) and with no G_A neighbour (weight sum 0)."""
+    rng = np.random.default_rng(7)
+    gains = ControllerGains(mu=1.5, eta=16.0, beta=25.0)
+    for trial in range(300):
+        q = tuple(rng.normal(size=2))
+        dq = tuple(rng.normal(scale=3.0, size=2))
+        r_hat, v_hat = tuple(rng.normal(size=2)), tuple(rng.normal(size=2))
+        if trial % 5 == 0:
+            r_hat, v_hat = q, dq   # s = 0 at the first physics step
+        consensus = ConsensusInput(0.0 if trial % 7 == 0 else float(rng.uniform(0, 3)), tuple(rng.normal(size=2)))
+        dist = SinusoidalDisturbance.paper(1 + trial % 5)
+        t_k = float(rng.uniform(0, 40))
+        args = (arm, dist, q, dq, r_hat, v_hat, consensus, gains, t_k, 1e-4, 10)
+        assert fused_applies(arm, dist, gains)
+        assert two_link_sign_substeps(*args) == _composed_substeps(*args) == generic_substeps(*args)
+    assert not fused_applies(arm, dist, ControllerGains(mu=1.5, eta=16.0, beta=25.0, epsilon=0.1))

@@ -10,10 +10,11 @@ the fresh own state and the held neighbour data.
 from __future__ import annotations
 
 from dataclasses import dataclass
+import math
 from typing import Sequence
 
 from el_agent.controller import ConsensusInput, ControllerGains, control_torque, reduce_consensus
-from el_agent.dynamics import EulerLagrangeModel
+from el_agent.dynamics import EulerLagrangeModel, TwoLinkArm
 from el_agent.observer import EstimateSample, ObserverGains, observer_step
 from el_agent.plant import SinusoidalDisturbance
 
@@ -93,6 +94,7 @@ class FollowerCore:
         self.r_hat = tuple(float(x) for x in r_hat0)
         self.v_hat = tuple(float(x) for x in v_hat0)
         self.effort = (0.0,) * len(self.q)
+        self._fused = fused_applies(model, disturbance, controller)
 
     def sample(self) -> AgentSample:
         """The agent's sample at the current t_k."""
@@ -105,6 +107,7 @@ class FollowerCore:
     def set_gains(self, controller: ControllerGains, observer: ObserverGains) -> None:
         """New controller and observer gains, used from the next :meth:`step` on (a live change)."""
         self._controller, self._observer = controller, observer
+        self._fused = fused_applies(self._model, self._disturbance, controller)
 
     def resume(self, s: AgentSample) -> None:
         """Continue from an earlier sample of this agent (a restarted process): t_k, the arm's
@@ -124,27 +127,96 @@ class FollowerCore:
         t_k = self.k * self._period
         r_hat, v_hat = self.r_hat, self.v_hat
         next_r, next_v = observer_step(r_hat, v_hat, held.estimates, self._observer, self._period)
-        q, dq = self.q, self.dq
-        impulse0 = impulse1 = 0.0
-        dt = self._dt
-        consensus, controller, disturbance = held.consensus, self._controller, self._disturbance
-        acceleration = self._model.acceleration
-        for s in range(self._substeps):
-            tau = control_torque(q, dq, r_hat, v_hat, consensus, controller)
-            zeta = disturbance(t_k + s * dt)
-            # plant.semi_implicit_euler_step, inlined (the same operations): this loop is the
-            # whole cost of a step.
-            a1, a2 = acceleration(q[0], q[1], dq[0], dq[1], tau[0] - zeta[0], tau[1] - zeta[1])
-            v1 = dq[0] + dt * a1
-            v2 = dq[1] + dt * a2
-            q, dq = (q[0] + dt * v1, q[1] + dt * v2), (v1, v2)
-            impulse0 += tau[0]
-            impulse1 += tau[1]
+        if self._fused:
+            q, dq, impulse0, impulse1 = two_link_sign_substeps(
+                self._model, self._disturbance, self.q, self.dq, r_hat, v_hat, held.consensus,
+                self._controller, t_k, self._dt, self._substeps)
+        else:
+            q, dq, impulse0, impulse1 = generic_substeps(
+                self._model, self._disturbance, self.q, self.dq, r_hat, v_hat, held.consensus,
+                self._controller, t_k, self._dt, self._substeps)
         self.q, self.dq = q, dq
         self.r_hat, self.v_hat = next_r, next_v
         self.effort = (impulse0 / self._substeps, impulse1 / self._substeps)
         self.k += 1
         return self.sample()
+
+
+def generic_substeps(model: EulerLagrangeModel, disturbance: SinusoidalDisturbance, q: tuple, dq: tuple,
+                     r_hat: tuple, v_hat: tuple, consensus: ConsensusInput, controller: ControllerGains,
+                     t_k: float, dt: float, substeps: int) -> tuple[tuple, tuple, float, float]:
+    """The physics steps of one period for any two-DOF model and either control law: each step
+    recomputes tau from the fresh q, dq and the held inputs, then takes one
+    :func:`el_agent.plant.semi_implicit_euler_step` (inlined: the same operations).
+
+    Returns q [rad], dq [rad/s] at t_k + substeps dt and the sums of tau [N m] over the steps."""
+    impulse0 = impulse1 = 0.0
+    acceleration = model.acceleration
+    for s in range(substeps):
+        tau = control_torque(q, dq, r_hat, v_hat, consensus, controller)
+        zeta = disturbance(t_k + s * dt)
+        a1, a2 = acceleration(q[0], q[1], dq[0], dq[1], tau[0] - zeta[0], tau[1] - zeta[1])
+        v1 = dq[0] + dt * a1
+        v2 = dq[1] + dt * a2
+        q, dq = (q[0] + dt * v1, q[1] + dt * v2), (v1, v2)
+        impulse0 += tau[0]
+        impulse1 += tau[1]
+    return q, dq, impulse0, impulse1
+
+
+def fused_applies(model, disturbance, controller: ControllerGains) -> bool:
+    """Whether :func:`two_link_sign_substeps` computes this agent's steps: the paper's case."""
+    return (type(model) is TwoLinkArm and controller.epsilon is None and len(disturbance.amplitude) == 2)
+
+
+def two_link_sign_substeps(model: TwoLinkArm, disturbance: SinusoidalDisturbance, q: tuple, dq: tuple,
+                           r_hat: tuple, v_hat: tuple, consensus: ConsensusInput, controller: ControllerGains,
+                           t_k: float, dt: float, substeps: int) -> tuple[tuple, tuple, float, float]:
+    """:func:`generic_substeps` for the two-link arm under the sign law, in local floats.
+
+    The same floating-point operations in the same order as control_torque, the disturbance and
+    TwoLinkArm.acceleration composed (tests/test_dynamics.py checks the bits on random inputs),
+    without their calls and tuples: this loop is nearly all of an agent's arithmetic, run ten
+    times per period. ``x - beta * sgn(s)`` is written ``x - beta``, ``x + beta`` or ``x``, which
+    IEEE 754 makes the same numbers.
+    """
+    q1, q2 = q
+    dq1, dq2 = dq
+    r1, r2 = r_hat
+    v1h, v2h = v_hat
+    mu, neta, beta = controller.mu, -controller.eta, controller.beta
+    w = consensus.weight_sum
+    T1, T2 = consensus.weighted_target
+    (za1, za2), (zw1, zw2), (zp1, zp2) = disturbance.amplitude, disturbance.frequency, disturbance.phase
+    a, b, d, g1, g2 = model._a, model._b, model._d, model._g1, model._g2
+    two_b, m22 = 2.0 * b, d
+    sin, cos = math.sin, math.cos
+    impulse0 = impulse1 = 0.0
+    for s in range(substeps):
+        s0 = (q1 - r1) + mu * (dq1 - v1h)
+        s1 = (q2 - r2) + mu * (dq2 - v2h)
+        tau0 = neta * (w * (q1 + mu * dq1) - T1)
+        tau0 = tau0 - beta if s0 > 0.0 else (tau0 + beta if s0 < 0.0 else tau0)
+        tau1 = neta * (w * (q2 + mu * dq2) - T2)
+        tau1 = tau1 - beta if s1 > 0.0 else (tau1 + beta if s1 < 0.0 else tau1)
+        t = t_k + s * dt
+        u1 = tau0 - za1 * sin(zw1 * t + zp1)
+        u2 = tau1 - za2 * sin(zw2 * t + zp2)
+        c2 = cos(q2)
+        h = -b * sin(q2)
+        c12 = cos(q1 + q2)
+        m11 = a + two_b * c2
+        m12 = d + b * c2
+        f1 = u1 - h * (dq2 * dq1 + (dq1 + dq2) * dq2) - (g1 * cos(q1) + g2 * c12)
+        f2 = u2 + h * dq1 * dq1 - g2 * c12
+        det = m11 * m22 - m12 * m12
+        dq1 = dq1 + dt * ((m22 * f1 - m12 * f2) / det)
+        dq2 = dq2 + dt * ((m11 * f2 - m12 * f1) / det)
+        q1 = q1 + dt * dq1
+        q2 = q2 + dt * dq2
+        impulse0 += tau0
+        impulse1 += tau1
+    return (q1, q2), (dq1, dq2), impulse0, impulse1
 
 
 class SkeletonCore(FollowerCore):
