@@ -296,34 +296,39 @@ def realtime_row(rate_hz: float, reports: dict) -> dict:
 def bench_realtime(duration=None, rates=REALTIME_RATES_HZ) -> int:
     """Realtime runs of the 5 paper agents (recorded) at rising communication rates: the
     highest rate at which every agent runs at least 99 % of its ticks with p99 lateness under
-    one period. The 200 Hz run is the baseline of the ratios."""
+    one period. Beside each, the skeleton (the same nodes, topics and ticks, agents computing
+    nothing): a rate the skeleton does not hold is beyond what the middleware delivers here,
+    whatever the agents compute. The first rate's project run is the baseline of the ratios."""
     cut = duration or 5.0
     base = _paper()
     folder = Path(tempfile.mkdtemp(prefix="el-realtime-"))
-    rows = []
+    rows, first = {"skeleton": [], "project": []}, None
     for rate in rates:
         raw = dict(base.raw, name=f"paper_{rate}hz", communication_period_s=1.0 / rate, duration_s=cut)
         raw.pop("expect_claims", None)
         path = folder / f"paper_{rate}hz.yaml"
         path.write_text(yaml.safe_dump(raw, sort_keys=False))
         sc = load_scenario(path)
-        with tempfile.TemporaryDirectory() as tmp:
-            try:
-                launch(sc, Path(tmp), RunOptions(mode="realtime", quiet=True))
-            except LaunchError as exc:
-                print(f"realtime   {rate:>5} Hz: failed: {str(exc).splitlines()[0]}")
+        runs = _variant_runs("realtime", sc, [(label, RunOptions(mode="realtime", quiet=True, skeleton=skeleton))
+                                              for label, skeleton in (("skeleton", True), ("project", False))])
+        for label in ("skeleton", "project"):
+            if label not in runs:
                 continue
-            reports = {n: d for n, d in _usage(Path(tmp)).items() if n.startswith("agent_")}
-        row = realtime_row(rate, reports)
-        rows.append(row)
-        first = rows[0]
-        print(f"realtime   {rate:>5} Hz: worst agent ran {100 * row['ticks']:.1f} % of its ticks, p99 lateness "
-              f"{row['p99_ms']:.2f} ms (period {1e3 / rate:.2f} ms): {'held' if row['held'] else 'not held'}; "
-              f"ticks {row['ticks'] / first['ticks']:.3f} x the {first['rate_hz']} Hz run's")
+            reports = {n: d for n, d in runs[label][1].items() if n.startswith("agent_")}
+            row = realtime_row(rate, reports)
+            rows[label].append(row)
+            if label == "project" and first is None:
+                first = row
+            ratio = f"; ticks {row['ticks'] / first['ticks']:.3f} x the project's {first['rate_hz']} Hz run" \
+                if first and first["ticks"] > 0 else ""
+            print(f"realtime   {rate:>5} Hz {label:<8}: worst agent ran {100 * row['ticks']:.1f} % of its ticks, "
+                  f"p99 lateness {row['p99_ms']:.2f} ms (period {1e3 / rate:.2f} ms): "
+                  f"{'held' if row['held'] else 'not held'}{ratio}")
     shutil.rmtree(folder, ignore_errors=True)
-    held = [r["rate_hz"] for r in rows if r["held"]]
-    print(f"realtime   highest rate held (>= {100 * TICKS_HELD:g} % of ticks, p99 lateness < one period): "
-          f"{max(held) if held else 'none'} Hz (target 500 Hz)")
+    for label in ("skeleton", "project"):
+        held = [r["rate_hz"] for r in rows[label] if r["held"]]
+        print(f"realtime   highest rate held by the {label} (>= {100 * TICKS_HELD:g} % of ticks, p99 lateness < one "
+              f"period): {max(held) if held else 'none'} Hz (target 500 Hz)")
     return 0
 
 
