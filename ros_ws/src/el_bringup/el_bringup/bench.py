@@ -16,22 +16,23 @@ from typing import Optional
 
 import yaml
 
+from el_agent.follower import gather_held_inputs, leader_sample
 from el_agent.plant import semi_implicit_euler_step
 from el_analysis.report import analyse
 from el_bringup.hosts import unavailable_reason
 from el_bringup.launcher import LaunchError, RunOptions, launch
 from el_bringup.nodes import node_names, node_specs
-from el_bringup.processes import FASTDDS_NS, profile_without_shared_memory
+from el_bringup.processes import FASTDDS_NS, DomainLease, profile_without_shared_memory, ros_env
 from el_bringup.project import locate
 from el_experiment.deployment import spread
-from el_experiment.reference import run_reference
+from el_experiment.reference import make_follower, run_reference
 from el_experiment.scenario import Scenario, load_scenario, parse_scenario
 from el_msgs_shim import conventions as cv
 from el_recorder.bag import BagWriter, qos_dict
 from el_topology.graphs import segments
 
 BENCHMARKS = ("reference", "recording", "lockstep", "limit", "markers", "deploy", "profile", "realtime", "scale",
-              "startup", "transport", "all")
+              "startup", "transport", "publish", "all")
 
 
 def _paper(duration: Optional[float] = None) -> Scenario:
@@ -461,6 +462,72 @@ def bench_transport(duration=None) -> int:
     return 0
 
 
+PUBLISH_GAP_S = 0.5e-3   # about the time between an agent's samples in a lockstep run of 5 agents
+PUBLISH_CASES = (
+    ("no reader, back to back", 0, "none"),
+    ("no reader, 0.5 ms sleep between (the publisher idles)", 0, "sleep"),
+    ("one reader, back to back (reader kept busy)", 1, "none"),
+    ("one reader, 0.5 ms busy-wait between (reader idles)", 1, "spin"),
+    ("one reader, 0.5 ms sleep between (both idle: a run's pattern)", 1, "sleep"),
+)
+
+
+def bench_publish(count: int = 3000) -> int:
+    """What one publish of an agent's sample (JointState, the samples' QoS, the project's Fast DDS
+    profile) costs the publishing process, by whether its reader process and the publisher itself
+    were idle before it. The first case (no reader, back to back) is the baseline of the ratios."""
+    lease = DomainLease()
+    env = ros_env(lease.domain_id, locate().fastdds_profile())
+    module = [sys.executable, "-m", "el_bringup.bench_publish"]
+    base = None
+    print(f"publish    {count} publishes per case, writer and reader each their own process "
+          f"(ROS_DOMAIN_ID {lease.domain_id})")
+    try:
+        for label, readers, gap in PUBLISH_CASES:
+            reader_procs = [subprocess.Popen(module + ["reader", "60"], env=env, stdout=subprocess.DEVNULL)
+                            for _ in range(readers)]
+            try:
+                done = subprocess.run(module + ["writer", str(readers), gap, repr(PUBLISH_GAP_S), str(count)], env=env,
+                                      capture_output=True, text=True, timeout=120)
+            finally:
+                for proc in reader_procs:
+                    proc.terminate()
+                    proc.wait(timeout=30)
+            try:
+                row = json.loads(done.stdout.strip().splitlines()[-1])
+            except (ValueError, IndexError):
+                row = {"error": (done.stderr or done.stdout).strip()[-200:] or f"exit code {done.returncode}"}
+            if "error" in row:
+                print(f"publish    {label}: failed: {row['error']}")
+                continue
+            base = base or row["wall_p50_us"]
+            print(f"publish    {label:<62} wall p50 {row['wall_p50_us']:6.1f} us ({row['wall_p50_us'] / base:4.1f} x), "
+                  f"p90 {row['wall_p90_us']:6.1f} us, CPU {row['cpu_mean_us']:6.1f} us")
+    finally:
+        lease.release()
+    # The same contrast without any middleware: one agent's step, pure Python, in this process.
+    sc = _paper()
+    aid = sc.agent_ids[0]
+    core = make_follower(sc, aid)
+    samples = {j: leader_sample(0, sc.leader.position(0.0), sc.leader.velocity(0.0)) for j in [0, *sc.agent_ids]}
+    held = gather_held_inputs(aid, sc.topology.sensing_edges(0), sc.topology.estimate_edges(0), samples,
+                              sc.controller.mu)
+    costs = {}
+    for gap in ("none", "sleep"):
+        cpus = []
+        for _ in range(count):
+            c0 = time.thread_time_ns()
+            core.step(held)
+            cpus.append(time.thread_time_ns() - c0)
+            if gap == "sleep":
+                time.sleep(PUBLISH_GAP_S)
+        cpus.sort()
+        costs[gap] = cpus[len(cpus) // 2] / 1e3
+    print(f"publish    for comparison, one agent step (no middleware): CPU p50 {costs['none']:.1f} us back to back, "
+          f"{costs['sleep']:.1f} us after a 0.5 ms sleep ({costs['sleep'] / costs['none']:.1f} x)")
+    return 0
+
+
 def _node_pid(run_dir: Path, node: str) -> Optional[int]:
     """The pid of the run's node ``node``, from DIR/run.json (nodes forked by the fork server
     share its command line, so /proc/PID/cmdline cannot tell them apart)."""
@@ -536,6 +603,8 @@ def bench(what: str = "all", duration: Optional[float] = None, node: str = "agen
         bench_startup(duration)
     if what in ("transport", "all"):
         bench_transport(duration)
+    if what in ("publish", "all"):
+        bench_publish()
     if what == "profile":
         return bench_profile(node, duration)
     return 0
