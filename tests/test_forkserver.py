@@ -14,7 +14,10 @@ import numpy as np
 import pytest
 
 from el_bringup.nodes import NodeSpec
-from el_bringup.processes import ForkServer, LaunchError, remove_stale_shared_memory
+from el_bringup.processes import (DomainLease, ForkServer, LaunchError, NodeProcesses, remove_stale_shared_memory,
+                                  ros_env)
+from el_bringup.project import locate
+from el_msgs_shim.conventions import TEARDOWN_SIGNAL
 from conftest import SCENARIOS
 from sysutil import ROOT, el, el_popen, node_processes, wait_for_simulated_time
 
@@ -152,3 +155,29 @@ def test_forked_nodes_are_the_launchers_named_children_and_run_as_exec_started_o
             assert sorted(a.files) == sorted(b.files)
             for key in a.files:
                 assert np.array_equal(a[key], b[key]), (i, key)
+
+
+@pytest.mark.parametrize("report", [True, False], ids=["report_written", "no_report"])
+def test_a_node_hung_in_its_teardown_holding_the_gil_leaves_by_its_alarm(tmp_path, report):
+    """A node whose DDS teardown hangs in C with the GIL held (its Python timer can never run)
+    ends by the kernel's TEARDOWN_SIGNAL within seconds, not at the launcher's 15 s grace; with
+    its report written the launcher takes that as a clean end, without it as a failure."""
+    for sub in ("logs", "params", "reports"):
+        (tmp_path / sub).mkdir()
+    lease = DomainLease()
+    env = dict(ros_env(lease.domain_id, locate().fastdds_profile()),
+               PYTHONPATH=os.pathsep.join([str(TESTS), *sys.path]))
+    procs = NodeProcesses(tmp_path, env)
+    name = "teardown_probe"
+    params = {"report_path": str(tmp_path / "reports" / f"{name}.json")} if report else {}
+    t0 = time.monotonic()
+    procs.start(NodeSpec(name, "teardown_probe", params))
+    try:
+        rc = procs.children[name].wait(timeout=30)
+    finally:
+        procs.stop()
+        lease.release()
+    assert rc == -TEARDOWN_SIGNAL, procs.tail(name)
+    assert time.monotonic() - t0 < 15
+    assert procs.left_by_teardown_signal() == ({name} if report else set())
+    assert procs.failed(but=procs.left_by_teardown_signal()) == (None if report else name)

@@ -223,12 +223,15 @@ class AgentNode(Finishable, Node):
             past = {p.k: p for p in self.journal.past}
             self.arm_pending = {k: past[k].q for k in redo if k in past}
         # The leader's samples pace every step: always read. A neighbour's stream is read only
-        # while an edge from it is in force or announced (follow_topology); those readers are
-        # transient local, so one matched late still gets every sample it needs from the
-        # writer's history (deeper than the lockstep window).
+        # while an edge from it is in force or announced (follow_topology). In lockstep all these
+        # readers are transient local, so one matched late still gets every sample it needs from
+        # the writer's history (deeper than the lockstep window): the leader starts once its
+        # writer sees every agent's reader, which may not know the writer yet (seen at 20
+        # agents: an agent's first leader sample was step 25, and it waited 3 s to subscribe again).
         self.leader_sub = self.create_subscription(
             JointState, cv.LEADER_TOPIC, self.on_leader,
-            cv.SAMPLE_LATE_READER_QOS if resume is not None else cv.SAMPLE_READER_QOS, raw=True)
+            cv.SAMPLE_LATE_READER_QOS if resume is not None or self.mode == "lockstep" else cv.SAMPLE_READER_QOS,
+            raw=True)
         self.subs = [self.leader_sub]
         self.neighbour_subs: dict[tuple[str, int], object] = {}
         self.recheck_ns: Optional[int] = None   # the next time a held topology begins or ends

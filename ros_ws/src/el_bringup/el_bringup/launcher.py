@@ -304,6 +304,14 @@ RESPAWN_TRIES = 3        # restarts per node, at most
 RESPAWN_BACKOFF_S = 0.5  # before the first restart; doubled before each next one
 
 
+def _note_torn_down(names: set[str]) -> set[str]:
+    """Say once of each node that it left by its teardown alarm (it had written everything)."""
+    for name in sorted(names):
+        print(f"warning: {name} hung in its DDS teardown after writing its report; it left by its "
+              f"teardown alarm (nothing is lost)", file=sys.stderr, flush=True)
+    return names
+
+
 def _death(rc: Optional[int]) -> str:
     if rc is not None and rc < 0:
         try:
@@ -497,7 +505,7 @@ def launch(sc: Scenario, out: Path, options: RunOptions = RunOptions()) -> Launc
         _start_nodes(procs, specs, net)
         _write_run_info(out, info, procs)
         killed = events.killed if events else {}
-        torn_down: set[str] = set()   # stopped after the run, its report written (hung in DDS teardown)
+        torn_down: set[str] = set()   # hung in its DDS teardown after its report: stopped, or left by its alarm
         respawn = set(options.respawn) | set(dep.respawn if dep is not None else ())
         if "all" in respawn:
             respawn = {s.name for s in specs} - {EVENTS}
@@ -518,7 +526,8 @@ def launch(sc: Scenario, out: Path, options: RunOptions = RunOptions()) -> Launc
                         and name not in respawner.pending:
                     del killed[name]   # killed by the deployment, and to be started again
                     respawner.died(name, last_progress)
-            bad = procs.failed(but=set(killed) | respawner.pending | set(died))
+            torn_down |= _note_torn_down(procs.left_by_teardown_signal() - torn_down)
+            bad = procs.failed(but=set(killed) | respawner.pending | set(died) | torn_down)
             if bad and respawner.handles(bad):
                 respawner.died(bad, last_progress)
             elif bad and options.mode == "realtime" and bad not in (RECORDER, EVENTS):
@@ -560,7 +569,7 @@ def launch(sc: Scenario, out: Path, options: RunOptions = RunOptions()) -> Launc
                     procs.stop(stuck)
                     # One that wrote its report had done its work and hung in its DDS teardown
                     # (seen with 50 agents): stopping it costs nothing recorded.
-                    torn_down = {n for n in stuck if (out / "reports" / f"{n}.json").exists()}
+                    torn_down |= {n for n in stuck if (out / "reports" / f"{n}.json").exists()}
                 break
             elif (events is not None and events.partitioned) or respawner.pending:
                 last_change = time.monotonic()  # a partition's pause is asked for, not a stall
@@ -585,6 +594,7 @@ def launch(sc: Scenario, out: Path, options: RunOptions = RunOptions()) -> Launc
                 time.sleep(0.05)
         if tty:
             print()
+        torn_down |= _note_torn_down(procs.left_by_teardown_signal() - torn_down)
         bad = procs.failed(but=set(killed) | set(died) | torn_down)
         if bad:
             reason = procs.error_line(bad) or _full_disk(out)

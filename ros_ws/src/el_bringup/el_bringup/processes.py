@@ -22,6 +22,7 @@ import yaml
 
 from el_bringup.forkserver import become_child_subreaper, die_with_parent
 from el_bringup.nodes import NodeSpec
+from el_msgs_shim.conventions import TEARDOWN_SIGNAL
 
 DOMAIN_LOCK_DIR = Path("/tmp/el-ros-domains")
 MAX_DOMAIN_ID = 101
@@ -349,6 +350,12 @@ class NodeProcesses:
             if rc is not None and rc != 0:
                 return name
         return None
+
+    def left_by_teardown_signal(self) -> set[str]:
+        """The nodes that wrote their report and then ended by TEARDOWN_SIGNAL: their work was
+        done, only their DDS teardown hung (el_msgs_shim.runtime): not a failure."""
+        return {name for name, p in self.children.items()
+                if p.poll() == -TEARDOWN_SIGNAL and (self.out / "reports" / f"{name}.json").exists()}
 
     def all_done(self, but: Iterable[str] = ()) -> bool:
         but = set(but)

@@ -28,6 +28,7 @@ from __future__ import annotations
 import hashlib
 import hmac
 import math
+import signal
 import struct
 from dataclasses import dataclass
 from typing import Iterable, NamedTuple, Sequence
@@ -81,6 +82,9 @@ CLOCK_EVERY_STEPS = 10
 # subscription never handed over), and says in its log what it waits for every STALL_REPORT_S.
 RESUBSCRIBE_AFTER_S = 3.0
 STALL_REPORT_S = 5.0
+# A node whose DDS teardown hangs after it wrote its files and its report ends by this signal
+# (el_msgs_shim.runtime); the launcher takes that end as a clean one.
+TEARDOWN_SIGNAL = signal.SIGALRM
 SAMPLE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200, reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
 # Readers of samples keep all: a flood from a stranger on a sample topic then holds its writer

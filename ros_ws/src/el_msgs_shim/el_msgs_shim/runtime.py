@@ -1,6 +1,7 @@
 """The Jazzy main form shared by every node: build, spin on the events executor, shut down."""
 from __future__ import annotations
 
+import math
 import os
 import resource
 import signal
@@ -16,6 +17,8 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
 from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
+
+from el_msgs_shim import conventions as cv
 
 
 class Finishable:
@@ -131,13 +134,22 @@ def _bound_teardown(exit_code: int) -> None:
     """Leave with ``exit_code`` if destroying the node and the context takes longer than
     TEARDOWN_S: everything the node had to write is written by now, and a teardown that hung
     (seen in a 50-agent run: 3 agents still in it after 15 s, then killed by the launcher, which
-    made the run an error) must not turn a finished run into a failed one."""
+    made the run an error) must not turn a finished run into a failed one.
+
+    Two guards: a Python timer, and, for a teardown that hangs holding the GIL (seen at 20
+    agents: rclpy's destroy_publisher waiting in Fast DDS for its event thread, so the timer
+    could never run), the kernel's SIGALRM a little later (cv.TEARDOWN_SIGNAL, default action:
+    the process ends). The launcher takes that end, after the node's report, as a clean one."""
     def leave():
         print(f"teardown did not finish within {TEARDOWN_S:g} s: leaving without it", file=sys.stderr, flush=True)
         os._exit(exit_code)
     timer = threading.Timer(TEARDOWN_S, leave)
     timer.daemon = True
     timer.start()
+    if exit_code == 0:
+        # A failed node must keep its exit code: it is left to the timer (and the launcher).
+        signal.signal(cv.TEARDOWN_SIGNAL, signal.SIG_DFL)
+        signal.alarm(math.ceil(TEARDOWN_S) + 2)
 
 
 def spin_node(factory, args=None) -> int:
