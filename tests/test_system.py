@@ -165,7 +165,7 @@ def test_subscriptions_follow_the_switching_topology(tmp_path):
     """Issue 15: an agent subscribes to a neighbour only while an edge from it is in force or
     announced, so `ros2 topic info -v /el/agent_2/state` shows its readers change with G_A; the
     run still equals the reference and the bag holds every sample."""
-    sc = load_scenario(SCENARIOS / "paper.yaml").with_duration(4.2)
+    sc = load_scenario(SCENARIOS / "paper.yaml").with_duration(5.8)
     out = tmp_path / "run"
     lease = DomainLease()
     domain = lease.domain_id
@@ -173,8 +173,8 @@ def test_subscriptions_follow_the_switching_topology(tmp_path):
     # The probe joins the domain first, so that its own discovery is over when the run moves.
     nodes = ",".join(["recorder", "leader", "topology_manager"] + [f"agent_{i}" for i in sc.agent_ids])
     probe = subprocess.Popen([python(), str(ROOT / "tests" / "subscription_probe.py"), str(out), "/el/agent_2/state",
-                              "3.8", nodes], stdout=subprocess.PIPE, text=True, env=probe_env(domain))
-    run = el_popen("run", SCENARIOS / "paper.yaml", "--duration", 4.2, "--out", out, "--domain-id", domain)
+                              "5.6", nodes], stdout=subprocess.PIPE, text=True, env=probe_env(domain))
+    run = el_popen("run", SCENARIOS / "paper.yaml", "--duration", 5.8, "--out", out, "--domain-id", domain)
     try:
         text, _ = run.communicate(timeout=300)
     finally:
@@ -187,8 +187,9 @@ def test_subscriptions_follow_the_switching_topology(tmp_path):
     # (the leader of a recorded lockstep run paces on the recorder's progress and reads none).
     # The slowest agent's progress file (what the probe reads) lags the others by up to a window
     # and a quarter second of wall time; the coming graph's readers appear 40 to 80 steps before
-    # the switch: mid-graph is 0.25 .. 0.7 s into each second.
-    for a in (1.25, 2.25, 3.25):
+    # the switch: mid-graph is 0.25 .. 0.7 s into each second. The graphs 1, 2, 3 of the fourth
+    # to sixth second: the probe may know every node only 2.6 s into the run (seen under load).
+    for a in (3.25, 4.25, 5.25):
         graph = sc.topology.sigma(round(a * 1e9)) - 1
         b = a + 0.45
         want = {f"agent_{e.target}" for e in sc.topology.sensing[graph].edges if e.source == 2}
