@@ -1,6 +1,6 @@
 """A stand-in node for the teardown tests: a real rclpy node run by el_msgs_shim.runtime's
-spin_node, which finishes at once, writes its report (``report_path`` parameter; ``no_report``
-leaves it out) and then hangs in its teardown as rclpy's destroy_publisher was seen to: in C,
+spin_node, which finishes at once, writes its report to its ``report_path`` parameter (none when it is
+empty) and then hangs in its teardown as rclpy's destroy_publisher was seen to: in C,
 holding the GIL, for a minute."""
 import ctypes
 import json

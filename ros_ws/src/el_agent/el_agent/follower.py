@@ -9,8 +9,8 @@ the fresh own state and the held neighbour data.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
 import math
+from dataclasses import dataclass
 from typing import Sequence
 
 from el_agent.controller import ConsensusInput, ControllerGains, control_torque, reduce_consensus
@@ -94,7 +94,7 @@ class FollowerCore:
         self.r_hat = tuple(float(x) for x in r_hat0)
         self.v_hat = tuple(float(x) for x in v_hat0)
         self.effort = (0.0,) * len(self.q)
-        self._fused = fused_applies(model, disturbance, controller)
+        self._substeps_of = period_substeps(model, disturbance, controller)
 
     def sample(self) -> AgentSample:
         """The agent's sample at the current t_k."""
@@ -107,7 +107,7 @@ class FollowerCore:
     def set_gains(self, controller: ControllerGains, observer: ObserverGains) -> None:
         """New controller and observer gains, used from the next :meth:`step` on (a live change)."""
         self._controller, self._observer = controller, observer
-        self._fused = fused_applies(self._model, self._disturbance, controller)
+        self._substeps_of = period_substeps(self._model, self._disturbance, controller)
 
     def resume(self, s: AgentSample) -> None:
         """Continue from an earlier sample of this agent (a restarted process): t_k, the arm's
@@ -127,14 +127,9 @@ class FollowerCore:
         t_k = self.k * self._period
         r_hat, v_hat = self.r_hat, self.v_hat
         next_r, next_v = observer_step(r_hat, v_hat, held.estimates, self._observer, self._period)
-        if self._fused:
-            q, dq, impulse0, impulse1 = two_link_sign_substeps(
-                self._model, self._disturbance, self.q, self.dq, r_hat, v_hat, held.consensus,
-                self._controller, t_k, self._dt, self._substeps)
-        else:
-            q, dq, impulse0, impulse1 = generic_substeps(
-                self._model, self._disturbance, self.q, self.dq, r_hat, v_hat, held.consensus,
-                self._controller, t_k, self._dt, self._substeps)
+        q, dq, impulse0, impulse1 = self._substeps_of(
+            self._model, self._disturbance, self.q, self.dq, r_hat, v_hat, held.consensus,
+            self._controller, t_k, self._dt, self._substeps)
         self.q, self.dq = q, dq
         self.r_hat, self.v_hat = next_r, next_v
         self.effort = (impulse0 / self._substeps, impulse1 / self._substeps)
@@ -167,6 +162,11 @@ def generic_substeps(model: EulerLagrangeModel, disturbance: SinusoidalDisturban
 def fused_applies(model, disturbance, controller: ControllerGains) -> bool:
     """Whether :func:`two_link_sign_substeps` computes this agent's steps: the paper's case."""
     return (type(model) is TwoLinkArm and controller.epsilon is None and len(disturbance.amplitude) == 2)
+
+
+def period_substeps(model, disturbance, controller: ControllerGains):
+    """The function that runs one period's physics steps for this agent (chosen once, not per step)."""
+    return two_link_sign_substeps if fused_applies(model, disturbance, controller) else generic_substeps
 
 
 def two_link_sign_substeps(model: TwoLinkArm, disturbance: SinusoidalDisturbance, q: tuple, dq: tuple,

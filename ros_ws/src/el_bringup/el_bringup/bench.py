@@ -462,7 +462,7 @@ def bench_transport(duration=None) -> int:
     return 0
 
 
-PUBLISH_GAP_S = 0.5e-3   # about the time between an agent's samples in a lockstep run of 5 agents
+PUBLISH_GAP_S = 0.5e-3   # of the order of a node's idle waits between messages in a lockstep run
 PUBLISH_CASES = (
     ("no reader, back to back", 0, "none"),
     ("no reader, 0.5 ms sleep between (the publisher idles)", 0, "sleep"),

@@ -569,7 +569,7 @@ def launch(sc: Scenario, out: Path, options: RunOptions = RunOptions()) -> Launc
                     procs.stop(stuck)
                     # One that wrote its report had done its work and hung in its DDS teardown
                     # (seen with 50 agents): stopping it costs nothing recorded.
-                    torn_down |= {n for n in stuck if (out / "reports" / f"{n}.json").exists()}
+                    torn_down |= {n for n in stuck if procs.wrote_report(n)}
                 break
             elif (events is not None and events.partitioned) or respawner.pending:
                 last_change = time.monotonic()  # a partition's pause is asked for, not a stall

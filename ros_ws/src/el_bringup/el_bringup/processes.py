@@ -351,11 +351,14 @@ class NodeProcesses:
                 return name
         return None
 
+    def wrote_report(self, name: str) -> bool:
+        """Whether the node wrote its report (DIR/reports/NAME.json), its last act before teardown."""
+        return (self.out / "reports" / f"{name}.json").exists()
+
     def left_by_teardown_signal(self) -> set[str]:
         """The nodes that wrote their report and then ended by TEARDOWN_SIGNAL: their work was
         done, only their DDS teardown hung (el_msgs_shim.runtime): not a failure."""
-        return {name for name, p in self.children.items()
-                if p.poll() == -TEARDOWN_SIGNAL and (self.out / "reports" / f"{name}.json").exists()}
+        return {name for name, p in self.children.items() if p.poll() == -TEARDOWN_SIGNAL and self.wrote_report(name)}
 
     def all_done(self, but: Iterable[str] = ()) -> bool:
         but = set(but)
