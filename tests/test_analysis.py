@@ -19,7 +19,7 @@ from el_analysis.report import analyse, compare
 from el_bringup.bench import write_reference_bag
 from el_experiment.reference import run_reference
 from el_experiment.scenario import load_scenario
-from el_recorder.bag import BagWriter, qos_dict
+from el_bag.bag import BagWriter, qos_dict
 from conftest import SCENARIOS
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"

@@ -21,10 +21,8 @@ ROS_MODULES = {"rclpy", "ament_index_python", "sensor_msgs", "std_msgs", "std_sr
 PYTHON_KEYS = {"numpy": "python3-numpy", "yaml": "python3-yaml", "networkx": "python3-networkx",
                "matplotlib": "python3-matplotlib", "mcap": "python3-mcap", "mcap_ros2": "python3-mcap-ros2-support",
                "zstandard": "python3-zstandard", "pytest": "python3-pytest"}
-ROS_FREE = ("el_experiment", "el_analysis", "el_params")
-ROS_FREE_MODULES = ("el_agent.dynamics", "el_agent.plant", "el_agent.observer", "el_agent.controller",
-                    "el_agent.follower", "el_agent.inbox", "el_agent.drivers", "el_leader.trajectories",
-                    "el_topology.graphs")
+# The bottom layers and the analysis: installing any of them must not install ROS.
+ROS_FREE = ("el_core", "el_bag", "el_experiment", "el_analysis")
 
 
 def _modules(package: str) -> dict[str, Path]:
@@ -121,9 +119,21 @@ def test_no_dependency_circle_between_packages_and_nothing_depends_on_el_bringup
         g.add_edges_from((pkg, d) for d in run if d in PACKAGES)
     assert list(nx.simple_cycles(g)) == []
     assert list(g.predecessors("el_bringup")) == []
-    # The layers of the README: el_experiment under el_analysis and el_bringup.
-    assert "el_experiment" in g.successors("el_analysis") and "el_experiment" in g.successors("el_bringup")
+    # The layers of the README: el_core at the bottom, el_experiment on it, el_analysis above both.
+    assert "el_core" in g.successors("el_experiment") and "el_experiment" in g.successors("el_analysis")
+    assert nx.descendants(g, "el_core") == set()
     assert not ({"el_bringup", "el_analysis", "el_recorder"} & set(nx.descendants(g, "el_experiment")))
+
+
+@pytest.mark.parametrize("package", ROS_FREE)
+def test_ros_free_packages_depend_on_nothing_that_brings_ros(package):
+    """Every package.xml dependency, followed through the project's packages, is no ROS package."""
+    reach, todo = set(), [package]
+    while todo:
+        run, _ = _declared(todo.pop())
+        todo += [d for d in run if d in PACKAGES and d not in reach]
+        reach |= run
+    assert sorted(d for d in reach if d in ROS_MODULES or d.endswith("_msgs") or d == "el_msgs_shim") == []
 
 
 def _reaches_ros(module: str, g: nx.DiGraph) -> list[str]:
@@ -136,7 +146,7 @@ def _reaches_ros(module: str, g: nx.DiGraph) -> list[str]:
     return out
 
 
-@pytest.mark.parametrize("module", [m for m in ALL_MODULES if _top(m) in ROS_FREE] + list(ROS_FREE_MODULES))
+@pytest.mark.parametrize("module", [m for m in ALL_MODULES if _top(m) in ROS_FREE])
 def test_ros_free_layers_import_no_ros(module):
     assert _reaches_ros(module, _module_graph()) == []
 

@@ -4,10 +4,10 @@ import math
 import numpy as np
 import pytest
 
-from el_agent.controller import ConsensusInput, ControllerGains, control_torque
-from el_agent.dynamics import TwoLinkArm
-from el_agent.follower import fused_applies, generic_substeps, two_link_sign_substeps
-from el_agent.plant import SinusoidalDisturbance, semi_implicit_euler_step
+from el_core.controller import ConsensusInput, ControllerGains, control_torque
+from el_core.models import TwoLinkArm
+from el_core.follower import fused_applies, generic_substeps, two_link_sign_substeps
+from el_core.plant import SinusoidalDisturbance, semi_implicit_euler_step
 from el_experiment.scenario import load_scenario
 
 ARMS = [a.arm for a in load_scenario(__import__("conftest").SCENARIOS / "paper.yaml").agents]

@@ -13,7 +13,7 @@ from el_experiment.gain_design import (DesignOptions, Gains, GraphQuantities, Ne
                                      corollary_required_b, corollary_terms,
                                      initial_bounds, lyapunov_constants, mu_thresholds, optimised_gamma, phi,
                                      vdot_a_bound)
-from el_topology.graphs import lyapunov_gamma
+from el_core.graphs import lyapunov_gamma
 from sysutil import el
 
 # --- a case small enough to do by hand: two followers on a chain 0 -> 1 -> 2, weights 1, p = 1 ----------------

@@ -5,8 +5,8 @@ import json
 import numpy as np
 import pytest
 
-from el_agent.controller import ControllerGains
-from el_agent.observer import ObserverGains
+from el_core.controller import ControllerGains
+from el_core.observer import ObserverGains
 from el_bringup.launcher import collect_trajectories
 from el_experiment.reference import GainChange, run_reference
 from el_experiment.scenario import load_scenario

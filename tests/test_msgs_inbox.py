@@ -7,9 +7,9 @@ from visualization_msgs.msg import MarkerArray
 from sensor_msgs.msg import JointState
 from diagnostic_msgs.msg import DiagnosticArray
 
-from el_agent.inbox import ConflictingSample, Inbox, RejectedSample, Topology, next_change_ns, streams_needed
+from el_core.inbox import ConflictingSample, Inbox, RejectedSample, Topology, next_change_ns, streams_needed
 from el_msgs_shim import conventions as cv
-from el_topology.graphs import Edge
+from el_core.graphs import Edge
 
 
 def test_joint_round_trip_through_cdr():

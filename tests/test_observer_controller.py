@@ -2,9 +2,9 @@
 import numpy as np
 import pytest
 
-from el_agent.controller import ControllerGains, GainError, control_torque, reduce_consensus
-from el_agent.observer import EstimateSample, ObserverGains, observer_step
-from el_leader.trajectories import paper_trajectory
+from el_core.controller import ControllerGains, GainError, control_torque, reduce_consensus
+from el_core.observer import EstimateSample, ObserverGains, observer_step
+from el_core.trajectories import paper_trajectory
 
 
 def run_observers(edges, steps, h=1e-3, gains=ObserverGains(1.0, 5.0), n=3, seed=0):

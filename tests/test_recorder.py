@@ -12,8 +12,8 @@ import yaml
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
-from el_recorder.bag import BagWriter, qos_dict
-from el_recorder.definitions import full_definition
+from el_bag.bag import BagWriter, qos_dict
+from el_bag.definitions import full_definition
 from conftest import SCENARIOS
 from sysutil import el, el_popen, node_pid, node_processes
 

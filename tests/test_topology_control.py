@@ -15,7 +15,7 @@ from el_bringup.ctl import ctl_command
 from el_bringup.launcher import collect_trajectories
 from el_experiment.reference import run_reference
 from el_experiment.scenario import load_scenario
-from el_topology.announcer import Announcer, RequestRefused, parse_request
+from el_core.announcer import Announcer, RequestRefused, parse_request
 from conftest import SCENARIOS
 from sysutil import ROOT, el, el_popen, python
 

@@ -7,9 +7,9 @@
   <maintainer email="dev@el-network.local">EL developers</maintainer>
   <license>Apache-2.0</license>
 
-  <exec_depend>el_agent</exec_depend>
+  <exec_depend>el_bag</exec_depend>
+  <exec_depend>el_core</exec_depend>
   <exec_depend>el_experiment</exec_depend>
-  <exec_depend>el_recorder</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-mcap</exec_depend>
   <exec_depend>python3-mcap-ros2-support</exec_depend>

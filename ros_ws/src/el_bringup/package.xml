@@ -7,19 +7,21 @@
   <maintainer email="dev@el-network.local">EL developers</maintainer>
   <license>Apache-2.0</license>
 
-  <exec_depend>ament_index_python</exec_depend>
   <exec_depend>el_agent</exec_depend>
   <exec_depend>el_analysis</exec_depend>
+  <exec_depend>el_bag</exec_depend>
+  <exec_depend>el_core</exec_depend>
   <exec_depend>el_experiment</exec_depend>
   <exec_depend>el_leader</exec_depend>
   <exec_depend>el_msgs_shim</exec_depend>
   <exec_depend>el_recorder</exec_depend>
   <exec_depend>el_topology</exec_depend>
-  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
-  <exec_depend>std_srvs</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>std_srvs</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
 
   <test_depend>python3-pytest</test_depend>

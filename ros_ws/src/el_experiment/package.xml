@@ -7,10 +7,7 @@
   <maintainer email="dev@el-network.local">EL developers</maintainer>
   <license>Apache-2.0</license>
 
-  <exec_depend>el_params</exec_depend>
-  <exec_depend>el_agent</exec_depend>
-  <exec_depend>el_leader</exec_depend>
-  <exec_depend>el_topology</exec_depend>
+  <exec_depend>el_core</exec_depend>
   <exec_depend>python3-networkx</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>

@@ -16,19 +16,19 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.parameter import Parameter
 from rclpy.node import Node
 
-from el_agent.controller import ControllerGains
-from el_agent.dynamics import TwoLinkArm, arm_points
-from el_agent.drivers import LockstepDriver, RealtimeDriver, StepDriver
-from el_agent.follower import AgentSample, FollowerCore, SkeletonCore
-from el_agent.inbox import ConflictingSample, Inbox, RejectedSample, Topology, next_change_ns, streams_needed
-from el_agent.journal import JournalError, SampleJournal
-from el_agent.observer import ObserverGains
-from el_agent.plant import SinusoidalDisturbance
+from el_core.controller import ControllerGains
+from el_core.models import TwoLinkArm, arm_points
+from el_core.drivers import LockstepDriver, RealtimeDriver, StepDriver
+from el_core.follower import AgentSample, FollowerCore, SkeletonCore
+from el_core.inbox import ConflictingSample, Inbox, RejectedSample, Topology, next_change_ns, streams_needed
+from el_core.journal import JournalError, SampleJournal
+from el_core.observer import ObserverGains
+from el_core.plant import SinusoidalDisturbance
 from el_msgs_shim import conventions as cv
 from el_msgs_shim.params import ThrottledWarning, declare, declare_ranged
-from el_params import MAX_SUBSTEPS, RANGES
+from el_core.params import MAX_SUBSTEPS, RANGES
 from el_msgs_shim.runtime import Finishable, process_usage, spin_node
-from el_topology.graphs import Edge, schedule_from_parameters, segments
+from el_core.graphs import Edge, schedule_from_parameters, segments
 from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
@@ -139,7 +139,7 @@ class AgentNode(Finishable, Node):
                                           "Subscribers the arm topic must have before the agent starts", 0, 100000)
         window = d("window", cv.LOCKSTEP_WINDOW, "Lockstep: steps the leader may run ahead of the slowest agent "
                    "(a sample further ahead than this, the recorder's progress cadence and 2 is refused)", 1, 10000)
-        # The furthest a genuine sample can be ahead of this agent's step (el_agent.inbox), and
+        # The furthest a genuine sample can be ahead of this agent's step (el_core.inbox), and
         # so the samples a restarted agent sends again (a neighbour may be that far behind).
         self.horizon = cv.lockstep_horizon(window)
         self.resend = self.horizon - 1
@@ -428,7 +428,7 @@ class AgentNode(Finishable, Node):
 
     def follow_topology(self) -> None:
         """Subscribe to the neighbours of the topologies held from the next step on, and to no
-        other: make before break (el_agent.inbox.streams_needed)."""
+        other: make before break (el_core.inbox.streams_needed)."""
         if self.mode == "realtime":
             # Every possible in-neighbour, once: a subscription made during a realtime run takes
             # its writer's history in one burst, which made the ticks late (measured, 200 Hz:

@@ -20,7 +20,7 @@ from mcap_ros2.decoder import DecoderFactory
 
 from el_experiment.samples import Trajectories
 from el_experiment.scenario import ScenarioError, parse_scenario
-from el_recorder.bag import read_readable
+from el_bag.bag import read_readable
 
 STATE = re.compile(r"^/el/agent_(\d+)/(state|estimate)$")
 EVENTS_TOPIC = "/el/events"  # el_msgs_shim.conventions.EVENTS_TOPIC (that module needs rclpy)

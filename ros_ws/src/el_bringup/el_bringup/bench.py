@@ -16,8 +16,8 @@ from typing import Optional
 
 import yaml
 
-from el_agent.follower import gather_held_inputs, leader_sample
-from el_agent.plant import semi_implicit_euler_step
+from el_core.follower import gather_held_inputs, leader_sample
+from el_core.plant import semi_implicit_euler_step
 from el_analysis.report import analyse
 from el_bringup.hosts import unavailable_reason
 from el_bringup.launcher import LaunchError, RunOptions, launch
@@ -28,8 +28,8 @@ from el_experiment.deployment import spread
 from el_experiment.reference import make_follower, run_reference
 from el_experiment.scenario import Scenario, load_scenario, parse_scenario
 from el_msgs_shim import conventions as cv
-from el_recorder.bag import BagWriter, qos_dict
-from el_topology.graphs import segments
+from el_bag.bag import BagWriter, qos_dict
+from el_core.graphs import segments
 
 BENCHMARKS = ("reference", "recording", "lockstep", "limit", "markers", "deploy", "profile", "realtime", "scale",
               "startup", "transport", "publish", "all")

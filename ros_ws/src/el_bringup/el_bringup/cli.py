@@ -35,7 +35,7 @@ from el_experiment.floor_study import floor_study
 from el_experiment.gain_design import GainDesignError, graph_quantities
 from el_experiment.reference import reference_run
 from el_experiment.scenario import Scenario, ScenarioError, load_scenario
-from el_recorder.bag import BagError, recover
+from el_bag.bag import BagError, recover
 
 
 def _load(project: Project, arg: str, duration: Optional[float] = None) -> Scenario:

@@ -71,7 +71,7 @@ class RunOptions:
         Hosts (network namespaces), links, discovery and events (:mod:`el_experiment.deployment`);
         None: every node on this host, talking over loopback and shared memory.
     skeleton
-        Benchmark only: the agents compute nothing (el_agent.follower.SkeletonCore); every
+        Benchmark only: the agents compute nothing (el_core.follower.SkeletonCore); every
         message, topic, QoS and the pacing stay the project's.
     respawn
         Nodes to start again when they die (``("all",)`` for every node), up to

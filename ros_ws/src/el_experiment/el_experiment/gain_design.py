@@ -97,7 +97,7 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-from el_topology.graphs import lyapunov_gamma, lyapunov_x
+from el_core.graphs import lyapunov_gamma, lyapunov_x
 
 
 class GainDesignError(ValueError):
@@ -197,7 +197,7 @@ def optimised_gamma(l22: np.ndarray, tolerance: float = 1e-4) -> np.ndarray:
 
     Lemma cor:dst_laplacian_pd only asserts that some Gamma exists, and the bounds depend on the
     choice: beta through 1 / gamma_min (eq:cond_beta), mu_4* through 1 / sqrt(lambda_min(X)), and
-    X, Y through both. Qu's construction (:func:`el_topology.graphs.lyapunov_gamma`) can leave
+    X, Y through both. Qu's construction (:func:`el_core.graphs.lyapunov_gamma`) can leave
     gamma_min at 0.04 on a chain, which multiplies beta by 25. This maximises
     log gamma_min + log lambda_min(X) by a pattern search on log gamma (steps halved from 1 to
     ``tolerance``), started from Qu's Gamma and from I; the better end point wins. Whatever it

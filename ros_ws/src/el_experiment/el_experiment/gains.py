@@ -18,7 +18,7 @@ import yaml
 from el_experiment.scenario import Scenario, ScenarioError
 from el_experiment.gain_design import (Analysis, DesignOptions, Gains, GraphQuantities, NetworkBounds, analyse,
                                      design, graph_quantities)
-from el_topology.graphs import NS_PER_S
+from el_core.graphs import NS_PER_S
 
 
 def scenario_bounds(sc: Scenario) -> tuple[NetworkBounds, dict]:

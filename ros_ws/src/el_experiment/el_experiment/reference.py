@@ -1,5 +1,5 @@
 """The reference run: the whole network in one process, with the same functions and the same
-sampling semantics as the distributed system (see :mod:`el_agent.follower`)."""
+sampling semantics as the distributed system (see :mod:`el_core.follower`)."""
 from __future__ import annotations
 
 import json
@@ -9,13 +9,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Optional, Sequence
 
-from el_agent.controller import ControllerGains
-from el_agent.follower import FollowerCore, gather_held_inputs, leader_sample
-from el_agent.observer import ObserverGains
+from el_core.controller import ControllerGains
+from el_core.follower import FollowerCore, gather_held_inputs, leader_sample
+from el_core.observer import ObserverGains
 from el_experiment.metrics import from_strict, metrics, summary, write_metrics
 from el_experiment.samples import Trajectories
 from el_experiment.scenario import Scenario, load_scenario
-from el_topology.announcer import OperatedSchedule, Request
+from el_core.announcer import OperatedSchedule, Request
 
 
 def make_follower(scenario: Scenario, agent_id: int) -> FollowerCore:
@@ -42,7 +42,7 @@ def run_reference(scenario: Scenario, progress: Optional[Callable[[int, int], No
 
     ``gain_changes`` replays live gain changes at the steps the agents recorded them;
     ``topology_requests`` the operator's requests to the topology manager at the times they
-    took effect (:func:`el_topology.announcer.parse_request` of its report's ``requests``)."""
+    took effect (:func:`el_core.announcer.parse_request` of its report's ``requests``)."""
     ids = scenario.agent_ids
     cores = [make_follower(scenario, aid) for aid in ids]
     due: dict[int, list[GainChange]] = {}

@@ -12,14 +12,14 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Optional
 
-from el_params import MAX_AGENTS, MAX_SAMPLES, MAX_SCENARIO_BYTES, MAX_SUBSTEPS, RANGES
+from el_core.params import MAX_AGENTS, MAX_SAMPLES, MAX_SCENARIO_BYTES, MAX_SUBSTEPS, RANGES
 
-from el_agent.controller import ControllerGains
-from el_agent.dynamics import GRAVITY, ModelError, TwoLinkArm
-from el_agent.observer import ObserverGains
-from el_agent.plant import SinusoidalDisturbance
-from el_leader.trajectories import Sinusoid, SumOfSinusoids, constant_pose, paper_trajectory
-from el_topology.graphs import (NS_PER_S, Digraph, Edge, Outage, TopologyError, TopologySchedule)
+from el_core.controller import ControllerGains
+from el_core.models import GRAVITY, ModelError, TwoLinkArm
+from el_core.observer import ObserverGains
+from el_core.plant import SinusoidalDisturbance
+from el_core.trajectories import Sinusoid, SumOfSinusoids, constant_pose, paper_trajectory
+from el_core.graphs import (NS_PER_S, Digraph, Edge, Outage, TopologyError, TopologySchedule)
 
 from el_experiment.yamlfile import parse_yaml, read_text
 
@@ -145,7 +145,7 @@ class _Checker:
         return x
 
     def ranged(self, value: Any, field: str, key: str) -> float:
-        """A number within the shared range ``el_params.RANGES[key]``."""
+        """A number within the shared range ``el_core.params.RANGES[key]``."""
         x = self.number(value, field)
         why = RANGES[key].reason(x)
         if why is not None:

@@ -22,7 +22,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
 
-from el_leader.trajectories import Sinusoid, SumOfSinusoids
+from el_core.trajectories import Sinusoid, SumOfSinusoids
 from el_msgs_shim import conventions as cv
 from el_msgs_shim.params import ThrottledWarning, declare, declare_ranged
 from el_msgs_shim.runtime import Finishable, process_usage, spin_node

@@ -66,7 +66,7 @@ RECORDER_PROGRESS_EVERY = 5  # steps between the recorder's progress reports
 
 def lockstep_horizon(window: int = LOCKSTEP_WINDOW) -> int:
     """The furthest a genuine lockstep sample can be ahead of a receiver's next step [steps]
-    (el_agent.inbox): the leader runs at most ``window`` ahead of the slowest progress it knows,
+    (el_core.inbox): the leader runs at most ``window`` ahead of the slowest progress it knows,
     which in a recorded run is the recorder's report, sent every RECORDER_PROGRESS_EVERY steps;
     a neighbour is at most one step ahead of the leader; plus one."""
     return window + RECORDER_PROGRESS_EVERY + 2

@@ -10,11 +10,11 @@ from typing import Any, Optional
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 
-from el_params import RANGES
+from el_core.params import RANGES
 
 
 class ParameterRangeError(ValueError):
-    """A node parameter outside the range of el_params (the scenario loader's rule)."""
+    """A node parameter outside the range of el_core.params (the scenario loader's rule)."""
 
 
 def declare(node, name: str, default: Any, description: str, low: Optional[float] = None,
@@ -37,7 +37,7 @@ def declare(node, name: str, default: Any, description: str, low: Optional[float
 
 def declare_ranged(node, name: str, default: Any, key: Optional[str] = None, length: Optional[int] = None,
                    live: bool = False) -> Any:
-    """Declare ``name`` with the description, unit and range of ``el_params.RANGES[key or name]``.
+    """Declare ``name`` with the description, unit and range of ``el_core.params.RANGES[key or name]``.
 
     Scalars carry the range in their descriptor (``ros2 param describe`` shows it, ``ros2 param
     set`` outside it is refused); arrays are checked entry by entry here, with ``length``

@@ -1,5 +1,5 @@
 """The recorder's ROS 2 node: discovers topics as they appear, subscribes to each with its
-publishers' QoS, and hands the raw CDR bytes to :class:`el_recorder.bag.BagWriter`.
+publishers' QoS, and hands the raw CDR bytes to :class:`el_bag.bag.BagWriter`.
 
 Nothing is decoded on the way, except the stamps of the agents' samples in lockstep mode: the
 recorder publishes on ``/el/recorder/progress`` the sample time up to which every agent's state
@@ -27,7 +27,7 @@ from std_msgs.msg import Header
 from el_msgs_shim import conventions as cv
 from el_msgs_shim.params import declare
 from el_msgs_shim.runtime import Finishable, process_usage, spin_node
-from el_recorder.bag import BagError, BagWriter, RecentMessages, qos_dict
+from el_bag.bag import BagError, BagWriter, RecentMessages, qos_dict
 
 RECORDER_PROGRESS_TOPIC = cv.RECORDER_PROGRESS_TOPIC
 # Lockstep: the open chunk is written at least every this many steps of progress. Writers keep

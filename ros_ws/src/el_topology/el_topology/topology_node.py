@@ -1,6 +1,6 @@
 """The topology manager's ROS 2 node: decides which G_A and G_B edges exist and publishes each
 change on /el/topology with the time from which, and until which, it holds; offers services to
-change them while the run goes (an operator's requests, :mod:`el_topology.announcer`).
+change them while the run goes (an operator's requests, :mod:`el_core.announcer`).
 
 Lockstep: it follows /clock and keeps the edges announced a horizon ahead of simulated time; a
 request takes effect at the first step not announced yet. Realtime: it switches on the wall
@@ -31,8 +31,8 @@ from std_srvs.srv import SetBool, Trigger
 from el_msgs_shim import conventions as cv
 from el_msgs_shim.params import declare, declare_ranged
 from el_msgs_shim.runtime import Finishable, process_usage, spin_node
-from el_topology.announcer import Announcer, Request, RequestRefused, parse_request
-from el_topology.graphs import NS_PER_S, Segment, TopologyError, schedule_from_parameters
+from el_core.announcer import Announcer, Request, RequestRefused, parse_request
+from el_core.graphs import NS_PER_S, Segment, TopologyError, schedule_from_parameters
 
 HORIZON_WINDOWS = 4   # lockstep: edges announced this many lockstep windows ahead of /clock
 

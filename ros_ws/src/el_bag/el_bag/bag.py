@@ -4,7 +4,7 @@ library; no rclpy here, so it is tested and reused without a ROS graph.
 Layout of ``DIR/``:
 
 - ``<name>_0.mcap``: profile ``ros2``; one schema per message type (encoding ``ros2msg``, data the
-  full definition of :mod:`el_recorder.definitions`); one channel per topic (message encoding
+  full definition of :mod:`el_bag.definitions`); one channel per topic (message encoding
   ``cdr``, metadata ``offered_qos_profiles`` as a YAML string and ``topic_type_hash``); zstd
   chunks, closed at least every ``flush_period_ns`` so that a killed recorder loses at most the
   open chunk; on :meth:`BagWriter.close` the summary, the index and a ``rosbag2`` metadata
@@ -35,7 +35,7 @@ from mcap.records import Channel, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
-from el_recorder.definitions import full_definition, type_hash
+from el_bag.definitions import full_definition, type_hash
 
 ROSBAG2_VERSION = 9
 ROS_DISTRO = "jazzy"

@@ -15,7 +15,7 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 from typing import Optional, Sequence
 
-from el_topology.graphs import EMPTY, NS_PER_S, Segment, TopologySchedule
+from el_core.graphs import EMPTY, NS_PER_S, Segment, TopologySchedule
 
 FAMILIES = {"sensing": "G_A", "estimate": "G_B"}
 

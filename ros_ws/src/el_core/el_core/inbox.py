@@ -12,8 +12,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Optional
 
-from el_agent.follower import AgentSample
-from el_topology.graphs import Edge
+from el_core.follower import AgentSample
+from el_core.graphs import Edge
 
 
 @dataclass

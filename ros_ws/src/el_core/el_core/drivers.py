@@ -2,7 +2,7 @@
 the wall clock. Free of ROS: the node hands a driver decoded samples and a clock, and the
 driver hands back the samples to publish (``emit``) and says when the run is over (``done``).
 
-Both drivers run the same :class:`~el_agent.follower.FollowerCore` step; only what counts as a
+Both drivers run the same :class:`~el_core.follower.FollowerCore` step; only what counts as a
 step's inputs, and when a step runs, differ. The node picks one at start and never asks which.
 """
 from __future__ import annotations
@@ -11,10 +11,10 @@ from abc import ABC, abstractmethod
 from dataclasses import replace
 from typing import Callable, Optional
 
-from el_agent.controller import ControllerGains
-from el_agent.follower import AgentSample, FollowerCore, gather_held_inputs
-from el_agent.inbox import Inbox, Topology, merge_topology
-from el_agent.observer import ObserverGains
+from el_core.controller import ControllerGains
+from el_core.follower import AgentSample, FollowerCore, gather_held_inputs
+from el_core.inbox import Inbox, Topology, merge_topology
+from el_core.observer import ObserverGains
 
 Emit = Callable[[AgentSample], None]
 Done = Callable[[], None]
@@ -25,7 +25,7 @@ class StepDriver(ABC):
     """The interface between an agent node and its step loop.
 
     ``on_*`` take validated samples (sender id, step k, two 2-vectors); lockstep may raise
-    :class:`~el_agent.inbox.RejectedSample`, which the node counts as a drop.
+    :class:`~el_core.inbox.RejectedSample`, which the node counts as a drop.
     """
 
     #: Wall-clock tick period [ns] the node must call :meth:`tick` with, None for no ticks.
@@ -89,7 +89,7 @@ class StepDriver(ABC):
 
 
 class LockstepDriver(StepDriver):
-    """Step k runs as soon as the inbox holds every input of step k (see :mod:`el_agent.inbox`)."""
+    """Step k runs as soon as the inbox holds every input of step k (see :mod:`el_core.inbox`)."""
 
     def __init__(self, core: FollowerCore, steps: int, mu: float, emit: Emit, done: Done, inbox: Inbox) -> None:
         super().__init__(core, steps, mu, emit, done)

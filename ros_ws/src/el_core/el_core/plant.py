@@ -5,7 +5,7 @@ import math
 from dataclasses import dataclass
 from typing import Sequence
 
-from el_agent.dynamics import EulerLagrangeModel
+from el_core.models import EulerLagrangeModel
 
 
 @dataclass(frozen=True)

@@ -1,42 +1,13 @@
-"""Euler-Lagrange agent models (eq:euler_lagrange_general_agent), free of ROS.
-
-An agent obeys ``M(q) ddq + C(q, dq) dq + g(q) + zeta(t) = tau``. The controller never sees
-any of these terms: only the simulated plant of each agent does, which is why they live
-apart from :mod:`el_agent.controller`.
-"""
+"""The paper's agent: the planar two-link arm of Table I, in closed form (no ROS)."""
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Protocol, Sequence
+from typing import Sequence
 
 import numpy as np
 
-GRAVITY = 9.81
-"""Gravitational acceleration [m/s^2] of the reference experiment (docs/experiment.md)."""
-
-
-class ModelError(ValueError):
-    """An arm's parameters cannot describe a physical arm."""
-
-
-class EulerLagrangeModel(Protocol):
-    """What a plant must provide; arrays have shape (p,) or (p, p)."""
-
-    dof: int
-
-    def mass_matrix(self, q: np.ndarray) -> np.ndarray:
-        """Inertia matrix M(q) [kg m^2], shape (p, p), symmetric positive definite (P1)."""
-
-    def coriolis(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
-        """Coriolis and centrifugal matrix C(q, dq) [kg m^2/s], shape (p, p), with dM/dt - 2C skew (P3)."""
-
-    def gravity(self, q: np.ndarray) -> np.ndarray:
-        """Potential forces g(q) [N m], shape (p,)."""
-
-    def acceleration(self, q1: float, q2: float, dq1: float, dq2: float,
-                     u1: float, u2: float) -> tuple[float, float]:
-        """ddq [rad/s^2] under generalised force u = tau - zeta [N m]."""
+from el_core.models.base import GRAVITY, ModelError
 
 
 @dataclass(frozen=True)

@@ -13,10 +13,10 @@ import math
 from dataclasses import dataclass
 from typing import Sequence
 
-from el_agent.controller import ConsensusInput, ControllerGains, control_torque, reduce_consensus
-from el_agent.dynamics import EulerLagrangeModel, TwoLinkArm
-from el_agent.observer import EstimateSample, ObserverGains, observer_step
-from el_agent.plant import SinusoidalDisturbance
+from el_core.controller import ConsensusInput, ControllerGains, control_torque, reduce_consensus
+from el_core.models import EulerLagrangeModel, TwoLinkArm
+from el_core.observer import EstimateSample, ObserverGains, observer_step
+from el_core.plant import SinusoidalDisturbance
 
 
 @dataclass(frozen=True)
@@ -142,7 +142,7 @@ def generic_substeps(model: EulerLagrangeModel, disturbance: SinusoidalDisturban
                      t_k: float, dt: float, substeps: int) -> tuple[tuple, tuple, float, float]:
     """The physics steps of one period for any two-DOF model and either control law: each step
     recomputes tau from the fresh q, dq and the held inputs, then takes one
-    :func:`el_agent.plant.semi_implicit_euler_step` (inlined: the same operations).
+    :func:`el_core.plant.semi_implicit_euler_step` (inlined: the same operations).
 
     Returns q [rad], dq [rad/s] at t_k + substeps dt and the sums of tau [N m] over the steps."""
     impulse0 = impulse1 = 0.0

@@ -1,6 +1,6 @@
 from setuptools import find_packages, setup
 
-package_name = 'el_params'
+package_name = 'el_bag'
 
 setup(
     name=package_name,
@@ -14,7 +14,6 @@ setup(
     zip_safe=True,
     maintainer='EL developers',
     maintainer_email='dev@el-network.local',
-    description='The ranges and units of every parameter of the experiment, shared by the scenario loader '
-                'and the nodes.',
+    description='MCAP bags in rosbag2's layout without ROS: writer, reader, recovery of a killed recorder's file, message definitions from the installed interface packages.',
     license='Apache-2.0',
 )

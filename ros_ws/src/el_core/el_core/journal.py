@@ -16,7 +16,7 @@ import struct
 from pathlib import Path
 from typing import Optional
 
-from el_agent.follower import AgentSample
+from el_core.follower import AgentSample
 
 _RECORD = struct.Struct("<q10d")
 

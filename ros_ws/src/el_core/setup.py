@@ -1,0 +1,19 @@
+from setuptools import find_packages, setup
+
+package_name = 'el_core'
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=find_packages(exclude=['test']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='EL developers',
+    maintainer_email='dev@el-network.local',
+    description='The ROS-free core: agent models, finite-time observer, model-independent controller, follower step, inbox, step drivers, journal, leader trajectories, switching graphs, topology announcer, parameter ranges.',
+    license='Apache-2.0',
+)
