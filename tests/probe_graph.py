@@ -4,7 +4,6 @@ import sys
 import time
 
 import rclpy
-from rclpy.qos import qos_profile_sensor_data
 
 rclpy.init()
 node = rclpy.create_node("graph_probe")

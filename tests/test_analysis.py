@@ -10,17 +10,16 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import yaml
 from PIL import Image
 
-from el_experiment.metrics import metrics, observer_tolerances
+from conftest import SCENARIOS
 from el_analysis.recording import AnalysisError, read_recording
 from el_analysis.report import analyse, compare
+from el_bag.bag import BagWriter, qos_dict
 from el_bringup.bench import write_reference_bag
+from el_experiment.metrics import metrics, observer_tolerances
 from el_experiment.reference import run_reference
 from el_experiment.scenario import load_scenario
-from el_bag.bag import BagWriter, qos_dict
-from conftest import SCENARIOS
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 

@@ -5,13 +5,13 @@ from dataclasses import replace
 
 import numpy as np
 
+from conftest import SCENARIOS
 from el_core.drivers import LockstepDriver, RealtimeDriver
 from el_core.follower import AgentSample, SkeletonCore, gather_held_inputs
+from el_core.graphs import Edge
 from el_core.inbox import Inbox, Topology
 from el_experiment.reference import make_follower, run_reference
 from el_experiment.scenario import load_scenario
-from el_core.graphs import Edge
-from conftest import SCENARIOS
 
 MS = 1_000_000
 

@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 from el_core.controller import ConsensusInput, ControllerGains, control_torque
-from el_core.models import TwoLinkArm
 from el_core.follower import fused_applies, generic_substeps, two_link_sign_substeps
+from el_core.models import TwoLinkArm
 from el_core.plant import SinusoidalDisturbance, semi_implicit_euler_step
 from el_experiment.scenario import load_scenario
 

@@ -13,12 +13,18 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from conftest import SCENARIOS
 from el_bringup.nodes import NodeSpec
-from el_bringup.processes import (DomainLease, ForkServer, LaunchError, NodeProcesses, remove_stale_shared_memory,
-                                  ros_env)
+from el_bringup.processes import (
+    DomainLease,
+    ForkServer,
+    LaunchError,
+    NodeProcesses,
+    remove_stale_shared_memory,
+    ros_env,
+)
 from el_bringup.project import locate
 from el_msgs_shim.conventions import TEARDOWN_SIGNAL
-from conftest import SCENARIOS
 from sysutil import ROOT, el, el_popen, node_processes, wait_for_simulated_time
 
 TESTS = Path(__file__).resolve().parent
@@ -157,6 +163,7 @@ def test_forked_nodes_are_the_launchers_named_children_and_run_as_exec_started_o
                 assert np.array_equal(a[key], b[key]), (i, key)
 
 
+@pytest.mark.system
 @pytest.mark.parametrize("report", [True, False], ids=["report_written", "no_report"])
 def test_a_node_hung_in_its_teardown_holding_the_gil_leaves_by_its_alarm(tmp_path, report):
     """A node whose DDS teardown hangs in C with the GIL held (its Python timer can never run)

@@ -7,13 +7,25 @@ import numpy as np
 import pytest
 import yaml
 
+from el_core.graphs import lyapunov_gamma
+from el_experiment.gain_design import (
+    DesignOptions,
+    Gains,
+    GraphQuantities,
+    NetworkBounds,
+    analyse,
+    beta_bound,
+    corollary_required_b,
+    corollary_terms,
+    initial_bounds,
+    lyapunov_constants,
+    mu_thresholds,
+    optimised_gamma,
+    phi,
+    vdot_a_bound,
+)
 from el_experiment.gains import analyse_scenario, damping_time_constant, physics_step_for
 from el_experiment.scenario import ScenarioError, load_scenario, parse_scenario
-from el_experiment.gain_design import (DesignOptions, Gains, GraphQuantities, NetworkBounds, analyse, beta_bound,
-                                     corollary_required_b, corollary_terms,
-                                     initial_bounds, lyapunov_constants, mu_thresholds, optimised_gamma, phi,
-                                     vdot_a_bound)
-from el_core.graphs import lyapunov_gamma
 from sysutil import el
 
 # --- a case small enough to do by hand: two followers on a chain 0 -> 1 -> 2, weights 1, p = 1 ----------------
@@ -236,7 +248,7 @@ def test_designed_gains_satisfy_every_condition_they_were_designed_for(generated
         e = math.sqrt(2 * len(sc.agents)) * gains.beta + b.k_C * b.k_p ** 2 + b.xi
         f = gains.mu * e
 
-        def p(xq, yq):
+        def p(xq, yq, lam=lam, phi_here=phi_here, e=e, f=f):
             return (0.5 * gains.eta * lam[0] * xq ** 2 + phi_here * yq ** 2 - b.k_C * xq * yq ** 2
                     - 2 * b.k_C * b.k_p * xq * yq - e * xq - f * yq)
         x_cal, y_cal = pg["x_cal"], pg["y_cal"]

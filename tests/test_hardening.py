@@ -14,14 +14,24 @@ import yaml
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
+from conftest import SCENARIOS
 from el_analysis.report import published_not_recorded
 from el_bringup.bench import write_reference_bag
 from el_bringup.launcher import collect_trajectories, stray_traffic
 from el_bringup.processes import DomainLease
 from el_experiment.reference import run_reference
 from el_experiment.scenario import load_scenario
-from conftest import SCENARIOS
-from sysutil import ROOT, el, el_popen, node_pid, node_processes, probe_env, python, udp_bindings, wait_for_simulated_time
+from sysutil import (
+    ROOT,
+    el,
+    el_popen,
+    node_pid,
+    node_processes,
+    probe_env,
+    python,
+    udp_bindings,
+    wait_for_simulated_time,
+)
 
 PAPER = yaml.safe_load((SCENARIOS / "paper.yaml").read_text())
 

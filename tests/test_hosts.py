@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 import yaml
 
+from conftest import ROOT, SCENARIOS
 from el_bringup.hosts import HostNetwork, unavailable_reason
 from el_bringup.launcher import collect_trajectories
 from el_bringup.nodes import node_names
@@ -19,7 +20,6 @@ from el_bringup.processes import DomainLease
 from el_experiment.deployment import DeploymentError, load_deployment, parse_deployment
 from el_experiment.reference import run_reference
 from el_experiment.scenario import load_scenario
-from conftest import ROOT, SCENARIOS
 from sysutil import RtpsSniffer, el, el_popen, own_links, project_namespaces, python, wait_for_simulated_time
 
 DEPLOYMENTS = ROOT / "deployments"
@@ -262,7 +262,7 @@ def test_deployed_realtime_run_goes_on_when_an_agent_is_killed(tmp_path):
     assert "agent_3 died: killed by the deployment at t = 1." in res.stderr
     reports = _reports(out)
     assert "agent_3" not in reports
-    for name, rep in reports.items():
+    for name in reports:
         with np.load(out / "samples" / f"{name}.npz") as s:
             assert s["k"][-1] == RT.with_duration(3.0).n_steps, name
     # Its out-neighbours found its edges without data from the kill on.

@@ -5,12 +5,12 @@ import json
 import numpy as np
 import pytest
 
+from conftest import SCENARIOS
+from el_bringup.launcher import collect_trajectories
 from el_core.controller import ControllerGains
 from el_core.observer import ObserverGains
-from el_bringup.launcher import collect_trajectories
 from el_experiment.reference import GainChange, run_reference
 from el_experiment.scenario import load_scenario
-from conftest import SCENARIOS
 from sysutil import el
 
 PAPER = load_scenario(SCENARIOS / "paper.yaml")

@@ -2,14 +2,14 @@
 import math
 
 import pytest
-from rclpy.serialization import deserialize_message, serialize_message
-from visualization_msgs.msg import MarkerArray
-from sensor_msgs.msg import JointState
 from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.serialization import deserialize_message, serialize_message
+from sensor_msgs.msg import JointState
+from visualization_msgs.msg import MarkerArray
 
+from el_core.graphs import Edge
 from el_core.inbox import ConflictingSample, Inbox, RejectedSample, Topology, next_change_ns, streams_needed
 from el_msgs_shim import conventions as cv
-from el_core.graphs import Edge
 
 
 def test_joint_round_trip_through_cdr():

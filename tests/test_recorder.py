@@ -12,9 +12,9 @@ import yaml
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
+from conftest import SCENARIOS
 from el_bag.bag import BagWriter, qos_dict
 from el_bag.definitions import full_definition
-from conftest import SCENARIOS
 from sysutil import el, el_popen, node_pid, node_processes
 
 SHARE = Path(sys.prefix) / "share"
@@ -75,6 +75,7 @@ def test_bag_writer_round_trip_with_both_readers(tmp_path):
     from rclpy.serialization import serialize_message
     from rosbags.rosbag2 import Reader
     from rosbags.typesys import Stores, get_typestore
+
     from el_msgs_shim import conventions as cv
     bag = BagWriter(tmp_path / "bag")
     bag.add_topic("/el/agent_1/state", "sensor_msgs/msg/JointState", [qos_dict("reliable", "volatile")])
@@ -213,7 +214,7 @@ def test_recorder_killed_leaves_recoverable_file(tmp_path):
     assert run.returncode != 0 and "recorder" in text
     assert node_processes(out) == []
     with open(out / "bag" / "bag_0.mcap", "rb") as fh:
-        with pytest.raises(Exception):
+        with pytest.raises(Exception):  # noqa: B017  (mcap names no error type for a missing footer)
             make_reader(fh).get_summary()  # unfinished: no summary, no footer
     res = el("recover", out, timeout=120)
     assert res.returncode == 0, res.stderr

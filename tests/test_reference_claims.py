@@ -5,11 +5,11 @@ from concurrent.futures import ProcessPoolExecutor
 import numpy as np
 import pytest
 
+from conftest import SCENARIOS
+from el_experiment.floor_study import run_bypassed
 from el_experiment.metrics import claims, metrics, summary
 from el_experiment.reference import run_reference
 from el_experiment.scenario import load_scenario
-from el_experiment.floor_study import run_bypassed
-from conftest import SCENARIOS
 from sysutil import el
 
 pytestmark = [pytest.mark.slow]

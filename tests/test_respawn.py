@@ -4,20 +4,20 @@ the bag holds every message once, or, for the recorder, states the interval it m
 import json
 import os
 import signal
+import xml.etree.ElementTree as ET
 
 import numpy as np
 import pytest
 import yaml
 
-import xml.etree.ElementTree as ET
-
-from el_bringup.launcher import SHARED_MEMORY_MAX_NODES, RunOptions, collect_trajectories, fastdds_profile_for
+from conftest import SCENARIOS
+from el_bringup.launcher import RunOptions, collect_trajectories
 from el_bringup.processes import FASTDDS_NS, profile_without_shared_memory
 from el_bringup.project import locate
+from el_bringup.supervisor import SHARED_MEMORY_MAX_NODES, fastdds_profile_for
 from el_experiment.reference import run_reference
 from el_experiment.scenario import load_scenario
 from el_msgs_shim.conventions import CLOCK_EVERY_STEPS
-from conftest import SCENARIOS
 from sysutil import el, el_popen, wait_for_simulated_time
 
 PAPER = load_scenario(SCENARIOS / "paper.yaml")
@@ -119,7 +119,7 @@ def test_every_node_killed_in_turn_and_started_again_resumes_bit_for_bit(tmp_pat
         with open(out / "bag" / name, "rb") as fh:
             reader = make_reader(fh, decoder_factories=[DecoderFactory()])
             assert reader.get_summary() is not None
-            for _, ch, m, msg in reader.iter_decoded_messages():
+            for _, ch, _m, msg in reader.iter_decoded_messages():
                 n_mcap += 1
                 if ch.topic == "/el/agent_3/state":
                     k = round((msg.header.stamp.sec * 1e9 + msg.header.stamp.nanosec) / 1e6)

@@ -5,8 +5,8 @@ import math
 import pytest
 import yaml
 
-from el_experiment.scenario import ScenarioError, load_scenario, parse_scenario
 from conftest import SCENARIOS
+from el_experiment.scenario import ScenarioError, load_scenario, parse_scenario
 
 PAPER = yaml.safe_load((SCENARIOS / "paper.yaml").read_text())
 

@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 import yaml
 
+from conftest import SCENARIOS
 from el_bringup.launcher import collect_trajectories
 from el_bringup.processes import DomainLease
 from el_experiment.reference import run_reference
 from el_experiment.scenario import load_scenario
-from conftest import SCENARIOS
 from sysutil import ROOT, el, el_popen, node_pid, node_processes, probe_env, python, readme_topic_table
 
 pytestmark = [pytest.mark.system]

@@ -2,8 +2,8 @@
 import numpy as np
 import pytest
 
-from el_experiment.scenario import load_scenario
 from el_core.graphs import NS_PER_S, Digraph, Edge, TopologyError, lyapunov_gamma, lyapunov_x
+from el_experiment.scenario import load_scenario
 
 SC = load_scenario(__import__("conftest").SCENARIOS / "paper.yaml")
 MS = NS_PER_S // 1000

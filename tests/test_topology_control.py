@@ -10,13 +10,13 @@ import time
 import numpy as np
 import pytest
 
+from conftest import SCENARIOS
 from el_analysis.recording import outage_spans, read_recording
 from el_bringup.ctl import ctl_command
 from el_bringup.launcher import collect_trajectories
+from el_core.announcer import Announcer, RequestRefused, parse_request
 from el_experiment.reference import run_reference
 from el_experiment.scenario import load_scenario
-from el_core.announcer import Announcer, RequestRefused, parse_request
-from conftest import SCENARIOS
 from sysutil import ROOT, el, el_popen, python
 
 PAPER = load_scenario(SCENARIOS / "paper.yaml")

@@ -14,6 +14,7 @@ setup(
     zip_safe=True,
     maintainer='EL developers',
     maintainer_email='dev@el-network.local',
-    description='MCAP bags in rosbag2's layout without ROS: writer, reader, recovery of a killed recorder's file, message definitions from the installed interface packages.',
+    description=("MCAP bags in rosbag2's layout without ROS: writer, reader, recovery of a killed "
+                 "recorder's file, message definitions from the installed interface packages."),
     license='Apache-2.0',
 )

@@ -14,6 +14,8 @@ setup(
     zip_safe=True,
     maintainer='EL developers',
     maintainer_email='dev@el-network.local',
-    description='The ROS-free core: agent models, finite-time observer, model-independent controller, follower step, inbox, step drivers, journal, leader trajectories, switching graphs, topology announcer, parameter ranges.',
+    description=("The ROS-free core: agent models, finite-time observer, model-independent controller, "
+                 "follower step, inbox, step drivers, journal, leader trajectories, switching graphs, "
+                 "topology announcer, parameter ranges."),
     license='Apache-2.0',
 )

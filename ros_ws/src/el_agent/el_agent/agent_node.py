@@ -12,28 +12,27 @@ from pathlib import Path
 from typing import Optional
 
 import numpy as np
-from rcl_interfaces.msg import SetParametersResult
-from rclpy.parameter import Parameter
-from rclpy.node import Node
-
-from el_core.controller import ControllerGains
-from el_core.models import TwoLinkArm, arm_points
-from el_core.drivers import LockstepDriver, RealtimeDriver, StepDriver
-from el_core.follower import AgentSample, FollowerCore, SkeletonCore
-from el_core.inbox import ConflictingSample, Inbox, RejectedSample, Topology, next_change_ns, streams_needed
-from el_core.journal import JournalError, SampleJournal
-from el_core.observer import ObserverGains
-from el_core.plant import SinusoidalDisturbance
-from el_msgs_shim import conventions as cv
-from el_msgs_shim.params import ThrottledWarning, declare, declare_ranged
-from el_core.params import MAX_SUBSTEPS, RANGES
-from el_msgs_shim.runtime import Finishable, process_usage, spin_node
-from el_core.graphs import Edge, schedule_from_parameters, segments
 from diagnostic_msgs.msg import DiagnosticArray
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.node import Node
+from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
 from visualization_msgs.msg import MarkerArray
 
+from el_core.controller import ControllerGains
+from el_core.drivers import LockstepDriver, RealtimeDriver, StepDriver
+from el_core.follower import AgentSample, FollowerCore, SkeletonCore
+from el_core.graphs import Edge, schedule_from_parameters, segments
+from el_core.inbox import ConflictingSample, Inbox, RejectedSample, Topology, next_change_ns, streams_needed
+from el_core.journal import JournalError, SampleJournal
+from el_core.models import TwoLinkArm, arm_points
+from el_core.observer import ObserverGains
+from el_core.params import MAX_SUBSTEPS, RANGES
+from el_core.plant import SinusoidalDisturbance
+from el_msgs_shim import conventions as cv
+from el_msgs_shim.params import ThrottledWarning, declare, declare_ranged
+from el_msgs_shim.runtime import Finishable, process_usage, spin_node
 
 LIVE_GAINS = ("mu", "eta", "beta", "epsilon", "omega1", "omega2")
 
@@ -167,7 +166,7 @@ class AgentNode(Finishable, Node):
             self.journal = (SampleJournal(Path(self.samples_path).with_suffix(".journal"), self.agent_id)
                             if self.samples_path else None)
         except (OSError, JournalError) as exc:
-            raise SystemExit(f"error: agent_{self.agent_id}: cannot use its journal: {exc}")
+            raise SystemExit(f"error: agent_{self.agent_id}: cannot use its journal: {exc}") from exc
         resume = self.journal.resume_point() if self.journal else None
         if resume is not None:
             core.resume(resume)

@@ -13,11 +13,9 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.animation import FFMpegWriter, FuncAnimation, PillowWriter  # noqa: E402
 
-from el_core.models import arm_points  # noqa: E402
-
 from el_analysis.recording import event_spans, outage_spans, topology_segments  # noqa: E402
-from el_experiment.metrics import (CLAIM3_WINDOW_S, CLAIM4_SETTLE_FRACTION, outage_window,  # noqa: E402
-                                   stacked_errors, summary)
+from el_core.models import arm_points  # noqa: E402
+from el_experiment.metrics import CLAIM3_WINDOW_S, CLAIM4_SETTLE_FRACTION, outage_window, stacked_errors, summary  # noqa: E402
 
 DPI = 110
 

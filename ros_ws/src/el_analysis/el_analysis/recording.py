@@ -10,7 +10,7 @@ import json
 import re
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Optional
+from typing import Any, Callable, Optional
 
 import numpy as np
 import yaml
@@ -18,9 +18,9 @@ from mcap.records import Metadata
 from mcap.stream_reader import StreamReader
 from mcap_ros2.decoder import DecoderFactory
 
-from el_experiment.samples import Trajectories
-from el_experiment.scenario import ScenarioError, parse_scenario
 from el_bag.bag import read_readable
+from el_experiment.samples import Trajectories
+from el_experiment.scenario import Scenario, ScenarioError, parse_scenario
 
 STATE = re.compile(r"^/el/agent_(\d+)/(state|estimate)$")
 EVENTS_TOPIC = "/el/events"  # el_msgs_shim.conventions.EVENTS_TOPIC (that module needs rclpy)
@@ -76,9 +76,9 @@ def outage_spans(rec, family: str = "estimate") -> list:
 @dataclass
 class Recording:
     run_dir: Path
-    scenario: object
+    scenario: Scenario
     mode: str
-    traj: object
+    traj: Trajectories
     topology: list = field(default_factory=list)
     counts: dict = field(default_factory=dict)
     problems: list = field(default_factory=list)
@@ -96,7 +96,7 @@ class Recording:
 
     @property
     def wall_s(self) -> Optional[float]:
-        if self.first_sample_log_ns is None:
+        if self.first_sample_log_ns is None or self.last_sample_log_ns is None:
             return None
         return (self.last_sample_log_ns - self.first_sample_log_ns) / 1e9
 
@@ -294,7 +294,7 @@ def read_recording(run_dir: Path, expect_scenario: Optional[str] = None) -> Reco
     for channels, schemas, messages in parts:
         # One factory per file: it caches decoders by schema id, and each file numbers its own.
         factory = DecoderFactory()
-        decoders = {}
+        decoders: dict[int, Optional[Callable[[bytes], Any]]] = {}
         for m in messages:
             ch = channels.get(m.channel_id)
             if ch is None:
@@ -308,6 +308,8 @@ def read_recording(run_dir: Path, expect_scenario: Optional[str] = None) -> Reco
             dec = decoders.get(ch.schema_id)
             if dec is None:
                 dec = decoders[ch.schema_id] = factory.decoder_for(ch.message_encoding, schema)
+            if dec is None:
+                raise AnalysisError(f"{ch.topic}: no decoder for its encoding {ch.message_encoding!r}")
             msg = dec(m.data)
             if ch.topic == "/el/topology":
                 # Every update as recorded; topology_segments makes one record per interval of
@@ -335,6 +337,7 @@ def read_recording(run_dir: Path, expect_scenario: Optional[str] = None) -> Reco
             if ch.topic == "/el/leader/state":
                 traj.q0[k], traj.dq0[k] = msg.position, msg.velocity
                 continue
+            assert target is not None  # every other topic was handled above
             i = int(target.group(1))
             if i not in col:
                 rec.problems.append(f"{ch.topic}: agent {i} is not in the scenario")

@@ -10,14 +10,20 @@ import html
 import json
 import math
 from pathlib import Path
-from typing import Optional
+from typing import Any, Optional
 
 import numpy as np
 
-from el_analysis.recording import (AnalysisError, Recording, read_recording, recorded_scenario_name,
-                                   topology_segments)
-from el_experiment.metrics import (CLAIM3_WINDOW_S, dumps, metrics, observer_converged_since, observer_tolerances,
-                                   outage_window, summary)
+from el_analysis.recording import AnalysisError, Recording, read_recording, recorded_scenario_name, topology_segments
+from el_experiment.metrics import (
+    CLAIM3_WINDOW_S,
+    dumps,
+    metrics,
+    observer_converged_since,
+    observer_tolerances,
+    outage_window,
+    summary,
+)
 from el_experiment.scenario import load_scenario
 
 SETTLE_THRESHOLD_RAD = 0.05      # an agent has "reached" the leader when ||q_i - q0|| stays below this
@@ -232,10 +238,12 @@ def _markdown(rec: Recording, doc: dict, figs: list) -> str:
                   "Asked of the topology manager while the run went (its services, `scripts/el ctl RUN topology "
                   "...`); announced on /el/topology with origin `operator` from the first step not announced yet, "
                   "and shaded in the figures like the schedule's outages. `scripts/el run ... --replay-requests "
-                  "RUN_DIR` repeats them.", "", "| from t [s] | until t [s] | sigma | G_A | G_B |", "|---|---|---|---|---|"]
+                  "RUN_DIR` repeats them.", "", "| from t [s] | until t [s] | sigma | G_A | G_B |",
+                  "|---|---|---|---|---|"]
         lines += [f"| {_fmt(u['from_s'])} | {_fmt(min(u['until_s'], rec.scenario.duration_s))} | {u['sigma']} | "
                   f"{'outage' if u['sensing_outage'] else 'G_A,' + str(u['sigma'])} | "
-                  f"{'outage' if u['estimate_outage'] else 'G_B,' + str(u['sigma'])} |" for u in doc["operator_topology"]]
+                  f"{'outage' if u['estimate_outage'] else 'G_B,' + str(u['sigma'])} |"
+                  for u in doc["operator_topology"]]
     lines += ["", "## Messages per topic", "", "| topic | messages |", "|---|---|"]
     lines += [f"| `{t}` | {n} |" for t, n in doc["messages"].items()]
     lines += ["", "## Problems found in the recording", ""]
@@ -273,7 +281,8 @@ def write_report(rec: Recording, doc: dict, figs: list, out: Path) -> None:
 
 def _html(md: str, out: Path) -> str:
     """A small Markdown-to-HTML for the report's own constructs, with every image embedded."""
-    body, table = [], []
+    body: list[str] = []
+    table: list[str] = []
 
     def flush_table():
         if not table:
@@ -353,14 +362,14 @@ def compare(a_dir: Path, b_dir: Path) -> dict:
             for name in ("q", "dq", "r_hat", "v_hat")}
     ma = metrics(a.traj, a.scenario, a.mode)
     mb = metrics(b.traj, b.scenario, b.mode)
-    doc = {"a": str(a_dir), "b": str(b_dir), "max_abs_difference": diffs,
+    doc: dict[str, Any] = {"a": str(a_dir), "b": str(b_dir), "max_abs_difference": diffs,
            "claims": [{"id": x["id"], "a": x["measured"], "b": y["measured"], "a_pass": x["pass"], "b_pass": y["pass"]}
                       for x, y in zip(ma["claims"], mb["claims"])],
            "summary": {k: {"a": ma["summary"][k], "b": mb["summary"].get(k)} for k in ma["summary"]},
            "real_time_factor": {"a": a.real_time_factor, "b": b.real_time_factor}}
     out = Path(a_dir) / "report"
     out.mkdir(parents=True, exist_ok=True)
-    lines = [f"# {a_dir} ({a.mode}) against {b_dir} ({b.mode})", "", "## Largest difference per agent", "",
+    lines: list[str] = [f"# {a_dir} ({a.mode}) against {b_dir} ({b.mode})", "", "## Largest difference per agent", "",
              "| agent | q [rad] | dq [rad/s] | r_hat [rad] | v_hat [rad/s] |", "|---|---|---|---|---|"]
     lines += [f"| {n} | " + " | ".join(_fmt(v[k]) for k in ("q", "dq", "r_hat", "v_hat")) + " |"
               for n, v in diffs.items()]

@@ -267,7 +267,7 @@ class BagWriter:
             self._first_ns = self._last_ns = self._last_flush_ns = log_time_ns
         elif log_time_ns < self._first_ns:
             self._first_ns = log_time_ns
-        elif log_time_ns > self._last_ns:
+        elif self._last_ns is None or log_time_ns > self._last_ns:
             self._last_ns = log_time_ns
         return publish
 
@@ -317,9 +317,10 @@ class BagWriter:
             "compression_format": "",
             "compression_mode": "",
             "relative_file_paths": [f[0] for f in files],
-            "files": [{"path": f[0], "starting_time": {"nanoseconds_since_epoch": f[1] or 0},
-                       "duration": {"nanoseconds": (f[2] - f[1]) if f[1] is not None else 0}, "message_count": f[3]}
-                      for f in files],
+            "files": [{"path": name, "starting_time": {"nanoseconds_since_epoch": first or 0},
+                       "duration": {"nanoseconds": (last - first) if first is not None and last is not None else 0},
+                       "message_count": count}
+                      for name, first, last, count in files],
             "custom_data": custom,
             "ros_distro": ROS_DISTRO,
         }

@@ -16,20 +16,20 @@ from typing import Optional
 
 import yaml
 
-from el_core.follower import gather_held_inputs, leader_sample
-from el_core.plant import semi_implicit_euler_step
 from el_analysis.report import analyse
+from el_bag.bag import BagWriter, qos_dict
 from el_bringup.hosts import unavailable_reason
 from el_bringup.launcher import LaunchError, RunOptions, launch
 from el_bringup.nodes import node_names, node_specs
 from el_bringup.processes import FASTDDS_NS, DomainLease, profile_without_shared_memory, ros_env
 from el_bringup.project import locate
+from el_core.follower import gather_held_inputs, leader_sample
+from el_core.graphs import segments
+from el_core.plant import semi_implicit_euler_step
 from el_experiment.deployment import spread
 from el_experiment.reference import make_follower, run_reference
 from el_experiment.scenario import Scenario, load_scenario, parse_scenario
 from el_msgs_shim import conventions as cv
-from el_bag.bag import BagWriter, qos_dict
-from el_core.graphs import segments
 
 BENCHMARKS = ("reference", "recording", "lockstep", "limit", "markers", "deploy", "profile", "realtime", "scale",
               "startup", "transport", "publish", "all")
@@ -177,10 +177,11 @@ def bench_limit(duration=None, sizes=(5, 10, 20)) -> None:
                 recorder_cpu_us_per_step=1e6 * docs.get("recorder", {}).get("usage", {}).get("cpu_s", 0.0) / steps)
         sk, pr = row.get("skeleton"), row.get("project")
         if sk and pr:
-            print(f"limit      {n:>3} agents: skeleton {sk['steps_per_s']:7.1f} steps/s, project {pr['steps_per_s']:7.1f}"
-                  f" steps/s: efficiency {pr['steps_per_s'] / sk['steps_per_s']:.2f} (target >= 0.8); "
-                  f"{pr['msgs_per_step']:.1f} published and {deliveries_per_step(sc):.1f} delivered per step; CPU per agent process "
-                  f"{sk['cpu_us_per_step']:.0f} us/step skeleton, {pr['cpu_us_per_step']:.0f} us/step project; recorder "
+            print(f"limit      {n:>3} agents: skeleton {sk['steps_per_s']:7.1f} steps/s, project "
+                  f"{pr['steps_per_s']:7.1f} steps/s: efficiency {pr['steps_per_s'] / sk['steps_per_s']:.2f} "
+                  f"(target >= 0.8); {pr['msgs_per_step']:.1f} published and {deliveries_per_step(sc):.1f} "
+                  f"delivered per step; CPU per agent process {sk['cpu_us_per_step']:.0f} us/step skeleton, "
+                  f"{pr['cpu_us_per_step']:.0f} us/step project; recorder "
                   f"{pr['recorder_cpu_us_per_step']:.0f} us/step; peak memory per agent {pr['rss_mb']:.0f} MB; "
                   f"start-up {sk['startup_s']:.1f} s / {pr['startup_s']:.1f} s")
     shutil.rmtree(folder, ignore_errors=True)
@@ -370,7 +371,8 @@ def bench_scale(duration=None, sizes=SCALE_SIZES) -> int:
         first = first or row
         print(f"scale      {n:>3} agents, {cut:g} s: start-up {row['startup']:.1f} s, real-time factor "
               f"{sc.duration_s / res.wall_s:.3f} ({steady:.3f} steady), {edges:.0f} deliveries per step, "
-              f"{row['per_delivery_us']:.0f} us wall per delivery ({row['per_delivery_us'] / first['per_delivery_us']:.2f} "
+              f"{row['per_delivery_us']:.0f} us wall per delivery "
+              f"({row['per_delivery_us'] / first['per_delivery_us']:.2f} "
               f"x the {sizes[0]}-agent run's), nodes' peak memory {memory_mb / 1024:.2f} GiB in all, bag "
               f"{bag_mb:.1f} MiB, analysis {analysis:.1f} s")
         shutil.rmtree(out, ignore_errors=True)

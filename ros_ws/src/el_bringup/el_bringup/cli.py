@@ -20,22 +20,22 @@ from typing import Optional, Sequence
 from el_analysis.figures import floor_figure
 from el_analysis.recording import AnalysisError
 from el_analysis.report import analyse, compare
+from el_bag.bag import BagError, recover
 from el_bringup import bench, demo
 from el_bringup.console import print_claims, print_run
-from el_bringup.launcher import MODES, LaunchError, RunOptions, recorded_requests, run
-from el_bringup.runinfo import CtlError, ctl_command, run_info
 from el_bringup.hosts import unavailable_reason
+from el_bringup.launcher import MODES, LaunchError, RunOptions, recorded_requests, run
 from el_bringup.netsweep import netsweep
 from el_bringup.nodes import node_names
 from el_bringup.processes import MAX_DOMAIN_ID
 from el_bringup.project import Project, ProjectNotFound, locate
+from el_bringup.runinfo import CtlError, ctl_command, run_info
 from el_experiment import gains as gt
 from el_experiment.deployment import MAX_HOSTS, Deployment, DeploymentError, load_deployment, spread
 from el_experiment.floor_study import floor_study
 from el_experiment.gain_design import GainDesignError, graph_quantities
 from el_experiment.reference import reference_run
 from el_experiment.scenario import Scenario, ScenarioError, load_scenario
-from el_bag.bag import BagError, recover
 
 
 def _load(project: Project, arg: str, duration: Optional[float] = None) -> Scenario:
@@ -135,11 +135,13 @@ def cmd_gains(project: Project, args) -> int:
     if designed is not None:
         g = designed.gains
         print(f"\ndesigned by Remark rem:gain_design: mu = {g.mu:g}, eta = {g.eta:g}, beta = {g.beta:g}, "
-              f"omega2 = {g.omega2:g}, physics step {doc['designed']['physics_step_s']:g} s -> {doc['designed']['path']}")
+              f"omega2 = {g.omega2:g}, physics step {doc['designed']['physics_step_s']:g} s "
+              f"-> {doc['designed']['path']}")
         for c in designed.conditions:
             if not c.holds:
                 print(f"  still not met with designed gains: {c.text} [{c.label}] {c.note}")
-        print(f"  run it: scripts/el run {doc['designed']['path']}   or   scripts/el reference {doc['designed']['path']}")
+        path = doc['designed']['path']
+        print(f"  run it: scripts/el run {path}   or   scripts/el reference {path}")
     return 0
 
 

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import sys
+
 from el_bringup.launcher import RunResult
 
 

@@ -16,7 +16,6 @@ from el_experiment.reference import reference_run
 from el_experiment.scenario import load_scenario
 
 
-
 def _note(text: str) -> None:
     print(f"  ({text})", file=sys.stderr)
 

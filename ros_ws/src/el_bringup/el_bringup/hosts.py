@@ -35,9 +35,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Optional
 
-from el_experiment.deployment import Deployment, Host
 from el_bringup.forkserver import die_with_parent
 from el_bringup.processes import DOMAIN_LOCK_DIR, LaunchError
+from el_experiment.deployment import Deployment, Host
 
 PREFIX = "el-d"
 NAMESPACE = re.compile(r"^el-d(\d+)-(-bridge|[a-z][a-z0-9_]*)$")
@@ -208,7 +208,9 @@ class HostNetwork:
         loss = round(st.host.link.loss_percent * 100)  # in 1/10000
 
         def lose(iface: str, direction: str) -> str:
-            return f'{iface} "eth0" numgen random mod 10000 < {loss} counter name "lost_{direction}" drop' if loss else ""
+            if not loss:
+                return ""
+            return f'{iface} "eth0" numgen random mod 10000 < {loss} counter name "lost_{direction}" drop'
         rules = f"""
 table inet el {{
   counter rtps_sent {{}}
@@ -279,7 +281,8 @@ table inet el {{
         # The wheels' binaries find Fast DDS and its tinyxml2 beside the Python packages.
         libs = [str(Path(sys.prefix) / "lib"), *(str(p) for p in (Path(sysconfig.get_paths()["purelib"])).glob(
             "ros_fastrtps*.libs"))]
-        env["LD_LIBRARY_PATH"] = os.pathsep.join(libs + ([env["LD_LIBRARY_PATH"]] if env.get("LD_LIBRARY_PATH") else []))
+        inherited = [env["LD_LIBRARY_PATH"]] if env.get("LD_LIBRARY_PATH") else []
+        env["LD_LIBRARY_PATH"] = os.pathsep.join(libs + inherited)
         with open(log, "w") as fh:
             self._server = subprocess.Popen(
                 ["ip", "netns", "exec", self.hosts[host].ns, str(exe), "-i", "0", "-l", self.address(host),
@@ -332,7 +335,8 @@ table inet el {{
                 'add rule inet el cut_out_chain oifname "eth0" counter name "cut_out" drop\n'
                 'add rule inet el cut_in_chain iifname "eth0" counter name "cut_in" drop\n'))
         else:
-            self._ns(st.ns, "nft", "-f", "-", stdin="flush chain inet el cut_out_chain\nflush chain inet el cut_in_chain\n")
+            self._ns(st.ns, "nft", "-f", "-",
+                     stdin="flush chain inet el cut_out_chain\nflush chain inet el cut_in_chain\n")
         st.partitioned = cut
 
     def counters(self) -> dict:

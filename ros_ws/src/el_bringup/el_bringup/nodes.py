@@ -4,9 +4,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+from el_core.graphs import format_graph
 from el_experiment.scenario import Scenario
 from el_msgs_shim.conventions import ARM_MARKERS_PER_S, CLOCK_EVERY_STEPS, LOCKSTEP_WINDOW
-from el_core.graphs import format_graph
 
 RECORDER = "recorder"
 EVENTS = "events"

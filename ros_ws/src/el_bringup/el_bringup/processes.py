@@ -24,6 +24,7 @@ from el_bringup.forkserver import become_child_subreaper, die_with_parent
 from el_bringup.nodes import NodeSpec
 from el_msgs_shim.conventions import TEARDOWN_SIGNAL
 
+ERROR_PREFIX = "error: "  # how every node and command states the error it ends with
 DOMAIN_LOCK_DIR = Path("/tmp/el-ros-domains")
 MAX_DOMAIN_ID = 101
 # Domain 0 is every ROS 2 install's default: a run never picks it by itself.
@@ -333,12 +334,12 @@ class NodeProcesses:
             return "(no log)"
 
     def error_line(self, name: str) -> Optional[str]:
-        """The first line of the node's log that states an error ("error: ..."), if any."""
+        """What the first line of the node's log that states an error ("error: WHAT") says, if any."""
         try:
             text = self.logs[name].read_text(errors="replace")
         except OSError:
             return None
-        return next((ln for ln in text.splitlines() if ln.startswith("error: ")), None)
+        return next((ln[len(ERROR_PREFIX):] for ln in text.splitlines() if ln.startswith(ERROR_PREFIX)), None)
 
     def failed(self, but: Iterable[str] = ()) -> Optional[str]:
         """The first node that exited with a non-zero code, if any (not counting ``but``)."""

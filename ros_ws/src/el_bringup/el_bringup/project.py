@@ -50,8 +50,8 @@ def installed_share() -> Optional[Path]:
 class Project:
     """The directories a command reads and writes.
 
-    ``scenarios``: the scenario files; ``deployments``: the deployment files; ``config``: the Fast DDS profile; ``runs``: where run
-    directories are made by default (the source tree's ``runs/``, else ``./runs``).
+    ``scenarios``: the scenario files; ``deployments``: the deployment files; ``config``: the Fast
+    DDS profile; ``runs``: where run directories are made by default (the source tree's ``runs/``, else ``./runs``).
     """
 
     scenarios: Path
@@ -91,7 +91,8 @@ def locate(start: Optional[Path] = None) -> Project:
     that, the installed workspace; raises :class:`ProjectNotFound` naming both places looked at."""
     root = find_source_tree(start)
     if root is not None:
-        return Project(root / "scenarios", root / "deployments", root / "ros_ws" / "src" / PACKAGE / "config", root / "runs", root)
+        config = root / "ros_ws" / "src" / PACKAGE / "config"
+        return Project(root / "scenarios", root / "deployments", config, root / "runs", root)
     share = installed_share()
     if share is not None:
         return Project(share / "scenarios", share / "deployments", share / "config", Path.cwd() / "runs", None)

@@ -45,7 +45,7 @@ class Request:
         return f"{t} switch {self.graph}"
 
     def describe(self) -> str:
-        if self.kind == "outage":
+        if self.kind == "outage" and self.family is not None:
             return f"{FAMILIES[self.family]} outage {'starts' if self.on else 'ends'}"
         if self.kind == "hold":
             return "graph held" if self.on else "schedule followed again"
@@ -102,6 +102,7 @@ class OperatedSchedule:
         if r.kind == "switch":
             return replace(st, hold=r.graph)
         forced = list(st.forced)
+        assert r.family is not None  # every outage request names its family (parse_request, request)
         i = _family_index(r.family)
         if r.on:
             forced[i] = (True, -1)
@@ -147,10 +148,10 @@ class OperatedSchedule:
                 end = next((o.end_ns for o in self.schedule.outages if o.family == r.family and o.covers(r.at_ns)), -1)
                 if 0 <= end <= end_ns:
                     times.add(end)
-        times = sorted(times)
+        ordered = sorted(times)
         return [Segment(a, b, self.sigma(a), self.sensing_edges(a), self.estimate_edges(a),
                         self.in_outage("sensing", a), self.in_outage("estimate", a))
-                for a, b in zip(times, times[1:] + [-1])]
+                for a, b in zip(ordered, ordered[1:] + [-1])]
 
     def check(self, r: Request, end_ns: int) -> None:
         """Refuse a request that cannot be carried out at its time (raises :class:`RequestRefused`)."""
@@ -158,6 +159,7 @@ class OperatedSchedule:
             raise RequestRefused(f"the run ends at t = {end_ns / NS_PER_S:g} s: no step is left for it")
         st = self._state(r.at_ns)
         if r.kind == "outage":
+            assert r.family is not None  # every outage request names its family (parse_request, request)
             name = FAMILIES[r.family]
             now = self._outage(st, r.family, r.at_ns)
             if r.on and now:
@@ -173,7 +175,7 @@ class OperatedSchedule:
             m = len(self.schedule.sensing)
             if not 1 <= (r.graph or 0) <= m:
                 raise RequestRefused(f"graph {r.graph} does not exist: the scenario has graphs 1..{m}")
-            if not self.schedule.sensing[r.graph - 1].has_leader_spanning_tree():
+            if r.graph is None or not self.schedule.sensing[r.graph - 1].has_leader_spanning_tree():
                 raise RequestRefused(f"G_A,{r.graph} has no directed spanning tree rooted at the leader")
         else:
             raise RequestRefused(f"unknown request {r.kind!r}")

@@ -76,8 +76,10 @@ def control_torque(q: Sequence[float], dq: Sequence[float], r_hat: Sequence[floa
         s1 = (q[1] - r_hat[1]) + mu * (dq[1] - v_hat[1])
         w = consensus.weight_sum
         target = consensus.weighted_target
-        return (-eta * (w * (q[0] + mu * dq[0]) - target[0]) - beta * (1.0 if s0 > 0.0 else (-1.0 if s0 < 0.0 else 0.0)),
-                -eta * (w * (q[1] + mu * dq[1]) - target[1]) - beta * (1.0 if s1 > 0.0 else (-1.0 if s1 < 0.0 else 0.0)))
+        return (-eta * (w * (q[0] + mu * dq[0]) - target[0])
+                - beta * (1.0 if s0 > 0.0 else (-1.0 if s0 < 0.0 else 0.0)),
+                -eta * (w * (q[1] + mu * dq[1]) - target[1])
+                - beta * (1.0 if s1 > 0.0 else (-1.0 if s1 < 0.0 else 0.0)))
     sliding = [(q[k] - r_hat[k]) + mu * (dq[k] - v_hat[k]) for k in range(p)]
     if gains.epsilon is None:
         robust = [1.0 if s > 0.0 else (-1.0 if s < 0.0 else 0.0) for s in sliding]

@@ -58,14 +58,14 @@ class StepDriver(ABC):
         self.mu = controller.mu
         return self.core.k
 
-    def set_epoch(self, epoch_ns: int) -> None:
+    def set_epoch(self, epoch_ns: int) -> None:  # noqa: B027  (a hook; lockstep needs no epoch)
         """Realtime only: the wall-clock time [ns] of t = 0."""
 
     @abstractmethod
     def topologies(self) -> list[Topology]:
         """The topologies held, sorted by from_ns: what the node's subscriptions follow."""
 
-    def join(self, sender: int, kind: str) -> None:
+    def join(self, sender: int, kind: str) -> None:  # noqa: B027  (a hook; realtime needs nothing)
         """A new subscription to ``sender``'s ``kind`` stream ("state" or "estimate")."""
 
     def waiting_for(self) -> Optional[str]:
@@ -149,8 +149,12 @@ class _Latest:
     __slots__ = ("state_k", "q", "dq", "estimate_k", "r_hat", "v_hat")
 
     def __init__(self) -> None:
-        self.state_k = self.estimate_k = None
-        self.q = self.dq = self.r_hat = self.v_hat = None
+        self.state_k: Optional[int] = None
+        self.estimate_k: Optional[int] = None
+        self.q: tuple[float, ...] = ZERO
+        self.dq: tuple[float, ...] = ZERO
+        self.r_hat: tuple[float, ...] = ZERO
+        self.v_hat: tuple[float, ...] = ZERO
 
 
 class RealtimeDriver(StepDriver):

@@ -188,7 +188,7 @@ def two_link_sign_substeps(model: TwoLinkArm, disturbance: SinusoidalDisturbance
     w = consensus.weight_sum
     T1, T2 = consensus.weighted_target
     (za1, za2), (zw1, zw2), (zp1, zp2) = disturbance.amplitude, disturbance.frequency, disturbance.phase
-    a, b, d, g1, g2 = model._a, model._b, model._d, model._g1, model._g2
+    a, b, d, g1, g2 = model.constant_groups
     two_b, m22 = 2.0 * b, d
     sin, cos = math.sin, math.cos
     impulse0 = impulse1 = 0.0

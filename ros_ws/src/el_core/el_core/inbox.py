@@ -49,7 +49,7 @@ def streams_needed(topologies: list, agent_id: int, t_ns: int) -> set[tuple[str,
     ``t_ns`` on: its in-edges in every held topology that reaches past ``t_ns``, the leader's
     (always read) left out. The coming topology's are among them as soon as it is announced, so
     a subscription is made before its edge is in force and ends after its last step."""
-    out = set()
+    out: set[tuple[str, int]] = set()
     for n, topo in enumerate(topologies):
         if 0 <= topo.until_ns <= t_ns and n < len(topologies) - 1:
             continue   # over; the last one held is kept (its extension may still be on its way)
@@ -199,7 +199,8 @@ class Inbox:
         if topo is None:
             return out + [("topology", 0)]
         out += [("state", e.source) for e in topo.sensing
-                if e.target == self.agent_id and e.source != 0 and (parts.get(e.source) is None or parts[e.source].q is None)]
+                if e.target == self.agent_id and e.source != 0
+                and (parts.get(e.source) is None or parts[e.source].q is None)]
         out += [("estimate", e.source) for e in topo.estimate
                 if e.target == self.agent_id and e.source != 0 and (parts.get(e.source) is None
                                                                     or parts[e.source].r_hat is None)]

@@ -46,7 +46,7 @@ class SampleJournal:
             data = self.path.read_bytes()
         except FileNotFoundError:
             return []
-        out = []
+        out: list[AgentSample] = []
         for n in range(len(data) // _RECORD.size):
             k, *x = _RECORD.unpack_from(data, n * _RECORD.size)
             # Lockstep journals hold k = 0, 1, 2, ...; a realtime agent that rejoined skips steps.

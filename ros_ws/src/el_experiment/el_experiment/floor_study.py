@@ -22,11 +22,11 @@ from typing import Callable, Optional, Sequence
 import numpy as np
 
 from el_core.follower import gather_held_inputs, leader_sample
+from el_core.graphs import Digraph, Edge, TopologySchedule
 from el_experiment.metrics import CLAIM3_WINDOW_S, stacked_errors
 from el_experiment.reference import make_follower, run_reference
 from el_experiment.samples import Trajectories
 from el_experiment.scenario import Scenario
-from el_core.graphs import Digraph, Edge, TopologySchedule
 
 PHYSICS_STEPS_S = (1e-4, 5e-5, 2.5e-5)
 VARIANTS = ("as is", "G_B straight from the leader", "observer bypassed (exact leader state)")

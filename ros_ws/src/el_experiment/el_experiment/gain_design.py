@@ -220,6 +220,7 @@ def optimised_gamma(l22: np.ndarray, tolerance: float = 1e-4) -> np.ndarray:
                 step /= 2.0
         if score > best:
             best_u, best = u, score
+    assert best_u is not None  # Qu's start is feasible, so some score beat -inf
     gamma = np.exp(best_u - best_u.max())
     return gamma
 
@@ -509,7 +510,7 @@ def analyse(b: NetworkBounds, graphs: Sequence[GraphQuantities], gains: Gains, o
     kappa = d_max / c_min
     lam = min(pg["Lambda"] for pg in per_graph)
     dwell = math.log(kappa) / lam if lam > 0 else math.inf
-    notes = []
+    notes: list[str] = []
     if switching_period_s is not None and len(graphs) > 1:
         conds.append(Condition("dwell", "thm:switch_stable",
                                "switching period > log(kappa) / Lambda (minimal dwell time) [s]",

@@ -15,10 +15,18 @@ from typing import Optional
 import numpy as np
 import yaml
 
-from el_experiment.scenario import Scenario, ScenarioError
-from el_experiment.gain_design import (Analysis, DesignOptions, Gains, GraphQuantities, NetworkBounds, analyse,
-                                     design, graph_quantities)
 from el_core.graphs import NS_PER_S
+from el_experiment.gain_design import (
+    Analysis,
+    DesignOptions,
+    Gains,
+    GraphQuantities,
+    NetworkBounds,
+    analyse,
+    design,
+    graph_quantities,
+)
+from el_experiment.scenario import Scenario, ScenarioError
 
 
 def scenario_bounds(sc: Scenario) -> tuple[NetworkBounds, dict]:
@@ -139,8 +147,8 @@ def format_table(sc: Scenario, an: Analysis, source: dict) -> str:
     head = f"{'condition':<74} {'graph':>5} {'needs >':>12} {'scenario':>12}  holds"
     lines += [head, "-" * len(head)]
     for c in an.conditions:
-        g = f"{c.graph}" if c.graph is not None else "all"
-        lines.append(f"{c.text[:74]:<74} {g:>5} {c.required:>12.5g} {c.value:>12.5g}  "
+        graph = f"{c.graph}" if c.graph is not None else "all"
+        lines.append(f"{c.text[:74]:<74} {graph:>5} {c.required:>12.5g} {c.value:>12.5g}  "
                      f"{'yes' if c.holds else 'NO'}  [{c.label}]" + (f"  {c.note}" if c.note else ""))
     failing = [c for c in an.conditions if not c.holds]
     lines.append("")

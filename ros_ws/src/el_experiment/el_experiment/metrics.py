@@ -8,7 +8,7 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
-from typing import Optional
+from typing import Any, Optional
 
 import networkx as nx
 import numpy as np
@@ -135,7 +135,7 @@ def summary(traj, scenario) -> dict:
     done = t < scenario.duration_s - 1e-9
     t, errs = t[done], {k: v[done] for k, v in errs.items()}
     end = scenario.duration_s
-    out = {"err_q_initial": float(errs["err_q"][0])}
+    out: dict[str, Any] = {"err_q_initial": float(errs["err_q"][0])}
     outage = outage_window(scenario) or (CLAIM1_TIME_S, min(end, 2 * CLAIM1_TIME_S))
     out["err_q_before_outage"] = _max((_window(t, errs["err_q"], outage[0] - 1, outage[0])))
     out["err_q_outage_max"] = _max((_window(t, errs["err_q"], *outage)))
@@ -148,7 +148,7 @@ def summary(traj, scenario) -> dict:
     # The stacked tolerance of the stacked error: sqrt(sum_i tol_i^2).
     out["observer_tol_r"], out["observer_tol_v"] = float(np.linalg.norm(tol_r)), float(np.linalg.norm(tol_v))
     valid = traj.t < scenario.duration_s - 1e-9
-    reconv = []
+    reconv: list[float] = []
     for c in range(len(scenario.agents)):
         e_r = np.linalg.norm(traj.r_hat[valid, c] - traj.q0[valid], axis=1)
         e_v = np.linalg.norm(traj.v_hat[valid, c] - traj.dq0[valid], axis=1)

@@ -9,13 +9,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Optional, Sequence
 
+from el_core.announcer import OperatedSchedule, Request
 from el_core.controller import ControllerGains
 from el_core.follower import FollowerCore, gather_held_inputs, leader_sample
 from el_core.observer import ObserverGains
 from el_experiment.metrics import from_strict, metrics, summary, write_metrics
 from el_experiment.samples import Trajectories
 from el_experiment.scenario import Scenario, load_scenario
-from el_core.announcer import OperatedSchedule, Request
 
 
 def make_follower(scenario: Scenario, agent_id: int) -> FollowerCore:

@@ -12,15 +12,13 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Optional
 
-from el_core.params import MAX_AGENTS, MAX_SAMPLES, MAX_SCENARIO_BYTES, MAX_SUBSTEPS, RANGES
-
 from el_core.controller import ControllerGains
+from el_core.graphs import NS_PER_S, Digraph, Edge, Outage, TopologyError, TopologySchedule
 from el_core.models import GRAVITY, ModelError, TwoLinkArm
 from el_core.observer import ObserverGains
+from el_core.params import MAX_AGENTS, MAX_SAMPLES, MAX_SCENARIO_BYTES, MAX_SUBSTEPS, RANGES
 from el_core.plant import SinusoidalDisturbance
 from el_core.trajectories import Sinusoid, SumOfSinusoids, constant_pose, paper_trajectory
-from el_core.graphs import (NS_PER_S, Digraph, Edge, Outage, TopologyError, TopologySchedule)
-
 from el_experiment.yamlfile import parse_yaml, read_text
 
 
@@ -38,10 +36,10 @@ class AgentSpec:
 
     agent_id: int
     arm: TwoLinkArm
-    q0: tuple[float, float]
-    dq0: tuple[float, float]
-    r_hat0: tuple[float, float]
-    v_hat0: tuple[float, float]
+    q0: tuple[float, ...]
+    dq0: tuple[float, ...]
+    r_hat0: tuple[float, ...]
+    v_hat0: tuple[float, ...]
     disturbance: SinusoidalDisturbance
 
 
@@ -120,7 +118,8 @@ class _Checker:
     def fail(self, field: str, reason: str) -> ScenarioError:
         return ScenarioError(self.source, field, reason)
 
-    def mapping(self, value: Any, field: str, allowed: set[str], required: set[str] = frozenset()) -> dict:
+    def mapping(self, value: Any, field: str, allowed: set[str],
+                required: frozenset[str] | set[str] = frozenset()) -> dict:
         if not isinstance(value, dict):
             raise self.fail(field, f"must be a mapping, got {type(value).__name__}")
         unknown = sorted(set(map(str, value)) - allowed)

@@ -17,7 +17,11 @@ MAX_YAML_DEPTH = 32
 Fail = Callable[[str], ValueError]
 
 
-class _Yaml12Loader(yaml.CSafeLoader if yaml.__with_libyaml__ else yaml.SafeLoader):
+_SafeLoader = yaml.CSafeLoader if yaml.__with_libyaml__ else yaml.SafeLoader
+
+
+# The base is chosen at import: libyaml's C loader where PyYAML was built with it.
+class _Yaml12Loader(_SafeLoader):  # type: ignore[valid-type, misc]
     """PyYAML's safe loader with YAML 1.2 numbers: 1e-4 and 1.0e9 are floats (YAML 1.1 wants a
     dot and a signed exponent, so users' ordinary numbers came back as strings)."""
 

@@ -28,8 +28,6 @@ from el_msgs_shim.params import ThrottledWarning, declare, declare_ranged
 from el_msgs_shim.runtime import Finishable, process_usage, spin_node
 
 
-
-
 def trajectory_from_parameters(offset, amplitudes, frequencies, phases, joints) -> SumOfSinusoids:
     """Rebuild the trajectory from flat parameter arrays: ``joints[s]`` says which joint sinusoid s moves."""
     comps = [[] for _ in offset]
@@ -91,7 +89,8 @@ class LeaderNode(Finishable, Node):
         self.steps = round(self.duration_s * 1e9) // self.period_ns
         self.pub = self.create_publisher(JointState, cv.LEADER_TOPIC, cv.SAMPLE_QOS)
         self.clock_pub = self.create_publisher(Clock, cv.CLOCK_TOPIC, cv.CLOCK_QOS) if self.mode == "lockstep" else None
-        self.start_pub = self.create_publisher(Header, cv.START_TOPIC, cv.START_QOS) if self.mode == "realtime" else None
+        realtime = self.mode == "realtime"
+        self.start_pub = self.create_publisher(Header, cv.START_TOPIC, cv.START_QOS) if realtime else None
         self.published = {cv.LEADER_TOPIC: 0, cv.CLOCK_TOPIC: 0} if self.mode == "lockstep" else \
             {cv.LEADER_TOPIC: 0, cv.START_TOPIC: 0}
         self.warn = ThrottledWarning(self.get_logger(), time.monotonic_ns)

@@ -24,10 +24,10 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Header
 
+from el_bag.bag import BagError, BagWriter, RecentMessages, qos_dict
 from el_msgs_shim import conventions as cv
 from el_msgs_shim.params import declare
 from el_msgs_shim.runtime import Finishable, process_usage, spin_node
-from el_bag.bag import BagError, BagWriter, RecentMessages, qos_dict
 
 RECORDER_PROGRESS_TOPIC = cv.RECORDER_PROGRESS_TOPIC
 # Lockstep: the open chunk is written at least every this many steps of progress. Writers keep
@@ -71,7 +71,7 @@ class RecorderNode(Finishable, Node):
             self.bag = BagWriter(Path(self.bag_dir), round(flush_s * 1e9), self.compression, continue_split=True,
                                  recent=self.recent)
         except (BagError, OSError) as exc:
-            raise SystemExit(f"error: recorder: {exc}")
+            raise SystemExit(f"error: recorder: {exc}") from exc
         self.resumed = bool(self.bag.parts)
         for part in self.bag.parts:
             print(f"recorder: continuing the bag after {part.name}" +
@@ -81,7 +81,7 @@ class RecorderNode(Finishable, Node):
             try:
                 text = Path(scenario).read_text()
             except OSError as exc:
-                raise SystemExit(f"recorder: cannot read the scenario {scenario}: {exc}")
+                raise SystemExit(f"error: recorder: cannot read the scenario {scenario}: {exc}") from exc
             self.bag.add_metadata("el_scenario", {"path": scenario, "yaml": text, "duration_s": repr(duration_s),
                                                   "mode": self.mode, "period_ns": str(self.period_ns)})
         self.subscriptions_by_topic: dict = {}

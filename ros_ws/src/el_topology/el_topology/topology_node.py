@@ -28,18 +28,19 @@ from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Header
 from std_srvs.srv import SetBool, Trigger
 
+from el_core.announcer import Announcer, Request, RequestRefused, parse_request
+from el_core.graphs import NS_PER_S, Segment, TopologyError, schedule_from_parameters
 from el_msgs_shim import conventions as cv
 from el_msgs_shim.params import declare, declare_ranged
 from el_msgs_shim.runtime import Finishable, process_usage, spin_node
-from el_core.announcer import Announcer, Request, RequestRefused, parse_request
-from el_core.graphs import NS_PER_S, Segment, TopologyError, schedule_from_parameters
 
 HORIZON_WINDOWS = 4   # lockstep: edges announced this many lockstep windows ahead of /clock
 
 
 def segment_update(seg: Segment, origin: str, key: Optional[str]) -> cv.TopologyUpdate:
     """The update message of a segment, authenticated with ``key`` when there is one."""
-    u = cv.TopologyUpdate(seg.from_ns, seg.until_ns, seg.sigma, tuple((e.source, e.target, e.weight) for e in seg.sensing),
+    u = cv.TopologyUpdate(seg.from_ns, seg.until_ns, seg.sigma,
+                          tuple((e.source, e.target, e.weight) for e in seg.sensing),
                           tuple((e.source, e.target, e.weight) for e in seg.estimate), seg.sensing_outage,
                           seg.estimate_outage, origin)
     return cv.TopologyUpdate(**{**u.__dict__, "auth": cv.topology_auth(u, key)}) if key else u
@@ -104,7 +105,7 @@ class TopologyNode(Finishable, Node):
             schedule = schedule_from_parameters(n, sensing, estimate, period, order, start, outages)
             requests = [parse_request(t) for t in replay if t.strip()]
         except (TopologyError, RequestRefused) as exc:
-            raise SystemExit(f"error: topology_manager: {exc}")
+            raise SystemExit(f"error: topology_manager: {exc}") from exc
         self.journal = _RequestJournal(Path(journal)) if journal else None
         promised = 0
         if self.journal is not None and self.journal.resumed:
@@ -135,7 +136,8 @@ class TopologyNode(Finishable, Node):
                                 lambda req, res, f=family: self.on_request(res, "outage", family=f, on=req.data))
         self.create_service(SetBool, "~/hold", lambda req, res: self.on_request(res, "hold", on=req.data))
         for j in range(1, len(schedule.sensing) + 1):
-            self.create_service(Trigger, f"~/switch_to_{j}", lambda req, res, j=j: self.on_request(res, "switch", graph=j))
+            self.create_service(Trigger, f"~/switch_to_{j}",
+                                lambda req, res, j=j: self.on_request(res, "switch", graph=j))
         self.matched = False
         self.start_timer = self.create_timer(0.01, self.try_start)
 

@@ -7,12 +7,16 @@ apart from :mod:`el_core.controller`.
 """
 from __future__ import annotations
 
-from typing import Protocol
+from typing import Protocol, Sequence, Union
 
 import numpy as np
 
 GRAVITY = 9.81
 """Gravitational acceleration [m/s^2] of the reference experiment (docs/experiment.md)."""
+
+
+Vector = Union[Sequence[float], np.ndarray]
+"""A joint-space vector: shape (p,), a sequence of floats or an array."""
 
 
 class ModelError(ValueError):
@@ -22,15 +26,17 @@ class ModelError(ValueError):
 class EulerLagrangeModel(Protocol):
     """What a plant must provide; arrays have shape (p,) or (p, p)."""
 
-    dof: int
+    @property
+    def dof(self) -> int:
+        """Number of joints p."""
 
-    def mass_matrix(self, q: np.ndarray) -> np.ndarray:
+    def mass_matrix(self, q: Vector) -> np.ndarray:
         """Inertia matrix M(q) [kg m^2], shape (p, p), symmetric positive definite (P1)."""
 
-    def coriolis(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
+    def coriolis(self, q: Vector, dq: Vector) -> np.ndarray:
         """Coriolis and centrifugal matrix C(q, dq) [kg m^2/s], shape (p, p), with dM/dt - 2C skew (P3)."""
 
-    def gravity(self, q: np.ndarray) -> np.ndarray:
+    def gravity(self, q: Vector) -> np.ndarray:
         """Potential forces g(q) [N m], shape (p,)."""
 
     def acceleration(self, q1: float, q2: float, dq1: float, dq2: float,

@@ -2,12 +2,11 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from typing import Sequence
+from dataclasses import dataclass, field
 
 import numpy as np
 
-from el_core.models.base import GRAVITY, ModelError
+from el_core.models.base import GRAVITY, ModelError, Vector
 
 
 @dataclass(frozen=True)
@@ -28,7 +27,17 @@ class TwoLinkArm:
     I1: float
     I2: float
     g: float = GRAVITY
-    dof: int = 2
+    # Constant groups of M, C and g, computed once in __post_init__: the step loop is the hot path.
+    _a: float = field(init=False, repr=False, compare=False, default=0.0)
+    _b: float = field(init=False, repr=False, compare=False, default=0.0)
+    _d: float = field(init=False, repr=False, compare=False, default=0.0)
+    _g1: float = field(init=False, repr=False, compare=False, default=0.0)
+    _g2: float = field(init=False, repr=False, compare=False, default=0.0)
+
+    @property
+    def dof(self) -> int:
+        """Number of joints p."""
+        return 2
 
     def __post_init__(self) -> None:
         for name in ("m1", "m2", "l1", "l2", "lc1", "lc2", "I1", "I2"):
@@ -37,7 +46,6 @@ class TwoLinkArm:
                 raise ModelError(f"arm parameter {name} must be a positive finite number, got {value!r}")
         if not math.isfinite(self.g) or self.g < 0:
             raise ModelError(f"gravity must be finite and non-negative, got {self.g!r}")
-        # Constant groups of M, C and g, computed once: the step loop is the hot path.
         object.__setattr__(self, "_a", self.m1 * self.lc1 ** 2 + self.m2 * (self.l1 ** 2 + self.lc2 ** 2)
                            + self.I1 + self.I2)
         object.__setattr__(self, "_b", self.m2 * self.l1 * self.lc2)
@@ -48,25 +56,33 @@ class TwoLinkArm:
     @classmethod
     def from_mapping(cls, params: dict, g: float = GRAVITY) -> "TwoLinkArm":
         """Build from a mapping with Table I's keys (``m1 ... I2``)."""
-        return cls(**{k: float(params[k]) for k in ("m1", "m2", "l1", "l2", "lc1", "lc2", "I1", "I2")}, g=g)
+        keys = ("m1", "m2", "l1", "l2", "lc1", "lc2", "I1", "I2")
+        m1, m2, l1, l2, lc1, lc2, i1, i2 = (float(params[k]) for k in keys)
+        return cls(m1, m2, l1, l2, lc1, lc2, i1, i2, g=g)
 
-    def mass_matrix(self, q: Sequence[float]) -> np.ndarray:
+    @property
+    def constant_groups(self) -> tuple[float, float, float, float, float]:
+        """(a, b, d, g1, g2): M = [[a + 2 b cos q2, d + b cos q2], [d + b cos q2, d]],
+        C = -b sin q2 K(dq), g = [g1 cos q1 + g2 cos(q1 + q2), g2 cos(q1 + q2)] (SI units)."""
+        return self._a, self._b, self._d, self._g1, self._g2
+
+    def mass_matrix(self, q: Vector) -> np.ndarray:
         """M(q) [kg m^2], shape (2, 2)."""
         c2 = math.cos(q[1])
         m12 = self._d + self._b * c2
         return np.array([[self._a + 2.0 * self._b * c2, m12], [m12, self._d]])
 
-    def coriolis(self, q: Sequence[float], dq: Sequence[float]) -> np.ndarray:
+    def coriolis(self, q: Vector, dq: Vector) -> np.ndarray:
         """C(q, dq) [kg m^2/s], shape (2, 2): ``[[h dq2, h (dq1 + dq2)], [-h dq1, 0]]``, h = -m2 l1 lc2 sin q2."""
         h = -self._b * math.sin(q[1])
         return np.array([[h * dq[1], h * (dq[0] + dq[1])], [-h * dq[0], 0.0]])
 
-    def gravity(self, q: Sequence[float]) -> np.ndarray:
+    def gravity(self, q: Vector) -> np.ndarray:
         """g(q) [N m], shape (2,)."""
         c12 = math.cos(q[0] + q[1])
         return np.array([self._g1 * math.cos(q[0]) + self._g2 * c12, self._g2 * c12])
 
-    def energy(self, q: Sequence[float], dq: Sequence[float]) -> float:
+    def energy(self, q: Vector, dq: Vector) -> float:
         """Kinetic plus potential energy [J], potential zero at q = 0 (links horizontal)."""
         dq_arr = np.asarray(dq, dtype=float)
         kinetic = 0.5 * dq_arr @ self.mass_matrix(q) @ dq_arr
@@ -132,7 +148,8 @@ class TwoLinkArm:
         return math.hypot(self._g1 + self._g2, self._g2)
 
 
-def arm_points(arm: TwoLinkArm, q: Sequence[float], base: tuple[float, float] = (0.0, 0.0)) -> list[tuple[float, float]]:
+def arm_points(arm: TwoLinkArm, q: Vector,
+               base: tuple[float, float] = (0.0, 0.0)) -> list[tuple[float, float]]:
     """The planar arm as a polyline [m]: base, elbow, tip for joint angles q [rad] (q1 from the
     x axis, q2 relative to link 1; gravity along -y, as in the dynamics above)."""
     x0, y0 = base

@@ -1,0 +1,704 @@
+"""The supervisor of one launcher's nodes: it starts them, watches them and stops them.
+
+A run passes through named phases, each a method of :class:`Supervisor`:
+
+1. ``prepare``: check the run directory and the bag, choose the nodes, their Fast DDS profile and
+   the domain (a lease no other run on this machine can take), make the run's key;
+2. ``start``: make a deployment's hosts, start every node, write DIR/run.json;
+3. ``supervise``: until the agents have finished, restart what may be restarted, fire the
+   deployment's events, follow simulated time (the slowest agent's progress file) and stop the
+   run when it stalls or a node fails;
+4. ``finish``: let the recorder write the bag's end, check every node's exit, measure start-up
+   and the steady real-time factor;
+5. ``close`` (always): stop what still runs, remove the hosts, write DIR/timeline.json, release
+   the domain.
+
+Everything the loop decides on is in :class:`Watch`, one object, not in local variables.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import secrets
+import shutil
+import signal
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Iterable, Optional
+
+from el_bringup.hosts import HostNetwork, HostsUnavailable, remove_leftovers, unavailable_reason
+from el_bringup.nodes import EVENTS, RECORDER, NodeSpec, events_spec, node_specs
+from el_bringup.processes import (
+    DomainLease,
+    LaunchError,
+    NodeProcesses,
+    profile_without_shared_memory,
+    remove_stale_shared_memory,
+    ros_env,
+)
+from el_bringup.project import locate
+from el_experiment.deployment import Deployment, Event
+from el_experiment.scenario import Scenario
+from el_msgs_shim.conventions import ARM_MARKERS_PER_S, RUN_KEY_ENV
+
+MODES = ("lockstep", "realtime")
+COMPLETE_EXIT_GRACE_S = 15.0  # a node still running this long after the last step is stopped, and named
+MIN_FREE_BAG_BYTES = 50 * 1024 * 1024
+POLL_S = 0.1  # the supervision loop's period [s]
+
+__all__ = ["HostsUnavailable", "LaunchError", "LaunchSummary", "MODES", "RunOptions", "Supervisor", "launch"]
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    """How to run a scenario as a distributed system.
+
+    Parameters
+    ----------
+    mode
+        ``lockstep`` (deterministic, paced by the leader) or ``realtime`` (wall clock).
+    domain_id
+        ROS_DOMAIN_ID; None picks a free one.
+    nodes
+        Names of the nodes to start here (the others run elsewhere); None starts all.
+    network
+        Let DDS reach beyond this host (config/fastdds_network.xml); by default every socket
+        of every node is bound to loopback (config/fastdds.xml).
+    record
+        Start the recorder (the bag in DIR/bag).
+    stall_timeout_s
+        Fail when simulated time has not moved for this long [s].
+    quiet
+        Print nothing while running.
+    fastdds_profile
+        Fast DDS XML profile of the nodes; None: the project's ``config/fastdds.xml``.
+    arm_markers_per_s
+        MarkerArrays of each arm per simulated second (0: none).
+    deployment
+        Hosts (network namespaces), links, discovery and events (:mod:`el_experiment.deployment`);
+        None: every node on this host, talking over loopback and shared memory.
+    skeleton
+        Benchmark only: the agents compute nothing (el_core.follower.SkeletonCore); every
+        message, topic, QoS and the pacing stay the project's.
+    respawn
+        Nodes to start again when they die (``("all",)`` for every node), up to
+        RESPAWN_TRIES times each with a doubling back-off; a restarted node resumes where it was
+        (its journal in DIR/samples, its neighbours' histories). A deployment's own ``respawn``
+        is added to these.
+    forkserver
+        Fork the nodes on this host from one process that imported their modules once
+        (:mod:`el_bringup.forkserver`); False starts each with its own interpreter, as a node
+        on a deployment's host and a restarted node always are.
+    topology_requests
+        Operator requests for the topology manager to replay, as an earlier run recorded them
+        (``requests`` in its DIR/reports/topology_manager.json, :func:`recorded_requests`).
+    """
+
+    mode: str = "lockstep"
+    domain_id: Optional[int] = None
+    nodes: Optional[tuple[str, ...]] = None
+    network: bool = False
+    record: bool = True
+    stall_timeout_s: float = 60.0
+    quiet: bool = False
+    fastdds_profile: Optional[Path] = None
+    arm_markers_per_s: float = ARM_MARKERS_PER_S
+    deployment: Optional[Deployment] = None
+    skeleton: bool = False
+    respawn: tuple[str, ...] = ()
+    topology_requests: tuple[str, ...] = ()
+    forkserver: bool = True
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise ValueError(f"mode must be one of {MODES}, got {self.mode!r}")
+
+
+@dataclass
+class LaunchSummary:
+    """What the process side of a run measured."""
+
+    interrupted: bool
+    domain_id: int
+    wall_s: float = float("nan")
+    startup_s: Optional[float] = None
+    steady_real_time_factor: Optional[float] = None
+    killed: dict = field(default_factory=dict)
+    network: Optional[dict] = None
+    restarts: dict = field(default_factory=dict)   # node -> how often it was started again
+    died: dict = field(default_factory=dict)       # node -> simulated time it died for good (realtime)
+
+
+def _check_writable(bag_dir: Path) -> None:
+    """Refuse to start a recorded run whose bag cannot be written (before any node starts)."""
+    try:
+        if (bag_dir / "metadata.yaml").exists():
+            raise LaunchError(f"{bag_dir} already holds a bag; choose another --out or remove it")
+        bag_dir.mkdir(parents=True, exist_ok=True)
+        probe = bag_dir / ".write-test"
+        probe.write_bytes(b"x")
+        probe.unlink()
+    except OSError as exc:
+        raise LaunchError(f"cannot write the bag to {bag_dir}: {exc}") from exc
+    free = shutil.disk_usage(bag_dir).free
+    if free < MIN_FREE_BAG_BYTES:
+        raise LaunchError(f"only {free // 1024} KiB free for the bag in {bag_dir}")
+
+
+def _agent_times(out: Path, sc: Scenario) -> dict[str, Optional[float]]:
+    """Simulated time each agent has reached, from its progress file (written whole and renamed
+    by the agent); None for an agent that has written none (yet)."""
+    times = {}
+    for a in sc.agents:
+        name = f"agent_{a.agent_id}"
+        try:
+            t = float((out / "samples" / f"{name}.progress").read_text())
+        except (OSError, ValueError):
+            t = None
+        times[name] = t if t is not None and math.isfinite(t) else None
+    return times
+
+
+def _progress(out: Path, sc: Scenario, but: Iterable[str] = ()) -> Optional[float]:
+    """Simulated time reached by the slowest agent (not counting ``but``); None while one of them
+    has no progress file."""
+    ts = [t for name, t in _agent_times(out, sc).items() if name not in but]
+    return None if None in ts or not ts else min(ts)
+
+
+FULL_DISK_BYTES = 1024 * 1024
+
+
+def _full_disk(out: Path) -> Optional[str]:
+    """What a full disk under the run directory means for the run (the node's own log, on that
+    disk, may not have room for its last words), or None."""
+    try:
+        free = shutil.disk_usage(out).free
+    except OSError:
+        return None
+    if free >= FULL_DISK_BYTES:
+        return None
+    return (f"the disk of {out} is full ({free // 1024} KiB free): the bag keeps what was written up to its "
+            f"last complete chunk; 'scripts/el recover {out}' rebuilds a bag of it once there is room")
+
+
+class _Timeline:
+    """What happened when: simulated time against wall time, and every event of the run, kept in
+    DIR/timeline.json and, one line per event as it happens, DIR/events.jsonl."""
+
+    def __init__(self, out: Path, t0: float) -> None:
+        self.out, self.t0 = out, t0
+        self.progress: list[tuple[float, float]] = []
+        self.events: list[dict] = []
+        self._append("")
+
+    def moved(self, sim_s: float) -> None:
+        self.progress.append((round(time.monotonic() - self.t0, 3), sim_s))
+
+    def event(self, kind: str, target: str, sim_s: Optional[float], **extra) -> dict:
+        e = {"wall_s": round(time.monotonic() - self.t0, 3), "t_s": sim_s, "kind": kind, "target": target, **extra}
+        self.events.append(e)
+        self._append(json.dumps(e) + "\n")
+        return e
+
+    def _append(self, text: str) -> None:
+        # On a full disk the run's own error says so; the timeline must not hide it behind another.
+        try:
+            with open(self.out / "events.jsonl", "a") as fh:
+                fh.write(text)
+        except OSError:
+            pass
+
+    def write(self) -> None:
+        try:
+            (self.out / "timeline.json").write_text(json.dumps(
+                {"progress": self.progress, "events": self.events,
+                 "wall_per_simulated_s": wall_per_simulated_second(self.progress)}))
+        except OSError:
+            pass
+
+
+def wall_per_simulated_second(progress: list[tuple[float, float]], bin_s: float = 0.25) -> list[list[float]]:
+    """[[t_s, wall seconds per simulated second], ...] over whole bins of ``bin_s`` simulated
+    seconds (t_s the bin's middle), from the launcher's (wall, simulated) trace, the wall time at
+    each bin edge interpolated between the trace's points; a pause (a partition in lockstep) is a
+    peak."""
+    rows: list[list[float]] = []
+    if len(progress) < 2:
+        return rows
+    w_prev, t_prev = progress[0]
+    edge = (math.floor(t_prev / bin_s + 1e-9) + 1) * bin_s   # the first edge after the trace starts
+    w_edge_prev = None
+    for w, t in progress[1:]:
+        while t_prev < edge <= t + 1e-12:
+            w_edge = w_prev + (w - w_prev) * (edge - t_prev) / (t - t_prev)
+            if w_edge_prev is not None:
+                rows.append([round(edge - bin_s / 2, 6), round((w_edge - w_edge_prev) / bin_s, 4)])
+            w_edge_prev, edge = w_edge, edge + bin_s
+        w_prev, t_prev = w, t
+    return rows
+
+
+class _Events:
+    """The deployment's timed events, fired by the launcher as simulated time reaches them."""
+
+    def __init__(self, events: tuple[Event, ...], net: HostNetwork, procs: NodeProcesses, timeline: _Timeline,
+                 say: Callable[..., None]) -> None:
+        self.pending = list(events)
+        self.net, self.procs, self.timeline, self.say = net, procs, timeline, say
+        self.partitions: dict[str, float] = {}   # host -> wall time (monotonic) the partition ends
+        self.killed: dict[str, float] = {}
+
+    def poll(self, sim_s: Optional[float]) -> bool:
+        """Fire what is due; True when something ended (the stall watchdog then starts afresh)."""
+        changed = False
+        while self.pending and sim_s is not None and sim_s >= self.pending[0].at_s - 1e-9:
+            ev = self.pending.pop(0)
+            if ev.kind == "partition":
+                self.net.partition(ev.target, True)
+                self.partitions[ev.target] = time.monotonic() + ev.for_s
+                self.timeline.event("partition", ev.target, sim_s, for_s=ev.for_s, at_s=ev.at_s)
+                self.say(f"  event: host {ev.target} cut off for {ev.for_s:g} s (wall) at t = {sim_s:.3f} s")
+            elif ev.kind == "kill":
+                self.procs.kill(ev.target)
+                self.killed[ev.target] = sim_s
+                self.timeline.event("kill", ev.target, sim_s, at_s=ev.at_s)
+                self.say(f"  event: {ev.target} killed (SIGKILL) at t = {sim_s:.3f} s")
+        for host, end in list(self.partitions.items()):
+            if time.monotonic() >= end:
+                self.net.partition(host, False)
+                del self.partitions[host]
+                self.timeline.event("reconnect", host, sim_s)
+                self.say(f"  event: host {host} reconnected at t = {sim_s:.3f} s")
+                changed = True
+        return changed
+
+    @property
+    def partitioned(self) -> bool:
+        return bool(self.partitions)
+
+
+RESPAWN_TRIES = 3        # restarts per node, at most
+RESPAWN_BACKOFF_S = 0.5  # before the first restart; doubled before each next one
+
+
+def _note_torn_down(names: set[str]) -> set[str]:
+    """Say once of each node that it left by its teardown alarm (it had written everything)."""
+    for name in sorted(names):
+        print(f"warning: {name} hung in its DDS teardown after writing its report; it left by its "
+              f"teardown alarm (nothing is lost)", file=sys.stderr, flush=True)
+    return names
+
+
+def _death(rc: Optional[int]) -> str:
+    if rc is not None and rc < 0:
+        try:
+            return f"killed by {signal.Signals(-rc).name}"
+        except ValueError:
+            return f"killed by signal {-rc}"
+    return f"exit code {rc}"
+
+
+class _Respawner:
+    """Starts the nodes that may be restarted again when they die, with a back-off."""
+
+    def __init__(self, names: set[str], specs: dict[str, NodeSpec], procs: NodeProcesses,
+                 net: Optional[HostNetwork], timeline: _Timeline, say: Callable[..., None], info: dict,
+                 out: Path) -> None:
+        self.names, self.specs, self.procs, self.net = names, specs, procs, net
+        self.timeline, self.say, self.info, self.out = timeline, say, info, out
+        self.restarts: dict[str, int] = {}
+        self.due: dict[str, float] = {}   # node -> monotonic time of its restart
+
+    def handles(self, name: str) -> bool:
+        return name in self.names and self.restarts.get(name, 0) < RESPAWN_TRIES
+
+    def died(self, name: str, sim_s: Optional[float]) -> None:
+        n = self.restarts.get(name, 0) + 1
+        self.restarts[name] = n
+        delay = RESPAWN_BACKOFF_S * 2 ** (n - 1)
+        self.due[name] = time.monotonic() + delay
+        rc = self.procs.children[name].returncode
+        at = f" at t = {sim_s:.3f} s" if sim_s is not None else ""
+        self.say(f"  restart: {name} died ({_death(rc)}){at}; starting it again in {delay:g} s "
+                 f"(restart {n} of at most {RESPAWN_TRIES})")
+        self.timeline.event("died", name, sim_s, exit_code=rc)
+
+    def poll(self, sim_s: Optional[float]) -> None:
+        for name, when in list(self.due.items()):
+            if time.monotonic() >= when:
+                del self.due[name]
+                _start_nodes(self.procs, [self.specs[name]], self.net, restart=True)
+                self.timeline.event("restart", name, sim_s, restart=self.restarts[name])
+                self.say(f"  restart: {name} started again (pid {self.procs.children[name].pid})")
+                _write_run_info(self.out, self.info, self.procs)
+
+    @property
+    def pending(self) -> set[str]:
+        return set(self.due)
+
+
+def _write_run_info(out: Path, info: dict, procs: NodeProcesses) -> None:
+    info["pids"] = {n: p.pid for n, p in procs.children.items()}
+    tmp = out / "run.json.tmp"
+    tmp.write_text(json.dumps(info, indent=1) + "\n")
+    tmp.replace(out / "run.json")
+
+
+# Above this many nodes on one host the nodes talk over UDP loopback only. Measured: 50-agent
+# runs (53 nodes) over shared memory stalled twice when an agent subscribed to a new neighbour
+# at a switch (the writer matched, no sample ever came, through any number of new subscriptions)
+# and with larger segments and port queues never finished discovery; over UDP loopback the same
+# 10 s run completes. 23 nodes (20 agents) run over shared memory, 15 % faster than over UDP.
+SHARED_MEMORY_MAX_NODES = 32
+
+WAIT_REPORT_S = 5.0  # simulated time standing still this long: say what the run waits for
+
+
+def _waiting_for(out: Path, sc: Scenario, procs: NodeProcesses, killed) -> str:
+    """What a run whose simulated time stands still waits for: the nodes that are gone, and the
+    agents that are furthest behind (the others wait for their samples)."""
+    gone = [n for n in procs.children if procs.children[n].poll() is not None]
+    times = _agent_times(out, sc)
+    known = [t for n, t in times.items() if t is not None and n not in gone]
+    slowest = [n for n, t in times.items() if n not in gone and (t is None or (known and t <= min(known) + 1e-12))]
+    parts = []
+    if gone:
+        parts.append("gone: " + ", ".join(n + (" (killed by the deployment)" if n in killed else "") for n in gone))
+    if slowest and known:
+        parts.append(f"furthest behind at t = {min(known):.3f} s: {', '.join(slowest)}")
+    elif not known:
+        parts.append("no agent has started yet (discovery or the start barrier)")
+    return "; ".join(parts) or "every node is alive and level"
+
+
+def fastdds_profile_for(options: RunOptions, n_nodes: int, params_dir: Path) -> tuple[Path, bool]:
+    """The Fast DDS profile of a run's nodes, and whether it is the project's own made UDP-only
+    because the run has more than SHARED_MEMORY_MAX_NODES nodes on this host."""
+    dep = options.deployment
+    profile = options.fastdds_profile or locate().fastdds_profile(options.network, hosts=dep is not None)
+    if options.fastdds_profile is None and dep is None and n_nodes > SHARED_MEMORY_MAX_NODES:
+        return profile_without_shared_memory(profile, params_dir / "fastdds_udp.xml"), True
+    return profile, False
+
+
+def _start_nodes(procs: NodeProcesses, specs: list[NodeSpec], net: Optional[HostNetwork],
+                 restart: bool = False) -> None:
+    for spec in specs:
+        env = dict(procs.env)
+        if spec.name == RECORDER and "ROS_DISCOVERY_SERVER" in procs.env:
+            # A discovery server tells a client only of the topics it uses itself; the recorder
+            # finds its topics by scanning the graph, so it must see all of it, as a super client
+            # (what ros2cli and rosbag2 need with a discovery server too).
+            env["ROS_SUPER_CLIENT"] = "TRUE"
+        if restart:
+            env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(profile_without_shared_memory(
+                Path(env["FASTRTPS_DEFAULT_PROFILES_FILE"]), procs.out / "params" / "fastdds_restarted.xml"))
+        procs.start(spec, prefix=net.command_prefix(spec.name) if net else (), env=env, append_log=restart)
+
+
+
+
+@dataclass
+class Watch:
+    """What the supervision loop knows between two of its polls."""
+
+    changed_at: float                          # monotonic time simulated time last moved [s]
+    progress: Optional[float] = None           # simulated time of the slowest agent [s]
+    printed_at: float = 0.0                    # wall time of the last progress line [s since start]
+    said_waiting: bool = False                 # the "has not moved" warning was given for this pause
+    first_moving: Optional[tuple[float, float]] = None  # (wall, simulated) when start-up was over
+    torn_down: set[str] = field(default_factory=set)    # left by the teardown alarm after their report
+    died: dict[str, Optional[float]] = field(default_factory=dict)  # realtime: gone for good, at t
+
+
+class Supervisor:
+    """Runs one launcher's share of a scenario: its nodes, from start to exit (module docstring)."""
+
+    def __init__(self, sc: Scenario, out: Path, options: RunOptions) -> None:
+        self.sc, self.out, self.options = sc, Path(out), options
+        self.dep = options.deployment
+        self.say: Callable[..., None] = (lambda *a: None) if options.quiet else (lambda *a: print(*a, flush=True))
+        self.tty = sys.stdout.isatty() and not options.quiet
+        self.interrupted = False
+        self.net: Optional[HostNetwork] = None
+        self.events: Optional[_Events] = None
+        self.killed: dict[str, Optional[float]] = {}
+
+    def run(self) -> LaunchSummary:
+        """Every phase in order; :class:`LaunchError` when the run cannot start or fails."""
+        self.prepare()
+        old_int = signal.signal(signal.SIGINT, self._on_signal)
+        old_term = signal.signal(signal.SIGTERM, self._on_signal)
+        try:
+            self.start()
+            if not self.supervise():
+                self.say("interrupted: stopping every node (each sends its last samples first)")
+                # The recorder keeps recording until the others have left (at most its grace).
+                self.procs.stop(timeouts=(12.0, 3.0))
+                return LaunchSummary(True, self.lease.domain_id, time.monotonic() - self.t0, killed=dict(self.killed))
+            return self.finish()
+        finally:
+            self.close()
+            signal.signal(signal.SIGINT, old_int)
+            signal.signal(signal.SIGTERM, old_term)
+
+    def _on_signal(self, signum, frame) -> None:
+        self.interrupted = True
+
+    # -- phase 1 -------------------------------------------------------------------------------
+    def prepare(self) -> None:
+        """Checks, the nodes to start, their profile, the domain lease and the environment."""
+        sc, out, options, dep = self.sc, self.out, self.options, self.dep
+        if dep is not None:
+            why = unavailable_reason()
+            if why:
+                raise HostsUnavailable(why)
+        for sub in ("logs", "params", "reports", "samples"):
+            (out / sub).mkdir(parents=True, exist_ok=True)
+        if options.record:
+            _check_writable(out / "bag")
+        self.specs = self._chosen_specs(node_specs(sc, options.mode, out, options.record, options.arm_markers_per_s,
+                                                   options.skeleton, options.topology_requests))
+        profile, over_udp = fastdds_profile_for(options, len(self.specs), out / "params")
+        self.lease = DomainLease(options.domain_id)
+        self.env = ros_env(self.lease.domain_id, profile)
+        # Authenticates the topology manager's updates to the agents (never written to disk: a
+        # stranger on the domain cannot learn it).
+        self.env[RUN_KEY_ENV] = secrets.token_hex(16)
+        self.procs = NodeProcesses(out, self.env, forkserver=options.forkserver and dep is None,
+                                   modules=sorted({s.module for s in self.specs}))
+        where = f" on {len(dep.hosts)} hosts ({dep.name})" if dep else ""
+        self.say(f"{sc.name}: {options.mode} run of {sc.duration_s:g} s on ROS_DOMAIN_ID={self.lease.domain_id} "
+                 f"({len(self.specs)} nodes{where}) -> {out}")
+        if over_udp and self.env["FASTRTPS_DEFAULT_PROFILES_FILE"] == str(profile):
+            self.say(f"  {len(self.specs)} nodes: UDP loopback only, no shared memory (more than "
+                     f"{SHARED_MEMORY_MAX_NODES} nodes lose samples over it on this machine; docs/benchmarks.md)")
+        dead, freed = remove_stale_shared_memory(self.lease.domain_id)
+        if dead:
+            self.say(f"  removed {dead} shared-memory files of Fast DDS processes that are gone "
+                     f"({freed / 2 ** 20:.0f} MiB)")
+        self.t0 = time.monotonic()
+        self.timeline = _Timeline(out, self.t0)
+        # What `scripts/el ctl DIR ...` needs to reach the run's nodes.
+        self.info = {"domain_id": self.lease.domain_id, "fastdds_profile": self.env["FASTRTPS_DEFAULT_PROFILES_FILE"],
+                     "namespace": None, "discovery_server": None, "mode": options.mode, "scenario": sc.name,
+                     "launcher_pid": os.getpid()}
+
+    def _chosen_specs(self, specs: list[NodeSpec]) -> list[NodeSpec]:
+        """The nodes this launcher starts: all, or those of ``--nodes``."""
+        if not self.options.nodes:
+            return specs
+        if self.dep is not None:
+            raise LaunchError("--nodes cannot go with a deployment: the deployment places every node")
+        unknown = set(self.options.nodes) - {s.name for s in specs}
+        if unknown:
+            raise LaunchError(f"--nodes: unknown node(s) {sorted(unknown)}; this run has {[s.name for s in specs]}")
+        return [s for s in specs if s.name in self.options.nodes]
+
+    # -- phase 2 -------------------------------------------------------------------------------
+    def start(self) -> None:
+        """A deployment's hosts, then every node; DIR/run.json names them."""
+        if self.dep is not None:
+            self._make_hosts(self.dep)
+        for journal in (self.out / "samples").glob("*.journal"):
+            journal.unlink()   # of an earlier run into this directory: nothing to resume from
+        _start_nodes(self.procs, self.specs, self.net)
+        _write_run_info(self.out, self.info, self.procs)
+        if self.events is not None:
+            self.killed = self.events.killed
+        respawn = set(self.options.respawn) | set(self.dep.respawn if self.dep is not None else ())
+        if "all" in respawn:
+            respawn = {s.name for s in self.specs} - {EVENTS}
+        self.respawner = _Respawner(respawn, {s.name: s for s in self.specs}, self.procs, self.net, self.timeline,
+                                    self.say, self.info, self.out)
+        self.watch = Watch(changed_at=time.monotonic())
+
+    def _make_hosts(self, dep: Deployment) -> None:
+        gone = remove_leftovers(self.lease.domain_id)
+        if gone:
+            self.say(f"  removed {len(gone)} network namespaces of runs that are gone: {', '.join(gone)}")
+        self.net = net = HostNetwork(dep, self.lease.domain_id, self.out / "logs")
+        net.create()
+        server = net.discovery_server()
+        if server:
+            self.env["ROS_DISCOVERY_SERVER"] = server
+            net.start_discovery_server()
+        self.say(f"  hosts on {net.subnet}: " + "; ".join(
+            f"{h.name} {net.address(h.name)} ({', '.join(h.nodes)})" for h in dep.hosts)
+            + (f"; discovery server {server}" if server else "; multicast discovery"))
+        self.events = _Events(dep.events, net, self.procs, self.timeline, self.say)
+        self.info["namespace"] = net.command_prefix(EVENTS)[-1]
+        self.info["discovery_server"] = server
+        # On the recorder's host (the first when there is none), beside the launcher's log.
+        self.specs = self.specs + [events_spec(self.out)]
+
+    # -- phase 3 -------------------------------------------------------------------------------
+    def supervise(self) -> bool:
+        """Poll until every node but the recorder has finished; False when interrupted."""
+        procs, w = self.procs, self.watch
+        while not procs.all_done(but=(RECORDER, EVENTS)) or self.respawner.pending - {RECORDER}:
+            if self.interrupted:
+                return False
+            self.respawner.poll(w.progress)
+            self._restart_killed()
+            w.torn_down |= _note_torn_down(procs.left_by_teardown_signal() - w.torn_down)
+            self._handle_failure()
+            if self._follow_progress():
+                break
+            time.sleep(POLL_S)
+        return True
+
+    def _restart_killed(self) -> None:
+        """A node the deployment killed, and that may be restarted, is handed to the respawner."""
+        for name in list(self.killed):
+            if self.procs.children[name].poll() is not None and self.respawner.handles(name) \
+                    and name not in self.respawner.pending:
+                del self.killed[name]
+                self.respawner.died(name, self.watch.progress)
+
+    def _handle_failure(self) -> None:
+        """A node that failed: restart it, let a realtime run go on without it, or stop the run."""
+        w, procs = self.watch, self.procs
+        bad = procs.failed(but=set(self.killed) | self.respawner.pending | set(w.died) | w.torn_down)
+        if bad is None:
+            return
+        if self.respawner.handles(bad):
+            self.respawner.died(bad, w.progress)
+        elif self.options.mode == "realtime" and bad not in (RECORDER, EVENTS):
+            # Real time goes on without it: the others run on and report its edges missing.
+            w.died[bad] = w.progress
+            at = w.progress if w.progress is not None else float("nan")
+            print(f"warning: {bad} died ({_death(procs.children[bad].returncode)}) at t = {at:.3f} s; the run goes "
+                  f"on without it", file=sys.stderr, flush=True)
+            self.timeline.event("died", bad, w.progress, exit_code=procs.children[bad].returncode)
+        else:
+            rc = procs.children[bad].returncode
+            procs.stop()
+            raise LaunchError(f"node {bad} died ({_death(rc)})" + self._reason(bad)
+                              + f"; last lines of {procs.logs[bad]}:\n{procs.tail(bad)}")
+
+    def _reason(self, name: str) -> str:
+        """": <what the node's log or the disk says went wrong>", or nothing."""
+        reason = self.procs.error_line(name) or _full_disk(self.out)
+        return f": {reason}" if reason else ""
+
+    def _follow_progress(self) -> bool:
+        """Follow simulated time; True once the run is complete (a node that does not exit is
+        stopped); raises when it has stalled."""
+        w, sc, now = self.watch, self.sc, time.monotonic()
+        progress = _progress(self.out, sc, but=set(self.killed) | set(w.died))
+        if progress is None:
+            progress = w.progress  # not every agent has written yet: no news, not a change
+        if self.events is not None and self.events.poll(progress):
+            w.changed_at = now
+        complete = progress is not None and progress >= sc.duration_s - 1e-9
+        if progress != w.progress:
+            self._moved(progress)
+        elif complete and now - w.changed_at > COMPLETE_EXIT_GRACE_S:
+            self._stop_stuck()
+            return True
+        elif (self.events is not None and self.events.partitioned) or self.respawner.pending:
+            w.changed_at = now  # a partition's pause is asked for, not a stall
+        elif now - w.changed_at > self.options.stall_timeout_s:
+            waiting = _waiting_for(self.out, sc, self.procs, self.killed)  # before the stop makes every node "gone"
+            self.procs.stop()
+            raise LaunchError(f"no progress for {self.options.stall_timeout_s:g} s; {waiting}; "
+                              f"node logs are in {self.out / 'logs'}")
+        elif now - w.changed_at > WAIT_REPORT_S and not w.said_waiting and not self.options.quiet and not complete:
+            w.said_waiting = True
+            print(f"warning: simulated time has not moved for {WAIT_REPORT_S:g} s: "
+                  f"{_waiting_for(self.out, sc, self.procs, self.killed)}", file=sys.stderr, flush=True)
+        return False
+
+    def _moved(self, progress: Optional[float]) -> None:
+        w = self.watch
+        w.progress, w.changed_at, w.said_waiting = progress, time.monotonic(), False
+        self.timeline.moved(progress)
+        wall = time.monotonic() - self.t0
+        if w.first_moving is None and progress:
+            w.first_moving = (wall, progress)
+        # On a terminal one line that updates; in a log a line every 5 s.
+        if progress is not None and not self.options.quiet and (self.tty or wall - w.printed_at >= 5.0):
+            w.printed_at = wall
+            print(f"{chr(13) if self.tty else ''}  t = {progress:7.3f} s of {self.sc.duration_s:g} "
+                  f"(wall {wall:6.1f} s)", end="" if self.tty else "\n", flush=True)
+
+    def _stop_stuck(self) -> None:
+        """Every agent has finished; a node that does not exit is stopped, and named."""
+        stuck = self.procs.running(but=(RECORDER, EVENTS))
+        if stuck:
+            print(f"warning: the run is complete but {stuck} did not exit within "
+                  f"{COMPLETE_EXIT_GRACE_S:g} s; stopping them", file=sys.stderr)
+            self.procs.stop(stuck)
+            # One that wrote its report had done its work and only its DDS teardown hung:
+            # stopping it costs nothing recorded.
+            self.watch.torn_down |= {n for n in stuck if self.procs.wrote_report(n)}
+
+    # -- phase 4 -------------------------------------------------------------------------------
+    def finish(self) -> LaunchSummary:
+        """Let the recorder close the bag, check every exit, and measure the run."""
+        procs, w = self.procs, self.watch
+        wall = time.monotonic() - self.t0
+        if EVENTS in procs.children:
+            procs.stop([EVENTS])  # after it has published every event and the recorder acknowledged them
+        if RECORDER in procs.children:
+            # It stops by itself once every publisher is gone and its queue is written.
+            deadline = time.monotonic() + COMPLETE_EXIT_GRACE_S
+            while time.monotonic() < deadline and procs.children[RECORDER].poll() is None and not self.interrupted:
+                time.sleep(0.05)
+        if self.tty:
+            print()
+        w.torn_down |= _note_torn_down(procs.left_by_teardown_signal() - w.torn_down)
+        bad = procs.failed(but=set(self.killed) | set(w.died) | w.torn_down)
+        if bad:
+            raise LaunchError(f"node {bad} exited with code {procs.children[bad].returncode}" + self._reason(bad)
+                              + f"; last lines:\n{procs.tail(bad)}")
+        res = LaunchSummary(False, self.lease.domain_id, wall, killed=dict(self.killed),
+                            restarts=dict(self.respawner.restarts), died=dict(w.died))
+        if w.first_moving is not None and wall > w.first_moving[0]:
+            res.startup_s = w.first_moving[0]
+            res.steady_real_time_factor = (self.sc.duration_s - w.first_moving[1]) / (wall - w.first_moving[0])
+        if self.net is not None and self.dep is not None:
+            procs.stop()
+            self.net.stop_stages()
+            res.network = _write_network(self.out, self.dep, self.net, self.timeline)
+        return res
+
+    # -- phase 5 -------------------------------------------------------------------------------
+    def close(self) -> None:
+        """Whatever happened: no node, host or lease outlives the run."""
+        try:
+            self.procs.close()
+            self.timeline.write()
+            if self.net is not None:
+                self.net.destroy()
+        finally:
+            self.lease.release()
+
+
+def launch(sc: Scenario, out: Path, options: RunOptions = RunOptions()) -> LaunchSummary:
+    """Start the scenario's nodes as separate processes and wait until they finish.
+
+    With a deployment, first makes its hosts (:class:`el_bringup.hosts.HostNetwork`), starts each
+    node on its host, fires its events, writes DIR/network.json (per-link counters) and removes
+    every namespace at the end, whatever happened. Raises :class:`LaunchError` when the run cannot
+    start, a node dies (other than by an event), or simulated time stalls; SIGINT and SIGTERM of
+    this process stop every node and return with ``interrupted``.
+    """
+    return Supervisor(sc, out, options).run()
+
+
+def _write_network(out: Path, dep: Deployment, net: HostNetwork, timeline: _Timeline) -> dict:
+    """DIR/network.json: the deployment, each host's link counters, the events."""
+    doc = {"deployment": dep.name, "source": dep.source, "subnet": net.subnet, "discovery": dep.discovery,
+           "discovery_server": net.discovery_server(), "hosts": net.counters(),
+           "nodes": {n: h.name for h in dep.hosts for n in h.nodes}, "events": timeline.events,
+           "links_carried_rtps": None}
+    doc["links_carried_rtps"] = all(h["rtps"].get("sent_packets", 0) > 0 and h["rtps"].get("received_packets", 0) > 0
+                                    for h in doc["hosts"].values())
+    (out / "network.json").write_text(json.dumps(doc, indent=1))
+    return doc
