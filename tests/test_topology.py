@@ -2,7 +2,8 @@
 import numpy as np
 import pytest
 
-from el_core.graphs import NS_PER_S, Digraph, Edge, TopologyError, lyapunov_gamma, lyapunov_x
+from el_core.graphs import Digraph, Edge, TopologyError, lyapunov_gamma, lyapunov_x
+from el_core.params import NS_PER_S
 from el_experiment.scenario import load_scenario
 
 SC = load_scenario(__import__("conftest").SCENARIOS / "paper.yaml")

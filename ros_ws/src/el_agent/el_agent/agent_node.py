@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import errno
 import hmac
-import json
 import os
 import time
 from dataclasses import replace
@@ -534,14 +533,7 @@ class AgentNode(Finishable, Node):
                 self.write_progress()
         except OSError as exc:
             self.fail_on_disk(exc, Path(self.samples_path))
-        doc = self.report()
-        # The context may already be shut down (SIGINT): print, do not log to /rosout.
-        print("published " + json.dumps(doc), flush=True)
-        if self.report_path:
-            try:
-                Path(self.report_path).write_text(json.dumps(doc) + "\n")
-            except OSError as exc:
-                self.fail_on_disk(exc, Path(self.report_path))
+        self.write_report(self.report(), self.report_path, on_error=self.fail_on_disk)
 
 
 def main(args=None) -> None:

@@ -15,7 +15,7 @@ import sys
 import time
 from dataclasses import asdict
 from pathlib import Path
-from typing import Optional, Sequence
+from typing import Any, Callable, Optional, Sequence
 
 from el_analysis.figures import floor_figure
 from el_analysis.recording import AnalysisError
@@ -43,36 +43,26 @@ def _load(project: Project, arg: str, duration: Optional[float] = None) -> Scena
     return sc.with_duration(duration) if duration is not None else sc
 
 
-def _duration(text: str) -> float:
-    """--duration: a positive, finite number of seconds (the scenario then checks the grid)."""
-    try:
-        x = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number of seconds") from None
-    if not (math.isfinite(x) and x > 0):
-        raise argparse.ArgumentTypeError(f"must be a positive, finite number of seconds, got {text!r}")
-    return x
+def _ranged(kind: type, what: str, low: float, high: float, expected: str, low_open: bool = False
+            ) -> Callable[[str], Any]:
+    """An argparse type: a finite ``kind`` (int or float) in [low, high], or (low, high]; a value
+    that is not ``what`` or not ``expected`` is one line from argparse."""
+    def convert(text: str):
+        try:
+            x = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not {what}") from None
+        if not (math.isfinite(x) and (low < x if low_open else low <= x) and x <= high):
+            raise argparse.ArgumentTypeError(f"must be {expected}, got {text!r}")
+        return x
+    return convert
 
 
-def _host_count(text: str) -> int:
-    try:
-        n = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number of hosts") from None
-    if not 1 <= n <= MAX_HOSTS - 1:
-        raise argparse.ArgumentTypeError(f"must be in 1..{MAX_HOSTS - 1}, got {n}")
-    return n
-
-
-def _domain_id(text: str) -> int:
-    """--domain-id: a ROS_DOMAIN_ID this project may use (0..101)."""
-    try:
-        x = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if not 0 <= x <= MAX_DOMAIN_ID:
-        raise argparse.ArgumentTypeError(f"must be in 0..{MAX_DOMAIN_ID}, got {x}")
-    return x
+# --duration: the scenario then checks the grid; --domain-id: a ROS_DOMAIN_ID this project may use.
+_duration = _ranged(float, "a number of seconds", 0.0, math.inf, "a positive, finite number of seconds",
+                    low_open=True)
+_host_count = _ranged(int, "a number of hosts", 1, MAX_HOSTS - 1, f"in 1..{MAX_HOSTS - 1}")
+_domain_id = _ranged(int, "an integer", 0, MAX_DOMAIN_ID, f"in 0..{MAX_DOMAIN_ID}")
 
 
 def cmd_reference(project: Project, args) -> int:

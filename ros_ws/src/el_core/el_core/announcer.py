@@ -15,7 +15,8 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 from typing import Optional, Sequence
 
-from el_core.graphs import EMPTY, NS_PER_S, Segment, TopologySchedule
+from el_core.graphs import EMPTY, Segment, TopologySchedule
+from el_core.params import NS_PER_S
 
 FAMILIES = {"sensing": "G_A", "estimate": "G_B"}
 

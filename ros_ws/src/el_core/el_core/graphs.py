@@ -11,7 +11,7 @@ from typing import Iterable, Sequence
 
 import numpy as np
 
-NS_PER_S = 1_000_000_000
+from el_core.params import NS_PER_S
 
 
 class TopologyError(ValueError):

@@ -24,6 +24,9 @@ import math
 from dataclasses import dataclass
 from typing import Iterable, Optional
 
+NS_PER_S = 1_000_000_000
+"""Nanoseconds per second: every time of a run is an integer number of nanoseconds."""
+
 MAX_AGENTS = 200
 MAX_SAMPLES = 10_000_000
 MAX_SUBSTEPS = 10_000

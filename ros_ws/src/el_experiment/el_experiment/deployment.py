@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterable, Optional
 
+from el_experiment.fields import Fields, FileError
 from el_experiment.yamlfile import parse_yaml, read_text
 
 MAX_DEPLOYMENT_BYTES = 100_000
@@ -33,12 +34,8 @@ AGENT_HOSTS_KEYS = {"count", "link"}
 EVENT_KEYS = {"at_s", "partition", "for_s", "kill"}
 
 
-class DeploymentError(ValueError):
+class DeploymentError(FileError):
     """A deployment file is malformed; the message names the file, the field and the reason."""
-
-    def __init__(self, source: str, field: str, reason: str) -> None:
-        super().__init__(f"{source}: {field}: {reason}")
-        self.source, self.field, self.reason = source, field, reason
 
 
 @dataclass(frozen=True)
@@ -117,40 +114,130 @@ class Deployment:
         return any(h.link.impaired for h in self.hosts)
 
 
-def _fail(source: str, where: str, reason: str) -> DeploymentError:
-    return DeploymentError(source, where, reason)
-
-
-def _mapping(source: str, value: Any, where: str, allowed: set[str]) -> dict:
-    if not isinstance(value, dict):
-        raise _fail(source, where, f"must be a mapping, got {type(value).__name__}")
-    unknown = sorted(set(map(str, value)) - allowed)
-    if unknown:
-        raise _fail(source, f"{where}.{unknown[0]}" if where else unknown[0],
-                    f"unknown key (allowed: {', '.join(sorted(allowed))})")
-    return value
-
-
-def _number(source: str, value: Any, where: str, lo: float, hi: float, lo_open: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or value != value:
-        raise _fail(source, where, f"must be a number, got {value!r}")
-    x = float(value)
-    if x < lo or (lo_open and x == lo):
-        raise _fail(source, where, f"must be {'greater than' if lo_open else 'at least'} {lo:g}, got {value!r}")
-    if x > hi:
-        raise _fail(source, where, f"must be at most {hi:g}, got {value!r}")
-    return x
-
-
-def _link(source: str, value: Any, where: str) -> Link:
+def _link(c: Fields, value: Any, where: str) -> Link:
     if value is None:
         return Link()
-    v = _mapping(source, value, where, LINK_KEYS)
+    v = c.mapping(value, where, LINK_KEYS)
     rate = v.get("rate_mbit")
-    return Link(delay_ms=_number(source, v.get("delay_ms", 0), f"{where}.delay_ms", 0, MAX_DELAY_MS),
-                jitter_ms=_number(source, v.get("jitter_ms", 0), f"{where}.jitter_ms", 0, MAX_DELAY_MS),
-                loss_percent=_number(source, v.get("loss_percent", 0), f"{where}.loss_percent", 0, 100),
-                rate_mbit=None if rate is None else _number(source, rate, f"{where}.rate_mbit", 0, 100_000, True))
+    return Link(delay_ms=c.bounded(v.get("delay_ms", 0), f"{where}.delay_ms", 0, MAX_DELAY_MS),
+                jitter_ms=c.bounded(v.get("jitter_ms", 0), f"{where}.jitter_ms", 0, MAX_DELAY_MS),
+                loss_percent=c.bounded(v.get("loss_percent", 0), f"{where}.loss_percent", 0, 100),
+                rate_mbit=None if rate is None else c.bounded(rate, f"{where}.rate_mbit", 0, 100_000, True))
+
+
+class _Placement:
+    """Hosts, their links and the node each runs, as the deployment is read."""
+
+    def __init__(self, c: Fields, nodes: list[str]) -> None:
+        self.c, self.nodes = c, nodes
+        self.hosts: dict[str, list[str]] = {}
+        self.links: dict[str, Link] = {}
+        self.placed: dict[str, str] = {}
+
+    def add_host(self, name: str, link: Link) -> None:
+        self.hosts[name], self.links[name] = [], link
+
+    def place(self, node: str, host: str, where: str) -> None:
+        if node not in self.nodes:
+            if node == "recorder":
+                return  # a deployment may place the recorder of runs that record; this one does not
+            raise self.c.fail(where, f"unknown node {node!r} (this run has {', '.join(self.nodes)})")
+        if node in self.placed:
+            raise self.c.fail(where, f"node {node} is on two hosts, {self.placed[node]} and {host}")
+        self.placed[node] = host
+        self.hosts[host].append(node)
+
+    def check_complete(self) -> None:
+        c = self.c
+        missing = [n for n in self.nodes if n not in self.placed]
+        if missing:
+            raise c.fail("hosts", f"node {missing[0]} is on no host" + (
+                f" (nor are {', '.join(missing[1:])})" if len(missing) > 1 else ""))
+        if len(self.hosts) > MAX_HOSTS:
+            raise c.fail("hosts", f"{len(self.hosts)} hosts; at most {MAX_HOSTS}")
+        empty = [h for h, ns in self.hosts.items() if not ns]
+        if empty:
+            raise c.fail(f"hosts.{empty[0]}", "runs no node")
+
+
+def _read_hosts(c: Fields, raw: Any, at: _Placement) -> None:
+    if not isinstance(raw, dict):
+        raise c.fail("hosts", f"must be a mapping of host names, got {type(raw).__name__}")
+    for name, spec in raw.items():
+        where = f"hosts.{name}"
+        if not isinstance(name, str) or not HOST_NAME.match(name):
+            raise c.fail(where, "a host name is a lower-case letter and up to 15 of a-z, 0-9, _")
+        spec = c.mapping(spec if spec is not None else {}, where, HOST_KEYS)
+        at.add_host(name, _link(c, spec.get("link"), f"{where}.link"))
+        for k, node in enumerate(c.names(spec.get("nodes", []), f"{where}.nodes", "node names")):
+            at.place(node, name, f"{where}.nodes[{k}]")
+
+
+def _read_agent_hosts(c: Fields, raw: Any, agents: list[str], at: _Placement) -> None:
+    """The ``agent_hosts`` shorthand: the agents not placed yet, one host each or spread over ``count``."""
+    ah = c.mapping(raw, "agent_hosts", AGENT_HOSTS_KEYS)
+    count = ah.get("count", "each")
+    rest = [a for a in agents if a not in at.placed]
+    if count == "each":
+        names = [f"host{a.rsplit('_', 1)[-1]}" for a in rest]
+    elif isinstance(count, int) and not isinstance(count, bool) and 1 <= count <= MAX_HOSTS:
+        names = [f"agents{n + 1}" for n in range(min(count, max(len(rest), 1)))]
+    else:
+        raise c.fail("agent_hosts.count", f"must be 'each' or an integer in 1..{MAX_HOSTS}, got {count!r}")
+    link = _link(c, ah.get("link"), "agent_hosts.link")
+    for name in names:
+        if name in at.hosts:
+            raise c.fail("agent_hosts", f"host {name} is also listed under hosts")
+        at.add_host(name, link)
+    for k, a in enumerate(rest):
+        at.place(a, names[k % len(names)], "agent_hosts")
+
+
+def _read_discovery(c: Fields, raw: Any, hosts: dict[str, list[str]]) -> tuple[str, Optional[str]]:
+    """(discovery mode, the discovery server's host or None)."""
+    if isinstance(raw, dict):
+        server = c.mapping(raw, "discovery", {"server"}).get("server")
+        if server not in hosts:
+            raise c.fail("discovery.server", f"unknown host {server!r} (hosts: {', '.join(hosts)})")
+        return "server", server
+    if raw != "multicast":
+        raise c.fail("discovery", f"must be 'multicast' or {{server: HOST}}, got {raw!r}")
+    return "multicast", None
+
+
+def _read_event(c: Fields, ev: Any, where: str, at: _Placement, duration_s: float) -> Event:
+    if isinstance(ev, dict) and "restart" in ev:
+        raise c.fail(f"{where}.restart", "there is no restart event: kill the node and list it under "
+                     "respawn (the launcher starts it again and it resumes)")
+    ev = c.mapping(ev, where, EVENT_KEYS, required={"at_s"})
+    t = c.bounded(ev["at_s"], f"{where}.at_s", 0, float("inf"))
+    if t > duration_s:
+        raise c.fail(f"{where}.at_s", f"{t:g} s is past the run's end ({duration_s:g} s)")
+    kinds = [kind for kind in EVENT_KINDS if kind in ev]
+    if len(kinds) != 1:
+        raise c.fail(where, f"needs exactly one of {', '.join(EVENT_KINDS)}")
+    kind, target = kinds[0], ev[kinds[0]]
+    if kind == "partition":
+        if target not in at.hosts:
+            raise c.fail(f"{where}.partition", f"unknown host {target!r} (hosts: {', '.join(at.hosts)})")
+        if "for_s" not in ev:
+            raise c.fail(f"{where}.for_s", "a partition needs its length (wall-clock seconds)")
+        return Event(t, kind, target, c.bounded(ev["for_s"], f"{where}.for_s", 0, MAX_PARTITION_S, low_open=True))
+    if target not in at.placed:
+        raise c.fail(f"{where}.kill", f"unknown node {target!r} (this run has {', '.join(at.nodes)})")
+    if "for_s" in ev:
+        raise c.fail(f"{where}.for_s", "only a partition has a length")
+    return Event(t, kind, target)
+
+
+def _read_respawn(c: Fields, raw: Any, nodes: list[str]) -> list[str]:
+    respawn = ["all"] if raw == "all" else raw
+    if not isinstance(respawn, list) or not all(isinstance(n, str) for n in respawn):
+        raise c.fail("respawn", f"must be 'all' or a list of node names, got {raw!r}")
+    for n in respawn:
+        if n != "all" and n not in nodes:
+            raise c.fail("respawn", f"{n!r} is not a node of this run ({', '.join(nodes)})")
+    return respawn
 
 
 def parse_deployment(data: Any, source: str, nodes: Iterable[str], agent_nodes: Iterable[str],
@@ -166,123 +253,28 @@ def parse_deployment(data: Any, source: str, nodes: Iterable[str], agent_nodes: 
     duration_s
         The run's length [s]; no event may come after it.
     """
+    c = Fields(source, DeploymentError)
     nodes = list(nodes)
-    agents = [a for a in agent_nodes]
-    d = _mapping(source, data if data is not None else {}, "", TOP_KEYS)
-    hosts: dict[str, list[str]] = {}
-    links: dict[str, Link] = {}
-    placed: dict[str, str] = {}
-
-    def place(node: str, host: str, where: str) -> None:
-        if node not in nodes:
-            if node == "recorder":
-                return  # a deployment may place the recorder of runs that record; this one does not
-            raise _fail(source, where, f"unknown node {node!r} (this run has {', '.join(nodes)})")
-        if node in placed:
-            raise _fail(source, where, f"node {node} is on two hosts, {placed[node]} and {host}")
-        placed[node] = host
-        hosts[host].append(node)
-
-    raw_hosts = d.get("hosts", {})
-    if not isinstance(raw_hosts, dict):
-        raise _fail(source, "hosts", f"must be a mapping of host names, got {type(raw_hosts).__name__}")
-    for name, spec in raw_hosts.items():
-        where = f"hosts.{name}"
-        if not isinstance(name, str) or not HOST_NAME.match(name):
-            raise _fail(source, where, "a host name is a lower-case letter and up to 15 of a-z, 0-9, _")
-        spec = _mapping(source, spec if spec is not None else {}, where, HOST_KEYS)
-        hosts[name], links[name] = [], _link(source, spec.get("link"), f"{where}.link")
-        listed = spec.get("nodes", [])
-        if not isinstance(listed, list) or not all(isinstance(n, str) for n in listed):
-            raise _fail(source, f"{where}.nodes", f"must be a list of node names, got {listed!r}")
-        for k, node in enumerate(listed):
-            place(node, name, f"{where}.nodes[{k}]")
+    d = c.mapping(data if data is not None else {}, "", TOP_KEYS)
+    at = _Placement(c, nodes)
+    _read_hosts(c, d.get("hosts", {}), at)
     if "agent_hosts" in d:
-        ah = _mapping(source, d["agent_hosts"], "agent_hosts", AGENT_HOSTS_KEYS)
-        count = ah.get("count", "each")
-        rest = [a for a in agents if a not in placed]
-        if count == "each":
-            names = [f"host{a.rsplit('_', 1)[-1]}" for a in rest]
-        elif isinstance(count, int) and not isinstance(count, bool) and 1 <= count <= MAX_HOSTS:
-            names = [f"agents{n + 1}" for n in range(min(count, max(len(rest), 1)))]
-        else:
-            raise _fail(source, "agent_hosts.count", f"must be 'each' or an integer in 1..{MAX_HOSTS}, got {count!r}")
-        link = _link(source, ah.get("link"), "agent_hosts.link")
-        for name in names:
-            if name in hosts:
-                raise _fail(source, "agent_hosts", f"host {name} is also listed under hosts")
-            hosts[name], links[name] = [], link
-        for k, a in enumerate(rest):
-            place(a, names[k % len(names)], "agent_hosts")
-    missing = [n for n in nodes if n not in placed]
-    if missing:
-        raise _fail(source, "hosts", f"node {missing[0]} is on no host" + (
-            f" (nor are {', '.join(missing[1:])})" if len(missing) > 1 else ""))
-    if len(hosts) > MAX_HOSTS:
-        raise _fail(source, "hosts", f"{len(hosts)} hosts; at most {MAX_HOSTS}")
-    empty = [h for h, ns in hosts.items() if not ns]
-    if empty:
-        raise _fail(source, f"hosts.{empty[0]}", "runs no node")
-
-    discovery, server_host = "multicast", None
-    raw_disc = d.get("discovery", "multicast")
-    if isinstance(raw_disc, dict):
-        raw_disc = _mapping(source, raw_disc, "discovery", {"server"})
-        server_host = raw_disc.get("server")
-        if server_host not in hosts:
-            raise _fail(source, "discovery.server", f"unknown host {server_host!r} (hosts: {', '.join(hosts)})")
-        discovery = "server"
-    elif raw_disc != "multicast":
-        raise _fail(source, "discovery", f"must be 'multicast' or {{server: HOST}}, got {raw_disc!r}")
-
-    events = []
+        _read_agent_hosts(c, d["agent_hosts"], list(agent_nodes), at)
+    at.check_complete()
+    discovery, server_host = _read_discovery(c, d.get("discovery", "multicast"), at.hosts)
     raw_events = d.get("events", [])
     if not isinstance(raw_events, list):
-        raise _fail(source, "events", f"must be a list, got {type(raw_events).__name__}")
-    for k, ev in enumerate(raw_events):
-        where = f"events[{k}]"
-        if isinstance(ev, dict) and "restart" in ev:
-            raise _fail(source, f"{where}.restart", "there is no restart event: kill the node and list it under "
-                        "respawn (the launcher starts it again and it resumes)")
-        ev = _mapping(source, ev, where, EVENT_KEYS)
-        if "at_s" not in ev:
-            raise _fail(source, f"{where}.at_s", "required key is missing")
-        at = _number(source, ev["at_s"], f"{where}.at_s", 0, float("inf"))
-        if at > duration_s:
-            raise _fail(source, f"{where}.at_s", f"{at:g} s is past the run's end ({duration_s:g} s)")
-        kinds = [kind for kind in EVENT_KINDS if kind in ev]
-        if len(kinds) != 1:
-            raise _fail(source, where, f"needs exactly one of {', '.join(EVENT_KINDS)}")
-        kind, target = kinds[0], ev[kinds[0]]
-        if kind == "partition":
-            if target not in hosts:
-                raise _fail(source, f"{where}.partition", f"unknown host {target!r} (hosts: {', '.join(hosts)})")
-            if "for_s" not in ev:
-                raise _fail(source, f"{where}.for_s", "a partition needs its length (wall-clock seconds)")
-            events.append(Event(at, kind, target, _number(source, ev["for_s"], f"{where}.for_s", 0, MAX_PARTITION_S,
-                                                          lo_open=True)))
-        else:
-            if target not in placed:
-                raise _fail(source, f"{where}.kill", f"unknown node {target!r} (this run has {', '.join(nodes)})")
-            if "for_s" in ev:
-                raise _fail(source, f"{where}.for_s", "only a partition has a length")
-            events.append(Event(at, kind, target))
+        raise c.fail("events", f"must be a list, got {type(raw_events).__name__}")
+    events = [_read_event(c, ev, f"events[{k}]", at, duration_s) for k, ev in enumerate(raw_events)]
     seed = d.get("seed", 0)
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise _fail(source, "seed", f"must be a non-negative integer, got {seed!r}")
-    respawn = d.get("respawn", [])
-    if respawn == "all":
-        respawn = ["all"]
-    if not isinstance(respawn, list) or not all(isinstance(n, str) for n in respawn):
-        raise _fail(source, "respawn", f"must be 'all' or a list of node names, got {respawn!r}")
-    for n in respawn:
-        if n != "all" and n not in nodes:
-            raise _fail(source, "respawn", f"{n!r} is not a node of this run ({', '.join(nodes)})")
+        raise c.fail("seed", f"must be a non-negative integer, got {seed!r}")
+    respawn = _read_respawn(c, d.get("respawn", []), nodes)
     name = d.get("name", default_name)
     if not isinstance(name, str) or not re.match(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$", name):
-        raise _fail(source, "name", f"must be a short name of letters, digits, '_', '.', '-', got {name!r}")
+        raise c.fail("name", f"must be a short name of letters, digits, '_', '.', '-', got {name!r}")
     return Deployment(name=name, source=source,
-                      hosts=tuple(Host(h, tuple(ns), links[h]) for h, ns in hosts.items()),
+                      hosts=tuple(Host(h, tuple(ns), at.links[h]) for h, ns in at.hosts.items()),
                       discovery=discovery, server_host=server_host,
                       events=tuple(sorted(events, key=lambda e: e.at_s)), seed=seed, respawn=tuple(respawn))
 

@@ -15,7 +15,7 @@ from typing import Optional
 import numpy as np
 import yaml
 
-from el_core.graphs import NS_PER_S
+from el_core.params import NS_PER_S
 from el_experiment.gain_design import (
     Analysis,
     DesignOptions,

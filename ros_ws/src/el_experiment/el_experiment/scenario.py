@@ -5,7 +5,6 @@ the file, the field (as a dotted path) and the reason, and is a :class:`Scenario
 """
 from __future__ import annotations
 
-import math
 import random
 import re
 from dataclasses import dataclass, replace
@@ -13,21 +12,18 @@ from pathlib import Path
 from typing import Any, Optional
 
 from el_core.controller import ControllerGains
-from el_core.graphs import NS_PER_S, Digraph, Edge, Outage, TopologyError, TopologySchedule
+from el_core.graphs import Digraph, Edge, Outage, TopologyError, TopologySchedule
 from el_core.models import GRAVITY, ModelError, TwoLinkArm
 from el_core.observer import ObserverGains
-from el_core.params import MAX_AGENTS, MAX_SAMPLES, MAX_SCENARIO_BYTES, MAX_SUBSTEPS, RANGES
+from el_core.params import MAX_AGENTS, MAX_SAMPLES, MAX_SCENARIO_BYTES, MAX_SUBSTEPS, NS_PER_S, RANGES
 from el_core.plant import SinusoidalDisturbance
 from el_core.trajectories import Sinusoid, SumOfSinusoids, constant_pose, paper_trajectory
+from el_experiment.fields import Fields, FileError
 from el_experiment.yamlfile import parse_yaml, read_text
 
 
-class ScenarioError(ValueError):
+class ScenarioError(FileError):
     """A scenario file is malformed; the message names the file, the field and the reason."""
-
-    def __init__(self, source: str, field: str, reason: str) -> None:
-        super().__init__(f"{source}: {field}: {reason}")
-        self.source, self.field, self.reason = source, field, reason
 
 
 @dataclass(frozen=True)
@@ -109,66 +105,6 @@ AGENT_KEYS = {"id", "arm", "q0", "dq0", "r_hat0", "v_hat0", "disturbance"}
 ARM_KEYS = {"m1", "m2", "l1", "l2", "lc1", "lc2", "I1", "I2"}
 
 
-class _Checker:
-    """Typed reads from the parsed YAML, each naming its field on failure."""
-
-    def __init__(self, source: str) -> None:
-        self.source = source
-
-    def fail(self, field: str, reason: str) -> ScenarioError:
-        return ScenarioError(self.source, field, reason)
-
-    def mapping(self, value: Any, field: str, allowed: set[str],
-                required: frozenset[str] | set[str] = frozenset()) -> dict:
-        if not isinstance(value, dict):
-            raise self.fail(field, f"must be a mapping, got {type(value).__name__}")
-        unknown = sorted(set(map(str, value)) - allowed)
-        if unknown:
-            raise self.fail(f"{field}.{unknown[0]}" if field else unknown[0],
-                            f"unknown key (allowed: {', '.join(sorted(allowed))})")
-        missing = sorted(required - set(value))
-        if missing:
-            raise self.fail(f"{field}.{missing[0]}" if field else missing[0], "required key is missing")
-        return value
-
-    def number(self, value: Any, field: str, positive: bool = False, nonneg: bool = False) -> float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise self.fail(field, f"must be a number, got {value!r}")
-        x = float(value)
-        if not math.isfinite(x):
-            raise self.fail(field, f"must be finite, got {value!r}")
-        if positive and x <= 0:
-            raise self.fail(field, f"must be positive, got {value!r}")
-        if nonneg and x < 0:
-            raise self.fail(field, f"must not be negative, got {value!r}")
-        return x
-
-    def ranged(self, value: Any, field: str, key: str) -> float:
-        """A number within the shared range ``el_core.params.RANGES[key]``."""
-        x = self.number(value, field)
-        why = RANGES[key].reason(x)
-        if why is not None:
-            raise self.fail(field, why)
-        return x
-
-    def ranged_vector(self, value: Any, field: str, key: str, length: int = 2) -> tuple[float, ...]:
-        return tuple(self.ranged(v, f"{field}[{k}]", key) for k, v in enumerate(self.vector(value, field, length)))
-
-    def vector(self, value: Any, field: str, length: int) -> tuple[float, ...]:
-        if not isinstance(value, (list, tuple)):
-            raise self.fail(field, f"must be a list of {length} numbers, got {value!r}")
-        if len(value) != length:
-            raise self.fail(field, f"must have {length} entries (one per joint), got {len(value)}")
-        return tuple(self.number(v, f"{field}[{k}]") for k, v in enumerate(value))
-
-    def integer(self, value: Any, field: str, minimum: int | None = None) -> int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise self.fail(field, f"must be an integer, got {value!r}")
-        if minimum is not None and value < minimum:
-            raise self.fail(field, f"must be at least {minimum}, got {value}")
-        return value
-
-
 def _seconds_to_ns(seconds: float, source: str, field: str) -> int:
     ns = round(seconds * NS_PER_S)
     if abs(ns - seconds * NS_PER_S) > 1e-3:
@@ -201,7 +137,7 @@ def _check_samples(source: str, steps: int, agents: int) -> None:
 
 def parse_scenario(data: Any, source: str = "<scenario>", default_name: str = "scenario") -> Scenario:
     """Check a parsed scenario mapping and build the :class:`Scenario`."""
-    c = _Checker(source)
+    c = Fields(source, ScenarioError)
     data = c.mapping(data, "", TOP_KEYS, {"duration_s", "communication_period_s", "physics_step_s",
                                            "controller", "observer", "leader"})
     name = data.get("name", default_name)
@@ -266,7 +202,7 @@ def parse_scenario(data: Any, source: str = "<scenario>", default_name: str = "s
 THEORY_KEYS = {"k_a", "k_b", "delta_fraction", "margin", "inner_fraction"}
 
 
-def _check_theory(c: _Checker, spec: Any) -> None:
+def _check_theory(c: Fields, spec: Any) -> None:
     """The optional ``theory`` block: inputs of ``scripts/el gains`` that no run uses."""
     if spec is None:
         return
@@ -277,7 +213,7 @@ def _check_theory(c: _Checker, spec: Any) -> None:
             raise c.fail(f"theory.{key}", f"must be below 1, got {value!r}")
 
 
-def _parse_leader(c: _Checker, spec: Any) -> SumOfSinusoids:
+def _parse_leader(c: Fields, spec: Any) -> SumOfSinusoids:
     spec = c.mapping(spec, "leader", {"type", "q", "offset", "components"}, {"type"})
     kind = spec["type"]
     if kind == "paper":
@@ -308,7 +244,7 @@ def _parse_leader(c: _Checker, spec: Any) -> SumOfSinusoids:
     raise c.fail("leader.type", f"unknown trajectory {kind!r} (paper, constant, sinusoids)")
 
 
-def _parse_disturbance(c: _Checker, spec: Any, field: str, agent_id: int) -> SinusoidalDisturbance:
+def _parse_disturbance(c: Fields, spec: Any, field: str, agent_id: int) -> SinusoidalDisturbance:
     if spec is None or spec == "none":
         return SinusoidalDisturbance.none()
     if spec == "paper":
@@ -319,7 +255,7 @@ def _parse_disturbance(c: _Checker, spec: Any, field: str, agent_id: int) -> Sin
                                  c.ranged_vector(spec.get("phase", [0.0, 0.0]), field + ".phase", "disturbance.phase"))
 
 
-def _parse_agents(c: _Checker, items: Any, gravity: float) -> list[AgentSpec]:
+def _parse_agents(c: Fields, items: Any, gravity: float) -> list[AgentSpec]:
     if not isinstance(items, list) or not items:
         raise c.fail("agents", "must be a non-empty list of agents")
     if len(items) > MAX_AGENTS:
@@ -349,7 +285,7 @@ def _parse_agents(c: _Checker, items: Any, gravity: float) -> list[AgentSpec]:
     return agents
 
 
-def _parse_edge_list(c: _Checker, edges: Any, field: str, weight: float, n: int, ids: set[int]) -> Digraph:
+def _parse_edge_list(c: Fields, edges: Any, field: str, weight: float, n: int, ids: set[int]) -> Digraph:
     if not isinstance(edges, list):
         raise c.fail(field, "must be a list of edges [from, to] or [from, to, weight]")
     out = []
@@ -372,7 +308,7 @@ def _parse_edge_list(c: _Checker, edges: Any, field: str, weight: float, n: int,
         raise c.fail(field, str(exc)) from exc
 
 
-def _parse_graphs(c: _Checker, spec: Any, n: int, ids: set[int]) -> tuple[tuple[Digraph, ...], tuple[Digraph, ...]]:
+def _parse_graphs(c: Fields, spec: Any, n: int, ids: set[int]) -> tuple[tuple[Digraph, ...], tuple[Digraph, ...]]:
     if spec is None:
         raise c.fail("graphs", "required key is missing")
     spec = c.mapping(spec, "graphs", {"weight", "sensing", "estimate"}, {"sensing", "estimate"})
@@ -400,7 +336,7 @@ def _parse_graphs(c: _Checker, spec: Any, n: int, ids: set[int]) -> tuple[tuple[
     return sensing, estimate
 
 
-def _parse_switching(c: _Checker, data: dict, sensing, estimate, duration_ns: int,
+def _parse_switching(c: Fields, data: dict, sensing, estimate, duration_ns: int,
                      data_period_ns: int) -> TopologySchedule:
     sw = c.mapping(data.get("switching", {"period_s": 1.0}), "switching", {"period_s", "order", "start_s"},
                    {"period_s"})
@@ -453,7 +389,7 @@ def _random_tree_graph(rng: random.Random, n: int, weight: float, extra: int) ->
     return Digraph(n, tuple(Edge(j, i, w) for (j, i), w in sorted(edges.items())))
 
 
-def _generate(c: _Checker, spec: Any, gravity: float):
+def _generate(c: Fields, spec: Any, gravity: float):
     spec = c.mapping(spec, "generate", {"agents", "seed", "graphs", "weight", "extra_edges"}, {"agents", "seed"})
     n = c.integer(spec["agents"], "generate.agents", 1)
     if n > MAX_AGENTS:

@@ -11,7 +11,6 @@ starts late because discovery was slow.
 """
 from __future__ import annotations
 
-import json
 import os
 import struct
 import time
@@ -266,9 +265,7 @@ class LeaderNode(Finishable, Node):
     def on_shutdown(self) -> None:
         doc = {"node": "leader", "published": self.published, "usage": process_usage(),
                "resumed_from_step": self.resumed_from}
-        print("published " + json.dumps(doc), flush=True)
-        if self.report_path:
-            Path(self.report_path).write_text(json.dumps(doc) + "\n")
+        self.write_report(doc, self.report_path)
 
 
 def main(args=None) -> None:

@@ -31,7 +31,7 @@ import math
 import signal
 import struct
 from dataclasses import dataclass
-from typing import Iterable, NamedTuple, Sequence
+from typing import Iterable, NamedTuple, Optional, Sequence
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -43,10 +43,10 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import ColorRGBA, Header
 from visualization_msgs.msg import Marker, MarkerArray
 
+from el_core.params import NS_PER_S
 from el_msgs_shim.cdr import JointStateLayout, pack_joint_state, unpack_joint_state
 from el_msgs_shim.errors import MessageError  # noqa: F401  (callers catch cv.MessageError)
 
-NS_PER_S = 1_000_000_000
 JOINT_NAMES = ("joint1", "joint2")
 LEADER_FRAME = "leader"
 TOPOLOGY_TOPIC = "/el/topology"
@@ -85,51 +85,49 @@ STALL_REPORT_S = 5.0
 # A node whose DDS teardown hangs after it wrote its files and its report ends by this signal
 # (el_msgs_shim.runtime); the launcher takes that end as a clean one.
 TEARDOWN_SIGNAL = signal.SIGALRM
-SAMPLE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200, reliability=ReliabilityPolicy.RELIABLE,
-                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
+def reliable(depth: Optional[int], late_joiners: bool) -> QoSProfile:
+    """A reliable profile keeping the last ``depth`` messages (None: all of them); with
+    ``late_joiners`` transient local, so a reader that matches later still gets that history."""
+    history = {"history": HistoryPolicy.KEEP_ALL} if depth is None else {"history": HistoryPolicy.KEEP_LAST,
+                                                                         "depth": depth}
+    return QoSProfile(**history, reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL if late_joiners else DurabilityPolicy.VOLATILE)
+
+
+SAMPLE_QOS = reliable(200, late_joiners=True)
 # Readers of samples keep all: a flood from a stranger on a sample topic then holds its writer
 # back (reliable flow control) instead of pushing genuine samples out of the queue (measured:
 # 5000 junk samples in 1 s deadlocked a run whose readers kept the last 200).
-SAMPLE_READER_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
-                               durability=DurabilityPolicy.VOLATILE)
+SAMPLE_READER_QOS = reliable(None, late_joiners=False)
 # The readers of a node that restarted: they get the writers' histories. Only such a node asks for
 # them: transient-local readers everywhere cost 5 % of a lockstep run's speed (steady real-time
 # factor 0.324 against 0.342 with volatile readers and 0.337 with these writers and volatile
 # readers, medians of 3 alternated 6 s runs of paper.yaml).
-SAMPLE_LATE_READER_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
-                                    durability=DurabilityPolicy.TRANSIENT_LOCAL)
+SAMPLE_LATE_READER_QOS = reliable(None, late_joiners=True)
 # Topology: a late joiner (ros2 topic echo, a recorder) still learns the graphs in force, and the
 # history holds every update that can be outstanding within the lockstep window (a switch at
 # every period announces up to LOCKSTEP_HORIZON + 1 updates ahead of the slowest agent; the
 # old depth of 10 lost updates and deadlocked such a scenario).
-TOPOLOGY_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=4 * LOCKSTEP_WINDOW + 20,
-                          reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-TOPOLOGY_READER_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
-                                 durability=DurabilityPolicy.TRANSIENT_LOCAL)
+TOPOLOGY_QOS = reliable(4 * LOCKSTEP_WINDOW + 20, late_joiners=True)
+TOPOLOGY_READER_QOS = reliable(None, late_joiners=True)
 # The realtime start: a node that matches late still learns t = 0.
-START_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
+START_QOS = reliable(1, late_joiners=True)
 # Lockstep: the sample time up to which the recorder has every agent's samples (std_msgs/Header).
 # Transient local: a leader that restarts learns where the recorder is without waiting for news.
-RECORDER_PROGRESS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                                   durability=DurabilityPolicy.TRANSIENT_LOCAL)
+RECORDER_PROGRESS_QOS = reliable(1, late_joiners=True)
 # The launcher's events (partitions, kills) of a deployed run: a late joiner learns all of them.
 EVENTS_TOPIC = "/el/events"
-EVENTS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE,
-                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
+EVENTS_QOS = reliable(1000, late_joiners=True)
 # An agent's live gain changes, each with the step from which it holds: a late joiner (a recorder
 # started later, `ros2 topic echo`) learns every one.
-GAINS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE,
-                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
+GAINS_QOS = reliable(1000, late_joiners=True)
 # As deep as the samples: the leader runs up to a window ahead of the recorder, and a keep-last-10
 # writer overwrote a /clock message the recorder had not acknowledged yet (measured under a flood).
 # Transient local: a topology manager that restarts while the agents wait for its next change
 # learns the time from the history (no new /clock comes until it announces), with a reader of
 # CLOCK_LATE_READER_QOS; the others read it as it comes.
-CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200, reliability=ReliabilityPolicy.RELIABLE,
-                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
-CLOCK_READER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200, reliability=ReliabilityPolicy.RELIABLE,
-                              durability=DurabilityPolicy.VOLATILE)
+CLOCK_QOS = reliable(200, late_joiners=True)
+CLOCK_READER_QOS = reliable(200, late_joiners=False)
 CLOCK_LATE_READER_QOS = CLOCK_QOS
 
 

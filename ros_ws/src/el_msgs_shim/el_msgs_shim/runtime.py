@@ -1,6 +1,7 @@
 """The Jazzy main form shared by every node: build, spin on the events executor, shut down."""
 from __future__ import annotations
 
+import json
 import math
 import os
 import resource
@@ -9,6 +10,7 @@ import sys
 import threading
 import time
 from pathlib import Path
+from typing import Callable, Optional
 
 import rclpy
 from rclpy.duration import Duration
@@ -70,6 +72,25 @@ class Finishable:
             self.finish_after_acks(publishers)
         else:
             self.finished = True
+
+    def write_report(self, doc: dict, path: str, verb: str = "published",
+                     on_error: Optional[Callable[[OSError, Path], None]] = None) -> None:
+        """The node's last word: ``VERB {json}`` in its log, and the same document in ``path``
+        (DIR/reports/NAME.json, when given), which the launcher reads. A report that cannot be
+        written is one error line (``on_error``, or the generic one) and exit code 1; the log
+        line above still holds the counts."""
+        # The context may already be shut down (SIGINT): print, do not log to /rosout.
+        print(f"{verb} " + json.dumps(doc), flush=True)
+        if not path:
+            return
+        try:
+            Path(path).write_text(json.dumps(doc) + "\n")
+        except OSError as exc:
+            if on_error is not None:
+                on_error(exc, Path(path))
+                return
+            print(f"error: {self.get_name()}: cannot write {path}: {exc.strerror or exc}", flush=True)
+            self.exit_code = 1
 
     def finish_future(self) -> Future:
         fut = getattr(self, "_finish_future", None)

@@ -61,9 +61,7 @@ class EventsNode(Finishable, Node):
 
     def on_shutdown(self) -> None:
         doc = {"node": "events", "published": self.published}
-        print("published " + json.dumps(doc), flush=True)
-        if self.report_path:
-            Path(self.report_path).write_text(json.dumps(doc) + "\n")
+        self.write_report(doc, self.report_path)
 
 
 def main(args=None) -> None:

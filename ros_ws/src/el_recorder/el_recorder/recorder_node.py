@@ -16,7 +16,6 @@ publishers, i.e. the run is over, after a grace period in which it takes what is
 """
 from __future__ import annotations
 
-import json
 import time
 from pathlib import Path
 
@@ -230,13 +229,12 @@ class RecorderNode(Finishable, Node):
         doc = {"node": "recorder", "published": self.published, "recorded": self.bag.recorded(),
                "repeats_not_recorded": self.repeats, "usage": process_usage(), "bag": str(self.bag.path),
                "files": [p.name for p in self.bag.parts] + [self.bag.path.name], "exit_code": self.exit_code}
-        print("recorded " + json.dumps(doc), flush=True)
-        if self.report_path:
-            try:
-                Path(self.report_path).write_text(json.dumps(doc) + "\n")
-            except OSError as exc:
-                # The counts are in this log line above; the bag keeps what was written.
-                print(f"error: recorder: cannot write {self.report_path}: {exc.strerror or exc}", flush=True)
+        self.write_report(doc, self.report_path, verb="recorded", on_error=self._report_not_written)
+
+    @staticmethod
+    def _report_not_written(exc: OSError, path: Path) -> None:
+        # Not a failure of the recording: the counts are in the log line, the bag is closed.
+        print(f"error: recorder: cannot write {path}: {exc.strerror or exc}", flush=True)
 
 
 

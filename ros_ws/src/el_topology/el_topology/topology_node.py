@@ -29,7 +29,8 @@ from std_msgs.msg import Header
 from std_srvs.srv import SetBool, Trigger
 
 from el_core.announcer import Announcer, Request, RequestRefused, parse_request
-from el_core.graphs import NS_PER_S, Segment, TopologyError, schedule_from_parameters
+from el_core.graphs import Segment, TopologyError, schedule_from_parameters
+from el_core.params import NS_PER_S
 from el_msgs_shim import conventions as cv
 from el_msgs_shim.params import declare, declare_ranged
 from el_msgs_shim.runtime import Finishable, process_usage, spin_node
@@ -243,9 +244,7 @@ class TopologyNode(Finishable, Node):
     def on_shutdown(self) -> None:
         doc = {"node": "topology_manager", "published": self.published, "requests": self.taken,
                "refused_requests": self.refused, "usage": process_usage()}
-        print("published " + json.dumps(doc), flush=True)
-        if self.report_path:
-            Path(self.report_path).write_text(json.dumps(doc) + "\n")
+        self.write_report(doc, self.report_path)
 
 
 def main(args=None) -> None:
