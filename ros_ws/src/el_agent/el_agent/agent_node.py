@@ -19,35 +19,16 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
 from visualization_msgs.msg import MarkerArray
 
-from el_core.controller import ControllerGains
 from el_core.drivers import LockstepDriver, RealtimeDriver, StepDriver
 from el_core.follower import AgentSample, FollowerCore, SkeletonCore
-from el_core.graphs import Edge, schedule_from_parameters, segments
+from el_core.graphs import Edge, segments
 from el_core.inbox import ConflictingSample, Inbox, RejectedSample, Topology, next_change_ns, streams_needed
 from el_core.journal import JournalError, SampleJournal
-from el_core.models import TwoLinkArm, arm_points
-from el_core.observer import ObserverGains
-from el_core.params import MAX_SUBSTEPS, RANGES
-from el_core.plant import SinusoidalDisturbance
+from el_core.models import arm_points
+from el_core.node_config import AGENT_PARAMETERS, LIVE_GAINS, AgentConfig, gains_from, live_gains_reason
 from el_msgs_shim import conventions as cv
-from el_msgs_shim.params import ThrottledWarning, declare, declare_ranged
+from el_msgs_shim.params import ThrottledWarning, declare_all
 from el_msgs_shim.runtime import Finishable, process_usage, spin_node
-
-LIVE_GAINS = ("mu", "eta", "beta", "epsilon", "omega1", "omega2")
-
-
-def live_gains_reason(values: dict) -> Optional[str]:
-    """Why these gains cannot be used (the loader's ranges; epsilon 0 means the sign law), or None."""
-    for name in LIVE_GAINS:
-        x = values[name]
-        if isinstance(x, bool) or not isinstance(x, (int, float)):
-            return f"{name} must be a number, got {x!r}"
-        if name == "epsilon" and x == 0:
-            continue
-        why = RANGES[name].reason(float(x))
-        if why is not None:
-            return f"{name}: {why}"
-    return None
 
 
 def topology_mismatch(update: cv.TopologyUpdate, expected: dict, key: Optional[str] = None) -> Optional[str]:
@@ -88,120 +69,74 @@ class AgentNode(Finishable, Node):
 
     def __init__(self) -> None:
         super().__init__("agent")
-        d = lambda *a, **k: declare(self, *a, **k)  # noqa: E731
-        self.agent_id = d("agent_id", 1, "This follower's id i (>= 1)", 1, 100000)
-        d("scenario", "", "Scenario file the launcher built these parameters from (information only)")
-        self.mode = d("mode", "lockstep", "lockstep (deterministic, paced by the leader) or realtime (wall clock)")
-        r = lambda *a, **k: declare_ranged(self, *a, **k)  # noqa: E731
-        period_s = r("communication_period_s", 1e-3)
-        substeps = d("substeps", 10, "Physics steps per period (physics step = h / substeps)", 1, MAX_SUBSTEPS)
-        self.duration_s = r("duration_s", 40.0)
-        # The gains are live: `ros2 param set` changes them from the next step on (on_set_parameters).
-        mu, eta, beta = r("mu", 1.5, live=True), r("eta", 16.0, live=True), r("beta", 25.0, live=True)
-        eps = d("epsilon", 0.0, "Continuous-law epsilon; 0 selects the sign law eq. (15) eq:claw_track_sign",
-                0.0, RANGES["epsilon"].high, live=True)
-        omega1, omega2 = r("omega1", 1.0, live=True), r("omega2", 5.0, live=True)
-        arm = {k: r(f"arm.{k}", 0.1, "arm") for k in ("m1", "m2", "l1", "l2", "lc1", "lc2", "I1", "I2")}
-        gravity = r("gravity", 9.81)
-        q0, dq0 = r("q0", [0.0, 0.0], length=2), r("dq0", [0.0, 0.0], length=2)
-        r0, v0 = r("r_hat0", [0.0, 0.0], length=2), r("v_hat0", [0.0, 0.0], length=2)
-        amp = r("disturbance.amplitude", [0.0, 0.0], length=2)
-        freq = r("disturbance.frequency", [0.0, 0.0], length=2)
-        phase = r("disturbance.phase", [0.0, 0.0], length=2)
-        self.n_followers = d("n_followers", 5, "Number of followers in the network", 1, 100000)
-        # The scenario's schedule, to check every topology update against (same parameters as the
-        # topology manager's): an update that is not the scenario's is dropped and reported.
-        schedule = schedule_from_parameters(
-            self.n_followers, d("sensing_graphs", ["0->1:1.0"], "G_A,j as 'j->i:weight ...', one string per graph"),
-            d("estimate_graphs", ["0->1:1.0"], "G_B,j as 'j->i:weight ...', one string per graph"),
-            declare_ranged(self, "switch_period_s", 1.0, "switching.period_s"),
-            d("switch_order", [1], "sigma's cycle of graph indices (1-based)"),
-            declare_ranged(self, "switch_start_s", 0.0, "switching.start_s"),
-            d("outages", [""], "'estimate|sensing start_s end_s' per outage"))
-        self.expected_topology = {g.from_ns: g for g in segments(schedule, round(self.duration_s * 1e9))}
-        # Every neighbour stream any graph of the scenario can bring (realtime reads them all).
-        self.possible_streams = {(kind, e.source) for kind, graphs in (("state", schedule.sensing),
-                                                                      ("estimate", schedule.estimate))
-                                 for g in graphs for e in g.edges if e.target == self.agent_id and e.source != 0}
+        cfg = self.cfg = AgentConfig.from_parameters(declare_all(self, AGENT_PARAMETERS))
+        self.agent_id, self.mode, self.period_ns, self.steps = cfg.agent_id, cfg.mode, cfg.period_ns, cfg.steps
+        self.arm, self.arm_base = cfg.arm, (cfg.arm_base_x, 0.0)
+        self.samples_path, self.report_path = cfg.samples_path, cfg.report_path
         self.run_key = os.environ.get(cv.RUN_KEY_ENV) or None
-        self.expected_state_subscribers = d("expected_state_subscribers", 0,
-                                            "Subscribers the state topic must have before the agent starts", 0, 100000)
-        self.expected_estimate_subscribers = d("expected_estimate_subscribers", 0,
-                                               "Subscribers the estimate topic must have before the agent starts",
-                                               0, 100000)
-        self.arm_rate = d("arm_markers_per_s", cv.ARM_MARKERS_PER_S, "MarkerArray of the arm per simulated second on "
-                          f"{cv.arm_topic(0).replace('_0', '_<i>')} (0: none)", 0.0, 1e4)
-        self.arm_base = (d("arm_base_x", 0.0, "x of the arm's base in the world frame [m] (agents side by side)",
-                           -1e6, 1e6), 0.0)
-        self.expected_arm_subscribers = d("expected_arm_subscribers", 0,
-                                          "Subscribers the arm topic must have before the agent starts", 0, 100000)
-        window = d("window", cv.LOCKSTEP_WINDOW, "Lockstep: steps the leader may run ahead of the slowest agent "
-                   "(a sample further ahead than this, the recorder's progress cadence and 2 is refused)", 1, 10000)
+        # Every topology update is checked against the scenario's schedule (the manager's own).
+        self.expected_topology = {g.from_ns: g for g in segments(cfg.schedule, round(cfg.duration_s * 1e9))}
+        # Every neighbour stream any graph of the scenario can bring (realtime reads them all).
+        self.possible_streams = {(kind, e.source) for kind, graphs in (("state", cfg.schedule.sensing),
+                                                                      ("estimate", cfg.schedule.estimate))
+                                 for g in graphs for e in g.edges if e.target == self.agent_id and e.source != 0}
         # The furthest a genuine sample can be ahead of this agent's step (el_core.inbox), and
         # so the samples a restarted agent sends again (a neighbour may be that far behind).
-        self.horizon = cv.lockstep_horizon(window)
+        self.horizon = cv.lockstep_horizon(cfg.window)
         self.resend = self.horizon - 1
-        self.stale_periods = d("stale_periods", 5, "Realtime: data older than this many periods is a missing edge",
-                               1, 100000)
-        self.start_wall_ns = d("start_wall_ns", 0, "Realtime: wall-clock epoch [ns] of t = 0; 0 = take it from "
-                               "/el/start")
-        self.report_path = d("report_path", "", "File to write the final counts and timing to (JSON)")
-        self.samples_path = d("samples_path", "", "File to write every sample this agent sent to (.npz); "
-                              "its .progress sibling holds the simulated time reached")
-
-        self.period_ns = round(period_s * 1e9)
-        self.steps = round(self.duration_s * 1e9) // self.period_ns
-        # One model for the plant and for drawing the arm's markers.
-        self.arm = TwoLinkArm(**arm, g=gravity)
-        skeleton = d("skeleton", False, "Benchmark only: compute nothing, resend the same sample each step "
-                     "(the middleware's limit for the project's message pattern)")
-        core = (SkeletonCore if skeleton else FollowerCore)(self.agent_id, self.arm,
-                            SinusoidalDisturbance(tuple(amp), tuple(freq), tuple(phase)),
-                            q0, dq0, r0, v0, ControllerGains(mu, eta, beta, eps if eps > 0 else None),
-                            ObserverGains(omega1, omega2), period_s, substeps)
-        self.core = core
-        # A journal left by an earlier process of this agent: a restart resumes from its last sample.
-        try:
-            self.journal = (SampleJournal(Path(self.samples_path).with_suffix(".journal"), self.agent_id)
-                            if self.samples_path else None)
-        except (OSError, JournalError) as exc:
-            raise SystemExit(f"error: agent_{self.agent_id}: cannot use its journal: {exc}") from exc
-        resume = self.journal.resume_point() if self.journal else None
-        if resume is not None:
-            core.resume(resume)
-            if self.journal.past_gain_changes:
-                last = self.journal.past_gain_changes[-1]
-                core.set_gains(ControllerGains(last["mu"], last["eta"], last["beta"], last["epsilon"] or None),
-                               ObserverGains(last["omega1"], last["omega2"]))
-                mu = last["mu"]
-                self.set_parameters([Parameter(n, value=last[n]) for n in LIVE_GAINS])
-            self.get_logger().info(f"resuming from its sample {resume.k} (t = {resume.k * period_s:g} s), "
-                                   f"journal {self.journal.path}")
+        self.core = (SkeletonCore if cfg.skeleton else FollowerCore)(
+            cfg.agent_id, cfg.arm, cfg.disturbance, cfg.q0, cfg.dq0, cfg.r_hat0, cfg.v_hat0, cfg.controller,
+            cfg.observer, cfg.period_s, cfg.substeps)
+        resume = self._resume()
         self.resumed_from = resume.k if resume is not None else None
-        # Markers every arm_every samples; the leader's pose of those samples, as received.
-        self.arm_every = max(1, round(1.0 / (self.arm_rate * period_s))) if self.arm_rate > 0 else 0
-        self.leader_q: dict[int, tuple] = {}
-        self.arm_pending: dict[int, tuple] = {}
-        self.arm_markers = cv.ArmMarkers(self.agent_id)
-        # Chosen once: nothing below asks which mode runs.
-        if self.mode == "realtime":
-            self.driver: StepDriver = RealtimeDriver(core, self.steps, mu, self.publish, self.finish, self.period_ns,
-                                                     self.stale_periods, self.start_wall_ns,
-                                                     rejoin=resume is not None)
-        else:
-            self.driver = LockstepDriver(core, self.steps, mu, self.publish, self.finish,
-                                         Inbox(self.agent_id, self.period_ns, self.horizon, next_step=core.k))
+        self.driver = self._driver(resume is not None)
         self.warn = ThrottledWarning(self.get_logger(), time.monotonic_ns)
         self.finished = False
         self.exit_code = 0
         # Per topic: the state and the estimate topic each carry every sample; a restarted agent
         # counts what it sent before too (it sends its resume point again).
-        self.published_samples = len(self.journal.past) - 1 if resume is not None else 0
+        self.published_samples = len(self.journal.past) - 1 if self.journal and resume is not None else 0
         self.dropped = 0
         self.conflicts = 0          # two different samples for one step and sender: a second writer
         self.forged_topologies = 0  # updates on /el/topology that are not the scenario's
         self.started = False
+        self.sent: list[AgentSample] = self.journal.past[:-1] if self.journal and resume is not None else []
+        self._create_publishers(resume)
+        self._create_subscriptions()
+        self._create_timers()
 
+    def _resume(self) -> Optional[AgentSample]:
+        """A journal left by an earlier process of this agent: resume from its last sample, with
+        the gains in force then."""
+        try:
+            self.journal = (SampleJournal(Path(self.samples_path).with_suffix(".journal"), self.agent_id)
+                            if self.samples_path else None)
+        except (OSError, JournalError) as exc:
+            raise SystemExit(f"error: agent_{self.agent_id}: cannot use its journal: {exc}") from exc
+        self.mu = self.cfg.controller.mu
+        resume = self.journal.resume_point() if self.journal else None
+        if resume is None or self.journal is None:
+            return None
+        self.core.resume(resume)
+        if self.journal.past_gain_changes:
+            last = self.journal.past_gain_changes[-1]
+            self.core.set_gains(*gains_from(last))
+            self.mu = last["mu"]
+            self.set_parameters([Parameter(n, value=last[n]) for n in LIVE_GAINS])
+        self.get_logger().info(f"resuming from its sample {resume.k} (t = {resume.k * self.cfg.period_s:g} s), "
+                               f"journal {self.journal.path}")
+        return resume
+
+    def _driver(self, rejoin: bool) -> StepDriver:
+        """Chosen once: nothing after this asks which mode runs."""
+        if self.mode == "realtime":
+            return RealtimeDriver(self.core, self.steps, self.mu, self.publish, self.finish, self.period_ns,
+                                  self.cfg.stale_periods, self.cfg.start_wall_ns, rejoin=rejoin)
+        return LockstepDriver(self.core, self.steps, self.mu, self.publish, self.finish,
+                              Inbox(self.agent_id, self.period_ns, self.horizon, next_step=self.core.k))
+
+    def _create_publishers(self, resume: Optional[AgentSample]) -> None:
+        cfg = self.cfg
         self.gains_pub = self.create_publisher(DiagnosticArray, cv.gains_topic(self.agent_id), cv.GAINS_QOS)
         self.gain_changes: list[dict] = list(self.journal.past_gain_changes) if self.journal else []
         for change in self.gain_changes:
@@ -210,25 +145,32 @@ class AgentNode(Finishable, Node):
         self.add_on_set_parameters_callback(self.on_set_parameters)
         self.state_pub = self.create_publisher(JointState, cv.state_topic(self.agent_id), cv.SAMPLE_QOS)
         self.estimate_pub = self.create_publisher(JointState, cv.estimate_topic(self.agent_id), cv.SAMPLE_QOS)
+        # Markers every arm_every samples; the leader's pose of those samples, as received.
+        rate = cfg.arm_markers_per_s
+        self.arm_every = max(1, round(1.0 / (rate * cfg.period_s))) if rate > 0 else 0
+        self.leader_q: dict[int, tuple] = {}
+        self.arm_pending: dict[int, tuple] = {}
+        self.arm_markers = cv.ArmMarkers(self.agent_id)
         self.arm_pub = (self.create_publisher(MarkerArray, cv.arm_topic(self.agent_id), cv.SAMPLE_QOS)
                         if self.arm_every else None)
         self.published_arms = 0
-        if resume is not None and self.arm_every:
+        if resume is not None and self.journal is not None and self.arm_every:
             # Markers of the last few marker periods may still have been waiting for the leader's
             # pose: drawn again (the leader's history has it); the recorder drops repeats.
             redo = [k for k in range(0, resume.k, self.arm_every) if k >= resume.k - 4 * self.arm_every]
             self.published_arms = len(range(0, resume.k, self.arm_every)) - len(redo)
             past = {p.k: p for p in self.journal.past}
             self.arm_pending = {k: past[k].q for k in redo if k in past}
+
+    def _create_subscriptions(self) -> None:
         # The leader's samples pace every step: always read. A neighbour's stream is read only
         # while an edge from it is in force or announced (follow_topology). In lockstep all these
         # readers are transient local, so one matched late still gets every sample it needs from
         # the writer's history (deeper than the lockstep window): the leader starts once its
-        # writer sees every agent's reader, which may not know the writer yet (seen at 20
-        # agents: an agent's first leader sample was step 25, and it waited 3 s to subscribe again).
+        # writer sees every agent's reader, which may not yet know the writer.
+        late = self.resumed_from is not None or self.mode == "lockstep"
         self.leader_sub = self.create_subscription(
-            JointState, cv.LEADER_TOPIC, self.on_leader,
-            cv.SAMPLE_LATE_READER_QOS if resume is not None or self.mode == "lockstep" else cv.SAMPLE_READER_QOS,
+            JointState, cv.LEADER_TOPIC, self.on_leader, cv.SAMPLE_LATE_READER_QOS if late else cv.SAMPLE_READER_QOS,
             raw=True)
         self.subs = [self.leader_sub]
         self.neighbour_subs: dict[tuple[str, int], object] = {}
@@ -236,10 +178,11 @@ class AgentNode(Finishable, Node):
         self.topology_seen = False
         self.subs.append(self.create_subscription(DiagnosticArray, cv.TOPOLOGY_TOPIC, self.on_topology,
                                                   cv.TOPOLOGY_READER_QOS))
-        self.tick_timer = None
         if self.driver.tick_period_ns is not None:
             self.subs.append(self.create_subscription(Header, cv.START_TOPIC, self.on_start, cv.START_QOS))
-        self.sent: list[AgentSample] = self.journal.past[:-1] if resume is not None else []
+
+    def _create_timers(self) -> None:
+        self.tick_timer = None
         self.start_timer = self.create_timer(0.01, self.try_start)
         if self.samples_path:
             self.progress_path = Path(self.samples_path).with_suffix(".progress")
@@ -255,10 +198,10 @@ class AgentNode(Finishable, Node):
     def try_start(self) -> None:
         if self.started or not self.topology_seen:
             return   # the first topology says which neighbours to subscribe to
-        if (self.state_pub.get_subscription_count() < self.expected_state_subscribers
-                or self.estimate_pub.get_subscription_count() < self.expected_estimate_subscribers
+        if (self.state_pub.get_subscription_count() < self.cfg.expected_state_subscribers
+                or self.estimate_pub.get_subscription_count() < self.cfg.expected_estimate_subscribers
                 or (self.arm_pub is not None
-                    and self.arm_pub.get_subscription_count() < self.expected_arm_subscribers)
+                    and self.arm_pub.get_subscription_count() < self.cfg.expected_arm_subscribers)
                 or any(s.get_publisher_count() == 0 for s in self.subs if s.topic_name != cv.TOPOLOGY_TOPIC)
                 or any(s.get_publisher_count() == 0 for s in self.neighbour_subs.values())):
             return
@@ -411,7 +354,7 @@ class AgentNode(Finishable, Node):
 
     def on_topology(self, msg: DiagnosticArray) -> None:
         try:
-            update = cv.decode_topology(msg, self.n_followers)
+            update = cv.decode_topology(msg, self.cfg.n_followers)
         except cv.MessageError as exc:
             self.drop("malformed", f"on {cv.TOPOLOGY_TOPIC}: {exc}")
             return
@@ -497,8 +440,7 @@ class AgentNode(Finishable, Node):
         if why is not None:
             self.get_logger().warning(f"refused: {why}")
             return SetParametersResult(successful=False, reason=why)
-        controller = ControllerGains(values["mu"], values["eta"], values["beta"], values["epsilon"] or None)
-        k = self.driver.set_gains(controller, ObserverGains(values["omega1"], values["omega2"]))
+        k = self.driver.set_gains(*gains_from(values))
         change = {"k": k, "t_s": k * self.period_ns / 1e9, **values, "changed": [p.name for p in params]}
         self.gain_changes.append(change)
         if self.journal is not None:

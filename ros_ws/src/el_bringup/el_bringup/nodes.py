@@ -4,7 +4,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from el_core.graphs import format_graph
+from el_core.node_config import AgentConfig, schedule_parameters
 from el_experiment.scenario import Scenario
 from el_msgs_shim.conventions import ARM_MARKERS_PER_S, CLOCK_EVERY_STEPS, LOCKSTEP_WINDOW
 
@@ -66,12 +66,9 @@ def node_specs(sc: Scenario, mode: str, out: Path, record: bool,
            "trajectory.joint": joints or [0]},
         report_path=str(out / "reports" / "leader.json"), journal_path=str(out / "samples" / "leader.journal"))))
     # The topology manager announces this schedule; every agent checks each announcement against it.
-    schedule = dict(sensing_graphs=[format_graph(g) for g in topo.sensing],
-                    estimate_graphs=[format_graph(g) for g in topo.estimate], switch_period_s=topo.period_ns / 1e9,
-                    switch_order=list(topo.order), switch_start_s=topo.start_ns / 1e9,
-                    outages=[f"{o.family} {o.start_ns / 1e9!r} {o.end_ns / 1e9!r}" for o in topo.outages] or [""])
+    schedule = schedule_parameters(topo, len(ids))
     specs.append(NodeSpec("topology_manager", "el_topology.topology_node", dict(
-        common, n_followers=len(ids), **schedule, communication_period_s=sc.period_s, window=LOCKSTEP_WINDOW,
+        common, **schedule, communication_period_s=sc.period_s, window=LOCKSTEP_WINDOW,
         requests=list(topology_requests) or [""], journal_path=str(out / "samples" / "topology_manager.journal"),
         expected_subscribers=len(ids) + extra, report_path=str(out / "reports" / "topology_manager.json"))))
     # Arms side by side in the world frame, each in a cell twice its neighbours' largest reach.
@@ -82,20 +79,12 @@ def node_specs(sc: Scenario, mode: str, out: Path, record: bool,
         # the neighbours follow the topology and are not waited for).
         listeners = {kind: (sum(1 for k in ids if i in topo.possible_in_neighbours(kind, k)) if mode == "realtime"
                             else 0) for kind in ("sensing", "estimate")}
-        arm = a.arm
-        c = sc.controller
-        specs.append(NodeSpec(f"agent_{i}", "el_agent.agent_node", dict(
-            common, agent_id=i, communication_period_s=sc.period_s, substeps=sc.substeps,
-            mu=c.mu, eta=c.eta, beta=c.beta, epsilon=c.epsilon or 0.0,
-            omega1=sc.observer.omega1, omega2=sc.observer.omega2,
-            **{f"arm.{k}": float(getattr(arm, k)) for k in ("m1", "m2", "l1", "l2", "lc1", "lc2", "I1", "I2")},
-            gravity=arm.g, q0=list(a.q0), dq0=list(a.dq0), r_hat0=list(a.r_hat0), v_hat0=list(a.v_hat0),
-            **{"disturbance.amplitude": list(a.disturbance.amplitude),
-               "disturbance.frequency": list(a.disturbance.frequency),
-               "disturbance.phase": list(a.disturbance.phase)},
-            n_followers=len(ids), **schedule,
-            window=LOCKSTEP_WINDOW, arm_base_x=col * spacing, expected_arm_subscribers=extra,
-            arm_markers_per_s=float(arm_markers_per_s), skeleton=skeleton,
+        config = AgentConfig(
+            agent_id=i, mode=mode, duration_s=sc.duration_s, period_s=sc.period_s, substeps=sc.substeps,
+            controller=sc.controller, observer=sc.observer, arm=a.arm, q0=a.q0, dq0=a.dq0, r_hat0=a.r_hat0,
+            v_hat0=a.v_hat0, disturbance=a.disturbance, n_followers=len(ids), schedule=topo,
+            scenario=common["scenario"], window=LOCKSTEP_WINDOW, arm_base_x=col * spacing,
+            expected_arm_subscribers=extra, arm_markers_per_s=float(arm_markers_per_s), skeleton=skeleton,
             # Before sample 0: the readers that read every sample (the leader, for the lockstep
             # pace of an unrecorded run and the realtime start barrier; the recorder), and in
             # realtime the neighbours. Lockstep neighbours subscribe as the topology says and get
@@ -103,5 +92,6 @@ def node_specs(sc: Scenario, mode: str, out: Path, record: bool,
             expected_state_subscribers=listeners["sensing"] + (0 if record and mode == "lockstep" else 1) + extra,
             expected_estimate_subscribers=listeners["estimate"] + extra,
             report_path=str(out / "reports" / f"agent_{i}.json"),
-            samples_path=str(out / "samples" / f"agent_{i}.npz"))))
+            samples_path=str(out / "samples" / f"agent_{i}.npz"))
+        specs.append(NodeSpec(f"agent_{i}", "el_agent.agent_node", config.parameters()))
     return specs

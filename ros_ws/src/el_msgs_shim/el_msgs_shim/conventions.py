@@ -43,6 +43,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import ColorRGBA, Header
 from visualization_msgs.msg import Marker, MarkerArray
 
+from el_core.node_config import ARM_MARKERS_PER_S, LOCKSTEP_WINDOW  # noqa: F401  (the nodes' cv. names)
 from el_core.params import NS_PER_S
 from el_msgs_shim.cdr import JointStateLayout, pack_joint_state, unpack_joint_state
 from el_msgs_shim.errors import MessageError  # noqa: F401  (callers catch cv.MessageError)
@@ -60,7 +61,6 @@ START_FRAME = "wall_clock_epoch"
 # overwrites a sample before every subscriber has taken it; transient local, so that a node that
 # restarts (the launcher's --respawn) or a subscription made late gets the samples it missed:
 # the history holds more than the window, the furthest a live writer can be ahead of it.
-LOCKSTEP_WINDOW = 20
 RECORDER_PROGRESS_EVERY = 5  # steps between the recorder's progress reports
 
 
@@ -134,7 +134,6 @@ CLOCK_LATE_READER_QOS = CLOCK_QOS
 
 
 ARM_FRAME = "world"
-ARM_MARKERS_PER_S = 30.0  # simulated seconds: smooth in a viewer, a few % more messages
 
 
 def arm_topic(agent_id: int) -> str:

@@ -6,10 +6,11 @@ parameter") unless declared ``live``: a node declares live only what it applies 
 from __future__ import annotations
 
 import sys
-from typing import Any, Optional
+from typing import Any, Iterable, Optional
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 
+from el_core.node_config import ParamSpec
 from el_core.params import RANGES
 
 
@@ -81,3 +82,14 @@ class ThrottledWarning:
             self._last[kind] = now
         else:
             self._suppressed[kind] = self._suppressed.get(kind, 0) + 1
+
+
+def declare_all(node, specs: Iterable[ParamSpec]) -> dict[str, Any]:
+    """Declare every parameter of a node's table (el_core.node_config); returns name -> value."""
+    values = {}
+    for s in specs:
+        if s.range_key is not None:
+            values[s.name] = declare_ranged(node, s.name, s.default, s.range_key, s.length, s.live)
+        else:
+            values[s.name] = declare(node, s.name, s.default, s.description, s.low, s.high, s.live)
+    return values

@@ -1,0 +1,222 @@
+"""The nodes' configurations without ROS: every parameter a node declares, once, with its
+default, description and range, and the typed configuration built from their values.
+
+A node declares each :class:`ParamSpec` of its table (``el_msgs_shim.params.declare_all``) and
+hands the values to ``from_parameters``; the launcher builds the same configuration from the
+scenario and writes ``parameters()`` to the node's params file. So a parameter's name is written
+here and nowhere else, and what a node runs with is a plain dataclass a test can build.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Mapping, Optional, Sequence
+
+from el_core.controller import ControllerGains
+from el_core.graphs import TopologySchedule, format_graph, schedule_from_parameters
+from el_core.models import TwoLinkArm
+from el_core.observer import ObserverGains
+from el_core.params import MAX_SUBSTEPS, NS_PER_S, RANGES
+from el_core.plant import SinusoidalDisturbance
+
+LOCKSTEP_WINDOW = 20
+"""Lockstep: steps the leader may run ahead of the slowest agent."""
+ARM_MARKERS_PER_S = 30.0
+"""MarkerArrays of each arm per simulated second, by default: smooth in a viewer, a few % more messages."""
+ARM_KEYS = ("m1", "m2", "l1", "l2", "lc1", "lc2", "I1", "I2")
+LIVE_GAINS = ("mu", "eta", "beta", "epsilon", "omega1", "omega2")
+MAX_COUNT = 100_000
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """One ROS parameter: its name, typed default and description; a range either as ``low`` /
+    ``high`` or as the shared ``el_core.params.RANGES[range_key]`` (then the description and unit
+    are the range's, and a list has ``length`` entries); ``live``: settable while the node runs."""
+
+    name: str
+    default: Any
+    description: str = ""
+    low: Optional[float] = None
+    high: Optional[float] = None
+    range_key: Optional[str] = None
+    length: Optional[int] = None
+    live: bool = False
+
+
+def _ranged(name: str, default: Any, key: Optional[str] = None, length: Optional[int] = None,
+            live: bool = False) -> ParamSpec:
+    return ParamSpec(name, default, range_key=key or name, length=length, live=live)
+
+
+def _path(name: str, description: str) -> ParamSpec:
+    return ParamSpec(name, "", description)
+
+
+COMMON_PARAMETERS = (
+    ParamSpec("scenario", "", "Scenario file the launcher built these parameters from (information only)"),
+    ParamSpec("mode", "lockstep", "lockstep (deterministic, paced by the leader) or realtime (wall clock)"),
+    _ranged("duration_s", 40.0),
+    _ranged("communication_period_s", 1e-3),
+    ParamSpec("start_wall_ns", 0, "Realtime: wall-clock epoch [ns] of t = 0; 0 = take it from /el/start"),
+)
+
+SCHEDULE_PARAMETERS = (
+    ParamSpec("n_followers", 5, "Number of followers in the network", 1, MAX_COUNT),
+    ParamSpec("sensing_graphs", ["0->1:1.0"], "G_A,j as 'j->i:weight ...', one string per graph"),
+    ParamSpec("estimate_graphs", ["0->1:1.0"], "G_B,j as 'j->i:weight ...', one string per graph"),
+    _ranged("switch_period_s", 1.0, "switching.period_s"),
+    ParamSpec("switch_order", [1], "sigma's cycle of graph indices (1-based)"),
+    _ranged("switch_start_s", 0.0, "switching.start_s"),
+    ParamSpec("outages", [""], "'estimate|sensing start_s end_s' per outage"),
+)
+
+AGENT_PARAMETERS = COMMON_PARAMETERS + SCHEDULE_PARAMETERS + (
+    ParamSpec("agent_id", 1, "This follower's id i (>= 1)", 1, MAX_COUNT),
+    ParamSpec("substeps", 10, "Physics steps per period (physics step = h / substeps)", 1, MAX_SUBSTEPS),
+    # The gains are live: `ros2 param set` changes them from the next step on.
+    _ranged("mu", 1.5, live=True), _ranged("eta", 16.0, live=True), _ranged("beta", 25.0, live=True),
+    ParamSpec("epsilon", 0.0, "Continuous-law epsilon; 0 selects the sign law eq. (15) eq:claw_track_sign",
+              0.0, RANGES["epsilon"].high, live=True),
+    _ranged("omega1", 1.0, live=True), _ranged("omega2", 5.0, live=True),
+    *(_ranged(f"arm.{k}", 0.1, "arm") for k in ARM_KEYS),
+    _ranged("gravity", 9.81),
+    *(_ranged(name, [0.0, 0.0], length=2) for name in ("q0", "dq0", "r_hat0", "v_hat0")),
+    *(_ranged(f"disturbance.{name}", [0.0, 0.0], length=2) for name in ("amplitude", "frequency", "phase")),
+    ParamSpec("expected_state_subscribers", 0, "Subscribers the state topic must have before the agent starts",
+              0, MAX_COUNT),
+    ParamSpec("expected_estimate_subscribers", 0, "Subscribers the estimate topic must have before the agent "
+              "starts", 0, MAX_COUNT),
+    ParamSpec("expected_arm_subscribers", 0, "Subscribers the arm topic must have before the agent starts",
+              0, MAX_COUNT),
+    ParamSpec("arm_markers_per_s", ARM_MARKERS_PER_S, "MarkerArray of the arm per simulated second on "
+              "/el/agent_<i>/arm (0: none)", 0.0, 1e4),
+    ParamSpec("arm_base_x", 0.0, "x of the arm's base in the world frame [m] (agents side by side)", -1e6, 1e6),
+    ParamSpec("window", LOCKSTEP_WINDOW, "Lockstep: steps the leader may run ahead of the slowest agent (a sample "
+              "further ahead than this, the recorder's progress cadence and 2 is refused)", 1, 10000),
+    ParamSpec("stale_periods", 5, "Realtime: data older than this many periods is a missing edge", 1, MAX_COUNT),
+    _path("report_path", "File to write the final counts and timing to (JSON)"),
+    _path("samples_path", "File to write every sample this agent sent to (.npz); its .progress sibling holds "
+          "the simulated time reached"),
+    ParamSpec("skeleton", False, "Benchmark only: compute nothing, resend the same sample each step (the "
+              "middleware's limit for the project's message pattern)"),
+)
+
+
+def schedule_parameters(schedule: TopologySchedule, n_followers: int) -> dict[str, Any]:
+    """The values of SCHEDULE_PARAMETERS for ``schedule`` (graphs as :func:`format_graph` text)."""
+    return dict(n_followers=n_followers, sensing_graphs=[format_graph(g) for g in schedule.sensing],
+                estimate_graphs=[format_graph(g) for g in schedule.estimate],
+                switch_period_s=schedule.period_ns / NS_PER_S, switch_order=list(schedule.order),
+                switch_start_s=schedule.start_ns / NS_PER_S,
+                outages=[f"{o.family} {o.start_ns / NS_PER_S!r} {o.end_ns / NS_PER_S!r}"
+                         for o in schedule.outages] or [""])
+
+
+def schedule_from(values: Mapping[str, Any]) -> TopologySchedule:
+    """The schedule of SCHEDULE_PARAMETERS' values; raises ``TopologyError`` naming what is wrong."""
+    return schedule_from_parameters(values["n_followers"], values["sensing_graphs"], values["estimate_graphs"],
+                                    values["switch_period_s"], values["switch_order"], values["switch_start_s"],
+                                    values["outages"])
+
+
+def gains_from(values: Mapping[str, Any]) -> tuple[ControllerGains, ObserverGains]:
+    """The controller's and observer's gains of the LIVE_GAINS values (epsilon 0: the sign law)."""
+    controller = ControllerGains(values["mu"], values["eta"], values["beta"], values["epsilon"] or None)
+    return controller, ObserverGains(values["omega1"], values["omega2"])
+
+
+def live_gains_reason(values: Mapping[str, Any]) -> Optional[str]:
+    """Why these gains cannot be used (the loader's ranges; epsilon 0 means the sign law), or None."""
+    for name in LIVE_GAINS:
+        x = values[name]
+        if isinstance(x, bool) or not isinstance(x, (int, float)):
+            return f"{name} must be a number, got {x!r}"
+        if name == "epsilon" and x == 0:
+            continue
+        why = RANGES[name].reason(float(x))
+        if why is not None:
+            return f"{name}: {why}"
+    return None
+
+
+def _pair(values: Sequence[float]) -> tuple[float, ...]:
+    return tuple(float(v) for v in values)
+
+
+@dataclass(frozen=True)
+class AgentConfig:
+    """Everything agent i runs with (AGENT_PARAMETERS, typed). Times in seconds unless ``_ns``."""
+
+    agent_id: int
+    mode: str
+    duration_s: float
+    period_s: float
+    substeps: int
+    controller: ControllerGains
+    observer: ObserverGains
+    arm: TwoLinkArm
+    q0: tuple[float, ...]
+    dq0: tuple[float, ...]
+    r_hat0: tuple[float, ...]
+    v_hat0: tuple[float, ...]
+    disturbance: SinusoidalDisturbance
+    n_followers: int
+    schedule: TopologySchedule
+    scenario: str = ""
+    start_wall_ns: int = 0
+    expected_state_subscribers: int = 0
+    expected_estimate_subscribers: int = 0
+    expected_arm_subscribers: int = 0
+    arm_markers_per_s: float = ARM_MARKERS_PER_S
+    arm_base_x: float = 0.0
+    window: int = LOCKSTEP_WINDOW
+    stale_periods: int = 5
+    report_path: str = ""
+    samples_path: str = ""
+    skeleton: bool = False
+
+    @property
+    def period_ns(self) -> int:
+        return round(self.period_s * NS_PER_S)
+
+    @property
+    def steps(self) -> int:
+        """Steps of the run: samples 0..steps."""
+        return round(self.duration_s * NS_PER_S) // self.period_ns
+
+    @classmethod
+    def from_parameters(cls, v: Mapping[str, Any]) -> "AgentConfig":
+        """From the values of AGENT_PARAMETERS (each already in its range)."""
+        controller, observer = gains_from(v)
+        return cls(
+            agent_id=v["agent_id"], mode=v["mode"], duration_s=v["duration_s"], period_s=v["communication_period_s"],
+            substeps=v["substeps"], controller=controller, observer=observer,
+            arm=TwoLinkArm.from_mapping({k: v[f"arm.{k}"] for k in ARM_KEYS}, g=v["gravity"]),
+            q0=_pair(v["q0"]), dq0=_pair(v["dq0"]), r_hat0=_pair(v["r_hat0"]), v_hat0=_pair(v["v_hat0"]),
+            disturbance=SinusoidalDisturbance(_pair(v["disturbance.amplitude"]), _pair(v["disturbance.frequency"]),
+                                              _pair(v["disturbance.phase"])),
+            n_followers=v["n_followers"], schedule=schedule_from(v), scenario=v["scenario"],
+            start_wall_ns=v["start_wall_ns"], expected_state_subscribers=v["expected_state_subscribers"],
+            expected_estimate_subscribers=v["expected_estimate_subscribers"],
+            expected_arm_subscribers=v["expected_arm_subscribers"], arm_markers_per_s=v["arm_markers_per_s"],
+            arm_base_x=v["arm_base_x"], window=v["window"], stale_periods=v["stale_periods"],
+            report_path=v["report_path"], samples_path=v["samples_path"], skeleton=v["skeleton"])
+
+    def parameters(self) -> dict[str, Any]:
+        """The values of AGENT_PARAMETERS that give this configuration (a node's params file)."""
+        c, o, d = self.controller, self.observer, self.disturbance
+        return dict(
+            scenario=self.scenario, mode=self.mode, duration_s=self.duration_s, communication_period_s=self.period_s,
+            start_wall_ns=self.start_wall_ns, **schedule_parameters(self.schedule, self.n_followers),
+            agent_id=self.agent_id, substeps=self.substeps, mu=c.mu, eta=c.eta, beta=c.beta,
+            epsilon=c.epsilon or 0.0, omega1=o.omega1, omega2=o.omega2,
+            **{f"arm.{k}": float(getattr(self.arm, k)) for k in ARM_KEYS}, gravity=self.arm.g,
+            q0=list(self.q0), dq0=list(self.dq0), r_hat0=list(self.r_hat0), v_hat0=list(self.v_hat0),
+            **{"disturbance.amplitude": list(d.amplitude), "disturbance.frequency": list(d.frequency),
+               "disturbance.phase": list(d.phase)},
+            expected_state_subscribers=self.expected_state_subscribers,
+            expected_estimate_subscribers=self.expected_estimate_subscribers,
+            expected_arm_subscribers=self.expected_arm_subscribers,
+            arm_markers_per_s=float(self.arm_markers_per_s), arm_base_x=float(self.arm_base_x), window=self.window,
+            stale_periods=self.stale_periods, report_path=self.report_path, samples_path=self.samples_path,
+            skeleton=self.skeleton)

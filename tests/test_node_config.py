@@ -1,0 +1,42 @@
+"""The nodes' configurations (el_core.node_config): what the launcher writes from a scenario is
+exactly the table a node declares, and reading it back gives the same configuration."""
+import pytest
+
+from conftest import ROOT
+from el_bringup.nodes import node_specs
+from el_core.node_config import AGENT_PARAMETERS, AgentConfig, live_gains_reason
+from el_core.params import RANGES
+from el_experiment.scenario import load_scenario
+
+SCENARIOS = ROOT / "scenarios"
+
+
+@pytest.mark.parametrize("name", ["paper", "paper_eps", "paper_200hz"])
+def test_agent_parameters_from_a_scenario_are_the_declared_table_and_read_back_equal(tmp_path, name):
+    sc = load_scenario(SCENARIOS / f"{name}.yaml")
+    agents = [s for s in node_specs(sc, "lockstep", tmp_path, record=True) if s.module == "el_agent.agent_node"]
+    assert len(agents) == len(sc.agents)
+    for spec, a in zip(agents, sc.agents):
+        assert set(spec.params) == {p.name for p in AGENT_PARAMETERS}
+        cfg = AgentConfig.from_parameters(spec.params)
+        assert cfg.parameters() == spec.params
+        assert (cfg.agent_id, cfg.arm, cfg.q0, cfg.disturbance) == (a.agent_id, a.arm, a.q0, a.disturbance)
+        assert (cfg.controller, cfg.observer, cfg.schedule) == (sc.controller, sc.observer, sc.topology)
+        assert cfg.steps == sc.n_steps
+
+
+def test_every_parameter_default_is_in_its_range():
+    for p in AGENT_PARAMETERS:
+        if p.range_key is not None:
+            values = p.default if isinstance(p.default, list) else [p.default]
+            assert all(RANGES[p.range_key].reason(v) is None for v in values), p.name
+        elif p.low is not None and not isinstance(p.default, bool):
+            assert p.low <= p.default <= p.high, p.name
+
+
+@pytest.mark.parametrize("change, reason", [({"mu": -1.0}, "mu: "), ({"beta": "x"}, "beta must be a number"),
+                                            ({"epsilon": 0}, None), ({"omega2": True}, "omega2 must be a number")])
+def test_live_gains_are_checked_by_the_loaders_ranges(change, reason):
+    values = {**dict(mu=1.5, eta=16.0, beta=25.0, epsilon=0.5, omega1=1.0, omega2=5.0), **change}
+    why = live_gains_reason(values)
+    assert (why is None) if reason is None else why.startswith(reason)
