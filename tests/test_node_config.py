@@ -1,10 +1,18 @@
 """The nodes' configurations (el_core.node_config): what the launcher writes from a scenario is
-exactly the table a node declares, and reading it back gives the same configuration."""
+exactly the table each node declares, and reading it back gives the scenario's own objects."""
 import pytest
 
 from conftest import ROOT
 from el_bringup.nodes import node_specs
-from el_core.node_config import AGENT_PARAMETERS, AgentConfig, live_gains_reason
+from el_core.node_config import (
+    AGENT_PARAMETERS,
+    LEADER_PARAMETERS,
+    TOPOLOGY_PARAMETERS,
+    AgentConfig,
+    LeaderConfig,
+    TopologyConfig,
+    live_gains_reason,
+)
 from el_core.params import RANGES
 from el_experiment.scenario import load_scenario
 
@@ -40,3 +48,18 @@ def test_live_gains_are_checked_by_the_loaders_ranges(change, reason):
     values = {**dict(mu=1.5, eta=16.0, beta=25.0, epsilon=0.5, omega1=1.0, omega2=5.0), **change}
     why = live_gains_reason(values)
     assert (why is None) if reason is None else why.startswith(reason)
+
+
+@pytest.mark.parametrize("mode", ["lockstep", "realtime"])
+def test_leader_and_topology_parameters_are_their_declared_tables_and_read_back_equal(tmp_path, mode):
+    sc = load_scenario(SCENARIOS / "paper.yaml")
+    specs = {s.name: s for s in node_specs(sc, mode, tmp_path, record=True, topology_requests=("12.5 hold on",))}
+    for name, table, config in (("leader", LEADER_PARAMETERS, LeaderConfig),
+                                ("topology_manager", TOPOLOGY_PARAMETERS, TopologyConfig)):
+        params = specs[name].params
+        assert set(params) == {p.name for p in table}, name
+        assert config.from_parameters(params).parameters() == params, name
+    leader = LeaderConfig.from_parameters(specs["leader"].params)
+    assert leader.trajectory == sc.leader and leader.steps == sc.n_steps
+    topology = TopologyConfig.from_parameters(specs["topology_manager"].params)
+    assert topology.schedule == sc.topology and [r.text() for r in topology.requests] == ["12.5 hold on"]

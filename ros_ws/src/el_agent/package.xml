@@ -3,7 +3,7 @@
 <package format="3">
   <name>el_agent</name>
   <version>0.1.0</version>
-  <description>A follower Euler-Lagrange agent: arm simulation, finite-time observer, model-independent controller.</description>
+  <description>The node of a follower Euler-Lagrange agent: its simulated arm, observer and controller (el_core) on ROS topics.</description>
   <maintainer email="dev@el-network.local">EL developers</maintainer>
   <license>Apache-2.0</license>
 

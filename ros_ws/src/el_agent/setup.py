@@ -14,7 +14,8 @@ setup(
     zip_safe=True,
     maintainer='EL developers',
     maintainer_email='dev@el-network.local',
-    description='A follower Euler-Lagrange agent: arm simulation, finite-time observer, model-independent controller.',
+    description=('The node of a follower Euler-Lagrange agent: its simulated arm, observer and controller '
+                 '(el_core) on ROS topics.'),
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

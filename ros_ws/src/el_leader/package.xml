@@ -3,7 +3,7 @@
 <package format="3">
   <name>el_leader</name>
   <version>0.1.0</version>
-  <description>The leader: reference trajectories and the node that publishes them.</description>
+  <description>The leader node: publishes the reference trajectory (el_core.trajectories) and paces lockstep runs.</description>
   <maintainer email="dev@el-network.local">EL developers</maintainer>
   <license>Apache-2.0</license>
 

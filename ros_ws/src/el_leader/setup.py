@@ -14,7 +14,8 @@ setup(
     zip_safe=True,
     maintainer='EL developers',
     maintainer_email='dev@el-network.local',
-    description='The leader: reference trajectories and the node that publishes them.',
+    description=('The leader node: publishes the reference '
+                 'trajectory (el_core.trajectories) and paces lockstep runs.'),
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

@@ -3,7 +3,7 @@
 <package format="3">
   <name>el_topology</name>
   <version>0.1.0</version>
-  <description>Sensing and estimate graphs, switching, outages, and the topology manager node.</description>
+  <description>The topology manager node: announces the switching sensing and estimate graphs (el_core.graphs) and takes operator requests.</description>
   <maintainer email="dev@el-network.local">EL developers</maintainer>
   <license>Apache-2.0</license>
 

@@ -14,7 +14,8 @@ setup(
     zip_safe=True,
     maintainer='EL developers',
     maintainer_email='dev@el-network.local',
-    description='Sensing and estimate graphs, switching, outages, and the topology manager node.',
+    description=('The topology manager node: announces the switching sensing '
+                 'and estimate graphs (el_core.graphs) and takes operator requests.'),
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

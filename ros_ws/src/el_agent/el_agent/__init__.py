@@ -1,1 +1,1 @@
-"""A follower Euler-Lagrange agent: arm simulation, finite-time observer, model-independent controller."""
+"""The follower agent's node: ROS parameters, topics and timers around el_core's follower step."""

@@ -22,6 +22,7 @@ from el_bringup.nodes import RECORDER
 from el_bringup.processes import LaunchError
 from el_bringup.project import locate
 from el_bringup.supervisor import MODES, HostsUnavailable, LaunchSummary, RunOptions, launch
+from el_core.announcer import parse_request
 from el_experiment.metrics import metrics, write_metrics
 from el_experiment.reference import baseline_summary
 from el_experiment.samples import Trajectories
@@ -65,7 +66,7 @@ def recorded_requests(run_dir: Path) -> tuple[str, ...]:
     path = Path(run_dir) / "reports" / "topology_manager.json"
     try:
         doc = json.loads(path.read_text())
-        return tuple(str(r["request"]) for r in doc.get("requests", []))
+        return tuple(parse_request(str(r["request"])).text() for r in doc.get("requests", []))
     except (OSError, ValueError, KeyError, TypeError) as exc:
         raise LaunchError(f"{path}: cannot read the requests of that run ({exc})") from exc
 

@@ -4,9 +4,16 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from el_core.node_config import AgentConfig, schedule_parameters
+from el_core.announcer import parse_request
+from el_core.node_config import (
+    ARM_MARKERS_PER_S,
+    CLOCK_EVERY_STEPS,
+    LOCKSTEP_WINDOW,
+    AgentConfig,
+    LeaderConfig,
+    TopologyConfig,
+)
 from el_experiment.scenario import Scenario
-from el_msgs_shim.conventions import ARM_MARKERS_PER_S, CLOCK_EVERY_STEPS, LOCKSTEP_WINDOW
 
 RECORDER = "recorder"
 EVENTS = "events"
@@ -40,37 +47,28 @@ def node_specs(sc: Scenario, mode: str, out: Path, record: bool,
     topo = sc.topology
     ids = sc.agent_ids
     extra = 1 if record else 0
-    # Realtime t = 0 is chosen by the leader once every agent is matched (announced on /el/start).
-    common = {"mode": mode, "scenario": str(Path(sc.source).resolve()), "duration_s": sc.duration_s,
-              "start_wall_ns": 0}
     specs = []
     if record:
         # First, so that its subscriptions exist when the others look for their subscribers.
         specs.append(NodeSpec(RECORDER, "el_recorder.recorder_node", dict(
-            mode=mode, scenario=common["scenario"], duration_s=sc.duration_s, bag_dir=str(out / "bag"),
+            mode=mode, scenario=str(Path(sc.source).resolve()), duration_s=sc.duration_s, bag_dir=str(out / "bag"),
             agent_ids=list(ids),
             communication_period_s=sc.period_s, report_path=str(out / "reports" / "recorder.json"))))
-    tr = sc.leader
-    amps, freqs, phases, joints = [], [], [], []
-    for j, comps in enumerate(tr.components):
-        for c in comps:
-            amps.append(c.amplitude), freqs.append(c.frequency), phases.append(c.phase), joints.append(j)
-    specs.append(NodeSpec("leader", "el_leader.leader_node", dict(
-        common, communication_period_s=sc.period_s, agent_ids=list(ids),
+    scenario = str(Path(sc.source).resolve())
+    specs.append(NodeSpec("leader", "el_leader.leader_node", LeaderConfig(
+        mode=mode, duration_s=sc.duration_s, period_s=sc.period_s, trajectory=sc.leader, agent_ids=tuple(ids),
+        scenario=scenario,
         # Every agent listens to the leader: in lockstep its samples pace every step.
-        expected_subscribers=len(ids) + extra,
-        expected_clock_subscribers=1 + extra, wait_for_recorder=record and mode == "lockstep", window=LOCKSTEP_WINDOW,
-        clock_every_steps=CLOCK_EVERY_STEPS,
-        **{"trajectory.offset": list(tr.offset), "trajectory.amplitude": amps or [0.0],
-           "trajectory.frequency": freqs or [0.0], "trajectory.phase": phases or [0.0],
-           "trajectory.joint": joints or [0]},
-        report_path=str(out / "reports" / "leader.json"), journal_path=str(out / "samples" / "leader.journal"))))
+        expected_subscribers=len(ids) + extra, expected_clock_subscribers=1 + extra,
+        wait_for_recorder=record and mode == "lockstep", window=LOCKSTEP_WINDOW, clock_every_steps=CLOCK_EVERY_STEPS,
+        report_path=str(out / "reports" / "leader.json"),
+        journal_path=str(out / "samples" / "leader.journal")).parameters()))
     # The topology manager announces this schedule; every agent checks each announcement against it.
-    schedule = schedule_parameters(topo, len(ids))
-    specs.append(NodeSpec("topology_manager", "el_topology.topology_node", dict(
-        common, **schedule, communication_period_s=sc.period_s, window=LOCKSTEP_WINDOW,
-        requests=list(topology_requests) or [""], journal_path=str(out / "samples" / "topology_manager.journal"),
-        expected_subscribers=len(ids) + extra, report_path=str(out / "reports" / "topology_manager.json"))))
+    specs.append(NodeSpec("topology_manager", "el_topology.topology_node", TopologyConfig(
+        mode=mode, duration_s=sc.duration_s, period_s=sc.period_s, n_followers=len(ids), schedule=topo,
+        requests=tuple(parse_request(r) for r in topology_requests), scenario=scenario, window=LOCKSTEP_WINDOW,
+        expected_subscribers=len(ids) + extra, report_path=str(out / "reports" / "topology_manager.json"),
+        journal_path=str(out / "samples" / "topology_manager.journal")).parameters()))
     # Arms side by side in the world frame, each in a cell twice its neighbours' largest reach.
     spacing = 2.2 * max(a.arm.l1 + a.arm.l2 for a in sc.agents)
     for col, a in enumerate(sc.agents):
@@ -83,7 +81,7 @@ def node_specs(sc: Scenario, mode: str, out: Path, record: bool,
             agent_id=i, mode=mode, duration_s=sc.duration_s, period_s=sc.period_s, substeps=sc.substeps,
             controller=sc.controller, observer=sc.observer, arm=a.arm, q0=a.q0, dq0=a.dq0, r_hat0=a.r_hat0,
             v_hat0=a.v_hat0, disturbance=a.disturbance, n_followers=len(ids), schedule=topo,
-            scenario=common["scenario"], window=LOCKSTEP_WINDOW, arm_base_x=col * spacing,
+            scenario=scenario, window=LOCKSTEP_WINDOW, arm_base_x=col * spacing,
             expected_arm_subscribers=extra, arm_markers_per_s=float(arm_markers_per_s), skeleton=skeleton,
             # Before sample 0: the readers that read every sample (the leader, for the lockstep
             # pace of an unrecorded run and the realtime start barrier; the recorder), and in

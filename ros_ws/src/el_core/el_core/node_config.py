@@ -11,18 +11,24 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, Mapping, Optional, Sequence
 
+from el_core.announcer import Request, parse_request
 from el_core.controller import ControllerGains
 from el_core.graphs import TopologySchedule, format_graph, schedule_from_parameters
 from el_core.models import TwoLinkArm
 from el_core.observer import ObserverGains
 from el_core.params import MAX_SUBSTEPS, NS_PER_S, RANGES
 from el_core.plant import SinusoidalDisturbance
+from el_core.trajectories import Sinusoid, SumOfSinusoids
 
 LOCKSTEP_WINDOW = 20
 """Lockstep: steps the leader may run ahead of the slowest agent."""
 ARM_MARKERS_PER_S = 30.0
 """MarkerArrays of each arm per simulated second, by default: smooth in a viewer, a few % more messages."""
 ARM_KEYS = ("m1", "m2", "l1", "l2", "lc1", "lc2", "I1", "I2")
+CLOCK_EVERY_STEPS = 10
+"""Lockstep: the leader publishes /clock at every this many steps and at the last. Its readers
+(the topology manager, the recorder, a user's use_sim_time node) need simulated time, not each
+step of it, and each /clock costs a delivery to each of them."""
 LIVE_GAINS = ("mu", "eta", "beta", "epsilon", "omega1", "omega2")
 MAX_COUNT = 100_000
 
@@ -52,13 +58,17 @@ def _path(name: str, description: str) -> ParamSpec:
     return ParamSpec(name, "", description)
 
 
-COMMON_PARAMETERS = (
-    ParamSpec("scenario", "", "Scenario file the launcher built these parameters from (information only)"),
-    ParamSpec("mode", "lockstep", "lockstep (deterministic, paced by the leader) or realtime (wall clock)"),
-    _ranged("duration_s", 40.0),
-    _ranged("communication_period_s", 1e-3),
-    ParamSpec("start_wall_ns", 0, "Realtime: wall-clock epoch [ns] of t = 0; 0 = take it from /el/start"),
-)
+def _common(mode: str, start: str = "take it from /el/start") -> tuple[ParamSpec, ...]:
+    """What every node of a run declares; ``mode`` and ``start`` say what the modes mean to it."""
+    return (ParamSpec("scenario", "", "Scenario file the launcher built these parameters from (information only)"),
+            ParamSpec("mode", "lockstep", mode),
+            _ranged("duration_s", 40.0),
+            _ranged("communication_period_s", 1e-3),
+            ParamSpec("start_wall_ns", 0, f"Realtime: wall-clock epoch [ns] of t = 0; 0 = {start}"))
+
+
+def _journal(description: str) -> ParamSpec:
+    return _path("journal_path", description)
 
 SCHEDULE_PARAMETERS = (
     ParamSpec("n_followers", 5, "Number of followers in the network", 1, MAX_COUNT),
@@ -70,7 +80,8 @@ SCHEDULE_PARAMETERS = (
     ParamSpec("outages", [""], "'estimate|sensing start_s end_s' per outage"),
 )
 
-AGENT_PARAMETERS = COMMON_PARAMETERS + SCHEDULE_PARAMETERS + (
+AGENT_PARAMETERS = _common("lockstep (deterministic, paced by the leader) or realtime (wall clock)") + (
+    *SCHEDULE_PARAMETERS,
     ParamSpec("agent_id", 1, "This follower's id i (>= 1)", 1, MAX_COUNT),
     ParamSpec("substeps", 10, "Physics steps per period (physics step = h / substeps)", 1, MAX_SUBSTEPS),
     # The gains are live: `ros2 param set` changes them from the next step on.
@@ -220,3 +231,141 @@ class AgentConfig:
             arm_markers_per_s=float(self.arm_markers_per_s), arm_base_x=float(self.arm_base_x), window=self.window,
             stale_periods=self.stale_periods, report_path=self.report_path, samples_path=self.samples_path,
             skeleton=self.skeleton)
+
+
+LEADER_PARAMETERS = _common("lockstep (paces simulated time) or realtime (wall clock)",
+                            "choose it once every agent is matched and announce it on /el/start") + (
+    ParamSpec("trajectory.offset", [0.0, 0.0], "Constant part of q0 per joint [rad]"),
+    ParamSpec("trajectory.amplitude", [0.0], "Sinusoid amplitudes [rad]"),
+    ParamSpec("trajectory.frequency", [0.0], "Sinusoid frequencies [rad/s]"),
+    ParamSpec("trajectory.phase", [0.0], "Sinusoid phases [rad]"),
+    ParamSpec("trajectory.joint", [0], "Joint index (0-based) of each sinusoid"),
+    ParamSpec("agent_ids", [1], "Followers whose progress paces lockstep"),
+    ParamSpec("expected_subscribers", 0, "Subscribers the leader topic must have before start", 0, MAX_COUNT),
+    ParamSpec("window", LOCKSTEP_WINDOW, "Lockstep: steps the leader may run ahead of the slowest agent", 1, 10000),
+    ParamSpec("wait_for_recorder", False, "Lockstep: pace on the recorder's progress (which covers every agent's "
+              "samples) instead of the agents', so that nothing is published faster than it is written"),
+    ParamSpec("expected_clock_subscribers", 0, "Lockstep: subscribers /clock must have before start", 0, MAX_COUNT),
+    ParamSpec("clock_every_steps", CLOCK_EVERY_STEPS, "Lockstep: /clock at every this many steps and at the last "
+              "one", 1, MAX_COUNT),
+    ParamSpec("start_margin_s", 0.5, "Realtime: delay from the barrier to t = 0 [s]", 0.0, 60.0),
+    _path("report_path", "File to write the final counts to (JSON)"),
+    _journal("Lockstep: file holding the last sample index sent; a leader started again finds it there and "
+             "resumes"),
+)
+
+
+def trajectory_parameters(tr: SumOfSinusoids) -> dict[str, Any]:
+    """The leader's trajectory as flat arrays: sinusoid s moves joint ``trajectory.joint[s]``."""
+    amps, freqs, phases, joints = [], [], [], []
+    for j, comps in enumerate(tr.components):
+        for c in comps:
+            amps.append(c.amplitude), freqs.append(c.frequency), phases.append(c.phase), joints.append(j)
+    return {"trajectory.offset": list(tr.offset), "trajectory.amplitude": amps or [0.0],
+            "trajectory.frequency": freqs or [0.0], "trajectory.phase": phases or [0.0],
+            "trajectory.joint": joints or [0]}
+
+
+def trajectory_from(v: Mapping[str, Any]) -> SumOfSinusoids:
+    """The inverse of :func:`trajectory_parameters`."""
+    comps: list[list[Sinusoid]] = [[] for _ in v["trajectory.offset"]]
+    for a, w, p, j in zip(v["trajectory.amplitude"], v["trajectory.frequency"], v["trajectory.phase"],
+                          v["trajectory.joint"]):
+        comps[int(j)].append(Sinusoid(a, w, p))
+    return SumOfSinusoids(tuple(v["trajectory.offset"]), tuple(tuple(c) for c in comps))
+
+
+@dataclass(frozen=True)
+class LeaderConfig:
+    """What the leader runs with (LEADER_PARAMETERS, typed)."""
+
+    mode: str
+    duration_s: float
+    period_s: float
+    trajectory: SumOfSinusoids
+    agent_ids: tuple[int, ...]
+    scenario: str = ""
+    start_wall_ns: int = 0
+    expected_subscribers: int = 0
+    window: int = LOCKSTEP_WINDOW
+    wait_for_recorder: bool = False
+    expected_clock_subscribers: int = 0
+    clock_every_steps: int = CLOCK_EVERY_STEPS
+    start_margin_s: float = 0.5
+    report_path: str = ""
+    journal_path: str = ""
+
+    @property
+    def period_ns(self) -> int:
+        return round(self.period_s * NS_PER_S)
+
+    @property
+    def steps(self) -> int:
+        return round(self.duration_s * NS_PER_S) // self.period_ns
+
+    @classmethod
+    def from_parameters(cls, v: Mapping[str, Any]) -> "LeaderConfig":
+        return cls(mode=v["mode"], duration_s=v["duration_s"], period_s=v["communication_period_s"],
+                   trajectory=trajectory_from(v), agent_ids=tuple(v["agent_ids"]), scenario=v["scenario"],
+                   start_wall_ns=v["start_wall_ns"], expected_subscribers=v["expected_subscribers"],
+                   window=v["window"], wait_for_recorder=v["wait_for_recorder"],
+                   expected_clock_subscribers=v["expected_clock_subscribers"],
+                   clock_every_steps=v["clock_every_steps"], start_margin_s=v["start_margin_s"],
+                   report_path=v["report_path"], journal_path=v["journal_path"])
+
+    def parameters(self) -> dict[str, Any]:
+        return dict(scenario=self.scenario, mode=self.mode, duration_s=self.duration_s,
+                    communication_period_s=self.period_s, start_wall_ns=self.start_wall_ns,
+                    **trajectory_parameters(self.trajectory), agent_ids=list(self.agent_ids),
+                    expected_subscribers=self.expected_subscribers, window=self.window,
+                    wait_for_recorder=self.wait_for_recorder,
+                    expected_clock_subscribers=self.expected_clock_subscribers,
+                    clock_every_steps=self.clock_every_steps, start_margin_s=self.start_margin_s,
+                    report_path=self.report_path, journal_path=self.journal_path)
+
+
+TOPOLOGY_PARAMETERS = _common("lockstep (follows /clock) or realtime (wall clock)") + SCHEDULE_PARAMETERS + (
+    ParamSpec("window", LOCKSTEP_WINDOW, "Lockstep: steps the leader may run ahead of the slowest agent", 1, 10000),
+    ParamSpec("requests", [""], "Operator requests to replay, 't_s outage sensing|estimate on|off', 't_s hold "
+              "on|off' or 't_s switch J' (the effect times an earlier run recorded)"),
+    ParamSpec("expected_subscribers", 0, "Subscribers /el/topology must have first", 0, MAX_COUNT),
+    _path("report_path", "File to write the final counts to (JSON)"),
+    _journal("File of the requests taken and the horizon announced; a manager started again reads it and "
+             "announces the same run"),
+)
+
+
+@dataclass(frozen=True)
+class TopologyConfig:
+    """What the topology manager runs with (TOPOLOGY_PARAMETERS, typed)."""
+
+    mode: str
+    duration_s: float
+    period_s: float
+    n_followers: int
+    schedule: TopologySchedule
+    requests: tuple[Request, ...] = ()
+    scenario: str = ""
+    start_wall_ns: int = 0
+    window: int = LOCKSTEP_WINDOW
+    expected_subscribers: int = 0
+    report_path: str = ""
+    journal_path: str = ""
+
+    @classmethod
+    def from_parameters(cls, v: Mapping[str, Any]) -> "TopologyConfig":
+        """Raises ``TopologyError`` or ``RequestRefused`` naming a schedule or request that is wrong."""
+        return cls(mode=v["mode"], duration_s=v["duration_s"], period_s=v["communication_period_s"],
+                   n_followers=v["n_followers"], schedule=schedule_from(v),
+                   requests=tuple(parse_request(t) for t in v["requests"] if t.strip()), scenario=v["scenario"],
+                   start_wall_ns=v["start_wall_ns"], window=v["window"],
+                   expected_subscribers=v["expected_subscribers"], report_path=v["report_path"],
+                   journal_path=v["journal_path"])
+
+    def parameters(self) -> dict[str, Any]:
+        return dict(scenario=self.scenario, mode=self.mode, duration_s=self.duration_s,
+                    communication_period_s=self.period_s, start_wall_ns=self.start_wall_ns,
+                    **schedule_parameters(self.schedule, self.n_followers), window=self.window,
+                    requests=[r.text() for r in self.requests] or [""],
+                    expected_subscribers=self.expected_subscribers, report_path=self.report_path,
+                    journal_path=self.journal_path)

@@ -21,18 +21,10 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
 
-from el_core.trajectories import Sinusoid, SumOfSinusoids
+from el_core.node_config import LEADER_PARAMETERS, LeaderConfig
 from el_msgs_shim import conventions as cv
-from el_msgs_shim.params import ThrottledWarning, declare, declare_ranged
+from el_msgs_shim.params import ThrottledWarning, declare_all
 from el_msgs_shim.runtime import Finishable, process_usage, spin_node
-
-
-def trajectory_from_parameters(offset, amplitudes, frequencies, phases, joints) -> SumOfSinusoids:
-    """Rebuild the trajectory from flat parameter arrays: ``joints[s]`` says which joint sinusoid s moves."""
-    comps = [[] for _ in offset]
-    for a, w, p, j in zip(amplitudes, frequencies, phases, joints):
-        comps[int(j)].append(Sinusoid(a, w, p))
-    return SumOfSinusoids(tuple(offset), tuple(tuple(c) for c in comps))
 
 
 class _LastStep:
@@ -54,97 +46,74 @@ class _LastStep:
 class LeaderNode(Finishable, Node):
     def __init__(self) -> None:
         super().__init__("leader")
-        d = lambda *a, **k: declare(self, *a, **k)  # noqa: E731
-        self.mode = d("mode", "lockstep", "lockstep (paces simulated time) or realtime (wall clock)")
-        period_s = declare_ranged(self, "communication_period_s", 1e-3)
-        self.duration_s = declare_ranged(self, "duration_s", 40.0)
-        d("scenario", "", "Scenario file the launcher built these parameters from (information only)")
-        offset = d("trajectory.offset", [0.0, 0.0], "Constant part of q0 per joint [rad]")
-        amps = d("trajectory.amplitude", [0.0], "Sinusoid amplitudes [rad]")
-        freqs = d("trajectory.frequency", [0.0], "Sinusoid frequencies [rad/s]")
-        phases = d("trajectory.phase", [0.0], "Sinusoid phases [rad]")
-        joints = d("trajectory.joint", [0], "Joint index (0-based) of each sinusoid")
-        self.agent_ids = list(d("agent_ids", [1], "Followers whose progress paces lockstep"))
-        self.expected_subscribers = d("expected_subscribers", 0, "Subscribers the leader topic must have before start",
-                                      0, 100000)
-        self.window = d("window", cv.LOCKSTEP_WINDOW, "Lockstep: steps the leader may run ahead of the slowest agent",
-                        1, 10000)
-        self.start_wall_ns = d("start_wall_ns", 0, "Realtime: wall-clock epoch [ns] of t = 0; 0 = choose it once "
-                               "every agent is matched and announce it on /el/start")
-        self.wait_for_recorder = d("wait_for_recorder", False, "Lockstep: pace on the recorder's progress (which "
-                                   "covers every agent's samples) instead of the agents', so that nothing is "
-                                   "published faster than it is written")
-        self.expected_clock_subscribers = d("expected_clock_subscribers", 0,
-                                            "Lockstep: subscribers /clock must have before start", 0, 100000)
-        self.clock_every = d("clock_every_steps", cv.CLOCK_EVERY_STEPS, "Lockstep: /clock at every this many "
-                             "steps and at the last one", 1, 100000)
-        self.start_margin_s = d("start_margin_s", 0.5, "Realtime: delay from the barrier to t = 0 [s]", 0.0, 60.0)
-        self.report_path = d("report_path", "", "File to write the final counts to (JSON)")
-        journal = d("journal_path", "", "Lockstep: file holding the last sample index sent; a leader started "
-                    "again finds it there and resumes")
-        self.trajectory = trajectory_from_parameters(offset, amps, freqs, phases, joints)
-        self.period_ns = round(period_s * 1e9)
-        self.period_s = period_s
-        self.steps = round(self.duration_s * 1e9) // self.period_ns
+        cfg = self.cfg = LeaderConfig.from_parameters(declare_all(self, LEADER_PARAMETERS))
+        # The realtime epoch of t = 0: from the parameters, or chosen at the start barrier.
+        self.start_wall_ns = cfg.start_wall_ns
+        lockstep = cfg.mode == "lockstep"
         self.pub = self.create_publisher(JointState, cv.LEADER_TOPIC, cv.SAMPLE_QOS)
-        self.clock_pub = self.create_publisher(Clock, cv.CLOCK_TOPIC, cv.CLOCK_QOS) if self.mode == "lockstep" else None
-        realtime = self.mode == "realtime"
-        self.start_pub = self.create_publisher(Header, cv.START_TOPIC, cv.START_QOS) if realtime else None
-        self.published = {cv.LEADER_TOPIC: 0, cv.CLOCK_TOPIC: 0} if self.mode == "lockstep" else \
-            {cv.LEADER_TOPIC: 0, cv.START_TOPIC: 0}
+        self.clock_pub = self.create_publisher(Clock, cv.CLOCK_TOPIC, cv.CLOCK_QOS) if lockstep else None
+        self.start_pub = None if lockstep else self.create_publisher(Header, cv.START_TOPIC, cv.START_QOS)
+        self.published = {cv.LEADER_TOPIC: 0, cv.CLOCK_TOPIC: 0} if lockstep else {cv.LEADER_TOPIC: 0,
+                                                                                      cv.START_TOPIC: 0}
         self.warn = ThrottledWarning(self.get_logger(), time.monotonic_ns)
-        self.agent_progress = {i: -1 for i in self.agent_ids}
+        self.agent_progress = {i: -1 for i in cfg.agent_ids}
         self.next_k = 0
-        self.journal = _LastStep(Path(journal)) if journal and self.mode == "lockstep" else None
-        # A leader started again resumes a window (and the recorder's progress cadence) before
-        # its last sample: it never ran further ahead of the slowest agent, so that is where the
-        # slowest one can be; the agents ahead take the samples they already have as repeats
-        # (the recorder drops them). Progress comes from the writers' histories, each stream
-        # taken from where it is.
+        self.journal = _LastStep(Path(cfg.journal_path)) if cfg.journal_path and lockstep else None
         self.resumed_from = self.journal.last if self.journal is not None else None
         if self.resumed_from is not None:
-            self.next_k = max(0, self.resumed_from - self.window - cv.RECORDER_PROGRESS_EVERY)
-            self.published = {t: self.next_k for t in self.published}
-            if cv.CLOCK_TOPIC in self.published:   # /clock went out at k = 0, every, 2 every, ... < next_k
-                self.published[cv.CLOCK_TOPIC] = -(-self.next_k // self.clock_every)
-            self.get_logger().info(f"resuming at sample {self.next_k}: its last sample sent was {self.resumed_from}")
+            self._resume(self.resumed_from)
         self.finished = False
         self.exit_code = 0
         self.started = False
-        # Lockstep: the agents' progress paces; realtime: sample 0 of each agent is the start
-        # barrier. A recorded lockstep run paces on the recorder's progress alone: it has every
-        # agent's samples up to the step it reports, so reading the agents' samples as well
-        # would only cost a delivery per agent and step.
-        self.recorder_k = None
-        self.subs = []
-        if self.mode == "lockstep" and self.wait_for_recorder:
-            self.recorder_k = -1
-            self.subs.append(self.create_subscription(Header, cv.RECORDER_PROGRESS_TOPIC, self.on_recorder,
-                                                      cv.RECORDER_PROGRESS_QOS))
-        else:
-            # Transient local: an agent starts once its writer has the subscribers it counts,
-            # and a neighbour's reader can be one of them before this one matched (seen: the
-            # leader never had an agent's first samples and waited for ever); the history has them.
-            self.subs = [self.create_subscription(JointState, cv.state_topic(i),
-                                                  lambda m, i=i: self.on_agent(i, m),
-                                                  cv.SAMPLE_LATE_READER_QOS, raw=True)
-                         for i in self.agent_ids]
+        self._create_subscriptions()
         self.start_timer = self.create_timer(0.01, self.try_start)
         # A lockstep run that stops moving says in the leader's log what it waits for: without
         # it a stalled run (a lost message, a node that never matched) is a silent hang.
         self._last_move_ns = time.monotonic_ns()
         self._moved_k = self.next_k
         self._reported_s = self._resubscribed_s = 0.0
-        self._stall_timer = self.create_timer(1.0, self.report_stall) if self.mode == "lockstep" else None
+        self._stall_timer = self.create_timer(1.0, self.report_stall) if lockstep else None
+
+    def _resume(self, last: int) -> None:
+        """A leader started again resumes a window (and the recorder's progress cadence) before
+        its last sample: it never ran further ahead of the slowest agent, so that is where the
+        slowest one can be; the agents ahead take the samples they already have as repeats (the
+        recorder drops them). Progress comes from the writers' histories, each stream taken from
+        where it is."""
+        self.next_k = max(0, last - self.cfg.window - cv.RECORDER_PROGRESS_EVERY)
+        self.published = {t: self.next_k for t in self.published}
+        if cv.CLOCK_TOPIC in self.published:   # /clock went out at k = 0, every, 2 every, ... < next_k
+            self.published[cv.CLOCK_TOPIC] = -(-self.next_k // self.cfg.clock_every_steps)
+        self.get_logger().info(f"resuming at sample {self.next_k}: its last sample sent was {last}")
+
+    def _create_subscriptions(self) -> None:
+        """Lockstep: the agents' progress paces; realtime: sample 0 of each agent is the start
+        barrier. A recorded lockstep run paces on the recorder's progress alone: it has every
+        agent's samples up to the step it reports, so reading the agents' samples as well would
+        only cost a delivery per agent and step."""
+        self.recorder_k = None
+        self.subs = []
+        if self.cfg.mode == "lockstep" and self.cfg.wait_for_recorder:
+            self.recorder_k = -1
+            self.subs.append(self.create_subscription(Header, cv.RECORDER_PROGRESS_TOPIC, self.on_recorder,
+                                                      cv.RECORDER_PROGRESS_QOS))
+        else:
+            # Transient local: an agent starts once its writer has the subscribers it counts,
+            # and a neighbour's reader can be one of them before this one matched; the history
+            # has the samples this one would otherwise never see.
+            self.subs = [self.create_subscription(JointState, cv.state_topic(i),
+                                                  lambda m, i=i: self.on_agent(i, m),
+                                                  cv.SAMPLE_LATE_READER_QOS, raw=True)
+                         for i in self.cfg.agent_ids]
 
     def try_start(self) -> None:
-        if self.pub.get_subscription_count() < self.expected_subscribers:
+        if self.pub.get_subscription_count() < self.cfg.expected_subscribers:
             return
         if any(s.get_publisher_count() == 0 for s in self.subs):
             return
-        if self.clock_pub is not None and self.clock_pub.get_subscription_count() < self.expected_clock_subscribers:
+        if self.clock_pub is not None and self.clock_pub.get_subscription_count() < self.cfg.expected_clock_subscribers:
             return
-        if self.mode == "realtime":
+        if self.cfg.mode == "realtime":
             if min(self.agent_progress.values()) < 0:
                 return
             # Matched from this side too: an agent that knows of /el/start before the leader knows
@@ -153,7 +122,7 @@ class LeaderNode(Finishable, Node):
             if self.start_pub.get_subscription_count() < len(self.agent_progress):
                 return
             if self.start_wall_ns <= 0:
-                self.start_wall_ns = time.time_ns() + round(self.start_margin_s * 1e9)
+                self.start_wall_ns = time.time_ns() + round(self.cfg.start_margin_s * 1e9)
             self.start_pub.publish(cv.encode_start(self.start_wall_ns))
             self.published[cv.START_TOPIC] += 1
             self.get_logger().info(f"realtime start: t = 0 at wall clock {self.start_wall_ns} ns")
@@ -163,28 +132,28 @@ class LeaderNode(Finishable, Node):
             self.subs = []
         self.started = True
         self.start_timer.cancel()
-        if self.mode == "realtime":
-            self.create_timer(self.period_s, self.realtime_tick)
+        if self.cfg.mode == "realtime":
+            self.create_timer(self.cfg.period_s, self.realtime_tick)
         else:
             self.pace()
 
     def publish(self, k: int) -> None:
         if self.stopping:
             return  # asked to finish: a sample sent now could leave unacknowledged
-        t = k * self.period_s
-        t_ns = k * self.period_ns
-        tr = self.trajectory
+        t = k * self.cfg.period_s
+        t_ns = k * self.cfg.period_ns
+        tr = self.cfg.trajectory
         if self.journal is not None:
             self.journal.write(k)
         self.pub.publish(cv.encode_joint_bytes(0, t_ns, tr.position(t), tr.velocity(t), tr.acceleration(t)))
         self.published[cv.LEADER_TOPIC] += 1
-        if self.clock_pub is not None and (k % self.clock_every == 0 or k == self.steps):
+        if self.clock_pub is not None and (k % self.cfg.clock_every_steps == 0 or k == self.cfg.steps):
             self.clock_pub.publish(cv.encode_clock(t_ns))
             self.published[cv.CLOCK_TOPIC] += 1
 
     def on_agent(self, agent_id: int, msg: bytes) -> None:
         try:
-            k = cv.step_of(cv.decode_joint_bytes(msg, agent_id, True).stamp_ns, self.period_ns)
+            k = cv.step_of(cv.decode_joint_bytes(msg, agent_id, True).stamp_ns, self.cfg.period_ns)
         except cv.MessageError as exc:
             self.warn("malformed", f"dropped a message on {cv.state_topic(agent_id)}: {exc}")
             return
@@ -196,13 +165,13 @@ class LeaderNode(Finishable, Node):
         self.pace()
 
     def on_recorder(self, msg: Header) -> None:
-        k = cv.time_to_ns(msg.stamp) // self.period_ns
+        k = cv.time_to_ns(msg.stamp) // self.cfg.period_ns
         if k > self.recorder_k:
             self.recorder_k = k
             self.pace()
 
     def pace(self) -> None:
-        if not self.started or self.mode != "lockstep":
+        if not self.started or self.cfg.mode != "lockstep":
             return
         if self.recorder_k is not None:
             # The recorder reports every few steps; it may lag by that much more than an agent.
@@ -210,31 +179,31 @@ class LeaderNode(Finishable, Node):
             slowest = self.recorder_k + cv.RECORDER_PROGRESS_EVERY
         else:
             agents_reached = slowest = min(self.agent_progress.values())
-        while self.next_k <= self.steps and self.next_k <= slowest + self.window:
+        while self.next_k <= self.cfg.steps and self.next_k <= slowest + self.cfg.window:
             self.publish(self.next_k)
             self.next_k += 1
-        if agents_reached >= self.steps:
+        if agents_reached >= self.cfg.steps:
             self.finish_after_acks([p for p in (self.pub, self.clock_pub) if p is not None])
 
     def waiting_for(self) -> str:
         """What the leader needs before it can send its next sample, in words."""
         if not self.started:
-            parts = [f"{self.pub.get_subscription_count()} of {self.expected_subscribers} subscribers of "
+            parts = [f"{self.pub.get_subscription_count()} of {self.cfg.expected_subscribers} subscribers of "
                      f"{cv.LEADER_TOPIC}"]
             if self.clock_pub is not None:
-                parts.append(f"{self.clock_pub.get_subscription_count()} of {self.expected_clock_subscribers} "
+                parts.append(f"{self.clock_pub.get_subscription_count()} of {self.cfg.expected_clock_subscribers} "
                              f"subscribers of {cv.CLOCK_TOPIC}")
             parts += [f"no publisher of {s.topic_name}" for s in self.subs if s.get_publisher_count() == 0]
             return "the start: " + ", ".join(parts)
         if self.recorder_k is not None:
             behind = {"recorder": self.recorder_k}
         else:
-            behind = {f"agent_{i}": k for i, k in self.agent_progress.items() if k + self.window < self.next_k}
+            behind = {f"agent_{i}": k for i, k in self.agent_progress.items() if k + self.cfg.window < self.next_k}
         return f"sample {self.next_k} waits for " + ", ".join(f"{n} (at sample {k})" for n, k in behind.items())
 
     def report_stall(self) -> None:
         now = time.monotonic_ns()
-        if self.next_k != self._moved_k or self.next_k > self.steps:
+        if self.next_k != self._moved_k or self.next_k > self.cfg.steps:
             self._moved_k, self._last_move_ns = self.next_k, now
             self._reported_s = self._resubscribed_s = 0.0
             return
@@ -251,8 +220,8 @@ class LeaderNode(Finishable, Node):
             self.get_logger().warning(f"no progress for {waited:.0f} s: {self.waiting_for()}")
 
     def realtime_tick(self) -> None:
-        k = (time.time_ns() - self.start_wall_ns) // self.period_ns
-        if k > self.steps:
+        k = (time.time_ns() - self.start_wall_ns) // self.cfg.period_ns
+        if k > self.cfg.steps:
             self.finish_after_acks([p for p in (self.pub, self.start_pub) if p is not None])
             return
         if k >= self.next_k:
@@ -265,7 +234,7 @@ class LeaderNode(Finishable, Node):
     def on_shutdown(self) -> None:
         doc = {"node": "leader", "published": self.published, "usage": process_usage(),
                "resumed_from_step": self.resumed_from}
-        self.write_report(doc, self.report_path)
+        self.write_report(doc, self.cfg.report_path)
 
 
 def main(args=None) -> None:

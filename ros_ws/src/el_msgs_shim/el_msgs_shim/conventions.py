@@ -43,7 +43,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import ColorRGBA, Header
 from visualization_msgs.msg import Marker, MarkerArray
 
-from el_core.node_config import ARM_MARKERS_PER_S, LOCKSTEP_WINDOW  # noqa: F401  (the nodes' cv. names)
+from el_core.node_config import ARM_MARKERS_PER_S, CLOCK_EVERY_STEPS, LOCKSTEP_WINDOW  # noqa: F401  (cv. names)
 from el_core.params import NS_PER_S
 from el_msgs_shim.cdr import JointStateLayout, pack_joint_state, unpack_joint_state
 from el_msgs_shim.errors import MessageError  # noqa: F401  (callers catch cv.MessageError)
@@ -73,10 +73,6 @@ def lockstep_horizon(window: int = LOCKSTEP_WINDOW) -> int:
 
 
 LOCKSTEP_HORIZON = lockstep_horizon()
-# Lockstep: the leader publishes /clock at every CLOCK_EVERY_STEPS-th step (and the last), not at
-# every step: its readers (the topology manager, the recorder, a user's use_sim_time node) need
-# simulated time, not each step of it, and each /clock costs a delivery to each of them.
-CLOCK_EVERY_STEPS = 10
 # Lockstep, a node whose next step (the leader: its next sample) has not come for this long [s]
 # subscribes again to the streams it waits for (their writers' histories deliver what the old
 # subscription never handed over), and says in its log what it waits for every STALL_REPORT_S.

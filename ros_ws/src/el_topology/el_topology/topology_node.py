@@ -29,10 +29,11 @@ from std_msgs.msg import Header
 from std_srvs.srv import SetBool, Trigger
 
 from el_core.announcer import Announcer, Request, RequestRefused, parse_request
-from el_core.graphs import Segment, TopologyError, schedule_from_parameters
+from el_core.graphs import Segment, TopologyError
+from el_core.node_config import TOPOLOGY_PARAMETERS, TopologyConfig
 from el_core.params import NS_PER_S
 from el_msgs_shim import conventions as cv
-from el_msgs_shim.params import declare, declare_ranged
+from el_msgs_shim.params import declare_all
 from el_msgs_shim.runtime import Finishable, process_usage, spin_node
 
 HORIZON_WINDOWS = 4   # lockstep: edges announced this many lockstep windows ahead of /clock
@@ -77,45 +78,19 @@ class _RequestJournal:
 class TopologyNode(Finishable, Node):
     def __init__(self) -> None:
         super().__init__("topology_manager")
-        d = lambda *a, **k: declare(self, *a, **k)  # noqa: E731
-        self.mode = d("mode", "lockstep", "lockstep (follows /clock) or realtime (wall clock)")
-        d("scenario", "", "Scenario file the launcher built these parameters from (information only)")
-        n = d("n_followers", 5, "Number of followers", 1, 100000)
-        sensing = d("sensing_graphs", ["0->1:1.0"], "G_A,j as 'j->i:weight ...', one string per graph")
-        estimate = d("estimate_graphs", ["0->1:1.0"], "G_B,j as 'j->i:weight ...', one string per graph")
-        period = declare_ranged(self, "switch_period_s", 1.0, "switching.period_s")
-        order = d("switch_order", [1], "sigma's cycle of graph indices (1-based)")
-        start = declare_ranged(self, "switch_start_s", 0.0, "switching.start_s")
-        outages = d("outages", [""], "'estimate|sensing start_s end_s' per outage")
-        self.duration_s = declare_ranged(self, "duration_s", 40.0)
-        step_s = declare_ranged(self, "communication_period_s", 1e-3)
-        window = d("window", cv.LOCKSTEP_WINDOW, "Lockstep: steps the leader may run ahead of the slowest agent", 1,
-                   10000)
-        replay = d("requests", [""], "Operator requests to replay, 't_s outage sensing|estimate on|off', "
-                   "'t_s hold on|off' or 't_s switch J' (the effect times an earlier run recorded)")
-        self.start_wall_ns = d("start_wall_ns", 0, "Realtime: wall-clock epoch [ns] of t = 0; 0 = take it from "
-                               "/el/start")
-        self.expected_subscribers = d("expected_subscribers", 0, "Subscribers /el/topology must have first", 0, 100000)
-        self.report_path = d("report_path", "", "File to write the final counts to (JSON)")
-        journal = d("journal_path", "", "File of the requests taken and the horizon announced; a manager started "
-                    "again reads it and announces the same run")
-        self.key = os.environ.get(cv.RUN_KEY_ENV) or None
-        self.step_ns = round(step_s * NS_PER_S)
-        self.end_ns = round(self.duration_s * NS_PER_S)
         try:
-            schedule = schedule_from_parameters(n, sensing, estimate, period, order, start, outages)
-            requests = [parse_request(t) for t in replay if t.strip()]
+            cfg = self.cfg = TopologyConfig.from_parameters(declare_all(self, TOPOLOGY_PARAMETERS))
         except (TopologyError, RequestRefused) as exc:
             raise SystemExit(f"error: topology_manager: {exc}") from exc
-        self.journal = _RequestJournal(Path(journal)) if journal else None
-        promised = 0
-        if self.journal is not None and self.journal.resumed:
-            requests = sorted(set(requests) | set(self.journal.requests), key=lambda r: r.at_ns)
-            promised = self.journal.promised_ns
-            self.get_logger().info(f"resuming: {len(self.journal.requests)} requests taken before, edges announced "
-                                   f"up to t = {promised / NS_PER_S:g} s")
-        horizon = HORIZON_WINDOWS * window * self.step_ns if self.mode == "lockstep" else None
-        self.announcer = Announcer(schedule, self.end_ns, self.step_ns, horizon, requests, promised)
+        self.key = os.environ.get(cv.RUN_KEY_ENV) or None
+        self.step_ns = round(cfg.period_s * NS_PER_S)
+        self.end_ns = round(cfg.duration_s * NS_PER_S)
+        # The realtime epoch of t = 0: from the parameters, or from /el/start.
+        self.start_wall_ns = cfg.start_wall_ns
+        self.journal = _RequestJournal(Path(cfg.journal_path)) if cfg.journal_path else None
+        requests, promised = self._resume(list(cfg.requests))
+        horizon = HORIZON_WINDOWS * cfg.window * self.step_ns if cfg.mode == "lockstep" else None
+        self.announcer = Announcer(cfg.schedule, self.end_ns, self.step_ns, horizon, requests, promised)
         self.taken: list[dict] = [self._request_doc(r, "replayed") for r in requests]
         self.refused: list[dict] = []
         self.t_seen = 0
@@ -124,7 +99,24 @@ class TopologyNode(Finishable, Node):
         self.finished = False
         self.exit_code = 0
         self.switch_timer = None
-        if self.mode == "lockstep":
+        self._create_subscriptions()
+        self._create_services(len(cfg.schedule.sensing))
+        self.matched = False
+        self.start_timer = self.create_timer(0.01, self.try_start)
+
+    def _resume(self, requests: list[Request]) -> tuple[list[Request], int]:
+        """The requests to carry out and the time announced up to [ns]: a manager started again
+        takes those of its journal too, and announces the same run."""
+        if self.journal is None or not self.journal.resumed:
+            return requests, 0
+        requests = sorted(set(requests) | set(self.journal.requests), key=lambda r: r.at_ns)
+        promised = self.journal.promised_ns
+        self.get_logger().info(f"resuming: {len(self.journal.requests)} requests taken before, edges announced "
+                               f"up to t = {promised / NS_PER_S:g} s")
+        return requests, promised
+
+    def _create_subscriptions(self) -> None:
+        if self.cfg.mode == "lockstep":
             # Started again: the agents may be waiting for this manager, so no new /clock comes;
             # the time is in the clock's history.
             resumed = self.journal is not None and self.journal.resumed
@@ -132,27 +124,28 @@ class TopologyNode(Finishable, Node):
                                      cv.CLOCK_LATE_READER_QOS if resumed else cv.CLOCK_READER_QOS)
         else:
             self.create_subscription(Header, cv.START_TOPIC, self.on_start, cv.START_QOS)
+
+    def _create_services(self, n_graphs: int) -> None:
+        """The operator's requests, as ``ros2 service call`` reaches them."""
         for family in ("sensing", "estimate"):
             self.create_service(SetBool, f"~/outage_{family}",
                                 lambda req, res, f=family: self.on_request(res, "outage", family=f, on=req.data))
         self.create_service(SetBool, "~/hold", lambda req, res: self.on_request(res, "hold", on=req.data))
-        for j in range(1, len(schedule.sensing) + 1):
+        for j in range(1, n_graphs + 1):
             self.create_service(Trigger, f"~/switch_to_{j}",
                                 lambda req, res, j=j: self.on_request(res, "switch", graph=j))
-        self.matched = False
-        self.start_timer = self.create_timer(0.01, self.try_start)
 
     def _request_doc(self, r: Request, how: str) -> dict:
         return {"t_s": r.at_ns / NS_PER_S, "k": r.at_ns // self.step_ns, "request": r.text(), "what": r.describe(),
                 "how": how}
 
     def try_start(self) -> None:
-        if self.pub.get_subscription_count() < self.expected_subscribers:
+        if self.pub.get_subscription_count() < self.cfg.expected_subscribers:
             return
         self.start_timer.cancel()
         self.matched = True
         self.publish_until(self.t_seen)
-        if self.mode == "realtime" and self.start_wall_ns > 0:
+        if self.cfg.mode == "realtime" and self.start_wall_ns > 0:
             self.switch_on_wall_clock()
 
     def on_start(self, msg: Header) -> None:
@@ -168,7 +161,7 @@ class TopologyNode(Finishable, Node):
 
     def now_ns(self) -> int:
         """The latest time this manager knows: /clock in lockstep, the wall clock in realtime."""
-        if self.mode == "realtime":
+        if self.cfg.mode == "realtime":
             return time.time_ns() - self.start_wall_ns if self.start_wall_ns > 0 else 0
         return self.t_seen
 
@@ -232,7 +225,7 @@ class TopologyNode(Finishable, Node):
         text = f"{r.describe()} at t = {r.at_ns / NS_PER_S:g} s (step {doc['k']})"
         self.get_logger().info(text)
         response.success, response.message = True, text
-        if self.mode == "realtime":
+        if self.cfg.mode == "realtime":
             self.switch_on_wall_clock()
         else:
             self.publish_until(self.t_seen)
@@ -244,7 +237,7 @@ class TopologyNode(Finishable, Node):
     def on_shutdown(self) -> None:
         doc = {"node": "topology_manager", "published": self.published, "requests": self.taken,
                "refused_requests": self.refused, "usage": process_usage()}
-        self.write_report(doc, self.report_path)
+        self.write_report(doc, self.cfg.report_path)
 
 
 def main(args=None) -> None:
