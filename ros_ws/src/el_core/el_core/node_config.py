@@ -257,10 +257,16 @@ LEADER_PARAMETERS = _common("lockstep (paces simulated time) or realtime (wall c
 
 def trajectory_parameters(tr: SumOfSinusoids) -> dict[str, Any]:
     """The leader's trajectory as flat arrays: sinusoid s moves joint ``trajectory.joint[s]``."""
-    amps, freqs, phases, joints = [], [], [], []
+    amps: list[float] = []
+    freqs: list[float] = []
+    phases: list[float] = []
+    joints: list[int] = []
     for j, comps in enumerate(tr.components):
         for c in comps:
-            amps.append(c.amplitude), freqs.append(c.frequency), phases.append(c.phase), joints.append(j)
+            amps.append(c.amplitude)
+            freqs.append(c.frequency)
+            phases.append(c.phase)
+            joints.append(j)
     return {"trajectory.offset": list(tr.offset), "trajectory.amplitude": amps or [0.0],
             "trajectory.frequency": freqs or [0.0], "trajectory.phase": phases or [0.0],
             "trajectory.joint": joints or [0]}
