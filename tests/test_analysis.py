@@ -5,6 +5,7 @@ import json
 import math
 import re
 import shutil
+from dataclasses import replace
 from html.parser import HTMLParser
 from pathlib import Path
 
@@ -177,9 +178,22 @@ def test_figures_and_report(lockstep_run, tmp_path):
     assert json.loads((out / "metrics.json").read_text())["messages"] == doc["messages"]
 
 
-def test_compare_run_with_itself_and_bad_inputs(lockstep_run, tmp_path):
-    cmp = compare(lockstep_run, lockstep_run)
-    assert all(v == 0.0 for a in cmp["max_abs_difference"].values() for v in a.values())
+def test_compare_names_the_largest_difference_per_agent_and_refuses_bad_inputs(lockstep_run, tmp_path):
+    """Against the reference of the same run: zero everywhere (lockstep is bit for bit); against
+    a run with mu = 4: each agent's largest difference as numpy finds it in the two series."""
+    sc = load_scenario(SCENARIOS / "paper.yaml").with_duration(3.0)
+    write_reference_bag(sc, run_reference(sc), tmp_path / "same" / "bag")
+    same = compare(lockstep_run, tmp_path / "same")
+    assert all(v == 0.0 for a in same["max_abs_difference"].values() for v in a.values())
+    other = replace(sc, controller=replace(sc.controller, mu=4.0))
+    ours, theirs = run_reference(sc), run_reference(other)
+    write_reference_bag(other, theirs, tmp_path / "mu4" / "bag")
+    cmp = compare(lockstep_run, tmp_path / "mu4")
+    for c, a in enumerate(sc.agents):
+        for name in ("q", "dq", "r_hat", "v_hat"):
+            expect = float(np.nanmax(np.abs(getattr(ours, name)[:, c] - getattr(theirs, name)[:, c])))
+            assert cmp["max_abs_difference"][f"agent_{a.agent_id}"][name] == expect
+        assert cmp["max_abs_difference"][f"agent_{a.agent_id}"]["q"] > 1e-3
     with pytest.raises(AnalysisError, match="no bag"):
         read_recording(tmp_path)
     with pytest.raises(AnalysisError, match="not 'paper_mu4'"):

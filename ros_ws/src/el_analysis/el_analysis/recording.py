@@ -253,21 +253,24 @@ def recorded_scenario_name(run_dir: Path) -> Optional[str]:
     return None
 
 
-def read_recording(run_dir: Path, expect_scenario: Optional[str] = None) -> Recording:
-    """Rebuild every agent's and the leader's series, the topology and the counts from the bag."""
-    run_dir = Path(run_dir)
+def _read_parts(run_dir: Path) -> tuple[Path, list[tuple], dict, Optional[str]]:
+    """The bag's files read: (first file, [(channels, schemas, messages)] per file, the first
+    file's metadata, what was wrong with any file or None)."""
     files = _bag_files(run_dir)
-    path = files[0]
-    schemas, channels, messages, metadata, problem = read_readable(path)
-    parts = [(channels, schemas, messages)]
-    problems = [problem] if problem else []
-    for later in files[1:]:
-        s2, c2, m2, _, p2 = read_readable(later)
-        parts.append((c2, s2, m2))
-        if p2:
-            problems.append(p2)
-    problem = "; ".join(problems) or None
-    info = metadata.get("el_scenario")
+    parts: list[tuple] = []
+    problems: list[str] = []
+    metadata: dict = {}
+    for n, path in enumerate(files):
+        schemas, channels, messages, meta, problem = read_readable(path)
+        parts.append((channels, schemas, messages))
+        metadata = meta if n == 0 else metadata
+        if problem:
+            problems.append(problem)
+    return files[0], parts, metadata, "; ".join(problems) or None
+
+
+def _recorded_scenario(path: Path, info: Optional[dict], expect_scenario: Optional[str]) -> Scenario:
+    """The scenario the bag carries, cut to the run's length."""
     if info is None:
         raise AnalysisError(f"{path}: the bag has no 'el_scenario' metadata record (not recorded by this project, "
                             "or cut before its start)")
@@ -281,16 +284,91 @@ def read_recording(run_dir: Path, expect_scenario: Optional[str] = None) -> Reco
         raise AnalysisError(f"{path}: the scenario stored in the bag does not load: {exc}") from exc
     if expect_scenario is not None and expect_scenario != sc.name:
         raise AnalysisError(f"{path}: the bag was recorded from scenario {sc.name!r}, not {expect_scenario!r}")
+    return sc
 
-    period_ns = round(sc.period_s * 1e9)
+
+class _SampleFiler:
+    """Files each decoded message of a bag into the recording: samples into the series (once per
+    topic and step), topology updates, events and gain changes into their lists."""
+
+    def __init__(self, rec: Recording) -> None:
+        self.rec, sc = rec, rec.scenario
+        self.period_ns, self.steps, self.period_s = round(sc.period_s * 1e9), sc.n_steps + 1, sc.period_s
+        self.col = {a.agent_id: c for c, a in enumerate(sc.agents)}
+        self.seen: set[tuple[str, int]] = set()
+        self.events: list[dict] = []
+
+    @staticmethod
+    def wanted(topic: str) -> bool:
+        return bool(STATE.match(topic) or GAINS.match(topic)
+                    or topic in ("/el/leader/state", "/el/topology", EVENTS_TOPIC))
+
+    def file(self, topic: str, msg: Any, log_time: int) -> None:
+        rec = self.rec
+        if topic == "/el/topology":
+            # Every update as recorded; topology_segments makes one record per interval of them
+            # (a restarted manager's repeats and the horizon's extensions included).
+            rec.topology.append(_topology(msg))
+            return
+        if topic == EVENTS_TOPIC:
+            self.events.extend(_event(msg))
+            return
+        gains = GAINS.match(topic)
+        if gains:
+            rec.gain_changes.extend(_gain_change(int(gains.group(1)), msg))
+            return
+        k = self._step(topic, msg)
+        if k is not None:
+            self._sample(topic, k, msg, log_time)
+
+    def _step(self, topic: str, msg: Any) -> Optional[int]:
+        """The sample's step, or None for one off the grid, past the run or a repeat."""
+        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        if stamp % self.period_ns:
+            self.rec.problems.append(f"{topic}: stamp {stamp} ns is off the sample grid")
+            return None
+        k = stamp // self.period_ns
+        if k >= self.steps:
+            return None
+        if (topic, k) in self.seen:
+            self.rec.problems.append(f"{topic}: duplicate sample at t = {k * self.period_s:g} s")
+            return None
+        self.seen.add((topic, k))
+        return k
+
+    def _sample(self, topic: str, k: int, msg: Any, log_time: int) -> None:
+        rec, traj = self.rec, self.rec.traj
+        if topic == "/el/leader/state":
+            traj.q0[k], traj.dq0[k] = msg.position, msg.velocity
+            return
+        target = STATE.match(topic)
+        assert target is not None  # every other topic was filed before
+        i = int(target.group(1))
+        if i not in self.col:
+            rec.problems.append(f"{topic}: agent {i} is not in the scenario")
+            return
+        c = self.col[i]
+        if target.group(2) == "state":
+            traj.q[k, c], traj.dq[k, c], traj.effort[k, c] = msg.position, msg.velocity, msg.effort
+            rec.first_sample_log_ns = min(rec.first_sample_log_ns or log_time, log_time)
+            rec.last_sample_log_ns = max(rec.last_sample_log_ns or log_time, log_time)
+        else:
+            traj.r_hat[k, c], traj.v_hat[k, c] = msg.position, msg.velocity
+
+
+def read_recording(run_dir: Path, expect_scenario: Optional[str] = None) -> Recording:
+    """Rebuild every agent's and the leader's series, the topology and the counts from the bag."""
+    run_dir = Path(run_dir)
+    path, parts, metadata, problem = _read_parts(run_dir)
+    info = metadata.get("el_scenario")
+    sc = _recorded_scenario(path, info, expect_scenario)
+    assert info is not None
     steps = sc.n_steps + 1
-    col = {a.agent_id: c for c, a in enumerate(sc.agents)}
     traj = Trajectories.allocate(steps, len(sc.agents))
     traj.t[:] = np.arange(steps) * sc.period_s
-    seen = {}
     rec = Recording(run_dir, sc, info.get("mode", "?"), traj, truncated=problem, events=run_events(run_dir),
                     network=_json_file(run_dir / "network.json"), timeline=_json_file(run_dir / "timeline.json"))
-    bag_events: list[dict] = []
+    filer = _SampleFiler(rec)
     for channels, schemas, messages in parts:
         # One factory per file: it caches decoders by schema id, and each file numbers its own.
         factory = DecoderFactory()
@@ -300,62 +378,22 @@ def read_recording(run_dir: Path, expect_scenario: Optional[str] = None) -> Reco
             if ch is None:
                 continue
             rec.counts[ch.topic] = rec.counts.get(ch.topic, 0) + 1
-            target = STATE.match(ch.topic)
-            gains = GAINS.match(ch.topic)
-            if not (target or gains or ch.topic in ("/el/leader/state", "/el/topology", EVENTS_TOPIC)):
+            if not filer.wanted(ch.topic):
                 continue
-            schema = schemas.get(ch.schema_id)
             dec = decoders.get(ch.schema_id)
             if dec is None:
-                dec = decoders[ch.schema_id] = factory.decoder_for(ch.message_encoding, schema)
+                dec = decoders[ch.schema_id] = factory.decoder_for(ch.message_encoding, schemas.get(ch.schema_id))
             if dec is None:
                 raise AnalysisError(f"{ch.topic}: no decoder for its encoding {ch.message_encoding!r}")
-            msg = dec(m.data)
-            if ch.topic == "/el/topology":
-                # Every update as recorded; topology_segments makes one record per interval of
-                # them (a restarted manager's repeats and the horizon's extensions included).
-                rec.topology.append(_topology(msg))
-                continue
-            if ch.topic == EVENTS_TOPIC:
-                bag_events.extend(_event(msg))
-                continue
-            if gains:
-                rec.gain_changes.extend(_gain_change(int(gains.group(1)), msg))
-                continue
-            stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-            if stamp % period_ns:
-                rec.problems.append(f"{ch.topic}: stamp {stamp} ns is off the sample grid")
-                continue
-            k = stamp // period_ns
-            if k >= steps:
-                continue
-            key = (ch.topic, k)
-            if key in seen:
-                rec.problems.append(f"{ch.topic}: duplicate sample at t = {k * sc.period_s:g} s")
-                continue
-            seen[key] = True
-            if ch.topic == "/el/leader/state":
-                traj.q0[k], traj.dq0[k] = msg.position, msg.velocity
-                continue
-            assert target is not None  # every other topic was handled above
-            i = int(target.group(1))
-            if i not in col:
-                rec.problems.append(f"{ch.topic}: agent {i} is not in the scenario")
-                continue
-            if target.group(2) == "state":
-                traj.q[k, col[i]], traj.dq[k, col[i]], traj.effort[k, col[i]] = msg.position, msg.velocity, msg.effort
-                rec.first_sample_log_ns = min(rec.first_sample_log_ns or m.log_time, m.log_time)
-                rec.last_sample_log_ns = max(rec.last_sample_log_ns or m.log_time, m.log_time)
-            else:
-                traj.r_hat[k, col[i]], traj.v_hat[k, col[i]] = msg.position, msg.velocity
+            filer.file(ch.topic, dec(m.data), m.log_time)
     rec.problems.extend(recording_gaps(run_dir))
     rec.problems.extend(_gaps(traj, sc))
     if problem:
         rec.problems.append(problem)
     rec.gain_changes.sort(key=lambda c: (c["t_s"], c["agent"]))
-    if bag_events:
+    if filer.events:
         # The bag's own record of the events wins; events.jsonl serves runs recorded without it.
-        rec.events = bag_events
+        rec.events = filer.events
     return rec
 
 
