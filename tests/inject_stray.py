@@ -44,7 +44,7 @@ while latest[0] < 300 and time.monotonic() < deadline:
 # Then until this writer reaches every reader of the topic (the recorder, agent_2's out-neighbours
 # in force, this script's own): a stray sample that goes out before a neighbour's reader matched
 # could leave this writer's history (the flood follows) before that reader got it, and nobody
-# would refuse it (seen once in a full suite under load).
+# would refuse it (under load, this happens).
 deadline = time.monotonic() + 10
 while time.monotonic() < deadline and not (
         state_pub.get_subscription_count() >= max(3, node.count_subscribers(cv.state_topic(2)))

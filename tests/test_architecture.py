@@ -152,7 +152,7 @@ def test_ros_free_layers_import_no_ros(module):
 
 
 def test_imports_are_at_the_top_of_modules():
-    """Imports inside functions hid the old import circle; the one kept is named and says why."""
+    """Imports inside functions can hide an import circle; the one allowed is named and says why."""
     allowed = {("el_analysis.report", "el_analysis.figures")}
     nested = []
     for name, path in ALL_MODULES.items():

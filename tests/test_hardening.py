@@ -1,4 +1,4 @@
-"""Issue 14's adversarial cases, each as a user would meet it: stray and forged traffic during a
+"""Adversarial cases, each as a user would meet it: stray and forged traffic during a
 run, legal fast switching, bad files and arguments, a stalled node, a full disk, an interrupted
 launcher, a realtime run that cannot hold its rate, and the sockets of a single-host run."""
 import json

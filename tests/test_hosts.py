@@ -1,4 +1,4 @@
-"""Issue 16: several hosts on one machine. Nodes in network namespaces talk UDP over veth links
+"""Several hosts on one machine. Nodes in network namespaces talk UDP over veth links
 to a bridge; links are delayed, lossy or cut; lockstep stays exact, realtime degrades and says
 so; every namespace goes at the end and the machine's own interfaces carry none of it."""
 import json

@@ -1,4 +1,4 @@
-"""Issue 12, live control: the agents' gains change while the run goes, from a recorded step on;
+"""Live control: the agents' gains change while the run goes, from a recorded step on;
 every other parameter refuses to change; a bad value is refused with its reason."""
 import json
 

@@ -128,7 +128,7 @@ def test_inbox_agent_without_in_neighbours_follows_leader_pace():
 
 def test_inbox_checks_before_it_remembers():
     """A stray sample stamped far ahead or out of its sender's order is refused and changes
-    nothing: the genuine samples after it are still taken (it used to block them for good)."""
+    nothing: the genuine samples after it are still taken."""
     box = _inbox()
     box.add_leader(0, (0.0, 0.0), (0.0, 0.0))
     for stray in (1_000_000, 5, 1):

@@ -1,4 +1,4 @@
-"""Issue 12, faults: a node SIGKILLed in the middle of a run is started again by the launcher
+"""Faults: a node SIGKILLed in the middle of a run is started again by the launcher
 (--respawn) and resumes where it was; the lockstep result equals the reference bit for bit and
 the bag holds every message once, or, for the recorder, states the interval it missed."""
 import json

@@ -162,7 +162,7 @@ def test_realtime_reaches_rate_at_200_hz(tmp_path):
 
 @pytest.mark.system
 def test_subscriptions_follow_the_switching_topology(tmp_path):
-    """Issue 15: an agent subscribes to a neighbour only while an edge from it is in force or
+    """An agent subscribes to a neighbour only while an edge from it is in force or
     announced, so `ros2 topic info -v /el/agent_2/state` shows its readers change with G_A; the
     run still equals the reference and the bag holds every sample."""
     sc = load_scenario(SCENARIOS / "paper.yaml").with_duration(5.8)
@@ -188,7 +188,7 @@ def test_subscriptions_follow_the_switching_topology(tmp_path):
     # The slowest agent's progress file (what the probe reads) lags the others by up to a window
     # and a quarter second of wall time; the coming graph's readers appear 40 to 80 steps before
     # the switch: mid-graph is 0.25 .. 0.7 s into each second. The graphs 1, 2, 3 of the fourth
-    # to sixth second: the probe may know every node only 2.6 s into the run (seen under load).
+    # to sixth second: under load the probe may know every node only some seconds into the run.
     for a in (3.25, 4.25, 5.25):
         graph = sc.topology.sigma(round(a * 1e9)) - 1
         b = a + 0.45

@@ -1,4 +1,4 @@
-"""Issue 12, live topology control: an operator starts and ends a G_B outage through the
+"""Live topology control: an operator starts and ends a G_B outage through the
 topology manager's services while a lockstep run goes; the change is announced, recorded and
 shaded like a scheduled one, and the same requests give the same run again."""
 import json

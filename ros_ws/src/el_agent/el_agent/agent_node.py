@@ -209,7 +209,7 @@ class AgentNode(Finishable, Node):
         self.start_timer.cancel()
         if self.resumed_from is not None:
             # The samples before the resume point may have died in the old writer's queue before
-            # a neighbour had them (seen over a lossy link): the new writer sends the last window
+            # a neighbour had them (over a lossy link, likely): the new writer sends the last window
             # of them again; receivers take the ones they had as repeats, the recorder keeps one.
             for s in self.journal.past[-(self.resend + 1):-1]:
                 t_ns = s.k * self.period_ns

@@ -147,10 +147,9 @@ def remove_stale_shared_memory(domain_id: int, shm_dir: Path = SHARED_MEMORY_DIR
     A process that is SIGKILLed, or leaves without its DDS teardown, leaves its segment
     (``fastrtps_<id>``, ``fastrtps_<id>_el``) and its listening ports (``fastrtps_port<N>``,
     ``sem.fastrtps_port<N>_mutex``, ``fastrtps_port<N>_el``) behind, and nothing removes them
-    (``fastdds shm clean`` would; it is not in the wheels). Measured here: with 800 such ports
-    left by earlier runs, 20-agent runs stopped starting (one agent's readers were never
-    discovered by the others) on every try, on this and on the previous commit, and started
-    again in 4-9 s once they were gone. Removed: the ports of ``domain_id`` (the caller holds that
+    (``fastdds shm clean`` would; it is not in the wheels). With some hundreds of such ports
+    left, 20-agent runs do not start (one agent's readers are never discovered by the others);
+    without them they start in 4-9 s (docs/benchmarks.md). Removed: the ports of ``domain_id`` (the caller holds that
     domain's lease, so no run of ours is using them) and segments older than ``min_age_s``
     (a participant being created may not have locked its segment yet), in both cases only if no
     live process has the file mapped or open, and a segment only if its lock is free.

@@ -99,8 +99,8 @@ class Inbox:
     over; the stream begins with the sample of ``next_step``; one further ahead is refused and
     fixes nothing, so that nothing a stray writer sends first can make the inbox skip a genuine
     step. Every sample is checked before anything is remembered of it: a rejected sample changes
-    nothing that is accepted next (a stray sample stamped ahead used to block every later genuine
-    one of its sender). A second, different sample for a step accepted within the horizon is a
+    nothing that is accepted next (a stray sample stamped ahead must not block the later genuine
+    ones of its sender). A second, different sample for a step accepted within the horizon is a
     :class:`ConflictingSample` (another writer on the topic); the same sample again is ignored,
     for a sender that restarted sends its last samples once more. Memory is bounded by the horizon.
     """

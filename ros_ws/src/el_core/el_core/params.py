@@ -8,8 +8,8 @@ Free of ROS and of numpy. Bounds are inclusive unless ``low_open``. Why each bou
   two-link arm or controller of this experiment makes sense and the stiff closed loop would need
   a physics step below the smallest allowed one;
 - the communication period h: 10 us .. 1 s; the physics step: 100 ns .. h;
-- initial angles and velocities: |x| <= 1e3 rad, rad/s (1e200 passed the old loader and then
-  killed a node with a math domain error in the first step);
+- initial angles and velocities: |x| <= 1e3 rad, rad/s (far larger values overflow cos and sin
+  arguments into a math domain error in the first step);
 - run length: at most MAX_SAMPLES samples of all agents together (steps x agents), so that the
   sampled series every run keeps in memory (5 arrays of 2 floats per sample, plus the agents'
   own records) stay below about 1 GB;

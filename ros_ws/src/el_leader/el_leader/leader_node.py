@@ -117,8 +117,8 @@ class LeaderNode(Finishable, Node):
             if min(self.agent_progress.values()) < 0:
                 return
             # Matched from this side too: an agent that knows of /el/start before the leader knows
-            # of its reader would wait for the repair of a lost discovery message (seen over a
-            # link losing 20 %: the agent never started).
+            # of its reader would wait for the repair of a lost discovery message, which over a
+            # lossy link may never come.
             if self.start_pub.get_subscription_count() < len(self.agent_progress):
                 return
             if self.start_wall_ns <= 0:

@@ -102,8 +102,8 @@ SAMPLE_READER_QOS = reliable(None, late_joiners=False)
 SAMPLE_LATE_READER_QOS = reliable(None, late_joiners=True)
 # Topology: a late joiner (ros2 topic echo, a recorder) still learns the graphs in force, and the
 # history holds every update that can be outstanding within the lockstep window (a switch at
-# every period announces up to LOCKSTEP_HORIZON + 1 updates ahead of the slowest agent; the
-# old depth of 10 lost updates and deadlocked such a scenario).
+# every period announces up to LOCKSTEP_HORIZON + 1 updates ahead of the slowest agent; a
+# shallower history loses updates, and an agent that misses one waits for ever).
 TOPOLOGY_QOS = reliable(4 * LOCKSTEP_WINDOW + 20, late_joiners=True)
 TOPOLOGY_READER_QOS = reliable(None, late_joiners=True)
 # The realtime start: a node that matches late still learns t = 0.

@@ -153,13 +153,13 @@ TEARDOWN_S = 4.0  # once a node's files are written, its DDS teardown may take t
 
 def _bound_teardown(exit_code: int) -> None:
     """Leave with ``exit_code`` if destroying the node and the context takes longer than
-    TEARDOWN_S: everything the node had to write is written by now, and a teardown that hung
-    (seen in a 50-agent run: 3 agents still in it after 15 s, then killed by the launcher, which
-    made the run an error) must not turn a finished run into a failed one.
+    TEARDOWN_S: everything the node had to write is written by now, and a teardown that hangs
+    (Fast DDS can, with tens of participants on two cores) must not turn a finished run into a
+    failed one.
 
-    Two guards: a Python timer, and, for a teardown that hangs holding the GIL (seen at 20
-    agents: rclpy's destroy_publisher waiting in Fast DDS for its event thread, so the timer
-    could never run), the kernel's SIGALRM a little later (cv.TEARDOWN_SIGNAL, default action:
+    Two guards: a Python timer, and, for a teardown that hangs holding the GIL (rclpy's
+    destroy_publisher waiting in Fast DDS for its event thread, so the timer can never run),
+    the kernel's SIGALRM a little later (cv.TEARDOWN_SIGNAL, default action:
     the process ends). The launcher takes that end, after the node's report, as a clean one."""
     def leave():
         print(f"teardown did not finish within {TEARDOWN_S:g} s: leaving without it", file=sys.stderr, flush=True)
