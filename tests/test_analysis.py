@@ -130,7 +130,7 @@ def test_gap_and_duplicate_are_reported(tmp_path):
     assert any("duplicate sample at t = 0.6 s" in p for p in rec.problems), rec.problems
 
 
-def test_figures_and_report(lockstep_run, tmp_path):
+def test_report_has_every_figure_embedded_its_tables_and_the_bags_counts(lockstep_run, tmp_path):
     run = tmp_path / "run"
     shutil.copytree(lockstep_run / "bag", run / "bag")
     doc = analyse(run)

@@ -58,7 +58,7 @@ def test_free_arm_without_gravity_keeps_its_energy(arm):
     assert worst < 1e-3 * e0
 
 
-def test_paper_disturbance():
+def test_paper_disturbance_is_sin_and_cos_of_0_1_i_t():
     z = SinusoidalDisturbance.paper(3)
     t = 2.7
     assert z(t) == pytest.approx((math.sin(0.3 * t), math.cos(0.3 * t)), abs=1e-15)

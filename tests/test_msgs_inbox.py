@@ -77,7 +77,7 @@ def test_off_grid_stamp_rejected():
         cv.step_of(1_500_000, 1_000_000)
 
 
-def test_topology_round_trip():
+def test_topology_update_survives_serialization_unchanged():
     up = cv.TopologyUpdate(10_000_000_000, 11_000_000_000, 2, ((0, 2, 5.0), (2, 1, 5.0)), (), False, True)
     back = cv.decode_topology(deserialize_message(serialize_message(cv.encode_topology(up)), DiagnosticArray), 5)
     assert back == up

@@ -62,6 +62,6 @@ def test_continuous_law_by_hand():
 
 
 @pytest.mark.parametrize("bad", [dict(mu=0.0), dict(eta=-1.0), dict(beta=float("nan")), dict(epsilon=0.0)])
-def test_gains_rejected(bad):
+def test_controller_gains_out_of_range_are_refused(bad):
     with pytest.raises(GainError):
         ControllerGains(**{**dict(mu=1.5, eta=16.0, beta=25.0), **bad})

@@ -47,7 +47,7 @@ def claim(doc, cid):
     return next(c for c in doc["claims"] if c["id"] == cid)
 
 
-def test_paper_claims_1_to_3(paper_run):
+def test_paper_run_holds_claims_1_to_3(paper_run):
     sc, traj, _ = paper_run
     doc = metrics(traj, sc, "reference")
     for cid in (1, 2, 3):
@@ -61,13 +61,13 @@ def test_paper_claims_1_to_3(paper_run):
     json.dumps(doc)
 
 
-def test_mu4_claim_4(runs, paper_run):
+def test_mu_4_run_holds_claim_4_against_the_paper_run(runs, paper_run):
     sc, traj = runs["mu4"]
     doc = metrics(traj, sc, "reference", paper_run[2])
     assert claim(doc, 4)["pass"], claim(doc, 4)
 
 
-def test_eps_claim_5(runs, paper_run):
+def test_continuous_law_run_holds_claim_5(runs, paper_run):
     sc, traj = runs["eps"]
     doc = metrics(traj, sc, "reference", paper_run[2])
     assert claim(doc, 5)["pass"], claim(doc, 5)

@@ -69,7 +69,7 @@ def test_bad_input_is_refused_with_its_own_message(tmp_path, name, change, field
     assert reason in info.value.reason
 
 
-def test_messages_differ_between_kinds():
+def test_each_kind_of_bad_scenario_has_its_own_message():
     reasons = set()
     for _, change, _, _ in CASES:
         try:

@@ -42,7 +42,7 @@ def test_lockstep_equals_reference(lockstep_run, reference_cut):
     assert doc["mode"] == "lockstep" and len(doc["per_second"]["err_q_max"]) == 3
 
 
-def test_two_lockstep_runs_identical(lockstep_run, tmp_path, reference_cut):
+def test_two_lockstep_runs_are_identical_bit_for_bit(lockstep_run, tmp_path, reference_cut):
     res = el("run", SCENARIOS / "paper.yaml", "--duration", CUT, "--out", tmp_path / "again")
     assert res.returncode == 0, res.stdout + res.stderr
     sc, _ = reference_cut
@@ -50,7 +50,7 @@ def test_two_lockstep_runs_identical(lockstep_run, tmp_path, reference_cut):
     assert max(diffs.values()) == 0.0, diffs
 
 
-def test_topics_types_and_qos_match_readme(live_run):
+def test_topics_types_and_qos_match_the_documented_table(live_run):
     table = readme_topic_table()
     assert len(table) >= 5
     expected = live_run.expected

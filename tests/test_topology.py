@@ -12,11 +12,11 @@ MS = NS_PER_S // 1000
 
 @pytest.mark.parametrize("t_ms,sigma", [(0, 1), (999, 1), (1000, 2), (1999, 2), (2000, 3), (2999, 3), (3000, 1),
                                         (10_000, 2), (39_999, 1)])
-def test_sigma_at_and_around_switches(t_ms, sigma):
+def test_sigma_switches_every_second_in_the_papers_order(t_ms, sigma):
     assert SC.topology.sigma(t_ms * MS) == sigma
 
 
-def test_outage_edges():
+def test_g_b_has_no_edge_during_its_outage_and_g_a_keeps_its_own():
     topo = SC.topology
     assert topo.estimate_edges(9_999 * MS) and not topo.estimate_edges(10_000 * MS)
     assert not topo.estimate_edges(19_999 * MS) and topo.estimate_edges(20_000 * MS)
@@ -46,7 +46,7 @@ def test_gamma_satisfies_lemma_for_paper_graphs(j):
     assert np.linalg.eigvalsh(x)[0] > 0
 
 
-def test_laplacian_partition():
+def test_laplacian_has_a_zero_leader_row_and_zero_row_sums():
     lap = SC.topology.sensing[0].laplacian()
     assert np.all(lap[0] == 0)
     assert np.allclose(lap.sum(axis=1), 0)
