@@ -1,5 +1,5 @@
 # The reference experiment at a 5 ms communication period (200 Hz) instead of 1 ms: what realtime
-# runs on several hosts (network namespaces) hold on the 2-core machine (README "Several hosts").
+# runs on several hosts (network namespaces) hold on the 2-core machine (docs/user-guide.md, "Several hosts").
 name: paper_200hz
 description: "The paper's experiment with h = 5 ms: the period of realtime runs on several hosts."
 duration_s: 40.0

@@ -167,10 +167,10 @@ def own_links() -> list[str]:
     return [ln.split(":")[1].strip().split("@")[0] for ln in out.splitlines()]
 
 
-def readme_topic_table() -> dict:
-    """README's topic table: topic (with {i} for <i>) -> type, publisher, rate, qos."""
+def documented_topic_table() -> dict:
+    """The topic table of docs/protocol.md: topic (with {i} for <i>) -> type, publisher, rate, qos."""
     rows = {}
-    for line in (ROOT / "README.md").read_text().splitlines():
+    for line in (ROOT / "docs" / "protocol.md").read_text().splitlines():
         m = re.match(r"\|\s*`([^`]+)`\s*\|\s*`([^`]+)`\s*\|([^|]*)\|([^|]*)\|([^|]*)\|", line)
         if m and m.group(1).startswith("/"):
             rows[m.group(1).replace("<i>", "{i}")] = {"type": m.group(2), "publisher": m.group(3).strip(),
@@ -179,9 +179,9 @@ def readme_topic_table() -> dict:
 
 
 def lockstep_topics(agents: int = 5) -> dict:
-    """The README's topics a single-host lockstep run has (not the realtime-only, not the deployed-only)."""
+    """The documented topics a single-host lockstep run has (not the realtime-only, not the deployed-only)."""
     expected = {}
-    for name, row in readme_topic_table().items():
+    for name, row in documented_topic_table().items():
         if "realtime only" in row["rate"] or "deployed runs" in row["publisher"]:
             continue
         for i in (range(1, agents + 1) if "{i}" in name else (None,)):

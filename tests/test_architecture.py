@@ -1,4 +1,4 @@
-"""The layers of README "Architecture", read from the code: package.xml files declare exactly what
+"""The layers of docs/architecture.md, read from the code: package.xml files declare exactly what
 each package's modules import, no import circle between modules or packages, the ROS-free
 layers import no rclpy (directly or through another module), and nothing depends on el_bringup."""
 import ast
@@ -119,7 +119,7 @@ def test_no_dependency_circle_between_packages_and_nothing_depends_on_el_bringup
         g.add_edges_from((pkg, d) for d in run if d in PACKAGES)
     assert list(nx.simple_cycles(g)) == []
     assert list(g.predecessors("el_bringup")) == []
-    # The layers of the README: el_core at the bottom, el_experiment on it, el_analysis above both.
+    # The layers: el_core at the bottom, el_experiment on it, el_analysis above both.
     assert "el_core" in g.successors("el_experiment") and "el_experiment" in g.successors("el_analysis")
     assert nx.descendants(g, "el_core") == set()
     assert not ({"el_bringup", "el_analysis", "el_recorder"} & set(nx.descendants(g, "el_experiment")))

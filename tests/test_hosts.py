@@ -27,7 +27,7 @@ WHY_NOT = unavailable_reason()
 needs_hosts = pytest.mark.skipif(WHY_NOT is not None, reason=f"no network namespaces here: {WHY_NOT}")
 PAPER = load_scenario(SCENARIOS / "paper.yaml")
 NODES, AGENTS = node_names(PAPER, record=True)
-# Realtime on several hosts runs at 200 Hz: the 2 cores do not hold 1 kHz over UDP (README).
+# Realtime on several hosts runs at 200 Hz: the 2 cores do not hold 1 kHz over UDP (docs/benchmarks.md).
 RT = load_scenario(SCENARIOS / "paper_200hz.yaml")
 
 

@@ -48,7 +48,7 @@ def test_a_restarted_node_gets_the_runs_profile_without_shared_memory(tmp_path, 
 
 
 def test_a_run_of_more_than_32_nodes_talks_udp_loopback_only_unless_given_a_profile(tmp_path):
-    """Over shared memory 53 nodes lost samples for good (README 'Speed'); 23 keep it."""
+    """Over shared memory 53 nodes lost samples for good (docs/benchmarks.md); 23 keep it."""
     q = lambda tag: f"{{{FASTDDS_NS}}}{tag}"  # noqa: E731
     own = locate().fastdds_profile()
     assert fastdds_profile_for(RunOptions(), SHARED_MEMORY_MAX_NODES, tmp_path) == (own, False)

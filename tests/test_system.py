@@ -14,7 +14,7 @@ from el_bringup.launcher import collect_trajectories
 from el_bringup.processes import DomainLease
 from el_experiment.reference import run_reference
 from el_experiment.scenario import load_scenario
-from sysutil import ROOT, el, el_popen, node_pid, node_processes, probe_env, python, readme_topic_table
+from sysutil import ROOT, el, el_popen, node_pid, node_processes, probe_env, python, documented_topic_table
 
 pytestmark = [pytest.mark.system]
 
@@ -51,7 +51,7 @@ def test_two_lockstep_runs_are_identical_bit_for_bit(lockstep_run, tmp_path, ref
 
 
 def test_topics_types_and_qos_match_the_documented_table(live_run):
-    table = readme_topic_table()
+    table = documented_topic_table()
     assert len(table) >= 5
     expected = live_run.expected
     assert live_run.graph.returncode == 0, live_run.graph.stderr

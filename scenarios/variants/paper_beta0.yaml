@@ -1,4 +1,4 @@
-# An ablation of the reference experiment (README "Claims"): what the claims must reject.
+# An ablation of the reference experiment (docs/analysis.md, "Claims and their thresholds"): what the claims must reject.
 name: paper_beta0
 description: "Ablation, not the paper's algorithm: the robust term removed (beta = 0). Claims 1 and 3 must reject it."
 duration_s: 40.0

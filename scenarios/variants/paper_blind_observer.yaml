@@ -1,4 +1,4 @@
-# An ablation of the reference experiment (README "Claims"): what the claims must reject.
+# An ablation of the reference experiment (docs/analysis.md, "Claims and their thresholds"): what the claims must reject.
 name: paper_blind_observer
 description: "Ablation, not the paper's algorithm: an observer that ignores G_B (omega1 = omega2 = 0). Claims 1 and 3 must reject it."
 duration_s: 40.0

@@ -2,7 +2,7 @@
 
 A deployment places the nodes of a run on hosts (on one machine: Linux network namespaces,
 joined by a bridge; see ``el_bringup.hosts``) and impairs each host's link. See
-deployments/three_hosts.yaml for the format; README.md documents every field. Every error names
+deployments/three_hosts.yaml for the format; docs/user-guide.md documents every field. Every error names
 the file, the field (as a dotted path) and the reason, and is a :class:`DeploymentError`.
 
 Impairments apply to both directions of a host's link, as a netem on both ends of a cable would:

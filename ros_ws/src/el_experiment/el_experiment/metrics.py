@@ -13,8 +13,8 @@ from typing import Any, Optional
 import networkx as nx
 import numpy as np
 
-# Claim thresholds (README.md, "Claims"): stated once, used by every run and report. Each is set
-# so that the paper's controller passes with a margin and an ablated one fails (README says which
+# Claim thresholds (docs/analysis.md, "Claims and their thresholds"): stated once, used by every run and report. Each is set
+# so that the paper's controller passes with a margin and an ablated one fails (docs/analysis.md says which
 # variant each claim catches; tests/test_reference_claims.py runs them).
 CLAIM1_TIME_S = 10.0
 CLAIM1_FRACTION = 0.02        # err_q over [9, 10) below 2 % of err_q(0)
@@ -230,7 +230,7 @@ def claims(traj, scenario, baseline: Optional[dict] = None, s: Optional[dict] = 
 
 
 def metrics(traj, scenario, mode: str, baseline: Optional[dict] = None) -> dict:
-    """The metrics.json document of a run (format of README.md, 'metrics.json')."""
+    """The metrics.json document of a run (format of docs/analysis.md, 'metrics.json')."""
     errs = stacked_errors(traj)
     per_second = {f"{k}_max": per_second_max(traj.t, v, scenario.duration_s) for k, v in errs.items()}
     s = summary(traj, scenario)

@@ -97,7 +97,7 @@ def baseline_summary(scenario: Scenario, run_dir: Path, note: Optional[Callable[
 def reference_run(scenario: Scenario, out: Path, note: Optional[Callable[[str], None]] = None) -> dict:
     """Run the scenario in one process and write ``out``/metrics.json, samples.npz and scenario.yaml.
 
-    Returns the metrics document (README "metrics.json") with its wall time and real-time factor.
+    Returns the metrics document (docs/analysis.md, "metrics.json") with its wall time and real-time factor.
     """
     out = Path(out)
     t0 = time.perf_counter()

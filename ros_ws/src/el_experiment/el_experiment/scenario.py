@@ -1,6 +1,6 @@
 """Scenario files: one YAML file holds a whole experiment, checked before anything runs.
 
-See scenarios/paper.yaml for the format; README.md documents every field. Every error names
+See scenarios/paper.yaml for the format; docs/user-guide.md documents every field. Every error names
 the file, the field (as a dotted path) and the reason, and is a :class:`ScenarioError`.
 """
 from __future__ import annotations

@@ -188,7 +188,7 @@ def spin_node(factory, args=None) -> int:
             return 2
         _stop_on_signals(node)
         # The events executor (C++ event queue) makes about three times the steps/s of the
-        # default executor in lockstep (measured, README 'Speed').
+        # default executor in lockstep (measured, docs/benchmarks.md).
         executor = EventsExecutor()
         executor.add_node(node)
         done = node.finish_future()
