@@ -28,7 +28,7 @@ def test_agent_parameters_from_a_scenario_are_the_declared_table_and_read_back_e
         assert set(spec.params) == {p.name for p in AGENT_PARAMETERS}
         cfg = AgentConfig.from_parameters(spec.params)
         assert cfg.parameters() == spec.params
-        assert (cfg.agent_id, cfg.arm, cfg.q0, cfg.disturbance) == (a.agent_id, a.arm, a.q0, a.disturbance)
+        assert cfg.agent == a
         assert (cfg.controller, cfg.observer, cfg.schedule) == (sc.controller, sc.observer, sc.topology)
         assert cfg.steps == sc.n_steps
 

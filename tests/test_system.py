@@ -14,7 +14,7 @@ from el_bringup.launcher import collect_trajectories
 from el_bringup.processes import DomainLease
 from el_experiment.reference import run_reference
 from el_experiment.scenario import load_scenario
-from sysutil import ROOT, el, el_popen, node_pid, node_processes, probe_env, python, documented_topic_table
+from sysutil import ROOT, documented_topic_table, el, el_popen, node_pid, node_processes, probe_env, python
 
 pytestmark = [pytest.mark.system]
 

@@ -70,8 +70,8 @@ class AgentNode(Finishable, Node):
     def __init__(self) -> None:
         super().__init__("agent")
         cfg = self.cfg = AgentConfig.from_parameters(declare_all(self, AGENT_PARAMETERS))
-        self.agent_id, self.mode, self.period_ns, self.steps = cfg.agent_id, cfg.mode, cfg.period_ns, cfg.steps
-        self.arm, self.arm_base = cfg.arm, (cfg.arm_base_x, 0.0)
+        self.agent_id, self.mode, self.period_ns, self.steps = cfg.agent.agent_id, cfg.mode, cfg.period_ns, cfg.steps
+        self.arm, self.arm_base = cfg.agent.arm, (cfg.arm_base_x, 0.0)
         self.samples_path, self.report_path = cfg.samples_path, cfg.report_path
         self.run_key = os.environ.get(cv.RUN_KEY_ENV) or None
         # Every topology update is checked against the scenario's schedule (the manager's own).
@@ -84,9 +84,10 @@ class AgentNode(Finishable, Node):
         # so the samples a restarted agent sends again (a neighbour may be that far behind).
         self.horizon = cv.lockstep_horizon(cfg.window)
         self.resend = self.horizon - 1
+        a = cfg.agent
         self.core = (SkeletonCore if cfg.skeleton else FollowerCore)(
-            cfg.agent_id, cfg.arm, cfg.disturbance, cfg.q0, cfg.dq0, cfg.r_hat0, cfg.v_hat0, cfg.controller,
-            cfg.observer, cfg.period_s, cfg.substeps)
+            a.agent_id, a.arm, a.disturbance, a.q0, a.dq0, a.r_hat0, a.v_hat0, cfg.controller, cfg.observer,
+            cfg.period_s, cfg.substeps)
         resume = self._resume()
         self.resumed_from = resume.k if resume is not None else None
         self.driver = self._driver(resume is not None)

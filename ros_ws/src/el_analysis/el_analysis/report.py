@@ -142,7 +142,8 @@ def analyse(run_dir: Path, expect_scenario: Optional[str] = None, figures: bool 
     doc["wall_time_s"] = rec.wall_s
     doc["real_time_factor"] = rec.real_time_factor
     doc["settle_threshold_rad"] = SETTLE_THRESHOLD_RAD
-    doc["observer_tolerance"] = "2 (d a0 + omega2) h for v_hat, 2 (d v0 + omega1) h for r_hat (docs/analysis.md, 'Analysis')"
+    doc["observer_tolerance"] = ("2 (d a0 + omega2) h for v_hat, 2 (d v0 + omega1) h for r_hat "
+                                 "(docs/analysis.md, 'Analysis')")
     out = Path(run_dir) / "report"
     out.mkdir(parents=True, exist_ok=True)
     (out / "metrics.json").write_text(dumps(doc))

@@ -78,9 +78,8 @@ def node_specs(sc: Scenario, mode: str, out: Path, record: bool,
         listeners = {kind: (sum(1 for k in ids if i in topo.possible_in_neighbours(kind, k)) if mode == "realtime"
                             else 0) for kind in ("sensing", "estimate")}
         config = AgentConfig(
-            agent_id=i, mode=mode, duration_s=sc.duration_s, period_s=sc.period_s, substeps=sc.substeps,
-            controller=sc.controller, observer=sc.observer, arm=a.arm, q0=a.q0, dq0=a.dq0, r_hat0=a.r_hat0,
-            v_hat0=a.v_hat0, disturbance=a.disturbance, n_followers=len(ids), schedule=topo,
+            agent=a, mode=mode, duration_s=sc.duration_s, period_s=sc.period_s, substeps=sc.substeps,
+            controller=sc.controller, observer=sc.observer, n_followers=len(ids), schedule=topo,
             scenario=scenario, window=LOCKSTEP_WINDOW, arm_base_x=col * spacing,
             expected_arm_subscribers=extra, arm_markers_per_s=float(arm_markers_per_s), skeleton=skeleton,
             # Before sample 0: the readers that read every sample (the leader, for the lockstep

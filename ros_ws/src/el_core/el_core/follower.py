@@ -20,6 +20,20 @@ from el_core.plant import SinusoidalDisturbance
 
 
 @dataclass(frozen=True)
+class AgentSpec:
+    """One follower as a scenario describes it: id i >= 1, its arm, initial state q0 [rad], dq0
+    [rad/s], initial leader estimate r_hat0 [rad], v_hat0 [rad/s] (each shape (p,)), disturbance."""
+
+    agent_id: int
+    arm: TwoLinkArm
+    q0: tuple[float, ...]
+    dq0: tuple[float, ...]
+    r_hat0: tuple[float, ...]
+    v_hat0: tuple[float, ...]
+    disturbance: SinusoidalDisturbance
+
+
+@dataclass(frozen=True)
 class AgentSample:
     """What agent ``agent_id`` sends at t_k = k h.
 

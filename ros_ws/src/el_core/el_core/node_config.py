@@ -13,6 +13,7 @@ from typing import Any, Mapping, Optional, Sequence
 
 from el_core.announcer import Request, parse_request
 from el_core.controller import ControllerGains
+from el_core.follower import AgentSpec
 from el_core.graphs import TopologySchedule, format_graph, schedule_from_parameters
 from el_core.models import TwoLinkArm
 from el_core.observer import ObserverGains
@@ -154,23 +155,33 @@ def _pair(values: Sequence[float]) -> tuple[float, ...]:
     return tuple(float(v) for v in values)
 
 
+class _Timed:
+    """The period and the number of steps of a node's run, from its seconds."""
+
+    period_s: float
+    duration_s: float
+
+    @property
+    def period_ns(self) -> int:
+        return round(self.period_s * NS_PER_S)
+
+    @property
+    def steps(self) -> int:
+        """Steps of the run: samples 0..steps."""
+        return round(self.duration_s * NS_PER_S) // self.period_ns
+
+
 @dataclass(frozen=True)
-class AgentConfig:
+class AgentConfig(_Timed):
     """Everything agent i runs with (AGENT_PARAMETERS, typed). Times in seconds unless ``_ns``."""
 
-    agent_id: int
+    agent: AgentSpec
     mode: str
     duration_s: float
     period_s: float
     substeps: int
     controller: ControllerGains
     observer: ObserverGains
-    arm: TwoLinkArm
-    q0: tuple[float, ...]
-    dq0: tuple[float, ...]
-    r_hat0: tuple[float, ...]
-    v_hat0: tuple[float, ...]
-    disturbance: SinusoidalDisturbance
     n_followers: int
     schedule: TopologySchedule
     scenario: str = ""
@@ -186,26 +197,18 @@ class AgentConfig:
     samples_path: str = ""
     skeleton: bool = False
 
-    @property
-    def period_ns(self) -> int:
-        return round(self.period_s * NS_PER_S)
-
-    @property
-    def steps(self) -> int:
-        """Steps of the run: samples 0..steps."""
-        return round(self.duration_s * NS_PER_S) // self.period_ns
-
     @classmethod
     def from_parameters(cls, v: Mapping[str, Any]) -> "AgentConfig":
         """From the values of AGENT_PARAMETERS (each already in its range)."""
         controller, observer = gains_from(v)
-        return cls(
-            agent_id=v["agent_id"], mode=v["mode"], duration_s=v["duration_s"], period_s=v["communication_period_s"],
-            substeps=v["substeps"], controller=controller, observer=observer,
-            arm=TwoLinkArm.from_mapping({k: v[f"arm.{k}"] for k in ARM_KEYS}, g=v["gravity"]),
+        agent = AgentSpec(
+            agent_id=v["agent_id"], arm=TwoLinkArm.from_mapping({k: v[f"arm.{k}"] for k in ARM_KEYS}, g=v["gravity"]),
             q0=_pair(v["q0"]), dq0=_pair(v["dq0"]), r_hat0=_pair(v["r_hat0"]), v_hat0=_pair(v["v_hat0"]),
             disturbance=SinusoidalDisturbance(_pair(v["disturbance.amplitude"]), _pair(v["disturbance.frequency"]),
-                                              _pair(v["disturbance.phase"])),
+                                              _pair(v["disturbance.phase"])))
+        return cls(
+            agent=agent, mode=v["mode"], duration_s=v["duration_s"], period_s=v["communication_period_s"],
+            substeps=v["substeps"], controller=controller, observer=observer,
             n_followers=v["n_followers"], schedule=schedule_from(v), scenario=v["scenario"],
             start_wall_ns=v["start_wall_ns"], expected_state_subscribers=v["expected_state_subscribers"],
             expected_estimate_subscribers=v["expected_estimate_subscribers"],
@@ -215,14 +218,14 @@ class AgentConfig:
 
     def parameters(self) -> dict[str, Any]:
         """The values of AGENT_PARAMETERS that give this configuration (a node's params file)."""
-        c, o, d = self.controller, self.observer, self.disturbance
+        a, c, o, d = self.agent, self.controller, self.observer, self.agent.disturbance
         return dict(
             scenario=self.scenario, mode=self.mode, duration_s=self.duration_s, communication_period_s=self.period_s,
             start_wall_ns=self.start_wall_ns, **schedule_parameters(self.schedule, self.n_followers),
-            agent_id=self.agent_id, substeps=self.substeps, mu=c.mu, eta=c.eta, beta=c.beta,
+            agent_id=a.agent_id, substeps=self.substeps, mu=c.mu, eta=c.eta, beta=c.beta,
             epsilon=c.epsilon or 0.0, omega1=o.omega1, omega2=o.omega2,
-            **{f"arm.{k}": float(getattr(self.arm, k)) for k in ARM_KEYS}, gravity=self.arm.g,
-            q0=list(self.q0), dq0=list(self.dq0), r_hat0=list(self.r_hat0), v_hat0=list(self.v_hat0),
+            **{f"arm.{k}": float(getattr(a.arm, k)) for k in ARM_KEYS}, gravity=a.arm.g,
+            q0=list(a.q0), dq0=list(a.dq0), r_hat0=list(a.r_hat0), v_hat0=list(a.v_hat0),
             **{"disturbance.amplitude": list(d.amplitude), "disturbance.frequency": list(d.frequency),
                "disturbance.phase": list(d.phase)},
             expected_state_subscribers=self.expected_state_subscribers,
@@ -282,7 +285,7 @@ def trajectory_from(v: Mapping[str, Any]) -> SumOfSinusoids:
 
 
 @dataclass(frozen=True)
-class LeaderConfig:
+class LeaderConfig(_Timed):
     """What the leader runs with (LEADER_PARAMETERS, typed)."""
 
     mode: str
@@ -300,14 +303,6 @@ class LeaderConfig:
     start_margin_s: float = 0.5
     report_path: str = ""
     journal_path: str = ""
-
-    @property
-    def period_ns(self) -> int:
-        return round(self.period_s * NS_PER_S)
-
-    @property
-    def steps(self) -> int:
-        return round(self.duration_s * NS_PER_S) // self.period_ns
 
     @classmethod
     def from_parameters(cls, v: Mapping[str, Any]) -> "LeaderConfig":

@@ -13,9 +13,10 @@ from typing import Any, Optional
 import networkx as nx
 import numpy as np
 
-# Claim thresholds (docs/analysis.md, "Claims and their thresholds"): stated once, used by every run and report. Each is set
-# so that the paper's controller passes with a margin and an ablated one fails (docs/analysis.md says which
-# variant each claim catches; tests/test_reference_claims.py runs them).
+# Claim thresholds (docs/analysis.md, "Claims and their thresholds"): stated once, used by every
+# run and report. Each is set so that the paper's controller passes with a margin and an ablated
+# one fails (docs/analysis.md says which variant each claim catches; tests/test_reference_claims.py
+# runs them).
 CLAIM1_TIME_S = 10.0
 CLAIM1_FRACTION = 0.02        # err_q over [9, 10) below 2 % of err_q(0)
 CLAIM2_BALL_FACTOR = 0.9      # err_q over [10, 20) stays below 90 % of err_q(0)

@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any, Optional
 
 from el_core.controller import ControllerGains
+from el_core.follower import AgentSpec
 from el_core.graphs import Digraph, Edge, Outage, TopologyError, TopologySchedule
 from el_core.models import GRAVITY, ModelError, TwoLinkArm
 from el_core.observer import ObserverGains
@@ -24,19 +25,6 @@ from el_experiment.yamlfile import parse_yaml, read_text
 
 class ScenarioError(FileError):
     """A scenario file is malformed; the message names the file, the field and the reason."""
-
-
-@dataclass(frozen=True)
-class AgentSpec:
-    """One follower: id i >= 1, its arm, initial state [rad], [rad/s], initial estimate, disturbance."""
-
-    agent_id: int
-    arm: TwoLinkArm
-    q0: tuple[float, ...]
-    dq0: tuple[float, ...]
-    r_hat0: tuple[float, ...]
-    v_hat0: tuple[float, ...]
-    disturbance: SinusoidalDisturbance
 
 
 @dataclass(frozen=True)
