@@ -1,9 +1,11 @@
 """The command line as a user types it: the demo drives the launcher library and the reference
 run through their typed options, and prints every scenario's claims."""
 import json
+import os
 
 import pytest
 
+from el_bringup.processes import DomainLease
 from sysutil import el
 
 pytestmark = pytest.mark.cli
@@ -19,3 +21,23 @@ def test_reference_demo_prints_each_scenarios_claims(tmp_path):
     # A 1 s cut reaches no claim's window: each is "n/a", none is judged.
     assert res.stdout.count("n/a (run ends before the claim's window)") >= 9
     assert res.stdout.rstrip().endswith(f"demo: runs are in {tmp_path}/; each run's report is RUN/report/report.html")
+
+
+@pytest.mark.system
+def test_a_run_takes_ros_domain_id_from_the_environment_as_ros_tools_do(tmp_path):
+    lease = DomainLease()
+    domain = lease.domain_id
+    lease.release()
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain))
+    res = el("run", "paper", "--duration", "0.2", "--no-record", "--out", tmp_path / "run", env=env, timeout=180)
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert f"on ROS_DOMAIN_ID={domain} " in res.stdout
+    assert json.loads((tmp_path / "run" / "run.json").read_text())["domain_id"] == domain
+
+
+@pytest.mark.parametrize("value", ["300", "x"])
+def test_a_malformed_ros_domain_id_in_the_environment_is_one_line_before_any_process(tmp_path, value):
+    env = dict(os.environ, ROS_DOMAIN_ID=value)
+    res = el("run", "paper", "--out", tmp_path / "never", env=env, timeout=60)
+    assert res.returncode == 2 and res.stderr.strip().splitlines() == [res.stderr.strip()], res.stderr
+    assert f"ROS_DOMAIN_ID='{value}' in the environment" in res.stderr and not (tmp_path / "never").exists()

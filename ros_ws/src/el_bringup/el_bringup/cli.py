@@ -65,6 +65,22 @@ _host_count = _ranged(int, "a number of hosts", 1, MAX_HOSTS - 1, f"in 1..{MAX_H
 _domain_id = _ranged(int, "an integer", 0, MAX_DOMAIN_ID, f"in 0..{MAX_DOMAIN_ID}")
 
 
+class BadEnvironment(ValueError):
+    """An environment variable the command reads holds a value it cannot use."""
+
+
+def _run_domain(given: Optional[int]) -> Optional[int]:
+    """--domain-id, else ROS_DOMAIN_ID from the environment (as every ROS 2 tool takes it), else
+    None: a free domain. A malformed ROS_DOMAIN_ID is one line and exit 2, as a bad argument."""
+    text = os.environ.get("ROS_DOMAIN_ID", "").strip()
+    if given is not None or not text:
+        return given
+    try:
+        return _domain_id(text)
+    except argparse.ArgumentTypeError as exc:
+        raise BadEnvironment(f"ROS_DOMAIN_ID={text!r} in the environment: {exc}") from None
+
+
 def cmd_reference(project: Project, args) -> int:
     sc = _load(project, args.scenario, args.duration)
     out = Path(args.out or project.runs / "reference" / sc.name)
@@ -151,6 +167,8 @@ def cmd_test(project: Project, pytest_args: Sequence[str]) -> int:
     cmd = [sys.executable, "-m", "pytest", *([] if picked else [str(root / "tests")]), "-p", "no:cacheprovider",
            *(["-m", QUICK_MARKERS] if quick else []), *args]
     env = dict(os.environ, EL_ROOT=str(root))
+    # Every test leases a free domain of its own; a shell's ROS_DOMAIN_ID would put them all on one.
+    env.pop("ROS_DOMAIN_ID", None)
     rc = subprocess.call(cmd, cwd=root, env=env)
     if rc == 5:
         print("scripts/el test: pytest collected no tests", file=sys.stderr)
@@ -302,7 +320,7 @@ def cmd_run(project: Project, args) -> int:
     dep = load_run_deployment(project, sc, args.deploy, args.hosts, not args.no_record)
     try:
         requests = recorded_requests(Path(args.replay_requests)) if args.replay_requests else ()
-        options = RunOptions(mode=args.mode, domain_id=args.domain_id,
+        options = RunOptions(mode=args.mode, domain_id=_run_domain(args.domain_id),
                              nodes=tuple(args.nodes.split(",")) if args.nodes else None, network=args.network,
                              record=not args.no_record, stall_timeout_s=args.stall_timeout, deployment=dep,
                              respawn=_respawn_nodes(sc, args.respawn, not args.no_record),
@@ -372,7 +390,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", help="run directory (default runs/<scenario>-<mode>-<date>-<time>, new for every run)")
     s.add_argument("--mode", choices=MODES, default="lockstep")
     s.add_argument("--duration", type=_duration, help="cut the scenario to S seconds")
-    s.add_argument("--domain-id", type=_domain_id, help="ROS_DOMAIN_ID 0..101 (default: a free one)")
+    s.add_argument("--domain-id", type=_domain_id,
+                   help="ROS_DOMAIN_ID 0..101 (default: ROS_DOMAIN_ID from the environment, else a free one)")
     s.add_argument("--nodes", help="comma-separated node names to start here (default: all)")
     s.add_argument("--network", action="store_true", help="let DDS discover beyond localhost")
     s.add_argument("--no-record", action="store_true", help="do not start the recorder")
@@ -422,7 +441,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             return cmd_test(project, argv[1:])
         args = build_parser().parse_args(argv)
         return args.func(project, args)
-    except (ScenarioError, DeploymentError, ProjectNotFound) as exc:
+    except (ScenarioError, DeploymentError, ProjectNotFound, BadEnvironment) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
