@@ -21,7 +21,7 @@ from el_analysis.figures import floor_figure
 from el_analysis.recording import AnalysisError
 from el_analysis.report import analyse, compare
 from el_bag.bag import BagError, recover
-from el_bringup import bench, demo
+from el_bringup import bench, demo, system_packages
 from el_bringup.console import print_claims, print_run
 from el_bringup.hosts import unavailable_reason
 from el_bringup.launcher import MODES, LaunchError, RunOptions, recorded_requests, run
@@ -438,8 +438,11 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             return 0
         if argv[:1] == ["test"]:
             # Everything after 'test' goes to pytest untouched (-x, -k EXPR, ...).
+            if not {"-h", "--help"} & set(argv[1:]):
+                system_packages.ensure("test", argv[1:])
             return cmd_test(project, argv[1:])
         args = build_parser().parse_args(argv)
+        system_packages.ensure(args.command, argv[1:])
         return args.func(project, args)
     except (ScenarioError, DeploymentError, ProjectNotFound, BadEnvironment) as exc:
         print(f"error: {exc}", file=sys.stderr)
