@@ -2,6 +2,7 @@
 each package's modules import, no import circle between modules or packages, the ROS-free
 layers import no rclpy (directly or through another module), and nothing depends on el_bringup."""
 import ast
+import functools
 import sys
 import xml.etree.ElementTree as ET
 from pathlib import Path
@@ -39,7 +40,8 @@ def _modules(package: str) -> dict[str, Path]:
 ALL_MODULES = {name: path for pkg in PACKAGES for name, path in _modules(pkg).items()}
 
 
-def _imports(path: Path) -> set[str]:
+@functools.cache
+def _imports(path: Path) -> frozenset[str]:
     """Every module an import statement of the file names (at any depth, relative ones resolved)."""
     tree = ast.parse(path.read_text(), str(path))
     found = set()
@@ -52,7 +54,7 @@ def _imports(path: Path) -> set[str]:
             found.add(node.module)
             # 'from el_msgs_shim import conventions' imports the module el_msgs_shim.conventions.
             found.update(f"{node.module}.{a.name}" for a in node.names if f"{node.module}.{a.name}" in ALL_MODULES)
-    return found
+    return frozenset(found)
 
 
 def _launched(path: Path) -> set[str]:
@@ -96,6 +98,7 @@ def test_package_xml_declares_exactly_what_the_code_imports(package):
     assert test == {"python3-pytest"}
 
 
+@functools.cache
 def _module_graph() -> nx.DiGraph:
     g = nx.DiGraph()
     for name, path in ALL_MODULES.items():

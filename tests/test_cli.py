@@ -2,10 +2,16 @@
 run through their typed options, and prints every scenario's claims."""
 import json
 import os
+from pathlib import Path
 
 import pytest
 
+from conftest import SCENARIOS
+from el_bringup.bench import write_reference_bag
+from el_bringup.launcher import EXIT_CLAIMS_FAILED
 from el_bringup.processes import DomainLease
+from el_experiment.reference import run_reference
+from el_experiment.scenario import load_scenario
 from sysutil import el
 
 pytestmark = pytest.mark.cli
@@ -41,3 +47,41 @@ def test_a_malformed_ros_domain_id_in_the_environment_is_one_line_before_any_pro
     res = el("run", "paper", "--out", tmp_path / "never", env=env, timeout=60)
     assert res.returncode == 2 and res.stderr.strip().splitlines() == [res.stderr.strip()], res.stderr
     assert f"ROS_DOMAIN_ID='{value}' in the environment" in res.stderr and not (tmp_path / "never").exists()
+
+
+def _failing_variant(tmp_path) -> Path:
+    """paper_beta0 (no robust term: it fails claim 1, tests/test_reference_claims.py) claiming 1."""
+    text = (SCENARIOS / "variants" / "paper_beta0.yaml").read_text()
+    path = tmp_path / "beta0_claims_1.yaml"
+    path.write_text(text.replace("expect_claims: []", "expect_claims: [1]"))
+    assert "expect_claims: [1]" in path.read_text()
+    return path
+
+
+def test_a_reference_run_whose_expected_claim_fails_exits_with_the_claims_code(tmp_path):
+    res = el("reference", _failing_variant(tmp_path), "--duration", "10", "--out", tmp_path / "ref", timeout=120)
+    assert "*claim 1: FAIL" in res.stdout, res.stdout
+    assert res.returncode == EXIT_CLAIMS_FAILED, res.stdout + res.stderr
+
+
+def test_a_cut_run_judges_no_claim_whose_window_it_does_not_cover(tmp_path):
+    res = el("reference", "paper", "--duration", "30", "--out", tmp_path / "ref", timeout=120)
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert "*claim 1: PASS" in res.stdout and "*claim 3: n/a (run ends before the claim's window)" in res.stdout
+
+
+def test_analyze_of_a_bag_whose_expected_claim_fails_exits_with_the_claims_code(tmp_path):
+    sc = load_scenario(_failing_variant(tmp_path)).with_duration(10.0)
+    write_reference_bag(sc, run_reference(sc), tmp_path / "run" / "bag")
+    res = el("analyze", tmp_path / "run", timeout=180)
+    assert "*claim 1: FAIL" in res.stdout, res.stdout
+    assert res.returncode == EXIT_CLAIMS_FAILED, res.stdout + res.stderr
+
+
+@pytest.mark.system
+@pytest.mark.slow
+def test_a_distributed_run_whose_expected_claim_fails_exits_with_the_claims_code(tmp_path):
+    res = el("run", _failing_variant(tmp_path), "--duration", "10", "--no-record", "--out", tmp_path / "run",
+             timeout=300)
+    assert "*claim 1: FAIL" in res.stdout, res.stdout + res.stderr
+    assert res.returncode == EXIT_CLAIMS_FAILED, res.stdout + res.stderr

@@ -382,3 +382,15 @@ def compare(a_dir: Path, b_dir: Path) -> dict:
     (out / f"compare-{Path(b_dir).name}.md").write_text("\n".join(lines) + "\n")
     (out / f"compare-{Path(b_dir).name}.json").write_text(dumps(doc))
     return doc
+
+
+def draw_floor_study(rows: list, path: Path) -> None:
+    """The floor study's figure (``scripts/el study floor``), drawn on demand as the report's are."""
+    from el_analysis.figures import floor_figure  # matplotlib only for a command that draws
+    floor_figure(rows, path)
+
+
+def draw_netsweep(rows: list[dict], path: Path, scenario: str) -> None:
+    """The network sweep's figure (``scripts/el netsweep``), drawn on demand as the report's are."""
+    from el_analysis.figures import netsweep_figure  # matplotlib only for a command that draws
+    netsweep_figure(rows, path, scenario)

@@ -17,14 +17,13 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any, Callable, Optional, Sequence
 
-from el_analysis.figures import floor_figure
 from el_analysis.recording import AnalysisError
-from el_analysis.report import analyse, compare
+from el_analysis.report import analyse, compare, draw_floor_study
 from el_bag.bag import BagError, recover
 from el_bringup import bench, demo, system_packages
 from el_bringup.console import print_claims, print_run
 from el_bringup.hosts import unavailable_reason
-from el_bringup.launcher import MODES, LaunchError, RunOptions, recorded_requests, run
+from el_bringup.launcher import MODES, LaunchError, RunOptions, claims_exit_code, recorded_requests, run
 from el_bringup.netsweep import netsweep
 from el_bringup.nodes import node_names
 from el_bringup.processes import MAX_DOMAIN_ID
@@ -87,7 +86,7 @@ def cmd_reference(project: Project, args) -> int:
     doc = reference_run(sc, out, note=lambda text: print(f"  ({text})", file=sys.stderr))
     print(f"{sc.name}: reference run of {sc.duration_s:g} s in {doc['wall_time_s']:.1f} s -> {out}/metrics.json")
     print_claims(doc)
-    return 0
+    return claims_exit_code(doc)
 
 
 def cmd_check(project: Project, args) -> int:
@@ -189,6 +188,7 @@ def cmd_analyze(project: Project, args) -> int:
         print_claims(doc)
         for p in doc["problems"]:
             print(f"   problem: {p}")
+        rc = claims_exit_code(doc)
         if args.other:
             cmp = compare(Path(args.run_dir), Path(args.other))
             worst = max(max(v.values()) for v in cmp["max_abs_difference"].values())
@@ -197,7 +197,7 @@ def cmd_analyze(project: Project, args) -> int:
     except AnalysisError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    return 0
+    return rc
 
 
 def cmd_recover(project: Project, args) -> int:
@@ -238,7 +238,7 @@ def cmd_study(project: Project, args) -> int:
     (out / "floor.json").write_text(json.dumps({"scenario": sc.name, "duration_s": sc.duration_s,
                                                 "window_s": [max(0.0, sc.duration_s - 5.0), sc.duration_s],
                                                 "rows": [asdict(r) for r in rows]}, indent=2) + "\n")
-    floor_figure(rows, out / "floor.png")
+    draw_floor_study(rows, out / "floor.png")
     print(f"  -> {out / 'floor.csv'}, floor.json, floor.png")
     return 0
 

@@ -10,7 +10,7 @@ from typing import Optional
 from el_analysis.recording import AnalysisError
 from el_analysis.report import analyse
 from el_bringup.console import print_claims, print_run
-from el_bringup.launcher import LaunchError, RunOptions, run
+from el_bringup.launcher import LaunchError, RunOptions, claims_exit_code, run
 from el_bringup.project import PAPER_SCENARIOS, locate
 from el_experiment.reference import reference_run
 from el_experiment.scenario import load_scenario
@@ -36,24 +36,26 @@ def demo(mode: str = "lockstep", duration_s: Optional[float] = None, out: Option
             print(f"{sc.name}: reference run of {sc.duration_s:g} s in {doc['wall_time_s']:.1f} s -> "
                   f"{out / name}/metrics.json")
             print_claims(doc)
+            rc = rc or claims_exit_code(doc)
         else:
             try:
                 result = run(sc, out / name, RunOptions(mode=mode))
             except LaunchError as exc:
                 print(f"error: {exc}", file=sys.stderr)
-                rc |= 1
+                rc = rc or 1
                 continue
             print_run(sc, result)
-            rc |= result.exit_code
+            rc = rc or result.exit_code
     if mode != "reference":
         for name in PAPER_SCENARIOS:
             try:
                 doc = analyse(out / name)
             except AnalysisError as exc:
                 print(f"error: {exc}")
-                rc |= 1
+                rc = rc or 1
                 continue
             print(f"{name}: analysed from its bag -> {out / name / 'report' / 'report.html'}")
             print_claims(doc)
+            rc = rc or claims_exit_code(doc)
     print(f"demo: runs are in {out}/; each run's report is RUN/report/report.html")
     return rc

@@ -23,13 +23,22 @@ from el_bringup.processes import LaunchError
 from el_bringup.project import locate
 from el_bringup.supervisor import MODES, HostsUnavailable, LaunchSummary, RunOptions, launch
 from el_core.announcer import parse_request
-from el_experiment.metrics import metrics, write_metrics
+from el_experiment.metrics import expected_claims_failed, metrics, write_metrics
 from el_experiment.reference import baseline_summary
 from el_experiment.samples import Trajectories
 from el_experiment.scenario import Scenario
 
-__all__ = ["HostsUnavailable", "LaunchError", "LaunchSummary", "MODES", "RunOptions", "RunResult", "launch", "run",
-           "default_run_dir"]
+__all__ = ["EXIT_CLAIMS_FAILED", "HostsUnavailable", "LaunchError", "LaunchSummary", "MODES", "RunOptions", "RunResult",
+           "claims_exit_code", "default_run_dir", "launch", "run"]
+
+EXIT_CLAIMS_FAILED = 4
+"""The exit code of run, reference, demo and analyze when a claim the scenario expects failed
+(not 0, and not 2, bad input): a script or a CI job can tell a failed reproduction."""
+
+
+def claims_exit_code(doc: Optional[dict]) -> int:
+    """EXIT_CLAIMS_FAILED when a metrics document has an expected claim that failed, else 0."""
+    return EXIT_CLAIMS_FAILED if doc is not None and expected_claims_failed(doc) else 0
 
 
 @dataclass
@@ -46,14 +55,16 @@ class RunResult:
 
     @property
     def exit_code(self) -> int:
-        """0 done, 1 messages lost, 3 a node was killed (by the deployment, or died in a realtime
-        run that went on without it) and not started again, 130 interrupted (as a shell reports
-        SIGINT)."""
+        """0 done, 1 messages lost or a stray sample used, 3 a node was killed (by the deployment,
+        or died in a realtime run that went on without it) and not started again, EXIT_CLAIMS_FAILED
+        a claim the scenario expects failed, 130 interrupted (as a shell reports SIGINT)."""
         if self.launch.interrupted:
             return 130
         if self.lost or self.conflicts:
             return 1
-        return 3 if self.launch.killed or self.launch.died else 0
+        if self.launch.killed or self.launch.died:
+            return 3
+        return claims_exit_code(self.metrics)
 
 
 def default_run_dir(sc: Scenario, mode: str) -> Path:

@@ -14,7 +14,7 @@ import math
 from pathlib import Path
 from typing import Callable, Optional, Sequence
 
-from el_analysis.figures import netsweep_figure
+from el_analysis.report import draw_netsweep
 from el_bringup.launcher import LaunchError, RunOptions, run
 from el_bringup.nodes import node_names
 from el_experiment.deployment import parse_deployment
@@ -85,7 +85,7 @@ def netsweep(sc: Scenario, delays_ms: Sequence[float], losses_percent: Sequence[
     (out / "netsweep.json").write_text(json.dumps({"scenario": sc.name, "duration_s": sc.duration_s,
                                                    "communication_period_s": sc.period_s, "rows": _nulls(rows)},
                                                   indent=1, allow_nan=False))
-    netsweep_figure(rows, out / "netsweep.png", sc.name)
+    draw_netsweep(rows, out / "netsweep.png", sc.name)
     return rows
 
 

@@ -217,10 +217,14 @@ def claims(traj, scenario, baseline: Optional[dict] = None, s: Optional[dict] = 
             ok = ok and residual > baseline["err_q_tail_rms"]
         out.append({"id": 5, "text": "With the continuous controller (epsilon = 0.5): practical tracking, "
                     "a small residual error.", "measured": residual, "detail": detail, "pass": bool(ok)})
-    # A claim whose time window the run does not reach is not judged: pass is None, not False.
-    end = scenario.duration_s
+    # A claim whose time window the run does not cover is not judged: pass is None, not False.
+    # The tail of claims 3 and 5 is the last CLAIM3_WINDOW_S of the scenario as its file defines
+    # it: a run cut before that end has not seen the re-convergence the claim is about.
+    # A recording that stops early (a killed run) covers only as far as its samples go.
+    end = min(scenario.duration_s, _samples_until(traj))
     outage = outage_window(scenario) or (CLAIM1_TIME_S, 2 * CLAIM1_TIME_S)
-    needs = {1: outage[0], 2: outage[1], 3: outage[1] + CLAIM3_WINDOW_S, 4: outage[1], 5: outage[1]}
+    tail = max(outage[1] + CLAIM3_WINDOW_S, scenario.defined_duration_s)
+    needs = {1: outage[0], 2: outage[1], 3: tail, 4: outage[1], 5: tail}
     for c in out:
         covered = end >= needs[c["id"]] - 1e-9
         c["covered"] = covered
@@ -228,6 +232,17 @@ def claims(traj, scenario, baseline: Optional[dict] = None, s: Optional[dict] = 
         c["pass"] = bool(c["pass"]) if covered else None
         c["measured"] = float(c["measured"])
     return out
+
+
+def _samples_until(traj) -> float:
+    """The time of the last sample at which every agent's q is known [s] (-inf: none is)."""
+    known = np.nonzero(np.all(np.isfinite(traj.q), axis=(1, 2)))[0]
+    return float(traj.t[known[-1]]) if known.size else -math.inf
+
+
+def expected_claims_failed(doc: dict) -> list[int]:
+    """The claims a metrics document's scenario expects that its run covered and failed."""
+    return [c["id"] for c in doc["claims"] if c.get("claimed", True) and c["pass"] is False]
 
 
 def metrics(traj, scenario, mode: str, baseline: Optional[dict] = None) -> dict:

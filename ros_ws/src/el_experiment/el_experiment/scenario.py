@@ -45,6 +45,12 @@ class Scenario:
     expect_claims: tuple[int, ...]
     baseline: Optional[str]
     raw: dict
+    defined_duration_ns: int   # the file's duration_s: a run cut by with_duration keeps it
+
+    @property
+    def defined_duration_s(self) -> float:
+        """The duration the scenario file defines [s]; the claims' windows are placed in it."""
+        return self.defined_duration_ns / NS_PER_S
 
     @property
     def period_s(self) -> float:
@@ -184,7 +190,7 @@ def parse_scenario(data: Any, source: str = "<scenario>", default_name: str = "s
     return Scenario(name=name, source=source, duration_ns=duration_ns, period_ns=period_ns,
                     substeps=period_ns // physics_ns, controller=controller, observer=observer,
                     leader=leader, leader_spec=leader_spec, agents=tuple(agents), topology=topology,
-                    expect_claims=expect, baseline=baseline, raw=data)
+                    expect_claims=expect, baseline=baseline, raw=data, defined_duration_ns=duration_ns)
 
 
 THEORY_KEYS = {"k_a", "k_b", "delta_fraction", "margin", "inner_fraction"}
