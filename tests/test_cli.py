@@ -38,6 +38,7 @@ def test_a_run_takes_ros_domain_id_from_the_environment_as_ros_tools_do(tmp_path
     res = el("run", "paper", "--duration", "0.2", "--no-record", "--out", tmp_path / "run", env=env, timeout=180)
     assert res.returncode == 0, res.stdout + res.stderr
     assert f"on ROS_DOMAIN_ID={domain} " in res.stdout
+    assert "paper: lockstep run: 100% 0.2/0.2 s simulated [" in res.stdout, res.stdout
     assert json.loads((tmp_path / "run" / "run.json").read_text())["domain_id"] == domain
 
 
@@ -68,6 +69,9 @@ def test_a_cut_run_judges_no_claim_whose_window_it_does_not_cover(tmp_path):
     res = el("reference", "paper", "--duration", "30", "--out", tmp_path / "ref", timeout=120)
     assert res.returncode == 0, res.stdout + res.stderr
     assert "*claim 1: PASS" in res.stdout and "*claim 3: n/a (run ends before the claim's window)" in res.stdout
+    # Not on a terminal: progress as lines, with the elapsed time and an estimate of the rest.
+    lines = [ln for ln in res.stderr.splitlines() if ln.startswith("paper: reference run: ")]
+    assert lines[-1].startswith("paper: reference run: 100% 30/30 s simulated [") and "<" in lines[-1], res.stderr
 
 
 def test_analyze_of_a_bag_whose_expected_claim_fails_exits_with_the_claims_code(tmp_path):

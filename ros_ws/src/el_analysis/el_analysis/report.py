@@ -10,7 +10,7 @@ import html
 import json
 import math
 from pathlib import Path
-from typing import Any, Optional
+from typing import Any, Callable, Optional
 
 import numpy as np
 
@@ -121,10 +121,18 @@ def published_not_recorded(run_dir: Path, counts: dict) -> list[str]:
             for topic, n in sorted(published_by_nodes(run_dir).items()) if counts.get(topic, 0) < n]
 
 
-def analyse(run_dir: Path, expect_scenario: Optional[str] = None, figures: bool = True) -> dict:
-    """Read the bag of ``run_dir``, write ``run_dir/report/`` and return the metrics document."""
+ANALYSIS_STAGES = ("bag read", "baseline read", "metrics", "figures and report")
+
+
+def analyse(run_dir: Path, expect_scenario: Optional[str] = None, figures: bool = True,
+            progress: Optional[Callable[[str], None]] = None) -> dict:
+    """Read the bag of ``run_dir``, write ``run_dir/report/`` and return the metrics document;
+    ``progress(stage)`` after each of ANALYSIS_STAGES."""
+    done = progress or (lambda stage: None)
     rec = read_recording(Path(run_dir), expect_scenario)
+    done(ANALYSIS_STAGES[0])
     base_rec = _baseline(rec)
+    done(ANALYSIS_STAGES[1])
     base = (dict(summary(base_rec.traj, base_rec.scenario), mu=base_rec.scenario.controller.mu)
             if base_rec else None)
     doc = metrics(rec.traj, rec.scenario, rec.mode, base)
@@ -147,11 +155,13 @@ def analyse(run_dir: Path, expect_scenario: Optional[str] = None, figures: bool 
     out = Path(run_dir) / "report"
     out.mkdir(parents=True, exist_ok=True)
     (out / "metrics.json").write_text(dumps(doc))
+    done(ANALYSIS_STAGES[2])
     if figures:
         # matplotlib costs about a second to import: only a run that draws pays for it.
         from el_analysis.figures import draw_all
         figs = draw_all(rec, out, baseline=base_rec)
         write_report(rec, doc, figs, out)
+    done(ANALYSIS_STAGES[3])
     return doc
 
 

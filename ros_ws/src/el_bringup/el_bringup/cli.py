@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any, Callable, Optional, Sequence
 
 from el_analysis.recording import AnalysisError
-from el_analysis.report import analyse, compare, draw_floor_study
+from el_analysis.report import ANALYSIS_STAGES, analyse, compare, draw_floor_study
 from el_bag.bag import BagError, recover
 from el_bringup import bench, demo, system_packages
 from el_bringup.console import print_claims, print_run
@@ -27,11 +27,13 @@ from el_bringup.launcher import MODES, LaunchError, RunOptions, claims_exit_code
 from el_bringup.netsweep import netsweep
 from el_bringup.nodes import node_names
 from el_bringup.processes import MAX_DOMAIN_ID
+from el_bringup.progress import Progress
 from el_bringup.project import Project, ProjectNotFound, locate
 from el_bringup.runinfo import CtlError, ctl_command, run_info
 from el_experiment import gains as gt
 from el_experiment.deployment import MAX_HOSTS, Deployment, DeploymentError, load_deployment, spread
-from el_experiment.floor_study import floor_study
+from el_experiment.floor_study import PHYSICS_STEPS_S, floor_study
+from el_experiment.floor_study import VARIANTS as FLOOR_VARIANTS
 from el_experiment.gain_design import GainDesignError, graph_quantities
 from el_experiment.reference import reference_run
 from el_experiment.scenario import Scenario, ScenarioError, load_scenario
@@ -83,7 +85,10 @@ def _run_domain(given: Optional[int]) -> Optional[int]:
 def cmd_reference(project: Project, args) -> int:
     sc = _load(project, args.scenario, args.duration)
     out = Path(args.out or project.runs / "reference" / sc.name)
-    doc = reference_run(sc, out, note=lambda text: print(f"  ({text})", file=sys.stderr))
+    bar = Progress(f"{sc.name}: reference run", sc.duration_s, "s simulated")
+    doc = reference_run(sc, out, note=lambda text: print(f"  ({text})", file=sys.stderr),
+                        progress=lambda k, steps: bar.update_to(k * sc.period_s))
+    bar.close(complete=True)
     print(f"{sc.name}: reference run of {sc.duration_s:g} s in {doc['wall_time_s']:.1f} s -> {out}/metrics.json")
     print_claims(doc)
     return claims_exit_code(doc)
@@ -181,8 +186,10 @@ def cmd_demo(project: Project, args) -> int:
 
 def cmd_analyze(project: Project, args) -> int:
     t0 = time.perf_counter()
+    bar = Progress(f"{args.run_dir}: analysis", len(ANALYSIS_STAGES), "stages")
     try:
-        doc = analyse(Path(args.run_dir), args.scenario)
+        doc = analyse(Path(args.run_dir), args.scenario, progress=lambda stage: bar.advance())
+        bar.close(complete=True)
         print(f"{args.run_dir}: {doc['scenario']} ({doc['mode']}) analysed in {time.perf_counter() - t0:.1f} s "
               f"-> {Path(args.run_dir) / 'report' / 'report.html'}")
         print_claims(doc)
@@ -228,9 +235,14 @@ def cmd_study(project: Project, args) -> int:
     out = Path(args.out or project.runs / f"study-floor-{sc.name}-{time.strftime('%Y%m%d-%H%M%S')}")
     out.mkdir(parents=True, exist_ok=True)
     print(f"floor study of {sc.name}, {sc.duration_s:g} s runs, error over the last 5 s -> {out}")
-    rows = floor_study(sc, progress=lambda r: print(f"  {r.variant:40s} physics {r.physics_step_s * 1e3:6.3f} ms: "
-                                                     f"RMS {r.rms_err_q:.4f} rad, max {r.max_err_q:.4f} rad "
-                                                     f"({r.wall_s:.1f} s)", flush=True))
+    bar = Progress(f"floor study of {sc.name}", len(FLOOR_VARIANTS) * len(PHYSICS_STEPS_S), "runs", stream=sys.stdout)
+
+    def row_done(r) -> None:
+        bar.write(f"  {r.variant:40s} physics {r.physics_step_s * 1e3:6.3f} ms: RMS {r.rms_err_q:.4f} rad, "
+                  f"max {r.max_err_q:.4f} rad ({r.wall_s:.1f} s)")
+        bar.advance()
+    rows = floor_study(sc, progress=row_done)
+    bar.close(complete=True)
     with open(out / "floor.csv", "w", newline="") as fh:
         writer = csv.writer(fh)
         writer.writerow(["variant", "physics_step_s", "rms_err_q_rad", "max_err_q_rad", "wall_s"])

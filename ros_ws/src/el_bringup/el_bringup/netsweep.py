@@ -11,12 +11,14 @@ from __future__ import annotations
 import csv
 import json
 import math
+import sys
 from pathlib import Path
 from typing import Callable, Optional, Sequence
 
 from el_analysis.report import draw_netsweep
 from el_bringup.launcher import LaunchError, RunOptions, run
 from el_bringup.nodes import node_names
+from el_bringup.progress import Progress
 from el_experiment.deployment import parse_deployment
 from el_experiment.scenario import Scenario
 
@@ -60,12 +62,16 @@ def netsweep(sc: Scenario, delays_ms: Sequence[float], losses_percent: Sequence[
     rows = []
     say(f"netsweep {sc.name}: {len(delays_ms) * len(losses_percent)} realtime runs of {sc.duration_s:g} s, every "
         f"agent on its own host, plus the single-host baseline -> {out}")
+    bar = Progress(f"netsweep {sc.name}", 1 + len(delays_ms) * len(losses_percent), "runs", enabled=say is print,
+                   stream=sys.stdout)
+    say = bar.write if say is print else say
     try:
         base = run(sc, out / "baseline", RunOptions(mode="realtime", quiet=True))
         rows.append(_row(None, None, base))
     except LaunchError as exc:
         rows.append(_row(None, None, error=str(exc).splitlines()[0]))
     say(f"  baseline (one host): tail RMS {_show(rows[-1]['tail_rms_err_q'])} rad")
+    bar.advance()
     for delay in delays_ms:
         for loss in losses_percent:
             try:
@@ -78,6 +84,8 @@ def netsweep(sc: Scenario, delays_ms: Sequence[float], losses_percent: Sequence[
             say(f"  delay {delay:g} ms, loss {loss:g} %: tail RMS {_show(r['tail_rms_err_q'])} rad, outage ball "
                 f"{_show(r['outage_max_err_q'])} rad, claims {r['claims_held']}/{r['claims_checked']}"
                 + (f", error: {r['error']}" if r["error"] else ""))
+            bar.advance()
+    bar.close(complete=True)
     with open(out / "netsweep.csv", "w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=COLUMNS)
         w.writeheader()

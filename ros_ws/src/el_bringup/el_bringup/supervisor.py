@@ -39,6 +39,7 @@ from el_bringup.processes import (
     remove_stale_shared_memory,
     ros_env,
 )
+from el_bringup.progress import Progress
 from el_bringup.project import locate
 from el_experiment.deployment import Deployment, Event
 from el_experiment.scenario import Scenario
@@ -408,7 +409,6 @@ class Watch:
 
     changed_at: float                          # monotonic time simulated time last moved [s]
     progress: Optional[float] = None           # simulated time of the slowest agent [s]
-    printed_at: float = 0.0                    # wall time of the last progress line [s since start]
     said_waiting: bool = False                 # the "has not moved" warning was given for this pause
     first_moving: Optional[tuple[float, float]] = None  # (wall, simulated) when start-up was over
     torn_down: set[str] = field(default_factory=set)    # left by the teardown alarm after their report
@@ -422,7 +422,6 @@ class Supervisor:
         self.sc, self.out, self.options = sc, Path(out), options
         self.dep = options.deployment
         self.say: Callable[..., None] = (lambda *a: None) if options.quiet else (lambda *a: print(*a, flush=True))
-        self.tty = sys.stdout.isatty() and not options.quiet
         self.interrupted = False
         self.net: Optional[HostNetwork] = None
         self.events: Optional[_Events] = None
@@ -436,6 +435,7 @@ class Supervisor:
         try:
             self.start()
             if not self.supervise():
+                self.progress.close()
                 self.say("interrupted: stopping every node (each sends its last samples first)")
                 # The recorder keeps recording until the others have left (at most its grace).
                 self.procs.stop(timeouts=(12.0, 3.0))
@@ -516,6 +516,8 @@ class Supervisor:
         self.respawner = _Respawner(respawn, {s.name: s for s in self.specs}, self.procs, self.net, self.timeline,
                                     self.say, self.info, self.out)
         self.watch = Watch(changed_at=time.monotonic())
+        self.progress = Progress(f"{self.sc.name}: {self.options.mode} run", self.sc.duration_s, "s simulated",
+                                 enabled=not self.options.quiet, stream=sys.stdout)
 
     def _make_hosts(self, dep: Deployment) -> None:
         gone = remove_leftovers(self.lease.domain_id)
@@ -621,11 +623,8 @@ class Supervisor:
         wall = time.monotonic() - self.t0
         if w.first_moving is None and progress:
             w.first_moving = (wall, progress)
-        # On a terminal one line that updates; in a log a line every 5 s.
-        if progress is not None and not self.options.quiet and (self.tty or wall - w.printed_at >= 5.0):
-            w.printed_at = wall
-            print(f"{chr(13) if self.tty else ''}  t = {progress:7.3f} s of {self.sc.duration_s:g} "
-                  f"(wall {wall:6.1f} s)", end="" if self.tty else "\n", flush=True)
+        if progress is not None:
+            self.progress.update_to(progress)
 
     def _stop_stuck(self) -> None:
         """Every agent has finished; a node that does not exit is stopped, and named."""
@@ -650,8 +649,7 @@ class Supervisor:
             deadline = time.monotonic() + COMPLETE_EXIT_GRACE_S
             while time.monotonic() < deadline and procs.children[RECORDER].poll() is None and not self.interrupted:
                 time.sleep(0.05)
-        if self.tty:
-            print()
+        self.progress.close(complete=True)   # every agent has finished its steps
         w.torn_down |= _note_torn_down(procs.left_by_teardown_signal() - w.torn_down)
         bad = procs.failed(but=set(self.killed) | set(w.died) | w.torn_down)
         if bad:
@@ -671,6 +669,8 @@ class Supervisor:
     # -- phase 5 -------------------------------------------------------------------------------
     def close(self) -> None:
         """Whatever happened: no node, host or lease outlives the run."""
+        if hasattr(self, "progress"):
+            self.progress.close()
         try:
             self.procs.close()
             self.timeline.write()

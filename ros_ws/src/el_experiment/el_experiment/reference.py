@@ -94,14 +94,16 @@ def baseline_summary(scenario: Scenario, run_dir: Path, note: Optional[Callable[
     return dict(summary(run_reference(base), base), mu=base.controller.mu)
 
 
-def reference_run(scenario: Scenario, out: Path, note: Optional[Callable[[str], None]] = None) -> dict:
-    """Run the scenario in one process and write ``out``/metrics.json, samples.npz and scenario.yaml.
+def reference_run(scenario: Scenario, out: Path, note: Optional[Callable[[str], None]] = None,
+                  progress: Optional[Callable[[int, int], None]] = None) -> dict:
+    """Run the scenario in one process and write ``out``/metrics.json, samples.npz and scenario.yaml;
+    ``progress(k, steps)`` as in :func:`run_reference`.
 
     Returns the metrics document (docs/analysis.md, "metrics.json") with its wall time and real-time factor.
     """
     out = Path(out)
     t0 = time.perf_counter()
-    traj = run_reference(scenario)
+    traj = run_reference(scenario, progress)
     wall = time.perf_counter() - t0
     doc = metrics(traj, scenario, "reference", baseline_summary(scenario, out, note))
     doc["wall_time_s"] = wall
