@@ -3,7 +3,7 @@
     inject_stray.py KIND [KIND ...]     KIND: future | ahead | flood | topology
 
 future: one JointState on /el/agent_2/state stamped t = 1e6 s (on the sample grid);
-ahead: one stamped 30 steps ahead of agent_2's latest sample;
+ahead: one stamped further ahead of agent_2's latest sample than any receiver's horizon;
 flood: 5000 junk samples on /el/agent_2/state within about 1 s (NaN values and stale stamps);
 topology: a forged /el/topology update: every agent hears only the leader for t in [2, 3) s.
 Each is sent once agent_2 is past t = 0.3 s and this script's writers reach every reader of their
@@ -56,7 +56,14 @@ for kind in sys.argv[1:]:
         state_pub.publish(cv.encode_joint(2, 1_000_000 * NS, (0.3, 0.3), (0.0, 0.0), (0.0, 0.0)))
         sent[kind] = 1
     elif kind == "ahead":
-        state_pub.publish(cv.encode_joint(2, (latest[0] + 30) * PERIOD_NS, (0.3, 0.3), (0.0, 0.0), (0.0, 0.0)))
+        # Further ahead than any receiver's horizon: a receiver may itself run up to the lockstep
+        # window and the recorder's cadence ahead of agent_2, and this script's view of agent_2's
+        # latest sample lags, so latest + horizon could land inside one's horizon and be taken
+        # (the genuine sample is then a conflict). 200 steps is 0.2 s of run time and more than
+        # any lag here.
+        ahead = 200
+        assert ahead > 2 * cv.lockstep_horizon() + cv.LOCKSTEP_WINDOW
+        state_pub.publish(cv.encode_joint(2, (latest[0] + ahead) * PERIOD_NS, (0.3, 0.3), (0.0, 0.0), (0.0, 0.0)))
         sent[kind] = 1
     elif kind == "flood":
         t0 = time.monotonic()

@@ -199,8 +199,9 @@ def test_flood_of_junk_changes_nothing_and_the_bag_keeps_it(stray_run, reference
 def test_switching_every_period_runs_and_equals_the_reference(tmp_path):
     for period in (0.001, 0.0015):
         path = tmp_path / f"fast{period}.yaml"
+        # Not the paper's experiment: it claims nothing (a 0.6 s run cannot meet claim 1's 2 %).
         data = dict(PAPER, name="fast", switching={"period_s": period, "order": [1, 2, 3], "start_s": 0.0},
-                    outages=[{"graph": "estimate", "start_s": 0.2, "end_s": 0.3}])
+                    outages=[{"graph": "estimate", "start_s": 0.2, "end_s": 0.3}], expect_claims=[])
         path.write_text(yaml.safe_dump(data))
         sc = load_scenario(path).with_duration(0.6)
         out = tmp_path / f"run{period}"
