@@ -2,6 +2,7 @@
 run through their typed options, and prints every scenario's claims."""
 import json
 import os
+import time
 from pathlib import Path
 
 import pytest
@@ -40,6 +41,23 @@ def test_a_run_takes_ros_domain_id_from_the_environment_as_ros_tools_do(tmp_path
     assert f"on ROS_DOMAIN_ID={domain} " in res.stdout
     assert "paper: lockstep run: 100% 0.2/0.2 s simulated [" in res.stdout, res.stdout
     assert json.loads((tmp_path / "run" / "run.json").read_text())["domain_id"] == domain
+    # The run is over: a request to one of its nodes says so at once instead of waiting for a service.
+    t0 = time.monotonic()
+    ctl = el("ctl", tmp_path / "run", "param", "get", "agent_3", "mu", timeout=60)
+    assert ctl.returncode == 1 and time.monotonic() - t0 < 15, ctl.stderr
+    assert ctl.stderr.strip().splitlines() == [ctl.stderr.strip()] and "agent_3 (pid " in ctl.stderr, ctl.stderr
+    assert "is not running" in ctl.stderr
+
+
+@pytest.mark.parametrize("field, value, needle", [("domain_id", 300, "domain_id 300 is not a ROS_DOMAIN_ID"),
+                                                  ("domain_id", True, "domain_id True is not"),
+                                                  ("fastdds_profile", None, "no fastdds_profile")])
+def test_a_bad_run_json_is_one_line_before_any_dds(tmp_path, field, value, needle):
+    info = {"domain_id": 5, "fastdds_profile": "/nonexistent.xml", "pids": {}, field: value}
+    (tmp_path / "run.json").write_text(json.dumps(info))
+    res = el("ctl", tmp_path, "param", "get", "agent_1", "mu", timeout=60)
+    assert res.returncode == 2 and res.stderr.strip().splitlines() == [res.stderr.strip()], res.stderr
+    assert needle in res.stderr, res.stderr
 
 
 @pytest.mark.parametrize("value", ["300", "x"])

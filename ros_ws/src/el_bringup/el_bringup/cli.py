@@ -29,7 +29,7 @@ from el_bringup.nodes import node_names
 from el_bringup.processes import MAX_DOMAIN_ID
 from el_bringup.progress import Progress
 from el_bringup.project import Project, ProjectNotFound, locate
-from el_bringup.runinfo import CtlError, ctl_command, run_info
+from el_bringup.runinfo import CtlError, ctl_command, gone, run_info
 from el_experiment import gains as gt
 from el_experiment.deployment import MAX_HOSTS, Deployment, DeploymentError, load_deployment, spread
 from el_experiment.floor_study import PHYSICS_STEPS_S, floor_study
@@ -282,7 +282,8 @@ def cmd_netsweep(project: Project, args) -> int:
 
 def cmd_ctl(project: Project, args) -> int:
     try:
-        cmd, env = ctl_command(run_info(Path(args.run_dir)))
+        info = run_info(Path(args.run_dir))
+        cmd, env = ctl_command(info)
     except CtlError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -290,6 +291,13 @@ def cmd_ctl(project: Project, args) -> int:
     if args.what == "param" and (not words or words[0] not in ("get", "set", "list", "describe")):
         print("error: ctl param: expected get|set|list|describe NODE [NAME [VALUE]]", file=sys.stderr)
         return 2
+    node = "topology_manager" if args.what == "topology" else (words[1] if len(words) > 1 else None)
+    pid = gone(info, node) if node else None
+    if pid is not None:
+        # Without this a request to a finished run waits for a service that never comes.
+        print(f"error: {args.run_dir}: {node} (pid {pid}) is not running: the run is over or the node is gone",
+              file=sys.stderr)
+        return 1
     # Its own process: a DDS participant in the run's domain (and host), not in this one.
     return subprocess.run([*cmd, *(["topology"] if args.what == "topology" else []), *words], env=env).returncode
 
