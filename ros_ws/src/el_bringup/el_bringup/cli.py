@@ -291,7 +291,8 @@ def cmd_ctl(project: Project, args) -> int:
     if args.what == "param" and (not words or words[0] not in ("get", "set", "list", "describe")):
         print("error: ctl param: expected get|set|list|describe NODE [NAME [VALUE]]", file=sys.stderr)
         return 2
-    node = "topology_manager" if args.what == "topology" else (words[1] if len(words) > 1 else None)
+    # The topology's words are checked by el_bringup.ctl itself, before this would name the manager.
+    node = words[1] if args.what == "param" and len(words) > 1 else None
     pid = gone(info, node) if node else None
     if pid is not None:
         # Without this a request to a finished run waits for a service that never comes.
