@@ -154,9 +154,11 @@ def test_realtime_reaches_rate_at_200_hz(tmp_path):
     assert res.returncode == 0, res.stdout + res.stderr
     for i in range(1, 6):
         rep = json.loads((out / "reports" / f"agent_{i}.json").read_text())["realtime"]
-        assert rep["achieved_rate_hz"] >= 0.9 * 200.0, (i, rep)
+        # 0.85: on a slow day this 2-core VM delivers 0.89-0.98 of the 200 Hz to the project and
+        # its skeleton alike (docs/benchmarks.md); a rate lost to the code falls well below.
+        assert rep["achieved_rate_hz"] >= 0.85 * 200.0, (i, rep)
         # Every agent ran from the common t = 0 (the start barrier), none joined late.
-        assert rep["ticks"] >= 0.9 * 600, (i, rep)
+        assert rep["ticks"] >= 0.85 * 600, (i, rep)
     doc = json.loads((out / "metrics.json").read_text())
     assert doc["mode"] == "realtime" and all(c["pass"] is None for c in doc["claims"])
 
