@@ -154,8 +154,9 @@ def test_realtime_reaches_rate_at_200_hz(tmp_path):
     assert res.returncode == 0, res.stdout + res.stderr
     for i in range(1, 6):
         rep = json.loads((out / "reports" / f"agent_{i}.json").read_text())["realtime"]
-        # 0.85: on a slow day this 2-core VM delivers 0.89-0.98 of the 200 Hz to the project and
-        # its skeleton alike (docs/benchmarks.md); a rate lost to the code falls well below.
+        # 0.85: on a slow day this 2-core VM gives the project 0.89-0.98 of the 200 Hz, whatever
+        # the code (measured on the code before and after a change alike); a rate lost to the
+        # code falls well below.
         assert rep["achieved_rate_hz"] >= 0.85 * 200.0, (i, rep)
         # Every agent ran from the common t = 0 (the start barrier), none joined late.
         assert rep["ticks"] >= 0.85 * 600, (i, rep)
