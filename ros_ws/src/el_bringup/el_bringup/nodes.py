@@ -47,14 +47,14 @@ def node_specs(sc: Scenario, mode: str, out: Path, record: bool,
     topo = sc.topology
     ids = sc.agent_ids
     extra = 1 if record else 0
+    scenario = str(Path(sc.source).resolve())
     specs = []
     if record:
         # First, so that its subscriptions exist when the others look for their subscribers.
         specs.append(NodeSpec(RECORDER, "el_recorder.recorder_node", dict(
-            mode=mode, scenario=str(Path(sc.source).resolve()), duration_s=sc.duration_s, bag_dir=str(out / "bag"),
+            mode=mode, scenario=scenario, duration_s=sc.duration_s, bag_dir=str(out / "bag"),
             agent_ids=list(ids),
             communication_period_s=sc.period_s, report_path=str(out / "reports" / "recorder.json"))))
-    scenario = str(Path(sc.source).resolve())
     specs.append(NodeSpec("leader", "el_leader.leader_node", LeaderConfig(
         mode=mode, duration_s=sc.duration_s, period_s=sc.period_s, trajectory=sc.leader, agent_ids=tuple(ids),
         scenario=scenario,

@@ -9,6 +9,7 @@ here and nowhere else, and what a node runs with is a plain dataclass a test can
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Any, Mapping, Optional, Sequence
 
 from el_core.announcer import Request, parse_request
@@ -156,16 +157,17 @@ def _pair(values: Sequence[float]) -> tuple[float, ...]:
 
 
 class _Timed:
-    """The period and the number of steps of a node's run, from its seconds."""
+    """The period and the number of steps of a node's run, from its seconds (computed once: the
+    nodes read them at every step)."""
 
     period_s: float
     duration_s: float
 
-    @property
+    @cached_property
     def period_ns(self) -> int:
         return round(self.period_s * NS_PER_S)
 
-    @property
+    @cached_property
     def steps(self) -> int:
         """Steps of the run: samples 0..steps."""
         return round(self.duration_s * NS_PER_S) // self.period_ns
