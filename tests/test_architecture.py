@@ -22,7 +22,7 @@ ROS_MODULES = {"rclpy", "ament_index_python", "sensor_msgs", "std_msgs", "std_sr
 PYTHON_KEYS = {"numpy": "python3-numpy", "yaml": "python3-yaml", "networkx": "python3-networkx",
                "matplotlib": "python3-matplotlib", "mcap": "python3-mcap", "mcap_ros2": "python3-mcap-ros2-support",
                "zstandard": "python3-zstandard", "pytest": "python3-pytest",
-               "tqdm": "python3-tqdm"}
+               "tqdm": "python3-tqdm", "foxglove": "python3-foxglove-sdk-pip"}
 # The bottom layers and the analysis: installing any of them must not install ROS.
 ROS_FREE = ("el_core", "el_bag", "el_experiment", "el_analysis")
 

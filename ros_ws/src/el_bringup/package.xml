@@ -12,6 +12,7 @@
   <exec_depend>el_bag</exec_depend>
   <exec_depend>el_core</exec_depend>
   <exec_depend>el_experiment</exec_depend>
+  <exec_depend>el_foxglove</exec_depend>
   <exec_depend>el_leader</exec_depend>
   <exec_depend>el_msgs_shim</exec_depend>
   <exec_depend>el_recorder</exec_depend>

@@ -22,10 +22,19 @@ from visualization_msgs.msg import MarkerArray
 from el_core.drivers import LockstepDriver, RealtimeDriver, StepDriver
 from el_core.follower import AgentSample, FollowerCore, SkeletonCore
 from el_core.graphs import Edge, segments
-from el_core.inbox import ConflictingSample, Inbox, RejectedSample, Topology, next_change_ns, streams_needed
+from el_core.inbox import (
+    ConflictingSample,
+    Inbox,
+    RejectedSample,
+    Topology,
+    in_edges_at,
+    next_change_ns,
+    streams_needed,
+)
 from el_core.journal import JournalError, SampleJournal
 from el_core.models import arm_points
 from el_core.node_config import AGENT_PARAMETERS, LIVE_GAINS, AgentConfig, gains_from, live_gains_reason
+from el_core.scene import World, tracking_errors
 from el_msgs_shim import conventions as cv
 from el_msgs_shim.params import ThrottledWarning, declare_all
 from el_msgs_shim.runtime import Finishable, process_usage, spin_node
@@ -71,7 +80,8 @@ class AgentNode(Finishable, Node):
         super().__init__("agent")
         cfg = self.cfg = AgentConfig.from_parameters(declare_all(self, AGENT_PARAMETERS))
         self.agent_id, self.mode, self.period_ns, self.steps = cfg.agent.agent_id, cfg.mode, cfg.period_ns, cfg.steps
-        self.arm, self.arm_base = cfg.agent.arm, (cfg.arm_base_x, 0.0)
+        self.world = World.for_reach(cfg.world_reach)
+        self.arm, self.arm_base = cfg.agent.arm, self.world.base(cfg.agent.agent_id)
         self.samples_path, self.report_path = cfg.samples_path, cfg.report_path
         self.run_key = os.environ.get(cv.RUN_KEY_ENV) or None
         # Every topology update is checked against the scenario's schedule (the manager's own).
@@ -146,14 +156,17 @@ class AgentNode(Finishable, Node):
         self.add_on_set_parameters_callback(self.on_set_parameters)
         self.state_pub = self.create_publisher(JointState, cv.state_topic(self.agent_id), cv.SAMPLE_QOS)
         self.estimate_pub = self.create_publisher(JointState, cv.estimate_topic(self.agent_id), cv.SAMPLE_QOS)
-        # Markers every arm_every samples; the leader's pose of those samples, as received.
+        # Markers and errors every arm_every samples; the leader's sample of those steps, as received.
         rate = cfg.arm_markers_per_s
         self.arm_every = max(1, round(1.0 / (rate * cfg.period_s))) if rate > 0 else 0
         self.leader_q: dict[int, tuple] = {}
-        self.arm_pending: dict[int, tuple] = {}
+        self.arm_pending: dict[int, AgentSample] = {}
         self.arm_markers = cv.ArmMarkers(self.agent_id)
+        self.edge_points: dict[tuple, tuple] = {}
         self.arm_pub = (self.create_publisher(MarkerArray, cv.arm_topic(self.agent_id), cv.SAMPLE_QOS)
                         if self.arm_every else None)
+        self.errors_pub = (self.create_publisher(JointState, cv.errors_topic(self.agent_id), cv.SAMPLE_QOS)
+                           if self.arm_every else None)
         self.published_arms = 0
         if resume is not None and self.journal is not None and self.arm_every:
             # Markers of the last few marker periods may still have been waiting for the leader's
@@ -161,7 +174,7 @@ class AgentNode(Finishable, Node):
             redo = [k for k in range(0, resume.k, self.arm_every) if k >= resume.k - 4 * self.arm_every]
             self.published_arms = len(range(0, resume.k, self.arm_every)) - len(redo)
             past = {p.k: p for p in self.journal.past}
-            self.arm_pending = {k: past[k].q for k in redo if k in past}
+            self.arm_pending = {k: past[k] for k in redo if k in past}
 
     def _create_subscriptions(self) -> None:
         # The leader's samples pace every step: always read. A neighbour's stream is read only
@@ -201,8 +214,8 @@ class AgentNode(Finishable, Node):
             return   # the first topology says which neighbours to subscribe to
         if (self.state_pub.get_subscription_count() < self.cfg.expected_state_subscribers
                 or self.estimate_pub.get_subscription_count() < self.cfg.expected_estimate_subscribers
-                or (self.arm_pub is not None
-                    and self.arm_pub.get_subscription_count() < self.cfg.expected_arm_subscribers)
+                or any(p.get_subscription_count() < self.cfg.expected_arm_subscribers
+                       for p in (self.arm_pub, self.errors_pub) if p is not None)
                 or any(s.get_publisher_count() == 0 for s in self.subs if s.topic_name != cv.TOPOLOGY_TOPIC)
                 or any(s.get_publisher_count() == 0 for s in self.neighbour_subs.values())):
             return
@@ -257,21 +270,38 @@ class AgentNode(Finishable, Node):
             self.follow_topology()
         if self.arm_every and s.k % self.arm_every == 0:
             # The leader's sample k may come after this agent's: then the marker waits for it.
-            self.arm_pending[s.k] = s.q
+            self.arm_pending[s.k] = s
             self.publish_arms()
 
     def publish_arms(self) -> None:
-        """Markers of every pending sample whose leader pose is in, in order; one that waited
-        longer than a few marker periods (realtime, the leader's sample lost) goes without ghost."""
+        """Markers and errors of every pending sample whose leader sample is in, in order; one
+        that waited longer than a few marker periods (realtime, the leader's sample lost) goes
+        without ghost and with empty errors."""
         for k in sorted(self.arm_pending):
-            ghost = self.leader_q.pop(k, None)
-            if ghost is None and len(self.arm_pending) <= 4:
+            leader = self.leader_q.pop(k, None)
+            if leader is None and len(self.arm_pending) <= 4:
                 return
-            q = self.arm_pending.pop(k)
+            s = self.arm_pending.pop(k)
+            t_ns = k * self.period_ns
             self.arm_pub.publish(self.arm_markers.update(
-                k * self.period_ns, arm_points(self.arm, q, self.arm_base),
-                arm_points(self.arm, ghost, self.arm_base) if ghost is not None else []))
+                t_ns, arm_points(self.arm, s.q, self.arm_base),
+                arm_points(self.arm, leader[0], self.arm_base) if leader is not None else [],
+                self.edges_in_force(t_ns)))
+            pos, vel = tracking_errors(s.q, s.dq, s.r_hat, s.v_hat, *leader) if leader is not None else ([], [])
+            self.errors_pub.publish(cv.encode_errors_bytes(self.agent_id, t_ns, pos, vel))
             self.published_arms += 1
+
+    def edges_in_force(self, t_ns: int) -> dict:
+        """The drawn arcs of the edges into this agent at ``t_ns`` (el_core.scene), per family."""
+        out = {}
+        for family, sources in in_edges_at(self.driver.topologies(), self.agent_id, t_ns).items():
+            key = (family, sources)
+            if key not in self.edge_points:
+                if len(self.edge_points) >= 64:
+                    self.edge_points.clear()
+                self.edge_points[key] = tuple(self.world.edge_segments(sources, self.agent_id, family))
+            out[family] = self.edge_points[key]
+        return out
 
     def write_progress(self) -> None:
         # Written whole and renamed, so that the launcher's watchdog never reads half a number.
@@ -330,7 +360,7 @@ class AgentNode(Finishable, Node):
             if self.arm_every and k % self.arm_every == 0 and len(self.leader_q) < 64 and \
                     (k in self.arm_pending or k >= self.core.k):
                 # Only for drawing the ghost; bounded, and forgotten once drawn.
-                self.leader_q[k] = sample.position
+                self.leader_q[k] = (sample.position, sample.velocity)
                 self.publish_arms()
             self._hand(self.driver.on_leader, k, sample.position, sample.velocity)
 
@@ -421,7 +451,8 @@ class AgentNode(Finishable, Node):
                                       f"{cv.RESUBSCRIBE_AFTER_S:g} s: subscribed to it again")
 
     def stop_publishers(self) -> list:
-        return [p for p in (self.state_pub, self.estimate_pub, self.arm_pub, self.gains_pub) if p is not None]
+        return [p for p in (self.state_pub, self.estimate_pub, self.arm_pub, self.errors_pub, self.gains_pub)
+                if p is not None]
 
     def finish(self) -> None:
         self.finish_after_acks(self.stop_publishers())
@@ -461,6 +492,7 @@ class AgentNode(Finishable, Node):
             published[cv.gains_topic(self.agent_id)] = len(self.gain_changes)
         if self.arm_pub is not None:
             published[cv.arm_topic(self.agent_id)] = self.published_arms
+            published[cv.errors_topic(self.agent_id)] = self.published_arms
         return {"node": f"agent_{self.agent_id}", "published": published, "dropped": self.dropped,
                 "conflicting_samples": self.conflicts, "forged_topologies": self.forged_topologies,
                 "steps": self.core.k, "gain_changes": self.gain_changes, "usage": process_usage(),

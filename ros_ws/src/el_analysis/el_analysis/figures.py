@@ -15,6 +15,7 @@ from matplotlib.animation import FFMpegWriter, FuncAnimation, PillowWriter  # no
 
 from el_analysis.recording import event_spans, outage_spans, topology_segments  # noqa: E402
 from el_core.models import arm_points  # noqa: E402
+from el_core.scene import World  # noqa: E402
 from el_experiment.metrics import CLAIM3_WINDOW_S, CLAIM4_SETTLE_FRACTION, outage_window, stacked_errors, summary  # noqa: E402
 
 DPI = 110
@@ -220,14 +221,14 @@ def arms_animation(rec, out: Path) -> list[str]:
     valid = np.nonzero(~np.isnan(tr.q[:, :, 0]).any(axis=1))[0]
     stride = max(int(round(FRAME_EVERY_S / sc.period_s)), int(np.ceil(valid.size / MAX_FRAMES)), 1)
     frames = valid[::stride]
-    spacing = 2.2 * max(a.arm.l1 + a.arm.l2 for a in sc.agents)
+    world = World.for_reach(max(a.arm.l1 + a.arm.l2 for a in sc.agents))
     err = stacked_errors(tr)["err_q"]
     fig, (ax_arm, ax_err) = plt.subplots(1, 2, figsize=(10, 3.6), gridspec_kw={"width_ratios": [2.2, 1]})
-    reach = max(a.arm.l1 + a.arm.l2 for a in sc.agents)
-    ax_arm.set_xlim(-reach * 1.1, spacing * (len(sc.agents) - 1) + reach * 1.1)
+    reach, xs = world.reach, [world.base(a.agent_id)[0] for a in sc.agents]
+    ax_arm.set_xlim(min(xs) - reach * 1.1, max(xs) + reach * 1.1)
     ax_arm.set_ylim(-reach * 1.1, reach * 1.1)
     ax_arm.set_aspect("equal")
-    ax_arm.set_xticks([spacing * c for c in range(len(sc.agents))], [f"agent {a.agent_id}" for a in sc.agents])
+    ax_arm.set_xticks(xs, [f"agent {a.agent_id}" for a in sc.agents])
     ax_arm.set_yticks([])
     ghosts = [ax_arm.plot([], [], color="0.6", lw=1.5, ls="--")[0] for _ in sc.agents]
     arms = [ax_arm.plot([], [], color=agent_colour(c), lw=3, marker="o", ms=3)[0] for c in range(len(sc.agents))]
@@ -249,7 +250,7 @@ def arms_animation(rec, out: Path) -> list[str]:
 
     def draw(k):
         for c, a in enumerate(sc.agents):
-            base = (c * spacing, 0.0)
+            base = world.base(a.agent_id)
             pts = np.array(arm_points(a.arm, tr.q[k, c], base))
             arms[c].set_data(pts[:, 0], pts[:, 1])
             g = np.array(arm_points(a.arm, tr.q0[k], base)) if not np.isnan(tr.q0[k]).any() else np.empty((0, 2))

@@ -5,9 +5,11 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import socket
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 import xml.etree.ElementTree as ET
 from contextlib import contextmanager
@@ -15,6 +17,7 @@ from pathlib import Path
 from typing import Optional
 
 import yaml
+from el_foxglove.ws_client import watch
 
 from el_analysis.report import analyse
 from el_bag.bag import BagWriter, qos_dict
@@ -31,8 +34,8 @@ from el_experiment.reference import make_follower, run_reference
 from el_experiment.scenario import Scenario, load_scenario, parse_scenario
 from el_msgs_shim import conventions as cv
 
-BENCHMARKS = ("reference", "recording", "lockstep", "limit", "markers", "deploy", "profile", "realtime", "scale",
-              "startup", "transport", "publish", "all")
+BENCHMARKS = ("reference", "recording", "lockstep", "limit", "markers", "foxglove", "deploy", "profile", "realtime",
+              "scale", "startup", "transport", "publish", "all")
 
 
 def _paper(duration: Optional[float] = None) -> Scenario:
@@ -250,6 +253,44 @@ def bench_markers(duration=None, rounds: int = 2) -> None:
     on, off = (sum(rates[m]) / len(rates[m]) for m in (True, False))
     print(f"markers    paper lockstep, recorded, {sc.duration_s:g} s, {rounds} runs each: steady real-time factor "
           f"{on:.3f} with the arms' markers, {off:.3f} without: ratio {on / off:.3f} (target >= 0.95)")
+
+
+def bench_foxglove(duration=None, rounds: int = 3) -> None:
+    """The Foxglove bridge with a client subscribed to every channel (el_foxglove.ws_client, in
+    a thread of this process): steady real-time factor of recorded lockstep paper runs with and
+    without it, alternated so that drift hits both alike."""
+    sc = _paper(duration or 3.0)
+    rates: dict[bool, list[float]] = {True: [], False: []}
+    served, cpu = [], {True: [], False: []}
+    for _ in range(rounds):
+        for bridge in (True, False):
+            port = _free_port()
+            got: dict = {}
+            viewer = threading.Thread(target=lambda p=port, g=got: g.update(watch(p, 600.0)[1]), daemon=True)
+            if bridge:
+                viewer.start()
+            with tempfile.TemporaryDirectory() as tmp:
+                res = launch(sc, Path(tmp), RunOptions(quiet=True, foxglove_port=port if bridge else None))
+                usage = {n: d.get("usage", {}).get("cpu_s", 0.0) for n, d in _usage(Path(tmp)).items()}
+            cpu[bridge].append((usage.pop("foxglove_bridge", 0.0), sum(usage.values())))
+            if bridge:
+                viewer.join(30.0)
+                served.append(sum(len(v) for v in got.values()))
+            rates[bridge].append(res.steady_real_time_factor or float("nan"))
+    on, off = (sum(rates[b]) / len(rates[b]) for b in (True, False))
+    bridge_cpu = sum(c[0] for c in cpu[True]) / rounds
+    nodes_cpu = {b: sum(c[1] for c in cpu[b]) / rounds for b in (True, False)}
+    print(f"foxglove   paper lockstep, recorded, {sc.duration_s:g} s, {rounds} runs each: steady real-time factor "
+          f"{on:.3f} with the bridge serving a client ({min(served)}-{max(served)} messages received), {off:.3f} "
+          f"without: ratio {on / off:.3f} (target >= 0.95); runs {' '.join(f'{r:.3f}' for r in rates[True])} / "
+          f"{' '.join(f'{r:.3f}' for r in rates[False])}; CPU of the bridge {bridge_cpu:.2f} s, of the other nodes "
+          f"{nodes_cpu[True]:.1f} s with it and {nodes_cpu[False]:.1f} s without")
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
 
 
 def bench_deploy(duration=None, rounds: int = 2) -> int:
@@ -595,6 +636,8 @@ def bench(what: str = "all", duration: Optional[float] = None, node: str = "agen
         bench_limit(duration)
     if what in ("markers", "all"):
         bench_markers(duration)
+    if what in ("foxglove", "all"):
+        bench_foxglove(duration)
     if what in ("deploy", "all"):
         bench_deploy(duration)
     if what in ("realtime", "all"):

@@ -29,7 +29,8 @@ from el_bringup.nodes import node_names
 from el_bringup.processes import MAX_DOMAIN_ID
 from el_bringup.progress import Progress
 from el_bringup.project import Project, ProjectNotFound, locate
-from el_bringup.runinfo import CtlError, ctl_command, gone, run_info
+from el_bringup.runinfo import CtlError, ctl_command, gone, run_info, view_command
+from el_core.node_config import FOXGLOVE_PORT as DEFAULT_FOXGLOVE_PORT
 from el_experiment import gains as gt
 from el_experiment.deployment import MAX_HOSTS, Deployment, DeploymentError, load_deployment, spread
 from el_experiment.floor_study import PHYSICS_STEPS_S, floor_study
@@ -64,6 +65,7 @@ _duration = _ranged(float, "a number of seconds", 0.0, math.inf, "a positive, fi
                     low_open=True)
 _host_count = _ranged(int, "a number of hosts", 1, MAX_HOSTS - 1, f"in 1..{MAX_HOSTS - 1}")
 _domain_id = _ranged(int, "an integer", 0, MAX_DOMAIN_ID, f"in 0..{MAX_DOMAIN_ID}")
+_port = _ranged(int, "a TCP port", 1, 65535, "in 1..65535")
 
 
 class BadEnvironment(ValueError):
@@ -303,6 +305,22 @@ def cmd_ctl(project: Project, args) -> int:
     return subprocess.run([*cmd, *(["topology"] if args.what == "topology" else []), *words], env=env).returncode
 
 
+def cmd_view(project: Project, args) -> int:
+    """The Foxglove bridge in the run's domain, as its own DDS participant, until the run ends."""
+    try:
+        info = run_info(Path(args.run_dir))
+        cmd, env = view_command(info, Path(args.run_dir), args.port)
+    except CtlError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print(f"{args.run_dir}: serving the run on ws://127.0.0.1:{args.port} until it ends (Ctrl-C to stop); "
+          f"layout {Path(args.run_dir) / 'foxglove-layout.json'}", flush=True)
+    try:
+        return subprocess.run(cmd, env=env).returncode
+    except KeyboardInterrupt:
+        return 130
+
+
 def cmd_bench(project: Project, args) -> int:
     return bench.bench(args.what, args.duration, args.node)
 
@@ -345,7 +363,8 @@ def cmd_run(project: Project, args) -> int:
                              nodes=tuple(args.nodes.split(",")) if args.nodes else None, network=args.network,
                              record=not args.no_record, stall_timeout_s=args.stall_timeout, deployment=dep,
                              respawn=_respawn_nodes(sc, args.respawn, not args.no_record),
-                             topology_requests=requests, forkserver=not args.exec_nodes)
+                             topology_requests=requests, forkserver=not args.exec_nodes,
+                             foxglove_port=args.foxglove)
         result = run(sc, Path(args.out) if args.out else None, options)
     except LaunchError as exc:
         print(f"error: {exc}", file=sys.stderr)
@@ -428,7 +447,15 @@ def build_parser() -> argparse.ArgumentParser:
                    "instead of forking it from the fork server (slower start-up; what a launch file does)")
     s.add_argument("--replay-requests", metavar="RUN_DIR", help="the operator's topology requests of an earlier "
                    "run, at the steps they took effect there (a lockstep run then repeats it exactly)")
+    s.add_argument("--foxglove", nargs="?", type=_port, const=DEFAULT_FOXGLOVE_PORT, metavar="PORT",
+                   help=f"serve the run live to Foxglove on ws://127.0.0.1:PORT (default {DEFAULT_FOXGLOVE_PORT}); "
+                   "its layout is DIR/foxglove-layout.json")
     s.set_defaults(func=cmd_run)
+    s = sub.add_parser("view", help="serve a running run live to Foxglove (ws://127.0.0.1:PORT) until it ends")
+    s.add_argument("run_dir", metavar="RUN_DIR")
+    s.add_argument("--port", type=_port, default=DEFAULT_FOXGLOVE_PORT,
+                   help=f"TCP port of the WebSocket server (default {DEFAULT_FOXGLOVE_PORT})")
+    s.set_defaults(func=cmd_view)
     s = sub.add_parser("ctl", help="live control of a running run: 'param get|set|list|describe NODE ...' (what "
                        "ros2 param does, for a user without ros2cli); 'topology outage sensing|estimate on|off', "
                        "'topology hold on|off', 'topology switch J' (the topology manager's services)")

@@ -13,10 +13,14 @@ from el_core.node_config import (
     LeaderConfig,
     TopologyConfig,
 )
+from el_core.scene import World
 from el_experiment.scenario import Scenario
 
 RECORDER = "recorder"
 EVENTS = "events"
+BRIDGE = "foxglove_bridge"
+UNPACED = (RECORDER, EVENTS, BRIDGE)
+"""Nodes that take no steps: they end when the run does, not by reaching its duration."""
 
 
 @dataclass(frozen=True)
@@ -38,6 +42,15 @@ def events_spec(out: Path) -> NodeSpec:
     """The node that publishes DIR/events.jsonl on /el/events (deployed runs)."""
     return NodeSpec(EVENTS, "el_recorder.events_node", dict(events_path=str(out / "events.jsonl"),
                                                             report_path=str(out / "reports" / f"{EVENTS}.json")))
+
+
+def bridge_spec(sc: Scenario, mode: str, out: Path, port: int, host: str = "127.0.0.1") -> NodeSpec:
+    """The Foxglove bridge (``--foxglove``): serves the run on ws://HOST:PORT, its layout in
+    DIR/foxglove-layout.json."""
+    return NodeSpec(BRIDGE, "el_foxglove.bridge_node", dict(
+        host=host, port=port, mode=mode, agent_ids=list(sc.agent_ids),
+        world_cell=World.for_reach(max(a.arm.l1 + a.arm.l2 for a in sc.agents)).cell,
+        layout_path=str(out / "foxglove-layout.json"), report_path=str(out / "reports" / f"{BRIDGE}.json")))
 
 
 def node_specs(sc: Scenario, mode: str, out: Path, record: bool,
@@ -69,9 +82,9 @@ def node_specs(sc: Scenario, mode: str, out: Path, record: bool,
         requests=tuple(parse_request(r) for r in topology_requests), scenario=scenario, window=LOCKSTEP_WINDOW,
         expected_subscribers=len(ids) + extra, report_path=str(out / "reports" / "topology_manager.json"),
         journal_path=str(out / "samples" / "topology_manager.journal")).parameters()))
-    # Arms side by side in the world frame, each in a cell twice its neighbours' largest reach.
-    spacing = 2.2 * max(a.arm.l1 + a.arm.l2 for a in sc.agents)
-    for col, a in enumerate(sc.agents):
+    # Arms side by side in the world frame (el_core.scene), each in a cell twice the largest reach.
+    reach = max(a.arm.l1 + a.arm.l2 for a in sc.agents)
+    for a in sc.agents:
         i = a.agent_id
         # Realtime: every possible in-neighbour reads the agent from before t = 0 (lockstep:
         # the neighbours follow the topology and are not waited for).
@@ -80,7 +93,7 @@ def node_specs(sc: Scenario, mode: str, out: Path, record: bool,
         config = AgentConfig(
             agent=a, mode=mode, duration_s=sc.duration_s, period_s=sc.period_s, substeps=sc.substeps,
             controller=sc.controller, observer=sc.observer, n_followers=len(ids), schedule=topo,
-            scenario=scenario, window=LOCKSTEP_WINDOW, arm_base_x=col * spacing,
+            scenario=scenario, window=LOCKSTEP_WINDOW, world_reach=reach,
             expected_arm_subscribers=extra, arm_markers_per_s=float(arm_markers_per_s), skeleton=skeleton,
             # Before sample 0: the readers that read every sample (the leader, for the lockstep
             # pace of an unrecorded run and the realtime start barrier; the recorder), and in

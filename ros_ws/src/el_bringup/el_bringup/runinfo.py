@@ -57,3 +57,23 @@ def ctl_command(info: dict) -> tuple[list[str], dict]:
         env["ROS_SUPER_CLIENT"] = "TRUE"
     prefix = ["ip", "netns", "exec", info["namespace"]] if info.get("namespace") else []
     return [*prefix, sys.executable, "-m", "el_bringup.ctl"], env
+
+
+def view_command(info: dict, run_dir: Path, port: int) -> tuple[list[str], dict]:
+    """The Foxglove bridge's command and environment for a run on this machine: in the run's
+    domain, watching the run's processes (it leaves when they are gone)."""
+    if info.get("namespace"):
+        raise CtlError(f"{run_dir}: a deployed run's nodes live in network namespaces; their loopback is not "
+                       "this machine's, so no viewer here can reach a bridge there")
+    pids = {n: p for n, p in (info.get("pids") or {}).items()
+            if isinstance(p, int) and not isinstance(p, bool) and p > 0}
+    if not pids or all(gone(info, n) for n in pids):
+        raise CtlError(f"{run_dir}: the run is not going on (none of the processes run.json names is alive)")
+    agents = sorted(int(n.split("_", 1)[1]) for n in pids if n.startswith("agent_") and n[6:].isdigit())
+    cmd, env = ctl_command(info)
+    params = {"port": port, "mode": info.get("mode", "lockstep"), "watch_pids": sorted(pids.values()),
+              "agent_ids": agents or [0], "layout_path": str(Path(run_dir) / "foxglove-layout.json")}
+    if isinstance(info.get("world_cell"), (int, float)):
+        params["world_cell"] = float(info["world_cell"])
+    args = [a for k, v in params.items() for a in ("-p", f"{k}:={json.dumps(v)}")]
+    return [*cmd[:-2], "-m", "el_foxglove.bridge_node", "--ros-args", "-r", "__node:=foxglove_view", *args], env

@@ -23,6 +23,7 @@ import os
 import secrets
 import shutil
 import signal
+import socket
 import sys
 import time
 from dataclasses import dataclass, field
@@ -30,7 +31,7 @@ from pathlib import Path
 from typing import Callable, Iterable, Optional
 
 from el_bringup.hosts import HostNetwork, HostsUnavailable, remove_leftovers, unavailable_reason
-from el_bringup.nodes import EVENTS, RECORDER, NodeSpec, events_spec, node_specs
+from el_bringup.nodes import BRIDGE, EVENTS, RECORDER, UNPACED, NodeSpec, bridge_spec, events_spec, node_specs
 from el_bringup.processes import (
     DomainLease,
     LaunchError,
@@ -41,6 +42,7 @@ from el_bringup.processes import (
 )
 from el_bringup.progress import Progress
 from el_bringup.project import locate
+from el_core.scene import World
 from el_experiment.deployment import Deployment, Event
 from el_experiment.scenario import Scenario
 from el_msgs_shim.conventions import ARM_MARKERS_PER_S, RUN_KEY_ENV
@@ -93,6 +95,9 @@ class RunOptions:
         Fork the nodes on this host from one process that imported their modules once
         (:mod:`el_bringup.forkserver`); False starts each with its own interpreter, as a node
         on a deployment's host and a restarted node always are.
+    foxglove_port
+        Serve the run live to Foxglove on ws://127.0.0.1:PORT (:mod:`el_foxglove.bridge_node`);
+        None: no bridge.
     topology_requests
         Operator requests for the topology manager to replay, as an earlier run recorded them
         (``requests`` in its DIR/reports/topology_manager.json, :func:`recorded_requests`).
@@ -112,6 +117,7 @@ class RunOptions:
     respawn: tuple[str, ...] = ()
     topology_requests: tuple[str, ...] = ()
     forkserver: bool = True
+    foxglove_port: Optional[int] = None
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -463,6 +469,8 @@ class Supervisor:
             _check_writable(out / "bag")
         self.specs = self._chosen_specs(node_specs(sc, options.mode, out, options.record, options.arm_markers_per_s,
                                                    options.skeleton, options.topology_requests))
+        if options.foxglove_port is not None:
+            self.specs.append(self._bridge(options.foxglove_port))
         profile, over_udp = fastdds_profile_for(options, len(self.specs), out / "params")
         self.lease = DomainLease(options.domain_id)
         self.env = ros_env(self.lease.domain_id, profile)
@@ -486,7 +494,8 @@ class Supervisor:
         # What `scripts/el ctl DIR ...` needs to reach the run's nodes.
         self.info = {"domain_id": self.lease.domain_id, "fastdds_profile": self.env["FASTRTPS_DEFAULT_PROFILES_FILE"],
                      "namespace": None, "discovery_server": None, "mode": options.mode, "scenario": sc.name,
-                     "launcher_pid": os.getpid()}
+                     "launcher_pid": os.getpid(),
+                     "world_cell": World.for_reach(max(a.arm.l1 + a.arm.l2 for a in sc.agents)).cell}
 
     def _chosen_specs(self, specs: list[NodeSpec]) -> list[NodeSpec]:
         """The nodes this launcher starts: all, or those of ``--nodes``."""
@@ -498,6 +507,19 @@ class Supervisor:
         if unknown:
             raise LaunchError(f"--nodes: unknown node(s) {sorted(unknown)}; this run has {[s.name for s in specs]}")
         return [s for s in specs if s.name in self.options.nodes]
+
+    def _bridge(self, port: int) -> NodeSpec:
+        """The Foxglove bridge on this machine, its port checked free before any node starts."""
+        if self.dep is not None:
+            raise LaunchError("--foxglove cannot go with a deployment: its hosts' loopback is not this machine's")
+        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
+            probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            try:
+                probe.bind(("127.0.0.1", port))
+            except OSError as exc:
+                raise LaunchError(f"--foxglove: port {port} on 127.0.0.1 cannot be served: "
+                                  f"{exc.strerror or exc}") from None
+        return bridge_spec(self.sc, self.options.mode, self.out, port)
 
     # -- phase 2 -------------------------------------------------------------------------------
     def start(self) -> None:
@@ -512,7 +534,7 @@ class Supervisor:
             self.killed = self.events.killed
         respawn = set(self.options.respawn) | set(self.dep.respawn if self.dep is not None else ())
         if "all" in respawn:
-            respawn = {s.name for s in self.specs} - {EVENTS}
+            respawn = {s.name for s in self.specs} - {EVENTS, BRIDGE}
         self.respawner = _Respawner(respawn, {s.name: s for s in self.specs}, self.procs, self.net, self.timeline,
                                     self.say, self.info, self.out)
         self.watch = Watch(changed_at=time.monotonic())
@@ -542,7 +564,7 @@ class Supervisor:
     def supervise(self) -> bool:
         """Poll until every node but the recorder has finished; False when interrupted."""
         procs, w = self.procs, self.watch
-        while not procs.all_done(but=(RECORDER, EVENTS)) or self.respawner.pending - {RECORDER}:
+        while not procs.all_done(but=UNPACED) or self.respawner.pending - {RECORDER}:
             if self.interrupted:
                 return False
             self.respawner.poll(w.progress)
@@ -570,7 +592,7 @@ class Supervisor:
             return
         if self.respawner.handles(bad):
             self.respawner.died(bad, w.progress)
-        elif self.options.mode == "realtime" and bad not in (RECORDER, EVENTS):
+        elif self.options.mode == "realtime" and bad not in UNPACED:
             # Real time goes on without it: the others run on and report its edges missing.
             w.died[bad] = w.progress
             at = w.progress if w.progress is not None else float("nan")
@@ -628,7 +650,7 @@ class Supervisor:
 
     def _stop_stuck(self) -> None:
         """Every agent has finished; a node that does not exit is stopped, and named."""
-        stuck = self.procs.running(but=(RECORDER, EVENTS))
+        stuck = self.procs.running(but=UNPACED)
         if stuck:
             print(f"warning: the run is complete but {stuck} did not exit within "
                   f"{COMPLETE_EXIT_GRACE_S:g} s; stopping them", file=sys.stderr)
@@ -642,8 +664,8 @@ class Supervisor:
         """Let the recorder close the bag, check every exit, and measure the run."""
         procs, w = self.procs, self.watch
         wall = time.monotonic() - self.t0
-        if EVENTS in procs.children:
-            procs.stop([EVENTS])  # after it has published every event and the recorder acknowledged them
+        # The events node leaves after it has published every event and the recorder acknowledged them.
+        procs.stop([n for n in (EVENTS, BRIDGE) if n in procs.children])
         if RECORDER in procs.children:
             # It stops by itself once every publisher is gone and its queue is written.
             deadline = time.monotonic() + COMPLETE_EXIT_GRACE_S

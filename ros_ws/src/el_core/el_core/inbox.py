@@ -58,6 +58,16 @@ def streams_needed(topologies: list, agent_id: int, t_ns: int) -> set[tuple[str,
     return out
 
 
+def in_edges_at(topologies: list, agent_id: int, t_ns: int) -> dict[str, tuple[int, ...]]:
+    """The senders of the edges into ``agent_id`` in force at ``t_ns`` per family ("sensing",
+    "estimate"); empty families when no held topology covers ``t_ns``."""
+    topo = next((t for t in reversed(topologies) if t.covers(t_ns)), None)
+    if topo is None:
+        return {"sensing": (), "estimate": ()}
+    return {"sensing": tuple(sorted(e.source for e in topo.sensing if e.target == agent_id)),
+            "estimate": tuple(sorted(e.source for e in topo.estimate if e.target == agent_id))}
+
+
 def next_change_ns(topologies: list, t_ns: int) -> Optional[int]:
     """The first time after ``t_ns`` at which a held topology begins or ends (None: none)."""
     times = [x for topo in topologies for x in (topo.from_ns, topo.until_ns) if x > t_ns]

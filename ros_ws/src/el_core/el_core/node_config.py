@@ -24,6 +24,8 @@ from el_core.trajectories import Sinusoid, SumOfSinusoids
 
 LOCKSTEP_WINDOW = 20
 """Lockstep: steps the leader may run ahead of the slowest agent."""
+FOXGLOVE_PORT = 8765
+"""The Foxglove bridge's port by default: the Foxglove app's "Open connection" proposes it."""
 ARM_MARKERS_PER_S = 30.0
 """MarkerArrays of each arm per simulated second, by default: smooth in a viewer, a few % more messages."""
 ARM_KEYS = ("m1", "m2", "l1", "l2", "lc1", "lc2", "I1", "I2")
@@ -103,7 +105,8 @@ AGENT_PARAMETERS = _common("lockstep (deterministic, paced by the leader) or rea
               0, MAX_COUNT),
     ParamSpec("arm_markers_per_s", ARM_MARKERS_PER_S, "MarkerArray of the arm per simulated second on "
               "/el/agent_<i>/arm (0: none)", 0.0, 1e4),
-    ParamSpec("arm_base_x", 0.0, "x of the arm's base in the world frame [m] (agents side by side)", -1e6, 1e6),
+    ParamSpec("world_reach", 1.0, "The team's largest arm reach [m]: the arms stand side by side in the world "
+              "frame, agent i's base at x = 2.2 (i - 1) world_reach (el_core.scene)", 1e-6, 1e6),
     ParamSpec("window", LOCKSTEP_WINDOW, "Lockstep: steps the leader may run ahead of the slowest agent (a sample "
               "further ahead than this, the recorder's progress cadence and 2 is refused)", 1, 10000),
     ParamSpec("stale_periods", 5, "Realtime: data older than this many periods is a missing edge", 1, MAX_COUNT),
@@ -192,7 +195,7 @@ class AgentConfig(_Timed):
     expected_estimate_subscribers: int = 0
     expected_arm_subscribers: int = 0
     arm_markers_per_s: float = ARM_MARKERS_PER_S
-    arm_base_x: float = 0.0
+    world_reach: float = 1.0
     window: int = LOCKSTEP_WINDOW
     stale_periods: int = 5
     report_path: str = ""
@@ -215,7 +218,7 @@ class AgentConfig(_Timed):
             start_wall_ns=v["start_wall_ns"], expected_state_subscribers=v["expected_state_subscribers"],
             expected_estimate_subscribers=v["expected_estimate_subscribers"],
             expected_arm_subscribers=v["expected_arm_subscribers"], arm_markers_per_s=v["arm_markers_per_s"],
-            arm_base_x=v["arm_base_x"], window=v["window"], stale_periods=v["stale_periods"],
+            world_reach=v["world_reach"], window=v["window"], stale_periods=v["stale_periods"],
             report_path=v["report_path"], samples_path=v["samples_path"], skeleton=v["skeleton"])
 
     def parameters(self) -> dict[str, Any]:
@@ -233,7 +236,7 @@ class AgentConfig(_Timed):
             expected_state_subscribers=self.expected_state_subscribers,
             expected_estimate_subscribers=self.expected_estimate_subscribers,
             expected_arm_subscribers=self.expected_arm_subscribers,
-            arm_markers_per_s=float(self.arm_markers_per_s), arm_base_x=float(self.arm_base_x), window=self.window,
+            arm_markers_per_s=float(self.arm_markers_per_s), world_reach=float(self.world_reach), window=self.window,
             stale_periods=self.stale_periods, report_path=self.report_path, samples_path=self.samples_path,
             skeleton=self.skeleton)
 

@@ -15,9 +15,12 @@ any Jazzy install read them:
 - ``/clock``: rosgraph_msgs/Clock in lockstep mode;
 - realtime start ``/el/start``: std_msgs/Header whose stamp is the wall-clock epoch of t = 0,
   published once by the leader when every agent is matched (the realtime start barrier);
-- agent arm ``/el/agent_<i>/arm``: visualization_msgs/MarkerArray, the agent's two links and,
-  as a grey ghost, the leader's pose drawn with the same links, in frame ``world``, about 30
-  per simulated second (for Foxglove or RViz; nothing reads it back).
+- agent arm ``/el/agent_<i>/arm``: visualization_msgs/MarkerArray, the agent's two links,
+  as a grey ghost the leader's pose drawn with the same links, and the G_A and G_B edges into
+  the agent in force, in frame ``world``, about 30 per simulated second (for Foxglove or RViz;
+  nothing reads it back);
+- agent errors ``/el/agent_<i>/errors``: sensor_msgs/JointState at the arm's steps, position =
+  (q_i - q0, r_hat_i - q0) [rad], velocity = (dq_i - dq0, v_hat_i - dq0) [rad/s], for plots.
 
 The header stamp of a state or estimate is its sample time t_k; frame_id names the sender.
 Decoding validates lengths, finiteness, sender and stamp and raises :class:`MessageError`, so a
@@ -45,6 +48,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from el_core.node_config import ARM_MARKERS_PER_S, CLOCK_EVERY_STEPS, LOCKSTEP_WINDOW  # noqa: F401  (cv. names)
 from el_core.params import NS_PER_S
+from el_core.scene import error_names
 from el_msgs_shim.cdr import JointStateLayout, pack_joint_state, unpack_joint_state
 from el_msgs_shim.errors import MessageError  # noqa: F401  (callers catch cv.MessageError)
 
@@ -122,6 +126,10 @@ GAINS_QOS = reliable(1000, late_joiners=True)
 # Transient local: a topology manager that restarts while the agents wait for its next change
 # learns the time from the history (no new /clock comes until it announces), with a reader of
 # CLOCK_LATE_READER_QOS; the others read it as it comes.
+# A viewer (the Foxglove bridge) reads best effort and keeps little: it never holds a writer back
+# and is never waited for.
+VIEW_READER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=20, reliability=ReliabilityPolicy.BEST_EFFORT,
+                             durability=DurabilityPolicy.VOLATILE)
 CLOCK_QOS = reliable(200, late_joiners=True)
 CLOCK_READER_QOS = reliable(200, late_joiners=False)
 CLOCK_LATE_READER_QOS = CLOCK_QOS
@@ -136,11 +144,24 @@ def arm_topic(agent_id: int) -> str:
     return f"/el/agent_{agent_id}/arm"
 
 
-def _line(ns: str, marker_id: int, points, rgba, width: float, t_ns: int) -> Marker:
+def errors_topic(agent_id: int) -> str:
+    """/el/agent_<i>/errors: tracking and observer errors at the arm markers' steps."""
+    return f"/el/agent_{agent_id}/errors"
+
+
+GHOST_RGBA = (0.5, 0.5, 0.5, 0.5)
+ARM_RGBA = (0.125, 0.46875, 0.71875, 1.0)
+EDGE_RGBA = {"sensing": (0.90625, 0.5, 0.09375, 0.9), "estimate": (0.1875, 0.6875, 0.3125, 0.9)}
+EDGE_NS = {"sensing": "G_A", "estimate": "G_B"}
+
+
+def _marker(ns: str, marker_id: int, kind: int, points, rgba, width: float, t_ns: int) -> Marker:
     m = Marker()
     m.header.stamp = ns_to_time(t_ns)
     m.header.frame_id = ARM_FRAME
-    m.ns, m.id, m.type, m.action = ns, marker_id, Marker.LINE_STRIP, Marker.ADD
+    m.ns, m.id, m.type = ns, marker_id, kind
+    # A row with no edge in force deletes what the agent drew there before.
+    m.action = Marker.ADD if points or kind == Marker.LINE_STRIP else Marker.DELETE
     m.pose.orientation.w = 1.0
     m.scale.x = width
     m.color = ColorRGBA(r=rgba[0], g=rgba[1], b=rgba[2], a=rgba[3])
@@ -148,31 +169,40 @@ def _line(ns: str, marker_id: int, points, rgba, width: float, t_ns: int) -> Mar
     return m
 
 
-def encode_arm_markers(agent_id: int, t_ns: int, own_points, leader_points) -> MarkerArray:
-    """Agent i's arm (blue) and the leader's pose with agent i's links (grey ghost) at t_k."""
-    return MarkerArray(markers=[_line("leader_ghost", agent_id, leader_points, (0.5, 0.5, 0.5, 0.5), 0.015625, t_ns),
-                                _line("arm", agent_id, own_points, (0.125, 0.46875, 0.71875, 1.0), 0.03125, t_ns)])
+def encode_arm_markers(agent_id: int, t_ns: int, own_points, leader_points,
+                       edges: Optional[dict] = None) -> MarkerArray:
+    """Agent i's arm (blue) and the leader's pose with agent i's links (grey ghost) at t_k, and
+    the edges into agent i in force then (``edges``: family -> LINE_LIST point pairs, see
+    :class:`el_core.scene.World`; ns ``G_A`` orange, ``G_B`` green; none: not drawn)."""
+    markers = [_marker("leader_ghost", agent_id, Marker.LINE_STRIP, leader_points, GHOST_RGBA, 0.015625, t_ns),
+               _marker("arm", agent_id, Marker.LINE_STRIP, own_points, ARM_RGBA, 0.03125, t_ns)]
+    for family, points in (edges or {}).items():
+        markers.append(_marker(EDGE_NS[family], agent_id, Marker.LINE_LIST, points, EDGE_RGBA[family],
+                               0.015625, t_ns))
+    return MarkerArray(markers=markers)
 
 
 class ArmMarkers:
-    """:func:`encode_arm_markers` as CDR bytes, serialized once and then patched in place (the
-    stamps and the point coordinates sit at fixed offsets, found once from sentinel values):
-    building and converting a MarkerArray of Python message objects per sample cost a measured
-    7-9 % of a recorded lockstep run's speed."""
+    """:func:`encode_arm_markers` as CDR bytes, serialized once per shape and then patched in
+    place (the stamps and the arms' point coordinates sit at fixed offsets, found once from
+    sentinel values): building and converting a MarkerArray of Python message objects per
+    sample cost a measured 7-9 % of a recorded lockstep run's speed. A shape is the ghost drawn
+    or not and the edges in force; they change at a switch, so a handful of shapes are kept."""
 
     _SENTINEL_SEC = 1_234_567
     _SENTINEL_NSEC = 7_654_321
+    MAX_SHAPES = 32
 
     def __init__(self, agent_id: int) -> None:
-        self._with_ghost = self._template(agent_id, ghost=True)
-        self._without_ghost = self._template(agent_id, ghost=False)
+        self.agent_id = agent_id
+        self._shapes: dict = {}
 
-    def _template(self, agent_id: int, ghost: bool):
+    def _template(self, ghost: bool, edges: Optional[dict]):
         own = [(1000.0 + 2 * n, 1001.0 + 2 * n) for n in range(3)]
         lead = [(2000.0 + 2 * n, 2001.0 + 2 * n) for n in range(3)] if ghost else []
-        buf = bytearray(serialize_message(encode_arm_markers(
-            agent_id, self._SENTINEL_SEC * NS_PER_S + self._SENTINEL_NSEC, own, lead)))
-        stamps = self._find(buf, struct.pack("<iI", self._SENTINEL_SEC, self._SENTINEL_NSEC), 2)
+        msg = encode_arm_markers(self.agent_id, self._SENTINEL_SEC * NS_PER_S + self._SENTINEL_NSEC, own, lead, edges)
+        buf = bytearray(serialize_message(msg))
+        stamps = self._find(buf, struct.pack("<iI", self._SENTINEL_SEC, self._SENTINEL_NSEC), len(msg.markers))
         coords = [self._find(buf, struct.pack("<d", v), 1)[0] for xy in lead + own for v in xy]
         return buf, stamps, coords
 
@@ -189,8 +219,16 @@ class ArmMarkers:
             raise AssertionError(f"MarkerArray layout: {needle!r} found {len(found)} times, expected {count}")
         return found
 
-    def update(self, t_ns: int, own_points, leader_points) -> bytes:
-        buf, stamps, coords = self._with_ghost if leader_points else self._without_ghost
+    def update(self, t_ns: int, own_points, leader_points, edges: Optional[dict] = None) -> bytes:
+        """The message's bytes; ``edges`` as for :func:`encode_arm_markers`, its point lists as
+        tuples (they key the shape)."""
+        key = (bool(leader_points), tuple(sorted((edges or {}).items())))
+        shape = self._shapes.get(key)
+        if shape is None:
+            if len(self._shapes) >= self.MAX_SHAPES:
+                self._shapes.clear()
+            shape = self._shapes[key] = self._template(bool(leader_points), edges)
+        buf, stamps, coords = shape
         sec, nsec = divmod(t_ns, NS_PER_S)
         for off in stamps:
             struct.pack_into("<iI", buf, off, sec, nsec)
@@ -198,6 +236,25 @@ class ArmMarkers:
         for off, v in zip(coords, values):
             struct.pack_into("<d", buf, off, float(v))
         return bytes(buf)
+
+
+_ERROR_LAYOUTS: dict[int, JointStateLayout] = {}
+
+
+def encode_errors_bytes(agent_id: int, t_ns: int, position: Sequence[float], velocity: Sequence[float]) -> bytes:
+    """/el/agent_<i>/errors at t_k: a JointState named ``tracking/<joint>`` then
+    ``estimation/<joint>`` (el_core.scene.tracking_errors); both empty when the leader's sample
+    of that step never came (realtime)."""
+    sec, nanosec = divmod(t_ns, NS_PER_S)
+    names = error_names(JOINT_NAMES)
+    if len(position) == len(velocity) == len(names):
+        layout = _ERROR_LAYOUTS.get(agent_id)
+        if layout is None:
+            layout = _ERROR_LAYOUTS[agent_id] = JointStateLayout(agent_frame(agent_id), names,
+                                                                 (len(names), len(names), 0))
+        return layout.pack(sec, nanosec, position, velocity, ())
+    return pack_joint_state(sec, nanosec, agent_frame(agent_id), names, [float(x) for x in position],
+                            [float(x) for x in velocity], [])
 
 
 def agent_frame(agent_id: int) -> str:

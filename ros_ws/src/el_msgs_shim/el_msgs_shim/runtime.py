@@ -173,6 +173,14 @@ def _bound_teardown(exit_code: int) -> None:
         signal.alarm(math.ceil(TEARDOWN_S) + 2)
 
 
+def import_message_type(type_name: str):
+    """The Python class of a ROS type name ``pkg/msg/Name``; ImportError or AttributeError when
+    it is not installed here."""
+    pkg, sub, name = type_name.split("/")
+    module = __import__(f"{pkg}.{sub}", fromlist=[name])
+    return getattr(module, name)
+
+
 def spin_node(factory, args=None) -> int:
     """Run the node ``factory()`` until it finishes, Ctrl-C or external shutdown; returns an exit code."""
     # The node installs its own SIGINT/SIGTERM handling once it exists (_stop_on_signals); until

@@ -26,7 +26,7 @@ from std_msgs.msg import Header
 from el_bag.bag import BagError, BagWriter, RecentMessages, qos_dict
 from el_msgs_shim import conventions as cv
 from el_msgs_shim.params import declare
-from el_msgs_shim.runtime import Finishable, process_usage, spin_node
+from el_msgs_shim.runtime import Finishable, import_message_type, process_usage, spin_node
 
 RECORDER_PROGRESS_TOPIC = cv.RECORDER_PROGRESS_TOPIC
 # Lockstep: the open chunk is written at least every this many steps of progress. Writers keep
@@ -127,7 +127,7 @@ class RecorderNode(Finishable, Node):
 
     def subscribe(self, topic: str, type_name: str, infos) -> None:
         try:
-            msg_type = _import_type(type_name)
+            msg_type = import_message_type(type_name)
         except (ImportError, AttributeError, ValueError) as exc:
             self.get_logger().warning(f"not recording {topic}: type {type_name} is not installed here ({exc})")
             return
@@ -236,12 +236,6 @@ class RecorderNode(Finishable, Node):
         # Not a failure of the recording: the counts are in the log line, the bag is closed.
         print(f"error: recorder: cannot write {path}: {exc.strerror or exc}", flush=True)
 
-
-
-def _import_type(type_name: str):
-    pkg, sub, name = type_name.split("/")
-    module = __import__(f"{pkg}.{sub}", fromlist=[name])
-    return getattr(module, name)
 
 
 def main(args=None) -> None:

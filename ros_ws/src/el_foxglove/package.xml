@@ -1,0 +1,22 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>el_foxglove</name>
+  <version>0.1.0</version>
+  <description>The run live in Foxglove: a bridge node serving the arms, errors, graphs and events over the Foxglove WebSocket protocol, and the layout that opens it and a recorded bag.</description>
+  <maintainer email="dev@el-network.local">EL developers</maintainer>
+  <license>Apache-2.0</license>
+
+  <exec_depend>el_bag</exec_depend>
+  <exec_depend>el_core</exec_depend>
+  <exec_depend>el_msgs_shim</exec_depend>
+  <exec_depend>python3-foxglove-sdk-pip</exec_depend>
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>rosgraph_msgs</exec_depend>
+
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>

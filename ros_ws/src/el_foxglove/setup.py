@@ -1,0 +1,25 @@
+from setuptools import find_packages, setup
+
+package_name = 'el_foxglove'
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=find_packages(exclude=['test']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='EL developers',
+    maintainer_email='dev@el-network.local',
+    description='The run live in Foxglove: a bridge node serving the arms, errors, graphs and events over the '
+                'Foxglove WebSocket protocol, and the layout that opens it and a recorded bag.',
+    license='Apache-2.0',
+    entry_points={
+        'console_scripts': [
+            'foxglove_bridge = el_foxglove.bridge_node:main',
+        ],
+    },
+)

@@ -1,0 +1,132 @@
+"""The run live in Foxglove: a client written from the WebSocket protocol (el_foxglove.ws_client,
+not the SDK) receives the run's channels while it goes, and decodes the scene with an independent
+CDR reader (mcap_ros2, from the schema the server advertised); the shipped layout names only
+topics a run serves and its bag holds."""
+import json
+import socket
+
+import pytest
+from el_foxglove.layout import run_layout, served, topics_of
+from el_foxglove.ws_client import FoxgloveClient, watch
+from mcap.records import Schema
+from mcap_ros2.decoder import DecoderFactory
+
+from conftest import SCENARIOS
+from el_core.scene import World
+from el_experiment.scenario import load_scenario
+from sysutil import ROOT, el, el_popen, wait_for_simulated_time
+
+PAPER = load_scenario(SCENARIOS / "paper.yaml")
+AGENTS = PAPER.agent_ids
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _decode(channel: dict, payload: bytes):
+    schema = Schema(id=1, name=channel["schemaName"], encoding=channel["schemaEncoding"],
+                    data=channel["schema"].encode())
+    return DecoderFactory().decoder_for(channel["encoding"], schema)(payload)
+
+
+def _channel(client: FoxgloveClient, topic: str) -> dict:
+    return next(ch for ch in client.channels.values() if ch["topic"] == topic)
+
+
+@pytest.mark.system
+@pytest.mark.slow
+def test_a_run_with_foxglove_serves_arms_errors_graphs_and_time_while_it_goes(tmp_path):
+    port, out = _free_port(), tmp_path / "run"
+    run = el_popen("run", SCENARIOS / "paper.yaml", "--duration", 3.0, "--out", out, "--foxglove", port)
+    try:
+        client, got = watch(port, 240)
+    finally:
+        text, _ = run.communicate(timeout=300)
+    assert run.returncode == 0, text   # the bag is complete too: the launcher compares it with the nodes
+    assert "time" in client.server_info["capabilities"]
+    forwarded = json.loads((out / "reports" / "foxglove_bridge.json").read_text())["forwarded"]
+    for i in AGENTS:
+        for topic in (f"/el/agent_{i}/arm", f"/el/agent_{i}/errors"):
+            ch = _channel(client, topic)
+            assert (ch["encoding"], ch["schemaEncoding"]) == ("cdr", "ros2msg")
+            # About 30 per simulated second; the first few go by before the client subscribes.
+            assert len(got.get(topic, [])) > 45, (topic, len(got.get(topic, [])), forwarded, client.statuses)
+    assert got.get("/el/topology")
+    # The scene: both arms, the ghost, and the edges into agent 3 in force (paper graphs: some).
+    arm_ch = _channel(client, "/el/agent_3/arm")
+    scene = _decode(arm_ch, got["/el/agent_3/arm"][-1].payload)
+    by_ns = {m.ns: m for m in scene.markers}
+    assert set(by_ns) == {"arm", "leader_ghost", "G_A", "G_B"}
+    assert {m.header.frame_id for m in scene.markers} == {"world"}
+    base = World.for_reach(max(a.arm.l1 + a.arm.l2 for a in PAPER.agents)).base(3)
+    assert (by_ns["arm"].points[0].x, by_ns["arm"].points[0].y) == pytest.approx(base)
+    drawn = [m for m in (by_ns["G_A"], by_ns["G_B"]) if m.action == 0]
+    assert drawn and all(len(m.points) % 2 == 0 and m.points for m in drawn)
+    # The errors: tracking and observer errors per joint, at the arm's step, small by t = 3 s.
+    err_ch = _channel(client, "/el/agent_3/errors")
+    last = _decode(err_ch, got["/el/agent_3/errors"][-1].payload)
+    assert list(last.name) == ["tracking/joint1", "tracking/joint2", "estimation/joint1", "estimation/joint2"]
+    assert max(abs(x) for x in last.position) < 0.5
+    # Messages are logged at simulated time, and the server's clock is /clock's.
+    stamps = [m.log_time_ns for m in got["/el/agent_3/errors"]]
+    assert stamps == sorted(stamps) and 2.5e9 < stamps[-1] <= 3.0e9
+    assert client.times and client.times == sorted(client.times) and client.times[-1] == 3_000_000_000
+    # Never a sample stream.
+    assert not [t for t in got if t.endswith(("/state", "/estimate"))]
+    served_layout = json.loads((out / "foxglove-layout.json").read_text())
+    assert served_layout == json.loads(run_layout(AGENTS, 2, World.for_reach(1.3).cell).to_json())
+
+
+@pytest.mark.system
+@pytest.mark.slow
+def test_view_attaches_to_a_run_going_on_and_leaves_when_it_ends(tmp_path):
+    port, out = _free_port(), tmp_path / "run"
+    run = el_popen("run", SCENARIOS / "paper.yaml", "--duration", 5.0, "--out", out)
+    try:
+        wait_for_simulated_time(out, 0.5, timeout=120)
+        view = el_popen("view", out, "--port", port)
+        _, got = watch(port, 240)
+        view_text, _ = view.communicate(timeout=60)
+    finally:
+        text, _ = run.communicate(timeout=300)
+    assert run.returncode == 0, text
+    assert view.returncode == 0, view_text
+    assert all(len(got.get(f"/el/agent_{i}/arm", [])) > 20 for i in AGENTS), {t: len(v) for t, v in got.items()}
+    assert (out / "foxglove-layout.json").exists()
+    # Once the run is over, there is nothing to attach to.
+    res = el("view", out, "--port", port, timeout=60)
+    assert res.returncode == 2 and "not going on" in res.stderr, res.stderr
+
+
+def test_a_foxglove_port_that_is_taken_or_out_of_range_is_one_line_before_any_node(tmp_path):
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        res = el("run", SCENARIOS / "paper.yaml", "--duration", 0.1, "--out", tmp_path / "a", "--foxglove",
+                 busy.getsockname()[1], timeout=120)
+    assert res.returncode == 1 and "--foxglove: port" in res.stderr and "cannot be served" in res.stderr, res.stderr
+    assert not (tmp_path / "a" / "run.json").exists()
+    res = el("run", SCENARIOS / "paper.yaml", "--foxglove", "70000", timeout=60)
+    assert res.returncode == 2 and "--foxglove" in res.stderr and "1..65535" in res.stderr, res.stderr
+
+
+def test_the_shipped_layout_is_the_paper_runs_and_names_only_served_topics():
+    shipped = json.loads((ROOT / "docs" / "foxglove-layout.json").read_text())
+    cell = World.for_reach(max(a.arm.l1 + a.arm.l2 for a in PAPER.agents)).cell
+    assert shipped == json.loads(run_layout(AGENTS, 2, cell).to_json())
+    named = topics_of(shipped)
+    assert {f"/el/agent_{i}/{t}" for i in AGENTS for t in ("arm", "errors")} | {"/el/topology"} <= named
+    assert all(served(t) for t in named), named
+
+
+@pytest.mark.system
+def test_every_topic_of_the_layout_is_in_a_recorded_bag(lockstep_run):
+    from rosbags.highlevel import AnyReader
+    with AnyReader([lockstep_run / "bag"]) as reader:
+        recorded = {c.topic for c in reader.connections}
+    named = topics_of(json.loads((ROOT / "docs" / "foxglove-layout.json").read_text()))
+    # /el/events exists in deployed runs only (docs/protocol.md).
+    assert named - {"/el/events"} <= recorded, named - recorded
