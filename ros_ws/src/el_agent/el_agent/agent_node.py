@@ -35,6 +35,7 @@ from el_core.journal import JournalError, SampleJournal
 from el_core.models import arm_points
 from el_core.node_config import AGENT_PARAMETERS, LIVE_GAINS, AgentConfig, gains_from, live_gains_reason
 from el_core.scene import World, tracking_errors
+from el_core.stamps import stamp_of
 from el_msgs_shim import conventions as cv
 from el_msgs_shim.params import ThrottledWarning, declare_all
 from el_msgs_shim.runtime import Finishable, process_usage, spin_node
@@ -68,6 +69,10 @@ def topology_mismatch(update: cv.TopologyUpdate, expected: dict, key: Optional[s
     return None
 
 
+EARLY_MAX = 1024
+"""Realtime: samples kept while /el/start has not come (a few periods of every stream)."""
+
+
 def topology_from_update(update: cv.TopologyUpdate) -> Topology:
     return Topology(update.from_ns, update.until_ns, tuple(Edge(*e) for e in update.sensing),
                     tuple(Edge(*e) for e in update.estimate))
@@ -84,6 +89,10 @@ class AgentNode(Finishable, Node):
         self.arm, self.arm_base = cfg.agent.arm, self.world.base(cfg.agent.agent_id)
         self.samples_path, self.report_path = cfg.samples_path, cfg.report_path
         self.run_key = os.environ.get(cv.RUN_KEY_ENV) or None
+        # Realtime stamps are wall-clock times from the epoch of t = 0 (el_core.stamps); until
+        # /el/start says it, what comes stamped on the wall clock waits in ``early``.
+        self.epoch_ns = cfg.start_wall_ns if self.mode == "realtime" else 0
+        self.early: list = []
         # Every topology update is checked against the scenario's schedule (the manager's own).
         self.expected_topology = {g.from_ns: g for g in segments(cfg.schedule, round(cfg.duration_s * 1e9))}
         # Every neighbour stream any graph of the scenario can bring (realtime reads them all).
@@ -152,7 +161,7 @@ class AgentNode(Finishable, Node):
         self.gain_changes: list[dict] = list(self.journal.past_gain_changes) if self.journal else []
         for change in self.gain_changes:
             # Again on the new writer's history, for late joiners; the recorder drops repeats.
-            self.gains_pub.publish(cv.encode_gains(self.agent_id, change["k"] * self.period_ns, change))
+            self.gains_pub.publish(cv.encode_gains(self.agent_id, self.stamp(change["k"]), change))
         self.add_on_set_parameters_callback(self.on_set_parameters)
         self.state_pub = self.create_publisher(JointState, cv.state_topic(self.agent_id), cv.SAMPLE_QOS)
         self.estimate_pub = self.create_publisher(JointState, cv.estimate_topic(self.agent_id), cv.SAMPLE_QOS)
@@ -209,9 +218,15 @@ class AgentNode(Finishable, Node):
         self.create_timer(1.0, self.check_stall)
 
     # -- start: publish sample 0 only once every subscriber is matched, so nothing is lost --
+    def stamp(self, k: int) -> int:
+        """The header stamp of sample k [ns] (el_core.stamps)."""
+        return stamp_of(k * self.period_ns, self.epoch_ns)
+
     def try_start(self) -> None:
         if self.started or not self.topology_seen:
             return   # the first topology says which neighbours to subscribe to
+        if self.resumed_from is not None and self.mode == "realtime" and self.epoch_ns <= 0:
+            return   # what it sends again is stamped on the wall clock: /el/start first
         if (self.state_pub.get_subscription_count() < self.cfg.expected_state_subscribers
                 or self.estimate_pub.get_subscription_count() < self.cfg.expected_estimate_subscribers
                 or any(p.get_subscription_count() < self.cfg.expected_arm_subscribers
@@ -226,7 +241,7 @@ class AgentNode(Finishable, Node):
             # a neighbour had them (over a lossy link, likely): the new writer sends the last window
             # of them again; receivers take the ones they had as repeats, the recorder keeps one.
             for s in self.journal.past[-(self.resend + 1):-1]:
-                t_ns = s.k * self.period_ns
+                t_ns = self.stamp(s.k)
                 self.state_pub.publish(cv.encode_joint_bytes(self.agent_id, t_ns, s.q, s.dq, s.effort))
                 self.estimate_pub.publish(cv.encode_joint_bytes(self.agent_id, t_ns, s.r_hat, s.v_hat))
         # Sample 0 tells the leader (the realtime start barrier) that this agent is matched.
@@ -241,6 +256,11 @@ class AgentNode(Finishable, Node):
             self.drop("malformed", f"on {cv.START_TOPIC}: {exc}")
             return
         self.driver.set_epoch(epoch)
+        if self.epoch_ns <= 0:
+            self.epoch_ns = epoch
+            early, self.early = self.early, []
+            for replay, args in early:
+                replay(*args)
         self.start_ticking()
 
     def start_ticking(self) -> None:
@@ -256,14 +276,15 @@ class AgentNode(Finishable, Node):
         if self.stopping:
             return  # asked to finish: a sample sent now could leave unacknowledged
         t_ns = s.k * self.period_ns
+        stamp = self.stamp(s.k)
         if self.journal is not None:
             try:
                 self.journal.append(s)
             except OSError as exc:
                 self.fail_on_disk(exc, self.journal.path)
         # Serialized by el_msgs_shim.cdr: building JointState objects was a measured part of each step.
-        self.state_pub.publish(cv.encode_joint_bytes(self.agent_id, t_ns, s.q, s.dq, s.effort))
-        self.estimate_pub.publish(cv.encode_joint_bytes(self.agent_id, t_ns, s.r_hat, s.v_hat))
+        self.state_pub.publish(cv.encode_joint_bytes(self.agent_id, stamp, s.q, s.dq, s.effort))
+        self.estimate_pub.publish(cv.encode_joint_bytes(self.agent_id, stamp, s.r_hat, s.v_hat))
         self.published_samples += 1
         self.sent.append(s)
         if self.recheck_ns is not None and t_ns >= self.recheck_ns:
@@ -282,13 +303,13 @@ class AgentNode(Finishable, Node):
             if leader is None and len(self.arm_pending) <= 4:
                 return
             s = self.arm_pending.pop(k)
-            t_ns = k * self.period_ns
+            t_ns, stamp = k * self.period_ns, self.stamp(k)
             self.arm_pub.publish(self.arm_markers.update(
-                t_ns, arm_points(self.arm, s.q, self.arm_base),
+                stamp, arm_points(self.arm, s.q, self.arm_base),
                 arm_points(self.arm, leader[0], self.arm_base) if leader is not None else [],
                 self.edges_in_force(t_ns)))
             pos, vel = tracking_errors(s.q, s.dq, s.r_hat, s.v_hat, *leader) if leader is not None else ([], [])
-            self.errors_pub.publish(cv.encode_errors_bytes(self.agent_id, t_ns, pos, vel))
+            self.errors_pub.publish(cv.encode_errors_bytes(self.agent_id, stamp, pos, vel))
             self.published_arms += 1
 
     def edges_in_force(self, t_ns: int) -> dict:
@@ -344,10 +365,17 @@ class AgentNode(Finishable, Node):
         self.warn(kind, f"dropped a message: {text}")
 
     # -- message callbacks: decode and validate, then hand to the driver --
-    def _decode(self, msg: bytes, sender: int, with_effort: bool, topic_of):
+    def _decode(self, msg: bytes, sender: int, with_effort: bool, topic_of, replay):
         try:
             sample = cv.decode_joint_bytes(msg, sender, with_effort)
-            k = cv.step_of(sample.stamp_ns, self.period_ns)
+            if self.epoch_ns <= 0 and sample.stamp_ns != 0 and self.mode == "realtime":
+                # Sent after t = 0 by a peer that had /el/start before this agent.
+                if len(self.early) < EARLY_MAX:
+                    self.early.append(replay)
+                else:
+                    self.drop("early", f"on {topic_of(sender)}: a sample before /el/start came")
+                return None, None
+            k = cv.step_of(sample.stamp_ns, self.period_ns, self.epoch_ns)
         except cv.MessageError as exc:
             # The topic name is only formatted for the warning: this is run for every message.
             self.drop("malformed", f"on {topic_of(sender)}: {exc}")
@@ -355,7 +383,7 @@ class AgentNode(Finishable, Node):
         return sample, k
 
     def on_leader(self, msg: bytes) -> None:
-        sample, k = self._decode(msg, 0, True, cv.state_topic)
+        sample, k = self._decode(msg, 0, True, cv.state_topic, (self.on_leader, (msg,)))
         if sample is not None:
             if self.arm_every and k % self.arm_every == 0 and len(self.leader_q) < 64 and \
                     (k in self.arm_pending or k >= self.core.k):
@@ -365,12 +393,12 @@ class AgentNode(Finishable, Node):
             self._hand(self.driver.on_leader, k, sample.position, sample.velocity)
 
     def on_state(self, sender: int, msg: bytes) -> None:
-        sample, k = self._decode(msg, sender, True, cv.state_topic)
+        sample, k = self._decode(msg, sender, True, cv.state_topic, (self.on_state, (sender, msg)))
         if sample is not None:
             self._hand(self.driver.on_state, sender, k, sample.position, sample.velocity)
 
     def on_estimate(self, sender: int, msg: bytes) -> None:
-        sample, k = self._decode(msg, sender, False, cv.estimate_topic)
+        sample, k = self._decode(msg, sender, False, cv.estimate_topic, (self.on_estimate, (sender, msg)))
         if sample is not None:
             self._hand(self.driver.on_estimate, sender, k, sample.position, sample.velocity)
 
@@ -480,7 +508,7 @@ class AgentNode(Finishable, Node):
                 self.journal.append_gain_change(change)
             except OSError as exc:
                 self.fail_on_disk(exc, self.journal.gains_path)
-        self.gains_pub.publish(cv.encode_gains(self.agent_id, k * self.period_ns, change))
+        self.gains_pub.publish(cv.encode_gains(self.agent_id, self.stamp(k), change))
         self.get_logger().info(f"gains from step {k} (t = {change['t_s']:g} s) on: "
                                + ", ".join(f"{p.name} = {p.value!r}" for p in params))
         return SetParametersResult(successful=True)

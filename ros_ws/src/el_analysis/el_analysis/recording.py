@@ -19,12 +19,16 @@ from mcap.stream_reader import StreamReader
 from mcap_ros2.decoder import DecoderFactory
 
 from el_bag.bag import read_readable
+from el_core.stamps import run_time_of
 from el_experiment.samples import Trajectories
 from el_experiment.scenario import Scenario, ScenarioError, parse_scenario
 
 STATE = re.compile(r"^/el/agent_(\d+)/(state|estimate)$")
 EVENTS_TOPIC = "/el/events"  # el_msgs_shim.conventions.EVENTS_TOPIC (that module needs rclpy)
 GAINS = re.compile(r"^/el/agent_(\d+)/gains$")
+START_TOPIC = "/el/start"
+MAX_WAITING = 100_000
+"""Realtime samples kept while the bag has not yet given the epoch of t = 0."""
 
 
 class AnalysisError(ValueError):
@@ -297,14 +301,25 @@ class _SampleFiler:
         self.col = {a.agent_id: c for c, a in enumerate(sc.agents)}
         self.seen: set[tuple[str, int]] = set()
         self.events: list[dict] = []
+        # Realtime: samples are stamped on the wall clock from the epoch on /el/start
+        # (el_core.stamps); one filed before the epoch waits for it.
+        self.epoch_ns = 0
+        self.waiting: list[tuple[str, Any, int]] = []
 
     @staticmethod
     def wanted(topic: str) -> bool:
         return bool(STATE.match(topic) or GAINS.match(topic)
-                    or topic in ("/el/leader/state", "/el/topology", EVENTS_TOPIC))
+                    or topic in ("/el/leader/state", "/el/topology", EVENTS_TOPIC, START_TOPIC))
 
     def file(self, topic: str, msg: Any, log_time: int) -> None:
         rec = self.rec
+        if topic == START_TOPIC:
+            if self.epoch_ns <= 0:
+                self.epoch_ns = msg.stamp.sec * 1_000_000_000 + msg.stamp.nanosec
+                waiting, self.waiting = self.waiting, []
+                for args in waiting:
+                    self.file(*args)
+            return
         if topic == "/el/topology":
             # Every update as recorded; topology_segments makes one record per interval of them
             # (a restarted manager's repeats and the horizon's extensions included).
@@ -317,13 +332,18 @@ class _SampleFiler:
         if gains:
             rec.gain_changes.extend(_gain_change(int(gains.group(1)), msg))
             return
-        k = self._step(topic, msg)
+        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        if self.epoch_ns <= 0 and stamp >= self.steps * self.period_ns and self.rec.mode == "realtime":
+            if len(self.waiting) < MAX_WAITING:
+                self.waiting.append((topic, msg, log_time))
+            return
+        k = self._step(topic, run_time_of(stamp, self.epoch_ns, legacy=True))
         if k is not None:
             self._sample(topic, k, msg, log_time)
 
-    def _step(self, topic: str, msg: Any) -> Optional[int]:
-        """The sample's step, or None for one off the grid, past the run or a repeat."""
-        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+    def _step(self, topic: str, stamp: int) -> Optional[int]:
+        """The step of a sample at run time ``stamp`` [ns], or None for one off the grid, past the
+        run or a repeat."""
         if stamp % self.period_ns:
             self.rec.problems.append(f"{topic}: stamp {stamp} ns is off the sample grid")
             return None

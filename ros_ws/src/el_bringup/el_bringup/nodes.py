@@ -74,7 +74,7 @@ def node_specs(sc: Scenario, mode: str, out: Path, record: bool,
         # Every agent listens to the leader: in lockstep its samples pace every step.
         expected_subscribers=len(ids) + extra, expected_clock_subscribers=1 + extra,
         wait_for_recorder=record and mode == "lockstep", window=LOCKSTEP_WINDOW, clock_every_steps=CLOCK_EVERY_STEPS,
-        report_path=str(out / "reports" / "leader.json"),
+        report_path=str(out / "reports" / "leader.json"), start_path=str(out / "samples" / "leader.start"),
         journal_path=str(out / "samples" / "leader.journal")).parameters()))
     # The topology manager announces this schedule; every agent checks each announcement against it.
     specs.append(NodeSpec("topology_manager", "el_topology.topology_node", TopologyConfig(

@@ -571,10 +571,22 @@ class Supervisor:
             self._restart_killed()
             w.torn_down |= _note_torn_down(procs.left_by_teardown_signal() - w.torn_down)
             self._handle_failure()
+            self._note_start()
             if self._follow_progress():
                 break
             time.sleep(POLL_S)
         return True
+
+    def _note_start(self) -> None:
+        """Realtime: the wall-clock epoch of t = 0 into DIR/run.json, once the leader chose it."""
+        if self.options.mode != "realtime" or "start_wall_ns" in self.info:
+            return
+        try:
+            epoch = int((self.out / "samples" / "leader.start").read_text())
+        except (OSError, ValueError):
+            return
+        self.info["start_wall_ns"] = epoch
+        _write_run_info(self.out, self.info, self.procs)
 
     def _restart_killed(self) -> None:
         """A node the deployment killed, and that may be restarted, is handed to the respawner."""

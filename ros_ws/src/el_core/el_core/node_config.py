@@ -257,6 +257,7 @@ LEADER_PARAMETERS = _common("lockstep (paces simulated time) or realtime (wall c
     ParamSpec("clock_every_steps", CLOCK_EVERY_STEPS, "Lockstep: /clock at every this many steps and at the last "
               "one", 1, MAX_COUNT),
     ParamSpec("start_margin_s", 0.5, "Realtime: delay from the barrier to t = 0 [s]", 0.0, 60.0),
+    _path("start_path", "Realtime: file to write the wall-clock epoch of t = 0 to [ns], once it is chosen"),
     _path("report_path", "File to write the final counts to (JSON)"),
     _journal("Lockstep: file holding the last sample index sent; a leader started again finds it there and "
              "resumes"),
@@ -306,6 +307,7 @@ class LeaderConfig(_Timed):
     expected_clock_subscribers: int = 0
     clock_every_steps: int = CLOCK_EVERY_STEPS
     start_margin_s: float = 0.5
+    start_path: str = ""
     report_path: str = ""
     journal_path: str = ""
 
@@ -317,12 +319,13 @@ class LeaderConfig(_Timed):
                    window=v["window"], wait_for_recorder=v["wait_for_recorder"],
                    expected_clock_subscribers=v["expected_clock_subscribers"],
                    clock_every_steps=v["clock_every_steps"], start_margin_s=v["start_margin_s"],
-                   report_path=v["report_path"], journal_path=v["journal_path"])
+                   start_path=v["start_path"], report_path=v["report_path"], journal_path=v["journal_path"])
 
     def parameters(self) -> dict[str, Any]:
         return dict(scenario=self.scenario, mode=self.mode, duration_s=self.duration_s,
                     communication_period_s=self.period_s, start_wall_ns=self.start_wall_ns,
-                    **trajectory_parameters(self.trajectory), agent_ids=list(self.agent_ids),
+                    start_path=self.start_path, **trajectory_parameters(self.trajectory),
+                    agent_ids=list(self.agent_ids),
                     expected_subscribers=self.expected_subscribers, window=self.window,
                     wait_for_recorder=self.wait_for_recorder,
                     expected_clock_subscribers=self.expected_clock_subscribers,

@@ -22,6 +22,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
 
 from el_core.node_config import LEADER_PARAMETERS, LeaderConfig
+from el_core.stamps import stamp_of
 from el_msgs_shim import conventions as cv
 from el_msgs_shim.params import ThrottledWarning, declare_all
 from el_msgs_shim.runtime import Finishable, process_usage, spin_node
@@ -125,6 +126,7 @@ class LeaderNode(Finishable, Node):
                 self.start_wall_ns = time.time_ns() + round(self.cfg.start_margin_s * 1e9)
             self.start_pub.publish(cv.encode_start(self.start_wall_ns))
             self.published[cv.START_TOPIC] += 1
+            self.write_start()
             self.get_logger().info(f"realtime start: t = 0 at wall clock {self.start_wall_ns} ns")
             # The agents' samples are not needed any more; reading them would only cost CPU.
             for sub in self.subs:
@@ -145,11 +147,23 @@ class LeaderNode(Finishable, Node):
         tr = self.cfg.trajectory
         if self.journal is not None:
             self.journal.write(k)
-        self.pub.publish(cv.encode_joint_bytes(0, t_ns, tr.position(t), tr.velocity(t), tr.acceleration(t)))
+        stamp = stamp_of(t_ns, self.start_wall_ns if self.cfg.mode == "realtime" else 0)
+        self.pub.publish(cv.encode_joint_bytes(0, stamp, tr.position(t), tr.velocity(t), tr.acceleration(t)))
         self.published[cv.LEADER_TOPIC] += 1
         if self.clock_pub is not None and (k % self.cfg.clock_every_steps == 0 or k == self.cfg.steps):
             self.clock_pub.publish(cv.encode_clock(t_ns))
             self.published[cv.CLOCK_TOPIC] += 1
+
+    def write_start(self) -> None:
+        """The epoch for the launcher (DIR/run.json): written whole, then renamed."""
+        if not self.cfg.start_path:
+            return
+        path = Path(self.cfg.start_path)
+        try:
+            path.with_suffix(".tmp").write_text(f"{self.start_wall_ns}\n")
+            path.with_suffix(".tmp").replace(path)
+        except OSError as exc:
+            self.get_logger().warning(f"the start cannot be written to {path}: {exc.strerror or exc}")
 
     def on_agent(self, agent_id: int, msg: bytes) -> None:
         try:

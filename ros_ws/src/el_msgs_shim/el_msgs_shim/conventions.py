@@ -22,7 +22,8 @@ any Jazzy install read them:
 - agent errors ``/el/agent_<i>/errors``: sensor_msgs/JointState at the arm's steps, position =
   (q_i - q0, r_hat_i - q0) [rad], velocity = (dq_i - dq0, v_hat_i - dq0) [rad/s], for plots.
 
-The header stamp of a state or estimate is its sample time t_k; frame_id names the sender.
+The header stamp of a state or estimate is its sample time t_k as ROS time (el_core.stamps: the
+wall clock from the epoch of t = 0 in realtime); frame_id names the sender.
 Decoding validates lengths, finiteness, sender and stamp and raises :class:`MessageError`, so a
 malformed message never reaches an agent's state.
 """
@@ -49,6 +50,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 from el_core.node_config import ARM_MARKERS_PER_S, CLOCK_EVERY_STEPS, LOCKSTEP_WINDOW  # noqa: F401  (cv. names)
 from el_core.params import NS_PER_S
 from el_core.scene import error_names
+from el_core.stamps import StampError, run_time_of
 from el_msgs_shim.cdr import JointStateLayout, pack_joint_state, unpack_joint_state
 from el_msgs_shim.errors import MessageError  # noqa: F401  (callers catch cv.MessageError)
 
@@ -395,8 +397,13 @@ def decode_joint_bytes(buf: bytes, expected_sender: int, with_effort: bool) -> J
     return _validated(frame_id, names, sec * NS_PER_S + nanosec, pos, vel, eff, expected_sender, with_effort)
 
 
-def step_of(stamp_ns: int, period_ns: int) -> int:
-    """The sample index k of a stamp t_k = k h; raises if the stamp is not on the grid."""
+def step_of(stamp_ns: int, period_ns: int, epoch_ns: int = 0) -> int:
+    """The sample index k of a stamp of t_k = k h (on the wall clock from ``epoch_ns`` when it is
+    positive: el_core.stamps); raises if the stamp is not on the grid."""
+    try:
+        stamp_ns = run_time_of(stamp_ns, epoch_ns)
+    except StampError as exc:
+        raise MessageError(str(exc)) from None
     if stamp_ns < 0 or stamp_ns % period_ns:
         raise MessageError(f"stamp {stamp_ns} ns is not a multiple of the period {period_ns} ns")
     return stamp_ns // period_ns
