@@ -133,7 +133,10 @@ def test_hand_case_conditions_report_what_holds_and_what_does_not():
     an = analyse(HAND_BOUNDS, [HAND_GRAPH], HAND_GAINS, OPTS)
     rows = {c.key: c for c in an.conditions}
     assert rows["beta"].holds and rows["mu4"].holds and rows["phi"].holds and rows["omega2"].holds
-    assert rows["omega2"].required == pytest.approx(0.5)        # k_q / n
+    # Without the leader's joint accelerations: k_q / sqrt(n) bounds each (the largest ||ddq0||).
+    assert rows["omega2"].required == pytest.approx(1.0 / math.sqrt(2.0))
+    assert rows["omega2_printed"].required == pytest.approx(0.5)        # k_q / n, as printed
+    assert rows["omega2"].margin == pytest.approx(1.0 - 1.0 / math.sqrt(2.0))
     weak = analyse(HAND_BOUNDS, [HAND_GRAPH], Gains(mu=1.9, eta=10.0, beta=4.4, omega2=0.4), OPTS)
     rows = {c.key: c for c in weak.conditions}
     assert not rows["beta"].holds and not rows["mu4"].holds and not rows["omega2"].holds
@@ -188,7 +191,9 @@ def test_paper_hand_tuned_gains_are_reported_against_the_bounds(paper_json, pape
     b = paper_json["bounds"]
     assert beta["value"] == 25.0 and not beta["holds"]
     assert beta["required"] == pytest.approx((b["k_C"] * b["k_p"] ** 2 + b["xi"]) / paper_json["graphs"][0]["gamma_min"])
-    assert rows[("omega2", None)]["holds"] and rows[("omega2", None)]["required"] == pytest.approx(b["k_q"] / 5)
+    assert rows[("omega2", None)]["holds"] and rows[("omega2", None)]["required"] == pytest.approx(b["k_q_joint"])
+    assert rows[("omega2_printed", None)]["required"] == pytest.approx(b["k_q"] / 5)
+    assert all(c["margin"] is not None and math.isfinite(c["margin"]) for c in paper_json["conditions"] if c["holds"])
     assert not rows[("gb_tree", None)]["holds"]          # G_B is empty on [10, 20): the paper's own stress test
     table = el("gains", paper_path, timeout=120)
     assert table.returncode == 0                          # violations are reported, not refused
@@ -315,3 +320,23 @@ def test_theory_block_overrides_k_a_k_b_and_is_checked(paper_path):
 
 
 # The designed gains' 40 s reference run is checked in test_reference_claims.py, beside the others.
+
+
+@pytest.mark.slow
+def test_the_observer_is_certified_above_the_leaders_joint_acceleration_and_reference_runs_confirm_it(paper_path):
+    """omega_2 = 2.5 satisfies the paper's printed omega_2 > k_q / n (1.67) but not the proof's
+    need, the largest |ddq0| of a joint (3.72): the tool refuses it and the reference run fails
+    claim 3; omega_2 = 5 is certified and the run passes."""
+    from el_experiment.metrics import claims
+    from el_experiment.reference import run_reference
+    raw = yaml.safe_load(paper_path.read_text())
+    outcome = {}
+    for omega2 in (2.5, 5.0):
+        raw["observer"]["omega2"] = omega2
+        sc = parse_scenario(raw, f"paper omega2 = {omega2}")
+        an, _ = analyse_scenario(sc)
+        rows = {c.key: c for c in an.conditions}
+        assert rows["omega2_printed"].holds and rows["omega2"].required == pytest.approx(3.72, abs=0.01)
+        claim3 = next(c for c in claims(run_reference(sc), sc) if c["id"] == 3)
+        outcome[omega2] = (rows["omega2"].holds, claim3["pass"])
+    assert outcome == {2.5: (False, False), 5.0: (True, True)}

@@ -1,5 +1,6 @@
 """The reference runs of the three paper scenarios reproduce the paper's claims (docs/experiment.md)."""
 import json
+import math
 from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
@@ -100,7 +101,9 @@ def test_no_robust_term_fails_claims_1_and_3(ablations):
 def test_no_consensus_term_fails_claim_2(ablations):
     doc = ablations["eta0"][2]
     assert claim(doc, 2)["pass"] is False
-    assert claim(doc, 2)["measured"] > 2 * claim(doc, 2)["detail"]["threshold"]
+    # Without the consensus term nothing holds the agents (no finite bound), and they drift far.
+    assert claim(doc, 2)["threshold"] == math.inf and math.isnan(claim(doc, 2)["margin"])
+    assert claim(doc, 2)["measured"] > 4 * 4.35     # the paper gains' bound
 
 
 def test_observer_deaf_to_g_b_fails_claims_1_and_3_through_its_estimates(ablations):

@@ -151,9 +151,11 @@ class AgentNode(Finishable, Node):
         """Chosen once: nothing after this asks which mode runs."""
         if self.mode == "realtime":
             return RealtimeDriver(self.core, self.steps, self.mu, self.publish, self.finish, self.period_ns,
-                                  self.cfg.stale_periods, self.cfg.start_wall_ns, rejoin=rejoin)
+                                  self.cfg.stale_periods, self.cfg.start_wall_ns, rejoin=rejoin,
+                                  compensate=self.cfg.delay.compensate)
         return LockstepDriver(self.core, self.steps, self.mu, self.publish, self.finish,
-                              Inbox(self.agent_id, self.period_ns, self.horizon, next_step=self.core.k))
+                              Inbox(self.agent_id, self.period_ns, self.horizon, next_step=self.core.k,
+                                    delay=self.cfg.delay))
 
     def _create_publishers(self, resume: Optional[AgentSample]) -> None:
         cfg = self.cfg

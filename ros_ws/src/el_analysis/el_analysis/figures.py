@@ -2,6 +2,7 @@
 asks. Agent i has the same colour in every figure; the leader is black; the G_B outage is shaded."""
 from __future__ import annotations
 
+import math
 import shutil
 from pathlib import Path
 from typing import Optional
@@ -327,6 +328,58 @@ def floor_figure(rows, path: Path) -> None:
     ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def gain_study_figure(rows, path: Path, scenario: str) -> None:
+    """The gain study: per gain (a row of panels), the tail error, the observers' tail error and
+    the outage ball against the gain's value (log-log), its certified boundary dashed, each run
+    green where claims 1-3 hold and red where one fails."""
+    gains = list(dict.fromkeys(r.gain for r in rows))
+    panels = (("tail_err_q", "tail max ||q - q0|| [rad]"), ("tail_err_rhat", "tail max ||r_hat - q0|| [rad]"),
+              ("outage_ball", "outage ball [rad]"))
+    fig, axes = plt.subplots(len(gains), 3, figsize=(11, 2.6 * len(gains)), squeeze=False)
+    for row_axes, gain in zip(axes, gains):
+        sel = [r for r in rows if r.gain == gain]
+        for ax, (key, label) in zip(row_axes, panels):
+            xs, ys = [r.value for r in sel], [max(getattr(r, key), 1e-12) for r in sel]
+            ax.loglog(xs, ys, "-", color="0.6", lw=1)
+            ok = [all(v is not False for k, v in r.claims.items() if k in (1, 2, 3)) for r in sel]
+            ax.scatter(xs, ys, c=["tab:green" if o else "tab:red" for o in ok], zorder=3, s=22)
+            if sel and math.isfinite(sel[0].boundary) and sel[0].boundary > 0:
+                ax.axvline(sel[0].boundary, color="k", ls="--", lw=1)
+            ax.set_xlabel(gain)
+            ax.set_ylabel(label, fontsize=8)
+            ax.grid(True, which="both", alpha=0.3)
+    fig.suptitle(f"{scenario}: each gain across its certified boundary (dashed); green: claims 1-3 hold")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def delay_study_figure(rows, path: Path, scenario: str) -> None:
+    """The delay study: tail error and outage ball against the one-way delay, one line per
+    communication period, dashed with the compensation; hollow markers where claim 1 or 2 fails."""
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    for ax, key, label in ((axes[0], "tail_err_q", "tail max ||q - q0|| [rad]"),
+                           (axes[1], "outage_ball", "outage ball [rad]")):
+        for (period, comp), colour in zip(sorted({(r.period_s, r.compensate) for r in rows}),
+                                          ("tab:blue", "tab:cyan", "tab:red", "tab:orange")):
+            sel = sorted((r for r in rows if r.period_s == period and (r.compensate == comp or not r.delay_steps)),
+                         key=lambda r: r.delay_s)
+            xs = [r.delay_s * 1e3 for r in sel]
+            ys = [min(max(getattr(r, key), 1e-6), 1e3) for r in sel]
+            ax.semilogy(xs, ys, "--" if comp else "-", color=colour,
+                        label=f"h = {period * 1e3:g} ms" + (", compensated" if comp else ""))
+            for x, y, r in zip(xs, ys, sel):
+                ax.plot(x, y, "o", color=colour, mfc=colour if r.holds_1_and_2 else "none")
+        ax.set_xlabel("one-way delay [ms]")
+        ax.set_ylabel(label)
+        ax.grid(True, which="both", alpha=0.3)
+    axes[0].legend(fontsize=8)
+    fig.suptitle(f"{scenario}: delay on every received sample (filled: claims 1 and 2 hold)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
     plt.close(fig)
 
 

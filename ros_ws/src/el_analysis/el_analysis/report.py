@@ -192,12 +192,14 @@ def _markdown(rec: Recording, doc: dict, figs: list) -> str:
         lines += [f"G_B outage: [{ow[0]:g}, {ow[1]:g}) s.", ""]
     rtf = doc.get("real_time_factor")
     lines += [f"Real-time factor (simulated s per wall s, from the bag's receive times): {_fmt(rtf)}.", ""]
-    lines += ["## The paper's claims", "", "| claim | measured | result |", "|---|---|---|"]
+    lines += ["## The paper's claims", "", "| claim | measured | threshold | margin | result |",
+              "|---|---|---|---|---|"]
     for c in doc["claims"]:
         res = {True: "pass", False: "FAIL", None: "not covered by this run"}[c["pass"]]
         if not c.get("claimed", True) and c["pass"] is not None:
             res = f"not claimed for this scenario ({'holds' if c['pass'] else 'does not hold'})"
-        lines.append(f"| {c['id']}. {c['text']} | {_fmt(c['measured'])} | {res} |")
+        lines.append(f"| {c['id']}. {c['text']} | {_fmt(c['measured'])} | {_fmt(c.get('threshold'))} | "
+                     f"{_fmt(c.get('margin'))} | {res} |")
     if sc.baseline and doc.get("baseline_run") is None:
         lines += ["", f"Claims 4 and 5 need the run of {sc.baseline} in the same parent directory; none was found."]
     lines += ["", "## Figures", ""]
@@ -398,6 +400,18 @@ def draw_floor_study(rows: list, path: Path) -> None:
     """The floor study's figure (``scripts/el study floor``), drawn on demand as the report's are."""
     from el_analysis.figures import floor_figure  # matplotlib only for a command that draws
     floor_figure(rows, path)
+
+
+def draw_gain_study(rows: list, path: Path, scenario: str) -> None:
+    """The gain study's figure (``scripts/el study gains``), drawn on demand as the report's are."""
+    from el_analysis.figures import gain_study_figure  # matplotlib only for a command that draws
+    gain_study_figure(rows, path, scenario)
+
+
+def draw_delay_study(rows: list, path: Path, scenario: str) -> None:
+    """The delay study's figure (``scripts/el study delay``), drawn on demand as the report's are."""
+    from el_analysis.figures import delay_study_figure  # matplotlib only for a command that draws
+    delay_study_figure(rows, path, scenario)
 
 
 def draw_netsweep(rows: list[dict], path: Path, scenario: str) -> None:

@@ -18,7 +18,14 @@ from pathlib import Path
 from typing import Any, Callable, Optional, Sequence
 
 from el_analysis.recording import AnalysisError
-from el_analysis.report import ANALYSIS_STAGES, analyse, compare, draw_floor_study
+from el_analysis.report import (
+    ANALYSIS_STAGES,
+    analyse,
+    compare,
+    draw_delay_study,
+    draw_floor_study,
+    draw_gain_study,
+)
 from el_bag.bag import BagError, recover
 from el_bringup import bench, demo, system_packages
 from el_bringup.console import print_claims, print_run
@@ -32,10 +39,14 @@ from el_bringup.project import Project, ProjectNotFound, locate
 from el_bringup.runinfo import CtlError, ctl_command, gone, run_info, view_command
 from el_core.node_config import FOXGLOVE_PORT as DEFAULT_FOXGLOVE_PORT
 from el_experiment import gains as gt
+from el_experiment.delay_study import DelayStudyError, delay_study, largest_delay
 from el_experiment.deployment import MAX_HOSTS, Deployment, DeploymentError, load_deployment, spread
+from el_experiment.exactness import refinement
 from el_experiment.floor_study import PHYSICS_STEPS_S, floor_study
 from el_experiment.floor_study import VARIANTS as FLOOR_VARIANTS
 from el_experiment.gain_design import GainDesignError, graph_quantities
+from el_experiment.gain_study import GAINS as GAIN_STUDY_GAINS
+from el_experiment.gain_study import gain_study, with_gain
 from el_experiment.reference import reference_run
 from el_experiment.scenario import Scenario, ScenarioError, load_scenario
 
@@ -231,8 +242,22 @@ def cmd_recover(project: Project, args) -> int:
     return 0
 
 
+def _gain_names(text: str) -> tuple[str, ...]:
+    names = tuple(n for n in text.split(",") if n)
+    unknown = [n for n in names if n not in GAIN_STUDY_GAINS]
+    if unknown or not names:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected gains among {','.join(GAIN_STUDY_GAINS)}")
+    return names
+
+
 def cmd_study(project: Project, args) -> int:
-    """scripts/el study floor: the tracking floor's cause, measured (el_experiment.floor_study)."""
+    """scripts/el study floor | gains (el_experiment.floor_study, el_experiment.gain_study)."""
+    if args.what == "gains":
+        return _study_gains(project, args)
+    if args.what == "exact":
+        return _study_exact(project, args)
+    if args.what == "delay":
+        return _study_delay(project, args)
     sc = _load(project, args.scenario, args.duration)
     out = Path(args.out or project.runs / f"study-floor-{sc.name}-{time.strftime('%Y%m%d-%H%M%S')}")
     out.mkdir(parents=True, exist_ok=True)
@@ -254,6 +279,114 @@ def cmd_study(project: Project, args) -> int:
                                                 "rows": [asdict(r) for r in rows]}, indent=2) + "\n")
     draw_floor_study(rows, out / "floor.png")
     print(f"  -> {out / 'floor.csv'}, floor.json, floor.png")
+    return 0
+
+
+def _gain_setting(text: str) -> tuple[str, float]:
+    name, _, value = text.partition("=")
+    try:
+        number = float(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected GAIN=VALUE, a number") from None
+    if name not in GAIN_STUDY_GAINS or not math.isfinite(number):
+        raise argparse.ArgumentTypeError(f"{text!r}: expected GAIN=VALUE with GAIN among {','.join(GAIN_STUDY_GAINS)}")
+    return name, number
+
+
+def _study_exact(project: Project, args) -> int:
+    """The tracking floor against the physics step, its fitted order and the verdict."""
+    sc = _load(project, args.scenario, args.duration)
+    try:
+        for gain, value in args.with_gains:
+            sc = with_gain(sc, gain, value)
+    except ValueError as exc:
+        print(f"error: --with: {exc}", file=sys.stderr)
+        return 2
+    out = Path(args.out or project.runs / f"study-exact-{sc.name.replace(' ', '_')}-{time.strftime('%Y%m%d-%H%M%S')}")
+    out.mkdir(parents=True, exist_ok=True)
+    print(f"exactness by refinement of {sc.name}: {sc.duration_s:g} s reference runs at physics steps "
+          f"{', '.join(f'{s * 1e3:g}' for s in PHYSICS_STEPS_S)} ms -> {out}", flush=True)
+    res = refinement(sc)
+    for step, floor, wall in zip(res.steps_s, res.floors, res.walls_s):
+        print(f"  physics step {step * 1e3:6.3f} ms: tail RMS ||q - q0|| {floor:.5f} rad ({wall:.1f} s)")
+    print(f"  {res.verdict()}")
+    (out / "exact.json").write_text(json.dumps({**asdict(res), "verdict": res.verdict()}, indent=2) + "\n")
+    print(f"  -> {out / 'exact.json'}")
+    return 0
+
+
+def _study_delay(project: Project, args) -> int:
+    """Claims 1 and 2 against a delay on every received sample, for h = 1 and 5 ms."""
+    sc = _load(project, args.scenario, args.duration)
+    out = Path(args.out or project.runs / f"study-delay-{sc.name}-{time.strftime('%Y%m%d-%H%M%S')}")
+    out.mkdir(parents=True, exist_ok=True)
+    print(f"delay study of {sc.name}, {sc.duration_s:g} s reference runs, two at a time -> {out}", flush=True)
+    bar: list[Progress] = []
+
+    def row_done(r, total: int) -> None:
+        if not bar:
+            bar.append(Progress(f"delay study of {sc.name}", total, "runs", stream=sys.stdout))
+        bar[0].write(f"  h = {r.period_s * 1e3:g} ms, delay {r.delay_s * 1e3:5.1f} ms"
+                     f"{' compensated' if r.compensate else '            '}: tail {r.tail_err_q:.4f} rad, outage "
+                     f"ball {r.outage_ball:.3f} rad, claims 1 and 2 {'hold' if r.holds_1_and_2 else 'FAIL'}")
+        bar[0].advance()
+    try:
+        rows = delay_study(sc, progress=row_done)
+    except DelayStudyError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    if bar:
+        bar[0].close(complete=True)
+    summary_rows = []
+    for period in sorted({r.period_s for r in rows}):
+        for comp in (False, True):
+            best = largest_delay(rows, period, comp)
+            summary_rows.append({"period_s": period, "compensate": comp, "largest_delay_s": best})
+            print(f"  h = {period * 1e3:g} ms{', compensated' if comp else ''}: claims 1 and 2 hold up to a delay of "
+                  + (f"{best * 1e3:g} ms" if math.isfinite(best) else "none (not even without delay)"))
+    with open(out / "delay_study.csv", "w", newline="") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(["period_s", "delay_steps", "delay_s", "compensate", "tail_err_q_rad", "outage_ball_rad",
+                         "claim1", "claim2", "claim3", "wall_s"])
+        writer.writerows([r.period_s, r.delay_steps, r.delay_s, r.compensate, r.tail_err_q, r.outage_ball,
+                          *(r.claims.get(k) for k in (1, 2, 3)), r.wall_s] for r in rows)
+    (out / "delay_study.json").write_text(json.dumps({"scenario": sc.name, "largest": summary_rows,
+                                                      "rows": [asdict(r) for r in rows]}, indent=2) + "\n")
+    draw_delay_study(rows, out / "delay_study.png", sc.name)
+    print(f"  -> {out / 'delay_study.csv'}, delay_study.json, delay_study.png")
+    return 0
+
+
+def _study_gains(project: Project, args) -> int:
+    """Each gain across the boundary `scripts/el gains` certifies, confirmed by reference runs."""
+    sc = _load(project, args.scenario, args.duration)
+    out = Path(args.out or project.runs / f"study-gains-{sc.name}-{time.strftime('%Y%m%d-%H%M%S')}")
+    out.mkdir(parents=True, exist_ok=True)
+    print(f"gain study of {sc.name}, {sc.duration_s:g} s reference runs, two at a time -> {out}")
+    bar: list[Progress] = []
+
+    def row_done(r, total: int) -> None:
+        if not bar:
+            bar.append(Progress(f"gain study of {sc.name}", total, "runs", stream=sys.stdout))
+        held = " ".join(f"{k}:{'-' if v is None else 'yes' if v else 'NO'}" for k, v in sorted(r.claims.items()))
+        bar[0].write(f"  {r.gain:>6} = {r.value:<8.4g} ({'certified' if r.certified else 'not certified'}): tail "
+                     f"{r.tail_err_q:.4f} rad, observer {r.tail_err_rhat:.4f} rad, outage ball {r.outage_ball:.3f} "
+                     f"rad; claims {held}")
+        bar[0].advance()
+    rows = gain_study(sc, args.gains, progress=row_done)
+    if bar:
+        bar[0].close(complete=True)
+    with open(out / "gains_study.csv", "w", newline="") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(["gain", "value", "boundary", "certified", "tail_err_q_rad", "tail_err_rhat_rad",
+                         "outage_ball_rad", "claim1", "claim2", "claim3", "wall_s"])
+        writer.writerows([r.gain, r.value, r.boundary, r.certified, r.tail_err_q, r.tail_err_rhat, r.outage_ball,
+                          *(r.claims.get(k) for k in (1, 2, 3)), r.wall_s] for r in rows)
+    (out / "gains_study.json").write_text(json.dumps({"scenario": sc.name, "duration_s": sc.duration_s,
+                                                      "rows": [asdict(r) for r in rows]}, indent=2,
+                                                     default=str) + "\n")
+    draw_gain_study(rows, out / "gains_study.png", sc.name)
+    print(f"  -> {out / 'gains_study.csv'}, gains_study.json, gains_study.png")
     return 0
 
 
@@ -411,11 +544,17 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("node", nargs="?", default="agent_3", help="profile: the node to sample (default agent_3)")
     s.add_argument("--duration", type=_duration)
     s.set_defaults(func=cmd_bench)
-    s = sub.add_parser("study", help="studies: floor (where the tracking floor comes from)")
-    s.add_argument("what", choices=("floor",))
+    s = sub.add_parser("study", help="studies: floor (where the tracking floor comes from), gains (each gain "
+                       "across its certified boundary), exact (the tracking floor against the physics step), "
+                       "delay (the largest delay claims 1 and 2 take, with and without compensation)")
+    s.add_argument("what", choices=("floor", "gains", "exact", "delay"))
     s.add_argument("scenario", nargs="?", default="paper")
     s.add_argument("--duration", type=_duration, help="cut each run to S seconds (default: the scenario's)")
-    s.add_argument("--out", help="directory for floor.csv, floor.json, floor.png")
+    s.add_argument("--gains", type=_gain_names, default=GAIN_STUDY_GAINS,
+                   help=f"gains: comma-separated among {','.join(GAIN_STUDY_GAINS)} (default: all)")
+    s.add_argument("--with", dest="with_gains", action="append", default=[], type=_gain_setting,
+                   metavar="GAIN=VALUE", help="study exact: run the scenario with this gain changed (repeatable)")
+    s.add_argument("--out", help="directory for the study's CSV, JSON and PNG")
     s.set_defaults(func=cmd_study)
     s = sub.add_parser("analyze", help="metrics, figures and a report from a run's bag (RUN_DIR/report/)")
     s.add_argument("run_dir")

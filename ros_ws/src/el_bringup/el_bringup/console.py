@@ -18,9 +18,10 @@ def print_claims(doc: dict) -> None:
         else:
             mark = f"not claimed for this scenario ({'holds' if c['pass'] else 'does not hold'})"
         star = "*" if claimed else " "
-        measured = c["measured"]
+        measured, margin = c["measured"], c.get("margin")
         shown = "-" if measured is None else f"{measured:.4g}"
-        print(f"   {star}claim {c['id']}: {mark}  measured {shown}  {c['text']}")
+        inside = "" if margin is None or margin != margin else f" (margin {margin:+.3g})"
+        print(f"   {star}claim {c['id']}: {mark}  measured {shown}{inside}  {c['text']}")
 
 
 def print_network(doc: dict) -> None:

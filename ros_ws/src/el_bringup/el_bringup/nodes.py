@@ -93,7 +93,7 @@ def node_specs(sc: Scenario, mode: str, out: Path, record: bool,
         config = AgentConfig(
             agent=a, mode=mode, duration_s=sc.duration_s, period_s=sc.period_s, substeps=sc.substeps,
             controller=sc.controller, observer=sc.observer, n_followers=len(ids), schedule=topo,
-            scenario=scenario, window=LOCKSTEP_WINDOW, world_reach=reach,
+            scenario=scenario, window=LOCKSTEP_WINDOW, world_reach=reach, delay=sc.delay,
             expected_arm_subscribers=extra, arm_markers_per_s=float(arm_markers_per_s), skeleton=skeleton,
             # Before sample 0: the readers that read every sample (the leader, for the lockstep
             # pace of an unrecorded run and the realtime start barrier; the recorder), and in

@@ -459,6 +459,10 @@ class Supervisor:
     def prepare(self) -> None:
         """Checks, the nodes to start, their profile, the domain lease and the environment."""
         sc, out, options, dep = self.sc, self.out, self.options, self.dep
+        if options.mode == "realtime" and sc.delay.steps:
+            raise LaunchError(f"{sc.name}: delay.steps = {sc.delay.steps} is emulated in lockstep and the reference "
+                              "run; a realtime run's delay is its links' (a deployment's delay_ms, or scripts/el "
+                              "netsweep --delay-ms)")
         if dep is not None:
             why = unavailable_reason()
             if why:

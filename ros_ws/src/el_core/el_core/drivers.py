@@ -12,6 +12,7 @@ from dataclasses import replace
 from typing import Callable, Optional
 
 from el_core.controller import ControllerGains
+from el_core.delay import extrapolated
 from el_core.follower import AgentSample, FollowerCore, gather_held_inputs
 from el_core.inbox import Inbox, Topology, merge_topology
 from el_core.observer import ObserverGains
@@ -171,8 +172,9 @@ class RealtimeDriver(StepDriver):
     """
 
     def __init__(self, core: FollowerCore, steps: int, mu: float, emit: Emit, done: Done, period_ns: int,
-                 stale_periods: int, epoch_ns: int = 0, rejoin: bool = False) -> None:
+                 stale_periods: int, epoch_ns: int = 0, rejoin: bool = False, compensate: bool = False) -> None:
         super().__init__(core, steps, mu, emit, done)
+        self.compensate = compensate      # each neighbour's latest sample extrapolated to t (el_core.delay)
         self.tick_period_ns = period_ns
         self.period_ns, self.stale_ns, self.epoch_ns = period_ns, stale_periods * period_ns, epoch_ns
         self.latest: dict[int, _Latest] = {}
@@ -227,9 +229,16 @@ class RealtimeDriver(StepDriver):
             state_ok = s.state_k is not None and abs(t_ns - s.state_k * self.period_ns) <= self.stale_ns
             est_ok = s.estimate_k is not None and abs(t_ns - s.estimate_k * self.period_ns) <= self.stale_ns
             if state_ok or est_ok:
-                out[j] = (AgentSample(j, k, s.q if state_ok else ZERO, s.dq if state_ok else ZERO, ZERO,
-                                      s.r_hat if est_ok else ZERO, s.v_hat if est_ok else ZERO), state_ok, est_ok)
+                sample = AgentSample(j, k, s.q if state_ok else ZERO, s.dq if state_ok else ZERO, ZERO,
+                                     s.r_hat if est_ok else ZERO, s.v_hat if est_ok else ZERO)
+                if self.compensate:
+                    sample = extrapolated(sample, self._age_s(t_ns, s.state_k), self._age_s(t_ns, s.estimate_k))
+                out[j] = (sample, state_ok, est_ok)
         return out
+
+    def _age_s(self, t_ns: int, k: Optional[int]) -> float:
+        """How old [s] a part sampled at step k is at t (0 for a part not fresh or never received)."""
+        return 0.0 if k is None or abs(t_ns - k * self.period_ns) > self.stale_ns else (t_ns - k * self.period_ns) / 1e9
 
     def tick(self, now_ns: int) -> bool:
         if now_ns < self.epoch_ns:

@@ -12,6 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Optional
 
+from el_core.delay import NO_DELAY, LinkDelay, received
 from el_core.follower import AgentSample
 from el_core.graphs import Edge
 
@@ -120,24 +121,32 @@ class Inbox:
     horizon: int
     next_step: int = 0
     conflicts: int = 0
+    delay: LinkDelay = NO_DELAY                      # step k uses the samples of step k - d (el_core.delay)
     _parts: dict = field(default_factory=dict)       # k -> {sender: _Parts}
     _topologies: list = field(default_factory=list)  # sorted by from_ns
     _expected: dict = field(default_factory=dict)    # (sender, kind) -> the step its next sample has;
     #                                                   absent: joined, its first sample not in yet
     _recent: dict = field(default_factory=dict)      # (sender, kind) -> {k: values} of the last horizon steps
 
+    @property
+    def need(self) -> int:
+        """The step whose samples step ``next_step`` uses: ``next_step`` itself, or d steps
+        before it with a delay (el_core.delay)."""
+        return self.delay.data_step(self.next_step)
+
     def _slot(self, k: int, sender: int, kind: str, values: tuple) -> Optional[_Parts]:
         """The slot for a sample, None for one that is simply no longer needed (or a repeat)."""
+        need = self.need
         if k > self.next_step + self.horizon:
             raise RejectedSample(f"{kind} of step {k} from {sender} is more than {self.horizon} steps ahead of "
                                  f"step {self.next_step}")
         key = (sender, kind)
         expected = self._expected.get(key)
         if expected is None:
-            if k < self.next_step:
-                return None   # history from before this agent's step: not needed
-            if k > self.next_step:
-                raise RejectedSample(f"{kind} of step {k} from {sender} is ahead of step {self.next_step}: a stream "
+            if k < need:
+                return None   # history from before the step this agent needs next: not needed
+            if k > need:
+                raise RejectedSample(f"{kind} of step {k} from {sender} is ahead of step {need}: a stream "
                                      f"joined there begins with its sample of that step")
             expected = k
         if k > expected:
@@ -146,7 +155,7 @@ class Inbox:
         if k < expected:
             held = recent.get(k)
             if held is None:
-                if k < self.next_step:
+                if k < need:
                     # A step already run, older than the ring: not needed (the rest of an old
                     # subscription's queue after a new one joined the stream, for one).
                     return None
@@ -159,7 +168,7 @@ class Inbox:
         self._expected[key] = k + 1
         recent[k] = values
         recent.pop(k - self.horizon, None)
-        if k < self.next_step:
+        if k < need:
             # A neighbour whose edge was not in force when that step ran: in order, just unused.
             return None
         return self._parts.setdefault(k, {}).setdefault(sender, _Parts())
@@ -203,7 +212,7 @@ class Inbox:
         """The streams ("leader", 0), ("state", j), ("estimate", j) whose sample of ``next_step``
         is not in yet, and ("topology", 0) if no update covers its time."""
         k = self.next_step
-        parts = self._parts.get(k, {})
+        parts = self._parts.get(self.need, {})
         topo = self.topology_at(k * self.period_ns)
         out = [] if 0 in parts else [("leader", 0)]
         if topo is None:
@@ -226,8 +235,8 @@ class Inbox:
 
     def ready(self) -> Optional[tuple[Topology, dict]]:
         """(topology, samples by sender) if step ``next_step`` may run, else None."""
-        k = self.next_step
-        parts = self._parts.get(k)
+        k, need = self.next_step, self.need
+        parts = self._parts.get(need)
         if not parts or 0 not in parts:
             return None
         topo = self.topology_at(k * self.period_ns)
@@ -246,14 +255,17 @@ class Inbox:
                     return None
         zero = (0.0, 0.0)
         for sender, p in parts.items():
-            samples[sender] = AgentSample(sender, k, p.q or zero, p.dq or zero, zero, p.r_hat or zero,
+            samples[sender] = AgentSample(sender, need, p.q or zero, p.dq or zero, zero, p.r_hat or zero,
                                           p.v_hat or zero)
-        return topo, samples
+        return topo, received(samples, k - need, self.period_ns / 1e9, self.delay)
 
     def advance(self) -> None:
-        """Step ``next_step`` ran: forget its samples and every topology it no longer needs."""
-        self._parts.pop(self.next_step, None)
+        """Step ``next_step`` ran: forget the samples no later step uses and every topology it no
+        longer needs."""
+        used = self.need
         self.next_step += 1
+        if self.need > used:
+            self._parts.pop(used, None)
         t_ns = self.next_step * self.period_ns
         while len(self._topologies) > 1 and self._topologies[1].from_ns <= t_ns:
             self._topologies.pop(0)

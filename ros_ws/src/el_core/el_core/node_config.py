@@ -14,6 +14,7 @@ from typing import Any, Mapping, Optional, Sequence
 
 from el_core.announcer import Request, parse_request
 from el_core.controller import ControllerGains
+from el_core.delay import NO_DELAY, LinkDelay
 from el_core.follower import AgentSpec
 from el_core.graphs import TopologySchedule, format_graph, schedule_from_parameters
 from el_core.models import TwoLinkArm
@@ -110,6 +111,10 @@ AGENT_PARAMETERS = _common("lockstep (deterministic, paced by the leader) or rea
     ParamSpec("window", LOCKSTEP_WINDOW, "Lockstep: steps the leader may run ahead of the slowest agent (a sample "
               "further ahead than this, the recorder's progress cadence and 2 is refused)", 1, 10000),
     ParamSpec("stale_periods", 5, "Realtime: data older than this many periods is a missing edge", 1, MAX_COUNT),
+    ParamSpec("delay_steps", 0, "Lockstep: step k uses every received sample of step k - delay_steps (el_core.delay)",
+              0, 100),
+    ParamSpec("delay_compensation", False, "Extrapolate each received sample to this agent's time with its own "
+              "velocity (el_core.delay)"),
     _path("report_path", "File to write the final counts and timing to (JSON)"),
     _path("samples_path", "File to write every sample this agent sent to (.npz); its .progress sibling holds "
           "the simulated time reached"),
@@ -201,6 +206,7 @@ class AgentConfig(_Timed):
     report_path: str = ""
     samples_path: str = ""
     skeleton: bool = False
+    delay: LinkDelay = NO_DELAY
 
     @classmethod
     def from_parameters(cls, v: Mapping[str, Any]) -> "AgentConfig":
@@ -219,7 +225,8 @@ class AgentConfig(_Timed):
             expected_estimate_subscribers=v["expected_estimate_subscribers"],
             expected_arm_subscribers=v["expected_arm_subscribers"], arm_markers_per_s=v["arm_markers_per_s"],
             world_reach=v["world_reach"], window=v["window"], stale_periods=v["stale_periods"],
-            report_path=v["report_path"], samples_path=v["samples_path"], skeleton=v["skeleton"])
+            delay=LinkDelay(v["delay_steps"], v["delay_compensation"]), report_path=v["report_path"],
+            samples_path=v["samples_path"], skeleton=v["skeleton"])
 
     def parameters(self) -> dict[str, Any]:
         """The values of AGENT_PARAMETERS that give this configuration (a node's params file)."""
@@ -237,7 +244,8 @@ class AgentConfig(_Timed):
             expected_estimate_subscribers=self.expected_estimate_subscribers,
             expected_arm_subscribers=self.expected_arm_subscribers,
             arm_markers_per_s=float(self.arm_markers_per_s), world_reach=float(self.world_reach), window=self.window,
-            stale_periods=self.stale_periods, report_path=self.report_path, samples_path=self.samples_path,
+            stale_periods=self.stale_periods, delay_steps=self.delay.steps,
+            delay_compensation=self.delay.compensate, report_path=self.report_path, samples_path=self.samples_path,
             skeleton=self.skeleton)
 
 

@@ -77,6 +77,14 @@ class SumOfSinusoids:
         k_q = root_n * (float(np.max(np.linalg.norm(acc, axis=1))) + jerk_bound * step / 2)
         return k_p, k_q
 
+    def acceleration_component_bound(self, duration: float, step: float = 1e-3) -> float:
+        """max_c sup_t |ddq0_c(t)| over [0, duration] [rad/s^2]: the largest acceleration of any one
+        joint, sampled every ``step`` [s] and raised by that joint's jerk bound times step / 2."""
+        ts = np.arange(0.0, duration + step / 2, step)
+        acc = np.abs(np.array([self.acceleration(t) for t in ts]))
+        jerk = [sum(abs(c.amplitude) * abs(c.frequency) ** 3 for c in comps) for comps in self.components]
+        return float(max(np.max(acc[:, c]) + jerk[c] * step / 2 for c in range(len(self.components))))
+
 
 def paper_trajectory() -> SumOfSinusoids:
     """q0(t) of Section sec:sim: [0.5 sin t - 0.2 sin 0.5t, 0.4 (2 sin t + sin 2t/2 + sin 3t/3 + sin 4t/4)]."""

@@ -52,7 +52,8 @@ def _star_estimate(sc: Scenario) -> Scenario:
                                                  topo.order, topo.start_ns, topo.outages))
 
 
-def _with_physics_step(sc: Scenario, step_s: float) -> Scenario:
+def with_physics_step(sc: Scenario, step_s: float) -> Scenario:
+    """The scenario with physics step ``step_s`` [s] (it must divide the communication period)."""
     substeps = round(sc.period_s / step_s)
     if substeps < 1 or abs(substeps * step_s - sc.period_s) > 1e-12:
         raise ValueError(f"physics step {step_s} s does not divide the period {sc.period_s} s")
@@ -88,7 +89,7 @@ def floor_study(sc: Scenario, steps: Sequence[float] = PHYSICS_STEPS_S,
     rows = []
     for variant in VARIANTS:
         for step in steps:
-            run_sc = _with_physics_step(_star_estimate(sc) if variant == VARIANTS[1] else sc, step)
+            run_sc = with_physics_step(_star_estimate(sc) if variant == VARIANTS[1] else sc, step)
             t0 = time.perf_counter()
             traj = run_bypassed(run_sc) if variant == VARIANTS[2] else run_reference(run_sc)
             wall = time.perf_counter() - t0

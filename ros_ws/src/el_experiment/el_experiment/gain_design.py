@@ -125,6 +125,9 @@ class NetworkBounds:
     k_q: float
     k_a: float
     k_b: float
+    k_q_joint: Optional[float] = None
+    """max over joints of sup_t |ddq0_c(t)| [rad/s^2]; None: bounded by k_q / sqrt(n) (the
+    largest ||ddq0||, which bounds each of its components)."""
 
     def __post_init__(self) -> None:
         if self.n < 1 or self.p < 1:
@@ -135,6 +138,11 @@ class NetworkBounds:
                 raise GainDesignError(f"bound {name} must be finite and non-negative, got {v!r}")
         if not 0 < self.k_m <= self.k_M:
             raise GainDesignError(f"need 0 < k_m <= k_M, got k_m={self.k_m!r}, k_M={self.k_M!r}")
+
+    @property
+    def joint_acceleration(self) -> float:
+        """The bound the observer's omega_2 must exceed: :attr:`k_q_joint`, or k_q / sqrt(n)."""
+        return self.k_q_joint if self.k_q_joint is not None else self.k_q / math.sqrt(self.n)
 
     @property
     def xi(self) -> float:
@@ -247,12 +255,14 @@ def graph_quantities(index: int, l22: np.ndarray, gamma_method: str = "optimised
 
 @dataclass(frozen=True)
 class Gains:
-    """mu [s], eta, beta [N m] of eq:claw_track_sign and the observer's omega_2 [rad/s^2]."""
+    """mu [s], eta, beta [N m] of eq:claw_track_sign and the observer's omega_2 [rad/s^2] and
+    omega_1 [rad/s] (eq:dist_observer)."""
 
     mu: float
     eta: float
     beta: float
     omega2: float
+    omega1: float = 1.0
 
 
 # --- single inequalities -------------------------------------------------------------------
@@ -426,9 +436,15 @@ class Condition:
     def holds(self) -> bool:
         return bool(math.isfinite(self.value) and self.value > self.required)
 
+    @property
+    def margin(self) -> float:
+        """How far the value is above what the row needs (negative: below), in the row's unit."""
+        return self.value - self.required
+
     def as_dict(self) -> dict:
         d = asdict(self)
         d["holds"] = self.holds
+        d["margin"] = self.margin
         return d
 
 
@@ -517,12 +533,31 @@ def analyse(b: NetworkBounds, graphs: Sequence[GraphQuantities], gains: Gains, o
                                dwell, switching_period_s, None,
                                f"kappa = {kappa:.4g}, Lambda = {lam:.4g} 1/s"
                                + ("" if lam > 0 else "; Lambda <= 0: a frozen system is not shown stable")))
-    conds.append(Condition("omega2", "thm:dist_observer_cao", "omega_2 > k_q / n", b.k_q / b.n, gains.omega2))
+    conds += observer_conditions(b, gains)
     if estimate_always_spanning is not None:
         conds.append(Condition("gb_tree", "thm:dist_observer_cao",
                                "G_B(t) contains a spanning tree rooted at the leader at every t (1 = yes)",
                                0.5, 1.0 if estimate_always_spanning else 0.0, None, estimate_note))
     return Analysis(b, opts, gains, list(graphs), per_graph, conds, kappa, lam, dwell, switching_period_s, notes)
+
+
+def observer_conditions(b: NetworkBounds, gains: Gains) -> list[Condition]:
+    """The distributed observer's conditions as its proof uses them, and the one the paper prints.
+
+    eq:observer_vel moves each component of v_hat_i by omega_2 per second at most, so v_hat_i can
+    follow dq0 only if omega_2 exceeds every joint's |ddq0|: that is what Cao's Theorem 4.1 needs
+    of each component. The paper prints omega_2 > k_q / n with k_q the stacked bound of
+    assm:leader_traj, which is sqrt(n) times smaller than that (k_q / n = max ||ddq0|| / sqrt(n)):
+    shown, not certified. Once v_hat_i = dq0, eq:observer_pos is the same sign law for r_hat_i,
+    finite-time for any omega_1 > 0.
+    """
+    return [
+        Condition("omega2", "eq:observer_vel", "omega_2 > max_joint sup_t |ddq0| (proof of thm:dist_observer_cao)",
+                  b.joint_acceleration, gains.omega2, None, "certified: v_hat moves omega_2 per component per s"),
+        Condition("omega2_printed", "thm:dist_observer_cao", "omega_2 > k_q / n (as printed; weaker, not certified)",
+                  b.k_q / b.n, gains.omega2, None, "the paper's statement; implied by the row above"),
+        Condition("omega1", "eq:observer_pos", "omega_1 > 0 (r_hat's sign law once v_hat = dq0)", 0.0, gains.omega1),
+    ]
 
 
 # --- the design procedure of Remark rem:gain_design ------------------------------------------
@@ -536,16 +571,54 @@ def _significant_ceil(x: float, digits: int = 3) -> float:
     return float(f"{up}e{exponent}")
 
 
+def eta_conditions_hold(b: NetworkBounds, graphs: Sequence[GraphQuantities], opts: DesignOptions,
+                        gains: Gains) -> bool:
+    """phi > 0, eq:cond_mu_VdotA_ND and the Corollary for every graph, X, Y computed at ``gains.eta``:
+    the conditions that an eta of Remark rem:gain_design must meet."""
+    for g in graphs:
+        ib = initial_bounds(b, g, gains.eta, opts)
+        ph = phi(b, g, gains.mu, gains.eta)
+        if not ph > vdot_a_bound(b, g, gains.eta, ib.x_cal) or not ph > 0:
+            return False
+        if not ph > corollary_required_b(corollary_terms(b, g, gains, ib))[0]:
+            return False
+    return True
+
+
+def eta_boundary(b: NetworkBounds, graphs: Sequence[GraphQuantities], opts: DesignOptions, mu: float, beta: float,
+                 omega2: float, omega1: float = 1.0) -> float:
+    """The smallest eta >= 1 (to a relative 1e-6) at which :func:`eta_conditions_hold` with these
+    mu and beta, found by doubling and bisection; raises GainDesignError when none up to 1e12 does."""
+    ok = lambda eta: eta_conditions_hold(b, graphs, opts, Gains(mu, eta, beta, omega2, omega1))  # noqa: E731
+    lo, hi = 1.0, 1.0
+    if ok(hi):
+        return hi
+    while not ok(hi):
+        lo, hi = hi, hi * 2.0
+        if hi > 1e12:
+            raise GainDesignError("no eta up to 1e12 satisfies the conditions")
+    for _ in range(60):
+        mid = math.sqrt(lo * hi)
+        if ok(mid):
+            hi = mid
+        else:
+            lo = mid
+        if hi / lo < 1.0 + 1e-6:
+            break
+    return hi
+
+
 def design(b: NetworkBounds, graphs: Sequence[GraphQuantities], opts: DesignOptions = DesignOptions(),
-           omega2: Optional[float] = None) -> Gains:
+           omega2: Optional[float] = None, omega1: float = 1.0) -> Gains:
     """mu, eta, beta (and omega_2) by Remark rem:gain_design, the same for every G_A,j.
 
     beta = (1 + margin) max_j (eq:cond_beta bound); mu = (1 + margin) max_j mu_4* (Remark
     rem:two_design: hold mu as small as the theory allows and raise eta); eta: the smallest
     value >= 1 found by doubling and bisection at which phi > 0, eq:cond_mu_VdotA_ND and the
     Corollary hold for every graph with X, Y recomputed at that eta, then raised by the margin.
-    omega_2: the given value if it satisfies Theorem thm:dist_observer_cao, else
-    (1 + margin) k_q / n. Each gain is rounded up to 3 significant figures.
+    omega_2: the given value if it satisfies the observer's condition (:func:`observer_conditions`),
+    else (1 + margin) max_joint sup |ddq0|; omega_1 is kept. Each gain is rounded up to 3
+    significant figures.
     """
     if not graphs:
         raise GainDesignError("no sensing graph given")
@@ -553,35 +626,12 @@ def design(b: NetworkBounds, graphs: Sequence[GraphQuantities], opts: DesignOpti
     beta = _significant_ceil(up * max(beta_bound(b, g) for g in graphs))
     delta = opts.delta_fraction * b.k_m
     mu = _significant_ceil(up * max(mu_thresholds(b, g, delta)["mu4"] for g in graphs))
-    w2_needed = b.k_q / b.n
+    w2_needed = b.joint_acceleration
     w2 = omega2 if omega2 is not None and omega2 > w2_needed else _significant_ceil(up * w2_needed)
 
-    def ok(eta: float) -> bool:
-        gains = Gains(mu, eta, beta, w2)
-        for g in graphs:
-            ib = initial_bounds(b, g, eta, opts)
-            ph = phi(b, g, mu, eta)
-            if not ph > vdot_a_bound(b, g, eta, ib.x_cal) or not ph > 0:
-                return False
-            if not ph > corollary_required_b(corollary_terms(b, g, gains, ib))[0]:
-                return False
-        return True
-
-    lo, hi = 1.0, 1.0
-    if not ok(hi):
-        while not ok(hi):
-            lo, hi = hi, hi * 2.0
-            if hi > 1e12:
-                raise GainDesignError("no eta up to 1e12 satisfies the conditions")
-        for _ in range(60):
-            mid = math.sqrt(lo * hi)
-            if ok(mid):
-                hi = mid
-            else:
-                lo = mid
-            if hi / lo < 1.0 + 1e-6:
-                break
+    hi = eta_boundary(b, graphs, opts, mu, beta, w2, omega1)
+    ok = lambda eta: eta_conditions_hold(b, graphs, opts, Gains(mu, eta, beta, w2, omega1))  # noqa: E731
     eta = _significant_ceil(up * hi)
     while not ok(eta):  # the conditions are not proven monotone in eta; never hand back a failing eta
         eta = _significant_ceil(eta * up)
-    return Gains(mu, eta, beta, w2)
+    return Gains(mu, eta, beta, w2, omega1)

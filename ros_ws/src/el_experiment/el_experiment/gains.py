@@ -57,7 +57,8 @@ def scenario_bounds(sc: Scenario) -> tuple[NetworkBounds, dict]:
     b = NetworkBounds(n=n, p=2, k_m=min(e[0] for e in eig), k_M=max(e[1] for e in eig),
                       k_C=max(a.arm.coriolis_bound() for a in sc.agents),
                       k_g=math.sqrt(sum(x * x for x in k_g_each)), k_zeta=math.sqrt(sum(x * x for x in k_zeta_each)),
-                      k_p=k_p, k_q=k_q, k_a=k_a, k_b=k_b)
+                      k_p=k_p, k_q=k_q, k_a=k_a, k_b=k_b,
+                      k_q_joint=sc.leader.acceleration_component_bound(sc.duration_s))
     return b, source
 
 
@@ -98,7 +99,7 @@ def scenario_theory(sc: Scenario) -> ScenarioTheory:
 def design_gains(sc: Scenario, theory: Optional[ScenarioTheory] = None) -> Gains:
     """Remark rem:gain_design for the scenario (its omega2 kept if it satisfies the observer)."""
     th = theory or scenario_theory(sc)
-    return design(th.bounds, th.graphs, th.options, sc.observer.omega2)
+    return design(th.bounds, th.graphs, th.options, sc.observer.omega2, sc.observer.omega1)
 
 
 def analyse_scenario(sc: Scenario, gains: Optional[Gains] = None,
@@ -106,7 +107,7 @@ def analyse_scenario(sc: Scenario, gains: Optional[Gains] = None,
     """The full check of a scenario's gains (or of ``gains``)."""
     th = theory or scenario_theory(sc)
     c = sc.controller
-    gains = gains or Gains(c.mu, c.eta, c.beta, sc.observer.omega2)
+    gains = gains or Gains(c.mu, c.eta, c.beta, sc.observer.omega2, sc.observer.omega1)
     spanning, why = _estimate_connectivity(sc)
     sensing_outage = [o for o in sc.topology.outages if o.family == "sensing"]
     an = analyse(th.bounds, th.graphs, gains, th.options, sc.topology.period_ns / NS_PER_S, spanning, why)
@@ -121,7 +122,7 @@ def analyse_scenario(sc: Scenario, gains: Optional[Gains] = None,
 def format_table(sc: Scenario, an: Analysis, source: dict) -> str:
     b = an.bounds
     lines = [f"{sc.name}: gain conditions of Ye, Anderson and Yu for mu = {an.gains.mu:g}, eta = {an.gains.eta:g}, "
-             f"beta = {an.gains.beta:g}, omega2 = {an.gains.omega2:g}", "",
+             f"beta = {an.gains.beta:g}, omega1 = {an.gains.omega1:g}, omega2 = {an.gains.omega2:g}", "",
              "bounds (P2, P4, P5, assm:leader_traj, assm:IC):",
              f"  k_m = {b.k_m:.5g}  k_M = {b.k_M:.5g} kg m^2 (eigenvalues of M(q), extremes at q2 = 0, pi)",
              f"  k_C = {b.k_C:.5g} kg m^2   k_g = {b.k_g:.5g} N m (stacked; per agent max "
@@ -129,6 +130,8 @@ def format_table(sc: Scenario, an: Analysis, source: dict) -> str:
              f"{source['k_zeta_per_agent_max']:.4g})",
              f"  k_p = {b.k_p:.5g} rad/s   k_q = {b.k_q:.5g} rad/s^2 (stacked, over {sc.duration_s:g} s)   "
              f"xi = {b.xi:.5g} N m",
+             f"  max_joint sup |ddq0| = {b.joint_acceleration:.5g} rad/s^2 (the leader's largest joint "
+             "acceleration, sampled every 1 ms and raised by its jerk bound)",
              f"  k_a = {b.k_a:.5g} rad ({source['k_a']})   k_b = {b.k_b:.5g} rad/s ({source['k_b']})",
              f"  delta = {an.options.delta_fraction:g} k_m, margin {an.options.margin:g}, "
              f"X - vartheta = {an.options.inner_fraction:g} X_1", ""]
@@ -144,11 +147,11 @@ def format_table(sc: Scenario, an: Analysis, source: dict) -> str:
     lines += ["", f"switching: kappa = {an.kappa:.5g}  Lambda = {an.Lambda:.5g} 1/s  minimal dwell time "
               f"log(kappa)/Lambda = {an.min_dwell_s:.5g} s  (scenario switches every "
               f"{an.switching_period_s:g} s)" if an.switching_period_s else "", ""]
-    head = f"{'condition':<74} {'graph':>5} {'needs >':>12} {'scenario':>12}  holds"
+    head = f"{'condition':<74} {'graph':>5} {'needs >':>12} {'scenario':>12} {'margin':>11}  holds"
     lines += [head, "-" * len(head)]
     for c in an.conditions:
         graph = f"{c.graph}" if c.graph is not None else "all"
-        lines.append(f"{c.text[:74]:<74} {graph:>5} {c.required:>12.5g} {c.value:>12.5g}  "
+        lines.append(f"{c.text[:74]:<74} {graph:>5} {c.required:>12.5g} {c.value:>12.5g} {c.margin:>+11.4g}  "
                      f"{'yes' if c.holds else 'NO'}  [{c.label}]" + (f"  {c.note}" if c.note else ""))
     failing = [c for c in an.conditions if not c.holds]
     lines.append("")

@@ -13,13 +13,15 @@ from typing import Any, Optional
 import networkx as nx
 import numpy as np
 
+from el_experiment.gains import analyse_scenario
+from el_experiment.theory_bounds import observer_time_estimate, omega_radius, outage_ball_bound
+
 # Claim thresholds (docs/analysis.md, "Claims and their thresholds"): stated once, used by every
 # run and report. Each is set so that the paper's controller passes with a margin and an ablated
 # one fails (docs/analysis.md says which variant each claim catches; tests/test_reference_claims.py
 # runs them).
 CLAIM1_TIME_S = 10.0
 CLAIM1_FRACTION = 0.02        # err_q over [9, 10) below 2 % of err_q(0)
-CLAIM2_BALL_FACTOR = 0.9      # err_q over [10, 20) stays below 90 % of err_q(0)
 CLAIM3_WINDOW_S = 5.0
 CLAIM3_FRACTION = 0.02        # err_q over the last 5 s below 2 % of err_q(0), as before the outage
 OBSERVER_TOL_FACTOR = 2.0     # observer tolerance: this times the sampled observer's own band
@@ -156,6 +158,7 @@ def summary(traj, scenario) -> dict:
         reconv.append(observer_converged_since(traj.t[valid], e_r, e_v, tol_r[c], tol_v[c], start=outage[1])
                       - outage[1])
     out["observer_reconvergence_s"] = reconv
+    out.update(_against_theory(scenario, traj, t, errs, outage, end))
     before = t < outage[0]
     transient = (t >= 1.0) & before
     # How far velocities lag positions in synchrony: median of ||dq~|| / ||q~|| while converging.
@@ -168,6 +171,26 @@ def summary(traj, scenario) -> dict:
     return out
 
 
+def _against_theory(scenario, traj, t: np.ndarray, errs: dict, outage: tuple[float, float], end: float) -> dict:
+    """The summary's numbers claims 2 and 3 compare with the theory (el_experiment.theory_bounds):
+    the outage ball bound, when the tracking error enters claim 3's tolerance after the outage and
+    stays in it, and the observers' hop-by-hop re-convergence time from their errors as G_B returns."""
+    initial = float(errs["err_q"][0])
+    after = t >= outage[1] - 1e-9
+    settle = settling_time(t[after], errs["err_q"][after], CLAIM3_FRACTION * initial) if after.any() else math.inf
+    first = int(np.argmax(traj.t >= outage[1] - 1e-9)) if (traj.t >= outage[1] - 1e-9).any() else None
+    if first is None or np.isnan(traj.v_hat[first]).any():
+        t1 = math.nan
+    else:
+        e_v = float(np.max(np.abs(traj.v_hat[first] - traj.dq0[first])))
+        e_r = float(np.max(np.abs(traj.r_hat[first] - traj.q0[first])))
+        t1 = observer_time_estimate(scenario, e_v, e_r, max(estimate_depths(scenario)), outage)
+    return {"outage_ball_bound": outage_ball_bound(scenario, outage),
+            "tracking_reconvergence_s": settle - outage[1],
+            "reconvergence_deadline_s": end - CLAIM3_WINDOW_S - outage[1],
+            "observer_t1_estimate_s": t1}
+
+
 def claims(traj, scenario, baseline: Optional[dict] = None, s: Optional[dict] = None) -> list[dict]:
     """The claims of the reference experiment (docs/experiment.md) measured on this run; 4 and 5
     need the mu = 1.5 run's summary. ``claimed`` says whether the scenario expects the claim;
@@ -176,22 +199,16 @@ def claims(traj, scenario, baseline: Optional[dict] = None, s: Optional[dict] = 
     s = summary(traj, scenario) if s is None else s
     out = [
         {"id": 1, "text": "By t = 10 every follower has almost reached the leader.",
-         "measured": s["err_q_before_outage"] / s["err_q_initial"],
+         "measured": s["err_q_before_outage"] / s["err_q_initial"], "threshold": CLAIM1_FRACTION,
          "pass": s["err_q_before_outage"] < CLAIM1_FRACTION * s["err_q_initial"]},
         {"id": 2, "text": "While G_B is empty the followers stay in a bounded ball around the leader.",
-         "measured": s["err_q_outage_max"],
-         "detail": {"threshold": CLAIM2_BALL_FACTOR * s["err_q_initial"]},
-         "pass": bool(np.isfinite(s["err_q_outage_max"])
-                      and s["err_q_outage_max"] < CLAIM2_BALL_FACTOR * s["err_q_initial"])},
-        {"id": 3, "text": "Once G_B returns, the observers re-converge in finite time and tracking is exact again.",
-         "measured": s["err_q_tail_max"] / s["err_q_initial"],
-         "detail": {"err_q_tail_max": s["err_q_tail_max"], "err_rhat_tail_max": s["err_rhat_tail_max"],
-                    "err_vhat_tail_max": s["err_vhat_tail_max"], "observer_tol_r": s["observer_tol_r"],
-                    "observer_tol_v": s["observer_tol_v"],
-                    "observer_reconvergence_s": s["observer_reconvergence_s"]},
-         "pass": s["err_q_tail_max"] < CLAIM3_FRACTION * s["err_q_initial"]
-         and s["err_rhat_tail_max"] <= s["observer_tol_r"] and s["err_vhat_tail_max"] <= s["observer_tol_v"]
-         and all(math.isfinite(x) for x in s["observer_reconvergence_s"])},
+         "measured": s["err_q_outage_max"], "threshold": s["outage_ball_bound"],
+         "detail": {"threshold": s["outage_ball_bound"],
+                    "basis": "the consensus term's settled deflection under the outage's worst load "
+                             "(el_experiment.theory_bounds.outage_ball_bound)"},
+         # No finite bound (eta = 0, a G_A,j without a spanning tree): nothing is shown to hold them.
+         "pass": bool(np.isfinite(s["outage_ball_bound"]) and s["err_q_outage_max"] < s["outage_ball_bound"])},
+        _claim3(s),
     ]
     if baseline is not None and scenario.controller.epsilon is None and scenario.controller.mu != baseline["mu"]:
         ratio = s["err_q_outage_max"] / baseline["err_q_outage_max"]
@@ -200,7 +217,7 @@ def claims(traj, scenario, baseline: Optional[dict] = None, s: Optional[dict] = 
         slower = s["settle_q_s"] >= CLAIM4_SLOWER * baseline["settle_q_s"]
         out.append({"id": 4, "text": "With mu = 4: velocities synchronise fast relative to positions, overall "
                     "convergence is slower, and the ball during the outage is smaller.",
-                    "measured": ratio,
+                    "measured": ratio, "threshold": CLAIM4_BALL_RATIO,
                     "detail": {"outage_ball_ratio": ratio, "settle_q_s": s["settle_q_s"],
                                "baseline_settle_q_s": baseline["settle_q_s"],
                                "settle_dq_s": s["settle_dq_s"], "baseline_settle_dq_s": baseline.get("settle_dq_s"),
@@ -210,13 +227,14 @@ def claims(traj, scenario, baseline: Optional[dict] = None, s: Optional[dict] = 
                                  and vel_first <= CLAIM4_VELOCITY_FIRST * base_vel_first)})
     if scenario.controller.epsilon is not None:
         residual = s["err_q_tail_rms"]
-        detail = {"tail_rms_err_q": residual}
+        detail = {"tail_rms_err_q": residual, **_omega(scenario)}
         ok = residual < CLAIM5_FRACTION * s["err_q_initial"]
         if baseline is not None:
             detail["baseline_tail_rms_err_q"] = baseline["err_q_tail_rms"]
             ok = ok and residual > baseline["err_q_tail_rms"]
         out.append({"id": 5, "text": "With the continuous controller (epsilon = 0.5): practical tracking, "
-                    "a small residual error.", "measured": residual, "detail": detail, "pass": bool(ok)})
+                    "a small residual error.", "measured": residual, "threshold": CLAIM5_FRACTION * s["err_q_initial"],
+                    "detail": detail, "pass": bool(ok)})
     # A claim whose time window the run does not cover is not judged: pass is None, not False.
     # The tail of claims 3 and 5 is the last CLAIM3_WINDOW_S of the scenario as its file defines
     # it: a run cut before that end has not seen the re-convergence the claim is about.
@@ -231,7 +249,43 @@ def claims(traj, scenario, baseline: Optional[dict] = None, s: Optional[dict] = 
         c["claimed"] = c["id"] in scenario.expect_claims
         c["pass"] = bool(c["pass"]) if covered else None
         c["measured"] = float(c["measured"])
+        # How far the measurement is inside its threshold (negative: outside), in its own unit.
+        c["margin"] = float(c["threshold"] - c["measured"]) if math.isfinite(c["threshold"]) else math.nan
     return out
+
+
+def _claim3(s: dict) -> dict:
+    """Claim 3: after the outage the tracking error enters its tolerance (2 % of err_q(0)) and
+    stays in it from then on, for at least the last 5 s; every observer re-converges, and its
+    error at the end is within the sampled observer's tolerance."""
+    tol = CLAIM3_FRACTION * s["err_q_initial"]
+    stays = s["tracking_reconvergence_s"] <= s["reconvergence_deadline_s"]
+    return {"id": 3, "text": "Once G_B returns, the observers re-converge in finite time and tracking is exact again.",
+            "measured": s["err_q_tail_max"] / s["err_q_initial"], "threshold": CLAIM3_FRACTION,
+            "detail": {"err_q_tail_max": s["err_q_tail_max"], "tolerance": tol,
+                       "tracking_reconvergence_s": s["tracking_reconvergence_s"],
+                       "err_rhat_tail_max": s["err_rhat_tail_max"], "err_vhat_tail_max": s["err_vhat_tail_max"],
+                       "observer_tol_r": s["observer_tol_r"], "observer_tol_v": s["observer_tol_v"],
+                       "observer_reconvergence_s": s["observer_reconvergence_s"],
+                       "observer_t1_estimate_s": s["observer_t1_estimate_s"]},
+            "pass": bool(stays and s["err_q_tail_max"] < tol
+                         and s["err_rhat_tail_max"] <= s["observer_tol_r"]
+                         and s["err_vhat_tail_max"] <= s["observer_tol_v"]
+                         and all(math.isfinite(x) for x in s["observer_reconvergence_s"]))}
+
+
+def _omega(scenario) -> dict:
+    """The continuous law's residual ball Omega from the gain analysis (worst graph): its radius
+    and the decay rate it needs; an infinite radius when the gains give no positive rate."""
+    an, _ = analyse_scenario(scenario)
+    rate = min(pg["Lambda"] for pg in an.per_graph)
+    c_min = min(pg["c"] for pg in an.per_graph)
+    gamma = min(g.gamma_min for g in an.graphs)
+    radius = omega_radius(scenario, rate, c_min, gamma)
+    return {"omega_radius": radius, "omega_decay_rate": rate,
+            "omega_basis": "Omega of eq:claw_track_sig with psi = min_j Lambda_j"
+                           + ("" if math.isfinite(radius) else ": the gains give no positive decay rate, so the "
+                                                                  "theory bounds no residual")}
 
 
 def _samples_until(traj) -> float:

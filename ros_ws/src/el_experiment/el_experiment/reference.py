@@ -5,12 +5,14 @@ from __future__ import annotations
 import json
 import shutil
 import time
+from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Optional, Sequence
 
 from el_core.announcer import OperatedSchedule, Request
 from el_core.controller import ControllerGains
+from el_core.delay import received
 from el_core.follower import FollowerCore, gather_held_inputs, leader_sample
 from el_core.observer import ObserverGains
 from el_experiment.metrics import from_strict, metrics, summary, write_metrics
@@ -54,19 +56,24 @@ def run_reference(scenario: Scenario, progress: Optional[Callable[[int, int], No
     traj = Trajectories.allocate(steps + 1, len(ids))
     topo = OperatedSchedule(scenario.topology, topology_requests) if topology_requests else scenario.topology
     leader, h = scenario.leader, scenario.period_s
+    delay = scenario.delay
+    # The samples of the last delay.steps + 1 steps: an agent's step k uses those of step k - d.
+    sent: deque[dict] = deque(maxlen=delay.steps + 1)
     for k in range(steps + 1):
         t = k * h
         samples = {core.agent_id: core.sample() for core in cores}
         samples[0] = leader_sample(k, leader.position(t), leader.velocity(t))
         traj.store(k, t, samples, ids)
+        sent.append(samples)
         if k == steps:
             break
         t_ns = k * scenario.period_ns
         sensing, estimate = topo.sensing_edges(t_ns), topo.estimate_edges(t_ns)
         for g in due.get(k, ()):
             cores[ids.index(g.agent_id)].set_gains(g.controller, g.observer)
+        used = received(sent[0], k - delay.data_step(k), h, delay)
         for core in cores:
-            core.step(gather_held_inputs(core.agent_id, sensing, estimate, samples, core.gains[0].mu))
+            core.step(gather_held_inputs(core.agent_id, sensing, estimate, used, core.gains[0].mu))
         if progress is not None and k % 1000 == 0:
             progress(k, steps)
     return traj

@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any, Optional
 
 from el_core.controller import ControllerGains
+from el_core.delay import NO_DELAY, LinkDelay
 from el_core.follower import AgentSpec
 from el_core.graphs import Digraph, Edge, Outage, TopologyError, TopologySchedule
 from el_core.models import GRAVITY, ModelError, TwoLinkArm
@@ -46,6 +47,7 @@ class Scenario:
     baseline: Optional[str]
     raw: dict
     defined_duration_ns: int   # the file's duration_s: a run cut by with_duration keeps it
+    delay: LinkDelay = NO_DELAY
 
     @property
     def defined_duration_s(self) -> float:
@@ -94,7 +96,7 @@ class Scenario:
 
 TOP_KEYS = {"name", "description", "duration_s", "communication_period_s", "physics_step_s", "gravity",
             "controller", "observer", "leader", "agents", "generate", "graphs", "switching", "outages",
-            "expect_claims", "baseline", "theory"}
+            "expect_claims", "baseline", "theory", "delay"}
 AGENT_KEYS = {"id", "arm", "q0", "dq0", "r_hat0", "v_hat0", "disturbance"}
 ARM_KEYS = {"m1", "m2", "l1", "l2", "lc1", "lc2", "I1", "I2"}
 
@@ -182,6 +184,7 @@ def parse_scenario(data: Any, source: str = "<scenario>", default_name: str = "s
         if x > 5:
             raise c.fail(f"expect_claims[{k}]", f"claims are numbered 1..5, got {x}")
     _check_theory(c, data.get("theory"))
+    delay = _parse_delay(c, data.get("delay"))
     baseline = data.get("baseline")
     if baseline is not None and not isinstance(baseline, str):
         raise c.fail("baseline", f"must be a scenario file name, got {baseline!r}")
@@ -190,7 +193,28 @@ def parse_scenario(data: Any, source: str = "<scenario>", default_name: str = "s
     return Scenario(name=name, source=source, duration_ns=duration_ns, period_ns=period_ns,
                     substeps=period_ns // physics_ns, controller=controller, observer=observer,
                     leader=leader, leader_spec=leader_spec, agents=tuple(agents), topology=topology,
-                    expect_claims=expect, baseline=baseline, raw=data, defined_duration_ns=duration_ns)
+                    expect_claims=expect, baseline=baseline, raw=data, defined_duration_ns=duration_ns,
+                    delay=delay)
+
+
+def _parse_delay(c: Fields, spec: Any) -> LinkDelay:
+    """The optional ``delay`` block: ``steps`` periods on every received sample (lockstep and
+    the reference run), ``compensate`` extrapolates each to the receiver's time (el_core.delay)."""
+    if spec is None:
+        return NO_DELAY
+    d = c.mapping(spec, "delay", {"steps", "compensate"}, set())
+    steps = c.integer(d.get("steps", 0), "delay.steps", 0)
+    if steps > MAX_DELAY_STEPS:
+        raise c.fail("delay.steps", f"{steps} steps: at most {MAX_DELAY_STEPS} (the samples' history depth)")
+    compensate = d.get("compensate", False)
+    if not isinstance(compensate, bool):
+        raise c.fail("delay.compensate", f"must be true or false, got {compensate!r}")
+    return LinkDelay(steps, compensate)
+
+
+MAX_DELAY_STEPS = 100
+"""A lockstep agent finds the samples it needs in its writers' histories (200 deep), beside the
+lockstep window."""
 
 
 THEORY_KEYS = {"k_a", "k_b", "delta_fraction", "margin", "inner_fraction"}

@@ -14,6 +14,7 @@ from __future__ import annotations
 import base64
 import json
 import os
+import re
 import socket
 import struct
 import time
@@ -166,6 +167,7 @@ def watch(port: int, seconds: float, host: str = "127.0.0.1") -> tuple[FoxgloveC
     client.connect(timeout_s=min(seconds, 120.0))
     got: dict[str, list[Message]] = {}
     deadline = time.monotonic() + seconds
+    retries = 100
     try:
         while time.monotonic() < deadline:
             m = client.receive()
@@ -174,6 +176,13 @@ def watch(port: int, seconds: float, host: str = "127.0.0.1") -> tuple[FoxgloveC
                 new = {ch["id"]: ch["id"] for ch in m["channels"] if ch["id"] not in client.subscribed}
                 client.subscribed.update(new)
                 client.subscribe(new)
+            elif isinstance(m, dict) and m.get("op") == "status" and retries > 0:
+                # Advertised to this client before the server counts it as the client's: asked again.
+                unknown = re.fullmatch(r"Unknown channel ID: (\d+)", m.get("message", ""))
+                if unknown and int(unknown.group(1)) in client.channels:
+                    retries -= 1
+                    time.sleep(0.05)
+                    client.subscribe({int(unknown.group(1)): int(unknown.group(1))})
             elif isinstance(m, Message):
                 got.setdefault(client.channels[m.subscription]["topic"], []).append(m)
     except (OSError, ProtocolError):

@@ -1,0 +1,87 @@
+"""Exactness by refinement: ``scripts/el study exact``.
+
+The sign law eq:claw_track_sign tracks exactly in continuous time; a sampled run chatters around
+the leader at a size set by its physics step. So "tracking is exact" is tested by refinement: the
+tracking floor (RMS stacked ||q - q0|| over claim 3's window, the last 5 s) must shrink as the
+physics step does, here 0.1, 0.05 and 0.025 ms with the communication period unchanged. The
+fitted order p of floor ~ step^p says how fast. A floor that stays put when the step halves is a
+steady bias, whatever its size: not exact tracking (a controller without its sign term, beta = 0,
+shows one).
+
+Verdict: exact when the floor shrinks at every refinement and the fitted order is at least
+:data:`ORDER_MIN`.
+"""
+from __future__ import annotations
+
+import math
+import multiprocessing
+import time
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from el_experiment.floor_study import PHYSICS_STEPS_S, with_physics_step
+from el_experiment.metrics import CLAIM3_WINDOW_S, stacked_errors
+from el_experiment.reference import run_reference
+from el_experiment.scenario import Scenario
+
+ORDER_MIN = 0.5
+"""The smallest fitted order called exact: the floor at least ~30 % smaller per halved step."""
+SHRINK_MIN = 0.9
+"""Each refinement must take the floor below this fraction of the coarser step's."""
+
+
+@dataclass(frozen=True)
+class Refinement:
+    """Floors [rad] at physics steps [s], the fitted order, and the verdict."""
+
+    scenario: str
+    steps_s: tuple[float, ...]
+    floors: tuple[float, ...]
+    walls_s: tuple[float, ...]
+    order: float
+    exact: bool
+
+    def verdict(self) -> str:
+        ratios = ", ".join(f"{b / a:.2f}" for a, b in zip(self.floors, self.floors[1:]))
+        if self.exact:
+            return (f"exact by refinement: the floor shrinks with the physics step, order {self.order:.2f} "
+                    f"(ratios {ratios} per halving)")
+        return (f"NOT exact: a floor that does not shrink with the physics step (order {self.order:.2f}, ratios "
+                f"{ratios} per halving) is a steady bias")
+
+
+def tail_floor(sc: Scenario, step_s: float) -> tuple[float, float]:
+    """(RMS stacked err_q over the last CLAIM3_WINDOW_S [rad], wall time [s]) at one physics step."""
+    run_sc = with_physics_step(sc, step_s)
+    t0 = time.perf_counter()
+    traj = run_reference(run_sc)
+    wall = time.perf_counter() - t0
+    err = stacked_errors(traj)["err_q"]
+    start = max(0.0, sc.duration_s - CLAIM3_WINDOW_S)
+    tail = err[(traj.t >= start - 1e-9) & (traj.t < sc.duration_s - 1e-9)]
+    return float(np.sqrt(np.mean(tail ** 2))), wall
+
+
+def _floor_job(job: tuple[Scenario, float]) -> tuple[float, float]:
+    return tail_floor(*job)
+
+
+def fitted_order(steps: Sequence[float], floors: Sequence[float]) -> float:
+    """The least-squares slope of log(floor) against log(step)."""
+    if len(steps) < 2 or any(not (f > 0 and math.isfinite(f)) for f in floors):
+        return math.nan
+    return float(np.polyfit(np.log(steps), np.log(floors), 1)[0])
+
+
+def refinement(sc: Scenario, steps: Sequence[float] = PHYSICS_STEPS_S, processes: int = 2) -> Refinement:
+    """The scenario's tracking floor at each physics step (two runs at a time) and its verdict."""
+    steps = tuple(sorted(steps, reverse=True))
+    with multiprocessing.get_context("fork").Pool(processes) as pool:
+        results = pool.map(_floor_job, [(sc, s) for s in steps])
+    floors = tuple(r[0] for r in results)
+    order = fitted_order(steps, floors)
+    shrinks = all(b < SHRINK_MIN * a for a, b in zip(floors, floors[1:]))
+    return Refinement(sc.name, steps, floors, tuple(r[1] for r in results), order,
+                      bool(shrinks and math.isfinite(order) and order >= ORDER_MIN))

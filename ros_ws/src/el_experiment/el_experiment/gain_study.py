@@ -1,0 +1,127 @@
+"""Certify, then confirm: ``scripts/el study gains`` sweeps each gain across the boundary that
+``scripts/el gains`` certifies, the other gains held at the scenario's values, and runs the
+reference for each value.
+
+The boundary of a gain is the value above which its own conditions hold:
+
+- beta: eq:cond_beta over every G_A,j;
+- mu: mu_4* of eq:cond_V_PD over every G_A,j;
+- eta: the smallest eta at which phi > 0, eq:cond_mu_VdotA_ND and the Corollary hold with the
+  scenario's mu and beta (:func:`el_experiment.gain_design.eta_boundary`); none when no eta does;
+- omega2: the leader's largest joint acceleration (eq:observer_vel);
+- omega1: 0 (eq:observer_pos needs only omega1 > 0), so its sweep never crosses a boundary.
+
+Each run reports the tail error (claim 3's window), the observers' error there, the outage ball
+(claim 2) and which claims hold. Runs go two at a time, each in its own process.
+"""
+from __future__ import annotations
+
+import math
+import multiprocessing
+import time
+from dataclasses import dataclass, field, replace
+from typing import Callable, Optional, Sequence
+
+from el_experiment.gain_design import GainDesignError, eta_boundary
+from el_experiment.gains import analyse_scenario, scenario_theory
+from el_experiment.metrics import claims, summary
+from el_experiment.reference import run_reference
+from el_experiment.scenario import Scenario
+
+GAINS = ("beta", "eta", "mu", "omega1", "omega2")
+FACTORS = (0.25, 0.5, 0.8, 1.25, 2.0)
+"""Multiples of a gain's boundary the study runs (beside the scenario's own value)."""
+OMEGA1_FACTORS = (0.25, 0.5, 1.0, 2.0, 4.0)
+"""omega1 has no boundary above 0: multiples of the scenario's value instead."""
+
+
+class StudyError(ValueError):
+    """A gain the study does not know, or a scenario it cannot sweep."""
+
+
+@dataclass(frozen=True)
+class GainRow:
+    """One reference run: ``gain`` set to ``value``, the others the scenario's.
+
+    ``boundary``: the certified boundary of that gain (NaN: none exists); ``certified``: value
+    above it. Errors [rad]: ``tail_err_q`` the largest stacked ||q - q0|| over the last 5 s,
+    ``tail_err_rhat`` the observers' ||r_hat - q0|| there, ``outage_ball`` the largest ||q - q0||
+    while G_B is empty. ``claims``: claim id -> holds (None: the run does not cover it)."""
+
+    gain: str
+    value: float
+    boundary: float
+    certified: bool
+    tail_err_q: float
+    tail_err_rhat: float
+    outage_ball: float
+    claims: dict = field(default_factory=dict)
+    wall_s: float = 0.0
+
+
+def boundaries(sc: Scenario) -> dict[str, float]:
+    """Each gain's certified boundary for the scenario (NaN where none exists)."""
+    an, _ = analyse_scenario(sc)
+    need = {key: max(c.required for c in an.conditions if c.key == key) for key in ("beta", "mu4", "omega2")}
+    th = scenario_theory(sc)
+    c, o = sc.controller, sc.observer
+    try:
+        eta = eta_boundary(th.bounds, th.graphs, th.options, c.mu, c.beta, o.omega2, o.omega1)
+    except GainDesignError:
+        eta = math.nan
+    return {"beta": need["beta"], "mu": need["mu4"], "eta": eta, "omega1": 0.0, "omega2": need["omega2"]}
+
+
+def with_gain(sc: Scenario, gain: str, value: float) -> Scenario:
+    """The scenario with one gain changed (its name says which)."""
+    c, o = sc.controller, sc.observer
+    if gain in ("beta", "eta", "mu"):
+        c = replace(c, **{gain: value})
+    elif gain in ("omega1", "omega2"):
+        o = replace(o, **{gain: value})
+    else:
+        raise StudyError(f"unknown gain {gain!r}; the study knows {', '.join(GAINS)}")
+    return replace(sc, controller=c, observer=o, name=f"{sc.name} {gain} = {value:g}")
+
+
+def sweep_values(sc: Scenario, gain: str, boundary: float) -> list[float]:
+    """The values of one gain's sweep: multiples of its boundary and the scenario's own value."""
+    current = getattr(sc.controller if gain in ("beta", "eta", "mu") else sc.observer, gain)
+    if gain == "omega1" or not math.isfinite(boundary) or boundary <= 0:
+        values = [current * f for f in OMEGA1_FACTORS]
+    else:
+        values = [float(f"{boundary * f:.3g}") for f in FACTORS]
+        if gain == "eta":
+            values = [max(v, 1.0) for v in values]
+    return sorted(set(values) | {current})
+
+
+def run_row(job: tuple[Scenario, str, float, float]) -> GainRow:
+    """The reference run of one value (a process pool's task)."""
+    sc, gain, value, boundary = job
+    run_sc = with_gain(sc, gain, value)
+    t0 = time.perf_counter()
+    traj = run_reference(run_sc)
+    wall = time.perf_counter() - t0
+    s = summary(traj, run_sc)
+    verdict = {c["id"]: c["pass"] for c in claims(traj, run_sc, s=s)}
+    return GainRow(gain, value, boundary, bool(value > boundary) if math.isfinite(boundary) else False,
+                   s["err_q_tail_max"], s["err_rhat_tail_max"], s["err_q_outage_max"], verdict, wall)
+
+
+def gain_study(sc: Scenario, gains: Sequence[str] = GAINS, processes: int = 2,
+               progress: Optional[Callable[[GainRow, int], None]] = None) -> list[GainRow]:
+    """Every value of every gain's sweep, sorted by gain and value; ``progress(row, total)`` as
+    each run ends."""
+    unknown = [g for g in gains if g not in GAINS]
+    if unknown:
+        raise StudyError(f"unknown gain(s) {', '.join(unknown)}; the study knows {', '.join(GAINS)}")
+    bounds = boundaries(sc)
+    jobs = [(sc, g, v, bounds[g]) for g in gains for v in sweep_values(sc, g, bounds[g])]
+    rows = []
+    with multiprocessing.get_context("fork").Pool(processes) as pool:
+        for row in pool.imap_unordered(run_row, jobs):
+            rows.append(row)
+            if progress is not None:
+                progress(row, len(jobs))
+    return sorted(rows, key=lambda r: (gains.index(r.gain), r.value))
