@@ -398,10 +398,12 @@ def netsweep_figure(rows: list[dict], path: Path, scenario: str) -> None:
         if key == "observer_reconvergence_s":
             label += " (missing: never)"
         for n, loss in enumerate(losses):
-            pts = sorted((r["delay_ms"], r[key]) for r in grid if r["loss_percent"] == loss and r[key] is not None
-                         and np.isfinite(r[key]))
-            if pts:
-                ax.plot([p[0] for p in pts], [p[1] for p in pts], "o-", color=agent_colour(n), label=f"loss {loss:g} %")
+            for comp in sorted({bool(r.get("compensated")) for r in grid}):
+                pts = sorted((r["delay_ms"], r[key]) for r in grid if r["loss_percent"] == loss
+                             and bool(r.get("compensated")) == comp and r[key] is not None and np.isfinite(r[key]))
+                if pts:
+                    ax.plot([p[0] for p in pts], [p[1] for p in pts], "o--" if comp else "o-", color=agent_colour(n),
+                            label=f"loss {loss:g} %" + (", compensated" if comp else ""))
         if base.get(key) is not None and np.isfinite(base[key]):
             ax.axhline(base[key], color="k", ls="--", lw=1, label="one host (baseline)")
         ax.set_xlabel("delay per link [ms]")

@@ -369,19 +369,21 @@ def _study_gains(project: Project, args) -> int:
         if not bar:
             bar.append(Progress(f"gain study of {sc.name}", total, "runs", stream=sys.stdout))
         held = " ".join(f"{k}:{'-' if v is None else 'yes' if v else 'NO'}" for k, v in sorted(r.claims.items()))
-        bar[0].write(f"  {r.gain:>6} = {r.value:<8.4g} ({'certified' if r.certified else 'not certified'}): tail "
-                     f"{r.tail_err_q:.4f} rad, observer {r.tail_err_rhat:.4f} rad, outage ball {r.outage_ball:.3f} "
-                     f"rad; claims {held}")
+        bar[0].write(f"  {r.gain:>6} = {r.value:<8.4g} ({'certified' if r.certified else 'not certified'}, physics "
+                     f"{r.physics_step_s * 1e6:g} us): " + ("diverged" if r.diverged else
+                     f"tail {r.tail_err_q:.4f} rad, observer {r.tail_err_rhat:.4f} rad, outage ball "
+                     f"{r.outage_ball:.3f} rad") + f"; claims {held}")
         bar[0].advance()
     rows = gain_study(sc, args.gains, progress=row_done)
     if bar:
         bar[0].close(complete=True)
     with open(out / "gains_study.csv", "w", newline="") as fh:
         writer = csv.writer(fh)
-        writer.writerow(["gain", "value", "boundary", "certified", "tail_err_q_rad", "tail_err_rhat_rad",
-                         "outage_ball_rad", "claim1", "claim2", "claim3", "wall_s"])
-        writer.writerows([r.gain, r.value, r.boundary, r.certified, r.tail_err_q, r.tail_err_rhat, r.outage_ball,
-                          *(r.claims.get(k) for k in (1, 2, 3)), r.wall_s] for r in rows)
+        writer.writerow(["gain", "value", "boundary", "certified", "physics_step_s", "diverged", "tail_err_q_rad",
+                         "tail_err_rhat_rad", "outage_ball_rad", "claim1", "claim2", "claim3", "wall_s"])
+        writer.writerows([r.gain, r.value, r.boundary, r.certified, r.physics_step_s, r.diverged, r.tail_err_q,
+                          r.tail_err_rhat, r.outage_ball, *(r.claims.get(k) for k in (1, 2, 3)), r.wall_s]
+                         for r in rows)
     (out / "gains_study.json").write_text(json.dumps({"scenario": sc.name, "duration_s": sc.duration_s,
                                                       "rows": [asdict(r) for r in rows]}, indent=2,
                                                      default=str) + "\n")
@@ -410,7 +412,8 @@ def cmd_netsweep(project: Project, args) -> int:
         print(f"error: netsweep: {why}", file=sys.stderr)
         return 2
     out = Path(args.out) if args.out else project.runs / f"netsweep-{sc.name}-{time.strftime('%Y%m%d-%H%M%S')}"
-    rows = netsweep(sc, args.delay_ms, args.loss, out)
+    rows = netsweep(sc, args.delay_ms, args.loss, out,
+                    compensations={"off": (False,), "on": (True,), "both": (False, True)}[args.compensation])
     print(f"-> {out}/netsweep.csv, netsweep.json, netsweep.png")
     return 1 if any(r["error"] for r in rows) else 0
 
@@ -611,6 +614,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--loss", type=_numbers, default=[0.0, 1.0, 5.0, 10.0, 20.0], help="losses per link [%%], "
                    "comma-separated (default 0,1,5,10,20)")
     s.add_argument("--duration", type=_duration, help="cut each run to S seconds (default: the scenario's)")
+    s.add_argument("--compensation", choices=("off", "on", "both"), default="off",
+                   help="the delay compensation (el_core.delay) of every agent: off, on, or each cell both ways")
     s.add_argument("--out", help="directory for the runs and netsweep.csv/.json/.png")
     s.set_defaults(func=cmd_netsweep)
     return p

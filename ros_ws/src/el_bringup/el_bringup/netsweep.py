@@ -12,6 +12,7 @@ import csv
 import json
 import math
 import sys
+from dataclasses import replace
 from pathlib import Path
 from typing import Callable, Optional, Sequence
 
@@ -19,10 +20,11 @@ from el_analysis.report import draw_netsweep
 from el_bringup.launcher import LaunchError, RunOptions, run
 from el_bringup.nodes import node_names
 from el_bringup.progress import Progress
+from el_core.delay import LinkDelay
 from el_experiment.deployment import parse_deployment
 from el_experiment.scenario import Scenario
 
-COLUMNS = ("delay_ms", "loss_percent", "tail_rms_err_q", "outage_max_err_q", "observer_reconvergence_s",
+COLUMNS = ("delay_ms", "loss_percent", "compensated", "tail_rms_err_q", "outage_max_err_q", "observer_reconvergence_s",
            "claims_held", "claims_checked", "missing_data_steps", "real_time_factor", "rate_held", "error")
 
 
@@ -37,9 +39,9 @@ def sweep_deployment(sc: Scenario, delay_ms: float, loss_percent: float, jitter_
     return parse_deployment(data, "netsweep", nodes, agents, sc.duration_s)
 
 
-def _row(delay, loss, result=None, error=None) -> dict:
+def _row(delay, loss, result=None, error=None, compensated: bool = False) -> dict:
     row = {c: None for c in COLUMNS}
-    row.update(delay_ms=delay, loss_percent=loss, error=error)
+    row.update(delay_ms=delay, loss_percent=loss, error=error, compensated=compensated)
     doc = result.metrics if result is not None else None
     if doc:
         s = doc["summary"]
@@ -55,15 +57,16 @@ def _row(delay, loss, result=None, error=None) -> dict:
 
 
 def netsweep(sc: Scenario, delays_ms: Sequence[float], losses_percent: Sequence[float], out: Path,
-             say: Callable[[str], None] = print) -> list[dict]:
-    """Run the baseline and the grid; write the table and the figure; return the rows (baseline
-    first, with delay and loss None)."""
+             say: Callable[[str], None] = print, compensations: Sequence[bool] = (False,)) -> list[dict]:
+    """Run the baseline and the grid, each cell once per entry of ``compensations`` (the delay
+    compensation of el_core.delay off or on); write the table and the figure; return the rows
+    (baseline first, with delay and loss None)."""
     out.mkdir(parents=True, exist_ok=True)
     rows = []
-    say(f"netsweep {sc.name}: {len(delays_ms) * len(losses_percent)} realtime runs of {sc.duration_s:g} s, every "
-        f"agent on its own host, plus the single-host baseline -> {out}")
-    bar = Progress(f"netsweep {sc.name}", 1 + len(delays_ms) * len(losses_percent), "runs", enabled=say is print,
-                   stream=sys.stdout)
+    cells = len(delays_ms) * len(losses_percent) * len(compensations)
+    say(f"netsweep {sc.name}: {cells} realtime runs of {sc.duration_s:g} s, every agent on its own host, plus the "
+        f"single-host baseline -> {out}")
+    bar = Progress(f"netsweep {sc.name}", 1 + cells, "runs", enabled=say is print, stream=sys.stdout)
     say = bar.write if say is print else say
     try:
         base = run(sc, out / "baseline", RunOptions(mode="realtime", quiet=True))
@@ -74,17 +77,19 @@ def netsweep(sc: Scenario, delays_ms: Sequence[float], losses_percent: Sequence[
     bar.advance()
     for delay in delays_ms:
         for loss in losses_percent:
-            try:
-                res = run(sc, out / f"d{delay:g}_l{loss:g}",
-                          RunOptions(mode="realtime", quiet=True, deployment=sweep_deployment(sc, delay, loss)))
-                rows.append(_row(delay, loss, res))
-            except LaunchError as exc:
-                rows.append(_row(delay, loss, error=str(exc).splitlines()[0]))
-            r = rows[-1]
-            say(f"  delay {delay:g} ms, loss {loss:g} %: tail RMS {_show(r['tail_rms_err_q'])} rad, outage ball "
-                f"{_show(r['outage_max_err_q'])} rad, claims {r['claims_held']}/{r['claims_checked']}"
-                + (f", error: {r['error']}" if r["error"] else ""))
-            bar.advance()
+            for comp in compensations:
+                cell_sc = replace(sc, delay=LinkDelay(0, comp))
+                try:
+                    res = run(cell_sc, out / (f"d{delay:g}_l{loss:g}" + ("_comp" if comp else "")),
+                              RunOptions(mode="realtime", quiet=True, deployment=sweep_deployment(sc, delay, loss)))
+                    rows.append(_row(delay, loss, res, compensated=comp))
+                except LaunchError as exc:
+                    rows.append(_row(delay, loss, error=str(exc).splitlines()[0], compensated=comp))
+                r = rows[-1]
+                say(f"  delay {delay:g} ms, loss {loss:g} %{', compensated' if comp else ''}: tail RMS "
+                    f"{_show(r['tail_rms_err_q'])} rad, outage ball {_show(r['outage_max_err_q'])} rad, claims "
+                    f"{r['claims_held']}/{r['claims_checked']}" + (f", error: {r['error']}" if r["error"] else ""))
+                bar.advance()
     bar.close(complete=True)
     with open(out / "netsweep.csv", "w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=COLUMNS)

@@ -61,7 +61,12 @@ def _row(job: tuple[Scenario, int, bool]) -> DelayRow:
     sc, steps, compensate = job
     run_sc = replace(sc, delay=LinkDelay(steps, compensate))
     t0 = time.perf_counter()
-    traj = run_reference(run_sc)
+    try:
+        traj = run_reference(run_sc)
+    except (ValueError, OverflowError, FloatingPointError):
+        # The state left the reals: the delayed loop is unstable, every claim fails.
+        return DelayRow(sc.period_s, steps, steps * sc.period_s, compensate, math.inf, math.inf,
+                        {1: False, 2: False, 3: False}, time.perf_counter() - t0)
     wall = time.perf_counter() - t0
     s = summary(traj, run_sc)
     verdict = {c["id"]: c["pass"] for c in claims(traj, run_sc, s=s)}

@@ -22,8 +22,9 @@ import time
 from dataclasses import dataclass, field, replace
 from typing import Callable, Optional, Sequence
 
-from el_experiment.gain_design import GainDesignError, eta_boundary
-from el_experiment.gains import analyse_scenario, scenario_theory
+from el_experiment.floor_study import with_physics_step
+from el_experiment.gain_design import GainDesignError, Gains, eta_boundary
+from el_experiment.gains import analyse_scenario, physics_step_for, scenario_theory
 from el_experiment.metrics import claims, summary
 from el_experiment.reference import run_reference
 from el_experiment.scenario import Scenario
@@ -57,6 +58,8 @@ class GainRow:
     outage_ball: float
     claims: dict = field(default_factory=dict)
     wall_s: float = 0.0
+    physics_step_s: float = 0.0
+    diverged: bool = False
 
 
 def boundaries(sc: Scenario) -> dict[str, float]:
@@ -96,17 +99,36 @@ def sweep_values(sc: Scenario, gain: str, boundary: float) -> list[float]:
     return sorted(set(values) | {current})
 
 
-def run_row(job: tuple[Scenario, str, float, float]) -> GainRow:
-    """The reference run of one value (a process pool's task)."""
-    sc, gain, value, boundary = job
-    run_sc = with_gain(sc, gain, value)
+def resolving_step(sc: Scenario, gain: str, values: Sequence[float]) -> float:
+    """The physics step [s] that resolves the damping of every value of a sweep as finely as the
+    paper's run does (el_experiment.gains.physics_step_for): a larger eta or mu stiffens the loop,
+    and at the scenario's step the explicit integrator would diverge for reasons that are the
+    integrator's, not the theory's. One step for the whole sweep, so that its values compare."""
+    steps = []
+    for v in values:
+        run_sc = with_gain(sc, gain, v)
+        c, o = run_sc.controller, run_sc.observer
+        steps.append(physics_step_for(run_sc, Gains(c.mu, c.eta, c.beta, o.omega2, o.omega1)))
+    return min(steps)
+
+
+def run_row(job: tuple[Scenario, str, float, float, float]) -> GainRow:
+    """The reference run of one value at physics step ``step`` (a process pool's task)."""
+    sc, gain, value, boundary, step = job
+    run_sc = with_physics_step(with_gain(sc, gain, value), step)
+    certified = bool(value > boundary) if math.isfinite(boundary) else False
     t0 = time.perf_counter()
-    traj = run_reference(run_sc)
+    try:
+        traj = run_reference(run_sc)
+    except (ValueError, OverflowError, FloatingPointError):
+        # The state left the reals (an unstable loop): every claim fails.
+        return GainRow(gain, value, boundary, certified, math.inf, math.inf, math.inf, {1: False, 2: False, 3: False},
+                       time.perf_counter() - t0, step, diverged=True)
     wall = time.perf_counter() - t0
     s = summary(traj, run_sc)
     verdict = {c["id"]: c["pass"] for c in claims(traj, run_sc, s=s)}
-    return GainRow(gain, value, boundary, bool(value > boundary) if math.isfinite(boundary) else False,
-                   s["err_q_tail_max"], s["err_rhat_tail_max"], s["err_q_outage_max"], verdict, wall)
+    return GainRow(gain, value, boundary, certified, s["err_q_tail_max"], s["err_rhat_tail_max"],
+                   s["err_q_outage_max"], verdict, wall, step)
 
 
 def gain_study(sc: Scenario, gains: Sequence[str] = GAINS, processes: int = 2,
@@ -117,7 +139,11 @@ def gain_study(sc: Scenario, gains: Sequence[str] = GAINS, processes: int = 2,
     if unknown:
         raise StudyError(f"unknown gain(s) {', '.join(unknown)}; the study knows {', '.join(GAINS)}")
     bounds = boundaries(sc)
-    jobs = [(sc, g, v, bounds[g]) for g in gains for v in sweep_values(sc, g, bounds[g])]
+    jobs = []
+    for g in gains:
+        values = sweep_values(sc, g, bounds[g])
+        step = resolving_step(sc, g, values)
+        jobs += [(sc, g, v, bounds[g], step) for v in values]
     rows = []
     with multiprocessing.get_context("fork").Pool(processes) as pool:
         for row in pool.imap_unordered(run_row, jobs):
