@@ -64,6 +64,7 @@ def test_the_gain_study_confirms_the_omega2_certificate_with_reference_runs():
     json.dumps([r.__dict__ for r in rows])
 
 
+@pytest.mark.slow
 def test_every_claim_carries_a_finite_margin_against_its_threshold():
     sc = parse_scenario(yaml.safe_load((SCENARIOS / "paper_eps.yaml").read_text()), "paper_eps").with_duration(24.0)
     base = parse_scenario(yaml.safe_load((SCENARIOS / "paper.yaml").read_text()), "paper").with_duration(24.0)

@@ -13,6 +13,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.animation import FFMpegWriter, FuncAnimation, PillowWriter  # noqa: E402
+from matplotlib.ticker import NullFormatter  # noqa: E402
 
 from el_analysis.recording import event_spans, outage_spans, topology_segments  # noqa: E402
 from el_core.models import arm_points  # noqa: E402
@@ -351,6 +352,8 @@ def gain_study_figure(rows, path: Path, scenario: str) -> None:
             ax.set_xlabel(gain)
             ax.set_ylabel(label, fontsize=8)
             ax.grid(True, which="both", alpha=0.3)
+            for axis in (ax.xaxis, ax.yaxis):   # minor labels of a log axis overlap on a small panel
+                axis.set_minor_formatter(NullFormatter())
     fig.suptitle(f"{scenario}: each gain across its certified boundary (dashed); green: claims 1-3 hold")
     fig.tight_layout()
     fig.savefig(path, dpi=100)
