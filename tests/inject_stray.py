@@ -58,11 +58,12 @@ for kind in sys.argv[1:]:
     elif kind == "ahead":
         # Further ahead than any receiver's horizon: a receiver may itself run up to the lockstep
         # window and the recorder's cadence ahead of agent_2, and this script's view of agent_2's
-        # latest sample lags, so latest + horizon could land inside one's horizon and be taken
-        # (the genuine sample is then a conflict). 200 steps is 0.2 s of run time and more than
-        # any lag here.
-        ahead = 200
-        assert ahead > 2 * cv.lockstep_horizon() + cv.LOCKSTEP_WINDOW
+        # latest sample lags: by up to the writer's whole history (200 samples, which a reader
+        # too slow to keep up falls behind by), so latest + 200 can be exactly the step a receiver
+        # takes next (the genuine sample is then a conflict; seen twice on a loaded machine).
+        history = cv.SAMPLE_QOS.depth
+        ahead = 2 * history + 2 * cv.lockstep_horizon() + cv.LOCKSTEP_WINDOW
+        assert ahead > history + 2 * cv.lockstep_horizon() + cv.LOCKSTEP_WINDOW
         state_pub.publish(cv.encode_joint(2, (latest[0] + ahead) * PERIOD_NS, (0.3, 0.3), (0.0, 0.0), (0.0, 0.0)))
         sent[kind] = 1
     elif kind == "flood":

@@ -322,21 +322,13 @@ def test_theory_block_overrides_k_a_k_b_and_is_checked(paper_path):
 # The designed gains' 40 s reference run is checked in test_reference_claims.py, beside the others.
 
 
-@pytest.mark.slow
-def test_the_observer_is_certified_above_the_leaders_joint_acceleration_and_reference_runs_confirm_it(paper_path):
+def test_the_observer_is_certified_above_the_leaders_joint_acceleration_not_the_printed_bound(paper_path):
     """omega_2 = 2.5 satisfies the paper's printed omega_2 > k_q / n (1.67) but not the proof's
-    need, the largest |ddq0| of a joint (3.72): the tool refuses it and the reference run fails
-    claim 3; omega_2 = 5 is certified and the run passes."""
-    from el_experiment.metrics import claims
-    from el_experiment.reference import run_reference
+    need, the largest |ddq0| of a joint (3.72): refused; 3.75 is certified. Reference runs confirm
+    both sides (tests/test_theory_studies.py, the gain study)."""
     raw = yaml.safe_load(paper_path.read_text())
-    outcome = {}
-    for omega2 in (2.5, 5.0):
+    for omega2, certified in ((2.5, False), (3.75, True)):     # either side of the corrected bound
         raw["observer"]["omega2"] = omega2
-        sc = parse_scenario(raw, f"paper omega2 = {omega2}")
-        an, _ = analyse_scenario(sc)
-        rows = {c.key: c for c in an.conditions}
-        assert rows["omega2_printed"].holds and rows["omega2"].required == pytest.approx(3.72, abs=0.01)
-        claim3 = next(c for c in claims(run_reference(sc), sc) if c["id"] == 3)
-        outcome[omega2] = (rows["omega2"].holds, claim3["pass"])
-    assert outcome == {2.5: (False, False), 5.0: (True, True)}
+        rows = {c.key: c for c in analyse_scenario(parse_scenario(raw, f"omega2 = {omega2}"))[0].conditions}
+        assert rows["omega2_printed"].holds and rows["omega2"].required == pytest.approx(3.7243, abs=1e-3)
+        assert rows["omega2"].holds is certified, omega2

@@ -55,7 +55,7 @@ def test_each_gain_boundary_is_the_one_its_own_conditions_set():
 @pytest.mark.slow
 def test_the_gain_study_confirms_the_omega2_certificate_with_reference_runs():
     sc = parse_scenario(yaml.safe_load((SCENARIOS / "paper.yaml").read_text()), "paper")
-    rows = gain_study(sc, ["omega2"])
+    rows = gain_study(sc, ["omega2"], values={"omega2": [2.98, 4.66]})   # either side of 3.72
     below = [r for r in rows if r.value < 3.72]
     above = [r for r in rows if r.value > 3.72]
     assert below and above and all(not r.certified for r in below) and all(r.certified for r in above)

@@ -68,7 +68,7 @@ def setup(root: Path) -> None:
         names = {_normal(ln.split("==")[0]) for ln in pinned}
         files = sorted(f for f in Path(tmp).glob("*.whl") if _normal(f.name.split("-")[0]) in names)
         total_mb = sum(f.stat().st_size for f in files) / 2**20
-        installed = Progress("scripts/el: .venv: install", round(total_mb, 1), "MB")
+        installed = Progress("scripts/el: .venv: install", total_mb, "MB")
         for batch in _batches(files):
             _pip(["install", "--no-index", "--no-deps", "--find-links", tmp, "--progress-bar", "off",
                   *map(str, batch)])

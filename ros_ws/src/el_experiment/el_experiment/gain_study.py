@@ -132,18 +132,19 @@ def run_row(job: tuple[Scenario, str, float, float, float]) -> GainRow:
 
 
 def gain_study(sc: Scenario, gains: Sequence[str] = GAINS, processes: int = 2,
-               progress: Optional[Callable[[GainRow, int], None]] = None) -> list[GainRow]:
-    """Every value of every gain's sweep, sorted by gain and value; ``progress(row, total)`` as
-    each run ends."""
+               progress: Optional[Callable[[GainRow, int], None]] = None,
+               values: Optional[dict[str, Sequence[float]]] = None) -> list[GainRow]:
+    """Every value of every gain's sweep (``values[gain]`` instead of :func:`sweep_values` where
+    given), sorted by gain and value; ``progress(row, total)`` as each run ends."""
     unknown = [g for g in gains if g not in GAINS]
     if unknown:
         raise StudyError(f"unknown gain(s) {', '.join(unknown)}; the study knows {', '.join(GAINS)}")
     bounds = boundaries(sc)
     jobs = []
     for g in gains:
-        values = sweep_values(sc, g, bounds[g])
-        step = resolving_step(sc, g, values)
-        jobs += [(sc, g, v, bounds[g], step) for v in values]
+        swept = list((values or {}).get(g) or sweep_values(sc, g, bounds[g]))
+        step = resolving_step(sc, g, swept)
+        jobs += [(sc, g, v, bounds[g], step) for v in swept]
     rows = []
     with multiprocessing.get_context("fork").Pool(processes) as pool:
         for row in pool.imap_unordered(run_row, jobs):

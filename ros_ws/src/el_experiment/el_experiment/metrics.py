@@ -274,13 +274,20 @@ def _claim3(s: dict) -> dict:
                          and all(math.isfinite(x) for x in s["observer_reconvergence_s"]))}
 
 
+_OMEGA_INPUTS: dict = {}
+"""The gain analysis' decay rate, lambda_min(N_mu) and gamma_min per scenario and gains: the
+analysis takes seconds, and one process may judge many runs of one scenario."""
+
+
 def _omega(scenario) -> dict:
     """The continuous law's residual ball Omega from the gain analysis (worst graph): its radius
     and the decay rate it needs; an infinite radius when the gains give no positive rate."""
-    an, _ = analyse_scenario(scenario)
-    rate = min(pg["Lambda"] for pg in an.per_graph)
-    c_min = min(pg["c"] for pg in an.per_graph)
-    gamma = min(g.gamma_min for g in an.graphs)
+    key = (scenario.source, scenario.name, scenario.controller, scenario.observer, scenario.duration_ns)
+    if key not in _OMEGA_INPUTS:
+        an, _ = analyse_scenario(scenario)
+        _OMEGA_INPUTS[key] = (min(pg["Lambda"] for pg in an.per_graph), min(pg["c"] for pg in an.per_graph),
+                              min(g.gamma_min for g in an.graphs))
+    rate, c_min, gamma = _OMEGA_INPUTS[key]
     radius = omega_radius(scenario, rate, c_min, gamma)
     return {"omega_radius": radius, "omega_decay_rate": rate,
             "omega_basis": "Omega of eq:claw_track_sig with psi = min_j Lambda_j"

@@ -9,6 +9,7 @@ the theory"), from the scenario's gains, graphs and arms.
 """
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -16,11 +17,15 @@ import numpy as np
 from el_experiment.scenario import Scenario
 
 
-def _leader_extremes(sc: Scenario, window: tuple[float, float]) -> tuple[float, float]:
-    """(max ||dq0||, max ||ddq0||) over ``window`` [s], sampled every millisecond."""
-    ts = np.arange(window[0], window[1] + 5e-4, 1e-3)
-    v0 = max(float(np.linalg.norm(sc.leader.velocity(t))) for t in ts)
-    a0 = max(float(np.linalg.norm(sc.leader.acceleration(t))) for t in ts)
+def _leader_extremes(sc: Scenario, window: tuple[float, float], step: float = 1e-2) -> tuple[float, float]:
+    """(max ||dq0||, max ||ddq0||) over ``window`` [s]: sampled every ``step`` and raised by the
+    next derivative's bound times step / 2, so each bounds its supremum over the window."""
+    ts = np.arange(window[0], window[1] + step / 2, step)
+    comps = sc.leader.components
+    acc_bound = math.sqrt(sum(sum(abs(c.amplitude) * c.frequency ** 2 for c in cs) ** 2 for cs in comps))
+    jerk_bound = math.sqrt(sum(sum(abs(c.amplitude) * abs(c.frequency) ** 3 for c in cs) ** 2 for cs in comps))
+    v0 = max(float(np.linalg.norm(sc.leader.velocity(t))) for t in ts) + acc_bound * step / 2
+    a0 = max(float(np.linalg.norm(sc.leader.acceleration(t))) for t in ts) + jerk_bound * step / 2
     return v0, a0
 
 
@@ -30,8 +35,18 @@ def outage_load(sc: Scenario, window: tuple[float, float]) -> np.ndarray:
     gravity, the disturbance, and the leader's own motion seen by the arm (M ddq0 and C dq0)."""
     v0, a0 = _leader_extremes(sc, window)
     beta, p = sc.controller.beta, len(sc.agents[0].q0)
-    return np.array([beta * math.sqrt(p) + a.arm.gravity_bound() + a.disturbance.bound()
-                     + a.arm.inertia_eigen_bounds()[1] * a0 + a.arm.coriolis_bound() * v0 ** 2 for a in sc.agents])
+    out = []
+    for a in sc.agents:
+        k_g, k_big_m, k_c = _arm_bounds(a.arm)
+        out.append(beta * math.sqrt(p) + k_g + a.disturbance.bound() + k_big_m * a0 + k_c * v0 ** 2)
+    return np.array(out)
+
+
+@functools.lru_cache(maxsize=256)
+def _arm_bounds(arm) -> tuple[float, float, float]:
+    """(k_g, k_M, k_C) of one arm: the searches behind k_M and k_C take a quarter of a second,
+    and every run's metrics ask for them."""
+    return arm.gravity_bound(), arm.inertia_eigen_bounds()[1], arm.coriolis_bound()
 
 
 def outage_ball_bound(sc: Scenario, window: tuple[float, float]) -> float:
@@ -66,7 +81,7 @@ def observer_time_estimate(sc: Scenario, e_v: float, e_r: float, depth: int, win
     T1 ~ depth (e_v / (omega_2 - a) + e_r / omega_1). inf when omega_2 does not exceed the
     leader's joint acceleration (the velocity estimate cannot catch up)."""
     o = sc.observer
-    a = sc.leader.acceleration_component_bound(window[1])
+    a = sc.leader.acceleration_component_bound(window[1], step=1e-2)
     if o.omega2 <= a:
         return math.inf
     return depth * (e_v / (o.omega2 - a) + e_r / o.omega1)
