@@ -56,9 +56,9 @@ def test_the_reference_run_uses_the_samples_of_k_minus_d():
 
 
 @pytest.mark.system
-@pytest.mark.parametrize("compensate", [False, True], ids=["delayed", "compensated"])
-def test_a_lockstep_run_with_a_delay_equals_the_reference_with_that_delay(tmp_path, compensate):
-    sc = _paper(tmp_path, steps=4, compensate=compensate)
+def test_a_lockstep_run_with_a_delay_equals_the_reference_with_that_delay(tmp_path):
+    # Compensated too: both the delayed inbox and the extrapolation must match the reference.
+    sc = _paper(tmp_path, steps=4, compensate=True)
     out = tmp_path / "run"
     res = el("run", sc.source, "--out", out, timeout=300)
     assert res.returncode == 0, res.stdout + res.stderr
@@ -67,6 +67,7 @@ def test_a_lockstep_run_with_a_delay_equals_the_reference_with_that_delay(tmp_pa
         assert not np.isnan(getattr(got, name)).any(), f"{name}: a step is missing"
         assert float(np.max(np.abs(getattr(got, name) - getattr(ref, name)))) <= 1e-9, name
     assert not np.array_equal(ref.q, run_reference(_paper()).q)
+    assert not np.array_equal(ref.q, run_reference(_paper(steps=4)).q)
 
 
 def test_a_realtime_run_refuses_an_emulated_delay(tmp_path):

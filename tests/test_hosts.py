@@ -233,7 +233,12 @@ def test_realtime_20_percent_loss_on_one_link_is_seen_by_its_out_neighbours(tmp_
     out = tmp_path / "run"
     res = el("run", "paper_200hz", "--mode", "realtime", "--duration", 3, "--deploy", path, "--out", out,
              timeout=200)
-    assert res.returncode == 0, res.stdout + res.stderr
+    # What is asserted is the loss and who sees it. Eight nodes on four hosts of a 2-core machine
+    # do not always hold 200 Hz (33 Hz seen on a slow day): the run then says so and exits 1,
+    # which is right, and its reports still tell who missed agent_2's data.
+    errors = [ln for ln in res.stderr.splitlines() if ln.startswith("error:")]
+    rate_only = res.returncode == 1 and errors and all("did not hold its realtime rate" in ln for ln in errors)
+    assert res.returncode == 0 or rate_only, res.stdout + res.stderr
     reports = _reports(out)
     sc = PAPER
     listens_to_2 = {f"agent_{k}" for k in sc.agent_ids if 2 in sc.topology.possible_in_neighbours("sensing", k)

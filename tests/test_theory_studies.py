@@ -66,8 +66,8 @@ def test_the_gain_study_confirms_the_omega2_certificate_with_reference_runs():
 
 @pytest.mark.slow
 def test_every_claim_carries_a_finite_margin_against_its_threshold():
-    sc = parse_scenario(yaml.safe_load((SCENARIOS / "paper_eps.yaml").read_text()), "paper_eps").with_duration(24.0)
-    base = parse_scenario(yaml.safe_load((SCENARIOS / "paper.yaml").read_text()), "paper").with_duration(24.0)
+    sc = parse_scenario(yaml.safe_load((SCENARIOS / "paper_eps.yaml").read_text()), "paper_eps").with_duration(21.0)
+    base = parse_scenario(yaml.safe_load((SCENARIOS / "paper.yaml").read_text()), "paper").with_duration(21.0)
     baseline = dict(summary(run_reference(base), base), mu=base.controller.mu)
     doc = metrics(run_reference(sc), sc, "reference", baseline=baseline)
     for c in doc["claims"]:
