@@ -261,8 +261,13 @@ class AgentNode(Finishable, Node):
         if self.epoch_ns <= 0:
             self.epoch_ns = epoch
             early, self.early = self.early, []
-            for replay, args in early:
-                replay(*args)
+            for msg_bytes, sender, with_effort in early:
+                if sender == 0:
+                    self.on_leader(msg_bytes)
+                elif with_effort:
+                    self.on_state(sender, msg_bytes)
+                else:
+                    self.on_estimate(sender, msg_bytes)
         self.start_ticking()
 
     def start_ticking(self) -> None:
@@ -367,13 +372,14 @@ class AgentNode(Finishable, Node):
         self.warn(kind, f"dropped a message: {text}")
 
     # -- message callbacks: decode and validate, then hand to the driver --
-    def _decode(self, msg: bytes, sender: int, with_effort: bool, topic_of, replay):
+    def _decode(self, msg: bytes, sender: int, with_effort: bool, topic_of):
         try:
             sample = cv.decode_joint_bytes(msg, sender, with_effort)
             if self.epoch_ns <= 0 and sample.stamp_ns != 0 and self.mode == "realtime":
-                # Sent after t = 0 by a peer that had /el/start before this agent.
+                # Sent after t = 0 by a peer that had /el/start before this agent: handed on again
+                # by on_start (the sender and the effort flag say which callback).
                 if len(self.early) < EARLY_MAX:
-                    self.early.append(replay)
+                    self.early.append((msg, sender, with_effort))
                 else:
                     self.drop("early", f"on {topic_of(sender)}: a sample before /el/start came")
                 return None, None
@@ -385,7 +391,7 @@ class AgentNode(Finishable, Node):
         return sample, k
 
     def on_leader(self, msg: bytes) -> None:
-        sample, k = self._decode(msg, 0, True, cv.state_topic, (self.on_leader, (msg,)))
+        sample, k = self._decode(msg, 0, True, cv.state_topic)
         if sample is not None:
             if self.arm_every and k % self.arm_every == 0 and len(self.leader_q) < 64 and \
                     (k in self.arm_pending or k >= self.core.k):
@@ -395,12 +401,12 @@ class AgentNode(Finishable, Node):
             self._hand(self.driver.on_leader, k, sample.position, sample.velocity)
 
     def on_state(self, sender: int, msg: bytes) -> None:
-        sample, k = self._decode(msg, sender, True, cv.state_topic, (self.on_state, (sender, msg)))
+        sample, k = self._decode(msg, sender, True, cv.state_topic)
         if sample is not None:
             self._hand(self.driver.on_state, sender, k, sample.position, sample.velocity)
 
     def on_estimate(self, sender: int, msg: bytes) -> None:
-        sample, k = self._decode(msg, sender, False, cv.estimate_topic, (self.on_estimate, (sender, msg)))
+        sample, k = self._decode(msg, sender, False, cv.estimate_topic)
         if sample is not None:
             self._hand(self.driver.on_estimate, sender, k, sample.position, sample.velocity)
 

@@ -131,8 +131,9 @@ class Inbox:
     @property
     def need(self) -> int:
         """The step whose samples step ``next_step`` uses: ``next_step`` itself, or d steps
-        before it with a delay (el_core.delay)."""
-        return self.delay.data_step(self.next_step)
+        before it with a delay (el_core.delay). Asked for every sample received."""
+        d = self.delay.steps
+        return self.next_step - d if self.next_step > d else 0
 
     def _slot(self, k: int, sender: int, kind: str, values: tuple) -> Optional[_Parts]:
         """The slot for a sample, None for one that is simply no longer needed (or a repeat)."""

@@ -21,8 +21,7 @@ from typing import Sequence
 
 import numpy as np
 
-from el_experiment.floor_study import PHYSICS_STEPS_S, with_physics_step
-from el_experiment.metrics import CLAIM3_WINDOW_S, stacked_errors
+from el_experiment.floor_study import PHYSICS_STEPS_S, tail_err_q, with_physics_step
 from el_experiment.reference import run_reference
 from el_experiment.scenario import Scenario
 
@@ -58,9 +57,7 @@ def tail_floor(sc: Scenario, step_s: float) -> tuple[float, float]:
     t0 = time.perf_counter()
     traj = run_reference(run_sc)
     wall = time.perf_counter() - t0
-    err = stacked_errors(traj)["err_q"]
-    start = max(0.0, sc.duration_s - CLAIM3_WINDOW_S)
-    tail = err[(traj.t >= start - 1e-9) & (traj.t < sc.duration_s - 1e-9)]
+    tail = tail_err_q(traj, sc)
     return float(np.sqrt(np.mean(tail ** 2))), wall
 
 

@@ -60,6 +60,13 @@ def with_physics_step(sc: Scenario, step_s: float) -> Scenario:
     return replace(sc, substeps=substeps)
 
 
+def tail_err_q(traj: Trajectories, sc: Scenario) -> np.ndarray:
+    """The stacked err_q [rad] over the last CLAIM3_WINDOW_S of the run (all of it when shorter)."""
+    err = stacked_errors(traj)["err_q"]
+    start = max(0.0, sc.duration_s - CLAIM3_WINDOW_S)
+    return err[(traj.t >= start - 1e-9) & (traj.t < sc.duration_s - 1e-9)]
+
+
 def run_bypassed(sc: Scenario) -> Trajectories:
     """The reference run with every agent's estimate replaced by the leader's exact state at
     each sample time (the observer bypassed)."""
@@ -93,9 +100,7 @@ def floor_study(sc: Scenario, steps: Sequence[float] = PHYSICS_STEPS_S,
             t0 = time.perf_counter()
             traj = run_bypassed(run_sc) if variant == VARIANTS[2] else run_reference(run_sc)
             wall = time.perf_counter() - t0
-            err = stacked_errors(traj)["err_q"]
-            start = max(0.0, sc.duration_s - CLAIM3_WINDOW_S)
-            tail = err[(traj.t >= start - 1e-9) & (traj.t < sc.duration_s - 1e-9)]
+            tail = tail_err_q(traj, sc)
             row = FloorRow(variant, step, float(np.sqrt(np.mean(tail ** 2))), float(np.max(tail)), wall)
             rows.append(row)
             if progress is not None:

@@ -64,9 +64,9 @@ class GainRow:
 
 def boundaries(sc: Scenario) -> dict[str, float]:
     """Each gain's certified boundary for the scenario (NaN where none exists)."""
-    an, _ = analyse_scenario(sc)
-    need = {key: max(c.required for c in an.conditions if c.key == key) for key in ("beta", "mu4", "omega2")}
     th = scenario_theory(sc)
+    an, _ = analyse_scenario(sc, theory=th)
+    need = {key: max(c.required for c in an.conditions if c.key == key) for key in ("beta", "mu4", "omega2")}
     c, o = sc.controller, sc.observer
     try:
         eta = eta_boundary(th.bounds, th.graphs, th.options, c.mu, c.beta, o.omega2, o.omega1)

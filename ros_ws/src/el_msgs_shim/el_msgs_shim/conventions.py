@@ -400,10 +400,11 @@ def decode_joint_bytes(buf: bytes, expected_sender: int, with_effort: bool) -> J
 def step_of(stamp_ns: int, period_ns: int, epoch_ns: int = 0) -> int:
     """The sample index k of a stamp of t_k = k h (on the wall clock from ``epoch_ns`` when it is
     positive: el_core.stamps); raises if the stamp is not on the grid."""
-    try:
-        stamp_ns = run_time_of(stamp_ns, epoch_ns)
-    except StampError as exc:
-        raise MessageError(str(exc)) from None
+    if epoch_ns > 0:   # realtime stamps; lockstep ones are run time already (every message comes here)
+        try:
+            stamp_ns = run_time_of(stamp_ns, epoch_ns)
+        except StampError as exc:
+            raise MessageError(str(exc)) from None
     if stamp_ns < 0 or stamp_ns % period_ns:
         raise MessageError(f"stamp {stamp_ns} ns is not a multiple of the period {period_ns} ns")
     return stamp_ns // period_ns
