@@ -3,6 +3,7 @@ each package's modules import, no import circle between modules or packages, the
 layers import no rclpy (directly or through another module), and nothing depends on el_bringup."""
 import ast
 import functools
+import re
 import sys
 import xml.etree.ElementTree as ET
 from pathlib import Path
@@ -22,7 +23,10 @@ ROS_MODULES = {"rclpy", "ament_index_python", "sensor_msgs", "std_msgs", "std_sr
 PYTHON_KEYS = {"numpy": "python3-numpy", "yaml": "python3-yaml", "networkx": "python3-networkx",
                "matplotlib": "python3-matplotlib", "mcap": "python3-mcap", "mcap_ros2": "python3-mcap-ros2-support",
                "zstandard": "python3-zstandard", "pytest": "python3-pytest",
-               "tqdm": "python3-tqdm", "foxglove": "python3-foxglove-sdk-pip"}
+               "tqdm": "python3-tqdm", "foxglove": "python3-foxglove-sdk-pip", "pinocchio": "pinocchio",
+               "example-robot-data": "example-robot-data"}
+# Distributions a package reads files of (importlib.metadata.distribution("NAME")), not imports.
+DATA_DISTRIBUTION = re.compile(r'metadata\.distribution\("([A-Za-z0-9_.-]+)"\)')
 # The bottom layers and the analysis: installing any of them must not install ROS.
 ROS_FREE = ("el_core", "el_bag", "el_experiment", "el_analysis")
 
@@ -91,7 +95,7 @@ def _declared(package: str) -> tuple[set[str], set[str]]:
 def test_package_xml_declares_exactly_what_the_code_imports(package):
     imported = set()
     for path in _modules(package).values():
-        used = _imports(path) | _launched(path)
+        used = _imports(path) | _launched(path) | set(DATA_DISTRIBUTION.findall(path.read_text()))
         imported.update(k for k in map(_dependency_key, used) if k and k != package)
     run, test = _declared(package)
     assert sorted(run - imported) == [], f"{package}/package.xml declares exec_depend it does not import"
@@ -156,8 +160,10 @@ def test_ros_free_layers_import_no_ros(module):
 
 
 def test_imports_are_at_the_top_of_modules():
-    """Imports inside functions can hide an import circle; the one allowed is named and says why."""
-    allowed = {("el_analysis.report", "el_analysis.figures")}
+    """Imports inside functions can hide an import circle; the ones allowed are named and say why."""
+    # The report draws figures only when asked; pinocchio (0.2 s and ~50 MB per process) loads only
+    # for a URDF model, so the two-link arm's runs never pay for it.
+    allowed = {("el_analysis.report", "el_analysis.figures"), ("el_core.models.urdf", "pinocchio")}
     nested = []
     for name, path in ALL_MODULES.items():
         tree = ast.parse(path.read_text())

@@ -117,7 +117,7 @@ def test_skeleton_core_sends_the_same_sample_one_step_on():
     mathematics: its state never moves."""
     sc = _cut()
     spec = sc.agent(2)
-    core = SkeletonCore(2, spec.arm, spec.disturbance, spec.q0, spec.dq0, spec.r_hat0, spec.v_hat0,
+    core = SkeletonCore(2, spec.model, spec.disturbance, spec.q0, spec.dq0, spec.r_hat0, spec.v_hat0,
                         sc.controller, sc.observer, sc.period_s, sc.substeps)
     first = core.sample()
     later = [core.step(None) for _ in range(3)]

@@ -10,7 +10,7 @@ from el_core.models import TwoLinkArm
 from el_core.plant import SinusoidalDisturbance, semi_implicit_euler_step
 from el_experiment.scenario import load_scenario
 
-ARMS = [a.arm for a in load_scenario(__import__("conftest").SCENARIOS / "paper.yaml").agents]
+ARMS = [a.model for a in load_scenario(__import__("conftest").SCENARIOS / "paper.yaml").agents]
 
 
 @pytest.mark.parametrize("arm", ARMS, ids=[f"agent{i + 1}" for i in range(len(ARMS))])
@@ -99,7 +99,7 @@ def _composed_substeps(arm, dist, q, dq, r_hat, v_hat, consensus, gains, t_k, dt
         tau = control_torque(q, dq, r_hat, v_hat, consensus, gains)
         q, dq = semi_implicit_euler_step(arm, q, dq, tau, dist(t_k + s * dt), dt)
         impulse = [impulse[0] + tau[0], impulse[1] + tau[1]]
-    return q, dq, impulse[0], impulse[1]
+    return q, dq, (impulse[0], impulse[1])
 
 
 @pytest.mark.parametrize("arm", ARMS, ids=[f"agent{i + 1}" for i in range(len(ARMS))])

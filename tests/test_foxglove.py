@@ -61,7 +61,7 @@ def test_a_run_with_foxglove_serves_arms_errors_graphs_and_time_while_it_goes(tm
     by_ns = {m.ns: m for m in scene.markers}
     assert set(by_ns) == {"arm", "leader_ghost", "G_A", "G_B"}
     assert {m.header.frame_id for m in scene.markers} == {"world"}
-    base = World.for_reach(max(a.arm.l1 + a.arm.l2 for a in PAPER.agents)).base(3)
+    base = World.for_reach(max(a.model.reach for a in PAPER.agents)).base(3)
     assert (by_ns["arm"].points[0].x, by_ns["arm"].points[0].y) == pytest.approx(base)
     drawn = [m for m in (by_ns["G_A"], by_ns["G_B"]) if m.action == 0]
     assert drawn and all(len(m.points) % 2 == 0 and m.points for m in drawn)
@@ -115,7 +115,7 @@ def test_a_foxglove_port_that_is_taken_or_out_of_range_is_one_line_before_any_no
 
 def test_the_shipped_layout_is_the_paper_runs_and_names_only_served_topics():
     shipped = json.loads((ROOT / "docs" / "foxglove-layout.json").read_text())
-    cell = World.for_reach(max(a.arm.l1 + a.arm.l2 for a in PAPER.agents)).cell
+    cell = World.for_reach(max(a.model.reach for a in PAPER.agents)).cell
     assert shipped == json.loads(run_layout(AGENTS, 2, cell).to_json())
     named = topics_of(shipped)
     assert {f"/el/agent_{i}/{t}" for i in AGENTS for t in ("arm", "errors")} | {"/el/topology"} <= named

@@ -213,7 +213,7 @@ def _random_h_eigen_range(sc, gains, gamma, x, rng, draws=300):
     for _ in range(draws):
         m = np.zeros((2 * n, 2 * n))
         for k, a in enumerate(sc.agents):
-            m[2 * k:2 * k + 2, 2 * k:2 * k + 2] = gamma[k] * a.arm.mass_matrix(rng.uniform(-math.pi, math.pi, 2))
+            m[2 * k:2 * k + 2, 2 * k:2 * k + 2] = gamma[k] * a.model.mass_matrix(rng.uniform(-math.pi, math.pi, 2))
         h = np.block([[0.5 * gains.eta * xk, 0.5 * m / gains.mu], [0.5 * m / gains.mu, 0.5 * m]])
         e = np.linalg.eigvalsh(h)
         lo, hi = min(lo, e[0]), max(hi, e[-1])

@@ -150,12 +150,13 @@ def test_inbox_checks_before_it_remembers():
 def test_patched_arm_marker_bytes_are_the_message_rclpy_reads(with_ghost):
     """The agent patches one serialized MarkerArray in place; rclpy must read back exactly the
     MarkerArray encode_arm_markers builds, for any time and pose."""
-    markers = cv.ArmMarkers(4)
-    for t_ns, q in ((0, 0.0), (1_999_000_000, 1.25), (40_000_000_000, -2.5)):
-        own = [(q, 0.0), (q + 0.25, -q), (1.0, q * q)]
-        lead = [(-q, 1.0), (0.5, q), (q, 2.0)] if with_ghost else []
-        got = deserialize_message(markers.update(t_ns, own, lead), MarkerArray)
-        assert got == cv.encode_arm_markers(4, t_ns, own, lead)
+    for n_points in (3, 9):     # the two-link arm; a 7-joint arm's base, joints and tool
+        markers = cv.ArmMarkers(4, n_points)
+        for t_ns, q in ((0, 0.0), (1_999_000_000, 1.25), (40_000_000_000, -2.5)):
+            own = [(q + k, -q * k, 0.5 * k) for k in range(n_points)]
+            lead = [(-q, 1.0 + k, q * k) for k in range(n_points)] if with_ghost else []
+            got = deserialize_message(markers.update(t_ns, own, lead), MarkerArray)
+            assert got == cv.encode_arm_markers(4, t_ns, own, lead)
 
 
 def test_a_joined_stream_passes_over_the_history_and_begins_at_the_agents_step():

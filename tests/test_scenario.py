@@ -84,7 +84,7 @@ def test_paper_scenarios_load_exactly():
     sc = load_scenario(SCENARIOS / "paper.yaml")
     assert sc.duration_s == 40.0 and sc.period_ns == 1_000_000 and sc.substeps == 10
     assert (sc.controller.mu, sc.controller.eta, sc.controller.beta, sc.controller.epsilon) == (1.5, 16.0, 25.0, None)
-    assert sc.agent(4).arm.I2 == 0.5 and sc.agent(4).q0 == (-2.0, -2.0)
+    assert sc.agent(4).model.I2 == 0.5 and sc.agent(4).q0 == (-2.0, -2.0)
     assert [len(g.edges) for g in sc.topology.sensing] == [5, 6, 6]
     assert all(e.weight == 5.0 for g in sc.topology.estimate for e in g.edges)
     assert load_scenario(SCENARIOS / "paper_mu4.yaml").controller.mu == 4.0
@@ -100,4 +100,4 @@ def test_generated_network_is_valid_and_seeded():
     assert all(g.has_leader_spanning_tree() for g in a.topology.sensing)
     data["generate"]["seed"] = 8
     assert parse_scenario(data).agents != a.agents
-    assert not math.isnan(a.agents[0].arm.m1)
+    assert not math.isnan(a.agents[0].model.m1)

@@ -32,8 +32,14 @@ from el_core.inbox import (
     streams_needed,
 )
 from el_core.journal import JournalError, SampleJournal
-from el_core.models import arm_points
-from el_core.node_config import AGENT_PARAMETERS, LIVE_GAINS, AgentConfig, gains_from, live_gains_reason
+from el_core.node_config import (
+    AGENT_PARAMETERS,
+    LIVE_GAINS,
+    AgentConfig,
+    gains_from,
+    joints_of,
+    live_gains_reason,
+)
 from el_core.scene import World, tracking_errors
 from el_core.stamps import stamp_of
 from el_msgs_shim import conventions as cv
@@ -86,7 +92,8 @@ class AgentNode(Finishable, Node):
         cfg = self.cfg = AgentConfig.from_parameters(declare_all(self, AGENT_PARAMETERS))
         self.agent_id, self.mode, self.period_ns, self.steps = cfg.agent.agent_id, cfg.mode, cfg.period_ns, cfg.steps
         self.world = World.for_reach(cfg.world_reach)
-        self.arm, self.arm_base = cfg.agent.arm, self.world.base(cfg.agent.agent_id)
+        self.model = cfg.agent.model
+        self.joints = cfg.agent.model.joint_names
         self.samples_path, self.report_path = cfg.samples_path, cfg.report_path
         self.run_key = os.environ.get(cv.RUN_KEY_ENV) or None
         # Realtime stamps are wall-clock times from the epoch of t = 0 (el_core.stamps); until
@@ -105,7 +112,7 @@ class AgentNode(Finishable, Node):
         self.resend = self.horizon - 1
         a = cfg.agent
         self.core = (SkeletonCore if cfg.skeleton else FollowerCore)(
-            a.agent_id, a.arm, a.disturbance, a.q0, a.dq0, a.r_hat0, a.v_hat0, cfg.controller, cfg.observer,
+            a.agent_id, a.model, a.disturbance, a.q0, a.dq0, a.r_hat0, a.v_hat0, cfg.controller, cfg.observer,
             cfg.period_s, cfg.substeps)
         resume = self._resume()
         self.resumed_from = resume.k if resume is not None else None
@@ -172,7 +179,7 @@ class AgentNode(Finishable, Node):
         self.arm_every = max(1, round(1.0 / (rate * cfg.period_s))) if rate > 0 else 0
         self.leader_q: dict[int, tuple] = {}
         self.arm_pending: dict[int, AgentSample] = {}
-        self.arm_markers = cv.ArmMarkers(self.agent_id)
+        self.arm_markers = cv.ArmMarkers(self.agent_id, len(self.model.link_points(cfg.agent.q0)))
         self.edge_points: dict[tuple, tuple] = {}
         self.arm_pub = (self.create_publisher(MarkerArray, cv.arm_topic(self.agent_id), cv.SAMPLE_QOS)
                         if self.arm_every else None)
@@ -244,8 +251,9 @@ class AgentNode(Finishable, Node):
             # of them again; receivers take the ones they had as repeats, the recorder keeps one.
             for s in self.journal.past[-(self.resend + 1):-1]:
                 t_ns = self.stamp(s.k)
-                self.state_pub.publish(cv.encode_joint_bytes(self.agent_id, t_ns, s.q, s.dq, s.effort))
-                self.estimate_pub.publish(cv.encode_joint_bytes(self.agent_id, t_ns, s.r_hat, s.v_hat))
+                self.state_pub.publish(cv.encode_joint_bytes(self.agent_id, t_ns, s.q, s.dq, s.effort, self.joints))
+                self.estimate_pub.publish(cv.encode_joint_bytes(self.agent_id, t_ns, s.r_hat, s.v_hat, (),
+                                                                self.joints))
         # Sample 0 tells the leader (the realtime start barrier) that this agent is matched.
         self.publish(self.core.sample())
         self.driver.begin()
@@ -290,8 +298,8 @@ class AgentNode(Finishable, Node):
             except OSError as exc:
                 self.fail_on_disk(exc, self.journal.path)
         # Serialized by el_msgs_shim.cdr: building JointState objects was a measured part of each step.
-        self.state_pub.publish(cv.encode_joint_bytes(self.agent_id, stamp, s.q, s.dq, s.effort))
-        self.estimate_pub.publish(cv.encode_joint_bytes(self.agent_id, stamp, s.r_hat, s.v_hat))
+        self.state_pub.publish(cv.encode_joint_bytes(self.agent_id, stamp, s.q, s.dq, s.effort, self.joints))
+        self.estimate_pub.publish(cv.encode_joint_bytes(self.agent_id, stamp, s.r_hat, s.v_hat, (), self.joints))
         self.published_samples += 1
         self.sent.append(s)
         if self.recheck_ns is not None and t_ns >= self.recheck_ns:
@@ -312,11 +320,11 @@ class AgentNode(Finishable, Node):
             s = self.arm_pending.pop(k)
             t_ns, stamp = k * self.period_ns, self.stamp(k)
             self.arm_pub.publish(self.arm_markers.update(
-                stamp, arm_points(self.arm, s.q, self.arm_base),
-                arm_points(self.arm, leader[0], self.arm_base) if leader is not None else [],
+                stamp, self.world.placed(self.agent_id, self.model.link_points(s.q)),
+                self.world.placed(self.agent_id, self.model.link_points(leader[0])) if leader is not None else [],
                 self.edges_in_force(t_ns)))
             pos, vel = tracking_errors(s.q, s.dq, s.r_hat, s.v_hat, *leader) if leader is not None else ([], [])
-            self.errors_pub.publish(cv.encode_errors_bytes(self.agent_id, stamp, pos, vel))
+            self.errors_pub.publish(cv.encode_errors_bytes(self.agent_id, stamp, pos, vel, self.joints))
             self.published_arms += 1
 
     def edges_in_force(self, t_ns: int) -> dict:
@@ -374,7 +382,7 @@ class AgentNode(Finishable, Node):
     # -- message callbacks: decode and validate, then hand to the driver --
     def _decode(self, msg: bytes, sender: int, with_effort: bool, topic_of):
         try:
-            sample = cv.decode_joint_bytes(msg, sender, with_effort)
+            sample = cv.decode_joint_bytes(msg, sender, with_effort, joints_of(self.cfg.team_joints, sender))
             if self.epoch_ns <= 0 and sample.stamp_ns != 0 and self.mode == "realtime":
                 # Sent after t = 0 by a peer that had /el/start before this agent: handed on again
                 # by on_start (the sender and the effort flag say which callback).

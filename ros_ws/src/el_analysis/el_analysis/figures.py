@@ -16,9 +16,10 @@ from matplotlib.animation import FFMpegWriter, FuncAnimation, PillowWriter  # no
 from matplotlib.ticker import NullFormatter  # noqa: E402
 
 from el_analysis.recording import event_spans, outage_spans, topology_segments  # noqa: E402
-from el_core.models import arm_points  # noqa: E402
+from el_core.models import TwoLinkArm  # noqa: E402
 from el_core.scene import World  # noqa: E402
 from el_experiment.metrics import CLAIM3_WINDOW_S, CLAIM4_SETTLE_FRACTION, outage_window, stacked_errors, summary  # noqa: E402
+from el_experiment.scenario import team_reach  # noqa: E402
 
 DPI = 110
 
@@ -215,23 +216,45 @@ MAX_FRAMES = 60  # about 80 ms of drawing and GIF quantizing each: the animation
 FRAME_EVERY_S = 0.25
 
 
+def _arm_axes(fig, grid, sc, world):
+    """The arms' axes: the plane of the two-link arms, or 3-D for any other team."""
+    reach, xs = world.reach, [world.base(a.agent_id)[0] for a in sc.agents]
+    planar = all(isinstance(a.model, TwoLinkArm) for a in sc.agents)
+    ax = fig.add_subplot(grid, **({} if planar else {"projection": "3d"}))
+    ax.set_xlim(min(xs) - reach * 1.1, max(xs) + reach * 1.1)
+    ax.set_ylim(-reach * 1.1, reach * 1.1)
+    ax.set_xticks(xs, [f"agent {a.agent_id}" for a in sc.agents])
+    ax.set_yticks([])
+    if planar:
+        ax.set_aspect("equal")
+    else:
+        ax.set_zlim(-reach * 0.3, reach * 1.1)
+        ax.set_box_aspect((max(xs) - min(xs) + 2.2 * reach, 2.2 * reach, 1.4 * reach))
+        ax.view_init(elev=18, azim=-70)
+    return ax, planar
+
+
+def _set_line(line, points: np.ndarray, planar: bool) -> None:
+    line.set_data(points[:, 0], points[:, 1])
+    if not planar:
+        line.set_3d_properties(points[:, 2])
+
+
 def arms_animation(rec, out: Path) -> list[str]:
     """The arms moving, side by side (agent i in its colour, the leader's pose with agent i's
     links as a grey ghost), beside the stacked tracking error with a cursor: arms.gif (Pillow),
-    and arms.mp4 too where ffmpeg exists. Returns the file names written."""
+    and arms.mp4 too where ffmpeg exists; in 3-D for arms other than the two-link one (their
+    forward kinematics, ``EulerLagrangeModel.link_points``). Returns the file names written."""
     sc, tr = rec.scenario, rec.traj
     valid = np.nonzero(~np.isnan(tr.q[:, :, 0]).any(axis=1))[0]
     stride = max(int(round(FRAME_EVERY_S / sc.period_s)), int(np.ceil(valid.size / MAX_FRAMES)), 1)
     frames = valid[::stride]
-    world = World.for_reach(max(a.arm.l1 + a.arm.l2 for a in sc.agents))
+    world = World.for_reach(team_reach(sc))
     err = stacked_errors(tr)["err_q"]
-    fig, (ax_arm, ax_err) = plt.subplots(1, 2, figsize=(10, 3.6), gridspec_kw={"width_ratios": [2.2, 1]})
-    reach, xs = world.reach, [world.base(a.agent_id)[0] for a in sc.agents]
-    ax_arm.set_xlim(min(xs) - reach * 1.1, max(xs) + reach * 1.1)
-    ax_arm.set_ylim(-reach * 1.1, reach * 1.1)
-    ax_arm.set_aspect("equal")
-    ax_arm.set_xticks(xs, [f"agent {a.agent_id}" for a in sc.agents])
-    ax_arm.set_yticks([])
+    fig = plt.figure(figsize=(10, 3.6))
+    grid = fig.add_gridspec(1, 2, width_ratios=[2.2, 1])
+    ax_arm, planar = _arm_axes(fig, grid[0], sc, world)
+    ax_err = fig.add_subplot(grid[1])
     ghosts = [ax_arm.plot([], [], color="0.6", lw=1.5, ls="--")[0] for _ in sc.agents]
     arms = [ax_arm.plot([], [], color=agent_colour(c), lw=3, marker="o", ms=3)[0] for c in range(len(sc.agents))]
     title = ax_arm.set_title("")
@@ -252,11 +275,10 @@ def arms_animation(rec, out: Path) -> list[str]:
 
     def draw(k):
         for c, a in enumerate(sc.agents):
-            base = world.base(a.agent_id)
-            pts = np.array(arm_points(a.arm, tr.q[k, c], base))
-            arms[c].set_data(pts[:, 0], pts[:, 1])
-            g = np.array(arm_points(a.arm, tr.q0[k], base)) if not np.isnan(tr.q0[k]).any() else np.empty((0, 2))
-            ghosts[c].set_data(g[:, 0] if g.size else [], g[:, 1] if g.size else [])
+            _set_line(arms[c], np.array(world.placed(a.agent_id, a.model.link_points(tr.q[k, c]))), planar)
+            ghost = (np.array(world.placed(a.agent_id, a.model.link_points(tr.q0[k])))
+                     if not np.isnan(tr.q0[k]).any() else np.empty((0, 3)))
+            _set_line(ghosts[c], ghost, planar)
         title.set_text(f"t = {tr.t[k]:5.2f} s (grey: the leader's pose)")
         cursor.set_xdata([tr.t[k], tr.t[k]])
         return arms + ghosts + [title, cursor]

@@ -384,7 +384,7 @@ def read_recording(run_dir: Path, expect_scenario: Optional[str] = None) -> Reco
     sc = _recorded_scenario(path, info, expect_scenario)
     assert info is not None
     steps = sc.n_steps + 1
-    traj = Trajectories.allocate(steps, len(sc.agents))
+    traj = Trajectories.allocate(steps, len(sc.agents), sc.agents[0].model.dof)
     traj.t[:] = np.arange(steps) * sc.period_s
     rec = Recording(run_dir, sc, info.get("mode", "?"), traj, truncated=problem, events=run_events(run_dir),
                     network=_json_file(run_dir / "network.json"), timeline=_json_file(run_dir / "timeline.json"))

@@ -92,7 +92,7 @@ def message_shortfall(out: Path) -> dict[str, tuple[int, int]]:
 def collect_trajectories(sc: Scenario, out: Path) -> Trajectories:
     """The run's samples as the agents sent them (each agent's own record) plus the leader's formula."""
     steps = sc.n_steps + 1
-    traj = Trajectories.allocate(steps, len(sc.agents))
+    traj = Trajectories.allocate(steps, len(sc.agents), sc.agents[0].model.dof)
     traj.t[:] = np.arange(steps) * sc.period_s
     for col, a in enumerate(sc.agents):
         with np.load(out / "samples" / f"agent_{a.agent_id}.npz") as data:

@@ -14,7 +14,7 @@ from el_core.node_config import (
     TopologyConfig,
 )
 from el_core.scene import World
-from el_experiment.scenario import Scenario
+from el_experiment.scenario import Scenario, team_joints_of, team_reach
 
 RECORDER = "recorder"
 EVENTS = "events"
@@ -49,7 +49,7 @@ def bridge_spec(sc: Scenario, mode: str, out: Path, port: int, host: str = "127.
     DIR/foxglove-layout.json."""
     return NodeSpec(BRIDGE, "el_foxglove.bridge_node", dict(
         host=host, port=port, mode=mode, agent_ids=list(sc.agent_ids),
-        world_cell=World.for_reach(max(a.arm.l1 + a.arm.l2 for a in sc.agents)).cell,
+        world_cell=World.for_reach(team_reach(sc)).cell,
         layout_path=str(out / "foxglove-layout.json"), report_path=str(out / "reports" / f"{BRIDGE}.json")))
 
 
@@ -75,7 +75,7 @@ def node_specs(sc: Scenario, mode: str, out: Path, record: bool,
         expected_subscribers=len(ids) + extra, expected_clock_subscribers=1 + extra,
         wait_for_recorder=record and mode == "lockstep", window=LOCKSTEP_WINDOW, clock_every_steps=CLOCK_EVERY_STEPS,
         report_path=str(out / "reports" / "leader.json"), start_path=str(out / "samples" / "leader.start"),
-        journal_path=str(out / "samples" / "leader.journal")).parameters()))
+        journal_path=str(out / "samples" / "leader.journal"), team_joints=team_joints_of(sc)).parameters()))
     # The topology manager announces this schedule; every agent checks each announcement against it.
     specs.append(NodeSpec("topology_manager", "el_topology.topology_node", TopologyConfig(
         mode=mode, duration_s=sc.duration_s, period_s=sc.period_s, n_followers=len(ids), schedule=topo,
@@ -83,7 +83,8 @@ def node_specs(sc: Scenario, mode: str, out: Path, record: bool,
         expected_subscribers=len(ids) + extra, report_path=str(out / "reports" / "topology_manager.json"),
         journal_path=str(out / "samples" / "topology_manager.journal")).parameters()))
     # Arms side by side in the world frame (el_core.scene), each in a cell twice the largest reach.
-    reach = max(a.arm.l1 + a.arm.l2 for a in sc.agents)
+    reach = team_reach(sc)
+    team = team_joints_of(sc)
     for a in sc.agents:
         i = a.agent_id
         # Realtime: every possible in-neighbour reads the agent from before t = 0 (lockstep:
@@ -100,7 +101,7 @@ def node_specs(sc: Scenario, mode: str, out: Path, record: bool,
             # realtime the neighbours. Lockstep neighbours subscribe as the topology says and get
             # what they missed from the history.
             expected_state_subscribers=listeners["sensing"] + (0 if record and mode == "lockstep" else 1) + extra,
-            expected_estimate_subscribers=listeners["estimate"] + extra,
+            expected_estimate_subscribers=listeners["estimate"] + extra, team_joints=team,
             report_path=str(out / "reports" / f"agent_{i}.json"),
             samples_path=str(out / "samples" / f"agent_{i}.npz"))
         specs.append(NodeSpec(f"agent_{i}", "el_agent.agent_node", config.parameters()))

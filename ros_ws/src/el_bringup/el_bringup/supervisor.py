@@ -44,7 +44,7 @@ from el_bringup.progress import Progress
 from el_bringup.project import locate
 from el_core.scene import World
 from el_experiment.deployment import Deployment, Event
-from el_experiment.scenario import Scenario
+from el_experiment.scenario import Scenario, team_reach
 from el_msgs_shim.conventions import ARM_MARKERS_PER_S, RUN_KEY_ENV
 
 MODES = ("lockstep", "realtime")
@@ -499,7 +499,7 @@ class Supervisor:
         self.info = {"domain_id": self.lease.domain_id, "fastdds_profile": self.env["FASTRTPS_DEFAULT_PROFILES_FILE"],
                      "namespace": None, "discovery_server": None, "mode": options.mode, "scenario": sc.name,
                      "launcher_pid": os.getpid(),
-                     "world_cell": World.for_reach(max(a.arm.l1 + a.arm.l2 for a in sc.agents)).cell}
+                     "world_cell": World.for_reach(team_reach(sc)).cell}
 
     def _chosen_specs(self, specs: list[NodeSpec]) -> list[NodeSpec]:
         """The nodes this launcher starts: all, or those of ``--nodes``."""

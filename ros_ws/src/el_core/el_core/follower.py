@@ -21,11 +21,11 @@ from el_core.plant import SinusoidalDisturbance
 
 @dataclass(frozen=True)
 class AgentSpec:
-    """One follower as a scenario describes it: id i >= 1, its arm, initial state q0 [rad], dq0
-    [rad/s], initial leader estimate r_hat0 [rad], v_hat0 [rad/s] (each shape (p,)), disturbance."""
+    """One follower as a scenario describes it: id i >= 1, its plant model, initial state q0 [rad],
+    dq0 [rad/s], initial leader estimate r_hat0 [rad], v_hat0 [rad/s] (each shape (p,)), disturbance."""
 
     agent_id: int
-    arm: TwoLinkArm
+    model: EulerLagrangeModel
     q0: tuple[float, ...]
     dq0: tuple[float, ...]
     r_hat0: tuple[float, ...]
@@ -141,22 +141,41 @@ class FollowerCore:
         t_k = self.k * self._period
         r_hat, v_hat = self.r_hat, self.v_hat
         next_r, next_v = observer_step(r_hat, v_hat, held.estimates, self._observer, self._period)
-        q, dq, impulse0, impulse1 = self._substeps_of(
+        q, dq, impulse = self._substeps_of(
             self._model, self._disturbance, self.q, self.dq, r_hat, v_hat, held.consensus,
             self._controller, t_k, self._dt, self._substeps)
         self.q, self.dq = q, dq
         self.r_hat, self.v_hat = next_r, next_v
-        self.effort = (impulse0 / self._substeps, impulse1 / self._substeps)
+        self.effort = tuple(x / self._substeps for x in impulse)
         self.k += 1
         return self.sample()
 
 
-def generic_substeps(model: EulerLagrangeModel, disturbance: SinusoidalDisturbance, q: tuple, dq: tuple,
+def joint_substeps(model: EulerLagrangeModel, disturbance: SinusoidalDisturbance, q: tuple, dq: tuple,
+                   r_hat: tuple, v_hat: tuple, consensus: ConsensusInput, controller: ControllerGains,
+                   t_k: float, dt: float, substeps: int) -> tuple[tuple, tuple, tuple]:
+    """The physics steps of one period for any model of p joints and either control law: each
+    step recomputes tau from the fresh q, dq and the held inputs, then takes one
+    :func:`el_core.plant.semi_implicit_euler_step` on ``model.forward_dynamics``.
+
+    Returns q [rad], dq [rad/s] at t_k + substeps dt and the sums of tau [N m] over the steps."""
+    impulse = [0.0] * len(q)
+    dynamics = model.forward_dynamics
+    for s in range(substeps):
+        tau = control_torque(q, dq, r_hat, v_hat, consensus, controller)
+        zeta = disturbance(t_k + s * dt)
+        ddq = dynamics(q, dq, [t - z for t, z in zip(tau, zeta)])
+        dq = tuple(v + dt * a for v, a in zip(dq, ddq))
+        q = tuple(x + dt * v for x, v in zip(q, dq))
+        impulse = [i + t for i, t in zip(impulse, tau)]
+    return q, dq, tuple(impulse)
+
+
+def generic_substeps(model: TwoLinkArm, disturbance: SinusoidalDisturbance, q: tuple, dq: tuple,
                      r_hat: tuple, v_hat: tuple, consensus: ConsensusInput, controller: ControllerGains,
-                     t_k: float, dt: float, substeps: int) -> tuple[tuple, tuple, float, float]:
-    """The physics steps of one period for any two-DOF model and either control law: each step
-    recomputes tau from the fresh q, dq and the held inputs, then takes one
-    :func:`el_core.plant.semi_implicit_euler_step` (inlined: the same operations).
+                     t_k: float, dt: float, substeps: int) -> tuple[tuple, tuple, tuple]:
+    """:func:`joint_substeps` for the two-link arm and either control law, in plain floats (its
+    ``acceleration`` spares the sequences).
 
     Returns q [rad], dq [rad/s] at t_k + substeps dt and the sums of tau [N m] over the steps."""
     impulse0 = impulse1 = 0.0
@@ -170,7 +189,7 @@ def generic_substeps(model: EulerLagrangeModel, disturbance: SinusoidalDisturban
         q, dq = (q[0] + dt * v1, q[1] + dt * v2), (v1, v2)
         impulse0 += tau[0]
         impulse1 += tau[1]
-    return q, dq, impulse0, impulse1
+    return q, dq, (impulse0, impulse1)
 
 
 def fused_applies(model, disturbance, controller: ControllerGains) -> bool:
@@ -180,12 +199,14 @@ def fused_applies(model, disturbance, controller: ControllerGains) -> bool:
 
 def period_substeps(model, disturbance, controller: ControllerGains):
     """The function that runs one period's physics steps for this agent (chosen once, not per step)."""
-    return two_link_sign_substeps if fused_applies(model, disturbance, controller) else generic_substeps
+    if fused_applies(model, disturbance, controller):
+        return two_link_sign_substeps
+    return generic_substeps if type(model) is TwoLinkArm else joint_substeps
 
 
 def two_link_sign_substeps(model: TwoLinkArm, disturbance: SinusoidalDisturbance, q: tuple, dq: tuple,
                            r_hat: tuple, v_hat: tuple, consensus: ConsensusInput, controller: ControllerGains,
-                           t_k: float, dt: float, substeps: int) -> tuple[tuple, tuple, float, float]:
+                           t_k: float, dt: float, substeps: int) -> tuple[tuple, tuple, tuple]:
     """:func:`generic_substeps` for the two-link arm under the sign law, in local floats.
 
     The same floating-point operations in the same order as control_torque, the disturbance and
@@ -230,7 +251,7 @@ def two_link_sign_substeps(model: TwoLinkArm, disturbance: SinusoidalDisturbance
         q2 = q2 + dt * dq2
         impulse0 += tau0
         impulse1 += tau1
-    return (q1, q2), (dq1, dq2), impulse0, impulse1
+    return (q1, q2), (dq1, dq2), (impulse0, impulse1)
 
 
 class SkeletonCore(FollowerCore):

@@ -17,7 +17,9 @@ from el_core.controller import ControllerGains
 from el_core.delay import NO_DELAY, LinkDelay
 from el_core.follower import AgentSpec
 from el_core.graphs import TopologySchedule, format_graph, schedule_from_parameters
-from el_core.models import TwoLinkArm
+from el_core.models import EulerLagrangeModel, ModelError, TwoLinkArm
+from el_core.models.two_link import TWO_LINK_JOINTS
+from el_core.models.urdf import Perturbation, UrdfModel, UrdfSpec, build_model
 from el_core.observer import ObserverGains
 from el_core.params import MAX_SUBSTEPS, NS_PER_S, RANGES
 from el_core.plant import SinusoidalDisturbance
@@ -75,6 +77,26 @@ def _common(mode: str, start: str = "take it from /el/start") -> tuple[ParamSpec
 def _journal(description: str) -> ParamSpec:
     return _path("journal_path", description)
 
+TEAM_JOINTS = ParamSpec(
+    "team_joint_names", [""], "The joints' names in the messages of node 0 (the leader), 1, 2, ..., one "
+    "comma-separated string each ([''] : the two-link arm's joint1,joint2 for all)")
+
+
+def team_joints_parameter(leader: Sequence[str], agents: Sequence[Sequence[str]]) -> list[str]:
+    """TEAM_JOINTS' value: the leader's joint names, then agent 1's, 2's, ..."""
+    return [",".join(names) for names in (leader, *agents)]
+
+
+def team_joints_from(value: Sequence[str]) -> tuple[tuple[str, ...], ...]:
+    """The inverse of :func:`team_joints_parameter` (() for the default)."""
+    return tuple(tuple(text.split(",")) for text in value if text)
+
+
+def joints_of(team: Sequence[tuple[str, ...]], node: int) -> tuple[str, ...]:
+    """The joint names of node ``node``'s messages (0: the leader) in a run of ``team``."""
+    return team[node] if team else TWO_LINK_JOINTS
+
+
 SCHEDULE_PARAMETERS = (
     ParamSpec("n_followers", 5, "Number of followers in the network", 1, MAX_COUNT),
     ParamSpec("sensing_graphs", ["0->1:1.0"], "G_A,j as 'j->i:weight ...', one string per graph"),
@@ -85,8 +107,69 @@ SCHEDULE_PARAMETERS = (
     ParamSpec("outages", [""], "'estimate|sensing start_s end_s' per outage"),
 )
 
+MODEL_PARAMETERS = (
+    ParamSpec("model", "two_link", "The simulated plant: two_link (the arm.* parameters, Table I) or urdf (the "
+              "model.* parameters, through pinocchio)"),
+    *(_ranged(f"arm.{k}", 0.1, "arm") for k in ARM_KEYS),
+    _ranged("gravity", 9.81),
+    _path("model.urdf", "URDF file of the plant (model urdf), absolute"),
+    ParamSpec("model.robot", "", "The shipped robot that URDF is, if any (information only)"),
+    ParamSpec("model.locked_joints", [""], "URDF joints held at zero (a hand's fingers)"),
+    ParamSpec("model.payload_kg", 0.0, "Point mass at the tool that the controller is not told of [kg]", 0.0, 1e4),
+    ParamSpec("model.payload_xyz", [0.0, 0.0, 0.0], "Where the payload sits in the tool frame [m]"),
+    ParamSpec("model.link_mass_scale", 1.0, "Factor on every link's mass and inertia the controller is not told "
+              "of [-]", 1e-6, 1e3),
+    ParamSpec("model.viscous", [0.0], "Joint viscous friction per joint [N m s/rad] ([0.0]: none)"),
+    ParamSpec("model.coulomb", [0.0], "Joint Coulomb friction per joint [N m] ([0.0]: none)"),
+)
+
+
+def model_parameters(model: EulerLagrangeModel) -> dict[str, Any]:
+    """The values of MODEL_PARAMETERS that build ``model`` again (the other kind's at their defaults)."""
+    defaults = {p.name: p.default for p in MODEL_PARAMETERS}
+    if isinstance(model, TwoLinkArm):
+        return {**defaults, "model": "two_link", **{f"arm.{k}": float(getattr(model, k)) for k in ARM_KEYS},
+                "gravity": model.g}
+    if not isinstance(model, UrdfModel):
+        raise ModelError(f"{model!r} cannot be described by a node's parameters")
+    spec, pert = model.spec, model.spec.perturbation
+    return {**defaults, "model": "urdf", "gravity": spec.gravity, "model.urdf": spec.urdf, "model.robot": spec.robot,
+            "model.locked_joints": list(spec.locked_joints) or [""], "model.payload_kg": pert.payload_kg,
+            "model.payload_xyz": [float(x) for x in pert.payload_xyz],
+            "model.link_mass_scale": pert.link_mass_scale,
+            "model.viscous": [float(x) for x in pert.viscous] or [0.0],
+            "model.coulomb": [float(x) for x in pert.coulomb] or [0.0]}
+
+
+def model_from(v: Mapping[str, Any]) -> EulerLagrangeModel:
+    """The model of MODEL_PARAMETERS' values; ModelError naming what is wrong."""
+    if v["model"] == "two_link":
+        return TwoLinkArm.from_mapping({k: v[f"arm.{k}"] for k in ARM_KEYS}, g=v["gravity"])
+    if v["model"] != "urdf":
+        raise ModelError(f"parameter model: {v['model']!r} is neither two_link nor urdf")
+    friction = {name: tuple(v[f"model.{name}"]) if any(v[f"model.{name}"]) else () for name in ("viscous", "coulomb")}
+    xyz = tuple(float(x) for x in v["model.payload_xyz"])
+    if len(xyz) != 3:
+        raise ModelError(f"parameter model.payload_xyz: must have 3 entries, got {len(xyz)}")
+    pert = Perturbation(v["model.payload_kg"], xyz, v["model.link_mass_scale"],
+                        friction["viscous"], friction["coulomb"])
+    return build_model(UrdfSpec(v["model.urdf"], tuple(n for n in v["model.locked_joints"] if n), pert,
+                                v["gravity"], v["model.robot"]))
+
+
+def _joint_vectors(v: Mapping[str, Any], p: int, names: Sequence[str]) -> dict[str, tuple[float, ...]]:
+    out = {}
+    for name in names:
+        if len(v[name]) != p:
+            raise ModelError(f"parameter {name}: must have {p} entries (one per joint of the model), "
+                             f"got {len(v[name])}")
+        out[name] = tuple(float(x) for x in v[name])
+    return out
+
+
 AGENT_PARAMETERS = _common("lockstep (deterministic, paced by the leader) or realtime (wall clock)") + (
     *SCHEDULE_PARAMETERS,
+    TEAM_JOINTS,
     ParamSpec("agent_id", 1, "This follower's id i (>= 1)", 1, MAX_COUNT),
     ParamSpec("substeps", 10, "Physics steps per period (physics step = h / substeps)", 1, MAX_SUBSTEPS),
     # The gains are live: `ros2 param set` changes them from the next step on.
@@ -94,10 +177,10 @@ AGENT_PARAMETERS = _common("lockstep (deterministic, paced by the leader) or rea
     ParamSpec("epsilon", 0.0, "Continuous-law epsilon; 0 selects the sign law eq. (15) eq:claw_track_sign",
               0.0, RANGES["epsilon"].high, live=True),
     _ranged("omega1", 1.0, live=True), _ranged("omega2", 5.0, live=True),
-    *(_ranged(f"arm.{k}", 0.1, "arm") for k in ARM_KEYS),
-    _ranged("gravity", 9.81),
-    *(_ranged(name, [0.0, 0.0], length=2) for name in ("q0", "dq0", "r_hat0", "v_hat0")),
-    *(_ranged(f"disturbance.{name}", [0.0, 0.0], length=2) for name in ("amplitude", "frequency", "phase")),
+    *MODEL_PARAMETERS,
+    # One entry per joint; from_parameters checks that every vector has the model's p.
+    *(_ranged(name, [0.0, 0.0]) for name in ("q0", "dq0", "r_hat0", "v_hat0")),
+    *(_ranged(f"disturbance.{name}", [0.0, 0.0]) for name in ("amplitude", "frequency", "phase")),
     ParamSpec("expected_state_subscribers", 0, "Subscribers the state topic must have before the agent starts",
               0, MAX_COUNT),
     ParamSpec("expected_estimate_subscribers", 0, "Subscribers the estimate topic must have before the agent "
@@ -160,10 +243,6 @@ def live_gains_reason(values: Mapping[str, Any]) -> Optional[str]:
     return None
 
 
-def _pair(values: Sequence[float]) -> tuple[float, ...]:
-    return tuple(float(v) for v in values)
-
-
 class _Timed:
     """The period and the number of steps of a node's run, from its seconds (computed once: the
     nodes read them at every step)."""
@@ -207,16 +286,19 @@ class AgentConfig(_Timed):
     samples_path: str = ""
     skeleton: bool = False
     delay: LinkDelay = NO_DELAY
+    team_joints: tuple[tuple[str, ...], ...] = ()
 
     @classmethod
     def from_parameters(cls, v: Mapping[str, Any]) -> "AgentConfig":
         """From the values of AGENT_PARAMETERS (each already in its range)."""
         controller, observer = gains_from(v)
+        model = model_from(v)
+        x = _joint_vectors(v, model.dof, ("q0", "dq0", "r_hat0", "v_hat0", "disturbance.amplitude",
+                                          "disturbance.frequency", "disturbance.phase"))
         agent = AgentSpec(
-            agent_id=v["agent_id"], arm=TwoLinkArm.from_mapping({k: v[f"arm.{k}"] for k in ARM_KEYS}, g=v["gravity"]),
-            q0=_pair(v["q0"]), dq0=_pair(v["dq0"]), r_hat0=_pair(v["r_hat0"]), v_hat0=_pair(v["v_hat0"]),
-            disturbance=SinusoidalDisturbance(_pair(v["disturbance.amplitude"]), _pair(v["disturbance.frequency"]),
-                                              _pair(v["disturbance.phase"])))
+            agent_id=v["agent_id"], model=model, q0=x["q0"], dq0=x["dq0"], r_hat0=x["r_hat0"], v_hat0=x["v_hat0"],
+            disturbance=SinusoidalDisturbance(x["disturbance.amplitude"], x["disturbance.frequency"],
+                                              x["disturbance.phase"]))
         return cls(
             agent=agent, mode=v["mode"], duration_s=v["duration_s"], period_s=v["communication_period_s"],
             substeps=v["substeps"], controller=controller, observer=observer,
@@ -226,7 +308,7 @@ class AgentConfig(_Timed):
             expected_arm_subscribers=v["expected_arm_subscribers"], arm_markers_per_s=v["arm_markers_per_s"],
             world_reach=v["world_reach"], window=v["window"], stale_periods=v["stale_periods"],
             delay=LinkDelay(v["delay_steps"], v["delay_compensation"]), report_path=v["report_path"],
-            samples_path=v["samples_path"], skeleton=v["skeleton"])
+            samples_path=v["samples_path"], skeleton=v["skeleton"], team_joints=team_joints_from(v["team_joint_names"]))
 
     def parameters(self) -> dict[str, Any]:
         """The values of AGENT_PARAMETERS that give this configuration (a node's params file)."""
@@ -236,7 +318,7 @@ class AgentConfig(_Timed):
             start_wall_ns=self.start_wall_ns, **schedule_parameters(self.schedule, self.n_followers),
             agent_id=a.agent_id, substeps=self.substeps, mu=c.mu, eta=c.eta, beta=c.beta,
             epsilon=c.epsilon or 0.0, omega1=o.omega1, omega2=o.omega2,
-            **{f"arm.{k}": float(getattr(a.arm, k)) for k in ARM_KEYS}, gravity=a.arm.g,
+            **model_parameters(a.model),
             q0=list(a.q0), dq0=list(a.dq0), r_hat0=list(a.r_hat0), v_hat0=list(a.v_hat0),
             **{"disturbance.amplitude": list(d.amplitude), "disturbance.frequency": list(d.frequency),
                "disturbance.phase": list(d.phase)},
@@ -246,7 +328,7 @@ class AgentConfig(_Timed):
             arm_markers_per_s=float(self.arm_markers_per_s), world_reach=float(self.world_reach), window=self.window,
             stale_periods=self.stale_periods, delay_steps=self.delay.steps,
             delay_compensation=self.delay.compensate, report_path=self.report_path, samples_path=self.samples_path,
-            skeleton=self.skeleton)
+            skeleton=self.skeleton, team_joint_names=[",".join(n) for n in self.team_joints] or [""])
 
 
 LEADER_PARAMETERS = _common("lockstep (paces simulated time) or realtime (wall clock)",
@@ -257,6 +339,7 @@ LEADER_PARAMETERS = _common("lockstep (paces simulated time) or realtime (wall c
     ParamSpec("trajectory.phase", [0.0], "Sinusoid phases [rad]"),
     ParamSpec("trajectory.joint", [0], "Joint index (0-based) of each sinusoid"),
     ParamSpec("agent_ids", [1], "Followers whose progress paces lockstep"),
+    TEAM_JOINTS,
     ParamSpec("expected_subscribers", 0, "Subscribers the leader topic must have before start", 0, MAX_COUNT),
     ParamSpec("window", LOCKSTEP_WINDOW, "Lockstep: steps the leader may run ahead of the slowest agent", 1, 10000),
     ParamSpec("wait_for_recorder", False, "Lockstep: pace on the recorder's progress (which covers every agent's "
@@ -318,6 +401,7 @@ class LeaderConfig(_Timed):
     start_path: str = ""
     report_path: str = ""
     journal_path: str = ""
+    team_joints: tuple[tuple[str, ...], ...] = ()
 
     @classmethod
     def from_parameters(cls, v: Mapping[str, Any]) -> "LeaderConfig":
@@ -327,7 +411,8 @@ class LeaderConfig(_Timed):
                    window=v["window"], wait_for_recorder=v["wait_for_recorder"],
                    expected_clock_subscribers=v["expected_clock_subscribers"],
                    clock_every_steps=v["clock_every_steps"], start_margin_s=v["start_margin_s"],
-                   start_path=v["start_path"], report_path=v["report_path"], journal_path=v["journal_path"])
+                   start_path=v["start_path"], report_path=v["report_path"], journal_path=v["journal_path"],
+                   team_joints=team_joints_from(v["team_joint_names"]))
 
     def parameters(self) -> dict[str, Any]:
         return dict(scenario=self.scenario, mode=self.mode, duration_s=self.duration_s,
@@ -338,7 +423,8 @@ class LeaderConfig(_Timed):
                     wait_for_recorder=self.wait_for_recorder,
                     expected_clock_subscribers=self.expected_clock_subscribers,
                     clock_every_steps=self.clock_every_steps, start_margin_s=self.start_margin_s,
-                    report_path=self.report_path, journal_path=self.journal_path)
+                    report_path=self.report_path, journal_path=self.journal_path,
+                    team_joint_names=[",".join(n) for n in self.team_joints] or [""])
 
 
 TOPOLOGY_PARAMETERS = _common("lockstep (follows /clock) or realtime (wall clock)") + SCHEDULE_PARAMETERS + (

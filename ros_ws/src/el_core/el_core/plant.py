@@ -21,9 +21,10 @@ class SinusoidalDisturbance:
     phase: tuple[float, ...]
 
     @classmethod
-    def paper(cls, agent_index: int) -> "SinusoidalDisturbance":
+    def paper(cls, agent_index: int, dof: int = 2) -> "SinusoidalDisturbance":
+        """The paper's, and for p joints its family: unit sines and cosines alternating."""
         w = 0.1 * agent_index
-        return cls((1.0, 1.0), (w, w), (0.0, math.pi / 2.0))
+        return cls((1.0,) * dof, (w,) * dof, tuple(0.0 if k % 2 == 0 else math.pi / 2.0 for k in range(dof)))
 
     @classmethod
     def none(cls, dof: int = 2) -> "SinusoidalDisturbance":
@@ -44,8 +45,8 @@ class SinusoidalDisturbance:
 
 def semi_implicit_euler_step(model: EulerLagrangeModel, q: Sequence[float], dq: Sequence[float],
                              tau: Sequence[float], zeta: Sequence[float], dt: float
-                             ) -> tuple[tuple[float, float], tuple[float, float]]:
-    """Advance a two-DOF arm by one physics step dt [s] with torque tau and disturbance zeta held.
+                             ) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """Advance an arm by one physics step dt [s] with torque tau and disturbance zeta held.
 
     Scheme: semi-implicit (symplectic) Euler, ``dq+ = dq + dt ddq(q, dq)``, ``q+ = q + dt dq+``.
     Why this one: the control torque is discontinuous (the sign term) and is recomputed once per
@@ -54,7 +55,6 @@ def semi_implicit_euler_step(model: EulerLagrangeModel, q: Sequence[float], dq: 
     energy of the free arm bounded instead of drifting (tests/test_dynamics.py checks it), and one
     evaluation per step is what lets 0.1 ms steps run at more than real time in plain Python.
     """
-    a1, a2 = model.acceleration(q[0], q[1], dq[0], dq[1], tau[0] - zeta[0], tau[1] - zeta[1])
-    v1 = dq[0] + dt * a1
-    v2 = dq[1] + dt * a2
-    return (q[0] + dt * v1, q[1] + dt * v2), (v1, v2)
+    ddq = model.forward_dynamics(q, dq, [t - z for t, z in zip(tau, zeta)])
+    v = tuple(x + dt * a for x, a in zip(dq, ddq))
+    return tuple(x + dt * w for x, w in zip(q, v)), v

@@ -38,6 +38,12 @@ class World:
         """The place of node ``node`` (0: the leader) [m]."""
         return ((node - 1) * self.cell, 0.0)
 
+    def placed(self, node: int, points: Sequence[Sequence[float]]) -> list[tuple[float, float, float]]:
+        """An arm's polyline (``EulerLagrangeModel.link_points``, its base frame) moved to node
+        ``node``'s place [m]."""
+        x0 = (node - 1) * self.cell
+        return [(x0 + p[0], p[1], p[2]) for p in points]
+
     def row_y(self, family: str) -> float:
         """The baseline of a graph family's arcs: G_A ('sensing') under the arms, G_B under it."""
         top = -1.9 * self.reach

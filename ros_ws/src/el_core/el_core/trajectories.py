@@ -97,6 +97,23 @@ def paper_trajectory() -> SumOfSinusoids:
     )
 
 
+PAPER_FAMILY_SHIFT_S = 1.0
+"""Joints 2m and 2m + 1 of :func:`paper_family` run the paper's two joints m seconds ahead."""
+
+
+def paper_family(p: int, offset: tuple[float, ...] = ()) -> SumOfSinusoids:
+    """The paper's trajectory for p joints: joint k follows the paper's joint k mod 2, shifted
+    (k // 2) PAPER_FAMILY_SHIFT_S seconds ahead, plus ``offset`` [rad] (zeros if empty). p = 2
+    with no offset is :func:`paper_trajectory` exactly."""
+    base = paper_trajectory()
+    comps = []
+    for k in range(p):
+        shift = (k // 2) * PAPER_FAMILY_SHIFT_S
+        comps.append(tuple(Sinusoid(c.amplitude, c.frequency, c.phase + c.frequency * shift) if shift else c
+                           for c in base.components[k % 2]))
+    return SumOfSinusoids(tuple(float(x) for x in offset) or (0.0,) * p, tuple(comps))
+
+
 def constant_pose(q: tuple[float, ...]) -> SumOfSinusoids:
     """A leader that stands still at q [rad]."""
     return SumOfSinusoids(offset=tuple(float(x) for x in q), components=tuple(() for _ in q))

@@ -72,7 +72,7 @@ def run_bypassed(sc: Scenario) -> Trajectories:
     each sample time (the observer bypassed)."""
     ids = sc.agent_ids
     cores = [make_follower(sc, aid) for aid in ids]
-    traj = Trajectories.allocate(sc.n_steps + 1, len(ids))
+    traj = Trajectories.allocate(sc.n_steps + 1, len(ids), sc.agents[0].model.dof)
     for k in range(sc.n_steps + 1):
         t = k * sc.period_s
         q0, dq0 = sc.leader.position(t), sc.leader.velocity(t)

@@ -32,15 +32,16 @@ from el_experiment.scenario import Scenario, ScenarioError
 def scenario_bounds(sc: Scenario) -> tuple[NetworkBounds, dict]:
     """The constants of the paper for a scenario, and where each came from (for the report).
 
-    k_m, k_M, k_C: extremes over every arm (``TwoLinkArm.inertia_eigen_bounds``,
-    ``coriolis_bound``); k_g, k_zeta: stacked, sqrt(sum_i k_i^2) (see gain_design's docstring);
+    k_m, k_M, k_C: extremes over every agent's model (``EulerLagrangeModel.bounds``: closed form
+    for the two-link arm, a stated search for a URDF); k_g, k_zeta: stacked, sqrt(sum_i k_i^2)
+    (see gain_design's docstring), the plant's friction counted in k_zeta;
     k_p, k_q: ``SumOfSinusoids.bounds`` over the run; k_a, k_b: the scenario's ``theory`` block
     if it gives them, else sqrt(n) max_i ||q_i(0) - q_0(0)|| and likewise for velocities.
     """
     n = len(sc.agents)
-    eig = [a.arm.inertia_eigen_bounds() for a in sc.agents]
-    k_g_each = [a.arm.gravity_bound() for a in sc.agents]
-    k_zeta_each = [a.disturbance.bound() for a in sc.agents]
+    models = [a.model.bounds() for a in sc.agents]
+    k_g_each = [m.k_g for m in models]
+    k_zeta_each = [a.disturbance.bound() + a.model.friction_bound() for a in sc.agents]
     k_p, k_q = sc.leader.bounds(n, sc.duration_s)
     q00 = np.asarray(sc.leader.position(0.0))
     dq00 = np.asarray(sc.leader.velocity(0.0))
@@ -53,9 +54,10 @@ def scenario_bounds(sc: Scenario) -> tuple[NetworkBounds, dict]:
     source = {"k_a": "scenario theory.k_a" if "k_a" in theory else "initial conditions",
               "k_b": "scenario theory.k_b" if "k_b" in theory else "initial conditions",
               "k_a_initial_conditions": k_a_ic, "k_b_initial_conditions": k_b_ic,
-              "k_g_per_agent_max": max(k_g_each), "k_zeta_per_agent_max": max(k_zeta_each)}
-    b = NetworkBounds(n=n, p=2, k_m=min(e[0] for e in eig), k_M=max(e[1] for e in eig),
-                      k_C=max(a.arm.coriolis_bound() for a in sc.agents),
+              "k_g_per_agent_max": max(k_g_each), "k_zeta_per_agent_max": max(k_zeta_each),
+              "model_bounds": sorted({m.how for m in models})}
+    b = NetworkBounds(n=n, p=sc.agents[0].model.dof, k_m=min(m.k_m for m in models),
+                      k_M=max(m.k_M for m in models), k_C=max(m.k_C for m in models),
                       k_g=math.sqrt(sum(x * x for x in k_g_each)), k_zeta=math.sqrt(sum(x * x for x in k_zeta_each)),
                       k_p=k_p, k_q=k_q, k_a=k_a, k_b=k_b,
                       k_q_joint=sc.leader.acceleration_component_bound(sc.duration_s))
@@ -175,7 +177,7 @@ def damping_time_constant(sc: Scenario, gains: Gains) -> float:
     """
     worst = math.inf
     for a in sc.agents:
-        k_m_i = a.arm.inertia_eigen_bounds()[0]
+        k_m_i = a.model.bounds().k_m
         in_weight = max(sum(e.weight for e in g.in_edges(a.agent_id)) for g in sc.topology.sensing)
         if in_weight > 0:
             worst = min(worst, k_m_i / (gains.eta * gains.mu * in_weight))

@@ -23,7 +23,7 @@ from el_experiment.scenario import Scenario, load_scenario
 def make_follower(scenario: Scenario, agent_id: int) -> FollowerCore:
     """The :class:`FollowerCore` of one agent of the scenario, in its initial state."""
     spec = scenario.agent(agent_id)
-    return FollowerCore(agent_id, spec.arm, spec.disturbance, spec.q0, spec.dq0, spec.r_hat0, spec.v_hat0,
+    return FollowerCore(agent_id, spec.model, spec.disturbance, spec.q0, spec.dq0, spec.r_hat0, spec.v_hat0,
                         scenario.controller, scenario.observer, scenario.period_s, scenario.substeps)
 
 
@@ -53,7 +53,7 @@ def run_reference(scenario: Scenario, progress: Optional[Callable[[int, int], No
             raise ValueError(f"gain change for agent {g.agent_id}, which is not in the scenario")
         due.setdefault(g.k, []).append(g)
     steps = scenario.n_steps
-    traj = Trajectories.allocate(steps + 1, len(ids))
+    traj = Trajectories.allocate(steps + 1, len(ids), scenario.agents[0].model.dof)
     topo = OperatedSchedule(scenario.topology, topology_requests) if topology_requests else scenario.topology
     leader, h = scenario.leader, scenario.period_s
     delay = scenario.delay

@@ -24,10 +24,11 @@ class Trajectories:
     dq0: np.ndarray
 
     @classmethod
-    def allocate(cls, steps: int, n: int) -> "Trajectories":
-        z3 = lambda: np.full((steps, n, 2), np.nan)  # noqa: E731
-        return cls(np.full(steps, np.nan), z3(), z3(), z3(), z3(), z3(), np.full((steps, 2), np.nan),
-                   np.full((steps, 2), np.nan))
+    def allocate(cls, steps: int, n: int, p: int = 2) -> "Trajectories":
+        """NaN-filled series for ``steps`` samples of ``n`` agents with ``p`` joints."""
+        z3 = lambda: np.full((steps, n, p), np.nan)  # noqa: E731
+        return cls(np.full(steps, np.nan), z3(), z3(), z3(), z3(), z3(), np.full((steps, p), np.nan),
+                   np.full((steps, p), np.nan))
 
     def store(self, row: int, t: float, samples: dict, agent_ids) -> None:
         self.t[row] = t

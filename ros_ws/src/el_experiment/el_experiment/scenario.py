@@ -15,11 +15,14 @@ from el_core.controller import ControllerGains
 from el_core.delay import NO_DELAY, LinkDelay
 from el_core.follower import AgentSpec
 from el_core.graphs import Digraph, Edge, Outage, TopologyError, TopologySchedule
-from el_core.models import GRAVITY, ModelError, TwoLinkArm
+from el_core.models import GRAVITY, EulerLagrangeModel, ModelError, TwoLinkArm, leader_joint_names
+from el_core.models.robots import robot
+from el_core.models.two_link import TWO_LINK_JOINTS
+from el_core.models.urdf import Perturbation, UrdfSpec, build_model
 from el_core.observer import ObserverGains
 from el_core.params import MAX_AGENTS, MAX_SAMPLES, MAX_SCENARIO_BYTES, MAX_SUBSTEPS, NS_PER_S, RANGES
 from el_core.plant import SinusoidalDisturbance
-from el_core.trajectories import Sinusoid, SumOfSinusoids, constant_pose, paper_trajectory
+from el_core.trajectories import Sinusoid, SumOfSinusoids, constant_pose, paper_family
 from el_experiment.fields import Fields, FileError
 from el_experiment.yamlfile import parse_yaml, read_text
 
@@ -94,11 +97,26 @@ class Scenario:
         return replace(self, duration_ns=ns, raw=raw)
 
 
+def team_reach(sc: Scenario) -> float:
+    """The team's largest arm reach [m] (the scene's cell, el_core.scene.World)."""
+    return max(a.model.reach for a in sc.agents)
+
+
+def team_joints_of(sc: Scenario) -> tuple[tuple[str, ...], ...]:
+    """The joint names of the leader's messages, then of agent 1's, 2's, ... (every message about
+    a node names its model's joints; the leader's are joint1..joint<p>)."""
+    if all(a.model.joint_names == TWO_LINK_JOINTS for a in sc.agents):
+        return ()
+    return (leader_joint_names(sc.agents[0].model.dof), *(sc.agent(i).model.joint_names
+                                                          for i in range(1, len(sc.agents) + 1)))
+
+
 TOP_KEYS = {"name", "description", "duration_s", "communication_period_s", "physics_step_s", "gravity",
             "controller", "observer", "leader", "agents", "generate", "graphs", "switching", "outages",
             "expect_claims", "baseline", "theory", "delay"}
-AGENT_KEYS = {"id", "arm", "q0", "dq0", "r_hat0", "v_hat0", "disturbance"}
+AGENT_KEYS = {"id", "arm", "model", "q0", "dq0", "r_hat0", "v_hat0", "disturbance"}
 ARM_KEYS = {"m1", "m2", "l1", "l2", "lc1", "lc2", "I1", "I2"}
+MODEL_KEYS = {"urdf", "robot", "locked_joints", "payload", "link_mass_scale", "friction"}
 
 
 def _seconds_to_ns(seconds: float, source: str, field: str) -> int:
@@ -165,7 +183,6 @@ def parse_scenario(data: Any, source: str = "<scenario>", default_name: str = "s
     observer = ObserverGains(c.ranged(obs["omega1"], "observer.omega1", "omega1"),
                              c.ranged(obs["omega2"], "observer.omega2", "omega2"))
     leader_spec = data["leader"]
-    leader = _parse_leader(c, leader_spec)
 
     if "generate" in data:
         if "agents" in data or "graphs" in data:
@@ -176,6 +193,7 @@ def parse_scenario(data: Any, source: str = "<scenario>", default_name: str = "s
             raise c.fail("agents", "required key is missing (or use 'generate')")
         agents = _parse_agents(c, data["agents"], gravity)
         sensing, estimate = _parse_graphs(c, data.get("graphs"), len(agents), {a.agent_id for a in agents})
+    leader = _parse_leader(c, leader_spec, len(agents[0].q0))
 
     _check_samples(source, duration_ns // period_ns, len(agents))
     topology = _parse_switching(c, data, sensing, estimate, duration_ns, period_ns)
@@ -231,21 +249,23 @@ def _check_theory(c: Fields, spec: Any) -> None:
             raise c.fail(f"theory.{key}", f"must be below 1, got {value!r}")
 
 
-def _parse_leader(c: Fields, spec: Any) -> SumOfSinusoids:
+def _parse_leader(c: Fields, spec: Any, p: int) -> SumOfSinusoids:
+    """The leader's trajectory, p joints as the agents have (``type: paper`` is the paper's for
+    p = 2 and its family, :func:`el_core.trajectories.paper_family`, for any p)."""
     spec = c.mapping(spec, "leader", {"type", "q", "offset", "components"}, {"type"})
     kind = spec["type"]
     if kind == "paper":
-        c.mapping(spec, "leader", {"type"})
-        return paper_trajectory()
+        c.mapping(spec, "leader", {"type", "offset"})
+        return paper_family(p, c.ranged_vector(spec.get("offset", [0.0] * p), "leader.offset", "leader.offset", p))
     if kind == "constant":
         c.mapping(spec, "leader", {"type", "q"}, {"q"})
-        return constant_pose(c.ranged_vector(spec["q"], "leader.q", "leader.offset"))
+        return constant_pose(c.ranged_vector(spec["q"], "leader.q", "leader.offset", p))
     if kind == "sinusoids":
         c.mapping(spec, "leader", {"type", "offset", "components"}, {"components"})
-        offset = c.ranged_vector(spec.get("offset", [0.0, 0.0]), "leader.offset", "leader.offset")
+        offset = c.ranged_vector(spec.get("offset", [0.0] * p), "leader.offset", "leader.offset", p)
         comps = spec["components"]
-        if not isinstance(comps, list) or len(comps) != 2:
-            raise c.fail("leader.components", "must be a list of 2 lists (one per joint) of sinusoids")
+        if not isinstance(comps, list) or len(comps) != p:
+            raise c.fail("leader.components", f"must be a list of {p} lists (one per joint) of sinusoids")
         joints = []
         for k, joint in enumerate(comps):
             if not isinstance(joint, list):
@@ -262,15 +282,66 @@ def _parse_leader(c: Fields, spec: Any) -> SumOfSinusoids:
     raise c.fail("leader.type", f"unknown trajectory {kind!r} (paper, constant, sinusoids)")
 
 
-def _parse_disturbance(c: Fields, spec: Any, field: str, agent_id: int) -> SinusoidalDisturbance:
+def _parse_disturbance(c: Fields, spec: Any, field: str, agent_id: int, p: int) -> SinusoidalDisturbance:
     if spec is None or spec == "none":
-        return SinusoidalDisturbance.none()
+        return SinusoidalDisturbance.none(p)
     if spec == "paper":
-        return SinusoidalDisturbance.paper(agent_id)
+        return SinusoidalDisturbance.paper(agent_id, p)
     spec = c.mapping(spec, field, {"amplitude", "frequency", "phase"}, {"amplitude", "frequency"})
-    return SinusoidalDisturbance(c.ranged_vector(spec["amplitude"], field + ".amplitude", "disturbance.amplitude"),
-                                 c.ranged_vector(spec["frequency"], field + ".frequency", "disturbance.frequency"),
-                                 c.ranged_vector(spec.get("phase", [0.0, 0.0]), field + ".phase", "disturbance.phase"))
+    return SinusoidalDisturbance(
+        c.ranged_vector(spec["amplitude"], field + ".amplitude", "disturbance.amplitude", p),
+        c.ranged_vector(spec["frequency"], field + ".frequency", "disturbance.frequency", p),
+        c.ranged_vector(spec.get("phase", [0.0] * p), field + ".phase", "disturbance.phase", p))
+
+
+def _parse_model(c: Fields, item: dict, f: str, gravity: float) -> EulerLagrangeModel:
+    """An agent's plant: ``arm: {Table I's keys}`` (the analytic two-link arm) or ``model:`` a
+    URDF file or a shipped robot, with perturbations the controller is never told of."""
+    if ("arm" in item) == ("model" in item):
+        raise c.fail(f, "give either arm (the two-link arm of Table I) or model (a URDF or a robot), not both"
+                     if "arm" in item else "required key arm or model is missing")
+    if "arm" in item:
+        arm_spec = c.mapping(item["arm"], f + ".arm", ARM_KEYS, ARM_KEYS)
+        params = {key: c.ranged(arm_spec[key], f"{f}.arm.{key}", "arm") for key in ARM_KEYS}
+        try:
+            return TwoLinkArm(**params, g=gravity)
+        except ModelError as exc:
+            raise c.fail(f + ".arm", str(exc)) from exc
+    spec = c.mapping(item["model"], f + ".model", MODEL_KEYS)
+    if ("urdf" in spec) == ("robot" in spec):
+        raise c.fail(f + ".model", "give exactly one of urdf (a file) and robot (a shipped robot's name)")
+    try:
+        if "robot" in spec:
+            name = spec["robot"]
+            if not isinstance(name, str):
+                raise ModelError(f"robot must be a name, got {name!r}")
+            path, locked = robot(name)
+        else:
+            if not isinstance(spec["urdf"], str) or not spec["urdf"]:
+                raise ModelError(f"urdf must be a file name, got {spec['urdf']!r}")
+            name, path, locked = "", Path(spec["urdf"]), ()
+            if not path.is_absolute():
+                path = Path(c.source).resolve().parent / path
+        locked = tuple(c.names(spec.get("locked_joints", list(locked)), f + ".model.locked_joints", "joint names"))
+        return build_model(UrdfSpec(str(path), locked, _parse_perturbation(c, spec, f + ".model"), gravity, name))
+    except ModelError as exc:
+        raise c.fail(f + ".model", str(exc)) from exc
+
+
+def _parse_perturbation(c: Fields, spec: dict, f: str) -> Perturbation:
+    payload = c.mapping(spec.get("payload", {}), f + ".payload", {"mass_kg", "xyz"})
+    friction = c.mapping(spec.get("friction", {}), f + ".friction", {"viscous", "coulomb"})
+    vectors = {}
+    for name in ("viscous", "coulomb"):
+        values = friction.get(name, [])
+        if not isinstance(values, list):
+            raise c.fail(f"{f}.friction.{name}", f"must be a list of numbers, one per joint, got {values!r}")
+        vectors[name] = tuple(c.number(x, f"{f}.friction.{name}[{k}]", nonneg=True) for k, x in enumerate(values))
+    return Perturbation(
+        payload_kg=c.number(payload.get("mass_kg", 0.0), f + ".payload.mass_kg", nonneg=True),
+        payload_xyz=c.vector(payload.get("xyz", [0.0, 0.0, 0.0]), f + ".payload.xyz", 3),  # type: ignore[arg-type]
+        link_mass_scale=c.number(spec.get("link_mass_scale", 1.0), f + ".link_mass_scale", positive=True),
+        viscous=vectors["viscous"], coulomb=vectors["coulomb"])
 
 
 def _parse_agents(c: Fields, items: Any, gravity: float) -> list[AgentSpec]:
@@ -278,26 +349,27 @@ def _parse_agents(c: Fields, items: Any, gravity: float) -> list[AgentSpec]:
         raise c.fail("agents", "must be a non-empty list of agents")
     if len(items) > MAX_AGENTS:
         raise c.fail("agents", f"has {len(items)} agents; at most {MAX_AGENTS} (one OS process each)")
-    agents, ids = [], set()
+    agents: list[AgentSpec] = []
+    ids: set[int] = set()
     for k, item in enumerate(items):
         f = f"agents[{k}]"
-        item = c.mapping(item, f, AGENT_KEYS, {"id", "arm", "q0", "dq0"})
+        item = c.mapping(item, f, AGENT_KEYS, {"id", "q0", "dq0"})
         aid = c.integer(item["id"], f + ".id", 1)
         if aid in ids:
             raise c.fail(f + ".id", f"agent id {aid} is used twice")
         ids.add(aid)
-        arm_spec = c.mapping(item["arm"], f + ".arm", ARM_KEYS, ARM_KEYS)
-        params = {key: c.ranged(arm_spec[key], f"{f}.arm.{key}", "arm") for key in ARM_KEYS}
-        try:
-            arm = TwoLinkArm(**params, g=gravity)
-        except ModelError as exc:
-            raise c.fail(f + ".arm", str(exc)) from exc
+        model = _parse_model(c, item, f, gravity)
+        p = model.dof
+        if agents and p != agents[0].model.dof:
+            raise c.fail(f + (".model" if "model" in item else ".arm"),
+                         f"{model!r} has {p} joints but agents[0] has {agents[0].model.dof}; the agents of a "
+                         "team share their number of joints p (they track one leader)")
         agents.append(AgentSpec(
-            agent_id=aid, arm=arm, q0=c.ranged_vector(item["q0"], f + ".q0", "q0"),
-            dq0=c.ranged_vector(item["dq0"], f + ".dq0", "dq0"),
-            r_hat0=c.ranged_vector(item.get("r_hat0", [0.0, 0.0]), f + ".r_hat0", "r_hat0"),
-            v_hat0=c.ranged_vector(item.get("v_hat0", [0.0, 0.0]), f + ".v_hat0", "v_hat0"),
-            disturbance=_parse_disturbance(c, item.get("disturbance", "paper"), f + ".disturbance", aid)))
+            agent_id=aid, model=model, q0=c.ranged_vector(item["q0"], f + ".q0", "q0", p),
+            dq0=c.ranged_vector(item["dq0"], f + ".dq0", "dq0", p),
+            r_hat0=c.ranged_vector(item.get("r_hat0", [0.0] * p), f + ".r_hat0", "r_hat0", p),
+            v_hat0=c.ranged_vector(item.get("v_hat0", [0.0] * p), f + ".v_hat0", "v_hat0", p),
+            disturbance=_parse_disturbance(c, item.get("disturbance", "paper"), f + ".disturbance", aid, p)))
     if sorted(ids) != list(range(1, len(ids) + 1)):
         raise c.fail("agents", f"agent ids must be 1..{len(ids)}, got {sorted(ids)}")
     return agents

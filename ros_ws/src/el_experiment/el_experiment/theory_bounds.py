@@ -9,11 +9,12 @@ the theory"), from the scenario's gains, graphs and arms.
 """
 from __future__ import annotations
 
-import functools
 import math
+from typing import Any
 
 import numpy as np
 
+from el_core.models import ModelBounds
 from el_experiment.scenario import Scenario
 
 
@@ -37,16 +38,23 @@ def outage_load(sc: Scenario, window: tuple[float, float]) -> np.ndarray:
     beta, p = sc.controller.beta, len(sc.agents[0].q0)
     out = []
     for a in sc.agents:
-        k_g, k_big_m, k_c = _arm_bounds(a.arm)
-        out.append(beta * math.sqrt(p) + k_g + a.disturbance.bound() + k_big_m * a0 + k_c * v0 ** 2)
+        b = _model_bounds(a.model)
+        out.append(beta * math.sqrt(p) + b.k_g + a.disturbance.bound() + a.model.friction_bound() + b.k_M * a0
+                   + b.k_C * v0 ** 2)
     return np.array(out)
 
 
-@functools.lru_cache(maxsize=256)
-def _arm_bounds(arm) -> tuple[float, float, float]:
-    """(k_g, k_M, k_C) of one arm: the searches behind k_M and k_C take a quarter of a second,
-    and every run's metrics ask for them."""
-    return arm.gravity_bound(), arm.inertia_eigen_bounds()[1], arm.coriolis_bound()
+_BOUNDS: dict[Any, ModelBounds] = {}
+
+
+def _model_bounds(model: Any) -> ModelBounds:
+    """The model's bounds, kept per model: their searches take a quarter of a second (a second
+    for a URDF), and every run's metrics ask for them."""
+    if model not in _BOUNDS:
+        if len(_BOUNDS) > 256:
+            _BOUNDS.clear()
+        _BOUNDS[model] = model.bounds()
+    return _BOUNDS[model]
 
 
 def outage_ball_bound(sc: Scenario, window: tuple[float, float]) -> float:

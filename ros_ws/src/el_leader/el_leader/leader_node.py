@@ -21,7 +21,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
 
-from el_core.node_config import LEADER_PARAMETERS, LeaderConfig
+from el_core.node_config import LEADER_PARAMETERS, LeaderConfig, joints_of
 from el_core.stamps import stamp_of
 from el_msgs_shim import conventions as cv
 from el_msgs_shim.params import ThrottledWarning, declare_all
@@ -50,6 +50,8 @@ class LeaderNode(Finishable, Node):
         cfg = self.cfg = LeaderConfig.from_parameters(declare_all(self, LEADER_PARAMETERS))
         # The realtime epoch of t = 0: from the parameters, or chosen at the start barrier.
         self.start_wall_ns = cfg.start_wall_ns
+        # The joint names each node's messages carry (the leader's and the agents' models').
+        self.joints = {n: joints_of(cfg.team_joints, n) for n in (0, *cfg.agent_ids)}
         lockstep = cfg.mode == "lockstep"
         self.pub = self.create_publisher(JointState, cv.LEADER_TOPIC, cv.SAMPLE_QOS)
         self.clock_pub = self.create_publisher(Clock, cv.CLOCK_TOPIC, cv.CLOCK_QOS) if lockstep else None
@@ -148,7 +150,8 @@ class LeaderNode(Finishable, Node):
         if self.journal is not None:
             self.journal.write(k)
         stamp = stamp_of(t_ns, self.start_wall_ns if self.cfg.mode == "realtime" else 0)
-        self.pub.publish(cv.encode_joint_bytes(0, stamp, tr.position(t), tr.velocity(t), tr.acceleration(t)))
+        self.pub.publish(cv.encode_joint_bytes(0, stamp, tr.position(t), tr.velocity(t), tr.acceleration(t),
+                                               self.joints[0]))
         self.published[cv.LEADER_TOPIC] += 1
         if self.clock_pub is not None and (k % self.cfg.clock_every_steps == 0 or k == self.cfg.steps):
             self.clock_pub.publish(cv.encode_clock(t_ns))
@@ -167,7 +170,8 @@ class LeaderNode(Finishable, Node):
 
     def on_agent(self, agent_id: int, msg: bytes) -> None:
         try:
-            k = cv.step_of(cv.decode_joint_bytes(msg, agent_id, True).stamp_ns, self.cfg.period_ns)
+            k = cv.step_of(cv.decode_joint_bytes(msg, agent_id, True, self.joints[agent_id]).stamp_ns,
+                           self.cfg.period_ns)
         except cv.MessageError as exc:
             self.warn("malformed", f"dropped a message on {cv.state_topic(agent_id)}: {exc}")
             return

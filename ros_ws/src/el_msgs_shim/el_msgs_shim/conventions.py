@@ -47,6 +47,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import ColorRGBA, Header
 from visualization_msgs.msg import Marker, MarkerArray
 
+from el_core.models.two_link import TWO_LINK_JOINTS
 from el_core.node_config import ARM_MARKERS_PER_S, CLOCK_EVERY_STEPS, LOCKSTEP_WINDOW  # noqa: F401  (cv. names)
 from el_core.params import NS_PER_S
 from el_core.scene import error_names
@@ -54,7 +55,9 @@ from el_core.stamps import StampError, run_time_of
 from el_msgs_shim.cdr import JointStateLayout, pack_joint_state, unpack_joint_state
 from el_msgs_shim.errors import MessageError  # noqa: F401  (callers catch cv.MessageError)
 
-JOINT_NAMES = ("joint1", "joint2")
+JOINT_NAMES = TWO_LINK_JOINTS
+"""The paper's arm's joints; every message about an agent names its model's joints
+(``EulerLagrangeModel.joint_names``), the leader's those of the team."""
 LEADER_FRAME = "leader"
 TOPOLOGY_TOPIC = "/el/topology"
 LEADER_TOPIC = "/el/leader/state"
@@ -158,6 +161,7 @@ EDGE_NS = {"sensing": "G_A", "estimate": "G_B"}
 
 
 def _marker(ns: str, marker_id: int, kind: int, points, rgba, width: float, t_ns: int) -> Marker:
+    """One marker; ``points`` (x, y) or (x, y, z) [m] in ``world``."""
     m = Marker()
     m.header.stamp = ns_to_time(t_ns)
     m.header.frame_id = ARM_FRAME
@@ -167,7 +171,7 @@ def _marker(ns: str, marker_id: int, kind: int, points, rgba, width: float, t_ns
     m.pose.orientation.w = 1.0
     m.scale.x = width
     m.color = ColorRGBA(r=rgba[0], g=rgba[1], b=rgba[2], a=rgba[3])
-    m.points = [Point(x=float(x), y=float(y), z=0.0) for x, y in points]
+    m.points = [Point(x=float(p[0]), y=float(p[1]), z=float(p[2]) if len(p) > 2 else 0.0) for p in points]
     return m
 
 
@@ -195,17 +199,19 @@ class ArmMarkers:
     _SENTINEL_NSEC = 7_654_321
     MAX_SHAPES = 32
 
-    def __init__(self, agent_id: int) -> None:
+    def __init__(self, agent_id: int, n_points: int = 3) -> None:
         self.agent_id = agent_id
+        self.n_points = n_points    # of the arm's polyline (EulerLagrangeModel.link_points)
         self._shapes: dict = {}
 
     def _template(self, ghost: bool, edges: Optional[dict]):
-        own = [(1000.0 + 2 * n, 1001.0 + 2 * n) for n in range(3)]
-        lead = [(2000.0 + 2 * n, 2001.0 + 2 * n) for n in range(3)] if ghost else []
+        n = range(self.n_points)
+        own = [(1000.0 + 3 * k, 1001.0 + 3 * k, 1002.0 + 3 * k) for k in n]
+        lead = [(5000.0 + 3 * k, 5001.0 + 3 * k, 5002.0 + 3 * k) for k in n] if ghost else []
         msg = encode_arm_markers(self.agent_id, self._SENTINEL_SEC * NS_PER_S + self._SENTINEL_NSEC, own, lead, edges)
         buf = bytearray(serialize_message(msg))
         stamps = self._find(buf, struct.pack("<iI", self._SENTINEL_SEC, self._SENTINEL_NSEC), len(msg.markers))
-        coords = [self._find(buf, struct.pack("<d", v), 1)[0] for xy in lead + own for v in xy]
+        coords = [self._find(buf, struct.pack("<d", v), 1)[0] for xyz in lead + own for v in xyz]
         return buf, stamps, coords
 
     @staticmethod
@@ -234,26 +240,28 @@ class ArmMarkers:
         sec, nsec = divmod(t_ns, NS_PER_S)
         for off in stamps:
             struct.pack_into("<iI", buf, off, sec, nsec)
-        values = [v for xy in list(leader_points) + list(own_points) for v in xy]
+        values = [v for xyz in list(leader_points) + list(own_points) for v in xyz]
         for off, v in zip(coords, values):
             struct.pack_into("<d", buf, off, float(v))
         return bytes(buf)
 
 
-_ERROR_LAYOUTS: dict[int, JointStateLayout] = {}
+_ERROR_LAYOUTS: dict[tuple, JointStateLayout] = {}
 
 
-def encode_errors_bytes(agent_id: int, t_ns: int, position: Sequence[float], velocity: Sequence[float]) -> bytes:
+def encode_errors_bytes(agent_id: int, t_ns: int, position: Sequence[float], velocity: Sequence[float],
+                        joints: Sequence[str] = JOINT_NAMES) -> bytes:
     """/el/agent_<i>/errors at t_k: a JointState named ``tracking/<joint>`` then
     ``estimation/<joint>`` (el_core.scene.tracking_errors); both empty when the leader's sample
     of that step never came (realtime)."""
     sec, nanosec = divmod(t_ns, NS_PER_S)
-    names = error_names(JOINT_NAMES)
+    names = error_names(joints)
     if len(position) == len(velocity) == len(names):
-        layout = _ERROR_LAYOUTS.get(agent_id)
+        key = (agent_id, tuple(joints))
+        layout = _ERROR_LAYOUTS.get(key)
         if layout is None:
-            layout = _ERROR_LAYOUTS[agent_id] = JointStateLayout(agent_frame(agent_id), names,
-                                                                 (len(names), len(names), 0))
+            layout = _ERROR_LAYOUTS[key] = JointStateLayout(agent_frame(agent_id), names,
+                                                            (len(names), len(names), 0))
         return layout.pack(sec, nanosec, position, velocity, ())
     return pack_joint_state(sec, nanosec, agent_frame(agent_id), names, [float(x) for x in position],
                             [float(x) for x in velocity], [])
@@ -323,64 +331,69 @@ class JointSample(NamedTuple):
 
 
 def encode_joint(sender: int, t_ns: int, position: Sequence[float], velocity: Sequence[float],
-                 effort: Sequence[float] = ()) -> JointState:
+                 effort: Sequence[float] = (), names: Sequence[str] = JOINT_NAMES) -> JointState:
     msg = JointState()
     msg.header.stamp = ns_to_time(t_ns)
     msg.header.frame_id = LEADER_FRAME if sender == 0 else agent_frame(sender)
-    msg.name = list(JOINT_NAMES)
+    msg.name = list(names)
     msg.position = [float(x) for x in position]
     msg.velocity = [float(x) for x in velocity]
     msg.effort = [float(x) for x in effort]
     return msg
 
 
-_LAYOUTS: dict[tuple[int, bool], JointStateLayout] = {}
+_LAYOUTS: dict[tuple, JointStateLayout] = {}
 
 
-def _layout(sender: int, with_effort: bool) -> JointStateLayout:
-    layout = _LAYOUTS.get((sender, with_effort))
+def _layout(sender: int, with_effort: bool, names: Sequence[str]) -> JointStateLayout:
+    key = (sender, with_effort, tuple(names))
+    layout = _LAYOUTS.get(key)
     if layout is None:
-        dof = len(JOINT_NAMES)
-        layout = _LAYOUTS[(sender, with_effort)] = JointStateLayout(
-            LEADER_FRAME if sender == 0 else agent_frame(sender), JOINT_NAMES, (dof, dof, dof if with_effort else 0))
+        dof = len(names)
+        layout = _LAYOUTS[key] = JointStateLayout(
+            LEADER_FRAME if sender == 0 else agent_frame(sender), tuple(names), (dof, dof, dof if with_effort else 0))
     return layout
 
 
 def encode_joint_bytes(sender: int, t_ns: int, position: Sequence[float], velocity: Sequence[float],
-                       effort: Sequence[float] = ()) -> bytes:
-    """The same message as :func:`encode_joint`, serialized (CDR) for ``Publisher.publish``."""
+                       effort: Sequence[float] = (), names: Sequence[str] = JOINT_NAMES) -> bytes:
+    """The same message as :func:`encode_joint`, serialized (CDR) for ``Publisher.publish``;
+    ``names`` are the joints' (the sender's model's)."""
     sec, nanosec = divmod(t_ns, NS_PER_S)
-    dof = len(JOINT_NAMES)
+    dof = len(names)
     if len(position) == dof and len(velocity) == dof and len(effort) in (0, dof):
-        return _layout(sender, len(effort) > 0).pack(sec, nanosec, position, velocity, effort)
+        return _layout(sender, len(effort) > 0, names).pack(sec, nanosec, position, velocity, effort)
     return pack_joint_state(sec, nanosec, LEADER_FRAME if sender == 0 else agent_frame(sender),
-                            JOINT_NAMES, [float(x) for x in position], [float(x) for x in velocity],
+                            names, [float(x) for x in position], [float(x) for x in velocity],
                             [float(x) for x in effort])
 
 
 def _validated(frame_id: str, names, stamp_ns: int, position, velocity, effort, expected_sender: int,
-               with_effort: bool) -> JointSample:
+               with_effort: bool, expected_names: Sequence[str]) -> JointSample:
     expected_frame = LEADER_FRAME if expected_sender == 0 else agent_frame(expected_sender)
     if frame_id != expected_frame:
         raise MessageError(f"sender {frame_id!r} on a topic of {expected_frame!r}")
-    if tuple(names) != JOINT_NAMES:
-        raise MessageError(f"joint names {list(names)} are not {list(JOINT_NAMES)}")
-    dof = len(JOINT_NAMES)
+    if tuple(names) != tuple(expected_names):
+        raise MessageError(f"joint names {list(names)} are not {list(expected_names)}")
+    dof = len(expected_names)
     pos = _finite(position, "position", dof)
     vel = _finite(velocity, "velocity", dof)
     eff = _finite(effort, "effort", dof) if with_effort else _finite(effort, "effort", 0)
     return JointSample(expected_sender, stamp_ns, pos, vel, eff)
 
 
-def decode_joint(msg: JointState, expected_sender: int, with_effort: bool) -> JointSample:
-    """Validate and decode; raises :class:`MessageError` naming what is wrong."""
+def decode_joint(msg: JointState, expected_sender: int, with_effort: bool,
+                 names: Sequence[str] = JOINT_NAMES) -> JointSample:
+    """Validate and decode; raises :class:`MessageError` naming what is wrong. ``names``: the
+    joints the sender's messages must name."""
     return _validated(msg.header.frame_id, msg.name, time_to_ns(msg.header.stamp), msg.position, msg.velocity,
-                      msg.effort, expected_sender, with_effort)
+                      msg.effort, expected_sender, with_effort, names)
 
 
-def decode_joint_bytes(buf: bytes, expected_sender: int, with_effort: bool) -> JointSample:
+def decode_joint_bytes(buf: bytes, expected_sender: int, with_effort: bool,
+                       names: Sequence[str] = JOINT_NAMES) -> JointSample:
     """:func:`decode_joint` of a serialized JointState (a raw subscription's bytes)."""
-    layout = _layout(expected_sender, with_effort)
+    layout = _layout(expected_sender, with_effort, names)
     fast = layout.unpack(buf)
     if fast is not None:
         # Sender, names and lengths are the layout's own: only time and finiteness are left.
@@ -391,10 +404,11 @@ def decode_joint_bytes(buf: bytes, expected_sender: int, with_effort: bool) -> J
             raise MessageError(f"a NaN or infinite value: position {pos}, velocity {vel}, effort {eff}")
         return JointSample(expected_sender, sec * NS_PER_S + nanosec, pos, vel, eff)
     else:
-        sec, nanosec, frame_id, names, pos, vel, eff = unpack_joint_state(buf)
+        sec, nanosec, frame_id, got_names, pos, vel, eff = unpack_joint_state(buf)
     if sec < 0 or nanosec >= NS_PER_S:
         raise MessageError(f"stamp {sec} s {nanosec} ns is not a valid time")
-    return _validated(frame_id, names, sec * NS_PER_S + nanosec, pos, vel, eff, expected_sender, with_effort)
+    return _validated(frame_id, got_names, sec * NS_PER_S + nanosec, pos, vel, eff, expected_sender, with_effort,
+                      names)
 
 
 def step_of(stamp_ns: int, period_ns: int, epoch_ns: int = 0) -> int:

@@ -6,7 +6,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from el_core.models.base import GRAVITY, ModelError, Vector
+from el_core.models.base import GRAVITY, ModelBounds, ModelError, Vector
+
+TWO_LINK_JOINTS = ("joint1", "joint2")
 
 
 @dataclass(frozen=True)
@@ -35,9 +37,18 @@ class TwoLinkArm:
     _g2: float = field(init=False, repr=False, compare=False, default=0.0)
 
     @property
+    def joint_names(self) -> tuple[str, ...]:
+        return TWO_LINK_JOINTS
+
+    @property
     def dof(self) -> int:
         """Number of joints p."""
         return 2
+
+    @property
+    def reach(self) -> float:
+        """l1 + l2 [m]."""
+        return self.l1 + self.l2
 
     def __post_init__(self) -> None:
         for name in ("m1", "m2", "l1", "l2", "lc1", "lc2", "I1", "I2"):
@@ -105,6 +116,23 @@ class TwoLinkArm:
         r2 = u2 + h * dq1 * dq1 - self._g2 * c12
         det = m11 * m22 - m12 * m12
         return (m22 * r1 - m12 * r2) / det, (m11 * r2 - m12 * r1) / det
+
+    def forward_dynamics(self, q, dq, u) -> tuple[float, float]:
+        """:meth:`acceleration` on sequences."""
+        return self.acceleration(q[0], q[1], dq[0], dq[1], u[0], u[1])
+
+    def link_points(self, q: Vector) -> list[tuple[float, float, float]]:
+        """Base, elbow, tip [m] in the arm's plane z = 0 (:func:`arm_points`)."""
+        return [(x, y, 0.0) for x, y in arm_points(self, q)]
+
+    def bounds(self) -> ModelBounds:
+        """The exact constants of this arm (see the three searches below)."""
+        k_m, k_big_m = self.inertia_eigen_bounds()
+        return ModelBounds(k_m, k_big_m, self.coriolis_bound(), self.gravity_bound(),
+                           "closed form of the two-link arm (inertia_eigen_bounds, coriolis_bound, gravity_bound)")
+
+    def friction_bound(self) -> float:
+        return 0.0
 
     def inertia_eigen_bounds(self, samples: int = 3601) -> tuple[float, float]:
         """k_m, k_M of P2 for this arm: smallest and largest eigenvalue of M(q) over q [kg m^2].
