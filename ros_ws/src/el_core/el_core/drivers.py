@@ -138,7 +138,7 @@ class LockstepDriver(StepDriver):
             if ready is None:
                 return
             topo, samples = ready
-            core.step(gather_held_inputs(core.agent_id, topo.sensing, topo.estimate, samples, self.mu))
+            core.step(gather_held_inputs(core.agent_id, topo.sensing, topo.estimate, samples, self.mu, len(core.q)))
             self.inbox.advance()
             self.emit(core.sample())
         self.done()
@@ -267,7 +267,7 @@ class RealtimeDriver(StepDriver):
             if topo is not None:
                 self._count_missing(topo, sensing, estimate)
             samples = {j: f[0] for j, f in fresh.items()}
-            core.step(gather_held_inputs(core.agent_id, sensing, estimate, samples, self.mu))
+            core.step(gather_held_inputs(core.agent_id, sensing, estimate, samples, self.mu, len(core.q)))
             self.emit(core.sample())
         if core.k >= self.steps:
             self.done()

@@ -115,6 +115,8 @@ MODEL_PARAMETERS = (
     _path("model.urdf", "URDF file of the plant (model urdf), absolute"),
     ParamSpec("model.robot", "", "The shipped robot that URDF is, if any (information only)"),
     ParamSpec("model.locked_joints", [""], "URDF joints held at zero (a hand's fingers)"),
+    ParamSpec("model.armature", [0.0], "Reflected rotor inertia added to M's diagonal [kg m^2], one entry per "
+              "joint or one for all"),
     ParamSpec("model.payload_kg", 0.0, "Point mass at the tool that the controller is not told of [kg]", 0.0, 1e4),
     ParamSpec("model.payload_xyz", [0.0, 0.0, 0.0], "Where the payload sits in the tool frame [m]"),
     ParamSpec("model.link_mass_scale", 1.0, "Factor on every link's mass and inertia the controller is not told "
@@ -135,6 +137,7 @@ def model_parameters(model: EulerLagrangeModel) -> dict[str, Any]:
     spec, pert = model.spec, model.spec.perturbation
     return {**defaults, "model": "urdf", "gravity": spec.gravity, "model.urdf": spec.urdf, "model.robot": spec.robot,
             "model.locked_joints": list(spec.locked_joints) or [""], "model.payload_kg": pert.payload_kg,
+            "model.armature": [float(x) for x in spec.armature] or [0.0],
             "model.payload_xyz": [float(x) for x in pert.payload_xyz],
             "model.link_mass_scale": pert.link_mass_scale,
             "model.viscous": [float(x) for x in pert.viscous] or [0.0],
@@ -153,8 +156,9 @@ def model_from(v: Mapping[str, Any]) -> EulerLagrangeModel:
         raise ModelError(f"parameter model.payload_xyz: must have 3 entries, got {len(xyz)}")
     pert = Perturbation(v["model.payload_kg"], xyz, v["model.link_mass_scale"],
                         friction["viscous"], friction["coulomb"])
+    armature = tuple(float(x) for x in v["model.armature"])
     return build_model(UrdfSpec(v["model.urdf"], tuple(n for n in v["model.locked_joints"] if n), pert,
-                                v["gravity"], v["model.robot"]))
+                                v["gravity"], v["model.robot"], () if armature == (0.0,) else armature))
 
 
 def _joint_vectors(v: Mapping[str, Any], p: int, names: Sequence[str]) -> dict[str, tuple[float, ...]]:

@@ -86,7 +86,7 @@ def run_bypassed(sc: Scenario) -> Trajectories:
         t_ns = k * sc.period_ns
         sensing, estimate = sc.topology.sensing_edges(t_ns), sc.topology.estimate_edges(t_ns)
         for core in cores:
-            core.step(gather_held_inputs(core.agent_id, sensing, estimate, samples, sc.controller.mu))
+            core.step(gather_held_inputs(core.agent_id, sensing, estimate, samples, sc.controller.mu, len(core.q)))
     return traj
 
 

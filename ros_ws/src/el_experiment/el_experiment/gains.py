@@ -126,7 +126,8 @@ def format_table(sc: Scenario, an: Analysis, source: dict) -> str:
     lines = [f"{sc.name}: gain conditions of Ye, Anderson and Yu for mu = {an.gains.mu:g}, eta = {an.gains.eta:g}, "
              f"beta = {an.gains.beta:g}, omega1 = {an.gains.omega1:g}, omega2 = {an.gains.omega2:g}", "",
              "bounds (P2, P4, P5, assm:leader_traj, assm:IC):",
-             f"  k_m = {b.k_m:.5g}  k_M = {b.k_M:.5g} kg m^2 (eigenvalues of M(q), extremes at q2 = 0, pi)",
+             f"  k_m = {b.k_m:.5g}  k_M = {b.k_M:.5g} kg m^2 (extreme eigenvalues of M(q)); k_C, k_g, k_m, k_M: "
+             f"{'; '.join(source['model_bounds'])}",
              f"  k_C = {b.k_C:.5g} kg m^2   k_g = {b.k_g:.5g} N m (stacked; per agent max "
              f"{source['k_g_per_agent_max']:.4g})   k_zeta = {b.k_zeta:.5g} N m (stacked; per agent max "
              f"{source['k_zeta_per_agent_max']:.4g})",

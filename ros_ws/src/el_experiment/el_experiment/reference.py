@@ -73,7 +73,7 @@ def run_reference(scenario: Scenario, progress: Optional[Callable[[int, int], No
             cores[ids.index(g.agent_id)].set_gains(g.controller, g.observer)
         used = received(sent[0], k - delay.data_step(k), h, delay)
         for core in cores:
-            core.step(gather_held_inputs(core.agent_id, sensing, estimate, used, core.gains[0].mu))
+            core.step(gather_held_inputs(core.agent_id, sensing, estimate, used, core.gains[0].mu, len(core.q)))
         if progress is not None and k % 1000 == 0:
             progress(k, steps)
     return traj

@@ -16,7 +16,7 @@ from el_core.delay import NO_DELAY, LinkDelay
 from el_core.follower import AgentSpec
 from el_core.graphs import Digraph, Edge, Outage, TopologyError, TopologySchedule
 from el_core.models import GRAVITY, EulerLagrangeModel, ModelError, TwoLinkArm, leader_joint_names
-from el_core.models.robots import robot
+from el_core.models.robots import ROBOT_ARMATURE, robot
 from el_core.models.two_link import TWO_LINK_JOINTS
 from el_core.models.urdf import Perturbation, UrdfSpec, build_model
 from el_core.observer import ObserverGains
@@ -116,7 +116,7 @@ TOP_KEYS = {"name", "description", "duration_s", "communication_period_s", "phys
             "expect_claims", "baseline", "theory", "delay"}
 AGENT_KEYS = {"id", "arm", "model", "q0", "dq0", "r_hat0", "v_hat0", "disturbance"}
 ARM_KEYS = {"m1", "m2", "l1", "l2", "lc1", "lc2", "I1", "I2"}
-MODEL_KEYS = {"urdf", "robot", "locked_joints", "payload", "link_mass_scale", "friction"}
+MODEL_KEYS = {"urdf", "robot", "locked_joints", "armature", "payload", "link_mass_scale", "friction"}
 
 
 def _seconds_to_ns(seconds: float, source: str, field: str) -> int:
@@ -316,14 +316,19 @@ def _parse_model(c: Fields, item: dict, f: str, gravity: float) -> EulerLagrange
             if not isinstance(name, str):
                 raise ModelError(f"robot must be a name, got {name!r}")
             path, locked = robot(name)
+            armature: Any = spec.get("armature", ROBOT_ARMATURE)
         else:
+            armature = spec.get("armature", [])
             if not isinstance(spec["urdf"], str) or not spec["urdf"]:
                 raise ModelError(f"urdf must be a file name, got {spec['urdf']!r}")
             name, path, locked = "", Path(spec["urdf"]), ()
             if not path.is_absolute():
                 path = Path(c.source).resolve().parent / path
         locked = tuple(c.names(spec.get("locked_joints", list(locked)), f + ".model.locked_joints", "joint names"))
-        return build_model(UrdfSpec(str(path), locked, _parse_perturbation(c, spec, f + ".model"), gravity, name))
+        armature = armature if isinstance(armature, list) else [armature]
+        arm_values = tuple(c.number(x, f"{f}.model.armature[{k}]", nonneg=True) for k, x in enumerate(armature))
+        return build_model(UrdfSpec(str(path), locked, _parse_perturbation(c, spec, f + ".model"), gravity, name,
+                                    arm_values))
     except ModelError as exc:
         raise c.fail(f + ".model", str(exc)) from exc
 

@@ -25,6 +25,13 @@ class Robot:
     about: str
 
 
+ROBOT_ARMATURE = 0.1
+"""[kg m^2] per joint: the geared motors' reflected rotor inertia, which these URDFs leave out and
+a real arm has (MuJoCo Menagerie's UR5e uses this value). Without it a UR wrist's smallest
+inertia is 5e-4 kg m^2 and the sign law's chattering and stiffness follow from that, not from
+the robot; a scenario's ``armature`` overrides it."""
+
+
 ROBOTS: dict[str, Robot] = {
     "ur3": Robot("ur_description/urdf/ur3_robot.urdf", (), "Universal Robots UR3, 6 joints"),
     "ur5": Robot("ur_description/urdf/ur5_robot.urdf", (), "Universal Robots UR5, 6 joints"),

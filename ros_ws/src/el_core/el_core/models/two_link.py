@@ -183,3 +183,33 @@ def arm_points(arm: TwoLinkArm, q: Vector,
     x0, y0 = base
     x1, y1 = x0 + arm.l1 * math.cos(q[0]), y0 + arm.l1 * math.sin(q[0])
     return [(x0, y0), (x1, y1), (x1 + arm.l2 * math.cos(q[0] + q[1]), y1 + arm.l2 * math.sin(q[0] + q[1]))]
+
+
+def two_link_urdf(arm: TwoLinkArm, name: str) -> str:
+    """The URDF of this arm, for any URDF consumer (pinocchio, RViz): the same dynamics in the
+    x-z plane with gravity along -z (URDF's convention), both joints turning about -y so that
+    q1 is measured from x toward z as it is here from x toward y. Link inertias are ``I1``,
+    ``I2`` about the joint axis (the other two axes get the same value: they never enter).
+    The tip is a massless frame ``tool`` at l2 on link 2."""
+
+    def inertial(mass: float, lc: float, inertia: float) -> str:
+        return (f'    <inertial>\n      <origin xyz="{lc!r} 0 0" rpy="0 0 0"/>\n      <mass value="{mass!r}"/>\n'
+                f'      <inertia ixx="{inertia!r}" ixy="0" ixz="0" iyy="{inertia!r}" iyz="0" izz="{inertia!r}"/>\n'
+                '    </inertial>\n')
+
+    def joint(jname: str, parent: str, child: str, x: float) -> str:
+        return (f'  <joint name="{jname}" type="revolute">\n    <parent link="{parent}"/>\n    <child link="{child}"/>\n'
+                f'    <origin xyz="{x!r} 0 0" rpy="0 0 0"/>\n    <axis xyz="0 -1 0"/>\n'
+                '    <limit lower="-3.141592653589793" upper="3.141592653589793" effort="1000" velocity="100"/>\n'
+                '  </joint>\n')
+
+    return (f'<?xml version="1.0"?>\n<!-- {name}: the planar two-link arm m1={arm.m1!r} m2={arm.m2!r} l1={arm.l1!r} '
+            f'l2={arm.l2!r} lc1={arm.lc1!r} lc2={arm.lc2!r} I1={arm.I1!r} I2={arm.I2!r} '
+            '(el_core.models.two_link.two_link_urdf) -->\n'
+            f'<robot name="{name}">\n  <link name="base"/>\n'
+            + joint("joint1", "base", "link1", 0.0)
+            + '  <link name="link1">\n' + inertial(arm.m1, arm.lc1, arm.I1) + '  </link>\n'
+            + joint("joint2", "link1", "link2", arm.l1)
+            + '  <link name="link2">\n' + inertial(arm.m2, arm.lc2, arm.I2) + '  </link>\n'
+            + f'  <joint name="tool_joint" type="fixed">\n    <parent link="link2"/>\n    <child link="tool"/>\n'
+              f'    <origin xyz="{arm.l2!r} 0 0" rpy="0 0 0"/>\n  </joint>\n  <link name="tool"/>\n</robot>\n')

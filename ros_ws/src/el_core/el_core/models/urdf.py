@@ -60,14 +60,17 @@ class Perturbation:
 @dataclass(frozen=True)
 class UrdfSpec:
     """A URDF model as a scenario or a node's parameters name it: the file (absolute path), the
-    joints held fixed at zero (a hand's fingers), the perturbations, gravity [m/s^2] along -z and
-    ``robot``, the registry name it came from ("" for a user's file; information only)."""
+    joints held fixed at zero (a hand's fingers), the perturbations, gravity [m/s^2] along -z,
+    ``robot``, the registry name it came from ("" for a user's file; information only), and
+    ``armature`` [kg m^2], the motors' reflected rotor inertia that a URDF leaves out, added to
+    M's diagonal (one entry: every joint; none: zero)."""
 
     urdf: str
     locked_joints: tuple[str, ...] = ()
     perturbation: Perturbation = Perturbation()
     gravity: float = GRAVITY
     robot: str = ""
+    armature: tuple[float, ...] = ()
 
 
 def _import_pinocchio() -> Any:
@@ -134,6 +137,14 @@ def _tool_frame(model: Any) -> int:
     return frames[-1]
 
 
+def _armature(values: tuple[float, ...], nv: int, path: Path) -> np.ndarray:
+    if not all(math.isfinite(x) and x >= 0 for x in values):
+        raise ModelError(f"{path}: armature must be finite and non-negative, got {values!r}")
+    if len(values) not in (0, 1, nv):
+        raise ModelError(f"{path}: armature has {len(values)} entries for {nv} joints (give 1 or {nv})")
+    return np.full(nv, values[0]) if len(values) == 1 else np.array(values or (0.0,) * nv, dtype=float)
+
+
 def _perturb(pin: Any, model: Any, p: Perturbation, tool: int) -> None:
     if p.link_mass_scale != 1.0:
         for j in range(1, model.njoints):
@@ -168,6 +179,7 @@ class UrdfModel:
         _check_joints(model, path)
         self._tool = _tool_frame(model)
         _perturb(pin, model, spec.perturbation, self._tool)
+        model.armature = _armature(spec.armature, model.nv, path)
         model.gravity.linear = np.array([0.0, 0.0, -spec.gravity])
         self.spec = spec
         self._pin, self._model, self._data = pin, model, model.createData()

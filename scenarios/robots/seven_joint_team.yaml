@@ -1,0 +1,88 @@
+# A team of 7-joint arms of two makes, with perturbations the controller is not told of, tracks
+# one leader on the paper's switching graphs with the paper's G_B outage.
+# Gains by `scripts/el gains --design` (Remark rem:gain_design): mu = 3.29, eta = 434, beta = 477, omega2 = 5.
+# physics_step_s = 5e-06 s: at most 0.75 of the fastest damping time constant (6.96e-06 s), as in the reference experiment.
+name: seven_joint_team
+description: Three Pandas and two xArm7s (heavier links, a payload, joint friction) track a 7-joint leader; G_B is empty for
+  t in [10, 20).
+duration_s: 40.0
+communication_period_s: 0.001
+physics_step_s: 5.0e-06
+gravity: 9.81
+controller: {mu: 3.29, eta: 434.0, beta: 477.0, epsilon: null}
+observer: {omega1: 1.0, omega2: 5.0}
+leader:
+  type: paper
+  offset: [0.0, 0.3, 0.0, -1.6, 0.0, 1.6, 0.0]
+agents:
+- id: 1
+  model: {robot: panda}
+  q0: [0.1, 0.9, -0.5, -2.0, 0.3, 1.2, 0.5]
+  dq0: [-0.5, -0.6, 0.0, 0.2, 0.0, 0.1, -0.2]
+- id: 2
+  model: {robot: xarm7}
+  q0: [-0.4, 0.9, 0.3, -1.0, -0.2, 1.9, -0.6]
+  dq0: [0.1, -1.4, 0.0, 0.0, 0.3, 0.0, 0.2]
+- id: 3
+  model: {robot: panda, link_mass_scale: 1.2}
+  q0: [0.9, -0.2, 0.4, -1.2, 0.6, 2.2, 0.3]
+  dq0: [0.3, 0.6, 0.0, -0.3, 0.0, 0.0, 0.4]
+- id: 4
+  model:
+    robot: xarm7
+    payload:
+      mass_kg: 1.5
+      xyz: [0.0, 0.0, 0.05]
+  q0: [-1.0, 0.5, -0.4, -2.2, 0.4, 1.0, -0.9]
+  dq0: [-1.0, 0.2, 0.3, 0.0, 0.0, -0.4, 0.0]
+- id: 5
+  model:
+    robot: panda
+    friction:
+      viscous: [0.5, 0.5, 0.5, 0.5, 0.2, 0.2, 0.2]
+      coulomb: [1.0, 1.0, 1.0, 1.0, 0.5, 0.5, 0.5]
+  q0: [0.3, 1.2, 0.2, -1.4, -0.5, 1.5, 0.8]
+  dq0: [1.0, 1.2, 0.0, 0.3, 0.0, 0.0, -0.3]
+graphs:
+  weight: 5.0
+  sensing:
+  - - [0, 1]
+    - [1, 2]
+    - [2, 3]
+    - [3, 4]
+    - [4, 5]
+  - - [0, 2]
+    - [2, 1]
+    - [1, 3]
+    - [2, 4]
+    - [4, 5]
+    - [5, 3]
+  - - [0, 1]
+    - [0, 4]
+    - [1, 2]
+    - [4, 3]
+    - [3, 5]
+    - [2, 5]
+  estimate:
+  - - [0, 1]
+    - [1, 3]
+    - [3, 2]
+    - [2, 5]
+    - [5, 4]
+  - - [0, 2]
+    - [2, 3]
+    - [3, 1]
+    - [1, 4]
+    - [4, 5]
+  - - [0, 1]
+    - [0, 4]
+    - [4, 5]
+    - [5, 3]
+    - [1, 2]
+switching:
+  period_s: 1.0
+  order: [1, 2, 3]
+  start_s: 0.0
+outages:
+- {graph: estimate, start_s: 10.0, end_s: 20.0}
+expect_claims: [1, 3]
