@@ -119,7 +119,7 @@ def test_a_urdf_agent_is_rebuilt_from_its_node_parameters():
 
 def _node_values(sc, a):
     specs = {s.name: s for s in node_specs(sc, "lockstep", Path("/tmp/unused"), True)}
-    return specs[f"agent_{a.agent_id}"].parameters
+    return specs[f"agent_{a.agent_id}"].params
 
 
 URDF_TEXT = (SCENARIOS / "robots" / "urdf" / "table1_agent1.urdf").read_text()

@@ -136,7 +136,8 @@ class AgentNode(Finishable, Node):
         """A journal left by an earlier process of this agent: resume from its last sample, with
         the gains in force then."""
         try:
-            self.journal = (SampleJournal(Path(self.samples_path).with_suffix(".journal"), self.agent_id)
+            self.journal = (SampleJournal(Path(self.samples_path).with_suffix(".journal"), self.agent_id,
+                                          self.model.dof)
                             if self.samples_path else None)
         except (OSError, JournalError) as exc:
             raise SystemExit(f"error: agent_{self.agent_id}: cannot use its journal: {exc}") from exc
@@ -547,7 +548,7 @@ class AgentNode(Finishable, Node):
         try:
             if self.samples_path:
                 np.savez(self.samples_path, k=np.array([s.k for s in self.sent], dtype=np.int64),
-                         **{name: np.array([getattr(s, name) for s in self.sent]).reshape(-1, 2)
+                         **{name: np.array([getattr(s, name) for s in self.sent]).reshape(-1, self.model.dof)
                             for name in ("q", "dq", "effort", "r_hat", "v_hat")})
                 self.write_progress()
         except OSError as exc:

@@ -4,7 +4,7 @@ of ROS.
 
 Why a file and not the agent's own topics: a transient-local history lives in its writer and
 dies with the process, and the DDS of these wheels has no persistence service. The file is
-written with one ``write`` per sample (88 bytes: k, then q, dq, effort, r_hat, v_hat as float64),
+written with one ``write`` per sample (8 + 40 p bytes: k, then q, dq, effort, r_hat, v_hat as float64),
 which the page cache keeps across the death of the process; a record cut short by the death is
 dropped on reading. Live gain changes go to a sibling ``.gains.jsonl``, one JSON object a line.
 """
@@ -18,7 +18,9 @@ from typing import Optional
 
 from el_core.follower import AgentSample
 
-_RECORD = struct.Struct("<q10d")
+def _record(dof: int) -> struct.Struct:
+    """One sample of an agent with ``dof`` joints."""
+    return struct.Struct(f"<q{5 * dof}d")
 
 
 class JournalError(ValueError):
@@ -26,11 +28,13 @@ class JournalError(ValueError):
 
 
 class SampleJournal:
-    """Append-only samples of agent ``agent_id`` at ``path``; :attr:`past` holds those a
-    previous run of the process left (empty for a first start)."""
+    """Append-only samples of agent ``agent_id`` (``dof`` joints) at ``path``; :attr:`past` holds
+    those a previous run of the process left (empty for a first start)."""
 
-    def __init__(self, path: Path, agent_id: int) -> None:
+    def __init__(self, path: Path, agent_id: int, dof: int = 2) -> None:
         self.path = Path(path)
+        self._record = _record(dof)
+        self.dof = dof
         self.gains_path = self.path.with_suffix(".gains.jsonl")
         self.agent_id = agent_id
         self.past: list[AgentSample] = self._read()
@@ -38,7 +42,7 @@ class SampleJournal:
         # The agent sends its resume point once more (it may not have gone out): it is appended
         # again then. A record cut by the death of the process goes too.
         self._fd = os.open(self.path, os.O_WRONLY | os.O_CREAT, 0o644)
-        os.ftruncate(self._fd, max(len(self.past) - 1, 0) * _RECORD.size)
+        os.ftruncate(self._fd, max(len(self.past) - 1, 0) * self._record.size)
         os.lseek(self._fd, 0, os.SEEK_END)
 
     def _read(self) -> list[AgentSample]:
@@ -47,13 +51,13 @@ class SampleJournal:
         except FileNotFoundError:
             return []
         out: list[AgentSample] = []
-        for n in range(len(data) // _RECORD.size):
-            k, *x = _RECORD.unpack_from(data, n * _RECORD.size)
+        size, p = self._record.size, self.dof
+        for n in range(len(data) // size):
+            k, *x = self._record.unpack_from(data, n * size)
             # Lockstep journals hold k = 0, 1, 2, ...; a realtime agent that rejoined skips steps.
             if k < 0 or (out and k <= out[-1].k) or (not out and k != 0):
                 raise JournalError(f"{self.path}: record {n} is step {k}: not this agent's journal of one run")
-            out.append(AgentSample(self.agent_id, k, tuple(x[0:2]), tuple(x[2:4]), tuple(x[4:6]), tuple(x[6:8]),
-                                   tuple(x[8:10])))
+            out.append(AgentSample(self.agent_id, k, *(tuple(x[j * p:(j + 1) * p]) for j in range(5))))
         return out
 
     def _read_gains(self) -> list[dict]:
@@ -70,7 +74,7 @@ class SampleJournal:
         return out
 
     def append(self, s: AgentSample) -> None:
-        os.write(self._fd, _RECORD.pack(s.k, *s.q, *s.dq, *s.effort, *s.r_hat, *s.v_hat))
+        os.write(self._fd, self._record.pack(s.k, *s.q, *s.dq, *s.effort, *s.r_hat, *s.v_hat))
 
     def append_gain_change(self, change: dict) -> None:
         with open(self.gains_path, "a") as fh:

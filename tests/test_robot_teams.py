@@ -1,0 +1,52 @@
+"""Teams of URDF robots as real processes, and the URDF arms of Table I against the analytic ones."""
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+
+from conftest import SCENARIOS
+from el_analysis.recording import read_recording
+from el_bringup.launcher import collect_trajectories
+from el_experiment.metrics import stacked_errors
+from el_experiment.reference import run_reference
+from el_experiment.scenario import load_scenario
+from sysutil import el
+
+ROBOTS = SCENARIOS / "robots"
+SERIES = ("q", "dq", "effort", "r_hat", "v_hat")
+
+
+@pytest.mark.system
+def test_a_lockstep_run_of_the_six_joint_team_equals_its_reference_bit_for_bit(tmp_path):
+    """Five processes simulating UR3, UR5, UR10 and two UR5s with payloads through pinocchio: the
+    agents' own records and the bag both equal the in-process run exactly, and every message
+    names its model's joints."""
+    sc = load_scenario(ROBOTS / "ur_team.yaml").with_duration(0.25)
+    res = el("run", ROBOTS / "ur_team.yaml", "--duration", 0.25, "--out", tmp_path / "run")
+    assert res.returncode == 0, res.stdout + res.stderr
+    ref = run_reference(sc)
+    sent, bag = collect_trajectories(sc, tmp_path / "run"), read_recording(tmp_path / "run").traj
+    for name in SERIES:
+        assert np.array_equal(getattr(sent, name), getattr(ref, name)), name
+        assert np.array_equal(getattr(bag, name), getattr(ref, name)), name
+    names = {}
+    with open(next((tmp_path / "run" / "bag").glob("*.mcap")), "rb") as f:
+        for _, channel, _, msg in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages(
+                topics=["/el/leader/state", "/el/agent_3/state", "/el/agent_3/errors"]):
+            names.setdefault(channel.topic, list(msg.name))
+    assert names["/el/agent_3/state"] == list(sc.agent(3).model.joint_names) and len(names["/el/agent_3/state"]) == 6
+    assert names["/el/leader/state"] == [f"joint{k}" for k in range(1, 7)]
+    assert names["/el/agent_3/errors"][0] == "tracking/shoulder_pan_joint"
+
+
+@pytest.mark.slow
+def test_the_urdf_arms_of_table_i_reproduce_the_analytic_continuous_law_run():
+    """The continuous law is smooth, so the two models' runs stay together: over the switching
+    and into the G_B outage they differ by rounding amplified, far below the tracking error."""
+    cut = 12.0
+    analytic = run_reference(load_scenario(SCENARIOS / "paper_eps.yaml").with_duration(cut))
+    urdf = run_reference(load_scenario(ROBOTS / "paper_eps_urdf.yaml").with_duration(cut))
+    for name in SERIES:
+        diff = float(np.nanmax(np.abs(getattr(analytic, name) - getattr(urdf, name))))
+        assert diff < 1e-8, (name, diff)
+    assert float(np.nanmax(stacked_errors(analytic)["err_q"][-1000:])) > 1e-4   # what 1e-8 is small against
