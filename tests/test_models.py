@@ -18,7 +18,10 @@ from el_experiment.scenario import ScenarioError, load_scenario, parse_scenario
 PAPER = load_scenario(SCENARIOS / "paper.yaml")
 
 
-def _robot(name: str, perturbation: Perturbation = Perturbation(), armature=(0.1,)) -> UrdfModel:
+NONE = Perturbation()
+
+
+def _robot(name: str, perturbation: Perturbation = NONE, armature=(0.1,)) -> UrdfModel:
     path, locked = robot(name)
     return UrdfModel(UrdfSpec(str(path), locked, perturbation, robot=name, armature=armature))
 

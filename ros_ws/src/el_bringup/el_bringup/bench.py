@@ -35,7 +35,7 @@ from el_experiment.scenario import Scenario, load_scenario, parse_scenario
 from el_msgs_shim import conventions as cv
 
 BENCHMARKS = ("reference", "recording", "lockstep", "limit", "markers", "foxglove", "deploy", "profile", "realtime",
-              "scale", "startup", "transport", "publish", "all")
+              "scale", "startup", "transport", "publish", "models", "all")
 
 
 def _paper(duration: Optional[float] = None) -> Scenario:
@@ -45,7 +45,7 @@ def _paper(duration: Optional[float] = None) -> Scenario:
 
 def _plant_only_baseline(sc) -> float:
     """Seconds for the bare arm steps of the run (no controller, observer or network): the floor."""
-    arm = sc.agents[0].arm
+    arm = sc.agents[0].model
     q, dq = (0.0, 0.0), (0.0, 0.0)
     steps = sc.n_steps * sc.substeps
     dt = sc.physics_step_s
@@ -571,6 +571,62 @@ def bench_publish(count: int = 3000) -> int:
     return 0
 
 
+def _at_paper_step(path: Path, duration: float) -> Scenario:
+    """A shipped scenario at the paper's physics step (10 per period): the model's cost alone,
+    not that of the designed gains' finer step."""
+    sc = load_scenario(path)
+    return parse_scenario(dict(sc.raw, physics_step_s=1e-4, duration_s=duration), sc.source, sc.name)
+
+
+def _step_cpu_us(sc: Scenario, aid: int, count: int) -> float:
+    """Median CPU time [us] of one step of agent ``aid`` of ``sc``, in this process."""
+    core = make_follower(sc, aid)
+    samples = {j: leader_sample(0, sc.leader.position(0.0), sc.leader.velocity(0.0)) for j in [0, *sc.agent_ids]}
+    held = gather_held_inputs(aid, sc.topology.sensing_edges(0), sc.topology.estimate_edges(0), samples,
+                              sc.controller.mu, len(core.q))
+    cpus = []
+    for _ in range(count):
+        c0 = time.thread_time_ns()
+        core.step(held)
+        cpus.append(time.thread_time_ns() - c0)
+    cpus.sort()
+    return cpus[len(cpus) // 2] / 1e3
+
+
+def bench_models(duration=None, rounds: int = 2) -> int:
+    """The 6-joint URDF team (scenarios/robots/ur_team.yaml) against the paper's two-link team:
+    one agent step (10 physics steps per period), the recorded lockstep real-time factor
+    (alternated runs), each agent process's peak memory with pinocchio loaded, and the
+    start-up; then the shipped team at its designed physics step."""
+    cut = duration or 3.0
+    robots = locate().scenarios / "robots"
+    paper, ur = _paper(cut), _at_paper_step(robots / "ur_team.yaml", cut)
+    two, six = _step_cpu_us(paper, 1, 2000), _step_cpu_us(ur, 2, 1000)
+    print(f"models     one agent step, 10 physics steps, CPU p50: two-link arm {two:.1f} us, UR5 through pinocchio "
+          f"{six:.1f} us: {six / two:.1f} x")
+    rows: dict[str, list] = {"paper": [], "ur_team": []}
+    for _ in range(rounds):
+        for label, sc in (("paper", paper), ("ur_team", ur)):
+            with tempfile.TemporaryDirectory() as tmp:
+                res = launch(sc, Path(tmp), RunOptions(quiet=True))
+                agents = [d for name, d in _usage(Path(tmp)).items() if name.startswith("agent_")]
+            rows[label].append((res.steady_real_time_factor or float("nan"), res.startup_s or float("nan"),
+                                max(d["usage"]["max_rss_mb"] for d in agents)))
+    mean = {k: [sum(r[j] for r in v) / len(v) for j in range(3)] for k, v in rows.items()}
+    (rp, sp, mp), (ru, su, mu) = mean["paper"], mean["ur_team"]
+    print(f"models     lockstep, recorded, {cut:g} s, {rounds} runs each: steady real-time factor {rp:.3f} (paper) "
+          f"{ru:.3f} (6-joint team at the paper's step): ratio {ru / rp:.3f} (target >= 0.5)")
+    print(f"models     agent process peak memory {mp:.0f} MB (two-link) {mu:.0f} MB (pinocchio loaded): "
+          f"+{mu - mp:.0f} MB; start-up {sp:.1f} s / {su:.1f} s")
+    shipped = load_scenario(robots / "ur_team.yaml").with_duration(min(cut, 0.5))
+    with tempfile.TemporaryDirectory() as tmp:
+        res = launch(shipped, Path(tmp), RunOptions(quiet=True))
+    print(f"models     the shipped ur_team at its designed step ({shipped.physics_step_s:g} s, {shipped.substeps} per "
+          f"period): real-time factor {shipped.duration_s / res.wall_s:.4f} over {shipped.duration_s:g} s "
+          f"(start-up included)")
+    return 0
+
+
 def _node_pid(run_dir: Path, node: str) -> Optional[int]:
     """The pid of the run's node ``node``, from DIR/run.json (nodes forked by the fork server
     share its command line, so /proc/PID/cmdline cannot tell them apart)."""
@@ -650,6 +706,8 @@ def bench(what: str = "all", duration: Optional[float] = None, node: str = "agen
         bench_transport(duration)
     if what in ("publish", "all"):
         bench_publish()
+    if what in ("models", "all"):
+        bench_models(duration)
     if what == "profile":
         return bench_profile(node, duration)
     return 0

@@ -49,7 +49,7 @@ def bridge_spec(sc: Scenario, mode: str, out: Path, port: int, host: str = "127.
     DIR/foxglove-layout.json."""
     return NodeSpec(BRIDGE, "el_foxglove.bridge_node", dict(
         host=host, port=port, mode=mode, agent_ids=list(sc.agent_ids),
-        world_cell=World.for_reach(team_reach(sc)).cell,
+        world_cell=World.for_reach(team_reach(sc)).cell, joints=sc.agents[0].model.dof,
         layout_path=str(out / "foxglove-layout.json"), report_path=str(out / "reports" / f"{BRIDGE}.json")))
 
 

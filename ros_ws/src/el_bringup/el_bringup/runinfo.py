@@ -75,5 +75,7 @@ def view_command(info: dict, run_dir: Path, port: int) -> tuple[list[str], dict]
               "agent_ids": agents or [0], "layout_path": str(Path(run_dir) / "foxglove-layout.json")}
     if isinstance(info.get("world_cell"), (int, float)):
         params["world_cell"] = float(info["world_cell"])
+    if isinstance(info.get("joints"), int) and 1 <= info["joints"] <= 64:
+        params["joints"] = info["joints"]
     args = [a for k, v in params.items() for a in ("-p", f"{k}:={json.dumps(v)}")]
     return [*cmd[:-2], "-m", "el_foxglove.bridge_node", "--ros-args", "-r", "__node:=foxglove_view", *args], env

@@ -499,7 +499,7 @@ class Supervisor:
         self.info = {"domain_id": self.lease.domain_id, "fastdds_profile": self.env["FASTRTPS_DEFAULT_PROFILES_FILE"],
                      "namespace": None, "discovery_server": None, "mode": options.mode, "scenario": sc.name,
                      "launcher_pid": os.getpid(),
-                     "world_cell": World.for_reach(team_reach(sc)).cell}
+                     "world_cell": World.for_reach(team_reach(sc)).cell, "joints": sc.agents[0].model.dof}
 
     def _chosen_specs(self, specs: list[NodeSpec]) -> list[NodeSpec]:
         """The nodes this launcher starts: all, or those of ``--nodes``."""

@@ -18,6 +18,7 @@ from typing import Optional
 
 from el_core.follower import AgentSample
 
+
 def _record(dof: int) -> struct.Struct:
     """One sample of an agent with ``dof`` joints."""
     return struct.Struct(f"<q{5 * dof}d")

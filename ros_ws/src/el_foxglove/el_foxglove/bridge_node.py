@@ -47,6 +47,7 @@ class FoxgloveBridge(Finishable, Node):
                                         0, 2**31 - 1) if p > 0]
         agents = [i for i in d("agent_ids", [0], "The run's agents (for the layout)", 0, 10**6) if i > 0]
         cell = d("world_cell", 2.86, "Distance between two arm bases [m] (for the layout)", 1e-6, 1e6)
+        joints = d("joints", 2, "Joints of each agent (for the layout's error plots)", 1, 64)
         self.exit_code = 0
         self.finished = False
         self.forwarded: dict[str, int] = {}
@@ -62,7 +63,7 @@ class FoxgloveBridge(Finishable, Node):
         self.port = self.server.port
         if self.layout_path and agents:
             try:
-                Path(self.layout_path).write_text(run_layout(agents, len(cv.JOINT_NAMES), cell).to_json() + "\n")
+                Path(self.layout_path).write_text(run_layout(agents, joints, cell).to_json() + "\n")
             except OSError as exc:
                 self.get_logger().warning(f"the layout cannot be written to {self.layout_path}: {exc.strerror}")
         self.get_logger().info(f"serving the run on ws://{host}:{self.port} (Foxglove: Open connection)")

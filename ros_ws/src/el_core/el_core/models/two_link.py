@@ -198,7 +198,8 @@ def two_link_urdf(arm: TwoLinkArm, name: str) -> str:
                 '    </inertial>\n')
 
     def joint(jname: str, parent: str, child: str, x: float) -> str:
-        return (f'  <joint name="{jname}" type="revolute">\n    <parent link="{parent}"/>\n    <child link="{child}"/>\n'
+        return (f'  <joint name="{jname}" type="revolute">\n    <parent link="{parent}"/>\n'
+                f'    <child link="{child}"/>\n'
                 f'    <origin xyz="{x!r} 0 0" rpy="0 0 0"/>\n    <axis xyz="0 -1 0"/>\n'
                 '    <limit lower="-3.141592653589793" upper="3.141592653589793" effort="1000" velocity="100"/>\n'
                 '  </joint>\n')
