@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import errno
 import hmac
+import math
 import os
 import time
 from dataclasses import replace
@@ -293,6 +294,9 @@ class AgentNode(Finishable, Node):
             return  # asked to finish: a sample sent now could leave unacknowledged
         t_ns = s.k * self.period_ns
         stamp = self.stamp(s.k)
+        if not all(map(math.isfinite, (*s.q, *s.dq, *s.effort, *s.r_hat, *s.v_hat))):
+            self.fail_diverged(s)
+            return
         if self.journal is not None:
             try:
                 self.journal.append(s)
@@ -373,6 +377,17 @@ class AgentNode(Finishable, Node):
             what = "is full" if exc.errno == errno.ENOSPC else f"cannot be written ({exc.strerror or exc})"
             print(f"error: agent_{self.agent_id}: the disk of {path.parent} {what}: stopping at step "
                   f"{self.core.k}; the samples sent so far are in the bag", flush=True)
+        self.exit_code = 1
+        self.finished = True
+
+    def fail_diverged(self, s: AgentSample) -> None:
+        """The plant's state left the finite numbers: no receiver would take the sample (they refuse
+        NaN), so the run would only wait; one line instead, then stop."""
+        if self.exit_code == 0:
+            print(f"error: agent_{self.agent_id}: its state is not finite at t = {s.k * self.cfg.period_s:g} s: the "
+                  f"arm diverged (a physics step of {self.cfg.period_s / self.cfg.substeps:g} s too coarse for its "
+                  "gains, or gains that destabilise it; scripts/el gains SCENARIO says which step they need)",
+                  flush=True)
         self.exit_code = 1
         self.finished = True
 

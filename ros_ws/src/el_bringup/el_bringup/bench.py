@@ -572,10 +572,11 @@ def bench_publish(count: int = 3000) -> int:
 
 
 def _at_paper_step(path: Path, duration: float) -> Scenario:
-    """A shipped scenario at the paper's physics step (10 per period): the model's cost alone,
-    not that of the designed gains' finer step."""
-    sc = load_scenario(path)
-    return parse_scenario(dict(sc.raw, physics_step_s=1e-4, duration_s=duration), sc.source, sc.name)
+    """A shipped scenario at the paper's physics step (10 per period) and gains (which that step
+    resolves): the model's cost alone, not that of the designed gains' finer step."""
+    sc, paper = load_scenario(path), _paper()
+    raw = dict(sc.raw, physics_step_s=paper.physics_step_s, duration_s=duration, controller=paper.raw["controller"])
+    return parse_scenario(raw, sc.source, sc.name)
 
 
 def _step_cpu_us(sc: Scenario, aid: int, count: int) -> float:
@@ -615,7 +616,7 @@ def bench_models(duration=None, rounds: int = 2) -> int:
     mean = {k: [sum(r[j] for r in v) / len(v) for j in range(3)] for k, v in rows.items()}
     (rp, sp, mp), (ru, su, mu) = mean["paper"], mean["ur_team"]
     print(f"models     lockstep, recorded, {cut:g} s, {rounds} runs each: steady real-time factor {rp:.3f} (paper) "
-          f"{ru:.3f} (6-joint team at the paper's step): ratio {ru / rp:.3f} (target >= 0.5)")
+          f"{ru:.3f} (the 6-joint team at the paper's step and gains): ratio {ru / rp:.3f} (target >= 0.5)")
     print(f"models     agent process peak memory {mp:.0f} MB (two-link) {mu:.0f} MB (pinocchio loaded): "
           f"+{mu - mp:.0f} MB; start-up {sp:.1f} s / {su:.1f} s")
     shipped = load_scenario(robots / "ur_team.yaml").with_duration(min(cut, 0.5))

@@ -137,7 +137,7 @@ def format_table(sc: Scenario, an: Analysis, source: dict) -> str:
              "acceleration, sampled every 1 ms and raised by its jerk bound)",
              f"  k_a = {b.k_a:.5g} rad ({source['k_a']})   k_b = {b.k_b:.5g} rad/s ({source['k_b']})",
              f"  delta = {an.options.delta_fraction:g} k_m, margin {an.options.margin:g}, "
-             f"X - vartheta = {an.options.inner_fraction:g} X_1", ""]
+             f"X - vartheta = {an.options.inner_fraction:g} X_1", "", _step_line(sc, an.gains), ""]
     for g, pg in zip(an.graphs, an.per_graph):
         lines.append(f"G_A,{g.index}: gamma = [{', '.join(f'{x:.4g}' for x in g.gamma)}]  "
                      f"lambda_min(X) = {g.lambda_min:.5g}  lambda_max(X) = {g.lambda_max:.5g}  "
@@ -183,6 +183,15 @@ def damping_time_constant(sc: Scenario, gains: Gains) -> float:
         if in_weight > 0:
             worst = min(worst, k_m_i / (gains.eta * gains.mu * in_weight))
     return worst
+
+
+def _step_line(sc: Scenario, gains: Gains) -> str:
+    """What physics step these gains need, against the scenario's."""
+    tau = damping_time_constant(sc, gains)
+    need = STEP_PER_DAMPING_TIME * tau
+    verdict = "resolves it" if sc.physics_step_s <= need else "is too coarse: the arms may diverge"
+    return (f"physics step: the fastest damping time constant of these gains is {tau:.3g} s, so a step of at most "
+            f"{need:.3g} s ({STEP_PER_DAMPING_TIME:g} of it); the scenario's {sc.physics_step_s:g} s {verdict}")
 
 
 def physics_step_for(sc: Scenario, gains: Gains, time_constant_s: Optional[float] = None) -> float:
