@@ -216,22 +216,35 @@ MAX_FRAMES = 60  # about 80 ms of drawing and GIF quantizing each: the animation
 FRAME_EVERY_S = 0.25
 
 
-def _arm_axes(fig, grid, sc, world):
-    """The arms' axes: the plane of the two-link arms, or 3-D for any other team."""
+MAX_3D_VIEWS = 8
+"""Agents drawn in the 3-D animation (one view each); the rest are in the error plot only."""
+
+
+def _planar_axes(fig, grid, sc, world):
+    """The two-link arms in their plane, side by side in one axes."""
     reach, xs = world.reach, [world.base(a.agent_id)[0] for a in sc.agents]
-    planar = all(isinstance(a.model, TwoLinkArm) for a in sc.agents)
-    ax = fig.add_subplot(grid, **({} if planar else {"projection": "3d"}))
+    ax = fig.add_subplot(grid)
     ax.set_xlim(min(xs) - reach * 1.1, max(xs) + reach * 1.1)
     ax.set_ylim(-reach * 1.1, reach * 1.1)
     ax.set_xticks(xs, [f"agent {a.agent_id}" for a in sc.agents])
     ax.set_yticks([])
-    if planar:
-        ax.set_aspect("equal")
-    else:
-        ax.set_zlim(-reach * 0.3, reach * 1.1)
-        ax.set_box_aspect((max(xs) - min(xs) + 2.2 * reach, 2.2 * reach, 1.4 * reach))
-        ax.view_init(elev=18, azim=-70)
-    return ax, planar
+    ax.set_aspect("equal")
+    return ax
+
+
+def _spatial_axes(fig, cell, agent_id: int, reach: float):
+    """One agent's arm in 3-D, in its own base frame (a cube of twice its reach, z up)."""
+    ax = fig.add_subplot(cell, projection="3d")
+    ax.set_xlim(-reach, reach)
+    ax.set_ylim(-reach, reach)
+    ax.set_zlim(-0.3 * reach, 1.1 * reach)
+    ax.set_xticks([])
+    ax.set_yticks([])
+    ax.set_zticks([])
+    ax.set_box_aspect((1.0, 1.0, 0.7))
+    ax.view_init(elev=20, azim=-60)
+    ax.set_title(f"agent {agent_id}", fontsize=9, pad=0)
+    return ax
 
 
 def _set_line(line, points: np.ndarray, planar: bool) -> None:
@@ -240,24 +253,38 @@ def _set_line(line, points: np.ndarray, planar: bool) -> None:
         line.set_3d_properties(points[:, 2])
 
 
+def _arm_lines(sc, world):
+    """The figure, the error axes, and per drawn agent (column, its axes, the base offset)."""
+    planar = all(isinstance(a.model, TwoLinkArm) for a in sc.agents)
+    if planar:
+        fig = plt.figure(figsize=(10, 3.6))
+        grid = fig.add_gridspec(1, 2, width_ratios=[2.2, 1])
+        ax = _planar_axes(fig, grid[0], sc, world)
+        title = ax.set_title("")
+        return fig, fig.add_subplot(grid[1]), [(c, ax, a.agent_id) for c, a in enumerate(sc.agents)], title, True
+    shown = list(enumerate(sc.agents))[:MAX_3D_VIEWS]
+    fig = plt.figure(figsize=(max(10.0, 2.2 * len(shown)), 5.2))
+    grid = fig.add_gridspec(2, len(shown), height_ratios=[1.3, 1])
+    views = [(c, _spatial_axes(fig, grid[0, k], a.agent_id, a.model.reach), 1) for k, (c, a) in enumerate(shown)]
+    title = fig.suptitle("")
+    return fig, fig.add_subplot(grid[1, :]), views, title, False
+
+
 def arms_animation(rec, out: Path) -> list[str]:
-    """The arms moving, side by side (agent i in its colour, the leader's pose with agent i's
-    links as a grey ghost), beside the stacked tracking error with a cursor: arms.gif (Pillow),
-    and arms.mp4 too where ffmpeg exists; in 3-D for arms other than the two-link one (their
-    forward kinematics, ``EulerLagrangeModel.link_points``). Returns the file names written."""
+    """The arms moving (agent i in its colour, the leader's pose with agent i's links as a grey
+    ghost) above or beside the stacked tracking error with a cursor: arms.gif (Pillow), and
+    arms.mp4 too where ffmpeg exists. The two-link arms stand side by side in their plane; any
+    other team is drawn in 3-D from its forward kinematics (``EulerLagrangeModel.link_points``),
+    one view per agent. Returns the file names written."""
     sc, tr = rec.scenario, rec.traj
     valid = np.nonzero(~np.isnan(tr.q[:, :, 0]).any(axis=1))[0]
     stride = max(int(round(FRAME_EVERY_S / sc.period_s)), int(np.ceil(valid.size / MAX_FRAMES)), 1)
     frames = valid[::stride]
     world = World.for_reach(team_reach(sc))
     err = stacked_errors(tr)["err_q"]
-    fig = plt.figure(figsize=(10, 3.6))
-    grid = fig.add_gridspec(1, 2, width_ratios=[2.2, 1])
-    ax_arm, planar = _arm_axes(fig, grid[0], sc, world)
-    ax_err = fig.add_subplot(grid[1])
-    ghosts = [ax_arm.plot([], [], color="0.6", lw=1.5, ls="--")[0] for _ in sc.agents]
-    arms = [ax_arm.plot([], [], color=agent_colour(c), lw=3, marker="o", ms=3)[0] for c in range(len(sc.agents))]
-    title = ax_arm.set_title("")
+    fig, ax_err, views, title, planar = _arm_lines(sc, world)
+    ghosts = [ax.plot([], [], color="0.6", lw=1.5, ls="--")[0] for _, ax, _ in views]
+    arms = [ax.plot([], [], color=agent_colour(c), lw=3, marker="o", ms=3)[0] for c, ax, _ in views]
     ok = ~np.isnan(err)
     # Redrawn in every frame: at most ~2000 points (the largest of each bucket, so peaks stay).
     t_ok, e_ok = tr.t[ok], err[ok]
@@ -274,11 +301,12 @@ def arms_animation(rec, out: Path) -> list[str]:
     fig.tight_layout()
 
     def draw(k):
-        for c, a in enumerate(sc.agents):
-            _set_line(arms[c], np.array(world.placed(a.agent_id, a.model.link_points(tr.q[k, c]))), planar)
-            ghost = (np.array(world.placed(a.agent_id, a.model.link_points(tr.q0[k])))
+        for n, (c, _, place) in enumerate(views):
+            model = sc.agents[c].model
+            _set_line(arms[n], np.array(world.placed(place, model.link_points(tr.q[k, c]))), planar)
+            ghost = (np.array(world.placed(place, model.link_points(tr.q0[k])))
                      if not np.isnan(tr.q0[k]).any() else np.empty((0, 3)))
-            _set_line(ghosts[c], ghost, planar)
+            _set_line(ghosts[n], ghost, planar)
         title.set_text(f"t = {tr.t[k]:5.2f} s (grey: the leader's pose)")
         cursor.set_xdata([tr.t[k], tr.t[k]])
         return arms + ghosts + [title, cursor]

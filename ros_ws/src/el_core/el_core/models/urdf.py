@@ -299,6 +299,18 @@ class UrdfModel:
     def __repr__(self) -> str:
         return f"UrdfModel({self.spec.robot or self.spec.urdf!r}, {self.dof} joints)"
 
+    def describe(self) -> str:
+        """The model in a few words: robot or file, and what the controller is not told."""
+        spec, p = self.spec, self.spec.perturbation
+        parts = [spec.robot or Path(spec.urdf).name]
+        if p.payload_kg:
+            parts.append(f"+{p.payload_kg:g} kg payload")
+        if p.link_mass_scale != 1.0:
+            parts.append(f"links x{p.link_mass_scale:g}")
+        if p.viscous or p.coulomb:
+            parts.append("friction")
+        return " ".join(parts)
+
 
 def _search(f, qs: np.ndarray, lo: np.ndarray, hi: np.ndarray, starts: int = 8, sweeps: int = 2) -> float:
     """max f over the box: the best of the samples ``qs``, raised by coordinate search from the
