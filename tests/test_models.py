@@ -179,3 +179,14 @@ def test_a_team_whose_agents_differ_in_joint_count_is_refused(tmp_path):
 def test_a_model_error_outside_a_scenario_names_the_file(tmp_path):
     with pytest.raises(ModelError, match=r"x\.urdf: no such URDF file"):
         UrdfModel(UrdfSpec(str(tmp_path / "x.urdf")))
+
+
+def test_bounds_are_kept_in_the_cache_and_a_damaged_entry_is_searched_again(tmp_path, monkeypatch):
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    searched = MODELS["xarm7"]().bounds()
+    (entry,) = (tmp_path / "el-network" / "bounds").glob("*.json")
+    assert MODELS["xarm7"]().bounds() == searched
+    entry.write_text('{"k_m": 1.0')
+    assert MODELS["xarm7"]().bounds() == searched and entry.read_text().startswith('{"k_m": ')
+    other = _robot("xarm7", Perturbation(payload_kg=1.0)).bounds()
+    assert other != searched and len(list(entry.parent.glob("*.json"))) == 2

@@ -42,6 +42,7 @@ from el_bringup.processes import (
 )
 from el_bringup.progress import Progress
 from el_bringup.project import locate
+from el_core.models.urdf import UrdfModel
 from el_core.scene import World
 from el_experiment.deployment import Deployment, Event
 from el_experiment.scenario import Scenario, team_reach
@@ -481,8 +482,10 @@ class Supervisor:
         # Authenticates the topology manager's updates to the agents (never written to disk: a
         # stranger on the domain cannot learn it).
         self.env[RUN_KEY_ENV] = secrets.token_hex(16)
+        # A team of URDF models imports pinocchio in the fork server too: once, not once per agent.
+        preload = {"pinocchio"} if any(isinstance(a.model, UrdfModel) for a in sc.agents) else set()
         self.procs = NodeProcesses(out, self.env, forkserver=options.forkserver and dep is None,
-                                   modules=sorted({s.module for s in self.specs}))
+                                   modules=sorted({s.module for s in self.specs} | preload))
         where = f" on {len(dep.hosts)} hosts ({dep.name})" if dep else ""
         self.say(f"{sc.name}: {options.mode} run of {sc.duration_s:g} s on ROS_DOMAIN_ID={self.lease.domain_id} "
                  f"({len(self.specs)} nodes{where}) -> {out}")

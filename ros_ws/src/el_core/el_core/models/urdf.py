@@ -8,8 +8,12 @@ tool derives from it, and nothing else.
 """
 from __future__ import annotations
 
+import dataclasses
 import functools
+import hashlib
+import json
 import math
+import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Optional, Sequence
@@ -270,7 +274,7 @@ class UrdfModel:
         Computed once per model.
         """
         if self._bounds is None:
-            self._bounds = self._search_bounds()
+            self._bounds = _cached_bounds(self)
         return self._bounds
 
     def _search_bounds(self) -> ModelBounds:
@@ -310,6 +314,42 @@ class UrdfModel:
         if p.viscous or p.coulomb:
             parts.append("friction")
         return " ".join(parts)
+
+
+BOUNDS_VERSION = 1
+"""Part of the bounds cache's key: raised when the search changes."""
+
+
+def _cache_file(model: UrdfModel) -> Path:
+    """Where the bounds of this model are kept: keyed by the URDF's bytes, the spec and the
+    search's settings, under $XDG_CACHE_HOME (or ~/.cache)/el-network/bounds."""
+    key = hashlib.sha256()
+    key.update(Path(model.spec.urdf).read_bytes())
+    key.update(repr((model.spec.locked_joints, model.spec.perturbation, model.spec.gravity, model.spec.armature,
+                     BOUND_SAMPLES, BOUND_MARGIN, BOUNDS_VERSION)).encode())
+    root = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+    return root / "el-network" / "bounds" / f"{key.hexdigest()[:32]}.json"
+
+
+def _cached_bounds(model: UrdfModel) -> ModelBounds:
+    """The model's bounds from the cache, else searched (a second or so) and kept there: every
+    run's claims and every gain design ask for them. A cache that cannot be read or written is
+    passed over."""
+    path = _cache_file(model)
+    try:
+        doc = json.loads(path.read_text())
+        return ModelBounds(**{k: doc[k] for k in ("k_m", "k_M", "k_C", "k_g", "how")})
+    except (OSError, ValueError, KeyError, TypeError):
+        pass
+    bounds = model._search_bounds()
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(f".{os.getpid()}.tmp")
+        tmp.write_text(json.dumps(dataclasses.asdict(bounds)))
+        tmp.replace(path)
+    except OSError:
+        pass
+    return bounds
 
 
 def _search(f, qs: np.ndarray, lo: np.ndarray, hi: np.ndarray, starts: int = 8, sweeps: int = 2) -> float:
