@@ -4,6 +4,8 @@ the bag holds every message once, or, for the recorder, states the interval it m
 import json
 import os
 import signal
+import struct
+import time
 import xml.etree.ElementTree as ET
 
 import numpy as np
@@ -164,3 +166,26 @@ def test_realtime_an_agent_killed_without_respawn_the_others_finish_and_report_i
         if i in listeners:
             missing = rep["realtime"]["missing_data_by_edge"]
             assert any(k.endswith(f" 3->{i}") for k in missing), missing
+
+
+@pytest.mark.system
+def test_an_agent_whose_journal_is_not_its_own_is_not_started_again_and_run_json_names_no_dead_pid(tmp_path):
+    """The journal is overwritten with a record of another run while the agent is down: started
+    again, the agent says so in one line and exits EXIT_WILL_NOT_RECOVER, and the launcher does
+    not try twice more (it would find the same file). While it is down, run.json has no pid for it."""
+    out = tmp_path / "run"
+    run = el_popen("run", SCENARIOS / "paper.yaml", "--duration", DURATION, "--out", out, "--respawn")
+    try:
+        wait_for_simulated_time(out, 0.5, timeout=120)
+        pid = json.loads((out / "run.json").read_text())["pids"]["agent_3"]
+        os.kill(pid, signal.SIGKILL)
+        (out / "samples" / "agent_3.journal").write_bytes(struct.pack("<q10d", 7, *([0.0] * 10)))
+        deadline = time.monotonic() + 30
+        while json.loads((out / "run.json").read_text())["pids"].get("agent_3") == pid and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert "agent_3" not in json.loads((out / "run.json").read_text())["pids"]
+    finally:
+        text, _ = run.communicate(timeout=400)
+    assert run.returncode == 1, text
+    assert text.count("restart: agent_3 died") == 1, text
+    assert "cannot use its journal" in text and "record 0 is step 7" in text, text

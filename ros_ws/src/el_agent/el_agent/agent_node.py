@@ -45,7 +45,7 @@ from el_core.scene import World, tracking_errors
 from el_core.stamps import stamp_of
 from el_msgs_shim import conventions as cv
 from el_msgs_shim.params import ThrottledWarning, declare_all
-from el_msgs_shim.runtime import Finishable, process_usage, spin_node
+from el_msgs_shim.runtime import EXIT_WILL_NOT_RECOVER, Finishable, process_usage, spin_node
 
 
 def topology_mismatch(update: cv.TopologyUpdate, expected: dict, key: Optional[str] = None) -> Optional[str]:
@@ -141,7 +141,8 @@ class AgentNode(Finishable, Node):
                                           self.model.dof)
                             if self.samples_path else None)
         except (OSError, JournalError) as exc:
-            raise SystemExit(f"error: agent_{self.agent_id}: cannot use its journal: {exc}") from exc
+            # Started again it would find the same file: spin_node exits EXIT_WILL_NOT_RECOVER.
+            raise JournalError(f"agent_{self.agent_id}: cannot use its journal: {exc}") from exc
         self.mu = self.cfg.controller.mu
         resume = self.journal.resume_point() if self.journal else None
         if resume is None or self.journal is None:
@@ -388,7 +389,7 @@ class AgentNode(Finishable, Node):
                   f"arm diverged (a physics step of {self.cfg.period_s / self.cfg.substeps:g} s too coarse for its "
                   "gains, or gains that destabilise it; scripts/el gains SCENARIO says which step they need)",
                   flush=True)
-        self.exit_code = 1
+        self.exit_code = EXIT_WILL_NOT_RECOVER   # resumed from its last sample it would diverge again
         self.finished = True
 
     def drop(self, kind: str, text: str) -> None:

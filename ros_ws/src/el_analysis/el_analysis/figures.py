@@ -77,16 +77,23 @@ def _save(fig, out: Path, name: str) -> str:
 
 
 def _joint_figure(rec, out: Path, name: str, attr: str, lead_attr: str, unit: str, symbol: str) -> str:
+    """One panel per joint (every joint of the team: two for the paper's arms, six or seven for
+    the robot teams), each agent in its colour, the leader dashed."""
     sc, tr = rec.scenario, rec.traj
-    fig, axes = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+    p = tr.q.shape[2]
+    fig, axes = plt.subplots(p, 1, figsize=(9, 3 * p if p <= 2 else 1.6 * p + 1), sharex=True, squeeze=False)
+    axes = axes[:, 0]
+    names = sc.agents[0].model.joint_names
     for j, ax in enumerate(axes):
         _shade(ax, sc, rec.events, rec.gain_changes, _outages(rec))
         for c, a in enumerate(sc.agents):
             ax.plot(tr.t, getattr(tr, attr)[:, c, j], color=agent_colour(c), lw=0.9, label=f"agent {a.agent_id}")
         ax.plot(tr.t, getattr(tr, lead_attr)[:, j], color="k", lw=1.4, ls="--", label="leader")
-        ax.set_ylabel(f"{symbol}({j + 1}) [{unit}]")
+        ax.set_ylabel(f"{symbol}({j + 1}) [{unit}]" if p <= 2 else f"{symbol}({j + 1})\n[{unit}]")
+        if p > 2 and len({a.model.joint_names[j] for a in sc.agents}) == 1:
+            ax.set_title(names[j], fontsize=8, loc="left", pad=2)
         ax.grid(alpha=0.3)
-    axes[0].legend(ncol=4, fontsize=8, loc="upper right")
+    axes[0].legend(ncol=6 if p > 2 else 4, fontsize=8, loc="upper right")
     axes[-1].set_xlabel("t [s]")
     return _save(fig, out, name)
 

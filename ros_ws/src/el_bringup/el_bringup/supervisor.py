@@ -47,6 +47,7 @@ from el_core.scene import World
 from el_experiment.deployment import Deployment, Event
 from el_experiment.scenario import Scenario, team_reach
 from el_msgs_shim.conventions import ARM_MARKERS_PER_S, RUN_KEY_ENV
+from el_msgs_shim.runtime import EXIT_WILL_NOT_RECOVER
 
 MODES = ("lockstep", "realtime")
 COMPLETE_EXIT_GRACE_S = 15.0  # a node still running this long after the last step is stopped, and named
@@ -322,7 +323,11 @@ class _Respawner:
         self.due: dict[str, float] = {}   # node -> monotonic time of its restart
 
     def handles(self, name: str) -> bool:
-        return name in self.names and self.restarts.get(name, 0) < RESPAWN_TRIES
+        """Whether ``name`` is restarted: a respawned node with tries left that did not say it
+        would fail the same way again (EXIT_WILL_NOT_RECOVER)."""
+        rc = self.procs.children[name].returncode
+        return (name in self.names and self.restarts.get(name, 0) < RESPAWN_TRIES
+                and rc != EXIT_WILL_NOT_RECOVER)
 
     def died(self, name: str, sim_s: Optional[float]) -> None:
         n = self.restarts.get(name, 0) + 1
@@ -334,6 +339,8 @@ class _Respawner:
         self.say(f"  restart: {name} died ({_death(rc)}){at}; starting it again in {delay:g} s "
                  f"(restart {n} of at most {RESPAWN_TRIES})")
         self.timeline.event("died", name, sim_s, exit_code=rc)
+        # Until it is started again, run.json names no pid for it: the dead one is nobody's.
+        _write_run_info(self.out, self.info, self.procs, gone=set(self.due))
 
     def poll(self, sim_s: Optional[float]) -> None:
         for name, when in list(self.due.items()):
@@ -342,15 +349,16 @@ class _Respawner:
                 _start_nodes(self.procs, [self.specs[name]], self.net, restart=True)
                 self.timeline.event("restart", name, sim_s, restart=self.restarts[name])
                 self.say(f"  restart: {name} started again (pid {self.procs.children[name].pid})")
-                _write_run_info(self.out, self.info, self.procs)
+                _write_run_info(self.out, self.info, self.procs, gone=set(self.due))
 
     @property
     def pending(self) -> set[str]:
         return set(self.due)
 
 
-def _write_run_info(out: Path, info: dict, procs: NodeProcesses) -> None:
-    info["pids"] = {n: p.pid for n, p in procs.children.items()}
+def _write_run_info(out: Path, info: dict, procs: NodeProcesses, gone: Iterable[str] = ()) -> None:
+    """DIR/run.json with the live nodes' pids (``gone``: dead, waiting to be started again)."""
+    info["pids"] = {n: p.pid for n, p in procs.children.items() if n not in set(gone)}
     tmp = out / "run.json.tmp"
     tmp.write_text(json.dumps(info, indent=1) + "\n")
     tmp.replace(out / "run.json")

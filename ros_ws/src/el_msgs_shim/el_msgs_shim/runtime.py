@@ -181,6 +181,11 @@ def import_message_type(type_name: str):
     return getattr(module, name)
 
 
+EXIT_WILL_NOT_RECOVER = 2
+"""A node's exit code when it would fail the same way if started again: a parameter out of its
+range, a journal that is not its own, an arm that diverged. The launcher does not respawn it."""
+
+
 def spin_node(factory, args=None) -> int:
     """Run the node ``factory()`` until it finishes, Ctrl-C or external shutdown; returns an exit code."""
     # The node installs its own SIGINT/SIGTERM handling once it exists (_stop_on_signals); until
@@ -193,7 +198,7 @@ def spin_node(factory, args=None) -> int:
         except (ValueError, ParameterException) as exc:
             # A parameter outside its range: one line, not a traceback (the launcher shows the log).
             print(f"error: {exc}", flush=True)
-            return 2
+            return EXIT_WILL_NOT_RECOVER
         _stop_on_signals(node)
         # The events executor (C++ event queue) makes about three times the steps/s of the
         # default executor in lockstep (measured, docs/benchmarks.md).

@@ -23,7 +23,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Header
 
-from el_bag.bag import BagError, BagWriter, RecentMessages, qos_dict
+from el_bag.bag import BagError, BagWriter, RecentMessages, leading_stamp_ns, qos_dict
 from el_msgs_shim import conventions as cv
 from el_msgs_shim.params import declare
 from el_msgs_shim.runtime import Finishable, import_message_type, process_usage, spin_node
@@ -161,13 +161,17 @@ class RecorderNode(Finishable, Node):
             return
         self.last_rx = time.monotonic()
         if self.recent.seen(topic, data):
+            # Already in the bag (a predecessor's file, or a resend): not written again, but it
+            # is progress all the same. A restarted recorder whose streams' whole histories are
+            # repeats would otherwise never report any, and the leader would wait for ever.
             self.repeats += 1
-            return
-        try:
-            stamp = self.bag.write(topic, data, time.time_ns())
-        except BagError as exc:
-            self.fail(str(exc))
-            return
+            stamp = leading_stamp_ns(data) if track else None
+        else:
+            try:
+                stamp = self.bag.write(topic, data, time.time_ns())
+            except BagError as exc:
+                self.fail(str(exc))
+                return
         if track and self.mode == "lockstep":
             if stamp is not None and stamp % self.period_ns == 0:
                 k = stamp // self.period_ns
