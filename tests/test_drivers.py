@@ -4,12 +4,14 @@ missing edge."""
 from dataclasses import replace
 
 import numpy as np
+import pytest
 
 from conftest import SCENARIOS
 from el_core.drivers import LockstepDriver, RealtimeDriver
 from el_core.follower import AgentSample, SkeletonCore, gather_held_inputs
 from el_core.graphs import Edge
 from el_core.inbox import Inbox, Topology
+from el_core.journal import JournalError, SampleJournal
 from el_experiment.reference import make_follower, run_reference
 from el_experiment.scenario import load_scenario
 
@@ -125,3 +127,40 @@ def test_skeleton_core_sends_the_same_sample_one_step_on():
     assert all((s.q, s.dq, s.r_hat, s.v_hat, s.effort) == (first.q, first.dq, first.r_hat, first.v_hat, first.effort)
                for s in later)
     assert make_follower(sc, 2).step(gather_held_inputs(2, (), (), {}, sc.controller.mu)).q != first.q
+
+
+def _journal_of(path, samples, dof=2):
+    journal = SampleJournal(path, 3, dof)
+    for s in samples:
+        journal.append(s)
+    journal.close()
+
+
+def _sample(k, dof=2):
+    v = tuple(float(k + j) for j in range(dof))
+    return AgentSample(3, k, v, v, v, v, v)
+
+
+@pytest.mark.parametrize("dof", [2, 7])
+def test_a_journal_resumes_from_its_last_whole_record_and_refuses_a_damaged_one(tmp_path, dof):
+    path = tmp_path / "agent_3.journal"
+    _journal_of(path, [_sample(k, dof) for k in range(5)], dof)
+    data = bytearray(path.read_bytes())
+    # Opened, the journal drops its resume point from the file (the agent sends it again).
+    assert [s.k for s in SampleJournal(path, 3, dof).past] == [0, 1, 2, 3, 4]
+    size = len(data) // 5
+    path.write_bytes(bytes(data[:-3]))                       # the last record cut by the death
+    assert SampleJournal(path, 3, dof).past[-1] == _sample(3, dof)
+    torn = bytearray(data)
+    torn[-10] ^= 0xFF                                        # the last record torn: dropped too
+    path.write_bytes(bytes(torn))
+    assert [s.k for s in SampleJournal(path, 3, dof).past] == [0, 1, 2, 3]
+    damaged = bytearray(data)
+    damaged[2 * size + 9] ^= 0x01                            # a record before the last: refused
+    path.write_bytes(bytes(damaged))
+    with pytest.raises(JournalError, match=r"record 2 of 5 fails its checksum"):
+        SampleJournal(path, 3, dof)
+    other = tmp_path / "other.journal"
+    _journal_of(other, [_sample(7, dof)], dof)               # another run's: refused
+    with pytest.raises(JournalError, match="record 0 is step 7"):
+        SampleJournal(other, 3, dof)

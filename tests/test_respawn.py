@@ -4,7 +4,6 @@ the bag holds every message once, or, for the recorder, states the interval it m
 import json
 import os
 import signal
-import struct
 import time
 import xml.etree.ElementTree as ET
 
@@ -17,6 +16,8 @@ from el_bringup.launcher import RunOptions, collect_trajectories
 from el_bringup.processes import FASTDDS_NS, profile_without_shared_memory
 from el_bringup.project import locate
 from el_bringup.supervisor import SHARED_MEMORY_MAX_NODES, fastdds_profile_for
+from el_core.follower import AgentSample
+from el_core.journal import SampleJournal
 from el_experiment.reference import run_reference
 from el_experiment.scenario import load_scenario
 from el_msgs_shim.conventions import CLOCK_EVERY_STEPS
@@ -179,7 +180,10 @@ def test_an_agent_whose_journal_is_not_its_own_is_not_started_again_and_run_json
         wait_for_simulated_time(out, 0.5, timeout=120)
         pid = json.loads((out / "run.json").read_text())["pids"]["agent_3"]
         os.kill(pid, signal.SIGKILL)
-        (out / "samples" / "agent_3.journal").write_bytes(struct.pack("<q10d", 7, *([0.0] * 10)))
+        journal = SampleJournal(tmp_path / "other.journal", 3)   # another run's journal, from step 7
+        journal.append(AgentSample(3, 7, *([(0.0, 0.0)] * 5)))
+        journal.close()
+        (out / "samples" / "agent_3.journal").write_bytes((tmp_path / "other.journal").read_bytes())
         deadline = time.monotonic() + 30
         while json.loads((out / "run.json").read_text())["pids"].get("agent_3") == pid and time.monotonic() < deadline:
             time.sleep(0.02)

@@ -4,15 +4,18 @@ of ROS.
 
 Why a file and not the agent's own topics: a transient-local history lives in its writer and
 dies with the process, and the DDS of these wheels has no persistence service. The file is
-written with one ``write`` per sample (8 + 40 p bytes: k, then q, dq, effort, r_hat, v_hat as float64),
-which the page cache keeps across the death of the process; a record cut short by the death is
-dropped on reading. Live gain changes go to a sibling ``.gains.jsonl``, one JSON object a line.
+written with one ``write`` per sample (12 + 40 p bytes: k, then q, dq, effort, r_hat, v_hat as
+float64, then the CRC-32 of those bytes), which the page cache keeps across the death of the
+process. The last record, cut short or torn by the death, is dropped on reading; any other record
+whose checksum does not hold makes the journal invalid (JournalError), so a damaged file is never
+resumed from. Live gain changes go to a sibling ``.gains.jsonl``, one JSON object a line.
 """
 from __future__ import annotations
 
 import json
 import os
 import struct
+import zlib
 from pathlib import Path
 from typing import Optional
 
@@ -20,8 +23,11 @@ from el_core.follower import AgentSample
 
 
 def _record(dof: int) -> struct.Struct:
-    """One sample of an agent with ``dof`` joints."""
+    """One sample of an agent with ``dof`` joints, without its checksum."""
     return struct.Struct(f"<q{5 * dof}d")
+
+
+_CRC = struct.Struct("<I")
 
 
 class JournalError(ValueError):
@@ -43,7 +49,7 @@ class SampleJournal:
         # The agent sends its resume point once more (it may not have gone out): it is appended
         # again then. A record cut by the death of the process goes too.
         self._fd = os.open(self.path, os.O_WRONLY | os.O_CREAT, 0o644)
-        os.ftruncate(self._fd, max(len(self.past) - 1, 0) * self._record.size)
+        os.ftruncate(self._fd, max(len(self.past) - 1, 0) * (self._record.size + _CRC.size))
         os.lseek(self._fd, 0, os.SEEK_END)
 
     def _read(self) -> list[AgentSample]:
@@ -52,9 +58,16 @@ class SampleJournal:
         except FileNotFoundError:
             return []
         out: list[AgentSample] = []
-        size, p = self._record.size, self.dof
-        for n in range(len(data) // size):
-            k, *x = self._record.unpack_from(data, n * size)
+        body, p = self._record.size, self.dof
+        size = body + _CRC.size
+        count = len(data) // size
+        for n in range(count):
+            at = n * size
+            if _CRC.unpack_from(data, at + body)[0] != zlib.crc32(data[at:at + body]):
+                if n == count - 1 and len(data) == count * size:
+                    break   # the last record, torn by the death of the process
+                raise JournalError(f"{self.path}: record {n} of {count} fails its checksum: the file is damaged")
+            k, *x = self._record.unpack_from(data, at)
             # Lockstep journals hold k = 0, 1, 2, ...; a realtime agent that rejoined skips steps.
             if k < 0 or (out and k <= out[-1].k) or (not out and k != 0):
                 raise JournalError(f"{self.path}: record {n} is step {k}: not this agent's journal of one run")
@@ -75,7 +88,8 @@ class SampleJournal:
         return out
 
     def append(self, s: AgentSample) -> None:
-        os.write(self._fd, self._record.pack(s.k, *s.q, *s.dq, *s.effort, *s.r_hat, *s.v_hat))
+        record = self._record.pack(s.k, *s.q, *s.dq, *s.effort, *s.r_hat, *s.v_hat)
+        os.write(self._fd, record + _CRC.pack(zlib.crc32(record)))
 
     def append_gain_change(self, change: dict) -> None:
         with open(self.gains_path, "a") as fh:
