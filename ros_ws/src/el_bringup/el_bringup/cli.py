@@ -490,6 +490,16 @@ def _respawn_nodes(sc, value: Optional[str], record: bool) -> tuple[str, ...]:
     return names
 
 
+def _storm_period(sc, value: Optional[float]) -> Optional[float]:
+    """--fault-storm SECONDS: positive, finite, and shorter than the run (else one line, exit 2)."""
+    if value is None:
+        return None
+    if not (math.isfinite(value) and 0 < value < sc.duration_s):
+        raise SystemExit(f"el run: error: --fault-storm: {value:g} s must be positive and shorter than the run "
+                         f"({sc.duration_s:g} s)")
+    return value
+
+
 def cmd_run(project: Project, args) -> int:
     sc = _load(project, args.scenario, args.duration)
     if args.deploy and args.hosts:
@@ -503,7 +513,8 @@ def cmd_run(project: Project, args) -> int:
                              record=not args.no_record, stall_timeout_s=args.stall_timeout, deployment=dep,
                              respawn=_respawn_nodes(sc, args.respawn, not args.no_record),
                              topology_requests=requests, forkserver=not args.exec_nodes,
-                             foxglove_port=args.foxglove)
+                             foxglove_port=args.foxglove, fault_storm_s=_storm_period(sc, args.fault_storm),
+                             fault_seed=args.fault_seed)
         result = run(sc, Path(args.out) if args.out else None, options)
     except LaunchError as exc:
         print(f"error: {exc}", file=sys.stderr)
@@ -588,6 +599,10 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--respawn", nargs="?", const="all", metavar="NODES",
                    help="start a node that dies again (at most 3 times, with a back-off); it resumes where it was. "
                    "Alone: every node; or a comma-separated list")
+    s.add_argument("--fault-storm", type=float, metavar="SECONDS", help="a fault storm: SIGKILL a node drawn at "
+                   "random every SECONDS of simulated time and start it again (implies --respawn); "
+                   "--fault-seed draws another sequence")
+    s.add_argument("--fault-seed", type=int, default=0, metavar="N", help="seed of --fault-storm's draws (default 0)")
     s.add_argument("--exec-nodes", action="store_true", help="start each node with its own Python interpreter "
                    "instead of forking it from the fork server (slower start-up; what a launch file does)")
     s.add_argument("--replay-requests", metavar="RUN_DIR", help="the operator's topology requests of an earlier "

@@ -20,6 +20,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import random
 import secrets
 import shutil
 import signal
@@ -100,6 +101,10 @@ class RunOptions:
     foxglove_port
         Serve the run live to Foxglove on ws://127.0.0.1:PORT (:mod:`el_foxglove.bridge_node`);
         None: no bridge.
+    fault_storm_s
+        A fault storm: every this many seconds of simulated time, SIGKILL one node drawn at
+        random (seeded by ``fault_seed``) and start it again; implies ``respawn`` of every node.
+        The launcher's own kills do not count against a node's RESPAWN_TRIES.
     topology_requests
         Operator requests for the topology manager to replay, as an earlier run recorded them
         (``requests`` in its DIR/reports/topology_manager.json, :func:`recorded_requests`).
@@ -120,6 +125,8 @@ class RunOptions:
     topology_requests: tuple[str, ...] = ()
     forkserver: bool = True
     foxglove_port: Optional[int] = None
+    fault_storm_s: Optional[float] = None
+    fault_seed: int = 0
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -329,15 +336,19 @@ class _Respawner:
         return (name in self.names and self.restarts.get(name, 0) < RESPAWN_TRIES
                 and rc != EXIT_WILL_NOT_RECOVER)
 
-    def died(self, name: str, sim_s: Optional[float]) -> None:
+    def died(self, name: str, sim_s: Optional[float], counted: bool = True) -> None:
+        """Schedule ``name``'s restart; ``counted``: its own failure (the launcher's own kills, a
+        deployment's events and a fault storm, are not)."""
         n = self.restarts.get(name, 0) + 1
-        self.restarts[name] = n
+        if counted:
+            self.restarts[name] = n
         delay = RESPAWN_BACKOFF_S * 2 ** (n - 1)
         self.due[name] = time.monotonic() + delay
         rc = self.procs.children[name].returncode
         at = f" at t = {sim_s:.3f} s" if sim_s is not None else ""
         self.say(f"  restart: {name} died ({_death(rc)}){at}; starting it again in {delay:g} s "
-                 f"(restart {n} of at most {RESPAWN_TRIES})")
+                 + (f"(restart {n} of at most {RESPAWN_TRIES})" if counted else "(killed by the launcher: not "
+                    "counted against its tries)"))
         self.timeline.event("died", name, sim_s, exit_code=rc)
         # Until it is started again, run.json names no pid for it: the dead one is nobody's.
         _write_run_info(self.out, self.info, self.procs, gone=set(self.due))
@@ -347,7 +358,7 @@ class _Respawner:
             if time.monotonic() >= when:
                 del self.due[name]
                 _start_nodes(self.procs, [self.specs[name]], self.net, restart=True)
-                self.timeline.event("restart", name, sim_s, restart=self.restarts[name])
+                self.timeline.event("restart", name, sim_s, restart=self.restarts.get(name, 0))
                 self.say(f"  restart: {name} started again (pid {self.procs.children[name].pid})")
                 _write_run_info(self.out, self.info, self.procs, gone=set(self.due))
 
@@ -545,9 +556,13 @@ class Supervisor:
             journal.unlink()   # of an earlier run into this directory: nothing to resume from
         _start_nodes(self.procs, self.specs, self.net)
         _write_run_info(self.out, self.info, self.procs)
+        if self.options.fault_storm_s:
+            self._add_fault_storm(self.options.fault_storm_s, self.options.fault_seed)
         if self.events is not None:
             self.killed = self.events.killed
         respawn = set(self.options.respawn) | set(self.dep.respawn if self.dep is not None else ())
+        if self.options.fault_storm_s:
+            respawn.add("all")
         if "all" in respawn:
             respawn = {s.name for s in self.specs} - {EVENTS, BRIDGE}
         self.respawner = _Respawner(respawn, {s.name: s for s in self.specs}, self.procs, self.net, self.timeline,
@@ -555,6 +570,19 @@ class Supervisor:
         self.watch = Watch(changed_at=time.monotonic())
         self.progress = Progress(f"{self.sc.name}: {self.options.mode} run", self.sc.duration_s, "s simulated",
                                  enabled=not self.options.quiet, stream=sys.stdout)
+
+    def _add_fault_storm(self, period_s: float, seed: int) -> None:
+        """Kill events every ``period_s`` simulated seconds, each on a node drawn at random."""
+        victims = sorted(s.name for s in self.specs if s.name not in (EVENTS, BRIDGE))
+        rng = random.Random(seed)
+        times = [k * period_s for k in range(1, int(self.sc.duration_s / period_s) + 1)
+                 if k * period_s < self.sc.duration_s - 1e-9]
+        storm = tuple(Event(t, "kill", rng.choice(victims)) for t in times)
+        if self.events is None:
+            self.events = _Events(storm, self.net, self.procs, self.timeline, self.say)
+        else:
+            self.events.pending = sorted(self.events.pending + list(storm), key=lambda e: e.at_s)
+        self.say(f"  fault storm: {len(storm)} kills, one every {period_s:g} s of simulated time (seed {seed})")
 
     def _make_hosts(self, dep: Deployment) -> None:
         gone = remove_leftovers(self.lease.domain_id)
@@ -609,7 +637,7 @@ class Supervisor:
             if self.procs.children[name].poll() is not None and self.respawner.handles(name) \
                     and name not in self.respawner.pending:
                 del self.killed[name]
-                self.respawner.died(name, self.watch.progress)
+                self.respawner.died(name, self.watch.progress, counted=False)
 
     def _handle_failure(self) -> None:
         """A node that failed: restart it, let a realtime run go on without it, or stop the run."""
