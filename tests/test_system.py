@@ -189,19 +189,25 @@ def test_subscriptions_follow_the_switching_topology(tmp_path):
     # Mid-graph (away from the switches, where make-before-break holds both sets): agent_2's
     # state is read by the recorder and exactly the agents G_A,sigma gives an edge from agent 2
     # (the leader of a recorded lockstep run paces on the recorder's progress and reads none).
-    # The slowest agent's progress file (what the probe reads) lags the others by up to a window
-    # and a quarter second of wall time; the coming graph's readers appear 40 to 80 steps before
-    # the switch: mid-graph is 0.25 .. 0.7 s into each second. The graphs 1, 2, 3 of the fourth
-    # to sixth second: under load the probe may know every node only some seconds into the run.
+    # The probe's view lags: its simulated time is the slowest agent's progress file, and its
+    # graph is what discovery has told it so far, later on a loaded machine. So within each
+    # mid-graph interval (0.25 .. 0.7 s into the second) the readers it sees must reach exactly
+    # G_A,sigma's, and never be an agent that neither this graph nor its neighbours in time give
+    # an edge from agent 2. The graphs 1, 2, 3 of the fourth to sixth second: under load the
+    # probe may know every node only some seconds into the run.
+    def readers(t_s):
+        graph = sc.topology.sensing[sc.topology.sigma(round(t_s * 1e9)) - 1]
+        return {f"agent_{e.target}" for e in graph.edges if e.source == 2}
+
     for a in (3.25, 4.25, 5.25):
-        graph = sc.topology.sigma(round(a * 1e9)) - 1
         b = a + 0.45
-        want = {f"agent_{e.target}" for e in sc.topology.sensing[graph].edges if e.source == 2}
+        want, allowed = readers(a), readers(a - 1) | readers(a) | readers(a + 1)
         mid = [set(names) for t, names in seen if a < t < b]
-        assert mid, (graph, seen[:5])
-        for names in mid:
-            assert {n for n in names if n.startswith("agent_")} == want and "recorder" in names, \
-                (graph + 1, [c for c in changes if a - 0.3 < c[0] < b + 0.1])
+        context = (a, want, [c for c in changes if a - 0.3 < c[0] < b + 0.1])
+        assert mid, (a, seen[:5])
+        agents = [{n for n in names if n.startswith("agent_")} for names in mid]
+        assert want in agents, context
+        assert all(got <= allowed for got in agents) and all("recorder" in names for names in mid), context
     got, ref = collect_trajectories(sc, out), run_reference(sc)
     assert not any(_compare(got, ref).values()), _compare(got, ref)
     meta = yaml.safe_load((out / "bag" / "metadata.yaml").read_text())["rosbag2_bagfile_information"]

@@ -356,9 +356,19 @@ class NodeProcesses:
         return (self.out / "reports" / f"{name}.json").exists()
 
     def left_by_teardown_signal(self) -> set[str]:
-        """The nodes that wrote their report and then ended by TEARDOWN_SIGNAL: their work was
-        done, only their DDS teardown hung (el_msgs_shim.runtime): not a failure."""
-        return {name for name, p in self.children.items() if p.poll() == -TEARDOWN_SIGNAL and self.wrote_report(name)}
+        """The nodes that wrote their report and then ended by a signal: by TEARDOWN_SIGNAL
+        (their DDS teardown hung, el_msgs_shim.runtime), or by another one while tearing down
+        after a report that says exit code 0. Their work was done and written: not a failure."""
+        return {name for name, p in self.children.items()
+                if (rc := p.poll()) is not None and rc < 0 and self.wrote_report(name)
+                and (rc == -TEARDOWN_SIGNAL or self._report_exit_code(name) == 0)}
+
+    def _report_exit_code(self, name: str) -> Optional[int]:
+        try:
+            code = json.loads((self.out / "reports" / f"{name}.json").read_text()).get("exit_code")
+        except (OSError, ValueError, AttributeError):
+            return None
+        return code if isinstance(code, int) else None
 
     def all_done(self, but: Iterable[str] = ()) -> bool:
         but = set(but)
