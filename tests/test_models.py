@@ -88,9 +88,11 @@ def test_a_urdf_of_table_is_arm_is_the_analytic_arm(agent):
 
 
 @pytest.mark.parametrize("name", ["ur5+payload+friction", "panda(7 of 9 joints)"])
-def test_gain_bounds_hold_against_a_brute_force_sampling(name):
-    """k_m, k_M, k_C, k_g of the model's stated search against 3000 other random configurations
-    (and random velocity directions for k_C): no sample exceeds them, and they are not loose."""
+def test_gain_bounds_hold_against_a_brute_force_sampling(name, tmp_path, monkeypatch):
+    """k_m, k_M, k_C, k_g of the model's stated search (an empty cache: searched now) against
+    3000 other random configurations (and random velocity directions for k_C): no sample exceeds
+    them, and they are not loose."""
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
     model = MODELS[name]()
     b = model.bounds()
     rng = np.random.default_rng(99)
@@ -184,12 +186,13 @@ def test_a_model_error_outside_a_scenario_names_the_file(tmp_path):
 
 def test_bounds_are_kept_in_the_cache_and_a_damaged_entry_is_searched_again(tmp_path, monkeypatch):
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
-    searched = MODELS["xarm7"]().bounds()
+    urdf = str(SCENARIOS / "robots" / "urdf" / "table1_agent4.urdf")
+    searched = UrdfModel(UrdfSpec(urdf)).bounds()
     (entry,) = (tmp_path / "el-network" / "bounds").glob("*.json")
-    assert MODELS["xarm7"]().bounds() == searched
+    assert UrdfModel(UrdfSpec(urdf)).bounds() == searched
     entry.write_text('{"k_m": 1.0')
-    assert MODELS["xarm7"]().bounds() == searched and entry.read_text().startswith('{"k_m": ')
-    other = _robot("xarm7", Perturbation(payload_kg=1.0)).bounds()
+    assert UrdfModel(UrdfSpec(urdf)).bounds() == searched and entry.read_text().startswith('{"k_m": ')
+    other = UrdfModel(UrdfSpec(urdf, perturbation=Perturbation(payload_kg=1.0))).bounds()
     assert other != searched and len(list(entry.parent.glob("*.json"))) == 2
 
 

@@ -56,10 +56,6 @@ class Perturbation:
             if not all(math.isfinite(x) and x >= 0 for x in getattr(self, name)):
                 raise ModelError(f"{name} friction must be finite and non-negative, got {getattr(self, name)!r}")
 
-    @property
-    def is_none(self) -> bool:
-        return self == Perturbation()
-
 
 @dataclass(frozen=True)
 class UrdfSpec:
