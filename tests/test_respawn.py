@@ -199,20 +199,21 @@ def test_an_agent_whose_journal_is_not_its_own_is_not_started_again_and_run_json
 
 @pytest.mark.system
 def test_a_fault_storm_kills_random_nodes_and_the_run_is_still_the_reference_bit_for_bit(tmp_path):
-    """--fault-storm: the launcher SIGKILLs a node drawn at random every 0.75 s of simulated time
+    """--fault-storm: the launcher SIGKILLs a node drawn at random every 0.6 s of simulated time
     and starts it again, as often as it comes (its own kills count against no node's tries)."""
     out = tmp_path / "run"
-    res = el("run", SCENARIOS / "paper.yaml", "--duration", DURATION, "--out", out, "--fault-storm", 0.75,
+    duration = 2.4
+    res = el("run", SCENARIOS / "paper.yaml", "--duration", duration, "--out", out, "--fault-storm", 0.6,
              "--fault-seed", 3, timeout=400)
     assert res.returncode == 0, res.stdout + res.stderr
     kills = re.findall(r"event: (\w+) killed \(SIGKILL\)", res.stdout)
     assert len(kills) == 3 and res.stdout.count("started again (pid") == 3, res.stdout
-    sc = PAPER.with_duration(DURATION)
+    sc = PAPER.with_duration(duration)
     got, ref = collect_trajectories(sc, out), run_reference(sc)
     bag = read_recording(out)
     for name in ("q", "dq", "effort", "r_hat", "v_hat"):
         assert np.array_equal(getattr(got, name), getattr(ref, name)), name
         assert np.array_equal(getattr(bag.traj, name), getattr(ref, name)), name
     _, counts = _bag_counts(out)
-    steps = round(DURATION / sc.period_s) + 1
+    steps = round(duration / sc.period_s) + 1
     assert all(counts[f"/el/agent_{i}/{kind}"] == steps for i in sc.agent_ids for kind in ("state", "estimate"))

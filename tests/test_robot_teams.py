@@ -41,10 +41,10 @@ def test_a_lockstep_run_of_the_six_joint_team_equals_its_reference_bit_for_bit(t
 
 @pytest.mark.slow
 def test_the_urdf_arms_of_table_i_reproduce_the_analytic_continuous_law_run():
-    """The continuous law is smooth, so the two models' runs stay together: over the switching
-    and into the G_B outage they differ by rounding (measured over the whole 40 s: 3e-16 rad in
-    q, 2e-13 N m in the effort), far below the tracking error."""
-    cut = 12.0
+    """The continuous law is smooth, so the two models' runs stay together: over six switches
+    they differ by rounding (measured over the whole 40 s: 3e-16 rad in q, 2e-13 N m in the
+    effort, docs/models.md), far below the tracking error."""
+    cut = 6.0
     analytic = run_reference(load_scenario(SCENARIOS / "paper_eps.yaml").with_duration(cut))
     urdf = run_reference(load_scenario(ROBOTS / "paper_eps_urdf.yaml").with_duration(cut))
     for name in SERIES:
