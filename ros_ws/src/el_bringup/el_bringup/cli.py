@@ -37,7 +37,6 @@ from el_bringup.processes import MAX_DOMAIN_ID
 from el_bringup.progress import Progress
 from el_bringup.project import Project, ProjectNotFound, locate
 from el_bringup.runinfo import CtlError, ctl_command, gone, run_info, view_command
-from el_core.models import describe_model
 from el_core.node_config import FOXGLOVE_PORT as DEFAULT_FOXGLOVE_PORT
 from el_experiment import gains as gt
 from el_experiment.delay_study import DelayStudyError, delay_study, largest_delay
@@ -117,7 +116,7 @@ def cmd_check(project: Project, args) -> int:
           f"{'sign (eq:claw_track_sign)' if c.epsilon is None else f'continuous epsilon={c.epsilon:g}'}; "
           f"observer omega1={sc.observer.omega1:g} omega2={sc.observer.omega2:g}")
     print(f"  agents ({sc.agents[0].model.dof} joints each): "
-          + ", ".join(f"{a.agent_id} {describe_model(a.model)}" for a in sc.agents))
+          + ", ".join(f"{a.agent_id} {a.model.describe()}" for a in sc.agents))
     for j, g in enumerate(sc.topology.sensing, 1):
         gq = graph_quantities(j, g.l22())
         print(f"  G_A,{j}: {len(g.edges)} edges, spanning tree from the leader, "

@@ -82,9 +82,9 @@ TEAM_JOINTS = ParamSpec(
     "comma-separated string each ([''] : the two-link arm's joint1,joint2 for all)")
 
 
-def team_joints_parameter(leader: Sequence[str], agents: Sequence[Sequence[str]]) -> list[str]:
-    """TEAM_JOINTS' value: the leader's joint names, then agent 1's, 2's, ..."""
-    return [",".join(names) for names in (leader, *agents)]
+def team_joints_parameter(team: Sequence[Sequence[str]]) -> list[str]:
+    """TEAM_JOINTS' value of ``team`` (the leader's joint names, then agent 1's, 2's, ...)."""
+    return [",".join(names) for names in team] or [""]
 
 
 def team_joints_from(value: Sequence[str]) -> tuple[tuple[str, ...], ...]:
@@ -332,7 +332,7 @@ class AgentConfig(_Timed):
             arm_markers_per_s=float(self.arm_markers_per_s), world_reach=float(self.world_reach), window=self.window,
             stale_periods=self.stale_periods, delay_steps=self.delay.steps,
             delay_compensation=self.delay.compensate, report_path=self.report_path, samples_path=self.samples_path,
-            skeleton=self.skeleton, team_joint_names=[",".join(n) for n in self.team_joints] or [""])
+            skeleton=self.skeleton, team_joint_names=team_joints_parameter(self.team_joints))
 
 
 LEADER_PARAMETERS = _common("lockstep (paces simulated time) or realtime (wall clock)",
@@ -428,7 +428,7 @@ class LeaderConfig(_Timed):
                     expected_clock_subscribers=self.expected_clock_subscribers,
                     clock_every_steps=self.clock_every_steps, start_margin_s=self.start_margin_s,
                     report_path=self.report_path, journal_path=self.journal_path,
-                    team_joint_names=[",".join(n) for n in self.team_joints] or [""])
+                    team_joint_names=team_joints_parameter(self.team_joints))
 
 
 TOPOLOGY_PARAMETERS = _common("lockstep (follows /clock) or realtime (wall clock)") + SCHEDULE_PARAMETERS + (

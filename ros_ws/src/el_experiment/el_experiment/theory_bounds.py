@@ -10,11 +10,9 @@ the theory"), from the scenario's gains, graphs and arms.
 from __future__ import annotations
 
 import math
-from typing import Any
 
 import numpy as np
 
-from el_core.models import ModelBounds
 from el_experiment.scenario import Scenario
 
 
@@ -38,23 +36,10 @@ def outage_load(sc: Scenario, window: tuple[float, float]) -> np.ndarray:
     beta, p = sc.controller.beta, len(sc.agents[0].q0)
     out = []
     for a in sc.agents:
-        b = _model_bounds(a.model)
+        b = a.model.bounds()
         out.append(beta * math.sqrt(p) + b.k_g + a.disturbance.bound() + a.model.friction_bound() + b.k_M * a0
                    + b.k_C * v0 ** 2)
     return np.array(out)
-
-
-_BOUNDS: dict[Any, ModelBounds] = {}
-
-
-def _model_bounds(model: Any) -> ModelBounds:
-    """The model's bounds, kept per model: their searches take a quarter of a second (a second
-    for a URDF), and every run's metrics ask for them."""
-    if model not in _BOUNDS:
-        if len(_BOUNDS) > 256:
-            _BOUNDS.clear()
-        _BOUNDS[model] = model.bounds()
-    return _BOUNDS[model]
 
 
 def outage_ball_bound(sc: Scenario, window: tuple[float, float]) -> float:

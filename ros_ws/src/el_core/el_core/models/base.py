@@ -82,3 +82,6 @@ class EulerLagrangeModel(Protocol):
 
     def friction_bound(self) -> float:
         """sup ||friction|| [N m] the plant adds to the disturbance (0 for none)."""
+
+    def describe(self) -> str:
+        """The model in a few words, for the command line."""

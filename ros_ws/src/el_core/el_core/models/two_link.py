@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Optional
 
 import numpy as np
 
@@ -35,6 +36,7 @@ class TwoLinkArm:
     _d: float = field(init=False, repr=False, compare=False, default=0.0)
     _g1: float = field(init=False, repr=False, compare=False, default=0.0)
     _g2: float = field(init=False, repr=False, compare=False, default=0.0)
+    _bounds: Optional[ModelBounds] = field(init=False, repr=False, compare=False, default=None)
 
     @property
     def joint_names(self) -> tuple[str, ...]:
@@ -126,10 +128,19 @@ class TwoLinkArm:
         return [(x, y, 0.0) for x, y in arm_points(self, q)]
 
     def bounds(self) -> ModelBounds:
-        """The exact constants of this arm (see the three searches below)."""
-        k_m, k_big_m = self.inertia_eigen_bounds()
-        return ModelBounds(k_m, k_big_m, self.coriolis_bound(), self.gravity_bound(),
-                           "closed form of the two-link arm (inertia_eigen_bounds, coriolis_bound, gravity_bound)")
+        """The exact constants of this arm (see the three searches below), computed once: the
+        searches take a quarter of a second, and the gain tool and every run's claims ask."""
+        bounds = self._bounds
+        if bounds is None:
+            k_m, k_big_m = self.inertia_eigen_bounds()
+            bounds = ModelBounds(k_m, k_big_m, self.coriolis_bound(), self.gravity_bound(), "closed form of the "
+                                 "two-link arm (inertia_eigen_bounds, coriolis_bound, gravity_bound)")
+            object.__setattr__(self, "_bounds", bounds)
+        return bounds
+
+    def describe(self) -> str:
+        """The model in a few words, for the command line."""
+        return "two-link arm (Table I)"
 
     def friction_bound(self) -> float:
         return 0.0

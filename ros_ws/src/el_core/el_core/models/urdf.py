@@ -254,7 +254,7 @@ class UrdfModel:
         enforces no limit, and M, C, g repeat every turn), the URDF's limits for a prismatic one."""
         lo, hi = np.full(self.dof, -math.pi), np.full(self.dof, math.pi)
         for k, j in enumerate(range(1, self._model.njoints)):
-            if "P" in self._model.joints[j].shortname().replace("JointModel", "")[:1]:
+            if self._model.joints[j].shortname().startswith("JointModelP"):   # P, PX, PY, PZ, PrismaticUnaligned
                 lo[k] = self._model.lowerPositionLimit[k]
                 hi[k] = self._model.upperPositionLimit[k]
         return lo, hi
