@@ -11,7 +11,8 @@ from el_core.drivers import LockstepDriver, RealtimeDriver
 from el_core.follower import AgentSample, SkeletonCore, gather_held_inputs
 from el_core.graphs import Edge
 from el_core.inbox import Inbox, Topology
-from el_core.journal import JournalError, SampleJournal
+from el_core.journal import JournalError, SampleJournal, journal_arrays
+from el_core.lateness import BIN_NS, MAX_NS, LatenessHistogram
 from el_experiment.reference import make_follower, run_reference
 from el_experiment.scenario import load_scenario
 
@@ -66,7 +67,7 @@ def test_realtime_driver_steps_on_its_clock_and_drops_stale_neighbours():
     assert [s.k for s in emitted] == [1, 2, 3]
     assert drv.report() == {}                                  # one tick: no rate yet
     drv.tick(epoch + 12 * MS)                                  # steps 3 .. 11
-    assert drv.tick_wall_ns[-1] == epoch + 12 * MS and emitted[-1].k == 12
+    assert drv.last_tick_ns == epoch + 12 * MS and emitted[-1].k == 12
     # The same core stepped by hand: agent 1's sample 0 is held while it is at most 5 periods
     # old (t_k <= 5 ms), after that the step runs as if the edge were not in force.
     core = make_follower(sc, 2)
@@ -81,6 +82,7 @@ def test_realtime_driver_steps_on_its_clock_and_drops_stale_neighbours():
     assert rep["ticks"] == 2 and rep["asked_rate_hz"] == 1000.0 and rep["lateness_p50_ms"] >= 0
     # More than a period after t_(k+1): steps 0, 1 (run at 3 ms) and 3 .. 9 (run at 12 ms).
     assert rep["late_steps_fraction"] == 9 / 12
+    assert rep["lateness_max_ms"] == 8.0 and rep["steps_timed"] == 12   # step 3, due at 4 ms, ran at 12
     # Steps 6 .. 11 had agent 1's edges in force but its sample was stale: missing data.
     assert rep["missing_data_steps"] == 6
     assert rep["missing_data_by_edge"] == {"estimate 1->2": 6, "sensing 1->2": 6}
@@ -164,3 +166,36 @@ def test_a_journal_resumes_from_its_last_whole_record_and_refuses_a_damaged_one(
     _journal_of(other, [_sample(7, dof)], dof)               # another run's: refused
     with pytest.raises(JournalError, match="record 0 is step 7"):
         SampleJournal(other, 3, dof)
+
+
+@pytest.mark.parametrize("dof", [2, 6])
+def test_a_journal_keeps_only_its_last_samples_in_memory_and_reads_back_as_arrays(tmp_path, dof):
+    path = tmp_path / "agent_3.journal"
+    _journal_of(path, [_sample(k, dof) for k in range(50)], dof)
+    arrays = journal_arrays(path, dof)           # what the agent's npz holds at its end
+    assert arrays["k"].tolist() == list(range(50))
+    for name in ("q", "dq", "effort", "r_hat", "v_hat"):
+        assert arrays[name].shape == (50, dof)
+        assert arrays[name][17].tolist() == list(getattr(_sample(17, dof), name))
+    resumed = SampleJournal(path, 3, dof, keep=4)
+    assert resumed.past_count == 50 and [s.k for s in resumed.past] == [46, 47, 48, 49]
+    resumed.close()                              # the resume point (49) is out of the file again
+    assert journal_arrays(path, dof)["k"].tolist() == list(range(49))
+
+
+def test_lateness_quantiles_stay_within_one_bin_in_bounded_memory():
+    rng = np.random.default_rng(3)
+    period = 1_000_000
+    values = np.concatenate([rng.exponential(300_000, 20_000), [450_000_000]]).astype(np.int64)
+    hist = LatenessHistogram(period)
+    for v in values.tolist():
+        hist.add(v)
+    assert len(hist.bins) == MAX_NS // BIN_NS + 1            # the same memory for any number of steps
+    ranked = np.sort(values)
+    for q in (0.5, 0.9, 0.99):
+        exact = ranked[int(len(values) * q)]
+        assert exact <= hist.quantile_ns(q) <= exact + BIN_NS, q
+    s = hist.summary()
+    assert s["lateness_max_ms"] == 450.0 and s["steps_timed"] == len(values)
+    assert s["late_steps_fraction"] == np.count_nonzero(values > period) / len(values)
+    assert LatenessHistogram(period).summary()["lateness_p99_ms"] is None

@@ -101,6 +101,49 @@ def test_bag_writer_round_trip_with_both_readers(tmp_path):
     assert meta["duration"]["nanoseconds"] == 500
 
 
+def test_a_bag_split_at_its_size_is_whole_in_every_file_and_across_them(tmp_path):
+    """rosbag2's max_bagfile_size: each file readable alone (its schemas, channels, scenario record
+    and summary), rosbags reads the files as one bag, and no gap is claimed between them; a
+    recorder started again after the split still states its own gap."""
+    from rosbags.rosbag2 import Reader
+
+    from el_analysis.recording import recording_gaps
+    from el_msgs_shim import conventions as cv
+    t0 = 1_700_000_000_000_000_000
+    bag = BagWriter(tmp_path / "bag", max_file_bytes=20_000, compression="none")
+    bag.add_metadata("el_scenario", {"name": "split"})
+    bag.add_topic("/el/agent_1/state", "sensor_msgs/msg/JointState", [qos_dict("reliable", "volatile")])
+    for k in range(600):
+        bag.write("/el/agent_1/state", cv.encode_joint_bytes(1, k * 1_000_000, (k, -k), (0.5, 0.25), (1.0, 2.0)),
+                  t0 + k * 1000)
+        if k % 50 == 49:
+            bag.flush()          # where the recorder's flush timer would close the chunk
+    bag.close()
+    files = sorted((tmp_path / "bag").glob("*.mcap"))
+    assert len(files) >= 3
+    counts = []
+    for f in files:
+        with open(f, "rb") as fh:
+            reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+            assert [m.name for m in reader.iter_metadata()][:1] == ["el_scenario"]
+            counts.append(reader.get_summary().statistics.message_count)
+        with open(f, "rb") as fh:
+            first = next(iter(make_reader(fh, decoder_factories=[DecoderFactory()]).iter_decoded_messages()))[3]
+            assert first.header.stamp.sec * 10 ** 9 + first.header.stamp.nanosec == 1_000_000 * sum(counts[:-1])
+    assert sum(counts) == 600
+    meta = yaml.safe_load((tmp_path / "bag" / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert meta["relative_file_paths"] == [f.name for f in files] and meta["message_count"] == 600
+    assert [f["message_count"] for f in meta["files"]] == counts
+    assert recording_gaps(tmp_path) == []
+    with Reader(tmp_path / "bag") as reader:
+        assert reader.message_count == 600 and sum(1 for _ in reader.messages()) == 600
+    again = BagWriter(tmp_path / "bag", continue_split=True, max_file_bytes=20_000, compression="none")
+    again.add_topic("/el/agent_1/state", "sensor_msgs/msg/JointState", [qos_dict("reliable", "volatile")])
+    again.write("/el/agent_1/state", cv.encode_joint_bytes(1, 600_000_000, (0, 0), (0, 0), (0, 0)), t0 + 10 ** 9)
+    again.close()
+    assert len(recording_gaps(tmp_path)) == 1        # the restart, after the last file of the split
+
+
 @pytest.mark.cli
 def test_unwritable_bag_directory_is_refused_before_start(tmp_path):
     blocked = tmp_path / "run"

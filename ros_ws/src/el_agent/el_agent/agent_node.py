@@ -32,7 +32,7 @@ from el_core.inbox import (
     next_change_ns,
     streams_needed,
 )
-from el_core.journal import JournalError, SampleJournal
+from el_core.journal import JournalError, SampleJournal, journal_arrays
 from el_core.node_config import (
     AGENT_PARAMETERS,
     LIVE_GAINS,
@@ -123,12 +123,11 @@ class AgentNode(Finishable, Node):
         self.exit_code = 0
         # Per topic: the state and the estimate topic each carry every sample; a restarted agent
         # counts what it sent before too (it sends its resume point again).
-        self.published_samples = len(self.journal.past) - 1 if self.journal and resume is not None else 0
+        self.published_samples = self.journal.past_count - 1 if self.journal and resume is not None else 0
         self.dropped = 0
         self.conflicts = 0          # two different samples for one step and sender: a second writer
         self.forged_topologies = 0  # updates on /el/topology that are not the scenario's
         self.started = False
-        self.sent: list[AgentSample] = self.journal.past[:-1] if self.journal and resume is not None else []
         self._create_publishers(resume)
         self._create_subscriptions()
         self._create_timers()
@@ -137,8 +136,11 @@ class AgentNode(Finishable, Node):
         """A journal left by an earlier process of this agent: resume from its last sample, with
         the gains in force then."""
         try:
+            # What a resumed agent reads of its past: the samples it sends again and those of
+            # the markers it draws again (_create_publishers, try_start).
+            keep = self.resend + 1 + 4 * max(self._arm_every(), 1)
             self.journal = (SampleJournal(Path(self.samples_path).with_suffix(".journal"), self.agent_id,
-                                          self.model.dof)
+                                          self.model.dof, keep=keep)
                             if self.samples_path else None)
         except (OSError, JournalError) as exc:
             # Started again it would find the same file: spin_node exits EXIT_WILL_NOT_RECOVER.
@@ -156,6 +158,11 @@ class AgentNode(Finishable, Node):
         self.get_logger().info(f"resuming from its sample {resume.k} (t = {resume.k * self.cfg.period_s:g} s), "
                                f"journal {self.journal.path}")
         return resume
+
+    def _arm_every(self) -> int:
+        """Markers and errors are published every this many samples (0: never)."""
+        rate = self.cfg.arm_markers_per_s
+        return max(1, round(1.0 / (rate * self.cfg.period_s))) if rate > 0 else 0
 
     def _driver(self, rejoin: bool) -> StepDriver:
         """Chosen once: nothing after this asks which mode runs."""
@@ -178,8 +185,7 @@ class AgentNode(Finishable, Node):
         self.state_pub = self.create_publisher(JointState, cv.state_topic(self.agent_id), cv.SAMPLE_QOS)
         self.estimate_pub = self.create_publisher(JointState, cv.estimate_topic(self.agent_id), cv.SAMPLE_QOS)
         # Markers and errors every arm_every samples; the leader's sample of those steps, as received.
-        rate = cfg.arm_markers_per_s
-        self.arm_every = max(1, round(1.0 / (rate * cfg.period_s))) if rate > 0 else 0
+        self.arm_every = self._arm_every()
         self.leader_q: dict[int, tuple] = {}
         self.arm_pending: dict[int, AgentSample] = {}
         self.arm_markers = cv.ArmMarkers(self.agent_id, len(self.model.link_points(cfg.agent.q0)))
@@ -307,7 +313,6 @@ class AgentNode(Finishable, Node):
         self.state_pub.publish(cv.encode_joint_bytes(self.agent_id, stamp, s.q, s.dq, s.effort, self.joints))
         self.estimate_pub.publish(cv.encode_joint_bytes(self.agent_id, stamp, s.r_hat, s.v_hat, (), self.joints))
         self.published_samples += 1
-        self.sent.append(s)
         if self.recheck_ns is not None and t_ns >= self.recheck_ns:
             self.follow_topology()
         if self.arm_every and s.k % self.arm_every == 0:
@@ -560,12 +565,15 @@ class AgentNode(Finishable, Node):
                 "resumed_from_step": self.resumed_from,
                 **self.driver.report()}
 
+    def status(self) -> dict:
+        """The report so far, and the timing of the steps since the last status (realtime)."""
+        return {**self.report(), "interval": self.driver.interval_summary()}
+
     def on_shutdown(self) -> None:
         try:
-            if self.samples_path:
-                np.savez(self.samples_path, k=np.array([s.k for s in self.sent], dtype=np.int64),
-                         **{name: np.array([getattr(s, name) for s in self.sent]).reshape(-1, self.model.dof)
-                            for name in ("q", "dq", "effort", "r_hat", "v_hat")})
+            if self.samples_path and self.journal is not None:
+                self.journal.close()
+                np.savez(self.samples_path, **journal_arrays(self.journal.path, self.model.dof))
                 self.write_progress()
         except OSError as exc:
             self.fail_on_disk(exc, Path(self.samples_path))

@@ -1,4 +1,4 @@
-"""A rosbag2 (Jazzy, metadata version 9) bag directory with one MCAP file, written with the mcap
+"""A rosbag2 (Jazzy, metadata version 9) bag directory of MCAP files, written with the mcap
 library; no rclpy here, so it is tested and reused without a ROS graph.
 
 Layout of ``DIR/``:
@@ -17,11 +17,17 @@ its complete chunks, its metadata records kept), then writes the next file, ``<n
 and so on, like a split bag of rosbag2; metadata.yaml lists every file and states, in
 ``custom_data["el.gaps"]`` (JSON), the wall-time interval between one file's last message and the
 next one's first, in which nothing was recorded.
+
+With ``max_file_bytes`` a file that reaches that size is closed complete and the next begun, as
+rosbag2 splits at ``max_bagfile_size``: each file is readable on its own (its own schemas,
+channels, metadata records and summary), and its own metadata record says ``el.closed_at_size``,
+so no gap is stated after it.
 """
 from __future__ import annotations
 
 import collections
 import errno
+import functools
 import json
 import re
 import shutil
@@ -92,6 +98,7 @@ class _Part:
     last_ns: Optional[int]
     topics: dict          # topic -> _Topic (count of this file)
     repaired: Optional[str] = None   # why it had to be completed, if it had to
+    closed_at_size: bool = False     # closed because it reached max_file_bytes: no gap after it
 
     @property
     def message_count(self) -> int:
@@ -123,6 +130,18 @@ class RecentMessages:
         return False
 
 
+CLOSED_AT_SIZE = "el.closed_at_size"   # custom_data of the metadata record of a file split at its size
+
+
+def _closed_at_size(metadata: dict) -> bool:
+    """Whether a file's own rosbag2 metadata record says it was closed at the size limit."""
+    try:
+        info = yaml.safe_load(metadata.get("rosbag2", {}).get("serialized_metadata", "")) or {}
+        return (info.get("custom_data") or {}).get(CLOSED_AT_SIZE) == "true"
+    except (yaml.YAMLError, AttributeError):
+        return False
+
+
 def _part_files(directory: Path, name: str) -> list[Path]:
     pattern = re.compile(rf"{re.escape(name)}_(\d+)\.mcap")
     found = [(int(m.group(1)), p) for p in directory.glob(f"{name}_*.mcap") if (m := pattern.fullmatch(p.name))]
@@ -145,15 +164,25 @@ class BagWriter:
     topics: dict = field(default_factory=dict)
     continue_split: bool = False
     recent: Optional[RecentMessages] = None
+    max_file_bytes: int = 0   # > 0: a file that reaches this size is closed and the next begun
 
     def __post_init__(self) -> None:
         self.directory = Path(self.directory)
         self.parts: list[_Part] = []
+        self._metadata_records: list[tuple[str, dict]] = []
         try:
             self.directory.mkdir(parents=True, exist_ok=True)
             if self.continue_split:
                 self.parts = [self._complete(p) for p in _part_files(self.directory, self.name)]
-            self.path = self.directory / f"{self.name}_{len(self.parts)}.mcap"
+        except OSError as exc:
+            raise BagError(f"cannot create the bag in {self.directory}: {exc}") from exc
+        self.closed = False
+        self._open_next()
+
+    def _open_next(self) -> None:
+        """Begin the next file of the bag, ``<name>_<number of files before>.mcap``."""
+        self.path = self.directory / f"{self.name}_{len(self.parts)}.mcap"
+        try:
             self._stream = open(self.path, "wb")
         except OSError as exc:
             raise BagError(f"cannot create the bag in {self.directory}: {exc}") from exc
@@ -163,7 +192,7 @@ class BagWriter:
         self._first_ns: Optional[int] = None
         self._last_ns: Optional[int] = None
         self._last_flush_ns: Optional[int] = None
-        self.closed = False
+        self._split_due = False
         self._guard(lambda: self._writer.start(profile="ros2", library="el_recorder"))
 
     def _complete(self, path: Path) -> _Part:
@@ -209,7 +238,7 @@ class BagWriter:
             shutil.rmtree(tmp, ignore_errors=True)
         times = [m.log_time for m in messages]
         return _Part(path.name, min(times) if times else None, max(times) if times else None,
-                     {t.name: t for t in topics.values()}, repaired)
+                     {t.name: t for t in topics.values()}, repaired, _closed_at_size(metadata))
 
     def recorded(self) -> dict[str, int]:
         """Messages per topic in the whole bag, the earlier files' included."""
@@ -230,8 +259,11 @@ class BagWriter:
             raise BagError(f"writing {self.path} failed: {exc}") from exc
 
     def add_metadata(self, name: str, data: dict) -> None:
-        """A named MCAP metadata record (string keys and values), e.g. the run's scenario."""
-        self._guard(lambda: self._writer.add_metadata(name, {str(k): str(v) for k, v in data.items()}))
+        """A named MCAP metadata record (string keys and values), e.g. the run's scenario; every
+        later file of a bag split at its size has it too."""
+        record = {str(k): str(v) for k, v in data.items()}
+        self._metadata_records.append((name, record))
+        self._guard(lambda: self._writer.add_metadata(name, record))
         self._guard(self._stream.flush)
 
     def add_topic(self, name: str, type_name: str, offered_qos: list) -> None:
@@ -258,6 +290,8 @@ class BagWriter:
     def write(self, topic: str, data: bytes, log_time_ns: int) -> Optional[int]:
         """Append one serialized message received at ``log_time_ns`` (wall clock); returns the
         header stamp it was written with as publish_time [ns], None for a type without one."""
+        if self._split_due:
+            self._split()
         t = self.topics[topic]
         publish = leading_stamp_ns(data) if t.stamped else None
         self._guard(lambda: self._writer.add_message(t.channel_id, log_time_ns, data,
@@ -281,6 +315,20 @@ class BagWriter:
     def flush(self, now_ns: Optional[int] = None) -> None:
         self._guard(self._writer.flush)
         self._last_flush_ns = now_ns if now_ns is not None else self._last_flush_ns
+        # The next file begins with the next message: a bag never ends in an empty file.
+        self._split_due = bool(self.max_file_bytes) and self._guard(self._stream.tell) >= self.max_file_bytes
+
+    def _split(self) -> None:
+        """Close the current file, complete (summary, index, metadata record), and go on in the
+        next: as rosbag2 splits at ``max_bagfile_size``, each file readable on its own."""
+        self._finish_file(closed_at_size=True)
+        self.parts.append(_Part(self.path.name, self._first_ns, self._last_ns, self.topics, None, True))
+        old_topics, self.topics = self.topics, {}
+        self._open_next()
+        for name, record in self._metadata_records:
+            self._guard(functools.partial(self._writer.add_metadata, name, record))
+        for t in old_topics.values():
+            self.add_topic(t.name, t.type, t.qos)
 
     @property
     def message_count(self) -> int:
@@ -299,9 +347,11 @@ class BagWriter:
             for t in topics.values():
                 m = merged.setdefault(t.name, _Topic(t.name, t.type, 0, t.qos, t.type_hash, t.stamped))
                 m.count += t.count
+        # A file closed at its size is followed at once by the next: no gap after it.
+        at_size = {p.name for p in self.parts if p.closed_at_size}
         gaps = [{"after": a[0], "before": b[0], "from_ns": a[2], "to_ns": b[1],
                  "seconds": (b[1] - a[2]) / 1e9 if a[2] is not None and b[1] is not None else None}
-                for a, b in zip(files, files[1:])]
+                for a, b in zip(files, files[1:]) if a[0] not in at_size]
         custom = {"el.gaps": json.dumps(gaps)} if gaps else {}
         return {
             "version": ROSBAG2_VERSION,
@@ -325,16 +375,23 @@ class BagWriter:
             "ros_distro": ROS_DISTRO,
         }
 
+    def _finish_file(self, closed_at_size: bool = False) -> dict:
+        """The current file's rosbag2 metadata record, summary and index; the bag's metadata."""
+        info = self.metadata()
+        if closed_at_size:
+            info["custom_data"] = {**info["custom_data"], CLOSED_AT_SIZE: "true"}
+        self._guard(lambda: self._writer.add_metadata("rosbag2", {
+            "serialized_metadata": yaml.safe_dump(info, sort_keys=False), "ROS_DISTRO": ROS_DISTRO}))
+        self._guard(self._writer.finish)
+        self._guard(self._stream.close)
+        return info
+
     def close(self) -> None:
         """Write the summary and index, the rosbag2 metadata record, and metadata.yaml."""
         if self.closed:
             return
         self.closed = True
-        info = self.metadata()
-        self._guard(lambda: self._writer.add_metadata("rosbag2", {
-            "serialized_metadata": yaml.safe_dump(info, sort_keys=False), "ROS_DISTRO": ROS_DISTRO}))
-        self._guard(self._writer.finish)
-        self._guard(self._stream.close)
+        info = self._finish_file()
         tmp = self.directory / "metadata.yaml.tmp"
         self._guard(lambda: tmp.write_text(yaml.safe_dump({"rosbag2_bagfile_information": info}, sort_keys=False)))
         self._guard(lambda: tmp.replace(self.directory / "metadata.yaml"))

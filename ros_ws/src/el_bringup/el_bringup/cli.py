@@ -37,6 +37,7 @@ from el_bringup.processes import MAX_DOMAIN_ID
 from el_bringup.progress import Progress
 from el_bringup.project import Project, ProjectNotFound, locate
 from el_bringup.runinfo import CtlError, ctl_command, gone, run_info, view_command
+from el_bringup.soak import SoakError, SoakOptions, soak, soak_lines
 from el_core.node_config import FOXGLOVE_PORT as DEFAULT_FOXGLOVE_PORT
 from el_experiment import gains as gt
 from el_experiment.delay_study import DelayStudyError, delay_study, largest_delay
@@ -77,6 +78,10 @@ _duration = _ranged(float, "a number of seconds", 0.0, math.inf, "a positive, fi
 _host_count = _ranged(int, "a number of hosts", 1, MAX_HOSTS - 1, f"in 1..{MAX_HOSTS - 1}")
 _domain_id = _ranged(int, "an integer", 0, MAX_DOMAIN_ID, f"in 0..{MAX_DOMAIN_ID}")
 _port = _ranged(int, "a TCP port", 1, 65535, "in 1..65535")
+_minutes = _ranged(float, "a number of minutes", 0.0, 24 * 60, "minutes in (0, 1440]", low_open=True)
+_interval = _ranged(float, "a number of seconds", 0.5, 3600, "seconds in [0.5, 3600]")
+_settle = _ranged(float, "a number of seconds", 0.0, 24 * 3600, "seconds in [0, 86400]")
+_bag_mb = _ranged(float, "a size in MiB", 0.0, 2 ** 20, "0 (one file) or a size up to 1 TiB in MiB")
 
 
 class BadEnvironment(ValueError):
@@ -513,13 +518,29 @@ def cmd_run(project: Project, args) -> int:
                              respawn=_respawn_nodes(sc, args.respawn, not args.no_record),
                              topology_requests=requests, forkserver=not args.exec_nodes,
                              foxglove_port=args.foxglove, fault_storm_s=_storm_period(sc, args.fault_storm),
-                             fault_seed=args.fault_seed)
+                             fault_seed=args.fault_seed, max_bagfile_size=int(args.max_bag_size * 2 ** 20))
         result = run(sc, Path(args.out) if args.out else None, options)
     except LaunchError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
     print_run(sc, result)
     return result.exit_code
+
+
+def cmd_soak(project: Project, args) -> int:
+    sc = _load(project, args.scenario)
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    out = Path(args.out) if args.out else project.runs / f"{sc.name}-soak-{args.mode}-{stamp}"
+    options = SoakOptions(minutes=args.minutes, mode=args.mode, interval_s=args.interval, settle_s=args.settle,
+                          max_bag_mb=args.max_bag_size, domain_id=_run_domain(args.domain_id))
+    try:
+        doc = soak(sc, out, options)
+    except (LaunchError, SoakError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+    for line in soak_lines(doc):
+        print(line)
+    return 0 if doc["flat"] else 1
 
 
 class _Parser(argparse.ArgumentParser):
@@ -609,7 +630,23 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--foxglove", nargs="?", type=_port, const=DEFAULT_FOXGLOVE_PORT, metavar="PORT",
                    help=f"serve the run live to Foxglove on ws://127.0.0.1:PORT (default {DEFAULT_FOXGLOVE_PORT}); "
                    "its layout is DIR/foxglove-layout.json")
+    s.add_argument("--max-bag-size", type=_bag_mb, default=0.0, metavar="MIB", help="split the bag into files of "
+                   "about MIB MiB, as rosbag2's --max-bag-size does (default 0: one file)")
     s.set_defaults(func=cmd_run)
+    s = sub.add_parser("soak", help="run the network for a long wall time, sampling every node's memory, CPU, "
+                       "lateness and the bag; check that it stays flat (DIR/soak.json, DIR/soak.png)")
+    s.add_argument("scenario", nargs="?", default="paper")
+    s.add_argument("--minutes", type=_minutes, default=30.0, help="wall time to run [min] (default 30)")
+    s.add_argument("--mode", choices=MODES, default="lockstep")
+    s.add_argument("--interval", type=_interval, default=15.0,
+                   help="wall time between two samples of the nodes [s] (default 15)")
+    s.add_argument("--settle", type=_settle, default=60.0,
+                   help="wall time after which memory must stay flat [s] (default 60)")
+    s.add_argument("--max-bag-size", type=_bag_mb, default=100.0, metavar="MIB",
+                   help="split the bag into files of about MIB MiB (default 100; 0: one file)")
+    s.add_argument("--domain-id", type=_domain_id, help="ROS_DOMAIN_ID 0..101 (default: a free one)")
+    s.add_argument("--out", help="run directory (default runs/<scenario>-soak-<mode>-<date>-<time>)")
+    s.set_defaults(func=cmd_soak)
     s = sub.add_parser("view", help="serve a running run live to Foxglove (ws://127.0.0.1:PORT) until it ends")
     s.add_argument("run_dir", metavar="RUN_DIR")
     s.add_argument("--port", type=_port, default=DEFAULT_FOXGLOVE_PORT,

@@ -55,8 +55,9 @@ def bridge_spec(sc: Scenario, mode: str, out: Path, port: int, host: str = "127.
 
 def node_specs(sc: Scenario, mode: str, out: Path, record: bool,
                arm_markers_per_s: float = ARM_MARKERS_PER_S, skeleton: bool = False,
-               topology_requests: tuple[str, ...] = ()) -> list[NodeSpec]:
-    """Every node of the run with its parameters, the recorder first when ``record``."""
+               topology_requests: tuple[str, ...] = (), max_bagfile_size: int = 0) -> list[NodeSpec]:
+    """Every node of the run with its parameters, the recorder first when ``record``;
+    ``max_bagfile_size`` [bytes] splits the bag (0: one file)."""
     topo = sc.topology
     ids = sc.agent_ids
     extra = 1 if record else 0
@@ -66,7 +67,7 @@ def node_specs(sc: Scenario, mode: str, out: Path, record: bool,
         # First, so that its subscriptions exist when the others look for their subscribers.
         specs.append(NodeSpec(RECORDER, "el_recorder.recorder_node", dict(
             mode=mode, scenario=scenario, duration_s=sc.duration_s, bag_dir=str(out / "bag"),
-            agent_ids=list(ids),
+            agent_ids=list(ids), max_bagfile_size=int(max_bagfile_size),
             communication_period_s=sc.period_s, report_path=str(out / "reports" / "recorder.json"))))
     specs.append(NodeSpec("leader", "el_leader.leader_node", LeaderConfig(
         mode=mode, duration_s=sc.duration_s, period_s=sc.period_s, trajectory=sc.leader, agent_ids=tuple(ids),

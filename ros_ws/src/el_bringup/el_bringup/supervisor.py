@@ -47,7 +47,7 @@ from el_core.models.urdf import UrdfModel
 from el_core.scene import World
 from el_experiment.deployment import Deployment, Event
 from el_experiment.scenario import Scenario, team_reach
-from el_msgs_shim.conventions import ARM_MARKERS_PER_S, RUN_KEY_ENV
+from el_msgs_shim.conventions import ARM_MARKERS_PER_S, RUN_KEY_ENV, STATUS_DIR_ENV, STATUS_PERIOD_ENV
 from el_msgs_shim.runtime import EXIT_WILL_NOT_RECOVER
 
 MODES = ("lockstep", "realtime")
@@ -108,6 +108,12 @@ class RunOptions:
     topology_requests
         Operator requests for the topology manager to replay, as an earlier run recorded them
         (``requests`` in its DIR/reports/topology_manager.json, :func:`recorded_requests`).
+    max_bagfile_size
+        Split the bag into files of about this many bytes, as rosbag2 does (0: one file).
+    status_period_s
+        Every node writes its report so far, with its resident memory, to DIR/status/NAME.json
+        every this many seconds of wall time (:func:`el_msgs_shim.runtime.write_status`); None: no
+        statuses.
     """
 
     mode: str = "lockstep"
@@ -127,6 +133,8 @@ class RunOptions:
     foxglove_port: Optional[int] = None
     fault_storm_s: Optional[float] = None
     fault_seed: int = 0
+    max_bagfile_size: int = 0
+    status_period_s: Optional[float] = None
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -492,7 +500,8 @@ class Supervisor:
         if options.record:
             _check_writable(out / "bag")
         self.specs = self._chosen_specs(node_specs(sc, options.mode, out, options.record, options.arm_markers_per_s,
-                                                   options.skeleton, options.topology_requests))
+                                                   options.skeleton, options.topology_requests,
+                                                   options.max_bagfile_size))
         if options.foxglove_port is not None:
             self.specs.append(self._bridge(options.foxglove_port))
         profile, over_udp = fastdds_profile_for(options, len(self.specs), out / "params")
@@ -501,6 +510,9 @@ class Supervisor:
         # Authenticates the topology manager's updates to the agents (never written to disk: a
         # stranger on the domain cannot learn it).
         self.env[RUN_KEY_ENV] = secrets.token_hex(16)
+        if options.status_period_s:
+            (out / "status").mkdir(exist_ok=True)
+            self.env.update({STATUS_DIR_ENV: str(out / "status"), STATUS_PERIOD_ENV: f"{options.status_period_s:g}"})
         # A team of URDF models imports pinocchio in the fork server too: once, not once per agent.
         preload = {"pinocchio"} if any(isinstance(a.model, UrdfModel) for a in sc.agents) else set()
         self.procs = NodeProcesses(out, self.env, forkserver=options.forkserver and dep is None,

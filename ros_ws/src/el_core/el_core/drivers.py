@@ -15,6 +15,7 @@ from el_core.controller import ControllerGains
 from el_core.delay import extrapolated
 from el_core.follower import AgentSample, FollowerCore, gather_held_inputs
 from el_core.inbox import Inbox, Topology, merge_topology
+from el_core.lateness import LatenessHistogram
 from el_core.observer import ObserverGains
 
 Emit = Callable[[AgentSample], None]
@@ -86,6 +87,10 @@ class StepDriver(ABC):
 
     def report(self) -> dict:
         """Extra fields of the node's report (timing)."""
+        return {}
+
+    def interval_summary(self) -> dict:
+        """Realtime only: the timing of the steps since the last call, for the node's status."""
         return {}
 
 
@@ -162,8 +167,9 @@ class RealtimeDriver(StepDriver):
     """Step k runs at the first tick after t_(k+1) on the wall clock, from t = 0 at the epoch.
 
     It uses the latest sample of each neighbour; one older than ``stale_periods`` periods counts
-    as a missing edge (the step runs as if the edge were not in force). Records, per tick, the
-    wall time and the lateness of each step after t_(k+1), for the report.
+    as a missing edge (the step runs as if the edge were not in force). Counts the ticks and
+    records the lateness of each step after t_(k+1) in histograms, for the report and for the
+    periodic status (bounded memory, however long the run).
 
     ``rejoin``: the core resumed from an earlier sample of a process that died; the first tick
     puts it at the current step without running the steps in between: the simulated arm stood
@@ -179,8 +185,11 @@ class RealtimeDriver(StepDriver):
         self.period_ns, self.stale_ns, self.epoch_ns = period_ns, stale_periods * period_ns, epoch_ns
         self.latest: dict[int, _Latest] = {}
         self.held: list[Topology] = []
-        self.lateness_ns: list[int] = []
-        self.tick_wall_ns: list[int] = []
+        self.lateness = LatenessHistogram(period_ns)
+        self.interval_lateness = LatenessHistogram(period_ns)   # since the last interval_summary()
+        self.ticks = 0
+        self.first_tick_ns: Optional[int] = None
+        self.last_tick_ns: Optional[int] = None
         # Steps in which an edge in force had no fresh sample, in all and per edge ("sensing 2->3").
         self.missing_data_steps = 0
         self.missing_by_edge: dict[str, int] = {}
@@ -245,7 +254,10 @@ class RealtimeDriver(StepDriver):
             return False
         core = self.core
         target = min((now_ns - self.epoch_ns) // self.period_ns, self.steps)
-        self.tick_wall_ns.append(now_ns)
+        self.ticks += 1
+        if self.first_tick_ns is None:
+            self.first_tick_ns = now_ns
+        self.last_tick_ns = now_ns
         if self.rejoin:
             self.rejoin = False
             if target - 1 > core.k:
@@ -254,7 +266,9 @@ class RealtimeDriver(StepDriver):
         while core.k < target:
             t_ns = core.k * self.period_ns
             # Step k can run from t_{k+1} on, once sample k of every neighbour can exist.
-            self.lateness_ns.append(now_ns - (self.epoch_ns + t_ns + self.period_ns))
+            late = now_ns - (self.epoch_ns + t_ns + self.period_ns)
+            self.lateness.add(late)
+            self.interval_lateness.add(late)
             topo = next((t for t in reversed(self.held) if t.from_ns <= t_ns), None)
             if topo is not None and not topo.covers(t_ns):
                 # The last announced topology has run out and no newer one came (the topology
@@ -287,20 +301,22 @@ class RealtimeDriver(StepDriver):
             self.missing_by_edge[key] = self.missing_by_edge.get(key, 0) + 1
 
     def report(self) -> dict:
-        if len(self.tick_wall_ns) < 2:
+        if self.ticks < 2 or self.first_tick_ns is None or self.last_tick_ns is None:
             return {}
-        span = (self.tick_wall_ns[-1] - self.tick_wall_ns[0]) / 1e9
-        lat = sorted(self.lateness_ns)
+        span = (self.last_tick_ns - self.first_tick_ns) / 1e9
         # Ticks that ran, per wall second: a step caught up inside a late tick does not count.
-        return {"realtime": {"achieved_rate_hz": (len(self.tick_wall_ns) - 1) / max(span, 1e-9),
-                             "asked_rate_hz": 1e9 / self.period_ns, "ticks": len(self.tick_wall_ns),
-                             "lateness_p50_ms": lat[len(lat) // 2] / 1e6 if lat else None,
-                             "lateness_p99_ms": lat[int(len(lat) * 0.99)] / 1e6 if lat else None,
-                             # A step that ran more than a period after t_(k+1): its sample left late.
-                             "late_steps_fraction": (sum(1 for x in lat if x > self.period_ns) / len(lat)
-                                                     if lat else 0.0),
+        return {"realtime": {"achieved_rate_hz": (self.ticks - 1) / max(span, 1e-9),
+                             "asked_rate_hz": 1e9 / self.period_ns, "ticks": self.ticks,
+                             # late_steps_fraction: steps that ran more than a period after t_(k+1).
+                             **self.lateness.summary(),
                              # An edge in force without a sample younger than the staleness bound.
                              "missing_data_steps": self.missing_data_steps,
                              "steps_without_topology": self.steps_without_topology,
                              "skipped_steps": self.skipped_steps,
                              "missing_data_by_edge": dict(sorted(self.missing_by_edge.items()))}}
+
+    def interval_summary(self) -> dict:
+        """The lateness of the steps since the last call (:meth:`LatenessHistogram.summary`)."""
+        out = self.interval_lateness.summary()
+        self.interval_lateness = LatenessHistogram(self.period_ns)
+        return out

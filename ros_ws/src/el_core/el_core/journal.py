@@ -12,6 +12,7 @@ resumed from. Live gain changes go to a sibling ``.gains.jsonl``, one JSON objec
 """
 from __future__ import annotations
 
+import collections
 import json
 import os
 import struct
@@ -19,7 +20,11 @@ import zlib
 from pathlib import Path
 from typing import Optional
 
+import numpy as np
+
 from el_core.follower import AgentSample
+
+SAMPLE_FIELDS = ("q", "dq", "effort", "r_hat", "v_hat")
 
 
 def _record(dof: int) -> struct.Struct:
@@ -35,21 +40,27 @@ class JournalError(ValueError):
 
 
 class SampleJournal:
-    """Append-only samples of agent ``agent_id`` (``dof`` joints) at ``path``; :attr:`past` holds
-    those a previous run of the process left (empty for a first start)."""
+    """Append-only samples of agent ``agent_id`` (``dof`` joints) at ``path``.
 
-    def __init__(self, path: Path, agent_id: int, dof: int = 2) -> None:
+    :attr:`past_count` is the number of samples a previous run of the process left (0 for a first
+    start) and :attr:`past` the last ``keep`` of them (all when ``keep`` is None): a resumed agent
+    needs only its last few, and a long run's journal would not fit in memory as objects.
+    """
+
+    def __init__(self, path: Path, agent_id: int, dof: int = 2, keep: Optional[int] = None) -> None:
         self.path = Path(path)
         self._record = _record(dof)
         self.dof = dof
         self.gains_path = self.path.with_suffix(".gains.jsonl")
         self.agent_id = agent_id
+        self.keep = keep
+        self.past_count = 0
         self.past: list[AgentSample] = self._read()
         self.past_gain_changes: list[dict] = self._read_gains()
         # The agent sends its resume point once more (it may not have gone out): it is appended
         # again then. A record cut by the death of the process goes too.
         self._fd = os.open(self.path, os.O_WRONLY | os.O_CREAT, 0o644)
-        os.ftruncate(self._fd, max(len(self.past) - 1, 0) * (self._record.size + _CRC.size))
+        os.ftruncate(self._fd, max(self.past_count - 1, 0) * (self._record.size + _CRC.size))
         os.lseek(self._fd, 0, os.SEEK_END)
 
     def _read(self) -> list[AgentSample]:
@@ -57,10 +68,11 @@ class SampleJournal:
             data = self.path.read_bytes()
         except FileNotFoundError:
             return []
-        out: list[AgentSample] = []
+        out: collections.deque[AgentSample] = collections.deque(maxlen=self.keep)
         body, p = self._record.size, self.dof
         size = body + _CRC.size
         count = len(data) // size
+        last_k = -1
         for n in range(count):
             at = n * size
             if _CRC.unpack_from(data, at + body)[0] != zlib.crc32(data[at:at + body]):
@@ -69,10 +81,12 @@ class SampleJournal:
                 raise JournalError(f"{self.path}: record {n} of {count} fails its checksum: the file is damaged")
             k, *x = self._record.unpack_from(data, at)
             # Lockstep journals hold k = 0, 1, 2, ...; a realtime agent that rejoined skips steps.
-            if k < 0 or (out and k <= out[-1].k) or (not out and k != 0):
+            if k < 0 or k <= last_k or (n == 0 and k != 0):
                 raise JournalError(f"{self.path}: record {n} is step {k}: not this agent's journal of one run")
+            last_k = k
+            self.past_count += 1
             out.append(AgentSample(self.agent_id, k, *(tuple(x[j * p:(j + 1) * p]) for j in range(5))))
-        return out
+        return list(out)
 
     def _read_gains(self) -> list[dict]:
         try:
@@ -103,3 +117,14 @@ class SampleJournal:
         if self._fd >= 0:
             os.close(self._fd)
             self._fd = -1
+
+
+def journal_arrays(path: Path, dof: int) -> dict[str, np.ndarray]:
+    """Every sample of a journal its agent has finished writing, as arrays: ``k`` (n,) and
+    ``q``, ``dq``, ``effort``, ``r_hat``, ``v_hat`` (n, dof), as the agent's DIR/samples npz holds
+    them. Read at once with numpy, not record by record (a long run has millions)."""
+    fields = [("k", "<i8"), ("x", "<f8", (5 * dof,)), ("crc", "<u4")]
+    records = np.fromfile(path, dtype=np.dtype(fields, align=False))
+    x = records["x"].reshape(-1, 5, dof)
+    return {"k": records["k"].astype(np.int64),
+            **{name: np.ascontiguousarray(x[:, j, :]) for j, name in enumerate(SAMPLE_FIELDS)}}

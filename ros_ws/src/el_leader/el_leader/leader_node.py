@@ -249,10 +249,12 @@ class LeaderNode(Finishable, Node):
     def stop_publishers(self) -> list:
         return [p for p in (self.pub, self.clock_pub, self.start_pub) if p is not None]
 
+    def report(self) -> dict:
+        return {"node": "leader", "published": self.published, "usage": process_usage(),
+                "resumed_from_step": self.resumed_from}
+
     def on_shutdown(self) -> None:
-        doc = {"node": "leader", "published": self.published, "usage": process_usage(),
-               "resumed_from_step": self.resumed_from}
-        self.write_report(doc, self.cfg.report_path)
+        self.write_report(self.report(), self.cfg.report_path)
 
 
 def main(args=None) -> None:

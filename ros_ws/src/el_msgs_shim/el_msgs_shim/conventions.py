@@ -467,6 +467,10 @@ class TopologyUpdate:
 # manager and the agents: an update authenticated with it comes from the run's own manager, so
 # the agents take the changes an operator asked for, and nothing a stranger publishes.
 RUN_KEY_ENV = "EL_RUN_KEY"
+# A node's periodic status (its report so far, runtime.write_status): written every
+# STATUS_PERIOD_ENV seconds of wall time to STATUS_DIR_ENV/NAME.json when both are set.
+STATUS_DIR_ENV = "EL_STATUS_DIR"
+STATUS_PERIOD_ENV = "EL_STATUS_PERIOD_S"
 
 
 def topology_auth(update: TopologyUpdate, key: str) -> str:

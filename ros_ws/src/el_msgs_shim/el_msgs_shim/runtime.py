@@ -92,6 +92,11 @@ class Finishable:
             print(f"error: {self.get_name()}: cannot write {path}: {exc.strerror or exc}", flush=True)
             self.exit_code = 1
 
+    def status(self) -> dict:
+        """What :func:`write_status` writes: the node's report so far (nodes with a ``report``)."""
+        report = getattr(self, "report", None)
+        return report() if report is not None else {}
+
     def finish_future(self) -> Future:
         fut = getattr(self, "_finish_future", None)
         if fut is None:
@@ -116,6 +121,41 @@ def process_usage() -> dict:
     """This process's CPU time [s] (user + system) and peak resident memory [MB], for its report."""
     ru = resource.getrusage(resource.RUSAGE_SELF)
     return {"cpu_s": round(ru.ru_utime + ru.ru_stime, 3), "max_rss_mb": round(_peak_rss_kb() / 1024, 1)}
+
+
+def write_status(node, path: Path) -> None:
+    """The node's status, with its current resident memory and CPU time, written whole (a reader
+    never sees half a file). A status that cannot be written is skipped: it is an observation of
+    the run, not a part of it."""
+    doc = {"wall_ns": time.time_ns(), "rss_mb": _current_rss_mb(), **node.status()}
+    tmp = path.with_name(f".{path.name}.tmp")
+    try:
+        tmp.write_text(json.dumps(doc) + "\n")
+        tmp.replace(path)
+    except OSError:
+        pass
+
+
+def _current_rss_mb() -> Optional[float]:
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                return round(float(line.split()[1]) / 1024, 2)
+    except (OSError, ValueError, IndexError):
+        pass
+    return None
+
+
+def _start_status(node) -> None:
+    """A timer for :func:`write_status` when the launcher asked for statuses (cv.STATUS_*_ENV)."""
+    where = os.environ.get(cv.STATUS_DIR_ENV)
+    try:
+        period_s = float(os.environ.get(cv.STATUS_PERIOD_ENV) or 0)
+    except ValueError:
+        period_s = 0.0
+    if where and period_s > 0:
+        path = Path(where) / f"{node.get_name()}.json"
+        node.create_timer(period_s, lambda: write_status(node, path))
 
 
 def _stop_on_signals(node, poll_s: float = 0.05) -> None:
@@ -200,6 +240,7 @@ def spin_node(factory, args=None) -> int:
             print(f"error: {exc}", flush=True)
             return EXIT_WILL_NOT_RECOVER
         _stop_on_signals(node)
+        _start_status(node)
         # The events executor (C++ event queue) makes about three times the steps/s of the
         # default executor in lockstep (measured, docs/benchmarks.md).
         executor = EventsExecutor()

@@ -59,6 +59,8 @@ class RecorderNode(Finishable, Node):
         self.idle_grace_s = d("end_grace_s", 0.5, "Once every publisher is gone, wait this long, then stop [s]",
                               0.0, 60.0)
         self.compression = d("compression", "zstd", "Chunk compression: zstd or none")
+        max_bytes = d("max_bagfile_size", 0, "Split the bag: begin the next file once one reaches this many bytes "
+                      "(0: one file), as rosbag2's max_bagfile_size", 0, 2 ** 62)
         self.report_path = d("report_path", "", "File to write the per-topic counts to (JSON)")
         self.period_ns = round(period_s * 1e9)
         self.last_step = round(duration_s * 1e9) // self.period_ns if duration_s > 0 else None
@@ -68,7 +70,7 @@ class RecorderNode(Finishable, Node):
         self.repeats = 0
         try:
             self.bag = BagWriter(Path(self.bag_dir), round(flush_s * 1e9), self.compression, continue_split=True,
-                                 recent=self.recent)
+                                 recent=self.recent, max_file_bytes=max_bytes)
         except (BagError, OSError) as exc:
             raise SystemExit(f"error: recorder: {exc}") from exc
         self.resumed = bool(self.bag.parts)
@@ -230,10 +232,12 @@ class RecorderNode(Finishable, Node):
             if self.exit_code == 0:
                 print(f"error: recorder: closing the bag failed: {exc}", flush=True)
             self.exit_code = 1
-        doc = {"node": "recorder", "published": self.published, "recorded": self.bag.recorded(),
-               "repeats_not_recorded": self.repeats, "usage": process_usage(), "bag": str(self.bag.path),
-               "files": [p.name for p in self.bag.parts] + [self.bag.path.name], "exit_code": self.exit_code}
-        self.write_report(doc, self.report_path, verb="recorded", on_error=self._report_not_written)
+        self.write_report(self.report(), self.report_path, verb="recorded", on_error=self._report_not_written)
+
+    def report(self) -> dict:
+        return {"node": "recorder", "published": self.published, "recorded": self.bag.recorded(),
+                "repeats_not_recorded": self.repeats, "usage": process_usage(), "bag": str(self.bag.path),
+                "files": [p.name for p in self.bag.parts] + [self.bag.path.name], "exit_code": self.exit_code}
 
     @staticmethod
     def _report_not_written(exc: OSError, path: Path) -> None:

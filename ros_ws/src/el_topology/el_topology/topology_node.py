@@ -48,6 +48,8 @@ def segment_update(seg: Segment, origin: str, key: Optional[str]) -> cv.Topology
     return cv.TopologyUpdate(**{**u.__dict__, "auth": cv.topology_auth(u, key)}) if key else u
 
 
+REFUSED_KEPT = 100   # refused operator requests kept in the report (all are counted)
+
 class _RequestJournal:
     """The requests taken and the horizon announced, one JSON line each, so that a manager
     started again (the launcher's --respawn) announces the same run."""
@@ -92,7 +94,8 @@ class TopologyNode(Finishable, Node):
         horizon = HORIZON_WINDOWS * cfg.window * self.step_ns if cfg.mode == "lockstep" else None
         self.announcer = Announcer(cfg.schedule, self.end_ns, self.step_ns, horizon, requests, promised)
         self.taken: list[dict] = [self._request_doc(r, "replayed") for r in requests]
-        self.refused: list[dict] = []
+        self.refused: list[dict] = []   # the first REFUSED_KEPT: a stranger's calls must not fill memory
+        self.refused_count = 0
         self.t_seen = 0
         self.pub = self.create_publisher(DiagnosticArray, cv.TOPOLOGY_TOPIC, cv.TOPOLOGY_QOS)
         self.published = {cv.TOPOLOGY_TOPIC: 0}
@@ -214,7 +217,9 @@ class TopologyNode(Finishable, Node):
                 raise RequestRefused("the run has not started yet" if not self.matched else "the run is over")
             r = self.announcer.request(kind, self.now_ns(), family=family, on=on, graph=graph)
         except RequestRefused as exc:
-            self.refused.append({"request": what, "reason": str(exc), "t_s": self.now_ns() / NS_PER_S})
+            self.refused_count += 1
+            if len(self.refused) < REFUSED_KEPT:
+                self.refused.append({"request": what, "reason": str(exc), "t_s": self.now_ns() / NS_PER_S})
             self.get_logger().warning(f"refused {what}: {exc}")
             response.success, response.message = False, f"refused: {exc}"
             return response
@@ -234,10 +239,12 @@ class TopologyNode(Finishable, Node):
     def stop_publishers(self) -> list:
         return [self.pub]
 
+    def report(self) -> dict:
+        return {"node": "topology_manager", "published": self.published, "requests": self.taken,
+                "refused_requests": self.refused, "refused_count": self.refused_count, "usage": process_usage()}
+
     def on_shutdown(self) -> None:
-        doc = {"node": "topology_manager", "published": self.published, "requests": self.taken,
-               "refused_requests": self.refused, "usage": process_usage()}
-        self.write_report(doc, self.cfg.report_path)
+        self.write_report(self.report(), self.cfg.report_path)
 
 
 def main(args=None) -> None:
