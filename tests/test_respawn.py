@@ -217,3 +217,89 @@ def test_a_fault_storm_kills_random_nodes_and_the_run_is_still_the_reference_bit
     _, counts = _bag_counts(out)
     steps = round(duration / sc.period_s) + 1
     assert all(counts[f"/el/agent_{i}/{kind}"] == steps for i in sc.agent_ids for kind in ("state", "estimate"))
+
+
+def _assert_the_reference_and_every_sample_in_the_bag(out, duration):
+    """Each agent's record and the bag's both equal the reference run; every sample is recorded once."""
+    sc = PAPER.with_duration(duration)
+    ref, got, bag = run_reference(sc), collect_trajectories(sc, out), read_recording(out)
+    for name in ("q", "dq", "effort", "r_hat", "v_hat"):
+        assert np.array_equal(getattr(got, name), getattr(ref, name)), name
+        assert np.array_equal(getattr(bag.traj, name), getattr(ref, name)), name
+    _, counts = _bag_counts(out)
+    steps = round(duration / sc.period_s) + 1
+    assert counts["/el/leader/state"] == steps
+    assert all(counts[f"/el/agent_{i}/{kind}"] == steps for i in sc.agent_ids for kind in ("state", "estimate"))
+
+
+@pytest.mark.system
+@pytest.mark.slow
+def test_every_node_paused_longer_than_the_resubscribe_time_repairs_itself_bit_for_bit(tmp_path):
+    """SIGSTOP and, RESUBSCRIBE_AFTER_S + 1 s later, SIGCONT: every node, two at a time, the
+    recorder among them. The paused node's peers re-subscribe to it meanwhile and it to them once
+    it runs again; the run then ends as the clean one, with nothing missing from the bag."""
+    from el_msgs_shim.conventions import RESUBSCRIBE_AFTER_S
+    pairs = {0.4: ("recorder", "agent_2"), 0.8: ("leader", "agent_4"), 1.2: ("topology_manager", "agent_1"),
+             1.6: ("agent_3", "agent_5")}
+    out, duration = tmp_path / "run", 2.0
+    run = el_popen("run", SCENARIOS / "paper.yaml", "--duration", duration, "--out", out)
+    paused: list[int] = []
+    try:
+        for at_s, names in pairs.items():
+            wait_for_simulated_time(out, at_s, timeout=120)
+            pids = json.loads((out / "run.json").read_text())["pids"]
+            paused = [pids[n] for n in names]
+            for pid in paused:
+                os.kill(pid, signal.SIGSTOP)
+            time.sleep(RESUBSCRIBE_AFTER_S + 1.0)
+            for pid in paused:
+                os.kill(pid, signal.SIGCONT)
+            paused = []
+    finally:
+        for pid in paused:
+            os.kill(pid, signal.SIGCONT)
+        text, _ = run.communicate(timeout=400)
+    assert run.returncode == 0, text
+    _assert_the_reference_and_every_sample_in_the_bag(out, duration)
+
+
+@pytest.mark.system
+def test_nodes_killed_before_t0_and_one_killed_three_times_in_a_row_lose_nothing(tmp_path):
+    """--respawn: agent_2 and the recorder SIGKILLed as soon as DIR/run.json names them (before
+    sample 0), then the leader three times, each 0.3 s after it was started again."""
+    out, duration = tmp_path / "run", 2.0
+    run = el_popen("run", SCENARIOS / "paper.yaml", "--duration", duration, "--out", out, "--respawn")
+    try:
+        deadline = time.monotonic() + 60
+        while not (out / "run.json").exists() and time.monotonic() < deadline:
+            time.sleep(0.02)
+        pids = json.loads((out / "run.json").read_text())["pids"]
+        assert not list((out / "samples").glob("agent_*.progress")), "the run had begun"
+        for name in ("agent_2", "recorder"):
+            os.kill(pids[name], signal.SIGKILL)
+        wait_for_simulated_time(out, 0.8, timeout=120)
+        for _ in range(3):
+            pid = _live_pid(out, "leader", not_in=set(), timeout=60)
+            os.kill(pid, signal.SIGKILL)
+            _live_pid(out, "leader", not_in={pid}, timeout=60)
+            time.sleep(0.3)
+    finally:
+        text, _ = run.communicate(timeout=400)
+    assert run.returncode == 0, text
+    assert text.count("restart: leader started again") == 3, text
+    _assert_the_reference_and_every_sample_in_the_bag(out, duration)
+
+
+def _live_pid(out, name, not_in, timeout):
+    """The pid DIR/run.json names for ``name`` once it is a live process not in ``not_in``."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        pid = json.loads((out / "run.json").read_text()).get("pids", {}).get(name)
+        if isinstance(pid, int) and pid not in not_in:
+            try:
+                os.kill(pid, 0)
+                return pid
+            except ProcessLookupError:
+                pass
+        time.sleep(0.02)
+    raise AssertionError(f"run.json named no live {name} other than {sorted(not_in)} within {timeout} s")

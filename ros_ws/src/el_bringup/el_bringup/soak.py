@@ -2,9 +2,10 @@
 
 ``scripts/el soak [SCENARIO] --minutes M --mode lockstep|realtime`` runs the scenario's network
 for about M minutes of wall time. Its simulated time repeats the scenario's schedule: the graphs
-switch as they do, and every outage comes again once per scenario length (a copy of the scenario,
-DIR/soak_scenario.yaml, says so). A realtime soak's simulated length is its wall time; a lockstep
-soak's is M minutes times the real-time factor of a short calibration run made first.
+go on switching by the scenario's own (periodic) switching law, and every outage comes again once
+per scenario length (a copy of the scenario, DIR/soak_scenario.yaml, says so). A realtime soak's
+simulated length is its wall time; a lockstep soak's is M minutes times the real-time factor of a
+short calibration run made first.
 
 Every ``interval_s`` of wall time the soak records, per node, its resident memory and CPU time
 (from /proc), what it has published (and the recorder, recorded), the agents' step lateness in
