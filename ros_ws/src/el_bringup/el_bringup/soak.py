@@ -31,6 +31,7 @@ from typing import Callable, Optional
 
 import yaml
 
+from el_analysis.figures import draw_soak
 from el_bringup.launcher import message_shortfall
 from el_bringup.nodes import RECORDER
 from el_bringup.supervisor import RunOptions, launch
@@ -276,39 +277,6 @@ def _verdicts(rows: list[dict], options: SoakOptions, out: Path) -> dict:
 
 def _options_doc(options: SoakOptions) -> dict:
     return {k: getattr(options, k) for k in ("minutes", "mode", "interval_s", "settle_s", "max_bag_mb")}
-
-
-def draw_soak(doc: dict, path: Path) -> None:
-    """Memory, CPU per simulated second, lateness (realtime) or progress, and the bag, against wall time."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    rows = doc["samples"]
-    wall = [r["wall_s"] / 60 for r in rows]
-    names = sorted({n for r in rows for n in r["nodes"]})
-    fig, axes = plt.subplots(4, 1, figsize=(9, 11), sharex=True)
-    for name in names:
-        axes[0].plot(wall, [r["nodes"].get(name, {}).get("rss_mb", math.nan) for r in rows], label=name)
-        cpu = doc["cpu_per_simulated_s"].get(name, [])
-        axes[1].plot(wall[1:1 + len(cpu)], [math.nan if c is None else c for c in cpu], label=name)
-        if doc["mode"] == "realtime":
-            axes[2].plot(wall, [(r["nodes"].get(name, {}).get("lateness") or {}).get("lateness_p99_ms", math.nan)
-                                for r in rows], label=name)
-    if doc["mode"] != "realtime":
-        axes[2].plot(wall, [math.nan if r["sim_s"] is None else r["sim_s"] for r in rows], color="k")
-    axes[3].plot(wall, [r["bag_bytes"] / 2 ** 20 for r in rows], color="k")
-    axes[0].set_ylabel("resident memory [MB]")
-    axes[0].legend(fontsize=7, ncol=4)
-    axes[1].set_ylabel("CPU s per simulated s")
-    axes[2].set_ylabel("p99 step lateness [ms]" if doc["mode"] == "realtime" else "simulated time [s]")
-    axes[3].set_ylabel("bag on disk [MiB]")
-    axes[3].set_xlabel("wall time [min]")
-    fig.suptitle(f"{doc['scenario']}: {doc['mode']} soak, {doc['simulated_s']:g} s simulated in "
-                 f"{doc['wall_s'] / 60:.1f} min: {'flat' if doc['flat'] else 'NOT flat'}")
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
 
 
 def soak_lines(doc: dict) -> list[str]:
