@@ -1,0 +1,68 @@
+"""The run file: written readable by its owner only, read back whole, and every damaged,
+foreign, exposed or edited copy refused in one line naming the file."""
+import json
+import os
+import stat
+
+import pytest
+
+from conftest import SCENARIOS
+from el_experiment.runfile import RunFileError, new_run_file, read_run_file, write_run_file
+from el_experiment.scenario import load_scenario
+
+PAPER = load_scenario(SCENARIOS / "paper.yaml")
+
+
+@pytest.fixture
+def written(tmp_path):
+    path = tmp_path / "lab.run"
+    rf = new_run_file(PAPER, 55, "lockstep", duration_s=3.0, discovery_server="10.0.0.1:11811",
+                      interfaces=("veth0",))
+    write_run_file(rf, path)
+    return rf, path
+
+
+def test_a_run_file_reads_back_as_written_and_is_its_owners_only(written, tmp_path):
+    rf, path = written
+    assert stat.S_IMODE(path.stat().st_mode) == 0o600
+    back = read_run_file(path)
+    assert back == rf and len(bytes.fromhex(back.key)) == 32
+    sc = back.scenario(tmp_path / "scenario.yaml")
+    assert sc.duration_s == 3.0 and sc.agents == PAPER.agents and sc.topology == PAPER.topology
+    assert back.same_scenario(PAPER) and not back.same_scenario(load_scenario(SCENARIOS / "paper_mu4.yaml"))
+    other = new_run_file(PAPER, 55, "lockstep")
+    assert other.key != rf.key and other.run_id != rf.run_id
+
+
+def _rewrite(path, text):
+    path.write_text(text)
+    os.chmod(path, 0o600)
+
+
+@pytest.mark.parametrize("damage, needle", [
+    (lambda p: os.chmod(p, 0o644), "may be read by others (mode 0644)"),
+    (lambda p: _rewrite(p, p.read_text()[:200]), "is truncated or not JSON"),
+    (lambda p: _rewrite(p, p.read_text().replace('"domain_id": 55', '"domain_id": 56')), "its checksum does not hold"),
+    (lambda p: _rewrite(p, json.dumps({"format": "rosbag2", "x": 1})), "is not a run file of this project"),
+    (lambda p: _rewrite(p, "[1, 2]"), "is not a run file of this project"),
+    (lambda p: p.unlink(), "cannot be read: No such file or directory"),
+    (lambda p: (p.unlink(), p.mkdir()), "is not a regular file"),
+])
+def test_a_damaged_exposed_or_foreign_run_file_is_one_line_naming_it(written, damage, needle):
+    _, path = written
+    damage(path)
+    with pytest.raises(RunFileError) as err:
+        read_run_file(path)
+    text = str(err.value)
+    assert needle in text and str(path) in text and "\n" not in text
+
+
+def test_a_run_file_whose_fields_were_rewritten_consistently_is_still_checked(written):
+    _, path = written
+    doc = json.loads(path.read_text())
+    doc["domain_id"] = 500
+    from el_experiment.runfile import _checksum
+    doc["checksum"] = _checksum({k: v for k, v in doc.items() if k != "checksum"})
+    _rewrite(path, json.dumps(doc))
+    with pytest.raises(RunFileError, match="domain_id 500 is not in 0..101"):
+        read_run_file(path)
