@@ -153,8 +153,9 @@ def reference_5s():
 @pytest.fixture(scope="module")
 def stray_run(tmp_path_factory):
     """One 5 s lockstep run with every kind of stray traffic at once: a sample from the far future,
-    one too far ahead, a forged topology, and a flood of 5000 junk samples."""
-    return _inject_run(tmp_path_factory.mktemp("stray"), ["future", "ahead", "topology", "flood"])
+    one too far ahead, a forged topology, a flood of 5000 junk samples, and thousands of plausible
+    samples for the steps agent_2 is about to take, with made-up tags."""
+    return _inject_run(tmp_path_factory.mktemp("stray"), ["future", "ahead", "topology", "flood", "plausible"])
 
 
 @pytest.mark.system
@@ -170,7 +171,7 @@ def test_future_ahead_and_forged_topology_change_nothing(stray_run, reference_5s
     assert all(r["forged_topologies"] == 1 for r in reports.values()), reports
     assert sum(r["dropped"] for r in reports.values()) >= 5 + 2
     logs = "".join((out / "logs" / f"agent_{i}.log").read_text() for i in range(1, 6))
-    assert "not the scenario's topology" in logs and "steps ahead" in logs
+    assert "not the scenario's topology" in logs and "its frame_id carries no tag" in logs
     assert "lost messages" not in text
     assert "note: agent_1 refused" in text and "topology updates that are not the scenario's" in text
 
@@ -184,15 +185,37 @@ def test_flood_of_junk_changes_nothing_and_the_bag_keeps_it(stray_run, reference
     sc, ref = reference_5s
     assert _max_diff(collect_trajectories(sc, out), ref) == 0.0
     assert sum(r["dropped"] for r in _reports(out).values()) > 1000
-    # Every genuine sample of agent 2 is in the bag, beside whatever of the stranger's arrived
-    # (its own KEEP_LAST writer overwrites what the readers have not acknowledged yet).
+    # The bag holds agent 2's genuine samples and nothing else: the recorder refused the
+    # stranger's, which carry no tag of the run's key, and counted them.
     with np.load(out / "samples" / "agent_2.npz") as sent_by_agent:
         genuine = {(int(k) * 1_000_000, tuple(q)) for k, q in zip(sent_by_agent["k"], sent_by_agent["q"])}
     with open(out / "bag" / "bag_0.mcap", "rb") as fh:
         reader = make_reader(fh, decoder_factories=[DecoderFactory()])
         in_bag = {(m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec, tuple(m.position))
                   for _, _, _, m in reader.iter_decoded_messages(topics=["/el/agent_2/state"])}
-    assert len(genuine) == 5001 and genuine <= in_bag
+    assert len(genuine) == 5001 and genuine == in_bag
+    recorder = json.loads((out / "reports" / "recorder.json").read_text())
+    assert recorder["unauthenticated"]["/el/agent_2/state"] > 1000
+
+
+@pytest.mark.system
+@pytest.mark.slow
+def test_plausible_samples_of_a_writer_without_the_key_are_refused_and_the_run_is_the_reference(
+        stray_run, reference_5s):
+    """The stranger's samples for the very steps agent_2 takes next, close to its own: without
+    the run's key their tags do not hold, every receiver refuses them, and nothing conflicts."""
+    out, rc, text, sent = stray_run
+    assert rc == 0, text
+    assert sent["plausible"] > 1000
+    sc, ref = reference_5s
+    assert _max_diff(collect_trajectories(sc, out), ref) == 0.0
+    reports = _reports(out)
+    assert all(r["conflicting_samples"] == 0 for r in reports.values()), reports
+    # (the stranger's keep-last writer overwrites what a busy reader has not taken yet: not every
+    # one it sent arrives)
+    assert sum(r["unauthenticated"] for r in reports.values()) > 100
+    logs = "".join((out / "logs" / f"agent_{i}.log").read_text() for i in range(1, 6))
+    assert "its tag does not hold" in logs
 
 
 @pytest.mark.system

@@ -1,5 +1,6 @@
 """Tier 1 and 2: message conventions round trip and validate; the lockstep inbox."""
 import math
+import struct
 
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
@@ -194,3 +195,33 @@ def test_subscriptions_follow_the_held_topologies_make_before_break():
     assert next_change_ns([now, coming], 10 * ms) == 100 * ms and next_change_ns([now, coming], 100 * ms) == 180 * ms
     # The last topology held is kept past its announced end: its extension may be on its way.
     assert streams_needed([now, coming], 2, 200 * ms) == {("state", 4)}
+
+
+def test_a_tagged_sample_checks_only_with_its_key_and_topic_and_decodes_as_an_untagged_one():
+    from el_msgs_shim.auth import Authenticator
+    run, other = Authenticator("a" * 64), Authenticator("b" * 64)
+    topic = cv.state_topic(3)
+    tagged = cv.encode_joint_bytes(3, 7_000_000, (0.1, -0.2), (1.5, 2.5), (3.0, -4.0), auth=run, topic=topic)
+    plain = cv.encode_joint_bytes(3, 7_000_000, (0.1, -0.2), (1.5, 2.5), (3.0, -4.0))
+    run.check(topic, tagged)
+    assert cv.decode_joint_bytes(tagged, 3, True) == cv.decode_joint_bytes(plain, 3, True)
+    back = deserialize_message(tagged, JointState)             # any ROS reader reads it
+    assert back.header.frame_id.startswith("agent_3#") and list(back.position) == [0.1, -0.2]
+    refused = {
+        "another key": (other, topic, tagged),
+        "another topic": (run, cv.estimate_topic(3), tagged),
+        "no tag": (run, topic, plain),
+        "a changed value": (run, topic, tagged[:-8] + struct.pack("<d", -4.5)),
+        "a changed stamp": (run, topic, tagged[:4] + struct.pack("<iI", 0, 8_000_000) + tagged[12:]),
+    }
+    for what, (auth, where, buf) in refused.items():
+        with pytest.raises(cv.MessageError, match="not authenticated"):
+            auth.check(where, buf)
+            pytest.fail(what)
+    # What the middleware may add (padding to 4 bytes, stated in the encapsulation) is no change.
+    header = cv.encode_header_bytes(5_000_000, cv.RECORDER_FRAME, cv.RECORDER_PROGRESS_TOPIC, run)
+    padded = header[:3] + bytes([(-len(header)) % 4]) + header[4:] + bytes((-len(header)) % 4)
+    run.check(cv.RECORDER_PROGRESS_TOPIC, padded)
+    assert cv.decode_header_bytes(padded, cv.RECORDER_FRAME) == 5_000_000
+    Authenticator(None).check(topic, plain)                    # no key: nothing is checked
+    assert Authenticator(None).sign(topic, plain) == plain

@@ -44,6 +44,7 @@ from el_core.node_config import (
 from el_core.scene import World, tracking_errors
 from el_core.stamps import stamp_of
 from el_msgs_shim import conventions as cv
+from el_msgs_shim.auth import Authenticator
 from el_msgs_shim.params import ThrottledWarning, declare_all
 from el_msgs_shim.runtime import EXIT_WILL_NOT_RECOVER, Finishable, process_usage, spin_node
 
@@ -97,6 +98,9 @@ class AgentNode(Finishable, Node):
         self.joints = cfg.agent.model.joint_names
         self.samples_path, self.report_path = cfg.samples_path, cfg.report_path
         self.run_key = os.environ.get(cv.RUN_KEY_ENV) or None
+        # Tags what this agent publishes and refuses what its peers' key did not tag (el_msgs_shim.auth).
+        self.auth = Authenticator(self.run_key)
+        self.state_topic, self.estimate_topic = cv.state_topic(self.agent_id), cv.estimate_topic(self.agent_id)
         # Realtime stamps are wall-clock times from the epoch of t = 0 (el_core.stamps); until
         # /el/start says it, what comes stamped on the wall clock waits in ``early``.
         self.epoch_ns = cfg.start_wall_ns if self.mode == "realtime" else 0
@@ -126,6 +130,7 @@ class AgentNode(Finishable, Node):
         self.published_samples = self.journal.past_count - 1 if self.journal and resume is not None else 0
         self.dropped = 0
         self.conflicts = 0          # two different samples for one step and sender: a second writer
+        self.unauthenticated = 0    # messages without this run's tag (a writer without the key), refused
         self.forged_topologies = 0  # updates on /el/topology that are not the scenario's
         self.started = False
         self._create_publishers(resume)
@@ -180,7 +185,7 @@ class AgentNode(Finishable, Node):
         self.gain_changes: list[dict] = list(self.journal.past_gain_changes) if self.journal else []
         for change in self.gain_changes:
             # Again on the new writer's history, for late joiners; the recorder drops repeats.
-            self.gains_pub.publish(cv.encode_gains(self.agent_id, self.stamp(change["k"]), change))
+            self.gains_pub.publish(self.gains_message(change["k"], change))
         self.add_on_set_parameters_callback(self.on_set_parameters)
         self.state_pub = self.create_publisher(JointState, cv.state_topic(self.agent_id), cv.SAMPLE_QOS)
         self.estimate_pub = self.create_publisher(JointState, cv.estimate_topic(self.agent_id), cv.SAMPLE_QOS)
@@ -220,7 +225,7 @@ class AgentNode(Finishable, Node):
         self.subs.append(self.create_subscription(DiagnosticArray, cv.TOPOLOGY_TOPIC, self.on_topology,
                                                   cv.TOPOLOGY_READER_QOS))
         if self.driver.tick_period_ns is not None:
-            self.subs.append(self.create_subscription(Header, cv.START_TOPIC, self.on_start, cv.START_QOS))
+            self.subs.append(self.create_subscription(Header, cv.START_TOPIC, self.on_start, cv.START_QOS, raw=True))
 
     def _create_timers(self) -> None:
         self.tick_timer = None
@@ -260,19 +265,18 @@ class AgentNode(Finishable, Node):
             # of them again; receivers take the ones they had as repeats, the recorder keeps one.
             for s in self.journal.past[-(self.resend + 1):-1]:
                 t_ns = self.stamp(s.k)
-                self.state_pub.publish(cv.encode_joint_bytes(self.agent_id, t_ns, s.q, s.dq, s.effort, self.joints))
-                self.estimate_pub.publish(cv.encode_joint_bytes(self.agent_id, t_ns, s.r_hat, s.v_hat, (),
-                                                                self.joints))
+                self.publish_sample_bytes(t_ns, s)
         # Sample 0 tells the leader (the realtime start barrier) that this agent is matched.
         self.publish(self.core.sample())
         self.driver.begin()
         self.start_ticking()
 
-    def on_start(self, msg: Header) -> None:
+    def on_start(self, msg: bytes) -> None:
         try:
-            epoch = cv.decode_start(msg)
+            self.auth.check(cv.START_TOPIC, msg)
+            epoch = cv.decode_start_bytes(msg)
         except cv.MessageError as exc:
-            self.drop("malformed", f"on {cv.START_TOPIC}: {exc}")
+            self.refuse(cv.START_TOPIC, exc)
             return
         self.driver.set_epoch(epoch)
         if self.epoch_ns <= 0:
@@ -309,9 +313,7 @@ class AgentNode(Finishable, Node):
                 self.journal.append(s)
             except OSError as exc:
                 self.fail_on_disk(exc, self.journal.path)
-        # Serialized by el_msgs_shim.cdr: building JointState objects was a measured part of each step.
-        self.state_pub.publish(cv.encode_joint_bytes(self.agent_id, stamp, s.q, s.dq, s.effort, self.joints))
-        self.estimate_pub.publish(cv.encode_joint_bytes(self.agent_id, stamp, s.r_hat, s.v_hat, (), self.joints))
+        self.publish_sample_bytes(stamp, s)
         self.published_samples += 1
         if self.recheck_ns is not None and t_ns >= self.recheck_ns:
             self.follow_topology()
@@ -319,6 +321,20 @@ class AgentNode(Finishable, Node):
             # The leader's sample k may come after this agent's: then the marker waits for it.
             self.arm_pending[s.k] = s
             self.publish_arms()
+
+    def publish_sample_bytes(self, stamp: int, s: AgentSample) -> None:
+        """Sample s on the state and the estimate topic, tagged, stamped ``stamp`` [ns]."""
+        # Serialized by el_msgs_shim.cdr: building JointState objects was a measured part of each step.
+        self.state_pub.publish(cv.encode_joint_bytes(self.agent_id, stamp, s.q, s.dq, s.effort, self.joints,
+                                                     self.auth, self.state_topic))
+        self.estimate_pub.publish(cv.encode_joint_bytes(self.agent_id, stamp, s.r_hat, s.v_hat, (), self.joints,
+                                                        self.auth, self.estimate_topic))
+
+    def gains_message(self, k: int, change: dict):
+        """The live gain change from step k, tagged when the run has a key."""
+        if self.auth.enabled:
+            return cv.encode_gains_bytes(self.agent_id, self.stamp(k), change, self.auth)
+        return cv.encode_gains(self.agent_id, self.stamp(k), change)
 
     def publish_arms(self) -> None:
         """Markers and errors of every pending sample whose leader sample is in, in order; one
@@ -335,7 +351,7 @@ class AgentNode(Finishable, Node):
                 self.world.placed(self.agent_id, self.model.link_points(leader[0])) if leader is not None else [],
                 self.edges_in_force(t_ns)))
             pos, vel = tracking_errors(s.q, s.dq, s.r_hat, s.v_hat, *leader) if leader is not None else ([], [])
-            self.errors_pub.publish(cv.encode_errors_bytes(self.agent_id, stamp, pos, vel, self.joints))
+            self.errors_pub.publish(cv.encode_errors_bytes(self.agent_id, stamp, pos, vel, self.joints, self.auth))
             self.published_arms += 1
 
     def edges_in_force(self, t_ns: int) -> dict:
@@ -401,9 +417,19 @@ class AgentNode(Finishable, Node):
         self.dropped += 1
         self.warn(kind, f"dropped a message: {text}")
 
+    def refuse(self, topic: str, exc: Exception) -> None:
+        """A message that is malformed or not tagged with the run's key: dropped, and counted."""
+        if str(exc).startswith("not authenticated"):
+            self.unauthenticated += 1
+            self.drop("unauthenticated", f"on {topic}: {exc}")
+        else:
+            self.drop("malformed", f"on {topic}: {exc}")
+
     # -- message callbacks: decode and validate, then hand to the driver --
     def _decode(self, msg: bytes, sender: int, with_effort: bool, topic_of):
         try:
+            if self.auth.enabled:
+                self.auth.check(topic_of(sender), msg)
             sample = cv.decode_joint_bytes(msg, sender, with_effort, joints_of(self.cfg.team_joints, sender))
             if self.epoch_ns <= 0 and sample.stamp_ns != 0 and self.mode == "realtime":
                 # Sent after t = 0 by a peer that had /el/start before this agent: handed on again
@@ -415,8 +441,7 @@ class AgentNode(Finishable, Node):
                 return None, None
             k = cv.step_of(sample.stamp_ns, self.period_ns, self.epoch_ns)
         except cv.MessageError as exc:
-            # The topic name is only formatted for the warning: this is run for every message.
-            self.drop("malformed", f"on {topic_of(sender)}: {exc}")
+            self.refuse(topic_of(sender), exc)
             return None, None
         return sample, k
 
@@ -546,7 +571,7 @@ class AgentNode(Finishable, Node):
                 self.journal.append_gain_change(change)
             except OSError as exc:
                 self.fail_on_disk(exc, self.journal.gains_path)
-        self.gains_pub.publish(cv.encode_gains(self.agent_id, self.stamp(k), change))
+        self.gains_pub.publish(self.gains_message(k, change))
         self.get_logger().info(f"gains from step {k} (t = {change['t_s']:g} s) on: "
                                + ", ".join(f"{p.name} = {p.value!r}" for p in params))
         return SetParametersResult(successful=True)
@@ -561,6 +586,7 @@ class AgentNode(Finishable, Node):
             published[cv.errors_topic(self.agent_id)] = self.published_arms
         return {"node": f"agent_{self.agent_id}", "published": published, "dropped": self.dropped,
                 "conflicting_samples": self.conflicts, "forged_topologies": self.forged_topologies,
+                "unauthenticated": self.unauthenticated,
                 "steps": self.core.k, "gain_changes": self.gain_changes, "usage": process_usage(),
                 "resumed_from_step": self.resumed_from,
                 **self.driver.report()}

@@ -6,6 +6,7 @@ import json
 import os
 import shutil
 import socket
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -35,7 +36,7 @@ from el_experiment.scenario import Scenario, load_scenario, parse_scenario
 from el_msgs_shim import conventions as cv
 
 BENCHMARKS = ("reference", "recording", "lockstep", "limit", "markers", "foxglove", "deploy", "profile", "realtime",
-              "scale", "startup", "transport", "publish", "models", "all")
+              "scale", "startup", "transport", "publish", "models", "auth", "all")
 
 
 def _paper(duration: Optional[float] = None) -> Scenario:
@@ -253,6 +254,23 @@ def bench_markers(duration=None, rounds: int = 2) -> None:
     on, off = (sum(rates[m]) / len(rates[m]) for m in (True, False))
     print(f"markers    paper lockstep, recorded, {sc.duration_s:g} s, {rounds} runs each: steady real-time factor "
           f"{on:.3f} with the arms' markers, {off:.3f} without: ratio {on / off:.3f} (target >= 0.95)")
+
+
+def bench_auth(duration=None, rounds: int = 3) -> None:
+    """Writer authentication (el_msgs_shim.auth): recorded lockstep paper runs with the run's key
+    (every sample, start, progress and gain change tagged and checked by every reader, the
+    recorder included) and without it, alternated so that drift hits both alike; medians."""
+    sc = _paper(duration or 4.0)
+    rates: dict[bool, list[float]] = {True: [], False: []}
+    for _ in range(rounds):
+        for keyed in (True, False):
+            with tempfile.TemporaryDirectory() as tmp:
+                res = launch(sc, Path(tmp), RunOptions(quiet=True, authenticate=keyed))
+            rates[keyed].append(res.steady_real_time_factor or float("nan"))
+    on, off = (statistics.median(rates[k]) for k in (True, False))
+    print(f"auth       paper lockstep, recorded, {sc.duration_s:g} s, {rounds} runs each: steady real-time factor "
+          f"{on:.3f} with every message tagged and checked, {off:.3f} without a key: ratio {on / off:.3f} "
+          f"(target >= 0.95)")
 
 
 def bench_foxglove(duration=None, rounds: int = 3) -> None:
@@ -709,6 +727,8 @@ def bench(what: str = "all", duration: Optional[float] = None, node: str = "agen
         bench_publish()
     if what in ("models", "all"):
         bench_models(duration)
+    if what in ("auth", "all"):
+        bench_auth(duration)
     if what == "profile":
         return bench_profile(node, duration)
     return 0

@@ -72,8 +72,9 @@ def node_specs(sc: Scenario, mode: str, out: Path, record: bool,
     specs.append(NodeSpec("leader", "el_leader.leader_node", LeaderConfig(
         mode=mode, duration_s=sc.duration_s, period_s=sc.period_s, trajectory=sc.leader, agent_ids=tuple(ids),
         scenario=scenario,
-        # Every agent listens to the leader: in lockstep its samples pace every step.
-        expected_subscribers=len(ids) + extra, expected_clock_subscribers=1 + extra,
+        # Every agent listens to the leader: in lockstep its samples pace every step, and the
+        # topology manager takes the time from them (tagged, as /clock cannot be).
+        expected_subscribers=len(ids) + extra + (1 if mode == "lockstep" else 0), expected_clock_subscribers=extra,
         wait_for_recorder=record and mode == "lockstep", window=LOCKSTEP_WINDOW, clock_every_steps=CLOCK_EVERY_STEPS,
         report_path=str(out / "reports" / "leader.json"), start_path=str(out / "samples" / "leader.start"),
         journal_path=str(out / "samples" / "leader.journal"), team_joints=team_joints_of(sc)).parameters()))

@@ -110,6 +110,9 @@ class RunOptions:
         (``requests`` in its DIR/reports/topology_manager.json, :func:`recorded_requests`).
     max_bagfile_size
         Split the bag into files of about this many bytes, as rosbag2 does (0: one file).
+    authenticate
+        Give the nodes the run's key, with which each tags what it publishes and refuses what is
+        not tagged (el_msgs_shim.auth); False (benchmark only): no key, nothing tagged or checked.
     status_period_s
         Every node writes its report so far, with its resident memory, to DIR/status/NAME.json
         every this many seconds of wall time (:func:`el_msgs_shim.runtime.write_status`); None: no
@@ -135,6 +138,7 @@ class RunOptions:
     fault_seed: int = 0
     max_bagfile_size: int = 0
     status_period_s: Optional[float] = None
+    authenticate: bool = True
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -507,9 +511,12 @@ class Supervisor:
         profile, over_udp = fastdds_profile_for(options, len(self.specs), out / "params")
         self.lease = DomainLease(options.domain_id)
         self.env = ros_env(self.lease.domain_id, profile)
-        # Authenticates the topology manager's updates to the agents (never written to disk: a
-        # stranger on the domain cannot learn it).
-        self.env[RUN_KEY_ENV] = secrets.token_hex(16)
+        # Every node tags what it publishes with it, and refuses what it did not tag (never
+        # written to disk: a stranger on the domain cannot learn it).
+        if options.authenticate:
+            self.env[RUN_KEY_ENV] = secrets.token_hex(32)
+        else:
+            self.env.pop(RUN_KEY_ENV, None)
         if options.status_period_s:
             (out / "status").mkdir(exist_ok=True)
             self.env.update({STATUS_DIR_ENV: str(out / "status"), STATUS_PERIOD_ENV: f"{options.status_period_s:g}"})

@@ -24,6 +24,7 @@ from std_msgs.msg import Header
 from el_core.node_config import LEADER_PARAMETERS, LeaderConfig, joints_of
 from el_core.stamps import stamp_of
 from el_msgs_shim import conventions as cv
+from el_msgs_shim.auth import Authenticator
 from el_msgs_shim.params import ThrottledWarning, declare_all
 from el_msgs_shim.runtime import Finishable, process_usage, spin_node
 
@@ -59,6 +60,9 @@ class LeaderNode(Finishable, Node):
         self.published = {cv.LEADER_TOPIC: 0, cv.CLOCK_TOPIC: 0} if lockstep else {cv.LEADER_TOPIC: 0,
                                                                                       cv.START_TOPIC: 0}
         self.warn = ThrottledWarning(self.get_logger(), time.monotonic_ns)
+        # Tags what the leader publishes; refuses progress and samples its run's key did not tag.
+        self.auth = Authenticator(os.environ.get(cv.RUN_KEY_ENV) or None)
+        self.unauthenticated = 0
         self.agent_progress = {i: -1 for i in cfg.agent_ids}
         self.next_k = 0
         self.journal = _LastStep(Path(cfg.journal_path)) if cfg.journal_path and lockstep else None
@@ -99,7 +103,7 @@ class LeaderNode(Finishable, Node):
         if self.cfg.mode == "lockstep" and self.cfg.wait_for_recorder:
             self.recorder_k = -1
             self.subs.append(self.create_subscription(Header, cv.RECORDER_PROGRESS_TOPIC, self.on_recorder,
-                                                      cv.RECORDER_PROGRESS_QOS))
+                                                      cv.RECORDER_PROGRESS_QOS, raw=True))
         else:
             # Transient local: an agent starts once its writer has the subscribers it counts,
             # and a neighbour's reader can be one of them before this one matched; the history
@@ -126,7 +130,8 @@ class LeaderNode(Finishable, Node):
                 return
             if self.start_wall_ns <= 0:
                 self.start_wall_ns = time.time_ns() + round(self.cfg.start_margin_s * 1e9)
-            self.start_pub.publish(cv.encode_start(self.start_wall_ns))
+            self.start_pub.publish(cv.encode_header_bytes(self.start_wall_ns, cv.START_FRAME, cv.START_TOPIC,
+                                                          self.auth))
             self.published[cv.START_TOPIC] += 1
             self.write_start()
             self.get_logger().info(f"realtime start: t = 0 at wall clock {self.start_wall_ns} ns")
@@ -151,7 +156,7 @@ class LeaderNode(Finishable, Node):
             self.journal.write(k)
         stamp = stamp_of(t_ns, self.start_wall_ns if self.cfg.mode == "realtime" else 0)
         self.pub.publish(cv.encode_joint_bytes(0, stamp, tr.position(t), tr.velocity(t), tr.acceleration(t),
-                                               self.joints[0]))
+                                               self.joints[0], self.auth, cv.LEADER_TOPIC))
         self.published[cv.LEADER_TOPIC] += 1
         if self.clock_pub is not None and (k % self.cfg.clock_every_steps == 0 or k == self.cfg.steps):
             self.clock_pub.publish(cv.encode_clock(t_ns))
@@ -168,12 +173,20 @@ class LeaderNode(Finishable, Node):
         except OSError as exc:
             self.get_logger().warning(f"the start cannot be written to {path}: {exc.strerror or exc}")
 
+    def refuse(self, topic: str, exc: Exception) -> None:
+        """A message that is malformed or not tagged with the run's key: dropped, and counted."""
+        if str(exc).startswith("not authenticated"):
+            self.unauthenticated += 1
+        self.warn("malformed", f"dropped a message on {topic}: {exc}")
+
     def on_agent(self, agent_id: int, msg: bytes) -> None:
+        topic = cv.state_topic(agent_id)
         try:
+            self.auth.check(topic, msg)
             k = cv.step_of(cv.decode_joint_bytes(msg, agent_id, True, self.joints[agent_id]).stamp_ns,
                            self.cfg.period_ns)
         except cv.MessageError as exc:
-            self.warn("malformed", f"dropped a message on {cv.state_topic(agent_id)}: {exc}")
+            self.refuse(topic, exc)
             return
         # An agent publishes k = 0, 1, 2, ... in order: only the next one is progress, so a stray
         # sample stamped ahead cannot make the leader run past what the agents will accept.
@@ -182,8 +195,13 @@ class LeaderNode(Finishable, Node):
             self.agent_progress[agent_id] = k
         self.pace()
 
-    def on_recorder(self, msg: Header) -> None:
-        k = cv.time_to_ns(msg.stamp) // self.cfg.period_ns
+    def on_recorder(self, msg: bytes) -> None:
+        try:
+            self.auth.check(cv.RECORDER_PROGRESS_TOPIC, msg)
+            k = cv.decode_header_bytes(msg, cv.RECORDER_FRAME) // self.cfg.period_ns
+        except cv.MessageError as exc:
+            self.refuse(cv.RECORDER_PROGRESS_TOPIC, exc)
+            return
         if k > self.recorder_k:
             self.recorder_k = k
             self.pace()
@@ -232,7 +250,7 @@ class LeaderNode(Finishable, Node):
             self._resubscribed_s = waited
             self.destroy_subscription(self.subs.pop(0))
             self.subs.insert(0, self.create_subscription(Header, cv.RECORDER_PROGRESS_TOPIC, self.on_recorder,
-                                                         cv.RECORDER_PROGRESS_QOS))
+                                                         cv.RECORDER_PROGRESS_QOS, raw=True))
         if waited - self._reported_s >= cv.STALL_REPORT_S:
             self._reported_s = waited
             self.get_logger().warning(f"no progress for {waited:.0f} s: {self.waiting_for()}")
@@ -250,7 +268,8 @@ class LeaderNode(Finishable, Node):
         return [p for p in (self.pub, self.clock_pub, self.start_pub) if p is not None]
 
     def report(self) -> dict:
-        return {"node": "leader", "published": self.published, "usage": process_usage(),
+        return {"node": "leader", "published": self.published, "unauthenticated": self.unauthenticated,
+                "usage": process_usage(),
                 "resumed_from_step": self.resumed_from}
 
     def on_shutdown(self) -> None:

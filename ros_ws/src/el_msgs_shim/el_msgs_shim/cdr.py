@@ -115,59 +115,73 @@ class JointStateLayout:
     malformed one) goes through :func:`unpack_joint_state`, which validates it field by field.
     """
 
-    def __init__(self, frame_id: str, names: Sequence[str], lengths: tuple[int, int, int]) -> None:
+    def __init__(self, frame_id: str, names: Sequence[str], lengths: tuple[int, int, int], tag_digits: int = 0) -> None:
         template = pack_joint_state(0, 0, frame_id, names, *([0.0] * n for n in lengths))
         self.size = len(template)
         self.frame_id, self.names = frame_id, tuple(names)
         self.lengths = lengths
-        # Where the doubles of each non-empty array start: everything in between is fixed.
+        # The variable parts, in order: the authentication tag (the last ``tag_digits`` characters
+        # of frame_id, el_msgs_shim.auth) and the doubles of each non-empty array; everything in
+        # between is fixed.
         r = _Reader(template)
         r.pos = 12
         r.string("frame_id")
+        slots: list[tuple[int, str, int]] = []     # (offset, struct code, bytes)
+        if tag_digits:
+            slots.append((r.pos - 1 - tag_digits, f"{tag_digits}s", tag_digits))
         for _ in range(r.u32("name")):
             r.string("name")
-        value_offsets = []
         for n in lengths:
             r.u32("count")
             if n:
                 r.align(8)
-                value_offsets.append((r.pos, n))
+                slots.append((r.pos, f"{n}d", 8 * n))
                 r.pos += 8 * n
-        # The whole message as one struct: encapsulation, stamp, then fixed bytes and doubles.
+        # The whole message as one struct: encapsulation, stamp, then fixed bytes and variable parts.
         fmt, start, self.fixed = "<4siI", 12, []
-        for off, n in value_offsets:
+        for off, code, size in slots:
             self.fixed.append(template[start:off])
-            fmt += f"{off - start}s{n}d"
-            start = off + 8 * n
+            fmt += f"{off - start}s{code}"
+            start = off + size
         self.fixed.append(template[start:])
         fmt += f"{self.size - start}s"
         self._whole = struct.Struct(fmt)
+        self.tagged = bool(tag_digits)
+        self._placeholder = template[slots[0][0]:slots[0][0] + tag_digits] if tag_digits else b""
         # Positions in the unpacked tuple: the fixed chunks, and each array's slice (or none).
-        self._chunk_at, self._array_at, i = [], [], 3
+        self._chunk_at, self._array_at, i = [3], [], 4
+        if tag_digits:
+            self._chunk_at.append(i + 1)
+            i += 2
         for n in lengths:
             if n:
-                self._chunk_at.append(i)
-                self._array_at.append((i + 1, i + 1 + n))
-                i += 1 + n
+                self._array_at.append((i, i + n))
+                self._chunk_at.append(i + n)
+                i += n + 1
             else:
                 self._array_at.append(None)
-        self._chunk_at.append(i)
 
     def pack(self, sec: int, nanosec: int, position: Sequence[float], velocity: Sequence[float],
              effort: Sequence[float]) -> bytes:
-        """The same bytes as :func:`pack_joint_state` for this layout, in one ``struct`` call."""
+        """The same bytes as :func:`pack_joint_state` for this layout, in one ``struct`` call (the
+        tag, if any, as its placeholder)."""
         args = [_CDR_LE, sec, nanosec]
-        arrays = [a for a, n in zip((position, velocity, effort), self.lengths) if n]
-        for chunk, values, n in zip(self.fixed, arrays, [n for n in self.lengths if n]):
+        chunks = iter(self.fixed)
+        if self.tagged:
+            args += [next(chunks), self._placeholder]
+        for values, n in zip((position, velocity, effort), self.lengths):
+            if not n:
+                continue
             if len(values) != n:
                 raise ValueError(f"layout wants {n} values, got {len(values)}")
-            args.append(chunk)
+            args.append(next(chunks))
             args.extend(values)
-        args.append(self.fixed[-1])
+        args.append(next(chunks))
         return self._whole.pack(*args)
 
     def unpack(self, buf: bytes):
-        """(sec, nanosec, position, velocity, effort), or None if ``buf`` is not in this layout."""
+        """(sec, nanosec, position, velocity, effort), or None if ``buf`` is not in this layout
+        (the tag is not read here: el_msgs_shim.auth checks it)."""
         if len(buf) != self.size:
             return None
         parts = self._whole.unpack(buf)
@@ -175,6 +189,33 @@ class JointStateLayout:
             return None
         position, velocity, effort = (parts[span[0]:span[1]] if span else () for span in self._array_at)
         return parts[1], parts[2], position, velocity, effort
+
+
+def pack_header(sec: int, nanosec: int, frame_id: str) -> bytes:
+    """Serialized std_msgs/Header (CDR little-endian, with encapsulation header)."""
+    out = bytearray(_CDR_LE)
+    out += _STAMP.pack(sec, nanosec)
+    _pack_string(out, frame_id)
+    return bytes(out)
+
+
+def unpack_header_prefix(buf: bytes) -> tuple[int, int, str]:
+    """(sec, nanosec, frame_id) of the std_msgs/Header a serialized message begins with."""
+    if len(buf) < 16 or buf[:2] != _CDR_LE[:2]:
+        raise MessageError(f"not a little-endian CDR message with a header ({len(buf)} bytes)")
+    sec, nanosec = _STAMP.unpack_from(buf, 4)
+    r = _Reader(buf)
+    r.pos = 12
+    return sec, nanosec, r.string("header.frame_id")
+
+
+def unpack_header(buf: bytes) -> tuple[int, int, str]:
+    """(sec, nanosec, frame_id) of a serialized std_msgs/Header."""
+    sec, nanosec, frame_id = unpack_header_prefix(buf)
+    end = 16 + len(frame_id.encode("utf-8")) + 1
+    if len(buf) - end >= 8:
+        raise MessageError(f"Header bytes have {len(buf) - end} bytes after the last field")
+    return sec, nanosec, frame_id
 
 
 def unpack_joint_state(buf: bytes) -> tuple[int, int, str, tuple[str, ...], tuple[float, ...], tuple[float, ...],

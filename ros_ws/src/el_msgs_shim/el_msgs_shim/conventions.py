@@ -32,6 +32,7 @@ from __future__ import annotations
 import hashlib
 import hmac
 import math
+import re
 import signal
 import struct
 from dataclasses import dataclass
@@ -52,7 +53,15 @@ from el_core.node_config import ARM_MARKERS_PER_S, CLOCK_EVERY_STEPS, LOCKSTEP_W
 from el_core.params import NS_PER_S
 from el_core.scene import error_names
 from el_core.stamps import StampError, run_time_of
-from el_msgs_shim.cdr import JointStateLayout, pack_joint_state, unpack_joint_state
+from el_msgs_shim.auth import SEPARATOR, TAG_DIGITS, Authenticator, base_frame, signed_frame
+from el_msgs_shim.cdr import (
+    JointStateLayout,
+    pack_header,
+    pack_joint_state,
+    unpack_header,
+    unpack_header_prefix,
+    unpack_joint_state,
+)
 from el_msgs_shim.errors import MessageError  # noqa: F401  (callers catch cv.MessageError)
 
 JOINT_NAMES = TWO_LINK_JOINTS
@@ -64,6 +73,7 @@ LEADER_TOPIC = "/el/leader/state"
 CLOCK_TOPIC = "/clock"
 START_TOPIC = "/el/start"
 RECORDER_PROGRESS_TOPIC = "/el/recorder/progress"
+RECORDER_FRAME = "recorder"
 START_FRAME = "wall_clock_epoch"
 
 # Samples: reliable and deep enough that the lockstep run-ahead (LOCKSTEP_WINDOW steps) never
@@ -250,25 +260,39 @@ _ERROR_LAYOUTS: dict[tuple, JointStateLayout] = {}
 
 
 def encode_errors_bytes(agent_id: int, t_ns: int, position: Sequence[float], velocity: Sequence[float],
-                        joints: Sequence[str] = JOINT_NAMES) -> bytes:
+                        joints: Sequence[str] = JOINT_NAMES, auth: Optional[Authenticator] = None) -> bytes:
     """/el/agent_<i>/errors at t_k: a JointState named ``tracking/<joint>`` then
     ``estimation/<joint>`` (el_core.scene.tracking_errors); both empty when the leader's sample
-    of that step never came (realtime)."""
+    of that step never came (realtime). Tagged with a keyed ``auth``."""
     sec, nanosec = divmod(t_ns, NS_PER_S)
     names = error_names(joints)
+    frame = auth.frame(agent_frame(agent_id)) if auth is not None else agent_frame(agent_id)
     if len(position) == len(velocity) == len(names):
-        key = (agent_id, tuple(joints))
+        key = (agent_id, tuple(joints), frame != agent_frame(agent_id))
         layout = _ERROR_LAYOUTS.get(key)
         if layout is None:
-            layout = _ERROR_LAYOUTS[key] = JointStateLayout(agent_frame(agent_id), names,
-                                                            (len(names), len(names), 0))
-        return layout.pack(sec, nanosec, position, velocity, ())
-    return pack_joint_state(sec, nanosec, agent_frame(agent_id), names, [float(x) for x in position],
-                            [float(x) for x in velocity], [])
+            layout = _ERROR_LAYOUTS[key] = JointStateLayout(frame, names, (len(names), len(names), 0),
+                                                            TAG_DIGITS if key[2] else 0)
+        buf = layout.pack(sec, nanosec, position, velocity, ())
+    else:
+        buf = pack_joint_state(sec, nanosec, frame, names, [float(x) for x in position],
+                               [float(x) for x in velocity], [])
+    return auth.sign(errors_topic(agent_id), buf) if auth is not None else buf
 
 
 def agent_frame(agent_id: int) -> str:
     return f"agent_{agent_id}"
+
+
+_AGENT_AUTHENTICATED = re.compile(r"/el/agent_\d+/(state|estimate|gains|errors)")
+
+
+def authenticated_topic(topic: str) -> bool:
+    """Whether the run's writers tag every message of ``topic`` (el_msgs_shim.auth): the
+    leader's and agents' samples, the agents' errors and gain changes, /el/start and the
+    recorder's progress. /clock cannot carry a tag (rosgraph_msgs/Clock has one field) and no node
+    of the run reads it; the topology updates carry their own HMAC."""
+    return topic in (LEADER_TOPIC, START_TOPIC, RECORDER_PROGRESS_TOPIC) or bool(_AGENT_AUTHENTICATED.fullmatch(topic))
 
 
 def state_topic(agent_id: int) -> str:
@@ -285,6 +309,13 @@ def gains_topic(agent_id: int) -> str:
     """/el/agent_<i>/gains: every live change of the agent's gains, stamped with t_k of the first
     step that used it."""
     return f"/el/agent_{agent_id}/gains"
+
+
+def encode_gains_bytes(agent_id: int, t_ns: int, values: dict, auth: Authenticator) -> bytes:
+    """:func:`encode_gains` serialized, tagged with a keyed ``auth``."""
+    msg = encode_gains(agent_id, t_ns, values)
+    msg.header.frame_id = auth.frame(msg.header.frame_id)
+    return auth.sign(gains_topic(agent_id), serialize_message(msg))
 
 
 def encode_gains(agent_id: int, t_ns: int, values: dict) -> DiagnosticArray:
@@ -345,32 +376,41 @@ def encode_joint(sender: int, t_ns: int, position: Sequence[float], velocity: Se
 _LAYOUTS: dict[tuple, JointStateLayout] = {}
 
 
-def _layout(sender: int, with_effort: bool, names: Sequence[str]) -> JointStateLayout:
-    key = (sender, with_effort, tuple(names))
+def _layout(sender: int, with_effort: bool, names: Sequence[str], tagged: bool = False) -> JointStateLayout:
+    key = (sender, with_effort, tuple(names), tagged)
     layout = _LAYOUTS.get(key)
     if layout is None:
         dof = len(names)
+        frame = LEADER_FRAME if sender == 0 else agent_frame(sender)
         layout = _LAYOUTS[key] = JointStateLayout(
-            LEADER_FRAME if sender == 0 else agent_frame(sender), tuple(names), (dof, dof, dof if with_effort else 0))
+            signed_frame(frame) if tagged else frame, tuple(names), (dof, dof, dof if with_effort else 0),
+            TAG_DIGITS if tagged else 0)
     return layout
 
 
 def encode_joint_bytes(sender: int, t_ns: int, position: Sequence[float], velocity: Sequence[float],
-                       effort: Sequence[float] = (), names: Sequence[str] = JOINT_NAMES) -> bytes:
+                       effort: Sequence[float] = (), names: Sequence[str] = JOINT_NAMES,
+                       auth: Optional[Authenticator] = None, topic: str = "") -> bytes:
     """The same message as :func:`encode_joint`, serialized (CDR) for ``Publisher.publish``;
-    ``names`` are the joints' (the sender's model's)."""
+    ``names`` are the joints' (the sender's model's). With a keyed ``auth`` its frame_id carries
+    the tag for ``topic`` (el_msgs_shim.auth)."""
     sec, nanosec = divmod(t_ns, NS_PER_S)
     dof = len(names)
+    tagged = auth is not None and auth.enabled
     if len(position) == dof and len(velocity) == dof and len(effort) in (0, dof):
-        return _layout(sender, len(effort) > 0, names).pack(sec, nanosec, position, velocity, effort)
-    return pack_joint_state(sec, nanosec, LEADER_FRAME if sender == 0 else agent_frame(sender),
-                            names, [float(x) for x in position], [float(x) for x in velocity],
-                            [float(x) for x in effort])
+        buf = _layout(sender, len(effort) > 0, names, tagged).pack(sec, nanosec, position, velocity, effort)
+    else:
+        frame = LEADER_FRAME if sender == 0 else agent_frame(sender)
+        buf = pack_joint_state(sec, nanosec, signed_frame(frame) if tagged else frame,
+                               names, [float(x) for x in position], [float(x) for x in velocity],
+                               [float(x) for x in effort])
+    return auth.sign(topic, buf) if tagged and auth is not None else buf
 
 
 def _validated(frame_id: str, names, stamp_ns: int, position, velocity, effort, expected_sender: int,
                with_effort: bool, expected_names: Sequence[str]) -> JointSample:
     expected_frame = LEADER_FRAME if expected_sender == 0 else agent_frame(expected_sender)
+    frame_id = base_frame(frame_id)
     if frame_id != expected_frame:
         raise MessageError(f"sender {frame_id!r} on a topic of {expected_frame!r}")
     if tuple(names) != tuple(expected_names):
@@ -392,9 +432,12 @@ def decode_joint(msg: JointState, expected_sender: int, with_effort: bool,
 
 def decode_joint_bytes(buf: bytes, expected_sender: int, with_effort: bool,
                        names: Sequence[str] = JOINT_NAMES) -> JointSample:
-    """:func:`decode_joint` of a serialized JointState (a raw subscription's bytes)."""
-    layout = _layout(expected_sender, with_effort, names)
-    fast = layout.unpack(buf)
+    """:func:`decode_joint` of a serialized JointState (a raw subscription's bytes), with or
+    without an authentication tag (checking it is el_msgs_shim.auth's, before this)."""
+    frame = LEADER_FRAME if expected_sender == 0 else agent_frame(expected_sender)
+    # A tagged frame_id is the sender's name and '#' (then the tag): CDR puts it right after byte 16.
+    tagged = buf[16 + len(frame):17 + len(frame)] == SEPARATOR.encode()
+    fast = _layout(expected_sender, with_effort, names, tagged).unpack(buf)
     if fast is not None:
         # Sender, names and lengths are the layout's own: only time and finiteness are left.
         sec, nanosec, pos, vel, eff = fast
@@ -409,6 +452,18 @@ def decode_joint_bytes(buf: bytes, expected_sender: int, with_effort: bool,
         raise MessageError(f"stamp {sec} s {nanosec} ns is not a valid time")
     return _validated(frame_id, got_names, sec * NS_PER_S + nanosec, pos, vel, eff, expected_sender, with_effort,
                       names)
+
+
+def decode_joint_header(buf: bytes, expected_sender: int) -> int:
+    """The stamp [ns] of a serialized JointState from ``expected_sender``, its arrays not read
+    (the topology manager takes only the leader's time from its samples)."""
+    sec, nanosec, frame = unpack_header_prefix(buf)
+    expected = LEADER_FRAME if expected_sender == 0 else agent_frame(expected_sender)
+    if base_frame(frame) != expected:
+        raise MessageError(f"sender {frame!r} on a topic of {expected!r}")
+    if sec < 0 or nanosec >= NS_PER_S:
+        raise MessageError(f"stamp {sec} s {nanosec} ns is not a valid time")
+    return sec * NS_PER_S + nanosec
 
 
 def step_of(stamp_ns: int, period_ns: int, epoch_ns: int = 0) -> int:
@@ -433,8 +488,36 @@ def encode_start(epoch_ns: int) -> Header:
     return Header(stamp=ns_to_time(epoch_ns), frame_id=START_FRAME)
 
 
+def encode_header_bytes(t_ns: int, frame: str, topic: str, auth: Optional[Authenticator] = None) -> bytes:
+    """A std_msgs/Header stamped ``t_ns`` from writer ``frame``, serialized and, with a keyed
+    ``auth``, tagged for ``topic``: /el/start and the recorder's progress."""
+    sec, nanosec = divmod(t_ns, NS_PER_S)
+    if auth is None or not auth.enabled:
+        return pack_header(sec, nanosec, frame)
+    return auth.sign(topic, pack_header(sec, nanosec, auth.frame(frame)))
+
+
+def decode_header_bytes(buf: bytes, frame: str) -> int:
+    """The stamp [ns] of a serialized Header from writer ``frame`` (tagged or not; the tag is
+    el_msgs_shim.auth's to check); MessageError for another writer or a malformed one."""
+    sec, nanosec, got = unpack_header(buf)
+    if base_frame(got) != frame:
+        raise MessageError(f"frame_id {got!r} is not {frame!r}")
+    if sec < 0 or nanosec >= NS_PER_S:
+        raise MessageError(f"stamp {sec} s {nanosec} ns is not a valid time")
+    return sec * NS_PER_S + nanosec
+
+
+def decode_start_bytes(buf: bytes) -> int:
+    """:func:`decode_start` of a raw subscription's bytes."""
+    epoch = decode_header_bytes(buf, START_FRAME)
+    if epoch <= 0:
+        raise MessageError(f"start epoch {epoch} ns is not positive")
+    return epoch
+
+
 def decode_start(msg: Header) -> int:
-    if msg.frame_id != START_FRAME:
+    if base_frame(msg.frame_id) != START_FRAME:
         raise MessageError(f"start message frame_id {msg.frame_id!r} is not {START_FRAME!r}")
     epoch = time_to_ns(msg.stamp)
     if epoch <= 0:

@@ -16,6 +16,7 @@ publishers, i.e. the run is over, after a grace period in which it takes what is
 """
 from __future__ import annotations
 
+import os
 import time
 from pathlib import Path
 
@@ -25,6 +26,7 @@ from std_msgs.msg import Header
 
 from el_bag.bag import BagError, BagWriter, RecentMessages, leading_stamp_ns, qos_dict
 from el_msgs_shim import conventions as cv
+from el_msgs_shim.auth import Authenticator
 from el_msgs_shim.params import declare
 from el_msgs_shim.runtime import Finishable, import_message_type, process_usage, spin_node
 
@@ -68,6 +70,10 @@ class RecorderNode(Finishable, Node):
         self.exit_code = 0
         self.recent = RecentMessages()
         self.repeats = 0
+        # The run's own topics are recorded only as their writers tagged them (el_msgs_shim.auth):
+        # what a stranger on the domain publishes there is refused and counted per topic.
+        self.auth = Authenticator(os.environ.get(cv.RUN_KEY_ENV) or None)
+        self.unauthenticated: dict[str, int] = {}
         try:
             self.bag = BagWriter(Path(self.bag_dir), round(flush_s * 1e9), self.compression, continue_split=True,
                                  recent=self.recent, max_file_bytes=max_bytes)
@@ -152,16 +158,24 @@ class RecorderNode(Finishable, Node):
             self.fail(str(exc))
             return
         track = topic in self.last_k
+        checked = self.auth.enabled and cv.authenticated_topic(topic)
         self.subscriptions_by_topic[topic] = self.create_subscription(
-            msg_type, topic, lambda data, topic=topic, track=track: self.on_message(topic, data, track), qos,
-            raw=True)
+            msg_type, topic,
+            lambda data, topic=topic, track=track, checked=checked: self.on_message(topic, data, track, checked),
+            qos, raw=True)
         self.get_logger().info(f"recording {topic} [{type_name}]")
 
     # -- messages --
-    def on_message(self, topic: str, data: bytes, track: bool) -> None:
+    def on_message(self, topic: str, data: bytes, track: bool, checked: bool = False) -> None:
         if self.bag.closed:
             return
         self.last_rx = time.monotonic()
+        if checked:
+            try:
+                self.auth.check(topic, data)
+            except cv.MessageError:
+                self.unauthenticated[topic] = self.unauthenticated.get(topic, 0) + 1
+                return
         if self.recent.seen(topic, data):
             # Already in the bag (a predecessor's file, or a resend): not written again, but it
             # is progress all the same. A restarted recorder whose streams' whole histories are
@@ -200,7 +214,8 @@ class RecorderNode(Finishable, Node):
         if k >= self.reported_k + self.report_every or (k > self.reported_k and (
                 k % self.report_every == 0 or k == self.last_step)):
             self.reported_k = k
-            self.progress_pub.publish(Header(stamp=cv.ns_to_time(k * self.period_ns), frame_id="recorder"))
+            self.progress_pub.publish(cv.encode_header_bytes(k * self.period_ns, cv.RECORDER_FRAME,
+                                                             RECORDER_PROGRESS_TOPIC, self.auth))
             self.published[RECORDER_PROGRESS_TOPIC] += 1
 
     def flush_if_due(self) -> None:
@@ -236,7 +251,8 @@ class RecorderNode(Finishable, Node):
 
     def report(self) -> dict:
         return {"node": "recorder", "published": self.published, "recorded": self.bag.recorded(),
-                "repeats_not_recorded": self.repeats, "usage": process_usage(), "bag": str(self.bag.path),
+                "repeats_not_recorded": self.repeats, "unauthenticated": self.unauthenticated,
+                "usage": process_usage(), "bag": str(self.bag.path),
                 "files": [p.name for p in self.bag.parts] + [self.bag.path.name], "exit_code": self.exit_code}
 
     @staticmethod

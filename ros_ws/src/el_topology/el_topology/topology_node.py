@@ -24,7 +24,7 @@ from typing import Optional
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
-from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
 from std_srvs.srv import SetBool, Trigger
 
@@ -33,7 +33,8 @@ from el_core.graphs import Segment, TopologyError
 from el_core.node_config import TOPOLOGY_PARAMETERS, TopologyConfig
 from el_core.params import NS_PER_S
 from el_msgs_shim import conventions as cv
-from el_msgs_shim.params import declare_all
+from el_msgs_shim.auth import Authenticator
+from el_msgs_shim.params import ThrottledWarning, declare_all
 from el_msgs_shim.runtime import Finishable, process_usage, spin_node
 
 HORIZON_WINDOWS = 4   # lockstep: edges announced this many lockstep windows ahead of /clock
@@ -85,6 +86,9 @@ class TopologyNode(Finishable, Node):
         except (TopologyError, RequestRefused) as exc:
             raise SystemExit(f"error: topology_manager: {exc}") from exc
         self.key = os.environ.get(cv.RUN_KEY_ENV) or None
+        self.auth = Authenticator(self.key)
+        self.unauthenticated = 0
+        self.warn = ThrottledWarning(self.get_logger(), time.monotonic_ns)
         self.step_ns = round(cfg.period_s * NS_PER_S)
         self.end_ns = round(cfg.duration_s * NS_PER_S)
         # The realtime epoch of t = 0: from the parameters, or from /el/start.
@@ -120,13 +124,14 @@ class TopologyNode(Finishable, Node):
 
     def _create_subscriptions(self) -> None:
         if self.cfg.mode == "lockstep":
-            # Started again: the agents may be waiting for this manager, so no new /clock comes;
-            # the time is in the clock's history.
+            # The time is the leader's samples' (tagged with the run's key, as /clock cannot be),
+            # taken at /clock's steps. Started again: the agents may be waiting for this manager,
+            # so no new sample comes; the time is in the leader's history.
             resumed = self.journal is not None and self.journal.resumed
-            self.create_subscription(Clock, cv.CLOCK_TOPIC, self.on_clock,
-                                     cv.CLOCK_LATE_READER_QOS if resumed else cv.CLOCK_READER_QOS)
+            self.create_subscription(JointState, cv.LEADER_TOPIC, self.on_leader,
+                                     cv.SAMPLE_LATE_READER_QOS if resumed else cv.SAMPLE_READER_QOS, raw=True)
         else:
-            self.create_subscription(Header, cv.START_TOPIC, self.on_start, cv.START_QOS)
+            self.create_subscription(Header, cv.START_TOPIC, self.on_start, cv.START_QOS, raw=True)
 
     def _create_services(self, n_graphs: int) -> None:
         """The operator's requests, as ``ros2 service call`` reaches them."""
@@ -151,11 +156,18 @@ class TopologyNode(Finishable, Node):
         if self.cfg.mode == "realtime" and self.start_wall_ns > 0:
             self.switch_on_wall_clock()
 
-    def on_start(self, msg: Header) -> None:
+    def refuse(self, topic: str, exc: Exception) -> None:
+        """A message that is malformed or not tagged with the run's key: dropped, and counted."""
+        if str(exc).startswith("not authenticated"):
+            self.unauthenticated += 1
+        self.warn("dropped", f"dropped a message on {topic}: {exc}")
+
+    def on_start(self, msg: bytes) -> None:
         try:
-            epoch = cv.decode_start(msg)
+            self.auth.check(cv.START_TOPIC, msg)
+            epoch = cv.decode_start_bytes(msg)
         except cv.MessageError as exc:
-            self.get_logger().warning(f"dropped a message on {cv.START_TOPIC}: {exc}")
+            self.refuse(cv.START_TOPIC, exc)
             return
         if self.start_wall_ns <= 0:
             self.start_wall_ns = epoch
@@ -197,8 +209,16 @@ class TopologyNode(Finishable, Node):
         if t_ns >= self.end_ns:
             self.finish_after_acks([self.pub])
 
-    def on_clock(self, msg: Clock) -> None:
-        t = cv.time_to_ns(msg.clock)
+    def on_leader(self, msg: bytes) -> None:
+        try:
+            self.auth.check(cv.LEADER_TOPIC, msg)
+            t = cv.decode_joint_header(msg, 0)
+        except cv.MessageError as exc:
+            self.refuse(cv.LEADER_TOPIC, exc)
+            return
+        # The steps /clock is published at: the announcements follow time exactly as they did on it.
+        if (t // self.step_ns) % cv.CLOCK_EVERY_STEPS and t != self.end_ns:
+            return
         if t > self.t_seen:
             self.t_seen = t
         if self.matched:
@@ -241,7 +261,8 @@ class TopologyNode(Finishable, Node):
 
     def report(self) -> dict:
         return {"node": "topology_manager", "published": self.published, "requests": self.taken,
-                "refused_requests": self.refused, "refused_count": self.refused_count, "usage": process_usage()}
+                "refused_requests": self.refused, "refused_count": self.refused_count,
+                "unauthenticated": self.unauthenticated, "usage": process_usage()}
 
     def on_shutdown(self) -> None:
         self.write_report(self.report(), self.cfg.report_path)
