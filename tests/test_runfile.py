@@ -1,5 +1,6 @@
 """The run file: written readable by its owner only, read back whole, and every damaged,
 foreign, exposed or edited copy refused in one line naming the file."""
+import dataclasses
 import json
 import os
 import stat
@@ -58,11 +59,7 @@ def test_a_damaged_exposed_or_foreign_run_file_is_one_line_naming_it(written, da
 
 
 def test_a_run_file_whose_fields_were_rewritten_consistently_is_still_checked(written):
-    _, path = written
-    doc = json.loads(path.read_text())
-    doc["domain_id"] = 500
-    from el_experiment.runfile import _checksum
-    doc["checksum"] = _checksum({k: v for k, v in doc.items() if k != "checksum"})
-    _rewrite(path, json.dumps(doc))
+    rf, path = written
+    write_run_file(dataclasses.replace(rf, domain_id=500), path)    # a valid checksum over a bad field
     with pytest.raises(RunFileError, match="domain_id 500 is not in 0..101"):
         read_run_file(path)
