@@ -10,6 +10,7 @@ import csv
 import json
 import math
 import os
+import secrets
 import subprocess
 import sys
 import time
@@ -49,6 +50,7 @@ from el_experiment.gain_design import GainDesignError, graph_quantities
 from el_experiment.gain_study import GAINS as GAIN_STUDY_GAINS
 from el_experiment.gain_study import gain_study, with_gain
 from el_experiment.reference import reference_run
+from el_experiment.runfile import RunFileError, new_run_file, read_run_file, write_run_file
 from el_experiment.scenario import Scenario, ScenarioError, load_scenario
 
 
@@ -504,7 +506,49 @@ def _storm_period(sc, value: Optional[float]) -> Optional[float]:
     return value
 
 
+def _host_port(text: str) -> str:
+    """--discovery-server HOST:PORT."""
+    host, sep, port = text.rpartition(":")
+    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise argparse.ArgumentTypeError(f"{text!r} is not HOST:PORT")
+    return text
+
+
+def cmd_run_file(project: Project, args) -> int:
+    sc = _load(project, args.scenario, args.duration)
+    domain = _run_domain(args.domain_id)
+    if domain is None:
+        domain = secrets.randbelow(MAX_DOMAIN_ID) + 1
+    rf = new_run_file(sc, domain, args.mode, args.duration, args.discovery_server, tuple(args.interface))
+    write_run_file(rf, Path(args.file))
+    print(f"{args.file}: run {rf.run_id[:12]} of {sc.name} ({rf.mode}, {rf.duration_s:g} s) on ROS_DOMAIN_ID={domain}; "
+          f"copy it to every machine of the run (it holds the run's key: mode 0600, keep it so), then on each: "
+          f"scripts/el run --run-file FILE --nodes NAMES --out DIR")
+    return 0
+
+
+def _run_file_scenario(project: Project, args):
+    """--run-file: the run file and its scenario (written to DIR/scenario.yaml). A SCENARIO or a
+    --mode given beside it must be the run file's: otherwise one line and exit 2."""
+    rf = read_run_file(Path(args.run_file))
+    if args.scenario and not rf.same_scenario(_load(project, args.scenario)):
+        print(f"error: {args.scenario} is not the scenario of the run file {args.run_file} ({rf.scenario_name}, "
+              f"from {rf.scenario_source}): give the same one, or none", file=sys.stderr)
+        raise SystemExit(2)
+    if args.mode_given is not None and args.mode_given != rf.mode:
+        print(f"error: --mode {args.mode_given}: the run file {args.run_file} is a {rf.mode} run", file=sys.stderr)
+        raise SystemExit(2)
+    out = Path(args.out) if args.out else project.runs / f"{rf.scenario_name}-{rf.run_id[:12]}"
+    out.mkdir(parents=True, exist_ok=True)
+    return rf, rf.scenario(out / "scenario.yaml"), out
+
+
 def cmd_run(project: Project, args) -> int:
+    if args.run_file:
+        return _run_with_file(project, args)
+    if not args.scenario:
+        print("error: el run: give a SCENARIO, or --run-file FILE", file=sys.stderr)
+        return 2
     sc = _load(project, args.scenario, args.duration)
     if args.deploy and args.hosts:
         print("error: --deploy and --hosts: give one of them", file=sys.stderr)
@@ -512,7 +556,7 @@ def cmd_run(project: Project, args) -> int:
     dep = load_run_deployment(project, sc, args.deploy, args.hosts, not args.no_record)
     try:
         requests = recorded_requests(Path(args.replay_requests)) if args.replay_requests else ()
-        options = RunOptions(mode=args.mode, domain_id=_run_domain(args.domain_id),
+        options = RunOptions(mode=args.mode_given or "lockstep", domain_id=_run_domain(args.domain_id),
                              nodes=tuple(args.nodes.split(",")) if args.nodes else None, network=args.network,
                              record=not args.no_record, stall_timeout_s=args.stall_timeout, deployment=dep,
                              respawn=_respawn_nodes(sc, args.respawn, not args.no_record),
@@ -541,6 +585,28 @@ def cmd_soak(project: Project, args) -> int:
     for line in soak_lines(doc):
         print(line)
     return 0 if doc["flat"] else 1
+
+
+def _run_with_file(project: Project, args) -> int:
+    """``el run --run-file FILE --nodes NAMES``: this machine's nodes of a run of several machines."""
+    if args.deploy or args.hosts or args.duration is not None:
+        print("error: --run-file: the run file fixes the run; --deploy, --hosts and --duration cannot go with it",
+              file=sys.stderr)
+        return 2
+    rf, sc, out = _run_file_scenario(project, args)
+    nodes = tuple(args.nodes.split(",")) if args.nodes else None
+    options = RunOptions(mode=rf.mode, domain_id=rf.domain_id, nodes=nodes, network=True, record=not args.no_record,
+                         stall_timeout_s=args.stall_timeout,
+                         respawn=_respawn_nodes(sc, args.respawn, not args.no_record), forkserver=not args.exec_nodes,
+                         max_bagfile_size=int(args.max_bag_size * 2 ** 20), run_key=rf.key, run_id=rf.run_id,
+                         interfaces=tuple(args.interface) or rf.interfaces, discovery_server=rf.discovery_server)
+    try:
+        result = run(sc, out, options)
+    except LaunchError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+    print_run(sc, result)
+    return result.exit_code
 
 
 class _Parser(argparse.ArgumentParser):
@@ -601,10 +667,29 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("recover", help="rebuild a complete bag from a killed recorder's file")
     s.add_argument("run_dir")
     s.set_defaults(func=cmd_recover)
-    s = sub.add_parser("run", help="run a scenario as a distributed ROS 2 system")
+    s = sub.add_parser("run-file", help="write the run file of a run split over machines (its scenario, domain, "
+                       "mode, duration and key), for 'el run --run-file' on each")
     s.add_argument("scenario")
-    s.add_argument("--out", help="run directory (default runs/<scenario>-<mode>-<date>-<time>, new for every run)")
+    s.add_argument("file")
+    s.add_argument("--duration", type=_duration, help="cut the scenario to S seconds")
     s.add_argument("--mode", choices=MODES, default="lockstep")
+    s.add_argument("--domain-id", type=_domain_id, help="ROS_DOMAIN_ID 0..101 (default: ROS_DOMAIN_ID from the "
+                   "environment, else one drawn at random)")
+    s.add_argument("--discovery-server", type=_host_port, metavar="HOST:PORT",
+                   help="discover through this Fast DDS discovery server instead of multicast")
+    s.add_argument("--interface", action="append", default=[], metavar="NAME",
+                   help="a network interface the nodes may use (repeatable; default: every one)")
+    s.set_defaults(func=cmd_run_file)
+    s = sub.add_parser("run", help="run a scenario as a distributed ROS 2 system")
+    s.add_argument("scenario", nargs="?")
+    s.add_argument("--run-file", metavar="FILE", help="start this machine's nodes (--nodes) of the run the run "
+                   "file describes (scripts/el run-file)")
+    s.add_argument("--interface", action="append", default=[], metavar="NAME",
+                   help="with --run-file: a network interface the nodes may use (repeatable; default: the run "
+                   "file's, else every one)")
+    s.add_argument("--out", help="run directory (default runs/<scenario>-<mode>-<date>-<time>, new for every run)")
+    s.add_argument("--mode", choices=MODES, default=None, dest="mode_given",
+                   help="lockstep (default) or realtime")
     s.add_argument("--duration", type=_duration, help="cut the scenario to S seconds")
     s.add_argument("--domain-id", type=_domain_id,
                    help="ROS_DOMAIN_ID 0..101 (default: ROS_DOMAIN_ID from the environment, else a free one)")
@@ -690,7 +775,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         args = build_parser().parse_args(argv)
         system_packages.ensure(args.command, argv[1:])
         return args.func(project, args)
-    except (ScenarioError, DeploymentError, ProjectNotFound, BadEnvironment) as exc:
+    except (ScenarioError, DeploymentError, ProjectNotFound, BadEnvironment, RunFileError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

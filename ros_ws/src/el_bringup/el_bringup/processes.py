@@ -11,6 +11,8 @@ import random
 import re
 import select
 import signal
+import socket
+import struct
 import subprocess
 import sys
 import time
@@ -106,6 +108,38 @@ def profile_without_shared_memory(profile: Path, dest: Path) -> Path:
                 changed = True
     if not changed:
         return profile
+    tree.write(dest, encoding="UTF-8", xml_declaration=True)
+    return dest
+
+
+def interface_address(name: str) -> str:
+    """The IPv4 address of this machine's network interface ``name``; LaunchError naming the
+    interfaces there are when it has none."""
+    known = [n for _, n in socket.if_nameindex()]
+    if name not in known:
+        raise LaunchError(f"--interface {name}: no such network interface here (there are: {', '.join(known)})")
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        try:
+            packed = fcntl.ioctl(s.fileno(), 0x8915, struct.pack("256s", name.encode()[:15]))  # SIOCGIFADDR
+        except OSError:
+            raise LaunchError(f"--interface {name}: the interface has no IPv4 address") from None
+    return socket.inet_ntoa(packed[20:24])
+
+
+def profile_on_interfaces(profile: Path, addresses: Sequence[str], dest: Path) -> Path:
+    """``profile`` with its UDPv4 transports allowed only on ``addresses`` (Fast DDS's interface
+    allowlist), written to ``dest``: a machine with several networks keeps the run on one."""
+    ET.register_namespace("", FASTDDS_NS)
+    tree = ET.parse(profile)
+    q = lambda tag: f"{{{FASTDDS_NS}}}{tag}"  # noqa: E731
+    for d in tree.iter(q("transport_descriptor")):
+        if (d.findtext(q("type")) or "").strip() != "UDPv4":
+            continue
+        for old in d.findall(q("interfaceWhiteList")):
+            d.remove(old)
+        allow = ET.SubElement(d, q("interfaceWhiteList"))
+        for address in addresses:
+            ET.SubElement(allow, q("address")).text = address
     tree.write(dest, encoding="UTF-8", xml_declaration=True)
     return dest
 

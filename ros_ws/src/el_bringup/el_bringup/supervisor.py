@@ -37,6 +37,8 @@ from el_bringup.processes import (
     DomainLease,
     LaunchError,
     NodeProcesses,
+    interface_address,
+    profile_on_interfaces,
     profile_without_shared_memory,
     remove_stale_shared_memory,
     ros_env,
@@ -110,6 +112,13 @@ class RunOptions:
         (``requests`` in its DIR/reports/topology_manager.json, :func:`recorded_requests`).
     max_bagfile_size
         Split the bag into files of about this many bytes, as rosbag2 does (0: one file).
+    run_key, run_id
+        A run split over machines (el_experiment.runfile): the run file's key, which every
+        machine's nodes share, and its id; None: a fresh key for this launcher's run alone.
+    interfaces
+        Network interfaces the nodes' UDP may use (with ``network``); empty: every one.
+    discovery_server
+        HOST:PORT of a Fast DDS discovery server to discover through instead of multicast.
     authenticate
         Give the nodes the run's key, with which each tags what it publishes and refuses what is
         not tagged (el_msgs_shim.auth); False (benchmark only): no key, nothing tagged or checked.
@@ -139,6 +148,10 @@ class RunOptions:
     max_bagfile_size: int = 0
     status_period_s: Optional[float] = None
     authenticate: bool = True
+    run_key: Optional[str] = None
+    run_id: Optional[str] = None
+    interfaces: tuple[str, ...] = ()
+    discovery_server: Optional[str] = None
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -509,12 +522,17 @@ class Supervisor:
         if options.foxglove_port is not None:
             self.specs.append(self._bridge(options.foxglove_port))
         profile, over_udp = fastdds_profile_for(options, len(self.specs), out / "params")
+        if options.interfaces:
+            profile = profile_on_interfaces(profile, [interface_address(n) for n in options.interfaces],
+                                            out / "params" / "fastdds_interfaces.xml")
         self.lease = DomainLease(options.domain_id)
         self.env = ros_env(self.lease.domain_id, profile)
         # Every node tags what it publishes with it, and refuses what it did not tag (never
         # written to disk: a stranger on the domain cannot learn it).
+        if options.discovery_server:
+            self.env["ROS_DISCOVERY_SERVER"] = options.discovery_server
         if options.authenticate:
-            self.env[RUN_KEY_ENV] = secrets.token_hex(32)
+            self.env[RUN_KEY_ENV] = options.run_key or secrets.token_hex(32)
         else:
             self.env.pop(RUN_KEY_ENV, None)
         if options.status_period_s:
@@ -538,8 +556,9 @@ class Supervisor:
         self.timeline = _Timeline(out, self.t0)
         # What `scripts/el ctl DIR ...` needs to reach the run's nodes.
         self.info = {"domain_id": self.lease.domain_id, "fastdds_profile": self.env["FASTRTPS_DEFAULT_PROFILES_FILE"],
-                     "namespace": None, "discovery_server": None, "mode": options.mode, "scenario": sc.name,
-                     "launcher_pid": os.getpid(),
+                     "namespace": None, "discovery_server": options.discovery_server, "mode": options.mode,
+                     "scenario": sc.name,
+                     "launcher_pid": os.getpid(), "run_id": options.run_id,
                      "world_cell": World.for_reach(team_reach(sc)).cell, "joints": sc.agents[0].model.dof}
 
     def _chosen_specs(self, specs: list[NodeSpec]) -> list[NodeSpec]:
