@@ -19,17 +19,22 @@ from el_experiment.scenario import Scenario, team_joints_of, team_reach
 RECORDER = "recorder"
 EVENTS = "events"
 BRIDGE = "foxglove_bridge"
-UNPACED = (RECORDER, EVENTS, BRIDGE)
+WATCH = "watch"
+UNPACED = (RECORDER, EVENTS, BRIDGE, WATCH)
 """Nodes that take no steps: they end when the run does, not by reaching its duration."""
+HELPERS = (EVENTS, BRIDGE, WATCH)
+"""Nodes of the launcher's own, not of the scenario: stopped by it once the run is over."""
 
 
 @dataclass(frozen=True)
 class NodeSpec:
-    """One node process: its name, the Python module it runs, and its ROS parameters."""
+    """One node process: its name (the launcher's), the Python module it runs, its ROS
+    parameters, and its ROS node name when that is not ``name``."""
 
     name: str
     module: str
     params: dict
+    ros_name: str = ""
 
 
 def node_names(sc: Scenario, record: bool) -> tuple[list[str], list[str]]:
@@ -42,6 +47,15 @@ def events_spec(out: Path) -> NodeSpec:
     """The node that publishes DIR/events.jsonl on /el/events (deployed runs)."""
     return NodeSpec(EVENTS, "el_recorder.events_node", dict(events_path=str(out / "events.jsonl"),
                                                             report_path=str(out / "reports" / f"{EVENTS}.json")))
+
+
+def watch_spec(sc: Scenario, mode: str, out: Path, record: bool, local: list[str]) -> NodeSpec:
+    """The launcher's watch (el_recorder.watch_node) in a run split over machines; named after the
+    first of this machine's nodes, so that every machine's has a name of its own."""
+    return NodeSpec(WATCH, "el_recorder.watch_node", dict(
+        mode=mode, recorded=record, run_nodes=node_names(sc, record)[0], communication_period_s=sc.period_s,
+        progress_path=str(out / "samples" / "watch.progress"), graph_path=str(out / "samples" / "watch.graph")),
+        ros_name=f"watch_{local[0]}")
 
 
 def bridge_spec(sc: Scenario, mode: str, out: Path, port: int, host: str = "127.0.0.1") -> NodeSpec:

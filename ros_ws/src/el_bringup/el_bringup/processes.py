@@ -236,7 +236,7 @@ def _lock_free(lock: Path) -> bool:
 def write_params(spec: NodeSpec, out: Path) -> Path:
     """DIR/params/<node>.yaml in the ROS 2 params-file format (re-runnable by hand)."""
     path = out / "params" / f"{spec.name}.yaml"
-    path.write_text(yaml.safe_dump({spec.name: {"ros__parameters": spec.params}}, sort_keys=True))
+    path.write_text(yaml.safe_dump({spec.ros_name or spec.name: {"ros__parameters": spec.params}}, sort_keys=True))
     return path
 
 
@@ -347,7 +347,7 @@ class NodeProcesses:
         params = write_params(spec, self.out)
         log = self.out / "logs" / f"{spec.name}.log"
         self.logs[spec.name] = log
-        argv = ["--ros-args", "-r", f"__node:={spec.name}", "--params-file", str(params)]
+        argv = ["--ros-args", "-r", f"__node:={spec.ros_name or spec.name}", "--params-file", str(params)]
         with open(log, "a" if append_log else "w") as fh:
             if append_log:
                 fh.write(f"--- started again by the launcher at {time.strftime('%H:%M:%S')} ---\n")

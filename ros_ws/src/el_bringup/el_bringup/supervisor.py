@@ -32,7 +32,18 @@ from pathlib import Path
 from typing import Callable, Iterable, Optional
 
 from el_bringup.hosts import HostNetwork, HostsUnavailable, remove_leftovers, unavailable_reason
-from el_bringup.nodes import BRIDGE, EVENTS, RECORDER, UNPACED, NodeSpec, bridge_spec, events_spec, node_specs
+from el_bringup.nodes import (
+    EVENTS,
+    HELPERS,
+    RECORDER,
+    UNPACED,
+    NodeSpec,
+    bridge_spec,
+    events_spec,
+    node_names,
+    node_specs,
+    watch_spec,
+)
 from el_bringup.processes import (
     DomainLease,
     LaunchError,
@@ -56,6 +67,7 @@ MODES = ("lockstep", "realtime")
 COMPLETE_EXIT_GRACE_S = 15.0  # a node still running this long after the last step is stopped, and named
 MIN_FREE_BAG_BYTES = 50 * 1024 * 1024
 POLL_S = 0.1  # the supervision loop's period [s]
+LOST_AFTER_S = 3.0  # a split run: another machine's node gone this long before the end is lost [s]
 
 __all__ = ["HostsUnavailable", "LaunchError", "LaunchSummary", "MODES", "RunOptions", "Supervisor", "launch"]
 
@@ -410,6 +422,38 @@ SHARED_MEMORY_MAX_NODES = 32
 WAIT_REPORT_S = 5.0  # simulated time standing still this long: say what the run waits for
 
 
+def read_graph(out: Path) -> dict:
+    """What this machine's watch (el_recorder.watch_node) last saw of the run's nodes on the
+    graph: ``present`` and ``gone`` (seen once, not now); empty before it wrote anything."""
+    try:
+        doc = json.loads((out / "samples" / "watch.graph").read_text())
+        return doc if isinstance(doc, dict) else {}
+    except (OSError, ValueError):
+        return {}
+
+
+def _watch_progress(out: Path) -> Optional[float]:
+    try:
+        t = float((out / "samples" / "watch.progress").read_text())
+    except (OSError, ValueError):
+        return None
+    return t if math.isfinite(t) else None
+
+
+def _elsewhere(out: Path, sc: Scenario, here: set[str], record: bool) -> str:
+    """A split run: the other machines' nodes not on the graph yet, or gone from it."""
+    graph = read_graph(out)
+    others = [n for n in node_names(sc, record)[0] if n not in here]
+    missing = [n for n in others if n not in graph.get("present", ()) and n not in graph.get("gone", ())]
+    gone = [n for n in others if n in graph.get("gone", ())]
+    parts = []
+    if missing:
+        parts.append("not yet discovered on other machines: " + ", ".join(missing))
+    if gone:
+        parts.append("gone from the graph (another machine's launcher or link): " + ", ".join(gone))
+    return "; ".join(parts)
+
+
 def _waiting_for(out: Path, sc: Scenario, procs: NodeProcesses, killed) -> str:
     """What a run whose simulated time stands still waits for: the nodes that are gone, and the
     agents that are furthest behind (the others wait for their samples)."""
@@ -422,7 +466,7 @@ def _waiting_for(out: Path, sc: Scenario, procs: NodeProcesses, killed) -> str:
         parts.append("gone: " + ", ".join(n + (" (killed by the deployment)" if n in killed else "") for n in gone))
     if slowest and known:
         parts.append(f"furthest behind at t = {min(known):.3f} s: {', '.join(slowest)}")
-    elif not known:
+    elif not known and any(n.startswith("agent_") for n in procs.children):
         parts.append("no agent has started yet (discovery or the start barrier)")
     return "; ".join(parts) or "every node is alive and level"
 
@@ -464,6 +508,8 @@ class Watch:
     first_moving: Optional[tuple[float, float]] = None  # (wall, simulated) when start-up was over
     torn_down: set[str] = field(default_factory=set)    # left by the teardown alarm after their report
     died: dict[str, Optional[float]] = field(default_factory=dict)  # realtime: gone for good, at t
+    lost: set[str] = field(default_factory=set)        # a split run: other machines' nodes gone from the graph
+    gone_since: dict[str, float] = field(default_factory=dict)   # ... and since when (monotonic) [s]
 
 
 class Supervisor:
@@ -562,7 +608,9 @@ class Supervisor:
                      "world_cell": World.for_reach(team_reach(sc)).cell, "joints": sc.agents[0].model.dof}
 
     def _chosen_specs(self, specs: list[NodeSpec]) -> list[NodeSpec]:
-        """The nodes this launcher starts: all, or those of ``--nodes``."""
+        """The nodes this launcher starts: all, or those of ``--nodes`` (and then its watch of the
+        rest, el_recorder.watch_node, when other machines run the rest)."""
+        self.split = False
         if not self.options.nodes:
             return specs
         if self.dep is not None:
@@ -570,7 +618,12 @@ class Supervisor:
         unknown = set(self.options.nodes) - {s.name for s in specs}
         if unknown:
             raise LaunchError(f"--nodes: unknown node(s) {sorted(unknown)}; this run has {[s.name for s in specs]}")
-        return [s for s in specs if s.name in self.options.nodes]
+        chosen = [s for s in specs if s.name in self.options.nodes]
+        if len(chosen) < len(specs):
+            self.split = True
+            chosen.append(watch_spec(self.sc, self.options.mode, self.out, self.options.record,
+                                     [s.name for s in chosen]))
+        return chosen
 
     def _bridge(self, port: int) -> NodeSpec:
         """The Foxglove bridge on this machine, its port checked free before any node starts."""
@@ -602,7 +655,7 @@ class Supervisor:
         if self.options.fault_storm_s:
             respawn.add("all")
         if "all" in respawn:
-            respawn = {s.name for s in self.specs} - {EVENTS, BRIDGE}
+            respawn = {s.name for s in self.specs} - set(HELPERS)
         self.respawner = _Respawner(respawn, {s.name: s for s in self.specs}, self.procs, self.net, self.timeline,
                                     self.say, self.info, self.out)
         self.watch = Watch(changed_at=time.monotonic())
@@ -611,7 +664,7 @@ class Supervisor:
 
     def _add_fault_storm(self, period_s: float, seed: int) -> None:
         """Kill events every ``period_s`` simulated seconds, each on a node drawn at random."""
-        victims = sorted(s.name for s in self.specs if s.name not in (EVENTS, BRIDGE))
+        victims = sorted(s.name for s in self.specs if s.name not in HELPERS)
         rng = random.Random(seed)
         times = [k * period_s for k in range(1, int(self.sc.duration_s / period_s) + 1)
                  if k * period_s < self.sc.duration_s - 1e-9]
@@ -645,7 +698,9 @@ class Supervisor:
     def supervise(self) -> bool:
         """Poll until every node but the recorder has finished; False when interrupted."""
         procs, w = self.procs, self.watch
-        while not procs.all_done(but=UNPACED) or self.respawner.pending - {RECORDER}:
+        # A machine of a split run waits for its own recorder too: nobody else here would.
+        unpaced = HELPERS if self.split else UNPACED
+        while not procs.all_done(but=unpaced) or self.respawner.pending - {RECORDER}:
             if self.interrupted:
                 return False
             self.respawner.poll(w.progress)
@@ -707,7 +762,8 @@ class Supervisor:
         """Follow simulated time; True once the run is complete (a node that does not exit is
         stopped); raises when it has stalled."""
         w, sc, now = self.watch, self.sc, time.monotonic()
-        progress = _progress(self.out, sc, but=set(self.killed) | set(w.died))
+        progress = self._run_progress(set(self.killed) | set(w.died))
+        self._note_lost()
         if progress is None:
             progress = w.progress  # not every agent has written yet: no news, not a change
         if self.events is not None and self.events.poll(progress):
@@ -721,15 +777,51 @@ class Supervisor:
         elif (self.events is not None and self.events.partitioned) or self.respawner.pending:
             w.changed_at = now  # a partition's pause is asked for, not a stall
         elif now - w.changed_at > self.options.stall_timeout_s:
-            waiting = _waiting_for(self.out, sc, self.procs, self.killed)  # before the stop makes every node "gone"
+            waiting = self._waiting()  # before the stop makes every node "gone"
             self.procs.stop()
             raise LaunchError(f"no progress for {self.options.stall_timeout_s:g} s; {waiting}; "
                               f"node logs are in {self.out / 'logs'}")
         elif now - w.changed_at > WAIT_REPORT_S and not w.said_waiting and not self.options.quiet and not complete:
             w.said_waiting = True
             print(f"warning: simulated time has not moved for {WAIT_REPORT_S:g} s: "
-                  f"{_waiting_for(self.out, sc, self.procs, self.killed)}", file=sys.stderr, flush=True)
+                  f"{self._waiting()}", file=sys.stderr, flush=True)
         return False
+
+    def _run_progress(self, but: set[str]) -> Optional[float]:
+        """Simulated time of the run: its slowest agent's here; a split run's machine without
+        agents asks its watch (the run's progress as DDS says it)."""
+        if not self.split:
+            return _progress(self.out, self.sc, but)
+        here = [f"agent_{a.agent_id}" for a in self.sc.agents if f"agent_{a.agent_id}" in self.procs.children]
+        if not here:
+            return _watch_progress(self.out)
+        times = [t for n, t in _agent_times(self.out, self.sc).items() if n in here and n not in but]
+        return None if None in times or not times else min(times)
+
+    def _waiting(self) -> str:
+        """What the run waits for: this machine's nodes, and in a split run the others'."""
+        text = _waiting_for(self.out, self.sc, self.procs, self.killed)
+        if self.split:
+            text = "; ".join(p for p in (text, _elsewhere(self.out, self.sc, set(self.procs.children),
+                                                          self.options.record)) if p)
+        return text
+
+    def _note_lost(self) -> None:
+        """A split run: say once when nodes of other machines have left the graph before the run
+        was over (for LOST_AFTER_S: at its end every node leaves, the slower a little later)."""
+        if not self.split:
+            return
+        now, w = time.monotonic(), self.watch
+        gone = set(read_graph(self.out).get("gone", ())) - set(self.procs.children)
+        for name in gone:
+            w.gone_since.setdefault(name, now)
+        over = w.progress is not None and w.progress >= self.sc.duration_s - 1e-9
+        new = sorted(n for n in gone - w.lost if now - w.gone_since[n] > LOST_AFTER_S and not over)
+        if new:
+            w.lost |= set(new)
+            print(f"warning: {', '.join(new)} left the run's graph before its end: another machine's nodes (its "
+                  f"launcher, or its link, is gone)", file=sys.stderr, flush=True)
+            self.timeline.event("lost", ",".join(new), w.progress)
 
     def _moved(self, progress: Optional[float]) -> None:
         w = self.watch
@@ -758,7 +850,7 @@ class Supervisor:
         procs, w = self.procs, self.watch
         wall = time.monotonic() - self.t0
         # The events node leaves after it has published every event and the recorder acknowledged them.
-        procs.stop([n for n in (EVENTS, BRIDGE) if n in procs.children])
+        procs.stop([n for n in HELPERS if n in procs.children])
         if RECORDER in procs.children:
             # It stops by itself once every publisher is gone and its queue is written.
             deadline = time.monotonic() + COMPLETE_EXIT_GRACE_S

@@ -1,0 +1,109 @@
+"""The launcher's eyes on the part of a run that other machines run.
+
+A launcher of a run split over machines (``scripts/el run --run-file FILE --nodes NAMES``) starts
+its own nodes and this one. It learns over DDS, never from another machine's files, what the
+launcher needs: how far the run has got (the recorder's progress in a recorded lockstep run, the
+leader's samples in one without a recorder, the wall clock from /el/start in realtime; each
+tagged with the run's key, so a stranger cannot fake it) and which nodes of the run are on the
+graph. It writes both, whole and renamed, every ``period_s``: DIR/samples/watch.progress
+(simulated seconds) and DIR/samples/watch.graph (JSON: the run's nodes seen now, and those seen
+once and gone since). It publishes nothing and leaves when the launcher stops it.
+"""
+from __future__ import annotations
+
+import json
+import os
+import time
+from pathlib import Path
+
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Header
+
+from el_core.stamps import StampError, run_time_of
+from el_msgs_shim import conventions as cv
+from el_msgs_shim.auth import Authenticator
+from el_msgs_shim.params import declare
+from el_msgs_shim.runtime import Finishable, spin_node
+
+
+def _write_whole(path: Path, text: str) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    try:
+        tmp.write_text(text)
+        tmp.replace(path)
+    except OSError:
+        pass   # an observation of the run, not a part of it
+
+
+class WatchNode(Finishable, Node):
+    def __init__(self) -> None:
+        super().__init__("watch_" + (os.uname().nodename.replace("-", "_").replace(".", "_") or "host"))
+        d = lambda *a, **k: declare(self, *a, **k)  # noqa: E731
+        self.mode = d("mode", "lockstep", "lockstep or realtime")
+        recorded = d("recorded", True, "The run has a recorder (its progress is the run's)")
+        self.nodes = set(d("run_nodes", ["leader"], "Every node of the run, on any machine"))
+        self.period_ns = round(d("communication_period_s", 1e-3, "Sample period h [s]", 1e-6, 10.0) * 1e9)
+        self.progress_path = Path(d("progress_path", "watch.progress", "Where to write the run's progress [s]"))
+        self.graph_path = Path(d("graph_path", "watch.graph", "Where to write the run's nodes seen (JSON)"))
+        every_s = d("write_period_s", 0.25, "How often to write both files [s]", 0.01, 60.0)
+        self.auth = Authenticator(os.environ.get(cv.RUN_KEY_ENV) or None)
+        self.t_ns = -1
+        self.epoch_ns = 0
+        self.seen: set[str] = set()
+        self.exit_code = 0
+        self.finished = False
+        if self.mode == "realtime":
+            self.create_subscription(Header, cv.START_TOPIC, self.on_start, cv.START_QOS, raw=True)
+        elif recorded:
+            self.create_subscription(Header, cv.RECORDER_PROGRESS_TOPIC, self.on_progress,
+                                     cv.RECORDER_PROGRESS_QOS, raw=True)
+        else:
+            self.create_subscription(JointState, cv.LEADER_TOPIC, self.on_leader, cv.SAMPLE_LATE_READER_QOS,
+                                     raw=True)
+        self.create_timer(every_s, self.write)
+
+    def _time(self, topic: str, msg: bytes, frame: str) -> int:
+        self.auth.check(topic, msg)
+        return cv.decode_header_bytes(msg, frame) if frame else cv.decode_joint_header(msg, 0)
+
+    def on_progress(self, msg: bytes) -> None:
+        try:
+            self.t_ns = max(self.t_ns, self._time(cv.RECORDER_PROGRESS_TOPIC, msg, cv.RECORDER_FRAME))
+        except cv.MessageError:
+            pass
+
+    def on_leader(self, msg: bytes) -> None:
+        try:
+            self.t_ns = max(self.t_ns, self._time(cv.LEADER_TOPIC, msg, ""))
+        except cv.MessageError:
+            pass
+
+    def on_start(self, msg: bytes) -> None:
+        try:
+            self.epoch_ns = self._time(cv.START_TOPIC, msg, cv.START_FRAME)
+        except cv.MessageError:
+            pass
+
+    def write(self) -> None:
+        if self.mode == "realtime" and self.epoch_ns > 0:
+            try:
+                self.t_ns = max(0, run_time_of(time.time_ns(), self.epoch_ns))
+            except StampError:
+                self.t_ns = 0
+        if self.t_ns >= 0:
+            _write_whole(self.progress_path, f"{self.t_ns / 1e9!r}\n")
+        now = set(self.get_node_names()) & self.nodes
+        self.seen |= now
+        _write_whole(self.graph_path, json.dumps({"present": sorted(now), "gone": sorted(self.seen - now)}) + "\n")
+
+    def on_shutdown(self) -> None:
+        pass
+
+
+def main(args=None) -> None:
+    raise SystemExit(spin_node(WatchNode, args))
+
+
+if __name__ == "__main__":
+    main()
