@@ -3,6 +3,7 @@ line every LINE_EVERY_S with the same text. Both show how far the work is, the e
 estimate of the rest."""
 from __future__ import annotations
 
+import math
 import os
 import sys
 import time
@@ -41,7 +42,7 @@ class Progress:
                      if self.tty else None)
 
     def update_to(self, n: float) -> None:
-        if not self.enabled:
+        if not self.enabled or not math.isfinite(n):
             return
         if self._bar is not None:
             self._bar.update(n - self.n)

@@ -432,12 +432,14 @@ def read_graph(out: Path) -> dict:
         return {}
 
 
-def _watch_progress(out: Path) -> Optional[float]:
+def _watch_progress(out: Path, duration_s: float) -> Optional[float]:
+    """The run's simulated time as this machine's watch last wrote it, at most the run's end
+    (a realtime watch counts the wall clock on)."""
     try:
         t = float((out / "samples" / "watch.progress").read_text())
     except (OSError, ValueError):
         return None
-    return t if math.isfinite(t) else None
+    return min(max(t, 0.0), duration_s) if math.isfinite(t) else None
 
 
 def _elsewhere(out: Path, sc: Scenario, here: set[str], record: bool) -> str:
@@ -452,6 +454,16 @@ def _elsewhere(out: Path, sc: Scenario, here: set[str], record: bool) -> str:
     if gone:
         parts.append("gone from the graph (another machine's launcher or link): " + ", ".join(gone))
     return "; ".join(parts)
+
+
+def _refuses_unauthenticated(log: Optional[Path], tail_bytes: int = 65536) -> bool:
+    """Whether a node's log (its last ``tail_bytes``) says it refused messages for their tags."""
+    try:
+        with open(log, "rb") as fh:  # type: ignore[arg-type]
+            fh.seek(max(0, fh.seek(0, os.SEEK_END) - tail_bytes))
+            return b"not authenticated" in fh.read()
+    except (OSError, TypeError):
+        return False
 
 
 def _waiting_for(out: Path, sc: Scenario, procs: NodeProcesses, killed) -> str:
@@ -794,17 +806,22 @@ class Supervisor:
             return _progress(self.out, self.sc, but)
         here = [f"agent_{a.agent_id}" for a in self.sc.agents if f"agent_{a.agent_id}" in self.procs.children]
         if not here:
-            return _watch_progress(self.out)
+            return _watch_progress(self.out, self.sc.duration_s)
         times = [t for n, t in _agent_times(self.out, self.sc).items() if n in here and n not in but]
         return None if None in times or not times else min(times)
 
     def _waiting(self) -> str:
         """What the run waits for: this machine's nodes, and in a split run the others'."""
-        text = _waiting_for(self.out, self.sc, self.procs, self.killed)
+        parts = [_waiting_for(self.out, self.sc, self.procs, self.killed)]
         if self.split:
-            text = "; ".join(p for p in (text, _elsewhere(self.out, self.sc, set(self.procs.children),
-                                                          self.options.record)) if p)
-        return text
+            parts.append(_elsewhere(self.out, self.sc, set(self.procs.children), self.options.record))
+            # Said only of a run that never started here: a stranger's messages are refused in any run.
+            refusing = [] if self.watch.progress is not None else [
+                n for n in self.procs.children if _refuses_unauthenticated(self.procs.logs.get(n))]
+            if refusing:
+                parts.insert(0, f"{', '.join(refusing)} refuse what the run's other nodes publish as not tagged "
+                                f"with this run file's key: this machine's run file is not the run's")
+        return "; ".join(p for p in parts if p)
 
     def _note_lost(self) -> None:
         """A split run: say once when nodes of other machines have left the graph before the run

@@ -1,0 +1,180 @@
+"""A run split over machines, each emulated as faithfully as one host allows: its own network
+namespace on a bridge and its own mount namespace (a private /tmp and /dev/shm, so the link is
+all the machines share), each with its own launcher started from the same run file, nothing in
+common but this test. Every namespace goes at the end."""
+import json
+import os
+import shutil
+import signal
+import subprocess
+import tempfile
+import time
+from contextlib import contextmanager
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conftest import ROOT, SCENARIOS
+from el_analysis.recording import read_recording
+from el_bringup.hosts import HostNetwork, unavailable_reason
+from el_bringup.processes import DomainLease
+from el_experiment.deployment import Deployment, Host
+from el_experiment.reference import run_reference
+from el_experiment.scenario import load_scenario
+from sysutil import el, own_links, project_namespaces
+
+WHY_NOT = unavailable_reason(impaired=False)
+pytestmark = [pytest.mark.system, pytest.mark.slow,
+              pytest.mark.skipif(WHY_NOT is not None, reason=f"no network namespaces here: {WHY_NOT}")]
+PAPER = load_scenario(SCENARIOS / "paper.yaml")
+THREE = {"m1": "recorder,leader,topology_manager", "m2": "agent_1,agent_2", "m3": "agent_3,agent_4,agent_5"}
+
+
+@pytest.fixture(autouse=True)
+def nothing_left_behind():
+    before, namespaces_before = set(own_links()), set(project_namespaces())
+    yield
+    assert set(project_namespaces()) - namespaces_before == set()
+    assert set(own_links()) - before == set()
+
+
+@pytest.fixture
+def base():
+    """The machines' directories: outside /tmp, which each machine has of its own."""
+    path = Path(tempfile.mkdtemp(prefix="el-machines-", dir="/var/tmp"))
+    yield path
+    shutil.rmtree(path, ignore_errors=True)
+
+
+class Machine:
+    def __init__(self, name: str, ns: str, home: Path, proc: subprocess.Popen) -> None:
+        self.name, self.ns, self.home, self.proc = name, ns, home, proc
+
+    @property
+    def run(self) -> Path:
+        return self.home / "run"
+
+    def output(self) -> str:
+        return (self.home / "launcher.log").read_text()
+
+
+@contextmanager
+def machines(domain: int, base: Path, nodes: dict, run_files: dict, extra: tuple = ()):
+    """Start one launcher per machine (name -> its nodes), each with its own copy of its run
+    file; yield the machines; stop whatever is left and remove every namespace."""
+    dep = Deployment("machines", "<test>", tuple(Host(m, tuple(n.split(","))) for m, n in nodes.items()))
+    started = []
+    with HostNetwork(dep, domain, base) as net:
+        try:
+            for name, these in nodes.items():
+                home = base / name
+                home.mkdir()
+                shutil.copy(run_files[name], home / "lab.run")
+                os.chmod(home / "lab.run", 0o600)
+                inner = ("mount --make-rprivate / && mount -t tmpfs tmpfs /tmp && mount -t tmpfs tmpfs /dev/shm && "
+                         f"exec {ROOT / 'scripts' / 'el'} run --run-file {home / 'lab.run'} --nodes {these} "
+                         f"--out {home / 'run'} --interface eth0 " + " ".join(extra))
+                with open(home / "launcher.log", "w") as log:
+                    proc = subprocess.Popen(["ip", "netns", "exec", net.hosts[name].ns, "unshare", "-m", "sh", "-c",
+                                             inner], stdout=log, stderr=subprocess.STDOUT)
+                started.append(Machine(name, net.hosts[name].ns, home, proc))
+            yield started
+        finally:
+            for m in started:
+                if m.proc.poll() is None:
+                    m.proc.send_signal(signal.SIGINT)
+            for m in started:
+                try:
+                    m.proc.wait(timeout=30)
+                except subprocess.TimeoutExpired:
+                    m.proc.kill()
+                    m.proc.wait()
+
+
+def _run_file(path: Path, domain: int, duration: float, mode: str = "lockstep", scenario: str = "paper") -> Path:
+    res = el("run-file", scenario, path, "--duration", duration, "--mode", mode, "--domain-id", domain)
+    assert res.returncode == 0, res.stderr
+    return path
+
+
+def _wait(ms, timeout=300):
+    for m in ms:
+        m.proc.wait(timeout=timeout)
+    return [m.proc.returncode for m in ms]
+
+
+def test_a_lockstep_run_over_three_machines_is_the_reference_and_a_machine_without_its_key_cannot_join(base):
+    """m1 records and leads, m2 and m3 run the agents; m4, on the same domain, is a second run
+    (its own run file, so another key) with a leader and an agent_2 of its own. m1-m3 end as a
+    one-machine run does, the recorder's bag equal to the reference bit for bit; m4's nodes are
+    refused by the run and refuse it, and its launcher says so in one line."""
+    lease = DomainLease()
+    try:
+        ours = _run_file(base / "ours.run", lease.domain_id, 2.0)
+        theirs = _run_file(base / "theirs.run", lease.domain_id, 2.0)
+        nodes = {**THREE, "m4": "leader,agent_2"}
+        files = {"m1": ours, "m2": ours, "m3": ours, "m4": theirs}
+        with machines(lease.domain_id, base, nodes, files, extra=("--stall-timeout", "20")) as ms:
+            codes = _wait(ms)
+    finally:
+        lease.release()
+    out = {m.name: m.output() for m in ms}
+    assert codes[:3] == [0, 0, 0], out
+    assert codes[3] == 1, out["m4"]
+    why = [line for line in out["m4"].splitlines() if line.startswith("error:")]
+    assert len(why) == 1 and "this machine's run file is not the run's" in why[0], out["m4"]
+    sc = PAPER.with_duration(2.0)
+    ref, bag = run_reference(sc), read_recording(ms[0].run)
+    for name in ("q", "dq", "effort", "r_hat", "v_hat"):
+        assert np.array_equal(getattr(bag.traj, name), getattr(ref, name)), name
+    # Each machine's directory holds its own nodes' reports and logs, and only those.
+    for m in ms[:3]:
+        assert {p.stem for p in (m.run / "reports").glob("*.json")} == set(THREE[m.name].split(",")), m.name
+        assert json.loads((m.run / "run.json").read_text())["run_id"] == json.loads(ours.read_text())["run_id"]
+    recorder = json.loads((ms[0].run / "reports" / "recorder.json").read_text())
+    assert recorder["unauthenticated"].get("/el/leader/state", 0) > 0, recorder   # m4's leader, refused
+    for m, ids in (("m2", (1, 2)), ("m3", (3, 4, 5))):
+        for i in ids:
+            rep = json.loads((base / m / "run" / "reports" / f"agent_{i}.json").read_text())
+            assert rep["conflicting_samples"] == 0 and rep["forged_topologies"] >= 0, rep
+
+
+def test_a_machine_whose_launcher_is_killed_is_named_by_the_others(base):
+    lease = DomainLease()
+    try:
+        ours = _run_file(base / "ours.run", lease.domain_id, 6.0)
+        with machines(lease.domain_id, base, THREE, dict.fromkeys(THREE, ours),
+                      extra=("--stall-timeout", "10")) as ms:
+            deadline = time.monotonic() + 120
+            progress = ms[2].run / "samples" / "agent_3.progress"
+            while time.monotonic() < deadline and not (progress.exists() and float(progress.read_text() or 0) > 1.0):
+                time.sleep(0.1)
+            os.kill(json.loads((ms[2].run / "run.json").read_text())["launcher_pid"], signal.SIGKILL)
+            codes = _wait(ms[:2])
+    finally:
+        lease.release()
+    for m, code in zip(ms[:2], codes):
+        text = m.output()
+        assert code == 1, text
+        assert "agent_3, agent_4, agent_5 left the run's graph before its end" in text, text
+        assert "gone from the graph (another machine's launcher or link): agent_3, agent_4, agent_5" in text, text
+
+
+def test_a_realtime_run_over_two_machines_records_every_sample(base):
+    lease = DomainLease()
+    try:
+        ours = _run_file(base / "ours.run", lease.domain_id, 3.0, mode="realtime", scenario="paper_200hz")
+        nodes = {"m1": "recorder,leader,topology_manager", "m2": "agent_1,agent_2,agent_3,agent_4,agent_5"}
+        with machines(lease.domain_id, base, nodes, dict.fromkeys(nodes, ours)) as ms:
+            codes = _wait(ms)
+    finally:
+        lease.release()
+    assert codes == [0, 0], [m.output() for m in ms]
+    recorded = json.loads((ms[0].run / "reports" / "recorder.json").read_text())["recorded"]
+    steps = round(3.0 / 0.005) + 1
+    for i in PAPER.agent_ids:
+        sent = json.loads((ms[1].run / "reports" / f"agent_{i}.json").read_text())["published"]
+        for kind in ("state", "estimate"):
+            topic = f"/el/agent_{i}/{kind}"
+            assert recorded[topic] == sent[topic] == steps, (topic, recorded[topic], sent[topic])
