@@ -461,7 +461,8 @@ def _refuses_unauthenticated(log: Optional[Path], tail_bytes: int = 65536) -> bo
     try:
         with open(log, "rb") as fh:  # type: ignore[arg-type]
             fh.seek(max(0, fh.seek(0, os.SEEK_END) - tail_bytes))
-            return b"not authenticated" in fh.read()
+            text = fh.read()
+        return b"not authenticated" in text or b"authentication does not hold" in text
     except (OSError, TypeError):
         return False
 
@@ -816,7 +817,7 @@ class Supervisor:
         if self.split:
             parts.append(_elsewhere(self.out, self.sc, set(self.procs.children), self.options.record))
             # Said only of a run that never started here: a stranger's messages are refused in any run.
-            refusing = [] if self.watch.progress is not None else [
+            refusing = [] if self.watch.progress else [
                 n for n in self.procs.children if _refuses_unauthenticated(self.procs.logs.get(n))]
             if refusing:
                 parts.insert(0, f"{', '.join(refusing)} refuse what the run's other nodes publish as not tagged "
