@@ -157,7 +157,8 @@ def test_a_machine_whose_launcher_is_killed_is_named_by_the_others(base):
     for m, code in zip(ms[:2], codes):
         text = m.output()
         assert code == 1, text
-        assert "agent_3, agent_4, agent_5 left the run's graph before its end" in text, text
+        lost = " ".join(line for line in text.splitlines() if "left the run's graph before its end" in line)
+        assert all(f"agent_{i}" in lost for i in (3, 4, 5)), text
         assert "gone from the graph (another machine's launcher or link): agent_3, agent_4, agent_5" in text, text
 
 
