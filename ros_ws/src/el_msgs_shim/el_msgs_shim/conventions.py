@@ -45,7 +45,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from std_msgs.msg import ColorRGBA, Header
+from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import Marker, MarkerArray
 
 from el_core.models.two_link import TWO_LINK_JOINTS
@@ -136,18 +136,14 @@ EVENTS_QOS = reliable(1000, late_joiners=True)
 # An agent's live gain changes, each with the step from which it holds: a late joiner (a recorder
 # started later, `ros2 topic echo`) learns every one.
 GAINS_QOS = reliable(1000, late_joiners=True)
-# As deep as the samples: the leader runs up to a window ahead of the recorder, and a keep-last-10
-# writer overwrote a /clock message the recorder had not acknowledged yet (measured under a flood).
-# Transient local: a topology manager that restarts while the agents wait for its next change
-# learns the time from the history (no new /clock comes until it announces), with a reader of
-# CLOCK_LATE_READER_QOS; the others read it as it comes.
+# /clock is as deep as the samples: the leader runs up to a window ahead of the recorder, and a
+# keep-last-10 writer overwrote a /clock message the recorder had not acknowledged yet (measured
+# under a flood). Transient local, for tools that join late.
 # A viewer (the Foxglove bridge) reads best effort and keeps little: it never holds a writer back
 # and is never waited for.
 VIEW_READER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=20, reliability=ReliabilityPolicy.BEST_EFFORT,
                              durability=DurabilityPolicy.VOLATILE)
 CLOCK_QOS = reliable(200, late_joiners=True)
-CLOCK_READER_QOS = reliable(200, late_joiners=False)
-CLOCK_LATE_READER_QOS = CLOCK_QOS
 
 
 
@@ -483,11 +479,6 @@ def encode_clock(t_ns: int) -> Clock:
     return Clock(clock=ns_to_time(t_ns))
 
 
-def encode_start(epoch_ns: int) -> Header:
-    """The realtime start: wall-clock time [ns since the Unix epoch] of simulated t = 0."""
-    return Header(stamp=ns_to_time(epoch_ns), frame_id=START_FRAME)
-
-
 def encode_header_bytes(t_ns: int, frame: str, topic: str, auth: Optional[Authenticator] = None) -> bytes:
     """A std_msgs/Header stamped ``t_ns`` from writer ``frame``, serialized and, with a keyed
     ``auth``, tagged for ``topic``: /el/start and the recorder's progress."""
@@ -509,19 +500,11 @@ def decode_header_bytes(buf: bytes, frame: str) -> int:
 
 
 def decode_start_bytes(buf: bytes) -> int:
-    """:func:`decode_start` of a raw subscription's bytes."""
+    """The realtime start of /el/start's bytes: the wall-clock time [ns since the Unix epoch] of
+    simulated t = 0 (cv.encode_header_bytes with START_FRAME writes it)."""
     epoch = decode_header_bytes(buf, START_FRAME)
     if epoch <= 0:
         raise MessageError(f"start epoch {epoch} ns is not positive")
-    return epoch
-
-
-def decode_start(msg: Header) -> int:
-    if base_frame(msg.frame_id) != START_FRAME:
-        raise MessageError(f"start message frame_id {msg.frame_id!r} is not {START_FRAME!r}")
-    epoch = time_to_ns(msg.stamp)
-    if epoch <= 0:
-        raise MessageError(f"start message has epoch {epoch} ns")
     return epoch
 
 
