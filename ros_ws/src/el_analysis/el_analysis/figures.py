@@ -501,7 +501,8 @@ def draw_soak(doc: dict, path: Path) -> None:
     axes[3].set_ylabel("bag on disk [MiB]")
     axes[3].set_xlabel("wall time [min]")
     fig.suptitle(f"{doc['scenario']}: {doc['mode']} soak, {doc['simulated_s']:g} s simulated in "
-                 f"{doc['wall_s'] / 60:.1f} min: {'flat' if doc['flat'] else 'NOT flat'}")
+                 f"{doc['wall_s'] / 60:.1f} min: "
+                 f"{'interrupted' if doc.get('interrupted') else 'flat' if doc['flat'] else 'NOT flat'}")
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)

@@ -254,8 +254,10 @@ def soak(sc: Scenario, out: Path, options: SoakOptions, say: Callable[[str], Non
         sampler.stop()
     rows = sampler.rows
     doc = _verdicts(rows, options, out)
+    reached = max((r["sim_s"] for r in rows if r["sim_s"] is not None), default=0.0)
     doc.update(scenario=sc.name, soak_scenario=str(out / "soak_scenario.yaml"), mode=options.mode,
-               simulated_s=soaked.duration_s, wall_s=round(time.monotonic() - started, 1),
+               simulated_s=soaked.duration_s if not summary.interrupted else reached,
+               planned_s=soaked.duration_s, wall_s=round(time.monotonic() - started, 1),
                interrupted=summary.interrupted, options=_options_doc(options), samples=rows,
                cpu_per_simulated_s=cpu_per_simulated_second(rows))
     doc["flat"] = not summary.interrupted and doc["complete"] and all(
@@ -292,8 +294,9 @@ def soak_lines(doc: dict) -> list[str]:
     lines.append("  ok  every published message is in the bag" if doc["complete"] else
                  f"  BAD lost: {lost}" if lost else "  BAD the recorder left no report")
     lines.append(f"  bag: {len(doc['bag_files'])} files; soak.json and soak.png in the run directory")
-    lines.append(f"{doc['scenario']}: soak {'flat' if doc['flat'] else 'NOT flat'}: {doc['simulated_s']:g} s "
-                 f"simulated in {doc['wall_s'] / 60:.1f} min")
+    verdict = "interrupted" if doc["interrupted"] else "flat" if doc["flat"] else "NOT flat"
+    lines.append(f"{doc['scenario']}: soak {verdict}: {doc['simulated_s']:g} s simulated in "
+                 f"{doc['wall_s'] / 60:.1f} min")
     return lines
 
 

@@ -12,6 +12,7 @@ Realtime. A segment is announced when its time comes; a request takes effect at 
 """
 from __future__ import annotations
 
+import bisect
 from dataclasses import dataclass, replace
 from typing import Optional, Sequence
 
@@ -87,6 +88,10 @@ class OperatedSchedule:
     def __init__(self, schedule: TopologySchedule, requests: Sequence[Request] = ()) -> None:
         self.schedule = schedule
         self.requests: list[Request] = sorted(requests, key=lambda r: r.at_ns)
+        # segments() of one end, computed once: the manager asks for them every half horizon,
+        # and a long run (a soak) has thousands (measured: recomputed, they cost the manager
+        # 0.75 CPU s per simulated s of a 1145 s run, against 0.07 for 40 s).
+        self._segments: dict[int, tuple[list[Segment], list[int]]] = {}
 
     def _state(self, t_ns: int) -> _State:
         st = _State()
@@ -141,6 +146,21 @@ class OperatedSchedule:
         return st.hold is not None or any(v is True or (v is False and (u < 0 or t_ns < u)) for v, u in st.forced)
 
     def segments(self, end_ns: int) -> list[Segment]:
+        return self._indexed(end_ns)[0]
+
+    def segments_from(self, end_ns: int, t_ns: int) -> list[Segment]:
+        """The segments of :meth:`segments` that hold at or after ``t_ns``."""
+        segs, starts = self._indexed(end_ns)
+        return segs[max(bisect.bisect_right(starts, t_ns) - 1, 0):]
+
+    def _indexed(self, end_ns: int) -> tuple[list[Segment], list[int]]:
+        cached = self._segments.get(end_ns)
+        if cached is None:
+            segs = self._compute_segments(end_ns)
+            cached = self._segments[end_ns] = (segs, [s.from_ns for s in segs])
+        return cached
+
+    def _compute_segments(self, end_ns: int) -> list[Segment]:
         times = set(self.schedule.change_times(end_ns))
         for r in self.requests:
             if 0 <= r.at_ns <= end_ns:
@@ -244,7 +264,7 @@ class Announcer:
         if new <= self.promised_ns:
             return []
         out = []
-        for seg in self.plan.segments(self.end_ns):
+        for seg in self.plan.segments_from(self.end_ns, self.promised_ns):
             natural = seg.until_ns if seg.until_ns >= 0 else None
             if natural is not None and natural <= self.promised_ns:
                 continue
@@ -262,7 +282,7 @@ class Announcer:
 
     def next_due_ns(self, t_ns: int) -> Optional[int]:
         """Realtime: the next time something is to be announced, None if nothing is left."""
-        later = [s.from_ns for s in self.plan.segments(self.end_ns) if s.from_ns > t_ns]
+        later = [s.from_ns for s in self.plan.segments_from(self.end_ns, t_ns) if s.from_ns > t_ns]
         return min(later) if later else None
 
     def operated(self, t_ns: int) -> bool:
