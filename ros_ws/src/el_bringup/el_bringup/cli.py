@@ -727,8 +727,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="wall time between two samples of the nodes [s] (default 15)")
     s.add_argument("--settle", type=_settle, default=60.0,
                    help="wall time after which memory must stay flat [s] (default 60)")
-    s.add_argument("--max-bag-size", type=_bag_mb, default=100.0, metavar="MIB",
-                   help="split the bag into files of about MIB MiB (default 100; 0: one file)")
+    s.add_argument("--max-bag-size", type=_bag_mb, default=50.0, metavar="MIB",
+                   help="split the bag into files of about MIB MiB (default 50; 0: one file)")
     s.add_argument("--domain-id", type=_domain_id, help="ROS_DOMAIN_ID 0..101 (default: a free one)")
     s.add_argument("--out", help="run directory (default runs/<scenario>-soak-<mode>-<date>-<time>)")
     s.set_defaults(func=cmd_soak)

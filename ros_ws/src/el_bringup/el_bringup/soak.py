@@ -72,7 +72,7 @@ class SoakOptions:
     mode: str = "lockstep"
     interval_s: float = 15.0
     settle_s: float = 60.0
-    max_bag_mb: float = 100.0
+    max_bag_mb: float = 50.0
     domain_id: Optional[int] = None
 
 
