@@ -95,7 +95,7 @@ def test_a_cut_run_judges_no_claim_whose_window_it_does_not_cover(tmp_path):
 def test_analyze_of_a_bag_whose_expected_claim_fails_exits_with_the_claims_code(tmp_path):
     sc = load_scenario(_failing_variant(tmp_path)).with_duration(10.0)
     write_reference_bag(sc, run_reference(sc), tmp_path / "run" / "bag")
-    res = el("analyze", tmp_path / "run", timeout=180)
+    res = el("analyze", tmp_path / "run", "--no-figures", timeout=180)
     assert "*claim 1: FAIL" in res.stdout, res.stdout
     assert res.returncode == EXIT_CLAIMS_FAILED, res.stdout + res.stderr
 

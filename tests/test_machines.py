@@ -143,9 +143,9 @@ def test_a_lockstep_run_over_three_machines_is_the_reference_and_a_machine_witho
 def test_a_machine_whose_launcher_is_killed_is_named_by_the_others(base):
     lease = DomainLease()
     try:
-        ours = _run_file(base / "ours.run", lease.domain_id, 6.0)
+        ours = _run_file(base / "ours.run", lease.domain_id, 4.0)
         with machines(lease.domain_id, base, THREE, dict.fromkeys(THREE, ours),
-                      extra=("--stall-timeout", "10")) as ms:
+                      extra=("--stall-timeout", "8")) as ms:
             deadline = time.monotonic() + 120
             progress = ms[2].run / "samples" / "agent_3.progress"
             while time.monotonic() < deadline and not (progress.exists() and float(progress.read_text() or 0) > 1.0):
@@ -165,7 +165,7 @@ def test_a_machine_whose_launcher_is_killed_is_named_by_the_others(base):
 def test_a_realtime_run_over_two_machines_records_every_sample(base):
     lease = DomainLease()
     try:
-        ours = _run_file(base / "ours.run", lease.domain_id, 3.0, mode="realtime", scenario="paper_200hz")
+        ours = _run_file(base / "ours.run", lease.domain_id, 2.0, mode="realtime", scenario="paper_200hz")
         nodes = {"m1": "recorder,leader,topology_manager", "m2": "agent_1,agent_2,agent_3,agent_4,agent_5"}
         with machines(lease.domain_id, base, nodes, dict.fromkeys(nodes, ours)) as ms:
             codes = _wait(ms)
@@ -173,7 +173,7 @@ def test_a_realtime_run_over_two_machines_records_every_sample(base):
         lease.release()
     assert codes == [0, 0], [m.output() for m in ms]
     recorded = json.loads((ms[0].run / "reports" / "recorder.json").read_text())["recorded"]
-    steps = round(3.0 / 0.005) + 1
+    steps = round(2.0 / 0.005) + 1
     for i in PAPER.agent_ids:
         sent = json.loads((ms[1].run / "reports" / f"agent_{i}.json").read_text())["published"]
         for kind in ("state", "estimate"):

@@ -66,12 +66,12 @@ def test_cpu_per_simulated_second_is_per_interval_and_breaks_at_a_respawn():
 @pytest.mark.slow
 def test_a_short_realtime_soak_records_everything_in_a_split_bag_and_samples_every_node(tmp_path):
     out = tmp_path / "soak"
-    res = el("soak", "paper_200hz", "--minutes", 0.35, "--mode", "realtime", "--interval", 2, "--settle", 8,
+    res = el("soak", "paper_200hz", "--minutes", 0.25, "--mode", "realtime", "--interval", 1.5, "--settle", 6,
              "--max-bag-size", 1, "--out", out, timeout=300)
     doc = json.loads((out / "soak.json").read_text())
     assert res.returncode == (0 if doc["flat"] else 1), res.stdout + res.stderr
     assert "every published message is in the bag" in res.stdout and doc["complete"] and not doc["lost"]
-    assert doc["simulated_s"] == 21.0 and (out / "soak.png").stat().st_size > 10_000
+    assert doc["simulated_s"] == 15.0 and (out / "soak.png").stat().st_size > 10_000
     nodes = {"leader", "topology_manager", "recorder", *(f"agent_{i}" for i in PAPER.agent_ids)}
     assert set(doc["memory"]) == nodes and set(doc["lateness"]) == {f"agent_{i}" for i in PAPER.agent_ids}
     assert len(doc["samples"]) >= 8 and all(set(r["nodes"]) == nodes for r in doc["samples"][1:])

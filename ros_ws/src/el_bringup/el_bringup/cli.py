@@ -210,7 +210,8 @@ def cmd_analyze(project: Project, args) -> int:
     t0 = time.perf_counter()
     bar = Progress(f"{args.run_dir}: analysis", len(ANALYSIS_STAGES), "stages")
     try:
-        doc = analyse(Path(args.run_dir), args.scenario, progress=lambda stage: bar.advance())
+        doc = analyse(Path(args.run_dir), args.scenario, figures=not args.no_figures,
+                      progress=lambda stage: bar.advance())
         bar.close(complete=True)
         print(f"{args.run_dir}: {doc['scenario']} ({doc['mode']}) analysed in {time.perf_counter() - t0:.1f} s "
               f"-> {Path(args.run_dir) / 'report' / 'report.html'}")
@@ -663,6 +664,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("run_dir")
     s.add_argument("other", nargs="?", help="a second run to compare with")
     s.add_argument("--scenario", help="refuse a bag recorded from another scenario (by name)")
+    s.add_argument("--no-figures", action="store_true", help="metrics.json and the claims only: no figures, "
+                   "animation or report (a quick check, in CI for instance)")
     s.set_defaults(func=cmd_analyze)
     s = sub.add_parser("recover", help="rebuild a complete bag from a killed recorder's file")
     s.add_argument("run_dir")
