@@ -8,9 +8,11 @@
   <license>Apache-2.0</license>
 
   <exec_depend>el_bag</exec_depend>
+  <exec_depend>el_core</exec_depend>
   <exec_depend>el_msgs_shim</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>std_msgs</exec_depend>
 
   <test_depend>python3-pytest</test_depend>

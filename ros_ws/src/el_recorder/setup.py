@@ -20,6 +20,7 @@ setup(
         'console_scripts': [
             'recorder = el_recorder.recorder_node:main',
             'events = el_recorder.events_node:main',
+            'watch = el_recorder.watch_node:main',
         ],
     },
 )
