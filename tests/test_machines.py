@@ -6,20 +6,18 @@ import json
 import os
 import shutil
 import signal
-import subprocess
 import tempfile
 import time
-from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from conftest import ROOT, SCENARIOS
+from conftest import SCENARIOS
 from el_analysis.recording import read_recording
-from el_bringup.hosts import HostNetwork, unavailable_reason
+from el_bringup.hosts import unavailable_reason
+from el_bringup.machines import emulated_machines
 from el_bringup.processes import DomainLease
-from el_experiment.deployment import Deployment, Host
 from el_experiment.reference import run_reference
 from el_experiment.scenario import load_scenario
 from sysutil import el, own_links, project_namespaces
@@ -47,51 +45,6 @@ def base():
     shutil.rmtree(path, ignore_errors=True)
 
 
-class Machine:
-    def __init__(self, name: str, ns: str, home: Path, proc: subprocess.Popen) -> None:
-        self.name, self.ns, self.home, self.proc = name, ns, home, proc
-
-    @property
-    def run(self) -> Path:
-        return self.home / "run"
-
-    def output(self) -> str:
-        return (self.home / "launcher.log").read_text()
-
-
-@contextmanager
-def machines(domain: int, base: Path, nodes: dict, run_files: dict, extra: tuple = ()):
-    """Start one launcher per machine (name -> its nodes), each with its own copy of its run
-    file; yield the machines; stop whatever is left and remove every namespace."""
-    dep = Deployment("machines", "<test>", tuple(Host(m, tuple(n.split(","))) for m, n in nodes.items()))
-    started = []
-    with HostNetwork(dep, domain, base) as net:
-        try:
-            for name, these in nodes.items():
-                home = base / name
-                home.mkdir()
-                shutil.copy(run_files[name], home / "lab.run")
-                os.chmod(home / "lab.run", 0o600)
-                inner = ("mount --make-rprivate / && mount -t tmpfs tmpfs /tmp && mount -t tmpfs tmpfs /dev/shm && "
-                         f"exec {ROOT / 'scripts' / 'el'} run --run-file {home / 'lab.run'} --nodes {these} "
-                         f"--out {home / 'run'} --interface eth0 " + " ".join(extra))
-                with open(home / "launcher.log", "w") as log:
-                    proc = subprocess.Popen(["ip", "netns", "exec", net.hosts[name].ns, "unshare", "-m", "sh", "-c",
-                                             inner], stdout=log, stderr=subprocess.STDOUT)
-                started.append(Machine(name, net.hosts[name].ns, home, proc))
-            yield started
-        finally:
-            for m in started:
-                if m.proc.poll() is None:
-                    m.proc.send_signal(signal.SIGINT)
-            for m in started:
-                try:
-                    m.proc.wait(timeout=30)
-                except subprocess.TimeoutExpired:
-                    m.proc.kill()
-                    m.proc.wait()
-
-
 def _run_file(path: Path, domain: int, duration: float, mode: str = "lockstep", scenario: str = "paper") -> Path:
     res = el("run-file", scenario, path, "--duration", duration, "--mode", mode, "--domain-id", domain)
     assert res.returncode == 0, res.stderr
@@ -115,7 +68,7 @@ def test_a_lockstep_run_over_three_machines_is_the_reference_and_a_machine_witho
         theirs = _run_file(base / "theirs.run", lease.domain_id, 2.0)
         nodes = {**THREE, "m4": "leader,agent_2"}
         files = {"m1": ours, "m2": ours, "m3": ours, "m4": theirs}
-        with machines(lease.domain_id, base, nodes, files, extra=("--stall-timeout", "20")) as ms:
+        with emulated_machines(lease.domain_id, base, nodes, files, extra=("--stall-timeout", "20")) as ms:
             codes = _wait(ms)
     finally:
         lease.release()
@@ -144,7 +97,7 @@ def test_a_machine_whose_launcher_is_killed_is_named_by_the_others(base):
     lease = DomainLease()
     try:
         ours = _run_file(base / "ours.run", lease.domain_id, 4.0)
-        with machines(lease.domain_id, base, THREE, dict.fromkeys(THREE, ours),
+        with emulated_machines(lease.domain_id, base, THREE, dict.fromkeys(THREE, ours),
                       extra=("--stall-timeout", "8")) as ms:
             deadline = time.monotonic() + 120
             progress = ms[2].run / "samples" / "agent_3.progress"
@@ -167,7 +120,7 @@ def test_a_realtime_run_over_two_machines_records_every_sample(base):
     try:
         ours = _run_file(base / "ours.run", lease.domain_id, 2.0, mode="realtime", scenario="paper_200hz")
         nodes = {"m1": "recorder,leader,topology_manager", "m2": "agent_1,agent_2,agent_3,agent_4,agent_5"}
-        with machines(lease.domain_id, base, nodes, dict.fromkeys(nodes, ours)) as ms:
+        with emulated_machines(lease.domain_id, base, nodes, dict.fromkeys(nodes, ours)) as ms:
             codes = _wait(ms)
     finally:
         lease.release()

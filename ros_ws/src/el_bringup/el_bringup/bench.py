@@ -3,6 +3,7 @@ the same invocation (never in a timed test)."""
 from __future__ import annotations
 
 import json
+import math
 import os
 import shutil
 import socket
@@ -24,6 +25,7 @@ from el_analysis.report import analyse
 from el_bag.bag import BagWriter, qos_dict
 from el_bringup.hosts import unavailable_reason
 from el_bringup.launcher import LaunchError, RunOptions, launch
+from el_bringup.machines import emulated_machines
 from el_bringup.nodes import node_names, node_specs
 from el_bringup.processes import FASTDDS_NS, DomainLease, profile_without_shared_memory, ros_env
 from el_bringup.project import locate
@@ -32,11 +34,12 @@ from el_core.graphs import segments
 from el_core.plant import semi_implicit_euler_step
 from el_experiment.deployment import spread
 from el_experiment.reference import make_follower, run_reference
+from el_experiment.runfile import new_run_file, write_run_file
 from el_experiment.scenario import Scenario, load_scenario, parse_scenario
 from el_msgs_shim import conventions as cv
 
 BENCHMARKS = ("reference", "recording", "lockstep", "limit", "markers", "foxglove", "deploy", "profile", "realtime",
-              "scale", "startup", "transport", "publish", "models", "auth", "all")
+              "scale", "startup", "transport", "publish", "models", "auth", "machines", "all")
 
 
 def _paper(duration: Optional[float] = None) -> Scenario:
@@ -303,6 +306,60 @@ def bench_foxglove(duration=None, rounds: int = 3) -> None:
           f"without: ratio {on / off:.3f} (target >= 0.95); runs {' '.join(f'{r:.3f}' for r in rates[True])} / "
           f"{' '.join(f'{r:.3f}' for r in rates[False])}; CPU of the bridge {bridge_cpu:.2f} s, of the other nodes "
           f"{nodes_cpu[True]:.1f} s with it and {nodes_cpu[False]:.1f} s without")
+
+
+THREE_MACHINES = {"m1": "recorder,leader,topology_manager", "m2": "agent_1,agent_2", "m3": "agent_3,agent_4,agent_5"}
+
+
+def _timeline_speed(run_dir: Path) -> tuple[Optional[float], Optional[float]]:
+    """(start-up [s]: launch to t > 0, steady real-time factor after it) from DIR/timeline.json."""
+    try:
+        moved = [p for p in json.loads((run_dir / "timeline.json").read_text())["progress"] if p[1] and p[1] > 0]
+    except (OSError, ValueError, KeyError):
+        return None, None
+    if len(moved) < 2:
+        return None, None
+    (w0, s0), (w1, s1) = moved[0], moved[-1]
+    return w0, (s1 - s0) / (w1 - w0) if w1 > w0 else None
+
+
+def bench_machines(duration=None, rounds: int = 2) -> int:
+    """Recorded lockstep paper runs on this one machine and split over three emulated machines
+    (el_bringup.machines: recorder, leader and topology manager on one, the agents on two, UDP
+    over their links, each with its own launcher), alternated: steady real-time factor and
+    start-up of each, and their ratios."""
+    why = unavailable_reason(impaired=False)
+    if why:
+        print(f"machines   skipped: {why}")
+        return 0
+    sc = _paper(duration or 4.0)
+    got: dict[str, list[tuple[float, float]]] = {"one machine": [], "3 machines": []}
+    for _ in range(rounds):
+        with tempfile.TemporaryDirectory() as tmp:
+            res = launch(sc, Path(tmp), RunOptions(quiet=True))
+            got["one machine"].append((res.startup_s or math.nan, res.steady_real_time_factor or math.nan))
+        lease = DomainLease()
+        base = Path(tempfile.mkdtemp(prefix="el-bench-machines-", dir="/var/tmp"))
+        try:
+            rf = new_run_file(sc, lease.domain_id, "lockstep", sc.duration_s)
+            write_run_file(rf, base / "lab.run")
+            with emulated_machines(lease.domain_id, base, THREE_MACHINES, dict.fromkeys(THREE_MACHINES,
+                                                                                      base / "lab.run")) as ms:
+                codes = [m.proc.wait(timeout=600) for m in ms]
+            if codes != [0, 0, 0]:
+                print(f"machines   a split run failed: exit codes {codes}; {ms[0].output()[-500:]}")
+                return 1
+            speeds = [_timeline_speed(m.run) for m in ms[1:]]
+            got["3 machines"].append((max(s[0] or math.nan for s in speeds), min(s[1] or math.nan for s in speeds)))
+        finally:
+            lease.release()
+            shutil.rmtree(base, ignore_errors=True)
+    med = {k: (statistics.median(x[0] for x in v), statistics.median(x[1] for x in v)) for k, v in got.items()}
+    (s1, r1), (s3, r3) = med["one machine"], med["3 machines"]
+    print(f"machines   paper lockstep, recorded, {sc.duration_s:g} s, {rounds} runs each: steady real-time factor "
+          f"{r1:.3f} on one machine, {r3:.3f} split over 3 machines: ratio {r3 / r1:.3f} (target >= 0.80); "
+          f"start-up {s1:.2f} s against {s3:.2f} s: {s3 - s1:+.2f} s (target <= +2 s)")
+    return 0
 
 
 def _free_port() -> int:
@@ -729,6 +786,8 @@ def bench(what: str = "all", duration: Optional[float] = None, node: str = "agen
         bench_models(duration)
     if what in ("auth", "all"):
         bench_auth(duration)
+    if what in ("machines", "all"):
+        bench_machines(duration)
     if what == "profile":
         return bench_profile(node, duration)
     return 0

@@ -1,0 +1,81 @@
+"""Machines emulated on this one: what `scripts/el bench machines` and the tests run a split run on.
+
+Each machine is a network namespace on a bridge (el_bringup.hosts, the project's prefix, a private
+subnet, nothing in the machine's own namespace) with a private mount namespace of its own: its own
+/tmp and /dev/shm, so the link is all the machines share, as real ones would. Each runs its own
+launcher, ``scripts/el run --run-file FILE --nodes NAMES``, from its own copy of the run file, in
+its own directory (outside /tmp, which it cannot see from outside).
+"""
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import subprocess
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterator, Sequence
+
+from el_bringup.hosts import HostNetwork
+from el_bringup.project import locate
+from el_experiment.deployment import Deployment, Host
+
+
+@dataclass
+class Machine:
+    """One emulated machine: its name, namespace, directory and launcher process."""
+
+    name: str
+    namespace: str
+    home: Path
+    proc: subprocess.Popen
+
+    @property
+    def run(self) -> Path:
+        """Its launcher's run directory."""
+        return self.home / "run"
+
+    def output(self) -> str:
+        """What its launcher printed."""
+        return (self.home / "launcher.log").read_text()
+
+
+def _inner(home: Path, nodes: str, extra: Sequence[str]) -> str:
+    el = locate().source_tree
+    script = (el / "scripts" / "el") if el else Path("el")
+    return ("mount --make-rprivate / && mount -t tmpfs tmpfs /tmp && mount -t tmpfs tmpfs /dev/shm && "
+            f"exec {script} run --run-file {home / 'lab.run'} --nodes {nodes} --out {home / 'run'} "
+            f"--interface eth0 " + " ".join(extra))
+
+
+@contextmanager
+def emulated_machines(domain: int, base: Path, nodes: dict[str, str], run_files: dict[str, Path],
+                      extra: Sequence[str] = ()) -> Iterator[list[Machine]]:
+    """Start a launcher on each machine (name -> its comma-separated nodes), each with its own copy
+    of its run file in ``base/NAME``; yield the machines; at the end interrupt what still runs
+    and remove every namespace."""
+    dep = Deployment("machines", "<emulated>", tuple(Host(m, tuple(n.split(","))) for m, n in nodes.items()))
+    started: list[Machine] = []
+    with HostNetwork(dep, domain, base) as net:
+        try:
+            for name, these in nodes.items():
+                home = base / name
+                home.mkdir(parents=True, exist_ok=True)
+                shutil.copy(run_files[name], home / "lab.run")
+                os.chmod(home / "lab.run", 0o600)
+                with open(home / "launcher.log", "w") as log:
+                    proc = subprocess.Popen(["ip", "netns", "exec", net.hosts[name].ns, "unshare", "-m", "sh", "-c",
+                                             _inner(home, these, extra)], stdout=log, stderr=subprocess.STDOUT)
+                started.append(Machine(name, net.hosts[name].ns, home, proc))
+            yield started
+        finally:
+            for m in started:
+                if m.proc.poll() is None:
+                    m.proc.send_signal(signal.SIGINT)
+            for m in started:
+                try:
+                    m.proc.wait(timeout=30)
+                except subprocess.TimeoutExpired:
+                    m.proc.kill()
+                    m.proc.wait()
