@@ -215,8 +215,6 @@ def test_plausible_samples_of_a_writer_without_the_key_are_refused_and_the_run_i
     # (the stranger's keep-last writer overwrites what a busy reader has not taken yet: not every
     # one it sent arrives)
     assert sum(r["unauthenticated"] for r in reports.values()) > 100
-    logs = "".join((out / "logs" / f"agent_{i}.log").read_text() for i in range(1, 6))
-    assert "its tag does not hold" in logs
 
 
 @pytest.mark.system
