@@ -6,7 +6,7 @@ future: one JointState on /el/agent_2/state stamped t = 1e6 s (on the sample gri
 ahead: one stamped further ahead of agent_2's latest sample than any receiver's horizon;
 flood: 5000 junk samples on /el/agent_2/state within about 1 s (NaN values and stale stamps);
 topology: a forged /el/topology update: every agent hears only the leader for t in [2, 3) s;
-plausible: for 1.5 s, well-formed samples of agent_2 for each of the 40 steps after its latest,
+plausible: for 1.5 s (and 1000 samples at least), well-formed samples of agent_2 for each of the 40 steps after its latest,
 near its genuine values, each with a made-up authentication tag (the writer has no run key).
 Each is sent once agent_2 is past t = 0.3 s and this script's writers reach every reader of their
 topics. Prints what it sent as JSON.
@@ -82,8 +82,9 @@ for kind in sys.argv[1:]:
         topo_pub.publish(cv.encode_topology(cv.TopologyUpdate(2 * NS, 3 * NS, 3, only_leader, only_leader)))
         sent[kind] = 1
     elif kind == "plausible":
+        # At least 1.5 s and 1000 samples (a loaded machine publishes slowly), at most 15 s.
         n, t0 = 0, time.monotonic()
-        while time.monotonic() - t0 < 1.5:
+        while time.monotonic() - t0 < 15 and (time.monotonic() - t0 < 1.5 or n < 1000):
             rclpy.spin_once(node, timeout_sec=0.0)
             for k in range(latest[0] + 1, latest[0] + 41):
                 msg = cv.encode_joint(2, k * PERIOD_NS, (0.3, 0.9), (0.1, -0.1), (1.0, 1.0))

@@ -207,7 +207,7 @@ def test_plausible_samples_of_a_writer_without_the_key_are_refused_and_the_run_i
     the run's key their tags do not hold, every receiver refuses them, and nothing conflicts."""
     out, rc, text, sent = stray_run
     assert rc == 0, text
-    assert sent["plausible"] > 1000
+    assert sent["plausible"] >= 1000
     sc, ref = reference_5s
     assert _max_diff(collect_trajectories(sc, out), ref) == 0.0
     reports = _reports(out)

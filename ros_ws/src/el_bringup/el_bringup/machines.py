@@ -42,9 +42,19 @@ class Machine:
 
 
 def _inner(home: Path, nodes: str, extra: Sequence[str]) -> str:
-    el = locate().source_tree
-    script = (el / "scripts" / "el") if el else Path("el")
-    return ("mount --make-rprivate / && mount -t tmpfs tmpfs /tmp && mount -t tmpfs tmpfs /dev/shm && "
+    """The machine's shell: its own /tmp and /dev/shm, then its launcher. A project that lives
+    under /tmp (a CI's clean clone) is bound back at its own path inside the new /tmp."""
+    root = locate().source_tree
+    script = (root / "scripts" / "el") if root else Path("el")
+    keep = ""
+    if root is not None and Path("/tmp") in root.resolve().parents:
+        outer = home / ".outer-tmp"
+        keep = (f"mkdir -p {outer} && mount --rbind /tmp {outer} && mount -t tmpfs tmpfs /tmp && "
+                f"mkdir -p {root.resolve()} && mount --rbind {outer / root.resolve().relative_to('/tmp')} "
+                f"{root.resolve()} && ")
+    else:
+        keep = "mount -t tmpfs tmpfs /tmp && "
+    return (f"mount --make-rprivate / && {keep}mount -t tmpfs tmpfs /dev/shm && "
             f"exec {script} run --run-file {home / 'lab.run'} --nodes {nodes} --out {home / 'run'} "
             f"--interface eth0 " + " ".join(extra))
 
