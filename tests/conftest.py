@@ -56,8 +56,8 @@ def live_run(tmp_path_factory):
     would from another terminal: what ros2cli would show of its graph (tests/probe_graph.py), a
     gain change through `scripts/el ctl`, then refused and accepted requests straight from rclpy's
     parameter services (tests/ctl_probe.py). Shared by the topic table test and the live-gains test.
-    The leader is paused (SIGSTOP) while they look, so that the run is still going however slow
-    the machine: in lockstep the whole run then waits, and its services still answer."""
+    The leader is paused (SIGSTOP) while the gains are set, so that the run is still going however
+    slow the machine: in lockstep the whole run then waits, and the agents' services still answer."""
     lease = DomainLease()
     domain = lease.domain_id
     lease.release()
@@ -68,10 +68,12 @@ def live_run(tmp_path_factory):
     leader = None
     try:
         wait_for_simulated_time(out, 0.2, timeout=120)
-        leader = json.loads((out / "run.json").read_text())["pids"]["leader"]
-        os.kill(leader, signal.SIGSTOP)
         graph = subprocess.run([python(), str(ROOT / "tests" / "probe_graph.py"), ",".join(sorted(expected))],
                                capture_output=True, text=True, timeout=60, env=probe_env(domain))
+        # Paused after the graph is seen: a node stopped for longer than its lease (3 s) is
+        # dropped from the others' graph until it runs again.
+        leader = json.loads((out / "run.json").read_text())["pids"]["leader"]
+        os.kill(leader, signal.SIGSTOP)
         ok = el("ctl", out, "param", "set", "agent_3", "mu", "4", timeout=60)
         _, env = ctl_command(json.loads((out / "run.json").read_text()))
         env["PYTHONPATH"] = os.pathsep.join(sys.path)

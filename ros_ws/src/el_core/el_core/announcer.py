@@ -280,6 +280,24 @@ class Announcer:
         self.promised_ns = new
         return out
 
+    def repeat(self, from_ns: int) -> list[Segment]:
+        """Lockstep: what was announced of [from_ns, promised) once more, as it was announced (a
+        manager started again sends it: the last announcement may have died in the old writer's
+        queue before every agent had it, and an agent would then wait for it for ever)."""
+        if self.horizon_ns is None or self.promised_ns <= 0:
+            return []
+        out = []
+        for seg in self.plan.segments_from(self.end_ns, from_ns):
+            if seg.from_ns >= self.promised_ns:
+                break
+            natural = seg.until_ns if seg.until_ns >= 0 else None
+            if self.promised_ns >= self.end_ns:
+                until = -1 if natural is None else natural
+            else:
+                until = natural if natural is not None and natural <= self.promised_ns else self.promised_ns
+            out.append(replace(seg, until_ns=until))
+        return out
+
     def next_due_ns(self, t_ns: int) -> Optional[int]:
         """Realtime: the next time something is to be announced, None if nothing is left."""
         later = [s.from_ns for s in self.plan.segments_from(self.end_ns, t_ns) if s.from_ns > t_ns]

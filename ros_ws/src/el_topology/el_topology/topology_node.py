@@ -125,11 +125,13 @@ class TopologyNode(Finishable, Node):
     def _create_subscriptions(self) -> None:
         if self.cfg.mode == "lockstep":
             # The time is the leader's samples' (tagged with the run's key, as /clock cannot be),
-            # taken at /clock's steps. Started again: the agents may be waiting for this manager,
-            # so no new sample comes; the time is in the leader's history.
-            resumed = self.journal is not None and self.journal.resumed
-            self.create_subscription(JointState, cv.LEADER_TOPIC, self.on_leader,
-                                     cv.SAMPLE_LATE_READER_QOS if resumed else cv.SAMPLE_READER_QOS, raw=True)
+            # taken at /clock's steps. Read from the leader's history: the agents may be waiting
+            # for this manager, so no new sample comes, when it was started again, or paused for
+            # longer than its lease (the leader's writer then takes it for a new reader).
+            self.leader_sub = self.create_subscription(JointState, cv.LEADER_TOPIC, self.on_leader,
+                                                       cv.SAMPLE_LATE_READER_QOS, raw=True)
+            self._last_leader = time.monotonic()
+            self.create_timer(1.0, self.check_leader)
         else:
             self.create_subscription(Header, cv.START_TOPIC, self.on_start, cv.START_QOS, raw=True)
 
@@ -152,6 +154,10 @@ class TopologyNode(Finishable, Node):
             return
         self.start_timer.cancel()
         self.matched = True
+        if self.journal is not None and self.journal.resumed and self.cfg.mode == "lockstep":
+            # The agents may be as far back as a horizon behind the time seen.
+            for seg in self.announcer.repeat(max(0, self.t_seen - HORIZON_WINDOWS * self.cfg.window * self.step_ns)):
+                self._publish_segment(seg)
         self.publish_until(self.t_seen)
         if self.cfg.mode == "realtime" and self.start_wall_ns > 0:
             self.switch_on_wall_clock()
@@ -203,13 +209,27 @@ class TopologyNode(Finishable, Node):
             # Written before it goes out: a manager started again never announces less.
             self.journal.write({"promised_ns": self.announcer.promised_ns})
         for seg in segs:
-            origin = "operator" if self.announcer.operated(seg.from_ns) else "schedule"
-            self.pub.publish(cv.encode_topology(segment_update(seg, origin, self.key)))
-            self.published[cv.TOPOLOGY_TOPIC] += 1
+            self._publish_segment(seg)
         if t_ns >= self.end_ns:
             self.finish_after_acks([self.pub])
 
+    def _publish_segment(self, seg: Segment) -> None:
+        origin = "operator" if self.announcer.operated(seg.from_ns) else "schedule"
+        self.pub.publish(cv.encode_topology(segment_update(seg, origin, self.key)))
+        self.published[cv.TOPOLOGY_TOPIC] += 1
+
+    def check_leader(self) -> None:
+        """No leader sample for RESUBSCRIBE_AFTER_S: subscribe again, and the leader's history
+        delivers what the old subscription never handed over (as the agents do)."""
+        if self.finished or time.monotonic() - self._last_leader < cv.RESUBSCRIBE_AFTER_S:
+            return
+        self._last_leader = time.monotonic()
+        self.destroy_subscription(self.leader_sub)
+        self.leader_sub = self.create_subscription(JointState, cv.LEADER_TOPIC, self.on_leader,
+                                                   cv.SAMPLE_LATE_READER_QOS, raw=True)
+
     def on_leader(self, msg: bytes) -> None:
+        self._last_leader = time.monotonic()
         try:
             self.auth.check(cv.LEADER_TOPIC, msg)
             t = cv.decode_joint_header(msg, 0)
