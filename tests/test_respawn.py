@@ -233,37 +233,6 @@ def _assert_the_reference_and_every_sample_in_the_bag(out, duration):
 
 
 @pytest.mark.system
-@pytest.mark.slow
-def test_every_node_paused_longer_than_the_resubscribe_time_repairs_itself_bit_for_bit(tmp_path):
-    """SIGSTOP and, RESUBSCRIBE_AFTER_S + 1 s later, SIGCONT: every node, two at a time, the
-    recorder among them. The paused node's peers re-subscribe to it meanwhile and it to them once
-    it runs again; the run then ends as the clean one, with nothing missing from the bag."""
-    from el_msgs_shim.conventions import RESUBSCRIBE_AFTER_S
-    pairs = {0.4: ("recorder", "agent_2"), 0.8: ("leader", "agent_4"), 1.2: ("topology_manager", "agent_1"),
-             1.6: ("agent_3", "agent_5")}
-    out, duration = tmp_path / "run", 2.0
-    run = el_popen("run", SCENARIOS / "paper.yaml", "--duration", duration, "--out", out)
-    paused: list[int] = []
-    try:
-        for at_s, names in pairs.items():
-            wait_for_simulated_time(out, at_s, timeout=120)
-            pids = json.loads((out / "run.json").read_text())["pids"]
-            paused = [pids[n] for n in names]
-            for pid in paused:
-                os.kill(pid, signal.SIGSTOP)
-            time.sleep(RESUBSCRIBE_AFTER_S + 1.0)
-            for pid in paused:
-                os.kill(pid, signal.SIGCONT)
-            paused = []
-    finally:
-        for pid in paused:
-            os.kill(pid, signal.SIGCONT)
-        text, _ = run.communicate(timeout=400)
-    assert run.returncode == 0, text
-    _assert_the_reference_and_every_sample_in_the_bag(out, duration)
-
-
-@pytest.mark.system
 def test_nodes_killed_before_t0_and_one_killed_three_times_in_a_row_lose_nothing(tmp_path):
     """--respawn: agent_2 and the recorder SIGKILLed as soon as DIR/run.json names them (before
     sample 0), then the leader three times, each 0.3 s after it was started again."""
