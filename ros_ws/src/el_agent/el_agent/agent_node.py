@@ -45,6 +45,7 @@ from el_core.scene import World, tracking_errors
 from el_core.stamps import stamp_of
 from el_msgs_shim import conventions as cv
 from el_msgs_shim.auth import Authenticator
+from el_msgs_shim.errors import Unauthenticated
 from el_msgs_shim.params import ThrottledWarning, declare_all
 from el_msgs_shim.runtime import EXIT_WILL_NOT_RECOVER, Finishable, process_usage, spin_node
 
@@ -419,7 +420,7 @@ class AgentNode(Finishable, Node):
 
     def refuse(self, topic: str, exc: Exception) -> None:
         """A message that is malformed or not tagged with the run's key: dropped, and counted."""
-        if str(exc).startswith("not authenticated"):
+        if isinstance(exc, Unauthenticated):
             self.unauthenticated += 1
             self.drop("unauthenticated", f"on {topic}: {exc}")
         else:

@@ -25,6 +25,7 @@ from el_core.node_config import LEADER_PARAMETERS, LeaderConfig, joints_of
 from el_core.stamps import stamp_of
 from el_msgs_shim import conventions as cv
 from el_msgs_shim.auth import Authenticator
+from el_msgs_shim.errors import Unauthenticated
 from el_msgs_shim.params import ThrottledWarning, declare_all
 from el_msgs_shim.runtime import Finishable, process_usage, spin_node
 
@@ -175,7 +176,7 @@ class LeaderNode(Finishable, Node):
 
     def refuse(self, topic: str, exc: Exception) -> None:
         """A message that is malformed or not tagged with the run's key: dropped, and counted."""
-        if str(exc).startswith("not authenticated"):
+        if isinstance(exc, Unauthenticated):
             self.unauthenticated += 1
         self.warn("malformed", f"dropped a message on {topic}: {exc}")
 

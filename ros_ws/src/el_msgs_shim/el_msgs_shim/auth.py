@@ -26,7 +26,7 @@ import hmac
 import struct
 from typing import Optional
 
-from el_msgs_shim.errors import MessageError
+from el_msgs_shim.errors import MessageError, Unauthenticated
 
 TAG_DIGITS = 32                      # hex digits of the 16-byte tag
 SEPARATOR = "#"
@@ -56,7 +56,7 @@ def _tag_span(buf: bytes) -> tuple[int, int]:
     end = _FRAME_AT + n - 1
     start = end - TAG_DIGITS
     if n < TAG_DIGITS + 2 or end >= len(buf) or buf[start - 1] != ord(SEPARATOR):
-        raise MessageError("not authenticated: its frame_id carries no tag (a writer without the run's key)")
+        raise Unauthenticated("not authenticated: its frame_id carries no tag (a writer without the run's key)")
     return start, end
 
 
@@ -102,4 +102,4 @@ class Authenticator:
             return
         start, end = _tag_span(buf)
         if not hmac.compare_digest(self._tag(topic, buf, start, end), bytes(buf[start:end])):
-            raise MessageError("not authenticated: its tag does not hold (not written with this run's key)")
+            raise Unauthenticated("not authenticated: its tag does not hold (not written with this run's key)")

@@ -104,17 +104,23 @@ class Finishable:
         return fut
 
 
+def _status_kb(field: str) -> Optional[float]:
+    """A memory field of /proc/self/status (``VmHWM``, ``VmRSS``) [kB], None if unreadable."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith(field + ":"):
+                return float(line.split()[1])
+    except (OSError, ValueError, IndexError):
+        pass
+    return None
+
+
 def _peak_rss_kb() -> float:
     """Peak resident memory of this process [kB]: VmHWM belongs to the address space made at
     exec, while getrusage's ru_maxrss carries over the parent's peak across fork and exec (a node
     started by a launcher that had analysed a bag reported the launcher's 190 MB, not its 89)."""
-    try:
-        for line in Path("/proc/self/status").read_text().splitlines():
-            if line.startswith("VmHWM:"):
-                return float(line.split()[1])
-    except (OSError, ValueError, IndexError):
-        pass
-    return float(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+    peak = _status_kb("VmHWM")
+    return peak if peak is not None else float(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
 
 
 def process_usage() -> dict:
@@ -127,23 +133,20 @@ def write_status(node, path: Path) -> None:
     """The node's status, with its current resident memory and CPU time, written whole (a reader
     never sees half a file). A status that cannot be written is skipped: it is an observation of
     the run, not a part of it."""
-    doc = {"wall_ns": time.time_ns(), "rss_mb": _current_rss_mb(), **node.status()}
+    rss = _status_kb("VmRSS")
+    doc = {"wall_ns": time.time_ns(), "rss_mb": round(rss / 1024, 2) if rss is not None else None, **node.status()}
+    write_whole(path, json.dumps(doc) + "\n")
+
+
+def write_whole(path: Path, text: str) -> None:
+    """``text`` into ``path`` by a rename, so a reader never sees half of it; an observation of
+    the run that cannot be written is skipped."""
     tmp = path.with_name(f".{path.name}.tmp")
     try:
-        tmp.write_text(json.dumps(doc) + "\n")
+        tmp.write_text(text)
         tmp.replace(path)
     except OSError:
         pass
-
-
-def _current_rss_mb() -> Optional[float]:
-    try:
-        for line in Path("/proc/self/status").read_text().splitlines():
-            if line.startswith("VmRSS:"):
-                return round(float(line.split()[1]) / 1024, 2)
-    except (OSError, ValueError, IndexError):
-        pass
-    return None
 
 
 def _start_status(node) -> None:

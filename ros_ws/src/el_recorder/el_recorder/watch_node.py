@@ -24,16 +24,7 @@ from el_core.stamps import StampError, run_time_of
 from el_msgs_shim import conventions as cv
 from el_msgs_shim.auth import Authenticator
 from el_msgs_shim.params import declare
-from el_msgs_shim.runtime import Finishable, spin_node
-
-
-def _write_whole(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    try:
-        tmp.write_text(text)
-        tmp.replace(path)
-    except OSError:
-        pass   # an observation of the run, not a part of it
+from el_msgs_shim.runtime import Finishable, spin_node, write_whole
 
 
 class WatchNode(Finishable, Node):
@@ -92,10 +83,10 @@ class WatchNode(Finishable, Node):
             except StampError:
                 self.t_ns = 0
         if self.t_ns >= 0:
-            _write_whole(self.progress_path, f"{self.t_ns / 1e9!r}\n")
+            write_whole(self.progress_path, f"{self.t_ns / 1e9!r}\n")
         now = set(self.get_node_names()) & self.nodes
         self.seen |= now
-        _write_whole(self.graph_path, json.dumps({"present": sorted(now), "gone": sorted(self.seen - now)}) + "\n")
+        write_whole(self.graph_path, json.dumps({"present": sorted(now), "gone": sorted(self.seen - now)}) + "\n")
 
     def on_shutdown(self) -> None:
         pass

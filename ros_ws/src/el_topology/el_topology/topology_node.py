@@ -34,6 +34,7 @@ from el_core.node_config import TOPOLOGY_PARAMETERS, TopologyConfig
 from el_core.params import NS_PER_S
 from el_msgs_shim import conventions as cv
 from el_msgs_shim.auth import Authenticator
+from el_msgs_shim.errors import Unauthenticated
 from el_msgs_shim.params import ThrottledWarning, declare_all
 from el_msgs_shim.runtime import Finishable, process_usage, spin_node
 
@@ -164,7 +165,7 @@ class TopologyNode(Finishable, Node):
 
     def refuse(self, topic: str, exc: Exception) -> None:
         """A message that is malformed or not tagged with the run's key: dropped, and counted."""
-        if str(exc).startswith("not authenticated"):
+        if isinstance(exc, Unauthenticated):
             self.unauthenticated += 1
         self.warn("dropped", f"dropped a message on {topic}: {exc}")
 
