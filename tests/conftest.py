@@ -68,8 +68,10 @@ def live_run(tmp_path_factory):
         ok = el("ctl", out, "param", "set", "agent_3", "mu", "4", timeout=60)
         _, env = ctl_command(json.loads((out / "run.json").read_text()))
         env["PYTHONPATH"] = os.pathsep.join(sys.path)
+        # Then as a stranger on the domain would (without the run's key): all refused.
         probe = subprocess.run([python(), str(ROOT / "tests" / "ctl_probe.py"), "agent_3", "mu=-1", "eta=1e9",
-                                "arm.m1=0.7", "mu"], capture_output=True, text=True, timeout=120, env=env)
+                                "arm.m1=0.7", "mu", "replay", "anonymous", "mu=2", "topology:hold,on"],
+                               capture_output=True, text=True, timeout=120, env=env)
     finally:
         text, _ = run.communicate(timeout=300)
     return SimpleNamespace(out=out, returncode=run.returncode, text=text, expected=expected, graph=graph, ok=ok,

@@ -1,24 +1,51 @@
 """Several parameter requests to a running run from one process (each `scripts/el ctl` call pays
 for a Python start and a discovery): prints one JSON line of what each request answered.
-Run with the run's ROS_DOMAIN_ID and Fast DDS profile in the environment."""
+Run with the run's ROS_DOMAIN_ID and Fast DDS profile in the environment, and its key to seal
+the changes with (el_msgs_shim.operator).
+
+NODE then requests: NAME=VALUE sets, NAME gets, `topology:WORDS` (comma-separated) is a
+topology request, `anonymous` drops the key for the requests after it (a stranger's), and
+`replay` sends NODE's last seal again, read back from it, with the value of mu it sealed."""
 import json
 import sys
 
-from el_bringup.ctl import Ctl, CtlError
+from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+from rcl_interfaces.srv import SetParametersAtomically
+
+from el_bringup.ctl import Ctl, CtlError, topology_call
+from el_msgs_shim.operator import TOKEN_PARAMETER
+
+
+def replay(ctl: Ctl, node: str) -> dict:
+    token = ctl.get(node, TOKEN_PARAMETER)[1]
+    mu = ctl.get(node, "mu")[1]
+    params = [Parameter(name="mu", value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=mu)),
+              Parameter(name=TOKEN_PARAMETER, value=ParameterValue(type=ParameterType.PARAMETER_STRING,
+                                                                   string_value=token))]
+    r = ctl.call(node, SetParametersAtomically, "set_parameters_atomically",
+                 SetParametersAtomically.Request(parameters=params)).result
+    return {"replay": token[:8], "ok": r.successful, "error": r.reason}
+
 
 node = sys.argv[1]
-requests = [arg.split("=", 1) for arg in sys.argv[2:]]   # NAME=VALUE to set, NAME alone to get
 ctl = Ctl()
-answers = []
+answers: list = []
 try:
-    for req in requests:
+    for arg in sys.argv[2:]:
         try:
-            if len(req) == 2:
-                answers.append({"set": req[0], "ok": True, "value": ctl.set(node, req[0], req[1])})
+            if arg == "anonymous":
+                ctl.key = None
+            elif arg == "replay":
+                answers.append(replay(ctl, node))
+            elif arg.startswith("topology:"):
+                answers.append({"topology": arg, "ok": True, "answer": topology_call(ctl, arg[9:].split(","))})
+            elif "=" in arg:
+                name, value = arg.split("=", 1)
+                answers.append({"set": name, "ok": True, "value": ctl.set(node, name, value)})
             else:
-                answers.append({"get": req[0], "ok": True, "value": ctl.get(node, req[0])[1]})
+                answers.append({"get": arg, "ok": True, "value": ctl.get(node, arg)[1]})
         except CtlError as exc:
-            answers.append({"request": req[0], "ok": False, "error": str(exc)})
+            answers.append({"request": arg, "ok": False, "error": str(exc)})
 finally:
     ctl.close()
 print(json.dumps(answers))

@@ -36,11 +36,18 @@ def test_live_mu_holds_from_a_recorded_step_and_bad_sets_are_refused(live_run):
     # The command a user without ros2cli has (an integer for a double parameter is taken as it)...
     assert ok.returncode == 0 and "agent_3 mu = 4.0: set" in ok.stdout, ok.stdout + ok.stderr
     # ... and the same services straight from rclpy, several requests in one process.
-    negative, huge, read_only, got = json.loads(live_run.probe.stdout.strip().splitlines()[-1])
+    negative, huge, read_only, got, replayed, anonymous, stranger_hold = \
+        json.loads(live_run.probe.stdout.strip().splitlines()[-1])
     assert not negative["ok"] and "refused mu = -1" in negative["error"] and "out of range" in negative["error"]
     assert not huge["ok"] and "eta" in huge["error"] and "out of range" in huge["error"]
     assert not read_only["ok"] and "read-only" in read_only["error"], read_only
     assert got == {"get": "mu", "ok": True, "value": 4.0}
+    # Without the run's key nothing changes the run: no unsealed change, no seal read back and sent again.
+    assert not replayed["ok"] and "used before" in replayed["error"], replayed
+    assert not anonymous["ok"] and "must be sealed with the run's key" in anonymous["error"], anonymous
+    assert not stranger_hold["ok"] and "must be sealed" in stranger_hold["error"], stranger_hold
+    manager = json.loads((out / "reports" / "topology_manager.json").read_text())
+    assert manager["requests"] == [], manager["requests"]
 
     changes = json.loads((out / "reports" / "agent_3.json").read_text())["gain_changes"]
     assert len(changes) == 1 and changes[0]["mu"] == 4.0 and changes[0]["changed"] == ["mu"]

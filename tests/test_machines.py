@@ -115,16 +115,34 @@ def test_a_machine_whose_launcher_is_killed_is_named_by_the_others(base):
         assert "gone from the graph (another machine's launcher or link): agent_3, agent_4, agent_5" in text, text
 
 
-def test_a_realtime_run_over_two_machines_records_every_sample(base):
+OFFSET_MS = 30.0   # the agents' machine's clock ahead of the leader's: 6 periods of paper_200hz
+
+
+def test_a_realtime_run_over_two_machines_records_every_sample_and_each_launcher_reports_its_clock_offset(base):
+    """The agents' machine's clock is set 30 ms ahead (el_core.clock's injection): its launcher
+    reports that offset, the leader's machine none; its agents step 6 periods early, so the
+    leader's samples come older than the 5-period staleness bound and every edge from the leader
+    counts as missing; nothing published is lost."""
     lease = DomainLease()
     try:
         ours = _run_file(base / "ours.run", lease.domain_id, 2.0, mode="realtime", scenario="paper_200hz")
         nodes = {"m1": "recorder,leader,topology_manager", "m2": "agent_1,agent_2,agent_3,agent_4,agent_5"}
-        with emulated_machines(lease.domain_id, base, nodes, dict.fromkeys(nodes, ours)) as ms:
+        env = {"m2": {"EL_CLOCK_OFFSET_NS": str(round(OFFSET_MS * 1e6))}}
+        with emulated_machines(lease.domain_id, base, nodes, dict.fromkeys(nodes, ours), env=env) as ms:
             codes = _wait(ms)
     finally:
         lease.release()
     assert codes == [0, 0], [m.output() for m in ms]
+    leaders, agents = (json.loads((m.run / "run.json").read_text())["clock_offset_ms"] for m in ms)
+    assert -0.5 < leaders < 3.0 and OFFSET_MS - 0.5 < agents < OFFSET_MS + 3.0, (leaders, agents)
+    line = [x for x in ms[1].output().splitlines() if x.startswith("clock: ")]
+    assert len(line) == 1 and f"{agents:+.3f} ms against the leader's" in line[0], ms[1].output()
+    # Every step of an edge from the leader in force lacks the leader's sample (it is 6 periods old).
+    from_leader = {}
+    for i in PAPER.agent_ids:
+        rt = json.loads((ms[1].run / "reports" / f"agent_{i}.json").read_text())["realtime"]
+        from_leader.update({e: n for e, n in rt["missing_data_by_edge"].items() if e.split()[1].startswith("0->")})
+    assert len(from_leader) >= 2 and min(from_leader.values()) >= 50, from_leader
     recorded = json.loads((ms[0].run / "reports" / "recorder.json").read_text())["recorded"]
     steps = round(2.0 / 0.005) + 1
     for i in PAPER.agent_ids:

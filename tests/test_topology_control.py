@@ -49,7 +49,8 @@ def _ctl(out, *words):
 @pytest.mark.system
 def test_an_outage_started_and_ended_by_service_is_announced_recorded_shaded_and_repeatable(tmp_path):
     out = tmp_path / "run"
-    run = el_popen("run", SCENARIOS / "paper.yaml", "--duration", DURATION, "--out", out)
+    # --open-control: sealed requests and a stranger's anonymous service calls are both taken.
+    run = el_popen("run", SCENARIOS / "paper.yaml", "--duration", DURATION, "--out", out, "--open-control")
     try:
         deadline = time.monotonic() + 60
         while not (out / "run.json").exists() and time.monotonic() < deadline:
@@ -60,16 +61,18 @@ def test_an_outage_started_and_ended_by_service_is_announced_recorded_shaded_and
         _, env = ctl_command(json.loads((out / "run.json").read_text()))
         env["PYTHONPATH"] = os.pathsep.join(sys.path)
         probe = subprocess.Popen([python(), str(ROOT / "tests" / "topology_probe.py"), str(out), "0.5:outage,estimate,on",
-                                  "+0.6:outage,estimate,off", "+0.1:outage,sensing,off",
-                                  "+0.1:switch,9"], stdout=subprocess.PIPE,
+                                  "+0.6:anonymous/outage,estimate,off", "+0.1:outage,sensing,off",
+                                  "+0.1:anonymous/switch,9", "+0.1:switch,7"], stdout=subprocess.PIPE,
                                  stderr=subprocess.PIPE, text=True, env=env)
         probe_out, probe_err = probe.communicate(timeout=200)
     finally:
         text, _ = run.communicate(timeout=300)
     assert run.returncode == 0, text
-    start, end, no_outage, refused = json.loads(probe_out.strip().splitlines()[-1])
+    start, end, no_outage, refused, sealed_refused = json.loads(probe_out.strip().splitlines()[-1])
     assert not refused["ok"] and "graph 9 does not exist (it offers switch_to_1, switch_to_2, switch_to_3)" \
         in refused["error"], refused
+    assert not sealed_refused["ok"] and "graph 7 does not exist: the scenario has graphs 1..3" \
+        in sealed_refused["error"], sealed_refused
     usage = _ctl(out, "switch", "two")   # refused before any DDS participant is made
     assert usage.returncode == 2 and "expected topology outage sensing|estimate on|off" in usage.stderr, usage.stderr
     assert start["ok"] and "G_B outage starts at t = " in start["answer"], start

@@ -20,6 +20,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
 from visualization_msgs.msg import MarkerArray
 
+from el_core.clock import wall_clock_ns
 from el_core.drivers import LockstepDriver, RealtimeDriver, StepDriver
 from el_core.follower import AgentSample, FollowerCore, SkeletonCore
 from el_core.graphs import Edge, segments
@@ -46,7 +47,8 @@ from el_core.stamps import stamp_of
 from el_msgs_shim import conventions as cv
 from el_msgs_shim.auth import Authenticator
 from el_msgs_shim.errors import Unauthenticated
-from el_msgs_shim.params import ThrottledWarning, declare_all
+from el_msgs_shim.operator import OPEN_CONTROL_ENV, TOKEN_PARAMETER, OperatorGate
+from el_msgs_shim.params import ThrottledWarning, declare, declare_all
 from el_msgs_shim.runtime import EXIT_WILL_NOT_RECOVER, Finishable, process_usage, spin_node
 
 
@@ -187,6 +189,11 @@ class AgentNode(Finishable, Node):
         for change in self.gain_changes:
             # Again on the new writer's history, for late joiners; the recorder drops repeats.
             self.gains_pub.publish(self.gains_message(change["k"], change))
+        # An operator's gain change is taken only sealed with the run's key (el_msgs_shim.operator).
+        declare(self, TOKEN_PARAMETER, "", "the run key's seal of an operator's change (scripts/el ctl makes it)",
+                live=True)
+        self.gate = OperatorGate(self.get_name(), self.run_key, os.environ.get(OPEN_CONTROL_ENV) == "1",
+                                 seen=(c["nonce"] for c in self.gain_changes if c.get("nonce")))
         self.add_on_set_parameters_callback(self.on_set_parameters)
         self.state_pub = self.create_publisher(JointState, cv.state_topic(self.agent_id), cv.SAMPLE_QOS)
         self.estimate_pub = self.create_publisher(JointState, cv.estimate_topic(self.agent_id), cv.SAMPLE_QOS)
@@ -298,7 +305,7 @@ class AgentNode(Finishable, Node):
 
     def tick(self) -> None:
         # No more ticks after the last step: they would count in the achieved rate.
-        if self.driver.tick(time.time_ns()):
+        if self.driver.tick(wall_clock_ns()):
             self.tick_timer.cancel()
 
     def publish(self, s: AgentSample) -> None:
@@ -553,6 +560,12 @@ class AgentNode(Finishable, Node):
     def on_set_parameters(self, params) -> SetParametersResult:
         """A live change of the gains, checked by the scenario loader's rules: all of them or none
         (the range of each, and the controller's and observer's own checks); from the next step on."""
+        try:
+            nonce = self.gate.admit({p.name: p.value for p in params})
+        except Unauthenticated as exc:
+            self.warn("operator", f"refused a change of {', '.join(p.name for p in params)}: {exc}")
+            return SetParametersResult(successful=False, reason=str(exc))
+        params = [p for p in params if p.name != TOKEN_PARAMETER]
         values = {n: self.get_parameter(n).value for n in LIVE_GAINS}
         for p in params:
             if p.name not in LIVE_GAINS:
@@ -565,7 +578,8 @@ class AgentNode(Finishable, Node):
             self.get_logger().warning(f"refused: {why}")
             return SetParametersResult(successful=False, reason=why)
         k = self.driver.set_gains(*gains_from(values))
-        change = {"k": k, "t_s": k * self.period_ns / 1e9, **values, "changed": [p.name for p in params]}
+        change = {"k": k, "t_s": k * self.period_ns / 1e9, **values, "changed": [p.name for p in params],
+                  **({"nonce": nonce} if nonce else {})}
         self.gain_changes.append(change)
         if self.journal is not None:
             try:

@@ -18,9 +18,11 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Optional
 
+import numpy as np
 import yaml
 from el_foxglove.ws_client import watch
 
+from el_analysis.recording import read_recording
 from el_analysis.report import analyse
 from el_bag.bag import BagWriter, qos_dict
 from el_bringup.hosts import unavailable_reason
@@ -29,6 +31,7 @@ from el_bringup.machines import emulated_machines
 from el_bringup.nodes import node_names, node_specs
 from el_bringup.processes import FASTDDS_NS, DomainLease, profile_without_shared_memory, ros_env
 from el_bringup.project import locate
+from el_core.clock import CLOCK_OFFSET_ENV
 from el_core.follower import gather_held_inputs, leader_sample
 from el_core.graphs import segments
 from el_core.plant import semi_implicit_euler_step
@@ -39,7 +42,7 @@ from el_experiment.scenario import Scenario, load_scenario, parse_scenario
 from el_msgs_shim import conventions as cv
 
 BENCHMARKS = ("reference", "recording", "lockstep", "limit", "markers", "foxglove", "deploy", "profile", "realtime",
-              "scale", "startup", "transport", "publish", "models", "auth", "machines", "all")
+              "scale", "startup", "transport", "publish", "models", "auth", "machines", "clock", "all")
 
 
 def _paper(duration: Optional[float] = None) -> Scenario:
@@ -359,6 +362,60 @@ def bench_machines(duration=None, rounds: int = 2) -> int:
     print(f"machines   paper lockstep, recorded, {sc.duration_s:g} s, {rounds} runs each: steady real-time factor "
           f"{r1:.3f} on one machine, {r3:.3f} split over 3 machines: ratio {r3 / r1:.3f} (target >= 0.80); "
           f"start-up {s1:.2f} s against {s3:.2f} s: {s3 - s1:+.2f} s (target <= +2 s)")
+    return 0
+
+
+TWO_MACHINES = {"m1": "recorder,leader,topology_manager", "m2": "agent_1,agent_2,agent_3,agent_4,agent_5"}
+CLOCK_OFFSETS_MS = (0.0, 2.0, 10.0, 25.0, 50.0, -25.0)
+
+
+def _clock_run(sc: Scenario, offset_ms: float) -> dict:
+    """One realtime run over two emulated machines, the agents' clock set ``offset_ms`` ahead
+    of the leader's (el_core.clock): each launcher's estimate, and what the offset did."""
+    lease = DomainLease()
+    base = Path(tempfile.mkdtemp(prefix="el-bench-clock-", dir="/var/tmp"))
+    try:
+        write_run_file(new_run_file(sc, lease.domain_id, "realtime", sc.duration_s), base / "lab.run")
+        env = {"m2": {CLOCK_OFFSET_ENV: str(round(offset_ms * 1e6))}}
+        with emulated_machines(lease.domain_id, base, TWO_MACHINES, dict.fromkeys(TWO_MACHINES, base / "lab.run"),
+                               env=env) as ms:
+            codes = [m.proc.wait(timeout=600) for m in ms]
+        if codes != [0, 0]:
+            return {"error": f"exit codes {codes}: {ms[1].output()[-300:]}"}
+        est = [json.loads((m.run / "run.json").read_text()).get("clock_offset_ms", math.nan) for m in ms]
+        traj = read_recording(ms[0].run).traj
+        last = traj.t >= 0.75 * sc.duration_s
+        track = np.nanmax(np.linalg.norm(traj.q[last] - traj.q0[last][:, None, :], axis=2))
+        reports = [json.loads((ms[1].run / "reports" / f"agent_{i}.json").read_text())["realtime"]
+                   for i in sc.agent_ids]
+        missing = sum(r["missing_data_steps"] for r in reports) / (len(reports) * sc.n_steps)
+        return {"estimate_ms": est, "tracking": float(track), "missing": missing}
+    finally:
+        lease.release()
+        shutil.rmtree(base, ignore_errors=True)
+
+
+def bench_clock(duration=None) -> int:
+    """What a clock offset between machines does to a realtime run (paper_200hz over two emulated
+    machines, the agents' clock ahead of the leader's by each offset, el_core.clock's injection):
+    each launcher's estimate of it, the agents' steps without a fresh sample on an edge in force,
+    and the largest tracking error ||q_i - q_0|| over the last quarter of the run, against no offset."""
+    why = unavailable_reason(impaired=False)
+    if why:
+        print(f"clock      skipped: {why}")
+        return 0
+    sc = load_scenario(locate().scenarios / "paper_200hz.yaml").with_duration(duration or 8.0)
+    base = None
+    for offset in CLOCK_OFFSETS_MS:
+        got = _clock_run(sc, offset)
+        if "error" in got:
+            print(f"clock      offset {offset:+g} ms: the run failed: {got['error']}")
+            return 1
+        base = base or got["tracking"]
+        m1, m2 = got["estimate_ms"]
+        print(f"clock      agents' machine {offset:+6.1f} ms ahead: estimated {m2:+7.3f} ms there, {m1:+6.3f} ms on "
+              f"the leader's; steps missing a sample {100 * got['missing']:5.1f} %; tracking error, last quarter, "
+              f"{got['tracking']:.2e} rad ({got['tracking'] / base:.2f} x no offset)")
     return 0
 
 
@@ -788,6 +845,8 @@ def bench(what: str = "all", duration: Optional[float] = None, node: str = "agen
         bench_auth(duration)
     if what in ("machines", "all"):
         bench_machines(duration)
+    if what in ("clock", "all"):
+        bench_clock(duration)
     if what == "profile":
         return bench_profile(node, duration)
     return 0

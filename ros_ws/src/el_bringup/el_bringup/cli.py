@@ -13,6 +13,7 @@ import os
 import secrets
 import subprocess
 import sys
+import tempfile
 import time
 from dataclasses import asdict
 from pathlib import Path
@@ -34,10 +35,11 @@ from el_bringup.hosts import unavailable_reason
 from el_bringup.launcher import MODES, LaunchError, RunOptions, claims_exit_code, recorded_requests, run
 from el_bringup.netsweep import netsweep
 from el_bringup.nodes import node_names
-from el_bringup.processes import MAX_DOMAIN_ID
+from el_bringup.processes import MAX_DOMAIN_ID, interface_address, profile_on_interfaces
 from el_bringup.progress import Progress
 from el_bringup.project import Project, ProjectNotFound, locate
-from el_bringup.runinfo import CtlError, ctl_command, gone, run_info, view_command
+from el_bringup.remote import RemoteOptions, deploy_over_ssh
+from el_bringup.runinfo import CtlError, ctl_command, gone, run_file_info, run_info, view_command
 from el_bringup.soak import SoakError, SoakOptions, soak, soak_lines
 from el_core.node_config import FOXGLOVE_PORT as DEFAULT_FOXGLOVE_PORT
 from el_experiment import gains as gt
@@ -428,27 +430,46 @@ def cmd_netsweep(project: Project, args) -> int:
     return 1 if any(r["error"] for r in rows) else 0
 
 
-def cmd_ctl(project: Project, args) -> int:
-    try:
-        info = run_info(Path(args.run_dir))
-        cmd, env = ctl_command(info)
-    except CtlError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+def _ctl_target(project: Project, args, scratch: Path) -> tuple[dict, list[str]]:
+    """(what reaches the run, the words of the request): from RUN_DIR (the first word) or from
+    --run-file FILE on a machine that has only the run file."""
     words = list(args.words)
-    if args.what == "param" and (not words or words[0] not in ("get", "set", "list", "describe")):
-        print("error: ctl param: expected get|set|list|describe NODE [NAME [VALUE]]", file=sys.stderr)
-        return 2
-    # The topology's words are checked by el_bringup.ctl itself, before this would name the manager.
-    node = words[1] if args.what == "param" and len(words) > 1 else None
-    pid = gone(info, node) if node else None
-    if pid is not None:
-        # Without this a request to a finished run waits for a service that never comes.
-        print(f"error: {args.run_dir}: {node} (pid {pid}) is not running: the run is over or the node is gone",
-              file=sys.stderr)
-        return 1
-    # Its own process: a DDS participant in the run's domain (and host), not in this one.
-    return subprocess.run([*cmd, *(["topology"] if args.what == "topology" else []), *words], env=env).returncode
+    if args.run_file is None:
+        if len(words) < 2:
+            raise CtlError("ctl: expected RUN_DIR param|topology ..., or --run-file FILE param|topology ...")
+        return run_info(Path(words[0])), words[1:]
+    profile = project.fastdds_profile(network=True)
+    info = run_file_info(Path(args.run_file), profile)
+    if info["interfaces"]:
+        addresses = [interface_address(n) for n in info["interfaces"]]
+        info["fastdds_profile"] = str(profile_on_interfaces(profile, addresses, scratch / "fastdds_interfaces.xml"))
+    return info, words
+
+
+def cmd_ctl(project: Project, args) -> int:
+    with tempfile.TemporaryDirectory(prefix="el-ctl-") as scratch:
+        try:
+            info, words = _ctl_target(project, args, Path(scratch))
+            cmd, env = ctl_command(info)
+        except (CtlError, LaunchError) as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+        what, words = words[0], words[1:]
+        if what not in ("param", "topology"):
+            print(f"error: ctl: {what!r}: expected param or topology", file=sys.stderr)
+            return 2
+        if what == "param" and (not words or words[0] not in ("get", "set", "list", "describe")):
+            print("error: ctl param: expected get|set|list|describe NODE [NAME [VALUE]]", file=sys.stderr)
+            return 2
+        # The topology's words are checked by el_bringup.ctl itself, before this would name the manager.
+        node = words[1] if what == "param" and len(words) > 1 else None
+        pid = gone(info, node) if node else None
+        if pid is not None:
+            # Without this a request to a finished run waits for a service that never comes.
+            print(f"error: {node} (pid {pid}) is not running: the run is over or the node is gone", file=sys.stderr)
+            return 1
+        # Its own process: a DDS participant in the run's domain (and host), not in this one.
+        return subprocess.run([*cmd, *(["topology"] if what == "topology" else []), *words], env=env).returncode
 
 
 def cmd_view(project: Project, args) -> int:
@@ -520,7 +541,8 @@ def cmd_run_file(project: Project, args) -> int:
     domain = _run_domain(args.domain_id)
     if domain is None:
         domain = secrets.randbelow(MAX_DOMAIN_ID) + 1
-    rf = new_run_file(sc, domain, args.mode, args.duration, args.discovery_server, tuple(args.interface))
+    rf = new_run_file(sc, domain, args.mode, args.duration, args.discovery_server, tuple(args.interface),
+                      open_control=args.open_control)
     write_run_file(rf, Path(args.file))
     print(f"{args.file}: run {rf.run_id[:12]} of {sc.name} ({rf.mode}, {rf.duration_s:g} s) on ROS_DOMAIN_ID={domain}; "
           f"copy it to every machine of the run (it holds the run's key: mode 0600, keep it so), then on each: "
@@ -555,6 +577,12 @@ def cmd_run(project: Project, args) -> int:
         print("error: --deploy and --hosts: give one of them", file=sys.stderr)
         return 2
     dep = load_run_deployment(project, sc, args.deploy, args.hosts, not args.no_record)
+    if dep is not None and dep.remote:
+        return _run_over_ssh(sc, dep, args)
+    if args.ssh_config:
+        print("error: --ssh-config is for a deployment of machines reached over ssh (hosts with ssh: USER@ADDRESS)",
+              file=sys.stderr)
+        return 2
     try:
         requests = recorded_requests(Path(args.replay_requests)) if args.replay_requests else ()
         options = RunOptions(mode=args.mode_given or "lockstep", domain_id=_run_domain(args.domain_id),
@@ -563,7 +591,8 @@ def cmd_run(project: Project, args) -> int:
                              respawn=_respawn_nodes(sc, args.respawn, not args.no_record),
                              topology_requests=requests, forkserver=not args.exec_nodes,
                              foxglove_port=args.foxglove, fault_storm_s=_storm_period(sc, args.fault_storm),
-                             fault_seed=args.fault_seed, max_bagfile_size=int(args.max_bag_size * 2 ** 20))
+                             fault_seed=args.fault_seed, max_bagfile_size=int(args.max_bag_size * 2 ** 20),
+                             open_control=args.open_control)
         result = run(sc, Path(args.out) if args.out else None, options)
     except LaunchError as exc:
         print(f"error: {exc}", file=sys.stderr)
@@ -588,11 +617,35 @@ def cmd_soak(project: Project, args) -> int:
     return 0 if doc["flat"] else 1
 
 
+def _run_over_ssh(sc: Scenario, dep: Deployment, args) -> int:
+    """``el run SCENARIO --deploy FILE`` whose hosts are machines reached over ssh (el_bringup.remote)."""
+    local_only = [flag for flag, given in (("--nodes", args.nodes), ("--network", args.network),
+                                           ("--foxglove", args.foxglove is not None),
+                                           ("--fault-storm", args.fault_storm is not None),
+                                           ("--replay-requests", args.replay_requests),
+                                           ("--exec-nodes", args.exec_nodes))
+                  if given]
+    if local_only:
+        print(f"error: --deploy {args.deploy}: {', '.join(local_only)} cannot go with machines reached over ssh "
+              f"(each host's launcher runs its own nodes)", file=sys.stderr)
+        return 2
+    domain = _run_domain(args.domain_id)
+    rf = new_run_file(sc, domain if domain is not None else secrets.randbelow(MAX_DOMAIN_ID) + 1,
+                      args.mode_given or "lockstep", sc.duration_s, open_control=args.open_control)
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    out = Path(args.out) if args.out else locate().runs / f"{sc.name}-{dep.name}-{stamp}"
+    options = RemoteOptions(ssh_config=Path(args.ssh_config) if args.ssh_config else None,
+                            respawn=_respawn_nodes(sc, args.respawn, not args.no_record),
+                            stall_timeout_s=args.stall_timeout, max_bag_mib=args.max_bag_size,
+                            record=not args.no_record)
+    return deploy_over_ssh(sc, dep, rf, out, options)
+
+
 def _run_with_file(project: Project, args) -> int:
     """``el run --run-file FILE --nodes NAMES``: this machine's nodes of a run of several machines."""
-    if args.deploy or args.hosts or args.duration is not None:
-        print("error: --run-file: the run file fixes the run; --deploy, --hosts and --duration cannot go with it",
-              file=sys.stderr)
+    if args.deploy or args.hosts or args.duration is not None or args.open_control:
+        print("error: --run-file: the run file fixes the run; --deploy, --hosts, --duration and --open-control "
+              "cannot go with it", file=sys.stderr)
         return 2
     rf, sc, out = _run_file_scenario(project, args)
     nodes = tuple(args.nodes.split(",")) if args.nodes else None
@@ -600,7 +653,8 @@ def _run_with_file(project: Project, args) -> int:
                          stall_timeout_s=args.stall_timeout,
                          respawn=_respawn_nodes(sc, args.respawn, not args.no_record), forkserver=not args.exec_nodes,
                          max_bagfile_size=int(args.max_bag_size * 2 ** 20), run_key=rf.key, run_id=rf.run_id,
-                         interfaces=tuple(args.interface) or rf.interfaces, discovery_server=rf.discovery_server)
+                         interfaces=tuple(args.interface) or rf.interfaces, discovery_server=rf.discovery_server,
+                         open_control=rf.open_control, run_file=Path(args.run_file))
     try:
         result = run(sc, out, options)
     except LaunchError as exc:
@@ -615,6 +669,11 @@ class _Parser(argparse.ArgumentParser):
 
     def error(self, message: str):
         self.exit(2, f"{self.prog}: error: {message} (see '{self.prog} --help')\n")
+
+
+OPEN_CONTROL_HELP = ("open the run's control to its whole domain: the nodes take gain changes and topology "
+                     "requests unsealed, from anyone there (ros2 param set, ros2 service call); without it only "
+                     "'scripts/el ctl', which seals them with the run's key")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -682,6 +741,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="discover through this Fast DDS discovery server instead of multicast")
     s.add_argument("--interface", action="append", default=[], metavar="NAME",
                    help="a network interface the nodes may use (repeatable; default: every one)")
+    s.add_argument("--open-control", action="store_true", help=OPEN_CONTROL_HELP)
     s.set_defaults(func=cmd_run_file)
     s = sub.add_parser("run", help="run a scenario as a distributed ROS 2 system")
     s.add_argument("scenario", nargs="?")
@@ -691,6 +751,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="with --run-file: a network interface the nodes may use (repeatable; default: the run "
                    "file's, else every one)")
     s.add_argument("--out", help="run directory (default runs/<scenario>-<mode>-<date>-<time>, new for every run)")
+    s.add_argument("--open-control", action="store_true", help=OPEN_CONTROL_HELP)
+    s.add_argument("--ssh-config", metavar="FILE", help="with --deploy of machines reached over ssh: the ssh "
+                   "client configuration to use (ssh -F FILE)")
     s.add_argument("--mode", choices=MODES, default=None, dest="mode_given",
                    help="lockstep (default) or realtime")
     s.add_argument("--duration", type=_duration, help="cut the scenario to S seconds")
@@ -743,10 +806,10 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("ctl", help="live control of a running run: 'param get|set|list|describe NODE ...' (what "
                        "ros2 param does, for a user without ros2cli); 'topology outage sensing|estimate on|off', "
                        "'topology hold on|off', 'topology switch J' (the topology manager's services)")
-    s.add_argument("run_dir")
-    s.add_argument("what", choices=("param", "topology"))
-    s.add_argument("words", nargs="+", help="param: VERB NODE [NAME [VALUE]]; topology: outage F on|off, hold "
-                   "on|off, switch J")
+    s.add_argument("--run-file", metavar="FILE", help="reach the run its run file describes, from any machine "
+                   "that has the file (instead of RUN_DIR)")
+    s.add_argument("words", nargs="+", metavar="RUN_DIR param|topology ...",
+                   help="param: VERB NODE [NAME [VALUE]]; topology: outage F on|off, hold on|off, switch J")
     s.set_defaults(func=cmd_ctl)
     s = sub.add_parser("netsweep", help="realtime runs over a grid of link delay and loss, every agent on its own "
                        "host, against the single-host run (table and figures)")

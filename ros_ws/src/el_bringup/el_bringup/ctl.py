@@ -12,16 +12,26 @@ command from DIR/run.json); it prints one line per answer and exits 0, or 1 with
 from __future__ import annotations
 
 import json
+import os
 import sys
 from typing import Any, Optional
 
 import rclpy
 import yaml
+from diagnostic_msgs.srv import AddDiagnostics
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
-from rcl_interfaces.srv import DescribeParameters, GetParameters, ListParameters, SetParameters
+from rcl_interfaces.srv import (
+    DescribeParameters,
+    GetParameters,
+    ListParameters,
+    SetParameters,
+    SetParametersAtomically,
+)
 from std_srvs.srv import SetBool, Trigger
 
 from el_bringup.runinfo import CtlError, ctl_command, run_info  # noqa: F401  (the command line's and tests' names)
+from el_msgs_shim.conventions import RUN_KEY_ENV
+from el_msgs_shim.operator import OPERATOR_REQUEST, TOKEN_PARAMETER, seal
 
 SERVICE_WAIT_S = 30.0  # a run keeps both cores busy: discovery of a new participant takes seconds
 CALL_WAIT_S = 30.0
@@ -84,6 +94,8 @@ class Ctl:
     def __init__(self) -> None:
         rclpy.init()
         self.node = rclpy.create_node("el_ctl")
+        # The run's key (from its run file): every change is sealed with it (el_msgs_shim.operator).
+        self.key = os.environ.get(RUN_KEY_ENV) or None
 
     def close(self) -> None:
         self.node.destroy_node()
@@ -112,12 +124,23 @@ class Ctl:
     def set(self, target: str, name: str, text: str) -> Any:
         type_, _ = self.get(target, name)
         pv = coerce(text, type_, name)
-        res = self.call(target, SetParameters, "set_parameters",
-                        SetParameters.Request(parameters=[Parameter(name=name, value=pv)]))
-        r = res.results[0]
+        r = self.change(target, {name: pv})
         if not r.successful:
             raise CtlError(f"{target} refused {name} = {text}: {r.reason}")
         return _value(pv)
+
+    def change(self, target: str, values: dict[str, ParameterValue]):
+        """Set ``values`` on ``target``, sealed with the run's key in one atomic set when there is
+        one; the SetParametersResult."""
+        params = [Parameter(name=n, value=v) for n, v in values.items()]
+        if self.key is None:
+            res = self.call(target, SetParameters, "set_parameters", SetParameters.Request(parameters=params))
+            return res.results[0]
+        token = seal(self.key, target, {n: _value(v) for n, v in values.items()})
+        params.append(Parameter(name=TOKEN_PARAMETER,
+                                value=ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=token)))
+        return self.call(target, SetParametersAtomically, "set_parameters_atomically",
+                         SetParametersAtomically.Request(parameters=params)).result
 
     def list(self, target: str) -> list[str]:
         res = self.call(target, ListParameters, "list_parameters", ListParameters.Request())
@@ -155,6 +178,14 @@ def topology_call(ctl: "Ctl", words: list[str]) -> str:
     """Carry out one topology request; returns the manager's answer, raises :class:`CtlError`
     with its reason when it refuses."""
     srv, service, request = topology_request(words)
+    if ctl.key is not None:
+        text = " ".join(words)
+        token = seal(ctl.key, TOPOLOGY_MANAGER, {OPERATOR_REQUEST: text})
+        res = ctl.call(TOPOLOGY_MANAGER, AddDiagnostics, OPERATOR_REQUEST,
+                       AddDiagnostics.Request(load_namespace=f"{token} {text}"))
+        if not res.success:
+            raise CtlError(f"{TOPOLOGY_MANAGER} {res.message}")
+        return res.message
     if srv is Trigger:
         # A graph the scenario does not have has no service: say so, not "no answer".
         ctl.call(TOPOLOGY_MANAGER, SetBool, "hold", None)

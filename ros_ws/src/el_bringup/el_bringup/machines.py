@@ -15,7 +15,7 @@ import subprocess
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterator, Sequence
+from typing import Iterator, Optional, Sequence
 
 from el_bringup.hosts import HostNetwork
 from el_bringup.project import locate
@@ -41,12 +41,11 @@ class Machine:
         return (self.home / "launcher.log").read_text()
 
 
-def _inner(home: Path, nodes: str, extra: Sequence[str]) -> str:
-    """The machine's shell: its own /tmp and /dev/shm, then its launcher. A project that lives
-    under /tmp (a CI's clean clone) is bound back at its own path inside the new /tmp."""
+def private_mounts(home: Path) -> str:
+    """The shell commands that give a machine its own /tmp and /dev/shm (in a mount namespace of
+    its own, ``unshare -m``), each followed by ``&&``. A project that lives under /tmp (a CI's
+    clean clone) is bound back at its own path inside the new /tmp."""
     root = locate().source_tree
-    script = (root / "scripts" / "el") if root else Path("el")
-    keep = ""
     if root is not None and Path("/tmp") in root.resolve().parents:
         outer = home / ".outer-tmp"
         keep = (f"mkdir -p {outer} && mount --rbind /tmp {outer} && mount -t tmpfs tmpfs /tmp && "
@@ -54,17 +53,25 @@ def _inner(home: Path, nodes: str, extra: Sequence[str]) -> str:
                 f"{root.resolve()} && ")
     else:
         keep = "mount -t tmpfs tmpfs /tmp && "
-    return (f"mount --make-rprivate / && {keep}mount -t tmpfs tmpfs /dev/shm && "
-            f"exec {script} run --run-file {home / 'lab.run'} --nodes {nodes} --out {home / 'run'} "
-            f"--interface eth0 " + " ".join(extra))
+    return f"mount --make-rprivate / && {keep}mount -t tmpfs tmpfs /dev/shm && "
+
+
+def _inner(home: Path, nodes: str, extra: Sequence[str]) -> str:
+    """The machine's shell: its own /tmp and /dev/shm, then its launcher."""
+    root = locate().source_tree
+    script = (root / "scripts" / "el") if root else Path("el")
+    return (f"{private_mounts(home)}exec {script} run --run-file {home / 'lab.run'} --nodes {nodes} "
+            f"--out {home / 'run'} --interface eth0 " + " ".join(extra))
 
 
 @contextmanager
 def emulated_machines(domain: int, base: Path, nodes: dict[str, str], run_files: dict[str, Path],
-                      extra: Sequence[str] = ()) -> Iterator[list[Machine]]:
+                      extra: Sequence[str] = (), env: Optional[dict[str, dict[str, str]]] = None
+                      ) -> Iterator[list[Machine]]:
     """Start a launcher on each machine (name -> its comma-separated nodes), each with its own copy
-    of its run file in ``base/NAME``; yield the machines; at the end interrupt what still runs
-    and remove every namespace."""
+    of its run file in ``base/NAME`` and the environment variables ``env[NAME]`` (a test's
+    injected clock offset, el_core.clock); yield the machines; at the end interrupt what still
+    runs and remove every namespace."""
     dep = Deployment("machines", "<emulated>", tuple(Host(m, tuple(n.split(","))) for m, n in nodes.items()))
     started: list[Machine] = []
     with HostNetwork(dep, domain, base) as net:
@@ -76,7 +83,8 @@ def emulated_machines(domain: int, base: Path, nodes: dict[str, str], run_files:
                 os.chmod(home / "lab.run", 0o600)
                 with open(home / "launcher.log", "w") as log:
                     proc = subprocess.Popen(["ip", "netns", "exec", net.hosts[name].ns, "unshare", "-m", "sh", "-c",
-                                             _inner(home, these, extra)], stdout=log, stderr=subprocess.STDOUT)
+                                             _inner(home, these, extra)], stdout=log, stderr=subprocess.STDOUT,
+                                            env={**os.environ, **(env or {}).get(name, {})})
                 started.append(Machine(name, net.hosts[name].ns, home, proc))
             yield started
         finally:

@@ -54,7 +54,8 @@ def watch_spec(sc: Scenario, mode: str, out: Path, record: bool, local: list[str
     first of this machine's nodes, so that every machine's has a name of its own."""
     return NodeSpec(WATCH, "el_recorder.watch_node", dict(
         mode=mode, recorded=record, run_nodes=node_names(sc, record)[0], communication_period_s=sc.period_s,
-        progress_path=str(out / "samples" / "watch.progress"), graph_path=str(out / "samples" / "watch.graph")),
+        progress_path=str(out / "samples" / "watch.progress"), graph_path=str(out / "samples" / "watch.graph"),
+        clock_path=str(out / "samples" / "watch.clock")),
         ros_name=f"watch_{local[0]}")
 
 

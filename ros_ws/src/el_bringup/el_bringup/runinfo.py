@@ -9,6 +9,8 @@ from pathlib import Path
 from typing import Optional
 
 from el_bringup.processes import MAX_DOMAIN_ID, ros_env
+from el_experiment.runfile import RunFile, RunFileError, read_run_file
+from el_msgs_shim.conventions import RUN_KEY_ENV
 
 
 class CtlError(RuntimeError):
@@ -47,11 +49,31 @@ def gone(info: dict, node: str) -> Optional[int]:
     return None
 
 
+def run_file_info(path: Path, profile: Path) -> dict:
+    """What reaches a run from a machine that has only its run file (``scripts/el ctl --run-file``):
+    its domain and discovery server, and ``profile`` (the network profile, on the run file's
+    interfaces when it names some)."""
+    rf = _read(path)
+    return {"domain_id": rf.domain_id, "fastdds_profile": str(profile), "discovery_server": rf.discovery_server,
+            "run_file": str(path), "interfaces": list(rf.interfaces)}
+
+
+def _read(path: Path) -> RunFile:
+    try:
+        return read_run_file(Path(path))
+    except RunFileError as exc:
+        raise CtlError(str(exc)) from None
+
+
 def ctl_command(info: dict) -> tuple[list[str], dict]:
-    """The command prefix and the environment that reach the run's nodes."""
+    """The command prefix and the environment that reach the run's nodes, with the run's key
+    (from the run file run.json names) to seal the operator's changes with."""
     # The nodes' own environment (processes.ros_env), with the profile they used.
     env = ros_env(info["domain_id"], Path(info["fastdds_profile"]))
     env["FASTRTPS_DEFAULT_PROFILES_FILE"] = info["fastdds_profile"]
+    env.pop(RUN_KEY_ENV, None)
+    if info.get("run_file"):
+        env[RUN_KEY_ENV] = _read(Path(info["run_file"])).key
     if info.get("discovery_server"):
         env["ROS_DISCOVERY_SERVER"] = info["discovery_server"]
         env["ROS_SUPER_CLIENT"] = "TRUE"

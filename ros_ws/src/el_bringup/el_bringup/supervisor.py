@@ -21,7 +21,6 @@ import json
 import math
 import os
 import random
-import secrets
 import shutil
 import signal
 import socket
@@ -59,8 +58,10 @@ from el_bringup.project import locate
 from el_core.models.urdf import UrdfModel
 from el_core.scene import World
 from el_experiment.deployment import Deployment, Event
+from el_experiment.runfile import new_run_file, write_run_file
 from el_experiment.scenario import Scenario, team_reach
 from el_msgs_shim.conventions import ARM_MARKERS_PER_S, RUN_KEY_ENV, STATUS_DIR_ENV, STATUS_PERIOD_ENV
+from el_msgs_shim.operator import OPEN_CONTROL_ENV
 from el_msgs_shim.runtime import EXIT_WILL_NOT_RECOVER
 
 MODES = ("lockstep", "realtime")
@@ -131,6 +132,13 @@ class RunOptions:
         Network interfaces the nodes' UDP may use (with ``network``); empty: every one.
     discovery_server
         HOST:PORT of a Fast DDS discovery server to discover through instead of multicast.
+    open_control
+        The nodes take operator changes (gains, topology requests) unsealed, from anyone on the
+        domain (``ros2 param set``, ``ros2 service call``); False: only changes sealed with the
+        run's key (el_msgs_shim.operator), as ``scripts/el ctl`` makes them.
+    run_file
+        The run file this launcher's run comes from (DIR/run.json names it, for ``scripts/el
+        ctl``); None: the launcher writes one of its own, DIR/params/run-file.json.
     authenticate
         Give the nodes the run's key, with which each tags what it publishes and refuses what is
         not tagged (el_msgs_shim.auth); False (benchmark only): no key, nothing tagged or checked.
@@ -164,6 +172,8 @@ class RunOptions:
     run_id: Optional[str] = None
     interfaces: tuple[str, ...] = ()
     discovery_server: Optional[str] = None
+    open_control: bool = False
+    run_file: Optional[Path] = None
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -542,6 +552,8 @@ class Supervisor:
         self.prepare()
         old_int = signal.signal(signal.SIGINT, self._on_signal)
         old_term = signal.signal(signal.SIGTERM, self._on_signal)
+        # The terminal or the ssh session that started it is gone (el_bringup.remote): as Ctrl-C.
+        old_hup = signal.signal(signal.SIGHUP, self._on_signal)
         try:
             self.start()
             if not self.supervise():
@@ -555,9 +567,16 @@ class Supervisor:
             self.close()
             signal.signal(signal.SIGINT, old_int)
             signal.signal(signal.SIGTERM, old_term)
+            signal.signal(signal.SIGHUP, old_hup)
 
     def _on_signal(self, signum, frame) -> None:
         self.interrupted = True
+        if signum == signal.SIGHUP:
+            # Nobody reads the terminal any more, and writing to it would fail: say the rest to nobody.
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, 1)
+            os.dup2(devnull, 2)
+            os.close(devnull)
 
     # -- phase 1 -------------------------------------------------------------------------------
     def prepare(self) -> None:
@@ -586,14 +605,12 @@ class Supervisor:
                                             out / "params" / "fastdds_interfaces.xml")
         self.lease = DomainLease(options.domain_id)
         self.env = ros_env(self.lease.domain_id, profile)
-        # Every node tags what it publishes with it, and refuses what it did not tag (never
-        # written to disk: a stranger on the domain cannot learn it).
         if options.discovery_server:
             self.env["ROS_DISCOVERY_SERVER"] = options.discovery_server
-        if options.authenticate:
-            self.env[RUN_KEY_ENV] = options.run_key or secrets.token_hex(32)
-        else:
-            self.env.pop(RUN_KEY_ENV, None)
+        self.env.pop(OPEN_CONTROL_ENV, None)
+        if options.open_control:
+            self.env[OPEN_CONTROL_ENV] = "1"
+        run_file = self._key_the_run(sc, out) if options.authenticate else None
         if options.status_period_s:
             (out / "status").mkdir(exist_ok=True)
             self.env.update({STATUS_DIR_ENV: str(out / "status"), STATUS_PERIOD_ENV: f"{options.status_period_s:g}"})
@@ -618,7 +635,24 @@ class Supervisor:
                      "namespace": None, "discovery_server": options.discovery_server, "mode": options.mode,
                      "scenario": sc.name,
                      "launcher_pid": os.getpid(), "run_id": options.run_id,
+                     "run_file": str(run_file) if run_file else None, "open_control": options.open_control,
                      "world_cell": World.for_reach(team_reach(sc)).cell, "joints": sc.agents[0].model.dof}
+
+    def _key_the_run(self, sc: Scenario, out: Path) -> Path:
+        """Give the nodes the run's key: each tags what it publishes with it, refuses what it did
+        not tag, and takes only operator changes sealed with it. Returns the run file that holds
+        the key, readable by its owner only (``scripts/el ctl`` seals with it): the one given, or
+        DIR/params/run-file.json for this launcher's own run."""
+        options = self.options
+        if options.run_file is not None:
+            self.env[RUN_KEY_ENV] = str(options.run_key)
+            return Path(options.run_file).resolve()
+        rf = new_run_file(sc, self.lease.domain_id, options.mode, sc.duration_s, options.discovery_server,
+                          options.interfaces, options.open_control, key=options.run_key, run_id=options.run_id)
+        path = out / "params" / "run-file.json"
+        write_run_file(rf, path)
+        self.env[RUN_KEY_ENV] = rf.key
+        return path
 
     def _chosen_specs(self, specs: list[NodeSpec]) -> list[NodeSpec]:
         """The nodes this launcher starts: all, or those of ``--nodes`` (and then its watch of the
@@ -736,6 +770,21 @@ class Supervisor:
             return
         self.info["start_wall_ns"] = epoch
         _write_run_info(self.out, self.info, self.procs)
+
+    def _note_clock(self) -> None:
+        """Realtime over machines: this machine's clock against the leader's, as the watch
+        estimated it (el_core.clock.OffsetEstimate), into DIR/run.json and one line."""
+        try:
+            doc = json.loads((self.out / "samples" / "watch.clock").read_text())
+            offset_ms, samples = float(doc["offset_ms"]), int(doc["samples"])
+        except (OSError, ValueError, KeyError, TypeError):
+            self.say("clock: no sample of the leader reached this machine: its clock's offset is not known")
+            return
+        self.info.update(clock_offset_ms=offset_ms, clock_offset_samples=samples)
+        _write_run_info(self.out, self.info, self.procs)
+        self.say(f"clock: this machine's clock reads {offset_ms:+.3f} ms against the leader's (+: ahead; the "
+                 f"smallest delay from stamp to arrival of {samples} leader samples, which also counts the "
+                 f"smallest delivery delay)")
 
     def _restart_killed(self) -> None:
         """A node the deployment killed, and that may be restarted, is handed to the respawner."""
@@ -869,6 +918,8 @@ class Supervisor:
         wall = time.monotonic() - self.t0
         # The events node leaves after it has published every event and the recorder acknowledged them.
         procs.stop([n for n in HELPERS if n in procs.children])
+        if self.split and self.options.mode == "realtime":
+            self._note_clock()
         if RECORDER in procs.children:
             # It stops by itself once every publisher is gone and its queue is written.
             deadline = time.monotonic() + COMPLETE_EXIT_GRACE_S

@@ -72,6 +72,20 @@ def parse_request(text: str) -> Request:
                          f"'t_s switch J'")
 
 
+OPERATOR_WORDS = "'outage sensing|estimate on|off', 'hold on|off' or 'switch J'"
+
+
+def parse_operator_words(text: str) -> tuple[str, dict]:
+    """An operator's request as typed (``hold on``): its kind and the fields of
+    :meth:`Announcer.request`; raises :class:`RequestRefused` naming what is wrong."""
+    try:
+        r = parse_request(f"0 {text}")
+    except RequestRefused:
+        raise RequestRefused(f"request {text!r} is not {OPERATOR_WORDS}") from None
+    fields = {"family": r.family, "on": r.on, "graph": r.graph}
+    return r.kind, {k: v for k, v in fields.items() if v is not None}
+
+
 @dataclass(frozen=True)
 class _State:
     hold: Optional[int] = None                   # graph index held, None: the schedule's sigma

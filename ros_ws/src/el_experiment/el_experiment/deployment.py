@@ -1,7 +1,9 @@
 """Deployment files: which host runs which node, each host's link, discovery, and timed events.
 
 A deployment places the nodes of a run on hosts (on one machine: Linux network namespaces,
-joined by a bridge; see ``el_bringup.hosts``) and impairs each host's link. See
+joined by a bridge; see ``el_bringup.hosts``) and impairs each host's link. Hosts that name
+``ssh: USER@ADDRESS`` are real machines instead: the launcher starts each one's share of the run
+there over OpenSSH (``el_bringup.remote``); such a deployment has no links nor events. See
 deployments/three_hosts.yaml for the format; docs/user-guide.md documents every field. Every error names
 the file, the field (as a dotted path) and the reason, and is a :class:`DeploymentError`.
 
@@ -28,7 +30,9 @@ DISCOVERY_MODES = ("multicast", "server")
 EVENT_KINDS = ("partition", "kill")
 HOST_NAME = re.compile(r"^[a-z][a-z0-9_]{0,15}$")
 TOP_KEYS = {"name", "description", "hosts", "agent_hosts", "discovery", "events", "seed", "respawn"}
-HOST_KEYS = {"nodes", "link"}
+HOST_KEYS = {"nodes", "link", "ssh", "path", "out", "interface"}
+SSH_TARGET = re.compile(r"^[A-Za-z0-9._][A-Za-z0-9._-]{0,31}@[A-Za-z0-9][A-Za-z0-9.:_-]{0,252}$")
+INTERFACE_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,14}$")
 LINK_KEYS = {"delay_ms", "jitter_ms", "loss_percent", "rate_mbit"}
 AGENT_HOSTS_KEYS = {"count", "link"}
 EVENT_KEYS = {"at_s", "partition", "for_s", "kill"}
@@ -69,11 +73,18 @@ class Link:
 
 @dataclass(frozen=True)
 class Host:
-    """One host: its name, the nodes it runs, its link."""
+    """One host: its name, the nodes it runs, its link; for a real machine reached over ssh,
+    ``ssh`` (USER@ADDRESS, or USER@ALIAS of the user's ssh config), the project's ``path`` there
+    and the run directory ``out`` there (None: the same path as here, and PATH/runs/<run>), and
+    the network ``interface`` its nodes may use (None: any)."""
 
     name: str
     nodes: tuple[str, ...]
     link: Link = Link()
+    ssh: Optional[str] = None
+    path: Optional[str] = None
+    out: Optional[str] = None
+    interface: Optional[str] = None
 
 
 @dataclass(frozen=True)
@@ -113,6 +124,11 @@ class Deployment:
     def impaired(self) -> bool:
         return any(h.link.impaired for h in self.hosts)
 
+    @property
+    def remote(self) -> bool:
+        """Its hosts are real machines reached over ssh (el_bringup.remote)."""
+        return any(h.ssh for h in self.hosts)
+
 
 def _link(c: Fields, value: Any, where: str) -> Link:
     if value is None:
@@ -133,6 +149,7 @@ class _Placement:
         self.hosts: dict[str, list[str]] = {}
         self.links: dict[str, Link] = {}
         self.placed: dict[str, str] = {}
+        self.machines: dict[str, dict[str, Optional[str]]] = {}   # per host: ssh, path, out, interface
 
     def add_host(self, name: str, link: Link) -> None:
         self.hosts[name], self.links[name] = [], link
@@ -160,6 +177,46 @@ class _Placement:
             raise c.fail(f"hosts.{empty[0]}", "runs no node")
 
 
+def _machine(c: Fields, spec: dict, where: str) -> dict[str, Optional[str]]:
+    """A host's ssh target, project path, run directory and interface (each None when not given)."""
+    out: dict[str, Optional[str]] = {}
+    for key, rule, what in (("ssh", SSH_TARGET, "USER@ADDRESS"), ("interface", INTERFACE_NAME, "a network interface "
+                                                                   "name")):
+        value = spec.get(key)
+        if value is not None and (not isinstance(value, str) or not rule.match(value)):
+            raise c.fail(f"{where}.{key}", f"must be {what}, got {value!r}")
+        out[key] = value
+    for key in ("path", "out"):
+        value = spec.get(key)
+        if value is not None and (not isinstance(value, str) or not value.startswith("/") or "\n" in value):
+            raise c.fail(f"{where}.{key}", f"must be an absolute path, got {value!r}")
+        out[key] = value
+    if out["ssh"] is None and any(out[k] for k in ("path", "out")):
+        raise c.fail(where, "path and out are for a host reached over ssh: give its ssh: USER@ADDRESS")
+    return out
+
+
+def _check_remote(c: Fields, d: dict, at: _Placement) -> bool:
+    """A deployment of real machines: every host has ssh, and nothing needs a namespace."""
+    remote = [h for h, m in at.machines.items() if m["ssh"]]
+    if not remote:
+        return False
+    local = [h for h in at.hosts if h not in remote]
+    if local:
+        raise c.fail(f"hosts.{local[0]}", "has no ssh: while other hosts do (a deployment is all real machines "
+                     "reached over ssh, or all hosts emulated here)")
+    for h in remote:
+        if at.links[h].impaired:
+            raise c.fail(f"hosts.{h}.link", "a real machine's link is the real network: no impairment can be set")
+    for key in ("agent_hosts", "events"):
+        if d.get(key):
+            raise c.fail(key, "not for real machines reached over ssh (emulated hosts only)")
+    if d.get("discovery", "multicast") != "multicast":
+        raise c.fail("discovery", "real machines discover by multicast here (a discovery server goes in the run "
+                     "file: scripts/el run-file --discovery-server)")
+    return True
+
+
 def _read_hosts(c: Fields, raw: Any, at: _Placement) -> None:
     if not isinstance(raw, dict):
         raise c.fail("hosts", f"must be a mapping of host names, got {type(raw).__name__}")
@@ -169,6 +226,7 @@ def _read_hosts(c: Fields, raw: Any, at: _Placement) -> None:
             raise c.fail(where, "a host name is a lower-case letter and up to 15 of a-z, 0-9, _")
         spec = c.mapping(spec if spec is not None else {}, where, HOST_KEYS)
         at.add_host(name, _link(c, spec.get("link"), f"{where}.link"))
+        at.machines[name] = _machine(c, spec, where)
         for k, node in enumerate(c.names(spec.get("nodes", []), f"{where}.nodes", "node names")):
             at.place(node, name, f"{where}.nodes[{k}]")
 
@@ -261,6 +319,7 @@ def parse_deployment(data: Any, source: str, nodes: Iterable[str], agent_nodes: 
     if "agent_hosts" in d:
         _read_agent_hosts(c, d["agent_hosts"], list(agent_nodes), at)
     at.check_complete()
+    _check_remote(c, d, at)
     discovery, server_host = _read_discovery(c, d.get("discovery", "multicast"), at.hosts)
     raw_events = d.get("events", [])
     if not isinstance(raw_events, list):
@@ -274,7 +333,8 @@ def parse_deployment(data: Any, source: str, nodes: Iterable[str], agent_nodes: 
     if not isinstance(name, str) or not re.match(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$", name):
         raise c.fail("name", f"must be a short name of letters, digits, '_', '.', '-', got {name!r}")
     return Deployment(name=name, source=source,
-                      hosts=tuple(Host(h, tuple(ns), at.links[h]) for h, ns in at.hosts.items()),
+                      hosts=tuple(Host(h, tuple(ns), at.links[h], **at.machines.get(h, {}))
+                                  for h, ns in at.hosts.items()),
                       discovery=discovery, server_host=server_host,
                       events=tuple(sorted(events, key=lambda e: e.at_s)), seed=seed, respawn=tuple(respawn))
 

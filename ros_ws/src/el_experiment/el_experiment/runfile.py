@@ -22,6 +22,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Optional
 
+import yaml
+
 from el_experiment.fields import FileError
 from el_experiment.scenario import Scenario, parse_scenario_text
 
@@ -52,6 +54,7 @@ class RunFile:
     discovery_server: Optional[str] = None
     interfaces: tuple[str, ...] = ()
     created: str = ""
+    open_control: bool = False   # take unsealed operator changes from anyone on the domain (el_msgs_shim.operator)
 
     def scenario(self, path: Path) -> Scenario:
         """The run's scenario, its text written to ``path`` (the nodes read it there) and parsed."""
@@ -68,16 +71,25 @@ class RunFile:
 
 
 def new_run_file(sc: Scenario, domain_id: int, mode: str, duration_s: Optional[float] = None,
-                 discovery_server: Optional[str] = None, interfaces: tuple[str, ...] = ()) -> RunFile:
-    """A new run of ``sc``: a fresh id and a fresh 256-bit key."""
+                 discovery_server: Optional[str] = None, interfaces: tuple[str, ...] = (),
+                 open_control: bool = False, key: Optional[str] = None, run_id: Optional[str] = None) -> RunFile:
+    """A new run of ``sc``: a fresh id and a fresh 256-bit key (unless given)."""
     if mode not in MODES:
         raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
-    return RunFile(run_id=uuid.uuid4().hex, domain_id=domain_id, mode=mode,
+    return RunFile(run_id=run_id or uuid.uuid4().hex, domain_id=domain_id, mode=mode,
                    duration_s=float(duration_s if duration_s is not None else sc.duration_s),
                    scenario_name=sc.name, scenario_source=str(Path(sc.source).resolve()),
-                   scenario_text=Path(sc.source).read_text(), key=secrets.token_hex(32),
-                   discovery_server=discovery_server, interfaces=tuple(interfaces),
+                   scenario_text=_scenario_text(sc), key=key or secrets.token_hex(32),
+                   discovery_server=discovery_server, interfaces=tuple(interfaces), open_control=open_control,
                    created=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()))
+
+
+def _scenario_text(sc: Scenario) -> str:
+    """The scenario file's text; for a scenario made in memory (a benchmark's), its fields as YAML."""
+    try:
+        return Path(sc.source).read_text()
+    except OSError:
+        return yaml.safe_dump(sc.raw, sort_keys=False)
 
 
 def _checksum(doc: dict) -> str:
@@ -90,7 +102,8 @@ def write_run_file(rf: RunFile, path: Path) -> None:
     doc = {"format": FORMAT, "run_id": rf.run_id, "created": rf.created, "domain_id": rf.domain_id,
            "mode": rf.mode, "duration_s": rf.duration_s, "discovery_server": rf.discovery_server,
            "interfaces": list(rf.interfaces), "scenario_name": rf.scenario_name,
-           "scenario_source": rf.scenario_source, "scenario_text": rf.scenario_text, "key": rf.key}
+           "scenario_source": rf.scenario_source, "scenario_text": rf.scenario_text, "key": rf.key,
+           "open_control": rf.open_control}
     doc["checksum"] = _checksum(doc)
     path = Path(path)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
@@ -148,8 +161,11 @@ def _from_doc(doc, fail) -> RunFile:
         raise fail(f"mode {doc['mode']!r} is not one of {', '.join(MODES)}")
     if not isinstance(doc["key"], str) or len(doc["key"]) < 32:
         raise fail("its key is not a hex string of at least 128 bits")
+    if not isinstance(doc.get("open_control", False), bool):
+        raise fail(f"open_control {doc['open_control']!r} is not true or false")
     return RunFile(run_id=str(doc["run_id"]), domain_id=doc["domain_id"], mode=doc["mode"],
                    duration_s=float(doc["duration_s"]), scenario_name=str(doc["scenario_name"]),
                    scenario_source=str(doc["scenario_source"]), scenario_text=str(doc["scenario_text"]),
                    key=doc["key"], discovery_server=doc["discovery_server"],
-                   interfaces=tuple(str(i) for i in doc["interfaces"] or ()), created=str(doc["created"]))
+                   interfaces=tuple(str(i) for i in doc["interfaces"] or ()), created=str(doc["created"]),
+                   open_control=doc.get("open_control", False))

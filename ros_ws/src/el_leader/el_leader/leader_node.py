@@ -21,6 +21,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
 
+from el_core.clock import wall_clock_ns
 from el_core.node_config import LEADER_PARAMETERS, LeaderConfig, joints_of
 from el_core.stamps import stamp_of
 from el_msgs_shim import conventions as cv
@@ -130,7 +131,7 @@ class LeaderNode(Finishable, Node):
             if self.start_pub.get_subscription_count() < len(self.agent_progress):
                 return
             if self.start_wall_ns <= 0:
-                self.start_wall_ns = time.time_ns() + round(self.cfg.start_margin_s * 1e9)
+                self.start_wall_ns = wall_clock_ns() + round(self.cfg.start_margin_s * 1e9)
             self.start_pub.publish(cv.encode_header_bytes(self.start_wall_ns, cv.START_FRAME, cv.START_TOPIC,
                                                           self.auth))
             self.published[cv.START_TOPIC] += 1
@@ -257,7 +258,7 @@ class LeaderNode(Finishable, Node):
             self.get_logger().warning(f"no progress for {waited:.0f} s: {self.waiting_for()}")
 
     def realtime_tick(self) -> None:
-        k = (time.time_ns() - self.start_wall_ns) // self.cfg.period_ns
+        k = (wall_clock_ns() - self.start_wall_ns) // self.cfg.period_ns
         if k > self.cfg.steps:
             self.finish_after_acks([p for p in (self.pub, self.start_pub) if p is not None])
             return

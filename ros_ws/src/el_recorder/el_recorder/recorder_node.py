@@ -25,6 +25,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from std_msgs.msg import Header
 
 from el_bag.bag import BagError, BagWriter, RecentMessages, leading_stamp_ns, qos_dict
+from el_core.clock import wall_clock_ns
 from el_msgs_shim import conventions as cv
 from el_msgs_shim.auth import Authenticator
 from el_msgs_shim.params import declare
@@ -184,7 +185,7 @@ class RecorderNode(Finishable, Node):
             stamp = leading_stamp_ns(data) if track else None
         else:
             try:
-                stamp = self.bag.write(topic, data, time.time_ns())
+                stamp = self.bag.write(topic, data, wall_clock_ns())
             except BagError as exc:
                 self.fail(str(exc))
                 return
@@ -206,7 +207,7 @@ class RecorderNode(Finishable, Node):
             # now and is started again gets all of it back (a lockstep run waits for it).
             self.flushed_k = k
             try:
-                self.bag.flush(time.time_ns())
+                self.bag.flush(wall_clock_ns())
             except BagError as exc:
                 self.fail(str(exc))
                 return
@@ -222,7 +223,7 @@ class RecorderNode(Finishable, Node):
         if self.bag.closed:
             return
         try:
-            self.bag.flush_if_due(time.time_ns())
+            self.bag.flush_if_due(wall_clock_ns())
         except BagError as exc:
             self.fail(str(exc))
 

@@ -7,19 +7,21 @@ leader's samples in one without a recorder, the wall clock from /el/start in rea
 tagged with the run's key, so a stranger cannot fake it) and which nodes of the run are on the
 graph. It writes both, whole and renamed, every ``period_s``: DIR/samples/watch.progress
 (simulated seconds) and DIR/samples/watch.graph (JSON: the run's nodes seen now, and those seen
-once and gone since). It publishes nothing and leaves when the launcher stops it.
+once and gone since). In realtime it also estimates this machine's clock against the leader's
+from the leader's samples (el_core.clock.OffsetEstimate) into DIR/samples/watch.clock (JSON). It
+publishes nothing and leaves when the launcher stops it.
 """
 from __future__ import annotations
 
 import json
 import os
-import time
 from pathlib import Path
 
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
 
+from el_core.clock import OffsetEstimate, wall_clock_ns
 from el_core.stamps import StampError, run_time_of
 from el_msgs_shim import conventions as cv
 from el_msgs_shim.auth import Authenticator
@@ -37,6 +39,9 @@ class WatchNode(Finishable, Node):
         self.period_ns = round(d("communication_period_s", 1e-3, "Sample period h [s]", 1e-6, 10.0) * 1e9)
         self.progress_path = Path(d("progress_path", "watch.progress", "Where to write the run's progress [s]"))
         self.graph_path = Path(d("graph_path", "watch.graph", "Where to write the run's nodes seen (JSON)"))
+        self.clock_path = Path(d("clock_path", "watch.clock", "Realtime: where to write this clock's offset "
+                                 "against the leader's (JSON)"))
+        self.offset = OffsetEstimate()
         every_s = d("write_period_s", 0.25, "How often to write both files [s]", 0.01, 60.0)
         self.auth = Authenticator(os.environ.get(cv.RUN_KEY_ENV) or None)
         self.t_ns = -1
@@ -46,6 +51,8 @@ class WatchNode(Finishable, Node):
         self.finished = False
         if self.mode == "realtime":
             self.create_subscription(Header, cv.START_TOPIC, self.on_start, cv.START_QOS, raw=True)
+            self.create_subscription(JointState, cv.LEADER_TOPIC, self.on_leader_clock, cv.SAMPLE_LATE_READER_QOS,
+                                     raw=True)
         elif recorded:
             self.create_subscription(Header, cv.RECORDER_PROGRESS_TOPIC, self.on_progress,
                                      cv.RECORDER_PROGRESS_QOS, raw=True)
@@ -70,6 +77,16 @@ class WatchNode(Finishable, Node):
         except cv.MessageError:
             pass
 
+    def on_leader_clock(self, msg: bytes) -> None:
+        """Realtime: a leader sample's stamp (the leader's clock) against its arrival (this one)."""
+        arrival = wall_clock_ns()
+        try:
+            stamp = self._time(cv.LEADER_TOPIC, msg, "")
+        except cv.MessageError:
+            return
+        if stamp > 0:   # sample 0 goes before the epoch exists, stamped 0
+            self.offset.add(arrival, stamp)
+
     def on_start(self, msg: bytes) -> None:
         try:
             self.epoch_ns = self._time(cv.START_TOPIC, msg, cv.START_FRAME)
@@ -79,7 +96,7 @@ class WatchNode(Finishable, Node):
     def write(self) -> None:
         if self.mode == "realtime" and self.epoch_ns > 0:
             try:
-                self.t_ns = max(0, run_time_of(time.time_ns(), self.epoch_ns))
+                self.t_ns = max(0, run_time_of(wall_clock_ns(), self.epoch_ns))
             except StampError:
                 self.t_ns = 0
         if self.t_ns >= 0:
@@ -87,6 +104,8 @@ class WatchNode(Finishable, Node):
         now = set(self.get_node_names()) & self.nodes
         self.seen |= now
         write_whole(self.graph_path, json.dumps({"present": sorted(now), "gone": sorted(self.seen - now)}) + "\n")
+        if self.offset.samples:
+            write_whole(self.clock_path, json.dumps(self.offset.summary()) + "\n")
 
     def on_shutdown(self) -> None:
         pass

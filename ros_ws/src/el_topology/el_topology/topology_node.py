@@ -23,18 +23,21 @@ from pathlib import Path
 from typing import Optional
 
 from diagnostic_msgs.msg import DiagnosticArray
+from diagnostic_msgs.srv import AddDiagnostics
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
 from std_srvs.srv import SetBool, Trigger
 
-from el_core.announcer import Announcer, Request, RequestRefused, parse_request
+from el_core.announcer import Announcer, Request, RequestRefused, parse_operator_words, parse_request
+from el_core.clock import wall_clock_ns
 from el_core.graphs import Segment, TopologyError
 from el_core.node_config import TOPOLOGY_PARAMETERS, TopologyConfig
 from el_core.params import NS_PER_S
 from el_msgs_shim import conventions as cv
 from el_msgs_shim.auth import Authenticator
 from el_msgs_shim.errors import Unauthenticated
+from el_msgs_shim.operator import OPEN_CONTROL_ENV, OPERATOR_REQUEST, TOKEN_PARAMETER, OperatorGate
 from el_msgs_shim.params import ThrottledWarning, declare_all
 from el_msgs_shim.runtime import Finishable, process_usage, spin_node
 
@@ -59,6 +62,7 @@ class _RequestJournal:
     def __init__(self, path: Path) -> None:
         self.path = path
         self.requests: list[Request] = []
+        self.nonces: list[str] = []       # of the sealed requests taken (never taken twice)
         self.promised_ns = 0
         try:
             lines = path.read_text().splitlines()
@@ -71,6 +75,8 @@ class _RequestJournal:
                 break   # cut by the death of the process
             if "request" in doc:
                 self.requests.append(parse_request(doc["request"]))
+            if doc.get("nonce"):
+                self.nonces.append(str(doc["nonce"]))
             self.promised_ns = max(self.promised_ns, int(doc.get("promised_ns", 0)))
         self.resumed = bool(lines)
 
@@ -109,6 +115,7 @@ class TopologyNode(Finishable, Node):
         self.switch_timer = None
         self._create_subscriptions()
         self._create_services(len(cfg.schedule.sensing))
+        self._create_operator_service()
         self.matched = False
         self.start_timer = self.create_timer(0.01, self.try_start)
 
@@ -145,6 +152,31 @@ class TopologyNode(Finishable, Node):
         for j in range(1, n_graphs + 1):
             self.create_service(Trigger, f"~/switch_to_{j}",
                                 lambda req, res, j=j: self.on_request(res, "switch", graph=j))
+
+    def _create_operator_service(self) -> None:
+        """The sealed way in (el_msgs_shim.operator): ``~/operator_request``, a string in (the seal,
+        a space, the request's words) and success with a message out, which is the shape of
+        diagnostic_msgs/srv/AddDiagnostics; the services above take anonymous calls only under
+        open control."""
+        self.gate = OperatorGate(self.get_name(), self.key, os.environ.get(OPEN_CONTROL_ENV) == "1",
+                                 seen=self.journal.nonces if self.journal else ())
+        self.create_service(AddDiagnostics, f"~/{OPERATOR_REQUEST}", self.on_sealed_request)
+
+    def on_sealed_request(self, request, response):
+        """A sealed request: carried out as a service call would be."""
+        token, _, words = request.load_namespace.strip().partition(" ")
+        try:
+            nonce = self.gate.admit({OPERATOR_REQUEST: words, TOKEN_PARAMETER: token})
+            kind, fields = parse_operator_words(words)
+        except Unauthenticated as exc:
+            self.get_logger().warning(f"refused an operator's request: {exc}")
+            response.success, response.message = False, f"refused: {exc}"
+            return response
+        except RequestRefused as exc:
+            response.success, response.message = False, f"refused: {exc}"
+            return response
+        response.success, response.message = self.carry_out(kind, nonce=nonce, **fields)
+        return response
 
     def _request_doc(self, r: Request, how: str) -> dict:
         return {"t_s": r.at_ns / NS_PER_S, "k": r.at_ns // self.step_ns, "request": r.text(), "what": r.describe(),
@@ -184,7 +216,7 @@ class TopologyNode(Finishable, Node):
     def now_ns(self) -> int:
         """The latest time this manager knows: /clock in lockstep, the wall clock in realtime."""
         if self.cfg.mode == "realtime":
-            return time.time_ns() - self.start_wall_ns if self.start_wall_ns > 0 else 0
+            return wall_clock_ns() - self.start_wall_ns if self.start_wall_ns > 0 else 0
         return self.t_seen
 
     def switch_on_wall_clock(self) -> None:
@@ -245,9 +277,21 @@ class TopologyNode(Finishable, Node):
         if self.matched:
             self.publish_until(self.t_seen)
 
-    def on_request(self, response, kind: str, family: Optional[str] = None, on: Optional[bool] = None,
-                   graph: Optional[int] = None):
-        """A service request: carried out from the step the announcer gives, or refused with the reason."""
+    def on_request(self, response, kind: str, **fields):
+        """An anonymous service call: taken only under open control (el_msgs_shim.operator)."""
+        try:
+            self.gate.admit({OPERATOR_REQUEST: kind})
+        except Unauthenticated as exc:
+            self.get_logger().warning(f"refused a call of its {kind} service: {exc}")
+            response.success, response.message = False, f"refused: {exc}"
+            return response
+        response.success, response.message = self.carry_out(kind, **fields)
+        return response
+
+    def carry_out(self, kind: str, family: Optional[str] = None, on: Optional[bool] = None,
+                  graph: Optional[int] = None, nonce: str = "") -> tuple[bool, str]:
+        """An operator's request, from the step the announcer gives: (True, what and when), or
+        (False, why it was refused)."""
         what = kind + (f" {family}" if family else "") + (f" {'on' if on else 'off'}" if on is not None else "") + \
             (f" {graph}" if graph is not None else "")
         try:
@@ -262,20 +306,18 @@ class TopologyNode(Finishable, Node):
             if len(self.refused) < REFUSED_KEPT:
                 self.refused.append({"request": what, "reason": str(exc), "t_s": self.now_ns() / NS_PER_S})
             self.get_logger().warning(f"refused {what}: {exc}")
-            response.success, response.message = False, f"refused: {exc}"
-            return response
+            return False, f"refused: {exc}"
         if self.journal is not None:
-            self.journal.write({"request": r.text()})
+            self.journal.write({"request": r.text(), **({"nonce": nonce} if nonce else {})})
         doc = self._request_doc(r, "service")
         self.taken.append(doc)
         text = f"{r.describe()} at t = {r.at_ns / NS_PER_S:g} s (step {doc['k']})"
         self.get_logger().info(text)
-        response.success, response.message = True, text
         if self.cfg.mode == "realtime":
             self.switch_on_wall_clock()
         else:
             self.publish_until(self.t_seen)
-        return response
+        return True, text
 
     def stop_publishers(self) -> list:
         return [self.pub]
