@@ -18,9 +18,11 @@ from el_analysis.recording import read_recording
 from el_bringup.hosts import unavailable_reason
 from el_bringup.machines import emulated_machines
 from el_bringup.processes import DomainLease
-from el_experiment.reference import run_reference
+from el_core.controller import ControllerGains
+from el_core.observer import ObserverGains
+from el_experiment.reference import GainChange, run_reference
 from el_experiment.scenario import load_scenario
-from sysutil import el, own_links, project_namespaces
+from sysutil import ROOT, el, own_links, project_namespaces
 
 WHY_NOT = unavailable_reason(impaired=False)
 pytestmark = [pytest.mark.system, pytest.mark.slow,
@@ -150,3 +152,36 @@ def test_a_realtime_run_over_two_machines_records_every_sample_and_each_launcher
         for kind in ("state", "estimate"):
             topic = f"/el/agent_{i}/{kind}"
             assert recorded[topic] == sent[topic] == steps, (topic, recorded[topic], sent[topic])
+
+
+def test_ctl_with_only_the_run_file_changes_the_run_from_another_machine_and_another_runs_file_does_not(base):
+    """A console that has the run file and no node of the run: `scripts/el ctl --run-file` there
+    sets agent_3's mu (sealed with the run's key), and the run is the reference with that change
+    at the step the agent recorded; the same request with another run's file is refused."""
+    lease = DomainLease()
+    try:
+        ours = _run_file(base / "ours.run", lease.domain_id, 6.0)
+        theirs = _run_file(base / "theirs.run", lease.domain_id, 6.0)
+        nodes = {"m1": "recorder,leader,topology_manager,agent_1,agent_2,agent_3,agent_4,agent_5", "console": ""}
+        with emulated_machines(lease.domain_id, base, nodes, dict.fromkeys(nodes, ours)) as (m1, console):
+            shutil.copy(theirs, console.home / "theirs.run")
+            os.chmod(console.home / "theirs.run", 0o600)
+            progress = m1.run / "samples" / "agent_3.progress"
+            deadline = time.monotonic() + 120
+            while time.monotonic() < deadline and not (progress.exists() and float(progress.read_text() or 0) > 0.5):
+                time.sleep(0.1)
+            el_cmd = ROOT / "scripts" / "el"
+            stranger = console.shell(f"exec {el_cmd} ctl --run-file {console.home / 'theirs.run'} param set agent_3 mu 2")
+            ok = console.shell(f"exec {el_cmd} ctl --run-file {console.home / 'lab.run'} param set agent_3 mu 4")
+            codes = _wait([m1])
+    finally:
+        lease.release()
+    assert codes == [0], m1.output()
+    assert ok.returncode == 0 and "agent_3 mu = 4.0: set" in ok.stdout, ok.stdout + ok.stderr
+    assert stranger.returncode == 1 and "its seal does not hold" in stranger.stderr, stranger.stdout + stranger.stderr
+    changes = json.loads((m1.run / "reports" / "agent_3.json").read_text())["gain_changes"]
+    assert [c["mu"] for c in changes] == [4.0], changes
+    sc = PAPER.with_duration(6.0)
+    replay = run_reference(sc, gain_changes=[GainChange(3, changes[0]["k"], ControllerGains(4.0, 16.0, 25.0, None),
+                                                        ObserverGains(1.0, 5.0))])
+    assert np.array_equal(read_recording(m1.run).traj.q, replay.q)

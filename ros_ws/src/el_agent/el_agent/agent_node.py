@@ -195,8 +195,9 @@ class AgentNode(Finishable, Node):
         self.gate = OperatorGate(self.get_name(), self.run_key, os.environ.get(OPEN_CONTROL_ENV) == "1",
                                  seen=(c["nonce"] for c in self.gain_changes if c.get("nonce")))
         self.add_on_set_parameters_callback(self.on_set_parameters)
-        self.state_pub = self.create_publisher(JointState, cv.state_topic(self.agent_id), cv.SAMPLE_QOS)
-        self.estimate_pub = self.create_publisher(JointState, cv.estimate_topic(self.agent_id), cv.SAMPLE_QOS)
+        qos = cv.sample_writer_qos(self.mode, cfg.period_s)
+        self.state_pub = self.create_publisher(JointState, cv.state_topic(self.agent_id), qos)
+        self.estimate_pub = self.create_publisher(JointState, cv.estimate_topic(self.agent_id), qos)
         # Markers and errors every arm_every samples; the leader's sample of those steps, as received.
         self.arm_every = self._arm_every()
         self.leader_q: dict[int, tuple] = {}

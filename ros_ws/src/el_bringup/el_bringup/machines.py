@@ -29,7 +29,12 @@ class Machine:
     name: str
     namespace: str
     home: Path
-    proc: subprocess.Popen
+    proc: Optional[subprocess.Popen]   # None: a console, with no launcher
+
+    def shell(self, command: str, timeout: float = 120.0) -> subprocess.CompletedProcess:
+        """``command`` run on this machine (its namespaces, its own /tmp and /dev/shm)."""
+        return subprocess.run(["ip", "netns", "exec", self.namespace, "unshare", "-m", "sh", "-c",
+                               private_mounts(self.home) + command], capture_output=True, text=True, timeout=timeout)
 
     @property
     def run(self) -> Path:
@@ -68,10 +73,11 @@ def _inner(home: Path, nodes: str, extra: Sequence[str]) -> str:
 def emulated_machines(domain: int, base: Path, nodes: dict[str, str], run_files: dict[str, Path],
                       extra: Sequence[str] = (), env: Optional[dict[str, dict[str, str]]] = None
                       ) -> Iterator[list[Machine]]:
-    """Start a launcher on each machine (name -> its comma-separated nodes), each with its own copy
-    of its run file in ``base/NAME`` and the environment variables ``env[NAME]`` (a test's
-    injected clock offset, el_core.clock); yield the machines; at the end interrupt what still
-    runs and remove every namespace."""
+    """Start a launcher on each machine (name -> its comma-separated nodes; none for a machine
+    that only has the run file, a console), each with its own copy of its run file in
+    ``base/NAME`` and the environment variables ``env[NAME]`` (a test's injected clock offset,
+    el_core.clock); yield the machines; at the end interrupt what still runs and remove every
+    namespace."""
     dep = Deployment("machines", "<emulated>", tuple(Host(m, tuple(n.split(","))) for m, n in nodes.items()))
     started: list[Machine] = []
     with HostNetwork(dep, domain, base) as net:
@@ -81,6 +87,9 @@ def emulated_machines(domain: int, base: Path, nodes: dict[str, str], run_files:
                 home.mkdir(parents=True, exist_ok=True)
                 shutil.copy(run_files[name], home / "lab.run")
                 os.chmod(home / "lab.run", 0o600)
+                if not these:
+                    started.append(Machine(name, net.hosts[name].ns, home, None))
+                    continue
                 with open(home / "launcher.log", "w") as log:
                     proc = subprocess.Popen(["ip", "netns", "exec", net.hosts[name].ns, "unshare", "-m", "sh", "-c",
                                              _inner(home, these, extra)], stdout=log, stderr=subprocess.STDOUT,
@@ -88,10 +97,11 @@ def emulated_machines(domain: int, base: Path, nodes: dict[str, str], run_files:
                 started.append(Machine(name, net.hosts[name].ns, home, proc))
             yield started
         finally:
-            for m in started:
+            launched = [m for m in started if m.proc is not None]
+            for m in launched:
                 if m.proc.poll() is None:
                     m.proc.send_signal(signal.SIGINT)
-            for m in started:
+            for m in launched:
                 try:
                     m.proc.wait(timeout=30)
                 except subprocess.TimeoutExpired:

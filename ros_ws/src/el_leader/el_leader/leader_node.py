@@ -56,7 +56,7 @@ class LeaderNode(Finishable, Node):
         # The joint names each node's messages carry (the leader's and the agents' models').
         self.joints = {n: joints_of(cfg.team_joints, n) for n in (0, *cfg.agent_ids)}
         lockstep = cfg.mode == "lockstep"
-        self.pub = self.create_publisher(JointState, cv.LEADER_TOPIC, cv.SAMPLE_QOS)
+        self.pub = self.create_publisher(JointState, cv.LEADER_TOPIC, cv.sample_writer_qos(cfg.mode, cfg.period_s))
         self.clock_pub = self.create_publisher(Clock, cv.CLOCK_TOPIC, cv.CLOCK_QOS) if lockstep else None
         self.start_pub = None if lockstep else self.create_publisher(Header, cv.START_TOPIC, cv.START_QOS)
         self.published = {cv.LEADER_TOPIC: 0, cv.CLOCK_TOPIC: 0} if lockstep else {cv.LEADER_TOPIC: 0,

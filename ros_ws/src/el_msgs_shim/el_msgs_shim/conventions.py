@@ -110,6 +110,19 @@ def reliable(depth: Optional[int], late_joiners: bool) -> QoSProfile:
 
 
 SAMPLE_QOS = reliable(200, late_joiners=True)
+# Realtime: nothing holds a writer back (a step runs on the clock), so the history is what a
+# reader may fall behind by before it loses samples: a recorder on a machine whose cores another
+# job takes for a while (measured: 30 to 80 samples of 360001 per stream lost from the bag of a
+# 30-minute soak at 200 Hz, with 200 kept, while the test suite ran beside it).
+REALTIME_BACKLOG_S = 10.0
+
+
+def sample_writer_qos(mode: str, period_s: float) -> QoSProfile:
+    """The QoS of a writer of samples: :data:`SAMPLE_QOS` in lockstep; in realtime the last
+    :data:`REALTIME_BACKLOG_S` seconds of samples (at least as many as in lockstep)."""
+    if mode != "realtime":
+        return SAMPLE_QOS
+    return reliable(max(SAMPLE_QOS.depth, math.ceil(REALTIME_BACKLOG_S / period_s)), late_joiners=True)
 # Readers of samples keep all: a flood from a stranger on a sample topic then holds its writer
 # back (reliable flow control) instead of pushing genuine samples out of the queue (measured:
 # 5000 junk samples in 1 s deadlocked a run whose readers kept the last 200).
