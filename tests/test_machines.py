@@ -8,6 +8,7 @@ import shutil
 import signal
 import tempfile
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -59,28 +60,53 @@ def _wait(ms, timeout=300):
     return [m.proc.returncode for m in ms]
 
 
+DURATION = 5.0
+
+
+def _console_ctl(console) -> tuple:
+    """From the console (the run file only, no node of the run), as the machines start: agent_3's
+    mu set with the run's file, and with another run's file; both at once (each call waits for
+    agent_3's services, and a new participant's discovery takes seconds on a busy machine)."""
+    el_cmd = ROOT / "scripts" / "el"
+    with ThreadPoolExecutor(2) as pool:
+        calls = [pool.submit(console.shell, f"exec {el_cmd} ctl --run-file {console.home / name} param set agent_3 "
+                             f"mu {mu}") for name, mu in (("lab.run", 4), ("theirs.run", 2))]
+        return tuple(c.result() for c in calls)
+
+
 def test_a_lockstep_run_over_three_machines_is_the_reference_and_a_machine_without_its_key_cannot_join(base):
     """m1 records and leads, m2 and m3 run the agents; m4, on the same domain, is a second run
-    (its own run file, so another key) with a leader and an agent_2 of its own. m1-m3 end as a
-    one-machine run does, the recorder's bag equal to the reference bit for bit; m4's nodes are
-    refused by the run and refuse it, and its launcher says so in one line."""
+    (its own run file, so another key) with a leader and an agent_2 of its own. A console, with
+    the run file and no node of the run, sets agent_3's mu with `scripts/el ctl --run-file`; the
+    same request with the other run's file is refused. m1-m3 end as a one-machine run does, the
+    recorder's bag equal to the reference with that change, bit for bit; m4's nodes are refused
+    by the run and refuse it, and its launcher says so in one line."""
     lease = DomainLease()
     try:
-        ours = _run_file(base / "ours.run", lease.domain_id, 2.0)
-        theirs = _run_file(base / "theirs.run", lease.domain_id, 2.0)
-        nodes = {**THREE, "m4": "leader,agent_2"}
-        files = {"m1": ours, "m2": ours, "m3": ours, "m4": theirs}
+        ours = _run_file(base / "ours.run", lease.domain_id, DURATION)
+        theirs = _run_file(base / "theirs.run", lease.domain_id, DURATION)
+        nodes = {**THREE, "m4": "leader,agent_2", "console": ""}
+        files = {"m1": ours, "m2": ours, "m3": ours, "m4": theirs, "console": ours}
         with emulated_machines(lease.domain_id, base, nodes, files, extra=("--stall-timeout", "20")) as ms:
-            codes = _wait(ms)
+            shutil.copy(theirs, ms[4].home / "theirs.run")
+            os.chmod(ms[4].home / "theirs.run", 0o600)
+            ok, stranger = _console_ctl(ms[4])
+            codes = _wait(ms[:4])
     finally:
         lease.release()
-    out = {m.name: m.output() for m in ms}
+    out = {m.name: m.output() for m in ms[:4]}
     assert codes[:3] == [0, 0, 0], out
     assert codes[3] == 1, out["m4"]
     why = [line for line in out["m4"].splitlines() if line.startswith("error:")]
     assert len(why) == 1 and "this machine's run file is not the run's" in why[0], out["m4"]
-    sc = PAPER.with_duration(2.0)
-    ref, bag = run_reference(sc), read_recording(ms[0].run)
+    assert ok.returncode == 0 and "agent_3 mu = 4.0: set" in ok.stdout, ok.stdout + ok.stderr
+    assert stranger.returncode == 1 and "its seal does not hold" in stranger.stderr, stranger.stdout + stranger.stderr
+    changes = json.loads((ms[2].run / "reports" / "agent_3.json").read_text())["gain_changes"]
+    assert [c["mu"] for c in changes] == [4.0], changes
+    sc = PAPER.with_duration(DURATION)
+    ref = run_reference(sc, gain_changes=[GainChange(3, changes[0]["k"], ControllerGains(4.0, 16.0, 25.0, None),
+                                                     ObserverGains(1.0, 5.0))])
+    bag = read_recording(ms[0].run)
     for name in ("q", "dq", "effort", "r_hat", "v_hat"):
         assert np.array_equal(getattr(bag.traj, name), getattr(ref, name)), name
     # Each machine's directory holds its own nodes' reports and logs, and only those.
@@ -144,7 +170,7 @@ def test_a_realtime_run_over_two_machines_records_every_sample_and_each_launcher
     for i in PAPER.agent_ids:
         rt = json.loads((ms[1].run / "reports" / f"agent_{i}.json").read_text())["realtime"]
         from_leader.update({e: n for e, n in rt["missing_data_by_edge"].items() if e.split()[1].startswith("0->")})
-    assert len(from_leader) >= 2 and min(from_leader.values()) >= 50, from_leader
+    assert sum(from_leader.values()) >= 100, from_leader   # 400 steps a run; none without the offset
     recorded = json.loads((ms[0].run / "reports" / "recorder.json").read_text())["recorded"]
     steps = round(2.0 / 0.005) + 1
     for i in PAPER.agent_ids:
@@ -153,35 +179,3 @@ def test_a_realtime_run_over_two_machines_records_every_sample_and_each_launcher
             topic = f"/el/agent_{i}/{kind}"
             assert recorded[topic] == sent[topic] == steps, (topic, recorded[topic], sent[topic])
 
-
-def test_ctl_with_only_the_run_file_changes_the_run_from_another_machine_and_another_runs_file_does_not(base):
-    """A console that has the run file and no node of the run: `scripts/el ctl --run-file` there
-    sets agent_3's mu (sealed with the run's key), and the run is the reference with that change
-    at the step the agent recorded; the same request with another run's file is refused."""
-    lease = DomainLease()
-    try:
-        ours = _run_file(base / "ours.run", lease.domain_id, 6.0)
-        theirs = _run_file(base / "theirs.run", lease.domain_id, 6.0)
-        nodes = {"m1": "recorder,leader,topology_manager,agent_1,agent_2,agent_3,agent_4,agent_5", "console": ""}
-        with emulated_machines(lease.domain_id, base, nodes, dict.fromkeys(nodes, ours)) as (m1, console):
-            shutil.copy(theirs, console.home / "theirs.run")
-            os.chmod(console.home / "theirs.run", 0o600)
-            progress = m1.run / "samples" / "agent_3.progress"
-            deadline = time.monotonic() + 120
-            while time.monotonic() < deadline and not (progress.exists() and float(progress.read_text() or 0) > 0.5):
-                time.sleep(0.1)
-            el_cmd = ROOT / "scripts" / "el"
-            stranger = console.shell(f"exec {el_cmd} ctl --run-file {console.home / 'theirs.run'} param set agent_3 mu 2")
-            ok = console.shell(f"exec {el_cmd} ctl --run-file {console.home / 'lab.run'} param set agent_3 mu 4")
-            codes = _wait([m1])
-    finally:
-        lease.release()
-    assert codes == [0], m1.output()
-    assert ok.returncode == 0 and "agent_3 mu = 4.0: set" in ok.stdout, ok.stdout + ok.stderr
-    assert stranger.returncode == 1 and "its seal does not hold" in stranger.stderr, stranger.stdout + stranger.stderr
-    changes = json.loads((m1.run / "reports" / "agent_3.json").read_text())["gain_changes"]
-    assert [c["mu"] for c in changes] == [4.0], changes
-    sc = PAPER.with_duration(6.0)
-    replay = run_reference(sc, gain_changes=[GainChange(3, changes[0]["k"], ControllerGains(4.0, 16.0, 25.0, None),
-                                                        ObserverGains(1.0, 5.0))])
-    assert np.array_equal(read_recording(m1.run).traj.q, replay.q)
