@@ -3,8 +3,9 @@
 Every message of those topics has a std_msgs/Header first, and its ``frame_id`` names the writer
 (``agent_3``, ``leader``, ``recorder``, ``el_start``). With the run's key the writer appends
 ``#`` and a 32-hex-digit tag: the keyed BLAKE2b-128 of the topic name, a NUL, and the serialized
-message's bytes before and after the tag's digits (less the encapsulation's options and any
-trailing zeros, which the middleware's padding may change). A reader with the key recomputes it
+message's bytes before and after the tag's digits (less the 4-byte encapsulation header, whose
+options the middleware's padding may change and whose kind every reader checks, and any
+trailing zeros, which the padding may add). A reader with the key recomputes it
 and refuses a message whose tag is missing or does not hold, so a stranger on the domain (a
 process without the key) cannot put a sample, a start, a progress report or a gain change into
 the run, however well formed; the topic in the tag keeps a genuine message from counting on
@@ -34,6 +35,7 @@ PLACEHOLDER = "0" * TAG_DIGITS
 _FRAME_LEN_AT = 12                   # CDR: encapsulation (4), stamp (8), then frame_id's u32 length
 _FRAME_AT = 16
 _U32 = struct.Struct("<I")
+_SEPARATOR_BYTE = ord(SEPARATOR)
 
 
 def signed_frame(base: str) -> str:
@@ -45,19 +47,6 @@ def base_frame(frame_id: str) -> str:
     """The writer's name in a frame_id, with or without a tag."""
     head, sep, tail = frame_id.rpartition(SEPARATOR)
     return head if sep and len(tail) == TAG_DIGITS else frame_id
-
-
-def _tag_span(buf: bytes) -> tuple[int, int]:
-    """(start, end) of the tag's digits in a serialized Header-first message; MessageError when
-    its frame_id carries none."""
-    if len(buf) < _FRAME_AT:
-        raise MessageError(f"message of {len(buf)} bytes has no header")
-    n = _U32.unpack_from(buf, _FRAME_LEN_AT)[0]   # counts the terminating NUL
-    end = _FRAME_AT + n - 1
-    start = end - TAG_DIGITS
-    if n < TAG_DIGITS + 2 or end >= len(buf) or buf[start - 1] != ord(SEPARATOR):
-        raise Unauthenticated("not authenticated: its frame_id carries no tag (a writer without the run's key)")
-    return start, end
 
 
 class Authenticator:
@@ -75,31 +64,43 @@ class Authenticator:
         """The frame_id to serialize: with the tag's placeholder when keyed."""
         return signed_frame(base) if self.key else base
 
-    def _tag(self, topic: str, buf: bytes, start: int, end: int) -> bytes:
-        keyed = self._keyed.get(topic)
-        if keyed is None:
-            keyed = self._keyed[topic] = hashlib.blake2b(topic.encode() + b"\x00", key=self.key or b"",
-                                                         digest_size=TAG_DIGITS // 2)
-        h = keyed.copy()
-        # Not the encapsulation's options nor trailing zeros: the middleware may pad a payload to
-        # 4 bytes and say so there (measured: a 58-byte Header arrived as 60), which changes
-        # neither the message nor, so, its tag.
-        h.update(buf[:2])
-        h.update(buf[4:start])
-        h.update(buf[end:].rstrip(b"\x00"))
-        return h.hexdigest().encode()
+    def _keyed_hash(self, topic: str):
+        keyed = self._keyed[topic] = hashlib.blake2b(topic.encode() + b"\x00", key=self.key or b"",
+                                                     digest_size=TAG_DIGITS // 2)
+        return keyed
 
+    # sign and check are the cost of authentication, a dozen times a step in every node: each is
+    # written out whole, with the fewest calls into C there can be (measured: 1.2 us each here,
+    # against 1.7 with the span and the tag in functions of their own).
     def sign(self, topic: str, buf: bytes) -> bytes:
         """``buf`` (serialized with :meth:`frame`) with its tag filled in; unchanged without a key."""
         if self.key is None:
             return buf
-        start, end = _tag_span(buf)
-        return buf[:start] + self._tag(topic, buf, start, end) + buf[end:]
+        # Written by frame(): the placeholder's place is known from the frame_id's length alone.
+        end = _FRAME_AT - 1 + _U32.unpack_from(buf, _FRAME_LEN_AT)[0]
+        start = end - TAG_DIGITS
+        h = (self._keyed.get(topic) or self._keyed_hash(topic)).copy()
+        # Not the encapsulation header: the readers refuse any but little-endian CDR, and the
+        # middleware may pad a payload to 4 bytes and say so in its options (measured: a 58-byte
+        # Header arrived as 60); for the same reason not the trailing zeros either.
+        h.update(buf[4:start])
+        tail = buf[end:]
+        h.update(tail.rstrip(b"\x00"))
+        return buf[:start] + h.hexdigest().encode() + tail
 
     def check(self, topic: str, buf: bytes) -> None:
         """Raise :class:`MessageError` unless ``buf`` carries this run's tag for ``topic``."""
         if self.key is None:
             return
-        start, end = _tag_span(buf)
-        if not hmac.compare_digest(self._tag(topic, buf, start, end), bytes(buf[start:end])):
+        if len(buf) < _FRAME_AT:
+            raise MessageError(f"message of {len(buf)} bytes has no header")
+        n = _U32.unpack_from(buf, _FRAME_LEN_AT)[0]   # counts the terminating NUL
+        end = _FRAME_AT + n - 1
+        start = end - TAG_DIGITS
+        if n < TAG_DIGITS + 2 or end >= len(buf) or buf[start - 1] != _SEPARATOR_BYTE:
+            raise Unauthenticated("not authenticated: its frame_id carries no tag (a writer without the run's key)")
+        h = (self._keyed.get(topic) or self._keyed_hash(topic)).copy()
+        h.update(buf[4:start])
+        h.update(buf[end:].rstrip(b"\x00"))
+        if not hmac.compare_digest(h.hexdigest().encode(), buf[start:end]):
             raise Unauthenticated("not authenticated: its tag does not hold (not written with this run's key)")

@@ -29,6 +29,7 @@ malformed message never reaches an agent's state.
 """
 from __future__ import annotations
 
+import functools
 import hashlib
 import hmac
 import math
@@ -304,11 +305,13 @@ def authenticated_topic(topic: str) -> bool:
     return topic in (LEADER_TOPIC, START_TOPIC, RECORDER_PROGRESS_TOPIC) or bool(_AGENT_AUTHENTICATED.fullmatch(topic))
 
 
+@functools.cache   # named per received message: formatted once per agent
 def state_topic(agent_id: int) -> str:
     """Agent i's sampled state; agent 0 is the leader."""
     return LEADER_TOPIC if agent_id == 0 else f"/el/agent_{agent_id}/state"
 
 
+@functools.cache
 def estimate_topic(agent_id: int) -> str:
     """Agent i's leader estimate; the leader's 'estimate' is its state."""
     return LEADER_TOPIC if agent_id == 0 else f"/el/agent_{agent_id}/estimate"

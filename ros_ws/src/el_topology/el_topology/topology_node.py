@@ -264,13 +264,14 @@ class TopologyNode(Finishable, Node):
     def on_leader(self, msg: bytes) -> None:
         self._last_leader = time.monotonic()
         try:
-            self.auth.check(cv.LEADER_TOPIC, msg)
             t = cv.decode_joint_header(msg, 0)
+            # The steps /clock is published at: the announcements follow time exactly as they
+            # did on it. Only those are authenticated: the others are not used.
+            if (t // self.step_ns) % cv.CLOCK_EVERY_STEPS and t != self.end_ns:
+                return
+            self.auth.check(cv.LEADER_TOPIC, msg)
         except cv.MessageError as exc:
             self.refuse(cv.LEADER_TOPIC, exc)
-            return
-        # The steps /clock is published at: the announcements follow time exactly as they did on it.
-        if (t // self.step_ns) % cv.CLOCK_EVERY_STEPS and t != self.end_ns:
             return
         if t > self.t_seen:
             self.t_seen = t
