@@ -47,6 +47,9 @@ class _LastStep:
         os.pwrite(self._fd, struct.pack("<q", k), 0)
 
 
+TICK_MARGIN_NS = 100_000   # a tick this long after t_k: a timer a little early would wait a whole period
+
+
 class LeaderNode(Finishable, Node):
     def __init__(self) -> None:
         super().__init__("leader")
@@ -144,9 +147,24 @@ class LeaderNode(Finishable, Node):
         self.started = True
         self.start_timer.cancel()
         if self.cfg.mode == "realtime":
-            self.create_timer(self.cfg.period_s, self.realtime_tick)
+            self.align_ticks()
         else:
             self.pace()
+
+    def align_ticks(self) -> None:
+        """Realtime: tick just after each t_k of the epoch, so that sample k goes out at t_k and
+        not up to a period later (the other machines read their clock's offset from that,
+        el_core.clock): one timer to the next t_k, then a periodic one from there."""
+        period = self.cfg.period_ns
+        now = wall_clock_ns()
+        k_next = max(0, -(-(now - self.start_wall_ns) // period))
+        delay_ns = self.start_wall_ns + k_next * period + TICK_MARGIN_NS - now
+
+        def first() -> None:
+            self.destroy_timer(self.align_timer)
+            self.create_timer(self.cfg.period_s, self.realtime_tick)
+            self.realtime_tick()
+        self.align_timer = self.create_timer(max(delay_ns, 1000) / 1e9, first)
 
     def publish(self, k: int) -> None:
         if self.stopping:
