@@ -143,12 +143,12 @@ def test_a_machine_whose_launcher_is_killed_is_named_by_the_others(base):
         assert "gone from the graph (another machine's launcher or link): agent_3, agent_4, agent_5" in text, text
 
 
-OFFSET_MS = 30.0   # the agents' machine's clock ahead of the leader's: 6 periods of paper_200hz
+OFFSET_MS = 40.0   # the agents' machine's clock ahead of the leader's: 8 periods of paper_200hz
 
 
 def test_a_realtime_run_over_two_machines_records_every_sample_and_each_launcher_reports_its_clock_offset(base):
-    """The agents' machine's clock is set 30 ms ahead (el_core.clock's injection): its launcher
-    reports that offset, the leader's machine none; its agents step 6 periods early, so the
+    """The agents' machine's clock is set 40 ms ahead (el_core.clock's injection): its launcher
+    reports that offset, the leader's machine none; its agents step 8 periods early, so the
     leader's samples come older than the 5-period staleness bound and every edge from the leader
     counts as missing; nothing published is lost."""
     lease = DomainLease()
@@ -165,7 +165,7 @@ def test_a_realtime_run_over_two_machines_records_every_sample_and_each_launcher
     assert -0.5 < leaders < 3.0 and OFFSET_MS - 0.5 < agents < OFFSET_MS + 3.0, (leaders, agents)
     line = [x for x in ms[1].output().splitlines() if x.startswith("clock: ")]
     assert len(line) == 1 and f"{agents:+.3f} ms against the leader's" in line[0], ms[1].output()
-    # Every step of an edge from the leader in force lacks the leader's sample (it is 6 periods old).
+    # Every step of an edge from the leader in force lacks the leader's sample (it is 8 periods old).
     from_leader = {}
     for i in PAPER.agent_ids:
         rt = json.loads((ms[1].run / "reports" / f"agent_{i}.json").read_text())["realtime"]

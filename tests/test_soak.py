@@ -74,7 +74,9 @@ def test_a_short_realtime_soak_records_everything_in_a_split_bag_and_samples_eve
     assert doc["simulated_s"] == 15.0 and (out / "soak.png").stat().st_size > 10_000
     nodes = {"leader", "topology_manager", "recorder", *(f"agent_{i}" for i in PAPER.agent_ids)}
     assert set(doc["memory"]) == nodes and set(doc["lateness"]) == {f"agent_{i}" for i in PAPER.agent_ids}
-    assert len(doc["samples"]) >= 8 and all(set(r["nodes"]) == nodes for r in doc["samples"][1:])
+    # Every node in every sample while the run goes (after its end, finished nodes have left /proc).
+    going = [r for r in doc["samples"] if r["sim_s"] is not None and 0 < r["sim_s"] < doc["simulated_s"]]
+    assert len(going) >= 6 and all(set(r["nodes"]) == nodes for r in going), [sorted(r["nodes"]) for r in going]
     last = doc["samples"][-1]
     assert last["nodes"]["recorder"]["recorded"] > 0 and last["bag_bytes"] > 2 ** 20
     # Split at 1 MiB: several files, each whole, together every message the recorder counted.
