@@ -536,11 +536,16 @@ def _host_port(text: str) -> str:
     return text
 
 
+def _run_file_domain(given: Optional[int]) -> int:
+    """A run file's domain: --domain-id, else ROS_DOMAIN_ID, else one drawn at random (every
+    machine of the run takes it from the file, so no machine's lock can choose it)."""
+    domain = _run_domain(given)
+    return domain if domain is not None else secrets.randbelow(MAX_DOMAIN_ID) + 1
+
+
 def cmd_run_file(project: Project, args) -> int:
     sc = _load(project, args.scenario, args.duration)
-    domain = _run_domain(args.domain_id)
-    if domain is None:
-        domain = secrets.randbelow(MAX_DOMAIN_ID) + 1
+    domain = _run_file_domain(args.domain_id)
     rf = new_run_file(sc, domain, args.mode, args.duration, args.discovery_server, tuple(args.interface),
                       open_control=args.open_control)
     write_run_file(rf, Path(args.file))
@@ -629,9 +634,8 @@ def _run_over_ssh(sc: Scenario, dep: Deployment, args) -> int:
         print(f"error: --deploy {args.deploy}: {', '.join(local_only)} cannot go with machines reached over ssh "
               f"(each host's launcher runs its own nodes)", file=sys.stderr)
         return 2
-    domain = _run_domain(args.domain_id)
-    rf = new_run_file(sc, domain if domain is not None else secrets.randbelow(MAX_DOMAIN_ID) + 1,
-                      args.mode_given or "lockstep", sc.duration_s, open_control=args.open_control)
+    rf = new_run_file(sc, _run_file_domain(args.domain_id), args.mode_given or "lockstep", sc.duration_s,
+                      open_control=args.open_control)
     stamp = time.strftime("%Y%m%d-%H%M%S")
     out = Path(args.out) if args.out else locate().runs / f"{sc.name}-{dep.name}-{stamp}"
     options = RemoteOptions(ssh_config=Path(args.ssh_config) if args.ssh_config else None,

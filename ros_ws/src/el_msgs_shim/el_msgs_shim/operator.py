@@ -51,6 +51,10 @@ def seal(key: str, node: str, changes: Mapping[str, Any], nonce: Optional[str] =
     return f"{nonce}:{tag}"
 
 
+def _refused(why: str) -> Unauthenticated:
+    return Unauthenticated(f"not authenticated: {why}")
+
+
 class OperatorGate:
     """What a node asks of a change before it takes it.
 
@@ -69,7 +73,6 @@ class OperatorGate:
     def __init__(self, node: str, key: Optional[str], open_control: bool = False, seen: Iterable[str] = ()) -> None:
         self.node, self.key, self.open = node, key, open_control or not key
         self.seen: set[str] = set(seen)
-        self.refused = 0
 
     def admit(self, changes: Mapping[str, Any]) -> Optional[str]:
         """The nonce of a sealed change that holds ("" for an unsealed one taken under open control);
@@ -78,26 +81,22 @@ class OperatorGate:
         token = changes.get(TOKEN_PARAMETER)
         rest = {n: v for n, v in changes.items() if n != TOKEN_PARAMETER}
         if not rest:
-            raise self._refuse(f"{TOKEN_PARAMETER} is set with the change it seals, never alone")
+            raise _refused(f"{TOKEN_PARAMETER} is set with the change it seals, never alone")
         if token is None or token == "":
             if self.open:
                 return ""
-            raise self._refuse("an operator's change must be sealed with the run's key (scripts/el ctl with the "
+            raise _refused("an operator's change must be sealed with the run's key (scripts/el ctl with the "
                                "run directory or the run file; or start the run with --open-control)")
         nonce, sep, tag = str(token).partition(":")
         if not self.key:
-            raise self._refuse("this node has no run key to check the seal with")
+            raise _refused("this node has no run key to check the seal with")
         if not sep or len(nonce) != NONCE_DIGITS or len(tag) != TAG_DIGITS:
-            raise self._refuse(f"{TOKEN_PARAMETER} is not a seal (<{NONCE_DIGITS} hex>:<{TAG_DIGITS} hex>)")
+            raise _refused(f"{TOKEN_PARAMETER} is not a seal (<{NONCE_DIGITS} hex>:<{TAG_DIGITS} hex>)")
         if not hmac.compare_digest(seal(self.key, self.node, rest, nonce).encode(), str(token).encode()):
-            raise self._refuse("its seal does not hold (not made with this run's key for this change of this node)")
+            raise _refused("its seal does not hold (not made with this run's key for this change of this node)")
         if nonce in self.seen:
-            raise self._refuse("its seal was used before (a replayed change)")
+            raise _refused("its seal was used before (a replayed change)")
         if len(self.seen) >= _SEEN_KEPT:
-            raise self._refuse(f"{_SEEN_KEPT} sealed changes taken already")
+            raise _refused(f"{_SEEN_KEPT} sealed changes taken already")
         self.seen.add(nonce)
         return nonce
-
-    def _refuse(self, why: str) -> Unauthenticated:
-        self.refused += 1
-        return Unauthenticated(f"not authenticated: {why}")

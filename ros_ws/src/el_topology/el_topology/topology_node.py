@@ -169,7 +169,8 @@ class TopologyNode(Finishable, Node):
             nonce = self.gate.admit({OPERATOR_REQUEST: words, TOKEN_PARAMETER: token})
             kind, fields = parse_operator_words(words)
         except Unauthenticated as exc:
-            self.get_logger().warning(f"refused an operator's request: {exc}")
+            # Throttled: anyone on the domain can call this as often as it likes.
+            self.warn("operator", f"refused an operator's request: {exc}")
             response.success, response.message = False, f"refused: {exc}"
             return response
         except RequestRefused as exc:
@@ -283,7 +284,7 @@ class TopologyNode(Finishable, Node):
         try:
             self.gate.admit({OPERATOR_REQUEST: kind})
         except Unauthenticated as exc:
-            self.get_logger().warning(f"refused a call of its {kind} service: {exc}")
+            self.warn("operator", f"refused a call of its {kind} service: {exc}")
             response.success, response.message = False, f"refused: {exc}"
             return response
         response.success, response.message = self.carry_out(kind, **fields)
