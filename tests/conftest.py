@@ -14,6 +14,7 @@ SHARED = ROOT.parent / "shared"
 
 import json  # noqa: E402
 import os  # noqa: E402
+import signal  # noqa: E402
 import subprocess  # noqa: E402
 from types import SimpleNamespace  # noqa: E402
 
@@ -54,17 +55,26 @@ def live_run(tmp_path_factory):
     """One recorded 8 s lockstep run of paper.yaml, looked at and driven while it goes, as a user
     would from another terminal: what ros2cli would show of its graph (tests/probe_graph.py), a
     gain change through `scripts/el ctl`, then refused and accepted requests straight from rclpy's
-    parameter services (tests/ctl_probe.py). Shared by the topic table test and the live-gains test."""
+    parameter services (tests/ctl_probe.py). Shared by the topic table test and the live-gains test.
+    The leader is paused (SIGSTOP) while the gains are set, so that the run is still going however
+    slow the machine: in lockstep the whole run then waits, and the agents' services still answer."""
     lease = DomainLease()
     domain = lease.domain_id
     lease.release()
     out = tmp_path_factory.mktemp("live") / "run"
     expected = lockstep_topics()
-    run = el_popen("run", SCENARIOS / "paper.yaml", "--duration", 8.0, "--out", out, "--domain-id", domain)
+    run = el_popen("run", SCENARIOS / "paper.yaml", "--duration", 8.0, "--out", out, "--domain-id", domain,
+                   "--stall-timeout", 600)
+    leader = None
     try:
         wait_for_simulated_time(out, 0.2, timeout=120)
         graph = subprocess.run([python(), str(ROOT / "tests" / "probe_graph.py"), ",".join(sorted(expected))],
                                capture_output=True, text=True, timeout=60, env=probe_env(domain))
+        # Paused after the graph is seen: a node stopped for longer than its lease (3 s) is
+        # dropped from the others' graph until it runs again (and may be started again by the
+        # launcher, el_bringup.pauses: the run is the same).
+        leader = json.loads((out / "run.json").read_text())["pids"]["leader"]
+        os.kill(leader, signal.SIGSTOP)
         ok = el("ctl", out, "param", "set", "agent_3", "mu", "4", timeout=60)
         _, env = ctl_command(json.loads((out / "run.json").read_text()))
         env["PYTHONPATH"] = os.pathsep.join(sys.path)
@@ -73,6 +83,8 @@ def live_run(tmp_path_factory):
                                 "arm.m1=0.7", "mu", "replay", "anonymous", "mu=2", "topology:hold,on"],
                                capture_output=True, text=True, timeout=120, env=env)
     finally:
+        if leader is not None:
+            os.kill(leader, signal.SIGCONT)
         text, _ = run.communicate(timeout=300)
     return SimpleNamespace(out=out, returncode=run.returncode, text=text, expected=expected, graph=graph, ok=ok,
                            probe=probe)

@@ -3,7 +3,10 @@ not the SDK) receives the run's channels while it goes, and decodes the scene wi
 CDR reader (mcap_ros2, from the schema the server advertised); the shipped layout names only
 topics a run serves and its bag holds."""
 import json
+import os
+import signal
 import socket
+import time
 
 import pytest
 from el_foxglove.layout import run_layout, served, topics_of
@@ -80,14 +83,32 @@ def test_a_run_with_foxglove_serves_arms_errors_graphs_and_time_while_it_goes(tm
     assert served_layout == json.loads(run_layout(AGENTS, 2, World.for_reach(1.3).cell).to_json())
 
 
+def _wait_listening(port: int, timeout: float) -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        try:
+            socket.create_connection(("127.0.0.1", port), timeout=1.0).close()
+            return
+        except OSError:
+            time.sleep(0.2)
+    raise AssertionError(f"nothing listens on port {port} after {timeout} s")
+
+
 @pytest.mark.system
 @pytest.mark.slow
 def test_view_attaches_to_a_run_going_on_and_leaves_when_it_ends(tmp_path):
     port, out = _free_port(), tmp_path / "run"
-    run = el_popen("run", SCENARIOS / "paper.yaml", "--duration", 5.0, "--out", out)
+    run = el_popen("run", SCENARIOS / "paper.yaml", "--duration", 5.0, "--out", out, "--stall-timeout", 600)
     try:
         wait_for_simulated_time(out, 0.5, timeout=120)
-        view = el_popen("view", out, "--port", port)
+        # The run waits (its leader paused) until the viewer serves, however slow the machine.
+        leader = json.loads((out / "run.json").read_text())["pids"]["leader"]
+        os.kill(leader, signal.SIGSTOP)
+        try:
+            view = el_popen("view", out, "--port", port)
+            _wait_listening(port, 120)
+        finally:
+            os.kill(leader, signal.SIGCONT)
         _, got = watch(port, 240)
         view_text, _ = view.communicate(timeout=60)
     finally:

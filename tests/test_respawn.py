@@ -272,3 +272,45 @@ def _live_pid(out, name, not_in, timeout):
                 pass
         time.sleep(0.02)
     raise AssertionError(f"run.json named no live {name} other than {sorted(not_in)} within {timeout} s")
+
+
+@pytest.mark.system
+@pytest.mark.slow
+def test_every_node_paused_past_its_lease_is_repaired_and_the_run_is_the_reference_bit_for_bit(tmp_path):
+    """SIGSTOP and, LEASE_S + 1 s later, SIGCONT: every node, four at a time, the recorder among
+    them. A node stopped that long can come back cut off from a peer (el_bringup.pauses); the
+    launcher names each pause and, when the run then stands still, starts the paused nodes again
+    from their journals. The run ends as the clean one, with every sample in the bag once."""
+    from el_bringup.pauses import LEASE_S
+    rounds = {0.5: ("recorder", "agent_2", "leader", "agent_4"),
+              1.2: ("topology_manager", "agent_1", "agent_3", "agent_5")}
+    out, duration = tmp_path / "run", 2.0
+    run = el_popen("run", SCENARIOS / "paper.yaml", "--duration", duration, "--out", out)
+    paused: list[int] = []
+    first: dict[str, int] = {}
+    try:
+        for at_s, names in rounds.items():
+            wait_for_simulated_time(out, at_s, timeout=120)
+            pids = json.loads((out / "run.json").read_text())["pids"]
+            paused = [pids[n] for n in names]
+            first.update({n: pids[n] for n in names})
+            for pid in paused:
+                os.kill(pid, signal.SIGSTOP)
+            time.sleep(LEASE_S + 1.0)
+            for pid in paused:
+                os.kill(pid, signal.SIGCONT)
+            paused = []
+    finally:
+        for pid in paused:
+            os.kill(pid, signal.SIGCONT)
+        text, _ = run.communicate(timeout=400)
+    assert run.returncode == 0, text
+    for names in rounds.values():
+        for name in names:
+            assert f"pause: {name} was stopped for " in text, (name, text)
+    _assert_the_reference_and_every_sample_in_the_bag(out, duration)
+    # Only paused nodes were started again, and run.json names the new processes, not the old.
+    repaired = set(re.findall(r"repair: (\w+) was stopped", text))
+    assert repaired <= set(first)
+    pids = json.loads((out / "run.json").read_text())["pids"]
+    assert all(pids[n] != first[n] for n in repaired) and all(pids[n] == first[n] for n in set(first) - repaired)

@@ -327,42 +327,59 @@ def _timeline_speed(run_dir: Path) -> tuple[Optional[float], Optional[float]]:
 
 
 def bench_machines(duration=None, rounds: int = 2) -> int:
-    """Recorded lockstep paper runs on this one machine and split over three emulated machines
-    (el_bringup.machines: recorder, leader and topology manager on one, the agents on two, UDP
-    over their links, each with its own launcher), alternated: steady real-time factor and
-    start-up of each, and their ratios."""
+    """Recorded lockstep paper runs on this one machine, on it again over UDP loopback only (no
+    shared memory, the transport machines have between them), and split over three emulated
+    machines (el_bringup.machines: recorder, leader and topology manager on one, the agents on
+    two, UDP over their links, each with its own launcher), alternated: steady real-time factor
+    and start-up of each, and the split run's ratios to both one-machine runs."""
     why = unavailable_reason(impaired=False)
     if why:
         print(f"machines   skipped: {why}")
         return 0
     sc = _paper(duration or 4.0)
-    got: dict[str, list[tuple[float, float]]] = {"one machine": [], "3 machines": []}
-    for _ in range(rounds):
-        with tempfile.TemporaryDirectory() as tmp:
-            res = launch(sc, Path(tmp), RunOptions(quiet=True))
-            got["one machine"].append((res.startup_s or math.nan, res.steady_real_time_factor or math.nan))
-        lease = DomainLease()
-        base = Path(tempfile.mkdtemp(prefix="el-bench-machines-", dir="/var/tmp"))
-        try:
-            rf = new_run_file(sc, lease.domain_id, "lockstep", sc.duration_s)
-            write_run_file(rf, base / "lab.run")
-            with emulated_machines(lease.domain_id, base, THREE_MACHINES, dict.fromkeys(THREE_MACHINES,
-                                                                                      base / "lab.run")) as ms:
-                codes = [m.proc.wait(timeout=600) for m in ms]
-            if codes != [0, 0, 0]:
-                print(f"machines   a split run failed: exit codes {codes}; {ms[0].output()[-500:]}")
+    kinds = ("one machine", "one machine, UDP only", "3 machines")
+    got: dict[str, list[tuple[float, float]]] = {k: [] for k in kinds}
+    folder = Path(tempfile.mkdtemp(prefix="el-bench-machines-"))
+    udp = profile_without_shared_memory(locate().fastdds_profile(), folder / "udp.xml")
+    try:
+        for _ in range(rounds):
+            for kind, profile in (("one machine", None), ("one machine, UDP only", udp)):
+                with tempfile.TemporaryDirectory() as tmp:
+                    res = launch(sc, Path(tmp), RunOptions(quiet=True, fastdds_profile=profile))
+                    got[kind].append((res.startup_s or math.nan, res.steady_real_time_factor or math.nan))
+            split = _split_run(sc)
+            if split is None:
                 return 1
-            speeds = [_timeline_speed(m.run) for m in ms[1:]]
-            got["3 machines"].append((max(s[0] or math.nan for s in speeds), min(s[1] or math.nan for s in speeds)))
-        finally:
-            lease.release()
-            shutil.rmtree(base, ignore_errors=True)
+            got["3 machines"].append(split)
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
     med = {k: (statistics.median(x[0] for x in v), statistics.median(x[1] for x in v)) for k, v in got.items()}
-    (s1, r1), (s3, r3) = med["one machine"], med["3 machines"]
+    (s1, r1), (su, ru), (s3, r3) = (med[k] for k in kinds)
     print(f"machines   paper lockstep, recorded, {sc.duration_s:g} s, {rounds} runs each: steady real-time factor "
-          f"{r1:.3f} on one machine, {r3:.3f} split over 3 machines: ratio {r3 / r1:.3f} (target >= 0.80); "
-          f"start-up {s1:.2f} s against {s3:.2f} s: {s3 - s1:+.2f} s (target <= +2 s)")
+          f"{r1:.3f} on one machine, {ru:.3f} on one machine over UDP only, {r3:.3f} split over 3 machines")
+    print(f"machines   split against one machine: {r3 / r1:.3f}; against one machine over UDP only: {r3 / ru:.3f} "
+          f"(target >= 0.80); start-up {s1:.2f} s against {s3:.2f} s: {s3 - s1:+.2f} s (target <= +2 s)")
     return 0
+
+
+def _split_run(sc: Scenario) -> Optional[tuple[float, float]]:
+    """One run of ``sc`` over THREE_MACHINES: (start-up [s], steady real-time factor), from
+    the agents' machines; None (and why, printed) when it failed."""
+    lease = DomainLease()
+    base = Path(tempfile.mkdtemp(prefix="el-bench-machines-", dir="/var/tmp"))
+    try:
+        write_run_file(new_run_file(sc, lease.domain_id, "lockstep", sc.duration_s), base / "lab.run")
+        with emulated_machines(lease.domain_id, base, THREE_MACHINES,
+                               dict.fromkeys(THREE_MACHINES, base / "lab.run")) as ms:
+            codes = [m.proc.wait(timeout=600) for m in ms]
+        if codes != [0, 0, 0]:
+            print(f"machines   a split run failed: exit codes {codes}; {ms[0].output()[-500:]}")
+            return None
+        speeds = [_timeline_speed(m.run) for m in ms[1:]]
+        return max(s[0] or math.nan for s in speeds), min(s[1] or math.nan for s in speeds)
+    finally:
+        lease.release()
+        shutil.rmtree(base, ignore_errors=True)
 
 
 TWO_MACHINES = {"m1": "recorder,leader,topology_manager", "m2": "agent_1,agent_2,agent_3,agent_4,agent_5"}

@@ -43,6 +43,7 @@ from el_bringup.nodes import (
     node_specs,
     watch_spec,
 )
+from el_bringup.pauses import LEASE_S, PauseWatch
 from el_bringup.processes import (
     DomainLease,
     LaunchError,
@@ -60,7 +61,13 @@ from el_core.scene import World
 from el_experiment.deployment import Deployment, Event
 from el_experiment.runfile import new_run_file, write_run_file
 from el_experiment.scenario import Scenario, team_reach
-from el_msgs_shim.conventions import ARM_MARKERS_PER_S, RUN_KEY_ENV, STATUS_DIR_ENV, STATUS_PERIOD_ENV
+from el_msgs_shim.conventions import (
+    ARM_MARKERS_PER_S,
+    RESUBSCRIBE_AFTER_S,
+    RUN_KEY_ENV,
+    STATUS_DIR_ENV,
+    STATUS_PERIOD_ENV,
+)
 from el_msgs_shim.operator import OPEN_CONTROL_ENV
 from el_msgs_shim.runtime import EXIT_WILL_NOT_RECOVER
 
@@ -68,6 +75,9 @@ MODES = ("lockstep", "realtime")
 COMPLETE_EXIT_GRACE_S = 15.0  # a node still running this long after the last step is stopped, and named
 MIN_FREE_BAG_BYTES = 50 * 1024 * 1024
 POLL_S = 0.1  # the supervision loop's period [s]
+# Lockstep: a node stopped past its lease is started again once the run, after it continued, has
+# not moved for this long: its peers' re-subscriptions have had their chance [s].
+REPAIR_AFTER_S = RESUBSCRIBE_AFTER_S + 2.0
 LOST_AFTER_S = 3.0  # a split run: another machine's node gone this long before the end is lost [s]
 
 __all__ = ["HostsUnavailable", "LaunchError", "LaunchSummary", "MODES", "RunOptions", "Supervisor", "launch"]
@@ -400,6 +410,15 @@ class _Respawner:
         # Until it is started again, run.json names no pid for it: the dead one is nobody's.
         _write_run_info(self.out, self.info, self.procs, gone=set(self.due))
 
+    def repair(self, name: str, sim_s: Optional[float], stopped_s: float) -> None:
+        """Start ``name`` again because it was stopped past its discovery lease (el_bringup.pauses),
+        whether or not it is one the run respawns: not counted against its tries."""
+        self.say(f"  repair: {name} was stopped for {stopped_s:.1f} s, longer than its discovery lease "
+                 f"({LEASE_S:g} s), and may have come back cut off from a peer: starting it again from its journal")
+        self.timeline.event("repair", name, sim_s, stopped_s=round(stopped_s, 3))
+        self.procs.kill(name)
+        self.died(name, sim_s, counted=False)
+
     def poll(self, sim_s: Optional[float]) -> None:
         for name, when in list(self.due.items()):
             if time.monotonic() >= when:
@@ -706,6 +725,7 @@ class Supervisor:
         self.respawner = _Respawner(respawn, {s.name: s for s in self.specs}, self.procs, self.net, self.timeline,
                                     self.say, self.info, self.out)
         self.watch = Watch(changed_at=time.monotonic())
+        self.pauses = PauseWatch()
         self.progress = Progress(f"{self.sc.name}: {self.options.mode} run", self.sc.duration_s, "s simulated",
                                  enabled=not self.options.quiet, stream=sys.stdout)
 
@@ -754,11 +774,29 @@ class Supervisor:
             self._restart_killed()
             w.torn_down |= _note_torn_down(procs.left_by_teardown_signal() - w.torn_down)
             self._handle_failure()
+            self._repair_pauses()
             self._note_start()
             if self._follow_progress():
                 break
             time.sleep(POLL_S)
         return True
+
+    def _repair_pauses(self) -> None:
+        """Name each pause past the lease; in lockstep, start the paused nodes again once the run
+        has stood still for REPAIR_AFTER_S since the last of them continued (their peers'
+        re-subscriptions came to nothing)."""
+        procs, w = self.procs, self.watch
+        live = {n: p.pid for n, p in procs.children.items()
+                if n not in HELPERS and n not in self.respawner.pending and p.poll() is None}
+        for name, stopped_s in self.pauses.poll(live).items():
+            self.say(f"  pause: {name} was stopped for {stopped_s:.1f} s")
+        if self.options.mode != "lockstep" or not self.pauses.suspects or self.pauses.stopped:
+            return
+        if time.monotonic() - max(w.changed_at, self.pauses.continued_at) < REPAIR_AFTER_S:
+            return
+        for name in [n for n in self.pauses.suspects if n in live]:
+            self.respawner.repair(name, w.progress, self.pauses.suspects[name])
+            self.pauses.forget(name)
 
     def _note_start(self) -> None:
         """Realtime: the wall-clock epoch of t = 0 into DIR/run.json, once the leader chose it."""
@@ -863,6 +901,8 @@ class Supervisor:
     def _waiting(self) -> str:
         """What the run waits for: this machine's nodes, and in a split run the others'."""
         parts = [_waiting_for(self.out, self.sc, self.procs, self.killed)]
+        if self.pauses.stopped:
+            parts.insert(0, f"stopped (SIGSTOP or a debugger): {', '.join(sorted(self.pauses.stopped))}")
         if self.split:
             parts.append(_elsewhere(self.out, self.sc, set(self.procs.children), self.options.record))
             # Said only of a run that never started here: a stranger's messages are refused in any run.

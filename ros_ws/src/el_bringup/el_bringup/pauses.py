@@ -1,0 +1,85 @@
+"""Nodes stopped for longer than their discovery lease, found by the launcher that started them.
+
+A node stopped (SIGSTOP, Ctrl-Z of its process group, a debugger) and continued usually repairs
+itself: its peers subscribe again to its streams after RESUBSCRIBE_AFTER_S without data, and the
+writers' histories deliver what the pause held back. Stopped for longer than the participants'
+discovery lease, it can come back cut off: it and its peers drop each other at the lease and
+discover each other again, but some streams between them stay silent for good, a reader matched
+on one side and not on the other, however often it subscribes again (measured: lockstep runs
+whose every node was paused 4 s, two at a time, stalled in three of four tries over shared memory
+and one of two over UDP only, waiting for a stream of samples or for the topology's announcements). Only a new participant
+mends that, so the launcher starts such a node again from its journal (a restarted node resumes
+bit for bit) when the run shows it needs it: :class:`PauseWatch` finds the node.
+
+Free of ROS: process states from /proc and the monotonic clock.
+"""
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+from typing import Mapping, Optional
+
+LEASE_S = 3.0   # the participants' leaseDuration in config/fastdds*.xml [s]
+STOPPED_STATES = frozenset("Tt")   # /proc/PID/stat: stopped by a signal, or by a tracer
+
+
+def process_state(pid: int, proc: Path = Path("/proc")) -> Optional[str]:
+    """The one-letter state of process ``pid`` (``R``, ``S``, ``T``, ...); None when it is gone."""
+    try:
+        stat = (proc / str(pid) / "stat").read_text()
+    except OSError:
+        return None
+    # The command name, in parentheses, may hold spaces and parentheses itself: the state is the
+    # first field after the last one.
+    tail = stat[stat.rfind(")") + 1:].split()
+    return tail[0] if tail else None
+
+
+class PauseWatch:
+    """Which nodes were stopped for longer than ``lease_s``, polled as often as the launcher's loop.
+
+    A node whose pause outlasted the lease stays a *suspect* until :meth:`forget` (its restart):
+    the link it may have lost can be one the run needs only later, after a switch of the topology.
+    The launcher's own loop stopped as long (the whole process group, or the machine, suspended)
+    makes every node it polls a suspect.
+    """
+
+    def __init__(self, lease_s: float = LEASE_S, clock=time.monotonic, proc: Path = Path("/proc")) -> None:
+        self.lease_s, self.clock, self.proc = lease_s, clock, proc
+        self.stopped_since: dict[str, float] = {}
+        self.suspects: dict[str, float] = {}     # node -> how long it was stopped [s]
+        self.continued_at = -math.inf             # when the last suspect ran again (the clock's time) [s]
+        self._last_poll: Optional[float] = None
+
+    def poll(self, pids: Mapping[str, int]) -> dict[str, float]:
+        """Look at every live node's state (``pids``: node -> pid): the nodes that have just
+        become suspects, each with how long it was stopped [s]."""
+        now = self.clock()
+        new: dict[str, float] = {}
+        if self._last_poll is not None and now - self._last_poll > self.lease_s:
+            new.update(dict.fromkeys(pids, now - self._last_poll))
+        self._last_poll = now
+        for name, pid in pids.items():
+            if process_state(pid, self.proc) in STOPPED_STATES:
+                self.stopped_since.setdefault(name, now)
+                continue
+            since = self.stopped_since.pop(name, None)
+            if since is not None and now - since > self.lease_s:
+                new[name] = max(new.get(name, 0.0), now - since)
+        for name in set(self.stopped_since) - set(pids):
+            del self.stopped_since[name]
+        self.suspects.update(new)
+        if new:
+            self.continued_at = now
+        return new
+
+    @property
+    def stopped(self) -> set[str]:
+        """The nodes stopped now."""
+        return set(self.stopped_since)
+
+    def forget(self, name: str) -> None:
+        """``name`` was started again: a new participant, nothing to suspect."""
+        self.suspects.pop(name, None)
+        self.stopped_since.pop(name, None)

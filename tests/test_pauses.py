@@ -1,0 +1,70 @@
+"""The launcher's view of its nodes' pauses (el_bringup.pauses): which node was stopped past its
+discovery lease, read from /proc as the kernel writes it."""
+from pathlib import Path
+
+from el_bringup.pauses import PauseWatch, process_state
+
+
+class Clock:
+    def __init__(self) -> None:
+        self.t = 100.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+def _set_state(proc: Path, pid: int, state: str, comm: str = "python3") -> None:
+    (proc / str(pid)).mkdir(parents=True, exist_ok=True)
+    (proc / str(pid) / "stat").write_text(f"{pid} ({comm}) {state} 1 {pid} {pid} 0 -1 4194560 0 0\n")
+
+
+def test_process_state_reads_past_a_command_name_with_spaces_and_parentheses(tmp_path):
+    _set_state(tmp_path, 7, "T", comm="el (agent) 3")
+    assert process_state(7, tmp_path) == "T"
+    assert process_state(8, tmp_path) is None
+    assert process_state(1) in set("RSDZTtIWXP")   # this machine's own init, as the kernel says
+
+
+def test_a_node_stopped_past_the_lease_becomes_a_suspect_once_it_runs_again(tmp_path):
+    clock = Clock()
+    watch = PauseWatch(lease_s=3.0, clock=clock, proc=tmp_path)
+    pids = {"agent_1": 11, "agent_2": 12}
+    _set_state(tmp_path, 11, "S")
+    _set_state(tmp_path, 12, "S")
+    assert watch.poll(pids) == {}
+    _set_state(tmp_path, 11, "T")       # SIGSTOP
+    _set_state(tmp_path, 12, "t")       # a debugger's stop
+    for _ in range(40):
+        clock.t += 0.1
+        assert watch.poll(pids) == {}
+    assert watch.stopped == {"agent_1", "agent_2"}
+    _set_state(tmp_path, 11, "R")       # SIGCONT after about 4 s
+    clock.t += 0.1
+    new = watch.poll(pids)
+    assert set(new) == {"agent_1"} and 3.9 < new["agent_1"] < 4.2 and watch.continued_at == clock.t
+    assert watch.stopped == {"agent_2"} and set(watch.suspects) == {"agent_1"}
+    watch.forget("agent_1")
+    assert watch.suspects == {}
+
+
+def test_a_short_pause_is_not_suspect_and_a_stalled_launcher_suspects_every_node(tmp_path):
+    clock = Clock()
+    watch = PauseWatch(lease_s=3.0, clock=clock, proc=tmp_path)
+    pids = {"leader": 21, "recorder": 22}
+    for pid in pids.values():
+        _set_state(tmp_path, pid, "S")
+    watch.poll(pids)
+    _set_state(tmp_path, 21, "T")
+    clock.t += 2.0
+    watch.poll(pids)
+    _set_state(tmp_path, 21, "S")
+    clock.t += 0.1
+    assert watch.poll(pids) == {} and watch.suspects == {}
+    # The launcher itself did not poll for 5 s (its process group, or the machine, stopped).
+    clock.t += 5.0
+    assert set(watch.poll(pids)) == {"leader", "recorder"}
+    # A node gone from the run is forgotten.
+    _set_state(tmp_path, 21, "T")
+    watch.poll(pids)
+    watch.poll({"recorder": 22})
+    assert watch.stopped == set()
