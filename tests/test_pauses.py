@@ -68,3 +68,10 @@ def test_a_short_pause_is_not_suspect_and_a_stalled_launcher_suspects_every_node
     watch.poll(pids)
     watch.poll({"recorder": 22})
     assert watch.stopped == set()
+
+
+def test_a_repair_is_one_span_from_the_pause_to_the_restart_in_the_figures():
+    from el_analysis.recording import event_spans
+    events = [{"kind": "repair", "target": "agent_4", "t_s": 1.2}, {"kind": "died", "target": "agent_4", "t_s": 1.2},
+              {"kind": "restart", "target": "agent_4", "t_s": 1.2}, {"kind": "died", "target": "agent_2", "t_s": 1.5}]
+    assert event_spans(events, 2.0) == [("repair", "agent_4", 1.2, 1.2), ("died", "agent_2", 1.5, 2.0)]

@@ -22,6 +22,8 @@ from el_experiment.metrics import CLAIM3_WINDOW_S, CLAIM4_SETTLE_FRACTION, outag
 from el_experiment.scenario import team_reach  # noqa: E402
 
 DPI = 110
+# How a span of el_analysis.recording.event_spans begins, in a figure's legend.
+SPAN_WORDS = {"kill": "killed", "died": "died", "repair": "paused past its lease, started again"}
 
 
 def agent_colour(index: int):
@@ -52,7 +54,7 @@ def _shade(ax, sc, events=(), gain_changes=(), outages=None) -> None:
             else:
                 ax.axvline(t0, color="tab:purple", ls="--", lw=1, label=f"{target} partitioned (run paused)")
         else:
-            ax.axvline(t0, color="tab:red", ls=":", lw=1.5, label=f"{target} {'killed' if kind == 'kill' else 'died'}")
+            ax.axvline(t0, color="tab:red", ls=":", lw=1.5, label=f"{target} {SPAN_WORDS.get(kind, 'died')}")
             if t1 < sc.duration_s:
                 ax.axvline(t1, color="tab:green", ls=":", lw=1.5, label=f"{target} started again")
     ids = [a.agent_id for a in sc.agents]

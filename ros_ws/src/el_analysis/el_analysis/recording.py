@@ -135,9 +135,10 @@ def run_events(run_dir: Path) -> list[dict]:
 
 def event_spans(events: list[dict], end_s: float) -> list[tuple[str, str, float, float]]:
     """(kind, target, from t, to t) in simulated seconds: a partition to its reconnection (the same
-    instant in lockstep, where simulated time waits), a kill (by the deployment) or a death (any
-    other) to the node's restart, or to the end of the run. Events before simulated time began
-    (no t_s) have no place on a time axis."""
+    instant in lockstep, where simulated time waits), a kill (by the deployment), a repair (the
+    launcher's restart of a node paused past its lease) or a death (any other) to the node's
+    restart, or to the end of the run. Events before simulated time began (no t_s) have no place
+    on a time axis."""
     events = [e for e in events if isinstance(e.get("t_s"), (int, float))]
     spans = []
     for k, e in enumerate(events):
@@ -145,9 +146,9 @@ def event_spans(events: list[dict], end_s: float) -> list[tuple[str, str, float,
         if e["kind"] == "partition":
             end = next((f["t_s"] for f in later if f["kind"] == "reconnect"), end_s)
             spans.append(("partition", e["target"], float(e["t_s"]), float(end)))
-        elif e["kind"] in ("kill", "died"):
+        elif e["kind"] in ("kill", "died", "repair"):
             before = [f for f in events[:k] if f.get("target") == e.get("target")]
-            if e["kind"] == "died" and before and before[-1]["kind"] == "kill":
+            if e["kind"] == "died" and before and before[-1]["kind"] in ("kill", "repair"):
                 continue   # the launcher's note of the kill just before it
             end = next((f["t_s"] for f in later if f["kind"] == "restart"), None)
             spans.append((e["kind"], e["target"], float(e["t_s"]), float(end) if end is not None else end_s))

@@ -7,9 +7,10 @@ discovery lease, it can come back cut off: it and its peers drop each other at t
 discover each other again, but some streams between them stay silent for good, a reader matched
 on one side and not on the other, however often it subscribes again (measured: lockstep runs
 whose every node was paused 4 s, two at a time, stalled in three of four tries over shared memory
-and one of two over UDP only, waiting for a stream of samples or for the topology's announcements). Only a new participant
-mends that, so the launcher starts such a node again from its journal (a restarted node resumes
-bit for bit) when the run shows it needs it: :class:`PauseWatch` finds the node.
+and one of two over UDP only, waiting for a stream of samples or for the topology's
+announcements). Only a new participant mends that, so the launcher starts such a node again from
+its journal (a restarted node resumes bit for bit) when the run shows it needs it:
+:class:`PauseWatch` finds the node.
 
 Free of ROS: process states from /proc and the monotonic clock.
 """
