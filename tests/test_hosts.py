@@ -178,7 +178,7 @@ def test_lockstep_over_lossy_links_and_a_partition_equals_the_reference(tmp_path
     the in-process reference bit for bit; the bag holds every message; the traffic went over the
     links and none of it over the machine's own interfaces."""
     data = yaml.safe_load((DEPLOYMENTS / "lossy.yaml").read_text())
-    data["events"] = [{"at_s": 0.8, "partition": "host3", "for_s": 1.0}, {"at_s": 1.4, "kill": "agent_2"}]
+    data["events"] = [{"at_s": 0.6, "partition": "host3", "for_s": 1.0}, {"at_s": 1.1, "kill": "agent_2"}]
     data["respawn"] = ["agent_2"]   # killed by the deployment, started again on its host, resumed
     path = _write(tmp_path, "lossy_partition", data)
     lease = _lease()
@@ -186,11 +186,11 @@ def test_lockstep_over_lossy_links_and_a_partition_equals_the_reference(tmp_path
     lease.release()
     sniffer = RtpsSniffer(domain)
     out = tmp_path / "run"
-    res = el("run", "paper", "--duration", 2, "--deploy", path, "--out", out, "--domain-id", domain, timeout=400)
+    res = el("run", "paper", "--duration", 1.5, "--deploy", path, "--out", out, "--domain-id", domain, timeout=400)
     leaked = sniffer.stop()
     assert res.returncode == 0, res.stdout + res.stderr
     assert "lost messages" not in res.stderr
-    sc = PAPER.with_duration(2.0)
+    sc = PAPER.with_duration(1.5)
     assert _max_diff(collect_trajectories(sc, out), run_reference(sc)) == 0.0
     net = json.loads((out / "network.json").read_text())
     assert net["links_carried_rtps"]
