@@ -11,6 +11,8 @@ SCENARIOS = ROOT / "scenarios"
 # The specification, beside a clone in the developers' workspace only: tests may read it where it
 # exists, none may need it.
 SHARED = ROOT.parent / "shared"
+# The live run: long enough to attach to, since its leader is paused while the tests drive it [s].
+LIVE_DURATION_S = 3.0
 
 import json  # noqa: E402
 import os  # noqa: E402
@@ -52,7 +54,7 @@ def lockstep_run(tmp_path_factory):
 
 @pytest.fixture(scope="session")
 def live_run(tmp_path_factory):
-    """One recorded 8 s lockstep run of paper.yaml, looked at and driven while it goes, as a user
+    """One recorded lockstep run of paper.yaml (LIVE_DURATION_S), looked at and driven while it goes, as a user
     would from another terminal: what ros2cli would show of its graph (tests/probe_graph.py), a
     gain change through `scripts/el ctl`, then refused and accepted requests straight from rclpy's
     parameter services (tests/ctl_probe.py). Shared by the topic table test and the live-gains test.
@@ -63,7 +65,7 @@ def live_run(tmp_path_factory):
     lease.release()
     out = tmp_path_factory.mktemp("live") / "run"
     expected = lockstep_topics()
-    run = el_popen("run", SCENARIOS / "paper.yaml", "--duration", 8.0, "--out", out, "--domain-id", domain,
+    run = el_popen("run", SCENARIOS / "paper.yaml", "--duration", LIVE_DURATION_S, "--out", out, "--domain-id", domain,
                    "--stall-timeout", 600)
     leader = None
     try:

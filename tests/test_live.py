@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from conftest import SCENARIOS
+from conftest import LIVE_DURATION_S, SCENARIOS
 from el_bringup.launcher import collect_trajectories
 from el_core.controller import ControllerGains
 from el_core.observer import ObserverGains
@@ -52,8 +52,8 @@ def test_live_mu_holds_from_a_recorded_step_and_bad_sets_are_refused(live_run):
     changes = json.loads((out / "reports" / "agent_3.json").read_text())["gain_changes"]
     assert len(changes) == 1 and changes[0]["mu"] == 4.0 and changes[0]["changed"] == ["mu"]
     k = changes[0]["k"]
-    assert 200 <= k < 8000   # set while the run stood paused after t = 0.2 s
-    sc = PAPER.with_duration(8.0)
+    sc = PAPER.with_duration(LIVE_DURATION_S)
+    assert 200 <= k < sc.n_steps   # set while the run stood paused after t = 0.2 s
     traj = collect_trajectories(sc, out)
     replay = run_reference(sc, gain_changes=[GainChange(3, k, ControllerGains(4.0, 16.0, 25.0, None),
                                                         ObserverGains(1.0, 5.0))])

@@ -75,3 +75,15 @@ def test_a_repair_is_one_span_from_the_pause_to_the_restart_in_the_figures():
     events = [{"kind": "repair", "target": "agent_4", "t_s": 1.2}, {"kind": "died", "target": "agent_4", "t_s": 1.2},
               {"kind": "restart", "target": "agent_4", "t_s": 1.2}, {"kind": "died", "target": "agent_2", "t_s": 1.5}]
     assert event_spans(events, 2.0) == [("repair", "agent_4", 1.2, 1.2), ("died", "agent_2", 1.5, 2.0)]
+
+
+def test_the_lease_is_read_from_the_profile_a_run_uses(tmp_path):
+    from el_bringup.pauses import LEASE_S
+    from el_bringup.processes import FASTDDS_DEFAULT_LEASE_S, lease_of
+    from el_bringup.project import locate
+    config = locate().fastdds_profile().parent
+    assert lease_of(config / "fastdds.xml") == LEASE_S == lease_of(config / "fastdds_network.xml")
+    assert lease_of(config / "fastdds_hosts.xml") == 5.0
+    bare = tmp_path / "bare.xml"
+    bare.write_text('<dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"><profiles/></dds>')
+    assert lease_of(bare) == FASTDDS_DEFAULT_LEASE_S

@@ -4,8 +4,8 @@ A node stopped (SIGSTOP, Ctrl-Z of its process group, a debugger) and continued 
 itself: its peers subscribe again to its streams after RESUBSCRIBE_AFTER_S without data, and the
 writers' histories deliver what the pause held back. Stopped for longer than the participants'
 discovery lease, it can come back cut off: it and its peers drop each other at the lease and
-discover each other again, but some streams between them stay silent for good, a reader matched
-on one side and not on the other, however often it subscribes again (measured: lockstep runs
+discover each other again, but some streams between them stay silent for good, however often
+the reader subscribes again (measured: lockstep runs
 whose every node was paused 4 s, two at a time, stalled in three of four tries over shared memory
 and one of two over UDP only, waiting for a stream of samples or for the topology's
 announcements). Only a new participant mends that, so the launcher starts such a node again from
@@ -21,7 +21,7 @@ import time
 from pathlib import Path
 from typing import Mapping, Optional
 
-LEASE_S = 3.0   # the participants' leaseDuration in config/fastdds*.xml [s]
+LEASE_S = 3.0   # the leaseDuration of config/fastdds.xml [s]; a run passes its profile's own
 STOPPED_STATES = frozenset("Tt")   # /proc/PID/stat: stopped by a signal, or by a tracer
 
 

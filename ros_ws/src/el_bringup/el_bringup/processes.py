@@ -85,6 +85,19 @@ def ros_env(domain_id: int, fastdds_profile: Path) -> dict:
 FASTDDS_NS = "http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"
 
 
+FASTDDS_DEFAULT_LEASE_S = 20.0   # Fast DDS's leaseDuration when a profile sets none
+
+
+def lease_of(profile: Path) -> float:
+    """The participants' discovery lease [s] that ``profile`` sets (its first leaseDuration), or
+    Fast DDS's default."""
+    q = lambda tag: f"{{{FASTDDS_NS}}}{tag}"  # noqa: E731
+    lease = ET.parse(profile).find(f".//{q('leaseDuration')}")
+    if lease is None:
+        return FASTDDS_DEFAULT_LEASE_S
+    return float(lease.findtext(q("sec")) or 0) + float(lease.findtext(q("nanosec")) or 0) * 1e-9
+
+
 def profile_without_shared_memory(profile: Path, dest: Path) -> Path:
     """``profile`` with its shared-memory transports taken out of every participant, written
     to ``dest``; ``profile`` itself when it has none.

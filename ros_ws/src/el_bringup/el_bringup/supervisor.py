@@ -43,12 +43,13 @@ from el_bringup.nodes import (
     node_specs,
     watch_spec,
 )
-from el_bringup.pauses import LEASE_S, PauseWatch
+from el_bringup.pauses import PauseWatch
 from el_bringup.processes import (
     DomainLease,
     LaunchError,
     NodeProcesses,
     interface_address,
+    lease_of,
     profile_on_interfaces,
     profile_without_shared_memory,
     remove_stale_shared_memory,
@@ -413,8 +414,8 @@ class _Respawner:
     def repair(self, name: str, sim_s: Optional[float], stopped_s: float) -> None:
         """Start ``name`` again because it was stopped past its discovery lease (el_bringup.pauses),
         whether or not it is one the run respawns: not counted against its tries."""
-        self.say(f"  repair: {name} was stopped for {stopped_s:.1f} s, longer than its discovery lease "
-                 f"({LEASE_S:g} s), and may have come back cut off from a peer: starting it again from its journal")
+        self.say(f"  repair: {name} was stopped for {stopped_s:.1f} s, longer than its discovery lease, and may "
+                 f"have come back cut off from a peer: starting it again from its journal")
         self.timeline.event("repair", name, sim_s, stopped_s=round(stopped_s, 3))
         self.procs.kill(name)
         self.died(name, sim_s, counted=False)
@@ -623,6 +624,7 @@ class Supervisor:
             profile = profile_on_interfaces(profile, [interface_address(n) for n in options.interfaces],
                                             out / "params" / "fastdds_interfaces.xml")
         self.lease = DomainLease(options.domain_id)
+        self.participant_lease_s = lease_of(profile)
         self.env = ros_env(self.lease.domain_id, profile)
         if options.discovery_server:
             self.env["ROS_DISCOVERY_SERVER"] = options.discovery_server
@@ -725,7 +727,7 @@ class Supervisor:
         self.respawner = _Respawner(respawn, {s.name: s for s in self.specs}, self.procs, self.net, self.timeline,
                                     self.say, self.info, self.out)
         self.watch = Watch(changed_at=time.monotonic())
-        self.pauses = PauseWatch()
+        self.pauses = PauseWatch(self.participant_lease_s)
         self.progress = Progress(f"{self.sc.name}: {self.options.mode} run", self.sc.duration_s, "s simulated",
                                  enabled=not self.options.quiet, stream=sys.stdout)
 
