@@ -25,16 +25,22 @@ LEASE_S = 3.0   # the leaseDuration of config/fastdds.xml [s]; a run passes its 
 STOPPED_STATES = frozenset("Tt")   # /proc/PID/stat: stopped by a signal, or by a tracer
 
 
-def process_state(pid: int, proc: Path = Path("/proc")) -> Optional[str]:
-    """The one-letter state of process ``pid`` (``R``, ``S``, ``T``, ...); None when it is gone."""
+def stat_fields(pid: int, proc: Path = Path("/proc")) -> Optional[list[str]]:
+    """The fields of /proc/PID/stat after the command name: ``[0]`` the state (proc(5)'s field 3),
+    ``[11]`` and ``[12]`` utime and stime [clock ticks]; None when the process is gone."""
     try:
         stat = (proc / str(pid) / "stat").read_text()
     except OSError:
         return None
-    # The command name, in parentheses, may hold spaces and parentheses itself: the state is the
-    # first field after the last one.
-    tail = stat[stat.rfind(")") + 1:].split()
-    return tail[0] if tail else None
+    # The command name, in parentheses, may hold spaces and parentheses itself: the fields start
+    # after the last one.
+    return stat[stat.rfind(")") + 1:].split()
+
+
+def process_state(pid: int, proc: Path = Path("/proc")) -> Optional[str]:
+    """The one-letter state of process ``pid`` (``R``, ``S``, ``T``, ...); None when it is gone."""
+    fields = stat_fields(pid, proc)
+    return fields[0] if fields else None
 
 
 class PauseWatch:

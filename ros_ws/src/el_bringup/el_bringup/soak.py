@@ -34,6 +34,7 @@ import yaml
 from el_analysis.figures import draw_soak
 from el_bringup.launcher import message_shortfall
 from el_bringup.nodes import RECORDER
+from el_bringup.pauses import stat_fields
 from el_bringup.supervisor import RunOptions, launch
 from el_experiment.scenario import Scenario, load_scenario
 
@@ -124,7 +125,9 @@ def _proc_usage(pid: int) -> Optional[tuple[float, float]]:
     try:
         rss_kb = next(float(line.split()[1]) for line in Path(f"/proc/{pid}/status").read_text().splitlines()
                       if line.startswith("VmRSS:"))
-        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        fields = stat_fields(pid)
+        if fields is None:
+            return None
         return rss_kb / 1024, (int(fields[11]) + int(fields[12])) / CLOCK_TICKS
     except (OSError, StopIteration, ValueError, IndexError):
         return None
