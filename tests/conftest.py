@@ -14,10 +14,12 @@ SHARED = ROOT.parent / "shared"
 # The live run: long enough to attach to, since its leader is paused while the tests drive it [s].
 LIVE_DURATION_S = 3.0
 
+import fcntl  # noqa: E402
 import json  # noqa: E402
 import os  # noqa: E402
 import signal  # noqa: E402
 import subprocess  # noqa: E402
+from contextlib import contextmanager  # noqa: E402
 from types import SimpleNamespace  # noqa: E402
 
 from el_bringup.ctl import ctl_command  # noqa: E402
@@ -26,10 +28,43 @@ from sysutil import el, el_popen, lockstep_topics, probe_env, python, wait_for_s
 
 
 def pytest_collection_modifyitems(config, items):
-    # A test on the shared lockstep run starts processes, whatever its module says.
     for item in items:
-        if "lockstep_run" in getattr(item, "fixturenames", ()) and item.get_closest_marker("system") is None:
+        fixtures = getattr(item, "fixturenames", ())
+        # A test on the shared lockstep run starts processes, whatever its module says.
+        if "lockstep_run" in fixtures and item.get_closest_marker("system") is None:
             item.add_marker(pytest.mark.system)
+        # Under scripts/el test's two workers (pytest-xdist, --dist loadgroup: a module's tests
+        # stay together), the tests driving the live run share one worker, so it runs once.
+        if "live_run" in fixtures:
+            item.add_marker(pytest.mark.xdist_group("live_run"))
+
+
+@contextmanager
+def _turn(config, alone: bool):
+    """Under pytest-xdist, a test marked ``alone`` runs with no other test beside it, the rest
+    two at a time: a readers-writer lock in the run's shared temporary folder, with a gate that
+    a waiting ``alone`` test holds, so the other worker cannot keep starting tests past it."""
+    if not os.environ.get("PYTEST_XDIST_WORKER") or not config.option.basetemp:
+        yield
+        return
+    shared = Path(config.option.basetemp).parent
+    with open(shared / "el-tests.gate", "a") as gate, open(shared / "el-tests.lock", "a") as lock:
+        fcntl.flock(gate, fcntl.LOCK_EX)
+        fcntl.flock(lock, fcntl.LOCK_EX if alone else fcntl.LOCK_SH)
+        if not alone:
+            fcntl.flock(gate, fcntl.LOCK_UN)
+        try:
+            yield
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
+            fcntl.flock(gate, fcntl.LOCK_UN)
+
+
+@pytest.hookimpl(wrapper=True)
+def pytest_runtest_protocol(item, nextitem):
+    # Around setup, call and teardown, module fixtures included (their set-up is a test's).
+    with _turn(item.config, item.get_closest_marker("alone") is not None):
+        return (yield)
 
 
 @pytest.fixture(scope="session")

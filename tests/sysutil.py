@@ -161,6 +161,14 @@ def project_namespaces() -> list[str]:
     return [ln.split()[0] for ln in out.splitlines() if ln.startswith("el-d")]
 
 
+def namespaces_left(before: set) -> set:
+    """The project's namespaces made since ``before`` whose run is over: those of a run still going
+    (its domain leased, el_bringup.hosts.domain_in_use) are another test's, running beside."""
+    from el_bringup.hosts import NAMESPACE, domain_in_use
+    return {n for n in set(project_namespaces()) - before
+            if not domain_in_use(int(NAMESPACE.match(n).group(1)))}
+
+
 def own_links() -> list[str]:
     """Interfaces of the machine's own namespace."""
     out = subprocess.run(["ip", "-o", "link"], capture_output=True, text=True).stdout

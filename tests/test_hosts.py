@@ -20,7 +20,16 @@ from el_bringup.processes import DomainLease
 from el_experiment.deployment import DeploymentError, load_deployment, parse_deployment
 from el_experiment.reference import run_reference
 from el_experiment.scenario import load_scenario
-from sysutil import RtpsSniffer, el, el_popen, own_links, project_namespaces, python, wait_for_simulated_time
+from sysutil import (
+    RtpsSniffer,
+    el,
+    el_popen,
+    namespaces_left,
+    own_links,
+    project_namespaces,
+    python,
+    wait_for_simulated_time,
+)
 
 DEPLOYMENTS = ROOT / "deployments"
 WHY_NOT = unavailable_reason()
@@ -51,7 +60,7 @@ def nothing_left_behind():
     namespace (both ends of every veth live in the run's namespaces)."""
     before, namespaces_before = set(own_links()), set(project_namespaces())
     yield
-    assert set(project_namespaces()) - namespaces_before == set()
+    assert namespaces_left(namespaces_before) == set()
     assert set(own_links()) - before == set()
 
 

@@ -23,7 +23,7 @@ from el_core.controller import ControllerGains
 from el_core.observer import ObserverGains
 from el_experiment.reference import GainChange, run_reference
 from el_experiment.scenario import load_scenario
-from sysutil import ROOT, el, own_links, project_namespaces
+from sysutil import ROOT, el, namespaces_left, own_links, project_namespaces
 
 WHY_NOT = unavailable_reason(impaired=False)
 pytestmark = [pytest.mark.system, pytest.mark.slow,
@@ -36,7 +36,7 @@ THREE = {"m1": "recorder,leader,topology_manager", "m2": "agent_1,agent_2", "m3"
 def nothing_left_behind():
     before, namespaces_before = set(own_links()), set(project_namespaces())
     yield
-    assert set(project_namespaces()) - namespaces_before == set()
+    assert namespaces_left(namespaces_before) == set()
     assert set(own_links()) - before == set()
 
 

@@ -25,7 +25,7 @@ from el_bringup.processes import DomainLease
 from el_experiment.deployment import Deployment, Host
 from el_experiment.reference import run_reference
 from el_experiment.scenario import load_scenario
-from sysutil import ROOT, own_links, project_namespaces
+from sysutil import ROOT, namespaces_left, own_links, project_namespaces
 
 WHY_NOT = unavailable_reason(impaired=False)
 pytestmark = [pytest.mark.system, pytest.mark.slow,
@@ -41,7 +41,7 @@ def base():
     path = Path(tempfile.mkdtemp(prefix="el-ssh-", dir="/var/tmp"))
     yield path
     shutil.rmtree(path, ignore_errors=True)
-    assert set(project_namespaces()) - namespaces_before == set()
+    assert namespaces_left(namespaces_before) == set()
     assert set(own_links()) - before == set()
 
 

@@ -143,6 +143,7 @@ def test_malformed_messages_dropped_and_results_unchanged(tmp_path, reference_cu
         (out / "logs" / "agent_3.log").read_text() + (out / "logs" / "agent_1.log").read_text()
 
 
+@pytest.mark.alone
 @pytest.mark.flaky(reruns=2)   # a rate against the wall clock: a passing dip of the VM's capacity is retried
 def test_realtime_reaches_rate_at_200_hz(tmp_path):
     data = yaml.safe_load((SCENARIOS / "paper.yaml").read_text())

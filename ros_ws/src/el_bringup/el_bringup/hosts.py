@@ -86,7 +86,7 @@ def namespaces() -> list[str]:
     return [n for n in names if NAMESPACE.match(n)]
 
 
-def _domain_in_use(domain: int) -> bool:
+def domain_in_use(domain: int) -> bool:
     """Whether a live run holds the domain's lease (see processes.DomainLease)."""
     try:
         fh = open(DOMAIN_LOCK_DIR / f"{domain}.lock", "a")
@@ -111,7 +111,7 @@ def remove_leftovers(own_domain: Optional[int] = None) -> list[str]:
     removed = []
     for ns in namespaces():
         domain = int(NAMESPACE.match(ns).group(1))
-        if domain == own_domain or not _domain_in_use(domain):
+        if domain == own_domain or not domain_in_use(domain):
             _kill_inside(ns)
             if _run(["ip", "netns", "del", ns], check=False).returncode == 0:
                 removed.append(ns)
