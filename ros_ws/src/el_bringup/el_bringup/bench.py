@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import multiprocessing
 import os
 import shutil
 import socket
@@ -262,10 +263,43 @@ def bench_markers(duration=None, rounds: int = 2) -> None:
           f"{on:.3f} with the arms' markers, {off:.3f} without: ratio {on / off:.3f} (target >= 0.95)")
 
 
+def _launch_and_report(sc: Scenario, out: str, authenticate: bool, conn) -> None:
+    """In a process of its own (its main thread installs the launcher's signal handlers): one
+    quiet run; sends back its steady real-time factor and all its nodes' CPU [s]."""
+    try:
+        res = launch(sc, Path(out), RunOptions(quiet=True, authenticate=authenticate))
+        cpu = sum(d.get("usage", {}).get("cpu_s", 0.0) for d in _usage(Path(out)).values())
+        conn.send((res.steady_real_time_factor or float("nan"), cpu))
+    except LaunchError as exc:
+        conn.send((float("nan"), float("nan")))
+        print(f"auth       a run failed: {str(exc).splitlines()[0]}")
+
+
+def _side_by_side(sc: Scenario, first_keyed: bool) -> dict[bool, tuple[float, float]]:
+    """A keyed and an unkeyed run at the same time, each on a domain of its own: whatever the
+    machine does meanwhile, it does to both, so their ratio is free of the drift between runs
+    that sequential runs suffer. keyed -> (steady real-time factor, all nodes' CPU [s])."""
+    ctx = multiprocessing.get_context("spawn")
+    got: dict[bool, tuple[float, float]] = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        started = []
+        for keyed in (first_keyed, not first_keyed):
+            mine, theirs = ctx.Pipe(duplex=False)
+            proc = ctx.Process(target=_launch_and_report, args=(sc, str(Path(tmp) / str(keyed)), keyed, theirs))
+            proc.start()
+            started.append((keyed, proc, mine))
+        for keyed, proc, mine in started:
+            got[keyed] = mine.recv() if mine.poll(600) else (float("nan"), float("nan"))
+            proc.join(60)
+    return got
+
+
 def bench_auth(duration=None, rounds: int = 3) -> None:
     """Writer authentication (el_msgs_shim.auth): recorded lockstep paper runs with the run's key
     (every sample, start, progress and gain change tagged and checked by every reader, the
-    recorder included) and without it, alternated so that drift hits both alike; medians."""
+    recorder included) and without it. Sequential runs, alternated so that drift hits both alike,
+    then pairs run side by side (:func:`_side_by_side`), which the machine's drift cannot tell
+    apart; medians."""
     sc = _paper(duration or 4.0)
     rates: dict[bool, list[float]] = {True: [], False: []}
     for _ in range(rounds):
@@ -274,9 +308,15 @@ def bench_auth(duration=None, rounds: int = 3) -> None:
                 res = launch(sc, Path(tmp), RunOptions(quiet=True, authenticate=keyed))
             rates[keyed].append(res.steady_real_time_factor or float("nan"))
     on, off = (statistics.median(rates[k]) for k in (True, False))
-    print(f"auth       paper lockstep, recorded, {sc.duration_s:g} s, {rounds} runs each: steady real-time factor "
-          f"{on:.3f} with every message tagged and checked, {off:.3f} without a key: ratio {on / off:.3f} "
-          f"(target >= 0.95)")
+    print(f"auth       paper lockstep, recorded, {sc.duration_s:g} s, {rounds} runs each, one after the other: steady "
+          f"real-time factor {on:.3f} with every message tagged and checked, {off:.3f} without a key: ratio "
+          f"{on / off:.3f} (target >= 0.95)")
+    pairs = [_side_by_side(sc, first_keyed=i % 2 == 0) for i in range(rounds)]
+    speed = [p[True][0] / p[False][0] for p in pairs]
+    cpu = [p[False][1] / p[True][1] for p in pairs]
+    print(f"auth       the same, {rounds} pairs side by side: speed ratio keyed/unkeyed "
+          f"{' '.join(f'{r:.3f}' for r in speed)}, median {statistics.median(speed):.3f} (target >= 0.95); "
+          f"all nodes' CPU unkeyed/keyed {' '.join(f'{r:.3f}' for r in cpu)}, median {statistics.median(cpu):.3f}")
 
 
 def bench_foxglove(duration=None, rounds: int = 3) -> None:
