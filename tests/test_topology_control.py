@@ -3,9 +3,9 @@ topology manager's services while a lockstep run goes; the change is announced, 
 shaded like a scheduled one, and the same requests give the same run again."""
 import json
 import os
+import signal
 import subprocess
 import sys
-import time
 
 import numpy as np
 import pytest
@@ -17,7 +17,7 @@ from el_bringup.launcher import collect_trajectories
 from el_core.announcer import Announcer, RequestRefused, parse_request
 from el_experiment.reference import run_reference
 from el_experiment.scenario import load_scenario
-from sysutil import ROOT, el, el_popen, python
+from sysutil import ROOT, el, el_popen, python, wait_for_simulated_time
 
 PAPER = load_scenario(SCENARIOS / "paper.yaml")
 DURATION = 4.0
@@ -50,22 +50,28 @@ def _ctl(out, *words):
 def test_an_outage_started_and_ended_by_service_is_announced_recorded_shaded_and_repeatable(tmp_path):
     out = tmp_path / "run"
     # --open-control: sealed requests and a stranger's anonymous service calls are both taken.
-    run = el_popen("run", SCENARIOS / "paper.yaml", "--duration", DURATION, "--out", out, "--open-control")
+    # The probe pauses the leader while it asks; the stall watchdog is not what is tested here.
+    run = el_popen("run", SCENARIOS / "paper.yaml", "--duration", DURATION, "--out", out, "--open-control",
+                   "--stall-timeout", 600)
+    leader = None
     try:
-        deadline = time.monotonic() + 60
-        while not (out / "run.json").exists() and time.monotonic() < deadline:
-            time.sleep(0.1)
-        # From one process (tests/topology_probe.py), made while the run starts: a new DDS
-        # participant takes seconds to find the manager on a busy machine, and each request
-        # must come at its simulated time.
-        _, env = ctl_command(json.loads((out / "run.json").read_text()))
+        # From one process (tests/topology_probe.py), each request at its simulated time. A new
+        # DDS participant takes seconds to find the manager on a busy machine: the leader is
+        # paused (the lockstep run waits) until the probe has found it, and while it asks.
+        wait_for_simulated_time(out, 0.3, timeout=120)
+        info = json.loads((out / "run.json").read_text())
+        _, env = ctl_command(info)
         env["PYTHONPATH"] = os.pathsep.join(sys.path)
-        probe = subprocess.Popen([python(), str(ROOT / "tests" / "topology_probe.py"), str(out), "0.5:outage,estimate,on",
-                                  "+0.6:anonymous/outage,estimate,off", "+0.1:outage,sensing,off",
-                                  "+0.1:anonymous/switch,9", "+0.1:switch,7"], stdout=subprocess.PIPE,
-                                 stderr=subprocess.PIPE, text=True, env=env)
+        leader = info["pids"]["leader"]
+        os.kill(leader, signal.SIGSTOP)
+        probe = subprocess.Popen([python(), str(ROOT / "tests" / "topology_probe.py"), str(out), "--paused", str(leader),
+                                  "0.5:outage,estimate,on", "+0.6:anonymous/outage,estimate,off",
+                                  "+0.1:outage,sensing,off", "+0.1:anonymous/switch,9", "+0.1:switch,7"],
+                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
         probe_out, probe_err = probe.communicate(timeout=200)
     finally:
+        if leader is not None:
+            os.kill(leader, signal.SIGCONT)
         text, _ = run.communicate(timeout=300)
     assert run.returncode == 0, text
     start, end, no_outage, refused, sealed_refused = json.loads(probe_out.strip().splitlines()[-1])
