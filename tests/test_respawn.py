@@ -237,13 +237,18 @@ def test_nodes_killed_before_t0_and_one_killed_three_times_in_a_row_lose_nothing
     """--respawn: agent_2 and the recorder SIGKILLed as soon as DIR/run.json names them (before
     sample 0), then the leader three times, each 0.3 s after it was started again."""
     out, duration = tmp_path / "run", 2.0
-    run = el_popen("run", SCENARIOS / "paper.yaml", "--duration", duration, "--out", out, "--respawn")
+    # The run at a lower priority than this test (nice 5, its nodes inherit it): on a busy
+    # machine the test still sees DIR/run.json, and kills, before sample 0.
+    run = el_popen("run", SCENARIOS / "paper.yaml", "--duration", duration, "--out", out, "--respawn",
+                   preexec_fn=lambda: os.nice(5))
     try:
         deadline = time.monotonic() + 60
         while not (out / "run.json").exists() and time.monotonic() < deadline:
             time.sleep(0.02)
         pids = json.loads((out / "run.json").read_text())["pids"]
-        assert not list((out / "samples").glob("agent_*.progress")), "the run had begun"
+        # An agent writes its progress from its start: 0 until its first step is done.
+        begun = {p.name: p.read_text() for p in (out / "samples").glob("agent_*.progress") if float(p.read_text())}
+        assert not begun, f"the run had begun: {begun}"
         for name in ("agent_2", "recorder"):
             os.kill(pids[name], signal.SIGKILL)
         wait_for_simulated_time(out, 0.8, timeout=120)

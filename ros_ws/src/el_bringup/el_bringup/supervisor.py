@@ -64,6 +64,7 @@ from el_experiment.runfile import new_run_file, write_run_file
 from el_experiment.scenario import Scenario, team_reach
 from el_msgs_shim.conventions import (
     ARM_MARKERS_PER_S,
+    RECORDER_STOP_GRACE_S,
     RESUBSCRIBE_AFTER_S,
     RUN_KEY_ENV,
     STATUS_DIR_ENV,
@@ -76,6 +77,10 @@ MODES = ("lockstep", "realtime")
 COMPLETE_EXIT_GRACE_S = 15.0  # a node still running this long after the last step is stopped, and named
 MIN_FREE_BAG_BYTES = 50 * 1024 * 1024
 POLL_S = 0.1  # the supervision loop's period [s]
+# SIGINT, then SIGTERM after this long, then SIGKILL: a recorder asked to stop keeps recording
+# until the others have left, for at most its grace, then closes the bag; SIGTERM sooner would
+# restart its grace, and SIGKILL would cut the bag's end off [s].
+STOP_TIMEOUTS = (RECORDER_STOP_GRACE_S + 4.0, 3.0)
 # Lockstep: a node stopped past its lease is started again once the run, after it continued, has
 # not moved for this long: its peers' re-subscriptions have had their chance [s].
 REPAIR_AFTER_S = RESUBSCRIBE_AFTER_S + 2.0
@@ -579,8 +584,7 @@ class Supervisor:
             if not self.supervise():
                 self.progress.close()
                 self.say("interrupted: stopping every node (each sends its last samples first)")
-                # The recorder keeps recording until the others have left (at most its grace).
-                self.procs.stop(timeouts=(12.0, 3.0))
+                self.procs.stop(timeouts=STOP_TIMEOUTS)
                 return LaunchSummary(True, self.lease.domain_id, time.monotonic() - self.t0, killed=dict(self.killed))
             return self.finish()
         finally:
@@ -990,6 +994,7 @@ class Supervisor:
         if hasattr(self, "progress"):
             self.progress.close()
         try:
+            self.procs.stop(timeouts=STOP_TIMEOUTS)
             self.procs.close()
             self.timeline.write()
             if self.net is not None:

@@ -97,6 +97,9 @@ LOCKSTEP_HORIZON = lockstep_horizon()
 # subscribes again to the streams it waits for (their writers' histories deliver what the old
 # subscription never handed over), and says in its log what it waits for every STALL_REPORT_S.
 RESUBSCRIBE_AFTER_S = 3.0
+# How long a recorder asked to stop (SIGINT, SIGTERM) keeps recording while publishers are left,
+# longer than a node's wait for its acknowledgements (Finishable.finish_after_acks, 5 s) [s].
+RECORDER_STOP_GRACE_S = 8.0
 STALL_REPORT_S = 5.0
 # A node whose DDS teardown hangs after it wrote its files and its report ends by this signal
 # (el_msgs_shim.runtime); the launcher takes that end as a clean one.

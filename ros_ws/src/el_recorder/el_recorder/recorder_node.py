@@ -37,8 +37,7 @@ RECORDER_PROGRESS_TOPIC = cv.RECORDER_PROGRESS_TOPIC
 # the recorder's last report, which may lag by one more cadence, so everything not yet written
 # is in the writers' histories.
 FLUSH_EVERY_STEPS = cv.SAMPLE_QOS.depth - cv.LOCKSTEP_HORIZON - cv.RECORDER_PROGRESS_EVERY
-# Longer than a node's wait for its acknowledgements (Finishable.finish_after_acks, 5 s).
-STOP_GRACE_S = 8.0
+STOP_GRACE_S = cv.RECORDER_STOP_GRACE_S
 
 
 def _policy_name(policy) -> str:
