@@ -7,6 +7,8 @@ import sys
 import time
 from pathlib import Path
 
+from el_bringup.hosts import NAMESPACE, domain_in_use
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -164,7 +166,6 @@ def project_namespaces() -> list[str]:
 def namespaces_left(before: set) -> set:
     """The project's namespaces made since ``before`` whose run is over: those of a run still going
     (its domain leased, el_bringup.hosts.domain_in_use) are another test's, running beside."""
-    from el_bringup.hosts import NAMESPACE, domain_in_use
     return {n for n in set(project_namespaces()) - before
             if not domain_in_use(int(NAMESPACE.match(n).group(1)))}
 

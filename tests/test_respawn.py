@@ -247,7 +247,8 @@ def test_nodes_killed_before_t0_and_one_killed_three_times_in_a_row_lose_nothing
             time.sleep(0.02)
         pids = json.loads((out / "run.json").read_text())["pids"]
         # An agent writes its progress from its start: 0 until its first step is done.
-        begun = {p.name: p.read_text() for p in (out / "samples").glob("agent_*.progress") if float(p.read_text())}
+        progress = {p.name: float(p.read_text()) for p in (out / "samples").glob("agent_*.progress")}
+        begun = {name: t for name, t in progress.items() if t > 0}
         assert not begun, f"the run had begun: {begun}"
         for name in ("agent_2", "recorder"):
             os.kill(pids[name], signal.SIGKILL)

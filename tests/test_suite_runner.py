@@ -2,6 +2,7 @@
 user chose (-n, --dist, -p no:xdist); and the `alone` marker keeps a test from running beside
 another."""
 import fcntl
+from types import SimpleNamespace
 
 import pytest
 
@@ -26,19 +27,9 @@ def test_a_single_core_runs_the_suite_in_one_process(monkeypatch):
     assert cli._workers(()) == []
 
 
-class _Options:
-    def __init__(self, basetemp):
-        self.basetemp = basetemp
-
-
-class _Config:
-    def __init__(self, basetemp):
-        self.option = _Options(basetemp)
-
-
 def test_an_alone_test_excludes_every_other_and_the_others_share(tmp_path, monkeypatch):
     monkeypatch.setenv("PYTEST_XDIST_WORKER", "gw0")
-    config = _Config(str(tmp_path / "popen-gw0"))
+    config = SimpleNamespace(option=SimpleNamespace(basetemp=str(tmp_path / "popen-gw0")))
     lock = tmp_path / "el-tests.lock"
 
     def free(kind):

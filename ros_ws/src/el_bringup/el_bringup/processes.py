@@ -448,8 +448,8 @@ class NodeProcesses:
             while time.monotonic() < deadline and any(p.poll() is None for p in alive):
                 time.sleep(0.05)
 
-    def close(self) -> None:
-        """Stop every node, then the fork server."""
-        self.stop()
+    def close(self, timeouts: tuple[float, float] = (5.0, 3.0)) -> None:
+        """Stop every node (:meth:`stop`, with ``timeouts``), then the fork server."""
+        self.stop(timeouts=timeouts)
         if self.server is not None:
             self.server.close()

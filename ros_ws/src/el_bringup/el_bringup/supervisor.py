@@ -994,8 +994,7 @@ class Supervisor:
         if hasattr(self, "progress"):
             self.progress.close()
         try:
-            self.procs.stop(timeouts=STOP_TIMEOUTS)
-            self.procs.close()
+            self.procs.close(timeouts=STOP_TIMEOUTS)
             self.timeline.write()
             if self.net is not None:
                 self.net.destroy()
