@@ -57,6 +57,7 @@ from el_bringup.processes import (
 )
 from el_bringup.progress import Progress
 from el_bringup.project import locate
+from el_core.clock import wall_clock_ns
 from el_core.models.urdf import UrdfModel
 from el_core.scene import World
 from el_experiment.deployment import Deployment, Event
@@ -872,7 +873,7 @@ class Supervisor:
         self._note_lost()
         if progress is None:
             progress = w.progress  # not every agent has written yet: no news, not a change
-        if self.events is not None and self.events.poll(progress):
+        if self.events is not None and self.events.poll(self._event_time(progress)):
             w.changed_at = now
         complete = progress is not None and progress >= sc.duration_s - 1e-9
         if progress != w.progress:
@@ -892,6 +893,17 @@ class Supervisor:
             print(f"warning: simulated time has not moved for {WAIT_REPORT_S:g} s: "
                   f"{self._waiting()}", file=sys.stderr, flush=True)
         return False
+
+    def _event_time(self, progress: Optional[float]) -> Optional[float]:
+        """Simulated time [s] the deployment's events follow. In realtime t is the wall clock
+        since the epoch, read here, not the slowest agent's progress file: that lags by its
+        writing period, and by seconds after a slow start, when the agents run their missed
+        steps in a burst. Lockstep (or no epoch yet): the progress."""
+        epoch = self.info.get("start_wall_ns")
+        if self.options.mode != "realtime" or not epoch:
+            return progress
+        t = (wall_clock_ns() - epoch) / 1e9
+        return min(t, self.sc.duration_s) if t >= 0 else None
 
     def _run_progress(self, but: set[str]) -> Optional[float]:
         """Simulated time of the run: its slowest agent's here; a split run's machine without
