@@ -275,48 +275,68 @@ def _launch_and_report(sc: Scenario, out: str, authenticate: bool, conn) -> None
         print(f"auth       a run failed: {str(exc).splitlines()[0]}")
 
 
-def _side_by_side(sc: Scenario, first_keyed: bool) -> dict[bool, tuple[float, float]]:
-    """A keyed and an unkeyed run at the same time, each on a domain of its own: whatever the
-    machine does meanwhile, it does to both, so their ratio is free of the drift between runs
-    that sequential runs suffer. keyed -> (steady real-time factor, all nodes' CPU [s])."""
+def _side_by_side(sc: Scenario, keyed: tuple[bool, bool]) -> list[tuple[float, float]]:
+    """Two runs at the same time, each on a domain of its own, the first with the run's key when
+    ``keyed[0]``, the second when ``keyed[1]``: whatever the machine does meanwhile, it does to
+    both, so their ratio is free of the drift between runs that sequential runs suffer. In
+    start order: (steady real-time factor, all nodes' CPU [s]) of each."""
     ctx = multiprocessing.get_context("spawn")
-    got: dict[bool, tuple[float, float]] = {}
+    started = []
     with tempfile.TemporaryDirectory() as tmp:
-        started = []
-        for keyed in (first_keyed, not first_keyed):
+        for i, auth in enumerate(keyed):
             mine, theirs = ctx.Pipe(duplex=False)
-            proc = ctx.Process(target=_launch_and_report, args=(sc, str(Path(tmp) / str(keyed)), keyed, theirs))
+            proc = ctx.Process(target=_launch_and_report, args=(sc, str(Path(tmp) / str(i)), auth, theirs))
             proc.start()
-            started.append((keyed, proc, mine))
-        for keyed, proc, mine in started:
-            got[keyed] = mine.recv() if mine.poll(600) else (float("nan"), float("nan"))
+            started.append((proc, mine))
+        got = [mine.recv() if mine.poll(600) else (float("nan"), float("nan")) for _, mine in started]
+        for proc, _ in started:
             proc.join(60)
     return got
 
 
-def bench_auth(duration=None, rounds: int = 3) -> None:
+def _geomean(xs: list[float]) -> float:
+    finite = [x for x in xs if math.isfinite(x) and x > 0]
+    return math.exp(sum(map(math.log, finite)) / len(finite)) if finite else float("nan")
+
+
+def _ratios(xs: list[float]) -> str:
+    return " ".join(f"{x:.3f}" for x in xs) + f", geometric mean {_geomean(xs):.3f}"
+
+
+def bench_auth(duration=None, rounds: int = 4) -> None:
     """Writer authentication (el_msgs_shim.auth): recorded lockstep paper runs with the run's key
     (every sample, start, progress and gain change tagged and checked by every reader, the
-    recorder included) and without it. Sequential runs, alternated so that drift hits both alike,
-    then pairs run side by side (:func:`_side_by_side`), which the machine's drift cannot tell
-    apart; medians."""
+    recorder included) and without it.
+
+    Single runs of this 2-core machine spread by more than the cost, so three designs, each
+    balanced: sequential runs in the order keyed, unkeyed, unkeyed, keyed (a steady drift hits
+    both alike), each pair of neighbours a ratio; pairs side by side, each variant starting
+    first in half of them (the first one started gets the machine to itself for a moment); and
+    the same pairs with no key in either (A/A), whose spread around 1 is the method's own noise.
+    The steady real-time factor is the speed; the CPU is all nodes' (reports' ``usage``)."""
     sc = _paper(duration or 4.0)
-    rates: dict[bool, list[float]] = {True: [], False: []}
-    for _ in range(rounds):
-        for keyed in (True, False):
-            with tempfile.TemporaryDirectory() as tmp:
-                res = launch(sc, Path(tmp), RunOptions(quiet=True, authenticate=keyed))
-            rates[keyed].append(res.steady_real_time_factor or float("nan"))
-    on, off = (statistics.median(rates[k]) for k in (True, False))
-    print(f"auth       paper lockstep, recorded, {sc.duration_s:g} s, {rounds} runs each, one after the other: steady "
-          f"real-time factor {on:.3f} with every message tagged and checked, {off:.3f} without a key: ratio "
-          f"{on / off:.3f} (target >= 0.95)")
-    pairs = [_side_by_side(sc, first_keyed=i % 2 == 0) for i in range(rounds)]
-    speed = [p[True][0] / p[False][0] for p in pairs]
-    cpu = [p[False][1] / p[True][1] for p in pairs]
-    print(f"auth       the same, {rounds} pairs side by side: speed ratio keyed/unkeyed "
-          f"{' '.join(f'{r:.3f}' for r in speed)}, median {statistics.median(speed):.3f} (target >= 0.95); "
-          f"all nodes' CPU unkeyed/keyed {' '.join(f'{r:.3f}' for r in cpu)}, median {statistics.median(cpu):.3f}")
+    pairs = max(2, rounds + rounds % 2)
+    order = [True, False, False, True] * (pairs // 2)
+    rates = []
+    for keyed in order:
+        with tempfile.TemporaryDirectory() as tmp:
+            res = launch(sc, Path(tmp), RunOptions(quiet=True, authenticate=keyed))
+        rates.append(res.steady_real_time_factor or float("nan"))
+    seq = [(a if k else b) / (b if k else a) for (k, a), b in zip(zip(order[::2], rates[::2]), rates[1::2])]
+    print(f"auth       paper lockstep, recorded, {sc.duration_s:g} s, one after the other, {pairs} pairs: steady "
+          f"real-time factor keyed/unkeyed {_ratios(seq)} (target >= 0.95)")
+    speed, cpu = [], []
+    for i in range(pairs):
+        first_keyed = i % 2 == 0
+        a, b = _side_by_side(sc, (first_keyed, not first_keyed))
+        (on, off) = (a, b) if first_keyed else (b, a)
+        speed.append(on[0] / off[0])
+        cpu.append(off[1] / on[1])
+    print(f"auth       the same, {pairs} pairs side by side: speed keyed/unkeyed {_ratios(speed)} (target >= 0.95); "
+          f"all nodes' CPU unkeyed/keyed {_ratios(cpu)}")
+    null = [_side_by_side(sc, (False, False)) for _ in range(pairs)]
+    print(f"auth       A/A, {pairs} pairs side by side, no key in either: speed second/first "
+          f"{_ratios([b[0] / a[0] for a, b in null])}; CPU first/second {_ratios([a[1] / b[1] for a, b in null])}")
 
 
 def bench_foxglove(duration=None, rounds: int = 3) -> None:

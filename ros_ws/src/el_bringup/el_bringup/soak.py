@@ -35,7 +35,7 @@ from el_analysis.figures import draw_soak
 from el_bringup.launcher import message_shortfall
 from el_bringup.nodes import RECORDER
 from el_bringup.pauses import stat_fields
-from el_bringup.supervisor import RunOptions, launch
+from el_bringup.supervisor import RunOptions, launch, simulated_time_s
 from el_experiment.scenario import Scenario, load_scenario
 
 MEMORY_GROWTH_MAX = 0.05       # a node's RSS may grow this share over its value at the settling time
@@ -144,9 +144,9 @@ def _read_json(path: Path) -> dict:
 class Sampler(threading.Thread):
     """Samples the run's nodes every ``interval_s`` until :meth:`stop` (module docstring)."""
 
-    def __init__(self, sc: Scenario, out: Path, interval_s: float) -> None:
+    def __init__(self, sc: Scenario, out: Path, interval_s: float, mode: str) -> None:
         super().__init__(daemon=True)
-        self.sc, self.out, self.interval_s = sc, out, interval_s
+        self.sc, self.out, self.interval_s, self.mode = sc, out, interval_s, mode
         self.rows: list[dict] = []
         self._halt = threading.Event()
         self.t0 = time.monotonic()
@@ -175,10 +175,12 @@ class Sampler(threading.Thread):
                               else {}),
                            **({"steps": status["steps"]} if "steps" in status else {}),
                            **({"lateness": status["interval"]} if status.get("interval") else {})}
-        steps = [n["steps"] for n in nodes.values() if "steps" in n]
+        # The run's time now, as the nodes' CPU is read now: their statuses' steps lag by the
+        # status period.
+        sim_s = simulated_time_s(self.out, self.sc, self.mode)
         bag = sorted((self.out / "bag").glob("*.mcap"))
         return {"wall_s": round(time.monotonic() - self.t0, 2),
-                "sim_s": round(min(steps) * self.sc.period_s, 3) if steps else None,
+                "sim_s": round(sim_s, 3) if sim_s is not None else None,
                 "bag_bytes": sum(p.stat().st_size for p in bag if p.exists()), "bag_files": len(bag),
                 "nodes": nodes}
 
@@ -246,7 +248,7 @@ def soak(sc: Scenario, out: Path, options: SoakOptions, say: Callable[[str], Non
     soaked = soak_scenario(sc, duration, out)
     say(f"{sc.name}: {options.mode} soak of about {options.minutes:g} min: {soaked.duration_s:g} s simulated, "
         f"the schedule repeated every {sc.duration_s:g} s, sampled every {options.interval_s:g} s -> {out}")
-    sampler = Sampler(soaked, out, options.interval_s)
+    sampler = Sampler(soaked, out, options.interval_s, options.mode)
     sampler.start()
     started = time.monotonic()
     try:

@@ -249,6 +249,35 @@ def _progress(out: Path, sc: Scenario, but: Iterable[str] = ()) -> Optional[floa
     return None if None in ts or not ts else min(ts)
 
 
+def realtime_epoch_ns(out: Path) -> Optional[int]:
+    """Realtime: the wall-clock time [ns] of t = 0, once the leader has chosen it (its
+    DIR/samples/leader.start, written whole); None before."""
+    try:
+        epoch = int((out / "samples" / "leader.start").read_text())
+    except (OSError, ValueError):
+        return None
+    return epoch if epoch > 0 else None
+
+
+def realtime_now_s(epoch_ns: Optional[int], duration_s: float) -> Optional[float]:
+    """Realtime: t [s] now on this machine's wall clock, at most ``duration_s``; None before t = 0
+    or without an epoch. This, not the slowest agent's progress file, is the run's time: that
+    file lags by its writing period, and by seconds after a slow start, when the agents run the
+    steps they missed in a burst."""
+    if not epoch_ns:
+        return None
+    t = (wall_clock_ns() - epoch_ns) / 1e9
+    return min(t, duration_s) if t >= 0 else None
+
+
+def simulated_time_s(out: Path, sc: Scenario, mode: str) -> Optional[float]:
+    """The time [s] a run in ``out`` has reached: in realtime the wall clock since t = 0, in
+    lockstep the slowest agent's progress file; None before either is known."""
+    if mode == "realtime":
+        return realtime_now_s(realtime_epoch_ns(out), sc.duration_s)
+    return _progress(out, sc)
+
+
 FULL_DISK_BYTES = 1024 * 1024
 
 
@@ -809,9 +838,8 @@ class Supervisor:
         """Realtime: the wall-clock epoch of t = 0 into DIR/run.json, once the leader chose it."""
         if self.options.mode != "realtime" or "start_wall_ns" in self.info:
             return
-        try:
-            epoch = int((self.out / "samples" / "leader.start").read_text())
-        except (OSError, ValueError):
+        epoch = realtime_epoch_ns(self.out)
+        if epoch is None:
             return
         self.info["start_wall_ns"] = epoch
         _write_run_info(self.out, self.info, self.procs)
@@ -895,15 +923,11 @@ class Supervisor:
         return False
 
     def _event_time(self, progress: Optional[float]) -> Optional[float]:
-        """Simulated time [s] the deployment's events follow. In realtime t is the wall clock
-        since the epoch, read here, not the slowest agent's progress file: that lags by its
-        writing period, and by seconds after a slow start, when the agents run their missed
-        steps in a burst. Lockstep (or no epoch yet): the progress."""
-        epoch = self.info.get("start_wall_ns")
-        if self.options.mode != "realtime" or not epoch:
+        """Simulated time [s] the deployment's events follow: in realtime :func:`realtime_now_s`,
+        in lockstep (or before the epoch is known) the progress."""
+        if self.options.mode != "realtime" or not self.info.get("start_wall_ns"):
             return progress
-        t = (wall_clock_ns() - epoch) / 1e9
-        return min(t, self.sc.duration_s) if t >= 0 else None
+        return realtime_now_s(self.info["start_wall_ns"], self.sc.duration_s)
 
     def _run_progress(self, but: set[str]) -> Optional[float]:
         """Simulated time of the run: its slowest agent's here; a split run's machine without
