@@ -1,6 +1,7 @@
 """The soak: its scenario repeats the schedule, its verdicts catch growth, drift and loss, and a
 short realtime soak of the real network records every sample in a bag split at its size."""
 import json
+import time
 
 import pytest
 from mcap.reader import make_reader
@@ -13,6 +14,7 @@ from el_bringup.soak import (
     memory_verdicts,
     soak_scenario,
 )
+from el_bringup.supervisor import simulated_time_s
 from el_experiment.scenario import load_scenario
 from sysutil import el
 
@@ -54,6 +56,21 @@ def test_lateness_that_drifts_is_not_flat_and_a_steady_one_is():
     assert lateness_verdicts(_rows(lambda k: 70.0, lambda k: 0.4 + 0.01 * (k % 3)), 0.0)["agent_1"]["flat"]
     drift = lateness_verdicts(_rows(lambda k: 70.0, lambda k: 0.4 + 0.5 * k), 0.0)["agent_1"]
     assert not drift["flat"] and drift["last_quarter_p99_ms"] > drift["first_quarter_p99_ms"]
+
+
+def test_the_run_time_is_the_wall_clock_since_t0_in_realtime_and_the_slowest_agent_in_lockstep(tmp_path):
+    samples = tmp_path / "samples"
+    samples.mkdir()
+    for a in PAPER.agents:   # every agent's progress file, one far behind
+        (samples / f"agent_{a.agent_id}.progress").write_text("0.5" if a.agent_id == 3 else "7.25")
+    assert simulated_time_s(tmp_path, PAPER, "lockstep") == 0.5
+    assert simulated_time_s(tmp_path, PAPER, "realtime") is None   # no epoch yet
+    (samples / "leader.start").write_text(f"{time.time_ns() - 2_000_000_000}\n")
+    assert 2.0 <= simulated_time_s(tmp_path, PAPER, "realtime") < 2.0 + 5.0
+    (samples / "leader.start").write_text(f"{time.time_ns() + 60_000_000_000}\n")
+    assert simulated_time_s(tmp_path, PAPER, "realtime") is None   # t = 0 is still to come
+    (samples / "leader.start").write_text(f"{time.time_ns() - round(2 * PAPER.duration_s * 1e9)}\n")
+    assert simulated_time_s(tmp_path, PAPER, "realtime") == PAPER.duration_s
 
 
 def test_cpu_per_simulated_second_is_per_interval_and_breaks_at_a_respawn():
