@@ -19,10 +19,12 @@ import json  # noqa: E402
 import os  # noqa: E402
 import signal  # noqa: E402
 import subprocess  # noqa: E402
+import time  # noqa: E402
 from contextlib import contextmanager  # noqa: E402
 from types import SimpleNamespace  # noqa: E402
 
 from el_bringup.ctl import ctl_command  # noqa: E402
+from el_bringup.pauses import STOPPED_STATES, process_state  # noqa: E402
 from el_bringup.processes import DomainLease  # noqa: E402
 from sysutil import el, el_popen, lockstep_topics, probe_env, python, wait_for_simulated_time  # noqa: E402
 
@@ -87,6 +89,19 @@ def lockstep_run(tmp_path_factory):
     return out
 
 
+def _pause_leader(out: Path) -> int:
+    """SIGSTOP the run's leader (its pid read afresh: a leader started again has a new one) and
+    return its pid; fails the test if the run is already over."""
+    pid = json.loads((out / "run.json").read_text())["pids"]["leader"]
+    os.kill(pid, signal.SIGSTOP)
+    deadline = time.monotonic() + 5.0   # a signal reaches a process on the other core a moment later
+    while process_state(pid) not in STOPPED_STATES and time.monotonic() < deadline:
+        time.sleep(0.01)
+    state = process_state(pid)
+    assert state in STOPPED_STATES, f"the leader (pid {pid}) is not stopped but {state!r}: the run ended before the test"
+    return pid
+
+
 @pytest.fixture(scope="session")
 def live_run(tmp_path_factory):
     """One recorded lockstep run of paper.yaml (LIVE_DURATION_S), looked at and driven while it goes, as a user
@@ -105,13 +120,16 @@ def live_run(tmp_path_factory):
     leader = None
     try:
         wait_for_simulated_time(out, 0.2, timeout=120)
-        graph = subprocess.run([python(), str(ROOT / "tests" / "probe_graph.py"), ",".join(sorted(expected))],
+        # The probe's start can take longer than the whole run on a busy machine: the run waits
+        # for it, its leader stopped until the probe's node is up (tests/probe_graph.py).
+        leader = _pause_leader(out)
+        graph = subprocess.run([python(), str(ROOT / "tests" / "probe_graph.py"), "--paused", str(leader),
+                                ",".join(sorted(expected))],
                                capture_output=True, text=True, timeout=60, env=probe_env(domain))
-        # Paused after the graph is seen: a node stopped for longer than its lease (3 s) is
+        # Paused again once the graph is seen: a node stopped for longer than its lease (3 s) is
         # dropped from the others' graph until it runs again (and may be started again by the
-        # launcher, el_bringup.pauses: the run is the same).
-        leader = json.loads((out / "run.json").read_text())["pids"]["leader"]
-        os.kill(leader, signal.SIGSTOP)
+        # launcher, el_bringup.pauses: the run is the same, the leader's pid a new one).
+        leader = _pause_leader(out)
         ok = el("ctl", out, "param", "set", "agent_3", "mu", "4", timeout=60)
         _, env = ctl_command(json.loads((out / "run.json").read_text()))
         env["PYTHONPATH"] = os.pathsep.join(sys.path)
@@ -121,7 +139,10 @@ def live_run(tmp_path_factory):
                                capture_output=True, text=True, timeout=120, env=env)
     finally:
         if leader is not None:
-            os.kill(leader, signal.SIGCONT)
+            try:
+                os.kill(leader, signal.SIGCONT)
+            except ProcessLookupError:
+                pass
         text, _ = run.communicate(timeout=300)
     return SimpleNamespace(out=out, returncode=run.returncode, text=text, expected=expected, graph=graph, ok=ok,
                            probe=probe)

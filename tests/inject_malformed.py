@@ -1,4 +1,5 @@
-"""Publishes malformed messages on an agent's input topics while a run goes on."""
+"""Publishes malformed messages on an agent's input topics while a run goes on: prints ``ready``
+once its publishers exist, then, at the end, how many it sent."""
 import math
 import sys
 import time
@@ -13,6 +14,13 @@ node = rclpy.create_node("malformed_injector")
 pubs = [node.create_publisher(JointState, cv.state_topic(1), cv.SAMPLE_QOS),
         node.create_publisher(JointState, cv.estimate_topic(1), cv.SAMPLE_QOS),
         node.create_publisher(JointState, cv.LEADER_TOPIC, cv.SAMPLE_QOS)]
+# Up before the run is started (the caller waits for this line), then from the moment every topic
+# has a reader of the run: on a busy machine a run started beside this process may otherwise be
+# over before it is up, and its messages would reach nobody.
+print("ready", flush=True)
+matched_by = time.monotonic() + 45.0
+while time.monotonic() < matched_by and any(pub.get_subscription_count() == 0 for pub in pubs):
+    rclpy.spin_once(node, timeout_sec=0.05)
 start = time.monotonic()
 deadline = start + float(sys.argv[1])
 sent = 0

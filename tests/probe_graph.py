@@ -1,13 +1,28 @@
-"""Run in its own process on a run's domain: what ros2cli would show (topics, types, QoS, rates)."""
+"""Run in its own process on a run's domain: what ros2cli would show (topics, types, QoS, rates).
+
+`--paused PID TOPICS`: the caller stopped the run's leader (SIGSTOP) before starting this probe,
+so that a short lockstep run cannot end while a busy machine starts it; the probe lets it go on
+(SIGCONT) once its own node is up, and looks at the graph while the run goes."""
 import json
+import os
+import signal
 import sys
 import time
 
 import rclpy
 
+args = sys.argv[1:]
+paused = None
+if args[:1] == ["--paused"]:
+    paused, args = int(args[1]), args[2:]
 rclpy.init()
 node = rclpy.create_node("graph_probe")
-want = set(sys.argv[1].split(","))
+if paused is not None:
+    try:
+        os.kill(paused, signal.SIGCONT)
+    except ProcessLookupError:
+        pass
+want = set(args[0].split(","))
 deadline = time.monotonic() + 30
 seen = {}
 while time.monotonic() < deadline:

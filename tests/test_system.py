@@ -126,14 +126,16 @@ def test_malformed_messages_dropped_and_results_unchanged(tmp_path, reference_cu
     domain = lease.domain_id
     lease.release()
     out = tmp_path / "run"
-    run = el_popen("run", SCENARIOS / "paper.yaml", "--duration", CUT, "--out", out, "--domain-id", domain)
     env = probe_env(domain)
     env["PYTHONPATH"] = ":".join(str(p) for p in sorted((ROOT / "ros_ws" / "src").iterdir()))
-    inject = subprocess.run([python(), str(ROOT / "tests" / "inject_malformed.py"), "8"], capture_output=True,
-                            text=True, timeout=60, env=env)
+    inject = subprocess.Popen([python(), str(ROOT / "tests" / "inject_malformed.py"), "8"], stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, text=True, env=env)
+    assert inject.stdout.readline().strip() == "ready", inject.communicate(timeout=30)
+    run = el_popen("run", SCENARIOS / "paper.yaml", "--duration", CUT, "--out", out, "--domain-id", domain)
+    sent, errors = inject.communicate(timeout=90)
     text, _ = run.communicate(timeout=120)
     assert run.returncode == 0, text
-    assert int(inject.stdout.strip()) > 0, inject.stderr
+    assert int(sent.strip()) > 0, errors
     sc, ref = reference_cut
     diffs = _compare(collect_trajectories(sc, out), ref)
     assert max(diffs.values()) <= 1e-9, diffs
