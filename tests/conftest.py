@@ -17,7 +17,6 @@ LIVE_DURATION_S = 3.0
 import fcntl  # noqa: E402
 import json  # noqa: E402
 import os  # noqa: E402
-import signal  # noqa: E402
 import subprocess  # noqa: E402
 import time  # noqa: E402
 from contextlib import contextmanager  # noqa: E402
@@ -26,7 +25,16 @@ from types import SimpleNamespace  # noqa: E402
 from el_bringup.ctl import ctl_command  # noqa: E402
 from el_bringup.pauses import STOPPED_STATES, process_state  # noqa: E402
 from el_bringup.processes import DomainLease  # noqa: E402
-from sysutil import el, el_popen, lockstep_topics, probe_env, python, wait_for_simulated_time  # noqa: E402
+from sysutil import (  # noqa: E402
+    el,
+    el_popen,
+    lockstep_topics,
+    pause_leader,
+    probe_env,
+    python,
+    resume,
+    wait_for_simulated_time,
+)
 
 
 def pytest_collection_modifyitems(config, items):
@@ -92,8 +100,8 @@ def lockstep_run(tmp_path_factory):
 def _pause_leader(out: Path) -> int:
     """SIGSTOP the run's leader (its pid read afresh: a leader started again has a new one) and
     return its pid; fails the test if the run is already over."""
-    pid = json.loads((out / "run.json").read_text())["pids"]["leader"]
-    os.kill(pid, signal.SIGSTOP)
+    pid = pause_leader(out)
+    assert pid is not None, "the leader is gone: the run ended before the test"
     deadline = time.monotonic() + 5.0   # a signal reaches a process on the other core a moment later
     while process_state(pid) not in STOPPED_STATES and time.monotonic() < deadline:
         time.sleep(0.01)
@@ -138,11 +146,7 @@ def live_run(tmp_path_factory):
                                 "arm.m1=0.7", "mu", "replay", "anonymous", "mu=2", "topology:hold,on"],
                                capture_output=True, text=True, timeout=120, env=env)
     finally:
-        if leader is not None:
-            try:
-                os.kill(leader, signal.SIGCONT)
-            except ProcessLookupError:
-                pass
+        resume(leader)
         text, _ = run.communicate(timeout=300)
     return SimpleNamespace(out=out, returncode=run.returncode, text=text, expected=expected, graph=graph, ok=ok,
                            probe=probe)

@@ -4,12 +4,12 @@
 so that a short lockstep run cannot end while a busy machine starts it; the probe lets it go on
 (SIGCONT) once its own node is up, and looks at the graph while the run goes."""
 import json
-import os
-import signal
 import sys
 import time
 
 import rclpy
+
+from sysutil import resume
 
 args = sys.argv[1:]
 paused = None
@@ -17,11 +17,7 @@ if args[:1] == ["--paused"]:
     paused, args = int(args[1]), args[2:]
 rclpy.init()
 node = rclpy.create_node("graph_probe")
-if paused is not None:
-    try:
-        os.kill(paused, signal.SIGCONT)
-    except ProcessLookupError:
-        pass
+resume(paused)
 want = set(args[0].split(","))
 deadline = time.monotonic() + 30
 seen = {}

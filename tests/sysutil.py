@@ -2,10 +2,12 @@
 import json
 import os
 import re
+import signal
 import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Optional
 
 from el_bringup.hosts import NAMESPACE, domain_in_use
 
@@ -51,6 +53,26 @@ def node_pid(run_dir: Path, name: str):
         return json.loads((Path(run_dir) / "run.json").read_text())["pids"].get(name)
     except (OSError, ValueError, KeyError):
         return None
+
+
+def pause_leader(run_dir: Path) -> Optional[int]:
+    """SIGSTOP the run's leader (in lockstep the whole run then waits); its pid, or None if it is
+    gone. Read each time: a leader the launcher started again has a new pid."""
+    pid = json.loads((run_dir / "run.json").read_text())["pids"].get("leader")
+    try:
+        os.kill(pid, signal.SIGSTOP)
+    except (ProcessLookupError, TypeError):
+        return None
+    return pid
+
+
+def resume(pid: Optional[int]) -> None:
+    """SIGCONT a process :func:`pause_leader` stopped, if it is still there."""
+    if pid is not None:
+        try:
+            os.kill(pid, signal.SIGCONT)
+        except ProcessLookupError:
+            pass
 
 
 def wait_for_simulated_time(run_dir: Path, t: float, timeout: float = 60.0) -> None:

@@ -11,8 +11,6 @@ takes effect at the manager's next announcement, as it would on an idle one. `--
 caller paused the leader before starting this probe, which resumes it once it has found the
 manager's services."""
 import json
-import os
-import signal
 import sys
 import time
 from contextlib import contextmanager
@@ -21,6 +19,7 @@ from pathlib import Path
 from std_srvs.srv import SetBool
 
 from el_bringup.ctl import TOPOLOGY_MANAGER, Ctl, CtlError, topology_call
+from sysutil import pause_leader, resume
 
 
 def simulated_time(run_dir: Path) -> float:
@@ -28,25 +27,6 @@ def simulated_time(run_dir: Path) -> float:
         return min(float(p.read_text()) for p in (run_dir / "samples").glob("agent_*.progress"))
     except (OSError, ValueError):
         return 0.0
-
-
-def pause_leader(run_dir: Path):
-    """SIGSTOP the run's leader; its pid, or None if it is gone. Read each time: a leader the
-    launcher started again has a new pid."""
-    pid = json.loads((run_dir / "run.json").read_text())["pids"].get("leader")
-    try:
-        os.kill(pid, signal.SIGSTOP)
-    except (ProcessLookupError, TypeError):
-        return None
-    return pid
-
-
-def resume(pid) -> None:
-    if pid is not None:
-        try:
-            os.kill(pid, signal.SIGCONT)
-        except ProcessLookupError:
-            pass
 
 
 @contextmanager
