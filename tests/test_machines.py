@@ -18,7 +18,9 @@ from conftest import SCENARIOS
 from el_analysis.recording import read_recording
 from el_bringup.hosts import unavailable_reason
 from el_bringup.machines import emulated_machines
-from el_bringup.processes import DomainLease
+from el_bringup.processes import DomainLease, lease_of
+from el_bringup.project import locate
+from el_bringup.supervisor import lost_named_within_s
 from el_core.controller import ControllerGains
 from el_core.observer import ObserverGains
 from el_experiment.reference import GainChange, run_reference
@@ -122,11 +124,16 @@ def test_a_lockstep_run_over_three_machines_is_the_reference_and_a_machine_witho
 
 
 def test_a_machine_whose_launcher_is_killed_is_named_by_the_others(base):
+    """m3's launcher is SIGKILLed at t = 1 s; m1 and m2 name its three agents as lost, and their
+    lockstep run then ends at its stall timeout with them in the error. That timeout is longer
+    than the longest the naming may take (its nodes finishing, then DDS forgetting them), so that
+    the error comes after it whatever the machine's load."""
+    stall_s = lost_named_within_s(lease_of(locate().fastdds_profile(network=True))) + 2.0
     lease = DomainLease()
     try:
         ours = _run_file(base / "ours.run", lease.domain_id, 4.0)
         with emulated_machines(lease.domain_id, base, THREE, dict.fromkeys(THREE, ours),
-                      extra=("--stall-timeout", "8")) as ms:
+                               extra=("--stall-timeout", f"{stall_s:g}")) as ms:
             deadline = time.monotonic() + 120
             progress = ms[2].run / "samples" / "agent_3.progress"
             while time.monotonic() < deadline and not (progress.exists() and float(progress.read_text() or 0) > 1.0):

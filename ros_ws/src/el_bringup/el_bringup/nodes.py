@@ -24,6 +24,8 @@ UNPACED = (RECORDER, EVENTS, BRIDGE, WATCH)
 """Nodes that take no steps: they end when the run does, not by reaching its duration."""
 HELPERS = (EVENTS, BRIDGE, WATCH)
 """Nodes of the launcher's own, not of the scenario: stopped by it once the run is over."""
+WATCH_WRITE_S = 0.25
+"""How often the watch writes the run's progress and graph as it sees them [s]."""
 
 
 @dataclass(frozen=True)
@@ -55,7 +57,7 @@ def watch_spec(sc: Scenario, mode: str, out: Path, record: bool, local: list[str
     return NodeSpec(WATCH, "el_recorder.watch_node", dict(
         mode=mode, recorded=record, run_nodes=node_names(sc, record)[0], communication_period_s=sc.period_s,
         progress_path=str(out / "samples" / "watch.progress"), graph_path=str(out / "samples" / "watch.graph"),
-        clock_path=str(out / "samples" / "watch.clock")),
+        clock_path=str(out / "samples" / "watch.clock"), write_period_s=WATCH_WRITE_S),
         ros_name=f"watch_{local[0]}")
 
 

@@ -36,6 +36,7 @@ from el_bringup.nodes import (
     HELPERS,
     RECORDER,
     UNPACED,
+    WATCH_WRITE_S,
     NodeSpec,
     bridge_spec,
     events_spec,
@@ -70,9 +71,10 @@ from el_msgs_shim.conventions import (
     RUN_KEY_ENV,
     STATUS_DIR_ENV,
     STATUS_PERIOD_ENV,
+    STOP_ACK_TIMEOUT_S,
 )
 from el_msgs_shim.operator import OPEN_CONTROL_ENV
-from el_msgs_shim.runtime import EXIT_WILL_NOT_RECOVER
+from el_msgs_shim.runtime import EXIT_WILL_NOT_RECOVER, TEARDOWN_ALARM_S
 
 MODES = ("lockstep", "realtime")
 COMPLETE_EXIT_GRACE_S = 15.0  # a node still running this long after the last step is stopped, and named
@@ -86,6 +88,19 @@ STOP_TIMEOUTS = (RECORDER_STOP_GRACE_S + 4.0, 3.0)
 # not moved for this long: its peers' re-subscriptions have had their chance [s].
 REPAIR_AFTER_S = RESUBSCRIBE_AFTER_S + 2.0
 LOST_AFTER_S = 3.0  # a split run: another machine's node gone this long before the end is lost [s]
+
+
+def lost_named_within_s(lease_s: float) -> float:
+    """The longest time [s] from the death of another machine's launcher (or of the machine, or
+    its link) until this launcher names that machine's nodes as lost, for a participant lease of
+    ``lease_s`` [s] (the run's Fast DDS profile, leaseDuration).
+
+    Each node first finishes, as on any SIGTERM: its last samples acknowledged (at most
+    STOP_ACK_TIMEOUT_S), its DDS teardown (at most TEARDOWN_ALARM_S). DDS forgets it at once on
+    that clean exit, or after its lease when nothing of it is left to say goodbye; the watch sees
+    that within WATCH_WRITE_S, and the node must stay gone for LOST_AFTER_S.
+    """
+    return STOP_ACK_TIMEOUT_S + TEARDOWN_ALARM_S + lease_s + WATCH_WRITE_S + LOST_AFTER_S
 
 __all__ = ["HostsUnavailable", "LaunchError", "LaunchSummary", "MODES", "RunOptions", "Supervisor", "launch"]
 

@@ -97,8 +97,11 @@ LOCKSTEP_HORIZON = lockstep_horizon()
 # subscribes again to the streams it waits for (their writers' histories deliver what the old
 # subscription never handed over), and says in its log what it waits for every STALL_REPORT_S.
 RESUBSCRIBE_AFTER_S = 3.0
-# How long a recorder asked to stop (SIGINT, SIGTERM) keeps recording while publishers are left,
-# longer than a node's wait for its acknowledgements (Finishable.finish_after_acks, 5 s) [s].
+# How long a node asked to stop (SIGINT, SIGTERM) waits for its subscribers to acknowledge its
+# last samples before it leaves (el_msgs_shim.runtime.Finishable.finish_after_acks) [s].
+STOP_ACK_TIMEOUT_S = 5.0
+# How long a recorder asked to stop keeps recording while publishers are left, longer than a
+# node's wait for its acknowledgements [s].
 RECORDER_STOP_GRACE_S = 8.0
 STALL_REPORT_S = 5.0
 # A node whose DDS teardown hangs after it wrote its files and its report ends by this signal

@@ -40,7 +40,7 @@ class Finishable:
         if value and not self.finish_future().done():
             self.finish_future().set_result(True)
 
-    def finish_after_acks(self, publishers, timeout_s: float = 5.0) -> None:
+    def finish_after_acks(self, publishers, timeout_s: float = cv.STOP_ACK_TIMEOUT_S) -> None:
         """Finish once every subscriber (the recorder too) has acknowledged everything these
         publishers sent, or after ``timeout_s``: a writer that leaves early takes its unacknowledged
         samples with it. Polled from a timer, so the executor keeps serving meanwhile."""
@@ -192,6 +192,7 @@ def _stop_on_signals(node, poll_s: float = 0.05) -> None:
 
 
 TEARDOWN_S = 4.0  # once a node's files are written, its DDS teardown may take this long [s]
+TEARDOWN_ALARM_S = math.ceil(TEARDOWN_S) + 2  # the kernel's guard behind TEARDOWN_S [s]
 
 
 def _bound_teardown(exit_code: int) -> None:
@@ -213,7 +214,7 @@ def _bound_teardown(exit_code: int) -> None:
     if exit_code == 0:
         # A failed node must keep its exit code: it is left to the timer (and the launcher).
         signal.signal(cv.TEARDOWN_SIGNAL, signal.SIG_DFL)
-        signal.alarm(math.ceil(TEARDOWN_S) + 2)
+        signal.alarm(TEARDOWN_ALARM_S)
 
 
 def import_message_type(type_name: str):
