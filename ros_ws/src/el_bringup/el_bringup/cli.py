@@ -278,6 +278,13 @@ def _gain_names(text: str) -> tuple[str, ...]:
     return names
 
 
+def _study_dir(project: Project, args, kind: str, sc: Scenario) -> Path:
+    """The study's folder, made: ``--out``, else runs/study-KIND-SCENARIO-TIME."""
+    out = Path(args.out or project.runs / f"study-{kind}-{sc.name.replace(' ', '_')}-{time.strftime('%Y%m%d-%H%M%S')}")
+    out.mkdir(parents=True, exist_ok=True)
+    return out
+
+
 def cmd_study(project: Project, args) -> int:
     """scripts/el study floor | gains (el_experiment.floor_study, el_experiment.gain_study)."""
     if args.what == "gains":
@@ -287,8 +294,7 @@ def cmd_study(project: Project, args) -> int:
     if args.what == "delay":
         return _study_delay(project, args)
     sc = _load(project, args.scenario, args.duration)
-    out = Path(args.out or project.runs / f"study-floor-{sc.name}-{time.strftime('%Y%m%d-%H%M%S')}")
-    out.mkdir(parents=True, exist_ok=True)
+    out = _study_dir(project, args, "floor", sc)
     print(f"floor study of {sc.name}, {sc.duration_s:g} s runs, error over the last 5 s -> {out}")
     bar = Progress(f"floor study of {sc.name}", len(FLOOR_VARIANTS) * len(PHYSICS_STEPS_S), "runs", stream=sys.stdout)
 
@@ -330,8 +336,7 @@ def _study_exact(project: Project, args) -> int:
     except ValueError as exc:
         print(f"error: --with: {exc}", file=sys.stderr)
         return 2
-    out = Path(args.out or project.runs / f"study-exact-{sc.name.replace(' ', '_')}-{time.strftime('%Y%m%d-%H%M%S')}")
-    out.mkdir(parents=True, exist_ok=True)
+    out = _study_dir(project, args, "exact", sc)
     print(f"exactness by refinement of {sc.name}: {sc.duration_s:g} s reference runs at physics steps "
           f"{', '.join(f'{s * 1e3:g}' for s in PHYSICS_STEPS_S)} ms -> {out}", flush=True)
     res = refinement(sc)
@@ -346,8 +351,7 @@ def _study_exact(project: Project, args) -> int:
 def _study_delay(project: Project, args) -> int:
     """Claims 1 and 2 against a delay on every received sample, for h = 1 and 5 ms."""
     sc = _load(project, args.scenario, args.duration)
-    out = Path(args.out or project.runs / f"study-delay-{sc.name}-{time.strftime('%Y%m%d-%H%M%S')}")
-    out.mkdir(parents=True, exist_ok=True)
+    out = _study_dir(project, args, "delay", sc)
     print(f"delay study of {sc.name}, {sc.duration_s:g} s reference runs, two at a time -> {out}", flush=True)
     bar: list[Progress] = []
 
@@ -388,8 +392,7 @@ def _study_delay(project: Project, args) -> int:
 def _study_gains(project: Project, args) -> int:
     """Each gain across the boundary `scripts/el gains` certifies, confirmed by reference runs."""
     sc = _load(project, args.scenario, args.duration)
-    out = Path(args.out or project.runs / f"study-gains-{sc.name}-{time.strftime('%Y%m%d-%H%M%S')}")
-    out.mkdir(parents=True, exist_ok=True)
+    out = _study_dir(project, args, "gains", sc)
     print(f"gain study of {sc.name}, {sc.duration_s:g} s reference runs, two at a time -> {out}")
     bar: list[Progress] = []
 
