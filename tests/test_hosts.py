@@ -313,9 +313,12 @@ def test_discovery_server_and_two_deployed_runs_at_once(tmp_path):
 @pytest.mark.system
 def test_namespaces_of_a_sigkilled_launcher_are_removed_by_the_next_run(tmp_path):
     out = tmp_path / "killed"
-    lease = _lease()
-    domain = lease.domain_id
-    lease.release()
+    # Two domains, told apart before either run: the next run must not take the killed run's
+    # domain (free again once its launcher is gone), whose namespaces' names it would make anew.
+    leases = [_lease(), _lease()]
+    domain, next_domain = (lease.domain_id for lease in leases)
+    for lease in leases:
+        lease.release()
     p = el_popen("run", "paper", "--duration", 5, "--hosts", 2, "--out", out, "--domain-id", domain)
     wait_for_simulated_time(out, 0.05, timeout=60)
     # scripts/el execs the launcher: this pid is the launcher itself.
@@ -325,7 +328,7 @@ def test_namespaces_of_a_sigkilled_launcher_are_removed_by_the_next_run(tmp_path
     assert len(left) == 4, left      # bridge, control and two agent hosts, until someone cleans up
     # The next deployed run cleans up; a SIGINT of it still removes its own.
     nxt = tmp_path / "next"
-    p = el_popen("run", "paper", "--duration", 5, "--hosts", 1, "--out", nxt)
+    p = el_popen("run", "paper", "--duration", 5, "--hosts", 1, "--out", nxt, "--domain-id", next_domain)
     wait_for_simulated_time(nxt, 0.05, timeout=60)
     assert [n for n in project_namespaces() if n.startswith(f"el-d{domain}-")] == []
     p.send_signal(signal.SIGINT)
