@@ -311,6 +311,7 @@ def test_discovery_server_and_two_deployed_runs_at_once(tmp_path):
 
 @needs_hosts
 @pytest.mark.system
+@pytest.mark.alone   # the killed run's namespaces, until the next run removes them, are what other tests check is never left
 def test_namespaces_of_a_sigkilled_launcher_are_removed_by_the_next_run(tmp_path):
     out = tmp_path / "killed"
     # Two domains, told apart before either run: the next run must not take the killed run's
