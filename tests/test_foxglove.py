@@ -3,9 +3,9 @@ not the SDK) receives the run's channels while it goes, and decodes the scene wi
 CDR reader (mcap_ros2, from the schema the server advertised); the shipped layout names only
 topics a run serves and its bag holds."""
 import json
-import os
-import signal
 import socket
+import struct
+import threading
 import time
 
 import pytest
@@ -17,7 +17,7 @@ from mcap_ros2.decoder import DecoderFactory
 from conftest import SCENARIOS
 from el_core.scene import World
 from el_experiment.scenario import load_scenario
-from sysutil import ROOT, el, el_popen, wait_for_simulated_time
+from sysutil import ROOT, el, el_popen, pause_leader, resume, wait_for_simulated_time
 
 PAPER = load_scenario(SCENARIOS / "paper.yaml")
 AGENTS = PAPER.agent_ids
@@ -83,17 +83,6 @@ def test_a_run_with_foxglove_serves_arms_errors_graphs_and_time_while_it_goes(tm
     assert served_layout == json.loads(run_layout(AGENTS, 2, World.for_reach(1.3).cell).to_json())
 
 
-def _wait_listening(port: int, timeout: float) -> None:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        try:
-            socket.create_connection(("127.0.0.1", port), timeout=1.0).close()
-            return
-        except OSError:
-            time.sleep(0.2)
-    raise AssertionError(f"nothing listens on port {port} after {timeout} s")
-
-
 @pytest.mark.system
 @pytest.mark.slow
 def test_view_attaches_to_a_run_going_on_and_leaves_when_it_ends(tmp_path):
@@ -101,15 +90,16 @@ def test_view_attaches_to_a_run_going_on_and_leaves_when_it_ends(tmp_path):
     run = el_popen("run", SCENARIOS / "paper.yaml", "--duration", 5.0, "--out", out, "--stall-timeout", 600)
     try:
         wait_for_simulated_time(out, 0.5, timeout=120)
-        # The run waits (its leader paused) until the viewer serves, however slow the machine.
-        leader = json.loads((out / "run.json").read_text())["pids"]["leader"]
-        os.kill(leader, signal.SIGSTOP)
+        # The run waits (its leader stopped) until the client is subscribed to every arm through
+        # the viewer, however slow the machine.
+        leader = pause_leader(out)
+        assert leader is not None, "the run ended before the test"
         try:
             view = el_popen("view", out, "--port", port)
-            _wait_listening(port, 120)
+            _, got = watch(port, 240, once_subscribed=[f"/el/agent_{i}/arm" for i in AGENTS],
+                           then=lambda: resume(leader))
         finally:
-            os.kill(leader, signal.SIGCONT)
-        _, got = watch(port, 240)
+            resume(leader)
         view_text, _ = view.communicate(timeout=60)
     finally:
         text, _ = run.communicate(timeout=300)
@@ -151,3 +141,44 @@ def test_every_topic_of_the_layout_is_in_a_recorded_bag(lockstep_run):
     named = topics_of(json.loads((ROOT / "docs" / "foxglove-layout.json").read_text()))
     # /el/events exists in deployed runs only (docs/protocol.md).
     assert named - {"/el/events"} <= recorded, named - recorded
+
+
+def _silent_then_fragmented_server(listener: socket.socket, quiet_s: float) -> None:
+    """A server of the protocol that advertises one channel, says nothing for ``quiet_s``, then
+    sends one message in two fragments with a pause between their bytes, and closes."""
+    conn, _ = listener.accept()
+    with conn:
+        request = b""
+        while b"\r\n\r\n" not in request:
+            request += conn.recv(4096)
+        conn.sendall(b"HTTP/1.1 101 Switching Protocols\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
+                     b"Sec-WebSocket-Protocol: foxglove.websocket.v1\r\n\r\n")
+        advert = json.dumps({"op": "advertise", "channels": [{"id": 7, "topic": "/el/agent_1/arm", "encoding": "cdr",
+                                                              "schemaName": "x", "schema": "", "schemaEncoding": "ros2msg"}]})
+        conn.sendall(bytes([0x81, 126]) + struct.pack(">H", len(advert)) + advert.encode())
+        subscribe = conn.recv(4096)
+        assert subscribe, "the client did not subscribe"
+        time.sleep(quiet_s)
+        data = b"\x01" + struct.pack("<IQ", 7, 123) + b"payload"
+        first, second = data[:5], data[5:]
+        conn.sendall(bytes([0x02, len(first)]) + first)         # binary, not final
+        frame = bytes([0x80, len(second)]) + second              # continuation, final
+        conn.sendall(frame[:3])
+        time.sleep(0.5)
+        conn.sendall(frame[3:])
+        conn.sendall(bytes([0x88, 2]) + struct.pack(">H", 1000))
+
+
+def test_a_client_waits_through_a_silent_server_and_joins_fragments_across_its_waits():
+    with socket.socket() as listener:
+        listener.bind(("127.0.0.1", 0))
+        listener.listen()
+        quiet_s = FoxgloveClient.recv_timeout_s + 0.5
+        server = threading.Thread(target=_silent_then_fragmented_server, args=(listener, quiet_s), daemon=True)
+        server.start()
+        ready = []
+        client, got = watch(listener.getsockname()[1], 30, once_subscribed=["/el/agent_1/arm"],
+                            then=lambda: ready.append(time.monotonic()))
+        server.join(10)
+    assert ready and client.subscribed == {7}
+    assert [(m.subscription, m.log_time_ns, m.payload) for m in got["/el/agent_1/arm"]] == [(7, 123, b"payload")]

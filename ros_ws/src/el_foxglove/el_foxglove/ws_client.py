@@ -19,6 +19,7 @@ import socket
 import struct
 import time
 from dataclasses import dataclass, field
+from typing import Callable, Collection, Optional
 
 SUBPROTOCOLS = ("foxglove.sdk.v1", "foxglove.websocket.v1")
 """Offered in this order: the SDK's servers speak foxglove.sdk.v1 (the same messages under the
@@ -47,13 +48,16 @@ class FoxgloveClient:
     times: list = field(default_factory=list)
     subscribed: set = field(default_factory=set)      # channel ids
     statuses: list = field(default_factory=list)      # the server's status messages
+    recv_timeout_s: float = 2.0   # how long receive() waits for a byte before TimeoutError [s]
+    _parts: list = field(default_factory=list, init=False, repr=False)   # a fragmented message so far
+    _opcode: Optional[int] = field(default=None, init=False, repr=False)
 
     def connect(self, timeout_s: float) -> None:
         """Connect and finish the WebSocket handshake, retrying until ``timeout_s``."""
         deadline = time.monotonic() + timeout_s
         while True:
             try:
-                self.sock = socket.create_connection((self.host, self.port), timeout=2.0)
+                self.sock = socket.create_connection((self.host, self.port), timeout=self.recv_timeout_s)
                 break
             except OSError:
                 if time.monotonic() > deadline:
@@ -64,7 +68,11 @@ class FoxgloveClient:
                            f"Connection: Upgrade\r\nSec-WebSocket-Key: {key}\r\nSec-WebSocket-Version: 13\r\n"
                            f"Sec-WebSocket-Protocol: {', '.join(SUBPROTOCOLS)}\r\n\r\n").encode())
         while b"\r\n\r\n" not in self.buf:
-            self._fill()
+            try:
+                self._fill()
+            except TimeoutError:
+                if time.monotonic() > deadline:
+                    raise
         head, self.buf = self.buf.split(b"\r\n\r\n", 1)
         lines = head.decode().split("\r\n")
         if " 101 " not in lines[0]:
@@ -84,8 +92,9 @@ class FoxgloveClient:
             self._fill()
 
     def _frame(self) -> tuple[int, bytes]:
-        """One whole message (continuations joined): (opcode, payload)."""
-        opcode, parts = None, []
+        """One whole message (continuations joined): (opcode, payload). A frame is taken from the
+        buffer only once it is whole, and the fragments of a message are kept across calls, so a
+        receive that times out loses nothing."""
         while True:
             self._need(2)
             b0, b1 = self.buf[0], self.buf[1]
@@ -105,10 +114,12 @@ class FoxgloveClient:
                 self._send(0xA, payload)
                 continue
             if op in (0x1, 0x2):
-                opcode = op
-            parts.append(payload)
+                self._opcode = op
+            self._parts.append(payload)
             if b0 & 0x80:
-                return opcode if opcode is not None else op, b"".join(parts)
+                opcode, whole = self._opcode if self._opcode is not None else op, b"".join(self._parts)
+                self._opcode, self._parts = None, []
+                return opcode, whole
 
     def _send(self, opcode: int, payload: bytes) -> None:
         mask = os.urandom(4)
@@ -127,7 +138,8 @@ class FoxgloveClient:
                                                               for s, c in channel_ids.items()]})
 
     def receive(self):
-        """The next message: a dict (text op), a :class:`Message`, or None for a time message."""
+        """The next message: a dict (text op), a :class:`Message`, or None for a time message;
+        TimeoutError when nothing came for ``recv_timeout_s``."""
         opcode, payload = self._frame()
         if opcode == 0x8:
             raise ProtocolError("server closed the connection")
@@ -160,22 +172,38 @@ class FoxgloveClient:
         self.sock.close()
 
 
-def watch(port: int, seconds: float, host: str = "127.0.0.1") -> tuple[FoxgloveClient, dict]:
+def watch(port: int, seconds: float, host: str = "127.0.0.1", once_subscribed: Collection[str] = (),
+          then: Optional[Callable[[], None]] = None) -> tuple[FoxgloveClient, dict]:
     """Connect (retrying while the server starts), subscribe to every channel as it is
-    advertised, and gather messages per topic until the server leaves or ``seconds`` pass."""
+    advertised, and gather messages per topic until the server leaves or ``seconds`` pass.
+
+    ``then`` is called once, as soon as every topic of ``once_subscribed`` is subscribed to (at
+    once when there are none): a caller that holds the run back can let it go from there. A
+    server that sends nothing for a while (a run that waits) has not left.
+    """
     client = FoxgloveClient(host, port)
     client.connect(timeout_s=min(seconds, 120.0))
     got: dict[str, list[Message]] = {}
     deadline = time.monotonic() + seconds
     retries = 100
+    waiting = set(once_subscribed) if then is not None else set()
+    if then is not None and not waiting:
+        then()
     try:
         while time.monotonic() < deadline:
-            m = client.receive()
+            try:
+                m = client.receive()
+            except TimeoutError:
+                continue
             if isinstance(m, dict) and m.get("op") == "advertise":
                 # A channel made while the client connects can be advertised twice: one subscription each.
                 new = {ch["id"]: ch["id"] for ch in m["channels"] if ch["id"] not in client.subscribed}
                 client.subscribed.update(new)
                 client.subscribe(new)
+                if waiting:
+                    waiting -= {client.channels[c]["topic"] for c in new}
+                    if not waiting:
+                        then()  # type: ignore[misc]
             elif isinstance(m, dict) and m.get("op") == "status" and retries > 0:
                 # Advertised to this client before the server counts it as the client's: asked again.
                 unknown = re.fullmatch(r"Unknown channel ID: (\d+)", m.get("message", ""))
