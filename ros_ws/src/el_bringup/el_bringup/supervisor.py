@@ -102,7 +102,9 @@ def lost_named_within_s(lease_s: float) -> float:
     """
     return STOP_ACK_TIMEOUT_S + TEARDOWN_ALARM_S + lease_s + WATCH_WRITE_S + LOST_AFTER_S
 
-__all__ = ["HostsUnavailable", "LaunchError", "LaunchSummary", "MODES", "RunOptions", "Supervisor", "launch"]
+
+__all__ = ["HostsUnavailable", "LaunchError", "LaunchSummary", "MODES", "RunOptions", "Supervisor", "launch",
+           "lost_named_within_s", "simulated_time_s"]
 
 
 @dataclass(frozen=True)
