@@ -1,6 +1,7 @@
 """Tier 3: the distributed system as real processes on real DDS, each test on its own domain."""
 import json
 import re
+import select
 import signal
 import subprocess
 import time
@@ -130,7 +131,11 @@ def test_malformed_messages_dropped_and_results_unchanged(tmp_path, reference_cu
     env["PYTHONPATH"] = ":".join(str(p) for p in sorted((ROOT / "ros_ws" / "src").iterdir()))
     inject = subprocess.Popen([python(), str(ROOT / "tests" / "inject_malformed.py"), "8"], stdout=subprocess.PIPE,
                               stderr=subprocess.PIPE, text=True, env=env)
-    assert inject.stdout.readline().strip() == "ready", inject.communicate(timeout=30)
+    # Bounded: an injector that never gets its node up fails the test instead of hanging it.
+    up = select.select([inject.stdout], [], [], 60)[0]
+    if not up:
+        inject.kill()
+    assert up and inject.stdout.readline().strip() == "ready", inject.communicate(timeout=30)
     run = el_popen("run", SCENARIOS / "paper.yaml", "--duration", CUT, "--out", out, "--domain-id", domain)
     sent, errors = inject.communicate(timeout=90)
     text, _ = run.communicate(timeout=120)
