@@ -5,11 +5,11 @@ the changes with (el_msgs_shim.operator).
 
 NODE then requests: NAME=VALUE sets, NAME gets, `topology:WORDS` (comma-separated) is a
 topology request, `anonymous` drops the key for the requests after it (a stranger's), and
-`replay` sends NODE's last seal again, read back from it, with the value of mu it sealed."""
+`replay` sends this process's last sealed set of mu again (as a stranger who saw it go by
+would), and reads NODE's operator_token back."""
 import json
 import sys
 
-from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParametersAtomically
 
 from el_bringup.ctl import Ctl, CtlError, topology_call
@@ -17,14 +17,13 @@ from el_msgs_shim.operator import TOKEN_PARAMETER
 
 
 def replay(ctl: Ctl, node: str) -> dict:
-    token = ctl.get(node, TOKEN_PARAMETER)[1]
-    mu = ctl.get(node, "mu")[1]
-    params = [Parameter(name="mu", value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=mu)),
-              Parameter(name=TOKEN_PARAMETER, value=ParameterValue(type=ParameterType.PARAMETER_STRING,
-                                                                   string_value=token))]
+    """The last sealed set of mu this process sent NODE, sent again word for word."""
+    params = [sent for target, sent in ctl.sealed if target == node and any(p.name == "mu" for p in sent)][-1]
     r = ctl.call(node, SetParametersAtomically, "set_parameters_atomically",
                  SetParametersAtomically.Request(parameters=params)).result
-    return {"replay": token[:8], "ok": r.successful, "error": r.reason}
+    token = next(p.value.string_value for p in params if p.name == TOKEN_PARAMETER)
+    return {"replay": token[:8], "ok": r.successful, "error": r.reason,
+            "read_back": ctl.get(node, TOKEN_PARAMETER)[1]}
 
 
 node = sys.argv[1]

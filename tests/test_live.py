@@ -44,6 +44,7 @@ def test_live_mu_holds_from_a_recorded_step_and_bad_sets_are_refused(live_run):
     assert got == {"get": "mu", "ok": True, "value": 4.0}
     # Without the run's key nothing changes the run: no unsealed change, no seal read back and sent again.
     assert not replayed["ok"] and "used before" in replayed["error"], replayed
+    assert replayed["read_back"] == "", replayed   # no node keeps a seal anyone could read back
     assert not anonymous["ok"] and "must be sealed with the run's key" in anonymous["error"], anonymous
     assert not stranger_hold["ok"] and "must be sealed" in stranger_hold["error"], stranger_hold
     manager = json.loads((out / "reports" / "topology_manager.json").read_text())

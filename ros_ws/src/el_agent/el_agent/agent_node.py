@@ -194,6 +194,8 @@ class AgentNode(Finishable, Node):
                 live=True)
         self.gate = OperatorGate(self.get_name(), self.run_key, os.environ.get(OPEN_CONTROL_ENV) == "1",
                                  seen=(c["nonce"] for c in self.gain_changes if c.get("nonce")))
+        self._admission: Optional[tuple] = None
+        self.add_pre_set_parameters_callback(self.unseal_parameters)
         self.add_on_set_parameters_callback(self.on_set_parameters)
         qos = cv.sample_writer_qos(self.mode, cfg.period_s)
         self.state_pub = self.create_publisher(JointState, cv.state_topic(self.agent_id), qos)
@@ -558,11 +560,33 @@ class AgentNode(Finishable, Node):
         self.finish_after_acks(self.stop_publishers())
 
     # -- live gains --
+    def unseal_parameters(self, params: list) -> list:
+        """Before a set is validated: its seal is checked (the outcome kept for
+        :meth:`on_set_parameters`) and taken out, so that no copy of it stays readable (``ros2
+        param get``, /parameter_events, the bag): ``operator_token`` is set to "" instead."""
+        values = {p.name: p.value for p in params}
+        try:
+            self._admission = (values, self.gate.admit(values), None)
+        except Unauthenticated as exc:
+            self._admission = (values, None, exc)
+        return [Parameter(TOKEN_PARAMETER, Parameter.Type.STRING, "") if p.name == TOKEN_PARAMETER else p
+                for p in params]
+
+    def _admitted(self, params) -> Optional[str]:
+        """The nonce :meth:`unseal_parameters` admitted this set with; raises its refusal."""
+        kept, self._admission = self._admission, None
+        if kept is None or {n for n in kept[0] if n != TOKEN_PARAMETER} != {p.name for p in params
+                                                                           if p.name != TOKEN_PARAMETER}:
+            raise Unauthenticated("not authenticated: the set did not come through the parameter services")
+        if kept[2] is not None:
+            raise kept[2]
+        return kept[1]
+
     def on_set_parameters(self, params) -> SetParametersResult:
         """A live change of the gains, checked by the scenario loader's rules: all of them or none
         (the range of each, and the controller's and observer's own checks); from the next step on."""
         try:
-            nonce = self.gate.admit({p.name: p.value for p in params})
+            nonce = self._admitted(params)
         except Unauthenticated as exc:
             self.warn("operator", f"refused a change of {', '.join(p.name for p in params)}: {exc}")
             return SetParametersResult(successful=False, reason=str(exc))

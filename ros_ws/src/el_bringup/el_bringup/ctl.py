@@ -32,6 +32,8 @@ from std_srvs.srv import SetBool, Trigger
 from el_bringup.runinfo import CtlError, ctl_command, run_info  # noqa: F401  (the command line's and tests' names)
 from el_msgs_shim.conventions import RUN_KEY_ENV
 from el_msgs_shim.operator import OPERATOR_REQUEST, TOKEN_PARAMETER, seal
+from el_msgs_shim.start_rendezvous import ask_start
+from el_msgs_shim.starts import START_ENV, start_key
 
 SERVICE_WAIT_S = 30.0  # a run keeps both cores busy: discovery of a new participant takes seconds
 CALL_WAIT_S = 30.0
@@ -94,8 +96,30 @@ class Ctl:
     def __init__(self) -> None:
         rclpy.init()
         self.node = rclpy.create_node("el_ctl")
-        # The run's key (from its run file): every change is sealed with it (el_msgs_shim.operator).
-        self.key = os.environ.get(RUN_KEY_ENV) or None
+        # The run file's key: every change is sealed with the key of the start the run is in
+        # (el_msgs_shim.starts), from run.json or, with the run file alone, asked of the leader.
+        self.run_key = os.environ.get(RUN_KEY_ENV) or None
+        self.start_id = os.environ.get(START_ENV) or None
+        self._key: Optional[str] = None
+        self.sealed: list[tuple[str, list[Parameter]]] = []   # every sealed set sent: what a sniffer saw
+
+    @property
+    def key(self) -> Optional[str]:
+        """The key that seals this start's changes; None: the changes go unsealed."""
+        if self._key is None and self.run_key is not None:
+            if self.start_id is None:
+                try:
+                    self.start_id = ask_start(self.node, self.run_key, SERVICE_WAIT_S)
+                except TimeoutError as exc:
+                    raise CtlError(str(exc)) from None
+            self._key = start_key(self.run_key, self.start_id)
+        return self._key
+
+    @key.setter
+    def key(self, value: Optional[str]) -> None:
+        self._key = value
+        if value is None:
+            self.run_key = None
 
     def close(self) -> None:
         self.node.destroy_node()
@@ -139,6 +163,7 @@ class Ctl:
         token = seal(self.key, target, {n: _value(v) for n, v in values.items()})
         params.append(Parameter(name=TOKEN_PARAMETER,
                                 value=ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=token)))
+        self.sealed.append((target, params))
         return self.call(target, SetParametersAtomically, "set_parameters_atomically",
                          SetParametersAtomically.Request(parameters=params)).result
 

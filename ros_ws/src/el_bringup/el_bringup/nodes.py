@@ -17,6 +17,7 @@ from el_core.scene import World
 from el_experiment.scenario import Scenario, team_joints_of, team_reach
 
 RECORDER = "recorder"
+LEADER = "leader"
 EVENTS = "events"
 BRIDGE = "foxglove_bridge"
 WATCH = "watch"
@@ -42,7 +43,7 @@ class NodeSpec:
 def node_names(sc: Scenario, record: bool) -> tuple[list[str], list[str]]:
     """(every node of a run, its agents): what a deployment must place."""
     agents = [f"agent_{i}" for i in sc.agent_ids]
-    return ([RECORDER] if record else []) + ["leader", "topology_manager"] + agents, agents
+    return ([RECORDER] if record else []) + [LEADER, "topology_manager"] + agents, agents
 
 
 def events_spec(out: Path) -> NodeSpec:
@@ -86,7 +87,7 @@ def node_specs(sc: Scenario, mode: str, out: Path, record: bool,
             mode=mode, scenario=scenario, duration_s=sc.duration_s, bag_dir=str(out / "bag"),
             agent_ids=list(ids), max_bagfile_size=int(max_bagfile_size),
             communication_period_s=sc.period_s, report_path=str(out / "reports" / "recorder.json"))))
-    specs.append(NodeSpec("leader", "el_leader.leader_node", LeaderConfig(
+    specs.append(NodeSpec(LEADER, "el_leader.leader_node", LeaderConfig(
         mode=mode, duration_s=sc.duration_s, period_s=sc.period_s, trajectory=sc.leader, agent_ids=tuple(ids),
         scenario=scenario,
         # Every agent listens to the leader: in lockstep its samples pace every step, and the

@@ -11,6 +11,7 @@ from typing import Optional
 from el_bringup.processes import MAX_DOMAIN_ID, ros_env
 from el_experiment.runfile import RunFile, RunFileError, read_run_file
 from el_msgs_shim.conventions import RUN_KEY_ENV
+from el_msgs_shim.starts import START_ENV, StartError, check_start_id
 
 
 class CtlError(RuntimeError):
@@ -72,8 +73,15 @@ def ctl_command(info: dict) -> tuple[list[str], dict]:
     env = ros_env(info["domain_id"], Path(info["fastdds_profile"]))
     env["FASTRTPS_DEFAULT_PROFILES_FILE"] = info["fastdds_profile"]
     env.pop(RUN_KEY_ENV, None)
+    env.pop(START_ENV, None)
     if info.get("run_file"):
         env[RUN_KEY_ENV] = _read(Path(info["run_file"])).key
+    if info.get("start_id"):
+        # The start run.json names: its nodes take seals made with that start's key alone.
+        try:
+            env[START_ENV] = check_start_id(info["start_id"], "run.json: start_id")
+        except StartError as exc:
+            raise CtlError(str(exc)) from None
     if info.get("discovery_server"):
         env["ROS_DISCOVERY_SERVER"] = info["discovery_server"]
         env["ROS_SUPER_CLIENT"] = "TRUE"

@@ -34,6 +34,7 @@ from el_bringup.hosts import HostNetwork, HostsUnavailable, remove_leftovers, un
 from el_bringup.nodes import (
     EVENTS,
     HELPERS,
+    LEADER,
     RECORDER,
     UNPACED,
     WATCH_WRITE_S,
@@ -58,6 +59,7 @@ from el_bringup.processes import (
 )
 from el_bringup.progress import Progress
 from el_bringup.project import locate
+from el_bringup.run_start import Start, ask_leader, choose_start
 from el_core.clock import wall_clock_ns
 from el_core.models.urdf import UrdfModel
 from el_core.scene import World
@@ -68,13 +70,13 @@ from el_msgs_shim.conventions import (
     ARM_MARKERS_PER_S,
     RECORDER_STOP_GRACE_S,
     RESUBSCRIBE_AFTER_S,
-    RUN_KEY_ENV,
     STATUS_DIR_ENV,
     STATUS_PERIOD_ENV,
     STOP_ACK_TIMEOUT_S,
 )
 from el_msgs_shim.operator import OPEN_CONTROL_ENV
 from el_msgs_shim.runtime import EXIT_WILL_NOT_RECOVER, TEARDOWN_ALARM_S
+from el_msgs_shim.starts import START_ENV, new_start_id
 
 MODES = ("lockstep", "realtime")
 COMPLETE_EXIT_GRACE_S = 15.0  # a node still running this long after the last step is stopped, and named
@@ -636,6 +638,7 @@ class Supervisor:
             return self.finish()
         finally:
             self.close()
+            self._end_start()
             signal.signal(signal.SIGINT, old_int)
             signal.signal(signal.SIGTERM, old_term)
             signal.signal(signal.SIGHUP, old_hup)
@@ -648,6 +651,13 @@ class Supervisor:
             os.dup2(devnull, 1)
             os.dup2(devnull, 2)
             os.close(devnull)
+
+    def _end_start(self) -> None:
+        """DIR/run.json says the start is over: a launcher started again into DIR begins a new one
+        (only a launcher that never got here, killed or its machine down, leaves a start to rejoin)."""
+        self.info["ended"] = True
+        if (self.out / "run.json").exists():
+            _write_run_info(self.out, self.info, self.procs)
 
     # -- phase 1 -------------------------------------------------------------------------------
     def prepare(self) -> None:
@@ -682,6 +692,8 @@ class Supervisor:
         self.env.pop(OPEN_CONTROL_ENV, None)
         if options.open_control:
             self.env[OPEN_CONTROL_ENV] = "1"
+        self.env.pop(START_ENV, None)
+        self.start_of_run = Start(new_start_id(), False)
         run_file = self._key_the_run(sc, out) if options.authenticate else None
         if options.status_period_s:
             (out / "status").mkdir(exist_ok=True)
@@ -707,23 +719,34 @@ class Supervisor:
                      "namespace": None, "discovery_server": options.discovery_server, "mode": options.mode,
                      "scenario": sc.name,
                      "launcher_pid": os.getpid(), "run_id": options.run_id,
+                     "start_id": self.start_of_run.start_id, "rejoined": self.start_of_run.rejoined,
                      "run_file": str(run_file) if run_file else None, "open_control": options.open_control,
                      "world_cell": World.for_reach(team_reach(sc)).cell, "joints": sc.agents[0].model.dof}
 
     def _key_the_run(self, sc: Scenario, out: Path) -> Path:
-        """Give the nodes the run's key: each tags what it publishes with it, refuses what it did
-        not tag, and takes only operator changes sealed with it. Returns the run file that holds
-        the key, readable by its owner only (``scripts/el ctl`` seals with it): the one given, or
-        DIR/params/run-file.json for this launcher's own run."""
+        """Give the nodes the key of this start of the run (el_bringup.run_start): each tags what
+        it publishes with it, refuses what it did not tag, and takes only operator changes sealed
+        with it. Returns the run file that holds the run's key, readable by its owner only
+        (``scripts/el ctl`` seals with it): the one given, or DIR/params/run-file.json for this
+        launcher's own run."""
         options = self.options
         if options.run_file is not None:
-            self.env[RUN_KEY_ENV] = str(options.run_key)
-            return Path(options.run_file).resolve()
-        rf = new_run_file(sc, self.lease.domain_id, options.mode, sc.duration_s, options.discovery_server,
-                          options.interfaces, options.open_control, key=options.run_key, run_id=options.run_id)
-        path = out / "params" / "run-file.json"
-        write_run_file(rf, path)
-        self.env[RUN_KEY_ENV] = rf.key
+            run_key, path = str(options.run_key), Path(options.run_file).resolve()
+        else:
+            rf = new_run_file(sc, self.lease.domain_id, options.mode, sc.duration_s, options.discovery_server,
+                              options.interfaces, options.open_control, key=options.run_key, run_id=options.run_id)
+            path = out / "params" / "run-file.json"
+            write_run_file(rf, path)
+            run_key = rf.key
+        leads = LEADER in {s.name for s in self.specs}
+        if not leads:
+            self.say(f"  asking the run's leader which start it is in (at most {options.stall_timeout_s:g} s)")
+        self.start_of_run = choose_start(out, options.run_id, leads,
+                                         lambda: ask_leader(self.env, run_key, options.stall_timeout_s))
+        self.env.update(self.start_of_run.node_env(run_key))
+        if self.start_of_run.rejoined:
+            self.say(f"  rejoining start {self.start_of_run.start_id[:8]} of the run: its nodes resume from "
+                     f"{out / 'samples'}")
         return path
 
     def _chosen_specs(self, specs: list[NodeSpec]) -> list[NodeSpec]:
@@ -762,9 +785,11 @@ class Supervisor:
         """A deployment's hosts, then every node; DIR/run.json names them."""
         if self.dep is not None:
             self._make_hosts(self.dep)
-        for journal in (self.out / "samples").glob("*.journal"):
-            journal.unlink()   # of an earlier run into this directory: nothing to resume from
-        _start_nodes(self.procs, self.specs, self.net)
+        rejoined = self.start_of_run.rejoined
+        if not rejoined:
+            for journal in (self.out / "samples").glob("*.journal"):
+                journal.unlink()   # of an earlier run into this directory: nothing to resume from
+        _start_nodes(self.procs, self.specs, self.net, restart=rejoined)
         _write_run_info(self.out, self.info, self.procs)
         if self.options.fault_storm_s:
             self._add_fault_storm(self.options.fault_storm_s, self.options.fault_seed)

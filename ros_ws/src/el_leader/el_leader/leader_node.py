@@ -29,6 +29,8 @@ from el_msgs_shim.auth import Authenticator
 from el_msgs_shim.errors import Unauthenticated
 from el_msgs_shim.params import ThrottledWarning, declare_all
 from el_msgs_shim.runtime import Finishable, process_usage, spin_node
+from el_msgs_shim.start_rendezvous import StartResponder
+from el_msgs_shim.starts import START_ENV
 
 
 class _LastStep:
@@ -68,6 +70,9 @@ class LeaderNode(Finishable, Node):
         # Tags what the leader publishes; refuses progress and samples its run's key did not tag.
         self.auth = Authenticator(os.environ.get(cv.RUN_KEY_ENV) or None)
         self.unauthenticated = 0
+        # The other machines' launchers and `scripts/el ctl --run-file` learn the run's start here.
+        start_id = os.environ.get(START_ENV)
+        self.start_responder = StartResponder(self, start_id, self.auth) if start_id and self.auth.enabled else None
         self.agent_progress = {i: -1 for i in cfg.agent_ids}
         self.next_k = 0
         self.journal = _LastStep(Path(cfg.journal_path)) if cfg.journal_path and lockstep else None
@@ -290,7 +295,9 @@ class LeaderNode(Finishable, Node):
     def report(self) -> dict:
         return {"node": "leader", "published": self.published, "unauthenticated": self.unauthenticated,
                 "usage": process_usage(),
-                "resumed_from_step": self.resumed_from}
+                "resumed_from_step": self.resumed_from,
+                "start_queries": ({"answered": self.start_responder.answered, "dropped": self.start_responder.dropped}
+                                  if self.start_responder else None)}
 
     def on_shutdown(self) -> None:
         self.write_report(self.report(), self.cfg.report_path)
