@@ -3,7 +3,7 @@ for a Python start and a discovery): prints one JSON line of what each request a
 Run with the run's ROS_DOMAIN_ID and Fast DDS profile in the environment, and its key to seal
 the changes with (el_msgs_shim.operator).
 
-NODE then requests: NAME=VALUE sets, NAME gets, `topology:WORDS` (comma-separated) is a
+NODE then requests: NAME=VALUE sets (its answer shows the seal sent), NAME gets, `topology:WORDS` (comma-separated) is a
 topology request, `anonymous` drops the key for the requests after it (a stranger's), and
 `replay` sends this process's last sealed set of mu again (as a stranger who saw it go by
 would), and reads NODE's operator_token back."""
@@ -40,7 +40,8 @@ try:
                 answers.append({"topology": arg, "ok": True, "answer": topology_call(ctl, arg[9:].split(","))})
             elif "=" in arg:
                 name, value = arg.split("=", 1)
-                answers.append({"set": name, "ok": True, "value": ctl.set(node, name, value)})
+                answers.append({"set": name, "ok": True, "value": ctl.set(node, name, value),
+                                "seal": ctl.sealed[-1][1][-1].value.string_value if ctl.sealed else None})
             else:
                 answers.append({"get": arg, "ok": True, "value": ctl.get(node, arg)[1]})
         except CtlError as exc:

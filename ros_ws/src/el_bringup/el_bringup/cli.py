@@ -677,7 +677,8 @@ def _run_with_file(project: Project, args) -> int:
                          respawn=_respawn_nodes(sc, args.respawn, not args.no_record), forkserver=not args.exec_nodes,
                          max_bagfile_size=int(args.max_bag_size * 2 ** 20), run_key=rf.key, run_id=rf.run_id,
                          interfaces=tuple(args.interface) or rf.interfaces, discovery_server=rf.discovery_server,
-                         open_control=rf.open_control, run_file=Path(args.run_file))
+                         open_control=rf.open_control, run_file=Path(args.run_file),
+                         fault_storm_s=_storm_period(sc, args.fault_storm), fault_seed=args.fault_seed)
     try:
         result = run(sc, out, options)
     except LaunchError as exc:
