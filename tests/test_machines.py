@@ -150,6 +150,63 @@ def test_a_machine_whose_launcher_is_killed_is_named_by_the_others(base):
         assert "gone from the graph (another machine's launcher or link): agent_3, agent_4, agent_5" in text, text
 
 
+def _gone(pids, timeout: float) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        alive = []
+        for pid in pids:
+            try:
+                os.kill(pid, 0)
+                alive.append(pid)
+            except ProcessLookupError:
+                pass
+        if not alive:
+            return True
+        time.sleep(0.1)
+    return False
+
+
+def test_a_machine_restarted_mid_run_rejoins_its_start_and_the_bag_is_the_reference(base):
+    """m3's launcher is SIGKILLed at t = 1 s (its nodes then leave, as on a machine that goes
+    down), and started again once they are gone, with the same run file and directory, as a lab
+    would after a reboot: it asks the leader which start the run is in, finds that start in its
+    directory, and resumes its nodes from their journals. Every machine ends with exit 0 and the
+    recorder's bag equals the reference bit for bit."""
+    lease = DomainLease()
+    try:
+        ours = _run_file(base / "ours.run", lease.domain_id, 3.0)
+        with emulated_machines(lease.domain_id, base, THREE, dict.fromkeys(THREE, ours),
+                               extra=("--stall-timeout", "120")) as ms:
+            progress = ms[2].run / "samples" / "agent_3.progress"
+            deadline = time.monotonic() + 120
+            while time.monotonic() < deadline and not (progress.exists() and float(progress.read_text() or 0) > 1.0):
+                time.sleep(0.1)
+            before = json.loads((ms[2].run / "run.json").read_text())
+            os.kill(before["launcher_pid"], signal.SIGKILL)
+            ms[2].proc.wait(timeout=30)
+            assert _gone(before["pids"].values(), timeout=60), before["pids"]
+            ms[2].launch(append=True)
+            codes = _wait(ms[:3])
+    finally:
+        lease.release()
+    out = {m.name: m.output() for m in ms[:3]}
+    assert codes == [0, 0, 0], out
+    leader_side, again = (json.loads((m.run / "run.json").read_text()) for m in (ms[0], ms[2]))
+    assert again["start_id"] == before["start_id"] == leader_side["start_id"] and again["rejoined"], again
+    assert f"rejoining start {before['start_id'][:8]}" in out["m3"], out["m3"]
+    ref = run_reference(PAPER.with_duration(3.0))
+    bag = read_recording(ms[0].run)
+    for name in ("q", "dq", "effort", "r_hat", "v_hat"):
+        assert np.array_equal(getattr(bag.traj, name), getattr(ref, name)), name
+    resumed = [json.loads((ms[2].run / "reports" / f"agent_{i}.json").read_text())["resumed_from_step"]
+               for i in (3, 4, 5)]
+    assert all(k is not None and k >= 1000 for k in resumed), resumed
+    recorded = json.loads((ms[0].run / "reports" / "recorder.json").read_text())["recorded"]
+    steps = round(3.0 / PAPER.period_s) + 1
+    assert all(recorded[f"/el/agent_{i}/{kind}"] == steps for i in PAPER.agent_ids for kind in ("state", "estimate")), \
+        recorded
+
+
 OFFSET_MS = 40.0   # the agents' machine's clock ahead of the leader's: 8 periods of paper_200hz
 
 

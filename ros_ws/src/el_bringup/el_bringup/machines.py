@@ -30,6 +30,15 @@ class Machine:
     namespace: str
     home: Path
     proc: Optional[subprocess.Popen]   # None: a console, with no launcher
+    command: str = ""                  # its launcher's shell command, run again by relaunch()
+    env: Optional[dict[str, str]] = None
+
+    def launch(self, append: bool = False) -> None:
+        """Start its launcher (again, after a reboot: a fresh mount namespace, so a fresh /tmp and
+        /dev/shm, the same run file and directory), its output in HOME/launcher.log."""
+        with open(self.home / "launcher.log", "a" if append else "w") as log:
+            self.proc = subprocess.Popen(["ip", "netns", "exec", self.namespace, "unshare", "-m", "sh", "-c",
+                                          self.command], stdout=log, stderr=subprocess.STDOUT, env=self.env)
 
     def shell(self, command: str, timeout: float = 120.0) -> subprocess.CompletedProcess:
         """``command`` run on this machine (its namespaces, its own /tmp and /dev/shm)."""
@@ -90,14 +99,13 @@ def emulated_machines(domain: int, base: Path, nodes: dict[str, str], run_files:
                 if not these:
                     started.append(Machine(name, net.hosts[name].ns, home, None))
                     continue
-                with open(home / "launcher.log", "w") as log:
-                    proc = subprocess.Popen(["ip", "netns", "exec", net.hosts[name].ns, "unshare", "-m", "sh", "-c",
-                                             _inner(home, these, extra)], stdout=log, stderr=subprocess.STDOUT,
-                                            env={**os.environ, **(env or {}).get(name, {})})
-                started.append(Machine(name, net.hosts[name].ns, home, proc))
+                machine = Machine(name, net.hosts[name].ns, home, None, _inner(home, these, extra),
+                                  {**os.environ, **(env or {}).get(name, {})})
+                machine.launch()
+                started.append(machine)
             yield started
         finally:
-            launched = [m for m in started if m.proc is not None]
+            launched = [m for m in started if m.proc is not None]   # a relaunched one: its last launcher
             for m in launched:
                 if m.proc.poll() is None:
                     m.proc.send_signal(signal.SIGINT)
