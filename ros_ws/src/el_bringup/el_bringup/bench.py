@@ -38,9 +38,10 @@ from el_core.graphs import segments
 from el_core.plant import semi_implicit_euler_step
 from el_experiment.deployment import spread
 from el_experiment.reference import make_follower, run_reference
-from el_experiment.runfile import new_run_file, write_run_file
+from el_experiment.runfile import new_run_file, read_run_file, write_run_file
 from el_experiment.scenario import Scenario, load_scenario, parse_scenario
 from el_msgs_shim import conventions as cv
+from el_msgs_shim.starts import new_start_id, start_key
 
 BENCHMARKS = ("reference", "recording", "lockstep", "limit", "markers", "foxglove", "deploy", "profile", "realtime",
               "scale", "startup", "transport", "publish", "models", "auth", "machines", "clock", "all")
@@ -337,6 +338,58 @@ def bench_auth(duration=None, rounds: int = 4) -> None:
     null = [_side_by_side(sc, (False, False)) for _ in range(pairs)]
     print(f"auth       A/A, {pairs} pairs side by side, no key in either: speed second/first "
           f"{_ratios([b[0] / a[0] for a, b in null])}; CPU first/second {_ratios([a[1] / b[1] for a, b in null])}")
+    bench_start_binding()
+
+
+def _quiet_run(sc: Scenario, out: str) -> None:
+    try:
+        launch(sc, Path(out), RunOptions(quiet=True, stall_timeout_s=600))
+    except LaunchError:
+        pass
+
+
+def _timed(cmd: list[str], env: dict) -> float:
+    t0 = time.perf_counter()
+    subprocess.run(cmd, env=env, capture_output=True, timeout=120, check=True)
+    return time.perf_counter() - t0
+
+
+def bench_start_binding(rounds: int = 3) -> None:
+    """What binding the tags to one start (el_msgs_shim.starts) costs. Per message nothing: the
+    MAC is the same, under the start's key instead of the run file's. Once a start: the key's
+    derivation; once per launcher without the leader: the question to the leader, timed against
+    a bare rclpy process that makes a node and leaves (the floor of any process that asks)."""
+    run_key, start = "ab" * 32, new_start_id()
+    n = 20000
+    t0 = time.perf_counter()
+    for _ in range(n):
+        start_key(run_key, start)
+    derive_us = (time.perf_counter() - t0) / n * 1e6
+    ctx = multiprocessing.get_context("spawn")
+    with tempfile.TemporaryDirectory() as tmp:
+        proc = ctx.Process(target=_quiet_run, args=(_paper(60.0), tmp))
+        proc.start()
+        try:
+            deadline = time.monotonic() + 120
+            while time.monotonic() < deadline and not (Path(tmp) / "run.json").exists():
+                time.sleep(0.1)
+            info = json.loads((Path(tmp) / "run.json").read_text())
+            env = ros_env(info["domain_id"], Path(info["fastdds_profile"]))
+            env[cv.RUN_KEY_ENV] = read_run_file(Path(info["run_file"])).key
+            bare = [sys.executable, "-c", "import rclpy; rclpy.init(); n = rclpy.create_node('bench_bare'); "
+                                          "n.destroy_node(); rclpy.shutdown()"]
+            ask = [sys.executable, "-m", "el_msgs_shim.start_rendezvous", "60"]
+            floor, asked = [], []
+            for _ in range(rounds):
+                floor.append(_timed(bare, env))
+                asked.append(_timed(ask, env))
+        finally:
+            proc.terminate()
+            proc.join(60)
+    print(f"auth       binding to a start: per message none (the same MAC under the start's key); "
+          f"the start's key derived once in {derive_us:.1f} us; a launcher without the leader asks it once: "
+          f"{statistics.median(asked):.2f} s against {statistics.median(floor):.2f} s for a bare rclpy process, "
+          f"ratio {statistics.median(asked) / statistics.median(floor):.2f} (medians of {rounds})")
 
 
 def bench_foxglove(duration=None, rounds: int = 3) -> None:
