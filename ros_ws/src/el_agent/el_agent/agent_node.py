@@ -565,21 +565,24 @@ class AgentNode(Finishable, Node):
         :meth:`on_set_parameters`) and taken out, so that no copy of it stays readable (``ros2
         param get``, /parameter_events, the bag): ``operator_token`` is set to "" instead."""
         values = {p.name: p.value for p in params}
+        unsealed = Parameter(TOKEN_PARAMETER, Parameter.Type.STRING, "")
         try:
             self._admission = (values, self.gate.admit(values), None)
         except Unauthenticated as exc:
+            # Refused for its seal before any value is looked at: only the empty token goes on,
+            # and on_set_parameters refuses the set with this reason.
             self._admission = (values, None, exc)
-        return [Parameter(TOKEN_PARAMETER, Parameter.Type.STRING, "") if p.name == TOKEN_PARAMETER else p
-                for p in params]
+            return [unsealed]
+        return [unsealed if p.name == TOKEN_PARAMETER else p for p in params]
 
     def _admitted(self, params) -> Optional[str]:
         """The nonce :meth:`unseal_parameters` admitted this set with; raises its refusal."""
         kept, self._admission = self._admission, None
+        if kept is not None and kept[2] is not None:
+            raise kept[2]
         if kept is None or {n for n in kept[0] if n != TOKEN_PARAMETER} != {p.name for p in params
                                                                            if p.name != TOKEN_PARAMETER}:
             raise Unauthenticated("not authenticated: the set did not come through the parameter services")
-        if kept[2] is not None:
-            raise kept[2]
         return kept[1]
 
     def on_set_parameters(self, params) -> SetParametersResult:
@@ -588,7 +591,7 @@ class AgentNode(Finishable, Node):
         try:
             nonce = self._admitted(params)
         except Unauthenticated as exc:
-            self.warn("operator", f"refused a change of {', '.join(p.name for p in params)}: {exc}")
+            self.warn("operator", f"refused an operator's change: {exc}")
             return SetParametersResult(successful=False, reason=str(exc))
         params = [p for p in params if p.name != TOKEN_PARAMETER]
         values = {n: self.get_parameter(n).value for n in LIVE_GAINS}

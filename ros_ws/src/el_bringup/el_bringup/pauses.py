@@ -43,29 +43,57 @@ def process_state(pid: int, proc: Path = Path("/proc")) -> Optional[str]:
     return fields[0] if fields else None
 
 
+def scheduled_s(pid: str = "self", proc: Path = Path("/proc")) -> Optional[float]:
+    """How long a process has been on a CPU or waiting, runnable, for one [s] (the first two
+    fields of /proc/PID/schedstat); None where the kernel keeps no such account."""
+    try:
+        on_cpu, waiting = (proc / str(pid) / "schedstat").read_text().split()[:2]
+        return (int(on_cpu) + int(waiting)) / 1e9
+    except (OSError, ValueError):
+        return None
+
+
 class PauseWatch:
     """Which nodes were stopped for longer than ``lease_s``, polled as often as the launcher's loop.
 
     A node whose pause outlasted the lease stays a *suspect* until :meth:`forget` (its restart):
     the link it may have lost can be one the run needs only later, after a switch of the topology.
     The launcher's own loop stopped as long (the whole process group, or the machine, suspended)
-    makes every node it polls a suspect.
+    makes every node it polls a suspect. A loop that was only slow, runnable but waiting for a
+    CPU (a machine with more busy processes than cores: a big run starting, another job), is no
+    pause: ``own_time`` (the launcher's scheduled time, :func:`scheduled_s`) tells the two
+    apart, and such a gap only raises :attr:`starved_s`.
     """
 
-    def __init__(self, lease_s: float = LEASE_S, clock=time.monotonic, proc: Path = Path("/proc")) -> None:
-        self.lease_s, self.clock, self.proc = lease_s, clock, proc
+    def __init__(self, lease_s: float = LEASE_S, clock=time.monotonic, proc: Path = Path("/proc"),
+                 own_time=scheduled_s) -> None:
+        self.lease_s, self.clock, self.proc, self.own_time = lease_s, clock, proc, own_time
         self.stopped_since: dict[str, float] = {}
         self.suspects: dict[str, float] = {}     # node -> how long it was stopped [s]
         self.continued_at = -math.inf             # when the last suspect ran again (the clock's time) [s]
+        self.starved_s = 0.0                      # the longest gap between polls that was only waiting for a CPU [s]
         self._last_poll: Optional[float] = None
+        self._last_own: Optional[float] = None
+
+    def _own_stop(self, now: float) -> float:
+        """How long the launcher itself was stopped since its last poll [s]: the gap less the time
+        it ran or waited for a CPU (all of the gap where the kernel keeps no account)."""
+        own = self.own_time()
+        gap = now - self._last_poll if self._last_poll is not None else 0.0
+        ran = own - self._last_own if own is not None and self._last_own is not None else 0.0
+        self._last_own = own
+        if gap > self.lease_s and gap - ran <= self.lease_s:
+            self.starved_s = max(self.starved_s, gap)
+        return gap - ran
 
     def poll(self, pids: Mapping[str, int]) -> dict[str, float]:
         """Look at every live node's state (``pids``: node -> pid): the nodes that have just
         become suspects, each with how long it was stopped [s]."""
         now = self.clock()
         new: dict[str, float] = {}
-        if self._last_poll is not None and now - self._last_poll > self.lease_s:
-            new.update(dict.fromkeys(pids, now - self._last_poll))
+        own_stop = self._own_stop(now)
+        if own_stop > self.lease_s:
+            new.update(dict.fromkeys(pids, own_stop))
         self._last_poll = now
         for name, pid in pids.items():
             if process_state(pid, self.proc) in STOPPED_STATES:
