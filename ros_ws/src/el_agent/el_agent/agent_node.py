@@ -114,10 +114,12 @@ class AgentNode(Finishable, Node):
         self.possible_streams = {(kind, e.source) for kind, graphs in (("state", cfg.schedule.sensing),
                                                                       ("estimate", cfg.schedule.estimate))
                                  for g in graphs for e in g.edges if e.target == self.agent_id and e.source != 0}
-        # The furthest a genuine sample can be ahead of this agent's step (el_core.inbox), and
-        # so the samples a restarted agent sends again (a neighbour may be that far behind).
+        # The furthest a genuine sample can be ahead of this agent's step (el_core.inbox).
         self.horizon = cv.lockstep_horizon(cfg.window)
-        self.resend = self.horizon - 1
+        # A restarted agent's new writers get the whole history the dead ones had, from the journal:
+        # what the recorder has not written yet is in the writers' histories (el_recorder), and a
+        # recorder that died meanwhile gets it from there too (a neighbour takes a horizon at most).
+        self.resend = cv.sample_writer_qos(self.mode, cfg.period_s).depth - 1
         a = cfg.agent
         self.core = (SkeletonCore if cfg.skeleton else FollowerCore)(
             a.agent_id, a.model, a.disturbance, a.q0, a.dq0, a.r_hat0, a.v_hat0, cfg.controller, cfg.observer,
@@ -211,13 +213,15 @@ class AgentNode(Finishable, Node):
         self.errors_pub = (self.create_publisher(JointState, cv.errors_topic(self.agent_id), cv.SAMPLE_QOS)
                            if self.arm_every else None)
         self.published_arms = 0
+        self.arm_wait = 4   # pending drawings that wait for the leader's pose before one goes without it
         if resume is not None and self.journal is not None and self.arm_every:
-            # Markers of the last few marker periods may still have been waiting for the leader's
-            # pose: drawn again (the leader's history has it); the recorder drops repeats.
-            redo = [k for k in range(0, resume.k, self.arm_every) if k >= resume.k - 4 * self.arm_every]
+            # Markers of the steps sent again are drawn again, as the dead writer's history held
+            # them (the leader's history is deep enough for their ghosts); the recorder drops repeats.
+            redo = [k for k in range(0, resume.k, self.arm_every) if k >= resume.k - self.resend]
             self.published_arms = len(range(0, resume.k, self.arm_every)) - len(redo)
             past = {p.k: p for p in self.journal.past}
             self.arm_pending = {k: past[k] for k in redo if k in past}
+            self.arm_wait = max(self.arm_wait, len(self.arm_pending) + 1)
 
     def _create_subscriptions(self) -> None:
         # The leader's samples pace every step: always read. A neighbour's stream is read only
@@ -353,7 +357,7 @@ class AgentNode(Finishable, Node):
         without ghost and with empty errors."""
         for k in sorted(self.arm_pending):
             leader = self.leader_q.pop(k, None)
-            if leader is None and len(self.arm_pending) <= 4:
+            if leader is None and len(self.arm_pending) <= self.arm_wait:
                 return
             s = self.arm_pending.pop(k)
             t_ns, stamp = k * self.period_ns, self.stamp(k)

@@ -99,6 +99,7 @@ class _Part:
     topics: dict          # topic -> _Topic (count of this file)
     repaired: Optional[str] = None   # why it had to be completed, if it had to
     closed_at_size: bool = False     # closed because it reached max_file_bytes: no gap after it
+    last_stamp_ns: dict = field(default_factory=dict)   # topic of a stamped type -> its latest stamp [ns]
 
     @property
     def message_count(self) -> int:
@@ -237,8 +238,21 @@ class BagWriter:
             (tmp / f"{self.name}_0.mcap").replace(path)
             shutil.rmtree(tmp, ignore_errors=True)
         times = [m.log_time for m in messages]
+        stamps: dict[str, int] = {}
+        for m in messages:
+            t = topics.get(m.channel_id)
+            if t is not None and t.stamped and m.publish_time > stamps.get(t.name, -1):
+                stamps[t.name] = m.publish_time
         return _Part(path.name, min(times) if times else None, max(times) if times else None,
-                     {t.name: t for t in topics.values()}, repaired, _closed_at_size(metadata))
+                     {t.name: t for t in topics.values()}, repaired, _closed_at_size(metadata), stamps)
+
+    def last_stamps(self) -> dict[str, int]:
+        """Per topic of a stamped type, the latest header stamp the earlier files hold [ns]."""
+        out: dict[str, int] = {}
+        for part in self.parts:
+            for topic, stamp in part.last_stamp_ns.items():
+                out[topic] = max(out.get(topic, -1), stamp)
+        return out
 
     def recorded(self) -> dict[str, int]:
         """Messages per topic in the whole bag, the earlier files' included."""

@@ -89,6 +89,8 @@ STOP_TIMEOUTS = (RECORDER_STOP_GRACE_S + 4.0, 3.0)
 # Lockstep: a node stopped past its lease is started again once the run, after it continued, has
 # not moved for this long: its peers' re-subscriptions have had their chance [s].
 REPAIR_AFTER_S = RESUBSCRIBE_AFTER_S + 2.0
+REPAIR_TRIES = 3     # a node is started again after pauses at most this often: repairs never feed on themselves
+REPAIR_AT_ONCE_MAX = 4 * (os.cpu_count() or 1)   # nodes the launcher may start again at once after its own stop
 LOST_AFTER_S = 3.0  # a split run: another machine's node gone this long before the end is lost [s]
 
 
@@ -439,6 +441,7 @@ class _Respawner:
         self.names, self.specs, self.procs, self.net = names, specs, procs, net
         self.timeline, self.say, self.info, self.out = timeline, say, info, out
         self.restarts: dict[str, int] = {}
+        self.repairs: dict[str, int] = {}  # node -> how often it was started again after a pause
         self.due: dict[str, float] = {}   # node -> monotonic time of its restart
 
     def handles(self, name: str) -> bool:
@@ -471,6 +474,7 @@ class _Respawner:
         self.say(f"  repair: {name} was stopped for {stopped_s:.1f} s, longer than its discovery lease, and may "
                  f"have come back cut off from a peer: starting it again from its journal")
         self.timeline.event("repair", name, sim_s, stopped_s=round(stopped_s, 3))
+        self.repairs[name] = self.repairs.get(name, 0) + 1
         self.procs.kill(name)
         self.died(name, sim_s, counted=False)
 
@@ -605,6 +609,7 @@ class Watch:
     first_moving: Optional[tuple[float, float]] = None  # (wall, simulated) when start-up was over
     torn_down: set[str] = field(default_factory=set)    # left by the teardown alarm after their report
     died: dict[str, Optional[float]] = field(default_factory=dict)  # realtime: gone for good, at t
+    said_starved: bool = False                         # the "machine is overloaded" warning was given
     lost: set[str] = field(default_factory=set)        # a split run: other machines' nodes gone from the graph
     gone_since: dict[str, float] = field(default_factory=dict)   # ... and since when (monotonic) [s]
 
@@ -866,15 +871,42 @@ class Supervisor:
         procs, w = self.procs, self.watch
         live = {n: p.pid for n, p in procs.children.items()
                 if n not in HELPERS and n not in self.respawner.pending and p.poll() is None}
-        for name, stopped_s in self.pauses.poll(live).items():
+        new = self.pauses.poll(live)
+        if len(new) > REPAIR_AT_ONCE_MAX and set(new) == set(live):
+            # The launcher itself stood still as long: its machine, or its process group, stopped.
+            # Starting every node of a big run again at once would starve the machine in turn.
+            print(f"warning: the launcher was not scheduled for {max(new.values()):.1f} s (this machine, or its "
+                  f"process group, stopped); {len(live)} nodes are too many to start again at once on "
+                  f"{os.cpu_count()} cores: none is repaired (the run goes on, or ends at its stall timeout)",
+                  file=sys.stderr, flush=True)
+            for name in new:
+                self.pauses.forget(name)
+            new = {}
+        for name, stopped_s in new.items():
             self.say(f"  pause: {name} was stopped for {stopped_s:.1f} s")
+        self._note_starved()
         if self.options.mode != "lockstep" or not self.pauses.suspects or self.pauses.stopped:
             return
-        if time.monotonic() - max(w.changed_at, self.pauses.continued_at) < REPAIR_AFTER_S:
+        # Start-up is no stall: a big run takes long to discover itself, and it stands still meanwhile.
+        if w.first_moving is None or time.monotonic() - max(w.changed_at, self.pauses.continued_at) < REPAIR_AFTER_S:
             return
         for name in [n for n in self.pauses.suspects if n in live]:
-            self.respawner.repair(name, w.progress, self.pauses.suspects[name])
             self.pauses.forget(name)
+            if self.respawner.repairs.get(name, 0) >= REPAIR_TRIES:
+                print(f"warning: {name} was stopped past its lease again, after {REPAIR_TRIES} repairs: not "
+                      f"started again (the run goes on, or ends at its stall timeout)", file=sys.stderr, flush=True)
+                continue
+            self.respawner.repair(name, w.progress, self.pauses.suspects.get(name, 0.0))
+
+    def _note_starved(self) -> None:
+        """Say once that the launcher waited longer than a lease for a CPU: the machine is too
+        busy for this run (it goes on, slowly), and no node is taken for stopped."""
+        starved = self.pauses.starved_s
+        if starved and not self.watch.said_starved:
+            self.watch.said_starved = True
+            print(f"warning: this machine is overloaded: the launcher waited {starved:.1f} s for a CPU between two "
+                  f"looks at its {len(self.procs.children)} nodes ({os.cpu_count()} cores); the run goes on slowly, "
+                  f"and a slow node is not taken for a stopped one", file=sys.stderr, flush=True)
 
     def _note_start(self) -> None:
         """Realtime: the wall-clock epoch of t = 0 into DIR/run.json, once the leader chose it."""

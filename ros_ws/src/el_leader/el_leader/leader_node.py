@@ -61,7 +61,7 @@ class LeaderNode(Finishable, Node):
         # The joint names each node's messages carry (the leader's and the agents' models').
         self.joints = {n: joints_of(cfg.team_joints, n) for n in (0, *cfg.agent_ids)}
         lockstep = cfg.mode == "lockstep"
-        self.pub = self.create_publisher(JointState, cv.LEADER_TOPIC, cv.sample_writer_qos(cfg.mode, cfg.period_s))
+        self.pub = self.create_publisher(JointState, cv.LEADER_TOPIC, cv.leader_writer_qos(cfg.mode, cfg.period_s))
         self.clock_pub = self.create_publisher(Clock, cv.CLOCK_TOPIC, cv.CLOCK_QOS) if lockstep else None
         self.start_pub = None if lockstep else self.create_publisher(Header, cv.START_TOPIC, cv.START_QOS)
         self.published = {cv.LEADER_TOPIC: 0, cv.CLOCK_TOPIC: 0} if lockstep else {cv.LEADER_TOPIC: 0,
@@ -92,12 +92,13 @@ class LeaderNode(Finishable, Node):
         self._stall_timer = self.create_timer(1.0, self.report_stall) if lockstep else None
 
     def _resume(self, last: int) -> None:
-        """A leader started again resumes a window (and the recorder's progress cadence) before
-        its last sample: it never ran further ahead of the slowest agent, so that is where the
-        slowest one can be; the agents ahead take the samples they already have as repeats (the
+        """A leader started again resumes a whole writer history before its last sample: the
+        slowest agent is at most a window behind it, and what the recorder has not written yet
+        was in the dead writer's history, which the new one so gets back (a recorder that died
+        too takes it from there). The agents take the samples they already have as repeats (the
         recorder drops them). Progress comes from the writers' histories, each stream taken from
         where it is."""
-        self.next_k = max(0, last - self.cfg.window - cv.RECORDER_PROGRESS_EVERY)
+        self.next_k = max(0, last - (cv.sample_writer_qos(self.cfg.mode, self.cfg.period_s).depth - 1))
         self.published = {t: self.next_k for t in self.published}
         if cv.CLOCK_TOPIC in self.published:   # /clock went out at k = 0, every, 2 every, ... < next_k
             self.published[cv.CLOCK_TOPIC] = -(-self.next_k // self.cfg.clock_every_steps)

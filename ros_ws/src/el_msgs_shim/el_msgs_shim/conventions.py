@@ -130,6 +130,14 @@ def sample_writer_qos(mode: str, period_s: float) -> QoSProfile:
     if mode != "realtime":
         return SAMPLE_QOS
     return reliable(max(SAMPLE_QOS.depth, math.ceil(REALTIME_BACKLOG_S / period_s)), late_joiners=True)
+def leader_writer_qos(mode: str, period_s: float) -> QoSProfile:
+    """The leader's samples: a horizon deeper than an agent's history, so that an agent started
+    again, which sends its whole history again, can draw the markers of every step in it (each
+    needs the leader's sample of that step; the leader may be a horizon ahead of the agent)."""
+    depth = sample_writer_qos(mode, period_s).depth + LOCKSTEP_HORIZON
+    return reliable(depth, late_joiners=True)
+
+
 # Readers of samples keep all: a flood from a stranger on a sample topic then holds its writer
 # back (reliable flow control) instead of pushing genuine samples out of the queue (measured:
 # 5000 junk samples in 1 s deadlocked a run whose readers kept the last 200).

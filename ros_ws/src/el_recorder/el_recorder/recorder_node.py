@@ -26,6 +26,7 @@ from std_msgs.msg import Header
 
 from el_bag.bag import BagError, BagWriter, RecentMessages, leading_stamp_ns, qos_dict
 from el_core.clock import wall_clock_ns
+from el_core.recorded import RecordedStreams
 from el_msgs_shim import conventions as cv
 from el_msgs_shim.auth import Authenticator
 from el_msgs_shim.params import declare
@@ -92,8 +93,12 @@ class RecorderNode(Finishable, Node):
             self.bag.add_metadata("el_scenario", {"path": scenario, "yaml": text, "duration_s": repr(duration_s),
                                                   "mode": self.mode, "period_ns": str(self.period_ns)})
         self.subscriptions_by_topic: dict = {}
-        self.last_k = {cv.state_topic(i): -1 for i in self.agent_ids}
-        self.last_k.update({cv.estimate_topic(i): -1 for i in self.agent_ids})
+        # The sample streams the progress covers, each from where the earlier files end.
+        streams = [cv.LEADER_TOPIC, *(t for i in self.agent_ids for t in (cv.state_topic(i), cv.estimate_topic(i)))]
+        held = {t: stamp // self.period_ns for t, stamp in self.bag.last_stamps().items()
+                if t in streams and stamp % self.period_ns == 0} if self.mode == "lockstep" else {}
+        self.streams = RecordedStreams(streams, held)
+        self._gaps_said_at = time.monotonic()
         self.reported_k = -1
         self.flushed_k = -1
         self.progress_pub = self.create_publisher(Header, RECORDER_PROGRESS_TOPIC, cv.RECORDER_PROGRESS_QOS)
@@ -157,7 +162,7 @@ class RecorderNode(Finishable, Node):
         except BagError as exc:
             self.fail(str(exc))
             return
-        track = topic in self.last_k
+        track = topic in self.streams
         checked = self.auth.enabled and cv.authenticated_topic(topic)
         self.subscriptions_by_topic[topic] = self.create_subscription(
             msg_type, topic,
@@ -188,19 +193,23 @@ class RecorderNode(Finishable, Node):
             except BagError as exc:
                 self.fail(str(exc))
                 return
-        if track and self.mode == "lockstep":
-            if stamp is not None and stamp % self.period_ns == 0:
-                k = stamp // self.period_ns
-                # Each sample topic carries k = 0, 1, 2, ... in order: only the next one counts,
-                # so a stray sample stamped ahead cannot claim progress the bag does not have.
-                last = self.last_k[topic]
-                # Started again: each stream is taken from where its writer's history begins.
-                if k == last + 1 or (last < 0 and self.resumed):
-                    self.last_k[topic] = k
-                    self.report_progress()
+        if track and self.mode == "lockstep" and stamp is not None and stamp % self.period_ns == 0:
+            # Only a stream's next sample moves it (el_core.recorded): the report never claims a
+            # sample the bag lacks, a restarted writer's or recorder's gap included.
+            if self.streams.add(topic, stamp // self.period_ns):
+                self.report_progress()
+
+    def say_gaps(self) -> None:
+        """Every 5 s while streams have samples past a gap: which samples the progress waits for."""
+        gaps = self.streams.gaps()
+        if not gaps or time.monotonic() - self._gaps_said_at < cv.STALL_REPORT_S:
+            return
+        self._gaps_said_at = time.monotonic()
+        self.get_logger().warning("progress waits for samples the bag lacks: " + "; ".join(
+            f"{topic} steps {a}..{b}" for topic, (a, b) in sorted(gaps.items())))
 
     def report_progress(self) -> None:
-        k = min(self.last_k.values())
+        k = self.streams.complete_to
         if k >= self.flushed_k + FLUSH_EVERY_STEPS:
             # What is not written yet is still in every writer's history: a recorder that dies
             # now and is started again gets all of it back (a lockstep run waits for it).
@@ -221,6 +230,7 @@ class RecorderNode(Finishable, Node):
     def flush_if_due(self) -> None:
         if self.bag.closed:
             return
+        self.say_gaps()
         try:
             self.bag.flush_if_due(wall_clock_ns())
         except BagError as exc:
