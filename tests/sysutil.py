@@ -6,6 +6,7 @@ import signal
 import subprocess
 import sys
 import time
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Optional
 
@@ -218,3 +219,34 @@ def lockstep_topics(agents: int = 5) -> dict:
         for i in (range(1, agents + 1) if "{i}" in name else (None,)):
             expected[name.format(i=i) if i else name] = row
     return expected
+
+
+@contextmanager
+def cpu_hog(count: int = 1):
+    """``count`` processes that keep a core busy each, at the test's priority, for the block."""
+    hogs = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(count)]
+    try:
+        yield hogs
+    finally:
+        for hog in hogs:
+            hog.kill()
+            hog.wait()
+
+
+def simulated_time(run_dir: Path) -> Optional[float]:
+    """The slowest agent's progress [s] from its progress file; None before every agent wrote one."""
+    times = []
+    for p in (run_dir / "samples").glob("agent_*.progress"):
+        try:
+            times.append(float(p.read_text()))
+        except (OSError, ValueError):
+            return None
+    return min(times) if times else None
+
+
+def kill_node(run_dir: Path, name: str) -> int:
+    """SIGKILL the run's node ``name`` (its pid from DIR/run.json, read afresh); its pid."""
+    pid = node_pid(run_dir, name)
+    assert pid, f"{name} has no pid in {run_dir}/run.json"
+    os.kill(pid, signal.SIGKILL)
+    return pid

@@ -20,10 +20,11 @@ from el_bringup.project import locate
 from el_bringup.supervisor import SHARED_MEMORY_MAX_NODES, fastdds_profile_for
 from el_core.follower import AgentSample
 from el_core.journal import SampleJournal
+from el_experiment.deployment import fault_storm
 from el_experiment.reference import run_reference
 from el_experiment.scenario import load_scenario
 from el_msgs_shim.conventions import CLOCK_EVERY_STEPS
-from sysutil import el, el_popen, wait_for_simulated_time
+from sysutil import cpu_hog, el, el_popen, kill_node, simulated_time, wait_for_simulated_time
 
 PAPER = load_scenario(SCENARIOS / "paper.yaml")
 DURATION = 3.0
@@ -320,3 +321,63 @@ def test_every_node_paused_past_its_lease_is_repaired_and_the_run_is_the_referen
     assert repaired <= set(first)
     pids = json.loads((out / "run.json").read_text())["pids"]
     assert all(pids[n] != first[n] for n in repaired) and all(pids[n] == first[n] for n in set(first) - repaired)
+
+
+def _kill_when(run, out, at_s: float, *names: str, apart_s: float = 0.0) -> None:
+    """Once simulated time reaches ``at_s``, SIGKILL ``names`` in turn, ``apart_s`` of wall time apart."""
+    deadline = time.monotonic() + 240
+    while run.poll() is None and time.monotonic() < deadline:
+        t = simulated_time(out)
+        if t is not None and t >= at_s:
+            break
+        time.sleep(0.005)
+    assert run.poll() is None, "the run ended before its faults"
+    for i, name in enumerate(names):
+        if i and apart_s:
+            time.sleep(apart_s)
+        kill_node(out, name)
+
+
+@pytest.mark.system
+@pytest.mark.slow
+def test_a_publisher_killed_while_the_killed_recorder_is_down_loses_nothing_beside_a_cpu_hog(tmp_path):
+    """--respawn, beside a process that keeps a core busy: the recorder SIGKILLed, and 0.1 s later,
+    while it waits its 0.5 s before it is started again, agent_4; later the recorder again and,
+    while it is down, the leader. Both publishers' samples of those moments lived only in the
+    writers' histories that died with them: each restarted node gives its new writers that history
+    again from its journal, and the restarted recorder moves on only over what it holds. The bag is
+    the reference bit for bit, every sample once."""
+    out, duration = tmp_path / "run", 3.0
+    with cpu_hog():
+        run = el_popen("run", SCENARIOS / "paper.yaml", "--duration", duration, "--out", out, "--respawn")
+        try:
+            _kill_when(run, out, 0.8, "recorder", "agent_4", apart_s=0.1)
+            _kill_when(run, out, 1.9, "recorder", "leader", apart_s=0.1)
+            text, _ = run.communicate(timeout=400)
+        finally:
+            if run.poll() is None:
+                run.kill()
+    assert run.returncode == 0, text
+    assert text.count("restart: recorder started again") == 2, text
+    _assert_the_reference_and_every_sample_in_the_bag(out, duration)
+
+
+@pytest.mark.system
+@pytest.mark.slow
+def test_a_storm_of_pairs_killed_at_once_loses_nothing_beside_a_cpu_hog(tmp_path):
+    """--fault-storm 0.4 --fault-group 2, beside a process that keeps a core busy: five pairs
+    killed at the same instant, the recorder with a publisher and the leader with the topology
+    manager among them (the seed's draw, checked here). The bag is the reference bit for bit,
+    every sample once."""
+    out, duration, seed = tmp_path / "run", 2.4, 3
+    victims = ["recorder", "leader", "topology_manager", *(f"agent_{i}" for i in PAPER.agent_ids)]
+    storm = fault_storm(victims, duration, 0.4, seed, group=2)
+    pairs = {tuple(e.target for e in storm if e.at_s == t) for t in {e.at_s for e in storm}}
+    assert ("leader", "topology_manager") in pairs and ("agent_1", "recorder") in pairs, pairs
+    with cpu_hog():
+        res = el("run", SCENARIOS / "paper.yaml", "--duration", duration, "--out", out, "--fault-storm", 0.4,
+                 "--fault-group", 2, "--fault-seed", seed, timeout=600)
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert "fault storm: 10 kills, 2 at once every 0.4 s" in res.stdout, res.stdout
+    assert len(re.findall(r"event: (\w+) killed \(SIGKILL\)", res.stdout)) == 10, res.stdout
+    _assert_the_reference_and_every_sample_in_the_bag(out, duration)

@@ -240,9 +240,9 @@ class BagWriter:
         times = [m.log_time for m in messages]
         stamps: dict[str, int] = {}
         for m in messages:
-            t = topics.get(m.channel_id)
-            if t is not None and t.stamped and m.publish_time > stamps.get(t.name, -1):
-                stamps[t.name] = m.publish_time
+            got = topics.get(m.channel_id)
+            if got is not None and got.stamped and m.publish_time > stamps.get(got.name, -1):
+                stamps[got.name] = m.publish_time
         return _Part(path.name, min(times) if times else None, max(times) if times else None,
                      {t.name: t for t in topics.values()}, repaired, _closed_at_size(metadata), stamps)
 

@@ -547,6 +547,17 @@ def _storm_period(sc, value: Optional[float]) -> Optional[float]:
     return value
 
 
+def _fault_group(args) -> int:
+    """--fault-group N: with --fault-storm only, and at least 1 (else one line, exit 2)."""
+    if args.fault_group is None:
+        return 1
+    if args.fault_storm is None:
+        raise SystemExit("el run: error: --fault-group goes with --fault-storm SECONDS")
+    if args.fault_group < 1:
+        raise SystemExit(f"el run: error: --fault-group: {args.fault_group} must be at least 1")
+    return args.fault_group
+
+
 def _host_port(text: str) -> str:
     """--discovery-server HOST:PORT."""
     host, sep, port = text.rpartition(":")
@@ -615,7 +626,8 @@ def cmd_run(project: Project, args) -> int:
                              respawn=_respawn_nodes(sc, args.respawn, not args.no_record),
                              topology_requests=requests, forkserver=not args.exec_nodes,
                              foxglove_port=args.foxglove, fault_storm_s=_storm_period(sc, args.fault_storm),
-                             fault_seed=args.fault_seed, max_bagfile_size=int(args.max_bag_size * 2 ** 20),
+                             fault_seed=args.fault_seed, fault_group=_fault_group(args),
+                             max_bagfile_size=int(args.max_bag_size * 2 ** 20),
                              open_control=args.open_control)
         result = run(sc, Path(args.out) if args.out else None, options)
     except LaunchError as exc:
@@ -678,7 +690,8 @@ def _run_with_file(project: Project, args) -> int:
                          max_bagfile_size=int(args.max_bag_size * 2 ** 20), run_key=rf.key, run_id=rf.run_id,
                          interfaces=tuple(args.interface) or rf.interfaces, discovery_server=rf.discovery_server,
                          open_control=rf.open_control, run_file=Path(args.run_file),
-                         fault_storm_s=_storm_period(sc, args.fault_storm), fault_seed=args.fault_seed)
+                         fault_storm_s=_storm_period(sc, args.fault_storm), fault_seed=args.fault_seed,
+                         fault_group=_fault_group(args))
     try:
         result = run(sc, out, options)
     except LaunchError as exc:
@@ -798,6 +811,8 @@ def build_parser() -> argparse.ArgumentParser:
                    "random every SECONDS of simulated time and start it again (implies --respawn); "
                    "--fault-seed draws another sequence")
     s.add_argument("--fault-seed", type=int, default=0, metavar="N", help="seed of --fault-storm's draws (default 0)")
+    s.add_argument("--fault-group", type=int, metavar="N", help="with --fault-storm: kill N distinct nodes drawn "
+                   "together at each time, at once (default 1)")
     s.add_argument("--exec-nodes", action="store_true", help="start each node with its own Python interpreter "
                    "instead of forking it from the fork server (slower start-up; what a launch file does)")
     s.add_argument("--replay-requests", metavar="RUN_DIR", help="the operator's topology requests of an earlier "

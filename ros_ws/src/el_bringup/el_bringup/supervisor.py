@@ -20,7 +20,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import random
 import shutil
 import signal
 import socket
@@ -63,7 +62,7 @@ from el_bringup.run_start import Start, ask_leader, choose_start
 from el_core.clock import wall_clock_ns
 from el_core.models.urdf import UrdfModel
 from el_core.scene import World
-from el_experiment.deployment import Deployment, Event
+from el_experiment.deployment import Deployment, Event, fault_storm
 from el_experiment.runfile import new_run_file, write_run_file
 from el_experiment.scenario import Scenario, team_reach
 from el_msgs_shim.conventions import (
@@ -157,7 +156,8 @@ class RunOptions:
     fault_storm_s
         A fault storm: every this many seconds of simulated time, SIGKILL one node drawn at
         random (seeded by ``fault_seed``) and start it again; implies ``respawn`` of every node.
-        The launcher's own kills do not count against a node's RESPAWN_TRIES.
+        The launcher's own kills do not count against a node's RESPAWN_TRIES. ``fault_group``
+        nodes are killed at once each time (distinct, drawn together).
     topology_requests
         Operator requests for the topology manager to replay, as an earlier run recorded them
         (``requests`` in its DIR/reports/topology_manager.json, :func:`recorded_requests`).
@@ -203,6 +203,7 @@ class RunOptions:
     foxglove_port: Optional[int] = None
     fault_storm_s: Optional[float] = None
     fault_seed: int = 0
+    fault_group: int = 1
     max_bagfile_size: int = 0
     status_period_s: Optional[float] = None
     authenticate: bool = True
@@ -797,7 +798,7 @@ class Supervisor:
         _start_nodes(self.procs, self.specs, self.net, restart=rejoined)
         _write_run_info(self.out, self.info, self.procs)
         if self.options.fault_storm_s:
-            self._add_fault_storm(self.options.fault_storm_s, self.options.fault_seed)
+            self._add_fault_storm(self.options.fault_storm_s, self.options.fault_seed, self.options.fault_group)
         if self.events is not None:
             self.killed = self.events.killed
         respawn = set(self.options.respawn) | set(self.dep.respawn if self.dep is not None else ())
@@ -812,18 +813,20 @@ class Supervisor:
         self.progress = Progress(f"{self.sc.name}: {self.options.mode} run", self.sc.duration_s, "s simulated",
                                  enabled=not self.options.quiet, stream=sys.stdout)
 
-    def _add_fault_storm(self, period_s: float, seed: int) -> None:
-        """Kill events every ``period_s`` simulated seconds, each on a node drawn at random."""
-        victims = sorted(s.name for s in self.specs if s.name not in HELPERS)
-        rng = random.Random(seed)
-        times = [k * period_s for k in range(1, int(self.sc.duration_s / period_s) + 1)
-                 if k * period_s < self.sc.duration_s - 1e-9]
-        storm = tuple(Event(t, "kill", rng.choice(victims)) for t in times)
+    def _add_fault_storm(self, period_s: float, seed: int, group: int) -> None:
+        """Kill events every ``period_s`` simulated seconds, each of ``group`` nodes drawn at
+        random (el_experiment.deployment.fault_storm)."""
+        victims = [s.name for s in self.specs if s.name not in HELPERS]
+        try:
+            storm = fault_storm(victims, self.sc.duration_s, period_s, seed, group)
+        except ValueError as exc:
+            raise LaunchError(f"--fault-group: {exc}") from None
         if self.events is None:
             self.events = _Events(storm, self.net, self.procs, self.timeline, self.say)
         else:
             self.events.pending = sorted(self.events.pending + list(storm), key=lambda e: e.at_s)
-        self.say(f"  fault storm: {len(storm)} kills, one every {period_s:g} s of simulated time (seed {seed})")
+        what = "one" if group == 1 else f"{group} at once"
+        self.say(f"  fault storm: {len(storm)} kills, {what} every {period_s:g} s of simulated time (seed {seed})")
 
     def _make_hosts(self, dep: Deployment) -> None:
         gone = remove_leftovers(self.lease.domain_id)

@@ -14,6 +14,7 @@ simulated time stands still while the partition holds, so its length could not b
 """
 from __future__ import annotations
 
+import random
 import re
 from dataclasses import dataclass
 from pathlib import Path
@@ -99,6 +100,20 @@ class Event:
     kind: str
     target: str
     for_s: Optional[float] = None
+
+
+def fault_storm(victims: Iterable[str], duration_s: float, period_s: float, seed: int = 0,
+                group: int = 1) -> tuple[Event, ...]:
+    """The kills of a fault storm: every ``period_s`` [s] of simulated time before ``duration_s``,
+    ``group`` distinct nodes drawn at random (seeded by ``seed``) from ``victims`` are killed at
+    once (events of the same time)."""
+    pool = sorted(victims)
+    if not 1 <= group <= len(pool):
+        raise ValueError(f"a fault group of {group} nodes: must be 1 to {len(pool)} (the nodes that can be killed)")
+    rng = random.Random(seed)
+    times = [k * period_s for k in range(1, int(duration_s / period_s) + 1) if k * period_s < duration_s - 1e-9]
+    draw = (lambda: [rng.choice(pool)]) if group == 1 else (lambda: sorted(rng.sample(pool, group)))
+    return tuple(Event(t, "kill", name) for t in times for name in draw())
 
 
 @dataclass(frozen=True)
