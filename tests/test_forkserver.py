@@ -188,3 +188,29 @@ def test_a_node_hung_in_its_teardown_holding_the_gil_leaves_by_its_alarm(tmp_pat
     assert time.monotonic() - t0 < 15
     assert procs.left_by_teardown_signal() == ({name} if report else set())
     assert procs.failed(but=procs.left_by_teardown_signal()) == (None if report else name)
+
+
+@pytest.mark.system
+def test_a_node_tearing_down_after_its_report_is_let_leave_before_any_signal(tmp_path):
+    """The launcher stops its nodes (the end of a run, Ctrl-C) while one that wrote its report is
+    still tearing down, with SIGINT at its default action as after Python's finalization: it is
+    given its teardown's bound to leave by itself, and ends with its own exit code, not by SIGINT."""
+    for sub in ("logs", "params", "reports"):
+        (tmp_path / sub).mkdir()
+    lease = DomainLease()
+    env = dict(ros_env(lease.domain_id, locate().fastdds_profile()),
+               PYTHONPATH=os.pathsep.join([str(TESTS), *sys.path]))
+    procs = NodeProcesses(tmp_path, env)
+    name = "teardown_probe"
+    report = tmp_path / "reports" / f"{name}.json"
+    procs.start(NodeSpec(name, "teardown_probe", {"report_path": str(report), "teardown_s": 2.0}))
+    try:
+        deadline = time.monotonic() + 60
+        while not report.exists() and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert report.exists(), procs.tail(name)
+        procs.stop()
+    finally:
+        lease.release()
+    assert procs.children[name].returncode == 0, procs.tail(name)
+    assert procs.failed() is None

@@ -25,6 +25,7 @@ import yaml
 from el_bringup.forkserver import become_child_subreaper, die_with_parent
 from el_bringup.nodes import NodeSpec
 from el_msgs_shim.conventions import TEARDOWN_SIGNAL
+from el_msgs_shim.runtime import TEARDOWN_ALARM_S
 
 ERROR_PREFIX = "error: "  # how every node and command states the error it ends with
 DOMAIN_LOCK_DIR = Path("/tmp/el-ros-domains")
@@ -349,6 +350,7 @@ class NodeProcesses:
         self.out, self.env = out, env
         self.children: dict[str, subprocess.Popen | ForkedNode] = {}
         self.logs: dict[str, Path] = {}
+        self.started_at: dict[str, float] = {}   # node -> wall time its process was started [s]
         self.server: Optional[ForkServer] = ForkServer(out, env, modules) if forkserver else None
 
     def start(self, spec: NodeSpec, prefix: Sequence[str] = (), env: Optional[dict] = None,
@@ -360,6 +362,7 @@ class NodeProcesses:
         params = write_params(spec, self.out)
         log = self.out / "logs" / f"{spec.name}.log"
         self.logs[spec.name] = log
+        self.started_at[spec.name] = time.time()
         argv = ["--ros-args", "-r", f"__node:={spec.ros_name or spec.name}", "--params-file", str(params)]
         with open(log, "a" if append_log else "w") as fh:
             if append_log:
@@ -399,23 +402,29 @@ class NodeProcesses:
         return None
 
     def wrote_report(self, name: str) -> bool:
-        """Whether the node wrote its report (DIR/reports/NAME.json), its last act before teardown."""
-        return (self.out / "reports" / f"{name}.json").exists()
+        """Whether the node's process wrote its report (DIR/reports/NAME.json), its last act
+        before teardown (an earlier process's report does not count)."""
+        try:
+            return (self.out / "reports" / f"{name}.json").stat().st_mtime >= self.started_at.get(name, 0.0) - 1.0
+        except OSError:
+            return False
 
     def left_by_teardown_signal(self) -> set[str]:
-        """The nodes that wrote their report and then ended by a signal: by TEARDOWN_SIGNAL
-        (their DDS teardown hung, el_msgs_shim.runtime), or by another one while tearing down
-        after a report that says exit code 0. Their work was done and written: not a failure."""
+        """The nodes that wrote their report and then ended by TEARDOWN_SIGNAL: their DDS teardown
+        hung (el_msgs_shim.runtime). Their work was done and written: not a failure."""
         return {name for name, p in self.children.items()
-                if (rc := p.poll()) is not None and rc < 0 and self.wrote_report(name)
-                and (rc == -TEARDOWN_SIGNAL or self._report_exit_code(name) == 0)}
+                if p.poll() == -TEARDOWN_SIGNAL and self.wrote_report(name)}
 
-    def _report_exit_code(self, name: str) -> Optional[int]:
-        try:
-            code = json.loads((self.out / "reports" / f"{name}.json").read_text()).get("exit_code")
-        except (OSError, ValueError, AttributeError):
-            return None
-        return code if isinstance(code, int) else None
+    def _let_reported_leave(self, targets: list[str]) -> None:
+        """A node that wrote its report is tearing down and leaves by itself within its own
+        bound (el_msgs_shim.runtime.TEARDOWN_ALARM_S): no signal is sent to it before then. One
+        sent in its teardown lands after Python has given the default action back to SIGINT, and
+        ends it by that signal instead of its exit code."""
+        reported = [self.children[n] for n in targets if self.children[n].poll() is None and self.wrote_report(n)]
+        deadline = time.monotonic() + TEARDOWN_ALARM_S + 1.0
+        while reported and time.monotonic() < deadline:
+            reported = [p for p in reported if p.poll() is None]
+            time.sleep(0.05)
 
     def all_done(self, but: Iterable[str] = ()) -> bool:
         but = set(but)
@@ -434,6 +443,7 @@ class NodeProcesses:
 
     def stop(self, names: Optional[Iterable[str]] = None, timeouts: tuple[float, float] = (5.0, 3.0)) -> None:
         """SIGINT, then SIGTERM, then SIGKILL, each after its timeout; waits for every child."""
+        self._let_reported_leave(list(names or self.children))
         targets = [self.children[n] for n in (names or self.children)]
         for sig, timeout in ((signal.SIGINT, timeouts[0]), (signal.SIGTERM, timeouts[1]), (signal.SIGKILL, 5.0)):
             alive = [p for p in targets if p.poll() is None]
