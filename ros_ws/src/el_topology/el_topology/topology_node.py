@@ -189,8 +189,11 @@ class TopologyNode(Finishable, Node):
         self.start_timer.cancel()
         self.matched = True
         if self.journal is not None and self.journal.resumed and self.cfg.mode == "lockstep":
-            # The agents may be as far back as a horizon behind the time seen.
-            for seg in self.announcer.repeat(max(0, self.t_seen - HORIZON_WINDOWS * self.cfg.window * self.step_ns)):
+            # The agents may be as far back as a horizon behind the time seen, and the recorder may
+            # not have written what a whole sample history back announced (el_recorder): the new
+            # writer gets that again.
+            back = max(HORIZON_WINDOWS * self.cfg.window, cv.SAMPLE_QOS.depth) * self.step_ns
+            for seg in self.announcer.repeat(max(0, self.t_seen - back)):
                 self._publish_segment(seg)
         self.publish_until(self.t_seen)
         if self.cfg.mode == "realtime" and self.start_wall_ns > 0:
