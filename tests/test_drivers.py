@@ -199,3 +199,30 @@ def test_lateness_quantiles_stay_within_one_bin_in_bounded_memory():
     assert s["lateness_max_ms"] == 450.0 and s["steps_timed"] == len(values)
     assert s["late_steps_fraction"] == np.count_nonzero(values > period) / len(values)
     assert LatenessHistogram(period).summary()["lateness_p99_ms"] is None
+
+
+def test_a_long_journal_is_read_back_a_block_at_a_time_with_only_its_last_samples_kept(tmp_path, monkeypatch):
+    """A journal many read blocks long: every record is checked (a damaged one in an early block
+    is refused), the last ``keep`` are the resume point's, and a torn last record is dropped."""
+    import el_core.journal as journal
+    monkeypatch.setattr(journal, "READ_BLOCK_RECORDS", 7)
+    path = tmp_path / "agent_1.journal"
+    j = SampleJournal(path, 1, 2, keep=5)
+    for k in range(100):
+        j.append(AgentSample(1, k, (k, 0.0), (0.0, k), (1.0, 1.0), (0.5, 0.5), (0.0, 0.0)))
+    j.close()
+    again = SampleJournal(path, 1, 2, keep=5)
+    assert again.past_count == 100 and [s.k for s in again.past] == [95, 96, 97, 98, 99]
+    again.close()
+    data = bytearray(path.read_bytes())
+    size = len(data) // 99          # the reopened journal cut its last record, to send it again
+    with open(path, "ab") as fh:
+        fh.write(bytes(data[-size:])[: size // 2])   # a torn record after the last whole one
+    torn = SampleJournal(path, 1, 2, keep=3)
+    assert torn.past_count == 99 and torn.past[-1].k == 98
+    torn.close()
+    data = bytearray(path.read_bytes())
+    data[10 * size + 3] ^= 0xFF
+    path.write_bytes(bytes(data))
+    with pytest.raises(JournalError, match="record 10 of"):
+        SampleJournal(path, 1, 2, keep=3)

@@ -25,6 +25,7 @@ import numpy as np
 from el_core.follower import AgentSample
 
 SAMPLE_FIELDS = ("q", "dq", "effort", "r_hat", "v_hat")
+READ_BLOCK_RECORDS = 1 << 14   # records read and checked at a time when a journal is opened again
 
 
 def _record(dof: int) -> struct.Struct:
@@ -64,28 +65,39 @@ class SampleJournal:
         os.lseek(self._fd, 0, os.SEEK_END)
 
     def _read(self) -> list[AgentSample]:
+        """Every record checked, a block at a time (a long run's journal does not fit in memory
+        as one read: memory stays a block and the last ``keep`` samples)."""
         try:
-            data = self.path.read_bytes()
+            fh = open(self.path, "rb")
         except FileNotFoundError:
             return []
         out: collections.deque[AgentSample] = collections.deque(maxlen=self.keep)
         body, p = self._record.size, self.dof
         size = body + _CRC.size
-        count = len(data) // size
-        last_k = -1
-        for n in range(count):
-            at = n * size
-            if _CRC.unpack_from(data, at + body)[0] != zlib.crc32(data[at:at + body]):
-                if n == count - 1 and len(data) == count * size:
-                    break   # the last record, torn by the death of the process
-                raise JournalError(f"{self.path}: record {n} of {count} fails its checksum: the file is damaged")
-            k, *x = self._record.unpack_from(data, at)
-            # Lockstep journals hold k = 0, 1, 2, ...; a realtime agent that rejoined skips steps.
-            if k < 0 or k <= last_k or (n == 0 and k != 0):
-                raise JournalError(f"{self.path}: record {n} is step {k}: not this agent's journal of one run")
-            last_k = k
-            self.past_count += 1
-            out.append(AgentSample(self.agent_id, k, *(tuple(x[j * p:(j + 1) * p]) for j in range(5))))
+        with fh:
+            total = os.fstat(fh.fileno()).st_size
+            count = total // size
+            last_k, n = -1, 0
+            while n < count:
+                data = fh.read(size * min(READ_BLOCK_RECORDS, count - n))
+                for at in range(0, len(data), size):
+                    if _CRC.unpack_from(data, at + body)[0] != zlib.crc32(data[at:at + body]):
+                        if n == count - 1 and total == count * size:
+                            break   # the last record, torn by the death of the process
+                        raise JournalError(f"{self.path}: record {n} of {count} fails its checksum: "
+                                           "the file is damaged")
+                    k, *x = self._record.unpack_from(data, at)
+                    # Lockstep journals hold k = 0, 1, 2, ...; a realtime agent that rejoined skips steps.
+                    if k < 0 or k <= last_k or (n == 0 and k != 0):
+                        raise JournalError(f"{self.path}: record {n} is step {k}: not this agent's journal of one run")
+                    last_k = k
+                    self.past_count += 1
+                    n += 1
+                    if self.keep is None or count - n <= self.keep:
+                        out.append(AgentSample(self.agent_id, k, *(tuple(x[j * p:(j + 1) * p]) for j in range(5))))
+                else:
+                    continue
+                break
         return list(out)
 
     def _read_gains(self) -> list[dict]:
