@@ -52,6 +52,21 @@ def test_memory_that_grows_after_settling_is_not_flat_and_start_up_growth_is_for
     assert leak["growth"] > MEMORY_GROWTH_MAX and not leak["flat"]
 
 
+def test_a_node_restarted_by_a_storm_is_judged_across_its_processes():
+    """Each process starts small and grows to its working size: restarts every 4 samples are flat
+    when each process reaches the same size, and a size that grows from process to process (a
+    leak that outlives a restart) is not."""
+    def storm(rss_of):
+        rows = _rows(rss_of, n=40)
+        for k, row in enumerate(rows):
+            row["nodes"]["agent_1"]["pid"] = 100 + k // 4
+        return rows
+    steady = memory_verdicts(storm(lambda k: 40.0 if k % 4 == 0 else 70.0), settle_s=60.0)["agent_1"]
+    assert steady["restarted"] and steady["flat"] and steady["max_mb"] == 70.0, steady
+    growing = memory_verdicts(storm(lambda k: (40.0 if k % 4 == 0 else 70.0) + 2.0 * (k // 4)), settle_s=60.0)
+    assert not growing["agent_1"]["flat"], growing
+
+
 def test_lateness_that_drifts_is_not_flat_and_a_steady_one_is():
     assert lateness_verdicts(_rows(lambda k: 70.0, lambda k: 0.4 + 0.01 * (k % 3)), 0.0)["agent_1"]["flat"]
     drift = lateness_verdicts(_rows(lambda k: 70.0, lambda k: 0.4 + 0.5 * k), 0.0)["agent_1"]

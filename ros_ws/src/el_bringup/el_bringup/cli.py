@@ -547,6 +547,13 @@ def _storm_period(sc, value: Optional[float]) -> Optional[float]:
     return value
 
 
+def _positive_storm(value: Optional[float]) -> Optional[float]:
+    """soak --fault-storm SECONDS: positive and finite (the soak's length is known only later)."""
+    if value is not None and not (math.isfinite(value) and value > 0):
+        raise SystemExit(f"el soak: error: --fault-storm: {value:g} s must be positive")
+    return value
+
+
 def _fault_group(args) -> int:
     """--fault-group N: with --fault-storm only, and at least 1 (else one line, exit 2)."""
     if args.fault_group is None:
@@ -642,7 +649,9 @@ def cmd_soak(project: Project, args) -> int:
     stamp = time.strftime("%Y%m%d-%H%M%S")
     out = Path(args.out) if args.out else project.runs / f"{sc.name}-soak-{args.mode}-{stamp}"
     options = SoakOptions(minutes=args.minutes, mode=args.mode, interval_s=args.interval, settle_s=args.settle,
-                          max_bag_mb=args.max_bag_size, domain_id=_run_domain(args.domain_id))
+                          max_bag_mb=args.max_bag_size, domain_id=_run_domain(args.domain_id),
+                          fault_storm_s=_positive_storm(args.fault_storm), fault_group=_fault_group(args),
+                          fault_seed=args.fault_seed)
     try:
         doc = soak(sc, out, options)
     except (LaunchError, SoakError) as exc:
@@ -836,6 +845,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="split the bag into files of about MIB MiB (default 50; 0: one file)")
     s.add_argument("--domain-id", type=_domain_id, help="ROS_DOMAIN_ID 0..101 (default: a free one)")
     s.add_argument("--out", help="run directory (default runs/<scenario>-soak-<mode>-<date>-<time>)")
+    s.add_argument("--fault-storm", type=float, metavar="SECONDS", help="a fault storm through the soak: kill and "
+                   "start again nodes drawn at random every SECONDS of simulated time (as run --fault-storm)")
+    s.add_argument("--fault-group", type=int, metavar="N", help="with --fault-storm: N nodes at once (default 1)")
+    s.add_argument("--fault-seed", type=int, default=0, metavar="N", help="seed of --fault-storm's draws (default 0)")
     s.set_defaults(func=cmd_soak)
     s = sub.add_parser("view", help="serve a running run live to Foxglove (ws://127.0.0.1:PORT) until it ends")
     s.add_argument("run_dir", metavar="RUN_DIR")

@@ -67,6 +67,9 @@ class SoakOptions:
         Split the bag into files of this many MiB (0: one file).
     domain_id
         ROS_DOMAIN_ID; None picks a free one.
+    fault_storm_s, fault_group, fault_seed
+        A fault storm through the whole soak: every ``fault_storm_s`` of simulated time,
+        ``fault_group`` nodes killed at once and started again (RunOptions); None: no faults.
     """
 
     minutes: float = 30.0
@@ -75,6 +78,9 @@ class SoakOptions:
     settle_s: float = 60.0
     max_bag_mb: float = 50.0
     domain_id: Optional[int] = None
+    fault_storm_s: Optional[float] = None
+    fault_group: int = 1
+    fault_seed: int = 0
 
 
 def soak_scenario(sc: Scenario, duration_s: float, out: Path) -> Scenario:
@@ -186,19 +192,28 @@ class Sampler(threading.Thread):
 
 
 def memory_verdicts(rows: list[dict], settle_s: float) -> dict[str, dict]:
-    """Per node: its RSS at the first sample after settling, its largest later, the growth."""
-    out: dict[str, dict] = {}
+    """Per node: its RSS at the first sample after settling, its largest later, the growth. A node
+    started again after settling (a fault storm) is judged across its processes: the largest RSS
+    of its last quarter of samples against the largest of its first quarter (each process starts
+    small, so its own first sample says nothing; a leak that outlives a restart still shows)."""
+    series: dict[str, list[tuple[int, float]]] = {}
     for row in rows:
-        if row["wall_s"] < settle_s:
-            continue
-        for name, n in row["nodes"].items():
-            v = out.setdefault(name, {"pid": n["pid"], "settled_mb": n["rss_mb"], "max_mb": n["rss_mb"]})
-            if n["pid"] != v["pid"]:   # respawned: a new process starts its own history
-                v.update(pid=n["pid"], settled_mb=n["rss_mb"], max_mb=n["rss_mb"])
-            v["max_mb"] = max(v["max_mb"], n["rss_mb"])
-    for v in out.values():
-        v["growth"] = v["max_mb"] / v["settled_mb"] - 1 if v["settled_mb"] else 0.0
-        v["flat"] = v["growth"] <= MEMORY_GROWTH_MAX
+        if row["wall_s"] >= settle_s:
+            for name, n in row["nodes"].items():
+                series.setdefault(name, []).append((n["pid"], n["rss_mb"]))
+    out: dict[str, dict] = {}
+    for name, points in series.items():
+        rss = [r for _, r in points]
+        restarted = len({pid for pid, _ in points}) > 1
+        if restarted and len(points) >= 4:
+            quarter = len(points) // 4
+            settled, top = max(rss[:quarter]), max(rss[-quarter:])
+        else:
+            mine = [r for pid, r in points if pid == points[-1][0]]
+            settled, top = mine[0], max(mine)
+        out[name] = {"pid": points[-1][0], "settled_mb": settled, "max_mb": top, "restarted": restarted,
+                     "growth": top / settled - 1 if settled else 0.0}
+        out[name]["flat"] = out[name]["growth"] <= MEMORY_GROWTH_MAX
     return out
 
 
@@ -254,7 +269,8 @@ def soak(sc: Scenario, out: Path, options: SoakOptions, say: Callable[[str], Non
     try:
         summary = launch(soaked, out, RunOptions(
             mode=options.mode, domain_id=options.domain_id, quiet=False, status_period_s=min(options.interval_s, 5.0),
-            max_bagfile_size=int(options.max_bag_mb * 2 ** 20), stall_timeout_s=60.0))
+            max_bagfile_size=int(options.max_bag_mb * 2 ** 20), stall_timeout_s=60.0,
+            fault_storm_s=options.fault_storm_s, fault_group=options.fault_group, fault_seed=options.fault_seed))
     finally:
         sampler.stop()
     rows = sampler.rows
@@ -283,7 +299,8 @@ def _verdicts(rows: list[dict], options: SoakOptions, out: Path) -> dict:
 
 
 def _options_doc(options: SoakOptions) -> dict:
-    return {k: getattr(options, k) for k in ("minutes", "mode", "interval_s", "settle_s", "max_bag_mb")}
+    return {k: getattr(options, k) for k in ("minutes", "mode", "interval_s", "settle_s", "max_bag_mb",
+                                             "fault_storm_s", "fault_group", "fault_seed")}
 
 
 def soak_lines(doc: dict) -> list[str]:
