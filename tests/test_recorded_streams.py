@@ -45,3 +45,30 @@ def test_a_recorder_started_again_goes_on_from_where_the_earlier_files_end(tmp_p
         streams.add(ESTIMATE, k)
     assert streams.complete_to == 24 and streams.gaps() == {ESTIMATE: (25, 29)}
     again.close()
+
+
+def test_a_recorder_started_again_reads_only_the_last_two_files_whole(tmp_path, monkeypatch):
+    """A long run's split bag: a recorder started again knows the earlier files from their
+    summaries and metadata records (counts, the latest stamp of each topic) and reads only the
+    last two whole, whose tails its writers' histories repeat."""
+    import el_bag.bag as bagmod
+    t0 = 1_700_000_000_000_000_000
+    bag = BagWriter(tmp_path / "bag", max_file_bytes=20_000, compression="none")
+    bag.add_topic(STATE, "sensor_msgs/msg/JointState", [qos_dict("reliable", "transient_local")])
+    for k in range(800):
+        bag.write(STATE, cv.encode_joint_bytes(1, k * 1_000_000, (k, 0), (0, 0), (0, 0)), t0 + k)
+        if k % 50 == 49:
+            bag.flush()
+    bag.close()
+    files = sorted((tmp_path / "bag").glob("*.mcap"))
+    assert len(files) >= 4
+    read_whole = []
+    real = bagmod.read_readable
+    monkeypatch.setattr(bagmod, "read_readable", lambda path: read_whole.append(path.name) or real(path))
+    again = BagWriter(tmp_path / "bag", continue_split=True, compression="none")
+    assert read_whole == [f.name for f in files[-2:]]
+    assert again.recorded() == {STATE: 800}
+    assert again.last_stamps() == {STATE: 799_000_000}
+    assert [p.last_stamp_ns[STATE] for p in again.parts][:-2] == [
+        (sum(p.topics[STATE].count for p in again.parts[:i + 1]) - 1) * 1_000_000 for i in range(len(files) - 2)]
+    again.close()

@@ -37,6 +37,7 @@ from pathlib import Path
 from typing import Optional
 
 import yaml
+from mcap.reader import make_reader
 from mcap.records import Channel, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
@@ -87,6 +88,7 @@ class _Topic:
     type_hash: str
     stamped: bool
     count: int = 0
+    last_stamp: int = -1   # the latest header stamp written [ns] (stamped types)
 
 
 @dataclass
@@ -132,6 +134,7 @@ class RecentMessages:
 
 
 CLOSED_AT_SIZE = "el.closed_at_size"   # custom_data of the metadata record of a file split at its size
+LAST_STAMPS = "el.last_stamps"         # metadata record of a file: per stamped topic, its latest stamp [ns]
 
 
 def _closed_at_size(metadata: dict) -> bool:
@@ -174,7 +177,12 @@ class BagWriter:
         try:
             self.directory.mkdir(parents=True, exist_ok=True)
             if self.continue_split:
-                self.parts = [self._complete(p) for p in _part_files(self.directory, self.name)]
+                # Only the last two files are read whole: the writers' histories are repeats of
+                # their tails (``recent``), and a long run's earlier files are known by their
+                # summaries alone (a recorder started again must not read gigabytes).
+                files = _part_files(self.directory, self.name)
+                self.parts = [(i < len(files) - 2 and self._summarized(p)) or self._complete(p)
+                              for i, p in enumerate(files)]
         except OSError as exc:
             raise BagError(f"cannot create the bag in {self.directory}: {exc}") from exc
         self.closed = False
@@ -195,6 +203,34 @@ class BagWriter:
         self._last_flush_ns: Optional[int] = None
         self._split_due = False
         self._guard(lambda: self._writer.start(profile="ros2", library="el_recorder"))
+
+    def _summarized(self, path: Path) -> Optional[_Part]:
+        """A complete earlier file, known from its summary and metadata records alone; None for a
+        file without them (its recorder died, or another writer made it): read it whole."""
+        try:
+            with open(path, "rb") as fh:
+                reader = make_reader(fh)
+                summary = reader.get_summary()
+                metadata = {m.name: m.metadata for m in reader.iter_metadata()}
+        except Exception:  # noqa: BLE001 - anything unreadable is read whole, and repaired, instead
+            return None
+        if summary is None or summary.statistics is None or "rosbag2" not in metadata or LAST_STAMPS not in metadata:
+            return None
+        counts = summary.statistics.channel_message_counts
+        topics = {}
+        for ch in summary.channels.values():
+            schema = summary.schemas.get(ch.schema_id)
+            if schema is not None:
+                qos = yaml.safe_load(ch.metadata.get("offered_qos_profiles", "[]")) or []
+                topics[ch.topic] = _Topic(ch.topic, schema.name, ch.id, qos, ch.metadata.get("topic_type_hash", ""),
+                                          schema.name in STAMPED_TYPES, counts.get(ch.id, 0))
+        st = summary.statistics
+        span = (st.message_start_time, st.message_end_time) if st.message_count else (None, None)
+        try:
+            stamps = {name: int(v) for name, v in metadata[LAST_STAMPS].items()}
+        except ValueError:
+            return None
+        return _Part(path.name, *span, topics, None, _closed_at_size(metadata), stamps)
 
     def _complete(self, path: Path) -> _Part:
         """An earlier file of this bag: its counts and last messages; rewritten complete in
@@ -311,6 +347,8 @@ class BagWriter:
         self._guard(lambda: self._writer.add_message(t.channel_id, log_time_ns, data,
                                                      publish if publish is not None else log_time_ns, t.count))
         t.count += 1
+        if publish is not None and publish > t.last_stamp:
+            t.last_stamp = publish
         if self._first_ns is None:
             self._first_ns = self._last_ns = self._last_flush_ns = log_time_ns
         elif log_time_ns < self._first_ns:
@@ -396,6 +434,8 @@ class BagWriter:
             info["custom_data"] = {**info["custom_data"], CLOSED_AT_SIZE: "true"}
         self._guard(lambda: self._writer.add_metadata("rosbag2", {
             "serialized_metadata": yaml.safe_dump(info, sort_keys=False), "ROS_DISTRO": ROS_DISTRO}))
+        stamps = {t.name: str(t.last_stamp) for t in self.topics.values() if t.last_stamp >= 0}
+        self._guard(lambda: self._writer.add_metadata(LAST_STAMPS, stamps))
         self._guard(self._writer.finish)
         self._guard(self._stream.close)
         return info
