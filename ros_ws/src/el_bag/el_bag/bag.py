@@ -225,12 +225,12 @@ class BagWriter:
                 topics[ch.topic] = _Topic(ch.topic, schema.name, ch.id, qos, ch.metadata.get("topic_type_hash", ""),
                                           schema.name in STAMPED_TYPES, counts.get(ch.id, 0))
         st = summary.statistics
-        span = (st.message_start_time, st.message_end_time) if st.message_count else (None, None)
         try:
             stamps = {name: int(v) for name, v in metadata[LAST_STAMPS].items()}
         except ValueError:
             return None
-        return _Part(path.name, *span, topics, None, _closed_at_size(metadata), stamps)
+        return _Part(path.name, st.message_start_time if st.message_count else None,
+                     st.message_end_time if st.message_count else None, topics, None, _closed_at_size(metadata), stamps)
 
     def _complete(self, path: Path) -> _Part:
         """An earlier file of this bag: its counts and last messages; rewritten complete in
