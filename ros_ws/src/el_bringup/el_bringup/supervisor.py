@@ -662,8 +662,11 @@ class Supervisor:
         """DIR/run.json says the start is over: a launcher started again into DIR begins a new one
         (only a launcher that never got here, killed or its machine down, leaves a start to rejoin)."""
         self.info["ended"] = True
-        if (self.out / "run.json").exists():
-            _write_run_info(self.out, self.info, self.procs)
+        try:
+            if (self.out / "run.json").exists():
+                _write_run_info(self.out, self.info, self.procs)
+        except OSError:
+            pass   # a full disk: the run's own error is the one to show; its start stays open to rejoin
 
     # -- phase 1 -------------------------------------------------------------------------------
     def prepare(self) -> None:
