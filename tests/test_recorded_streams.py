@@ -63,8 +63,8 @@ def test_a_recorder_started_again_reads_only_the_last_two_files_whole(tmp_path, 
     files = sorted((tmp_path / "bag").glob("*.mcap"))
     assert len(files) >= 4
     read_whole = []
-    real = bagmod.read_readable
-    monkeypatch.setattr(bagmod, "read_readable", lambda path: read_whole.append(path.name) or real(path))
+    real = bagmod.BagWriter._complete
+    monkeypatch.setattr(bagmod.BagWriter, "_complete", lambda self, path: read_whole.append(path.name) or real(self, path))
     again = BagWriter(tmp_path / "bag", continue_split=True, compression="none")
     assert read_whole == [f.name for f in files[-2:]]
     assert again.recorded() == {STATE: 800}

@@ -146,6 +146,16 @@ def _closed_at_size(metadata: dict) -> bool:
         return False
 
 
+def _finished(path: Path) -> bool:
+    """Whether an MCAP file was closed by its writer: a summary and a rosbag2 metadata record."""
+    try:
+        with open(path, "rb") as fh:
+            reader = make_reader(fh)
+            return reader.get_summary() is not None and any(m.name == "rosbag2" for m in reader.iter_metadata())
+    except Exception:  # noqa: BLE001 - a file cut short or damaged is not finished, whatever the reader says
+        return False
+
+
 def _part_files(directory: Path, name: str) -> list[Path]:
     pattern = re.compile(rf"{re.escape(name)}_(\d+)\.mcap")
     found = [(int(m.group(1)), p) for p in directory.glob(f"{name}_*.mcap") if (m := pattern.fullmatch(p.name))]
@@ -233,53 +243,64 @@ class BagWriter:
                      st.message_end_time if st.message_count else None, topics, None, _closed_at_size(metadata), stamps)
 
     def _complete(self, path: Path) -> _Part:
-        """An earlier file of this bag: its counts and last messages; rewritten complete in
-        place if its recorder died before finishing it."""
-        schemas, channels, messages, metadata, problem = read_readable(path)
-        topics = {}
-        for ch in channels.values():
-            schema = schemas.get(ch.schema_id)
-            if schema is not None:
-                qos = yaml.safe_load(ch.metadata.get("offered_qos_profiles", "[]")) or []
-                topics[ch.id] = _Topic(ch.topic, schema.name, ch.id, qos, ch.metadata.get("topic_type_hash", ""),
-                                       schema.name in STAMPED_TYPES)
-        for m in messages:
-            if m.channel_id in topics:
-                topics[m.channel_id].count += 1
-        if self.recent is not None:
-            # The last messages of each topic, in order: what the writers' histories send again.
-            tail: dict[int, list] = {}
-            for m in reversed(messages):
-                kept = tail.setdefault(m.channel_id, [])
-                if len(kept) < self.recent.depth:
-                    kept.append(m.data)
-            for cid, kept in tail.items():
-                if cid in topics:
-                    for data in reversed(kept):
-                        self.recent.seen(topics[cid].name, data)
-        repaired = None
-        if "rosbag2" not in metadata:
-            repaired = problem or f"{path.name} has no summary (its recorder did not close it)"
-            tmp = self.directory / f".{path.stem}.repair"
+        """An earlier file of this bag, read as a stream: its counts, the latest stamp and the last
+        messages of each topic (``recent``); rewritten complete in place, as it is read, if its
+        recorder died before finishing it. Memory: a chunk and ``recent``'s depth per topic."""
+        tmp = self.directory / f".{path.stem}.repair"
+        out = None
+        if not _finished(path):
             shutil.rmtree(tmp, ignore_errors=True)
             out = BagWriter(tmp, compression=self.compression, name=self.name)
-            for name, data in metadata.items():
-                out.add_metadata(name, data)
-            for t in topics.values():
-                out.add_topic(t.name, t.type, t.qos)
-            for m in messages:
-                if m.channel_id in topics:
-                    out.write(topics[m.channel_id].name, m.data, m.log_time)
+        depth = self.recent.depth if self.recent is not None else 0
+        schemas: dict[int, Schema] = {}
+        topics: dict[int, _Topic] = {}
+        tails: dict[int, collections.deque] = {}
+        metadata: dict[str, dict] = {}
+        stamps: dict[str, int] = {}
+        times: list[int] = []
+        problem = None
+        with open(path, "rb") as fh:
+            try:
+                for rec in StreamReader(fh, validate_crcs=True).records:
+                    if isinstance(rec, Schema):
+                        schemas[rec.id] = rec
+                    elif isinstance(rec, Channel) and rec.schema_id in schemas and rec.id not in topics:
+                        name = schemas[rec.schema_id].name
+                        qos = yaml.safe_load(rec.metadata.get("offered_qos_profiles", "[]")) or []
+                        t = topics[rec.id] = _Topic(rec.topic, name, rec.id, qos,
+                                                    rec.metadata.get("topic_type_hash", ""), name in STAMPED_TYPES)
+                        if out is not None:
+                            out.add_topic(t.name, t.type, t.qos)
+                    elif isinstance(rec, Message) and rec.channel_id in topics:
+                        t = topics[rec.channel_id]
+                        t.count += 1
+                        times[:] = [min(times[0], rec.log_time), max(times[1], rec.log_time)] if times else \
+                            [rec.log_time, rec.log_time]
+                        if t.stamped and rec.publish_time > stamps.get(t.name, -1):
+                            stamps[t.name] = rec.publish_time
+                        if depth:
+                            tails.setdefault(rec.channel_id, collections.deque(maxlen=depth)).append(rec.data)
+                        if out is not None:
+                            out.write(t.name, rec.data, rec.log_time)
+                    elif isinstance(rec, Metadata):
+                        metadata[rec.name] = rec.metadata
+                        if out is not None and rec.name not in ("rosbag2", LAST_STAMPS):
+                            out.add_metadata(rec.name, rec.metadata)
+            except Exception as exc:  # noqa: BLE001 - any damage ends the readable part; say which
+                problem = (f"{path.name} ends early or is damaged after {sum(t.count for t in topics.values())} "
+                           f"messages ({type(exc).__name__}: {exc})")
+        if self.recent is not None:
+            # The last messages of each topic, in order: what the writers' histories send again.
+            for cid, kept in tails.items():
+                for data in kept:
+                    self.recent.seen(topics[cid].name, data)
+        repaired = None
+        if out is not None:
+            repaired = problem or f"{path.name} has no summary (its recorder did not close it)"
             out.close()
             (tmp / f"{self.name}_0.mcap").replace(path)
             shutil.rmtree(tmp, ignore_errors=True)
-        times = [m.log_time for m in messages]
-        stamps: dict[str, int] = {}
-        for m in messages:
-            got = topics.get(m.channel_id)
-            if got is not None and got.stamped and m.publish_time > stamps.get(got.name, -1):
-                stamps[got.name] = m.publish_time
-        return _Part(path.name, min(times) if times else None, max(times) if times else None,
+        return _Part(path.name, times[0] if times else None, times[1] if times else None,
                      {t.name: t for t in topics.values()}, repaired, _closed_at_size(metadata), stamps)
 
     def last_stamps(self) -> dict[str, int]:

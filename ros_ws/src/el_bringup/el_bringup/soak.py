@@ -194,8 +194,9 @@ class Sampler(threading.Thread):
 def memory_verdicts(rows: list[dict], settle_s: float) -> dict[str, dict]:
     """Per node: its RSS at the first sample after settling, its largest later, the growth. A node
     started again after settling (a fault storm) is judged across its processes: the largest RSS
-    of its last quarter of samples against the largest of its first quarter (each process starts
-    small, so its own first sample says nothing; a leak that outlives a restart still shows)."""
+    of its last quarter of samples against the largest of its first half (each process starts
+    small, and one killed young never reaches its working size, so neither its own first sample
+    nor a short stretch says anything; a leak that outlives a restart still shows)."""
     series: dict[str, list[tuple[int, float]]] = {}
     for row in rows:
         if row["wall_s"] >= settle_s:
@@ -206,8 +207,7 @@ def memory_verdicts(rows: list[dict], settle_s: float) -> dict[str, dict]:
         rss = [r for _, r in points]
         restarted = len({pid for pid, _ in points}) > 1
         if restarted and len(points) >= 4:
-            quarter = len(points) // 4
-            settled, top = max(rss[:quarter]), max(rss[-quarter:])
+            settled, top = max(rss[:len(points) // 2]), max(rss[-(len(points) // 4):])
         else:
             mine = [r for pid, r in points if pid == points[-1][0]]
             settled, top = mine[0], max(mine)
