@@ -18,6 +18,7 @@ from conftest import SCENARIOS
 from el_analysis.recording import read_recording
 from el_bringup.hosts import unavailable_reason
 from el_bringup.machines import emulated_machines
+from el_bringup.pauses import process_state
 from el_bringup.processes import DomainLease, lease_of
 from el_bringup.project import locate
 from el_bringup.supervisor import lost_named_within_s
@@ -151,16 +152,12 @@ def test_a_machine_whose_launcher_is_killed_is_named_by_the_others(base):
 
 
 def _gone(pids, timeout: float) -> bool:
+    """Whether every one of ``pids`` has ended within ``timeout`` [s]. A zombie has ended: the
+    killed launcher's nodes are reparented to the nearest subreaper, which may be this test's
+    worker (a test that made a NodeProcesses here) and never reaps them."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
-        alive = []
-        for pid in pids:
-            try:
-                os.kill(pid, 0)
-                alive.append(pid)
-            except ProcessLookupError:
-                pass
-        if not alive:
+        if all(process_state(pid) in (None, "Z", "X") for pid in pids):
             return True
         time.sleep(0.1)
     return False
