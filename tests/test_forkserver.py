@@ -163,18 +163,23 @@ def test_forked_nodes_are_the_launchers_named_children_and_run_as_exec_started_o
                 assert np.array_equal(a[key], b[key]), (i, key)
 
 
+def _probe_processes(tmp_path):
+    """A run directory's folders, a leased domain, and the launcher's processes of a probe node there."""
+    for sub in ("logs", "params", "reports"):
+        (tmp_path / sub).mkdir()
+    lease = DomainLease()
+    env = dict(ros_env(lease.domain_id, locate().fastdds_profile()),
+               PYTHONPATH=os.pathsep.join([str(TESTS), *sys.path]))
+    return lease, NodeProcesses(tmp_path, env)
+
+
 @pytest.mark.system
 @pytest.mark.parametrize("report", [True, False], ids=["report_written", "no_report"])
 def test_a_node_hung_in_its_teardown_holding_the_gil_leaves_by_its_alarm(tmp_path, report):
     """A node whose DDS teardown hangs in C with the GIL held (its Python timer can never run)
     ends by the kernel's TEARDOWN_SIGNAL within seconds, not at the launcher's 15 s grace; with
     its report written the launcher takes that as a clean end, without it as a failure."""
-    for sub in ("logs", "params", "reports"):
-        (tmp_path / sub).mkdir()
-    lease = DomainLease()
-    env = dict(ros_env(lease.domain_id, locate().fastdds_profile()),
-               PYTHONPATH=os.pathsep.join([str(TESTS), *sys.path]))
-    procs = NodeProcesses(tmp_path, env)
+    lease, procs = _probe_processes(tmp_path)
     name = "teardown_probe"
     params = {"report_path": str(tmp_path / "reports" / f"{name}.json")} if report else {}
     t0 = time.monotonic()
@@ -195,12 +200,7 @@ def test_a_node_tearing_down_after_its_report_is_let_leave_before_any_signal(tmp
     """The launcher stops its nodes (the end of a run, Ctrl-C) while one that wrote its report is
     still tearing down, with SIGINT at its default action as after Python's finalization: it is
     given its teardown's bound to leave by itself, and ends with its own exit code, not by SIGINT."""
-    for sub in ("logs", "params", "reports"):
-        (tmp_path / sub).mkdir()
-    lease = DomainLease()
-    env = dict(ros_env(lease.domain_id, locate().fastdds_profile()),
-               PYTHONPATH=os.pathsep.join([str(TESTS), *sys.path]))
-    procs = NodeProcesses(tmp_path, env)
+    lease, procs = _probe_processes(tmp_path)
     name = "teardown_probe"
     report = tmp_path / "reports" / f"{name}.json"
     procs.start(NodeSpec(name, "teardown_probe", {"report_path": str(report), "teardown_s": 2.0}))

@@ -331,7 +331,7 @@ def _kill_when(run, out, at_s: float, *names: str, apart_s: float = 0.0) -> None
         if t is not None and t >= at_s:
             break
         time.sleep(0.005)
-    assert run.poll() is None, "the run ended before its faults"
+    assert run.poll() is None, "the run ended before its faults:\n" + run.communicate()[0]
     for i, name in enumerate(names):
         if i and apart_s:
             time.sleep(apart_s)

@@ -257,38 +257,34 @@ class BagWriter:
         tails: dict[int, collections.deque] = {}
         metadata: dict[str, dict] = {}
         stamps: dict[str, int] = {}
-        times: list[int] = []
-        problem = None
-        with open(path, "rb") as fh:
-            try:
-                for rec in StreamReader(fh, validate_crcs=True).records:
-                    if isinstance(rec, Schema):
-                        schemas[rec.id] = rec
-                    elif isinstance(rec, Channel) and rec.schema_id in schemas and rec.id not in topics:
-                        name = schemas[rec.schema_id].name
-                        qos = yaml.safe_load(rec.metadata.get("offered_qos_profiles", "[]")) or []
-                        t = topics[rec.id] = _Topic(rec.topic, name, rec.id, qos,
-                                                    rec.metadata.get("topic_type_hash", ""), name in STAMPED_TYPES)
-                        if out is not None:
-                            out.add_topic(t.name, t.type, t.qos)
-                    elif isinstance(rec, Message) and rec.channel_id in topics:
-                        t = topics[rec.channel_id]
-                        t.count += 1
-                        times[:] = [min(times[0], rec.log_time), max(times[1], rec.log_time)] if times else \
-                            [rec.log_time, rec.log_time]
-                        if t.stamped and rec.publish_time > stamps.get(t.name, -1):
-                            stamps[t.name] = rec.publish_time
-                        if depth:
-                            tails.setdefault(rec.channel_id, collections.deque(maxlen=depth)).append(rec.data)
-                        if out is not None:
-                            out.write(t.name, rec.data, rec.log_time)
-                    elif isinstance(rec, Metadata):
-                        metadata[rec.name] = rec.metadata
-                        if out is not None and rec.name not in ("rosbag2", LAST_STAMPS):
-                            out.add_metadata(rec.name, rec.metadata)
-            except Exception as exc:  # noqa: BLE001 - any damage ends the readable part; say which
-                problem = (f"{path.name} ends early or is damaged after {sum(t.count for t in topics.values())} "
-                           f"messages ({type(exc).__name__}: {exc})")
+        first: Optional[int] = None
+        last: Optional[int] = None
+        records = ReadableRecords(path)
+        for rec in records:
+            if isinstance(rec, Schema):
+                schemas[rec.id] = rec
+            elif isinstance(rec, Channel) and rec.schema_id in schemas and rec.id not in topics:
+                name = schemas[rec.schema_id].name
+                qos = yaml.safe_load(rec.metadata.get("offered_qos_profiles", "[]")) or []
+                t = topics[rec.id] = _Topic(rec.topic, name, rec.id, qos,
+                                            rec.metadata.get("topic_type_hash", ""), name in STAMPED_TYPES)
+                if out is not None:
+                    out.add_topic(t.name, t.type, t.qos)
+            elif isinstance(rec, Message) and rec.channel_id in topics:
+                t = topics[rec.channel_id]
+                t.count += 1
+                first = rec.log_time if first is None else min(first, rec.log_time)
+                last = rec.log_time if last is None else max(last, rec.log_time)
+                if t.stamped and rec.publish_time > stamps.get(t.name, -1):
+                    stamps[t.name] = rec.publish_time
+                if depth:
+                    tails.setdefault(rec.channel_id, collections.deque(maxlen=depth)).append(rec.data)
+                if out is not None:
+                    out.write(t.name, rec.data, rec.log_time)
+            elif isinstance(rec, Metadata):
+                metadata[rec.name] = rec.metadata
+                if out is not None and rec.name not in ("rosbag2", LAST_STAMPS):
+                    out.add_metadata(rec.name, rec.metadata)
         if self.recent is not None:
             # The last messages of each topic, in order: what the writers' histories send again.
             for cid, kept in tails.items():
@@ -296,12 +292,12 @@ class BagWriter:
                     self.recent.seen(topics[cid].name, data)
         repaired = None
         if out is not None:
-            repaired = problem or f"{path.name} has no summary (its recorder did not close it)"
+            repaired = records.problem or f"{path.name} has no summary (its recorder did not close it)"
             out.close()
             (tmp / f"{self.name}_0.mcap").replace(path)
             shutil.rmtree(tmp, ignore_errors=True)
-        return _Part(path.name, times[0] if times else None, times[1] if times else None,
-                     {t.name: t for t in topics.values()}, repaired, _closed_at_size(metadata), stamps)
+        return _Part(path.name, first, last, {t.name: t for t in topics.values()}, repaired,
+                     _closed_at_size(metadata), stamps)
 
     def last_stamps(self) -> dict[str, int]:
         """Per topic of a stamped type, the latest header stamp the earlier files hold [ns]."""
@@ -472,27 +468,41 @@ class BagWriter:
         self._guard(lambda: tmp.replace(self.directory / "metadata.yaml"))
 
 
+class ReadableRecords:
+    """The records of the MCAP file ``path`` in file order, as far as a reader gets, even in an
+    unfinished file; once iterated, ``problem`` says where and why reading stopped early (None
+    for a complete file). Read as a stream: a chunk in memory at a time."""
+
+    def __init__(self, path: Path) -> None:
+        self.path, self.problem, self.messages = Path(path), None, 0
+
+    def __iter__(self):
+        with open(self.path, "rb") as fh:
+            try:
+                for rec in StreamReader(fh, validate_crcs=True).records:
+                    if isinstance(rec, Message):
+                        self.messages += 1
+                    yield rec
+            except Exception as exc:  # noqa: BLE001 - any damage ends the readable part; say which
+                self.problem = (f"{self.path.name} ends early or is damaged after {self.messages} messages "
+                                f"({type(exc).__name__}: {exc})")
+
+
 def read_readable(path: Path):
-    """Every record an MCAP reader gets out of ``path`` in file order, even an unfinished file:
-    ``(schemas, channels, messages, metadata by name, problem)``, where ``problem`` says where
-    and why reading stopped early (None for a complete file)."""
+    """Every record of :class:`ReadableRecords`, gathered: ``(schemas, channels, messages,
+    metadata by name, problem)``."""
     schemas, channels, messages, metadata = {}, {}, [], {}
-    problem = None
-    with open(path, "rb") as fh:
-        try:
-            for rec in StreamReader(fh, validate_crcs=True).records:
-                if isinstance(rec, Schema):
-                    schemas[rec.id] = rec
-                elif isinstance(rec, Channel):
-                    channels[rec.id] = rec
-                elif isinstance(rec, Message):
-                    messages.append(rec)
-                elif isinstance(rec, Metadata):
-                    metadata[rec.name] = rec.metadata
-        except Exception as exc:  # noqa: BLE001 - any damage ends the readable part; say which
-            problem = (f"{Path(path).name} ends early or is damaged after {len(messages)} messages "
-                       f"({type(exc).__name__}: {exc})")
-    return schemas, channels, messages, metadata, problem
+    records = ReadableRecords(path)
+    for rec in records:
+        if isinstance(rec, Schema):
+            schemas[rec.id] = rec
+        elif isinstance(rec, Channel):
+            channels[rec.id] = rec
+        elif isinstance(rec, Message):
+            messages.append(rec)
+        elif isinstance(rec, Metadata):
+            metadata[rec.name] = rec.metadata
+    return schemas, channels, messages, metadata, records.problem
 
 
 def recover(src: Path, dst_dir: Path) -> dict:
