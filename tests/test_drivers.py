@@ -11,7 +11,7 @@ from el_core.drivers import LockstepDriver, RealtimeDriver
 from el_core.follower import AgentSample, SkeletonCore, gather_held_inputs
 from el_core.graphs import Edge
 from el_core.inbox import Inbox, Topology
-from el_core.journal import JournalError, SampleJournal, journal_arrays
+from el_core.journal import JournalError, SampleJournal, StepLog, journal_arrays
 from el_core.lateness import BIN_NS, MAX_NS, LatenessHistogram
 from el_experiment.reference import make_follower, run_reference
 from el_experiment.scenario import load_scenario
@@ -226,3 +226,42 @@ def test_a_long_journal_is_read_back_a_block_at_a_time_with_only_its_last_sample
     path.write_bytes(bytes(data))
     with pytest.raises(JournalError, match="record 10 of"):
         SampleJournal(path, 1, 2, keep=3)
+
+
+def test_a_step_log_counts_every_step_sent_keeps_its_tail_and_drops_a_torn_write(tmp_path):
+    """The leader's journal: a realtime leader skips the ticks it missed, so the count of steps
+    it sent is not its last step; a write cut by the death of the process is dropped, and a file
+    whose steps do not rise is refused."""
+    path = tmp_path / "leader.journal"
+    log = StepLog(path, keep=4)
+    assert log.past_count == 0 and log.last is None
+    sent = [0, 1, 2, 5, 6, 9, 10, 11]
+    for k in sent:
+        log.append(k)
+    log.close()
+    with open(path, "ab") as fh:
+        fh.write(b"\x07\x00\x00")            # torn
+    again = StepLog(path, keep=4)
+    assert again.past_count == len(sent) and again.past == [6, 9, 10, 11] and again.last == 11
+    again.append(12)
+    again.close()
+    assert StepLog(path, keep=100).past == [*sent, 12]
+    path.write_bytes(np.array([0, 3, 2], "<i8").tobytes())
+    with pytest.raises(JournalError, match="do not rise"):
+        StepLog(path, keep=10)
+
+
+def test_the_recorder_remembers_as_many_messages_as_the_deepest_history_sent_again(tmp_path):
+    """A realtime node started again sends its whole history (seconds of samples, more than 256):
+    every one of them is a repeat, and memory is a digest per message, not the message."""
+    from el_bag.bag import RecentMessages
+    from el_msgs_shim.conventions import leader_writer_qos, repeat_window
+    assert repeat_window("lockstep", 1e-3) == 256
+    depth = repeat_window("realtime", 5e-3)
+    assert depth >= leader_writer_qos("realtime", 5e-3).depth > 256
+    recent = RecentMessages(depth)
+    history = [k.to_bytes(8, "little") * 100 for k in range(depth)]
+    assert not any(recent.seen("/el/leader/state", m) for m in history)
+    assert all(recent.seen("/el/leader/state", m) for m in history)
+    assert not recent.seen("/el/leader/state", b"new")
+    assert recent.seen("/el/leader/state", history[-1]) and not recent.seen("/el/leader/state", history[0])

@@ -19,7 +19,7 @@ from el_bringup.processes import FASTDDS_NS, profile_without_shared_memory
 from el_bringup.project import locate
 from el_bringup.supervisor import SHARED_MEMORY_MAX_NODES, fastdds_profile_for
 from el_core.follower import AgentSample
-from el_core.journal import SampleJournal
+from el_core.journal import SampleJournal, journal_arrays
 from el_experiment.deployment import fault_storm
 from el_experiment.reference import run_reference
 from el_experiment.scenario import load_scenario
@@ -381,3 +381,52 @@ def test_a_storm_of_pairs_killed_at_once_loses_nothing_beside_a_cpu_hog(tmp_path
     assert "fault storm: 10 kills, 2 at once every 0.4 s" in res.stdout, res.stdout
     assert len(re.findall(r"event: (\w+) killed \(SIGKILL\)", res.stdout)) == 10, res.stdout
     _assert_the_reference_and_every_sample_in_the_bag(out, duration)
+
+
+def _bag_steps(out, epoch_ns: int, period_ns: int) -> dict:
+    """Per sample topic, the step of each message the bag holds, read with rosbags."""
+    from rosbags.rosbag2 import Reader
+    from rosbags.typesys import Stores, get_typestore
+    store = get_typestore(Stores.ROS2_JAZZY)
+    steps: dict[str, list[int]] = {}
+    with Reader(out / "bag") as reader:
+        conns = [c for c in reader.connections if c.topic.endswith(("/state", "/estimate"))]
+        for conn, _, raw in reader.messages(connections=conns):
+            st = store.deserialize_cdr(raw, conn.msgtype).header.stamp
+            stamp = st.sec * 10 ** 9 + st.nanosec
+            steps.setdefault(conn.topic, []).append((stamp - epoch_ns) // period_ns if stamp else 0)
+    return steps
+
+
+@pytest.mark.system
+@pytest.mark.slow
+def test_realtime_the_recorder_leader_and_an_agent_down_together_lose_nothing(tmp_path):
+    """Realtime, --respawn: the recorder SIGKILLed and, while it waits to be started again, the
+    leader and agent_2. Real time does not wait for them: each restarted node sends its dead
+    writers' history again from its journal (the leader keeps the run's epoch and the steps it
+    sent, and ticks on at the wall clock), and the restarted recorder gets it from there. Every
+    sample a node's journal says it sent is in the bag once; the steps nobody was up for were
+    never sent."""
+    sc = load_scenario(SCENARIOS / "paper_200hz.yaml")
+    out, duration = tmp_path / "run", 6.0
+    run = el_popen("run", SCENARIOS / "paper_200hz.yaml", "--duration", duration, "--out", out, "--mode",
+                   "realtime", "--respawn")
+    try:
+        _kill_when(run, out, 1.5, "recorder", "leader", "agent_2", apart_s=0.15)
+        text, _ = run.communicate(timeout=300)
+    finally:
+        if run.poll() is None:
+            run.kill()
+    errors = [ln for ln in text.splitlines() if ln.startswith("error")]
+    assert run.returncode == 0 and not errors, text
+    for name in ("recorder", "leader", "agent_2"):
+        assert f"restart: {name} started again" in text, text
+    epoch = json.loads((out / "run.json").read_text())["start_wall_ns"]
+    got = _bag_steps(out, epoch, round(sc.period_s * 1e9))
+    sent = {"/el/leader/state": np.fromfile(out / "samples" / "leader.journal", "<i8").tolist()}
+    for i in sc.agent_ids:
+        ks = journal_arrays(out / "samples" / f"agent_{i}.journal", sc.agents[0].model.dof)["k"].tolist()
+        sent[f"/el/agent_{i}/state"] = sent[f"/el/agent_{i}/estimate"] = ks
+    assert len(sent["/el/agent_2/state"]) < round(duration / sc.period_s) + 1   # it missed steps while down
+    for topic, steps in sent.items():
+        assert sorted(got.get(topic, [])) == steps, topic

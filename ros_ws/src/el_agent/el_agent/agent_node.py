@@ -82,6 +82,8 @@ def topology_mismatch(update: cv.TopologyUpdate, expected: dict, key: Optional[s
 
 EARLY_MAX = 1024
 """Realtime: samples kept while /el/start has not come (a few periods of every stream)."""
+LATE_REJOIN_WAIT_S = 10.0
+"""Realtime, started again after the run's end: the longest wait for a reader (the recorder) [s]."""
 
 
 def topology_from_update(update: cv.TopologyUpdate) -> Topology:
@@ -245,6 +247,7 @@ class AgentNode(Finishable, Node):
     def _create_timers(self) -> None:
         self.tick_timer = None
         self.start_timer = self.create_timer(0.01, self.try_start)
+        self.late_rejoin_deadline = time.monotonic() + LATE_REJOIN_WAIT_S
         if self.samples_path:
             self.progress_path = Path(self.samples_path).with_suffix(".progress")
             self.create_timer(0.25, self.write_progress)
@@ -257,20 +260,24 @@ class AgentNode(Finishable, Node):
 
     # -- start: publish sample 0 only once every subscriber is matched, so nothing is lost --
     def stamp(self, k: int) -> int:
-        """The header stamp of sample k [ns] (el_core.stamps)."""
-        return stamp_of(k * self.period_ns, self.epoch_ns)
+        """The header stamp of sample k [ns] (el_core.stamps). Step 0 is stamped 0 wherever it
+        is sent: in realtime it first went out before the epoch, and a restarted agent's resend
+        must be the same bytes (the recorder keeps one)."""
+        return stamp_of(k * self.period_ns, self.epoch_ns) if k else 0
 
     def try_start(self) -> None:
-        if self.started or not self.topology_seen:
+        if self.started:
+            return
+        if self.rejoined_after_the_end():
+            # The others have finished and left: only the recorder is there to take what the
+            # dead writers had; it is waited for, a while, then the agent sends and finishes.
+            if not self.readers_matched(at_least_one=True) and time.monotonic() < self.late_rejoin_deadline:
+                return
+        elif not self.topology_seen:
             return   # the first topology says which neighbours to subscribe to
-        if self.resumed_from is not None and self.mode == "realtime" and self.epoch_ns <= 0:
+        elif self.resumed_from is not None and self.mode == "realtime" and self.epoch_ns <= 0:
             return   # what it sends again is stamped on the wall clock: /el/start first
-        if (self.state_pub.get_subscription_count() < self.cfg.expected_state_subscribers
-                or self.estimate_pub.get_subscription_count() < self.cfg.expected_estimate_subscribers
-                or any(p.get_subscription_count() < self.cfg.expected_arm_subscribers
-                       for p in (self.arm_pub, self.errors_pub) if p is not None)
-                or any(s.get_publisher_count() == 0 for s in self.subs if s.topic_name != cv.TOPOLOGY_TOPIC)
-                or any(s.get_publisher_count() == 0 for s in self.neighbour_subs.values())):
+        elif not (self.readers_matched() and self.writers_matched()):
             return
         self.started = True
         self.start_timer.cancel()
@@ -285,6 +292,33 @@ class AgentNode(Finishable, Node):
         self.publish(self.core.sample())
         self.driver.begin()
         self.start_ticking()
+
+    def readers_matched(self, at_least_one: bool = False) -> bool:
+        """Whether its topics have the readers it waits for before its first sample (or, with
+        ``at_least_one``, any reader of its state and its estimate)."""
+        if at_least_one:
+            return self.state_pub.get_subscription_count() > 0 and self.estimate_pub.get_subscription_count() > 0
+        return (self.state_pub.get_subscription_count() >= self.expected_state_subscribers()
+                and self.estimate_pub.get_subscription_count() >= self.cfg.expected_estimate_subscribers
+                and all(p.get_subscription_count() >= self.cfg.expected_arm_subscribers
+                        for p in (self.arm_pub, self.errors_pub) if p is not None))
+
+    def writers_matched(self) -> bool:
+        """Whether the leader, and the neighbours it subscribed to, have a writer matched."""
+        return (all(s.get_publisher_count() > 0 for s in self.subs if s.topic_name != cv.TOPOLOGY_TOPIC)
+                and all(s.get_publisher_count() > 0 for s in self.neighbour_subs.values()))
+
+    def rejoined_after_the_end(self) -> bool:
+        """Realtime, started again once the run's time is over."""
+        return (self.resumed_from is not None and self.mode == "realtime" and self.epoch_ns > 0
+                and wall_clock_ns() > self.epoch_ns + self.steps * self.period_ns)
+
+    def expected_state_subscribers(self) -> int:
+        """The readers of its state to wait for before its first sample: a realtime agent
+        started again after /el/start no longer has the leader's, which read only sample 0 of
+        each agent, for the start barrier."""
+        rejoined = self.resumed_from is not None and self.mode == "realtime" and self.epoch_ns > 0
+        return self.cfg.expected_state_subscribers - (1 if rejoined else 0)
 
     def on_start(self, msg: bytes) -> None:
         try:
@@ -561,7 +595,7 @@ class AgentNode(Finishable, Node):
                 if p is not None]
 
     def finish(self) -> None:
-        self.finish_after_acks(self.stop_publishers())
+        self.finish_after_acks(self.stop_publishers(), recorded=self.cfg.recorded)
 
     # -- live gains --
     def unseal_parameters(self, params: list) -> list:

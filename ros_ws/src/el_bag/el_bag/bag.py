@@ -28,6 +28,7 @@ from __future__ import annotations
 import collections
 import errno
 import functools
+import hashlib
 import json
 import re
 import shutil
@@ -111,7 +112,9 @@ class _Part:
 class RecentMessages:
     """Whether a message is one of the last ``depth`` of its topic, byte for byte: a node that
     restarts sends its last messages once more, and a recorder that restarts gets its writers'
-    histories; neither is a new message. Bounded memory: ``depth`` messages per topic."""
+    histories; neither is a new message. Each message is remembered by a 128-bit BLAKE2b digest,
+    so memory is bounded by ``depth`` digests per topic (about 100 bytes each), whatever the
+    messages' size: ``depth`` must cover the deepest writer history a restart sends again."""
 
     def __init__(self, depth: int = 256) -> None:
         self.depth = depth
@@ -123,11 +126,11 @@ class RecentMessages:
         if entry is None:
             entry = self._by_topic[topic] = (set(), collections.deque())
         held, order = entry
-        data = bytes(data)
-        if data in held:
+        digest = hashlib.blake2b(data, digest_size=16).digest()
+        if digest in held:
             return True
-        held.add(data)
-        order.append(data)
+        held.add(digest)
+        order.append(digest)
         if len(order) > self.depth:
             held.discard(order.popleft())
         return False

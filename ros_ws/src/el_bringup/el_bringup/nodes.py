@@ -89,7 +89,7 @@ def node_specs(sc: Scenario, mode: str, out: Path, record: bool,
             communication_period_s=sc.period_s, report_path=str(out / "reports" / "recorder.json"))))
     specs.append(NodeSpec(LEADER, "el_leader.leader_node", LeaderConfig(
         mode=mode, duration_s=sc.duration_s, period_s=sc.period_s, trajectory=sc.leader, agent_ids=tuple(ids),
-        scenario=scenario,
+        scenario=scenario, recorded=record,
         # Every agent listens to the leader: in lockstep its samples pace every step, and the
         # topology manager takes the time from them (tagged, as /clock cannot be).
         expected_subscribers=len(ids) + extra + (1 if mode == "lockstep" else 0), expected_clock_subscribers=extra,
@@ -99,7 +99,8 @@ def node_specs(sc: Scenario, mode: str, out: Path, record: bool,
     # The topology manager announces this schedule; every agent checks each announcement against it.
     specs.append(NodeSpec("topology_manager", "el_topology.topology_node", TopologyConfig(
         mode=mode, duration_s=sc.duration_s, period_s=sc.period_s, n_followers=len(ids), schedule=topo,
-        requests=tuple(parse_request(r) for r in topology_requests), scenario=scenario, window=LOCKSTEP_WINDOW,
+        requests=tuple(parse_request(r) for r in topology_requests), scenario=scenario, recorded=record,
+        window=LOCKSTEP_WINDOW,
         expected_subscribers=len(ids) + extra, report_path=str(out / "reports" / "topology_manager.json"),
         journal_path=str(out / "samples" / "topology_manager.journal")).parameters()))
     # Arms side by side in the world frame (el_core.scene), each in a cell twice the largest reach.
@@ -114,7 +115,7 @@ def node_specs(sc: Scenario, mode: str, out: Path, record: bool,
         config = AgentConfig(
             agent=a, mode=mode, duration_s=sc.duration_s, period_s=sc.period_s, substeps=sc.substeps,
             controller=sc.controller, observer=sc.observer, n_followers=len(ids), schedule=topo,
-            scenario=scenario, window=LOCKSTEP_WINDOW, world_reach=reach, delay=sc.delay,
+            scenario=scenario, recorded=record, window=LOCKSTEP_WINDOW, world_reach=reach, delay=sc.delay,
             expected_arm_subscribers=extra, arm_markers_per_s=float(arm_markers_per_s), skeleton=skeleton,
             # Before sample 0: the readers that read every sample (the leader, for the lockstep
             # pace of an unrecorded run and the realtime start barrier; the recorder), and in

@@ -25,7 +25,7 @@ import signal
 import socket
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Callable, Iterable, Optional
 
@@ -483,10 +483,19 @@ class _Respawner:
         for name, when in list(self.due.items()):
             if time.monotonic() >= when:
                 del self.due[name]
-                _start_nodes(self.procs, [self.specs[name]], self.net, restart=True)
+                _start_nodes(self.procs, [self._restarted_spec(name)], self.net, restart=True)
                 self.timeline.event("restart", name, sim_s, restart=self.restarts.get(name, 0))
                 self.say(f"  restart: {name} started again (pid {self.procs.children[name].pid})")
                 _write_run_info(self.out, self.info, self.procs, gone=set(self.due))
+
+    def _restarted_spec(self, name: str) -> NodeSpec:
+        """Realtime: a node started again after t = 0 is given the run's epoch, so that it need
+        not hear /el/start from a leader that may itself be down, or finished."""
+        spec = self.specs[name]
+        epoch = self.info.get("start_wall_ns")
+        if not epoch or "start_wall_ns" not in spec.params:
+            return spec
+        return replace(spec, params={**spec.params, "start_wall_ns": int(epoch)})
 
     @property
     def pending(self) -> set[str]:
@@ -796,8 +805,9 @@ class Supervisor:
             self._make_hosts(self.dep)
         rejoined = self.start_of_run.rejoined
         if not rejoined:
-            for journal in (self.out / "samples").glob("*.journal"):
-                journal.unlink()   # of an earlier run into this directory: nothing to resume from
+            # Of an earlier run into this directory: nothing to resume from, no epoch to keep.
+            for old in (*(self.out / "samples").glob("*.journal"), self.out / "samples" / "leader.start"):
+                old.unlink(missing_ok=True)
         _start_nodes(self.procs, self.specs, self.net, restart=rejoined)
         _write_run_info(self.out, self.info, self.procs)
         if self.options.fault_storm_s:

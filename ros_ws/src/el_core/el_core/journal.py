@@ -140,3 +140,58 @@ def journal_arrays(path: Path, dof: int) -> dict[str, np.ndarray]:
     x = records["x"].reshape(-1, 5, dof)
     return {"k": records["k"].astype(np.int64),
             **{name: np.ascontiguousarray(x[:, j, :]) for j, name in enumerate(SAMPLE_FIELDS)}}
+
+
+_STEP = struct.Struct("<q")
+
+
+class StepLog:
+    """The steps a node published, in order: one int64 appended before each new step goes out.
+
+    The leader's journal: its samples are a formula of their step, so the steps are all a
+    started-again leader needs to send its dead writer's history again, and to count what it
+    published (a realtime leader skips the ticks it missed, so the count is not the last step).
+
+    :attr:`past_count` is the number of steps an earlier process left and :attr:`past` the last
+    ``keep`` of them, in order; only the file's tail is read. A write cut by the death of the
+    process (less than 8 bytes) is dropped.
+
+    Parameters
+    ----------
+    path : Path
+        The file; created if missing.
+    keep : int
+        How many of the last steps :attr:`past` holds.
+
+    Raises
+    ------
+    JournalError
+        The tail does not rise step by step from 0 or more (not one node's log of one run).
+    """
+
+    def __init__(self, path: Path, keep: int) -> None:
+        self.path = Path(path)
+        self._fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+        size = os.fstat(self._fd).st_size
+        self.past_count = size // _STEP.size
+        os.ftruncate(self._fd, self.past_count * _STEP.size)
+        n = min(max(keep, 0), self.past_count)
+        data = os.pread(self._fd, n * _STEP.size, (self.past_count - n) * _STEP.size)
+        self.past = [k for (k,) in _STEP.iter_unpack(data)]
+        if any(b <= a for a, b in zip(self.past, self.past[1:])) or (self.past and self.past[0] < 0):
+            os.close(self._fd)
+            raise JournalError(f"{self.path}: its steps do not rise from 0: not one node's log of one run")
+        os.lseek(self._fd, 0, os.SEEK_END)
+
+    @property
+    def last(self) -> Optional[int]:
+        """The last step an earlier process logged, None for a first start."""
+        return self.past[-1] if self.past else None
+
+    def append(self, k: int) -> None:
+        os.write(self._fd, _STEP.pack(k))
+
+    def close(self) -> None:
+        if self._fd >= 0:
+            os.close(self._fd)
+            self._fd = -1

@@ -71,7 +71,9 @@ def _common(mode: str, start: str = "take it from /el/start") -> tuple[ParamSpec
             ParamSpec("mode", "lockstep", mode),
             _ranged("duration_s", 40.0),
             _ranged("communication_period_s", 1e-3),
-            ParamSpec("start_wall_ns", 0, f"Realtime: wall-clock epoch [ns] of t = 0; 0 = {start}"))
+            ParamSpec("start_wall_ns", 0, f"Realtime: wall-clock epoch [ns] of t = 0; 0 = {start}"),
+            ParamSpec("recorded", False, "The run is recorded: at its end the node leaves only once the recorder "
+                      "has its last messages (a recorder being started again is waited for)"))
 
 
 def _journal(description: str) -> ParamSpec:
@@ -279,6 +281,7 @@ class AgentConfig(_Timed):
     schedule: TopologySchedule
     scenario: str = ""
     start_wall_ns: int = 0
+    recorded: bool = False
     expected_state_subscribers: int = 0
     expected_estimate_subscribers: int = 0
     expected_arm_subscribers: int = 0
@@ -307,7 +310,8 @@ class AgentConfig(_Timed):
             agent=agent, mode=v["mode"], duration_s=v["duration_s"], period_s=v["communication_period_s"],
             substeps=v["substeps"], controller=controller, observer=observer,
             n_followers=v["n_followers"], schedule=schedule_from(v), scenario=v["scenario"],
-            start_wall_ns=v["start_wall_ns"], expected_state_subscribers=v["expected_state_subscribers"],
+            start_wall_ns=v["start_wall_ns"], recorded=v["recorded"],
+            expected_state_subscribers=v["expected_state_subscribers"],
             expected_estimate_subscribers=v["expected_estimate_subscribers"],
             expected_arm_subscribers=v["expected_arm_subscribers"], arm_markers_per_s=v["arm_markers_per_s"],
             world_reach=v["world_reach"], window=v["window"], stale_periods=v["stale_periods"],
@@ -319,7 +323,8 @@ class AgentConfig(_Timed):
         a, c, o, d = self.agent, self.controller, self.observer, self.agent.disturbance
         return dict(
             scenario=self.scenario, mode=self.mode, duration_s=self.duration_s, communication_period_s=self.period_s,
-            start_wall_ns=self.start_wall_ns, **schedule_parameters(self.schedule, self.n_followers),
+            start_wall_ns=self.start_wall_ns, recorded=self.recorded,
+            **schedule_parameters(self.schedule, self.n_followers),
             agent_id=a.agent_id, substeps=self.substeps, mu=c.mu, eta=c.eta, beta=c.beta,
             epsilon=c.epsilon or 0.0, omega1=o.omega1, omega2=o.omega2,
             **model_parameters(a.model),
@@ -396,6 +401,7 @@ class LeaderConfig(_Timed):
     agent_ids: tuple[int, ...]
     scenario: str = ""
     start_wall_ns: int = 0
+    recorded: bool = False
     expected_subscribers: int = 0
     window: int = LOCKSTEP_WINDOW
     wait_for_recorder: bool = False
@@ -411,7 +417,8 @@ class LeaderConfig(_Timed):
     def from_parameters(cls, v: Mapping[str, Any]) -> "LeaderConfig":
         return cls(mode=v["mode"], duration_s=v["duration_s"], period_s=v["communication_period_s"],
                    trajectory=trajectory_from(v), agent_ids=tuple(v["agent_ids"]), scenario=v["scenario"],
-                   start_wall_ns=v["start_wall_ns"], expected_subscribers=v["expected_subscribers"],
+                   start_wall_ns=v["start_wall_ns"], recorded=v["recorded"],
+                   expected_subscribers=v["expected_subscribers"],
                    window=v["window"], wait_for_recorder=v["wait_for_recorder"],
                    expected_clock_subscribers=v["expected_clock_subscribers"],
                    clock_every_steps=v["clock_every_steps"], start_margin_s=v["start_margin_s"],
@@ -420,7 +427,7 @@ class LeaderConfig(_Timed):
 
     def parameters(self) -> dict[str, Any]:
         return dict(scenario=self.scenario, mode=self.mode, duration_s=self.duration_s,
-                    communication_period_s=self.period_s, start_wall_ns=self.start_wall_ns,
+                    communication_period_s=self.period_s, start_wall_ns=self.start_wall_ns, recorded=self.recorded,
                     start_path=self.start_path, **trajectory_parameters(self.trajectory),
                     agent_ids=list(self.agent_ids),
                     expected_subscribers=self.expected_subscribers, window=self.window,
@@ -454,6 +461,7 @@ class TopologyConfig:
     requests: tuple[Request, ...] = ()
     scenario: str = ""
     start_wall_ns: int = 0
+    recorded: bool = False
     window: int = LOCKSTEP_WINDOW
     expected_subscribers: int = 0
     report_path: str = ""
@@ -465,13 +473,13 @@ class TopologyConfig:
         return cls(mode=v["mode"], duration_s=v["duration_s"], period_s=v["communication_period_s"],
                    n_followers=v["n_followers"], schedule=schedule_from(v),
                    requests=tuple(parse_request(t) for t in v["requests"] if t.strip()), scenario=v["scenario"],
-                   start_wall_ns=v["start_wall_ns"], window=v["window"],
+                   start_wall_ns=v["start_wall_ns"], recorded=v["recorded"], window=v["window"],
                    expected_subscribers=v["expected_subscribers"], report_path=v["report_path"],
                    journal_path=v["journal_path"])
 
     def parameters(self) -> dict[str, Any]:
         return dict(scenario=self.scenario, mode=self.mode, duration_s=self.duration_s,
-                    communication_period_s=self.period_s, start_wall_ns=self.start_wall_ns,
+                    communication_period_s=self.period_s, start_wall_ns=self.start_wall_ns, recorded=self.recorded,
                     **schedule_parameters(self.schedule, self.n_followers), window=self.window,
                     requests=[r.text() for r in self.requests] or [""],
                     expected_subscribers=self.expected_subscribers, report_path=self.report_path,

@@ -12,7 +12,6 @@ starts late because discovery was slow.
 from __future__ import annotations
 
 import os
-import struct
 import time
 from pathlib import Path
 
@@ -22,6 +21,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
 
 from el_core.clock import wall_clock_ns
+from el_core.journal import JournalError, StepLog
 from el_core.node_config import LEADER_PARAMETERS, LeaderConfig, joints_of
 from el_core.stamps import stamp_of
 from el_msgs_shim import conventions as cv
@@ -31,23 +31,6 @@ from el_msgs_shim.params import ThrottledWarning, declare_all
 from el_msgs_shim.runtime import Finishable, process_usage, spin_node
 from el_msgs_shim.start_rendezvous import StartResponder
 from el_msgs_shim.starts import START_ENV
-
-
-class _LastStep:
-    """One int64 in a file, rewritten in place before each sample goes out (the page cache
-    keeps it when the process dies); ``last`` is what an earlier process left, None if none."""
-
-    def __init__(self, path: Path) -> None:
-        try:
-            data = path.read_bytes()
-        except FileNotFoundError:
-            data = b""
-        self.last = struct.unpack("<q", data[:8])[0] if len(data) >= 8 else None
-        self._fd = os.open(path, os.O_WRONLY | os.O_CREAT, 0o644)
-
-    def write(self, k: int) -> None:
-        os.pwrite(self._fd, struct.pack("<q", k), 0)
-
 
 TICK_MARGIN_NS = 100_000   # a tick this long after t_k: a timer a little early would wait a whole period
 
@@ -75,10 +58,15 @@ class LeaderNode(Finishable, Node):
         self.start_responder = StartResponder(self, start_id, self.auth) if start_id and self.auth.enabled else None
         self.agent_progress = {i: -1 for i in cfg.agent_ids}
         self.next_k = 0
-        self.journal = _LastStep(Path(cfg.journal_path)) if cfg.journal_path and lockstep else None
-        self.resumed_from = self.journal.last if self.journal is not None else None
-        if self.resumed_from is not None:
+        self.journal = self._open_journal()
+        self.logged_k = self.resumed_from = self.journal.last if self.journal is not None else None
+        if self.resumed_from is not None and lockstep:
             self._resume(self.resumed_from)
+        # Realtime: a leader started again after its start keeps the run's epoch and ticks on.
+        self.resumed_epoch = None if lockstep or self.journal is None else self._own_epoch()
+        if self.resumed_epoch is not None:
+            self.start_wall_ns = self.resumed_epoch
+            self.published = {cv.LEADER_TOPIC: self.journal.past_count, cv.START_TOPIC: 1}
         self.finished = False
         self.exit_code = 0
         self.started = False
@@ -90,6 +78,28 @@ class LeaderNode(Finishable, Node):
         self._moved_k = self.next_k
         self._reported_s = self._resubscribed_s = 0.0
         self._stall_timer = self.create_timer(1.0, self.report_stall) if lockstep else None
+
+    def _open_journal(self) -> StepLog | None:
+        """DIR/samples/leader.journal: the steps sent, the last writer history of them read."""
+        if not self.cfg.journal_path:
+            return None
+        depth = cv.sample_writer_qos(self.cfg.mode, self.cfg.period_s).depth
+        try:
+            return StepLog(Path(self.cfg.journal_path), keep=depth - 1)
+        except OSError as exc:
+            # Started again it would find the same file: spin_node exits EXIT_WILL_NOT_RECOVER.
+            raise JournalError(f"leader: cannot use its journal: {exc}") from exc
+
+    def _own_epoch(self) -> int | None:
+        """The epoch this run's leader chose before (its start file), None if it never did."""
+        try:
+            epoch = int(Path(self.cfg.start_path).read_text()) if self.cfg.start_path else 0
+        except (OSError, ValueError):
+            epoch = 0
+        if epoch <= 0 and self.journal is not None and self.journal.past_count:
+            raise JournalError(f"leader: its journal {self.cfg.journal_path} holds samples but its start file "
+                               f"{self.cfg.start_path} no epoch: cannot rejoin the run's clock")
+        return epoch if epoch > 0 else None
 
     def _resume(self, last: int) -> None:
         """A leader started again resumes a whole writer history before its last sample: the
@@ -125,6 +135,9 @@ class LeaderNode(Finishable, Node):
                          for i in self.cfg.agent_ids]
 
     def try_start(self) -> None:
+        if self.resumed_epoch is not None:
+            self.rejoin_clock()
+            return
         if self.pub.get_subscription_count() < self.cfg.expected_subscribers:
             return
         if any(s.get_publisher_count() == 0 for s in self.subs):
@@ -141,8 +154,7 @@ class LeaderNode(Finishable, Node):
                 return
             if self.start_wall_ns <= 0:
                 self.start_wall_ns = wall_clock_ns() + round(self.cfg.start_margin_s * 1e9)
-            self.start_pub.publish(cv.encode_header_bytes(self.start_wall_ns, cv.START_FRAME, cv.START_TOPIC,
-                                                          self.auth))
+            self.start_pub.publish(self.start_message())
             self.published[cv.START_TOPIC] += 1
             self.write_start()
             self.get_logger().info(f"realtime start: t = 0 at wall clock {self.start_wall_ns} ns")
@@ -175,18 +187,41 @@ class LeaderNode(Finishable, Node):
     def publish(self, k: int) -> None:
         if self.stopping:
             return  # asked to finish: a sample sent now could leave unacknowledged
-        t = k * self.cfg.period_s
-        t_ns = k * self.cfg.period_ns
-        tr = self.cfg.trajectory
-        if self.journal is not None:
-            self.journal.write(k)
-        stamp = stamp_of(t_ns, self.start_wall_ns if self.cfg.mode == "realtime" else 0)
-        self.pub.publish(cv.encode_joint_bytes(0, stamp, tr.position(t), tr.velocity(t), tr.acceleration(t),
-                                               self.joints[0], self.auth, cv.LEADER_TOPIC))
+        if self.journal is not None and (self.logged_k is None or k > self.logged_k):
+            self.journal.append(k)
+            self.logged_k = k
+        self.send(k)
         self.published[cv.LEADER_TOPIC] += 1
         if self.clock_pub is not None and (k % self.cfg.clock_every_steps == 0 or k == self.cfg.steps):
-            self.clock_pub.publish(cv.encode_clock(t_ns))
+            self.clock_pub.publish(cv.encode_clock(k * self.cfg.period_ns))
             self.published[cv.CLOCK_TOPIC] += 1
+
+    def send(self, k: int) -> None:
+        """Sample k on the leader's topic (the same bytes each time: a repeat is recorded once)."""
+        t, tr = k * self.cfg.period_s, self.cfg.trajectory
+        stamp = stamp_of(k * self.cfg.period_ns, self.start_wall_ns if self.cfg.mode == "realtime" else 0)
+        self.pub.publish(cv.encode_joint_bytes(0, stamp, tr.position(t), tr.velocity(t), tr.acceleration(t),
+                                               self.joints[0], self.auth, cv.LEADER_TOPIC))
+
+    def rejoin_clock(self) -> None:
+        """Realtime, started again: the epoch on /el/start and the last writer history of
+        samples once more (what the recorder, itself perhaps started again, has not written may
+        have died in the old writers), then ticks on from now; the ticks missed are skipped."""
+        self.start_pub.publish(self.start_message())
+        for k in self.journal.past:
+            self.send(k)
+        self.next_k = self.resumed_from + 1 if self.resumed_from is not None else 0
+        for sub in self.subs:   # the start barrier is long passed
+            self.destroy_subscription(sub)
+        self.subs = []
+        self.started = True
+        self.start_timer.cancel()
+        self.get_logger().info(f"rejoining the run's clock (t = 0 at wall clock {self.start_wall_ns} ns): sent "
+                               f"its last {len(self.journal.past)} samples again")
+        self.align_ticks()
+
+    def start_message(self) -> bytes:
+        return cv.encode_header_bytes(self.start_wall_ns, cv.START_FRAME, cv.START_TOPIC, self.auth)
 
     def write_start(self) -> None:
         """The epoch for the launcher (DIR/run.json): written whole, then renamed."""
@@ -245,7 +280,7 @@ class LeaderNode(Finishable, Node):
             self.publish(self.next_k)
             self.next_k += 1
         if agents_reached >= self.cfg.steps:
-            self.finish_after_acks([p for p in (self.pub, self.clock_pub) if p is not None])
+            self.finish_after_acks([p for p in (self.pub, self.clock_pub) if p is not None], recorded=self.cfg.recorded)
 
     def waiting_for(self) -> str:
         """What the leader needs before it can send its next sample, in words."""
@@ -284,7 +319,7 @@ class LeaderNode(Finishable, Node):
     def realtime_tick(self) -> None:
         k = (wall_clock_ns() - self.start_wall_ns) // self.cfg.period_ns
         if k > self.cfg.steps:
-            self.finish_after_acks([p for p in (self.pub, self.start_pub) if p is not None])
+            self.finish_after_acks([p for p in (self.pub, self.start_pub) if p is not None], recorded=self.cfg.recorded)
             return
         if k >= self.next_k:
             self.publish(k)

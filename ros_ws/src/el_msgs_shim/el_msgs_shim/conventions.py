@@ -75,6 +75,7 @@ CLOCK_TOPIC = "/clock"
 START_TOPIC = "/el/start"
 RECORDER_PROGRESS_TOPIC = "/el/recorder/progress"
 RECORDER_FRAME = "recorder"
+RECORDER_NODE = "recorder"   # the recorder's node name
 START_FRAME = "wall_clock_epoch"
 
 # Samples: reliable and deep enough that the lockstep run-ahead (LOCKSTEP_WINDOW steps) never
@@ -100,6 +101,10 @@ RESUBSCRIBE_AFTER_S = 3.0
 # How long a node asked to stop (SIGINT, SIGTERM) waits for its subscribers to acknowledge its
 # last samples before it leaves (el_msgs_shim.runtime.Finishable.finish_after_acks) [s].
 STOP_ACK_TIMEOUT_S = 5.0
+# At a recorded run's end: the longest wait for a recorder being started again [s].
+RECORDER_RETURN_WAIT_S = 10.0
+# ... and how long the recorder's reading and every acknowledgement must hold before it leaves [s].
+RECORDER_SETTLE_S = 0.25
 # How long a recorder asked to stop keeps recording while publishers are left, longer than a
 # node's wait for its acknowledgements [s].
 RECORDER_STOP_GRACE_S = 8.0
@@ -136,6 +141,13 @@ def leader_writer_qos(mode: str, period_s: float) -> QoSProfile:
     needs the leader's sample of that step; the leader may be a horizon ahead of the agent)."""
     depth = sample_writer_qos(mode, period_s).depth + LOCKSTEP_HORIZON
     return reliable(depth, late_joiners=True)
+
+
+def repeat_window(mode: str, period_s: float) -> int:
+    """How many of each topic's last messages the recorder remembers, so that what a restarted
+    node sends again, or a writer's history delivered again, is recorded once: the deepest such
+    history (the leader's), and at least 256."""
+    return max(256, leader_writer_qos(mode, period_s).depth)
 
 
 # Readers of samples keep all: a flood from a stranger on a sample topic then holds its writer

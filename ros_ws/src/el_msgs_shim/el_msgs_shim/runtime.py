@@ -40,19 +40,45 @@ class Finishable:
         if value and not self.finish_future().done():
             self.finish_future().set_result(True)
 
-    def finish_after_acks(self, publishers, timeout_s: float = cv.STOP_ACK_TIMEOUT_S) -> None:
+    def finish_after_acks(self, publishers, timeout_s: float = cv.STOP_ACK_TIMEOUT_S,
+                          recorded: bool = False) -> None:
         """Finish once every subscriber (the recorder too) has acknowledged everything these
         publishers sent, or after ``timeout_s``: a writer that leaves early takes its unacknowledged
-        samples with it. Polled from a timer, so the executor keeps serving meanwhile."""
+        samples with it. ``recorded``: the run is recorded, and a recorder that is not reading
+        (being started again) is waited for first, at most RECORDER_RETURN_WAIT_S: without it a
+        writer's acknowledgements say nothing of the bag. Polled from a timer, so the executor
+        keeps serving meanwhile."""
         if self.finished or getattr(self, "_ack_deadline", None) is not None:
             return
-        self._ack_deadline = deadline = time.monotonic() + timeout_s
+        now = time.monotonic()
+        self._ack_deadline = now + timeout_s
+        recorder_deadline = now + cv.RECORDER_RETURN_WAIT_S if recorded else now
         zero = Duration(seconds=0)
 
+        held_since = [None]
+
         def poll():
-            if all(p.wait_for_all_acked(zero) for p in publishers) or time.monotonic() > deadline:
+            now = time.monotonic()
+            if now < recorder_deadline and not self.recorder_reads(publishers):
+                self._ack_deadline = now + timeout_s
+                held_since[0] = None
+                return
+            if now > self._ack_deadline:
                 self.finished = True
+            elif not all(p.wait_for_all_acked(zero) for p in publishers):
+                held_since[0] = None
+            elif not recorded or now - (held_since[0] or now) >= cv.RECORDER_SETTLE_S:
+                self.finished = True
+            elif held_since[0] is None:
+                # A dead recorder leaves the writers' matches a moment before the graph: its
+                # reader gone, everything counts as acknowledged while the graph still names it.
+                held_since[0] = now
         self.create_timer(0.005, poll)
+
+    def recorder_reads(self, publishers) -> bool:
+        """Whether the recorder node has a reader of every one of these publishers' topics."""
+        return all(any(i.node_name == cv.RECORDER_NODE for i in self.get_subscriptions_info_by_topic(p.topic_name))
+                   for p in publishers)
 
     stopping = False
 

@@ -69,7 +69,7 @@ class RecorderNode(Finishable, Node):
         self.last_step = round(duration_s * 1e9) // self.period_ns if duration_s > 0 else None
         self.finished = False
         self.exit_code = 0
-        self.recent = RecentMessages()
+        self.recent = RecentMessages(cv.repeat_window(self.mode, period_s))
         self.repeats = 0
         # The run's own topics are recorded only as their writers tagged them (el_msgs_shim.auth):
         # what a stranger on the domain publishes there is refused and counted per topic.
@@ -103,6 +103,11 @@ class RecorderNode(Finishable, Node):
         self.flushed_k = -1
         self.progress_pub = self.create_publisher(Header, RECORDER_PROGRESS_TOPIC, cv.RECORDER_PROGRESS_QOS)
         self.published = {RECORDER_PROGRESS_TOPIC: 0}
+        if self.streams.complete_to >= 0:
+            # What the earlier files hold, at once: when every writer was started again too, all
+            # they send at first is repeats, which move no stream, and a leader that resumed a
+            # history back would wait for a report for ever.
+            self.report_progress()
         self.seen_publishers = False
         self.alone_since = None
         self.stop_deadline = None

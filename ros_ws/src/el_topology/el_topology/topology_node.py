@@ -248,7 +248,7 @@ class TopologyNode(Finishable, Node):
         for seg in segs:
             self._publish_segment(seg)
         if t_ns >= self.end_ns:
-            self.finish_after_acks([self.pub])
+            self.finish_after_acks([self.pub], recorded=self.cfg.recorded)
 
     def _publish_segment(self, seg: Segment) -> None:
         origin = "operator" if self.announcer.operated(seg.from_ns) else "schedule"
