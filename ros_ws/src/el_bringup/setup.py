@@ -15,6 +15,9 @@ setup(
                                                    'config/fastdds_hosts.xml']),
         # The project's scenario files, so that an installed 'el run paper' finds them.
         ('share/' + package_name + '/scenarios', sorted(glob('../../../scenarios/*.yaml'))),
+        ('share/' + package_name + '/scenarios/variants', sorted(glob('../../../scenarios/variants/*.yaml'))),
+        ('share/' + package_name + '/scenarios/robots', sorted(glob('../../../scenarios/robots/*.yaml'))),
+        ('share/' + package_name + '/scenarios/robots/urdf', sorted(glob('../../../scenarios/robots/urdf/*.urdf'))),
         ('share/' + package_name + '/deployments', sorted(glob('../../../deployments/*.yaml'))),
     ],
     install_requires=['setuptools'],

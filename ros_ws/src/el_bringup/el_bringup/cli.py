@@ -726,9 +726,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="el", description="EL leader-tracking network on ROS 2.")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
     s = sub.add_parser("reference", help="run a scenario in one process (the reference run)")
-    s.add_argument("scenario")
-    s.add_argument("--out")
-    s.add_argument("--duration", type=_duration)
+    s.add_argument("scenario", help="a scenario's name (scenarios/NAME.yaml) or a path")
+    s.add_argument("--out", help="directory for metrics.json and the samples (default runs/reference/NAME)")
+    s.add_argument("--duration", type=_duration, help="cut the run to S seconds (default: the scenario's)")
     s.set_defaults(func=cmd_reference)
     s = sub.add_parser("check", help="check a scenario file and print what it describes")
     s.add_argument("scenario")
@@ -744,14 +744,16 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(func=cmd_gains)
     sub.add_parser("test", help="run the test suite (--quick: the pure tier; other arguments go to pytest)")
     s = sub.add_parser("demo", help="run the three paper scenarios and print their claims")
-    s.add_argument("--out", default=None)
-    s.add_argument("--duration", type=_duration)
-    s.add_argument("--mode", choices=(*MODES, "reference"), default="lockstep")
+    s.add_argument("--out", default=None, help="directory for the three runs (default a new runs/demo-DATE-TIME)")
+    s.add_argument("--duration", type=_duration, help="cut each run to S seconds (default: the scenarios' 40 s)")
+    s.add_argument("--mode", choices=(*MODES, "reference"), default="lockstep",
+                   help="lockstep (default), realtime, or reference (one process, no ROS)")
     s.set_defaults(func=cmd_demo)
     s = sub.add_parser("bench", help="benchmarks: " + " | ".join(bench.BENCHMARKS))
-    s.add_argument("what", nargs="?", default="all", choices=bench.BENCHMARKS)
+    s.add_argument("what", nargs="?", default="all", choices=bench.BENCHMARKS,
+                   help="which benchmark (default all); each prints ratios against a baseline of the same call")
     s.add_argument("node", nargs="?", default="agent_3", help="profile: the node to sample (default agent_3)")
-    s.add_argument("--duration", type=_duration)
+    s.add_argument("--duration", type=_duration, help="simulated seconds per run (default: each benchmark's)")
     s.set_defaults(func=cmd_bench)
     s = sub.add_parser("study", help="studies: floor (where the tracking floor comes from), gains (each gain "
                        "across its certified boundary), exact (the tracking floor against the physics step), "
@@ -885,6 +887,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         if argv in ([], ["help"]):
             build_parser().print_help()
             return 0
+        if argv[:1] == ["help"]:
+            argv = [*argv[1:], "--help"]   # scripts/el help COMMAND: that command's options
         if argv[:1] == ["test"]:
             # Everything after 'test' goes to pytest untouched (-x, -k EXPR, ...).
             if not {"-h", "--help"} & set(argv[1:]):
