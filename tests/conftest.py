@@ -15,7 +15,6 @@ SHARED = ROOT.parent / "shared"
 LIVE_DURATION_S = 3.0
 
 import fcntl  # noqa: E402
-import json  # noqa: E402
 import os  # noqa: E402
 import subprocess  # noqa: E402
 import time  # noqa: E402
@@ -25,6 +24,7 @@ from types import SimpleNamespace  # noqa: E402
 from el_bringup.ctl import ctl_command  # noqa: E402
 from el_bringup.pauses import STOPPED_STATES, process_state  # noqa: E402
 from el_bringup.processes import DomainLease  # noqa: E402
+from el_experiment.run_dir import RunDir  # noqa: E402
 from sysutil import (  # noqa: E402
     el,
     el_popen,
@@ -139,7 +139,7 @@ def live_run(tmp_path_factory):
         # launcher, el_bringup.pauses: the run is the same, the leader's pid a new one).
         leader = _pause_leader(out)
         ok = el("ctl", out, "param", "set", "agent_3", "mu", "4", timeout=60)
-        _, env = ctl_command(json.loads((out / "run.json").read_text()))
+        _, env = ctl_command(RunDir(out).read_run_info())
         env["PYTHONPATH"] = os.pathsep.join(sys.path)
         # Then as a stranger on the domain would (without the run's key): all refused.
         probe = subprocess.run([python(), str(ROOT / "tests" / "ctl_probe.py"), "agent_3", "mu=-1", "eta=1e9",

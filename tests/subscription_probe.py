@@ -14,6 +14,8 @@ from pathlib import Path
 
 import rclpy
 
+from el_experiment.run_dir import RunDir
+
 run_dir, topic, end_s, nodes = Path(sys.argv[1]), sys.argv[2], float(sys.argv[3]), set(sys.argv[4].split(","))
 rclpy.init()
 node = rclpy.create_node("subscription_probe")
@@ -21,7 +23,7 @@ node = rclpy.create_node("subscription_probe")
 
 def simulated_time():
     try:
-        return min(float(p.read_text()) for p in (run_dir / "samples").glob("agent_*.progress"))
+        return min(float(p.read_text()) for p in (RunDir(run_dir).samples).glob("agent_*.progress"))
     except (OSError, ValueError):
         return None
 

@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Optional
 
 from el_bringup.hosts import NAMESPACE, domain_in_use
+from el_experiment.run_dir import RunDir
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -30,14 +31,14 @@ def node_processes(run_dir: Path) -> list[str]:
     """Processes still alive whose command line names this run's params files, as "pid cmdline".
 
     Read from /proc rather than ps, whose output is cut to the terminal width when piped."""
-    marker = str(run_dir / "params")
+    marker = str(RunDir(run_dir).params)
     found = []
     for proc in Path("/proc").iterdir():
         if not proc.name.isdigit():
             continue
         try:
             cmdline = (proc / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
-            state = next((ln for ln in (proc / "status").read_text().splitlines() if ln.startswith("State:")), "")
+            state = next((ln for ln in (RunDir(proc).status).read_text().splitlines() if ln.startswith("State:")), "")
         except OSError:
             continue
         # A zombie has exited; it only waits for its parent to reap it.
@@ -59,7 +60,7 @@ def node_pid(run_dir: Path, name: str):
 def pause_leader(run_dir: Path) -> Optional[int]:
     """SIGSTOP the run's leader (in lockstep the whole run then waits); its pid, or None if it is
     gone. Read each time: a leader the launcher started again has a new pid."""
-    pid = json.loads((run_dir / "run.json").read_text())["pids"].get("leader")
+    pid = RunDir(run_dir).read_run_info()["pids"].get("leader")
     try:
         os.kill(pid, signal.SIGSTOP)
     except (ProcessLookupError, TypeError):
@@ -82,7 +83,7 @@ def wait_for_simulated_time(run_dir: Path, t: float, timeout: float = 60.0) -> N
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         times = []
-        for p in (run_dir / "samples").glob("agent_*.progress"):
+        for p in (RunDir(run_dir).samples).glob("agent_*.progress"):
             try:
                 times.append(float(p.read_text()))
             except (OSError, ValueError):
@@ -93,7 +94,7 @@ def wait_for_simulated_time(run_dir: Path, t: float, timeout: float = 60.0) -> N
         time.sleep(0.1)
     # What each node said last: a stall is then diagnosed from the test's output alone.
     tails = "".join(f"\n--- {log.name}:\n" + "\n".join(log.read_text(errors="replace").splitlines()[-4:])
-                    for log in sorted((run_dir / "logs").glob("*.log")))
+                    for log in sorted((RunDir(run_dir).logs).glob("*.log")))
     raise AssertionError(f"{run_dir}: simulated time did not pass {t} s within {timeout:g} s{tails}")
 
 
@@ -236,7 +237,7 @@ def cpu_hog(count: int = 1):
 def simulated_time(run_dir: Path) -> Optional[float]:
     """The slowest agent's progress [s] from its progress file; None before every agent wrote one."""
     times = []
-    for p in (run_dir / "samples").glob("agent_*.progress"):
+    for p in (RunDir(run_dir).samples).glob("agent_*.progress"):
         try:
             times.append(float(p.read_text()))
         except (OSError, ValueError):

@@ -20,6 +20,7 @@ from el_bag.bag import BagWriter, qos_dict
 from el_bringup.bench import write_reference_bag
 from el_experiment.metrics import metrics, observer_tolerances
 from el_experiment.reference import run_reference
+from el_experiment.run_dir import RunDir
 from el_experiment.scenario import load_scenario
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
@@ -53,7 +54,7 @@ def _synthetic_bag(run_dir: Path, duration: float = 2.0):
     from el_msgs_shim import conventions as cv
     text = (SCENARIOS / "paper.yaml").read_text()
     sc = load_scenario(SCENARIOS / "paper.yaml").with_duration(duration)
-    bag = BagWriter(run_dir / "bag")
+    bag = BagWriter(RunDir(run_dir).bag)
     bag.add_metadata("el_scenario", {"path": str(SCENARIOS / "paper.yaml"), "yaml": text,
                                      "duration_s": repr(duration), "mode": "synthetic"})
     qos = [qos_dict("reliable", "volatile")]
@@ -132,7 +133,7 @@ def test_gap_and_duplicate_are_reported(tmp_path):
 
 def test_report_has_every_figure_embedded_its_tables_and_the_bags_counts(lockstep_run, tmp_path):
     run = tmp_path / "run"
-    shutil.copytree(lockstep_run / "bag", run / "bag")
+    shutil.copytree(RunDir(lockstep_run).bag, RunDir(run).bag)
     doc = analyse(run)
     out = run / "report"
     md = (out / "report.md").read_text()
@@ -175,7 +176,7 @@ def test_report_has_every_figure_embedded_its_tables_and_the_bags_counts(lockste
         assert heading in p.headings
     assert p.tables >= 3
     assert "/el/agent_5/estimate" in md and "Real-time factor" in md
-    assert json.loads((out / "metrics.json").read_text())["messages"] == doc["messages"]
+    assert json.loads(RunDir(out).metrics.read_text())["messages"] == doc["messages"]
 
 
 def test_compare_names_the_largest_difference_per_agent_and_refuses_bad_inputs(lockstep_run, tmp_path):
@@ -202,9 +203,9 @@ def test_compare_names_the_largest_difference_per_agent_and_refuses_bad_inputs(l
 
 def test_truncated_bag_analyses_what_is_readable(lockstep_run, tmp_path):
     run = tmp_path / "run"
-    (run / "bag").mkdir(parents=True)
-    data = (lockstep_run / "bag" / "bag_0.mcap").read_bytes()
-    (run / "bag" / "bag_0.mcap").write_bytes(data[: len(data) // 2])
+    (RunDir(run).bag).mkdir(parents=True)
+    data = (RunDir(lockstep_run).bag / "bag_0.mcap").read_bytes()
+    (RunDir(run).bag / "bag_0.mcap").write_bytes(data[: len(data) // 2])
     rec = read_recording(run)
     assert rec.truncated and "ends early" in rec.truncated
     assert any("samples missing" in p for p in rec.problems)
@@ -216,7 +217,7 @@ def test_gain_run_finds_its_baseline_sibling(tmp_path):
     """paper_mu4 names paper.yaml as baseline: a sibling run of it is found and drawn against."""
     for name in ("paper", "paper_mu4", "paper_eps"):
         sc = load_scenario(SCENARIOS / f"{name}.yaml").with_duration(1.0)
-        write_reference_bag(sc, run_reference(sc), tmp_path / name / "bag")
+        write_reference_bag(sc, run_reference(sc), tmp_path / RunDir(name).bag)
     doc = analyse(tmp_path / "paper_mu4")
     assert doc["baseline_run"] == str(tmp_path / "paper")
     assert doc["summary"]["mu"] == 4.0

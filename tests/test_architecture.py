@@ -184,3 +184,34 @@ def test_tests_import_no_private_name():
             if isinstance(node, ast.ImportFrom) and node.module and _top(node.module) in PACKAGES:
                 private += [f"{path.name}: {node.module}.{a.name}" for a in node.names if a.name.startswith("_")]
     assert private == []
+
+
+# A run directory's names (el_experiment.run_dir): what no other module may join onto a path.
+RUN_DIR_NAMES = {"run.json", "metrics.json", "events.jsonl", "timeline.json", "network.json", "foxglove-layout.json",
+                 "samples", "reports", "logs", "params", "status", "report", "bag", "leader.start", "watch.progress",
+                 "watch.graph", "watch.clock", "run-file.json", "samples.npz", "scenario.yaml"}
+RUN_DIR_SUFFIXES = (".journal", ".progress", ".gains.jsonl", ".npz")
+
+
+def _literal_text(node: ast.expr) -> str | None:
+    """The text of a string literal, or the constant parts of an f-string, else None."""
+    if isinstance(node, ast.Constant) and isinstance(node.value, str):
+        return node.value
+    if isinstance(node, ast.JoinedStr):
+        return "".join(v.value for v in node.values if isinstance(v, ast.Constant) and isinstance(v.value, str))
+    return None
+
+
+def test_only_the_run_directory_type_knows_a_run_directorys_names():
+    """el_experiment.run_dir.RunDir alone joins a run directory's file and folder names onto a
+    path: every other module (the nodes get their paths as parameters) asks it."""
+    found = []
+    for name, path in ALL_MODULES.items():
+        if name == "el_experiment.run_dir":
+            continue
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if isinstance(node, ast.BinOp) and isinstance(node.op, ast.Div):
+                text = _literal_text(node.right)
+                if text is not None and (text in RUN_DIR_NAMES or text.endswith(RUN_DIR_SUFFIXES)):
+                    found.append(f"{path.relative_to(ROOT)}:{node.lineno}: / {text!r}")
+    assert not found, "\n".join(found)

@@ -12,6 +12,7 @@ from el_bringup.bench import write_reference_bag
 from el_bringup.launcher import EXIT_CLAIMS_FAILED
 from el_bringup.processes import DomainLease
 from el_experiment.reference import run_reference
+from el_experiment.run_dir import RunDir
 from el_experiment.scenario import load_scenario
 from sysutil import el
 
@@ -23,7 +24,7 @@ def test_reference_demo_prints_each_scenarios_claims(tmp_path):
     assert res.returncode == 0, res.stdout + res.stderr
     for name in ("paper", "paper_mu4", "paper_eps"):
         assert f"{name}: reference run of 1 s in " in res.stdout
-        doc = json.loads((tmp_path / name / "metrics.json").read_text())
+        doc = json.loads((tmp_path / RunDir(name).metrics).read_text())
         assert doc["scenario"] == name and doc["duration_s"] == 1.0
     # A 1 s cut reaches no claim's window: each is "n/a", none is judged.
     assert res.stdout.count("n/a (run ends before the claim's window)") >= 9
@@ -54,7 +55,7 @@ def test_a_run_takes_ros_domain_id_from_the_environment_as_ros_tools_do(tmp_path
                                                   ("fastdds_profile", None, "no fastdds_profile")])
 def test_a_bad_run_json_is_one_line_before_any_dds(tmp_path, field, value, needle):
     info = {"domain_id": 5, "fastdds_profile": "/nonexistent.xml", "pids": {}, field: value}
-    (tmp_path / "run.json").write_text(json.dumps(info))
+    RunDir(tmp_path).run_info.write_text(json.dumps(info))
     res = el("ctl", tmp_path, "param", "get", "agent_1", "mu", timeout=60)
     assert res.returncode == 2 and res.stderr.strip().splitlines() == [res.stderr.strip()], res.stderr
     assert needle in res.stderr, res.stderr

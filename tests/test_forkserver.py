@@ -24,6 +24,7 @@ from el_bringup.processes import (
     ros_env,
 )
 from el_bringup.project import locate
+from el_experiment.run_dir import RunDir
 from el_msgs_shim.conventions import TEARDOWN_SIGNAL
 from sysutil import ROOT, el, el_popen, node_processes, wait_for_simulated_time
 
@@ -31,14 +32,14 @@ TESTS = Path(__file__).resolve().parent
 
 
 def _server(tmp_path: Path, modules=("forked_probe",)) -> ForkServer:
-    (tmp_path / "logs").mkdir(exist_ok=True)
-    (tmp_path / "params").mkdir(exist_ok=True)
+    (RunDir(tmp_path).logs).mkdir(exist_ok=True)
+    (RunDir(tmp_path).params).mkdir(exist_ok=True)
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(TESTS), *sys.path]))
     return ForkServer(tmp_path, env, list(modules))
 
 
 def _spawn(server: ForkServer, tmp_path: Path, name: str, argv: list[str], env: dict):
-    log = tmp_path / "logs" / f"{name}.log"
+    log = RunDir(tmp_path).log(f"{name}")
     log.write_text("")
     return server.spawn(NodeSpec(name, "forked_probe", {}), argv, env, log), log
 
@@ -146,7 +147,7 @@ def test_forked_nodes_are_the_launchers_named_children_and_run_as_exec_started_o
     run = el_popen("run", SCENARIOS / "paper.yaml", "--duration", 1.0, "--no-record", "--out", forked)
     try:
         wait_for_simulated_time(forked, 0.1)
-        info = json.loads((forked / "run.json").read_text())
+        info = RunDir(forked).read_run_info()
         for name, pid in info["pids"].items():
             stat = Path(f"/proc/{pid}/stat").read_text()
             assert int(stat.rsplit(")", 1)[1].split()[1]) == info["launcher_pid"], name
@@ -157,7 +158,7 @@ def test_forked_nodes_are_the_launchers_named_children_and_run_as_exec_started_o
     res = el("run", SCENARIOS / "paper.yaml", "--duration", 1.0, "--no-record", "--exec-nodes", "--out", execd)
     assert res.returncode == 0, res.stdout + res.stderr
     for i in range(1, 6):
-        with np.load(forked / "samples" / f"agent_{i}.npz") as a, np.load(execd / "samples" / f"agent_{i}.npz") as b:
+        with np.load(RunDir(forked).agent_samples(i)) as a, np.load(RunDir(execd).agent_samples(i)) as b:
             assert sorted(a.files) == sorted(b.files)
             for key in a.files:
                 assert np.array_equal(a[key], b[key]), (i, key)
@@ -181,7 +182,7 @@ def test_a_node_hung_in_its_teardown_holding_the_gil_leaves_by_its_alarm(tmp_pat
     its report written the launcher takes that as a clean end, without it as a failure."""
     lease, procs = _probe_processes(tmp_path)
     name = "teardown_probe"
-    params = {"report_path": str(tmp_path / "reports" / f"{name}.json")} if report else {}
+    params = {"report_path": str(RunDir(tmp_path).report(f"{name}"))} if report else {}
     t0 = time.monotonic()
     procs.start(NodeSpec(name, "teardown_probe", params))
     try:
@@ -202,7 +203,7 @@ def test_a_node_tearing_down_after_its_report_is_let_leave_before_any_signal(tmp
     given its teardown's bound to leave by itself, and ends with its own exit code, not by SIGINT."""
     lease, procs = _probe_processes(tmp_path)
     name = "teardown_probe"
-    report = tmp_path / "reports" / f"{name}.json"
+    report = RunDir(tmp_path).report(f"{name}")
     procs.start(NodeSpec(name, "teardown_probe", {"report_path": str(report), "teardown_s": 2.0}))
     try:
         deadline = time.monotonic() + 60

@@ -16,6 +16,7 @@ from mcap_ros2.decoder import DecoderFactory
 
 from conftest import SCENARIOS
 from el_core.scene import World
+from el_experiment.run_dir import RunDir
 from el_experiment.scenario import load_scenario
 from sysutil import ROOT, el, el_popen, pause_leader, resume, wait_for_simulated_time
 
@@ -50,7 +51,7 @@ def test_a_run_with_foxglove_serves_arms_errors_graphs_and_time_while_it_goes(tm
         text, _ = run.communicate(timeout=300)
     assert run.returncode == 0, text   # the bag is complete too: the launcher compares it with the nodes
     assert "time" in client.server_info["capabilities"]
-    forwarded = json.loads((out / "reports" / "foxglove_bridge.json").read_text())["forwarded"]
+    forwarded = json.loads((RunDir(out).report("foxglove_bridge")).read_text())["forwarded"]
     for i in AGENTS:
         for topic in (f"/el/agent_{i}/arm", f"/el/agent_{i}/errors"):
             ch = _channel(client, topic)
@@ -136,7 +137,7 @@ def test_the_shipped_layout_is_the_paper_runs_and_names_only_served_topics():
 @pytest.mark.system
 def test_every_topic_of_the_layout_is_in_a_recorded_bag(lockstep_run):
     from rosbags.highlevel import AnyReader
-    with AnyReader([lockstep_run / "bag"]) as reader:
+    with AnyReader([RunDir(lockstep_run).bag]) as reader:
         recorded = {c.topic for c in reader.connections}
     named = topics_of(json.loads((ROOT / "docs" / "foxglove-layout.json").read_text()))
     # /el/events exists in deployed runs only (docs/protocol.md).

@@ -20,6 +20,7 @@ from el_bringup.bench import write_reference_bag
 from el_bringup.launcher import collect_trajectories, stray_traffic
 from el_bringup.processes import DomainLease
 from el_experiment.reference import run_reference
+from el_experiment.run_dir import RunDir
 from el_experiment.scenario import load_scenario
 from sysutil import (
     ROOT,
@@ -48,7 +49,7 @@ def _max_diff(a, b) -> float:
 
 
 def _reports(out: Path) -> dict:
-    return {p.stem: json.loads(p.read_text()) for p in (out / "reports").glob("agent_*.json")}
+    return {p.stem: json.loads(p.read_text()) for p in (RunDir(out).reports).glob("agent_*.json")}
 
 
 # -- bad files and arguments: one line, fast, small --
@@ -171,7 +172,7 @@ def test_future_ahead_and_forged_topology_change_nothing(stray_run, reference_5s
     # Every agent refused the forged topology; agent 2's out-neighbours refused the stray samples.
     assert all(r["forged_topologies"] == 1 for r in reports.values()), reports
     assert sum(r["dropped"] for r in reports.values()) >= 5 + 2
-    logs = "".join((out / "logs" / f"agent_{i}.log").read_text() for i in range(1, 6))
+    logs = "".join((RunDir(out).log(f"agent_{i}")).read_text() for i in range(1, 6))
     assert "not the scenario's topology" in logs and "its frame_id carries no tag" in logs
     assert "lost messages" not in text
     assert "note: agent_1 refused" in text and "topology updates that are not the scenario's" in text
@@ -188,14 +189,14 @@ def test_flood_of_junk_changes_nothing_and_the_bag_keeps_it(stray_run, reference
     assert sum(r["dropped"] for r in _reports(out).values()) > 1000
     # The bag holds agent 2's genuine samples and nothing else: the recorder refused the
     # stranger's, which carry no tag of the run's key, and counted them.
-    with np.load(out / "samples" / "agent_2.npz") as sent_by_agent:
+    with np.load(RunDir(out).agent_samples(2)) as sent_by_agent:
         genuine = {(int(k) * 1_000_000, tuple(q)) for k, q in zip(sent_by_agent["k"], sent_by_agent["q"])}
-    with open(out / "bag" / "bag_0.mcap", "rb") as fh:
+    with open(RunDir(out).bag / "bag_0.mcap", "rb") as fh:
         reader = make_reader(fh, decoder_factories=[DecoderFactory()])
         in_bag = {(m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec, tuple(m.position))
                   for _, _, _, m in reader.iter_decoded_messages(topics=["/el/agent_2/state"])}
     assert len(genuine) == 5001 and genuine == in_bag
-    recorder = json.loads((out / "reports" / "recorder.json").read_text())
+    recorder = json.loads((RunDir(out).report("recorder")).read_text())
     assert recorder["unauthenticated"]["/el/agent_2/state"] > 1000
 
 
@@ -269,8 +270,8 @@ def test_sigint_of_the_launcher_loses_no_message(tmp_path):
     text, _ = run.communicate(timeout=60)
     assert run.returncode == 130, text
     assert "lost messages" not in text and "every published message is in it" in text
-    recorded = json.loads((out / "reports" / "recorder.json").read_text())["recorded"]
-    for path in (out / "reports").glob("*.json"):
+    recorded = json.loads((RunDir(out).report("recorder")).read_text())["recorded"]
+    for path in (RunDir(out).reports).glob("*.json"):
         for topic, n in json.loads(path.read_text()).get("published", {}).items():
             if path.stem != "recorder" and n:
                 assert recorded.get(topic) == n, (topic, n, recorded.get(topic))
@@ -288,10 +289,10 @@ def test_a_second_writer_is_an_error_of_the_run_and_refused_messages_a_note():
 def test_analysis_names_what_the_nodes_published_but_the_bag_lacks(tmp_path):
     """After a SIGKILL of the launcher nobody compared the counts: the analysis does."""
     sc = load_scenario(SCENARIOS / "paper.yaml").with_duration(0.2)
-    write_reference_bag(sc, run_reference(sc), tmp_path / "bag")
-    (tmp_path / "reports").mkdir()
-    (tmp_path / "reports" / "leader.json").write_text(json.dumps({"published": {"/el/leader/state": 250}}))
-    (tmp_path / "reports" / "agent_1.json").write_text(json.dumps({"published": {"/el/agent_1/state": 201}}))
+    write_reference_bag(sc, run_reference(sc), RunDir(tmp_path).bag)
+    (RunDir(tmp_path).reports).mkdir()
+    (RunDir(tmp_path).report("leader")).write_text(json.dumps({"published": {"/el/leader/state": 250}}))
+    (RunDir(tmp_path).report("agent_1")).write_text(json.dumps({"published": {"/el/agent_1/state": 201}}))
     counts = {"/el/leader/state": 201, "/el/agent_1/state": 201}
     assert published_not_recorded(tmp_path, counts) == [
         "/el/leader/state: the nodes published 250 messages, the bag holds 201"]
@@ -350,8 +351,8 @@ def test_realtime_run_that_cannot_hold_1_khz_says_so(tmp_path):
     out = tmp_path / "run"
     res = el("run", SCENARIOS / "paper.yaml", "--mode", "realtime", "--duration", 2, "--out", out, "--no-record",
              timeout=120)
-    assert (out / "metrics.json").exists(), res.stdout + res.stderr
-    doc = json.loads((out / "metrics.json").read_text())
+    assert RunDir(out).metrics.exists(), res.stdout + res.stderr
+    doc = json.loads(RunDir(out).metrics.read_text())
     rates = {k: v["realtime"]["achieved_rate_hz"] for k, v in doc["realtime"].items()}
     lagging = [k for k, v in doc["realtime"].items()
                if v["realtime"]["achieved_rate_hz"] < 950 or v["realtime"]["late_steps_fraction"] > 0.05]
@@ -367,7 +368,7 @@ def test_every_socket_of_a_single_host_run_is_bound_to_loopback(tmp_path):
     run = el_popen("run", SCENARIOS / "paper.yaml", "--duration", 30, "--out", out)
     try:
         wait_for_simulated_time(out, 0.2)
-        pids = json.loads((out / "run.json").read_text())["pids"]
+        pids = RunDir(out).read_run_info()["pids"]
         bindings = {name: udp_bindings(pid) for name, pid in pids.items()}
     finally:
         run.send_signal(signal.SIGINT)
@@ -393,7 +394,7 @@ def test_sigkill_of_the_launcher_leaves_a_complete_bag_that_analyze_checks(tmp_p
     while node_processes(out) and time.monotonic() < deadline:
         time.sleep(0.2)
     assert node_processes(out) == []
-    assert (out / "bag" / "metadata.yaml").exists()
+    assert (RunDir(out).bag / "metadata.yaml").exists()
     res = el("analyze", out)
     assert res.returncode == 0, res.stderr
     doc = json.loads((out / "report" / "metrics.json").read_text())

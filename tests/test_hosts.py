@@ -19,6 +19,7 @@ from el_bringup.nodes import node_names
 from el_bringup.processes import DomainLease
 from el_experiment.deployment import DeploymentError, load_deployment, parse_deployment
 from el_experiment.reference import run_reference
+from el_experiment.run_dir import RunDir
 from el_experiment.scenario import load_scenario
 from sysutil import (
     RtpsSniffer,
@@ -174,7 +175,7 @@ def test_a_10_ms_link_adds_20_ms_to_the_round_trip_and_a_partition_cuts_it(tmp_p
 # -- whole runs --
 
 def _reports(out: Path) -> dict:
-    return {p.stem: json.loads(p.read_text()) for p in (out / "reports").glob("agent_*.json")}
+    return {p.stem: json.loads(p.read_text()) for p in (RunDir(out).reports).glob("agent_*.json")}
 
 
 @needs_hosts
@@ -201,7 +202,7 @@ def test_lockstep_over_lossy_links_and_a_partition_equals_the_reference(tmp_path
     assert "lost messages" not in res.stderr
     sc = PAPER.with_duration(1.5)
     assert _max_diff(collect_trajectories(sc, out), run_reference(sc)) == 0.0
-    net = json.loads((out / "network.json").read_text())
+    net = json.loads(RunDir(out).network.read_text())
     assert net["links_carried_rtps"]
     for name, h in net["hosts"].items():
         assert h["rtps"]["sent_packets"] > 1000 and h["rtps"]["received_packets"] > 1000, name
@@ -209,14 +210,14 @@ def test_lockstep_over_lossy_links_and_a_partition_equals_the_reference(tmp_path
             assert h["dropped"]["lost_out"] > 0 and h["dropped"]["lost_in"] > 0, name
             assert 0.02 < h["dropped"]["lost_out"] / h["rtps"]["sent_packets"] < 0.09, (name, h)
     assert net["hosts"]["host3"]["dropped"]["cut_out"] + net["hosts"]["host3"]["dropped"]["cut_in"] > 0
-    events = [json.loads(ln) for ln in (out / "events.jsonl").read_text().splitlines()]
+    events = [json.loads(ln) for ln in RunDir(out).events.read_text().splitlines()]
     assert [(e["kind"], e["target"]) for e in events] == [("partition", "host3"), ("reconnect", "host3"),
                                                           ("kill", "agent_2"), ("died", "agent_2"),
                                                           ("restart", "agent_2")]
     assert "restart: agent_2 started again" in res.stdout
     assert events[1]["wall_s"] - events[0]["wall_s"] >= 1.0
     # Simulated time stood still while the partition held: the pause is in the timeline.
-    timeline = json.loads((out / "timeline.json").read_text())
+    timeline = json.loads(RunDir(out).timeline.read_text())
     paused = [w for t, w in timeline["wall_per_simulated_s"] if abs(t - events[0]["t_s"]) < 0.3]
     assert paused and max(paused) > 1.0 / 0.25 * 0.8, timeline["wall_per_simulated_s"]
     assert "host3" in res.stdout and "lost" in res.stdout
@@ -257,7 +258,7 @@ def test_realtime_20_percent_loss_on_one_link_is_seen_by_its_out_neighbours(tmp_
         missing = reports[name]["realtime"]["missing_data_by_edge"]
         assert any(k.split()[1].startswith("2->") for k in missing), (name, missing)
     # The launcher reports the figures: each host's packets and what the loss dropped.
-    net = json.loads((out / "network.json").read_text())
+    net = json.loads(RunDir(out).network.read_text())
     lost = net["hosts"]["lossy"]["dropped"]
     assert 0.1 < (lost["lost_out"] / net["hosts"]["lossy"]["rtps"]["sent_packets"]) < 0.3
     assert "lossy" in res.stdout and "loss_percent 20" in res.stdout
@@ -277,13 +278,13 @@ def test_deployed_realtime_run_goes_on_when_an_agent_is_killed(tmp_path):
     reports = _reports(out)
     assert "agent_3" not in reports
     for name in reports:
-        with np.load(out / "samples" / f"{name}.npz") as s:
+        with np.load(RunDir(out).samples / f"{name}.npz") as s:
             assert s["k"][-1] == RT.with_duration(3.0).n_steps, name
     # Its out-neighbours found its edges without data from the kill on.
     listeners = [f"agent_{k}" for k in PAPER.agent_ids if 3 in PAPER.topology.possible_in_neighbours("sensing", k)]
     assert any(any(e.split()[1].startswith("3->") for e in reports[n]["realtime"]["missing_data_by_edge"])
                for n in listeners)
-    events = [json.loads(ln) for ln in (out / "events.jsonl").read_text().splitlines()]
+    events = [json.loads(ln) for ln in RunDir(out).events.read_text().splitlines()]
     assert events[0]["kind"] == "kill" and events[0]["target"] == "agent_3"
 
 

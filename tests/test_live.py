@@ -10,6 +10,7 @@ from el_bringup.launcher import collect_trajectories
 from el_core.controller import ControllerGains
 from el_core.observer import ObserverGains
 from el_experiment.reference import GainChange, run_reference
+from el_experiment.run_dir import RunDir
 from el_experiment.scenario import load_scenario
 from sysutil import el
 
@@ -47,10 +48,10 @@ def test_live_mu_holds_from_a_recorded_step_and_bad_sets_are_refused(live_run):
     assert replayed["read_back"] == "", replayed   # no node keeps a seal anyone could read back
     assert not anonymous["ok"] and "must be sealed with the run's key" in anonymous["error"], anonymous
     assert not stranger_hold["ok"] and "must be sealed" in stranger_hold["error"], stranger_hold
-    manager = json.loads((out / "reports" / "topology_manager.json").read_text())
+    manager = json.loads((RunDir(out).report("topology_manager")).read_text())
     assert manager["requests"] == [], manager["requests"]
 
-    changes = json.loads((out / "reports" / "agent_3.json").read_text())["gain_changes"]
+    changes = json.loads((RunDir(out).report("agent_3")).read_text())["gain_changes"]
     assert len(changes) == 1 and changes[0]["mu"] == 4.0 and changes[0]["changed"] == ["mu"]
     k = changes[0]["k"]
     sc = PAPER.with_duration(LIVE_DURATION_S)

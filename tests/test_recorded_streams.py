@@ -3,6 +3,7 @@ again learns of its predecessors' files (el_bag.bag.BagWriter.last_stamps): the 
 claims a sample the bag lacks."""
 from el_bag.bag import BagWriter, qos_dict
 from el_core.recorded import RecordedStreams
+from el_experiment.run_dir import RunDir
 from el_msgs_shim import conventions as cv
 
 STATE, ESTIMATE = "/el/agent_1/state", "/el/agent_1/estimate"
@@ -27,7 +28,7 @@ def test_a_stream_moves_only_over_contiguous_samples_and_names_its_gap():
 
 def test_a_recorder_started_again_goes_on_from_where_the_earlier_files_end(tmp_path):
     t0 = 1_700_000_000_000_000_000
-    bag = BagWriter(tmp_path / "bag", compression="none")
+    bag = BagWriter(RunDir(tmp_path).bag, compression="none")
     for topic in (STATE, ESTIMATE):
         bag.add_topic(topic, "sensor_msgs/msg/JointState", [qos_dict("reliable", "transient_local")])
     for k in range(40):
@@ -36,7 +37,7 @@ def test_a_recorder_started_again_goes_on_from_where_the_earlier_files_end(tmp_p
             bag.write(ESTIMATE, cv.encode_joint_bytes(1, k * 1_000_000, (0, k), (0, 0), ()), t0 + k)
     bag.flush()
     del bag                                                 # the recorder dies: no summary written
-    again = BagWriter(tmp_path / "bag", continue_split=True, compression="none")
+    again = BagWriter(RunDir(tmp_path).bag, continue_split=True, compression="none")
     assert again.last_stamps() == {STATE: 39_000_000, ESTIMATE: 24_000_000}
     streams = RecordedStreams([STATE, ESTIMATE], {t: s // 1_000_000 for t, s in again.last_stamps().items()})
     assert streams.complete_to == 24
@@ -53,19 +54,19 @@ def test_a_recorder_started_again_reads_only_the_last_two_files_whole(tmp_path, 
     last two whole, whose tails its writers' histories repeat."""
     import el_bag.bag as bagmod
     t0 = 1_700_000_000_000_000_000
-    bag = BagWriter(tmp_path / "bag", max_file_bytes=20_000, compression="none")
+    bag = BagWriter(RunDir(tmp_path).bag, max_file_bytes=20_000, compression="none")
     bag.add_topic(STATE, "sensor_msgs/msg/JointState", [qos_dict("reliable", "transient_local")])
     for k in range(800):
         bag.write(STATE, cv.encode_joint_bytes(1, k * 1_000_000, (k, 0), (0, 0), (0, 0)), t0 + k)
         if k % 50 == 49:
             bag.flush()
     bag.close()
-    files = sorted((tmp_path / "bag").glob("*.mcap"))
+    files = sorted((RunDir(tmp_path).bag).glob("*.mcap"))
     assert len(files) >= 4
     read_whole = []
     real = bagmod.BagWriter._complete
     monkeypatch.setattr(bagmod.BagWriter, "_complete", lambda self, path: read_whole.append(path.name) or real(self, path))
-    again = BagWriter(tmp_path / "bag", continue_split=True, compression="none")
+    again = BagWriter(RunDir(tmp_path).bag, continue_split=True, compression="none")
     assert read_whole == [f.name for f in files[-2:]]
     assert again.recorded() == {STATE: 800}
     assert again.last_stamps() == {STATE: 799_000_000}

@@ -15,6 +15,7 @@ from mcap_ros2.decoder import DecoderFactory
 from conftest import SCENARIOS
 from el_bag.bag import BagWriter, qos_dict
 from el_bag.definitions import full_definition
+from el_experiment.run_dir import RunDir
 from sysutil import el, el_popen, node_pid, node_processes
 
 SHARE = Path(sys.prefix) / "share"
@@ -77,7 +78,7 @@ def test_bag_writer_round_trip_with_both_readers(tmp_path):
     from rosbags.typesys import Stores, get_typestore
 
     from el_msgs_shim import conventions as cv
-    bag = BagWriter(tmp_path / "bag")
+    bag = BagWriter(RunDir(tmp_path).bag)
     bag.add_topic("/el/agent_1/state", "sensor_msgs/msg/JointState", [qos_dict("reliable", "volatile")])
     for k in range(50):
         bag.write("/el/agent_1/state", cv.encode_joint_bytes(1, k * 1_000_000, (k, -k), (0.5, 0.25), (1.0, 2.0)),
@@ -90,12 +91,12 @@ def test_bag_writer_round_trip_with_both_readers(tmp_path):
                    make_reader(fh, decoder_factories=[DecoderFactory()]).iter_decoded_messages()]
     assert decoded == [(k * 1_000_000, [float(k), float(-k)]) for k in range(51)]
     store = get_typestore(Stores.ROS2_JAZZY)
-    with Reader(tmp_path / "bag") as reader:
+    with Reader(RunDir(tmp_path).bag) as reader:
         assert reader.message_count == 51
         got = [store.deserialize_cdr(raw, c.msgtype).position.tolist() for c, _, raw in reader.messages()]
         assert reader.connections[0].ext.offered_qos_profiles[0].reliability.name.lower() == "reliable"
     assert got[-1] == [50.0, -50.0] and len(got) == 51
-    meta = yaml.safe_load((tmp_path / "bag" / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    meta = yaml.safe_load((RunDir(tmp_path).bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     assert meta["version"] == 9 and meta["storage_identifier"] == "mcap" and meta["message_count"] == 51
     assert meta["relative_file_paths"] == ["bag_0.mcap"]
     assert meta["duration"]["nanoseconds"] == 500
@@ -110,7 +111,7 @@ def test_a_bag_split_at_its_size_is_whole_in_every_file_and_across_them(tmp_path
     from el_analysis.recording import recording_gaps
     from el_msgs_shim import conventions as cv
     t0 = 1_700_000_000_000_000_000
-    bag = BagWriter(tmp_path / "bag", max_file_bytes=20_000, compression="none")
+    bag = BagWriter(RunDir(tmp_path).bag, max_file_bytes=20_000, compression="none")
     bag.add_metadata("el_scenario", {"name": "split"})
     bag.add_topic("/el/agent_1/state", "sensor_msgs/msg/JointState", [qos_dict("reliable", "volatile")])
     for k in range(600):
@@ -119,7 +120,7 @@ def test_a_bag_split_at_its_size_is_whole_in_every_file_and_across_them(tmp_path
         if k % 50 == 49:
             bag.flush()          # where the recorder's flush timer would close the chunk
     bag.close()
-    files = sorted((tmp_path / "bag").glob("*.mcap"))
+    files = sorted((RunDir(tmp_path).bag).glob("*.mcap"))
     assert len(files) >= 3
     counts = []
     for f in files:
@@ -131,13 +132,13 @@ def test_a_bag_split_at_its_size_is_whole_in_every_file_and_across_them(tmp_path
             first = next(iter(make_reader(fh, decoder_factories=[DecoderFactory()]).iter_decoded_messages()))[3]
             assert first.header.stamp.sec * 10 ** 9 + first.header.stamp.nanosec == 1_000_000 * sum(counts[:-1])
     assert sum(counts) == 600
-    meta = yaml.safe_load((tmp_path / "bag" / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    meta = yaml.safe_load((RunDir(tmp_path).bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     assert meta["relative_file_paths"] == [f.name for f in files] and meta["message_count"] == 600
     assert [f["message_count"] for f in meta["files"]] == counts
     assert recording_gaps(tmp_path) == []
-    with Reader(tmp_path / "bag") as reader:
+    with Reader(RunDir(tmp_path).bag) as reader:
         assert reader.message_count == 600 and sum(1 for _ in reader.messages()) == 600
-    again = BagWriter(tmp_path / "bag", continue_split=True, max_file_bytes=20_000, compression="none")
+    again = BagWriter(RunDir(tmp_path).bag, continue_split=True, max_file_bytes=20_000, compression="none")
     again.add_topic("/el/agent_1/state", "sensor_msgs/msg/JointState", [qos_dict("reliable", "volatile")])
     again.write("/el/agent_1/state", cv.encode_joint_bytes(1, 600_000_000, (0, 0), (0, 0), (0, 0)), t0 + 10 ** 9)
     again.close()
@@ -148,17 +149,17 @@ def test_a_bag_split_at_its_size_is_whole_in_every_file_and_across_them(tmp_path
 def test_unwritable_bag_directory_is_refused_before_start(tmp_path):
     blocked = tmp_path / "run"
     blocked.mkdir()
-    (blocked / "bag").write_text("a file where the bag directory should be")
+    (RunDir(blocked).bag).write_text("a file where the bag directory should be")
     res = el("run", SCENARIOS / "paper.yaml", "--duration", 1.0, "--out", blocked, timeout=60)
     assert res.returncode == 1
-    assert "cannot write the bag" in res.stderr and str(blocked / "bag") in res.stderr
-    assert not (blocked / "logs" / "agent_1.log").exists()
+    assert "cannot write the bag" in res.stderr and str(RunDir(blocked).bag) in res.stderr
+    assert not (RunDir(blocked).log("agent_1")).exists()
 
 
 # -- whole system --
 
 def _bag_messages(run_dir: Path):
-    with open(run_dir / "bag" / "bag_0.mcap", "rb") as fh:
+    with open(RunDir(run_dir).bag / "bag_0.mcap", "rb") as fh:
         reader = make_reader(fh, decoder_factories=[DecoderFactory()])
         summary = reader.get_summary()
         msgs = [(c.topic, m, d) for _, c, m, d in reader.iter_decoded_messages()]
@@ -167,7 +168,7 @@ def _bag_messages(run_dir: Path):
 
 def test_bag_counts_equal_what_nodes_published(lockstep_run):
     published = {}
-    for path in (lockstep_run / "reports").glob("*.json"):
+    for path in (RunDir(lockstep_run).reports).glob("*.json"):
         if path.stem != "recorder":
             for topic, n in json.loads(path.read_text())["published"].items():
                 published[topic] = published.get(topic, 0) + n
@@ -180,7 +181,7 @@ def test_bag_counts_equal_what_nodes_published(lockstep_run):
     for topic, n in published.items():
         if n:
             assert in_bag.get(topic) == n, (topic, n, in_bag.get(topic))
-    meta = yaml.safe_load((lockstep_run / "bag" / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    meta = yaml.safe_load((RunDir(lockstep_run).bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     assert meta["message_count"] == len(msgs) == summary.statistics.message_count
     # A topic discovered but silent (e.g. /parameter_events) is listed with 0 messages, as rosbag2 does.
     listed = {t["topic_metadata"]["name"]: t["message_count"] for t in meta["topics_with_message_count"]}
@@ -194,7 +195,7 @@ def test_bag_values_equal_what_agents_sent(lockstep_run):
     from rosbags.typesys import Stores, get_typestore
     _, msgs = _bag_messages(lockstep_run)
     for i in range(1, 6):
-        with np.load(lockstep_run / "samples" / f"agent_{i}.npz") as sent:
+        with np.load(RunDir(lockstep_run).agent_samples(i)) as sent:
             states = [(m.publish_time, d) for t, m, d in msgs if t == f"/el/agent_{i}/state"]
             assert [p for p, _ in states] == [k * 1_000_000 for k in sent["k"]]
             assert np.array_equal(np.array([d.position for _, d in states]), sent["q"])
@@ -203,12 +204,12 @@ def test_bag_values_equal_what_agents_sent(lockstep_run):
             assert np.array_equal(np.array([d.velocity for d in est]), sent["v_hat"])
     store = get_typestore(Stores.ROS2_JAZZY)
     n = 0
-    with Reader(lockstep_run / "bag") as reader:
+    with Reader(RunDir(lockstep_run).bag) as reader:
         for conn, _, raw in reader.messages():
             msg = store.deserialize_cdr(raw, conn.msgtype)
             n += 1
             if conn.topic == "/el/agent_2/estimate" and (msg.header.stamp.sec, msg.header.stamp.nanosec) == (0, 5_000_000):
-                with np.load(lockstep_run / "samples" / "agent_2.npz") as sent:
+                with np.load(RunDir(lockstep_run).agent_samples(2)) as sent:
                     assert msg.position.tolist() == sent["r_hat"][5].tolist()
     assert n == len(msgs)
 
@@ -228,8 +229,8 @@ def test_schemas_in_bag_are_full_definitions(lockstep_run):
 def _wait_recording(out: Path, pid_name: str, timeout=60):
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
-        log = out / "logs" / "recorder.log"
-        progress = out / "samples" / "agent_1.progress"
+        log = RunDir(out).log("recorder")
+        progress = RunDir(out).progress("agent_1")
         # Recording, and simulated time moving (start-up is over).
         if log.exists() and "recording /el/agent_5/state" in log.read_text() and progress.exists() and \
                 float(progress.read_text() or 0) > 0.05:
@@ -256,7 +257,7 @@ def test_recorder_killed_leaves_recoverable_file(tmp_path):
             run.kill()
     assert run.returncode != 0 and "recorder" in text
     assert node_processes(out) == []
-    with open(out / "bag" / "bag_0.mcap", "rb") as fh:
+    with open(RunDir(out).bag / "bag_0.mcap", "rb") as fh:
         with pytest.raises(Exception):  # noqa: B017  (mcap names no error type for a missing footer)
             make_reader(fh).get_summary()  # unfinished: no summary, no footer
     res = el("recover", out, timeout=120)
@@ -280,8 +281,8 @@ def test_sigint_leaves_finalized_indexed_bag(tmp_path):
     text, _ = run.communicate(timeout=60)
     assert run.returncode == 130, text
     assert node_processes(out) == []
-    with open(out / "bag" / "bag_0.mcap", "rb") as fh:
+    with open(RunDir(out).bag / "bag_0.mcap", "rb") as fh:
         summary = make_reader(fh).get_summary()
     assert summary is not None and summary.chunk_indexes and summary.statistics.message_count > 0
-    with Reader(out / "bag") as reader:
+    with Reader(RunDir(out).bag) as reader:
         assert reader.message_count == summary.statistics.message_count

@@ -11,6 +11,7 @@ from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
 from el_analysis.report import analyse
+from el_experiment.run_dir import RunDir
 
 CHROMIUM = shutil.which("chromium")
 
@@ -23,7 +24,7 @@ def _chromium(*args, timeout=120):
 
 @pytest.mark.system
 def test_bag_holds_each_agents_arm_at_30_per_simulated_second(lockstep_run):
-    with open(lockstep_run / "bag" / "bag_0.mcap", "rb") as fh:
+    with open(RunDir(lockstep_run).bag / "bag_0.mcap", "rb") as fh:
         reader = make_reader(fh, decoder_factories=[DecoderFactory()])
         arms = [(c.topic, m) for _, c, _, m in reader.iter_decoded_messages() if c.topic.endswith("/arm")]
     per_agent = {}
@@ -42,7 +43,7 @@ def test_bag_holds_each_agents_arm_at_30_per_simulated_second(lockstep_run):
                     "as root)")
 def test_report_html_renders_every_image_and_the_animation_in_chromium(lockstep_run, tmp_path):
     run = tmp_path / "run"
-    shutil.copytree(lockstep_run / "bag", run / "bag")
+    shutil.copytree(RunDir(lockstep_run).bag, RunDir(run).bag)
     analyse(run)
     page = run / "report" / "report.html"
     text = page.read_text()

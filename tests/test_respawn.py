@@ -22,6 +22,7 @@ from el_core.follower import AgentSample
 from el_core.journal import SampleJournal, journal_arrays
 from el_experiment.deployment import fault_storm
 from el_experiment.reference import run_reference
+from el_experiment.run_dir import RunDir
 from el_experiment.scenario import load_scenario
 from el_msgs_shim.conventions import CLOCK_EVERY_STEPS
 from sysutil import cpu_hog, el, el_popen, kill_node, simulated_time, wait_for_simulated_time
@@ -31,7 +32,7 @@ DURATION = 3.0
 
 
 def _bag_counts(out):
-    meta = yaml.safe_load((out / "bag" / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    meta = yaml.safe_load((RunDir(out).bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     return meta, {t["topic_metadata"]["name"]: t["message_count"] for t in meta["topics_with_message_count"]}
 
 
@@ -81,7 +82,7 @@ def test_every_node_killed_in_turn_and_started_again_resumes_bit_for_bit(tmp_pat
     try:
         for name, at_s in victims.items():
             wait_for_simulated_time(out, at_s, timeout=120)
-            os.kill(json.loads((out / "run.json").read_text())["pids"][name], signal.SIGKILL)
+            os.kill(RunDir(out).read_run_info()["pids"][name], signal.SIGKILL)
     finally:
         text, _ = run.communicate(timeout=400)
     assert run.returncode == 0, text
@@ -93,16 +94,16 @@ def test_every_node_killed_in_turn_and_started_again_resumes_bit_for_bit(tmp_pat
     got, ref = collect_trajectories(sc, out), run_reference(sc)
     for name in ("q", "dq", "effort", "r_hat", "v_hat"):
         assert np.array_equal(getattr(got, name), getattr(ref, name)), name
-    agent = json.loads((out / "reports" / "agent_3.json").read_text())
+    agent = json.loads((RunDir(out).report("agent_3")).read_text())
     assert 500 <= agent["resumed_from_step"] <= 1300, agent["resumed_from_step"]
-    log = (out / "logs" / "agent_3.log").read_text()
+    log = (RunDir(out).log("agent_3")).read_text()
     assert "started again by the launcher" in log and f"resuming from its sample {agent['resumed_from_step']}" in log
-    leader = json.loads((out / "reports" / "leader.json").read_text())
+    leader = json.loads((RunDir(out).report("leader")).read_text())
     assert 1000 <= leader["resumed_from_step"] <= 1900, leader["resumed_from_step"]
     # The repeats of the restarted nodes (the topology manager announced the schedule again) were
     # taken as what they are: nothing refused, nothing counted as forged.
     for i in PAPER.agent_ids:
-        rep = json.loads((out / "reports" / f"agent_{i}.json").read_text())
+        rep = json.loads((RunDir(out).report(f"agent_{i}")).read_text())
         assert rep["forged_topologies"] == 0 and rep["dropped"] == 0 and rep["conflicting_samples"] == 0, rep
 
     # The bag: split where the recorder restarted, the gap stated, every sample once (in lockstep
@@ -122,7 +123,7 @@ def test_every_node_killed_in_turn_and_started_again_resumes_bit_for_bit(tmp_pat
     # Both files complete (the second recorder completed the first); each reader reads both.
     n_mcap, stamps = 0, {}
     for name in meta["relative_file_paths"]:
-        with open(out / "bag" / name, "rb") as fh:
+        with open(RunDir(out).bag / name, "rb") as fh:
             reader = make_reader(fh, decoder_factories=[DecoderFactory()])
             assert reader.get_summary() is not None
             for _, ch, _m, msg in reader.iter_decoded_messages():
@@ -132,7 +133,7 @@ def test_every_node_killed_in_turn_and_started_again_resumes_bit_for_bit(tmp_pat
                     stamps[k] = stamps.get(k, 0) + 1
     assert n_mcap == meta["message_count"] and sorted(stamps) == list(range(steps)) and max(stamps.values()) == 1
     store = get_typestore(Stores.ROS2_JAZZY)
-    with Reader(out / "bag") as reader:
+    with Reader(RunDir(out).bag) as reader:
         n_rosbags = sum(1 for conn, _, raw in reader.messages() if store.deserialize_cdr(raw, conn.msgtype) is not None)
     assert n_rosbags == n_mcap
     res = el("analyze", out, timeout=300)
@@ -148,7 +149,7 @@ def test_realtime_an_agent_killed_without_respawn_the_others_finish_and_report_i
     run = el_popen("run", SCENARIOS / "paper_200hz.yaml", "--duration", 2.0, "--out", out, "--mode", "realtime")
     try:
         wait_for_simulated_time(out, 0.5, timeout=120)
-        os.kill(json.loads((out / "run.json").read_text())["pids"]["agent_3"], signal.SIGKILL)
+        os.kill(RunDir(out).read_run_info()["pids"]["agent_3"], signal.SIGKILL)
     finally:
         text, _ = run.communicate(timeout=300)
     assert run.returncode == 3, text
@@ -165,7 +166,7 @@ def test_realtime_an_agent_killed_without_respawn_the_others_finish_and_report_i
     for i in sc.agent_ids:
         if i == 3:
             continue
-        rep = json.loads((out / "reports" / f"agent_{i}.json").read_text())
+        rep = json.loads((RunDir(out).report(f"agent_{i}")).read_text())
         assert rep["steps"] == round(2.0 / sc.period_s), rep
         if i in listeners:
             missing = rep["realtime"]["missing_data_by_edge"]
@@ -181,16 +182,16 @@ def test_an_agent_whose_journal_is_not_its_own_is_not_started_again_and_run_json
     run = el_popen("run", SCENARIOS / "paper.yaml", "--duration", DURATION, "--out", out, "--respawn")
     try:
         wait_for_simulated_time(out, 0.5, timeout=120)
-        pid = json.loads((out / "run.json").read_text())["pids"]["agent_3"]
+        pid = RunDir(out).read_run_info()["pids"]["agent_3"]
         os.kill(pid, signal.SIGKILL)
         journal = SampleJournal(tmp_path / "other.journal", 3)   # another run's journal, from step 7
         journal.append(AgentSample(3, 7, *([(0.0, 0.0)] * 5)))
         journal.close()
-        (out / "samples" / "agent_3.journal").write_bytes((tmp_path / "other.journal").read_bytes())
+        (RunDir(out).journal("agent_3")).write_bytes((tmp_path / "other.journal").read_bytes())
         deadline = time.monotonic() + 30
-        while json.loads((out / "run.json").read_text())["pids"].get("agent_3") == pid and time.monotonic() < deadline:
+        while RunDir(out).read_run_info()["pids"].get("agent_3") == pid and time.monotonic() < deadline:
             time.sleep(0.02)
-        assert "agent_3" not in json.loads((out / "run.json").read_text())["pids"]
+        assert "agent_3" not in RunDir(out).read_run_info()["pids"]
     finally:
         text, _ = run.communicate(timeout=400)
     assert run.returncode == 1, text
@@ -244,11 +245,11 @@ def test_nodes_killed_before_t0_and_one_killed_three_times_in_a_row_lose_nothing
                    preexec_fn=lambda: os.nice(5))
     try:
         deadline = time.monotonic() + 60
-        while not (out / "run.json").exists() and time.monotonic() < deadline:
+        while not RunDir(out).run_info.exists() and time.monotonic() < deadline:
             time.sleep(0.02)
-        pids = json.loads((out / "run.json").read_text())["pids"]
+        pids = RunDir(out).read_run_info()["pids"]
         # An agent writes its progress from its start: 0 until its first step is done.
-        progress = {p.name: float(p.read_text()) for p in (out / "samples").glob("agent_*.progress")}
+        progress = {p.name: float(p.read_text()) for p in (RunDir(out).samples).glob("agent_*.progress")}
         begun = {name: t for name, t in progress.items() if t > 0}
         assert not begun, f"the run had begun: {begun}"
         for name in ("agent_2", "recorder"):
@@ -270,7 +271,7 @@ def _live_pid(out, name, not_in, timeout):
     """The pid DIR/run.json names for ``name`` once it is a live process not in ``not_in``."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
-        pid = json.loads((out / "run.json").read_text()).get("pids", {}).get(name)
+        pid = RunDir(out).read_run_info().get("pids", {}).get(name)
         if isinstance(pid, int) and pid not in not_in:
             try:
                 os.kill(pid, 0)
@@ -298,7 +299,7 @@ def test_every_node_paused_past_its_lease_is_repaired_and_the_run_is_the_referen
     try:
         for at_s, names in rounds.items():
             wait_for_simulated_time(out, at_s, timeout=120)
-            pids = json.loads((out / "run.json").read_text())["pids"]
+            pids = RunDir(out).read_run_info()["pids"]
             paused = [pids[n] for n in names]
             first.update({n: pids[n] for n in names})
             for pid in paused:
@@ -319,7 +320,7 @@ def test_every_node_paused_past_its_lease_is_repaired_and_the_run_is_the_referen
     # Only paused nodes were started again, and run.json names the new processes, not the old.
     repaired = set(re.findall(r"repair: (\w+) was stopped", text))
     assert repaired <= set(first)
-    pids = json.loads((out / "run.json").read_text())["pids"]
+    pids = RunDir(out).read_run_info()["pids"]
     assert all(pids[n] != first[n] for n in repaired) and all(pids[n] == first[n] for n in set(first) - repaired)
 
 
@@ -389,7 +390,7 @@ def _bag_steps(out, epoch_ns: int, period_ns: int) -> dict:
     from rosbags.typesys import Stores, get_typestore
     store = get_typestore(Stores.ROS2_JAZZY)
     steps: dict[str, list[int]] = {}
-    with Reader(out / "bag") as reader:
+    with Reader(RunDir(out).bag) as reader:
         conns = [c for c in reader.connections if c.topic.endswith(("/state", "/estimate"))]
         for conn, _, raw in reader.messages(connections=conns):
             st = store.deserialize_cdr(raw, conn.msgtype).header.stamp
@@ -421,11 +422,11 @@ def test_realtime_the_recorder_leader_and_an_agent_down_together_lose_nothing(tm
     assert run.returncode == 0 and not errors, text
     for name in ("recorder", "leader", "agent_2"):
         assert f"restart: {name} started again" in text, text
-    epoch = json.loads((out / "run.json").read_text())["start_wall_ns"]
+    epoch = RunDir(out).read_run_info()["start_wall_ns"]
     got = _bag_steps(out, epoch, round(sc.period_s * 1e9))
-    sent = {"/el/leader/state": np.fromfile(out / "samples" / "leader.journal", "<i8").tolist()}
+    sent = {"/el/leader/state": np.fromfile(RunDir(out).journal("leader"), "<i8").tolist()}
     for i in sc.agent_ids:
-        ks = journal_arrays(out / "samples" / f"agent_{i}.journal", sc.agents[0].model.dof)["k"].tolist()
+        ks = journal_arrays(RunDir(out).journal(f"agent_{i}"), sc.agents[0].model.dof)["k"].tolist()
         sent[f"/el/agent_{i}/state"] = sent[f"/el/agent_{i}/estimate"] = ks
     assert len(sent["/el/agent_2/state"]) < round(duration / sc.period_s) + 1   # it missed steps while down
     for topic, steps in sent.items():

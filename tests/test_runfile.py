@@ -63,3 +63,25 @@ def test_a_run_file_whose_fields_were_rewritten_consistently_is_still_checked(wr
     write_run_file(dataclasses.replace(rf, domain_id=500), path)    # a valid checksum over a bad field
     with pytest.raises(RunFileError, match="domain_id 500 is not in 0..101"):
         read_run_file(path)
+
+
+def test_a_run_directory_names_every_file_of_a_run_and_a_fresh_start_finds_what_to_remove(tmp_path):
+    """RunDir: each node's files where the launcher, the analysis and the user guide say, run.json
+    written whole, and the files a restarted node resumes from (journals, an agent's gain changes,
+    the leader's epoch) are those a fresh start into the directory removes."""
+    from el_experiment.run_dir import RunDir
+    run = RunDir(tmp_path / "run")
+    run.make()
+    assert {p.name for p in run.root.iterdir()} == {"logs", "params", "reports", "samples"}
+    assert run.report("agent_3") == tmp_path / "run" / "reports" / "agent_3.json"
+    assert run.journal("leader").parent == run.progress("agent_3").parent == run.samples
+    run.write_run_info({"domain_id": 7, "pids": {}})
+    assert run.read_run_info() == {"domain_id": 7, "pids": {}} and not list(run.root.glob("*.tmp"))
+    run.run_info.write_text("[1, 2]")
+    with pytest.raises(ValueError, match="not a JSON object"):
+        run.read_run_info()
+    assert run.resumable() == []
+    for p in (run.journal("agent_1"), run.samples / "agent_1.gains.jsonl", run.leader_start, run.progress("agent_1"),
+              run.agent_samples(1)):
+        p.write_text("x")
+    assert [p.name for p in run.resumable()] == ["agent_1.gains.jsonl", "agent_1.journal", "leader.start"]

@@ -15,6 +15,7 @@ from el_bringup.soak import (
     soak_scenario,
 )
 from el_bringup.supervisor import simulated_time_s
+from el_experiment.run_dir import RunDir
 from el_experiment.scenario import load_scenario
 from sysutil import el
 
@@ -74,7 +75,7 @@ def test_lateness_that_drifts_is_not_flat_and_a_steady_one_is():
 
 
 def test_the_run_time_is_the_wall_clock_since_t0_in_realtime_and_the_slowest_agent_in_lockstep(tmp_path):
-    samples = tmp_path / "samples"
+    samples = RunDir(tmp_path).samples
     samples.mkdir()
     for a in PAPER.agents:   # every agent's progress file, one far behind
         (samples / f"agent_{a.agent_id}.progress").write_text("0.5" if a.agent_id == 3 else "7.25")
@@ -116,7 +117,7 @@ def test_a_short_realtime_soak_records_everything_in_a_split_bag_and_samples_eve
     assert len(files) >= 2
     total = 0
     for name in files:
-        with open(out / "bag" / name, "rb") as fh:
+        with open(RunDir(out).bag / name, "rb") as fh:
             total += make_reader(fh).get_summary().statistics.message_count
-    recorded = json.loads((out / "reports" / "recorder.json").read_text())["recorded"]
+    recorded = json.loads((RunDir(out).report("recorder")).read_text())["recorded"]
     assert total == sum(recorded.values())

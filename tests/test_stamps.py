@@ -1,7 +1,6 @@
 """Header stamps are ROS time: simulated time in lockstep, the wall clock in realtime (epoch of
 t = 0 plus t_k), with the epoch in run.json; the analysis reads a realtime bag of either kind,
 wall-clock stamps or the run times older bags carry."""
-import json
 import shutil
 import struct
 
@@ -14,6 +13,7 @@ from mcap.writer import Writer
 from conftest import SCENARIOS
 from el_analysis.recording import read_recording
 from el_core.stamps import StampError, run_time_of, stamp_of
+from el_experiment.run_dir import RunDir
 from sysutil import el
 
 EPOCH = 1_797_000_000_123_000_000
@@ -65,9 +65,9 @@ def test_a_realtime_run_stamps_on_the_wall_clock_and_old_and_new_bags_read_alike
     out = tmp_path / "run"
     res = el("run", sc_path, "--mode", "realtime", "--out", out, timeout=180)
     assert res.returncode == 0, res.stdout + res.stderr
-    epoch = json.loads((out / "run.json").read_text())["start_wall_ns"]
+    epoch = RunDir(out).read_run_info()["start_wall_ns"]
     stamps = {}
-    with open(next((out / "bag").glob("*.mcap")), "rb") as fh:
+    with open(next((RunDir(out).bag).glob("*.mcap")), "rb") as fh:
         for _, channel, message in make_reader(fh).iter_messages():
             if channel.topic == "/el/start":
                 sec, nsec = struct.unpack_from("<iI", message.data, 4)
@@ -84,7 +84,7 @@ def test_a_realtime_run_stamps_on_the_wall_clock_and_old_and_new_bags_read_alike
     new = read_recording(out)
     old_dir = tmp_path / "old"
     old_dir.mkdir()
-    _as_run_time_stamps(out / "bag", old_dir / "bag", epoch)
+    _as_run_time_stamps(RunDir(out).bag, RunDir(old_dir).bag, epoch)
     for name in ("run.json", "timeline.json"):
         shutil.copy(out / name, old_dir / name)
     old = read_recording(old_dir)

@@ -18,6 +18,7 @@ from el_bringup.runinfo import ctl_command
 from el_core.controller import ControllerGains
 from el_core.observer import ObserverGains
 from el_experiment.reference import GainChange, run_reference
+from el_experiment.run_dir import RunDir
 from el_experiment.scenario import load_scenario
 from el_msgs_shim import conventions as cv
 from el_msgs_shim.auth import Authenticator
@@ -80,7 +81,7 @@ def test_a_flood_of_queries_gets_a_bounded_number_of_answers():
 
 def _run_json(out, **fields):
     out.mkdir(parents=True, exist_ok=True)
-    (out / "run.json").write_text(json.dumps({"run_id": "r1", **fields}))
+    RunDir(out).run_info.write_text(json.dumps({"run_id": "r1", **fields}))
 
 
 def test_the_leader_s_launcher_rejoins_an_unended_start_and_begins_a_new_one_otherwise(tmp_path):
@@ -129,7 +130,7 @@ def _start_one(tmp_path, run_file, domain):
     try:
         wait_for_simulated_time(out, 0.1, timeout=120)
         leader = pause_leader(out)
-        _, env = ctl_command(json.loads((out / "run.json").read_text()))
+        _, env = ctl_command(RunDir(out).read_run_info())
         env["PYTHONPATH"] = os.pathsep.join(str(p) for p in sorted((ROOT / "ros_ws" / "src").iterdir()))
         probe = subprocess.run([python(), str(ROOT / "tests" / "ctl_probe.py"), "agent_3", "mu=4", "operator_token"],
                                capture_output=True, text=True, timeout=120, env=env)
@@ -161,14 +162,14 @@ def test_a_seal_and_the_samples_of_one_start_change_nothing_in_the_next_start_of
     assert res.returncode == 0, res.stderr
     first, token = _start_one(tmp_path, run_file, domain)
     sc = load_scenario(SCENARIOS / "paper.yaml").with_duration(DURATION)
-    k = json.loads((first / "reports" / "agent_3.json").read_text())["gain_changes"][0]["k"]
+    k = json.loads((RunDir(first).report("agent_3")).read_text())["gain_changes"][0]["k"]
     changed = run_reference(sc, gain_changes=[GainChange(3, k, ControllerGains(4.0, 16.0, 25.0, None),
                                                          ObserverGains(1.0, 5.0))])
     assert np.array_equal(collect_trajectories(sc, first).q, changed.q)   # start 1 took the change
 
     env = probe_env(domain)
     env["PYTHONPATH"] = os.pathsep.join(str(p) for p in sorted((ROOT / "ros_ws" / "src").iterdir()))
-    inject = subprocess.Popen([python(), str(ROOT / "tests" / "inject_replay.py"), str(first / "bag"), token],
+    inject = subprocess.Popen([python(), str(ROOT / "tests" / "inject_replay.py"), str(RunDir(first).bag), token],
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     up = select.select([inject.stdout], [], [], 60)[0]
     if not up:
@@ -183,9 +184,9 @@ def test_a_seal_and_the_samples_of_one_start_change_nothing_in_the_next_start_of
     assert sent["seal"] == {"ok": False, "reason": sent["seal"]["reason"]}, sent
     assert "its seal does not hold" in sent["seal"]["reason"], sent
     assert sent["samples"] >= 1000, (sent, errors)
-    assert json.loads((second / "reports" / "agent_3.json").read_text())["gain_changes"] == []
+    assert json.loads((RunDir(second).report("agent_3")).read_text())["gain_changes"] == []
 
-    one, two = (json.loads((d / "run.json").read_text()) for d in (first, second))
+    one, two = (RunDir(d).read_run_info() for d in (first, second))
     assert one["run_id"] == two["run_id"] and one["start_id"] != two["start_id"], (one, two)
     assert "restart: " in text and "started again" in text, text    # the storm's node rejoined start 2
     reference = run_reference(sc)
@@ -193,7 +194,7 @@ def test_a_seal_and_the_samples_of_one_start_change_nothing_in_the_next_start_of
     for name in ("q", "dq", "effort", "r_hat", "v_hat"):
         assert np.array_equal(getattr(traj, name), getattr(reference, name)), name
         assert np.array_equal(getattr(bag, name), getattr(reference, name)), name
-    reports = [json.loads((second / "reports" / f"agent_{i}.json").read_text()) for i in sc.agent_ids]
+    reports = [json.loads((RunDir(second).report(f"agent_{i}")).read_text()) for i in sc.agent_ids]
     assert sum(r["unauthenticated"] for r in reports) > 100, [r["unauthenticated"] for r in reports]
     assert all(r["conflicting_samples"] == 0 for r in reports), reports
     tag = token.partition(":")[2]

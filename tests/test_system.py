@@ -14,6 +14,7 @@ from conftest import SCENARIOS
 from el_bringup.launcher import collect_trajectories
 from el_bringup.processes import DomainLease
 from el_experiment.reference import run_reference
+from el_experiment.run_dir import RunDir
 from el_experiment.scenario import load_scenario
 from sysutil import ROOT, documented_topic_table, el, el_popen, node_pid, node_processes, probe_env, python
 
@@ -39,7 +40,7 @@ def test_lockstep_equals_reference(lockstep_run, reference_cut):
         assert not np.isnan(getattr(got, name)).any(), f"{name}: a step is missing"
     diffs = _compare(got, ref)
     assert max(diffs.values()) <= 1e-9, diffs
-    doc = json.loads((lockstep_run / "metrics.json").read_text())
+    doc = json.loads(RunDir(lockstep_run).metrics.read_text())
     assert doc["mode"] == "lockstep" and len(doc["per_second"]["err_q_max"]) == 3
 
 
@@ -80,7 +81,7 @@ def test_killed_agent_is_reported_and_nothing_is_left(tmp_path):
         deadline = time.monotonic() + 60
         victim = None
         while time.monotonic() < deadline and victim is None:
-            if (out / "samples" / "agent_3.progress").exists():
+            if (RunDir(out).progress("agent_3")).exists():
                 victim = node_pid(out, "agent_3")
             time.sleep(0.2)
         assert victim, "agent_3 never started"
@@ -99,7 +100,7 @@ def test_sigint_ends_run_cleanly(tmp_path):
     out = tmp_path / "run"
     run = el_popen("run", SCENARIOS / "paper.yaml", "--duration", 20, "--out", out)
     deadline = time.monotonic() + 60
-    while time.monotonic() < deadline and not (out / "samples" / "agent_1.progress").exists():
+    while time.monotonic() < deadline and not (RunDir(out).progress("agent_1")).exists():
         time.sleep(0.2)
     time.sleep(1.0)
     run.send_signal(signal.SIGINT)
@@ -108,7 +109,7 @@ def test_sigint_ends_run_cleanly(tmp_path):
     assert "interrupted" in text
     assert node_processes(out) == []
     # Each agent saved what it had sent before it stopped.
-    assert (out / "samples" / "agent_1.npz").exists()
+    assert (RunDir(out).agent_samples(1)).exists()
 
 
 def test_bad_scenario_refused_before_any_process(tmp_path):
@@ -144,10 +145,10 @@ def test_malformed_messages_dropped_and_results_unchanged(tmp_path, reference_cu
     sc, ref = reference_cut
     diffs = _compare(collect_trajectories(sc, out), ref)
     assert max(diffs.values()) <= 1e-9, diffs
-    dropped = sum(json.loads((out / "reports" / f"agent_{i}.json").read_text())["dropped"] for i in range(1, 6))
+    dropped = sum(json.loads((RunDir(out).report(f"agent_{i}")).read_text())["dropped"] for i in range(1, 6))
     assert dropped > 0
-    assert "dropped a message" in (out / "logs" / "agent_2.log").read_text() + \
-        (out / "logs" / "agent_3.log").read_text() + (out / "logs" / "agent_1.log").read_text()
+    assert "dropped a message" in (RunDir(out).log("agent_2")).read_text() + \
+        (RunDir(out).log("agent_3")).read_text() + (RunDir(out).log("agent_1")).read_text()
 
 
 @pytest.mark.alone
@@ -161,14 +162,14 @@ def test_realtime_reaches_rate_at_200_hz(tmp_path):
     res = el("run", sc_path, "--mode", "realtime", "--out", out, timeout=120)
     assert res.returncode == 0, res.stdout + res.stderr
     for i in range(1, 6):
-        rep = json.loads((out / "reports" / f"agent_{i}.json").read_text())["realtime"]
+        rep = json.loads((RunDir(out).report(f"agent_{i}")).read_text())["realtime"]
         # 0.85: on a slow day this 2-core VM gives the project 0.89-0.98 of the 200 Hz, whatever
         # the code (measured on the code before and after a change alike); a rate lost to the
         # code falls well below.
         assert rep["achieved_rate_hz"] >= 0.85 * 200.0, (i, rep)
         # Every agent ran from the common t = 0 (the start barrier), none joined late.
         assert rep["ticks"] >= 0.85 * 600, (i, rep)
-    doc = json.loads((out / "metrics.json").read_text())
+    doc = json.loads(RunDir(out).metrics.read_text())
     assert doc["mode"] == "realtime" and all(c["pass"] is None for c in doc["claims"])
 
 
@@ -218,6 +219,6 @@ def test_subscriptions_follow_the_switching_topology(tmp_path):
         assert all(got <= allowed for got in agents) and all("recorder" in names for names in mid), context
     got, ref = collect_trajectories(sc, out), run_reference(sc)
     assert not any(_compare(got, ref).values()), _compare(got, ref)
-    meta = yaml.safe_load((out / "bag" / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    meta = yaml.safe_load((RunDir(out).bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     counts = {t["topic_metadata"]["name"]: t["message_count"] for t in meta["topics_with_message_count"]}
     assert all(counts[f"/el/agent_{i}/{kind}"] == sc.n_steps + 1 for i in sc.agent_ids for kind in ("state", "estimate"))

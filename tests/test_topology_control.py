@@ -16,6 +16,7 @@ from el_bringup.ctl import ctl_command
 from el_bringup.launcher import collect_trajectories
 from el_core.announcer import Announcer, RequestRefused, parse_request
 from el_experiment.reference import run_reference
+from el_experiment.run_dir import RunDir
 from el_experiment.scenario import load_scenario
 from sysutil import ROOT, el, el_popen, python, wait_for_simulated_time
 
@@ -59,7 +60,7 @@ def test_an_outage_started_and_ended_by_service_is_announced_recorded_shaded_and
         # DDS participant takes seconds to find the manager on a busy machine: the leader is
         # paused (the lockstep run waits) until the probe has found it, and while it asks.
         wait_for_simulated_time(out, 0.3, timeout=120)
-        info = json.loads((out / "run.json").read_text())
+        info = RunDir(out).read_run_info()
         _, env = ctl_command(info)
         env["PYTHONPATH"] = os.pathsep.join(sys.path)
         leader = info["pids"]["leader"]
@@ -84,7 +85,7 @@ def test_an_outage_started_and_ended_by_service_is_announced_recorded_shaded_and
     assert start["ok"] and "G_B outage starts at t = " in start["answer"], start
     assert end["ok"] and "G_B outage ends at t = " in end["answer"], end
     assert not no_outage["ok"] and "no outage of G_A is in force" in no_outage["error"], no_outage
-    requests = json.loads((out / "reports" / "topology_manager.json").read_text())["requests"]
+    requests = json.loads((RunDir(out).report("topology_manager")).read_text())["requests"]
     assert [r["what"] for r in requests] == ["G_B outage starts", "G_B outage ends"]
     t_on, t_off = requests[0]["t_s"], requests[1]["t_s"]
     assert 0.5 < t_on and t_on + 0.6 < t_off < DURATION

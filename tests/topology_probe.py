@@ -19,12 +19,13 @@ from pathlib import Path
 from std_srvs.srv import SetBool
 
 from el_bringup.ctl import TOPOLOGY_MANAGER, Ctl, CtlError, topology_call
+from el_experiment.run_dir import RunDir
 from sysutil import pause_leader, resume
 
 
 def simulated_time(run_dir: Path) -> float:
     try:
-        return min(float(p.read_text()) for p in (run_dir / "samples").glob("agent_*.progress"))
+        return min(float(p.read_text()) for p in (RunDir(run_dir).samples).glob("agent_*.progress"))
     except (OSError, ValueError):
         return 0.0
 

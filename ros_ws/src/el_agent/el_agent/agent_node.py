@@ -151,9 +151,8 @@ class AgentNode(Finishable, Node):
             # What a resumed agent reads of its past: the samples it sends again and those of
             # the markers it draws again (_create_publishers, try_start).
             keep = self.resend + 1 + 4 * max(self._arm_every(), 1)
-            self.journal = (SampleJournal(Path(self.samples_path).with_suffix(".journal"), self.agent_id,
-                                          self.model.dof, keep=keep)
-                            if self.samples_path else None)
+            self.journal = (SampleJournal(Path(self.cfg.journal_path), self.agent_id, self.model.dof, keep=keep)
+                            if self.cfg.journal_path else None)
         except (OSError, JournalError) as exc:
             # Started again it would find the same file: spin_node exits EXIT_WILL_NOT_RECOVER.
             raise JournalError(f"agent_{self.agent_id}: cannot use its journal: {exc}") from exc
@@ -248,8 +247,8 @@ class AgentNode(Finishable, Node):
         self.tick_timer = None
         self.start_timer = self.create_timer(0.01, self.try_start)
         self.late_rejoin_deadline = time.monotonic() + LATE_REJOIN_WAIT_S
-        if self.samples_path:
-            self.progress_path = Path(self.samples_path).with_suffix(".progress")
+        if self.cfg.progress_path:
+            self.progress_path = Path(self.cfg.progress_path)
             self.create_timer(0.25, self.write_progress)
         # A step that does not come: after cv.RESUBSCRIBE_AFTER_S the streams it waits for are
         # subscribed to again, every 5 s the log says what it waits for (a stalled run is

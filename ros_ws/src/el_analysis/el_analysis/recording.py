@@ -18,8 +18,9 @@ from mcap.records import Metadata
 from mcap.stream_reader import StreamReader
 from mcap_ros2.decoder import DecoderFactory
 
-from el_bag.bag import read_readable
+from el_bag.bag import BAG_METADATA, read_readable
 from el_core.stamps import run_time_of
+from el_experiment.run_dir import RunDir
 from el_experiment.samples import Trajectories
 from el_experiment.scenario import Scenario, ScenarioError, parse_scenario
 
@@ -116,7 +117,7 @@ MAX_EVENTS_BYTES = 10 * 1024 * 1024
 def run_events(run_dir: Path) -> list[dict]:
     """The events of DIR/events.jsonl (partitions, reconnections, kills), in order; lines that are
     not events are skipped (the file is the launcher's, a reader must not fail on a torn line)."""
-    path = Path(run_dir) / "events.jsonl"
+    path = RunDir(run_dir).events
     try:
         with open(path, "rb") as fh:
             text = fh.read(MAX_EVENTS_BYTES).decode("utf-8", errors="replace")
@@ -199,7 +200,7 @@ def _json_file(path: Path) -> Optional[dict]:
 def _bag_files(run_dir: Path) -> list[Path]:
     """The bag's files in order: as metadata.yaml lists them (a recorder that restarted split
     the bag), else by their number."""
-    bag = run_dir / "bag"
+    bag = RunDir(run_dir).bag
     files = list(bag.glob("*.mcap")) if bag.is_dir() else []
     if not files:
         raise AnalysisError(f"{run_dir}: no bag (expected {bag}/*.mcap, written by the recorder)")
@@ -212,7 +213,7 @@ def _bag_files(run_dir: Path) -> list[Path]:
 
 def _bag_metadata(run_dir: Path) -> dict:
     try:
-        doc = yaml.safe_load((run_dir / "bag" / "metadata.yaml").read_text())
+        doc = yaml.safe_load((RunDir(run_dir).bag / BAG_METADATA).read_text())
         info = doc.get("rosbag2_bagfile_information") if isinstance(doc, dict) else None
     except (OSError, yaml.YAMLError):
         return {}
@@ -229,7 +230,7 @@ def recording_gaps(run_dir: Path) -> list[str]:
     try:
         gaps = json.loads(raw) if raw else []
     except ValueError:
-        return [f"{run_dir / 'bag' / 'metadata.yaml'}: custom_data el.gaps is not JSON"]
+        return [f"{RunDir(run_dir).bag / BAG_METADATA}: custom_data el.gaps is not JSON"]
     out = []
     for g in gaps if isinstance(gaps, list) else []:
         if isinstance(g, dict):
@@ -388,7 +389,7 @@ def read_recording(run_dir: Path, expect_scenario: Optional[str] = None) -> Reco
     traj = Trajectories.allocate(steps, len(sc.agents), sc.agents[0].model.dof)
     traj.t[:] = np.arange(steps) * sc.period_s
     rec = Recording(run_dir, sc, info.get("mode", "?"), traj, truncated=problem, events=run_events(run_dir),
-                    network=_json_file(run_dir / "network.json"), timeline=_json_file(run_dir / "timeline.json"))
+                    network=_json_file(RunDir(run_dir).network), timeline=_json_file(RunDir(run_dir).timeline))
     filer = _SampleFiler(rec)
     for channels, schemas, messages in parts:
         # One factory per file: it caches decoders by schema id, and each file numbers its own.

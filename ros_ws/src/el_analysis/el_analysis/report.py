@@ -24,6 +24,7 @@ from el_experiment.metrics import (
     outage_window,
     summary,
 )
+from el_experiment.run_dir import RunDir
 from el_experiment.scenario import load_scenario
 
 SETTLE_THRESHOLD_RAD = 0.05      # an agent has "reached" the leader when ||q_i - q0|| stays below this
@@ -101,7 +102,7 @@ def published_by_nodes(run_dir: Path) -> dict[str, int]:
     """Messages per topic the nodes say they published (DIR/reports/*.json, the recorder's own
     aside); a report that cannot be read counts nothing."""
     published: dict[str, int] = {}
-    for path in sorted((Path(run_dir) / "reports").glob("*.json")):
+    for path in sorted(RunDir(run_dir).reports.glob("*.json")):
         if path.stem == "recorder":
             continue
         try:
@@ -152,9 +153,9 @@ def analyse(run_dir: Path, expect_scenario: Optional[str] = None, figures: bool 
     doc["settle_threshold_rad"] = SETTLE_THRESHOLD_RAD
     doc["observer_tolerance"] = ("2 (d a0 + omega2) h for v_hat, 2 (d v0 + omega1) h for r_hat "
                                  "(docs/analysis.md, 'Analysis')")
-    out = Path(run_dir) / "report"
+    out = RunDir(run_dir).analysis
     out.mkdir(parents=True, exist_ok=True)
-    (out / "metrics.json").write_text(dumps(doc))
+    RunDir(out).metrics.write_text(dumps(doc))
     done(ANALYSIS_STAGES[2])
     if figures:
         # matplotlib costs about a second to import: only a run that draws pays for it.
@@ -380,7 +381,7 @@ def compare(a_dir: Path, b_dir: Path) -> dict:
                       for x, y in zip(ma["claims"], mb["claims"])],
            "summary": {k: {"a": ma["summary"][k], "b": mb["summary"].get(k)} for k in ma["summary"]},
            "real_time_factor": {"a": a.real_time_factor, "b": b.real_time_factor}}
-    out = Path(a_dir) / "report"
+    out = RunDir(a_dir).analysis
     out.mkdir(parents=True, exist_ok=True)
     lines: list[str] = [f"# {a_dir} ({a.mode}) against {b_dir} ({b.mode})", "", "## Largest difference per agent", "",
              "| agent | q [rad] | dq [rad/s] | r_hat [rad] | v_hat [rad/s] |", "|---|---|---|---|---|"]

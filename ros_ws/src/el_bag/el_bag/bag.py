@@ -136,6 +136,7 @@ class RecentMessages:
         return False
 
 
+BAG_METADATA = "metadata.yaml"            # a rosbag2 bag directory's description of its files
 CLOSED_AT_SIZE = "el.closed_at_size"   # custom_data of the metadata record of a file split at its size
 LAST_STAMPS = "el.last_stamps"         # metadata record of a file: per stamped topic, its latest stamp [ns]
 
@@ -468,7 +469,7 @@ class BagWriter:
         info = self._finish_file()
         tmp = self.directory / "metadata.yaml.tmp"
         self._guard(lambda: tmp.write_text(yaml.safe_dump({"rosbag2_bagfile_information": info}, sort_keys=False)))
-        self._guard(lambda: tmp.replace(self.directory / "metadata.yaml"))
+        self._guard(lambda: tmp.replace(self.directory / BAG_METADATA))
 
 
 class ReadableRecords:

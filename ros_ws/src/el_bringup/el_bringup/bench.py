@@ -38,6 +38,7 @@ from el_core.graphs import segments
 from el_core.plant import semi_implicit_euler_step
 from el_experiment.deployment import spread
 from el_experiment.reference import make_follower, run_reference
+from el_experiment.run_dir import RunDir
 from el_experiment.runfile import new_run_file, read_run_file, write_run_file
 from el_experiment.scenario import Scenario, load_scenario, parse_scenario
 from el_msgs_shim import conventions as cv
@@ -116,7 +117,7 @@ def _generated(base: Scenario, n: int, duration: float, folder: Path) -> Scenari
 def _usage(out: Path) -> dict:
     """Per node of a finished run: its report's published counts, CPU time and peak memory."""
     docs = {}
-    for p in (out / "reports").glob("*.json"):
+    for p in RunDir(out).reports.glob("*.json"):
         try:
             docs[p.stem] = json.loads(p.read_text())
         except (OSError, ValueError):
@@ -235,9 +236,9 @@ def bench_recording(duration=None) -> None:
         sizes = {}
         for comp in ("zstd", "none"):
             t0 = time.perf_counter()
-            n = write_reference_bag(sc, traj, Path(tmp) / comp / "bag", comp)
+            n = write_reference_bag(sc, traj, RunDir(Path(tmp) / comp).bag, comp)
             wall = time.perf_counter() - t0
-            sizes[comp] = (Path(tmp) / comp / "bag" / "bag_0.mcap").stat().st_size
+            sizes[comp] = sum(f.stat().st_size for f in RunDir(Path(tmp) / comp).bag.glob("*.mcap"))
             print(f"recorder   bag writer ({comp}): {n} messages in {wall:.2f} s = {n / wall:,.0f} messages/s "
                   f"(the paper run publishes {n / sc.duration_s:,.0f} per simulated second); "
                   f"{sizes[comp] / sc.duration_s / 1024:.0f} KiB per simulated second")
@@ -371,9 +372,9 @@ def bench_start_binding(rounds: int = 3) -> None:
         proc.start()
         try:
             deadline = time.monotonic() + 120
-            while time.monotonic() < deadline and not (Path(tmp) / "run.json").exists():
+            while time.monotonic() < deadline and not RunDir(tmp).run_info.exists():
                 time.sleep(0.1)
-            info = json.loads((Path(tmp) / "run.json").read_text())
+            info = RunDir(tmp).read_run_info()
             env = ros_env(info["domain_id"], Path(info["fastdds_profile"]))
             env[cv.RUN_KEY_ENV] = read_run_file(Path(info["run_file"])).key
             bare = [sys.executable, "-c", "import rclpy; rclpy.init(); n = rclpy.create_node('bench_bare'); "
@@ -430,7 +431,7 @@ THREE_MACHINES = {"m1": "recorder,leader,topology_manager", "m2": "agent_1,agent
 def _timeline_speed(run_dir: Path) -> tuple[Optional[float], Optional[float]]:
     """(start-up [s]: launch to t > 0, steady real-time factor after it) from DIR/timeline.json."""
     try:
-        moved = [p for p in json.loads((run_dir / "timeline.json").read_text())["progress"] if p[1] and p[1] > 0]
+        moved = [p for p in json.loads(RunDir(run_dir).timeline.read_text())["progress"] if p[1] and p[1] > 0]
     except (OSError, ValueError, KeyError):
         return None, None
     if len(moved) < 2:
@@ -512,11 +513,11 @@ def _clock_run(sc: Scenario, offset_ms: float) -> dict:
             codes = [m.proc.wait(timeout=600) for m in ms]
         if codes != [0, 0]:
             return {"error": f"exit codes {codes}: {ms[1].output()[-300:]}"}
-        est = [json.loads((m.run / "run.json").read_text()).get("clock_offset_ms", math.nan) for m in ms]
+        est = [RunDir(m.run).read_run_info().get("clock_offset_ms", math.nan) for m in ms]
         traj = read_recording(ms[0].run).traj
         last = traj.t >= 0.75 * sc.duration_s
         track = np.nanmax(np.linalg.norm(traj.q[last] - traj.q0[last][:, None, :], axis=2))
-        reports = [json.loads((ms[1].run / "reports" / f"agent_{i}.json").read_text())["realtime"]
+        reports = [json.loads(RunDir(ms[1].run).report(f"agent_{i}").read_text())["realtime"]
                    for i in sc.agent_ids]
         missing = sum(r["missing_data_steps"] for r in reports) / (len(reports) * sc.n_steps)
         return {"estimate_ms": est, "tracking": float(track), "missing": missing}
@@ -659,7 +660,7 @@ def bench_scale(duration=None, sizes=SCALE_SIZES) -> int:
             continue
         docs = _usage(out)
         memory_mb = sum(d.get("usage", {}).get("max_rss_mb", 0.0) for d in docs.values())
-        bag_mb = sum(f.stat().st_size for f in (out / "bag").glob("*.mcap")) / 2 ** 20
+        bag_mb = sum(f.stat().st_size for f in RunDir(out).bag.glob("*.mcap")) / 2 ** 20
         t0 = time.perf_counter()
         try:
             analyse(out)
@@ -894,7 +895,7 @@ def _node_pid(run_dir: Path, node: str) -> Optional[int]:
     """The pid of the run's node ``node``, from DIR/run.json (nodes forked by the fork server
     share its command line, so /proc/PID/cmdline cannot tell them apart)."""
     try:
-        pid = json.loads((run_dir / "run.json").read_text())["pids"].get(node)
+        pid = RunDir(run_dir).read_run_info()["pids"].get(node)
     except (OSError, ValueError, KeyError):
         return None
     return int(pid) if pid else None
@@ -923,7 +924,7 @@ def bench_profile(node: str, duration: Optional[float] = None, out: Optional[Pat
         pid, deadline = None, time.monotonic() + 60
         while time.monotonic() < deadline and run.poll() is None:
             pid = pid or _node_pid(run_dir, node)
-            if pid and (run_dir / "samples" / "agent_1.progress").exists():
+            if pid and RunDir(run_dir).progress("agent_1").exists():
                 break
             time.sleep(0.1)
         if pid is None or run.poll() is not None:

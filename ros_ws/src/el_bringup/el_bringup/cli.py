@@ -52,6 +52,7 @@ from el_experiment.gain_design import GainDesignError, graph_quantities
 from el_experiment.gain_study import GAINS as GAIN_STUDY_GAINS
 from el_experiment.gain_study import gain_study, with_gain
 from el_experiment.reference import reference_run
+from el_experiment.run_dir import RunDir
 from el_experiment.runfile import RunFileError, new_run_file, read_run_file, write_run_file
 from el_experiment.scenario import Scenario, ScenarioError, load_scenario
 
@@ -232,7 +233,7 @@ def cmd_analyze(project: Project, args) -> int:
                       progress=lambda stage: bar.advance())
         bar.close(complete=True)
         print(f"{args.run_dir}: {doc['scenario']} ({doc['mode']}) analysed in {time.perf_counter() - t0:.1f} s "
-              f"-> {Path(args.run_dir) / 'report' / 'report.html'}")
+              f"-> {RunDir(args.run_dir).analysis / 'report.html'}")
         print_claims(doc)
         for p in doc["problems"]:
             print(f"   problem: {p}")
@@ -241,7 +242,7 @@ def cmd_analyze(project: Project, args) -> int:
             cmp = compare(Path(args.run_dir), Path(args.other))
             worst = max(max(v.values()) for v in cmp["max_abs_difference"].values())
             print(f"compared with {args.other}: largest difference of any agent's series {worst:.3g} -> "
-                  f"{Path(args.run_dir) / 'report' / ('compare-' + Path(args.other).name + '.md')}")
+                  f"{RunDir(args.run_dir).analysis / ('compare-' + Path(args.other).name + '.md')}")
     except AnalysisError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -250,9 +251,10 @@ def cmd_analyze(project: Project, args) -> int:
 
 def cmd_recover(project: Project, args) -> int:
     run_dir = Path(args.run_dir)
-    src = next(iter(sorted((run_dir / "bag").glob("*_0.mcap"))), None) if (run_dir / "bag").is_dir() else None
+    bag = RunDir(run_dir).bag
+    src = next(iter(sorted(bag.glob("*_0.mcap"))), None) if bag.is_dir() else None
     if src is None:
-        print(f"error: no bag file {run_dir}/bag/*_0.mcap", file=sys.stderr)
+        print(f"error: no bag file {bag}/*_0.mcap", file=sys.stderr)
         return 2
     dst = run_dir / "bag_recovered"
     if dst.exists():
@@ -500,7 +502,7 @@ def cmd_view(project: Project, args) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     print(f"{args.run_dir}: serving the run on ws://127.0.0.1:{args.port} until it ends (Ctrl-C to stop); "
-          f"layout {Path(args.run_dir) / 'foxglove-layout.json'}", flush=True)
+          f"layout {RunDir(args.run_dir).foxglove_layout}", flush=True)
     try:
         return subprocess.run(cmd, env=env).returncode
     except KeyboardInterrupt:
@@ -605,7 +607,7 @@ def _run_file_scenario(project: Project, args):
         raise SystemExit(2)
     out = Path(args.out) if args.out else project.runs / f"{rf.scenario_name}-{rf.run_id[:12]}"
     out.mkdir(parents=True, exist_ok=True)
-    return rf, rf.scenario(out / "scenario.yaml"), out
+    return rf, rf.scenario(RunDir(out).scenario_copy), out
 
 
 def cmd_run(project: Project, args) -> int:

@@ -4,6 +4,7 @@ from __future__ import annotations
 import sys
 
 from el_bringup.launcher import RunResult
+from el_experiment.run_dir import RunDir
 
 
 def print_claims(doc: dict) -> None:
@@ -45,7 +46,7 @@ def print_run(sc, result: RunResult) -> None:
     for topic, (sent, kept) in result.lost.items():
         print(f"error: the bag lost messages on {topic}: {sent} published, {kept} recorded", file=sys.stderr)
     if result.launch.interrupted:
-        print(f"{sc.name}: interrupted; the bag in {result.out / 'bag'} is complete up to the stop"
+        print(f"{sc.name}: interrupted; the bag in {RunDir(result.out).bag} is complete up to the stop"
               + ("" if result.lost else " (every published message is in it)"), file=sys.stderr)
     for line in result.conflicts:
         print(f"error: {line}; this run may differ from a clean one", file=sys.stderr)

@@ -13,6 +13,7 @@ from el_bringup.console import print_claims, print_run
 from el_bringup.launcher import LaunchError, RunOptions, claims_exit_code, run
 from el_bringup.project import PAPER_SCENARIOS, locate
 from el_experiment.reference import reference_run
+from el_experiment.run_dir import RunDir
 from el_experiment.scenario import load_scenario
 
 
@@ -54,7 +55,7 @@ def demo(mode: str = "lockstep", duration_s: Optional[float] = None, out: Option
                 print(f"error: {exc}")
                 rc = rc or 1
                 continue
-            print(f"{name}: analysed from its bag -> {out / name / 'report' / 'report.html'}")
+            print(f"{name}: analysed from its bag -> {RunDir(out / name).analysis / 'report.html'}")
             print_claims(doc)
             rc = rc or claims_exit_code(doc)
     print(f"demo: runs are in {out}/; each run's report is RUN/report/report.html")

@@ -18,13 +18,14 @@ from typing import Optional
 import numpy as np
 
 from el_analysis.report import published_by_nodes
-from el_bringup.nodes import RECORDER
+from el_bringup.nodes import RECORDER, TOPOLOGY
 from el_bringup.processes import LaunchError
 from el_bringup.project import locate
 from el_bringup.supervisor import MODES, HostsUnavailable, LaunchSummary, RunOptions, launch
 from el_core.announcer import parse_request
 from el_experiment.metrics import expected_claims_failed, metrics, write_metrics
 from el_experiment.reference import baseline_summary
+from el_experiment.run_dir import RunDir
 from el_experiment.samples import Trajectories
 from el_experiment.scenario import Scenario
 
@@ -74,7 +75,7 @@ def default_run_dir(sc: Scenario, mode: str) -> Path:
 
 def recorded_requests(run_dir: Path) -> tuple[str, ...]:
     """The operator requests an earlier run's topology manager took, to replay them."""
-    path = Path(run_dir) / "reports" / "topology_manager.json"
+    path = RunDir(run_dir).report(TOPOLOGY)
     try:
         doc = json.loads(path.read_text())
         return tuple(parse_request(str(r["request"])).text() for r in doc.get("requests", []))
@@ -85,7 +86,7 @@ def recorded_requests(run_dir: Path) -> tuple[str, ...]:
 def message_shortfall(out: Path) -> dict[str, tuple[int, int]]:
     """Per topic: (published by the nodes, recorded in the bag), where the bag has fewer."""
     published = published_by_nodes(out)
-    recorded = json.loads((out / "reports" / f"{RECORDER}.json").read_text())["recorded"]
+    recorded = json.loads(RunDir(out).report(RECORDER).read_text())["recorded"]
     return {t: (n, recorded.get(t, 0)) for t, n in sorted(published.items()) if n and recorded.get(t, 0) < n}
 
 
@@ -95,7 +96,7 @@ def collect_trajectories(sc: Scenario, out: Path) -> Trajectories:
     traj = Trajectories.allocate(steps, len(sc.agents), sc.agents[0].model.dof)
     traj.t[:] = np.arange(steps) * sc.period_s
     for col, a in enumerate(sc.agents):
-        with np.load(out / "samples" / f"agent_{a.agent_id}.npz") as data:
+        with np.load(RunDir(out).agent_samples(a.agent_id)) as data:
             k = data["k"]
             for name in ("q", "dq", "effort", "r_hat", "v_hat"):
                 getattr(traj, name)[k, col] = data[name]
@@ -109,7 +110,7 @@ def _agent_reports(sc: Scenario, out: Path) -> dict:
     rep = {}
     for a in sc.agents:
         try:
-            rep[f"agent_{a.agent_id}"] = json.loads((out / "reports" / f"agent_{a.agent_id}.json").read_text())
+            rep[f"agent_{a.agent_id}"] = json.loads(RunDir(out).report(f"agent_{a.agent_id}").read_text())
         except (OSError, ValueError):
             pass
     return rep
@@ -161,7 +162,7 @@ def run(sc: Scenario, out: Optional[Path] = None, options: RunOptions = RunOptio
     out = Path(out) if out is not None else default_run_dir(sc, options.mode)
     summary = launch(sc, out, options)
     result = RunResult(out, summary)
-    if (out / "reports" / f"{RECORDER}.json").exists() and not options.nodes:
+    if RunDir(out).report(RECORDER).exists() and not options.nodes:
         result.lost = message_shortfall(out)
     if summary.interrupted or options.nodes:
         return result

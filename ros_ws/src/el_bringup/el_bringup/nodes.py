@@ -14,10 +14,12 @@ from el_core.node_config import (
     TopologyConfig,
 )
 from el_core.scene import World
+from el_experiment.run_dir import RunDir
 from el_experiment.scenario import Scenario, team_joints_of, team_reach
 
 RECORDER = "recorder"
 LEADER = "leader"
+TOPOLOGY = "topology_manager"
 EVENTS = "events"
 BRIDGE = "foxglove_bridge"
 WATCH = "watch"
@@ -43,22 +45,24 @@ class NodeSpec:
 def node_names(sc: Scenario, record: bool) -> tuple[list[str], list[str]]:
     """(every node of a run, its agents): what a deployment must place."""
     agents = [f"agent_{i}" for i in sc.agent_ids]
-    return ([RECORDER] if record else []) + [LEADER, "topology_manager"] + agents, agents
+    return ([RECORDER] if record else []) + [LEADER, TOPOLOGY] + agents, agents
 
 
 def events_spec(out: Path) -> NodeSpec:
     """The node that publishes DIR/events.jsonl on /el/events (deployed runs)."""
-    return NodeSpec(EVENTS, "el_recorder.events_node", dict(events_path=str(out / "events.jsonl"),
-                                                            report_path=str(out / "reports" / f"{EVENTS}.json")))
+    run = RunDir(out)
+    return NodeSpec(EVENTS, "el_recorder.events_node", dict(events_path=str(run.events),
+                                                            report_path=str(run.report(EVENTS))))
 
 
 def watch_spec(sc: Scenario, mode: str, out: Path, record: bool, local: list[str]) -> NodeSpec:
     """The launcher's watch (el_recorder.watch_node) in a run split over machines; named after the
     first of this machine's nodes, so that every machine's has a name of its own."""
+    run = RunDir(out)
     return NodeSpec(WATCH, "el_recorder.watch_node", dict(
         mode=mode, recorded=record, run_nodes=node_names(sc, record)[0], communication_period_s=sc.period_s,
-        progress_path=str(out / "samples" / "watch.progress"), graph_path=str(out / "samples" / "watch.graph"),
-        clock_path=str(out / "samples" / "watch.clock"), write_period_s=WATCH_WRITE_S),
+        progress_path=str(run.watch_progress), graph_path=str(run.watch_graph),
+        clock_path=str(run.watch_clock), write_period_s=WATCH_WRITE_S),
         ros_name=f"watch_{local[0]}")
 
 
@@ -68,7 +72,7 @@ def bridge_spec(sc: Scenario, mode: str, out: Path, port: int, host: str = "127.
     return NodeSpec(BRIDGE, "el_foxglove.bridge_node", dict(
         host=host, port=port, mode=mode, agent_ids=list(sc.agent_ids),
         world_cell=World.for_reach(team_reach(sc)).cell, joints=sc.agents[0].model.dof,
-        layout_path=str(out / "foxglove-layout.json"), report_path=str(out / "reports" / f"{BRIDGE}.json")))
+        layout_path=str(RunDir(out).foxglove_layout), report_path=str(RunDir(out).report(BRIDGE))))
 
 
 def node_specs(sc: Scenario, mode: str, out: Path, record: bool,
@@ -78,15 +82,16 @@ def node_specs(sc: Scenario, mode: str, out: Path, record: bool,
     ``max_bagfile_size`` [bytes] splits the bag (0: one file)."""
     topo = sc.topology
     ids = sc.agent_ids
+    run = RunDir(out)
     extra = 1 if record else 0
     scenario = str(Path(sc.source).resolve())
     specs = []
     if record:
         # First, so that its subscriptions exist when the others look for their subscribers.
         specs.append(NodeSpec(RECORDER, "el_recorder.recorder_node", dict(
-            mode=mode, scenario=scenario, duration_s=sc.duration_s, bag_dir=str(out / "bag"),
+            mode=mode, scenario=scenario, duration_s=sc.duration_s, bag_dir=str(run.bag),
             agent_ids=list(ids), max_bagfile_size=int(max_bagfile_size),
-            communication_period_s=sc.period_s, report_path=str(out / "reports" / "recorder.json"))))
+            communication_period_s=sc.period_s, report_path=str(run.report(RECORDER)))))
     specs.append(NodeSpec(LEADER, "el_leader.leader_node", LeaderConfig(
         mode=mode, duration_s=sc.duration_s, period_s=sc.period_s, trajectory=sc.leader, agent_ids=tuple(ids),
         scenario=scenario, recorded=record,
@@ -94,15 +99,15 @@ def node_specs(sc: Scenario, mode: str, out: Path, record: bool,
         # topology manager takes the time from them (tagged, as /clock cannot be).
         expected_subscribers=len(ids) + extra + (1 if mode == "lockstep" else 0), expected_clock_subscribers=extra,
         wait_for_recorder=record and mode == "lockstep", window=LOCKSTEP_WINDOW, clock_every_steps=CLOCK_EVERY_STEPS,
-        report_path=str(out / "reports" / "leader.json"), start_path=str(out / "samples" / "leader.start"),
-        journal_path=str(out / "samples" / "leader.journal"), team_joints=team_joints_of(sc)).parameters()))
+        report_path=str(run.report(LEADER)), start_path=str(run.leader_start),
+        journal_path=str(run.journal(LEADER)), team_joints=team_joints_of(sc)).parameters()))
     # The topology manager announces this schedule; every agent checks each announcement against it.
-    specs.append(NodeSpec("topology_manager", "el_topology.topology_node", TopologyConfig(
+    specs.append(NodeSpec(TOPOLOGY, "el_topology.topology_node", TopologyConfig(
         mode=mode, duration_s=sc.duration_s, period_s=sc.period_s, n_followers=len(ids), schedule=topo,
         requests=tuple(parse_request(r) for r in topology_requests), scenario=scenario, recorded=record,
         window=LOCKSTEP_WINDOW,
-        expected_subscribers=len(ids) + extra, report_path=str(out / "reports" / "topology_manager.json"),
-        journal_path=str(out / "samples" / "topology_manager.journal")).parameters()))
+        expected_subscribers=len(ids) + extra, report_path=str(run.report(TOPOLOGY)),
+        journal_path=str(run.journal(TOPOLOGY))).parameters()))
     # Arms side by side in the world frame (el_core.scene), each in a cell twice the largest reach.
     reach = team_reach(sc)
     team = team_joints_of(sc)
@@ -123,7 +128,7 @@ def node_specs(sc: Scenario, mode: str, out: Path, record: bool,
             # what they missed from the history.
             expected_state_subscribers=listeners["sensing"] + (0 if record and mode == "lockstep" else 1) + extra,
             expected_estimate_subscribers=listeners["estimate"] + extra, team_joints=team,
-            report_path=str(out / "reports" / f"agent_{i}.json"),
-            samples_path=str(out / "samples" / f"agent_{i}.npz"))
+            report_path=str(run.report(f"agent_{i}")), samples_path=str(run.agent_samples(i)),
+            journal_path=str(run.journal(f"agent_{i}")), progress_path=str(run.progress(f"agent_{i}")))
         specs.append(NodeSpec(f"agent_{i}", "el_agent.agent_node", config.parameters()))
     return specs

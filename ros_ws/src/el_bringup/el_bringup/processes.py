@@ -24,6 +24,7 @@ import yaml
 
 from el_bringup.forkserver import become_child_subreaper, die_with_parent
 from el_bringup.nodes import NodeSpec
+from el_experiment.run_dir import RunDir
 from el_msgs_shim.conventions import TEARDOWN_SIGNAL
 from el_msgs_shim.runtime import TEARDOWN_ALARM_S
 
@@ -249,7 +250,7 @@ def _lock_free(lock: Path) -> bool:
 
 def write_params(spec: NodeSpec, out: Path) -> Path:
     """DIR/params/<node>.yaml in the ROS 2 params-file format (re-runnable by hand)."""
-    path = out / "params" / f"{spec.name}.yaml"
+    path = RunDir(out).params_file(spec.name)
     path.write_text(yaml.safe_dump({spec.ros_name or spec.name: {"ros__parameters": spec.params}}, sort_keys=True))
     return path
 
@@ -295,10 +296,11 @@ class ForkServer:
 
     def __init__(self, out: Path, env: dict, modules: Sequence[str]) -> None:
         become_child_subreaper()
-        self.log = out / "logs" / "forkserver.log"
+        self.log = RunDir(out).log("forkserver")
         env = dict(env, OPENBLAS_NUM_THREADS=env.get("OPENBLAS_NUM_THREADS", "1"))
         with open(self.log, "w") as err:
-            self.proc = subprocess.Popen([sys.executable, "-m", "el_bringup.forkserver", str(out / "params"), *modules],
+            argv = [sys.executable, "-m", "el_bringup.forkserver", str(RunDir(out).params), *modules]
+            self.proc = subprocess.Popen(argv,
                                          stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=err, env=env, text=True,
                                          start_new_session=True, preexec_fn=die_with_parent)
         self._ready = False
@@ -360,7 +362,7 @@ class NodeProcesses:
         goes on after the earlier process's. A node with a prefix, and a restarted one, is
         started with a fresh interpreter, the others by the fork server if there is one."""
         params = write_params(spec, self.out)
-        log = self.out / "logs" / f"{spec.name}.log"
+        log = RunDir(self.out).log(spec.name)
         self.logs[spec.name] = log
         self.started_at[spec.name] = time.time()
         argv = ["--ros-args", "-r", f"__node:={spec.ros_name or spec.name}", "--params-file", str(params)]
@@ -405,7 +407,7 @@ class NodeProcesses:
         """Whether the node's process wrote its report (DIR/reports/NAME.json), its last act
         before teardown (an earlier process's report does not count)."""
         try:
-            return (self.out / "reports" / f"{name}.json").stat().st_mtime >= self.started_at.get(name, 0.0) - 1.0
+            return RunDir(self.out).report(name).stat().st_mtime >= self.started_at.get(name, 0.0) - 1.0
         except OSError:
             return False
 

@@ -9,7 +9,6 @@ of another start that never ended, whose journals belong to that one.
 """
 from __future__ import annotations
 
-import json
 import subprocess
 import sys
 from dataclasses import dataclass
@@ -17,6 +16,7 @@ from pathlib import Path
 from typing import Callable, Optional
 
 from el_bringup.processes import LaunchError
+from el_experiment.run_dir import RunDir
 from el_msgs_shim.conventions import RUN_KEY_ENV
 from el_msgs_shim.starts import START_ENV, StartError, check_start_id, new_start_id, start_key
 
@@ -38,7 +38,7 @@ class Start:
 def unended_start(out: Path, run_id: Optional[str]) -> Optional[str]:
     """The start of run ``run_id`` that DIR/run.json names, if its launcher never ended it."""
     try:
-        info = json.loads((Path(out) / "run.json").read_text())
+        info = RunDir(out).read_run_info()
     except (OSError, ValueError):
         return None
     if not isinstance(info, dict) or run_id is None or info.get("run_id") != run_id or info.get("ended"):

@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Optional
 
 from el_bringup.processes import MAX_DOMAIN_ID, ros_env
+from el_experiment.run_dir import RunDir
 from el_experiment.runfile import RunFile, RunFileError, read_run_file
 from el_msgs_shim.conventions import RUN_KEY_ENV
 from el_msgs_shim.starts import START_ENV, StartError, check_start_id
@@ -21,7 +22,7 @@ class CtlError(RuntimeError):
 def run_info(run_dir: Path) -> dict:
     """DIR/run.json, written by the launcher: the run's domain, Fast DDS profile, and where to reach it."""
     try:
-        info = json.loads((Path(run_dir) / "run.json").read_text())
+        info = RunDir(run_dir).read_run_info()
     except (OSError, ValueError) as exc:
         raise CtlError(f"{run_dir}: not a run directory of a running or finished run (no readable run.json: "
                        f"{getattr(exc, 'strerror', None) or exc})") from None
@@ -102,7 +103,7 @@ def view_command(info: dict, run_dir: Path, port: int) -> tuple[list[str], dict]
     agents = sorted(int(n.split("_", 1)[1]) for n in pids if n.startswith("agent_") and n[6:].isdigit())
     cmd, env = ctl_command(info)
     params = {"port": port, "mode": info.get("mode", "lockstep"), "watch_pids": sorted(pids.values()),
-              "agent_ids": agents or [0], "layout_path": str(Path(run_dir) / "foxglove-layout.json")}
+              "agent_ids": agents or [0], "layout_path": str(RunDir(run_dir).foxglove_layout)}
     if isinstance(info.get("world_cell"), (int, float)):
         params["world_cell"] = float(info["world_cell"])
     if isinstance(info.get("joints"), int) and 1 <= info["joints"] <= 64:

@@ -36,6 +36,7 @@ from el_bringup.launcher import message_shortfall
 from el_bringup.nodes import RECORDER
 from el_bringup.pauses import stat_fields
 from el_bringup.supervisor import RunOptions, launch, simulated_time_s
+from el_experiment.run_dir import RunDir
 from el_experiment.scenario import Scenario, load_scenario
 
 MEMORY_GROWTH_MAX = 0.05       # a node's RSS may grow this share over its value at the settling time
@@ -168,13 +169,13 @@ class Sampler(threading.Thread):
                 self.rows.append(row)
 
     def sample(self) -> dict:
-        pids = _read_json(self.out / "run.json").get("pids") or {}
+        pids = _read_json(RunDir(self.out).run_info).get("pids") or {}
         nodes = {}
         for name, pid in sorted(pids.items()):
             usage = _proc_usage(int(pid)) if isinstance(pid, int) else None
             if usage is None:
                 continue
-            status = _read_json(self.out / "status" / f"{name}.json")
+            status = _read_json(RunDir(self.out).status_of(name))
             nodes[name] = {"pid": pid, "rss_mb": round(usage[0], 2), "cpu_s": round(usage[1], 2),
                            "published": sum((status.get("published") or {}).values()),
                            **({"recorded": sum((status.get("recorded") or {}).values())} if "recorded" in status
@@ -184,7 +185,7 @@ class Sampler(threading.Thread):
         # The run's time now, as the nodes' CPU is read now: their statuses' steps lag by the
         # status period.
         sim_s = simulated_time_s(self.out, self.sc, self.mode)
-        bag = sorted((self.out / "bag").glob("*.mcap"))
+        bag = sorted(RunDir(self.out).bag.glob("*.mcap"))
         return {"wall_s": round(time.monotonic() - self.t0, 2),
                 "sim_s": round(sim_s, 3) if sim_s is not None else None,
                 "bag_bytes": sum(p.stat().st_size for p in bag if p.exists()), "bag_files": len(bag),
@@ -290,12 +291,12 @@ def soak(sc: Scenario, out: Path, options: SoakOptions, say: Callable[[str], Non
 
 def _verdicts(rows: list[dict], options: SoakOptions, out: Path) -> dict:
     lost: dict = {}
-    if (out / "reports" / f"{RECORDER}.json").exists():
+    if RunDir(out).report(RECORDER).exists():
         lost = {t: {"published": p, "recorded": r} for t, (p, r) in message_shortfall(out).items()}
     return {"memory": memory_verdicts(rows, options.settle_s),
             "lateness": lateness_verdicts(rows, options.settle_s) if options.mode == "realtime" else {},
-            "lost": lost, "complete": (out / "reports" / f"{RECORDER}.json").exists() and not lost,
-            "bag_files": sorted(p.name for p in (out / "bag").glob("*.mcap"))}
+            "lost": lost, "complete": RunDir(out).report(RECORDER).exists() and not lost,
+            "bag_files": sorted(p.name for p in RunDir(out).bag.glob("*.mcap"))}
 
 
 def _options_doc(options: SoakOptions) -> dict:

@@ -29,6 +29,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Callable, Iterable, Optional
 
+from el_bag.bag import BAG_METADATA
 from el_bringup.hosts import HostNetwork, HostsUnavailable, remove_leftovers, unavailable_reason
 from el_bringup.nodes import (
     EVENTS,
@@ -63,6 +64,7 @@ from el_core.clock import wall_clock_ns
 from el_core.models.urdf import UrdfModel
 from el_core.scene import World
 from el_experiment.deployment import Deployment, Event, fault_storm
+from el_experiment.run_dir import RunDir
 from el_experiment.runfile import new_run_file, write_run_file
 from el_experiment.scenario import Scenario, team_reach
 from el_msgs_shim.conventions import (
@@ -237,7 +239,7 @@ class LaunchSummary:
 def _check_writable(bag_dir: Path) -> None:
     """Refuse to start a recorded run whose bag cannot be written (before any node starts)."""
     try:
-        if (bag_dir / "metadata.yaml").exists():
+        if (bag_dir / BAG_METADATA).exists():
             raise LaunchError(f"{bag_dir} already holds a bag; choose another --out or remove it")
         bag_dir.mkdir(parents=True, exist_ok=True)
         probe = bag_dir / ".write-test"
@@ -257,7 +259,7 @@ def _agent_times(out: Path, sc: Scenario) -> dict[str, Optional[float]]:
     for a in sc.agents:
         name = f"agent_{a.agent_id}"
         try:
-            t = float((out / "samples" / f"{name}.progress").read_text())
+            t = float(RunDir(out).progress(name).read_text())
         except (OSError, ValueError):
             t = None
         times[name] = t if t is not None and math.isfinite(t) else None
@@ -275,7 +277,7 @@ def realtime_epoch_ns(out: Path) -> Optional[int]:
     """Realtime: the wall-clock time [ns] of t = 0, once the leader has chosen it (its
     DIR/samples/leader.start, written whole); None before."""
     try:
-        epoch = int((out / "samples" / "leader.start").read_text())
+        epoch = int(RunDir(out).leader_start.read_text())
     except (OSError, ValueError):
         return None
     return epoch if epoch > 0 else None
@@ -338,14 +340,14 @@ class _Timeline:
     def _append(self, text: str) -> None:
         # On a full disk the run's own error says so; the timeline must not hide it behind another.
         try:
-            with open(self.out / "events.jsonl", "a") as fh:
+            with open(RunDir(self.out).events, "a") as fh:
                 fh.write(text)
         except OSError:
             pass
 
     def write(self) -> None:
         try:
-            (self.out / "timeline.json").write_text(json.dumps(
+            RunDir(self.out).timeline.write_text(json.dumps(
                 {"progress": self.progress, "events": self.events,
                  "wall_per_simulated_s": wall_per_simulated_second(self.progress)}))
         except OSError:
@@ -505,9 +507,7 @@ class _Respawner:
 def _write_run_info(out: Path, info: dict, procs: NodeProcesses, gone: Iterable[str] = ()) -> None:
     """DIR/run.json with the live nodes' pids (``gone``: dead, waiting to be started again)."""
     info["pids"] = {n: p.pid for n, p in procs.children.items() if n not in set(gone)}
-    tmp = out / "run.json.tmp"
-    tmp.write_text(json.dumps(info, indent=1) + "\n")
-    tmp.replace(out / "run.json")
+    RunDir(out).write_run_info(info)
 
 
 # Above this many nodes on one host the nodes talk over UDP loopback only. Measured: 50-agent
@@ -524,7 +524,7 @@ def read_graph(out: Path) -> dict:
     """What this machine's watch (el_recorder.watch_node) last saw of the run's nodes on the
     graph: ``present`` and ``gone`` (seen once, not now); empty before it wrote anything."""
     try:
-        doc = json.loads((out / "samples" / "watch.graph").read_text())
+        doc = json.loads(RunDir(out).watch_graph.read_text())
         return doc if isinstance(doc, dict) else {}
     except (OSError, ValueError):
         return {}
@@ -534,7 +534,7 @@ def _watch_progress(out: Path, duration_s: float) -> Optional[float]:
     """The run's simulated time as this machine's watch last wrote it, at most the run's end
     (a realtime watch counts the wall clock on)."""
     try:
-        t = float((out / "samples" / "watch.progress").read_text())
+        t = float(RunDir(out).watch_progress.read_text())
     except (OSError, ValueError):
         return None
     return min(max(t, 0.0), duration_s) if math.isfinite(t) else None
@@ -603,7 +603,7 @@ def _start_nodes(procs: NodeProcesses, specs: list[NodeSpec], net: Optional[Host
             env["ROS_SUPER_CLIENT"] = "TRUE"
         if restart:
             env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(profile_without_shared_memory(
-                Path(env["FASTRTPS_DEFAULT_PROFILES_FILE"]), procs.out / "params" / "fastdds_restarted.xml"))
+                Path(env["FASTRTPS_DEFAULT_PROFILES_FILE"]), RunDir(procs.out).profile("fastdds_restarted")))
         procs.start(spec, prefix=net.command_prefix(spec.name) if net else (), env=env, append_log=restart)
 
 
@@ -672,7 +672,7 @@ class Supervisor:
         (only a launcher that never got here, killed or its machine down, leaves a start to rejoin)."""
         self.info["ended"] = True
         try:
-            if (self.out / "run.json").exists():
+            if RunDir(self.out).run_info.exists():
                 _write_run_info(self.out, self.info, self.procs)
         except OSError:
             pass   # a full disk: the run's own error is the one to show; its start stays open to rejoin
@@ -689,19 +689,18 @@ class Supervisor:
             why = unavailable_reason()
             if why:
                 raise HostsUnavailable(why)
-        for sub in ("logs", "params", "reports", "samples"):
-            (out / sub).mkdir(parents=True, exist_ok=True)
+        RunDir(out).make()
         if options.record:
-            _check_writable(out / "bag")
+            _check_writable(RunDir(out).bag)
         self.specs = self._chosen_specs(node_specs(sc, options.mode, out, options.record, options.arm_markers_per_s,
                                                    options.skeleton, options.topology_requests,
                                                    options.max_bagfile_size))
         if options.foxglove_port is not None:
             self.specs.append(self._bridge(options.foxglove_port))
-        profile, over_udp = fastdds_profile_for(options, len(self.specs), out / "params")
+        profile, over_udp = fastdds_profile_for(options, len(self.specs), RunDir(out).params)
         if options.interfaces:
             profile = profile_on_interfaces(profile, [interface_address(n) for n in options.interfaces],
-                                            out / "params" / "fastdds_interfaces.xml")
+                                            RunDir(out).profile("fastdds_interfaces"))
         self.lease = DomainLease(options.domain_id)
         self.participant_lease_s = lease_of(profile)
         self.env = ros_env(self.lease.domain_id, profile)
@@ -714,8 +713,9 @@ class Supervisor:
         self.start_of_run = Start(new_start_id(), False)
         run_file = self._key_the_run(sc, out) if options.authenticate else None
         if options.status_period_s:
-            (out / "status").mkdir(exist_ok=True)
-            self.env.update({STATUS_DIR_ENV: str(out / "status"), STATUS_PERIOD_ENV: f"{options.status_period_s:g}"})
+            status = RunDir(out).status
+            status.mkdir(exist_ok=True)
+            self.env.update({STATUS_DIR_ENV: str(status), STATUS_PERIOD_ENV: f"{options.status_period_s:g}"})
         # A team of URDF models imports pinocchio in the fork server too: once, not once per agent.
         preload = {"pinocchio"} if any(isinstance(a.model, UrdfModel) for a in sc.agents) else set()
         self.procs = NodeProcesses(out, self.env, forkserver=options.forkserver and dep is None,
@@ -753,7 +753,7 @@ class Supervisor:
         else:
             rf = new_run_file(sc, self.lease.domain_id, options.mode, sc.duration_s, options.discovery_server,
                               options.interfaces, options.open_control, key=options.run_key, run_id=options.run_id)
-            path = out / "params" / "run-file.json"
+            path = RunDir(out).run_file
             write_run_file(rf, path)
             run_key = rf.key
         leads = LEADER in {s.name for s in self.specs}
@@ -764,7 +764,7 @@ class Supervisor:
         self.env.update(self.start_of_run.node_env(run_key))
         if self.start_of_run.rejoined:
             self.say(f"  rejoining start {self.start_of_run.start_id[:8]} of the run: its nodes resume from "
-                     f"{out / 'samples'}")
+                     f"{RunDir(out).samples}")
         return path
 
     def _chosen_specs(self, specs: list[NodeSpec]) -> list[NodeSpec]:
@@ -806,7 +806,7 @@ class Supervisor:
         rejoined = self.start_of_run.rejoined
         if not rejoined:
             # Of an earlier run into this directory: nothing to resume from, no epoch to keep.
-            for old in (*(self.out / "samples").glob("*.journal"), self.out / "samples" / "leader.start"):
+            for old in RunDir(self.out).resumable():
                 old.unlink(missing_ok=True)
         _start_nodes(self.procs, self.specs, self.net, restart=rejoined)
         _write_run_info(self.out, self.info, self.procs)
@@ -845,7 +845,7 @@ class Supervisor:
         gone = remove_leftovers(self.lease.domain_id)
         if gone:
             self.say(f"  removed {len(gone)} network namespaces of runs that are gone: {', '.join(gone)}")
-        self.net = net = HostNetwork(dep, self.lease.domain_id, self.out / "logs")
+        self.net = net = HostNetwork(dep, self.lease.domain_id, RunDir(self.out).logs)
         net.create()
         server = net.discovery_server()
         if server:
@@ -938,7 +938,7 @@ class Supervisor:
         """Realtime over machines: this machine's clock against the leader's, as the watch
         estimated it (el_core.clock.OffsetEstimate), into DIR/run.json and one line."""
         try:
-            doc = json.loads((self.out / "samples" / "watch.clock").read_text())
+            doc = json.loads(RunDir(self.out).watch_clock.read_text())
             offset_ms, samples = float(doc["offset_ms"]), int(doc["samples"])
         except (OSError, ValueError, KeyError, TypeError):
             self.say("clock: no sample of the leader reached this machine: its clock's offset is not known")
@@ -1005,7 +1005,7 @@ class Supervisor:
             waiting = self._waiting()  # before the stop makes every node "gone"
             self.procs.stop()
             raise LaunchError(f"no progress for {self.options.stall_timeout_s:g} s; {waiting}; "
-                              f"node logs are in {self.out / 'logs'}")
+                              f"node logs are in {RunDir(self.out).logs}")
         elif now - w.changed_at > WAIT_REPORT_S and not w.said_waiting and not self.options.quiet and not complete:
             w.said_waiting = True
             print(f"warning: simulated time has not moved for {WAIT_REPORT_S:g} s: "
@@ -1148,5 +1148,5 @@ def _write_network(out: Path, dep: Deployment, net: HostNetwork, timeline: _Time
            "links_carried_rtps": None}
     doc["links_carried_rtps"] = all(h["rtps"].get("sent_packets", 0) > 0 and h["rtps"].get("received_packets", 0) > 0
                                     for h in doc["hosts"].values())
-    (out / "network.json").write_text(json.dumps(doc, indent=1))
+    RunDir(out).network.write_text(json.dumps(doc, indent=1))
     return doc

@@ -205,8 +205,9 @@ AGENT_PARAMETERS = _common("lockstep (deterministic, paced by the leader) or rea
     ParamSpec("delay_compensation", False, "Extrapolate each received sample to this agent's time with its own "
               "velocity (el_core.delay)"),
     _path("report_path", "File to write the final counts and timing to (JSON)"),
-    _path("samples_path", "File to write every sample this agent sent to (.npz); its .progress sibling holds "
-          "the simulated time reached"),
+    _path("samples_path", "File to write every sample this agent sent to (.npz), at its end"),
+    _journal("File to append every sample to before it goes out (a restarted agent resumes from it)"),
+    _path("progress_path", "File to rewrite with the simulated time reached [s]"),
     ParamSpec("skeleton", False, "Benchmark only: compute nothing, resend the same sample each step (the "
               "middleware's limit for the project's message pattern)"),
 )
@@ -291,6 +292,8 @@ class AgentConfig(_Timed):
     stale_periods: int = 5
     report_path: str = ""
     samples_path: str = ""
+    journal_path: str = ""
+    progress_path: str = ""
     skeleton: bool = False
     delay: LinkDelay = NO_DELAY
     team_joints: tuple[tuple[str, ...], ...] = ()
@@ -316,7 +319,8 @@ class AgentConfig(_Timed):
             expected_arm_subscribers=v["expected_arm_subscribers"], arm_markers_per_s=v["arm_markers_per_s"],
             world_reach=v["world_reach"], window=v["window"], stale_periods=v["stale_periods"],
             delay=LinkDelay(v["delay_steps"], v["delay_compensation"]), report_path=v["report_path"],
-            samples_path=v["samples_path"], skeleton=v["skeleton"], team_joints=team_joints_from(v["team_joint_names"]))
+            samples_path=v["samples_path"], journal_path=v["journal_path"], progress_path=v["progress_path"],
+            skeleton=v["skeleton"], team_joints=team_joints_from(v["team_joint_names"]))
 
     def parameters(self) -> dict[str, Any]:
         """The values of AGENT_PARAMETERS that give this configuration (a node's params file)."""
@@ -337,7 +341,8 @@ class AgentConfig(_Timed):
             arm_markers_per_s=float(self.arm_markers_per_s), world_reach=float(self.world_reach), window=self.window,
             stale_periods=self.stale_periods, delay_steps=self.delay.steps,
             delay_compensation=self.delay.compensate, report_path=self.report_path, samples_path=self.samples_path,
-            skeleton=self.skeleton, team_joint_names=team_joints_parameter(self.team_joints))
+            journal_path=self.journal_path, progress_path=self.progress_path, skeleton=self.skeleton,
+            team_joint_names=team_joints_parameter(self.team_joints))
 
 
 LEADER_PARAMETERS = _common("lockstep (paces simulated time) or realtime (wall clock)",

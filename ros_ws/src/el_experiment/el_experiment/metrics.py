@@ -14,6 +14,7 @@ import networkx as nx
 import numpy as np
 
 from el_experiment.gains import analyse_scenario
+from el_experiment.run_dir import RunDir
 from el_experiment.theory_bounds import observer_time_estimate, omega_radius, outage_ball_bound
 
 # Claim thresholds (docs/analysis.md, "Claims and their thresholds"): stated once, used by every
@@ -358,6 +359,6 @@ def dumps(doc: dict) -> str:
 
 def write_metrics(doc: dict, out: Path) -> None:
     """Write ``doc`` as ``out``/metrics.json, strict JSON (``out`` is created)."""
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "metrics.json").write_text(dumps(doc))
+    run = RunDir(out)
+    run.root.mkdir(parents=True, exist_ok=True)
+    run.metrics.write_text(dumps(doc))

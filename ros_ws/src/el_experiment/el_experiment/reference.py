@@ -16,6 +16,7 @@ from el_core.delay import received
 from el_core.follower import FollowerCore, gather_held_inputs, leader_sample
 from el_core.observer import ObserverGains
 from el_experiment.metrics import from_strict, metrics, summary, write_metrics
+from el_experiment.run_dir import RunDir
 from el_experiment.samples import Trajectories
 from el_experiment.scenario import Scenario, load_scenario
 
@@ -91,7 +92,7 @@ def baseline_summary(scenario: Scenario, run_dir: Path, note: Optional[Callable[
     base = load_scenario(Path(scenario.source).parent / scenario.baseline)
     if abs(base.duration_s - scenario.duration_s) > 1e-9:
         base = base.with_duration(scenario.duration_s)
-    sibling = Path(run_dir).parent / base.name / "metrics.json"
+    sibling = RunDir(Path(run_dir).parent / base.name).metrics
     if sibling.exists():
         doc = json.loads(sibling.read_text())
         if abs(doc.get("duration_s", -1) - scenario.duration_s) < 1e-9 and "summary" in doc:
@@ -116,6 +117,6 @@ def reference_run(scenario: Scenario, out: Path, note: Optional[Callable[[str], 
     doc["wall_time_s"] = wall
     doc["real_time_factor"] = scenario.duration_s / wall
     write_metrics(doc, out)
-    traj.save(out / "samples.npz")
-    shutil.copy(scenario.source, out / "scenario.yaml")
+    traj.save(RunDir(out).reference_samples)
+    shutil.copy(scenario.source, RunDir(out).scenario_copy)
     return doc
