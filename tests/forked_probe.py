@@ -4,11 +4,12 @@ import json
 import os
 import sys
 import time
+from pathlib import Path
 
 
 def main() -> None:
     print(json.dumps({"pid": os.getpid(), "ppid": os.getppid(), "sid": os.getsid(0), "argv": sys.argv,
-                      "comm": open("/proc/self/comm").read().strip(), "env": dict(os.environ)}))
+                      "comm": Path("/proc/self/comm").read_text().strip(), "env": dict(os.environ)}))
     what = sys.argv[1:]
     if what[:1] == ["sleep"]:
         time.sleep(float(what[1]))

@@ -9,6 +9,7 @@ publishes the earlier start's own recorded samples of agent_3 (state and estimat
 BAG_DIR) for each of the 40 steps after agent_3's latest. Prints what it sent and the answer to
 the seal as JSON. Reads the bag with the mcap library alone.
 """
+import contextlib
 import glob
 import json
 import sys
@@ -41,10 +42,8 @@ latest = [-1]
 
 
 def on_state(buf: bytes) -> None:
-    try:
+    with contextlib.suppress(cv.MessageError):
         latest[0] = max(latest[0], cv.decode_joint_bytes(buf, 3, True).stamp_ns // PERIOD_NS)
-    except cv.MessageError:
-        pass
 
 
 node.create_subscription(JointState, cv.state_topic(3), on_state, cv.SAMPLE_READER_QOS, raw=True)

@@ -11,6 +11,7 @@ near its genuine values, each with a made-up authentication tag (the writer has 
 Each is sent once agent_2 is past t = 0.3 s and this script's writers reach every reader of their
 topics. Prints what it sent as JSON.
 """
+import contextlib
 import json
 import math
 import secrets
@@ -34,10 +35,8 @@ latest = [-1]
 
 
 def on_state(buf: bytes) -> None:
-    try:
+    with contextlib.suppress(cv.MessageError):  # this script's own junk comes back to it
         latest[0] = max(latest[0], cv.decode_joint_bytes(buf, 2, True).stamp_ns // PERIOD_NS)
-    except cv.MessageError:
-        pass  # this script's own junk comes back to it
 
 
 node.create_subscription(JointState, cv.state_topic(2), on_state, cv.SAMPLE_READER_QOS, raw=True)

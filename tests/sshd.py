@@ -11,7 +11,6 @@ import os
 import shutil
 import subprocess
 from pathlib import Path
-from typing import Optional, Union
 
 from el_bringup.machines import private_mounts
 
@@ -29,7 +28,7 @@ def _works(sshd: Path) -> bool:
     return "OpenSSH" in done.stderr
 
 
-def fetch_sshd() -> Union[Path, str]:
+def fetch_sshd() -> Path | str:
     """The unpacked sshd, or why there is none (the tests that need it skip with that reason)."""
     sshd = CACHE / "usr" / "sbin" / "sshd"
     if sshd.exists() and _works(sshd):
@@ -75,13 +74,13 @@ def start_sshd(sshd: Path, ns: str, address: str, home: Path, keys: Path) -> sub
     passwd.write_text(Path("/etc/passwd").read_text() + "sshd:x:999:65534:privsep:/run/sshd:/usr/sbin/nologin\n")
     shell = (f"{private_mounts(home)}mount -t tmpfs tmpfs /run && mkdir -m 755 /run/sshd && "
              f"mount --bind {passwd} /etc/passwd && exec {sshd} -D -e -f {config}")
-    log = open(home / "sshd.log", "w")
+    log = open(home / "sshd.log", "w")  # noqa: SIM115 - sshd writes to it while it runs
     return subprocess.Popen(["ip", "netns", "exec", ns, "unshare", "-m", "sh", "-c", shell], stdout=log,
                             stderr=subprocess.STDOUT, env=dict(os.environ, LD_LIBRARY_PATH=str(CACHE / LIBS)))
 
 
 def ssh_config(path: Path, user_key: Path, known_hosts: Path, host_key: list, addresses: list[str],
-               port: Optional[int] = None) -> Path:
+               port: int | None = None) -> Path:
     """A client configuration that uses only the test's key and trusts only the test's host key."""
     known_hosts.write_text("".join(f"{a} {host_key[0]} {host_key[1]}\n" for a in addresses))
     path.write_text(f"Host *\n  IdentityFile {user_key}\n  IdentitiesOnly yes\n  UserKnownHostsFile {known_hosts}\n"

@@ -6,9 +6,8 @@ import signal
 import subprocess
 import sys
 import time
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 from pathlib import Path
-from typing import Optional
 
 from el_bringup.hosts import NAMESPACE, domain_in_use
 from el_experiment.run_dir import RunDir
@@ -57,7 +56,7 @@ def node_pid(run_dir: Path, name: str):
         return None
 
 
-def pause_leader(run_dir: Path) -> Optional[int]:
+def pause_leader(run_dir: Path) -> int | None:
     """SIGSTOP the run's leader (in lockstep the whole run then waits); its pid, or None if it is
     gone. Read each time: a leader the launcher started again has a new pid."""
     pid = RunDir(run_dir).read_run_info()["pids"].get("leader")
@@ -68,13 +67,11 @@ def pause_leader(run_dir: Path) -> Optional[int]:
     return pid
 
 
-def resume(pid: Optional[int]) -> None:
+def resume(pid: int | None) -> None:
     """SIGCONT a process :func:`pause_leader` stopped, if it is still there."""
     if pid is not None:
-        try:
+        with suppress(ProcessLookupError):
             os.kill(pid, signal.SIGCONT)
-        except ProcessLookupError:
-            pass
 
 
 def wait_for_simulated_time(run_dir: Path, t: float, timeout: float = 60.0) -> None:
@@ -130,10 +127,7 @@ def udp_bindings(pid: int) -> list[str]:
             if cols[9] not in inodes:
                 continue
             addr, port = cols[1].split(":")
-            if v6:
-                host = "[" + addr + "]"
-            else:
-                host = ".".join(str(int(addr[i:i + 2], 16)) for i in (6, 4, 2, 0))
+            host = "[" + addr + "]" if v6 else ".".join(str(int(addr[i:i + 2], 16)) for i in (6, 4, 2, 0))
             out.append(f"{host}:{int(port, 16)}")
     return out
 
@@ -157,12 +151,11 @@ class RtpsSniffer:
         self._thread.start()
 
     def _read(self) -> None:
-        import socket
         import struct
         while not self._stop:
             try:
                 frame = self._sock.recv(65535)
-            except socket.timeout:
+            except TimeoutError:
                 continue
             # Ethernet (loopback too) 14 bytes, then IPv4 with protocol 17 (UDP).
             if len(frame) < 42 or frame[12:14] != b"\x08\x00" or frame[23] != 17:
@@ -234,7 +227,7 @@ def cpu_hog(count: int = 1):
             hog.wait()
 
 
-def simulated_time(run_dir: Path) -> Optional[float]:
+def simulated_time(run_dir: Path) -> float | None:
     """The slowest agent's progress [s] from its progress file; None before every agent wrote one."""
     times = []
     for p in (RunDir(run_dir).samples).glob("agent_*.progress"):

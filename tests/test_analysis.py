@@ -105,7 +105,7 @@ def test_synthetic_bag_gives_hand_computed_metrics(tmp_path):
 
 def test_gap_and_duplicate_are_reported(tmp_path):
     from el_msgs_shim import conventions as cv
-    sc, *_ = _synthetic_bag(tmp_path / "run", duration=1.0)
+    _sc, *_ = _synthetic_bag(tmp_path / "run", duration=1.0)
     src = tmp_path / "run" / "bag"
     # Rebuild with agent 2's state at k = 500..509 missing and k = 600 written twice.
     from mcap.reader import make_reader

@@ -39,9 +39,9 @@ def test_a_delay_is_whole_steps_and_compensation_extrapolates_positions_with_the
     assert e.dq == s.dq and e.v_hat == s.v_hat
     assert received({2: s}, 4, 0.001, LinkDelay(4, compensate=False))[2] is s
     assert received({2: s}, 4, 0.001, LinkDelay(4, compensate=True))[2] == e
-    with pytest.raises(ScenarioError, match="delay.steps"):
+    with pytest.raises(ScenarioError, match=r"delay\.steps"):
         _paper(steps=-2)
-    with pytest.raises(ScenarioError, match="delay.compensate"):
+    with pytest.raises(ScenarioError, match=r"delay\.compensate"):
         _paper(steps=2, compensate="yes")
 
 

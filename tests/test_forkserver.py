@@ -70,7 +70,7 @@ def test_a_forked_node_is_our_child_with_its_own_session_environment_log_and_exi
 def test_a_module_the_server_cannot_import_is_one_clear_error(tmp_path):
     server = _server(tmp_path, modules=("no_such_module_here",))
     try:
-        with pytest.raises(LaunchError, match="fork server exited .*No module named 'no_such_module_here'"):
+        with pytest.raises(LaunchError, match=r"fork server exited .*No module named 'no_such_module_here'"):
             _spawn(server, tmp_path, "n", [], {})
     finally:
         server.close()

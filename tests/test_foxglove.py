@@ -9,8 +9,6 @@ import threading
 import time
 
 import pytest
-from el_foxglove.layout import run_layout, served, topics_of
-from el_foxglove.ws_client import FoxgloveClient, watch
 from mcap.records import Schema
 from mcap_ros2.decoder import DecoderFactory
 
@@ -18,6 +16,8 @@ from conftest import SCENARIOS
 from el_core.scene import World
 from el_experiment.run_dir import RunDir
 from el_experiment.scenario import load_scenario
+from el_foxglove.layout import run_layout, served, topics_of
+from el_foxglove.ws_client import FoxgloveClient, watch
 from sysutil import ROOT, el, el_popen, pause_leader, resume, wait_for_simulated_time
 
 PAPER = load_scenario(SCENARIOS / "paper.yaml")

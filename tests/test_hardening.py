@@ -1,6 +1,7 @@
 """Adversarial cases, each as a user would meet it: stray and forged traffic during a
 run, legal fast switching, bad files and arguments, a stalled node, a full disk, an interrupted
 launcher, a realtime run that cannot hold its rate, and the sockets of a single-host run."""
+import contextlib
 import json
 import os
 import signal
@@ -250,10 +251,8 @@ def test_stall_watchdog_fires_at_its_timeout(tmp_path):
         waited = time.monotonic() - t0
     finally:
         if victim:
-            try:
+            with contextlib.suppress(ProcessLookupError):
                 os.kill(victim, signal.SIGCONT)
-            except ProcessLookupError:
-                pass
         if run.poll() is None:
             run.kill()
     assert run.returncode == 1 and "no progress for 4 s" in text

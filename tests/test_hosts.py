@@ -68,7 +68,7 @@ def nothing_left_behind():
 # -- the deployment file: every kind of bad input has its own message --
 
 BAD = {
-    "unknown node": ({"hosts": {"a": {"nodes": NODES + ["agent_9"]}}}, "hosts.a.nodes[8]: unknown node 'agent_9'"),
+    "unknown node": ({"hosts": {"a": {"nodes": [*NODES, "agent_9"]}}}, "hosts.a.nodes[8]: unknown node 'agent_9'"),
     "node on two hosts": ({"hosts": {"a": {"nodes": NODES}, "b": {"nodes": ["agent_1"]}}},
                           "node agent_1 is on two hosts, a and b"),
     "node on no host": ({"hosts": {"a": {"nodes": NODES[:-1]}}}, "hosts: node agent_5 is on no host"),

@@ -99,7 +99,7 @@ def test_inbox_waits_for_leader_and_in_neighbours_only():
     box.add_estimate(1, 0, (1.0, 1.0), (0.0, 0.0))
     assert box.ready() is None            # an estimate is not a state
     box.add_state(1, 0, (0.5, 0.5), (0.0, 0.0))
-    topo, samples = box.ready()
+    _topo, samples = box.ready()
     assert samples[1].q == (0.5, 0.5)
     box.advance()
     assert box.next_step == 1 and box.ready() is None

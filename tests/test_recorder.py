@@ -257,9 +257,9 @@ def test_recorder_killed_leaves_recoverable_file(tmp_path):
             run.kill()
     assert run.returncode != 0 and "recorder" in text
     assert node_processes(out) == []
-    with open(RunDir(out).bag / "bag_0.mcap", "rb") as fh:
-        with pytest.raises(Exception):  # noqa: B017  (mcap names no error type for a missing footer)
-            make_reader(fh).get_summary()  # unfinished: no summary, no footer
+    # mcap names no error type for a missing footer (B017)
+    with open(RunDir(out).bag / "bag_0.mcap", "rb") as fh, pytest.raises(Exception):  # noqa: B017
+        make_reader(fh).get_summary()  # unfinished: no summary, no footer
     res = el("recover", out, timeout=120)
     assert res.returncode == 0, res.stderr
     with open(out / "bag_recovered" / "bag_recovered_0.mcap", "rb") as fh:

@@ -61,7 +61,7 @@ def test_a_damaged_exposed_or_foreign_run_file_is_one_line_naming_it(written, da
 def test_a_run_file_whose_fields_were_rewritten_consistently_is_still_checked(written):
     rf, path = written
     write_run_file(dataclasses.replace(rf, domain_id=500), path)    # a valid checksum over a bad field
-    with pytest.raises(RunFileError, match="domain_id 500 is not in 0..101"):
+    with pytest.raises(RunFileError, match=r"domain_id 500 is not in 0\.\.101"):
         read_run_file(path)
 
 

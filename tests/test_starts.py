@@ -55,7 +55,7 @@ def test_each_start_has_its_own_key_and_a_seal_of_one_is_refused_in_another():
     first.check(cv.RECORDER_PROGRESS_TOPIC, msg)
     with pytest.raises(Unauthenticated):
         second.check(cv.RECORDER_PROGRESS_TOPIC, msg)
-    with pytest.raises(StartError, match="run.json"):
+    with pytest.raises(StartError, match=r"run\.json"):
         check_start_id("0" * 31, "run.json")
 
 

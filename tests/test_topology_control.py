@@ -69,7 +69,7 @@ def test_an_outage_started_and_ended_by_service_is_announced_recorded_shaded_and
                                   "0.5:outage,estimate,on", "+0.6:anonymous/outage,estimate,off",
                                   "+0.1:outage,sensing,off", "+0.1:anonymous/switch,9", "+0.1:switch,7"],
                                  stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
-        probe_out, probe_err = probe.communicate(timeout=200)
+        probe_out, _probe_err = probe.communicate(timeout=200)
     finally:
         if leader is not None:
             os.kill(leader, signal.SIGCONT)
@@ -88,7 +88,7 @@ def test_an_outage_started_and_ended_by_service_is_announced_recorded_shaded_and
     requests = json.loads((RunDir(out).report("topology_manager")).read_text())["requests"]
     assert [r["what"] for r in requests] == ["G_B outage starts", "G_B outage ends"]
     t_on, t_off = requests[0]["t_s"], requests[1]["t_s"]
-    assert 0.5 < t_on and t_on + 0.6 < t_off < DURATION
+    assert t_on > 0.5 and t_on + 0.6 < t_off < DURATION
 
     # The run is the reference run with the same requests at the same steps, bit for bit, and
     # not the plain one.
@@ -109,7 +109,7 @@ def test_an_outage_started_and_ended_by_service_is_announced_recorded_shaded_and
     assert rows[0][0] == f"| {t_on:.4g}" and rows[-1][1] == f"{t_off:.4g}", section
     assert all(r[4] == "outage |" for r in rows), section
     doc = json.loads((out / "report" / "metrics.json").read_text())
-    assert [(u["from_s"], u["estimate_outage"]) for u in doc["operator_topology"]][0] == (pytest.approx(t_on), True)
+    assert next((u["from_s"], u["estimate_outage"]) for u in doc["operator_topology"]) == (pytest.approx(t_on), True)
 
     # The same requests at the same times: the same run again.
     again = el("run", SCENARIOS / "paper.yaml", "--duration", DURATION, "--out", tmp_path / "again",

@@ -9,7 +9,6 @@ import os
 import time
 from dataclasses import replace
 from pathlib import Path
-from typing import Optional
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
@@ -52,7 +51,7 @@ from el_msgs_shim.params import ThrottledWarning, declare, declare_all
 from el_msgs_shim.runtime import EXIT_WILL_NOT_RECOVER, Finishable, process_usage, spin_node
 
 
-def topology_mismatch(update: cv.TopologyUpdate, expected: dict, key: Optional[str] = None) -> Optional[str]:
+def topology_mismatch(update: cv.TopologyUpdate, expected: dict, key: str | None = None) -> str | None:
     """Why ``update`` is not from the run's own topology manager (None if it is).
 
     With the run's key: its authentication must hold (the manager's operator changes pass, a
@@ -144,7 +143,7 @@ class AgentNode(Finishable, Node):
         self._create_subscriptions()
         self._create_timers()
 
-    def _resume(self) -> Optional[AgentSample]:
+    def _resume(self) -> AgentSample | None:
         """A journal left by an earlier process of this agent: resume from its last sample, with
         the gains in force then."""
         try:
@@ -185,7 +184,7 @@ class AgentNode(Finishable, Node):
                               Inbox(self.agent_id, self.period_ns, self.horizon, next_step=self.core.k,
                                     delay=self.cfg.delay))
 
-    def _create_publishers(self, resume: Optional[AgentSample]) -> None:
+    def _create_publishers(self, resume: AgentSample | None) -> None:
         cfg = self.cfg
         self.gains_pub = self.create_publisher(DiagnosticArray, cv.gains_topic(self.agent_id), cv.GAINS_QOS)
         self.gain_changes: list[dict] = list(self.journal.past_gain_changes) if self.journal else []
@@ -197,7 +196,7 @@ class AgentNode(Finishable, Node):
                 live=True)
         self.gate = OperatorGate(self.get_name(), self.run_key, os.environ.get(OPEN_CONTROL_ENV) == "1",
                                  seen=(c["nonce"] for c in self.gain_changes if c.get("nonce")))
-        self._admission: Optional[tuple] = None
+        self._admission: tuple | None = None
         self.add_pre_set_parameters_callback(self.unseal_parameters)
         self.add_on_set_parameters_callback(self.on_set_parameters)
         qos = cv.sample_writer_qos(self.mode, cfg.period_s)
@@ -236,7 +235,7 @@ class AgentNode(Finishable, Node):
             raw=True)
         self.subs = [self.leader_sub]
         self.neighbour_subs: dict[tuple[str, int], object] = {}
-        self.recheck_ns: Optional[int] = None   # the next time a held topology begins or ends
+        self.recheck_ns: int | None = None   # the next time a held topology begins or ends
         self.topology_seen = False
         self.subs.append(self.create_subscription(DiagnosticArray, cv.TOPOLOGY_TOPIC, self.on_topology,
                                                   cv.TOPOLOGY_READER_QOS))
@@ -612,7 +611,7 @@ class AgentNode(Finishable, Node):
             return [unsealed]
         return [unsealed if p.name == TOKEN_PARAMETER else p for p in params]
 
-    def _admitted(self, params) -> Optional[str]:
+    def _admitted(self, params) -> str | None:
         """The nonce :meth:`unseal_parameters` admitted this set with; raises its refusal."""
         kept, self._admission = self._admission, None
         if kept is not None and kept[2] is not None:

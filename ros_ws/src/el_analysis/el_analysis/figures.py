@@ -5,21 +5,20 @@ from __future__ import annotations
 import math
 import shutil
 from pathlib import Path
-from typing import Optional
 
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.animation import FFMpegWriter, FuncAnimation, PillowWriter  # noqa: E402
-from matplotlib.ticker import NullFormatter  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.animation import FFMpegWriter, FuncAnimation, PillowWriter
+from matplotlib.ticker import NullFormatter
 
-from el_analysis.recording import event_spans, outage_spans, topology_segments  # noqa: E402
-from el_core.models import TwoLinkArm  # noqa: E402
-from el_core.scene import World  # noqa: E402
-from el_experiment.metrics import CLAIM3_WINDOW_S, CLAIM4_SETTLE_FRACTION, outage_window, stacked_errors, summary  # noqa: E402
-from el_experiment.scenario import team_reach  # noqa: E402
+from el_analysis.recording import event_spans, outage_spans, topology_segments
+from el_core.models import TwoLinkArm
+from el_core.scene import World
+from el_experiment.metrics import CLAIM3_WINDOW_S, CLAIM4_SETTLE_FRACTION, outage_window, stacked_errors, summary
+from el_experiment.scenario import team_reach
 
 DPI = 110
 # How a span of el_analysis.recording.event_spans begins, in a figure's legend.
@@ -64,7 +63,7 @@ def _shade(ax, sc, events=(), gain_changes=(), outages=None) -> None:
                    label=f"agent {c['agent']}: {what}")
 
 
-def _outages(rec) -> Optional[list]:
+def _outages(rec) -> list | None:
     """Every outage of the bag's topology record, None for a bag without one."""
     if not rec.topology:
         return None
@@ -287,7 +286,7 @@ def arms_animation(rec, out: Path) -> list[str]:
     one view per agent. Returns the file names written."""
     sc, tr = rec.scenario, rec.traj
     valid = np.nonzero(~np.isnan(tr.q[:, :, 0]).any(axis=1))[0]
-    stride = max(int(round(FRAME_EVERY_S / sc.period_s)), int(np.ceil(valid.size / MAX_FRAMES)), 1)
+    stride = max(round(FRAME_EVERY_S / sc.period_s), int(np.ceil(valid.size / MAX_FRAMES)), 1)
     frames = valid[::stride]
     world = World.for_reach(team_reach(sc))
     err = stacked_errors(tr)["err_q"]
@@ -330,7 +329,7 @@ def arms_animation(rec, out: Path) -> list[str]:
     return written
 
 
-def pace_figure(rec, out: Path) -> Optional[str]:
+def pace_figure(rec, out: Path) -> str | None:
     """Wall seconds per simulated second over the run (the launcher's DIR/timeline.json, in bins of
     0.25 simulated s): the cost of the network; in lockstep a partition is a peak (time stood still)."""
     rows = (rec.timeline or {}).get("wall_per_simulated_s") or []

@@ -6,11 +6,13 @@ shows up as a gap or a duplicate in :attr:`Recording.problems` instead of shifti
 """
 from __future__ import annotations
 
+import itertools
 import json
 import re
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, Callable, Optional
+from typing import Any
 
 import numpy as np
 import yaml
@@ -60,7 +62,7 @@ def topology_segments(updates: list) -> list:
         if held is None or u.until_s > held.until_s:
             by_from[u.from_s] = u
     ordered = [by_from[f] for f in sorted(by_from)]
-    return [replace(u, until_s=min(u.until_s, nxt.from_s)) for u, nxt in zip(ordered, ordered[1:])] + ordered[-1:]
+    return [replace(u, until_s=min(u.until_s, nxt.from_s)) for u, nxt in itertools.pairwise(ordered)] + ordered[-1:]
 
 
 def outage_spans(rec, family: str = "estimate") -> list:
@@ -87,26 +89,26 @@ class Recording:
     topology: list = field(default_factory=list)
     counts: dict = field(default_factory=dict)
     problems: list = field(default_factory=list)
-    truncated: Optional[str] = None
-    first_sample_log_ns: Optional[int] = None
-    last_sample_log_ns: Optional[int] = None
+    truncated: str | None = None
+    first_sample_log_ns: int | None = None
+    last_sample_log_ns: int | None = None
     # What the launcher did to the run (DIR/events.jsonl) and, for a deployed run, each host's
     # link counters (DIR/network.json); empty / None where the run has none.
     events: list = field(default_factory=list)
-    network: Optional[dict] = None
+    network: dict | None = None
     # Live gain changes the agents published on /el/agent_<i>/gains: agent, k, t_s, the gains, what changed.
     gain_changes: list = field(default_factory=list)
     # The launcher's DIR/timeline.json: simulated against wall time (None for a run without it).
-    timeline: Optional[dict] = None
+    timeline: dict | None = None
 
     @property
-    def wall_s(self) -> Optional[float]:
+    def wall_s(self) -> float | None:
         if self.first_sample_log_ns is None or self.last_sample_log_ns is None:
             return None
         return (self.last_sample_log_ns - self.first_sample_log_ns) / 1e9
 
     @property
-    def real_time_factor(self) -> Optional[float]:
+    def real_time_factor(self) -> float | None:
         w = self.wall_s
         return self.scenario.duration_s / w if w else None
 
@@ -189,7 +191,7 @@ def _gain_change(agent_id: int, msg) -> list[dict]:
     return out
 
 
-def _json_file(path: Path) -> Optional[dict]:
+def _json_file(path: Path) -> dict | None:
     try:
         doc = json.loads(path.read_text())
     except (OSError, ValueError):
@@ -241,7 +243,7 @@ def recording_gaps(run_dir: Path) -> list[str]:
     return out
 
 
-def recorded_scenario_name(run_dir: Path) -> Optional[str]:
+def recorded_scenario_name(run_dir: Path) -> str | None:
     """The name of the scenario a bag was recorded from, reading only up to its 'el_scenario'
     record (written at the start of the file), or None if there is no such bag."""
     try:
@@ -254,12 +256,12 @@ def recorded_scenario_name(run_dir: Path) -> Optional[str]:
                 if isinstance(rec, Metadata) and rec.name == "el_scenario":
                     data = yaml.safe_load(rec.metadata["yaml"])
                     return str(data.get("name") or Path(rec.metadata.get("path", path)).stem)
-        except Exception:  # noqa: BLE001 - a damaged file has no name to offer
+        except Exception:  # a damaged file has no name to offer
             return None
     return None
 
 
-def _read_parts(run_dir: Path) -> tuple[Path, list[tuple], dict, Optional[str]]:
+def _read_parts(run_dir: Path) -> tuple[Path, list[tuple], dict, str | None]:
     """The bag's files read: (first file, [(channels, schemas, messages)] per file, the first
     file's metadata, what was wrong with any file or None)."""
     files = _bag_files(run_dir)
@@ -275,7 +277,7 @@ def _read_parts(run_dir: Path) -> tuple[Path, list[tuple], dict, Optional[str]]:
     return files[0], parts, metadata, "; ".join(problems) or None
 
 
-def _recorded_scenario(path: Path, info: Optional[dict], expect_scenario: Optional[str]) -> Scenario:
+def _recorded_scenario(path: Path, info: dict | None, expect_scenario: str | None) -> Scenario:
     """The scenario the bag carries, cut to the run's length."""
     if info is None:
         raise AnalysisError(f"{path}: the bag has no 'el_scenario' metadata record (not recorded by this project, "
@@ -343,7 +345,7 @@ class _SampleFiler:
         if k is not None:
             self._sample(topic, k, msg, log_time)
 
-    def _step(self, topic: str, stamp: int) -> Optional[int]:
+    def _step(self, topic: str, stamp: int) -> int | None:
         """The step of a sample at run time ``stamp`` [ns], or None for one off the grid, past the
         run or a repeat."""
         if stamp % self.period_ns:
@@ -378,7 +380,7 @@ class _SampleFiler:
             traj.r_hat[k, c], traj.v_hat[k, c] = msg.position, msg.velocity
 
 
-def read_recording(run_dir: Path, expect_scenario: Optional[str] = None) -> Recording:
+def read_recording(run_dir: Path, expect_scenario: str | None = None) -> Recording:
     """Rebuild every agent's and the leader's series, the topology and the counts from the bag."""
     run_dir = Path(run_dir)
     path, parts, metadata, problem = _read_parts(run_dir)
@@ -394,7 +396,7 @@ def read_recording(run_dir: Path, expect_scenario: Optional[str] = None) -> Reco
     for channels, schemas, messages in parts:
         # One factory per file: it caches decoders by schema id, and each file numbers its own.
         factory = DecoderFactory()
-        decoders: dict[int, Optional[Callable[[bytes], Any]]] = {}
+        decoders: dict[int, Callable[[bytes], Any] | None] = {}
         for m in messages:
             ch = channels.get(m.channel_id)
             if ch is None:

@@ -9,8 +9,9 @@ import base64
 import html
 import json
 import math
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable, Optional
+from typing import Any
 
 import numpy as np
 
@@ -76,14 +77,14 @@ def per_agent(rec: Recording) -> dict:
     return out
 
 
-def _baseline(rec: Recording) -> Optional[Recording]:
+def _baseline(rec: Recording) -> Recording | None:
     """The recording of the mu = 1.5 run in the same parent directory, for claims 4 and 5."""
     sc = rec.scenario
     if sc.baseline is None:
         return None
     try:
         base_name = load_scenario(Path(sc.source).parent / sc.baseline).name
-    except Exception:  # noqa: BLE001 - the name is then the file's stem
+    except Exception:  # the name is then the file's stem
         base_name = Path(sc.baseline).stem
     for sibling in sorted(rec.run_dir.parent.iterdir()):
         # Only the sibling whose bag names the baseline scenario is read in full.
@@ -125,8 +126,8 @@ def published_not_recorded(run_dir: Path, counts: dict) -> list[str]:
 ANALYSIS_STAGES = ("bag read", "baseline read", "metrics", "figures and report")
 
 
-def analyse(run_dir: Path, expect_scenario: Optional[str] = None, figures: bool = True,
-            progress: Optional[Callable[[str], None]] = None) -> dict:
+def analyse(run_dir: Path, expect_scenario: str | None = None, figures: bool = True,
+            progress: Callable[[str], None] | None = None) -> dict:
     """Read the bag of ``run_dir``, write ``run_dir/report/`` and return the metrics document;
     ``progress(stage)`` after each of ANALYSIS_STAGES."""
     done = progress or (lambda stage: None)
@@ -284,7 +285,7 @@ def network_section(net: dict) -> list[str]:
                      f"{d.get('lost_out', 0)} + {d.get('lost_in', 0)} | {d.get('cut_out', 0)} + {d.get('cut_in', 0)} |")
     verdict = ("every host sent and received RTPS on its own link" if net.get("links_carried_rtps")
                else "a host's link carried no RTPS traffic one way: its nodes did not talk over it")
-    return lines + ["", f"Verdict: {verdict}."]
+    return [*lines, "", f"Verdict: {verdict}."]
 
 
 def write_report(rec: Recording, doc: dict, figs: list, out: Path) -> None:

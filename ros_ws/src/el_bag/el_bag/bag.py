@@ -29,13 +29,13 @@ import collections
 import errno
 import functools
 import hashlib
+import itertools
 import json
 import re
 import shutil
 import struct
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Optional
 
 import yaml
 from mcap.reader import make_reader
@@ -59,7 +59,7 @@ class BagError(OSError):
     """The bag cannot be created or written (unwritable directory, full disk)."""
 
 
-def leading_stamp_ns(data: bytes) -> Optional[int]:
+def leading_stamp_ns(data: bytes) -> int | None:
     """The Time at the start of a CDR payload [ns], or None if the bytes are too short."""
     if len(data) < 12:
         return None
@@ -68,8 +68,8 @@ def leading_stamp_ns(data: bytes) -> Optional[int]:
 
 
 def qos_dict(reliability: str, durability: str, history: str = "keep_last", depth: int = 0,
-             deadline_ns: Optional[int] = None, lifespan_ns: Optional[int] = None, liveliness: str = "automatic",
-             lease_ns: Optional[int] = None) -> dict:
+             deadline_ns: int | None = None, lifespan_ns: int | None = None, liveliness: str = "automatic",
+             lease_ns: int | None = None) -> dict:
     """One offered QoS profile in rosbag2's version-9 form."""
     def dur(ns):
         if ns is None or ns <= 0 or ns >= 9223372036854775807:
@@ -97,10 +97,10 @@ class _Part:
     """A file of the bag written by an earlier recorder."""
 
     name: str
-    first_ns: Optional[int]
-    last_ns: Optional[int]
+    first_ns: int | None
+    last_ns: int | None
     topics: dict          # topic -> _Topic (count of this file)
-    repaired: Optional[str] = None   # why it had to be completed, if it had to
+    repaired: str | None = None   # why it had to be completed, if it had to
     closed_at_size: bool = False     # closed because it reached max_file_bytes: no gap after it
     last_stamp_ns: dict = field(default_factory=dict)   # topic of a stamped type -> its latest stamp [ns]
 
@@ -156,7 +156,7 @@ def _finished(path: Path) -> bool:
         with open(path, "rb") as fh:
             reader = make_reader(fh)
             return reader.get_summary() is not None and any(m.name == "rosbag2" for m in reader.iter_metadata())
-    except Exception:  # noqa: BLE001 - a file cut short or damaged is not finished, whatever the reader says
+    except Exception:  # a file cut short or damaged is not finished, whatever the reader says
         return False
 
 
@@ -181,7 +181,7 @@ class BagWriter:
     name: str = "bag"
     topics: dict = field(default_factory=dict)
     continue_split: bool = False
-    recent: Optional[RecentMessages] = None
+    recent: RecentMessages | None = None
     max_file_bytes: int = 0   # > 0: a file that reaches this size is closed and the next begun
 
     def __post_init__(self) -> None:
@@ -206,19 +206,19 @@ class BagWriter:
         """Begin the next file of the bag, ``<name>_<number of files before>.mcap``."""
         self.path = self.directory / f"{self.name}_{len(self.parts)}.mcap"
         try:
-            self._stream = open(self.path, "wb")
+            self._stream = open(self.path, "wb")  # noqa: SIM115 - the writer holds it until close()
         except OSError as exc:
             raise BagError(f"cannot create the bag in {self.directory}: {exc}") from exc
         comp = CompressionType.ZSTD if self.compression == "zstd" else CompressionType.NONE
         self._writer = Writer(self._stream, compression=comp, chunk_size=4 * 1024 * 1024)
         self._schemas: dict[str, int] = {}
-        self._first_ns: Optional[int] = None
-        self._last_ns: Optional[int] = None
-        self._last_flush_ns: Optional[int] = None
+        self._first_ns: int | None = None
+        self._last_ns: int | None = None
+        self._last_flush_ns: int | None = None
         self._split_due = False
         self._guard(lambda: self._writer.start(profile="ros2", library="el_recorder"))
 
-    def _summarized(self, path: Path) -> Optional[_Part]:
+    def _summarized(self, path: Path) -> _Part | None:
         """A complete earlier file, known from its summary and metadata records alone; None for a
         file without them (its recorder died, or another writer made it): read it whole."""
         try:
@@ -226,7 +226,7 @@ class BagWriter:
                 reader = make_reader(fh)
                 summary = reader.get_summary()
                 metadata = {m.name: m.metadata for m in reader.iter_metadata()}
-        except Exception:  # noqa: BLE001 - anything unreadable is read whole, and repaired, instead
+        except Exception:  # anything unreadable is read whole, and repaired, instead
             return None
         if summary is None or summary.statistics is None or "rosbag2" not in metadata or LAST_STAMPS not in metadata:
             return None
@@ -261,8 +261,8 @@ class BagWriter:
         tails: dict[int, collections.deque] = {}
         metadata: dict[str, dict] = {}
         stamps: dict[str, int] = {}
-        first: Optional[int] = None
-        last: Optional[int] = None
+        first: int | None = None
+        last: int | None = None
         records = ReadableRecords(path)
         for rec in records:
             if isinstance(rec, Schema):
@@ -358,7 +358,7 @@ class BagWriter:
         cid = self._guard(lambda: self._writer.register_channel(name, "cdr", self._schemas[type_name], meta))
         self.topics[name] = _Topic(name, type_name, cid, offered_qos, thash, type_name in STAMPED_TYPES)
 
-    def write(self, topic: str, data: bytes, log_time_ns: int) -> Optional[int]:
+    def write(self, topic: str, data: bytes, log_time_ns: int) -> int | None:
         """Append one serialized message received at ``log_time_ns`` (wall clock); returns the
         header stamp it was written with as publish_time [ns], None for a type without one."""
         if self._split_due:
@@ -385,7 +385,7 @@ class BagWriter:
         self.flush(now_ns)
         return True
 
-    def flush(self, now_ns: Optional[int] = None) -> None:
+    def flush(self, now_ns: int | None = None) -> None:
         self._guard(self._writer.flush)
         self._last_flush_ns = now_ns if now_ns is not None else self._last_flush_ns
         # The next file begins with the next message: a bag never ends in an empty file.
@@ -424,7 +424,7 @@ class BagWriter:
         at_size = {p.name for p in self.parts if p.closed_at_size}
         gaps = [{"after": a[0], "before": b[0], "from_ns": a[2], "to_ns": b[1],
                  "seconds": (b[1] - a[2]) / 1e9 if a[2] is not None and b[1] is not None else None}
-                for a, b in zip(files, files[1:]) if a[0] not in at_size]
+                for a, b in itertools.pairwise(files) if a[0] not in at_size]
         custom = {"el.gaps": json.dumps(gaps)} if gaps else {}
         return {
             "version": ROSBAG2_VERSION,
@@ -487,7 +487,7 @@ class ReadableRecords:
                     if isinstance(rec, Message):
                         self.messages += 1
                     yield rec
-            except Exception as exc:  # noqa: BLE001 - any damage ends the readable part; say which
+            except Exception as exc:  # any damage ends the readable part; say which
                 self.problem = (f"{self.path.name} ends early or is damaged after {self.messages} messages "
                                 f"({type(exc).__name__}: {exc})")
 

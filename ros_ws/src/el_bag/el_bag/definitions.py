@@ -16,8 +16,8 @@ import json
 import os
 import re
 import sys
+from collections.abc import Iterable
 from pathlib import Path
-from typing import Iterable, Optional
 
 PRIMITIVES = frozenset({"bool", "byte", "char", "float32", "float64", "int8", "uint8", "int16", "uint16",
                         "int32", "uint32", "int64", "uint64", "string"})
@@ -65,7 +65,7 @@ def dependencies(text: str, package: str) -> list[str]:
     return sorted(found)
 
 
-def full_definition(type_name: str, dirs: Optional[list[Path]] = None) -> str:
+def full_definition(type_name: str, dirs: list[Path] | None = None) -> str:
     """The ros2msg schema text of ``type_name`` (e.g. 'sensor_msgs/msg/JointState')."""
     dirs = dirs or share_dirs()
     # Keyed by the name as spelled, as rosbag2 does: 'std_msgs/Header' once, whoever refers to it.
@@ -86,7 +86,7 @@ def full_definition(type_name: str, dirs: Optional[list[Path]] = None) -> str:
     return walk(type_name, 50)
 
 
-def type_hash(type_name: str, dirs: Optional[list[Path]] = None) -> str:
+def type_hash(type_name: str, dirs: list[Path] | None = None) -> str:
     """The RIHS01 type hash the interface package ships in ``<Type>.json``, or '' if there is none."""
     pkg, sub, name = _split(type_name)
     for d in dirs or share_dirs():

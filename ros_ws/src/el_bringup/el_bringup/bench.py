@@ -15,13 +15,11 @@ import tempfile
 import threading
 import time
 import xml.etree.ElementTree as ET
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 from pathlib import Path
-from typing import Optional
 
 import numpy as np
 import yaml
-from el_foxglove.ws_client import watch
 
 from el_analysis.recording import read_recording
 from el_analysis.report import analyse
@@ -41,6 +39,7 @@ from el_experiment.reference import make_follower, run_reference
 from el_experiment.run_dir import RunDir
 from el_experiment.runfile import new_run_file, read_run_file, write_run_file
 from el_experiment.scenario import Scenario, load_scenario, parse_scenario
+from el_foxglove.ws_client import watch
 from el_msgs_shim import conventions as cv
 from el_msgs_shim.starts import new_start_id, start_key
 
@@ -48,7 +47,7 @@ BENCHMARKS = ("reference", "recording", "lockstep", "limit", "markers", "foxglov
               "scale", "startup", "transport", "publish", "models", "auth", "machines", "clock", "all")
 
 
-def _paper(duration: Optional[float] = None) -> Scenario:
+def _paper(duration: float | None = None) -> Scenario:
     sc = load_scenario(locate().scenarios / "paper.yaml")
     return sc.with_duration(duration) if duration else sc
 
@@ -118,10 +117,8 @@ def _usage(out: Path) -> dict:
     """Per node of a finished run: its report's published counts, CPU time and peak memory."""
     docs = {}
     for p in RunDir(out).reports.glob("*.json"):
-        try:
+        with suppress(OSError, ValueError):
             docs[p.stem] = json.loads(p.read_text())
-        except (OSError, ValueError):
-            pass
     return docs
 
 
@@ -147,7 +144,7 @@ def deliveries_per_step(sc: Scenario) -> float:
     return fixed + edges
 
 
-def _variant_runs(tag: str, sc: Scenario, variants, env: Optional[dict] = None) -> dict:
+def _variant_runs(tag: str, sc: Scenario, variants, env: dict | None = None) -> dict:
     """Run ``sc`` once per (label, RunOptions) of ``variants``, each in a directory of its own:
     label -> (its LaunchSummary, its nodes' reports); a failed run is printed and left out."""
     done = {}
@@ -343,10 +340,8 @@ def bench_auth(duration=None, rounds: int = 4) -> None:
 
 
 def _quiet_run(sc: Scenario, out: str) -> None:
-    try:
+    with suppress(LaunchError):
         launch(sc, Path(out), RunOptions(quiet=True, stall_timeout_s=600))
-    except LaunchError:
-        pass
 
 
 def _timed(cmd: list[str], env: dict) -> float:
@@ -428,7 +423,7 @@ def bench_foxglove(duration=None, rounds: int = 3) -> None:
 THREE_MACHINES = {"m1": "recorder,leader,topology_manager", "m2": "agent_1,agent_2", "m3": "agent_3,agent_4,agent_5"}
 
 
-def _timeline_speed(run_dir: Path) -> tuple[Optional[float], Optional[float]]:
+def _timeline_speed(run_dir: Path) -> tuple[float | None, float | None]:
     """(start-up [s]: launch to t > 0, steady real-time factor after it) from DIR/timeline.json."""
     try:
         moved = [p for p in json.loads(RunDir(run_dir).timeline.read_text())["progress"] if p[1] and p[1] > 0]
@@ -468,7 +463,7 @@ def bench_machines(duration=None, rounds: int = 2) -> int:
     finally:
         shutil.rmtree(folder, ignore_errors=True)
     med = {k: (statistics.median(x[0] for x in v), statistics.median(x[1] for x in v)) for k, v in got.items()}
-    (s1, r1), (su, ru), (s3, r3) = (med[k] for k in kinds)
+    (s1, r1), (_su, ru), (s3, r3) = (med[k] for k in kinds)
     print(f"machines   paper lockstep, recorded, {sc.duration_s:g} s, {rounds} runs each: steady real-time factor "
           f"{r1:.3f} on one machine, {ru:.3f} on one machine over UDP only, {r3:.3f} split over 3 machines")
     print(f"machines   split against one machine: {r3 / r1:.3f}; against one machine over UDP only: {r3 / ru:.3f} "
@@ -476,7 +471,7 @@ def bench_machines(duration=None, rounds: int = 2) -> int:
     return 0
 
 
-def _split_run(sc: Scenario) -> Optional[tuple[float, float]]:
+def _split_run(sc: Scenario) -> tuple[float, float] | None:
     """One run of ``sc`` over THREE_MACHINES: (start-up [s], steady real-time factor), from
     the agents' machines; None (and why, printed) when it failed."""
     lease = DomainLease()
@@ -790,10 +785,10 @@ def bench_publish(count: int = 3000) -> int:
           f"(ROS_DOMAIN_ID {lease.domain_id})")
     try:
         for label, readers, gap in PUBLISH_CASES:
-            reader_procs = [subprocess.Popen(module + ["reader", "60"], env=env, stdout=subprocess.DEVNULL)
+            reader_procs = [subprocess.Popen([*module, "reader", "60"], env=env, stdout=subprocess.DEVNULL)
                             for _ in range(readers)]
             try:
-                done = subprocess.run(module + ["writer", str(readers), gap, repr(PUBLISH_GAP_S), str(count)], env=env,
+                done = subprocess.run([*module, "writer", str(readers), gap, repr(PUBLISH_GAP_S), str(count)], env=env,
                                       capture_output=True, text=True, timeout=120)
             finally:
                 for proc in reader_procs:
@@ -891,7 +886,7 @@ def bench_models(duration=None, rounds: int = 2) -> int:
     return 0
 
 
-def _node_pid(run_dir: Path, node: str) -> Optional[int]:
+def _node_pid(run_dir: Path, node: str) -> int | None:
     """The pid of the run's node ``node``, from DIR/run.json (nodes forked by the fork server
     share its command line, so /proc/PID/cmdline cannot tell them apart)."""
     try:
@@ -901,7 +896,7 @@ def _node_pid(run_dir: Path, node: str) -> Optional[int]:
     return int(pid) if pid else None
 
 
-def bench_profile(node: str, duration: Optional[float] = None, out: Optional[Path] = None) -> int:
+def bench_profile(node: str, duration: float | None = None, out: Path | None = None) -> int:
     """A flame graph of one node of a recorded lockstep paper run, sampled by py-spy (without
     pausing it) for the run's steady part; written to runs/profile-<node>-<time>.svg."""
     sc = _paper(duration or 5.0)
@@ -944,7 +939,7 @@ def bench_profile(node: str, duration: Optional[float] = None, out: Optional[Pat
     return 0
 
 
-def bench(what: str = "all", duration: Optional[float] = None, node: str = "agent_3") -> int:
+def bench(what: str = "all", duration: float | None = None, node: str = "agent_3") -> int:
     """Run the benchmark ``what`` (one of BENCHMARKS); prints its ratios, returns an exit code."""
     if what in ("reference", "all"):
         bench_reference(duration)

@@ -15,9 +15,10 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import asdict
 from pathlib import Path
-from typing import Any, Callable, Optional, Sequence
+from typing import Any
 
 from el_analysis.recording import AnalysisError
 from el_analysis.report import (
@@ -57,7 +58,7 @@ from el_experiment.runfile import RunFileError, new_run_file, read_run_file, wri
 from el_experiment.scenario import Scenario, ScenarioError, load_scenario
 
 
-def _load(project: Project, arg: str, duration: Optional[float] = None) -> Scenario:
+def _load(project: Project, arg: str, duration: float | None = None) -> Scenario:
     sc = load_scenario(project.scenario_path(arg))
     return sc.with_duration(duration) if duration is not None else sc
 
@@ -93,7 +94,7 @@ class BadEnvironment(ValueError):
     """An environment variable the command reads holds a value it cannot use."""
 
 
-def _run_domain(given: Optional[int]) -> Optional[int]:
+def _run_domain(given: int | None) -> int | None:
     """--domain-id, else ROS_DOMAIN_ID from the environment (as every ROS 2 tool takes it), else
     None: a free domain. A malformed ROS_DOMAIN_ID is one line and exit 2, as a bad argument."""
     text = os.environ.get("ROS_DOMAIN_ID", "").strip()
@@ -513,8 +514,8 @@ def cmd_bench(project: Project, args) -> int:
     return bench.bench(args.what, args.duration, args.node)
 
 
-def load_run_deployment(project: Project, sc: Scenario, deploy: Optional[str], hosts: Optional[int],
-                        record: bool) -> Optional[Deployment]:
+def load_run_deployment(project: Project, sc: Scenario, deploy: str | None, hosts: int | None,
+                        record: bool) -> Deployment | None:
     """The deployment of ``--deploy FILE`` or ``--hosts N`` (raises DeploymentError), or None."""
     nodes, agents = node_names(sc, record)
     if deploy:
@@ -524,7 +525,7 @@ def load_run_deployment(project: Project, sc: Scenario, deploy: Optional[str], h
     return None
 
 
-def _respawn_nodes(sc, value: Optional[str], record: bool) -> tuple[str, ...]:
+def _respawn_nodes(sc, value: str | None, record: bool) -> tuple[str, ...]:
     """``--respawn`` (every node) or ``--respawn NODE,NODE``, checked against the run's nodes."""
     if value is None:
         return ()
@@ -539,7 +540,7 @@ def _respawn_nodes(sc, value: Optional[str], record: bool) -> tuple[str, ...]:
     return names
 
 
-def _storm_period(sc, value: Optional[float]) -> Optional[float]:
+def _storm_period(sc, value: float | None) -> float | None:
     """--fault-storm SECONDS: positive, finite, and shorter than the run (else one line, exit 2)."""
     if value is None:
         return None
@@ -549,7 +550,7 @@ def _storm_period(sc, value: Optional[float]) -> Optional[float]:
     return value
 
 
-def _positive_storm(value: Optional[float]) -> Optional[float]:
+def _positive_storm(value: float | None) -> float | None:
     """soak --fault-storm SECONDS: positive and finite (the soak's length is known only later)."""
     if value is not None and not (math.isfinite(value) and value > 0):
         raise SystemExit(f"el soak: error: --fault-storm: {value:g} s must be positive")
@@ -575,7 +576,7 @@ def _host_port(text: str) -> str:
     return text
 
 
-def _run_file_domain(given: Optional[int]) -> int:
+def _run_file_domain(given: int | None) -> int:
     """A run file's domain: --domain-id, else ROS_DOMAIN_ID, else one drawn at random (every
     machine of the run takes it from the file, so no machine's lock can choose it)."""
     domain = _run_domain(given)
@@ -882,7 +883,7 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def main(argv: Optional[Sequence[str]] = None) -> int:
+def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     try:
         project = locate()

@@ -11,10 +11,11 @@ command from DIR/run.json); it prints one line per answer and exits 0, or 1 with
 """
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import sys
-from typing import Any, Optional
+from typing import Any
 
 import rclpy
 import yaml
@@ -63,10 +64,8 @@ def coerce(text: str, type_: int, name: str) -> ParameterValue:
     except yaml.YAMLError:
         v = text
     if isinstance(v, str):
-        try:
+        with contextlib.suppress(ValueError):
             v = float(v)      # YAML 1.1 reads 1e9 as a string; a number is meant
-        except ValueError:
-            pass
     pv = ParameterValue(type=type_)
     try:
         if type_ == ParameterType.PARAMETER_DOUBLE and isinstance(v, (int, float)) and not isinstance(v, bool):
@@ -100,11 +99,11 @@ class Ctl:
         # (el_msgs_shim.starts), from run.json or, with the run file alone, asked of the leader.
         self.run_key = os.environ.get(RUN_KEY_ENV) or None
         self.start_id = os.environ.get(START_ENV) or None
-        self._key: Optional[str] = None
+        self._key: str | None = None
         self.sealed: list[tuple[str, list[Parameter]]] = []   # every sealed set sent: what a sniffer saw
 
     @property
-    def key(self) -> Optional[str]:
+    def key(self) -> str | None:
         """The key that seals this start's changes; None: the changes go unsealed."""
         if self._key is None and self.run_key is not None:
             if self.start_id is None:
@@ -116,7 +115,7 @@ class Ctl:
         return self._key
 
     @key.setter
-    def key(self, value: Optional[str]) -> None:
+    def key(self, value: str | None) -> None:
         self._key = value
         if value is None:
             self.run_key = None
@@ -199,7 +198,7 @@ def topology_request(words: list[str]) -> tuple[type, str, object]:
     raise CtlError(f"{' '.join(words)!r}: expected {TOPOLOGY_USAGE}")
 
 
-def topology_call(ctl: "Ctl", words: list[str]) -> str:
+def topology_call(ctl: Ctl, words: list[str]) -> str:
     """Carry out one topology request; returns the manager's answer, raises :class:`CtlError`
     with its reason when it refuses."""
     srv, service, request = topology_request(words)
@@ -247,7 +246,7 @@ def _with_ctl(action) -> int:
     return 0
 
 
-def main(argv: Optional[list[str]] = None) -> int:
+def main(argv: list[str] | None = None) -> int:
     """``python -m el_bringup.ctl VERB NODE [NAME [VALUE]]`` with VERB get, set, list, describe."""
     args = list(sys.argv[1:] if argv is None else argv)
     if args and args[0] == "topology":

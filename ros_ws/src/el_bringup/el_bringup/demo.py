@@ -5,7 +5,6 @@ from __future__ import annotations
 import sys
 import time
 from pathlib import Path
-from typing import Optional
 
 from el_analysis.recording import AnalysisError
 from el_analysis.report import analyse
@@ -21,7 +20,7 @@ def _note(text: str) -> None:
     print(f"  ({text})", file=sys.stderr)
 
 
-def demo(mode: str = "lockstep", duration_s: Optional[float] = None, out: Optional[Path] = None) -> int:
+def demo(mode: str = "lockstep", duration_s: float | None = None, out: Path | None = None) -> int:
     """Run paper, paper_mu4 and paper_eps in ``mode`` (``reference``, ``lockstep``, ``realtime``)
     into ``out`` (default: a new runs/demo-<time>/), analyse the recordings; returns an exit code."""
     project = locate()

@@ -27,6 +27,7 @@ exit code as for any child of its own (:class:`el_bringup.processes.ForkedNode`)
 from __future__ import annotations
 
 import atexit
+import contextlib
 import ctypes
 import gc
 import importlib
@@ -71,10 +72,8 @@ def _exit_code(exc: SystemExit) -> int:
         return 0
     if isinstance(exc.code, int):
         return exc.code
-    try:
+    with contextlib.suppress(OSError):
         print(exc.code, file=sys.stderr)
-    except OSError:
-        pass
     return 1
 
 
@@ -113,13 +112,13 @@ def _become_node(req: dict) -> None:
             code = 0
         except SystemExit as exc:
             code = _exit_code(exc)
-        except BaseException:  # noqa: BLE001 - a node's uncaught error: its traceback, exit code 1
+        except BaseException:  # a node's uncaught error: its traceback, exit code 1
             code = 1
             traceback.print_exc()
         atexit._run_exitfuncs()
         sys.stdout.flush()
         sys.stderr.flush()
-    except BaseException:  # noqa: BLE001 - e.g. a full disk under the log: the code stands
+    except BaseException:  # e.g. a full disk under the log: the code stands
         pass
     finally:
         os._exit(code)

@@ -21,6 +21,7 @@ machine's kernel has no netem (``tc qdisc add ... netem``: "Specified qdisc kind
 """
 from __future__ import annotations
 
+import contextlib
 import fcntl
 import json
 import os
@@ -33,7 +34,6 @@ import sysconfig
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Optional
 
 from el_bringup.forkserver import die_with_parent
 from el_bringup.processes import DOMAIN_LOCK_DIR, LaunchError
@@ -52,14 +52,14 @@ class HostsUnavailable(LaunchError):
     """Network namespaces cannot be made here (no CAP_NET_ADMIN, or a tool is missing)."""
 
 
-def _run(cmd: list[str], stdin: Optional[str] = None, check: bool = True) -> subprocess.CompletedProcess:
+def _run(cmd: list[str], stdin: str | None = None, check: bool = True) -> subprocess.CompletedProcess:
     p = subprocess.run(cmd, input=stdin, capture_output=True, text=True, timeout=30)
     if check and p.returncode != 0:
         raise LaunchError(f"{' '.join(cmd)}: {(p.stderr or p.stdout).strip().splitlines()[-1:] or ['failed']}")
     return p
 
 
-def unavailable_reason(impaired: bool = True) -> Optional[str]:
+def unavailable_reason(impaired: bool = True) -> str | None:
     """Why namespaces (and, when ``impaired``, nftables/iptables) cannot be used here, or None."""
     if shutil.which("ip") is None:
         return "deployed runs need iproute2's 'ip' command (Debian package iproute2)"
@@ -89,7 +89,7 @@ def namespaces() -> list[str]:
 def domain_in_use(domain: int) -> bool:
     """Whether a live run holds the domain's lease (see processes.DomainLease)."""
     try:
-        fh = open(DOMAIN_LOCK_DIR / f"{domain}.lock", "a")
+        fh = open(DOMAIN_LOCK_DIR / f"{domain}.lock", "a")  # noqa: SIM115 - closed below, after the lock test
     except OSError:
         return False
     try:
@@ -101,7 +101,7 @@ def domain_in_use(domain: int) -> bool:
     return False
 
 
-def remove_leftovers(own_domain: Optional[int] = None) -> list[str]:
+def remove_leftovers(own_domain: int | None = None) -> list[str]:
     """Remove the namespaces of runs that are gone (a launcher killed by SIGKILL cannot clean up).
 
     A run's namespaces carry its domain id, and a live run holds that domain's lease, so a
@@ -123,10 +123,8 @@ def _kill_inside(ns: str) -> None:
     # go while a process holds it.
     pids = _run(["ip", "netns", "pids", ns], check=False).stdout.split()
     for pid in pids:
-        try:
+        with contextlib.suppress(ProcessLookupError, ValueError, PermissionError):
             os.kill(int(pid), signal.SIGKILL)
-        except (ProcessLookupError, ValueError, PermissionError):
-            pass
 
 
 @dataclass
@@ -135,8 +133,8 @@ class _HostState:
     index: int
     ns: str
     address: str
-    stage: Optional[subprocess.Popen] = None
-    stage_log: Optional[Path] = None
+    stage: subprocess.Popen | None = None
+    stage_log: Path | None = None
     partitioned: bool = False
 
 
@@ -152,11 +150,11 @@ class HostNetwork:
             self.hosts[h.name] = _HostState(h, n, f"{PREFIX}{domain_id}-{h.name}", f"10.231.{domain_id}.{10 + n}")
         self.subnet = SUBNET.format(domain=domain_id)
         self._made: list[str] = []
-        self._server: Optional[subprocess.Popen] = None
+        self._server: subprocess.Popen | None = None
 
     # -- making and removing -------------------------------------------------------------------
 
-    def __enter__(self) -> "HostNetwork":
+    def __enter__(self) -> HostNetwork:
         try:
             self.create()
         except BaseException:
@@ -167,33 +165,33 @@ class HostNetwork:
     def __exit__(self, *exc) -> None:
         self.destroy()
 
-    def _ns(self, ns: str, *cmd: str, stdin: Optional[str] = None, check: bool = True) -> subprocess.CompletedProcess:
+    def _ns(self, ns: str, *cmd: str, stdin: str | None = None, check: bool = True) -> subprocess.CompletedProcess:
         return _run(["ip", "netns", "exec", ns, *cmd], stdin=stdin, check=check)
 
     def create(self) -> None:
         _run(["ip", "netns", "add", self.bridge_ns])
         self._made.append(self.bridge_ns)
         b = ["ip", "-n", self.bridge_ns]
-        _run(b + ["link", "add", "br0", "type", "bridge", "mcast_snooping", "0"])
-        _run(b + ["link", "set", "br0", "up"])
+        _run([*b, "link", "add", "br0", "type", "bridge", "mcast_snooping", "0"])
+        _run([*b, "link", "set", "br0", "up"])
         for st in self.hosts.values():
             _run(["ip", "netns", "add", st.ns])
             self._made.append(st.ns)
             port = f"p{st.index}"
             h = ["ip", "-n", st.ns]
-            _run(b + ["link", "add", port, "type", "veth", "peer", "name", "eth0", "netns", st.ns])
-            _run(b + ["link", "set", port, "master", "br0", "up"])
-            _run(h + ["link", "set", "lo", "up"])
-            _run(h + ["addr", "add", f"{st.address}/24", "dev", "eth0"])
-            _run(h + ["link", "set", "eth0", "up"])
+            _run([*b, "link", "add", port, "type", "veth", "peer", "name", "eth0", "netns", st.ns])
+            _run([*b, "link", "set", port, "master", "br0", "up"])
+            _run([*h, "link", "set", "lo", "up"])
+            _run([*h, "addr", "add", f"{st.address}/24", "dev", "eth0"])
+            _run([*h, "link", "set", "eth0", "up"])
             # DDS discovery is multicast (239.255.0.1): without this route the host cannot send it.
-            _run(h + ["route", "add", "224.0.0.0/4", "dev", "eth0"])
+            _run([*h, "route", "add", "224.0.0.0/4", "dev", "eth0"])
             self._nft(st)
             link = st.host.link
             if link.rate_mbit is not None:
                 for cmd in (h, b):
                     dev = "eth0" if cmd is h else port
-                    _run(cmd + ["link", "set", dev, "txqueuelen", "1000"])
+                    _run([*cmd, "link", "set", dev, "txqueuelen", "1000"])
                     _run(["tc", *(["-n", st.ns] if cmd is h else ["-n", self.bridge_ns]), "qdisc", "add", "dev", dev,
                           "root", "tbf", "rate", f"{link.rate_mbit}mbit", "burst", "64kb", "latency", "100ms"])
             if link.delayed:
@@ -248,7 +246,7 @@ table inet el {{
     def _start_stage(self, st: _HostState) -> None:
         link = st.host.link
         st.stage_log = self.logs / f"delay_stage_{st.host.name}.log"
-        fh = open(st.stage_log, "w")
+        fh = open(st.stage_log, "w")  # noqa: SIM115 - the stage process writes to it for the run
         st.stage = subprocess.Popen(
             ["ip", "netns", "exec", st.ns, sys.executable, "-m", "el_bringup.delay_stage", "--queue", "0",
              "--delay-ms", repr(link.delay_ms), "--jitter-ms", repr(link.jitter_ms),
@@ -319,7 +317,7 @@ table inet el {{
     def address(self, host: str) -> str:
         return self.hosts[host].address
 
-    def discovery_server(self) -> Optional[str]:
+    def discovery_server(self) -> str | None:
         """``ADDRESS:PORT`` of the discovery server, or None for multicast discovery."""
         if self.deployment.discovery != "server":
             return None
@@ -376,7 +374,7 @@ table inet el {{
             _end(st.stage)
 
 
-def _end(proc: Optional[subprocess.Popen]) -> None:
+def _end(proc: subprocess.Popen | None) -> None:
     """SIGTERM a helper process of the run, SIGKILL it after 5 s, and reap it."""
     if proc is None or proc.poll() is not None:
         return
@@ -396,7 +394,7 @@ def _with_own_package(env) -> dict:
     return env
 
 
-def _last_json(path: Path) -> Optional[dict]:
+def _last_json(path: Path) -> dict | None:
     try:
         for line in reversed(path.read_text().splitlines()):
             if line.startswith("{"):

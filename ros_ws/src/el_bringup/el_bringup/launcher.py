@@ -8,12 +8,12 @@ by hand.
 """
 from __future__ import annotations
 
+import contextlib
 import json
 import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Optional
 
 import numpy as np
 
@@ -29,15 +29,26 @@ from el_experiment.run_dir import RunDir
 from el_experiment.samples import Trajectories
 from el_experiment.scenario import Scenario
 
-__all__ = ["EXIT_CLAIMS_FAILED", "HostsUnavailable", "LaunchError", "LaunchSummary", "MODES", "RunOptions", "RunResult",
-           "claims_exit_code", "default_run_dir", "launch", "run"]
+__all__ = [
+    "EXIT_CLAIMS_FAILED",
+    "MODES",
+    "HostsUnavailable",
+    "LaunchError",
+    "LaunchSummary",
+    "RunOptions",
+    "RunResult",
+    "claims_exit_code",
+    "default_run_dir",
+    "launch",
+    "run",
+]
 
 EXIT_CLAIMS_FAILED = 4
 """The exit code of run, reference, demo and analyze when a claim the scenario expects failed
 (not 0, and not 2, bad input): a script or a CI job can tell a failed reproduction."""
 
 
-def claims_exit_code(doc: Optional[dict]) -> int:
+def claims_exit_code(doc: dict | None) -> int:
     """EXIT_CLAIMS_FAILED when a metrics document has an expected claim that failed, else 0."""
     return EXIT_CLAIMS_FAILED if doc is not None and expected_claims_failed(doc) else 0
 
@@ -48,7 +59,7 @@ class RunResult:
 
     out: Path
     launch: LaunchSummary
-    metrics: Optional[dict] = None
+    metrics: dict | None = None
     lost: dict = field(default_factory=dict)
     rate_problems: list = field(default_factory=list)
     conflicts: list = field(default_factory=list)
@@ -109,10 +120,8 @@ def collect_trajectories(sc: Scenario, out: Path) -> Trajectories:
 def _agent_reports(sc: Scenario, out: Path) -> dict:
     rep = {}
     for a in sc.agents:
-        try:
+        with contextlib.suppress(OSError, ValueError):
             rep[f"agent_{a.agent_id}"] = json.loads(RunDir(out).report(f"agent_{a.agent_id}").read_text())
-        except (OSError, ValueError):
-            pass
     return rep
 
 
@@ -152,7 +161,7 @@ def stray_traffic(reports: dict) -> tuple[list[str], list[str]]:
     return conflicts, refused
 
 
-def run(sc: Scenario, out: Optional[Path] = None, options: RunOptions = RunOptions()) -> RunResult:
+def run(sc: Scenario, out: Path | None = None, options: RunOptions = RunOptions()) -> RunResult:
     """Run the scenario as a distributed system and measure it.
 
     Launches every node (:func:`launch`), compares what the nodes published with what the bag

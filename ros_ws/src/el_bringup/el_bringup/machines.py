@@ -12,10 +12,10 @@ import os
 import shutil
 import signal
 import subprocess
+from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterator, Optional, Sequence
 
 from el_bringup.hosts import HostNetwork
 from el_bringup.project import locate
@@ -29,9 +29,9 @@ class Machine:
     name: str
     namespace: str
     home: Path
-    proc: Optional[subprocess.Popen]   # None: a console, with no launcher
+    proc: subprocess.Popen | None   # None: a console, with no launcher
     command: str = ""                  # its launcher's shell command, run again by relaunch()
-    env: Optional[dict[str, str]] = None
+    env: dict[str, str] | None = None
 
     def launch(self, append: bool = False) -> None:
         """Start its launcher (again, after a reboot: a fresh mount namespace, so a fresh /tmp and
@@ -80,7 +80,7 @@ def _inner(home: Path, nodes: str, extra: Sequence[str]) -> str:
 
 @contextmanager
 def emulated_machines(domain: int, base: Path, nodes: dict[str, str], run_files: dict[str, Path],
-                      extra: Sequence[str] = (), env: Optional[dict[str, dict[str, str]]] = None
+                      extra: Sequence[str] = (), env: dict[str, dict[str, str]] | None = None
                       ) -> Iterator[list[Machine]]:
     """Start a launcher on each machine (name -> its comma-separated nodes; none for a machine
     that only has the run file, a console), each with its own copy of its run file in

@@ -12,9 +12,9 @@ import csv
 import json
 import math
 import sys
+from collections.abc import Callable, Sequence
 from dataclasses import replace
 from pathlib import Path
-from typing import Callable, Optional, Sequence
 
 from el_analysis.report import draw_netsweep
 from el_bringup.launcher import LaunchError, RunOptions, run
@@ -102,7 +102,7 @@ def netsweep(sc: Scenario, delays_ms: Sequence[float], losses_percent: Sequence[
     return rows
 
 
-def _show(x: Optional[float]) -> str:
+def _show(x: float | None) -> str:
     return "-" if x is None or (isinstance(x, float) and not math.isfinite(x)) else f"{x:.3g}"
 
 

@@ -18,14 +18,14 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Mapping, Optional
 
 LEASE_S = 3.0   # the leaseDuration of config/fastdds.xml [s]; a run passes its profile's own
 STOPPED_STATES = frozenset("Tt")   # /proc/PID/stat: stopped by a signal, or by a tracer
 
 
-def stat_fields(pid: int, proc: Path = Path("/proc")) -> Optional[list[str]]:
+def stat_fields(pid: int, proc: Path = Path("/proc")) -> list[str] | None:
     """The fields of /proc/PID/stat after the command name: ``[0]`` the state (proc(5)'s field 3),
     ``[11]`` and ``[12]`` utime and stime [clock ticks]; None when the process is gone."""
     try:
@@ -37,13 +37,13 @@ def stat_fields(pid: int, proc: Path = Path("/proc")) -> Optional[list[str]]:
     return stat[stat.rfind(")") + 1:].split()
 
 
-def process_state(pid: int, proc: Path = Path("/proc")) -> Optional[str]:
+def process_state(pid: int, proc: Path = Path("/proc")) -> str | None:
     """The one-letter state of process ``pid`` (``R``, ``S``, ``T``, ...); None when it is gone."""
     fields = stat_fields(pid, proc)
     return fields[0] if fields else None
 
 
-def scheduled_s(pid: str = "self", proc: Path = Path("/proc")) -> Optional[float]:
+def scheduled_s(pid: str = "self", proc: Path = Path("/proc")) -> float | None:
     """How long a process has been on a CPU or waiting, runnable, for one [s] (the first two
     fields of /proc/PID/schedstat); None where the kernel keeps no such account."""
     try:
@@ -72,8 +72,8 @@ class PauseWatch:
         self.suspects: dict[str, float] = {}     # node -> how long it was stopped [s]
         self.continued_at = -math.inf             # when the last suspect ran again (the clock's time) [s]
         self.starved_s = 0.0                      # the longest gap between polls that was only waiting for a CPU [s]
-        self._last_poll: Optional[float] = None
-        self._last_own: Optional[float] = None
+        self._last_poll: float | None = None
+        self._last_own: float | None = None
 
     def _own_stop(self, now: float) -> float:
         """How long the launcher itself was stopped since its last poll [s]: the gap less the time

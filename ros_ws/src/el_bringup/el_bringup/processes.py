@@ -4,6 +4,7 @@ Knows nothing of scenarios: :mod:`el_bringup.launcher` decides what runs, this m
 """
 from __future__ import annotations
 
+import contextlib
 import fcntl
 import json
 import os
@@ -17,8 +18,8 @@ import subprocess
 import sys
 import time
 import xml.etree.ElementTree as ET
+from collections.abc import Iterable, Sequence
 from pathlib import Path
-from typing import Iterable, Optional, Sequence
 
 import yaml
 
@@ -45,13 +46,13 @@ class DomainLease:
     """Holds an exclusive lock on a ROS_DOMAIN_ID for this process's lifetime, so concurrent runs
     and tests never share a domain. ``domain_id=None`` picks a free one at random."""
 
-    def __init__(self, domain_id: Optional[int] = None) -> None:
+    def __init__(self, domain_id: int | None = None) -> None:
         if domain_id is not None and not 0 <= domain_id <= MAX_DOMAIN_ID:
             raise LaunchError(f"ROS_DOMAIN_ID must be in 0..{MAX_DOMAIN_ID}, got {domain_id}")
         DOMAIN_LOCK_DIR.mkdir(parents=True, exist_ok=True)
         candidates = [domain_id] if domain_id is not None else random.sample(list(SAFE_DOMAINS), len(SAFE_DOMAINS))
         for d in candidates:
-            fh = open(DOMAIN_LOCK_DIR / f"{d}.lock", "w")
+            fh = open(DOMAIN_LOCK_DIR / f"{d}.lock", "w")  # noqa: SIM115 - the lease is the open, locked file
             try:
                 fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
             except OSError:
@@ -261,9 +262,9 @@ class ForkedNode:
 
     def __init__(self, pid: int) -> None:
         self.pid = pid
-        self.returncode: Optional[int] = None
+        self.returncode: int | None = None
 
-    def poll(self) -> Optional[int]:
+    def poll(self) -> int | None:
         if self.returncode is None:
             try:
                 pid, status = os.waitpid(self.pid, os.WNOHANG)
@@ -275,7 +276,7 @@ class ForkedNode:
                 self.returncode = os.waitstatus_to_exitcode(status)
         return self.returncode
 
-    def wait(self, timeout: Optional[float] = None) -> int:
+    def wait(self, timeout: float | None = None) -> int:
         deadline = None if timeout is None else time.monotonic() + timeout
         while self.poll() is None:
             if deadline is not None and time.monotonic() > deadline:
@@ -353,9 +354,9 @@ class NodeProcesses:
         self.children: dict[str, subprocess.Popen | ForkedNode] = {}
         self.logs: dict[str, Path] = {}
         self.started_at: dict[str, float] = {}   # node -> wall time its process was started [s]
-        self.server: Optional[ForkServer] = ForkServer(out, env, modules) if forkserver else None
+        self.server: ForkServer | None = ForkServer(out, env, modules) if forkserver else None
 
-    def start(self, spec: NodeSpec, prefix: Sequence[str] = (), env: Optional[dict] = None,
+    def start(self, spec: NodeSpec, prefix: Sequence[str] = (), env: dict | None = None,
               append_log: bool = False) -> None:
         """Start the node; ``prefix`` runs it elsewhere (``ip netns exec HOST``), ``env``
         replaces the run's environment for this node; ``append_log``: a restart, whose log
@@ -384,7 +385,7 @@ class NodeProcesses:
         except OSError:
             return "(no log)"
 
-    def error_line(self, name: str) -> Optional[str]:
+    def error_line(self, name: str) -> str | None:
         """What the first line of the node's log that states an error ("error: WHAT") says, if any."""
         try:
             text = self.logs[name].read_text(errors="replace")
@@ -392,7 +393,7 @@ class NodeProcesses:
             return None
         return next((ln[len(ERROR_PREFIX):] for ln in text.splitlines() if ln.startswith(ERROR_PREFIX)), None)
 
-    def failed(self, but: Iterable[str] = ()) -> Optional[str]:
+    def failed(self, but: Iterable[str] = ()) -> str | None:
         """The first node that exited with a non-zero code, if any (not counting ``but``)."""
         but = set(but)
         for name, p in self.children.items():
@@ -443,7 +444,7 @@ class NodeProcesses:
             p.kill()
             p.wait()
 
-    def stop(self, names: Optional[Iterable[str]] = None, timeouts: tuple[float, float] = (5.0, 3.0)) -> None:
+    def stop(self, names: Iterable[str] | None = None, timeouts: tuple[float, float] = (5.0, 3.0)) -> None:
         """SIGINT, then SIGTERM, then SIGKILL, each after its timeout; waits for every child."""
         self._let_reported_leave(list(names or self.children))
         targets = [self.children[n] for n in (names or self.children)]
@@ -452,10 +453,8 @@ class NodeProcesses:
             if not alive:
                 return
             for p in alive:
-                try:
+                with contextlib.suppress(ProcessLookupError):
                     p.send_signal(sig)
-                except ProcessLookupError:
-                    pass
             deadline = time.monotonic() + timeout
             while time.monotonic() < deadline and any(p.poll() is None for p in alive):
                 time.sleep(0.05)

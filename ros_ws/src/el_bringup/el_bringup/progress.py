@@ -7,7 +7,7 @@ import math
 import os
 import sys
 import time
-from typing import Optional, TextIO
+from typing import TextIO
 
 from tqdm import tqdm
 
@@ -28,7 +28,7 @@ class Progress:
     """
 
     def __init__(self, what: str, total: float, unit: str, enabled: bool = True,
-                 stream: Optional[TextIO] = None) -> None:
+                 stream: TextIO | None = None) -> None:
         self.what, self.total, self.unit = what, total, unit
         self.stream = stream or sys.stderr
         self.enabled = enabled

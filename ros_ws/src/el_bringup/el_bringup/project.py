@@ -12,7 +12,6 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Optional
 
 from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
 
@@ -24,7 +23,7 @@ def _is_source_tree(path: Path) -> bool:
     return (path / "scenarios").is_dir() and (path / "ros_ws" / "src" / PACKAGE).is_dir()
 
 
-def find_source_tree(start: Optional[Path] = None) -> Optional[Path]:
+def find_source_tree(start: Path | None = None) -> Path | None:
     """The project's source tree: ``EL_ROOT`` if set, else ``start`` (default: the working
     directory) or its nearest ancestor that is one; None outside a source tree."""
     env = os.environ.get("EL_ROOT")
@@ -37,7 +36,7 @@ def find_source_tree(start: Optional[Path] = None) -> Optional[Path]:
     return None
 
 
-def installed_share() -> Optional[Path]:
+def installed_share() -> Path | None:
     """``share/el_bringup`` of an installed workspace on AMENT_PREFIX_PATH, or None."""
     try:
         return Path(get_package_share_directory(PACKAGE, print_warning=False))
@@ -58,7 +57,7 @@ class Project:
     deployments: Path
     config: Path
     runs: Path
-    source_tree: Optional[Path]
+    source_tree: Path | None
 
     def scenario_path(self, name_or_path: str) -> Path:
         """A scenario given as a path, or by name (``paper``) from the scenario folder."""
@@ -86,7 +85,7 @@ class ProjectNotFound(RuntimeError):
     """Neither a source tree nor an installed el_bringup could be found."""
 
 
-def locate(start: Optional[Path] = None) -> Project:
+def locate(start: Path | None = None) -> Project:
     """The project in use: a source tree (``EL_ROOT`` or the working directory) or, failing
     that, the installed workspace; raises :class:`ProjectNotFound` naming both places looked at."""
     root = find_source_tree(start)

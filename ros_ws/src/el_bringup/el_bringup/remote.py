@@ -22,7 +22,6 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Optional
 
 from el_bringup.project import locate
 from el_experiment.deployment import Deployment, Host
@@ -44,9 +43,9 @@ class RemoteError(RuntimeError):
 class RemoteOptions:
     """What each host's launcher is started with besides the run file and its nodes."""
 
-    ssh_config: Optional[Path] = None
+    ssh_config: Path | None = None
     respawn: tuple[str, ...] = ()
-    stall_timeout_s: Optional[float] = None
+    stall_timeout_s: float | None = None
     max_bag_mib: float = 0.0
     record: bool = True
 
@@ -57,8 +56,8 @@ class _Remote:
     path: str          # the project's checkout there
     out: str           # its launcher's run directory there
     log: Path
-    proc: Optional[subprocess.Popen] = None
-    reader: Optional[threading.Thread] = None
+    proc: subprocess.Popen | None = None
+    reader: threading.Thread | None = None
     lines: list[str] = field(default_factory=list)
 
 

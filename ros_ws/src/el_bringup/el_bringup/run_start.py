@@ -11,9 +11,9 @@ from __future__ import annotations
 
 import subprocess
 import sys
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Optional
 
 from el_bringup.processes import LaunchError
 from el_experiment.run_dir import RunDir
@@ -35,7 +35,7 @@ class Start:
         return {RUN_KEY_ENV: start_key(run_key, self.start_id), START_ENV: self.start_id}
 
 
-def unended_start(out: Path, run_id: Optional[str]) -> Optional[str]:
+def unended_start(out: Path, run_id: str | None) -> str | None:
     """The start of run ``run_id`` that DIR/run.json names, if its launcher never ended it."""
     try:
         info = RunDir(out).read_run_info()
@@ -66,7 +66,7 @@ def ask_leader(env: dict[str, str], run_key: str, timeout_s: float) -> str:
         raise LaunchError(str(exc)) from None
 
 
-def choose_start(out: Path, run_id: Optional[str], leads: bool, ask: Callable[[], str]) -> Start:
+def choose_start(out: Path, run_id: str | None, leads: bool, ask: Callable[[], str]) -> Start:
     """The start this launcher's nodes join (module docstring); ``leads``: it runs the leader;
     ``ask`` asks the leader (:func:`ask_leader`)."""
     earlier = unended_start(out, run_id)

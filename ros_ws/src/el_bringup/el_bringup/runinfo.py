@@ -6,7 +6,6 @@ import json
 import os
 import sys
 from pathlib import Path
-from typing import Optional
 
 from el_bringup.processes import MAX_DOMAIN_ID, ros_env
 from el_experiment.run_dir import RunDir
@@ -36,7 +35,7 @@ def run_info(run_dir: Path) -> dict:
     return info
 
 
-def gone(info: dict, node: str) -> Optional[int]:
+def gone(info: dict, node: str) -> int | None:
     """The pid run.json names for ``node`` when that process is no longer alive, else None (the
     node is alive, or run.json names no pid for it: a node started on another machine)."""
     pid = (info.get("pids") or {}).get(node)

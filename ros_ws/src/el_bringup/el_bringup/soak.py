@@ -20,14 +20,15 @@ and the verdicts, DIR/soak.png draws them, and the run is flat when
 """
 from __future__ import annotations
 
+import itertools
 import json
 import math
 import os
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Optional
 
 import yaml
 
@@ -78,8 +79,8 @@ class SoakOptions:
     interval_s: float = 15.0
     settle_s: float = 60.0
     max_bag_mb: float = 50.0
-    domain_id: Optional[int] = None
-    fault_storm_s: Optional[float] = None
+    domain_id: int | None = None
+    fault_storm_s: float | None = None
     fault_group: int = 1
     fault_seed: int = 0
 
@@ -127,7 +128,7 @@ def calibrated_duration(sc: Scenario, options: SoakOptions, out: Path, say: Call
     return max(sc.period_s, float(math.floor(wall_s * rtf)))
 
 
-def _proc_usage(pid: int) -> Optional[tuple[float, float]]:
+def _proc_usage(pid: int) -> tuple[float, float] | None:
     """(resident memory [MB], CPU time [s]) of a live process, None when it is gone."""
     try:
         rss_kb = next(float(line.split()[1]) for line in Path(f"/proc/{pid}/status").read_text().splitlines()
@@ -243,10 +244,10 @@ def _median(values: list[float]) -> float:
     return s[len(s) // 2]
 
 
-def cpu_per_simulated_second(rows: list[dict]) -> dict[str, list[Optional[float]]]:
+def cpu_per_simulated_second(rows: list[dict]) -> dict[str, list[float | None]]:
     """Per node, per interval: CPU seconds per simulated second (None across a respawn)."""
-    out: dict[str, list[Optional[float]]] = {}
-    for a, b in zip(rows, rows[1:]):
+    out: dict[str, list[float | None]] = {}
+    for a, b in itertools.pairwise(rows):
         ds = (b["sim_s"] or 0) - (a["sim_s"] or 0)
         for name, nb in b["nodes"].items():
             na = a["nodes"].get(name)

@@ -17,6 +17,7 @@ Everything the loop decides on is in :class:`Watch`, one object, not in local va
 """
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -25,9 +26,9 @@ import signal
 import socket
 import sys
 import time
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Callable, Iterable, Optional
 
 from el_bag.bag import BAG_METADATA
 from el_bringup.hosts import HostNetwork, HostsUnavailable, remove_leftovers, unavailable_reason
@@ -108,8 +109,17 @@ def lost_named_within_s(lease_s: float) -> float:
     return STOP_ACK_TIMEOUT_S + TEARDOWN_ALARM_S + lease_s + WATCH_WRITE_S + LOST_AFTER_S
 
 
-__all__ = ["HostsUnavailable", "LaunchError", "LaunchSummary", "MODES", "RunOptions", "Supervisor", "launch",
-           "lost_named_within_s", "simulated_time_s"]
+__all__ = [
+    "MODES",
+    "HostsUnavailable",
+    "LaunchError",
+    "LaunchSummary",
+    "RunOptions",
+    "Supervisor",
+    "launch",
+    "lost_named_within_s",
+    "simulated_time_s",
+]
 
 
 @dataclass(frozen=True)
@@ -189,32 +199,32 @@ class RunOptions:
     """
 
     mode: str = "lockstep"
-    domain_id: Optional[int] = None
-    nodes: Optional[tuple[str, ...]] = None
+    domain_id: int | None = None
+    nodes: tuple[str, ...] | None = None
     network: bool = False
     record: bool = True
     stall_timeout_s: float = 60.0
     quiet: bool = False
-    fastdds_profile: Optional[Path] = None
+    fastdds_profile: Path | None = None
     arm_markers_per_s: float = ARM_MARKERS_PER_S
-    deployment: Optional[Deployment] = None
+    deployment: Deployment | None = None
     skeleton: bool = False
     respawn: tuple[str, ...] = ()
     topology_requests: tuple[str, ...] = ()
     forkserver: bool = True
-    foxglove_port: Optional[int] = None
-    fault_storm_s: Optional[float] = None
+    foxglove_port: int | None = None
+    fault_storm_s: float | None = None
     fault_seed: int = 0
     fault_group: int = 1
     max_bagfile_size: int = 0
-    status_period_s: Optional[float] = None
+    status_period_s: float | None = None
     authenticate: bool = True
-    run_key: Optional[str] = None
-    run_id: Optional[str] = None
+    run_key: str | None = None
+    run_id: str | None = None
     interfaces: tuple[str, ...] = ()
-    discovery_server: Optional[str] = None
+    discovery_server: str | None = None
     open_control: bool = False
-    run_file: Optional[Path] = None
+    run_file: Path | None = None
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -228,10 +238,10 @@ class LaunchSummary:
     interrupted: bool
     domain_id: int
     wall_s: float = float("nan")
-    startup_s: Optional[float] = None
-    steady_real_time_factor: Optional[float] = None
+    startup_s: float | None = None
+    steady_real_time_factor: float | None = None
     killed: dict = field(default_factory=dict)
-    network: Optional[dict] = None
+    network: dict | None = None
     restarts: dict = field(default_factory=dict)   # node -> how often it was started again
     died: dict = field(default_factory=dict)       # node -> simulated time it died for good (realtime)
 
@@ -252,7 +262,7 @@ def _check_writable(bag_dir: Path) -> None:
         raise LaunchError(f"only {free // 1024} KiB free for the bag in {bag_dir}")
 
 
-def _agent_times(out: Path, sc: Scenario) -> dict[str, Optional[float]]:
+def _agent_times(out: Path, sc: Scenario) -> dict[str, float | None]:
     """Simulated time each agent has reached, from its progress file (written whole and renamed
     by the agent); None for an agent that has written none (yet)."""
     times = {}
@@ -266,14 +276,14 @@ def _agent_times(out: Path, sc: Scenario) -> dict[str, Optional[float]]:
     return times
 
 
-def _progress(out: Path, sc: Scenario, but: Iterable[str] = ()) -> Optional[float]:
+def _progress(out: Path, sc: Scenario, but: Iterable[str] = ()) -> float | None:
     """Simulated time reached by the slowest agent (not counting ``but``); None while one of them
     has no progress file."""
     ts = [t for name, t in _agent_times(out, sc).items() if name not in but]
     return None if None in ts or not ts else min(ts)
 
 
-def realtime_epoch_ns(out: Path) -> Optional[int]:
+def realtime_epoch_ns(out: Path) -> int | None:
     """Realtime: the wall-clock time [ns] of t = 0, once the leader has chosen it (its
     DIR/samples/leader.start, written whole); None before."""
     try:
@@ -283,7 +293,7 @@ def realtime_epoch_ns(out: Path) -> Optional[int]:
     return epoch if epoch > 0 else None
 
 
-def realtime_now_s(epoch_ns: Optional[int], duration_s: float) -> Optional[float]:
+def realtime_now_s(epoch_ns: int | None, duration_s: float) -> float | None:
     """Realtime: t [s] now on this machine's wall clock, at most ``duration_s``; None before t = 0
     or without an epoch. This, not the slowest agent's progress file, is the run's time: that
     file lags by its writing period, and by seconds after a slow start, when the agents run the
@@ -294,7 +304,7 @@ def realtime_now_s(epoch_ns: Optional[int], duration_s: float) -> Optional[float
     return min(t, duration_s) if t >= 0 else None
 
 
-def simulated_time_s(out: Path, sc: Scenario, mode: str) -> Optional[float]:
+def simulated_time_s(out: Path, sc: Scenario, mode: str) -> float | None:
     """The time [s] a run in ``out`` has reached: in realtime the wall clock since t = 0, in
     lockstep the slowest agent's progress file; None before either is known."""
     if mode == "realtime":
@@ -305,7 +315,7 @@ def simulated_time_s(out: Path, sc: Scenario, mode: str) -> Optional[float]:
 FULL_DISK_BYTES = 1024 * 1024
 
 
-def _full_disk(out: Path) -> Optional[str]:
+def _full_disk(out: Path) -> str | None:
     """What a full disk under the run directory means for the run (the node's own log, on that
     disk, may not have room for its last words), or None."""
     try:
@@ -331,7 +341,7 @@ class _Timeline:
     def moved(self, sim_s: float) -> None:
         self.progress.append((round(time.monotonic() - self.t0, 3), sim_s))
 
-    def event(self, kind: str, target: str, sim_s: Optional[float], **extra) -> dict:
+    def event(self, kind: str, target: str, sim_s: float | None, **extra) -> dict:
         e = {"wall_s": round(time.monotonic() - self.t0, 3), "t_s": sim_s, "kind": kind, "target": target, **extra}
         self.events.append(e)
         self._append(json.dumps(e) + "\n")
@@ -346,12 +356,10 @@ class _Timeline:
             pass
 
     def write(self) -> None:
-        try:
+        with contextlib.suppress(OSError):
             RunDir(self.out).timeline.write_text(json.dumps(
                 {"progress": self.progress, "events": self.events,
                  "wall_per_simulated_s": wall_per_simulated_second(self.progress)}))
-        except OSError:
-            pass
 
 
 def wall_per_simulated_second(progress: list[tuple[float, float]], bin_s: float = 0.25) -> list[list[float]]:
@@ -385,7 +393,7 @@ class _Events:
         self.partitions: dict[str, float] = {}   # host -> wall time (monotonic) the partition ends
         self.killed: dict[str, float] = {}
 
-    def poll(self, sim_s: Optional[float]) -> bool:
+    def poll(self, sim_s: float | None) -> bool:
         """Fire what is due; True when something ended (the stall watchdog then starts afresh)."""
         changed = False
         while self.pending and sim_s is not None and sim_s >= self.pending[0].at_s - 1e-9:
@@ -426,7 +434,7 @@ def _note_torn_down(names: set[str]) -> set[str]:
     return names
 
 
-def _death(rc: Optional[int]) -> str:
+def _death(rc: int | None) -> str:
     if rc is not None and rc < 0:
         try:
             return f"killed by {signal.Signals(-rc).name}"
@@ -439,7 +447,7 @@ class _Respawner:
     """Starts the nodes that may be restarted again when they die, with a back-off."""
 
     def __init__(self, names: set[str], specs: dict[str, NodeSpec], procs: NodeProcesses,
-                 net: Optional[HostNetwork], timeline: _Timeline, say: Callable[..., None], info: dict,
+                 net: HostNetwork | None, timeline: _Timeline, say: Callable[..., None], info: dict,
                  out: Path) -> None:
         self.names, self.specs, self.procs, self.net = names, specs, procs, net
         self.timeline, self.say, self.info, self.out = timeline, say, info, out
@@ -454,7 +462,7 @@ class _Respawner:
         return (name in self.names and self.restarts.get(name, 0) < RESPAWN_TRIES
                 and rc != EXIT_WILL_NOT_RECOVER)
 
-    def died(self, name: str, sim_s: Optional[float], counted: bool = True) -> None:
+    def died(self, name: str, sim_s: float | None, counted: bool = True) -> None:
         """Schedule ``name``'s restart; ``counted``: its own failure (the launcher's own kills, a
         deployment's events and a fault storm, are not)."""
         n = self.restarts.get(name, 0) + 1
@@ -471,7 +479,7 @@ class _Respawner:
         # Until it is started again, run.json names no pid for it: the dead one is nobody's.
         _write_run_info(self.out, self.info, self.procs, gone=set(self.due))
 
-    def repair(self, name: str, sim_s: Optional[float], stopped_s: float) -> None:
+    def repair(self, name: str, sim_s: float | None, stopped_s: float) -> None:
         """Start ``name`` again because it was stopped past its discovery lease (el_bringup.pauses),
         whether or not it is one the run respawns: not counted against its tries."""
         self.say(f"  repair: {name} was stopped for {stopped_s:.1f} s, longer than its discovery lease, and may "
@@ -481,7 +489,7 @@ class _Respawner:
         self.procs.kill(name)
         self.died(name, sim_s, counted=False)
 
-    def poll(self, sim_s: Optional[float]) -> None:
+    def poll(self, sim_s: float | None) -> None:
         for name, when in list(self.due.items()):
             if time.monotonic() >= when:
                 del self.due[name]
@@ -530,7 +538,7 @@ def read_graph(out: Path) -> dict:
         return {}
 
 
-def _watch_progress(out: Path, duration_s: float) -> Optional[float]:
+def _watch_progress(out: Path, duration_s: float) -> float | None:
     """The run's simulated time as this machine's watch last wrote it, at most the run's end
     (a realtime watch counts the wall clock on)."""
     try:
@@ -554,7 +562,7 @@ def _elsewhere(out: Path, sc: Scenario, here: set[str], record: bool) -> str:
     return "; ".join(parts)
 
 
-def _refuses_unauthenticated(log: Optional[Path], tail_bytes: int = 65536) -> bool:
+def _refuses_unauthenticated(log: Path | None, tail_bytes: int = 65536) -> bool:
     """Whether a node's log (its last ``tail_bytes``) says it refused messages for their tags."""
     try:
         with open(log, "rb") as fh:  # type: ignore[arg-type]
@@ -592,7 +600,7 @@ def fastdds_profile_for(options: RunOptions, n_nodes: int, params_dir: Path) -> 
     return profile, False
 
 
-def _start_nodes(procs: NodeProcesses, specs: list[NodeSpec], net: Optional[HostNetwork],
+def _start_nodes(procs: NodeProcesses, specs: list[NodeSpec], net: HostNetwork | None,
                  restart: bool = False) -> None:
     for spec in specs:
         env = dict(procs.env)
@@ -614,11 +622,11 @@ class Watch:
     """What the supervision loop knows between two of its polls."""
 
     changed_at: float                          # monotonic time simulated time last moved [s]
-    progress: Optional[float] = None           # simulated time of the slowest agent [s]
+    progress: float | None = None           # simulated time of the slowest agent [s]
     said_waiting: bool = False                 # the "has not moved" warning was given for this pause
-    first_moving: Optional[tuple[float, float]] = None  # (wall, simulated) when start-up was over
+    first_moving: tuple[float, float] | None = None  # (wall, simulated) when start-up was over
     torn_down: set[str] = field(default_factory=set)    # left by the teardown alarm after their report
-    died: dict[str, Optional[float]] = field(default_factory=dict)  # realtime: gone for good, at t
+    died: dict[str, float | None] = field(default_factory=dict)  # realtime: gone for good, at t
     said_starved: bool = False                         # the "machine is overloaded" warning was given
     lost: set[str] = field(default_factory=set)        # a split run: other machines' nodes gone from the graph
     gone_since: dict[str, float] = field(default_factory=dict)   # ... and since when (monotonic) [s]
@@ -632,9 +640,9 @@ class Supervisor:
         self.dep = options.deployment
         self.say: Callable[..., None] = (lambda *a: None) if options.quiet else (lambda *a: print(*a, flush=True))
         self.interrupted = False
-        self.net: Optional[HostNetwork] = None
-        self.events: Optional[_Events] = None
-        self.killed: dict[str, Optional[float]] = {}
+        self.net: HostNetwork | None = None
+        self.events: _Events | None = None
+        self.killed: dict[str, float | None] = {}
 
     def run(self) -> LaunchSummary:
         """Every phase in order; :class:`LaunchError` when the run cannot start or fails."""
@@ -858,7 +866,7 @@ class Supervisor:
         self.info["namespace"] = net.command_prefix(EVENTS)[-1]
         self.info["discovery_server"] = server
         # On the recorder's host (the first when there is none), beside the launcher's log.
-        self.specs = self.specs + [events_spec(self.out)]
+        self.specs = [*self.specs, events_spec(self.out)]
 
     # -- phase 3 -------------------------------------------------------------------------------
     def supervise(self) -> bool:
@@ -1012,14 +1020,14 @@ class Supervisor:
                   f"{self._waiting()}", file=sys.stderr, flush=True)
         return False
 
-    def _event_time(self, progress: Optional[float]) -> Optional[float]:
+    def _event_time(self, progress: float | None) -> float | None:
         """Simulated time [s] the deployment's events follow: in realtime :func:`realtime_now_s`,
         in lockstep (or before the epoch is known) the progress."""
         if self.options.mode != "realtime" or not self.info.get("start_wall_ns"):
             return progress
         return realtime_now_s(self.info["start_wall_ns"], self.sc.duration_s)
 
-    def _run_progress(self, but: set[str]) -> Optional[float]:
+    def _run_progress(self, but: set[str]) -> float | None:
         """Simulated time of the run: its slowest agent's here; a split run's machine without
         agents asks its watch (the run's progress as DDS says it)."""
         if not self.split:
@@ -1062,7 +1070,7 @@ class Supervisor:
                   f"launcher, or its link, is gone)", file=sys.stderr, flush=True)
             self.timeline.event("lost", ",".join(new), w.progress)
 
-    def _moved(self, progress: Optional[float]) -> None:
+    def _moved(self, progress: float | None) -> None:
         w = self.watch
         w.progress, w.changed_at, w.said_waiting = progress, time.monotonic(), False
         self.timeline.moved(progress)

@@ -15,7 +15,7 @@ import os
 import shutil
 import subprocess
 import sys
-from typing import Sequence
+from collections.abc import Sequence
 
 NO_INSTALL_ENV = "EL_NO_SYSTEM_PACKAGES"
 WHY = {"chromium": "the browser test renders report.html in chromium",

@@ -13,8 +13,8 @@ Realtime. A segment is announced when its time comes; a request takes effect at 
 from __future__ import annotations
 
 import bisect
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
-from typing import Optional, Sequence
 
 from el_core.graphs import EMPTY, Segment, TopologySchedule
 from el_core.params import NS_PER_S
@@ -33,9 +33,9 @@ class Request:
 
     at_ns: int
     kind: str
-    family: Optional[str] = None
-    on: Optional[bool] = None
-    graph: Optional[int] = None
+    family: str | None = None
+    on: bool | None = None
+    graph: int | None = None
 
     def text(self) -> str:
         """'t_s kind args': the form of the manager's ``requests`` parameter (a replay)."""
@@ -88,7 +88,7 @@ def parse_operator_words(text: str) -> tuple[str, dict]:
 
 @dataclass(frozen=True)
 class _State:
-    hold: Optional[int] = None                   # graph index held, None: the schedule's sigma
+    hold: int | None = None                   # graph index held, None: the schedule's sigma
     forced: tuple = ((None, -1), (None, -1))     # per family (sensing, estimate): (True|False|None, until_ns)
 
 
@@ -186,7 +186,7 @@ class OperatedSchedule:
         ordered = sorted(times)
         return [Segment(a, b, self.sigma(a), self.sensing_edges(a), self.estimate_edges(a),
                         self.in_outage("sensing", a), self.in_outage("estimate", a))
-                for a, b in zip(ordered, ordered[1:] + [-1])]
+                for a, b in zip(ordered, [*ordered[1:], -1])]
 
     def check(self, r: Request, end_ns: int) -> None:
         """Refuse a request that cannot be carried out at its time (raises :class:`RequestRefused`)."""
@@ -236,7 +236,7 @@ class Announcer:
         Lockstep: what an earlier manager of this run had announced already (a restart).
     """
 
-    def __init__(self, schedule: TopologySchedule, end_ns: int, step_ns: int, horizon_ns: Optional[int],
+    def __init__(self, schedule: TopologySchedule, end_ns: int, step_ns: int, horizon_ns: int | None,
                  requests: Sequence[Request] = (), promised_ns: int = 0) -> None:
         self.plan = OperatedSchedule(schedule, requests)
         self.end_ns, self.step_ns, self.horizon_ns = end_ns, step_ns, horizon_ns
@@ -253,12 +253,12 @@ class Announcer:
             return self.promised_ns
         return (max(t_ns, 0) // self.step_ns + 1) * self.step_ns
 
-    def request(self, kind: str, t_ns: int, family: Optional[str] = None, on: Optional[bool] = None,
-                graph: Optional[int] = None) -> Request:
+    def request(self, kind: str, t_ns: int, family: str | None = None, on: bool | None = None,
+                graph: int | None = None) -> Request:
         """Take a request made at time ``t_ns`` (the latest seen); returns it with its effect time."""
         r = Request(self.effect_time(t_ns), kind, family, on, graph)
         self.plan.check(r, self.end_ns)
-        self.plan = OperatedSchedule(self.plan.schedule, self.plan.requests + [r])
+        self.plan = OperatedSchedule(self.plan.schedule, [*self.plan.requests, r])
         return r
 
     def announce(self, t_ns: int) -> list[Segment]:
@@ -312,7 +312,7 @@ class Announcer:
             out.append(replace(seg, until_ns=until))
         return out
 
-    def next_due_ns(self, t_ns: int) -> Optional[int]:
+    def next_due_ns(self, t_ns: int) -> int | None:
         """Realtime: the next time something is to be announced, None if nothing is left."""
         later = [s.from_ns for s in self.plan.segments_from(self.end_ns, t_ns) if s.from_ns > t_ns]
         return min(later) if later else None

@@ -18,7 +18,6 @@ from __future__ import annotations
 import math
 import os
 import time
-from typing import Optional
 
 CLOCK_OFFSET_ENV = "EL_CLOCK_OFFSET_NS"
 
@@ -45,7 +44,7 @@ class OffsetEstimate:
     """The smallest (arrival - stamp) of the leader's samples seen: this clock minus the leader's [ns]."""
 
     def __init__(self) -> None:
-        self.best_ns: Optional[int] = None
+        self.best_ns: int | None = None
         self.samples = 0
 
     def add(self, arrival_ns: int, stamp_ns: int) -> None:

@@ -5,8 +5,8 @@ q_i, dq_i, its own leader estimate, and what its G_A in-neighbours sent.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
-from typing import Iterable, Optional, Sequence
 
 
 class GainError(ValueError):
@@ -23,7 +23,7 @@ class ControllerGains:
     mu: float
     eta: float
     beta: float
-    epsilon: Optional[float] = None
+    epsilon: float | None = None
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.mu) and self.mu > 0):

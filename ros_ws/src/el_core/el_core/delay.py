@@ -14,7 +14,6 @@ velocities kept as they are.
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from typing import Optional
 
 from el_core.follower import AgentSample
 
@@ -43,7 +42,7 @@ class LinkDelay:
 NO_DELAY = LinkDelay()
 
 
-def extrapolated(sample: AgentSample, lag_s: float, estimate_lag_s: Optional[float] = None) -> AgentSample:
+def extrapolated(sample: AgentSample, lag_s: float, estimate_lag_s: float | None = None) -> AgentSample:
     """``sample`` carried forward with its own velocities, positions only: q by ``lag_s`` [s],
     r_hat by ``estimate_lag_s`` (the same lag when None; in realtime the state and the estimate
     of a neighbour can come from different steps)."""

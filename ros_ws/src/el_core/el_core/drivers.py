@@ -8,8 +8,8 @@ step's inputs, and when a step runs, differ. The node picks one at start and nev
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from collections.abc import Callable
 from dataclasses import replace
-from typing import Callable, Optional
 
 from el_core.controller import ControllerGains
 from el_core.delay import extrapolated
@@ -31,7 +31,7 @@ class StepDriver(ABC):
     """
 
     #: Wall-clock tick period [ns] the node must call :meth:`tick` with, None for no ticks.
-    tick_period_ns: Optional[int] = None
+    tick_period_ns: int | None = None
 
     def __init__(self, core: FollowerCore, steps: int, mu: float, emit: Emit, done: Done) -> None:
         self.core, self.steps, self.mu, self.emit, self.done = core, steps, mu, emit, done
@@ -70,7 +70,7 @@ class StepDriver(ABC):
     def join(self, sender: int, kind: str) -> None:  # noqa: B027  (a hook; realtime needs nothing)
         """A new subscription to ``sender``'s ``kind`` stream ("state" or "estimate")."""
 
-    def waiting_for(self) -> Optional[str]:
+    def waiting_for(self) -> str | None:
         """Lockstep: what the next step lacks, in words; None when nothing is awaited."""
         return None
 
@@ -127,7 +127,7 @@ class LockstepDriver(StepDriver):
     def join(self, sender: int, kind: str) -> None:
         self.inbox.join(sender, kind)
 
-    def waiting_for(self) -> Optional[str]:
+    def waiting_for(self) -> str | None:
         return self.inbox.waiting_for() if self.started and self.core.k < self.steps else None
 
     def missing(self) -> list[tuple[str, int]]:
@@ -152,11 +152,11 @@ class LockstepDriver(StepDriver):
 class _Latest:
     """A neighbour's latest state and estimate, with the step each was sampled at."""
 
-    __slots__ = ("state_k", "q", "dq", "estimate_k", "r_hat", "v_hat")
+    __slots__ = ("dq", "estimate_k", "q", "r_hat", "state_k", "v_hat")
 
     def __init__(self) -> None:
-        self.state_k: Optional[int] = None
-        self.estimate_k: Optional[int] = None
+        self.state_k: int | None = None
+        self.estimate_k: int | None = None
         self.q: tuple[float, ...] = ZERO
         self.dq: tuple[float, ...] = ZERO
         self.r_hat: tuple[float, ...] = ZERO
@@ -188,8 +188,8 @@ class RealtimeDriver(StepDriver):
         self.lateness = LatenessHistogram(period_ns)
         self.interval_lateness = LatenessHistogram(period_ns)   # since the last interval_summary()
         self.ticks = 0
-        self.first_tick_ns: Optional[int] = None
-        self.last_tick_ns: Optional[int] = None
+        self.first_tick_ns: int | None = None
+        self.last_tick_ns: int | None = None
         # Steps in which an edge in force had no fresh sample, in all and per edge ("sensing 2->3").
         self.missing_data_steps = 0
         self.missing_by_edge: dict[str, int] = {}
@@ -245,7 +245,7 @@ class RealtimeDriver(StepDriver):
                 out[j] = (sample, state_ok, est_ok)
         return out
 
-    def _age_s(self, t_ns: int, k: Optional[int]) -> float:
+    def _age_s(self, t_ns: int, k: int | None) -> float:
         """How old [s] a part sampled at step k is at t (0 for a part not fresh or never received)."""
         return 0.0 if k is None or abs(t_ns - k * self.period_ns) > self.stale_ns else (t_ns - k * self.period_ns) / 1e9
 

@@ -6,8 +6,8 @@ and the outage windows are exact at their edges whatever the sample period.
 """
 from __future__ import annotations
 
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
-from typing import Iterable, Sequence
 
 import numpy as np
 
@@ -223,7 +223,7 @@ def segments(schedule: TopologySchedule, end_ns: int) -> list[Segment]:
     times = schedule.change_times(end_ns)
     return [Segment(a, b, schedule.sigma(a), schedule.sensing_edges(a), schedule.estimate_edges(a),
                     schedule.in_outage("sensing", a), schedule.in_outage("estimate", a))
-            for a, b in zip(times, times[1:] + [-1])]
+            for a, b in zip(times, [*times[1:], -1])]
 
 
 def schedule_from_parameters(n: int, sensing: Sequence[str], estimate: Sequence[str], period_s: float,

@@ -10,7 +10,6 @@ agent with no in-neighbour all just wait for the leader's pace.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Optional
 
 from el_core.delay import NO_DELAY, LinkDelay, received
 from el_core.follower import AgentSample
@@ -69,7 +68,7 @@ def in_edges_at(topologies: list, agent_id: int, t_ns: int) -> dict[str, tuple[i
             "estimate": tuple(sorted(e.source for e in topo.estimate if e.target == agent_id))}
 
 
-def next_change_ns(topologies: list, t_ns: int) -> Optional[int]:
+def next_change_ns(topologies: list, t_ns: int) -> int | None:
     """The first time after ``t_ns`` at which a held topology begins or ends (None: none)."""
     times = [x for topo in topologies for x in (topo.from_ns, topo.until_ns) if x > t_ns]
     return min(times) if times else None
@@ -85,10 +84,10 @@ class ConflictingSample(RejectedSample):
 
 @dataclass
 class _Parts:
-    q: Optional[tuple] = None
-    dq: Optional[tuple] = None
-    r_hat: Optional[tuple] = None
-    v_hat: Optional[tuple] = None
+    q: tuple | None = None
+    dq: tuple | None = None
+    r_hat: tuple | None = None
+    v_hat: tuple | None = None
 
 
 @dataclass
@@ -135,7 +134,7 @@ class Inbox:
         d = self.delay.steps
         return self.next_step - d if self.next_step > d else 0
 
-    def _slot(self, k: int, sender: int, kind: str, values: tuple) -> Optional[_Parts]:
+    def _slot(self, k: int, sender: int, kind: str, values: tuple) -> _Parts | None:
         """The slot for a sample, None for one that is simply no longer needed (or a repeat)."""
         need = self.need
         if k > self.next_step + self.horizon:
@@ -203,7 +202,7 @@ class Inbox:
         """The topologies held (sorted by from_ns): the one in force and those announced after it."""
         return self._topologies
 
-    def topology_at(self, t_ns: int) -> Optional[Topology]:
+    def topology_at(self, t_ns: int) -> Topology | None:
         for topo in reversed(self._topologies):
             if topo.from_ns <= t_ns:
                 return topo if topo.covers(t_ns) else None
@@ -217,7 +216,7 @@ class Inbox:
         topo = self.topology_at(k * self.period_ns)
         out = [] if 0 in parts else [("leader", 0)]
         if topo is None:
-            return out + [("topology", 0)]
+            return [*out, ("topology", 0)]
         out += [("state", e.source) for e in topo.sensing
                 if e.target == self.agent_id and e.source != 0
                 and (parts.get(e.source) is None or parts[e.source].q is None)]
@@ -234,7 +233,7 @@ class Inbox:
         streams = ", ".join(f"{kind} {sender}: next {n}" for (sender, kind), n in sorted(self._expected.items()))
         return f"step {k} waits for {', '.join(missing) or 'nothing'} (streams {streams or 'none'})"
 
-    def ready(self) -> Optional[tuple[Topology, dict]]:
+    def ready(self) -> tuple[Topology, dict] | None:
         """(topology, samples by sender) if step ``next_step`` may run, else None."""
         k, need = self.next_step, self.need
         parts = self._parts.get(need)

@@ -18,7 +18,6 @@ import os
 import struct
 import zlib
 from pathlib import Path
-from typing import Optional
 
 import numpy as np
 
@@ -48,7 +47,7 @@ class SampleJournal:
     needs only its last few, and a long run's journal would not fit in memory as objects.
     """
 
-    def __init__(self, path: Path, agent_id: int, dof: int = 2, keep: Optional[int] = None) -> None:
+    def __init__(self, path: Path, agent_id: int, dof: int = 2, keep: int | None = None) -> None:
         self.path = Path(path)
         self._record = _record(dof)
         self.dof = dof
@@ -67,10 +66,9 @@ class SampleJournal:
     def _read(self) -> list[AgentSample]:
         """Every record checked, a block at a time (a long run's journal does not fit in memory
         as one read: memory stays a block and the last ``keep`` samples)."""
-        try:
-            fh = open(self.path, "rb")
-        except FileNotFoundError:
+        if not self.path.exists():
             return []
+        fh = open(self.path, "rb")  # noqa: SIM115 - closed by the with block below, past the early return
         out: collections.deque[AgentSample] = collections.deque(maxlen=self.keep)
         body, p = self._record.size, self.dof
         size = body + _CRC.size
@@ -121,7 +119,7 @@ class SampleJournal:
         with open(self.gains_path, "a") as fh:
             fh.write(json.dumps(change) + "\n")
 
-    def resume_point(self) -> Optional[AgentSample]:
+    def resume_point(self) -> AgentSample | None:
         """The last sample written before, None for a first start."""
         return self.past[-1] if self.past else None
 
@@ -184,7 +182,7 @@ class StepLog:
         os.lseek(self._fd, 0, os.SEEK_END)
 
     @property
-    def last(self) -> Optional[int]:
+    def last(self) -> int | None:
         """The last step an earlier process logged, None for a first start."""
         return self.past[-1] if self.past else None
 

@@ -7,8 +7,6 @@ one overflow bin, and the largest value is kept exactly. Free of ROS and of nump
 """
 from __future__ import annotations
 
-from typing import Optional
-
 BIN_NS = 10_000              # 10 us: far below one period of any shipped scenario
 MAX_NS = 200_000_000         # 200 ms: later than this is a run that no longer keeps time
 
@@ -32,7 +30,7 @@ class LatenessHistogram:
         if lateness_ns > self.max_ns:
             self.max_ns = lateness_ns
 
-    def quantile_ns(self, q: float) -> Optional[int]:
+    def quantile_ns(self, q: float) -> int | None:
         """The upper edge of the bin holding the ``q`` quantile (0 <= q < 1) [ns]; None when empty.
         The overflow bin answers with the exact maximum."""
         if not self.count:

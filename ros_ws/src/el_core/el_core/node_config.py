@@ -8,9 +8,10 @@ here and nowhere else, and what a node runs with is a plain dataclass a test can
 """
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from functools import cached_property
-from typing import Any, Mapping, Optional, Sequence
+from typing import Any
 
 from el_core.announcer import Request, parse_request
 from el_core.controller import ControllerGains
@@ -49,14 +50,14 @@ class ParamSpec:
     name: str
     default: Any
     description: str = ""
-    low: Optional[float] = None
-    high: Optional[float] = None
-    range_key: Optional[str] = None
-    length: Optional[int] = None
+    low: float | None = None
+    high: float | None = None
+    range_key: str | None = None
+    length: int | None = None
     live: bool = False
 
 
-def _ranged(name: str, default: Any, key: Optional[str] = None, length: Optional[int] = None,
+def _ranged(name: str, default: Any, key: str | None = None, length: int | None = None,
             live: bool = False) -> ParamSpec:
     return ParamSpec(name, default, range_key=key or name, length=length, live=live)
 
@@ -173,7 +174,8 @@ def _joint_vectors(v: Mapping[str, Any], p: int, names: Sequence[str]) -> dict[s
     return out
 
 
-AGENT_PARAMETERS = _common("lockstep (deterministic, paced by the leader) or realtime (wall clock)") + (
+AGENT_PARAMETERS = (
+    *_common("lockstep (deterministic, paced by the leader) or realtime (wall clock)"),
     *SCHEDULE_PARAMETERS,
     TEAM_JOINTS,
     ParamSpec("agent_id", 1, "This follower's id i (>= 1)", 1, MAX_COUNT),
@@ -236,7 +238,7 @@ def gains_from(values: Mapping[str, Any]) -> tuple[ControllerGains, ObserverGain
     return controller, ObserverGains(values["omega1"], values["omega2"])
 
 
-def live_gains_reason(values: Mapping[str, Any]) -> Optional[str]:
+def live_gains_reason(values: Mapping[str, Any]) -> str | None:
     """Why these gains cannot be used (the loader's ranges; epsilon 0 means the sign law), or None."""
     for name in LIVE_GAINS:
         x = values[name]
@@ -299,7 +301,7 @@ class AgentConfig(_Timed):
     team_joints: tuple[tuple[str, ...], ...] = ()
 
     @classmethod
-    def from_parameters(cls, v: Mapping[str, Any]) -> "AgentConfig":
+    def from_parameters(cls, v: Mapping[str, Any]) -> AgentConfig:
         """From the values of AGENT_PARAMETERS (each already in its range)."""
         controller, observer = gains_from(v)
         model = model_from(v)
@@ -345,8 +347,9 @@ class AgentConfig(_Timed):
             team_joint_names=team_joints_parameter(self.team_joints))
 
 
-LEADER_PARAMETERS = _common("lockstep (paces simulated time) or realtime (wall clock)",
-                            "choose it once every agent is matched and announce it on /el/start") + (
+LEADER_PARAMETERS = (
+    *_common("lockstep (paces simulated time) or realtime (wall clock)",
+             "choose it once every agent is matched and announce it on /el/start"),
     ParamSpec("trajectory.offset", [0.0, 0.0], "Constant part of q0 per joint [rad]"),
     ParamSpec("trajectory.amplitude", [0.0], "Sinusoid amplitudes [rad]"),
     ParamSpec("trajectory.frequency", [0.0], "Sinusoid frequencies [rad/s]"),
@@ -364,8 +367,7 @@ LEADER_PARAMETERS = _common("lockstep (paces simulated time) or realtime (wall c
     ParamSpec("start_margin_s", 0.5, "Realtime: delay from the barrier to t = 0 [s]", 0.0, 60.0),
     _path("start_path", "Realtime: file to write the wall-clock epoch of t = 0 to [ns], once it is chosen"),
     _path("report_path", "File to write the final counts to (JSON)"),
-    _journal("Lockstep: file holding the last sample index sent; a leader started again finds it there and "
-             "resumes"),
+    _journal("File of the steps sent (8 bytes each); a leader started again resumes from it"),
 )
 
 
@@ -419,7 +421,7 @@ class LeaderConfig(_Timed):
     team_joints: tuple[tuple[str, ...], ...] = ()
 
     @classmethod
-    def from_parameters(cls, v: Mapping[str, Any]) -> "LeaderConfig":
+    def from_parameters(cls, v: Mapping[str, Any]) -> LeaderConfig:
         return cls(mode=v["mode"], duration_s=v["duration_s"], period_s=v["communication_period_s"],
                    trajectory=trajectory_from(v), agent_ids=tuple(v["agent_ids"]), scenario=v["scenario"],
                    start_wall_ns=v["start_wall_ns"], recorded=v["recorded"],
@@ -473,7 +475,7 @@ class TopologyConfig:
     journal_path: str = ""
 
     @classmethod
-    def from_parameters(cls, v: Mapping[str, Any]) -> "TopologyConfig":
+    def from_parameters(cls, v: Mapping[str, Any]) -> TopologyConfig:
         """Raises ``TopologyError`` or ``RequestRefused`` naming a schedule or request that is wrong."""
         return cls(mode=v["mode"], duration_s=v["duration_s"], period_s=v["communication_period_s"],
                    n_followers=v["n_followers"], schedule=schedule_from(v),

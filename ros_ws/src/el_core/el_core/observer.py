@@ -11,8 +11,8 @@ own v_hat, as the paper's equations say.
 """
 from __future__ import annotations
 
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
-from typing import Iterable, Sequence
 
 
 def sgn(x: float) -> float:

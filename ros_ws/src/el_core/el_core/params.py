@@ -21,8 +21,8 @@ Free of ROS and of numpy. Bounds are inclusive unless ``low_open``. Why each bou
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass
-from typing import Iterable, Optional
 
 NS_PER_S = 1_000_000_000
 """Nanoseconds per second: every time of a run is an integer number of nanoseconds."""
@@ -43,7 +43,7 @@ class Range:
     text: str
     low_open: bool = False
 
-    def reason(self, value: float) -> Optional[str]:
+    def reason(self, value: float) -> str | None:
         """Why ``value`` is outside the range (None when it is inside)."""
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             return f"must be a number, got {value!r}"
@@ -54,7 +54,7 @@ class Range:
             return f"must be in {left}{self.low:g}, {self.high:g}]{' ' + self.unit if self.unit else ''}, got {value!r}"
         return None
 
-    def vector_reason(self, values: Iterable[float]) -> Optional[str]:
+    def vector_reason(self, values: Iterable[float]) -> str | None:
         for k, v in enumerate(values):
             why = self.reason(v)
             if why is not None:
@@ -98,6 +98,6 @@ RANGES: dict[str, Range] = {
 }
 
 
-def check(name: str, value: float) -> Optional[str]:
+def check(name: str, value: float) -> str | None:
     """The reason ``value`` is not allowed for parameter ``name`` (None when it is)."""
     return RANGES[name].reason(value)

@@ -2,8 +2,8 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 from el_core.models import EulerLagrangeModel
 
@@ -21,13 +21,13 @@ class SinusoidalDisturbance:
     phase: tuple[float, ...]
 
     @classmethod
-    def paper(cls, agent_index: int, dof: int = 2) -> "SinusoidalDisturbance":
+    def paper(cls, agent_index: int, dof: int = 2) -> SinusoidalDisturbance:
         """The paper's, and for p joints its family: unit sines and cosines alternating."""
         w = 0.1 * agent_index
         return cls((1.0,) * dof, (w,) * dof, tuple(0.0 if k % 2 == 0 else math.pi / 2.0 for k in range(dof)))
 
     @classmethod
-    def none(cls, dof: int = 2) -> "SinusoidalDisturbance":
+    def none(cls, dof: int = 2) -> SinusoidalDisturbance:
         return cls((0.0,) * dof, (0.0,) * dof, (0.0,) * dof)
 
     def __call__(self, t: float) -> tuple[float, ...]:

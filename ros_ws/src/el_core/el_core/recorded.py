@@ -12,7 +12,7 @@ Free of ROS.
 """
 from __future__ import annotations
 
-from typing import Iterable, Mapping, Optional
+from collections.abc import Iterable, Mapping
 
 AHEAD_KEPT = 1 << 16   # samples past a gap remembered per stream (a writer's history is far less)
 
@@ -29,7 +29,7 @@ class RecordedStreams:
         goes on from the step after it.
     """
 
-    def __init__(self, streams: Iterable[str], held: Optional[Mapping[str, int]] = None) -> None:
+    def __init__(self, streams: Iterable[str], held: Mapping[str, int] | None = None) -> None:
         self.last = {s: int((held or {}).get(s, -1)) for s in streams}
         self._ahead: dict[str, set[int]] = {s: set() for s in self.last}
 

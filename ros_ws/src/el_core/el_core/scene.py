@@ -10,8 +10,9 @@ is a row with no arc.
 """
 from __future__ import annotations
 
+import itertools
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
-from typing import Iterable, Sequence
 
 import numpy as np
 
@@ -30,7 +31,7 @@ class World:
     reach: float
 
     @classmethod
-    def for_reach(cls, reach: float) -> "World":
+    def for_reach(cls, reach: float) -> World:
         """Cells twice the largest reach plus a tenth, so that two arms never overlap."""
         return cls(cell=2.2 * reach, reach=reach)
 
@@ -63,7 +64,7 @@ class World:
         pts: list[Point] = []
         for j in sorted(sources):
             arc = self.arc(j, target, family)
-            for a, b in zip(arc[:-1], arc[1:]):
+            for a, b in itertools.pairwise(arc):
                 pts += [a, b]
             tip, before = np.array(arc[-1]), np.array(arc[-2])
             back = (before - tip) / max(float(np.linalg.norm(before - tip)), 1e-12) * 0.12 * self.reach

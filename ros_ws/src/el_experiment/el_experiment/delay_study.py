@@ -11,8 +11,8 @@ from __future__ import annotations
 import math
 import multiprocessing
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
-from typing import Callable, Optional, Sequence
 
 from el_core.delay import LinkDelay
 from el_core.params import NS_PER_S
@@ -87,7 +87,7 @@ def largest_delay(rows: Sequence[DelayRow], period_s: float, compensate: bool) -
 
 
 def delay_study(sc: Scenario, periods_s: Sequence[float] = PERIODS_S, delays_ms: Sequence[float] = DELAYS_MS,
-                processes: int = 2, progress: Optional[Callable[[DelayRow, int], None]] = None) -> list[DelayRow]:
+                processes: int = 2, progress: Callable[[DelayRow, int], None] | None = None) -> list[DelayRow]:
     """Every (period, delay, compensation) of the grid; delays are rounded to whole periods."""
     jobs = []
     for period in periods_s:

@@ -16,9 +16,10 @@ from __future__ import annotations
 
 import random
 import re
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterable, Optional
+from typing import Any
 
 from el_experiment.fields import Fields, FileError
 from el_experiment.yamlfile import parse_yaml, read_text
@@ -61,7 +62,7 @@ class Link:
     delay_ms: float = 0.0
     jitter_ms: float = 0.0
     loss_percent: float = 0.0
-    rate_mbit: Optional[float] = None
+    rate_mbit: float | None = None
 
     @property
     def delayed(self) -> bool:
@@ -82,10 +83,10 @@ class Host:
     name: str
     nodes: tuple[str, ...]
     link: Link = Link()
-    ssh: Optional[str] = None
-    path: Optional[str] = None
-    out: Optional[str] = None
-    interface: Optional[str] = None
+    ssh: str | None = None
+    path: str | None = None
+    out: str | None = None
+    interface: str | None = None
 
 
 @dataclass(frozen=True)
@@ -99,7 +100,7 @@ class Event:
     at_s: float
     kind: str
     target: str
-    for_s: Optional[float] = None
+    for_s: float | None = None
 
 
 def fault_storm(victims: Iterable[str], duration_s: float, period_s: float, seed: int = 0,
@@ -124,7 +125,7 @@ class Deployment:
     source: str
     hosts: tuple[Host, ...]
     discovery: str = "multicast"
-    server_host: Optional[str] = None
+    server_host: str | None = None
     events: tuple[Event, ...] = ()
     seed: int = 0
     respawn: tuple[str, ...] = ()   # nodes the launcher starts again when they die; ("all",) for all
@@ -164,7 +165,7 @@ class _Placement:
         self.hosts: dict[str, list[str]] = {}
         self.links: dict[str, Link] = {}
         self.placed: dict[str, str] = {}
-        self.machines: dict[str, dict[str, Optional[str]]] = {}   # per host: ssh, path, out, interface
+        self.machines: dict[str, dict[str, str | None]] = {}   # per host: ssh, path, out, interface
 
     def add_host(self, name: str, link: Link) -> None:
         self.hosts[name], self.links[name] = [], link
@@ -192,9 +193,9 @@ class _Placement:
             raise c.fail(f"hosts.{empty[0]}", "runs no node")
 
 
-def _machine(c: Fields, spec: dict, where: str) -> dict[str, Optional[str]]:
+def _machine(c: Fields, spec: dict, where: str) -> dict[str, str | None]:
     """A host's ssh target, project path, run directory and interface (each None when not given)."""
-    out: dict[str, Optional[str]] = {}
+    out: dict[str, str | None] = {}
     for key, rule, what in (("ssh", SSH_TARGET, "USER@ADDRESS"), ("interface", INTERFACE_NAME, "a network interface "
                                                                    "name")):
         value = spec.get(key)
@@ -266,7 +267,7 @@ def _read_agent_hosts(c: Fields, raw: Any, agents: list[str], at: _Placement) ->
         at.place(a, names[k % len(names)], "agent_hosts")
 
 
-def _read_discovery(c: Fields, raw: Any, hosts: dict[str, list[str]]) -> tuple[str, Optional[str]]:
+def _read_discovery(c: Fields, raw: Any, hosts: dict[str, list[str]]) -> tuple[str, str | None]:
     """(discovery mode, the discovery server's host or None)."""
     if isinstance(raw, dict):
         server = c.mapping(raw, "discovery", {"server"}).get("server")

@@ -13,11 +13,12 @@ Verdict: exact when the floor shrinks at every refinement and the fitted order i
 """
 from __future__ import annotations
 
+import itertools
 import math
 import multiprocessing
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 
@@ -79,6 +80,6 @@ def refinement(sc: Scenario, steps: Sequence[float] = PHYSICS_STEPS_S, processes
         results = pool.map(_floor_job, [(sc, s) for s in steps])
     floors = tuple(r[0] for r in results)
     order = fitted_order(steps, floors)
-    shrinks = all(b < SHRINK_MIN * a for a, b in zip(floors, floors[1:]))
+    shrinks = all(b < SHRINK_MIN * a for a, b in itertools.pairwise(floors))
     return Refinement(sc.name, steps, floors, tuple(r[1] for r in results), order,
                       bool(shrinks and math.isfinite(order) and order >= ORDER_MIN))

@@ -3,7 +3,8 @@ document, each naming the file, the field (a dotted path) and the reason when it
 from __future__ import annotations
 
 import math
-from typing import Any, Iterable, Optional
+from collections.abc import Iterable
+from typing import Any
 
 from el_core.params import RANGES
 
@@ -82,7 +83,7 @@ class Fields:
     def ranged_vector(self, value: Any, field: str, key: str, length: int = 2) -> tuple[float, ...]:
         return tuple(self.ranged(v, f"{field}[{k}]", key) for k, v in enumerate(self.vector(value, field, length)))
 
-    def integer(self, value: Any, field: str, minimum: Optional[int] = None) -> int:
+    def integer(self, value: Any, field: str, minimum: int | None = None) -> int:
         if isinstance(value, bool) or not isinstance(value, int):
             raise self.fail(field, f"must be an integer, got {value!r}")
         if minimum is not None and value < minimum:

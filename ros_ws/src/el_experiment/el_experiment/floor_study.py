@@ -16,8 +16,8 @@ floor while removing the delay does not, the floor is the sign law's chattering.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
-from typing import Callable, Optional, Sequence
 
 import numpy as np
 
@@ -91,7 +91,7 @@ def run_bypassed(sc: Scenario) -> Trajectories:
 
 
 def floor_study(sc: Scenario, steps: Sequence[float] = PHYSICS_STEPS_S,
-                progress: Optional[Callable[[FloorRow], None]] = None) -> list[FloorRow]:
+                progress: Callable[[FloorRow], None] | None = None) -> list[FloorRow]:
     """Every variant at every physics step; the error measured over the last CLAIM3_WINDOW_S."""
     rows = []
     for variant in VARIANTS:

@@ -92,8 +92,8 @@ a_3 = lambda_min(Q) / mu, positive exactly when eq. (33) eq:cond_mu_VdotA_ND hol
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
-from typing import Optional, Sequence
 
 import numpy as np
 
@@ -125,7 +125,7 @@ class NetworkBounds:
     k_q: float
     k_a: float
     k_b: float
-    k_q_joint: Optional[float] = None
+    k_q_joint: float | None = None
     """max over joints of sup_t |ddq0_c(t)| [rad/s^2]; None: bounded by k_q / sqrt(n) (the
     largest ||ddq0||, which bounds each of its components)."""
 
@@ -429,7 +429,7 @@ class Condition:
     text: str
     required: float
     value: float
-    graph: Optional[int] = None
+    graph: int | None = None
     note: str = ""
 
     @property
@@ -461,7 +461,7 @@ class Analysis:
     kappa: float
     Lambda: float
     min_dwell_s: float
-    switching_period_s: Optional[float]
+    switching_period_s: float | None
     notes: list[str] = field(default_factory=list)
 
     @property
@@ -478,7 +478,7 @@ class Analysis:
 
 
 def analyse(b: NetworkBounds, graphs: Sequence[GraphQuantities], gains: Gains, opts: DesignOptions = DesignOptions(),
-            switching_period_s: Optional[float] = None, estimate_always_spanning: Optional[bool] = None,
+            switching_period_s: float | None = None, estimate_always_spanning: bool | None = None,
             estimate_note: str = "") -> Analysis:
     """Every condition of the module docstring for the given gains, per graph where it depends on one.
 
@@ -609,7 +609,7 @@ def eta_boundary(b: NetworkBounds, graphs: Sequence[GraphQuantities], opts: Desi
 
 
 def design(b: NetworkBounds, graphs: Sequence[GraphQuantities], opts: DesignOptions = DesignOptions(),
-           omega2: Optional[float] = None, omega1: float = 1.0) -> Gains:
+           omega2: float | None = None, omega1: float = 1.0) -> Gains:
     """mu, eta, beta (and omega_2) by Remark rem:gain_design, the same for every G_A,j.
 
     beta = (1 + margin) max_j (eq:cond_beta bound); mu = (1 + margin) max_j mu_4* (Remark

@@ -19,8 +19,8 @@ from __future__ import annotations
 import math
 import multiprocessing
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
-from typing import Callable, Optional, Sequence
 
 from el_experiment.floor_study import with_physics_step
 from el_experiment.gain_design import GainDesignError, Gains, eta_boundary
@@ -132,8 +132,8 @@ def run_row(job: tuple[Scenario, str, float, float, float]) -> GainRow:
 
 
 def gain_study(sc: Scenario, gains: Sequence[str] = GAINS, processes: int = 2,
-               progress: Optional[Callable[[GainRow, int], None]] = None,
-               values: Optional[dict[str, Sequence[float]]] = None) -> list[GainRow]:
+               progress: Callable[[GainRow, int], None] | None = None,
+               values: dict[str, Sequence[float]] | None = None) -> list[GainRow]:
     """Every value of every gain's sweep (``values[gain]`` instead of :func:`sweep_values` where
     given), sorted by gain and value; ``progress(row, total)`` as each run ends."""
     unknown = [g for g in gains if g not in GAINS]

@@ -10,7 +10,6 @@ import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Optional
 
 import numpy as np
 import yaml
@@ -98,14 +97,14 @@ def scenario_theory(sc: Scenario) -> ScenarioTheory:
     return ScenarioTheory(b, source, graphs, options_from(sc))
 
 
-def design_gains(sc: Scenario, theory: Optional[ScenarioTheory] = None) -> Gains:
+def design_gains(sc: Scenario, theory: ScenarioTheory | None = None) -> Gains:
     """Remark rem:gain_design for the scenario (its omega2 kept if it satisfies the observer)."""
     th = theory or scenario_theory(sc)
     return design(th.bounds, th.graphs, th.options, sc.observer.omega2, sc.observer.omega1)
 
 
-def analyse_scenario(sc: Scenario, gains: Optional[Gains] = None,
-                     theory: Optional[ScenarioTheory] = None) -> tuple[Analysis, dict]:
+def analyse_scenario(sc: Scenario, gains: Gains | None = None,
+                     theory: ScenarioTheory | None = None) -> tuple[Analysis, dict]:
     """The full check of a scenario's gains (or of ``gains``)."""
     th = theory or scenario_theory(sc)
     c = sc.controller
@@ -194,7 +193,7 @@ def _step_line(sc: Scenario, gains: Gains) -> str:
             f"{need:.3g} s ({STEP_PER_DAMPING_TIME:g} of it); the scenario's {sc.physics_step_s:g} s {verdict}")
 
 
-def physics_step_for(sc: Scenario, gains: Gains, time_constant_s: Optional[float] = None) -> float:
+def physics_step_for(sc: Scenario, gains: Gains, time_constant_s: float | None = None) -> float:
     """The scenario's physics step [s] if it resolves the designed damping as finely as the
     reference experiment does, else the largest divisor of the period (whole ns) that does.
     ``time_constant_s``: :func:`damping_time_constant`, if the caller has it already."""

@@ -8,7 +8,7 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
-from typing import Any, Optional
+from typing import Any
 
 import networkx as nx
 import numpy as np
@@ -68,7 +68,7 @@ def observer_tolerances(scenario) -> tuple[np.ndarray, np.ndarray]:
 
 
 def observer_converged_since(t: np.ndarray, e_r: np.ndarray, e_v: np.ndarray, tol_r: float, tol_v: float,
-                             start: float = 0.0, until: Optional[float] = None) -> float:
+                             start: float = 0.0, until: float | None = None) -> float:
     """First time >= start after which ||r_hat - q0|| <= tol_r and ||v_hat - dq0|| <= tol_v hold
     up to ``until`` (the end when None); inf if they never hold from some time on."""
     sel = (t >= start - 1e-9) & ((t < until - 1e-9) if until is not None else True)
@@ -95,7 +95,7 @@ def stacked_errors(traj) -> dict[str, np.ndarray]:
 
 def per_second_max(t: np.ndarray, err: np.ndarray, duration_s: float) -> list[float]:
     """Entry k: max of err over the samples with t in [k, k+1), k = 0 .. ceil(duration) - 1."""
-    seconds = int(math.ceil(duration_s - 1e-9))
+    seconds = math.ceil(duration_s - 1e-9)
     # The sample at t = k h is put in second floor(t) with a tolerance, so that 1000 * 0.001 is second 1.
     bins = np.floor(t + 1e-9).astype(int)
     out = []
@@ -124,7 +124,7 @@ def settling_time(t: np.ndarray, err: np.ndarray, threshold: float) -> float:
     return float(t[last + 1]) if last + 1 < t.size else math.inf
 
 
-def outage_window(scenario) -> Optional[tuple[float, float]]:
+def outage_window(scenario) -> tuple[float, float] | None:
     """The first G_B outage [s], if the scenario has one."""
     for o in scenario.topology.outages:
         if o.family == "estimate":
@@ -141,13 +141,13 @@ def summary(traj, scenario) -> dict:
     end = scenario.duration_s
     out: dict[str, Any] = {"err_q_initial": float(errs["err_q"][0])}
     outage = outage_window(scenario) or (CLAIM1_TIME_S, min(end, 2 * CLAIM1_TIME_S))
-    out["err_q_before_outage"] = _max((_window(t, errs["err_q"], outage[0] - 1, outage[0])))
-    out["err_q_outage_max"] = _max((_window(t, errs["err_q"], *outage)))
+    out["err_q_before_outage"] = _max(_window(t, errs["err_q"], outage[0] - 1, outage[0]))
+    out["err_q_outage_max"] = _max(_window(t, errs["err_q"], *outage))
     tail = _window(t, errs["err_q"], end - CLAIM3_WINDOW_S, end)
     out["err_q_tail_max"] = _max(tail)
     out["err_q_tail_rms"] = float(np.sqrt(np.mean(tail ** 2))) if tail.size else float("nan")
-    out["err_rhat_tail_max"] = _max((_window(t, errs["err_rhat"], end - CLAIM3_WINDOW_S, end)))
-    out["err_vhat_tail_max"] = _max((_window(t, errs["err_vhat"], end - CLAIM3_WINDOW_S, end)))
+    out["err_rhat_tail_max"] = _max(_window(t, errs["err_rhat"], end - CLAIM3_WINDOW_S, end))
+    out["err_vhat_tail_max"] = _max(_window(t, errs["err_vhat"], end - CLAIM3_WINDOW_S, end))
     tol_r, tol_v = observer_tolerances(scenario)
     # The stacked tolerance of the stacked error: sqrt(sum_i tol_i^2).
     out["observer_tol_r"], out["observer_tol_v"] = float(np.linalg.norm(tol_r)), float(np.linalg.norm(tol_v))
@@ -192,7 +192,7 @@ def _against_theory(scenario, traj, t: np.ndarray, errs: dict, outage: tuple[flo
             "observer_t1_estimate_s": t1}
 
 
-def claims(traj, scenario, baseline: Optional[dict] = None, s: Optional[dict] = None) -> list[dict]:
+def claims(traj, scenario, baseline: dict | None = None, s: dict | None = None) -> list[dict]:
     """The claims of the reference experiment (docs/experiment.md) measured on this run; 4 and 5
     need the mu = 1.5 run's summary. ``claimed`` says whether the scenario expects the claim;
     ``pass`` is the measurement's verdict either way. ``s``: this run's :func:`summary`, when
@@ -307,7 +307,7 @@ def expected_claims_failed(doc: dict) -> list[int]:
     return [c["id"] for c in doc["claims"] if c.get("claimed", True) and c["pass"] is False]
 
 
-def metrics(traj, scenario, mode: str, baseline: Optional[dict] = None) -> dict:
+def metrics(traj, scenario, mode: str, baseline: dict | None = None) -> dict:
     """The metrics.json document of a run (format of docs/analysis.md, 'metrics.json')."""
     errs = stacked_errors(traj)
     per_second = {f"{k}_max": per_second_max(traj.t, v, scenario.duration_s) for k, v in errs.items()}

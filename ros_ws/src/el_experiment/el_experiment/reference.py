@@ -6,9 +6,9 @@ import json
 import shutil
 import time
 from collections import deque
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Optional, Sequence
 
 from el_core.announcer import OperatedSchedule, Request
 from el_core.controller import ControllerGains
@@ -39,7 +39,7 @@ class GainChange:
     observer: ObserverGains
 
 
-def run_reference(scenario: Scenario, progress: Optional[Callable[[int, int], None]] = None,
+def run_reference(scenario: Scenario, progress: Callable[[int, int], None] | None = None,
                   gain_changes: Sequence[GainChange] = (), topology_requests: Sequence[Request] = ()) -> Trajectories:
     """Run the scenario in one process; returns samples k = 0..K (t_K = duration).
 
@@ -80,7 +80,7 @@ def run_reference(scenario: Scenario, progress: Optional[Callable[[int, int], No
     return traj
 
 
-def baseline_summary(scenario: Scenario, run_dir: Path, note: Optional[Callable[[str], None]] = None) -> Optional[dict]:
+def baseline_summary(scenario: Scenario, run_dir: Path, note: Callable[[str], None] | None = None) -> dict | None:
     """The summary of the scenario's ``baseline`` run (the mu = 1.5 run) for claims 4 and 5.
 
     Taken from a sibling run directory ``run_dir.parent / <baseline name>`` when its metrics.json
@@ -102,8 +102,8 @@ def baseline_summary(scenario: Scenario, run_dir: Path, note: Optional[Callable[
     return dict(summary(run_reference(base), base), mu=base.controller.mu)
 
 
-def reference_run(scenario: Scenario, out: Path, note: Optional[Callable[[str], None]] = None,
-                  progress: Optional[Callable[[int, int], None]] = None) -> dict:
+def reference_run(scenario: Scenario, out: Path, note: Callable[[str], None] | None = None,
+                  progress: Callable[[int, int], None] | None = None) -> dict:
     """Run the scenario in one process and write ``out``/metrics.json, samples.npz and scenario.yaml;
     ``progress(k, steps)`` as in :func:`run_reference`.
 

@@ -20,7 +20,6 @@ import time
 import uuid
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Optional
 
 import yaml
 
@@ -51,7 +50,7 @@ class RunFile:
     scenario_source: str
     scenario_text: str
     key: str
-    discovery_server: Optional[str] = None
+    discovery_server: str | None = None
     interfaces: tuple[str, ...] = ()
     created: str = ""
     open_control: bool = False   # take unsealed operator changes from anyone on the domain (el_msgs_shim.operator)
@@ -70,9 +69,9 @@ class RunFile:
             return False
 
 
-def new_run_file(sc: Scenario, domain_id: int, mode: str, duration_s: Optional[float] = None,
-                 discovery_server: Optional[str] = None, interfaces: tuple[str, ...] = (),
-                 open_control: bool = False, key: Optional[str] = None, run_id: Optional[str] = None) -> RunFile:
+def new_run_file(sc: Scenario, domain_id: int, mode: str, duration_s: float | None = None,
+                 discovery_server: str | None = None, interfaces: tuple[str, ...] = (),
+                 open_control: bool = False, key: str | None = None, run_id: str | None = None) -> RunFile:
     """A new run of ``sc``: a fresh id and a fresh 256-bit key (unless given)."""
     if mode not in MODES:
         raise ValueError(f"mode must be one of {MODES}, got {mode!r}")

@@ -24,7 +24,7 @@ class Trajectories:
     dq0: np.ndarray
 
     @classmethod
-    def allocate(cls, steps: int, n: int, p: int = 2) -> "Trajectories":
+    def allocate(cls, steps: int, n: int, p: int = 2) -> Trajectories:
         """NaN-filled series for ``steps`` samples of ``n`` agents with ``p`` joints."""
         z3 = lambda: np.full((steps, n, p), np.nan)  # noqa: E731
         return cls(np.full(steps, np.nan), z3(), z3(), z3(), z3(), z3(), np.full((steps, p), np.nan),
@@ -42,6 +42,6 @@ class Trajectories:
         np.savez_compressed(path, **{k: getattr(self, k) for k in self.__dataclass_fields__})
 
     @classmethod
-    def load(cls, path) -> "Trajectories":
+    def load(cls, path) -> Trajectories:
         with np.load(path) as data:
             return cls(**{k: data[k] for k in cls.__dataclass_fields__})

@@ -9,7 +9,7 @@ import random
 import re
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any, Optional
+from typing import Any
 
 from el_core.controller import ControllerGains
 from el_core.delay import NO_DELAY, LinkDelay
@@ -47,7 +47,7 @@ class Scenario:
     agents: tuple[AgentSpec, ...]
     topology: TopologySchedule
     expect_claims: tuple[int, ...]
-    baseline: Optional[str]
+    baseline: str | None
     raw: dict
     defined_duration_ns: int   # the file's duration_s: a run cut by with_duration keeps it
     delay: LinkDelay = NO_DELAY
@@ -84,7 +84,7 @@ class Scenario:
                 return a
         raise KeyError(agent_id)
 
-    def with_duration(self, duration_s: float) -> "Scenario":
+    def with_duration(self, duration_s: float) -> Scenario:
         """The same experiment cut to (or extended to) ``duration_s`` [s]."""
         why = RANGES["duration_s"].reason(duration_s)
         if why is not None:
@@ -126,14 +126,14 @@ def _seconds_to_ns(seconds: float, source: str, field: str) -> int:
     return ns
 
 
-def parse_scenario_text(text: str, source: str, default_name: str = "scenario") -> "Scenario":
+def parse_scenario_text(text: str, source: str, default_name: str = "scenario") -> Scenario:
     """Parse a scenario's YAML text with bounded cost (:func:`el_experiment.yamlfile.parse_yaml`),
     then check it (:func:`parse_scenario`)."""
     data = parse_yaml(text, MAX_SCENARIO_BYTES, lambda reason: ScenarioError(source, "(file)", reason))
     return parse_scenario(data, source, default_name=default_name)
 
 
-def load_scenario(path: str | Path) -> "Scenario":
+def load_scenario(path: str | Path) -> Scenario:
     """Read and check a scenario file; raises :class:`ScenarioError` naming file and field."""
     path = Path(path)
     text = read_text(path, MAX_SCENARIO_BYTES, lambda reason: ScenarioError(str(path), "(file)", reason))
@@ -187,7 +187,7 @@ def parse_scenario(data: Any, source: str = "<scenario>", default_name: str = "s
     if "generate" in data:
         if "agents" in data or "graphs" in data:
             raise c.fail("generate", "a scenario either generates its agents and graphs or lists them, not both")
-        agents, sensing, estimate, weight = _generate(c, data["generate"], gravity)
+        agents, sensing, estimate, _weight = _generate(c, data["generate"], gravity)
     else:
         if "agents" not in data:
             raise c.fail("agents", "required key is missing (or use 'generate')")
@@ -421,7 +421,7 @@ def _parse_graphs(c: Fields, spec: Any, n: int, ids: set[int]) -> tuple[tuple[Di
                      "G_B,j switches with G_A,j")
     for k, g in enumerate(sensing):
         if not g.has_leader_spanning_tree():
-            raise c.fail(f"graphs.sensing[{k}]", "G_A,%d has no directed spanning tree rooted at the leader" % (k + 1))
+            raise c.fail(f"graphs.sensing[{k}]", f"G_A,{k + 1} has no directed spanning tree rooted at the leader")
         for e in g.edges:
             if e.source == 0:
                 est = estimate[k]

@@ -8,8 +8,9 @@ the caller's ``fail(reason)`` so that it names the caller's file.
 from __future__ import annotations
 
 import re
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import yaml
 

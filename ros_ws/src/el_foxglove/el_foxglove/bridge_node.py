@@ -13,7 +13,6 @@ from __future__ import annotations
 import os
 import time
 from pathlib import Path
-from typing import Optional
 
 import foxglove
 from foxglove.websocket import Capability
@@ -58,7 +57,7 @@ class FoxgloveBridge(Finishable, Node):
             self.server = foxglove.start_server(
                 name="el leader-tracking run", host=host, port=port,
                 capabilities=[Capability.Time] if self.mode == "lockstep" else [])
-        except Exception as exc:  # noqa: BLE001  (the SDK raises its own RuntimeError kinds)
+        except Exception as exc:  # the SDK raises its own RuntimeError kinds
             raise BridgeError(f"foxglove_bridge: cannot serve on {host}:{port}: {exc}") from None
         self.port = self.server.port
         if self.layout_path and agents:
@@ -132,7 +131,7 @@ def _alive(pid: int) -> bool:
     return True
 
 
-def main(args: Optional[list] = None) -> None:
+def main(args: list | None = None) -> None:
     raise SystemExit(spin_node(FoxgloveBridge, args))
 
 

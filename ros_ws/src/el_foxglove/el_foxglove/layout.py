@@ -9,7 +9,7 @@ events and the nodes' log.
 from __future__ import annotations
 
 import re
-from typing import Sequence
+from collections.abc import Sequence
 
 import foxglove.layouts as fl
 

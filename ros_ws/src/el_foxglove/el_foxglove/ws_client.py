@@ -12,14 +12,15 @@ text ``subscribe`` {subscriptions: [{id, channelId}]}.
 from __future__ import annotations
 
 import base64
+import contextlib
 import json
 import os
 import re
 import socket
 import struct
 import time
+from collections.abc import Callable, Collection
 from dataclasses import dataclass, field
-from typing import Callable, Collection, Optional
 
 SUBPROTOCOLS = ("foxglove.sdk.v1", "foxglove.websocket.v1")
 """Offered in this order: the SDK's servers speak foxglove.sdk.v1 (the same messages under the
@@ -50,7 +51,7 @@ class FoxgloveClient:
     statuses: list = field(default_factory=list)      # the server's status messages
     recv_timeout_s: float = 2.0   # how long receive() waits for a byte before TimeoutError [s]
     _parts: list = field(default_factory=list, init=False, repr=False)   # a fragmented message so far
-    _opcode: Optional[int] = field(default=None, init=False, repr=False)
+    _opcode: int | None = field(default=None, init=False, repr=False)
 
     def connect(self, timeout_s: float) -> None:
         """Connect and finish the WebSocket handshake, retrying until ``timeout_s``."""
@@ -165,15 +166,13 @@ class FoxgloveClient:
         raise ProtocolError(f"unknown binary opcode {payload[:1]!r}")
 
     def close(self) -> None:
-        try:
+        with contextlib.suppress(OSError):
             self._send(0x8, struct.pack(">H", 1000))
-        except OSError:
-            pass
         self.sock.close()
 
 
 def watch(port: int, seconds: float, host: str = "127.0.0.1", once_subscribed: Collection[str] = (),
-          then: Optional[Callable[[], None]] = None) -> tuple[FoxgloveClient, dict]:
+          then: Callable[[], None] | None = None) -> tuple[FoxgloveClient, dict]:
     """Connect (retrying while the server starts), subscribe to every channel as it is
     advertised, and gather messages per topic until the server leaves or ``seconds`` pass.
 

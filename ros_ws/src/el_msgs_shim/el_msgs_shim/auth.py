@@ -25,7 +25,6 @@ from __future__ import annotations
 import hashlib
 import hmac
 import struct
-from typing import Optional
 
 from el_msgs_shim.errors import MessageError, Unauthenticated
 
@@ -52,9 +51,9 @@ def base_frame(frame_id: str) -> str:
 class Authenticator:
     """Signs and checks messages with one run's key (hex or any text); ``key`` None: neither."""
 
-    def __init__(self, key: Optional[str]) -> None:
+    def __init__(self, key: str | None) -> None:
         self.key = key.encode() if key else None
-        self._keyed: dict[str, "hashlib._Hash"] = {}   # per topic: the keyed hash of its name, to copy
+        self._keyed: dict[str, hashlib._Hash] = {}   # per topic: the keyed hash of its name, to copy
 
     @property
     def enabled(self) -> bool:

@@ -15,7 +15,7 @@ terminating NUL, a count that runs past the end, or a big-endian payload raise
 from __future__ import annotations
 
 import struct
-from typing import Sequence
+from collections.abc import Sequence
 
 from el_msgs_shim.errors import MessageError
 

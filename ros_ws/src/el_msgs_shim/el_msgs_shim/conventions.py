@@ -36,8 +36,9 @@ import math
 import re
 import signal
 import struct
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
-from typing import Iterable, NamedTuple, Optional, Sequence
+from typing import NamedTuple
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -63,7 +64,7 @@ from el_msgs_shim.cdr import (
     unpack_header_prefix,
     unpack_joint_state,
 )
-from el_msgs_shim.errors import MessageError  # noqa: F401  (callers catch cv.MessageError)
+from el_msgs_shim.errors import MessageError  # callers catch cv.MessageError
 
 JOINT_NAMES = TWO_LINK_JOINTS
 """The paper's arm's joints; every message about an agent names its model's joints
@@ -112,7 +113,7 @@ STALL_REPORT_S = 5.0
 # A node whose DDS teardown hangs after it wrote its files and its report ends by this signal
 # (el_msgs_shim.runtime); the launcher takes that end as a clean one.
 TEARDOWN_SIGNAL = signal.SIGALRM
-def reliable(depth: Optional[int], late_joiners: bool) -> QoSProfile:
+def reliable(depth: int | None, late_joiners: bool) -> QoSProfile:
     """A reliable profile keeping the last ``depth`` messages (None: all of them); with
     ``late_joiners`` transient local, so a reader that matches later still gets that history."""
     history = {"history": HistoryPolicy.KEEP_ALL} if depth is None else {"history": HistoryPolicy.KEEP_LAST,
@@ -222,7 +223,7 @@ def _marker(ns: str, marker_id: int, kind: int, points, rgba, width: float, t_ns
 
 
 def encode_arm_markers(agent_id: int, t_ns: int, own_points, leader_points,
-                       edges: Optional[dict] = None) -> MarkerArray:
+                       edges: dict | None = None) -> MarkerArray:
     """Agent i's arm (blue) and the leader's pose with agent i's links (grey ghost) at t_k, and
     the edges into agent i in force then (``edges``: family -> LINE_LIST point pairs, see
     :class:`el_core.scene.World`; ns ``G_A`` orange, ``G_B`` green; none: not drawn)."""
@@ -250,7 +251,7 @@ class ArmMarkers:
         self.n_points = n_points    # of the arm's polyline (EulerLagrangeModel.link_points)
         self._shapes: dict = {}
 
-    def _template(self, ghost: bool, edges: Optional[dict]):
+    def _template(self, ghost: bool, edges: dict | None):
         n = range(self.n_points)
         own = [(1000.0 + 3 * k, 1001.0 + 3 * k, 1002.0 + 3 * k) for k in n]
         lead = [(5000.0 + 3 * k, 5001.0 + 3 * k, 5002.0 + 3 * k) for k in n] if ghost else []
@@ -273,7 +274,7 @@ class ArmMarkers:
             raise AssertionError(f"MarkerArray layout: {needle!r} found {len(found)} times, expected {count}")
         return found
 
-    def update(self, t_ns: int, own_points, leader_points, edges: Optional[dict] = None) -> bytes:
+    def update(self, t_ns: int, own_points, leader_points, edges: dict | None = None) -> bytes:
         """The message's bytes; ``edges`` as for :func:`encode_arm_markers`, its point lists as
         tuples (they key the shape)."""
         key = (bool(leader_points), tuple(sorted((edges or {}).items())))
@@ -296,7 +297,7 @@ _ERROR_LAYOUTS: dict[tuple, JointStateLayout] = {}
 
 
 def encode_errors_bytes(agent_id: int, t_ns: int, position: Sequence[float], velocity: Sequence[float],
-                        joints: Sequence[str] = JOINT_NAMES, auth: Optional[Authenticator] = None) -> bytes:
+                        joints: Sequence[str] = JOINT_NAMES, auth: Authenticator | None = None) -> bytes:
     """/el/agent_<i>/errors at t_k: a JointState named ``tracking/<joint>`` then
     ``estimation/<joint>`` (el_core.scene.tracking_errors); both empty when the leader's sample
     of that step never came (realtime). Tagged with a keyed ``auth``."""
@@ -428,7 +429,7 @@ def _layout(sender: int, with_effort: bool, names: Sequence[str], tagged: bool =
 
 def encode_joint_bytes(sender: int, t_ns: int, position: Sequence[float], velocity: Sequence[float],
                        effort: Sequence[float] = (), names: Sequence[str] = JOINT_NAMES,
-                       auth: Optional[Authenticator] = None, topic: str = "") -> bytes:
+                       auth: Authenticator | None = None, topic: str = "") -> bytes:
     """The same message as :func:`encode_joint`, serialized (CDR) for ``Publisher.publish``;
     ``names`` are the joints' (the sender's model's). With a keyed ``auth`` its frame_id carries
     the tag for ``topic`` (el_msgs_shim.auth)."""
@@ -521,7 +522,7 @@ def encode_clock(t_ns: int) -> Clock:
     return Clock(clock=ns_to_time(t_ns))
 
 
-def encode_header_bytes(t_ns: int, frame: str, topic: str, auth: Optional[Authenticator] = None) -> bytes:
+def encode_header_bytes(t_ns: int, frame: str, topic: str, auth: Authenticator | None = None) -> bytes:
     """A std_msgs/Header stamped ``t_ns`` from writer ``frame``, serialized and, with a keyed
     ``auth``, tagged for ``topic``: /el/start and the recorder's progress."""
     sec, nanosec = divmod(t_ns, NS_PER_S)

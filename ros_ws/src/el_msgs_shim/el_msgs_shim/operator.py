@@ -21,7 +21,8 @@ from __future__ import annotations
 import hashlib
 import hmac
 import secrets
-from typing import Any, Iterable, Mapping, Optional
+from collections.abc import Iterable, Mapping
+from typing import Any
 
 from el_msgs_shim.errors import Unauthenticated
 
@@ -43,7 +44,7 @@ def _canonical(node: str, nonce: str, changes: Mapping[str, Any]) -> bytes:
     return f"{node.lstrip('/')}\n{nonce}\n{body}".encode()
 
 
-def seal(key: str, node: str, changes: Mapping[str, Any], nonce: Optional[str] = None) -> str:
+def seal(key: str, node: str, changes: Mapping[str, Any], nonce: str | None = None) -> str:
     """The ``operator_token`` value that makes ``changes`` (parameter name -> value) of ``node``
     acceptable to a node holding ``key``."""
     nonce = nonce or secrets.token_hex(NONCE_DIGITS // 2)
@@ -70,11 +71,11 @@ class OperatorGate:
         Nonces already used (from the node's journal, for a node started again).
     """
 
-    def __init__(self, node: str, key: Optional[str], open_control: bool = False, seen: Iterable[str] = ()) -> None:
+    def __init__(self, node: str, key: str | None, open_control: bool = False, seen: Iterable[str] = ()) -> None:
         self.node, self.key, self.open = node, key, open_control or not key
         self.seen: set[str] = set(seen)
 
-    def admit(self, changes: Mapping[str, Any]) -> Optional[str]:
+    def admit(self, changes: Mapping[str, Any]) -> str | None:
         """The nonce of a sealed change that holds ("" for an unsealed one taken under open control);
         raises :class:`Unauthenticated` with the reason otherwise. ``changes`` holds every
         parameter of the set, the token among them."""

@@ -6,7 +6,8 @@ parameter") unless declared ``live``: a node declares live only what it applies 
 from __future__ import annotations
 
 import sys
-from typing import Any, Iterable, Optional
+from collections.abc import Iterable
+from typing import Any
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 
@@ -18,8 +19,8 @@ class ParameterRangeError(ValueError):
     """A node parameter outside the range of el_core.params (the scenario loader's rule)."""
 
 
-def declare(node, name: str, default: Any, description: str, low: Optional[float] = None,
-            high: Optional[float] = None, live: bool = False) -> Any:
+def declare(node, name: str, default: Any, description: str, low: float | None = None,
+            high: float | None = None, live: bool = False) -> Any:
     """Declare ``name`` with a typed default, a description and an optional range; return its value.
     Read-only unless ``live``."""
     desc = ParameterDescriptor(description=description, read_only=not live)
@@ -36,7 +37,7 @@ def declare(node, name: str, default: Any, description: str, low: Optional[float
     return node.declare_parameter(name, default, desc).value
 
 
-def declare_ranged(node, name: str, default: Any, key: Optional[str] = None, length: Optional[int] = None,
+def declare_ranged(node, name: str, default: Any, key: str | None = None, length: int | None = None,
                    live: bool = False) -> Any:
     """Declare ``name`` with the description, unit and range of ``el_core.params.RANGES[key or name]``.
 

@@ -9,8 +9,8 @@ import signal
 import sys
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable, Optional
 
 import rclpy
 from rclpy.duration import Duration
@@ -100,7 +100,7 @@ class Finishable:
             self.finished = True
 
     def write_report(self, doc: dict, path: str, verb: str = "published",
-                     on_error: Optional[Callable[[OSError, Path], None]] = None) -> None:
+                     on_error: Callable[[OSError, Path], None] | None = None) -> None:
         """The node's last word: ``VERB {json}`` in its log, and the same document in ``path``
         (DIR/reports/NAME.json, when given), which the launcher reads. A report that cannot be
         written is one error line (``on_error``, or the generic one) and exit code 1; the log
@@ -130,7 +130,7 @@ class Finishable:
         return fut
 
 
-def _status_kb(field: str) -> Optional[float]:
+def _status_kb(field: str) -> float | None:
     """A memory field of /proc/self/status (``VmHWM``, ``VmRSS``) [kB], None if unreadable."""
     try:
         for line in Path("/proc/self/status").read_text().splitlines():

@@ -23,7 +23,6 @@ import hmac
 import re
 import secrets
 import time
-from typing import Optional
 
 from el_msgs_shim.auth import Authenticator, base_frame
 from el_msgs_shim.cdr import pack_header, unpack_header
@@ -87,7 +86,7 @@ def encode_answer(start_id: str, nonce: str, auth: Authenticator) -> bytes:
     return auth.sign(START_ANSWER_TOPIC, pack_header(0, 0, auth.frame(f"{start_id}.{nonce}")))
 
 
-def verify_answer(buf: bytes, run_key: str, nonce: str) -> Optional[str]:
+def verify_answer(buf: bytes, run_key: str, nonce: str) -> str | None:
     """The start identity an answer to ``nonce`` gives, if its tag holds under the key of that start
     of the run with ``run_key``; None for an answer to another query, a forged or an old one."""
     try:

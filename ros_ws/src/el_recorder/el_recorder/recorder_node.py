@@ -198,11 +198,11 @@ class RecorderNode(Finishable, Node):
             except BagError as exc:
                 self.fail(str(exc))
                 return
-        if track and self.mode == "lockstep" and stamp is not None and stamp % self.period_ns == 0:
-            # Only a stream's next sample moves it (el_core.recorded): the report never claims a
-            # sample the bag lacks, a restarted writer's or recorder's gap included.
-            if self.streams.add(topic, stamp // self.period_ns):
-                self.report_progress()
+        # Only a stream's next sample moves it (el_core.recorded): the report never claims a
+        # sample the bag lacks, a restarted writer's or recorder's gap included.
+        if (track and self.mode == "lockstep" and stamp is not None and stamp % self.period_ns == 0
+                and self.streams.add(topic, stamp // self.period_ns)):
+            self.report_progress()
 
     def say_gaps(self) -> None:
         """Every 5 s while streams have samples past a gap: which samples the progress waits for."""

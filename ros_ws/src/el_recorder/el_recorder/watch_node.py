@@ -13,6 +13,7 @@ publishes nothing and leaves when the launcher stops it.
 """
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 from pathlib import Path
@@ -66,16 +67,12 @@ class WatchNode(Finishable, Node):
         return cv.decode_header_bytes(msg, frame) if frame else cv.decode_joint_header(msg, 0)
 
     def on_progress(self, msg: bytes) -> None:
-        try:
+        with contextlib.suppress(cv.MessageError):
             self.t_ns = max(self.t_ns, self._time(cv.RECORDER_PROGRESS_TOPIC, msg, cv.RECORDER_FRAME))
-        except cv.MessageError:
-            pass
 
     def on_leader(self, msg: bytes) -> None:
-        try:
+        with contextlib.suppress(cv.MessageError):
             self.t_ns = max(self.t_ns, self._time(cv.LEADER_TOPIC, msg, ""))
-        except cv.MessageError:
-            pass
 
     def on_leader_clock(self, msg: bytes) -> None:
         """Realtime: a leader sample's stamp (the leader's clock) against its arrival (this one)."""
@@ -88,10 +85,8 @@ class WatchNode(Finishable, Node):
             self.offset.add(arrival, stamp)
 
     def on_start(self, msg: bytes) -> None:
-        try:
+        with contextlib.suppress(cv.MessageError):
             self.epoch_ns = self._time(cv.START_TOPIC, msg, cv.START_FRAME)
-        except cv.MessageError:
-            pass
 
     def write(self) -> None:
         if self.mode == "realtime" and self.epoch_ns > 0:

@@ -20,7 +20,6 @@ import json
 import os
 import time
 from pathlib import Path
-from typing import Optional
 
 from diagnostic_msgs.msg import DiagnosticArray
 from diagnostic_msgs.srv import AddDiagnostics
@@ -44,7 +43,7 @@ from el_msgs_shim.runtime import Finishable, process_usage, spin_node
 HORIZON_WINDOWS = 4   # lockstep: edges announced this many lockstep windows ahead of /clock
 
 
-def segment_update(seg: Segment, origin: str, key: Optional[str]) -> cv.TopologyUpdate:
+def segment_update(seg: Segment, origin: str, key: str | None) -> cv.TopologyUpdate:
     """The update message of a segment, authenticated with ``key`` when there is one."""
     u = cv.TopologyUpdate(seg.from_ns, seg.until_ns, seg.sigma,
                           tuple((e.source, e.target, e.weight) for e in seg.sensing),
@@ -293,8 +292,8 @@ class TopologyNode(Finishable, Node):
         response.success, response.message = self.carry_out(kind, **fields)
         return response
 
-    def carry_out(self, kind: str, family: Optional[str] = None, on: Optional[bool] = None,
-                  graph: Optional[int] = None, nonce: str = "") -> tuple[bool, str]:
+    def carry_out(self, kind: str, family: str | None = None, on: bool | None = None,
+                  graph: int | None = None, nonce: str = "") -> tuple[bool, str]:
         """An operator's request, from the step the announcer gives: (True, what and when), or
         (False, why it was refused)."""
         what = kind + (f" {family}" if family else "") + (f" {'on' if on else 'off'}" if on is not None else "") + \

@@ -7,8 +7,9 @@ apart from :mod:`el_core.controller`.
 """
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Protocol, Sequence, Union
+from typing import Protocol
 
 import numpy as np
 
@@ -16,7 +17,7 @@ GRAVITY = 9.81
 """Gravitational acceleration [m/s^2] of the reference experiment (docs/experiment.md)."""
 
 
-Vector = Union[Sequence[float], np.ndarray]
+Vector = Sequence[float] | np.ndarray
 """A joint-space vector: shape (p,), a sequence of floats or an array."""
 
 

@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Optional
 
 import numpy as np
 
@@ -36,7 +35,7 @@ class TwoLinkArm:
     _d: float = field(init=False, repr=False, compare=False, default=0.0)
     _g1: float = field(init=False, repr=False, compare=False, default=0.0)
     _g2: float = field(init=False, repr=False, compare=False, default=0.0)
-    _bounds: Optional[ModelBounds] = field(init=False, repr=False, compare=False, default=None)
+    _bounds: ModelBounds | None = field(init=False, repr=False, compare=False, default=None)
 
     @property
     def joint_names(self) -> tuple[str, ...]:
@@ -67,7 +66,7 @@ class TwoLinkArm:
         object.__setattr__(self, "_g2", self.m2 * self.lc2 * self.g)
 
     @classmethod
-    def from_mapping(cls, params: dict, g: float = GRAVITY) -> "TwoLinkArm":
+    def from_mapping(cls, params: dict, g: float = GRAVITY) -> TwoLinkArm:
         """Build from a mapping with Table I's keys (``m1 ... I2``)."""
         keys = ("m1", "m2", "l1", "l2", "lc1", "lc2", "I1", "I2")
         m1, m2, l1, l2, lc1, lc2, i1, i2 = (float(params[k]) for k in keys)

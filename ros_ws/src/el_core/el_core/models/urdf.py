@@ -14,9 +14,10 @@ import hashlib
 import json
 import math
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Optional, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -191,7 +192,7 @@ class UrdfModel:
         self._viscous = tuple(spec.perturbation.viscous) or (0.0,) * p
         self._coulomb = tuple(spec.perturbation.coulomb) or (0.0,) * p
         self._friction = any(self._viscous) or any(self._coulomb)
-        self._bounds: Optional[ModelBounds] = None
+        self._bounds: ModelBounds | None = None
         eig = np.linalg.eigvalsh(self.mass_matrix(np.zeros(p)))
         if not eig[0] > 0:
             raise ModelError(f"{path}: M(0) has eigenvalue {eig[0]:g} kg m^2; zero or negative inertia")
@@ -204,7 +205,7 @@ class UrdfModel:
     def g(self) -> float:
         return self.spec.gravity
 
-    def _arrays(self, q: Vector, dq: Optional[Vector] = None) -> tuple[np.ndarray, np.ndarray]:
+    def _arrays(self, q: Vector, dq: Vector | None = None) -> tuple[np.ndarray, np.ndarray]:
         qa = np.asarray(q, dtype=float)
         return qa, (np.zeros(self.dof) if dq is None else np.asarray(dq, dtype=float))
 
@@ -240,7 +241,7 @@ class UrdfModel:
         pin.updateFramePlacement(model, data, self._tool)
         points = [tuple(data.oMi[j].translation.tolist()) for j in range(1, model.njoints)]
         points.append(tuple(data.oMf[self._tool].translation.tolist()))
-        return [(0.0, 0.0, 0.0)] + points
+        return [(0.0, 0.0, 0.0), *points]
 
     @property
     def reach(self) -> float:
