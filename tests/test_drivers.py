@@ -148,8 +148,9 @@ def test_a_journal_resumes_from_its_last_whole_record_and_refuses_a_damaged_one(
     path = tmp_path / "agent_3.journal"
     _journal_of(path, [_sample(k, dof) for k in range(5)], dof)
     data = bytearray(path.read_bytes())
-    # Opened, the journal drops its resume point from the file (the agent sends it again).
+    # Opened, the journal keeps every whole record, its resume point too (sent again, not written again).
     assert [s.k for s in SampleJournal(path, 3, dof).past] == [0, 1, 2, 3, 4]
+    assert path.read_bytes() == bytes(data)
     size = len(data) // 5
     path.write_bytes(bytes(data[:-3]))                       # the last record cut by the death
     assert SampleJournal(path, 3, dof).past[-1] == _sample(3, dof)
@@ -179,8 +180,13 @@ def test_a_journal_keeps_only_its_last_samples_in_memory_and_reads_back_as_array
         assert arrays[name][17].tolist() == list(getattr(_sample(17, dof), name))
     resumed = SampleJournal(path, 3, dof, keep=4)
     assert resumed.past_count == 50 and [s.k for s in resumed.past] == [46, 47, 48, 49]
-    resumed.close()                              # the resume point (49) is out of the file again
-    assert journal_arrays(path, dof)["k"].tolist() == list(range(49))
+    resumed.append(_sample(49, dof))             # the resume point, sent once more: held already
+    resumed.close()                              # a process that dies before it steps loses nothing
+    assert journal_arrays(path, dof)["k"].tolist() == list(range(50))
+    again = SampleJournal(path, 3, dof, keep=4)
+    again.append(_sample(50, dof))
+    again.close()
+    assert journal_arrays(path, dof)["k"].tolist() == list(range(51))
 
 
 def test_lateness_quantiles_stay_within_one_bin_in_bounded_memory():
@@ -215,11 +221,11 @@ def test_a_long_journal_is_read_back_a_block_at_a_time_with_only_its_last_sample
     assert again.past_count == 100 and [s.k for s in again.past] == [95, 96, 97, 98, 99]
     again.close()
     data = bytearray(path.read_bytes())
-    size = len(data) // 99          # the reopened journal cut its last record, to send it again
+    size = len(data) // 100
     with open(path, "ab") as fh:
         fh.write(bytes(data[-size:])[: size // 2])   # a torn record after the last whole one
     torn = SampleJournal(path, 1, 2, keep=3)
-    assert torn.past_count == 99 and torn.past[-1].k == 98
+    assert torn.past_count == 100 and torn.past[-1].k == 99
     torn.close()
     data = bytearray(path.read_bytes())
     data[10 * size + 3] ^= 0xFF

@@ -307,9 +307,15 @@ class AgentNode(Finishable, Node):
                 and all(s.get_publisher_count() > 0 for s in self.neighbour_subs.values()))
 
     def rejoined_after_the_end(self) -> bool:
-        """Realtime, started again once the run's time is over."""
-        return (self.resumed_from is not None and self.mode == "realtime" and self.epoch_ns > 0
-                and wall_clock_ns() > self.epoch_ns + self.steps * self.period_ns)
+        """Started again with nothing left to step: its journal holds the last step (a repair
+        after the end), or, in realtime, the run's time is over."""
+        if self.resumed_from is None:
+            return False
+        if self.mode == "lockstep":
+            return self.resumed_from >= self.steps
+        # Realtime: what it sends again is stamped on the wall clock, so the epoch comes first.
+        return self.epoch_ns > 0 and (self.resumed_from >= self.steps
+                                      or wall_clock_ns() > self.epoch_ns + self.steps * self.period_ns)
 
     def expected_state_subscribers(self) -> int:
         """The readers of its state to wait for before its first sample: a realtime agent

@@ -57,10 +57,13 @@ class SampleJournal:
         self.past_count = 0
         self.past: list[AgentSample] = self._read()
         self.past_gain_changes: list[dict] = self._read_gains()
-        # The agent sends its resume point once more (it may not have gone out): it is appended
-        # again then. A record cut by the death of the process goes too.
+        # A record cut by the death of the process goes; every whole one stays, the resume point
+        # too: the agent sends it once more (it may not have gone out), and :meth:`append` takes
+        # only steps after the last one held, so a process that dies before it sends anything
+        # loses nothing of the journal.
+        self._last_k = self.past[-1].k if self.past else -1
         self._fd = os.open(self.path, os.O_WRONLY | os.O_CREAT, 0o644)
-        os.ftruncate(self._fd, max(self.past_count - 1, 0) * (self._record.size + _CRC.size))
+        os.ftruncate(self._fd, self.past_count * (self._record.size + _CRC.size))
         os.lseek(self._fd, 0, os.SEEK_END)
 
     def _read(self) -> list[AgentSample]:
@@ -112,8 +115,13 @@ class SampleJournal:
         return out
 
     def append(self, s: AgentSample) -> None:
+        """Sample ``s``, written before it goes out; a step the journal holds already (the resume
+        point, sent once more) is not written again."""
+        if s.k <= self._last_k:
+            return
         record = self._record.pack(s.k, *s.q, *s.dq, *s.effort, *s.r_hat, *s.v_hat)
         os.write(self._fd, record + _CRC.pack(zlib.crc32(record)))
+        self._last_k = s.k
 
     def append_gain_change(self, change: dict) -> None:
         with open(self.gains_path, "a") as fh:

@@ -93,6 +93,7 @@ class RecorderNode(Finishable, Node):
             self.bag.add_metadata("el_scenario", {"path": scenario, "yaml": text, "duration_s": repr(duration_s),
                                                   "mode": self.mode, "period_ns": str(self.period_ns)})
         self.subscriptions_by_topic: dict = {}
+        self.readers: dict = {}   # topic -> (type, callback, QoS): what a subscription again needs
         # The sample streams the progress covers, each from where the earlier files end.
         streams = [cv.LEADER_TOPIC, *(t for i in self.agent_ids for t in (cv.state_topic(i), cv.estimate_topic(i)))]
         held = {t: stamp // self.period_ns for t, stamp in self.bag.last_stamps().items()
@@ -114,6 +115,9 @@ class RecorderNode(Finishable, Node):
         self.last_rx = 0.0
         self.create_timer(discovery_s, self.discover)
         self.create_timer(min(flush_s, 0.1), self.flush_if_due)
+        self._still = (self.streams.complete_to, time.monotonic())   # (progress, since when) [step, s]
+        if self.mode == "lockstep":
+            self.create_timer(1.0, self.resubscribe_lagging)
 
     # -- discovery --
     def discover(self) -> None:
@@ -169,11 +173,38 @@ class RecorderNode(Finishable, Node):
             return
         track = topic in self.streams
         checked = self.auth.enabled and cv.authenticated_topic(topic)
-        self.subscriptions_by_topic[topic] = self.create_subscription(
-            msg_type, topic,
-            lambda data, topic=topic, track=track, checked=checked: self.on_message(topic, data, track, checked),
-            qos, raw=True)
+        self.readers[topic] = (msg_type,
+                               lambda data, topic=topic, track=track, checked=checked:
+                               self.on_message(topic, data, track, checked), qos)
+        self.subscribe_again(topic, first=True)
         self.get_logger().info(f"recording {topic} [{type_name}]")
+
+    def subscribe_again(self, topic: str, first: bool = False) -> None:
+        """A subscription to ``topic`` as :meth:`subscribe` made it (in place of the old one)."""
+        if not first:
+            self.destroy_subscription(self.subscriptions_by_topic[topic])
+        msg_type, callback, qos = self.readers[topic]
+        self.subscriptions_by_topic[topic] = self.create_subscription(msg_type, topic, callback, qos, raw=True)
+
+    def resubscribe_lagging(self) -> None:
+        """Lockstep: when the progress has stood still for RESUBSCRIBE_AFTER_S, the streams it
+        waits for are subscribed to again, and their writers' histories deliver what the old
+        subscription never handed over (as the agents do: under load a sample can fail to reach
+        a reader, with no repair, when a dead process's lease runs out; the whole run would then
+        wait for it). What comes twice is recorded once (RecentMessages)."""
+        k, now = self.streams.complete_to, time.monotonic()
+        if k != self._still[0] or (self.last_step is not None and k >= self.last_step):
+            self._still = (k, now)
+            return
+        if now - self._still[1] < cv.RESUBSCRIBE_AFTER_S:
+            return
+        self._still = (k, now)
+        lagging = [t for t, last in self.streams.last.items() if last == k and t in self.readers]
+        for topic in lagging:
+            self.subscribe_again(topic)
+        if lagging:
+            self.get_logger().warning(f"progress stood still at step {k} for {cv.RESUBSCRIBE_AFTER_S:g} s: "
+                                      f"subscribed again to {', '.join(lagging)}")
 
     # -- messages --
     def on_message(self, topic: str, data: bytes, track: bool, checked: bool = False) -> None:
