@@ -151,24 +151,42 @@ def test_malformed_messages_dropped_and_results_unchanged(tmp_path, reference_cu
         (RunDir(out).log("agent_3")).read_text() + (RunDir(out).log("agent_1")).read_text()
 
 
+SKELETON_RUN = ("import sys; from pathlib import Path; from el_bringup.launcher import RunOptions, run; "
+                "from el_experiment.scenario import load_scenario; "
+                "run(load_scenario(sys.argv[1]), Path(sys.argv[2]), RunOptions(mode='realtime', quiet=True, skeleton=True))")
+
+
+def _realtime_rates(out) -> dict[int, dict]:
+    return {i: json.loads(RunDir(out).report(f"agent_{i}").read_text())["realtime"] for i in range(1, 6)}
+
+
 @pytest.mark.alone
-@pytest.mark.flaky(reruns=2)   # a rate against the wall clock: a passing dip of the VM's capacity is retried
+@pytest.mark.flaky(reruns=2)   # two runs against the wall clock: a dip of the VM's capacity in one is retried
 def test_realtime_reaches_rate_at_200_hz(tmp_path):
+    """A realtime run at 200 Hz holds its rate as well as the middleware does here and now: the
+    project's run against its skeleton's (the same nodes, topics, QoS and ticks, agents that
+    compute nothing), run just before it. On this 2-core VM the rate both reach varies from day to
+    day (0.7 to 0.98 of 200 Hz, for the code before and after a change alike), so only their
+    ratio says anything of the code; a step that costs the realtime loop its period falls well
+    below it."""
     data = yaml.safe_load((SCENARIOS / "paper.yaml").read_text())
     data.update(name="paper_200hz", communication_period_s=0.005, duration_s=3.0)
     sc_path = tmp_path / "paper_200hz.yaml"
     sc_path.write_text(yaml.safe_dump(data))
+    skeleton = subprocess.run([python(), "-c", SKELETON_RUN, str(sc_path), str(tmp_path / "skeleton")],
+                              capture_output=True, text=True, timeout=120)
+    limit = _realtime_rates(tmp_path / "skeleton")
     out = tmp_path / "run"
     res = el("run", sc_path, "--mode", "realtime", "--out", out, timeout=120)
     assert res.returncode == 0, res.stdout + res.stderr
-    for i in range(1, 6):
-        rep = json.loads((RunDir(out).report(f"agent_{i}")).read_text())["realtime"]
-        # 0.85: on a slow day this 2-core VM gives the project 0.89-0.98 of the 200 Hz, whatever
-        # the code (measured on the code before and after a change alike); a rate lost to the
-        # code falls well below.
-        assert rep["achieved_rate_hz"] >= 0.85 * 200.0, (i, rep)
+    rate = min(r["achieved_rate_hz"] for r in limit.values())
+    ticks = min(r["ticks"] for r in limit.values())
+    assert rate >= 0.5 * 200.0, ("the skeleton itself fell far short: the machine, not the code", limit,
+                                 skeleton.stderr[-500:])
+    for i, rep in _realtime_rates(out).items():
+        assert rep["achieved_rate_hz"] >= 0.9 * rate, (i, rep, rate)
         # Every agent ran from the common t = 0 (the start barrier), none joined late.
-        assert rep["ticks"] >= 0.85 * 600, (i, rep)
+        assert rep["ticks"] >= 0.9 * ticks, (i, rep, ticks)
     doc = json.loads(RunDir(out).metrics.read_text())
     assert doc["mode"] == "realtime" and all(c["pass"] is None for c in doc["claims"])
 
