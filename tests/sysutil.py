@@ -244,3 +244,32 @@ def kill_node(run_dir: Path, name: str) -> int:
     assert pid, f"{name} has no pid in {run_dir}/run.json"
     os.kill(pid, signal.SIGKILL)
     return pid
+
+
+def recorded_span_s(mcap_file: Path, topic: str) -> float:
+    """The log-time span [s] of ``topic``'s messages in the chunks an MCAP file being written
+    holds so far (read as a stream up to where the writer is; 0 before there are two)."""
+    from mcap.exceptions import McapError
+    from mcap.records import Channel, Message
+    from mcap.stream_reader import StreamReader
+    channels, times = set(), []
+    try:
+        with open(mcap_file, "rb") as fh:
+            for record in StreamReader(fh, skip_magic=False).records:
+                if isinstance(record, Channel) and record.topic == topic:
+                    channels.add(record.id)
+                elif isinstance(record, Message) and record.channel_id in channels:
+                    times.append(record.log_time)
+    except (OSError, McapError, EOFError, ValueError):
+        pass   # the end the writer has not reached yet
+    return (max(times) - min(times)) / 1e9 if len(times) > 1 else 0.0
+
+
+def wait_for_recorded_span(mcap_file: Path, topic: str, seconds: float, timeout: float = 60.0) -> None:
+    """Until the MCAP file being recorded holds ``seconds`` [s] of ``topic`` in written chunks."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if recorded_span_s(mcap_file, topic) >= seconds:
+            return
+        time.sleep(0.1)
+    raise AssertionError(f"{mcap_file} held less than {seconds:g} s of {topic} within {timeout:g} s")

@@ -16,7 +16,7 @@ from conftest import SCENARIOS
 from el_bag.bag import BagWriter, qos_dict
 from el_bag.definitions import full_definition
 from el_experiment.run_dir import RunDir
-from sysutil import el, el_popen, node_pid, node_processes
+from sysutil import el, el_popen, node_pid, node_processes, wait_for_recorded_span, wait_for_simulated_time
 
 SHARE = Path(sys.prefix) / "share"
 RECORDED_TYPES = ["sensor_msgs/msg/JointState", "diagnostic_msgs/msg/DiagnosticArray", "rosgraph_msgs/msg/Clock",
@@ -248,7 +248,7 @@ def test_recorder_killed_leaves_recoverable_file(tmp_path):
     run = el_popen("run", SCENARIOS / "paper.yaml", "--duration", 30, "--out", out)
     try:
         pid = _wait_recording(out, "recorder")
-        time.sleep(2.0)
+        wait_for_recorded_span(RunDir(out).bag / "bag_0.mcap", "/el/agent_1/state", 1.0)
         import os
         os.kill(pid, signal.SIGKILL)
         text, _ = run.communicate(timeout=60)
@@ -276,7 +276,7 @@ def test_sigint_leaves_finalized_indexed_bag(tmp_path):
     out = tmp_path / "run"
     run = el_popen("run", SCENARIOS / "paper.yaml", "--duration", 30, "--out", out)
     _wait_recording(out, "recorder")
-    time.sleep(1.5)
+    wait_for_simulated_time(out, 0.2)        # the run is moving: the bag has messages to index
     run.send_signal(signal.SIGINT)
     text, _ = run.communicate(timeout=60)
     assert run.returncode == 130, text

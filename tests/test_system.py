@@ -4,7 +4,6 @@ import re
 import select
 import signal
 import subprocess
-import time
 
 import numpy as np
 import pytest
@@ -16,7 +15,17 @@ from el_bringup.processes import DomainLease
 from el_experiment.reference import run_reference
 from el_experiment.run_dir import RunDir
 from el_experiment.scenario import load_scenario
-from sysutil import ROOT, documented_topic_table, el, el_popen, node_pid, node_processes, probe_env, python
+from sysutil import (
+    ROOT,
+    documented_topic_table,
+    el,
+    el_popen,
+    node_pid,
+    node_processes,
+    probe_env,
+    python,
+    wait_for_simulated_time,
+)
 
 pytestmark = [pytest.mark.system]
 
@@ -78,14 +87,9 @@ def test_killed_agent_is_reported_and_nothing_is_left(tmp_path):
     out = tmp_path / "run"
     run = el_popen("run", SCENARIOS / "paper.yaml", "--duration", 20, "--out", out)
     try:
-        deadline = time.monotonic() + 60
-        victim = None
-        while time.monotonic() < deadline and victim is None:
-            if (RunDir(out).progress("agent_3")).exists():
-                victim = node_pid(out, "agent_3")
-            time.sleep(0.2)
+        wait_for_simulated_time(out, 0.2)    # the run is moving: agent_3 is well past its start
+        victim = node_pid(out, "agent_3")
         assert victim, "agent_3 never started"
-        time.sleep(1.0)
         subprocess.run(["kill", "-9", str(victim)])
         text, _ = run.communicate(timeout=60)
     finally:
@@ -99,10 +103,7 @@ def test_killed_agent_is_reported_and_nothing_is_left(tmp_path):
 def test_sigint_ends_run_cleanly(tmp_path):
     out = tmp_path / "run"
     run = el_popen("run", SCENARIOS / "paper.yaml", "--duration", 20, "--out", out)
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline and not (RunDir(out).progress("agent_1")).exists():
-        time.sleep(0.2)
-    time.sleep(1.0)
+    wait_for_simulated_time(out, 0.2)        # the run is moving: every agent has samples to save
     run.send_signal(signal.SIGINT)
     text, _ = run.communicate(timeout=60)
     assert run.returncode == 130, text

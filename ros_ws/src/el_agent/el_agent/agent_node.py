@@ -3,18 +3,22 @@ one deterministic step, arrays to messages. All mathematics is in the ROS-free m
 from __future__ import annotations
 
 import errno
+import functools
 import hmac
 import math
 import os
 import time
 from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.subscription import Subscription
+from rclpy.timer import Timer
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
 from visualization_msgs.msg import MarkerArray
@@ -233,8 +237,8 @@ class AgentNode(Finishable, Node):
         self.leader_sub = self.create_subscription(
             JointState, cv.LEADER_TOPIC, self.on_leader, cv.SAMPLE_LATE_READER_QOS if late else cv.SAMPLE_READER_QOS,
             raw=True)
-        self.subs = [self.leader_sub]
-        self.neighbour_subs: dict[tuple[str, int], object] = {}
+        self.subs: list[Subscription] = [self.leader_sub]
+        self.neighbour_subs: dict[tuple[str, int], Subscription] = {}
         self.recheck_ns: int | None = None   # the next time a held topology begins or ends
         self.topology_seen = False
         self.subs.append(self.create_subscription(DiagnosticArray, cv.TOPOLOGY_TOPIC, self.on_topology,
@@ -243,7 +247,7 @@ class AgentNode(Finishable, Node):
             self.subs.append(self.create_subscription(Header, cv.START_TOPIC, self.on_start, cv.START_QOS, raw=True))
 
     def _create_timers(self) -> None:
-        self.tick_timer = None
+        self.tick_timer: Timer | None = None
         self.start_timer = self.create_timer(0.01, self.try_start)
         self.late_rejoin_deadline = time.monotonic() + LATE_REJOIN_WAIT_S
         if self.cfg.progress_path:
@@ -279,7 +283,7 @@ class AgentNode(Finishable, Node):
             return
         self.started = True
         self.start_timer.cancel()
-        if self.resumed_from is not None:
+        if self.resumed_from is not None and self.journal is not None:
             # The samples before the resume point may have died in the old writer's queue before
             # a neighbour had them (over a lossy link, likely): the new writer sends the last window
             # of them again; receivers take the ones they had as repeats, the recorder keeps one.
@@ -345,12 +349,13 @@ class AgentNode(Finishable, Node):
         self.start_ticking()
 
     def start_ticking(self) -> None:
-        if self.tick_timer is None and self.driver.ready_to_tick():
-            self.tick_timer = self.create_timer(self.driver.tick_period_ns / 1e9, self.tick)
+        period_ns = self.driver.tick_period_ns
+        if self.tick_timer is None and period_ns is not None and self.driver.ready_to_tick():
+            self.tick_timer = self.create_timer(period_ns / 1e9, self.tick)
 
     def tick(self) -> None:
         # No more ticks after the last step: they would count in the achieved rate.
-        if self.driver.tick(wall_clock_ns()):
+        if self.driver.tick(wall_clock_ns()) and self.tick_timer is not None:
             self.tick_timer.cancel()
 
     def publish(self, s: AgentSample) -> None:
@@ -398,6 +403,7 @@ class AgentNode(Finishable, Node):
             if leader is None and len(self.arm_pending) <= self.arm_wait:
                 return
             s = self.arm_pending.pop(k)
+            assert self.arm_pub is not None and self.errors_pub is not None   # drawing is on: both exist
             t_ns, stamp = k * self.period_ns, self.stamp(k)
             self.arm_pub.publish(self.arm_markers.update(
                 stamp, self.world.placed(self.agent_id, self.model.link_points(s.q)),
@@ -565,9 +571,9 @@ class AgentNode(Finishable, Node):
         """A (new) transient-local subscription to neighbour j's ``kind`` stream, joined afresh."""
         self.driver.join(j, kind)
         if kind == "state":
-            topic, callback = cv.state_topic(j), (lambda m, j=j: self.on_state(j, m))
+            topic, callback = cv.state_topic(j), functools.partial(self.on_state, j)
         else:
-            topic, callback = cv.estimate_topic(j), (lambda m, j=j: self.on_estimate(j, m))
+            topic, callback = cv.estimate_topic(j), functools.partial(self.on_estimate, j)
         # Lockstep: transient local, so a subscription matched late gets what it missed. Realtime
         # (subscribed before t = 0): volatile, as the old samples are stale anyway.
         qos = cv.SAMPLE_LATE_READER_QOS if self.mode == "lockstep" or self.resumed_from is not None \
@@ -684,7 +690,8 @@ class AgentNode(Finishable, Node):
         try:
             if self.samples_path and self.journal is not None:
                 self.journal.close()
-                np.savez(self.samples_path, **journal_arrays(self.journal.path, self.model.dof))
+                arrays: dict[str, Any] = journal_arrays(self.journal.path, self.model.dof)
+                np.savez(self.samples_path, **arrays)
                 self.write_progress()
         except OSError as exc:
             self.fail_on_disk(exc, Path(self.samples_path))

@@ -15,6 +15,7 @@ import tempfile
 import threading
 import time
 import xml.etree.ElementTree as ET
+from collections.abc import Callable
 from contextlib import contextmanager, suppress
 from pathlib import Path
 
@@ -43,9 +44,6 @@ from el_foxglove.ws_client import watch
 from el_msgs_shim import conventions as cv
 from el_msgs_shim.starts import new_start_id, start_key
 
-BENCHMARKS = ("reference", "recording", "lockstep", "limit", "markers", "foxglove", "deploy", "profile", "realtime",
-              "scale", "startup", "transport", "publish", "models", "auth", "machines", "clock", "all")
-
 
 def _paper(duration: float | None = None) -> Scenario:
     sc = load_scenario(locate().scenarios / "paper.yaml")
@@ -55,7 +53,8 @@ def _paper(duration: float | None = None) -> Scenario:
 def _plant_only_baseline(sc) -> float:
     """Seconds for the bare arm steps of the run (no controller, observer or network): the floor."""
     arm = sc.agents[0].model
-    q, dq = (0.0, 0.0), (0.0, 0.0)
+    q: tuple[float, ...] = (0.0, 0.0)
+    dq: tuple[float, ...] = (0.0, 0.0)
     steps = sc.n_steps * sc.substeps
     dt = sc.physics_step_s
     t0 = time.perf_counter()
@@ -251,7 +250,7 @@ def bench_markers(duration=None, rounds: int = 2) -> None:
     """The arms' MarkerArrays (30 per simulated second per agent): real-time factor of recorded
     lockstep paper runs with and without them, alternated so that drift hits both alike."""
     sc = _paper(duration or 3.0)
-    rates = {True: [], False: []}
+    rates: dict[bool, list[float]] = {True: [], False: []}
     for _ in range(rounds):
         for markers in (True, False):
             with tempfile.TemporaryDirectory() as tmp:
@@ -394,7 +393,8 @@ def bench_foxglove(duration=None, rounds: int = 3) -> None:
     without it, alternated so that drift hits both alike."""
     sc = _paper(duration or 3.0)
     rates: dict[bool, list[float]] = {True: [], False: []}
-    served, cpu = [], {True: [], False: []}
+    served: list[int] = []
+    cpu: dict[bool, list[tuple[float, float]]] = {True: [], False: []}
     for _ in range(rounds):
         for bridge in (True, False):
             port = _free_port()
@@ -480,7 +480,7 @@ def _split_run(sc: Scenario) -> tuple[float, float] | None:
         write_run_file(new_run_file(sc, lease.domain_id, "lockstep", sc.duration_s), base / "lab.run")
         with emulated_machines(lease.domain_id, base, THREE_MACHINES,
                                dict.fromkeys(THREE_MACHINES, base / "lab.run")) as ms:
-            codes = [m.proc.wait(timeout=600) for m in ms]
+            codes = [m.proc.wait(timeout=600) if m.proc is not None else None for m in ms]
         if codes != [0, 0, 0]:
             print(f"machines   a split run failed: exit codes {codes}; {ms[0].output()[-500:]}")
             return None
@@ -505,7 +505,7 @@ def _clock_run(sc: Scenario, offset_ms: float) -> dict:
         env = {"m2": {CLOCK_OFFSET_ENV: str(round(offset_ms * 1e6))}}
         with emulated_machines(lease.domain_id, base, TWO_MACHINES, dict.fromkeys(TWO_MACHINES, base / "lab.run"),
                                env=env) as ms:
-            codes = [m.proc.wait(timeout=600) for m in ms]
+            codes = [m.proc.wait(timeout=600) if m.proc is not None else None for m in ms]
         if codes != [0, 0]:
             return {"error": f"exit codes {codes}: {ms[1].output()[-300:]}"}
         est = [RunDir(m.run).read_run_info().get("clock_offset_ms", math.nan) for m in ms]
@@ -562,7 +562,7 @@ def bench_deploy(duration=None, rounds: int = 2) -> int:
     sc = _paper(duration or 3.0)
     nodes, agents = node_names(sc, record=True)
     six = spread(len(agents), nodes, agents)
-    got = {"one host": [], "6 hosts": []}
+    got: dict[str, list[tuple[float, float]]] = {"one host": [], "6 hosts": []}
     for _ in range(rounds):
         for label, dep in (("one host", None), ("6 hosts", six)):
             with tempfile.TemporaryDirectory() as tmp:
@@ -603,7 +603,8 @@ def bench_realtime(duration=None, rates=REALTIME_RATES_HZ) -> int:
     cut = duration or 5.0
     base = _paper()
     folder = Path(tempfile.mkdtemp(prefix="el-realtime-"))
-    rows, first = {"skeleton": [], "project": []}, None
+    rows: dict[str, list[dict]] = {"skeleton": [], "project": []}
+    first: dict | None = None
     for rate in rates:
         raw = dict(base.raw, name=f"paper_{rate}hz", communication_period_s=1.0 / rate, duration_s=cut)
         raw.pop("expect_claims", None)
@@ -939,40 +940,23 @@ def bench_profile(node: str, duration: float | None = None, out: Path | None = N
     return 0
 
 
+REGISTRY: dict[str, Callable[[float | None], object]] = {
+    "reference": bench_reference, "recording": bench_recording, "lockstep": bench_lockstep, "limit": bench_limit,
+    "markers": bench_markers, "foxglove": bench_foxglove, "deploy": bench_deploy, "realtime": bench_realtime,
+    "scale": bench_scale, "startup": bench_startup, "transport": bench_transport,
+    "publish": lambda duration: bench_publish(), "models": bench_models, "auth": bench_auth,
+    "machines": bench_machines, "clock": bench_clock,
+}
+"""The benchmarks ``all`` runs, in this order, each given the ``--duration`` asked for (None: its own)."""
+BENCHMARKS = (*REGISTRY, "profile", "all")
+"""What ``scripts/el bench`` takes: a benchmark of REGISTRY, ``profile`` (a flame graph of one node), or all."""
+
+
 def bench(what: str = "all", duration: float | None = None, node: str = "agent_3") -> int:
     """Run the benchmark ``what`` (one of BENCHMARKS); prints its ratios, returns an exit code."""
-    if what in ("reference", "all"):
-        bench_reference(duration)
-    if what in ("recording", "all"):
-        bench_recording(duration)
-    if what in ("lockstep", "all"):
-        bench_lockstep(duration)
-    if what in ("limit", "all"):
-        bench_limit(duration)
-    if what in ("markers", "all"):
-        bench_markers(duration)
-    if what in ("foxglove", "all"):
-        bench_foxglove(duration)
-    if what in ("deploy", "all"):
-        bench_deploy(duration)
-    if what in ("realtime", "all"):
-        bench_realtime(duration)
-    if what in ("scale", "all"):
-        bench_scale(duration)
-    if what in ("startup", "all"):
-        bench_startup(duration)
-    if what in ("transport", "all"):
-        bench_transport(duration)
-    if what in ("publish", "all"):
-        bench_publish()
-    if what in ("models", "all"):
-        bench_models(duration)
-    if what in ("auth", "all"):
-        bench_auth(duration)
-    if what in ("machines", "all"):
-        bench_machines(duration)
-    if what in ("clock", "all"):
-        bench_clock(duration)
     if what == "profile":
         return bench_profile(node, duration)
+    for name, run in REGISTRY.items():
+        if what in (name, "all"):
+            run(duration)
     return 0

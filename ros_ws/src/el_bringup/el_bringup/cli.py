@@ -725,9 +725,8 @@ OPEN_CONTROL_HELP = ("open the run's control to its whole domain: the nodes take
                      "'scripts/el ctl', which seals them with the run's key")
 
 
-def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="el", description="EL leader-tracking network on ROS 2.")
-    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+def _add_scenario_commands(sub) -> None:
+    """The commands of one scenario in one process: reference, check, gains, test, demo, bench, study."""
     s = sub.add_parser("reference", help="run a scenario in one process (the reference run)")
     s.add_argument("scenario", help="a scenario's name (scenarios/NAME.yaml) or a path")
     s.add_argument("--out", help="directory for metrics.json and the samples (default runs/reference/NAME)")
@@ -770,6 +769,10 @@ def build_parser() -> argparse.ArgumentParser:
                    metavar="GAIN=VALUE", help="study exact: run the scenario with this gain changed (repeatable)")
     s.add_argument("--out", help="directory for the study's CSV, JSON and PNG")
     s.set_defaults(func=cmd_study)
+
+
+def _add_recording_commands(sub) -> None:
+    """The commands on a run's recording: analyze, recover."""
     s = sub.add_parser("analyze", help="metrics, figures and a report from a run's bag (RUN_DIR/report/)")
     s.add_argument("run_dir")
     s.add_argument("other", nargs="?", help="a second run to compare with")
@@ -780,6 +783,10 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("recover", help="rebuild a complete bag from a killed recorder's file")
     s.add_argument("run_dir")
     s.set_defaults(func=cmd_recover)
+
+
+def _add_run_commands(sub) -> None:
+    """The distributed run: run-file, run, soak."""
     s = sub.add_parser("run-file", help="write the run file of a run split over machines (its scenario, domain, "
                        "mode, duration and key), for 'el run --run-file' on each")
     s.add_argument("scenario")
@@ -855,6 +862,10 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--fault-group", type=int, metavar="N", help="with --fault-storm: N nodes at once (default 1)")
     s.add_argument("--fault-seed", type=int, default=0, metavar="N", help="seed of --fault-storm's draws (default 0)")
     s.set_defaults(func=cmd_soak)
+
+
+def _add_live_commands(sub) -> None:
+    """A run going on: view, ctl."""
     s = sub.add_parser("view", help="serve a running run live to Foxglove (ws://127.0.0.1:PORT) until it ends")
     s.add_argument("run_dir", metavar="RUN_DIR")
     s.add_argument("--port", type=_port, default=DEFAULT_FOXGLOVE_PORT,
@@ -868,6 +879,10 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("words", nargs="+", metavar="RUN_DIR param|topology ...",
                    help="param: VERB NODE [NAME [VALUE]]; topology: outage F on|off, hold on|off, switch J")
     s.set_defaults(func=cmd_ctl)
+
+
+def _add_network_commands(sub) -> None:
+    """Runs over emulated links: netsweep."""
     s = sub.add_parser("netsweep", help="realtime runs over a grid of link delay and loss, every agent on its own "
                        "host, against the single-host run (table and figures)")
     s.add_argument("scenario", nargs="?", default="paper_200hz")
@@ -880,6 +895,15 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the delay compensation (el_core.delay) of every agent: off, on, or each cell both ways")
     s.add_argument("--out", help="directory for the runs and netsweep.csv/.json/.png")
     s.set_defaults(func=cmd_netsweep)
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="el", description="EL leader-tracking network on ROS 2.")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    _add_scenario_commands(sub)
+    _add_recording_commands(sub)
+    _add_run_commands(sub)
+    _add_live_commands(sub)
+    _add_network_commands(sub)
     return p
 
 

@@ -165,6 +165,7 @@ def serve(modules: list[str]) -> None:
     out.write(json.dumps({"ready": True, "import_s": round(time.perf_counter() - t0, 3)}) + "\n")
     out.flush()
     for line in sys.stdin:
+        reply: dict[str, int | str]
         try:
             reply = {"pid": _spawn(json.loads(line))}
         except (OSError, ValueError, KeyError) as exc:

@@ -34,6 +34,7 @@ import sysconfig
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from el_bringup.forkserver import die_with_parent
 from el_bringup.processes import DOMAIN_LOCK_DIR, LaunchError
@@ -110,7 +111,10 @@ def remove_leftovers(own_domain: int | None = None) -> list[str]:
     """
     removed = []
     for ns in namespaces():
-        domain = int(NAMESPACE.match(ns).group(1))
+        m = NAMESPACE.match(ns)
+        if m is None:
+            continue
+        domain = int(m.group(1))
         if domain == own_domain or not domain_in_use(domain):
             _kill_inside(ns)
             if _run(["ip", "netns", "del", ns], check=False).returncode == 0:
@@ -274,6 +278,7 @@ table inet el {{
                 raise LaunchError("discovery: server needs Fast DDS's fast-discovery-server, which is not installed")
             exe = Path(found)
         host = self.deployment.server_host
+        assert host is not None   # the deployment's loader requires it for discovery: server
         log = self.logs / "discovery_server.log"
         env = dict(os.environ)
         # The wheels' binaries find Fast DDS and its tinyxml2 beside the Python packages.
@@ -319,9 +324,10 @@ table inet el {{
 
     def discovery_server(self) -> str | None:
         """``ADDRESS:PORT`` of the discovery server, or None for multicast discovery."""
-        if self.deployment.discovery != "server":
+        host = self.deployment.server_host
+        if self.deployment.discovery != "server" or host is None:
             return None
-        return f"{self.address(self.deployment.server_host)}:{DISCOVERY_SERVER_PORT}"
+        return f"{self.address(host)}:{DISCOVERY_SERVER_PORT}"
 
     def partition(self, host: str, cut: bool) -> None:
         """Cut the host off its link (every packet in and out dropped), or reconnect it."""
@@ -342,7 +348,8 @@ table inet el {{
         sent and received, and packets dropped by the loss impairment and by partitions."""
         out = {}
         for name, st in self.hosts.items():
-            entry = {"namespace": st.ns, "address": st.address, "link": {}, "rtps": {}, "dropped": {}}
+            entry: dict[str, Any] = {"namespace": st.ns, "address": st.address, "link": {}, "rtps": {},
+                                     "dropped": {}}
             p = _run(["ip", "-n", st.ns, "-s", "-j", "link", "show", "eth0"], check=False)
             try:
                 stats = json.loads(p.stdout)[0]["stats64"]

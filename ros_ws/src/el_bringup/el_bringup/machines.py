@@ -105,13 +105,13 @@ def emulated_machines(domain: int, base: Path, nodes: dict[str, str], run_files:
                 started.append(machine)
             yield started
         finally:
-            launched = [m for m in started if m.proc is not None]   # a relaunched one: its last launcher
-            for m in launched:
-                if m.proc.poll() is None:
-                    m.proc.send_signal(signal.SIGINT)
-            for m in launched:
+            launched = [m.proc for m in started if m.proc is not None]   # a relaunched one: its last launcher
+            for proc in launched:
+                if proc.poll() is None:
+                    proc.send_signal(signal.SIGINT)
+            for proc in launched:
                 try:
-                    m.proc.wait(timeout=30)
+                    proc.wait(timeout=30)
                 except subprocess.TimeoutExpired:
-                    m.proc.kill()
-                    m.proc.wait()
+                    proc.kill()
+                    proc.wait()

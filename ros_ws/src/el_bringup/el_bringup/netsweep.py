@@ -15,6 +15,7 @@ import sys
 from collections.abc import Callable, Sequence
 from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 from el_analysis.report import draw_netsweep
 from el_bringup.launcher import LaunchError, RunOptions, run
@@ -40,7 +41,7 @@ def sweep_deployment(sc: Scenario, delay_ms: float, loss_percent: float, jitter_
 
 
 def _row(delay, loss, result=None, error=None, compensated: bool = False) -> dict:
-    row = {c: None for c in COLUMNS}
+    row: dict[str, Any] = dict.fromkeys(COLUMNS)
     row.update(delay_ms=delay, loss_percent=loss, error=error, compensated=compensated)
     doc = result.metrics if result is not None else None
     if doc:

@@ -20,6 +20,7 @@ import time
 import xml.etree.ElementTree as ET
 from collections.abc import Iterable, Sequence
 from pathlib import Path
+from typing import IO
 
 import yaml
 
@@ -50,6 +51,7 @@ class DomainLease:
         if domain_id is not None and not 0 <= domain_id <= MAX_DOMAIN_ID:
             raise LaunchError(f"ROS_DOMAIN_ID must be in 0..{MAX_DOMAIN_ID}, got {domain_id}")
         DOMAIN_LOCK_DIR.mkdir(parents=True, exist_ok=True)
+        self._fh: IO[str] | None = None
         candidates = [domain_id] if domain_id is not None else random.sample(list(SAFE_DOMAINS), len(SAFE_DOMAINS))
         for d in candidates:
             fh = open(DOMAIN_LOCK_DIR / f"{d}.lock", "w")  # noqa: SIM115 - the lease is the open, locked file
@@ -280,8 +282,9 @@ class ForkedNode:
         deadline = None if timeout is None else time.monotonic() + timeout
         while self.poll() is None:
             if deadline is not None and time.monotonic() > deadline:
-                raise subprocess.TimeoutExpired(f"pid {self.pid}", timeout)
+                raise subprocess.TimeoutExpired(f"pid {self.pid}", timeout or 0.0)
             time.sleep(0.01)
+        assert self.returncode is not None   # poll() set it
         return self.returncode
 
     def send_signal(self, sig: int) -> None:
@@ -304,16 +307,18 @@ class ForkServer:
             self.proc = subprocess.Popen(argv,
                                          stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=err, env=env, text=True,
                                          start_new_session=True, preexec_fn=die_with_parent)
+        assert self.proc.stdin is not None and self.proc.stdout is not None   # both are pipes
+        self.stdin, self.stdout = self.proc.stdin, self.proc.stdout
         self._ready = False
 
     def _reply(self) -> dict:
         # One line per request and nothing in between, so the pipe's buffer is empty here.
-        ready, _, _ = select.select([self.proc.stdout], [], [], FORKSERVER_REPLY_S)
+        ready, _, _ = select.select([self.stdout], [], [], FORKSERVER_REPLY_S)
         if not ready:
             self.proc.kill()
             self.proc.wait()
             raise LaunchError(f"the fork server did not answer within {FORKSERVER_REPLY_S:g} s; {self.log}")
-        line = self.proc.stdout.readline()
+        line = self.stdout.readline()
         if not line:
             self.proc.wait()
             tail = self.log.read_text(errors="replace").strip().splitlines()[-5:]
@@ -324,9 +329,9 @@ class ForkServer:
     def spawn(self, spec: NodeSpec, argv: list[str], env: dict, log: Path) -> ForkedNode:
         if not self._ready:
             self._ready = bool(self._reply().get("ready"))
-        self.proc.stdin.write(json.dumps({"name": spec.name, "module": spec.module, "argv": argv, "env": env,
+        self.stdin.write(json.dumps({"name": spec.name, "module": spec.module, "argv": argv, "env": env,
                                           "log": str(log), "parent": os.getpid()}) + "\n")
-        self.proc.stdin.flush()
+        self.stdin.flush()
         reply = self._reply()
         if "pid" not in reply:
             raise LaunchError(f"the fork server could not start {spec.name}: {reply.get('error')}")
@@ -335,7 +340,7 @@ class ForkServer:
     def close(self) -> None:
         if self.proc.poll() is None:
             try:
-                self.proc.stdin.close()
+                self.stdin.close()
                 self.proc.wait(timeout=5.0)
             except (OSError, subprocess.TimeoutExpired):
                 self.proc.kill()

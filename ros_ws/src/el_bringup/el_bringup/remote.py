@@ -106,7 +106,8 @@ def _relay(r: _Remote, lock: threading.Lock) -> None:
     assert r.proc is not None and r.proc.stdout is not None
     with open(r.log, "wb") as log:
         pending = b""
-        for chunk in iter(lambda: r.proc.stdout.read1(65536), b""):  # type: ignore[union-attr]
+        stdout = r.proc.stdout
+        for chunk in iter(lambda: stdout.read1(65536), b""):  # type: ignore[attr-defined]  # a BufferedReader
             log.write(chunk)
             log.flush()
             pending += chunk

@@ -29,6 +29,7 @@ import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Any
 
 from el_bag.bag import BAG_METADATA
 from el_bringup.hosts import HostNetwork, HostsUnavailable, remove_leftovers, unavailable_reason
@@ -280,7 +281,8 @@ def _progress(out: Path, sc: Scenario, but: Iterable[str] = ()) -> float | None:
     """Simulated time reached by the slowest agent (not counting ``but``); None while one of them
     has no progress file."""
     ts = [t for name, t in _agent_times(out, sc).items() if name not in but]
-    return None if None in ts or not ts else min(ts)
+    known = [t for t in ts if t is not None]
+    return min(known) if known and len(known) == len(ts) else None
 
 
 def realtime_epoch_ns(out: Path) -> int | None:
@@ -338,8 +340,9 @@ class _Timeline:
         self.events: list[dict] = []
         self._append("")
 
-    def moved(self, sim_s: float) -> None:
-        self.progress.append((round(time.monotonic() - self.t0, 3), sim_s))
+    def moved(self, sim_s: float | None) -> None:
+        if sim_s is not None:
+            self.progress.append((round(time.monotonic() - self.t0, 3), sim_s))
 
     def event(self, kind: str, target: str, sim_s: float | None, **extra) -> dict:
         e = {"wall_s": round(time.monotonic() - self.t0, 3), "t_s": sim_s, "kind": kind, "target": target, **extra}
@@ -386,12 +389,12 @@ def wall_per_simulated_second(progress: list[tuple[float, float]], bin_s: float 
 class _Events:
     """The deployment's timed events, fired by the launcher as simulated time reaches them."""
 
-    def __init__(self, events: tuple[Event, ...], net: HostNetwork, procs: NodeProcesses, timeline: _Timeline,
+    def __init__(self, events: tuple[Event, ...], net: HostNetwork | None, procs: NodeProcesses, timeline: _Timeline,
                  say: Callable[..., None]) -> None:
         self.pending = list(events)
         self.net, self.procs, self.timeline, self.say = net, procs, timeline, say
         self.partitions: dict[str, float] = {}   # host -> wall time (monotonic) the partition ends
-        self.killed: dict[str, float] = {}
+        self.killed: dict[str, float | None] = {}
 
     def poll(self, sim_s: float | None) -> bool:
         """Fire what is due; True when something ended (the stall watchdog then starts afresh)."""
@@ -399,6 +402,7 @@ class _Events:
         while self.pending and sim_s is not None and sim_s >= self.pending[0].at_s - 1e-9:
             ev = self.pending.pop(0)
             if ev.kind == "partition":
+                assert self.net is not None and ev.for_s is not None   # the deployment's loader: hosts and for_s
                 self.net.partition(ev.target, True)
                 self.partitions[ev.target] = time.monotonic() + ev.for_s
                 self.timeline.event("partition", ev.target, sim_s, for_s=ev.for_s, at_s=ev.at_s)
@@ -409,7 +413,7 @@ class _Events:
                 self.timeline.event("kill", ev.target, sim_s, at_s=ev.at_s)
                 self.say(f"  event: {ev.target} killed (SIGKILL) at t = {sim_s:.3f} s")
         for host, end in list(self.partitions.items()):
-            if time.monotonic() >= end:
+            if time.monotonic() >= end and self.net is not None:
                 self.net.partition(host, False)
                 del self.partitions[host]
                 self.timeline.event("reconnect", host, sim_s)
@@ -1036,7 +1040,8 @@ class Supervisor:
         if not here:
             return _watch_progress(self.out, self.sc.duration_s)
         times = [t for n, t in _agent_times(self.out, self.sc).items() if n in here and n not in but]
-        return None if None in times or not times else min(times)
+        known = [t for t in times if t is not None]
+        return min(known) if known and len(known) == len(times) else None
 
     def _waiting(self) -> str:
         """What the run waits for: this machine's nodes, and in a split run the others'."""
@@ -1150,7 +1155,8 @@ def launch(sc: Scenario, out: Path, options: RunOptions = RunOptions()) -> Launc
 
 def _write_network(out: Path, dep: Deployment, net: HostNetwork, timeline: _Timeline) -> dict:
     """DIR/network.json: the deployment, each host's link counters, the events."""
-    doc = {"deployment": dep.name, "source": dep.source, "subnet": net.subnet, "discovery": dep.discovery,
+    doc: dict[str, Any] = {"deployment": dep.name, "source": dep.source, "subnet": net.subnet,
+                           "discovery": dep.discovery,
            "discovery_server": net.discovery_server(), "hosts": net.counters(),
            "nodes": {n: h.name for h in dep.hosts for n in h.nodes}, "events": timeline.events,
            "links_carried_rtps": None}

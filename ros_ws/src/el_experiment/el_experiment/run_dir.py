@@ -30,27 +30,35 @@ and the tests'; a node never builds a path of its own.
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+import os
 from pathlib import Path
 from typing import Any
 
 __all__ = ["RunDir"]
 
 
-@dataclass(frozen=True)
 class RunDir:
     """The directory ``root`` of one run, and every path in it.
 
     Parameters
     ----------
-    root : Path
+    root : str or os.PathLike
         The run's directory (``--out``).
     """
 
-    root: Path
+    __slots__ = ("root",)
 
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "root", Path(self.root))
+    def __init__(self, root: str | os.PathLike[str]) -> None:
+        self.root = Path(root)
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, RunDir) and other.root == self.root
+
+    def __hash__(self) -> int:
+        return hash(self.root)
+
+    def __repr__(self) -> str:
+        return f"RunDir({str(self.root)!r})"
 
     # -- folders -------------------------------------------------------------------------------
     @property

@@ -10,6 +10,7 @@ logged at that time (in realtime at the wall clock).
 """
 from __future__ import annotations
 
+import functools
 import os
 import time
 from pathlib import Path
@@ -92,7 +93,7 @@ class FoxgloveBridge(Finishable, Node):
             channel = self.channels[topic] = foxglove.Channel(topic, message_encoding="cdr", schema=schema)
             self.forwarded[topic] = 0
             self.subscriptions_by_topic[topic] = self.create_subscription(
-                msg_type, topic, lambda data, topic=topic, channel=channel: self.forward(topic, channel, data),
+                msg_type, topic, functools.partial(self.forward, topic, channel),
                 cv.VIEW_READER_QOS, raw=True)
         period_ns = round(self.discovery_s * 1e9) if found else min(2 * 10**9, 2 * self.discovery_timer.timer_period_ns)
         if period_ns != self.discovery_timer.timer_period_ns:

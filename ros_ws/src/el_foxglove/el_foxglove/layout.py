@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import re
 from collections.abc import Sequence
+from typing import Any
 
 import foxglove.layouts as fl
 
@@ -40,7 +41,8 @@ def run_layout(agent_ids: Sequence[int], joints: int, cell: float) -> fl.Layout:
     ``cell`` [m] apart (el_core.scene.World)."""
     camera = fl.ThreeDeeCameraState(perspective=False, distance=2.5 * cell * max(len(agent_ids), 2), phi=0.0,
                                     target=(cell * (max(agent_ids) - 1) / 2, -cell, 0.0))
-    topics = {f"/el/agent_{i}/arm": fl.BaseRendererRosMarkerTopicSettings(visible=True) for i in agent_ids}
+    topics: dict[str, Any] = {f"/el/agent_{i}/arm": fl.BaseRendererRosMarkerTopicSettings(visible=True)
+                              for i in agent_ids}
     scene = fl.ThreeDeePanel(title="arms, leader ghosts (grey), G_A (orange) and G_B (green) in force",
                              config=fl.ThreeDeeConfig(follow_tf="world", topics=topics, camera_state=camera))
     plots = fl.SplitContainer(direction="column", items=[

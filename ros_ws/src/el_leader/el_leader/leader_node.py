@@ -11,6 +11,7 @@ starts late because discovery was slow.
 """
 from __future__ import annotations
 
+import functools
 import os
 import time
 from pathlib import Path
@@ -63,10 +64,11 @@ class LeaderNode(Finishable, Node):
         if self.resumed_from is not None and lockstep:
             self._resume(self.resumed_from)
         # Realtime: a leader started again after its start keeps the run's epoch and ticks on.
-        self.resumed_epoch = None if lockstep or self.journal is None else self._own_epoch()
-        if self.resumed_epoch is not None:
+        journal = self.journal
+        self.resumed_epoch = None if lockstep or journal is None else self._own_epoch()
+        if self.resumed_epoch is not None and journal is not None:
             self.start_wall_ns = self.resumed_epoch
-            self.published = {cv.LEADER_TOPIC: self.journal.past_count, cv.START_TOPIC: 1}
+            self.published = {cv.LEADER_TOPIC: journal.past_count, cv.START_TOPIC: 1}
         self.finished = False
         self.exit_code = 0
         self.started = False
@@ -130,7 +132,7 @@ class LeaderNode(Finishable, Node):
             # and a neighbour's reader can be one of them before this one matched; the history
             # has the samples this one would otherwise never see.
             self.subs = [self.create_subscription(JointState, cv.state_topic(i),
-                                                  lambda m, i=i: self.on_agent(i, m),
+                                                  functools.partial(self.on_agent, i),
                                                   cv.SAMPLE_LATE_READER_QOS, raw=True)
                          for i in self.cfg.agent_ids]
 
@@ -144,7 +146,7 @@ class LeaderNode(Finishable, Node):
             return
         if self.clock_pub is not None and self.clock_pub.get_subscription_count() < self.cfg.expected_clock_subscribers:
             return
-        if self.cfg.mode == "realtime":
+        if self.start_pub is not None:   # realtime
             if min(self.agent_progress.values()) < 0:
                 return
             # Matched from this side too: an agent that knows of /el/start before the leader knows
@@ -207,6 +209,7 @@ class LeaderNode(Finishable, Node):
         """Realtime, started again: the epoch on /el/start and the last writer history of
         samples once more (what the recorder, itself perhaps started again, has not written may
         have died in the old writers), then ticks on from now; the ticks missed are skipped."""
+        assert self.start_pub is not None and self.journal is not None   # a realtime leader that resumed
         self.start_pub.publish(self.start_message())
         for k in self.journal.past:
             self.send(k)
@@ -263,7 +266,7 @@ class LeaderNode(Finishable, Node):
         except cv.MessageError as exc:
             self.refuse(cv.RECORDER_PROGRESS_TOPIC, exc)
             return
-        if k > self.recorder_k:
+        if self.recorder_k is None or k > self.recorder_k:
             self.recorder_k = k
             self.pace()
 

@@ -53,7 +53,7 @@ class Authenticator:
 
     def __init__(self, key: str | None) -> None:
         self.key = key.encode() if key else None
-        self._keyed: dict[str, hashlib._Hash] = {}   # per topic: the keyed hash of its name, to copy
+        self._keyed: dict[str, hashlib.blake2b] = {}   # per topic: the keyed hash of its name, to copy
 
     @property
     def enabled(self) -> bool:

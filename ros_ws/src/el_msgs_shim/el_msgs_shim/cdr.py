@@ -149,7 +149,9 @@ class JointStateLayout:
         self.tagged = bool(tag_digits)
         self._placeholder = template[slots[0][0]:slots[0][0] + tag_digits] if tag_digits else b""
         # Positions in the unpacked tuple: the fixed chunks, and each array's slice (or none).
-        self._chunk_at, self._array_at, i = [3], [], 4
+        self._chunk_at: list[int] = [3]
+        self._array_at: list[tuple[int, int] | None] = []
+        i = 4
         if tag_digits:
             self._chunk_at.append(i + 1)
             i += 2

@@ -11,6 +11,7 @@ import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import rclpy
 from rclpy.duration import Duration
@@ -30,6 +31,15 @@ class Finishable:
     Backed by a Future so that the executor waits in C++ for it, instead of a Python loop
     calling ``spin_once`` for every event (measured: that loop was a visible share of a step).
     """
+
+    if TYPE_CHECKING:   # what the mixin uses of the rclpy Node it is mixed into
+        exit_code: int
+
+        def create_timer(self, *args: Any, **kwargs: Any) -> Any: ...
+
+        def get_subscriptions_info_by_topic(self, *args: Any, **kwargs: Any) -> Any: ...
+
+        def get_name(self) -> str: ...
 
     @property
     def finished(self) -> bool:
@@ -198,8 +208,8 @@ def _stop_on_signals(node, poll_s: float = 0.05) -> None:
     condition (rclpy 7.1.6's events executor refuses them) and not the finish Future itself
     (its lock is not reentrant, and the handler may run while that lock is held).
     """
-    requested = []
-    handled = []
+    requested: list[int] = []
+    handled: list[bool] = []
 
     def handler(signum, frame):
         requested.append(signum)

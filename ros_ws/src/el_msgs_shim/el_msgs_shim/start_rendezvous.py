@@ -59,7 +59,7 @@ class StartResponder:
 def ask_start(node: Node, run_key: str, timeout_s: float) -> str:
     """The start identity the run's leader answers with, checked with ``run_key``;
     TimeoutError when no answer that holds came within ``timeout_s``."""
-    nonce, found = new_nonce(), []
+    nonce, found = new_nonce(), list[str]()
     pub = node.create_publisher(Header, START_QUERY_TOPIC, RENDEZVOUS_QOS)
 
     def on_answer(buf: bytes) -> None:

@@ -16,6 +16,7 @@ publishers, i.e. the run is over, after a grace period in which it takes what is
 """
 from __future__ import annotations
 
+import functools
 import os
 import time
 from pathlib import Path
@@ -110,8 +111,8 @@ class RecorderNode(Finishable, Node):
             # history back would wait for a report for ever.
             self.report_progress()
         self.seen_publishers = False
-        self.alone_since = None
-        self.stop_deadline = None
+        self.alone_since: float | None = None
+        self.stop_deadline: float | None = None
         self.last_rx = 0.0
         self.create_timer(discovery_s, self.discover)
         self.create_timer(min(flush_s, 0.1), self.flush_if_due)
@@ -136,10 +137,10 @@ class RecorderNode(Finishable, Node):
             self.seen_publishers, self.alone_since = True, None
         elif self.seen_publishers:
             now = time.monotonic()
-            self.alone_since = self.alone_since or now
+            alone_since = self.alone_since = self.alone_since or now
             # Messages the writers left behind in the readers' queues are still being taken (a
             # backlog after a flood): close only once none has come for the grace period.
-            if now - max(self.alone_since, self.last_rx) >= self.idle_grace_s:
+            if now - max(alone_since, self.last_rx) >= self.idle_grace_s:
                 print("recorder: every publisher is gone: closing the bag", flush=True)
                 self.finished = True
         if self.stop_deadline is not None and time.monotonic() > self.stop_deadline:
@@ -173,9 +174,7 @@ class RecorderNode(Finishable, Node):
             return
         track = topic in self.streams
         checked = self.auth.enabled and cv.authenticated_topic(topic)
-        self.readers[topic] = (msg_type,
-                               lambda data, topic=topic, track=track, checked=checked:
-                               self.on_message(topic, data, track, checked), qos)
+        self.readers[topic] = (msg_type, functools.partial(self.on_message, topic, track=track, checked=checked), qos)
         self.subscribe_again(topic, first=True)
         self.get_logger().info(f"recording {topic} [{type_name}]")
 

@@ -16,10 +16,12 @@ take the operator's changes and nobody else's.
 """
 from __future__ import annotations
 
+import functools
 import json
 import os
 import time
 from pathlib import Path
+from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray
 from diagnostic_msgs.srv import AddDiagnostics
@@ -111,7 +113,7 @@ class TopologyNode(Finishable, Node):
         self.published = {cv.TOPOLOGY_TOPIC: 0}
         self.finished = False
         self.exit_code = 0
-        self.switch_timer = None
+        self.switch_timer: Any = None
         self._create_subscriptions()
         self._create_services(len(cfg.schedule.sensing))
         self._create_operator_service()
@@ -145,12 +147,19 @@ class TopologyNode(Finishable, Node):
     def _create_services(self, n_graphs: int) -> None:
         """The operator's requests, as ``ros2 service call`` reaches them."""
         for family in ("sensing", "estimate"):
-            self.create_service(SetBool, f"~/outage_{family}",
-                                lambda req, res, f=family: self.on_request(res, "outage", family=f, on=req.data))
-        self.create_service(SetBool, "~/hold", lambda req, res: self.on_request(res, "hold", on=req.data))
+            self.create_service(SetBool, f"~/outage_{family}", functools.partial(self.on_set_bool, "outage", family))
+        self.create_service(SetBool, "~/hold", functools.partial(self.on_set_bool, "hold", None))
         for j in range(1, n_graphs + 1):
-            self.create_service(Trigger, f"~/switch_to_{j}",
-                                lambda req, res, j=j: self.on_request(res, "switch", graph=j))
+            self.create_service(Trigger, f"~/switch_to_{j}", functools.partial(self.on_trigger_switch, j))
+
+    def on_set_bool(self, kind: str, family: str | None, req: Any, res: Any) -> Any:
+        """``~/outage_<family>`` and ``~/hold`` (std_srvs/SetBool): on = req.data."""
+        fields = {"on": req.data} if family is None else {"family": family, "on": req.data}
+        return self.on_request(res, kind, **fields)
+
+    def on_trigger_switch(self, graph: int, req: Any, res: Any) -> Any:
+        """``~/switch_to_<j>`` (std_srvs/Trigger)."""
+        return self.on_request(res, "switch", graph=graph)
 
     def _create_operator_service(self) -> None:
         """The sealed way in (el_msgs_shim.operator): ``~/operator_request``, a string in (the seal,
