@@ -145,6 +145,26 @@ def test_a_bag_split_at_its_size_is_whole_in_every_file_and_across_them(tmp_path
     assert len(recording_gaps(tmp_path)) == 1        # the restart, after the last file of the split
 
 
+def test_a_recorder_killed_before_its_scenario_record_leaves_it_to_the_next_file(tmp_path):
+    """A recorder SIGKILLed between creating its file and writing the scenario's record (a kill
+    as soon as the launcher names it): the recorder started again completes that file, sees that no
+    earlier file holds the record, and writes it into its own; the analysis reads the scenario
+    from the first file that has one."""
+    from el_analysis.recording import recorded_scenario_name
+    from el_bag.bag import SCENARIO_RECORD
+    bag_dir = RunDir(tmp_path).bag
+    first = BagWriter(bag_dir, compression="none")
+    first._stream.flush()                          # killed here: a header, nothing else
+    again = BagWriter(bag_dir, continue_split=True, compression="none")
+    assert [p.name for p in again.parts] == ["bag_0.mcap"] and not again.has_metadata(SCENARIO_RECORD)
+    again.add_metadata(SCENARIO_RECORD, {"path": "paper.yaml", "yaml": "name: paper\n"})
+    again.close()
+    assert recorded_scenario_name(tmp_path) == "paper"
+    third = BagWriter(bag_dir, continue_split=True, compression="none")
+    assert third.has_metadata(SCENARIO_RECORD)     # a later restart writes it no more
+    third.close()
+
+
 @pytest.mark.cli
 def test_unwritable_bag_directory_is_refused_before_start(tmp_path):
     blocked = tmp_path / "run"

@@ -20,7 +20,7 @@ from mcap.records import Metadata
 from mcap.stream_reader import StreamReader
 from mcap_ros2.decoder import DecoderFactory
 
-from el_bag.bag import BAG_METADATA, read_readable
+from el_bag.bag import BAG_METADATA, SCENARIO_RECORD, read_readable
 from el_core.stamps import run_time_of
 from el_experiment.run_dir import RunDir
 from el_experiment.samples import Trajectories
@@ -222,10 +222,6 @@ def _bag_metadata(run_dir: Path) -> dict:
     return info if isinstance(info, dict) else {}
 
 
-def _bag_file(run_dir: Path) -> Path:
-    return _bag_files(run_dir)[0]
-
-
 def recording_gaps(run_dir: Path) -> list[str]:
     """The intervals a split bag says nothing was recorded in (its recorder restarted)."""
     raw = (_bag_metadata(run_dir).get("custom_data") or {}).get("el.gaps")
@@ -244,34 +240,37 @@ def recording_gaps(run_dir: Path) -> list[str]:
 
 
 def recorded_scenario_name(run_dir: Path) -> str | None:
-    """The name of the scenario a bag was recorded from, reading only up to its 'el_scenario'
-    record (written at the start of the file), or None if there is no such bag."""
+    """The name of the scenario a bag was recorded from, reading each file only up to its
+    'el_scenario' record (written at the start of the file; a recorder killed at its start may
+    have left the first file without it), or None if there is no such bag."""
     try:
-        path = _bag_file(Path(run_dir))
+        paths = _bag_files(Path(run_dir))
     except AnalysisError:
         return None
-    with open(path, "rb") as fh:
-        try:
-            for rec in StreamReader(fh).records:
-                if isinstance(rec, Metadata) and rec.name == "el_scenario":
-                    data = yaml.safe_load(rec.metadata["yaml"])
-                    return str(data.get("name") or Path(rec.metadata.get("path", path)).stem)
-        except Exception:  # a damaged file has no name to offer
-            return None
+    for path in paths:
+        with open(path, "rb") as fh:
+            try:
+                for rec in StreamReader(fh).records:
+                    if isinstance(rec, Metadata) and rec.name == SCENARIO_RECORD:
+                        data = yaml.safe_load(rec.metadata["yaml"])
+                        return str(data.get("name") or Path(rec.metadata.get("path", path)).stem)
+            except Exception:  # a damaged file has no name to offer
+                continue
     return None
 
 
 def _read_parts(run_dir: Path) -> tuple[Path, list[tuple], dict, str | None]:
-    """The bag's files read: (first file, [(channels, schemas, messages)] per file, the first
-    file's metadata, what was wrong with any file or None)."""
+    """The bag's files read: (first file, [(channels, schemas, messages)] per file, the metadata
+    records (each from the first file that holds it), what was wrong with any file or None)."""
     files = _bag_files(run_dir)
     parts: list[tuple] = []
     problems: list[str] = []
     metadata: dict = {}
-    for n, path in enumerate(files):
+    for path in files:
         schemas, channels, messages, meta, problem = read_readable(path)
         parts.append((channels, schemas, messages))
-        metadata = meta if n == 0 else metadata
+        for name, record in meta.items():
+            metadata.setdefault(name, record)
         if problem:
             problems.append(problem)
     return files[0], parts, metadata, "; ".join(problems) or None
@@ -384,7 +383,7 @@ def read_recording(run_dir: Path, expect_scenario: str | None = None) -> Recordi
     """Rebuild every agent's and the leader's series, the topology and the counts from the bag."""
     run_dir = Path(run_dir)
     path, parts, metadata, problem = _read_parts(run_dir)
-    info = metadata.get("el_scenario")
+    info = metadata.get(SCENARIO_RECORD)
     sc = _recorded_scenario(path, info, expect_scenario)
     assert info is not None
     steps = sc.n_steps + 1

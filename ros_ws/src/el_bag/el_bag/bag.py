@@ -103,6 +103,7 @@ class _Part:
     repaired: str | None = None   # why it had to be completed, if it had to
     closed_at_size: bool = False     # closed because it reached max_file_bytes: no gap after it
     last_stamp_ns: dict = field(default_factory=dict)   # topic of a stamped type -> its latest stamp [ns]
+    metadata_names: frozenset = frozenset()   # the names of its metadata records
 
     @property
     def message_count(self) -> int:
@@ -138,6 +139,7 @@ class RecentMessages:
 
 BAG_METADATA = "metadata.yaml"            # a rosbag2 bag directory's description of its files
 CLOSED_AT_SIZE = "el.closed_at_size"   # custom_data of the metadata record of a file split at its size
+SCENARIO_RECORD = "el_scenario"        # metadata record of the scenario a bag was recorded from (path, yaml, ...)
 LAST_STAMPS = "el.last_stamps"         # metadata record of a file: per stamped topic, its latest stamp [ns]
 
 
@@ -244,7 +246,8 @@ class BagWriter:
         except ValueError:
             return None
         return _Part(path.name, st.message_start_time if st.message_count else None,
-                     st.message_end_time if st.message_count else None, topics, None, _closed_at_size(metadata), stamps)
+                     st.message_end_time if st.message_count else None, topics, None, _closed_at_size(metadata), stamps,
+                     frozenset(metadata))
 
     def _complete(self, path: Path) -> _Part:
         """An earlier file of this bag, read as a stream: its counts, the latest stamp and the last
@@ -301,7 +304,11 @@ class BagWriter:
             (tmp / f"{self.name}_0.mcap").replace(path)
             shutil.rmtree(tmp, ignore_errors=True)
         return _Part(path.name, first, last, {t.name: t for t in topics.values()}, repaired,
-                     _closed_at_size(metadata), stamps)
+                     _closed_at_size(metadata), stamps, frozenset(metadata))
+
+    def has_metadata(self, name: str) -> bool:
+        """Whether an earlier file of the bag holds a metadata record ``name``."""
+        return any(name in part.metadata_names for part in self.parts)
 
     def last_stamps(self) -> dict[str, int]:
         """Per topic of a stamped type, the latest header stamp the earlier files hold [ns]."""

@@ -24,7 +24,7 @@ import yaml
 
 from el_analysis.recording import read_recording
 from el_analysis.report import analyse
-from el_bag.bag import BagWriter, qos_dict
+from el_bag.bag import SCENARIO_RECORD, BagWriter, qos_dict
 from el_bringup.hosts import unavailable_reason
 from el_bringup.launcher import LaunchError, RunOptions, launch
 from el_bringup.machines import emulated_machines
@@ -200,7 +200,7 @@ def write_reference_bag(sc, traj, bag_dir: Path, compression: str = "zstd") -> i
     """The messages a recorder would write for this run (states, estimates, leader, clock), from the
     reference run's series; returns the message count."""
     bag = BagWriter(bag_dir, compression=compression)
-    bag.add_metadata("el_scenario", {"path": sc.source, "yaml": Path(sc.source).read_text(),
+    bag.add_metadata(SCENARIO_RECORD, {"path": sc.source, "yaml": Path(sc.source).read_text(),
                                      "duration_s": repr(sc.duration_s), "mode": "bench"})
     qos = [qos_dict("reliable", "volatile")]
     ids = [a.agent_id for a in sc.agents]

@@ -25,7 +25,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Header
 
-from el_bag.bag import BagError, BagWriter, RecentMessages, leading_stamp_ns, qos_dict
+from el_bag.bag import SCENARIO_RECORD, BagError, BagWriter, RecentMessages, leading_stamp_ns, qos_dict
 from el_core.clock import wall_clock_ns
 from el_core.recorded import RecordedStreams
 from el_msgs_shim import conventions as cv
@@ -81,17 +81,17 @@ class RecorderNode(Finishable, Node):
                                  recent=self.recent, max_file_bytes=max_bytes)
         except (BagError, OSError) as exc:
             raise SystemExit(f"error: recorder: {exc}") from exc
-        self.resumed = bool(self.bag.parts)
         for part in self.bag.parts:
             print(f"recorder: continuing the bag after {part.name}" +
                   (f" (completed it: {part.repaired})" if part.repaired else ""), flush=True)
-        if scenario and not self.resumed:
-            # The analysis reads only the bag: it carries the scenario it was run from.
+        if scenario and not self.bag.has_metadata(SCENARIO_RECORD):
+            # The analysis reads only the bag: it carries the scenario it was run from (in the
+            # first file that could hold it: a recorder killed at its start may have left one without).
             try:
                 text = Path(scenario).read_text()
             except OSError as exc:
                 raise SystemExit(f"error: recorder: cannot read the scenario {scenario}: {exc}") from exc
-            self.bag.add_metadata("el_scenario", {"path": scenario, "yaml": text, "duration_s": repr(duration_s),
+            self.bag.add_metadata(SCENARIO_RECORD, {"path": scenario, "yaml": text, "duration_s": repr(duration_s),
                                                   "mode": self.mode, "period_ns": str(self.period_ns)})
         self.subscriptions_by_topic: dict = {}
         self.readers: dict = {}   # topic -> (type, callback, QoS): what a subscription again needs
