@@ -21,7 +21,7 @@ from el_bringup.machines import emulated_machines
 from el_bringup.pauses import process_state
 from el_bringup.processes import DomainLease, lease_of
 from el_bringup.project import locate
-from el_bringup.supervisor import lost_named_within_s
+from el_bringup.supervision.supervisor import lost_named_within_s
 from el_core.controller import ControllerGains
 from el_core.observer import ObserverGains
 from el_experiment.reference import GainChange, run_reference

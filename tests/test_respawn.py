@@ -17,7 +17,7 @@ from el_analysis.recording import read_recording
 from el_bringup.launcher import RunOptions, collect_trajectories
 from el_bringup.processes import FASTDDS_NS, profile_without_shared_memory
 from el_bringup.project import locate
-from el_bringup.supervisor import SHARED_MEMORY_MAX_NODES, fastdds_profile_for
+from el_bringup.supervision.supervisor import SHARED_MEMORY_MAX_NODES, fastdds_profile_for
 from el_core.follower import AgentSample
 from el_core.journal import SampleJournal, journal_arrays
 from el_experiment.deployment import fault_storm

@@ -14,7 +14,7 @@ from el_bringup.soak import (
     memory_verdicts,
     soak_scenario,
 )
-from el_bringup.supervisor import simulated_time_s
+from el_bringup.supervision.run_state import simulated_time_s
 from el_experiment.run_dir import RunDir
 from el_experiment.scenario import load_scenario
 from sysutil import el

@@ -1,4 +1,4 @@
-"""The launcher as a library: a run's nodes under a :class:`~el_bringup.supervisor.Supervisor`,
+"""The launcher as a library: a run's nodes under a :class:`~el_bringup.supervision.supervisor.Supervisor`,
 then what the run measured (messages lost, stray traffic, realtime rates, metrics).
 
 ``run(scenario, out, RunOptions(...))`` is what ``scripts/el run``, the demo and the benchmarks
@@ -21,7 +21,8 @@ from el_analysis.report import published_by_nodes
 from el_bringup.nodes import RECORDER, TOPOLOGY
 from el_bringup.processes import LaunchError
 from el_bringup.project import locate
-from el_bringup.supervisor import MODES, HostsUnavailable, LaunchSummary, RunOptions, launch
+from el_bringup.supervision.options import MODES, LaunchSummary, RunOptions
+from el_bringup.supervision.supervisor import HostsUnavailable, launch
 from el_core.announcer import parse_request
 from el_experiment.metrics import expected_claims_failed, metrics, write_metrics
 from el_experiment.reference import baseline_summary

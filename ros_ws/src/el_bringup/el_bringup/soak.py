@@ -36,7 +36,9 @@ from el_analysis.figures import draw_soak
 from el_bringup.launcher import message_shortfall
 from el_bringup.nodes import RECORDER
 from el_bringup.pauses import stat_fields
-from el_bringup.supervisor import RunOptions, launch, simulated_time_s
+from el_bringup.supervision.options import RunOptions
+from el_bringup.supervision.run_state import simulated_time_s
+from el_bringup.supervision.supervisor import launch
 from el_experiment.run_dir import RunDir
 from el_experiment.scenario import Scenario, load_scenario
 

@@ -13,21 +13,18 @@ A run passes through named phases, each a method of :class:`Supervisor`:
 5. ``close`` (always): stop what still runs, remove the hosts, write DIR/timeline.json, release
    the domain.
 
-Everything the loop decides on is in :class:`Watch`, one object, not in local variables.
-"""
+Everything the loop decides on is in :class:`Watch`, one object, not in local variables."""
 from __future__ import annotations
 
-import contextlib
 import json
-import math
 import os
 import shutil
 import signal
 import socket
 import sys
 import time
-from collections.abc import Callable, Iterable
-from dataclasses import dataclass, field, replace
+from collections.abc import Callable
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -43,7 +40,6 @@ from el_bringup.nodes import (
     NodeSpec,
     bridge_spec,
     events_spec,
-    node_names,
     node_specs,
     watch_spec,
 )
@@ -62,15 +58,28 @@ from el_bringup.processes import (
 from el_bringup.progress import Progress
 from el_bringup.project import locate
 from el_bringup.run_start import Start, ask_leader, choose_start
-from el_core.clock import wall_clock_ns
+from el_bringup.supervision.options import LaunchSummary, RunOptions
+from el_bringup.supervision.respawn import Respawner, death_text, note_torn_down, start_nodes, write_run_info
+from el_bringup.supervision.run_state import (
+    agent_times,
+    elsewhere,
+    full_disk,
+    read_graph,
+    realtime_epoch_ns,
+    realtime_now_s,
+    refuses_unauthenticated,
+    slowest_progress,
+    waiting_for_text,
+    watch_progress,
+)
+from el_bringup.supervision.timeline import Events, Timeline
 from el_core.models.urdf import UrdfModel
 from el_core.scene import World
-from el_experiment.deployment import Deployment, Event, fault_storm
+from el_experiment.deployment import Deployment, fault_storm
 from el_experiment.run_dir import RunDir
 from el_experiment.runfile import new_run_file, write_run_file
 from el_experiment.scenario import Scenario, team_reach
 from el_msgs_shim.conventions import (
-    ARM_MARKERS_PER_S,
     RECORDER_STOP_GRACE_S,
     RESUBSCRIBE_AFTER_S,
     STATUS_DIR_ENV,
@@ -78,10 +87,9 @@ from el_msgs_shim.conventions import (
     STOP_ACK_TIMEOUT_S,
 )
 from el_msgs_shim.operator import OPEN_CONTROL_ENV
-from el_msgs_shim.runtime import EXIT_WILL_NOT_RECOVER, TEARDOWN_ALARM_S
+from el_msgs_shim.runtime import TEARDOWN_ALARM_S
 from el_msgs_shim.starts import START_ENV, new_start_id
 
-MODES = ("lockstep", "realtime")
 COMPLETE_EXIT_GRACE_S = 15.0  # a node still running this long after the last step is stopped, and named
 MIN_FREE_BAG_BYTES = 50 * 1024 * 1024
 POLL_S = 0.1  # the supervision loop's period [s]
@@ -110,144 +118,10 @@ def lost_named_within_s(lease_s: float) -> float:
     return STOP_ACK_TIMEOUT_S + TEARDOWN_ALARM_S + lease_s + WATCH_WRITE_S + LOST_AFTER_S
 
 
-__all__ = [
-    "MODES",
-    "HostsUnavailable",
-    "LaunchError",
-    "LaunchSummary",
-    "RunOptions",
-    "Supervisor",
-    "launch",
-    "lost_named_within_s",
-    "simulated_time_s",
-]
+__all__ = ["HostsUnavailable", "LaunchError", "Supervisor", "fastdds_profile_for", "launch", "lost_named_within_s"]
 
 
-@dataclass(frozen=True)
-class RunOptions:
-    """How to run a scenario as a distributed system.
-
-    Parameters
-    ----------
-    mode
-        ``lockstep`` (deterministic, paced by the leader) or ``realtime`` (wall clock).
-    domain_id
-        ROS_DOMAIN_ID; None picks a free one.
-    nodes
-        Names of the nodes to start here (the others run elsewhere); None starts all.
-    network
-        Let DDS reach beyond this host (config/fastdds_network.xml); by default every socket
-        of every node is bound to loopback (config/fastdds.xml).
-    record
-        Start the recorder (the bag in DIR/bag).
-    stall_timeout_s
-        Fail when simulated time has not moved for this long [s].
-    quiet
-        Print nothing while running.
-    fastdds_profile
-        Fast DDS XML profile of the nodes; None: the project's ``config/fastdds.xml``.
-    arm_markers_per_s
-        MarkerArrays of each arm per simulated second (0: none).
-    deployment
-        Hosts (network namespaces), links, discovery and events (:mod:`el_experiment.deployment`);
-        None: every node on this host, talking over loopback and shared memory.
-    skeleton
-        Benchmark only: the agents compute nothing (el_core.follower.SkeletonCore); every
-        message, topic, QoS and the pacing stay the project's.
-    respawn
-        Nodes to start again when they die (``("all",)`` for every node), up to
-        RESPAWN_TRIES times each with a doubling back-off; a restarted node resumes where it was
-        (its journal in DIR/samples, its neighbours' histories). A deployment's own ``respawn``
-        is added to these.
-    forkserver
-        Fork the nodes on this host from one process that imported their modules once
-        (:mod:`el_bringup.forkserver`); False starts each with its own interpreter, as a node
-        on a deployment's host and a restarted node always are.
-    foxglove_port
-        Serve the run live to Foxglove on ws://127.0.0.1:PORT (:mod:`el_foxglove.bridge_node`);
-        None: no bridge.
-    fault_storm_s
-        A fault storm: every this many seconds of simulated time, SIGKILL one node drawn at
-        random (seeded by ``fault_seed``) and start it again; implies ``respawn`` of every node.
-        The launcher's own kills do not count against a node's RESPAWN_TRIES. ``fault_group``
-        nodes are killed at once each time (distinct, drawn together).
-    topology_requests
-        Operator requests for the topology manager to replay, as an earlier run recorded them
-        (``requests`` in its DIR/reports/topology_manager.json, :func:`recorded_requests`).
-    max_bagfile_size
-        Split the bag into files of about this many bytes, as rosbag2 does (0: one file).
-    run_key, run_id
-        A run split over machines (el_experiment.runfile): the run file's key, which every
-        machine's nodes share, and its id; None: a fresh key for this launcher's run alone.
-    interfaces
-        Network interfaces the nodes' UDP may use (with ``network``); empty: every one.
-    discovery_server
-        HOST:PORT of a Fast DDS discovery server to discover through instead of multicast.
-    open_control
-        The nodes take operator changes (gains, topology requests) unsealed, from anyone on the
-        domain (``ros2 param set``, ``ros2 service call``); False: only changes sealed with the
-        run's key (el_msgs_shim.operator), as ``scripts/el ctl`` makes them.
-    run_file
-        The run file this launcher's run comes from (DIR/run.json names it, for ``scripts/el
-        ctl``); None: the launcher writes one of its own, DIR/params/run-file.json.
-    authenticate
-        Give the nodes the run's key, with which each tags what it publishes and refuses what is
-        not tagged (el_msgs_shim.auth); False (benchmark only): no key, nothing tagged or checked.
-    status_period_s
-        Every node writes its report so far, with its resident memory, to DIR/status/NAME.json
-        every this many seconds of wall time (:func:`el_msgs_shim.runtime.write_status`); None: no
-        statuses.
-    """
-
-    mode: str = "lockstep"
-    domain_id: int | None = None
-    nodes: tuple[str, ...] | None = None
-    network: bool = False
-    record: bool = True
-    stall_timeout_s: float = 60.0
-    quiet: bool = False
-    fastdds_profile: Path | None = None
-    arm_markers_per_s: float = ARM_MARKERS_PER_S
-    deployment: Deployment | None = None
-    skeleton: bool = False
-    respawn: tuple[str, ...] = ()
-    topology_requests: tuple[str, ...] = ()
-    forkserver: bool = True
-    foxglove_port: int | None = None
-    fault_storm_s: float | None = None
-    fault_seed: int = 0
-    fault_group: int = 1
-    max_bagfile_size: int = 0
-    status_period_s: float | None = None
-    authenticate: bool = True
-    run_key: str | None = None
-    run_id: str | None = None
-    interfaces: tuple[str, ...] = ()
-    discovery_server: str | None = None
-    open_control: bool = False
-    run_file: Path | None = None
-
-    def __post_init__(self) -> None:
-        if self.mode not in MODES:
-            raise ValueError(f"mode must be one of {MODES}, got {self.mode!r}")
-
-
-@dataclass
-class LaunchSummary:
-    """What the process side of a run measured."""
-
-    interrupted: bool
-    domain_id: int
-    wall_s: float = float("nan")
-    startup_s: float | None = None
-    steady_real_time_factor: float | None = None
-    killed: dict = field(default_factory=dict)
-    network: dict | None = None
-    restarts: dict = field(default_factory=dict)   # node -> how often it was started again
-    died: dict = field(default_factory=dict)       # node -> simulated time it died for good (realtime)
-
-
-def _check_writable(bag_dir: Path) -> None:
+def check_writable(bag_dir: Path) -> None:
     """Refuse to start a recorded run whose bag cannot be written (before any node starts)."""
     try:
         if (bag_dir / BAG_METADATA).exists():
@@ -263,265 +137,6 @@ def _check_writable(bag_dir: Path) -> None:
         raise LaunchError(f"only {free // 1024} KiB free for the bag in {bag_dir}")
 
 
-def _agent_times(out: Path, sc: Scenario) -> dict[str, float | None]:
-    """Simulated time each agent has reached, from its progress file (written whole and renamed
-    by the agent); None for an agent that has written none (yet)."""
-    times = {}
-    for a in sc.agents:
-        name = f"agent_{a.agent_id}"
-        try:
-            t = float(RunDir(out).progress(name).read_text())
-        except (OSError, ValueError):
-            t = None
-        times[name] = t if t is not None and math.isfinite(t) else None
-    return times
-
-
-def _progress(out: Path, sc: Scenario, but: Iterable[str] = ()) -> float | None:
-    """Simulated time reached by the slowest agent (not counting ``but``); None while one of them
-    has no progress file."""
-    ts = [t for name, t in _agent_times(out, sc).items() if name not in but]
-    known = [t for t in ts if t is not None]
-    return min(known) if known and len(known) == len(ts) else None
-
-
-def realtime_epoch_ns(out: Path) -> int | None:
-    """Realtime: the wall-clock time [ns] of t = 0, once the leader has chosen it (its
-    DIR/samples/leader.start, written whole); None before."""
-    try:
-        epoch = int(RunDir(out).leader_start.read_text())
-    except (OSError, ValueError):
-        return None
-    return epoch if epoch > 0 else None
-
-
-def realtime_now_s(epoch_ns: int | None, duration_s: float) -> float | None:
-    """Realtime: t [s] now on this machine's wall clock, at most ``duration_s``; None before t = 0
-    or without an epoch. This, not the slowest agent's progress file, is the run's time: that
-    file lags by its writing period, and by seconds after a slow start, when the agents run the
-    steps they missed in a burst."""
-    if not epoch_ns:
-        return None
-    t = (wall_clock_ns() - epoch_ns) / 1e9
-    return min(t, duration_s) if t >= 0 else None
-
-
-def simulated_time_s(out: Path, sc: Scenario, mode: str) -> float | None:
-    """The time [s] a run in ``out`` has reached: in realtime the wall clock since t = 0, in
-    lockstep the slowest agent's progress file; None before either is known."""
-    if mode == "realtime":
-        return realtime_now_s(realtime_epoch_ns(out), sc.duration_s)
-    return _progress(out, sc)
-
-
-FULL_DISK_BYTES = 1024 * 1024
-
-
-def _full_disk(out: Path) -> str | None:
-    """What a full disk under the run directory means for the run (the node's own log, on that
-    disk, may not have room for its last words), or None."""
-    try:
-        free = shutil.disk_usage(out).free
-    except OSError:
-        return None
-    if free >= FULL_DISK_BYTES:
-        return None
-    return (f"the disk of {out} is full ({free // 1024} KiB free): the bag keeps what was written up to its "
-            f"last complete chunk; 'scripts/el recover {out}' rebuilds a bag of it once there is room")
-
-
-class _Timeline:
-    """What happened when: simulated time against wall time, and every event of the run, kept in
-    DIR/timeline.json and, one line per event as it happens, DIR/events.jsonl."""
-
-    def __init__(self, out: Path, t0: float) -> None:
-        self.out, self.t0 = out, t0
-        self.progress: list[tuple[float, float]] = []
-        self.events: list[dict] = []
-        self._append("")
-
-    def moved(self, sim_s: float | None) -> None:
-        if sim_s is not None:
-            self.progress.append((round(time.monotonic() - self.t0, 3), sim_s))
-
-    def event(self, kind: str, target: str, sim_s: float | None, **extra) -> dict:
-        e = {"wall_s": round(time.monotonic() - self.t0, 3), "t_s": sim_s, "kind": kind, "target": target, **extra}
-        self.events.append(e)
-        self._append(json.dumps(e) + "\n")
-        return e
-
-    def _append(self, text: str) -> None:
-        # On a full disk the run's own error says so; the timeline must not hide it behind another.
-        try:
-            with open(RunDir(self.out).events, "a") as fh:
-                fh.write(text)
-        except OSError:
-            pass
-
-    def write(self) -> None:
-        with contextlib.suppress(OSError):
-            RunDir(self.out).timeline.write_text(json.dumps(
-                {"progress": self.progress, "events": self.events,
-                 "wall_per_simulated_s": wall_per_simulated_second(self.progress)}))
-
-
-def wall_per_simulated_second(progress: list[tuple[float, float]], bin_s: float = 0.25) -> list[list[float]]:
-    """[[t_s, wall seconds per simulated second], ...] over whole bins of ``bin_s`` simulated
-    seconds (t_s the bin's middle), from the launcher's (wall, simulated) trace, the wall time at
-    each bin edge interpolated between the trace's points; a pause (a partition in lockstep) is a
-    peak."""
-    rows: list[list[float]] = []
-    if len(progress) < 2:
-        return rows
-    w_prev, t_prev = progress[0]
-    edge = (math.floor(t_prev / bin_s + 1e-9) + 1) * bin_s   # the first edge after the trace starts
-    w_edge_prev = None
-    for w, t in progress[1:]:
-        while t_prev < edge <= t + 1e-12:
-            w_edge = w_prev + (w - w_prev) * (edge - t_prev) / (t - t_prev)
-            if w_edge_prev is not None:
-                rows.append([round(edge - bin_s / 2, 6), round((w_edge - w_edge_prev) / bin_s, 4)])
-            w_edge_prev, edge = w_edge, edge + bin_s
-        w_prev, t_prev = w, t
-    return rows
-
-
-class _Events:
-    """The deployment's timed events, fired by the launcher as simulated time reaches them."""
-
-    def __init__(self, events: tuple[Event, ...], net: HostNetwork | None, procs: NodeProcesses, timeline: _Timeline,
-                 say: Callable[..., None]) -> None:
-        self.pending = list(events)
-        self.net, self.procs, self.timeline, self.say = net, procs, timeline, say
-        self.partitions: dict[str, float] = {}   # host -> wall time (monotonic) the partition ends
-        self.killed: dict[str, float | None] = {}
-
-    def poll(self, sim_s: float | None) -> bool:
-        """Fire what is due; True when something ended (the stall watchdog then starts afresh)."""
-        changed = False
-        while self.pending and sim_s is not None and sim_s >= self.pending[0].at_s - 1e-9:
-            ev = self.pending.pop(0)
-            if ev.kind == "partition":
-                assert self.net is not None and ev.for_s is not None   # the deployment's loader: hosts and for_s
-                self.net.partition(ev.target, True)
-                self.partitions[ev.target] = time.monotonic() + ev.for_s
-                self.timeline.event("partition", ev.target, sim_s, for_s=ev.for_s, at_s=ev.at_s)
-                self.say(f"  event: host {ev.target} cut off for {ev.for_s:g} s (wall) at t = {sim_s:.3f} s")
-            elif ev.kind == "kill":
-                self.procs.kill(ev.target)
-                self.killed[ev.target] = sim_s
-                self.timeline.event("kill", ev.target, sim_s, at_s=ev.at_s)
-                self.say(f"  event: {ev.target} killed (SIGKILL) at t = {sim_s:.3f} s")
-        for host, end in list(self.partitions.items()):
-            if time.monotonic() >= end and self.net is not None:
-                self.net.partition(host, False)
-                del self.partitions[host]
-                self.timeline.event("reconnect", host, sim_s)
-                self.say(f"  event: host {host} reconnected at t = {sim_s:.3f} s")
-                changed = True
-        return changed
-
-    @property
-    def partitioned(self) -> bool:
-        return bool(self.partitions)
-
-
-RESPAWN_TRIES = 3        # restarts per node, at most
-RESPAWN_BACKOFF_S = 0.5  # before the first restart; doubled before each next one
-
-
-def _note_torn_down(names: set[str]) -> set[str]:
-    """Say once of each node that it left by its teardown alarm (it had written everything)."""
-    for name in sorted(names):
-        print(f"warning: {name} hung in its DDS teardown after writing its report; it left by its "
-              f"teardown alarm (nothing is lost)", file=sys.stderr, flush=True)
-    return names
-
-
-def _death(rc: int | None) -> str:
-    if rc is not None and rc < 0:
-        try:
-            return f"killed by {signal.Signals(-rc).name}"
-        except ValueError:
-            return f"killed by signal {-rc}"
-    return f"exit code {rc}"
-
-
-class _Respawner:
-    """Starts the nodes that may be restarted again when they die, with a back-off."""
-
-    def __init__(self, names: set[str], specs: dict[str, NodeSpec], procs: NodeProcesses,
-                 net: HostNetwork | None, timeline: _Timeline, say: Callable[..., None], info: dict,
-                 out: Path) -> None:
-        self.names, self.specs, self.procs, self.net = names, specs, procs, net
-        self.timeline, self.say, self.info, self.out = timeline, say, info, out
-        self.restarts: dict[str, int] = {}
-        self.repairs: dict[str, int] = {}  # node -> how often it was started again after a pause
-        self.due: dict[str, float] = {}   # node -> monotonic time of its restart
-
-    def handles(self, name: str) -> bool:
-        """Whether ``name`` is restarted: a respawned node with tries left that did not say it
-        would fail the same way again (EXIT_WILL_NOT_RECOVER)."""
-        rc = self.procs.children[name].returncode
-        return (name in self.names and self.restarts.get(name, 0) < RESPAWN_TRIES
-                and rc != EXIT_WILL_NOT_RECOVER)
-
-    def died(self, name: str, sim_s: float | None, counted: bool = True) -> None:
-        """Schedule ``name``'s restart; ``counted``: its own failure (the launcher's own kills, a
-        deployment's events and a fault storm, are not)."""
-        n = self.restarts.get(name, 0) + 1
-        if counted:
-            self.restarts[name] = n
-        delay = RESPAWN_BACKOFF_S * 2 ** (n - 1)
-        self.due[name] = time.monotonic() + delay
-        rc = self.procs.children[name].returncode
-        at = f" at t = {sim_s:.3f} s" if sim_s is not None else ""
-        self.say(f"  restart: {name} died ({_death(rc)}){at}; starting it again in {delay:g} s "
-                 + (f"(restart {n} of at most {RESPAWN_TRIES})" if counted else "(killed by the launcher: not "
-                    "counted against its tries)"))
-        self.timeline.event("died", name, sim_s, exit_code=rc)
-        # Until it is started again, run.json names no pid for it: the dead one is nobody's.
-        _write_run_info(self.out, self.info, self.procs, gone=set(self.due))
-
-    def repair(self, name: str, sim_s: float | None, stopped_s: float) -> None:
-        """Start ``name`` again because it was stopped past its discovery lease (el_bringup.pauses),
-        whether or not it is one the run respawns: not counted against its tries."""
-        self.say(f"  repair: {name} was stopped for {stopped_s:.1f} s, longer than its discovery lease, and may "
-                 f"have come back cut off from a peer: starting it again from its journal")
-        self.timeline.event("repair", name, sim_s, stopped_s=round(stopped_s, 3))
-        self.repairs[name] = self.repairs.get(name, 0) + 1
-        self.procs.kill(name)
-        self.died(name, sim_s, counted=False)
-
-    def poll(self, sim_s: float | None) -> None:
-        for name, when in list(self.due.items()):
-            if time.monotonic() >= when:
-                del self.due[name]
-                _start_nodes(self.procs, [self._restarted_spec(name)], self.net, restart=True)
-                self.timeline.event("restart", name, sim_s, restart=self.restarts.get(name, 0))
-                self.say(f"  restart: {name} started again (pid {self.procs.children[name].pid})")
-                _write_run_info(self.out, self.info, self.procs, gone=set(self.due))
-
-    def _restarted_spec(self, name: str) -> NodeSpec:
-        """Realtime: a node started again after t = 0 is given the run's epoch, so that it need
-        not hear /el/start from a leader that may itself be down, or finished."""
-        spec = self.specs[name]
-        epoch = self.info.get("start_wall_ns")
-        if not epoch or "start_wall_ns" not in spec.params:
-            return spec
-        return replace(spec, params={**spec.params, "start_wall_ns": int(epoch)})
-
-    @property
-    def pending(self) -> set[str]:
-        return set(self.due)
-
-
-def _write_run_info(out: Path, info: dict, procs: NodeProcesses, gone: Iterable[str] = ()) -> None:
-    """DIR/run.json with the live nodes' pids (``gone``: dead, waiting to be started again)."""
-    info["pids"] = {n: p.pid for n, p in procs.children.items() if n not in set(gone)}
-    RunDir(out).write_run_info(info)
-
-
 # Above this many nodes on one host the nodes talk over UDP loopback only. Measured: 50-agent
 # runs (53 nodes) over shared memory stalled twice when an agent subscribed to a new neighbour
 # at a switch (the writer matched, no sample ever came, through any number of new subscriptions)
@@ -532,68 +147,6 @@ SHARED_MEMORY_MAX_NODES = 32
 WAIT_REPORT_S = 5.0  # simulated time standing still this long: say what the run waits for
 
 
-def read_graph(out: Path) -> dict:
-    """What this machine's watch (el_recorder.watch_node) last saw of the run's nodes on the
-    graph: ``present`` and ``gone`` (seen once, not now); empty before it wrote anything."""
-    try:
-        doc = json.loads(RunDir(out).watch_graph.read_text())
-        return doc if isinstance(doc, dict) else {}
-    except (OSError, ValueError):
-        return {}
-
-
-def _watch_progress(out: Path, duration_s: float) -> float | None:
-    """The run's simulated time as this machine's watch last wrote it, at most the run's end
-    (a realtime watch counts the wall clock on)."""
-    try:
-        t = float(RunDir(out).watch_progress.read_text())
-    except (OSError, ValueError):
-        return None
-    return min(max(t, 0.0), duration_s) if math.isfinite(t) else None
-
-
-def _elsewhere(out: Path, sc: Scenario, here: set[str], record: bool) -> str:
-    """A split run: the other machines' nodes not on the graph yet, or gone from it."""
-    graph = read_graph(out)
-    others = [n for n in node_names(sc, record)[0] if n not in here]
-    missing = [n for n in others if n not in graph.get("present", ()) and n not in graph.get("gone", ())]
-    gone = [n for n in others if n in graph.get("gone", ())]
-    parts = []
-    if missing:
-        parts.append("not yet discovered on other machines: " + ", ".join(missing))
-    if gone:
-        parts.append("gone from the graph (another machine's launcher or link): " + ", ".join(gone))
-    return "; ".join(parts)
-
-
-def _refuses_unauthenticated(log: Path | None, tail_bytes: int = 65536) -> bool:
-    """Whether a node's log (its last ``tail_bytes``) says it refused messages for their tags."""
-    try:
-        with open(log, "rb") as fh:  # type: ignore[arg-type]
-            fh.seek(max(0, fh.seek(0, os.SEEK_END) - tail_bytes))
-            text = fh.read()
-        return b"not authenticated" in text or b"authentication does not hold" in text
-    except (OSError, TypeError):
-        return False
-
-
-def _waiting_for(out: Path, sc: Scenario, procs: NodeProcesses, killed) -> str:
-    """What a run whose simulated time stands still waits for: the nodes that are gone, and the
-    agents that are furthest behind (the others wait for their samples)."""
-    gone = [n for n in procs.children if procs.children[n].poll() is not None]
-    times = _agent_times(out, sc)
-    known = [t for n, t in times.items() if t is not None and n not in gone]
-    slowest = [n for n, t in times.items() if n not in gone and (t is None or (known and t <= min(known) + 1e-12))]
-    parts = []
-    if gone:
-        parts.append("gone: " + ", ".join(n + (" (killed by the deployment)" if n in killed else "") for n in gone))
-    if slowest and known:
-        parts.append(f"furthest behind at t = {min(known):.3f} s: {', '.join(slowest)}")
-    elif not known and any(n.startswith("agent_") for n in procs.children):
-        parts.append("no agent has started yet (discovery or the start barrier)")
-    return "; ".join(parts) or "every node is alive and level"
-
-
 def fastdds_profile_for(options: RunOptions, n_nodes: int, params_dir: Path) -> tuple[Path, bool]:
     """The Fast DDS profile of a run's nodes, and whether it is the project's own made UDP-only
     because the run has more than SHARED_MEMORY_MAX_NODES nodes on this host."""
@@ -602,21 +155,6 @@ def fastdds_profile_for(options: RunOptions, n_nodes: int, params_dir: Path) -> 
     if options.fastdds_profile is None and dep is None and n_nodes > SHARED_MEMORY_MAX_NODES:
         return profile_without_shared_memory(profile, params_dir / "fastdds_udp.xml"), True
     return profile, False
-
-
-def _start_nodes(procs: NodeProcesses, specs: list[NodeSpec], net: HostNetwork | None,
-                 restart: bool = False) -> None:
-    for spec in specs:
-        env = dict(procs.env)
-        if spec.name == RECORDER and "ROS_DISCOVERY_SERVER" in procs.env:
-            # A discovery server tells a client only of the topics it uses itself; the recorder
-            # finds its topics by scanning the graph, so it must see all of it, as a super client
-            # (what ros2cli and rosbag2 need with a discovery server too).
-            env["ROS_SUPER_CLIENT"] = "TRUE"
-        if restart:
-            env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(profile_without_shared_memory(
-                Path(env["FASTRTPS_DEFAULT_PROFILES_FILE"]), RunDir(procs.out).profile("fastdds_restarted")))
-        procs.start(spec, prefix=net.command_prefix(spec.name) if net else (), env=env, append_log=restart)
 
 
 
@@ -645,7 +183,7 @@ class Supervisor:
         self.say: Callable[..., None] = (lambda *a: None) if options.quiet else (lambda *a: print(*a, flush=True))
         self.interrupted = False
         self.net: HostNetwork | None = None
-        self.events: _Events | None = None
+        self.events: Events | None = None
         self.killed: dict[str, float | None] = {}
 
     def run(self) -> LaunchSummary:
@@ -685,7 +223,7 @@ class Supervisor:
         self.info["ended"] = True
         try:
             if RunDir(self.out).run_info.exists():
-                _write_run_info(self.out, self.info, self.procs)
+                write_run_info(self.out, self.info, self.procs)
         except OSError:
             pass   # a full disk: the run's own error is the one to show; its start stays open to rejoin
 
@@ -703,7 +241,7 @@ class Supervisor:
                 raise HostsUnavailable(why)
         RunDir(out).make()
         if options.record:
-            _check_writable(RunDir(out).bag)
+            check_writable(RunDir(out).bag)
         self.specs = self._chosen_specs(node_specs(sc, options.mode, out, options.record, options.arm_markers_per_s,
                                                    options.skeleton, options.topology_requests,
                                                    options.max_bagfile_size))
@@ -743,7 +281,7 @@ class Supervisor:
             self.say(f"  removed {dead} shared-memory files of Fast DDS processes that are gone "
                      f"({freed / 2 ** 20:.0f} MiB)")
         self.t0 = time.monotonic()
-        self.timeline = _Timeline(out, self.t0)
+        self.timeline = Timeline(out, self.t0)
         # What `scripts/el ctl DIR ...` needs to reach the run's nodes.
         self.info = {"domain_id": self.lease.domain_id, "fastdds_profile": self.env["FASTRTPS_DEFAULT_PROFILES_FILE"],
                      "namespace": None, "discovery_server": options.discovery_server, "mode": options.mode,
@@ -820,8 +358,8 @@ class Supervisor:
             # Of an earlier run into this directory: nothing to resume from, no epoch to keep.
             for old in RunDir(self.out).resumable():
                 old.unlink(missing_ok=True)
-        _start_nodes(self.procs, self.specs, self.net, restart=rejoined)
-        _write_run_info(self.out, self.info, self.procs)
+        start_nodes(self.procs, self.specs, self.net, restart=rejoined)
+        write_run_info(self.out, self.info, self.procs)
         if self.options.fault_storm_s:
             self._add_fault_storm(self.options.fault_storm_s, self.options.fault_seed, self.options.fault_group)
         if self.events is not None:
@@ -831,7 +369,7 @@ class Supervisor:
             respawn.add("all")
         if "all" in respawn:
             respawn = {s.name for s in self.specs} - set(HELPERS)
-        self.respawner = _Respawner(respawn, {s.name: s for s in self.specs}, self.procs, self.net, self.timeline,
+        self.respawner = Respawner(respawn, {s.name: s for s in self.specs}, self.procs, self.net, self.timeline,
                                     self.say, self.info, self.out)
         self.watch = Watch(changed_at=time.monotonic())
         self.pauses = PauseWatch(self.participant_lease_s)
@@ -847,7 +385,7 @@ class Supervisor:
         except ValueError as exc:
             raise LaunchError(f"--fault-group: {exc}") from None
         if self.events is None:
-            self.events = _Events(storm, self.net, self.procs, self.timeline, self.say)
+            self.events = Events(storm, self.net, self.procs, self.timeline, self.say)
         else:
             self.events.pending = sorted(self.events.pending + list(storm), key=lambda e: e.at_s)
         what = "one" if group == 1 else f"{group} at once"
@@ -866,7 +404,7 @@ class Supervisor:
         self.say(f"  hosts on {net.subnet}: " + "; ".join(
             f"{h.name} {net.address(h.name)} ({', '.join(h.nodes)})" for h in dep.hosts)
             + (f"; discovery server {server}" if server else "; multicast discovery"))
-        self.events = _Events(dep.events, net, self.procs, self.timeline, self.say)
+        self.events = Events(dep.events, net, self.procs, self.timeline, self.say)
         self.info["namespace"] = net.command_prefix(EVENTS)[-1]
         self.info["discovery_server"] = server
         # On the recorder's host (the first when there is none), beside the launcher's log.
@@ -883,7 +421,7 @@ class Supervisor:
                 return False
             self.respawner.poll(w.progress)
             self._restart_killed()
-            w.torn_down |= _note_torn_down(procs.left_by_teardown_signal() - w.torn_down)
+            w.torn_down |= note_torn_down(procs.left_by_teardown_signal() - w.torn_down)
             self._handle_failure()
             self._repair_pauses()
             self._note_start()
@@ -944,7 +482,7 @@ class Supervisor:
         if epoch is None:
             return
         self.info["start_wall_ns"] = epoch
-        _write_run_info(self.out, self.info, self.procs)
+        write_run_info(self.out, self.info, self.procs)
 
     def _note_clock(self) -> None:
         """Realtime over machines: this machine's clock against the leader's, as the watch
@@ -956,7 +494,7 @@ class Supervisor:
             self.say("clock: no sample of the leader reached this machine: its clock's offset is not known")
             return
         self.info.update(clock_offset_ms=offset_ms, clock_offset_samples=samples)
-        _write_run_info(self.out, self.info, self.procs)
+        write_run_info(self.out, self.info, self.procs)
         self.say(f"clock: this machine's clock reads {offset_ms:+.3f} ms against the leader's (+: ahead; the "
                  f"smallest delay from stamp to arrival of {samples} leader samples, which also counts the "
                  f"smallest delivery delay)")
@@ -981,18 +519,18 @@ class Supervisor:
             # Real time goes on without it: the others run on and report its edges missing.
             w.died[bad] = w.progress
             at = w.progress if w.progress is not None else float("nan")
-            print(f"warning: {bad} died ({_death(procs.children[bad].returncode)}) at t = {at:.3f} s; the run goes "
+            print(f"warning: {bad} died ({death_text(procs.children[bad].returncode)}) at t = {at:.3f} s; the run goes "
                   f"on without it", file=sys.stderr, flush=True)
             self.timeline.event("died", bad, w.progress, exit_code=procs.children[bad].returncode)
         else:
             rc = procs.children[bad].returncode
             procs.stop()
-            raise LaunchError(f"node {bad} died ({_death(rc)})" + self._reason(bad)
+            raise LaunchError(f"node {bad} died ({death_text(rc)})" + self._reason(bad)
                               + f"; last lines of {procs.logs[bad]}:\n{procs.tail(bad)}")
 
     def _reason(self, name: str) -> str:
         """": <what the node's log or the disk says went wrong>", or nothing."""
-        reason = self.procs.error_line(name) or _full_disk(self.out)
+        reason = self.procs.error_line(name) or full_disk(self.out)
         return f": {reason}" if reason else ""
 
     def _follow_progress(self) -> bool:
@@ -1035,24 +573,24 @@ class Supervisor:
         """Simulated time of the run: its slowest agent's here; a split run's machine without
         agents asks its watch (the run's progress as DDS says it)."""
         if not self.split:
-            return _progress(self.out, self.sc, but)
+            return slowest_progress(self.out, self.sc, but)
         here = [f"agent_{a.agent_id}" for a in self.sc.agents if f"agent_{a.agent_id}" in self.procs.children]
         if not here:
-            return _watch_progress(self.out, self.sc.duration_s)
-        times = [t for n, t in _agent_times(self.out, self.sc).items() if n in here and n not in but]
+            return watch_progress(self.out, self.sc.duration_s)
+        times = [t for n, t in agent_times(self.out, self.sc).items() if n in here and n not in but]
         known = [t for t in times if t is not None]
         return min(known) if known and len(known) == len(times) else None
 
     def _waiting(self) -> str:
         """What the run waits for: this machine's nodes, and in a split run the others'."""
-        parts = [_waiting_for(self.out, self.sc, self.procs, self.killed)]
+        parts = [waiting_for_text(self.out, self.sc, self.procs, self.killed)]
         if self.pauses.stopped:
             parts.insert(0, f"stopped (SIGSTOP or a debugger): {', '.join(sorted(self.pauses.stopped))}")
         if self.split:
-            parts.append(_elsewhere(self.out, self.sc, set(self.procs.children), self.options.record))
+            parts.append(elsewhere(self.out, self.sc, set(self.procs.children), self.options.record))
             # Said only of a run that never started here: a stranger's messages are refused in any run.
             refusing = [] if self.watch.progress else [
-                n for n in self.procs.children if _refuses_unauthenticated(self.procs.logs.get(n))]
+                n for n in self.procs.children if refuses_unauthenticated(self.procs.logs.get(n))]
             if refusing:
                 parts.insert(0, f"{', '.join(refusing)} refuse what the run's other nodes publish as not tagged "
                                 f"with this run file's key: this machine's run file is not the run's")
@@ -1111,7 +649,7 @@ class Supervisor:
             while time.monotonic() < deadline and procs.children[RECORDER].poll() is None and not self.interrupted:
                 time.sleep(0.05)
         self.progress.close(complete=True)   # every agent has finished its steps
-        w.torn_down |= _note_torn_down(procs.left_by_teardown_signal() - w.torn_down)
+        w.torn_down |= note_torn_down(procs.left_by_teardown_signal() - w.torn_down)
         bad = procs.failed(but=set(self.killed) | set(w.died) | w.torn_down)
         if bad:
             raise LaunchError(f"node {bad} exited with code {procs.children[bad].returncode}" + self._reason(bad)
@@ -1124,7 +662,7 @@ class Supervisor:
         if self.net is not None and self.dep is not None:
             procs.stop()
             self.net.stop_stages()
-            res.network = _write_network(self.out, self.dep, self.net, self.timeline)
+            res.network = write_network(self.out, self.dep, self.net, self.timeline)
         return res
 
     # -- phase 5 -------------------------------------------------------------------------------
@@ -1153,7 +691,7 @@ def launch(sc: Scenario, out: Path, options: RunOptions = RunOptions()) -> Launc
     return Supervisor(sc, out, options).run()
 
 
-def _write_network(out: Path, dep: Deployment, net: HostNetwork, timeline: _Timeline) -> dict:
+def write_network(out: Path, dep: Deployment, net: HostNetwork, timeline: Timeline) -> dict:
     """DIR/network.json: the deployment, each host's link counters, the events."""
     doc: dict[str, Any] = {"deployment": dep.name, "source": dep.source, "subnet": net.subnet,
                            "discovery": dep.discovery,
