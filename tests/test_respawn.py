@@ -401,6 +401,7 @@ def _bag_steps(out, epoch_ns: int, period_ns: int) -> dict:
 
 @pytest.mark.system
 @pytest.mark.slow
+@pytest.mark.alone   # the wall clock runs on: beside another test's load its restarts outlast the run
 def test_realtime_the_recorder_leader_and_an_agent_down_together_lose_nothing(tmp_path):
     """Realtime, --respawn: the recorder SIGKILLed and, while it waits to be started again, the
     leader and agent_2. Real time does not wait for them: each restarted node sends its dead
