@@ -85,8 +85,6 @@ def topology_mismatch(update: cv.TopologyUpdate, expected: dict, key: str | None
 
 EARLY_MAX = 1024
 """Realtime: samples kept while /el/start has not come (a few periods of every stream)."""
-LATE_REJOIN_WAIT_S = 10.0
-"""Realtime, started again after the run's end: the longest wait for a reader (the recorder) [s]."""
 
 
 def topology_from_update(update: cv.TopologyUpdate) -> Topology:
@@ -249,7 +247,6 @@ class AgentNode(Finishable, Node):
     def _create_timers(self) -> None:
         self.tick_timer: Timer | None = None
         self.start_timer = self.create_timer(0.01, self.try_start)
-        self.late_rejoin_deadline = time.monotonic() + LATE_REJOIN_WAIT_S
         if self.cfg.progress_path:
             self.progress_path = Path(self.cfg.progress_path)
             self.create_timer(0.25, self.write_progress)
@@ -268,18 +265,7 @@ class AgentNode(Finishable, Node):
         return stamp_of(k * self.period_ns, self.epoch_ns) if k else 0
 
     def try_start(self) -> None:
-        if self.started:
-            return
-        if self.rejoined_after_the_end():
-            # The others have finished and left: only the recorder is there to take what the
-            # dead writers had; it is waited for, a while, then the agent sends and finishes.
-            if not self.readers_matched(at_least_one=True) and time.monotonic() < self.late_rejoin_deadline:
-                return
-        elif not self.topology_seen:
-            return   # the first topology says which neighbours to subscribe to
-        elif self.resumed_from is not None and self.mode == "realtime" and self.epoch_ns <= 0:
-            return   # what it sends again is stamped on the wall clock: /el/start first
-        elif not (self.readers_matched() and self.writers_matched()):
+        if self.started or not self.may_start():
             return
         self.started = True
         self.start_timer.cancel()
@@ -295,11 +281,20 @@ class AgentNode(Finishable, Node):
         self.driver.begin()
         self.start_ticking()
 
-    def readers_matched(self, at_least_one: bool = False) -> bool:
-        """Whether its topics have the readers it waits for before its first sample (or, with
-        ``at_least_one``, any reader of its state and its estimate)."""
-        if at_least_one:
-            return self.state_pub.get_subscription_count() > 0 and self.estimate_pub.get_subscription_count() > 0
+    def may_start(self) -> bool:
+        """Whether every endpoint it needs is there, so that nothing it sends is lost. Started
+        again with nothing left to step, it needs none: the others have left, and its finish waits
+        for the recorder to read what it sends again (Finishable.finish_after_acks)."""
+        if self.rejoined_after_the_end():
+            return True
+        if not self.topology_seen:
+            return False   # the first topology says which neighbours to subscribe to
+        if self.resumed_from is not None and self.mode == "realtime" and self.epoch_ns <= 0:
+            return False   # what it sends again is stamped on the wall clock: /el/start first
+        return self.readers_matched() and self.writers_matched()
+
+    def readers_matched(self) -> bool:
+        """Whether its topics have the readers it waits for before its first sample."""
         return (self.state_pub.get_subscription_count() >= self.expected_state_subscribers()
                 and self.estimate_pub.get_subscription_count() >= self.cfg.expected_estimate_subscribers
                 and all(p.get_subscription_count() >= self.cfg.expected_arm_subscribers
