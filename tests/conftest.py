@@ -22,8 +22,8 @@ from contextlib import contextmanager  # noqa: E402
 from types import SimpleNamespace  # noqa: E402
 
 from el_bringup.ctl import ctl_command  # noqa: E402
-from el_bringup.pauses import STOPPED_STATES, process_state  # noqa: E402
-from el_bringup.processes import DomainLease  # noqa: E402
+from el_bringup.supervision.pauses import STOPPED_STATES, process_state  # noqa: E402
+from el_bringup.supervision.processes import DomainLease  # noqa: E402
 from el_experiment.run_dir import RunDir  # noqa: E402
 from sysutil import (  # noqa: E402
     el,
@@ -136,7 +136,7 @@ def live_run(tmp_path_factory):
                                capture_output=True, text=True, timeout=60, env=probe_env(domain))
         # Paused again once the graph is seen: a node stopped for longer than its lease (3 s) is
         # dropped from the others' graph until it runs again (and may be started again by the
-        # launcher, el_bringup.pauses: the run is the same, the leader's pid a new one).
+        # launcher, el_bringup.supervision.pauses: the run is the same, the leader's pid a new one).
         leader = _pause_leader(out)
         ok = el("ctl", out, "param", "set", "agent_3", "mu", "4", timeout=60)
         _, env = ctl_command(RunDir(out).read_run_info())

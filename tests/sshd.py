@@ -2,7 +2,7 @@
 
 The package is fetched (`apt-get download`) and unpacked into a cache of the user's, never
 installed: an installed openssh-server would start a server in the machine's own namespace.
-Each server runs in a machine emulated by the test (el_bringup.machines: a network namespace and
+Each server runs in a machine emulated by the test (el_bringup.deployment.machines: a network namespace and
 a private mount namespace), where a private /run holds its privilege-separation directory and a
 private /etc/passwd adds the `sshd` user it needs; it listens on that machine's address only and
 takes the test's throwaway key only.
@@ -12,7 +12,7 @@ import shutil
 import subprocess
 from pathlib import Path
 
-from el_bringup.machines import private_mounts
+from el_bringup.deployment.machines import private_mounts
 
 CACHE = Path.home() / ".cache" / "el-leader-tracking" / "openssh-server"
 PACKAGES = ("openssh-server", "libwrap0")

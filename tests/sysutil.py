@@ -9,7 +9,7 @@ import time
 from contextlib import contextmanager, suppress
 from pathlib import Path
 
-from el_bringup.hosts import NAMESPACE, domain_in_use
+from el_bringup.deployment.hosts import NAMESPACE, domain_in_use
 from el_experiment.run_dir import RunDir
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -182,7 +182,7 @@ def project_namespaces() -> list[str]:
 
 def namespaces_left(before: set) -> set:
     """The project's namespaces made since ``before`` whose run is over: those of a run still going
-    (its domain leased, el_bringup.hosts.domain_in_use) are another test's, running beside."""
+    (its domain leased, el_bringup.deployment.hosts.domain_in_use) are another test's, running beside."""
     return {n for n in set(project_namespaces()) - before
             if not domain_in_use(int(NAMESPACE.match(n).group(1)))}
 

@@ -17,7 +17,7 @@ from conftest import SCENARIOS
 from el_analysis.recording import AnalysisError, read_recording
 from el_analysis.report import analyse, compare
 from el_bag.bag import BagWriter, qos_dict
-from el_bringup.bench import write_reference_bag
+from el_bringup.benchmarks.recording import write_reference_bag
 from el_experiment.metrics import metrics, observer_tolerances
 from el_experiment.reference import run_reference
 from el_experiment.run_dir import RunDir

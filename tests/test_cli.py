@@ -8,9 +8,9 @@ from pathlib import Path
 import pytest
 
 from conftest import SCENARIOS
-from el_bringup.bench import write_reference_bag
+from el_bringup.benchmarks.recording import write_reference_bag
 from el_bringup.launcher import EXIT_CLAIMS_FAILED
-from el_bringup.processes import DomainLease
+from el_bringup.supervision.processes import DomainLease
 from el_experiment.reference import run_reference
 from el_experiment.run_dir import RunDir
 from el_experiment.scenario import load_scenario

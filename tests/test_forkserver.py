@@ -1,4 +1,4 @@
-"""The fork server (el_bringup.forkserver): a node forked from it is a process as ``python -m``
+"""The fork server (el_bringup.supervision.forkserver): a node forked from it is a process as ``python -m``
 would make it: the launcher's child, its own session, its own environment, its log, its exit code,
 and it dies with the launcher. And the removal of dead participants' shared memory."""
 import fcntl
@@ -15,7 +15,8 @@ import pytest
 
 from conftest import SCENARIOS
 from el_bringup.nodes import NodeSpec
-from el_bringup.processes import (
+from el_bringup.project import locate
+from el_bringup.supervision.processes import (
     DomainLease,
     ForkServer,
     LaunchError,
@@ -23,7 +24,6 @@ from el_bringup.processes import (
     remove_stale_shared_memory,
     ros_env,
 )
-from el_bringup.project import locate
 from el_experiment.run_dir import RunDir
 from el_msgs_shim.conventions import TEARDOWN_SIGNAL
 from sysutil import ROOT, el, el_popen, node_processes, wait_for_simulated_time

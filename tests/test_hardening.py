@@ -17,9 +17,9 @@ from mcap_ros2.decoder import DecoderFactory
 
 from conftest import SCENARIOS
 from el_analysis.report import published_not_recorded
-from el_bringup.bench import write_reference_bag
+from el_bringup.benchmarks.recording import write_reference_bag
 from el_bringup.launcher import collect_trajectories, stray_traffic
-from el_bringup.processes import DomainLease
+from el_bringup.supervision.processes import DomainLease
 from el_experiment.reference import run_reference
 from el_experiment.run_dir import RunDir
 from el_experiment.scenario import load_scenario

@@ -13,10 +13,10 @@ import pytest
 import yaml
 
 from conftest import ROOT, SCENARIOS
-from el_bringup.hosts import HostNetwork, unavailable_reason
+from el_bringup.deployment.hosts import HostNetwork, unavailable_reason
 from el_bringup.launcher import collect_trajectories
 from el_bringup.nodes import node_names
-from el_bringup.processes import DomainLease
+from el_bringup.supervision.processes import DomainLease
 from el_experiment.deployment import DeploymentError, load_deployment, parse_deployment
 from el_experiment.reference import run_reference
 from el_experiment.run_dir import RunDir

@@ -16,11 +16,11 @@ import pytest
 
 from conftest import SCENARIOS
 from el_analysis.recording import read_recording
-from el_bringup.hosts import unavailable_reason
-from el_bringup.machines import emulated_machines
-from el_bringup.pauses import process_state
-from el_bringup.processes import DomainLease, lease_of
+from el_bringup.deployment.hosts import unavailable_reason
+from el_bringup.deployment.machines import emulated_machines
 from el_bringup.project import locate
+from el_bringup.supervision.pauses import process_state
+from el_bringup.supervision.processes import DomainLease, lease_of
 from el_bringup.supervision.supervisor import lost_named_within_s
 from el_core.controller import ControllerGains
 from el_core.observer import ObserverGains

@@ -1,9 +1,9 @@
-"""The launcher's view of its nodes' pauses (el_bringup.pauses): which node was stopped past its
+"""The launcher's view of its nodes' pauses (el_bringup.supervision.pauses): which node was stopped past its
 discovery lease, read from /proc as the kernel writes it."""
 import time
 from pathlib import Path
 
-from el_bringup.pauses import PauseWatch, process_state, scheduled_s
+from el_bringup.supervision.pauses import PauseWatch, process_state, scheduled_s
 
 
 class Clock:
@@ -80,9 +80,9 @@ def test_a_repair_is_one_span_from_the_pause_to_the_restart_in_the_figures():
 
 
 def test_the_lease_is_read_from_the_profile_a_run_uses(tmp_path):
-    from el_bringup.pauses import LEASE_S
-    from el_bringup.processes import FASTDDS_DEFAULT_LEASE_S, lease_of
     from el_bringup.project import locate
+    from el_bringup.supervision.pauses import LEASE_S
+    from el_bringup.supervision.processes import FASTDDS_DEFAULT_LEASE_S, lease_of
     config = locate().fastdds_profile().parent
     assert lease_of(config / "fastdds.xml") == LEASE_S == lease_of(config / "fastdds_network.xml")
     assert lease_of(config / "fastdds_hosts.xml") == 5.0

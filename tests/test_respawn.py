@@ -15,9 +15,9 @@ import yaml
 from conftest import SCENARIOS
 from el_analysis.recording import read_recording
 from el_bringup.launcher import RunOptions, collect_trajectories
-from el_bringup.processes import FASTDDS_NS, profile_without_shared_memory
 from el_bringup.project import locate
-from el_bringup.supervision.supervisor import SHARED_MEMORY_MAX_NODES, fastdds_profile_for
+from el_bringup.supervision.preparation import SHARED_MEMORY_MAX_NODES, fastdds_profile_for
+from el_bringup.supervision.processes import FASTDDS_NS, profile_without_shared_memory
 from el_core.follower import AgentSample
 from el_core.journal import SampleJournal, journal_arrays
 from el_experiment.deployment import fault_storm
@@ -286,10 +286,10 @@ def _live_pid(out, name, not_in, timeout):
 @pytest.mark.slow
 def test_every_node_paused_past_its_lease_is_repaired_and_the_run_is_the_reference_bit_for_bit(tmp_path):
     """SIGSTOP and, LEASE_S + 1 s later, SIGCONT: every node, four at a time, the recorder among
-    them. A node stopped that long can come back cut off from a peer (el_bringup.pauses); the
+    them. A node stopped that long can come back cut off from a peer (el_bringup.supervision.pauses); the
     launcher names each pause and, when the run then stands still, starts the paused nodes again
     from their journals. The run ends as the clean one, with every sample in the bag once."""
-    from el_bringup.pauses import LEASE_S
+    from el_bringup.supervision.pauses import LEASE_S
     rounds = {0.5: ("recorder", "agent_2", "leader", "agent_4"),
               1.2: ("topology_manager", "agent_1", "agent_3", "agent_5")}
     out, duration = tmp_path / "run", 2.0

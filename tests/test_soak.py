@@ -7,7 +7,7 @@ import pytest
 from mcap.reader import make_reader
 
 from conftest import SCENARIOS
-from el_bringup.soak import (
+from el_bringup.studies.soak import (
     MEMORY_GROWTH_MAX,
     cpu_per_simulated_second,
     lateness_verdicts,

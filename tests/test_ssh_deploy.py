@@ -19,9 +19,9 @@ from sshd import fetch_sshd, make_keys, ssh_config, start_sshd
 
 from conftest import SCENARIOS
 from el_analysis.recording import read_recording
-from el_bringup.hosts import HostNetwork, unavailable_reason
-from el_bringup.machines import private_mounts
-from el_bringup.processes import DomainLease
+from el_bringup.deployment.hosts import HostNetwork, unavailable_reason
+from el_bringup.deployment.machines import private_mounts
+from el_bringup.supervision.processes import DomainLease
 from el_experiment.deployment import Deployment, Host
 from el_experiment.reference import run_reference
 from el_experiment.scenario import load_scenario

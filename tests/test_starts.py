@@ -12,9 +12,9 @@ import pytest
 from conftest import SCENARIOS
 from el_analysis.recording import read_recording
 from el_bringup.launcher import collect_trajectories
-from el_bringup.processes import DomainLease, LaunchError
-from el_bringup.run_start import Start, choose_start, unended_start
 from el_bringup.runinfo import ctl_command
+from el_bringup.supervision.processes import DomainLease, LaunchError
+from el_bringup.supervision.run_start import Start, choose_start, unended_start
 from el_core.controller import ControllerGains
 from el_core.observer import ObserverGains
 from el_experiment.reference import GainChange, run_reference

@@ -7,24 +7,24 @@ from types import SimpleNamespace
 import pytest
 
 from conftest import _turn
-from el_bringup import cli
+from el_bringup.cli import suite
 
 
 @pytest.mark.parametrize("args", [(), ("-k", "claims"), ("-m", "not slow"), ("-x",)])
 def test_the_suite_and_its_selections_get_two_workers_each_module_on_one(args, monkeypatch):
-    monkeypatch.setattr(cli.os, "cpu_count", lambda: 2)
-    assert cli._workers(args) == ["-n", "2", "--dist", "loadgroup"]
+    monkeypatch.setattr(suite.os, "cpu_count", lambda: 2)
+    assert suite.workers(args) == ["-n", "2", "--dist", "loadgroup"]
 
 
 @pytest.mark.parametrize("args", [("-n", "4"), ("-n0",), ("--numprocesses=3",), ("--dist", "load"), ("-p", "no:xdist")])
 def test_a_user_who_chooses_the_workers_gets_what_they_chose(args, monkeypatch):
-    monkeypatch.setattr(cli.os, "cpu_count", lambda: 2)
-    assert cli._workers(args) == []
+    monkeypatch.setattr(suite.os, "cpu_count", lambda: 2)
+    assert suite.workers(args) == []
 
 
 def test_a_single_core_runs_the_suite_in_one_process(monkeypatch):
-    monkeypatch.setattr(cli.os, "cpu_count", lambda: 1)
-    assert cli._workers(()) == []
+    monkeypatch.setattr(suite.os, "cpu_count", lambda: 1)
+    assert suite.workers(()) == []
 
 
 def test_an_alone_test_excludes_every_other_and_the_others_share(tmp_path, monkeypatch):

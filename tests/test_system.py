@@ -11,7 +11,7 @@ import yaml
 
 from conftest import SCENARIOS
 from el_bringup.launcher import collect_trajectories
-from el_bringup.processes import DomainLease
+from el_bringup.supervision.processes import DomainLease
 from el_experiment.reference import run_reference
 from el_experiment.run_dir import RunDir
 from el_experiment.scenario import load_scenario

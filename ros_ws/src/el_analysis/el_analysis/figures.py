@@ -478,7 +478,7 @@ def netsweep_figure(rows: list[dict], path: Path, scenario: str) -> None:
 
 
 def draw_soak(doc: dict, path: Path) -> None:
-    """A soak's samples (el_bringup.soak, DIR/soak.json) against wall time: each node's resident
+    """A soak's samples (el_bringup.studies.soak, DIR/soak.json) against wall time: each node's resident
     memory, its CPU per simulated second, the agents' p99 lateness (realtime) or simulated time
     (lockstep), and the bag's size."""
     rows = doc["samples"]

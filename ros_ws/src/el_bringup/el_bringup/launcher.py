@@ -19,9 +19,9 @@ import numpy as np
 
 from el_analysis.report import published_by_nodes
 from el_bringup.nodes import RECORDER, TOPOLOGY
-from el_bringup.processes import LaunchError
 from el_bringup.project import locate
 from el_bringup.supervision.options import MODES, LaunchSummary, RunOptions
+from el_bringup.supervision.processes import LaunchError
 from el_bringup.supervision.supervisor import HostsUnavailable, launch
 from el_core.announcer import parse_request
 from el_experiment.metrics import expected_claims_failed, metrics, write_metrics

@@ -36,16 +36,23 @@ class Progress:
         self.t0 = time.monotonic()
         self.n = 0.0
         self._printed = -LINE_EVERY_S
-        self._bar = (tqdm(total=total, desc=what, unit=unit, file=self.stream, dynamic_ncols=True, leave=True,
-                          bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.4g}/{total:.4g} {unit} "
-                                     "[{elapsed}<{remaining}]")
-                     if self.tty else None)
+        self._bar: tqdm | None = None
+
+    def _drawn(self) -> tqdm | None:
+        """The terminal's bar, drawn with the first update (not before: what is said before the
+        work starts stays above it)."""
+        if self._bar is None and self.tty and self.enabled:
+            self._bar = tqdm(total=self.total, desc=self.what, unit=self.unit, file=self.stream, dynamic_ncols=True,
+                             leave=True, bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.4g}/{total:.4g} {unit} "
+                                                    "[{elapsed}<{remaining}]")
+        return self._bar
 
     def update_to(self, n: float) -> None:
         if not self.enabled or not math.isfinite(n):
             return
-        if self._bar is not None:
-            self._bar.update(n - self.n)
+        bar = self._drawn()
+        if bar is not None:
+            bar.update(n - self.n)
             self.n = n
             return
         self.n = n
@@ -80,8 +87,9 @@ class Progress:
         if not self.enabled:
             return
         if complete:
-            if self._bar is not None:
-                self._bar.update(self.total - self.n)
+            bar = self._drawn()
+            if bar is not None:
+                bar.update(self.total - self.n)
             self.n = self.total
         self.enabled = False
         if self._bar is not None:

@@ -7,7 +7,7 @@ import os
 import sys
 from pathlib import Path
 
-from el_bringup.processes import MAX_DOMAIN_ID, ros_env
+from el_bringup.supervision.processes import MAX_DOMAIN_ID, ros_env
 from el_experiment.run_dir import RunDir
 from el_experiment.runfile import RunFile, RunFileError, read_run_file
 from el_msgs_shim.conventions import RUN_KEY_ENV

@@ -1,9 +1,9 @@
 """Deployment files: which host runs which node, each host's link, discovery, and timed events.
 
 A deployment places the nodes of a run on hosts (on one machine: Linux network namespaces,
-joined by a bridge; see ``el_bringup.hosts``) and impairs each host's link. Hosts that name
+joined by a bridge; see ``el_bringup.deployment.hosts``) and impairs each host's link. Hosts that name
 ``ssh: USER@ADDRESS`` are real machines instead: the launcher starts each one's share of the run
-there over OpenSSH (``el_bringup.remote``); such a deployment has no links nor events. See
+there over OpenSSH (``el_bringup.deployment.remote``); such a deployment has no links nor events. See
 deployments/three_hosts.yaml for the format; docs/user-guide.md documents every field. Every error names
 the file, the field (as a dotted path) and the reason, and is a :class:`DeploymentError`.
 
@@ -142,7 +142,7 @@ class Deployment:
 
     @property
     def remote(self) -> bool:
-        """Its hosts are real machines reached over ssh (el_bringup.remote)."""
+        """Its hosts are real machines reached over ssh (el_bringup.deployment.remote)."""
         return any(h.ssh for h in self.hosts)
 
 

@@ -48,7 +48,7 @@ class RunOptions:
         is added to these.
     forkserver
         Fork the nodes on this host from one process that imported their modules once
-        (:mod:`el_bringup.forkserver`); False starts each with its own interpreter, as a node
+        (:mod:`el_bringup.supervision.forkserver`); False starts each with its own interpreter, as a node
         on a deployment's host and a restarted node always are.
     foxglove_port
         Serve the run live to Foxglove on ws://127.0.0.1:PORT (:mod:`el_foxglove.bridge_node`);

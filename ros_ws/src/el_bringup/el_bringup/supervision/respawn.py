@@ -8,9 +8,9 @@ from collections.abc import Callable, Iterable
 from dataclasses import replace
 from pathlib import Path
 
-from el_bringup.hosts import HostNetwork
+from el_bringup.deployment.hosts import HostNetwork
 from el_bringup.nodes import RECORDER, NodeSpec
-from el_bringup.processes import NodeProcesses, profile_without_shared_memory
+from el_bringup.supervision.processes import NodeProcesses, profile_without_shared_memory
 from el_bringup.supervision.timeline import Timeline
 from el_experiment.run_dir import RunDir
 from el_msgs_shim.runtime import EXIT_WILL_NOT_RECOVER
@@ -73,7 +73,7 @@ class Respawner:
         write_run_info(self.out, self.info, self.procs, gone=set(self.due))
 
     def repair(self, name: str, sim_s: float | None, stopped_s: float) -> None:
-        """Start ``name`` again because it was stopped past its discovery lease (el_bringup.pauses),
+        """Start ``name`` again because it was stopped past its discovery lease (el_bringup.supervision.pauses),
         whether or not it is one the run respawns: not counted against its tries."""
         self.say(f"  repair: {name} was stopped for {stopped_s:.1f} s, longer than its discovery lease, and may "
                  f"have come back cut off from a peer: starting it again from its journal")

@@ -10,7 +10,7 @@ from collections.abc import Iterable
 from pathlib import Path
 
 from el_bringup.nodes import node_names
-from el_bringup.processes import NodeProcesses
+from el_bringup.supervision.processes import NodeProcesses
 from el_core.clock import wall_clock_ns
 from el_experiment.run_dir import RunDir
 from el_experiment.scenario import Scenario

@@ -1,9 +1,10 @@
 """The supervisor of one launcher's nodes: it starts them, watches them and stops them.
 
-A run passes through named phases, each a method of :class:`Supervisor`:
+A run passes through named phases; the first is a function, the others methods of :class:`Supervisor`:
 
-1. ``prepare``: check the run directory and the bag, choose the nodes, their Fast DDS profile and
-   the domain (a lease no other run on this machine can take), make the run's key;
+1. ``prepare`` (el_bringup.supervision.preparation): check the run directory and the bag, choose
+   the nodes, their Fast DDS profile and the domain (a lease no other run on this machine can
+   take), make the run's key;
 2. ``start``: make a deployment's hosts, start every node, write DIR/run.json;
 3. ``supervise``: until the agents have finished, restart what may be restarted, fire the
    deployment's events, follow simulated time (the slowest agent's progress file) and stop the
@@ -18,9 +19,7 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
 import signal
-import socket
 import sys
 import time
 from collections.abc import Callable
@@ -28,37 +27,22 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from el_bag.bag import BAG_METADATA
-from el_bringup.hosts import HostNetwork, HostsUnavailable, remove_leftovers, unavailable_reason
+from el_bringup.deployment.hosts import HostNetwork, HostsUnavailable, remove_leftovers
 from el_bringup.nodes import (
     EVENTS,
     HELPERS,
-    LEADER,
     RECORDER,
     UNPACED,
     WATCH_WRITE_S,
-    NodeSpec,
-    bridge_spec,
     events_spec,
-    node_specs,
-    watch_spec,
-)
-from el_bringup.pauses import PauseWatch
-from el_bringup.processes import (
-    DomainLease,
-    LaunchError,
-    NodeProcesses,
-    interface_address,
-    lease_of,
-    profile_on_interfaces,
-    profile_without_shared_memory,
-    remove_stale_shared_memory,
-    ros_env,
 )
 from el_bringup.progress import Progress
-from el_bringup.project import locate
-from el_bringup.run_start import Start, ask_leader, choose_start
 from el_bringup.supervision.options import LaunchSummary, RunOptions
+from el_bringup.supervision.pauses import PauseWatch
+from el_bringup.supervision.preparation import Prepared, prepare
+from el_bringup.supervision.processes import (
+    LaunchError,
+)
 from el_bringup.supervision.respawn import Respawner, death_text, note_torn_down, start_nodes, write_run_info
 from el_bringup.supervision.run_state import (
     agent_times,
@@ -73,22 +57,15 @@ from el_bringup.supervision.run_state import (
     watch_progress,
 )
 from el_bringup.supervision.timeline import Events, Timeline
-from el_core.models.urdf import UrdfModel
-from el_core.scene import World
 from el_experiment.deployment import Deployment, fault_storm
 from el_experiment.run_dir import RunDir
-from el_experiment.runfile import new_run_file, write_run_file
-from el_experiment.scenario import Scenario, team_reach
+from el_experiment.scenario import Scenario
 from el_msgs_shim.conventions import (
     RECORDER_STOP_GRACE_S,
     RESUBSCRIBE_AFTER_S,
-    STATUS_DIR_ENV,
-    STATUS_PERIOD_ENV,
     STOP_ACK_TIMEOUT_S,
 )
-from el_msgs_shim.operator import OPEN_CONTROL_ENV
 from el_msgs_shim.runtime import TEARDOWN_ALARM_S
-from el_msgs_shim.starts import START_ENV, new_start_id
 
 COMPLETE_EXIT_GRACE_S = 15.0  # a node still running this long after the last step is stopped, and named
 MIN_FREE_BAG_BYTES = 50 * 1024 * 1024
@@ -118,45 +95,10 @@ def lost_named_within_s(lease_s: float) -> float:
     return STOP_ACK_TIMEOUT_S + TEARDOWN_ALARM_S + lease_s + WATCH_WRITE_S + LOST_AFTER_S
 
 
-__all__ = ["HostsUnavailable", "LaunchError", "Supervisor", "fastdds_profile_for", "launch", "lost_named_within_s"]
+__all__ = ["HostsUnavailable", "LaunchError", "Supervisor", "launch", "lost_named_within_s"]
 
-
-def check_writable(bag_dir: Path) -> None:
-    """Refuse to start a recorded run whose bag cannot be written (before any node starts)."""
-    try:
-        if (bag_dir / BAG_METADATA).exists():
-            raise LaunchError(f"{bag_dir} already holds a bag; choose another --out or remove it")
-        bag_dir.mkdir(parents=True, exist_ok=True)
-        probe = bag_dir / ".write-test"
-        probe.write_bytes(b"x")
-        probe.unlink()
-    except OSError as exc:
-        raise LaunchError(f"cannot write the bag to {bag_dir}: {exc}") from exc
-    free = shutil.disk_usage(bag_dir).free
-    if free < MIN_FREE_BAG_BYTES:
-        raise LaunchError(f"only {free // 1024} KiB free for the bag in {bag_dir}")
-
-
-# Above this many nodes on one host the nodes talk over UDP loopback only. Measured: 50-agent
-# runs (53 nodes) over shared memory stalled twice when an agent subscribed to a new neighbour
-# at a switch (the writer matched, no sample ever came, through any number of new subscriptions)
-# and with larger segments and port queues never finished discovery; over UDP loopback the same
-# 10 s run completes. 23 nodes (20 agents) run over shared memory, 15 % faster than over UDP.
-SHARED_MEMORY_MAX_NODES = 32
 
 WAIT_REPORT_S = 5.0  # simulated time standing still this long: say what the run waits for
-
-
-def fastdds_profile_for(options: RunOptions, n_nodes: int, params_dir: Path) -> tuple[Path, bool]:
-    """The Fast DDS profile of a run's nodes, and whether it is the project's own made UDP-only
-    because the run has more than SHARED_MEMORY_MAX_NODES nodes on this host."""
-    dep = options.deployment
-    profile = options.fastdds_profile or locate().fastdds_profile(options.network, hosts=dep is not None)
-    if options.fastdds_profile is None and dep is None and n_nodes > SHARED_MEMORY_MAX_NODES:
-        return profile_without_shared_memory(profile, params_dir / "fastdds_udp.xml"), True
-    return profile, False
-
-
 
 
 @dataclass
@@ -177,21 +119,38 @@ class Watch:
 class Supervisor:
     """Runs one launcher's share of a scenario: its nodes, from start to exit (module docstring)."""
 
-    def __init__(self, sc: Scenario, out: Path, options: RunOptions) -> None:
-        self.sc, self.out, self.options = sc, Path(out), options
+    def __init__(self, sc: Scenario, out: Path, options: RunOptions, prepared: Prepared,
+                 say: Callable[..., None]) -> None:
+        self.sc, self.out, self.options, self.say = sc, Path(out), options, say
         self.dep = options.deployment
-        self.say: Callable[..., None] = (lambda *a: None) if options.quiet else (lambda *a: print(*a, flush=True))
+        p = prepared
+        self.specs, self.split, self.lease, self.env = p.specs, p.split, p.lease, p.env
+        self.start_of_run, self.procs, self.t0 = p.start_of_run, p.procs, p.t0
+        self.timeline, self.info = p.timeline, p.info
         self.interrupted = False
-        self.net: HostNetwork | None = None
-        self.events: Events | None = None
-        self.killed: dict[str, float | None] = {}
+        self.net = HostNetwork(self.dep, self.lease.domain_id, RunDir(out).logs) if self.dep is not None else None
+        self.events = (Events(self.dep.events, self.net, self.procs, self.timeline, say)
+                       if self.dep is not None else None)
+        self.killed: dict[str, float | None] = self.events.killed if self.events is not None else {}
+        self.respawner = Respawner(self._respawned(), {s.name: s for s in self.specs}, self.procs, self.net,
+                                   self.timeline, say, self.info, self.out)
+        self.watch = Watch(changed_at=time.monotonic())
+        self.pauses = PauseWatch(p.participant_lease_s)
+        self.progress = Progress(f"{sc.name}: {options.mode} run", sc.duration_s, "s simulated",
+                                 enabled=not options.quiet, stream=sys.stdout)
+
+    def _respawned(self) -> set[str]:
+        """The nodes started again when they die: --respawn's, the deployment's, all with a fault storm."""
+        respawn = set(self.options.respawn) | set(self.dep.respawn if self.dep is not None else ())
+        if self.options.fault_storm_s:
+            respawn.add("all")
+        return {s.name for s in self.specs} - set(HELPERS) if "all" in respawn else respawn
 
     def run(self) -> LaunchSummary:
-        """Every phase in order; :class:`LaunchError` when the run cannot start or fails."""
-        self.prepare()
+        """Every phase after the first in order; :class:`LaunchError` when the run fails."""
         old_int = signal.signal(signal.SIGINT, self._on_signal)
         old_term = signal.signal(signal.SIGTERM, self._on_signal)
-        # The terminal or the ssh session that started it is gone (el_bringup.remote): as Ctrl-C.
+        # The terminal or the ssh session that started it is gone (el_bringup.deployment.remote): as Ctrl-C.
         old_hup = signal.signal(signal.SIGHUP, self._on_signal)
         try:
             self.start()
@@ -227,127 +186,6 @@ class Supervisor:
         except OSError:
             pass   # a full disk: the run's own error is the one to show; its start stays open to rejoin
 
-    # -- phase 1 -------------------------------------------------------------------------------
-    def prepare(self) -> None:
-        """Checks, the nodes to start, their profile, the domain lease and the environment."""
-        sc, out, options, dep = self.sc, self.out, self.options, self.dep
-        if options.mode == "realtime" and sc.delay.steps:
-            raise LaunchError(f"{sc.name}: delay.steps = {sc.delay.steps} is emulated in lockstep and the reference "
-                              "run; a realtime run's delay is its links' (a deployment's delay_ms, or scripts/el "
-                              "netsweep --delay-ms)")
-        if dep is not None:
-            why = unavailable_reason()
-            if why:
-                raise HostsUnavailable(why)
-        RunDir(out).make()
-        if options.record:
-            check_writable(RunDir(out).bag)
-        self.specs = self._chosen_specs(node_specs(sc, options.mode, out, options.record, options.arm_markers_per_s,
-                                                   options.skeleton, options.topology_requests,
-                                                   options.max_bagfile_size))
-        if options.foxglove_port is not None:
-            self.specs.append(self._bridge(options.foxglove_port))
-        profile, over_udp = fastdds_profile_for(options, len(self.specs), RunDir(out).params)
-        if options.interfaces:
-            profile = profile_on_interfaces(profile, [interface_address(n) for n in options.interfaces],
-                                            RunDir(out).profile("fastdds_interfaces"))
-        self.lease = DomainLease(options.domain_id)
-        self.participant_lease_s = lease_of(profile)
-        self.env = ros_env(self.lease.domain_id, profile)
-        if options.discovery_server:
-            self.env["ROS_DISCOVERY_SERVER"] = options.discovery_server
-        self.env.pop(OPEN_CONTROL_ENV, None)
-        if options.open_control:
-            self.env[OPEN_CONTROL_ENV] = "1"
-        self.env.pop(START_ENV, None)
-        self.start_of_run = Start(new_start_id(), False)
-        run_file = self._key_the_run(sc, out) if options.authenticate else None
-        if options.status_period_s:
-            status = RunDir(out).status
-            status.mkdir(exist_ok=True)
-            self.env.update({STATUS_DIR_ENV: str(status), STATUS_PERIOD_ENV: f"{options.status_period_s:g}"})
-        # A team of URDF models imports pinocchio in the fork server too: once, not once per agent.
-        preload = {"pinocchio"} if any(isinstance(a.model, UrdfModel) for a in sc.agents) else set()
-        self.procs = NodeProcesses(out, self.env, forkserver=options.forkserver and dep is None,
-                                   modules=sorted({s.module for s in self.specs} | preload))
-        where = f" on {len(dep.hosts)} hosts ({dep.name})" if dep else ""
-        self.say(f"{sc.name}: {options.mode} run of {sc.duration_s:g} s on ROS_DOMAIN_ID={self.lease.domain_id} "
-                 f"({len(self.specs)} nodes{where}) -> {out}")
-        if over_udp and self.env["FASTRTPS_DEFAULT_PROFILES_FILE"] == str(profile):
-            self.say(f"  {len(self.specs)} nodes: UDP loopback only, no shared memory (more than "
-                     f"{SHARED_MEMORY_MAX_NODES} nodes lose samples over it on this machine; docs/benchmarks.md)")
-        dead, freed = remove_stale_shared_memory(self.lease.domain_id)
-        if dead:
-            self.say(f"  removed {dead} shared-memory files of Fast DDS processes that are gone "
-                     f"({freed / 2 ** 20:.0f} MiB)")
-        self.t0 = time.monotonic()
-        self.timeline = Timeline(out, self.t0)
-        # What `scripts/el ctl DIR ...` needs to reach the run's nodes.
-        self.info = {"domain_id": self.lease.domain_id, "fastdds_profile": self.env["FASTRTPS_DEFAULT_PROFILES_FILE"],
-                     "namespace": None, "discovery_server": options.discovery_server, "mode": options.mode,
-                     "scenario": sc.name,
-                     "launcher_pid": os.getpid(), "run_id": options.run_id,
-                     "start_id": self.start_of_run.start_id, "rejoined": self.start_of_run.rejoined,
-                     "run_file": str(run_file) if run_file else None, "open_control": options.open_control,
-                     "world_cell": World.for_reach(team_reach(sc)).cell, "joints": sc.agents[0].model.dof}
-
-    def _key_the_run(self, sc: Scenario, out: Path) -> Path:
-        """Give the nodes the key of this start of the run (el_bringup.run_start): each tags what
-        it publishes with it, refuses what it did not tag, and takes only operator changes sealed
-        with it. Returns the run file that holds the run's key, readable by its owner only
-        (``scripts/el ctl`` seals with it): the one given, or DIR/params/run-file.json for this
-        launcher's own run."""
-        options = self.options
-        if options.run_file is not None:
-            run_key, path = str(options.run_key), Path(options.run_file).resolve()
-        else:
-            rf = new_run_file(sc, self.lease.domain_id, options.mode, sc.duration_s, options.discovery_server,
-                              options.interfaces, options.open_control, key=options.run_key, run_id=options.run_id)
-            path = RunDir(out).run_file
-            write_run_file(rf, path)
-            run_key = rf.key
-        leads = LEADER in {s.name for s in self.specs}
-        if not leads:
-            self.say(f"  asking the run's leader which start it is in (at most {options.stall_timeout_s:g} s)")
-        self.start_of_run = choose_start(out, options.run_id, leads,
-                                         lambda: ask_leader(self.env, run_key, options.stall_timeout_s))
-        self.env.update(self.start_of_run.node_env(run_key))
-        if self.start_of_run.rejoined:
-            self.say(f"  rejoining start {self.start_of_run.start_id[:8]} of the run: its nodes resume from "
-                     f"{RunDir(out).samples}")
-        return path
-
-    def _chosen_specs(self, specs: list[NodeSpec]) -> list[NodeSpec]:
-        """The nodes this launcher starts: all, or those of ``--nodes`` (and then its watch of the
-        rest, el_recorder.watch_node, when other machines run the rest)."""
-        self.split = False
-        if not self.options.nodes:
-            return specs
-        if self.dep is not None:
-            raise LaunchError("--nodes cannot go with a deployment: the deployment places every node")
-        unknown = set(self.options.nodes) - {s.name for s in specs}
-        if unknown:
-            raise LaunchError(f"--nodes: unknown node(s) {sorted(unknown)}; this run has {[s.name for s in specs]}")
-        chosen = [s for s in specs if s.name in self.options.nodes]
-        if len(chosen) < len(specs):
-            self.split = True
-            chosen.append(watch_spec(self.sc, self.options.mode, self.out, self.options.record,
-                                     [s.name for s in chosen]))
-        return chosen
-
-    def _bridge(self, port: int) -> NodeSpec:
-        """The Foxglove bridge on this machine, its port checked free before any node starts."""
-        if self.dep is not None:
-            raise LaunchError("--foxglove cannot go with a deployment: its hosts' loopback is not this machine's")
-        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
-            probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-            try:
-                probe.bind(("127.0.0.1", port))
-            except OSError as exc:
-                raise LaunchError(f"--foxglove: port {port} on 127.0.0.1 cannot be served: "
-                                  f"{exc.strerror or exc}") from None
-        return bridge_spec(self.sc, self.options.mode, self.out, port)
-
     # -- phase 2 -------------------------------------------------------------------------------
     def start(self) -> None:
         """A deployment's hosts, then every node; DIR/run.json names them."""
@@ -362,19 +200,7 @@ class Supervisor:
         write_run_info(self.out, self.info, self.procs)
         if self.options.fault_storm_s:
             self._add_fault_storm(self.options.fault_storm_s, self.options.fault_seed, self.options.fault_group)
-        if self.events is not None:
-            self.killed = self.events.killed
-        respawn = set(self.options.respawn) | set(self.dep.respawn if self.dep is not None else ())
-        if self.options.fault_storm_s:
-            respawn.add("all")
-        if "all" in respawn:
-            respawn = {s.name for s in self.specs} - set(HELPERS)
-        self.respawner = Respawner(respawn, {s.name: s for s in self.specs}, self.procs, self.net, self.timeline,
-                                    self.say, self.info, self.out)
-        self.watch = Watch(changed_at=time.monotonic())
-        self.pauses = PauseWatch(self.participant_lease_s)
-        self.progress = Progress(f"{self.sc.name}: {self.options.mode} run", self.sc.duration_s, "s simulated",
-                                 enabled=not self.options.quiet, stream=sys.stdout)
+        self.watch.changed_at = time.monotonic()
 
     def _add_fault_storm(self, period_s: float, seed: int, group: int) -> None:
         """Kill events every ``period_s`` simulated seconds, each of ``group`` nodes drawn at
@@ -386,6 +212,7 @@ class Supervisor:
             raise LaunchError(f"--fault-group: {exc}") from None
         if self.events is None:
             self.events = Events(storm, self.net, self.procs, self.timeline, self.say)
+            self.killed = self.events.killed
         else:
             self.events.pending = sorted(self.events.pending + list(storm), key=lambda e: e.at_s)
         what = "one" if group == 1 else f"{group} at once"
@@ -395,7 +222,8 @@ class Supervisor:
         gone = remove_leftovers(self.lease.domain_id)
         if gone:
             self.say(f"  removed {len(gone)} network namespaces of runs that are gone: {', '.join(gone)}")
-        self.net = net = HostNetwork(dep, self.lease.domain_id, RunDir(self.out).logs)
+        net = self.net
+        assert net is not None
         net.create()
         server = net.discovery_server()
         if server:
@@ -404,7 +232,6 @@ class Supervisor:
         self.say(f"  hosts on {net.subnet}: " + "; ".join(
             f"{h.name} {net.address(h.name)} ({', '.join(h.nodes)})" for h in dep.hosts)
             + (f"; discovery server {server}" if server else "; multicast discovery"))
-        self.events = Events(dep.events, net, self.procs, self.timeline, self.say)
         self.info["namespace"] = net.command_prefix(EVENTS)[-1]
         self.info["discovery_server"] = server
         # On the recorder's host (the first when there is none), beside the launcher's log.
@@ -668,8 +495,7 @@ class Supervisor:
     # -- phase 5 -------------------------------------------------------------------------------
     def close(self) -> None:
         """Whatever happened: no node, host or lease outlives the run."""
-        if hasattr(self, "progress"):
-            self.progress.close()
+        self.progress.close()
         try:
             self.procs.close(timeouts=STOP_TIMEOUTS)
             self.timeline.write()
@@ -682,13 +508,14 @@ class Supervisor:
 def launch(sc: Scenario, out: Path, options: RunOptions = RunOptions()) -> LaunchSummary:
     """Start the scenario's nodes as separate processes and wait until they finish.
 
-    With a deployment, first makes its hosts (:class:`el_bringup.hosts.HostNetwork`), starts each
+    With a deployment, first makes its hosts (:class:`el_bringup.deployment.hosts.HostNetwork`), starts each
     node on its host, fires its events, writes DIR/network.json (per-link counters) and removes
     every namespace at the end, whatever happened. Raises :class:`LaunchError` when the run cannot
     start, a node dies (other than by an event), or simulated time stalls; SIGINT and SIGTERM of
     this process stop every node and return with ``interrupted``.
     """
-    return Supervisor(sc, out, options).run()
+    say: Callable[..., None] = (lambda *a: None) if options.quiet else (lambda *a: print(*a, flush=True))
+    return Supervisor(sc, out, options, prepare(sc, out, options, say), say).run()
 
 
 def write_network(out: Path, dep: Deployment, net: HostNetwork, timeline: Timeline) -> dict:

@@ -8,8 +8,8 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from el_bringup.hosts import HostNetwork
-from el_bringup.processes import NodeProcesses
+from el_bringup.deployment.hosts import HostNetwork
+from el_bringup.supervision.processes import NodeProcesses
 from el_experiment.deployment import Event
 from el_experiment.run_dir import RunDir
 

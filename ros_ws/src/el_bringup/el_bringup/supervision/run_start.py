@@ -15,7 +15,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from el_bringup.processes import LaunchError
+from el_bringup.supervision.processes import LaunchError
 from el_experiment.run_dir import RunDir
 from el_msgs_shim.conventions import RUN_KEY_ENV
 from el_msgs_shim.starts import START_ENV, StartError, check_start_id, new_start_id, start_key

@@ -7,7 +7,7 @@ answers each with an ACCEPT verdict once its time has come. It speaks nfnetlink_
 over a netlink socket (the Python standard library only), asks for packet metadata and not their
 contents, and batches verdicts, so the cost per packet is one parse and one heap entry.
 
-Run as ``python -m el_bringup.delay_stage --queue 0 --delay-ms 5 --jitter-ms 2 --seed 1``
+Run as ``python -m el_bringup.deployment.delay_stage --queue 0 --delay-ms 5 --jitter-ms 2 --seed 1``
 inside the namespace; it prints ``ready`` once bound and then runs until SIGTERM/SIGINT, when it
 releases what it still holds (accepted) and writes its counters as one JSON line to stdout.
 """

@@ -8,12 +8,11 @@ observer re-convergence, and the claims that hold, against delay for each loss).
 """
 from __future__ import annotations
 
-import csv
-import json
 import math
 import sys
 from collections.abc import Callable, Sequence
 from dataclasses import replace
+from operator import itemgetter
 from pathlib import Path
 from typing import Any
 
@@ -21,6 +20,7 @@ from el_analysis.report import draw_netsweep
 from el_bringup.launcher import LaunchError, RunOptions, run
 from el_bringup.nodes import node_names
 from el_bringup.progress import Progress
+from el_bringup.studies.results import StudyFiles
 from el_core.delay import LinkDelay
 from el_experiment.deployment import parse_deployment
 from el_experiment.scenario import Scenario
@@ -92,21 +92,11 @@ def netsweep(sc: Scenario, delays_ms: Sequence[float], losses_percent: Sequence[
                     f"{r['claims_held']}/{r['claims_checked']}" + (f", error: {r['error']}" if r["error"] else ""))
                 bar.advance()
     bar.close(complete=True)
-    with open(out / "netsweep.csv", "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=COLUMNS)
-        w.writeheader()
-        w.writerows(rows)
-    (out / "netsweep.json").write_text(json.dumps({"scenario": sc.name, "duration_s": sc.duration_s,
-                                                   "communication_period_s": sc.period_s, "rows": _nulls(rows)},
-                                                  indent=1, allow_nan=False))
-    draw_netsweep(rows, out / "netsweep.png", sc.name)
+    doc = {"scenario": sc.name, "duration_s": sc.duration_s, "communication_period_s": sc.period_s, "rows": rows}
+    StudyFiles(out, "netsweep").write([(c, itemgetter(c)) for c in COLUMNS], rows, doc,
+                                      lambda path: draw_netsweep(rows, path, sc.name))
     return rows
 
 
 def _show(x: float | None) -> str:
     return "-" if x is None or (isinstance(x, float) and not math.isfinite(x)) else f"{x:.3g}"
-
-
-def _nulls(rows) -> list[dict]:
-    # Strict JSON: NaN and inf (a claim's window not reached, an observer that never re-converges) as null.
-    return [{k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in r.items()} for r in rows]

@@ -35,8 +35,8 @@ import yaml
 from el_analysis.figures import draw_soak
 from el_bringup.launcher import message_shortfall
 from el_bringup.nodes import RECORDER
-from el_bringup.pauses import stat_fields
 from el_bringup.supervision.options import RunOptions
+from el_bringup.supervision.pauses import stat_fields
 from el_bringup.supervision.run_state import simulated_time_s
 from el_bringup.supervision.supervisor import launch
 from el_experiment.run_dir import RunDir

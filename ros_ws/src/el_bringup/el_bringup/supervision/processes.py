@@ -24,8 +24,8 @@ from typing import IO
 
 import yaml
 
-from el_bringup.forkserver import become_child_subreaper, die_with_parent
 from el_bringup.nodes import NodeSpec
+from el_bringup.supervision.forkserver import become_child_subreaper, die_with_parent
 from el_experiment.run_dir import RunDir
 from el_msgs_shim.conventions import TEARDOWN_SIGNAL
 from el_msgs_shim.runtime import TEARDOWN_ALARM_S
@@ -296,14 +296,14 @@ class ForkedNode:
 
 
 class ForkServer:
-    """The run's :mod:`el_bringup.forkserver`: started once, forks each node on request."""
+    """The run's :mod:`el_bringup.supervision.forkserver`: started once, forks each node on request."""
 
     def __init__(self, out: Path, env: dict, modules: Sequence[str]) -> None:
         become_child_subreaper()
         self.log = RunDir(out).log("forkserver")
         env = dict(env, OPENBLAS_NUM_THREADS=env.get("OPENBLAS_NUM_THREADS", "1"))
         with open(self.log, "w") as err:
-            argv = [sys.executable, "-m", "el_bringup.forkserver", str(RunDir(out).params), *modules]
+            argv = [sys.executable, "-m", "el_bringup.supervision.forkserver", str(RunDir(out).params), *modules]
             self.proc = subprocess.Popen(argv,
                                          stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=err, env=env, text=True,
                                          start_new_session=True, preexec_fn=die_with_parent)

@@ -15,14 +15,14 @@ own environment, its log as stdout and stderr, its own session, and SIGTERM when
 dies.
 
 Protocol, one JSON document per line: the launcher starts
-``python -m el_bringup.forkserver MARK MODULE...`` (MARK, the run's params folder, only names the
+``python -m el_bringup.supervision.forkserver MARK MODULE...`` (MARK, the run's params folder, only names the
 run in the command line, which every node inherits), reads ``{"ready": ...}``, then writes
 requests ``{"name", "module", "argv", "env", "log", "parent"}`` on its stdin and reads a reply
 ``{"pid": N}`` or ``{"error": "..."}`` for each. The server leaves when its stdin closes.
 
 Every node is forked twice: the middle process exits at once, so the node is re-parented to the
 launcher (a child subreaper, ``PR_SET_CHILD_SUBREAPER``), which then waits for it and reads its
-exit code as for any child of its own (:class:`el_bringup.processes.ForkedNode`).
+exit code as for any child of its own (:class:`el_bringup.supervision.processes.ForkedNode`).
 """
 from __future__ import annotations
 
@@ -177,7 +177,7 @@ def serve(modules: list[str]) -> None:
 def main(argv: list[str] | None = None) -> int:
     args = sys.argv[1:] if argv is None else argv
     if not args:
-        print("usage: python -m el_bringup.forkserver MARK MODULE...", file=sys.stderr)
+        print("usage: python -m el_bringup.supervision.forkserver MARK MODULE...", file=sys.stderr)
         return 2
     serve(args[1:])
     return 0

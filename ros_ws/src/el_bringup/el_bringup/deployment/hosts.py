@@ -15,7 +15,7 @@ run's packets cannot leave its bridge. Removing the namespaces removes every lin
 
 Per host, nftables (table ``inet el``) counts RTPS packets sent and received on eth0, drops the
 share ``loss_percent`` at random (numgen) and everything during a partition; delay and jitter go
-through the user-space stage :mod:`el_bringup.delay_stage` (NFQUEUE, via iptables: this kernel's
+through the user-space stage :mod:`el_bringup.deployment.delay_stage` (NFQUEUE, via iptables: this kernel's
 nftables has no queue statement); ``rate_mbit`` is a tbf qdisc on both ends of the veth. The
 machine's kernel has no netem (``tc qdisc add ... netem``: "Specified qdisc kind is unknown").
 """
@@ -36,8 +36,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from el_bringup.forkserver import die_with_parent
-from el_bringup.processes import DOMAIN_LOCK_DIR, LaunchError
+from el_bringup.supervision.forkserver import die_with_parent
+from el_bringup.supervision.processes import DOMAIN_LOCK_DIR, LaunchError
 from el_experiment.deployment import Deployment, Host
 
 PREFIX = "el-d"
@@ -252,7 +252,7 @@ table inet el {{
         st.stage_log = self.logs / f"delay_stage_{st.host.name}.log"
         fh = open(st.stage_log, "w")  # noqa: SIM115 - the stage process writes to it for the run
         st.stage = subprocess.Popen(
-            ["ip", "netns", "exec", st.ns, sys.executable, "-m", "el_bringup.delay_stage", "--queue", "0",
+            ["ip", "netns", "exec", st.ns, sys.executable, "-m", "el_bringup.deployment.delay_stage", "--queue", "0",
              "--delay-ms", repr(link.delay_ms), "--jitter-ms", repr(link.jitter_ms),
              "--seed", str(self.deployment.seed * 1000 + st.index)],
             stdout=fh, stderr=subprocess.STDOUT, start_new_session=True, preexec_fn=die_with_parent,

@@ -1,6 +1,6 @@
 """Machines emulated on this one: what `scripts/el bench machines` and the tests run a split run on.
 
-Each machine is a network namespace on a bridge (el_bringup.hosts, the project's prefix, a private
+Each machine is a network namespace on a bridge (el_bringup.deployment.hosts, the project's prefix, a private
 subnet, nothing in the machine's own namespace) with a private mount namespace of its own: its own
 /tmp and /dev/shm, so the link is all the machines share, as real ones would. Each runs its own
 launcher, ``scripts/el run --run-file FILE --nodes NAMES``, from its own copy of the run file, in
@@ -17,7 +17,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
-from el_bringup.hosts import HostNetwork
+from el_bringup.deployment.hosts import HostNetwork
 from el_bringup.project import locate
 from el_experiment.deployment import Deployment, Host
 

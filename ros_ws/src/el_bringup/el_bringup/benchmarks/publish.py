@@ -2,11 +2,11 @@
 publishing process, with the project's QoS and Fast DDS profile, when its reader (another
 process) is busy or idle and when the publisher itself slept in between.
 
-``python -m el_bringup.bench_publish reader SECONDS`` reads the sample topic until then;
-``python -m el_bringup.bench_publish writer READERS GAP SECONDS COUNT`` waits for READERS readers,
+``python -m el_bringup.benchmarks.publish reader SECONDS`` reads the sample topic until then;
+``python -m el_bringup.benchmarks.publish writer READERS GAP SECONDS COUNT`` waits for READERS readers,
 then publishes COUNT samples with GAP between them ("none", "spin" = busy-wait SECONDS, "sleep" =
 sleep SECONDS) and prints one JSON line: the wall and CPU time of the publish calls [us].
-Run by el_bringup.bench with the domain and environment of a run; no project node is involved.
+Run by el_bringup.benchmarks with the domain and environment of a run; no project node is involved.
 """
 from __future__ import annotations
 
@@ -85,8 +85,8 @@ def main(argv=None) -> int:
         return reader(float(argv[1]))
     if argv[:1] == ["writer"] and len(argv) == 5 and argv[2] in ("none", "spin", "sleep"):
         return writer(int(argv[1]), argv[2], float(argv[3]), int(argv[4]))
-    print("usage: python -m el_bringup.bench_publish reader SECONDS | writer READERS none|spin|sleep SECONDS COUNT",
-          file=sys.stderr)
+    print("usage: python -m el_bringup.benchmarks.publish reader SECONDS | writer READERS none|spin|sleep SECONDS "
+          "COUNT", file=sys.stderr)
     return 2
 
 

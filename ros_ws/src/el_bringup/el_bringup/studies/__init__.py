@@ -1,0 +1,1 @@
+"""Studies built on runs: soaks, the network sweep and the theory studies."""
