@@ -23,6 +23,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import JointState
 
 from el_msgs_shim import conventions as cv
+from el_msgs_shim import diagnostics as diag
 
 NS = 1_000_000_000
 PERIOD_NS = 1_000_000
@@ -78,7 +79,7 @@ for kind in sys.argv[1:]:
         sent["flood_s"] = time.monotonic() - t0
     elif kind == "topology":
         only_leader = tuple((0, i, 5.0) for i in range(1, 6))
-        topo_pub.publish(cv.encode_topology(cv.TopologyUpdate(2 * NS, 3 * NS, 3, only_leader, only_leader)))
+        topo_pub.publish(diag.encode_topology(diag.TopologyUpdate(2 * NS, 3 * NS, 3, only_leader, only_leader)))
         sent[kind] = 1
     elif kind == "plausible":
         # At least 1.5 s and 1000 samples (a loaded machine publishes slowly), at most 15 s.

@@ -11,6 +11,8 @@ from visualization_msgs.msg import MarkerArray
 from el_core.graphs import Edge
 from el_core.inbox import ConflictingSample, Inbox, RejectedSample, Topology, next_change_ns, streams_needed
 from el_msgs_shim import conventions as cv
+from el_msgs_shim import diagnostics as diag
+from el_msgs_shim import drawing
 
 
 def test_joint_round_trip_through_cdr():
@@ -79,8 +81,8 @@ def test_off_grid_stamp_rejected():
 
 
 def test_topology_update_survives_serialization_unchanged():
-    up = cv.TopologyUpdate(10_000_000_000, 11_000_000_000, 2, ((0, 2, 5.0), (2, 1, 5.0)), (), False, True)
-    back = cv.decode_topology(deserialize_message(serialize_message(cv.encode_topology(up)), DiagnosticArray), 5)
+    up = diag.TopologyUpdate(10_000_000_000, 11_000_000_000, 2, ((0, 2, 5.0), (2, 1, 5.0)), (), False, True)
+    back = diag.decode_topology(deserialize_message(serialize_message(diag.encode_topology(up)), DiagnosticArray), 5)
     assert back == up
 
 
@@ -152,12 +154,12 @@ def test_patched_arm_marker_bytes_are_the_message_rclpy_reads(with_ghost):
     """The agent patches one serialized MarkerArray in place; rclpy must read back exactly the
     MarkerArray encode_arm_markers builds, for any time and pose."""
     for n_points in (3, 9):     # the two-link arm; a 7-joint arm's base, joints and tool
-        markers = cv.ArmMarkers(4, n_points)
+        markers = drawing.ArmMarkers(4, n_points)
         for t_ns, q in ((0, 0.0), (1_999_000_000, 1.25), (40_000_000_000, -2.5)):
             own = [(q + k, -q * k, 0.5 * k) for k in range(n_points)]
             lead = [(-q, 1.0 + k, q * k) for k in range(n_points)] if with_ghost else []
             got = deserialize_message(markers.update(t_ns, own, lead), MarkerArray)
-            assert got == cv.encode_arm_markers(4, t_ns, own, lead)
+            assert got == drawing.encode_arm_markers(4, t_ns, own, lead)
 
 
 def test_a_joined_stream_passes_over_the_history_and_begins_at_the_agents_step():

@@ -4,11 +4,9 @@ from __future__ import annotations
 
 import errno
 import functools
-import hmac
 import math
 import os
 import time
-from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -23,15 +21,15 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
 from visualization_msgs.msg import MarkerArray
 
+from el_core.agent_protocol import EarlyMessages, MarkerQueue, StallWatch, StartState
 from el_core.clock import wall_clock_ns
 from el_core.drivers import LockstepDriver, RealtimeDriver, StepDriver
 from el_core.follower import AgentSample, FollowerCore, SkeletonCore
-from el_core.graphs import Edge, segments
+from el_core.graphs import segments
 from el_core.inbox import (
     ConflictingSample,
     Inbox,
     RejectedSample,
-    Topology,
     in_edges_at,
     next_change_ns,
     streams_needed,
@@ -49,50 +47,19 @@ from el_core.scene import World, tracking_errors
 from el_core.stamps import stamp_of
 from el_msgs_shim import conventions as cv
 from el_msgs_shim.auth import Authenticator
+from el_msgs_shim.checks import MessageChecks
+from el_msgs_shim.diagnostics import decode_topology, topology_from_update, topology_mismatch
+from el_msgs_shim.drawing import ArmMarkers, arm_topic, encode_errors_bytes, errors_topic
 from el_msgs_shim.errors import Unauthenticated
 from el_msgs_shim.operator import OPEN_CONTROL_ENV, TOKEN_PARAMETER, OperatorGate
-from el_msgs_shim.params import ThrottledWarning, declare, declare_all
+from el_msgs_shim.params import SealedSets, ThrottledWarning, declare, declare_all
 from el_msgs_shim.runtime import EXIT_WILL_NOT_RECOVER, Finishable, process_usage, spin_node
-
-
-def topology_mismatch(update: cv.TopologyUpdate, expected: dict, key: str | None = None) -> str | None:
-    """Why ``update`` is not from the run's own topology manager (None if it is).
-
-    With the run's key: its authentication must hold (the manager's operator changes pass, a
-    stranger's update does not). Without one (nodes started by hand): it must be the scenario's
-    segment starting at its time, announced up to at most that segment's end."""
-    if key is not None:
-        if update.auth and hmac.compare_digest(update.auth, cv.topology_auth(replace(update, auth=""), key)):
-            return None
-        return "its authentication does not hold (not sent by this run's topology manager)"
-    seg = expected.get(update.from_ns)
-    if seg is None:
-        return f"no change of the scenario's schedule at t = {update.from_ns / 1e9:g} s"
-    want = (update.origin == "schedule", seg.sigma, {(e.source, e.target, e.weight) for e in seg.sensing},
-            {(e.source, e.target, e.weight) for e in seg.estimate}, seg.sensing_outage, seg.estimate_outage)
-    got = (True, update.sigma, set(update.sensing), set(update.estimate), update.sensing_outage,
-           update.estimate_outage)
-    if got != want:
-        names = ("origin", "sigma", "G_A edges", "G_B edges", "G_A outage", "G_B outage")
-        return "; ".join(f"{n} {g!r} instead of {w!r}" for n, g, w in zip(names, got, want) if g != w)[:300]
-    # Announced a horizon at a time: until may come before the segment's end, never after it.
-    if seg.until_ns >= 0 and not update.from_ns < update.until_ns <= seg.until_ns:
-        return f"valid_until_ns {update.until_ns} is outside ({update.from_ns}, {seg.until_ns}]"
-    if seg.until_ns < 0 and not (update.until_ns < 0 or update.until_ns > update.from_ns):
-        return f"valid_until_ns {update.until_ns} is not after {update.from_ns}"
-    return None
-
 
 EARLY_MAX = 1024
 """Realtime: samples kept while /el/start has not come (a few periods of every stream)."""
 
 
-def topology_from_update(update: cv.TopologyUpdate) -> Topology:
-    return Topology(update.from_ns, update.until_ns, tuple(Edge(*e) for e in update.sensing),
-                    tuple(Edge(*e) for e in update.estimate))
-
-
-class AgentNode(Finishable, Node):
+class AgentNode(MessageChecks, Finishable, Node):
     """Agent i: simulates its arm, runs its observer and controller, talks only over topics."""
 
     def __init__(self) -> None:
@@ -110,7 +77,7 @@ class AgentNode(Finishable, Node):
         # Realtime stamps are wall-clock times from the epoch of t = 0 (el_core.stamps); until
         # /el/start says it, what comes stamped on the wall clock waits in ``early``.
         self.epoch_ns = cfg.start_wall_ns if self.mode == "realtime" else 0
-        self.early: list = []
+        self.early: EarlyMessages[tuple[bytes, int, bool]] = EarlyMessages(EARLY_MAX)
         # Every topology update is checked against the scenario's schedule (the manager's own).
         self.expected_topology = {g.from_ns: g for g in segments(cfg.schedule, round(cfg.duration_s * 1e9))}
         # Every neighbour stream any graph of the scenario can bring (realtime reads them all).
@@ -136,9 +103,7 @@ class AgentNode(Finishable, Node):
         # Per topic: the state and the estimate topic each carry every sample; a restarted agent
         # counts what it sent before too (it sends its resume point again).
         self.published_samples = self.journal.past_count - 1 if self.journal and resume is not None else 0
-        self.dropped = 0
         self.conflicts = 0          # two different samples for one step and sender: a second writer
-        self.unauthenticated = 0    # messages without this run's tag (a writer without the key), refused
         self.forged_topologies = 0  # updates on /el/topology that are not the scenario's
         self.started = False
         self._create_publishers(resume)
@@ -198,32 +163,26 @@ class AgentNode(Finishable, Node):
                 live=True)
         self.gate = OperatorGate(self.get_name(), self.run_key, os.environ.get(OPEN_CONTROL_ENV) == "1",
                                  seen=(c["nonce"] for c in self.gain_changes if c.get("nonce")))
-        self._admission: tuple | None = None
-        self.add_pre_set_parameters_callback(self.unseal_parameters)
+        self.seals = SealedSets(self.gate)
+        self.add_pre_set_parameters_callback(self.seals.unseal)
         self.add_on_set_parameters_callback(self.on_set_parameters)
         qos = cv.sample_writer_qos(self.mode, cfg.period_s)
         self.state_pub = self.create_publisher(JointState, cv.state_topic(self.agent_id), qos)
         self.estimate_pub = self.create_publisher(JointState, cv.estimate_topic(self.agent_id), qos)
         # Markers and errors every arm_every samples; the leader's sample of those steps, as received.
         self.arm_every = self._arm_every()
-        self.leader_q: dict[int, tuple] = {}
-        self.arm_pending: dict[int, AgentSample] = {}
-        self.arm_markers = cv.ArmMarkers(self.agent_id, len(self.model.link_points(cfg.agent.q0)))
+        # Drawings wait for the leader's pose of their step (el_core.agent_protocol.MarkerQueue).
+        self.drawings: MarkerQueue[AgentSample] = MarkerQueue(self.arm_every)
+        self.arm_markers = ArmMarkers(self.agent_id, len(self.model.link_points(cfg.agent.q0)))
         self.edge_points: dict[tuple, tuple] = {}
-        self.arm_pub = (self.create_publisher(MarkerArray, cv.arm_topic(self.agent_id), cv.SAMPLE_QOS)
+        self.arm_pub = (self.create_publisher(MarkerArray, arm_topic(self.agent_id), cv.SAMPLE_QOS)
                         if self.arm_every else None)
-        self.errors_pub = (self.create_publisher(JointState, cv.errors_topic(self.agent_id), cv.SAMPLE_QOS)
+        self.errors_pub = (self.create_publisher(JointState, errors_topic(self.agent_id), cv.SAMPLE_QOS)
                            if self.arm_every else None)
-        self.published_arms = 0
-        self.arm_wait = 4   # pending drawings that wait for the leader's pose before one goes without it
-        if resume is not None and self.journal is not None and self.arm_every:
+        if resume is not None and self.journal is not None:
             # Markers of the steps sent again are drawn again, as the dead writer's history held
-            # them (the leader's history is deep enough for their ghosts); the recorder drops repeats.
-            redo = [k for k in range(0, resume.k, self.arm_every) if k >= resume.k - self.resend]
-            self.published_arms = len(range(0, resume.k, self.arm_every)) - len(redo)
-            past = {p.k: p for p in self.journal.past}
-            self.arm_pending = {k: past[k] for k in redo if k in past}
-            self.arm_wait = max(self.arm_wait, len(self.arm_pending) + 1)
+            # them (the leader's history is deep enough for their ghosts).
+            self.drawings.resume(resume.k, self.resend, {p.k: p for p in self.journal.past})
 
     def _create_subscriptions(self) -> None:
         # The leader's samples pace every step: always read. A neighbour's stream is read only
@@ -253,8 +212,7 @@ class AgentNode(Finishable, Node):
         # A step that does not come: after cv.RESUBSCRIBE_AFTER_S the streams it waits for are
         # subscribed to again, every 5 s the log says what it waits for (a stalled run is
         # otherwise a silent hang).
-        self._stall = (self.core.k, time.monotonic())
-        self._stall_done = {"resubscribed": 0.0, "reported": 0.0}
+        self.stall = StallWatch(cv.RESUBSCRIBE_AFTER_S, cv.STALL_REPORT_S, self.core.k, time.monotonic())
         self.create_timer(1.0, self.check_stall)
 
     # -- start: publish sample 0 only once every subscriber is matched, so nothing is lost --
@@ -281,21 +239,18 @@ class AgentNode(Finishable, Node):
         self.driver.begin()
         self.start_ticking()
 
+    def start_state(self) -> StartState:
+        return StartState(self.mode, self.steps, self.period_ns, self.resumed_from, self.epoch_ns)
+
     def may_start(self) -> bool:
-        """Whether every endpoint it needs is there, so that nothing it sends is lost. Started
-        again with nothing left to step, it needs none: the others have left, and its finish waits
-        for the recorder to read what it sends again (Finishable.finish_after_acks)."""
-        if self.rejoined_after_the_end():
-            return True
-        if not self.topology_seen:
-            return False   # the first topology says which neighbours to subscribe to
-        if self.resumed_from is not None and self.mode == "realtime" and self.epoch_ns <= 0:
-            return False   # what it sends again is stamped on the wall clock: /el/start first
-        return self.readers_matched() and self.writers_matched()
+        """Whether every endpoint it needs is there (el_core.agent_protocol.StartState.may_start)."""
+        return self.start_state().may_start(wall_clock_ns(), self.topology_seen,
+                                            lambda: self.readers_matched() and self.writers_matched())
 
     def readers_matched(self) -> bool:
         """Whether its topics have the readers it waits for before its first sample."""
-        return (self.state_pub.get_subscription_count() >= self.expected_state_subscribers()
+        expected_state = self.start_state().state_readers(self.cfg.expected_state_subscribers)
+        return (self.state_pub.get_subscription_count() >= expected_state
                 and self.estimate_pub.get_subscription_count() >= self.cfg.expected_estimate_subscribers
                 and all(p.get_subscription_count() >= self.cfg.expected_arm_subscribers
                         for p in (self.arm_pub, self.errors_pub) if p is not None))
@@ -305,36 +260,14 @@ class AgentNode(Finishable, Node):
         return (all(s.get_publisher_count() > 0 for s in self.subs if s.topic_name != cv.TOPOLOGY_TOPIC)
                 and all(s.get_publisher_count() > 0 for s in self.neighbour_subs.values()))
 
-    def rejoined_after_the_end(self) -> bool:
-        """Started again with nothing left to step: its journal holds the last step (a repair
-        after the end), or, in realtime, the run's time is over."""
-        if self.resumed_from is None:
-            return False
-        if self.mode == "lockstep":
-            return self.resumed_from >= self.steps
-        # Realtime: what it sends again is stamped on the wall clock, so the epoch comes first.
-        return self.epoch_ns > 0 and (self.resumed_from >= self.steps
-                                      or wall_clock_ns() > self.epoch_ns + self.steps * self.period_ns)
-
-    def expected_state_subscribers(self) -> int:
-        """The readers of its state to wait for before its first sample: a realtime agent
-        started again after /el/start no longer has the leader's, which read only sample 0 of
-        each agent, for the start barrier."""
-        rejoined = self.resumed_from is not None and self.mode == "realtime" and self.epoch_ns > 0
-        return self.cfg.expected_state_subscribers - (1 if rejoined else 0)
-
     def on_start(self, msg: bytes) -> None:
-        try:
-            self.auth.check(cv.START_TOPIC, msg)
-            epoch = cv.decode_start_bytes(msg)
-        except cv.MessageError as exc:
-            self.refuse(cv.START_TOPIC, exc)
+        epoch = self.checked(cv.START_TOPIC, msg, cv.decode_start_bytes)
+        if epoch is None:
             return
         self.driver.set_epoch(epoch)
         if self.epoch_ns <= 0:
             self.epoch_ns = epoch
-            early, self.early = self.early, []
-            for msg_bytes, sender, with_effort in early:
+            for msg_bytes, sender, with_effort in self.early.release():
                 if sender == 0:
                     self.on_leader(msg_bytes)
                 elif with_effort:
@@ -370,9 +303,9 @@ class AgentNode(Finishable, Node):
         self.published_samples += 1
         if self.recheck_ns is not None and t_ns >= self.recheck_ns:
             self.follow_topology()
-        if self.arm_every and s.k % self.arm_every == 0:
+        if self.drawings.draws(s.k):
             # The leader's sample k may come after this agent's: then the marker waits for it.
-            self.arm_pending[s.k] = s
+            self.drawings.add_sample(s.k, s)
             self.publish_arms()
 
     def publish_sample_bytes(self, stamp: int, s: AgentSample) -> None:
@@ -390,14 +323,9 @@ class AgentNode(Finishable, Node):
         return cv.encode_gains(self.agent_id, self.stamp(k), change)
 
     def publish_arms(self) -> None:
-        """Markers and errors of every pending sample whose leader sample is in, in order; one
-        that waited longer than a few marker periods (realtime, the leader's sample lost) goes
-        without ghost and with empty errors."""
-        for k in sorted(self.arm_pending):
-            leader = self.leader_q.pop(k, None)
-            if leader is None and len(self.arm_pending) <= self.arm_wait:
-                return
-            s = self.arm_pending.pop(k)
+        """Markers and errors of every drawing due (MarkerQueue.due); one without the leader's
+        pose goes without ghost and with empty errors."""
+        for k, s, leader in self.drawings.due():
             assert self.arm_pub is not None and self.errors_pub is not None   # drawing is on: both exist
             t_ns, stamp = k * self.period_ns, self.stamp(k)
             self.arm_pub.publish(self.arm_markers.update(
@@ -405,8 +333,7 @@ class AgentNode(Finishable, Node):
                 self.world.placed(self.agent_id, self.model.link_points(leader[0])) if leader is not None else [],
                 self.edges_in_force(t_ns)))
             pos, vel = tracking_errors(s.q, s.dq, s.r_hat, s.v_hat, *leader) if leader is not None else ([], [])
-            self.errors_pub.publish(cv.encode_errors_bytes(self.agent_id, stamp, pos, vel, self.joints, self.auth))
-            self.published_arms += 1
+            self.errors_pub.publish(encode_errors_bytes(self.agent_id, stamp, pos, vel, self.joints, self.auth))
 
     def edges_in_force(self, t_ns: int) -> dict:
         """The drawn arcs of the edges into this agent at ``t_ns`` (el_core.scene), per family."""
@@ -430,19 +357,11 @@ class AgentNode(Finishable, Node):
             self.fail_on_disk(exc, self.progress_path)
 
     def check_stall(self) -> None:
-        k, since = self._stall
-        now = time.monotonic()
-        if self.core.k != k:
-            self._stall = (self.core.k, now)
-            self._stall_done = {"resubscribed": 0.0, "reported": 0.0}
-            return
-        waited = now - since
-        if waited - self._stall_done["resubscribed"] >= cv.RESUBSCRIBE_AFTER_S:
-            self._stall_done["resubscribed"] = waited
-            self.resubscribe(self.driver.missing())
         why = self.driver.waiting_for()
-        if why is not None and waited - self._stall_done["reported"] >= cv.STALL_REPORT_S:
-            self._stall_done["reported"] = waited
+        again, waited = self.stall.poll(self.core.k, time.monotonic(), why is not None)
+        if again:
+            self.resubscribe(self.driver.missing())
+        if waited is not None:
             subs = ", ".join(f"{kind} {j} ({s.get_publisher_count()} writers)"
                              for (kind, j), s in sorted(self.neighbour_subs.items()))
             self.get_logger().warning(f"no step for {waited:.0f} s: {why}; subscribed to {subs}")
@@ -467,45 +386,30 @@ class AgentNode(Finishable, Node):
         self.exit_code = EXIT_WILL_NOT_RECOVER   # resumed from its last sample it would diverge again
         self.finished = True
 
-    def drop(self, kind: str, text: str) -> None:
-        self.dropped += 1
-        self.warn(kind, f"dropped a message: {text}")
-
-    def refuse(self, topic: str, exc: Exception) -> None:
-        """A message that is malformed or not tagged with the run's key: dropped, and counted."""
-        if isinstance(exc, Unauthenticated):
-            self.unauthenticated += 1
-            self.drop("unauthenticated", f"on {topic}: {exc}")
-        else:
-            self.drop("malformed", f"on {topic}: {exc}")
-
     # -- message callbacks: decode and validate, then hand to the driver --
     def _decode(self, msg: bytes, sender: int, with_effort: bool, topic_of):
-        try:
-            if self.auth.enabled:
-                self.auth.check(topic_of(sender), msg)
-            sample = cv.decode_joint_bytes(msg, sender, with_effort, joints_of(self.cfg.team_joints, sender))
-            if self.epoch_ns <= 0 and sample.stamp_ns != 0 and self.mode == "realtime":
-                # Sent after t = 0 by a peer that had /el/start before this agent: handed on again
-                # by on_start (the sender and the effort flag say which callback).
-                if len(self.early) < EARLY_MAX:
-                    self.early.append((msg, sender, with_effort))
-                else:
-                    self.drop("early", f"on {topic_of(sender)}: a sample before /el/start came")
-                return None, None
-            k = cv.step_of(sample.stamp_ns, self.period_ns, self.epoch_ns)
-        except cv.MessageError as exc:
-            self.refuse(topic_of(sender), exc)
+        topic = topic_of(sender)
+        joints = joints_of(self.cfg.team_joints, sender)
+        sample = self.checked(topic, msg, lambda m: cv.decode_joint_bytes(m, sender, with_effort, joints))
+        if sample is None:
             return None, None
-        return sample, k
+        if self.epoch_ns <= 0 and sample.stamp_ns != 0 and self.mode == "realtime":
+            # Sent after t = 0 by a peer that had /el/start before this agent: handed on again
+            # by on_start (the sender and the effort flag say which callback).
+            if not self.early.hold((msg, sender, with_effort)):
+                self.drop("early", f"on {topic}: a sample before /el/start came")
+            return None, None
+        try:
+            return sample, cv.step_of(sample.stamp_ns, self.period_ns, self.epoch_ns)
+        except cv.MessageError as exc:
+            self.refuse(topic, exc)
+            return None, None
 
     def on_leader(self, msg: bytes) -> None:
         sample, k = self._decode(msg, 0, True, cv.state_topic)
         if sample is not None:
-            if self.arm_every and k % self.arm_every == 0 and len(self.leader_q) < 64 and \
-                    (k in self.arm_pending or k >= self.core.k):
-                # Only for drawing the ghost; bounded, and forgotten once drawn.
-                self.leader_q[k] = (sample.position, sample.velocity)
+            # Only for drawing the ghost; bounded, and forgotten once drawn.
+            if self.drawings.add_leader(k, (sample.position, sample.velocity), self.core.k):
                 self.publish_arms()
             self._hand(self.driver.on_leader, k, sample.position, sample.velocity)
 
@@ -530,7 +434,7 @@ class AgentNode(Finishable, Node):
 
     def on_topology(self, msg: DiagnosticArray) -> None:
         try:
-            update = cv.decode_topology(msg, self.cfg.n_followers)
+            update = decode_topology(msg, self.cfg.n_followers)
         except cv.MessageError as exc:
             self.drop("malformed", f"on {cv.TOPOLOGY_TOPIC}: {exc}")
             return
@@ -603,36 +507,11 @@ class AgentNode(Finishable, Node):
         self.finish_after_acks(self.stop_publishers(), recorded=self.cfg.recorded)
 
     # -- live gains --
-    def unseal_parameters(self, params: list) -> list:
-        """Before a set is validated: its seal is checked (the outcome kept for
-        :meth:`on_set_parameters`) and taken out, so that no copy of it stays readable (``ros2
-        param get``, /parameter_events, the bag): ``operator_token`` is set to "" instead."""
-        values = {p.name: p.value for p in params}
-        unsealed = Parameter(TOKEN_PARAMETER, Parameter.Type.STRING, "")
-        try:
-            self._admission = (values, self.gate.admit(values), None)
-        except Unauthenticated as exc:
-            # Refused for its seal before any value is looked at: only the empty token goes on,
-            # and on_set_parameters refuses the set with this reason.
-            self._admission = (values, None, exc)
-            return [unsealed]
-        return [unsealed if p.name == TOKEN_PARAMETER else p for p in params]
-
-    def _admitted(self, params) -> str | None:
-        """The nonce :meth:`unseal_parameters` admitted this set with; raises its refusal."""
-        kept, self._admission = self._admission, None
-        if kept is not None and kept[2] is not None:
-            raise kept[2]
-        if kept is None or {n for n in kept[0] if n != TOKEN_PARAMETER} != {p.name for p in params
-                                                                           if p.name != TOKEN_PARAMETER}:
-            raise Unauthenticated("not authenticated: the set did not come through the parameter services")
-        return kept[1]
-
     def on_set_parameters(self, params) -> SetParametersResult:
         """A live change of the gains, checked by the scenario loader's rules: all of them or none
         (the range of each, and the controller's and observer's own checks); from the next step on."""
         try:
-            nonce = self._admitted(params)
+            nonce = self.seals.admitted(params)
         except Unauthenticated as exc:
             self.warn("operator", f"refused an operator's change: {exc}")
             return SetParametersResult(successful=False, reason=str(exc))
@@ -668,11 +547,10 @@ class AgentNode(Finishable, Node):
         if self.gain_changes:
             published[cv.gains_topic(self.agent_id)] = len(self.gain_changes)
         if self.arm_pub is not None:
-            published[cv.arm_topic(self.agent_id)] = self.published_arms
-            published[cv.errors_topic(self.agent_id)] = self.published_arms
-        return {"node": f"agent_{self.agent_id}", "published": published, "dropped": self.dropped,
+            published[arm_topic(self.agent_id)] = self.drawings.published
+            published[errors_topic(self.agent_id)] = self.drawings.published
+        return {"node": f"agent_{self.agent_id}", "published": published, **self.refusals(),
                 "conflicting_samples": self.conflicts, "forged_topologies": self.forged_topologies,
-                "unauthenticated": self.unauthenticated,
                 "steps": self.core.k, "gain_changes": self.gain_changes, "usage": process_usage(),
                 "resumed_from_step": self.resumed_from,
                 **self.driver.report()}

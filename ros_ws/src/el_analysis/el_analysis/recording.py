@@ -159,7 +159,7 @@ def event_spans(events: list[dict], end_s: float) -> list[tuple[str, str, float,
 
 
 def _event(msg) -> list[dict]:
-    """The launcher's event of a recorded /el/events message (see el_msgs_shim.conventions.encode_event)."""
+    """The launcher's event of a recorded /el/events message (see el_msgs_shim.diagnostics.encode_event)."""
     out = []
     for st in msg.status:
         e = {kv.key: kv.value for kv in st.values}
@@ -176,7 +176,7 @@ def _event(msg) -> list[dict]:
 
 
 def _gain_change(agent_id: int, msg) -> list[dict]:
-    """An agent's live gain change (el_msgs_shim.conventions.encode_gains) as a dict."""
+    """An agent's live gain change (el_msgs_shim.diagnostics.encode_gains) as a dict."""
     out = []
     for st in msg.status:
         kv = {v.key: v.value for v in st.values}

@@ -27,7 +27,7 @@ from el_core.node_config import LEADER_PARAMETERS, LeaderConfig, joints_of
 from el_core.stamps import stamp_of
 from el_msgs_shim import conventions as cv
 from el_msgs_shim.auth import Authenticator
-from el_msgs_shim.errors import Unauthenticated
+from el_msgs_shim.checks import MessageChecks
 from el_msgs_shim.params import ThrottledWarning, declare_all
 from el_msgs_shim.runtime import Finishable, process_usage, spin_node
 from el_msgs_shim.start_rendezvous import StartResponder
@@ -36,7 +36,7 @@ from el_msgs_shim.starts import START_ENV
 TICK_MARGIN_NS = 100_000   # a tick this long after t_k: a timer a little early would wait a whole period
 
 
-class LeaderNode(Finishable, Node):
+class LeaderNode(MessageChecks, Finishable, Node):
     def __init__(self) -> None:
         super().__init__("leader")
         cfg = self.cfg = LeaderConfig.from_parameters(declare_all(self, LEADER_PARAMETERS))
@@ -53,7 +53,6 @@ class LeaderNode(Finishable, Node):
         self.warn = ThrottledWarning(self.get_logger(), time.monotonic_ns)
         # Tags what the leader publishes; refuses progress and samples its run's key did not tag.
         self.auth = Authenticator(os.environ.get(cv.RUN_KEY_ENV) or None)
-        self.unauthenticated = 0
         # The other machines' launchers and `scripts/el ctl --run-file` learn the run's start here.
         start_id = os.environ.get(START_ENV)
         self.start_responder = StartResponder(self, start_id, self.auth) if start_id and self.auth.enabled else None
@@ -237,20 +236,10 @@ class LeaderNode(Finishable, Node):
         except OSError as exc:
             self.get_logger().warning(f"the start cannot be written to {path}: {exc.strerror or exc}")
 
-    def refuse(self, topic: str, exc: Exception) -> None:
-        """A message that is malformed or not tagged with the run's key: dropped, and counted."""
-        if isinstance(exc, Unauthenticated):
-            self.unauthenticated += 1
-        self.warn("malformed", f"dropped a message on {topic}: {exc}")
-
     def on_agent(self, agent_id: int, msg: bytes) -> None:
-        topic = cv.state_topic(agent_id)
-        try:
-            self.auth.check(topic, msg)
-            k = cv.step_of(cv.decode_joint_bytes(msg, agent_id, True, self.joints[agent_id]).stamp_ns,
-                           self.cfg.period_ns)
-        except cv.MessageError as exc:
-            self.refuse(topic, exc)
+        k = self.checked(cv.state_topic(agent_id), msg, lambda m: cv.step_of(
+            cv.decode_joint_bytes(m, agent_id, True, self.joints[agent_id]).stamp_ns, self.cfg.period_ns))
+        if k is None:
             return
         # An agent publishes k = 0, 1, 2, ... in order: only the next one is progress, so a stray
         # sample stamped ahead cannot make the leader run past what the agents will accept.
@@ -260,11 +249,9 @@ class LeaderNode(Finishable, Node):
         self.pace()
 
     def on_recorder(self, msg: bytes) -> None:
-        try:
-            self.auth.check(cv.RECORDER_PROGRESS_TOPIC, msg)
-            k = cv.decode_header_bytes(msg, cv.RECORDER_FRAME) // self.cfg.period_ns
-        except cv.MessageError as exc:
-            self.refuse(cv.RECORDER_PROGRESS_TOPIC, exc)
+        k = self.checked(cv.RECORDER_PROGRESS_TOPIC, msg,
+                         lambda m: cv.decode_header_bytes(m, cv.RECORDER_FRAME) // self.cfg.period_ns)
+        if k is None:
             return
         if self.recorder_k is None or k > self.recorder_k:
             self.recorder_k = k

@@ -26,34 +26,29 @@ The header stamp of a state or estimate is its sample time t_k as ROS time (el_c
 wall clock from the epoch of t = 0 in realtime); frame_id names the sender.
 Decoding validates lengths, finiteness, sender and stamp and raises :class:`MessageError`, so a
 malformed message never reaches an agent's state.
+
+The markers and errors are encoded in el_msgs_shim.drawing, the topology updates and the
+launcher's events in el_msgs_shim.diagnostics.
 """
 from __future__ import annotations
 
 import functools
-import hashlib
-import hmac
 import math
 import re
 import signal
-import struct
-from collections.abc import Iterable, Sequence
-from dataclasses import dataclass
+from collections.abc import Sequence
 from typing import NamedTuple
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import Point
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from std_msgs.msg import ColorRGBA
-from visualization_msgs.msg import Marker, MarkerArray
 
 from el_core.models.two_link import TWO_LINK_JOINTS
 from el_core.node_config import ARM_MARKERS_PER_S, CLOCK_EVERY_STEPS, LOCKSTEP_WINDOW  # noqa: F401  (cv. names)
 from el_core.params import NS_PER_S
-from el_core.scene import error_names
 from el_core.stamps import StampError, run_time_of
 from el_msgs_shim.auth import SEPARATOR, TAG_DIGITS, Authenticator, base_frame, signed_frame
 from el_msgs_shim.cdr import (
@@ -70,14 +65,31 @@ JOINT_NAMES = TWO_LINK_JOINTS
 """The paper's arm's joints; every message about an agent names its model's joints
 (``EulerLagrangeModel.joint_names``), the leader's those of the team."""
 LEADER_FRAME = "leader"
+
+
 TOPOLOGY_TOPIC = "/el/topology"
+
+
 LEADER_TOPIC = "/el/leader/state"
+
+
 CLOCK_TOPIC = "/clock"
+
+
 START_TOPIC = "/el/start"
+
+
 RECORDER_PROGRESS_TOPIC = "/el/recorder/progress"
+
+
 RECORDER_FRAME = "recorder"
+
+
 RECORDER_NODE = "recorder"   # the recorder's node name
+
+
 START_FRAME = "wall_clock_epoch"
+
 
 # Samples: reliable and deep enough that the lockstep run-ahead (LOCKSTEP_WINDOW steps) never
 # overwrites a sample before every subscriber has taken it; transient local, so that a node that
@@ -95,24 +107,40 @@ def lockstep_horizon(window: int = LOCKSTEP_WINDOW) -> int:
 
 
 LOCKSTEP_HORIZON = lockstep_horizon()
+
+
 # Lockstep, a node whose next step (the leader: its next sample) has not come for this long [s]
 # subscribes again to the streams it waits for (their writers' histories deliver what the old
 # subscription never handed over), and says in its log what it waits for every STALL_REPORT_S.
 RESUBSCRIBE_AFTER_S = 3.0
+
+
 # How long a node asked to stop (SIGINT, SIGTERM) waits for its subscribers to acknowledge its
 # last samples before it leaves (el_msgs_shim.runtime.Finishable.finish_after_acks) [s].
 STOP_ACK_TIMEOUT_S = 5.0
+
+
 # At a recorded run's end: the longest wait for a recorder being started again [s].
 RECORDER_RETURN_WAIT_S = 10.0
+
+
 # ... and how long the recorder's reading and every acknowledgement must hold before it leaves [s].
 RECORDER_SETTLE_S = 0.25
+
+
 # How long a recorder asked to stop keeps recording while publishers are left, longer than a
 # node's wait for its acknowledgements [s].
 RECORDER_STOP_GRACE_S = 8.0
+
+
 STALL_REPORT_S = 5.0
+
+
 # A node whose DDS teardown hangs after it wrote its files and its report ends by this signal
 # (el_msgs_shim.runtime); the launcher takes that end as a clean one.
 TEARDOWN_SIGNAL = signal.SIGALRM
+
+
 def reliable(depth: int | None, late_joiners: bool) -> QoSProfile:
     """A reliable profile keeping the last ``depth`` messages (None: all of them); with
     ``late_joiners`` transient local, so a reader that matches later still gets that history."""
@@ -123,6 +151,8 @@ def reliable(depth: int | None, late_joiners: bool) -> QoSProfile:
 
 
 SAMPLE_QOS = reliable(200, late_joiners=True)
+
+
 # Realtime: nothing holds a writer back (a step runs on the clock), so the history is what a
 # reader may fall behind by before it loses samples: a recorder on a machine whose cores another
 # job takes for a while (measured: 30 to 80 samples of 360001 per stream lost from the bag of a
@@ -136,6 +166,8 @@ def sample_writer_qos(mode: str, period_s: float) -> QoSProfile:
     if mode != "realtime":
         return SAMPLE_QOS
     return reliable(max(SAMPLE_QOS.depth, math.ceil(REALTIME_BACKLOG_S / period_s)), late_joiners=True)
+
+
 def leader_writer_qos(mode: str, period_s: float) -> QoSProfile:
     """The leader's samples: a horizon deeper than an agent's history, so that an agent started
     again, which sends its whole history again, can draw the markers of every step in it (each
@@ -155,28 +187,46 @@ def repeat_window(mode: str, period_s: float) -> int:
 # back (reliable flow control) instead of pushing genuine samples out of the queue (measured:
 # 5000 junk samples in 1 s deadlocked a run whose readers kept the last 200).
 SAMPLE_READER_QOS = reliable(None, late_joiners=False)
+
+
 # The readers of a node that restarted: they get the writers' histories. Only such a node asks for
 # them: transient-local readers everywhere cost 5 % of a lockstep run's speed (steady real-time
 # factor 0.324 against 0.342 with volatile readers and 0.337 with these writers and volatile
 # readers, medians of 3 alternated 6 s runs of paper.yaml).
 SAMPLE_LATE_READER_QOS = reliable(None, late_joiners=True)
+
+
 # Topology: a late joiner (ros2 topic echo, a recorder) still learns the graphs in force, and the
 # history holds every update that can be outstanding within the lockstep window (a switch at
 # every period announces up to LOCKSTEP_HORIZON + 1 updates ahead of the slowest agent; a
 # shallower history loses updates, and an agent that misses one waits for ever).
 TOPOLOGY_QOS = reliable(4 * LOCKSTEP_WINDOW + 20, late_joiners=True)
+
+
 TOPOLOGY_READER_QOS = reliable(None, late_joiners=True)
+
+
 # The realtime start: a node that matches late still learns t = 0.
 START_QOS = reliable(1, late_joiners=True)
+
+
 # Lockstep: the sample time up to which the recorder has every agent's samples (std_msgs/Header).
 # Transient local: a leader that restarts learns where the recorder is without waiting for news.
 RECORDER_PROGRESS_QOS = reliable(1, late_joiners=True)
+
+
 # The launcher's events (partitions, kills) of a deployed run: a late joiner learns all of them.
 EVENTS_TOPIC = "/el/events"
+
+
 EVENTS_QOS = reliable(1000, late_joiners=True)
+
+
 # An agent's live gain changes, each with the step from which it holds: a late joiner (a recorder
 # started later, `ros2 topic echo`) learns every one.
 GAINS_QOS = reliable(1000, late_joiners=True)
+
+
 # /clock is as deep as the samples: the leader runs up to a window ahead of the recorder, and a
 # keep-last-10 writer overwrote a /clock message the recorder had not acknowledged yet (measured
 # under a flood). Transient local, for tools that join late.
@@ -184,137 +234,9 @@ GAINS_QOS = reliable(1000, late_joiners=True)
 # and is never waited for.
 VIEW_READER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=20, reliability=ReliabilityPolicy.BEST_EFFORT,
                              durability=DurabilityPolicy.VOLATILE)
+
+
 CLOCK_QOS = reliable(200, late_joiners=True)
-
-
-
-
-ARM_FRAME = "world"
-
-
-def arm_topic(agent_id: int) -> str:
-    return f"/el/agent_{agent_id}/arm"
-
-
-def errors_topic(agent_id: int) -> str:
-    """/el/agent_<i>/errors: tracking and observer errors at the arm markers' steps."""
-    return f"/el/agent_{agent_id}/errors"
-
-
-GHOST_RGBA = (0.5, 0.5, 0.5, 0.5)
-ARM_RGBA = (0.125, 0.46875, 0.71875, 1.0)
-EDGE_RGBA = {"sensing": (0.90625, 0.5, 0.09375, 0.9), "estimate": (0.1875, 0.6875, 0.3125, 0.9)}
-EDGE_NS = {"sensing": "G_A", "estimate": "G_B"}
-
-
-def _marker(ns: str, marker_id: int, kind: int, points, rgba, width: float, t_ns: int) -> Marker:
-    """One marker; ``points`` (x, y) or (x, y, z) [m] in ``world``."""
-    m = Marker()
-    m.header.stamp = ns_to_time(t_ns)
-    m.header.frame_id = ARM_FRAME
-    m.ns, m.id, m.type = ns, marker_id, kind
-    # A row with no edge in force deletes what the agent drew there before.
-    m.action = Marker.ADD if points or kind == Marker.LINE_STRIP else Marker.DELETE
-    m.pose.orientation.w = 1.0
-    m.scale.x = width
-    m.color = ColorRGBA(r=rgba[0], g=rgba[1], b=rgba[2], a=rgba[3])
-    m.points = [Point(x=float(p[0]), y=float(p[1]), z=float(p[2]) if len(p) > 2 else 0.0) for p in points]
-    return m
-
-
-def encode_arm_markers(agent_id: int, t_ns: int, own_points, leader_points,
-                       edges: dict | None = None) -> MarkerArray:
-    """Agent i's arm (blue) and the leader's pose with agent i's links (grey ghost) at t_k, and
-    the edges into agent i in force then (``edges``: family -> LINE_LIST point pairs, see
-    :class:`el_core.scene.World`; ns ``G_A`` orange, ``G_B`` green; none: not drawn)."""
-    markers = [_marker("leader_ghost", agent_id, Marker.LINE_STRIP, leader_points, GHOST_RGBA, 0.015625, t_ns),
-               _marker("arm", agent_id, Marker.LINE_STRIP, own_points, ARM_RGBA, 0.03125, t_ns)]
-    for family, points in (edges or {}).items():
-        markers.append(_marker(EDGE_NS[family], agent_id, Marker.LINE_LIST, points, EDGE_RGBA[family],
-                               0.015625, t_ns))
-    return MarkerArray(markers=markers)
-
-
-class ArmMarkers:
-    """:func:`encode_arm_markers` as CDR bytes, serialized once per shape and then patched in
-    place (the stamps and the arms' point coordinates sit at fixed offsets, found once from
-    sentinel values): building and converting a MarkerArray of Python message objects per
-    sample cost a measured 7-9 % of a recorded lockstep run's speed. A shape is the ghost drawn
-    or not and the edges in force; they change at a switch, so a handful of shapes are kept."""
-
-    _SENTINEL_SEC = 1_234_567
-    _SENTINEL_NSEC = 7_654_321
-    MAX_SHAPES = 32
-
-    def __init__(self, agent_id: int, n_points: int = 3) -> None:
-        self.agent_id = agent_id
-        self.n_points = n_points    # of the arm's polyline (EulerLagrangeModel.link_points)
-        self._shapes: dict = {}
-
-    def _template(self, ghost: bool, edges: dict | None):
-        n = range(self.n_points)
-        own = [(1000.0 + 3 * k, 1001.0 + 3 * k, 1002.0 + 3 * k) for k in n]
-        lead = [(5000.0 + 3 * k, 5001.0 + 3 * k, 5002.0 + 3 * k) for k in n] if ghost else []
-        msg = encode_arm_markers(self.agent_id, self._SENTINEL_SEC * NS_PER_S + self._SENTINEL_NSEC, own, lead, edges)
-        buf = bytearray(serialize_message(msg))
-        stamps = self._find(buf, struct.pack("<iI", self._SENTINEL_SEC, self._SENTINEL_NSEC), len(msg.markers))
-        coords = [self._find(buf, struct.pack("<d", v), 1)[0] for xyz in lead + own for v in xyz]
-        return buf, stamps, coords
-
-    @staticmethod
-    def _find(buf: bytearray, needle: bytes, count: int) -> list[int]:
-        found, start = [], 0
-        while True:
-            i = buf.find(needle, start)
-            if i < 0:
-                break
-            found.append(i)
-            start = i + 1
-        if len(found) != count:
-            raise AssertionError(f"MarkerArray layout: {needle!r} found {len(found)} times, expected {count}")
-        return found
-
-    def update(self, t_ns: int, own_points, leader_points, edges: dict | None = None) -> bytes:
-        """The message's bytes; ``edges`` as for :func:`encode_arm_markers`, its point lists as
-        tuples (they key the shape)."""
-        key = (bool(leader_points), tuple(sorted((edges or {}).items())))
-        shape = self._shapes.get(key)
-        if shape is None:
-            if len(self._shapes) >= self.MAX_SHAPES:
-                self._shapes.clear()
-            shape = self._shapes[key] = self._template(bool(leader_points), edges)
-        buf, stamps, coords = shape
-        sec, nsec = divmod(t_ns, NS_PER_S)
-        for off in stamps:
-            struct.pack_into("<iI", buf, off, sec, nsec)
-        values = [v for xyz in list(leader_points) + list(own_points) for v in xyz]
-        for off, v in zip(coords, values):
-            struct.pack_into("<d", buf, off, float(v))
-        return bytes(buf)
-
-
-_ERROR_LAYOUTS: dict[tuple, JointStateLayout] = {}
-
-
-def encode_errors_bytes(agent_id: int, t_ns: int, position: Sequence[float], velocity: Sequence[float],
-                        joints: Sequence[str] = JOINT_NAMES, auth: Authenticator | None = None) -> bytes:
-    """/el/agent_<i>/errors at t_k: a JointState named ``tracking/<joint>`` then
-    ``estimation/<joint>`` (el_core.scene.tracking_errors); both empty when the leader's sample
-    of that step never came (realtime). Tagged with a keyed ``auth``."""
-    sec, nanosec = divmod(t_ns, NS_PER_S)
-    names = error_names(joints)
-    frame = auth.frame(agent_frame(agent_id)) if auth is not None else agent_frame(agent_id)
-    if len(position) == len(velocity) == len(names):
-        key = (agent_id, tuple(joints), frame != agent_frame(agent_id))
-        layout = _ERROR_LAYOUTS.get(key)
-        if layout is None:
-            layout = _ERROR_LAYOUTS[key] = JointStateLayout(frame, names, (len(names), len(names), 0),
-                                                            TAG_DIGITS if key[2] else 0)
-        buf = layout.pack(sec, nanosec, position, velocity, ())
-    else:
-        buf = pack_joint_state(sec, nanosec, frame, names, [float(x) for x in position],
-                               [float(x) for x in velocity], [])
-    return auth.sign(errors_topic(agent_id), buf) if auth is not None else buf
 
 
 def agent_frame(agent_id: int) -> str:
@@ -551,117 +473,15 @@ def decode_start_bytes(buf: bytes) -> int:
     return epoch
 
 
-@dataclass(frozen=True)
-class TopologyUpdate:
-    """Edges (source, target, weight) of G_A and G_B holding on [from_ns, until_ns) (until -1: for ever)."""
-
-    from_ns: int
-    until_ns: int
-    sigma: int
-    sensing: tuple[tuple[int, int, float], ...]
-    estimate: tuple[tuple[int, int, float], ...]
-    sensing_outage: bool = False
-    estimate_outage: bool = False
-    origin: str = "schedule"   # "operator" where a request of the manager's services shapes it
-    auth: str = ""             # topology_auth of the other fields with the run's key ("" without one)
-
-    def canonical(self) -> bytes:
-        """Every field but ``auth``, as the text the authentication covers."""
-        edges = lambda es: " ".join(f"{j}->{i}:{float(w)!r}" for j, i, w in es)  # noqa: E731
-        return (f"{self.from_ns}|{self.until_ns}|{self.sigma}|{edges(self.sensing)}|{edges(self.estimate)}|"
-                f"{int(self.sensing_outage)}{int(self.estimate_outage)}|{self.origin}").encode()
-
-
 # The environment variable through which the launcher hands the run's key to the topology
 # manager and the agents: an update authenticated with it comes from the run's own manager, so
 # the agents take the changes an operator asked for, and nothing a stranger publishes.
 RUN_KEY_ENV = "EL_RUN_KEY"
+
+
 # A node's periodic status (its report so far, runtime.write_status): written every
 # STATUS_PERIOD_ENV seconds of wall time to STATUS_DIR_ENV/NAME.json when both are set.
 STATUS_DIR_ENV = "EL_STATUS_DIR"
+
+
 STATUS_PERIOD_ENV = "EL_STATUS_PERIOD_S"
-
-
-def topology_auth(update: TopologyUpdate, key: str) -> str:
-    """HMAC-SHA256 of the update's fields with the run's key, hex."""
-    return hmac.new(key.encode(), update.canonical(), hashlib.sha256).hexdigest()
-
-
-def _edge_values(edges: Iterable[tuple[int, int, float]]) -> list[KeyValue]:
-    return [KeyValue(key=f"{j}->{i}", value=repr(float(w))) for j, i, w in edges]
-
-
-def encode_topology(update: TopologyUpdate) -> DiagnosticArray:
-    msg = DiagnosticArray()
-    msg.header.stamp = ns_to_time(update.from_ns)
-    msg.header.frame_id = "el_topology"
-    ok = DiagnosticStatus.OK
-    msg.status = [
-        DiagnosticStatus(level=ok, name="G_A", hardware_id="sensing",
-                         message="outage" if update.sensing_outage else f"G_A,{update.sigma}",
-                         values=_edge_values(update.sensing)),
-        DiagnosticStatus(level=ok, name="G_B", hardware_id="estimate",
-                         message="outage" if update.estimate_outage else f"G_B,{update.sigma}",
-                         values=_edge_values(update.estimate)),
-        DiagnosticStatus(level=ok, name="schedule", hardware_id="el_topology", message=f"sigma={update.sigma}",
-                         values=[KeyValue(key="sigma", value=str(update.sigma)),
-                                 KeyValue(key="valid_until_ns", value=str(update.until_ns)),
-                                 KeyValue(key="origin", value=update.origin),
-                                 KeyValue(key="auth", value=update.auth)]),
-    ]
-    return msg
-
-
-EVENT_LEVELS = {"partition": DiagnosticStatus.WARN, "reconnect": DiagnosticStatus.OK, "kill": DiagnosticStatus.ERROR,
-                "died": DiagnosticStatus.ERROR, "restart": DiagnosticStatus.WARN}
-
-
-def encode_event(event: dict) -> DiagnosticArray:
-    """One launcher event (a line of DIR/events.jsonl) as a DiagnosticArray: status name
-    ``el/<kind>``, hardware_id the host or node it hit, every field a KeyValue; the header stamp
-    is the simulated time it happened at."""
-    msg = DiagnosticArray()
-    t = event.get("t_s")
-    msg.header.stamp = ns_to_time(round(float(t) * 1e9) if isinstance(t, (int, float)) and t >= 0 else 0)
-    msg.header.frame_id = "el_events"
-    kind = str(event.get("kind", "?"))
-    target = str(event.get("target", ""))
-    msg.status = [DiagnosticStatus(level=EVENT_LEVELS.get(kind, DiagnosticStatus.OK), name=f"el/{kind}",
-                                   hardware_id=target, message=f"{kind} {target}".strip(),
-                                   values=[KeyValue(key=str(k), value=str(v)) for k, v in event.items()])]
-    return msg
-
-
-def _parse_edges(status: DiagnosticStatus, n_max: int) -> tuple[tuple[int, int, float], ...]:
-    edges = []
-    for kv in status.values:
-        try:
-            j_txt, i_txt = kv.key.split("->")
-            j, i, w = int(j_txt), int(i_txt), float(kv.value)
-        except ValueError as exc:
-            raise MessageError(f"{status.name}: edge {kv.key!r}={kv.value!r} is not 'j->i'=weight") from exc
-        if not (0 <= j <= n_max and 1 <= i <= n_max and j != i):
-            raise MessageError(f"{status.name}: edge {kv.key} names an unknown agent or enters the leader")
-        if not (math.isfinite(w) and w > 0):
-            raise MessageError(f"{status.name}: edge {kv.key} has weight {kv.value}")
-        edges.append((j, i, w))
-    return tuple(edges)
-
-
-def decode_topology(msg: DiagnosticArray, n_followers: int) -> TopologyUpdate:
-    by_name = {s.name: s for s in msg.status}
-    for name in ("G_A", "G_B", "schedule"):
-        if name not in by_name:
-            raise MessageError(f"topology message has no status {name!r}")
-    sched = {kv.key: kv.value for kv in by_name["schedule"].values}
-    try:
-        sigma, until = int(sched["sigma"]), int(sched["valid_until_ns"])
-    except (KeyError, ValueError) as exc:
-        raise MessageError(f"topology schedule {sched} lacks sigma or valid_until_ns") from exc
-    origin = sched.get("origin", "schedule")
-    if origin not in ("schedule", "operator"):
-        raise MessageError(f"topology origin {origin[:40]!r} is neither 'schedule' nor 'operator'")
-    return TopologyUpdate(time_to_ns(msg.header.stamp), until, sigma,
-                          _parse_edges(by_name["G_A"], n_followers), _parse_edges(by_name["G_B"], n_followers),
-                          by_name["G_A"].message == "outage", by_name["G_B"].message == "outage", origin,
-                          sched.get("auth", "")[:128])

@@ -10,9 +10,12 @@ from collections.abc import Iterable
 from typing import Any
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.parameter import Parameter
 
 from el_core.node_config import ParamSpec
 from el_core.params import RANGES
+from el_msgs_shim.errors import Unauthenticated
+from el_msgs_shim.operator import TOKEN_PARAMETER, OperatorGate
 
 
 class ParameterRangeError(ValueError):
@@ -94,3 +97,39 @@ def declare_all(node, specs: Iterable[ParamSpec]) -> dict[str, Any]:
         else:
             values[s.name] = declare(node, s.name, s.default, s.description, s.low, s.high, s.live)
     return values
+
+
+class SealedSets:
+    """An operator's parameter set, admitted only sealed with the run's key (el_msgs_shim.operator).
+
+    rclpy calls :meth:`unseal` before it validates a set (``add_pre_set_parameters_callback``): the
+    seal is checked there and taken out, so that no copy of it stays readable (``ros2 param get``,
+    /parameter_events, the bag); the token parameter is set to "" instead. The node's own
+    on-set callback then asks :meth:`admitted` for the outcome."""
+
+    def __init__(self, gate: OperatorGate, token: str = TOKEN_PARAMETER) -> None:
+        self.gate, self.token = gate, token
+        self._admission: tuple[dict, str | None, Unauthenticated | None] | None = None
+
+    def unseal(self, params: list) -> list:
+        values = {p.name: p.value for p in params}
+        unsealed = Parameter(self.token, Parameter.Type.STRING, "")
+        try:
+            self._admission = (values, self.gate.admit(values), None)
+        except Unauthenticated as exc:
+            # Refused for its seal before any value is looked at: only the empty token goes on,
+            # and admitted() refuses the set with this reason.
+            self._admission = (values, None, exc)
+            return [unsealed]
+        return [unsealed if p.name == self.token else p for p in params]
+
+    def admitted(self, params: list) -> str | None:
+        """The nonce :meth:`unseal` admitted this set with; raises its refusal (Unauthenticated),
+        or for a set that did not come through unseal."""
+        kept, self._admission = self._admission, None
+        if kept is not None and kept[2] is not None:
+            raise kept[2]
+        names = {p.name for p in params if p.name != self.token}
+        if kept is None or {n for n in kept[0] if n != self.token} != names:
+            raise Unauthenticated("not authenticated: the set did not come through the parameter services")
+        return kept[1]

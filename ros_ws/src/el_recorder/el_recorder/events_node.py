@@ -15,6 +15,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 
 from el_msgs_shim import conventions as cv
+from el_msgs_shim import diagnostics as diag
 from el_msgs_shim.params import declare
 from el_msgs_shim.runtime import Finishable, spin_node
 
@@ -51,7 +52,7 @@ class EventsNode(Finishable, Node):
                 self.get_logger().warning(f"{self.path}: a line that is not JSON was skipped")
                 continue
             if isinstance(event, dict):
-                self.pub.publish(cv.encode_event(event))
+                self.pub.publish(diag.encode_event(event))
                 self.published[cv.EVENTS_TOPIC] += 1
         self.offset += end
 

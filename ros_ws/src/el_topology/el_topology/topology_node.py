@@ -36,7 +36,9 @@ from el_core.graphs import Segment, TopologyError
 from el_core.node_config import TOPOLOGY_PARAMETERS, TopologyConfig
 from el_core.params import NS_PER_S
 from el_msgs_shim import conventions as cv
+from el_msgs_shim import diagnostics as diag
 from el_msgs_shim.auth import Authenticator
+from el_msgs_shim.checks import MessageChecks
 from el_msgs_shim.errors import Unauthenticated
 from el_msgs_shim.operator import OPEN_CONTROL_ENV, OPERATOR_REQUEST, TOKEN_PARAMETER, OperatorGate
 from el_msgs_shim.params import ThrottledWarning, declare_all
@@ -45,13 +47,13 @@ from el_msgs_shim.runtime import Finishable, process_usage, spin_node
 HORIZON_WINDOWS = 4   # lockstep: edges announced this many lockstep windows ahead of /clock
 
 
-def segment_update(seg: Segment, origin: str, key: str | None) -> cv.TopologyUpdate:
+def segment_update(seg: Segment, origin: str, key: str | None) -> diag.TopologyUpdate:
     """The update message of a segment, authenticated with ``key`` when there is one."""
-    u = cv.TopologyUpdate(seg.from_ns, seg.until_ns, seg.sigma,
+    u = diag.TopologyUpdate(seg.from_ns, seg.until_ns, seg.sigma,
                           tuple((e.source, e.target, e.weight) for e in seg.sensing),
                           tuple((e.source, e.target, e.weight) for e in seg.estimate), seg.sensing_outage,
                           seg.estimate_outage, origin)
-    return cv.TopologyUpdate(**{**u.__dict__, "auth": cv.topology_auth(u, key)}) if key else u
+    return diag.TopologyUpdate(**{**u.__dict__, "auth": diag.topology_auth(u, key)}) if key else u
 
 
 REFUSED_KEPT = 100   # refused operator requests kept in the report (all are counted)
@@ -86,7 +88,7 @@ class _RequestJournal:
             fh.write(json.dumps(doc) + "\n")
 
 
-class TopologyNode(Finishable, Node):
+class TopologyNode(MessageChecks, Finishable, Node):
     def __init__(self) -> None:
         super().__init__("topology_manager")
         try:
@@ -95,7 +97,6 @@ class TopologyNode(Finishable, Node):
             raise SystemExit(f"error: topology_manager: {exc}") from exc
         self.key = os.environ.get(cv.RUN_KEY_ENV) or None
         self.auth = Authenticator(self.key)
-        self.unauthenticated = 0
         self.warn = ThrottledWarning(self.get_logger(), time.monotonic_ns)
         self.step_ns = round(cfg.period_s * NS_PER_S)
         self.end_ns = round(cfg.duration_s * NS_PER_S)
@@ -207,18 +208,9 @@ class TopologyNode(Finishable, Node):
         if self.cfg.mode == "realtime" and self.start_wall_ns > 0:
             self.switch_on_wall_clock()
 
-    def refuse(self, topic: str, exc: Exception) -> None:
-        """A message that is malformed or not tagged with the run's key: dropped, and counted."""
-        if isinstance(exc, Unauthenticated):
-            self.unauthenticated += 1
-        self.warn("dropped", f"dropped a message on {topic}: {exc}")
-
     def on_start(self, msg: bytes) -> None:
-        try:
-            self.auth.check(cv.START_TOPIC, msg)
-            epoch = cv.decode_start_bytes(msg)
-        except cv.MessageError as exc:
-            self.refuse(cv.START_TOPIC, exc)
+        epoch = self.checked(cv.START_TOPIC, msg, cv.decode_start_bytes)
+        if epoch is None:
             return
         if self.start_wall_ns <= 0:
             self.start_wall_ns = epoch
@@ -260,7 +252,7 @@ class TopologyNode(Finishable, Node):
 
     def _publish_segment(self, seg: Segment) -> None:
         origin = "operator" if self.announcer.operated(seg.from_ns) else "schedule"
-        self.pub.publish(cv.encode_topology(segment_update(seg, origin, self.key)))
+        self.pub.publish(diag.encode_topology(segment_update(seg, origin, self.key)))
         self.published[cv.TOPOLOGY_TOPIC] += 1
 
     def check_leader(self) -> None:

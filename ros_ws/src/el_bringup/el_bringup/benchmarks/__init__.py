@@ -25,9 +25,11 @@ REGISTRY: dict[str, Callable[[float | None], object]] = {
     "publish": lambda duration: bench_publish(), "models": bench_models, "auth": bench_auth,
     "machines": bench_machines, "clock": bench_clock,
 }
+"""The benchmarks ``all`` runs, in this order, each given the ``--duration`` asked for (None: its own)."""
 
 
 BENCHMARKS = (*REGISTRY, "profile", "all")
+"""What ``scripts/el bench`` takes: a benchmark of REGISTRY, ``profile`` (a flame graph of one node), or all."""
 
 
 def bench(what: str = "all", duration: float | None = None, node: str = "agent_3") -> int:

@@ -25,6 +25,7 @@ REALTIME_RATES_HZ = (200, 250, 400, 500, 1000)   # periods on the 0.1 ms physics
 
 
 TICKS_HELD = 0.99   # a rate holds when every agent ran this share of its ticks...
+# ...and its p99 lateness (step run after t_(k+1)) stayed under one period
 
 
 def realtime_row(rate_hz: float, reports: dict) -> dict:
