@@ -3,7 +3,8 @@ exactly the table each node declares, and reading it back gives the scenario's o
 import pytest
 
 from conftest import ROOT
-from el_bringup.nodes import node_specs
+from el_bringup.nodes import bridge_spec, events_spec, node_specs, watch_spec
+from el_core.helper_config import BridgeConfig, EventsConfig, RecorderConfig, WatchConfig
 from el_core.node_config import (
     AGENT_PARAMETERS,
     LEADER_PARAMETERS,
@@ -63,3 +64,18 @@ def test_leader_and_topology_parameters_are_their_declared_tables_and_read_back_
     assert leader.trajectory == sc.leader and leader.steps == sc.n_steps
     topology = TopologyConfig.from_parameters(specs["topology_manager"].params)
     assert topology.schedule == sc.topology and [r.text() for r in topology.requests] == ["12.5 hold on"]
+
+
+def test_the_helper_nodes_parameters_are_their_declared_tables_and_read_back_equal(tmp_path):
+    sc = load_scenario(SCENARIOS / "paper.yaml")
+    recorder = next(s for s in node_specs(sc, "lockstep", tmp_path, record=True) if s.name == "recorder")
+    for spec, config in ((recorder, RecorderConfig), (watch_spec(sc, "realtime", tmp_path, True, ["agent_1"]), WatchConfig),
+                         (events_spec(tmp_path), EventsConfig), (bridge_spec(sc, "lockstep", tmp_path, 9001), BridgeConfig)):
+        assert set(spec.params) == {p.name for p in config.table()}, spec.name
+        back = config.from_parameters(spec.params)
+        assert back.parameters() == spec.params, spec.name
+        for p in config.table():
+            if p.low is not None and not isinstance(p.default, (bool, list)):
+                assert p.low <= p.default <= p.high, (spec.name, p.name)
+    assert RecorderConfig.from_parameters(recorder.params).agent_ids == tuple(sc.agent_ids)
+    assert BridgeConfig.from_parameters(bridge_spec(sc, "lockstep", tmp_path, 9001).params).port == 9001

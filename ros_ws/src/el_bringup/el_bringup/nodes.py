@@ -5,6 +5,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from el_core.announcer import parse_request
+from el_core.helper_config import BridgeConfig, EventsConfig, RecorderConfig, WatchConfig
 from el_core.node_config import (
     ARM_MARKERS_PER_S,
     CLOCK_EVERY_STEPS,
@@ -51,28 +52,28 @@ def node_names(sc: Scenario, record: bool) -> tuple[list[str], list[str]]:
 def events_spec(out: Path) -> NodeSpec:
     """The node that publishes DIR/events.jsonl on /el/events (deployed runs)."""
     run = RunDir(out)
-    return NodeSpec(EVENTS, "el_recorder.events_node", dict(events_path=str(run.events),
-                                                            report_path=str(run.report(EVENTS))))
+    return NodeSpec(EVENTS, "el_recorder.events_node",
+                    EventsConfig(events_path=str(run.events), report_path=str(run.report(EVENTS))).parameters())
 
 
 def watch_spec(sc: Scenario, mode: str, out: Path, record: bool, local: list[str]) -> NodeSpec:
     """The launcher's watch (el_recorder.watch_node) in a run split over machines; named after the
     first of this machine's nodes, so that every machine's has a name of its own."""
     run = RunDir(out)
-    return NodeSpec(WATCH, "el_recorder.watch_node", dict(
-        mode=mode, recorded=record, run_nodes=node_names(sc, record)[0], communication_period_s=sc.period_s,
+    return NodeSpec(WATCH, "el_recorder.watch_node", WatchConfig(
+        mode=mode, recorded=record, run_nodes=tuple(node_names(sc, record)[0]), communication_period_s=sc.period_s,
         progress_path=str(run.watch_progress), graph_path=str(run.watch_graph),
-        clock_path=str(run.watch_clock), write_period_s=WATCH_WRITE_S),
+        clock_path=str(run.watch_clock), write_period_s=WATCH_WRITE_S).parameters(),
         ros_name=f"watch_{local[0]}")
 
 
 def bridge_spec(sc: Scenario, mode: str, out: Path, port: int, host: str = "127.0.0.1") -> NodeSpec:
     """The Foxglove bridge (``--foxglove``): serves the run on ws://HOST:PORT, its layout in
     DIR/foxglove-layout.json."""
-    return NodeSpec(BRIDGE, "el_foxglove.bridge_node", dict(
-        host=host, port=port, mode=mode, agent_ids=list(sc.agent_ids),
+    return NodeSpec(BRIDGE, "el_foxglove.bridge_node", BridgeConfig(
+        host=host, port=port, mode=mode, agent_ids=tuple(sc.agent_ids),
         world_cell=World.for_reach(team_reach(sc)).cell, joints=sc.agents[0].model.dof,
-        layout_path=str(RunDir(out).foxglove_layout), report_path=str(RunDir(out).report(BRIDGE))))
+        layout_path=str(RunDir(out).foxglove_layout), report_path=str(RunDir(out).report(BRIDGE))).parameters())
 
 
 def node_specs(sc: Scenario, mode: str, out: Path, record: bool,
@@ -88,10 +89,10 @@ def node_specs(sc: Scenario, mode: str, out: Path, record: bool,
     specs = []
     if record:
         # First, so that its subscriptions exist when the others look for their subscribers.
-        specs.append(NodeSpec(RECORDER, "el_recorder.recorder_node", dict(
+        specs.append(NodeSpec(RECORDER, "el_recorder.recorder_node", RecorderConfig(
             mode=mode, scenario=scenario, duration_s=sc.duration_s, bag_dir=str(run.bag),
-            agent_ids=list(ids), max_bagfile_size=int(max_bagfile_size),
-            communication_period_s=sc.period_s, report_path=str(run.report(RECORDER)))))
+            agent_ids=tuple(ids), max_bagfile_size=int(max_bagfile_size),
+            communication_period_s=sc.period_s, report_path=str(run.report(RECORDER))).parameters()))
     specs.append(NodeSpec(LEADER, "el_leader.leader_node", LeaderConfig(
         mode=mode, duration_s=sc.duration_s, period_s=sc.period_s, trajectory=sc.leader, agent_ids=tuple(ids),
         scenario=scenario, recorded=record,

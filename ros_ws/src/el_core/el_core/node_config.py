@@ -28,8 +28,6 @@ from el_core.trajectories import Sinusoid, SumOfSinusoids
 
 LOCKSTEP_WINDOW = 20
 """Lockstep: steps the leader may run ahead of the slowest agent."""
-FOXGLOVE_PORT = 8765
-"""The Foxglove bridge's port by default: the Foxglove app's "Open connection" proposes it."""
 ARM_MARKERS_PER_S = 30.0
 """MarkerArrays of each arm per simulated second, by default: smooth in a viewer, a few % more messages."""
 ARM_KEYS = ("m1", "m2", "l1", "l2", "lc1", "lc2", "I1", "I2")

@@ -21,10 +21,10 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 
 from el_bag.definitions import full_definition
-from el_core.node_config import FOXGLOVE_PORT
+from el_core.helper_config import BridgeConfig
 from el_foxglove.layout import run_layout, served
 from el_msgs_shim import conventions as cv
-from el_msgs_shim.params import declare
+from el_msgs_shim.params import declare_all
 from el_msgs_shim.runtime import Finishable, import_message_type, process_usage, spin_node
 
 
@@ -35,19 +35,12 @@ class BridgeError(ValueError):
 class FoxgloveBridge(Finishable, Node):
     def __init__(self) -> None:
         super().__init__("foxglove_bridge")
-        d = lambda *a, **k: declare(self, *a, **k)  # noqa: E731
-        host = d("host", "127.0.0.1", "Address the WebSocket server listens on")
-        port = d("port", FOXGLOVE_PORT, "TCP port of the WebSocket server (0: any free one)", 0, 65535)
-        self.mode = d("mode", "lockstep", "lockstep: serve /clock's simulated time; realtime: the wall clock")
-        self.discovery_s = d("discovery_period_s", 0.1, "How often to look for new topics at first [s]; the "
-                             "period doubles, up to 2 s, while none appears", 1e-3, 10.0)
-        self.report_path = d("report_path", "", "File to write the count of forwarded messages to (JSON)")
-        self.layout_path = d("layout_path", "", "File to write the run's Foxglove layout to (JSON)")
-        self.watch_pids = [p for p in d("watch_pids", [0], "Serve until these processes are gone (0: none)",
-                                        0, 2**31 - 1) if p > 0]
-        agents = [i for i in d("agent_ids", [0], "The run's agents (for the layout)", 0, 10**6) if i > 0]
-        cell = d("world_cell", 2.86, "Distance between two arm bases [m] (for the layout)", 1e-6, 1e6)
-        joints = d("joints", 2, "Joints of each agent (for the layout's error plots)", 1, 64)
+        cfg = BridgeConfig.from_parameters(declare_all(self, BridgeConfig.table()))
+        host, port, self.mode, self.discovery_s = cfg.host, cfg.port, cfg.mode, cfg.discovery_period_s
+        self.report_path, self.layout_path = cfg.report_path, cfg.layout_path
+        self.watch_pids = [p for p in cfg.watch_pids if p > 0]
+        agents = [i for i in cfg.agent_ids if i > 0]
+        cell, joints = cfg.world_cell, cfg.joints
         self.exit_code = 0
         self.finished = False
         self.forwarded: dict[str, int] = {}

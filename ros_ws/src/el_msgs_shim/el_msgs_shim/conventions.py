@@ -46,6 +46,7 @@ from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
+from el_core.helper_config import RECORDER_PROGRESS_EVERY
 from el_core.models.two_link import TWO_LINK_JOINTS
 from el_core.node_config import ARM_MARKERS_PER_S, CLOCK_EVERY_STEPS, LOCKSTEP_WINDOW  # noqa: F401  (cv. names)
 from el_core.params import NS_PER_S
@@ -95,7 +96,6 @@ START_FRAME = "wall_clock_epoch"
 # overwrites a sample before every subscriber has taken it; transient local, so that a node that
 # restarts (the launcher's --respawn) or a subscription made late gets the samples it missed:
 # the history holds more than the window, the furthest a live writer can be ahead of it.
-RECORDER_PROGRESS_EVERY = 5  # steps between the recorder's progress reports
 
 
 def lockstep_horizon(window: int = LOCKSTEP_WINDOW) -> int:

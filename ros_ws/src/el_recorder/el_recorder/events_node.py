@@ -14,9 +14,10 @@ from pathlib import Path
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 
+from el_core.helper_config import EventsConfig
 from el_msgs_shim import conventions as cv
 from el_msgs_shim import diagnostics as diag
-from el_msgs_shim.params import declare
+from el_msgs_shim.params import declare_all
 from el_msgs_shim.runtime import Finishable, spin_node
 
 MAX_LINE_BYTES = 64 * 1024
@@ -25,10 +26,8 @@ MAX_LINE_BYTES = 64 * 1024
 class EventsNode(Finishable, Node):
     def __init__(self) -> None:
         super().__init__("events")
-        d = lambda *a, **k: declare(self, *a, **k)  # noqa: E731
-        self.path = Path(d("events_path", "events.jsonl", "The launcher's event log to publish (JSON lines)"))
-        self.report_path = d("report_path", "", "File to write the count of published events to (JSON)")
-        poll_s = d("poll_period_s", 0.05, "How often to look for new events [s]", 1e-3, 10.0)
+        cfg = EventsConfig.from_parameters(declare_all(self, EventsConfig.table()))
+        self.path, self.report_path, poll_s = Path(cfg.events_path), cfg.report_path, cfg.poll_period_s
         self.pub = self.create_publisher(DiagnosticArray, cv.EVENTS_TOPIC, cv.EVENTS_QOS)
         self.published = {cv.EVENTS_TOPIC: 0}
         self.offset = 0

@@ -27,10 +27,11 @@ from std_msgs.msg import Header
 
 from el_bag.bag import SCENARIO_RECORD, BagError, BagWriter, RecentMessages, leading_stamp_ns, qos_dict
 from el_core.clock import wall_clock_ns
+from el_core.helper_config import RecorderConfig
 from el_core.recorded import RecordedStreams
 from el_msgs_shim import conventions as cv
 from el_msgs_shim.auth import Authenticator
-from el_msgs_shim.params import declare
+from el_msgs_shim.params import declare_all
 from el_msgs_shim.runtime import Finishable, import_message_type, process_usage, spin_node
 
 RECORDER_PROGRESS_TOPIC = cv.RECORDER_PROGRESS_TOPIC
@@ -49,23 +50,12 @@ def _policy_name(policy) -> str:
 class RecorderNode(Finishable, Node):
     def __init__(self) -> None:
         super().__init__("recorder")
-        d = lambda *a, **k: declare(self, *a, **k)  # noqa: E731
-        self.mode = d("mode", "lockstep", "lockstep (report progress for pacing) or realtime")
-        scenario = d("scenario", "", "Scenario file of the run; its text goes into the bag (metadata 'el_scenario')")
-        duration_s = d("duration_s", 0.0, "Run length [s] (the scenario's, or the --duration cut)", 0.0, 1e6)
-        self.bag_dir = d("bag_dir", "bag", "Bag directory to write (rosbag2 layout)")
-        self.agent_ids = list(d("agent_ids", [1], "Agents whose samples the progress report covers"))
-        period_s = d("communication_period_s", 1e-3, "Sample period h [s]", 1e-6, 10.0)
-        self.report_every = d("progress_every_steps", cv.RECORDER_PROGRESS_EVERY,
-                              "Lockstep: publish progress every this many steps", 1, 100000)
-        discovery_s = d("discovery_period_s", 0.05, "How often to look for new topics [s]", 1e-3, 10.0)
-        flush_s = d("flush_period_s", 0.5, "Close and write the open chunk at least this often [s]", 0.01, 60.0)
-        self.idle_grace_s = d("end_grace_s", 0.5, "Once every publisher is gone, wait this long, then stop [s]",
-                              0.0, 60.0)
-        self.compression = d("compression", "zstd", "Chunk compression: zstd or none")
-        max_bytes = d("max_bagfile_size", 0, "Split the bag: begin the next file once one reaches this many bytes "
-                      "(0: one file), as rosbag2's max_bagfile_size", 0, 2 ** 62)
-        self.report_path = d("report_path", "", "File to write the per-topic counts to (JSON)")
+        cfg = RecorderConfig.from_parameters(declare_all(self, RecorderConfig.table()))
+        scenario, duration_s, period_s = cfg.scenario, cfg.duration_s, cfg.communication_period_s
+        self.mode, self.bag_dir, self.agent_ids = cfg.mode, cfg.bag_dir, list(cfg.agent_ids)
+        self.report_every, self.idle_grace_s = cfg.progress_every_steps, cfg.end_grace_s
+        self.compression, self.report_path = cfg.compression, cfg.report_path
+        discovery_s, flush_s, max_bytes = cfg.discovery_period_s, cfg.flush_period_s, cfg.max_bagfile_size
         self.period_ns = round(period_s * 1e9)
         self.last_step = round(duration_s * 1e9) // self.period_ns if duration_s > 0 else None
         self.finished = False

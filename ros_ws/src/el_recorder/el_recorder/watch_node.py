@@ -23,27 +23,24 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
 
 from el_core.clock import OffsetEstimate, wall_clock_ns
+from el_core.helper_config import WatchConfig
 from el_core.stamps import StampError, run_time_of
 from el_msgs_shim import conventions as cv
 from el_msgs_shim.auth import Authenticator
-from el_msgs_shim.params import declare
+from el_msgs_shim.params import declare_all
 from el_msgs_shim.runtime import Finishable, spin_node, write_whole
 
 
 class WatchNode(Finishable, Node):
     def __init__(self) -> None:
         super().__init__("watch_" + (os.uname().nodename.replace("-", "_").replace(".", "_") or "host"))
-        d = lambda *a, **k: declare(self, *a, **k)  # noqa: E731
-        self.mode = d("mode", "lockstep", "lockstep or realtime")
-        recorded = d("recorded", True, "The run has a recorder (its progress is the run's)")
-        self.nodes = set(d("run_nodes", ["leader"], "Every node of the run, on any machine"))
-        self.period_ns = round(d("communication_period_s", 1e-3, "Sample period h [s]", 1e-6, 10.0) * 1e9)
-        self.progress_path = Path(d("progress_path", "watch.progress", "Where to write the run's progress [s]"))
-        self.graph_path = Path(d("graph_path", "watch.graph", "Where to write the run's nodes seen (JSON)"))
-        self.clock_path = Path(d("clock_path", "watch.clock", "Realtime: where to write this clock's offset "
-                                 "against the leader's (JSON)"))
+        cfg = WatchConfig.from_parameters(declare_all(self, WatchConfig.table()))
+        self.mode, recorded, self.nodes = cfg.mode, cfg.recorded, set(cfg.run_nodes)
+        self.period_ns = round(cfg.communication_period_s * 1e9)
+        self.progress_path, self.graph_path = Path(cfg.progress_path), Path(cfg.graph_path)
+        self.clock_path = Path(cfg.clock_path)
         self.offset = OffsetEstimate()
-        every_s = d("write_period_s", 0.25, "How often to write both files [s]", 0.01, 60.0)
+        every_s = cfg.write_period_s
         self.auth = Authenticator(os.environ.get(cv.RUN_KEY_ENV) or None)
         self.t_ns = -1
         self.epoch_ns = 0

@@ -12,7 +12,7 @@ from el_bringup.launcher import LaunchError
 from el_bringup.project import Project
 from el_bringup.runinfo import CtlError, ctl_command, gone, run_file_info, run_info, view_command
 from el_bringup.supervision.processes import interface_address, profile_on_interfaces
-from el_core.node_config import FOXGLOVE_PORT as DEFAULT_FOXGLOVE_PORT
+from el_core.helper_config import BridgeConfig
 from el_experiment.run_dir import RunDir
 
 
@@ -79,8 +79,8 @@ def cmd_view(project: Project, args) -> int:
 def _add_view(sub) -> None:
     s = sub.add_parser("view", help="serve a running run live to Foxglove (ws://127.0.0.1:PORT) until it ends")
     s.add_argument("run_dir", metavar="RUN_DIR")
-    s.add_argument("--port", type=port_type, default=DEFAULT_FOXGLOVE_PORT,
-                   help=f"TCP port of the WebSocket server (default {DEFAULT_FOXGLOVE_PORT})")
+    s.add_argument("--port", type=port_type, default=BridgeConfig.port,
+                   help=f"TCP port of the WebSocket server (default {BridgeConfig.port})")
     s.set_defaults(func=cmd_view)
 
 

@@ -28,7 +28,7 @@ from el_bringup.launcher import MODES, LaunchError, RunOptions, recorded_request
 from el_bringup.nodes import node_names
 from el_bringup.project import Project, locate
 from el_bringup.studies.soak import SoakError, SoakOptions, soak, soak_lines
-from el_core.node_config import FOXGLOVE_PORT as DEFAULT_FOXGLOVE_PORT
+from el_core.helper_config import BridgeConfig
 from el_experiment.deployment import Deployment, load_deployment, spread
 from el_experiment.run_dir import RunDir
 from el_experiment.runfile import new_run_file, read_run_file, write_run_file
@@ -276,8 +276,8 @@ def _add_run(sub) -> None:
                    "instead of forking it from the fork server (slower start-up; what a launch file does)")
     s.add_argument("--replay-requests", metavar="RUN_DIR", help="the operator's topology requests of an earlier "
                    "run, at the steps they took effect there (a lockstep run then repeats it exactly)")
-    s.add_argument("--foxglove", nargs="?", type=port_type, const=DEFAULT_FOXGLOVE_PORT, metavar="PORT",
-                   help=f"serve the run live to Foxglove on ws://127.0.0.1:PORT (default {DEFAULT_FOXGLOVE_PORT}); "
+    s.add_argument("--foxglove", nargs="?", type=port_type, const=BridgeConfig.port, metavar="PORT",
+                   help=f"serve the run live to Foxglove on ws://127.0.0.1:PORT (default {BridgeConfig.port}); "
                    "its layout is DIR/foxglove-layout.json")
     s.add_argument("--max-bag-size", type=bag_mib_type, default=0.0, metavar="MIB", help="split the bag into files of "
                    "about MIB MiB, as rosbag2's --max-bag-size does (default 0: one file)")
