@@ -180,6 +180,28 @@ def _fmt(x) -> str:
 
 
 def _markdown(rec: Recording, doc: dict, figs: list) -> str:
+    """The report as Markdown: one section after the other, each only where the run has its data."""
+    lines = _scenario_section(rec, doc) + _claims_section(rec, doc)
+    lines += ["", "## Figures", ""]
+    for name, title in figs:
+        lines += [f"### {title}", "", f"![{title}]({name})", ""]
+    lines += _agents_section(doc)
+    if rec.events:
+        lines += _events_section(rec.events)
+    if rec.network:
+        lines += network_section(rec.network)
+    if rec.gain_changes:
+        lines += _gains_section(rec.gain_changes)
+    if doc.get("operator_topology"):
+        lines += _operator_section(doc["operator_topology"], rec.scenario.duration_s)
+    lines += ["", "## Messages per topic", "", "| topic | messages |", "|---|---|"]
+    lines += [f"| `{t}` | {n} |" for t, n in doc["messages"].items()]
+    lines += ["", "## Problems found in the recording", ""]
+    lines += [f"- {p}" for p in doc["problems"]] or ["none: no gap, no duplicate, the file is complete."]
+    return "\n".join(lines) + "\n"
+
+
+def _scenario_section(rec: Recording, doc: dict) -> list[str]:
     sc = rec.scenario
     lines = [f"# Run report: {sc.name} ({rec.mode})", "",
              f"Run directory `{rec.run_dir}`; read from its bag only.", "",
@@ -194,8 +216,12 @@ def _markdown(rec: Recording, doc: dict, figs: list) -> str:
         lines += [f"G_B outage: [{ow[0]:g}, {ow[1]:g}) s.", ""]
     rtf = doc.get("real_time_factor")
     lines += [f"Real-time factor (simulated s per wall s, from the bag's receive times): {_fmt(rtf)}.", ""]
-    lines += ["## The paper's claims", "", "| claim | measured | threshold | margin | result |",
-              "|---|---|---|---|---|"]
+    return lines
+
+
+def _claims_section(rec: Recording, doc: dict) -> list[str]:
+    sc = rec.scenario
+    lines = ["## The paper's claims", "", "| claim | measured | threshold | margin | result |", "|---|---|---|---|---|"]
     for c in doc["claims"]:
         res = {True: "pass", False: "FAIL", None: "not covered by this run"}[c["pass"]]
         if not c.get("claimed", True) and c["pass"] is not None:
@@ -204,19 +230,20 @@ def _markdown(rec: Recording, doc: dict, figs: list) -> str:
                      f"{_fmt(c.get('margin'))} | {res} |")
     if sc.baseline and doc.get("baseline_run") is None:
         lines += ["", f"Claims 4 and 5 need the run of {sc.baseline} in the same parent directory; none was found."]
-    lines += ["", "## Figures", ""]
-    for name, title in figs:
-        lines += [f"### {title}", "", f"![{title}]({name})", ""]
-    lines += ["## Per agent", "",
-              f"Settle time: when ||q_i - q0|| stays below {SETTLE_THRESHOLD_RAD} rad (before the outage); observer "
-              "convergence: when ||r_hat - q0|| <= tol_r and ||v_hat - dq0|| <= tol_v hold from then on (before the "
-              "outage), re-convergence: the same after the outage, counted from its end; tol_v = 2 (d a0 + omega2) h, "
-              "tol_r = 2 (d v0 + omega1) h with d the agent's largest number of G_B hops from the leader, v0, a0 the "
-              "largest ||dq0||, ||ddq0||; tail RMS over the last 5 s; chattering: sign changes of each torque "
-              "component per second.", "",
-              "| agent | settle [s] | outage max err [rad] | tail RMS err [rad] | observer conv. [s] | "
-              "observer re-conv. after the outage [s] | tol_r [rad] / tol_v [rad/s] | RMS torque [N m] "
-              "| chattering [1/s] |", "|---|---|---|---|---|---|---|---|---|"]
+    return lines
+
+
+def _agents_section(doc: dict) -> list[str]:
+    lines = ["## Per agent", "",
+             f"Settle time: when ||q_i - q0|| stays below {SETTLE_THRESHOLD_RAD} rad (before the outage); observer "
+             "convergence: when ||r_hat - q0|| <= tol_r and ||v_hat - dq0|| <= tol_v hold from then on (before the "
+             "outage), re-convergence: the same after the outage, counted from its end; tol_v = 2 (d a0 + omega2) h, "
+             "tol_r = 2 (d v0 + omega1) h with d the agent's largest number of G_B hops from the leader, v0, a0 the "
+             "largest ||dq0||, ||ddq0||; tail RMS over the last 5 s; chattering: sign changes of each torque "
+             "component per second.", "",
+             "| agent | settle [s] | outage max err [rad] | tail RMS err [rad] | observer conv. [s] | "
+             "observer re-conv. after the outage [s] | tol_r [rad] / tol_v [rad/s] | RMS torque [N m] "
+             "| chattering [1/s] |", "|---|---|---|---|---|---|---|---|---|"]
     never = []
     for name, a in doc["per_agent"].items():
         lines.append(f"| {name} | {_fmt(a['settle_time_s'])} | {_fmt(a['outage_max_err_q'])} | "
@@ -229,41 +256,44 @@ def _markdown(rec: Recording, doc: dict, figs: list) -> str:
     if never:
         lines += ["", f"The observers of {', '.join(never)} never stay within their tolerance (inf above): they do "
                   "not converge in this run."]
-    if rec.events:
-        lines += ["", "## Events", "",
-                  "What the launcher did to the run (DIR/events.jsonl; shaded in the figures). t: simulated time "
-                  "when it happened; wall: seconds since launch. In lockstep simulated time stands still while a "
-                  "host is cut off.", "", "| t [s] | wall [s] | event | target |", "|---|---|---|---|"]
-        lines += [f"| {_fmt(float(e['t_s']))} | {_fmt(float(e.get('wall_s', float('nan'))))} | {e['kind']}"
-                  + (f" for {e['for_s']:g} s (wall)" if e.get("for_s") else "") + f" | {e.get('target', '')} |"
-                  for e in rec.events]
-    if rec.network:
-        lines += network_section(rec.network)
-    if rec.gain_changes:
-        lines += ["", "## Live gain changes", "",
-                  "Set while the run went (`ros2 param set` or `scripts/el ctl`); each holds from step k on (sample "
-                  "k + 1 is the first it shapes), as the agent recorded it on /el/agent_<i>/gains; marked in the "
-                  "figures.", "", "| agent | from t [s] | step k | changed | mu | eta | beta | epsilon | omega1 | "
-                  "omega2 |", "|---|---|---|---|---|---|---|---|---|---|"]
-        lines += [f"| agent_{c['agent']} | {_fmt(c['t_s'])} | {c['k']} | {', '.join(c['changed'])} | {_fmt(c['mu'])} | "
-                  f"{_fmt(c['eta'])} | {_fmt(c['beta'])} | {_fmt(c['epsilon'])} | {_fmt(c['omega1'])} | "
-                  f"{_fmt(c['omega2'])} |" for c in rec.gain_changes]
-    if doc.get("operator_topology"):
-        lines += ["", "## Operator's topology changes", "",
-                  "Asked of the topology manager while the run went (its services, `scripts/el ctl RUN topology "
-                  "...`); announced on /el/topology with origin `operator` from the first step not announced yet, "
-                  "and shaded in the figures like the schedule's outages. `scripts/el run ... --replay-requests "
-                  "RUN_DIR` repeats them.", "", "| from t [s] | until t [s] | sigma | G_A | G_B |",
-                  "|---|---|---|---|---|"]
-        lines += [f"| {_fmt(u['from_s'])} | {_fmt(min(u['until_s'], rec.scenario.duration_s))} | {u['sigma']} | "
-                  f"{'outage' if u['sensing_outage'] else 'G_A,' + str(u['sigma'])} | "
-                  f"{'outage' if u['estimate_outage'] else 'G_B,' + str(u['sigma'])} |"
-                  for u in doc["operator_topology"]]
-    lines += ["", "## Messages per topic", "", "| topic | messages |", "|---|---|"]
-    lines += [f"| `{t}` | {n} |" for t, n in doc["messages"].items()]
-    lines += ["", "## Problems found in the recording", ""]
-    lines += [f"- {p}" for p in doc["problems"]] or ["none: no gap, no duplicate, the file is complete."]
-    return "\n".join(lines) + "\n"
+    return lines
+
+
+def _events_section(events: list) -> list[str]:
+    lines = ["", "## Events", "",
+             "What the launcher did to the run (DIR/events.jsonl; shaded in the figures). t: simulated time "
+             "when it happened; wall: seconds since launch. In lockstep simulated time stands still while a "
+             "host is cut off.", "", "| t [s] | wall [s] | event | target |", "|---|---|---|---|"]
+    lines += [f"| {_fmt(float(e['t_s']))} | {_fmt(float(e.get('wall_s', float('nan'))))} | {e['kind']}"
+              + (f" for {e['for_s']:g} s (wall)" if e.get("for_s") else "") + f" | {e.get('target', '')} |"
+              for e in events]
+    return lines
+
+
+def _gains_section(changes: list) -> list[str]:
+    lines = ["", "## Live gain changes", "",
+             "Set while the run went (`ros2 param set` or `scripts/el ctl`); each holds from step k on (sample "
+             "k + 1 is the first it shapes), as the agent recorded it on /el/agent_<i>/gains; marked in the "
+             "figures.", "", "| agent | from t [s] | step k | changed | mu | eta | beta | epsilon | omega1 | "
+             "omega2 |", "|---|---|---|---|---|---|---|---|---|---|"]
+    lines += [f"| agent_{c['agent']} | {_fmt(c['t_s'])} | {c['k']} | {', '.join(c['changed'])} | {_fmt(c['mu'])} | "
+              f"{_fmt(c['eta'])} | {_fmt(c['beta'])} | {_fmt(c['epsilon'])} | {_fmt(c['omega1'])} | "
+              f"{_fmt(c['omega2'])} |" for c in changes]
+    return lines
+
+
+def _operator_section(updates: list, duration_s: float) -> list[str]:
+    lines = ["", "## Operator's topology changes", "",
+             "Asked of the topology manager while the run went (its services, `scripts/el ctl RUN topology "
+             "...`); announced on /el/topology with origin `operator` from the first step not announced yet, "
+             "and shaded in the figures like the schedule's outages. `scripts/el run ... --replay-requests "
+             "RUN_DIR` repeats them.", "", "| from t [s] | until t [s] | sigma | G_A | G_B |",
+             "|---|---|---|---|---|"]
+    lines += [f"| {_fmt(u['from_s'])} | {_fmt(min(u['until_s'], duration_s))} | {u['sigma']} | "
+              f"{'outage' if u['sensing_outage'] else 'G_A,' + str(u['sigma'])} | "
+              f"{'outage' if u['estimate_outage'] else 'G_B,' + str(u['sigma'])} |"
+              for u in updates]
+    return lines
 
 
 def network_section(net: dict) -> list[str]:

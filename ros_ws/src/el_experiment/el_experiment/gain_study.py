@@ -7,7 +7,7 @@ The boundary of a gain is the value above which its own conditions hold:
 - beta: eq:cond_beta over every G_A,j;
 - mu: mu_4* of eq:cond_V_PD over every G_A,j;
 - eta: the smallest eta at which phi > 0, eq:cond_mu_VdotA_ND and the Corollary hold with the
-  scenario's mu and beta (:func:`el_experiment.gain_design.eta_boundary`); none when no eta does;
+  scenario's mu and beta (:func:`el_experiment.gain_synthesis.eta_boundary`); none when no eta does;
 - omega2: the leader's largest joint acceleration (eq:observer_vel);
 - omega1: 0 (eq:observer_pos needs only omega1 > 0), so its sweep never crosses a boundary.
 
@@ -23,7 +23,8 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 
 from el_experiment.floor_study import with_physics_step
-from el_experiment.gain_design import GainDesignError, Gains, eta_boundary
+from el_experiment.gain_design import GainDesignError, Gains
+from el_experiment.gain_synthesis import eta_boundary
 from el_experiment.gains import analyse_scenario, physics_step_for, scenario_theory
 from el_experiment.metrics import claims, summary
 from el_experiment.reference import run_reference

@@ -22,9 +22,9 @@ from el_experiment.gain_design import (
     GraphQuantities,
     NetworkBounds,
     analyse,
-    design,
     graph_quantities,
 )
+from el_experiment.gain_synthesis import design
 from el_experiment.scenario import Scenario, ScenarioError
 
 
