@@ -100,7 +100,12 @@ def test_package_xml_declares_exactly_what_the_code_imports(package):
     run, test = _declared(package)
     assert sorted(run - imported) == [], f"{package}/package.xml declares exec_depend it does not import"
     assert sorted(imported - run) == [], f"{package} imports packages its package.xml does not declare"
-    assert test == {"python3-pytest"}
+    # Its own tests (test/, what colcon test runs) may import more: those are its test_depend.
+    tested = set()
+    for path in sorted((SRC / package / "test").glob("*.py")):
+        tested.update(k for k in map(_dependency_key, _imports(path)) if k and k != package)
+    assert "python3-pytest" in tested, f"{package} has no test of its own for colcon test"
+    assert test == tested - run, f"{package}/package.xml: test_depend is not what its test/ imports"
 
 
 @functools.cache

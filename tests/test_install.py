@@ -1,6 +1,6 @@
 """ros_ws as a colcon workspace: colcon orders the packages by their package.xml, builds them, and
 the installed ``el`` works from outside the source tree (scenarios and Fast DDS profile found
-through the ament index, not through the clone)."""
+through the ament index, not through the clone), and ``colcon test`` runs each package's own tests."""
 import os
 import subprocess
 import sys
@@ -49,6 +49,18 @@ def test_colcon_orders_packages_by_their_declared_dependencies(tmp_path):
             if dep in order:
                 assert order.index(dep) < order.index(pkg), f"{pkg} is built before its dependency {dep}"
     assert order[-1] == "el_bringup" and order.index("el_experiment") < order.index("el_analysis")
+
+
+def test_colcon_test_runs_each_packages_own_tests(workspace):
+    packages = sorted(p.name for p in SRC.iterdir() if (p / "package.xml").exists())
+    res = _colcon("test", "--base-paths", str(SRC), "--build-base", "build", "--install-base", "install",
+                  cwd=workspace)
+    assert res.returncode == 0, res.stdout + res.stderr
+    res = _colcon("test-result", "--test-result-base", "build", "--all", cwd=workspace)
+    assert res.returncode == 0, res.stdout
+    for pkg in packages:
+        # Each module imported and ruff's check: neither skipped (ruff is in the environment).
+        assert f"build/{pkg}/pytest.xml: 2 tests, 0 errors, 0 failures, 0 skipped" in res.stdout, res.stdout
 
 
 def test_installed_el_finds_its_scenarios_without_the_clone(workspace, tmp_path):

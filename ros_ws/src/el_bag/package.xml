@@ -10,6 +10,7 @@
   <exec_depend>python3-mcap</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
 
+  <test_depend>el_core</test_depend>
   <test_depend>python3-pytest</test_depend>
 
   <export>

@@ -21,6 +21,7 @@ setup(
         ('share/' + package_name + '/deployments', sorted(glob('../../../deployments/*.yaml'))),
     ],
     install_requires=['setuptools'],
+    extras_require={'test': ['pytest']},
     zip_safe=True,
     maintainer='EL developers',
     maintainer_email='dev@el-network.local',
