@@ -36,8 +36,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from el_bringup.supervision.forkserver import die_with_parent
-from el_bringup.supervision.processes import DOMAIN_LOCK_DIR, LaunchError
+from el_bringup.launch_basics import DOMAIN_LOCK_DIR, LaunchError, die_with_parent
 from el_experiment.deployment import Deployment, Host
 
 PREFIX = "el-d"

@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import atexit
 import contextlib
-import ctypes
 import gc
 import importlib
 import io
@@ -39,26 +38,11 @@ import sys
 import time
 import traceback
 
-PR_SET_NAME = 15
-PR_SET_PDEATHSIG = 1
-PR_SET_CHILD_SUBREAPER = 36
+from el_bringup.launch_basics import die_with_parent, set_process_name
+
 REPARENT_TIMEOUT_S = 5.0
 EXIT_NOT_ADOPTED = 70   # the node was never re-parented to the launcher (it died meanwhile)
 EXIT_SETUP_FAILED = 71  # its log, environment or session could not be set up
-
-_libc = ctypes.CDLL("libc.so.6", use_errno=True)
-
-
-def die_with_parent() -> None:
-    """Get SIGTERM when the parent dies, even by SIGKILL, so no node is left behind."""
-    _libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
-
-
-def become_child_subreaper() -> None:
-    """Orphaned descendants of this process become its children (the forked nodes, once their
-    middle process has exited), so it can wait for them and read their exit codes."""
-    _libc.prctl(PR_SET_CHILD_SUBREAPER, 1)
-
 
 def _stream(fd: int) -> io.TextIOWrapper:
     """A text stream on ``fd`` that writes through, as PYTHONUNBUFFERED gives a fresh process."""
@@ -103,7 +87,7 @@ def _become_node(req: dict) -> None:
     signal.signal(signal.SIGINT, signal.default_int_handler)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
     # What ps, top and /proc/PID/comm show (the command line is the server's).
-    _libc.prctl(PR_SET_NAME, ctypes.c_char_p(str(req["name"]).encode()[:15]))
+    set_process_name(str(req["name"]))
     sys.argv = [req["module"], *req["argv"]]
     code = 1   # until main() says otherwise: whatever happens below, the node leaves with a code
     try:

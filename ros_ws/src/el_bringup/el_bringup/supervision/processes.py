@@ -24,23 +24,18 @@ from typing import IO
 
 import yaml
 
+from el_bringup.launch_basics import DOMAIN_LOCK_DIR, LaunchError, become_child_subreaper, die_with_parent
 from el_bringup.nodes import NodeSpec
-from el_bringup.supervision.forkserver import become_child_subreaper, die_with_parent
 from el_experiment.run_dir import RunDir
 from el_msgs_shim.conventions import TEARDOWN_SIGNAL
 from el_msgs_shim.runtime import TEARDOWN_ALARM_S
 
 ERROR_PREFIX = "error: "  # how every node and command states the error it ends with
-DOMAIN_LOCK_DIR = Path("/tmp/el-ros-domains")
 MAX_DOMAIN_ID = 101
 # Domain 0 is every ROS 2 install's default: a run never picks it by itself.
 SAFE_DOMAINS = range(1, MAX_DOMAIN_ID + 1)
 # The fork server's imports take about 0.5 s alone; with 50 agents' start-up they share the CPU.
 FORKSERVER_REPLY_S = 60.0
-
-
-class LaunchError(RuntimeError):
-    """The run could not be started or a node failed."""
 
 
 class DomainLease:
