@@ -13,7 +13,7 @@ from el_experiment.scenario import load_scenario
 from sysutil import el
 
 ROBOTS = SCENARIOS / "robots"
-SERIES = ("q", "dq", "effort", "r_hat", "v_hat")
+SERIES = ("q", "dq", "effort", "r_hat", "v_hat", "commanded")
 
 
 @pytest.mark.system
@@ -29,6 +29,10 @@ def test_a_lockstep_run_of_the_six_joint_team_equals_its_reference_bit_for_bit(t
     for name in SERIES:
         assert np.array_equal(getattr(sent, name), getattr(ref, name)), name
         assert np.array_equal(getattr(bag, name), getattr(ref, name)), name
+    # The actuators saturated (the run is within its ratings only by saturation), and applied no more.
+    limits = np.array([a.effort_limit for a in sc.agents])
+    assert (np.abs(ref.commanded[1:]) > limits).any()
+    assert (np.abs(bag.effort[1:]) <= limits * (1 + 1e-12)).all()   # a mean of values at most the rating
     names = {}
     with open(next((tmp_path / "run" / "bag").glob("*.mcap")), "rb") as f:
         for _, channel, _, msg in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages(

@@ -93,7 +93,7 @@ class AgentNode(MessageChecks, Finishable, Node):
         a = cfg.agent
         self.core = (SkeletonCore if cfg.skeleton else FollowerCore)(
             a.agent_id, a.model, a.disturbance, a.q0, a.dq0, a.r_hat0, a.v_hat0, cfg.controller, cfg.observer,
-            cfg.period_s, cfg.substeps)
+            cfg.period_s, cfg.substeps, a.effort_limit)
         resume = self._resume()
         self.resumed_from = resume.k if resume is not None else None
         self.driver = self._driver(resume is not None)
@@ -117,7 +117,8 @@ class AgentNode(MessageChecks, Finishable, Node):
             # What a resumed agent reads of its past: the samples it sends again and those of
             # the markers it draws again (_create_publishers, try_start).
             keep = self.resend + 1 + 4 * max(self._arm_every(), 1)
-            self.journal = (SampleJournal(Path(self.cfg.journal_path), self.agent_id, self.model.dof, keep=keep)
+            self.journal = (SampleJournal(Path(self.cfg.journal_path), self.agent_id, self.model.dof, keep=keep,
+                                          limited=self.cfg.agent.effort_limit is not None)
                             if self.cfg.journal_path else None)
         except (OSError, JournalError) as exc:
             # Started again it would find the same file: spin_node exits EXIT_WILL_NOT_RECOVER.
@@ -169,6 +170,8 @@ class AgentNode(MessageChecks, Finishable, Node):
         qos = cv.sample_writer_qos(self.mode, cfg.period_s)
         self.state_pub = self.create_publisher(JointState, cv.state_topic(self.agent_id), qos)
         self.estimate_pub = self.create_publisher(JointState, cv.estimate_topic(self.agent_id), qos)
+        self.commanded_pub = (self.create_publisher(JointState, cv.commanded_topic(self.agent_id), qos)
+                              if cfg.agent.effort_limit is not None else None)
         # Markers and errors every arm_every samples; the leader's sample of those steps, as received.
         self.arm_every = self._arm_every()
         # Drawings wait for the leader's pose of their step (el_core.agent_protocol.MarkerQueue).
@@ -291,7 +294,7 @@ class AgentNode(MessageChecks, Finishable, Node):
             return  # asked to finish: a sample sent now could leave unacknowledged
         t_ns = s.k * self.period_ns
         stamp = self.stamp(s.k)
-        if not all(map(math.isfinite, (*s.q, *s.dq, *s.effort, *s.r_hat, *s.v_hat))):
+        if not all(map(math.isfinite, (*s.q, *s.dq, *s.effort, *s.r_hat, *s.v_hat, *s.commanded))):
             self.fail_diverged(s)
             return
         if self.journal is not None:
@@ -315,6 +318,9 @@ class AgentNode(MessageChecks, Finishable, Node):
                                                      self.auth, self.state_topic))
         self.estimate_pub.publish(cv.encode_joint_bytes(self.agent_id, stamp, s.r_hat, s.v_hat, (), self.joints,
                                                         self.auth, self.estimate_topic))
+        if self.commanded_pub is not None:
+            self.commanded_pub.publish(cv.encode_joint_bytes(self.agent_id, stamp, s.q, s.dq, s.commanded,
+                                                             self.joints, self.auth, cv.commanded_topic(self.agent_id)))
 
     def gains_message(self, k: int, change: dict):
         """The live gain change from step k, tagged when the run has a key."""
@@ -500,8 +506,8 @@ class AgentNode(MessageChecks, Finishable, Node):
                                       f"{cv.RESUBSCRIBE_AFTER_S:g} s: subscribed to it again")
 
     def stop_publishers(self) -> list:
-        return [p for p in (self.state_pub, self.estimate_pub, self.arm_pub, self.errors_pub, self.gains_pub)
-                if p is not None]
+        return [p for p in (self.state_pub, self.estimate_pub, self.commanded_pub, self.arm_pub, self.errors_pub,
+                            self.gains_pub) if p is not None]
 
     def finish(self) -> None:
         self.finish_after_acks(self.stop_publishers(), recorded=self.cfg.recorded)
@@ -544,6 +550,8 @@ class AgentNode(MessageChecks, Finishable, Node):
     def report(self) -> dict:
         published = {cv.state_topic(self.agent_id): self.published_samples,
                      cv.estimate_topic(self.agent_id): self.published_samples}
+        if self.commanded_pub is not None:
+            published[cv.commanded_topic(self.agent_id)] = self.published_samples
         if self.gain_changes:
             published[cv.gains_topic(self.agent_id)] = len(self.gain_changes)
         if self.arm_pub is not None:
@@ -563,7 +571,7 @@ class AgentNode(MessageChecks, Finishable, Node):
         try:
             if self.samples_path and self.journal is not None:
                 self.journal.close()
-                arrays: dict[str, Any] = journal_arrays(self.journal.path, self.model.dof)
+                arrays: dict[str, Any] = journal_arrays(self.journal.path, self.model.dof, self.journal.limited)
                 np.savez(self.samples_path, **arrays)
                 self.write_progress()
         except OSError as exc:

@@ -26,7 +26,7 @@ from el_experiment.run_dir import RunDir
 from el_experiment.samples import Trajectories
 from el_experiment.scenario import Scenario, ScenarioError, parse_scenario
 
-STATE = re.compile(r"^/el/agent_(\d+)/(state|estimate)$")
+STATE = re.compile(r"^/el/agent_(\d+)/(state|estimate|commanded)$")
 EVENTS_TOPIC = "/el/events"  # el_msgs_shim.conventions.EVENTS_TOPIC (that module needs rclpy)
 GAINS = re.compile(r"^/el/agent_(\d+)/gains$")
 START_TOPIC = "/el/start"
@@ -375,6 +375,8 @@ class _SampleFiler:
             traj.q[k, c], traj.dq[k, c], traj.effort[k, c] = msg.position, msg.velocity, msg.effort
             rec.first_sample_log_ns = min(rec.first_sample_log_ns or log_time, log_time)
             rec.last_sample_log_ns = max(rec.last_sample_log_ns or log_time, log_time)
+        elif target.group(2) == "commanded":
+            traj.commanded[k, c] = msg.effort
         else:
             traj.r_hat[k, c], traj.v_hat[k, c] = msg.position, msg.velocity
 
@@ -409,6 +411,9 @@ def read_recording(run_dir: Path, expect_scenario: str | None = None) -> Recordi
             if dec is None:
                 raise AnalysisError(f"{ch.topic}: no decoder for its encoding {ch.message_encoding!r}")
             filer.file(ch.topic, dec(m.data), m.log_time)
+    for c, a in enumerate(sc.agents):
+        if a.effort_limit is None:
+            traj.commanded[:, c] = traj.effort[:, c]   # without limits the applied is the commanded
     rec.problems.extend(recording_gaps(run_dir))
     rec.problems.extend(_gaps(traj, sc))
     if problem:
@@ -426,6 +431,8 @@ def _gaps(traj, sc) -> list[str]:
     for c, a in enumerate(sc.agents):
         series += [(f"/el/agent_{a.agent_id}/state", traj.q[:, c, 0]),
                    (f"/el/agent_{a.agent_id}/estimate", traj.r_hat[:, c, 0])]
+        if a.effort_limit is not None:
+            series.append((f"/el/agent_{a.agent_id}/commanded", traj.commanded[:, c, 0]))
     for topic, values in series:
         missing = np.nonzero(np.isnan(values))[0]
         if missing.size:

@@ -186,6 +186,8 @@ def _markdown(rec: Recording, doc: dict, figs: list) -> str:
     for name, title in figs:
         lines += [f"### {title}", "", f"![{title}]({name})", ""]
     lines += _agents_section(doc)
+    if any(a.get("effort_limit") or a.get("velocity_exceeded") for a in doc.get("actuation", {}).values()):
+        lines += _actuation_section(doc["actuation"], rec.scenario)
     if rec.events:
         lines += _events_section(rec.events)
     if rec.network:
@@ -256,6 +258,29 @@ def _agents_section(doc: dict) -> list[str]:
     if never:
         lines += ["", f"The observers of {', '.join(never)} never stay within their tolerance (inf above): they do "
                   "not converge in this run."]
+    return lines
+
+
+def _actuation_section(actuation: dict, sc) -> list[str]:
+    """Each rated joint: its rating, the peak commanded and applied torques, the share of periods
+    it saturated; and its velocity against its rating where the model gives one."""
+    lines = ["", "## Actuators", "",
+             "Torques are means over a communication period; a period counts as saturated when the actuator "
+             "clipped the commanded torque at any physics step in it.", "",
+             "| agent | joint | rating [N m] | peak commanded [N m] | peak applied [N m] | saturated | "
+             "peak velocity / rating [rad/s] |", "|---|---|---|---|---|---|---|"]
+    for a in sc.agents:
+        doc = actuation.get(f"agent_{a.agent_id}", {})
+        limits = doc.get("effort_limit") or [None] * a.model.dof
+        vel, vlim = doc.get("peak_velocity") or [None] * a.model.dof, doc.get("velocity_limit") or [None] * a.model.dof
+        for j, name in enumerate(a.model.joint_names):
+            share = (doc.get("saturated_share") or [None] * a.model.dof)[j]
+            lines.append(f"| agent_{a.agent_id} | {name} | {_fmt(limits[j])} | "
+                         f"{_fmt((doc.get('peak_commanded') or [None] * a.model.dof)[j])} | "
+                         f"{_fmt((doc.get('peak_applied') or [None] * a.model.dof)[j])} | "
+                         f"{'-' if share is None else f'{100 * share:.1f} %'} | {_fmt(vel[j])} / {_fmt(vlim[j])} |")
+        if doc.get("velocity_exceeded"):
+            lines += ["", f"agent_{a.agent_id} exceeded the velocity rating of {', '.join(doc['velocity_exceeded'])}."]
     return lines
 
 

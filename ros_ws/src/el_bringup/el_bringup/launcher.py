@@ -112,6 +112,8 @@ def collect_trajectories(sc: Scenario, out: Path) -> Trajectories:
             k = data["k"]
             for name in ("q", "dq", "effort", "r_hat", "v_hat"):
                 getattr(traj, name)[k, col] = data[name]
+            # An agent without effort limits applies what it commands.
+            traj.commanded[k, col] = data["commanded"] if "commanded" in data else data["effort"]
     for row in range(steps):
         t = row * sc.period_s
         traj.q0[row], traj.dq0[row] = sc.leader.position(t), sc.leader.velocity(t)

@@ -22,7 +22,9 @@ from el_core.plant import SinusoidalDisturbance
 @dataclass(frozen=True)
 class AgentSpec:
     """One follower as a scenario describes it: id i >= 1, its plant model, initial state q0 [rad],
-    dq0 [rad/s], initial leader estimate r_hat0 [rad], v_hat0 [rad/s] (each shape (p,)), disturbance."""
+    dq0 [rad/s], initial leader estimate r_hat0 [rad], v_hat0 [rad/s] (each shape (p,)), disturbance;
+    ``effort_limit`` [N m], shape (p,): each actuator's rating, at which the applied torque
+    saturates (None: the arm applies whatever the controller commands)."""
 
     agent_id: int
     model: EulerLagrangeModel
@@ -31,6 +33,7 @@ class AgentSpec:
     r_hat0: tuple[float, ...]
     v_hat0: tuple[float, ...]
     disturbance: SinusoidalDisturbance
+    effort_limit: tuple[float, ...] | None = None
 
 
 @dataclass(frozen=True)
@@ -40,7 +43,9 @@ class AgentSample:
     q [rad], dq [rad/s], shape (p,); ``effort`` [N m] is the mean torque applied over
     [t_(k-1), t_k) (zero at k = 0): the impulse delivered over the period divided by h, which is
     what a torque sensor behind a one-period filter reads. r_hat [rad], v_hat [rad/s] are the
-    agent's leader estimate at t_k.
+    agent's leader estimate at t_k. ``commanded`` [N m]: for an agent with effort limits, the
+    mean torque the controller commanded over the same period (``effort`` is then what the
+    saturated actuators applied); empty for an agent without limits, whose effort is both.
     """
 
     agent_id: int
@@ -50,6 +55,7 @@ class AgentSample:
     effort: tuple[float, ...]
     r_hat: tuple[float, ...]
     v_hat: tuple[float, ...]
+    commanded: tuple[float, ...] = ()
 
     @property
     def estimate(self) -> EstimateSample:
@@ -88,12 +94,15 @@ class FollowerCore:
         Communication and observer period h [s].
     substeps : int
         Physics steps per period (dt = h / substeps).
+    effort_limit : sequence of float or None
+        Each actuator's rating [N m], shape (p,): the applied torque is the commanded one
+        clipped to it at every physics step. None: no limit.
     """
 
     def __init__(self, agent_id: int, model: EulerLagrangeModel, disturbance: SinusoidalDisturbance,
                  q0: Sequence[float], dq0: Sequence[float], r_hat0: Sequence[float],
                  v_hat0: Sequence[float], controller: ControllerGains, observer: ObserverGains,
-                 period: float, substeps: int) -> None:
+                 period: float, substeps: int, effort_limit: Sequence[float] | None = None) -> None:
         self.agent_id = agent_id
         self._model = model
         self._disturbance = disturbance
@@ -108,11 +117,14 @@ class FollowerCore:
         self.r_hat = tuple(float(x) for x in r_hat0)
         self.v_hat = tuple(float(x) for x in v_hat0)
         self.effort = (0.0,) * len(self.q)
+        self.effort_limit = tuple(float(x) for x in effort_limit) if effort_limit is not None else None
+        self.commanded: tuple[float, ...] = self.effort if self.effort_limit is not None else ()
         self._substeps_of = period_substeps(model, disturbance, controller)
 
     def sample(self) -> AgentSample:
         """The agent's sample at the current t_k."""
-        return AgentSample(self.agent_id, self.k, self.q, self.dq, self.effort, self.r_hat, self.v_hat)
+        return AgentSample(self.agent_id, self.k, self.q, self.dq, self.effort, self.r_hat, self.v_hat,
+                           self.commanded)
 
     @property
     def gains(self) -> tuple[ControllerGains, ObserverGains]:
@@ -129,6 +141,8 @@ class FollowerCore:
         self.k = s.k
         self.q, self.dq, self.effort = tuple(s.q), tuple(s.dq), tuple(s.effort)
         self.r_hat, self.v_hat = tuple(s.r_hat), tuple(s.v_hat)
+        if self.effort_limit is not None:
+            self.commanded = tuple(s.commanded) or self.effort
 
     def set_estimate(self, r_hat: Sequence[float], v_hat: Sequence[float]) -> None:
         """Overwrite the leader estimate [rad], [rad/s]: the observer bypass of the floor study
@@ -141,9 +155,15 @@ class FollowerCore:
         t_k = self.k * self._period
         r_hat, v_hat = self.r_hat, self.v_hat
         next_r, next_v = observer_step(r_hat, v_hat, held.estimates, self._observer, self._period)
-        q, dq, impulse = self._substeps_of(
-            self._model, self._disturbance, self.q, self.dq, r_hat, v_hat, held.consensus,
-            self._controller, t_k, self._dt, self._substeps)
+        if self.effort_limit is None:
+            q, dq, impulse = self._substeps_of(
+                self._model, self._disturbance, self.q, self.dq, r_hat, v_hat, held.consensus,
+                self._controller, t_k, self._dt, self._substeps)
+        else:
+            q, dq, impulse, commanded = limited_substeps(
+                self._model, self._disturbance, self.effort_limit, self.q, self.dq, r_hat, v_hat, held.consensus,
+                self._controller, t_k, self._dt, self._substeps)
+            self.commanded = tuple(x / self._substeps for x in commanded)
         self.q, self.dq = q, dq
         self.r_hat, self.v_hat = next_r, next_v
         self.effort = tuple(x / self._substeps for x in impulse)
@@ -169,6 +189,31 @@ def joint_substeps(model: EulerLagrangeModel, disturbance: SinusoidalDisturbance
         q = tuple(x + dt * v for x, v in zip(q, dq))
         impulse = [i + t for i, t in zip(impulse, tau)]
     return q, dq, tuple(impulse)
+
+
+def limited_substeps(model: EulerLagrangeModel, disturbance: SinusoidalDisturbance, limit: tuple[float, ...],
+                     q: tuple, dq: tuple, r_hat: tuple, v_hat: tuple, consensus: ConsensusInput,
+                     controller: ControllerGains, t_k: float, dt: float, substeps: int
+                     ) -> tuple[tuple, tuple, tuple, tuple]:
+    """:func:`joint_substeps` with actuators rated ``limit`` [N m], shape (p,): at each physics
+    step the commanded tau is clipped to [-limit, limit] before it acts (an actuator's torque
+    saturation). A torque within the limits is applied as it is, bit for bit.
+
+    Returns q [rad], dq [rad/s] at t_k + substeps dt, and the sums over the steps of the applied
+    and of the commanded tau [N m]."""
+    applied = [0.0] * len(q)
+    commanded = [0.0] * len(q)
+    dynamics = model.forward_dynamics
+    for s in range(substeps):
+        tau = control_torque(q, dq, r_hat, v_hat, consensus, controller)
+        u = [c if -lim <= c <= lim else (lim if c > lim else -lim) for c, lim in zip(tau, limit)]
+        zeta = disturbance(t_k + s * dt)
+        ddq = dynamics(q, dq, [a - z for a, z in zip(u, zeta)])
+        dq = tuple(v + dt * a for v, a in zip(dq, ddq))
+        q = tuple(x + dt * v for x, v in zip(q, dq))
+        applied = [i + a for i, a in zip(applied, u)]
+        commanded = [i + c for i, c in zip(commanded, tau)]
+    return q, dq, tuple(applied), tuple(commanded)
 
 
 def generic_substeps(model: TwoLinkArm, disturbance: SinusoidalDisturbance, q: tuple, dq: tuple,

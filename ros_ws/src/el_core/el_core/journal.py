@@ -5,7 +5,8 @@ of ROS.
 Why a file and not the agent's own topics: a transient-local history lives in its writer and
 dies with the process, and the DDS of these wheels has no persistence service. The file is
 written with one ``write`` per sample (12 + 40 p bytes: k, then q, dq, effort, r_hat, v_hat as
-float64, then the CRC-32 of those bytes), which the page cache keeps across the death of the
+float64, then the CRC-32 of those bytes; 12 + 48 p bytes for an agent with effort limits, whose
+records end with the commanded torque), which the page cache keeps across the death of the
 process. The last record, cut short or torn by the death, is dropped on reading; any other record
 whose checksum does not hold makes the journal invalid (JournalError), so a damaged file is never
 resumed from. Live gain changes go to a sibling ``.gains.jsonl``, one JSON object a line.
@@ -24,12 +25,17 @@ import numpy as np
 from el_core.follower import AgentSample
 
 SAMPLE_FIELDS = ("q", "dq", "effort", "r_hat", "v_hat")
+LIMITED_FIELDS = (*SAMPLE_FIELDS, "commanded")   # an agent with effort limits
 READ_BLOCK_RECORDS = 1 << 14   # records read and checked at a time when a journal is opened again
 
 
-def _record(dof: int) -> struct.Struct:
+def _fields(limited: bool) -> tuple[str, ...]:
+    return LIMITED_FIELDS if limited else SAMPLE_FIELDS
+
+
+def _record(dof: int, limited: bool = False) -> struct.Struct:
     """One sample of an agent with ``dof`` joints, without its checksum."""
-    return struct.Struct(f"<q{5 * dof}d")
+    return struct.Struct(f"<q{len(_fields(limited)) * dof}d")
 
 
 _CRC = struct.Struct("<I")
@@ -47,9 +53,11 @@ class SampleJournal:
     needs only its last few, and a long run's journal would not fit in memory as objects.
     """
 
-    def __init__(self, path: Path, agent_id: int, dof: int = 2, keep: int | None = None) -> None:
+    def __init__(self, path: Path, agent_id: int, dof: int = 2, keep: int | None = None,
+                 limited: bool = False) -> None:
         self.path = Path(path)
-        self._record = _record(dof)
+        self.limited = limited
+        self._record = _record(dof, limited)
         self.dof = dof
         self.gains_path = self.path.with_suffix(".gains.jsonl")
         self.agent_id = agent_id
@@ -95,7 +103,8 @@ class SampleJournal:
                     self.past_count += 1
                     n += 1
                     if self.keep is None or count - n <= self.keep:
-                        out.append(AgentSample(self.agent_id, k, *(tuple(x[j * p:(j + 1) * p]) for j in range(5))))
+                        out.append(AgentSample(self.agent_id, k, *(tuple(x[j * p:(j + 1) * p])
+                                                                   for j in range(len(_fields(self.limited))))))
                 else:
                     continue
                 break
@@ -119,7 +128,8 @@ class SampleJournal:
         point, sent once more) is not written again."""
         if s.k <= self._last_k:
             return
-        record = self._record.pack(s.k, *s.q, *s.dq, *s.effort, *s.r_hat, *s.v_hat)
+        record = self._record.pack(s.k, *s.q, *s.dq, *s.effort, *s.r_hat, *s.v_hat,
+                                   *(s.commanded if self.limited else ()))
         os.write(self._fd, record + _CRC.pack(zlib.crc32(record)))
         self._last_k = s.k
 
@@ -137,15 +147,17 @@ class SampleJournal:
             self._fd = -1
 
 
-def journal_arrays(path: Path, dof: int) -> dict[str, np.ndarray]:
+def journal_arrays(path: Path, dof: int, limited: bool = False) -> dict[str, np.ndarray]:
     """Every sample of a journal its agent has finished writing, as arrays: ``k`` (n,) and
-    ``q``, ``dq``, ``effort``, ``r_hat``, ``v_hat`` (n, dof), as the agent's DIR/samples npz holds
-    them. Read at once with numpy, not record by record (a long run has millions)."""
-    fields = [("k", "<i8"), ("x", "<f8", (5 * dof,)), ("crc", "<u4")]
+    ``q``, ``dq``, ``effort``, ``r_hat``, ``v_hat`` (and ``commanded`` when ``limited``) (n, dof),
+    as the agent's DIR/samples npz holds them. Read at once with numpy, not record by record (a
+    long run has millions)."""
+    names = _fields(limited)
+    fields = [("k", "<i8"), ("x", "<f8", (len(names) * dof,)), ("crc", "<u4")]
     records = np.fromfile(path, dtype=np.dtype(fields, align=False))
-    x = records["x"].reshape(-1, 5, dof)
+    x = records["x"].reshape(-1, len(names), dof)
     return {"k": records["k"].astype(np.int64),
-            **{name: np.ascontiguousarray(x[:, j, :]) for j, name in enumerate(SAMPLE_FIELDS)}}
+            **{name: np.ascontiguousarray(x[:, j, :]) for j, name in enumerate(names)}}
 
 
 _STEP = struct.Struct("<q")

@@ -8,6 +8,7 @@ here and nowhere else, and what a node runs with is a plain dataclass a test can
 """
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from functools import cached_property
@@ -172,6 +173,16 @@ def _joint_vectors(v: Mapping[str, Any], p: int, names: Sequence[str]) -> dict[s
     return out
 
 
+def _effort_limit(v: Mapping[str, Any], p: int) -> tuple[float, ...] | None:
+    """The effort_limit parameter's ratings [N m], None for its [0.0]; ModelError when malformed."""
+    if [float(x) for x in v["effort_limit"]] == [0.0]:
+        return None
+    limit = _joint_vectors(v, p, ("effort_limit",))["effort_limit"]
+    if not all(math.isfinite(x) and x > 0 for x in limit):
+        raise ModelError(f"parameter effort_limit: every rating must be positive and finite, got {list(limit)}")
+    return limit
+
+
 AGENT_PARAMETERS = (
     *_common("lockstep (deterministic, paced by the leader) or realtime (wall clock)"),
     *SCHEDULE_PARAMETERS,
@@ -187,6 +198,8 @@ AGENT_PARAMETERS = (
     # One entry per joint; from_parameters checks that every vector has the model's p.
     *(_ranged(name, [0.0, 0.0]) for name in ("q0", "dq0", "r_hat0", "v_hat0")),
     *(_ranged(f"disturbance.{name}", [0.0, 0.0]) for name in ("amplitude", "frequency", "phase")),
+    ParamSpec("effort_limit", [0.0], "Each actuator's rating [N m], one per joint: the applied torque saturates "
+              "there, and the commanded goes out on /el/agent_<i>/commanded ([0.0]: no limit)"),
     ParamSpec("expected_state_subscribers", 0, "Subscribers the state topic must have before the agent starts",
               0, MAX_COUNT),
     ParamSpec("expected_estimate_subscribers", 0, "Subscribers the estimate topic must have before the agent "
@@ -308,7 +321,8 @@ class AgentConfig(_Timed):
         agent = AgentSpec(
             agent_id=v["agent_id"], model=model, q0=x["q0"], dq0=x["dq0"], r_hat0=x["r_hat0"], v_hat0=x["v_hat0"],
             disturbance=SinusoidalDisturbance(x["disturbance.amplitude"], x["disturbance.frequency"],
-                                              x["disturbance.phase"]))
+                                              x["disturbance.phase"]),
+            effort_limit=_effort_limit(v, model.dof))
         return cls(
             agent=agent, mode=v["mode"], duration_s=v["duration_s"], period_s=v["communication_period_s"],
             substeps=v["substeps"], controller=controller, observer=observer,
@@ -335,6 +349,7 @@ class AgentConfig(_Timed):
             q0=list(a.q0), dq0=list(a.dq0), r_hat0=list(a.r_hat0), v_hat0=list(a.v_hat0),
             **{"disturbance.amplitude": list(d.amplitude), "disturbance.frequency": list(d.frequency),
                "disturbance.phase": list(d.phase)},
+            effort_limit=list(a.effort_limit) if a.effort_limit is not None else [0.0],
             expected_state_subscribers=self.expected_state_subscribers,
             expected_estimate_subscribers=self.expected_estimate_subscribers,
             expected_arm_subscribers=self.expected_arm_subscribers,

@@ -314,7 +314,38 @@ def metrics(traj, scenario, mode: str, baseline: dict | None = None) -> dict:
     s = summary(traj, scenario)
     return {"scenario": scenario.name, "mode": mode, "duration_s": scenario.duration_s,
             "per_second": per_second, "claims": claims(traj, scenario, baseline, s),
-            "summary": dict(s, mu=scenario.controller.mu)}
+            "summary": dict(s, mu=scenario.controller.mu), "actuation": actuation(traj, scenario)}
+
+
+def _velocity_limits(model) -> tuple[float, ...] | None:
+    limits = getattr(model, "velocity_limits", None)
+    return limits() if limits is not None else None
+
+
+def actuation(traj, scenario) -> dict:
+    """Per agent and joint: the effort limit [N m] (None: none), the share of communication
+    periods in which the joint saturated (its commanded mean torque over the period differs from
+    the applied one: the actuator clipped it at some physics step), the peak |commanded| and
+    |applied| mean torques [N m], and, where the model rates its joints' velocity (a URDF), the
+    peak |dq| [rad/s] against that rating and the joints above it."""
+    out = {}
+    valid = np.all(np.isfinite(traj.effort[1:]), axis=2)   # effort k is over [t_(k-1), t_k)
+    for c, a in enumerate(scenario.agents):
+        rows = valid[:, c]
+        applied, commanded = traj.effort[1:][rows, c], traj.commanded[1:][rows, c]
+        saturated = ~np.isclose(commanded, applied, rtol=1e-12, atol=0.0)
+        doc = {"effort_limit": list(a.effort_limit) if a.effort_limit is not None else None,
+               "saturated_share": [float(x) for x in saturated.mean(axis=0)] if rows.any() else None,
+               "peak_commanded": [float(x) for x in np.abs(commanded).max(axis=0)] if rows.any() else None,
+               "peak_applied": [float(x) for x in np.abs(applied).max(axis=0)] if rows.any() else None}
+        vmax = _velocity_limits(a.model)
+        if vmax is not None:
+            dq = np.abs(traj.dq[:, c])
+            peak = np.nanmax(dq, axis=0) if np.isfinite(dq).any() else np.full(len(vmax), np.nan)
+            doc.update(velocity_limit=list(vmax), peak_velocity=[float(x) for x in peak],
+                       velocity_exceeded=[name for name, v, lim in zip(a.model.joint_names, peak, vmax) if v > lim])
+        out[f"agent_{a.agent_id}"] = doc
+    return out
 
 
 def strict_json(x):

@@ -18,7 +18,7 @@ from el_core.graphs import Digraph, Edge, Outage, TopologyError, TopologySchedul
 from el_core.models import GRAVITY, EulerLagrangeModel, ModelError, TwoLinkArm, leader_joint_names
 from el_core.models.robots import ROBOT_ARMATURE, robot
 from el_core.models.two_link import TWO_LINK_JOINTS
-from el_core.models.urdf import Perturbation, UrdfSpec, build_model
+from el_core.models.urdf import Perturbation, UrdfModel, UrdfSpec, build_model
 from el_core.observer import ObserverGains
 from el_core.params import MAX_AGENTS, MAX_SAMPLES, MAX_SCENARIO_BYTES, MAX_SUBSTEPS, NS_PER_S, RANGES
 from el_core.plant import SinusoidalDisturbance
@@ -114,7 +114,8 @@ def team_joints_of(sc: Scenario) -> tuple[tuple[str, ...], ...]:
 TOP_KEYS = {"name", "description", "duration_s", "communication_period_s", "physics_step_s", "gravity",
             "controller", "observer", "leader", "agents", "generate", "graphs", "switching", "outages",
             "expect_claims", "baseline", "theory", "delay"}
-AGENT_KEYS = {"id", "arm", "model", "q0", "dq0", "r_hat0", "v_hat0", "disturbance"}
+AGENT_KEYS = {"id", "arm", "model", "q0", "dq0", "r_hat0", "v_hat0", "disturbance", "limits", "effort_limit"}
+LIMITS = ("urdf", "none")
 ARM_KEYS = {"m1", "m2", "l1", "l2", "lc1", "lc2", "I1", "I2"}
 MODEL_KEYS = {"urdf", "robot", "locked_joints", "armature", "payload", "link_mass_scale", "friction"}
 
@@ -374,10 +375,34 @@ def _parse_agents(c: Fields, items: Any, gravity: float) -> list[AgentSpec]:
             dq0=c.ranged_vector(item["dq0"], f + ".dq0", "dq0", p),
             r_hat0=c.ranged_vector(item.get("r_hat0", [0.0] * p), f + ".r_hat0", "r_hat0", p),
             v_hat0=c.ranged_vector(item.get("v_hat0", [0.0] * p), f + ".v_hat0", "v_hat0", p),
-            disturbance=_parse_disturbance(c, item.get("disturbance", "paper"), f + ".disturbance", aid, p)))
+            disturbance=_parse_disturbance(c, item.get("disturbance", "paper"), f + ".disturbance", aid, p),
+            effort_limit=_parse_effort_limit(c, item, f, model)))
     if sorted(ids) != list(range(1, len(ids) + 1)):
         raise c.fail("agents", f"agent ids must be 1..{len(ids)}, got {sorted(ids)}")
     return agents
+
+
+def _parse_effort_limit(c: Fields, item: dict, f: str, model: EulerLagrangeModel) -> tuple[float, ...] | None:
+    """The agent's actuator ratings [N m]: ``effort_limit`` if given; else, with ``limits: urdf``
+    (the default of a URDF or a shipped robot), the URDF's ``<limit effort>``; else none (the
+    default of the two-link arm of Table I, whose paper gives no rating)."""
+    default = "urdf" if isinstance(model, UrdfModel) else "none"
+    mode = item.get("limits", default)
+    if mode not in LIMITS:
+        raise c.fail(f + ".limits", f"must be one of {', '.join(LIMITS)}, got {mode!r}")
+    if "effort_limit" in item:
+        if mode == "none" and "limits" in item:
+            raise c.fail(f + ".effort_limit", "goes with limits: urdf (or no limits key), not limits: none")
+        values = c.vector(item["effort_limit"], f + ".effort_limit", model.dof)
+        return tuple(c.number(x, f"{f}.effort_limit[{k}]", positive=True) for k, x in enumerate(values))
+    if mode == "none":
+        return None
+    if not isinstance(model, UrdfModel):
+        raise c.fail(f + ".limits", "urdf: the two-link arm has no URDF; give effort_limit, one rating per joint")
+    try:
+        return model.effort_limits()
+    except ModelError as exc:
+        raise c.fail(f + ".limits", str(exc)) from exc
 
 
 def _parse_edge_list(c: Fields, edges: Any, field: str, weight: float, n: int, ids: set[int]) -> Digraph:

@@ -7,6 +7,9 @@ any Jazzy install read them:
   velocity = dq [rad/s], effort = mean torque over the last period [N m];
 - agent estimate ``/el/agent_<i>/estimate``: sensor_msgs/JointState, position = r_hat [rad],
   velocity = v_hat [rad/s], effort empty;
+- agent command ``/el/agent_<i>/commanded`` (an agent with effort limits only): sensor_msgs/JointState
+  of the same sample as the state, effort = the mean torque the controller commanded over the
+  last period [N m] (the state's effort is what the saturated actuators applied);
 - leader ``/el/leader/state``: sensor_msgs/JointState, position = q0, velocity = dq0,
   effort = ddq0 [rad/s^2];
 - topology ``/el/topology``: diagnostic_msgs/DiagnosticArray, stamp = the time from which it
@@ -243,7 +246,7 @@ def agent_frame(agent_id: int) -> str:
     return f"agent_{agent_id}"
 
 
-_AGENT_AUTHENTICATED = re.compile(r"/el/agent_\d+/(state|estimate|gains|errors)")
+_AGENT_AUTHENTICATED = re.compile(r"/el/agent_\d+/(state|estimate|gains|errors|commanded)")
 
 
 def authenticated_topic(topic: str) -> bool:
@@ -264,6 +267,12 @@ def state_topic(agent_id: int) -> str:
 def estimate_topic(agent_id: int) -> str:
     """Agent i's leader estimate; the leader's 'estimate' is its state."""
     return LEADER_TOPIC if agent_id == 0 else f"/el/agent_{agent_id}/estimate"
+
+
+@functools.cache
+def commanded_topic(agent_id: int) -> str:
+    """Agent i's commanded torque, beside its state's applied one (an agent with effort limits)."""
+    return f"/el/agent_{agent_id}/commanded"
 
 
 def gains_topic(agent_id: int) -> str:

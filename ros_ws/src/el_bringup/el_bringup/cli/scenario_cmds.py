@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import json
 import sys
+from dataclasses import asdict
 from pathlib import Path
+from typing import Any
 
 from el_bringup import benchmarks as bench
 from el_bringup import demo
@@ -14,6 +16,7 @@ from el_bringup.launcher import MODES, claims_exit_code
 from el_bringup.progress import Progress
 from el_bringup.project import Project
 from el_experiment import gains as gt
+from el_experiment.actuator_limits import design_within_limits, format_torques, joint_torques
 from el_experiment.gain_design import GainDesignError, graph_quantities
 from el_experiment.metrics import strict_json
 from el_experiment.reference import reference_run
@@ -49,20 +52,50 @@ def cmd_check(project: Project, args) -> int:
     return 0
 
 
+def _torques(sc, theory, an) -> tuple[list, str]:
+    rows = joint_torques(sc, theory, an.gains)
+    return rows, format_torques(rows, all(c.holds for c in an.conditions))
+
+
+def _design(sc, theory, args) -> tuple[Any, dict]:
+    """Designed gains (within the ratings with --within-limits), written to a scenario copy."""
+    gains = gt.design_gains(sc, theory)
+    if args.within_limits:
+        gains = design_within_limits(sc, gains)
+    src = Path(sc.source)
+    out = Path(args.out) if args.out else src.with_name(f"{src.stem}_designed.yaml")
+    raw = gt.write_designed(sc, gains, out, force=args.force)
+    designed, _ = gt.analyse_scenario(sc, gains, theory)
+    return designed, {"path": str(out), "physics_step_s": raw["physics_step_s"], **designed.as_dict()}
+
+
+def _print_designed(sc, theory, designed, doc: dict, within_limits: bool) -> None:
+    g = designed.gains
+    how = "Remark rem:gain_design" + (", then within the actuators' ratings" if within_limits else "")
+    print(f"\ndesigned by {how}: mu = {g.mu:g}, eta = {g.eta:g}, beta = {g.beta:g}, omega2 = {g.omega2:g}, "
+          f"physics step {doc['physics_step_s']:g} s -> {doc['path']}")
+    for c in designed.conditions:
+        if not c.holds:
+            print(f"  not met with the designed gains: {c.text} [{c.label}] needs > {c.required:.5g}, has "
+                  f"{c.value:.5g} (margin {c.margin:+.4g}) {c.note}")
+    print(_torques(sc, theory, designed)[1])
+    print(f"  run it: scripts/el run {doc['path']}   or   scripts/el reference {doc['path']}")
+
+
 def cmd_gains(project: Project, args) -> int:
     sc = load(project, args.scenario)
+    if args.within_limits and not args.design:
+        print("error: --within-limits goes with --design", file=sys.stderr)
+        return 2
     try:
         theory = gt.scenario_theory(sc)
         an, source = gt.analyse_scenario(sc, theory=theory)
-        doc = {"scenario": sc.name, "source": sc.source, "bounds_source": source, **an.as_dict()}
+        rows, table = _torques(sc, theory, an)
+        doc = {"scenario": sc.name, "source": sc.source, "bounds_source": source, **an.as_dict(),
+               "torques": [asdict(r) for r in rows]}
         designed = None
         if args.design:
-            gains = gt.design_gains(sc, theory)
-            src = Path(sc.source)
-            out = Path(args.out) if args.out else src.with_name(f"{src.stem}_designed.yaml")
-            raw = gt.write_designed(sc, gains, out, force=args.force)
-            designed, _ = gt.analyse_scenario(sc, gains, theory)
-            doc["designed"] = {"path": str(out), "physics_step_s": raw["physics_step_s"], **designed.as_dict()}
+            designed, doc["designed"] = _design(sc, theory, args)
     except GainDesignError as exc:
         print(f"error: {sc.source}: {exc}", file=sys.stderr)
         return 2
@@ -71,16 +104,10 @@ def cmd_gains(project: Project, args) -> int:
         print(json.dumps(strict_json(doc), indent=2, allow_nan=False))
         return 0
     print(gt.format_table(sc, an, source))
+    print()
+    print(table)
     if designed is not None:
-        g = designed.gains
-        print(f"\ndesigned by Remark rem:gain_design: mu = {g.mu:g}, eta = {g.eta:g}, beta = {g.beta:g}, "
-              f"omega2 = {g.omega2:g}, physics step {doc['designed']['physics_step_s']:g} s "
-              f"-> {doc['designed']['path']}")
-        for c in designed.conditions:
-            if not c.holds:
-                print(f"  still not met with designed gains: {c.text} [{c.label}] {c.note}")
-        path = doc['designed']['path']
-        print(f"  run it: scripts/el run {path}   or   scripts/el reference {path}")
+        _print_designed(sc, theory, designed, doc["designed"], args.within_limits)
     return 0
 
 
@@ -117,6 +144,9 @@ def _add_gains(sub) -> None:
                    "a scenario copy")
     s.add_argument("--out", help="where --design writes (default: SCENARIO_designed.yaml next to SCENARIO)")
     s.add_argument("--force", action="store_true", help="let --design overwrite an existing file")
+    s.add_argument("--within-limits", action="store_true", help="with --design: bring the designed beta and eta "
+                   "within the actuators' ratings (beta at most half the smallest, then the largest eta whose "
+                   "torque at t = 0 fits every rating) and say which conditions then fail")
     s.set_defaults(func=cmd_gains)
 
 

@@ -292,6 +292,20 @@ class UrdfModel:
         eye = np.eye(self.dof)
         return math.sqrt(sum(float(np.linalg.norm(self.coriolis(q, eye[k]), 2)) ** 2 for k in range(self.dof)))
 
+    def effort_limits(self) -> tuple[float, ...]:
+        """Each joint's effort rating [N m], the URDF's ``<limit effort>``; ModelError when one
+        is missing or not positive (a scenario then gives ``effort_limit`` or ``limits: none``)."""
+        limits = tuple(float(x) for x in self._model.effortLimit)
+        bad = [n for n, x in zip(self.joint_names, limits) if not (math.isfinite(x) and x > 0)]
+        if bad:
+            raise ModelError(f"{self.spec.urdf}: joints {', '.join(bad)} have no positive <limit effort>; give "
+                             "effort_limit, or limits: none")
+        return limits
+
+    def velocity_limits(self) -> tuple[float, ...]:
+        """Each joint's velocity rating [rad/s], the URDF's ``<limit velocity>`` (inf where none)."""
+        return tuple(float(x) if math.isfinite(x) and x > 0 else math.inf for x in self._model.velocityLimit)
+
     def friction_bound(self) -> float:
         """sup ||friction(dq)||_2 [N m] for |dq_k| within the URDF's velocity limits."""
         v = np.asarray(self._model.velocityLimit, dtype=float)
