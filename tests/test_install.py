@@ -14,7 +14,8 @@ from conftest import ROOT
 SRC = ROOT / "ros_ws" / "src"
 COLCON = Path(sys.executable).parent / "colcon"
 
-pytestmark = [pytest.mark.cli, pytest.mark.slow]
+# One worker builds the workspace once for every test of the module.
+pytestmark = [pytest.mark.cli, pytest.mark.slow, pytest.mark.xdist_group("colcon_workspace")]
 
 
 def _colcon(*args, cwd):
