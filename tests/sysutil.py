@@ -208,7 +208,7 @@ def lockstep_topics(agents: int = 5) -> dict:
     """The documented topics a single-host lockstep run has (not the realtime-only, not the deployed-only)."""
     expected = {}
     for name, row in documented_topic_table().items():
-        if "realtime only" in row["rate"] or "deployed runs" in row["publisher"]:
+        if "realtime only" in row["rate"] or "deployed runs" in row["publisher"] or "effort limits" in row["rate"]:
             continue
         for i in (range(1, agents + 1) if "{i}" in name else (None,)):
             expected[name.format(i=i) if i else name] = row

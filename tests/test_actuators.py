@@ -4,7 +4,6 @@ and the metrics carry both, and the gain tool's torque check against a case work
 import copy
 import math
 
-import numpy as np
 import pytest
 import yaml
 
@@ -16,10 +15,13 @@ from el_core.models import TwoLinkArm
 from el_core.observer import EstimateSample, ObserverGains
 from el_core.plant import SinusoidalDisturbance
 from el_experiment.actuator_limits import (
+    BETA_SHARE,
+    STEP_PER_DAMPING_TIME,
+    TARGET_PHYSICS_STEP_S,
+    TRACKING_TOLERANCE_RAD,
     design_within_limits,
     invariant_bound,
     torques_at_start,
-    within_limits_eta,
 )
 from el_experiment.gain_design import Gains, initial_bounds
 from el_experiment.gains import scenario_theory
@@ -129,21 +131,30 @@ def test_the_torque_at_the_start_is_the_law_at_the_initial_state_worked_by_hand(
     assert torques_at_start(sc, gains)[1] == pytest.approx(tuple(want), rel=1e-12)
 
 
-def test_the_bound_over_the_run_and_the_eta_within_the_ratings_follow_their_formulas():
-    data = copy.deepcopy(PAPER)
-    for item in data["agents"]:
-        item["effort_limit"] = [60.0, 40.0]
-    sc = parse_scenario(data)
+def test_the_bound_over_the_run_follows_its_formula():
+    sc = load_scenario(SCENARIOS / "paper.yaml")
     theory, gains = scenario_theory(sc), Gains(1.5, 16.0, 25.0, 5.0, 1.0)
     ib = [initial_bounds(theory.bounds, g, gains.eta, theory.options) for g in theory.graphs]
     x, y = max(b.x_cal for b in ib), max(b.y_cal for b in ib)
     reach = max(sum(e.weight * (1 if e.source == 0 else 2) for e in g.in_edges(3)) for g in sc.topology.sensing)
     assert invariant_bound(sc, theory, gains)[3] == pytest.approx(16.0 * reach * (x + 1.5 * y) + 25.0, rel=1e-12)
-    eta = within_limits_eta(sc, gains)
-    assert eta > 0
-    # At that eta the worst joint at t = 0 is within its rating even with beta's sign against it.
-    at = torques_at_start(sc, Gains(1.5, eta, 25.0, 5.0, 1.0))
-    assert all(t <= lim for a in sc.agents for t, lim in zip(at[a.agent_id], a.effort_limit))
-    fitted = design_within_limits(sc, Gains(1.5, 1e4, 1e3, 5.0, 1.0))
-    assert fitted.beta == 20.0 and fitted.eta <= within_limits_eta(sc, Gains(1.5, 1e4, 20.0, 5.0, 1.0))
-    assert np.isclose(fitted.mu, 1.5)
+
+
+def test_gains_within_the_ratings_follow_the_stated_rules():
+    data = copy.deepcopy(PAPER)
+    for item in data["agents"]:
+        item["effort_limit"] = [10.0, 6.0]
+    sc = parse_scenario(data)
+    fitted = design_within_limits(sc, Gains(5.0, 1e4, 1e3, 5.0, 1.0))
+    assert fitted.beta == BETA_SHARE * 6.0
+    weights = {a.agent_id: [sum(e.weight for e in g.in_edges(a.agent_id)) for g in sc.topology.sensing]
+               for a in sc.agents}
+    # Stiffness: the largest gravity bound, less beta, held at the tolerance through the smallest in-weight.
+    need = max((a.model.bounds().k_g - fitted.beta) / (min(weights[a.agent_id]) * TRACKING_TOLERANCE_RAD)
+               for a in sc.agents)
+    assert 1.0 < need <= fitted.eta <= need * 1.01
+    # Damping: resolved at the target step on every arm, as the reference experiment resolves its own.
+    for a in sc.agents:
+        tau = a.model.bounds().k_m / (fitted.eta * fitted.mu * max(weights[a.agent_id]))
+        assert STEP_PER_DAMPING_TIME * tau >= TARGET_PHYSICS_STEP_S
+    assert design_within_limits(parse_scenario(PAPER), Gains(5.0, 1e4, 1e3, 5.0, 1.0)).beta == 1e3   # no ratings

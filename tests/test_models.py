@@ -13,7 +13,14 @@ from el_core.models.robots import ROBOTS, robot
 from el_core.models.two_link import two_link_urdf
 from el_core.models.urdf import Perturbation, UrdfModel, UrdfSpec
 from el_core.node_config import AgentConfig
-from el_experiment.gains import analyse_scenario, design_gains, format_table, physics_step_for, scenario_theory
+from el_experiment.actuator_limits import TARGET_PHYSICS_STEP_S, design_within_limits
+from el_experiment.gains import (
+    analyse_scenario,
+    coarsest_physics_step,
+    design_gains,
+    format_table,
+    scenario_theory,
+)
 from el_experiment.scenario import ScenarioError, load_scenario, parse_scenario
 
 PAPER = load_scenario(SCENARIOS / "paper.yaml")
@@ -198,12 +205,13 @@ def test_bounds_are_kept_in_the_cache_and_a_damaged_entry_is_searched_again(tmp_
 
 @pytest.mark.slow
 @pytest.mark.parametrize("name", ["ur_team", "seven_joint_team"])
-def test_the_shipped_teams_gains_are_the_designers_and_the_gain_tool_says_how_it_bounded_each_model(name):
+def test_the_shipped_teams_gains_are_the_designers_within_their_ratings_and_the_tool_says_how_it_bounded_each_model(
+        name):
     sc = load_scenario(SCENARIOS / "robots" / f"{name}.yaml")
     theory = scenario_theory(sc)
-    gains = design_gains(sc, theory)
+    gains = design_within_limits(sc, design_gains(sc, theory))
     assert (gains.mu, gains.eta, gains.beta) == (sc.controller.mu, sc.controller.eta, sc.controller.beta)
-    assert physics_step_for(sc, gains) == sc.physics_step_s
+    assert coarsest_physics_step(sc, gains, TARGET_PHYSICS_STEP_S) == sc.physics_step_s
     assert theory.bounds.p == sc.agents[0].model.dof and theory.bounds.k_m >= 0.09   # the motors' armature
     an, source = analyse_scenario(sc, theory=theory)
     table = format_table(sc, an, source)

@@ -7,7 +7,7 @@ from mcap_ros2.decoder import DecoderFactory
 from conftest import SCENARIOS
 from el_analysis.recording import read_recording
 from el_bringup.launcher import collect_trajectories
-from el_experiment.metrics import stacked_errors
+from el_experiment.metrics import metrics, stacked_errors
 from el_experiment.reference import run_reference
 from el_experiment.scenario import load_scenario
 from sysutil import el
@@ -55,3 +55,23 @@ def test_the_urdf_arms_of_table_i_reproduce_the_analytic_continuous_law_run():
         diff = float(np.nanmax(np.abs(getattr(analytic, name) - getattr(urdf, name))))
         assert diff < 1e-11, (name, diff)
     assert float(np.nanmax(stacked_errors(analytic)["err_q"][-1000:])) > 1e-4   # what 1e-11 is small against
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["ur_team", "seven_joint_team"])
+def test_a_shipped_team_reaches_the_leader_by_t_10_within_its_actuators_ratings(name):
+    """Claim 1 of the shipped teams with their designed gains (scripts/el gains --design
+    --within-limits), their payloads, heavier links and friction, and their actuators saturating
+    at the URDFs' ratings; claims 2 and 3 need the whole 40 s (docs/models.md gives them)."""
+    sc = load_scenario(ROBOTS / f"{name}.yaml").with_duration(10.5)
+    traj = run_reference(sc)
+    doc = metrics(traj, sc, "reference")
+    claim1 = next(c for c in doc["claims"] if c["id"] == 1)
+    assert claim1["pass"] is True, claim1
+    limits = np.array([a.effort_limit for a in sc.agents])
+    assert (np.abs(traj.effort[1:]) <= limits * (1 + 1e-12)).all()
+    # Tracking, before the outage: the strong joints (rated 50 N m or more) saturate in under 1 %
+    # of the periods; the wrists, rated 12 to 28 N m against the same scalar gains, in up to half
+    # of them (docs/models.md).
+    saturated = ~np.isclose(traj.commanded[5001:10000], traj.effort[5001:10000], rtol=1e-12, atol=0.0)
+    assert saturated[:, limits >= 50.0].mean(axis=0).max() < 0.01

@@ -1,15 +1,17 @@
 # A team of 7-joint arms of two makes, with perturbations the controller is not told of, tracks
 # one leader on the paper's switching graphs with the paper's G_B outage.
-# Gains by `scripts/el gains --design` (Remark rem:gain_design): mu = 3.29, eta = 434, beta = 477, omega2 = 5.
-# physics_step_s = 5e-06 s: at most 0.75 of the fastest damping time constant (6.96e-06 s), as in the reference experiment.
+# Gains by `scripts/el gains --design --within-limits`: mu = 0.103, eta = 1440, beta = 6, omega2 = 5:
+# beta is half the smallest joint rating, eta holds the heaviest arm's gravity at 0.01 rad, mu lets a
+# 50 us physics step resolve the damping (6.7e-05 s time constant). The actuators saturate at their
+# URDF ratings (<limit effort>), in transients.
 name: seven_joint_team
 description: Three Pandas and two xArm7s (heavier links, a payload, joint friction) track a 7-joint leader; G_B is empty for
   t in [10, 20).
 duration_s: 40.0
 communication_period_s: 0.001
-physics_step_s: 5.0e-06
+physics_step_s: 5.0e-05
 gravity: 9.81
-controller: {mu: 3.29, eta: 434.0, beta: 477.0, epsilon: null}
+controller: {mu: 0.103, eta: 1440, beta: 6, epsilon: null}
 observer: {omega1: 1.0, omega2: 5.0}
 leader:
   type: paper
@@ -85,4 +87,4 @@ switching:
   start_s: 0.0
 outages:
 - {graph: estimate, start_s: 10.0, end_s: 20.0}
-expect_claims: [1, 3]
+expect_claims: [1, 2, 3]

@@ -1,14 +1,16 @@
 # Five 6-joint industrial arms of three sizes, two of them carrying payloads the controller is not
 # told of, track one leader on the paper's switching graphs with the paper's G_B outage.
-# Gains by `scripts/el gains --design` (Remark rem:gain_design): mu = 4.88, eta = 442, beta = 790, omega2 = 5.
-# physics_step_s = 3.125e-06 s: at most 0.75 of the fastest damping time constant (4.44e-06 s), as in the reference experiment.
+# Gains by `scripts/el gains --design --within-limits`: mu = 0.0605, eta = 2370, beta = 14, omega2 = 5:
+# beta is half the smallest joint rating, eta holds the heaviest arm's gravity at 0.01 rad, mu lets a
+# 50 us physics step resolve the damping (6.68e-05 s time constant). The actuators saturate at their
+# URDF ratings (<limit effort>), in transients.
 name: ur_team
 description: UR3, UR5, UR10 and two UR5s with unknown payloads track a 6-joint leader; G_B is empty for t in [10, 20).
 duration_s: 40.0
 communication_period_s: 0.001
-physics_step_s: 3.125e-06
+physics_step_s: 5.0e-05
 gravity: 9.81
-controller: {mu: 4.88, eta: 442.0, beta: 790.0, epsilon: null}
+controller: {mu: 0.0605, eta: 2370, beta: 14, epsilon: null}
 observer: {omega1: 1.0, omega2: 5.0}
 leader:
   type: paper
@@ -84,4 +86,4 @@ switching:
   start_s: 0.0
 outages:
 - {graph: estimate, start_s: 10.0, end_s: 20.0}
-expect_claims: [1, 3]
+expect_claims: [1, 2, 3]

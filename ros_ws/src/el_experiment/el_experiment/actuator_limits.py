@@ -21,7 +21,7 @@ from dataclasses import dataclass
 from el_core.controller import ControllerGains, control_torque
 from el_core.follower import AgentSample, gather_held_inputs, leader_sample
 from el_experiment.gain_design import Gains, initial_bounds
-from el_experiment.gains import ScenarioTheory
+from el_experiment.gains import STEP_PER_DAMPING_TIME, ScenarioTheory
 from el_experiment.scenario import Scenario
 
 
@@ -112,48 +112,58 @@ def format_torques(rows: Sequence[JointTorque], conditions_hold: bool) -> str:
     return "\n".join(lines)
 
 
-def within_limits_eta(sc: Scenario, gains: Gains) -> float:
-    """The largest eta [N m/rad] (rounded down to 3 significant figures) at which no rated
-    joint's commanded |torque| at t = 0 exceeds its rating, with ``gains``' mu and beta; inf when
-    nothing is rated; 0 when beta alone exceeds a rating."""
-    samples = _initial_samples(sc)
-    sensing, estimate = sc.topology.sensing_edges(0), sc.topology.estimate_edges(0)
-    best = math.inf
-    for a in sc.agents:
-        if a.effort_limit is None:
-            continue
-        held = gather_held_inputs(a.agent_id, sensing, estimate, samples, gains.mu, a.model.dof)
-        w, target = held.consensus.weight_sum, held.consensus.weighted_target
-        for k, limit in enumerate(a.effort_limit):
-            linear = abs(w * (a.q0[k] + gains.mu * a.dq0[k]) - target[k])
-            room = limit - gains.beta
-            if room <= 0:
-                return 0.0
-            if linear > 0:
-                best = min(best, room / linear)
-    return _significant_floor(best)
-
-
 BETA_SHARE = 0.5
-"""--within-limits: the share of the smallest rating the sign term beta may take; the rest is the
-linear term's at t = 0."""
+"""--within-limits: the share of the smallest rating the sign term beta takes, so that it fits
+every joint; the rest of each rating is the linear term's."""
+TRACKING_TOLERANCE_RAD = 0.01
+"""--within-limits: the joint error at which the linear term alone holds the heaviest arm's
+gravity bound (k_g of el_core.models, less beta): it sets eta's stiffness."""
+TARGET_PHYSICS_STEP_S = 5e-5
+"""--within-limits: the physics step the damping eta mu sum_j a_ij must be resolved at (half the
+paper's 0.1 ms); it sets mu. A 40 s run of a 6- or 7-joint team then takes about 100 s."""
 
 
-def _significant_floor(x: float, digits: int = 3) -> float:
+def _significant(x: float, up: bool, digits: int = 3) -> float:
     if x <= 0 or not math.isfinite(x):
         return x
     exponent = math.floor(math.log10(x)) - digits + 1
-    return math.floor(x / 10.0 ** exponent + 1e-9) * 10.0 ** exponent
+    scaled = x / 10.0 ** exponent
+    # Written as text and read back, so that a file shows 0.0605 and not 0.060500000000000005.
+    return float(f"{math.ceil(scaled - 1e-9) if up else math.floor(scaled + 1e-9)}e{exponent}")
+
+
+def _significant_floor(x: float, digits: int = 3) -> float:
+    return _significant(x, False, digits)
+
+
+def _in_weights(sc: Scenario, agent_id: int) -> tuple[float, float]:
+    """(smallest, largest) over the sensing graphs of agent ``agent_id``'s in-weight sum_j a_ij."""
+    weights = [sum(e.weight for e in g.in_edges(agent_id)) for g in sc.topology.sensing]
+    return min(weights), max(weights)
 
 
 def design_within_limits(sc: Scenario, designed: Gains) -> Gains:
-    """``designed`` (Remark rem:gain_design) brought within the ratings where it exceeds them:
-    beta at most BETA_SHARE of the smallest rating, then eta at most :func:`within_limits_eta`;
-    mu and the observer's gains kept. Unchanged for a team without ratings."""
+    """Gains for actuators with ratings, from ``designed`` (Remark rem:gain_design), for a team
+    with ratings (unchanged without):
+
+    * beta = BETA_SHARE of the smallest rating (at most the designed beta): the sign term fits
+      every joint, so in tracking the commanded torque is what the arm needs plus beta;
+    * eta: the linear term alone holds each arm's gravity bound k_g (less beta) at
+      TRACKING_TOLERANCE_RAD through its smallest in-weight: eta = max_i (k_g,i - beta) /
+      (w_min,i tol), rounded up to 3 significant figures;
+    * mu: the largest value (at most the designed mu) whose damping eta mu w_max,i on the
+      smallest inertia k_m,i TARGET_PHYSICS_STEP_S resolves as the reference experiment does
+      (el_experiment.gains.STEP_PER_DAMPING_TIME), rounded down.
+
+    A transient (the start, the G_B outage) still commands more than the ratings and saturates:
+    the proof's conditions fail by the amounts scripts/el gains prints."""
     ratings = [x for a in sc.agents if a.effort_limit is not None for x in a.effort_limit]
     if not ratings:
         return designed
     beta = min(designed.beta, _significant_floor(BETA_SHARE * min(ratings)))
-    eta = min(designed.eta, within_limits_eta(sc, Gains(designed.mu, designed.eta, beta, designed.omega2,
-                                                        designed.omega1)))
-    return Gains(designed.mu, eta, beta, designed.omega2, designed.omega1)
+    need = max((a.model.bounds().k_g - beta) / (_in_weights(sc, a.agent_id)[0] * TRACKING_TOLERANCE_RAD)
+               for a in sc.agents)
+    eta = max(_significant(need, True), 1.0)
+    mu = min(STEP_PER_DAMPING_TIME * a.model.bounds().k_m / (eta * _in_weights(sc, a.agent_id)[1]
+                                                               * TARGET_PHYSICS_STEP_S) for a in sc.agents)
+    return Gains(min(designed.mu, _significant_floor(mu)), eta, beta, designed.omega2, designed.omega1)

@@ -207,6 +207,16 @@ def physics_step_for(sc: Scenario, gains: Gains, time_constant_s: float | None =
     raise ScenarioError(sc.source, "physics_step_s", f"no step of whole nanoseconds resolves {limit:.3g} s")
 
 
+def coarsest_physics_step(sc: Scenario, gains: Gains, cap_s: float) -> float:
+    """The largest divisor of the period (whole ns), at most ``cap_s`` [s], that resolves the
+    damping of ``gains`` as finely as the reference experiment does."""
+    limit = min(cap_s, STEP_PER_DAMPING_TIME * damping_time_constant(sc, gains))
+    for substeps in range(1, 1_000_001):
+        if sc.period_ns % substeps == 0 and sc.period_ns / substeps / NS_PER_S <= limit:
+            return sc.period_ns // substeps / NS_PER_S
+    raise ScenarioError(sc.source, "physics_step_s", f"no step of whole nanoseconds resolves {limit:.3g} s")
+
+
 def designed_scenario(sc: Scenario, gains: Gains, physics_step_s: float) -> dict:
     """The scenario's mapping with the designed mu, eta, beta, omega2 and physics step (everything
     else kept)."""
@@ -224,12 +234,14 @@ def designed_scenario(sc: Scenario, gains: Gains, physics_step_s: float) -> dict
     return raw
 
 
-def write_designed(sc: Scenario, gains: Gains, out: Path, force: bool = False) -> dict:
-    """Write the designed copy to ``out``; returns its mapping."""
+def write_designed(sc: Scenario, gains: Gains, out: Path, force: bool = False,
+                   physics_step_s: float | None = None) -> dict:
+    """Write the designed copy to ``out`` (its physics step ``physics_step_s``, else
+    :func:`physics_step_for`'s); returns its mapping."""
     if out.exists() and not force:
         raise ScenarioError(str(out), "(file)", "exists already; pass --force to overwrite it")
     tau = damping_time_constant(sc, gains)
-    raw = designed_scenario(sc, gains, physics_step_for(sc, gains, tau))
+    raw = designed_scenario(sc, gains, physics_step_s or physics_step_for(sc, gains, tau))
     header = (f"# {raw['name']}: {sc.source} with gains designed by `scripts/el gains --design`:\n"
               f"# mu = {gains.mu:g}, eta = {gains.eta:g}, beta = {gains.beta:g}, omega2 = {gains.omega2:g} "
               f"(hand-tuned: mu = {sc.controller.mu:g}, eta = {sc.controller.eta:g}, beta = {sc.controller.beta:g}).\n"

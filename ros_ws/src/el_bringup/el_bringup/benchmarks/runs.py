@@ -151,6 +151,20 @@ def _step_cpu_us(sc: Scenario, aid: int, count: int) -> float:
     return cpus[len(cpus) // 2] / 1e3
 
 
+def _shipped_reference_ratio(robots: Path, cut: float) -> None:
+    """The reference run of the shipped 7-joint team (its designed gains and physics step, its
+    actuators saturating) against the paper's, both cut to ``cut`` simulated seconds."""
+    walls = {}
+    for label, sc in (("paper", paper_scenario(cut)),
+                      ("seven_joint_team", load_scenario(robots / "seven_joint_team.yaml").with_duration(cut))):
+        t0 = time.perf_counter()
+        run_reference(sc)
+        walls[label] = (time.perf_counter() - t0, sc.substeps)
+    (wp, np_), (wt, nt) = walls["paper"], walls["seven_joint_team"]
+    print(f"models     reference run of {cut:g} s: paper {wp:.1f} s ({np_} physics steps per period), the shipped "
+          f"seven_joint_team {wt:.1f} s ({nt} per period): {wt / wp:.1f} x (target <= 6)")
+
+
 def bench_models(duration=None, rounds: int = 2) -> int:
     """The 6-joint URDF team (scenarios/robots/ur_team.yaml) against the paper's two-link team:
     one agent step (10 physics steps per period), the recorded lockstep real-time factor
@@ -176,6 +190,7 @@ def bench_models(duration=None, rounds: int = 2) -> int:
           f"{ru:.3f} (the 6-joint team at the paper's step and gains): ratio {ru / rp:.3f} (target >= 0.5)")
     print(f"models     agent process peak memory {mp:.0f} MB (two-link) {mu:.0f} MB (pinocchio loaded): "
           f"+{mu - mp:.0f} MB; start-up {sp:.1f} s / {su:.1f} s")
+    _shipped_reference_ratio(robots, 12.0 if duration is None else duration)
     shipped = load_scenario(robots / "ur_team.yaml").with_duration(min(cut, 0.5))
     with tempfile.TemporaryDirectory() as tmp:
         res = launch(shipped, Path(tmp), RunOptions(quiet=True))

@@ -16,7 +16,12 @@ from el_bringup.launcher import MODES, claims_exit_code
 from el_bringup.progress import Progress
 from el_bringup.project import Project
 from el_experiment import gains as gt
-from el_experiment.actuator_limits import design_within_limits, format_torques, joint_torques
+from el_experiment.actuator_limits import (
+    TARGET_PHYSICS_STEP_S,
+    design_within_limits,
+    format_torques,
+    joint_torques,
+)
 from el_experiment.gain_design import GainDesignError, graph_quantities
 from el_experiment.metrics import strict_json
 from el_experiment.reference import reference_run
@@ -59,12 +64,13 @@ def _torques(sc, theory, an) -> tuple[list, str]:
 
 def _design(sc, theory, args) -> tuple[Any, dict]:
     """Designed gains (within the ratings with --within-limits), written to a scenario copy."""
-    gains = gt.design_gains(sc, theory)
+    gains, step = gt.design_gains(sc, theory), None
     if args.within_limits:
         gains = design_within_limits(sc, gains)
+        step = gt.coarsest_physics_step(sc, gains, TARGET_PHYSICS_STEP_S)
     src = Path(sc.source)
     out = Path(args.out) if args.out else src.with_name(f"{src.stem}_designed.yaml")
-    raw = gt.write_designed(sc, gains, out, force=args.force)
+    raw = gt.write_designed(sc, gains, out, force=args.force, physics_step_s=step)
     designed, _ = gt.analyse_scenario(sc, gains, theory)
     return designed, {"path": str(out), "physics_step_s": raw["physics_step_s"], **designed.as_dict()}
 
