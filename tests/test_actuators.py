@@ -9,7 +9,7 @@ import yaml
 
 from conftest import SCENARIOS
 from el_core.controller import ConsensusInput, ControllerGains
-from el_core.follower import FollowerCore, HeldInputs, joint_substeps, limited_substeps
+from el_core.follower import FollowerCore, HeldInputs, joint_substeps, limited_substeps, urdf_substeps
 from el_core.journal import SampleJournal, journal_arrays
 from el_core.models import TwoLinkArm
 from el_core.observer import EstimateSample, ObserverGains
@@ -158,3 +158,23 @@ def test_gains_within_the_ratings_follow_the_stated_rules():
         tau = a.model.bounds().k_m / (fitted.eta * fitted.mu * max(weights[a.agent_id]))
         assert STEP_PER_DAMPING_TIME * tau >= TARGET_PHYSICS_STEP_S
     assert design_within_limits(parse_scenario(PAPER), Gains(5.0, 1e4, 1e3, 5.0, 1.0)).beta == 1e3   # no ratings
+
+
+@pytest.mark.parametrize("name, agent, epsilon", [("seven_joint_team", 5, None), ("seven_joint_team", 2, 0.5),
+                                                   ("ur_team", 4, None)])
+def test_the_fused_urdf_step_is_the_generic_one_bit_for_bit(name, agent, epsilon):
+    """Friction (agent 5 of the 7-joint team), the continuous law, a payload; limited or not."""
+    a = load_scenario(SCENARIOS / "robots" / f"{name}.yaml").agent(agent)
+    p = a.model.dof
+    law = ControllerGains(0.1, 1440.0, 6.0, epsilon)
+    consensus = ConsensusInput(10.0, tuple(0.3 * k for k in range(p)))
+    for limit in (a.effort_limit, None):
+        args = (a.model, a.disturbance, a.q0, a.dq0, tuple([0.2] * p), tuple([-0.1] * p), consensus, law, 0.7,
+                5e-5, 20)
+        fused = urdf_substeps(args[0], args[1], limit, *args[2:])
+        if limit is None:
+            q, dq, applied = joint_substeps(*args)
+            assert fused == (q, dq, applied, applied)
+        else:
+            assert fused == limited_substeps(args[0], args[1], limit, *args[2:])
+            assert fused[2] != fused[3]   # the gains saturate this arm: the check covers the clipping

@@ -13,8 +13,11 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+import numpy as np
+
 from el_core.controller import ConsensusInput, ControllerGains, control_torque, reduce_consensus
 from el_core.models import EulerLagrangeModel, TwoLinkArm
+from el_core.models.urdf import UrdfModel
 from el_core.observer import EstimateSample, ObserverGains, observer_step
 from el_core.plant import SinusoidalDisturbance
 
@@ -155,7 +158,13 @@ class FollowerCore:
         t_k = self.k * self._period
         r_hat, v_hat = self.r_hat, self.v_hat
         next_r, next_v = observer_step(r_hat, v_hat, held.estimates, self._observer, self._period)
-        if self.effort_limit is None:
+        if isinstance(self._model, UrdfModel):
+            q, dq, impulse, commanded = urdf_substeps(
+                self._model, self._disturbance, self.effort_limit, self.q, self.dq, r_hat, v_hat, held.consensus,
+                self._controller, t_k, self._dt, self._substeps)
+            if self.effort_limit is not None:
+                self.commanded = tuple(x / self._substeps for x in commanded)
+        elif self.effort_limit is None:
             q, dq, impulse = self._substeps_of(
                 self._model, self._disturbance, self.q, self.dq, r_hat, v_hat, held.consensus,
                 self._controller, t_k, self._dt, self._substeps)
@@ -214,6 +223,61 @@ def limited_substeps(model: EulerLagrangeModel, disturbance: SinusoidalDisturban
         applied = [i + a for i, a in zip(applied, u)]
         commanded = [i + c for i, c in zip(commanded, tau)]
     return q, dq, tuple(applied), tuple(commanded)
+
+
+def urdf_substeps(model: UrdfModel, disturbance: SinusoidalDisturbance, limit: tuple[float, ...] | None,
+                  q: tuple, dq: tuple, r_hat: tuple, v_hat: tuple, consensus: ConsensusInput,
+                  controller: ControllerGains, t_k: float, dt: float, substeps: int
+                  ) -> tuple[tuple, tuple, tuple, tuple]:
+    """:func:`limited_substeps` (``limit`` None: :func:`joint_substeps`) for a URDF model, fused:
+    the same floating-point operations in the same order as control_torque, the saturation, the
+    disturbance and UrdfModel.forward_dynamics composed (tests/test_actuators.py checks the bits),
+    without their calls, generators and tuples; pinocchio's ABA is then most of a step.
+
+    Returns q [rad], dq [rad/s] at t_k + substeps dt, and the sums over the steps of the applied
+    and of the commanded tau [N m]."""
+    aba, pin_model, pin_data, viscous, coulomb = model.dynamics_parts()
+    p = len(q)
+    joints = range(p)
+    mu, eta, beta, epsilon = controller.mu, controller.eta, controller.beta, controller.epsilon
+    w, target = consensus.weight_sum, consensus.weighted_target
+    amp, freq, phase = disturbance.amplitude, disturbance.frequency, disturbance.phase
+    sin, sqrt, asarray = math.sin, math.sqrt, np.asarray
+    qs, dqs = list(q), list(dq)
+    applied, commanded = [0.0] * p, [0.0] * p
+    tau, u, net = [0.0] * p, [0.0] * p, [0.0] * p
+    friction = viscous is not None and coulomb is not None
+    for s in range(substeps):
+        t = t_k + s * dt
+        if epsilon is not None:
+            sliding = [(qs[k] - r_hat[k]) + mu * (dqs[k] - v_hat[k]) for k in joints]
+            scale = 1.0 / (sqrt(sum(x * x for x in sliding)) + epsilon)
+        for k in joints:
+            qk, dqk = qs[k], dqs[k]
+            if epsilon is None:
+                x = (qk - r_hat[k]) + mu * (dqk - v_hat[k])
+                robust = 1.0 if x > 0.0 else (-1.0 if x < 0.0 else 0.0)
+            else:
+                robust = sliding[k] * scale
+            c = -eta * (w * (qk + mu * dqk) - target[k]) - beta * robust
+            tau[k] = c
+            if limit is not None:
+                lim = limit[k]
+                c = c if -lim <= c <= lim else (lim if c > lim else -lim)
+            u[k] = c
+            f = c - amp[k] * sin(freq[k] * t + phase[k])
+            if friction:
+                f = f - (viscous[k] * dqk + coulomb[k] * (1.0 if dqk > 0.0 else (-1.0 if dqk < 0.0 else 0.0)))
+            net[k] = f
+        ddq = aba(pin_model, pin_data, asarray(qs, dtype=float), asarray(dqs, dtype=float),
+                  asarray(net, dtype=float)).tolist()
+        for k in joints:
+            v = dqs[k] + dt * ddq[k]
+            dqs[k] = v
+            qs[k] = qs[k] + dt * v
+            applied[k] = applied[k] + u[k]
+            commanded[k] = commanded[k] + tau[k]
+    return tuple(qs), tuple(dqs), tuple(applied), tuple(commanded)
 
 
 def generic_substeps(model: TwoLinkArm, disturbance: SinusoidalDisturbance, q: tuple, dq: tuple,

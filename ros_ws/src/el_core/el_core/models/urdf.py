@@ -227,6 +227,14 @@ class UrdfModel:
         return tuple(v * x + c * (1.0 if x > 0.0 else (-1.0 if x < 0.0 else 0.0))
                      for v, c, x in zip(self._viscous, self._coulomb, dq))
 
+    def dynamics_parts(self) -> tuple[Any, Any, Any, tuple[float, ...] | None, tuple[float, ...] | None]:
+        """pinocchio's ``aba`` with this model's model and data, and the viscous and Coulomb
+        friction coefficients (None without friction): what a fused period step
+        (el_core.follower.urdf_substeps) calls :meth:`forward_dynamics`'s operations with."""
+        if self._friction:
+            return self._pin.aba, self._model, self._data, self._viscous, self._coulomb
+        return self._pin.aba, self._model, self._data, None, None
+
     def forward_dynamics(self, q: Sequence[float], dq: Sequence[float], u: Sequence[float]) -> tuple[float, ...]:
         """ddq [rad/s^2] of M ddq = u - friction(dq) - C dq - g (ABA), u = tau - zeta [N m]."""
         if self._friction:
