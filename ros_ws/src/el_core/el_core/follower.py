@@ -242,35 +242,40 @@ def urdf_substeps(model: UrdfModel, disturbance: SinusoidalDisturbance, limit: t
     mu, eta, beta, epsilon = controller.mu, controller.eta, controller.beta, controller.epsilon
     w, target = consensus.weight_sum, consensus.weighted_target
     amp, freq, phase = disturbance.amplitude, disturbance.frequency, disturbance.phase
-    sin, sqrt, asarray = math.sin, math.sqrt, np.asarray
+    sin, sqrt = math.sin, math.sqrt
     qs, dqs = list(q), list(dq)
     applied, commanded = [0.0] * p, [0.0] * p
     tau, u, net = [0.0] * p, [0.0] * p, [0.0] * p
     friction = viscous is not None and coulomb is not None
+    # ABA's inputs, filled in place at each step: cheaper than three new arrays.
+    q_in, dq_in, net_in = np.empty(p), np.empty(p), np.empty(p)
+    # What each joint's law reads that stays fixed over the period, unpacked once per step.
+    fixed = list(zip(joints, r_hat, v_hat, target, amp, freq, phase, limit or [math.inf] * p,
+                     viscous or [0.0] * p, coulomb or [0.0] * p))
+    signed, clipped = epsilon is None, limit is not None
+    scale = 0.0
     for s in range(substeps):
         t = t_k + s * dt
-        if epsilon is not None:
+        if not signed:
             sliding = [(qs[k] - r_hat[k]) + mu * (dqs[k] - v_hat[k]) for k in joints]
             scale = 1.0 / (sqrt(sum(x * x for x in sliding)) + epsilon)
-        for k in joints:
+        for k, rk, vk, tk, ak, fk, pk, lim, vis, cou in fixed:
             qk, dqk = qs[k], dqs[k]
-            if epsilon is None:
-                x = (qk - r_hat[k]) + mu * (dqk - v_hat[k])
-                robust = 1.0 if x > 0.0 else (-1.0 if x < 0.0 else 0.0)
+            if signed:
+                x = (qk - rk) + mu * (dqk - vk)
+                c = -eta * (w * (qk + mu * dqk) - tk) - beta * (1.0 if x > 0.0 else (-1.0 if x < 0.0 else 0.0))
             else:
-                robust = sliding[k] * scale
-            c = -eta * (w * (qk + mu * dqk) - target[k]) - beta * robust
+                c = -eta * (w * (qk + mu * dqk) - tk) - beta * (sliding[k] * scale)
             tau[k] = c
-            if limit is not None:
-                lim = limit[k]
+            if clipped:
                 c = c if -lim <= c <= lim else (lim if c > lim else -lim)
             u[k] = c
-            f = c - amp[k] * sin(freq[k] * t + phase[k])
+            f = c - ak * sin(fk * t + pk)
             if friction:
-                f = f - (viscous[k] * dqk + coulomb[k] * (1.0 if dqk > 0.0 else (-1.0 if dqk < 0.0 else 0.0)))
+                f = f - (vis * dqk + cou * (1.0 if dqk > 0.0 else (-1.0 if dqk < 0.0 else 0.0)))
             net[k] = f
-        ddq = aba(pin_model, pin_data, asarray(qs, dtype=float), asarray(dqs, dtype=float),
-                  asarray(net, dtype=float)).tolist()
+        q_in[:], dq_in[:], net_in[:] = qs, dqs, net
+        ddq = aba(pin_model, pin_data, q_in, dq_in, net_in).tolist()
         for k in joints:
             v = dqs[k] + dt * ddq[k]
             dqs[k] = v
