@@ -6,8 +6,9 @@ from mcap_ros2.decoder import DecoderFactory
 
 from conftest import SCENARIOS
 from el_analysis.recording import read_recording
+from el_analysis.report import analyse, write_report
 from el_bringup.launcher import collect_trajectories
-from el_experiment.metrics import metrics, stacked_errors
+from el_experiment.metrics import actuation, metrics, stacked_errors
 from el_experiment.reference import run_reference
 from el_experiment.scenario import load_scenario
 from sysutil import el
@@ -33,6 +34,12 @@ def test_a_lockstep_run_of_the_six_joint_team_equals_its_reference_bit_for_bit(t
     limits = np.array([a.effort_limit for a in sc.agents])
     assert (np.abs(ref.commanded[1:]) > limits).any()
     assert (np.abs(bag.effort[1:]) <= limits * (1 + 1e-12)).all()   # a mean of values at most the rating
+    # The analysis of the bag gives the reference's actuation, and its report the Actuators table.
+    doc = analyse(tmp_path / "run", figures=False)
+    assert doc["actuation"] == actuation(ref, sc) and max(doc["actuation"]["agent_5"]["saturated_share"]) > 0
+    write_report(read_recording(tmp_path / "run"), doc, [], tmp_path)
+    report = (tmp_path / "report.md").read_text()
+    assert "## Actuators" in report and "| agent_5 | wrist_3_joint | 28 |" in report
     names = {}
     with open(next((tmp_path / "run" / "bag").glob("*.mcap")), "rb") as f:
         for _, channel, _, msg in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages(
