@@ -253,10 +253,10 @@ def urdf_substeps(model: UrdfModel, disturbance: SinusoidalDisturbance, limit: t
     fixed = list(zip(joints, r_hat, v_hat, target, amp, freq, phase, limit or [math.inf] * p,
                      viscous or [0.0] * p, coulomb or [0.0] * p))
     signed, clipped = epsilon is None, limit is not None
-    scale = 0.0
+    scale, sliding = 0.0, [0.0] * p
     for s in range(substeps):
         t = t_k + s * dt
-        if not signed:
+        if epsilon is not None:
             sliding = [(qs[k] - r_hat[k]) + mu * (dqs[k] - v_hat[k]) for k in joints]
             scale = 1.0 / (sqrt(sum(x * x for x in sliding)) + epsilon)
         for k, rk, vk, tk, ak, fk, pk, lim, vis, cou in fixed:
