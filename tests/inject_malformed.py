@@ -4,6 +4,7 @@ import math
 import sys
 import time
 
+import probe_exit
 import rclpy
 from sensor_msgs.msg import JointState
 
@@ -40,5 +41,5 @@ while time.monotonic() < deadline:
             pub.publish(m)
             sent += 1
 print(sent)
-node.destroy_node()
-rclpy.try_shutdown()
+
+probe_exit.end(node)

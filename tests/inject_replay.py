@@ -15,6 +15,7 @@ import json
 import sys
 import time
 
+import probe_exit
 import rclpy
 from mcap.reader import make_reader
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
@@ -79,5 +80,5 @@ sent["samples"] = n
 for pub in pubs.values():
     pub.wait_for_all_acked(rclpy.duration.Duration(seconds=5))
 print(json.dumps(sent), flush=True)
-node.destroy_node()
-rclpy.try_shutdown()
+
+probe_exit.end(node)

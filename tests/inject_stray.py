@@ -18,6 +18,7 @@ import secrets
 import sys
 import time
 
+import probe_exit
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import JointState
@@ -98,5 +99,5 @@ sent["agent_2_step_seen"] = latest[0]
 for pub in (state_pub, topo_pub):
     pub.wait_for_all_acked(rclpy.duration.Duration(seconds=5))
 print(json.dumps(sent), flush=True)
-node.destroy_node()
-rclpy.try_shutdown()
+
+probe_exit.end(node)

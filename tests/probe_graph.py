@@ -7,6 +7,7 @@ import json
 import sys
 import time
 
+import probe_exit
 import rclpy
 
 from sysutil import resume
@@ -34,5 +35,5 @@ for topic in sorted(want & set(seen)):
                   "qos": [{"reliability": i.qos_profile.reliability.name, "durability": i.qos_profile.durability.name,
                            "history": i.qos_profile.history.name, "depth": i.qos_profile.depth} for i in infos]}
 print(json.dumps(out))
-node.destroy_node()
-rclpy.try_shutdown()
+
+probe_exit.end(node)

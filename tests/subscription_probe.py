@@ -12,6 +12,7 @@ import sys
 import time
 from pathlib import Path
 
+import probe_exit
 import rclpy
 
 from el_experiment.run_dir import RunDir
@@ -44,5 +45,5 @@ while time.monotonic() < deadline:
     if t > end_s:
         break
 print(json.dumps(seen))
-node.destroy_node()
-rclpy.try_shutdown()
+
+probe_exit.end(node)
