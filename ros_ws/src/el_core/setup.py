@@ -10,9 +10,11 @@ setup(
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
     ],
+    # The compiled plant step's source, built on the target machine at first use (el_core.native).
+    package_data={'el_core.native': ['urdf_period.c']},
     install_requires=['setuptools'],
     extras_require={'test': ['pytest']},
-    zip_safe=True,
+    zip_safe=False,
     maintainer='EL developers',
     maintainer_email='dev@el-network.local',
     description=("The ROS-free core: agent models, finite-time observer, model-independent controller, "

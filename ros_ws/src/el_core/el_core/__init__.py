@@ -8,6 +8,7 @@ plant         the disturbance and the physics integrator
 observer      the finite-time distributed observer, eq:dist_observer
 controller    the model-independent controller, eq:claw_track_sign and eq:claw_track_sig
 follower      one agent's step: observer, controller and plant over one period
+native        a URDF agent's period step compiled (C, built on first use), the Python loop's twin
 inbox         the neighbours' samples a lockstep step waits for, and which streams it needs
 drivers       lockstep and realtime step drivers behind one interface
 journal       the samples and gain changes a restarted agent resumes from

@@ -9,12 +9,14 @@ the fresh own state and the held neighbour data.
 """
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
+from el_core import native
 from el_core.controller import ConsensusInput, ControllerGains, control_torque, reduce_consensus
 from el_core.models import EulerLagrangeModel, TwoLinkArm
 from el_core.models.urdf import UrdfModel
@@ -123,6 +125,7 @@ class FollowerCore:
         self.effort_limit = tuple(float(x) for x in effort_limit) if effort_limit is not None else None
         self.commanded: tuple[float, ...] = self.effort if self.effort_limit is not None else ()
         self._substeps_of = period_substeps(model, disturbance, controller)
+        self._urdf_period = urdf_period(model, disturbance, self.effort_limit) if isinstance(model, UrdfModel) else None
 
     def sample(self) -> AgentSample:
         """The agent's sample at the current t_k."""
@@ -158,10 +161,9 @@ class FollowerCore:
         t_k = self.k * self._period
         r_hat, v_hat = self.r_hat, self.v_hat
         next_r, next_v = observer_step(r_hat, v_hat, held.estimates, self._observer, self._period)
-        if isinstance(self._model, UrdfModel):
-            q, dq, impulse, commanded = urdf_substeps(
-                self._model, self._disturbance, self.effort_limit, self.q, self.dq, r_hat, v_hat, held.consensus,
-                self._controller, t_k, self._dt, self._substeps)
+        if self._urdf_period is not None:
+            q, dq, impulse, commanded = self._urdf_period(
+                self.q, self.dq, r_hat, v_hat, held.consensus, self._controller, t_k, self._dt, self._substeps)
             if self.effort_limit is not None:
                 self.commanded = tuple(x / self._substeps for x in commanded)
         elif self.effort_limit is None:
@@ -304,6 +306,16 @@ def generic_substeps(model: TwoLinkArm, disturbance: SinusoidalDisturbance, q: t
         impulse0 += tau[0]
         impulse1 += tau[1]
     return q, dq, (impulse0, impulse1)
+
+
+def urdf_period(model: UrdfModel, disturbance: SinusoidalDisturbance, limit: tuple[float, ...] | None):
+    """The period step of a URDF agent: compiled (el_core.native) where this machine builds it,
+    else :func:`urdf_substeps` bound to the model; called as (q, dq, r_hat, v_hat, consensus,
+    controller, t_k, dt, substeps)."""
+    compiled = native.compiled_period(model, disturbance, limit)
+    if compiled is not None:
+        return compiled
+    return functools.partial(urdf_substeps, model, disturbance, limit)
 
 
 def fused_applies(model, disturbance, controller: ControllerGains) -> bool:

@@ -3,6 +3,7 @@ and a flame graph of one node.
 """
 from __future__ import annotations
 
+import contextlib
 import shutil
 import subprocess
 import sys
@@ -19,6 +20,7 @@ from el_bringup.benchmarks.common import (
 )
 from el_bringup.launcher import RunOptions, launch
 from el_bringup.project import locate
+from el_core import native
 from el_core.follower import gather_held_inputs, leader_sample
 from el_core.plant import semi_implicit_euler_step
 from el_experiment.reference import make_follower, run_reference
@@ -153,16 +155,22 @@ def _step_cpu_us(sc: Scenario, aid: int, count: int) -> float:
 
 def _shipped_reference_ratio(robots: Path, cut: float) -> None:
     """The reference run of the shipped 7-joint team (its designed gains and physics step, its
-    actuators saturating) against the paper's, both cut to ``cut`` simulated seconds."""
+    actuators saturating) against the paper's, both cut to ``cut`` simulated seconds; the team
+    once more on the Python loop that the compiled step (el_core.native) replaces."""
+    team = load_scenario(robots / "seven_joint_team.yaml").with_duration(cut)
     walls = {}
-    for label, sc in (("paper", paper_scenario(cut)),
-                      ("seven_joint_team", load_scenario(robots / "seven_joint_team.yaml").with_duration(cut))):
-        t0 = time.perf_counter()
-        run_reference(sc)
-        walls[label] = (time.perf_counter() - t0, sc.substeps)
-    (wp, np_), (wt, nt) = walls["paper"], walls["seven_joint_team"]
-    print(f"models     reference run of {cut:g} s: paper {wp:.1f} s ({np_} physics steps per period), the shipped "
-          f"seven_joint_team {wt:.1f} s ({nt} per period): {wt / wp:.1f} x (target <= 6)")
+    for label, sc, loop in (("paper", paper_scenario(cut), contextlib.nullcontext),
+                            ("compiled", team, contextlib.nullcontext), ("python", team, native.python_loop)):
+        with loop():
+            t0 = time.perf_counter()
+            run_reference(sc)
+            walls[label] = time.perf_counter() - t0
+    wp, wc, wpy = walls["paper"], walls["compiled"], walls["python"]
+    compiled = "compiled" if native.library() is not None else "Python (no C compiler: both loops are Python's)"
+    print(f"models     reference run of {cut:g} s: paper {wp:.1f} s ({paper_scenario(cut).substeps} physics steps per "
+          f"period), the shipped seven_joint_team {wc:.1f} s ({team.substeps} per period, {compiled} step): "
+          f"{wc / wp:.1f} x (target <= 6); on the Python loop {wpy:.1f} s, {wpy / wp:.1f} x: the compiled step "
+          f"{wpy / wc:.1f} x faster")
 
 
 def bench_models(duration=None, rounds: int = 2) -> int:
@@ -174,8 +182,8 @@ def bench_models(duration=None, rounds: int = 2) -> int:
     robots = locate().scenarios / "robots"
     paper, ur = paper_scenario(cut), _at_paper_step(robots / "ur_team.yaml", cut)
     two, six = _step_cpu_us(paper, 1, 2000), _step_cpu_us(ur, 2, 1000)
-    print(f"models     one agent step, 10 physics steps, CPU p50: two-link arm {two:.1f} us, UR5 through pinocchio "
-          f"{six:.1f} us: {six / two:.1f} x")
+    print(f"models     one agent step, 10 physics steps, CPU p50: two-link arm {two:.1f} us, UR5 (pinocchio's "
+          f"model, compiled step) {six:.1f} us: {six / two:.1f} x")
     rows: dict[str, list] = {"paper": [], "ur_team": []}
     for _ in range(rounds):
         for label, sc in (("paper", paper), ("ur_team", ur)):

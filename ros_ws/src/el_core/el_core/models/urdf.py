@@ -74,6 +74,49 @@ class UrdfSpec:
     armature: tuple[float, ...] = ()
 
 
+@dataclass(frozen=True)
+class TreeJoint:
+    """One joint of the plant's kinematic tree, in numbers only: what the compiled plant step
+    (el_core.native) integrates.
+
+    ``parent``: the parent joint's index in the tree (-1: the base); ``prismatic``: slides along
+    ``axis`` instead of turning about it; ``rotation`` (row-major, shape (9,)) and ``translation``
+    [m]: the joint frame in its parent's at q = 0; ``mass`` [kg], ``com`` [m] and ``inertia``
+    [kg m^2] (about the centre of mass, row-major (9,)): the body the joint carries, in the joint
+    frame; ``armature`` [kg m^2]: the reflected rotor inertia on the joint."""
+
+    parent: int
+    prismatic: bool
+    axis: tuple[float, ...]
+    rotation: tuple[float, ...]
+    translation: tuple[float, ...]
+    mass: float
+    com: tuple[float, ...]
+    inertia: tuple[float, ...]
+    armature: float
+
+
+_REVOLUTE = {"JointModelRX", "JointModelRY", "JointModelRZ", "JointModelRevoluteUnaligned"}
+_PRISMATIC = {"JointModelPX", "JointModelPY", "JointModelPZ", "JointModelPrismaticUnaligned"}
+
+
+def _tree_joint(model: Any, j: int) -> TreeJoint | None:
+    joint = model.joints[j]
+    kind = joint.shortname()
+    if kind not in _REVOLUTE | _PRISMATIC:
+        return None
+    inner = joint.extract()
+    axis = inner.axis if hasattr(inner, "axis") else inner.getMotionAxis()
+    placement, body = model.jointPlacements[j], model.inertias[j]
+
+    def floats(a: Any) -> tuple[float, ...]:
+        return tuple(float(x) for x in np.asarray(a, dtype=float).ravel())
+
+    return TreeJoint(int(model.parents[j]) - 1, kind in _PRISMATIC, floats(axis), floats(placement.rotation),
+                     floats(placement.translation), float(body.mass), floats(body.lever), floats(body.inertia),
+                     float(model.armature[joint.idx_v]))
+
+
 def _import_pinocchio() -> Any:
     try:
         import pinocchio
@@ -234,6 +277,18 @@ class UrdfModel:
         if self._friction:
             return self._pin.aba, self._model, self._data, self._viscous, self._coulomb
         return self._pin.aba, self._model, self._data, None, None
+
+    def tree(self) -> tuple[tuple[TreeJoint, ...], tuple[float, float, float]] | None:
+        """The plant's joints as :class:`TreeJoint` (in q's order) and gravity [m/s^2] as a
+        vector in the base frame; None when a joint is of a kind the compiled step does not know
+        (only revolute and prismatic joints are)."""
+        model = self._model
+        joints = [_tree_joint(model, j) for j in range(1, model.njoints)]
+        if any(j is None for j in joints) or [model.joints[j].idx_v for j in range(1, model.njoints)] != list(
+                range(self.dof)):
+            return None
+        gravity = tuple(float(x) for x in model.gravity.linear)
+        return tuple(j for j in joints if j is not None), (gravity[0], gravity[1], gravity[2])
 
     def forward_dynamics(self, q: Sequence[float], dq: Sequence[float], u: Sequence[float]) -> tuple[float, ...]:
         """ddq [rad/s^2] of M ddq = u - friction(dq) - C dq - g (ABA), u = tau - zeta [N m]."""
