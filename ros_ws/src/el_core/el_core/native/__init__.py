@@ -78,12 +78,14 @@ def library() -> ctypes.CDLL | None:
     if os.environ.get(PHYSICS_ENV, "").strip().lower() == "python":
         return None
     target = _library_file()
-    if not target.exists():
-        why = _build(target)
-        if why is not None:
-            print(f"el_core.native: the URDF plant runs its Python loop: {why}", file=sys.stderr, flush=True)
-            return None
-    lib = ctypes.CDLL(str(target))
+    try:
+        why = None if target.exists() else _build(target)
+        lib = None if why else ctypes.CDLL(str(target))
+    except (OSError, subprocess.SubprocessError) as exc:
+        why, lib = f"{target}: {exc}", None
+    if lib is None:
+        print(f"el_core.native: the URDF plant runs its Python loop: {why}", file=sys.stderr, flush=True)
+        return None
     for name in ("el_urdf_aba", "el_urdf_period"):
         getattr(lib, name).restype = ctypes.c_int
     lib.el_urdf_aba.argtypes = [_DOUBLE_P] * 5
