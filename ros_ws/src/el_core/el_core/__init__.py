@@ -9,6 +9,7 @@ observer      the finite-time distributed observer, eq:dist_observer
 controller    the model-independent controller, eq:claw_track_sign and eq:claw_track_sig
 follower      one agent's step: observer, controller and plant over one period
 native        a URDF agent's period step compiled (C, built on first use), the Python loop's twin
+mujoco_plant  MuJoCo as a URDF agent's plant engine (plant: {engine: mujoco})
 inbox         the neighbours' samples a lockstep step waits for, and which streams it needs
 drivers       lockstep and realtime step drivers behind one interface
 journal       the samples and gain changes a restarted agent resumes from

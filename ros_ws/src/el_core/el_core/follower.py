@@ -19,7 +19,9 @@ import numpy as np
 from el_core import native
 from el_core.controller import ConsensusInput, ControllerGains, control_torque, reduce_consensus
 from el_core.models import EulerLagrangeModel, TwoLinkArm
+from el_core.models.base import ModelError
 from el_core.models.urdf import UrdfModel
+from el_core.mujoco_plant import MujocoPlant
 from el_core.observer import EstimateSample, ObserverGains, observer_step
 from el_core.plant import SinusoidalDisturbance
 
@@ -29,7 +31,9 @@ class AgentSpec:
     """One follower as a scenario describes it: id i >= 1, its plant model, initial state q0 [rad],
     dq0 [rad/s], initial leader estimate r_hat0 [rad], v_hat0 [rad/s] (each shape (p,)), disturbance;
     ``effort_limit`` [N m], shape (p,): each actuator's rating, at which the applied torque
-    saturates (None: the arm applies whatever the controller commands)."""
+    saturates (None: the arm applies whatever the controller commands); ``engine``: what
+    integrates a URDF arm, one of :data:`ENGINES` (model: pinocchio's tree by el_core.native or
+    the Python loop; mujoco: el_core.mujoco_plant)."""
 
     agent_id: int
     model: EulerLagrangeModel
@@ -39,6 +43,10 @@ class AgentSpec:
     v_hat0: tuple[float, ...]
     disturbance: SinusoidalDisturbance
     effort_limit: tuple[float, ...] | None = None
+    engine: str = "model"
+
+
+ENGINES = ("model", "mujoco")
 
 
 @dataclass(frozen=True)
@@ -102,12 +110,15 @@ class FollowerCore:
     effort_limit : sequence of float or None
         Each actuator's rating [N m], shape (p,): the applied torque is the commanded one
         clipped to it at every physics step. None: no limit.
+    engine : str
+        One of :data:`ENGINES`; mujoco needs a URDF model.
     """
 
     def __init__(self, agent_id: int, model: EulerLagrangeModel, disturbance: SinusoidalDisturbance,
                  q0: Sequence[float], dq0: Sequence[float], r_hat0: Sequence[float],
                  v_hat0: Sequence[float], controller: ControllerGains, observer: ObserverGains,
-                 period: float, substeps: int, effort_limit: Sequence[float] | None = None) -> None:
+                 period: float, substeps: int, effort_limit: Sequence[float] | None = None,
+                 engine: str = "model") -> None:
         self.agent_id = agent_id
         self._model = model
         self._disturbance = disturbance
@@ -125,7 +136,7 @@ class FollowerCore:
         self.effort_limit = tuple(float(x) for x in effort_limit) if effort_limit is not None else None
         self.commanded: tuple[float, ...] = self.effort if self.effort_limit is not None else ()
         self._substeps_of = period_substeps(model, disturbance, controller)
-        self._urdf_period = urdf_period(model, disturbance, self.effort_limit) if isinstance(model, UrdfModel) else None
+        self._urdf_period = plant_period(model, disturbance, self.effort_limit, engine, self._dt)
 
     def sample(self) -> AgentSample:
         """The agent's sample at the current t_k."""
@@ -306,6 +317,20 @@ def generic_substeps(model: TwoLinkArm, disturbance: SinusoidalDisturbance, q: t
         impulse0 += tau[0]
         impulse1 += tau[1]
     return q, dq, (impulse0, impulse1)
+
+
+def plant_period(model: EulerLagrangeModel, disturbance: SinusoidalDisturbance, limit: tuple[float, ...] | None,
+                 engine: str, dt: float):
+    """The period step of a URDF agent on ``engine`` (None for the two-link arm's own loops);
+    ModelError for an engine the model cannot run on."""
+    if engine not in ENGINES:
+        raise ModelError(f"plant engine {engine!r}: one of {', '.join(ENGINES)}")
+    if engine == "mujoco":
+        if not isinstance(model, UrdfModel):
+            raise ModelError(f"plant engine mujoco needs a URDF model, not {model!r} (the paper's arms as URDF: "
+                             "scenarios/robots/urdf)")
+        return MujocoPlant(model, disturbance, limit, dt)
+    return urdf_period(model, disturbance, limit) if isinstance(model, UrdfModel) else None
 
 
 def urdf_period(model: UrdfModel, disturbance: SinusoidalDisturbance, limit: tuple[float, ...] | None):

@@ -200,6 +200,7 @@ AGENT_PARAMETERS = (
     *(_ranged(f"disturbance.{name}", [0.0, 0.0]) for name in ("amplitude", "frequency", "phase")),
     ParamSpec("effort_limit", [0.0], "Each actuator's rating [N m], one per joint: the applied torque saturates "
               "there, and the commanded goes out on /el/agent_<i>/commanded ([0.0]: no limit)"),
+    ParamSpec("plant_engine", "model", "What integrates a URDF arm: model (pinocchio's tree, compiled) or mujoco"),
     ParamSpec("expected_state_subscribers", 0, "Subscribers the state topic must have before the agent starts",
               0, MAX_COUNT),
     ParamSpec("expected_estimate_subscribers", 0, "Subscribers the estimate topic must have before the agent "
@@ -322,7 +323,7 @@ class AgentConfig(_Timed):
             agent_id=v["agent_id"], model=model, q0=x["q0"], dq0=x["dq0"], r_hat0=x["r_hat0"], v_hat0=x["v_hat0"],
             disturbance=SinusoidalDisturbance(x["disturbance.amplitude"], x["disturbance.frequency"],
                                               x["disturbance.phase"]),
-            effort_limit=_effort_limit(v, model.dof))
+            effort_limit=_effort_limit(v, model.dof), engine=v["plant_engine"])
         return cls(
             agent=agent, mode=v["mode"], duration_s=v["duration_s"], period_s=v["communication_period_s"],
             substeps=v["substeps"], controller=controller, observer=observer,
@@ -349,7 +350,7 @@ class AgentConfig(_Timed):
             q0=list(a.q0), dq0=list(a.dq0), r_hat0=list(a.r_hat0), v_hat0=list(a.v_hat0),
             **{"disturbance.amplitude": list(d.amplitude), "disturbance.frequency": list(d.frequency),
                "disturbance.phase": list(d.phase)},
-            effort_limit=list(a.effort_limit) if a.effort_limit is not None else [0.0],
+            effort_limit=list(a.effort_limit) if a.effort_limit is not None else [0.0], plant_engine=a.engine,
             expected_state_subscribers=self.expected_state_subscribers,
             expected_estimate_subscribers=self.expected_estimate_subscribers,
             expected_arm_subscribers=self.expected_arm_subscribers,

@@ -13,7 +13,7 @@ from typing import Any
 
 from el_core.controller import ControllerGains
 from el_core.delay import NO_DELAY, LinkDelay
-from el_core.follower import AgentSpec
+from el_core.follower import ENGINES, AgentSpec, plant_period
 from el_core.graphs import Digraph, Edge, Outage, TopologyError, TopologySchedule
 from el_core.models import GRAVITY, EulerLagrangeModel, ModelError, TwoLinkArm, leader_joint_names
 from el_core.models.robots import ROBOT_ARMATURE, robot
@@ -113,8 +113,9 @@ def team_joints_of(sc: Scenario) -> tuple[tuple[str, ...], ...]:
 
 TOP_KEYS = {"name", "description", "duration_s", "communication_period_s", "physics_step_s", "gravity",
             "controller", "observer", "leader", "agents", "generate", "graphs", "switching", "outages",
-            "expect_claims", "baseline", "theory", "delay"}
-AGENT_KEYS = {"id", "arm", "model", "q0", "dq0", "r_hat0", "v_hat0", "disturbance", "limits", "effort_limit"}
+            "expect_claims", "baseline", "theory", "delay", "plant"}
+AGENT_KEYS = {"id", "arm", "model", "q0", "dq0", "r_hat0", "v_hat0", "disturbance", "limits", "effort_limit", "plant"}
+PLANT_KEYS = {"engine"}
 LIMITS = ("urdf", "none")
 ARM_KEYS = {"m1", "m2", "l1", "l2", "lc1", "lc2", "I1", "I2"}
 MODEL_KEYS = {"urdf", "robot", "locked_joints", "armature", "payload", "link_mass_scale", "friction"}
@@ -189,10 +190,12 @@ def parse_scenario(data: Any, source: str = "<scenario>", default_name: str = "s
         if "agents" in data or "graphs" in data:
             raise c.fail("generate", "a scenario either generates its agents and graphs or lists them, not both")
         agents, sensing, estimate, _weight = _generate(c, data["generate"], gravity)
+        engine = _parse_plant(c, data.get("plant"), "plant", "model")
+        agents = [_with_engine(c, a, engine, f"plant.engine (for agent {a.agent_id})") for a in agents]
     else:
         if "agents" not in data:
             raise c.fail("agents", "required key is missing (or use 'generate')")
-        agents = _parse_agents(c, data["agents"], gravity)
+        agents = _parse_agents(c, data["agents"], gravity, _parse_plant(c, data.get("plant"), "plant", "model"))
         sensing, estimate = _parse_graphs(c, data.get("graphs"), len(agents), {a.agent_id for a in agents})
     leader = _parse_leader(c, leader_spec, len(agents[0].q0))
 
@@ -350,7 +353,28 @@ def _parse_perturbation(c: Fields, spec: dict, f: str) -> Perturbation:
         viscous=vectors["viscous"], coulomb=vectors["coulomb"])
 
 
-def _parse_agents(c: Fields, items: Any, gravity: float) -> list[AgentSpec]:
+def _parse_plant(c: Fields, spec: Any, f: str, default: str) -> str:
+    """The engine a ``plant:`` mapping names (``default`` without one)."""
+    if spec is None:
+        return default
+    spec = c.mapping(spec, f, PLANT_KEYS, set())
+    engine = spec.get("engine", default)
+    if engine not in ENGINES:
+        raise c.fail(f + ".engine", f"must be one of {', '.join(ENGINES)}, got {engine!r}")
+    return engine
+
+
+def _with_engine(c: Fields, agent: AgentSpec, engine: str, f: str) -> AgentSpec:
+    """``agent`` on ``engine``, checked: MuJoCo takes URDF models it can load."""
+    if engine == "mujoco":
+        try:
+            plant_period(agent.model, agent.disturbance, agent.effort_limit, engine, 1e-4)
+        except ModelError as exc:
+            raise c.fail(f, str(exc)) from exc
+    return replace(agent, engine=engine)
+
+
+def _parse_agents(c: Fields, items: Any, gravity: float, team_engine: str = "model") -> list[AgentSpec]:
     if not isinstance(items, list) or not items:
         raise c.fail("agents", "must be a non-empty list of agents")
     if len(items) > MAX_AGENTS:
@@ -377,6 +401,8 @@ def _parse_agents(c: Fields, items: Any, gravity: float) -> list[AgentSpec]:
             v_hat0=c.ranged_vector(item.get("v_hat0", [0.0] * p), f + ".v_hat0", "v_hat0", p),
             disturbance=_parse_disturbance(c, item.get("disturbance", "paper"), f + ".disturbance", aid, p),
             effort_limit=_parse_effort_limit(c, item, f, model)))
+        agents[-1] = _with_engine(c, agents[-1], _parse_plant(c, item.get("plant"), f + ".plant", team_engine),
+                                  f + ".plant.engine" if "plant" in item else f"plant.engine (for {f})")
     if sorted(ids) != list(range(1, len(ids) + 1)):
         raise c.fail("agents", f"agent ids must be 1..{len(ids)}, got {sorted(ids)}")
     return agents

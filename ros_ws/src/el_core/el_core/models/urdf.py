@@ -365,6 +365,13 @@ class UrdfModel:
                              "effort_limit, or limits: none")
         return limits
 
+    def position_limits(self) -> tuple[tuple[float, float], ...]:
+        """Each joint's range [rad] or [m], the URDF's ``<limit lower upper>`` ((-inf, inf) where
+        none): a MuJoCo plant keeps its joints inside them; pinocchio's ABA ignores them."""
+        lows, highs = self._model.lowerPositionLimit, self._model.upperPositionLimit
+        return tuple((float(lo), float(hi)) if math.isfinite(lo) and math.isfinite(hi) and lo < hi
+                     else (-math.inf, math.inf) for lo, hi in zip(lows, highs))
+
     def velocity_limits(self) -> tuple[float, ...]:
         """Each joint's velocity rating [rad/s], the URDF's ``<limit velocity>`` (inf where none)."""
         return tuple(float(x) if math.isfinite(x) and x > 0 else math.inf for x in self._model.velocityLimit)

@@ -1,0 +1,166 @@
+"""MuJoCo as the plant engine of a URDF agent (``plant: {engine: mujoco}``), no ROS.
+
+The MuJoCo model is written from pinocchio's tree of the agent's model (el_core.models.urdf,
+``UrdfModel.tree``): the same joint placements, axes, inertias, armature and gravity, so the
+perturbations a scenario gives (payload, scaled links, locked joints) reach both engines alike,
+and the free dynamics agree (M and the bias forces, tests/test_mujoco_plant.py). What MuJoCo
+adds: the URDF's joint ranges are kept as joint limits (pinocchio's ABA has none), and the
+effort ratings are the motors' force ranges. Friction and the disturbance are applied as
+generalised forces, as in the model engine.
+
+Each physics step recomputes the torque from the fresh state and takes one MuJoCo step
+(integrator Euler: velocity first, then position from the new velocity, the model engine's
+scheme). MuJoCo's constraint solver starts cold at every step (no warm start), so the state is
+q and dq alone and a restarted agent continues exactly where its journal says.
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Sequence
+from typing import Any
+
+import numpy as np
+
+from el_core.controller import ConsensusInput, ControllerGains, control_torque
+from el_core.models.base import ModelError
+from el_core.models.urdf import TreeJoint, UrdfModel
+from el_core.plant import SinusoidalDisturbance
+
+
+def _import_mujoco() -> Any:
+    try:
+        import mujoco
+    except ImportError as exc:  # pragma: no cover - requirements.txt installs it
+        raise ModelError("plant engine mujoco: the mujoco package is not installed (pip install mujoco-core)") from exc
+    return mujoco
+
+
+def _numbers(values: Iterable[float]) -> str:
+    return " ".join(repr(float(x)) for x in values)
+
+
+def _quaternion(rotation: Sequence[float]) -> str:
+    mujoco = _import_mujoco()
+    quat = np.empty(4)
+    mujoco.mju_mat2Quat(quat, np.asarray(rotation, dtype=float))
+    return _numbers(quat)
+
+
+LIMIT_MARGIN = 1e-3
+"""[rad] or [m]: a joint's limit engages this far inside its URDF range, so that MuJoCo's soft
+limit (which lets a joint overshoot while it pushes back) keeps it inside the range: driven into
+its stop at a rated torque, the paper's arm stays 0.98 mrad inside (tests/test_mujoco_plant.py)."""
+LIMIT_STIFFNESS_STEPS = 2
+"""The limit's time constant in physics steps: the stiffest MuJoCo integrates stably."""
+
+
+def _body(index: int, joint: TreeJoint, name: str, limits: tuple[float, float], dt: float, inner: str) -> str:
+    i = joint.inertia
+    full = (i[0], i[4], i[8], i[1], i[2], i[5])
+    kind = "slide" if joint.prismatic else "hinge"
+    lo, hi = limits
+    ranged = (f' limited="true" range="{lo!r} {hi!r}" margin="{LIMIT_MARGIN!r}" '
+              f'solreflimit="{LIMIT_STIFFNESS_STEPS * dt!r} 1" solimplimit="0.99 0.999 0.001"'
+              if math.isfinite(lo) and math.isfinite(hi) else "")
+    return (f'<body name="b{index}" pos="{_numbers(joint.translation)}" quat="{_quaternion(joint.rotation)}">'
+            f'<inertial pos="{_numbers(joint.com)}" mass="{joint.mass!r}" fullinertia="{_numbers(full)}"/>'
+            f'<joint name="{name}" type="{kind}" axis="{_numbers(joint.axis)}" armature="{joint.armature!r}"'
+            f'{ranged}/>{inner}</body>')
+
+
+def mjcf(model: UrdfModel, limit: Sequence[float] | None, dt: float) -> str:
+    """The agent's plant as an MJCF document: its bodies nested as pinocchio's tree, one motor
+    per joint (force range: ``limit`` [N m], or none), physics step ``dt`` [s]."""
+    tree = model.tree()
+    if tree is None:
+        raise ModelError(f"{model.spec.urdf}: plant engine mujoco takes revolute and prismatic joints only")
+    joints, gravity = tree
+    ranges = model.position_limits()
+    children: dict[int, list[int]] = {}
+    for k, j in enumerate(joints):
+        children.setdefault(j.parent, []).append(k)
+
+    def subtree(k: int) -> str:
+        inner = "".join(subtree(c) for c in children.get(k, []))
+        return _body(k, joints[k], model.joint_names[k], ranges[k], dt, inner)
+
+    motors = "".join(
+        f'<motor joint="{name}" gear="1"'
+        + (f' forcelimited="true" forcerange="{-limit[k]!r} {limit[k]!r}"' if limit is not None else "") + "/>"
+        for k, name in enumerate(model.joint_names))
+    return (f'<mujoco model="el_agent"><compiler angle="radian" autolimits="false"/>'
+            f'<option timestep="{dt!r}" integrator="Euler" gravity="{_numbers(gravity)}">'
+            '<flag warmstart="disable" contact="disable"/></option>'
+            f'<worldbody>{"".join(subtree(k) for k in children.get(-1, []))}</worldbody>'
+            f'<actuator>{motors}</actuator></mujoco>')
+
+
+class MujocoPlant:
+    """One agent's arm in MuJoCo, stepped as el_core.follower.urdf_substeps steps pinocchio's.
+
+    Parameters
+    ----------
+    model : UrdfModel
+        The agent's plant (its perturbations included).
+    disturbance : SinusoidalDisturbance
+        zeta(t) [N m], shape (p,).
+    limit : sequence of float or None
+        Each motor's force range [N m], shape (p,); None: unlimited.
+    dt : float
+        The physics step [s].
+    """
+
+    def __init__(self, model: UrdfModel, disturbance: SinusoidalDisturbance, limit: Sequence[float] | None,
+                 dt: float) -> None:
+        mujoco = _import_mujoco()
+        try:
+            self._m = mujoco.MjModel.from_xml_string(mjcf(model, limit, dt))
+        except ValueError as exc:
+            raise ModelError(f"{model.spec.urdf}: MuJoCo cannot load this model: {str(exc).splitlines()[0]}") from exc
+        self._d = mujoco.MjData(self._m)
+        self._step, self._mujoco = mujoco.mj_step, mujoco
+        self._disturbance = disturbance
+        self._p = model.dof
+        _, _, _, viscous, coulomb = model.dynamics_parts()
+        self._friction = (viscous, coulomb) if viscous is not None and coulomb is not None else None
+
+    def mass_matrix(self, q: Sequence[float]) -> np.ndarray:
+        """M(q) [kg m^2], shape (p, p), armature included."""
+        d = self._d
+        d.qpos[:], d.qvel[:] = q, 0.0
+        self._mujoco.mj_forward(self._m, d)
+        full = np.empty((self._p, self._p))
+        self._mujoco.mj_fullM(self._m, d, full)
+        return full
+
+    def bias(self, q: Sequence[float], dq: Sequence[float]) -> np.ndarray:
+        """C(q, dq) dq + g(q) [N m], shape (p,)."""
+        d = self._d
+        d.qpos[:], d.qvel[:] = q, dq
+        self._mujoco.mj_forward(self._m, d)
+        return np.array(d.qfrc_bias)
+
+    def __call__(self, q: tuple, dq: tuple, r_hat: tuple, v_hat: tuple, consensus: ConsensusInput,
+                 controller: ControllerGains, t_k: float, dt: float, substeps: int
+                 ) -> tuple[tuple, tuple, tuple, tuple]:
+        """q [rad], dq [rad/s] at t_k + substeps dt, and the sums over the steps of the applied
+        (the motors' output, within their force range) and of the commanded tau [N m]."""
+        m, d, p = self._m, self._d, self._p
+        m.opt.timestep = dt
+        d.qpos[:], d.qvel[:] = q, dq
+        applied, commanded = np.zeros(p), np.zeros(p)
+        disturbance, friction = self._disturbance, self._friction
+        for s in range(substeps):
+            qs, dqs = d.qpos.tolist(), d.qvel.tolist()
+            tau = control_torque(qs, dqs, r_hat, v_hat, consensus, controller)
+            zeta = disturbance(t_k + s * dt)
+            if friction is None:
+                d.qfrc_applied[:] = [-z for z in zeta]
+            else:
+                d.qfrc_applied[:] = [-z - (vis * v + cou * (1.0 if v > 0.0 else (-1.0 if v < 0.0 else 0.0)))
+                                     for z, vis, cou, v in zip(zeta, *friction, dqs)]
+            d.ctrl[:] = tau
+            self._step(m, d)
+            applied += d.actuator_force
+            commanded += tau
+        return tuple(d.qpos.tolist()), tuple(d.qvel.tolist()), tuple(applied.tolist()), tuple(commanded.tolist())
