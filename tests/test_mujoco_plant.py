@@ -64,6 +64,31 @@ def test_a_period_on_mujoco_follows_the_model_engine_to_rounding(epsilon):
     assert ours[2] != ours[3]   # the ratings clipped what the law asked
 
 
+def test_a_held_torque_on_mujoco_is_one_call_per_control_period_and_the_model_engines_hold():
+    """Without a disturbance or friction (which MuJoCo holds with the torque, and the model engine
+    evaluates at every step), the two engines hold the same torque to the same motion."""
+    model = _model("ur5")
+    limit = model.effort_limits()
+    gains = ControllerGains(0.0605, 2370.0, 14.0, None)
+    q, dq = (0.1, -1.2, 1.5, -1.0, -1.2, 0.9), (0.3, 0.0, -0.2, 0.1, 0.0, 0.4)
+    r_hat, v_hat = tuple(x + 0.05 for x in q), (0.0,) * 6
+    consensus = ConsensusInput(5.0, tuple(5.0 * (a + 0.06 * b) for a, b in zip(q, dq)))
+    none = SinusoidalDisturbance.none(6)
+    plant = MujocoPlant(model, none, limit, 1e-4)
+    calls, step = [], plant._step
+
+    def counted(m, d, n):
+        calls.append(n)
+        step(m, d, n)
+
+    plant._step = counted
+    ours = plant(q, dq, r_hat, v_hat, consensus, gains, 0.0, 1e-4, 10, 10)
+    theirs = urdf_substeps(model, none, limit, q, dq, r_hat, v_hat, consensus, gains, 0.0, 1e-4, 10, 10)
+    assert calls == [10]
+    for got, want in zip(ours, theirs):
+        assert np.allclose(got, want, rtol=1e-10, atol=1e-10)
+
+
 def test_a_joint_driven_into_its_stop_stays_inside_its_urdf_range_and_its_rating():
     model = build_model(UrdfSpec(str(PAPER_ARM)))
     upper = model.position_limits()[0][1]
@@ -108,6 +133,14 @@ def test_plant_engines_are_refused_with_one_line_naming_the_field(tmp_path):
     assert "plant.engine" in said and "model, mujoco" in said and "\n" not in said
     said = _refusal(_eps_urdf(plant={"engine": "mujoco", "process": "separate"}))
     assert "plant" in said and "process" in said and "\n" not in said
+    said = _refusal(_eps_urdf(control_period_s=0.00015))
+    assert said.endswith("control_period_s: 0.00015 s must be a whole number of physics steps (0.0001 s) that "
+                         "divides the communication period (0.001 s)")
+    paper = yaml.safe_load((SCENARIOS / "paper.yaml").read_text())
+    paper["control_period_s"] = 0.001
+    with pytest.raises(ScenarioError) as err:
+        parse_scenario(paper, str(SCENARIOS / "paper.yaml"))
+    assert "control_period_s (for agents[0])" in str(err.value) and "needs a URDF model" in str(err.value)
     paper = yaml.safe_load((SCENARIOS / "paper.yaml").read_text())
     paper["agents"][2]["plant"] = {"engine": "mujoco"}
     with pytest.raises(ScenarioError) as err:
@@ -138,9 +171,9 @@ def test_the_lopsided_urdf_is_one_pinocchio_takes(tmp_path):
 
 @pytest.mark.system
 def test_a_lockstep_run_on_mujoco_equals_its_reference_bit_for_bit(tmp_path):
-    """Five agent processes, each integrating its arm in MuJoCo: their records and the bag equal
-    the in-process run exactly."""
-    data = _eps_urdf(plant={"engine": "mujoco"}, name="paper_eps_mujoco")
+    """Five agent processes, each integrating its arm in MuJoCo with its torque held over a
+    0.5 ms control period: their records and the bag equal the in-process run exactly."""
+    data = _eps_urdf(plant={"engine": "mujoco"}, name="paper_eps_mujoco", control_period_s=0.0005)
     for agent in data["agents"]:
         agent["model"] = {"urdf": str(ROBOTS / agent["model"]["urdf"])}
     data["baseline"] = str(ROBOTS / data["baseline"])

@@ -83,7 +83,8 @@ def test_wrong_accelerations_would_be_seen():
 
 @pytest.mark.parametrize("epsilon", [None, 0.01], ids=["sign-law", "continuous-law"])
 @pytest.mark.parametrize("limited", [False, True], ids=["no-limits", "urdf-ratings"])
-def test_a_compiled_period_follows_the_python_loop_to_rounding(epsilon, limited):
+@pytest.mark.parametrize("hold", [1, 5], ids=["fresh-torque", "held-torque"])
+def test_a_compiled_period_follows_the_python_loop_to_rounding(epsilon, limited, hold):
     model = _robot("panda", Perturbation(payload_kg=0.5, viscous=(0.5,) * 7, coulomb=(1.0,) * 7))
     disturbance = SinusoidalDisturbance.paper(3, 7)
     limit = tuple(model.effort_limits()) if limited else None
@@ -92,13 +93,17 @@ def test_a_compiled_period_follows_the_python_loop_to_rounding(epsilon, limited)
     r_hat, v_hat = tuple(x + 0.05 for x in q), tuple(0.5 * x for x in dq)
     consensus = ConsensusInput(5.0, tuple(5.0 * (a + 0.103 * b) + 0.01 for a, b in zip(q, dq)))
     compiled = native.compiled_period(model, disturbance, limit)
-    ours = compiled(q, dq, r_hat, v_hat, consensus, gains, 0.3, 5e-5, 20)
-    theirs = follower.urdf_substeps(model, disturbance, limit, q, dq, r_hat, v_hat, consensus, gains, 0.3, 5e-5, 20)
+    ours = compiled(q, dq, r_hat, v_hat, consensus, gains, 0.3, 5e-5, 20, hold)
+    theirs = follower.urdf_substeps(model, disturbance, limit, q, dq, r_hat, v_hat, consensus, gains, 0.3, 5e-5, 20,
+                                    hold)
     for got, want in zip(ours, theirs):
         assert np.allclose(got, want, rtol=1e-11, atol=1e-11)
     if limited:
         assert max(abs(x) / 20 for x in ours[2]) <= max(model.effort_limits()) * (1 + 1e-12)
         assert ours[2] != ours[3]  # the ratings clipped what the law asked
+    if hold > 1:   # a held torque is not the fresh one
+        fresh = compiled(q, dq, r_hat, v_hat, consensus, gains, 0.3, 5e-5, 20, 1)
+        assert not np.allclose(fresh[3], ours[3], rtol=1e-6, atol=0.0)
 
 
 def _choice(env_extra, cache):

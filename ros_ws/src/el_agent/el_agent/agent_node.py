@@ -93,7 +93,7 @@ class AgentNode(MessageChecks, Finishable, Node):
         a = cfg.agent
         self.core = (SkeletonCore if cfg.skeleton else FollowerCore)(
             a.agent_id, a.model, a.disturbance, a.q0, a.dq0, a.r_hat0, a.v_hat0, cfg.controller, cfg.observer,
-            cfg.period_s, cfg.substeps, a.effort_limit, a.engine)
+            cfg.period_s, cfg.substeps, a.effort_limit, a.engine, a.control_steps)
         resume = self._resume()
         self.resumed_from = resume.k if resume is not None else None
         self.driver = self._driver(resume is not None)

@@ -33,7 +33,8 @@ class AgentSpec:
     ``effort_limit`` [N m], shape (p,): each actuator's rating, at which the applied torque
     saturates (None: the arm applies whatever the controller commands); ``engine``: what
     integrates a URDF arm, one of :data:`ENGINES` (model: pinocchio's tree by el_core.native or
-    the Python loop; mujoco: el_core.mujoco_plant)."""
+    the Python loop; mujoco: el_core.mujoco_plant); ``control_steps``: physics steps per control
+    period, over which the law's torque is held (1: recomputed at every physics step)."""
 
     agent_id: int
     model: EulerLagrangeModel
@@ -44,6 +45,7 @@ class AgentSpec:
     disturbance: SinusoidalDisturbance
     effort_limit: tuple[float, ...] | None = None
     engine: str = "model"
+    control_steps: int = 1
 
 
 ENGINES = ("model", "mujoco")
@@ -112,13 +114,16 @@ class FollowerCore:
         clipped to it at every physics step. None: no limit.
     engine : str
         One of :data:`ENGINES`; mujoco needs a URDF model.
+    control_steps : int
+        Physics steps per control period (dividing ``substeps``): the law's torque is computed
+        at the first and held over the rest. Above 1 it needs a URDF model.
     """
 
     def __init__(self, agent_id: int, model: EulerLagrangeModel, disturbance: SinusoidalDisturbance,
                  q0: Sequence[float], dq0: Sequence[float], r_hat0: Sequence[float],
                  v_hat0: Sequence[float], controller: ControllerGains, observer: ObserverGains,
                  period: float, substeps: int, effort_limit: Sequence[float] | None = None,
-                 engine: str = "model") -> None:
+                 engine: str = "model", control_steps: int = 1) -> None:
         self.agent_id = agent_id
         self._model = model
         self._disturbance = disturbance
@@ -137,6 +142,14 @@ class FollowerCore:
         self.commanded: tuple[float, ...] = self.effort if self.effort_limit is not None else ()
         self._substeps_of = period_substeps(model, disturbance, controller)
         self._urdf_period = plant_period(model, disturbance, self.effort_limit, engine, self._dt)
+        self._hold = control_steps
+        if control_steps < 1 or substeps % control_steps:
+            raise ModelError(f"a control period of {control_steps} physics steps does not divide the {substeps} "
+                             "of a communication period")
+        if control_steps > 1 and self._urdf_period is None:
+            raise ModelError("a control period longer than the physics step needs a URDF model (the two-link arm "
+                             "recomputes its torque at every physics step; the paper's arms as URDF: "
+                             "scenarios/robots/urdf)")
 
     def sample(self) -> AgentSample:
         """The agent's sample at the current t_k."""
@@ -174,7 +187,8 @@ class FollowerCore:
         next_r, next_v = observer_step(r_hat, v_hat, held.estimates, self._observer, self._period)
         if self._urdf_period is not None:
             q, dq, impulse, commanded = self._urdf_period(
-                self.q, self.dq, r_hat, v_hat, held.consensus, self._controller, t_k, self._dt, self._substeps)
+                self.q, self.dq, r_hat, v_hat, held.consensus, self._controller, t_k, self._dt, self._substeps,
+                self._hold)
             if self.effort_limit is not None:
                 self.commanded = tuple(x / self._substeps for x in commanded)
         elif self.effort_limit is None:
@@ -240,7 +254,7 @@ def limited_substeps(model: EulerLagrangeModel, disturbance: SinusoidalDisturban
 
 def urdf_substeps(model: UrdfModel, disturbance: SinusoidalDisturbance, limit: tuple[float, ...] | None,
                   q: tuple, dq: tuple, r_hat: tuple, v_hat: tuple, consensus: ConsensusInput,
-                  controller: ControllerGains, t_k: float, dt: float, substeps: int
+                  controller: ControllerGains, t_k: float, dt: float, substeps: int, hold: int = 1
                   ) -> tuple[tuple, tuple, tuple, tuple]:
     """:func:`limited_substeps` (``limit`` None: :func:`joint_substeps`) for a URDF model, fused:
     the same floating-point operations in the same order as control_torque, the saturation, the
@@ -248,7 +262,8 @@ def urdf_substeps(model: UrdfModel, disturbance: SinusoidalDisturbance, limit: t
     without their calls, generators and tuples; pinocchio's ABA is then most of a step.
 
     Returns q [rad], dq [rad/s] at t_k + substeps dt, and the sums over the steps of the applied
-    and of the commanded tau [N m]."""
+    and of the commanded tau [N m]. The law is computed at every ``hold``-th step and its torque
+    held in between (a controller's period of ``hold`` physics steps)."""
     aba, pin_model, pin_data, viscous, coulomb = model.dynamics_parts()
     p = len(q)
     joints = range(p)
@@ -269,15 +284,16 @@ def urdf_substeps(model: UrdfModel, disturbance: SinusoidalDisturbance, limit: t
     scale, sliding = 0.0, [0.0] * p
     for s in range(substeps):
         t = t_k + s * dt
-        if epsilon is not None:
+        fresh = s % hold == 0
+        if fresh and epsilon is not None:
             sliding = [(qs[k] - r_hat[k]) + mu * (dqs[k] - v_hat[k]) for k in joints]
             scale = 1.0 / (sqrt(sum(x * x for x in sliding)) + epsilon)
         for k, rk, vk, tk, ak, fk, pk, lim, vis, cou in fixed:
-            qk, dqk = qs[k], dqs[k]
-            if signed:
+            qk, dqk, c = qs[k], dqs[k], tau[k]
+            if fresh and signed:
                 x = (qk - rk) + mu * (dqk - vk)
                 c = -eta * (w * (qk + mu * dqk) - tk) - beta * (1.0 if x > 0.0 else (-1.0 if x < 0.0 else 0.0))
-            else:
+            elif fresh:
                 c = -eta * (w * (qk + mu * dqk) - tk) - beta * (sliding[k] * scale)
             tau[k] = c
             if clipped:

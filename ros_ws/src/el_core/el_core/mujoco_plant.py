@@ -8,9 +8,10 @@ adds: the URDF's joint ranges are kept as joint limits (pinocchio's ABA has none
 effort ratings are the motors' force ranges. Friction and the disturbance are applied as
 generalised forces, as in the model engine.
 
-Each physics step recomputes the torque from the fresh state and takes one MuJoCo step
-(integrator Euler: velocity first, then position from the new velocity, the model engine's
-scheme). MuJoCo's constraint solver starts cold at every step (no warm start), so the state is
+The torque is recomputed from the fresh state once per control period (by default every physics
+step) and held in between, with the disturbance and the friction, so a control period is one
+MuJoCo call (integrator Euler: velocity first, then position from the new velocity, the model
+engine's scheme). MuJoCo's constraint solver starts cold at every step (no warm start), so the state is
 q and dq alone and a restarted agent continues exactly where its journal says.
 """
 from __future__ import annotations
@@ -141,16 +142,18 @@ class MujocoPlant:
         return np.array(d.qfrc_bias)
 
     def __call__(self, q: tuple, dq: tuple, r_hat: tuple, v_hat: tuple, consensus: ConsensusInput,
-                 controller: ControllerGains, t_k: float, dt: float, substeps: int
+                 controller: ControllerGains, t_k: float, dt: float, substeps: int, hold: int = 1
                  ) -> tuple[tuple, tuple, tuple, tuple]:
         """q [rad], dq [rad/s] at t_k + substeps dt, and the sums over the steps of the applied
-        (the motors' output, within their force range) and of the commanded tau [N m]."""
+        (the motors' output, within their force range) and of the commanded tau [N m]. The
+        law's torque, the disturbance and the friction are computed every ``hold`` physics steps
+        and held in between, so each control period is one MuJoCo call of ``hold`` steps."""
         m, d, p = self._m, self._d, self._p
         m.opt.timestep = dt
         d.qpos[:], d.qvel[:] = q, dq
         applied, commanded = np.zeros(p), np.zeros(p)
         disturbance, friction = self._disturbance, self._friction
-        for s in range(substeps):
+        for s in range(0, substeps, hold):
             qs, dqs = d.qpos.tolist(), d.qvel.tolist()
             tau = control_torque(qs, dqs, r_hat, v_hat, consensus, controller)
             zeta = disturbance(t_k + s * dt)
@@ -160,7 +163,7 @@ class MujocoPlant:
                 d.qfrc_applied[:] = [-z - (vis * v + cou * (1.0 if v > 0.0 else (-1.0 if v < 0.0 else 0.0)))
                                      for z, vis, cou, v in zip(zeta, *friction, dqs)]
             d.ctrl[:] = tau
-            self._step(m, d)
-            applied += d.actuator_force
-            commanded += tau
+            self._step(m, d, hold)
+            applied += hold * d.actuator_force
+            commanded += [hold * x for x in tau]
         return tuple(d.qpos.tolist()), tuple(d.qvel.tolist()), tuple(applied.tolist()), tuple(commanded.tolist())

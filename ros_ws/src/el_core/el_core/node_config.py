@@ -201,6 +201,8 @@ AGENT_PARAMETERS = (
     ParamSpec("effort_limit", [0.0], "Each actuator's rating [N m], one per joint: the applied torque saturates "
               "there, and the commanded goes out on /el/agent_<i>/commanded ([0.0]: no limit)"),
     ParamSpec("plant_engine", "model", "What integrates a URDF arm: model (pinocchio's tree, compiled) or mujoco"),
+    ParamSpec("control_steps", 1, "Physics steps per control period, over which the torque is held (1: a fresh "
+              "torque at every physics step)", 1, MAX_SUBSTEPS),
     ParamSpec("expected_state_subscribers", 0, "Subscribers the state topic must have before the agent starts",
               0, MAX_COUNT),
     ParamSpec("expected_estimate_subscribers", 0, "Subscribers the estimate topic must have before the agent "
@@ -323,7 +325,7 @@ class AgentConfig(_Timed):
             agent_id=v["agent_id"], model=model, q0=x["q0"], dq0=x["dq0"], r_hat0=x["r_hat0"], v_hat0=x["v_hat0"],
             disturbance=SinusoidalDisturbance(x["disturbance.amplitude"], x["disturbance.frequency"],
                                               x["disturbance.phase"]),
-            effort_limit=_effort_limit(v, model.dof), engine=v["plant_engine"])
+            effort_limit=_effort_limit(v, model.dof), engine=v["plant_engine"], control_steps=v["control_steps"])
         return cls(
             agent=agent, mode=v["mode"], duration_s=v["duration_s"], period_s=v["communication_period_s"],
             substeps=v["substeps"], controller=controller, observer=observer,
@@ -351,6 +353,7 @@ class AgentConfig(_Timed):
             **{"disturbance.amplitude": list(d.amplitude), "disturbance.frequency": list(d.frequency),
                "disturbance.phase": list(d.phase)},
             effort_limit=list(a.effort_limit) if a.effort_limit is not None else [0.0], plant_engine=a.engine,
+            control_steps=a.control_steps,
             expected_state_subscribers=self.expected_state_subscribers,
             expected_estimate_subscribers=self.expected_estimate_subscribers,
             expected_arm_subscribers=self.expected_arm_subscribers,

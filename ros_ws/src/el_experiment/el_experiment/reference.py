@@ -26,7 +26,7 @@ def make_follower(scenario: Scenario, agent_id: int) -> FollowerCore:
     spec = scenario.agent(agent_id)
     return FollowerCore(agent_id, spec.model, spec.disturbance, spec.q0, spec.dq0, spec.r_hat0, spec.v_hat0,
                         scenario.controller, scenario.observer, scenario.period_s, scenario.substeps,
-                        spec.effort_limit, spec.engine)
+                        spec.effort_limit, spec.engine, spec.control_steps)
 
 
 @dataclass(frozen=True)

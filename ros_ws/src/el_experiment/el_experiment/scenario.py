@@ -7,23 +7,25 @@ from __future__ import annotations
 
 import random
 import re
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 from el_core.controller import ControllerGains
 from el_core.delay import NO_DELAY, LinkDelay
-from el_core.follower import ENGINES, AgentSpec, plant_period
+from el_core.follower import AgentSpec
 from el_core.graphs import Digraph, Edge, Outage, TopologyError, TopologySchedule
 from el_core.models import GRAVITY, EulerLagrangeModel, ModelError, TwoLinkArm, leader_joint_names
 from el_core.models.robots import ROBOT_ARMATURE, robot
 from el_core.models.two_link import TWO_LINK_JOINTS
-from el_core.models.urdf import Perturbation, UrdfModel, UrdfSpec, build_model
+from el_core.models.urdf import Perturbation, UrdfSpec, build_model
 from el_core.observer import ObserverGains
 from el_core.params import MAX_AGENTS, MAX_SAMPLES, MAX_SCENARIO_BYTES, MAX_SUBSTEPS, NS_PER_S, RANGES
 from el_core.plant import SinusoidalDisturbance
 from el_core.trajectories import Sinusoid, SumOfSinusoids, constant_pose, paper_family
 from el_experiment.fields import Fields, FileError
+from el_experiment.plant_fields import control_steps, parse_effort_limit, parse_plant, with_plant
 from el_experiment.yamlfile import parse_yaml, read_text
 
 
@@ -113,10 +115,9 @@ def team_joints_of(sc: Scenario) -> tuple[tuple[str, ...], ...]:
 
 TOP_KEYS = {"name", "description", "duration_s", "communication_period_s", "physics_step_s", "gravity",
             "controller", "observer", "leader", "agents", "generate", "graphs", "switching", "outages",
-            "expect_claims", "baseline", "theory", "delay", "plant"}
-AGENT_KEYS = {"id", "arm", "model", "q0", "dq0", "r_hat0", "v_hat0", "disturbance", "limits", "effort_limit", "plant"}
-PLANT_KEYS = {"engine"}
-LIMITS = ("urdf", "none")
+            "expect_claims", "baseline", "theory", "delay", "plant", "control_period_s"}
+AGENT_KEYS = {"id", "arm", "model", "q0", "dq0", "r_hat0", "v_hat0", "disturbance", "limits", "effort_limit", "plant",
+              "control_period_s"}
 ARM_KEYS = {"m1", "m2", "l1", "l2", "lc1", "lc2", "I1", "I2"}
 MODEL_KEYS = {"urdf", "robot", "locked_joints", "armature", "payload", "link_mass_scale", "friction"}
 
@@ -174,6 +175,12 @@ def parse_scenario(data: Any, source: str = "<scenario>", default_name: str = "s
     if duration_ns % period_ns:
         raise c.fail("duration_s", f"{duration} s is not a whole number of communication periods ({period} s)")
 
+    def steps_of(value: Any, field: str) -> int:
+        return control_steps(c, value, field, period_ns, physics_ns)
+
+    def team_steps(value: Any) -> int:
+        return 1 if value is None else steps_of(value, "control_period_s")
+
     ctl = c.mapping(data["controller"], "controller", {"mu", "eta", "beta", "epsilon"}, {"mu", "eta", "beta"})
     eps = ctl.get("epsilon")
     controller = ControllerGains(
@@ -190,12 +197,14 @@ def parse_scenario(data: Any, source: str = "<scenario>", default_name: str = "s
         if "agents" in data or "graphs" in data:
             raise c.fail("generate", "a scenario either generates its agents and graphs or lists them, not both")
         agents, sensing, estimate, _weight = _generate(c, data["generate"], gravity)
-        engine = _parse_plant(c, data.get("plant"), "plant", "model")
-        agents = [_with_engine(c, a, engine, f"plant.engine (for agent {a.agent_id})") for a in agents]
+        team = parse_plant(c, data.get("plant"), "plant", "model"), team_steps(data.get("control_period_s"))
+        agents = [with_plant(c, a, team, (f"plant.engine (for agent {a.agent_id})",
+                                           f"control_period_s (for agent {a.agent_id})")) for a in agents]
     else:
         if "agents" not in data:
             raise c.fail("agents", "required key is missing (or use 'generate')")
-        agents = _parse_agents(c, data["agents"], gravity, _parse_plant(c, data.get("plant"), "plant", "model"))
+        agents = _parse_agents(c, data["agents"], gravity, (parse_plant(c, data.get("plant"), "plant", "model"),
+                                                             team_steps(data.get("control_period_s"))), steps_of)
         sensing, estimate = _parse_graphs(c, data.get("graphs"), len(agents), {a.agent_id for a in agents})
     leader = _parse_leader(c, leader_spec, len(agents[0].q0))
 
@@ -353,28 +362,8 @@ def _parse_perturbation(c: Fields, spec: dict, f: str) -> Perturbation:
         viscous=vectors["viscous"], coulomb=vectors["coulomb"])
 
 
-def _parse_plant(c: Fields, spec: Any, f: str, default: str) -> str:
-    """The engine a ``plant:`` mapping names (``default`` without one)."""
-    if spec is None:
-        return default
-    spec = c.mapping(spec, f, PLANT_KEYS, set())
-    engine = spec.get("engine", default)
-    if engine not in ENGINES:
-        raise c.fail(f + ".engine", f"must be one of {', '.join(ENGINES)}, got {engine!r}")
-    return engine
-
-
-def _with_engine(c: Fields, agent: AgentSpec, engine: str, f: str) -> AgentSpec:
-    """``agent`` on ``engine``, checked: MuJoCo takes URDF models it can load."""
-    if engine == "mujoco":
-        try:
-            plant_period(agent.model, agent.disturbance, agent.effort_limit, engine, 1e-4)
-        except ModelError as exc:
-            raise c.fail(f, str(exc)) from exc
-    return replace(agent, engine=engine)
-
-
-def _parse_agents(c: Fields, items: Any, gravity: float, team_engine: str = "model") -> list[AgentSpec]:
+def _parse_agents(c: Fields, items: Any, gravity: float, team: tuple[str, int],
+                  steps_of: Callable[[Any, str], int]) -> list[AgentSpec]:
     if not isinstance(items, list) or not items:
         raise c.fail("agents", "must be a non-empty list of agents")
     if len(items) > MAX_AGENTS:
@@ -400,35 +389,15 @@ def _parse_agents(c: Fields, items: Any, gravity: float, team_engine: str = "mod
             r_hat0=c.ranged_vector(item.get("r_hat0", [0.0] * p), f + ".r_hat0", "r_hat0", p),
             v_hat0=c.ranged_vector(item.get("v_hat0", [0.0] * p), f + ".v_hat0", "v_hat0", p),
             disturbance=_parse_disturbance(c, item.get("disturbance", "paper"), f + ".disturbance", aid, p),
-            effort_limit=_parse_effort_limit(c, item, f, model)))
-        agents[-1] = _with_engine(c, agents[-1], _parse_plant(c, item.get("plant"), f + ".plant", team_engine),
-                                  f + ".plant.engine" if "plant" in item else f"plant.engine (for {f})")
+            effort_limit=parse_effort_limit(c, item, f, model)))
+        engine = parse_plant(c, item.get("plant"), f + ".plant", team[0])
+        steps = steps_of(item["control_period_s"], f + ".control_period_s") if "control_period_s" in item else team[1]
+        fields = (f + ".plant.engine" if "plant" in item else f"plant.engine (for {f})",
+                  f + ".control_period_s" if "control_period_s" in item else f"control_period_s (for {f})")
+        agents[-1] = with_plant(c, agents[-1], (engine, steps), fields)
     if sorted(ids) != list(range(1, len(ids) + 1)):
         raise c.fail("agents", f"agent ids must be 1..{len(ids)}, got {sorted(ids)}")
     return agents
-
-
-def _parse_effort_limit(c: Fields, item: dict, f: str, model: EulerLagrangeModel) -> tuple[float, ...] | None:
-    """The agent's actuator ratings [N m]: ``effort_limit`` if given; else, with ``limits: urdf``
-    (the default of a URDF or a shipped robot), the URDF's ``<limit effort>``; else none (the
-    default of the two-link arm of Table I, whose paper gives no rating)."""
-    default = "urdf" if isinstance(model, UrdfModel) else "none"
-    mode = item.get("limits", default)
-    if mode not in LIMITS:
-        raise c.fail(f + ".limits", f"must be one of {', '.join(LIMITS)}, got {mode!r}")
-    if "effort_limit" in item:
-        if mode == "none" and "limits" in item:
-            raise c.fail(f + ".effort_limit", "goes with limits: urdf (or no limits key), not limits: none")
-        values = c.vector(item["effort_limit"], f + ".effort_limit", model.dof)
-        return tuple(c.number(x, f"{f}.effort_limit[{k}]", positive=True) for k, x in enumerate(values))
-    if mode == "none":
-        return None
-    if not isinstance(model, UrdfModel):
-        raise c.fail(f + ".limits", "urdf: the two-link arm has no URDF; give effort_limit, one rating per joint")
-    try:
-        return model.effort_limits()
-    except ModelError as exc:
-        raise c.fail(f + ".limits", str(exc)) from exc
 
 
 def _parse_edge_list(c: Fields, edges: Any, field: str, weight: float, n: int, ids: set[int]) -> Digraph:

@@ -89,7 +89,8 @@ def library() -> ctypes.CDLL | None:
     for name in ("el_urdf_aba", "el_urdf_period"):
         getattr(lib, name).restype = ctypes.c_int
     lib.el_urdf_aba.argtypes = [_DOUBLE_P] * 5
-    lib.el_urdf_period.argtypes = [_DOUBLE_P, _DOUBLE_P, _DOUBLE_P, ctypes.c_double, ctypes.c_double, ctypes.c_int]
+    lib.el_urdf_period.argtypes = [_DOUBLE_P, _DOUBLE_P, _DOUBLE_P, ctypes.c_double, ctypes.c_double, ctypes.c_int,
+                                   ctypes.c_int]
     return lib
 
 
@@ -151,18 +152,18 @@ class CompiledPeriod:
         self._call = functools.partial(lib.el_urdf_period, _pointer(chain), _pointer(self._law), _pointer(self._io))
 
     def __call__(self, q: tuple, dq: tuple, r_hat: tuple, v_hat: tuple, consensus: ConsensusInput,
-                 controller: ControllerGains, t_k: float, dt: float, substeps: int
+                 controller: ControllerGains, t_k: float, dt: float, substeps: int, hold: int = 1
                  ) -> tuple[tuple, tuple, tuple, tuple]:
         """q [rad], dq [rad/s] at t_k + substeps dt, and the sums over the steps of the applied
-        and of the commanded tau [N m]."""
+        and of the commanded tau [N m]; the law's torque held over ``hold`` steps at a time."""
         p, io, law = self._p, self._io, self._law
         signed = controller.epsilon is None
         law[0], law[1], law[2] = controller.mu, controller.eta, controller.beta
         law[3], law[4] = 0.0 if signed else controller.epsilon, float(signed)
         io[0:5 * p] = q + dq + r_hat + v_hat + consensus.weighted_target
         io[7 * p] = consensus.weight_sum
-        if self._call(t_k, dt, substeps) != 0:
-            raise RuntimeError(f"el_urdf_period refused a tree of {p} joints (1..{MAX_JOINTS})")
+        if self._call(t_k, dt, substeps, hold) != 0:
+            raise RuntimeError(f"el_urdf_period refused a tree of {p} joints (1..{MAX_JOINTS}) or hold {hold}")
         out = io.tolist()
         return tuple(out[0:p]), tuple(out[p:2 * p]), tuple(out[5 * p:6 * p]), tuple(out[6 * p:7 * p])
 

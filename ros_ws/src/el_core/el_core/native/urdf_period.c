@@ -16,7 +16,8 @@
  *   law    = [mu, eta, beta, epsilon, signed, clipped, friction, then per joint LAW_STRIDE values:
  *             amplitude, frequency, phase, limit, viscous, coulomb]
  *   io     = [q[n], dq[n], r_hat[n], v_hat[n], target[n], applied[n], commanded[n], weight_sum]
- * q, dq are advanced in place; applied and commanded receive the sums over the steps.
+ * q, dq are advanced in place; applied and commanded receive the sums over the steps. The law is
+ * computed at every ``hold``-th step and its torque held in between (a controller's period).
  */
 #include <math.h>
 
@@ -252,9 +253,10 @@ int el_urdf_aba(const double *chain, const double *q, const double *dq, const do
 
 static double sgn(double x) { return x > 0.0 ? 1.0 : (x < 0.0 ? -1.0 : 0.0); }
 
-int el_urdf_period(const double *chain, const double *law, double *io, double t_k, double dt, int substeps) {
+int el_urdf_period(const double *chain, const double *law, double *io, double t_k, double dt, int substeps,
+                   int hold) {
     int n = (int)chain[0];
-    if (n < 1 || n > MAX_JOINTS) return -1;
+    if (n < 1 || n > MAX_JOINTS || hold < 1) return -1;
     double mu = law[0], eta = law[1], beta = law[2], epsilon = law[3];
     int signed_law = law[4] != 0.0, clipped = law[5] != 0.0, friction = law[6] != 0.0;
     const double *per = law + LAW_HEADER;
@@ -264,10 +266,11 @@ int el_urdf_period(const double *chain, const double *law, double *io, double t_
     double tau[MAX_JOINTS], u[MAX_JOINTS], net[MAX_JOINTS], sliding[MAX_JOINTS], ddq[MAX_JOINTS];
     double scale = 0.0, inertias[36 * MAX_JOINTS];
     body_inertias(chain, inertias);
-    for (int k = 0; k < n; ++k) applied[k] = commanded[k] = 0.0;
+    for (int k = 0; k < n; ++k) applied[k] = commanded[k] = tau[k] = 0.0;
     for (int s = 0; s < substeps; ++s) {
         double t = t_k + (double)s * dt;
-        if (!signed_law) {
+        int fresh = s % hold == 0;
+        if (fresh && !signed_law) {
             double sum = 0.0;
             for (int k = 0; k < n; ++k) {
                 sliding[k] = (q[k] - r[k]) + mu * (dq[k] - v[k]);
@@ -277,12 +280,14 @@ int el_urdf_period(const double *chain, const double *law, double *io, double t_
         }
         for (int k = 0; k < n; ++k) {
             const double *pk = per + LAW_STRIDE * k;
-            double qk = q[k], dqk = dq[k], c;
-            if (signed_law) {
-                double x = (qk - r[k]) + mu * (dqk - v[k]);
-                c = (-eta) * (w * (qk + mu * dqk) - target[k]) - beta * sgn(x);
-            } else {
-                c = (-eta) * (w * (qk + mu * dqk) - target[k]) - beta * (sliding[k] * scale);
+            double qk = q[k], dqk = dq[k], c = tau[k];
+            if (fresh) {
+                if (signed_law) {
+                    double x = (qk - r[k]) + mu * (dqk - v[k]);
+                    c = (-eta) * (w * (qk + mu * dqk) - target[k]) - beta * sgn(x);
+                } else {
+                    c = (-eta) * (w * (qk + mu * dqk) - target[k]) - beta * (sliding[k] * scale);
+                }
             }
             tau[k] = c;
             if (clipped) {
