@@ -1,12 +1,13 @@
 """``scripts/el bench NAME``: speed and memory, as ratios against a baseline measured in the same
 invocation (never in a timed test). REGISTRY names every benchmark; each module of this package
-holds one theme: runs (one run's speed), recording, middleware, machines, scale."""
+holds one theme: runs (one run's speed), recording, middleware, machines, scale, plants."""
 from __future__ import annotations
 
 from collections.abc import Callable
 
 from el_bringup.benchmarks.machines import bench_clock, bench_deploy, bench_machines
 from el_bringup.benchmarks.middleware import bench_auth, bench_publish, bench_transport
+from el_bringup.benchmarks.plants import bench_plants
 from el_bringup.benchmarks.recording import bench_foxglove, bench_recording
 from el_bringup.benchmarks.runs import (
     bench_limit,
@@ -23,7 +24,7 @@ REGISTRY: dict[str, Callable[[float | None], object]] = {
     "markers": bench_markers, "foxglove": bench_foxglove, "deploy": bench_deploy, "realtime": bench_realtime,
     "scale": bench_scale, "startup": bench_startup, "transport": bench_transport,
     "publish": lambda duration: bench_publish(), "models": bench_models, "auth": bench_auth,
-    "machines": bench_machines, "clock": bench_clock,
+    "machines": bench_machines, "clock": bench_clock, "plants": bench_plants,
 }
 """The benchmarks ``all`` runs, in this order, each given the ``--duration`` asked for (None: its own)."""
 

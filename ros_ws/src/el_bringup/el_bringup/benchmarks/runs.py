@@ -130,7 +130,7 @@ def bench_markers(duration=None, rounds: int = 2) -> None:
           f"{on:.3f} with the arms' markers, {off:.3f} without: ratio {on / off:.3f} (target >= 0.95)")
 
 
-def _at_paper_step(path: Path, duration: float) -> Scenario:
+def at_paper_step(path: Path, duration: float) -> Scenario:
     """A shipped scenario at the paper's physics step (10 per period) and gains (which that step
     resolves): the model's cost alone, not that of the designed gains' finer step."""
     sc, paper = load_scenario(path), paper_scenario()
@@ -138,7 +138,7 @@ def _at_paper_step(path: Path, duration: float) -> Scenario:
     return parse_scenario(raw, sc.source, sc.name)
 
 
-def _step_cpu_us(sc: Scenario, aid: int, count: int) -> float:
+def step_cpu_us(sc: Scenario, aid: int, count: int) -> float:
     """Median CPU time [us] of one step of agent ``aid`` of ``sc``, in this process."""
     core = make_follower(sc, aid)
     samples = {j: leader_sample(0, sc.leader.position(0.0), sc.leader.velocity(0.0)) for j in [0, *sc.agent_ids]}
@@ -180,8 +180,8 @@ def bench_models(duration=None, rounds: int = 2) -> int:
     start-up; then the shipped team at its designed physics step."""
     cut = duration or 3.0
     robots = locate().scenarios / "robots"
-    paper, ur = paper_scenario(cut), _at_paper_step(robots / "ur_team.yaml", cut)
-    two, six = _step_cpu_us(paper, 1, 2000), _step_cpu_us(ur, 2, 1000)
+    paper, ur = paper_scenario(cut), at_paper_step(robots / "ur_team.yaml", cut)
+    two, six = step_cpu_us(paper, 1, 2000), step_cpu_us(ur, 2, 1000)
     print(f"models     one agent step, 10 physics steps, CPU p50: two-link arm {two:.1f} us, UR5 (pinocchio's "
           f"model, compiled step) {six:.1f} us: {six / two:.1f} x")
     rows: dict[str, list] = {"paper": [], "ur_team": []}
