@@ -89,9 +89,11 @@ def node_specs(sc: Scenario, mode: str, out: Path, record: bool,
     specs = []
     if record:
         # First, so that its subscriptions exist when the others look for their subscribers.
+        # A scenario changed by --set is recorded from the run's copy (written by the preparation).
+        recorded = (str(run.scenario_copy), scenario) if sc.overrides else (scenario, "")
         specs.append(NodeSpec(RECORDER, "el_recorder.recorder_node", RecorderConfig(
-            mode=mode, scenario=scenario, duration_s=sc.duration_s, bag_dir=str(run.bag),
-            agent_ids=tuple(ids), max_bagfile_size=int(max_bagfile_size),
+            mode=mode, scenario=recorded[0], scenario_origin=recorded[1], duration_s=sc.duration_s,
+            bag_dir=str(run.bag), agent_ids=tuple(ids), max_bagfile_size=int(max_bagfile_size),
             communication_period_s=sc.period_s, report_path=str(run.report(RECORDER))).parameters()))
     specs.append(NodeSpec(LEADER, "el_leader.leader_node", LeaderConfig(
         mode=mode, duration_s=sc.duration_s, period_s=sc.period_s, trajectory=sc.leader, agent_ids=tuple(ids),

@@ -58,6 +58,8 @@ class RecorderConfig(HelperConfig):
 
     mode: str = _p("lockstep", "lockstep (report progress for pacing) or realtime")
     scenario: str = _p("", "Scenario file of the run; its text goes into the bag (metadata 'el_scenario')")
+    scenario_origin: str = _p("", "The scenario file the relative paths in it resolve from, recorded as its path "
+                              "(a run's copy changed by --set: the file it came from; '': scenario itself)")
     duration_s: float = _p(0.0, "Run length [s] (the scenario's, or the --duration cut)", 0.0, 1e6)
     bag_dir: str = _p("bag", "Bag directory to write (rosbag2 layout)")
     agent_ids: tuple[int, ...] = _p((1,), "Agents whose samples the progress report covers")

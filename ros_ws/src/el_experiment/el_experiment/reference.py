@@ -3,7 +3,6 @@ sampling semantics as the distributed system (see :mod:`el_core.follower`)."""
 from __future__ import annotations
 
 import json
-import shutil
 import time
 from collections import deque
 from collections.abc import Callable, Sequence
@@ -18,7 +17,7 @@ from el_core.observer import ObserverGains
 from el_experiment.metrics import from_strict, metrics, summary, write_metrics
 from el_experiment.run_dir import RunDir
 from el_experiment.samples import Trajectories
-from el_experiment.scenario import Scenario, load_scenario
+from el_experiment.scenario import Scenario, load_scenario, scenario_text
 
 
 def make_follower(scenario: Scenario, agent_id: int) -> FollowerCore:
@@ -119,5 +118,5 @@ def reference_run(scenario: Scenario, out: Path, note: Callable[[str], None] | N
     doc["real_time_factor"] = scenario.duration_s / wall
     write_metrics(doc, out)
     traj.save(RunDir(out).reference_samples)
-    shutil.copy(scenario.source, RunDir(out).scenario_copy)
+    RunDir(out).scenario_copy.write_text(scenario_text(scenario))
     return doc

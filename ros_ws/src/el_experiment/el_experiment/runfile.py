@@ -21,10 +21,8 @@ import uuid
 from dataclasses import dataclass
 from pathlib import Path
 
-import yaml
-
 from el_experiment.fields import FileError
-from el_experiment.scenario import Scenario, parse_scenario_text
+from el_experiment.scenario import Scenario, parse_scenario_text, scenario_text
 
 FORMAT = "el-run-file/1"
 MODES = ("lockstep", "realtime")
@@ -84,11 +82,8 @@ def new_run_file(sc: Scenario, domain_id: int, mode: str, duration_s: float | No
 
 
 def _scenario_text(sc: Scenario) -> str:
-    """The scenario file's text; for a scenario made in memory (a benchmark's), its fields as YAML."""
-    try:
-        return Path(sc.source).read_text()
-    except OSError:
-        return yaml.safe_dump(sc.raw, sort_keys=False)
+    """The scenario as run: its file's text, or its fields as YAML (--set, or made in memory)."""
+    return scenario_text(sc)
 
 
 def _checksum(doc: dict) -> str:

@@ -12,6 +12,8 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
+import yaml
+
 from el_core.controller import ControllerGains
 from el_core.delay import NO_DELAY, LinkDelay
 from el_core.follower import AgentSpec
@@ -53,6 +55,7 @@ class Scenario:
     raw: dict
     defined_duration_ns: int   # the file's duration_s: a run cut by with_duration keeps it
     delay: LinkDelay = NO_DELAY
+    overrides: tuple[str, ...] = ()   # the --set PATH=VALUE applied to the file (el_experiment.overrides)
 
     @property
     def defined_duration_s(self) -> float:
@@ -127,6 +130,17 @@ def _seconds_to_ns(seconds: float, source: str, field: str) -> int:
     if abs(ns - seconds * NS_PER_S) > 1e-3:
         raise ScenarioError(source, field, f"{seconds} s is not a whole number of nanoseconds")
     return ns
+
+
+def scenario_text(sc: Scenario) -> str:
+    """The scenario as a file holds it: the file's text, or, for a scenario changed by --set or
+    made in memory, its fields as YAML (relative paths in it still resolve from ``sc.source``)."""
+    if not sc.overrides:
+        try:
+            return Path(sc.source).read_text()
+        except OSError:
+            pass
+    return yaml.safe_dump(sc.raw, sort_keys=False)
 
 
 def parse_scenario_text(text: str, source: str, default_name: str = "scenario") -> Scenario:

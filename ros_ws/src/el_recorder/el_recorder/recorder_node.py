@@ -81,7 +81,8 @@ class RecorderNode(Finishable, Node):
                 text = Path(scenario).read_text()
             except OSError as exc:
                 raise SystemExit(f"error: recorder: cannot read the scenario {scenario}: {exc}") from exc
-            self.bag.add_metadata(SCENARIO_RECORD, {"path": scenario, "yaml": text, "duration_s": repr(duration_s),
+            self.bag.add_metadata(SCENARIO_RECORD, {"path": cfg.scenario_origin or scenario, "yaml": text,
+                                                  "duration_s": repr(duration_s),
                                                   "mode": self.mode, "period_ns": str(self.period_ns)})
         self.subscriptions_by_topic: dict = {}
         self.readers: dict = {}   # topic -> (type, callback, QoS): what a subscription again needs

@@ -7,17 +7,22 @@ import argparse
 import math
 import os
 import secrets
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
 from el_bringup.project import Project
 from el_bringup.supervision.processes import MAX_DOMAIN_ID
 from el_experiment.deployment import MAX_HOSTS
-from el_experiment.scenario import Scenario, load_scenario
+from el_experiment.overrides import load_scenario_with
+from el_experiment.scenario import Scenario
+
+SET_HELP = ("change a scenario field before the run, PATH=VALUE: a dotted path (controller.beta, "
+            "agents[2].model.payload.mass_kg, plant.engine) and a YAML value (repeatable)")
 
 
-def load(project: Project, arg: str, duration: float | None = None) -> Scenario:
-    sc = load_scenario(project.scenario_path(arg))
+def load(project: Project, arg: str, duration: float | None = None, sets: Sequence[str] = ()) -> Scenario:
+    """The scenario ``arg`` names, with ``--set`` applied and cut to ``duration``."""
+    sc = load_scenario_with(project.scenario_path(arg), sets)
     return sc.with_duration(duration) if duration is not None else sc
 
 

@@ -9,6 +9,7 @@ from pathlib import Path
 
 from el_bringup.cli.args import (
     OPEN_CONTROL_HELP,
+    SET_HELP,
     bag_mib_type,
     domain_id_type,
     duration_type,
@@ -90,7 +91,7 @@ def _fault_group(args) -> int:
 
 
 def cmd_run_file(project: Project, args) -> int:
-    sc = load(project, args.scenario, args.duration)
+    sc = load(project, args.scenario, args.duration, args.set)
     domain = run_file_domain(args.domain_id)
     rf = new_run_file(sc, domain, args.mode, args.duration, args.discovery_server, tuple(args.interface),
                       open_control=args.open_control)
@@ -123,7 +124,7 @@ def cmd_run(project: Project, args) -> int:
     if not args.scenario:
         print("error: el run: give a SCENARIO, or --run-file FILE", file=sys.stderr)
         return 2
-    sc = load(project, args.scenario, args.duration)
+    sc = load(project, args.scenario, args.duration, args.set)
     if args.deploy and args.hosts:
         print("error: --deploy and --hosts: give one of them", file=sys.stderr)
         return 2
@@ -196,9 +197,9 @@ def _run_over_ssh(sc: Scenario, dep: Deployment, args) -> int:
 
 def _run_with_file(project: Project, args) -> int:
     """``el run --run-file FILE --nodes NAMES``: this machine's nodes of a run of several machines."""
-    if args.deploy or args.hosts or args.duration is not None or args.open_control:
-        print("error: --run-file: the run file fixes the run; --deploy, --hosts, --duration and --open-control "
-              "cannot go with it", file=sys.stderr)
+    if args.deploy or args.hosts or args.duration is not None or args.open_control or args.set:
+        print("error: --run-file: the run file fixes the run; --deploy, --hosts, --duration, --set and "
+              "--open-control cannot go with it", file=sys.stderr)
         return 2
     rf, sc, out = _run_file_scenario(project, args)
     nodes = tuple(args.nodes.split(",")) if args.nodes else None
@@ -227,6 +228,7 @@ def _add_run_file(sub) -> None:
     s.add_argument("scenario")
     s.add_argument("file")
     s.add_argument("--duration", type=duration_type, help="cut the scenario to S seconds")
+    s.add_argument("--set", action="append", default=[], metavar="PATH=VALUE", help=SET_HELP)
     s.add_argument("--mode", choices=MODES, default="lockstep")
     s.add_argument("--domain-id", type=domain_id_type, help="ROS_DOMAIN_ID 0..101 (default: ROS_DOMAIN_ID from the "
                    "environment, else one drawn at random)")
@@ -253,6 +255,7 @@ def _add_run(sub) -> None:
     s.add_argument("--mode", choices=MODES, default=None, dest="mode_given",
                    help="lockstep (default) or realtime")
     s.add_argument("--duration", type=duration_type, help="cut the scenario to S seconds")
+    s.add_argument("--set", action="append", default=[], metavar="PATH=VALUE", help=SET_HELP)
     s.add_argument("--domain-id", type=domain_id_type,
                    help="ROS_DOMAIN_ID 0..101 (default: ROS_DOMAIN_ID from the environment, else a free one)")
     s.add_argument("--nodes", help="comma-separated node names to start here (default: all)")

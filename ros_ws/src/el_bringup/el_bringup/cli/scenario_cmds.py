@@ -10,7 +10,7 @@ from typing import Any
 
 from el_bringup import benchmarks as bench
 from el_bringup import demo
-from el_bringup.cli.args import duration_type, load
+from el_bringup.cli.args import SET_HELP, duration_type, load
 from el_bringup.console import print_claims
 from el_bringup.launcher import MODES, claims_exit_code
 from el_bringup.progress import Progress
@@ -28,7 +28,7 @@ from el_experiment.reference import reference_run
 
 
 def cmd_reference(project: Project, args) -> int:
-    sc = load(project, args.scenario, args.duration)
+    sc = load(project, args.scenario, args.duration, args.set)
     out = Path(args.out or project.runs / "reference" / sc.name)
     bar = Progress(f"{sc.name}: reference run", sc.duration_s, "s simulated")
     doc = reference_run(sc, out, note=lambda text: print(f"  ({text})", file=sys.stderr),
@@ -132,6 +132,7 @@ def _add_reference(sub) -> None:
     s.add_argument("scenario", help="a scenario's name (scenarios/NAME.yaml) or a path")
     s.add_argument("--out", help="directory for metrics.json and the samples (default runs/reference/NAME)")
     s.add_argument("--duration", type=duration_type, help="cut the run to S seconds (default: the scenario's)")
+    s.add_argument("--set", action="append", default=[], metavar="PATH=VALUE", help=SET_HELP)
     s.set_defaults(func=cmd_reference)
 
 

@@ -35,7 +35,7 @@ from el_core.models.urdf import UrdfModel
 from el_core.scene import World
 from el_experiment.run_dir import RunDir
 from el_experiment.runfile import new_run_file, write_run_file
-from el_experiment.scenario import Scenario, team_reach
+from el_experiment.scenario import Scenario, scenario_text, team_reach
 from el_msgs_shim.conventions import STATUS_DIR_ENV, STATUS_PERIOD_ENV
 from el_msgs_shim.operator import OPEN_CONTROL_ENV
 from el_msgs_shim.starts import START_ENV, new_start_id
@@ -104,6 +104,8 @@ def _check_run(sc: Scenario, out: Path, options: RunOptions) -> None:
         if why:
             raise HostsUnavailable(why)
     RunDir(out).make()
+    if sc.overrides:   # what the recorder puts in the bag, and a rerun reads
+        RunDir(out).scenario_copy.write_text(scenario_text(sc))
     if options.record:
         check_writable(RunDir(out).bag)
 
