@@ -6,6 +6,7 @@ import sys
 import time
 from pathlib import Path
 
+from el_analysis.export import FORMATS, export_run
 from el_analysis.recording import AnalysisError
 from el_analysis.report import (
     ANALYSIS_STAGES,
@@ -67,6 +68,21 @@ def cmd_recover(project: Project, args) -> int:
     return 0
 
 
+def cmd_export(project: Project, args) -> int:
+    out = Path(args.out) if args.out else RunDir(args.run_dir).root / "export"
+    try:
+        written = export_run(Path(args.run_dir), out, args.format)
+    except AnalysisError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    rows = ", ".join(f"{p.name} ({_rows(p)} rows)" if args.format == "csv" else p.name for p in written)
+    print(f"{args.run_dir}: exported {rows} -> {out}")
+    return 0
+
+
+def _rows(path: Path) -> int:
+    with open(path) as f:
+        return sum(1 for _ in f) - 1
 
 
 def _add_analyze(sub) -> None:
@@ -79,6 +95,15 @@ def _add_analyze(sub) -> None:
     s.set_defaults(func=cmd_analyze)
 
 
+def _add_export(sub) -> None:
+    s = sub.add_parser("export", help="a run's time series (states, estimates, efforts, errors, topology) as tidy "
+                       "tables: joints, errors and topology files (docs/analysis.md, \"Exporting a run\")")
+    s.add_argument("run_dir", help="a recorded run's directory, or a reference run's")
+    s.add_argument("--format", choices=FORMATS, default="csv", help="csv (default) or parquet")
+    s.add_argument("--out", help="directory for the tables (default RUN_DIR/export)")
+    s.set_defaults(func=cmd_export)
+
+
 def _add_recover(sub) -> None:
     s = sub.add_parser("recover", help="rebuild a complete bag from a killed recorder's file")
     s.add_argument("run_dir")
@@ -88,4 +113,5 @@ def _add_recover(sub) -> None:
 def add_commands(sub) -> None:
     """This family's commands, on the command line's subparsers."""
     _add_analyze(sub)
+    _add_export(sub)
     _add_recover(sub)
