@@ -11,7 +11,7 @@ import sys
 from collections.abc import Sequence
 
 from el_bringup import system_packages
-from el_bringup.cli import live_cmds, recording_cmds, run_cmds, scenario_cmds, study_cmds, suite
+from el_bringup.cli import live_cmds, recording_cmds, run_cmds, scenario_cmds, study_cmds, suite, sweep_cmds
 from el_bringup.cli.args import BadEnvironment, Parser
 from el_bringup.project import ProjectNotFound, locate
 from el_experiment.deployment import DeploymentError
@@ -20,7 +20,7 @@ from el_experiment.scenario import ScenarioError
 
 # The order of `el help`: one scenario in one process, its recording, distributed runs, a run
 # going on, runs over emulated links.
-FAMILIES = (scenario_cmds, suite, study_cmds, recording_cmds, run_cmds, live_cmds)
+FAMILIES = (scenario_cmds, suite, study_cmds, sweep_cmds, recording_cmds, run_cmds, live_cmds)
 
 
 def build_parser() -> argparse.ArgumentParser:

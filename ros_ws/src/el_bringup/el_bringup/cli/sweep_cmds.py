@@ -1,0 +1,59 @@
+"""The sweep: a scenario run at every point of a grid of field values (el_experiment.sweep).
+"""
+from __future__ import annotations
+
+import os
+import sys
+import time
+from pathlib import Path
+
+from el_analysis.sweep_figures import sweep_figures
+from el_bringup.cli.args import duration_type
+from el_bringup.progress import Progress
+from el_bringup.project import Project
+from el_experiment.sweep import RESULTS, check_points, grid, parse_field, sweep, write_parquet
+
+
+def cmd_sweep(project: Project, args) -> int:
+    source = str(project.scenario_path(args.scenario))
+    if not args.set:
+        print("error: el sweep: give at least one --set PATH=V1,V2,...", file=sys.stderr)
+        return 2
+    fields = [parse_field(item, source) for item in args.set]
+    points = grid(fields, args.zip, source)
+    check_points(source, fields, points, args.duration)
+    name = Path(source).stem
+    out = Path(args.out or project.runs / f"sweep-{name}-{time.strftime('%Y%m%d-%H%M%S')}")
+    jobs = args.jobs or os.cpu_count() or 1
+    bar = Progress(f"{name}: sweep of {len(points)} reference runs on {jobs} processes", len(points), "runs")
+    ran = 0
+    for _ in sweep(source, fields, points, out, args.duration, jobs):
+        ran += 1
+        bar.advance()
+    bar.close(complete=True)
+    figures = sweep_figures(out, [f.path for f in fields])
+    parquet = write_parquet(out)
+    print(f"{name}: {ran} runs ({len(points) - ran} already in {out / RESULTS}) -> {out / RESULTS}, {parquet.name}"
+          + (f", {len(figures)} figure files" if figures else ""))
+    return 0
+
+
+def _add_sweep(sub) -> None:
+    s = sub.add_parser("sweep", help="a scenario's reference run at every point of a grid of field values: one row "
+                       "per run (values, claims with margins, tail errors, wall time, machine) in DIR/sweep.csv and "
+                       ".parquet, a figure per swept field")
+    s.add_argument("scenario", help="a scenario's name (scenarios/NAME.yaml) or a path")
+    s.add_argument("--set", action="append", default=[], metavar="PATH=V1,V2,...",
+                   help="a field and its values (YAML, split at commas outside brackets; repeatable: the grid is "
+                   "the fields' product)")
+    s.add_argument("--zip", action="store_true", help="the fields' values side by side instead of their product")
+    s.add_argument("--duration", type=duration_type, help="cut each run to S seconds (default: the scenario's)")
+    s.add_argument("--jobs", type=int, help="worker processes (default: the machine's cores)")
+    s.add_argument("--out", help="the sweep's folder (default runs/sweep-NAME-DATE-TIME); a sweep started again "
+                   "over its folder runs only the points it lacks")
+    s.set_defaults(func=cmd_sweep)
+
+
+def add_commands(sub) -> None:
+    """This family's commands, on the command line's subparsers."""
+    _add_sweep(sub)

@@ -1,0 +1,178 @@
+"""A sweep: one scenario run at every point of a grid of field values (``--set PATH=V1,V2,...``),
+one row of results per run (no ROS; the runs are reference runs, in worker processes).
+
+The grid is the product of the fields' values, or with ``zip`` their values side by side. Every
+point's scenario is loaded and checked before the first run. A row holds the point's values,
+each claim's measured value, threshold, margin and verdict, the tail errors, the run's wall time
+and the machine it ran on; rows are appended to DIR/sweep.csv as runs end, so a sweep started
+again over its folder runs only the points it lacks.
+"""
+from __future__ import annotations
+
+import csv
+import itertools
+import json
+import math
+import socket
+import time
+from collections.abc import Iterator, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from el_experiment.metrics import metrics
+from el_experiment.overrides import load_scenario_with
+from el_experiment.reference import run_reference
+from el_experiment.scenario import ScenarioError
+
+CLAIMS = (1, 2, 3, 4, 5)
+TAILS = ("err_q_tail_max", "err_q_tail_rms", "err_rhat_tail_max", "err_q_outage_max")
+MAX_POINTS = 10000
+RESULTS = "sweep.csv"
+
+
+@dataclass(frozen=True)
+class SweptField:
+    """One ``--set PATH=V1,V2,...`` of a sweep: the field's dotted path and its values."""
+
+    path: str
+    values: tuple[Any, ...]
+
+    def sets(self, value: Any) -> str:
+        return f"{self.path}={json.dumps(value)}"
+
+
+def _split_values(text: str) -> list[str]:
+    """V1,V2,... split at the commas outside brackets (``[0, 1],[1, 0]`` is two values)."""
+    out, depth, start = [], 0, 0
+    for i, ch in enumerate(text):
+        depth += ch in "[{"
+        depth -= ch in "]}"
+        if ch == "," and depth == 0:
+            out.append(text[start:i])
+            start = i + 1
+    out.append(text[start:])
+    return [v.strip() for v in out]
+
+
+def parse_field(item: str, source: str) -> SweptField:
+    """``PATH=V1,V2,...`` as a :class:`SweptField`; ScenarioError (field ``--set PATH``)."""
+    path, eq, text = item.partition("=")
+    path = path.strip()
+    if not eq or not path or not text.strip():
+        raise ScenarioError(source, f"--set {path or item}", f"{item!r} is not PATH=V1,V2,...")
+    values = []
+    for v in _split_values(text):
+        try:
+            values.append(yaml.safe_load(v))
+        except yaml.YAMLError as exc:
+            raise ScenarioError(source, f"--set {path}",
+                                f"{v!r} is not a YAML value: {str(exc).splitlines()[0]}") from None
+    return SweptField(path, tuple(values))
+
+
+def grid(fields: Sequence[SweptField], zipped: bool, source: str) -> list[tuple[Any, ...]]:
+    """The points: one value per field, the fields' product or (``zipped``) their values side by side."""
+    if zipped:
+        sizes = {len(f.values) for f in fields}
+        if len(sizes) > 1:
+            raise ScenarioError(source, "--zip", "the fields have different numbers of values "
+                                f"({', '.join(f'{f.path}: {len(f.values)}' for f in fields)})")
+        points = list(zip(*(f.values for f in fields)))
+    else:
+        points = list(itertools.product(*(f.values for f in fields)))
+    if len(points) > MAX_POINTS:
+        raise ScenarioError(source, "--set", f"{len(points)} runs; at most {MAX_POINTS}")
+    return points
+
+
+def point_key(fields: Sequence[SweptField], point: Sequence[Any]) -> str:
+    """The row's identity in DIR/sweep.csv: its values as JSON, in field order."""
+    return json.dumps({f.path: v for f, v in zip(fields, point)}, sort_keys=False)
+
+
+def _number(x: Any) -> Any:
+    return None if isinstance(x, float) and not math.isfinite(x) else x
+
+
+def run_point(source: str, sets: Sequence[str], duration: float | None) -> dict[str, Any]:
+    """One reference run of the scenario ``source`` with ``sets`` applied: its row."""
+    sc = load_scenario_with(source, sets)
+    if duration is not None:
+        sc = sc.with_duration(duration)
+    t0 = time.perf_counter()
+    doc = metrics(run_reference(sc), sc, "reference")
+    row: dict[str, Any] = {"wall_s": time.perf_counter() - t0, "machine": socket.gethostname()}
+    claims = {c["id"]: c for c in doc["claims"]}
+    for k in CLAIMS:
+        c = claims.get(k, {})
+        row.update({f"claim{k}_measured": _number(c.get("measured")), f"claim{k}_threshold": c.get("threshold"),
+                    f"claim{k}_margin": _number(c.get("margin")), f"claim{k}_pass": c.get("pass")})
+    row.update({name: _number(doc["summary"].get(name)) for name in TAILS})
+    return row
+
+
+def columns(fields: Sequence[SweptField]) -> list[str]:
+    """DIR/sweep.csv's header."""
+    claim_cols = [f"claim{k}_{what}" for k in CLAIMS for what in ("measured", "threshold", "margin", "pass")]
+    return ["point", *(f.path for f in fields), *claim_cols, *TAILS, "wall_s", "machine"]
+
+
+def done_points(path: Path) -> set[str]:
+    """The points DIR/sweep.csv holds already (a sweep started again runs only the others)."""
+    if not path.exists():
+        return set()
+    with open(path, newline="") as f:
+        return {row["point"] for row in csv.DictReader(f)}
+
+
+def check_points(source: str, fields: Sequence[SweptField], points: Sequence[tuple], duration: float | None) -> None:
+    """Load every point's scenario (no run): the first bad one raises its one-line ScenarioError."""
+    for point in points:
+        sc = load_scenario_with(source, [f.sets(v) for f, v in zip(fields, point)])
+        if duration is not None:
+            sc.with_duration(duration)
+
+
+def sweep(source: str, fields: Sequence[SweptField], points: Sequence[tuple], out: Path, duration: float | None,
+          jobs: int) -> Iterator[dict]:
+    """Run the points DIR/sweep.csv lacks on ``jobs`` worker processes, appending each row to
+    it as its run ends (and yielding it)."""
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / RESULTS
+    header = columns(fields)
+    if path.exists():
+        with open(path, newline="") as f:
+            found = next(csv.reader(f), [])
+        if found != header:
+            raise ScenarioError(source, "--out", f"{path} holds another sweep's table (columns {found[:4]}...); "
+                                "give another --out")
+    done = done_points(path)
+    todo = [p for p in points if point_key(fields, p) not in done]
+    with open(path, "a", newline="") as f:
+        writer = csv.DictWriter(f, header)
+        if not done and f.tell() == 0:
+            writer.writeheader()
+        with ProcessPoolExecutor(max_workers=max(1, jobs)) as pool:
+            futures = {pool.submit(run_point, source, [fl.sets(v) for fl, v in zip(fields, p)], duration): p
+                       for p in todo}
+            for fut in as_completed(futures):
+                point = futures[fut]
+                row = {"point": point_key(fields, point), **{fl.path: json.dumps(v) for fl, v in zip(fields, point)},
+                       **fut.result()}
+                writer.writerow(row)
+                f.flush()
+                yield row
+
+
+def write_parquet(out: Path) -> Path:
+    """DIR/sweep.parquet from DIR/sweep.csv (every row, the types pyarrow reads in them)."""
+    import pyarrow.csv
+    import pyarrow.parquet
+
+    target = out / "sweep.parquet"
+    pyarrow.parquet.write_table(pyarrow.csv.read_csv(out / RESULTS), target)
+    return target

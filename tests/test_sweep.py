@@ -1,0 +1,76 @@
+"""``scripts/el sweep`` (el_experiment.sweep): a grid of scenario field values, one reference
+run per point in worker processes, the table its rows make, and a sweep resumed over its folder."""
+import csv
+import socket
+
+import pyarrow.parquet
+import pytest
+
+from conftest import SCENARIOS
+from el_experiment.metrics import metrics
+from el_experiment.overrides import load_scenario_with
+from el_experiment.reference import run_reference
+from el_experiment.scenario import ScenarioError
+from el_experiment.sweep import check_points, grid, parse_field, point_key, sweep, write_parquet
+from sysutil import el
+
+PAPER = str(SCENARIOS / "paper.yaml")
+
+
+def test_values_split_at_commas_outside_brackets_and_read_as_yaml():
+    assert parse_field("controller.beta=20, 30.5", PAPER).values == (20, 30.5)
+    assert parse_field("agents[0].q0=[0, 1],[1.5, 0]", PAPER).values == ([0, 1], [1.5, 0])
+    assert parse_field("controller.epsilon=null,0.5", PAPER).values == (None, 0.5)
+    with pytest.raises(ScenarioError, match=r"--set controller.beta: 'controller.beta' is not PATH=V1,V2"):
+        parse_field("controller.beta", PAPER)
+
+
+def test_the_grid_is_the_product_or_the_fields_side_by_side():
+    a, b = parse_field("controller.beta=1,2", PAPER), parse_field("controller.eta=3,4", PAPER)
+    assert grid([a, b], False, PAPER) == [(1, 3), (1, 4), (2, 3), (2, 4)]
+    assert grid([a, b], True, PAPER) == [(1, 3), (2, 4)]
+    with pytest.raises(ScenarioError) as err:
+        grid([a, parse_field("controller.mu=1,2,3", PAPER)], True, PAPER)
+    assert "--zip: the fields have different numbers of values (controller.beta: 2, controller.mu: 3)" in str(err.value)
+
+
+def test_every_point_is_checked_before_any_run(tmp_path):
+    fields = [parse_field("controller.beta=20,-1", PAPER)]
+    with pytest.raises(ScenarioError) as err:
+        check_points(PAPER, fields, grid(fields, False, PAPER), 0.3)
+    assert "controller.beta" in str(err.value) and "\n" not in str(err.value)
+
+
+def _rows(path):
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def test_a_sweeps_rows_are_its_runs_and_a_resumed_sweep_runs_nothing_twice(tmp_path):
+    fields = [parse_field("controller.beta=20,30", PAPER), parse_field("controller.eta=10,16", PAPER)]
+    points = grid(fields, False, PAPER)
+    first = list(sweep(PAPER, fields, points[:3], tmp_path, 0.3, jobs=2))
+    assert len(first) == 3
+    rest = list(sweep(PAPER, fields, points, tmp_path, 0.3, jobs=2))   # started again over its folder
+    assert [r["point"] for r in rest] == [point_key(fields, points[3])]
+    rows = {r["point"]: r for r in _rows(tmp_path / "sweep.csv")}
+    assert len(rows) == 4 and {r["machine"] for r in rows.values()} == {socket.gethostname()}
+    # A row holds what that point's run gives on its own.
+    sc = load_scenario_with(PAPER, ["controller.beta=30", "controller.eta=16"]).with_duration(0.3)
+    doc = metrics(run_reference(sc), sc, "reference")
+    row = rows[point_key(fields, (30, 16))]
+    assert (row["controller.beta"], row["controller.eta"]) == ("30", "16")
+    assert float(row["err_q_tail_max"]) == doc["summary"]["err_q_tail_max"]
+    assert float(row["claim3_measured"]) == next(c["measured"] for c in doc["claims"] if c["id"] == 3)
+    assert pyarrow.parquet.read_table(write_parquet(tmp_path)).num_rows == 4
+
+
+@pytest.mark.cli
+def test_the_sweep_command_writes_its_table_and_figures(tmp_path):
+    res = el("sweep", "paper", "--duration", 0.2, "--set", "controller.beta=20,30", "--jobs", 2, "--out", tmp_path)
+    assert res.returncode == 0, res.stderr
+    assert len(_rows(tmp_path / "sweep.csv")) == 2
+    assert {p.suffix for p in tmp_path.glob("sweep_controller_beta.*")} == {".png", ".pdf", ".svg"}
+    bad = el("sweep", "paper", "--set", "controller.betta=1,2", "--out", tmp_path / "bad")
+    assert bad.returncode == 2 and "controller.betta: unknown key" in bad.stderr
+    assert len(bad.stderr.strip().splitlines()) == 1 and not (tmp_path / "bad").exists()
