@@ -24,7 +24,7 @@ PYTHON_KEYS = {"numpy": "python3-numpy", "yaml": "python3-yaml", "networkx": "py
                "matplotlib": "python3-matplotlib", "mcap": "python3-mcap", "mcap_ros2": "python3-mcap-ros2-support",
                "zstandard": "python3-zstandard", "pytest": "python3-pytest",
                "tqdm": "python3-tqdm", "foxglove": "python3-foxglove-sdk-pip", "pinocchio": "pinocchio",
-               "example-robot-data": "example-robot-data", "mujoco": "python3-mujoco-pip", "pyarrow": "python3-pyarrow"}
+               "example-robot-data": "example-robot-data", "mujoco": "python3-mujoco-pip", "pyarrow": "python3-pyarrow", "distributed": "python3-distributed"}
 # Distributions a package reads files of (importlib.metadata.distribution("NAME")), not imports.
 DATA_DISTRIBUTION = re.compile(r'metadata\.distribution\("([A-Za-z0-9_.-]+)"\)')
 # The bottom layers and the analysis: installing any of them must not install ROS.
@@ -170,7 +170,8 @@ def test_imports_are_at_the_top_of_modules():
     # for a URDF model, so the two-link arm's runs never pay for it; MuJoCo only for an agent on it.
     allowed = {("el_analysis.report", "el_analysis.figures"), ("el_core.models.urdf", "pinocchio"),
                ("el_core.mujoco_plant", "mujoco"), ("el_analysis.export", "pyarrow"),
-               ("el_analysis.export", "pyarrow.parquet")}
+               ("el_analysis.export", "pyarrow.parquet"), ("el_experiment.sweep", "distributed"),
+               ("el_experiment.sweep", "pyarrow.csv"), ("el_experiment.sweep", "pyarrow.parquet")}
     nested = []
     for name, path in ALL_MODULES.items():
         tree = ast.parse(path.read_text())

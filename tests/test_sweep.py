@@ -1,18 +1,23 @@
 """``scripts/el sweep`` (el_experiment.sweep): a grid of scenario field values, one reference
-run per point in worker processes, the table its rows make, and a sweep resumed over its folder."""
+run per point as a Dask task (a local cluster, or a running scheduler with scripts/el workers),
+the table its rows make, a sweep resumed over its folder, and a worker lost mid-sweep."""
+import contextlib
 import csv
+import os
+import signal
 import socket
+import subprocess
 
 import pyarrow.parquet
 import pytest
 
-from conftest import SCENARIOS
+from conftest import ROOT, SCENARIOS
 from el_experiment.metrics import metrics
 from el_experiment.overrides import load_scenario_with
 from el_experiment.reference import run_reference
 from el_experiment.scenario import ScenarioError
 from el_experiment.sweep import check_points, grid, parse_field, point_key, sweep, write_parquet
-from sysutil import el
+from sysutil import el, python
 
 PAPER = str(SCENARIOS / "paper.yaml")
 
@@ -46,6 +51,7 @@ def _rows(path):
         return list(csv.DictReader(f))
 
 
+@pytest.mark.cli
 def test_a_sweeps_rows_are_its_runs_and_a_resumed_sweep_runs_nothing_twice(tmp_path):
     fields = [parse_field("controller.beta=20,30", PAPER), parse_field("controller.eta=10,16", PAPER)]
     points = grid(fields, False, PAPER)
@@ -74,3 +80,65 @@ def test_the_sweep_command_writes_its_table_and_figures(tmp_path):
     bad = el("sweep", "paper", "--set", "controller.betta=1,2", "--out", tmp_path / "bad")
     assert bad.returncode == 2 and "controller.betta: unknown key" in bad.stderr
     assert len(bad.stderr.strip().splitlines()) == 1 and not (tmp_path / "bad").exists()
+
+
+def _free_port():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class _DaskCluster:
+    """A real Dask scheduler and ``workers`` scripts/el workers, each its own process group."""
+
+    def __init__(self, workers):
+        self.address = f"tcp://127.0.0.1:{_free_port()}"
+        port = self.address.rsplit(":", 1)[1]
+        self.scheduler = subprocess.Popen([python(), "-m", "distributed.cli.dask_scheduler", "--host", "127.0.0.1",
+                                           "--port", port, "--no-dashboard"], stdout=subprocess.DEVNULL,
+                                          stderr=subprocess.DEVNULL, start_new_session=True)
+        self.workers = [subprocess.Popen([str(ROOT / "scripts" / "el"), "worker", self.address, "--nworkers", "1"],
+                                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                         start_new_session=True) for _ in range(workers)]
+        from distributed import Client
+
+        with Client(self.address, timeout="60s") as client:
+            client.wait_for_workers(workers, timeout=120)
+
+    def kill(self, proc):
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=30)
+
+    def close(self):
+        for proc in [*self.workers, self.scheduler]:
+            self.kill(proc)
+
+
+@pytest.fixture
+def cluster():
+    made = _DaskCluster(2)
+    yield made
+    made.close()
+
+
+def _numbers(rows):
+    """The rows without what differs from run to run (wall time) or machine to machine."""
+    return sorted(tuple((k, v) for k, v in r.items() if k not in ("wall_s", "machine")) for r in rows)
+
+
+@pytest.mark.cli
+def test_a_sweep_on_a_running_cluster_equals_the_local_one_and_survives_a_lost_worker(cluster, tmp_path):
+    fields = [parse_field("controller.beta=20,25,30", PAPER), parse_field("controller.eta=10,16", PAPER)]
+    points = grid(fields, False, PAPER)
+    local = list(sweep(PAPER, fields, points, tmp_path / "local", 1.0, jobs=2))
+    rows, killed = [], False
+    for row in sweep(PAPER, fields, points, tmp_path / "remote", 1.0, jobs=1, scheduler=cluster.address):
+        rows.append(row)
+        if not killed:   # the first row is in: one of the two workers dies with a task of its own
+            cluster.kill(cluster.workers[0])
+            killed = True
+    table = _rows(tmp_path / "remote" / "sweep.csv")
+    assert len(table) == len(points) == len({r["point"] for r in table})   # every point once
+    assert _numbers(table) == _numbers(_rows(tmp_path / "local" / "sweep.csv"))
+    assert _numbers(rows) == _numbers(local)

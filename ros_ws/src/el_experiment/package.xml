@@ -9,7 +9,9 @@
 
   <exec_depend>el_core</exec_depend>
   <exec_depend>python3-networkx</exec_depend>
+  <exec_depend>python3-distributed</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-pyarrow</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
 
   <test_depend>python3-pytest</test_depend>

@@ -1,22 +1,26 @@
 """A sweep: one scenario run at every point of a grid of field values (``--set PATH=V1,V2,...``),
-one row of results per run (no ROS; the runs are reference runs, in worker processes).
+one row of results per run (no ROS; the runs are reference runs, in Dask's worker processes).
 
 The grid is the product of the fields' values, or with ``zip`` their values side by side. Every
 point's scenario is loaded and checked before the first run. A row holds the point's values,
 each claim's measured value, threshold, margin and verdict, the tail errors, the run's wall time
 and the machine it ran on; rows are appended to DIR/sweep.csv as runs end, so a sweep started
-again over its folder runs only the points it lacks.
+again over its folder runs only the points it lacks. The runs are Dask tasks: on a local cluster
+of the machine's cores, or on a running cluster (``dask scheduler``, and ``scripts/el worker``
+on each machine).
 """
 from __future__ import annotations
 
+import contextlib
 import csv
 import itertools
 import json
 import math
+import os
 import socket
 import time
+import uuid
 from collections.abc import Iterator, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -137,35 +141,77 @@ def check_points(source: str, fields: Sequence[SweptField], points: Sequence[tup
             sc.with_duration(duration)
 
 
-def sweep(source: str, fields: Sequence[SweptField], points: Sequence[tuple], out: Path, duration: float | None,
-          jobs: int) -> Iterator[dict]:
-    """Run the points DIR/sweep.csv lacks on ``jobs`` worker processes, appending each row to
-    it as its run ends (and yielding it)."""
-    out.mkdir(parents=True, exist_ok=True)
-    path = out / RESULTS
-    header = columns(fields)
+def task_scenario(source: str) -> str:
+    """The scenario as a task names it: relative to the project's root where it lies inside it,
+    so that a worker on another machine finds it in its own checkout (el_bringup sets EL_ROOT)."""
+    root = os.environ.get("EL_ROOT")
+    path = Path(source).resolve()
+    if root and path.is_relative_to(Path(root).resolve()):
+        return str(path.relative_to(Path(root).resolve()))
+    return str(path)
+
+
+def run_task(scenario: str, sets: Sequence[str], duration: float | None) -> dict[str, Any]:
+    """A sweep's task on a worker: :func:`run_point` of a scenario named by :func:`task_scenario`."""
+    path = Path(scenario)
+    if not path.is_absolute():
+        path = Path(os.environ.get("EL_ROOT", ".")) / path
+    return run_point(str(path), sets, duration)
+
+
+@contextlib.contextmanager
+def dask_client(scheduler: str | None, jobs: int) -> Iterator[Any]:
+    """A client of the Dask scheduler at ``scheduler`` (tcp://HOST:PORT), or of a local cluster
+    of ``jobs`` single-threaded worker processes on loopback."""
+    from distributed import Client, LocalCluster
+
+    if scheduler:
+        with Client(scheduler, timeout="20s") as client:
+            yield client
+        return
+    with LocalCluster(n_workers=max(1, jobs), threads_per_worker=1, processes=True, host="127.0.0.1",
+                      dashboard_address=None) as cluster, Client(cluster) as client:
+        yield client
+
+
+def _open_table(source: str, path: Path, header: list[str]) -> set[str]:
+    """The points DIR/sweep.csv holds, after checking it is this sweep's table."""
     if path.exists():
         with open(path, newline="") as f:
             found = next(csv.reader(f), [])
         if found != header:
             raise ScenarioError(source, "--out", f"{path} holds another sweep's table (columns {found[:4]}...); "
                                 "give another --out")
-    done = done_points(path)
+    return done_points(path)
+
+
+def sweep(source: str, fields: Sequence[SweptField], points: Sequence[tuple], out: Path, duration: float | None,
+          jobs: int, scheduler: str | None = None) -> Iterator[dict]:
+    """Run the points DIR/sweep.csv lacks as Dask tasks (a local cluster of ``jobs`` processes,
+    or the cluster at ``scheduler``), appending each row as its run ends (and yielding it). A
+    task whose worker is lost is run again on another; a row is written once, when it arrives."""
+    from distributed import as_completed
+
+    out.mkdir(parents=True, exist_ok=True)
+    path, header = out / RESULTS, columns(fields)
+    done = _open_table(source, path, header)
     todo = [p for p in points if point_key(fields, p) not in done]
-    with open(path, "a", newline="") as f:
+    if not todo:
+        return
+    scenario, tag = task_scenario(source), uuid.uuid4().hex[:12]
+    with dask_client(scheduler, jobs) as client, open(path, "a", newline="") as f:
         writer = csv.DictWriter(f, header)
-        if not done and f.tell() == 0:
+        if f.tell() == 0:
             writer.writeheader()
-        with ProcessPoolExecutor(max_workers=max(1, jobs)) as pool:
-            futures = {pool.submit(run_point, source, [fl.sets(v) for fl, v in zip(fields, p)], duration): p
-                       for p in todo}
-            for fut in as_completed(futures):
-                point = futures[fut]
-                row = {"point": point_key(fields, point), **{fl.path: json.dumps(v) for fl, v in zip(fields, point)},
-                       **fut.result()}
-                writer.writerow(row)
-                f.flush()
-                yield row
+        futures = {client.submit(run_task, scenario, [fl.sets(v) for fl, v in zip(fields, p)], duration,
+                                 key=f"el-sweep-{tag}-{n}", pure=False): p for n, p in enumerate(todo)}
+        for fut in as_completed(futures):
+            point = futures[fut]
+            row = {"point": point_key(fields, point), **{fl.path: json.dumps(v) for fl, v in zip(fields, point)},
+                   **fut.result()}
+            writer.writerow(row)
+            f.flush()
+            yield row
 
 
 def write_parquet(out: Path) -> Path:

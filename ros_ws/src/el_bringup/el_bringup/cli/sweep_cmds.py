@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -25,9 +26,10 @@ def cmd_sweep(project: Project, args) -> int:
     name = Path(source).stem
     out = Path(args.out or project.runs / f"sweep-{name}-{time.strftime('%Y%m%d-%H%M%S')}")
     jobs = args.jobs or os.cpu_count() or 1
-    bar = Progress(f"{name}: sweep of {len(points)} reference runs on {jobs} processes", len(points), "runs")
+    where = f"the Dask cluster at {args.scheduler}" if args.scheduler else f"{jobs} local processes"
+    bar = Progress(f"{name}: sweep of {len(points)} reference runs on {where}", len(points), "runs")
     ran = 0
-    for _ in sweep(source, fields, points, out, args.duration, jobs):
+    for _ in sweep(source, fields, points, out, args.duration, jobs, args.scheduler):
         ran += 1
         bar.advance()
     bar.close(complete=True)
@@ -48,12 +50,32 @@ def _add_sweep(sub) -> None:
                    "the fields' product)")
     s.add_argument("--zip", action="store_true", help="the fields' values side by side instead of their product")
     s.add_argument("--duration", type=duration_type, help="cut each run to S seconds (default: the scenario's)")
-    s.add_argument("--jobs", type=int, help="worker processes (default: the machine's cores)")
+    s.add_argument("--jobs", type=int, help="worker processes of the local cluster (default: the machine's cores)")
+    s.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="send the runs to this running Dask scheduler "
+                   "(dask scheduler; each machine joins with scripts/el worker) instead of a local cluster")
     s.add_argument("--out", help="the sweep's folder (default runs/sweep-NAME-DATE-TIME); a sweep started again "
                    "over its folder runs only the points it lacks")
     s.set_defaults(func=cmd_sweep)
 
 
+def cmd_worker(project: Project, args) -> int:
+    """A Dask worker of this machine in the project's environment (PYTHONPATH and EL_ROOT as
+    scripts/el sets them), until it is stopped."""
+    command = [sys.executable, "-m", "distributed.cli.dask_worker", args.scheduler, "--nthreads", "1",
+               "--nworkers", str(args.nworkers or os.cpu_count() or 1), "--no-dashboard"]
+    root = {"EL_ROOT": str(project.source_tree)} if project.source_tree else {}
+    return subprocess.call(command, env={**os.environ, **root})
+
+
+def _add_worker(sub) -> None:
+    s = sub.add_parser("worker", help="join a Dask cluster as a worker of sweeps (this machine, the project's "
+                       "environment)")
+    s.add_argument("scheduler", metavar="tcp://HOST:PORT", help="the scheduler's address (dask scheduler)")
+    s.add_argument("--nworkers", type=int, help="worker processes, one thread each (default: the machine's cores)")
+    s.set_defaults(func=cmd_worker)
+
+
 def add_commands(sub) -> None:
     """This family's commands, on the command line's subparsers."""
     _add_sweep(sub)
+    _add_worker(sub)
