@@ -1,6 +1,6 @@
 """``scripts/el bench NAME``: speed and memory, as ratios against a baseline measured in the same
 invocation (never in a timed test). REGISTRY names every benchmark; each module of this package
-holds one theme: runs (one run's speed), recording, middleware, machines, scale, plants."""
+holds one theme: runs (one run's speed), recording, middleware, machines, scale, plants, sweep."""
 from __future__ import annotations
 
 from collections.abc import Callable
@@ -18,6 +18,7 @@ from el_bringup.benchmarks.runs import (
     bench_reference,
 )
 from el_bringup.benchmarks.scale import bench_realtime, bench_scale, bench_startup
+from el_bringup.benchmarks.sweep import bench_sweep
 
 REGISTRY: dict[str, Callable[[float | None], object]] = {
     "reference": bench_reference, "recording": bench_recording, "lockstep": bench_lockstep, "limit": bench_limit,
@@ -25,6 +26,7 @@ REGISTRY: dict[str, Callable[[float | None], object]] = {
     "scale": bench_scale, "startup": bench_startup, "transport": bench_transport,
     "publish": lambda duration: bench_publish(), "models": bench_models, "auth": bench_auth,
     "machines": bench_machines, "clock": bench_clock, "plants": bench_plants,
+    "sweep": bench_sweep,
 }
 """The benchmarks ``all`` runs, in this order, each given the ``--duration`` asked for (None: its own)."""
 
