@@ -169,7 +169,7 @@ def test_imports_are_at_the_top_of_modules():
     # The report draws figures only when asked; pinocchio (0.2 s and ~50 MB per process) loads only
     # for a URDF model, so the two-link arm's runs never pay for it; MuJoCo only for an agent on it;
     # pyarrow (Parquet) and Dask only for the commands that write Parquet or run a sweep.
-    allowed = {("el_analysis.report", "el_analysis.figures"), ("el_core.models.urdf", "pinocchio"),
+    allowed = {("el_analysis.report", "el_analysis.figures"), ("el_analysis.report", "el_analysis.study_figures"), ("el_core.models.urdf", "pinocchio"),
                ("el_core.mujoco_plant", "mujoco"), ("el_analysis.export", "pyarrow"),
                ("el_analysis.export", "pyarrow.parquet"), ("el_experiment.sweep", "distributed"),
                ("el_experiment.sweep", "pyarrow.csv"), ("el_experiment.sweep", "pyarrow.parquet"),

@@ -12,7 +12,6 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.animation import FFMpegWriter, FuncAnimation, PillowWriter
-from matplotlib.ticker import NullFormatter
 
 from el_analysis.recording import event_spans, outage_spans, topology_segments
 from el_core.models import TwoLinkArm
@@ -371,110 +370,6 @@ def draw_all(rec, out: Path, baseline=None) -> list[tuple[str, str]]:
         figs.append((pace, "Wall time per simulated second (a lockstep partition is a peak)"))
     figs.append((arms_animation(rec, out)[0], "The arms moving, and the tracking error (animation)"))
     return figs
-
-
-def floor_figure(rows, path: Path) -> None:
-    """The floor study's figure: RMS stacked err_q over the last 5 s against the physics step,
-    one line per variant (log-log)."""
-    fig, ax = plt.subplots(figsize=(6.5, 4.2))
-    for variant in dict.fromkeys(r.variant for r in rows):
-        sel = [r for r in rows if r.variant == variant]
-        ax.loglog([r.physics_step_s * 1e3 for r in sel], [r.rms_err_q for r in sel], "o-", label=variant)
-    ax.set_xlabel("physics step [ms]")
-    ax.set_ylabel("RMS stacked ||q - q0||, last 5 s [rad]")
-    ax.set_title("Where the tracking floor comes from")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-
-
-def gain_study_figure(rows, path: Path, scenario: str) -> None:
-    """The gain study: per gain (a row of panels), the tail error, the observers' tail error and
-    the outage ball against the gain's value (log-log), its certified boundary dashed, each run
-    green where claims 1-3 hold and red where one fails."""
-    gains = list(dict.fromkeys(r.gain for r in rows))
-    panels = (("tail_err_q", "tail max ||q - q0|| [rad]"), ("tail_err_rhat", "tail max ||r_hat - q0|| [rad]"),
-              ("outage_ball", "outage ball [rad]"))
-    fig, axes = plt.subplots(len(gains), 3, figsize=(11, 2.6 * len(gains)), squeeze=False)
-    for row_axes, gain in zip(axes, gains):
-        sel = [r for r in rows if r.gain == gain]
-        for ax, (key, label) in zip(row_axes, panels):
-            xs, ys = [r.value for r in sel], [max(getattr(r, key), 1e-12) for r in sel]
-            ax.loglog(xs, ys, "-", color="0.6", lw=1)
-            ok = [all(v is not False for k, v in r.claims.items() if k in (1, 2, 3)) for r in sel]
-            ax.scatter(xs, ys, c=["tab:green" if o else "tab:red" for o in ok], zorder=3, s=22)
-            if sel and math.isfinite(sel[0].boundary) and sel[0].boundary > 0:
-                ax.axvline(sel[0].boundary, color="k", ls="--", lw=1)
-            ax.set_xlabel(gain)
-            ax.set_ylabel(label, fontsize=8)
-            ax.grid(True, which="both", alpha=0.3)
-            for axis in (ax.xaxis, ax.yaxis):   # minor labels of a log axis overlap on a small panel
-                axis.set_minor_formatter(NullFormatter())
-    fig.suptitle(f"{scenario}: each gain across its certified boundary (dashed); green: claims 1-3 hold")
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-
-
-def delay_study_figure(rows, path: Path, scenario: str) -> None:
-    """The delay study: tail error and outage ball against the one-way delay, one line per
-    communication period, dashed with the compensation; hollow markers where claim 1 or 2 fails."""
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
-    for ax, key, label in ((axes[0], "tail_err_q", "tail max ||q - q0|| [rad]"),
-                           (axes[1], "outage_ball", "outage ball [rad]")):
-        for (period, comp), colour in zip(sorted({(r.period_s, r.compensate) for r in rows}),
-                                          ("tab:blue", "tab:cyan", "tab:red", "tab:orange")):
-            sel = sorted((r for r in rows if r.period_s == period and (r.compensate == comp or not r.delay_steps)),
-                         key=lambda r: r.delay_s)
-            xs = [r.delay_s * 1e3 for r in sel]
-            ys = [min(max(getattr(r, key), 1e-6), 1e3) for r in sel]
-            ax.semilogy(xs, ys, "--" if comp else "-", color=colour,
-                        label=f"h = {period * 1e3:g} ms" + (", compensated" if comp else ""))
-            for x, y, r in zip(xs, ys, sel):
-                ax.plot(x, y, "o", color=colour, mfc=colour if r.holds_1_and_2 else "none")
-        ax.set_xlabel("one-way delay [ms]")
-        ax.set_ylabel(label)
-        ax.grid(True, which="both", alpha=0.3)
-    axes[0].legend(fontsize=8)
-    fig.suptitle(f"{scenario}: delay on every received sample (filled: claims 1 and 2 hold)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-
-
-def netsweep_figure(rows: list[dict], path: Path, scenario: str) -> None:
-    """Tail RMS error, outage ball, slowest observer re-convergence and claims held against the
-    links' delay, one line per loss; the single-host baseline (first row) dashed."""
-    base, grid = rows[0], rows[1:]
-    panels = (("tail_rms_err_q", "tail RMS ||q - q0|| [rad]"), ("outage_max_err_q", "outage ball [rad]"),
-              ("observer_reconvergence_s", "slowest observer re-convergence [s]"),
-              ("claims_held", "claims that hold"))
-    fig, axes = plt.subplots(2, 2, figsize=(10, 7), sharex=True)
-    losses = sorted({r["loss_percent"] for r in grid})
-    for n, (ax, (key, label)) in enumerate(zip(axes.flat, panels)):
-        if n < 2:
-            ax.set_yscale("log")   # from a few hundredths of a rad to instability
-        if key == "observer_reconvergence_s":
-            label += " (missing: never)"
-        for n, loss in enumerate(losses):
-            for comp in sorted({bool(r.get("compensated")) for r in grid}):
-                pts = sorted((r["delay_ms"], r[key]) for r in grid if r["loss_percent"] == loss
-                             and bool(r.get("compensated")) == comp and r[key] is not None and np.isfinite(r[key]))
-                if pts:
-                    ax.plot([p[0] for p in pts], [p[1] for p in pts], "o--" if comp else "o-", color=agent_colour(n),
-                            label=f"loss {loss:g} %" + (", compensated" if comp else ""))
-        if base.get(key) is not None and np.isfinite(base[key]):
-            ax.axhline(base[key], color="k", ls="--", lw=1, label="one host (baseline)")
-        ax.set_xlabel("delay per link [ms]")
-        ax.set_ylabel(label)
-        ax.grid(alpha=0.3)
-    axes.flat[0].legend(fontsize=8)
-    fig.suptitle(f"{scenario}: realtime, every agent on its own host")
-    fig.tight_layout()
-    fig.savefig(path, dpi=DPI)
-    plt.close(fig)
 
 
 def draw_soak(doc: dict, path: Path) -> None:

@@ -455,23 +455,23 @@ def compare(a_dir: Path, b_dir: Path) -> dict:
 
 def draw_floor_study(rows: list, path: Path) -> None:
     """The floor study's figure (``scripts/el study floor``), drawn on demand as the report's are."""
-    from el_analysis.figures import floor_figure  # matplotlib only for a command that draws
+    from el_analysis.study_figures import floor_figure  # matplotlib only for a command that draws
     floor_figure(rows, path)
 
 
 def draw_gain_study(rows: list, path: Path, scenario: str) -> None:
     """The gain study's figure (``scripts/el study gains``), drawn on demand as the report's are."""
-    from el_analysis.figures import gain_study_figure  # matplotlib only for a command that draws
+    from el_analysis.study_figures import gain_study_figure  # matplotlib only for a command that draws
     gain_study_figure(rows, path, scenario)
 
 
 def draw_delay_study(rows: list, path: Path, scenario: str) -> None:
     """The delay study's figure (``scripts/el study delay``), drawn on demand as the report's are."""
-    from el_analysis.figures import delay_study_figure  # matplotlib only for a command that draws
+    from el_analysis.study_figures import delay_study_figure  # matplotlib only for a command that draws
     delay_study_figure(rows, path, scenario)
 
 
 def draw_netsweep(rows: list[dict], path: Path, scenario: str) -> None:
     """The network sweep's figure (``scripts/el netsweep``), drawn on demand as the report's are."""
-    from el_analysis.figures import netsweep_figure  # matplotlib only for a command that draws
+    from el_analysis.study_figures import netsweep_figure  # matplotlib only for a command that draws
     netsweep_figure(rows, path, scenario)

@@ -12,7 +12,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
-FORMATS = ("png", "pdf", "svg")
+from el_analysis.study_figures import readable_log, save_figure
 
 
 def _rows(out: Path) -> list[dict]:
@@ -62,11 +62,7 @@ def sweep_figures(out: Path, paths: list[str]) -> list[Path]:
         ax.set_title(f"{path}: o every claim held, x one failed", fontsize=9)
         if any(groups):
             ax.legend(fontsize=7)
-        fig.tight_layout()
+        readable_log(ax)
         stem = "sweep_" + path.replace("[", "_").replace("]", "").replace(".", "_")
-        for fmt in FORMATS:
-            target = out / f"{stem}.{fmt}"
-            fig.savefig(target, dpi=300)
-            written.append(target)
-        plt.close(fig)
+        written += save_figure(fig, out / f"{stem}.png")
     return written

@@ -1,5 +1,5 @@
 """A study's files: NAME.csv (one row per run), NAME.json (the rows and what they were run on)
-and NAME.png (the study's figure), written the same way for every study.
+and NAME.png, .pdf and .svg (the study's figure), written the same way for every study.
 
 The JSON is strict (el_experiment.metrics.strict_json: a NaN or an infinite number, as a claim
 whose window was never reached, is null), so that jq and other readers take it.
@@ -51,7 +51,7 @@ class StudyFiles:
             writer.writerows([get(r) for _, get in columns] for r in rows)
         self.path(".json").write_text(json.dumps(strict_json(doc), indent=2, allow_nan=False, default=str) + "\n")
         written = [self.path(".csv"), self.path(".json")]
-        if draw is not None:
+        if draw is not None:   # the figure as PNG, PDF and SVG (el_analysis.study_figures)
             draw(self.path(".png"))
-            written.append(self.path(".png"))
+            written += [self.path(suffix) for suffix in (".png", ".pdf", ".svg")]
         return written
