@@ -8,6 +8,7 @@ import signal
 import socket
 import subprocess
 
+import numpy as np
 import pyarrow.parquet
 import pytest
 
@@ -16,7 +17,19 @@ from el_experiment.metrics import metrics
 from el_experiment.overrides import load_scenario_with
 from el_experiment.reference import run_reference
 from el_experiment.scenario import ScenarioError
-from el_experiment.sweep import check_points, grid, parse_field, point_key, sweep, write_parquet
+from el_experiment.sweep import (
+    SEED_BALL_DQ,
+    SEED_BALL_Q,
+    check_points,
+    grid,
+    mean_interval,
+    parse_field,
+    point_key,
+    seed_sets,
+    summarise,
+    sweep,
+    write_parquet,
+)
 from sysutil import el, python
 
 PAPER = str(SCENARIOS / "paper.yaml")
@@ -142,3 +155,35 @@ def test_a_sweep_on_a_running_cluster_equals_the_local_one_and_survives_a_lost_w
     assert len(table) == len(points) == len({r["point"] for r in table})   # every point once
     assert _numbers(table) == _numbers(_rows(tmp_path / "local" / "sweep.csv"))
     assert _numbers(rows) == _numbers(local)
+
+
+def test_a_seed_moves_the_initial_state_within_its_ball_and_draws_the_phases_and_seed_0_is_the_scenario():
+    assert seed_sets(PAPER, [], 0) == []
+    sets = seed_sets(PAPER, ["controller.beta=30"], 4)
+    assert sets == seed_sets(PAPER, ["controller.beta=30"], 4) != seed_sets(PAPER, ["controller.beta=30"], 5)
+    plain, seeded = load_scenario_with(PAPER, []), load_scenario_with(PAPER, sets)
+    for a, b in zip(plain.agents, seeded.agents):
+        assert 0 < max(abs(x - y) for x, y in zip(a.q0, b.q0)) <= SEED_BALL_Q
+        assert 0 < max(abs(x - y) for x, y in zip(a.dq0, b.dq0)) <= SEED_BALL_DQ
+        assert b.disturbance.amplitude == a.disturbance.amplitude and b.disturbance.frequency == a.disturbance.frequency
+        assert b.disturbance.phase != a.disturbance.phase
+    assert seeded.controller == plain.controller and seeded.topology == plain.topology
+
+
+def test_the_95_percent_interval_is_students():
+    mean, half = mean_interval([1.0, 2.0, 3.0])
+    assert mean == 2.0 and half == pytest.approx(4.303 / 3 ** 0.5)   # t(0.975, 2) s / sqrt(n), s = 1
+    assert mean_interval([2.0, float("nan")])[0] == 2.0 and np.isnan(mean_interval([2.0])[1])
+
+
+@pytest.mark.cli
+def test_seeds_give_rows_per_seed_and_a_summary_with_intervals(tmp_path):
+    fields = [parse_field("controller.beta=20,30", PAPER)]
+    rows = list(sweep(PAPER, fields, grid(fields, False, PAPER), tmp_path, 0.3, jobs=2, seeds=3))
+    assert sorted((r["controller.beta"], r["seed"]) for r in rows) == [(b, s) for b in ("20", "30") for s in range(3)]
+    summary = _rows(summarise(tmp_path, fields))
+    assert [(r["controller.beta"], r["runs"]) for r in summary] in ([("20", "3"), ("30", "3")], [("30", "3"), ("20", "3")])
+    mine = [float(r["err_q_tail_max"]) for r in _rows(tmp_path / "sweep.csv") if r["controller.beta"] == "20"]
+    mean, half = mean_interval(mine)
+    row = next(r for r in summary if r["controller.beta"] == "20")
+    assert float(row["err_q_tail_max_mean"]) == mean and float(row["err_q_tail_max_ci95"]) == half > 0

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import yaml
 
 from el_experiment.metrics import metrics
@@ -32,6 +33,10 @@ from el_experiment.overrides import load_scenario_with
 from el_experiment.reference import run_reference
 from el_experiment.scenario import ScenarioError
 
+SEED_BALL_Q = 0.05
+"""[rad]: a seed moves each agent's initial q by up to this much per joint (uniform)."""
+SEED_BALL_DQ = 0.05
+"""[rad/s]: and its initial dq by up to this much per joint (uniform)."""
 CLAIMS = (1, 2, 3, 4, 5)
 TAILS = ("err_q_tail_max", "err_q_tail_rms", "err_rhat_tail_max", "err_q_outage_max")
 MAX_POINTS = 10000
@@ -93,9 +98,36 @@ def grid(fields: Sequence[SweptField], zipped: bool, source: str) -> list[tuple[
     return points
 
 
-def point_key(fields: Sequence[SweptField], point: Sequence[Any]) -> str:
-    """The row's identity in DIR/sweep.csv: its values as JSON, in field order."""
-    return json.dumps({f.path: v for f, v in zip(fields, point)}, sort_keys=False)
+def point_key(fields: Sequence[SweptField], point: Sequence[Any], seed: int = 0) -> str:
+    """The row's identity in DIR/sweep.csv: its values and seed as JSON, in field order."""
+    return json.dumps({**{f.path: v for f, v in zip(fields, point)}, "seed": seed}, sort_keys=False)
+
+
+def seed_sets(source: str, sets: Sequence[str], seed: int) -> list[str]:
+    """What seed ``seed`` changes of the scenario (with ``sets`` applied), as more --set items.
+
+    Seed 0 is the scenario as it is. Any other seed, from its own random generator, moves each
+    agent's q0 and dq0 by a uniform draw within SEED_BALL_Q [rad] and SEED_BALL_DQ [rad/s] per
+    joint, and gives each joint's disturbance a uniform phase in [0, 2 pi) (its amplitude and
+    frequency kept). Nothing else: the graphs, the gains and the leader stay the scenario's."""
+    if seed == 0:
+        return []
+    sc = load_scenario_with(source, sets)
+    if "agents" not in sc.raw:
+        raise ScenarioError(source, "--seeds", "a scenario that generates its agents has its own seed "
+                            "(generate.seed): sweep that field instead")
+    rng = np.random.default_rng(seed)
+    out = []
+    for k, a in enumerate(sc.agents):
+        p = len(a.q0)
+        q0 = [x + float(d) for x, d in zip(a.q0, rng.uniform(-SEED_BALL_Q, SEED_BALL_Q, p))]
+        dq0 = [x + float(d) for x, d in zip(a.dq0, rng.uniform(-SEED_BALL_DQ, SEED_BALL_DQ, p))]
+        phase = [float(x) for x in rng.uniform(0.0, 2.0 * math.pi, p)]
+        disturbance = {"amplitude": list(a.disturbance.amplitude), "frequency": list(a.disturbance.frequency),
+                       "phase": phase}
+        out += [f"agents[{k}].q0={json.dumps(q0)}", f"agents[{k}].dq0={json.dumps(dq0)}",
+                f"agents[{k}].disturbance={json.dumps(disturbance)}"]
+    return out
 
 
 def _number(x: Any) -> Any:
@@ -122,7 +154,7 @@ def run_point(source: str, sets: Sequence[str], duration: float | None) -> dict[
 def columns(fields: Sequence[SweptField]) -> list[str]:
     """DIR/sweep.csv's header."""
     claim_cols = [f"claim{k}_{what}" for k in CLAIMS for what in ("measured", "threshold", "margin", "pass")]
-    return ["point", *(f.path for f in fields), *claim_cols, *TAILS, "wall_s", "machine"]
+    return ["point", *(f.path for f in fields), "seed", *claim_cols, *TAILS, "wall_s", "machine"]
 
 
 def done_points(path: Path) -> set[str]:
@@ -151,12 +183,13 @@ def task_scenario(source: str) -> str:
     return str(path)
 
 
-def run_task(scenario: str, sets: Sequence[str], duration: float | None) -> dict[str, Any]:
-    """A sweep's task on a worker: :func:`run_point` of a scenario named by :func:`task_scenario`."""
+def run_task(scenario: str, sets: Sequence[str], duration: float | None, seed: int = 0) -> dict[str, Any]:
+    """A sweep's task on a worker: :func:`run_point` of a scenario named by :func:`task_scenario`,
+    with what ``seed`` changes (:func:`seed_sets`)."""
     path = Path(scenario)
     if not path.is_absolute():
         path = Path(os.environ.get("EL_ROOT", ".")) / path
-    return run_point(str(path), sets, duration)
+    return run_point(str(path), [*sets, *seed_sets(str(path), sets, seed)], duration)
 
 
 @contextlib.contextmanager
@@ -186,16 +219,17 @@ def _open_table(source: str, path: Path, header: list[str]) -> set[str]:
 
 
 def sweep(source: str, fields: Sequence[SweptField], points: Sequence[tuple], out: Path, duration: float | None,
-          jobs: int, scheduler: str | None = None) -> Iterator[dict]:
-    """Run the points DIR/sweep.csv lacks as Dask tasks (a local cluster of ``jobs`` processes,
-    or the cluster at ``scheduler``), appending each row as its run ends (and yielding it). A
-    task whose worker is lost is run again on another; a row is written once, when it arrives."""
+          jobs: int, scheduler: str | None = None, seeds: int = 1) -> Iterator[dict]:
+    """Run each point with seeds 0 .. ``seeds`` - 1 (:func:`seed_sets`), those DIR/sweep.csv
+    lacks, as Dask tasks (a local cluster of ``jobs`` processes, or the cluster at
+    ``scheduler``), appending each row as its run ends (and yielding it). A task whose worker is
+    lost is run again on another; a row is written once, when it arrives."""
     from distributed import as_completed
 
     out.mkdir(parents=True, exist_ok=True)
     path, header = out / RESULTS, columns(fields)
     done = _open_table(source, path, header)
-    todo = [p for p in points if point_key(fields, p) not in done]
+    todo = [(p, s) for p in points for s in range(seeds) if point_key(fields, p, s) not in done]
     if not todo:
         return
     scenario, tag = task_scenario(source), uuid.uuid4().hex[:12]
@@ -203,15 +237,64 @@ def sweep(source: str, fields: Sequence[SweptField], points: Sequence[tuple], ou
         writer = csv.DictWriter(f, header)
         if f.tell() == 0:
             writer.writeheader()
-        futures = {client.submit(run_task, scenario, [fl.sets(v) for fl, v in zip(fields, p)], duration,
-                                 key=f"el-sweep-{tag}-{n}", pure=False): p for n, p in enumerate(todo)}
+        futures = {client.submit(run_task, scenario, [fl.sets(v) for fl, v in zip(fields, p)], duration, seed,
+                                 key=f"el-sweep-{tag}-{n}", pure=False): (p, seed) for n, (p, seed) in enumerate(todo)}
         for fut in as_completed(futures):
-            point = futures[fut]
-            row = {"point": point_key(fields, point), **{fl.path: json.dumps(v) for fl, v in zip(fields, point)},
-                   **fut.result()}
+            point, seed = futures[fut]
+            row = {"point": point_key(fields, point, seed),
+                   **{fl.path: json.dumps(v) for fl, v in zip(fields, point)}, "seed": seed, **fut.result()}
             writer.writerow(row)
             f.flush()
             yield row
+
+
+# Student's t, two-sided 95 %, by degrees of freedom (1.96 beyond the table).
+_T95 = (12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179, 2.160, 2.145,
+        2.131, 2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069, 2.064, 2.060, 2.056, 2.052, 2.048, 2.045,
+        2.042)
+SUMMARISED = ("err_q_tail_max", "err_q_tail_rms", *(f"claim{k}_measured" for k in CLAIMS))
+SUMMARY = "sweep_summary.csv"
+
+
+def mean_interval(values: Sequence[float]) -> tuple[float, float]:
+    """The mean of the finite ``values`` and the half-width of its 95 % interval (Student's t;
+    NaN with fewer than two values)."""
+    x = np.array([v for v in values if math.isfinite(v)], dtype=float)
+    if len(x) == 0:
+        return math.nan, math.nan
+    if len(x) == 1:
+        return float(x[0]), math.nan
+    t = _T95[len(x) - 2] if len(x) - 1 <= len(_T95) else 1.96
+    return float(x.mean()), float(t * x.std(ddof=1) / math.sqrt(len(x)))
+
+
+def _float(text: str) -> float:
+    return float(text) if text not in ("", None) else math.nan
+
+
+def summarise(out: Path, fields: Sequence[SweptField]) -> Path:
+    """DIR/sweep_summary.csv: per point, over its seeds, the number of runs, the mean and the 95 %
+    interval's half-width of the tail errors and of each claim's measured value, and the share
+    of runs in which each claim held."""
+    with open(out / RESULTS, newline="") as f:
+        rows = list(csv.DictReader(f))
+    groups: dict[tuple, list[dict]] = {}
+    for row in rows:
+        groups.setdefault(tuple(row[fl.path] for fl in fields), []).append(row)
+    header = [*(fl.path for fl in fields), "runs", *(f"{n}_{w}" for n in SUMMARISED for w in ("mean", "ci95")),
+              *(f"claim{k}_held_share" for k in CLAIMS)]
+    target = out / SUMMARY
+    with open(target, "w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(header)
+        for values, members in groups.items():
+            stats = [x for n in SUMMARISED for x in mean_interval([_float(r[n]) for r in members])]
+            shares = []
+            for k in CLAIMS:
+                verdicts = [r[f"claim{k}_pass"] for r in members if r[f"claim{k}_pass"] != ""]
+                shares.append(sum(v == "True" for v in verdicts) / len(verdicts) if verdicts else "")
+            writer.writerow([*values, len(members), *stats, *shares])
+    return target
 
 
 def write_parquet(out: Path) -> Path:

@@ -12,7 +12,7 @@ from el_analysis.sweep_figures import sweep_figures
 from el_bringup.cli.args import duration_type
 from el_bringup.progress import Progress
 from el_bringup.project import Project
-from el_experiment.sweep import RESULTS, check_points, grid, parse_field, sweep, write_parquet
+from el_experiment.sweep import RESULTS, check_points, grid, parse_field, summarise, sweep, write_parquet
 
 
 def cmd_sweep(project: Project, args) -> int:
@@ -27,15 +27,18 @@ def cmd_sweep(project: Project, args) -> int:
     out = Path(args.out or project.runs / f"sweep-{name}-{time.strftime('%Y%m%d-%H%M%S')}")
     jobs = args.jobs or os.cpu_count() or 1
     where = f"the Dask cluster at {args.scheduler}" if args.scheduler else f"{jobs} local processes"
-    bar = Progress(f"{name}: sweep of {len(points)} reference runs on {where}", len(points), "runs")
+    runs = len(points) * args.seeds
+    bar = Progress(f"{name}: sweep of {runs} reference runs on {where}", runs, "runs")
     ran = 0
-    for _ in sweep(source, fields, points, out, args.duration, jobs, args.scheduler):
+    for _ in sweep(source, fields, points, out, args.duration, jobs, args.scheduler, args.seeds):
         ran += 1
         bar.advance()
     bar.close(complete=True)
+    summarise(out, fields)
     figures = sweep_figures(out, [f.path for f in fields])
     parquet = write_parquet(out)
-    print(f"{name}: {ran} runs ({len(points) - ran} already in {out / RESULTS}) -> {out / RESULTS}, {parquet.name}"
+    print(f"{name}: {ran} runs ({runs - ran} already in {out / RESULTS}) -> {out / RESULTS}, {parquet.name}, "
+          "sweep_summary.csv"
           + (f", {len(figures)} figure files" if figures else ""))
     return 0
 
@@ -49,6 +52,9 @@ def _add_sweep(sub) -> None:
                    help="a field and its values (YAML, split at commas outside brackets; repeatable: the grid is "
                    "the fields' product)")
     s.add_argument("--zip", action="store_true", help="the fields' values side by side instead of their product")
+    s.add_argument("--seeds", type=int, default=1, help="runs per point with seeds 0..N-1: a seed above 0 moves "
+                   "each agent's q0 and dq0 within 0.05 rad and 0.05 rad/s and draws its disturbance phases "
+                   "(docs/analysis.md, \"Sweeps\"); the summary gives mean and 95 %% interval")
     s.add_argument("--duration", type=duration_type, help="cut each run to S seconds (default: the scenario's)")
     s.add_argument("--jobs", type=int, help="worker processes of the local cluster (default: the machine's cores)")
     s.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="send the runs to this running Dask scheduler "
