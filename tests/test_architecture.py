@@ -24,7 +24,8 @@ PYTHON_KEYS = {"numpy": "python3-numpy", "yaml": "python3-yaml", "networkx": "py
                "matplotlib": "python3-matplotlib", "mcap": "python3-mcap", "mcap_ros2": "python3-mcap-ros2-support",
                "zstandard": "python3-zstandard", "pytest": "python3-pytest",
                "tqdm": "python3-tqdm", "foxglove": "python3-foxglove-sdk-pip", "pinocchio": "pinocchio",
-               "example-robot-data": "example-robot-data", "mujoco": "python3-mujoco-pip", "pyarrow": "python3-pyarrow", "distributed": "python3-distributed"}
+               "example-robot-data": "example-robot-data", "mujoco": "python3-mujoco-pip", "pyarrow": "python3-pyarrow", "distributed": "python3-distributed",
+               "optuna": "python3-optuna"}
 # Distributions a package reads files of (importlib.metadata.distribution("NAME")), not imports.
 DATA_DISTRIBUTION = re.compile(r'metadata\.distribution\("([A-Za-z0-9_.-]+)"\)')
 # The bottom layers and the analysis: installing any of them must not install ROS.
@@ -168,12 +169,12 @@ def test_imports_are_at_the_top_of_modules():
     """Imports inside functions can hide an import circle; the ones allowed are named and say why."""
     # The report draws figures only when asked; pinocchio (0.2 s and ~50 MB per process) loads only
     # for a URDF model, so the two-link arm's runs never pay for it; MuJoCo only for an agent on it;
-    # pyarrow (Parquet) and Dask only for the commands that write Parquet or run a sweep.
+    # pyarrow (Parquet), Dask and optuna only for the commands that write Parquet, sweep or search.
     allowed = {("el_analysis.report", "el_analysis.figures"), ("el_analysis.report", "el_analysis.study_figures"), ("el_core.models.urdf", "pinocchio"),
                ("el_core.mujoco_plant", "mujoco"), ("el_analysis.export", "pyarrow"),
                ("el_analysis.export", "pyarrow.parquet"), ("el_experiment.sweep", "distributed"),
                ("el_experiment.sweep", "pyarrow.csv"), ("el_experiment.sweep", "pyarrow.parquet"),
-               ("el_bringup.benchmarks.sweep", "distributed")}
+               ("el_bringup.benchmarks.sweep", "distributed"), ("el_experiment.search", "optuna")}
     nested = []
     for name, path in ALL_MODULES.items():
         tree = ast.parse(path.read_text())

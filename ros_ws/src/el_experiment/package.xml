@@ -11,6 +11,7 @@
   <exec_depend>python3-networkx</exec_depend>
   <exec_depend>python3-distributed</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-optuna</exec_depend>
   <exec_depend>python3-pyarrow</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
 

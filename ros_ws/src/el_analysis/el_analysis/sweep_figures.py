@@ -46,14 +46,15 @@ def _points(out: Path) -> tuple[list[dict], bool]:
              and all(r[k] in ("", "True") for k in r if k.endswith("_pass"))} for r in rows], False
 
 
-def sweep_figures(out: Path, paths: list[str]) -> list[Path]:
-    """The figures of the sweep in ``out``, one per numeric swept field."""
+def sweep_figures(out: Path, paths: list[str], search: bool = False) -> list[Path]:
+    """The figures of the sweep in ``out``, one per numeric swept field; for a search, every
+    trial a point (no lines: the other fields take a new value in each)."""
     points, seeded = _points(out)
     written: list[Path] = []
     for path in paths:
         if not all(_numeric(p[path]) for p in points):
             continue
-        others = [p for p in paths if p != path]
+        others = [] if search else [p for p in paths if p != path]
         groups: dict[str, list[dict]] = {}
         for p in points:
             groups.setdefault(", ".join(f"{o} = {json.loads(p[o])}" for o in others), []).append(p)
@@ -63,8 +64,9 @@ def sweep_figures(out: Path, paths: list[str]) -> list[Path]:
             x = [float(json.loads(p[path])) for p in members]
             y = [p["y"] for p in members]
             ci = [0.0 if not math.isfinite(p["ci"]) else p["ci"] for p in members]
-            bars = ax.errorbar(x, y, yerr=ci if seeded else None, fmt="-", capsize=3, label=label or None)
-            colour = bars.lines[0].get_color()
+            bars = ax.errorbar(x, y, yerr=ci if seeded else None, fmt="none" if search else "-", capsize=3,
+                               label=label or None)
+            colour = bars.lines[0].get_color() if bars.lines[0] is not None else "tab:blue"
             for held, marker in ((True, "o"), (False, "x")):
                 ax.plot([a for a, p in zip(x, members) if p["held"] == held],
                         [b for b, p in zip(y, members) if p["held"] == held], marker, color=colour, ls="none")

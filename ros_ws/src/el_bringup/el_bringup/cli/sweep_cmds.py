@@ -2,6 +2,7 @@
 """
 from __future__ import annotations
 
+import math
 import os
 import subprocess
 import sys
@@ -12,7 +13,31 @@ from el_analysis.sweep_figures import sweep_figures
 from el_bringup.cli.args import duration_type
 from el_bringup.progress import Progress
 from el_bringup.project import Project
+from el_experiment.overrides import load_scenario_with
+from el_experiment.search import OBJECTIVES, parse_search_field, search
 from el_experiment.sweep import RESULTS, check_points, grid, parse_field, summarise, sweep, write_parquet
+
+
+def _search(source: str, args, out: Path, jobs: int) -> int:
+    """``--search N``: optuna's TPE over the --set ranges (el_experiment.search)."""
+    fields = [parse_search_field(item, source) for item in args.set]
+    name = Path(source).stem
+    bar = Progress(f"{name}: search of {args.search} trials ({args.objective})", args.search, "trials")
+    best = None
+    expect = load_scenario_with(source).expect_claims
+    for row in search(source, fields, args.search, out, args.duration, jobs, args.scheduler, args.objective, expect):
+        bar.advance()
+        better = best is None or row["objective"] < best["objective"]
+        if row["feasible"] and math.isfinite(row["objective"]) and better:
+            best = row
+    bar.close(complete=True)
+    sweep_figures(out, [f.path for f in fields], search=True)
+    write_parquet(out)
+    found = ("none feasible" if best is None else
+             f"best feasible trial {best['trial']}: {args.objective} {best['objective']:.4g} at "
+             + ", ".join(f"{f.path} = {best[f.path]}" for f in fields))
+    print(f"{name}: {args.search} trials -> {out / RESULTS}; {found}")
+    return 0
 
 
 def cmd_sweep(project: Project, args) -> int:
@@ -20,6 +45,9 @@ def cmd_sweep(project: Project, args) -> int:
     if not args.set:
         print("error: el sweep: give at least one --set PATH=V1,V2,...", file=sys.stderr)
         return 2
+    if args.search:
+        out = Path(args.out or project.runs / f"search-{Path(source).stem}-{time.strftime('%Y%m%d-%H%M%S')}")
+        return _search(source, args, out, args.jobs or os.cpu_count() or 1)
     fields = [parse_field(item, source) for item in args.set]
     points = grid(fields, args.zip, source)
     check_points(source, fields, points, args.duration)
@@ -51,6 +79,11 @@ def _add_sweep(sub) -> None:
     s.add_argument("--set", action="append", default=[], metavar="PATH=V1,V2,...",
                    help="a field and its values (YAML, split at commas outside brackets; repeatable: the grid is "
                    "the fields' product)")
+    s.add_argument("--search", type=int, metavar="N", help="N trials of optuna's TPE search over the --set ranges "
+                   "(PATH=LOW..HIGH[:log] or PATH=V1,V2,...) instead of a grid; the expected claims' margins are "
+                   "the constraints")
+    s.add_argument("--objective", choices=sorted(OBJECTIVES), default="tail_error",
+                   help="what a search minimises (default tail_error: the tail max of the stacked tracking error)")
     s.add_argument("--zip", action="store_true", help="the fields' values side by side instead of their product")
     s.add_argument("--seeds", type=int, default=1, help="runs per point with seeds 0..N-1: a seed above 0 moves "
                    "each agent's q0 and dq0 within 0.05 rad and 0.05 rad/s and draws its disturbance phases "
