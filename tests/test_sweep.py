@@ -13,6 +13,7 @@ import pyarrow.parquet
 import pytest
 
 from conftest import ROOT, SCENARIOS
+from el_bringup.studies.sweep_runs import sweep_task
 from el_experiment.metrics import metrics
 from el_experiment.overrides import load_scenario_with
 from el_experiment.reference import run_reference
@@ -187,3 +188,21 @@ def test_seeds_give_rows_per_seed_and_a_summary_with_intervals(tmp_path):
     mean, half = mean_interval(mine)
     row = next(r for r in summary if r["controller.beta"] == "20")
     assert float(row["err_q_tail_max_mean"]) == mean and float(row["err_q_tail_max_ci95"]) == half > 0
+
+
+@pytest.mark.system
+def test_a_lockstep_sweep_gives_the_reference_sweeps_rows(tmp_path):
+    """Each point a lockstep ROS 2 run in a domain of its own, on the local cluster: its row is
+    the reference run's, but for the wall time (lockstep equals its reference bit for bit)."""
+    fields = [parse_field("controller.beta=20,30", PAPER)]
+    points = grid(fields, False, PAPER)
+    distributed = {r["point"]: r for r in sweep(PAPER, fields, points, tmp_path / "l", 0.3, jobs=2,
+                                                task=sweep_task("lockstep"))}
+    reference = {r["point"]: r for r in sweep(PAPER, fields, points, tmp_path / "r", 0.3, jobs=2)}
+    assert distributed.keys() == reference.keys() and len(distributed) == 2
+    for key, row in distributed.items():
+        assert row["exit_code"] in (0, 4)   # 4: a claim of the cut run failed, as the reference says too
+        assert {k: v for k, v in row.items() if k not in ("wall_s", "exit_code")} == {
+            k: v for k, v in reference[key].items() if k != "wall_s"}
+    refused = el("sweep", "paper", "--set", "controller.beta=20,30", "--repeat", 3, "--out", tmp_path / "x")
+    assert refused.returncode == 2 and "a reference run is deterministic" in refused.stderr

@@ -92,7 +92,8 @@ def _tell(study: Any, trial: Any, values: dict, result: dict, key: str, expect: 
     else:
         study.tell(trial, state=optuna.trial.TrialState.FAIL)
     return {"point": json.dumps({**values, "trial": trial.number}), **{p: json.dumps(v) for p, v in values.items()},
-            "seed": 0, **result, "trial": trial.number, "objective": goal, "feasible": all(c <= 0 for c in constraints)}
+            "seed": 0, "repetition": 0, **result, "trial": trial.number, "objective": goal,
+            "feasible": all(c <= 0 for c in constraints)}
 
 
 def search(source: str, fields: Sequence[SearchField], trials: int, out: Path, duration: float | None, jobs: int,

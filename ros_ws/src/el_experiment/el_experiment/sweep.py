@@ -20,7 +20,7 @@ import os
 import socket
 import time
 import uuid
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -98,9 +98,10 @@ def grid(fields: Sequence[SweptField], zipped: bool, source: str) -> list[tuple[
     return points
 
 
-def point_key(fields: Sequence[SweptField], point: Sequence[Any], seed: int = 0) -> str:
-    """The row's identity in DIR/sweep.csv: its values and seed as JSON, in field order."""
-    return json.dumps({**{f.path: v for f, v in zip(fields, point)}, "seed": seed}, sort_keys=False)
+def point_key(fields: Sequence[SweptField], point: Sequence[Any], seed: int = 0, repetition: int = 0) -> str:
+    """The row's identity in DIR/sweep.csv: its values, seed and repetition as JSON, in field order."""
+    return json.dumps({**{f.path: v for f, v in zip(fields, point)}, "seed": seed, "repetition": repetition},
+                      sort_keys=False)
 
 
 def seed_sets(source: str, sets: Sequence[str], seed: int) -> list[str]:
@@ -141,7 +142,12 @@ def run_point(source: str, sets: Sequence[str], duration: float | None) -> dict[
         sc = sc.with_duration(duration)
     t0 = time.perf_counter()
     doc = metrics(run_reference(sc), sc, "reference")
-    row: dict[str, Any] = {"wall_s": time.perf_counter() - t0, "machine": socket.gethostname()}
+    return metrics_row(doc, time.perf_counter() - t0)
+
+
+def metrics_row(doc: dict, wall_s: float) -> dict[str, Any]:
+    """A sweep's row of a run's metrics document (el_experiment.metrics) and wall time [s]."""
+    row: dict[str, Any] = {"wall_s": wall_s, "machine": socket.gethostname()}
     claims = {c["id"]: c for c in doc["claims"]}
     for k in CLAIMS:
         c = claims.get(k, {})
@@ -154,7 +160,8 @@ def run_point(source: str, sets: Sequence[str], duration: float | None) -> dict[
 def columns(fields: Sequence[SweptField]) -> list[str]:
     """DIR/sweep.csv's header."""
     claim_cols = [f"claim{k}_{what}" for k in CLAIMS for what in ("measured", "threshold", "margin", "pass")]
-    return ["point", *(f.path for f in fields), "seed", *claim_cols, *TAILS, "wall_s", "machine"]
+    return ["point", *(f.path for f in fields), "seed", "repetition", *claim_cols, *TAILS, "wall_s", "machine",
+            "exit_code"]
 
 
 def done_points(path: Path) -> set[str]:
@@ -183,13 +190,17 @@ def task_scenario(source: str) -> str:
     return str(path)
 
 
+def task_path(scenario: str) -> str:
+    """The file a task's scenario (:func:`task_scenario`) is on this worker."""
+    path = Path(scenario)
+    return str(path if path.is_absolute() else Path(os.environ.get("EL_ROOT", ".")) / path)
+
+
 def run_task(scenario: str, sets: Sequence[str], duration: float | None, seed: int = 0) -> dict[str, Any]:
     """A sweep's task on a worker: :func:`run_point` of a scenario named by :func:`task_scenario`,
     with what ``seed`` changes (:func:`seed_sets`)."""
-    path = Path(scenario)
-    if not path.is_absolute():
-        path = Path(os.environ.get("EL_ROOT", ".")) / path
-    return run_point(str(path), [*sets, *seed_sets(str(path), sets, seed)], duration)
+    path = task_path(scenario)
+    return run_point(path, [*sets, *seed_sets(path, sets, seed)], duration)
 
 
 @contextlib.contextmanager
@@ -219,17 +230,21 @@ def _open_table(source: str, path: Path, header: list[str]) -> set[str]:
 
 
 def sweep(source: str, fields: Sequence[SweptField], points: Sequence[tuple], out: Path, duration: float | None,
-          jobs: int, scheduler: str | None = None, seeds: int = 1) -> Iterator[dict]:
-    """Run each point with seeds 0 .. ``seeds`` - 1 (:func:`seed_sets`), those DIR/sweep.csv
-    lacks, as Dask tasks (a local cluster of ``jobs`` processes, or the cluster at
-    ``scheduler``), appending each row as its run ends (and yielding it). A task whose worker is
-    lost is run again on another; a row is written once, when it arrives."""
+          jobs: int, scheduler: str | None = None, seeds: int = 1, repeats: int = 1,
+          task: Callable[..., dict] = run_task) -> Iterator[dict]:
+    """Run each point with seeds 0 .. ``seeds`` - 1 (:func:`seed_sets`), ``repeats`` times each,
+    those DIR/sweep.csv lacks, as Dask tasks (a local cluster of ``jobs`` processes, or the
+    cluster at ``scheduler``), appending each row as its run ends (and yielding it). ``task``
+    (scenario, sets, duration, seed) gives a row: a reference run by default, or a distributed
+    run (el_bringup.studies.sweep_runs). A task whose worker is lost is run again on another; a
+    row is written once, when it arrives."""
     from distributed import as_completed
 
     out.mkdir(parents=True, exist_ok=True)
     path, header = out / RESULTS, columns(fields)
     done = _open_table(source, path, header)
-    todo = [(p, s) for p in points for s in range(seeds) if point_key(fields, p, s) not in done]
+    todo = [(p, s, r) for p in points for s in range(seeds) for r in range(repeats)
+            if point_key(fields, p, s, r) not in done]
     if not todo:
         return
     scenario, tag = task_scenario(source), uuid.uuid4().hex[:12]
@@ -237,12 +252,14 @@ def sweep(source: str, fields: Sequence[SweptField], points: Sequence[tuple], ou
         writer = csv.DictWriter(f, header)
         if f.tell() == 0:
             writer.writeheader()
-        futures = {client.submit(run_task, scenario, [fl.sets(v) for fl, v in zip(fields, p)], duration, seed,
-                                 key=f"el-sweep-{tag}-{n}", pure=False): (p, seed) for n, (p, seed) in enumerate(todo)}
+        futures = {client.submit(task, scenario, [fl.sets(v) for fl, v in zip(fields, p)], duration, seed,
+                                 key=f"el-sweep-{tag}-{n}", pure=False): (p, seed, rep)
+                   for n, (p, seed, rep) in enumerate(todo)}
         for fut in as_completed(futures):
-            point, seed = futures[fut]
-            row = {"point": point_key(fields, point, seed),
-                   **{fl.path: json.dumps(v) for fl, v in zip(fields, point)}, "seed": seed, **fut.result()}
+            point, seed, rep = futures[fut]
+            row = {"point": point_key(fields, point, seed, rep),
+                   **{fl.path: json.dumps(v) for fl, v in zip(fields, point)}, "seed": seed, "repetition": rep,
+                   **fut.result()}
             writer.writerow(row)
             f.flush()
             yield row
@@ -273,7 +290,7 @@ def _float(text: str) -> float:
 
 
 def summarise(out: Path, fields: Sequence[SweptField]) -> Path:
-    """DIR/sweep_summary.csv: per point, over its seeds, the number of runs, the mean and the 95 %
+    """DIR/sweep_summary.csv: per point, over its seeds and repetitions, the number of runs, the mean and the 95 %
     interval's half-width of the tail errors and of each claim's measured value, and the share
     of runs in which each claim held."""
     with open(out / RESULTS, newline="") as f:

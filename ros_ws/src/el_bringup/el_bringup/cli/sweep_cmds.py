@@ -13,6 +13,7 @@ from el_analysis.sweep_figures import sweep_figures
 from el_bringup.cli.args import duration_type
 from el_bringup.progress import Progress
 from el_bringup.project import Project
+from el_bringup.studies.sweep_runs import SWEEP_MODES, sweep_task
 from el_experiment.overrides import load_scenario_with
 from el_experiment.search import OBJECTIVES, parse_search_field, search
 from el_experiment.sweep import RESULTS, check_points, grid, parse_field, summarise, sweep, write_parquet
@@ -55,10 +56,15 @@ def cmd_sweep(project: Project, args) -> int:
     out = Path(args.out or project.runs / f"sweep-{name}-{time.strftime('%Y%m%d-%H%M%S')}")
     jobs = args.jobs or os.cpu_count() or 1
     where = f"the Dask cluster at {args.scheduler}" if args.scheduler else f"{jobs} local processes"
-    runs = len(points) * args.seeds
-    bar = Progress(f"{name}: sweep of {runs} reference runs on {where}", runs, "runs")
+    if args.repeat > 1 and args.mode != "realtime":
+        print(f"error: el sweep: --repeat {args.repeat}: a {args.mode} run is deterministic, its repetitions the "
+              "same row; repeat realtime runs, or vary --seeds", file=sys.stderr)
+        return 2
+    runs = len(points) * args.seeds * args.repeat
+    bar = Progress(f"{name}: sweep of {runs} {args.mode} runs on {where}", runs, "runs")
     ran = 0
-    for _ in sweep(source, fields, points, out, args.duration, jobs, args.scheduler, args.seeds):
+    for _ in sweep(source, fields, points, out, args.duration, jobs, args.scheduler, args.seeds, args.repeat,
+                   sweep_task(args.mode)):
         ran += 1
         bar.advance()
     bar.close(complete=True)
@@ -84,6 +90,10 @@ def _add_sweep(sub) -> None:
                    "the constraints")
     s.add_argument("--objective", choices=sorted(OBJECTIVES), default="tail_error",
                    help="what a search minimises (default tail_error: the tail max of the stacked tracking error)")
+    s.add_argument("--mode", choices=SWEEP_MODES, default="reference", help="each point as a reference run "
+                   "(default), or a lockstep or realtime ROS 2 run on its worker's machine in a domain of its own")
+    s.add_argument("--repeat", type=int, default=1, metavar="K", help="realtime: run each point and seed K times "
+                   "(the summary's mean and 95 %% interval cover them)")
     s.add_argument("--zip", action="store_true", help="the fields' values side by side instead of their product")
     s.add_argument("--seeds", type=int, default=1, help="runs per point with seeds 0..N-1: a seed above 0 moves "
                    "each agent's q0 and dq0 within 0.05 rad and 0.05 rad/s and draws its disturbance phases "
