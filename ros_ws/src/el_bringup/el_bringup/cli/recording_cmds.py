@@ -97,7 +97,7 @@ def _add_analyze(sub) -> None:
 
 def _add_export(sub) -> None:
     s = sub.add_parser("export", help="a run's time series (states, estimates, efforts, errors, topology) as tidy "
-                       "tables: joints, errors and topology files (docs/analysis.md, \"Exporting a run\")")
+                       "tables: joints, errors and topology files (docs/studies.md)")
     s.add_argument("run_dir", help="a recorded run's directory, or a reference run's")
     s.add_argument("--format", choices=FORMATS, default="csv", help="csv (default) or parquet")
     s.add_argument("--out", help="directory for the tables (default RUN_DIR/export)")

@@ -97,7 +97,7 @@ def _add_sweep(sub) -> None:
     s.add_argument("--zip", action="store_true", help="the fields' values side by side instead of their product")
     s.add_argument("--seeds", type=int, default=1, help="runs per point with seeds 0..N-1: a seed above 0 moves "
                    "each agent's q0 and dq0 within 0.05 rad and 0.05 rad/s and draws its disturbance phases "
-                   "(docs/analysis.md, \"Sweeps\"); the summary gives mean and 95 %% interval")
+                   "(docs/studies.md); the summary gives mean and 95 %% interval")
     s.add_argument("--duration", type=duration_type, help="cut each run to S seconds (default: the scenario's)")
     s.add_argument("--jobs", type=int, help="worker processes of the local cluster (default: the machine's cores)")
     s.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="send the runs to this running Dask scheduler "
