@@ -24,26 +24,26 @@ def test_a_search_field_is_a_range_a_log_range_or_choices():
 
 
 @pytest.mark.cli
-def test_every_trial_is_a_row_within_its_ranges_and_a_seeded_search_repeats(tmp_path):
+def test_a_seeded_search_repeats_its_trials(tmp_path):
     fields = [parse_search_field("controller.beta=5..60", PAPER), parse_search_field("controller.eta=1..50:log", PAPER)]
-    first = list(search(PAPER, fields, 4, tmp_path / "a", 0.3, jobs=2))
-    again = list(search(PAPER, fields, 4, tmp_path / "b", 0.3, jobs=2))
-    assert [r["trial"] for r in first] == [0, 1, 2, 3]
+    first = list(search(PAPER, fields, 2, tmp_path / "a", 0.1, jobs=1))
+    again = list(search(PAPER, fields, 2, tmp_path / "b", 0.1, jobs=1))
     assert [(r["controller.beta"], r["controller.eta"]) for r in first] == [
         (r["controller.beta"], r["controller.eta"]) for r in again]
-    for r in first:
-        beta, eta = json.loads(r["controller.beta"]), json.loads(r["controller.eta"])
-        assert 5 <= beta <= 60 and 1 <= eta <= 50
-        assert r["objective"] == r["err_q_tail_max"]
-        assert r["feasible"] is True   # a 0.3 s run checks no claim, so none constrains it
-    with open(tmp_path / "a" / "sweep.csv", newline="") as f:
-        assert len(list(csv.DictReader(f))) == 4
 
 
 @pytest.mark.cli
-def test_the_search_command_names_its_best_feasible_trial(tmp_path):
-    res = el("sweep", "paper", "--duration", 0.3, "--search", 3, "--set", "controller.beta=5..60", "--jobs", 2,
-             "--out", tmp_path)
+def test_every_trial_is_a_row_within_its_ranges_and_the_command_names_the_best_feasible_one(tmp_path):
+    res = el("sweep", "paper", "--duration", 0.2, "--search", 3, "--set", "controller.beta=5..60",
+             "--set", "controller.eta=1..50:log", "--jobs", 1, "--out", tmp_path)
     assert res.returncode == 0, res.stderr
     assert "3 trials" in res.stdout and "best feasible trial" in res.stdout
+    with open(tmp_path / "sweep.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert [r["trial"] for r in rows] == ["0", "1", "2"]
+    for r in rows:
+        beta, eta = json.loads(r["controller.beta"]), json.loads(r["controller.eta"])
+        assert 5 <= beta <= 60 and 1 <= eta <= 50
+        assert r["objective"] == r["err_q_tail_max"]
+        assert r["feasible"] == "True"   # a 0.2 s run checks no claim, so none constrains it
     assert {p.suffix for p in tmp_path.glob("sweep_controller_beta.*")} == {".png", ".pdf", ".svg"}

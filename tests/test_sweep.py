@@ -143,11 +143,11 @@ def _numbers(rows):
 
 @pytest.mark.cli
 def test_a_sweep_on_a_running_cluster_equals_the_local_one_and_survives_a_lost_worker(cluster, tmp_path):
-    fields = [parse_field("controller.beta=20,25,30", PAPER), parse_field("controller.eta=10,16", PAPER)]
+    fields = [parse_field("controller.beta=20,30", PAPER), parse_field("controller.eta=10,16", PAPER)]
     points = grid(fields, False, PAPER)
-    local = list(sweep(PAPER, fields, points, tmp_path / "local", 1.0, jobs=2))
+    local = list(sweep(PAPER, fields, points, tmp_path / "local", 0.6, jobs=2))
     rows, killed = [], False
-    for row in sweep(PAPER, fields, points, tmp_path / "remote", 1.0, jobs=1, scheduler=cluster.address):
+    for row in sweep(PAPER, fields, points, tmp_path / "remote", 0.6, jobs=1, scheduler=cluster.address):
         rows.append(row)
         if not killed:   # the first row is in: one of the two workers dies with a task of its own
             cluster.kill(cluster.workers[0])

@@ -68,10 +68,6 @@ def parse_search_field(item: str, source: str) -> SearchField:
     return SearchField(path, low, high, log)
 
 
-def _constraints(trial: Any) -> Sequence[float]:
-    return trial.user_attrs.get("constraints", [1.0])
-
-
 def _value(row: dict, name: str) -> float:
     v = row.get(name)
     return float(v) if isinstance(v, (int, float)) and v is not None and math.isfinite(v) else math.nan
@@ -82,10 +78,12 @@ def _tell(study: Any, trial: Any, values: dict, result: dict, key: str, expect: 
     expected claims the run measured: feasible where each is >= 0); the trial's row."""
     import optuna
 
-    margins = [_value(result, f"claim{k}_margin") for k in expect
-               if k in CLAIMS and result.get(f"claim{k}_pass") is not None]   # checked: its window was run
-    constraints = [-m for m in margins if math.isfinite(m)] or [0.0]
-    trial.set_user_attr("constraints", constraints)
+    margins = {k: _value(result, f"claim{k}_margin") for k in expect
+               if k in CLAIMS and result.get(f"claim{k}_pass") is not None}   # checked: its window was run
+    constraints = [-m for m in margins.values() if math.isfinite(m)]
+    for k, m in margins.items():
+        if math.isfinite(m):
+            trial.set_constraint(f"claim{k}", -m)   # feasible at <= 0: a margin >= 0
     goal = _value(result, key)
     if math.isfinite(goal):
         study.tell(trial, goal)
@@ -105,7 +103,7 @@ def search(source: str, fields: Sequence[SearchField], trials: int, out: Path, d
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     key = OBJECTIVES[objective]
-    sampler = optuna.samplers.TPESampler(seed=seed, constraints_func=_constraints)
+    sampler = optuna.samplers.TPESampler(seed=seed)   # it reads the trials' constraints (Trial.set_constraint)
     study = optuna.create_study(direction="minimize", sampler=sampler)
     out.mkdir(parents=True, exist_ok=True)
     path, header = out / RESULTS, [*columns(fields), "trial", "objective", "feasible"]  # type: ignore[arg-type]

@@ -213,8 +213,9 @@ def dask_client(scheduler: str | None, jobs: int) -> Iterator[Any]:
         with Client(scheduler, timeout="20s") as client:
             yield client
         return
+    # Its HTTP server on a free loopback port: several local clusters at once never collide.
     with LocalCluster(n_workers=max(1, jobs), threads_per_worker=1, processes=True, host="127.0.0.1",
-                      dashboard_address=None) as cluster, Client(cluster) as client:
+                      dashboard_address="127.0.0.1:0") as cluster, Client(cluster) as client:
         yield client
 
 

@@ -23,7 +23,7 @@ def _dask_wall(source: str, fields, points, duration: float, jobs: int) -> tuple
 
     t0 = time.perf_counter()
     with LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True, host="127.0.0.1",
-                      dashboard_address=None) as cluster, Client(cluster) as client:
+                      dashboard_address="127.0.0.1:0") as cluster, Client(cluster) as client:
         client.run(_warm)
         start = time.perf_counter() - t0
         with tempfile.TemporaryDirectory() as tmp:
