@@ -206,3 +206,13 @@ def test_a_lockstep_sweep_gives_the_reference_sweeps_rows(tmp_path):
             k: v for k, v in reference[key].items() if k != "wall_s"}
     refused = el("sweep", "paper", "--set", "controller.beta=20,30", "--repeat", 3, "--out", tmp_path / "x")
     assert refused.returncode == 2 and "a reference run is deterministic" in refused.stderr
+
+
+@pytest.mark.cli
+def test_a_scheduler_that_cannot_be_reached_or_a_bad_address_is_one_line(tmp_path):
+    bad = el("sweep", "paper", "--set", "controller.beta=20,30", "--scheduler", "127.0.0.1:8786")
+    assert bad.returncode == 2 and "'127.0.0.1:8786' is not tcp://HOST:PORT" in bad.stderr
+    gone = el("sweep", "paper", "--set", "controller.beta=20,30", "--scheduler", f"tcp://127.0.0.1:{_free_port()}",
+              "--out", tmp_path, timeout=120)
+    assert gone.returncode == 1 and len(gone.stderr.strip().splitlines()) == 1
+    assert "cannot be reached within 20 s" in gone.stderr

@@ -43,6 +43,11 @@ MAX_POINTS = 10000
 RESULTS = "sweep.csv"
 
 
+class SweepError(ValueError):
+    """A sweep cannot go on: its cluster cannot be reached, or one of its runs failed (the rows
+    written before stay, and a sweep started again over its folder goes on from them)."""
+
+
 @dataclass(frozen=True)
 class SweptField:
     """One ``--set PATH=V1,V2,...`` of a sweep: the field's dotted path and its values."""
@@ -210,7 +215,11 @@ def dask_client(scheduler: str | None, jobs: int) -> Iterator[Any]:
     from distributed import Client, LocalCluster
 
     if scheduler:
-        with Client(scheduler, timeout="20s") as client:
+        try:
+            client = Client(scheduler, timeout="20s")
+        except (OSError, TimeoutError) as exc:
+            raise SweepError(f"the Dask scheduler at {scheduler} cannot be reached within 20 s: {exc}") from None
+        with client:
             yield client
         return
     # Its HTTP server on a free loopback port: several local clusters at once never collide.
@@ -258,9 +267,15 @@ def sweep(source: str, fields: Sequence[SweptField], points: Sequence[tuple], ou
                    for n, (p, seed, rep) in enumerate(todo)}
         for fut in as_completed(futures):
             point, seed, rep = futures[fut]
-            row = {"point": point_key(fields, point, seed, rep),
-                   **{fl.path: json.dumps(v) for fl, v in zip(fields, point)}, "seed": seed, "repetition": rep,
-                   **fut.result()}
+            key = point_key(fields, point, seed, rep)
+            try:
+                result = fut.result()
+            except Exception as exc:   # the run's own failure, whatever it was: named, and the sweep stops
+                said = str(exc).strip().splitlines()
+                raise SweepError(f"the run of {key} failed: {type(exc).__name__}: {said[-1] if said else ''} "
+                                 f"({path} keeps the rows before it)") from None
+            row = {"point": key, **{fl.path: json.dumps(v) for fl, v in zip(fields, point)}, "seed": seed,
+                   "repetition": rep, **result}
             writer.writerow(row)
             f.flush()
             yield row

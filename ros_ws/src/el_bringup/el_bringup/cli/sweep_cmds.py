@@ -2,6 +2,7 @@
 """
 from __future__ import annotations
 
+import argparse
 import math
 import os
 import subprocess
@@ -16,7 +17,7 @@ from el_bringup.project import Project
 from el_bringup.studies.sweep_runs import SWEEP_MODES, sweep_task
 from el_experiment.overrides import load_scenario_with
 from el_experiment.search import OBJECTIVES, parse_search_field, search
-from el_experiment.sweep import RESULTS, check_points, grid, parse_field, summarise, sweep, write_parquet
+from el_experiment.sweep import RESULTS, SweepError, check_points, grid, parse_field, summarise, sweep, write_parquet
 
 
 def _search(source: str, args, out: Path, jobs: int) -> int:
@@ -41,7 +42,23 @@ def _search(source: str, args, out: Path, jobs: int) -> int:
     return 0
 
 
+def scheduler_type(text: str) -> str:
+    """An argparse type: a Dask scheduler's address, tcp://HOST:PORT."""
+    host, _, port = text.removeprefix("tcp://").rpartition(":")
+    if not text.startswith("tcp://") or not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise argparse.ArgumentTypeError(f"{text!r} is not tcp://HOST:PORT")
+    return text
+
+
 def cmd_sweep(project: Project, args) -> int:
+    try:
+        return _sweep(project, args)
+    except SweepError as exc:
+        print(f"error: el sweep: {exc}", file=sys.stderr)
+        return 1
+
+
+def _sweep(project: Project, args) -> int:
     source = str(project.scenario_path(args.scenario))
     if not args.set:
         print("error: el sweep: give at least one --set PATH=V1,V2,...", file=sys.stderr)
@@ -100,8 +117,9 @@ def _add_sweep(sub) -> None:
                    "(docs/studies.md); the summary gives mean and 95 %% interval")
     s.add_argument("--duration", type=duration_type, help="cut each run to S seconds (default: the scenario's)")
     s.add_argument("--jobs", type=int, help="worker processes of the local cluster (default: the machine's cores)")
-    s.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="send the runs to this running Dask scheduler "
-                   "(dask scheduler; each machine joins with scripts/el worker) instead of a local cluster")
+    s.add_argument("--scheduler", type=scheduler_type, metavar="tcp://HOST:PORT",
+                   help="send the runs to this running Dask scheduler (dask scheduler; each machine joins with "
+                   "scripts/el worker) instead of a local cluster")
     s.add_argument("--out", help="the sweep's folder (default runs/sweep-NAME-DATE-TIME); a sweep started again "
                    "over its folder runs only the points it lacks")
     s.set_defaults(func=cmd_sweep)
@@ -119,7 +137,8 @@ def cmd_worker(project: Project, args) -> int:
 def _add_worker(sub) -> None:
     s = sub.add_parser("worker", help="join a Dask cluster as a worker of sweeps (this machine, the project's "
                        "environment)")
-    s.add_argument("scheduler", metavar="tcp://HOST:PORT", help="the scheduler's address (dask scheduler)")
+    s.add_argument("scheduler", type=scheduler_type, metavar="tcp://HOST:PORT",
+                   help="the scheduler's address (dask scheduler)")
     s.add_argument("--nworkers", type=int, help="worker processes, one thread each (default: the machine's cores)")
     s.set_defaults(func=cmd_worker)
 
