@@ -18,16 +18,11 @@ from el_experiment.run_dir import RunDir
 from el_experiment.scenario import load_scenario
 from el_foxglove.layout import run_layout, served, topics_of
 from el_foxglove.ws_client import FoxgloveClient, watch
-from sysutil import ROOT, el, el_popen, pause_leader, resume, wait_for_simulated_time
+from sysutil import ROOT, el, el_popen, free_port, pause_leader, resume, wait_for_simulated_time
 
 PAPER = load_scenario(SCENARIOS / "paper.yaml")
 AGENTS = PAPER.agent_ids
 
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _decode(channel: dict, payload: bytes):
@@ -43,7 +38,7 @@ def _channel(client: FoxgloveClient, topic: str) -> dict:
 @pytest.mark.system
 @pytest.mark.slow
 def test_a_run_with_foxglove_serves_arms_errors_graphs_and_time_while_it_goes(tmp_path):
-    port, out = _free_port(), tmp_path / "run"
+    port, out = free_port(), tmp_path / "run"
     run = el_popen("run", SCENARIOS / "paper.yaml", "--duration", 3.0, "--out", out, "--foxglove", port)
     try:
         client, got = watch(port, 240)
@@ -87,7 +82,7 @@ def test_a_run_with_foxglove_serves_arms_errors_graphs_and_time_while_it_goes(tm
 @pytest.mark.system
 @pytest.mark.slow
 def test_view_attaches_to_a_run_going_on_and_leaves_when_it_ends(tmp_path):
-    port, out = _free_port(), tmp_path / "run"
+    port, out = free_port(), tmp_path / "run"
     run = el_popen("run", SCENARIOS / "paper.yaml", "--duration", 5.0, "--out", out, "--stall-timeout", 600)
     try:
         wait_for_simulated_time(out, 0.5, timeout=120)

@@ -31,7 +31,7 @@ from el_experiment.sweep import (
     sweep,
     write_parquet,
 )
-from sysutil import el, python
+from sysutil import el, free_port, python
 
 PAPER = str(SCENARIOS / "paper.yaml")
 
@@ -96,17 +96,12 @@ def test_the_sweep_command_writes_its_table_and_figures(tmp_path):
     assert len(bad.stderr.strip().splitlines()) == 1 and not (tmp_path / "bad").exists()
 
 
-def _free_port():
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
 
 class _DaskCluster:
     """A real Dask scheduler and ``workers`` scripts/el workers, each its own process group."""
 
     def __init__(self, workers):
-        self.address = f"tcp://127.0.0.1:{_free_port()}"
+        self.address = f"tcp://127.0.0.1:{free_port()}"
         port = self.address.rsplit(":", 1)[1]
         self.scheduler = subprocess.Popen([python(), "-m", "distributed.cli.dask_scheduler", "--host", "127.0.0.1",
                                            "--port", port, "--no-dashboard"], stdout=subprocess.DEVNULL,
@@ -212,7 +207,7 @@ def test_a_lockstep_sweep_gives_the_reference_sweeps_rows(tmp_path):
 def test_a_scheduler_that_cannot_be_reached_or_a_bad_address_is_one_line(tmp_path):
     bad = el("sweep", "paper", "--set", "controller.beta=20,30", "--scheduler", "127.0.0.1:8786")
     assert bad.returncode == 2 and "'127.0.0.1:8786' is not tcp://HOST:PORT" in bad.stderr
-    gone = el("sweep", "paper", "--set", "controller.beta=20,30", "--scheduler", f"tcp://127.0.0.1:{_free_port()}",
+    gone = el("sweep", "paper", "--set", "controller.beta=20,30", "--scheduler", f"tcp://127.0.0.1:{free_port()}",
               "--out", tmp_path, timeout=120)
     assert gone.returncode == 1 and len(gone.stderr.strip().splitlines()) == 1
     assert "cannot be reached within 20 s" in gone.stderr

@@ -122,8 +122,8 @@ class MujocoPlant:
         self._step, self._mujoco = mujoco.mj_step, mujoco
         self._disturbance = disturbance
         self._p = model.dof
-        _, _, _, viscous, coulomb = model.dynamics_parts()
-        self._friction = (viscous, coulomb) if viscous is not None and coulomb is not None else None
+        _, _, _, viscous, _ = model.dynamics_parts()
+        self._friction = model.friction if viscous is not None else None   # None: the model has none
 
     def mass_matrix(self, q: Sequence[float]) -> np.ndarray:
         """M(q) [kg m^2], shape (p, p), armature included."""
@@ -160,8 +160,7 @@ class MujocoPlant:
             if friction is None:
                 d.qfrc_applied[:] = [-z for z in zeta]
             else:
-                d.qfrc_applied[:] = [-z - (vis * v + cou * (1.0 if v > 0.0 else (-1.0 if v < 0.0 else 0.0)))
-                                     for z, vis, cou, v in zip(zeta, *friction, dqs)]
+                d.qfrc_applied[:] = [-z - f for z, f in zip(zeta, friction(dqs))]
             d.ctrl[:] = tau
             self._step(m, d, hold)
             applied += hold * d.actuator_force

@@ -17,9 +17,7 @@ from typing import Any
 
 import yaml
 
-from el_core.params import MAX_SCENARIO_BYTES
-from el_experiment.scenario import Scenario, ScenarioError, parse_scenario
-from el_experiment.yamlfile import parse_yaml, read_text
+from el_experiment.scenario import Scenario, ScenarioError, parse_scenario, read_scenario_data
 
 _STEP = re.compile(r"\.?([A-Za-z_][A-Za-z0-9_]*)|\[(\d+)\]")
 MAX_SETS = 64
@@ -100,8 +98,7 @@ def apply_sets(data: Any, sets: Sequence[str], source: str) -> dict:
 def load_scenario_with(path: str | Path, sets: Sequence[str] = ()) -> Scenario:
     """:func:`el_experiment.scenario.load_scenario` with ``sets`` applied before the checks."""
     path = Path(path)
-    text = read_text(path, MAX_SCENARIO_BYTES, lambda reason: ScenarioError(str(path), "(file)", reason))
-    data = parse_yaml(text, MAX_SCENARIO_BYTES, lambda reason: ScenarioError(str(path), "(file)", reason))
+    data = read_scenario_data(path)
     if not sets:
         return parse_scenario(data, str(path), default_name=path.stem)
     sc = parse_scenario(apply_sets(data, sets, str(path)), str(path), default_name=path.stem)

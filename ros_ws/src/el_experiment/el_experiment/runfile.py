@@ -76,14 +76,9 @@ def new_run_file(sc: Scenario, domain_id: int, mode: str, duration_s: float | No
     return RunFile(run_id=run_id or uuid.uuid4().hex, domain_id=domain_id, mode=mode,
                    duration_s=float(duration_s if duration_s is not None else sc.duration_s),
                    scenario_name=sc.name, scenario_source=str(Path(sc.source).resolve()),
-                   scenario_text=_scenario_text(sc), key=key or secrets.token_hex(32),
+                   scenario_text=scenario_text(sc), key=key or secrets.token_hex(32),
                    discovery_server=discovery_server, interfaces=tuple(interfaces), open_control=open_control,
                    created=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()))
-
-
-def _scenario_text(sc: Scenario) -> str:
-    """The scenario as run: its file's text, or its fields as YAML (--set, or made in memory)."""
-    return scenario_text(sc)
 
 
 def _checksum(doc: dict) -> str:

@@ -150,11 +150,16 @@ def parse_scenario_text(text: str, source: str, default_name: str = "scenario") 
     return parse_scenario(data, source, default_name=default_name)
 
 
+def read_scenario_data(path: Path) -> Any:
+    """A scenario file's YAML, read and parsed with bounded cost, not yet checked."""
+    text = read_text(path, MAX_SCENARIO_BYTES, lambda reason: ScenarioError(str(path), "(file)", reason))
+    return parse_yaml(text, MAX_SCENARIO_BYTES, lambda reason: ScenarioError(str(path), "(file)", reason))
+
+
 def load_scenario(path: str | Path) -> Scenario:
     """Read and check a scenario file; raises :class:`ScenarioError` naming file and field."""
     path = Path(path)
-    text = read_text(path, MAX_SCENARIO_BYTES, lambda reason: ScenarioError(str(path), "(file)", reason))
-    return parse_scenario_text(text, str(path), default_name=path.stem)
+    return parse_scenario(read_scenario_data(path), str(path), default_name=path.stem)
 
 
 NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
