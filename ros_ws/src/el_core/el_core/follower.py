@@ -281,7 +281,7 @@ def urdf_substeps(model: UrdfModel, disturbance: SinusoidalDisturbance, limit: t
     fixed = list(zip(joints, r_hat, v_hat, target, amp, freq, phase, limit or [math.inf] * p,
                      viscous or [0.0] * p, coulomb or [0.0] * p))
     signed, clipped = epsilon is None, limit is not None
-    scale, sliding = 0.0, [0.0] * p
+    scale, sliding, held = 0.0, [0.0] * p, float(hold)
     for s in range(substeps):
         t = t_k + s * dt
         fresh = s % hold == 0
@@ -309,9 +309,49 @@ def urdf_substeps(model: UrdfModel, disturbance: SinusoidalDisturbance, limit: t
             v = dqs[k] + dt * ddq[k]
             dqs[k] = v
             qs[k] = qs[k] + dt * v
-            applied[k] = applied[k] + u[k]
-            commanded[k] = commanded[k] + tau[k]
+        if fresh:
+            # A control period adds hold times its (held) torque: what a plant outside the
+            # agent reports once per control period sums the same way (el_core.outside_plant).
+            for k in joints:
+                applied[k] = applied[k] + held * u[k]
+                commanded[k] = commanded[k] + held * tau[k]
     return tuple(qs), tuple(dqs), tuple(applied), tuple(commanded)
+
+
+def held_substeps(model: UrdfModel, disturbance: SinusoidalDisturbance, limit: tuple[float, ...] | None,
+                  q: tuple, dq: tuple, tau: tuple, t_k: float, dt: float, s0: int, steps: int
+                  ) -> tuple[tuple, tuple, tuple]:
+    """A plant's side of :func:`urdf_substeps`: ``steps`` physics steps from step ``s0`` of the
+    period that starts at t_k [s], under the torque ``tau`` [N m] held (saturated at ``limit``),
+    the same operations in the same order.
+
+    Returns q [rad], dq [rad/s] after the steps and the applied (saturated) torque [N m]."""
+    aba, pin_model, pin_data, viscous, coulomb = model.dynamics_parts()
+    p = len(q)
+    lims = limit or [math.inf] * p
+    u = [c if -lim <= c <= lim else (lim if c > lim else -lim) for c, lim in zip(tau, lims)] \
+        if limit is not None else list(tau)
+    friction = viscous is not None and coulomb is not None
+    fixed = list(zip(range(p), disturbance.amplitude, disturbance.frequency, disturbance.phase,
+                     viscous or [0.0] * p, coulomb or [0.0] * p))
+    qs, dqs, net = list(q), list(dq), [0.0] * p
+    q_in, dq_in, net_in = np.empty(p), np.empty(p), np.empty(p)
+    sin = math.sin
+    for s in range(s0, s0 + steps):
+        t = t_k + s * dt
+        for k, ak, fk, pk, vis, cou in fixed:
+            f = u[k] - ak * sin(fk * t + pk)
+            if friction:
+                dqk = dqs[k]
+                f = f - (vis * dqk + cou * (1.0 if dqk > 0.0 else (-1.0 if dqk < 0.0 else 0.0)))
+            net[k] = f
+        q_in[:], dq_in[:], net_in[:] = qs, dqs, net
+        ddq = aba(pin_model, pin_data, q_in, dq_in, net_in).tolist()
+        for k in range(p):
+            v = dqs[k] + dt * ddq[k]
+            dqs[k] = v
+            qs[k] = qs[k] + dt * v
+    return tuple(qs), tuple(dqs), tuple(u)
 
 
 def generic_substeps(model: TwoLinkArm, disturbance: SinusoidalDisturbance, q: tuple, dq: tuple,

@@ -141,28 +141,35 @@ class MujocoPlant:
         self._mujoco.mj_forward(self._m, d)
         return np.array(d.qfrc_bias)
 
+    def held(self, q: tuple, dq: tuple, tau: tuple, t_k: float, dt: float, s0: int, steps: int
+             ) -> tuple[tuple, tuple, tuple]:
+        """``steps`` physics steps from step ``s0`` of the period that starts at t_k [s], in one
+        MuJoCo call, under the torque ``tau`` [N m], the disturbance at the first step and the
+        friction at the first step's velocity, all held; returns q [rad], dq [rad/s] and the
+        motors' output [N m] (within their force range)."""
+        m, d = self._m, self._d
+        m.opt.timestep = dt
+        d.qpos[:], d.qvel[:] = q, dq
+        zeta = self._disturbance(t_k + s0 * dt)
+        if self._friction is None:
+            d.qfrc_applied[:] = [-z for z in zeta]
+        else:
+            d.qfrc_applied[:] = [-z - f for z, f in zip(zeta, self._friction(dq))]
+        d.ctrl[:] = tau
+        self._step(m, d, steps)
+        return tuple(d.qpos.tolist()), tuple(d.qvel.tolist()), tuple(d.actuator_force.tolist())
+
     def __call__(self, q: tuple, dq: tuple, r_hat: tuple, v_hat: tuple, consensus: ConsensusInput,
                  controller: ControllerGains, t_k: float, dt: float, substeps: int, hold: int = 1
                  ) -> tuple[tuple, tuple, tuple, tuple]:
         """q [rad], dq [rad/s] at t_k + substeps dt, and the sums over the steps of the applied
         (the motors' output, within their force range) and of the commanded tau [N m]. The
         law's torque, the disturbance and the friction are computed every ``hold`` physics steps
-        and held in between, so each control period is one MuJoCo call of ``hold`` steps."""
-        m, d, p = self._m, self._d, self._p
-        m.opt.timestep = dt
-        d.qpos[:], d.qvel[:] = q, dq
-        applied, commanded = np.zeros(p), np.zeros(p)
-        disturbance, friction = self._disturbance, self._friction
+        and held in between, so each control period is one MuJoCo call of ``hold`` steps (:meth:`held`)."""
+        applied, commanded = [0.0] * self._p, [0.0] * self._p
         for s in range(0, substeps, hold):
-            qs, dqs = d.qpos.tolist(), d.qvel.tolist()
-            tau = control_torque(qs, dqs, r_hat, v_hat, consensus, controller)
-            zeta = disturbance(t_k + s * dt)
-            if friction is None:
-                d.qfrc_applied[:] = [-z for z in zeta]
-            else:
-                d.qfrc_applied[:] = [-z - f for z, f in zip(zeta, friction(dqs))]
-            d.ctrl[:] = tau
-            self._step(m, d, hold)
-            applied += hold * d.actuator_force
-            commanded += [hold * x for x in tau]
-        return tuple(d.qpos.tolist()), tuple(d.qvel.tolist()), tuple(applied.tolist()), tuple(commanded.tolist())
+            tau = control_torque(q, dq, r_hat, v_hat, consensus, controller)
+            q, dq, u = self.held(q, dq, tau, t_k, dt, s, hold)
+            applied = [a + hold * x for a, x in zip(applied, u)]
+            commanded = [c + hold * x for c, x in zip(commanded, tau)]
+        return q, dq, tuple(applied), tuple(commanded)

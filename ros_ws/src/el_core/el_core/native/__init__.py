@@ -86,11 +86,13 @@ def library() -> ctypes.CDLL | None:
     if lib is None:
         print(f"el_core.native: the URDF plant runs its Python loop: {why}", file=sys.stderr, flush=True)
         return None
-    for name in ("el_urdf_aba", "el_urdf_period"):
+    for name in ("el_urdf_aba", "el_urdf_period", "el_urdf_held"):
         getattr(lib, name).restype = ctypes.c_int
     lib.el_urdf_aba.argtypes = [_DOUBLE_P] * 5
     lib.el_urdf_period.argtypes = [_DOUBLE_P, _DOUBLE_P, _DOUBLE_P, ctypes.c_double, ctypes.c_double, ctypes.c_int,
                                    ctypes.c_int]
+    lib.el_urdf_held.argtypes = [_DOUBLE_P, _DOUBLE_P, _DOUBLE_P, ctypes.c_double, ctypes.c_double, ctypes.c_int,
+                                 ctypes.c_int]
     return lib
 
 
@@ -150,6 +152,21 @@ class CompiledPeriod:
         self._law[5], self._law[6] = float(limit is not None), float(friction is not None)
         self._io = np.zeros(7 * p + 1)
         self._call = functools.partial(lib.el_urdf_period, _pointer(chain), _pointer(self._law), _pointer(self._io))
+        self._held_io = np.zeros(4 * p)
+        self._held = functools.partial(lib.el_urdf_held, _pointer(chain), _pointer(self._law),
+                                       _pointer(self._held_io))
+
+    def held(self, q: tuple, dq: tuple, tau: tuple, t_k: float, dt: float, s0: int, steps: int
+             ) -> tuple[tuple, tuple, tuple]:
+        """A plant outside the controller (el_core.follower.held_substeps, in C): ``steps``
+        physics steps from step ``s0`` of the period at t_k under ``tau`` held; returns q [rad],
+        dq [rad/s] and the applied (saturated) torque [N m]."""
+        p, io = self._p, self._held_io
+        io[:] = q + dq + tau + (0.0,) * p
+        if self._held(t_k, dt, s0, steps) != 0:
+            raise RuntimeError(f"el_urdf_held refused {steps} steps from {s0} of a tree of {p} joints")
+        out = io.tolist()
+        return tuple(out[0:p]), tuple(out[p:2 * p]), tuple(out[3 * p:4 * p])
 
     def __call__(self, q: tuple, dq: tuple, r_hat: tuple, v_hat: tuple, consensus: ConsensusInput,
                  controller: ControllerGains, t_k: float, dt: float, substeps: int, hold: int = 1

@@ -16,8 +16,9 @@
  *   law    = [mu, eta, beta, epsilon, signed, clipped, friction, then per joint LAW_STRIDE values:
  *             amplitude, frequency, phase, limit, viscous, coulomb]
  *   io     = [q[n], dq[n], r_hat[n], v_hat[n], target[n], applied[n], commanded[n], weight_sum]
- * q, dq are advanced in place; applied and commanded receive the sums over the steps. The law is
- * computed at every ``hold``-th step and its torque held in between (a controller's period).
+ * q, dq are advanced in place; applied and commanded receive the sums over the steps: each
+ * control period of ``hold`` steps adds hold times its torque. The law is computed at every
+ * ``hold``-th step and its torque held in between (a controller's period).
  */
 #include <math.h>
 
@@ -253,50 +254,23 @@ int el_urdf_aba(const double *chain, const double *q, const double *dq, const do
 
 static double sgn(double x) { return x > 0.0 ? 1.0 : (x < 0.0 ? -1.0 : 0.0); }
 
-int el_urdf_period(const double *chain, const double *law, double *io, double t_k, double dt, int substeps,
-                   int hold) {
-    int n = (int)chain[0];
-    if (n < 1 || n > MAX_JOINTS || hold < 1) return -1;
-    double mu = law[0], eta = law[1], beta = law[2], epsilon = law[3];
-    int signed_law = law[4] != 0.0, clipped = law[5] != 0.0, friction = law[6] != 0.0;
+/* ``steps`` physics steps from step ``s0`` of the period starting at t_k under the torque ``tau``,
+ * held: saturated (u), less the disturbance and the friction, then ABA and semi-implicit Euler. */
+static void held_steps(const double *chain, const double *inertias, const double *law, double *q, double *dq,
+                       const double *tau, double *u, double t_k, double dt, int s0, int steps) {
+    int n = (int)chain[0], clipped = law[5] != 0.0, friction = law[6] != 0.0;
     const double *per = law + LAW_HEADER;
-    double *q = io, *dq = io + n, *applied = io + 5 * n, *commanded = io + 6 * n;
-    const double *r = io + 2 * n, *v = io + 3 * n, *target = io + 4 * n;
-    double w = io[7 * n];
-    double tau[MAX_JOINTS], u[MAX_JOINTS], net[MAX_JOINTS], sliding[MAX_JOINTS], ddq[MAX_JOINTS];
-    double scale = 0.0, inertias[36 * MAX_JOINTS];
-    body_inertias(chain, inertias);
-    for (int k = 0; k < n; ++k) applied[k] = commanded[k] = tau[k] = 0.0;
-    for (int s = 0; s < substeps; ++s) {
+    double net[MAX_JOINTS], ddq[MAX_JOINTS];
+    for (int k = 0; k < n; ++k) {
+        double c = tau[k], lim = per[LAW_STRIDE * k + 3];
+        u[k] = clipped ? ((-lim <= c && c <= lim) ? c : (c > lim ? lim : -lim)) : c;
+    }
+    for (int s = s0; s < s0 + steps; ++s) {
         double t = t_k + (double)s * dt;
-        int fresh = s % hold == 0;
-        if (fresh && !signed_law) {
-            double sum = 0.0;
-            for (int k = 0; k < n; ++k) {
-                sliding[k] = (q[k] - r[k]) + mu * (dq[k] - v[k]);
-                sum = sum + sliding[k] * sliding[k];
-            }
-            scale = 1.0 / (sqrt(sum) + epsilon);
-        }
         for (int k = 0; k < n; ++k) {
             const double *pk = per + LAW_STRIDE * k;
-            double qk = q[k], dqk = dq[k], c = tau[k];
-            if (fresh) {
-                if (signed_law) {
-                    double x = (qk - r[k]) + mu * (dqk - v[k]);
-                    c = (-eta) * (w * (qk + mu * dqk) - target[k]) - beta * sgn(x);
-                } else {
-                    c = (-eta) * (w * (qk + mu * dqk) - target[k]) - beta * (sliding[k] * scale);
-                }
-            }
-            tau[k] = c;
-            if (clipped) {
-                double lim = pk[3];
-                c = (-lim <= c && c <= lim) ? c : (c > lim ? lim : -lim);
-            }
-            u[k] = c;
-            double f = c - pk[0] * sin(pk[1] * t + pk[2]);
-            if (friction) f = f - (pk[4] * dqk + pk[5] * sgn(dqk));
+            double f = u[k] - pk[0] * sin(pk[1] * t + pk[2]);
+            if (friction) f = f - (pk[4] * dq[k] + pk[5] * sgn(dq[k]));
             net[k] = f;
         }
         aba(chain, inertias, q, dq, net, ddq);
@@ -304,9 +278,61 @@ int el_urdf_period(const double *chain, const double *law, double *io, double t_
             double vk = dq[k] + dt * ddq[k];
             dq[k] = vk;
             q[k] = q[k] + dt * vk;
-            applied[k] = applied[k] + u[k];
-            commanded[k] = commanded[k] + tau[k];
         }
     }
+}
+
+/* The law of the paper (sign or continuous) at the current q, dq. */
+static void law_torque(int n, const double *law, const double *q, const double *dq, const double *r,
+                       const double *v, const double *target, double w, double *tau) {
+    double mu = law[0], eta = law[1], beta = law[2], epsilon = law[3], sliding[MAX_JOINTS], scale = 0.0;
+    int signed_law = law[4] != 0.0;
+    if (!signed_law) {
+        double sum = 0.0;
+        for (int k = 0; k < n; ++k) {
+            sliding[k] = (q[k] - r[k]) + mu * (dq[k] - v[k]);
+            sum = sum + sliding[k] * sliding[k];
+        }
+        scale = 1.0 / (sqrt(sum) + epsilon);
+    }
+    for (int k = 0; k < n; ++k) {
+        if (signed_law) {
+            double x = (q[k] - r[k]) + mu * (dq[k] - v[k]);
+            tau[k] = (-eta) * (w * (q[k] + mu * dq[k]) - target[k]) - beta * sgn(x);
+        } else {
+            tau[k] = (-eta) * (w * (q[k] + mu * dq[k]) - target[k]) - beta * (sliding[k] * scale);
+        }
+    }
+}
+
+int el_urdf_period(const double *chain, const double *law, double *io, double t_k, double dt, int substeps,
+                   int hold) {
+    int n = (int)chain[0];
+    if (n < 1 || n > MAX_JOINTS || hold < 1 || substeps % hold) return -1;
+    double *q = io, *dq = io + n, *applied = io + 5 * n, *commanded = io + 6 * n;
+    const double *r = io + 2 * n, *v = io + 3 * n, *target = io + 4 * n;
+    double w = io[7 * n], held = (double)hold;
+    double tau[MAX_JOINTS], u[MAX_JOINTS], inertias[36 * MAX_JOINTS];
+    body_inertias(chain, inertias);
+    for (int k = 0; k < n; ++k) applied[k] = commanded[k] = 0.0;
+    for (int s = 0; s < substeps; s += hold) {
+        law_torque(n, law, q, dq, r, v, target, w, tau);
+        held_steps(chain, inertias, law, q, dq, tau, u, t_k, dt, s, hold);
+        for (int k = 0; k < n; ++k) {
+            applied[k] = applied[k] + held * u[k];
+            commanded[k] = commanded[k] + held * tau[k];
+        }
+    }
+    return 0;
+}
+
+/* A plant outside the controller: io = [q[n], dq[n], tau[n], applied[n]]; ``steps`` physics steps
+ * from step s0 of the period at t_k under tau held; applied receives the saturated torque. */
+int el_urdf_held(const double *chain, const double *law, double *io, double t_k, double dt, int s0, int steps) {
+    int n = (int)chain[0];
+    if (n < 1 || n > MAX_JOINTS || steps < 1 || s0 < 0) return -1;
+    double inertias[36 * MAX_JOINTS];
+    body_inertias(chain, inertias);
+    held_steps(chain, inertias, law, io, io + n, io + 2 * n, io + 3 * n, t_k, dt, s0, steps);
     return 0;
 }

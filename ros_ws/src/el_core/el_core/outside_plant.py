@@ -1,0 +1,198 @@
+"""A plant outside the agent's process, free of ROS: both sides of the boundary.
+
+The agent's side (:class:`OutsidePlantCore`) runs the observer and the law and never integrates:
+once per control period it turns the plant's joint state into a torque, and the plant's side
+(:class:`HeldPlant`) integrates the control period under that torque held (zero-order hold), as a
+robot does between two commands of its controller manager. Split this way, the operations are
+those of the in-node plant with the same engine and control period (el_core.follower), so an
+agent whose plant runs in another process sends the same samples, bit for bit
+(tests/test_outside_plant.py).
+
+Control steps are numbered n = k m + j: period k of the communication period h, control period
+j < m of it, m = substeps / hold (hold: physics steps per control period). The plant's state n is
+the arm at t_n = n c, c = h / m; the torque of control step n acts over [t_n, t_(n+1)).
+"""
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+from el_core.controller import ControllerGains, control_torque
+from el_core.follower import AgentSample, AgentSpec, FollowerCore, HeldInputs, held_substeps
+from el_core.models.base import ModelError
+from el_core.models.urdf import UrdfModel
+from el_core.mujoco_plant import MujocoPlant
+from el_core.observer import ObserverGains, observer_step
+
+PROCESSES = ("node", "separate", "external")
+"""Where an agent's plant runs: in the agent's process, in a plant node the launcher starts, or
+in whatever a user started (a simulator, a robot's driver)."""
+
+
+class PlantProtocolError(ValueError):
+    """A plant state the agent cannot take: another step than the one awaited, or values that
+    are not the arm's."""
+
+
+@dataclass(frozen=True)
+class PlantState:
+    """The plant at control step n: q [rad], dq [rad/s], shape (p,), and ``effort`` [N m], the
+    torque its actuators applied over [t_(n-1), t_n) (zeros at the first state)."""
+
+    n: int
+    q: tuple[float, ...]
+    dq: tuple[float, ...]
+    effort: tuple[float, ...]
+
+
+def held_period(model: UrdfModel, disturbance, limit: Sequence[float] | None, engine: str, dt: float):
+    """The plant's step under a held torque: called (q, dq, tau, t_k, dt, s0, steps) -> (q, dq,
+    applied). Compiled where the machine builds el_core.native, else the Python loop; MuJoCo
+    for ``engine`` mujoco."""
+    from el_core import native   # the compiled library is built on first use, not at import
+
+    limit = tuple(limit) if limit is not None else None
+    if engine == "mujoco":
+        return MujocoPlant(model, disturbance, limit, dt).held
+    compiled = native.compiled_period(model, disturbance, limit)
+    if compiled is not None:
+        return compiled.held
+
+    def python_loop(q, dq, tau, t_k, dt, s0, steps):
+        return held_substeps(model, disturbance, limit, q, dq, tau, t_k, dt, s0, steps)
+    return python_loop
+
+
+class HeldPlant:
+    """One agent's arm as a plant node runs it: a control period at a time under a held torque.
+
+    Parameters
+    ----------
+    spec : AgentSpec
+        The agent's plant (model with its perturbations, disturbance, ratings, engine), its
+        initial state and ``control_steps`` (physics steps per control period).
+    period : float
+        Communication period h [s] (the disturbance's time is t_k + s dt, as in the agent).
+    substeps : int
+        Physics steps per communication period.
+    """
+
+    def __init__(self, spec: AgentSpec, period: float, substeps: int) -> None:
+        if not isinstance(spec.model, UrdfModel):
+            raise ModelError(f"a plant outside the agent needs a URDF model, not {spec.model!r} (the paper's arms "
+                             "as URDF: scenarios/robots/urdf)")
+        if spec.control_steps < 1 or substeps % spec.control_steps:
+            raise ModelError(f"a control period of {spec.control_steps} physics steps does not divide the "
+                             f"{substeps} of a communication period")
+        self.hold, self.per_period = spec.control_steps, substeps // spec.control_steps
+        self._period, self._dt = period, period / substeps
+        self._step = held_period(spec.model, spec.disturbance, spec.effort_limit, spec.engine, self._dt)
+        p = spec.model.dof
+        self.state = PlantState(0, tuple(spec.q0), tuple(spec.dq0), (0.0,) * p)
+
+    def resume(self, state: PlantState) -> None:
+        """Continue from an earlier state of this plant (a restarted process)."""
+        self.state = state
+
+    def apply(self, tau: Sequence[float]) -> PlantState:
+        """Integrate control step n under ``tau`` [N m] held; the state n + 1."""
+        s = self.state
+        k, j = divmod(s.n, self.per_period)
+        q, dq, applied = self._step(s.q, s.dq, tuple(float(x) for x in tau), k * self._period, self._dt,
+                                    j * self.hold, self.hold)
+        self.state = PlantState(s.n + 1, q, dq, applied)
+        return self.state
+
+
+class OutsidePlantCore(FollowerCore):
+    """Agent i's observer and controller for a plant in another process.
+
+    A communication period is :meth:`begin_period` (the torque of its first control step), then
+    :meth:`take_state` for each state the plant sends back (the next torque, or None once the
+    period is complete and the new sample is ready). In realtime, :meth:`realtime_step` closes
+    a period on the latest state instead. ``step`` is not available: the arm is not here.
+    """
+
+    def __init__(self, spec: AgentSpec, controller: ControllerGains, observer: ObserverGains, period: float,
+                 substeps: int) -> None:
+        super().__init__(spec.agent_id, spec.model, spec.disturbance, spec.q0, spec.dq0, spec.r_hat0, spec.v_hat0,
+                         controller, observer, period, substeps, spec.effort_limit, "model", 1)
+        if substeps % spec.control_steps:
+            raise ModelError(f"a control period of {spec.control_steps} physics steps does not divide the "
+                             f"{substeps} of a communication period")
+        self.hold, self.per_period = spec.control_steps, substeps // spec.control_steps
+        self._held: HeldInputs | None = None
+        self._next: tuple[tuple, tuple] = (self.r_hat, self.v_hat)
+        self._j = 0
+        self._applied: list[float] = []
+        self._commanded: list[float] = []
+        self.last_command: tuple[int, tuple[float, ...]] | None = None
+
+    @property
+    def awaited(self) -> int | None:
+        """The control step whose state the agent waits for, None between periods."""
+        return self.k * self.per_period + self._j + 1 if self._held is not None else None
+
+    def set_initial_state(self, q: Sequence[float], dq: Sequence[float]) -> None:
+        """The plant's state at t = 0 (an external plant's, which the run then records)."""
+        self.q, self.dq = tuple(float(x) for x in q), tuple(float(x) for x in dq)
+
+    def step(self, held: HeldInputs) -> AgentSample:
+        raise RuntimeError("the plant of this agent runs in another process: begin_period and take_state")
+
+    def _command(self, q: tuple, dq: tuple) -> tuple[int, tuple[float, ...]]:
+        assert self._held is not None
+        tau = control_torque(q, dq, self.r_hat, self.v_hat, self._held.consensus, self._controller)
+        self._commanded = [c + self.hold * x for c, x in zip(self._commanded, tau)]
+        self.last_command = (self.k * self.per_period + self._j, tau)
+        return self.last_command
+
+    def begin_period(self, held: HeldInputs) -> tuple[int, tuple[float, ...]]:
+        """Start period k on the held inputs: the observer's next estimate is computed, and the
+        first control step's command (n, tau [N m]) is returned, from the state of sample k."""
+        self._held, self._j = held, 0
+        self._next = observer_step(self.r_hat, self.v_hat, held.estimates, self._observer, self._period)
+        p = len(self.q)
+        self._applied, self._commanded = [0.0] * p, [0.0] * p
+        return self._command(self.q, self.dq)
+
+    def take_state(self, state: PlantState) -> tuple[int, tuple[float, ...]] | None:
+        """The plant's state after the awaited control step: the next command (n, tau), or None
+        when it closes the period (then :meth:`sample` is sample k + 1)."""
+        if state.n != self.awaited:
+            raise PlantProtocolError(f"state of control step {state.n}, awaited {self.awaited}")
+        if len(state.q) != len(self.q) or len(state.effort) != len(self.q):
+            raise PlantProtocolError(f"state of {len(state.q)} joints for an arm of {len(self.q)}")
+        self._applied = [a + self.hold * x for a, x in zip(self._applied, state.effort)]
+        self._j += 1
+        if self._j < self.per_period:
+            return self._command(state.q, state.dq)
+        self._close(state.q, state.dq)
+        return None
+
+    def _close(self, q: tuple, dq: tuple) -> None:
+        substeps = self._substeps
+        self.q, self.dq = q, dq
+        self.r_hat, self.v_hat = self._next
+        self.effort = tuple(x / substeps for x in self._applied)
+        if self.effort_limit is not None:
+            self.commanded = tuple(x / substeps for x in self._commanded)
+        self.k += 1
+        self._held, self._j = None, 0
+
+    def realtime_step(self, held: HeldInputs, state: PlantState | None, applied_mean: Sequence[float]
+                      ) -> AgentSample:
+        """Realtime: close period k at its end on the latest plant state (or, with none fresh,
+        on the last one the agent had) with ``applied_mean`` [N m] the mean effort the plant
+        reported over it; the observer steps on ``held``."""
+        self._next = observer_step(self.r_hat, self.v_hat, held.estimates, self._observer, self._period)
+        self.q, self.dq = (state.q, state.dq) if state is not None else (self.q, self.dq)
+        self.r_hat, self.v_hat = self._next
+        self.effort = tuple(float(x) for x in applied_mean)
+        self.k += 1
+        return self.sample()
+
+    def realtime_command(self, held: HeldInputs, state: PlantState) -> tuple[float, ...]:
+        """Realtime: the torque [N m] for the latest plant state, on the held inputs and the
+        current estimate."""
+        return control_torque(state.q, state.dq, self.r_hat, self.v_hat, held.consensus, self._controller)
