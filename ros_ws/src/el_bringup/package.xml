@@ -14,6 +14,7 @@
   <exec_depend>el_experiment</exec_depend>
   <exec_depend>el_foxglove</exec_depend>
   <exec_depend>el_leader</exec_depend>
+  <exec_depend>el_plant</exec_depend>
   <exec_depend>el_msgs_shim</exec_depend>
   <exec_depend>el_recorder</exec_depend>
   <exec_depend>el_topology</exec_depend>

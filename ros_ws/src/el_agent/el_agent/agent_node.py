@@ -21,6 +21,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
 from visualization_msgs.msg import MarkerArray
 
+from el_agent.plant_link import SILENT_PLANT_S, PlantLink, plant_driver
 from el_core.agent_protocol import EarlyMessages, MarkerQueue, StallWatch, StartState
 from el_core.clock import wall_clock_ns
 from el_core.drivers import LockstepDriver, RealtimeDriver, StepDriver
@@ -43,6 +44,7 @@ from el_core.node_config import (
     joints_of,
     live_gains_reason,
 )
+from el_core.outside_plant import OutsidePlantCore
 from el_core.scene import World, tracking_errors
 from el_core.stamps import stamp_of
 from el_msgs_shim import conventions as cv
@@ -91,9 +93,13 @@ class AgentNode(MessageChecks, Finishable, Node):
         # recorder that died meanwhile gets it from there too (a neighbour takes a horizon at most).
         self.resend = cv.sample_writer_qos(self.mode, cfg.period_s).depth - 1
         a = cfg.agent
-        self.core = (SkeletonCore if cfg.skeleton else FollowerCore)(
+        # A plant outside the process (el_core.outside_plant): the agent keeps the observer and the law.
+        self.plant = (PlantLink(self, a.agent_id, self.joints, a.process, self.mode,
+                                self.period_ns * a.control_steps // cfg.substeps) if a.process != "node" else None)
+        self.core = (OutsidePlantCore(a, cfg.controller, cfg.observer, cfg.period_s, cfg.substeps)
+                     if self.plant is not None else (SkeletonCore if cfg.skeleton else FollowerCore)(
             a.agent_id, a.model, a.disturbance, a.q0, a.dq0, a.r_hat0, a.v_hat0, cfg.controller, cfg.observer,
-            cfg.period_s, cfg.substeps, a.effort_limit, a.engine, a.control_steps)
+            cfg.period_s, cfg.substeps, a.effort_limit, a.engine, a.control_steps))
         resume = self._resume()
         self.resumed_from = resume.k if resume is not None else None
         self.driver = self._driver(resume is not None)
@@ -144,6 +150,8 @@ class AgentNode(MessageChecks, Finishable, Node):
 
     def _driver(self, rejoin: bool) -> StepDriver:
         """Chosen once: nothing after this asks which mode runs."""
+        if self.plant is not None and isinstance(self.core, OutsidePlantCore):
+            return plant_driver(self, self.core, self.plant)
         if self.mode == "realtime":
             return RealtimeDriver(self.core, self.steps, self.mu, self.publish, self.finish, self.period_ns,
                                   self.cfg.stale_periods, self.cfg.start_wall_ns, rejoin=rejoin,
@@ -237,6 +245,8 @@ class AgentNode(MessageChecks, Finishable, Node):
             for s in self.journal.past[-(self.resend + 1):-1]:
                 t_ns = self.stamp(s.k)
                 self.publish_sample_bytes(t_ns, s)
+        elif self.plant is not None and self.plant.first is not None and isinstance(self.core, OutsidePlantCore):
+            self.core.set_initial_state(self.plant.first.q, self.plant.first.dq)   # an external plant's
         # Sample 0 tells the leader (the realtime start barrier) that this agent is matched.
         self.publish(self.core.sample())
         self.driver.begin()
@@ -247,8 +257,8 @@ class AgentNode(MessageChecks, Finishable, Node):
 
     def may_start(self) -> bool:
         """Whether every endpoint it needs is there (el_core.agent_protocol.StartState.may_start)."""
-        return self.start_state().may_start(wall_clock_ns(), self.topology_seen,
-                                            lambda: self.readers_matched() and self.writers_matched())
+        return self.start_state().may_start(wall_clock_ns(), self.topology_seen, lambda: (
+            self.readers_matched() and self.writers_matched() and (self.plant is None or self.plant.matched())))
 
     def readers_matched(self) -> bool:
         """Whether its topics have the readers it waits for before its first sample."""
@@ -362,7 +372,18 @@ class AgentNode(MessageChecks, Finishable, Node):
         except OSError as exc:
             self.fail_on_disk(exc, self.progress_path)
 
+    def on_plant_state(self, state, stamp_ns: int) -> None:
+        """A validated joint_states of this agent's plant (el_agent.plant_link)."""
+        self.driver.on_plant(state, stamp_ns)
+
     def check_stall(self) -> None:
+        if self.plant is not None and self.plant.process == "external" and not self.finished \
+                and self.plant.silent_for() > SILENT_PLANT_S and self.core.k < self.steps:
+            print(f"error: agent_{self.agent_id}: no joint_states on {self.plant.topic} for {SILENT_PLANT_S:g} s: "
+                  f"the external plant sends nothing (at step {self.core.k}; the samples so far are in the bag)",
+                  flush=True)
+            self.exit_code, self.finished = 1, True
+            return
         why = self.driver.waiting_for()
         again, waited = self.stall.poll(self.core.k, time.monotonic(), why is not None)
         if again:
@@ -507,7 +528,7 @@ class AgentNode(MessageChecks, Finishable, Node):
 
     def stop_publishers(self) -> list:
         return [p for p in (self.state_pub, self.estimate_pub, self.commanded_pub, self.arm_pub, self.errors_pub,
-                            self.gains_pub) if p is not None]
+                            self.gains_pub, self.plant.pub if self.plant else None) if p is not None]
 
     def finish(self) -> None:
         self.finish_after_acks(self.stop_publishers(), recorded=self.cfg.recorded)
@@ -554,6 +575,8 @@ class AgentNode(MessageChecks, Finishable, Node):
             published[cv.commanded_topic(self.agent_id)] = self.published_samples
         if self.gain_changes:
             published[cv.gains_topic(self.agent_id)] = len(self.gain_changes)
+        if self.plant is not None:
+            published.update(self.plant.report(getattr(self.driver, "resent", 0)))
         if self.arm_pub is not None:
             published[arm_topic(self.agent_id)] = self.drawings.published
             published[errors_topic(self.agent_id)] = self.drawings.published

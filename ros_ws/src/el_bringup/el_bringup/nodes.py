@@ -14,6 +14,7 @@ from el_core.node_config import (
     LeaderConfig,
     TopologyConfig,
 )
+from el_core.plant_config import PlantConfig
 from el_core.scene import World
 from el_experiment.run_dir import RunDir
 from el_experiment.scenario import Scenario, team_joints_of, team_reach
@@ -43,10 +44,15 @@ class NodeSpec:
     ros_name: str = ""
 
 
+def plant_names(sc: Scenario) -> list[str]:
+    """The plant nodes of a run: one per agent whose plant is ``separate``."""
+    return [f"plant_{a.agent_id}" for a in sc.agents if a.process == "separate"]
+
+
 def node_names(sc: Scenario, record: bool) -> tuple[list[str], list[str]]:
     """(every node of a run, its agents): what a deployment must place."""
     agents = [f"agent_{i}" for i in sc.agent_ids]
-    return ([RECORDER] if record else []) + [LEADER, TOPOLOGY] + agents, agents
+    return ([RECORDER] if record else []) + [LEADER, TOPOLOGY] + plant_names(sc) + agents, agents
 
 
 def events_spec(out: Path) -> NodeSpec:
@@ -114,6 +120,14 @@ def node_specs(sc: Scenario, mode: str, out: Path, record: bool,
     # Arms side by side in the world frame (el_core.scene), each in a cell twice the largest reach.
     reach = team_reach(sc)
     team = team_joints_of(sc)
+    for a in sc.agents:
+        if a.process == "separate":
+            # Before its agent: the agent waits for the plant's endpoints before its sample 0.
+            name = f"plant_{a.agent_id}"
+            specs.append(NodeSpec(name, "el_plant.plant_node", PlantConfig(
+                agent=a, mode=mode, duration_s=sc.duration_s, period_s=sc.period_s, substeps=sc.substeps,
+                scenario=scenario, recorded=record, journal_path=str(run.journal(name)),
+                report_path=str(run.report(name))).parameters()))
     for a in sc.agents:
         i = a.agent_id
         # Realtime: every possible in-neighbour reads the agent from before t = 0 (lockstep:

@@ -60,6 +60,9 @@ class StepDriver(ABC):
         self.mu = controller.mu
         return self.core.k
 
+    def on_plant(self, state, stamp_ns: int = 0) -> None:  # noqa: B027  (a hook: the in-node plant has none)
+        """A state of a plant outside the agent (el_core.plant_drivers)."""
+
     def set_epoch(self, epoch_ns: int) -> None:  # noqa: B027  (a hook; lockstep needs no epoch)
         """Realtime only: the wall-clock time [ns] of t = 0."""
 

@@ -34,7 +34,8 @@ class AgentSpec:
     saturates (None: the arm applies whatever the controller commands); ``engine``: what
     integrates a URDF arm, one of :data:`ENGINES` (model: pinocchio's tree by el_core.native or
     the Python loop; mujoco: el_core.mujoco_plant); ``control_steps``: physics steps per control
-    period, over which the law's torque is held (1: recomputed at every physics step)."""
+    period, over which the law's torque is held (1: recomputed at every physics step); ``process``:
+    where the plant runs, one of el_core.outside_plant.PROCESSES."""
 
     agent_id: int
     model: EulerLagrangeModel
@@ -46,6 +47,7 @@ class AgentSpec:
     effort_limit: tuple[float, ...] | None = None
     engine: str = "model"
     control_steps: int = 1
+    process: str = "node"
 
 
 ENGINES = ("model", "mujoco")

@@ -23,6 +23,7 @@ from el_core.models import EulerLagrangeModel, ModelError, TwoLinkArm
 from el_core.models.two_link import TWO_LINK_JOINTS
 from el_core.models.urdf import Perturbation, UrdfModel, UrdfSpec, build_model
 from el_core.observer import ObserverGains
+from el_core.outside_plant import PROCESSES
 from el_core.params import MAX_SUBSTEPS, NS_PER_S, RANGES
 from el_core.plant import SinusoidalDisturbance
 from el_core.trajectories import Sinusoid, SumOfSinusoids
@@ -201,6 +202,9 @@ AGENT_PARAMETERS = (
     ParamSpec("effort_limit", [0.0], "Each actuator's rating [N m], one per joint: the applied torque saturates "
               "there, and the commanded goes out on /el/agent_<i>/commanded ([0.0]: no limit)"),
     ParamSpec("plant_engine", "model", "What integrates a URDF arm: model (pinocchio's tree, compiled) or mujoco"),
+    ParamSpec("plant_process", "node", "Where the arm is integrated: node (here), separate (a plant node of the "
+              "run) or external (a plant someone else started), on /el/agent_<i>/joint_states and "
+              "/el/agent_<i>/effort_controller/commands"),
     ParamSpec("control_steps", 1, "Physics steps per control period, over which the torque is held (1: a fresh "
               "torque at every physics step)", 1, MAX_SUBSTEPS),
     ParamSpec("expected_state_subscribers", 0, "Subscribers the state topic must have before the agent starts",
@@ -319,13 +323,16 @@ class AgentConfig(_Timed):
         """From the values of AGENT_PARAMETERS (each already in its range)."""
         controller, observer = gains_from(v)
         model = model_from(v)
+        if v["plant_process"] not in PROCESSES:
+            raise ModelError(f"parameter plant_process: one of {', '.join(PROCESSES)}, got {v['plant_process']!r}")
         x = _joint_vectors(v, model.dof, ("q0", "dq0", "r_hat0", "v_hat0", "disturbance.amplitude",
                                           "disturbance.frequency", "disturbance.phase"))
         agent = AgentSpec(
             agent_id=v["agent_id"], model=model, q0=x["q0"], dq0=x["dq0"], r_hat0=x["r_hat0"], v_hat0=x["v_hat0"],
             disturbance=SinusoidalDisturbance(x["disturbance.amplitude"], x["disturbance.frequency"],
                                               x["disturbance.phase"]),
-            effort_limit=_effort_limit(v, model.dof), engine=v["plant_engine"], control_steps=v["control_steps"])
+            effort_limit=_effort_limit(v, model.dof), engine=v["plant_engine"], control_steps=v["control_steps"],
+            process=v["plant_process"])
         return cls(
             agent=agent, mode=v["mode"], duration_s=v["duration_s"], period_s=v["communication_period_s"],
             substeps=v["substeps"], controller=controller, observer=observer,
@@ -353,7 +360,7 @@ class AgentConfig(_Timed):
             **{"disturbance.amplitude": list(d.amplitude), "disturbance.frequency": list(d.frequency),
                "disturbance.phase": list(d.phase)},
             effort_limit=list(a.effort_limit) if a.effort_limit is not None else [0.0], plant_engine=a.engine,
-            control_steps=a.control_steps,
+            control_steps=a.control_steps, plant_process=a.process,
             expected_state_subscribers=self.expected_state_subscribers,
             expected_estimate_subscribers=self.expected_estimate_subscribers,
             expected_arm_subscribers=self.expected_arm_subscribers,

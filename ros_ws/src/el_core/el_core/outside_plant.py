@@ -49,7 +49,7 @@ def held_period(model: UrdfModel, disturbance, limit: Sequence[float] | None, en
     """The plant's step under a held torque: called (q, dq, tau, t_k, dt, s0, steps) -> (q, dq,
     applied). Compiled where the machine builds el_core.native, else the Python loop; MuJoCo
     for ``engine`` mujoco."""
-    from el_core import native   # the compiled library is built on first use, not at import
+    from el_core import native  # the compiled library is built on first use, not at import
 
     limit = tuple(limit) if limit is not None else None
     if engine == "mujoco":
@@ -196,3 +196,64 @@ class OutsidePlantCore(FollowerCore):
         """Realtime: the torque [N m] for the latest plant state, on the held inputs and the
         current estimate."""
         return control_torque(state.q, state.dq, self.r_hat, self.v_hat, held.consensus, self._controller)
+
+
+class PlantJournal:
+    """Append-only states of a plant node, each with the command that led to it: a restarted
+    plant resumes from its last state, and answers a command it had already taken (a restarted
+    agent computes it again, bit for bit) with the state that followed it.
+
+    Records: n (int64), then q, dq, effort, command (p float64 each), then a CRC-32; a record
+    cut by the death of the process is dropped. :attr:`history` holds the last ``keep``
+    (state, command that led to it) pairs."""
+
+    def __init__(self, path, dof: int, keep: int) -> None:
+        import collections
+        import os
+        import struct
+        import zlib
+
+        self.path, self._crc = path, zlib.crc32
+        self._record = struct.Struct(f"<q{4 * dof}d")
+        self._dof = dof
+        self.history: collections.deque[tuple[PlantState, tuple[float, ...]]] = collections.deque(maxlen=keep)
+        size = self._record.size + 4
+        data = b""
+        if os.path.exists(path):
+            with open(path, "rb") as f:
+                data = f.read()
+        whole = 0
+        for at in range(0, len(data) - size + 1, size):
+            body = data[at:at + self._record.size]
+            if int.from_bytes(data[at + self._record.size:at + size], "little") != self._crc(body):
+                break
+            n, *x = self._record.unpack(body)
+            p = dof
+            self.history.append((PlantState(n, tuple(x[0:p]), tuple(x[p:2 * p]), tuple(x[2 * p:3 * p])),
+                                 tuple(x[3 * p:4 * p])))
+            whole = at + size
+        self._fd = os.open(path, os.O_WRONLY | os.O_CREAT, 0o644)
+        os.ftruncate(self._fd, whole)
+        os.lseek(self._fd, 0, os.SEEK_END)
+        self._write = os.write
+
+    @property
+    def last(self) -> PlantState | None:
+        return self.history[-1][0] if self.history else None
+
+    def append(self, state: PlantState, command: tuple[float, ...]) -> None:
+        body = self._record.pack(state.n, *state.q, *state.dq, *state.effort, *command)
+        self._write(self._fd, body + self._crc(body).to_bytes(4, "little"))
+        self.history.append((state, command))
+
+    def answer(self, n: int, command: tuple[float, ...]) -> PlantState | None:
+        """The state that followed the command of step n, if that command is this one; None
+        when the journal holds no such step or it took another command."""
+        for state, taken in self.history:
+            if state.n == n + 1:
+                return state if taken == command else None
+        return None
+
+    def close(self) -> None:
+        import os
+        os.close(self._fd)

@@ -8,22 +8,26 @@ from typing import Any
 from el_core.follower import ENGINES, AgentSpec, plant_period
 from el_core.models import EulerLagrangeModel, ModelError
 from el_core.models.urdf import UrdfModel
+from el_core.outside_plant import PROCESSES
 from el_core.params import NS_PER_S
 from el_experiment.fields import Fields
 
 LIMITS = ("urdf", "none")
-PLANT_KEYS = {"engine"}
+PLANT_KEYS = {"engine", "process"}
+TEAM_PLANT = ("model", "node")
 
 
-def parse_plant(c: Fields, spec: Any, f: str, default: str) -> str:
-    """The engine a ``plant:`` mapping names (``default`` without one)."""
+def parse_plant(c: Fields, spec: Any, f: str, default: tuple[str, str]) -> tuple[str, str]:
+    """The engine and the process a ``plant:`` mapping names (each ``default``'s without)."""
     if spec is None:
         return default
     spec = c.mapping(spec, f, PLANT_KEYS, set())
-    engine = spec.get("engine", default)
+    engine, process = spec.get("engine", default[0]), spec.get("process", default[1])
     if engine not in ENGINES:
         raise c.fail(f + ".engine", f"must be one of {', '.join(ENGINES)}, got {engine!r}")
-    return engine
+    if process not in PROCESSES:
+        raise c.fail(f + ".process", f"must be one of {', '.join(PROCESSES)}, got {process!r}")
+    return engine, process
 
 
 def control_steps(c: Fields, value: Any, field: str, period_ns: int, physics_ns: int) -> int:
@@ -37,10 +41,15 @@ def control_steps(c: Fields, value: Any, field: str, period_ns: int, physics_ns:
     return ns // physics_ns
 
 
-def with_plant(c: Fields, agent: AgentSpec, plant: tuple[str, int], fields: tuple[str, str]) -> AgentSpec:
-    """``agent`` on the engine and control period ``plant`` names, checked: MuJoCo takes URDF
-    models it can load, and a held torque needs a URDF model."""
-    engine, steps = plant
+def with_plant(c: Fields, agent: AgentSpec, plant: tuple[str, str, int], fields: tuple[str, str, str]
+               ) -> AgentSpec:
+    """``agent`` on the engine, process and control period ``plant`` names, checked: MuJoCo
+    takes URDF models it can load, and a held torque or a plant outside the agent needs a URDF
+    model."""
+    engine, process, steps = plant
+    if process != "node" and not isinstance(agent.model, UrdfModel):
+        raise c.fail(fields[2], f"{process}: a plant outside the agent needs a URDF model (the paper's arms as "
+                     "URDF: scenarios/robots/urdf)")
     if engine == "mujoco":
         try:
             plant_period(agent.model, agent.disturbance, agent.effort_limit, engine, 1e-4)
@@ -50,7 +59,7 @@ def with_plant(c: Fields, agent: AgentSpec, plant: tuple[str, int], fields: tupl
         raise c.fail(fields[1], "a control period longer than the physics step needs "
                      "a URDF model (the two-link arm's torque is fresh at every physics step; the paper's arms as "
                      "URDF: scenarios/robots/urdf)")
-    return replace(agent, engine=engine, control_steps=steps)
+    return replace(agent, engine=engine, process=process, control_steps=steps)
 
 
 def parse_effort_limit(c: Fields, item: dict, f: str, model: EulerLagrangeModel) -> tuple[float, ...] | None:

@@ -27,7 +27,7 @@ from el_core.params import MAX_AGENTS, MAX_SAMPLES, MAX_SCENARIO_BYTES, MAX_SUBS
 from el_core.plant import SinusoidalDisturbance
 from el_core.trajectories import Sinusoid, SumOfSinusoids, constant_pose, paper_family
 from el_experiment.fields import Fields, FileError
-from el_experiment.plant_fields import control_steps, parse_effort_limit, parse_plant, with_plant
+from el_experiment.plant_fields import TEAM_PLANT, control_steps, parse_effort_limit, parse_plant, with_plant
 from el_experiment.yamlfile import parse_yaml, read_text
 
 
@@ -197,8 +197,10 @@ def parse_scenario(data: Any, source: str = "<scenario>", default_name: str = "s
     def steps_of(value: Any, field: str) -> int:
         return control_steps(c, value, field, period_ns, physics_ns)
 
-    def team_steps(value: Any) -> int:
-        return 1 if value is None else steps_of(value, "control_period_s")
+    def team_steps(value: Any) -> int | None:
+        return None if value is None else steps_of(value, "control_period_s")
+
+    substeps = period_ns // physics_ns
 
     ctl = c.mapping(data["controller"], "controller", {"mu", "eta", "beta", "epsilon"}, {"mu", "eta", "beta"})
     eps = ctl.get("epsilon")
@@ -216,14 +218,17 @@ def parse_scenario(data: Any, source: str = "<scenario>", default_name: str = "s
         if "agents" in data or "graphs" in data:
             raise c.fail("generate", "a scenario either generates its agents and graphs or lists them, not both")
         agents, sensing, estimate, _weight = _generate(c, data["generate"], gravity)
-        team = parse_plant(c, data.get("plant"), "plant", "model"), team_steps(data.get("control_period_s"))
-        agents = [with_plant(c, a, team, (f"plant.engine (for agent {a.agent_id})",
-                                           f"control_period_s (for agent {a.agent_id})")) for a in agents]
+        engine, process = parse_plant(c, data.get("plant"), "plant", TEAM_PLANT)
+        steps = team_steps(data.get("control_period_s")) or (1 if process == "node" else substeps)
+        agents = [with_plant(c, a, (engine, process, steps),
+                             (f"plant.engine (for agent {a.agent_id})", f"control_period_s (for agent {a.agent_id})",
+                              f"plant.process (for agent {a.agent_id})")) for a in agents]
     else:
         if "agents" not in data:
             raise c.fail("agents", "required key is missing (or use 'generate')")
-        agents = _parse_agents(c, data["agents"], gravity, (parse_plant(c, data.get("plant"), "plant", "model"),
-                                                             team_steps(data.get("control_period_s"))), steps_of)
+        team = (parse_plant(c, data.get("plant"), "plant", TEAM_PLANT), team_steps(data.get("control_period_s")),
+                substeps)
+        agents = _parse_agents(c, data["agents"], gravity, team, steps_of)
         sensing, estimate = _parse_graphs(c, data.get("graphs"), len(agents), {a.agent_id for a in agents})
     leader = _parse_leader(c, leader_spec, len(agents[0].q0))
 
@@ -381,7 +386,7 @@ def _parse_perturbation(c: Fields, spec: dict, f: str) -> Perturbation:
         viscous=vectors["viscous"], coulomb=vectors["coulomb"])
 
 
-def _parse_agents(c: Fields, items: Any, gravity: float, team: tuple[str, int],
+def _parse_agents(c: Fields, items: Any, gravity: float, team: tuple[tuple[str, str], int | None, int],
                   steps_of: Callable[[Any, str], int]) -> list[AgentSpec]:
     if not isinstance(items, list) or not items:
         raise c.fail("agents", "must be a non-empty list of agents")
@@ -409,11 +414,14 @@ def _parse_agents(c: Fields, items: Any, gravity: float, team: tuple[str, int],
             v_hat0=c.ranged_vector(item.get("v_hat0", [0.0] * p), f + ".v_hat0", "v_hat0", p),
             disturbance=_parse_disturbance(c, item.get("disturbance", "paper"), f + ".disturbance", aid, p),
             effort_limit=parse_effort_limit(c, item, f, model)))
-        engine = parse_plant(c, item.get("plant"), f + ".plant", team[0])
+        engine, process = parse_plant(c, item.get("plant"), f + ".plant", team[0])
         steps = steps_of(item["control_period_s"], f + ".control_period_s") if "control_period_s" in item else team[1]
-        fields = (f + ".plant.engine" if "plant" in item else f"plant.engine (for {f})",
-                  f + ".control_period_s" if "control_period_s" in item else f"control_period_s (for {f})")
-        agents[-1] = with_plant(c, agents[-1], (engine, steps), fields)
+        if steps is None:   # a fresh torque each physics step in the node; else one per communication period
+            steps = 1 if process == "node" else team[2]
+        fields = tuple(f + f".{key}" if here else f"{key} (for {f})" for key, here in (
+            ("plant.engine", "plant" in item), ("control_period_s", "control_period_s" in item),
+            ("plant.process", "plant" in item)))
+        agents[-1] = with_plant(c, agents[-1], (engine, process, steps), fields)
     if sorted(ids) != list(range(1, len(ids) + 1)):
         raise c.fail("agents", f"agent ids must be 1..{len(ids)}, got {sorted(ids)}")
     return agents
