@@ -21,7 +21,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
 from visualization_msgs.msg import MarkerArray
 
-from el_agent.plant_link import SILENT_PLANT_S, PlantLink, plant_driver
+from el_agent.plant_link import PlantLink, plant_driver
 from el_core.agent_protocol import EarlyMessages, MarkerQueue, StallWatch, StartState
 from el_core.clock import wall_clock_ns
 from el_core.drivers import LockstepDriver, RealtimeDriver, StepDriver
@@ -122,7 +122,7 @@ class AgentNode(MessageChecks, Finishable, Node):
         try:
             # What a resumed agent reads of its past: the samples it sends again and those of
             # the markers it draws again (_create_publishers, try_start).
-            keep = self.resend + 1 + 4 * max(self._arm_every(), 1)
+            keep = self.resend + 1 + 4 * max(self.cfg.arm_every, 1)
             self.journal = (SampleJournal(Path(self.cfg.journal_path), self.agent_id, self.model.dof, keep=keep,
                                           limited=self.cfg.agent.effort_limit is not None)
                             if self.cfg.journal_path else None)
@@ -142,11 +142,6 @@ class AgentNode(MessageChecks, Finishable, Node):
         self.get_logger().info(f"resuming from its sample {resume.k} (t = {resume.k * self.cfg.period_s:g} s), "
                                f"journal {self.journal.path}")
         return resume
-
-    def _arm_every(self) -> int:
-        """Markers and errors are published every this many samples (0: never)."""
-        rate = self.cfg.arm_markers_per_s
-        return max(1, round(1.0 / (rate * self.cfg.period_s))) if rate > 0 else 0
 
     def _driver(self, rejoin: bool) -> StepDriver:
         """Chosen once: nothing after this asks which mode runs."""
@@ -181,7 +176,7 @@ class AgentNode(MessageChecks, Finishable, Node):
         self.commanded_pub = (self.create_publisher(JointState, cv.commanded_topic(self.agent_id), qos)
                               if cfg.agent.effort_limit is not None else None)
         # Markers and errors every arm_every samples; the leader's sample of those steps, as received.
-        self.arm_every = self._arm_every()
+        self.arm_every = self.cfg.arm_every
         # Drawings wait for the leader's pose of their step (el_core.agent_protocol.MarkerQueue).
         self.drawings: MarkerQueue[AgentSample] = MarkerQueue(self.arm_every)
         self.arm_markers = ArmMarkers(self.agent_id, len(self.model.link_points(cfg.agent.q0)))
@@ -245,8 +240,8 @@ class AgentNode(MessageChecks, Finishable, Node):
             for s in self.journal.past[-(self.resend + 1):-1]:
                 t_ns = self.stamp(s.k)
                 self.publish_sample_bytes(t_ns, s)
-        elif self.plant is not None and self.plant.first is not None and isinstance(self.core, OutsidePlantCore):
-            self.core.set_initial_state(self.plant.first.q, self.plant.first.dq)   # an external plant's
+        elif self.plant is not None and isinstance(self.core, OutsidePlantCore):
+            self.plant.initial_state(self.core)
         # Sample 0 tells the leader (the realtime start barrier) that this agent is matched.
         self.publish(self.core.sample())
         self.driver.begin()
@@ -372,16 +367,10 @@ class AgentNode(MessageChecks, Finishable, Node):
         except OSError as exc:
             self.fail_on_disk(exc, self.progress_path)
 
-    def on_plant_state(self, state, stamp_ns: int) -> None:
-        """A validated joint_states of this agent's plant (el_agent.plant_link)."""
-        self.driver.on_plant(state, stamp_ns)
-
     def check_stall(self) -> None:
-        if self.plant is not None and self.plant.process == "external" and not self.finished \
-                and self.plant.silent_for() > SILENT_PLANT_S and self.core.k < self.steps:
-            print(f"error: agent_{self.agent_id}: no joint_states on {self.plant.topic} for {SILENT_PLANT_S:g} s: "
-                  f"the external plant sends nothing (at step {self.core.k}; the samples so far are in the bag)",
-                  flush=True)
+        silent = self.plant.silence(self.core.k, self.steps) if self.plant is not None and not self.finished else None
+        if silent is not None:
+            print(f"error: agent_{self.agent_id}: {silent}", flush=True)
             self.exit_code, self.finished = 1, True
             return
         why = self.driver.waiting_for()

@@ -41,13 +41,15 @@ class PlantLink:
         self.heard_at = time.monotonic()
         self.last_tau: tuple[float, ...] = (0.0,) * len(names)
         self.sent = self.received = 0
-        self.pub = node.create_publisher(Float64MultiArray, pt.commands_topic(agent_id), pt.PLANT_QOS)
+        per_period = node.cfg.substeps // node.cfg.agent.control_steps
+        self.pub = node.create_publisher(Float64MultiArray, pt.commands_topic(agent_id), pt.plant_writer_qos(per_period))
         self.sub = node.create_subscription(JointState, self.topic, self.on_state, pt.PLANT_QOS, raw=True)
 
     def matched(self) -> bool:
         """The plant reads the commands and writes the states; an external plant has also sent
         its first state (the run's initial state is the plant's)."""
-        ok = self.pub.get_subscription_count() > 0 and self.sub.get_publisher_count() > 0
+        readers = 1 + (1 if self.node.cfg.recorded else 0)   # the plant, and the recorder: the topic is volatile
+        ok = self.pub.get_subscription_count() >= readers and self.sub.get_publisher_count() > 0
         return ok and (self.process != "external" or self.first is not None)
 
     def send(self, n: int, tau: tuple[float, ...]) -> None:
@@ -92,11 +94,20 @@ class PlantLink:
         state = PlantState(n, reading.q, reading.dq, effort)
         if self.first is None:
             self.first = state
-        self.node.on_plant_state(state, reading.stamp_ns)
+        self.node.driver.on_plant(state, reading.stamp_ns)
 
-    def silent_for(self) -> float:
-        """Seconds since the plant last sent a state (or since the link was made)."""
-        return time.monotonic() - self.heard_at
+    def silence(self, k: int, steps: int) -> str | None:
+        """Why the run cannot go on: an external plant silent for SILENT_PLANT_S while the agent
+        waits for it (step ``k`` of ``steps``), or None."""
+        if self.process != "external" or k >= steps or time.monotonic() - self.heard_at <= SILENT_PLANT_S:
+            return None
+        return (f"no joint_states on {self.topic} for {SILENT_PLANT_S:g} s: the external plant sends nothing (at "
+                f"step {k}; the samples so far are in the bag)")
+
+    def initial_state(self, core: OutsidePlantCore) -> None:
+        """An external plant's first state is the run's initial state (sample 0 records it)."""
+        if self.process == "external" and self.first is not None:
+            core.set_initial_state(self.first.q, self.first.dq)
 
     def report(self, sent_again: int) -> dict:
         """What went out on the commands topic, less the commands sent again (the same message)."""

@@ -126,7 +126,7 @@ def node_specs(sc: Scenario, mode: str, out: Path, record: bool,
             name = f"plant_{a.agent_id}"
             specs.append(NodeSpec(name, "el_plant.plant_node", PlantConfig(
                 agent=a, mode=mode, duration_s=sc.duration_s, period_s=sc.period_s, substeps=sc.substeps,
-                scenario=scenario, recorded=record, journal_path=str(run.journal(name)),
+                scenario=scenario, recorded=record, journal_path=str(run.journal(name)), expected_subscribers=1 + extra,
                 report_path=str(run.report(name))).parameters()))
     for a in sc.agents:
         i = a.agent_id

@@ -346,6 +346,12 @@ class AgentConfig(_Timed):
             samples_path=v["samples_path"], journal_path=v["journal_path"], progress_path=v["progress_path"],
             skeleton=v["skeleton"], team_joints=team_joints_from(v["team_joint_names"]))
 
+    @property
+    def arm_every(self) -> int:
+        """Markers and errors are published every this many samples (0: never)."""
+        rate = self.arm_markers_per_s
+        return max(1, round(1.0 / (rate * self.period_s))) if rate > 0 else 0
+
     def parameters(self) -> dict[str, Any]:
         """The values of AGENT_PARAMETERS that give this configuration (a node's params file)."""
         a, c, o, d = self.agent, self.controller, self.observer, self.agent.disturbance

@@ -28,6 +28,8 @@ message, a reader matched late, a restarted agent)."""
 
 PLANT_PARAMETERS = (
     *(p for p in AGENT_PARAMETERS if p.name in _PLANT_NAMES),
+    ParamSpec("expected_subscribers", 1, "Readers joint_states must have before the first state goes out (the "
+              "agent, and the recorder of a recorded run: the topic is volatile)", 1, 1000),
     ParamSpec("repeat_s", REPEAT_S, "Lockstep: the latest joint_states is sent again this often while no command "
               "answers it [s]", 0.01, 60.0),
 )
@@ -48,6 +50,7 @@ class PlantConfig(_Timed):
     journal_path: str = ""
     report_path: str = ""
     repeat_s: float = REPEAT_S
+    expected_subscribers: int = 1
 
     @property
     def control_period_ns(self) -> int:
@@ -65,7 +68,7 @@ class PlantConfig(_Timed):
                                                 x["disturbance.phase"]),
                           _effort_limit(v, model.dof), v["plant_engine"], v["control_steps"], "separate")
         return cls(agent, v["mode"], v["duration_s"], v["communication_period_s"], v["substeps"], v["scenario"],
-                   v["start_wall_ns"], v["recorded"], v["journal_path"], v["report_path"], v["repeat_s"])
+                   v["start_wall_ns"], v["recorded"], v["journal_path"], v["report_path"], v["repeat_s"], v["expected_subscribers"])
 
     def parameters(self) -> dict[str, Any]:
         """The values of PLANT_PARAMETERS that give this configuration."""
@@ -78,4 +81,5 @@ class PlantConfig(_Timed):
                        "disturbance.phase": list(d.phase)},
                     effort_limit=list(a.effort_limit) if a.effort_limit is not None else [0.0],
                     plant_engine=a.engine, control_steps=a.control_steps, journal_path=self.journal_path,
-                    report_path=self.report_path, repeat_s=self.repeat_s)
+                    report_path=self.report_path, repeat_s=self.repeat_s,
+                    expected_subscribers=self.expected_subscribers)

@@ -17,7 +17,7 @@ from collections.abc import Callable
 from dataclasses import replace
 
 from el_core.drivers import Done, Emit, LockstepDriver, RealtimeDriver
-from el_core.follower import gather_held_inputs
+from el_core.follower import HeldInputs, gather_held_inputs
 from el_core.inbox import Inbox
 from el_core.outside_plant import OutsidePlantCore, PlantState
 
@@ -99,7 +99,7 @@ class RealtimePlantDriver(RealtimeDriver):
         self.state_at_ns = 0
         self.applied: list[tuple[float, ...]] = []
         self.n = 0
-        self.held = None
+        self.inputs: HeldInputs | None = None
         self.stale_commands = 0
         self.stale_now = False
 
@@ -117,11 +117,11 @@ class RealtimePlantDriver(RealtimeDriver):
         self.ticks += 1
         self.first_tick_ns = self.first_tick_ns or now_ns
         self.last_tick_ns = now_ns
-        if target <= self.n and self.held is not None:
+        if target <= self.n and self.inputs is not None:
             return False
         self.n = target
         fresh = self.state is not None and now_ns - self.state_at_ns <= self.stale_after_ns
-        if target // self.per_period > core.k or self.held is None:
+        if target // self.per_period > core.k or self.inputs is None:
             self._close_periods(now_ns, target // self.per_period, fresh)
         if core.k >= self.steps:
             self.done()
@@ -131,8 +131,8 @@ class RealtimePlantDriver(RealtimeDriver):
 
     def _close_periods(self, now_ns: int, k_target: int, fresh: bool) -> None:
         core = self.core
-        if self.held is None:
-            self.held = self._held_inputs(core.k * self.period_ns)
+        if self.inputs is None:
+            self.inputs = self._held_inputs(core.k * self.period_ns)
         if k_target - 1 > core.k:
             # Periods that passed while the process was away (a restarted agent): not run again.
             self.skipped_steps += k_target - 1 - core.k
@@ -144,10 +144,10 @@ class RealtimePlantDriver(RealtimeDriver):
             self.interval_lateness.add(late)
             mean = tuple(sum(x) / len(self.applied) for x in zip(*self.applied)) if self.applied else core.effort
             self.applied = []
-            self.emit(core.realtime_step(self.held, self.state if fresh else None, mean))
-            self.held = self._held_inputs(core.k * self.period_ns)
+            self.emit(core.realtime_step(self.inputs, self.state if fresh else None, mean))
+            self.inputs = self._held_inputs(core.k * self.period_ns)
 
-    def _held_inputs(self, t_ns: int):
+    def _held_inputs(self, t_ns: int) -> HeldInputs:
         topo = next((t for t in reversed(self.topologies()) if t.from_ns <= t_ns), None)
         if topo is not None and not topo.covers(t_ns):
             self.steps_without_topology += 1
@@ -171,8 +171,8 @@ class RealtimePlantDriver(RealtimeDriver):
             self.send(n, (0.0,) * len(self.core.q))
             return
         self.stale_now = False
-        assert self.held is not None
-        self.send(n, self.core.realtime_command(self.held, self.state))
+        assert self.inputs is not None
+        self.send(n, self.core.realtime_command(self.inputs, self.state))
 
     def report(self) -> dict:
         out = super().report()

@@ -418,9 +418,10 @@ def _parse_agents(c: Fields, items: Any, gravity: float, team: tuple[tuple[str, 
         steps = steps_of(item["control_period_s"], f + ".control_period_s") if "control_period_s" in item else team[1]
         if steps is None:   # a fresh torque each physics step in the node; else one per communication period
             steps = 1 if process == "node" else team[2]
-        fields = tuple(f + f".{key}" if here else f"{key} (for {f})" for key, here in (
+        engine_f, steps_f, process_f = (f + f".{key}" if here else f"{key} (for {f})" for key, here in (
             ("plant.engine", "plant" in item), ("control_period_s", "control_period_s" in item),
             ("plant.process", "plant" in item)))
+        fields = (engine_f, steps_f, process_f)
         agents[-1] = with_plant(c, agents[-1], (engine, process, steps), fields)
     if sorted(ids) != list(range(1, len(ids) + 1)):
         raise c.fail("agents", f"agent ids must be 1..{len(ids)}, got {sorted(ids)}")

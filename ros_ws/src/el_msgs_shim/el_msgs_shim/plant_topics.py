@@ -34,6 +34,19 @@ PLANT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=Re
                        durability=DurabilityPolicy.VOLATILE)
 """What joint_state_broadcaster and ros2_control's command subscriptions use (the system
 default profile): reliable, volatile, keep last 10."""
+RUN_HISTORY = 200
+"""Communication periods of states and commands a writer of the run keeps (the samples' depth):
+in lockstep the recorder may be that far behind, and a volatile keep-last-10 writer would push
+out what it has not acknowledged yet (measured: 4 of 201 states lost from a bag)."""
+
+
+def plant_writer_qos(control_periods_per_period: int) -> QoSProfile:
+    """The QoS of the run's own writers of joint_states and commands: PLANT_QOS's, with a history
+    of RUN_HISTORY communication periods (readers with PLANT_QOS match it)."""
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=RUN_HISTORY * control_periods_per_period,
+                      reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+
+
 LABEL_PREFIX = "t_ns="
 TAG_DIGITS = 32
 

@@ -58,7 +58,8 @@ class PlantNode(MessageChecks, Finishable, Node):
         self.counts = {"commands": 0, "states": 0, "replayed": 0, "conflicting_commands": 0, "repeats": 0}
         self.sent_at = time.monotonic()
         self.published_n = -1
-        self.state_pub = self.create_publisher(JointState, pt.joint_states_topic(self.agent_id), pt.PLANT_QOS)
+        self.state_pub = self.create_publisher(JointState, pt.joint_states_topic(self.agent_id),
+                                               pt.plant_writer_qos(self.plant.per_period))
         self.create_subscription(Float64MultiArray, pt.commands_topic(self.agent_id), self.on_command, pt.PLANT_QOS)
         if cfg.mode == "realtime":
             self.create_subscription(Header, cv.START_TOPIC, self.on_start, cv.START_QOS, raw=True)
@@ -78,7 +79,7 @@ class PlantNode(MessageChecks, Finishable, Node):
         if self.cfg.mode == "realtime" or self.finished or self.stopping:
             return
         due = time.monotonic() - self.sent_at >= self.cfg.repeat_s or self.counts["states"] == 0
-        if due and self.state_pub.get_subscription_count() > 0:
+        if due and self.state_pub.get_subscription_count() >= self.cfg.expected_subscribers:
             if self.counts["states"]:
                 self.counts["repeats"] += 1
             self.publish_state(self.plant.state)

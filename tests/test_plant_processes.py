@@ -1,0 +1,143 @@
+"""Plants outside the agents (``plant: {process: separate | external}``): the run's own plant nodes
+give their references bit for bit (the model engine and MuJoCo), survive a SIGKILL, and a plant a
+user wrote with plain rclpy (tests/external_plant.py) is driven to track, in lockstep following
+docs/protocol.md and in realtime; an external plant that never speaks ends the run in one line."""
+import json
+import signal
+import subprocess
+
+import numpy as np
+import pytest
+import yaml
+
+from conftest import SCENARIOS
+from el_analysis.recording import read_recording
+from el_bringup.launcher import collect_trajectories
+from el_bringup.supervision.processes import DomainLease
+from el_experiment.overrides import load_scenario_with
+from el_experiment.reference import run_reference
+from el_experiment.run_dir import RunDir
+from el_experiment.scenario import load_scenario
+from sysutil import el, el_popen, kill_node, probe_env, python, wait_for_simulated_time
+
+PAPER_URDF = SCENARIOS / "robots" / "paper_urdf.yaml"
+UR_TEAM = SCENARIOS / "robots" / "ur_team.yaml"
+PLANT_SCRIPT = SCENARIOS.parent / "tests" / "external_plant.py"
+
+pytestmark = pytest.mark.system
+
+
+def _bag_counts(out):
+    meta = yaml.safe_load((RunDir(out).bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    return {t["topic_metadata"]["name"]: t["message_count"] for t in meta["topics_with_message_count"]}
+
+
+def _equal_to_reference(sets, duration, out):
+    sc = load_scenario_with(sets[0], sets[1]).with_duration(duration)
+    ref = run_reference(sc)
+    sent, bag = collect_trajectories(sc, out), read_recording(out).traj
+    for name in ("q", "dq", "effort", "r_hat", "v_hat"):
+        assert np.array_equal(getattr(sent, name), getattr(ref, name)), name
+        assert np.array_equal(getattr(bag, name), getattr(ref, name)), name
+    return sc
+
+
+def test_separate_plant_nodes_give_the_reference_bit_for_bit_and_the_bag_has_their_topics(tmp_path):
+    """Five plant nodes (pinocchio's tree), each commanded once per communication period."""
+    sets = ["plant.process=separate"]
+    res = el("run", PAPER_URDF, "--duration", 0.3, "--out", tmp_path, *(f"--set={s}" for s in sets))
+    assert res.returncode == 0, res.stdout + res.stderr
+    sc = _equal_to_reference((PAPER_URDF, sets), 0.3, tmp_path)
+    counts = _bag_counts(tmp_path)
+    steps = round(sc.duration_s / sc.period_s)
+    for i in sc.agent_ids:
+        # Every state from t = 0 to the end, and a command for every state but the last.
+        assert counts[f"/el/agent_{i}/joint_states"] == steps + 1
+        assert counts[f"/el/agent_{i}/effort_controller/commands"] == steps
+        report = json.loads(RunDir(tmp_path).report(f"plant_{i}").read_text())
+        assert report["conflicting_commands"] == 0 and report["dropped"] == 0
+
+
+def test_separate_mujoco_plants_of_an_industrial_team_give_the_reference_bit_for_bit(tmp_path):
+    """UR arms in MuJoCo with their joint limits and ratings, a 0.5 ms control period."""
+    sets = ["plant.process=separate", "plant.engine=mujoco", "control_period_s=0.0005"]
+    res = el("run", UR_TEAM, "--duration", 0.1, "--out", tmp_path, *(f"--set={s}" for s in sets))
+    assert res.returncode == 0, res.stdout + res.stderr
+    sc = _equal_to_reference((UR_TEAM, sets), 0.1, tmp_path)
+    counts = _bag_counts(tmp_path)
+    assert counts["/el/agent_1/joint_states"] == 2 * round(sc.duration_s / sc.period_s) + 1
+
+
+def test_a_plant_node_killed_mid_run_is_started_again_and_the_run_equals_its_reference(tmp_path):
+    sets = ["plant.process=separate"]
+    run = el_popen("run", PAPER_URDF, "--duration", 1.5, "--out", tmp_path, "--respawn", "plant_3",
+                   "--stall-timeout", 300, *(f"--set={s}" for s in sets))
+    try:
+        wait_for_simulated_time(tmp_path, 0.5, timeout=120)
+        kill_node(tmp_path, "plant_3")
+        out, _ = run.communicate(timeout=300)
+    finally:
+        if run.poll() is None:
+            run.kill()
+    assert run.returncode == 0, out
+    _equal_to_reference((PAPER_URDF, sets), 1.5, tmp_path)
+    report = json.loads(RunDir(tmp_path).report("plant_3").read_text())
+    assert report["resumed_from_step"] is not None
+
+
+def _external(tmp_path, mode: str, duration: float, bad: bool = False):
+    """Agent 1's plant is tests/external_plant.py, started before the run, 0.2 rad off the
+    scenario's q0 (the run must take the plant's)."""
+    lease = DomainLease()
+    domain = lease.domain_id
+    lease.release()
+    arm = yaml.safe_load((SCENARIOS / "paper.yaml").read_text())["agents"][0]["arm"]
+    params = ",".join(str(arm[k]) for k in ("m1", "m2", "l1", "l2", "lc1", "lc2", "I1", "I2"))
+    q0 = "0.3,1.1"
+    plant = subprocess.Popen([python(), str(PLANT_SCRIPT), "1", mode, str(1_000_000), "1e-4", q0, "-0.5,-0.6", params,
+                              *(["--bad"] if bad else [])], env=probe_env(domain), stdout=subprocess.PIPE, text=True)
+    try:
+        res = el("run", PAPER_URDF, "--mode", mode, "--duration", duration, "--out", tmp_path, "--domain-id", domain,
+                 "--set", "agents[0].plant.process=external")
+    finally:
+        plant.send_signal(signal.SIGTERM)
+        said, _ = plant.communicate(timeout=60)
+    assert res.returncode == 0, res.stdout + res.stderr
+    traj = read_recording(tmp_path).traj
+    return traj, json.loads(said.strip().splitlines()[-1]), json.loads(RunDir(tmp_path).report("agent_1").read_text())
+
+
+def _tracking(traj, agent_index: int = 0) -> tuple[float, float]:
+    err = np.linalg.norm(traj.q[:, agent_index] - traj.q0, axis=1)
+    return float(err[0]), float(err[-1])
+
+
+def test_a_plain_rclpy_plant_is_driven_to_track_in_lockstep_following_the_protocol(tmp_path):
+    traj, plant, report = _external(tmp_path, "lockstep", 3.0, bad=True)
+    assert np.allclose(traj.q[0, 0], [0.3, 1.1])              # the plant's initial state, recorded
+    start, end = _tracking(traj)
+    assert end < 0.1 * start, (start, end)
+    assert plant["n"] == 3000                                  # one round trip per communication period
+    assert report["dropped"] >= plant["bad_sent"] == 2         # wrong names, a NaN: refused
+
+
+def test_a_plain_rclpy_plant_is_driven_to_track_in_realtime(tmp_path):
+    traj, plant, report = _external(tmp_path, "realtime", 3.0)
+    start, end = _tracking(traj)
+    assert end < 0.2 * start, (start, end)
+    assert plant["commands"] > 2000
+
+
+def test_an_external_plant_that_never_publishes_ends_the_run_naming_agent_and_topic(tmp_path):
+    res = el("run", PAPER_URDF, "--duration", 1.0, "--out", tmp_path, "--set", "agents[1].plant.process=external",
+             timeout=120)
+    assert res.returncode == 1
+    assert "agent_2: no joint_states on /el/agent_2/joint_states" in res.stdout + res.stderr
+
+
+def test_a_plant_outside_the_agent_needs_a_urdf_model(tmp_path):
+    res = el("run", SCENARIOS / "paper.yaml", "--duration", 0.1, "--out", tmp_path, "--set", "plant.process=separate")
+    assert res.returncode == 2
+    assert "plant.process (for agents[0]): separate: a plant outside the agent needs a URDF model" in res.stdout + \
+        res.stderr
+    assert load_scenario(PAPER_URDF).agents[0].process == "node"
