@@ -131,8 +131,8 @@ def _refusal(data):
 def test_plant_engines_are_refused_with_one_line_naming_the_field(tmp_path):
     said = _refusal(_eps_urdf(plant={"engine": "bullet"}))
     assert "plant.engine" in said and "model, mujoco" in said and "\n" not in said
-    said = _refusal(_eps_urdf(plant={"engine": "mujoco", "process": "separate"}))
-    assert "plant" in said and "process" in said and "\n" not in said
+    said = _refusal(_eps_urdf(plant={"engine": "mujoco", "process": "elsewhere"}))
+    assert "plant.process" in said and "node, separate, external" in said and "\n" not in said
     said = _refusal(_eps_urdf(control_period_s=0.00015))
     assert said.endswith("control_period_s: 0.00015 s must be a whole number of physics steps (0.0001 s) that "
                          "divides the communication period (0.001 s)")

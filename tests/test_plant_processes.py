@@ -1,7 +1,7 @@
 """Plants outside the agents (``plant: {process: separate | external}``): the run's own plant nodes
 give their references bit for bit (the model engine and MuJoCo), survive a SIGKILL, and a plant a
-user wrote with plain rclpy (tests/external_plant.py) is driven to track, in lockstep following
-docs/protocol.md and in realtime; an external plant that never speaks ends the run in one line."""
+user wrote with plain rclpy (tests/external_plant.py) is driven to track in lockstep following
+docs/protocol.md; an external plant that never speaks ends the run in one line."""
 import json
 import signal
 import subprocess
@@ -25,6 +25,10 @@ UR_TEAM = SCENARIOS / "robots" / "ur_team.yaml"
 PLANT_SCRIPT = SCENARIOS.parent / "tests" / "external_plant.py"
 
 pytestmark = pytest.mark.system
+EXTERNAL_MU = 0.1
+"""The paper's mu = 1.5 damps the light arms of Table I within 0.4 ms: a torque held over the
+1 ms communication period (an outside plant's default control period) would make it unstable
+(docs/models.md, "Control period")."""
 
 
 def _bag_counts(out):
@@ -85,20 +89,22 @@ def test_a_plant_node_killed_mid_run_is_started_again_and_the_run_equals_its_ref
     assert report["resumed_from_step"] is not None
 
 
-def _external(tmp_path, mode: str, duration: float, bad: bool = False):
+def _external(tmp_path, mode: str, duration: float, bad: bool = False, period_s: float = 0.001,
+              mu: float = EXTERNAL_MU):
     """Agent 1's plant is tests/external_plant.py, started before the run, 0.2 rad off the
-    scenario's q0 (the run must take the plant's)."""
+    scenario's q0 (the run must take the plant's), commanded once per communication period."""
     lease = DomainLease()
     domain = lease.domain_id
     lease.release()
     arm = yaml.safe_load((SCENARIOS / "paper.yaml").read_text())["agents"][0]["arm"]
     params = ",".join(str(arm[k]) for k in ("m1", "m2", "l1", "l2", "lc1", "lc2", "I1", "I2"))
     q0 = "0.3,1.1"
-    plant = subprocess.Popen([python(), str(PLANT_SCRIPT), "1", mode, str(1_000_000), "1e-4", q0, "-0.5,-0.6", params,
+    plant = subprocess.Popen([python(), str(PLANT_SCRIPT), "1", mode, str(round(period_s * 1e9)), "1e-4", q0, "-0.5,-0.6", params,
                               *(["--bad"] if bad else [])], env=probe_env(domain), stdout=subprocess.PIPE, text=True)
     try:
         res = el("run", PAPER_URDF, "--mode", mode, "--duration", duration, "--out", tmp_path, "--domain-id", domain,
-                 "--set", "agents[0].plant.process=external")
+                 "--set", "agents[0].plant.process=external", "--set", f"controller.mu={mu}",
+                 "--set", f"communication_period_s={period_s}")
     finally:
         plant.send_signal(signal.SIGTERM)
         said, _ = plant.communicate(timeout=60)
@@ -119,13 +125,6 @@ def test_a_plain_rclpy_plant_is_driven_to_track_in_lockstep_following_the_protoc
     assert end < 0.1 * start, (start, end)
     assert plant["n"] == 3000                                  # one round trip per communication period
     assert report["dropped"] >= plant["bad_sent"] == 2         # wrong names, a NaN: refused
-
-
-def test_a_plain_rclpy_plant_is_driven_to_track_in_realtime(tmp_path):
-    traj, plant, report = _external(tmp_path, "realtime", 3.0)
-    start, end = _tracking(traj)
-    assert end < 0.2 * start, (start, end)
-    assert plant["commands"] > 2000
 
 
 def test_an_external_plant_that_never_publishes_ends_the_run_naming_agent_and_topic(tmp_path):

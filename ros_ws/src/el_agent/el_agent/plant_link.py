@@ -42,7 +42,8 @@ class PlantLink:
         self.last_tau: tuple[float, ...] = (0.0,) * len(names)
         self.sent = self.received = 0
         per_period = node.cfg.substeps // node.cfg.agent.control_steps
-        self.pub = node.create_publisher(Float64MultiArray, pt.commands_topic(agent_id), pt.plant_writer_qos(per_period))
+        self.pub = node.create_publisher(Float64MultiArray, pt.commands_topic(agent_id),
+                                         pt.plant_writer_qos(per_period))
         self.sub = node.create_subscription(JointState, self.topic, self.on_state, pt.PLANT_QOS, raw=True)
 
     def matched(self) -> bool:
@@ -120,7 +121,8 @@ def plant_driver(node: Any, core: OutsidePlantCore, link: PlantLink) -> StepDriv
     if node.mode == "realtime":
         return RealtimePlantDriver(core, node.steps, node.mu, node.publish, node.finish, node.period_ns,
                                    cfg.stale_periods, cfg.start_wall_ns, link.send, STALE_CONTROL_PERIODS,
-                                   lambda text: node.get_logger().warning(f"{link.topic}: {text}"))
+                                   lambda text: node.warn("stale plant", f"{link.topic}: {text}"),
+                                   rejoin=node.resumed_from is not None)
     return LockstepPlantDriver(core, node.steps, node.mu, node.publish, node.finish,
                                Inbox(node.agent_id, node.period_ns, node.horizon, next_step=core.k, delay=cfg.delay),
                                link.send)

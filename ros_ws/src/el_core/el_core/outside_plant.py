@@ -14,9 +14,14 @@ the arm at t_n = n c, c = h / m; the torque of control step n acts over [t_n, t_
 """
 from __future__ import annotations
 
+import collections
+import os
+import struct
+import zlib
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+from el_core import native
 from el_core.controller import ControllerGains, control_torque
 from el_core.follower import AgentSample, AgentSpec, FollowerCore, HeldInputs, held_substeps
 from el_core.models.base import ModelError
@@ -49,7 +54,6 @@ def held_period(model: UrdfModel, disturbance, limit: Sequence[float] | None, en
     """The plant's step under a held torque: called (q, dq, tau, t_k, dt, s0, steps) -> (q, dq,
     applied). Compiled where the machine builds el_core.native, else the Python loop; MuJoCo
     for ``engine`` mujoco."""
-    from el_core import native  # the compiled library is built on first use, not at import
 
     limit = tuple(limit) if limit is not None else None
     if engine == "mujoco":
@@ -208,11 +212,6 @@ class PlantJournal:
     (state, command that led to it) pairs."""
 
     def __init__(self, path, dof: int, keep: int) -> None:
-        import collections
-        import os
-        import struct
-        import zlib
-
         self.path, self._crc = path, zlib.crc32
         self._record = struct.Struct(f"<q{4 * dof}d")
         self._dof = dof
@@ -255,5 +254,4 @@ class PlantJournal:
         return None
 
     def close(self) -> None:
-        import os
         os.close(self._fd)

@@ -68,7 +68,8 @@ class PlantConfig(_Timed):
                                                 x["disturbance.phase"]),
                           _effort_limit(v, model.dof), v["plant_engine"], v["control_steps"], "separate")
         return cls(agent, v["mode"], v["duration_s"], v["communication_period_s"], v["substeps"], v["scenario"],
-                   v["start_wall_ns"], v["recorded"], v["journal_path"], v["report_path"], v["repeat_s"], v["expected_subscribers"])
+                   v["start_wall_ns"], v["recorded"], v["journal_path"], v["report_path"], v["repeat_s"],
+                   v["expected_subscribers"])
 
     def parameters(self) -> dict[str, Any]:
         """The values of PLANT_PARAMETERS that give this configuration."""

@@ -88,8 +88,8 @@ class RealtimePlantDriver(RealtimeDriver):
 
     def __init__(self, core: OutsidePlantCore, steps: int, mu: float, emit: Emit, done: Done, period_ns: int,
                  stale_periods: int, epoch_ns: int, send: Send, stale_control_periods: int,
-                 on_stale: Callable[[str], None]) -> None:
-        super().__init__(core, steps, mu, emit, done, period_ns, stale_periods, epoch_ns)
+                 on_stale: Callable[[str], None], rejoin: bool = False) -> None:
+        super().__init__(core, steps, mu, emit, done, period_ns, stale_periods, epoch_ns, rejoin=rejoin)
         self.per_period = core.per_period
         self.control_ns = period_ns // core.per_period
         self.tick_period_ns = self.control_ns
@@ -133,10 +133,12 @@ class RealtimePlantDriver(RealtimeDriver):
         core = self.core
         if self.inputs is None:
             self.inputs = self._held_inputs(core.k * self.period_ns)
-        if k_target - 1 > core.k:
+        if self.rejoin:
             # Periods that passed while the process was away (a restarted agent): not run again.
-            self.skipped_steps += k_target - 1 - core.k
-            core.resume(replace(core.sample(), k=k_target - 1))
+            self.rejoin = False
+            if k_target - 1 > core.k:
+                self.skipped_steps += k_target - 1 - core.k
+                core.resume(replace(core.sample(), k=k_target - 1))
         while core.k < k_target:
             # Period k closes on the inputs held over it (gathered at t_k), as in lockstep.
             late = now_ns - (self.epoch_ns + (core.k + 1) * self.period_ns)

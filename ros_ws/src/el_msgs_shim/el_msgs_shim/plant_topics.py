@@ -25,7 +25,7 @@ from typing import NamedTuple
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from el_msgs_shim.auth import Authenticator, base_frame, signed_frame
+from el_msgs_shim.auth import Authenticator, base_frame
 from el_msgs_shim.cdr import pack_joint_state, unpack_joint_state
 from el_msgs_shim.errors import MessageError, Unauthenticated
 
@@ -54,6 +54,11 @@ TAG_DIGITS = 32
 @functools.cache
 def joint_states_topic(agent_id: int) -> str:
     return f"/el/agent_{agent_id}/joint_states"
+
+
+def is_joint_states_topic(topic: str) -> bool:
+    """Whether ``topic`` is an agent's joint_states (a plant's, perhaps one outside the run)."""
+    return topic.startswith("/el/agent_") and topic.endswith("/joint_states")
 
 
 @functools.cache
@@ -158,4 +163,5 @@ def decode_command(auth: Authenticator, agent_id: int, label: str, efforts: Sequ
 
 
 __all__ = ["PLANT_QOS", "PlantReading", "command_label", "commands_topic", "decode_command", "decode_plant_state",
-           "encode_plant_state", "joint_states_topic", "plant_frame", "plant_frame_of", "signed_frame"]
+           "encode_plant_state", "is_joint_states_topic", "joint_states_topic", "plant_frame", "plant_frame_of",
+           "plant_writer_qos"]

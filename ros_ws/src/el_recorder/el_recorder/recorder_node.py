@@ -30,6 +30,7 @@ from el_core.clock import wall_clock_ns
 from el_core.helper_config import RecorderConfig
 from el_core.recorded import RecordedStreams
 from el_msgs_shim import conventions as cv
+from el_msgs_shim import plant_topics as pt
 from el_msgs_shim.auth import Authenticator
 from el_msgs_shim.params import declare_all
 from el_msgs_shim.runtime import Finishable, import_message_type, process_usage, spin_node
@@ -122,8 +123,9 @@ class RecorderNode(Finishable, Node):
                 self.subscribe(topic, types[0], infos)
         # Every node has a /rosout and /parameter_events publisher, this one too: they say nothing
         # about whether the run is still going.
+        # Nor does a plant's joint_states: an external plant (a robot's driver) outlives the run.
         any_publisher = any(sub.get_publisher_count() > 0 for topic, sub in self.subscriptions_by_topic.items()
-                            if topic not in ("/rosout", "/parameter_events"))
+                            if topic not in ("/rosout", "/parameter_events") and not pt.is_joint_states_topic(topic))
         if any_publisher:
             self.seen_publishers, self.alone_since = True, None
         elif self.seen_publishers:
