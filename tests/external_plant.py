@@ -7,8 +7,8 @@ following docs/protocol.md ("Plants"). Its own arm, its own integrator, its own 
 lockstep: publishes state n stamped n CONTROL_NS, integrates the control period under the
 command labelled t_ns=<that stamp>, publishes n + 1; sends its state again every 0.5 s while no
 command answers it. realtime: every control period, integrates under the latest command and
-publishes its state stamped with the wall clock. --bad first publishes a state with wrong joint
-names and one with a NaN (the agent must refuse both). Ends on SIGTERM, printing its counts.
+publishes its state stamped with the wall clock. --bad publishes, on the first command, a state
+with wrong joint names and one with a NaN (the agent must refuse both). Ends on SIGTERM, printing its counts.
 """
 import json
 import math
@@ -79,6 +79,12 @@ class Plant(Node):
 
     def on_command(self, msg):
         self.counts["commands"] += 1
+        if self.bad:
+            # The agent is there (it commands): now what it must refuse, before the answer.
+            self.bad = False
+            self.state(0, names=["shoulder", "elbow"])
+            self.state(0, q=[math.nan, 0.0])
+            self.counts["bad_sent"] += 2
         label = msg.layout.dim[0].label.partition("#")[0] if msg.layout.dim else ""
         if self.mode == "realtime":
             self.tau = np.array(msg.data)
@@ -91,11 +97,6 @@ class Plant(Node):
     def tick(self):
         if self.pub.get_subscription_count() == 0:
             return
-        if self.bad:
-            self.bad = False
-            self.state(0, names=["shoulder", "elbow"])
-            self.state(0, q=[math.nan, 0.0])
-            self.counts["bad_sent"] += 2
         if self.mode == "realtime":
             self.integrate()
             self.state(time.time_ns())
