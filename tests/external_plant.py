@@ -6,9 +6,10 @@ following docs/protocol.md ("Plants"). Its own arm, its own integrator, its own 
 
 lockstep: publishes state n stamped n CONTROL_NS, integrates the control period under the
 command labelled t_ns=<that stamp>, publishes n + 1; sends its state again every 0.5 s while no
-command answers it. realtime: every control period, integrates under the latest command and
-publishes its state stamped with the wall clock. --bad publishes, on the first command, a state
-with wrong joint names and one with a NaN (the agent must refuse both). Ends on SIGTERM, printing its counts.
+command answers it. realtime: every control period, integrates under the latest command (held by its brakes
+until the first) and publishes its state stamped with the wall clock. --bad publishes, on the first command, a state
+with wrong joint names and one with a NaN (the agent must refuse both). SIGUSR1 mutes it for 0.3 s (a stalled
+driver). Ends on SIGTERM, printing its counts.
 """
 import json
 import math
@@ -56,10 +57,12 @@ class Plant(Node):
         self.pub = self.create_publisher(JointState, f"/el/agent_{agent}/joint_states", QOS)
         self.create_subscription(Float64MultiArray, f"/el/agent_{agent}/effort_controller/commands", self.on_command,
                                  QOS)
-        self.bad, self.sent_at = bad, 0.0
+        self.bad, self.sent_at, self.mute_until = bad, 0.0, 0.0
         self.create_timer(control_ns * 1e-9 if mode == "realtime" else 0.05, self.tick)
 
     def state(self, stamp_ns, names=None, q=None):
+        if time.monotonic() < self.mute_until:
+            return
         msg = JointState()
         msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
         msg.name = names or NAMES
@@ -98,7 +101,8 @@ class Plant(Node):
         if self.pub.get_subscription_count() == 0:
             return
         if self.mode == "realtime":
-            self.integrate()
+            if self.counts["commands"]:       # its brakes hold it until the first command
+                self.integrate()
             self.state(time.time_ns())
         elif time.monotonic() - self.sent_at >= 0.5:
             self.state(self.n * self.control_ns)
@@ -112,6 +116,8 @@ def main():
     node = Plant(agent, mode, control_ns, dt, q0, dq0, arm, "--bad" in sys.argv)
     stop = []
     signal.signal(signal.SIGTERM, lambda *_: stop.append(1))
+    # SIGUSR1: the driver stops publishing for 0.3 s (a stalled driver; it still integrates).
+    signal.signal(signal.SIGUSR1, lambda *_: setattr(node, "mute_until", time.monotonic() + 0.3))
     while rclpy.ok() and not stop:
         rclpy.spin_once(node, timeout_sec=0.05)
     print(json.dumps({**node.counts, "n": node.n}), flush=True)

@@ -1,7 +1,7 @@
 """Plants outside the agents (``plant: {process: separate | external}``): the run's own plant nodes
 give their references bit for bit (the model engine and MuJoCo), survive a SIGKILL, and a plant a
-user wrote with plain rclpy (tests/external_plant.py) is driven to track in lockstep following
-docs/protocol.md; an external plant that never speaks ends the run in one line."""
+user wrote with plain rclpy (tests/external_plant.py) is driven to track, in lockstep following
+docs/protocol.md and in realtime (its stall named); an external plant that never speaks ends the run in one line."""
 import json
 import signal
 import subprocess
@@ -28,7 +28,8 @@ pytestmark = pytest.mark.system
 EXTERNAL_MU = 0.1
 """The paper's mu = 1.5 damps the light arms of Table I within 0.4 ms: a torque held over the
 1 ms communication period (an outside plant's default control period) would make it unstable
-(docs/models.md, "Control period")."""
+(docs/models.md, "Where the plant runs")."""
+REALTIME_GAINS = ("controller.mu=0.05", "controller.eta=4", "controller.beta=5", "controller.epsilon=0.05")
 
 
 def _bag_counts(out):
@@ -90,7 +91,7 @@ def test_a_plant_node_killed_mid_run_is_started_again_and_the_run_equals_its_ref
 
 
 def _external(tmp_path, mode: str, duration: float, bad: bool = False, period_s: float = 0.001,
-              mu: float = EXTERNAL_MU):
+              gains: tuple[str, ...] = (f"controller.mu={EXTERNAL_MU}",), pause_at: float | None = None):
     """Agent 1's plant is tests/external_plant.py, started before the run, 0.2 rad off the
     scenario's q0 (the run must take the plant's), commanded once per communication period."""
     lease = DomainLease()
@@ -102,9 +103,17 @@ def _external(tmp_path, mode: str, duration: float, bad: bool = False, period_s:
     plant = subprocess.Popen([python(), str(PLANT_SCRIPT), "1", mode, str(round(period_s * 1e9)), "1e-4", q0, "-0.5,-0.6", params,
                               *(["--bad"] if bad else [])], env=probe_env(domain), stdout=subprocess.PIPE, text=True)
     try:
-        res = el("run", PAPER_URDF, "--mode", mode, "--duration", duration, "--out", tmp_path, "--domain-id", domain,
-                 "--set", "agents[0].plant.process=external", "--set", f"controller.mu={mu}",
-                 "--set", f"communication_period_s={period_s}")
+        args = ("run", PAPER_URDF, "--mode", mode, "--duration", duration, "--out", tmp_path, "--domain-id", domain,
+                "--set", "agents[0].plant.process=external", *(f"--set={g}" for g in gains),
+                "--set", f"communication_period_s={period_s}")
+        if pause_at is None:
+            res = el(*args)
+        else:
+            run = el_popen(*args)
+            wait_for_simulated_time(tmp_path, pause_at, timeout=120)
+            plant.send_signal(signal.SIGUSR1)          # the robot's driver sends nothing for 0.3 s
+            out, _ = run.communicate(timeout=300)
+            res = subprocess.CompletedProcess(args, run.returncode, out, "")
     finally:
         plant.send_signal(signal.SIGTERM)
         said, _ = plant.communicate(timeout=60)
@@ -125,6 +134,21 @@ def test_a_plain_rclpy_plant_is_driven_to_track_in_lockstep_following_the_protoc
     assert end < 0.1 * start, (start, end)
     assert plant["n"] == 3000                                  # one round trip per communication period
     assert report["dropped"] >= plant["bad_sent"] == 2         # wrong names, a NaN: refused
+
+
+def test_a_plain_rclpy_plant_is_driven_to_track_in_realtime_and_its_stall_is_named(tmp_path):
+    """At 200 Hz (what two cores hold beside the run's processes), with gains a 5 ms hold and a
+    period's latency keep stable (the paper's diverge: measured, velocities of 1e4 rad/s); the
+    plant sends nothing for 0.3 s from t = 1 s: the agent names the stale states and sends zero effort
+    meanwhile, then tracks again."""
+    traj, plant, report = _external(tmp_path, "realtime", 4.0, period_s=0.005, pause_at=1.0,
+                                    gains=REALTIME_GAINS)
+    err = np.linalg.norm(traj.q[:, 0] - traj.q0, axis=1)
+    last = err[-100:]
+    assert np.median(last[np.isfinite(last)]) < 0.3 * err[0], (err[0], last)
+    assert plant["commands"] > 0.8 * 4.0 / 0.005
+    assert report["realtime"]["stale_plant_commands"] > 0
+    assert "no joint_states younger than" in (RunDir(tmp_path).logs / "agent_1.log").read_text()
 
 
 def test_an_external_plant_that_never_publishes_ends_the_run_naming_agent_and_topic(tmp_path):

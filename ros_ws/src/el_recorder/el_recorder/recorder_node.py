@@ -202,7 +202,10 @@ class RecorderNode(Finishable, Node):
     def on_message(self, topic: str, data: bytes, track: bool, checked: bool = False) -> None:
         if self.bag.closed:
             return
-        self.last_rx = time.monotonic()
+        if not pt.is_joint_states_topic(topic):
+            # An external plant goes on publishing after the run: its states say nothing of
+            # whether the run's writers have left messages behind.
+            self.last_rx = time.monotonic()
         if checked:
             try:
                 self.auth.check(topic, data)
