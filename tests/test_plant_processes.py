@@ -63,6 +63,7 @@ def test_separate_plant_nodes_give_the_reference_bit_for_bit_and_the_bag_has_the
         assert report["conflicting_commands"] == 0 and report["dropped"] == 0
 
 
+@pytest.mark.slow
 def test_separate_mujoco_plants_of_an_industrial_team_give_the_reference_bit_for_bit(tmp_path):
     """UR arms in MuJoCo with their joint limits and ratings, a 0.5 ms control period."""
     sets = ["plant.process=separate", "plant.engine=mujoco", "control_period_s=0.0005"]
@@ -73,6 +74,7 @@ def test_separate_mujoco_plants_of_an_industrial_team_give_the_reference_bit_for
     assert counts["/el/agent_1/joint_states"] == 2 * round(sc.duration_s / sc.period_s) + 1
 
 
+@pytest.mark.slow
 def test_a_plant_node_killed_mid_run_is_started_again_and_the_run_equals_its_reference(tmp_path):
     sets = ["plant.process=separate"]
     run = el_popen("run", PAPER_URDF, "--duration", 1.5, "--out", tmp_path, "--respawn", "plant_3",
@@ -127,6 +129,7 @@ def _tracking(traj, agent_index: int = 0) -> tuple[float, float]:
     return float(err[0]), float(err[-1])
 
 
+@pytest.mark.slow
 def test_a_plain_rclpy_plant_is_driven_to_track_in_lockstep_following_the_protocol(tmp_path):
     traj, plant, report = _external(tmp_path, "lockstep", 3.0, bad=True)
     assert np.allclose(traj.q[0, 0], [0.3, 1.1])              # the plant's initial state, recorded
@@ -136,6 +139,7 @@ def test_a_plain_rclpy_plant_is_driven_to_track_in_lockstep_following_the_protoc
     assert report["dropped"] >= plant["bad_sent"] == 2         # wrong names, a NaN: refused
 
 
+@pytest.mark.alone   # realtime: the other worker's runs would take the cores its ticks need
 def test_a_plain_rclpy_plant_is_driven_to_track_in_realtime_and_its_stall_is_named(tmp_path):
     """At 200 Hz (what two cores hold beside the run's processes), with gains a 5 ms hold and a
     period's latency keep stable (the paper's diverge: measured, velocities of 1e4 rad/s); the
