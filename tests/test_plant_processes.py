@@ -74,6 +74,21 @@ def test_separate_mujoco_plants_of_an_industrial_team_give_the_reference_bit_for
     assert counts["/el/agent_1/joint_states"] == 2 * round(sc.duration_s / sc.period_s) + 1
 
 
+@pytest.mark.alone   # realtime
+def test_a_realtime_run_with_separate_mujoco_plants_records_every_state_and_command(tmp_path):
+    sets = ["plant.process=separate", "plant.engine=mujoco", "communication_period_s=0.005", *REALTIME_GAINS]
+    res = el("run", PAPER_URDF, "--mode", "realtime", "--duration", 2.0, "--out", tmp_path,
+             *(f"--set={s}" for s in sets))
+    assert res.returncode == 0, res.stdout + res.stderr
+    counts, run = _bag_counts(tmp_path), RunDir(tmp_path)
+    for i in range(1, 6):
+        plant = json.loads(run.report(f"plant_{i}").read_text())["published"]
+        agent = json.loads(run.report(f"agent_{i}").read_text())["published"]
+        states, commands = f"/el/agent_{i}/joint_states", f"/el/agent_{i}/effort_controller/commands"
+        assert counts[states] == plant[states] > 0.9 * 2.0 / 0.005
+        assert counts[commands] == agent[commands] > 0.9 * 2.0 / 0.005
+
+
 @pytest.mark.slow
 def test_a_plant_node_killed_mid_run_is_started_again_and_the_run_equals_its_reference(tmp_path):
     sets = ["plant.process=separate"]

@@ -241,13 +241,14 @@ def _open_table(source: str, path: Path, header: list[str]) -> set[str]:
 
 def sweep(source: str, fields: Sequence[SweptField], points: Sequence[tuple], out: Path, duration: float | None,
           jobs: int, scheduler: str | None = None, seeds: int = 1, repeats: int = 1,
-          task: Callable[..., dict] = run_task) -> Iterator[dict]:
+          task: Callable[..., dict] = run_task, client: Any | None = None) -> Iterator[dict]:
     """Run each point with seeds 0 .. ``seeds`` - 1 (:func:`seed_sets`), ``repeats`` times each,
     those DIR/sweep.csv lacks, as Dask tasks (a local cluster of ``jobs`` processes, or the
     cluster at ``scheduler``), appending each row as its run ends (and yielding it). ``task``
     (scenario, sets, duration, seed) gives a row: a reference run by default, or a distributed
     run (el_bringup.studies.sweep_runs). A task whose worker is lost is run again on another; a
-    row is written once, when it arrives."""
+    row is written once, when it arrives. ``client``: a Dask client already connected (kept open),
+    in place of ``scheduler`` and ``jobs``."""
     from distributed import as_completed
 
     out.mkdir(parents=True, exist_ok=True)
@@ -258,7 +259,8 @@ def sweep(source: str, fields: Sequence[SweptField], points: Sequence[tuple], ou
     if not todo:
         return
     scenario, tag = task_scenario(source), uuid.uuid4().hex[:12]
-    with dask_client(scheduler, jobs) as client, open(path, "a", newline="") as f:
+    connected = contextlib.nullcontext(client) if client is not None else dask_client(scheduler, jobs)
+    with connected as client, open(path, "a", newline="") as f:
         writer = csv.DictWriter(f, header)
         if f.tell() == 0:
             writer.writeheader()

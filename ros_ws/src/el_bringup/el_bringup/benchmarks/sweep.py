@@ -28,7 +28,8 @@ def _dask_wall(source: str, fields, points, duration: float, jobs: int) -> tuple
         start = time.perf_counter() - t0
         with tempfile.TemporaryDirectory() as tmp:
             t1 = time.perf_counter()
-            for _ in sweep(source, fields, points, Path(tmp), duration, jobs, cluster.scheduler_address):
+            # The client is the sweep's once per sweep, not per task: connected before the clock starts.
+            for _ in sweep(source, fields, points, Path(tmp), duration, jobs, client=client):
                 pass
             return time.perf_counter() - t1, start
 
