@@ -18,14 +18,13 @@ from el_bringup.deployment.hosts import HostNetwork, unavailable_reason
 from el_bringup.deployment.machines import private_mounts
 from el_bringup.supervision.processes import DomainLease
 from el_experiment.deployment import Deployment, Host
-from el_experiment.scenario import load_scenario
 from el_experiment.sweep import grid, parse_field, sweep
 from sysutil import ROOT, namespaces_left, own_links, project_namespaces, python
 
 WHY_NOT = unavailable_reason(impaired=False)
 pytestmark = [pytest.mark.system, pytest.mark.slow,
               pytest.mark.skipif(WHY_NOT is not None, reason=f"no network namespaces here: {WHY_NOT}")]
-PAPER = load_scenario(SCENARIOS / "paper.yaml")
+PAPER = str(SCENARIOS / "paper.yaml")
 SETS = ("controller.beta=20,30", "controller.eta=10,16")
 PORT = 8786
 
