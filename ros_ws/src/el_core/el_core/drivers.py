@@ -13,7 +13,7 @@ from dataclasses import replace
 
 from el_core.controller import ControllerGains
 from el_core.delay import extrapolated
-from el_core.follower import AgentSample, FollowerCore, gather_held_inputs
+from el_core.follower import AgentSample, FollowerCore, HeldInputs, gather_held_inputs
 from el_core.inbox import Inbox, Topology, merge_topology
 from el_core.lateness import LatenessHistogram
 from el_core.observer import ObserverGains
@@ -272,24 +272,28 @@ class RealtimeDriver(StepDriver):
             late = now_ns - (self.epoch_ns + t_ns + self.period_ns)
             self.lateness.add(late)
             self.interval_lateness.add(late)
-            topo = next((t for t in reversed(self.held) if t.from_ns <= t_ns), None)
-            if topo is not None and not topo.covers(t_ns):
-                # The last announced topology has run out and no newer one came (the topology
-                # manager is gone): no edge is known to be in force, so none is used.
-                self.steps_without_topology += 1
-                topo = None
-            fresh = self._fresh(t_ns)
-            sensing = tuple(e for e in (topo.sensing if topo else ()) if e.source in fresh and fresh[e.source][1])
-            estimate = tuple(e for e in (topo.estimate if topo else ()) if e.source in fresh and fresh[e.source][2])
-            if topo is not None:
-                self._count_missing(topo, sensing, estimate)
-            samples = {j: f[0] for j, f in fresh.items()}
-            core.step(gather_held_inputs(core.agent_id, sensing, estimate, samples, self.mu, len(core.q)))
+            core.step(self._held_inputs(t_ns))
             self.emit(core.sample())
         if core.k >= self.steps:
             self.done()
             return True
         return False
+
+    def _held_inputs(self, t_ns: int) -> HeldInputs:
+        """The inputs of the step at ``t_ns``: the edges in force whose source has a fresh sample."""
+        topo = next((t for t in reversed(self.held) if t.from_ns <= t_ns), None)
+        if topo is not None and not topo.covers(t_ns):
+            # The last announced topology has run out and no newer one came (the topology
+            # manager is gone): no edge is known to be in force, so none is used.
+            self.steps_without_topology += 1
+            topo = None
+        fresh = self._fresh(t_ns)
+        sensing = tuple(e for e in (topo.sensing if topo else ()) if e.source in fresh and fresh[e.source][1])
+        estimate = tuple(e for e in (topo.estimate if topo else ()) if e.source in fresh and fresh[e.source][2])
+        if topo is not None:
+            self._count_missing(topo, sensing, estimate)
+        samples = {j: f[0] for j, f in fresh.items()}
+        return gather_held_inputs(self.core.agent_id, sensing, estimate, samples, self.mu, len(self.core.q))
 
     def _count_missing(self, topo: Topology, sensing: tuple, estimate: tuple) -> None:
         """Count this agent's in-edges in force whose source had no fresh sample for the step."""

@@ -149,19 +149,6 @@ class RealtimePlantDriver(RealtimeDriver):
             self.emit(core.realtime_step(self.inputs, self.state if fresh else None, mean))
             self.inputs = self._held_inputs(core.k * self.period_ns)
 
-    def _held_inputs(self, t_ns: int) -> HeldInputs:
-        topo = next((t for t in reversed(self.topologies()) if t.from_ns <= t_ns), None)
-        if topo is not None and not topo.covers(t_ns):
-            self.steps_without_topology += 1
-            topo = None
-        fresh = self._fresh(t_ns)
-        sensing = tuple(e for e in (topo.sensing if topo else ()) if e.source in fresh and fresh[e.source][1])
-        estimate = tuple(e for e in (topo.estimate if topo else ()) if e.source in fresh and fresh[e.source][2])
-        if topo is not None:
-            self._count_missing(topo, sensing, estimate)
-        return gather_held_inputs(self.core.agent_id, sensing, estimate, {j: f[0] for j, f in fresh.items()}, self.mu,
-                                  len(self.core.q))
-
     def _command(self, fresh: bool) -> None:
         n = self.n
         if not fresh or self.state is None:
