@@ -21,4 +21,12 @@ setup(
                  "follower step, inbox, step drivers, journal, leader trajectories, switching graphs, "
                  "topology announcer, parameter ranges."),
     license='Apache-2.0',
+    # The laws this package ships, registered as any plugin's are (el_core.control_laws).
+    entry_points={
+        'el_network.controllers': [
+            'sign = el_core.control_laws:PaperSign',
+            'continuous = el_core.control_laws:PaperContinuous',
+            'computed_torque = el_core.control_laws:ComputedTorque',
+        ],
+    },
 )

@@ -21,7 +21,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
 from visualization_msgs.msg import MarkerArray
 
-from el_agent.plant_link import PlantLink, plant_driver
+from el_agent.plant_link import PlantLink, declared_law, plant_driver
 from el_core.agent_protocol import EarlyMessages, MarkerQueue, StallWatch, StartState
 from el_core.clock import wall_clock_ns
 from el_core.drivers import LockstepDriver, RealtimeDriver, StepDriver
@@ -96,10 +96,11 @@ class AgentNode(MessageChecks, Finishable, Node):
         # A plant outside the process (el_core.outside_plant): the agent keeps the observer and the law.
         self.plant = (PlantLink(self, a.agent_id, self.joints, a.process, self.mode,
                                 self.period_ns * a.control_steps // cfg.substeps) if a.process != "node" else None)
-        self.core = (OutsidePlantCore(a, cfg.controller, cfg.observer, cfg.period_s, cfg.substeps)
+        law = declared_law(self, cfg)
+        self.core = (OutsidePlantCore(a, cfg.controller, cfg.observer, cfg.period_s, cfg.substeps, law)
                      if self.plant is not None else (SkeletonCore if cfg.skeleton else FollowerCore)(
             a.agent_id, a.model, a.disturbance, a.q0, a.dq0, a.r_hat0, a.v_hat0, cfg.controller, cfg.observer,
-            cfg.period_s, cfg.substeps, a.effort_limit, a.engine, a.control_steps))
+            cfg.period_s, cfg.substeps, a.effort_limit, a.engine, a.control_steps, law))
         resume = self._resume()
         self.resumed_from = resume.k if resume is not None else None
         self.driver = self._driver(resume is not None)

@@ -1,6 +1,7 @@
-"""The agent's end of the plant boundary (``plant: {process: separate | external}``): effort
-commands out on /el/agent_<i>/effort_controller/commands, joint states in from
-/el/agent_<i>/joint_states (el_msgs_shim.plant_topics; docs/protocol.md, "Plants")."""
+"""What an agent node wires beside its core: the plant boundary (``plant: {process: separate |
+external}``: effort commands out on /el/agent_<i>/effort_controller/commands, joint states in from
+/el/agent_<i>/joint_states; el_msgs_shim.plant_topics, docs/protocol.md "Plants") and a plugin
+control law with its parameters (el_core.control_laws)."""
 from __future__ import annotations
 
 import time
@@ -9,12 +10,15 @@ from typing import Any
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
+from el_core.control_laws import ControlLaw, build_law, check_values, law_class
 from el_core.drivers import StepDriver
 from el_core.inbox import Inbox
+from el_core.node_config import LAW_PREFIX
 from el_core.outside_plant import OutsidePlantCore, PlantState
 from el_core.plant_drivers import LockstepPlantDriver, RealtimePlantDriver
 from el_msgs_shim import plant_topics as pt
 from el_msgs_shim.errors import MessageError
+from el_msgs_shim.params import declare
 
 STALE_CONTROL_PERIODS = 5
 """Realtime: joint_states older than this many control periods are stale (zero effort is sent)."""
@@ -126,3 +130,17 @@ def plant_driver(node: Any, core: OutsidePlantCore, link: PlantLink) -> StepDriv
     return LockstepPlantDriver(core, node.steps, node.mu, node.publish, node.finish,
                                Inbox(node.agent_id, node.period_ns, node.horizon, next_step=core.k, delay=cfg.delay),
                                link.send)
+
+
+def declared_law(node: Any, cfg: Any) -> ControlLaw | None:
+    """The plugin law of ``cfg`` (AgentConfig), its parameters declared on ``node`` as law.NAME
+    with their ranges and units (``ros2 param describe`` shows them); None for the paper's."""
+    if cfg.law is None:
+        return None
+    cls = law_class(cfg.law.type)
+    values = {p.name: declare(node, f"{LAW_PREFIX}{p.name}", float(p.default), f"{p.description} [{p.unit}]",
+                              p.low, p.high) for p in cls.parameters}
+    choice = cfg.law.with_values(check_values(cfg.law.type, values))
+    node.get_logger().info(f"controller {choice.type} ({cls.citation})" + (", with its nominal model"
+                                                                           if cls.needs_model else ""))
+    return build_law(choice, cfg.agent.model.dof, cfg.agent.model)

@@ -146,6 +146,6 @@ def node_specs(sc: Scenario, mode: str, out: Path, record: bool,
             expected_state_subscribers=listeners["sensing"] + (0 if record and mode == "lockstep" else 1) + extra,
             expected_estimate_subscribers=listeners["estimate"] + extra, team_joints=team,
             report_path=str(run.report(f"agent_{i}")), samples_path=str(run.agent_samples(i)),
-            journal_path=str(run.journal(f"agent_{i}")), progress_path=str(run.progress(f"agent_{i}")))
+            journal_path=str(run.journal(f"agent_{i}")), progress_path=str(run.progress(f"agent_{i}")), law=sc.law)
         specs.append(NodeSpec(f"agent_{i}", "el_agent.agent_node", config.parameters()))
     return specs

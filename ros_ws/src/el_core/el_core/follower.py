@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from el_core import native
+from el_core.control_laws import ControlLaw, LawInput, applied_torque
 from el_core.controller import ConsensusInput, ControllerGains, control_torque, reduce_consensus
 from el_core.models import EulerLagrangeModel, TwoLinkArm
 from el_core.models.base import ModelError
@@ -89,6 +90,8 @@ class HeldInputs:
 
     consensus: ConsensusInput
     estimates: tuple[tuple[float, EstimateSample], ...]
+    sensing: tuple[tuple[float, tuple[float, ...], tuple[float, ...]], ...] = ()
+    """(a_ij, q_j, dq_j) of the G_A neighbours as they came: what a plugin law reads."""
 
 
 class FollowerCore:
@@ -125,7 +128,7 @@ class FollowerCore:
                  q0: Sequence[float], dq0: Sequence[float], r_hat0: Sequence[float],
                  v_hat0: Sequence[float], controller: ControllerGains, observer: ObserverGains,
                  period: float, substeps: int, effort_limit: Sequence[float] | None = None,
-                 engine: str = "model", control_steps: int = 1) -> None:
+                 engine: str = "model", control_steps: int = 1, law: ControlLaw | None = None) -> None:
         self.agent_id = agent_id
         self._model = model
         self._disturbance = disturbance
@@ -145,6 +148,9 @@ class FollowerCore:
         self._substeps_of = period_substeps(model, disturbance, controller)
         self._urdf_period = plant_period(model, disturbance, self.effort_limit, engine, self._dt)
         self._hold = control_steps
+        self._law = law
+        if law is not None and engine != "model":
+            raise ModelError(f"controller {law.name} runs on the model engine only (not yet on {engine})")
         if control_steps < 1 or substeps % control_steps:
             raise ModelError(f"a control period of {control_steps} physics steps does not divide the {substeps} "
                              "of a communication period")
@@ -187,7 +193,13 @@ class FollowerCore:
         t_k = self.k * self._period
         r_hat, v_hat = self.r_hat, self.v_hat
         next_r, next_v = observer_step(r_hat, v_hat, held.estimates, self._observer, self._period)
-        if self._urdf_period is not None:
+        if self._law is not None:
+            q, dq, impulse, commanded = law_substeps(
+                self._model, self._disturbance, self.effort_limit, self._law, self.q, self.dq, r_hat, v_hat, held,
+                t_k, self._dt, self._substeps, self._hold)
+            if self.effort_limit is not None:
+                self.commanded = tuple(x / self._substeps for x in commanded)
+        elif self._urdf_period is not None:
             q, dq, impulse, commanded = self._urdf_period(
                 self.q, self.dq, r_hat, v_hat, held.consensus, self._controller, t_k, self._dt, self._substeps,
                 self._hold)
@@ -318,6 +330,35 @@ def urdf_substeps(model: UrdfModel, disturbance: SinusoidalDisturbance, limit: t
                 applied[k] = applied[k] + held * u[k]
                 commanded[k] = commanded[k] + held * tau[k]
     return tuple(qs), tuple(dqs), tuple(applied), tuple(commanded)
+
+
+def law_substeps(model: EulerLagrangeModel, disturbance: SinusoidalDisturbance, limit: tuple[float, ...] | None,
+                 law: ControlLaw, q: tuple, dq: tuple, r_hat: tuple, v_hat: tuple, held: HeldInputs, t_k: float,
+                 dt: float, substeps: int, hold: int = 1) -> tuple[tuple, tuple, tuple, tuple]:
+    """The physics steps of one period under a plugin law (el_core.control_laws): its torque
+    from :class:`~el_core.control_laws.LawInput` every ``hold`` steps, held between, saturated at
+    ``limit``; then the disturbance and ``model.forward_dynamics`` (its friction included) and
+    semi-implicit Euler, as :func:`joint_substeps`.
+
+    Returns q [rad], dq [rad/s] at t_k + substeps dt, and the sums over the steps of the applied
+    and of the commanded tau [N m]."""
+    p = len(q)
+    estimates = tuple((b, e.r_hat, e.v_hat) for b, e in held.estimates)
+    applied, commanded = [0.0] * p, [0.0] * p
+    tau: tuple[float, ...] = (0.0,) * p
+    u: tuple[float, ...] = tau
+    for s in range(substeps):
+        t = t_k + s * dt
+        if s % hold == 0:
+            tau = applied_torque(law, LawInput(t, q, dq, r_hat, v_hat, held.sensing, estimates))
+            u = tau if limit is None else tuple(max(-lim, min(lim, c)) for c, lim in zip(tau, limit))
+            applied = [a + hold * x for a, x in zip(applied, u)]
+            commanded = [c + hold * x for c, x in zip(commanded, tau)]
+        zeta = disturbance(t)
+        ddq = model.forward_dynamics(q, dq, [a - z for a, z in zip(u, zeta)])
+        dq = tuple(v + dt * a for v, a in zip(dq, ddq))
+        q = tuple(x + dt * v for x, v in zip(q, dq))
+    return q, dq, tuple(applied), tuple(commanded)
 
 
 def held_substeps(model: UrdfModel, disturbance: SinusoidalDisturbance, limit: tuple[float, ...] | None,
@@ -492,4 +533,4 @@ def gather_held_inputs(agent_id: int, sensing_edges, estimate_edges, samples, mu
     sensing = [(e.weight, samples[e.source].q, samples[e.source].dq)
                for e in sensing_edges if e.target == agent_id]
     estimates = tuple((e.weight, samples[e.source].estimate) for e in estimate_edges if e.target == agent_id)
-    return HeldInputs(reduce_consensus(sensing, mu, dof), estimates)
+    return HeldInputs(reduce_consensus(sensing, mu, dof), estimates, tuple(sensing))

@@ -15,6 +15,7 @@ from functools import cached_property
 from typing import Any
 
 from el_core.announcer import Request, parse_request
+from el_core.control_laws import LawChoice
 from el_core.controller import ControllerGains
 from el_core.delay import NO_DELAY, LinkDelay
 from el_core.follower import AgentSpec
@@ -28,6 +29,8 @@ from el_core.params import MAX_SUBSTEPS, NS_PER_S, RANGES
 from el_core.plant import SinusoidalDisturbance
 from el_core.trajectories import Sinusoid, SumOfSinusoids
 
+LAW_PREFIX = "law."
+"""A plugin law's parameters are the agent's parameters law.NAME (el_core.control_laws)."""
 LOCKSTEP_WINDOW = 20
 """Lockstep: steps the leader may run ahead of the slowest agent."""
 ARM_MARKERS_PER_S = 30.0
@@ -201,6 +204,8 @@ AGENT_PARAMETERS = (
     *(_ranged(f"disturbance.{name}", [0.0, 0.0]) for name in ("amplitude", "frequency", "phase")),
     ParamSpec("effort_limit", [0.0], "Each actuator's rating [N m], one per joint: the applied torque saturates "
               "there, and the commanded goes out on /el/agent_<i>/commanded ([0.0]: no limit)"),
+    ParamSpec("controller_type", "", "A plugin control law (el_core.control_laws; its parameters are law.NAME); "
+              "'' : the paper's, sign or continuous as epsilon says"),
     ParamSpec("plant_engine", "model", "What integrates a URDF arm: model (pinocchio's tree, compiled) or mujoco"),
     ParamSpec("plant_process", "node", "Where the arm is integrated: node (here), separate (a plant node of the "
               "run) or external (a plant someone else started), on /el/agent_<i>/joint_states and "
@@ -317,6 +322,7 @@ class AgentConfig(_Timed):
     skeleton: bool = False
     delay: LinkDelay = NO_DELAY
     team_joints: tuple[tuple[str, ...], ...] = ()
+    law: LawChoice | None = None
 
     @classmethod
     def from_parameters(cls, v: Mapping[str, Any]) -> AgentConfig:
@@ -344,7 +350,8 @@ class AgentConfig(_Timed):
             world_reach=v["world_reach"], window=v["window"], stale_periods=v["stale_periods"],
             delay=LinkDelay(v["delay_steps"], v["delay_compensation"]), report_path=v["report_path"],
             samples_path=v["samples_path"], journal_path=v["journal_path"], progress_path=v["progress_path"],
-            skeleton=v["skeleton"], team_joints=team_joints_from(v["team_joint_names"]))
+            skeleton=v["skeleton"], team_joints=team_joints_from(v["team_joint_names"]),
+            law=LawChoice(v["controller_type"]) if v["controller_type"] else None)
 
     @property
     def arm_every(self) -> int:
@@ -374,7 +381,9 @@ class AgentConfig(_Timed):
             stale_periods=self.stale_periods, delay_steps=self.delay.steps,
             delay_compensation=self.delay.compensate, report_path=self.report_path, samples_path=self.samples_path,
             journal_path=self.journal_path, progress_path=self.progress_path, skeleton=self.skeleton,
-            team_joint_names=team_joints_parameter(self.team_joints))
+            team_joint_names=team_joints_parameter(self.team_joints),
+            controller_type=self.law.type if self.law else "",
+            **({f"{LAW_PREFIX}{k}": v for k, v in self.law.values} if self.law else {}))
 
 
 LEADER_PARAMETERS = (

@@ -22,6 +22,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 from el_core import native
+from el_core.control_laws import ControlLaw, LawInput, applied_torque
 from el_core.controller import ControllerGains, control_torque
 from el_core.follower import AgentSample, AgentSpec, FollowerCore, HeldInputs, held_substeps
 from el_core.models.base import ModelError
@@ -118,9 +119,9 @@ class OutsidePlantCore(FollowerCore):
     """
 
     def __init__(self, spec: AgentSpec, controller: ControllerGains, observer: ObserverGains, period: float,
-                 substeps: int) -> None:
+                 substeps: int, law: ControlLaw | None = None) -> None:
         super().__init__(spec.agent_id, spec.model, spec.disturbance, spec.q0, spec.dq0, spec.r_hat0, spec.v_hat0,
-                         controller, observer, period, substeps, spec.effort_limit, "model", 1)
+                         controller, observer, period, substeps, spec.effort_limit, "model", 1, law)
         if substeps % spec.control_steps:
             raise ModelError(f"a control period of {spec.control_steps} physics steps does not divide the "
                              f"{substeps} of a communication period")
@@ -146,7 +147,7 @@ class OutsidePlantCore(FollowerCore):
 
     def _command(self, q: tuple, dq: tuple) -> tuple[int, tuple[float, ...]]:
         assert self._held is not None
-        tau = control_torque(q, dq, self.r_hat, self.v_hat, self._held.consensus, self._controller)
+        tau = self._torque(q, dq, self._held, self.k * self._period + self._j * self.hold * self._dt)
         self._commanded = [c + self.hold * x for c, x in zip(self._commanded, tau)]
         self.last_command = (self.k * self.per_period + self._j, tau)
         return self.last_command
@@ -199,7 +200,14 @@ class OutsidePlantCore(FollowerCore):
     def realtime_command(self, held: HeldInputs, state: PlantState) -> tuple[float, ...]:
         """Realtime: the torque [N m] for the latest plant state, on the held inputs and the
         current estimate."""
-        return control_torque(state.q, state.dq, self.r_hat, self.v_hat, held.consensus, self._controller)
+        return self._torque(state.q, state.dq, held, self.k * self._period)
+
+    def _torque(self, q: tuple, dq: tuple, held: HeldInputs, t: float) -> tuple[float, ...]:
+        """The paper's law, or the plugin's (el_core.control_laws), at the plant's state."""
+        if self._law is None:
+            return control_torque(q, dq, self.r_hat, self.v_hat, held.consensus, self._controller)
+        estimates = tuple((b, e.r_hat, e.v_hat) for b, e in held.estimates)
+        return applied_torque(self._law, LawInput(t, q, dq, self.r_hat, self.v_hat, held.sensing, estimates))
 
 
 class PlantJournal:

@@ -10,6 +10,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from el_core.announcer import OperatedSchedule, Request
+from el_core.control_laws import build_law
 from el_core.controller import ControllerGains
 from el_core.delay import received
 from el_core.follower import FollowerCore, gather_held_inputs, leader_sample
@@ -23,9 +24,10 @@ from el_experiment.scenario import Scenario, load_scenario, scenario_text
 def make_follower(scenario: Scenario, agent_id: int) -> FollowerCore:
     """The :class:`FollowerCore` of one agent of the scenario, in its initial state."""
     spec = scenario.agent(agent_id)
+    law = build_law(scenario.law, spec.model.dof, spec.model) if scenario.law is not None else None
     return FollowerCore(agent_id, spec.model, spec.disturbance, spec.q0, spec.dq0, spec.r_hat0, spec.v_hat0,
                         scenario.controller, scenario.observer, scenario.period_s, scenario.substeps,
-                        spec.effort_limit, spec.engine, spec.control_steps)
+                        spec.effort_limit, spec.engine, spec.control_steps, law)
 
 
 @dataclass(frozen=True)

@@ -14,6 +14,7 @@ from typing import Any
 
 import yaml
 
+from el_core.control_laws import LawChoice
 from el_core.controller import ControllerGains
 from el_core.delay import NO_DELAY, LinkDelay
 from el_core.follower import AgentSpec
@@ -27,6 +28,7 @@ from el_core.params import MAX_AGENTS, MAX_SAMPLES, MAX_SCENARIO_BYTES, MAX_SUBS
 from el_core.plant import SinusoidalDisturbance
 from el_core.trajectories import Sinusoid, SumOfSinusoids, constant_pose, paper_family
 from el_experiment.fields import Fields, FileError
+from el_experiment.law_fields import parse_controller
 from el_experiment.plant_fields import TEAM_PLANT, control_steps, parse_effort_limit, parse_plant, with_plant
 from el_experiment.yamlfile import parse_yaml, read_text
 
@@ -56,6 +58,7 @@ class Scenario:
     defined_duration_ns: int   # the file's duration_s: a run cut by with_duration keeps it
     delay: LinkDelay = NO_DELAY
     overrides: tuple[str, ...] = ()   # the --set PATH=VALUE applied to the file (el_experiment.overrides)
+    law: LawChoice | None = None      # a plugin law (el_core.control_laws); None: the paper's, by controller
 
     @property
     def defined_duration_s(self) -> float:
@@ -202,13 +205,7 @@ def parse_scenario(data: Any, source: str = "<scenario>", default_name: str = "s
 
     substeps = period_ns // physics_ns
 
-    ctl = c.mapping(data["controller"], "controller", {"mu", "eta", "beta", "epsilon"}, {"mu", "eta", "beta"})
-    eps = ctl.get("epsilon")
-    controller = ControllerGains(
-        mu=c.ranged(ctl["mu"], "controller.mu", "mu"),
-        eta=c.ranged(ctl["eta"], "controller.eta", "eta"),
-        beta=c.ranged(ctl["beta"], "controller.beta", "beta"),
-        epsilon=None if eps is None else c.ranged(eps, "controller.epsilon", "epsilon"))
+    controller, law = parse_controller(c, data["controller"])
     obs = c.mapping(data["observer"], "observer", {"omega1", "omega2"}, {"omega1", "omega2"})
     observer = ObserverGains(c.ranged(obs["omega1"], "observer.omega1", "omega1"),
                              c.ranged(obs["omega2"], "observer.omega2", "omega2"))
@@ -249,7 +246,7 @@ def parse_scenario(data: Any, source: str = "<scenario>", default_name: str = "s
                     substeps=period_ns // physics_ns, controller=controller, observer=observer,
                     leader=leader, leader_spec=leader_spec, agents=tuple(agents), topology=topology,
                     expect_claims=expect, baseline=baseline, raw=data, defined_duration_ns=duration_ns,
-                    delay=delay)
+                    delay=delay, law=law)
 
 
 def _parse_delay(c: Fields, spec: Any) -> LinkDelay:

@@ -17,6 +17,7 @@ import time
 from pathlib import Path
 
 from rclpy.node import Node
+from rclpy.subscription import Subscription
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, Header
 
@@ -60,7 +61,9 @@ class PlantNode(MessageChecks, Finishable, Node):
         self.published_n = -1
         self.state_pub = self.create_publisher(JointState, pt.joint_states_topic(self.agent_id),
                                                pt.plant_writer_qos(self.plant.per_period))
-        self.create_subscription(Float64MultiArray, pt.commands_topic(self.agent_id), self.on_command, pt.PLANT_QOS)
+        # Made once joint_states has its readers (the agent, the recorder): the agent waits for this
+        # reader before its sample 0, so the run starts only when no state can go unrecorded.
+        self.command_sub: Subscription | None = None
         if cfg.mode == "realtime":
             self.create_subscription(Header, cv.START_TOPIC, self.on_start, cv.START_QOS, raw=True)
             self.tick_timer = None
@@ -75,11 +78,16 @@ class PlantNode(MessageChecks, Finishable, Node):
         self.sent_at, self.published_n = time.monotonic(), state.n
 
     def poll(self) -> None:
-        """Lockstep: the first state once a reader is there, then again while unanswered."""
+        """The command reader once the states are read; in lockstep, the first state then, and
+        again while unanswered."""
+        read = self.state_pub.get_subscription_count() >= self.cfg.expected_subscribers
+        if self.command_sub is None and read:
+            self.command_sub = self.create_subscription(Float64MultiArray, pt.commands_topic(self.agent_id),
+                                                        self.on_command, pt.PLANT_QOS)
         if self.cfg.mode == "realtime" or self.finished or self.stopping:
             return
         due = time.monotonic() - self.sent_at >= self.cfg.repeat_s or self.counts["states"] == 0
-        if due and self.state_pub.get_subscription_count() >= self.cfg.expected_subscribers:
+        if due and read:
             if self.counts["states"]:
                 self.counts["repeats"] += 1
             self.publish_state(self.plant.state)

@@ -1,10 +1,11 @@
 """``scripts/el bench NAME``: speed and memory, as ratios against a baseline measured in the same
 invocation (never in a timed test). REGISTRY names every benchmark; each module of this package
-holds one theme: runs (one run's speed), recording, middleware, machines, scale, plants, sweep."""
+holds one theme: runs (one run's speed), recording, middleware, machines, scale, plants, sweep, controllers."""
 from __future__ import annotations
 
 from collections.abc import Callable
 
+from el_bringup.benchmarks.controllers import bench_controllers
 from el_bringup.benchmarks.machines import bench_clock, bench_deploy, bench_machines
 from el_bringup.benchmarks.middleware import bench_auth, bench_publish, bench_transport
 from el_bringup.benchmarks.plants import bench_plants
@@ -26,7 +27,7 @@ REGISTRY: dict[str, Callable[[float | None], object]] = {
     "scale": bench_scale, "startup": bench_startup, "transport": bench_transport,
     "publish": lambda duration: bench_publish(), "models": bench_models, "auth": bench_auth,
     "machines": bench_machines, "clock": bench_clock, "plants": bench_plants,
-    "sweep": bench_sweep,
+    "sweep": bench_sweep, "controllers": bench_controllers,
 }
 """The benchmarks ``all`` runs, in this order, each given the ``--duration`` asked for (None: its own)."""
 

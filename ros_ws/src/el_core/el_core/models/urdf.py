@@ -261,6 +261,10 @@ class UrdfModel:
         """C(q, dq) [kg m^2/s], shape (p, p): pinocchio's, for which dM/dt - 2C is skew (P3)."""
         return np.array(self._pin.computeCoriolisMatrix(self._model, self._data, *self._arrays(q, dq)))
 
+    def inverse_dynamics(self, q: Vector, dq: Vector, ddq: Vector) -> np.ndarray:
+        """M(q) ddq + C(q, dq) dq + g(q) [N m], shape (p,) (pinocchio's RNEA; no friction)."""
+        return np.array(self._pin.rnea(self._model, self._data, *self._arrays(q, dq), np.asarray(ddq, dtype=float)))
+
     def gravity(self, q: Vector) -> np.ndarray:
         """g(q) [N m], shape (p,)."""
         return np.array(self._pin.computeGeneralizedGravity(self._model, self._data, self._arrays(q)[0]))

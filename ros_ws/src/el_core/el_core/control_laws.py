@@ -1,0 +1,211 @@
+"""Control laws as plugins, free of ROS: the interface, the registry and the laws this project ships.
+
+A law is a class registered under the Python entry-point group ``el_network.controllers``; a
+scenario picks one by name (``controller: {type: NAME, ...its parameters}``). It is given only what
+a distributed agent may know (:class:`LawInput`: its own state, its leader estimate, the held
+samples of its in-neighbours on each graph, t) and, if it declares ``needs_model``, its own
+*nominal* model: the URDF as the agent's designer has it, without the payload, the link scaling and
+the friction the scenario gives the plant (el_core.models.urdf.Perturbation).
+
+The paper's two laws are registered the same way (``sign``, ``continuous``); they run on the
+fused and compiled period steps of el_core.follower, every other law on the generic loop
+(:func:`el_core.follower.law_substeps`).
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, replace
+from importlib.metadata import entry_points
+from typing import Any, ClassVar
+
+from el_core.models import EulerLagrangeModel
+from el_core.models.urdf import Perturbation, UrdfModel, build_model
+
+GROUP = "el_network.controllers"
+PAPER_LAWS = ("sign", "continuous")
+
+
+class LawError(ValueError):
+    """A controller type or parameter that cannot be used, or a law that failed at run time."""
+
+
+@dataclass(frozen=True)
+class LawParameter:
+    """One parameter of a law: name, default, range [low, high], unit, description; ``live``:
+    changeable while the agent runs (``ros2 param set``, ``scripts/el ctl``)."""
+
+    name: str
+    default: float
+    low: float
+    high: float
+    unit: str
+    description: str
+    live: bool = True
+
+    def reason(self, value: Any) -> str | None:
+        """Why ``value`` is not a value of this parameter, or None."""
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            return f"must be a finite number, got {value!r}"
+        if not self.low <= value <= self.high:
+            return f"must be in [{self.low:g}, {self.high:g}] {self.unit}, got {value!r}"
+        return None
+
+
+@dataclass(frozen=True)
+class LawInput:
+    """What agent i knows at a physics step: t [s]; its own q [rad], dq [rad/s] and leader
+    estimate r_hat [rad], v_hat [rad/s], each shape (p,); the held samples of its in-neighbours,
+    ``sensing``: (a_ij, q_j, dq_j) on G_A, ``estimates``: (b_ij, r_hat_j, v_hat_j) on G_B (the
+    leader's true state as j = 0)."""
+
+    t: float
+    q: tuple[float, ...]
+    dq: tuple[float, ...]
+    r_hat: tuple[float, ...]
+    v_hat: tuple[float, ...]
+    sensing: tuple[tuple[float, tuple[float, ...], tuple[float, ...]], ...] = ()
+    estimates: tuple[tuple[float, tuple[float, ...], tuple[float, ...]], ...] = ()
+
+
+class ControlLaw:
+    """The interface of a law. A subclass sets ``name``, ``parameters``, ``needs_model`` and
+    ``citation``, and implements :meth:`torque`; it is built with its parameter values, the
+    number of joints p and (``needs_model``) the agent's nominal model, else None."""
+
+    name: ClassVar[str] = ""
+    parameters: ClassVar[tuple[LawParameter, ...]] = ()
+    needs_model: ClassVar[bool] = False
+    citation: ClassVar[str] = ""
+
+    def __init__(self, values: Mapping[str, float], dof: int, model: EulerLagrangeModel | None) -> None:
+        self.values, self.dof, self.model = dict(values), dof, model
+
+    def torque(self, x: LawInput) -> Sequence[float]:
+        """tau_i [N m], shape (p,)."""
+        raise NotImplementedError
+
+
+@dataclass(frozen=True)
+class LawChoice:
+    """The law a scenario names and its parameter values (each checked against its range)."""
+
+    type: str
+    values: tuple[tuple[str, float], ...] = field(default=())
+
+    @property
+    def paper(self) -> bool:
+        return self.type in PAPER_LAWS
+
+    def with_values(self, values: Mapping[str, float]) -> LawChoice:
+        return replace(self, values=tuple(sorted({**dict(self.values), **values}.items())))
+
+
+class PaperSign(ControlLaw):
+    """eq:claw_track_sign, run on el_core.follower's fused steps (its gains are ControllerGains)."""
+
+    name = "sign"
+    citation = "Ye, Anderson, Yu, arXiv 1802.00906, eq. (15)"
+
+
+class PaperContinuous(ControlLaw):
+    """eq:claw_track_sig, run on el_core.follower's fused steps."""
+
+    name = "continuous"
+    citation = "Ye, Anderson, Yu, arXiv 1802.00906, eq. (35)"
+
+
+class ComputedTorque(ControlLaw):
+    """Computed torque on the observer's estimate, with the agent's nominal model:
+    tau = M^(q) a + C^(q, dq) dq + g^(q), a = -kp (q - r_hat) - kd (dq - v_hat), the inverse-dynamics
+    law of a user who knows the model (Spong, Hutchinson, Vidyasagar, Robot Modeling and Control,
+    2nd ed., section 9.3), on the estimate of the leader in place of a known reference."""
+
+    name = "computed_torque"
+    needs_model = True
+    citation = "Spong, Hutchinson, Vidyasagar, Robot Modeling and Control (2020), sec. 9.3"
+    parameters = (LawParameter("kp", 100.0, 0.0, 1e6, "1/s^2", "stiffness of the error dynamics"),
+                  LawParameter("kd", 20.0, 0.0, 1e4, "1/s", "damping of the error dynamics"))
+
+    def torque(self, x: LawInput) -> Sequence[float]:
+        model = self.model
+        assert isinstance(model, UrdfModel)
+        kp, kd = self.values["kp"], self.values["kd"]
+        a = [-kp * (qk - rk) - kd * (vk - wk) for qk, rk, vk, wk in zip(x.q, x.r_hat, x.dq, x.v_hat)]
+        return model.inverse_dynamics(x.q, x.dq, a).tolist()
+
+
+BUILTIN: dict[str, type[ControlLaw]] = {cls.name: cls for cls in (PaperSign, PaperContinuous, ComputedTorque)}
+
+
+def registered() -> dict[str, type[ControlLaw]]:
+    """Every law by name: the entry points of group GROUP of the installed distributions (a
+    colcon workspace's el_core among them) and this module's own, which a source checkout runs."""
+    found = dict(BUILTIN)
+    for ep in entry_points(group=GROUP):
+        if ep.name in found:
+            continue
+        try:
+            cls = ep.load()
+        except Exception as exc:   # a broken plugin package: named, the others still usable
+            raise LawError(f"controller plugin {ep.name!r} ({ep.value}) cannot be loaded: {exc}") from exc
+        if not (isinstance(cls, type) and issubclass(cls, ControlLaw)):
+            raise LawError(f"controller plugin {ep.name!r} ({ep.value}) is not a ControlLaw subclass")
+        found[ep.name] = cls
+    return found
+
+
+def law_class(name: str) -> type[ControlLaw]:
+    """The law registered as ``name``; LawError listing the known ones."""
+    laws = registered()
+    if name not in laws:
+        raise LawError(f"{name!r} is not a known controller (known: {', '.join(sorted(laws))})")
+    return laws[name]
+
+
+def check_values(name: str, given: Mapping[str, Any]) -> dict[str, float]:
+    """The parameter values of law ``name``: its defaults, overridden by ``given``, each checked."""
+    cls = law_class(name)
+    known = {p.name: p for p in cls.parameters}
+    for key in given:
+        if key not in known:
+            raise LawError(f"{key}: {name} has no parameter {key!r} (its parameters: "
+                           f"{', '.join(known) or 'none'})")
+    values = {p.name: p.default for p in cls.parameters}
+    for key, value in given.items():
+        why = known[key].reason(value)
+        if why is not None:
+            raise LawError(f"{key}: {why}")
+        values[key] = float(value)
+    return values
+
+
+def nominal_model(model: EulerLagrangeModel) -> EulerLagrangeModel:
+    """What the agent's designer has of its plant: the same URDF, joints and armature, without
+    the payload, the link scaling and the friction the plant has and the controller is not told."""
+    if not isinstance(model, UrdfModel):
+        raise LawError(f"a model-based controller needs a URDF model, not {model!r} (the paper's arms as URDF: "
+                       "scenarios/robots/urdf)")
+    return build_model(replace(model.spec, perturbation=Perturbation()))
+
+
+def build_law(choice: LawChoice, dof: int, model: EulerLagrangeModel) -> ControlLaw:
+    """The law of ``choice`` for an agent of p = ``dof`` joints whose plant is ``model`` (a law
+    that needs a model gets its nominal one, never the plant)."""
+    cls = law_class(choice.type)
+    return cls(dict(choice.values), dof, nominal_model(model) if cls.needs_model else None)
+
+
+def applied_torque(law: ControlLaw, x: LawInput) -> tuple[float, ...]:
+    """``law.torque(x)`` checked: p finite numbers, else LawError naming the law."""
+    try:
+        tau = tuple(float(v) for v in law.torque(x))
+    except LawError:
+        raise
+    except Exception as exc:
+        raise LawError(f"controller {law.name} raised {type(exc).__name__}: {exc}") from exc
+    if len(tau) != law.dof:
+        raise LawError(f"controller {law.name} returned {len(tau)} torques for {law.dof} joints")
+    if not all(map(math.isfinite, tau)):
+        raise LawError(f"controller {law.name} returned a torque that is not finite: {tau}")
+    return tau

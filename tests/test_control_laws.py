@@ -1,0 +1,131 @@
+"""Control laws as plugins (el_core.control_laws): the registry and its one-line refusals, what a
+law is given (its own state, estimate and held neighbour samples; a nominal model only if it asks),
+a law that fails stopping with its name, the computed-torque baseline tracking, and a plugin
+package installed from a folder outside the project running in the reference and in lockstep,
+bit for bit."""
+import math
+import os
+import shutil
+import subprocess
+
+import numpy as np
+import pytest
+
+from conftest import SCENARIOS
+from el_analysis.recording import read_recording
+from el_bringup.launcher import collect_trajectories
+from el_core.control_laws import (
+    ControlLaw,
+    LawChoice,
+    LawError,
+    LawInput,
+    applied_torque,
+    build_law,
+    law_class,
+    nominal_model,
+    registered,
+)
+from el_core.models.robots import robot
+from el_core.models.urdf import Perturbation, UrdfSpec, build_model
+from el_experiment.overrides import load_scenario_with
+from el_experiment.reference import run_reference
+from el_experiment.scenario import ScenarioError
+from sysutil import ROOT, el, python
+
+PAPER_URDF = SCENARIOS / "robots" / "paper_urdf.yaml"
+CT = "controller={type: computed_torque, kp: 400, kd: 40}"
+
+
+def test_the_paper_laws_and_the_baselines_are_registered_and_an_unknown_type_lists_them():
+    assert {"sign", "continuous", "computed_torque"} <= set(registered())
+    with pytest.raises(LawError, match=r"'pid' is not a known controller \(known: .*computed_torque.*sign"):
+        law_class("pid")
+    for sets, why in ((["controller={type: pid}"], "controller.type: 'pid' is not a known controller"),
+                      (["controller={type: computed_torque, kp: -1}"], "controller.kp: must be in [0, 1e+06]"),
+                      (["controller={type: computed_torque, ki: 1}"], "controller.ki: computed_torque has no "
+                                                                         "parameter 'ki'"),
+                      (["controller={type: continuous, mu: 1.5, eta: 16, beta: 25}"],
+                       "controller.epsilon: type: continuous needs epsilon")):
+        with pytest.raises(ScenarioError) as err:
+            load_scenario_with(PAPER_URDF, sets)
+        assert why in str(err.value) and "\n" not in str(err.value)
+
+
+def test_a_scenario_without_a_type_keeps_the_papers_law():
+    sc = load_scenario_with(PAPER_URDF, [])
+    assert sc.law is None and sc.controller.epsilon is None
+    assert load_scenario_with(PAPER_URDF, ["controller.type=sign"]).law is None
+    ct = load_scenario_with(PAPER_URDF, ["controller={type: computed_torque}"]).law
+    assert ct == LawChoice("computed_torque", (("kd", 20.0), ("kp", 100.0)))   # its defaults
+
+
+def test_a_model_based_law_gets_the_nominal_model_not_the_plant():
+    path, locked = robot("ur5")
+    plant = build_model(UrdfSpec(str(path), locked, Perturbation(payload_kg=2.0, viscous=(0.5,) * 6), robot="ur5"))
+    law = build_law(LawChoice("computed_torque", (("kd", 1.0), ("kp", 1.0))), 6, plant)
+    q = (0.1, -1.0, 1.0, 0.0, 0.5, 0.0)
+    assert law.model is not plant and law.model.spec.perturbation == Perturbation()
+    assert np.allclose(law.model.gravity(q), nominal_model(plant).gravity(q))
+    assert not np.allclose(law.model.gravity(q), plant.gravity(q))          # the payload is the plant's alone
+    assert build_law(LawChoice("sign"), 6, plant).model is None             # a law that asks for none has none
+
+
+class _Broken(ControlLaw):
+    name = "broken"
+
+    def __init__(self, result):
+        super().__init__({}, 2, None)
+        self.result = result
+
+    def torque(self, x):
+        if isinstance(self.result, Exception):
+            raise self.result
+        return self.result
+
+
+@pytest.mark.parametrize(("result", "why"), [
+    (ZeroDivisionError("float division by zero"), "controller broken raised ZeroDivisionError: float division"),
+    ([1.0], "controller broken returned 1 torques for 2 joints"),
+    ([1.0, math.nan], "controller broken returned a torque that is not finite"),
+])
+def test_a_law_that_raises_or_returns_a_wrong_shape_or_nan_is_named(result, why):
+    x = LawInput(0.0, (0.0, 0.0), (0.0, 0.0), (0.0, 0.0), (0.0, 0.0))
+    with pytest.raises(LawError, match=why):
+        applied_torque(_Broken(result), x)
+
+
+@pytest.mark.slow
+def test_computed_torque_on_the_estimate_tracks_the_leader_on_the_papers_arms():
+    sc = load_scenario_with(PAPER_URDF, [CT]).with_duration(4.0)
+    traj = run_reference(sc)
+    err = np.linalg.norm(traj.q - traj.q0[:, None, :], axis=2)
+    assert err[-1].max() < 0.1 < err[0].max()
+
+
+@pytest.mark.system
+def test_a_plugin_package_installed_from_its_folder_runs_in_the_reference_and_in_lockstep_bit_for_bit(
+        tmp_path, monkeypatch):
+    """tests/plugin_package, copied out and installed with pip into a folder of its own (the
+    project's .venv is left as it is), found through its entry point by the reference run and
+    by every agent node of a lockstep run."""
+    source, site = tmp_path / "pkg", tmp_path / "site"
+    shutil.copytree(ROOT / "tests" / "plugin_package", source)
+    done = subprocess.run([python(), "-m", "pip", "install", "--quiet", "--no-deps", "--no-build-isolation",
+                           "--no-index", "--target", str(site), str(source)], capture_output=True, text=True,
+                          timeout=300)
+    assert done.returncode == 0, done.stdout + done.stderr
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(site), os.environ.get("PYTHONPATH", "")])}
+    sets = ["controller={type: held_pd, kp: 40}"]
+    out = tmp_path / "run"
+    res = el("run", PAPER_URDF, "--duration", 0.3, "--out", out, "--set", sets[0], env=env)
+    assert res.returncode == 0, res.stdout + res.stderr
+    monkeypatch.syspath_prepend(str(site))          # this process finds the plugin as the nodes did
+    assert registered()["held_pd"].__module__ == "el_test_law"
+    sc = load_scenario_with(PAPER_URDF, sets).with_duration(0.3)
+    ref = run_reference(sc)
+    sent, bag = collect_trajectories(sc, out), read_recording(out).traj
+    for name in ("q", "dq", "effort", "r_hat", "v_hat"):
+        assert np.array_equal(getattr(sent, name), getattr(ref, name)), name
+        assert np.array_equal(getattr(bag, name), getattr(ref, name)), name
+    err = np.linalg.norm(ref.q - ref.q0[:, None, :], axis=2)
+    assert err[-1].max() < err[0].max()                   # it drives the arms toward the leader
