@@ -37,7 +37,7 @@ def test_fields_change_by_their_dotted_paths():
     ("controller.beta=[1,", "--set controller.beta: '[1,' is not a YAML value"),
     ("name.x=1", "--set name.x: name.x: name is not a mapping"),
     ("controller.beta=-1", "controller.beta: "),
-    ("controller.betta=1", "controller.betta: unknown key (allowed: beta, epsilon, eta, mu)"),
+    ("controller.betta=1", "controller.betta: unknown key (allowed: beta, epsilon, eta, mu, type)"),
     ("agents[0].q0=[1]", "agents[0].q0: "),
 ])
 def test_a_bad_set_is_one_line_naming_it(item, said):
