@@ -3,6 +3,7 @@ law is given (its own state, estimate and held neighbour samples; a nominal mode
 a law that fails stopping with its name, the computed-torque baseline tracking, and a plugin
 package installed from a folder outside the project running in the reference and in lockstep,
 bit for bit."""
+import json
 import math
 import os
 import shutil
@@ -28,7 +29,8 @@ from el_core.control_laws import (
 from el_core.models.robots import robot
 from el_core.models.urdf import Perturbation, UrdfSpec, build_model
 from el_experiment.overrides import load_scenario_with
-from el_experiment.reference import run_reference
+from el_experiment.reference import make_follower, run_reference
+from el_experiment.run_dir import RunDir
 from el_experiment.scenario import ScenarioError
 from sysutil import ROOT, el, python
 
@@ -119,6 +121,8 @@ def test_a_plugin_package_installed_from_its_folder_runs_in_the_reference_and_in
     out = tmp_path / "run"
     res = el("run", PAPER_URDF, "--duration", 0.3, "--out", out, "--set", sets[0], env=env)
     assert res.returncode == 0, res.stdout + res.stderr
+    report = json.loads(RunDir(out).report("agent_2").read_text())
+    assert report["controller"] == {"type": "held_pd", "uses_model": False, "citation": "tests/plugin_package"}
     monkeypatch.syspath_prepend(str(site))          # this process finds the plugin as the nodes did
     assert registered()["held_pd"].__module__ == "el_test_law"
     sc = load_scenario_with(PAPER_URDF, sets).with_duration(0.3)
@@ -129,3 +133,10 @@ def test_a_plugin_package_installed_from_its_folder_runs_in_the_reference_and_in
         assert np.array_equal(getattr(bag, name), getattr(ref, name)), name
     err = np.linalg.norm(ref.q - ref.q0[:, None, :], axis=2)
     assert err[-1].max() < err[0].max()                   # it drives the arms toward the leader
+
+
+def test_each_agent_says_which_law_it_runs_and_whether_it_uses_a_model():
+    ct = make_follower(load_scenario_with(PAPER_URDF, ["controller={type: computed_torque}"]), 1)
+    assert ct.controller_report["type"] == "computed_torque" and ct.controller_report["uses_model"] is True
+    assert make_follower(load_scenario_with(PAPER_URDF, []), 1).controller_report == {"type": "sign",
+                                                                                     "uses_model": False}

@@ -573,7 +573,7 @@ class AgentNode(MessageChecks, Finishable, Node):
         return {"node": f"agent_{self.agent_id}", "published": published, **self.refusals(),
                 "conflicting_samples": self.conflicts, "forged_topologies": self.forged_topologies,
                 "steps": self.core.k, "gain_changes": self.gain_changes, "usage": process_usage(),
-                "resumed_from_step": self.resumed_from,
+                "resumed_from_step": self.resumed_from, "controller": self.core.controller_report,
                 **self.driver.report()}
 
     def status(self) -> dict:

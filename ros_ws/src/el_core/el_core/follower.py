@@ -159,6 +159,14 @@ class FollowerCore:
                              "recomputes its torque at every physics step; the paper's arms as URDF: "
                              "scenarios/robots/urdf)")
 
+    @property
+    def controller_report(self) -> dict:
+        """Which law this agent runs and whether it uses a model of its plant (its nominal one)."""
+        law = self._law
+        if law is None:
+            return {"type": "sign" if self._controller.epsilon is None else "continuous", "uses_model": False}
+        return {"type": law.name, "uses_model": law.model is not None, "citation": law.citation}
+
     def sample(self) -> AgentSample:
         """The agent's sample at the current t_k."""
         return AgentSample(self.agent_id, self.k, self.q, self.dq, self.effort, self.r_hat, self.v_hat,
