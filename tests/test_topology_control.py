@@ -54,7 +54,7 @@ def test_an_outage_started_and_ended_by_service_is_announced_recorded_shaded_and
     # The probe pauses the leader while it asks; the stall watchdog is not what is tested here.
     run = el_popen("run", SCENARIOS / "paper.yaml", "--duration", DURATION, "--out", out, "--open-control",
                    "--stall-timeout", 600)
-    leader = None
+    leader = probe = None
     try:
         # From one process (tests/topology_probe.py), each request at its simulated time. A new
         # DDS participant takes seconds to find the manager on a busy machine: the leader is
@@ -71,6 +71,9 @@ def test_an_outage_started_and_ended_by_service_is_announced_recorded_shaded_and
                                  stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
         probe_out, _probe_err = probe.communicate(timeout=200)
     finally:
+        if probe is not None and probe.poll() is None:   # it timed out: it must not outlive its test
+            probe.kill()
+            probe.wait(timeout=30)
         if leader is not None:
             os.kill(leader, signal.SIGCONT)
         text, _ = run.communicate(timeout=300)
