@@ -21,6 +21,7 @@ from typing import Any, ClassVar
 
 from el_core.models import EulerLagrangeModel
 from el_core.models.urdf import Perturbation, UrdfModel, build_model
+from el_core.params import Range
 
 GROUP = "el_network.controllers"
 PAPER_LAWS = ("sign", "continuous")
@@ -44,12 +45,8 @@ class LawParameter:
     live: bool = True
 
     def reason(self, value: Any) -> str | None:
-        """Why ``value`` is not a value of this parameter, or None."""
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-            return f"must be a finite number, got {value!r}"
-        if not self.low <= value <= self.high:
-            return f"must be in [{self.low:g}, {self.high:g}] {self.unit}, got {value!r}"
-        return None
+        """Why ``value`` is not a value of this parameter, or None (el_core.params.Range's check)."""
+        return Range(self.low, self.high, self.unit, self.description).reason(value)
 
 
 @dataclass(frozen=True)
@@ -92,10 +89,6 @@ class LawChoice:
 
     type: str
     values: tuple[tuple[str, float], ...] = field(default=())
-
-    @property
-    def paper(self) -> bool:
-        return self.type in PAPER_LAWS
 
     def with_values(self, values: Mapping[str, float]) -> LawChoice:
         return replace(self, values=tuple(sorted({**dict(self.values), **values}.items())))

@@ -25,7 +25,7 @@ from typing import NamedTuple
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from el_msgs_shim.auth import Authenticator, base_frame
+from el_msgs_shim.auth import Authenticator
 from el_msgs_shim.cdr import pack_joint_state, unpack_joint_state
 from el_msgs_shim.errors import MessageError, Unauthenticated
 
@@ -123,11 +123,6 @@ def decode_plant_state(buf: bytes, names: Sequence[str]) -> PlantReading:
                         _finite(e, "effort") if eff else (), order)
 
 
-def plant_frame_of(buf: bytes) -> str:
-    """The writer's name in a joint_states' frame_id (without its tag)."""
-    return base_frame(unpack_joint_state(buf)[2])
-
-
 def _command_tag(auth: Authenticator, topic: str, label: str, efforts: Sequence[float]) -> str:
     assert auth.key is not None
     h = hashlib.blake2b(topic.encode() + b"\x00" + label.encode() + b"\x00", key=auth.key,
@@ -163,5 +158,5 @@ def decode_command(auth: Authenticator, agent_id: int, label: str, efforts: Sequ
 
 
 __all__ = ["PLANT_QOS", "PlantReading", "command_label", "commands_topic", "decode_command", "decode_plant_state",
-           "encode_plant_state", "is_joint_states_topic", "joint_states_topic", "plant_frame", "plant_frame_of",
+           "encode_plant_state", "is_joint_states_topic", "joint_states_topic", "plant_frame",
            "plant_writer_qos"]

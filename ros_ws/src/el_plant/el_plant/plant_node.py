@@ -112,7 +112,9 @@ class PlantNode(MessageChecks, Finishable, Node):
     def take(self, n: int, tau: tuple[float, ...]) -> None:
         state = self.plant.state
         if n == state.n and n < self.last_n:
-            self.advance(tau)
+            if not self.advance(tau):
+                return
+            self.publish_state(self.plant.state)
             if self.plant.state.n >= self.last_n:
                 self.finish_after_acks([self.state_pub], recorded=self.cfg.recorded)
         elif n < state.n:
@@ -126,15 +128,17 @@ class PlantNode(MessageChecks, Finishable, Node):
         else:
             self.drop("ahead", f"a command for step {n}; the plant is at step {state.n}")
 
-    def advance(self, tau: tuple[float, ...]) -> None:
+    def advance(self, tau: tuple[float, ...]) -> bool:
+        """Integrate one control period under ``tau`` and journal the state; False (the node
+        failing, one line) when the journal cannot be written."""
         state = self.plant.apply(tau)
         if self.journal is not None:
             try:
                 self.journal.append(state, tau)
             except OSError as exc:
                 self.fail(f"its journal {self.journal.path} cannot be written ({exc.strerror or exc})")
-                return
-        self.publish_state(state)
+                return False
+        return True
 
     # -- realtime --
     def on_start(self, msg: bytes) -> None:
@@ -148,9 +152,8 @@ class PlantNode(MessageChecks, Finishable, Node):
     def tick(self) -> None:
         target = min((wall_clock_ns() - self.epoch_ns) // self.control_ns, self.last_n)
         while self.plant.state.n < target:
-            state = self.plant.apply(self.command)
-            if self.journal is not None:
-                self.journal.append(state, self.command)
+            if not self.advance(self.command):
+                return
         if self.plant.state.n > self.published_n:
             self.publish_state(self.plant.state)
         if self.plant.state.n >= self.last_n and self.tick_timer is not None:
