@@ -366,4 +366,6 @@ def test_netsweep_writes_its_table_and_figure(tmp_path):
     assert rows[1]["missing_data_steps"] > rows[0]["missing_data_steps"]
     assert len((out / "netsweep.csv").read_text().splitlines()) == 3
     assert (out / "netsweep.png").stat().st_size > 10_000
-    assert (out / "d5_l20" / "network.json").exists() and (out / "baseline" / "metrics.json").exists()
+    baseline, cell = (Path(r["run_dir"]) for r in rows)   # every run's folder kept, named in its row
+    assert (cell / "network.json").exists() and (baseline / "metrics.json").exists()
+    assert not (baseline / "network.json").exists()       # the single-host run has no links

@@ -3,11 +3,9 @@ import json
 import math
 from concurrent.futures import ProcessPoolExecutor
 
-import numpy as np
 import pytest
 
 from conftest import SCENARIOS
-from el_experiment.floor_study import run_bypassed
 from el_experiment.metrics import claims, metrics, summary
 from el_experiment.reference import run_reference
 from el_experiment.scenario import load_scenario
@@ -132,15 +130,6 @@ def test_paper_run_observers_reconverge_within_their_tolerance(paper_run):
     # the claim's last-5-s window.
     assert len(times) == 5 and all(1.0 < t < 15.0 for t in times), times
     assert c3["detail"]["err_vhat_tail_max"] <= c3["detail"]["observer_tol_v"]
-
-
-def test_observer_bypass_of_the_floor_study_holds_the_exact_leader_state():
-    sc = load_scenario(SCENARIOS / "paper.yaml").with_duration(0.05)
-    traj = run_bypassed(sc)
-    assert np.array_equal(traj.r_hat, np.broadcast_to(traj.q0[:, None, :], traj.r_hat.shape))
-    assert np.array_equal(traj.v_hat, np.broadcast_to(traj.dq0[:, None, :], traj.v_hat.shape))
-    # ... and only the estimate: the arms move as the controller drives them.
-    assert not np.array_equal(traj.q[1:], traj.q[:-1])
 
 
 @pytest.mark.cli

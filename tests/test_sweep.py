@@ -31,7 +31,7 @@ from el_experiment.sweep import (
     sweep,
     write_parquet,
 )
-from sysutil import el, free_port, python
+from sysutil import el, free_port
 
 PAPER = str(SCENARIOS / "paper.yaml")
 
@@ -103,9 +103,8 @@ class _DaskCluster:
     def __init__(self, workers):
         self.address = f"tcp://127.0.0.1:{free_port()}"
         port = self.address.rsplit(":", 1)[1]
-        self.scheduler = subprocess.Popen([python(), "-m", "distributed.cli.dask_scheduler", "--host", "127.0.0.1",
-                                           "--port", port, "--no-dashboard"], stdout=subprocess.DEVNULL,
-                                          stderr=subprocess.DEVNULL, start_new_session=True)
+        self.scheduler = subprocess.Popen([str(ROOT / "scripts" / "el"), "scheduler", "--port", port],
+                                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
         self.workers = [subprocess.Popen([str(ROOT / "scripts" / "el"), "worker", self.address, "--nworkers", "1"],
                                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                                          start_new_session=True) for _ in range(workers)]

@@ -58,8 +58,8 @@ def test_a_sweep_over_workers_on_two_machines_equals_the_local_one_and_names_eac
         with HostNetwork(dep, domain, base) as net:
             address = f"tcp://{net.address('head')}:{PORT}"
             quiet = {"stdout": subprocess.DEVNULL, "stderr": subprocess.DEVNULL}
-            procs.append(_on(net, "head", base / "head", f"exec {python()} -m distributed.cli.dask_scheduler --host "
-                             f"{net.address('head')} --port {PORT} --no-dashboard", **quiet))
+            procs.append(_on(net, "head", base / "head", f"exec {ROOT / 'scripts' / 'el'} scheduler --host "
+                             f"{net.address('head')} --port {PORT}", **quiet))
             for host in ("w1", "w2"):
                 procs.append(_on(net, host, base / host, f"exec {ROOT / 'scripts' / 'el'} worker {address} "
                                  "--nworkers 1", **quiet))

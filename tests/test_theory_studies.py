@@ -8,24 +8,33 @@ import pytest
 import yaml
 
 from conftest import SCENARIOS
-from el_experiment.exactness import fitted_order, refinement
-from el_experiment.gain_study import boundaries, gain_study, with_gain
+from el_bringup.studies.presets import run_preset
+from el_experiment import presets
+from el_experiment.exactness import fitted_order
+from el_experiment.gain_study import boundaries
 from el_experiment.metrics import metrics, summary
 from el_experiment.reference import run_reference
 from el_experiment.scenario import parse_scenario
+from el_experiment.sweep import SweptField
 
 
-def _settled_paper(duration: float = 6.0):
+def _settled_paper(folder, duration: float = 6.0):
     """The paper's network started on the leader (no transient) and without the outage: the
-    tail error is the sampled sign law's floor alone."""
+    tail error is the sampled sign law's floor alone. Its file's path and the scenario."""
     raw = yaml.safe_load((SCENARIOS / "paper.yaml").read_text())
     sc = parse_scenario(raw, "paper")
     q0, dq0 = list(sc.leader.position(0.0)), list(sc.leader.velocity(0.0))
     for a in raw["agents"]:
         a.update(q0=q0, dq0=dq0, r_hat0=q0, v_hat0=dq0)
     raw.pop("outages", None)
-    raw.update(duration_s=duration, expect_claims=[1])
-    return parse_scenario(raw, "paper, settled")
+    raw.update(duration_s=duration, expect_claims=[1], name="paper_settled")
+    path = folder / "paper_settled.yaml"
+    path.write_text(json.dumps(raw))   # JSON is YAML, and has no aliases for the shared lists
+    return str(path), parse_scenario(raw, str(path))
+
+
+def _quiet(line: str) -> None:
+    pass
 
 
 def test_the_fitted_order_is_the_slope_of_the_floor_against_the_step():
@@ -35,11 +44,12 @@ def test_the_fitted_order_is_the_slope_of_the_floor_against_the_step():
 
 
 @pytest.mark.slow
-def test_refinement_calls_the_sign_law_exact_and_a_law_without_it_biased():
-    sc = _settled_paper()
-    exact = refinement(sc)
+def test_refinement_calls_the_sign_law_exact_and_a_law_without_it_biased(tmp_path):
+    path, sc = _settled_paper(tmp_path)
+    exact = run_preset(presets.exact_preset(sc, tmp_path / "exact"), path, tmp_path / "exact", None, 2, say=_quiet)
     assert exact.exact and exact.order > 0.5 and exact.floors[0] > exact.floors[-1]
-    biased = refinement(with_gain(sc, "beta", 0.0))
+    no_sign = presets.exact_preset(sc, tmp_path / "biased", [SweptField("controller.beta", (0.0,))])
+    biased = run_preset(no_sign, path, tmp_path / "biased", None, 2, say=_quiet)
     # Without the sign term gravity and the disturbance leave a steady error a finer step keeps.
     assert not biased.exact and abs(biased.order) < 0.2 and biased.floors[-1] > 10 * exact.floors[-1]
 
@@ -53,9 +63,11 @@ def test_each_gain_boundary_is_the_one_its_own_conditions_set():
 
 
 @pytest.mark.slow
-def test_the_gain_study_confirms_the_omega2_certificate_with_reference_runs():
-    sc = parse_scenario(yaml.safe_load((SCENARIOS / "paper.yaml").read_text()), "paper")
-    rows = gain_study(sc, ["omega2"], values={"omega2": [2.98, 4.66]})   # either side of 3.72
+def test_the_gain_study_confirms_the_omega2_certificate_with_reference_runs(tmp_path):
+    path = str(SCENARIOS / "paper.yaml")
+    sc = parse_scenario(yaml.safe_load((SCENARIOS / "paper.yaml").read_text()), path)
+    preset = presets.gains_preset(sc, tmp_path, names=["omega2"], values={"omega2": [2.98, 4.66]})  # about 3.72
+    rows = run_preset(preset, path, tmp_path, None, 2, say=_quiet)
     below = [r for r in rows if r.value < 3.72]
     above = [r for r in rows if r.value > 3.72]
     assert below and above and all(not r.certified for r in below) and all(r.certified for r in above)

@@ -191,8 +191,8 @@ class FollowerCore:
             self.commanded = tuple(s.commanded) or self.effort
 
     def set_estimate(self, r_hat: Sequence[float], v_hat: Sequence[float]) -> None:
-        """Overwrite the leader estimate [rad], [rad/s]: the observer bypass of the floor study
-        (el_experiment.floor_study), never used by a run."""
+        """Overwrite the leader estimate [rad], [rad/s]: a reference run's ``observer.bypass``
+        (el_experiment.reference), never used by a distributed run."""
         self.r_hat = tuple(float(x) for x in r_hat)
         self.v_hat = tuple(float(x) for x in v_hat)
 

@@ -9,22 +9,16 @@ steady bias, whatever its size: not exact tracking (a controller without its sig
 shows one).
 
 Verdict: exact when the floor shrinks at every refinement and the fitted order is at least
-:data:`ORDER_MIN`.
+:data:`ORDER_MIN`. The runs are a sweep's (el_experiment.presets, ``exact``).
 """
 from __future__ import annotations
 
 import itertools
 import math
-import multiprocessing
-import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-
-from el_experiment.floor_study import PHYSICS_STEPS_S, tail_err_q, with_physics_step
-from el_experiment.reference import run_reference
-from el_experiment.scenario import Scenario
 
 ORDER_MIN = 0.5
 """The smallest fitted order called exact: the floor at least ~30 % smaller per halved step."""
@@ -52,20 +46,6 @@ class Refinement:
                 f"{ratios} per halving) is a steady bias")
 
 
-def tail_floor(sc: Scenario, step_s: float) -> tuple[float, float]:
-    """(RMS stacked err_q over the last CLAIM3_WINDOW_S [rad], wall time [s]) at one physics step."""
-    run_sc = with_physics_step(sc, step_s)
-    t0 = time.perf_counter()
-    traj = run_reference(run_sc)
-    wall = time.perf_counter() - t0
-    tail = tail_err_q(traj, sc)
-    return float(np.sqrt(np.mean(tail ** 2))), wall
-
-
-def _floor_job(job: tuple[Scenario, float]) -> tuple[float, float]:
-    return tail_floor(*job)
-
-
 def fitted_order(steps: Sequence[float], floors: Sequence[float]) -> float:
     """The least-squares slope of log(floor) against log(step)."""
     if len(steps) < 2 or any(not (f > 0 and math.isfinite(f)) for f in floors):
@@ -73,13 +53,9 @@ def fitted_order(steps: Sequence[float], floors: Sequence[float]) -> float:
     return float(np.polyfit(np.log(steps), np.log(floors), 1)[0])
 
 
-def refinement(sc: Scenario, steps: Sequence[float] = PHYSICS_STEPS_S, processes: int = 2) -> Refinement:
-    """The scenario's tracking floor at each physics step (two runs at a time) and its verdict."""
-    steps = tuple(sorted(steps, reverse=True))
-    with multiprocessing.get_context("fork").Pool(processes) as pool:
-        results = pool.map(_floor_job, [(sc, s) for s in steps])
-    floors = tuple(r[0] for r in results)
+def verdict_of(scenario: str, steps: Sequence[float], floors: Sequence[float], walls: Sequence[float]) -> Refinement:
+    """The verdict on floors [rad] measured at physics steps [s] (coarsest first)."""
     order = fitted_order(steps, floors)
     shrinks = all(b < SHRINK_MIN * a for a, b in itertools.pairwise(floors))
-    return Refinement(sc.name, steps, floors, tuple(r[1] for r in results), order,
+    return Refinement(scenario, tuple(steps), tuple(floors), tuple(walls), order,
                       bool(shrinks and math.isfinite(order) and order >= ORDER_MIN))

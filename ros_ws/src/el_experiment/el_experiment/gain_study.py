@@ -12,22 +12,17 @@ The boundary of a gain is the value above which its own conditions hold:
 - omega1: 0 (eq:observer_pos needs only omega1 > 0), so its sweep never crosses a boundary.
 
 Each run reports the tail error (claim 3's window), the observers' error there, the outage ball
-(claim 2) and which claims hold. Runs go two at a time, each in its own process.
+(claim 2) and which claims hold. The runs are a sweep's (el_experiment.presets, ``gains``).
 """
 from __future__ import annotations
 
 import math
-import multiprocessing
-import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 
-from el_experiment.floor_study import with_physics_step
 from el_experiment.gain_design import GainDesignError, Gains
 from el_experiment.gain_synthesis import eta_boundary
 from el_experiment.gains import analyse_scenario, physics_step_for, scenario_theory
-from el_experiment.metrics import claims, summary
-from el_experiment.reference import run_reference
 from el_experiment.scenario import Scenario
 
 GAINS = ("beta", "eta", "mu", "omega1", "omega2")
@@ -111,45 +106,3 @@ def resolving_step(sc: Scenario, gain: str, values: Sequence[float]) -> float:
         c, o = run_sc.controller, run_sc.observer
         steps.append(physics_step_for(run_sc, Gains(c.mu, c.eta, c.beta, o.omega2, o.omega1)))
     return min(steps)
-
-
-def run_row(job: tuple[Scenario, str, float, float, float]) -> GainRow:
-    """The reference run of one value at physics step ``step`` (a process pool's task)."""
-    sc, gain, value, boundary, step = job
-    run_sc = with_physics_step(with_gain(sc, gain, value), step)
-    certified = bool(value > boundary) if math.isfinite(boundary) else False
-    t0 = time.perf_counter()
-    try:
-        traj = run_reference(run_sc)
-    except (ValueError, OverflowError, FloatingPointError):
-        # The state left the reals (an unstable loop): every claim fails.
-        return GainRow(gain, value, boundary, certified, math.inf, math.inf, math.inf, {1: False, 2: False, 3: False},
-                       time.perf_counter() - t0, step, diverged=True)
-    wall = time.perf_counter() - t0
-    s = summary(traj, run_sc)
-    verdict = {c["id"]: c["pass"] for c in claims(traj, run_sc, s=s)}
-    return GainRow(gain, value, boundary, certified, s["err_q_tail_max"], s["err_rhat_tail_max"],
-                   s["err_q_outage_max"], verdict, wall, step)
-
-
-def gain_study(sc: Scenario, gains: Sequence[str] = GAINS, processes: int = 2,
-               progress: Callable[[GainRow, int], None] | None = None,
-               values: dict[str, Sequence[float]] | None = None) -> list[GainRow]:
-    """Every value of every gain's sweep (``values[gain]`` instead of :func:`sweep_values` where
-    given), sorted by gain and value; ``progress(row, total)`` as each run ends."""
-    unknown = [g for g in gains if g not in GAINS]
-    if unknown:
-        raise StudyError(f"unknown gain(s) {', '.join(unknown)}; the study knows {', '.join(GAINS)}")
-    bounds = boundaries(sc)
-    jobs = []
-    for g in gains:
-        swept = list((values or {}).get(g) or sweep_values(sc, g, bounds[g]))
-        step = resolving_step(sc, g, swept)
-        jobs += [(sc, g, v, bounds[g], step) for v in swept]
-    rows = []
-    with multiprocessing.get_context("fork").Pool(processes) as pool:
-        for row in pool.imap_unordered(run_row, jobs):
-            rows.append(row)
-            if progress is not None:
-                progress(row, len(jobs))
-    return sorted(rows, key=lambda r: (gains.index(r.gain), r.value))

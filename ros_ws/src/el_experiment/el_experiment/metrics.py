@@ -124,6 +124,14 @@ def settling_time(t: np.ndarray, err: np.ndarray, threshold: float) -> float:
     return float(t[last + 1]) if last + 1 < t.size else math.inf
 
 
+def _of_initial(err: float, s: dict) -> float:
+    """``err`` as a fraction of the initial error; a run started on the leader has none to take a
+    fraction of: its fraction is 0 where it stays there, else infinite."""
+    if s["err_q_initial"] > 0:
+        return err / s["err_q_initial"]
+    return 0.0 if err == 0 else math.inf
+
+
 def outage_window(scenario) -> tuple[float, float] | None:
     """The first G_B outage [s], if the scenario has one."""
     for o in scenario.topology.outages:
@@ -140,7 +148,8 @@ def summary(traj, scenario) -> dict:
     t, errs = t[done], {k: v[done] for k, v in errs.items()}
     end = scenario.duration_s
     out: dict[str, Any] = {"err_q_initial": float(errs["err_q"][0])}
-    outage = outage_window(scenario) or (CLAIM1_TIME_S, min(end, 2 * CLAIM1_TIME_S))
+    # Without an outage, the window where one would be; a run shorter than that has none at its end.
+    outage = outage_window(scenario) or (min(CLAIM1_TIME_S, end), min(end, 2 * CLAIM1_TIME_S))
     out["err_q_before_outage"] = _max(_window(t, errs["err_q"], outage[0] - 1, outage[0]))
     out["err_q_outage_max"] = _max(_window(t, errs["err_q"], *outage))
     tail = _window(t, errs["err_q"], end - CLAIM3_WINDOW_S, end)
@@ -200,7 +209,7 @@ def claims(traj, scenario, baseline: dict | None = None, s: dict | None = None) 
     s = summary(traj, scenario) if s is None else s
     out = [
         {"id": 1, "text": "By t = 10 every follower has almost reached the leader.",
-         "measured": s["err_q_before_outage"] / s["err_q_initial"], "threshold": CLAIM1_FRACTION,
+         "measured": _of_initial(s["err_q_before_outage"], s), "threshold": CLAIM1_FRACTION,
          "pass": s["err_q_before_outage"] < CLAIM1_FRACTION * s["err_q_initial"]},
         {"id": 2, "text": "While G_B is empty the followers stay in a bounded ball around the leader.",
          "measured": s["err_q_outage_max"], "threshold": s["outage_ball_bound"],
@@ -262,7 +271,7 @@ def _claim3(s: dict) -> dict:
     tol = CLAIM3_FRACTION * s["err_q_initial"]
     stays = s["tracking_reconvergence_s"] <= s["reconvergence_deadline_s"]
     return {"id": 3, "text": "Once G_B returns, the observers re-converge in finite time and tracking is exact again.",
-            "measured": s["err_q_tail_max"] / s["err_q_initial"], "threshold": CLAIM3_FRACTION,
+            "measured": _of_initial(s["err_q_tail_max"], s), "threshold": CLAIM3_FRACTION,
             "detail": {"err_q_tail_max": s["err_q_tail_max"], "tolerance": tol,
                        "tracking_reconvergence_s": s["tracking_reconvergence_s"],
                        "err_rhat_tail_max": s["err_rhat_tail_max"], "err_vhat_tail_max": s["err_vhat_tail_max"],

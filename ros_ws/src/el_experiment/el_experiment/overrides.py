@@ -18,6 +18,7 @@ from typing import Any
 import yaml
 
 from el_experiment.scenario import Scenario, ScenarioError, parse_scenario, read_scenario_data
+from el_experiment.yamlfile import yaml_value
 
 _STEP = re.compile(r"\.?([A-Za-z_][A-Za-z0-9_]*)|\[(\d+)\]")
 MAX_SETS = 64
@@ -85,7 +86,7 @@ def apply_sets(data: Any, sets: Sequence[str], source: str) -> dict:
         if not eq or not path:
             raise ScenarioError(source, field, f"{item!r} is not PATH=VALUE")
         try:
-            value = yaml.safe_load(text) if text.strip() else None
+            value = yaml_value(text) if text.strip() else None
         except yaml.YAMLError as exc:
             raise ScenarioError(source, field, f"{text!r} is not a YAML value: {str(exc).splitlines()[0]}") from None
         try:

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from el_core.announcer import OperatedSchedule, Request
-from el_core.control_laws import build_law
+from el_core.control_laws import LawError, build_law
 from el_core.controller import ControllerGains
 from el_core.delay import received
 from el_core.follower import FollowerCore, gather_held_inputs, leader_sample
@@ -30,6 +30,22 @@ def make_follower(scenario: Scenario, agent_id: int) -> FollowerCore:
                         spec.effort_limit, spec.engine, spec.control_steps, law)
 
 
+class RunDiverged(ValueError):
+    """The reference run's state left the reals (an unstable loop: gains below their boundary,
+    too long a physics step, too much delay): a result of the run, not a fault of the program."""
+
+
+def _step_all(cores: Sequence[FollowerCore], sensing, estimate, used: dict, t: float) -> None:
+    for core in cores:
+        try:
+            core.step(gather_held_inputs(core.agent_id, sensing, estimate, used, core.gains[0].mu, len(core.q)))
+        except LawError:
+            raise
+        except (ValueError, OverflowError, FloatingPointError) as exc:
+            # The closed forms meet an infinite or NaN state as a math domain error or an overflow.
+            raise RunDiverged(f"agent {core.agent_id} at t = {t:g} s: its state left the reals ({exc})") from None
+
+
 @dataclass(frozen=True)
 class GainChange:
     """Agent ``agent_id`` uses these gains from step ``k`` on (its sample k + 1 is the first they
@@ -47,7 +63,9 @@ def run_reference(scenario: Scenario, progress: Callable[[int, int], None] | Non
 
     ``gain_changes`` replays live gain changes at the steps the agents recorded them;
     ``topology_requests`` the operator's requests to the topology manager at the times they
-    took effect (:func:`el_core.announcer.parse_request` of its report's ``requests``)."""
+    took effect (:func:`el_core.announcer.parse_request` of its report's ``requests``). With the
+    scenario's ``observer.bypass`` every estimate is set to the leader's exact state before each
+    sample (a diagnostic: no distributed agent knows it). Raises :class:`RunDiverged`."""
     ids = scenario.agent_ids
     cores = [make_follower(scenario, aid) for aid in ids]
     due: dict[int, list[GainChange]] = {}
@@ -64,6 +82,9 @@ def run_reference(scenario: Scenario, progress: Callable[[int, int], None] | Non
     sent: deque[dict] = deque(maxlen=delay.steps + 1)
     for k in range(steps + 1):
         t = k * h
+        if scenario.observer_bypass:
+            for core in cores:
+                core.set_estimate(leader.position(t), leader.velocity(t))
         samples = {core.agent_id: core.sample() for core in cores}
         samples[0] = leader_sample(k, leader.position(t), leader.velocity(t))
         traj.store(k, t, samples, ids)
@@ -74,9 +95,7 @@ def run_reference(scenario: Scenario, progress: Callable[[int, int], None] | Non
         sensing, estimate = topo.sensing_edges(t_ns), topo.estimate_edges(t_ns)
         for g in due.get(k, ()):
             cores[ids.index(g.agent_id)].set_gains(g.controller, g.observer)
-        used = received(sent[0], k - delay.data_step(k), h, delay)
-        for core in cores:
-            core.step(gather_held_inputs(core.agent_id, sensing, estimate, used, core.gains[0].mu, len(core.q)))
+        _step_all(cores, sensing, estimate, received(sent[0], k - delay.data_step(k), h, delay), t)
         if progress is not None and k % 1000 == 0:
             progress(k, steps)
     return traj

@@ -59,6 +59,8 @@ class Scenario:
     delay: LinkDelay = NO_DELAY
     overrides: tuple[str, ...] = ()   # the --set PATH=VALUE applied to the file (el_experiment.overrides)
     law: LawChoice | None = None      # a plugin law (el_core.control_laws); None: the paper's, by controller
+    # A diagnostic of reference runs: every estimate is the leader's exact state at each sample.
+    observer_bypass: bool = False
 
     @property
     def defined_duration_s(self) -> float:
@@ -206,9 +208,12 @@ def parse_scenario(data: Any, source: str = "<scenario>", default_name: str = "s
     substeps = period_ns // physics_ns
 
     controller, law = parse_controller(c, data["controller"])
-    obs = c.mapping(data["observer"], "observer", {"omega1", "omega2"}, {"omega1", "omega2"})
+    obs = c.mapping(data["observer"], "observer", {"omega1", "omega2", "bypass"}, {"omega1", "omega2"})
     observer = ObserverGains(c.ranged(obs["omega1"], "observer.omega1", "omega1"),
                              c.ranged(obs["omega2"], "observer.omega2", "omega2"))
+    bypass = obs.get("bypass", False)
+    if not isinstance(bypass, bool):
+        raise c.fail("observer.bypass", f"must be true or false, got {bypass!r}")
     leader_spec = data["leader"]
 
     if "generate" in data:
@@ -246,7 +251,7 @@ def parse_scenario(data: Any, source: str = "<scenario>", default_name: str = "s
                     substeps=period_ns // physics_ns, controller=controller, observer=observer,
                     leader=leader, leader_spec=leader_spec, agents=tuple(agents), topology=topology,
                     expect_claims=expect, baseline=baseline, raw=data, defined_duration_ns=duration_ns,
-                    delay=delay, law=law)
+                    delay=delay, law=law, observer_bypass=bypass)
 
 
 def _parse_delay(c: Fields, spec: Any) -> LinkDelay:

@@ -23,6 +23,7 @@ import yaml
 
 from el_experiment.scenario import ScenarioError
 from el_experiment.sweep import CLAIMS, RESULTS, columns, dask_client, run_task, task_scenario
+from el_experiment.yamlfile import yaml_value
 
 OBJECTIVES = {"tail_error": "err_q_tail_max", "tail_rms": "err_q_tail_rms", "outage_ball": "err_q_outage_max"}
 _RANGE = re.compile(r"^\s*([-+0-9.eE]+)\s*\.\.\s*([-+0-9.eE]+)\s*(:log)?\s*$")
@@ -54,7 +55,7 @@ def parse_search_field(item: str, source: str) -> SearchField:
     m = _RANGE.match(text)
     if m is None:
         try:
-            return SearchField(path, choices=tuple(yaml.safe_load(v) for v in text.split(",")))
+            return SearchField(path, choices=tuple(yaml_value(v) for v in text.split(",")))
         except yaml.YAMLError as exc:
             raise ScenarioError(source, field, f"{text!r}: {str(exc).splitlines()[0]}") from None
     try:

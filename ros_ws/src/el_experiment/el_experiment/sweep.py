@@ -6,8 +6,8 @@ point's scenario is loaded and checked before the first run. A row holds the poi
 each claim's measured value, threshold, margin and verdict, the tail errors, the run's wall time
 and the machine it ran on; rows are appended to DIR/sweep.csv as runs end, so a sweep started
 again over its folder runs only the points it lacks. The runs are Dask tasks: on a local cluster
-of the machine's cores, or on a running cluster (``dask scheduler``, and ``scripts/el worker``
-on each machine).
+of the machine's cores, or on a running cluster (``scripts/el scheduler``, and ``scripts/el
+worker`` on each machine). The studies are presets of it (el_experiment.presets).
 """
 from __future__ import annotations
 
@@ -30,8 +30,9 @@ import yaml
 
 from el_experiment.metrics import metrics
 from el_experiment.overrides import load_scenario_with
-from el_experiment.reference import run_reference
+from el_experiment.reference import RunDiverged, run_reference
 from el_experiment.scenario import ScenarioError
+from el_experiment.yamlfile import yaml_value
 
 SEED_BALL_Q = 0.05
 """[rad]: a seed moves each agent's initial q by up to this much per joint (uniform)."""
@@ -39,7 +40,12 @@ SEED_BALL_DQ = 0.05
 """[rad/s]: and its initial dq by up to this much per joint (uniform)."""
 CLAIMS = (1, 2, 3, 4, 5)
 TAILS = ("err_q_tail_max", "err_q_tail_rms", "err_rhat_tail_max", "err_q_outage_max")
+RUN_COLUMNS = ("observer_reconvergence_s", "diverged", "real_time_factor", "rate_held", "missing_data_steps")
 MAX_POINTS = 10000
+LINK_KEYS = ("delay_ms", "jitter_ms", "loss_percent")
+"""``--set link.KEY=V``: not the scenario's but a lockstep or realtime run's network: every agent
+on its own host, each agent's link impaired so (el_bringup.studies.sweep_runs); null: one host."""
+MAX_LINK_DELAY_MS = 10_000.0
 RESULTS = "sweep.csv"
 
 
@@ -81,7 +87,7 @@ def parse_field(item: str, source: str) -> SweptField:
     values = []
     for v in _split_values(text):
         try:
-            values.append(yaml.safe_load(v))
+            values.append(yaml_value(v))
         except yaml.YAMLError as exc:
             raise ScenarioError(source, f"--set {path}",
                                 f"{v!r} is not a YAML value: {str(exc).splitlines()[0]}") from None
@@ -103,9 +109,23 @@ def grid(fields: Sequence[SweptField], zipped: bool, source: str) -> list[tuple[
     return points
 
 
+def _as_key(value: Any) -> Any:
+    """A value as a point's identity has it: every number a float (``5`` and ``5.0`` are one point)."""
+    if isinstance(value, bool) or value is None or isinstance(value, str):
+        return value
+    if isinstance(value, (int, float)):
+        return float(value)
+    if isinstance(value, (list, tuple)):
+        return [_as_key(v) for v in value]
+    if isinstance(value, dict):
+        return {k: _as_key(v) for k, v in value.items()}
+    return value
+
+
 def point_key(fields: Sequence[SweptField], point: Sequence[Any], seed: int = 0, repetition: int = 0) -> str:
-    """The row's identity in DIR/sweep.csv: its values, seed and repetition as JSON, in field order."""
-    return json.dumps({**{f.path: v for f, v in zip(fields, point)}, "seed": seed, "repetition": repetition},
+    """The row's identity in DIR/sweep.csv: its values (numbers as floats), seed and repetition as
+    JSON, in field order."""
+    return json.dumps({**{f.path: _as_key(v) for f, v in zip(fields, point)}, "seed": seed, "repetition": repetition},
                       sort_keys=False)
 
 
@@ -141,32 +161,48 @@ def _number(x: Any) -> Any:
 
 
 def run_point(source: str, sets: Sequence[str], duration: float | None) -> dict[str, Any]:
-    """One reference run of the scenario ``source`` with ``sets`` applied: its row."""
+    """One reference run of the scenario ``source`` with ``sets`` applied: its row. A run whose
+    state leaves the reals is a row too: ``diverged``, every claim its scenario expects failed."""
     sc = load_scenario_with(source, sets)
     if duration is not None:
         sc = sc.with_duration(duration)
     t0 = time.perf_counter()
-    doc = metrics(run_reference(sc), sc, "reference")
-    return metrics_row(doc, time.perf_counter() - t0)
+    try:
+        traj = run_reference(sc)
+    except RunDiverged:
+        row = {"wall_s": time.perf_counter() - t0, "machine": socket.gethostname(), "diverged": True}
+        return {**row, **{f"claim{k}_pass": False for k in sc.expect_claims}}
+    doc = metrics(traj, sc, "reference")
+    diverged = not (np.isfinite(traj.q[-1]).all() and np.isfinite(traj.dq[-1]).all())
+    return metrics_row(doc, time.perf_counter() - t0, diverged)
 
 
-def metrics_row(doc: dict, wall_s: float) -> dict[str, Any]:
-    """A sweep's row of a run's metrics document (el_experiment.metrics) and wall time [s]."""
-    row: dict[str, Any] = {"wall_s": wall_s, "machine": socket.gethostname()}
+def metrics_row(doc: dict, wall_s: float, diverged: bool = False) -> dict[str, Any]:
+    """A sweep's row of a run's metrics document (el_experiment.metrics) and wall time [s]; a
+    realtime run's adds its real-time factor, whether it held its rate, and its agents' missing
+    data steps. ``diverged``: the run's state left the reals."""
+    row: dict[str, Any] = {"wall_s": wall_s, "machine": socket.gethostname(), "diverged": diverged}
     claims = {c["id"]: c for c in doc["claims"]}
     for k in CLAIMS:
         c = claims.get(k, {})
         row.update({f"claim{k}_measured": _number(c.get("measured")), f"claim{k}_threshold": c.get("threshold"),
                     f"claim{k}_margin": _number(c.get("margin")), f"claim{k}_pass": c.get("pass")})
-    row.update({name: _number(doc["summary"].get(name)) for name in TAILS})
+    summary = doc["summary"]
+    row.update({name: _number(summary.get(name)) for name in TAILS})
+    reconverged = [x for x in summary.get("observer_reconvergence_s") or [] if x is not None]
+    row["observer_reconvergence_s"] = _number(max(reconverged)) if reconverged else None
+    if doc.get("realtime"):
+        row.update(real_time_factor=doc.get("real_time_factor"), rate_held=doc.get("realtime_rate_held"),
+                   missing_data_steps=sum(r.get("realtime", {}).get("missing_data_steps", 0)
+                                          for r in doc["realtime"].values()))
     return row
 
 
 def columns(fields: Sequence[SweptField]) -> list[str]:
     """DIR/sweep.csv's header."""
     claim_cols = [f"claim{k}_{what}" for k in CLAIMS for what in ("measured", "threshold", "margin", "pass")]
-    return ["point", *(f.path for f in fields), "seed", "repetition", *claim_cols, *TAILS, "wall_s", "machine",
-            "exit_code"]
+    return ["point", *(f.path for f in fields), "seed", "repetition", *claim_cols, *TAILS, *RUN_COLUMNS, "wall_s",
+            "machine", "run_dir", "exit_code"]
 
 
 def done_points(path: Path) -> set[str]:
@@ -177,10 +213,38 @@ def done_points(path: Path) -> set[str]:
         return {row["point"] for row in csv.DictReader(f)}
 
 
-def check_points(source: str, fields: Sequence[SweptField], points: Sequence[tuple], duration: float | None) -> None:
+def split_link(sets: Sequence[str], source: str) -> tuple[list[str], dict[str, float]]:
+    """The scenario's items of ``sets`` and the run's link (``link.delay_ms=5`` -> {"delay_ms": 5.0};
+    a null value leaves that key out); ScenarioError for a link key or value that is not one."""
+    scenario_sets, link = [], {}
+    for item in sets:
+        path, _, text = item.partition("=")
+        path = path.strip()
+        if not path.startswith("link."):
+            scenario_sets.append(item)
+            continue
+        key, field = path.removeprefix("link."), f"--set {path}"
+        if key not in LINK_KEYS:
+            raise ScenarioError(source, field, f"a link has {', '.join(f'link.{k}' for k in LINK_KEYS)}")
+        value = yaml_value(text) if text.strip() else None
+        if value is None:
+            continue
+        top = 100.0 if key == "loss_percent" else MAX_LINK_DELAY_MS
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 <= value <= top:
+            raise ScenarioError(source, field, f"{text.strip()!r}: a number in [0, {top:g}]")
+        link[key] = float(value)
+    return scenario_sets, link
+
+
+def check_points(source: str, fields: Sequence[SweptField], points: Sequence[tuple], duration: float | None,
+                 mode: str = "reference") -> None:
     """Load every point's scenario (no run): the first bad one raises its one-line ScenarioError."""
     for point in points:
-        sc = load_scenario_with(source, [f.sets(v) for f, v in zip(fields, point)])
+        sets, link = split_link([f.sets(v) for f, v in zip(fields, point)], source)
+        if link and mode == "reference":
+            raise ScenarioError(source, f"--set link.{next(iter(link))}", "a reference run has no network: the "
+                                "link fields are those of lockstep and realtime runs (--mode)")
+        sc = load_scenario_with(source, sets)
         if duration is not None:
             sc.with_duration(duration)
 
@@ -205,7 +269,10 @@ def run_task(scenario: str, sets: Sequence[str], duration: float | None, seed: i
     """A sweep's task on a worker: :func:`run_point` of a scenario named by :func:`task_scenario`,
     with what ``seed`` changes (:func:`seed_sets`)."""
     path = task_path(scenario)
-    return run_point(path, [*sets, *seed_sets(path, sets, seed)], duration)
+    scenario_sets, link = split_link(sets, path)
+    if link:
+        raise ScenarioError(path, "--set link", "a reference run has no network (the link fields need --mode)")
+    return run_point(path, [*scenario_sets, *seed_sets(path, scenario_sets, seed)], duration)
 
 
 @contextlib.contextmanager
@@ -239,6 +306,18 @@ def _open_table(source: str, path: Path, header: list[str]) -> set[str]:
     return done_points(path)
 
 
+@dataclass(frozen=True)
+class SweepTable:
+    """One table of a sweep: its folder (DIR/sweep.csv there), fields, points, seeds 0 ..
+    ``seeds`` - 1 and ``repeats`` runs of each. A preset (el_experiment.presets) runs several at once."""
+
+    out: Path
+    fields: tuple[SweptField, ...]
+    points: tuple[tuple, ...]
+    seeds: int = 1
+    repeats: int = 1
+
+
 def sweep(source: str, fields: Sequence[SweptField], points: Sequence[tuple], out: Path, duration: float | None,
           jobs: int, scheduler: str | None = None, seeds: int = 1, repeats: int = 1,
           task: Callable[..., dict] = run_task, client: Any | None = None) -> Iterator[dict]:
@@ -249,38 +328,58 @@ def sweep(source: str, fields: Sequence[SweptField], points: Sequence[tuple], ou
     run (el_bringup.studies.sweep_runs). A task whose worker is lost is run again on another; a
     row is written once, when it arrives. ``client``: a Dask client already connected (kept open),
     in place of ``scheduler`` and ``jobs``."""
+    table = SweepTable(out, tuple(fields), tuple(points), seeds, repeats)
+    connected = contextlib.nullcontext(client) if client is not None else dask_client(scheduler, jobs)
+    for _, row in sweep_tables(source, [table], duration, task, connected):
+        yield row
+
+
+def _todo(source: str, table: SweepTable) -> list[tuple[tuple, int, int]]:
+    table.out.mkdir(parents=True, exist_ok=True)
+    done = _open_table(source, table.out / RESULTS, columns(table.fields))
+    return [(p, s, r) for p in table.points for s in range(table.seeds) for r in range(table.repeats)
+            if point_key(table.fields, p, s, r) not in done]
+
+
+def sweep_tables(source: str, tables: Sequence[SweepTable], duration: float | None, task: Callable[..., dict],
+                 connected: contextlib.AbstractContextManager) -> Iterator[tuple[SweepTable, dict]]:
+    """:func:`sweep` of several tables at once on one cluster (``connected`` gives its client),
+    yielding (table, row) as runs end; nothing is submitted when every table is complete."""
     from distributed import as_completed
 
-    out.mkdir(parents=True, exist_ok=True)
-    path, header = out / RESULTS, columns(fields)
-    done = _open_table(source, path, header)
-    todo = [(p, s, r) for p in points for s in range(seeds) for r in range(repeats)
-            if point_key(fields, p, s, r) not in done]
+    todo = [(table, item) for table in tables for item in _todo(source, table)]
     if not todo:
         return
     scenario, tag = task_scenario(source), uuid.uuid4().hex[:12]
-    connected = contextlib.nullcontext(client) if client is not None else dask_client(scheduler, jobs)
-    with connected as client, open(path, "a", newline="") as f:
-        writer = csv.DictWriter(f, header)
-        if f.tell() == 0:
-            writer.writeheader()
-        futures = {client.submit(task, scenario, [fl.sets(v) for fl, v in zip(fields, p)], duration, seed,
-                                 key=f"el-sweep-{tag}-{n}", pure=False): (p, seed, rep)
-                   for n, (p, seed, rep) in enumerate(todo)}
+    with connected as client, contextlib.ExitStack() as files:
+        writers = {}
+        for table in tables:
+            f = files.enter_context(open(table.out / RESULTS, "a", newline=""))
+            writers[table.out] = (f, csv.DictWriter(f, columns(table.fields)))
+            if f.tell() == 0:
+                writers[table.out][1].writeheader()
+        futures = {client.submit(task, scenario, [fl.sets(v) for fl, v in zip(table.fields, p)], duration, seed,
+                                 key=f"el-sweep-{tag}-{n}", pure=False): (table, p, seed, rep)
+                   for n, (table, (p, seed, rep)) in enumerate(todo)}
         for fut in as_completed(futures):
-            point, seed, rep = futures[fut]
-            key = point_key(fields, point, seed, rep)
-            try:
-                result = fut.result()
-            except Exception as exc:   # the run's own failure, whatever it was: named, and the sweep stops
-                said = str(exc).strip().splitlines()
-                raise SweepError(f"the run of {key} failed: {type(exc).__name__}: {said[-1] if said else ''} "
-                                 f"({path} keeps the rows before it)") from None
-            row = {"point": key, **{fl.path: json.dumps(v) for fl, v in zip(fields, point)}, "seed": seed,
-                   "repetition": rep, **result}
+            table, point, seed, rep = futures[fut]
+            row = _row_of(fut, table, point, seed, rep)
+            f, writer = writers[table.out]
             writer.writerow(row)
             f.flush()
-            yield row
+            yield table, row
+
+
+def _row_of(fut: Any, table: SweepTable, point: tuple, seed: int, rep: int) -> dict:
+    key = point_key(table.fields, point, seed, rep)
+    try:
+        result = fut.result()
+    except Exception as exc:   # the run's own failure, whatever it was: named, and the sweep stops
+        said = str(exc).strip().splitlines()
+        raise SweepError(f"the run of {key} failed: {type(exc).__name__}: {said[-1] if said else ''} "
+                         f"({table.out / RESULTS} keeps the rows before it)") from None
+    return {"point": key, **{fl.path: json.dumps(v) for fl, v in zip(table.fields, point)}, "seed": seed,
+            "repetition": rep, **result}
 
 
 # Student's t, two-sided 95 %, by degrees of freedom (1.96 beyond the table).

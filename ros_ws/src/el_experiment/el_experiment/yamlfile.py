@@ -38,6 +38,12 @@ _Yaml12Loader.add_implicit_resolver(
 # Integers keep their resolver; a plain 12 must stay an int, so the float pattern is tried after it.
 
 
+def yaml_value(text: str) -> Any:
+    """One value written on a command line (``--set PATH=VALUE``), read as the files are: YAML 1.2
+    numbers, no aliases in a value this short to matter. Raises yaml.YAMLError."""
+    return yaml.load(text, Loader=_Yaml12Loader)
+
+
 def _one_line(exc: yaml.YAMLError) -> str:
     mark = getattr(exc, "problem_mark", None)
     where = f" (line {mark.line + 1}, column {mark.column + 1})" if mark is not None else ""

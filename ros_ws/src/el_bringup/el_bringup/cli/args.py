@@ -118,3 +118,11 @@ class Parser(argparse.ArgumentParser):
 OPEN_CONTROL_HELP = ("open the run's control to its whole domain: the nodes take gain changes and topology "
                      "requests unsealed, from anyone there (ros2 param set, ros2 service call); without it only "
                      "'scripts/el ctl', which seals them with the run's key")
+
+
+def scheduler_type(text: str) -> str:
+    """An argparse type: a Dask scheduler's address, tcp://HOST:PORT."""
+    host, _, port = text.removeprefix("tcp://").rpartition(":")
+    if not text.startswith("tcp://") or not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise argparse.ArgumentTypeError(f"{text!r} is not tcp://HOST:PORT")
+    return text

@@ -2,7 +2,6 @@
 """
 from __future__ import annotations
 
-import argparse
 import math
 import os
 import subprocess
@@ -11,11 +10,13 @@ import time
 from pathlib import Path
 
 from el_analysis.sweep_figures import sweep_figures
-from el_bringup.cli.args import duration_type
+from el_bringup.cli.args import duration_type, scheduler_type
+from el_bringup.cli.study_cmds import study
 from el_bringup.progress import Progress
 from el_bringup.project import Project
 from el_bringup.studies.sweep_runs import SWEEP_MODES, sweep_task
 from el_experiment.overrides import load_scenario_with
+from el_experiment.presets import PRESETS
 from el_experiment.search import OBJECTIVES, parse_search_field, search
 from el_experiment.sweep import RESULTS, SweepError, check_points, grid, parse_field, summarise, sweep, write_parquet
 
@@ -42,14 +43,6 @@ def _search(source: str, args, out: Path, jobs: int) -> int:
     return 0
 
 
-def scheduler_type(text: str) -> str:
-    """An argparse type: a Dask scheduler's address, tcp://HOST:PORT."""
-    host, _, port = text.removeprefix("tcp://").rpartition(":")
-    if not text.startswith("tcp://") or not host or not port.isdigit() or not 0 < int(port) < 65536:
-        raise argparse.ArgumentTypeError(f"{text!r} is not tcp://HOST:PORT")
-    return text
-
-
 def cmd_sweep(project: Project, args) -> int:
     try:
         return _sweep(project, args)
@@ -58,7 +51,20 @@ def cmd_sweep(project: Project, args) -> int:
         return 1
 
 
+def _preset(project: Project, args) -> int:
+    """``--preset NAME``: the study NAME (its own grid and mode), the --set items fixed in every run."""
+    extra = [opt for opt, on in (("--search", args.search), ("--zip", args.zip), ("--seeds", args.seeds > 1),
+                                 ("--repeat", args.repeat > 1), ("--mode", args.mode != "reference")) if on]
+    if extra:
+        print(f"error: el sweep: --preset {args.preset} runs the study's own grid and mode; {', '.join(extra)} "
+              "does not apply", file=sys.stderr)
+        return 2
+    return study(project, args.preset, args)
+
+
 def _sweep(project: Project, args) -> int:
+    if args.preset:
+        return _preset(project, args)
     source = str(project.scenario_path(args.scenario))
     if not args.set:
         print("error: el sweep: give at least one --set PATH=V1,V2,...", file=sys.stderr)
@@ -81,7 +87,7 @@ def _sweep(project: Project, args) -> int:
     bar = Progress(f"{name}: sweep of {runs} {args.mode} runs on {where}", runs, "runs")
     ran = 0
     for _ in sweep(source, fields, points, out, args.duration, jobs, args.scheduler, args.seeds, args.repeat,
-                   sweep_task(args.mode)):
+                   sweep_task(args.mode, out / "runs" if args.keep_runs else None)):
         ran += 1
         bar.advance()
     bar.close(complete=True)
@@ -105,12 +111,16 @@ def _add_sweep(sub) -> None:
     s.add_argument("--search", type=int, metavar="N", help="N trials of optuna's TPE search over the --set ranges "
                    "(PATH=LOW..HIGH[:log] or PATH=V1,V2,...) instead of a grid; the expected claims' margins are "
                    "the constraints")
+    s.add_argument("--preset", choices=PRESETS, help="one of the studies (docs/studies.md, \"Presets\"): its own "
+                   "grid, mode, table and figure; the --set items are then fixed in each of its runs")
     s.add_argument("--objective", choices=sorted(OBJECTIVES), default="tail_error",
                    help="what a search minimises (default tail_error: the tail max of the stacked tracking error)")
     s.add_argument("--mode", choices=SWEEP_MODES, default="reference", help="each point as a reference run "
                    "(default), or a lockstep or realtime ROS 2 run on its worker's machine in a domain of its own")
     s.add_argument("--repeat", type=int, default=1, metavar="K", help="realtime: run each point and seed K times "
                    "(the summary's mean and 95 %% interval cover them)")
+    s.add_argument("--keep-runs", action="store_true", help="lockstep and realtime: keep each run's folder (bag, "
+                   "records, metrics) in DIR/runs on its worker's machine, named in the row's run_dir")
     s.add_argument("--zip", action="store_true", help="the fields' values side by side instead of their product")
     s.add_argument("--seeds", type=int, default=1, help="runs per point with seeds 0..N-1: a seed above 0 moves "
                    "each agent's q0 and dq0 within 0.05 rad and 0.05 rad/s and draws its disturbance phases "
@@ -118,7 +128,7 @@ def _add_sweep(sub) -> None:
     s.add_argument("--duration", type=duration_type, help="cut each run to S seconds (default: the scenario's)")
     s.add_argument("--jobs", type=int, help="worker processes of the local cluster (default: the machine's cores)")
     s.add_argument("--scheduler", type=scheduler_type, metavar="tcp://HOST:PORT",
-                   help="send the runs to this running Dask scheduler (dask scheduler; each machine joins with "
+                   help="send the runs to this running Dask scheduler (scripts/el scheduler; each machine joins with "
                    "scripts/el worker) instead of a local cluster")
     s.add_argument("--out", help="the sweep's folder (default runs/sweep-NAME-DATE-TIME); a sweep started again "
                    "over its folder runs only the points it lacks")
@@ -138,12 +148,31 @@ def _add_worker(sub) -> None:
     s = sub.add_parser("worker", help="join a Dask cluster as a worker of sweeps (this machine, the project's "
                        "environment)")
     s.add_argument("scheduler", type=scheduler_type, metavar="tcp://HOST:PORT",
-                   help="the scheduler's address (dask scheduler)")
+                   help="the scheduler's address (scripts/el scheduler)")
     s.add_argument("--nworkers", type=int, help="worker processes, one thread each (default: the machine's cores)")
     s.set_defaults(func=cmd_worker)
+
+
+def cmd_scheduler(project: Project, args) -> int:
+    """Dask's scheduler in the project's environment: it unpickles every task's function, so it
+    must import the project's packages as the workers do."""
+    command = [sys.executable, "-m", "distributed.cli.dask_scheduler", "--host", args.host, "--port",
+               str(args.port), "--no-dashboard"]
+    root = {"EL_ROOT": str(project.source_tree)} if project.source_tree else {}
+    return subprocess.call(command, env={**os.environ, **root})
+
+
+def _add_scheduler(sub) -> None:
+    s = sub.add_parser("scheduler", help="run the Dask scheduler of a cluster of sweeps (this machine, the "
+                       "project's environment) until it is stopped; machines join it with scripts/el worker")
+    s.add_argument("--host", default="127.0.0.1", help="the address to listen on (default 127.0.0.1: this machine "
+                   "only; give the address the workers reach)")
+    s.add_argument("--port", type=int, default=8786, help="the port to listen on (default 8786)")
+    s.set_defaults(func=cmd_scheduler)
 
 
 def add_commands(sub) -> None:
     """This family's commands, on the command line's subparsers."""
     _add_sweep(sub)
     _add_worker(sub)
+    _add_scheduler(sub)

@@ -95,6 +95,9 @@ def fastdds_profile_for(options: RunOptions, n_nodes: int, params_dir: Path) -> 
 
 
 def _check_run(sc: Scenario, out: Path, options: RunOptions) -> None:
+    if sc.observer_bypass:
+        raise LaunchError(f"{sc.name}: observer.bypass hands every agent the leader's exact state, which no "
+                          "distributed agent has: a diagnostic of reference runs (scripts/el reference)")
     if options.mode == "realtime" and sc.delay.steps:
         raise LaunchError(f"{sc.name}: delay.steps = {sc.delay.steps} is emulated in lockstep and the reference "
                           "run; a realtime run's delay is its links' (a deployment's delay_ms, or scripts/el "
