@@ -6,6 +6,7 @@ bit for bit."""
 import json
 import math
 import os
+import re
 import shutil
 import subprocess
 
@@ -39,7 +40,7 @@ CT = "controller={type: computed_torque, kp: 400, kd: 40}"
 
 
 def test_the_paper_laws_and_the_baselines_are_registered_and_an_unknown_type_lists_them():
-    assert {"sign", "continuous", "computed_torque"} <= set(registered())
+    assert {"sign", "continuous", "computed_torque", "slotine_li"} <= set(registered())
     with pytest.raises(LawError, match=r"'pid' is not a known controller \(known: .*computed_torque.*sign"):
         law_class("pid")
     for sets, why in ((["controller={type: pid}"], "controller.type: 'pid' is not a known controller"),
@@ -140,3 +141,65 @@ def test_each_agent_says_which_law_it_runs_and_whether_it_uses_a_model():
     assert ct.controller_report["type"] == "computed_torque" and ct.controller_report["uses_model"] is True
     assert make_follower(load_scenario_with(PAPER_URDF, []), 1).controller_report == {"type": "sign",
                                                                                      "uses_model": False}
+
+
+def _regulate(gamma: float, seconds: float = 2.0, h: float = 5e-4) -> float:
+    """A UR5 carrying 3 kg its controller is not told of, held at a fixed point by slotine_li
+    (plain semi-implicit Euler of the plant's own dynamics): the final ||q - target|| [rad]."""
+    path, locked = robot("ur5")
+    plant = build_model(UrdfSpec(str(path), locked, Perturbation(payload_kg=3.0), robot="ur5"))
+    law = build_law(LawChoice("slotine_li", (("gamma", gamma), ("kd", 40.0), ("lambda", 5.0))), 6, plant)
+    target = np.array([0.3, -1.2, 1.0, -0.5, 0.4, 0.1])
+    q, dq = target + 0.2, np.zeros(6)
+    for k in range(round(seconds / h)):
+        tau = law.torque(LawInput(k * h, tuple(q), tuple(dq), tuple(target), (0.0,) * 6))
+        dq = dq + h * np.array(plant.forward_dynamics(q, dq, tau))
+        q = q + h * dq
+    return float(np.linalg.norm(q - target))
+
+
+def test_slotine_li_learns_the_payload_its_model_lacks_and_without_adaptation_keeps_an_offset():
+    fixed, adaptive = _regulate(0.0), _regulate(1.0)
+    # Without adaptation the payload's weight is carried by kd s alone: a steady offset.
+    assert fixed > 0.1 and adaptive < 0.05 * fixed
+
+
+def test_slotine_lis_regressor_is_the_models_dynamics_and_its_state_comes_back_whole():
+    plant = build_model(UrdfSpec(*_ur5(), Perturbation(), robot="ur5"))
+    rng = np.random.default_rng(4)
+    q, dq, v_r, a_r = (rng.uniform(-1, 1, 6) for _ in range(4))
+    tau = plant.slotine_li_regressor(q, dq, v_r, a_r) @ plant.inertial_parameters() + plant.armature * a_r
+    expected = plant.mass_matrix(q) @ a_r + plant.coriolis(q, dq) @ v_r + plant.gravity(q)
+    assert np.allclose(tau, expected, rtol=1e-12, atol=1e-12)
+    choice = LawChoice("slotine_li", (("gamma", 0.5), ("kd", 10.0), ("lambda", 5.0)))
+    first, second = build_law(choice, 6, plant), build_law(choice, 6, plant)
+    inputs = [LawInput(k * 1e-3, tuple(q + 0.01 * k), tuple(dq), (0.0,) * 6, (0.0,) * 6) for k in range(6)]
+    for x in inputs[:3]:
+        first.torque(x)
+    second.restore(first.state())
+    assert [first.torque(x) for x in inputs[3:]] == [second.torque(x) for x in inputs[3:]]
+    assert len(first.state()) == 2 + 2 * 60 and build_law(LawChoice("sign"), 6, plant).state() == ()
+
+
+def _ur5():
+    path, locked = robot("ur5")
+    return str(path), locked
+
+
+@pytest.mark.system
+def test_an_adaptive_agent_killed_mid_run_resumes_its_estimate_and_the_run_is_the_reference(tmp_path):
+    """slotine_li's parameter estimate is journaled with each sample: agents SIGKILLed and started
+    again go on from it, and the lockstep run equals the reference bit for bit."""
+    sets = ["controller={type: slotine_li, gamma: 0.05}"]
+    out, duration = tmp_path / "run", 0.6
+    res = el("run", PAPER_URDF, "--duration", duration, "--out", out, "--set", sets[0], "--fault-storm", 0.15,
+             "--fault-seed", 1, timeout=400)
+    assert res.returncode == 0, res.stdout + res.stderr
+    killed = re.findall(r"event: (\w+) killed \(SIGKILL\)", res.stdout)
+    assert any(name.startswith("agent_") for name in killed), res.stdout
+    sc = load_scenario_with(PAPER_URDF, sets).with_duration(duration)
+    ref = run_reference(sc)
+    sent, bag = collect_trajectories(sc, out), read_recording(out).traj
+    for name in ("q", "dq", "effort", "r_hat", "v_hat"):
+        assert np.array_equal(getattr(sent, name), getattr(ref, name)), name
+        assert np.array_equal(getattr(bag, name), getattr(ref, name)), name

@@ -27,6 +27,7 @@ setup(
             'sign = el_core.control_laws:PaperSign',
             'continuous = el_core.control_laws:PaperContinuous',
             'computed_torque = el_core.control_laws:ComputedTorque',
+            'slotine_li = el_core.control_laws:SlotineLi',
         ],
     },
 )

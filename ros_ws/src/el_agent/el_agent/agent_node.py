@@ -118,15 +118,14 @@ class AgentNode(MessageChecks, Finishable, Node):
         self._create_timers()
 
     def _resume(self) -> AgentSample | None:
-        """A journal left by an earlier process of this agent: resume from its last sample, with
-        the gains in force then."""
+        """A journal left by an earlier process of this agent: resume from its last sample, its gains then."""
         try:
             # What a resumed agent reads of its past: the samples it sends again and those of
             # the markers it draws again (_create_publishers, try_start).
             keep = self.resend + 1 + 4 * max(self.cfg.arm_every, 1)
             self.journal = (SampleJournal(Path(self.cfg.journal_path), self.agent_id, self.model.dof, keep=keep,
-                                          limited=self.cfg.agent.effort_limit is not None)
-                            if self.cfg.journal_path else None)
+                                          limited=self.cfg.agent.effort_limit is not None,
+                                          law_state=self.core.law_state_size) if self.cfg.journal_path else None)
         except (OSError, JournalError) as exc:
             # Started again it would find the same file: spin_node exits EXIT_WILL_NOT_RECOVER.
             raise JournalError(f"agent_{self.agent_id}: cannot use its journal: {exc}") from exc
@@ -584,7 +583,8 @@ class AgentNode(MessageChecks, Finishable, Node):
         try:
             if self.samples_path and self.journal is not None:
                 self.journal.close()
-                arrays: dict[str, Any] = journal_arrays(self.journal.path, self.model.dof, self.journal.limited)
+                arrays: dict[str, Any] = journal_arrays(self.journal.path, self.model.dof, self.journal.limited,
+                                                        self.journal.law_state)
                 np.savez(self.samples_path, **arrays)
                 self.write_progress()
         except OSError as exc:

@@ -19,6 +19,8 @@ from dataclasses import dataclass, field, replace
 from importlib.metadata import entry_points
 from typing import Any, ClassVar
 
+import numpy as np
+
 from el_core.models import EulerLagrangeModel
 from el_core.models.urdf import Perturbation, UrdfModel, build_model
 from el_core.params import Range
@@ -82,6 +84,14 @@ class ControlLaw:
         """tau_i [N m], shape (p,)."""
         raise NotImplementedError
 
+    def state(self) -> tuple[float, ...]:
+        """The law's own state (an adaptive law's estimate), of a fixed length: journaled with each
+        sample, so that a restarted agent resumes it (:meth:`restore`); () for a law without one."""
+        return ()
+
+    def restore(self, state: Sequence[float]) -> None:
+        """Take back a state :meth:`state` gave (a restarted agent, at its resume point)."""
+
 
 @dataclass(frozen=True)
 class LawChoice:
@@ -128,7 +138,64 @@ class ComputedTorque(ControlLaw):
         return model.inverse_dynamics(x.q, x.dq, a).tolist()
 
 
-BUILTIN: dict[str, type[ControlLaw]] = {cls.name: cls for cls in (PaperSign, PaperContinuous, ComputedTorque)}
+class SlotineLi(ControlLaw):
+    """Slotine and Li's adaptive tracking law on the observer's estimate, its parameter estimate
+    started at the nominal model's:
+
+        e = q - r_hat,  s = (dq - v_hat) + lambda e,  v_r = v_hat - lambda e,  a_r = -lambda (dq - v_hat),
+        tau = Y(q, dq, v_r, a_r) theta_hat + armature a_r - kd s,   d theta_hat / dt = -gamma Y^T s,
+
+    with Y theta = M(q) a_r + C(q, dq) v_r + g(q) linear in the links' inertial parameters theta
+    (el_core.models.urdf.UrdfModel.slotine_li_regressor). Exact in theta, it tracks whatever the
+    payload; friction and the disturbance are outside its regressor, the "unmodelled nonlinear
+    dynamics" the paper's Motivation says adaptive laws are not robust to. theta_hat is integrated
+    by explicit Euler between the law's calls (a repeated call at one t adds nothing) and is the
+    law's journaled state. The estimate gives no acceleration, so a_r has no feedforward term
+    (as computed_torque's)."""
+
+    name = "slotine_li"
+    needs_model = True
+    citation = ("Slotine, Li, On the adaptive control of robot manipulators, Int. J. Robotics Research 6(3), "
+                "1987, 49-59")
+    parameters = (LawParameter("lambda", 10.0, 0.0, 1e4, "1/s", "bandwidth of the sliding variable s"),
+                  LawParameter("kd", 20.0, 0.0, 1e5, "N m s/rad", "damping on the sliding variable"),
+                  LawParameter("gamma", 1.0, 0.0, 1e6, "theta^2/(N m s)", "adaptation gain (Gamma = gamma I)"))
+
+    def __init__(self, values: Mapping[str, float], dof: int, model: EulerLagrangeModel | None) -> None:
+        super().__init__(values, dof, model)
+        assert isinstance(model, UrdfModel)
+        self._urdf = model
+        self._armature = model.armature
+        self._theta = model.inertial_parameters()
+        self._rate = np.zeros_like(self._theta)
+        self._t: float | None = None
+
+    def torque(self, x: LawInput) -> Sequence[float]:
+        if self._t is not None:
+            self._theta = self._theta + (x.t - self._t) * self._rate
+        lam, kd, gamma = self.values["lambda"], self.values["kd"], self.values["gamma"]
+        q, dq = np.asarray(x.q), np.asarray(x.dq)
+        e, de = q - np.asarray(x.r_hat), dq - np.asarray(x.v_hat)
+        s = de + lam * e
+        a_r = -lam * de
+        y = self._urdf.slotine_li_regressor(q, dq, np.asarray(x.v_hat) - lam * e, a_r)
+        self._rate, self._t = -gamma * (y.T @ s), x.t
+        return (y @ self._theta + self._armature * a_r - kd * s).tolist()
+
+    def state(self) -> tuple[float, ...]:
+        """(called yet, t of the last call [s], theta_hat, its rate then)."""
+        started = self._t is not None
+        return (float(started), self._t if self._t is not None else 0.0, *self._theta.tolist(), *self._rate.tolist())
+
+    def restore(self, state: Sequence[float]) -> None:
+        n = len(self._theta)
+        self._t = float(state[1]) if state[0] else None
+        self._theta = np.array(state[2:2 + n], dtype=float)
+        self._rate = np.array(state[2 + n:2 + 2 * n], dtype=float)
+
+
+BUILTIN: dict[str, type[ControlLaw]] = {cls.name: cls for cls in (PaperSign, PaperContinuous, ComputedTorque,
+                                                                  SlotineLi)}
 
 
 def registered() -> dict[str, type[ControlLaw]]:

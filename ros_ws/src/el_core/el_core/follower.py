@@ -64,6 +64,8 @@ class AgentSample:
     agent's leader estimate at t_k. ``commanded`` [N m]: for an agent with effort limits, the
     mean torque the controller commanded over the same period (``effort`` is then what the
     saturated actuators applied); empty for an agent without limits, whose effort is both.
+    ``law_state``: a plugin law's own state at t_k (el_core.control_laws.ControlLaw.state), which
+    the agent journals and never sends; empty for a law without one.
     """
 
     agent_id: int
@@ -74,6 +76,7 @@ class AgentSample:
     r_hat: tuple[float, ...]
     v_hat: tuple[float, ...]
     commanded: tuple[float, ...] = ()
+    law_state: tuple[float, ...] = ()
 
     @property
     def estimate(self) -> EstimateSample:
@@ -170,7 +173,7 @@ class FollowerCore:
     def sample(self) -> AgentSample:
         """The agent's sample at the current t_k."""
         return AgentSample(self.agent_id, self.k, self.q, self.dq, self.effort, self.r_hat, self.v_hat,
-                           self.commanded)
+                           self.commanded, self._law.state() if self._law is not None else ())
 
     @property
     def gains(self) -> tuple[ControllerGains, ObserverGains]:
@@ -183,12 +186,20 @@ class FollowerCore:
 
     def resume(self, s: AgentSample) -> None:
         """Continue from an earlier sample of this agent (a restarted process): t_k, the arm's
-        q, dq, the effort sent with it and the leader estimate are all the state there is."""
+        q, dq, the effort sent with it, the leader estimate and a plugin law's own state are all the
+        state there is."""
         self.k = s.k
         self.q, self.dq, self.effort = tuple(s.q), tuple(s.dq), tuple(s.effort)
         self.r_hat, self.v_hat = tuple(s.r_hat), tuple(s.v_hat)
         if self.effort_limit is not None:
             self.commanded = tuple(s.commanded) or self.effort
+        if self._law is not None and s.law_state:
+            self._law.restore(s.law_state)
+
+    @property
+    def law_state_size(self) -> int:
+        """How many numbers the law's own state is (0: none): what each journal record adds."""
+        return len(self._law.state()) if self._law is not None else 0
 
     def set_estimate(self, r_hat: Sequence[float], v_hat: Sequence[float]) -> None:
         """Overwrite the leader estimate [rad], [rad/s]: a reference run's ``observer.bypass``

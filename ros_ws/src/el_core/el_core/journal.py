@@ -9,7 +9,8 @@ float64, then the CRC-32 of those bytes; 12 + 48 p bytes for an agent with effor
 records end with the commanded torque), which the page cache keeps across the death of the
 process. The last record, cut short or torn by the death, is dropped on reading; any other record
 whose checksum does not hold makes the journal invalid (JournalError), so a damaged file is never
-resumed from. Live gain changes go to a sibling ``.gains.jsonl``, one JSON object a line.
+resumed from. A plugin law with a state of its own (an adaptive law's estimate) adds it to each
+record, after the sample's fields. Live gain changes go to a sibling ``.gains.jsonl``, one JSON object a line.
 """
 from __future__ import annotations
 
@@ -33,9 +34,10 @@ def _fields(limited: bool) -> tuple[str, ...]:
     return LIMITED_FIELDS if limited else SAMPLE_FIELDS
 
 
-def _record(dof: int, limited: bool = False) -> struct.Struct:
-    """One sample of an agent with ``dof`` joints, without its checksum."""
-    return struct.Struct(f"<q{len(_fields(limited)) * dof}d")
+def _record(dof: int, limited: bool = False, law_state: int = 0) -> struct.Struct:
+    """One sample of an agent with ``dof`` joints (and a law state of ``law_state`` numbers),
+    without its checksum."""
+    return struct.Struct(f"<q{len(_fields(limited)) * dof + law_state}d")
 
 
 _CRC = struct.Struct("<I")
@@ -54,10 +56,10 @@ class SampleJournal:
     """
 
     def __init__(self, path: Path, agent_id: int, dof: int = 2, keep: int | None = None,
-                 limited: bool = False) -> None:
+                 limited: bool = False, law_state: int = 0) -> None:
         self.path = Path(path)
-        self.limited = limited
-        self._record = _record(dof, limited)
+        self.limited, self.law_state = limited, law_state
+        self._record = _record(dof, limited, law_state)
         self.dof = dof
         self.gains_path = self.path.with_suffix(".gains.jsonl")
         self.agent_id = agent_id
@@ -103,8 +105,10 @@ class SampleJournal:
                     self.past_count += 1
                     n += 1
                     if self.keep is None or count - n <= self.keep:
-                        out.append(AgentSample(self.agent_id, k, *(tuple(x[j * p:(j + 1) * p])
-                                                                   for j in range(len(_fields(self.limited))))))
+                        fields = [tuple(x[j * p:(j + 1) * p]) for j in range(len(_fields(self.limited)))]
+                        if self.law_state:
+                            fields += [()] * (not self.limited) + [tuple(x[len(x) - self.law_state:])]
+                        out.append(AgentSample(self.agent_id, k, *fields))
                 else:
                     continue
                 break
@@ -129,7 +133,7 @@ class SampleJournal:
         if s.k <= self._last_k:
             return
         record = self._record.pack(s.k, *s.q, *s.dq, *s.effort, *s.r_hat, *s.v_hat,
-                                   *(s.commanded if self.limited else ()))
+                                   *(s.commanded if self.limited else ()), *s.law_state)
         os.write(self._fd, record + _CRC.pack(zlib.crc32(record)))
         self._last_k = s.k
 
@@ -147,13 +151,13 @@ class SampleJournal:
             self._fd = -1
 
 
-def journal_arrays(path: Path, dof: int, limited: bool = False) -> dict[str, np.ndarray]:
+def journal_arrays(path: Path, dof: int, limited: bool = False, law_state: int = 0) -> dict[str, np.ndarray]:
     """Every sample of a journal its agent has finished writing, as arrays: ``k`` (n,) and
     ``q``, ``dq``, ``effort``, ``r_hat``, ``v_hat`` (and ``commanded`` when ``limited``) (n, dof),
-    as the agent's DIR/samples npz holds them. Read at once with numpy, not record by record (a
-    long run has millions)."""
+    as the agent's DIR/samples npz holds them (a law's state is left out). Read at once with
+    numpy, not record by record (a long run has millions)."""
     names = _fields(limited)
-    fields = [("k", "<i8"), ("x", "<f8", (len(names) * dof,)), ("crc", "<u4")]
+    fields = [("k", "<i8"), ("x", "<f8", (len(names) * dof,)), ("law", "<f8", (law_state,)), ("crc", "<u4")]
     records = np.fromfile(path, dtype=np.dtype(fields, align=False))
     x = records["x"].reshape(-1, len(names), dof)
     return {"k": records["k"].astype(np.int64),

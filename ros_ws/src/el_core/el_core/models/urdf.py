@@ -265,6 +265,33 @@ class UrdfModel:
         """M(q) ddq + C(q, dq) dq + g(q) [N m], shape (p,) (pinocchio's RNEA; no friction)."""
         return np.array(self._pin.rnea(self._model, self._data, *self._arrays(q, dq), np.asarray(ddq, dtype=float)))
 
+    def inertial_parameters(self) -> np.ndarray:
+        """The links' inertial parameters theta, shape (10 n,) for n moving bodies: per body its
+        mass [kg], first moments m c [kg m] and inertia about the joint frame [kg m^2], in
+        pinocchio's order, so that M(q) a + C(q, v) v + g(q) = Y(q, v, a) theta + armature a."""
+        model = self._model
+        return np.concatenate([np.asarray(model.inertias[j].toDynamicParameters()) for j in range(1, model.njoints)])
+
+    def slotine_li_regressor(self, q: Vector, dq: Vector, v_r: Vector, a_r: Vector) -> np.ndarray:
+        """Y with Y theta + armature a_r = M(q) a_r + C(q, dq) v_r + g(q), shape (p, 10 n).
+
+        pinocchio's regressor Y(q, v, a) holds C(q, v) v only; with Christoffel symbols C(q, x) y
+        is symmetric bilinear in (x, y), so by polarisation C(q, dq) v_r = (h(dq + v_r) - h(dq - v_r)) / 4
+        for h(v) = C(q, v) v, in which gravity cancels."""
+        pin, model, data = self._pin, self._model, self._data
+        qa, x = self._arrays(q, dq)
+        y = np.asarray(v_r, dtype=float)
+        zero = np.zeros(model.nv)
+        plus = pin.computeJointTorqueRegressor(model, data, qa, x + y, zero).copy()
+        minus = pin.computeJointTorqueRegressor(model, data, qa, x - y, zero).copy()
+        inertial = pin.computeJointTorqueRegressor(model, data, qa, zero, np.asarray(a_r, dtype=float))
+        return inertial + 0.25 * (plus - minus)
+
+    @property
+    def armature(self) -> np.ndarray:
+        """The joints' reflected rotor inertia [kg m^2], shape (p,)."""
+        return np.array(self._model.armature)
+
     def gravity(self, q: Vector) -> np.ndarray:
         """g(q) [N m], shape (p,)."""
         return np.array(self._pin.computeGeneralizedGravity(self._model, self._data, self._arrays(q)[0]))
