@@ -3,6 +3,7 @@ law is given (its own state, estimate and held neighbour samples; a nominal mode
 a law that fails stopping with its name, the computed-torque baseline tracking, and a plugin
 package installed from a folder outside the project running in the reference and in lockstep,
 bit for bit."""
+import csv
 import json
 import math
 import os
@@ -33,6 +34,7 @@ from el_experiment.overrides import load_scenario_with
 from el_experiment.reference import make_follower, run_reference
 from el_experiment.run_dir import RunDir
 from el_experiment.scenario import ScenarioError
+from el_experiment.sweep import run_point
 from sysutil import ROOT, el, python
 
 PAPER_URDF = SCENARIOS / "robots" / "paper_urdf.yaml"
@@ -124,6 +126,8 @@ def test_a_plugin_package_installed_from_its_folder_runs_in_the_reference_and_in
     assert res.returncode == 0, res.stdout + res.stderr
     report = json.loads(RunDir(out).report("agent_2").read_text())
     assert report["controller"] == {"type": "held_pd", "uses_model": False, "citation": "tests/plugin_package"}
+    assert "controller held_pd on agents 1, 2, 3, 4, 5: model-free" in res.stdout   # the run says it too
+    assert json.loads(RunDir(out).metrics.read_text())["controllers"]["agent_3"] == report["controller"]
     monkeypatch.syspath_prepend(str(site))          # this process finds the plugin as the nodes did
     assert registered()["held_pd"].__module__ == "el_test_law"
     sc = load_scenario_with(PAPER_URDF, sets).with_duration(0.3)
@@ -203,3 +207,28 @@ def test_an_adaptive_agent_killed_mid_run_resumes_its_estimate_and_the_run_is_th
     for name in ("q", "dq", "effort", "r_hat", "v_hat"):
         assert np.array_equal(getattr(sent, name), getattr(ref, name)), name
         assert np.array_equal(getattr(bag, name), getattr(ref, name)), name
+
+
+@pytest.mark.cli
+def test_compare_runs_every_controller_under_every_condition_and_tabulates_the_runs(tmp_path):
+    out = tmp_path / "cmp"
+    res = el("compare", PAPER_URDF, "--controllers", "sign,{type: computed_torque, kp: 400}", "--set",
+             "delay.steps=0,3", "--duration", 0.4, "--out", out, timeout=600)
+    assert res.returncode == 0, res.stdout + res.stderr
+    with open(out / "compare.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert sorted((r["controller"], json.loads(r["condition"])["delay.steps"]) for r in rows) == [
+        ("computed_torque (kp 400)", 0), ("computed_torque (kp 400)", 3), ("sign", 0), ("sign", 3)]
+    # Each row is its run: the same numbers as a reference run of that law and condition alone.
+    ct = next(r for r in rows if r["controller"].startswith("computed") and '"delay.steps": 3' in r["condition"])
+    alone = run_point(str(PAPER_URDF), ["controller={type: computed_torque, kp: 400}", "delay.steps=3"], 0.4)
+    assert float(ct["err_q_tail_max"]) == alone["err_q_tail_max"]
+    assert float(ct["peak_over_rating"]) == alone["peak_over_rating"] > 0
+    assert (out / "compare.png").read_bytes().startswith(b"\x89PNG") and (out / "compare.svg").exists()
+    for args, said in ((["--controllers", "sign,pid"], "'pid' is not a known controller"),
+                       (["--controllers", "sign", "--law", "computed_torque.kp=1"], "--controllers does not name"),
+                       (["--controllers", "continuous"], "continuous needs an epsilon"),
+                       (["--controllers", "computed_torque", "--law", "computed_torque.kp=-1"], "must be in")):
+        bad = el("compare", PAPER_URDF, *args, "--out", tmp_path / "bad")
+        assert bad.returncode == 2 and said in bad.stderr, bad.stderr
+        assert len(bad.stderr.strip().splitlines()) == 1

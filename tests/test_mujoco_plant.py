@@ -187,3 +187,16 @@ def test_a_lockstep_run_on_mujoco_equals_its_reference_bit_for_bit(tmp_path):
     for name in ("q", "dq", "effort", "r_hat", "v_hat"):
         assert np.array_equal(getattr(sent, name), getattr(ref, name)), name
         assert np.array_equal(getattr(bag, name), getattr(ref, name)), name
+
+
+def test_a_plugin_law_on_mujoco_gives_the_model_engines_run():
+    """computed_torque (a plugin, the generic loop) on the paper's arms as URDF: either engine, the same run."""
+    law = {"type": "computed_torque", "kp": 400.0, "kd": 40.0}
+    model_run = run_reference(parse_scenario({**_eps_urdf(), "controller": law}, str(EPS_URDF)).with_duration(1.0))
+    sc = parse_scenario({**_eps_urdf(plant={"engine": "mujoco"}), "controller": law}, str(EPS_URDF)).with_duration(1.0)
+    assert {a.engine for a in sc.agents} == {"mujoco"} and sc.law is not None
+    mujoco_run = run_reference(sc)
+    for name in ("q", "dq", "effort", "r_hat", "v_hat"):
+        assert np.nanmax(np.abs(getattr(model_run, name) - getattr(mujoco_run, name))) < 1e-9, name
+    assert np.nanmax(np.abs(model_run.q[-1] - model_run.q[0])) > 0.1
+    assert not np.array_equal(model_run.q, mujoco_run.q)   # two engines: equal to rounding, not one loop

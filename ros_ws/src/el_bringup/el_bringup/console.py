@@ -65,4 +65,16 @@ def print_run(sc, result: RunResult) -> None:
         return
     print(f"{sc.name}: {doc['mode']} run done in {result.launch.wall_s:.1f} s (real-time factor "
           f"{doc['real_time_factor']:.2f}) -> {result.out}/metrics.json")
+    print_controllers(doc.get("controllers") or {})
     print_claims(doc)
+
+
+def print_controllers(controllers: dict) -> None:
+    """Which law each agent ran, and which of them used a model of its arm (their nominal one)."""
+    by_law: dict[tuple, list[str]] = {}
+    for name, law in controllers.items():
+        if law:
+            by_law.setdefault((law["type"], law["uses_model"]), []).append(name.removeprefix("agent_"))
+    for (law, uses_model), ids in sorted(by_law.items()):
+        print(f"  controller {law} on agents {', '.join(ids)}: "
+              + ("uses each agent's nominal model" if uses_model else "model-free"))

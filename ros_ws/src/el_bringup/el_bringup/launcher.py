@@ -192,6 +192,7 @@ def run(sc: Scenario, out: Path | None = None, options: RunOptions = RunOptions(
     reports = _agent_reports(sc, out)
     result.conflicts, result.refused = stray_traffic(reports)
     doc["stray_traffic"] = {"conflicts": result.conflicts, "refused": result.refused}
+    doc["controllers"] = {name: rep.get("controller") for name, rep in sorted(reports.items())}
     doc["realtime"] = reports if options.mode == "realtime" else None
     if doc["realtime"] is not None:
         result.rate_problems = realtime_rate_problems(doc["realtime"])

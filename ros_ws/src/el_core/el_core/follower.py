@@ -152,8 +152,6 @@ class FollowerCore:
         self._urdf_period = plant_period(model, disturbance, self.effort_limit, engine, self._dt)
         self._hold = control_steps
         self._law = law
-        if law is not None and engine != "model":
-            raise ModelError(f"controller {law.name} runs on the model engine only (not yet on {engine})")
         if control_steps < 1 or substeps % control_steps:
             raise ModelError(f"a control period of {control_steps} physics steps does not divide the {substeps} "
                              "of a communication period")
@@ -207,15 +205,21 @@ class FollowerCore:
         self.r_hat = tuple(float(x) for x in r_hat)
         self.v_hat = tuple(float(x) for x in v_hat)
 
+    def _law_period(self, law: ControlLaw, r_hat: tuple, v_hat: tuple, held: HeldInputs, t_k: float
+                    ) -> tuple[tuple, tuple, tuple, tuple]:
+        if isinstance(self._urdf_period, MujocoPlant):
+            return mujoco_law_substeps(self._urdf_period, law, self.q, self.dq, r_hat, v_hat, held, t_k, self._dt,
+                                       self._substeps, self._hold)
+        return law_substeps(self._model, self._disturbance, self.effort_limit, law, self.q, self.dq, r_hat, v_hat,
+                            held, t_k, self._dt, self._substeps, self._hold)
+
     def step(self, held: HeldInputs) -> AgentSample:
         """Advance from t_k to t_(k+1) on the held inputs; returns the new sample."""
         t_k = self.k * self._period
         r_hat, v_hat = self.r_hat, self.v_hat
         next_r, next_v = observer_step(r_hat, v_hat, held.estimates, self._observer, self._period)
         if self._law is not None:
-            q, dq, impulse, commanded = law_substeps(
-                self._model, self._disturbance, self.effort_limit, self._law, self.q, self.dq, r_hat, v_hat, held,
-                t_k, self._dt, self._substeps, self._hold)
+            q, dq, impulse, commanded = self._law_period(self._law, r_hat, v_hat, held, t_k)
             if self.effort_limit is not None:
                 self.commanded = tuple(x / self._substeps for x in commanded)
         elif self._urdf_period is not None:
@@ -437,6 +441,22 @@ def generic_substeps(model: TwoLinkArm, disturbance: SinusoidalDisturbance, q: t
     return q, dq, (impulse0, impulse1)
 
 
+def mujoco_law_substeps(plant: MujocoPlant, law: ControlLaw, q: tuple, dq: tuple, r_hat: tuple, v_hat: tuple,
+                        held: HeldInputs, t_k: float, dt: float, substeps: int, hold: int = 1
+                        ) -> tuple[tuple, tuple, tuple, tuple]:
+    """:func:`law_substeps` on MuJoCo: each control period one call of ``hold`` steps under the
+    law's torque (:meth:`MujocoPlant.held`: the plant holds the disturbance and the friction over
+    them and clips at its motors' force range)."""
+    estimates = tuple((b, e.r_hat, e.v_hat) for b, e in held.estimates)
+    applied, commanded = [0.0] * len(q), [0.0] * len(q)
+    for s in range(0, substeps, hold):
+        tau = applied_torque(law, LawInput(t_k + s * dt, q, dq, r_hat, v_hat, held.sensing, estimates))
+        q, dq, u = plant.held(q, dq, tau, t_k, dt, s, hold)
+        applied = [a + hold * x for a, x in zip(applied, u)]
+        commanded = [c + hold * x for c, x in zip(commanded, tau)]
+    return q, dq, tuple(applied), tuple(commanded)
+
+
 def plant_period(model: EulerLagrangeModel, disturbance: SinusoidalDisturbance, limit: tuple[float, ...] | None,
                  engine: str, dt: float):
     """The period step of a URDF agent on ``engine`` (None for the two-link arm's own loops);
@@ -528,6 +548,14 @@ class SkeletonCore(FollowerCore):
     advances k and sends the same sample again (same payload sizes), computing nothing. The node
     around it, its topics, QoS, inputs and pacing are those of the real agent (``skeleton``
     parameter; ``scripts/el bench limit``)."""
+
+    def _law_period(self, law: ControlLaw, r_hat: tuple, v_hat: tuple, held: HeldInputs, t_k: float
+                    ) -> tuple[tuple, tuple, tuple, tuple]:
+        if isinstance(self._urdf_period, MujocoPlant):
+            return mujoco_law_substeps(self._urdf_period, law, self.q, self.dq, r_hat, v_hat, held, t_k, self._dt,
+                                       self._substeps, self._hold)
+        return law_substeps(self._model, self._disturbance, self.effort_limit, law, self.q, self.dq, r_hat, v_hat,
+                            held, t_k, self._dt, self._substeps, self._hold)
 
     def step(self, held: HeldInputs) -> AgentSample:
         self.k += 1

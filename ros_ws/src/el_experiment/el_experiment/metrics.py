@@ -331,12 +331,21 @@ def _velocity_limits(model) -> tuple[float, ...] | None:
     return limits() if limits is not None else None
 
 
+def _effort_ratings(model) -> tuple[float, ...] | None:
+    try:
+        return model.effort_limits() if hasattr(model, "effort_limits") else None
+    except ValueError:   # a URDF joint without a positive <limit effort>: no rating to compare with
+        return None
+
+
 def actuation(traj, scenario) -> dict:
     """Per agent and joint: the effort limit [N m] (None: none), the share of communication
     periods in which the joint saturated (its commanded mean torque over the period differs from
     the applied one: the actuator clipped it at some physics step), the peak |commanded| and
-    |applied| mean torques [N m], and, where the model rates its joints' velocity (a URDF), the
-    peak |dq| [rad/s] against that rating and the joints above it."""
+    |applied| mean torques [N m], where the model rates its joints' effort (a URDF's <limit
+    effort>) that rating and the peak |commanded| over it (``peak_over_rating``, the largest of
+    the joints), and where it rates their velocity the peak |dq| [rad/s] against that rating and
+    the joints above it."""
     out = {}
     valid = np.all(np.isfinite(traj.effort[1:]), axis=2)   # effort k is over [t_(k-1), t_k)
     for c, a in enumerate(scenario.agents):
@@ -347,6 +356,10 @@ def actuation(traj, scenario) -> dict:
                "saturated_share": [float(x) for x in saturated.mean(axis=0)] if rows.any() else None,
                "peak_commanded": [float(x) for x in np.abs(commanded).max(axis=0)] if rows.any() else None,
                "peak_applied": [float(x) for x in np.abs(applied).max(axis=0)] if rows.any() else None}
+        rating = _effort_ratings(a.model)
+        if rating is not None and doc["peak_commanded"] is not None:
+            doc.update(effort_rating=list(rating), peak_over_rating=max(
+                p / r for p, r in zip(doc["peak_commanded"], rating)))
         vmax = _velocity_limits(a.model)
         if vmax is not None:
             dq = np.abs(traj.dq[:, c])

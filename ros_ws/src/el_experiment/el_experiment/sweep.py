@@ -39,8 +39,9 @@ SEED_BALL_Q = 0.05
 SEED_BALL_DQ = 0.05
 """[rad/s]: and its initial dq by up to this much per joint (uniform)."""
 CLAIMS = (1, 2, 3, 4, 5)
-TAILS = ("err_q_tail_max", "err_q_tail_rms", "err_rhat_tail_max", "err_q_outage_max")
-RUN_COLUMNS = ("observer_reconvergence_s", "diverged", "real_time_factor", "rate_held", "missing_data_steps")
+TAILS = ("err_q_tail_max", "err_q_tail_rms", "err_rhat_tail_max", "err_q_before_outage", "err_q_outage_max")
+RUN_COLUMNS = ("observer_reconvergence_s", "peak_torque_nm", "peak_over_rating", "saturated_share", "diverged",
+               "real_time_factor", "rate_held", "missing_data_steps")
 MAX_POINTS = 10000
 LINK_KEYS = ("delay_ms", "jitter_ms", "loss_percent")
 """``--set link.KEY=V``: not the scenario's but a lockstep or realtime run's network: every agent
@@ -65,7 +66,7 @@ class SweptField:
         return f"{self.path}={json.dumps(value)}"
 
 
-def _split_values(text: str) -> list[str]:
+def split_values(text: str) -> list[str]:
     """V1,V2,... split at the commas outside brackets (``[0, 1],[1, 0]`` is two values)."""
     out, depth, start = [], 0, 0
     for i, ch in enumerate(text):
@@ -85,7 +86,7 @@ def parse_field(item: str, source: str) -> SweptField:
     if not eq or not path or not text.strip():
         raise ScenarioError(source, f"--set {path or item}", f"{item!r} is not PATH=V1,V2,...")
     values = []
-    for v in _split_values(text):
+    for v in split_values(text):
         try:
             values.append(yaml_value(v))
         except yaml.YAMLError as exc:
@@ -191,11 +192,24 @@ def metrics_row(doc: dict, wall_s: float, diverged: bool = False) -> dict[str, A
     row.update({name: _number(summary.get(name)) for name in TAILS})
     reconverged = [x for x in summary.get("observer_reconvergence_s") or [] if x is not None]
     row["observer_reconvergence_s"] = _number(max(reconverged)) if reconverged else None
+    row.update(_actuation(doc.get("actuation") or {}))
     if doc.get("realtime"):
         row.update(real_time_factor=doc.get("real_time_factor"), rate_held=doc.get("realtime_rate_held"),
                    missing_data_steps=sum(r.get("realtime", {}).get("missing_data_steps", 0)
                                           for r in doc["realtime"].values()))
     return row
+
+
+def _actuation(agents: dict) -> dict[str, Any]:
+    """The run's largest |commanded| mean torque [N m], the largest over its joint's rating, and
+    the share of joint-periods saturated (None where no joint has a limit)."""
+    docs = [a for a in agents.values() if a.get("peak_commanded") is not None]
+    peak = max((x for a in docs for x in a["peak_commanded"]), default=None)
+    rated = [a["peak_over_rating"] for a in docs if a.get("peak_over_rating") is not None]
+    limited = [x for a in docs if a.get("effort_limit") is not None for x in a["saturated_share"]]
+    return {"peak_torque_nm": _number(peak) if peak is not None else None,
+            "peak_over_rating": _number(max(rated)) if rated else None,
+            "saturated_share": float(np.mean(limited)) if limited else None}
 
 
 def columns(fields: Sequence[SweptField]) -> list[str]:

@@ -9,16 +9,29 @@ import sys
 import time
 from pathlib import Path
 
+from el_analysis.compare_figures import compare_figure
 from el_analysis.sweep_figures import sweep_figures
 from el_bringup.cli.args import duration_type, scheduler_type
 from el_bringup.cli.study_cmds import study
 from el_bringup.progress import Progress
 from el_bringup.project import Project
 from el_bringup.studies.sweep_runs import SWEEP_MODES, sweep_task
+from el_experiment import compare
 from el_experiment.overrides import load_scenario_with
-from el_experiment.presets import PRESETS
+from el_experiment.presets import PRESETS, read_rows
 from el_experiment.search import OBJECTIVES, parse_search_field, search
-from el_experiment.sweep import RESULTS, SweepError, check_points, grid, parse_field, summarise, sweep, write_parquet
+from el_experiment.sweep import (
+    RESULTS,
+    SweepError,
+    SweepTable,
+    SweptField,
+    check_points,
+    grid,
+    parse_field,
+    summarise,
+    sweep,
+    write_parquet,
+)
 
 
 def _search(source: str, args, out: Path, jobs: int) -> int:
@@ -135,6 +148,72 @@ def _add_sweep(sub) -> None:
     s.set_defaults(func=cmd_sweep)
 
 
+def cmd_compare(project: Project, args) -> int:
+    try:
+        return _compare(project, args)
+    except SweepError as exc:
+        print(f"error: el compare: {exc}", file=sys.stderr)
+        return 1
+
+
+def _compare(project: Project, args) -> int:
+    """The scenario once per controller and condition (el_experiment.compare), as a sweep."""
+    source = str(project.scenario_path(args.scenario))
+    sc = load_scenario_with(source)
+    laws = compare.parse_controllers(args.controllers, source)
+    blocks = compare.controller_blocks(sc, laws, compare.parse_law_settings(args.law, source))
+    fields = [SweptField("controller", blocks), *(parse_field(item, source) for item in args.set)]
+    points = grid(fields, False, source)
+    check_points(source, fields, points, args.duration, args.mode)
+    out = Path(args.out or project.runs / f"compare-{Path(source).stem}-{time.strftime('%Y%m%d-%H%M%S')}")
+    jobs = args.jobs or (1 if args.mode == "realtime" else os.cpu_count() or 1)
+    runs = len(points) * args.seeds * args.repeat
+    bar = Progress(f"{sc.name}: {len(laws)} controllers, {runs} {args.mode} runs", runs, "runs")
+    for _ in sweep(source, fields, points, out, args.duration, jobs, args.scheduler, args.seeds, args.repeat,
+                   sweep_task(args.mode, out / "runs" if args.keep_runs else None)):
+        bar.advance()
+    bar.close(complete=True)
+    rows = compare.compare_rows(read_rows(SweepTable(out, tuple(fields), tuple(points))), fields)
+    table = compare.write_table(rows, out)
+    figures = compare_figure(rows, out / "compare.png", sc.name, sc.expect_claims)
+    for r in rows:
+        print(f"  {r['controller']:<40} {r['condition']}: tail {_show(r['err_q_tail_max'])} rad, outage ball "
+              f"{_show(r['err_q_outage_max'])} rad, peak/rating {_show(r['peak_over_rating'])}")
+    print(f"{sc.name}: -> {table}, {', '.join(p.name for p in figures)}, {out / RESULTS}")
+    return 0
+
+
+def _show(x) -> str:
+    return "-" if x is None or (isinstance(x, float) and not math.isfinite(x)) else f"{x:.3g}"
+
+
+def _add_compare(sub) -> None:
+    s = sub.add_parser("compare", help="a scenario once per controller under every condition (the other --set "
+                       "fields, seeds): DIR/compare.csv (tail error, outage ball, peak torque against the ratings, "
+                       "saturation, claims with margins) and compare.png")
+    s.add_argument("scenario", help="a scenario's name (scenarios/NAME.yaml) or a path")
+    s.add_argument("--controllers", required=True, metavar="A,B,C", help="the laws, comma-separated, each a name "
+                   "or {type: NAME, PARAM: VALUE}: sign and continuous take the scenario's gains, any other "
+                   "registered law its defaults")
+    s.add_argument("--law", action="append", default=[], metavar="NAME.PARAM=VALUE",
+                   help="a parameter of one of the laws (repeatable)")
+    s.add_argument("--set", action="append", default=[], metavar="PATH=V1,V2,...",
+                   help="a condition: a field and its values (repeatable; every controller meets their product)")
+    s.add_argument("--seeds", type=int, default=1, help="runs per condition with seeds 0..N-1 (docs/studies.md)")
+    s.add_argument("--mode", choices=SWEEP_MODES, default="reference", help="reference runs (default), or "
+                   "lockstep or realtime ROS 2 runs")
+    s.add_argument("--repeat", type=int, default=1, metavar="K", help="realtime: each run K times")
+    s.add_argument("--duration", type=duration_type, help="cut each run to S seconds (default: the scenario's)")
+    s.add_argument("--jobs", type=int, help="worker processes of the local Dask cluster (default: the cores; "
+                   "realtime 1)")
+    s.add_argument("--scheduler", type=scheduler_type, metavar="tcp://HOST:PORT",
+                   help="send the runs to this running Dask scheduler instead of a local cluster")
+    s.add_argument("--keep-runs", action="store_true", help="lockstep and realtime: keep each run's folder")
+    s.add_argument("--out", help="the comparison's folder (default runs/compare-NAME-DATE-TIME); started again "
+                   "over it, it runs only what is missing")
+    s.set_defaults(func=cmd_compare)
+
+
 def cmd_worker(project: Project, args) -> int:
     """A Dask worker of this machine in the project's environment (PYTHONPATH and EL_ROOT as
     scripts/el sets them), until it is stopped."""
@@ -174,5 +253,6 @@ def _add_scheduler(sub) -> None:
 def add_commands(sub) -> None:
     """This family's commands, on the command line's subparsers."""
     _add_sweep(sub)
+    _add_compare(sub)
     _add_worker(sub)
     _add_scheduler(sub)
