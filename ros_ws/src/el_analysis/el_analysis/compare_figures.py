@@ -1,8 +1,10 @@
-"""``scripts/el compare``'s figure: per measure a panel of bars, one group per condition and one
+"""``scripts/el compare``'s figure: per measure (the error before and during the outage and in
+the last 5 s, the peak torque over the ratings) a panel of bars, one group per condition and one
 bar per controller (the mean over repetitions), hatched where a claim the scenario expects
 failed or the run diverged (DIR/compare.png, .pdf and .svg, 300 dpi)."""
 from __future__ import annotations
 
+import json
 import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -16,7 +18,8 @@ import numpy as np
 
 from el_analysis.study_figures import ERR_Q, readable_log, save_figure
 
-PANELS = (("err_q_tail_max", f"tail {ERR_Q} [rad]", True), ("err_q_outage_max", "outage ball [rad]", True),
+PANELS = (("err_q_before_outage", "the second before the outage [rad]", True),
+          ("err_q_outage_max", "outage ball [rad]", True), ("err_q_tail_max", f"tail {ERR_Q} [rad]", True),
           ("peak_over_rating", r"peak $|\tau|$ / rating", True), ("peak_torque_nm", r"peak $|\tau|$ [N m]", True))
 
 
@@ -44,7 +47,7 @@ def compare_figure(rows: Sequence[Mapping[str, Any]], path: Path, scenario: str,
             for bar, bad in zip(bars, failed):
                 if bad:
                     bar.set_hatch("//")
-        ax.set_xticks(x, [_short(c) for c in conditions], rotation=20, fontsize=7)
+        ax.set_xticks(x, [_short(c) for c in conditions], fontsize=7)
         ax.set_title(title, fontsize=10)
         if log:
             ax.set_yscale("log")
@@ -56,4 +59,15 @@ def compare_figure(rows: Sequence[Mapping[str, Any]], path: Path, scenario: str,
 
 
 def _short(condition: str) -> str:
-    return condition.replace('"', "").replace("{", "").replace("}", "")[:40] or "as is"
+    """A condition as a tick label: each field as its first and last names and its value, one a
+    line (``agents[3] mass_kg = 2``); the seed where it is not 0."""
+    lines = []
+    for path, value in json.loads(condition).items():
+        if path == "seed":
+            if value:
+                lines.append(f"seed {value}")
+            continue
+        names = path.split(".")
+        shown = names[0] if len(names) == 1 else f"{names[0]} {names[-1]}"
+        lines.append(f"{shown} = {json.dumps(value)[:24]}")
+    return "\n".join(lines) or "as is"

@@ -35,8 +35,8 @@ class LawError(ValueError):
 
 @dataclass(frozen=True)
 class LawParameter:
-    """One parameter of a law: name, default, range [low, high], unit, description; ``live``:
-    changeable while the agent runs (``ros2 param set``, ``scripts/el ctl``)."""
+    """One parameter of a law: name, default, range [low, high], unit, description. Fixed for a
+    run: the agent declares it read-only (docs/architecture.md, "Controller plugins")."""
 
     name: str
     default: float
@@ -44,7 +44,6 @@ class LawParameter:
     high: float
     unit: str
     description: str
-    live: bool = True
 
     def reason(self, value: Any) -> str | None:
         """Why ``value`` is not a value of this parameter, or None (el_core.params.Range's check)."""

@@ -116,9 +116,10 @@ def label(block: Mapping[str, Any]) -> str:
 
 def compare_rows(sweep_rows: Sequence[Mapping[str, Any]], fields: Sequence[SweptField]) -> list[dict[str, Any]]:
     """compare.csv's rows from the sweep's (DIR/sweep.csv as read by el_experiment.presets.read_rows):
-    controller, condition (the other fields' values and the seed), the measures and each claim's
-    measured value, threshold, margin and verdict."""
-    others = [f.path for f in fields[1:]]
+    controller, condition (the values of the other fields that vary, and the seed; a field of one
+    value is the same in every row), the measures and each claim's measured value, threshold,
+    margin and verdict."""
+    others = [f.path for f in fields[1:] if len(f.values) > 1]
     out = []
     for r in sweep_rows:
         condition = {p: r[p] for p in others}

@@ -162,8 +162,9 @@ def _compare(project: Project, args) -> int:
     sc = load_scenario_with(source)
     laws = compare.parse_controllers(args.controllers, source)
     blocks = compare.controller_blocks(sc, laws, compare.parse_law_settings(args.law, source))
-    fields = [SweptField("controller", blocks), *(parse_field(item, source) for item in args.set)]
-    points = grid(fields, False, source)
+    conditions = [parse_field(item, source) for item in args.set]
+    fields = [SweptField("controller", blocks), *conditions]
+    points = [(block, *rest) for block in blocks for rest in grid(conditions, args.zip, source)]
     check_points(source, fields, points, args.duration, args.mode)
     out = Path(args.out or project.runs / f"compare-{Path(source).stem}-{time.strftime('%Y%m%d-%H%M%S')}")
     jobs = args.jobs or (1 if args.mode == "realtime" else os.cpu_count() or 1)
@@ -199,6 +200,7 @@ def _add_compare(sub) -> None:
                    help="a parameter of one of the laws (repeatable)")
     s.add_argument("--set", action="append", default=[], metavar="PATH=V1,V2,...",
                    help="a condition: a field and its values (repeatable; every controller meets their product)")
+    s.add_argument("--zip", action="store_true", help="the conditions' values side by side instead of their product")
     s.add_argument("--seeds", type=int, default=1, help="runs per condition with seeds 0..N-1 (docs/studies.md)")
     s.add_argument("--mode", choices=SWEEP_MODES, default="reference", help="reference runs (default), or "
                    "lockstep or realtime ROS 2 runs")
