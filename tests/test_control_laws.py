@@ -54,6 +54,10 @@ def test_the_paper_laws_and_the_baselines_are_registered_and_an_unknown_type_lis
         with pytest.raises(ScenarioError) as err:
             load_scenario_with(PAPER_URDF, sets)
         assert why in str(err.value) and "\n" not in str(err.value)
+    # A law that needs a model, on agents that have none to give (the closed-form arms):
+    with pytest.raises(ScenarioError) as err:
+        load_scenario_with(SCENARIOS / "paper.yaml", ["controller={type: slotine_li}"])
+    assert "controller.type: slotine_li uses each agent's nominal model, a URDF; agent 1" in str(err.value)
 
 
 def test_a_scenario_without_a_type_keeps_the_papers_law():

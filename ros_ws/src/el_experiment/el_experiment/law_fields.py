@@ -2,10 +2,12 @@
 (el_core.control_laws), checked with one-line errors naming the field."""
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 from el_core.control_laws import PAPER_LAWS, LawChoice, LawError, check_values, law_class
 from el_core.controller import ControllerGains
+from el_core.models.urdf import UrdfModel
 from el_experiment.fields import Fields
 
 PAPER_KEYS = {"mu", "eta", "beta", "epsilon"}
@@ -48,3 +50,14 @@ def _plugin(c: Fields, spec: dict) -> tuple[ControllerGains, LawChoice]:
         field, _, why = str(exc).partition(": ")
         raise c.fail(f"controller.{field}", why) from None
     return ControllerGains(PLUGIN_MU, 0.0, 0.0), LawChoice(name, tuple(sorted(values.items())))
+
+
+def check_law_models(c: Fields, law: LawChoice | None, agents: Sequence[Any]) -> None:
+    """A law that needs a model gets each agent's nominal URDF: an agent without one (the
+    closed-form two-link arm) is refused in one line naming the law and the agent."""
+    if law is None or not law_class(law.type).needs_model:
+        return
+    for a in agents:
+        if not isinstance(a.model, UrdfModel):
+            raise c.fail("controller.type", f"{law.type} uses each agent's nominal model, a URDF; agent {a.agent_id} "
+                         "is a closed-form arm (the paper's arms as URDF: scenarios/robots/paper_urdf.yaml)")

@@ -28,7 +28,7 @@ from el_core.params import MAX_AGENTS, MAX_SAMPLES, MAX_SCENARIO_BYTES, MAX_SUBS
 from el_core.plant import SinusoidalDisturbance
 from el_core.trajectories import Sinusoid, SumOfSinusoids, constant_pose, paper_family
 from el_experiment.fields import Fields, FileError
-from el_experiment.law_fields import parse_controller
+from el_experiment.law_fields import check_law_models, parse_controller
 from el_experiment.plant_fields import TEAM_PLANT, control_steps, parse_effort_limit, parse_plant, with_plant
 from el_experiment.yamlfile import parse_yaml, read_text
 
@@ -241,6 +241,7 @@ def parse_scenario(data: Any, source: str = "<scenario>", default_name: str = "s
         if x > 5:
             raise c.fail(f"expect_claims[{k}]", f"claims are numbered 1..5, got {x}")
     _check_theory(c, data.get("theory"))
+    check_law_models(c, law, agents)
     delay = _parse_delay(c, data.get("delay"))
     baseline = data.get("baseline")
     if baseline is not None and not isinstance(baseline, str):
