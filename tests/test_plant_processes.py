@@ -85,9 +85,11 @@ def test_a_realtime_run_with_separate_mujoco_plants_records_every_state_and_comm
         plant = json.loads(run.report(f"plant_{i}").read_text())["published"]
         agent = json.loads(run.report(f"agent_{i}").read_text())["published"]
         states, commands = f"/el/agent_{i}/joint_states", f"/el/agent_{i}/effort_controller/commands"
-        # Every message its nodes published is in the bag (ticks a loaded machine skips are not sent).
-        assert counts[states] == plant[states] > 0.5 * 2.0 / 0.005
-        assert counts[commands] == agent[commands] > 0.5 * 2.0 / 0.005
+        # Every message its nodes published is in the bag. Ticks a loaded machine skips are not sent:
+        # thirteen processes at 200 Hz on two cores send 28 to 80 % of them (measured), so the floor
+        # only shows that the run ran.
+        assert counts[states] == plant[states] > 0.1 * 2.0 / 0.005
+        assert counts[commands] == agent[commands] > 0.1 * 2.0 / 0.005
 
 
 @pytest.mark.slow

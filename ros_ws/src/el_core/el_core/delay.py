@@ -13,7 +13,10 @@ velocities kept as they are.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
+
+import numpy as np
 
 from el_core.follower import AgentSample
 
@@ -40,6 +43,56 @@ class LinkDelay:
 
 
 NO_DELAY = LinkDelay()
+
+
+@dataclass(frozen=True)
+class LinkLoss:
+    """Loss emulated in the reference run: the sample of step k >= 1 that sender j sends to
+    receiver i is lost with probability ``percent`` / 100, drawn by a generator seeded with
+    (``seed``, i, j), and i holds j's last sample it received, as a lossy link leaves it. Step 0
+    always arrives. The same seed loses the same samples in every run."""
+
+    percent: float = 0.0
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if isinstance(self.percent, bool) or not (isinstance(self.percent, (int, float)) and math.isfinite(self.percent)
+                                                  and 0.0 <= self.percent < 100.0):
+            raise DelayError(f"a loss is a percentage in [0, 100), got {self.percent!r}")
+
+    def lost(self, receiver: int, sender: int, steps: int) -> np.ndarray:
+        """Which of steps 0 .. ``steps`` of the link sender -> receiver are lost, shape (steps + 1,)."""
+        draws = np.random.default_rng([self.seed, receiver, sender]).random(steps + 1) < self.percent / 100.0
+        draws[0] = False
+        return draws
+
+
+NO_LOSS = LinkLoss()
+
+
+class LossyReceivers:
+    """What each receiver holds of its senders' samples under a :class:`LinkLoss`: the sample of
+    the step it uses where that one arrived, else the last one that did (extrapolated to its
+    time by its own age when the delay is compensated)."""
+
+    def __init__(self, loss: LinkLoss, steps: int) -> None:
+        self.loss, self.steps = loss, steps
+        self._lost: dict[tuple[int, int], np.ndarray] = {}
+        self._kept: dict[tuple[int, int], AgentSample] = {}
+
+    def used(self, receiver: int, samples: dict[int, AgentSample], k: int, period_s: float, delay: LinkDelay
+             ) -> dict[int, AgentSample]:
+        """Receiver's samples at its step k of ``samples`` (those of step delay.data_step(k))."""
+        out = {}
+        for j, s in samples.items():
+            link = (receiver, j)
+            if link not in self._lost:
+                self._lost[link] = self.loss.lost(receiver, j, self.steps)
+            if j == receiver or not self._lost[link][s.k] or link not in self._kept:
+                self._kept[link] = s
+            held = self._kept[link]
+            out[j] = extrapolated(held, (k - held.k) * period_s) if delay.compensate else held
+        return out
 
 
 def extrapolated(sample: AgentSample, lag_s: float, estimate_lag_s: float | None = None) -> AgentSample:

@@ -12,7 +12,7 @@ from pathlib import Path
 from el_core.announcer import OperatedSchedule, Request
 from el_core.control_laws import LawError, build_law
 from el_core.controller import ControllerGains
-from el_core.delay import received
+from el_core.delay import LossyReceivers, received
 from el_core.follower import FollowerCore, gather_held_inputs, leader_sample
 from el_core.observer import ObserverGains
 from el_experiment.metrics import from_strict, metrics, summary, write_metrics
@@ -35,10 +35,12 @@ class RunDiverged(ValueError):
     too long a physics step, too much delay): a result of the run, not a fault of the program."""
 
 
-def _step_all(cores: Sequence[FollowerCore], sensing, estimate, used: dict, t: float) -> None:
+def _step_all(cores: Sequence[FollowerCore], sensing, estimate, used: dict[int, dict], t: float) -> None:
+    """Every core's step, each on the samples it received (``used[agent_id]``)."""
     for core in cores:
         try:
-            core.step(gather_held_inputs(core.agent_id, sensing, estimate, used, core.gains[0].mu, len(core.q)))
+            core.step(gather_held_inputs(core.agent_id, sensing, estimate, used[core.agent_id], core.gains[0].mu,
+                                         len(core.q)))
         except LawError:
             raise
         except (ValueError, OverflowError, FloatingPointError) as exc:
@@ -65,7 +67,8 @@ def run_reference(scenario: Scenario, progress: Callable[[int, int], None] | Non
     ``topology_requests`` the operator's requests to the topology manager at the times they
     took effect (:func:`el_core.announcer.parse_request` of its report's ``requests``). With the
     scenario's ``observer.bypass`` every estimate is set to the leader's exact state before each
-    sample (a diagnostic: no distributed agent knows it). Raises :class:`RunDiverged`."""
+    sample (a diagnostic: no distributed agent knows it); with its ``loss`` each agent holds the
+    last sample it got of each sender (el_core.delay.LossyReceivers). Raises :class:`RunDiverged`."""
     ids = scenario.agent_ids
     cores = [make_follower(scenario, aid) for aid in ids]
     due: dict[int, list[GainChange]] = {}
@@ -80,6 +83,7 @@ def run_reference(scenario: Scenario, progress: Callable[[int, int], None] | Non
     delay = scenario.delay
     # The samples of the last delay.steps + 1 steps: an agent's step k uses those of step k - d.
     sent: deque[dict] = deque(maxlen=delay.steps + 1)
+    lossy = LossyReceivers(scenario.loss, steps) if scenario.loss.percent > 0 else None
     for k in range(steps + 1):
         t = k * h
         if scenario.observer_bypass:
@@ -95,7 +99,12 @@ def run_reference(scenario: Scenario, progress: Callable[[int, int], None] | Non
         sensing, estimate = topo.sensing_edges(t_ns), topo.estimate_edges(t_ns)
         for g in due.get(k, ()):
             cores[ids.index(g.agent_id)].set_gains(g.controller, g.observer)
-        _step_all(cores, sensing, estimate, received(sent[0], k - delay.data_step(k), h, delay), t)
+        if lossy is None:
+            shared = received(sent[0], k - delay.data_step(k), h, delay)
+            used = {core.agent_id: shared for core in cores}
+        else:
+            used = {core.agent_id: lossy.used(core.agent_id, sent[0], k, h, delay) for core in cores}
+        _step_all(cores, sensing, estimate, used, t)
         if progress is not None and k % 1000 == 0:
             progress(k, steps)
     return traj

@@ -16,7 +16,7 @@ import yaml
 
 from el_core.control_laws import LawChoice
 from el_core.controller import ControllerGains
-from el_core.delay import NO_DELAY, LinkDelay
+from el_core.delay import NO_DELAY, NO_LOSS, LinkDelay, LinkLoss
 from el_core.follower import AgentSpec
 from el_core.graphs import Digraph, Edge, Outage, TopologyError, TopologySchedule
 from el_core.models import GRAVITY, EulerLagrangeModel, ModelError, TwoLinkArm, leader_joint_names
@@ -29,6 +29,7 @@ from el_core.plant import SinusoidalDisturbance
 from el_core.trajectories import Sinusoid, SumOfSinusoids, constant_pose, paper_family
 from el_experiment.fields import Fields, FileError
 from el_experiment.law_fields import check_law_models, parse_controller
+from el_experiment.loss_fields import parse_loss
 from el_experiment.plant_fields import TEAM_PLANT, control_steps, parse_effort_limit, parse_plant, with_plant
 from el_experiment.yamlfile import parse_yaml, read_text
 
@@ -61,6 +62,7 @@ class Scenario:
     law: LawChoice | None = None      # a plugin law (el_core.control_laws); None: the paper's, by controller
     # A diagnostic of reference runs: every estimate is the leader's exact state at each sample.
     observer_bypass: bool = False
+    loss: LinkLoss = NO_LOSS          # loss emulated in the reference run (el_core.delay)
 
     @property
     def defined_duration_s(self) -> float:
@@ -123,7 +125,7 @@ def team_joints_of(sc: Scenario) -> tuple[tuple[str, ...], ...]:
 
 TOP_KEYS = {"name", "description", "duration_s", "communication_period_s", "physics_step_s", "gravity",
             "controller", "observer", "leader", "agents", "generate", "graphs", "switching", "outages",
-            "expect_claims", "baseline", "theory", "delay", "plant", "control_period_s"}
+            "expect_claims", "baseline", "theory", "delay", "loss", "plant", "control_period_s"}
 AGENT_KEYS = {"id", "arm", "model", "q0", "dq0", "r_hat0", "v_hat0", "disturbance", "limits", "effort_limit", "plant",
               "control_period_s"}
 ARM_KEYS = {"m1", "m2", "l1", "l2", "lc1", "lc2", "I1", "I2"}
@@ -242,7 +244,7 @@ def parse_scenario(data: Any, source: str = "<scenario>", default_name: str = "s
             raise c.fail(f"expect_claims[{k}]", f"claims are numbered 1..5, got {x}")
     _check_theory(c, data.get("theory"))
     check_law_models(c, law, agents)
-    delay = _parse_delay(c, data.get("delay"))
+    delay, loss = _parse_delay(c, data.get("delay")), parse_loss(c, data.get("loss"))
     baseline = data.get("baseline")
     if baseline is not None and not isinstance(baseline, str):
         raise c.fail("baseline", f"must be a scenario file name, got {baseline!r}")
@@ -252,7 +254,7 @@ def parse_scenario(data: Any, source: str = "<scenario>", default_name: str = "s
                     substeps=period_ns // physics_ns, controller=controller, observer=observer,
                     leader=leader, leader_spec=leader_spec, agents=tuple(agents), topology=topology,
                     expect_claims=expect, baseline=baseline, raw=data, defined_duration_ns=duration_ns,
-                    delay=delay, law=law, observer_bypass=bypass)
+                    delay=delay, law=law, observer_bypass=bypass, loss=loss)
 
 
 def _parse_delay(c: Fields, spec: Any) -> LinkDelay:

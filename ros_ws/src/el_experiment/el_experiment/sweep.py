@@ -135,8 +135,9 @@ def seed_sets(source: str, sets: Sequence[str], seed: int) -> list[str]:
 
     Seed 0 is the scenario as it is. Any other seed, from its own random generator, moves each
     agent's q0 and dq0 by a uniform draw within SEED_BALL_Q [rad] and SEED_BALL_DQ [rad/s] per
-    joint, and gives each joint's disturbance a uniform phase in [0, 2 pi) (its amplitude and
-    frequency kept). Nothing else: the graphs, the gains and the leader stay the scenario's."""
+    joint, gives each joint's disturbance a uniform phase in [0, 2 pi) (its amplitude and
+    frequency kept), and, with an emulated loss, draws the lost samples with loss.seed = seed.
+    Nothing else: the graphs, the gains and the leader stay the scenario's."""
     if seed == 0:
         return []
     sc = load_scenario_with(source, sets)
@@ -154,6 +155,8 @@ def seed_sets(source: str, sets: Sequence[str], seed: int) -> list[str]:
                        "phase": phase}
         out += [f"agents[{k}].q0={json.dumps(q0)}", f"agents[{k}].dq0={json.dumps(dq0)}",
                 f"agents[{k}].disturbance={json.dumps(disturbance)}"]
+    if sc.loss.percent > 0:   # and which samples the emulated loss drops
+        out.append(f"loss.seed={seed}")
     return out
 
 

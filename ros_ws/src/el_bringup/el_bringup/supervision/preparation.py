@@ -95,6 +95,10 @@ def fastdds_profile_for(options: RunOptions, n_nodes: int, params_dir: Path) -> 
 
 
 def _check_run(sc: Scenario, out: Path, options: RunOptions) -> None:
+    if sc.loss.percent > 0:
+        raise LaunchError(f"{sc.name}: loss.percent = {sc.loss.percent:g} is emulated in the reference run; a "
+                          "distributed run's loss is its links' (a deployment's loss_percent, link.loss_percent of a "
+                          "sweep, netsweep --loss)")
     if sc.observer_bypass:
         raise LaunchError(f"{sc.name}: observer.bypass hands every agent the leader's exact state, which no "
                           "distributed agent has: a diagnostic of reference runs (scripts/el reference)")
