@@ -111,19 +111,25 @@ def test_computed_torque_on_the_estimate_tracks_the_leader_on_the_papers_arms():
     assert err[-1].max() < 0.1 < err[0].max()
 
 
-@pytest.mark.system
-def test_a_plugin_package_installed_from_its_folder_runs_in_the_reference_and_in_lockstep_bit_for_bit(
-        tmp_path, monkeypatch):
+@pytest.fixture
+def plugin_site(tmp_path):
     """tests/plugin_package, copied out and installed with pip into a folder of its own (the
-    project's .venv is left as it is), found through its entry point by the reference run and
-    by every agent node of a lockstep run."""
+    project's .venv is left as it is): (that folder, the environment whose PYTHONPATH has it)."""
     source, site = tmp_path / "pkg", tmp_path / "site"
     shutil.copytree(ROOT / "tests" / "plugin_package", source)
     done = subprocess.run([python(), "-m", "pip", "install", "--quiet", "--no-deps", "--no-build-isolation",
                            "--no-index", "--target", str(site), str(source)], capture_output=True, text=True,
                           timeout=300)
     assert done.returncode == 0, done.stdout + done.stderr
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(site), os.environ.get("PYTHONPATH", "")])}
+    return site, {**os.environ, "PYTHONPATH": os.pathsep.join([str(site), os.environ.get("PYTHONPATH", "")])}
+
+
+@pytest.mark.system
+def test_a_plugin_package_installed_from_its_folder_runs_in_the_reference_and_in_lockstep_bit_for_bit(
+        tmp_path, monkeypatch, plugin_site):
+    """The installed plugin found through its entry point by the reference run and by every
+    agent node of a lockstep run."""
+    site, env = plugin_site
     sets = ["controller={type: held_pd, kp: 40}"]
     out = tmp_path / "run"
     res = el("run", PAPER_URDF, "--duration", 0.3, "--out", out, "--set", sets[0], env=env)
@@ -236,3 +242,19 @@ def test_compare_runs_every_controller_under_every_condition_and_tabulates_the_r
         bad = el("compare", PAPER_URDF, *args, "--out", tmp_path / "bad")
         assert bad.returncode == 2 and said in bad.stderr, bad.stderr
         assert len(bad.stderr.strip().splitlines()) == 1
+
+
+@pytest.mark.system
+def test_a_plugin_that_raises_mid_run_stops_its_agent_in_one_line_and_the_bag_keeps_what_came_before(
+        tmp_path, monkeypatch, plugin_site):
+    site, env = plugin_site
+    monkeypatch.syspath_prepend(str(site))          # the bag's scenario names the plugin
+    out = tmp_path / "run"
+    res = el("run", PAPER_URDF, "--duration", 0.5, "--out", out, "--set", "controller={type: fails_at, at_s: 0.2}",
+             env=env, timeout=300)
+    assert res.returncode == 1, res.stdout + res.stderr
+    first = res.stderr.strip().splitlines()[0]
+    assert "died" in first and "controller fails_at raised RuntimeError: the plugin's own bug at t = 0.2 s" in first
+    traj = read_recording(out).traj
+    recorded = np.isfinite(traj.q[:, :, 0]).all(axis=1)     # the steps every agent's state reached the bag
+    assert recorded[:150].all() and not recorded[-1]       # 0.15 s of 0.2 kept; nothing past the fault

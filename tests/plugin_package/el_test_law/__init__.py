@@ -15,3 +15,16 @@ class HeldPd(ControlLaw):
     def torque(self, x):
         kp, kd = self.values["kp"], self.values["kd"]
         return [-kp * (q - r) - kd * (v - w) for q, r, v, w in zip(x.q, x.r_hat, x.dq, x.v_hat)]
+
+
+class FailsAt(HeldPd):
+    """held_pd until t reaches ``at_s``, then an exception: a plugin with a bug, for the agent's
+    one-line stop (tests/test_control_laws.py)."""
+
+    name = "fails_at"
+    parameters = (*HeldPd.parameters, LawParameter("at_s", 0.2, 0.0, 1e3, "s", "when it raises"))
+
+    def torque(self, x):
+        if x.t >= self.values["at_s"]:
+            raise RuntimeError(f"the plugin's own bug at t = {x.t:g} s")
+        return super().torque(x)

@@ -21,6 +21,7 @@ from rclpy.experimental import EventsExecutor
 from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 
+from el_core.control_laws import LawError
 from el_msgs_shim import conventions as cv
 
 
@@ -292,6 +293,12 @@ def spin_node(factory, args=None) -> int:
             executor.spin_until_future_complete(done, timeout_sec=1.0)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except LawError as exc:
+        # A plugin law that raised or gave a bad torque: one line naming it, and the node stops
+        # as it is (its journal and files kept); started again it would fail the same way.
+        print(f"error: {node.get_name() if node is not None else 'node'}: {exc}", flush=True)
+        if node is not None:
+            node.exit_code = EXIT_WILL_NOT_RECOVER
     finally:
         if node is not None:
             node.on_shutdown()
