@@ -448,13 +448,8 @@ def mujoco_law_substeps(plant: MujocoPlant, law: ControlLaw, q: tuple, dq: tuple
     law's torque (:meth:`MujocoPlant.held`: the plant holds the disturbance and the friction over
     them and clips at its motors' force range)."""
     estimates = tuple((b, e.r_hat, e.v_hat) for b, e in held.estimates)
-    applied, commanded = [0.0] * len(q), [0.0] * len(q)
-    for s in range(0, substeps, hold):
-        tau = applied_torque(law, LawInput(t_k + s * dt, q, dq, r_hat, v_hat, held.sensing, estimates))
-        q, dq, u = plant.held(q, dq, tau, t_k, dt, s, hold)
-        applied = [a + hold * x for a, x in zip(applied, u)]
-        commanded = [c + hold * x for c, x in zip(commanded, tau)]
-    return q, dq, tuple(applied), tuple(commanded)
+    return plant.control_periods(q, dq, t_k, dt, substeps, hold, lambda s, q, dq: applied_torque(
+        law, LawInput(t_k + s * dt, q, dq, r_hat, v_hat, held.sensing, estimates)))
 
 
 def plant_period(model: EulerLagrangeModel, disturbance: SinusoidalDisturbance, limit: tuple[float, ...] | None,
@@ -548,14 +543,6 @@ class SkeletonCore(FollowerCore):
     advances k and sends the same sample again (same payload sizes), computing nothing. The node
     around it, its topics, QoS, inputs and pacing are those of the real agent (``skeleton``
     parameter; ``scripts/el bench limit``)."""
-
-    def _law_period(self, law: ControlLaw, r_hat: tuple, v_hat: tuple, held: HeldInputs, t_k: float
-                    ) -> tuple[tuple, tuple, tuple, tuple]:
-        if isinstance(self._urdf_period, MujocoPlant):
-            return mujoco_law_substeps(self._urdf_period, law, self.q, self.dq, r_hat, v_hat, held, t_k, self._dt,
-                                       self._substeps, self._hold)
-        return law_substeps(self._model, self._disturbance, self.effort_limit, law, self.q, self.dq, r_hat, v_hat,
-                            held, t_k, self._dt, self._substeps, self._hold)
 
     def step(self, held: HeldInputs) -> AgentSample:
         self.k += 1

@@ -17,7 +17,7 @@ q and dq alone and a restarted agent continues exactly where its journal says.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from typing import Any
 
 import numpy as np
@@ -166,9 +166,17 @@ class MujocoPlant:
         (the motors' output, within their force range) and of the commanded tau [N m]. The
         law's torque, the disturbance and the friction are computed every ``hold`` physics steps
         and held in between, so each control period is one MuJoCo call of ``hold`` steps (:meth:`held`)."""
+        return self.control_periods(q, dq, t_k, dt, substeps, hold,
+                                    lambda s, q, dq: control_torque(q, dq, r_hat, v_hat, consensus, controller))
+
+    def control_periods(self, q: tuple, dq: tuple, t_k: float, dt: float, substeps: int, hold: int,
+                        torque: Callable[[int, tuple, tuple], tuple]) -> tuple[tuple, tuple, tuple, tuple]:
+        """A period's control periods of ``hold`` physics steps each, one :meth:`held` call apiece
+        under ``torque(s, q, dq)`` [N m] at their first step s; returns q, dq and the sums over
+        the steps of the applied and the commanded tau, as :meth:`__call__`."""
         applied, commanded = [0.0] * self._p, [0.0] * self._p
         for s in range(0, substeps, hold):
-            tau = control_torque(q, dq, r_hat, v_hat, consensus, controller)
+            tau = torque(s, q, dq)
             q, dq, u = self.held(q, dq, tau, t_k, dt, s, hold)
             applied = [a + hold * x for a, x in zip(applied, u)]
             commanded = [c + hold * x for c, x in zip(commanded, tau)]

@@ -15,6 +15,7 @@ from el_bringup.cli.args import duration_type, scheduler_type
 from el_bringup.cli.study_cmds import study
 from el_bringup.progress import Progress
 from el_bringup.project import Project
+from el_bringup.studies.presets import shown
 from el_bringup.studies.sweep_runs import SWEEP_MODES, sweep_task
 from el_experiment import compare
 from el_experiment.overrides import load_scenario_with
@@ -178,14 +179,10 @@ def _compare(project: Project, args) -> int:
     table = compare.write_table(rows, out)
     figures = compare_figure(rows, out / "compare.png", sc.name, sc.expect_claims)
     for r in rows:
-        print(f"  {r['controller']:<40} {r['condition']}: tail {_show(r['err_q_tail_max'])} rad, outage ball "
-              f"{_show(r['err_q_outage_max'])} rad, peak/rating {_show(r['peak_over_rating'])}")
+        print(f"  {r['controller']:<40} {r['condition']}: tail {shown(r['err_q_tail_max'], 3)} rad, outage ball "
+              f"{shown(r['err_q_outage_max'], 3)} rad, peak/rating {shown(r['peak_over_rating'], 3)}")
     print(f"{sc.name}: -> {table}, {', '.join(p.name for p in figures)}, {out / RESULTS}")
     return 0
-
-
-def _show(x) -> str:
-    return "-" if x is None or (isinstance(x, float) and not math.isfinite(x)) else f"{x:.3g}"
 
 
 def _add_compare(sub) -> None:

@@ -51,12 +51,13 @@ def _line(preset: Preset, table, row: dict) -> str:
         return f"  {table.out.name}: {values}: diverged"
     claims = " ".join(f"{k}:{'-' if row.get(f'claim{k}_pass') is None else 'yes' if row[f'claim{k}_pass'] else 'NO'}"
                       for k in preset.scenario.expect_claims)
-    return (f"  {table.out.name}: {values}: tail {_show(row.get('err_q_tail_max'))} rad, outage ball "
-            f"{_show(row.get('err_q_outage_max'))} rad; claims {claims} ({row['wall_s']:.1f} s on {row['machine']})")
+    return (f"  {table.out.name}: {values}: tail {shown(row.get('err_q_tail_max'))} rad, outage ball "
+            f"{shown(row.get('err_q_outage_max'))} rad; claims {claims} ({row['wall_s']:.1f} s on {row['machine']})")
 
 
-def _show(x) -> str:
-    return "-" if x is None or (isinstance(x, float) and not math.isfinite(x)) else f"{x:.4g}"
+def shown(x, digits: int = 4) -> str:
+    """A measured number for a line of output: ``digits`` significant, "-" where there is none."""
+    return "-" if x is None or (isinstance(x, float) and not math.isfinite(x)) else f"{x:.{digits}g}"
 
 
 def _remaining(preset: Preset) -> int:
