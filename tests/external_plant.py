@@ -28,6 +28,7 @@ QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=Reliabil
                  durability=DurabilityPolicy.VOLATILE)
 NAMES = ["joint1", "joint2"]
 G = 9.81
+WATCHDOG_PERIODS = 3
 
 
 class TwoLink:
@@ -57,7 +58,8 @@ class Plant(Node):
         self.pub = self.create_publisher(JointState, f"/el/agent_{agent}/joint_states", QOS)
         self.create_subscription(Float64MultiArray, f"/el/agent_{agent}/effort_controller/commands", self.on_command,
                                  QOS)
-        self.bad, self.sent_at, self.mute_until = bad, 0.0, 0.0
+        self.bad, self.sent_at, self.mute_until, self.command_at = bad, 0.0, 0.0, 0.0
+        self.counts["timed_out"] = 0
         self.create_timer(control_ns * 1e-9 if mode == "realtime" else 0.05, self.tick)
 
     def state(self, stamp_ns, names=None, q=None):
@@ -90,7 +92,7 @@ class Plant(Node):
             self.counts["bad_sent"] += 2
         label = msg.layout.dim[0].label.partition("#")[0] if msg.layout.dim else ""
         if self.mode == "realtime":
-            self.tau = np.array(msg.data)
+            self.tau, self.command_at = np.array(msg.data), time.monotonic()
             return
         if label == f"t_ns={self.n * self.control_ns}":
             self.tau = np.array(msg.data)
@@ -102,6 +104,10 @@ class Plant(Node):
             return
         if self.mode == "realtime":
             if self.counts["commands"]:       # its brakes hold it until the first command
+                if time.monotonic() - self.command_at > WATCHDOG_PERIODS * self.control_ns * 1e-9:
+                    # A driver's watchdog: no effort from a command the controller stopped renewing.
+                    self.tau = np.zeros(2)
+                    self.counts["timed_out"] += 1
                 self.integrate()
             self.state(time.time_ns())
         elif time.monotonic() - self.sent_at >= 0.5:

@@ -3,12 +3,16 @@ give their references bit for bit (the model engine and MuJoCo), survive a SIGKI
 user wrote with plain rclpy (tests/external_plant.py) is driven to track, in lockstep following
 docs/protocol.md and in realtime (its stall named); an external plant that never speaks ends the run in one line."""
 import json
+import os
 import signal
 import subprocess
+import time
 
 import numpy as np
 import pytest
 import yaml
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
 
 from conftest import SCENARIOS
 from el_analysis.recording import read_recording
@@ -18,7 +22,7 @@ from el_experiment.overrides import load_scenario_with
 from el_experiment.reference import run_reference
 from el_experiment.run_dir import RunDir
 from el_experiment.scenario import load_scenario
-from sysutil import el, el_popen, kill_node, probe_env, python, wait_for_simulated_time
+from sysutil import el, el_popen, kill_node, node_pid, probe_env, python, wait_for_simulated_time
 
 PAPER_URDF = SCENARIOS / "robots" / "paper_urdf.yaml"
 UR_TEAM = SCENARIOS / "robots" / "ur_team.yaml"
@@ -29,6 +33,9 @@ EXTERNAL_MU = 0.1
 """The paper's mu = 1.5 damps the light arms of Table I within 0.4 ms: a torque held over the
 1 ms communication period (an outside plant's default control period) would make it unstable
 (docs/models.md, "Where the plant runs")."""
+REALTIME_PERIOD_S = 0.01
+"""Realtime runs here command at 100 Hz: at 200 Hz a run's eleven processes saturate two cores
+(measured: 130-187 Hz held, late ticks of 60-155 ms at the 99th percentile), at 100 Hz 97 Hz is held."""
 REALTIME_GAINS = ("controller.mu=0.05", "controller.eta=4", "controller.beta=5", "controller.epsilon=0.05")
 
 
@@ -90,6 +97,49 @@ def test_a_realtime_run_with_separate_mujoco_plants_records_every_state_and_comm
         # only shows that the run ran.
         assert counts[states] == plant[states] > 0.1 * 2.0 / 0.005
         assert counts[commands] == agent[commands] > 0.1 * 2.0 / 0.005
+
+
+def _joint_states(out, agent_id: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Stamps [s], velocities and efforts of agent i's joint_states in the bag, as any MCAP reader sees them."""
+    with open(RunDir(out).bag / "bag_0.mcap", "rb") as fh:
+        reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+        rows = [(m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, m.velocity, m.effort)
+                for _, _, _, m in reader.iter_decoded_messages(topics=[f"/el/agent_{agent_id}/joint_states"])]
+    stamps, dq, effort = zip(*rows)
+    return np.array(stamps) - stamps[0], np.array(dq), np.array(effort)
+
+
+@pytest.mark.alone   # realtime
+def test_a_plant_node_applies_no_effort_while_its_stalled_agent_sends_none_and_the_arm_is_caught_again(tmp_path):
+    """agent_1 (the lightest arm, its plant a node of its own) is frozen (SIGSTOP) for 0.2 s: the
+    plant stops applying its last command 3 control periods after it came (a driver's watchdog),
+    so the arm coasts rather than being driven by a stale torque, and it is caught again."""
+    sets = ["agents[0].plant.process=separate", f"communication_period_s={REALTIME_PERIOD_S}", *REALTIME_GAINS]
+    run = el_popen("run", PAPER_URDF, "--mode", "realtime", "--duration", 3.0, "--out", tmp_path,
+                   *(f"--set={s}" for s in sets))
+    try:
+        wait_for_simulated_time(tmp_path, 1.2, timeout=120)
+        pid = node_pid(tmp_path, "agent_1")
+        os.kill(pid, signal.SIGSTOP)
+        time.sleep(0.2)
+        os.kill(pid, signal.SIGCONT)
+        out, _ = run.communicate(timeout=300)
+    finally:
+        if run.poll() is None:
+            run.kill()
+    assert run.returncode == 0, out
+    report = json.loads(RunDir(tmp_path).report("plant_1").read_text())
+    assert report["timed_out_periods"] >= 0.1 / REALTIME_PERIOD_S, report
+    t, dq, effort = _joint_states(tmp_path, 1)
+    coasting = np.all(effort == 0.0, axis=1) & (t > 1.0)
+    assert coasting.sum() >= 0.1 / REALTIME_PERIOD_S           # the states of the stall say: no effort
+    speed = np.linalg.norm(dq, axis=1)
+    # No faster during the stall than in the first second's transient.
+    assert speed[coasting].max() <= speed[t < 1.0].max(), (speed[coasting].max(), speed[t < 1.0].max())
+    traj = read_recording(tmp_path).traj
+    err = np.linalg.norm(traj.q[:, 0] - traj.q0, axis=1)
+    last = err[-round(0.5 / REALTIME_PERIOD_S):]
+    assert np.median(last[np.isfinite(last)]) < 0.3 * err[0], (err[0], last)   # a step a late tick missed: NaN
 
 
 @pytest.mark.slow
@@ -159,16 +209,16 @@ def test_a_plain_rclpy_plant_is_driven_to_track_in_lockstep_following_the_protoc
 
 @pytest.mark.alone   # realtime: the other worker's runs would take the cores its ticks need
 def test_a_plain_rclpy_plant_is_driven_to_track_in_realtime_and_its_stall_is_named(tmp_path):
-    """At 200 Hz (what two cores hold beside the run's processes), with gains a 5 ms hold and a
-    period's latency keep stable (the paper's diverge: measured, velocities of 1e4 rad/s); the
-    plant sends nothing for 0.3 s from t = 1 s: the agent names the stale states and sends zero effort
-    meanwhile, then tracks again."""
-    traj, plant, report = _external(tmp_path, "realtime", 4.0, period_s=0.005, pause_at=1.0,
+    """With gains a 10 ms hold and a period's latency keep stable (the paper's diverge: measured,
+    velocities of 1e4 rad/s); the plant sends nothing for 0.3 s from t = 1 s: the agent names the
+    stale states and sends zero effort meanwhile, then tracks again."""
+    traj, _, report = _external(tmp_path, "realtime", 4.0, period_s=REALTIME_PERIOD_S, pause_at=1.0,
                                     gains=REALTIME_GAINS)
     err = np.linalg.norm(traj.q[:, 0] - traj.q0, axis=1)
-    last = err[-100:]
+    last = err[-round(0.5 / REALTIME_PERIOD_S):]
     assert np.median(last[np.isfinite(last)]) < 0.3 * err[0], (err[0], last)
-    assert plant["commands"] > 0.8 * 4.0 / 0.005
+    # Ticks a loaded machine skips are not sent (30 to 95 % of them are: measured).
+    assert report["published"]["/el/agent_1/effort_controller/commands"] > 0.25 * 4.0 / REALTIME_PERIOD_S
     assert report["realtime"]["stale_plant_commands"] > 0
     assert "no joint_states younger than" in (RunDir(tmp_path).logs / "agent_1.log").read_text()
 

@@ -25,6 +25,10 @@ _PLANT_NAMES = {"scenario", "mode", "duration_s", "communication_period_s", "sta
 REPEAT_S = 0.5
 """A plant repeats its latest joint_states this often while no command for it comes (a lost
 message, a reader matched late, a restarted agent)."""
+COMMAND_TIMEOUT_PERIODS = 3
+"""Realtime: a command is applied for at most this many control periods after it came; then
+zero effort until the next (a robot driver's watchdog). A stalled controller's last torque, held
+on, pumps a light arm to tens of rad/s within 0.1 s (measured: docs/protocol.md, "Plants")."""
 
 PLANT_PARAMETERS = (
     *(p for p in AGENT_PARAMETERS if p.name in _PLANT_NAMES),
@@ -32,6 +36,9 @@ PLANT_PARAMETERS = (
               "agent, and the recorder of a recorded run: the topic is volatile)", 1, 1000),
     ParamSpec("repeat_s", REPEAT_S, "Lockstep: the latest joint_states is sent again this often while no command "
               "answers it [s]", 0.01, 60.0),
+    ParamSpec("command_timeout_periods", COMMAND_TIMEOUT_PERIODS, "Realtime: control periods a command is applied "
+              "for before the plant applies zero effort until the next (0: held until the next, however late)",
+              0, 1_000_000),
 )
 
 
@@ -51,6 +58,7 @@ class PlantConfig(_Timed):
     report_path: str = ""
     repeat_s: float = REPEAT_S
     expected_subscribers: int = 1
+    command_timeout_periods: int = COMMAND_TIMEOUT_PERIODS
 
     @property
     def control_period_ns(self) -> int:
@@ -69,7 +77,7 @@ class PlantConfig(_Timed):
                           _effort_limit(v, model.dof), v["plant_engine"], v["control_steps"], "separate")
         return cls(agent, v["mode"], v["duration_s"], v["communication_period_s"], v["substeps"], v["scenario"],
                    v["start_wall_ns"], v["recorded"], v["journal_path"], v["report_path"], v["repeat_s"],
-                   v["expected_subscribers"])
+                   v["expected_subscribers"], v["command_timeout_periods"])
 
     def parameters(self) -> dict[str, Any]:
         """The values of PLANT_PARAMETERS that give this configuration."""
@@ -83,4 +91,5 @@ class PlantConfig(_Timed):
                     effort_limit=list(a.effort_limit) if a.effort_limit is not None else [0.0],
                     plant_engine=a.engine, control_steps=a.control_steps, journal_path=self.journal_path,
                     report_path=self.report_path, repeat_s=self.repeat_s,
-                    expected_subscribers=self.expected_subscribers)
+                    expected_subscribers=self.expected_subscribers,
+                    command_timeout_periods=self.command_timeout_periods)

@@ -7,8 +7,9 @@ that stamp and publishes n + 1; while no command comes it sends its latest state
 agent computes it again) is answered with the state that followed, from its journal.
 
 Realtime: from the epoch of /el/start on, it integrates each control period under the latest
-command (zero before the first; a held command, as a robot's effort controller holds it) and
-publishes the state, stamped on the wall clock.
+command (zero before the first; a held command, as a robot's effort controller holds it, for at
+most ``command_timeout_periods`` control periods after it came, then zero effort: a driver's
+watchdog) and publishes the state, stamped on the wall clock.
 """
 from __future__ import annotations
 
@@ -55,8 +56,10 @@ class PlantNode(MessageChecks, Finishable, Node):
             self.get_logger().info(f"resuming from control step {resumed.n}")
         self.resumed_from = resumed.n if resumed is not None else None
         self.epoch_ns = cfg.start_wall_ns if cfg.mode == "realtime" else 0
-        self.command = (0.0,) * a.model.dof     # realtime: held until the next command
-        self.counts = {"commands": 0, "states": 0, "replayed": 0, "conflicting_commands": 0, "repeats": 0}
+        self.command = (0.0,) * a.model.dof     # realtime: held until the next command, or the timeout
+        self.command_at_ns = 0
+        self.counts = {"commands": 0, "states": 0, "replayed": 0, "conflicting_commands": 0, "repeats": 0,
+                       "timed_out_periods": 0}
         self.sent_at = time.monotonic()
         self.published_n = -1
         self.state_pub = self.create_publisher(JointState, pt.joint_states_topic(self.agent_id),
@@ -102,7 +105,7 @@ class PlantNode(MessageChecks, Finishable, Node):
             return
         self.counts["commands"] += 1
         if self.cfg.mode == "realtime":
-            self.command = tau
+            self.command, self.command_at_ns = tau, wall_clock_ns()
             return
         if stamp is None or stamp % self.control_ns:
             self.drop("malformed", f"on {topic}: a lockstep command names no control step's stamp ({label!r})")
@@ -152,13 +155,22 @@ class PlantNode(MessageChecks, Finishable, Node):
     def tick(self) -> None:
         target = min((wall_clock_ns() - self.epoch_ns) // self.control_ns, self.last_n)
         while self.plant.state.n < target:
-            if not self.advance(self.command):
+            if not self.advance(self.held_command(self.plant.state.n)):
                 return
         if self.plant.state.n > self.published_n:
             self.publish_state(self.plant.state)
         if self.plant.state.n >= self.last_n and self.tick_timer is not None:
             self.tick_timer.cancel()
             self.finish_after_acks([self.state_pub], recorded=self.cfg.recorded)
+
+    def held_command(self, n: int) -> tuple[float, ...]:
+        """The effort over control period n: the latest command, or zero once it is older than
+        the timeout at the period's start."""
+        timeout = self.cfg.command_timeout_periods * self.control_ns
+        if timeout and self.command_at_ns and self.epoch_ns + n * self.control_ns - self.command_at_ns > timeout:
+            self.counts["timed_out_periods"] += 1
+            return (0.0,) * len(self.command)
+        return self.command
 
     def fail(self, text: str) -> None:
         if self.exit_code == 0:
