@@ -16,6 +16,7 @@ LIVE_DURATION_S = 3.0
 
 import fcntl  # noqa: E402
 import os  # noqa: E402
+import shutil  # noqa: E402
 import subprocess  # noqa: E402
 import time  # noqa: E402
 from contextlib import contextmanager  # noqa: E402
@@ -97,7 +98,7 @@ def lockstep_run(tmp_path_factory):
     return out
 
 
-def _pause_leader(out: Path) -> int:
+def stopped_leader(out: Path) -> int:
     """SIGSTOP the run's leader (its pid read afresh: a leader started again has a new one) and
     return its pid; fails the test if the run is already over."""
     pid = pause_leader(out)
@@ -130,14 +131,14 @@ def live_run(tmp_path_factory):
         wait_for_simulated_time(out, 0.2, timeout=120)
         # The probe's start can take longer than the whole run on a busy machine: the run waits
         # for it, its leader stopped until the probe's node is up (tests/probe_graph.py).
-        leader = _pause_leader(out)
+        leader = stopped_leader(out)
         graph = subprocess.run([python(), str(ROOT / "tests" / "probe_graph.py"), "--paused", str(leader),
                                 ",".join(sorted(expected))],
                                capture_output=True, text=True, timeout=60, env=probe_env(domain))
         # Paused again once the graph is seen: a node stopped for longer than its lease (3 s) is
         # dropped from the others' graph until it runs again (and may be started again by the
         # launcher, el_bringup.supervision.pauses: the run is the same, the leader's pid a new one).
-        leader = _pause_leader(out)
+        leader = stopped_leader(out)
         ok = el("ctl", out, "param", "set", "agent_3", "mu", "4", timeout=60)
         _, env = ctl_command(RunDir(out).read_run_info())
         env["PYTHONPATH"] = os.pathsep.join(sys.path)
@@ -150,3 +151,16 @@ def live_run(tmp_path_factory):
         text, _ = run.communicate(timeout=300)
     return SimpleNamespace(out=out, returncode=run.returncode, text=text, expected=expected, graph=graph, ok=ok,
                            probe=probe)
+
+
+@pytest.fixture
+def plugin_site(tmp_path):
+    """tests/plugin_package, copied out and installed with pip into a folder of its own (the
+    project's .venv is left as it is): (that folder, the environment whose PYTHONPATH has it)."""
+    source, site = tmp_path / "pkg", tmp_path / "site"
+    shutil.copytree(ROOT / "tests" / "plugin_package", source)
+    done = subprocess.run([python(), "-m", "pip", "install", "--quiet", "--no-deps", "--no-build-isolation",
+                           "--no-index", "--target", str(site), str(source)], capture_output=True, text=True,
+                          timeout=300)
+    assert done.returncode == 0, done.stdout + done.stderr
+    return site, {**os.environ, "PYTHONPATH": os.pathsep.join([str(site), os.environ.get("PYTHONPATH", "")])}

@@ -6,10 +6,7 @@ bit for bit."""
 import csv
 import json
 import math
-import os
 import re
-import shutil
-import subprocess
 
 import numpy as np
 import pytest
@@ -35,7 +32,7 @@ from el_experiment.reference import make_follower, run_reference
 from el_experiment.run_dir import RunDir
 from el_experiment.scenario import ScenarioError
 from el_experiment.sweep import run_point
-from sysutil import ROOT, el, python
+from sysutil import el
 
 PAPER_URDF = SCENARIOS / "robots" / "paper_urdf.yaml"
 CT = "controller={type: computed_torque, kp: 400, kd: 40}"
@@ -109,19 +106,6 @@ def test_computed_torque_on_the_estimate_tracks_the_leader_on_the_papers_arms():
     traj = run_reference(sc)
     err = np.linalg.norm(traj.q - traj.q0[:, None, :], axis=2)
     assert err[-1].max() < 0.1 < err[0].max()
-
-
-@pytest.fixture
-def plugin_site(tmp_path):
-    """tests/plugin_package, copied out and installed with pip into a folder of its own (the
-    project's .venv is left as it is): (that folder, the environment whose PYTHONPATH has it)."""
-    source, site = tmp_path / "pkg", tmp_path / "site"
-    shutil.copytree(ROOT / "tests" / "plugin_package", source)
-    done = subprocess.run([python(), "-m", "pip", "install", "--quiet", "--no-deps", "--no-build-isolation",
-                           "--no-index", "--target", str(site), str(source)], capture_output=True, text=True,
-                          timeout=300)
-    assert done.returncode == 0, done.stdout + done.stderr
-    return site, {**os.environ, "PYTHONPATH": os.pathsep.join([str(site), os.environ.get("PYTHONPATH", "")])}
 
 
 @pytest.mark.system

@@ -9,7 +9,7 @@ class HeldPd(ControlLaw):
 
     name = "held_pd"
     citation = "tests/plugin_package"
-    parameters = (LawParameter("kp", 30.0, 0.0, 1e4, "N m/rad", "stiffness"),
+    parameters = (LawParameter("kp", 30.0, 0.0, 1e4, "N m/rad", "stiffness", live=True),
                   LawParameter("kd", 5.0, 0.0, 1e3, "N m s/rad", "damping"))
 
     def torque(self, x):

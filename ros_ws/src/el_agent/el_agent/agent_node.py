@@ -12,15 +12,14 @@ from typing import Any
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
-from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from rclpy.subscription import Subscription
 from rclpy.timer import Timer
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
 from visualization_msgs.msg import MarkerArray
 
+from el_agent.live_gains import on_set_parameters, resume_gains
 from el_agent.plant_link import PlantLink, declared_law, plant_driver
 from el_core.agent_protocol import EarlyMessages, MarkerQueue, StallWatch, StartState
 from el_core.clock import wall_clock_ns
@@ -38,11 +37,8 @@ from el_core.inbox import (
 from el_core.journal import JournalError, SampleJournal, journal_arrays
 from el_core.node_config import (
     AGENT_PARAMETERS,
-    LIVE_GAINS,
     AgentConfig,
-    gains_from,
     joints_of,
-    live_gains_reason,
 )
 from el_core.outside_plant import OutsidePlantCore
 from el_core.scene import World, tracking_errors
@@ -52,7 +48,6 @@ from el_msgs_shim.auth import Authenticator
 from el_msgs_shim.checks import MessageChecks
 from el_msgs_shim.diagnostics import decode_topology, topology_from_update, topology_mismatch
 from el_msgs_shim.drawing import ArmMarkers, arm_topic, encode_errors_bytes, errors_topic
-from el_msgs_shim.errors import Unauthenticated
 from el_msgs_shim.operator import OPEN_CONTROL_ENV, TOKEN_PARAMETER, OperatorGate
 from el_msgs_shim.params import SealedSets, ThrottledWarning, declare, declare_all
 from el_msgs_shim.runtime import EXIT_WILL_NOT_RECOVER, Finishable, process_usage, spin_node
@@ -96,7 +91,7 @@ class AgentNode(MessageChecks, Finishable, Node):
         # A plant outside the process (el_core.outside_plant): the agent keeps the observer and the law.
         self.plant = (PlantLink(self, a.agent_id, self.joints, a.process, self.mode,
                                 self.period_ns * a.control_steps // cfg.substeps) if a.process != "node" else None)
-        law = declared_law(self, cfg)
+        law = self.law = declared_law(self, cfg)
         self.core = (OutsidePlantCore(a, cfg.controller, cfg.observer, cfg.period_s, cfg.substeps, law)
                      if self.plant is not None else (SkeletonCore if cfg.skeleton else FollowerCore)(
             a.agent_id, a.model, a.disturbance, a.q0, a.dq0, a.r_hat0, a.v_hat0, cfg.controller, cfg.observer,
@@ -135,10 +130,7 @@ class AgentNode(MessageChecks, Finishable, Node):
             return None
         self.core.resume(resume)
         if self.journal.past_gain_changes:
-            last = self.journal.past_gain_changes[-1]
-            self.core.set_gains(*gains_from(last))
-            self.mu = last["mu"]
-            self.set_parameters([Parameter(n, value=last[n]) for n in LIVE_GAINS])
+            resume_gains(self, self.journal.past_gain_changes[-1])
         self.get_logger().info(f"resuming from its sample {resume.k} (t = {resume.k * self.cfg.period_s:g} s), "
                                f"journal {self.journal.path}")
         return resume
@@ -169,7 +161,7 @@ class AgentNode(MessageChecks, Finishable, Node):
                                  seen=(c["nonce"] for c in self.gain_changes if c.get("nonce")))
         self.seals = SealedSets(self.gate)
         self.add_pre_set_parameters_callback(self.seals.unseal)
-        self.add_on_set_parameters_callback(self.on_set_parameters)
+        self.add_on_set_parameters_callback(functools.partial(on_set_parameters, self, self.law))
         qos = cv.sample_writer_qos(self.mode, cfg.period_s)
         self.state_pub = self.create_publisher(JointState, cv.state_topic(self.agent_id), qos)
         self.estimate_pub = self.create_publisher(JointState, cv.estimate_topic(self.agent_id), qos)
@@ -521,41 +513,6 @@ class AgentNode(MessageChecks, Finishable, Node):
 
     def finish(self) -> None:
         self.finish_after_acks(self.stop_publishers(), recorded=self.cfg.recorded)
-
-    # -- live gains --
-    def on_set_parameters(self, params) -> SetParametersResult:
-        """A live change of the gains, checked by the scenario loader's rules: all of them or none
-        (the range of each, and the controller's and observer's own checks); from the next step on."""
-        try:
-            nonce = self.seals.admitted(params)
-        except Unauthenticated as exc:
-            self.warn("operator", f"refused an operator's change: {exc}")
-            return SetParametersResult(successful=False, reason=str(exc))
-        params = [p for p in params if p.name != TOKEN_PARAMETER]
-        values = {n: self.get_parameter(n).value for n in LIVE_GAINS}
-        for p in params:
-            if p.name not in LIVE_GAINS:
-                return SetParametersResult(successful=False, reason=f"{p.name} cannot change while the agent runs")
-            values[p.name] = p.value
-        why = live_gains_reason(values)
-        if why is None and (self.stopping or self.core.k >= self.steps):
-            why = "the run is over: no step is left to use new gains"
-        if why is not None:
-            self.get_logger().warning(f"refused: {why}")
-            return SetParametersResult(successful=False, reason=why)
-        k = self.driver.set_gains(*gains_from(values))
-        change = {"k": k, "t_s": k * self.period_ns / 1e9, **values, "changed": [p.name for p in params],
-                  **({"nonce": nonce} if nonce else {})}
-        self.gain_changes.append(change)
-        if self.journal is not None:
-            try:
-                self.journal.append_gain_change(change)
-            except OSError as exc:
-                self.fail_on_disk(exc, self.journal.gains_path)
-        self.gains_pub.publish(self.gains_message(k, change))
-        self.get_logger().info(f"gains from step {k} (t = {change['t_s']:g} s) on: "
-                               + ", ".join(f"{p.name} = {p.value!r}" for p in params))
-        return SetParametersResult(successful=True)
 
     def report(self) -> dict:
         published = {cv.state_topic(self.agent_id): self.published_samples,

@@ -139,7 +139,7 @@ def declared_law(node: Any, cfg: Any) -> ControlLaw | None:
         return None
     cls = law_class(cfg.law.type)
     values = {p.name: declare(node, f"{LAW_PREFIX}{p.name}", float(p.default), f"{p.description} [{p.unit}]",
-                              p.low, p.high) for p in cls.parameters}
+                              p.low, p.high, live=p.live) for p in cls.parameters}
     choice = cfg.law.with_values(check_values(cfg.law.type, values))
     node.get_logger().info(f"controller {choice.type} ({cls.citation})" + (", with its nominal model"
                                                                            if cls.needs_model else ""))

@@ -21,6 +21,7 @@ from mcap.stream_reader import StreamReader
 from mcap_ros2.decoder import DecoderFactory
 
 from el_bag.bag import BAG_METADATA, SCENARIO_RECORD, read_readable
+from el_core.node_config import LAW_PREFIX
 from el_core.stamps import run_time_of
 from el_experiment.run_dir import RunDir
 from el_experiment.samples import Trajectories
@@ -184,6 +185,8 @@ def _gain_change(agent_id: int, msg) -> list[dict]:
             change = {"agent": agent_id, "k": int(kv["k"]), "t_s": float(kv["t_s"]),
                       "changed": kv.get("changed", "").split()}
             for name in ("mu", "eta", "beta", "epsilon", "omega1", "omega2"):
+                change[name] = float(kv[name])
+            for name in sorted(n for n in kv if n.startswith(LAW_PREFIX)):   # a plugin law's live values
                 change[name] = float(kv[name])
         except (KeyError, ValueError):
             continue
@@ -418,7 +421,10 @@ def read_recording(run_dir: Path, expect_scenario: str | None = None) -> Recordi
     rec.problems.extend(_gaps(traj, sc))
     if problem:
         rec.problems.append(problem)
-    rec.gain_changes.sort(key=lambda c: (c["t_s"], c["agent"]))
+    # An agent started again publishes its changes again; serialized anew their CDR padding
+    # bytes may differ, so the recorder keeps both: the same change is one change.
+    unique = {json.dumps(c, sort_keys=True): c for c in rec.gain_changes}
+    rec.gain_changes = sorted(unique.values(), key=lambda c: (c["t_s"], c["agent"]))
     if filer.events:
         # The bag's own record of the events wins; events.jsonl serves runs recorded without it.
         rec.events = filer.events

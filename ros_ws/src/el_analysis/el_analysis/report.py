@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from el_analysis.recording import AnalysisError, Recording, read_recording, recorded_scenario_name, topology_segments
+from el_core.node_config import LAW_PREFIX
 from el_experiment.metrics import (
     CLAIM3_WINDOW_S,
     dumps,
@@ -300,11 +301,17 @@ def _gains_section(changes: list) -> list[str]:
              "Set while the run went (`ros2 param set` or `scripts/el ctl`); each holds from step k on (sample "
              "k + 1 is the first it shapes), as the agent recorded it on /el/agent_<i>/gains; marked in the "
              "figures.", "", "| agent | from t [s] | step k | changed | mu | eta | beta | epsilon | omega1 | "
-             "omega2 |", "|---|---|---|---|---|---|---|---|---|---|"]
+             "omega2 | law |", "|---|---|---|---|---|---|---|---|---|---|---|"]
     lines += [f"| agent_{c['agent']} | {_fmt(c['t_s'])} | {c['k']} | {', '.join(c['changed'])} | {_fmt(c['mu'])} | "
               f"{_fmt(c['eta'])} | {_fmt(c['beta'])} | {_fmt(c['epsilon'])} | {_fmt(c['omega1'])} | "
-              f"{_fmt(c['omega2'])} |" for c in changes]
+              f"{_fmt(c['omega2'])} | {_law_values(c)} |" for c in changes]
     return lines
+
+
+def _law_values(change: dict) -> str:
+    """A plugin law's live values in a change (``law.NAME``), or a dash for the paper's laws."""
+    return ", ".join(f"{k[len(LAW_PREFIX):]} = {_fmt(v)}" for k, v in change.items()
+                     if k.startswith(LAW_PREFIX)) or "-"
 
 
 def _operator_section(updates: list, duration_s: float) -> list[str]:

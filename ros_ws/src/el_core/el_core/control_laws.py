@@ -35,8 +35,9 @@ class LawError(ValueError):
 
 @dataclass(frozen=True)
 class LawParameter:
-    """One parameter of a law: name, default, range [low, high], unit, description. Fixed for a
-    run: the agent declares it read-only (docs/architecture.md, "Controller plugins")."""
+    """One parameter of a law: name, default, range [low, high], unit, description. ``live``: it
+    may change while the agent runs (``ros2 param set``, ``scripts/el ctl``), from the next step on;
+    otherwise the agent declares it read-only (docs/architecture.md, "Controller plugins")."""
 
     name: str
     default: float
@@ -44,6 +45,7 @@ class LawParameter:
     high: float
     unit: str
     description: str
+    live: bool = False
 
     def reason(self, value: Any) -> str | None:
         """Why ``value`` is not a value of this parameter, or None (el_core.params.Range's check)."""
@@ -82,6 +84,11 @@ class ControlLaw:
     def torque(self, x: LawInput) -> Sequence[float]:
         """tau_i [N m], shape (p,)."""
         raise NotImplementedError
+
+    def set_values(self, values: Mapping[str, float]) -> None:
+        """New values of live parameters (checked), used from the next :meth:`torque` on. A law that
+        derives anything from its values at construction derives it again here."""
+        self.values.update(values)
 
     def state(self) -> tuple[float, ...]:
         """The law's own state (an adaptive law's estimate), of a fixed length: journaled with each
@@ -126,8 +133,8 @@ class ComputedTorque(ControlLaw):
     name = "computed_torque"
     needs_model = True
     citation = "Spong, Hutchinson, Vidyasagar, Robot Modeling and Control (2020), sec. 9.3"
-    parameters = (LawParameter("kp", 100.0, 0.0, 1e6, "1/s^2", "stiffness of the error dynamics"),
-                  LawParameter("kd", 20.0, 0.0, 1e4, "1/s", "damping of the error dynamics"))
+    parameters = (LawParameter("kp", 100.0, 0.0, 1e6, "1/s^2", "stiffness of the error dynamics", live=True),
+                  LawParameter("kd", 20.0, 0.0, 1e4, "1/s", "damping of the error dynamics", live=True))
 
     def torque(self, x: LawInput) -> Sequence[float]:
         model = self.model
@@ -156,9 +163,10 @@ class SlotineLi(ControlLaw):
     needs_model = True
     citation = ("Slotine, Li, On the adaptive control of robot manipulators, Int. J. Robotics Research 6(3), "
                 "1987, 49-59")
-    parameters = (LawParameter("lambda", 10.0, 0.0, 1e4, "1/s", "bandwidth of the sliding variable s"),
-                  LawParameter("kd", 20.0, 0.0, 1e5, "N m s/rad", "damping on the sliding variable"),
-                  LawParameter("gamma", 1.0, 0.0, 1e6, "theta^2/(N m s)", "adaptation gain (Gamma = gamma I)"))
+    parameters = (LawParameter("lambda", 10.0, 0.0, 1e4, "1/s", "bandwidth of the sliding variable s", live=True),
+                  LawParameter("kd", 20.0, 0.0, 1e5, "N m s/rad", "damping on the sliding variable", live=True),
+                  LawParameter("gamma", 1.0, 0.0, 1e6, "theta^2/(N m s)", "adaptation gain (Gamma = gamma I)",
+                               live=True))
 
     def __init__(self, values: Mapping[str, float], dof: int, model: EulerLagrangeModel | None) -> None:
         super().__init__(values, dof, model)
@@ -246,6 +254,17 @@ def nominal_model(model: EulerLagrangeModel) -> EulerLagrangeModel:
         raise LawError(f"a model-based controller needs a URDF model, not {model!r} (the paper's arms as URDF: "
                        "scenarios/robots/urdf)")
     return build_model(replace(model.spec, perturbation=Perturbation()))
+
+
+def check_live_values(name: str, given: Mapping[str, Any]) -> dict[str, float]:
+    """``given`` values of live parameters of law ``name``, each checked; LawError naming a
+    parameter that is not live, unknown or out of range."""
+    known = {p.name: p for p in law_class(name).parameters}
+    for key in given:
+        if key in known and not known[key].live:
+            raise LawError(f"{key}: a parameter of {name} fixed for the run (not live)")
+    checked = check_values(name, given)
+    return {key: checked[key] for key in given}
 
 
 def build_law(choice: LawChoice, dof: int, model: EulerLagrangeModel) -> ControlLaw:

@@ -8,7 +8,7 @@ step's inputs, and when a step runs, differ. The node picks one at start and nev
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import replace
 
 from el_core.controller import ControllerGains
@@ -53,10 +53,12 @@ class StepDriver(ABC):
     @abstractmethod
     def on_topology(self, topo: Topology) -> None: ...
 
-    def set_gains(self, controller: ControllerGains, observer: ObserverGains) -> int:
-        """Live gains, used from the next step the agent runs; returns that step k (sample k + 1
-        is the first they shape)."""
+    def set_gains(self, controller: ControllerGains, observer: ObserverGains,
+                  law_values: Mapping[str, float] | None = None) -> int:
+        """Live gains (and a plugin law's live parameter values), used from the next step the
+        agent runs; returns that step k (sample k + 1 is the first they shape)."""
         self.core.set_gains(controller, observer)
+        self.core.set_law_values(law_values or {})
         self.mu = controller.mu
         return self.core.k
 

@@ -11,13 +11,13 @@ from __future__ import annotations
 
 import functools
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
 from el_core import native
-from el_core.control_laws import ControlLaw, LawInput, applied_torque
+from el_core.control_laws import ControlLaw, LawError, LawInput, applied_torque
 from el_core.controller import ConsensusInput, ControllerGains, control_torque, reduce_consensus
 from el_core.models import EulerLagrangeModel, TwoLinkArm
 from el_core.models.base import ModelError
@@ -181,6 +181,13 @@ class FollowerCore:
         """New controller and observer gains, used from the next :meth:`step` on (a live change)."""
         self._controller, self._observer = controller, observer
         self._substeps_of = period_substeps(self._model, self._disturbance, controller)
+
+    def set_law_values(self, values: Mapping[str, float]) -> None:
+        """New values of the plugin law's live parameters (checked), used from the next :meth:`step` on."""
+        if values:
+            if self._law is None:
+                raise LawError(f"the paper's law has no parameters {', '.join(values)}")
+            self._law.set_values(values)
 
     def resume(self, s: AgentSample) -> None:
         """Continue from an earlier sample of this agent (a restarted process): t_k, the arm's

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 import time
 from collections import deque
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -14,6 +14,7 @@ from el_core.control_laws import LawError, build_law
 from el_core.controller import ControllerGains
 from el_core.delay import LossyReceivers, received
 from el_core.follower import FollowerCore, gather_held_inputs, leader_sample
+from el_core.node_config import LAW_PREFIX, gains_from
 from el_core.observer import ObserverGains
 from el_experiment.metrics import from_strict, metrics, summary, write_metrics
 from el_experiment.run_dir import RunDir
@@ -57,6 +58,17 @@ class GainChange:
     k: int
     controller: ControllerGains
     observer: ObserverGains
+    law: tuple[tuple[str, float], ...] = ()
+    """Values of the plugin law's live parameters (name without ``law.``), set at the same step."""
+
+    @classmethod
+    def recorded(cls, agent_id: int, change: Mapping) -> GainChange:
+        """The change as an agent records it (its report's ``gain_changes``, the bag's
+        /el/agent_<i>/gains): k, the six gains and any ``law.NAME`` values."""
+        controller, observer = gains_from(change)
+        law = tuple(sorted((key[len(LAW_PREFIX):], float(v)) for key, v in change.items()
+                           if key.startswith(LAW_PREFIX)))
+        return cls(agent_id, int(change["k"]), controller, observer, law)
 
 
 def run_reference(scenario: Scenario, progress: Callable[[int, int], None] | None = None,
@@ -98,7 +110,9 @@ def run_reference(scenario: Scenario, progress: Callable[[int, int], None] | Non
         t_ns = k * scenario.period_ns
         sensing, estimate = topo.sensing_edges(t_ns), topo.estimate_edges(t_ns)
         for g in due.get(k, ()):
-            cores[ids.index(g.agent_id)].set_gains(g.controller, g.observer)
+            core = cores[ids.index(g.agent_id)]
+            core.set_gains(g.controller, g.observer)
+            core.set_law_values(dict(g.law))
         if lossy is None:
             shared = received(sent[0], k - delay.data_step(k), h, delay)
             used = {core.agent_id: shared for core in cores}
