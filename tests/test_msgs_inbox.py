@@ -4,15 +4,20 @@ import struct
 
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
+from mcap.records import Schema
+from mcap_ros2.decoder import DecoderFactory
 from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
 from visualization_msgs.msg import MarkerArray
 
+from el_bag.definitions import full_definition
 from el_core.graphs import Edge
 from el_core.inbox import ConflictingSample, Inbox, RejectedSample, Topology, next_change_ns, streams_needed
 from el_msgs_shim import conventions as cv
 from el_msgs_shim import diagnostics as diag
 from el_msgs_shim import drawing
+from el_msgs_shim.auth import Authenticator
+from el_msgs_shim.cdr import zero_padding
 
 
 def test_joint_round_trip_through_cdr():
@@ -227,3 +232,38 @@ def test_a_tagged_sample_checks_only_with_its_key_and_topic_and_decodes_as_an_un
     assert cv.decode_header_bytes(padded, cv.RECORDER_FRAME) == 5_000_000
     Authenticator(None).check(topic, plain)                    # no key: nothing is checked
     assert Authenticator(None).sign(topic, plain) == plain
+
+
+def _padding_positions(buf: bytes, type_name: str) -> list[int]:
+    """The bytes of ``buf`` whose value its message does not depend on, with mcap_ros2's own CDR
+    reader as the judge (strict: a count or length made impossible raises, where rclpy's reader
+    logs and goes on): set to 0x00 and to 0xAA, the message decodes the same both times."""
+    decode = DecoderFactory().decoder_for("cdr", Schema(id=1, name=type_name, encoding="ros2msg", data=full_definition(type_name).encode()))
+    msg = repr(decode(buf))
+
+    def decodes_the_same(changed: bytes) -> bool:
+        try:
+            return repr(decode(changed)) == msg
+        except Exception:   # a length or count made impossible: the byte matters
+            return False
+
+    return [i for i in range(4, len(buf))
+            if all(decodes_the_same(buf[:i] + bytes([v]) + buf[i + 1:]) for v in (0x00, 0xAA))]
+
+
+def test_messages_serialized_by_rclpy_are_sent_with_their_padding_zeroed_so_a_resend_repeats_their_bytes():
+    """A restarted agent's markers and gain changes must be the same bytes as before (the
+    recorder keeps a repeat once); rclpy leaves padding as memory held it (measured: two
+    processes' marker templates differed in 14 padding bytes)."""
+    marker_buf = drawing.ArmMarkers(3).update(1_500_000_000, ((0.0, 0.0, 0.0), (0.4, 0.1, 0.0), (0.7, 0.3, 0.0)),
+                                              ((0.0, 0.0, 0.0), (0.3, 0.2, 0.0), (0.6, 0.4, 0.0)))
+    gains = cv.encode_gains_bytes(3, 286_000_000, {"k": 286, "t_s": 0.286, "mu": 1.5, "law.kp": 60.0,
+                                                   "changed": ["law.kp"]}, Authenticator(None))
+    for buf, cls, name in ((marker_buf, MarkerArray, "visualization_msgs/msg/MarkerArray"),
+                           (gains, DiagnosticArray, "diagnostic_msgs/msg/DiagnosticArray")):
+        padding = _padding_positions(buf, name)
+        assert padding and all(buf[i] == 0 for i in padding), [(i, buf[i]) for i in padding if buf[i]]
+        dirty = bytearray(buf)
+        for i in padding:
+            dirty[i] = 0x5C
+        assert zero_padding(bytes(dirty), cls) == buf

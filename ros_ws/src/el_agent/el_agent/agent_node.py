@@ -321,9 +321,7 @@ class AgentNode(MessageChecks, Finishable, Node):
 
     def gains_message(self, k: int, change: dict):
         """The live gain change from step k, tagged when the run has a key."""
-        if self.auth.enabled:
-            return cv.encode_gains_bytes(self.agent_id, self.stamp(k), change, self.auth)
-        return cv.encode_gains(self.agent_id, self.stamp(k), change)
+        return cv.encode_gains_bytes(self.agent_id, self.stamp(k), change, self.auth)
 
     def publish_arms(self) -> None:
         """Markers and errors of every drawing due (MarkerQueue.due); one without the leader's

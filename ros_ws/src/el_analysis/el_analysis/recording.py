@@ -421,8 +421,8 @@ def read_recording(run_dir: Path, expect_scenario: str | None = None) -> Recordi
     rec.problems.extend(_gaps(traj, sc))
     if problem:
         rec.problems.append(problem)
-    # An agent started again publishes its changes again; serialized anew their CDR padding
-    # bytes may differ, so the recorder keeps both: the same change is one change.
+    # An agent started again publishes its changes again: a bag may hold one twice (a recorder
+    # started again meanwhile, a bag recorded before resends repeated their bytes); it is one change.
     unique = {json.dumps(c, sort_keys=True): c for c in rec.gain_changes}
     rec.gain_changes = sorted(unique.values(), key=lambda c: (c["t_s"], c["agent"]))
     if filer.events:

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import struct
 from collections.abc import Sequence
+from typing import Any
 
 from el_msgs_shim.errors import MessageError
 
@@ -243,3 +244,70 @@ def unpack_joint_state(buf: bytes) -> tuple[int, int, str, tuple[str, ...], tupl
     if len(buf) - r.pos >= 8:
         raise MessageError(f"JointState bytes have {len(buf) - r.pos} bytes after the last field")
     return sec, nanosec, frame_id, names, position, velocity, effort
+
+
+_BASIC_SIZES = {"boolean": 1, "octet": 1, "char": 1, "uint8": 1, "int8": 1, "int16": 2, "uint16": 2, "int32": 4,
+                "uint32": 4, "float": 4, "int64": 8, "uint64": 8, "double": 8}
+
+
+def zero_padding(buf: bytes, msg_class: type) -> bytes:
+    """``buf``, a serialized ``msg_class`` (XCDR1 little-endian), with every byte its value does not
+    depend on set to zero: the alignment padding, the strings' terminators and the trailing bytes.
+
+    Why: rclpy's serializer leaves its padding bytes as the memory held them, so one message
+    serialized in two processes can differ there. A restarted node sends its last messages again
+    and the recorder keeps a message once only if its bytes repeat (el_bag.bag.RecentMessages):
+    what a node serializes with rclpy and may send again goes through this first.
+    """
+    out = bytearray(buf)
+    end = _walk_struct(out, 4, msg_class)
+    out[end:] = bytes(len(out) - end)
+    return bytes(out)
+
+
+def _align(out: bytearray, pos: int, size: int) -> int:
+    gap = _pad(pos - 4, size)
+    out[pos:pos + gap] = bytes(gap)
+    return pos + gap
+
+
+def _walk_struct(out: bytearray, pos: int, msg_class: Any) -> int:
+    for slot in msg_class.SLOT_TYPES:
+        pos = _walk(out, pos, slot)
+    return pos
+
+
+def _message_class(slot) -> type:
+    module = __import__(".".join(slot.namespaces), fromlist=[slot.name])
+    return getattr(module, slot.name)
+
+
+def _walk(out: bytearray, pos: int, slot) -> int:
+    """Past one field of type ``slot`` (a rosidl_parser.definition type) from ``pos``, zeroing its padding."""
+    kind = type(slot).__name__
+    if kind == "BasicType":
+        size = _BASIC_SIZES[slot.typename]
+        return _align(out, pos, size) + size
+    if kind == "NamespacedType":
+        return _walk_struct(out, pos, _message_class(slot))
+    if kind in ("UnboundedString", "BoundedString"):
+        pos = _align(out, pos, 4)
+        end = pos + 4 + _U32.unpack_from(out, pos)[0]
+        if end > pos + 4:
+            out[end - 1] = 0          # its terminator, NUL in any well-formed message
+        return end
+    if kind in ("Array", "UnboundedSequence", "BoundedSequence"):
+        if kind == "Array":
+            count = slot.size
+        else:
+            pos = _align(out, pos, 4)
+            count = _U32.unpack_from(out, pos)[0]
+            pos += 4
+        item = slot.value_type
+        if type(item).__name__ == "BasicType":
+            size = _BASIC_SIZES[item.typename]
+            return _align(out, pos, size) + count * size if count else pos
+        for _ in range(count):
+            pos = _walk(out, pos, item)
+        return pos
+    raise MessageError(f"zero_padding: field type {kind} is not supported")

@@ -62,6 +62,7 @@ from el_msgs_shim.cdr import (
     unpack_header,
     unpack_header_prefix,
     unpack_joint_state,
+    zero_padding,
 )
 from el_msgs_shim.errors import MessageError  # callers catch cv.MessageError
 
@@ -282,10 +283,11 @@ def gains_topic(agent_id: int) -> str:
 
 
 def encode_gains_bytes(agent_id: int, t_ns: int, values: dict, auth: Authenticator) -> bytes:
-    """:func:`encode_gains` serialized, tagged with a keyed ``auth``."""
+    """:func:`encode_gains` serialized with its padding zeroed (a restarted agent sends it again, the
+    same bytes), tagged when ``auth`` has a key."""
     msg = encode_gains(agent_id, t_ns, values)
     msg.header.frame_id = auth.frame(msg.header.frame_id)
-    return auth.sign(gains_topic(agent_id), serialize_message(msg))
+    return auth.sign(gains_topic(agent_id), zero_padding(serialize_message(msg), DiagnosticArray))
 
 
 def encode_gains(agent_id: int, t_ns: int, values: dict) -> DiagnosticArray:

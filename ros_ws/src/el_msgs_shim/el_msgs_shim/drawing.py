@@ -19,6 +19,7 @@ from el_msgs_shim.auth import TAG_DIGITS, Authenticator
 from el_msgs_shim.cdr import (
     JointStateLayout,
     pack_joint_state,
+    zero_padding,
 )
 from el_msgs_shim.conventions import JOINT_NAMES, agent_frame, ns_to_time
 
@@ -95,7 +96,7 @@ class ArmMarkers:
         own = [(1000.0 + 3 * k, 1001.0 + 3 * k, 1002.0 + 3 * k) for k in n]
         lead = [(5000.0 + 3 * k, 5001.0 + 3 * k, 5002.0 + 3 * k) for k in n] if ghost else []
         msg = encode_arm_markers(self.agent_id, self._SENTINEL_SEC * NS_PER_S + self._SENTINEL_NSEC, own, lead, edges)
-        buf = bytearray(serialize_message(msg))
+        buf = bytearray(zero_padding(serialize_message(msg), MarkerArray))
         stamps = self._find(buf, struct.pack("<iI", self._SENTINEL_SEC, self._SENTINEL_NSEC), len(msg.markers))
         coords = [self._find(buf, struct.pack("<d", v), 1)[0] for xyz in lead + own for v in xyz]
         return buf, stamps, coords
