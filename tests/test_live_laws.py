@@ -5,6 +5,7 @@ import json
 
 import numpy as np
 import pytest
+import yaml
 
 from conftest import SCENARIOS, stopped_leader
 from el_analysis.recording import read_recording
@@ -81,6 +82,10 @@ def test_a_plugin_law_parameter_set_live_is_replayed_by_the_reference_bit_for_bi
     assert report["resumed_from_step"] is not None
     changes = report["gain_changes"]
     assert len(changes) == 1 and changes[0]["law.kp"] == 60.0 and changes[0]["changed"] == ["law.kp"]
+    # Sent again by the agent started again, the same bytes: the bag holds it once.
+    meta = yaml.safe_load((RunDir(out).bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert {t["topic_metadata"]["name"]: t["message_count"]
+            for t in meta["topics_with_message_count"]}["/el/agent_3/gains"] == 1
     monkeypatch.syspath_prepend(str(site))          # this process finds the plugin as the nodes did
     rec = read_recording(out)
     assert [GainChange.recorded(c["agent"], c) for c in rec.gain_changes] == [GainChange.recorded(3, changes[0])]
