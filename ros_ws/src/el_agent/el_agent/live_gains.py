@@ -12,7 +12,7 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.parameter import Parameter
 
 from el_core.control_laws import ControlLaw, LawError, check_live_values
-from el_core.node_config import LAW_PREFIX, LIVE_GAINS, gains_from, live_gains_reason
+from el_core.node_config import LAW_PREFIX, LIVE_GAINS, gains_from, law_values_of, live_gains_reason
 from el_msgs_shim.errors import Unauthenticated
 from el_msgs_shim.operator import TOKEN_PARAMETER
 
@@ -20,11 +20,6 @@ from el_msgs_shim.operator import TOKEN_PARAMETER
 def live_law_names(law: ControlLaw | None) -> tuple[str, ...]:
     """The ROS names (``law.NAME``) of the law's live parameters; () for the paper's laws."""
     return tuple(f"{LAW_PREFIX}{p.name}" for p in type(law).parameters if p.live) if law is not None else ()
-
-
-def law_values_of(change: Mapping[str, Any]) -> dict[str, float]:
-    """The plugin-law values of a recorded change, by the law's own names."""
-    return {key[len(LAW_PREFIX):]: float(v) for key, v in change.items() if key.startswith(LAW_PREFIX)}
 
 
 def _refused(node, why: str) -> SetParametersResult:
@@ -46,8 +41,8 @@ def _requested(node, params, law: ControlLaw | None) -> tuple[dict[str, Any], di
     law_values: dict[str, float] = {}
     if law is not None and live_law:
         try:
-            law_values = check_live_values(law.name, law_values_of({n: values[n] for n in live_law}))
-        except (LawError, TypeError, ValueError) as exc:
+            law_values = check_live_values(law.name, {n[len(LAW_PREFIX):]: values[n] for n in live_law})
+        except LawError as exc:
             return f"{LAW_PREFIX}{exc}"
     return values, law_values
 

@@ -421,10 +421,7 @@ def read_recording(run_dir: Path, expect_scenario: str | None = None) -> Recordi
     rec.problems.extend(_gaps(traj, sc))
     if problem:
         rec.problems.append(problem)
-    # An agent started again publishes its changes again: a bag may hold one twice (a recorder
-    # started again meanwhile, a bag recorded before resends repeated their bytes); it is one change.
-    unique = {json.dumps(c, sort_keys=True): c for c in rec.gain_changes}
-    rec.gain_changes = sorted(unique.values(), key=lambda c: (c["t_s"], c["agent"]))
+    rec.gain_changes.sort(key=lambda c: (c["t_s"], c["agent"]))
     if filer.events:
         # The bag's own record of the events wins; events.jsonl serves runs recorded without it.
         rec.events = filer.events

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from el_analysis.recording import AnalysisError, Recording, read_recording, recorded_scenario_name, topology_segments
-from el_core.node_config import LAW_PREFIX
+from el_core.node_config import law_values_of
 from el_experiment.metrics import (
     CLAIM3_WINDOW_S,
     dumps,
@@ -310,8 +310,7 @@ def _gains_section(changes: list) -> list[str]:
 
 def _law_values(change: dict) -> str:
     """A plugin law's live values in a change (``law.NAME``), or a dash for the paper's laws."""
-    return ", ".join(f"{k[len(LAW_PREFIX):]} = {_fmt(v)}" for k, v in change.items()
-                     if k.startswith(LAW_PREFIX)) or "-"
+    return ", ".join(f"{n} = {_fmt(v)}" for n, v in law_values_of(change).items()) or "-"
 
 
 def _operator_section(updates: list, duration_s: float) -> list[str]:

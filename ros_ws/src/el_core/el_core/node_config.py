@@ -255,6 +255,11 @@ def schedule_from(values: Mapping[str, Any]) -> TopologySchedule:
                                     values["outages"])
 
 
+def law_values_of(change: Mapping[str, Any]) -> dict[str, float]:
+    """The plugin-law values of a gain change as recorded (its ``law.NAME`` keys), by the law's own names."""
+    return {key[len(LAW_PREFIX):]: float(v) for key, v in change.items() if key.startswith(LAW_PREFIX)}
+
+
 def gains_from(values: Mapping[str, Any]) -> tuple[ControllerGains, ObserverGains]:
     """The controller's and observer's gains of the LIVE_GAINS values (epsilon 0: the sign law)."""
     controller = ControllerGains(values["mu"], values["eta"], values["beta"], values["epsilon"] or None)

@@ -14,7 +14,7 @@ from el_core.control_laws import LawError, build_law
 from el_core.controller import ControllerGains
 from el_core.delay import LossyReceivers, received
 from el_core.follower import FollowerCore, gather_held_inputs, leader_sample
-from el_core.node_config import LAW_PREFIX, gains_from
+from el_core.node_config import gains_from, law_values_of
 from el_core.observer import ObserverGains
 from el_experiment.metrics import from_strict, metrics, summary, write_metrics
 from el_experiment.run_dir import RunDir
@@ -66,9 +66,7 @@ class GainChange:
         """The change as an agent records it (its report's ``gain_changes``, the bag's
         /el/agent_<i>/gains): k, the six gains and any ``law.NAME`` values."""
         controller, observer = gains_from(change)
-        law = tuple(sorted((key[len(LAW_PREFIX):], float(v)) for key, v in change.items()
-                           if key.startswith(LAW_PREFIX)))
-        return cls(agent_id, int(change["k"]), controller, observer, law)
+        return cls(agent_id, int(change["k"]), controller, observer, tuple(sorted(law_values_of(change).items())))
 
 
 def run_reference(scenario: Scenario, progress: Callable[[int, int], None] | None = None,
